@@ -1,0 +1,10 @@
+add_library(mvis_io
+  atoms.cpp box.cpp crystal.cpp h5.cpp lammps_dump.cpp progress.cpp reader.cpp species.cpp store.cpp
+  text_reader.cpp)
+add_library(mvis::io ALIAS mvis_io)
+target_include_directories(mvis_io PUBLIC ${PROJECT_SOURCE_DIR})
+target_compile_definitions(mvis_io PRIVATE MVIS_VERSION="${PROJECT_VERSION}")
+target_link_libraries(mvis_io
+  PUBLIC fmt::fmt
+  PRIVATE mvis_hdf5 TBB::tbb ZLIB::ZLIB PkgConfig::LIBDEFLATE PkgConfig::TOMLPP
+          mvis::warnings mvis::sanitize)

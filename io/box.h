@@ -1,0 +1,42 @@
+/// @file box.h
+/// @brief The simulation cell: origin, three edge vectors (orthogonal or
+/// triclinic) and per-axis periodicity.
+#pragma once
+
+#include <array>
+#include <string>
+
+namespace mvis {
+
+using Vec3 = std::array<double, 3>;
+using Mat3 = std::array<Vec3, 3>;  ///< rows are vectors
+
+struct Box {
+  Vec3 origin{0, 0, 0};
+  /// edges[i] is the i-th cell vector a, b, c.
+  Mat3 edges{{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
+  std::array<bool, 3> periodic{false, false, false};
+  /// False when the input had no cell at all (then edges span the atoms).
+  bool defined = false;
+
+  static Box orthogonal(const Vec3& lo, const Vec3& hi, std::array<bool, 3> periodic);
+  /// The LAMMPS restricted triclinic cell: a along x, b in the xy plane.
+  static Box lammps_triclinic(const Vec3& lo, const Vec3& hi, double xy, double xz, double yz,
+                              std::array<bool, 3> periodic);
+
+  bool is_orthogonal() const;
+  double volume() const;
+  /// Fractional coordinates of a Cartesian point (solves r = origin + f·edges).
+  Vec3 to_fractional(const Vec3& r) const;
+  Vec3 to_cartesian(const Vec3& f) const;
+};
+
+Vec3 operator+(const Vec3& a, const Vec3& b);
+Vec3 operator-(const Vec3& a, const Vec3& b);
+Vec3 operator*(double s, const Vec3& a);
+double dot(const Vec3& a, const Vec3& b);
+Vec3 cross(const Vec3& a, const Vec3& b);
+double norm(const Vec3& a);
+double det(const Mat3& m);
+
+}  // namespace mvis

@@ -1,0 +1,330 @@
+#include "io/h5.h"
+
+#include <fmt/format.h>
+#include <libdeflate.h>
+#include <tbb/parallel_for.h>
+
+#include <cstring>
+
+#include "io/error.h"
+
+namespace mvis::h5 {
+
+std::recursive_mutex& h5_mutex() {
+  static std::recursive_mutex m;
+  return m;
+}
+
+void init() {
+  static std::once_flag once;
+  std::call_once(once, [] { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); });
+}
+
+Id& Id::operator=(Id&& o) noexcept {
+  if (this != &o) {
+    reset();
+    id_ = o.id_;
+    o.id_ = -1;
+  }
+  return *this;
+}
+Id::~Id() { reset(); }
+void Id::reset() {
+  if (id_ >= 0) H5Idec_ref(id_);
+  id_ = -1;
+}
+
+Id check(hid_t id, const std::string& what) {
+  if (id < 0) throw IoError(fmt::format("HDF5: {} failed", what));
+  return Id(id);
+}
+void check(herr_t e, const std::string& what) {
+  if (e < 0) throw IoError(fmt::format("HDF5: {} failed", what));
+}
+
+bool exists(hid_t loc, const std::string& path) {
+  // Walk each component: H5Lexists fails on a missing intermediate group.
+  size_t pos = 0;
+  while (true) {
+    size_t next = path.find('/', pos + 1);
+    std::string part = path.substr(0, next);
+    if (!part.empty() && part != "/" && H5Lexists(loc, part.c_str(), H5P_DEFAULT) <= 0) return false;
+    if (next == std::string::npos) return true;
+    pos = next;
+  }
+}
+
+Id group_create_plist() {
+  Id p = check(H5Pcreate(H5P_GROUP_CREATE), "H5Pcreate");
+  check(H5Pset_obj_track_times(p, false), "H5Pset_obj_track_times");
+  return p;
+}
+
+Id dataset_create_plist() {
+  Id p = check(H5Pcreate(H5P_DATASET_CREATE), "H5Pcreate");
+  check(H5Pset_obj_track_times(p, false), "H5Pset_obj_track_times");
+  return p;
+}
+
+Id create_group(hid_t loc, const std::string& name) {
+  Id gcpl = group_create_plist();
+  return check(H5Gcreate2(loc, name.c_str(), H5P_DEFAULT, gcpl, H5P_DEFAULT),
+               "create group " + name);
+}
+
+Id open_group(hid_t loc, const std::string& name) {
+  hid_t g = H5Gopen2(loc, name.c_str(), H5P_DEFAULT);
+  if (g < 0) throw InputError(fmt::format("group '{}' is missing", name));
+  return Id(g);
+}
+
+Id open_dataset(hid_t loc, const std::string& name) {
+  hid_t d = H5Dopen2(loc, name.c_str(), H5P_DEFAULT);
+  if (d < 0) throw InputError(fmt::format("dataset '{}' is missing", name));
+  return Id(d);
+}
+
+namespace {
+void write_attr_raw(hid_t obj, const std::string& name, hid_t type, hid_t space, const void* data) {
+  if (H5Aexists(obj, name.c_str()) > 0) H5Adelete(obj, name.c_str());
+  Id a = check(H5Acreate2(obj, name.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT),
+               "create attribute " + name);
+  check(H5Awrite(a, type, data), "write attribute " + name);
+}
+}  // namespace
+
+void write_attr(hid_t obj, const std::string& name, const std::string& value) {
+  Id t = check(H5Tcopy(H5T_C_S1), "H5Tcopy");
+  H5Tset_size(t, value.empty() ? 1 : value.size());
+  H5Tset_strpad(t, H5T_STR_NULLPAD);
+  Id s = check(H5Screate(H5S_SCALAR), "H5Screate");
+  std::string v = value.empty() ? std::string(1, '\0') : value;
+  write_attr_raw(obj, name, t, s, v.data());
+}
+
+void write_attr(hid_t obj, const std::string& name, int64_t value) {
+  Id s = check(H5Screate(H5S_SCALAR), "H5Screate");
+  write_attr_raw(obj, name, H5T_NATIVE_INT64, s, &value);
+}
+
+void write_attr(hid_t obj, const std::string& name, double value) {
+  Id s = check(H5Screate(H5S_SCALAR), "H5Screate");
+  write_attr_raw(obj, name, H5T_NATIVE_DOUBLE, s, &value);
+}
+
+void write_attr(hid_t obj, const std::string& name, const std::vector<int32_t>& value) {
+  hsize_t n = value.size();
+  Id s = check(H5Screate_simple(1, &n, nullptr), "H5Screate_simple");
+  write_attr_raw(obj, name, H5T_NATIVE_INT32, s, value.data());
+}
+
+void write_attr(hid_t obj, const std::string& name, const std::vector<std::string>& value) {
+  size_t len = 1;
+  for (const auto& v : value) len = std::max(len, v.size());
+  std::vector<char> buf(len * value.size(), '\0');
+  for (size_t i = 0; i < value.size(); ++i) std::memcpy(&buf[i * len], value[i].data(), value[i].size());
+  Id t = check(H5Tcopy(H5T_C_S1), "H5Tcopy");
+  H5Tset_size(t, len);
+  H5Tset_strpad(t, H5T_STR_NULLPAD);
+  hsize_t n = value.size();
+  Id s = check(H5Screate_simple(1, &n, nullptr), "H5Screate_simple");
+  write_attr_raw(obj, name, t, s, buf.data());
+}
+
+bool has_attr(hid_t obj, const std::string& name) { return H5Aexists(obj, name.c_str()) > 0; }
+
+std::string read_attr_string(hid_t obj, const std::string& name) {
+  hid_t ah = H5Aopen(obj, name.c_str(), H5P_DEFAULT);
+  if (ah < 0) throw InputError(fmt::format("attribute '{}' is missing", name));
+  Id a(ah);
+  Id t = check(H5Aget_type(a), "H5Aget_type");
+  if (H5Tget_class(t) != H5T_STRING) throw InputError(fmt::format("attribute '{}' is not a string", name));
+  if (H5Tis_variable_str(t) > 0) {
+    char* s = nullptr;
+    Id mt = check(H5Tcopy(H5T_C_S1), "H5Tcopy");
+    H5Tset_size(mt, H5T_VARIABLE);
+    check(H5Aread(a, mt, &s), "read attribute " + name);
+    std::string out = s ? s : "";
+    H5free_memory(s);
+    return out;
+  }
+  size_t n = H5Tget_size(t);
+  std::string out(n, '\0');
+  check(H5Aread(a, t, out.data()), "read attribute " + name);
+  out.resize(std::strlen(out.c_str()));
+  return out;
+}
+
+int64_t read_attr_int(hid_t obj, const std::string& name) {
+  hid_t ah = H5Aopen(obj, name.c_str(), H5P_DEFAULT);
+  if (ah < 0) throw InputError(fmt::format("attribute '{}' is missing", name));
+  Id a(ah);
+  int64_t v = 0;
+  check(H5Aread(a, H5T_NATIVE_INT64, &v), "read attribute " + name);
+  return v;
+}
+
+double read_attr_double(hid_t obj, const std::string& name) {
+  hid_t ah = H5Aopen(obj, name.c_str(), H5P_DEFAULT);
+  if (ah < 0) throw InputError(fmt::format("attribute '{}' is missing", name));
+  Id a(ah);
+  double v = 0;
+  check(H5Aread(a, H5T_NATIVE_DOUBLE, &v), "read attribute " + name);
+  return v;
+}
+
+void write_small(hid_t loc, const std::string& name, hid_t type, const std::vector<hsize_t>& dims,
+                 const void* data) {
+  Id s = check(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), "H5Screate_simple");
+  Id dcpl = dataset_create_plist();
+  Id d = check(H5Dcreate2(loc, name.c_str(), type, s, H5P_DEFAULT, dcpl, H5P_DEFAULT),
+               "create dataset " + name);
+  hsize_t total = 1;
+  for (auto x : dims) total *= x;
+  if (total > 0) check(H5Dwrite(d, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data), "write dataset " + name);
+}
+
+template <class T>
+std::vector<T> read_all(hid_t loc, const std::string& name, hid_t memtype, std::vector<hsize_t>* dims) {
+  Id d = open_dataset(loc, name);
+  Id s = check(H5Dget_space(d), "H5Dget_space");
+  int nd = H5Sget_simple_extent_ndims(s);
+  std::vector<hsize_t> dd(std::max(nd, 0));
+  H5Sget_simple_extent_dims(s, dd.data(), nullptr);
+  hsize_t total = 1;
+  for (auto x : dd) total *= x;
+  std::vector<T> out(total);
+  if (total > 0) check(H5Dread(d, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()), "read " + name);
+  if (dims) *dims = dd;
+  return out;
+}
+template std::vector<double> read_all<double>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
+template std::vector<float> read_all<float>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
+template std::vector<int32_t> read_all<int32_t>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
+template std::vector<uint64_t> read_all<uint64_t>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
+template std::vector<uint8_t> read_all<uint8_t>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
+template std::vector<int64_t> read_all<int64_t>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
+
+void write_strings(hid_t loc, const std::string& name, const std::vector<std::string>& v) {
+  size_t len = 1;
+  for (const auto& s : v) len = std::max(len, s.size());
+  std::vector<char> buf(len * std::max<size_t>(v.size(), 1), '\0');
+  for (size_t i = 0; i < v.size(); ++i) std::memcpy(&buf[i * len], v[i].data(), v[i].size());
+  Id t = check(H5Tcopy(H5T_C_S1), "H5Tcopy");
+  H5Tset_size(t, len);
+  H5Tset_strpad(t, H5T_STR_NULLPAD);
+  write_small(loc, name, t, {static_cast<hsize_t>(v.size())}, buf.data());
+}
+
+std::vector<std::string> read_strings(hid_t loc, const std::string& name) {
+  Id d = open_dataset(loc, name);
+  Id t = check(H5Dget_type(d), "H5Dget_type");
+  Id s = check(H5Dget_space(d), "H5Dget_space");
+  hsize_t n = 0;
+  H5Sget_simple_extent_dims(s, &n, nullptr);
+  std::vector<std::string> out;
+  if (H5Tis_variable_str(t) > 0) {
+    std::vector<char*> ptrs(n);
+    Id mt = check(H5Tcopy(H5T_C_S1), "H5Tcopy");
+    H5Tset_size(mt, H5T_VARIABLE);
+    if (n) check(H5Dread(d, mt, H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()), "read " + name);
+    for (auto* p : ptrs) out.emplace_back(p ? p : "");
+    if (n) H5Dvlen_reclaim(mt, s, H5P_DEFAULT, ptrs.data());
+    return out;
+  }
+  size_t len = H5Tget_size(t);
+  std::vector<char> buf(len * n + 1, '\0');
+  if (n) check(H5Dread(d, t, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()), "read " + name);
+  for (hsize_t i = 0; i < n; ++i) {
+    std::string sv(&buf[i * len], len);
+    sv.resize(std::strlen(sv.c_str()));
+    out.push_back(sv);
+  }
+  return out;
+}
+
+// ------------------------------------------------------------ ChunkedWriter
+
+ChunkedWriter::ChunkedWriter(hid_t loc, const std::string& name, hid_t type, size_t elem_size,
+                             hsize_t rows, hsize_t cols, hsize_t chunk_rows, bool compress)
+    : name_(name), elem_(elem_size), row_bytes_(elem_size * cols), compress_(compress), rows_(rows), cols_(cols),
+      chunk_rows_(std::max<hsize_t>(1, std::min(chunk_rows, std::max<hsize_t>(rows, 1)))) {
+  hsize_t dims[2] = {rows, cols};
+  hsize_t chunk[2] = {chunk_rows_, cols};
+  const int nd = cols == 1 ? 1 : 2;
+  Id s = check(H5Screate_simple(nd, dims, nullptr), "H5Screate_simple");
+  Id dcpl = dataset_create_plist();
+  check(H5Pset_chunk(dcpl, nd, chunk), "H5Pset_chunk");
+  if (compress_) {
+    check(H5Pset_shuffle(dcpl), "H5Pset_shuffle");
+    check(H5Pset_deflate(dcpl, 1), "H5Pset_deflate");
+  }
+  // Allocate chunks as they come: early allocation would write fill values.
+  check(H5Pset_alloc_time(dcpl, H5D_ALLOC_TIME_INCR), "H5Pset_alloc_time");
+  check(H5Pset_fill_time(dcpl, H5D_FILL_TIME_NEVER), "H5Pset_fill_time");
+  dset_ = check(H5Dcreate2(loc, name.c_str(), type, s, H5P_DEFAULT, dcpl, H5P_DEFAULT),
+                "create dataset " + name);
+}
+
+ChunkedWriter::~ChunkedWriter() = default;
+
+void ChunkedWriter::append(const void* data, size_t rows) {
+  if (written_rows_ + rows > rows_)
+    throw InternalError(fmt::format("{}: appending past the dataset end", name_));
+  written_rows_ += rows;
+  const unsigned char* p = static_cast<const unsigned char*>(data);
+  pending_.insert(pending_.end(), p, p + rows * row_bytes_);
+  ready_ = pending_.size() / chunk_bytes();
+}
+
+void ChunkedWriter::finish() {
+  if (finished_) return;
+  finished_ = true;
+  if (written_rows_ != rows_)
+    throw InternalError(fmt::format("{}: {} of {} rows written", name_, written_rows_, rows_));
+  const size_t cb = chunk_bytes();
+  if (pending_.size() % cb != 0) pending_.resize((pending_.size() / cb + 1) * cb, 0);
+  ready_ = pending_.size() / cb;
+}
+
+std::vector<unsigned char> ChunkedWriter::pack(size_t k) const {
+  const size_t cb = chunk_bytes();
+  const unsigned char* raw = pending_.data() + k * cb;
+  if (!compress_) return std::vector<unsigned char>(raw, raw + cb);
+  // HDF5's shuffle filter: byte b of every element, then byte b+1, ...
+  std::vector<unsigned char> shuf(cb);
+  const size_t n = cb / elem_;
+  for (size_t b = 0; b < elem_; ++b) {
+    unsigned char* dst = shuf.data() + b * n;
+    const unsigned char* s = raw + b;
+    for (size_t e = 0; e < n; ++e) dst[e] = s[e * elem_];
+  }
+  libdeflate_compressor* z = libdeflate_alloc_compressor(1);
+  std::vector<unsigned char> out(libdeflate_zlib_compress_bound(z, cb));
+  const size_t got = libdeflate_zlib_compress(z, shuf.data(), shuf.size(), out.data(), out.size());
+  libdeflate_free_compressor(z);
+  if (got == 0) throw InternalError(fmt::format("{}: chunk compression failed", name_));
+  out.resize(got);
+  return out;
+}
+
+void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t count) {
+  if (count == 0 || ws.empty()) return;
+  for (auto* w : ws) MVIS_CHECK(w->ready_ >= count);
+  const size_t nw = ws.size();
+  std::vector<std::vector<unsigned char>> packed(count * nw);
+  tbb::parallel_for(size_t(0), count * nw, [&](size_t t) { packed[t] = ws[t % nw]->pack(t / nw); });
+  for (size_t t = 0; t < count * nw; ++t) {
+    ChunkedWriter& w = *ws[t % nw];
+    hsize_t offset[2] = {w.chunks_out_ * w.chunk_rows_, 0};
+    check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, 0, offset, packed[t].size(), packed[t].data()),
+          "write " + w.name_ + " (disk full?)");
+    ++w.chunks_out_;
+  }
+  for (auto* w : ws) {
+    w->pending_.erase(w->pending_.begin(), w->pending_.begin() + count * w->chunk_bytes());
+    w->ready_ -= count;
+  }
+}
+
+}  // namespace mvis::h5

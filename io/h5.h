@@ -1,0 +1,113 @@
+/// @file h5.h
+/// @brief Small RAII layer over the HDF5 C API, used only inside io/.
+/// @note Debian's HDF5 is not thread-safe: every call goes through h5_lock().
+#pragma once
+
+#include <hdf5.h>
+
+#include <cstdint>
+#include <mutex>
+#include <string>
+#include <vector>
+
+namespace mvis::h5 {
+
+std::recursive_mutex& h5_mutex();
+/// Silences HDF5's own error printing once per process (we report errors).
+void init();
+
+class Id {
+ public:
+  Id() = default;
+  explicit Id(hid_t id) : id_(id) {}
+  Id(const Id&) = delete;
+  Id& operator=(const Id&) = delete;
+  Id(Id&& o) noexcept : id_(o.id_) { o.id_ = -1; }
+  Id& operator=(Id&& o) noexcept;
+  ~Id();
+  hid_t get() const { return id_; }
+  operator hid_t() const { return id_; }
+  bool valid() const { return id_ >= 0; }
+  void reset();
+  /// Gives up ownership without closing.
+  hid_t release() {
+    hid_t i = id_;
+    id_ = -1;
+    return i;
+  }
+
+ private:
+  hid_t id_ = -1;
+};
+
+/// Throws IoError("<file>: <what> failed (<dataset>)") when id < 0.
+Id check(hid_t id, const std::string& what);
+void check(herr_t e, const std::string& what);
+
+bool exists(hid_t loc, const std::string& path);
+Id create_group(hid_t loc, const std::string& name);
+Id open_group(hid_t loc, const std::string& name);
+Id open_dataset(hid_t loc, const std::string& name);
+
+void write_attr(hid_t obj, const std::string& name, const std::string& value);
+void write_attr(hid_t obj, const std::string& name, int64_t value);
+void write_attr(hid_t obj, const std::string& name, double value);
+void write_attr(hid_t obj, const std::string& name, const std::vector<int32_t>& value);
+void write_attr(hid_t obj, const std::string& name, const std::vector<std::string>& value);
+bool has_attr(hid_t obj, const std::string& name);
+std::string read_attr_string(hid_t obj, const std::string& name);
+int64_t read_attr_int(hid_t obj, const std::string& name);
+double read_attr_double(hid_t obj, const std::string& name);
+
+/// Small contiguous dataset written in one call. dims.size() is 1 or 2.
+void write_small(hid_t loc, const std::string& name, hid_t type, const std::vector<hsize_t>& dims,
+                 const void* data);
+template <class T>
+std::vector<T> read_all(hid_t loc, const std::string& name, hid_t memtype, std::vector<hsize_t>* dims = nullptr);
+void write_strings(hid_t loc, const std::string& name, const std::vector<std::string>& v);
+std::vector<std::string> read_strings(hid_t loc, const std::string& name);
+
+/// Creation property list without timestamps, so the same content gives
+/// the same file bytes.
+Id dataset_create_plist();
+Id group_create_plist();
+
+/// A chunked dataset of known size filled row by row. Only whole chunks
+/// reach the file, written with H5Dwrite_chunk after shuffle + deflate done
+/// in parallel by TBB. Several writers over the same rows flush together
+/// (write_group), chunk k of every dataset before chunk k+1, so the file
+/// bytes do not depend on how the caller split its appends.
+class ChunkedWriter {
+ public:
+  /// @param compress shuffle + deflate; off for data deflate cannot shrink
+  /// much (float64 coordinates: about 85 % at 60 MB/s per core).
+  ChunkedWriter(hid_t loc, const std::string& name, hid_t type, size_t elem_size, hsize_t rows,
+                hsize_t cols, hsize_t chunk_rows, bool compress = true);
+  ~ChunkedWriter();
+  /// Copies rows into the pending buffer.
+  void append(const void* data, size_t rows);
+  /// Whole chunks waiting to be written.
+  size_t ready() const { return ready_; }
+  /// Pads the last chunk (HDF5 stores edge chunks whole); checks the count.
+  void finish();
+  /// Writes the first `count` ready chunks of every writer, chunk-major.
+  static void write_group(const std::vector<ChunkedWriter*>& writers, size_t count);
+  size_t chunk_bytes() const { return chunk_rows_ * row_bytes_; }
+  void close() { dset_.reset(); }
+
+ private:
+  std::vector<unsigned char> pack(size_t k) const;  ///< pending chunk k, filtered
+
+  std::string name_;
+  Id dset_;
+  size_t elem_, row_bytes_;
+  bool compress_;
+  hsize_t rows_, cols_, chunk_rows_;
+  hsize_t written_rows_ = 0;  ///< rows handed to append so far
+  hsize_t chunks_out_ = 0;    ///< chunks written to the file
+  std::vector<unsigned char> pending_;  ///< ready chunks, then the partial one
+  size_t ready_ = 0;
+  bool finished_ = false;
+};
+
+}  // namespace mvis::h5

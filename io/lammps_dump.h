@@ -1,0 +1,99 @@
+/// @file lammps_dump.h
+/// @brief LAMMPS text dumps (`dump atom` / `dump custom`), plain or gzip:
+/// a streaming reader that never holds the whole file, and a writer.
+/// @note Box bounds of a triclinic dump are the bounding box including the
+/// tilt; the reader converts them to the true cell (LAMMPS Howto triclinic).
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "io/atoms.h"
+#include "io/reader.h"
+#include "io/text_reader.h"
+
+namespace mvis {
+
+struct DumpOptions {
+  /// Frame to read: 0-based index, or -1 for the last frame.
+  int64_t frame = 0;
+  /// Names for LAMMPS types 1, 2, ... when the dump has no `element` column.
+  std::vector<std::string> type_names;
+  /// Atom lines per parallel parse block.
+  size_t block_lines = 1u << 15;
+};
+
+class LammpsDumpReader final : public AtomReader {
+ public:
+  /// Opens the file and parses the header of the chosen frame.
+  /// @throws InputError / IoError with file and line.
+  LammpsDumpReader(const std::string& path, DumpOptions opt = {});
+  ~LammpsDumpReader() override;
+
+  /// Box, atom count, scalar names, timestep of the chosen frame. The
+  /// species table fills while streaming (see species()).
+  std::string format() const override { return "lammps-dump"; }
+  const SampleHeader& header() const override { return header_; }
+  /// Streams the atoms of the frame through `sink`, parsing blocks in
+  /// parallel (TBB) and delivering them in order. Species indices in the
+  /// batches index the table returned by species() during the stream.
+  /// Can be called once.
+  void stream(const AtomSink& sink) override;
+  /// Species in order of first appearance in the file (the indices used in
+  /// the streamed batches).
+  const SpeciesTable& species() const override { return species_; }
+  /// A permutation raw index -> final index that sorts LAMMPS types by
+  /// number (elements keep the order of first appearance), and the table in
+  /// final order. Call after stream().
+  std::vector<int32_t> final_species_order(SpeciesTable& final_table) const override;
+  /// Line number (1-based) of the i-th atom line of the frame.
+  uint64_t atom_line(uint64_t i) const { return first_atom_line_ + i; }
+  std::string atom_location(uint64_t i) const override;
+  /// Number of frames in a dump (reads the whole file).
+  static uint64_t count_frames(const std::string& path);
+  const std::string& path() const override { return path_; }
+  /// Bytes read from disk so far.
+  uint64_t disk_offset() const override;
+  uint64_t file_size() const override;
+
+  struct Column;
+
+ private:
+  void parse_frame_header(bool keep);
+  void parse_columns(const std::string& line);
+
+  std::string path_;
+  DumpOptions opt_;
+  std::unique_ptr<LineReader> in_;
+  SampleHeader header_;
+  SpeciesTable species_;
+  std::vector<int64_t> species_type_;  ///< LAMMPS type of each raw species, or -1
+  std::vector<Column> columns_;
+  int pos_kind_ = 0;
+  bool has_id_ = false, has_type_ = false, has_element_ = false;
+  uint64_t first_atom_line_ = 0;
+  bool streamed_ = false;
+};
+
+/// Writes a LAMMPS text dump (gzip when the path ends in .gz) in blocks.
+class LammpsDumpWriter {
+ public:
+  /// @param columns e.g. {"id","type","element","x","y","z"}
+  LammpsDumpWriter(const std::string& path, const Box& box, uint64_t atoms, int64_t timestep,
+                   const std::vector<std::string>& columns);
+  ~LammpsDumpWriter();
+  /// Appends text that holds whole atom lines.
+  void write(const std::string& text);
+  /// Flushes, checks the atom count and renames into place.
+  void close();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace mvis

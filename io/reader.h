@@ -1,0 +1,51 @@
+/// @file reader.h
+/// @brief The one entry point for reading atoms from any supported input
+/// format: format detection and the streaming reader interface.
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "io/atoms.h"
+
+namespace mvis {
+
+/// Called in file order with consecutive batches; `first` is the 0-based
+/// index of the batch's first atom.
+using AtomSink = std::function<void(const AtomBatch& batch, uint64_t first)>;
+
+struct ReadOptions {
+  std::string format = "auto";  ///< "auto" or "lammps-dump"
+  int64_t frame = 0;            ///< 0-based frame, -1 = last
+  std::vector<std::string> type_names;  ///< names of LAMMPS types 1, 2, ...
+};
+
+class AtomReader {
+ public:
+  virtual ~AtomReader() = default;
+  virtual const std::string& path() const = 0;
+  virtual std::string format() const = 0;
+  /// Box, atom count, scalar names, timestep; the species fill while streaming.
+  virtual const SampleHeader& header() const = 0;
+  /// Streams every atom once, in file order. May be called once.
+  virtual void stream(const AtomSink& sink) = 0;
+  /// Species in the order the streamed indices use.
+  virtual const SpeciesTable& species() const = 0;
+  /// After stream(): permutation streamed index -> final index, and the
+  /// final table (LAMMPS types sorted by number).
+  virtual std::vector<int32_t> final_species_order(SpeciesTable& final_table) const = 0;
+  /// "line 1234" style location of the i-th atom, for error messages.
+  virtual std::string atom_location(uint64_t i) const = 0;
+  virtual uint64_t disk_offset() const = 0;
+  virtual uint64_t file_size() const = 0;
+};
+
+/// Names the formats open_reader understands.
+std::vector<std::string> supported_formats();
+/// Opens `path`, detecting the format from its content and extension
+/// unless opt.format says otherwise. @throws InputError / IoError.
+std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptions& opt);
+
+}  // namespace mvis

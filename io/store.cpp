@@ -1,0 +1,435 @@
+#include "io/store.h"
+
+#include <fmt/format.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+
+#include "io/error.h"
+#include "io/h5.h"
+
+namespace mvis {
+
+using h5::Id;
+
+const char* to_string(StageStatus s) {
+  switch (s) {
+    case StageStatus::Absent: return "absent";
+    case StageStatus::Partial: return "partial";
+    case StageStatus::Done: return "done";
+  }
+  return "absent";
+}
+
+namespace {
+constexpr const char* kFormat = "mvis-store";
+constexpr int64_t kFormatVersion = 1;
+
+bool file_exists(const std::string& p) {
+  struct stat st {};
+  return ::stat(p.c_str(), &st) == 0;
+}
+}  // namespace
+
+// ------------------------------------------------------------------ writer
+
+struct StoreWriter::Impl {
+  std::string path, tmp;
+  Id file;
+  StoreMeta meta;
+  size_t nbricks = 0;
+  std::unique_ptr<h5::ChunkedWriter> pos, species, id;
+  std::vector<std::unique_ptr<h5::ChunkedWriter>> scalars;
+  std::vector<BrickInfo> bricks;
+  bool committed = false;
+  std::vector<h5::ChunkedWriter*> writers() const {
+    std::vector<h5::ChunkedWriter*> w{pos.get(), species.get(), id.get()};
+    for (const auto& x : scalars) w.push_back(x.get());
+    return w;
+  }
+};
+
+StoreWriter::StoreWriter(const std::string& path, bool force, const StoreMeta& meta, size_t nbricks)
+    : impl_(std::make_unique<Impl>()) {
+  h5::init();
+  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  Impl& s = *impl_;
+  s.path = path;
+  s.tmp = path + ".tmp";
+  s.meta = meta;
+  s.nbricks = nbricks;
+  if (file_exists(path) && !force)
+    throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", path));
+  hid_t f = H5Fcreate(s.tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+  if (f < 0)
+    throw IoError(fmt::format("{}: cannot create the store (directory missing or not writable?)", s.tmp));
+  s.file = Id(f);
+
+  // H5MD header so other tools can read the atoms.
+  {
+    Id g = h5::create_group(s.file, "h5md");
+    h5::write_attr(g, "version", std::vector<int32_t>{1, 1});
+    Id a = h5::create_group(g, "author");
+    h5::write_attr(a, "name", std::string("mvis"));
+    Id c = h5::create_group(g, "creator");
+    h5::write_attr(c, "name", std::string("mvis"));
+    h5::write_attr(c, "version", std::string(MVIS_VERSION));
+  }
+  Id particles = h5::create_group(s.file, "particles");
+  Id all = h5::create_group(particles, "all");
+  {
+    Id box = h5::create_group(all, "box");
+    h5::write_attr(box, "dimension", int64_t{3});
+    std::vector<std::string> boundary;
+    for (int a = 0; a < 3; ++a) boundary.push_back(meta.box.periodic[a] ? "periodic" : "none");
+    h5::write_attr(box, "boundary", boundary);
+    double e[9];
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) e[3 * i + j] = meta.box.edges[i][j];
+    h5::write_small(box, "edges", H5T_NATIVE_DOUBLE, {3, 3}, e);
+  }
+  const hsize_t n = meta.atoms;
+  s.pos = std::make_unique<h5::ChunkedWriter>(all, "position", H5T_NATIVE_DOUBLE, 8, n, 3, kAtomChunkRows,
+                                              meta.compress_positions);
+  s.species = std::make_unique<h5::ChunkedWriter>(all, "species", H5T_NATIVE_INT32, 4, n, 1, kAtomChunkRows);
+  s.id = std::make_unique<h5::ChunkedWriter>(all, "id", H5T_NATIVE_INT64, 8, n, 1, kAtomChunkRows);
+
+  Id mv = h5::create_group(s.file, "mvis");
+  h5::write_attr(mv, "format", std::string(kFormat));
+  h5::write_attr(mv, "format_version", kFormatVersion);
+  h5::write_attr(mv, "source", meta.source);
+  h5::write_attr(mv, "params", meta.params_json);
+  h5::write_attr(mv, "timestep", meta.timestep);
+  h5::write_attr(mv, "time", meta.time);
+  h5::write_attr(mv, "has_time", int64_t{meta.has_time});
+  h5::write_attr(mv, "units", meta.units);
+  h5::write_attr(mv, "atoms", static_cast<int64_t>(meta.atoms));
+  {
+    Id box = h5::create_group(mv, "box");
+    h5::write_small(box, "origin", H5T_NATIVE_DOUBLE, {3}, meta.box.origin.data());
+    double e[9];
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) e[3 * i + j] = meta.box.edges[i][j];
+    h5::write_small(box, "edges", H5T_NATIVE_DOUBLE, {3, 3}, e);
+    int32_t p[3] = {meta.box.periodic[0], meta.box.periodic[1], meta.box.periodic[2]};
+    h5::write_small(box, "periodic", H5T_NATIVE_INT32, {3}, p);
+    h5::write_attr(box, "defined", int64_t{meta.box.defined});
+    double b[6] = {meta.bounds_lo[0], meta.bounds_lo[1], meta.bounds_lo[2],
+                   meta.bounds_hi[0], meta.bounds_hi[1], meta.bounds_hi[2]};
+    h5::write_small(mv, "bounds", H5T_NATIVE_DOUBLE, {2, 3}, b);
+  }
+  {
+    Id sp = h5::create_group(mv, "species");
+    std::vector<std::string> names;
+    std::vector<double> radius;
+    std::vector<float> color;
+    std::vector<int32_t> z;
+    for (const auto& x : meta.species.all()) {
+      names.push_back(x.name);
+      radius.push_back(x.radius);
+      color.insert(color.end(), x.color.begin(), x.color.end());
+      z.push_back(x.z);
+    }
+    const hsize_t k = names.size();
+    h5::write_strings(sp, "name", names);
+    h5::write_small(sp, "radius", H5T_NATIVE_DOUBLE, {k}, radius.data());
+    h5::write_small(sp, "color", H5T_NATIVE_FLOAT, {k, 3}, color.data());
+    h5::write_small(sp, "z", H5T_NATIVE_INT32, {k}, z.data());
+  }
+  Id sc = h5::create_group(mv, "scalars");
+  h5::write_strings(mv, "scalar_names", meta.scalar_names);  // keeps the input's column order
+  for (const auto& name : meta.scalar_names)
+    s.scalars.push_back(
+        std::make_unique<h5::ChunkedWriter>(sc, name, H5T_NATIVE_DOUBLE, 8, n, 1, kAtomChunkRows));
+}
+
+StoreWriter::~StoreWriter() {
+  if (!impl_->committed) {
+    std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+    impl_->pos.reset();
+    impl_->species.reset();
+    impl_->id.reset();
+    impl_->scalars.clear();
+    impl_->file.reset();
+    std::remove(impl_->tmp.c_str());
+  }
+}
+
+const std::string& StoreWriter::temp_path() const { return impl_->tmp; }
+
+void StoreWriter::append_atoms(const AtomBatch& b, size_t begin, size_t n) {
+  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  Impl& s = *impl_;
+  s.pos->append(b.position.data() + 3 * begin, n);
+  s.species->append(b.species.data() + begin, n);
+  s.id->append(b.id.data() + begin, n);
+  s.meta.species_count.resize(s.meta.species.size(), 0);
+  for (size_t i = begin; i < begin + n; ++i) {
+    const int32_t sp = b.species[i];
+    if (sp < 0 || static_cast<size_t>(sp) >= s.meta.species_count.size())
+      throw InternalError(fmt::format("store: species index {} out of range", sp));
+    ++s.meta.species_count[sp];
+  }
+  for (size_t k = 0; k < s.scalars.size(); ++k) s.scalars[k]->append(b.scalars[k].data() + begin, n);
+}
+
+void StoreWriter::set_bricks(const std::vector<BrickInfo>& bricks) {
+  if (bricks.size() != impl_->nbricks)
+    throw InternalError(fmt::format("store: {} bricks announced, {} given", impl_->nbricks, bricks.size()));
+  impl_->bricks = bricks;
+}
+
+void StoreWriter::commit() {
+  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  Impl& s = *impl_;
+  for (auto* w : s.writers()) w->finish();
+  h5::ChunkedWriter::write_group(s.writers(), s.pos->ready());
+  for (auto* w : s.writers()) w->close();
+  const hsize_t nb = s.bricks.size();
+  {
+    Id mv = h5::open_group(s.file, "mvis");
+    Id g = h5::create_group(mv, "bricks");
+    std::vector<double> lo, hi, alo, ahi;
+    std::vector<uint64_t> off, cnt;
+    for (const auto& b : s.bricks) {
+      lo.insert(lo.end(), b.lo.begin(), b.lo.end());
+      hi.insert(hi.end(), b.hi.begin(), b.hi.end());
+      alo.insert(alo.end(), b.atom_lo.begin(), b.atom_lo.end());
+      ahi.insert(ahi.end(), b.atom_hi.begin(), b.atom_hi.end());
+      off.push_back(b.offset);
+      cnt.push_back(b.count);
+    }
+    h5::write_small(g, "lo", H5T_NATIVE_DOUBLE, {nb, 3}, lo.data());
+    h5::write_small(g, "hi", H5T_NATIVE_DOUBLE, {nb, 3}, hi.data());
+    h5::write_small(g, "atom_lo", H5T_NATIVE_DOUBLE, {nb, 3}, alo.data());
+    h5::write_small(g, "atom_hi", H5T_NATIVE_DOUBLE, {nb, 3}, ahi.data());
+    h5::write_small(g, "offset", H5T_NATIVE_UINT64, {nb}, off.data());
+    h5::write_small(g, "count", H5T_NATIVE_UINT64, {nb}, cnt.data());
+    s.meta.species_count.resize(s.meta.species.size(), 0);
+    Id sp = h5::open_group(mv, "species");
+    h5::write_small(sp, "count", H5T_NATIVE_UINT64, {s.meta.species_count.size()},
+                    s.meta.species_count.data());
+    Id st = h5::create_group(mv, "stages");
+    Id imp = h5::create_group(st, "import");
+    std::vector<uint8_t> done(nb, 1);
+    h5::write_small(imp, "status", H5T_NATIVE_UINT8, {nb}, done.data());
+  }
+  s.pos.reset();
+  s.species.reset();
+  s.id.reset();
+  s.scalars.clear();
+  if (H5Fflush(s.file, H5F_SCOPE_GLOBAL) < 0)
+    throw IoError(fmt::format("{}: flushing the store failed (disk full?)", s.tmp));
+  const hid_t f = s.file.release();
+  if (H5Fclose(f) < 0) {
+    std::remove(s.tmp.c_str());
+    throw IoError(fmt::format("{}: closing the store failed (disk full?)", s.tmp));
+  }
+  if (std::rename(s.tmp.c_str(), s.path.c_str()) != 0)
+    throw IoError(fmt::format("{}: cannot rename {} into place: {}", s.path, s.tmp, std::strerror(errno)));
+  s.committed = true;
+}
+
+// ------------------------------------------------------------------ reader
+
+struct Store::Impl {
+  std::string path;
+  Id file;
+  StoreMeta meta;
+  std::vector<BrickInfo> bricks;
+  Id pos, species, id;
+  std::vector<Id> scalars;
+};
+
+Store::Store() : impl_(std::make_unique<Impl>()) {}
+Store::~Store() {
+  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  impl_.reset();
+}
+
+bool Store::is_hdf5(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  char sig[8] = {};
+  f.read(sig, 8);
+  return f.gcount() == 8 && std::memcmp(sig, "\x89HDF\r\n\x1a\n", 8) == 0;
+}
+
+std::unique_ptr<Store> Store::open(const std::string& path) {
+  h5::init();
+  if (!file_exists(path)) throw IoError(fmt::format("{}: no such file", path));
+  if (::access(path.c_str(), R_OK) != 0) throw IoError(fmt::format("{}: not readable", path));
+  if (!is_hdf5(path)) throw InputError(fmt::format("{}: not an HDF5 file (not an mvis store)", path));
+  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  std::unique_ptr<Store> st(new Store);
+  Impl& s = *st->impl_;
+  s.path = path;
+  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (f < 0) throw InputError(fmt::format("{}: cannot open as HDF5 (corrupt or truncated?)", path));
+  s.file = Id(f);
+  try {
+    if (!h5::exists(s.file, "/mvis")) throw InputError("group '/mvis' is missing");
+    Id mv = h5::open_group(s.file, "mvis");
+    if (h5::read_attr_string(mv, "format") != kFormat) throw InputError("attribute 'format' is not mvis-store");
+    const int64_t ver = h5::read_attr_int(mv, "format_version");
+    if (ver != kFormatVersion)
+      throw InputError(fmt::format("store format version {} (this mvis reads {})", ver, kFormatVersion));
+    StoreMeta& m = s.meta;
+    m.source = h5::read_attr_string(mv, "source");
+    m.params_json = h5::read_attr_string(mv, "params");
+    m.timestep = h5::read_attr_int(mv, "timestep");
+    m.time = h5::read_attr_double(mv, "time");
+    m.has_time = h5::read_attr_int(mv, "has_time") != 0;
+    m.units = h5::read_attr_string(mv, "units");
+    m.atoms = static_cast<uint64_t>(h5::read_attr_int(mv, "atoms"));
+    {
+      Id box = h5::open_group(mv, "box");
+      auto o = h5::read_all<double>(box, "origin", H5T_NATIVE_DOUBLE);
+      auto e = h5::read_all<double>(box, "edges", H5T_NATIVE_DOUBLE);
+      auto p = h5::read_all<int32_t>(box, "periodic", H5T_NATIVE_INT32);
+      if (o.size() != 3 || e.size() != 9 || p.size() != 3) throw InputError("dataset '/mvis/box' is malformed");
+      for (int i = 0; i < 3; ++i) {
+        m.box.origin[i] = o[i];
+        m.box.periodic[i] = p[i] != 0;
+        for (int j = 0; j < 3; ++j) m.box.edges[i][j] = e[3 * i + j];
+      }
+      m.box.defined = h5::read_attr_int(box, "defined") != 0;
+      auto b = h5::read_all<double>(mv, "bounds", H5T_NATIVE_DOUBLE);
+      if (b.size() != 6) throw InputError("dataset '/mvis/bounds' is malformed");
+      m.bounds_lo = {b[0], b[1], b[2]};
+      m.bounds_hi = {b[3], b[4], b[5]};
+    }
+    {
+      Id sp = h5::open_group(mv, "species");
+      auto names = h5::read_strings(sp, "name");
+      auto radius = h5::read_all<double>(sp, "radius", H5T_NATIVE_DOUBLE);
+      auto color = h5::read_all<float>(sp, "color", H5T_NATIVE_FLOAT);
+      auto z = h5::read_all<int32_t>(sp, "z", H5T_NATIVE_INT32);
+      m.species_count = h5::read_all<uint64_t>(sp, "count", H5T_NATIVE_UINT64);
+      if (radius.size() != names.size() || color.size() != 3 * names.size() || z.size() != names.size() ||
+          m.species_count.size() != names.size())
+        throw InputError("datasets under '/mvis/species' disagree in length");
+      for (size_t i = 0; i < names.size(); ++i) {
+        Species x;
+        x.name = names[i];
+        x.radius = radius[i];
+        x.color = {color[3 * i], color[3 * i + 1], color[3 * i + 2]};
+        x.z = z[i];
+        m.species.push_back(x);
+      }
+    }
+    {
+      Id sc = h5::open_group(mv, "scalars");
+      m.scalar_names = h5::read_strings(mv, "scalar_names");
+      for (const auto& n : m.scalar_names) s.scalars.push_back(h5::open_dataset(sc, n));
+    }
+    {
+      if (!h5::exists(mv, "bricks")) throw InputError("group '/mvis/bricks' is missing (import did not finish)");
+      Id g = h5::open_group(mv, "bricks");
+      auto lo = h5::read_all<double>(g, "lo", H5T_NATIVE_DOUBLE);
+      auto hi = h5::read_all<double>(g, "hi", H5T_NATIVE_DOUBLE);
+      auto alo = h5::read_all<double>(g, "atom_lo", H5T_NATIVE_DOUBLE);
+      auto ahi = h5::read_all<double>(g, "atom_hi", H5T_NATIVE_DOUBLE);
+      auto off = h5::read_all<uint64_t>(g, "offset", H5T_NATIVE_UINT64);
+      auto cnt = h5::read_all<uint64_t>(g, "count", H5T_NATIVE_UINT64);
+      const size_t nb = off.size();
+      if (cnt.size() != nb || lo.size() != 3 * nb || hi.size() != 3 * nb || alo.size() != 3 * nb ||
+          ahi.size() != 3 * nb)
+        throw InputError("datasets under '/mvis/bricks' disagree in length");
+      uint64_t expect = 0;
+      for (size_t i = 0; i < nb; ++i) {
+        BrickInfo b;
+        for (int a = 0; a < 3; ++a) {
+          b.lo[a] = lo[3 * i + a];
+          b.hi[a] = hi[3 * i + a];
+          b.atom_lo[a] = alo[3 * i + a];
+          b.atom_hi[a] = ahi[3 * i + a];
+        }
+        b.offset = off[i];
+        b.count = cnt[i];
+        if (b.offset != expect) throw InputError(fmt::format("brick {}: offset {} breaks the atom order", i, b.offset));
+        expect += b.count;
+        s.bricks.push_back(b);
+      }
+      if (expect != m.atoms)
+        throw InputError(fmt::format("brick table counts {} atoms, the store holds {}", expect, m.atoms));
+    }
+    Id all = h5::open_group(s.file, "particles/all");
+    s.pos = h5::open_dataset(all, "position");
+    s.species = h5::open_dataset(all, "species");
+    s.id = h5::open_dataset(all, "id");
+  } catch (const InputError& e) {
+    throw InputError(fmt::format("{}: not a valid mvis store: {}", path, e.what()));
+  }
+  return st;
+}
+
+const std::string& Store::path() const { return impl_->path; }
+const StoreMeta& Store::meta() const { return impl_->meta; }
+const std::vector<BrickInfo>& Store::bricks() const { return impl_->bricks; }
+
+std::map<std::string, StageStatus> Store::stages() const {
+  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  std::map<std::string, StageStatus> out;
+  for (const char* name : {"import", "tetra", "surface", "defects", "simplify"}) {
+    const std::string p = std::string("/mvis/stages/") + name + "/status";
+    if (!h5::exists(impl_->file, p)) {
+      out[name] = StageStatus::Absent;
+      continue;
+    }
+    auto st = h5::read_all<uint8_t>(impl_->file, p, H5T_NATIVE_UINT8);
+    size_t done = 0;
+    for (auto v : st) done += v != 0;
+    out[name] = done == st.size() && !st.empty() ? StageStatus::Done
+                : done == 0                      ? StageStatus::Absent
+                                                 : StageStatus::Partial;
+  }
+  return out;
+}
+
+namespace {
+void read_rows(hid_t dset, hid_t memtype, uint64_t offset, uint64_t count, hsize_t cols, void* out,
+               const std::string& name) {
+  Id fs = h5::check(H5Dget_space(dset), "H5Dget_space " + name);
+  hsize_t start[2] = {offset, 0}, cnt[2] = {count, cols};
+  const int nd = cols == 1 ? 1 : 2;
+  h5::check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, start, nullptr, cnt, nullptr), "select " + name);
+  Id ms = h5::check(H5Screate_simple(nd, cnt, nullptr), "H5Screate_simple");
+  if (H5Dread(dset, memtype, ms, fs, H5P_DEFAULT, out) < 0)
+    throw InputError(fmt::format("dataset '{}': read of rows {}..{} failed (corrupt store?)", name,
+                                 offset, offset + count));
+}
+}  // namespace
+
+void Store::read_atoms(uint64_t offset, uint64_t count, AtomBatch& out, bool scalars) const {
+  const Impl& s = *impl_;
+  if (offset + count > s.meta.atoms)
+    throw InternalError(fmt::format("read_atoms past the end ({}+{} > {})", offset, count, s.meta.atoms));
+  out.position.resize(3 * count);
+  out.species.resize(count);
+  out.id.resize(count);
+  out.scalar_names = scalars ? s.meta.scalar_names : std::vector<std::string>{};
+  out.scalars.assign(out.scalar_names.size(), std::vector<double>(count));
+  if (count == 0) return;
+  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  try {
+    read_rows(s.pos, H5T_NATIVE_DOUBLE, offset, count, 3, out.position.data(), "/particles/all/position");
+    read_rows(s.species, H5T_NATIVE_INT32, offset, count, 1, out.species.data(), "/particles/all/species");
+    read_rows(s.id, H5T_NATIVE_INT64, offset, count, 1, out.id.data(), "/particles/all/id");
+    for (size_t k = 0; k < out.scalars.size(); ++k)
+      read_rows(s.scalars[k], H5T_NATIVE_DOUBLE, offset, count, 1, out.scalars[k].data(),
+                "/mvis/scalars/" + out.scalar_names[k]);
+  } catch (const Error& e) {
+    throw InputError(fmt::format("{}: {}", s.path, e.what()));
+  }
+}
+
+void Store::read_brick(size_t brick, AtomBatch& out, bool scalars) const {
+  const BrickInfo& b = impl_->bricks.at(brick);
+  read_atoms(b.offset, b.count, out, scalars);
+}
+
+}  // namespace mvis

@@ -1,0 +1,104 @@
+/// @file store.h
+/// @brief The brick store: one HDF5 file per sample. Atoms sorted by brick
+/// (a brick is one hyperslab) under an H5MD-compatible `/particles/all`,
+/// the brick table and per-stage status under `/mvis`. See README, "The
+/// store".
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "io/atoms.h"
+#include "io/box.h"
+#include "io/species.h"
+
+namespace mvis {
+
+struct BrickInfo {
+  Vec3 lo{}, hi{};            ///< the half-open region the brick owns: lo <= x < hi
+  Vec3 atom_lo{}, atom_hi{};  ///< tight bounds of its atoms (lo > hi when empty)
+  uint64_t offset = 0;        ///< first atom (row) of the brick
+  uint64_t count = 0;         ///< number of atoms
+
+  bool owns(const Vec3& p) const {
+    return p[0] >= lo[0] && p[0] < hi[0] && p[1] >= lo[1] && p[1] < hi[1] && p[2] >= lo[2] &&
+           p[2] < hi[2];
+  }
+};
+
+struct StoreMeta {
+  Box box;
+  SpeciesTable species;
+  std::vector<uint64_t> species_count;  ///< atoms of each species (filled by the writer)
+  std::vector<std::string> scalar_names;
+  uint64_t atoms = 0;
+  Vec3 bounds_lo{}, bounds_hi{};  ///< of all atoms
+  int64_t timestep = 0;
+  double time = 0;
+  bool has_time = false;
+  std::string units;
+  std::string source;       ///< input file as given
+  std::string params_json;  ///< effective parameters of the import
+  /// Deflate the coordinates too (about 15 % smaller, import several
+  /// times slower); the other atom datasets are always compressed.
+  bool compress_positions = false;
+};
+
+enum class StageStatus { Absent, Partial, Done };
+const char* to_string(StageStatus s);
+
+/// Rows per chunk of the atom datasets: a brick read touches few chunks and
+/// a chunk stays around a megabyte.
+constexpr uint64_t kAtomChunkRows = 1u << 15;
+
+/// Creates a store under a temporary name; commit() renames it into place.
+/// Destroying an uncommitted writer removes the temporary file.
+class StoreWriter {
+ public:
+  /// @throws UsageError when `path` exists and !force; IoError when the
+  /// temporary file cannot be created.
+  StoreWriter(const std::string& path, bool force, const StoreMeta& meta, size_t bricks);
+  ~StoreWriter();
+  StoreWriter(const StoreWriter&) = delete;
+  StoreWriter& operator=(const StoreWriter&) = delete;
+
+  /// Appends atoms [begin, begin+n) of `batch` (species already final).
+  void append_atoms(const AtomBatch& batch, size_t begin, size_t n);
+  void set_bricks(const std::vector<BrickInfo>& bricks);
+  /// Finishes every dataset, marks stage `import` done, closes and renames.
+  void commit();
+  const std::string& temp_path() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+class Store {
+ public:
+  /// @throws IoError when missing/unreadable, InputError when not a store.
+  static std::unique_ptr<Store> open(const std::string& path);
+  ~Store();
+  /// True when the file looks like an HDF5 file (magic bytes).
+  static bool is_hdf5(const std::string& path);
+
+  const std::string& path() const;
+  const StoreMeta& meta() const;
+  const std::vector<BrickInfo>& bricks() const;
+  std::map<std::string, StageStatus> stages() const;
+
+  /// Reads rows [offset, offset+count) into `out` (replacing its content).
+  /// Thread-safe (HDF5 calls are serialised).
+  void read_atoms(uint64_t offset, uint64_t count, AtomBatch& out, bool scalars = true) const;
+  void read_brick(size_t brick, AtomBatch& out, bool scalars = true) const;
+
+ private:
+  Store();
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace mvis

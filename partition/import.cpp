@@ -1,0 +1,481 @@
+#include "partition/import.h"
+
+#include <fcntl.h>
+#include <fmt/format.h>
+#include <sys/stat.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <limits>
+
+#include "io/error.h"
+#include "io/progress.h"
+#include "io/store.h"
+#include "partition/layout.h"
+
+namespace mvis {
+
+namespace {
+
+struct SpillLayout {
+  size_t nscalars;
+  size_t bytes() const { return 40 + 8 * nscalars; }
+};
+
+/// Fixed-size binary record of one atom in the spill: position (24 bytes),
+/// id (8), species (4), histogram cell (4), then the scalars (8 each).
+struct Record {
+  const unsigned char* p;
+  Vec3 pos() const {
+    Vec3 v;
+    std::memcpy(v.data(), p, 24);
+    return v;
+  }
+  int64_t id() const {
+    int64_t v;
+    std::memcpy(&v, p + 24, 8);
+    return v;
+  }
+  int32_t species() const {
+    int32_t v;
+    std::memcpy(&v, p + 32, 4);
+    return v;
+  }
+  uint32_t cell() const {
+    uint32_t v;
+    std::memcpy(&v, p + 36, 4);
+    return v;
+  }
+  double scalar(size_t k) const {
+    double v;
+    std::memcpy(&v, p + 40 + 8 * k, 8);
+    return v;
+  }
+};
+
+/// The parsed atoms between pass 1 and the rounds: in memory when they fit
+/// the budget, else a temporary file removed when this object dies.
+class Spill {
+ public:
+  Spill(std::string path, bool in_memory, uint64_t reserve_bytes) : path_(std::move(path)), mem_(in_memory) {
+    if (mem_) {
+      data_.reserve(reserve_bytes);
+      return;
+    }
+    fd_ = ::open(path_.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
+    if (fd_ < 0)
+      throw IoError(fmt::format("{}: cannot create temporary file: {}", path_, std::strerror(errno)));
+  }
+  ~Spill() {
+    if (fd_ >= 0) {
+      ::close(fd_);
+      ::unlink(path_.c_str());
+    }
+  }
+  bool in_memory() const { return mem_; }
+  void append(const void* data, size_t n) {
+    const char* p = static_cast<const char*>(data);
+    if (mem_) {
+      data_.insert(data_.end(), p, p + n);
+      size_ += n;
+      return;
+    }
+    while (n > 0) {
+      ssize_t w = ::write(fd_, p, n);
+      if (w < 0) {
+        if (errno == EINTR) continue;
+        throw IoError(fmt::format("{}: write failed: {} (temporary spill of the import; see --tmp)",
+                                  path_, std::strerror(errno)));
+      }
+      p += w;
+      n -= static_cast<size_t>(w);
+      size_ += static_cast<uint64_t>(w);
+    }
+  }
+  /// Calls f(records, count, first_index) over all records in order.
+  template <class F>
+  void scan(size_t rec_bytes, size_t chunk_records, F&& f) const {
+    if (mem_) {
+      const uint64_t n = size_ / rec_bytes;
+      for (uint64_t i = 0; i < n; i += chunk_records)
+        f(data_.data() + i * rec_bytes, static_cast<size_t>(std::min<uint64_t>(chunk_records, n - i)), i);
+      return;
+    }
+    std::vector<unsigned char> buf(rec_bytes * chunk_records);
+    uint64_t off = 0, index = 0;
+    while (off < size_) {
+      size_t want = static_cast<size_t>(std::min<uint64_t>(buf.size(), size_ - off));
+      size_t got = 0;
+      while (got < want) {
+        ssize_t r = ::pread(fd_, buf.data() + got, want - got, static_cast<off_t>(off + got));
+        if (r < 0 && errno == EINTR) continue;
+        if (r <= 0) throw IoError(fmt::format("{}: read failed: {}", path_, std::strerror(errno)));
+        got += static_cast<size_t>(r);
+      }
+      const size_t n = got / rec_bytes;
+      f(buf.data(), n, index);
+      index += n;
+      off += got;
+    }
+  }
+  uint64_t size() const { return size_; }
+
+ private:
+  std::string path_;
+  bool mem_;
+  int fd_ = -1;
+  uint64_t size_ = 0;
+  std::vector<unsigned char> data_;
+};
+
+std::string dir_of(const std::string& p) {
+  auto s = p.find_last_of('/');
+  return s == std::string::npos ? "." : (s == 0 ? "/" : p.substr(0, s));
+}
+
+std::string base_of(const std::string& p) {
+  auto s = p.find_last_of('/');
+  return s == std::string::npos ? p : p.substr(s + 1);
+}
+
+std::string json_escape(const std::string& s) {
+  std::string o;
+  for (char c : s) {
+    if (c == '"' || c == '\\') o += '\\';
+    if (static_cast<unsigned char>(c) < 0x20) {
+      o += fmt::format("\\u{:04x}", static_cast<int>(c));
+      continue;
+    }
+    o += c;
+  }
+  return o;
+}
+
+uint64_t spread21(uint64_t v) {
+  v &= 0x1fffff;
+  v = (v | v << 32) & 0x1f00000000ffffULL;
+  v = (v | v << 16) & 0x1f0000ff0000ffULL;
+  v = (v | v << 8) & 0x100f00f00f00f00fULL;
+  v = (v | v << 4) & 0x10c30c30c30c30c3ULL;
+  v = (v | v << 2) & 0x1249249249249249ULL;
+  return v;
+}
+
+}  // namespace
+
+uint64_t morton_key(const Vec3& p, const Vec3& lo, const Vec3& hi) {
+  uint64_t key = 0;
+  for (int a = 0; a < 3; ++a) {
+    const double ext = hi[a] - lo[a];
+    double f = ext > 0 ? (p[a] - lo[a]) / ext : 0.0;
+    f = std::clamp(f, 0.0, 1.0);
+    const uint64_t q = std::min<uint64_t>(static_cast<uint64_t>(f * 2097152.0), 2097151);
+    key |= spread21(q) << a;
+  }
+  return key;
+}
+
+ImportReport import_atoms(const ImportOptions& opt) {
+  const auto t0 = std::chrono::steady_clock::now();
+  timing_mark("import.start");
+  // Parameters first, before any heavy work.
+  if (opt.brick_atoms < 16)
+    throw UsageError(fmt::format("--brick-atoms must be at least 16, got {}", opt.brick_atoms));
+  if (opt.mem_bytes < (32u << 20))
+    throw UsageError(fmt::format("--mem must be at least 32M, got {}", format_bytes(opt.mem_bytes)));
+  {
+    struct stat st {};
+    if (::stat(opt.output.c_str(), &st) == 0 && !opt.force)
+      throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", opt.output));
+    if (::access(opt.input.c_str(), F_OK) != 0)
+      throw IoError(fmt::format("{}: no such file", opt.input));
+    const std::string outdir = dir_of(opt.output);
+    if (::access(outdir.c_str(), W_OK) != 0)
+      throw IoError(fmt::format("{}: output directory '{}' is missing or not writable", opt.output, outdir));
+  }
+
+  auto reader = open_reader(opt.input, opt.read);
+  const SampleHeader& hdr = reader->header();
+  const uint64_t n = hdr.atoms;
+  if (n == 0) throw InputError(fmt::format("{}: the frame holds no atoms", opt.input));
+  const SpillLayout lay{hdr.scalar_names.size()};
+  const size_t R = lay.bytes();
+  // Working memory of one round: records plus sort keys and one brick in
+  // struct-of-arrays form for the writer.
+  const uint64_t round_budget = opt.mem_bytes / 2;
+  const uint64_t per_atom_round = 2 * R + 24;  // records + sort keys + struct-of-arrays copy
+  if (opt.brick_atoms * per_atom_round > round_budget)
+    throw UsageError(fmt::format("--brick-atoms {} needs about {} per brick, more than --mem {} allows; "
+                                 "lower --brick-atoms or raise --mem",
+                                 opt.brick_atoms, format_bytes(double(opt.brick_atoms) * per_atom_round),
+                                 format_bytes(opt.mem_bytes)));
+
+  const std::string tmpdir = opt.tmp_dir.empty() ? dir_of(opt.output) : opt.tmp_dir;
+  // Small inputs never touch the disk: the whole spill fits one round.
+  const bool in_memory = n * per_atom_round <= round_budget;
+  Spill spill(tmpdir + "/." + base_of(opt.output) + ".spill.tmp", in_memory, in_memory ? n * R : 0);
+
+  // The histogram spans the cell from the header, so pass 1 can fill it;
+  // atoms outside the cell (unwrapped coordinates) land in the edge cells.
+  Vec3 hlo, hhi;
+  {
+    const Box& bx = hdr.box;
+    for (int a = 0; a < 3; ++a) {
+      hlo[a] = std::numeric_limits<double>::infinity();
+      hhi[a] = -hlo[a];
+    }
+    for (int c = 0; c < 8; ++c) {
+      const Vec3 corner = bx.to_cartesian({double(c & 1), double((c >> 1) & 1), double((c >> 2) & 1)});
+      for (int a = 0; a < 3; ++a) {
+        hlo[a] = std::min(hlo[a], corner[a]);
+        hhi[a] = std::max(hhi[a], corner[a]);
+      }
+    }
+  }
+  // The resolution depends on the atom count only, so the layout (and the
+  // store) is the same for any --mem.
+  const uint64_t max_cells = std::clamp<uint64_t>(n / 4, 64, uint64_t{1} << 20);
+  Histogram hist(hlo, hhi, max_cells);
+
+  // ---- pass 1: parse into the spill; bounds, histogram, duplicate ids.
+  Vec3 mn{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity(),
+          std::numeric_limits<double>::infinity()};
+  Vec3 mx{-mn[0], -mn[1], -mn[2]};
+  // Ids in [0, id_cap) are checked with a bitmap as they stream by; any
+  // other id sends the whole check to the sorting fallback below.
+  const uint64_t id_cap = (opt.mem_bytes / 8) * 8;
+  std::vector<uint64_t> bitmap;
+  bool bitmap_ok = true;
+  int64_t dup_id = 0;
+  uint64_t dup_second = std::numeric_limits<uint64_t>::max();
+  {
+    Progress prog("import: reading " + base_of(opt.input), reader->file_size(), "B");
+    std::vector<unsigned char> buf;
+    reader->stream([&](const AtomBatch& b, uint64_t first) {
+      const size_t m = b.size();
+      buf.resize(m * R);
+      for (size_t i = 0; i < m; ++i) {
+        unsigned char* p = buf.data() + i * R;
+        const Vec3 q = b.pos(i);
+        const uint32_t cell = static_cast<uint32_t>(hist.cell(q));
+        hist.add_cell(cell);
+        std::memcpy(p, &b.position[3 * i], 24);
+        std::memcpy(p + 24, &b.id[i], 8);
+        std::memcpy(p + 32, &b.species[i], 4);
+        std::memcpy(p + 36, &cell, 4);
+        for (size_t k = 0; k < lay.nscalars; ++k) std::memcpy(p + 40 + 8 * k, &b.scalars[k][i], 8);
+        for (int a = 0; a < 3; ++a) {
+          mn[a] = std::min(mn[a], q[a]);
+          mx[a] = std::max(mx[a], q[a]);
+        }
+        if (bitmap_ok) {
+          const int64_t id = b.id[i];
+          if (id < 0 || static_cast<uint64_t>(id) >= id_cap) {
+            bitmap_ok = false;
+            bitmap = {};
+            continue;
+          }
+          const uint64_t k = static_cast<uint64_t>(id);
+          if ((k >> 6) >= bitmap.size()) bitmap.resize(std::max((k >> 6) + 1, bitmap.size() * 3 / 2), 0);
+          uint64_t& w = bitmap[k >> 6];
+          const uint64_t bit = uint64_t{1} << (k & 63);
+          if ((w & bit) && dup_second == std::numeric_limits<uint64_t>::max()) {
+            dup_id = id;
+            dup_second = first + i;
+          }
+          w |= bit;
+        }
+      }
+      spill.append(buf.data(), buf.size());
+      prog.update(reader->disk_offset());
+    });
+    prog.finish();
+  }
+  bitmap = {};
+  timing_mark("import.parse");
+  MVIS_CHECK(spill.size() == n * R);
+  SpeciesTable species;
+  const std::vector<int32_t> remap = reader->final_species_order(species);
+  const size_t scan_chunk = std::max<size_t>(1024, (4u << 20) / R);
+
+  if (!bitmap_ok) {
+    // Negative or huge ids: hash-partition into rounds that fit the budget
+    // and sort each.
+    const uint64_t per_round = std::max<uint64_t>(1, (opt.mem_bytes / 4) / 16);
+    const uint64_t parts = (n + per_round - 1) / per_round;
+    for (uint64_t part = 0; part < parts; ++part) {
+      std::vector<std::pair<int64_t, uint64_t>> ids;
+      spill.scan(R, scan_chunk, [&](const unsigned char* p, size_t m, uint64_t first) {
+        for (size_t i = 0; i < m; ++i) {
+          const int64_t id = Record{p + i * R}.id();
+          if ((static_cast<uint64_t>(id) * 0x9E3779B97F4A7C15ULL >> 32) % parts == part) ids.push_back({id, first + i});
+        }
+      });
+      tbb::parallel_sort(ids.begin(), ids.end());
+      for (size_t i = 1; i < ids.size(); ++i)
+        if (ids[i].first == ids[i - 1].first && ids[i].second < dup_second) {
+          dup_id = ids[i].first;
+          dup_second = ids[i].second;
+        }
+    }
+  }
+  if (dup_second != std::numeric_limits<uint64_t>::max()) {
+    uint64_t first_seen = 0;
+    bool found = false;
+    spill.scan(R, scan_chunk, [&](const unsigned char* p, size_t m, uint64_t first) {
+      for (size_t i = 0; i < m && !found; ++i)
+        if (Record{p + i * R}.id() == dup_id) {
+          first_seen = first + i;
+          found = true;
+        }
+    });
+    throw InputError(fmt::format("{}: duplicate atom id {} (first at {})", reader->atom_location(dup_second),
+                                 dup_id, reader->atom_location(first_seen)));
+  }
+
+  // ---- layout: the k-d split of the histogram; outer faces cover every atom.
+  Vec3 root_lo, root_hi;
+  {
+    auto [alo, ahi] = half_open_domain(mn, mx);
+    for (int a = 0; a < 3; ++a) {
+      root_lo[a] = std::min(alo[a], hist.lo()[a]);
+      root_hi[a] = std::max(ahi[a], hist.hi()[a]);
+    }
+  }
+  timing_mark("import.ids");
+  const BrickLayout layout = BrickLayout::build(hist, opt.brick_atoms, root_lo, root_hi);
+  timing_mark("import.layout");
+  const size_t nb = layout.size();
+  std::vector<BrickInfo> bricks(nb);
+  for (size_t b = 0; b < nb; ++b) {
+    bricks[b].lo = layout.regions()[b].first;
+    bricks[b].hi = layout.regions()[b].second;
+    bricks[b].atom_lo = {mx[0], mx[1], mx[2]};
+    bricks[b].atom_hi = {mn[0], mn[1], mn[2]};
+    bricks[b].count = layout.counts()[b];
+  }
+  uint64_t off = 0;
+  for (auto& b : bricks) {
+    b.offset = off;
+    off += b.count;
+  }
+  MVIS_CHECK(off == n);
+
+  // ---- the store
+  StoreMeta meta;
+  meta.box = hdr.box;
+  if (!meta.box.defined) meta.box = Box::orthogonal(mn, mx, {false, false, false});
+  meta.species = species;
+  meta.scalar_names = hdr.scalar_names;
+  meta.atoms = n;
+  meta.bounds_lo = mn;
+  meta.bounds_hi = mx;
+  meta.timestep = hdr.timestep;
+  meta.time = hdr.time;
+  meta.has_time = hdr.has_time;
+  meta.units = hdr.units;
+  meta.source = opt.input;
+  {
+    std::string types;
+    for (size_t i = 0; i < opt.read.type_names.size(); ++i)
+      types += fmt::format("{}\"{}\"", i ? ", " : "", json_escape(opt.read.type_names[i]));
+    meta.params_json = fmt::format(
+        "{{\"input\": \"{}\", \"format\": \"{}\", \"frame\": {}, \"types\": [{}], \"brick_atoms\": {}}}",
+        json_escape(opt.input), reader->format(), opt.read.frame, types, opt.brick_atoms);
+  }
+  StoreWriter writer(opt.output, opt.force, meta, nb);
+
+  // ---- rounds: consecutive bricks whose atoms fit the budget.
+  Progress prog("import: writing bricks", n, "atoms");
+  const uint64_t cap = std::max<uint64_t>(1, round_budget / per_atom_round);
+  ImportReport rep;
+  size_t b0 = 0;
+  std::vector<unsigned char> buf;
+  AtomBatch out;
+  out.scalar_names = hdr.scalar_names;
+  while (b0 < nb) {
+    size_t b1 = b0;
+    uint64_t atoms = 0;
+    while (b1 < nb && (b1 == b0 || atoms + bricks[b1].count <= cap)) atoms += bricks[b1++].count;
+    ++rep.rounds;
+    const uint64_t base = bricks[b0].offset;
+    buf.assign(atoms * R, 0);
+    std::vector<uint64_t> cursor(b1 - b0, 0);
+    spill.scan(R, scan_chunk, [&](const unsigned char* p, size_t m, uint64_t) {
+      for (size_t i = 0; i < m; ++i) {
+        const uint32_t b = layout.brick_of_cell(Record{p + i * R}.cell());
+        if (b < b0 || b >= b1) continue;
+        const uint64_t row = bricks[b].offset - base + cursor[b - b0]++;
+        std::memcpy(buf.data() + row * R, p + i * R, R);
+      }
+    });
+    for (size_t b = b0; b < b1; ++b) MVIS_CHECK(cursor[b - b0] == bricks[b].count);
+    timing_mark("import.gather");
+    // Sort each brick along a Morton curve (ties by id: ids are unique, so
+    // the order depends only on the atoms, not on the scan) and scatter it
+    // into the struct-of-arrays the store takes.
+    out.position.resize(3 * atoms);
+    out.id.resize(atoms);
+    out.species.resize(atoms);
+    out.scalars.assign(lay.nscalars, std::vector<double>(atoms));
+    tbb::parallel_for(b0, b1, [&](size_t b) {
+      BrickInfo& br = bricks[b];
+      const uint64_t s = br.offset - base;
+      struct Key {
+        uint64_t morton;
+        int64_t id;
+        uint32_t row;
+      };
+      std::vector<Key> keys(br.count);
+      for (uint64_t i = 0; i < br.count; ++i) {
+        const Record r{buf.data() + (s + i) * R};
+        const Vec3 q = r.pos();
+        for (int a = 0; a < 3; ++a) {
+          br.atom_lo[a] = std::min(br.atom_lo[a], q[a]);
+          br.atom_hi[a] = std::max(br.atom_hi[a], q[a]);
+        }
+        keys[i] = {morton_key(q, br.lo, br.hi), r.id(), static_cast<uint32_t>(i)};
+      }
+      std::sort(keys.begin(), keys.end(), [](const Key& x, const Key& y) {
+        return x.morton != y.morton ? x.morton < y.morton : x.id < y.id;
+      });
+      for (uint64_t i = 0; i < br.count; ++i) {
+        const Record r{buf.data() + (s + keys[i].row) * R};
+        const uint64_t o = s + i;
+        std::memcpy(&out.position[3 * o], r.p, 24);
+        out.id[o] = r.id();
+        out.species[o] = remap.at(r.species());
+        for (size_t k = 0; k < lay.nscalars; ++k) out.scalars[k][o] = r.scalar(k);
+      }
+    });
+    timing_mark("import.sort");
+    writer.append_atoms(out, 0, atoms);
+    prog.update(bricks[b1 - 1].offset + bricks[b1 - 1].count);
+    b0 = b1;
+  }
+  buf = {};
+  timing_mark("import.write");
+  writer.set_bricks(bricks);
+  writer.commit();
+  timing_mark("import.commit");
+  prog.finish();
+
+  rep.atoms = n;
+  rep.bricks = nb;
+  rep.min_brick = std::numeric_limits<uint64_t>::max();
+  for (const auto& b : bricks) {
+    rep.min_brick = std::min(rep.min_brick, b.count);
+    rep.max_brick = std::max(rep.max_brick, b.count);
+  }
+  rep.input_bytes = reader->file_size();
+  rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return rep;
+}
+
+}  // namespace mvis

@@ -1,0 +1,45 @@
+/// @file import.h
+/// @brief Out-of-core import of an atom file into a brick store.
+///
+/// Pass 1 parses the input once (in parallel, in order) into a binary spill
+/// file next to the output and finds the bounds. Then cheap passes over the
+/// spill build the occupancy histogram, count atoms per brick and check
+/// atom ids, and write the bricks in rounds that fit the memory budget, each
+/// brick sorted along a Morton curve. Peak memory follows --mem, not the
+/// input size.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "io/reader.h"
+
+namespace mvis {
+
+struct ImportOptions {
+  std::string input;
+  std::string output;
+  ReadOptions read;
+  uint64_t brick_atoms = 1u << 18;
+  uint64_t mem_bytes = 2ull << 30;
+  bool force = false;
+  std::string tmp_dir;  ///< where the spill goes; "" = beside the output
+};
+
+struct ImportReport {
+  uint64_t atoms = 0;
+  size_t bricks = 0;
+  uint64_t min_brick = 0, max_brick = 0;
+  int rounds = 0;
+  double seconds = 0;
+  uint64_t input_bytes = 0;
+};
+
+/// @throws InputError / IoError / UsageError; on any error no output file
+/// exists (or the previous one is untouched) and temporary files are removed.
+ImportReport import_atoms(const ImportOptions& opt);
+
+/// 63-bit Morton key of p inside [lo, hi) (21 bits per axis).
+uint64_t morton_key(const Vec3& p, const Vec3& lo, const Vec3& hi);
+
+}  // namespace mvis

@@ -1,0 +1,159 @@
+#include "partition/layout.h"
+
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <limits>
+
+#include "io/error.h"
+
+namespace mvis {
+
+std::pair<Vec3, Vec3> half_open_domain(const Vec3& mn, const Vec3& mx) {
+  Vec3 hi;
+  for (int a = 0; a < 3; ++a) hi[a] = std::nextafter(mx[a], std::numeric_limits<double>::infinity());
+  return {mn, hi};
+}
+
+Histogram::Histogram(const Vec3& lo, const Vec3& hi, uint64_t max_cells) : lo_(lo), hi_(hi) {
+  max_cells = std::max<uint64_t>(1, max_cells);
+  Vec3 ext;
+  int live = 0;
+  double vol = 1;
+  for (int a = 0; a < 3; ++a) {
+    ext[a] = hi[a] - lo[a];
+    if (ext[a] > 0) {
+      ++live;
+      vol *= ext[a];
+    }
+  }
+  if (live > 0) {
+    const double edge = std::pow(vol / static_cast<double>(max_cells), 1.0 / live);
+    for (int a = 0; a < 3; ++a)
+      if (ext[a] > 0) dims_[a] = static_cast<int>(std::clamp(std::floor(ext[a] / edge), 1.0, 4096.0));
+    while (static_cast<uint64_t>(dims_[0]) * dims_[1] * dims_[2] > max_cells) {
+      int a = static_cast<int>(std::max_element(dims_.begin(), dims_.end()) - dims_.begin());
+      dims_[a] = std::max(1, dims_[a] - 1);
+    }
+  }
+  counts_.assign(static_cast<size_t>(dims_[0]) * dims_[1] * dims_[2], 0);
+}
+
+size_t Histogram::cell(const Vec3& p) const {
+  int c[3];
+  for (int a = 0; a < 3; ++a) {
+    const double ext = hi_[a] - lo_[a];
+    const double f = ext > 0 ? (p[a] - lo_[a]) / ext * dims_[a] : 0.0;
+    int v = f <= 0 ? 0 : (f >= dims_[a] ? dims_[a] - 1 : static_cast<int>(f));
+    // Rounding in f can put a point next to a plane in the wrong cell:
+    // settle it with the same comparisons the brick regions use.
+    while (v > 0 && p[a] < plane(a, v)) --v;
+    while (v < dims_[a] - 1 && p[a] >= plane(a, v + 1)) ++v;
+    c[a] = v;
+  }
+  return (static_cast<size_t>(c[2]) * dims_[1] + c[1]) * dims_[0] + c[0];
+}
+
+void Histogram::merge(const Histogram& o) {
+  MVIS_CHECK(o.counts_.size() == counts_.size());
+  for (size_t i = 0; i < counts_.size(); ++i) counts_[i] += o.counts_[i];
+}
+
+double Histogram::plane(int a, int j) const {
+  if (j <= 0) return lo_[a];
+  if (j >= dims_[a]) return hi_[a];
+  return lo_[a] + (hi_[a] - lo_[a]) * j / dims_[a];
+}
+
+uint64_t Histogram::total() const {
+  uint64_t t = 0;
+  for (auto c : counts_) t += c;
+  return t;
+}
+
+BrickLayout BrickLayout::build(const Histogram& h, uint64_t brick_atoms, const Vec3& root_lo,
+                               const Vec3& root_hi) {
+  brick_atoms = std::max<uint64_t>(1, brick_atoms);
+  BrickLayout L;
+  struct Range {
+    int c0[3], c1[3];
+  };
+  std::function<uint32_t(const Range&, uint64_t, Vec3, Vec3)> rec =
+      [&](const Range& r, uint64_t count, Vec3 lo, Vec3 hi) -> uint32_t {
+    const uint32_t me = static_cast<uint32_t>(L.nodes_.size());
+    L.nodes_.push_back({});
+    const uint64_t k = (count + brick_atoms - 1) / brick_atoms;
+    int axis = -1;
+    double best = -1;
+    for (int a = 0; a < 3; ++a)
+      if (r.c1[a] - r.c0[a] >= 2 && hi[a] - lo[a] > best) {
+        best = hi[a] - lo[a];
+        axis = a;
+      }
+    if (k <= 1 || axis < 0) {
+      const uint32_t brick = static_cast<uint32_t>(L.regions_.size());
+      L.nodes_[me].left = brick;
+      L.regions_.push_back({lo, hi});
+      L.counts_.push_back(count);
+      for (int kk = r.c0[2]; kk < r.c1[2]; ++kk)
+        for (int j = r.c0[1]; j < r.c1[1]; ++j)
+          for (int i = r.c0[0]; i < r.c1[0]; ++i)
+            L.cell_brick_[(static_cast<size_t>(kk) * h.dims()[1] + j) * h.dims()[0] + i] = brick;
+      return me;
+    }
+    // Marginal counts along the axis.
+    const int n = r.c1[axis] - r.c0[axis];
+    std::vector<uint64_t> m(n, 0);
+    for (int kk = r.c0[2]; kk < r.c1[2]; ++kk)
+      for (int j = r.c0[1]; j < r.c1[1]; ++j)
+        for (int i = r.c0[0]; i < r.c1[0]; ++i) {
+          const int idx[3] = {i, j, kk};
+          m[idx[axis] - r.c0[axis]] += h.at(i, j, kk);
+        }
+    const uint64_t kl = k / 2;
+    const double target = static_cast<double>(count) * static_cast<double>(kl) / static_cast<double>(k);
+    uint64_t cum = 0, left_count = 0;
+    int cut = 1;
+    double err = std::numeric_limits<double>::infinity();
+    for (int j = 1; j < n; ++j) {
+      cum += m[j - 1];
+      const double e = std::abs(static_cast<double>(cum) - target);
+      if (e < err) {
+        err = e;
+        cut = j;
+        left_count = cum;
+      }
+    }
+    const double split = h.plane(axis, r.c0[axis] + cut);
+    Range rl = r, rr = r;
+    rl.c1[axis] = r.c0[axis] + cut;
+    rr.c0[axis] = r.c0[axis] + cut;
+    Vec3 lhi = hi, rlo = lo;
+    lhi[axis] = split;
+    rlo[axis] = split;
+    L.nodes_[me].axis = axis;
+    L.nodes_[me].split = split;
+    const uint32_t l = rec(rl, left_count, lo, lhi);
+    const uint32_t rgt = rec(rr, count - left_count, rlo, hi);
+    L.nodes_[me].left = l;
+    L.nodes_[me].right = rgt;
+    return me;
+  };
+  Range root;
+  for (int a = 0; a < 3; ++a) {
+    root.c0[a] = 0;
+    root.c1[a] = h.dims()[a];
+    MVIS_CHECK(root_lo[a] <= h.lo()[a] && root_hi[a] >= h.hi()[a]);
+  }
+  L.cell_brick_.assign(static_cast<size_t>(h.dims()[0]) * h.dims()[1] * h.dims()[2], 0);
+  rec(root, h.total(), root_lo, root_hi);
+  return L;
+}
+
+uint32_t BrickLayout::classify(const Vec3& p) const {
+  uint32_t n = 0;
+  while (nodes_[n].axis >= 0) n = p[nodes_[n].axis] < nodes_[n].split ? nodes_[n].left : nodes_[n].right;
+  return nodes_[n].left;
+}
+
+}  // namespace mvis

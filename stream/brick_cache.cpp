@@ -1,0 +1,108 @@
+#include "stream/brick_cache.h"
+
+#include <algorithm>
+
+namespace mvis {
+
+BrickCache::BrickCache(const Store& store, uint64_t budget, bool scalars)
+    : store_(store), budget_(budget), scalars_(scalars) {}
+
+uint64_t BrickCache::bytes_of(const AtomBatch& b) {
+  uint64_t s = b.position.size() * 8 + b.species.size() * 4 + b.id.size() * 8;
+  for (const auto& v : b.scalars) s += v.size() * 8;
+  return s;
+}
+
+std::shared_ptr<const AtomBatch> BrickCache::get(size_t brick) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = map_.find(brick);
+    if (it != map_.end()) {
+      lru_.splice(lru_.begin(), lru_, it->second.pos);
+      return it->second.atoms;
+    }
+  }
+  // Load outside our lock (the store serialises HDF5 itself); two threads
+  // missing the same brick both load it, and the first insert wins.
+  auto data = std::make_shared<AtomBatch>();
+  store_.read_brick(brick, *data, scalars_);
+  const uint64_t sz = bytes_of(*data);
+  std::lock_guard<std::mutex> lock(mu_);
+  ++loads_;
+  auto it = map_.find(brick);
+  if (it != map_.end()) return it->second.atoms;
+  if (sz > budget_) return data;  // used once, never kept
+  while (bytes_ + sz > budget_ && !lru_.empty()) {
+    const size_t victim = lru_.back();
+    lru_.pop_back();
+    bytes_ -= map_[victim].bytes;
+    map_.erase(victim);
+  }
+  lru_.push_front(brick);
+  map_[brick] = Entry{data, lru_.begin(), sz};
+  bytes_ += sz;
+  peak_ = std::max(peak_, bytes_);
+  return data;
+}
+
+uint64_t BrickCache::bytes() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return bytes_;
+}
+uint64_t BrickCache::loads() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return loads_;
+}
+uint64_t BrickCache::peak_bytes() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return peak_;
+}
+
+double box_distance2(const Vec3& p, const Vec3& lo, const Vec3& hi) {
+  double d2 = 0;
+  for (int a = 0; a < 3; ++a) {
+    const double d = std::max({lo[a] - p[a], 0.0, p[a] - hi[a]});
+    d2 += d * d;
+  }
+  return d2;
+}
+
+std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h) {
+  const auto& bricks = store.bricks();
+  const BrickInfo& me = bricks.at(b);
+  std::vector<size_t> out;
+  for (size_t o = 0; o < bricks.size(); ++o) {
+    if (o == b || bricks[o].count == 0) continue;
+    const BrickInfo& x = bricks[o];
+    // distance between me's region and x's atom bounds
+    double d2 = 0;
+    for (int a = 0; a < 3; ++a) {
+      const double d = std::max({me.lo[a] - x.atom_hi[a], 0.0, x.atom_lo[a] - me.hi[a]});
+      d2 += d * d;
+    }
+    if (d2 <= h * h) out.push_back(o);
+  }
+  return out;
+}
+
+Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h) {
+  Halo halo;
+  const BrickInfo& me = store.bricks().at(b);
+  const double h2 = h * h;
+  for (size_t o : neighbour_bricks(store, b, h)) {
+    auto atoms = cache.get(o);
+    const uint64_t base = store.bricks()[o].offset;
+    for (size_t i = 0; i < atoms->size(); ++i) {
+      const Vec3 p = atoms->pos(i);
+      if (box_distance2(p, me.lo, me.hi) <= h2) {
+        halo.atoms.position.insert(halo.atoms.position.end(), {p[0], p[1], p[2]});
+        halo.atoms.species.push_back(atoms->species[i]);
+        halo.atoms.id.push_back(atoms->id[i]);
+        halo.row.push_back(base + i);
+      }
+    }
+  }
+  return halo;
+}
+
+}  // namespace mvis

@@ -1,0 +1,60 @@
+/// @file brick_cache.h
+/// @brief Bricks of a store held in memory under a byte budget (LRU), and
+/// halo queries: the atoms of neighbouring bricks within a distance.
+#pragma once
+
+#include <cstdint>
+#include <list>
+#include <memory>
+#include <mutex>
+#include <unordered_map>
+#include <vector>
+
+#include "io/store.h"
+
+namespace mvis {
+
+class BrickCache {
+ public:
+  /// @param budget bytes of atom data to keep; a brick larger than the
+  /// budget is still loaded for its caller, just not kept.
+  BrickCache(const Store& store, uint64_t budget, bool scalars = false);
+  /// The brick's atoms, loaded on a miss. Thread-safe. The pointer keeps the
+  /// data alive after eviction.
+  std::shared_ptr<const AtomBatch> get(size_t brick);
+  uint64_t bytes() const;
+  uint64_t budget() const { return budget_; }
+  uint64_t loads() const;
+  uint64_t peak_bytes() const;
+  static uint64_t bytes_of(const AtomBatch& b);
+
+ private:
+  const Store& store_;
+  uint64_t budget_;
+  bool scalars_;
+  mutable std::mutex mu_;
+  std::list<size_t> lru_;  ///< front = most recent
+  struct Entry {
+    std::shared_ptr<const AtomBatch> atoms;
+    std::list<size_t>::iterator pos;
+    uint64_t bytes;
+  };
+  std::unordered_map<size_t, Entry> map_;
+  uint64_t bytes_ = 0, peak_ = 0, loads_ = 0;
+};
+
+/// Squared distance from p to the box [lo, hi] (0 inside).
+double box_distance2(const Vec3& p, const Vec3& lo, const Vec3& hi);
+
+struct Halo {
+  AtomBatch atoms;            ///< halo atoms, brick by brick in store order
+  std::vector<uint64_t> row;  ///< store row of each halo atom
+};
+
+/// Every atom outside brick `b` whose distance to b's region is at most h,
+/// read through the cache, in store order (deterministic).
+Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h);
+/// Bricks (other than b) whose atoms may lie within h of b's region.
+std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h);
+
+}  // namespace mvis

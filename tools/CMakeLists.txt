@@ -1,0 +1,12 @@
+# Command implementations and generators are a library so tests can call
+# them; the executable is a thin main over it.
+add_library(mvis_tools cli.cpp gen.cpp json.cpp)
+add_library(mvis::tools ALIAS mvis_tools)
+target_include_directories(mvis_tools PUBLIC ${PROJECT_SOURCE_DIR})
+target_compile_definitions(mvis_tools PRIVATE MVIS_VERSION="${PROJECT_VERSION}")
+target_link_libraries(mvis_tools
+  PUBLIC mvis::io mvis::partition mvis::stream
+  PRIVATE CLI11::CLI11 TBB::tbb mvis::warnings mvis::sanitize)
+
+add_executable(mvis main.cpp)
+target_link_libraries(mvis PRIVATE mvis::tools mvis::warnings mvis::sanitize)

@@ -1,0 +1,338 @@
+#include "tools/cli.h"
+
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+#include <tbb/global_control.h>
+
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <thread>
+
+#include "io/error.h"
+#include "io/progress.h"
+#include "io/reader.h"
+#include "io/store.h"
+#include "partition/import.h"
+#include "tools/gen.h"
+#include "tools/json.h"
+
+#ifndef MVIS_VERSION
+#define MVIS_VERSION "0.0.0"
+#endif
+
+namespace mvis {
+
+namespace {
+
+struct Global {
+  int threads = 0;
+  std::string mem = "2G";
+  bool quiet = false;
+};
+
+std::vector<std::string> split_commas(const std::string& s) {
+  std::vector<std::string> out;
+  size_t b = 0;
+  while (b <= s.size()) {
+    size_t e = s.find(',', b);
+    if (e == std::string::npos) e = s.size();
+    if (e > b) out.push_back(s.substr(b, e - b));
+    b = e + 1;
+  }
+  return out;
+}
+
+int64_t parse_frame(const std::string& s) {
+  if (s == "first") return 0;
+  if (s == "last") return -1;
+  try {
+    size_t used = 0;
+    long long v = std::stoll(s, &used);
+    if (used == s.size() && v >= 0) return v;
+  } catch (const std::exception&) {
+  }
+  throw UsageError(fmt::format("--frame: '{}' is not a frame (use a 0-based number, first or last)", s));
+}
+
+void json_vec(JsonWriter& j, const Vec3& v) {
+  j.begin_array();
+  for (double x : v) j.value(x);
+  j.end_array();
+}
+
+void json_box(JsonWriter& j, const Box& b) {
+  j.begin_object();
+  j.key("origin");
+  json_vec(j, b.origin);
+  j.key("edges").begin_array();
+  for (const auto& e : b.edges) json_vec(j, e);
+  j.end_array();
+  j.key("periodic").begin_array();
+  for (bool p : b.periodic) j.value(p);
+  j.end_array();
+  j.key("triclinic").value(!b.is_orthogonal());
+  j.end_object();
+}
+
+std::string box_text(const Box& b) {
+  std::string s = fmt::format("origin ({:g}, {:g}, {:g}), ", b.origin[0], b.origin[1], b.origin[2]);
+  if (b.is_orthogonal())
+    s += fmt::format("orthogonal {:g} x {:g} x {:g}", b.edges[0][0], b.edges[1][1], b.edges[2][2]);
+  else
+    s += fmt::format("triclinic a=({:g},{:g},{:g}) b=({:g},{:g},{:g}) c=({:g},{:g},{:g})", b.edges[0][0],
+                     b.edges[0][1], b.edges[0][2], b.edges[1][0], b.edges[1][1], b.edges[1][2], b.edges[2][0],
+                     b.edges[2][1], b.edges[2][2]);
+  s += fmt::format(", periodic {}{}{}", b.periodic[0] ? 'p' : 'f', b.periodic[1] ? 'p' : 'f',
+                   b.periodic[2] ? 'p' : 'f');
+  return s;
+}
+
+struct InfoData {
+  std::string file, kind;
+  uint64_t atoms = 0;
+  size_t bricks = 0;
+  Vec3 lo{}, hi{};
+  Box box;
+  std::vector<std::pair<std::string, uint64_t>> species;
+  std::vector<std::string> scalars;
+  std::map<std::string, StageStatus> stages;
+  int64_t timestep = 0;
+  std::string units;
+  std::string params;
+};
+
+void print_info(const InfoData& d, bool json) {
+  if (json) {
+    JsonWriter j;
+    j.begin_object();
+    j.key("file").value(d.file);
+    j.key("kind").value(d.kind);
+    j.key("atoms").value(d.atoms);
+    j.key("bricks").value(static_cast<uint64_t>(d.bricks));
+    j.key("bounds").begin_array();
+    json_vec(j, d.lo);
+    json_vec(j, d.hi);
+    j.end_array();
+    j.key("box");
+    json_box(j, d.box);
+    j.key("species").begin_object();
+    for (const auto& [n, c] : d.species) j.key(n).value(c);
+    j.end_object();
+    j.key("scalars").begin_array();
+    for (const auto& s : d.scalars) j.value(s);
+    j.end_array();
+    j.key("stages").begin_object();
+    for (const auto& [n, s] : d.stages) j.key(n).value(to_string(s));
+    j.end_object();
+    j.key("timestep").value(d.timestep);
+    j.key("units").value(d.units);
+    j.end_object();
+    fmt::print("{}\n", j.str());
+    return;
+  }
+  fmt::print("file:      {} ({})\n", d.file, d.kind);
+  fmt::print("atoms:     {}\n", d.atoms);
+  if (d.kind == "store") fmt::print("bricks:    {}\n", d.bricks);
+  fmt::print("bounds:    [{:g}, {:g}, {:g}] .. [{:g}, {:g}, {:g}]\n", d.lo[0], d.lo[1], d.lo[2], d.hi[0], d.hi[1],
+             d.hi[2]);
+  fmt::print("box:       {}\n", box_text(d.box));
+  std::string sp;
+  for (const auto& [n, c] : d.species) sp += fmt::format("{}{} {}", sp.empty() ? "" : ", ", n, c);
+  fmt::print("species:   {}\n", sp);
+  fmt::print("scalars:   {}\n", d.scalars.empty() ? "(none)" : fmt::format("{}", fmt::join(d.scalars, ", ")));
+  fmt::print("timestep:  {}{}\n", d.timestep, d.units.empty() ? "" : ", units " + d.units);
+  if (d.kind == "store") {
+    std::string st;
+    for (const auto& [n, s] : d.stages) st += fmt::format("{}{} {}", st.empty() ? "" : ", ", n, to_string(s));
+    fmt::print("stages:    {}\n", st);
+  }
+}
+
+InfoData info_store(const std::string& path) {
+  auto store = Store::open(path);
+  const StoreMeta& m = store->meta();
+  InfoData d;
+  d.file = path;
+  d.kind = "store";
+  d.atoms = m.atoms;
+  d.bricks = store->bricks().size();
+  d.lo = m.bounds_lo;
+  d.hi = m.bounds_hi;
+  d.box = m.box;
+  for (size_t i = 0; i < m.species.size(); ++i) d.species.push_back({m.species[i].name, m.species_count.at(i)});
+  d.scalars = m.scalar_names;
+  d.stages = store->stages();
+  d.timestep = m.timestep;
+  d.units = m.units;
+  d.params = m.params_json;
+  return d;
+}
+
+InfoData info_input(const std::string& path, const ReadOptions& ro) {
+  auto r = open_reader(path, ro);
+  InfoData d;
+  d.file = path;
+  d.kind = r->format();
+  const double inf = std::numeric_limits<double>::infinity();
+  d.lo = {inf, inf, inf};
+  d.hi = {-inf, -inf, -inf};
+  std::vector<uint64_t> counts;
+  Progress prog("info: reading", r->file_size(), "B");
+  r->stream([&](const AtomBatch& b, uint64_t) {
+    for (size_t i = 0; i < b.size(); ++i) {
+      const size_t s = static_cast<size_t>(b.species[i]);
+      if (s >= counts.size()) counts.resize(s + 1, 0);
+      ++counts[s];
+      for (int a = 0; a < 3; ++a) {
+        d.lo[a] = std::min(d.lo[a], b.position[3 * i + a]);
+        d.hi[a] = std::max(d.hi[a], b.position[3 * i + a]);
+      }
+    }
+    d.atoms += b.size();
+    prog.update(r->disk_offset());
+  });
+  prog.finish();
+  SpeciesTable final_table;
+  auto remap = r->final_species_order(final_table);
+  std::vector<uint64_t> fc(final_table.size(), 0);
+  for (size_t i = 0; i < counts.size(); ++i) fc[remap[i]] += counts[i];
+  for (size_t i = 0; i < final_table.size(); ++i) d.species.push_back({final_table[i].name, fc[i]});
+  d.box = r->header().box;
+  d.scalars = r->header().scalar_names;
+  d.timestep = r->header().timestep;
+  d.units = r->header().units;
+  return d;
+}
+
+}  // namespace
+
+int run_cli(int argc, char** argv) {
+  CLI::App app{"mvis: atoms to tetrahedral volume, surface and defect renderings, out of core.\n"
+               "Run 'mvis help COMMAND' for the options of one command."};
+  app.name("mvis");
+  app.set_version_flag("--version", std::string("mvis ") + MVIS_VERSION);
+  app.fallthrough();
+  app.require_subcommand(0, 1);
+  Global g;
+  app.add_option("--threads", g.threads, "Worker threads (0 = all cores)")->check(CLI::NonNegativeNumber);
+  app.add_option("--mem", g.mem, "Memory budget, e.g. 512M, 2G")->capture_default_str();
+  app.add_flag("--quiet,-q", g.quiet, "No progress output");
+  app.set_config("--config", "", "Read options from a TOML file ([import] brick-atoms = ..., ...)");
+
+  // help
+  std::string help_cmd;
+  auto* help = app.add_subcommand("help", "Show help for mvis or one command");
+  help->add_option("command", help_cmd, "Command to describe");
+
+  // gen
+  GenOptions gen;
+  std::string gen_species;
+  auto* gen_cmd = app.add_subcommand("gen", "Generate a sample as a LAMMPS dump (+ crystal spec for lattices)");
+  gen_cmd->add_option("kind", gen.kind, "random, fcc, bcc, diamond, rocksalt")->required();
+  gen_cmd->add_option("-o,--output", gen.output, "Output LAMMPS dump (.gz compresses)")->required();
+  gen_cmd->add_option("--atoms,-n", gen.atoms, "Number of atoms")->required()->check(CLI::PositiveNumber);
+  gen_cmd->add_option("--seed", gen.seed, "Random seed")->capture_default_str();
+  gen_cmd->add_option("--lattice", gen.lattice, "Lattice constant in Angstrom (random: mean spacing)");
+  gen_cmd->add_option("--species", gen_species, "Element(s) to use, comma separated (rocksalt: cation,anion)");
+  gen_cmd->add_flag("--force", gen.force, "Overwrite an existing output");
+  gen_cmd->footer(gen_help());
+
+  // import
+  ImportOptions imp;
+  std::string imp_frame = "first", imp_types;
+  auto* imp_cmd = app.add_subcommand("import", "Partition an atom file into an HDF5 brick store");
+  imp_cmd->add_option("input", imp.input, "Input atom file (LAMMPS dump, plain or .gz)")->required();
+  imp_cmd->add_option("-o,--output", imp.output, "Output store (.h5)")->required();
+  imp_cmd->add_option("--brick-atoms", imp.brick_atoms, "Target atoms per brick")->capture_default_str();
+  imp_cmd->add_option("--format", imp.read.format, "Input format: auto, lammps-dump")->capture_default_str();
+  imp_cmd->add_option("--frame", imp_frame, "Frame of a multi-frame file: 0-based index, first or last")
+      ->capture_default_str();
+  imp_cmd->add_option("--types", imp_types, "Element names of LAMMPS types 1,2,... e.g. Cu,Ni");
+  imp_cmd->add_option("--tmp", imp.tmp_dir, "Directory for the temporary spill (default: beside the output)");
+  imp_cmd->add_flag("--force", imp.force, "Overwrite an existing store");
+
+  // info
+  std::string info_file, info_frame = "first", info_types, info_format = "auto";
+  bool info_json = false;
+  auto* info_cmd = app.add_subcommand("info", "Describe a store or an input file");
+  info_cmd->add_option("file", info_file, "Store (.h5) or input atom file")->required();
+  info_cmd->add_flag("--json", info_json, "Machine-readable output");
+  info_cmd->add_option("--frame", info_frame, "Frame of a multi-frame input")->capture_default_str();
+  info_cmd->add_option("--types", info_types, "Element names of LAMMPS types 1,2,...");
+  info_cmd->add_option("--format", info_format, "Input format: auto, lammps-dump")->capture_default_str();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    throw UsageError(fmt::format("{} (see 'mvis help')", e.what()));
+  }
+
+  Progress::set_quiet(g.quiet);
+  const uint64_t mem = parse_size(g.mem, "--mem");
+  const int threads = g.threads > 0 ? g.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  tbb::global_control tbb_threads(tbb::global_control::max_allowed_parallelism, static_cast<size_t>(threads));
+
+  if (app.got_subcommand(help) || app.get_subcommands().empty()) {
+    if (help_cmd.empty()) {
+      fmt::print("{}", app.help());
+      return 0;
+    }
+    for (auto* sc : app.get_subcommands({})) {
+      if (sc->get_name() == help_cmd) {
+        fmt::print("{}", sc->help());
+        return 0;
+      }
+    }
+    throw UsageError(fmt::format("help: unknown command '{}'", help_cmd));
+  }
+
+  if (app.got_subcommand(gen_cmd)) {
+    gen.species = split_commas(gen_species);
+    GenReport r = generate(gen);
+    if (!g.quiet) {
+      fmt::print("wrote {} atoms of {} to {}", r.atoms, gen.kind, gen.output);
+      if (!r.crystal_path.empty())
+        fmt::print(" ({} cells per axis, a = {} A; crystal spec {})", r.cells, r.lattice, r.crystal_path);
+      fmt::print("\n");
+    }
+    return 0;
+  }
+
+  if (app.got_subcommand(imp_cmd)) {
+    imp.read.frame = parse_frame(imp_frame);
+    imp.read.type_names = split_commas(imp_types);
+    imp.mem_bytes = mem;
+    ImportReport r = import_atoms(imp);
+    if (!g.quiet)
+      fmt::print("imported {} atoms into {} bricks ({}..{} atoms each) in {:.2f} s ({:.2f} M atoms/s, "
+                 "{} round(s)) -> {}\n",
+                 r.atoms, r.bricks, r.min_brick, r.max_brick, r.seconds, r.atoms / r.seconds / 1e6, r.rounds,
+                 imp.output);
+    return 0;
+  }
+
+  if (app.got_subcommand(info_cmd)) {
+    InfoData d;
+    if (Store::is_hdf5(info_file)) {
+      d = info_store(info_file);
+    } else {
+      ReadOptions ro;
+      ro.format = info_format;
+      ro.frame = parse_frame(info_frame);
+      ro.type_names = split_commas(info_types);
+      d = info_input(info_file, ro);
+    }
+    print_info(d, info_json);
+    return 0;
+  }
+  return 0;
+}
+
+}  // namespace mvis
