@@ -17,7 +17,12 @@ std::recursive_mutex& h5_mutex() {
 
 void init() {
   static std::once_flag once;
-  std::call_once(once, [] { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); });
+  std::call_once(once, [] {
+    // No library shutdown at exit: after a failed write (full disk) HDF5
+    // would try to flush the abandoned file again and crash on the way out.
+    H5dont_atexit();
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  });
 }
 
 Id& Id::operator=(Id&& o) noexcept {
@@ -318,7 +323,7 @@ void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t co
     ChunkedWriter& w = *ws[t % nw];
     hsize_t offset[2] = {w.chunks_out_ * w.chunk_rows_, 0};
     check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, 0, offset, packed[t].size(), packed[t].data()),
-          "write " + w.name_ + " (disk full?)");
+          "writing dataset '" + w.name_ + "' (disk full?)");
     ++w.chunks_out_;
   }
   for (auto* w : ws) {

@@ -14,6 +14,7 @@
 #include <numeric>
 
 #include "io/error.h"
+#include "io/progress.h"
 #include "io/text_numbers.h"
 
 namespace mvis {
@@ -259,6 +260,9 @@ struct Block {
   std::string text;
   uint64_t first = 0;  ///< atom index of the first line
   size_t lines = 0;
+  std::string error;  ///< set by the reading stage; thrown in order
+  bool io_error = false;
+  bool unterminated = false;  ///< the file ends inside the block's last line
 };
 
 struct Parsed {
@@ -267,6 +271,9 @@ struct Parsed {
   std::vector<int64_t> local_types;      ///< ... or LAMMPS type
   uint64_t first = 0;
   std::string error;  ///< first error in this block, reported in file order
+  bool io_error = false;
+  bool unterminated = false;
+  uint64_t last_line = 0;
 };
 
 }  // namespace
@@ -289,6 +296,13 @@ void LammpsDumpReader::stream(const AtomSink& sink) {
   auto parse = [&](Block* blk) -> Parsed* {
     auto* out = new Parsed;
     out->first = blk->first;
+    if (!blk->error.empty()) {
+      out->error = blk->error;
+      out->io_error = blk->io_error;
+      return out;
+    }
+    out->unterminated = blk->unterminated;
+    out->last_line = first_atom_line_ + blk->first + blk->lines - 1;
     AtomBatch& b = out->batch;
     b.scalar_names = header_.scalar_names;
     b.scalars.assign(nscal, {});
@@ -330,6 +344,9 @@ void LammpsDumpReader::stream(const AtomSink& sink) {
         if (nt > 0 && starts_with(toks[0], "ITEM:"))
           out->error = fmt::format("{}:{}: found '{}' after {} atom lines, but NUMBER OF ATOMS says {}",
                                    path_, lineno, std::string(line.substr(0, 40)), idx, total);
+        else if (blk->unterminated && p >= end)
+          out->error = fmt::format("{}:{}: truncated: the file ends inside an atom line ({} of {} columns)",
+                                   path_, lineno, nt, ncols);
         else
           out->error = fmt::format("{}:{}: expected {} columns, found {}", path_, lineno, ncols, nt);
         return out;
@@ -407,7 +424,10 @@ void LammpsDumpReader::stream(const AtomSink& sink) {
   std::vector<int32_t> map;
   auto deliver = [&](Parsed* pb) {
     std::unique_ptr<Parsed> owned(pb);
-    if (!pb->error.empty()) throw InputError(pb->error);
+    if (!pb->error.empty()) {
+      if (pb->io_error) throw IoError(pb->error);
+      throw InputError(pb->error);
+    }
     // map block-local species keys to the reader's table
     map.clear();
     if (has_element_) {
@@ -434,16 +454,22 @@ void LammpsDumpReader::stream(const AtomSink& sink) {
       if (species_type_.size() < species_.size()) species_type_.push_back(1);
     }
     for (auto& s : pb->batch.species) s = map[s];
+    if (pb->unterminated)
+      warn(fmt::format("{}:{}: the file ends without a newline; the last atom line may be truncated",
+                       path_, pb->last_line));
     sink(pb->batch, pb->first);
   };
 
   const size_t tokens = std::max(4, 2 * tbb::this_task_arena::max_concurrency());
+  bool failed = false;
   const size_t block_lines = std::max<size_t>(1, opt_.block_lines);
   tbb::parallel_pipeline(
       tokens,
       tbb::make_filter<void, Block*>(tbb::filter_mode::serial_in_order,
                                      [&](tbb::flow_control& fc) -> Block* {
-                                       if (next >= total) {
+                                       // Errors travel with a block so the one
+                                       // reported is always the first in the file.
+                                       if (next >= total || failed) {
                                          fc.stop();
                                          return nullptr;
                                        }
@@ -451,14 +477,21 @@ void LammpsDumpReader::stream(const AtomSink& sink) {
                                        blk->first = next;
                                        const size_t want = static_cast<size_t>(
                                            std::min<uint64_t>(block_lines, total - next));
-                                       blk->lines = in_->take_lines(want, 64u << 20, blk->text);
-                                       if (blk->lines == 0) {
-                                         delete blk;
-                                         throw InputError(fmt::format(
+                                       try {
+                                         blk->lines = in_->take_lines(want, 64u << 20, blk->text);
+                                         blk->unterminated = in_->last_take_unterminated();
+                                       } catch (const IoError& e) {
+                                         blk->error = e.what();
+                                         blk->io_error = true;
+                                       } catch (const Error& e) {
+                                         blk->error = e.what();
+                                       }
+                                       if (blk->lines == 0 && blk->error.empty())
+                                         blk->error = fmt::format(
                                              "{}:{}: truncated: NUMBER OF ATOMS says {}, but the "
                                              "file ends after {} atom lines",
-                                             path_, in_->line_number() + 1, total, next));
-                                       }
+                                             path_, in_->line_number() + 1, total, next);
+                                       if (!blk->error.empty()) failed = true;
                                        next += blk->lines;
                                        return blk;
                                      }) &

@@ -81,6 +81,11 @@ void Progress::print(bool final) {
   printed_ = true;
 }
 
+void warn(const std::string& message) {
+  fmt::print(stderr, "mvis: warning: {}\n", message);
+  std::fflush(stderr);
+}
+
 void timing_mark(const char* label) {
   static const bool on = [] {
     const char* e = std::getenv("MVIS_TIMING");
@@ -91,7 +96,16 @@ void timing_mark(const char* label) {
   static auto last = std::chrono::steady_clock::now();
   std::lock_guard<std::mutex> lock(mu);
   auto now = std::chrono::steady_clock::now();
-  fmt::print(stderr, "timing: {} {:.3f}\n", label, std::chrono::duration<double>(now - last).count());
+  // Peak resident memory so far, from the kernel (VmHWM, KiB).
+  long hwm = 0;
+  if (FILE* f = std::fopen("/proc/self/status", "r")) {
+    char line[256];
+    while (std::fgets(line, sizeof line, f))
+      if (std::sscanf(line, "VmHWM: %ld", &hwm) == 1) break;
+    std::fclose(f);
+  }
+  fmt::print(stderr, "timing: {} {:.3f} s, peak RSS {} MiB\n", label,
+             std::chrono::duration<double>(now - last).count(), hwm / 1024);
   last = now;
 }
 

@@ -33,6 +33,10 @@ class Progress {
   std::mutex mu_;
 };
 
+/// One line "mvis: warning: ..." on stderr (also with --quiet): for input
+/// that is suspicious but not wrong.
+void warn(const std::string& message);
+
 /// With MVIS_TIMING=1 in the environment, prints "timing: <label> <seconds
 /// since the previous mark>" to stderr; for profiling benchmarks.
 void timing_mark(const char* label);

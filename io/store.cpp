@@ -68,6 +68,18 @@ StoreWriter::StoreWriter(const std::string& path, bool force, const StoreMeta& m
   if (f < 0)
     throw IoError(fmt::format("{}: cannot create the store (directory missing or not writable?)", s.tmp));
   s.file = Id(f);
+  try {
+    create_layout();
+  } catch (const IoError& e) {
+    s.file.reset();
+    std::remove(s.tmp.c_str());
+    throw IoError(fmt::format("{}: {}", s.tmp, e.what()));
+  }
+}
+
+void StoreWriter::create_layout() {
+  Impl& s = *impl_;
+  const StoreMeta& meta = s.meta;
 
   // H5MD header so other tools can read the atoms.
   {
@@ -162,11 +174,16 @@ StoreWriter::~StoreWriter() {
 const std::string& StoreWriter::temp_path() const { return impl_->tmp; }
 
 void StoreWriter::append_atoms(const AtomBatch& b, size_t begin, size_t n) {
+  try {
+    append_atoms_unchecked(b, begin, n);
+  } catch (const IoError& e) {
+    throw IoError(fmt::format("{}: {}", impl_->tmp, e.what()));
+  }
+}
+
+void StoreWriter::append_atoms_unchecked(const AtomBatch& b, size_t begin, size_t n) {
   std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
   Impl& s = *impl_;
-  s.pos->append(b.position.data() + 3 * begin, n);
-  s.species->append(b.species.data() + begin, n);
-  s.id->append(b.id.data() + begin, n);
   s.meta.species_count.resize(s.meta.species.size(), 0);
   for (size_t i = begin; i < begin + n; ++i) {
     const int32_t sp = b.species[i];
@@ -174,7 +191,16 @@ void StoreWriter::append_atoms(const AtomBatch& b, size_t begin, size_t n) {
       throw InternalError(fmt::format("store: species index {} out of range", sp));
     ++s.meta.species_count[sp];
   }
-  for (size_t k = 0; k < s.scalars.size(); ++k) s.scalars[k]->append(b.scalars[k].data() + begin, n);
+  // Feed the writers a few chunks at a time so the pending copies stay small.
+  const size_t step = 8 * kAtomChunkRows;
+  for (size_t done = 0; done < n; done += step) {
+    const size_t m = std::min(step, n - done), at = begin + done;
+    s.pos->append(b.position.data() + 3 * at, m);
+    s.species->append(b.species.data() + at, m);
+    s.id->append(b.id.data() + at, m);
+    for (size_t k = 0; k < s.scalars.size(); ++k) s.scalars[k]->append(b.scalars[k].data() + at, m);
+    h5::ChunkedWriter::write_group(s.writers(), s.pos->ready());
+  }
 }
 
 void StoreWriter::set_bricks(const std::vector<BrickInfo>& bricks) {
@@ -184,6 +210,16 @@ void StoreWriter::set_bricks(const std::vector<BrickInfo>& bricks) {
 }
 
 void StoreWriter::commit() {
+  try {
+    commit_unchecked();
+  } catch (const IoError& e) {
+    const std::string msg = e.what();
+    if (msg.rfind(impl_->tmp, 0) == 0 || msg.rfind(impl_->path, 0) == 0) throw;
+    throw IoError(fmt::format("{}: {}", impl_->tmp, msg));
+  }
+}
+
+void StoreWriter::commit_unchecked() {
   std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
   Impl& s = *impl_;
   for (auto* w : s.writers()) w->finish();

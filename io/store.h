@@ -73,6 +73,9 @@ class StoreWriter {
   const std::string& temp_path() const;
 
  private:
+  void create_layout();
+  void append_atoms_unchecked(const AtomBatch& batch, size_t begin, size_t n);
+  void commit_unchecked();
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };

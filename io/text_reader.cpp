@@ -152,6 +152,7 @@ bool LineReader::next_line(std::string_view& line) {
 
 size_t LineReader::take_lines(size_t max_lines, size_t max_bytes, std::string& out) {
   out.clear();
+  unterminated_ = false;
   size_t lines = 0;
   while (lines < max_lines && out.size() < max_bytes) {
     if (begin_ == end_ && !fill()) break;
@@ -177,6 +178,7 @@ size_t LineReader::take_lines(size_t max_lines, size_t max_bytes, std::string& o
         out.push_back('\n');
         begin_ = end_;
         ++lines;
+        unterminated_ = true;
         break;
       }
     }

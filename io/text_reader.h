@@ -43,6 +43,9 @@ class LineReader {
   /// each terminated by '\n'. Returns the number of lines moved; fewer than
   /// max_lines only at EOF or when max_bytes is reached.
   size_t take_lines(size_t max_lines, size_t max_bytes, std::string& out);
+  /// True when the last line take_lines moved had no newline in the file
+  /// (a file cut in the middle of a line).
+  bool last_take_unterminated() const { return unterminated_; }
   /// Skips n lines; returns how many were skipped (fewer only at EOF).
   uint64_t skip_lines(uint64_t n);
 
@@ -56,6 +59,7 @@ class LineReader {
   std::vector<char> buf_;
   size_t begin_ = 0, end_ = 0;
   bool eof_ = false;
+  bool unterminated_ = false;
   uint64_t line_ = 0;
   std::string carry_;  ///< a line that spans a buffer refill
 };

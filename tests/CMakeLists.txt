@@ -1,1 +1,20 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
 
+function(mvis_test name)
+  add_executable(${name} ${name}.cpp)
+  target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest GTest::gtest_main TBB::tbb mvis::warnings mvis::sanitize)
+  target_compile_definitions(${name} PRIVATE MVIS_BIN="$<TARGET_FILE:mvis>")
+  add_dependencies(${name} mvis)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+endfunction()
+
+mvis_test(io_test mvis::io ZLIB::ZLIB)
+mvis_test(partition_test mvis::partition)
+mvis_test(stream_test mvis::stream mvis::partition)
+mvis_test(cli_test mvis::io)
+
+# Peers as oracles: ASE reads the same LAMMPS dumps, h5py reads the store.
+add_test(NAME oracle.ase_and_h5py
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/oracle_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(oracle.ase_and_h5py PROPERTIES TIMEOUT 300)

@@ -281,7 +281,8 @@ int run_cli(int argc, char** argv) {
 
   if (app.got_subcommand(help) || app.get_subcommands().empty()) {
     if (help_cmd.empty()) {
-      fmt::print("{}", app.help());
+      // App::help() would describe the selected subcommand ("help" itself).
+      fmt::print("{}", app.get_formatter()->make_help(&app, "mvis", CLI::AppFormatMode::Normal));
       return 0;
     }
     for (auto* sc : app.get_subcommands({})) {

@@ -1,0 +1,205 @@
+// End-to-end tests of the mvis program: exit codes, one-line errors, no
+// half-written outputs, bounded memory.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+
+#include "io/crystal.h"
+#include "io/store.h"
+#include "test_util.h"
+
+namespace mvis {
+namespace {
+
+using test::run_mvis;
+using test::TempDir;
+
+void expect_one_line_error(const test::RunResult& r, int code, const std::string& needle) {
+  EXPECT_EQ(r.code, code) << r.err;
+  EXPECT_EQ(r.err.rfind("mvis: error: ", 0), 0u) << r.err;
+  EXPECT_EQ(test::count_lines(r.err), 1u) << r.err;
+  EXPECT_NE(r.err.find(needle), std::string::npos) << r.err;
+}
+
+TEST(Cli, VersionAndHelp) {
+  auto v = run_mvis("--version");
+  EXPECT_EQ(v.code, 0);
+  EXPECT_EQ(v.out, "mvis 0.1.0\n");
+  auto h = run_mvis("help");
+  EXPECT_EQ(h.code, 0);
+  for (const char* cmd : {"gen", "import", "info", "--threads", "--mem", "--quiet", "--config"})
+    EXPECT_NE(h.out.find(cmd), std::string::npos) << cmd;
+  auto hi = run_mvis("help import");
+  EXPECT_EQ(hi.code, 0);
+  for (const char* opt : {"--brick-atoms", "--frame", "--force", "--types", "--tmp", "--format"})
+    EXPECT_NE(hi.out.find(opt), std::string::npos) << opt;
+  auto hg = run_mvis("help gen");
+  EXPECT_NE(hg.out.find("rocksalt"), std::string::npos);
+  expect_one_line_error(run_mvis("help nosuchcommand"), 1, "unknown command");
+}
+
+TEST(Cli, UsageErrorsExitOne) {
+  expect_one_line_error(run_mvis("import"), 1, "input");
+  expect_one_line_error(run_mvis("import a.dump -o b.h5 --bogus"), 1, "bogus");
+  expect_one_line_error(run_mvis("--mem lots import a.dump -o b.h5"), 1, "--mem");
+  expect_one_line_error(run_mvis("gen hexagonal -o x.dump --atoms 10"), 1, "unknown sample 'hexagonal'");
+  expect_one_line_error(run_mvis("import a.dump -o b.h5 --frame -3"), 1, "--frame");
+}
+
+class CliData : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    auto r = run_mvis(fmt::format("gen random -o {} --atoms 50000 --seed 3", d.file("r.dump")));
+    ASSERT_EQ(r.code, 0) << r.err;
+  }
+  TempDir d;
+};
+
+TEST_F(CliData, ImportAndInfoJson) {
+  auto r = run_mvis(fmt::format("import {} -o {} --brick-atoms 5000", d.file("r.dump"), d.file("s.h5")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("imported 50000 atoms"), std::string::npos) << r.out;
+  auto j = run_mvis(fmt::format("info --json {}", d.file("s.h5")));
+  ASSERT_EQ(j.code, 0) << j.err;
+  for (const char* key : {"\"atoms\": 50000", "\"bricks\": ", "\"bounds\": [[", "\"box\": {", "\"species\": {\"Ar\": 50000}",
+                          "\"scalars\": [\"type\"]", "\"stages\": {", "\"import\": \"done\"", "\"tetra\": \"absent\""})
+    EXPECT_NE(j.out.find(key), std::string::npos) << key << " in " << j.out;
+  auto raw = run_mvis(fmt::format("info --json {}", d.file("r.dump")));
+  ASSERT_EQ(raw.code, 0) << raw.err;
+  EXPECT_NE(raw.out.find("\"atoms\": 50000"), std::string::npos) << raw.out;
+  EXPECT_NE(raw.out.find("\"kind\": \"lammps-dump\""), std::string::npos) << raw.out;
+}
+
+TEST_F(CliData, ExistingOutputIsNotOverwritten) {
+  test::write_file(d.file("s.h5"), "mine");
+  auto r = run_mvis(fmt::format("import {} -o {}", d.file("r.dump"), d.file("s.h5")));
+  expect_one_line_error(r, 1, "--force");
+  EXPECT_EQ(test::read_file(d.file("s.h5")), "mine");
+  auto g = run_mvis(fmt::format("gen fcc -o {} --atoms 10", d.file("r.dump")));
+  expect_one_line_error(g, 1, "--force");
+  auto f = run_mvis(fmt::format("import {} -o {} --force", d.file("r.dump"), d.file("s.h5")));
+  EXPECT_EQ(f.code, 0) << f.err;
+  EXPECT_TRUE(Store::is_hdf5(d.file("s.h5")));
+}
+
+TEST_F(CliData, MissingAndUnwritableFilesExitThree) {
+  expect_one_line_error(run_mvis(fmt::format("import {} -o {}", d.file("none.dump"), d.file("s.h5"))), 3,
+                        d.file("none.dump"));
+  expect_one_line_error(run_mvis(fmt::format("import {} -o /nonexistent/dir/s.h5", d.file("r.dump"))), 3,
+                        "/nonexistent/dir/s.h5");
+  expect_one_line_error(run_mvis(fmt::format("import {} -o /proc/mvis-test.h5", d.file("r.dump"))), 3,
+                        "/proc/mvis-test");
+  expect_one_line_error(run_mvis(fmt::format("info {}", d.file("none.h5"))), 3, "none.h5");
+}
+
+TEST_F(CliData, FullDiskIsAnErrorAndLeavesNothing) {
+  // A file-size limit makes every write past ~100 KB fail like a full disk.
+  for (const char* mem : {"2G", "32M"}) {  // in-memory path and on-disk spill
+    auto r = run_mvis(fmt::format("--mem {} import {} -o {} --brick-atoms 1000", mem, d.file("r.dump"), d.file("s.h5")),
+                      "ulimit -f 200;");
+    expect_one_line_error(r, 3, d.path());
+    EXPECT_FALSE(std::filesystem::exists(d.file("s.h5"))) << mem;
+    for (const auto& e : std::filesystem::directory_iterator(d.path()))
+      EXPECT_EQ(e.path().filename(), "r.dump") << "left behind: " << e.path();
+  }
+}
+
+TEST_F(CliData, BadInputExitsTwoWithFileAndLine) {
+  std::string text = test::read_file(d.file("r.dump"));
+  // corrupt a value in the middle of the atom lines
+  const size_t at = text.find("\n25000 ");
+  ASSERT_NE(at, std::string::npos);
+  const size_t x = text.find(' ', text.find(' ', at + 1) + 1);
+  text.replace(x + 1, 3, "1e9999");
+  test::write_file(d.file("bad.dump"), text);
+  auto r = run_mvis(fmt::format("import {} -o {}", d.file("bad.dump"), d.file("s.h5")));
+  expect_one_line_error(r, 2, d.file("bad.dump") + ":25009:");
+  EXPECT_FALSE(std::filesystem::exists(d.file("s.h5")));
+  test::write_file(d.file("cut.dump"), text.substr(0, text.size() / 3));
+  expect_one_line_error(run_mvis(fmt::format("import {} -o {}", d.file("cut.dump"), d.file("s.h5"))), 2,
+                        "truncated");
+  expect_one_line_error(run_mvis(fmt::format("info {}", d.file("cut.dump"))), 2, "truncated");
+  test::write_file(d.file("fake.h5"), "\x89HDF\r\n\x1a\ngarbage");
+  expect_one_line_error(run_mvis(fmt::format("info {}", d.file("fake.h5"))), 2, "fake.h5");
+}
+
+TEST_F(CliData, GzipInputGivesTheSameAtoms) {
+  ASSERT_EQ(run_mvis(fmt::format("gen random -o {} --atoms 50000 --seed 3", d.file("r.dump.gz"))).code, 0);
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {}", d.file("r.dump"), d.file("a.h5"))).code, 0);
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {}", d.file("r.dump.gz"), d.file("b.h5"))).code, 0);
+  auto a = Store::open(d.file("a.h5")), b = Store::open(d.file("b.h5"));
+  AtomBatch x, y;
+  a->read_atoms(0, 50000, x);
+  b->read_atoms(0, 50000, y);
+  EXPECT_EQ(x.position, y.position);
+  EXPECT_EQ(x.id, y.id);
+}
+
+TEST_F(CliData, ConfigFileSetsOptions) {
+  test::write_file(d.file("c.toml"), "quiet = true\n[import]\nbrick-atoms = 1000\n");
+  auto r = run_mvis(fmt::format("--config {} import {} -o {}", d.file("c.toml"), d.file("r.dump"), d.file("s.h5")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(r.out, "") << "quiet from the config";
+  auto st = Store::open(d.file("s.h5"));
+  EXPECT_GE(st->bricks().size(), 40u) << "brick-atoms from the config";
+}
+
+TEST(Gen, DeterministicExactAndPhysical) {
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("gen random -o {} --atoms 1000 --seed 7", d.file("a"))).code, 0);
+  ASSERT_EQ(run_mvis(fmt::format("--threads 1 gen random -o {} --atoms 1000 --seed 7", d.file("b"))).code, 0);
+  ASSERT_EQ(run_mvis(fmt::format("gen random -o {} --atoms 1000 --seed 8", d.file("c"))).code, 0);
+  EXPECT_EQ(test::read_file(d.file("a")), test::read_file(d.file("b")));
+  EXPECT_NE(test::read_file(d.file("a")), test::read_file(d.file("c")));
+  for (const char* kind : {"fcc", "bcc", "diamond", "rocksalt"}) {
+    const std::string out = d.file(std::string(kind) + ".dump");
+    auto r = run_mvis(fmt::format("gen {} -o {} --atoms 1001", kind, out));
+    ASSERT_EQ(r.code, 0) << r.err;
+    const std::string text = test::read_file(out);
+    EXPECT_EQ(test::count_lines(text), 9u + 1001u) << kind;
+    CrystalSpec spec = read_crystal_toml(out + ".crystal.toml");
+    EXPECT_EQ(spec.basis.size(), std::string(kind) == "bcc" ? 2u : (std::string(kind) == "fcc" ? 4u : 8u));
+    // nearest-neighbour distance from the file matches the structure
+    std::vector<Vec3> p;
+    size_t pos = text.find("ITEM: ATOMS");
+    pos = text.find('\n', pos) + 1;
+    while (pos < text.size() && p.size() < 400) {
+      double x, y, z;
+      char el[8];
+      long id, type;
+      std::sscanf(text.c_str() + pos, "%ld %ld %7s %lf %lf %lf", &id, &type, el, &x, &y, &z);
+      p.push_back({x, y, z});
+      pos = text.find('\n', pos) + 1;
+    }
+    double best = 1e9;
+    for (size_t i = 0; i < p.size(); ++i)
+      for (size_t j = i + 1; j < p.size(); ++j) best = std::min(best, norm(p[i] - p[j]));
+    const double a = spec.primitive[0][0];
+    const double expect = std::string(kind) == "fcc" ? a / std::sqrt(2.0)
+                          : std::string(kind) == "bcc" ? a * std::sqrt(3.0) / 2
+                          : std::string(kind) == "diamond" ? a * std::sqrt(3.0) / 4
+                                                           : a / 2;
+    EXPECT_NEAR(best, expect, 1e-5) << kind;
+  }
+  // rocksalt alternates species
+  auto info = run_mvis(fmt::format("info --json {}", d.file("rocksalt.dump")));
+  EXPECT_NE(info.out.find("\"species\": {\"Na\": 501, \"Cl\": 500}"), std::string::npos) << info.out;
+}
+
+TEST(Memory, ImportStaysBoundedOnAnInputFarLargerThanMem) {
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("gen random -o {} --atoms 2000000", d.file("big.dump"))).code, 0);
+  const auto input_bytes = std::filesystem::file_size(d.file("big.dump"));
+  ASSERT_GT(input_bytes, 80u << 20);
+  auto r = run_mvis(fmt::format("--mem 32M import {} -o {} --brick-atoms 20000", d.file("big.dump"), d.file("s.h5")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  // 32 MiB budget plus the fixed cost of the process (libraries, parse
+  // blocks, HDF5 buffers): far below the 80+ MiB input and ~80 MiB of atoms.
+  EXPECT_LT(r.max_rss_kb, 80 * 1024) << "peak RSS " << r.max_rss_kb << " KiB";
+  auto st = Store::open(d.file("s.h5"));
+  EXPECT_EQ(st->meta().atoms, 2000000u);
+}
+
+}  // namespace
+}  // namespace mvis

@@ -1,0 +1,451 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <zlib.h>
+
+#include "io/box.h"
+#include "io/crystal.h"
+#include "io/error.h"
+#include "io/lammps_dump.h"
+#include "io/progress.h"
+#include "io/reader.h"
+#include "io/species.h"
+#include "io/store.h"
+#include "io/text_reader.h"
+#include "test_util.h"
+
+namespace mvis {
+namespace {
+
+using test::TempDir;
+using test::write_file;
+
+std::vector<AtomBatch> read_all_batches(AtomReader& r, AtomBatch* joined) {
+  std::vector<AtomBatch> out;
+  uint64_t expect = 0;
+  r.stream([&](const AtomBatch& b, uint64_t first) {
+    EXPECT_EQ(first, expect);
+    expect += b.size();
+    out.push_back(b);
+    for (size_t i = 0; i < b.size(); ++i) {
+      joined->position.insert(joined->position.end(), {b.position[3 * i], b.position[3 * i + 1], b.position[3 * i + 2]});
+      joined->id.push_back(b.id[i]);
+      joined->species.push_back(b.species[i]);
+    }
+    joined->scalars.resize(b.scalars.size());
+    for (size_t k = 0; k < b.scalars.size(); ++k)
+      joined->scalars[k].insert(joined->scalars[k].end(), b.scalars[k].begin(), b.scalars[k].end());
+  });
+  return out;
+}
+
+std::string expect_input_error(const std::string& path, const DumpOptions& opt = {}) {
+  try {
+    LammpsDumpReader r(path, opt);
+    r.stream([](const AtomBatch&, uint64_t) {});
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  ADD_FAILURE() << "no InputError for " << path;
+  return "";
+}
+
+TEST(Box, TriclinicFractionalRoundTrip) {
+  Box b = Box::lammps_triclinic({1, 2, 3}, {11, 12, 13}, 2.0, -1.0, 0.5, {true, true, false});
+  EXPECT_FALSE(b.is_orthogonal());
+  EXPECT_DOUBLE_EQ(b.volume(), 1000.0);
+  Vec3 f = b.to_fractional({5, 6, 7});
+  Vec3 r = b.to_cartesian(f);
+  for (int a = 0; a < 3; ++a) EXPECT_NEAR(r[a], (Vec3{5, 6, 7})[a], 1e-12);
+}
+
+TEST(Species, ElementDataAndUnknownTypes) {
+  auto cu = find_element("cu");
+  ASSERT_TRUE(cu);
+  EXPECT_EQ(cu->z, 29);
+  EXPECT_DOUBLE_EQ(cu->covalent_radius, 1.32);
+  EXPECT_EQ(cu->cpk_rgb, 0xC88033u);
+  SpeciesTable t;
+  EXPECT_EQ(t.intern("Cu"), 0);
+  EXPECT_EQ(t.intern("cu"), 0);  // normalised, not a second species
+  EXPECT_EQ(t.intern("type2"), 1);
+  EXPECT_EQ(t[1].z, 0);
+  EXPECT_EQ(elements().size(), 96u);
+}
+
+TEST(Crystal, TomlRoundTripAndErrors) {
+  CrystalSpec c = CrystalSpec::rocksalt("Na", "Cl", 5.64);
+  CrystalSpec d = CrystalSpec::from_toml(c.to_toml(), "x.toml");
+  ASSERT_EQ(d.basis.size(), 8u);
+  for (size_t i = 0; i < 8; ++i) {
+    EXPECT_EQ(d.basis[i].species, c.basis[i].species);
+    for (int a = 0; a < 3; ++a) {
+      EXPECT_DOUBLE_EQ(d.basis[i].fractional[a], c.basis[i].fractional[a]);
+      EXPECT_GE(d.basis[i].fractional[a], 0.0);
+      EXPECT_LT(d.basis[i].fractional[a], 1.0);
+    }
+  }
+  EXPECT_DOUBLE_EQ(d.primitive[1][1], 5.64);
+  try {
+    CrystalSpec::from_toml("primitive = [[1,0,0],[0,1,0]]\n", "bad.toml");
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("bad.toml: field 'primitive'"), std::string::npos) << e.what();
+  }
+  try {
+    CrystalSpec::from_toml("primitive = [[1,0,0],[0,1,0],[0,0,1]]\n[[basis]]\nspecies='Cu'\nposition=[0,'x',0]\n", "b.toml");
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("basis[1].position"), std::string::npos) << e.what();
+  }
+}
+
+TEST(ParseSize, UnitsAndErrors) {
+  EXPECT_EQ(parse_size("2G", "--mem"), 2ull << 30);
+  EXPECT_EQ(parse_size("512M", "--mem"), 512ull << 20);
+  EXPECT_EQ(parse_size("1.5GiB", "--mem"), 3ull << 29);
+  EXPECT_EQ(parse_size("4096", "--mem"), 4096u);
+  EXPECT_THROW(parse_size("lots", "--mem"), UsageError);
+  EXPECT_THROW(parse_size("2Q", "--mem"), UsageError);
+}
+
+TEST(LineReader, PlainAndGzipAgree) {
+  TempDir d;
+  std::string text;
+  for (int i = 0; i < 100000; ++i) text += fmt::format("line {}\r\n", i);
+  text += "last without newline";
+  write_file(d.file("a.txt"), text);
+  gzFile g = gzopen(d.file("a.txt.gz").c_str(), "wb");
+  gzwrite(g, text.data(), static_cast<unsigned>(text.size()));
+  gzclose(g);
+  for (const char* name : {"a.txt", "a.txt.gz"}) {
+    LineReader in(d.file(name), 4096);  // small buffer: lines straddle refills
+    std::string_view line;
+    ASSERT_TRUE(in.next_line(line));
+    EXPECT_EQ(line, "line 0");
+    std::string block;
+    EXPECT_EQ(in.take_lines(1000, 1u << 20, block), 1000u);
+    EXPECT_EQ(test::count_lines(block), 1000u);
+    EXPECT_EQ(block.substr(0, 8), "line 1\r\n");
+    EXPECT_EQ(in.skip_lines(98998), 98998u);
+    ASSERT_TRUE(in.next_line(line));
+    EXPECT_EQ(line, "line 99999");
+    ASSERT_TRUE(in.next_line(line));
+    EXPECT_EQ(line, "last without newline");
+    EXPECT_EQ(in.line_number(), 100001u);
+    EXPECT_FALSE(in.next_line(line));
+  }
+}
+
+const char* kOrtho =
+    "ITEM: UNITS\nmetal\nITEM: TIME\n0.5\nITEM: TIMESTEP\n100\nITEM: NUMBER OF ATOMS\n3\n"
+    "ITEM: BOX BOUNDS pp pp ff\n0 10\n0 20\n0 30\n"
+    "ITEM: ATOMS z type id q x y\n"
+    "3.0 2 7 0.25 1.0 2.0\n"
+    "6.0 1 8 -0.5 4.0 5.0\n"
+    "9.0 2 9 1e-3 7.0 8.0\n";
+
+TEST(LammpsDump, ColumnsInAnyOrderWithScalars) {
+  TempDir d;
+  write_file(d.file("a.dump"), kOrtho);
+  LammpsDumpReader r(d.file("a.dump"));
+  const SampleHeader& h = r.header();
+  EXPECT_EQ(h.atoms, 3u);
+  EXPECT_EQ(h.timestep, 100);
+  EXPECT_TRUE(h.has_time);
+  EXPECT_DOUBLE_EQ(h.time, 0.5);
+  EXPECT_EQ(h.units, "metal");
+  EXPECT_TRUE(h.box.periodic[0]);
+  EXPECT_FALSE(h.box.periodic[2]);
+  ASSERT_EQ(h.scalar_names.size(), 1u);
+  EXPECT_EQ(h.scalar_names[0], "q");
+  AtomBatch all;
+  read_all_batches(r, &all);
+  ASSERT_EQ(all.size(), 3u);
+  EXPECT_EQ(all.id[1], 8);
+  EXPECT_DOUBLE_EQ(all.position[3], 4.0);
+  EXPECT_DOUBLE_EQ(all.position[5], 6.0);
+  EXPECT_DOUBLE_EQ(all.scalars[0][2], 1e-3);
+  SpeciesTable final_table;
+  auto remap = r.final_species_order(final_table);
+  // types sorted by number: type1 first although type2 appears first
+  EXPECT_EQ(final_table[0].name, "type1");
+  EXPECT_EQ(final_table[1].name, "type2");
+  EXPECT_EQ(remap[all.species[0]], 1);
+  EXPECT_EQ(remap[all.species[1]], 0);
+}
+
+TEST(LammpsDump, TypeNamesAndElementColumn) {
+  TempDir d;
+  write_file(d.file("a.dump"), kOrtho);
+  DumpOptions o;
+  o.type_names = {"Cu", "Ni"};
+  LammpsDumpReader r(d.file("a.dump"), o);
+  AtomBatch all;
+  read_all_batches(r, &all);
+  EXPECT_EQ(r.species()[all.species[0]].name, "Ni");
+  EXPECT_EQ(r.species()[all.species[1]].name, "Cu");
+  write_file(d.file("e.dump"),
+             "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS pp pp pp\n0 1\n0 1\n0 1\n"
+             "ITEM: ATOMS id element xs ys zs type\n1 Ga 0.5 0.5 0.5 3\n2 As 0.25 0 0 4\n");
+  LammpsDumpReader e(d.file("e.dump"));
+  AtomBatch b;
+  read_all_batches(e, &b);
+  EXPECT_EQ(e.species()[b.species[0]].name, "Ga");
+  EXPECT_EQ(e.species()[b.species[1]].name, "As");
+  EXPECT_EQ(e.header().scalar_names, std::vector<std::string>{"type"});  // kept, not the species
+  EXPECT_DOUBLE_EQ(b.position[0], 0.5);
+  EXPECT_DOUBLE_EQ(b.position[3], 0.25);
+}
+
+TEST(LammpsDump, TriclinicBoundsAndScaledCoordinates) {
+  // LAMMPS writes the bounding box of the tilted cell: xlo_bound = xlo +
+  // min(0, xy, xz, xy+xz) etc.
+  const double xlo = 0, xhi = 10, ylo = 0, yhi = 10, zlo = 0, zhi = 10, xy = 2, xz = -1, yz = 3;
+  const double xlob = xlo + std::min({0.0, xy, xz, xy + xz}), xhib = xhi + std::max({0.0, xy, xz, xy + xz});
+  const double ylob = ylo + std::min(0.0, yz), yhib = yhi + std::max(0.0, yz);
+  TempDir d;
+  write_file(d.file("t.dump"), fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n1\n"
+                                           "ITEM: BOX BOUNDS xy xz yz pp pp pp\n{} {} {}\n{} {} {}\n{} {} {}\n"
+                                           "ITEM: ATOMS id type xs ys zs\n1 1 0.5 0.5 0.5\n",
+                                           xlob, xhib, xy, ylob, yhib, xz, zlo, zhi, yz));
+  LammpsDumpReader r(d.file("t.dump"));
+  const Box& b = r.header().box;
+  EXPECT_DOUBLE_EQ(b.origin[0], xlo);
+  EXPECT_DOUBLE_EQ(b.edges[0][0], xhi - xlo);
+  EXPECT_DOUBLE_EQ(b.edges[1][0], xy);
+  EXPECT_DOUBLE_EQ(b.edges[1][1], yhi - ylo);
+  EXPECT_DOUBLE_EQ(b.edges[2][0], xz);
+  EXPECT_DOUBLE_EQ(b.edges[2][1], yz);
+  AtomBatch all;
+  read_all_batches(r, &all);
+  // center of the cell: origin + (a + b + c)/2
+  EXPECT_DOUBLE_EQ(all.position[0], 0.5 * (10 + xy + xz));
+  EXPECT_DOUBLE_EQ(all.position[1], 0.5 * (10 + yz));
+  EXPECT_DOUBLE_EQ(all.position[2], 5.0);
+  // and the writer produces bounds the reader turns back into the same cell
+  {
+    LammpsDumpWriter w(d.file("w.dump"), b, 1, 0, {"id", "type", "x", "y", "z"});
+    w.write("1 1 1 2 3\n");
+    w.close();
+  }
+  LammpsDumpReader back(d.file("w.dump"));
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) EXPECT_NEAR(back.header().box.edges[i][j], b.edges[i][j], 1e-12);
+}
+
+std::string frames_text() {
+  std::string s;
+  for (int f = 0; f < 3; ++f) {
+    s += fmt::format("ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS pp pp pp\n0 10\n0 10\n0 10\n"
+                     "ITEM: ATOMS id type x y z\n",
+                     f * 10, f + 1);
+    for (int i = 0; i <= f; ++i) s += fmt::format("{} 1 {} 1 1\n", i + 1, f + i * 0.1);
+  }
+  return s;
+}
+
+TEST(LammpsDump, MultiFrameSelection) {
+  TempDir d;
+  write_file(d.file("m.dump"), frames_text());
+  EXPECT_EQ(LammpsDumpReader::count_frames(d.file("m.dump")), 3u);
+  DumpOptions o;
+  o.frame = 1;
+  LammpsDumpReader r1(d.file("m.dump"), o);
+  EXPECT_EQ(r1.header().timestep, 10);
+  AtomBatch a1;
+  read_all_batches(r1, &a1);
+  ASSERT_EQ(a1.size(), 2u);
+  EXPECT_DOUBLE_EQ(a1.position[3], 1.1);
+  o.frame = -1;
+  LammpsDumpReader rl(d.file("m.dump"), o);
+  EXPECT_EQ(rl.header().timestep, 20);
+  EXPECT_EQ(rl.atom_line(0), 31u);  // frames 0 and 1 take 10 + 11 lines, then a 9-line header
+  o.frame = 3;
+  try {
+    LammpsDumpReader bad(d.file("m.dump"), o);
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("has 3 frame(s); frame 3 does not exist"), std::string::npos) << e.what();
+  }
+}
+
+TEST(LammpsDump, ParallelBlocksKeepOrder) {
+  TempDir d;
+  std::string s = "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n50000\nITEM: BOX BOUNDS ff ff ff\n0 1\n0 1\n0 1\n"
+                  "ITEM: ATOMS id type x y z\n";
+  for (int i = 0; i < 50000; ++i) s += fmt::format("{} {} {} 0.5 0.5\n", 50000 - i, 1 + i % 3, i / 50000.0);
+  write_file(d.file("p.dump"), s);
+  DumpOptions o;
+  o.block_lines = 777;
+  LammpsDumpReader r(d.file("p.dump"), o);
+  AtomBatch all;
+  auto batches = read_all_batches(r, &all);
+  EXPECT_GT(batches.size(), 60u);
+  ASSERT_EQ(all.size(), 50000u);
+  for (int i = 0; i < 50000; ++i) {
+    ASSERT_EQ(all.id[i], 50000 - i);
+    ASSERT_EQ(all.position[3 * i], i / 50000.0);  // from_chars: correctly rounded
+  }
+  EXPECT_EQ(r.species().size(), 3u);
+}
+
+struct BadCase {
+  const char* name;
+  std::string text;
+  std::string expect;  ///< substring of the message (after the file name)
+};
+
+TEST(LammpsDump, BadInputNamesFileAndLine) {
+  const std::string head = "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n3\nITEM: BOX BOUNDS pp pp ff\n0 10\n0 10\n0 10\n";
+  const std::string cols = "ITEM: ATOMS id type x y z\n";
+  std::vector<BadCase> cases = {
+      {"truncated", head + cols + "1 1 1 1 1\n2 1 2 2 2\n", ":12: truncated: NUMBER OF ATOMS says 3, but the file ends after 2 atom lines"},
+      {"truncated_header", "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n", ":4: truncated: expected the number of atoms"},
+      {"too_many", head + cols + "1 1 1 1 1\n2 1 2 2 2\n3 1 3 3 3\n4 1 4 4 4\n", ":13: more atom lines than NUMBER OF ATOMS (3)"},
+      {"next_item_early", head + cols + "1 1 1 1 1\nITEM: TIMESTEP\n", ":11: found 'ITEM: TIMESTEP' after 1 atom lines"},
+      {"non_numeric", head + cols + "1 1 1 1 1\n2 1 2 abc 2\n3 1 3 3 3\n", ":11: column 'y': 'abc' is not a finite number"},
+      {"nan", head + cols + "1 1 1 1 1\n2 1 2 nan 2\n3 1 3 3 3\n", ":11: column 'y': 'nan' is not a finite number"},
+      {"inf", head + cols + "1 1 inf 1 1\n2 1 2 2 2\n3 1 3 3 3\n", ":10: column 'x': 'inf' is not a finite number"},
+      {"bad_id", head + cols + "1 1 1 1 1\n2.5 1 2 2 2\n3 1 3 3 3\n", ":11: column 'id': '2.5' is not an integer"},
+      {"bad_type", head + cols + "1 0 1 1 1\n2 1 2 2 2\n3 1 3 3 3\n", ":10: column 'type': '0' is not a positive integer"},
+      {"columns", head + cols + "1 1 1 1\n2 1 2 2 2\n3 1 3 3 3\n", ":10: expected 5 columns, found 4"},
+      {"no_position", head + "ITEM: ATOMS id type x y\n1 1 1 1\n", ":9: missing position columns"},
+      {"outside_box", head + cols + "1 1 1 1 1\n2 1 2 2 10.5\n3 1 3 3 3\n", ":11: atom 2 lies outside the non-periodic box along z"},
+      {"bad_count", "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\nthree\n", ":4: NUMBER OF ATOMS is not a count"},
+      {"bad_bounds", "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS pp pp pp\n0 x\n", ":6: box bound 'x'"},
+      {"not_a_dump", "hello world\n", ":1: expected an 'ITEM:' line"},
+      {"empty", "", "empty file"},
+      {"zero_volume", "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS pp pp pp\n0 0\n0 1\n0 1\n", "zero or negative volume"},
+  };
+  TempDir d;
+  for (const auto& c : cases) {
+    const std::string path = d.file(std::string(c.name) + ".dump");
+    write_file(path, c.text);
+    const std::string msg = expect_input_error(path);
+    EXPECT_EQ(msg.rfind(path, 0), 0u) << c.name << ": message must start with the file: " << msg;
+    EXPECT_NE(msg.find(c.expect), std::string::npos) << c.name << ": " << msg;
+    EXPECT_EQ(msg.find('\n'), std::string::npos) << c.name << ": one line";
+  }
+}
+
+TEST(LammpsDump, ErrorsAreTheFirstInFileOrder) {
+  // Two bad lines in different parallel blocks: the earlier one is reported.
+  TempDir d;
+  std::string s = "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n20000\nITEM: BOX BOUNDS pp pp pp\n0 1\n0 1\n0 1\n"
+                  "ITEM: ATOMS id type x y z\n";
+  for (int i = 0; i < 20000; ++i) s += (i == 1234 || i == 17000) ? "1 1 x 0 0\n" : "1 1 0 0 0\n";
+  write_file(d.file("two.dump"), s);
+  DumpOptions o;
+  o.block_lines = 100;
+  for (int rep = 0; rep < 5; ++rep) {
+    const std::string msg = expect_input_error(d.file("two.dump"), o);
+    EXPECT_NE(msg.find(":1244:"), std::string::npos) << msg;
+  }
+}
+
+TEST(LammpsDump, MissingFileIsAnIoError) {
+  EXPECT_THROW(LammpsDumpReader("/nonexistent/file.dump"), IoError);
+  TempDir d;
+  EXPECT_THROW(LammpsDumpReader(d.path()), IoError);  // a directory
+}
+
+TEST(LammpsDump, CorruptGzipIsReported) {
+  TempDir d;
+  std::string s = frames_text();
+  gzFile g = gzopen(d.file("c.dump.gz").c_str(), "wb");
+  gzwrite(g, s.data(), static_cast<unsigned>(s.size()));
+  gzclose(g);
+  std::string z = test::read_file(d.file("c.dump.gz"));
+  write_file(d.file("c.dump.gz"), z.substr(0, z.size() / 2));  // cut in half
+  try {
+    LammpsDumpReader r(d.file("c.dump.gz"), DumpOptions{-1, {}, 1u << 15});
+    r.stream([](const AtomBatch&, uint64_t) {});
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("c.dump.gz"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Reader, DetectsFormatByContent) {
+  TempDir d;
+  write_file(d.file("noext"), kOrtho);
+  auto r = open_reader(d.file("noext"), {});
+  EXPECT_EQ(r->format(), "lammps-dump");
+  write_file(d.file("x.xyz"), "2\n\nCu 0 0 0\n");
+  EXPECT_THROW(open_reader(d.file("x.xyz"), {}), InputError);
+  ReadOptions o;
+  o.format = "pdb";
+  EXPECT_THROW(open_reader(d.file("noext"), o), UsageError);
+}
+
+TEST(Store, WriteReadRoundTripAndNoOverwrite) {
+  TempDir d;
+  StoreMeta m;
+  m.box = Box::orthogonal({0, 0, 0}, {4, 4, 4}, {true, false, true});
+  m.species.intern("Cu");
+  m.species.intern("type7");
+  m.scalar_names = {"q", "c_pe[1]"};
+  const uint64_t n = 100000;  // several chunks, a partial last one
+  m.atoms = n;
+  m.bounds_hi = {4, 4, 4};
+  m.source = "unit";
+  m.params_json = "{}";
+  AtomBatch b;
+  b.scalar_names = m.scalar_names;
+  b.scalars.resize(2);
+  for (uint64_t i = 0; i < n; ++i) {
+    b.position.insert(b.position.end(), {i * 1e-5, 1.0 / (i + 1), -double(i)});
+    b.species.push_back(static_cast<int32_t>(i % 2));
+    b.id.push_back(static_cast<int64_t>(i * 3 + 1));
+    b.scalars[0].push_back(0.5 * i);
+    b.scalars[1].push_back(-1.0 * i);
+  }
+  std::vector<BrickInfo> bricks(2);
+  bricks[0].count = 60000;
+  bricks[1].offset = 60000;
+  bricks[1].count = 40000;
+  {
+    StoreWriter w(d.file("s.h5"), false, m, 2);
+    w.append_atoms(b, 0, 12345);  // uneven appends
+    w.append_atoms(b, 12345, n - 12345);
+    w.set_bricks(bricks);
+    w.commit();
+  }
+  EXPECT_THROW(StoreWriter(d.file("s.h5"), false, m, 2), UsageError);
+  auto st = Store::open(d.file("s.h5"));
+  EXPECT_EQ(st->meta().atoms, n);
+  EXPECT_EQ(st->meta().species[1].name, "type7");
+  EXPECT_EQ(st->meta().species_count, (std::vector<uint64_t>{50000, 50000}));
+  EXPECT_EQ(st->meta().scalar_names, m.scalar_names);
+  EXPECT_TRUE(st->meta().box.periodic[0]);
+  EXPECT_FALSE(st->meta().box.periodic[1]);
+  EXPECT_EQ(st->stages().at("import"), StageStatus::Done);
+  EXPECT_EQ(st->stages().at("tetra"), StageStatus::Absent);
+  AtomBatch back;
+  st->read_brick(1, back);
+  ASSERT_EQ(back.size(), 40000u);
+  for (size_t i = 0; i < back.size(); ++i) {
+    const size_t g = 60000 + i;
+    ASSERT_EQ(back.position[3 * i + 1], b.position[3 * g + 1]);
+    ASSERT_EQ(back.id[i], b.id[g]);
+    ASSERT_EQ(back.scalars[1][i], b.scalars[1][g]);
+  }
+  // A writer that is never committed leaves nothing behind.
+  {
+    StoreWriter w(d.file("t.h5"), false, m, 2);
+    w.append_atoms(b, 0, 10);
+  }
+  EXPECT_FALSE(std::filesystem::exists(d.file("t.h5")));
+  EXPECT_FALSE(std::filesystem::exists(d.file("t.h5.tmp")));
+}
+
+TEST(Store, RejectsWhatIsNotAStore) {
+  TempDir d;
+  write_file(d.file("x.h5"), "not hdf5 at all");
+  EXPECT_THROW(Store::open(d.file("x.h5")), InputError);
+  EXPECT_THROW(Store::open(d.file("missing.h5")), IoError);
+}
+
+}  // namespace
+}  // namespace mvis

@@ -1,0 +1,115 @@
+#!/usr/bin/python3
+"""Peer oracles for import: ASE reads the same LAMMPS dumps (orthogonal and
+triclinic, scaled and Cartesian, several frames) and h5py reads the store
+as H5MD. Positions, species and cell must agree to 1e-9 relative.
+
+Usage: oracle_test.py PATH/TO/mvis
+Prints 'N passed, M failed' and exits non-zero on any failure.
+"""
+import os
+import subprocess
+import sys
+import tempfile
+
+import h5py
+import numpy as np
+from ase.io import read
+
+MVIS = sys.argv[1]
+passed = failed = 0
+
+
+def check(name, cond, detail=""):
+    global passed, failed
+    if cond:
+        passed += 1
+    else:
+        failed += 1
+        print(f"FAIL {name}: {detail}", file=sys.stderr)
+
+
+def mvis(*args):
+    r = subprocess.run([MVIS, "-q", *args], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"mvis {' '.join(args)} failed: {r.stderr}")
+    return r.stdout
+
+
+def store_atoms(path):
+    with h5py.File(path, "r") as f:
+        assert list(f["h5md"].attrs["version"]) == [1, 1]
+        pos = f["particles/all/position"][:]
+        ids = f["particles/all/id"][:]
+        sp = f["particles/all/species"][:]
+        edges = f["particles/all/box/edges"][:]
+        names = [n.decode() for n in f["mvis/species/name"][:]]
+        boundary = [b.decode() for b in f["particles/all/box"].attrs["boundary"]]
+    order = np.argsort(ids)
+    return pos[order], ids[order], [names[s] for s in sp[order]], edges, boundary
+
+
+def compare(name, dump, frame_args=(), ase_index=0, types=None, scaled=False):
+    with tempfile.TemporaryDirectory() as d:
+        store = os.path.join(d, "s.h5")
+        args = ["import", dump, "-o", store, "--brick-atoms", "500", *frame_args]
+        if types:
+            args += ["--types", ",".join(types)]
+        mvis(*args)
+        pos, ids, species, edges, boundary = store_atoms(store)
+    atoms = read(dump, format="lammps-dump-text", index=ase_index)
+    # ASE builds positions from scaled coordinates without the cell origin
+    # (it keeps that as celldisp); mvis stores absolute positions.
+    apos = atoms.get_positions() + (np.asarray(atoms.get_celldisp()).reshape(3) if scaled else 0.0)
+    # ASE sorts by id (order=True) and numbers types 1..n; map to our names
+    scale = max(1.0, float(np.abs(apos).max()))
+    err = float(np.abs(apos - pos).max()) / scale
+    check(f"{name}: positions", err < 1e-9, f"max relative error {err}")
+    cell_err = float(np.abs(atoms.get_cell()[:] - edges).max())
+    check(f"{name}: cell", cell_err < 1e-9 * scale, f"cell {atoms.get_cell()[:]} vs {edges}")
+    check(f"{name}: count", len(atoms) == len(ids), f"{len(atoms)} vs {len(ids)}")
+    if types:
+        # ASE turns LAMMPS type t into atomic number t
+        ase_species = [types[t - 1] for t in atoms.get_atomic_numbers()]
+        check(f"{name}: species", ase_species == species, "species differ")
+    pbc = [b == "periodic" for b in boundary]
+    check(f"{name}: pbc", list(atoms.get_pbc()) == pbc, f"{atoms.get_pbc()} vs {pbc}")
+
+
+def write_triclinic(path, frames=2, n=700, seed=4):
+    rng = np.random.default_rng(seed)
+    with open(path, "w") as f:
+        for fr in range(frames):
+            xy, xz, yz = 3.0 + fr, -2.0, 1.5
+            lo = np.array([1.0, -2.0, 0.5])
+            hi = lo + np.array([20.0, 15.0, 12.0])
+            xlob = lo[0] + min(0.0, xy, xz, xy + xz)
+            xhib = hi[0] + max(0.0, xy, xz, xy + xz)
+            ylob = lo[1] + min(0.0, yz)
+            yhib = hi[1] + max(0.0, yz)
+            f.write(f"ITEM: TIMESTEP\n{fr * 100}\nITEM: NUMBER OF ATOMS\n{n}\n")
+            f.write("ITEM: BOX BOUNDS xy xz yz pp ff pp\n")
+            f.write(f"{xlob:.16e} {xhib:.16e} {xy:.16e}\n{ylob:.16e} {yhib:.16e} {xz:.16e}\n")
+            f.write(f"{lo[2]:.16e} {hi[2]:.16e} {yz:.16e}\n")
+            f.write("ITEM: ATOMS id type xs ys zs vx\n")
+            ids = rng.permutation(n) + 1
+            for i in range(n):
+                s = rng.random(3)
+                f.write(f"{ids[i]} {1 + i % 3} {s[0]:.10f} {s[1]:.10f} {s[2]:.10f} {rng.normal():.5f}\n")
+
+
+def main():
+    with tempfile.TemporaryDirectory() as d:
+        for kind in ["fcc", "rocksalt", "random"]:
+            dump = os.path.join(d, f"{kind}.dump")
+            mvis("gen", kind, "-o", dump, "--atoms", "3000", "--seed", "2")
+            compare(kind, dump)
+        tri = os.path.join(d, "tri.dump")
+        write_triclinic(tri)
+        compare("triclinic frame 0", tri, ["--frame", "0"], 0, types=["Cu", "Ni", "Al"], scaled=True)
+        compare("triclinic last frame", tri, ["--frame", "last"], -1, types=["Cu", "Ni", "Al"], scaled=True)
+    print(f"{passed} passed, {failed} failed")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

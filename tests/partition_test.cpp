@@ -1,0 +1,231 @@
+#include <gtest/gtest.h>
+#include <tbb/global_control.h>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <random>
+#include <set>
+
+#include "io/error.h"
+#include "io/lammps_dump.h"
+#include "io/store.h"
+#include "partition/import.h"
+#include "partition/layout.h"
+#include "test_util.h"
+
+namespace mvis {
+namespace {
+
+using test::TempDir;
+
+/// A dump with clustered points (a dense ball and a sparse cloud) so the
+/// k-d split has to balance, plus an extra scalar column.
+std::string make_dump(uint64_t n, uint64_t seed, bool shuffle_ids = true) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<int64_t> ids(n);
+  for (uint64_t i = 0; i < n; ++i) ids[i] = static_cast<int64_t>(i + 1);
+  if (shuffle_ids) std::shuffle(ids.begin(), ids.end(), rng);
+  std::string s = fmt::format("ITEM: TIMESTEP\n5\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS ff ff ff\n0 100\n0 50\n0 20\n"
+                              "ITEM: ATOMS id type x y z c_pe\n",
+                              n);
+  for (uint64_t i = 0; i < n; ++i) {
+    double x, y, z;
+    if (i % 3 == 0) {
+      x = 100 * u(rng), y = 50 * u(rng), z = 20 * u(rng);
+    } else {  // dense ball around (20, 25, 10)
+      double r = 8 * std::cbrt(u(rng)), th = std::acos(2 * u(rng) - 1), ph = 2 * M_PI * u(rng);
+      x = 20 + r * std::sin(th) * std::cos(ph), y = 25 + r * std::sin(th) * std::sin(ph), z = 10 + r * std::cos(th);
+    }
+    s += fmt::format("{} {} {:.6f} {:.6f} {:.6f} {:.4f}\n", ids[i], 1 + i % 2, x, y, z, -3.5 + u(rng));
+  }
+  return s;
+}
+
+struct Atom {
+  Vec3 p;
+  int32_t species;
+  double pe;
+};
+
+std::map<int64_t, Atom> read_input(const std::string& path) {
+  LammpsDumpReader r(path);
+  std::map<int64_t, Atom> out;
+  r.stream([&](const AtomBatch& b, uint64_t) {
+    for (size_t i = 0; i < b.size(); ++i) out[b.id[i]] = Atom{b.pos(i), b.species[i], b.scalars[0][i]};
+  });
+  SpeciesTable t;
+  auto remap = r.final_species_order(t);
+  for (auto& [id, a] : out) a.species = remap[a.species];
+  return out;
+}
+
+ImportOptions opts(const std::string& in, const std::string& out, uint64_t brick_atoms, uint64_t mem) {
+  ImportOptions o;
+  o.input = in;
+  o.output = out;
+  o.brick_atoms = brick_atoms;
+  o.mem_bytes = mem;
+  o.force = true;
+  return o;
+}
+
+TEST(Histogram, CellAgreesWithPlanes) {
+  Histogram h({0, 0, 0}, {1, 3, 7}, 1000);
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(-0.1, 1.1);
+  for (int t = 0; t < 20000; ++t) {
+    Vec3 p{u(rng), 3 * u(rng), 7 * u(rng)};
+    // also exactly on planes
+    if (t % 4 == 0) p[0] = h.plane(0, t % h.dims()[0]);
+    const size_t c = h.cell(p);
+    const int i = static_cast<int>(c % h.dims()[0]);
+    const int j = static_cast<int>((c / h.dims()[0]) % h.dims()[1]);
+    const int k = static_cast<int>(c / (static_cast<size_t>(h.dims()[0]) * h.dims()[1]));
+    const int idx[3] = {i, j, k};
+    for (int a = 0; a < 3; ++a) {
+      if (idx[a] > 0) {
+        ASSERT_GE(p[a], h.plane(a, idx[a]));
+      }
+      if (idx[a] < h.dims()[a] - 1) {
+        ASSERT_LT(p[a], h.plane(a, idx[a] + 1));
+      }
+    }
+  }
+}
+
+TEST(Import, ReadBackMatchesInputAndBricksPartitionAtoms) {
+  TempDir d;
+  const uint64_t n = 30000;
+  test::write_file(d.file("in.dump"), make_dump(n, 11));
+  const auto input = read_input(d.file("in.dump"));
+  ImportReport rep = import_atoms(opts(d.file("in.dump"), d.file("s.h5"), 2000, 64u << 20));
+  EXPECT_EQ(rep.atoms, n);
+  EXPECT_GE(rep.bricks, 15u);
+  EXPECT_LE(rep.max_brick, 2 * 2000u) << "bricks should be balanced by atom count";
+  auto st = Store::open(d.file("s.h5"));
+  EXPECT_EQ(st->meta().atoms, n);
+  EXPECT_EQ(st->meta().timestep, 5);
+  ASSERT_EQ(st->meta().scalar_names, std::vector<std::string>{"c_pe"});
+  EXPECT_EQ(st->meta().species[0].name, "type1");
+  std::set<int64_t> seen;
+  uint64_t total = 0;
+  for (size_t b = 0; b < st->bricks().size(); ++b) {
+    const BrickInfo& br = st->bricks()[b];
+    AtomBatch a;
+    st->read_brick(b, a);
+    ASSERT_EQ(a.size(), br.count);
+    total += a.size();
+    for (size_t i = 0; i < a.size(); ++i) {
+      const Vec3 p = a.pos(i);
+      ASSERT_TRUE(br.owns(p)) << "atom " << a.id[i] << " outside brick " << b;
+      for (int ax = 0; ax < 3; ++ax) {
+        ASSERT_GE(p[ax], br.atom_lo[ax]);
+        ASSERT_LE(p[ax], br.atom_hi[ax]);
+      }
+      // no other brick owns it
+      int owners = 0;
+      for (const auto& o : st->bricks()) owners += o.owns(p);
+      ASSERT_EQ(owners, 1);
+      ASSERT_TRUE(seen.insert(a.id[i]).second) << "atom " << a.id[i] << " twice";
+      const Atom& in = input.at(a.id[i]);
+      ASSERT_EQ(p, in.p);  // identical doubles: stored as float64
+      ASSERT_EQ(a.species[i], in.species);
+      ASSERT_EQ(a.scalars[0][i], in.pe);
+    }
+  }
+  EXPECT_EQ(total, n);
+  EXPECT_EQ(seen.size(), n);
+}
+
+TEST(Import, SameBytesForThreadsAndMemory) {
+  TempDir d;
+  test::write_file(d.file("in.dump"), make_dump(60000, 5));
+  std::string ref;
+  int run = 0;
+  for (int threads : {1, 2}) {
+    for (uint64_t mem : {uint64_t{32} << 20, uint64_t{2} << 30}) {
+      tbb::global_control c(tbb::global_control::max_allowed_parallelism, threads);
+      const std::string out = d.file(fmt::format("s{}.h5", run++));
+      ImportOptions o = opts(d.file("in.dump"), out, 1000, mem);
+      import_atoms(o);
+      const std::string bytes = test::read_file(out);
+      if (ref.empty()) ref = bytes;
+      else EXPECT_TRUE(bytes == ref) << "threads " << threads << " mem " << mem;
+    }
+  }
+}
+
+TEST(Import, SpillRoundsGiveTheSameStoreAsInMemory) {
+  // 32M budget with tiny bricks forces the on-disk spill and many rounds.
+  TempDir d;
+  test::write_file(d.file("in.dump"), make_dump(200000, 9));
+  import_atoms(opts(d.file("in.dump"), d.file("a.h5"), 5000, 32u << 20));
+  import_atoms(opts(d.file("in.dump"), d.file("b.h5"), 5000, 4ull << 30));
+  EXPECT_TRUE(test::read_file(d.file("a.h5")) == test::read_file(d.file("b.h5")));
+  // the spill is gone
+  for (const auto& e : std::filesystem::directory_iterator(d.path()))
+    EXPECT_EQ(e.path().string().find("spill"), std::string::npos) << e.path();
+}
+
+TEST(Import, DuplicateIdsAreReportedWithBothLines) {
+  TempDir d;
+  const std::string head = "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n4\nITEM: BOX BOUNDS pp pp pp\n0 1\n0 1\n0 1\nITEM: ATOMS id type x y z\n";
+  for (const char* ids : {"5 6 7 6", "-5 9000000000000000000 7 -5"}) {  // bitmap and sorting paths
+    int64_t v[4];
+    std::sscanf(ids, "%ld %ld %ld %ld", &v[0], &v[1], &v[2], &v[3]);
+    std::string s = head;
+    for (int i = 0; i < 4; ++i) s += fmt::format("{} 1 0.{} 0.5 0.5\n", v[i], i + 1);
+    test::write_file(d.file("dup.dump"), s);
+    try {
+      import_atoms(opts(d.file("dup.dump"), d.file("dup.h5"), 100, 64u << 20));
+      FAIL() << "no error for " << ids;
+    } catch (const InputError& e) {
+      const std::string m = e.what();
+      EXPECT_NE(m.find("duplicate atom id"), std::string::npos) << m;
+      EXPECT_NE(m.find(d.file("dup.dump") + ":13"), std::string::npos) << m;  // second occurrence
+    }
+    EXPECT_FALSE(std::filesystem::exists(d.file("dup.h5")));
+  }
+}
+
+TEST(Import, ExistingOutputNeedsForce) {
+  TempDir d;
+  test::write_file(d.file("in.dump"), make_dump(100, 1));
+  test::write_file(d.file("s.h5"), "precious");
+  ImportOptions o = opts(d.file("in.dump"), d.file("s.h5"), 100, 64u << 20);
+  o.force = false;
+  EXPECT_THROW(import_atoms(o), UsageError);
+  EXPECT_EQ(test::read_file(d.file("s.h5")), "precious");
+}
+
+TEST(Import, BadInputLeavesNoOutput) {
+  TempDir d;
+  std::string s = make_dump(5000, 2);
+  s.resize(s.size() / 2);  // truncated
+  test::write_file(d.file("cut.dump"), s);
+  EXPECT_THROW(import_atoms(opts(d.file("cut.dump"), d.file("o.h5"), 100, 64u << 20)), InputError);
+  EXPECT_EQ(std::distance(std::filesystem::directory_iterator(d.path()), {}), 1) << "only the input remains";
+  EXPECT_FALSE(std::filesystem::exists(d.file("o.h5")));
+}
+
+TEST(Import, ParametersAreCheckedFirst) {
+  TempDir d;
+  test::write_file(d.file("in.dump"), make_dump(100, 1));
+  EXPECT_THROW(import_atoms(opts(d.file("in.dump"), d.file("s.h5"), 4, 64u << 20)), UsageError);
+  EXPECT_THROW(import_atoms(opts(d.file("in.dump"), d.file("s.h5"), 100, 1u << 20)), UsageError);
+  EXPECT_THROW(import_atoms(opts(d.file("in.dump"), d.file("s.h5"), 10000000, 32u << 20)), UsageError);
+  EXPECT_THROW(import_atoms(opts(d.file("missing.dump"), d.file("s.h5"), 100, 64u << 20)), IoError);
+  EXPECT_THROW(import_atoms(opts(d.file("in.dump"), d.file("nodir/s.h5"), 100, 64u << 20)), IoError);
+}
+
+TEST(Morton, OrdersAlongTheCurve) {
+  const Vec3 lo{0, 0, 0}, hi{1, 1, 1};
+  EXPECT_EQ(morton_key({0, 0, 0}, lo, hi), 0u);
+  EXPECT_LT(morton_key({0.1, 0.1, 0.1}, lo, hi), morton_key({0.9, 0.9, 0.9}, lo, hi));
+  EXPECT_EQ(morton_key({0.5, 0, 0}, lo, hi), 1ull << 60);  // top bit of x sits at 3*20+0
+}
+
+}  // namespace
+}  // namespace mvis

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 package mvis needs to build, test, run the demo
+# and the benchmarks. Idempotent: does nothing when all are present.
+set -euo pipefail
+
+PACKAGES=(
+  # toolchain
+  g++ cmake ninja-build pkg-config ccache make
+  # libraries (see README, "Dependencies")
+  libhdf5-dev libtbb-dev libfmt-dev libcli11-dev libtomlplusplus-dev
+  zlib1g-dev libdeflate-dev libpng-dev libgtest-dev
+  # test oracles and benchmark helpers
+  python3 python3-numpy python3-ase python3-h5py time
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "setup-deps: all ${#PACKAGES[@]} packages present"
+  exit 0
+fi
+
+echo "setup-deps: installing ${missing[*]}"
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -qq
+$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
