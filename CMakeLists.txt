@@ -30,6 +30,7 @@ add_library(mvis_sanitize INTERFACE)
 if(MVIS_SANITIZE)
   target_compile_options(mvis_sanitize INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer)
   target_link_options(mvis_sanitize INTERFACE -fsanitize=address,undefined)
+  target_compile_definitions(mvis_sanitize INTERFACE MVIS_SANITIZE=1)
 endif()
 add_library(mvis::sanitize ALIAS mvis_sanitize)
 

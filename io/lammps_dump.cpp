@@ -6,6 +6,8 @@
 #include <zlib.h>
 
 #include <algorithm>
+#include <atomic>
+#include <exception>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -422,8 +424,8 @@ void LammpsDumpReader::stream(const AtomSink& sink) {
   };
 
   std::vector<int32_t> map;
+  std::exception_ptr pending_error;
   auto deliver = [&](Parsed* pb) {
-    std::unique_ptr<Parsed> owned(pb);
     if (!pb->error.empty()) {
       if (pb->io_error) throw IoError(pb->error);
       throw InputError(pb->error);
@@ -461,7 +463,7 @@ void LammpsDumpReader::stream(const AtomSink& sink) {
   };
 
   const size_t tokens = std::max(4, 2 * tbb::this_task_arena::max_concurrency());
-  bool failed = false;
+  std::atomic<bool> failed{false};
   const size_t block_lines = std::max<size_t>(1, opt_.block_lines);
   tbb::parallel_pipeline(
       tokens,
@@ -500,7 +502,19 @@ void LammpsDumpReader::stream(const AtomSink& sink) {
                                               std::unique_ptr<Block> owned(blk);
                                               return parse(blk);
                                             }) &
-          tbb::make_filter<Parsed*, void>(tbb::filter_mode::serial_in_order, deliver));
+          tbb::make_filter<Parsed*, void>(tbb::filter_mode::serial_in_order, [&](Parsed* pb) {
+            // Nothing may throw out of the pipeline: blocks in flight would
+            // leak. The first failure (in file order) is kept and rethrown.
+            std::unique_ptr<Parsed> owned(pb);
+            if (pending_error) return;
+            try {
+              deliver(pb);
+            } catch (...) {
+              pending_error = std::current_exception();
+              failed = true;
+            }
+          }));
+  if (pending_error) std::rethrow_exception(pending_error);
 
   // Anything after the frame must be another frame (or nothing).
   std::string_view line;

@@ -188,6 +188,9 @@ TEST(Gen, DeterministicExactAndPhysical) {
 }
 
 TEST(Memory, ImportStaysBoundedOnAnInputFarLargerThanMem) {
+#ifdef MVIS_SANITIZE
+  GTEST_SKIP() << "sanitizer shadow memory makes RSS meaningless";
+#endif
   TempDir d;
   ASSERT_EQ(run_mvis(fmt::format("gen random -o {} --atoms 2000000", d.file("big.dump"))).code, 0);
   const auto input_bytes = std::filesystem::file_size(d.file("big.dump"));
