@@ -56,6 +56,8 @@ target_compile_definitions(mvis_hdf5 INTERFACE ${HDF5_DEFINITIONS})
 add_subdirectory(io)
 add_subdirectory(partition)
 add_subdirectory(stream)
+add_subdirectory(prep)
+add_subdirectory(render)
 add_subdirectory(tools)
 
 if(MVIS_BUILD_TESTS)

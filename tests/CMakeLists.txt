@@ -13,6 +13,8 @@ mvis_test(io_test mvis::io ZLIB::ZLIB)
 mvis_test(partition_test mvis::partition)
 mvis_test(stream_test mvis::stream mvis::partition)
 mvis_test(cli_test mvis::io)
+mvis_test(prep_test mvis::prep)
+mvis_test(render_test mvis::render)
 
 # Peers as oracles: ASE reads the same LAMMPS dumps, h5py reads the store.
 add_test(NAME oracle.ase_and_h5py

@@ -5,7 +5,7 @@ add_library(mvis::tools ALIAS mvis_tools)
 target_include_directories(mvis_tools PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(mvis_tools PRIVATE MVIS_VERSION="${PROJECT_VERSION}")
 target_link_libraries(mvis_tools
-  PUBLIC mvis::io mvis::partition mvis::stream
+  PUBLIC mvis::io mvis::partition mvis::stream mvis::prep mvis::render
   PRIVATE CLI11::CLI11 TBB::tbb mvis::warnings mvis::sanitize)
 
 add_executable(mvis main.cpp)

@@ -1,0 +1,46 @@
+/// @file certify.h
+/// @brief The stitching rules of DESIGN.md as geometry: circumspheres, the
+/// certificate that a tetrahedron found with a halo is globally Delaunay,
+/// the halo width an alpha filter needs, and ownership of a global tet.
+/// @note Pure geometry on mvis types; the CGAL triangulation that feeds it
+/// stays inside prep/ (tetrahedralization issue).
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <optional>
+
+#include "io/box.h"
+
+namespace mvis {
+
+struct Sphere {
+  Vec3 center;
+  double radius;
+};
+
+/// Circumsphere of a tetrahedron; nullopt when it is flat (volume ~ 0
+/// relative to its edge lengths), where no finite sphere exists.
+std::optional<Sphere> circumsphere(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d);
+
+/// True when the sphere lies in the region whose atoms the brick has seen:
+/// the brick region [lo, hi) grown by h, plus everything outside the
+/// bounding box of all atoms [all_lo, all_hi] (no atoms live there). Then no
+/// atom outside the local set can lie inside the sphere, so the local tet is
+/// a tet of the global Delaunay triangulation. Conservative: a sphere that
+/// fails may still be fine (the caller widens the halo), a sphere that
+/// passes is always fine.
+bool certified(const Sphere& s, const Vec3& lo, const Vec3& hi, double h, const Vec3& all_lo,
+               const Vec3& all_hi);
+
+/// Halo width that certifies every tet an alpha filter keeps: a kept tet has
+/// circumradius <= alpha and a vertex inside the brick, so its sphere lies
+/// within 2*alpha of the brick.
+inline double halo_for_alpha(double alpha) { return 2.0 * alpha; }
+
+/// Index (0..3) of the vertex with the lowest global id: the brick that
+/// owns this vertex emits the tet, so each global tet is written once. An
+/// integer rule: no computed point can make two bricks disagree.
+int owner_vertex(const std::array<int64_t, 4>& ids);
+
+}  // namespace mvis

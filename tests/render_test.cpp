@@ -1,0 +1,65 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "io/error.h"
+#include "render/camera.h"
+
+namespace mvis {
+namespace {
+
+TEST(Camera, PresetsLookAlongTheirAxis) {
+  EXPECT_NEAR(Camera::preset("+x").forward()[0], -1, 1e-12);
+  EXPECT_NEAR(Camera::preset("-y").forward()[1], 1, 1e-12);
+  EXPECT_NEAR(Camera::preset("+z").forward()[2], -1, 1e-12);
+  const Vec3 iso = Camera::preset("iso").forward();
+  EXPECT_NEAR(iso[0], -1 / std::sqrt(3.0), 1e-12);
+  EXPECT_THROW(Camera::preset("sideways"), UsageError);
+}
+
+TEST(Camera, FitKeepsTheWholeBoxInViewAndCentred) {
+  const Vec3 lo{-3, 10, 2}, hi{17, 14, 40};
+  for (const auto& name : Camera::preset_names()) {
+    for (bool ortho : {false, true}) {
+      for (auto [w, h] : {std::pair{1024, 768}, std::pair{300, 900}}) {
+        Camera c = Camera::preset(name);
+        c.orthographic = ortho;
+        c.fit(lo, hi, double(w) / h);
+        const Vec3 mid = c.project(0.5 * (lo + hi), w, h);
+        EXPECT_NEAR(mid[0], w / 2.0, 1e-6) << name;
+        EXPECT_NEAR(mid[1], h / 2.0, 1e-6) << name;
+        for (int k = 0; k < 8; ++k) {
+          const Vec3 p{k & 1 ? hi[0] : lo[0], k & 2 ? hi[1] : lo[1], k & 4 ? hi[2] : lo[2]};
+          const Vec3 q = c.project(p, w, h);
+          EXPECT_GE(q[0], 0) << name;
+          EXPECT_LE(q[0], w) << name;
+          EXPECT_GE(q[1], 0) << name;
+          EXPECT_LE(q[1], h) << name;
+          EXPECT_GT(q[2], c.near_plane * 0.999) << name;
+          EXPECT_LT(q[2], c.far_plane * 1.001) << name;
+        }
+      }
+    }
+  }
+}
+
+TEST(Camera, ImageAxesAndOrbit) {
+  Camera c = Camera::preset("+z");  // looking down -z with y up
+  c.fit({-1, -1, -1}, {1, 1, 1}, 1.0);
+  const Vec3 right = c.project({1, 0, 0}, 100, 100), top = c.project({0, 1, 0}, 100, 100);
+  EXPECT_GT(right[0], 50);  // +x to the right
+  EXPECT_LT(top[1], 50);    // +y up (pixel rows grow downwards)
+  Camera o = Camera::preset("+x");
+  const Vec3 eye0 = o.eye;
+  for (int i = 0; i < 8; ++i) o.orbit(45, 0);
+  for (int a = 0; a < 3; ++a) EXPECT_NEAR(o.eye[a], eye0[a], 1e-9);
+  o.orbit(90, 0);  // +x -> +y around z
+  EXPECT_NEAR(o.eye[1], norm(eye0), 1e-9);
+  o.orbit(0, 30);
+  EXPECT_NEAR(std::asin(o.eye[2] / norm(o.eye)) * 180 / M_PI, 30, 1e-9);
+  o.orbit(0, 80);  // clamped short of the pole
+  EXPECT_NEAR(std::asin(o.eye[2] / norm(o.eye)) * 180 / M_PI, 89, 1e-9);
+}
+
+}  // namespace
+}  // namespace mvis
