@@ -23,7 +23,9 @@ endif()
 # what it wants instead of one global flag soup.
 add_library(mvis_warnings INTERFACE)
 target_compile_options(mvis_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow=local
-  -Wnon-virtual-dtor -Wcast-align -Wnull-dereference $<$<BOOL:${MVIS_WERROR}>:-Werror>)
+  -Wnon-virtual-dtor -Wcast-align $<$<BOOL:${MVIS_WERROR}>:-Werror>)
+# (-Wnull-dereference left out: GCC 12 reports false positives inside
+# std::vector::resize when inlined into TBB pipeline filters.)
 add_library(mvis::warnings ALIAS mvis_warnings)
 
 add_library(mvis_sanitize INTERFACE)

@@ -4,7 +4,9 @@
 #include <fmt/format.h>
 #include <sys/stat.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_pipeline.h>
 #include <tbb/parallel_sort.h>
+#include <tbb/task_arena.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -13,6 +15,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <memory>
 
 #include "io/error.h"
 #include "io/progress.h"
@@ -209,16 +212,19 @@ ImportReport import_atoms(const ImportOptions& opt) {
   // Working memory of one round: records plus sort keys and one brick in
   // struct-of-arrays form for the writer.
   const uint64_t round_budget = opt.mem_bytes / 2;
-  const uint64_t per_atom_round = 2 * R + 24;  // records + sort keys + struct-of-arrays copy
-  if (opt.brick_atoms * per_atom_round > round_budget)
+  // A round holds records (R bytes an atom); the bricks being sorted also
+  // need keys and their struct-of-arrays copy (R + 24), checked below.
+  const uint64_t per_atom_round = R;
+  const uint64_t threads = static_cast<uint64_t>(std::max(1, tbb::this_task_arena::max_concurrency()));
+  if (opt.brick_atoms * (R + threads * (R + 24)) > round_budget)
     throw UsageError(fmt::format("--brick-atoms {} needs about {} per brick, more than --mem {} allows; "
                                  "lower --brick-atoms or raise --mem",
-                                 opt.brick_atoms, format_bytes(double(opt.brick_atoms) * per_atom_round),
+                                 opt.brick_atoms, format_bytes(double(opt.brick_atoms) * (R + threads * (R + 24))),
                                  format_bytes(opt.mem_bytes)));
 
   const std::string tmpdir = opt.tmp_dir.empty() ? dir_of(opt.output) : opt.tmp_dir;
   // Small inputs never touch the disk: the whole spill fits one round.
-  const bool in_memory = n * per_atom_round <= round_budget;
+  const bool in_memory = n * per_atom_round + threads * opt.brick_atoms * (R + 24) <= round_budget;
   Spill spill(tmpdir + "/." + base_of(opt.output) + ".spill.tmp", in_memory, in_memory ? n * R : 0);
 
   // The histogram spans the cell from the header, so pass 1 can fill it;
@@ -302,7 +308,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
   MVIS_CHECK(spill.size() == n * R);
   SpeciesTable species;
   const std::vector<int32_t> remap = reader->final_species_order(species);
-  const size_t scan_chunk = std::max<size_t>(1024, (4u << 20) / R);
+  const size_t scan_chunk = std::max<size_t>(1024, (16u << 20) / R);
 
   if (!bitmap_ok) {
     // Negative or huge ids: hash-partition into rounds that fit the budget
@@ -391,71 +397,121 @@ ImportReport import_atoms(const ImportOptions& opt) {
   }
   StoreWriter writer(opt.output, opt.force, meta, nb);
 
-  // ---- rounds: consecutive bricks whose atoms fit the budget.
+  // ---- rounds: consecutive bricks whose atoms fit the budget. A round
+  // holds its records; bricks are then sorted and converted a group of
+  // `threads` at a time, so only those need their sort keys and the
+  // struct-of-arrays copy the store takes.
   Progress prog("import: writing bricks", n, "atoms");
-  const uint64_t cap = std::max<uint64_t>(1, round_budget / per_atom_round);
+  uint64_t max_count = 0;
+  for (const auto& br : bricks) max_count = std::max(max_count, br.count);
+  const size_t group = static_cast<size_t>(std::max(1, tbb::this_task_arena::max_concurrency()));
+  const uint64_t group_bytes = group * max_count * (R + 24);
+  if (group_bytes + max_count * R > round_budget)
+    throw UsageError(fmt::format("the largest brick ({} atoms) needs {} with {} threads, more than --mem {} "
+                                 "allows; lower --brick-atoms or --threads, or raise --mem",
+                                 max_count, format_bytes(double(group_bytes + max_count * R)), group,
+                                 format_bytes(opt.mem_bytes)));
+  const uint64_t cap = std::max<uint64_t>(1, (round_budget - group_bytes) / R);
   ImportReport rep;
   size_t b0 = 0;
   std::vector<unsigned char> buf;
-  AtomBatch out;
-  out.scalar_names = hdr.scalar_names;
+  constexpr size_t kSlices = 16;  // fixed split of a scan chunk for the parallel gather
   while (b0 < nb) {
     size_t b1 = b0;
     uint64_t atoms = 0;
     while (b1 < nb && (b1 == b0 || atoms + bricks[b1].count <= cap)) atoms += bricks[b1++].count;
     ++rep.rounds;
     const uint64_t base = bricks[b0].offset;
-    buf.assign(atoms * R, 0);
-    std::vector<uint64_t> cursor(b1 - b0, 0);
+    const size_t nr = b1 - b0;
+    buf.resize(atoms * R);
+    std::vector<uint64_t> cursor(nr, 0);
+    std::vector<uint64_t> start(kSlices * nr);
     spill.scan(R, scan_chunk, [&](const unsigned char* p, size_t m, uint64_t) {
-      for (size_t i = 0; i < m; ++i) {
-        const uint32_t b = layout.brick_of_cell(Record{p + i * R}.cell());
-        if (b < b0 || b >= b1) continue;
-        const uint64_t row = bricks[b].offset - base + cursor[b - b0]++;
-        std::memcpy(buf.data() + row * R, p + i * R, R);
-      }
+      // Count per slice and brick, place each slice after the ones before
+      // it, then copy in parallel. The order inside a brick does not matter:
+      // the Morton sort below fixes it.
+      const size_t per = (m + kSlices - 1) / kSlices;
+      std::fill(start.begin(), start.end(), 0);
+      tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
+        for (size_t i = sl * per; i < std::min(m, (sl + 1) * per); ++i) {
+          const uint32_t b = layout.brick_of_cell(Record{p + i * R}.cell());
+          if (b >= b0 && b < b1) ++start[sl * nr + (b - b0)];
+        }
+      });
+      for (size_t b = 0; b < nr; ++b)
+        for (size_t sl = 0; sl < kSlices; ++sl) {
+          const uint64_t c = start[sl * nr + b];
+          start[sl * nr + b] = cursor[b];
+          cursor[b] += c;
+        }
+      tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
+        uint64_t* at = &start[sl * nr];
+        for (size_t i = sl * per; i < std::min(m, (sl + 1) * per); ++i) {
+          const uint32_t b = layout.brick_of_cell(Record{p + i * R}.cell());
+          if (b < b0 || b >= b1) continue;
+          const uint64_t row = bricks[b].offset - base + at[b - b0]++;
+          std::memcpy(buf.data() + row * R, p + i * R, R);
+        }
+      });
     });
     for (size_t b = b0; b < b1; ++b) MVIS_CHECK(cursor[b - b0] == bricks[b].count);
     timing_mark("import.gather");
     // Sort each brick along a Morton curve (ties by id: ids are unique, so
-    // the order depends only on the atoms, not on the scan) and scatter it
-    // into the struct-of-arrays the store takes.
-    out.position.resize(3 * atoms);
-    out.id.resize(atoms);
-    out.species.resize(atoms);
-    out.scalars.assign(lay.nscalars, std::vector<double>(atoms));
-    tbb::parallel_for(b0, b1, [&](size_t b) {
-      BrickInfo& br = bricks[b];
-      const uint64_t s = br.offset - base;
-      struct Key {
-        uint64_t morton;
-        int64_t id;
-        uint32_t row;
-      };
-      std::vector<Key> keys(br.count);
-      for (uint64_t i = 0; i < br.count; ++i) {
-        const Record r{buf.data() + (s + i) * R};
-        const Vec3 q = r.pos();
-        for (int a = 0; a < 3; ++a) {
-          br.atom_lo[a] = std::min(br.atom_lo[a], q[a]);
-          br.atom_hi[a] = std::max(br.atom_hi[a], q[a]);
-        }
-        keys[i] = {morton_key(q, br.lo, br.hi), r.id(), static_cast<uint32_t>(i)};
-      }
-      std::sort(keys.begin(), keys.end(), [](const Key& x, const Key& y) {
-        return x.morton != y.morton ? x.morton < y.morton : x.id < y.id;
-      });
-      for (uint64_t i = 0; i < br.count; ++i) {
-        const Record r{buf.data() + (s + keys[i].row) * R};
-        const uint64_t o = s + i;
-        std::memcpy(&out.position[3 * o], r.p, 24);
-        out.id[o] = r.id();
-        out.species[o] = remap.at(r.species());
-        for (size_t k = 0; k < lay.nscalars; ++k) out.scalars[k][o] = r.scalar(k);
-      }
-    });
-    timing_mark("import.sort");
-    writer.append_atoms(out, 0, atoms);
+    // the order depends only on the atoms, not on the scan), in parallel,
+    // while the store takes the bricks before it in order.
+    size_t next_brick = b0;
+    tbb::parallel_pipeline(
+        group + 1,
+        tbb::make_filter<void, size_t>(tbb::filter_mode::serial_in_order,
+                                       [&](tbb::flow_control& fc) -> size_t {
+                                         if (next_brick >= b1) {
+                                           fc.stop();
+                                           return 0;
+                                         }
+                                         return next_brick++;
+                                       }) &
+            tbb::make_filter<size_t, std::shared_ptr<AtomBatch>>(
+                tbb::filter_mode::parallel,
+                [&](size_t b) {
+                  BrickInfo& br = bricks[b];
+                  const uint64_t s = br.offset - base;
+                  struct Key {
+                    uint64_t morton;
+                    int64_t id;
+                    uint32_t row;
+                  };
+                  std::vector<Key> keys(br.count);
+                  for (uint64_t i = 0; i < br.count; ++i) {
+                    const Record r{buf.data() + (s + i) * R};
+                    const Vec3 q = r.pos();
+                    for (int a = 0; a < 3; ++a) {
+                      br.atom_lo[a] = std::min(br.atom_lo[a], q[a]);
+                      br.atom_hi[a] = std::max(br.atom_hi[a], q[a]);
+                    }
+                    keys[i] = {morton_key(q, br.lo, br.hi), r.id(), static_cast<uint32_t>(i)};
+                  }
+                  std::sort(keys.begin(), keys.end(), [](const Key& x, const Key& y) {
+                    return x.morton != y.morton ? x.morton < y.morton : x.id < y.id;
+                  });
+                  AtomBatch o;
+                  const size_t m = br.count;
+                  o.position.resize(3 * m);
+                  o.id.resize(m);
+                  o.species.resize(m);
+                  o.scalars.assign(lay.nscalars, std::vector<double>(m));
+                  for (uint64_t i = 0; i < m; ++i) {
+                    const Record r{buf.data() + (s + keys[i].row) * R};
+                    std::memcpy(&o.position[3 * i], r.p, 24);
+                    o.id[i] = r.id();
+                    o.species[i] = remap[static_cast<size_t>(r.species())];
+                    for (size_t k = 0; k < lay.nscalars; ++k) o.scalars[k][i] = r.scalar(k);
+                  }
+                  return std::make_shared<AtomBatch>(std::move(o));
+                }) &
+            tbb::make_filter<std::shared_ptr<AtomBatch>, void>(
+                tbb::filter_mode::serial_in_order,
+                [&](const std::shared_ptr<AtomBatch>& o) { writer.append_atoms(*o, 0, o->size()); }));
+    timing_mark("import.sort+write");
     prog.update(bricks[b1 - 1].offset + bricks[b1 - 1].count);
     b0 = b1;
   }
