@@ -21,8 +21,12 @@ void init() {
     // No library shutdown at exit: after a failed write (full disk) HDF5
     // would try to flush the abandoned file again and crash on the way out.
     H5dont_atexit();
-    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
   });
+  thread_local bool quiet = false;
+  if (!quiet) {
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+    quiet = true;
+  }
 }
 
 Id& Id::operator=(Id&& o) noexcept {

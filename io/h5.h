@@ -13,8 +13,20 @@
 namespace mvis::h5 {
 
 std::recursive_mutex& h5_mutex();
-/// Silences HDF5's own error printing once per process (we report errors).
+/// Silences HDF5's own error printing (we report errors) and disables its
+/// exit handler. Debian's HDF5 keeps error settings per thread, so this
+/// runs once per thread that calls HDF5.
 void init();
+
+/// Held around every HDF5 call: serialises them and makes sure the calling
+/// thread (a TBB worker, say) is initialised.
+class Lock {
+ public:
+  Lock() : lock_(h5_mutex()) { init(); }
+
+ private:
+  std::lock_guard<std::recursive_mutex> lock_;
+};
 
 class Id {
  public:

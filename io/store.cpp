@@ -55,8 +55,7 @@ struct StoreWriter::Impl {
 
 StoreWriter::StoreWriter(const std::string& path, bool force, const StoreMeta& meta, size_t nbricks)
     : impl_(std::make_unique<Impl>()) {
-  h5::init();
-  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  h5::Lock lock;
   Impl& s = *impl_;
   s.path = path;
   s.tmp = path + ".tmp";
@@ -161,7 +160,7 @@ void StoreWriter::create_layout() {
 
 StoreWriter::~StoreWriter() {
   if (!impl_->committed) {
-    std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+    h5::Lock lock;
     impl_->pos.reset();
     impl_->species.reset();
     impl_->id.reset();
@@ -182,7 +181,7 @@ void StoreWriter::append_atoms(const AtomBatch& b, size_t begin, size_t n) {
 }
 
 void StoreWriter::append_atoms_unchecked(const AtomBatch& b, size_t begin, size_t n) {
-  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  h5::Lock lock;
   Impl& s = *impl_;
   s.meta.species_count.resize(s.meta.species.size(), 0);
   for (size_t i = begin; i < begin + n; ++i) {
@@ -220,7 +219,7 @@ void StoreWriter::commit() {
 }
 
 void StoreWriter::commit_unchecked() {
-  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  h5::Lock lock;
   Impl& s = *impl_;
   for (auto* w : s.writers()) w->finish();
   h5::ChunkedWriter::write_group(s.writers(), s.pos->ready());
@@ -283,7 +282,7 @@ struct Store::Impl {
 
 Store::Store() : impl_(std::make_unique<Impl>()) {}
 Store::~Store() {
-  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  h5::Lock lock;
   impl_.reset();
 }
 
@@ -299,7 +298,7 @@ std::unique_ptr<Store> Store::open(const std::string& path) {
   if (!file_exists(path)) throw IoError(fmt::format("{}: no such file", path));
   if (::access(path.c_str(), R_OK) != 0) throw IoError(fmt::format("{}: not readable", path));
   if (!is_hdf5(path)) throw InputError(fmt::format("{}: not an HDF5 file (not an mvis store)", path));
-  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  h5::Lock lock;
   std::unique_ptr<Store> st(new Store);
   Impl& s = *st->impl_;
   s.path = path;
@@ -408,7 +407,7 @@ const StoreMeta& Store::meta() const { return impl_->meta; }
 const std::vector<BrickInfo>& Store::bricks() const { return impl_->bricks; }
 
 std::map<std::string, StageStatus> Store::stages() const {
-  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  h5::Lock lock;
   std::map<std::string, StageStatus> out;
   for (const char* name : {"import", "tetra", "surface", "defects", "simplify"}) {
     const std::string p = std::string("/mvis/stages/") + name + "/status";
@@ -450,7 +449,7 @@ void Store::read_atoms(uint64_t offset, uint64_t count, AtomBatch& out, bool sca
   out.scalar_names = scalars ? s.meta.scalar_names : std::vector<std::string>{};
   out.scalars.assign(out.scalar_names.size(), std::vector<double>(count));
   if (count == 0) return;
-  std::lock_guard<std::recursive_mutex> lock(h5::h5_mutex());
+  h5::Lock lock;
   try {
     read_rows(s.pos, H5T_NATIVE_DOUBLE, offset, count, 3, out.position.data(), "/particles/all/position");
     read_rows(s.species, H5T_NATIVE_INT32, offset, count, 1, out.species.data(), "/particles/all/species");
