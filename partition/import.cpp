@@ -261,7 +261,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
   int64_t dup_id = 0;
   uint64_t dup_second = std::numeric_limits<uint64_t>::max();
   {
-    Progress prog("import: reading " + base_of(opt.input), reader->file_size(), "B");
+    Progress prog("import: reading " + base_of(opt.input), n, "atoms");
     std::vector<unsigned char> buf;
     reader->stream([&](const AtomBatch& b, uint64_t first) {
       const size_t m = b.size();
@@ -299,7 +299,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
         }
       }
       spill.append(buf.data(), buf.size());
-      prog.update(reader->disk_offset());
+      prog.update(first + m);
     });
     prog.finish();
   }

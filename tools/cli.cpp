@@ -178,7 +178,7 @@ InfoData info_input(const std::string& path, const ReadOptions& ro) {
   d.lo = {inf, inf, inf};
   d.hi = {-inf, -inf, -inf};
   std::vector<uint64_t> counts;
-  Progress prog("info: reading", r->file_size(), "B");
+  Progress prog("info: reading", r->header().atoms, "atoms");
   r->stream([&](const AtomBatch& b, uint64_t) {
     for (size_t i = 0; i < b.size(); ++i) {
       const size_t s = static_cast<size_t>(b.species[i]);
@@ -190,7 +190,7 @@ InfoData info_input(const std::string& path, const ReadOptions& ro) {
       }
     }
     d.atoms += b.size();
-    prog.update(r->disk_offset());
+    prog.update(d.atoms);
   });
   prog.finish();
   SpeciesTable final_table;
