@@ -23,7 +23,7 @@ namespace mvis {
 
 namespace {
 
-enum class Role { Id, Type, Element, Pos, Scalar };
+using Role = ColumnRole;
 
 // Position column kinds in order of preference.
 const char* const kPosNames[4][3] = {
@@ -31,18 +31,6 @@ const char* const kPosNames[4][3] = {
 
 bool starts_with(std::string_view s, std::string_view p) { return s.substr(0, p.size()) == p; }
 
-std::vector<std::string_view> split_ws(std::string_view s) {
-  std::vector<std::string_view> out;
-  size_t i = 0;
-  while (i < s.size()) {
-    while (i < s.size() && (s[i] == ' ' || s[i] == '\t')) ++i;
-    size_t j = i;
-    while (j < s.size() && s[j] != ' ' && s[j] != '\t') ++j;
-    if (j > i) out.push_back(s.substr(i, j - i));
-    i = j;
-  }
-  return out;
-}
 
 }  // namespace
 
@@ -256,265 +244,22 @@ void LammpsDumpReader::parse_columns(const std::string& text) {
   }
 }
 
-namespace {
-
-struct Block {
-  std::string text;
-  uint64_t first = 0;  ///< atom index of the first line
-  size_t lines = 0;
-  std::string error;  ///< set by the reading stage; thrown in order
-  bool io_error = false;
-  bool unterminated = false;  ///< the file ends inside the block's last line
-};
-
-struct Parsed {
-  AtomBatch batch;
-  std::vector<std::string> local_names;  ///< local species key -> name (element) ...
-  std::vector<int64_t> local_types;      ///< ... or LAMMPS type
-  uint64_t first = 0;
-  std::string error;  ///< first error in this block, reported in file order
-  bool io_error = false;
-  bool unterminated = false;
-  uint64_t last_line = 0;
-};
-
-}  // namespace
-
 void LammpsDumpReader::stream(const AtomSink& sink) {
   if (streamed_) throw InternalError("LammpsDumpReader::stream called twice");
   streamed_ = true;
-  const uint64_t total = header_.atoms;
-  uint64_t next = 0;
-  const size_t nscal = header_.scalar_names.size();
-  const Box box = header_.box;
-  const bool check_box = !(box.periodic[0] && box.periodic[1] && box.periodic[2]);
-  const bool ortho = box.is_orthogonal();
-  Vec3 tol;
-  for (int a = 0; a < 3; ++a) tol[a] = 1e-5 * norm(box.edges[a]) + 1e-9;
-  const size_t ncols = columns_.size();
-  const int kind = pos_kind_;
-  const bool scaled = kind >= 2;
-
-  auto parse = [&](Block* blk) -> Parsed* {
-    auto* out = new Parsed;
-    out->first = blk->first;
-    if (!blk->error.empty()) {
-      out->error = blk->error;
-      out->io_error = blk->io_error;
-      return out;
-    }
-    out->unterminated = blk->unterminated;
-    out->last_line = first_atom_line_ + blk->first + blk->lines - 1;
-    AtomBatch& b = out->batch;
-    b.scalar_names = header_.scalar_names;
-    b.scalars.assign(nscal, {});
-    b.reserve(blk->lines);
-    std::vector<int64_t>& ltypes = out->local_types;
-    std::vector<std::string>& lnames = out->local_names;
-    const char* p = blk->text.data();
-    const char* end = p + blk->text.size();
-    uint64_t idx = blk->first;
-    std::string_view tok[64];
-    std::vector<std::string_view> big;
-    for (; p < end; ++idx) {
-      const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
-      std::string_view line(p, static_cast<size_t>(nl - p));
-      p = nl + 1;
-      if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
-      const uint64_t lineno = first_atom_line_ + idx;
-      // tokenize
-      size_t nt = 0;
-      std::string_view* toks = tok;
-      if (ncols > 64) {
-        big = split_ws(line);
-        toks = big.data();
-        nt = big.size();
-      } else {
-        size_t i = 0;
-        while (i < line.size()) {
-          while (i < line.size() && (line[i] == ' ' || line[i] == '\t')) ++i;
-          size_t j = i;
-          while (j < line.size() && line[j] != ' ' && line[j] != '\t') ++j;
-          if (j > i) {
-            if (nt == 64) { ++nt; break; }
-            tok[nt++] = line.substr(i, j - i);
-          }
-          i = j;
-        }
-      }
-      if (nt != ncols) {
-        if (nt > 0 && starts_with(toks[0], "ITEM:"))
-          out->error = fmt::format("{}:{}: found '{}' after {} atom lines, but NUMBER OF ATOMS says {}",
-                                   path_, lineno, std::string(line.substr(0, 40)), idx, total);
-        else if (blk->unterminated && p >= end)
-          out->error = fmt::format("{}:{}: truncated: the file ends inside an atom line ({} of {} columns)",
-                                   path_, lineno, nt, ncols);
-        else
-          out->error = fmt::format("{}:{}: expected {} columns, found {}", path_, lineno, ncols, nt);
-        return out;
-      }
-      double pos[3] = {0, 0, 0};
-      int64_t id = static_cast<int64_t>(idx) + 1;
-      int32_t key = 0;
-      for (size_t c = 0; c < ncols; ++c) {
-        const Column& col = columns_[c];
-        const std::string_view t = toks[c];
-        switch (col.role) {
-          case Role::Id:
-            if (!parse_int(t, id)) {
-              out->error = fmt::format("{}:{}: column 'id': '{}' is not an integer", path_, lineno, t);
-              return out;
-            }
-            break;
-          case Role::Type: {
-            int64_t ty = 0;
-            if (!parse_int(t, ty) || ty < 1) {
-              out->error = fmt::format("{}:{}: column 'type': '{}' is not a positive integer", path_,
-                                       lineno, t);
-              return out;
-            }
-            auto it = std::find(ltypes.begin(), ltypes.end(), ty);
-            key = static_cast<int32_t>(it - ltypes.begin());
-            if (it == ltypes.end()) ltypes.push_back(ty);
-            break;
-          }
-          case Role::Element: {
-            auto it = std::find(lnames.begin(), lnames.end(), t);
-            key = static_cast<int32_t>(it - lnames.begin());
-            if (it == lnames.end()) lnames.emplace_back(t);
-            break;
-          }
-          case Role::Pos:
-          case Role::Scalar: {
-            double v;
-            if (!parse_double(t, v) || !std::isfinite(v)) {
-              out->error = fmt::format("{}:{}: column '{}': '{}' is not a finite number", path_,
-                                       lineno, col.name, t);
-              return out;
-            }
-            if (col.role == Role::Pos) pos[col.index] = v;
-            else b.scalars[col.index].push_back(v);
-            break;
-          }
-        }
-      }
-      Vec3 r{pos[0], pos[1], pos[2]};
-      if (scaled) r = box.to_cartesian(r);
-      if (check_box) {
-        Vec3 f = ortho ? Vec3{(r[0] - box.origin[0]) / box.edges[0][0],
-                              (r[1] - box.origin[1]) / box.edges[1][1],
-                              (r[2] - box.origin[2]) / box.edges[2][2]}
-                       : box.to_fractional(r);
-        for (int a = 0; a < 3; ++a) {
-          const double ftol = tol[a] / norm(box.edges[a]);
-          if (!box.periodic[a] && (f[a] < -ftol || f[a] > 1 + ftol)) {
-            out->error = fmt::format(
-                "{}:{}: atom {} lies outside the non-periodic box along {} ({} not in [{}, {}])",
-                path_, lineno, id, "xyz"[a], r[a], box.origin[a],
-                box.origin[a] + box.edges[0][a] + box.edges[1][a] + box.edges[2][a]);
-            return out;
-          }
-        }
-      }
-      b.position.insert(b.position.end(), {r[0], r[1], r[2]});
-      b.id.push_back(id);
-      b.species.push_back(key);
-    }
-    return out;
-  };
-
-  std::vector<int32_t> map;
-  std::exception_ptr pending_error;
-  auto deliver = [&](Parsed* pb) {
-    if (!pb->error.empty()) {
-      if (pb->io_error) throw IoError(pb->error);
-      throw InputError(pb->error);
-    }
-    // map block-local species keys to the reader's table
-    map.clear();
-    if (has_element_) {
-      for (const auto& n : pb->local_names) map.push_back(species_.intern(n));
-    } else {
-      for (int64_t t : pb->local_types) {
-        std::string name;
-        if (!opt_.type_names.empty()) {
-          if (static_cast<size_t>(t) > opt_.type_names.size())
-            throw InputError(fmt::format("{}: LAMMPS type {} has no name in --types ({} given)",
-                                         path_, t, opt_.type_names.size()));
-          name = opt_.type_names[t - 1];
-        } else {
-          name = fmt::format("type{}", t);
-        }
-        const size_t before = species_.size();
-        int32_t idx = species_.intern(name);
-        if (species_.size() > before) species_type_.push_back(t);
-        map.push_back(idx);
-      }
-    }
-    if (!has_element_ && !has_type_) {
-      map.push_back(species_.intern(opt_.type_names.empty() ? "type1" : opt_.type_names[0]));
-      if (species_type_.size() < species_.size()) species_type_.push_back(1);
-    }
-    for (auto& s : pb->batch.species) s = map[s];
-    if (pb->unterminated)
-      warn(fmt::format("{}:{}: the file ends without a newline; the last atom line may be truncated",
-                       path_, pb->last_line));
-    sink(pb->batch, pb->first);
-  };
-
-  const size_t tokens = std::max(4, 2 * tbb::this_task_arena::max_concurrency());
-  std::atomic<bool> failed{false};
-  const size_t block_lines = std::max<size_t>(1, opt_.block_lines);
-  tbb::parallel_pipeline(
-      tokens,
-      tbb::make_filter<void, Block*>(tbb::filter_mode::serial_in_order,
-                                     [&](tbb::flow_control& fc) -> Block* {
-                                       // Errors travel with a block so the one
-                                       // reported is always the first in the file.
-                                       if (next >= total || failed) {
-                                         fc.stop();
-                                         return nullptr;
-                                       }
-                                       auto* blk = new Block;
-                                       blk->first = next;
-                                       const size_t want = static_cast<size_t>(
-                                           std::min<uint64_t>(block_lines, total - next));
-                                       try {
-                                         blk->lines = in_->take_lines(want, 64u << 20, blk->text);
-                                         blk->unterminated = in_->last_take_unterminated();
-                                       } catch (const IoError& e) {
-                                         blk->error = e.what();
-                                         blk->io_error = true;
-                                       } catch (const Error& e) {
-                                         blk->error = e.what();
-                                       }
-                                       if (blk->lines == 0 && blk->error.empty())
-                                         blk->error = fmt::format(
-                                             "{}:{}: truncated: NUMBER OF ATOMS says {}, but the "
-                                             "file ends after {} atom lines",
-                                             path_, in_->line_number() + 1, total, next);
-                                       if (!blk->error.empty()) failed = true;
-                                       next += blk->lines;
-                                       return blk;
-                                     }) &
-          tbb::make_filter<Block*, Parsed*>(tbb::filter_mode::parallel,
-                                            [&](Block* blk) {
-                                              std::unique_ptr<Block> owned(blk);
-                                              return parse(blk);
-                                            }) &
-          tbb::make_filter<Parsed*, void>(tbb::filter_mode::serial_in_order, [&](Parsed* pb) {
-            // Nothing may throw out of the pipeline: blocks in flight would
-            // leak. The first failure (in file order) is kept and rethrown.
-            std::unique_ptr<Parsed> owned(pb);
-            if (pending_error) return;
-            try {
-              deliver(pb);
-            } catch (...) {
-              pending_error = std::current_exception();
-              failed = true;
-            }
-          }));
-  if (pending_error) std::rethrow_exception(pending_error);
+  ColumnBody body;
+  body.path = path_;
+  body.atoms = header_.atoms;
+  body.first_line = first_atom_line_;
+  for (const auto& c : columns_) body.columns.push_back({c.name, static_cast<ColumnRole>(c.role), c.index});
+  body.scalar_names = header_.scalar_names;
+  body.scaled = pos_kind_ >= 2;
+  body.box = header_.box;
+  body.check_box = true;
+  body.type_names = opt_.type_names;
+  body.block_lines = opt_.block_lines;
+  body.end_marker = "ITEM:";
+  stream_columns(*in_, body, species_, sink);
 
   // Anything after the frame must be another frame (or nothing).
   std::string_view line;
@@ -522,24 +267,13 @@ void LammpsDumpReader::stream(const AtomSink& sink) {
     if (trim(line).empty()) continue;
     if (!starts_with(line, "ITEM:"))
       throw InputError(fmt::format("{}:{}: more atom lines than NUMBER OF ATOMS ({})", path_,
-                                   in_->line_number(), total));
+                                   in_->line_number(), header_.atoms));
     break;
   }
 }
 
 std::vector<int32_t> LammpsDumpReader::final_species_order(SpeciesTable& final_table) const {
-  std::vector<int32_t> order(species_.size());
-  std::iota(order.begin(), order.end(), 0);
-  if (!has_element_ && species_type_.size() == species_.size())
-    std::stable_sort(order.begin(), order.end(),
-                     [&](int32_t a, int32_t b) { return species_type_[a] < species_type_[b]; });
-  std::vector<int32_t> remap(species_.size());
-  final_table = SpeciesTable();
-  for (size_t i = 0; i < order.size(); ++i) {
-    remap[order[i]] = static_cast<int32_t>(i);
-    final_table.push_back(species_[order[i]]);
-  }
-  return remap;
+  return species_.final_order(final_table);
 }
 
 // ---------------------------------------------------------------- writer

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "io/atoms.h"
+#include "io/column_text.h"
 #include "io/reader.h"
 #include "io/text_reader.h"
 
@@ -45,7 +46,7 @@ class LammpsDumpReader final : public AtomReader {
   void stream(const AtomSink& sink) override;
   /// Species in order of first appearance in the file (the indices used in
   /// the streamed batches).
-  const SpeciesTable& species() const override { return species_; }
+  const SpeciesTable& species() const override { return species_.table(); }
   /// A permutation raw index -> final index that sorts LAMMPS types by
   /// number (elements keep the order of first appearance), and the table in
   /// final order. Call after stream().
@@ -70,8 +71,7 @@ class LammpsDumpReader final : public AtomReader {
   DumpOptions opt_;
   std::unique_ptr<LineReader> in_;
   SampleHeader header_;
-  SpeciesTable species_;
-  std::vector<int64_t> species_type_;  ///< LAMMPS type of each raw species, or -1
+  SpeciesRegistry species_;
   std::vector<Column> columns_;
   int pos_kind_ = 0;
   bool has_id_ = false, has_type_ = false, has_element_ = false;

@@ -1,0 +1,343 @@
+#include "io/column_text.h"
+
+#include <fmt/format.h>
+#include <tbb/parallel_pipeline.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstring>
+#include <exception>
+#include <memory>
+#include <numeric>
+
+#include "io/error.h"
+#include "io/progress.h"
+#include "io/text_numbers.h"
+
+namespace mvis {
+
+std::vector<std::string_view> split_ws(std::string_view s) {
+  std::vector<std::string_view> out;
+  size_t i = 0;
+  while (i < s.size()) {
+    while (i < s.size() && (s[i] == ' ' || s[i] == '\t')) ++i;
+    size_t j = i;
+    while (j < s.size() && s[j] != ' ' && s[j] != '\t') ++j;
+    if (j > i) out.push_back(s.substr(i, j - i));
+    i = j;
+  }
+  return out;
+}
+
+int32_t SpeciesRegistry::by_name(const std::string& name) {
+  const size_t before = table_.size();
+  const int32_t i = table_.intern(name);
+  if (table_.size() > before) type_.push_back(-1);
+  return i;
+}
+
+int32_t SpeciesRegistry::by_type(int64_t t, const std::vector<std::string>& names, const std::string& path) {
+  std::string name;
+  if (!names.empty()) {
+    if (static_cast<size_t>(t) > names.size())
+      throw InputError(fmt::format("{}: LAMMPS type {} has no name in --types ({} given)", path, t, names.size()));
+    name = names[static_cast<size_t>(t) - 1];
+  } else {
+    name = fmt::format("type{}", t);
+  }
+  const size_t before = table_.size();
+  const int32_t i = table_.intern(name);
+  if (table_.size() > before) type_.push_back(t);
+  return i;
+}
+
+std::vector<int32_t> SpeciesRegistry::final_order(SpeciesTable& final_table) const {
+  std::vector<int32_t> order(table_.size());
+  std::iota(order.begin(), order.end(), 0);
+  const bool all_typed = std::all_of(type_.begin(), type_.end(), [](int64_t t) { return t >= 0; });
+  if (all_typed)
+    std::stable_sort(order.begin(), order.end(), [&](int32_t a, int32_t b) { return type_[a] < type_[b]; });
+  std::vector<int32_t> remap(table_.size());
+  final_table = SpeciesTable();
+  for (size_t i = 0; i < order.size(); ++i) {
+    remap[order[i]] = static_cast<int32_t>(i);
+    final_table.push_back(table_[order[i]]);
+  }
+  return remap;
+}
+
+namespace {
+bool starts_with(std::string_view s, std::string_view p) { return !p.empty() && s.substr(0, p.size()) == p; }
+bool parse_bool(std::string_view t, double& v) {
+  if (t == "T" || t == "True" || t == "true" || t == "1") v = 1;
+  else if (t == "F" || t == "False" || t == "false" || t == "0") v = 0;
+  else return false;
+  return true;
+}
+}  // namespace
+
+namespace {
+
+struct Block {
+  std::string text;
+  uint64_t first = 0;  ///< atom index of the first line
+  size_t lines = 0;
+  std::string error;  ///< set by the reading stage; thrown in order
+  bool io_error = false;
+  bool unterminated = false;  ///< the file ends inside the block's last line
+};
+
+struct Parsed {
+  AtomBatch batch;
+  std::vector<std::string> local_names;  ///< local species key -> name (element) ...
+  std::vector<int64_t> local_types;      ///< ... or LAMMPS type
+  uint64_t first = 0;
+  std::string error;  ///< first error in this block, reported in file order
+  bool io_error = false;
+  bool unterminated = false;
+  uint64_t last_line = 0;
+};
+
+}  // namespace
+
+void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& species, const AtomSink& sink) {
+  const uint64_t total = body.atoms;
+  uint64_t next = 0;
+  const size_t nscal = body.scalar_names.size();
+  const Box& box = body.box;
+  const bool check_box = body.check_box && !(box.periodic[0] && box.periodic[1] && box.periodic[2]);
+  const bool ortho = box.is_orthogonal();
+  Vec3 tol;
+  for (int a = 0; a < 3; ++a) tol[a] = 1e-5 * norm(box.edges[a]) + 1e-9;
+  const size_t ncols = body.columns.size();
+  const bool scaled = body.scaled;
+  const std::string& path_ = body.path;
+  const uint64_t first_atom_line_ = body.first_line;
+  bool has_element = false, has_type = false;
+  for (const auto& c : body.columns) {
+    has_element |= c.role == ColumnRole::Element;
+    has_type |= c.role == ColumnRole::Type;
+  }
+
+  auto parse = [&](Block* blk) -> Parsed* {
+    auto* out = new Parsed;
+    out->first = blk->first;
+    if (!blk->error.empty()) {
+      out->error = blk->error;
+      out->io_error = blk->io_error;
+      return out;
+    }
+    out->unterminated = blk->unterminated;
+    out->last_line = first_atom_line_ + blk->first + blk->lines - 1;
+    AtomBatch& b = out->batch;
+    b.scalar_names = body.scalar_names;
+    b.scalars.assign(nscal, {});
+    b.reserve(blk->lines);
+    std::vector<int64_t>& ltypes = out->local_types;
+    std::vector<std::string>& lnames = out->local_names;
+    const char* p = blk->text.data();
+    const char* end = p + blk->text.size();
+    uint64_t idx = blk->first;
+    std::string_view tok[64];
+    std::vector<std::string_view> big;
+    for (; p < end; ++idx) {
+      const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
+      std::string_view line(p, static_cast<size_t>(nl - p));
+      p = nl + 1;
+      if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+      const uint64_t lineno = first_atom_line_ + idx;
+      // tokenize
+      size_t nt = 0;
+      std::string_view* toks = tok;
+      if (ncols > 64) {
+        big = split_ws(line);
+        toks = big.data();
+        nt = big.size();
+      } else {
+        size_t i = 0;
+        while (i < line.size()) {
+          while (i < line.size() && (line[i] == ' ' || line[i] == '\t')) ++i;
+          size_t j = i;
+          while (j < line.size() && line[j] != ' ' && line[j] != '\t') ++j;
+          if (j > i) {
+            if (nt == 64) { ++nt; break; }
+            tok[nt++] = line.substr(i, j - i);
+          }
+          i = j;
+        }
+      }
+      if (nt != ncols) {
+        if (nt > 0 && starts_with(toks[0], body.end_marker))
+          out->error = fmt::format("{}:{}: found '{}' after {} atom lines, but {} says {}", path_, lineno,
+                                   std::string(line.substr(0, 40)), idx, body.count_what, total);
+        else if (blk->unterminated && p >= end)
+          out->error = fmt::format("{}:{}: truncated: the file ends inside an atom line ({} of {} columns)",
+                                   path_, lineno, nt, ncols);
+        else
+          out->error = fmt::format("{}:{}: expected {} columns, found {}", path_, lineno, ncols, nt);
+        return out;
+      }
+      double pos[3] = {0, 0, 0};
+      int64_t id = static_cast<int64_t>(idx) + 1;
+      int32_t key = 0;
+      for (size_t c = 0; c < ncols; ++c) {
+        const ColumnSpec& col = body.columns[c];
+        const std::string_view t = toks[c];
+        switch (col.role) {
+          case ColumnRole::Id:
+            if (!parse_int(t, id)) {
+              out->error = fmt::format("{}:{}: column 'id': '{}' is not an integer", path_, lineno, t);
+              return out;
+            }
+            break;
+          case ColumnRole::Type: {
+            int64_t ty = 0;
+            if (!parse_int(t, ty) || ty < 1) {
+              out->error = fmt::format("{}:{}: column 'type': '{}' is not a positive integer", path_,
+                                       lineno, t);
+              return out;
+            }
+            auto it = std::find(ltypes.begin(), ltypes.end(), ty);
+            key = static_cast<int32_t>(it - ltypes.begin());
+            if (it == ltypes.end()) ltypes.push_back(ty);
+            break;
+          }
+          case ColumnRole::Element: {
+            auto it = std::find(lnames.begin(), lnames.end(), t);
+            key = static_cast<int32_t>(it - lnames.begin());
+            if (it == lnames.end()) lnames.emplace_back(t);
+            break;
+          }
+          case ColumnRole::Skip:
+            break;
+          case ColumnRole::Bool: {
+            double v;
+            if (!parse_bool(t, v)) {
+              out->error = fmt::format("{}:{}: column '{}': '{}' is not T or F", path_, lineno, col.name, t);
+              return out;
+            }
+            b.scalars[col.index].push_back(v);
+            break;
+          }
+          case ColumnRole::Pos:
+          case ColumnRole::Scalar: {
+            double v;
+            if (!parse_double(t, v) || !std::isfinite(v)) {
+              out->error = fmt::format("{}:{}: column '{}': '{}' is not a finite number", path_,
+                                       lineno, col.name, t);
+              return out;
+            }
+            if (col.role == ColumnRole::Pos) pos[col.index] = v;
+            else b.scalars[col.index].push_back(v);
+            break;
+          }
+        }
+      }
+      Vec3 r{pos[0], pos[1], pos[2]};
+      if (scaled) r = box.to_cartesian(r);
+      if (check_box) {
+        Vec3 f = ortho ? Vec3{(r[0] - box.origin[0]) / box.edges[0][0],
+                              (r[1] - box.origin[1]) / box.edges[1][1],
+                              (r[2] - box.origin[2]) / box.edges[2][2]}
+                       : box.to_fractional(r);
+        for (int a = 0; a < 3; ++a) {
+          const double ftol = tol[a] / norm(box.edges[a]);
+          if (!box.periodic[a] && (f[a] < -ftol || f[a] > 1 + ftol)) {
+            out->error = fmt::format(
+                "{}:{}: atom {} lies outside the non-periodic box along {} ({} not in [{}, {}])",
+                path_, lineno, id, "xyz"[a], r[a], box.origin[a],
+                box.origin[a] + box.edges[0][a] + box.edges[1][a] + box.edges[2][a]);
+            return out;
+          }
+        }
+      }
+      b.position.insert(b.position.end(), {r[0], r[1], r[2]});
+      b.id.push_back(id);
+      b.species.push_back(key);
+    }
+    return out;
+  };
+
+  std::vector<int32_t> map;
+  std::exception_ptr pending_error;
+  auto deliver = [&](Parsed* pb) {
+    if (!pb->error.empty()) {
+      if (pb->io_error) throw IoError(pb->error);
+      throw InputError(pb->error);
+    }
+    // map block-local species keys to the reader's table
+    map.clear();
+    if (has_element) {
+      for (const auto& n : pb->local_names) map.push_back(species.by_name(n));
+    } else if (has_type) {
+      for (int64_t t : pb->local_types) map.push_back(species.by_type(t, body.type_names, path_));
+    } else if (body.default_species == "type1") {
+      map.push_back(species.by_type(1, body.type_names, path_));
+    } else {
+      map.push_back(species.by_name(body.default_species));
+    }
+    for (auto& s : pb->batch.species) s = map[s];
+    if (pb->unterminated)
+      warn(fmt::format("{}:{}: the file ends without a newline; the last atom line may be truncated",
+                       path_, pb->last_line));
+    sink(pb->batch, pb->first);
+  };
+
+  const size_t tokens = std::max(4, 2 * tbb::this_task_arena::max_concurrency());
+  std::atomic<bool> failed{false};
+  const size_t block_lines = std::max<size_t>(1, body.block_lines);
+  tbb::parallel_pipeline(
+      tokens,
+      tbb::make_filter<void, Block*>(tbb::filter_mode::serial_in_order,
+                                     [&](tbb::flow_control& fc) -> Block* {
+                                       // Errors travel with a block so the one
+                                       // reported is always the first in the file.
+                                       if (next >= total || failed) {
+                                         fc.stop();
+                                         return nullptr;
+                                       }
+                                       auto* blk = new Block;
+                                       blk->first = next;
+                                       const size_t want = static_cast<size_t>(
+                                           std::min<uint64_t>(block_lines, total - next));
+                                       try {
+                                         blk->lines = in.take_lines(want, 64u << 20, blk->text);
+                                         blk->unterminated = in.last_take_unterminated();
+                                       } catch (const IoError& e) {
+                                         blk->error = e.what();
+                                         blk->io_error = true;
+                                       } catch (const Error& e) {
+                                         blk->error = e.what();
+                                       }
+                                       if (blk->lines == 0 && blk->error.empty())
+                                         blk->error = fmt::format(
+                                             "{}:{}: truncated: {} says {}, but the "
+                                             "file ends after {} atom lines",
+                                             path_, in.line_number() + 1, body.count_what, total, next);
+                                       if (!blk->error.empty()) failed = true;
+                                       next += blk->lines;
+                                       return blk;
+                                     }) &
+          tbb::make_filter<Block*, Parsed*>(tbb::filter_mode::parallel,
+                                            [&](Block* blk) {
+                                              std::unique_ptr<Block> owned(blk);
+                                              return parse(blk);
+                                            }) &
+          tbb::make_filter<Parsed*, void>(tbb::filter_mode::serial_in_order, [&](Parsed* pb) {
+            // Nothing may throw out of the pipeline: blocks in flight would
+            // leak. The first failure (in file order) is kept and rethrown.
+            std::unique_ptr<Parsed> owned(pb);
+            if (pending_error) return;
+            try {
+              deliver(pb);
+            } catch (...) {
+              pending_error = std::current_exception();
+              failed = true;
+            }
+          }));
+  if (pending_error) std::rethrow_exception(pending_error);
+}
+
+}  // namespace mvis
