@@ -164,22 +164,24 @@ std::string read_attr_string(hid_t obj, const std::string& name) {
   return out;
 }
 
-int64_t read_attr_int(hid_t obj, const std::string& name) {
+namespace {
+template <class T>
+T read_scalar_attr(hid_t obj, const std::string& name, hid_t memtype) {
   hid_t ah = H5Aopen(obj, name.c_str(), H5P_DEFAULT);
   if (ah < 0) throw InputError(fmt::format("attribute '{}' is missing", name));
   Id a(ah);
-  int64_t v = 0;
-  check(H5Aread(a, H5T_NATIVE_INT64, &v), "read attribute " + name);
+  T v{};
+  check(H5Aread(a, memtype, &v), "read attribute " + name);
   return v;
+}
+}  // namespace
+
+int64_t read_attr_int(hid_t obj, const std::string& name) {
+  return read_scalar_attr<int64_t>(obj, name, H5T_NATIVE_INT64);
 }
 
 double read_attr_double(hid_t obj, const std::string& name) {
-  hid_t ah = H5Aopen(obj, name.c_str(), H5P_DEFAULT);
-  if (ah < 0) throw InputError(fmt::format("attribute '{}' is missing", name));
-  Id a(ah);
-  double v = 0;
-  check(H5Aread(a, H5T_NATIVE_DOUBLE, &v), "read attribute " + name);
-  return v;
+  return read_scalar_attr<double>(obj, name, H5T_NATIVE_DOUBLE);
 }
 
 void write_small(hid_t loc, const std::string& name, hid_t type, const std::vector<hsize_t>& dims,

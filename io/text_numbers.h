@@ -4,7 +4,9 @@
 
 #include <charconv>
 #include <cstdint>
+#include <string>
 #include <string_view>
+#include <vector>
 
 namespace mvis {
 
@@ -35,6 +37,19 @@ inline bool parse_uint(std::string_view t, uint64_t& v) {
   if (t.empty()) return false;
   auto r = std::from_chars(t.data(), t.data() + t.size(), v);
   return r.ec == std::errc() && r.ptr == t.data() + t.size();
+}
+
+/// "Cu,Ni,,Al" -> {"Cu", "Ni", "Al"} (empty items dropped).
+inline std::vector<std::string> split_commas(const std::string& s) {
+  std::vector<std::string> out;
+  size_t b = 0;
+  while (b <= s.size()) {
+    size_t e = s.find(',', b);
+    if (e == std::string::npos) e = s.size();
+    if (e > b) out.push_back(s.substr(b, e - b));
+    b = e + 1;
+  }
+  return out;
 }
 
 }  // namespace mvis

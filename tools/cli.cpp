@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "io/error.h"
+#include "io/text_numbers.h"
 #include "io/progress.h"
 #include "io/reader.h"
 #include "io/store.h"
@@ -31,17 +32,6 @@ struct Global {
   bool quiet = false;
 };
 
-std::vector<std::string> split_commas(const std::string& s) {
-  std::vector<std::string> out;
-  size_t b = 0;
-  while (b <= s.size()) {
-    size_t e = s.find(',', b);
-    if (e == std::string::npos) e = s.size();
-    if (e > b) out.push_back(s.substr(b, e - b));
-    b = e + 1;
-  }
-  return out;
-}
 
 int64_t parse_frame(const std::string& s) {
   if (s == "first") return 0;

@@ -9,6 +9,7 @@
 
 #include "io/crystal.h"
 #include "io/error.h"
+#include "io/text_numbers.h"
 #include "io/lammps_dump.h"
 #include "io/progress.h"
 
@@ -48,17 +49,6 @@ uint64_t splitmix(uint64_t x) {
   return x ^ (x >> 31);
 }
 
-std::vector<std::string> split_list(const std::string& s) {
-  std::vector<std::string> out;
-  size_t b = 0;
-  while (b <= s.size()) {
-    size_t e = s.find(',', b);
-    if (e == std::string::npos) e = s.size();
-    if (e > b) out.push_back(s.substr(b, e - b));
-    b = e + 1;
-  }
-  return out;
-}
 
 }  // namespace
 
@@ -84,7 +74,7 @@ GenReport generate(const GenOptions& opt) {
   if (opt.atoms == 0) throw UsageError("gen: --atoms must be a positive count");
   const double a = opt.lattice > 0 ? opt.lattice : kind.lattice;
   if (!std::isfinite(a) || a <= 0) throw UsageError("gen: --lattice must be a positive number");
-  std::vector<std::string> species = opt.species.empty() ? split_list(kind.species) : opt.species;
+  std::vector<std::string> species = opt.species.empty() ? split_commas(kind.species) : opt.species;
   const bool rocksalt = opt.kind == "rocksalt";
   if (species.size() != (rocksalt ? 2u : 1u))
     throw UsageError(fmt::format("gen: {} needs {} species, got {}", opt.kind, rocksalt ? 2 : 1, species.size()));
