@@ -102,7 +102,10 @@ struct Parsed {
 
 }  // namespace
 
-void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& species, const AtomSink& sink) {
+void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& species, const AtomSink& sink,
+                    const std::string& taken) {
+  const size_t taken_lines = static_cast<size_t>(std::count(taken.begin(), taken.end(), '\n'));
+  bool taken_used = taken_lines == 0;
   const uint64_t total = body.atoms;
   uint64_t next = 0;
   const size_t nscal = body.scalar_names.size();
@@ -303,7 +306,16 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
                                        const size_t want = static_cast<size_t>(
                                            std::min<uint64_t>(block_lines, total - next));
                                        try {
-                                         blk->lines = in.take_lines(want, 64u << 20, blk->text);
+                                         if (!taken_used) {
+                                           taken_used = true;
+                                           std::string rest;
+                                           const size_t got = want > taken_lines
+                                               ? in.take_lines(want - taken_lines, 64u << 20, rest) : 0;
+                                           blk->text = taken + rest;
+                                           blk->lines = std::min<size_t>(want, taken_lines) + got;
+                                         } else {
+                                           blk->lines = in.take_lines(want, 64u << 20, blk->text);
+                                         }
                                          blk->unterminated = in.last_take_unterminated();
                                        } catch (const IoError& e) {
                                          blk->error = e.what();

@@ -65,7 +65,10 @@ struct ColumnBody {
 };
 
 /// Reads body.atoms lines from `in` (positioned at the first atom line).
-void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& species, const AtomSink& sink);
+/// `taken` holds atom lines already read from `in` ('\n'-terminated), which
+/// come first.
+void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& species, const AtomSink& sink,
+                    const std::string& taken = {});
 
 /// Splits on spaces and tabs.
 std::vector<std::string_view> split_ws(std::string_view s);

@@ -5,12 +5,17 @@
 #include <fstream>
 
 #include "io/error.h"
+#include "io/extxyz.h"
+#include "io/lammps_data.h"
 #include "io/lammps_dump.h"
+#include "io/poscar.h"
+#include "io/text_numbers.h"
+#include "io/column_text.h"
 #include "io/text_reader.h"
 
 namespace mvis {
 
-std::vector<std::string> supported_formats() { return {"lammps-dump"}; }
+std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar"}; }
 
 namespace {
 /// Looks at the first line of the (possibly gzipped) file.
@@ -20,7 +25,16 @@ std::string sniff(const std::string& path) {
   while (in.next_line(line)) {
     if (line.find_first_not_of(" \t") == std::string_view::npos) continue;
     if (line.substr(0, 5) == "ITEM:") return "lammps-dump";
-    return "";
+    uint64_t n = 0;
+    if (parse_uint(trim(line), n)) return "extxyz";  // an atom count: (extended) XYZ
+    break;  // LAMMPS data files start with a free comment line: decided below
+  }
+  // A data file has "N atoms" among its first lines.
+  LineReader again(path, 1u << 16);
+  for (int k = 0; k < 40 && again.next_line(line); ++k) {
+    const auto t = split_ws(line);
+    uint64_t n = 0;
+    if (t.size() == 2 && t[1] == "atoms" && parse_uint(t[0], n)) return "lammps-data";
   }
   return "";
 }
@@ -29,7 +43,7 @@ std::string sniff(const std::string& path) {
 std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptions& opt) {
   std::string fmt_name = opt.format;
   if (fmt_name == "auto") {
-    fmt_name = sniff(path);
+    fmt_name = looks_like_poscar_name(path) ? "poscar" : sniff(path);
     if (fmt_name.empty())
       throw InputError(fmt::format("{}: unknown input format (supported: {}); use --format",
                                    path, fmt::join(supported_formats(), ", ")));
@@ -40,6 +54,9 @@ std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptio
     d.type_names = opt.type_names;
     return std::make_unique<LammpsDumpReader>(path, d);
   }
+  if (fmt_name == "lammps-data") return std::make_unique<LammpsDataReader>(path, opt);
+  if (fmt_name == "poscar" || fmt_name == "vasp") return std::make_unique<PoscarReader>(path, opt);
+  if (fmt_name == "extxyz" || fmt_name == "xyz") return std::make_unique<ExtXyzReader>(path, opt);
   throw UsageError(fmt::format("--format: unknown format '{}' (supported: {})", fmt_name,
                                fmt::join(supported_formats(), ", ")));
 }

@@ -20,6 +20,7 @@ struct ReadOptions {
   std::string format = "auto";  ///< "auto" or "lammps-dump"
   int64_t frame = 0;            ///< 0-based frame, -1 = last
   std::vector<std::string> type_names;  ///< names of LAMMPS types 1, 2, ...
+  std::string atom_style;  ///< LAMMPS data files whose Atoms line names none
 };
 
 class AtomReader {

@@ -229,13 +229,26 @@ ImportReport import_atoms(const ImportOptions& opt) {
 
   // The histogram spans the cell from the header, so pass 1 can fill it;
   // atoms outside the cell (unwrapped coordinates) land in the edge cells.
+  // An input without a cell (plain XYZ) is read once more for its bounds.
   Vec3 hlo, hhi;
-  {
+  for (int a = 0; a < 3; ++a) {
+    hlo[a] = std::numeric_limits<double>::infinity();
+    hhi[a] = -hlo[a];
+  }
+  if (!hdr.box.defined) {
+    auto pre = open_reader(opt.input, opt.read);
+    Progress prog("import: bounds of " + base_of(opt.input), n, "atoms");
+    pre->stream([&](const AtomBatch& b, uint64_t first) {
+      for (size_t i = 0; i < b.size(); ++i)
+        for (int a = 0; a < 3; ++a) {
+          hlo[a] = std::min(hlo[a], b.position[3 * i + a]);
+          hhi[a] = std::max(hhi[a], b.position[3 * i + a]);
+        }
+      prog.update(first + b.size());
+    });
+    prog.finish();
+  } else {
     const Box& bx = hdr.box;
-    for (int a = 0; a < 3; ++a) {
-      hlo[a] = std::numeric_limits<double>::infinity();
-      hhi[a] = -hlo[a];
-    }
     for (int c = 0; c < 8; ++c) {
       const Vec3 corner = bx.to_cartesian({double(c & 1), double((c >> 1) & 1), double((c >> 2) & 1)});
       for (int a = 0; a < 3; ++a) {
@@ -376,7 +389,10 @@ ImportReport import_atoms(const ImportOptions& opt) {
   // ---- the store
   StoreMeta meta;
   meta.box = hdr.box;
-  if (!meta.box.defined) meta.box = Box::orthogonal(mn, mx, {false, false, false});
+  if (!meta.box.defined) {
+    meta.box = Box::orthogonal(mn, mx, {false, false, false});
+    meta.box.defined = false;  // recorded as "no cell": the edges are the atoms' bounds
+  }
   meta.species = species;
   meta.scalar_names = hdr.scalar_names;
   meta.atoms = n;

@@ -62,10 +62,12 @@ void json_box(JsonWriter& j, const Box& b) {
   for (bool p : b.periodic) j.value(p);
   j.end_array();
   j.key("triclinic").value(!b.is_orthogonal());
+  j.key("defined").value(b.defined);
   j.end_object();
 }
 
 std::string box_text(const Box& b) {
+  if (!b.defined) return "none in the input (non-periodic; the atoms' bounds are used)";
   std::string s = fmt::format("origin ({:g}, {:g}, {:g}), ", b.origin[0], b.origin[1], b.origin[2]);
   if (b.is_orthogonal())
     s += fmt::format("orthogonal {:g} x {:g} x {:g}", b.edges[0][0], b.edges[1][1], b.edges[2][2]);
@@ -232,10 +234,14 @@ int run_cli(int argc, char** argv) {
   ImportOptions imp;
   std::string imp_frame = "first", imp_types;
   auto* imp_cmd = app.add_subcommand("import", "Partition an atom file into an HDF5 brick store");
-  imp_cmd->add_option("input", imp.input, "Input atom file (LAMMPS dump, plain or .gz)")->required();
+  imp_cmd->add_option("input", imp.input, "Input atom file (LAMMPS dump or data, extended XYZ, POSCAR; plain or .gz)")
+      ->required();
   imp_cmd->add_option("-o,--output", imp.output, "Output store (.h5)")->required();
   imp_cmd->add_option("--brick-atoms", imp.brick_atoms, "Target atoms per brick")->capture_default_str();
-  imp_cmd->add_option("--format", imp.read.format, "Input format: auto, lammps-dump")->capture_default_str();
+  imp_cmd->add_option("--format", imp.read.format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar")
+      ->capture_default_str();
+  imp_cmd->add_option("--atom-style", imp.read.atom_style,
+                      "LAMMPS data file atom style when its Atoms line names none: atomic, charge, full, molecular");
   imp_cmd->add_option("--frame", imp_frame, "Frame of a multi-frame file: 0-based index, first or last")
       ->capture_default_str();
   imp_cmd->add_option("--types", imp_types, "Element names of LAMMPS types 1,2,... e.g. Cu,Ni");
@@ -243,14 +249,16 @@ int run_cli(int argc, char** argv) {
   imp_cmd->add_flag("--force", imp.force, "Overwrite an existing store");
 
   // info
-  std::string info_file, info_frame = "first", info_types, info_format = "auto";
+  std::string info_file, info_frame = "first", info_types, info_format = "auto", info_style;
   bool info_json = false;
   auto* info_cmd = app.add_subcommand("info", "Describe a store or an input file");
   info_cmd->add_option("file", info_file, "Store (.h5) or input atom file")->required();
   info_cmd->add_flag("--json", info_json, "Machine-readable output");
   info_cmd->add_option("--frame", info_frame, "Frame of a multi-frame input")->capture_default_str();
   info_cmd->add_option("--types", info_types, "Element names of LAMMPS types 1,2,...");
-  info_cmd->add_option("--format", info_format, "Input format: auto, lammps-dump")->capture_default_str();
+  info_cmd->add_option("--format", info_format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar")
+      ->capture_default_str();
+  info_cmd->add_option("--atom-style", info_style, "LAMMPS data file atom style when its Atoms line names none");
 
   try {
     app.parse(argc, argv);
@@ -318,6 +326,7 @@ int run_cli(int argc, char** argv) {
       ro.format = info_format;
       ro.frame = parse_frame(info_frame);
       ro.type_names = split_commas(info_types);
+      ro.atom_style = info_style;
       d = info_input(info_file, ro);
     }
     print_info(d, info_json);

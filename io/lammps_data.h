@@ -1,0 +1,47 @@
+/// @file lammps_data.h
+/// @brief LAMMPS data files (`write_data`, `read_data`): header counts and
+/// box (with `xy xz yz` tilt), `Masses` (species guessed from the mass, or
+/// from a comment naming the element), `Atoms # atomic|charge|full|
+/// molecular|bond|angle` with optional image flags. The Atoms section is
+/// parsed in parallel blocks.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "io/column_text.h"
+#include "io/reader.h"
+
+namespace mvis {
+
+class LammpsDataReader final : public AtomReader {
+ public:
+  LammpsDataReader(const std::string& path, const ReadOptions& opt, size_t block_lines = 1u << 15);
+  ~LammpsDataReader() override;
+  const std::string& path() const override { return path_; }
+  std::string format() const override { return "lammps-data"; }
+  const SampleHeader& header() const override { return header_; }
+  void stream(const AtomSink& sink) override;
+  const SpeciesTable& species() const override { return species_.table(); }
+  std::vector<int32_t> final_species_order(SpeciesTable& final_table) const override {
+    return species_.final_order(final_table);
+  }
+  std::string atom_location(uint64_t i) const override;
+  uint64_t disk_offset() const override { return in_->source().disk_offset(); }
+  uint64_t file_size() const override { return in_->source().file_size(); }
+
+ private:
+  std::string path_;
+  std::unique_ptr<LineReader> in_;
+  SampleHeader header_;
+  SpeciesRegistry species_;
+  ColumnBody body_;
+  std::string first_atom_text_;  ///< the first atom line, read to count its columns
+  bool streamed_ = false;
+};
+
+/// The element whose standard atomic weight is within 0.1 u of `mass`
+/// (the closest), or "" when none is.
+std::string element_from_mass(double mass);
+
+}  // namespace mvis
