@@ -1,7 +1,8 @@
 #!/usr/bin/python3
 """Peer oracles for import: ASE reads the same LAMMPS dumps (orthogonal and
-triclinic, scaled and Cartesian, several frames) and h5py reads the store
-as H5MD. Positions, species and cell must agree to 1e-9 relative.
+triclinic, scaled and Cartesian, several frames); ASE writes extended XYZ,
+POSCAR and LAMMPS data files that mvis imports; h5py reads the store as
+H5MD. Positions, species, cell, pbc and scalars must agree (1e-9 relative).
 
 Usage: oracle_test.py PATH/TO/mvis
 Prints 'N passed, M failed' and exits non-zero on any failure.
@@ -97,6 +98,84 @@ def write_triclinic(path, frames=2, n=700, seed=4):
                 f.write(f"{ids[i]} {1 + i % 3} {s[0]:.10f} {s[1]:.10f} {s[2]:.10f} {rng.normal():.5f}\n")
 
 
+def store_scalar(path, name):
+    with h5py.File(path, "r") as f:
+        ids = f["particles/all/id"][:]
+        v = f[f"mvis/scalars/{name}"][:]
+    return v[np.argsort(ids)]
+
+
+def compare_peer_file(name, path, fmt, extra=(), types=None, scalars=(), read_kw=None):
+    """ASE wrote `path`; mvis imports it; both readings must agree."""
+    with tempfile.TemporaryDirectory() as d:
+        store = os.path.join(d, "s.h5")
+        args = ["import", path, "-o", store, "--brick-atoms", "100", *extra]
+        if types:
+            args += ["--types", ",".join(types)]
+        mvis(*args)
+        pos, ids, species, edges, boundary = store_atoms(store)
+        got_scalars = {k: store_scalar(store, k) for k, _ in scalars}
+    atoms = read(path, format=fmt, **(read_kw or {}))
+    apos = atoms.get_positions()
+    scale = max(1.0, float(np.abs(apos).max()))
+    check(f"{name}: count", len(atoms) == len(ids), f"{len(atoms)} vs {len(ids)}")
+    if len(atoms) != len(ids):
+        return
+    err = float(np.abs(apos - pos).max()) / scale
+    check(f"{name}: positions", err < 1e-9, f"max relative error {err}")
+    cell_err = float(np.abs(atoms.get_cell()[:] - edges).max())
+    check(f"{name}: cell", cell_err < 1e-9 * scale, f"{atoms.get_cell()[:]} vs {edges}")
+    if types:
+        ase_species = [types[z - 1] for z in atoms.get_atomic_numbers()]
+    else:
+        ase_species = list(atoms.get_chemical_symbols())
+    check(f"{name}: species", ase_species == species, f"{ase_species[:5]} vs {species[:5]}")
+    pbc = [b == "periodic" for b in boundary]
+    check(f"{name}: pbc", list(atoms.get_pbc()) == pbc, f"{atoms.get_pbc()} vs {pbc}")
+    for ours, theirs in scalars:
+        ref = theirs(atoms)
+        e = float(np.abs(ref - got_scalars[ours]).max())
+        check(f"{name}: scalar {ours}", e < 1e-9, f"max error {e}")
+
+
+def peer_files(d):
+    from ase.build import bulk
+    from ase.io import write
+    rng = np.random.default_rng(7)
+    # extended XYZ: triclinic lattice, partial pbc, extra per-atom arrays
+    a = bulk("Cu", "fcc", a=3.61).repeat((5, 4, 3))
+    a.rattle(0.02, seed=3)
+    a.set_pbc([True, False, True])
+    a.set_array("charge", rng.normal(size=len(a)))
+    a.set_array("vel", rng.normal(size=(len(a), 3)))
+    xyz = os.path.join(d, "a.extxyz")
+    write(xyz, a, format="extxyz")
+    compare_peer_file("extxyz (ASE)", xyz, "extxyz",
+                      scalars=[("charge", lambda at: at.get_initial_charges()),  # ASE maps "charge" to initial charges
+                               ("vel_y", lambda at: at.get_array("vel")[:, 1])])
+    # POSCAR, direct and Cartesian, VASP 5 names
+    b = bulk("GaAs", "zincblende", a=5.65, cubic=True).repeat((2, 2, 3))
+    b.rattle(0.01, seed=4)
+    for direct in (True, False):
+        p = os.path.join(d, f"POSCAR_{'direct' if direct else 'cart'}")
+        write(p, b, format="vasp", direct=direct, vasp5=True)
+        compare_peer_file(f"POSCAR {'direct' if direct else 'Cartesian'} (ASE)", p, "vasp")
+    # LAMMPS data: a triclinic primitive cell (ASE rotates it into the LAMMPS
+    # convention) and a charge-style rock salt
+    c = bulk("Ni", "fcc", a=3.52).repeat((4, 4, 4))
+    c.rattle(0.01, seed=5)
+    ld = os.path.join(d, "tri.data")
+    write(ld, c, format="lammps-data", atom_style="atomic")
+    compare_peer_file("LAMMPS data atomic triclinic (ASE)", ld, "lammps-data", types=["Ni"],
+                      read_kw={"style": "atomic"})
+    e = bulk("NaCl", "rocksalt", a=5.64, cubic=True).repeat((3, 3, 3))
+    e.set_initial_charges([1.0 if s == "Na" else -1.0 for s in e.get_chemical_symbols()])
+    lc = os.path.join(d, "charge.data")
+    write(lc, e, format="lammps-data", atom_style="charge", specorder=["Na", "Cl"])
+    compare_peer_file("LAMMPS data charge (ASE)", lc, "lammps-data", types=["Na", "Cl"],
+                      scalars=[("q", lambda at: at.get_initial_charges())], read_kw={"style": "charge"})
+
+
 def main():
     with tempfile.TemporaryDirectory() as d:
         for kind in ["fcc", "rocksalt", "random"]:
@@ -107,6 +186,7 @@ def main():
         write_triclinic(tri)
         compare("triclinic frame 0", tri, ["--frame", "0"], 0, types=["Cu", "Ni", "Al"], scaled=True)
         compare("triclinic last frame", tri, ["--frame", "last"], -1, types=["Cu", "Ni", "Al"], scaled=True)
+        peer_files(d)
     print(f"{passed} passed, {failed} failed")
     return 1 if failed else 0
 

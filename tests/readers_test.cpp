@@ -1,0 +1,259 @@
+// Readers of issue "formats": extended XYZ, POSCAR, LAMMPS data.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "io/error.h"
+#include "io/extxyz.h"
+#include "io/lammps_data.h"
+#include "io/poscar.h"
+#include "io/reader.h"
+#include "test_util.h"
+
+namespace mvis {
+namespace {
+
+using test::TempDir;
+using test::write_file;
+
+struct Read {
+  SampleHeader header;
+  AtomBatch atoms;
+  SpeciesTable species;  ///< final order
+  std::string format;
+};
+
+Read read_path(const std::string& path, ReadOptions opt = {}) {
+  auto r = open_reader(path, opt);
+  Read out;
+  out.format = r->format();
+  r->stream([&](const AtomBatch& b, uint64_t first) {
+    EXPECT_EQ(first, out.atoms.size());
+    for (size_t i = 0; i < b.size(); ++i) {
+      out.atoms.position.insert(out.atoms.position.end(), {b.position[3 * i], b.position[3 * i + 1], b.position[3 * i + 2]});
+      out.atoms.id.push_back(b.id[i]);
+      out.atoms.species.push_back(b.species[i]);
+    }
+    out.atoms.scalars.resize(b.scalars.size());
+    for (size_t k = 0; k < b.scalars.size(); ++k)
+      out.atoms.scalars[k].insert(out.atoms.scalars[k].end(), b.scalars[k].begin(), b.scalars[k].end());
+  });
+  auto remap = r->final_species_order(out.species);
+  for (auto& s : out.atoms.species) s = remap[s];
+  out.header = r->header();
+  return out;
+}
+
+std::string expect_error(const std::string& path, ReadOptions opt = {}) {
+  try {
+    read_path(path, opt);
+  } catch (const InputError& e) {
+    const std::string m = e.what();
+    EXPECT_EQ(m.rfind(path, 0), 0u) << "message must start with the file: " << m;
+    EXPECT_EQ(m.find('\n'), std::string::npos) << m;
+    return m;
+  }
+  ADD_FAILURE() << "no InputError for " << path;
+  return "";
+}
+
+TEST(ExtXyz, CommentParser) {
+  auto kv = parse_extxyz_comment(R"(Lattice="1 0 0 0 2 0 0 0 3" Properties=species:S:1:pos:R:3 energy=-1.5 flag pbc='T F T')", "x");
+  ASSERT_EQ(kv.size(), 5u);
+  EXPECT_EQ(kv[0].second, "1 0 0 0 2 0 0 0 3");
+  EXPECT_EQ(kv[3].first, "flag");
+  EXPECT_EQ(kv[3].second, "T");
+  EXPECT_EQ(kv[4].second, "T F T");
+  EXPECT_THROW(parse_extxyz_comment("Lattice=\"1 2", "x"), InputError);
+}
+
+TEST(ExtXyz, PropertiesLatticeFramesAndScalars) {
+  TempDir d;
+  const std::string frame0 =
+      "3\nLattice=\"10 0 0 0 11 0 1 0 12\" Properties=species:S:1:pos:R:3:q:R:1:f:R:3:fixed:L:1:tag:S:1 pbc=\"T T F\"\n"
+      "Cu 1 2 3 0.5 1 2 3 T a\nNi 4 5 6 -0.5 4 5 6 F b\nCu 7 8 9 0 7 8 9 T c\n";
+  const std::string frame1 = "2\nProperties=species:S:1:pos:R:3 Time=2.5\nO 0 0 0\nH 1 1 1\n";
+  write_file(d.file("a.extxyz"), frame0 + frame1);
+  Read r = read_path(d.file("a.extxyz"));
+  EXPECT_EQ(r.format, "extxyz");
+  ASSERT_EQ(r.atoms.size(), 3u);
+  EXPECT_TRUE(r.header.box.defined);
+  EXPECT_DOUBLE_EQ(r.header.box.edges[2][0], 1.0);
+  EXPECT_TRUE(r.header.box.periodic[1]);
+  EXPECT_FALSE(r.header.box.periodic[2]);
+  EXPECT_EQ(r.header.scalar_names, (std::vector<std::string>{"q", "f_x", "f_y", "f_z", "fixed"}));
+  EXPECT_DOUBLE_EQ(r.atoms.scalars[0][1], -0.5);
+  EXPECT_DOUBLE_EQ(r.atoms.scalars[3][2], 9);
+  EXPECT_EQ(r.atoms.scalars[4], (std::vector<double>{1, 0, 1}));
+  EXPECT_EQ(r.species[r.atoms.species[1]].name, "Ni");
+  EXPECT_EQ(r.atoms.id, (std::vector<int64_t>{1, 2, 3}));
+  ReadOptions last;
+  last.frame = -1;
+  Read l = read_path(d.file("a.extxyz"), last);
+  ASSERT_EQ(l.atoms.size(), 2u);
+  EXPECT_FALSE(l.header.box.defined);
+  EXPECT_TRUE(l.header.has_time);
+  EXPECT_DOUBLE_EQ(l.header.time, 2.5);
+  EXPECT_EQ(l.species[l.atoms.species[1]].name, "H");
+}
+
+TEST(ExtXyz, PlainXyzAndLatticeDefaultsToPeriodic) {
+  TempDir d;
+  write_file(d.file("p.xyz"), "2\nwater-ish\nO 0 0 0\nH 0.9 0 0\n");
+  Read p = read_path(d.file("p.xyz"));
+  EXPECT_FALSE(p.header.box.defined);
+  EXPECT_DOUBLE_EQ(p.atoms.position[3], 0.9);
+  write_file(d.file("l.xyz"), "1\nLattice=\"2 0 0 0 2 0 0 0 2\"\nFe 1 1 1\n");
+  Read l = read_path(d.file("l.xyz"));
+  EXPECT_TRUE(l.header.box.periodic[0] && l.header.box.periodic[2]);
+}
+
+TEST(ExtXyz, BadInput) {
+  TempDir d;
+  struct Case {
+    const char* name;
+    std::string text;
+    std::string expect;
+  };
+  const std::vector<Case> cases = {
+      {"truncated", "3\n\nCu 0 0 0\nCu 1 1 1\n", ":5: truncated"},
+      {"too_many", "1\n\nCu 0 0 0\nCu 1 1 1\n", ":4: more atom lines than the atom count (1)"},
+      {"count", "three\n\nCu 0 0 0\n", ":1: expected the atom count"},
+      {"garbage", "2\n\nCu 0 0 0\nCu 1 x 1\n", ":4: column 'pos': 'x' is not a finite number"},
+      {"nan", "1\n\nCu 0 nan 0\n", ":3: column 'pos': 'nan' is not a finite number"},
+      {"columns", "1\n\nCu 0 0\n", ":3: expected 4 columns, found 3"},
+      {"lattice", "1\nLattice=\"1 0 0 0 1 0\"\nCu 0 0 0\n", ":2: Lattice needs 9 numbers"},
+      {"props", "1\nProperties=species:S:1:pos:R\nCu 0 0 0\n", ":2: Properties 'species:S:1:pos:R' is not"},
+      {"nopos", "1\nProperties=species:S:1:r:R:3\nCu 0 0 0\n", ":2: Properties has no pos:R:3 column"},
+      {"badtype", "1\nProperties=species:S:1:pos:R:3:w:Q:1\nCu 0 0 0 1\n", "unknown type 'Q'"},
+      {"bool", "1\nProperties=species:S:1:pos:R:3:m:L:1\nCu 0 0 0 maybe\n", ":3: column 'm': 'maybe' is not T or F"},
+      {"frame", "1\n\nCu 0 0 0\n", "frame 3 does not exist"},
+  };
+  for (const auto& c : cases) {
+    write_file(d.file(c.name), c.text);
+    ReadOptions o;
+    o.format = "extxyz";
+    if (std::string(c.name) == "frame") o.frame = 3;
+    const std::string m = expect_error(d.file(c.name), o);
+    EXPECT_NE(m.find(c.expect), std::string::npos) << c.name << ": " << m;
+  }
+}
+
+TEST(Poscar, Vasp5DirectSelectiveAndScale) {
+  TempDir d;
+  write_file(d.file("POSCAR"),
+             "GaAs\n2.0\n1 0 0\n0 1 0\n0 0 1\nGa As\n1 2\nSelective dynamics\nDirect\n"
+             "0 0 0 T T F\n0.25 0.25 0.25 F F F\n0.5 0.5 0 T F T\n");
+  Read r = read_path(d.file("POSCAR"));
+  EXPECT_EQ(r.format, "poscar");
+  ASSERT_EQ(r.atoms.size(), 3u);
+  EXPECT_DOUBLE_EQ(r.header.box.edges[1][1], 2.0);
+  EXPECT_DOUBLE_EQ(r.atoms.position[3], 0.5);  // 0.25 * 2
+  EXPECT_EQ(r.species[r.atoms.species[2]].name, "As");
+  EXPECT_EQ(r.header.scalar_names[0], "selective_x");
+  EXPECT_EQ(r.atoms.scalars[2], (std::vector<double>{0, 0, 1}));
+}
+
+TEST(Poscar, CartesianNegativeScaleThreeScalesAndVasp4) {
+  TempDir d;
+  // negative scale = volume 27 -> cell 3x3x3 from a unit cube; Cartesian
+  // coordinates are scaled too.
+  write_file(d.file("a.vasp"), "c\n-27\n1 0 0\n0 1 0\n0 0 1\nSi\n1\nCartesian\n0.5 0.5 0.5\n");
+  Read a = read_path(d.file("a.vasp"));
+  EXPECT_NEAR(a.header.box.edges[0][0], 3.0, 1e-12);
+  EXPECT_NEAR(a.atoms.position[0], 1.5, 1e-12);
+  write_file(d.file("b.vasp"), "c\n1 2 3\n1 0 0\n0 1 0\n0 0 1\n2\nDirect\n0.5 0.5 0.5\n0 0 0\n");
+  ReadOptions o;
+  o.type_names = {"Fe"};
+  Read b = read_path(d.file("b.vasp"), o);
+  EXPECT_DOUBLE_EQ(b.header.box.edges[2][2], 3.0);
+  EXPECT_DOUBLE_EQ(b.atoms.position[1], 1.0);
+  EXPECT_EQ(b.species[0].name, "Fe");  // VASP 4: names from --types
+}
+
+TEST(Poscar, BadInput) {
+  TempDir d;
+  const std::string head = "x\n1\n1 0 0\n0 1 0\n0 0 1\nCu\n2\nDirect\n";
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {head + "0 0 0\n", ":10: truncated"},
+      {head + "0 0 0\n0 y 0\n", ":10: coordinate 'y' is not a finite number"},
+      {head + "0 0 0\n0 0\n", ":10: expected 3 columns, found 2"},
+      {"x\n1\n1 0 0\n0 1 0\n0 0 0\nCu\n1\nDirect\n0 0 0\n", "zero volume"},
+      {"x\n1\n1 0 0\n0 1 0\n0 0 1\nCu Ni\n1\nDirect\n0 0 0\n", ":7: 2 species names but 1 counts"},
+      {"x\n1\n1 0 0\n0 1 0\n0 0 1\nCu\n1\nPolar\n0 0 0\n", ":8: expected 'Direct' or 'Cartesian'"},
+      {"x\nnone\n", ":2: the scale line needs 1 or 3 numbers"},
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const std::string p = d.file(fmt::format("POSCAR_{}", i));
+    write_file(p, cases[i].first);
+    const std::string m = expect_error(p);
+    EXPECT_NE(m.find(cases[i].second), std::string::npos) << i << ": " << m;
+  }
+}
+
+TEST(LammpsData, StylesImageFlagsMassesAndTilt) {
+  TempDir d;
+  write_file(d.file("a.data"),
+             "LAMMPS data file\n\n3 atoms\n2 atom types\n\n0 10 xlo xhi\n-1 9 ylo yhi\n0 5 zlo zhi\n1.5 0 -0.5 xy xz yz\n\n"
+             "Masses\n\n1 26.98\n2 58.69 # Ni\n\nAtoms # full\n\n"
+             "3 7 2 -0.5 1 2 3 0 1 -1\n1 7 1 0.25 4 5 1 0 0 0\n2 8 1 0.25 7 8 2 1 0 0\n\nVelocities\n\n1 0 0 0\n");
+  Read r = read_path(d.file("a.data"));
+  EXPECT_EQ(r.format, "lammps-data");
+  ASSERT_EQ(r.atoms.size(), 3u);
+  EXPECT_EQ(r.atoms.id, (std::vector<int64_t>{3, 1, 2}));
+  EXPECT_EQ(r.header.scalar_names, (std::vector<std::string>{"mol", "q", "ix", "iy", "iz"}));
+  EXPECT_EQ(r.species[0].name, "Al");  // from the mass
+  EXPECT_EQ(r.species[1].name, "Ni");  // from the comment
+  EXPECT_EQ(r.species[r.atoms.species[0]].name, "Ni");
+  EXPECT_DOUBLE_EQ(r.atoms.scalars[1][0], -0.5);
+  EXPECT_DOUBLE_EQ(r.atoms.scalars[4][0], -1);
+  EXPECT_DOUBLE_EQ(r.header.box.edges[1][0], 1.5);
+  EXPECT_DOUBLE_EQ(r.header.box.edges[2][1], -0.5);
+  EXPECT_DOUBLE_EQ(r.header.box.origin[1], -1);
+}
+
+TEST(LammpsData, StyleFromColumnsOrOption) {
+  TempDir d;
+  const std::string head = "c\n\n2 atoms\n1 atom types\n0 1 xlo xhi\n0 1 ylo yhi\n0 1 zlo zhi\n\nAtoms\n\n";
+  write_file(d.file("charge.data"), head + "1 1 0.5 0 0 0\n2 1 -0.5 1 1 1\n");
+  Read c = read_path(d.file("charge.data"));
+  EXPECT_EQ(c.header.scalar_names, std::vector<std::string>{"q"});
+  write_file(d.file("mol.data"), head + "1 3 1 0 0 0\n2 3 1 1 1 1\n");
+  expect_error(d.file("mol.data"));  // 6 integer-looking columns: ambiguous
+  ReadOptions o;
+  o.atom_style = "molecular";
+  Read m = read_path(d.file("mol.data"), o);
+  EXPECT_EQ(m.header.scalar_names, std::vector<std::string>{"mol"});
+}
+
+TEST(LammpsData, BadInput) {
+  TempDir d;
+  const std::string head = "c\n\n2 atoms\n1 atom types\n0 1 xlo xhi\n0 1 ylo yhi\n0 1 zlo zhi\n\nAtoms # atomic\n\n";
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {head + "1 1 0 0 0\n", ":12: truncated"},
+      {head + "1 1 0 0 0\n2 1 1 1 1\n3 1 1 1 1\n", ":13: more atom lines than the header's 2 atoms"},
+      {head + "1 1 0 0 0\n2 1 1 z 1\n", ":12: column 'y': 'z' is not a finite number"},
+      {head + "1 1 0 0 0\n2 1 1 1\n", ":12: expected 5 columns, found 4"},
+      {"c\n\n2 atoms\n0 1 xlo xhi\n0 1 ylo yhi\n\nAtoms\n\n", "no 'zlo zhi' line"},
+      {"c\n\n0 1 xlo xhi\n", "truncated: no 'Atoms' section"},
+      {"c\n\n1 atoms\n0 1 xlo xhi\n0 1 ylo yhi\n0 1 zlo zhi\n\nAtoms # ellipsoid\n\n1 1 1 1 0 0 0\n", "atom style 'ellipsoid' is not supported"},
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const std::string p = d.file(fmt::format("{}.data", i));
+    write_file(p, cases[i].first);
+    ReadOptions o;
+    o.format = "lammps-data";
+    const std::string m = expect_error(p, o);
+    EXPECT_NE(m.find(cases[i].second), std::string::npos) << i << ": " << m;
+  }
+}
+
+TEST(LammpsData, ElementFromMass) {
+  EXPECT_EQ(element_from_mass(63.546), "Cu");
+  EXPECT_EQ(element_from_mass(1.008), "H");
+  EXPECT_EQ(element_from_mass(12.0), "C");
+  EXPECT_EQ(element_from_mass(500.0), "");
+}
+
+}  // namespace
+}  // namespace mvis
