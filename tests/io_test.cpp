@@ -372,8 +372,14 @@ TEST(Reader, DetectsFormatByContent) {
   write_file(d.file("noext"), kOrtho);
   auto r = open_reader(d.file("noext"), {});
   EXPECT_EQ(r->format(), "lammps-dump");
-  write_file(d.file("x.xyz"), "2\n\nCu 0 0 0\n");
-  EXPECT_THROW(open_reader(d.file("x.xyz"), {}), InputError);
+  write_file(d.file("x.txt"), "2\n\nCu 0 0 0\nCu 1 1 1\n");
+  EXPECT_EQ(open_reader(d.file("x.txt"), {})->format(), "extxyz");
+  write_file(d.file("d.txt"), "a comment\n\n2 atoms\n");
+  EXPECT_THROW(open_reader(d.file("d.txt"), {}), InputError);  // detected as LAMMPS data, then found incomplete
+  write_file(d.file("CONTCAR"), "x\n1\n1 0 0\n0 1 0\n0 0 1\nCu\n1\nDirect\n0 0 0\n");
+  EXPECT_EQ(open_reader(d.file("CONTCAR"), {})->format(), "poscar");
+  write_file(d.file("u.txt"), "hello world\n");
+  EXPECT_THROW(open_reader(d.file("u.txt"), {}), InputError);
   ReadOptions o;
   o.format = "pdb";
   EXPECT_THROW(open_reader(d.file("noext"), o), UsageError);
