@@ -278,6 +278,36 @@ std::vector<int32_t> LammpsDumpReader::final_species_order(SpeciesTable& final_t
 
 // ---------------------------------------------------------------- writer
 
+std::string lammps_box_bounds(const Box& box) {
+  std::string h;
+  std::string flags;
+  for (int a = 0; a < 3; ++a) flags += box.periodic[a] ? " pp" : " ff";
+  const bool restricted = box.edges[0][1] == 0 && box.edges[0][2] == 0 && box.edges[1][2] == 0;
+  if (!restricted) {
+    // a general cell: LAMMPS' "abc origin" form, one edge vector and one
+    // origin coordinate a line
+    h += "ITEM: BOX BOUNDS abc origin" + flags + "\n";
+    for (int a = 0; a < 3; ++a)
+      h += fmt::format("{:.16e} {:.16e} {:.16e} {:.16e}\n", box.edges[a][0], box.edges[a][1], box.edges[a][2],
+                       box.origin[a]);
+  } else if (box.is_orthogonal()) {
+    h += "ITEM: BOX BOUNDS" + flags + "\n";
+    for (int a = 0; a < 3; ++a)
+      h += fmt::format("{:.16e} {:.16e}\n", box.origin[a], box.origin[a] + box.edges[a][a]);
+  } else {
+    const double xy = box.edges[1][0], xz = box.edges[2][0], yz = box.edges[2][1];
+    const double xlo = box.origin[0], xhi = xlo + box.edges[0][0];
+    const double ylo = box.origin[1], yhi = ylo + box.edges[1][1];
+    h += "ITEM: BOX BOUNDS xy xz yz" + flags + "\n";
+    h += fmt::format("{:.16e} {:.16e} {:.16e}\n", xlo + std::min({0.0, xy, xz, xy + xz}),
+                     xhi + std::max({0.0, xy, xz, xy + xz}), xy);
+    h += fmt::format("{:.16e} {:.16e} {:.16e}\n", ylo + std::min(0.0, yz), yhi + std::max(0.0, yz), xz);
+    h += fmt::format("{:.16e} {:.16e} {:.16e}\n", box.origin[2], box.origin[2] + box.edges[2][2], yz);
+  }
+  return h;
+}
+
+
 struct LammpsDumpWriter::Impl {
   std::string path, tmp;
   FILE* f = nullptr;
@@ -309,22 +339,7 @@ LammpsDumpWriter::LammpsDumpWriter(const std::string& path, const Box& box, uint
     std::setvbuf(impl_->f, nullptr, _IOFBF, 1u << 20);
   }
   std::string h = fmt::format("ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ATOMS\n{}\n", timestep, atoms);
-  std::string flags;
-  for (int a = 0; a < 3; ++a) flags += box.periodic[a] ? " pp" : " ff";
-  if (box.is_orthogonal()) {
-    h += "ITEM: BOX BOUNDS" + flags + "\n";
-    for (int a = 0; a < 3; ++a)
-      h += fmt::format("{:.16e} {:.16e}\n", box.origin[a], box.origin[a] + box.edges[a][a]);
-  } else {
-    const double xy = box.edges[1][0], xz = box.edges[2][0], yz = box.edges[2][1];
-    const double xlo = box.origin[0], xhi = xlo + box.edges[0][0];
-    const double ylo = box.origin[1], yhi = ylo + box.edges[1][1];
-    h += "ITEM: BOX BOUNDS xy xz yz" + flags + "\n";
-    h += fmt::format("{:.16e} {:.16e} {:.16e}\n", xlo + std::min({0.0, xy, xz, xy + xz}),
-                     xhi + std::max({0.0, xy, xz, xy + xz}), xy);
-    h += fmt::format("{:.16e} {:.16e} {:.16e}\n", ylo + std::min(0.0, yz), yhi + std::max(0.0, yz), xz);
-    h += fmt::format("{:.16e} {:.16e} {:.16e}\n", box.origin[2], box.origin[2] + box.edges[2][2], yz);
-  }
+  h += lammps_box_bounds(box);
   h += "ITEM: ATOMS";
   for (const auto& c : columns) h += " " + c;
   h += "\n";

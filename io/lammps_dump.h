@@ -79,6 +79,10 @@ class LammpsDumpReader final : public AtomReader {
   bool streamed_ = false;
 };
 
+/// The "ITEM: BOX BOUNDS ..." item with its three lines (triclinic boxes
+/// as the bounding box plus tilts, the way LAMMPS writes them).
+std::string lammps_box_bounds(const Box& box);
+
 /// Writes a LAMMPS text dump (gzip when the path ends in .gz) in blocks.
 class LammpsDumpWriter {
  public:

@@ -6,6 +6,7 @@
 
 #include "io/error.h"
 #include "io/extxyz.h"
+#include "io/h5md.h"
 #include "io/lammps_data.h"
 #include "io/lammps_dump.h"
 #include "io/poscar.h"
@@ -15,7 +16,7 @@
 
 namespace mvis {
 
-std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar"}; }
+std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar", "h5md"}; }
 
 namespace {
 /// Looks at the first line of the (possibly gzipped) file.
@@ -43,7 +44,7 @@ std::string sniff(const std::string& path) {
 std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptions& opt) {
   std::string fmt_name = opt.format;
   if (fmt_name == "auto") {
-    fmt_name = looks_like_poscar_name(path) ? "poscar" : sniff(path);
+    fmt_name = Store::is_hdf5(path) ? "h5md" : looks_like_poscar_name(path) ? "poscar" : sniff(path);
     if (fmt_name.empty())
       throw InputError(fmt::format("{}: unknown input format (supported: {}); use --format",
                                    path, fmt::join(supported_formats(), ", ")));
@@ -54,6 +55,7 @@ std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptio
     d.type_names = opt.type_names;
     return std::make_unique<LammpsDumpReader>(path, d);
   }
+  if (fmt_name == "h5md") return std::make_unique<H5mdReader>(path, opt);
   if (fmt_name == "lammps-data") return std::make_unique<LammpsDataReader>(path, opt);
   if (fmt_name == "poscar" || fmt_name == "vasp") return std::make_unique<PoscarReader>(path, opt);
   if (fmt_name == "extxyz" || fmt_name == "xyz") return std::make_unique<ExtXyzReader>(path, opt);

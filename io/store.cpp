@@ -293,6 +293,15 @@ bool Store::is_hdf5(const std::string& path) {
   return f.gcount() == 8 && std::memcmp(sig, "\x89HDF\r\n\x1a\n", 8) == 0;
 }
 
+bool Store::is_store(const std::string& path) {
+  if (!is_hdf5(path)) return false;
+  h5::Lock lock;
+  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (f < 0) return true;  // let open() report what is wrong with it
+  Id file(f);
+  return h5::exists(file, "/mvis");
+}
+
 std::unique_ptr<Store> Store::open(const std::string& path) {
   h5::init();
   if (!file_exists(path)) throw IoError(fmt::format("{}: no such file", path));

@@ -87,6 +87,8 @@ class Store {
   ~Store();
   /// True when the file looks like an HDF5 file (magic bytes).
   static bool is_hdf5(const std::string& path);
+  /// True when the file is an HDF5 file with an mvis /mvis group.
+  static bool is_store(const std::string& path);
 
   const std::string& path() const;
   const StoreMeta& meta() const;

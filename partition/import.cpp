@@ -2,6 +2,7 @@
 
 #include <fcntl.h>
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <sys/stat.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_pipeline.h>
@@ -19,6 +20,7 @@
 
 #include "io/error.h"
 #include "io/progress.h"
+#include "io/species.h"
 #include "io/store.h"
 #include "partition/layout.h"
 
@@ -28,7 +30,8 @@ namespace {
 
 struct SpillLayout {
   size_t nscalars;
-  size_t bytes() const { return 40 + 8 * nscalars; }
+  bool file_index;  ///< records carry their atom's index in the input (when --mask drops some)
+  size_t bytes() const { return 40 + 8 * nscalars + (file_index ? 8 : 0); }
 };
 
 /// Fixed-size binary record of one atom in the spill: position (24 bytes),
@@ -58,6 +61,14 @@ struct Record {
   double scalar(size_t k) const {
     double v;
     std::memcpy(&v, p + 40 + 8 * k, 8);
+    return v;
+  }
+  /// Index of the atom in the input: stored after the scalars when atoms
+  /// were masked, else the record's own index.
+  uint64_t input_index(const SpillLayout& lay, uint64_t record_index) const {
+    if (!lay.file_index) return record_index;
+    uint64_t v;
+    std::memcpy(&v, p + 40 + 8 * lay.nscalars, 8);
     return v;
   }
 };
@@ -205,9 +216,13 @@ ImportReport import_atoms(const ImportOptions& opt) {
 
   auto reader = open_reader(opt.input, opt.read);
   const SampleHeader& hdr = reader->header();
-  const uint64_t n = hdr.atoms;
+  uint64_t n = hdr.atoms;  // after pass 1: the atoms kept
+  uint64_t masked_atoms = 0;
   if (n == 0) throw InputError(fmt::format("{}: the frame holds no atoms", opt.input));
-  const SpillLayout lay{hdr.scalar_names.size()};
+  std::vector<std::string> scalar_names = hdr.scalar_names;
+  const bool with_values = !opt.species_values.empty();
+  if (with_values) scalar_names.push_back("species_value");
+  const SpillLayout lay{scalar_names.size(), !opt.mask.empty()};
   const size_t R = lay.bytes();
   // Working memory of one round: records plus sort keys and one brick in
   // struct-of-arrays form for the writer.
@@ -276,11 +291,29 @@ ImportReport import_atoms(const ImportOptions& opt) {
   {
     Progress prog("import: reading " + base_of(opt.input), n, "atoms");
     std::vector<unsigned char> buf;
+    // Per raw species: masked? which value?
+    std::vector<int8_t> masked;
+    std::vector<double> value;
+    const size_t nsrc = hdr.scalar_names.size();
     reader->stream([&](const AtomBatch& b, uint64_t first) {
+      const SpeciesTable& st = reader->species();
+      while (masked.size() < st.size()) {
+        const std::string& name = st[masked.size()].name;
+        masked.push_back(std::find(opt.mask.begin(), opt.mask.end(), name) != opt.mask.end());
+        double v = 0;
+        for (const auto& [sp, x] : opt.species_values)
+          if (Species::from_name(sp).name == name) v = x;
+        value.push_back(v);
+      }
       const size_t m = b.size();
       buf.resize(m * R);
+      size_t kept = 0;
       for (size_t i = 0; i < m; ++i) {
-        unsigned char* p = buf.data() + i * R;
+        if (masked[static_cast<size_t>(b.species[i])]) {
+          ++masked_atoms;
+          continue;
+        }
+        unsigned char* p = buf.data() + (kept++) * R;
         const Vec3 q = b.pos(i);
         const uint32_t cell = static_cast<uint32_t>(hist.cell(q));
         hist.add_cell(cell);
@@ -288,7 +321,12 @@ ImportReport import_atoms(const ImportOptions& opt) {
         std::memcpy(p + 24, &b.id[i], 8);
         std::memcpy(p + 32, &b.species[i], 4);
         std::memcpy(p + 36, &cell, 4);
-        for (size_t k = 0; k < lay.nscalars; ++k) std::memcpy(p + 40 + 8 * k, &b.scalars[k][i], 8);
+        for (size_t k = 0; k < nsrc; ++k) std::memcpy(p + 40 + 8 * k, &b.scalars[k][i], 8);
+        if (with_values) std::memcpy(p + 40 + 8 * nsrc, &value[static_cast<size_t>(b.species[i])], 8);
+        if (lay.file_index) {
+          const uint64_t at = first + i;
+          std::memcpy(p + 40 + 8 * lay.nscalars, &at, 8);
+        }
         for (int a = 0; a < 3; ++a) {
           mn[a] = std::min(mn[a], q[a]);
           mx[a] = std::max(mx[a], q[a]);
@@ -311,16 +349,37 @@ ImportReport import_atoms(const ImportOptions& opt) {
           w |= bit;
         }
       }
-      spill.append(buf.data(), buf.size());
+      spill.append(buf.data(), kept * R);
       prog.update(first + m);
     });
     prog.finish();
   }
   bitmap = {};
   timing_mark("import.parse");
-  MVIS_CHECK(spill.size() == n * R);
+  const uint64_t n_in = n;
+  n = spill.size() / R;
+  MVIS_CHECK(n + masked_atoms == n_in);
+  if (n == 0)
+    throw InputError(fmt::format("{}: no atoms left after --mask {}", opt.input, fmt::join(opt.mask, ",")));
+  // Final species: the reader's order, without masked species.
   SpeciesTable species;
-  const std::vector<int32_t> remap = reader->final_species_order(species);
+  std::vector<int32_t> remap;
+  {
+    SpeciesTable all;
+    remap = reader->final_species_order(all);
+    std::vector<int32_t> keep(all.size(), -1);
+    for (size_t i = 0; i < all.size(); ++i)
+      if (std::find(opt.mask.begin(), opt.mask.end(), all[i].name) == opt.mask.end()) {
+        keep[i] = static_cast<int32_t>(species.size());
+        species.push_back(all[i]);
+      }
+    for (auto& r : remap) r = keep[static_cast<size_t>(r)];
+    for (const auto& m : opt.mask)
+      if (!all.find(Species::from_name(m).name)) warn(fmt::format("--mask: species '{}' does not occur in {}", m, opt.input));
+    for (const auto& [sp, v] : opt.species_values)
+      if (!all.find(Species::from_name(sp).name))
+        warn(fmt::format("--scalar: species '{}' does not occur in {}", sp, opt.input));
+  }
   const size_t scan_chunk = std::max<size_t>(1024, (16u << 20) / R);
 
   if (!bitmap_ok) {
@@ -332,8 +391,10 @@ ImportReport import_atoms(const ImportOptions& opt) {
       std::vector<std::pair<int64_t, uint64_t>> ids;
       spill.scan(R, scan_chunk, [&](const unsigned char* p, size_t m, uint64_t first) {
         for (size_t i = 0; i < m; ++i) {
-          const int64_t id = Record{p + i * R}.id();
-          if ((static_cast<uint64_t>(id) * 0x9E3779B97F4A7C15ULL >> 32) % parts == part) ids.push_back({id, first + i});
+          const Record r{p + i * R};
+          const int64_t id = r.id();
+          if ((static_cast<uint64_t>(id) * 0x9E3779B97F4A7C15ULL >> 32) % parts == part)
+            ids.push_back({id, r.input_index(lay, first + i)});
         }
       });
       tbb::parallel_sort(ids.begin(), ids.end());
@@ -350,7 +411,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
     spill.scan(R, scan_chunk, [&](const unsigned char* p, size_t m, uint64_t first) {
       for (size_t i = 0; i < m && !found; ++i)
         if (Record{p + i * R}.id() == dup_id) {
-          first_seen = first + i;
+          first_seen = Record{p + i * R}.input_index(lay, first + i);
           found = true;
         }
     });
@@ -394,7 +455,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
     meta.box.defined = false;  // recorded as "no cell": the edges are the atoms' bounds
   }
   meta.species = species;
-  meta.scalar_names = hdr.scalar_names;
+  meta.scalar_names = scalar_names;
   meta.atoms = n;
   meta.bounds_lo = mn;
   meta.bounds_hi = mx;
@@ -407,9 +468,15 @@ ImportReport import_atoms(const ImportOptions& opt) {
     std::string types;
     for (size_t i = 0; i < opt.read.type_names.size(); ++i)
       types += fmt::format("{}\"{}\"", i ? ", " : "", json_escape(opt.read.type_names[i]));
+    std::string mask, values;
+    for (size_t i = 0; i < opt.mask.size(); ++i) mask += fmt::format("{}\"{}\"", i ? ", " : "", json_escape(opt.mask[i]));
+    for (size_t i = 0; i < opt.species_values.size(); ++i)
+      values += fmt::format("{}\"{}\": {}", i ? ", " : "", json_escape(opt.species_values[i].first),
+                            opt.species_values[i].second);
     meta.params_json = fmt::format(
-        "{{\"input\": \"{}\", \"format\": \"{}\", \"frame\": {}, \"types\": [{}], \"brick_atoms\": {}}}",
-        json_escape(opt.input), reader->format(), opt.read.frame, types, opt.brick_atoms);
+        "{{\"input\": \"{}\", \"format\": \"{}\", \"frame\": {}, \"types\": [{}], \"brick_atoms\": {}, "
+        "\"mask\": [{}], \"species_values\": {{{}}}}}",
+        json_escape(opt.input), reader->format(), opt.read.frame, types, opt.brick_atoms, mask, values);
   }
   StoreWriter writer(opt.output, opt.force, meta, nb);
 
@@ -539,6 +606,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
   prog.finish();
 
   rep.atoms = n;
+  rep.masked = masked_atoms;
   rep.bricks = nb;
   rep.min_brick = std::numeric_limits<uint64_t>::max();
   for (const auto& b : bricks) {

@@ -11,6 +11,8 @@
 
 #include <cstdint>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "io/reader.h"
 
@@ -24,10 +26,16 @@ struct ImportOptions {
   uint64_t mem_bytes = 2ull << 30;
   bool force = false;
   std::string tmp_dir;  ///< where the spill goes; "" = beside the output
+  /// Species left out (the paper's --mask, e.g. As in InGaAs).
+  std::vector<std::string> mask;
+  /// A per-species value stored as the scalar `species_value` (the
+  /// paper's --scalar, e.g. Ga=0,In=1); unlisted species get 0.
+  std::vector<std::pair<std::string, double>> species_values;
 };
 
 struct ImportReport {
   uint64_t atoms = 0;
+  uint64_t masked = 0;  ///< atoms left out by --mask
   size_t bricks = 0;
   uint64_t min_brick = 0, max_brick = 0;
   int rounds = 0;

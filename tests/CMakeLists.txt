@@ -11,6 +11,7 @@ endfunction()
 
 mvis_test(io_test mvis::io ZLIB::ZLIB)
 mvis_test(readers_test mvis::io)
+mvis_test(export_test mvis::partition)
 mvis_test(partition_test mvis::partition)
 mvis_test(stream_test mvis::stream mvis::partition)
 mvis_test(cli_test mvis::io)

@@ -176,6 +176,53 @@ def peer_files(d):
                       scalars=[("q", lambda at: at.get_initial_charges())], read_kw={"style": "charge"})
 
 
+def lammps_style_h5md(d):
+    """An H5MD file laid out as LAMMPS `dump h5md` writes it: time-dependent
+    position/species/image groups (step, time, value[T, N, ...])."""
+    rng = np.random.default_rng(11)
+    n, frames = 2500, 3
+    path = os.path.join(d, "traj.h5")
+    pos = rng.random((frames, n, 3)) * [30.0, 20.0, 10.0]
+    typ = rng.integers(1, 3, size=(frames, n))
+    with h5py.File(path, "w") as f:
+        f.create_group("h5md").attrs["version"] = np.array([1, 0])
+        g = f.create_group("particles/all")
+        box = g.create_group("box")
+        box.attrs["dimension"] = 3
+        box.attrs["boundary"] = np.array([b"periodic", b"periodic", b"none"])
+        e = box.create_group("edges")
+        e["step"] = np.arange(frames) * 50
+        e["value"] = np.tile([30.0, 20.0, 10.0], (frames, 1))
+        for name, data in (("position", pos), ("species", typ)):
+            h = g.create_group(name)
+            h["step"] = np.arange(frames) * 50
+            h["time"] = np.arange(frames) * 0.25
+            h.create_dataset("value", data=data, chunks=True)
+        img = g.create_group("image")
+        img["step"] = np.arange(frames) * 50
+        img["value"] = rng.integers(-1, 2, size=(frames, n, 3))
+    with tempfile.TemporaryDirectory() as t:
+        store = os.path.join(t, "s.h5")
+        mvis("import", path, "-o", store, "--frame", "last", "--types", "Cu,Zr", "--brick-atoms", "400")
+        got, ids, species, edges, boundary = store_atoms(store)
+        img_y = store_scalar(store, "image_y")
+        with h5py.File(store, "r") as f:
+            step = int(f["mvis"].attrs["timestep"])
+    ref = pos[-1][ids - 1]
+    check("h5md (LAMMPS layout): positions", np.array_equal(ref, got), "differ")
+    names = np.array(["Cu", "Zr"])[typ[-1][ids - 1] - 1]
+    check("h5md (LAMMPS layout): species", list(names) == species, "differ")
+    check("h5md (LAMMPS layout): step", step == 100, f"{step}")
+    check("h5md (LAMMPS layout): pbc", boundary == ["periodic", "periodic", "none"], f"{boundary}")
+    check("h5md (LAMMPS layout): cell", np.allclose(np.diag(edges), [30, 20, 10]), f"{edges}")
+    check("h5md (LAMMPS layout): image flags", np.array_equal(img_y, rng_img_y(path, ids)), "differ")
+
+
+def rng_img_y(path, ids):
+    with h5py.File(path, "r") as f:
+        return f["particles/all/image/value"][-1][ids - 1][:, 1].astype(float)
+
+
 def main():
     with tempfile.TemporaryDirectory() as d:
         for kind in ["fcc", "rocksalt", "random"]:
@@ -187,6 +234,7 @@ def main():
         compare("triclinic frame 0", tri, ["--frame", "0"], 0, types=["Cu", "Ni", "Al"], scaled=True)
         compare("triclinic last frame", tri, ["--frame", "last"], -1, types=["Cu", "Ni", "Al"], scaled=True)
         peer_files(d)
+        lammps_style_h5md(d)
     print(f"{passed} passed, {failed} failed")
     return 1 if failed else 0
 

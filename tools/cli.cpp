@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "io/error.h"
+#include "io/export.h"
 #include "io/text_numbers.h"
 #include "io/progress.h"
 #include "io/reader.h"
@@ -247,6 +248,10 @@ int run_cli(int argc, char** argv) {
   imp_cmd->add_option("--types", imp_types, "Element names of LAMMPS types 1,2,... e.g. Cu,Ni");
   imp_cmd->add_option("--tmp", imp.tmp_dir, "Directory for the temporary spill (default: beside the output)");
   imp_cmd->add_flag("--force", imp.force, "Overwrite an existing store");
+  std::string imp_mask, imp_scalar;
+  imp_cmd->add_option("--mask", imp_mask, "Species to leave out, comma separated (e.g. As)");
+  imp_cmd->add_option("--scalar", imp_scalar,
+                      "Per-species value stored as scalar 'species_value', e.g. Ga=0,In=1 (others 0)");
 
   // info
   std::string info_file, info_frame = "first", info_types, info_format = "auto", info_style;
@@ -259,6 +264,15 @@ int run_cli(int argc, char** argv) {
   info_cmd->add_option("--format", info_format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar")
       ->capture_default_str();
   info_cmd->add_option("--atom-style", info_style, "LAMMPS data file atom style when its Atoms line names none");
+
+  // export
+  std::string exp_store, exp_to, exp_out;
+  bool exp_force = false;
+  auto* exp_cmd = app.add_subcommand("export", "Write the atoms of a store as a LAMMPS dump, extended XYZ or H5MD file");
+  exp_cmd->add_option("store", exp_store, "Store (.h5)")->required();
+  exp_cmd->add_option("--to", exp_to, "lammps-dump, extxyz or h5md")->required();
+  exp_cmd->add_option("-o,--output", exp_out, "Output file")->required();
+  exp_cmd->add_flag("--force", exp_force, "Overwrite an existing output");
 
   try {
     app.parse(argc, argv);
@@ -307,19 +321,34 @@ int run_cli(int argc, char** argv) {
   if (app.got_subcommand(imp_cmd)) {
     imp.read.frame = parse_frame(imp_frame);
     imp.read.type_names = split_commas(imp_types);
+    imp.mask = split_commas(imp_mask);
+    for (const auto& item : split_commas(imp_scalar)) {
+      const size_t eq = item.find('=');
+      double v = 0;
+      if (eq == std::string::npos || eq == 0 || !parse_double(std::string_view(item).substr(eq + 1), v) || !std::isfinite(v))
+        throw UsageError(fmt::format("--scalar: '{}' is not SPECIES=VALUE", item));
+      imp.species_values.push_back({item.substr(0, eq), v});
+    }
     imp.mem_bytes = mem;
     ImportReport r = import_atoms(imp);
     if (!g.quiet)
-      fmt::print("imported {} atoms into {} bricks ({}..{} atoms each) in {:.2f} s ({:.2f} M atoms/s, "
+      fmt::print("imported {} atoms{} into {} bricks ({}..{} atoms each) in {:.2f} s ({:.2f} M atoms/s, "
                  "{} round(s)) -> {}\n",
-                 r.atoms, r.bricks, r.min_brick, r.max_brick, r.seconds, r.atoms / r.seconds / 1e6, r.rounds,
+                 r.atoms, r.masked ? fmt::format(" ({} masked)", r.masked) : std::string(), r.bricks, r.min_brick, r.max_brick, r.seconds, r.atoms / r.seconds / 1e6, r.rounds,
                  imp.output);
+    return 0;
+  }
+
+  if (app.got_subcommand(exp_cmd)) {
+    auto store = Store::open(exp_store);
+    export_atoms(*store, exp_to, exp_out, exp_force);
+    if (!g.quiet) fmt::print("exported {} atoms to {} ({})\n", store->meta().atoms, exp_out, exp_to);
     return 0;
   }
 
   if (app.got_subcommand(info_cmd)) {
     InfoData d;
-    if (Store::is_hdf5(info_file)) {
+    if (Store::is_store(info_file)) {
       d = info_store(info_file);
     } else {
       ReadOptions ro;

@@ -1,0 +1,142 @@
+#include "io/export.h"
+
+#include <fmt/format.h>
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <fstream>
+#include <iterator>
+
+#include "io/error.h"
+#include "io/h5.h"
+#include "io/lammps_dump.h"
+#include "io/progress.h"
+
+namespace mvis {
+
+std::vector<std::string> export_formats() { return {"lammps-dump", "extxyz", "h5md"}; }
+
+namespace {
+
+/// Text line of atom i: "id type element x y z s1 s2 ..." or the extxyz
+/// order "element x y z id s1 ...". Shortest round-trip number format.
+void atom_line(fmt::memory_buffer& out, const AtomBatch& b, size_t i, const SpeciesTable& sp, bool xyz,
+               bool type_column) {
+  const auto ins = std::back_inserter(out);
+  const int32_t s = b.species[i];
+  if (xyz)
+    fmt::format_to(ins, "{} {} {} {} {}", sp[s].name, b.position[3 * i], b.position[3 * i + 1], b.position[3 * i + 2],
+                   b.id[i]);
+  else if (type_column)
+    fmt::format_to(ins, "{} {} {} {} {} {}", b.id[i], s + 1, sp[s].name, b.position[3 * i], b.position[3 * i + 1],
+                   b.position[3 * i + 2]);
+  else
+    fmt::format_to(ins, "{} {} {} {} {}", b.id[i], sp[s].name, b.position[3 * i], b.position[3 * i + 1],
+                   b.position[3 * i + 2]);
+  for (const auto& col : b.scalars) fmt::format_to(ins, " {}", col[i]);
+  out.push_back('\n');
+}
+
+class TextOut {
+ public:
+  explicit TextOut(std::string path) : path_(std::move(path)), tmp_(path_ + ".tmp") {
+    f_ = std::fopen(tmp_.c_str(), "wb");
+    if (!f_) throw IoError(fmt::format("{}: cannot create", tmp_));
+  }
+  ~TextOut() {
+    if (f_) {
+      std::fclose(f_);
+      std::remove(tmp_.c_str());
+    }
+  }
+  void put(const char* p, size_t n) {
+    if (std::fwrite(p, 1, n, f_) != n) throw IoError(fmt::format("{}: write failed (disk full?)", tmp_));
+  }
+  void put(const std::string& s) { put(s.data(), s.size()); }
+  void commit() {
+    const bool ok = std::fclose(f_) == 0;
+    f_ = nullptr;
+    if (!ok || std::rename(tmp_.c_str(), path_.c_str()) != 0) {
+      std::remove(tmp_.c_str());
+      throw IoError(fmt::format("{}: write failed (disk full?)", path_));
+    }
+  }
+
+ private:
+  std::string path_, tmp_;
+  FILE* f_ = nullptr;
+};
+
+std::string vec3(const Vec3& v) { return fmt::format("{} {} {}", v[0], v[1], v[2]); }
+
+}  // namespace
+
+void export_atoms(const Store& store, const std::string& format, const std::string& path, bool force) {
+  const bool known = format == "lammps-dump" || format == "extxyz" || format == "h5md";
+  if (!known)
+    throw UsageError(fmt::format("--to: unknown format '{}' (known: lammps-dump, extxyz, h5md)", format));
+  struct stat st {};
+  if (::stat(path.c_str(), &st) == 0 && !force)
+    throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", path));
+  const StoreMeta& m = store.meta();
+  Progress prog("export: " + format, m.atoms, "atoms");
+  uint64_t done = 0;
+  AtomBatch b;
+  if (format == "h5md") {
+    // The time-independent H5MD layout; a store minus its /mvis group.
+    StoreMeta meta = m;
+    meta.params_json = fmt::format("{{\"exported_from\": \"{}\"}}", store.path());
+    StoreWriter w(path, force, meta, store.bricks().size());
+    for (size_t i = 0; i < store.bricks().size(); ++i) {
+      store.read_brick(i, b);
+      w.append_atoms(b, 0, b.size());
+      prog.update(done += b.size());
+    }
+    w.set_bricks(store.bricks());
+    w.commit();
+    prog.finish();
+    return;
+  }
+  const bool xyz = format == "extxyz";
+  const bool type_column =
+      std::find(m.scalar_names.begin(), m.scalar_names.end(), "type") == m.scalar_names.end();
+  TextOut out(path);
+  if (xyz) {
+    std::string props = "species:S:1:pos:R:3:id:I:1";
+    for (const auto& s : m.scalar_names) props += ":" + s + ":R:1";
+    std::string head = fmt::format("{}\n", m.atoms);
+    if (m.box.defined) {
+      head += fmt::format("Lattice=\"{} {} {}\" Origin=\"{}\" ", vec3(m.box.edges[0]), vec3(m.box.edges[1]),
+                          vec3(m.box.edges[2]), vec3(m.box.origin));
+      head += fmt::format("pbc=\"{} {} {}\" ", m.box.periodic[0] ? 'T' : 'F', m.box.periodic[1] ? 'T' : 'F',
+                          m.box.periodic[2] ? 'T' : 'F');
+    }
+    head += fmt::format("Properties={}", props);
+    if (m.has_time) head += fmt::format(" Time={}", m.time);
+    out.put(head + "\n");
+  } else {
+    std::string h = fmt::format("ITEM: TIMESTEP\n{}\n", m.timestep);
+    if (!m.units.empty()) h = fmt::format("ITEM: UNITS\n{}\n", m.units) + h;
+    h += fmt::format("ITEM: NUMBER OF ATOMS\n{}\n", m.atoms);
+    out.put(h);
+    std::string bounds = lammps_box_bounds(m.box);
+    out.put(bounds);
+    // a scalar named "type" (kept from the input) is the type column
+    std::string cols = type_column ? "ITEM: ATOMS id type element x y z" : "ITEM: ATOMS id element x y z";
+    for (const auto& s : m.scalar_names) cols += " " + s;
+    out.put(cols + "\n");
+  }
+  fmt::memory_buffer buf;
+  for (size_t i = 0; i < store.bricks().size(); ++i) {
+    store.read_brick(i, b);
+    buf.clear();
+    for (size_t k = 0; k < b.size(); ++k) atom_line(buf, b, k, m.species, xyz, type_column);
+    out.put(buf.data(), buf.size());
+    prog.update(done += b.size());
+  }
+  out.commit();
+  prog.finish();
+}
+
+}  // namespace mvis

@@ -1,0 +1,119 @@
+// Round trips: store -> export -> import gives the same atoms, box and
+// scalars, for every export format; --mask and --scalar at import.
+#include <gtest/gtest.h>
+
+#include <map>
+
+#include "io/error.h"
+#include "io/export.h"
+#include "io/store.h"
+#include "partition/import.h"
+#include "test_util.h"
+
+namespace mvis {
+namespace {
+
+using test::TempDir;
+
+struct Atom {
+  Vec3 p;
+  std::string species;
+  std::map<std::string, double> scalars;
+};
+
+std::map<int64_t, Atom> atoms_of(const std::string& store_path) {
+  auto st = Store::open(store_path);
+  AtomBatch b;
+  st->read_atoms(0, st->meta().atoms, b);
+  std::map<int64_t, Atom> out;
+  for (size_t i = 0; i < b.size(); ++i) {
+    Atom a{b.pos(i), st->meta().species[b.species[i]].name, {}};
+    for (size_t k = 0; k < b.scalars.size(); ++k) a.scalars[b.scalar_names[k]] = b.scalars[k][i];
+    out[b.id[i]] = a;
+  }
+  return out;
+}
+
+ImportOptions opts(const std::string& in, const std::string& out) {
+  ImportOptions o;
+  o.input = in;
+  o.output = out;
+  o.brick_atoms = 700;
+  o.mem_bytes = 64u << 20;
+  o.force = true;
+  return o;
+}
+
+TEST(Export, RoundTripsEveryFormat) {
+  TempDir d;
+  // a triclinic, partially periodic sample with two species and scalars
+  std::string s = "ITEM: TIMESTEP\n7\nITEM: NUMBER OF ATOMS\n3000\nITEM: BOX BOUNDS xy xz yz pp ff pp\n"
+                  "-1 21 2\n0 15 -1\n0 12 0\nITEM: ATOMS id element x y z c_pe vx\n";
+  for (int i = 0; i < 3000; ++i)
+    s += fmt::format("{} {} {} {} {} {} {}\n", 5000 - i, i % 3 ? "Fe" : "Cr", 0.5 + (i % 17) * 1.1 + 0.1 * (i / 1000),
+                     0.25 + (i % 13) * 1.05, 0.3 + (i % 11) * 1.01 + 1e-7 * i, -4.0 + 1e-4 * i, 0.1 * (i % 7) - 0.3);
+  test::write_file(d.file("in.dump"), s);
+  import_atoms(opts(d.file("in.dump"), d.file("a.h5")));
+  const auto ref = atoms_of(d.file("a.h5"));
+  auto st = Store::open(d.file("a.h5"));
+  for (const std::string fmt_name : {"lammps-dump", "extxyz", "h5md"}) {
+    const std::string out = d.file("x." + fmt_name);
+    export_atoms(*st, fmt_name, out, false);
+    EXPECT_THROW(export_atoms(*st, fmt_name, out, false), UsageError) << "no overwrite without --force";
+    import_atoms(opts(out, d.file("b.h5")));
+    const auto got = atoms_of(d.file("b.h5"));
+    ASSERT_EQ(got.size(), ref.size()) << fmt_name;
+    for (const auto& [id, a] : ref) {
+      const Atom& b = got.at(id);
+      ASSERT_EQ(a.p, b.p) << fmt_name << " atom " << id;  // exact: shortest round-trip text
+      ASSERT_EQ(a.species, b.species) << fmt_name;
+      for (const auto& [k, v] : a.scalars) ASSERT_EQ(b.scalars.at(k), v) << fmt_name << " " << k;
+    }
+    auto back = Store::open(d.file("b.h5"));
+    for (int i = 0; i < 3; ++i) {
+      EXPECT_EQ(back->meta().box.periodic[i], st->meta().box.periodic[i]) << fmt_name;
+      for (int j = 0; j < 3; ++j) EXPECT_NEAR(back->meta().box.edges[i][j], st->meta().box.edges[i][j], 1e-12) << fmt_name;
+      EXPECT_NEAR(back->meta().box.origin[i], st->meta().box.origin[i], 1e-12) << fmt_name;
+    }
+  }
+  EXPECT_THROW(export_atoms(*st, "pdb", d.file("x.pdb"), false), UsageError);
+}
+
+TEST(Import, MaskAndSpeciesValues) {
+  TempDir d;
+  std::string s = "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n6\nITEM: BOX BOUNDS pp pp pp\n0 10\n0 10\n0 10\n"
+                  "ITEM: ATOMS id element x y z\n1 Ga 1 1 1\n2 As 2 2 2\n3 In 3 3 3\n4 As 4 4 4\n5 Ga 5 5 5\n6 As 6 6 6\n";
+  test::write_file(d.file("in.dump"), s);
+  ImportOptions o = opts(d.file("in.dump"), d.file("m.h5"));
+  o.mask = {"As"};
+  o.species_values = {{"Ga", 0.0}, {"In", 1.0}};
+  ImportReport r = import_atoms(o);
+  EXPECT_EQ(r.atoms, 3u);
+  EXPECT_EQ(r.masked, 3u);
+  const auto got = atoms_of(d.file("m.h5"));
+  ASSERT_EQ(got.size(), 3u);
+  EXPECT_FALSE(got.count(2));
+  EXPECT_EQ(got.at(3).species, "In");
+  EXPECT_EQ(got.at(3).scalars.at("species_value"), 1.0);
+  EXPECT_EQ(got.at(5).scalars.at("species_value"), 0.0);
+  auto st = Store::open(d.file("m.h5"));
+  ASSERT_EQ(st->meta().species.size(), 2u) << "the masked species leaves the table";
+  o.mask = {"Ga", "As", "In"};
+  EXPECT_THROW(import_atoms(o), InputError);
+  // duplicate ids are still reported at the right input line with a mask
+  test::write_file(d.file("dup.dump"), "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n3\nITEM: BOX BOUNDS pp pp pp\n"
+                                       "0 1\n0 1\n0 1\nITEM: ATOMS id element x y z\n-1 As 0 0 0\n-7 Ga 0.1 0 0\n-7 Ga 0.2 0 0\n");
+  ImportOptions od = opts(d.file("dup.dump"), d.file("dup.h5"));
+  od.mask = {"As"};
+  try {
+    import_atoms(od);
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("dup.dump:12: duplicate atom id -7 (first at " + d.file("dup.dump") + ":11)"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace mvis
