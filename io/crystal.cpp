@@ -8,6 +8,8 @@
 #include <toml++/toml.h>
 
 #include "io/error.h"
+#include "io/poscar.h"
+#include "io/text_numbers.h"
 
 namespace mvis {
 
@@ -147,6 +149,59 @@ CrystalSpec read_crystal_toml(const std::string& path) {
   std::stringstream s;
   s << f.rdbuf();
   return CrystalSpec::from_toml(s.str(), path);
+}
+
+}  // namespace mvis
+
+namespace mvis {
+
+CrystalSpec read_crystal(const std::string& path) {
+  const bool toml = path.size() > 5 && path.substr(path.size() - 5) == ".toml";
+  if (toml) return read_crystal_toml(path);
+  if (!looks_like_poscar_name(path))
+    throw UsageError(fmt::format("--crystal {}: unknown spec format (use a .toml spec or a POSCAR/.vasp unit cell)", path));
+  PoscarReader r(path, {});
+  CrystalSpec c;
+  c.name = path.substr(path.find_last_of('/') == std::string::npos ? 0 : path.find_last_of('/') + 1);
+  const Box& box = r.header().box;
+  c.primitive = box.edges;
+  r.stream([&](const AtomBatch& b, uint64_t) {
+    for (size_t i = 0; i < b.size(); ++i) {
+      Vec3 f = box.to_fractional(b.pos(i));
+      for (auto& x : f) x -= std::floor(x);  // into [0, 1)
+      c.basis.push_back({r.species()[b.species[i]].name, f});
+    }
+  });
+  if (c.basis.empty()) throw InputError(fmt::format("{}: the unit cell holds no atoms", path));
+  return c;
+}
+
+Vec3 parse_vec3(const std::string& text, const std::string& what) {
+  const auto parts = split_commas(text);
+  Vec3 v{};
+  if (parts.size() != 3) throw UsageError(fmt::format("{}: '{}' is not x,y,z", what, text));
+  for (int i = 0; i < 3; ++i)
+    if (!parse_double(trim(parts[i]), v[i]) || !std::isfinite(v[i]))
+      throw UsageError(fmt::format("{}: '{}' is not a number", what, parts[i]));
+  return v;
+}
+
+Mat3 parse_orientation(const std::string& text, const std::string& what) {
+  Mat3 m{};
+  size_t b = 0;
+  for (int r = 0; r < 3; ++r) {
+    size_t e = text.find(';', b);
+    if ((e == std::string::npos) != (r == 2))
+      throw UsageError(fmt::format("{}: '{}' is not three rows a,b,c;d,e,f;g,h,i", what, text));
+    m[r] = parse_vec3(text.substr(b, e == std::string::npos ? std::string::npos : e - b), what);
+    b = e + 1;
+  }
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j)
+      if (std::abs(dot(m[i], m[j]) - (i == j ? 1.0 : 0.0)) > 1e-6)
+        throw UsageError(fmt::format("{}: the rows of '{}' are not orthonormal (a rotation is needed)", what, text));
+  if (det(m) < 0) throw UsageError(fmt::format("{}: '{}' is a reflection, not a rotation", what, text));
+  return m;
 }
 
 }  // namespace mvis

@@ -39,5 +39,14 @@ struct CrystalSpec {
 
 void write_crystal_toml(const CrystalSpec& spec, const std::string& path);
 CrystalSpec read_crystal_toml(const std::string& path);
+/// A crystal spec from a TOML spec (*.toml) or a VASP unit cell (POSCAR,
+/// CONTCAR, *.vasp, *.poscar: the cell becomes the primitive vectors, its
+/// atoms the basis). @throws InputError / IoError naming the file.
+CrystalSpec read_crystal(const std::string& path);
+/// "1,0,0;0,1,0;0,0,1" (rows) -> a rotation; checks it is one (orthonormal,
+/// det +1, 1e-6). @throws UsageError naming `what`.
+Mat3 parse_orientation(const std::string& text, const std::string& what);
+/// "x,y,z" -> a vector. @throws UsageError naming `what`.
+Vec3 parse_vec3(const std::string& text, const std::string& what);
 
 }  // namespace mvis

@@ -151,6 +151,29 @@ void StoreWriter::create_layout() {
     h5::write_small(sp, "color", H5T_NATIVE_FLOAT, {k, 3}, color.data());
     h5::write_small(sp, "z", H5T_NATIVE_INT32, {k}, z.data());
   }
+  if (meta.crystal) {
+    const CrystalSpec& c = *meta.crystal;
+    Id cg = h5::create_group(mv, "crystal");
+    h5::write_attr(cg, "name", c.name);
+    h5::write_attr(cg, "orientation_auto", int64_t{meta.crystal_orientation_auto});
+    double p[9], o[9];
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) {
+        p[3 * i + j] = c.primitive[i][j];
+        o[3 * i + j] = c.orientation[i][j];
+      }
+    h5::write_small(cg, "primitive", H5T_NATIVE_DOUBLE, {3, 3}, p);
+    h5::write_small(cg, "orientation", H5T_NATIVE_DOUBLE, {3, 3}, o);
+    h5::write_small(cg, "origin", H5T_NATIVE_DOUBLE, {3}, c.origin.data());
+    std::vector<std::string> sp;
+    std::vector<double> fr;
+    for (const auto& b : c.basis) {
+      sp.push_back(b.species);
+      fr.insert(fr.end(), b.fractional.begin(), b.fractional.end());
+    }
+    h5::write_strings(cg, "basis_species", sp);
+    h5::write_small(cg, "basis_fractional", H5T_NATIVE_DOUBLE, {static_cast<hsize_t>(sp.size()), 3}, fr.data());
+  }
   Id sc = h5::create_group(mv, "scalars");
   h5::write_strings(mv, "scalar_names", meta.scalar_names);  // keeps the input's column order
   for (const auto& name : meta.scalar_names)
@@ -369,6 +392,28 @@ std::unique_ptr<Store> Store::open(const std::string& path) {
       Id sc = h5::open_group(mv, "scalars");
       m.scalar_names = h5::read_strings(mv, "scalar_names");
       for (const auto& n : m.scalar_names) s.scalars.push_back(h5::open_dataset(sc, n));
+    }
+    if (h5::exists(mv, "crystal")) {
+      Id cg = h5::open_group(mv, "crystal");
+      CrystalSpec c;
+      c.name = h5::read_attr_string(cg, "name");
+      m.crystal_orientation_auto = h5::read_attr_int(cg, "orientation_auto") != 0;
+      auto p = h5::read_all<double>(cg, "primitive", H5T_NATIVE_DOUBLE);
+      auto o = h5::read_all<double>(cg, "orientation", H5T_NATIVE_DOUBLE);
+      auto org = h5::read_all<double>(cg, "origin", H5T_NATIVE_DOUBLE);
+      auto sp = h5::read_strings(cg, "basis_species");
+      auto fr = h5::read_all<double>(cg, "basis_fractional", H5T_NATIVE_DOUBLE);
+      if (p.size() != 9 || o.size() != 9 || org.size() != 3 || fr.size() != 3 * sp.size())
+        throw InputError("datasets under '/mvis/crystal' are malformed");
+      for (int i = 0; i < 3; ++i) {
+        c.origin[i] = org[i];
+        for (int j = 0; j < 3; ++j) {
+          c.primitive[i][j] = p[3 * i + j];
+          c.orientation[i][j] = o[3 * i + j];
+        }
+      }
+      for (size_t i = 0; i < sp.size(); ++i) c.basis.push_back({sp[i], {fr[3 * i], fr[3 * i + 1], fr[3 * i + 2]}});
+      m.crystal = c;
     }
     {
       if (!h5::exists(mv, "bricks")) throw InputError("group '/mvis/bricks' is missing (import did not finish)");

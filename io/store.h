@@ -8,11 +8,13 @@
 #include <cstdint>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "io/atoms.h"
 #include "io/box.h"
+#include "io/crystal.h"
 #include "io/species.h"
 
 namespace mvis {
@@ -45,6 +47,10 @@ struct StoreMeta {
   /// Deflate the coordinates too (about 15 % smaller, import several
   /// times slower); the other atom datasets are always compressed.
   bool compress_positions = false;
+  /// The perfect crystal the sample is compared against (--crystal).
+  std::optional<CrystalSpec> crystal;
+  /// --crystal-orientation auto: the defects stage fits the orientation.
+  bool crystal_orientation_auto = false;
 };
 
 enum class StageStatus { Absent, Partial, Done };

@@ -464,6 +464,8 @@ ImportReport import_atoms(const ImportOptions& opt) {
   meta.has_time = hdr.has_time;
   meta.units = hdr.units;
   meta.source = opt.input;
+  meta.crystal = opt.crystal;
+  meta.crystal_orientation_auto = opt.crystal_orientation_auto;
   {
     std::string types;
     for (size_t i = 0; i < opt.read.type_names.size(); ++i)

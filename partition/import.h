@@ -10,10 +10,12 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "io/crystal.h"
 #include "io/reader.h"
 
 namespace mvis {
@@ -31,6 +33,10 @@ struct ImportOptions {
   /// A per-species value stored as the scalar `species_value` (the
   /// paper's --scalar, e.g. Ga=0,In=1); unlisted species get 0.
   std::vector<std::pair<std::string, double>> species_values;
+  /// Crystal spec stored with the atoms (--crystal, with orientation and
+  /// origin already applied), and whether the orientation is to be fitted.
+  std::optional<CrystalSpec> crystal;
+  bool crystal_orientation_auto = false;
 };
 
 struct ImportReport {

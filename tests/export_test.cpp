@@ -2,8 +2,10 @@
 // scalars, for every export format; --mask and --scalar at import.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <map>
 
+#include "io/crystal.h"
 #include "io/error.h"
 #include "io/export.h"
 #include "io/store.h"
@@ -113,6 +115,51 @@ TEST(Import, MaskAndSpeciesValues) {
               std::string::npos)
         << e.what();
   }
+}
+
+TEST(Import, CrystalSpecIsStored) {
+  TempDir d;
+  test::write_file(d.file("in.dump"), "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS pp pp pp\n0 1\n0 1\n0 1\n"
+                                      "ITEM: ATOMS id element x y z\n1 Na 0 0 0\n");
+  ImportOptions o = opts(d.file("in.dump"), d.file("c.h5"));
+  CrystalSpec c = CrystalSpec::rocksalt("Na", "Cl", 5.64);
+  c.orientation = parse_orientation("0,1,0;-1,0,0;0,0,1", "--crystal-orientation");
+  c.origin = parse_vec3("0.5,-1,2", "--crystal-origin");
+  o.crystal = c;
+  o.crystal_orientation_auto = false;
+  import_atoms(o);
+  auto st = Store::open(d.file("c.h5"));
+  ASSERT_TRUE(st->meta().crystal.has_value());
+  const CrystalSpec& g = *st->meta().crystal;
+  EXPECT_EQ(g.name, c.name);
+  ASSERT_EQ(g.basis.size(), 8u);
+  EXPECT_EQ(g.basis[1].species, "Cl");
+  EXPECT_EQ(g.basis[1].fractional, c.basis[1].fractional);
+  EXPECT_EQ(g.orientation, c.orientation);
+  EXPECT_EQ(g.origin, c.origin);
+  EXPECT_EQ(g.primitive, c.primitive);
+  EXPECT_FALSE(st->meta().crystal_orientation_auto);
+  // a store without --crystal has none
+  import_atoms(opts(d.file("in.dump"), d.file("n.h5")));
+  EXPECT_FALSE(Store::open(d.file("n.h5"))->meta().crystal.has_value());
+}
+
+TEST(Crystal, OrientationAndVectorsAreChecked) {
+  EXPECT_THROW(parse_orientation("1,0,0;0,1,0", "o"), UsageError);
+  EXPECT_THROW(parse_orientation("1,1,0;0,1,0;0,0,1", "o"), UsageError);
+  EXPECT_THROW(parse_orientation("-1,0,0;0,1,0;0,0,1", "o"), UsageError);  // a reflection
+  const double h = std::sqrt(0.5);
+  Mat3 r = parse_orientation(fmt::format("{},{},0;{},{},0;0,0,1", h, -h, h, h), "o");
+  EXPECT_NEAR(r[1][0], h, 1e-15);
+  EXPECT_THROW(parse_vec3("1,2", "v"), UsageError);
+  EXPECT_THROW(parse_vec3("1,x,2", "v"), UsageError);
+  TempDir d;
+  test::write_file(d.file("POSCAR"), "NaCl\n5.64\n1 0 0\n0 1 0\n0 0 1\nNa Cl\n1 1\nDirect\n0 0 0\n1.5 0 0\n");
+  CrystalSpec c = read_crystal(d.file("POSCAR"));
+  ASSERT_EQ(c.basis.size(), 2u);
+  EXPECT_DOUBLE_EQ(c.basis[1].fractional[0], 0.5);  // wrapped into [0, 1)
+  EXPECT_DOUBLE_EQ(c.primitive[0][0], 5.64);
+  EXPECT_THROW(read_crystal(d.file("spec.cif")), UsageError);
 }
 
 }  // namespace

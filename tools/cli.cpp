@@ -7,8 +7,10 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <thread>
 
+#include "io/crystal.h"
 #include "io/error.h"
 #include "io/export.h"
 #include "io/text_numbers.h"
@@ -90,6 +92,7 @@ struct InfoData {
   std::vector<std::pair<std::string, uint64_t>> species;
   std::vector<std::string> scalars;
   std::map<std::string, StageStatus> stages;
+  std::optional<CrystalSpec> crystal;
   int64_t timestep = 0;
   std::string units;
   std::string params;
@@ -120,6 +123,17 @@ void print_info(const InfoData& d, bool json) {
     j.end_object();
     j.key("timestep").value(d.timestep);
     j.key("units").value(d.units);
+    if (d.crystal) {
+      j.key("crystal").begin_object();
+      j.key("name").value(d.crystal->name);
+      j.key("sites").value(static_cast<uint64_t>(d.crystal->basis.size()));
+      j.key("primitive").begin_array();
+      for (const auto& e : d.crystal->primitive) json_vec(j, e);
+      j.end_array();
+      j.key("origin");
+      json_vec(j, d.crystal->origin);
+      j.end_object();
+    }
     j.end_object();
     fmt::print("{}\n", j.str());
     return;
@@ -135,6 +149,9 @@ void print_info(const InfoData& d, bool json) {
   fmt::print("species:   {}\n", sp);
   fmt::print("scalars:   {}\n", d.scalars.empty() ? "(none)" : fmt::format("{}", fmt::join(d.scalars, ", ")));
   fmt::print("timestep:  {}{}\n", d.timestep, d.units.empty() ? "" : ", units " + d.units);
+  if (d.crystal)
+    fmt::print("crystal:   {} ({} basis sites, a = {:g} {:g} {:g})\n", d.crystal->name, d.crystal->basis.size(),
+               norm(d.crystal->primitive[0]), norm(d.crystal->primitive[1]), norm(d.crystal->primitive[2]));
   if (d.kind == "store") {
     std::string st;
     for (const auto& [n, s] : d.stages) st += fmt::format("{}{} {}", st.empty() ? "" : ", ", n, to_string(s));
@@ -156,6 +173,7 @@ InfoData info_store(const std::string& path) {
   for (size_t i = 0; i < m.species.size(); ++i) d.species.push_back({m.species[i].name, m.species_count.at(i)});
   d.scalars = m.scalar_names;
   d.stages = store->stages();
+  d.crystal = m.crystal;
   d.timestep = m.timestep;
   d.units = m.units;
   d.params = m.params_json;
@@ -248,7 +266,11 @@ int run_cli(int argc, char** argv) {
   imp_cmd->add_option("--types", imp_types, "Element names of LAMMPS types 1,2,... e.g. Cu,Ni");
   imp_cmd->add_option("--tmp", imp.tmp_dir, "Directory for the temporary spill (default: beside the output)");
   imp_cmd->add_flag("--force", imp.force, "Overwrite an existing store");
-  std::string imp_mask, imp_scalar;
+  std::string imp_mask, imp_scalar, imp_crystal, imp_orient, imp_origin;
+  imp_cmd->add_option("--crystal", imp_crystal, "Crystal spec: a .toml spec or a POSCAR/.vasp unit cell");
+  imp_cmd->add_option("--crystal-orientation", imp_orient,
+                      "Rotation of the lattice, rows 'a,b,c;d,e,f;g,h,i', or auto (fitted by the defects stage)");
+  imp_cmd->add_option("--crystal-origin", imp_origin, "Position of the lattice origin in the sample: x,y,z");
   imp_cmd->add_option("--mask", imp_mask, "Species to leave out, comma separated (e.g. As)");
   imp_cmd->add_option("--scalar", imp_scalar,
                       "Per-species value stored as scalar 'species_value', e.g. Ga=0,In=1 (others 0)");
@@ -322,6 +344,15 @@ int run_cli(int argc, char** argv) {
     imp.read.frame = parse_frame(imp_frame);
     imp.read.type_names = split_commas(imp_types);
     imp.mask = split_commas(imp_mask);
+    if (imp_crystal.empty() && (!imp_orient.empty() || !imp_origin.empty()))
+      throw UsageError("--crystal-orientation and --crystal-origin need --crystal");
+    if (!imp_crystal.empty()) {
+      CrystalSpec c = read_crystal(imp_crystal);
+      if (imp_orient == "auto") imp.crystal_orientation_auto = true;
+      else if (!imp_orient.empty()) c.orientation = parse_orientation(imp_orient, "--crystal-orientation");
+      if (!imp_origin.empty()) c.origin = parse_vec3(imp_origin, "--crystal-origin");
+      imp.crystal = c;
+    }
     for (const auto& item : split_commas(imp_scalar)) {
       const size_t eq = item.find('=');
       double v = 0;
