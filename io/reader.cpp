@@ -5,6 +5,7 @@
 #include <fstream>
 
 #include "io/error.h"
+#include "io/apt.h"
 #include "io/extxyz.h"
 #include "io/h5md.h"
 #include "io/lammps_data.h"
@@ -16,7 +17,7 @@
 
 namespace mvis {
 
-std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar", "h5md"}; }
+std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar", "h5md", "pos", "epos"}; }
 
 namespace {
 /// Looks at the first line of the (possibly gzipped) file.
@@ -43,6 +44,12 @@ std::string sniff(const std::string& path) {
 
 std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptions& opt) {
   std::string fmt_name = opt.format;
+  auto ends = [&](const char* e) {
+    const std::string x(e);
+    return path.size() >= x.size() && path.compare(path.size() - x.size(), x.size(), x) == 0;
+  };
+  if (fmt_name == "auto" && (ends(".epos") || ends(".EPOS"))) fmt_name = "epos";
+  if (fmt_name == "auto" && (ends(".pos") || ends(".POS"))) fmt_name = "pos";
   if (fmt_name == "auto") {
     fmt_name = Store::is_hdf5(path) ? "h5md" : looks_like_poscar_name(path) ? "poscar" : sniff(path);
     if (fmt_name.empty())
@@ -55,6 +62,7 @@ std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptio
     d.type_names = opt.type_names;
     return std::make_unique<LammpsDumpReader>(path, d);
   }
+  if (fmt_name == "pos" || fmt_name == "epos") return std::make_unique<PosReader>(path, opt, fmt_name == "epos");
   if (fmt_name == "h5md") return std::make_unique<H5mdReader>(path, opt);
   if (fmt_name == "lammps-data") return std::make_unique<LammpsDataReader>(path, opt);
   if (fmt_name == "poscar" || fmt_name == "vasp") return std::make_unique<PoscarReader>(path, opt);

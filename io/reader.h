@@ -21,6 +21,8 @@ struct ReadOptions {
   int64_t frame = 0;            ///< 0-based frame, -1 = last
   std::vector<std::string> type_names;  ///< names of LAMMPS types 1, 2, ...
   std::string atom_style;  ///< LAMMPS data files whose Atoms line names none
+  std::string ranges;      ///< atom probe: .rng / .rrng range file
+  bool drop_unranged = false;  ///< atom probe: leave unranged ions out
 };
 
 class AtomReader {

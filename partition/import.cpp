@@ -358,7 +358,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
   timing_mark("import.parse");
   const uint64_t n_in = n;
   n = spill.size() / R;
-  MVIS_CHECK(n + masked_atoms == n_in);
+  MVIS_CHECK(n + masked_atoms <= n_in);  // atom probe readers may drop unranged ions
   if (n == 0)
     throw InputError(fmt::format("{}: no atoms left after --mask {}", opt.input, fmt::join(opt.mask, ",")));
   // Final species: the reader's order, without masked species.

@@ -257,7 +257,7 @@ int run_cli(int argc, char** argv) {
       ->required();
   imp_cmd->add_option("-o,--output", imp.output, "Output store (.h5)")->required();
   imp_cmd->add_option("--brick-atoms", imp.brick_atoms, "Target atoms per brick")->capture_default_str();
-  imp_cmd->add_option("--format", imp.read.format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar")
+  imp_cmd->add_option("--format", imp.read.format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, h5md, pos, epos")
       ->capture_default_str();
   imp_cmd->add_option("--atom-style", imp.read.atom_style,
                       "LAMMPS data file atom style when its Atoms line names none: atomic, charge, full, molecular");
@@ -267,6 +267,9 @@ int run_cli(int argc, char** argv) {
   imp_cmd->add_option("--tmp", imp.tmp_dir, "Directory for the temporary spill (default: beside the output)");
   imp_cmd->add_flag("--force", imp.force, "Overwrite an existing store");
   std::string imp_mask, imp_scalar, imp_crystal, imp_orient, imp_origin;
+  imp_cmd->add_option("--ranges", imp.read.ranges, "Atom probe: .rng or .rrng range file for .pos/.epos input");
+  imp_cmd->add_flag("--drop-unranged", imp.read.drop_unranged,
+                    "Atom probe: leave out ions outside every range (else species 'unranged')");
   imp_cmd->add_option("--crystal", imp_crystal, "Crystal spec: a .toml spec or a POSCAR/.vasp unit cell");
   imp_cmd->add_option("--crystal-orientation", imp_orient,
                       "Rotation of the lattice, rows 'a,b,c;d,e,f;g,h,i', or auto (fitted by the defects stage)");
@@ -283,9 +286,13 @@ int run_cli(int argc, char** argv) {
   info_cmd->add_flag("--json", info_json, "Machine-readable output");
   info_cmd->add_option("--frame", info_frame, "Frame of a multi-frame input")->capture_default_str();
   info_cmd->add_option("--types", info_types, "Element names of LAMMPS types 1,2,...");
-  info_cmd->add_option("--format", info_format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar")
+  info_cmd->add_option("--format", info_format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, h5md, pos, epos")
       ->capture_default_str();
   info_cmd->add_option("--atom-style", info_style, "LAMMPS data file atom style when its Atoms line names none");
+  std::string info_ranges;
+  bool info_drop = false;
+  info_cmd->add_option("--ranges", info_ranges, "Atom probe: .rng or .rrng range file");
+  info_cmd->add_flag("--drop-unranged", info_drop, "Atom probe: leave out unranged ions");
 
   // export
   std::string exp_store, exp_to, exp_out;
@@ -387,6 +394,8 @@ int run_cli(int argc, char** argv) {
       ro.frame = parse_frame(info_frame);
       ro.type_names = split_commas(info_types);
       ro.atom_style = info_style;
+      ro.ranges = info_ranges;
+      ro.drop_unranged = info_drop;
       d = info_input(info_file, ro);
     }
     print_info(d, info_json);

@@ -1,0 +1,303 @@
+#include "io/apt.h"
+
+#include <fmt/format.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <map>
+#include <numeric>
+#include <sstream>
+
+#include "io/column_text.h"
+#include "io/error.h"
+#include "io/text_numbers.h"
+#include "io/text_reader.h"
+
+namespace mvis {
+
+namespace {
+
+/// "27,5" -> 27.5 (IVAS files written under some locales).
+bool parse_decimal(std::string_view t, double& v) {
+  std::string s(t);
+  std::replace(s.begin(), s.end(), ',', '.');
+  return parse_double(s, v) && std::isfinite(v);
+}
+
+std::string ion_name(const std::vector<std::pair<std::string, int>>& parts) {
+  std::string n;
+  for (const auto& [el, c] : parts) n += c == 1 ? el : fmt::format("{}{}", el, c);
+  return n;
+}
+
+float big_float(const unsigned char* p) {
+  uint32_t u = (uint32_t{p[0]} << 24) | (uint32_t{p[1]} << 16) | (uint32_t{p[2]} << 8) | uint32_t{p[3]};
+  float f;
+  std::memcpy(&f, &u, 4);
+  return f;
+}
+uint32_t big_u32(const unsigned char* p) {
+  return (uint32_t{p[0]} << 24) | (uint32_t{p[1]} << 16) | (uint32_t{p[2]} << 8) | uint32_t{p[3]};
+}
+
+RangeTable read_rrng(const std::string& path) {
+  LineReader in(path);
+  std::string_view line;
+  std::string section;
+  RangeTable t;
+  while (in.next_line(line)) {
+    const std::string_view s = trim(line);
+    if (s.empty() || s[0] == '#') continue;
+    if (s.front() == '[') {
+      section = std::string(s);
+      continue;
+    }
+    if (section != "[Ranges]") continue;
+    const size_t eq = s.find('=');
+    if (eq == std::string_view::npos) continue;
+    const std::string key(trim(s.substr(0, eq)));
+    if (key == "Number" || key.rfind("Range", 0) != 0) continue;
+    auto tok = split_ws(s.substr(eq + 1));
+    IonRange r;
+    if (tok.size() < 2 || !parse_decimal(tok[0], r.lo) || !parse_decimal(tok[1], r.hi))
+      throw InputError(fmt::format("{}:{}: a range needs 'low high' m/n values", path, in.line_number()));
+    std::vector<std::pair<std::string, int>> parts;
+    std::string name;
+    for (size_t i = 2; i < tok.size(); ++i) {
+      const size_t c = tok[i].find(':');
+      if (c == std::string_view::npos) continue;
+      const std::string k(tok[i].substr(0, c));
+      const std::string v(tok[i].substr(c + 1));
+      if (k == "Vol") continue;
+      if (k == "Name") {
+        name = v;
+      } else if (k == "Color") {
+        if (v.size() == 6) {
+          const unsigned long rgb = std::strtoul(v.c_str(), nullptr, 16);
+          r.color = {((rgb >> 16) & 255) / 255.0f, ((rgb >> 8) & 255) / 255.0f, (rgb & 255) / 255.0f};
+          r.has_color = true;
+        }
+      } else {
+        int64_t count = 0;
+        if (!parse_int(v, count) || count < 0)
+          throw InputError(fmt::format("{}:{}: element count '{}' of {} is not a count", path, in.line_number(), v, k));
+        if (count > 0) parts.push_back({k, static_cast<int>(count)});
+      }
+    }
+    if (parts.empty() && name.empty())
+      throw InputError(fmt::format("{}:{}: a range names no ion", path, in.line_number()));
+    r.ion = parts.empty() ? name : ion_name(parts);
+    t.add(r);
+  }
+  t.finish(path);
+  return t;
+}
+
+RangeTable read_rng(const std::string& path) {
+  LineReader in(path);
+  std::string_view line;
+  auto next = [&](const char* what) {
+    do {
+      if (!in.next_line(line)) throw InputError(fmt::format("{}:{}: truncated: expected {}", path, in.line_number() + 1, what));
+    } while (trim(line).empty());
+    return std::string(trim(line));
+  };
+  const std::string counts = next("'ions ranges' counts");
+  auto c = split_ws(counts);
+  uint64_t nions = 0, nranges = 0;
+  if (c.size() < 2 || !parse_uint(c[0], nions) || !parse_uint(c[1], nranges))
+    throw InputError(fmt::format("{}:{}: the first line must be 'number_of_ions number_of_ranges'", path, in.line_number()));
+  std::vector<std::string> ions;
+  std::vector<std::array<float, 3>> colors;
+  for (uint64_t i = 0; i < nions; ++i) {
+    const std::string name = next("an ion name");
+    const std::string l2 = next("an ion's 'name r g b' line");
+    auto t = split_ws(l2);
+    std::array<float, 3> col{0.5f, 0.5f, 0.5f};
+    if (t.size() >= 4)
+      for (int k = 0; k < 3; ++k) {
+        double v = 0.5;
+        parse_decimal(t[t.size() - 3 + static_cast<size_t>(k)], v);
+        col[k] = static_cast<float>(v);
+      }
+    ions.push_back(split_ws(name).empty() ? name : std::string(split_ws(name)[0]));
+    colors.push_back(col);
+  }
+  std::string header = next("the '-----' line naming the ions");
+  if (header[0] != '-') throw InputError(fmt::format("{}:{}: expected the '-----' line naming the ions", path, in.line_number()));
+  auto names = split_ws(header);
+  names.erase(names.begin());
+  std::vector<std::string> cols(names.begin(), names.end());
+  if (cols.empty()) cols = ions;
+  RangeTable t;
+  for (uint64_t r = 0; r < nranges; ++r) {
+    const std::string l = next("a range line");
+    auto tok = split_ws(l);
+    if (tok.empty() || tok[0] != ".")
+      throw InputError(fmt::format("{}:{}: a range line starts with '.'", path, in.line_number()));
+    IonRange ir;
+    if (tok.size() < 3 + cols.size() || !parse_decimal(tok[1], ir.lo) || !parse_decimal(tok[2], ir.hi))
+      throw InputError(fmt::format("{}:{}: a range line needs '. low high' and {} ion columns", path, in.line_number(),
+                                   cols.size()));
+    std::vector<std::pair<std::string, int>> parts;
+    int first_ion = -1;
+    for (size_t k = 0; k < cols.size(); ++k) {
+      int64_t n = 0;
+      const std::string_view f = tok[tok.size() - cols.size() + k];
+      if (!parse_int(f, n) || n < 0)
+        throw InputError(fmt::format("{}:{}: ion column '{}' is not a count", path, in.line_number(), f));
+      if (n > 0) {
+        parts.push_back({cols[k], static_cast<int>(n)});
+        if (first_ion < 0) first_ion = static_cast<int>(k);
+      }
+    }
+    if (parts.empty()) throw InputError(fmt::format("{}:{}: the range names no ion", path, in.line_number()));
+    ir.ion = ion_name(parts);
+    if (parts.size() == 1 && parts[0].second == 1 && static_cast<size_t>(first_ion) < colors.size()) {
+      ir.color = colors[static_cast<size_t>(first_ion)];
+      ir.has_color = true;
+    }
+    t.add(ir);
+  }
+  t.finish(path);
+  return t;
+}
+
+}  // namespace
+
+void RangeTable::finish(const std::string& path) {
+  for (const auto& r : ranges_)
+    if (!(r.hi > r.lo))
+      throw InputError(fmt::format("{}: range {}..{} of {} is empty or reversed", path, r.lo, r.hi, r.ion));
+  std::stable_sort(ranges_.begin(), ranges_.end(), [](const IonRange& a, const IonRange& b) { return a.lo < b.lo; });
+  for (size_t i = 1; i < ranges_.size(); ++i)
+    if (ranges_[i].lo < ranges_[i - 1].hi)
+      throw InputError(fmt::format("{}: ranges overlap: {} [{}, {}) and {} [{}, {})", path, ranges_[i - 1].ion,
+                                   ranges_[i - 1].lo, ranges_[i - 1].hi, ranges_[i].ion, ranges_[i].lo, ranges_[i].hi));
+}
+
+int RangeTable::find(double m) const {
+  auto it = std::upper_bound(ranges_.begin(), ranges_.end(), m, [](double v, const IonRange& r) { return v < r.lo; });
+  if (it == ranges_.begin()) return -1;
+  --it;
+  return m < it->hi ? static_cast<int>(it - ranges_.begin()) : -1;
+}
+
+RangeTable RangeTable::read(const std::string& path) {
+  const bool rrng = path.size() > 5 && (path.substr(path.size() - 5) == ".rrng" || path.substr(path.size() - 5) == ".RRNG");
+  if (rrng) return read_rrng(path);
+  LineReader in(path, 1u << 16);
+  std::string_view line;
+  while (in.next_line(line))
+    if (!trim(line).empty()) return trim(line).front() == '[' ? read_rrng(path) : read_rng(path);
+  throw InputError(fmt::format("{}: empty range file", path));
+}
+
+PosReader::PosReader(const std::string& path, const ReadOptions& opt, bool epos) : path_(path), epos_(epos) {
+  std::ifstream f(path, std::ios::binary | std::ios::ate);
+  if (!f) throw IoError(fmt::format("{}: cannot open", path));
+  size_ = static_cast<uint64_t>(f.tellg());
+  const uint64_t rec = epos ? 44 : 16;
+  if (size_ % rec != 0)
+    throw InputError(fmt::format("{}: size {} is not a multiple of {} ({} records of {} big-endian fields): truncated?",
+                                 path, size_, rec, epos ? "epos" : "pos", epos ? 11 : 4));
+  records_ = size_ / rec;
+  header_.atoms = records_;
+  header_.units = "nm";
+  header_.scalar_names = {"mass_to_charge"};
+  if (epos)
+    for (const char* s : {"tof", "vdc", "vpulse", "det_x", "det_y", "pulse_delta", "multiplicity"})
+      header_.scalar_names.push_back(s);
+  drop_unranged_ = opt.drop_unranged;
+  if (!opt.ranges.empty()) ranges_ = RangeTable::read(opt.ranges);
+  // One species per distinct ion, in range-file order of m/n.
+  for (const auto& r : ranges_.ranges()) {
+    const size_t before = header_.species.size();
+    const int32_t s = header_.species.intern(r.ion);
+    if (header_.species.size() > before && r.has_color) {
+      Species sp = header_.species[static_cast<size_t>(s)];
+      sp.color = r.color;
+      SpeciesTable t;
+      for (size_t i = 0; i + 1 < header_.species.size(); ++i) t.push_back(header_.species[i]);
+      t.push_back(sp);
+      header_.species = t;
+    }
+    range_species_.push_back(s);
+  }
+  if (!drop_unranged_) unranged_ = header_.species.intern("unranged");
+}
+
+PosReader::~PosReader() = default;
+
+void PosReader::stream(const AtomSink& sink) {
+  std::ifstream f(path_, std::ios::binary);
+  if (!f) throw IoError(fmt::format("{}: cannot open", path_));
+  const size_t rec = epos_ ? 44 : 16;
+  const uint64_t chunk = 1u << 18;
+  std::vector<unsigned char> buf;
+  AtomBatch b;
+  b.scalar_names = header_.scalar_names;
+  std::vector<int32_t> sp;
+  uint64_t delivered = 0;
+  for (uint64_t start = 0; start < records_; start += chunk) {
+    const uint64_t m = std::min(chunk, records_ - start);
+    buf.resize(m * rec);
+    f.read(reinterpret_cast<char*>(buf.data()), static_cast<std::streamsize>(buf.size()));
+    if (static_cast<uint64_t>(f.gcount()) != buf.size()) throw IoError(fmt::format("{}: read failed", path_));
+    offset_ += buf.size();
+    sp.resize(m);
+    std::vector<double> pos(3 * m);
+    std::vector<std::vector<double>> sc(header_.scalar_names.size(), std::vector<double>(m));
+    std::atomic<uint64_t> bad{UINT64_MAX};
+    tbb::parallel_for(uint64_t(0), m, [&](uint64_t i) {
+      const unsigned char* p = buf.data() + i * rec;
+      for (int a = 0; a < 3; ++a) pos[3 * i + a] = big_float(p + 4 * a);
+      const double mn = big_float(p + 12);
+      sc[0][i] = mn;
+      if (epos_) {
+        for (int k = 0; k < 5; ++k) sc[1 + k][i] = big_float(p + 16 + 4 * k);
+        sc[6][i] = big_u32(p + 36);
+        sc[7][i] = big_u32(p + 40);
+      }
+      if (!std::isfinite(pos[3 * i]) || !std::isfinite(pos[3 * i + 1]) || !std::isfinite(pos[3 * i + 2]) ||
+          !std::isfinite(mn)) {
+        uint64_t cur = bad.load();
+        while (i < cur && !bad.compare_exchange_weak(cur, i)) {
+        }
+      }
+      const int r = ranges_.find(mn);
+      sp[i] = r >= 0 ? range_species_[static_cast<size_t>(r)] : unranged_;
+    });
+    if (bad.load() != UINT64_MAX)
+      throw InputError(fmt::format("{}: record {} (byte {}) holds a NaN or infinite value", path_, start + bad.load(),
+                                   (start + bad.load()) * rec));
+    b.clear();
+    b.scalars.assign(header_.scalar_names.size(), {});
+    for (uint64_t i = 0; i < m; ++i) {
+      if (sp[i] < 0) continue;  // unranged, dropped
+      b.position.insert(b.position.end(), {pos[3 * i], pos[3 * i + 1], pos[3 * i + 2]});
+      b.id.push_back(static_cast<int64_t>(start + i + 1));
+      b.species.push_back(sp[i]);
+      for (size_t k = 0; k < sc.size(); ++k) b.scalars[k].push_back(sc[k][i]);
+    }
+    sink(b, delivered);
+    delivered += b.size();
+  }
+}
+
+std::vector<int32_t> PosReader::final_species_order(SpeciesTable& final_table) const {
+  final_table = header_.species;
+  std::vector<int32_t> id(final_table.size());
+  std::iota(id.begin(), id.end(), 0);
+  return id;
+}
+
+std::string PosReader::atom_location(uint64_t i) const {
+  return fmt::format("{}: record {}", path_, i);
+}
+
+}  // namespace mvis

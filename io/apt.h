@@ -1,0 +1,74 @@
+/// @file apt.h
+/// @brief Atom probe tomography reconstructions: `.pos` (records of four
+/// big-endian float32: x y z m/n) and `.epos` (44-byte records: x y z m/n
+/// TOF Vdc Vpulse det_x det_y as float32, pulse delta and multiplicity as
+/// uint32), ranged with `.rng` (Oak Ridge) or `.rrng` (IVAS) files.
+/// Coordinates stay in nm (units "nm"); m/n is kept as the scalar
+/// `mass_to_charge`.
+#pragma once
+
+#include <array>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "io/reader.h"
+
+namespace mvis {
+
+struct IonRange {
+  double lo = 0, hi = 0;     ///< Da, lo <= m/n < hi
+  std::string ion;           ///< species name: "Fe", or "FeO", "H2O" for molecular ions
+  std::array<float, 3> color{0.5f, 0.5f, 0.5f};
+  bool has_color = false;
+};
+
+/// Ranges sorted by lo; no two overlap.
+class RangeTable {
+ public:
+  /// Reads .rng or .rrng (by extension, else by content). Comma decimal
+  /// separators are accepted. @throws InputError naming file and line.
+  static RangeTable read(const std::string& path);
+  /// Index into ranges() of the range holding m, or -1 (unranged).
+  int find(double m) const;
+  const std::vector<IonRange>& ranges() const { return ranges_; }
+  void add(IonRange r) { ranges_.push_back(std::move(r)); }
+  /// Sorts and rejects overlaps. @throws InputError naming `path`.
+  void finish(const std::string& path);
+
+ private:
+  std::vector<IonRange> ranges_;
+};
+
+struct AptOptions {
+  std::string ranges;          ///< .rng / .rrng, "" = every ion unranged
+  bool drop_unranged = false;  ///< leave unranged ions out (else species "unranged")
+};
+
+class PosReader final : public AtomReader {
+ public:
+  /// `.epos` by extension, `.pos` otherwise (or by opt.format).
+  PosReader(const std::string& path, const ReadOptions& opt, bool epos);
+  ~PosReader() override;
+  const std::string& path() const override { return path_; }
+  std::string format() const override { return epos_ ? "epos" : "pos"; }
+  const SampleHeader& header() const override { return header_; }
+  void stream(const AtomSink& sink) override;
+  const SpeciesTable& species() const override { return header_.species; }
+  std::vector<int32_t> final_species_order(SpeciesTable& final_table) const override;
+  std::string atom_location(uint64_t i) const override;
+  uint64_t disk_offset() const override { return offset_; }
+  uint64_t file_size() const override { return size_; }
+
+ private:
+  std::string path_;
+  bool epos_;
+  SampleHeader header_;
+  RangeTable ranges_;
+  std::vector<int32_t> range_species_;  ///< range index -> species
+  int32_t unranged_ = -1;
+  bool drop_unranged_ = false;
+  uint64_t records_ = 0, size_ = 0, offset_ = 0;
+};
+
+}  // namespace mvis

@@ -1,0 +1,171 @@
+// Atom probe inputs built byte by byte from the published layouts.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+
+#include "io/apt.h"
+#include "io/error.h"
+#include "io/reader.h"
+#include "test_util.h"
+
+namespace mvis {
+namespace {
+
+using test::TempDir;
+
+void put_be(std::string& s, float f) {
+  uint32_t u;
+  std::memcpy(&u, &f, 4);
+  for (int k = 3; k >= 0; --k) s.push_back(static_cast<char>((u >> (8 * k)) & 0xFF));
+}
+void put_be(std::string& s, uint32_t u) {
+  for (int k = 3; k >= 0; --k) s.push_back(static_cast<char>((u >> (8 * k)) & 0xFF));
+}
+
+struct Ion {
+  float x, y, z, m;
+};
+
+std::string pos_bytes(const std::vector<Ion>& ions) {
+  std::string s;
+  for (const auto& i : ions) {
+    put_be(s, i.x);
+    put_be(s, i.y);
+    put_be(s, i.z);
+    put_be(s, i.m);
+  }
+  return s;
+}
+
+struct Got {
+  AtomBatch atoms;
+  SpeciesTable species;
+  SampleHeader header;
+};
+
+Got read(const std::string& path, ReadOptions o = {}) {
+  auto r = open_reader(path, o);
+  Got g;
+  r->stream([&](const AtomBatch& b, uint64_t) {
+    for (size_t i = 0; i < b.size(); ++i) {
+      g.atoms.position.insert(g.atoms.position.end(), {b.position[3 * i], b.position[3 * i + 1], b.position[3 * i + 2]});
+      g.atoms.id.push_back(b.id[i]);
+      g.atoms.species.push_back(b.species[i]);
+    }
+    g.atoms.scalars.resize(b.scalars.size());
+    for (size_t k = 0; k < b.scalars.size(); ++k)
+      g.atoms.scalars[k].insert(g.atoms.scalars[k].end(), b.scalars[k].begin(), b.scalars[k].end());
+  });
+  r->final_species_order(g.species);
+  g.header = r->header();
+  return g;
+}
+
+const char* kRrng =
+    "[Ions]\nNumber=3\nIon1=Fe\nIon2=Cr\nIon3=O\n[Ranges]\nNumber=4\n"
+    "Range1=27,5000 28,5000 Vol:0,01176 Fe:1 Color:FF0000\n"
+    "Range2=25.5 26.5 Vol:0.012 Cr:1 Color:00FF00\n"
+    "Range3=35.5 36.5 Vol:0.02 Fe:1 O:1 Color:0000FF\n"
+    "Range4=55.5 56.5 Vol:0.01 Fe:1 Color:FF0000\n";
+
+TEST(Apt, PosWithRrngRanging) {
+  TempDir d;
+  const std::vector<Ion> ions = {{1.5f, 2.5f, -3.25f, 28.0f}, {0, 0, 0, 26.0f}, {1, 1, 1, 36.0f},
+                                 {2, 2, 2, 56.0f},             {3, 3, 3, 99.0f}, {4, 4, 4, 28.5f}};
+  test::write_file(d.file("a.pos"), pos_bytes(ions));
+  test::write_file(d.file("a.rrng"), kRrng);
+  ReadOptions o;
+  o.ranges = d.file("a.rrng");
+  Got g = read(d.file("a.pos"), o);
+  ASSERT_EQ(g.atoms.size(), 6u);
+  EXPECT_EQ(g.header.units, "nm");
+  EXPECT_DOUBLE_EQ(g.atoms.position[2], -3.25);
+  auto name = [&](size_t i) { return g.species[g.atoms.species[i]].name; };
+  EXPECT_EQ(name(0), "Fe");
+  EXPECT_EQ(name(1), "Cr");
+  EXPECT_EQ(name(2), "FeO");  // a molecular ion
+  EXPECT_EQ(name(3), "Fe");   // second range of the same ion
+  EXPECT_EQ(name(4), "unranged");
+  EXPECT_EQ(name(5), "unranged");  // ranges are half-open: hi is outside
+  EXPECT_EQ(g.atoms.scalars[0][2], 36.0);
+  EXPECT_FLOAT_EQ(g.species[g.atoms.species[2]].color[2], 1.0f);  // colour from the range file
+  o.drop_unranged = true;
+  Got dropped = read(d.file("a.pos"), o);
+  EXPECT_EQ(dropped.atoms.size(), 4u);
+  EXPECT_EQ(dropped.atoms.id, (std::vector<int64_t>{1, 2, 3, 4}));
+}
+
+TEST(Apt, EposFieldsAndRngRanging) {
+  TempDir d;
+  std::string s;
+  for (int i = 0; i < 3; ++i) {
+    for (float v : {1.0f * i, 2.0f, 3.0f, i == 2 ? 13.5f : 27.0f, 500.0f + i, 4000.0f, 800.0f, -12.5f, 7.25f}) put_be(s, v);
+    put_be(s, static_cast<uint32_t>(i));
+    put_be(s, static_cast<uint32_t>(i == 1 ? 2 : 1));
+  }
+  ASSERT_EQ(s.size(), 3u * 44);
+  test::write_file(d.file("b.epos"), s);
+  test::write_file(d.file("b.rng"),
+                   "2 2\nAl\nAl 1.0 0.0 0.0\nNi\nNi 0 1 0\n------------------- Al Ni\n. 26.5 27.5 1 0\n. 13.0 14.0 0 1\n");
+  ReadOptions o;
+  o.ranges = d.file("b.rng");
+  Got g = read(d.file("b.epos"), o);
+  ASSERT_EQ(g.atoms.size(), 3u);
+  EXPECT_EQ(g.header.scalar_names.size(), 8u);
+  EXPECT_EQ(g.species[g.atoms.species[0]].name, "Al");
+  EXPECT_EQ(g.species[g.atoms.species[2]].name, "Ni");
+  EXPECT_FLOAT_EQ(g.species[g.atoms.species[0]].color[0], 1.0f);
+  EXPECT_EQ(g.atoms.scalars[1][1], 501.0);   // tof
+  EXPECT_EQ(g.atoms.scalars[4][0], -12.5);   // det_x
+  EXPECT_EQ(g.atoms.scalars[6][2], 2.0);     // pulse delta
+  EXPECT_EQ(g.atoms.scalars[7][1], 2.0);     // multiplicity
+}
+
+TEST(Apt, BadInput) {
+  TempDir d;
+  std::string s = pos_bytes({{1, 2, 3, 4}, {5, 6, 7, 8}});
+  test::write_file(d.file("cut.pos"), s.substr(0, 30));
+  try {
+    read(d.file("cut.pos"));
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("cut.pos: size 30 is not a multiple of 16"), std::string::npos) << e.what();
+  }
+  test::write_file(d.file("cut.epos"), std::string(45, '\0'));
+  EXPECT_THROW(read(d.file("cut.epos")), InputError);
+  test::write_file(d.file("nan.pos"), pos_bytes({{1, 2, 3, 4}, {NAN, 0, 0, 1}}));
+  try {
+    read(d.file("nan.pos"));
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("record 1"), std::string::npos) << e.what();
+  }
+  test::write_file(d.file("ok.pos"), s);
+  const std::vector<std::pair<std::string, std::string>> ranges = {
+      {"[Ranges]\nNumber=2\nRange1=10 12 Fe:1\nRange2=11 13 Cr:1\n", "ranges overlap: Fe [10, 12) and Cr [11, 13)"},
+      {"[Ranges]\nNumber=1\nRange1=10 x Fe:1\n", ":3: a range needs 'low high'"},
+      {"[Ranges]\nNumber=1\nRange1=12 10 Fe:1\n", "empty or reversed"},
+      {"[Ranges]\nNumber=1\nRange1=10 12 Vol:1\n", ":3: a range names no ion"},
+  };
+  for (size_t i = 0; i < ranges.size(); ++i) {
+    const std::string p = d.file(fmt::format("r{}.rrng", i));
+    test::write_file(p, ranges[i].first);
+    ReadOptions o;
+    o.ranges = p;
+    try {
+      read(d.file("ok.pos"), o);
+      ADD_FAILURE() << i;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(ranges[i].second), std::string::npos) << i << ": " << e.what();
+      EXPECT_EQ(std::string(e.what()).rfind(p, 0), 0u) << e.what();
+    }
+  }
+  test::write_file(d.file("bad.rng"), "2 1\nAl\nAl 1 0 0\nNi\nNi 0 1 0\n---- Al Ni\n. 26.5 27.5 1\n");
+  ReadOptions o;
+  o.ranges = d.file("bad.rng");
+  EXPECT_THROW(read(d.file("ok.pos"), o), InputError);
+}
+
+}  // namespace
+}  // namespace mvis
