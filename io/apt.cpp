@@ -1,6 +1,7 @@
 #include "io/apt.h"
 
 #include <fmt/format.h>
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
@@ -241,7 +242,7 @@ void PosReader::stream(const AtomSink& sink) {
   std::vector<unsigned char> buf;
   AtomBatch b;
   b.scalar_names = header_.scalar_names;
-  std::vector<int32_t> sp;
+  const size_t ns = header_.scalar_names.size();
   uint64_t delivered = 0;
   for (uint64_t start = 0; start < records_; start += chunk) {
     const uint64_t m = std::min(chunk, records_ - start);
@@ -249,40 +250,53 @@ void PosReader::stream(const AtomSink& sink) {
     f.read(reinterpret_cast<char*>(buf.data()), static_cast<std::streamsize>(buf.size()));
     if (static_cast<uint64_t>(f.gcount()) != buf.size()) throw IoError(fmt::format("{}: read failed", path_));
     offset_ += buf.size();
-    sp.resize(m);
-    std::vector<double> pos(3 * m);
-    std::vector<std::vector<double>> sc(header_.scalar_names.size(), std::vector<double>(m));
+    // Decode straight into the batch, in parallel; unranged ions to drop
+    // get species -1 and are squeezed out afterwards.
+    b.position.resize(3 * m);
+    b.id.resize(m);
+    b.species.resize(m);
+    b.scalars.resize(ns);
+    for (auto& c : b.scalars) c.resize(m);
     std::atomic<uint64_t> bad{UINT64_MAX};
-    tbb::parallel_for(uint64_t(0), m, [&](uint64_t i) {
-      const unsigned char* p = buf.data() + i * rec;
-      for (int a = 0; a < 3; ++a) pos[3 * i + a] = big_float(p + 4 * a);
-      const double mn = big_float(p + 12);
-      sc[0][i] = mn;
-      if (epos_) {
-        for (int k = 0; k < 5; ++k) sc[1 + k][i] = big_float(p + 16 + 4 * k);
-        sc[6][i] = big_u32(p + 36);
-        sc[7][i] = big_u32(p + 40);
-      }
-      if (!std::isfinite(pos[3 * i]) || !std::isfinite(pos[3 * i + 1]) || !std::isfinite(pos[3 * i + 2]) ||
-          !std::isfinite(mn)) {
-        uint64_t cur = bad.load();
-        while (i < cur && !bad.compare_exchange_weak(cur, i)) {
+    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, m, 4096), [&](const tbb::blocked_range<uint64_t>& rg) {
+      for (uint64_t i = rg.begin(); i < rg.end(); ++i) {
+        const unsigned char* p = buf.data() + i * rec;
+        for (int a = 0; a < 3; ++a) b.position[3 * i + a] = big_float(p + 4 * a);
+        const double mn = big_float(p + 12);
+        b.scalars[0][i] = mn;
+        if (epos_) {
+          for (int k = 0; k < 5; ++k) b.scalars[1 + k][i] = big_float(p + 16 + 4 * k);
+          b.scalars[6][i] = big_u32(p + 36);
+          b.scalars[7][i] = big_u32(p + 40);
         }
+        if (!std::isfinite(b.position[3 * i]) || !std::isfinite(b.position[3 * i + 1]) ||
+            !std::isfinite(b.position[3 * i + 2]) || !std::isfinite(mn)) {
+          uint64_t cur = bad.load();
+          while (i < cur && !bad.compare_exchange_weak(cur, i)) {
+          }
+        }
+        const int r = ranges_.find(mn);
+        b.species[i] = r >= 0 ? range_species_[static_cast<size_t>(r)] : unranged_;
+        b.id[i] = static_cast<int64_t>(start + i + 1);
       }
-      const int r = ranges_.find(mn);
-      sp[i] = r >= 0 ? range_species_[static_cast<size_t>(r)] : unranged_;
     });
     if (bad.load() != UINT64_MAX)
       throw InputError(fmt::format("{}: record {} (byte {}) holds a NaN or infinite value", path_, start + bad.load(),
                                    (start + bad.load()) * rec));
-    b.clear();
-    b.scalars.assign(header_.scalar_names.size(), {});
-    for (uint64_t i = 0; i < m; ++i) {
-      if (sp[i] < 0) continue;  // unranged, dropped
-      b.position.insert(b.position.end(), {pos[3 * i], pos[3 * i + 1], pos[3 * i + 2]});
-      b.id.push_back(static_cast<int64_t>(start + i + 1));
-      b.species.push_back(sp[i]);
-      for (size_t k = 0; k < sc.size(); ++k) b.scalars[k].push_back(sc[k][i]);
+    if (drop_unranged_) {
+      size_t k = 0;
+      for (uint64_t i = 0; i < m; ++i) {
+        if (b.species[i] < 0) continue;
+        for (int a = 0; a < 3; ++a) b.position[3 * k + a] = b.position[3 * i + a];
+        b.id[k] = b.id[i];
+        b.species[k] = b.species[i];
+        for (auto& c : b.scalars) c[k] = c[i];
+        ++k;
+      }
+      b.position.resize(3 * k);
+      b.id.resize(k);
+      b.species.resize(k);
+      for (auto& c : b.scalars) c.resize(k);
     }
     sink(b, delivered);
     delivered += b.size();

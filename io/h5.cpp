@@ -298,10 +298,10 @@ void ChunkedWriter::finish() {
   ready_ = pending_.size() / cb;
 }
 
-std::vector<unsigned char> ChunkedWriter::pack(size_t k) const {
+ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   const size_t cb = chunk_bytes();
   const unsigned char* raw = pending_.data() + k * cb;
-  if (!compress_) return std::vector<unsigned char>(raw, raw + cb);
+  if (!compress_) return {std::vector<unsigned char>(raw, raw + cb), 0};
   // HDF5's shuffle filter: byte b of every element, then byte b+1, ...
   std::vector<unsigned char> shuf(cb);
   const size_t n = cb / elem_;
@@ -311,24 +311,34 @@ std::vector<unsigned char> ChunkedWriter::pack(size_t k) const {
     for (size_t e = 0; e < n; ++e) dst[e] = s[e * elem_];
   }
   libdeflate_compressor* z = libdeflate_alloc_compressor(1);
+  // Random doubles and ids barely shrink and deflate is slowest on them:
+  // try a slice first and store such a chunk unfiltered (the chunk's filter
+  // mask tells readers), which every HDF5 reader understands.
+  const size_t probe = std::min<size_t>(cb, 1u << 16);
   std::vector<unsigned char> out(libdeflate_zlib_compress_bound(z, cb));
+  const size_t tried = libdeflate_zlib_compress(z, shuf.data(), probe, out.data(), out.size());
+  if (tried == 0 || tried > probe * 9 / 10) {
+    libdeflate_free_compressor(z);
+    return {std::vector<unsigned char>(raw, raw + cb), 0x3};  // neither shuffled nor deflated
+  }
   const size_t got = libdeflate_zlib_compress(z, shuf.data(), shuf.size(), out.data(), out.size());
   libdeflate_free_compressor(z);
   if (got == 0) throw InternalError(fmt::format("{}: chunk compression failed", name_));
   out.resize(got);
-  return out;
+  return {std::move(out), 0};
 }
 
 void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t count) {
   if (count == 0 || ws.empty()) return;
   for (auto* w : ws) MVIS_CHECK(w->ready_ >= count);
   const size_t nw = ws.size();
-  std::vector<std::vector<unsigned char>> packed(count * nw);
+  std::vector<Packed> packed(count * nw);
   tbb::parallel_for(size_t(0), count * nw, [&](size_t t) { packed[t] = ws[t % nw]->pack(t / nw); });
   for (size_t t = 0; t < count * nw; ++t) {
     ChunkedWriter& w = *ws[t % nw];
     hsize_t offset[2] = {w.chunks_out_ * w.chunk_rows_, 0};
-    check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, 0, offset, packed[t].size(), packed[t].data()),
+    check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, packed[t].filter_mask, offset, packed[t].bytes.size(),
+                         packed[t].bytes.data()),
           "writing dataset '" + w.name_ + "' (disk full?)");
     ++w.chunks_out_;
   }

@@ -108,7 +108,11 @@ class ChunkedWriter {
   void close() { dset_.reset(); }
 
  private:
-  std::vector<unsigned char> pack(size_t k) const;  ///< pending chunk k, filtered
+  struct Packed {
+    std::vector<unsigned char> bytes;
+    uint32_t filter_mask = 0;  ///< HDF5's per-chunk mask: bit i set = filter i not applied
+  };
+  Packed pack(size_t k) const;  ///< pending chunk k, filtered
 
   std::string name_;
   Id dset_;

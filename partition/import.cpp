@@ -4,6 +4,7 @@
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 #include <sys/stat.h>
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_pipeline.h>
 #include <tbb/parallel_sort.h>
@@ -294,6 +295,8 @@ ImportReport import_atoms(const ImportOptions& opt) {
     // Per raw species: masked? which value?
     std::vector<int8_t> masked;
     std::vector<double> value;
+    std::vector<size_t> slot;
+    std::vector<uint32_t> cells;
     const size_t nsrc = hdr.scalar_names.size();
     reader->stream([&](const AtomBatch& b, uint64_t first) {
       const SpeciesTable& st = reader->species();
@@ -306,30 +309,40 @@ ImportReport import_atoms(const ImportOptions& opt) {
         value.push_back(v);
       }
       const size_t m = b.size();
-      buf.resize(m * R);
+      // Where each kept atom's record goes (masked atoms get none).
+      slot.resize(m);
       size_t kept = 0;
+      for (size_t i = 0; i < m; ++i)
+        slot[i] = masked[static_cast<size_t>(b.species[i])] ? SIZE_MAX : kept++;
+      masked_atoms += m - kept;
+      buf.resize(kept * R);
+      cells.resize(m);
+      // Packing and the histogram cell are per atom: in parallel.
+      tbb::parallel_for(tbb::blocked_range<size_t>(0, m, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+        for (size_t i = rg.begin(); i < rg.end(); ++i) {
+          if (slot[i] == SIZE_MAX) continue;
+          unsigned char* p = buf.data() + slot[i] * R;
+          const uint32_t cell = static_cast<uint32_t>(hist.cell(b.pos(i)));
+          cells[i] = cell;
+          std::memcpy(p, &b.position[3 * i], 24);
+          std::memcpy(p + 24, &b.id[i], 8);
+          std::memcpy(p + 32, &b.species[i], 4);
+          std::memcpy(p + 36, &cell, 4);
+          for (size_t k = 0; k < nsrc; ++k) std::memcpy(p + 40 + 8 * k, &b.scalars[k][i], 8);
+          if (with_values) std::memcpy(p + 40 + 8 * nsrc, &value[static_cast<size_t>(b.species[i])], 8);
+          if (lay.file_index) {
+            const uint64_t at = first + i;
+            std::memcpy(p + 40 + 8 * lay.nscalars, &at, 8);
+          }
+        }
+      });
+      // Counting, bounds and the id check are cheap and stay in file order.
       for (size_t i = 0; i < m; ++i) {
-        if (masked[static_cast<size_t>(b.species[i])]) {
-          ++masked_atoms;
-          continue;
-        }
-        unsigned char* p = buf.data() + (kept++) * R;
-        const Vec3 q = b.pos(i);
-        const uint32_t cell = static_cast<uint32_t>(hist.cell(q));
-        hist.add_cell(cell);
-        std::memcpy(p, &b.position[3 * i], 24);
-        std::memcpy(p + 24, &b.id[i], 8);
-        std::memcpy(p + 32, &b.species[i], 4);
-        std::memcpy(p + 36, &cell, 4);
-        for (size_t k = 0; k < nsrc; ++k) std::memcpy(p + 40 + 8 * k, &b.scalars[k][i], 8);
-        if (with_values) std::memcpy(p + 40 + 8 * nsrc, &value[static_cast<size_t>(b.species[i])], 8);
-        if (lay.file_index) {
-          const uint64_t at = first + i;
-          std::memcpy(p + 40 + 8 * lay.nscalars, &at, 8);
-        }
+        if (slot[i] == SIZE_MAX) continue;
+        hist.add_cell(cells[i]);
         for (int a = 0; a < 3; ++a) {
-          mn[a] = std::min(mn[a], q[a]);
-          mx[a] = std::max(mx[a], q[a]);
+          mn[a] = std::min(mn[a], b.position[3 * i + a]);
+          mx[a] = std::max(mx[a], b.position[3 * i + a]);
         }
         if (bitmap_ok) {
           const int64_t id = b.id[i];
