@@ -521,6 +521,9 @@ ImportReport import_atoms(const ImportOptions& opt) {
     ++rep.rounds;
     const uint64_t base = bricks[b0].offset;
     const size_t nr = b1 - b0;
+    // Grow by freeing first: a resize would hold the old buffer and the
+    // new one at once (twice the round).
+    if (atoms * R > buf.capacity()) buf = std::vector<unsigned char>();
     buf.resize(atoms * R);
     std::vector<uint64_t> cursor(nr, 0);
     std::vector<uint64_t> start(kSlices * nr);

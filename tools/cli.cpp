@@ -5,6 +5,8 @@
 #include <tbb/global_control.h>
 
 #include <cmath>
+#include <cstdio>
+#include <filesystem>
 #include <limits>
 #include <memory>
 #include <optional>
@@ -17,7 +19,9 @@
 #include "io/progress.h"
 #include "io/reader.h"
 #include "io/store.h"
+#include "io/text_numbers.h"
 #include "partition/import.h"
+#include "stream/reduce.h"
 #include "tools/gen.h"
 #include "tools/json.h"
 
@@ -267,6 +271,10 @@ int run_cli(int argc, char** argv) {
   imp_cmd->add_option("--tmp", imp.tmp_dir, "Directory for the temporary spill (default: beside the output)");
   imp_cmd->add_flag("--force", imp.force, "Overwrite an existing store");
   std::string imp_mask, imp_scalar, imp_crystal, imp_orient, imp_origin;
+  std::string imp_reduce;
+  imp_cmd->add_option("--reduce", imp_reduce,
+                      "DIST[:FRACTION]: keep boundary atoms, atoms with another species within DIST, and a uniform "
+                      "sample (default 0.05) of the rest");
   imp_cmd->add_option("--ranges", imp.read.ranges, "Atom probe: .rng or .rrng range file for .pos/.epos input");
   imp_cmd->add_flag("--drop-unranged", imp.read.drop_unranged,
                     "Atom probe: leave out ions outside every range (else species 'unranged')");
@@ -368,7 +376,45 @@ int run_cli(int argc, char** argv) {
       imp.species_values.push_back({item.substr(0, eq), v});
     }
     imp.mem_bytes = mem;
+    std::optional<ReduceOptions> reduce;
+    if (!imp_reduce.empty()) {
+      ReduceOptions ro;
+      const size_t colon = imp_reduce.find(':');
+      const std::string dist = imp_reduce.substr(0, colon);
+      if (!parse_double(dist, ro.distance) || !(ro.distance > 0))
+        throw UsageError(fmt::format("--reduce: '{}' is not a positive distance", dist));
+      if (colon != std::string::npos) {
+        const std::string frac = imp_reduce.substr(colon + 1);
+        if (!parse_double(frac, ro.fraction) || ro.fraction < 0 || ro.fraction > 1)
+          throw UsageError(fmt::format("--reduce: fraction '{}' is not in [0, 1]", frac));
+      }
+      ro.mem_bytes = mem;
+      reduce = ro;
+    }
+    const std::string final_out = imp.output;
+    if (reduce) {
+      // Import beside the output, reduce into it, drop the full store.
+      if (!imp.force && std::filesystem::exists(final_out))
+        throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", final_out));
+      imp.output = final_out + ".unreduced.tmp";
+      imp.force = true;
+    }
+    struct Cleanup {
+      std::string path;
+      ~Cleanup() {
+        if (!path.empty()) std::remove(path.c_str());
+      }
+    } cleanup{reduce ? imp.output : std::string()};
     ImportReport r = import_atoms(imp);
+    if (reduce) {
+      auto full = Store::open(imp.output);
+      ReduceReport rr = reduce_store(*full, final_out, true, *reduce);
+      if (!g.quiet)
+        fmt::print("reduced {} atoms to {} ({:.1f} %: {} on the boundary, {} next to another species, {} sampled)\n",
+                   rr.atoms_in, rr.kept, 100.0 * rr.kept / rr.atoms_in, rr.boundary, rr.mixed, rr.sampled);
+      r.atoms = rr.kept;
+      imp.output = final_out;
+    }
     if (!g.quiet)
       fmt::print("imported {} atoms{} into {} bricks ({}..{} atoms each) in {:.2f} s ({:.2f} M atoms/s, "
                  "{} round(s)) -> {}\n",

@@ -1,0 +1,181 @@
+#include "stream/reduce.h"
+
+#include <fmt/format.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_pipeline.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <memory>
+#include <unordered_map>
+
+#include "io/error.h"
+#include "io/progress.h"
+#include "stream/brick_cache.h"
+
+namespace mvis {
+
+bool in_uniform_sample(int64_t id, uint64_t seed, double fraction) {
+  uint64_t x = static_cast<uint64_t>(id) ^ (seed * 0x9E3779B97F4A7C15ULL);
+  x += 0x9E3779B97F4A7C15ULL;
+  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
+  x ^= x >> 31;
+  return static_cast<double>(x >> 11) * 0x1.0p-53 < fraction;
+}
+
+namespace {
+
+struct Kept {
+  size_t brick = 0;
+  AtomBatch atoms;
+  uint64_t boundary = 0, mixed = 0, sampled = 0;
+};
+
+/// Flags of one brick: own atoms first, halo atoms after them.
+Kept reduce_brick(const Store& st, BrickCache& cache, size_t b, const ReduceOptions& opt) {
+  const StoreMeta& m = st.meta();
+  const double d = opt.distance, d2 = d * d;
+  auto own = cache.get(b);
+  Halo halo = halo_query(st, cache, b, d);
+  const size_t n_own = own->size(), n_all = n_own + halo.atoms.size();
+  auto pos = [&](size_t i) { return i < n_own ? own->pos(i) : halo.atoms.pos(i - n_own); };
+  auto spec = [&](size_t i) { return i < n_own ? own->species[i] : halo.atoms.species[i - n_own]; };
+  // Cell list with cells of edge d over the brick and its halo.
+  const BrickInfo& br = st.bricks()[b];
+  Vec3 lo = br.atom_lo;
+  for (int a = 0; a < 3; ++a) lo[a] -= d;
+  auto key = [&](const Vec3& p) {
+    int64_t c[3];
+    for (int a = 0; a < 3; ++a) c[a] = static_cast<int64_t>(std::floor((p[a] - lo[a]) / d));
+    return c[0] * 73856093LL ^ c[1] * 19349663LL ^ c[2] * 83492791LL;
+  };
+  std::unordered_multimap<int64_t, uint32_t> cells;
+  cells.reserve(n_all);
+  for (size_t i = 0; i < n_all; ++i) cells.emplace(key(pos(i)), static_cast<uint32_t>(i));
+  Kept out;
+  out.brick = b;
+  out.atoms.scalar_names = own->scalar_names;
+  out.atoms.scalars.assign(own->scalars.size(), {});
+  for (size_t i = 0; i < n_own; ++i) {
+    const Vec3 p = pos(i);
+    bool keep = false;
+    // 1. the boundary: within d of the faces of the sample's bounding box
+    for (int a = 0; a < 3 && !keep; ++a)
+      keep = p[a] - m.bounds_lo[a] <= d || m.bounds_hi[a] - p[a] <= d;
+    if (keep) {
+      ++out.boundary;
+    } else {
+      // 2. another species within d
+      const int32_t s = spec(i);
+      for (int dz = -1; dz <= 1 && !keep; ++dz)
+        for (int dy = -1; dy <= 1 && !keep; ++dy)
+          for (int dx = -1; dx <= 1 && !keep; ++dx) {
+            const Vec3 q{p[0] + dx * d, p[1] + dy * d, p[2] + dz * d};
+            auto range = cells.equal_range(key(q));
+            for (auto it = range.first; it != range.second && !keep; ++it) {
+              const size_t j = it->second;
+              if (spec(j) == s) continue;
+              const Vec3 r = pos(j) - p;
+              keep = dot(r, r) <= d2;
+            }
+          }
+      if (keep) ++out.mixed;
+    }
+    // 3. a uniform sample of the rest
+    if (!keep && in_uniform_sample(own->id[i], opt.seed, opt.fraction)) {
+      keep = true;
+      ++out.sampled;
+    }
+    if (!keep) continue;
+    out.atoms.position.insert(out.atoms.position.end(), {p[0], p[1], p[2]});
+    out.atoms.id.push_back(own->id[i]);
+    out.atoms.species.push_back(own->species[i]);
+    for (size_t k = 0; k < own->scalars.size(); ++k) out.atoms.scalars[k].push_back(own->scalars[k][i]);
+  }
+  return out;
+}
+
+}  // namespace
+
+ReduceReport reduce_store(const Store& in, const std::string& out_path, bool force, const ReduceOptions& opt) {
+  if (!(opt.distance > 0) || !std::isfinite(opt.distance))
+    throw UsageError(fmt::format("--reduce: the distance must be a positive number, got {}", opt.distance));
+  if (!(opt.fraction >= 0 && opt.fraction <= 1))
+    throw UsageError(fmt::format("--reduce: the sample fraction must lie in [0, 1], got {}", opt.fraction));
+  const auto& bricks = in.bricks();
+  const size_t nb = bricks.size();
+  BrickCache cache(in, opt.mem_bytes / 2, true);
+  // Keep results until written, in brick order.
+  std::vector<BrickInfo> out_bricks(nb);
+  ReduceReport rep;
+  rep.atoms_in = in.meta().atoms;
+  // The output needs its atom count up front: flags first (a pass that
+  // keeps only counts), then the kept atoms again when writing. Bricks are
+  // recomputed rather than held, so memory stays bounded.
+  std::vector<uint64_t> kept(nb, 0);
+  {
+    Progress prog("reduce: selecting", nb, "bricks");
+    std::atomic<size_t> done{0};
+    tbb::parallel_for(size_t(0), nb, [&](size_t b) {
+      kept[b] = reduce_brick(in, cache, b, opt).atoms.size();
+      prog.update(++done);
+    });
+    prog.finish();
+  }
+  uint64_t total = 0;
+  for (size_t b = 0; b < nb; ++b) {
+    out_bricks[b] = bricks[b];
+    out_bricks[b].offset = total;
+    out_bricks[b].count = kept[b];
+    total += kept[b];
+  }
+  if (total == 0) throw InputError("--reduce keeps no atom (distance or fraction too small)");
+  StoreMeta meta = in.meta();
+  meta.atoms = total;
+  meta.species_count.clear();
+  meta.params_json = fmt::format("{{\"reduced_from\": {}, \"reduce_distance\": {}, \"reduce_fraction\": {}}}",
+                                 in.meta().params_json, opt.distance, opt.fraction);
+  StoreWriter w(out_path, force, meta, nb);
+  size_t next = 0;
+  Progress prog("reduce: writing", nb, "bricks");
+  tbb::parallel_pipeline(
+      static_cast<size_t>(std::max(2, tbb::this_task_arena::max_concurrency() + 1)),
+      tbb::make_filter<void, size_t>(tbb::filter_mode::serial_in_order,
+                                     [&](tbb::flow_control& fc) -> size_t {
+                                       if (next >= nb) {
+                                         fc.stop();
+                                         return 0;
+                                       }
+                                       return next++;
+                                     }) &
+          tbb::make_filter<size_t, std::shared_ptr<Kept>>(
+              tbb::filter_mode::parallel,
+              [&](size_t b) { return std::make_shared<Kept>(reduce_brick(in, cache, b, opt)); }) &
+          tbb::make_filter<std::shared_ptr<Kept>, void>(tbb::filter_mode::serial_in_order,
+                                                        [&](const std::shared_ptr<Kept>& k) {
+                                                          MVIS_CHECK(k->atoms.size() == kept[k->brick]);
+                                                          BrickInfo& ob = out_bricks[k->brick];
+                                                          ob.atom_lo = {INFINITY, INFINITY, INFINITY};
+                                                          ob.atom_hi = {-INFINITY, -INFINITY, -INFINITY};
+                                                          for (size_t i = 0; i < k->atoms.size(); ++i)
+                                                            for (int a = 0; a < 3; ++a) {
+                                                              ob.atom_lo[a] = std::min(ob.atom_lo[a], k->atoms.position[3 * i + a]);
+                                                              ob.atom_hi[a] = std::max(ob.atom_hi[a], k->atoms.position[3 * i + a]);
+                                                            }
+                                                          w.append_atoms(k->atoms, 0, k->atoms.size());
+                                                          prog.update(k->brick + 1);
+                                                          rep.boundary += k->boundary;
+                                                          rep.mixed += k->mixed;
+                                                          rep.sampled += k->sampled;
+                                                        }));
+  w.set_bricks(out_bricks);
+  w.commit();
+  prog.finish();
+  rep.kept = total;
+  return rep;
+}
+
+}  // namespace mvis
