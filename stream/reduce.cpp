@@ -6,6 +6,7 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <memory>
@@ -47,10 +48,15 @@ Kept reduce_brick(const Store& st, BrickCache& cache, size_t b, const ReduceOpti
   const BrickInfo& br = st.bricks()[b];
   Vec3 lo = br.atom_lo;
   for (int a = 0; a < 3; ++a) lo[a] -= d;
-  auto key = [&](const Vec3& p) {
-    int64_t c[3];
+  auto cell_of = [&](const Vec3& p) {
+    std::array<int64_t, 3> c;
     for (int a = 0; a < 3; ++a) c[a] = static_cast<int64_t>(std::floor((p[a] - lo[a]) / d));
-    return c[0] * 73856093LL ^ c[1] * 19349663LL ^ c[2] * 83492791LL;
+    return c;
+  };
+  auto hash = [](int64_t x, int64_t y, int64_t z) { return x * 73856093LL ^ y * 19349663LL ^ z * 83492791LL; };
+  auto key = [&](const Vec3& p) {
+    const auto c = cell_of(p);
+    return hash(c[0], c[1], c[2]);
   };
   std::unordered_multimap<int64_t, uint32_t> cells;
   cells.reserve(n_all);
@@ -70,11 +76,13 @@ Kept reduce_brick(const Store& st, BrickCache& cache, size_t b, const ReduceOpti
     } else {
       // 2. another species within d
       const int32_t s = spec(i);
+      // neighbour cells by integer offsets (p + d can round into the
+      // wrong cell)
+      const auto c = cell_of(p);
       for (int dz = -1; dz <= 1 && !keep; ++dz)
         for (int dy = -1; dy <= 1 && !keep; ++dy)
           for (int dx = -1; dx <= 1 && !keep; ++dx) {
-            const Vec3 q{p[0] + dx * d, p[1] + dy * d, p[2] + dz * d};
-            auto range = cells.equal_range(key(q));
+            auto range = cells.equal_range(hash(c[0] + dx, c[1] + dy, c[2] + dz));
             for (auto it = range.first; it != range.second && !keep; ++it) {
               const size_t j = it->second;
               if (spec(j) == s) continue;

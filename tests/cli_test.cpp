@@ -136,6 +136,20 @@ TEST_F(CliData, GzipInputGivesTheSameAtoms) {
   EXPECT_EQ(x.id, y.id);
 }
 
+TEST_F(CliData, ReduceReportsTheKeptFraction) {
+  auto r = run_mvis(fmt::format("import {} -o {} --reduce 1.0:0.2", d.file("r.dump"), d.file("s.h5")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("reduced 50000 atoms to "), std::string::npos) << r.out;
+  EXPECT_FALSE(std::filesystem::exists(d.file("s.h5.unreduced.tmp")));
+  auto st = Store::open(d.file("s.h5"));
+  EXPECT_LT(st->meta().atoms, 50000u);
+  EXPECT_GT(st->meta().atoms, 9000u);  // 20 % sample plus the boundary layer
+  expect_one_line_error(run_mvis(fmt::format("import {} -o {} --reduce -2 --force", d.file("r.dump"), d.file("s.h5"))),
+                        1, "--reduce");
+  expect_one_line_error(run_mvis(fmt::format("import {} -o {} --reduce 1:3 --force", d.file("r.dump"), d.file("s.h5"))),
+                        1, "fraction");
+}
+
 TEST_F(CliData, ConfigFileSetsOptions) {
   test::write_file(d.file("c.toml"), "quiet = true\n[import]\nbrick-atoms = 1000\n");
   auto r = run_mvis(fmt::format("--config {} import {} -o {}", d.file("c.toml"), d.file("r.dump"), d.file("s.h5")));

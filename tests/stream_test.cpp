@@ -2,9 +2,13 @@
 #include <tbb/parallel_for.h>
 
 #include <random>
+#include <set>
+
+#include "io/error.h"
 
 #include "partition/import.h"
 #include "stream/brick_cache.h"
+#include "stream/reduce.h"
 #include "test_util.h"
 
 namespace mvis {
@@ -97,6 +101,85 @@ TEST_F(StreamTest, ConcurrentReadsAgreeWithSerial) {
     else EXPECT_EQ(s, serial[t % nb]);
   });
   EXPECT_EQ(parallel, serial);
+}
+
+TEST(Reduce, KeepsExactlyWhatThePaperKeeps) {
+  // Two species meeting at a wavy interface, a few strays of each in the
+  // other; brute force decides which atoms must stay.
+  TempDir d;
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(0, 1);
+  const int n = 12000;
+  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS ff ff ff\n0 30\n0 30\n0 30\n"
+                              "ITEM: ATOMS id element x y z\n", n);
+  std::vector<Vec3> p(n);
+  std::vector<int> sp(n);
+  for (int i = 0; i < n; ++i) {
+    p[i] = {30 * u(rng), 30 * u(rng), 30 * u(rng)};
+    sp[i] = (p[i][0] < 15 + 3 * std::sin(p[i][1] / 4)) != (u(rng) < 0.01) ? 0 : 1;
+    // the brute force uses the printed coordinates, read back exactly
+    for (int a = 0; a < 3; ++a) p[i][a] = std::stod(fmt::format("{:.6f}", p[i][a]));
+    s += fmt::format("{} {} {:.6f} {:.6f} {:.6f}\n", i + 1, sp[i] ? "In" : "Ga", p[i][0], p[i][1], p[i][2]);
+  }
+  test::write_file(d.file("in.dump"), s);
+  const double dist = 1.2, frac = 0.1;
+  Vec3 lo{1e9, 1e9, 1e9}, hi{-1e9, -1e9, -1e9};
+  for (const auto& q : p)
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::min(lo[a], q[a]);
+      hi[a] = std::max(hi[a], q[a]);
+    }
+  std::set<int64_t> expect;
+  for (int i = 0; i < n; ++i) {
+    bool keep = false;
+    for (int a = 0; a < 3; ++a) keep |= p[i][a] - lo[a] <= dist || hi[a] - p[i][a] <= dist;
+    for (int j = 0; j < n && !keep; ++j)
+      if (sp[j] != sp[i] && dot(p[j] - p[i], p[j] - p[i]) <= dist * dist) keep = true;
+    if (keep || in_uniform_sample(i + 1, 1, frac)) expect.insert(i + 1);
+  }
+  std::set<int64_t> first;
+  for (uint64_t brick : {500u, 3000u}) {
+    ImportOptions o;
+    o.input = d.file("in.dump");
+    o.output = d.file("full.h5");
+    o.brick_atoms = brick;
+    o.mem_bytes = 64u << 20;
+    o.force = true;
+    import_atoms(o);
+    auto full = Store::open(d.file("full.h5"));
+    ReduceOptions ro;
+    ro.distance = dist;
+    ro.fraction = frac;
+    ReduceReport r = reduce_store(*full, d.file("red.h5"), true, ro);
+    auto red = Store::open(d.file("red.h5"));
+    AtomBatch b;
+    red->read_atoms(0, red->meta().atoms, b);
+    std::set<int64_t> got(b.id.begin(), b.id.end());
+    EXPECT_EQ(got, expect) << "brick atoms " << brick;
+    for (auto id : expect)
+      if (!got.count(id)) {
+        const Vec3& q = p[id - 1];
+        double best = 1e9;
+        for (int j = 0; j < n; ++j)
+          if (sp[j] != sp[id - 1]) best = std::min(best, norm(p[j] - q));
+        ADD_FAILURE() << "missing " << id << " at " << q[0] << "," << q[1] << "," << q[2] << " nearest other species "
+                      << best << " sampled " << in_uniform_sample(id, 1, frac);
+      }
+    EXPECT_EQ(r.kept, expect.size());
+    EXPECT_EQ(r.boundary + r.mixed + r.sampled, r.kept);
+    EXPECT_GT(r.mixed, 100u);
+    EXPECT_LT(r.kept, static_cast<uint64_t>(n) / 2);
+    // bricks keep their regions and own their atoms
+    for (size_t k = 0; k < red->bricks().size(); ++k) {
+      AtomBatch a;
+      red->read_brick(k, a);
+      for (size_t i = 0; i < a.size(); ++i) ASSERT_TRUE(red->bricks()[k].owns(a.pos(i)));
+    }
+  }
+  auto full = Store::open(d.file("full.h5"));
+  ReduceOptions bad;
+  bad.distance = -1;
+  EXPECT_THROW(reduce_store(*full, d.file("x.h5"), true, bad), UsageError);
 }
 
 }  // namespace
