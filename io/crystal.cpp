@@ -7,6 +7,7 @@
 #include <sstream>
 #include <toml++/toml.h>
 
+#include "io/cif.h"
 #include "io/error.h"
 #include "io/poscar.h"
 #include "io/text_numbers.h"
@@ -158,8 +159,10 @@ namespace mvis {
 CrystalSpec read_crystal(const std::string& path) {
   const bool toml = path.size() > 5 && path.substr(path.size() - 5) == ".toml";
   if (toml) return read_crystal_toml(path);
+  const bool cif = path.size() > 4 && (path.substr(path.size() - 4) == ".cif" || path.substr(path.size() - 4) == ".CIF");
+  if (cif) return read_cif_crystal(path);
   if (!looks_like_poscar_name(path))
-    throw UsageError(fmt::format("--crystal {}: unknown spec format (use a .toml spec or a POSCAR/.vasp unit cell)", path));
+    throw UsageError(fmt::format("--crystal {}: unknown spec format (use a .toml spec, a .cif or a POSCAR/.vasp unit cell)", path));
   PoscarReader r(path, {});
   CrystalSpec c;
   c.name = path.substr(path.find_last_of('/') == std::string::npos ? 0 : path.find_last_of('/') + 1);

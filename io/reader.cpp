@@ -6,6 +6,7 @@
 
 #include "io/error.h"
 #include "io/apt.h"
+#include "io/cif.h"
 #include "io/extxyz.h"
 #include "io/h5md.h"
 #include "io/lammps_data.h"
@@ -17,7 +18,7 @@
 
 namespace mvis {
 
-std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar", "h5md", "pos", "epos"}; }
+std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar", "h5md", "pos", "epos", "cif"}; }
 
 namespace {
 /// Looks at the first line of the (possibly gzipped) file.
@@ -50,6 +51,7 @@ std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptio
   };
   if (fmt_name == "auto" && (ends(".epos") || ends(".EPOS"))) fmt_name = "epos";
   if (fmt_name == "auto" && (ends(".pos") || ends(".POS"))) fmt_name = "pos";
+  if (fmt_name == "auto" && (ends(".cif") || ends(".CIF"))) fmt_name = "cif";
   if (fmt_name == "auto") {
     fmt_name = Store::is_hdf5(path) ? "h5md" : looks_like_poscar_name(path) ? "poscar" : sniff(path);
     if (fmt_name.empty())
@@ -62,6 +64,7 @@ std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptio
     d.type_names = opt.type_names;
     return std::make_unique<LammpsDumpReader>(path, d);
   }
+  if (fmt_name == "cif") return std::make_unique<CifReader>(path, opt);
   if (fmt_name == "pos" || fmt_name == "epos") return std::make_unique<PosReader>(path, opt, fmt_name == "epos");
   if (fmt_name == "h5md") return std::make_unique<H5mdReader>(path, opt);
   if (fmt_name == "lammps-data") return std::make_unique<LammpsDataReader>(path, opt);

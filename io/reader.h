@@ -3,6 +3,7 @@
 /// format: format detection and the streaming reader interface.
 #pragma once
 
+#include <array>
 #include <functional>
 #include <memory>
 #include <string>
@@ -23,6 +24,7 @@ struct ReadOptions {
   std::string atom_style;  ///< LAMMPS data files whose Atoms line names none
   std::string ranges;      ///< atom probe: .rng / .rrng range file
   bool drop_unranged = false;  ///< atom probe: leave unranged ions out
+  std::array<int, 3> repeat{1, 1, 1};  ///< CIF: unit cells along a, b, c
 };
 
 class AtomReader {

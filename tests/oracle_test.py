@@ -223,6 +223,47 @@ def rng_img_y(path, ids):
         return f["particles/all/image/value"][-1][ids - 1][:, 1].astype(float)
 
 
+def cif_files(d):
+    """CIFs with symmetry: mvis (gemmi) and ASE expand them to the same cell."""
+    cifs = {
+        "NaCl Fm-3m": ("F m -3 m", (5.64, 5.64, 5.64, 90, 90, 90), [("Na1", "Na", (0, 0, 0)), ("Cl1", "Cl", (0.5, 0.5, 0.5))]),
+        "ZnO P6_3mc": ("P 63 m c", (3.25, 3.25, 5.207, 90, 90, 120),
+                       [("Zn1", "Zn", (1 / 3, 2 / 3, 0)), ("O1", "O", (1 / 3, 2 / 3, 0.3825))]),
+        "rutile P4_2/mnm": ("P 42/m n m", (4.594, 4.594, 2.959, 90, 90, 90),
+                            [("Ti1", "Ti", (0, 0, 0)), ("O1", "O", (0.3049, 0.3049, 0))]),
+    }
+    for name, (sg, cell, sites) in cifs.items():
+        path = os.path.join(d, name.split()[0] + ".cif")
+        with open(path, "w") as f:
+            f.write(f"data_{name.split()[0]}\n")
+            for k, v in zip(["a", "b", "c"], cell[:3]):
+                f.write(f"_cell_length_{k} {v}\n")
+            for k, v in zip(["alpha", "beta", "gamma"], cell[3:]):
+                f.write(f"_cell_angle_{k} {v}\n")
+            f.write(f"_symmetry_space_group_name_H-M '{sg}'\nloop_\n_atom_site_label\n_atom_site_type_symbol\n"
+                    "_atom_site_fract_x\n_atom_site_fract_y\n_atom_site_fract_z\n")
+            for lab, el, (x, y, z) in sites:
+                f.write(f"{lab} {el} {x:.10f} {y:.10f} {z:.10f}\n")
+        with tempfile.TemporaryDirectory() as t:
+            store = os.path.join(t, "s.h5")
+            mvis("import", path, "-o", store)
+            pos, ids, species, edges, boundary = store_atoms(store)
+        atoms = read(path)
+        check(f"CIF {name}: count", len(atoms) == len(pos), f"{len(atoms)} vs {len(pos)}")
+        cell_err = float(np.abs(atoms.get_cell()[:] - edges).max())
+        check(f"CIF {name}: cell", cell_err < 1e-6, f"{atoms.get_cell()[:]} vs {edges}")
+        if len(atoms) != len(pos):
+            continue
+        # same set of (species, fractional position mod 1)
+        def key(ps, names, cellm):
+            f = np.linalg.solve(np.asarray(cellm).T, np.asarray(ps).T).T % 1.0
+            f[np.abs(f - 1.0) < 1e-6] = 0.0
+            return sorted((n, *np.round(v, 5)) for n, v in zip(names, f))
+        ours = key(pos, species, edges)
+        theirs = key(atoms.get_positions(), atoms.get_chemical_symbols(), atoms.get_cell()[:])
+        check(f"CIF {name}: sites", ours == theirs, f"{ours[:3]} vs {theirs[:3]}")
+
+
 def main():
     with tempfile.TemporaryDirectory() as d:
         for kind in ["fcc", "rocksalt", "random"]:
@@ -235,6 +276,7 @@ def main():
         compare("triclinic last frame", tri, ["--frame", "last"], -1, types=["Cu", "Ni", "Al"], scaled=True)
         peer_files(d)
         lammps_style_h5md(d)
+        cif_files(d)
     print(f"{passed} passed, {failed} failed")
     return 1 if failed else 0
 

@@ -255,5 +255,46 @@ TEST(LammpsData, ElementFromMass) {
   EXPECT_EQ(element_from_mass(500.0), "");
 }
 
+const char* kNaCl =
+    "data_NaCl\n_cell_length_a 5.64\n_cell_length_b 5.64\n_cell_length_c 5.64\n_cell_angle_alpha 90\n"
+    "_cell_angle_beta 90\n_cell_angle_gamma 90\n_symmetry_space_group_name_H-M 'F m -3 m'\nloop_\n_atom_site_label\n"
+    "_atom_site_type_symbol\n_atom_site_fract_x\n_atom_site_fract_y\n_atom_site_fract_z\nNa1 Na 0 0 0\nCl1 Cl 0.5 0.5 0.5\n";
+
+TEST(Cif, SymmetryExpansionAndRepeat) {
+  TempDir d;
+  write_file(d.file("nacl.cif"), kNaCl);
+  ReadOptions o;
+  o.repeat = {2, 1, 3};
+  Read r = read_path(d.file("nacl.cif"), o);
+  EXPECT_EQ(r.format, "cif");
+  ASSERT_EQ(r.atoms.size(), 8u * 6);
+  EXPECT_DOUBLE_EQ(r.header.box.edges[2][2], 3 * 5.64);
+  size_t na = 0;
+  for (auto s : r.atoms.species) na += r.species[s].name == "Na";
+  EXPECT_EQ(na, 24u);
+  // nearest neighbour distance a/2
+  double best = 1e9;
+  for (size_t i = 0; i < 8; ++i)
+    for (size_t j = i + 1; j < 8; ++j) best = std::min(best, norm(r.atoms.pos(i) - r.atoms.pos(j)));
+  EXPECT_NEAR(best, 2.82, 1e-9);
+}
+
+TEST(Cif, BadInput) {
+  TempDir d;
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"data_x\n_cell_length_a 5\nloop_\n_atom_site_label\n_atom_site_fract_x\n_atom_site_fract_y\n_atom_site_fract_z\nA 0 0 0\n",
+       "_cell_length"},
+      {std::string(kNaCl).replace(std::string(kNaCl).find("F m -3 m"), 8, "Q q q q "), "unknown space group"},
+      {"data_x\n_cell_length_a 5\n_cell_length_b 5\n_cell_length_c 5\n", "no _atom_site loop"},
+      {"data_x\nloop_\n_a\n'unterminated\n", "bad.cif"},
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const std::string p = d.file(i == 3 ? "bad.cif" : fmt::format("c{}.cif", i));
+    write_file(p, cases[i].first);
+    const std::string m = expect_error(p);
+    EXPECT_NE(m.find(cases[i].second), std::string::npos) << i << ": " << m;
+  }
+}
+
 }  // namespace
 }  // namespace mvis

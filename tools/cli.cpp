@@ -261,7 +261,7 @@ int run_cli(int argc, char** argv) {
       ->required();
   imp_cmd->add_option("-o,--output", imp.output, "Output store (.h5)")->required();
   imp_cmd->add_option("--brick-atoms", imp.brick_atoms, "Target atoms per brick")->capture_default_str();
-  imp_cmd->add_option("--format", imp.read.format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, h5md, pos, epos")
+  imp_cmd->add_option("--format", imp.read.format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, cif, h5md, pos, epos")
       ->capture_default_str();
   imp_cmd->add_option("--atom-style", imp.read.atom_style,
                       "LAMMPS data file atom style when its Atoms line names none: atomic, charge, full, molecular");
@@ -271,6 +271,8 @@ int run_cli(int argc, char** argv) {
   imp_cmd->add_option("--tmp", imp.tmp_dir, "Directory for the temporary spill (default: beside the output)");
   imp_cmd->add_flag("--force", imp.force, "Overwrite an existing store");
   std::string imp_mask, imp_scalar, imp_crystal, imp_orient, imp_origin;
+  std::vector<int> imp_repeat;
+  imp_cmd->add_option("--repeat", imp_repeat, "CIF: unit cells along a, b, c (NX NY NZ)")->expected(3);
   std::string imp_reduce;
   imp_cmd->add_option("--reduce", imp_reduce,
                       "DIST[:FRACTION]: keep boundary atoms, atoms with another species within DIST, and a uniform "
@@ -294,7 +296,7 @@ int run_cli(int argc, char** argv) {
   info_cmd->add_flag("--json", info_json, "Machine-readable output");
   info_cmd->add_option("--frame", info_frame, "Frame of a multi-frame input")->capture_default_str();
   info_cmd->add_option("--types", info_types, "Element names of LAMMPS types 1,2,...");
-  info_cmd->add_option("--format", info_format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, h5md, pos, epos")
+  info_cmd->add_option("--format", info_format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, cif, h5md, pos, epos")
       ->capture_default_str();
   info_cmd->add_option("--atom-style", info_style, "LAMMPS data file atom style when its Atoms line names none");
   std::string info_ranges;
@@ -359,6 +361,11 @@ int run_cli(int argc, char** argv) {
     imp.read.frame = parse_frame(imp_frame);
     imp.read.type_names = split_commas(imp_types);
     imp.mask = split_commas(imp_mask);
+    if (!imp_repeat.empty()) {
+      for (int k = 0; k < 3; ++k)
+        if (imp_repeat[k] < 1) throw UsageError(fmt::format("--repeat: '{}' is not a positive count", imp_repeat[k]));
+      imp.read.repeat = {imp_repeat[0], imp_repeat[1], imp_repeat[2]};
+    }
     if (imp_crystal.empty() && (!imp_orient.empty() || !imp_origin.empty()))
       throw UsageError("--crystal-orientation and --crystal-origin need --crystal");
     if (!imp_crystal.empty()) {
