@@ -159,7 +159,8 @@ TEST(Crystal, OrientationAndVectorsAreChecked) {
   ASSERT_EQ(c.basis.size(), 2u);
   EXPECT_DOUBLE_EQ(c.basis[1].fractional[0], 0.5);  // wrapped into [0, 1)
   EXPECT_DOUBLE_EQ(c.primitive[0][0], 5.64);
-  EXPECT_THROW(read_crystal(d.file("spec.cif")), UsageError);
+  EXPECT_THROW(read_crystal(d.file("spec.xyz")), UsageError);  // not a spec format
+  EXPECT_THROW(read_crystal(d.file("missing.cif")), IoError);
 }
 
 }  // namespace
