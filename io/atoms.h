@@ -4,10 +4,12 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "io/box.h"
+#include "io/crystal.h"
 #include "io/species.h"
 
 namespace mvis {
@@ -35,6 +37,7 @@ struct SampleHeader {
   double time = 0;
   bool has_time = false;
   std::string units;  ///< LAMMPS units style, or "" when unknown
+  std::optional<CrystalSpec> crystal;  ///< a crystal block in the input (native format)
 };
 
 }  // namespace mvis

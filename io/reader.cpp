@@ -11,6 +11,7 @@
 #include "io/h5md.h"
 #include "io/lammps_data.h"
 #include "io/lammps_dump.h"
+#include "io/native.h"
 #include "io/poscar.h"
 #include "io/text_numbers.h"
 #include "io/column_text.h"
@@ -18,7 +19,7 @@
 
 namespace mvis {
 
-std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar", "h5md", "pos", "epos", "cif"}; }
+std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar", "h5md", "pos", "epos", "cif", "mvis-text"}; }
 
 namespace {
 /// Looks at the first line of the (possibly gzipped) file.
@@ -26,8 +27,9 @@ std::string sniff(const std::string& path) {
   LineReader in(path, 1u << 16);
   std::string_view line;
   while (in.next_line(line)) {
-    if (line.find_first_not_of(" \t") == std::string_view::npos) continue;
+    if (line.find_first_not_of(" \t") == std::string_view::npos || line[0] == '#') continue;
     if (line.substr(0, 5) == "ITEM:") return "lammps-dump";
+    if (line.substr(0, 10) == kNativeMagic) return "mvis-text";
     uint64_t n = 0;
     if (parse_uint(trim(line), n)) return "extxyz";  // an atom count: (extended) XYZ
     break;  // LAMMPS data files start with a free comment line: decided below
@@ -64,6 +66,7 @@ std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptio
     d.type_names = opt.type_names;
     return std::make_unique<LammpsDumpReader>(path, d);
   }
+  if (fmt_name == "mvis-text") return std::make_unique<NativeReader>(path, opt);
   if (fmt_name == "cif") return std::make_unique<CifReader>(path, opt);
   if (fmt_name == "pos" || fmt_name == "epos") return std::make_unique<PosReader>(path, opt, fmt_name == "epos");
   if (fmt_name == "h5md") return std::make_unique<H5mdReader>(path, opt);

@@ -477,7 +477,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
   meta.has_time = hdr.has_time;
   meta.units = hdr.units;
   meta.source = opt.input;
-  meta.crystal = opt.crystal;
+  meta.crystal = opt.crystal ? opt.crystal : hdr.crystal;  // --crystal wins over a block in the input
   meta.crystal_orientation_auto = opt.crystal_orientation_auto;
   {
     std::string types;

@@ -296,5 +296,50 @@ TEST(Cif, BadInput) {
   }
 }
 
+TEST(Native, RadiiColoursBoxAndCrystal) {
+  TempDir d;
+  write_file(d.file("a.mvis"),
+             "# a comment\nmvis-atoms 1\nspecies Ga radius 1.3 color 1 0 0\nbox 10 0 0 0 10 0 0 0 10 origin 1 2 3 pbc T T F\n"
+             "crystal zinc blende\nprimitive 5.65 0 0 0 5.65 0 0 0 5.65\nbasis Ga 0 0 0\nbasis As 0.25 0.25 0.25\nend\n"
+             "atoms 3\nGa 1 2 3\nAs 2.4 3.4 4.4\nGa 3 4 3\n");
+  auto r = open_reader(d.file("a.mvis"), {});
+  EXPECT_EQ(r->format(), "mvis-text");
+  ASSERT_TRUE(r->header().crystal.has_value());
+  EXPECT_EQ(r->header().crystal->name, "zinc blende");
+  EXPECT_EQ(r->header().crystal->basis[1].species, "As");
+  Read g = read_path(d.file("a.mvis"));
+  ASSERT_EQ(g.atoms.size(), 3u);
+  EXPECT_DOUBLE_EQ(g.header.box.origin[1], 2.0);
+  EXPECT_FALSE(g.header.box.periodic[2]);
+  EXPECT_DOUBLE_EQ(g.species[0].radius, 1.3);  // declared
+  EXPECT_FLOAT_EQ(g.species[0].color[1], 0.0f);
+  EXPECT_DOUBLE_EQ(g.species[1].radius, 1.19);  // As: covalent radius default
+  EXPECT_DOUBLE_EQ(g.atoms.position[4], 3.4);
+}
+
+TEST(Native, BadInput) {
+  TempDir d;
+  const std::string head = "mvis-atoms 1\n";
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"atoms 1\nCu 0 0 0\n", ":1: expected 'mvis-atoms 1'"},
+      {head + "atoms 2\nCu 0 0 0\n", ":4: truncated"},
+      {head + "atoms 1\nCu 0 0 0\nCu 1 1 1\n", ":4: more atom lines than 'atoms 1'"},
+      {head + "atoms 1\nCu 0 q 0\n", ":3: column 'y': 'q' is not a finite number"},
+      {head + "box 1 0 0 0 1 0\natoms 0\n", ":2: box needs 9 numbers"},
+      {head + "species Cu radius -1\natoms 0\n", ":2: radius must be positive"},
+      {head + "crystal x\nprimitive 1 0 0 0 1 0 0 0 1\natoms 0\n", "unknown crystal key 'atoms'"},
+      {head + "crystal x\nprimitive 1 0 0 0 1 0 0 0 1\nend\natoms 0\n", "needs 'primitive' and at least one 'basis'"},
+      {head + "colour red\n", ":2: unknown line 'colour'"},
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const std::string p = d.file(fmt::format("{}.mvis", i));
+    write_file(p, cases[i].first);
+    ReadOptions o;
+    o.format = "mvis-text";
+    const std::string m = expect_error(p, o);
+    EXPECT_NE(m.find(cases[i].second), std::string::npos) << i << ": " << m;
+  }
+}
+
 }  // namespace
 }  // namespace mvis

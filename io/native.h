@@ -1,0 +1,46 @@
+/// @file native.h
+/// @brief The mvis native text format (after MaterialVis' input: species
+/// and coordinates, optional radii, cell and crystal block). See README,
+/// "Native format". The atom lines are parsed in parallel blocks.
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "io/column_text.h"
+#include "io/crystal.h"
+#include "io/reader.h"
+
+namespace mvis {
+
+class NativeReader final : public AtomReader {
+ public:
+  NativeReader(const std::string& path, const ReadOptions& opt, size_t block_lines = 1u << 15);
+  ~NativeReader() override;
+  const std::string& path() const override { return path_; }
+  std::string format() const override { return "mvis-text"; }
+  const SampleHeader& header() const override { return header_; }
+  void stream(const AtomSink& sink) override;
+  const SpeciesTable& species() const override { return species_.table(); }
+  std::vector<int32_t> final_species_order(SpeciesTable& final_table) const override;
+  std::string atom_location(uint64_t i) const override;
+  uint64_t disk_offset() const override { return in_->source().disk_offset(); }
+  uint64_t file_size() const override { return in_->source().file_size(); }
+  /// The crystal block, when the file has one.
+  const std::optional<CrystalSpec>& crystal() const { return crystal_; }
+
+ private:
+  std::string path_;
+  std::unique_ptr<LineReader> in_;
+  SampleHeader header_;
+  SpeciesRegistry species_;
+  ColumnBody body_;
+  std::vector<Species> declared_;  ///< "species" lines: radius and colour overrides
+  std::optional<CrystalSpec> crystal_;
+};
+
+/// First line of a native file.
+constexpr const char* kNativeMagic = "mvis-atoms";
+
+}  // namespace mvis
