@@ -310,6 +310,188 @@ std::vector<int32_t> PosReader::final_species_order(SpeciesTable& final_table) c
   return id;
 }
 
+namespace {
+
+std::string utf16(const unsigned char* p, size_t chars) {
+  std::string s;
+  for (size_t i = 0; i < chars; ++i) {
+    const unsigned v = p[2 * i] | (p[2 * i + 1] << 8);
+    if (v == 0) break;
+    s.push_back(v < 128 ? static_cast<char>(v) : '?');
+  }
+  return s;
+}
+uint32_t le32(const unsigned char* p) { return uint32_t{p[0]} | uint32_t{p[1]} << 8 | uint32_t{p[2]} << 16 | uint32_t{p[3]} << 24; }
+uint64_t le64(const unsigned char* p) { return le32(p) | uint64_t{le32(p + 4)} << 32; }
+
+constexpr size_t kFileHeader = 4 + 4 + 4 + 512 + 8 + 8;                      // 540
+constexpr size_t kSectionHeader = 4 + 4 + 4 + 64 + 4 + 4 + 4 + 4 + 4 + 4 + 32 + 8 + 8;  // 148
+
+void pread_all(std::ifstream& f, uint64_t off, void* dst, size_t n, const std::string& path) {
+  f.clear();
+  f.seekg(static_cast<std::streamoff>(off));
+  f.read(static_cast<char*>(dst), static_cast<std::streamsize>(n));
+  if (static_cast<size_t>(f.gcount()) != n)
+    throw InputError(fmt::format("{}: truncated at byte {} (wanted {} bytes)", path, off, n));
+}
+
+double read_value(const unsigned char* p, uint32_t type, uint32_t bits) {
+  if (type == 3 && bits == 32) {
+    float v;
+    std::memcpy(&v, p, 4);
+    return v;
+  }
+  if (type == 3 && bits == 64) {
+    double v;
+    std::memcpy(&v, p, 8);
+    return v;
+  }
+  const uint64_t u = bits == 8 ? p[0] : bits == 16 ? (p[0] | p[1] << 8) : bits == 32 ? le32(p) : le64(p);
+  if (type == 1) {
+    const int64_t s = bits == 8 ? static_cast<int8_t>(u) : bits == 16 ? static_cast<int16_t>(u)
+                    : bits == 32 ? static_cast<int32_t>(u) : static_cast<int64_t>(u);
+    return static_cast<double>(s);
+  }
+  return static_cast<double>(u);
+}
+
+}  // namespace
+
+AptSuiteReader::AptSuiteReader(const std::string& path, const ReadOptions& opt) : path_(path) {
+  std::ifstream f(path, std::ios::binary | std::ios::ate);
+  if (!f) throw IoError(fmt::format("{}: cannot open", path));
+  size_ = static_cast<uint64_t>(f.tellg());
+  unsigned char fh[kFileHeader];
+  if (size_ < kFileHeader) throw InputError(fmt::format("{}: {} bytes, too short for an APT file header", path, size_));
+  pread_all(f, 0, fh, kFileHeader, path);
+  if (std::memcmp(fh, "APT\0", 4) != 0) throw InputError(fmt::format("{}: no 'APT' signature (not an AP Suite .apt file)", path));
+  const uint32_t header_size = le32(fh + 4);
+  if (header_size < kFileHeader || header_size > size_)
+    throw InputError(fmt::format("{}: file header size {} is out of range", path, header_size));
+  ions_ = le64(fh + 532);
+  uint64_t off = header_size;
+  std::vector<unsigned char> sh(kSectionHeader);
+  bool have_pos = false;
+  while (off < size_) {
+    if (size_ - off < kSectionHeader)
+      throw InputError(fmt::format("{}: byte {}: truncated section header", path, off));
+    pread_all(f, off, sh.data(), kSectionHeader, path);
+    if (std::memcmp(sh.data(), "SEC\0", 4) != 0)
+      throw InputError(fmt::format("{}: byte {}: corrupt section header (no 'SEC' signature)", path, off));
+    const uint32_t hs = le32(sh.data() + 4);
+    Section s;
+    s.type = utf16(sh.data() + 12, 32);
+    const uint32_t relation = le32(sh.data() + 80);
+    const uint32_t record_type = le32(sh.data() + 84);
+    s.data_type = le32(sh.data() + 88);
+    s.bits = le32(sh.data() + 92);
+    s.record_size = le32(sh.data() + 96);
+    s.records = le64(sh.data() + 132);
+    const uint64_t bytes = le64(sh.data() + 140);
+    if (hs < kSectionHeader || off + hs > size_)
+      throw InputError(fmt::format("{}: byte {}: section '{}' header size {} is out of range", path, off, s.type, hs));
+    s.offset = off + hs;
+    if (bytes > size_ - s.offset)
+      throw InputError(fmt::format("{}: byte {}: section '{}' claims {} bytes, the file ends after {}", path, off, s.type,
+                                   bytes, size_ - s.offset));
+    const bool numeric = record_type == 1 && relation == 1 && (s.data_type >= 1 && s.data_type <= 3) &&
+                         (s.bits == 8 || s.bits == 16 || s.bits == 32 || s.bits == 64) && s.record_size > 0 &&
+                         s.record_size % (s.bits / 8) == 0;
+    if (numeric && s.records * s.record_size != bytes)
+      throw InputError(fmt::format("{}: byte {}: section '{}': {} records of {} bytes are not {} bytes", path, off, s.type,
+                                   s.records, s.record_size, bytes));
+    if (numeric && s.records == ions_) {
+      const uint32_t comps = s.record_size / (s.bits / 8);
+      if (s.type == "Position") {
+        if (comps != 3 || s.data_type != 3 || s.bits != 32)
+          throw InputError(fmt::format("{}: byte {}: section 'Position' is not 3 x float32", path, off));
+        position_ = s;
+        have_pos = true;
+      } else {
+        for (uint32_t k = 0; k < comps; ++k) {
+          if (s.type == "Mass" && comps == 1) mass_ = static_cast<int>(scalars_.size());
+          header_.scalar_names.push_back(s.type == "Mass" ? "mass_to_charge"
+                                         : comps == 1    ? s.type
+                                                         : fmt::format("{}_{}", s.type, k));
+          scalars_.push_back(s);
+          component_.push_back(k);
+        }
+      }
+    }
+    off = s.offset + bytes;  // seek past the data
+  }
+  if (!have_pos) throw InputError(fmt::format("{}: no 'Position' section with {} records", path, ions_));
+  header_.atoms = ions_;
+  header_.units = "nm";
+  drop_unranged_ = opt.drop_unranged;
+  if (!opt.ranges.empty()) {
+    if (mass_ < 0) throw InputError(fmt::format("{}: --ranges needs a 'Mass' section", path));
+    ranges_ = RangeTable::read(opt.ranges);
+  }
+  for (const auto& r : ranges_.ranges()) range_species_.push_back(header_.species.intern(r.ion));
+  if (!drop_unranged_) unranged_ = header_.species.intern("unranged");
+}
+
+AptSuiteReader::~AptSuiteReader() = default;
+
+void AptSuiteReader::stream(const AtomSink& sink) {
+  std::ifstream f(path_, std::ios::binary);
+  if (!f) throw IoError(fmt::format("{}: cannot open", path_));
+  const uint64_t chunk = 1u << 18;
+  std::vector<unsigned char> buf;
+  AtomBatch b;
+  b.scalar_names = header_.scalar_names;
+  uint64_t delivered = 0;
+  for (uint64_t start = 0; start < ions_; start += chunk) {
+    const uint64_t m = std::min(chunk, ions_ - start);
+    b.clear();
+    b.scalars.assign(scalars_.size(), std::vector<double>(m));
+    buf.resize(m * 12);
+    pread_all(f, position_.offset + start * 12, buf.data(), buf.size(), path_);
+    std::vector<double> pos(3 * m);
+    for (uint64_t i = 0; i < 3 * m; ++i) {
+      float v;
+      std::memcpy(&v, buf.data() + 4 * i, 4);
+      pos[i] = v;
+      if (!std::isfinite(pos[i]))
+        throw InputError(fmt::format("{}: ion {} has a NaN or infinite position", path_, start + i / 3));
+    }
+    for (size_t k = 0; k < scalars_.size(); ++k) {
+      const Section& s = scalars_[k];
+      buf.resize(m * s.record_size);
+      pread_all(f, s.offset + start * s.record_size, buf.data(), buf.size(), path_);
+      const size_t bytes = s.bits / 8;
+      for (uint64_t i = 0; i < m; ++i)
+        b.scalars[k][i] = read_value(buf.data() + i * s.record_size + component_[k] * bytes, s.data_type, s.bits);
+    }
+    std::vector<std::vector<double>> cols = std::move(b.scalars);
+    b.scalars.assign(cols.size(), {});
+    for (uint64_t i = 0; i < m; ++i) {
+      int32_t sp = unranged_;
+      if (mass_ >= 0 && !ranges_.ranges().empty()) {
+        const int r = ranges_.find(cols[static_cast<size_t>(mass_)][i]);
+        if (r >= 0) sp = range_species_[static_cast<size_t>(r)];
+      }
+      if (sp < 0) continue;
+      b.position.insert(b.position.end(), {pos[3 * i], pos[3 * i + 1], pos[3 * i + 2]});
+      b.id.push_back(static_cast<int64_t>(start + i + 1));
+      b.species.push_back(sp);
+      for (size_t k = 0; k < cols.size(); ++k) b.scalars[k].push_back(cols[k][i]);
+    }
+    sink(b, delivered);
+    delivered += b.size();
+  }
+}
+
+std::vector<int32_t> AptSuiteReader::final_species_order(SpeciesTable& final_table) const {
+  final_table = header_.species;
+  std::vector<int32_t> id(final_table.size());
+  std::iota(id.begin(), id.end(), 0);
+  return id;
+}
+
+std::string AptSuiteReader::atom_location(uint64_t i) const { return fmt::format("{}: ion {}", path_, i); }
+
 std::string PosReader::atom_location(uint64_t i) const {
   return fmt::format("{}: record {}", path_, i);
 }

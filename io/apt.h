@@ -71,4 +71,49 @@ class PosReader final : public AtomReader {
   uint64_t records_ = 0, size_ = 0, offset_ = 0;
 };
 
+/// AP Suite `.apt` (Cameca, APT file format 2): a file header ("APT\0",
+/// header size, version, UTF-16 file name[256], FILETIME, ion count) then
+/// sections, each a header ("SEC\0", header size, version, UTF-16 type[32],
+/// section version, relationship, record type, data type, data type bits,
+/// record size, UTF-16 unit[16], record count, byte count) and byte count
+/// bytes of little-endian records. Headers may be padded past their
+/// fields (their size field says how far). Needs "Position" (3 x float32);
+/// "Mass" (m/n) is ranged like .pos; every other one-to-one numeric
+/// section is a scalar. Read in chunks by seeking into each section.
+class AptSuiteReader final : public AtomReader {
+ public:
+  AptSuiteReader(const std::string& path, const ReadOptions& opt);
+  ~AptSuiteReader() override;
+  const std::string& path() const override { return path_; }
+  std::string format() const override { return "apt"; }
+  const SampleHeader& header() const override { return header_; }
+  void stream(const AtomSink& sink) override;
+  const SpeciesTable& species() const override { return header_.species; }
+  std::vector<int32_t> final_species_order(SpeciesTable& final_table) const override;
+  std::string atom_location(uint64_t i) const override;
+  uint64_t disk_offset() const override { return size_; }
+  uint64_t file_size() const override { return size_; }
+
+  struct Section {
+    std::string type;
+    uint32_t data_type = 0;  ///< 1 int, 2 uint, 3 float
+    uint32_t bits = 0;
+    uint32_t record_size = 0;
+    uint64_t records = 0, offset = 0;  ///< data start in the file
+  };
+
+ private:
+  std::string path_;
+  SampleHeader header_;
+  RangeTable ranges_;
+  std::vector<int32_t> range_species_;
+  int32_t unranged_ = -1;
+  bool drop_unranged_ = false;
+  uint64_t ions_ = 0, size_ = 0;
+  Section position_;
+  int mass_ = -1;                  ///< index into scalars_ of "Mass"
+  std::vector<Section> scalars_;   ///< one scalar column per component
+  std::vector<uint32_t> component_;
+};
+
 }  // namespace mvis

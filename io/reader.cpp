@@ -19,7 +19,7 @@
 
 namespace mvis {
 
-std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar", "h5md", "pos", "epos", "cif", "mvis-text"}; }
+std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar", "h5md", "pos", "epos", "cif", "mvis-text", "apt"}; }
 
 namespace {
 /// Looks at the first line of the (possibly gzipped) file.
@@ -54,6 +54,7 @@ std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptio
   if (fmt_name == "auto" && (ends(".epos") || ends(".EPOS"))) fmt_name = "epos";
   if (fmt_name == "auto" && (ends(".pos") || ends(".POS"))) fmt_name = "pos";
   if (fmt_name == "auto" && (ends(".cif") || ends(".CIF"))) fmt_name = "cif";
+  if (fmt_name == "auto" && (ends(".apt") || ends(".APT"))) fmt_name = "apt";
   if (fmt_name == "auto") {
     fmt_name = Store::is_hdf5(path) ? "h5md" : looks_like_poscar_name(path) ? "poscar" : sniff(path);
     if (fmt_name.empty())
@@ -66,6 +67,7 @@ std::unique_ptr<AtomReader> open_reader(const std::string& path, const ReadOptio
     d.type_names = opt.type_names;
     return std::make_unique<LammpsDumpReader>(path, d);
   }
+  if (fmt_name == "apt") return std::make_unique<AptSuiteReader>(path, opt);
   if (fmt_name == "mvis-text") return std::make_unique<NativeReader>(path, opt);
   if (fmt_name == "cif") return std::make_unique<CifReader>(path, opt);
   if (fmt_name == "pos" || fmt_name == "epos") return std::make_unique<PosReader>(path, opt, fmt_name == "epos");

@@ -167,5 +167,102 @@ TEST(Apt, BadInput) {
   EXPECT_THROW(read(d.file("ok.pos"), o), InputError);
 }
 
+void put_le(std::string& s, uint64_t v, int bytes) {
+  for (int k = 0; k < bytes; ++k) s.push_back(static_cast<char>((v >> (8 * k)) & 0xFF));
+}
+void put_utf16(std::string& s, const std::string& text, size_t chars) {
+  for (size_t i = 0; i < chars; ++i) put_le(s, i < text.size() ? static_cast<unsigned char>(text[i]) : 0, 2);
+}
+std::string apt_file_header(uint64_t ions, uint32_t pad) {
+  std::string s = std::string("APT") + '\0';
+  put_le(s, 540 + pad, 4);
+  put_le(s, 2, 4);
+  put_utf16(s, "sample.apt", 256);
+  put_le(s, 0x01D9000000000000ULL, 8);
+  put_le(s, ions, 8);
+  s += std::string(pad, '\0');
+  return s;
+}
+std::string apt_section(const std::string& type, uint32_t relation, uint32_t dtype, uint32_t bits, uint32_t rec_size,
+                        uint64_t records, const std::string& data, uint32_t pad = 0, const char* sig = "SEC") {
+  std::string s = std::string(sig) + '\0';
+  put_le(s, 148 + pad, 4);
+  put_le(s, 2, 4);
+  put_utf16(s, type, 32);
+  put_le(s, 1, 4);         // section version
+  put_le(s, relation, 4);  // 1 = one to one
+  put_le(s, 1, 4);         // fixed-size records
+  put_le(s, dtype, 4);
+  put_le(s, bits, 4);
+  put_le(s, rec_size, 4);
+  put_utf16(s, "", 16);
+  put_le(s, records, 8);
+  put_le(s, data.size(), 8);
+  s += std::string(pad, '\0');
+  return s + data;
+}
+std::string le_floats(const std::vector<float>& v) {
+  std::string s;
+  for (float f : v) {
+    uint32_t u;
+    std::memcpy(&u, &f, 4);
+    put_le(s, u, 4);
+  }
+  return s;
+}
+
+TEST(Apt, ApSuiteSectionsPaddingAndRanging) {
+  TempDir d;
+  std::string f = apt_file_header(3, 16);
+  f += apt_section("Position", 1, 3, 32, 12, 3, le_floats({1, 2, 3, 4, 5, 6, -7, 8.5f, 9}), 12);  // padded header
+  f += apt_section("Pulse", 2, 2, 32, 4, 2, std::string(8, '\1'));                              // not one-to-one: skipped
+  f += apt_section("Mass", 1, 3, 32, 4, 3, le_floats({27.0f, 13.5f, 99.0f}));
+  std::string det;
+  for (uint32_t v : {10u, 20u, 30u, 40u, 50u, 60u}) put_le(det, v, 2);
+  f += apt_section("Detector Coordinates", 1, 2, 16, 4, 3, det);
+  test::write_file(d.file("s.apt"), f);
+  test::write_file(d.file("s.rrng"), "[Ranges]\nNumber=2\nRange1=26.5 27.5 Al:1\nRange2=13 14 Al:1\n");
+  ReadOptions o;
+  o.ranges = d.file("s.rrng");
+  Got g = read(d.file("s.apt"), o);
+  ASSERT_EQ(g.atoms.size(), 3u);
+  EXPECT_EQ(g.header.scalar_names,
+            (std::vector<std::string>{"mass_to_charge", "Detector Coordinates_0", "Detector Coordinates_1"}));
+  EXPECT_DOUBLE_EQ(g.atoms.position[6], -7.0);
+  EXPECT_DOUBLE_EQ(g.atoms.position[7], 8.5);
+  EXPECT_EQ(g.species[g.atoms.species[0]].name, "Al");
+  EXPECT_EQ(g.species[g.atoms.species[2]].name, "unranged");
+  EXPECT_EQ(g.atoms.scalars[1][2], 50.0);
+  EXPECT_EQ(g.atoms.scalars[2][2], 60.0);
+  EXPECT_EQ(g.header.units, "nm");
+}
+
+TEST(Apt, ApSuiteCorruptHeadersAreErrors) {
+  TempDir d;
+  const std::string pos = apt_section("Position", 1, 3, 32, 12, 2, le_floats({1, 2, 3, 4, 5, 6}));
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {std::string("XYZ") + '\0' + std::string(600, '\0'), "no 'APT' signature"},
+      {apt_file_header(2, 0) + apt_section("Position", 1, 3, 32, 12, 2, le_floats({1, 2, 3, 4, 5, 6}), 0, "BAD"),
+       "byte 540: corrupt section header"},
+      {apt_file_header(2, 0) + pos.substr(0, pos.size() - 5), "claims 24 bytes"},
+      {apt_file_header(2, 0) + apt_section("Position", 1, 3, 32, 12, 3, le_floats({1, 2, 3, 4, 5, 6})),
+       "3 records of 12 bytes are not 24 bytes"},
+      {apt_file_header(2, 0) + apt_section("Mass", 1, 3, 32, 4, 2, le_floats({1, 2})), "no 'Position' section"},
+      {apt_file_header(2, 0) + pos + "SEC", "truncated section header"},
+      {std::string("APT") + '\0', "too short"},
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const std::string p = d.file(fmt::format("{}.apt", i));
+    test::write_file(p, cases[i].first);
+    try {
+      read(p);
+      ADD_FAILURE() << i;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(cases[i].second), std::string::npos) << i << ": " << e.what();
+      EXPECT_EQ(std::string(e.what()).rfind(p, 0), 0u) << e.what();
+    }
+  }
+}
+
 }  // namespace
 }  // namespace mvis

@@ -261,7 +261,7 @@ int run_cli(int argc, char** argv) {
       ->required();
   imp_cmd->add_option("-o,--output", imp.output, "Output store (.h5)")->required();
   imp_cmd->add_option("--brick-atoms", imp.brick_atoms, "Target atoms per brick")->capture_default_str();
-  imp_cmd->add_option("--format", imp.read.format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, cif, h5md, pos, epos")
+  imp_cmd->add_option("--format", imp.read.format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, cif, h5md, pos, epos, apt, mvis-text")
       ->capture_default_str();
   imp_cmd->add_option("--atom-style", imp.read.atom_style,
                       "LAMMPS data file atom style when its Atoms line names none: atomic, charge, full, molecular");
@@ -296,7 +296,7 @@ int run_cli(int argc, char** argv) {
   info_cmd->add_flag("--json", info_json, "Machine-readable output");
   info_cmd->add_option("--frame", info_frame, "Frame of a multi-frame input")->capture_default_str();
   info_cmd->add_option("--types", info_types, "Element names of LAMMPS types 1,2,...");
-  info_cmd->add_option("--format", info_format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, cif, h5md, pos, epos")
+  info_cmd->add_option("--format", info_format, "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, cif, h5md, pos, epos, apt, mvis-text")
       ->capture_default_str();
   info_cmd->add_option("--atom-style", info_style, "LAMMPS data file atom style when its Atoms line names none");
   std::string info_ranges;
