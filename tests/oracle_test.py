@@ -264,6 +264,59 @@ def cif_files(d):
         check(f"CIF {name}: sites", ours == theirs, f"{ours[:3]} vs {theirs[:3]}")
 
 
+LAMMPS_INPUT = """units metal
+boundary p p s
+lattice fcc 3.615
+region box prism 0 6 0 5 0 4 1.5 -0.8 0.6
+create_box 2 box
+create_atoms 1 box
+set type 1 type/fraction 2 0.3 12345
+mass 1 63.546
+mass 2 58.693
+displace_atoms all random 0.05 0.05 0.05 777
+write_data lmp.data
+write_dump all custom lmp.dump id type x y z ix iy iz modify format float %20.15g
+write_dump all custom lmp_scaled.dump id type xs ys zs modify format float %20.15g
+"""
+
+
+def lammps_files(d):
+    """LAMMPS itself writes a triclinic, partly shrink-wrapped sample as a
+    data file and as dumps (Cartesian and scaled); mvis must read all three
+    the way ASE does, and the three must agree with each other."""
+    import shutil
+    lmp = shutil.which("lmp")
+    if lmp is None:
+        check("LAMMPS (lmp) installed by tools/setup-deps.sh", False, "lmp not found")
+        return
+    work = os.path.join(d, "lmp")
+    os.makedirs(work)
+    with open(os.path.join(work, "in.test"), "w") as f:
+        f.write(LAMMPS_INPUT)
+    r = subprocess.run([lmp, "-in", "in.test", "-log", "none", "-screen", "none"], cwd=work, capture_output=True, text=True)
+    check("lmp ran", r.returncode == 0, r.stderr[-500:])
+    if r.returncode != 0:
+        return
+    data, dump, scaled = (os.path.join(work, n) for n in ("lmp.data", "lmp.dump", "lmp_scaled.dump"))
+    # masses name the types in the data file (63.546 -> Cu, 58.693 -> Ni)
+    compare_peer_file("LAMMPS write_data (lmp)", data, "lammps-data", read_kw={"style": "atomic"},
+                      types=["Cu", "Ni"])
+    compare("LAMMPS write_dump x y z (lmp)", dump, [], 0, types=["Cu", "Ni"])
+    compare("LAMMPS write_dump xs ys zs (lmp)", scaled, [], 0, types=["Cu", "Ni"], scaled=True)
+    stores = []
+    with tempfile.TemporaryDirectory() as t:
+        for i, (path, extra) in enumerate(((data, []), (dump, ["--types", "Cu,Ni"]), (scaled, ["--types", "Cu,Ni"]))):
+            st = os.path.join(t, f"{i}.h5")
+            mvis("import", path, "-o", st, *extra)
+            stores.append(store_atoms(st))
+    (p0, i0, s0, e0, b0), (p1, i1, s1, e1, b1), (p2, i2, s2, e2, b2) = stores
+    check("LAMMPS data vs dump: species", s0 == s1 == s2, "differ")
+    check("LAMMPS data vs dump: positions", np.abs(p0 - p1).max() < 1e-9 and np.abs(p0 - p2).max() < 1e-9,
+          f"{np.abs(p0 - p1).max()} {np.abs(p0 - p2).max()}")
+    check("LAMMPS data vs dump: cell", np.abs(e0 - e1).max() < 1e-9 and np.abs(e0 - e2).max() < 1e-9, f"{e0} {e1} {e2}")
+    check("LAMMPS dump: boundary pp pp ss", b1 == ["periodic", "periodic", "none"], f"{b1}")
+
+
 def main():
     with tempfile.TemporaryDirectory() as d:
         for kind in ["fcc", "rocksalt", "random"]:
@@ -277,6 +330,7 @@ def main():
         peer_files(d)
         lammps_style_h5md(d)
         cif_files(d)
+        lammps_files(d)
     print(f"{passed} passed, {failed} failed")
     return 1 if failed else 0
 
