@@ -23,9 +23,11 @@ MVIS=build/release/tools/mvis
 mkdir -p out
 echo "== generate: fcc Cu, $ATOMS atoms"
 $MVIS gen fcc -o out/sample.dump.gz --atoms "$ATOMS" --force
-echo "== import into the brick store"
-$MVIS import out/sample.dump.gz -o out/sample.h5 --brick-atoms 65536 --force
+echo "== import into the brick store, with its crystal spec"
+$MVIS import out/sample.dump.gz -o out/sample.h5 --brick-atoms 65536 --crystal out/sample.dump.crystal.toml --force
+echo "== export for other tools (extended XYZ, as ASE and OVITO read it)"
+$MVIS export out/sample.h5 --to extxyz -o out/sample.extxyz --force
 echo "== summary"
 $MVIS info out/sample.h5 | tee out/summary.txt
 $MVIS info --json out/sample.h5 > out/summary.json
-echo "== done: out/sample.dump.gz, out/sample.dump.crystal.toml, out/sample.h5, out/summary.txt, out/summary.json"
+echo "== done: out/sample.dump.gz, out/sample.dump.crystal.toml, out/sample.h5, out/sample.extxyz, out/summary.txt, out/summary.json"
