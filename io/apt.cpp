@@ -304,10 +304,7 @@ void PosReader::stream(const AtomSink& sink) {
 }
 
 std::vector<int32_t> PosReader::final_species_order(SpeciesTable& final_table) const {
-  final_table = header_.species;
-  std::vector<int32_t> id(final_table.size());
-  std::iota(id.begin(), id.end(), 0);
-  return id;
+  return identity_species_order(header_.species, final_table);
 }
 
 namespace {
@@ -484,10 +481,7 @@ void AptSuiteReader::stream(const AtomSink& sink) {
 }
 
 std::vector<int32_t> AptSuiteReader::final_species_order(SpeciesTable& final_table) const {
-  final_table = header_.species;
-  std::vector<int32_t> id(final_table.size());
-  std::iota(id.begin(), id.end(), 0);
-  return id;
+  return identity_species_order(header_.species, final_table);
 }
 
 std::string AptSuiteReader::atom_location(uint64_t i) const { return fmt::format("{}: ion {}", path_, i); }

@@ -103,10 +103,7 @@ CifReader::CifReader(const std::string& path, const ReadOptions& opt) : path_(pa
 }
 
 std::vector<int32_t> CifReader::final_species_order(SpeciesTable& final_table) const {
-  final_table = header_.species;
-  std::vector<int32_t> id(final_table.size());
-  std::iota(id.begin(), id.end(), 0);
-  return id;
+  return identity_species_order(header_.species, final_table);
 }
 
 std::string CifReader::atom_location(uint64_t i) const { return fmt::format("{}: site {} (0-based)", path_, i); }

@@ -316,10 +316,7 @@ void H5mdReader::stream(const AtomSink& sink) {
 }
 
 std::vector<int32_t> H5mdReader::final_species_order(SpeciesTable& final_table) const {
-  final_table = impl_->species;
-  std::vector<int32_t> id(final_table.size());
-  std::iota(id.begin(), id.end(), 0);
-  return id;
+  return identity_species_order(impl_->species, final_table);
 }
 
 }  // namespace mvis

@@ -164,10 +164,7 @@ PoscarReader::PoscarReader(const std::string& path, const ReadOptions& opt) : pa
 void PoscarReader::stream(const AtomSink& sink) { sink(atoms_, 0); }
 
 std::vector<int32_t> PoscarReader::final_species_order(SpeciesTable& final_table) const {
-  final_table = header_.species;
-  std::vector<int32_t> id(header_.species.size());
-  std::iota(id.begin(), id.end(), 0);
-  return id;
+  return identity_species_order(header_.species, final_table);
 }
 
 std::string PoscarReader::atom_location(uint64_t i) const { return fmt::format("{}:{}", path_, first_line_ + i); }

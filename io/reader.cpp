@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <fstream>
+#include <numeric>
 
 #include "io/error.h"
 #include "io/apt.h"
@@ -18,6 +19,13 @@
 #include "io/text_reader.h"
 
 namespace mvis {
+
+std::vector<int32_t> identity_species_order(const SpeciesTable& table, SpeciesTable& final_table) {
+  final_table = table;
+  std::vector<int32_t> id(table.size());
+  std::iota(id.begin(), id.end(), 0);
+  return id;
+}
 
 std::vector<std::string> supported_formats() { return {"lammps-dump", "lammps-data", "extxyz", "poscar", "h5md", "pos", "epos", "cif", "mvis-text", "apt"}; }
 

@@ -47,6 +47,10 @@ class AtomReader {
   virtual uint64_t file_size() const = 0;
 };
 
+/// final_species_order() of readers whose species are final as read: the
+/// identity permutation and a copy of `table`.
+std::vector<int32_t> identity_species_order(const SpeciesTable& table, SpeciesTable& final_table);
+
 /// Names the formats open_reader understands.
 std::vector<std::string> supported_formats();
 /// Opens `path`, detecting the format from its content and extension
