@@ -3,11 +3,13 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
 #include <map>
 
 #include "io/crystal.h"
 #include "io/error.h"
 #include "io/export.h"
+#include "io/h5md.h"
 #include "io/store.h"
 #include "partition/import.h"
 #include "test_util.h"
@@ -79,6 +81,52 @@ TEST(Export, RoundTripsEveryFormat) {
     }
   }
   EXPECT_THROW(export_atoms(*st, "pdb", d.file("x.pdb"), false), UsageError);
+}
+
+TEST(Export, H5mdIsReadInChunks) {
+  // A store exported as H5MD, read back in chunks of 700 atoms.
+  TempDir d;
+  std::string s = "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n5000\nITEM: BOX BOUNDS pp pp pp\n0 50\n0 50\n0 50\n"
+                  "ITEM: ATOMS id element x y z q\n";
+  for (int i = 0; i < 5000; ++i)
+    s += fmt::format("{} {} {} {} {} {}\n", i + 1, i % 2 ? "Zr" : "Cu", (i % 50) + 0.5, (i / 50 % 50) + 0.25,
+                     (i / 2500) * 10 + 0.125, 0.01 * i);
+  test::write_file(d.file("in.dump"), s);
+  import_atoms(opts(d.file("in.dump"), d.file("a.h5")));
+  auto st = Store::open(d.file("a.h5"));
+  export_atoms(*st, "h5md", d.file("a.h5md"), false);
+  H5mdReader r(d.file("a.h5md"), {}, 700);
+  ASSERT_EQ(r.header().atoms, 5000u);
+  AtomBatch ref;
+  st->read_atoms(0, 5000, ref);
+  size_t batches = 0, at = 0;
+  r.stream([&](const AtomBatch& b, uint64_t first) {
+    ++batches;
+    EXPECT_EQ(first, at);
+    for (size_t i = 0; i < b.size(); ++i, ++at) {
+      ASSERT_EQ(b.pos(i), ref.pos(at));
+      ASSERT_EQ(b.id[i], ref.id[at]);
+      ASSERT_EQ(r.species()[b.species[i]].name, st->meta().species[ref.species[at]].name);
+      ASSERT_EQ(b.scalars[0][i], ref.scalars[0][at]);
+    }
+  });
+  EXPECT_EQ(batches, 8u);  // ceil(5000 / 700)
+  EXPECT_EQ(at, 5000u);
+}
+
+TEST(Import, TypeBeyondTheNamesIsAnError) {
+  TempDir d;
+  test::write_file(d.file("t.dump"), "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS pp pp pp\n0 1\n0 1\n0 1\n"
+                                     "ITEM: ATOMS id type x y z\n1 1 0 0 0\n2 3 0.5 0.5 0.5\n");
+  ImportOptions o = opts(d.file("t.dump"), d.file("t.h5"));
+  o.read.type_names = {"Cu", "Ni"};
+  try {
+    import_atoms(o);
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("LAMMPS type 3 has no name in --types (2 given)"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(std::filesystem::exists(d.file("t.h5")));
 }
 
 TEST(Import, MaskAndSpeciesValues) {
