@@ -12,10 +12,12 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <exception>
 #include <limits>
 #include <memory>
 
@@ -561,11 +563,13 @@ ImportReport import_atoms(const ImportOptions& opt) {
     // the order depends only on the atoms, not on the scan), in parallel,
     // while the store takes the bricks before it in order.
     size_t next_brick = b0;
+    std::exception_ptr write_error;
+    std::atomic<bool> write_failed{false};
     tbb::parallel_pipeline(
         group + 1,
         tbb::make_filter<void, size_t>(tbb::filter_mode::serial_in_order,
                                        [&](tbb::flow_control& fc) -> size_t {
-                                         if (next_brick >= b1) {
+                                         if (next_brick >= b1 || write_failed) {
                                            fc.stop();
                                            return 0;
                                          }
@@ -611,7 +615,18 @@ ImportReport import_atoms(const ImportOptions& opt) {
                 }) &
             tbb::make_filter<std::shared_ptr<AtomBatch>, void>(
                 tbb::filter_mode::serial_in_order,
-                [&](const std::shared_ptr<AtomBatch>& o) { writer.append_atoms(*o, 0, o->size()); }));
+                [&](const std::shared_ptr<AtomBatch>& o) {
+                  // Nothing may throw out of a pipeline: TBB would leak the
+                  // bricks in flight. Keep the first failure, drain, rethrow.
+                  if (write_error) return;
+                  try {
+                    writer.append_atoms(*o, 0, o->size());
+                  } catch (...) {
+                    write_error = std::current_exception();
+                    write_failed = true;
+                  }
+                }));
+    if (write_error) std::rethrow_exception(write_error);
     timing_mark("import.sort+write");
     prog.update(bricks[b1 - 1].offset + bricks[b1 - 1].count);
     b0 = b1;

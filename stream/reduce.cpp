@@ -9,7 +9,9 @@
 #include <array>
 #include <atomic>
 #include <cmath>
+#include <exception>
 #include <memory>
+#include <mutex>
 #include <unordered_map>
 
 #include "io/error.h"
@@ -148,12 +150,15 @@ ReduceReport reduce_store(const Store& in, const std::string& out_path, bool for
                                  in.meta().params_json, opt.distance, opt.fraction);
   StoreWriter w(out_path, force, meta, nb);
   size_t next = 0;
+  std::exception_ptr write_error;
+  std::atomic<bool> failed{false};
+  std::mutex error_mu;
   Progress prog("reduce: writing", nb, "bricks");
   tbb::parallel_pipeline(
       static_cast<size_t>(std::max(2, tbb::this_task_arena::max_concurrency() + 1)),
       tbb::make_filter<void, size_t>(tbb::filter_mode::serial_in_order,
                                      [&](tbb::flow_control& fc) -> size_t {
-                                       if (next >= nb) {
+                                       if (next >= nb || failed) {
                                          fc.stop();
                                          return 0;
                                        }
@@ -161,9 +166,21 @@ ReduceReport reduce_store(const Store& in, const std::string& out_path, bool for
                                      }) &
           tbb::make_filter<size_t, std::shared_ptr<Kept>>(
               tbb::filter_mode::parallel,
-              [&](size_t b) { return std::make_shared<Kept>(reduce_brick(in, cache, b, opt)); }) &
+              [&](size_t b) {
+                try {
+                  return std::make_shared<Kept>(reduce_brick(in, cache, b, opt));
+                } catch (...) {
+                  std::lock_guard<std::mutex> lock(error_mu);
+                  if (!write_error) write_error = std::current_exception();
+                  failed = true;
+                  return std::shared_ptr<Kept>();
+                }
+              }) &
           tbb::make_filter<std::shared_ptr<Kept>, void>(tbb::filter_mode::serial_in_order,
                                                         [&](const std::shared_ptr<Kept>& k) {
+                                                          // keep the first failure; TBB would leak bricks in flight
+                                                          if (failed || !k) return;
+                                                          try {
                                                           MVIS_CHECK(k->atoms.size() == kept[k->brick]);
                                                           BrickInfo& ob = out_bricks[k->brick];
                                                           ob.atom_lo = {INFINITY, INFINITY, INFINITY};
@@ -178,7 +195,13 @@ ReduceReport reduce_store(const Store& in, const std::string& out_path, bool for
                                                           rep.boundary += k->boundary;
                                                           rep.mixed += k->mixed;
                                                           rep.sampled += k->sampled;
+                                                                                                                  } catch (...) {
+                                                            std::lock_guard<std::mutex> lock(error_mu);
+                                                            if (!write_error) write_error = std::current_exception();
+                                                            failed = true;
+                                                          }
                                                         }));
+  if (write_error) std::rethrow_exception(write_error);
   w.set_bricks(out_bricks);
   w.commit();
   prog.finish();
