@@ -68,6 +68,13 @@ std::vector<int32_t> SpeciesRegistry::final_order(SpeciesTable& final_table) con
   return remap;
 }
 
+ColumnTextReader::ColumnTextReader(const std::string& path)
+    : path_(path), in_(std::make_unique<LineReader>(path)) {}
+ColumnTextReader::~ColumnTextReader() = default;
+std::string ColumnTextReader::atom_location(uint64_t i) const {
+  return fmt::format("{}:{}", path_, body_.first_line + i);
+}
+
 namespace {
 bool starts_with(std::string_view s, std::string_view p) { return !p.empty() && s.substr(0, p.size()) == p; }
 bool parse_bool(std::string_view t, double& v) {

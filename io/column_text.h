@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -69,6 +70,32 @@ struct ColumnBody {
 /// come first.
 void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& species, const AtomSink& sink,
                     const std::string& taken = {});
+
+/// Base of the readers whose atoms go through stream_columns (extended
+/// XYZ, LAMMPS data, native text): the state and the AtomReader answers
+/// they share. A derived constructor parses the header and fills body_.
+class ColumnTextReader : public AtomReader {
+ public:
+  ~ColumnTextReader() override;
+  const std::string& path() const override { return path_; }
+  const SampleHeader& header() const override { return header_; }
+  const SpeciesTable& species() const override { return species_.table(); }
+  std::vector<int32_t> final_species_order(SpeciesTable& final_table) const override {
+    return species_.final_order(final_table);
+  }
+  std::string atom_location(uint64_t i) const override;
+  uint64_t disk_offset() const override { return in_->source().disk_offset(); }
+  uint64_t file_size() const override { return in_->source().file_size(); }
+
+ protected:
+  explicit ColumnTextReader(const std::string& path);
+
+  std::string path_;
+  std::unique_ptr<LineReader> in_;
+  SampleHeader header_;
+  SpeciesRegistry species_;
+  ColumnBody body_;
+};
 
 /// Splits on spaces and tabs.
 std::vector<std::string_view> split_ws(std::string_view s);

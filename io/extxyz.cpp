@@ -59,7 +59,7 @@ std::vector<std::pair<std::string, std::string>> parse_extxyz_comment(std::strin
 }
 
 ExtXyzReader::ExtXyzReader(const std::string& path, const ReadOptions& opt, size_t block_lines)
-    : path_(path), in_(std::make_unique<LineReader>(path)) {
+    : ColumnTextReader(path) {
   body_.path = path;
   body_.block_lines = block_lines;
   body_.type_names = opt.type_names;
@@ -236,6 +236,5 @@ void ExtXyzReader::stream(const AtomSink& sink) {
   }
 }
 
-std::string ExtXyzReader::atom_location(uint64_t i) const { return fmt::format("{}:{}", path_, body_.first_line + i); }
 
 }  // namespace mvis

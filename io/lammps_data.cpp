@@ -42,7 +42,7 @@ bool is_section(std::string_view s) {
 }  // namespace
 
 LammpsDataReader::LammpsDataReader(const std::string& path, const ReadOptions& opt, size_t block_lines)
-    : path_(path), in_(std::make_unique<LineReader>(path)) {
+    : ColumnTextReader(path) {
   std::string_view line;
   if (!in_->next_line(line)) throw InputError(fmt::format("{}: empty file, not a LAMMPS data file", path));
   Vec3 lo{0, 0, 0}, hi{0, 0, 0};
@@ -206,6 +206,5 @@ void LammpsDataReader::stream(const AtomSink& sink) {
   }
 }
 
-std::string LammpsDataReader::atom_location(uint64_t i) const { return fmt::format("{}:{}", path_, body_.first_line + i); }
 
 }  // namespace mvis

@@ -22,7 +22,7 @@ std::vector<double> numbers(const std::vector<std::string_view>& t, size_t from,
 }  // namespace
 
 NativeReader::NativeReader(const std::string& path, const ReadOptions& opt, size_t block_lines)
-    : path_(path), in_(std::make_unique<LineReader>(path)) {
+    : ColumnTextReader(path) {
   std::string_view line;
   auto where = [&] { return fmt::format("{}:{}", path, in_->line_number()); };
   bool magic = false;
@@ -153,6 +153,5 @@ std::vector<int32_t> NativeReader::final_species_order(SpeciesTable& final_table
   return remap;
 }
 
-std::string NativeReader::atom_location(uint64_t i) const { return fmt::format("{}:{}", path_, body_.first_line + i); }
 
 }  // namespace mvis

@@ -14,28 +14,17 @@
 
 namespace mvis {
 
-class NativeReader final : public AtomReader {
+class NativeReader final : public ColumnTextReader {
  public:
   NativeReader(const std::string& path, const ReadOptions& opt, size_t block_lines = 1u << 15);
   ~NativeReader() override;
-  const std::string& path() const override { return path_; }
   std::string format() const override { return "mvis-text"; }
-  const SampleHeader& header() const override { return header_; }
   void stream(const AtomSink& sink) override;
-  const SpeciesTable& species() const override { return species_.table(); }
   std::vector<int32_t> final_species_order(SpeciesTable& final_table) const override;
-  std::string atom_location(uint64_t i) const override;
-  uint64_t disk_offset() const override { return in_->source().disk_offset(); }
-  uint64_t file_size() const override { return in_->source().file_size(); }
   /// The crystal block, when the file has one.
   const std::optional<CrystalSpec>& crystal() const { return crystal_; }
 
  private:
-  std::string path_;
-  std::unique_ptr<LineReader> in_;
-  SampleHeader header_;
-  SpeciesRegistry species_;
-  ColumnBody body_;
   std::vector<Species> declared_;  ///< "species" lines: radius and colour overrides
   std::optional<CrystalSpec> crystal_;
 };
