@@ -71,6 +71,20 @@ TEST_F(CliData, ImportAndInfoJson) {
   EXPECT_NE(raw.out.find("\"kind\": \"lammps-dump\""), std::string::npos) << raw.out;
 }
 
+TEST_F(CliData, ExportFromTheCommandLine) {
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {}", d.file("r.dump"), d.file("s.h5"))).code, 0);
+  auto r = run_mvis(fmt::format("export {} --to extxyz -o {}", d.file("s.h5"), d.file("s.extxyz")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("exported 50000 atoms"), std::string::npos) << r.out;
+  EXPECT_EQ(test::read_file(d.file("s.extxyz")).substr(0, 6), "50000\n");
+  expect_one_line_error(run_mvis(fmt::format("export {} --to pdb -o {}", d.file("s.h5"), d.file("x.pdb"))), 1,
+                        "unknown format 'pdb'");
+  expect_one_line_error(run_mvis(fmt::format("export {} --to extxyz -o {}", d.file("s.h5"), d.file("s.extxyz"))), 1,
+                        "--force");
+  expect_one_line_error(run_mvis(fmt::format("export {} --to extxyz -o {}", d.file("none.h5"), d.file("y"))), 3,
+                        "none.h5");
+}
+
 TEST_F(CliData, ExistingOutputIsNotOverwritten) {
   test::write_file(d.file("s.h5"), "mine");
   auto r = run_mvis(fmt::format("import {} -o {}", d.file("r.dump"), d.file("s.h5")));
