@@ -12,6 +12,7 @@
 #include "io/h5.h"
 #include "io/lammps_dump.h"
 #include "io/progress.h"
+#include "io/temp_files.h"
 
 namespace mvis {
 
@@ -40,7 +41,7 @@ void atom_line(fmt::memory_buffer& out, const AtomBatch& b, size_t i, const Spec
 
 class TextOut {
  public:
-  explicit TextOut(std::string path) : path_(std::move(path)), tmp_(path_ + ".tmp") {
+  explicit TextOut(std::string path) : path_(std::move(path)), tmp_(path_ + ".tmp"), guard_(tmp_) {
     f_ = std::fopen(tmp_.c_str(), "wb");
     if (!f_) throw IoError(fmt::format("{}: cannot create", tmp_));
   }
@@ -65,6 +66,7 @@ class TextOut {
 
  private:
   std::string path_, tmp_;
+  TempFileGuard guard_;
   FILE* f_ = nullptr;
 };
 

@@ -17,6 +17,7 @@
 
 #include "io/error.h"
 #include "io/progress.h"
+#include "io/temp_files.h"
 #include "io/text_numbers.h"
 
 namespace mvis {
@@ -310,6 +311,7 @@ std::string lammps_box_bounds(const Box& box) {
 
 struct LammpsDumpWriter::Impl {
   std::string path, tmp;
+  std::unique_ptr<TempFileGuard> guard;
   FILE* f = nullptr;
   gzFile gz = nullptr;
   bool closed = false;
@@ -328,6 +330,7 @@ LammpsDumpWriter::LammpsDumpWriter(const std::string& path, const Box& box, uint
     : impl_(std::make_unique<Impl>()) {
   impl_->path = path;
   impl_->tmp = path + ".tmp";
+  impl_->guard = std::make_unique<TempFileGuard>(impl_->tmp);
   const bool gz = path.size() > 3 && path.substr(path.size() - 3) == ".gz";
   if (gz) {
     impl_->gz = gzopen(impl_->tmp.c_str(), "wb1");

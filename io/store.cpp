@@ -11,6 +11,7 @@
 
 #include "io/error.h"
 #include "io/h5.h"
+#include "io/temp_files.h"
 
 namespace mvis {
 
@@ -39,6 +40,7 @@ bool file_exists(const std::string& p) {
 
 struct StoreWriter::Impl {
   std::string path, tmp;
+  std::unique_ptr<TempFileGuard> guard;
   Id file;
   StoreMeta meta;
   size_t nbricks = 0;
@@ -63,6 +65,7 @@ StoreWriter::StoreWriter(const std::string& path, bool force, const StoreMeta& m
   s.nbricks = nbricks;
   if (file_exists(path) && !force)
     throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", path));
+  s.guard = std::make_unique<TempFileGuard>(s.tmp);
   hid_t f = H5Fcreate(s.tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
   if (f < 0)
     throw IoError(fmt::format("{}: cannot create the store (directory missing or not writable?)", s.tmp));

@@ -25,6 +25,7 @@
 #include "io/progress.h"
 #include "io/species.h"
 #include "io/store.h"
+#include "io/temp_files.h"
 #include "partition/layout.h"
 
 namespace mvis {
@@ -85,6 +86,7 @@ class Spill {
       data_.reserve(reserve_bytes);
       return;
     }
+    guard_ = std::make_unique<TempFileGuard>(path_);
     fd_ = ::open(path_.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
     if (fd_ < 0)
       throw IoError(fmt::format("{}: cannot create temporary file: {}", path_, std::strerror(errno)));
@@ -149,6 +151,7 @@ class Spill {
   int fd_ = -1;
   uint64_t size_ = 0;
   std::vector<unsigned char> data_;
+  std::unique_ptr<TempFileGuard> guard_;  ///< removes the spill if the run is interrupted
 };
 
 std::string dir_of(const std::string& p) {

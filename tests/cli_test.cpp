@@ -173,6 +173,28 @@ TEST_F(CliData, ConfigFileSetsOptions) {
   EXPECT_GE(st->bricks().size(), 40u) << "brick-atoms from the config";
 }
 
+TEST(Signals, InterruptedImportLeavesNoTemporaryFiles) {
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("gen random -o {} --atoms 3000000", d.file("big.dump"))).code, 0);
+  // SIGINT while the spill and the store are being written.
+  const std::string cmd = fmt::format(
+      "{} -q --mem 32M import {} -o {} --brick-atoms 20000 & pid=$!; sleep 0.6; kill -INT $pid; wait $pid; echo $? > {}",
+      MVIS_BIN, d.file("big.dump"), d.file("s.h5"), d.file("rc"));
+  ASSERT_EQ(std::system(("sh -c '" + cmd + "' >/dev/null 2>&1").c_str()), 0);
+  const std::string rc = test::read_file(d.file("rc"));
+  for (const auto& e : std::filesystem::directory_iterator(d.path())) {
+    const std::string name = e.path().filename().string();
+    EXPECT_TRUE(name == "big.dump" || name == "rc" || name == "s.h5") << "left behind: " << name;
+  }
+  if (rc == "130\n") {
+    EXPECT_FALSE(std::filesystem::exists(d.file("s.h5"))) << "an interrupted import leaves no store";
+  } else {
+    // the machine was fast enough to finish first: then the store is whole
+    EXPECT_EQ(rc, "0\n");
+    EXPECT_EQ(Store::open(d.file("s.h5"))->meta().atoms, 3000000u);
+  }
+}
+
 TEST(Gen, DeterministicExactAndPhysical) {
   TempDir d;
   ASSERT_EQ(run_mvis(fmt::format("gen random -o {} --atoms 1000 --seed 7", d.file("a"))).code, 0);

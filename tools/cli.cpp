@@ -19,6 +19,7 @@
 #include "io/progress.h"
 #include "io/reader.h"
 #include "io/store.h"
+#include "io/temp_files.h"
 #include "io/text_numbers.h"
 #include "partition/import.h"
 #include "stream/reduce.h"
@@ -408,10 +409,12 @@ int run_cli(int argc, char** argv) {
     }
     struct Cleanup {
       std::string path;
+      std::unique_ptr<TempFileGuard> guard;  // also on Ctrl-C
       ~Cleanup() {
         if (!path.empty()) std::remove(path.c_str());
       }
-    } cleanup{reduce ? imp.output : std::string()};
+    } cleanup{reduce ? imp.output : std::string(),
+              reduce ? std::make_unique<TempFileGuard>(imp.output) : nullptr};
     ImportReport r = import_atoms(imp);
     if (reduce) {
       auto full = Store::open(imp.output);

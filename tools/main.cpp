@@ -6,12 +6,15 @@
 #include <new>
 
 #include "io/error.h"
+#include "io/temp_files.h"
 #include "tools/cli.h"
 
 int main(int argc, char** argv) {
   // A file-size limit (or a full quota) must surface as a write error we
   // can report, not as a silent kill.
   std::signal(SIGXFSZ, SIG_IGN);
+  // Ctrl-C or a scheduler's SIGTERM removes the half-written files.
+  mvis::install_cleanup_handlers();
   try {
     return mvis::run_cli(argc, argv);
   } catch (const mvis::Error& e) {
