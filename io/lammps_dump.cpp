@@ -24,8 +24,6 @@ namespace mvis {
 
 namespace {
 
-using Role = ColumnRole;
-
 // Position column kinds in order of preference.
 const char* const kPosNames[4][3] = {
     {"x", "y", "z"}, {"xu", "yu", "zu"}, {"xs", "ys", "zs"}, {"xsu", "ysu", "zsu"}};
@@ -35,21 +33,14 @@ bool starts_with(std::string_view s, std::string_view p) { return s.substr(0, p.
 
 }  // namespace
 
-struct LammpsDumpReader::Column {
-  std::string name;
-  Role role;
-  int index;  ///< axis for Pos, scalar index for Scalar
-};
-
 LammpsDumpReader::LammpsDumpReader(const std::string& path, DumpOptions opt)
-    : path_(path), opt_(std::move(opt)) {
+    : ColumnTextReader(path), opt_(std::move(opt)) {
   int64_t target = opt_.frame;
   if (target < 0) {
     const uint64_t n = count_frames(path);
     if (n == 0) throw InputError(fmt::format("{}: no frame found (empty file?)", path));
     target = static_cast<int64_t>(n - 1);
   }
-  in_ = std::make_unique<LineReader>(path);
   for (int64_t f = 0;; ++f) {
     if (in_->at_eof()) {
       if (f == 0) throw InputError(fmt::format("{}: empty file, not a LAMMPS dump", path));
@@ -63,15 +54,18 @@ LammpsDumpReader::LammpsDumpReader(const std::string& path, DumpOptions opt)
       throw InputError(fmt::format("{}:{}: truncated: frame {} has {} of {} atom lines", path,
                                    in_->line_number(), f, skipped, header_.atoms));
   }
+  body_.path = path_;
+  body_.atoms = header_.atoms;
+  body_.scalar_names = header_.scalar_names;
+  body_.box = header_.box;
+  body_.check_box = true;
+  body_.type_names = opt_.type_names;
+  body_.block_lines = opt_.block_lines;
+  body_.end_marker = "ITEM:";
 }
 
 LammpsDumpReader::~LammpsDumpReader() = default;
 
-uint64_t LammpsDumpReader::disk_offset() const { return in_->source().disk_offset(); }
-uint64_t LammpsDumpReader::file_size() const { return in_->source().file_size(); }
-std::string LammpsDumpReader::atom_location(uint64_t i) const {
-  return fmt::format("{}:{}", path_, atom_line(i));
-}
 
 uint64_t LammpsDumpReader::count_frames(const std::string& path) {
   LineReader in(path);
@@ -188,9 +182,8 @@ void LammpsDumpReader::parse_frame_header(bool keep) {
                                      in_->line_number()));
       const uint64_t atoms_line = in_->line_number();
       if (keep) {
-        std::vector<Column> keep_cols;
         header_ = h;
-        first_atom_line_ = atoms_line + 1;
+        body_.first_line = atoms_line + 1;
         parse_columns(std::string(item.substr(5)));
       } else {
         header_.atoms = h.atoms;
@@ -205,62 +198,49 @@ void LammpsDumpReader::parse_frame_header(bool keep) {
 void LammpsDumpReader::parse_columns(const std::string& text) {
   auto toks = split_ws(text);
   if (toks.empty())
-    throw InputError(fmt::format("{}:{}: 'ITEM: ATOMS' names no columns", path_, first_atom_line_ - 1));
+    throw InputError(fmt::format("{}:{}: 'ITEM: ATOMS' names no columns", path_, body_.first_line - 1));
   std::map<std::string, int> seen;
   for (size_t i = 0; i < toks.size(); ++i) {
     std::string name(toks[i]);
     if (seen.count(name))
-      throw InputError(fmt::format("{}:{}: column '{}' appears twice", path_, first_atom_line_ - 1, name));
+      throw InputError(fmt::format("{}:{}: column '{}' appears twice", path_, body_.first_line - 1, name));
     seen[name] = static_cast<int>(i);
   }
-  pos_kind_ = -1;
-  for (int k = 0; k < 4 && pos_kind_ < 0; ++k)
+  int kind = -1;
+  for (int k = 0; k < 4 && kind < 0; ++k)
     if (seen.count(kPosNames[k][0]) && seen.count(kPosNames[k][1]) && seen.count(kPosNames[k][2]))
-      pos_kind_ = k;
-  if (pos_kind_ < 0)
+      kind = k;
+  if (kind < 0)
     throw InputError(fmt::format(
         "{}:{}: missing position columns: need x y z, xu yu zu, xs ys zs or xsu ysu zsu", path_,
-        first_atom_line_ - 1));
-  has_element_ = seen.count("element") > 0;
+        body_.first_line - 1));
+  body_.scaled = kind >= 2;  // xs/xsu: fractional, converted with the box
+  const bool has_element = seen.count("element") > 0;
   for (auto t : toks) {
     std::string name(t);
-    Column c{name, Role::Scalar, -1};
+    ColumnSpec c{name, ColumnRole::Scalar, -1};
     if (name == "id") {
-      c.role = Role::Id;
-      has_id_ = true;
-    } else if (name == "type" && !has_element_) {
-      c.role = Role::Type;
-      has_type_ = true;
+      c.role = ColumnRole::Id;
+    } else if (name == "type" && !has_element) {
+      c.role = ColumnRole::Type;
     } else if (name == "element") {
-      c.role = Role::Element;
+      c.role = ColumnRole::Element;
     } else {
       for (int a = 0; a < 3; ++a)
-        if (name == kPosNames[pos_kind_][a]) c = {name, Role::Pos, a};
+        if (name == kPosNames[kind][a]) c = {name, ColumnRole::Pos, a};
     }
-    if (c.role == Role::Scalar) {
+    if (c.role == ColumnRole::Scalar) {
       c.index = static_cast<int>(header_.scalar_names.size());
       header_.scalar_names.push_back(name);
     }
-    columns_.push_back(c);
+    body_.columns.push_back(c);
   }
 }
 
 void LammpsDumpReader::stream(const AtomSink& sink) {
   if (streamed_) throw InternalError("LammpsDumpReader::stream called twice");
   streamed_ = true;
-  ColumnBody body;
-  body.path = path_;
-  body.atoms = header_.atoms;
-  body.first_line = first_atom_line_;
-  for (const auto& c : columns_) body.columns.push_back({c.name, static_cast<ColumnRole>(c.role), c.index});
-  body.scalar_names = header_.scalar_names;
-  body.scaled = pos_kind_ >= 2;
-  body.box = header_.box;
-  body.check_box = true;
-  body.type_names = opt_.type_names;
-  body.block_lines = opt_.block_lines;
-  body.end_marker = "ITEM:";
-  stream_columns(*in_, body, species_, sink);
+  stream_columns(*in_, body_, species_, sink);
 
   // Anything after the frame must be another frame (or nothing).
   std::string_view line;
@@ -271,10 +251,6 @@ void LammpsDumpReader::stream(const AtomSink& sink) {
                                    in_->line_number(), header_.atoms));
     break;
   }
-}
-
-std::vector<int32_t> LammpsDumpReader::final_species_order(SpeciesTable& final_table) const {
-  return species_.final_order(final_table);
 }
 
 // ---------------------------------------------------------------- writer

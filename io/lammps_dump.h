@@ -28,54 +28,30 @@ struct DumpOptions {
   size_t block_lines = 1u << 15;
 };
 
-class LammpsDumpReader final : public AtomReader {
+class LammpsDumpReader final : public ColumnTextReader {
  public:
-  /// Opens the file and parses the header of the chosen frame.
-  /// @throws InputError / IoError with file and line.
+  /// Opens the file and parses the header of the chosen frame: box, atom
+  /// count, scalar names, timestep. The species table fills while
+  /// streaming (species(): order of first appearance; final_species_order()
+  /// sorts LAMMPS types by number). @throws InputError / IoError with file
+  /// and line.
   LammpsDumpReader(const std::string& path, DumpOptions opt = {});
   ~LammpsDumpReader() override;
 
-  /// Box, atom count, scalar names, timestep of the chosen frame. The
-  /// species table fills while streaming (see species()).
   std::string format() const override { return "lammps-dump"; }
-  const SampleHeader& header() const override { return header_; }
   /// Streams the atoms of the frame through `sink`, parsing blocks in
-  /// parallel (TBB) and delivering them in order. Species indices in the
-  /// batches index the table returned by species() during the stream.
-  /// Can be called once.
+  /// parallel (TBB) and delivering them in order. Can be called once.
   void stream(const AtomSink& sink) override;
-  /// Species in order of first appearance in the file (the indices used in
-  /// the streamed batches).
-  const SpeciesTable& species() const override { return species_.table(); }
-  /// A permutation raw index -> final index that sorts LAMMPS types by
-  /// number (elements keep the order of first appearance), and the table in
-  /// final order. Call after stream().
-  std::vector<int32_t> final_species_order(SpeciesTable& final_table) const override;
   /// Line number (1-based) of the i-th atom line of the frame.
-  uint64_t atom_line(uint64_t i) const { return first_atom_line_ + i; }
-  std::string atom_location(uint64_t i) const override;
+  uint64_t atom_line(uint64_t i) const { return body_.first_line + i; }
   /// Number of frames in a dump (reads the whole file).
   static uint64_t count_frames(const std::string& path);
-  const std::string& path() const override { return path_; }
-  /// Bytes read from disk so far.
-  uint64_t disk_offset() const override;
-  uint64_t file_size() const override;
-
-  struct Column;
 
  private:
   void parse_frame_header(bool keep);
   void parse_columns(const std::string& line);
 
-  std::string path_;
   DumpOptions opt_;
-  std::unique_ptr<LineReader> in_;
-  SampleHeader header_;
-  SpeciesRegistry species_;
-  std::vector<Column> columns_;
-  int pos_kind_ = 0;
-  bool has_id_ = false, has_type_ = false, has_element_ = false;
-  uint64_t first_atom_line_ = 0;
   bool streamed_ = false;
 };
 
