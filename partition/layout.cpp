@@ -78,10 +78,8 @@ BrickLayout BrickLayout::build(const Histogram& h, uint64_t brick_atoms, const V
   struct Range {
     int c0[3], c1[3];
   };
-  std::function<uint32_t(const Range&, uint64_t, Vec3, Vec3)> rec =
-      [&](const Range& r, uint64_t count, Vec3 lo, Vec3 hi) -> uint32_t {
-    const uint32_t me = static_cast<uint32_t>(L.nodes_.size());
-    L.nodes_.push_back({});
+  std::function<void(const Range&, uint64_t, Vec3, Vec3)> rec = [&](const Range& r, uint64_t count, Vec3 lo,
+                                                                     Vec3 hi) {
     const uint64_t k = (count + brick_atoms - 1) / brick_atoms;
     int axis = -1;
     double best = -1;
@@ -92,14 +90,13 @@ BrickLayout BrickLayout::build(const Histogram& h, uint64_t brick_atoms, const V
       }
     if (k <= 1 || axis < 0) {
       const uint32_t brick = static_cast<uint32_t>(L.regions_.size());
-      L.nodes_[me].left = brick;
       L.regions_.push_back({lo, hi});
       L.counts_.push_back(count);
       for (int kk = r.c0[2]; kk < r.c1[2]; ++kk)
         for (int j = r.c0[1]; j < r.c1[1]; ++j)
           for (int i = r.c0[0]; i < r.c1[0]; ++i)
             L.cell_brick_[(static_cast<size_t>(kk) * h.dims()[1] + j) * h.dims()[0] + i] = brick;
-      return me;
+      return;
     }
     // Marginal counts along the axis.
     const int n = r.c1[axis] - r.c0[axis];
@@ -131,13 +128,8 @@ BrickLayout BrickLayout::build(const Histogram& h, uint64_t brick_atoms, const V
     Vec3 lhi = hi, rlo = lo;
     lhi[axis] = split;
     rlo[axis] = split;
-    L.nodes_[me].axis = axis;
-    L.nodes_[me].split = split;
-    const uint32_t l = rec(rl, left_count, lo, lhi);
-    const uint32_t rgt = rec(rr, count - left_count, rlo, hi);
-    L.nodes_[me].left = l;
-    L.nodes_[me].right = rgt;
-    return me;
+    rec(rl, left_count, lo, lhi);
+    rec(rr, count - left_count, rlo, hi);
   };
   Range root;
   for (int a = 0; a < 3; ++a) {
@@ -148,12 +140,6 @@ BrickLayout BrickLayout::build(const Histogram& h, uint64_t brick_atoms, const V
   L.cell_brick_.assign(static_cast<size_t>(h.dims()[0]) * h.dims()[1] * h.dims()[2], 0);
   rec(root, h.total(), root_lo, root_hi);
   return L;
-}
-
-uint32_t BrickLayout::classify(const Vec3& p) const {
-  uint32_t n = 0;
-  while (nodes_[n].axis >= 0) n = p[nodes_[n].axis] < nodes_[n].split ? nodes_[n].left : nodes_[n].right;
-  return nodes_[n].left;
 }
 
 }  // namespace mvis

@@ -18,7 +18,6 @@ class Histogram {
  public:
   /// Chooses at most max_cells cells, shaped like the extent of the box.
   Histogram(const Vec3& lo, const Vec3& hi, uint64_t max_cells);
-  void add(const Vec3& p) { ++counts_[cell(p)]; }
   void add_cell(size_t c) { ++counts_[c]; }
   void merge(const Histogram& o);
   /// The cell holding p, consistent with plane(): p[a] >= plane(a, c) and
@@ -52,20 +51,11 @@ class BrickLayout {
   /// Atoms per brick according to the histogram (exact when every atom
   /// was counted with Histogram::cell).
   const std::vector<uint64_t>& counts() const { return counts_; }
-  /// The brick that owns p: comparisons against the same split planes that
-  /// bound the brick regions, so owns() and classify() always agree.
-  uint32_t classify(const Vec3& p) const;
   size_t size() const { return regions_.size(); }
   /// Regions (lo, hi) in brick order (depth-first, left before right).
   const std::vector<std::pair<Vec3, Vec3>>& regions() const { return regions_; }
 
  private:
-  struct Node {
-    int axis = -1;     ///< -1 for a leaf
-    double split = 0;  ///< left: x[axis] < split
-    uint32_t left = 0, right = 0;  ///< child nodes, or brick index for a leaf (left)
-  };
-  std::vector<Node> nodes_;
   std::vector<std::pair<Vec3, Vec3>> regions_;
   std::vector<uint32_t> cell_brick_;
   std::vector<uint64_t> counts_;
