@@ -213,23 +213,24 @@ PosReader::PosReader(const std::string& path, const ReadOptions& opt, bool epos)
   if (epos)
     for (const char* s : {"tof", "vdc", "vpulse", "det_x", "det_y", "pulse_delta", "multiplicity"})
       header_.scalar_names.push_back(s);
-  drop_unranged_ = opt.drop_unranged;
-  if (!opt.ranges.empty()) ranges_ = RangeTable::read(opt.ranges);
+  ranging_.setup(opt, header_.species);
+}
+
+void IonRanging::setup(const ReadOptions& opt, SpeciesTable& species) {
+  if (!opt.ranges.empty()) table_ = RangeTable::read(opt.ranges);
   // One species per distinct ion, in range-file order of m/n.
-  for (const auto& r : ranges_.ranges()) {
-    const size_t before = header_.species.size();
-    const int32_t s = header_.species.intern(r.ion);
-    if (header_.species.size() > before && r.has_color) {
-      Species sp = header_.species[static_cast<size_t>(s)];
-      sp.color = r.color;
-      SpeciesTable t;
-      for (size_t i = 0; i + 1 < header_.species.size(); ++i) t.push_back(header_.species[i]);
-      t.push_back(sp);
-      header_.species = t;
+  // The first range of an ion that gives a colour colours its species.
+  std::vector<bool> coloured;
+  for (const auto& r : table_.ranges()) {
+    const size_t s = static_cast<size_t>(species.intern(r.ion));
+    coloured.resize(species.size(), false);
+    if (r.has_color && !coloured[s]) {
+      species.at(s).color = r.color;
+      coloured[s] = true;
     }
-    range_species_.push_back(s);
+    range_species_.push_back(static_cast<int32_t>(s));
   }
-  if (!drop_unranged_) unranged_ = header_.species.intern("unranged");
+  unranged_ = opt.drop_unranged ? -1 : species.intern("unranged");
 }
 
 PosReader::~PosReader() = default;
@@ -275,15 +276,14 @@ void PosReader::stream(const AtomSink& sink) {
           while (i < cur && !bad.compare_exchange_weak(cur, i)) {
           }
         }
-        const int r = ranges_.find(mn);
-        b.species[i] = r >= 0 ? range_species_[static_cast<size_t>(r)] : unranged_;
+        b.species[i] = ranging_.species_of(mn);
         b.id[i] = static_cast<int64_t>(start + i + 1);
       }
     });
     if (bad.load() != UINT64_MAX)
       throw InputError(fmt::format("{}: record {} (byte {}) holds a NaN or infinite value", path_, start + bad.load(),
                                    (start + bad.load()) * rec));
-    if (drop_unranged_) {
+    if (ranging_.drops()) {
       size_t k = 0;
       for (uint64_t i = 0; i < m; ++i) {
         if (b.species[i] < 0) continue;
@@ -420,13 +420,8 @@ AptSuiteReader::AptSuiteReader(const std::string& path, const ReadOptions& opt) 
   if (!have_pos) throw InputError(fmt::format("{}: no 'Position' section with {} records", path, ions_));
   header_.atoms = ions_;
   header_.units = "nm";
-  drop_unranged_ = opt.drop_unranged;
-  if (!opt.ranges.empty()) {
-    if (mass_ < 0) throw InputError(fmt::format("{}: --ranges needs a 'Mass' section", path));
-    ranges_ = RangeTable::read(opt.ranges);
-  }
-  for (const auto& r : ranges_.ranges()) range_species_.push_back(header_.species.intern(r.ion));
-  if (!drop_unranged_) unranged_ = header_.species.intern("unranged");
+  if (!opt.ranges.empty() && mass_ < 0) throw InputError(fmt::format("{}: --ranges needs a 'Mass' section", path));
+  ranging_.setup(opt, header_.species);
 }
 
 AptSuiteReader::~AptSuiteReader() = default;
@@ -464,11 +459,8 @@ void AptSuiteReader::stream(const AtomSink& sink) {
     std::vector<std::vector<double>> cols = std::move(b.scalars);
     b.scalars.assign(cols.size(), {});
     for (uint64_t i = 0; i < m; ++i) {
-      int32_t sp = unranged_;
-      if (mass_ >= 0 && !ranges_.ranges().empty()) {
-        const int r = ranges_.find(cols[static_cast<size_t>(mass_)][i]);
-        if (r >= 0) sp = range_species_[static_cast<size_t>(r)];
-      }
+      // without a Mass section (and so without ranges) every ion is unranged
+      const int32_t sp = ranging_.species_of(mass_ >= 0 ? cols[static_cast<size_t>(mass_)][i] : -1.0);
       if (sp < 0) continue;
       b.position.insert(b.position.end(), {pos[3 * i], pos[3 * i + 1], pos[3 * i + 2]});
       b.id.push_back(static_cast<int64_t>(start + i + 1));

@@ -40,9 +40,24 @@ class RangeTable {
   std::vector<IonRange> ranges_;
 };
 
-struct AptOptions {
-  std::string ranges;          ///< .rng / .rrng, "" = every ion unranged
-  bool drop_unranged = false;  ///< leave unranged ions out (else species "unranged")
+/// Ion -> species for the atom probe readers: one species per distinct
+/// ion (range colours become species colours) plus "unranged", unless
+/// unranged ions are dropped.
+class IonRanging {
+ public:
+  /// Reads opt.ranges (when given) and adds the species to `species`.
+  void setup(const ReadOptions& opt, SpeciesTable& species);
+  /// Species of an ion with this m/n, or -1 for an unranged ion to drop.
+  int32_t species_of(double mass_to_charge) const {
+    const int r = table_.find(mass_to_charge);
+    return r >= 0 ? range_species_[static_cast<size_t>(r)] : unranged_;
+  }
+  bool drops() const { return unranged_ < 0; }
+
+ private:
+  RangeTable table_;
+  std::vector<int32_t> range_species_;  ///< range index -> species
+  int32_t unranged_ = -1;
 };
 
 class PosReader final : public AtomReader {
@@ -64,10 +79,7 @@ class PosReader final : public AtomReader {
   std::string path_;
   bool epos_;
   SampleHeader header_;
-  RangeTable ranges_;
-  std::vector<int32_t> range_species_;  ///< range index -> species
-  int32_t unranged_ = -1;
-  bool drop_unranged_ = false;
+  IonRanging ranging_;
   uint64_t records_ = 0, size_ = 0, offset_ = 0;
 };
 
@@ -105,10 +117,7 @@ class AptSuiteReader final : public AtomReader {
  private:
   std::string path_;
   SampleHeader header_;
-  RangeTable ranges_;
-  std::vector<int32_t> range_species_;
-  int32_t unranged_ = -1;
-  bool drop_unranged_ = false;
+  IonRanging ranging_;
   uint64_t ions_ = 0, size_ = 0;
   Section position_;
   int mass_ = -1;                  ///< index into scalars_ of "Mass"

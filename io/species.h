@@ -42,6 +42,7 @@ class SpeciesTable {
   int32_t intern(const std::string& name);
   std::optional<int32_t> find(const std::string& name) const;
   const Species& operator[](size_t i) const { return species_.at(i); }
+  Species& at(size_t i) { return species_.at(i); }
   size_t size() const { return species_.size(); }
   const std::vector<Species>& all() const { return species_; }
   void push_back(Species s) { species_.push_back(std::move(s)); }

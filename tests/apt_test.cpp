@@ -221,7 +221,7 @@ TEST(Apt, ApSuiteSectionsPaddingAndRanging) {
   for (uint32_t v : {10u, 20u, 30u, 40u, 50u, 60u}) put_le(det, v, 2);
   f += apt_section("Detector Coordinates", 1, 2, 16, 4, 3, det);
   test::write_file(d.file("s.apt"), f);
-  test::write_file(d.file("s.rrng"), "[Ranges]\nNumber=2\nRange1=26.5 27.5 Al:1\nRange2=13 14 Al:1\n");
+  test::write_file(d.file("s.rrng"), "[Ranges]\nNumber=2\nRange1=26.5 27.5 Al:1 Color:00FF00\nRange2=13 14 Al:1\n");
   ReadOptions o;
   o.ranges = d.file("s.rrng");
   Got g = read(d.file("s.apt"), o);
@@ -232,6 +232,7 @@ TEST(Apt, ApSuiteSectionsPaddingAndRanging) {
   EXPECT_DOUBLE_EQ(g.atoms.position[7], 8.5);
   EXPECT_EQ(g.species[g.atoms.species[0]].name, "Al");
   EXPECT_EQ(g.species[g.atoms.species[2]].name, "unranged");
+  EXPECT_FLOAT_EQ(g.species[g.atoms.species[0]].color[1], 1.0f);  // range colour, as for .pos
   EXPECT_EQ(g.atoms.scalars[1][2], 50.0);
   EXPECT_EQ(g.atoms.scalars[2][2], 60.0);
   EXPECT_EQ(g.header.units, "nm");
