@@ -12,6 +12,7 @@
 #include <numeric>
 
 #include "io/error.h"
+#include "io/progress.h"
 
 namespace mvis {
 
@@ -67,7 +68,7 @@ Cell read_cell(const std::string& path) {
 
 CrystalSpec read_cif_crystal(const std::string& path) { return read_cell(path).spec; }
 
-CifReader::CifReader(const std::string& path, const ReadOptions& opt) : path_(path) {
+CifReader::CifReader(const std::string& path, const ReadOptions& opt) : WholeFileReader(path) {
   {
     std::ifstream f(path, std::ios::binary | std::ios::ate);
     size_ = f ? static_cast<uint64_t>(f.tellg()) : 0;
@@ -97,13 +98,7 @@ CifReader::CifReader(const std::string& path, const ReadOptions& opt) : path_(pa
           atoms_.scalars[0].push_back(cell.occupancy[s]);
         }
   header_.atoms = atoms_.size();
-  if (partial)
-    std::fprintf(stderr, "mvis: warning: %s: sites with occupancy below 1 are all kept (scalar 'occupancy')\n",
-                 path.c_str());
-}
-
-std::vector<int32_t> CifReader::final_species_order(SpeciesTable& final_table) const {
-  return identity_species_order(header_.species, final_table);
+  if (partial) warn(fmt::format("{}: sites with occupancy below 1 are all kept (scalar 'occupancy')", path));
 }
 
 std::string CifReader::atom_location(uint64_t i) const { return fmt::format("{}: site {} (0-based)", path_, i); }

@@ -12,24 +12,11 @@
 
 namespace mvis {
 
-class CifReader final : public AtomReader {
+class CifReader final : public WholeFileReader {
  public:
   CifReader(const std::string& path, const ReadOptions& opt);
-  const std::string& path() const override { return path_; }
   std::string format() const override { return "cif"; }
-  const SampleHeader& header() const override { return header_; }
-  void stream(const AtomSink& sink) override { sink(atoms_, 0); }
-  const SpeciesTable& species() const override { return header_.species; }
-  std::vector<int32_t> final_species_order(SpeciesTable& final_table) const override;
   std::string atom_location(uint64_t i) const override;
-  uint64_t disk_offset() const override { return size_; }
-  uint64_t file_size() const override { return size_; }
-
- private:
-  std::string path_;
-  SampleHeader header_;
-  AtomBatch atoms_;
-  uint64_t size_ = 0;
 };
 
 /// The full unit cell of a CIF as a crystal spec (every symmetry copy a

@@ -23,7 +23,7 @@ bool looks_like_poscar_name(const std::string& path) {
          ends(".POSCAR");
 }
 
-PoscarReader::PoscarReader(const std::string& path, const ReadOptions& opt) : path_(path) {
+PoscarReader::PoscarReader(const std::string& path, const ReadOptions& opt) : WholeFileReader(path) {
   LineReader in(path);
   size_ = in.source().file_size();
   std::string_view line;
@@ -159,12 +159,6 @@ PoscarReader::PoscarReader(const std::string& path, const ReadOptions& opt) : pa
         }
     }
   }
-}
-
-void PoscarReader::stream(const AtomSink& sink) { sink(atoms_, 0); }
-
-std::vector<int32_t> PoscarReader::final_species_order(SpeciesTable& final_table) const {
-  return identity_species_order(header_.species, final_table);
 }
 
 std::string PoscarReader::atom_location(uint64_t i) const { return fmt::format("{}:{}", path_, first_line_ + i); }

@@ -51,6 +51,29 @@ class AtomReader {
 /// identity permutation and a copy of `table`.
 std::vector<int32_t> identity_species_order(const SpeciesTable& table, SpeciesTable& final_table);
 
+/// Base of readers that read their (small) file whole in the constructor
+/// into one batch (POSCAR, CIF).
+class WholeFileReader : public AtomReader {
+ public:
+  const std::string& path() const override { return path_; }
+  const SampleHeader& header() const override { return header_; }
+  void stream(const AtomSink& sink) override { sink(atoms_, 0); }
+  const SpeciesTable& species() const override { return header_.species; }
+  std::vector<int32_t> final_species_order(SpeciesTable& final_table) const override {
+    return identity_species_order(header_.species, final_table);
+  }
+  uint64_t disk_offset() const override { return size_; }
+  uint64_t file_size() const override { return size_; }
+
+ protected:
+  explicit WholeFileReader(const std::string& path) : path_(path) {}
+
+  std::string path_;
+  SampleHeader header_;
+  AtomBatch atoms_;
+  uint64_t size_ = 0;
+};
+
 /// Names the formats open_reader understands.
 std::vector<std::string> supported_formats();
 /// Opens `path`, detecting the format from its content and extension
