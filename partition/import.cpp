@@ -507,7 +507,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
   Progress prog("import: writing bricks", n, "atoms");
   uint64_t max_count = 0;
   for (const auto& br : bricks) max_count = std::max(max_count, br.count);
-  const size_t group = static_cast<size_t>(std::max(1, tbb::this_task_arena::max_concurrency()));
+  const size_t group = static_cast<size_t>(threads);
   const uint64_t group_bytes = group * max_count * (R + 24);
   if (group_bytes + max_count * R > round_budget)
     throw UsageError(fmt::format("the largest brick ({} atoms) needs {} with {} threads, more than --mem {} "

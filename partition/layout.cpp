@@ -54,11 +54,6 @@ size_t Histogram::cell(const Vec3& p) const {
   return (static_cast<size_t>(c[2]) * dims_[1] + c[1]) * dims_[0] + c[0];
 }
 
-void Histogram::merge(const Histogram& o) {
-  MVIS_CHECK(o.counts_.size() == counts_.size());
-  for (size_t i = 0; i < counts_.size(); ++i) counts_[i] += o.counts_[i];
-}
-
 double Histogram::plane(int a, int j) const {
   if (j <= 0) return lo_[a];
   if (j >= dims_[a]) return hi_[a];

@@ -19,7 +19,6 @@ class Histogram {
   /// Chooses at most max_cells cells, shaped like the extent of the box.
   Histogram(const Vec3& lo, const Vec3& hi, uint64_t max_cells);
   void add_cell(size_t c) { ++counts_[c]; }
-  void merge(const Histogram& o);
   /// The cell holding p, consistent with plane(): p[a] >= plane(a, c) and
   /// p[a] < plane(a, c + 1) on interior planes; outside points clamp to the
   /// edge cells.
@@ -31,7 +30,6 @@ class Histogram {
   /// Coordinate of grid plane j along axis a (j in [0, dims[a]]).
   double plane(int a, int j) const;
   uint64_t total() const;
-  size_t bytes() const { return counts_.size() * sizeof(uint64_t); }
 
  private:
   Vec3 lo_, hi_;
