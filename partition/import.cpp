@@ -230,22 +230,21 @@ ImportReport import_atoms(const ImportOptions& opt) {
   if (with_values) scalar_names.push_back("species_value");
   const SpillLayout lay{scalar_names.size(), !opt.mask.empty()};
   const size_t R = lay.bytes();
-  // Working memory of one round: records plus sort keys and one brick in
-  // struct-of-arrays form for the writer.
+  // Memory of a round: its records (R bytes an atom), plus sort keys and a
+  // struct-of-arrays copy (R + 24 bytes an atom) of the bricks in flight,
+  // one per thread. The largest brick is checked again once it is known.
   const uint64_t round_budget = opt.mem_bytes / 2;
-  // A round holds records (R bytes an atom); the bricks being sorted also
-  // need keys and their struct-of-arrays copy (R + 24), checked below.
-  const uint64_t per_atom_round = R;
   const uint64_t threads = static_cast<uint64_t>(std::max(1, tbb::this_task_arena::max_concurrency()));
-  if (opt.brick_atoms * (R + threads * (R + 24)) > round_budget)
+  const uint64_t in_flight_bytes = threads * opt.brick_atoms * (R + 24);
+  if (opt.brick_atoms * R + in_flight_bytes > round_budget)
     throw UsageError(fmt::format("--brick-atoms {} needs about {} per brick, more than --mem {} allows; "
                                  "lower --brick-atoms or raise --mem",
-                                 opt.brick_atoms, format_bytes(double(opt.brick_atoms) * (R + threads * (R + 24))),
+                                 opt.brick_atoms, format_bytes(double(opt.brick_atoms * R + in_flight_bytes)),
                                  format_bytes(opt.mem_bytes)));
 
   const std::string tmpdir = opt.tmp_dir.empty() ? dir_of(opt.output) : opt.tmp_dir;
   // Small inputs never touch the disk: the whole spill fits one round.
-  const bool in_memory = n * per_atom_round + threads * opt.brick_atoms * (R + 24) <= round_budget;
+  const bool in_memory = n * R + in_flight_bytes <= round_budget;
   Spill spill(tmpdir + "/." + base_of(opt.output) + ".spill.tmp", in_memory, in_memory ? n * R : 0);
 
   // The histogram spans the cell from the header, so pass 1 can fill it;
