@@ -22,6 +22,7 @@
 #include <memory>
 
 #include "io/error.h"
+#include "io/json.h"
 #include "io/progress.h"
 #include "io/species.h"
 #include "io/store.h"
@@ -162,19 +163,6 @@ std::string dir_of(const std::string& p) {
 std::string base_of(const std::string& p) {
   auto s = p.find_last_of('/');
   return s == std::string::npos ? p : p.substr(s + 1);
-}
-
-std::string json_escape(const std::string& s) {
-  std::string o;
-  for (char c : s) {
-    if (c == '"' || c == '\\') o += '\\';
-    if (static_cast<unsigned char>(c) < 0x20) {
-      o += fmt::format("\\u{:04x}", static_cast<int>(c));
-      continue;
-    }
-    o += c;
-  }
-  return o;
 }
 
 uint64_t spread21(uint64_t v) {
@@ -484,18 +472,23 @@ ImportReport import_atoms(const ImportOptions& opt) {
   meta.crystal = opt.crystal ? opt.crystal : hdr.crystal;  // --crystal wins over a block in the input
   meta.crystal_orientation_auto = opt.crystal_orientation_auto;
   {
-    std::string types;
-    for (size_t i = 0; i < opt.read.type_names.size(); ++i)
-      types += fmt::format("{}\"{}\"", i ? ", " : "", json_escape(opt.read.type_names[i]));
-    std::string mask, values;
-    for (size_t i = 0; i < opt.mask.size(); ++i) mask += fmt::format("{}\"{}\"", i ? ", " : "", json_escape(opt.mask[i]));
-    for (size_t i = 0; i < opt.species_values.size(); ++i)
-      values += fmt::format("{}\"{}\": {}", i ? ", " : "", json_escape(opt.species_values[i].first),
-                            opt.species_values[i].second);
-    meta.params_json = fmt::format(
-        "{{\"input\": \"{}\", \"format\": \"{}\", \"frame\": {}, \"types\": [{}], \"brick_atoms\": {}, "
-        "\"mask\": [{}], \"species_values\": {{{}}}}}",
-        json_escape(opt.input), reader->format(), opt.read.frame, types, opt.brick_atoms, mask, values);
+    JsonWriter j;
+    j.begin_object();
+    j.key("input").value(opt.input);
+    j.key("format").value(reader->format());
+    j.key("frame").value(opt.read.frame);
+    j.key("types").begin_array();
+    for (const auto& t : opt.read.type_names) j.value(t);
+    j.end_array();
+    j.key("brick_atoms").value(opt.brick_atoms);
+    j.key("mask").begin_array();
+    for (const auto& m : opt.mask) j.value(m);
+    j.end_array();
+    j.key("species_values").begin_object();
+    for (const auto& [sp, v] : opt.species_values) j.key(sp).value(v);
+    j.end_object();
+    j.end_object();
+    meta.params_json = j.str();
   }
   StoreWriter writer(opt.output, opt.force, meta, nb);
 

@@ -24,7 +24,7 @@
 #include "partition/import.h"
 #include "stream/reduce.h"
 #include "tools/gen.h"
-#include "tools/json.h"
+#include "io/json.h"
 
 #ifndef MVIS_VERSION
 #define MVIS_VERSION "0.0.0"

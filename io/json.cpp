@@ -1,4 +1,4 @@
-#include "tools/json.h"
+#include "io/json.h"
 
 #include <fmt/format.h>
 
