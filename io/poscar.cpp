@@ -32,28 +32,25 @@ PoscarReader::PoscarReader(const std::string& path, const ReadOptions& opt) : Wh
       throw InputError(fmt::format("{}:{}: truncated: expected {}", path, in.line_number() + 1, what));
     return std::string(line);
   };
-  auto numbers = [&](const std::string& l, size_t want, const char* what) {
-    auto t = split_ws(l);
+  // The numbers a line starts with (comments may follow them).
+  auto leading_numbers = [](const std::string& l) {
     std::vector<double> v;
-    for (auto x : t) {
+    for (auto x : split_ws(l)) {
       double d;
       if (!parse_double(x, d)) break;
       v.push_back(d);
     }
+    return v;
+  };
+  auto numbers = [&](const std::string& l, size_t want, const char* what) {
+    std::vector<double> v = leading_numbers(l);
     if (v.size() < want || !std::all_of(v.begin(), v.begin() + static_cast<long>(want), [](double d) { return std::isfinite(d); }))
       throw InputError(fmt::format("{}:{}: expected {} numbers for {}", path, in.line_number(), want, what));
     v.resize(want);
     return v;
   };
   const std::string comment = next("the comment line");
-  const std::string scale_line = next("the scale factor");
-  auto scale_tok = split_ws(scale_line);
-  std::vector<double> scale;
-  for (auto t : scale_tok) {
-    double d;
-    if (!parse_double(t, d)) break;
-    scale.push_back(d);
-  }
+  std::vector<double> scale = leading_numbers(next("the scale factor"));
   if (scale.size() != 1 && scale.size() != 3)
     throw InputError(fmt::format("{}:{}: the scale line needs 1 or 3 numbers", path, in.line_number()));
   Mat3 cell;
