@@ -12,7 +12,7 @@
 #include "io/h5.h"
 #include "io/lammps_dump.h"
 #include "io/progress.h"
-#include "io/temp_files.h"
+#include "io/text_writer.h"
 
 namespace mvis {
 
@@ -38,37 +38,6 @@ void atom_line(fmt::memory_buffer& out, const AtomBatch& b, size_t i, const Spec
   for (const auto& col : b.scalars) fmt::format_to(ins, " {}", col[i]);
   out.push_back('\n');
 }
-
-class TextOut {
- public:
-  explicit TextOut(std::string path) : path_(std::move(path)), tmp_(path_ + ".tmp"), guard_(tmp_) {
-    f_ = std::fopen(tmp_.c_str(), "wb");
-    if (!f_) throw IoError(fmt::format("{}: cannot create", tmp_));
-  }
-  ~TextOut() {
-    if (f_) {
-      std::fclose(f_);
-      std::remove(tmp_.c_str());
-    }
-  }
-  void put(const char* p, size_t n) {
-    if (std::fwrite(p, 1, n, f_) != n) throw IoError(fmt::format("{}: write failed (disk full?)", tmp_));
-  }
-  void put(const std::string& s) { put(s.data(), s.size()); }
-  void commit() {
-    const bool ok = std::fclose(f_) == 0;
-    f_ = nullptr;
-    if (!ok || std::rename(tmp_.c_str(), path_.c_str()) != 0) {
-      std::remove(tmp_.c_str());
-      throw IoError(fmt::format("{}: write failed (disk full?)", path_));
-    }
-  }
-
- private:
-  std::string path_, tmp_;
-  TempFileGuard guard_;
-  FILE* f_ = nullptr;
-};
 
 std::string vec3(const Vec3& v) { return fmt::format("{} {} {}", v[0], v[1], v[2]); }
 
@@ -103,7 +72,7 @@ void export_atoms(const Store& store, const std::string& format, const std::stri
   const bool xyz = format == "extxyz";
   const bool type_column =
       std::find(m.scalar_names.begin(), m.scalar_names.end(), "type") == m.scalar_names.end();
-  TextOut out(path);
+  TextFileWriter out(path);
   if (xyz) {
     std::string props = "species:S:1:pos:R:3:id:I:1";
     for (const auto& s : m.scalar_names) props += ":" + s + ":R:1";
@@ -134,7 +103,7 @@ void export_atoms(const Store& store, const std::string& format, const std::stri
     store.read_brick(i, b);
     buf.clear();
     for (size_t k = 0; k < b.size(); ++k) atom_line(buf, b, k, m.species, xyz, type_column);
-    out.put(buf.data(), buf.size());
+    out.put({buf.data(), buf.size()});
     prog.update(done += b.size());
   }
   out.commit();

@@ -17,8 +17,8 @@
 
 #include "io/error.h"
 #include "io/progress.h"
-#include "io/temp_files.h"
 #include "io/text_numbers.h"
+#include "io/text_writer.h"
 
 namespace mvis {
 
@@ -286,70 +286,25 @@ std::string lammps_box_bounds(const Box& box) {
 
 
 struct LammpsDumpWriter::Impl {
-  std::string path, tmp;
-  std::unique_ptr<TempFileGuard> guard;
-  FILE* f = nullptr;
-  gzFile gz = nullptr;
-  bool closed = false;
-  void put(const std::string& s) {
-    if (gz) {
-      if (!s.empty() && gzwrite(gz, s.data(), static_cast<unsigned>(s.size())) <= 0)
-        throw IoError(fmt::format("{}: write failed (disk full?)", path));
-    } else if (std::fwrite(s.data(), 1, s.size(), f) != s.size()) {
-      throw IoError(fmt::format("{}: write failed (disk full?)", path));
-    }
-  }
+  explicit Impl(const std::string& path) : out(path) {}
+  TextFileWriter out;
 };
 
 LammpsDumpWriter::LammpsDumpWriter(const std::string& path, const Box& box, uint64_t atoms,
                                    int64_t timestep, const std::vector<std::string>& columns)
-    : impl_(std::make_unique<Impl>()) {
-  impl_->path = path;
-  impl_->tmp = path + ".tmp";
-  impl_->guard = std::make_unique<TempFileGuard>(impl_->tmp);
-  const bool gz = path.size() > 3 && path.substr(path.size() - 3) == ".gz";
-  if (gz) {
-    impl_->gz = gzopen(impl_->tmp.c_str(), "wb1");
-    if (!impl_->gz) throw IoError(fmt::format("{}: cannot create", impl_->tmp));
-    gzbuffer(impl_->gz, 1u << 20);
-  } else {
-    impl_->f = std::fopen(impl_->tmp.c_str(), "wb");
-    if (!impl_->f) throw IoError(fmt::format("{}: cannot create", impl_->tmp));
-    std::setvbuf(impl_->f, nullptr, _IOFBF, 1u << 20);
-  }
+    : impl_(std::make_unique<Impl>(path)) {
   std::string h = fmt::format("ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ATOMS\n{}\n", timestep, atoms);
   h += lammps_box_bounds(box);
   h += "ITEM: ATOMS";
   for (const auto& c : columns) h += " " + c;
   h += "\n";
-  impl_->put(h);
+  impl_->out.put(h);
 }
 
-LammpsDumpWriter::~LammpsDumpWriter() {
-  if (!impl_->closed) {
-    if (impl_->gz) gzclose(impl_->gz);
-    if (impl_->f) std::fclose(impl_->f);
-    std::remove(impl_->tmp.c_str());
-  }
-}
+LammpsDumpWriter::~LammpsDumpWriter() = default;
 
-void LammpsDumpWriter::write(const std::string& text) { impl_->put(text); }
+void LammpsDumpWriter::write(const std::string& text) { impl_->out.put(text); }
 
-void LammpsDumpWriter::close() {
-  bool ok = true;
-  if (impl_->gz) ok = gzclose(impl_->gz) == Z_OK;
-  if (impl_->f) ok = std::fclose(impl_->f) == 0;
-  impl_->gz = nullptr;
-  impl_->f = nullptr;
-  impl_->closed = true;
-  if (!ok) {
-    std::remove(impl_->tmp.c_str());
-    throw IoError(fmt::format("{}: write failed (disk full?)", impl_->path));
-  }
-  if (std::rename(impl_->tmp.c_str(), impl_->path.c_str()) != 0) {
-    std::remove(impl_->tmp.c_str());
-    throw IoError(fmt::format("{}: cannot rename into place", impl_->path));
-  }
-}
+void LammpsDumpWriter::close() { impl_->out.commit(); }
 
 }  // namespace mvis
