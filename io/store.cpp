@@ -132,9 +132,6 @@ void StoreWriter::create_layout() {
     int32_t p[3] = {meta.box.periodic[0], meta.box.periodic[1], meta.box.periodic[2]};
     h5::write_small(box, "periodic", H5T_NATIVE_INT32, {3}, p);
     h5::write_attr(box, "defined", int64_t{meta.box.defined});
-    double b[6] = {meta.bounds_lo[0], meta.bounds_lo[1], meta.bounds_lo[2],
-                   meta.bounds_hi[0], meta.bounds_hi[1], meta.bounds_hi[2]};
-    h5::write_small(mv, "bounds", H5T_NATIVE_DOUBLE, {2, 3}, b);
   }
   {
     Id sp = h5::create_group(mv, "species");
@@ -228,6 +225,11 @@ void StoreWriter::append_atoms_unchecked(const AtomBatch& b, size_t begin, size_
   }
 }
 
+void StoreWriter::set_bounds(const Vec3& lo, const Vec3& hi) {
+  impl_->meta.bounds_lo = lo;
+  impl_->meta.bounds_hi = hi;
+}
+
 void StoreWriter::set_bricks(const std::vector<BrickInfo>& bricks) {
   if (bricks.size() != impl_->nbricks)
     throw InternalError(fmt::format("store: {} bricks announced, {} given", impl_->nbricks, bricks.size()));
@@ -270,6 +272,9 @@ void StoreWriter::commit_unchecked() {
     h5::write_small(g, "atom_hi", H5T_NATIVE_DOUBLE, {nb, 3}, ahi.data());
     h5::write_small(g, "offset", H5T_NATIVE_UINT64, {nb}, off.data());
     h5::write_small(g, "count", H5T_NATIVE_UINT64, {nb}, cnt.data());
+    const double bd[6] = {s.meta.bounds_lo[0], s.meta.bounds_lo[1], s.meta.bounds_lo[2],
+                          s.meta.bounds_hi[0], s.meta.bounds_hi[1], s.meta.bounds_hi[2]};
+    h5::write_small(mv, "bounds", H5T_NATIVE_DOUBLE, {2, 3}, bd);
     s.meta.species_count.resize(s.meta.species.size(), 0);
     Id sp = h5::open_group(mv, "species");
     h5::write_small(sp, "count", H5T_NATIVE_UINT64, {s.meta.species_count.size()},

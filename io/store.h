@@ -74,6 +74,8 @@ class StoreWriter {
   /// Appends atoms [begin, begin+n) of `batch` (species already final).
   void append_atoms(const AtomBatch& batch, size_t begin, size_t n);
   void set_bricks(const std::vector<BrickInfo>& bricks);
+  /// Bounds of all atoms, when they were not known at construction.
+  void set_bounds(const Vec3& lo, const Vec3& hi);
   /// Finishes every dataset, marks stage `import` done, closes and renames.
   void commit();
   const std::string& temp_path() const;
