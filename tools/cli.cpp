@@ -244,14 +244,17 @@ int run_cli(int argc, char** argv) {
   // gen
   GenOptions gen;
   std::string gen_species;
-  auto* gen_cmd = app.add_subcommand("gen", "Generate a sample as a LAMMPS dump (+ crystal spec for lattices)");
-  gen_cmd->add_option("kind", gen.kind, "random, fcc, bcc, diamond, rocksalt")->required();
-  gen_cmd->add_option("-o,--output", gen.output, "Output LAMMPS dump (.gz compresses)")->required();
-  gen_cmd->add_option("--atoms,-n", gen.atoms, "Number of atoms")->required()->check(CLI::PositiveNumber);
+  auto* gen_cmd = app.add_subcommand(
+      "gen", "Generate a sample (the paper's ten datasets or a plain lattice) with its crystal spec and ground truth");
+  gen_cmd->add_option("sample", gen.kind, "Sample name (see the list below)")->required();
+  gen_cmd->add_option("-o,--output", gen.output, "Output file (.gz compresses text; .h5 selects H5MD)")->required();
+  gen_cmd->add_option("--atoms,-n", gen.atoms, "Number of atoms (default: the sample's, the paper's size)")
+      ->check(CLI::PositiveNumber);
   gen_cmd->add_option("--seed", gen.seed, "Random seed")->capture_default_str();
-  gen_cmd->add_option("--lattice", gen.lattice, "Lattice constant in Angstrom (random: mean spacing)");
-  gen_cmd->add_option("--species", gen_species, "Element(s) to use, comma separated (rocksalt: cation,anion)");
-  gen_cmd->add_flag("--force", gen.force, "Overwrite an existing output");
+  gen_cmd->add_option("--format", gen.format, "lammps-dump, extxyz or h5md (default: from the file name)");
+  gen_cmd->add_option("--lattice", gen.lattice, "Lattice constant in Angstrom (plain lattices; random: mean spacing)");
+  gen_cmd->add_option("--species", gen_species, "Element(s) to use, comma separated (plain lattices; rocksalt: cation,anion)");
+  gen_cmd->add_flag("--force", gen.force, "Overwrite existing outputs");
   gen_cmd->footer(gen_help());
 
   // import
@@ -348,12 +351,16 @@ int run_cli(int argc, char** argv) {
 
   if (app.got_subcommand(gen_cmd)) {
     gen.species = split_commas(gen_species);
+    gen.mem_bytes = mem;
     GenReport r = generate(gen);
     if (!g.quiet) {
-      fmt::print("wrote {} atoms of {} to {}", r.atoms, gen.kind, gen.output);
-      if (!r.crystal_path.empty())
-        fmt::print(" ({} cells per axis, a = {} A; crystal spec {})", r.cells, r.lattice, r.crystal_path);
-      fmt::print("\n");
+      fmt::print("wrote {} atoms of {} to {} ({}, box {:.2f} x {:.2f} x {:.2f} A)\n", r.atoms, gen.kind, gen.output,
+                 r.format, r.size[0], r.size[1], r.size[2]);
+      if (!r.crystal_path.empty()) fmt::print("crystal spec: {}\n", r.crystal_path);
+      if (!r.truth_path.empty())
+        fmt::print("ground truth: {} (displaced {}, interstitial {}, substitutional {}, vacancy-neighbour {}, "
+                   "surface {}; {} empty sites)\n",
+                   r.truth_path, r.defects[0], r.defects[1], r.defects[2], r.defects[3], r.defects[4], r.vacancies);
     }
     return 0;
   }

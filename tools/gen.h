@@ -1,8 +1,12 @@
 /// @file gen.h
-/// @brief Dataset generators: random points and perfect cubic lattices,
-/// streamed to a LAMMPS dump a slab at a time, deterministic for a seed.
+/// @brief `mvis gen`: makes a sample (tools/samples.h) a slab at a time and
+/// streams it to a LAMMPS dump, an extended XYZ file or H5MD, with the
+/// crystal spec and a ground-truth list of the defective atoms. Memory
+/// stays bounded for any atom count; the bytes depend only on the sample,
+/// the size and the seed.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -10,24 +14,29 @@
 namespace mvis {
 
 struct GenOptions {
-  std::string kind;     ///< random, fcc, bcc, diamond, rocksalt
-  std::string output;   ///< LAMMPS dump path (.gz compresses)
-  uint64_t atoms = 0;
+  std::string kind;     ///< a name from gen::sample_catalogue()
+  std::string output;
+  std::string format;   ///< lammps-dump, extxyz, h5md; "" = from the file name
+  uint64_t atoms = 0;   ///< 0 = the sample's default
   uint64_t seed = 1;
-  double lattice = 0;   ///< Å; 0 = the kind's default
-  std::vector<std::string> species;  ///< override the default element(s)
+  double lattice = 0;   ///< Å; 0 = the kind's default (plain lattices only)
+  std::vector<std::string> species;  ///< override the default element(s) (plain lattices only)
+  uint64_t mem_bytes = 0;            ///< budget for slabs in flight; 0 = 256 MiB
   bool force = false;
 };
 
 struct GenReport {
   uint64_t atoms = 0;
-  std::string crystal_path;  ///< "" for random
-  double lattice = 0;
-  int cells = 0;             ///< cells per axis
+  std::string format;
+  std::string crystal_path;  ///< "" when the sample is not one crystal
+  std::string truth_path;    ///< "" for samples without defects
+  std::array<int64_t, 3> cells{};  ///< cells of the main lattice per axis
+  std::array<double, 3> size{};    ///< box edges, Å
+  uint64_t vacancies = 0;          ///< lattice sites left empty (not counting shapes)
+  std::array<uint64_t, 5> defects{};  ///< atoms of each ground-truth kind (gen::Defect bit order)
 };
 
-/// Kinds and their defaults, for help text.
-std::vector<std::string> gen_kinds();
+/// Help text: the samples, their defaults and parameters.
 std::string gen_help();
 GenReport generate(const GenOptions& opt);
 
