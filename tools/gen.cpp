@@ -171,10 +171,22 @@ class Engine {
     return true;
   }
 
-  uint64_t count(size_t t) const {
-    uint64_t n = 0;
-    for_sites(t, [&](const SiteRef&, const Vec3&, Site st) { n += st == Site::Present; });
-    return n;
+  struct Count {
+    uint64_t atoms = 0;
+    Vec3 lo{1e300, 1e300, 1e300}, hi{-1e300, -1e300, -1e300};  ///< of the displaced atoms
+  };
+  Count count(size_t t) const {
+    Count c;
+    for_sites(t, [&](const SiteRef&, const Vec3& p, Site st) {
+      if (st != Site::Present) return;
+      ++c.atoms;
+      const Vec3 x = p + s_.displacement(p);
+      for (int a = 0; a < 3; ++a) {
+        c.lo[a] = std::min(c.lo[a], x[a]);
+        c.hi[a] = std::max(c.hi[a], x[a]);
+      }
+    });
+    return c;
   }
 
   /// The ground-truth bits of an occupied site.
@@ -188,10 +200,18 @@ class Engine {
     for (int a = 0; a < 3; ++a) near_face |= p[a] < rc || p[a] > s_.size[a] - rc;
     const bool disp = s_.maybe_displaced(p);
     if (!near_face && !disp && s_.interior(r, p, rc)) return f;
+    auto position = [&](const SiteRef& q) {
+      return lat.spec.site_position(static_cast<int>(q.i), static_cast<int>(q.j), static_cast<int>(q.k),
+                                    static_cast<size_t>(q.s));
+    };
     for (const gen::Neighbour& o : s_.neighbours[static_cast<size_t>(r.l)][static_cast<size_t>(r.s)]) {
-      const SiteRef q{r.l, r.i + o.di, r.j + o.dj, r.k + o.dk, o.s};
-      const Vec3 qp = lat.spec.site_position(static_cast<int>(q.i), static_cast<int>(q.j), static_cast<int>(q.k),
-                                             static_cast<size_t>(q.s));
+      SiteRef q{r.l, r.i + o.di, r.j + o.dj, r.k + o.dk, o.s};
+      Vec3 qp = position(q);
+      const int shift = disp ? s_.bond_shift(p, qp) : 0;
+      if (shift != 0) {
+        q.i -= shift;
+        qp = position(q);
+      }
       if (!inside(qp)) {
         f |= gen::kSurface;
         continue;
@@ -199,7 +219,7 @@ class Engine {
       const Site st = s_.state(q, qp);
       if (st == Site::Vacancy) f |= gen::kVacancyNeighbour;
       else if (st == Site::Outside) f |= gen::kSurface;
-      else if (disp && s_.bond_mismatch(p, qp) > s_.displaced_tol) f |= gen::kDisplaced;
+      else if (disp && s_.bond_mismatch(p, qp, shift) > s_.displaced_tol) f |= gen::kDisplaced;
     }
     return f;
   }
@@ -385,11 +405,29 @@ GenReport generate(const GenOptions& opt) {
             throw InternalError("gen: lattices must have orthogonal cells along x, y, z");
       s.neighbours.push_back(neighbours_of(s.lattices[l].spec, s.truth_cutoff));
     }
+    Vec3 lo{}, hi{};
     auto count_all = [&](const std::array<int64_t, 3>& cells) {
       eng.layout(cells);
-      std::vector<uint64_t> c(eng.slabs());
+      std::vector<Engine::Count> c(eng.slabs());
       tbb::parallel_for(size_t(0), c.size(), [&](size_t t) { c[t] = eng.count(t); });
-      return c;
+      std::vector<uint64_t> n;
+      lo = {0, 0, 0};
+      hi = s.size;
+      for (const auto& x : c) {
+        n.push_back(x.atoms);
+        for (int a = 0; a < 3; ++a) {
+          lo[a] = std::min(lo[a], x.lo[a]);
+          hi[a] = std::max(hi[a], x.hi[a]);
+        }
+      }
+      return n;
+    };
+    // The box holds the lattice region and every displaced atom.
+    auto box_of = [&](std::array<bool, 3> periodic) {
+      if (periodic[0] || periodic[1] || periodic[2]) return Box::orthogonal({0, 0, 0}, s.size, periodic);
+      Vec3 top;
+      for (int a = 0; a < 3; ++a) top[a] = std::nextafter(hi[a], 1e300);
+      return Box::orthogonal(lo, top, periodic);
     };
     auto total = [](const std::vector<uint64_t>& c) {
       uint64_t n = 0;
@@ -406,7 +444,7 @@ GenReport generate(const GenOptions& opt) {
       cells = {n, n, n};
       counts = count_all(cells);
       const bool complete = static_cast<double>(n * n * n) * nb == static_cast<double>(N);
-      box = Box::orthogonal({0, 0, 0}, s.size, {true, true, complete});
+      box = box_of({true, true, complete});
     } else {
       // Occupied fraction of the sites: calibrated on a sample of at most
       // ~1M atoms, then refined at full size until within 0.3 %.
@@ -439,7 +477,7 @@ GenReport generate(const GenOptions& opt) {
                    (per_cell * static_cast<double>(cells[0] * cells[1] * cells[2]));
       }
       if (best != last) counts = count_all(best);
-      box = Box::orthogonal({0, 0, 0}, s.size, {false, false, false});
+      box = box_of({false, false, false});
     }
     for (int a = 0; a < 3; ++a) rep.cells[static_cast<size_t>(a)] = s.cells[a];
   }
@@ -461,10 +499,11 @@ GenReport generate(const GenOptions& opt) {
     dump.emplace(opt.output, box, atoms, 0, std::vector<std::string>{"id", "type", "element", "x", "y", "z"});
   } else if (rep.format == "extxyz") {
     xyz.emplace(opt.output);
-    xyz->put(fmt::format("{}\nLattice=\"{} 0 0 0 {} 0 0 0 {}\" Origin=\"0 0 0\" pbc=\"{} {} {}\" "
+    xyz->put(fmt::format("{}\nLattice=\"{} 0 0 0 {} 0 0 0 {}\" Origin=\"{} {} {}\" pbc=\"{} {} {}\" "
                          "Properties=species:S:1:pos:R:3:id:I:1\n",
-                         atoms, s.size[0], s.size[1], s.size[2], box.periodic[0] ? 'T' : 'F',
-                         box.periodic[1] ? 'T' : 'F', box.periodic[2] ? 'T' : 'F'));
+                         atoms, box.edges[0][0], box.edges[1][1], box.edges[2][2], box.origin[0], box.origin[1],
+                         box.origin[2], box.periodic[0] ? 'T' : 'F', box.periodic[1] ? 'T' : 'F',
+                         box.periodic[2] ? 'T' : 'F'));
   } else {
     StoreMeta meta;
     meta.box = box;

@@ -132,18 +132,23 @@ class CuLineDefect : public Sample {
   }
   bool maybe_displaced(const Vec3& p) const override {
     // |grad u| < 2b / (2 pi r): a bond of length d is off by less than the
-    // tolerance beyond r = b d / (pi tol); twice that for safety.
+    // tolerance beyond r = b d / (pi tol); twice that for safety. Bonds
+    // across the cut change partner anywhere along it.
     const double x = p[0] - x0, y = p[1] - y0;
     const double rmax = 2 * b * truth_cutoff / (kPi * displaced_tol);
-    return x * x + y * y < rmax * rmax;
+    return x * x + y * y < rmax * rmax || (x < 0 && std::abs(y) < truth_cutoff + b);
   }
-  double bond_mismatch(const Vec3& p, const Vec3& q) const override {
-    // Across the cut (the half plane x < x0, y = y0) u_x jumps by b, a lattice
-    // vector: the atom there is bonded to the next site over.
+  int bond_shift(const Vec3& p, const Vec3& q) const override {
+    // Across the cut (the half plane x < x0, y = y0) u_x jumps by b, a
+    // lattice vector: the atom there is bonded to the site one cell over.
     const Vec3 d = displacement(q) - displacement(p);
-    double best = norm(d);
-    for (double k : {-1.0, 1.0}) best = std::min(best, norm(d - Vec3{k * b, 0, 0}));
+    int best = 0;
+    for (int k : {-1, 1})
+      if (norm(d - Vec3{k * b, 0, 0}) < norm(d - Vec3{best * b, 0, 0})) best = k;
     return best;
+  }
+  double bond_mismatch(const Vec3& p, const Vec3& q, int shift) const override {
+    return norm(displacement(q) - displacement(p) - Vec3{shift * b, 0, 0});
   }
   bool interior(const SiteRef&, const Vec3&, double) const override { return true; }
 };
@@ -273,7 +278,16 @@ class Cacuo2Spiral : public Sample {
     return tube_distance(p) < rho ? Site::Outside : Site::Present;
   }
   bool interior(const SiteRef&, const Vec3& p, double r) const override {
-    return std::hypot(p[0] - cx, p[1] - cy) < R - r && tube_distance(p) > rho + r;
+    const double rp = std::hypot(p[0] - cx, p[1] - cy);
+    if (rp >= R - r) return false;
+    // tube_distance changes faster than the position near the axis (the
+    // helix height moves with the angle): bound its slope there.
+    // the tube's flat ends (both at angle 0, heights z0 and z1)
+    for (double ze : {z0, z1})
+      if (norm(p - Vec3{cx + rh, cy, ze}) < rho + 2 * r) return false;
+    const double near = std::max(rp - r, 1e-3);
+    const double slope = std::sqrt(1 + std::pow(pitch / (2 * kPi * near), 2)) + 1;
+    return tube_distance(p) > rho + slope * r;
   }
 };
 
@@ -646,7 +660,9 @@ int Sample::species_of(const SiteRef& r, const Vec3&) const {
   return species_index(lattices[static_cast<size_t>(r.l)].spec.basis[static_cast<size_t>(r.s)].species);
 }
 
-double Sample::bond_mismatch(const Vec3& p, const Vec3& q) const { return norm(displacement(q) - displacement(p)); }
+double Sample::bond_mismatch(const Vec3& p, const Vec3& q, int) const {
+  return norm(displacement(q) - displacement(p));
+}
 
 double Sample::site_hash(const SiteRef& r, uint64_t stream) const {
   // 19 bits a cell index, 5 the basis site, 2 the lattice: unique below

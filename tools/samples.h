@@ -84,8 +84,13 @@ class Sample {
   /// skips the bond check there (it is only a speed-up: it must not hide a
   /// displaced atom).
   virtual bool maybe_displaced(const Vec3& p) const { (void)p; return false; }
-  /// Mismatch of the bond p -> q against the perfect bond.
-  virtual double bond_mismatch(const Vec3& p, const Vec3& q) const;
+  /// The atom bonded to p in the direction of lattice neighbour q may be
+  /// another site's: across a dislocation's cut it is the site `shift`
+  /// cells over along x (q's cell i minus shift).
+  virtual int bond_shift(const Vec3& p, const Vec3& q) const { (void)p; (void)q; return 0; }
+  /// Mismatch of the bond p -> q against the perfect bond, for the site q
+  /// that bond_shift() chose.
+  virtual double bond_mismatch(const Vec3& p, const Vec3& q, int shift) const;
   /// True when no site within `r` of `p` can be a Vacancy or Outside (apart
   /// from the box faces, which the generator checks itself); false makes
   /// the generator look.
