@@ -237,6 +237,20 @@ TEST(Gen, DeterministicExactAndPhysical) {
   EXPECT_NE(info.out.find("\"species\": {\"Na\": 501, \"Cl\": 500}"), std::string::npos) << info.out;
 }
 
+TEST(Memory, GenStaysBoundedFor10MillionAtoms) {
+#ifdef MVIS_SANITIZE
+  GTEST_SKIP() << "sanitizer shadow memory makes RSS meaningless";
+#endif
+  TempDir d;
+  // 10^7 atoms are 400 MB of positions, ids and species; a small budget
+  // keeps a few slabs in flight.
+  auto r = run_mvis(fmt::format("--mem 16M gen cu-line-defect --atoms 10000000 -o {}", d.file("big.h5")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_LT(r.max_rss_kb, 100 * 1024) << "peak RSS " << r.max_rss_kb << " KiB";
+  auto st = Store::open(d.file("big.h5"));
+  EXPECT_NEAR(static_cast<double>(st->meta().atoms), 1e7, 1e5);
+}
+
 TEST(Memory, ImportStaysBoundedOnAnInputFarLargerThanMem) {
 #ifdef MVIS_SANITIZE
   GTEST_SKIP() << "sanitizer shadow memory makes RSS meaningless";

@@ -1,0 +1,409 @@
+// The sample generators against their own claims: counts, species ratios,
+// a ground truth consistent with the atoms' geometry, determinism, formats
+// that agree, and bounded memory.
+#include <gtest/gtest.h>
+#include <tbb/global_control.h>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <mutex>
+#include <set>
+#include <unordered_map>
+
+#include "io/crystal.h"
+#include "io/error.h"
+#include "io/reader.h"
+#include "tests/test_util.h"
+#include "tools/gen.h"
+#include "tools/samples.h"
+
+namespace mvis {
+namespace {
+
+using test::TempDir;
+
+struct Atoms {
+  std::vector<int64_t> id;
+  std::vector<std::string> species;
+  std::vector<Vec3> pos;
+  Box box;
+  size_t size() const { return id.size(); }
+};
+
+Atoms load(const std::string& path) {
+  auto r = open_reader(path, ReadOptions{});
+  std::vector<std::tuple<int64_t, int32_t, Vec3>> rows;
+  std::mutex m;
+  r->stream([&](const AtomBatch& b, uint64_t) {
+    std::lock_guard<std::mutex> l(m);
+    for (size_t i = 0; i < b.size(); ++i) rows.emplace_back(b.id[i], b.species[i], b.pos(i));
+  });
+  std::sort(rows.begin(), rows.end(), [](const auto& a, const auto& b) { return std::get<0>(a) < std::get<0>(b); });
+  Atoms a;
+  a.box = r->header().box;
+  for (const auto& [id, sp, p] : rows) {
+    a.id.push_back(id);
+    a.species.push_back(r->species()[static_cast<size_t>(sp)].name);
+    a.pos.push_back(p);
+  }
+  return a;
+}
+
+std::map<int64_t, std::string> load_truth(const std::string& path) {
+  std::map<int64_t, std::string> t;
+  std::istringstream in(test::read_file(path));
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream ls(line);
+    int64_t id;
+    std::string kinds;
+    ls >> id >> kinds;
+    t[id] = kinds;
+  }
+  return t;
+}
+
+bool has(const std::string& kinds, const char* k) {
+  std::istringstream s(kinds);
+  std::string x;
+  while (std::getline(s, x, ','))
+    if (x == k) return true;
+  return false;
+}
+
+/// Uniform grid over the atoms for radius queries.
+class Grid {
+ public:
+  Grid(const std::vector<Vec3>& p, double cell) : p_(p), cell_(cell) {
+    for (size_t i = 0; i < p.size(); ++i) map_[key(p[i])].push_back(i);
+  }
+  template <class F>
+  void near(const Vec3& x, double r, F&& f) const {
+    const int64_t c[3] = {idx(x[0]), idx(x[1]), idx(x[2])};
+    const int64_t reach = static_cast<int64_t>(std::ceil(r / cell_));
+    for (int64_t a = -reach; a <= reach; ++a)
+      for (int64_t b = -reach; b <= reach; ++b)
+        for (int64_t d = -reach; d <= reach; ++d) {
+          auto it = map_.find(pack(c[0] + a, c[1] + b, c[2] + d));
+          if (it == map_.end()) continue;
+          for (size_t j : it->second)
+            if (norm(p_[j] - x) <= r) f(j);
+        }
+  }
+  bool any_within(const Vec3& x, double r) const {
+    bool found = false;
+    near(x, r, [&](size_t) { found = true; });
+    return found;
+  }
+
+ private:
+  int64_t idx(double v) const { return static_cast<int64_t>(std::floor(v / cell_)); }
+  static uint64_t pack(int64_t a, int64_t b, int64_t c) {
+    return (static_cast<uint64_t>(a + (1 << 20)) << 42) | (static_cast<uint64_t>(b + (1 << 20)) << 21) |
+           static_cast<uint64_t>(c + (1 << 20));
+  }
+  uint64_t key(const Vec3& x) const { return pack(idx(x[0]), idx(x[1]), idx(x[2])); }
+  const std::vector<Vec3>& p_;
+  double cell_;
+  std::unordered_map<uint64_t, std::vector<size_t>> map_;
+};
+
+/// The nearest perfect lattice site to x: basis index, position.
+std::pair<size_t, Vec3> nearest_site(const CrystalSpec& spec, const Vec3& x) {
+  double best = 1e300;
+  std::pair<size_t, Vec3> out{0, {}};
+  for (size_t s = 0; s < spec.basis.size(); ++s) {
+    int c[3];
+    for (int a = 0; a < 3; ++a)
+      c[a] = static_cast<int>(std::lround(x[a] / spec.primitive[a][a] - spec.basis[s].fractional[a]));
+    const Vec3 p = spec.site_position(c[0], c[1], c[2], s);
+    if (norm(p - x) < best) {
+      best = norm(p - x);
+      out = {s, p};
+    }
+  }
+  return out;
+}
+
+/// Perfect bond vectors (to sites within rc) from basis site s.
+std::vector<Vec3> bonds_of(const CrystalSpec& spec, size_t s, double rc) {
+  std::vector<Vec3> v;
+  const Vec3 o = spec.site_position(0, 0, 0, s);
+  for (int i = -3; i <= 3; ++i)
+    for (int j = -3; j <= 3; ++j)
+      for (int k = -3; k <= 3; ++k)
+        for (size_t q = 0; q < spec.basis.size(); ++q) {
+          const Vec3 d = spec.site_position(i, j, k, q) - o;
+          if (norm(d) > 1e-9 && norm(d) <= rc) v.push_back(d);
+        }
+  return v;
+}
+
+struct Generated {
+  GenReport rep;
+  Atoms atoms;
+  std::map<int64_t, std::string> truth;
+};
+
+Generated make(const TempDir& d, const std::string& kind, uint64_t atoms, const std::string& ext = ".dump",
+               uint64_t seed = 1) {
+  GenOptions o;
+  o.kind = kind;
+  o.output = d.file(kind + ext);
+  o.atoms = atoms;
+  o.seed = seed;
+  o.force = true;
+  Generated g;
+  g.rep = generate(o);
+  g.atoms = load(o.output);
+  if (!g.rep.truth_path.empty()) g.truth = load_truth(g.rep.truth_path);
+  return g;
+}
+
+std::map<std::string, double> fractions(const Atoms& a) {
+  std::map<std::string, double> f;
+  for (const auto& s : a.species) f[s] += 1.0 / static_cast<double>(a.size());
+  return f;
+}
+
+struct Sizes {
+  const char* name;
+  uint64_t atoms;
+};
+// Scaled down from the paper's sizes so the suite stays quick; the default
+// sizes are checked by CountsAtTheDefaultSize.
+const Sizes kSmall[] = {{"nacl-cracked", 20000},    {"cu-line-defect", 30000},  {"diamond-vacancy", 30000},
+                        {"diamond-a-centers", 40000}, {"graphite-slided", 30000}, {"pd-hydrogen", 30000},
+                        {"cacuo2-spiral", 40000},   {"qdot", 60000},           {"qdot-alloy", 60000}};
+
+/// Checks every truth entry against the atoms and every atom without one:
+/// the truth must neither invent nor miss a defect that the lattice
+/// geometry shows.
+void check_truth(const Generated& g, const std::string& kind) {
+  SCOPED_TRACE(kind);
+  const CrystalSpec spec = read_crystal_toml(g.rep.crystal_path);
+  auto sample = gen::make_sample(kind, {});
+  const double rc = sample->truth_cutoff, tol = sample->displaced_tol;
+  const Atoms& a = g.atoms;
+  Grid grid(a.pos, 2.0);
+  std::vector<bool> inter(a.size(), false);
+  for (size_t i = 0; i < a.size(); ++i) {
+    auto it = g.truth.find(a.id[i]);
+    inter[i] = it != g.truth.end() && has(it->second, "interstitial");
+  }
+  for (const auto& [id, kinds] : g.truth) ASSERT_TRUE(id >= 1 && static_cast<size_t>(id) <= a.size()) << id;
+  // A displacement field moves the far field of the dislocation and the
+  // dot's surroundings too: site-based checks only where it is small.
+  const bool global_field = kind == "cu-line-defect" || kind == "qdot" || kind == "qdot-alloy";
+  std::vector<std::vector<Vec3>> wide, bonded;
+  for (size_t b = 0; b < spec.basis.size(); ++b) {
+    wide.push_back(bonds_of(spec, b, rc + 1.5));
+    bonded.push_back(bonds_of(spec, b, rc));
+  }
+  size_t checked = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    auto it = g.truth.find(a.id[i]);
+    const std::string kinds = it == g.truth.end() ? "" : it->second;
+    const auto [s, site] = nearest_site(spec, a.pos[i]);
+    if (has(kinds, "interstitial")) {
+      ASSERT_GT(norm(site - a.pos[i]), 0.5) << "interstitial " << a.id[i] << " sits on a lattice site";
+      continue;
+    }
+    const bool on_site = norm(site - a.pos[i]) < 0.3;
+    if (has(kinds, "substitutional")) {
+      ASSERT_TRUE(on_site || global_field) << a.id[i];
+      ASSERT_NE(a.species[i], spec.basis[s].species) << "substitutional " << a.id[i] << " has the site's species";
+    } else if (on_site) {
+      ASSERT_EQ(a.species[i], spec.basis[s].species) << a.id[i] << " has the wrong species but no truth entry";
+    }
+    // bonds: the worst mismatch of a bond to a lattice atom. Perfect bonds
+    // a little beyond the cutoff are known too, so an atom that moved into
+    // the shell does not count as a bent bond.
+    const auto& bonds = wide[s];
+    double worst = 0;
+    grid.near(a.pos[i], rc + 2 * tol, [&](size_t j) {
+      if (j == i || inter[j]) return;
+      const Vec3 v = a.pos[j] - a.pos[i];
+      double m = 1e300;
+      for (const Vec3& b : bonds) m = std::min(m, norm(v - b));
+      worst = std::max(worst, m);
+    });
+    if (has(kinds, "displaced")) {
+      ASSERT_GT(worst, 0.5 * tol) << "displaced " << a.id[i] << " has perfect bonds";
+      continue;
+    }
+    ASSERT_LT(worst, 2 * tol) << a.id[i] << " has a bond off by " << worst << " A but is not displaced";
+    // empty neighbour sites, relative to the atom (a far field moves it)
+    ++checked;
+    bool empty = false;
+    for (const Vec3& b : bonded[s]) empty |= !grid.any_within(a.pos[i] + b, 0.3);
+    const bool flagged = has(kinds, "vacancy-neighbour") || has(kinds, "surface");
+    ASSERT_EQ(empty, flagged) << a.id[i] << " (" << kinds << "): an empty neighbour site "
+                              << (empty ? "but no" : "reported but none") << " vacancy/surface entry";
+  }
+  EXPECT_GT(checked, a.size() / 3);
+}
+
+TEST(Gen, CountsWithinOnePercent) {
+  TempDir d;
+  for (const auto& [name, n] : kSmall) {
+    const auto g = make(d, name, n);
+    EXPECT_NEAR(static_cast<double>(g.atoms.size()), static_cast<double>(n), 0.01 * static_cast<double>(n)) << name;
+    EXPECT_EQ(g.rep.atoms, g.atoms.size()) << name;
+  }
+}
+
+TEST(Gen, CountsAtTheDefaultSize) {
+  TempDir d;
+  for (const char* name : {"nacl-cracked", "diamond-vacancy", "diamond-a-centers", "graphite-slided", "pd-hydrogen",
+                           "cacuo2-spiral", "cu-line-defect"}) {
+    GenOptions o;
+    o.kind = name;
+    o.output = d.file("x.h5");
+    o.force = true;
+    const GenReport r = generate(o);
+    const double want = static_cast<double>(gen::sample_info(name).default_atoms);
+    EXPECT_NEAR(static_cast<double>(r.atoms), want, 0.01 * want) << name;
+  }
+}
+
+TEST(Gen, TruthMatchesGeometry) {
+  TempDir d;
+  for (const auto& [name, n] : kSmall) check_truth(make(d, name, n), name);
+}
+
+TEST(Gen, EveryDefectSampleHasItsDefects) {
+  TempDir d;
+  const std::map<std::string, std::vector<int>> expect = {
+      {"nacl-cracked", {0}},   {"cu-line-defect", {0}}, {"diamond-vacancy", {3}}, {"diamond-a-centers", {2}},
+      {"graphite-slided", {0}}, {"pd-hydrogen", {1}},   {"cacuo2-spiral", {4}},   {"qdot", {0, 2}},
+      {"qdot-alloy", {2}}};
+  for (const auto& [name, n] : kSmall) {
+    const auto g = make(d, name, n);
+    for (int k : expect.at(name)) EXPECT_GT(g.rep.defects[static_cast<size_t>(k)], 20u) << name << " kind " << k;
+  }
+}
+
+TEST(Gen, SpeciesRatiosAsDesigned) {
+  TempDir d;
+  auto f = fractions(make(d, "nacl-cracked", 20000).atoms);
+  EXPECT_NEAR(f["Na"], 0.5, 1e-9);
+  EXPECT_NEAR(f["Cl"], 0.5, 1e-9);
+  // A centres: anchors on 1/2 of the sites at 0.005, each a pair of N
+  f = fractions(make(d, "diamond-a-centers", 45005).atoms);
+  EXPECT_NEAR(f["N"], 0.005, 0.0015);
+  // vacancies: 1 % of the sites
+  const auto v = make(d, "diamond-vacancy", 44982);
+  EXPECT_NEAR(static_cast<double>(v.rep.vacancies) / static_cast<double>(v.atoms.size() + v.rep.vacancies), 0.01,
+              0.002);
+  // H/Pd: 4 sites per Pd cell * mean of 0.6 exp(-depth / 0.3 Lz) = 0.6 * 0.3 (1 - e^(-1/0.3))
+  f = fractions(make(d, "pd-hydrogen", 137549).atoms);
+  EXPECT_NEAR(f["H"] / f["Pd"], 0.6 * 0.3 * (1 - std::exp(-1 / 0.3)), 0.01);
+  // zinc blende: anions are half; the dot and wetting layer hold the In
+  const auto q = make(d, "qdot", 300000);
+  f = fractions(q.atoms);
+  EXPECT_NEAR(f["As"], 0.5, 0.002);
+  EXPECT_GT(f["In"], 0.001);
+  f = fractions(make(d, "qdot-alloy", 300000).atoms);
+  EXPECT_NEAR(f["As"], 0.5, 0.002);
+  EXPECT_LT(f["In"], fractions(q.atoms)["In"]);
+  // the sponge: SiO overall from 30 vol% Si in SiO2
+  const auto sp = make(d, "sponge", 200000);
+  f = fractions(sp.atoms);
+  EXPECT_NEAR(f["Si"] / f["O"], 1.0, 0.1);
+}
+
+TEST(Gen, SpongeInterfaceIsTheTruth) {
+  TempDir d;
+  const auto g = make(d, "sponge", 100000);
+  const Atoms& a = g.atoms;
+  std::vector<Vec3> oxygen;
+  for (size_t i = 0; i < a.size(); ++i)
+    if (a.species[i] == "O") oxygen.push_back(a.pos[i]);
+  Grid og(oxygen, 2.0);
+  size_t surface = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    if (a.species[i] != "Si" || og.any_within(a.pos[i], 2.0)) continue;  // oxide Si has O at 1.55 A
+    bool face = false;  // the box faces are surface too
+    for (int k = 0; k < 3; ++k)
+      face |= a.pos[i][k] < a.box.origin[k] + 3 || a.pos[i][k] > a.box.origin[k] + a.box.edges[k][k] - 3;
+    if (face) continue;
+    const bool flagged = g.truth.count(a.id[i]) > 0;
+    surface += flagged;
+    // an interface atom has oxide within cutoff + both gaps + an oxide bond
+    if (flagged) {
+      ASSERT_TRUE(og.any_within(a.pos[i], 2.6 + 1.6 + 2.0)) << a.id[i];
+    } else {
+      ASSERT_FALSE(og.any_within(a.pos[i], 2.6)) << a.id[i] << " touches the oxide but is not flagged";
+    }
+  }
+  EXPECT_GT(surface, 100u);
+}
+
+TEST(Gen, SameSeedSameBytesAnyThreads) {
+  TempDir d;
+  for (const char* name : {"diamond-vacancy", "qdot-alloy", "sponge", "random"}) {
+    GenOptions o;
+    o.kind = name;
+    o.atoms = 30000;
+    o.force = true;
+    o.output = d.file("a.dump");
+    const GenReport ra = generate(o);
+    {
+      tbb::global_control one(tbb::global_control::max_allowed_parallelism, 1);
+      o.output = d.file("b.dump");
+      o.mem_bytes = 1u << 20;  // small groups of slabs
+      generate(o);
+    }
+    o.output = d.file("c.dump");
+    o.seed = 2;
+    generate(o);
+    const std::string a = test::read_file(d.file("a.dump")), b = test::read_file(d.file("b.dump"));
+    EXPECT_EQ(a, b) << name;
+    EXPECT_NE(a, test::read_file(d.file("c.dump"))) << name;
+    if (!ra.truth_path.empty()) {
+      EXPECT_EQ(test::read_file(d.file("a.truth.txt")), test::read_file(d.file("b.truth.txt"))) << name;
+    }
+  }
+}
+
+TEST(Gen, FormatsAgree) {
+  TempDir d;
+  const auto a = make(d, "pd-hydrogen", 20000, ".dump");
+  const auto b = make(d, "pd-hydrogen", 20000, ".xyz");
+  const auto c = make(d, "pd-hydrogen", 20000, ".h5");
+  EXPECT_EQ(a.rep.format, "lammps-dump");
+  EXPECT_EQ(b.rep.format, "extxyz");
+  EXPECT_EQ(c.rep.format, "h5md");
+  ASSERT_EQ(a.atoms.size(), b.atoms.size());
+  ASSERT_EQ(a.atoms.size(), c.atoms.size());
+  for (size_t i = 0; i < a.atoms.size(); ++i) {
+    ASSERT_EQ(a.atoms.id[i], c.atoms.id[i]);
+    ASSERT_EQ(a.atoms.species[i], b.atoms.species[i]);
+    ASSERT_EQ(a.atoms.species[i], c.atoms.species[i]);
+    ASSERT_LT(norm(a.atoms.pos[i] - b.atoms.pos[i]), 1e-9);
+    ASSERT_LT(norm(a.atoms.pos[i] - c.atoms.pos[i]), 1e-6);  // text has 6 decimals
+  }
+  EXPECT_EQ(a.truth, c.truth);
+}
+
+TEST(Gen, RefusesToOverwriteAndRejectsBadOptions) {
+  TempDir d;
+  GenOptions o;
+  o.kind = "nacl-cracked";
+  o.atoms = 5000;
+  o.output = d.file("n.dump");
+  generate(o);
+  EXPECT_THROW(generate(o), UsageError);  // outputs exist
+  o.force = true;
+  o.format = "pdb";
+  EXPECT_THROW(generate(o), UsageError);
+  o.format = "";
+  o.lattice = 5.0;  // fixed for the paper's samples
+  EXPECT_THROW(generate(o), UsageError);
+}
+
+}  // namespace
+}  // namespace mvis
