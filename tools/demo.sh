@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
-# Set-up + build + the main job on a built-in sample: generate a sample,
-# import it into a brick store, summarise it. Results go to out/ (the
-# demo's own folder: its files are replaced on every run).
+# Set-up + build + the main job on built-in samples: generate the paper's
+# ten datasets with their ground truth, import one (the CaCuO2 spiral) into
+# a brick store, summarise. Results go to out/ (the demo's own folder: its
+# files are replaced on every run).
 #
-# Usage: tools/demo.sh [--atoms N]
+# Usage: tools/demo.sh [--atoms N]   (N: atoms of the main sample)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-ATOMS=500000
+ATOMS=199764
 while [ $# -gt 0 ]; do
   case "$1" in
     --atoms) ATOMS="$2"; shift 2 ;;
@@ -20,14 +21,21 @@ cmake --preset release >/dev/null
 cmake --build --preset release -j "$(nproc)"
 MVIS=build/release/tools/mvis
 
-mkdir -p out
-echo "== generate: fcc Cu, $ATOMS atoms"
-$MVIS gen fcc -o out/sample.dump.gz --atoms "$ATOMS" --force
-echo "== import into the brick store, with its crystal spec"
-$MVIS import out/sample.dump.gz -o out/sample.h5 --brick-atoms 65536 --crystal out/sample.dump.crystal.toml --force
+mkdir -p out/samples
+echo "== generate the paper's ten samples (H5MD + crystal spec + ground truth)"
+: > out/samples.txt
+for S in nacl-cracked cu-line-defect diamond-vacancy diamond-a-centers graphite-slided pd-hydrogen \
+         cacuo2-spiral sponge qdot qdot-alloy; do
+  ARGS=()
+  [ "$S" = cacuo2-spiral ] && ARGS=(--atoms "$ATOMS")
+  $MVIS gen "$S" -o "out/samples/$S.h5" "${ARGS[@]}" --force | tee -a out/samples.txt
+done
+echo "== import the CaCuO2 spiral into the brick store, with its crystal spec"
+$MVIS import out/samples/cacuo2-spiral.h5 -o out/sample.h5 --brick-atoms 65536 \
+  --crystal out/samples/cacuo2-spiral.crystal.toml --force
 echo "== export for other tools (extended XYZ, as ASE and OVITO read it)"
 $MVIS export out/sample.h5 --to extxyz -o out/sample.extxyz --force
 echo "== summary"
-$MVIS info out/sample.h5 | tee out/summary.txt
+{ $MVIS info out/sample.h5; echo; echo "Generated samples:"; cat out/samples.txt; } | tee out/summary.txt
 $MVIS info --json out/sample.h5 > out/summary.json
-echo "== done: out/sample.dump.gz, out/sample.dump.crystal.toml, out/sample.h5, out/sample.extxyz, out/summary.txt, out/summary.json"
+echo "== done: out/samples/ (ten samples), out/sample.h5, out/sample.extxyz, out/summary.txt, out/summary.json"
