@@ -1,0 +1,235 @@
+#include "io/mesh.h"
+
+#include <fmt/format.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+
+#include "io/error.h"
+#include "io/h5.h"
+#include "io/store.h"
+#include "io/temp_files.h"
+
+namespace mvis {
+
+namespace {
+
+constexpr char kMagic[8] = {'M', 'V', 'I', 'S', 'B', 'R', 'K', '1'};
+constexpr char kEnd[8] = {'M', 'V', 'I', 'S', 'E', 'N', 'D', '1'};
+
+struct Header {
+  uint64_t tets, faces, owned, dropped;
+  double volume, area;
+};
+
+template <class T>
+void put(FILE* f, const T* p, size_t n, const std::string& path) {
+  if (n && std::fwrite(p, sizeof(T), n, f) != n) throw IoError(fmt::format("{}: write failed (disk full?)", path));
+}
+template <class T>
+bool get(FILE* f, T* p, size_t n) {
+  return n == 0 || std::fread(p, sizeof(T), n, f) == n;
+}
+
+}  // namespace
+
+void write_brick_mesh(const std::string& path, const std::string& params, const BrickMesh& m) {
+  const std::string tmp = path + ".tmp";
+  TempFileGuard guard(tmp);
+  FILE* f = std::fopen(tmp.c_str(), "wb");
+  if (!f) throw IoError(fmt::format("{}: cannot create", tmp));
+  try {
+    put(f, kMagic, 8, tmp);
+    const uint64_t plen = params.size();
+    put(f, &plen, 1, tmp);
+    put(f, params.data(), params.size(), tmp);
+    const Header h{m.tets.size(), m.faces.size(), m.vertex_normals.size(), m.dropped, m.volume, m.area};
+    put(f, &h, 1, tmp);
+    put(f, m.tets.data(), m.tets.size(), tmp);
+    put(f, m.faces.data(), m.faces.size(), tmp);
+    put(f, m.face_normals.data(), m.face_normals.size(), tmp);
+    put(f, m.vertex_normals.data(), m.vertex_normals.size(), tmp);
+    put(f, kEnd, 8, tmp);
+  } catch (...) {
+    std::fclose(f);
+    std::remove(tmp.c_str());
+    throw;
+  }
+  if (std::fclose(f) != 0 || std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw IoError(fmt::format("{}: write failed (disk full?)", path));
+  }
+}
+
+bool read_brick_mesh(const std::string& path, const std::string& params, BrickMesh& m) {
+  FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) return false;
+  bool ok = false;
+  do {
+    char magic[8];
+    uint64_t plen = 0;
+    if (!get(f, magic, 8) || std::memcmp(magic, kMagic, 8) != 0 || !get(f, &plen, 1) || plen > 4096) break;
+    std::string p(plen, '\0');
+    if (!get(f, p.data(), plen) || p != params) break;
+    Header h{};
+    if (!get(f, &h, 1) || h.tets > (1ull << 40) || h.faces > (1ull << 40) || h.owned > (1ull << 40)) break;
+    m.tets.resize(h.tets);
+    m.faces.resize(h.faces);
+    m.face_normals.resize(h.faces);
+    m.vertex_normals.resize(h.owned);
+    m.volume = h.volume;
+    m.area = h.area;
+    m.dropped = h.dropped;
+    if (!get(f, m.tets.data(), h.tets) || !get(f, m.faces.data(), h.faces) ||
+        !get(f, m.face_normals.data(), h.faces) || !get(f, m.vertex_normals.data(), h.owned))
+      break;
+    char end[8];
+    ok = get(f, end, 8) && std::memcmp(end, kEnd, 8) == 0;
+  } while (false);
+  std::fclose(f);
+  return ok;
+}
+
+void commit_mesh(const Store& store, const std::vector<std::string>& files, const std::string& params,
+                 MeshInfo info) {
+  const std::string path = store.path(), tmp = path + ".tmp";
+  const auto& bricks = store.bricks();
+  if (files.size() != bricks.size()) throw InternalError("commit_mesh: one file per brick expected");
+  // Totals first (headers only would do; the files are read twice anyway).
+  std::vector<uint64_t> tet_off, tet_cnt, tri_off, tri_cnt;
+  uint64_t tets = 0, tris = 0;
+  double volume = 0, area = 0;
+  BrickMesh m;
+  for (size_t b = 0; b < files.size(); ++b) {
+    if (!read_brick_mesh(files[b], params, m)) throw IoError(fmt::format("{}: missing or damaged", files[b]));
+    if (m.vertex_normals.size() != bricks[b].count)
+      throw InternalError(fmt::format("brick {}: {} vertex normals for {} atoms", b, m.vertex_normals.size(),
+                                      bricks[b].count));
+    tet_off.push_back(tets);
+    tet_cnt.push_back(m.tets.size());
+    tri_off.push_back(tris);
+    tri_cnt.push_back(m.faces.size());
+    tets += m.tets.size();
+    tris += m.faces.size();
+    volume += m.volume;
+    area += m.area;
+  }
+  info.tets = tets;
+  info.triangles = tris;
+  info.volume = volume;
+  info.area = area;
+
+  TempFileGuard guard(tmp);
+  std::error_code ec;
+  std::filesystem::copy_file(path, tmp, std::filesystem::copy_options::overwrite_existing, ec);
+  if (ec) throw IoError(fmt::format("{}: cannot copy the store ({})", tmp, ec.message()));
+  try {
+    h5::Lock lock;
+    h5::Id file = h5::check(H5Fopen(tmp.c_str(), H5F_ACC_RDWR, H5P_DEFAULT), tmp + ": open");
+    h5::Id mv = h5::open_group(file, "mvis");
+    for (const char* g : {"tetra", "surface", "stages/tetra", "stages/surface"})
+      if (h5::exists(mv, g)) h5::check(H5Ldelete(mv, g, H5P_DEFAULT), std::string("delete /mvis/") + g);
+    h5::Id tg = h5::create_group(mv, "tetra");
+    h5::Id sg = h5::create_group(mv, "surface");
+    for (hid_t g : {tg.get(), sg.get()}) {
+      h5::write_attr(g, "params", params);
+      h5::write_attr(g, "alpha", info.alpha);
+      h5::write_attr(g, "alpha_rule", info.alpha_rule);
+      h5::write_attr(g, "halo", info.halo);
+      h5::write_attr(g, "dropped_duplicates", static_cast<int64_t>(info.dropped));
+    }
+    h5::write_attr(tg, "volume", volume);
+    h5::write_attr(sg, "area", area);
+    const hsize_t chunk = 1u << 14;
+    {
+      h5::ChunkedWriter cells(tg, "cells", H5T_NATIVE_INT64, 8, tets, 4, chunk);
+      h5::ChunkedWriter tri(sg, "triangles", H5T_NATIVE_INT64, 8, tris, 3, chunk);
+      h5::ChunkedWriter nrm(sg, "normals", H5T_NATIVE_FLOAT, 4, tris, 3, chunk);
+      h5::ChunkedWriter vn(sg, "vertex_normals", H5T_NATIVE_FLOAT, 4, store.meta().atoms, 3, chunk);
+      for (size_t b = 0; b < files.size(); ++b) {
+        read_brick_mesh(files[b], params, m);
+        cells.append(m.tets.data(), m.tets.size());
+        tri.append(m.faces.data(), m.faces.size());
+        nrm.append(m.face_normals.data(), m.faces.size());
+        vn.append(m.vertex_normals.data(), m.vertex_normals.size());
+        for (auto* w : {&cells, &tri, &nrm, &vn}) h5::ChunkedWriter::write_group({w}, w->ready());
+      }
+      for (auto* w : {&cells, &tri, &nrm, &vn}) {
+        w->finish();
+        h5::ChunkedWriter::write_group({w}, w->ready());
+        w->close();
+      }
+    }
+    const hsize_t nb = bricks.size();
+    h5::write_small(tg, "brick_offset", H5T_NATIVE_UINT64, {nb}, tet_off.data());
+    h5::write_small(tg, "brick_count", H5T_NATIVE_UINT64, {nb}, tet_cnt.data());
+    h5::write_small(sg, "brick_offset", H5T_NATIVE_UINT64, {nb}, tri_off.data());
+    h5::write_small(sg, "brick_count", H5T_NATIVE_UINT64, {nb}, tri_cnt.data());
+    h5::Id st = h5::open_group(mv, "stages");
+    std::vector<uint8_t> done(nb, 1);
+    for (const char* s : {"tetra", "surface"}) {
+      h5::Id g = h5::create_group(st, s);
+      h5::write_small(g, "status", H5T_NATIVE_UINT8, {nb}, done.data());
+    }
+    h5::check(H5Fflush(file, H5F_SCOPE_GLOBAL), tmp + ": flush");
+  } catch (const IoError&) {
+    std::remove(tmp.c_str());
+    throw;
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw IoError(fmt::format("{}: cannot rename into place", path));
+  }
+}
+
+namespace {
+
+MeshInfo read_info(hid_t tg, hid_t sg) {
+  MeshInfo i;
+  i.alpha = h5::read_attr_double(tg, "alpha");
+  i.alpha_rule = h5::read_attr_string(tg, "alpha_rule");
+  i.halo = h5::read_attr_double(tg, "halo");
+  i.volume = h5::read_attr_double(tg, "volume");
+  i.area = h5::read_attr_double(sg, "area");
+  i.dropped = static_cast<uint64_t>(h5::read_attr_int(tg, "dropped_duplicates"));
+  return i;
+}
+
+}  // namespace
+
+bool read_mesh_info(const std::string& path, MeshInfo& info) {
+  h5::Lock lock;
+  h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
+  if (!h5::exists(file, "/mvis/tetra/cells") || !h5::exists(file, "/mvis/surface/triangles")) return false;
+  h5::Id tg = h5::open_group(file, "/mvis/tetra"), sg = h5::open_group(file, "/mvis/surface");
+  info = read_info(tg, sg);
+  for (auto c : h5::read_all<uint64_t>(tg, "brick_count", H5T_NATIVE_UINT64)) info.tets += c;
+  for (auto c : h5::read_all<uint64_t>(sg, "brick_count", H5T_NATIVE_UINT64)) info.triangles += c;
+  return true;
+}
+
+Mesh read_mesh(const std::string& path) {
+  Mesh m;
+  if (!read_mesh_info(path, m.info))
+    throw InputError(fmt::format("{}: no mesh yet; run 'mvis prep {}' first", path, path));
+  h5::Lock lock;
+  h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
+  auto rows = [&](const char* name, hid_t type, auto& out, size_t cols) {
+    using T = typename std::decay_t<decltype(out)>::value_type::value_type;
+    std::vector<hsize_t> dims;
+    auto flat = h5::read_all<T>(file, name, type, &dims);
+    out.resize(flat.size() / cols);
+    std::memcpy(out.data(), flat.data(), flat.size() * sizeof(T));
+  };
+  rows("/mvis/tetra/cells", H5T_NATIVE_INT64, m.tets, 4);
+  rows("/mvis/surface/triangles", H5T_NATIVE_INT64, m.triangles, 3);
+  rows("/mvis/surface/normals", H5T_NATIVE_FLOAT, m.normals, 3);
+  rows("/mvis/surface/vertex_normals", H5T_NATIVE_FLOAT, m.vertex_normals, 3);
+  m.tet_brick_offset = h5::read_all<uint64_t>(file, "/mvis/tetra/brick_offset", H5T_NATIVE_UINT64);
+  m.tet_brick_count = h5::read_all<uint64_t>(file, "/mvis/tetra/brick_count", H5T_NATIVE_UINT64);
+  return m;
+}
+
+}  // namespace mvis

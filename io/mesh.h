@@ -1,0 +1,68 @@
+/// @file mesh.h
+/// @brief Where the prep stages keep their results. While `mvis prep`
+/// runs, each finished brick writes a small binary file into `STORE.prep/`
+/// (under a temporary name, renamed when complete), so a killed run - even
+/// `kill -9` - resumes with the bricks it finished, and the store itself is
+/// never open for writing mid-run. When every brick is done the results
+/// are merged: the store is copied to `STORE.tmp`, the mesh datasets are
+/// added there and the copy is renamed over the store.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "io/box.h"
+
+namespace mvis {
+
+class Store;
+
+struct BrickMesh {
+  std::vector<std::array<int64_t, 4>> tets;   ///< store rows, ascending per tet
+  std::vector<std::array<int64_t, 3>> faces;  ///< surface triangles, outward (counter-clockwise)
+  std::vector<std::array<float, 3>> face_normals;    ///< unit, per face
+  std::vector<std::array<float, 3>> vertex_normals;  ///< area-weighted, unit (or 0), per owned atom
+  double volume = 0, area = 0;
+  uint64_t dropped = 0;                       ///< duplicate atoms left out of this brick
+};
+
+/// Writes `path` (via `path.tmp`); `params` identifies the settings, so a
+/// file made with other settings is not reused. @throws IoError.
+void write_brick_mesh(const std::string& path, const std::string& params, const BrickMesh& m);
+/// False when the file is missing, incomplete or made with other params.
+bool read_brick_mesh(const std::string& path, const std::string& params, BrickMesh& m);
+
+struct MeshInfo {
+  uint64_t tets = 0, triangles = 0;
+  double volume = 0;  ///< Å^3, sum over kept tets
+  double area = 0;    ///< Å^2, sum over surface triangles
+  double alpha = 0;   ///< inf = none (convex hull)
+  std::string alpha_rule;  ///< "none", "given", or how auto chose it
+  double halo = 0;
+  uint64_t dropped = 0;    ///< duplicate atoms left out
+};
+
+/// Merges the per-brick files (in brick order) into the store as
+/// /mvis/tetra/{cells,brick_offset,brick_count}, /mvis/surface/{triangles,
+/// normals,vertex_normals,brick_offset,brick_count} and stage status.
+/// @throws IoError.
+void commit_mesh(const Store& store, const std::vector<std::string>& brick_files, const std::string& params,
+                 MeshInfo info);
+
+/// The mesh of a store (all of it; for export, tests and small samples).
+struct Mesh {
+  std::vector<std::array<int64_t, 4>> tets;
+  std::vector<std::array<int64_t, 3>> triangles;
+  std::vector<std::array<float, 3>> normals;         ///< per triangle
+  std::vector<std::array<float, 3>> vertex_normals;  ///< per atom (zero off the surface)
+  std::vector<uint64_t> tet_brick_offset, tet_brick_count;
+  MeshInfo info;
+};
+/// @throws InputError when the store has no mesh (say which prep to run).
+Mesh read_mesh(const std::string& store_path);
+/// Just the summary attributes; false when there is no mesh.
+bool read_mesh_info(const std::string& store_path, MeshInfo& info);
+
+}  // namespace mvis

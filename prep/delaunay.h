@@ -1,0 +1,58 @@
+/// @file delaunay.h
+/// @brief Per-brick Delaunay tetrahedralization with the stitching rules of
+/// DESIGN.md: a brick's atoms plus a halo go into CGAL's
+/// Delaunay_triangulation_3 (exact predicates, symbolic perturbation, so
+/// cospherical lattices are split the same way in every brick); the tets
+/// whose lowest-id vertex the brick owns are kept when certified globally
+/// Delaunay, filtered by circumradius, and their faces not shared with
+/// another kept tet form the surface. The only translation unit with CGAL.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+#include "io/box.h"
+
+namespace mvis {
+
+struct LocalInput {
+  std::vector<Vec3> pos;     ///< the brick's atoms first, then its halo
+  std::vector<int64_t> row;  ///< global row of each atom (the vertex id)
+  std::vector<int64_t> id;   ///< input atom id (which duplicate is dropped)
+  size_t owned = 0;          ///< pos[0, owned) are the brick's own atoms
+  Vec3 lo{}, hi{};           ///< the brick's region
+  double halo = 0;           ///< width of the halo that was loaded
+  Vec3 all_lo{}, all_hi{};   ///< bounds of every atom of the sample
+  double alpha = std::numeric_limits<double>::infinity();  ///< inf = keep all (convex hull)
+  bool merge_duplicates = false;
+};
+
+using Tet = std::array<int64_t, 4>;   ///< rows, ascending
+using Tri = std::array<int64_t, 3>;   ///< rows, smallest first, counter-clockwise seen from outside
+
+struct LocalResult {
+  std::vector<Tet> tets;       ///< kept tets this brick owns, sorted
+  std::vector<Tri> faces;      ///< surface faces of those tets, sorted
+  std::vector<std::array<float, 3>> face_normals;    ///< per face
+  std::vector<std::array<float, 3>> vertex_normals;  ///< per owned atom: area-weighted, unit or 0
+  double volume = 0, area = 0;  ///< of the owned tets and faces
+  size_t uncertified = 0;      ///< needed tets or hull faces the halo cannot certify
+  int dimension = 3;           ///< of the local point set
+  /// Coincident atoms: (kept id, duplicate id) pairs among the owned atoms.
+  std::vector<std::pair<int64_t, int64_t>> duplicates;
+  size_t dropped = 0;          ///< owned duplicates dropped (merge_duplicates)
+};
+
+LocalResult triangulate_local(const LocalInput& in);
+
+/// One Delaunay triangulation of all points, the finite cells as sorted
+/// index quadruples (sorted list): the oracle the stitched mesh must equal.
+std::vector<Tet> global_delaunay(const std::vector<Vec3>& points);
+
+/// Median distance to the nearest other point (over the Delaunay edges of
+/// the points); 0 for fewer than two points.
+double median_nearest_distance(const std::vector<Vec3>& points);
+
+}  // namespace mvis

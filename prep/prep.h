@@ -1,0 +1,40 @@
+/// @file prep.h
+/// @brief `mvis prep`: the stages tetra and surface over every brick of a
+/// store. Bricks run in parallel (TBB), each loading its atoms and a halo
+/// through stream/, triangulating, certifying and writing its result to
+/// STORE.prep/; a rerun reuses finished bricks, and the merged mesh is
+/// written into the store at the end (see io/mesh.h).
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "io/mesh.h"
+
+namespace mvis {
+
+struct PrepOptions {
+  std::string store;
+  std::string alpha = "auto";  ///< auto, none, or a radius in Å
+  bool merge_duplicates = false;
+  uint64_t mem_bytes = 2ull << 30;
+  bool keep_work = false;       ///< keep STORE.prep/ after the merge
+};
+
+struct PrepReport {
+  MeshInfo mesh;
+  size_t bricks = 0, reused = 0, widened = 0;
+  bool already_done = false;
+  double nearest = 0;  ///< median nearest-neighbour distance (auto)
+};
+
+/// @throws UsageError (bad --alpha), InputError (degenerate input: too few
+/// atoms, coplanar, coincident atoms; a brick that cannot be certified),
+/// IoError.
+PrepReport run_prep(const PrepOptions& opt);
+
+/// The alpha rule of `--alpha auto`: this many median nearest-neighbour
+/// distances.
+constexpr double kAutoAlphaFactor = 2.0;
+
+}  // namespace mvis
