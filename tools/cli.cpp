@@ -25,6 +25,8 @@
 #include "stream/reduce.h"
 #include "tools/gen.h"
 #include "io/json.h"
+#include "io/mesh.h"
+#include "prep/prep.h"
 
 #ifndef MVIS_VERSION
 #define MVIS_VERSION "0.0.0"
@@ -52,6 +54,8 @@ int64_t parse_frame(const std::string& s) {
   }
   throw UsageError(fmt::format("--frame: '{}' is not a frame (use a 0-based number, first or last)", s));
 }
+
+double box_volume(const Box& b) { return std::abs(det(b.edges)); }
 
 void json_vec(JsonWriter& j, const Vec3& v) {
   j.begin_array();
@@ -101,6 +105,7 @@ struct InfoData {
   int64_t timestep = 0;
   std::string units;
   std::string params;
+  std::optional<MeshInfo> mesh;
 };
 
 void print_info(const InfoData& d, bool json) {
@@ -128,6 +133,20 @@ void print_info(const InfoData& d, bool json) {
     j.end_object();
     j.key("timestep").value(d.timestep);
     j.key("units").value(d.units);
+    if (d.mesh) {
+      const MeshInfo& m = *d.mesh;
+      j.key("mesh").begin_object();
+      j.key("tets").value(m.tets);
+      j.key("surface_triangles").value(m.triangles);
+      j.key("volume").value(m.volume);
+      j.key("surface_area").value(m.area);
+      j.key("volume_fraction").value(m.volume / box_volume(d.box));
+      j.key("alpha").value(std::isfinite(m.alpha) ? fmt::format("{}", m.alpha) : std::string("none"));
+      j.key("alpha_rule").value(m.alpha_rule);
+      j.key("halo").value(m.halo);
+      j.key("dropped_duplicates").value(m.dropped);
+      j.end_object();
+    }
     if (d.crystal) {
       j.key("crystal").begin_object();
       j.key("name").value(d.crystal->name);
@@ -162,6 +181,16 @@ void print_info(const InfoData& d, bool json) {
     for (const auto& [n, s] : d.stages) st += fmt::format("{}{} {}", st.empty() ? "" : ", ", n, to_string(s));
     fmt::print("stages:    {}\n", st);
   }
+  if (d.mesh) {
+    const MeshInfo& m = *d.mesh;
+    fmt::print("mesh:      {} tets, {} surface triangles\n", m.tets, m.triangles);
+    fmt::print("volume:    {:.6g} A^3 ({:.4g} of the box; porosity {:.4g})\n", m.volume, m.volume / box_volume(d.box),
+               1 - m.volume / box_volume(d.box));
+    fmt::print("surface:   {:.6g} A^2 ({:.4g} A^-1 per solid volume)\n", m.area, m.area / m.volume);
+    fmt::print("alpha:     {} ({}), halo {:.4g} A\n", std::isfinite(m.alpha) ? fmt::format("{:.6g} A", m.alpha) : "none",
+               m.alpha_rule, m.halo);
+    if (m.dropped) fmt::print("dropped:   {} coincident atoms (--merge-duplicates)\n", m.dropped);
+  }
 }
 
 InfoData info_store(const std::string& path) {
@@ -182,6 +211,8 @@ InfoData info_store(const std::string& path) {
   d.timestep = m.timestep;
   d.units = m.units;
   d.params = m.params_json;
+  MeshInfo mi;
+  if (read_mesh_info(path, mi)) d.mesh = mi;
   return d;
 }
 
@@ -256,6 +287,18 @@ int run_cli(int argc, char** argv) {
   gen_cmd->add_option("--species", gen_species, "Element(s) to use, comma separated (plain lattices; rocksalt: cation,anion)");
   gen_cmd->add_flag("--force", gen.force, "Overwrite existing outputs");
   gen_cmd->footer(gen_help());
+
+  // prep
+  PrepOptions prep;
+  auto* prep_cmd = app.add_subcommand("prep", "Tetrahedralize a store and extract its surface (stages tetra, surface)");
+  prep_cmd->add_option("store", prep.store, "Brick store made by mvis import")->required();
+  prep_cmd->add_option("--alpha", prep.alpha,
+                       "Drop tets with circumradius > R: auto (2 x median nearest-neighbour distance), none "
+                       "(keep the convex hull) or R in Angstrom")
+      ->capture_default_str();
+  prep_cmd->add_flag("--merge-duplicates", prep.merge_duplicates,
+                     "Drop coincident atoms (all but the lowest id) instead of stopping");
+  prep_cmd->add_flag("--keep-work", prep.keep_work, "Keep the per-brick results in STORE.prep/ after the merge");
 
   // import
   ImportOptions imp;
@@ -361,6 +404,20 @@ int run_cli(int argc, char** argv) {
         fmt::print("ground truth: {} (displaced {}, interstitial {}, substitutional {}, vacancy-neighbour {}, "
                    "surface {}; {} empty sites)\n",
                    r.truth_path, r.defects[0], r.defects[1], r.defects[2], r.defects[3], r.defects[4], r.vacancies);
+    }
+    return 0;
+  }
+
+  if (app.got_subcommand(prep_cmd)) {
+    prep.mem_bytes = mem;
+    const PrepReport r = run_prep(prep);
+    if (!g.quiet) {
+      if (r.already_done) fmt::print("{}: tetra and surface already done with these settings\n", prep.store);
+      fmt::print("{}: {} tets, {} surface triangles, volume {:.6g} A^3, area {:.6g} A^2 ({} bricks, {} reused, "
+                 "{} widened halos)\n",
+                 prep.store, r.mesh.tets, r.mesh.triangles, r.mesh.volume, r.mesh.area, r.bricks, r.reused,
+                 r.widened);
+      if (r.mesh.dropped) fmt::print("dropped {} coincident atoms\n", r.mesh.dropped);
     }
     return 0;
   }
