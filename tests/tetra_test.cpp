@@ -1,0 +1,274 @@
+// mvis prep: the stitched mesh against one global CGAL Delaunay
+// triangulation, mesh validity on lattices with vacancies and a cavity,
+// independence of brick size and threads, resume after kill -9, and
+// degenerate input.
+#include <gtest/gtest.h>
+#include <signal.h>
+
+#include <algorithm>
+#include <chrono>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <set>
+#include <thread>
+
+#include "io/error.h"
+#include "io/mesh.h"
+#include "io/store.h"
+#include "prep/delaunay.h"
+#include "tests/test_util.h"
+
+namespace mvis {
+namespace {
+
+using test::run_mvis;
+using test::TempDir;
+
+struct Loaded {
+  std::vector<int64_t> id;  ///< per row
+  std::vector<Vec3> pos;    ///< per row
+  Mesh mesh;
+};
+
+Loaded load(const std::string& store) {
+  Loaded l;
+  auto st = Store::open(store);
+  AtomBatch b;
+  st->read_atoms(0, st->meta().atoms, b, false);
+  l.id = b.id;
+  for (size_t i = 0; i < b.size(); ++i) l.pos.push_back(b.pos(i));
+  l.mesh = read_mesh(store);
+  return l;
+}
+
+/// Tets as sorted atom-id quadruples (rows depend on the brick layout).
+std::set<std::array<int64_t, 4>> tets_by_id(const Loaded& l) {
+  std::set<std::array<int64_t, 4>> s;
+  for (const auto& t : l.mesh.tets) {
+    std::array<int64_t, 4> q{l.id[static_cast<size_t>(t[0])], l.id[static_cast<size_t>(t[1])],
+                             l.id[static_cast<size_t>(t[2])], l.id[static_cast<size_t>(t[3])]};
+    std::sort(q.begin(), q.end());
+    s.insert(q);
+  }
+  return s;
+}
+
+/// Oriented triangles by id, rotated to start at the smallest id.
+std::set<std::array<int64_t, 3>> tris_by_id(const Loaded& l) {
+  std::set<std::array<int64_t, 3>> s;
+  for (const auto& t : l.mesh.triangles) {
+    std::array<int64_t, 3> q{l.id[static_cast<size_t>(t[0])], l.id[static_cast<size_t>(t[1])],
+                             l.id[static_cast<size_t>(t[2])]};
+    std::rotate(q.begin(), std::min_element(q.begin(), q.end()), q.end());
+    s.insert(q);
+  }
+  return s;
+}
+
+void make_store(const TempDir& d, const std::string& gen_args, const std::string& name, int brick_atoms) {
+  const std::string dump = d.file(name + ".dump");
+  if (!std::filesystem::exists(dump)) {
+    ASSERT_EQ(run_mvis(fmt::format("gen {} -o {} --force", gen_args, dump)).code, 0);
+  }
+  auto r = run_mvis(fmt::format("import {} -o {} --brick-atoms {} --force", dump, d.file(name + ".h5"), brick_atoms));
+  ASSERT_EQ(r.code, 0) << r.err;
+}
+
+std::string prep(const TempDir& d, const std::string& name, const std::string& args, const std::string& pre = "") {
+  auto r = run_mvis(fmt::format("{} prep {} {}", pre, d.file(name + ".h5"), args));
+  EXPECT_EQ(r.code, 0) << r.err;
+  return r.err;
+}
+
+/// Every face of a tet is shared by exactly two tets or is a surface
+/// triangle (exactly one tet, listed once with the tet on its inner side);
+/// no tet is flat; the surface is closed and consistently oriented (each
+/// directed edge once, its reverse once).
+void check_mesh(const Loaded& l) {
+  std::map<std::array<int64_t, 3>, int> faces;
+  for (const auto& t : l.mesh.tets) {
+    const Vec3 a = l.pos[static_cast<size_t>(t[0])];
+    const double v = dot(l.pos[static_cast<size_t>(t[1])] - a,
+                         cross(l.pos[static_cast<size_t>(t[2])] - a, l.pos[static_cast<size_t>(t[3])] - a));
+    ASSERT_GT(std::abs(v), 1e-9) << "flat tet";
+    for (int i = 0; i < 4; ++i) {
+      std::array<int64_t, 3> f;
+      for (int j = 0, m = 0; j < 4; ++j)
+        if (j != i) f[static_cast<size_t>(m++)] = t[static_cast<size_t>(j)];
+      ++faces[f];
+    }
+  }
+  std::set<std::array<int64_t, 3>> boundary;
+  for (const auto& [f, n] : faces) {
+    ASSERT_LE(n, 2) << "a face shared by " << n << " tets";
+    if (n == 1) boundary.insert(f);
+  }
+  std::set<std::array<int64_t, 3>> surf;
+  std::map<std::pair<int64_t, int64_t>, int> edges;
+  for (const auto& t : l.mesh.triangles) {
+    std::array<int64_t, 3> s = t;
+    std::sort(s.begin(), s.end());
+    ASSERT_TRUE(surf.insert(s).second) << "surface triangle listed twice";
+    for (int e = 0; e < 3; ++e) ++edges[{t[static_cast<size_t>(e)], t[static_cast<size_t>((e + 1) % 3)]}];
+  }
+  ASSERT_EQ(surf, boundary) << "surface != faces with one tet";
+  // closed: every edge shared by an even number of triangles, as many
+  // running one way as the other (an alpha surface may pinch at an edge)
+  for (const auto& [e, n] : edges) {
+    auto back = edges.find({e.second, e.first});
+    ASSERT_TRUE(back != edges.end() && back->second == n) << "open or inconsistently oriented surface";
+  }
+}
+
+TEST(Tetra, RandomPointsEqualOneGlobalDelaunay) {
+  TempDir d;
+  make_store(d, "random --atoms 6000 --seed 5", "r", 6000);
+  prep(d, "r", "--alpha none");
+  const Loaded one = load(d.file("r.h5"));
+  // the oracle: CGAL on every point at once
+  std::set<std::array<int64_t, 4>> oracle;
+  for (const auto& t : global_delaunay(one.pos)) {
+    std::array<int64_t, 4> q;
+    for (int i = 0; i < 4; ++i) q[static_cast<size_t>(i)] = one.id[static_cast<size_t>(t[static_cast<size_t>(i)])];
+    std::sort(q.begin(), q.end());
+    oracle.insert(q);
+  }
+  EXPECT_EQ(tets_by_id(one), oracle);
+  check_mesh(one);
+  for (int bricks : {600, 1500}) {
+    for (const char* threads : {"--threads 1", "--threads 2"}) {
+      make_store(d, "", "r", bricks);
+      prep(d, "r", "--alpha none", threads);
+      const Loaded l = load(d.file("r.h5"));
+      EXPECT_GT(l.mesh.tet_brick_count.size(), 2u);
+      EXPECT_EQ(tets_by_id(l), oracle) << bricks << " atoms per brick, " << threads;
+      EXPECT_EQ(tris_by_id(l), tris_by_id(one)) << bricks;
+    }
+  }
+}
+
+TEST(Tetra, LatticesWithVacanciesAndACavity) {
+  TempDir d;
+  for (const char* sample : {"diamond-vacancy --atoms 12000", "cacuo2-spiral --atoms 30000"}) {
+    SCOPED_TRACE(sample);
+    make_store(d, sample, "s", 100000);
+    prep(d, "s", "");
+    const Loaded whole = load(d.file("s.h5"));
+    check_mesh(whole);
+    EXPECT_GT(whole.mesh.tets.size(), 4 * whole.pos.size());
+    for (int bricks : {1500, 4000}) {
+      make_store(d, "", "s", bricks);
+      prep(d, "s", "", "--threads 2");
+      const Loaded l = load(d.file("s.h5"));
+      check_mesh(l);
+      EXPECT_EQ(tets_by_id(l), tets_by_id(whole)) << bricks;
+      EXPECT_EQ(tris_by_id(l), tris_by_id(whole)) << bricks;
+      EXPECT_NEAR(l.mesh.info.volume, whole.mesh.info.volume, 1e-9 * whole.mesh.info.volume);
+      EXPECT_NEAR(l.mesh.info.area, whole.mesh.info.area, 1e-9 * whole.mesh.info.area);
+    }
+    std::filesystem::remove(d.file("s.dump"));
+  }
+}
+
+TEST(Tetra, CavityHasItsOwnClosedSurface) {
+  // The spiral's surface has two components: the outside and the cavity.
+  TempDir d;
+  make_store(d, "cacuo2-spiral --atoms 30000", "s", 5000);
+  prep(d, "s", "");
+  const Loaded l = load(d.file("s.h5"));
+  std::map<int64_t, int64_t> parent;
+  std::function<int64_t(int64_t)> find = [&](int64_t x) {
+    auto it = parent.find(x);
+    if (it == parent.end() || it->second == x) return parent[x] = x;
+    return parent[x] = find(it->second);
+  };
+  for (const auto& t : l.mesh.triangles)
+    for (int e = 1; e < 3; ++e) parent[find(t[static_cast<size_t>(e)])] = find(t[0]);
+  std::set<int64_t> roots;
+  for (const auto& t : l.mesh.triangles) roots.insert(find(t[0]));
+  EXPECT_EQ(roots.size(), 2u);
+  // a solid of revolution minus a tube: less than the cylinder
+  auto st = Store::open(d.file("s.h5"));
+  const Box& b = st->meta().box;
+  const double R = 0.48 * b.edges[0][0];
+  EXPECT_LT(l.mesh.info.volume, 3.1416 * R * R * b.edges[2][2]);
+  EXPECT_GT(l.mesh.info.volume, 0.7 * 3.1416 * R * R * b.edges[2][2]);
+}
+
+TEST(Tetra, SameBytesForOneAndTwoThreads) {
+  TempDir d;
+  make_store(d, "nacl-cracked --atoms 8000", "a", 1000);
+  std::filesystem::copy_file(d.file("a.h5"), d.file("b.h5"));
+  prep(d, "a", "", "--threads 1");
+  prep(d, "b", "", "--threads 2");
+  EXPECT_EQ(test::read_file(d.file("a.h5")), test::read_file(d.file("b.h5")));
+  // a rerun is a no-op
+  EXPECT_NE(run_mvis(fmt::format("prep {}", d.file("a.h5"))).out.find("already done"), std::string::npos);
+}
+
+TEST(Tetra, ResumesAfterKill9) {
+  TempDir d;
+  make_store(d, "random --atoms 150000 --seed 2", "r", 5000);
+  std::filesystem::copy_file(d.file("r.h5"), d.file("ref.h5"));
+  prep(d, "ref", "--alpha 3", "--threads 2");
+  const std::string work = d.file("r.h5") + ".prep";
+  const std::string cmd = fmt::format("exec {} --threads 1 -q prep {} --alpha 3", MVIS_BIN, d.file("r.h5"));
+  const pid_t pid = fork();
+  if (pid == 0) {
+    execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  // kill once a few bricks are on disk
+  for (int i = 0; i < 600; ++i) {
+    size_t n = 0;
+    if (std::filesystem::exists(work))
+      for (const auto& e : std::filesystem::directory_iterator(work)) n += e.path().extension() == ".bin";
+    if (n >= 3) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  kill(pid, SIGKILL);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  ASSERT_TRUE(WIFSIGNALED(status)) << "prep finished before it could be killed";
+  auto r = run_mvis(fmt::format("prep {} --alpha 3", d.file("r.h5")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(r.out.find(" 0 reused"), std::string::npos) << r.out;
+  const Loaded a = load(d.file("r.h5")), b = load(d.file("ref.h5"));
+  EXPECT_EQ(tets_by_id(a), tets_by_id(b));
+  EXPECT_EQ(tris_by_id(a), tris_by_id(b));
+  EXPECT_FALSE(std::filesystem::exists(work));
+}
+
+TEST(Tetra, DegenerateInputIsAClearError) {
+  TempDir d;
+  // coincident atoms
+  test::write_file(d.file("dup.xyz"),
+                   "6\nProperties=species:S:1:pos:R:3\nCu 0 0 0\nCu 1 0 0\nCu 0 1 0\nCu 0 0 1\nCu 1 1 1\nCu 1 0 0\n");
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {}", d.file("dup.xyz"), d.file("dup.h5"))).code, 0);
+  auto r = run_mvis(fmt::format("prep {} --alpha none", d.file("dup.h5")));
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("coincident atoms (ids 2 = 6)"), std::string::npos) << r.err;
+  r = run_mvis(fmt::format("prep {} --alpha none --merge-duplicates", d.file("dup.h5")));
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("dropped 1 coincident atoms"), std::string::npos) << r.out;
+  // too few, coplanar
+  test::write_file(d.file("few.xyz"), "3\nProperties=species:S:1:pos:R:3\nCu 0 0 0\nCu 1 0 0\nCu 0 1 0\n");
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {}", d.file("few.xyz"), d.file("few.h5"))).code, 0);
+  r = run_mvis(fmt::format("prep {}", d.file("few.h5")));
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("at least 4"), std::string::npos) << r.err;
+  test::write_file(d.file("flat.xyz"),
+                   "5\nProperties=species:S:1:pos:R:3\nCu 0 0 0\nCu 1 0 0\nCu 0 1 0\nCu 1 1 0\nCu 2 3 0\n");
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {}", d.file("flat.xyz"), d.file("flat.h5"))).code, 0);
+  r = run_mvis(fmt::format("prep {} --alpha none", d.file("flat.h5")));
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("coplanar"), std::string::npos) << r.err;
+  r = run_mvis(fmt::format("prep {} --alpha -1", d.file("flat.h5")));
+  EXPECT_EQ(r.code, 1);
+  // a missing mesh is named with the command to run
+  EXPECT_THROW(read_mesh(d.file("few.h5")), InputError);
+}
+
+}  // namespace
+}  // namespace mvis
