@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Set-up + build + the main job on built-in samples: generate the paper's
 # ten datasets with their ground truth, import one (the CaCuO2 spiral) into
-# a brick store, summarise. Results go to out/ (the demo's own folder: its
-# files are replaced on every run).
+# a brick store, tetrahedralize it with its surface, summarise. Results go
+# to out/ (the demo's own folder: its files are replaced on every run).
 #
 # Usage: tools/demo.sh [--atoms N]   (N: atoms of the main sample)
 set -euo pipefail
@@ -33,6 +33,8 @@ done
 echo "== import the CaCuO2 spiral into the brick store, with its crystal spec"
 $MVIS import out/samples/cacuo2-spiral.h5 -o out/sample.h5 --brick-atoms 65536 \
   --crystal out/samples/cacuo2-spiral.crystal.toml --force
+echo "== tetrahedralize and extract the surface (alpha auto: the spiral cavity becomes a surface)"
+$MVIS prep out/sample.h5
 echo "== export for other tools (extended XYZ, as ASE and OVITO read it)"
 $MVIS export out/sample.h5 --to extxyz -o out/sample.extxyz --force
 echo "== summary"
