@@ -95,13 +95,25 @@ LocalResult triangulate_local(const LocalInput& in) {
   if (res.dimension < 3) return res;
 
   auto local = [&](DT::Vertex_handle v) { return keep[v->info()]; };
-  // Circumradius of every finite cell from its vertices in row order, so
-  // every brick computes the same bits for the same tet.
-  for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
+  // The circumsphere of a cell from its vertices in row order, so every
+  // brick computes the same bits for the same tet.
+  auto sphere_of = [&](DT::Cell_handle c) {
     std::array<uint32_t, 4> v;
     for (int i = 0; i < 4; ++i) v[static_cast<size_t>(i)] = local(c->vertex(i));
     std::sort(v.begin(), v.end(), [&](uint32_t a, uint32_t b) { return in.row[a] < in.row[b]; });
-    const auto s = circumsphere(in.pos[v[0]], in.pos[v[1]], in.pos[v[2]], in.pos[v[3]]);
+    return circumsphere(in.pos[v[0]], in.pos[v[1]], in.pos[v[2]], in.pos[v[3]]);
+  };
+  auto touches_owned = [&](DT::Cell_handle c) {
+    for (int i = 0; i < 4; ++i)
+      if (local(c->vertex(i)) < in.owned) return true;
+    return false;
+  };
+  auto is_certified = [&](DT::Cell_handle c) {
+    const auto s = sphere_of(c);
+    return s && certified(*s, in.lo, in.hi, in.halo, in.all_lo, in.all_hi);
+  };
+  for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
+    const auto s = sphere_of(c);
     c->info() = s ? s->radius : kInf;
   }
   const bool hull_mode = !std::isfinite(in.alpha);
@@ -123,13 +135,7 @@ LocalResult triangulate_local(const LocalInput& in) {
     if (owner >= in.owned) continue;  // another brick emits it
     // Certificate (always true for kept tets when halo >= 2 alpha; checked
     // anyway, never assumed).
-    {
-      std::array<uint32_t, 4> v;
-      for (int i = 0; i < 4; ++i) v[static_cast<size_t>(i)] = local(c->vertex(i));
-      std::sort(v.begin(), v.end(), [&](uint32_t a, uint32_t b) { return in.row[a] < in.row[b]; });
-      const auto s = circumsphere(in.pos[v[0]], in.pos[v[1]], in.pos[v[2]], in.pos[v[3]]);
-      if (!s || !certified(*s, in.lo, in.hi, in.halo, in.all_lo, in.all_hi)) ++res.uncertified;
-    }
+    if (!is_certified(c)) ++res.uncertified;
     std::sort(t.begin(), t.end());
     res.tets.push_back(t);
     // Surface: faces whose neighbour is not kept.
@@ -144,14 +150,8 @@ LocalResult triangulate_local(const LocalInput& in) {
       if (CGAL::orientation(to_point(in.pos[f[0]]), to_point(in.pos[f[1]]), to_point(in.pos[f[2]]),
                             to_point(in.pos[d])) == CGAL::POSITIVE)
         std::swap(f[1], f[2]);
-      // A hull face is on the global hull only if no unseen atom lies
-      // beyond it. (With alpha, a kept tet beyond it would have been seen:
-      // its sphere lies within 4 alpha of the brick.)
-      if (hull_mode && dt.is_infinite(nb)) {
-        const Vec3 a = in.pos[f[0]];
-        const Vec3 nrm = cross(in.pos[f[1]] - a, in.pos[f[2]] - a);
-        if (!hull_face_certified(a, nrm, in)) ++res.uncertified;
-      }
+      // (Hull faces are certified below. With alpha, a kept tet beyond a
+      // face would have been seen: its sphere lies within 4 alpha.)
       Tri tri{in.row[f[0]], in.row[f[1]], in.row[f[2]]};
       const auto mn = std::min_element(tri.begin(), tri.end()) - tri.begin();
       std::rotate(tri.begin(), tri.begin() + mn, tri.end());
@@ -185,9 +185,7 @@ LocalResult triangulate_local(const LocalInput& in) {
     std::vector<Vec3> acc(in.owned, Vec3{0, 0, 0});
     for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
       if (!kept(c)) continue;
-      bool touches = false;
-      for (int i = 0; i < 4; ++i) touches |= local(c->vertex(i)) < in.owned;
-      if (!touches) continue;
+      if (!touches_owned(c)) continue;
       for (int i = 0; i < 4; ++i) {
         if (kept(c->neighbor(i))) continue;
         uint32_t f[3];
@@ -212,18 +210,22 @@ LocalResult triangulate_local(const LocalInput& in) {
                                          : std::array<float, 3>{0, 0, 0});
     }
   }
-  // Hull mode: every tet around an owned vertex must be global, including
-  // ones another brick owns (they shape this brick's stars).
+  // Hull mode: every tet around an owned vertex must be global, and every
+  // hull face among them on the global hull, including those of tets
+  // another brick owns (they shape this brick's stars and vertex normals).
   if (hull_mode) {
     for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
-      bool touches = false;
-      for (int i = 0; i < 4; ++i) touches |= local(c->vertex(i)) < in.owned;
-      if (!touches) continue;
-      std::array<uint32_t, 4> v;
-      for (int i = 0; i < 4; ++i) v[static_cast<size_t>(i)] = local(c->vertex(i));
-      std::sort(v.begin(), v.end(), [&](uint32_t a, uint32_t b) { return in.row[a] < in.row[b]; });
-      const auto s = circumsphere(in.pos[v[0]], in.pos[v[1]], in.pos[v[2]], in.pos[v[3]]);
-      if (!s || !certified(*s, in.lo, in.hi, in.halo, in.all_lo, in.all_hi)) ++res.uncertified;
+      if (!touches_owned(c)) continue;
+      if (!is_certified(c)) ++res.uncertified;
+      for (int i = 0; i < 4; ++i) {
+        if (!dt.is_infinite(c->neighbor(i))) continue;
+        uint32_t f[3];
+        for (int j = 0, m = 0; j < 4; ++j)
+          if (j != i) f[m++] = local(c->vertex(j));
+        Vec3 nrm = cross(in.pos[f[1]] - in.pos[f[0]], in.pos[f[2]] - in.pos[f[0]]);
+        if (dot(nrm, in.pos[local(c->vertex(i))] - in.pos[f[0]]) > 0) nrm = -1.0 * nrm;
+        if (!hull_face_certified(in.pos[f[0]], nrm, in)) ++res.uncertified;
+      }
     }
   }
   return res;
