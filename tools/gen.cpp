@@ -366,7 +366,12 @@ std::string gen_help() {
   std::string s = "Samples (default atoms; parameters):\n";
   for (const auto& i : gen::sample_catalogue()) {
     s += fmt::format("  {:<18} {:>9}  {}\n", i.name, i.default_atoms, i.summary);
-    if (!i.details.empty()) s += i.details + "\n";
+    // parameter lines indented under the name
+    for (size_t at = 0; !i.details.empty() && at < i.details.size();) {
+      const size_t nl = std::min(i.details.find('\n', at), i.details.size());
+      s += "      " + i.details.substr(at, nl - at) + "\n";
+      at = nl + 1;
+    }
   }
   s += "Every sample but random and the plain lattices writes FILE.truth.txt (base name\n"
        "without .gz/.h5): one line 'id kinds' per defective atom, kinds from displaced,\n"
