@@ -8,7 +8,6 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
-#include <cstdlib>
 #include <iterator>
 #include <memory>
 #include <optional>
@@ -28,13 +27,6 @@ using gen::Site;
 using gen::SiteRef;
 
 namespace {
-
-uint64_t splitmix(uint64_t x) {
-  x += 0x9E3779B97F4A7C15ULL;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
-  return x ^ (x >> 31);
-}
 
 bool ends_with(const std::string& s, const char* suffix) {
   const size_t n = std::char_traits<char>::length(suffix);
@@ -78,6 +70,8 @@ void put_int(fmt::memory_buffer& out, uint64_t v) {
   char buf[24];
   out.append(buf, std::to_chars(buf, buf + sizeof buf, v).ptr);
 }
+
+enum class Out { Dump, Xyz, H5md };
 
 /// One lattice's cell grid over the box.
 struct Grid {
@@ -224,17 +218,17 @@ class Engine {
     return f;
   }
 
-  void emit(size_t t, uint64_t first_id, const std::string& format, SlabOut& out) const {
+  void emit(size_t t, uint64_t first_id, Out format, SlabOut& out) const {
     out = SlabOut{};
     fmt::memory_buffer text, truth_buf;
     auto add = [&](const Vec3& x, int sp, uint8_t flags) {
       const uint64_t id = first_id + out.count++;
-      if (format == "h5md") {
+      if (format == Out::H5md) {
         out.pos.insert(out.pos.end(), x.begin(), x.end());
         out.species.push_back(sp);
       } else {
         const std::string& el = s_.species[static_cast<size_t>(sp)];
-        if (format == "extxyz") {
+        if (format == Out::Xyz) {
           text.append(el.data(), el.data() + el.size());
         } else {
           put_int(text, id);
@@ -247,7 +241,7 @@ class Engine {
           text.push_back(' ');
           put_fixed6(text, x[a]);
         }
-        if (format == "extxyz") {
+        if (format == Out::Xyz) {
           text.push_back(' ');
           put_int(text, id);
         }
@@ -357,11 +351,6 @@ void refuse_existing(const std::string& path, bool force) {
 
 }  // namespace
 
-double hash_uniform(uint64_t seed, uint64_t index, uint64_t stream) {
-  const uint64_t h = splitmix(splitmix(seed ^ (stream * 0xD1B54A32D192ED03ULL)) + index);
-  return static_cast<double>(h >> 11) * 0x1.0p-53;
-}
-
 std::string gen_help() {
   std::string s = "Samples (default atoms; parameters):\n";
   for (const auto& i : gen::sample_catalogue()) {
@@ -470,8 +459,6 @@ GenReport generate(const GenOptions& opt) {
         last = cells;
         const uint64_t got = total(c);
         const double err = std::abs(static_cast<double>(got) - static_cast<double>(N)) / static_cast<double>(N);
-        if (std::getenv("MVIS_GEN_DEBUG"))
-          fmt::print(stderr, "gen: cells {}x{}x{} fraction {:.4f} -> {} atoms\n", cells[0], cells[1], cells[2], fraction, got);
         if (err < best_err) {
           best_err = err;
           best = cells;
@@ -528,6 +515,7 @@ GenReport generate(const GenOptions& opt) {
                            opt.kind, opt.seed, atoms, s.truth_cutoff, s.displaced_tol));
   }
 
+  const Out out_kind = rep.format == "h5md" ? Out::H5md : rep.format == "extxyz" ? Out::Xyz : Out::Dump;
   // Slabs are made in parallel a group at a time and written in order.
   const uint64_t mem = opt.mem_bytes ? opt.mem_bytes : (256u << 20);
   const uint64_t slab_bytes = slab_atoms * 96;  // text or binary, plus truth
@@ -540,7 +528,7 @@ GenReport generate(const GenOptions& opt) {
   AtomBatch batch;
   for (size_t t0 = 0; t0 < counts.size(); t0 += group) {
     const size_t n = std::min(group, counts.size() - t0);
-    tbb::parallel_for(size_t(0), n, [&](size_t g) { eng.emit(t0 + g, first[t0 + g], rep.format, outs[g]); });
+    tbb::parallel_for(size_t(0), n, [&](size_t g) { eng.emit(t0 + g, first[t0 + g], out_kind, outs[g]); });
     for (size_t g = 0; g < n; ++g) {
       SlabOut& o = outs[g];
       if (o.count != counts[t0 + g]) throw InternalError(fmt::format("gen: slab {} count changed", t0 + g));

@@ -9,24 +9,14 @@
 #include <numbers>
 
 #include "io/error.h"
+#include "io/text_numbers.h"
+#include "tools/gen.h"
 
 namespace mvis::gen {
 
 namespace {
 
 constexpr double kPi = std::numbers::pi;
-
-uint64_t splitmix(uint64_t x) {
-  x += 0x9E3779B97F4A7C15ULL;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
-  return x ^ (x >> 31);
-}
-
-double unit_hash(uint64_t seed, uint64_t key, uint64_t stream) {
-  const uint64_t h = splitmix(splitmix(seed ^ (stream * 0xD1B54A32D192ED03ULL)) + key);
-  return static_cast<double>(h >> 11) * 0x1.0p-53;
-}
 
 /// An orthogonal cell a x b x c with the given basis.
 CrystalSpec ortho(const std::string& name, double a, double b, double c, std::vector<BasisSite> basis) {
@@ -321,11 +311,11 @@ class Sponge : public Sample {
     k.clear();
     phase.clear();
     for (int w = 0; w < kWaves; ++w) {
-      const double u = 2 * unit_hash(seed, static_cast<uint64_t>(w), 11) - 1;
-      const double a = 2 * kPi * unit_hash(seed, static_cast<uint64_t>(w), 12);
+      const double u = 2 * hash_uniform(seed, static_cast<uint64_t>(w), 11) - 1;
+      const double a = 2 * kPi * hash_uniform(seed, static_cast<uint64_t>(w), 12);
       const double s = std::sqrt(1 - u * u);
       k.push_back({k0 * s * std::cos(a), k0 * s * std::sin(a), k0 * u});
-      phase.push_back(2 * kPi * unit_hash(seed, static_cast<uint64_t>(w), 13));
+      phase.push_back(2 * kPi * hash_uniform(seed, static_cast<uint64_t>(w), 13));
     }
     axes.clear();
     for (const auto& lat : lattices) {
@@ -471,16 +461,7 @@ std::unique_ptr<T> named(const std::string& name, std::vector<std::string> speci
 }
 
 std::vector<std::string> plain_species(const SampleParams& p, const char* def, size_t n, const char* kind) {
-  std::vector<std::string> sp = p.species.empty() ? std::vector<std::string>{} : p.species;
-  if (sp.empty()) {
-    std::string d = def;
-    for (size_t at = 0;;) {
-      const size_t c = d.find(',', at);
-      sp.push_back(d.substr(at, c == std::string::npos ? c : c - at));
-      if (c == std::string::npos) break;
-      at = c + 1;
-    }
-  }
+  std::vector<std::string> sp = p.species.empty() ? split_commas(def) : p.species;
   if (sp.size() != n) throw UsageError(fmt::format("gen: {} needs {} species, got {}", kind, n, sp.size()));
   return sp;
 }
@@ -644,6 +625,25 @@ const std::vector<Entry>& entries() {
 }
 
 }  // namespace
+}  // namespace mvis::gen
+
+namespace mvis {
+
+double hash_uniform(uint64_t seed, uint64_t index, uint64_t stream) {
+  const uint64_t x0 = seed ^ (stream * 0xD1B54A32D192ED03ULL);
+  auto splitmix = [](uint64_t x) {
+    x += 0x9E3779B97F4A7C15ULL;
+    x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
+    return x ^ (x >> 31);
+  };
+  const uint64_t h = splitmix(splitmix(x0) + index);
+  return static_cast<double>(h >> 11) * 0x1.0p-53;
+}
+
+}  // namespace mvis
+
+namespace mvis::gen {
 
 std::string defect_names(uint8_t mask) {
   static const char* names[] = {"displaced", "interstitial", "substitutional", "vacancy-neighbour", "surface"};
@@ -672,7 +672,7 @@ double Sample::site_hash(const SiteRef& r, uint64_t stream) const {
                          << 5 | static_cast<uint64_t>(r.s))
                         << 2) |
                        static_cast<uint64_t>(r.l);
-  return unit_hash(seed, key, stream);
+  return hash_uniform(seed, key, stream);
 }
 
 int Sample::species_index(const std::string& n) const {
