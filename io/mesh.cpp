@@ -63,31 +63,45 @@ void write_brick_mesh(const std::string& path, const std::string& params, const 
   }
 }
 
-bool read_brick_mesh(const std::string& path, const std::string& params, BrickMesh& m) {
+namespace {
+
+/// Opens a brick file and reads its header; null when missing, not one, or
+/// made with other params.
+FILE* open_brick(const std::string& path, const std::string& params, Header& h) {
   FILE* f = std::fopen(path.c_str(), "rb");
-  if (!f) return false;
-  bool ok = false;
-  do {
-    char magic[8];
-    uint64_t plen = 0;
-    if (!get(f, magic, 8) || std::memcmp(magic, kMagic, 8) != 0 || !get(f, &plen, 1) || plen > 4096) break;
+  if (!f) return nullptr;
+  char magic[8];
+  uint64_t plen = 0;
+  bool ok = get(f, magic, 8) && std::memcmp(magic, kMagic, 8) == 0 && get(f, &plen, 1) && plen <= 4096;
+  if (ok) {
     std::string p(plen, '\0');
-    if (!get(f, p.data(), plen) || p != params) break;
-    Header h{};
-    if (!get(f, &h, 1) || h.tets > (1ull << 40) || h.faces > (1ull << 40) || h.owned > (1ull << 40)) break;
-    m.tets.resize(h.tets);
-    m.faces.resize(h.faces);
-    m.face_normals.resize(h.faces);
-    m.vertex_normals.resize(h.owned);
-    m.volume = h.volume;
-    m.area = h.area;
-    m.dropped = h.dropped;
-    if (!get(f, m.tets.data(), h.tets) || !get(f, m.faces.data(), h.faces) ||
-        !get(f, m.face_normals.data(), h.faces) || !get(f, m.vertex_normals.data(), h.owned))
-      break;
-    char end[8];
-    ok = get(f, end, 8) && std::memcmp(end, kEnd, 8) == 0;
-  } while (false);
+    ok = get(f, p.data(), plen) && p == params && get(f, &h, 1) && h.tets <= (1ull << 40) &&
+         h.faces <= (1ull << 40) && h.owned <= (1ull << 40);
+  }
+  if (!ok) {
+    std::fclose(f);
+    return nullptr;
+  }
+  return f;
+}
+
+}  // namespace
+
+bool read_brick_mesh(const std::string& path, const std::string& params, BrickMesh& m) {
+  Header h{};
+  FILE* f = open_brick(path, params, h);
+  if (!f) return false;
+  m.tets.resize(h.tets);
+  m.faces.resize(h.faces);
+  m.face_normals.resize(h.faces);
+  m.vertex_normals.resize(h.owned);
+  m.volume = h.volume;
+  m.area = h.area;
+  m.dropped = h.dropped;
+  char end[8];
+  const bool ok = get(f, m.tets.data(), h.tets) && get(f, m.faces.data(), h.faces) &&
+                  get(f, m.face_normals.data(), h.faces) && get(f, m.vertex_normals.data(), h.owned) &&
+                  get(f, end, 8) && std::memcmp(end, kEnd, 8) == 0;
   std::fclose(f);
   return ok;
 }
@@ -97,24 +111,25 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
   const std::string path = store.path(), tmp = path + ".tmp";
   const auto& bricks = store.bricks();
   if (files.size() != bricks.size()) throw InternalError("commit_mesh: one file per brick expected");
-  // Totals first (headers only would do; the files are read twice anyway).
+  // Totals from the headers; the data is read once, while writing.
   std::vector<uint64_t> tet_off, tet_cnt, tri_off, tri_cnt;
   uint64_t tets = 0, tris = 0;
   double volume = 0, area = 0;
-  BrickMesh m;
   for (size_t b = 0; b < files.size(); ++b) {
-    if (!read_brick_mesh(files[b], params, m)) throw IoError(fmt::format("{}: missing or damaged", files[b]));
-    if (m.vertex_normals.size() != bricks[b].count)
-      throw InternalError(fmt::format("brick {}: {} vertex normals for {} atoms", b, m.vertex_normals.size(),
-                                      bricks[b].count));
+    Header h{};
+    FILE* f = open_brick(files[b], params, h);
+    if (!f) throw IoError(fmt::format("{}: missing or damaged", files[b]));
+    std::fclose(f);
+    if (h.owned != bricks[b].count)
+      throw InternalError(fmt::format("brick {}: {} vertex normals for {} atoms", b, h.owned, bricks[b].count));
     tet_off.push_back(tets);
-    tet_cnt.push_back(m.tets.size());
+    tet_cnt.push_back(h.tets);
     tri_off.push_back(tris);
-    tri_cnt.push_back(m.faces.size());
-    tets += m.tets.size();
-    tris += m.faces.size();
-    volume += m.volume;
-    area += m.area;
+    tri_cnt.push_back(h.faces);
+    tets += h.tets;
+    tris += h.faces;
+    volume += h.volume;
+    area += h.area;
   }
   info.tets = tets;
   info.triangles = tris;
@@ -148,8 +163,9 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
       h5::ChunkedWriter tri(sg, "triangles", H5T_NATIVE_INT64, 8, tris, 3, chunk);
       h5::ChunkedWriter nrm(sg, "normals", H5T_NATIVE_FLOAT, 4, tris, 3, chunk);
       h5::ChunkedWriter vn(sg, "vertex_normals", H5T_NATIVE_FLOAT, 4, store.meta().atoms, 3, chunk);
+      BrickMesh m;
       for (size_t b = 0; b < files.size(); ++b) {
-        read_brick_mesh(files[b], params, m);
+        if (!read_brick_mesh(files[b], params, m)) throw IoError(fmt::format("{}: missing or damaged", files[b]));
         cells.append(m.tets.data(), m.tets.size());
         tri.append(m.faces.data(), m.faces.size());
         nrm.append(m.face_normals.data(), m.faces.size());

@@ -9,7 +9,6 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
-#include <unordered_map>
 
 #include "prep/certify.h"
 
@@ -79,7 +78,7 @@ LocalResult triangulate_local(const LocalInput& in) {
       dropped[order[j]] = true;
       if (order[j] < in.owned) {
         res.duplicates.emplace_back(in.id[order[i]], in.id[order[j]]);
-        ++res.dropped;
+        ++res.mesh.dropped;
       }
     }
     i = j;
@@ -119,115 +118,86 @@ LocalResult triangulate_local(const LocalInput& in) {
   const bool hull_mode = !std::isfinite(in.alpha);
   auto kept = [&](DT::Cell_handle c) { return !dt.is_infinite(c) && (hull_mode || c->info() <= in.alpha); };
 
+  // Face i of cell c (the one opposite vertex i) as local indices, outward
+  // (the opposite vertex on its negative side, an exact predicate) and
+  // starting at the lowest row, so every brick forms it with the same bits.
+  auto outward_face = [&](DT::Cell_handle c, int i) {
+    std::array<uint32_t, 3> f;
+    for (int j = 0, m = 0; j < 4; ++j)
+      if (j != i) f[static_cast<size_t>(m++)] = local(c->vertex(j));
+    if (CGAL::orientation(to_point(in.pos[f[0]]), to_point(in.pos[f[1]]), to_point(in.pos[f[2]]),
+                          to_point(in.pos[local(c->vertex(i))])) == CGAL::POSITIVE)
+      std::swap(f[1], f[2]);
+    std::rotate(f.begin(), std::min_element(f.begin(), f.end(), [&](uint32_t x, uint32_t y) {
+                  return in.row[x] < in.row[y];
+                }), f.end());
+    return f;
+  };
+  auto face_cross = [&](const std::array<uint32_t, 3>& f) {
+    return cross(in.pos[f[1]] - in.pos[f[0]], in.pos[f[2]] - in.pos[f[0]]);
+  };
+
+  // One pass over the cells. A kept tet whose lowest-row vertex is owned is
+  // this brick's; its faces towards a cell that is not kept are surface.
+  // Every kept tet around an owned atom adds its surface faces to that
+  // atom's normal, whoever owns the tet (with halo >= 4 alpha the brick sees
+  // them all exactly). Hull mode certifies every tet around an owned atom
+  // and every hull face among them (with alpha, a kept tet beyond a face
+  // would have been seen: its sphere lies within 4 alpha).
+  std::vector<std::pair<Tet, std::array<uint32_t, 4>>> tets;  // rows, local indices
+  std::vector<std::pair<Tri, std::array<uint32_t, 3>>> faces;
+  std::vector<Vec3> acc(in.owned, Vec3{0, 0, 0});
   for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
-    if (!kept(c)) continue;
-    Tet t;
-    uint32_t owner = 0;
-    int64_t best = std::numeric_limits<int64_t>::max();
-    for (int i = 0; i < 4; ++i) {
-      const uint32_t l = local(c->vertex(i));
-      t[static_cast<size_t>(i)] = in.row[l];
-      if (in.row[l] < best) {
-        best = in.row[l];
-        owner = l;
-      }
-    }
-    if (owner >= in.owned) continue;  // another brick emits it
-    // Certificate (always true for kept tets when halo >= 2 alpha; checked
-    // anyway, never assumed).
-    if (!is_certified(c)) ++res.uncertified;
-    std::sort(t.begin(), t.end());
-    res.tets.push_back(t);
-    // Surface: faces whose neighbour is not kept.
-    for (int i = 0; i < 4; ++i) {
-      const DT::Cell_handle nb = c->neighbor(i);
-      if (kept(nb)) continue;
-      uint32_t f[3];
-      for (int j = 0, m = 0; j < 4; ++j)
-        if (j != i) f[m++] = local(c->vertex(j));
-      const uint32_t d = local(c->vertex(i));
-      // outward: the opposite vertex on the negative side
-      if (CGAL::orientation(to_point(in.pos[f[0]]), to_point(in.pos[f[1]]), to_point(in.pos[f[2]]),
-                            to_point(in.pos[d])) == CGAL::POSITIVE)
-        std::swap(f[1], f[2]);
-      // (Hull faces are certified below. With alpha, a kept tet beyond a
-      // face would have been seen: its sphere lies within 4 alpha.)
-      Tri tri{in.row[f[0]], in.row[f[1]], in.row[f[2]]};
-      const auto mn = std::min_element(tri.begin(), tri.end()) - tri.begin();
-      std::rotate(tri.begin(), tri.begin() + mn, tri.end());
-      res.faces.push_back(tri);
-    }
-  }
-  // Volume of the owned tets and area, normals of the owned faces, from the
-  // sorted lists (a fixed summation order).
-  std::sort(res.tets.begin(), res.tets.end());
-  std::sort(res.faces.begin(), res.faces.end());
-  {
-    std::unordered_map<int64_t, uint32_t> at;  // row -> local index
-    for (uint32_t i = 0; i < n; ++i) at.emplace(in.row[i], i);
-    auto P = [&](int64_t r) { return in.pos[at.at(r)]; };
-    for (const Tet& t : res.tets) {
-      const Vec3 a = P(t[0]);
-      res.volume += std::abs(dot(P(t[1]) - a, cross(P(t[2]) - a, P(t[3]) - a))) / 6;
-    }
-    for (const Tri& t : res.faces) {
-      const Vec3 a = P(t[0]);
-      const Vec3 c = cross(P(t[1]) - a, P(t[2]) - a);
-      const double l = norm(c);
-      res.area += l / 2;
-      res.face_normals.push_back({static_cast<float>(c[0] / l), static_cast<float>(c[1] / l),
-                                  static_cast<float>(c[2] / l)});
-    }
-  }
-  // Vertex normals of the owned atoms: every surface face around them,
-  // whoever owns it (with halo >= 4 alpha the brick sees them all exactly).
-  {
-    std::vector<Vec3> acc(in.owned, Vec3{0, 0, 0});
-    for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
-      if (!kept(c)) continue;
-      if (!touches_owned(c)) continue;
-      for (int i = 0; i < 4; ++i) {
-        if (kept(c->neighbor(i))) continue;
-        uint32_t f[3];
-        for (int j = 0, m = 0; j < 4; ++j)
-          if (j != i) f[m++] = local(c->vertex(j));
-        if (CGAL::orientation(to_point(in.pos[f[0]]), to_point(in.pos[f[1]]), to_point(in.pos[f[2]]),
-                              to_point(in.pos[local(c->vertex(i))])) == CGAL::POSITIVE)
-          std::swap(f[1], f[2]);
-        std::sort(f, f + 3, [&](uint32_t a, uint32_t b) { return in.row[a] < in.row[b]; });
-        // cross product in row order, signed to point outward
-        Vec3 w = cross(in.pos[f[1]] - in.pos[f[0]], in.pos[f[2]] - in.pos[f[0]]);
-        if (dot(w, in.pos[local(c->vertex(i))] - in.pos[f[0]]) > 0) w = -1.0 * w;
-        for (uint32_t v : f)
-          if (v < in.owned) acc[v] = acc[v] + w;
-      }
-    }
-    for (const Vec3& a : acc) {
-      const double l = norm(a);
-      res.vertex_normals.push_back(l > 0 ? std::array<float, 3>{static_cast<float>(a[0] / l),
-                                                                static_cast<float>(a[1] / l),
-                                                                static_cast<float>(a[2] / l)}
-                                         : std::array<float, 3>{0, 0, 0});
-    }
-  }
-  // Hull mode: every tet around an owned vertex must be global, and every
-  // hull face among them on the global hull, including those of tets
-  // another brick owns (they shape this brick's stars and vertex normals).
-  if (hull_mode) {
-    for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
-      if (!touches_owned(c)) continue;
+    const bool touches = touches_owned(c);
+    if (hull_mode && touches) {
       if (!is_certified(c)) ++res.uncertified;
       for (int i = 0; i < 4; ++i) {
         if (!dt.is_infinite(c->neighbor(i))) continue;
-        uint32_t f[3];
-        for (int j = 0, m = 0; j < 4; ++j)
-          if (j != i) f[m++] = local(c->vertex(j));
-        Vec3 nrm = cross(in.pos[f[1]] - in.pos[f[0]], in.pos[f[2]] - in.pos[f[0]]);
-        if (dot(nrm, in.pos[local(c->vertex(i))] - in.pos[f[0]]) > 0) nrm = -1.0 * nrm;
-        if (!hull_face_certified(in.pos[f[0]], nrm, in)) ++res.uncertified;
+        const auto f = outward_face(c, i);
+        if (!hull_face_certified(in.pos[f[0]], face_cross(f), in)) ++res.uncertified;
       }
     }
+    if (!kept(c) || !touches) continue;
+    std::array<uint32_t, 4> v;
+    for (int i = 0; i < 4; ++i) v[static_cast<size_t>(i)] = local(c->vertex(i));
+    std::sort(v.begin(), v.end(), [&](uint32_t x, uint32_t y) { return in.row[x] < in.row[y]; });
+    const bool owned = v[0] < in.owned;  // another brick emits it otherwise
+    if (owned) {
+      // certified: always, when halo >= 2 alpha; checked, never assumed
+      if (!hull_mode && !is_certified(c)) ++res.uncertified;
+      tets.push_back({{in.row[v[0]], in.row[v[1]], in.row[v[2]], in.row[v[3]]}, v});
+    }
+    for (int i = 0; i < 4; ++i) {
+      if (kept(c->neighbor(i))) continue;
+      const auto f = outward_face(c, i);
+      if (owned) faces.push_back({{in.row[f[0]], in.row[f[1]], in.row[f[2]]}, f});
+      const Vec3 w = face_cross(f);
+      for (uint32_t x : f)
+        if (x < in.owned) acc[x] = acc[x] + w;
+    }
   }
+  // Volume, area and normals from the sorted lists (a fixed summation order).
+  std::sort(tets.begin(), tets.end());
+  std::sort(faces.begin(), faces.end());
+  auto unit = [](const Vec3& a) {
+    const double l = norm(a);
+    return l > 0 ? std::array<float, 3>{static_cast<float>(a[0] / l), static_cast<float>(a[1] / l),
+                                        static_cast<float>(a[2] / l)}
+                 : std::array<float, 3>{0, 0, 0};
+  };
+  BrickMesh& m = res.mesh;
+  for (const auto& [t, v] : tets) {
+    const Vec3 a = in.pos[v[0]];
+    m.volume += std::abs(dot(in.pos[v[1]] - a, cross(in.pos[v[2]] - a, in.pos[v[3]] - a))) / 6;
+    m.tets.push_back(t);
+  }
+  for (const auto& [t, f] : faces) {
+    const Vec3 w = face_cross(f);
+    m.area += norm(w) / 2;
+    m.faces.push_back(t);
+    m.face_normals.push_back(unit(w));
+  }
+  for (const Vec3& a : acc) m.vertex_normals.push_back(unit(a));
   return res;
 }
 

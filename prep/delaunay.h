@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "io/box.h"
+#include "io/mesh.h"
 
 namespace mvis {
 
@@ -33,16 +34,13 @@ using Tet = std::array<int64_t, 4>;   ///< rows, ascending
 using Tri = std::array<int64_t, 3>;   ///< rows, smallest first, counter-clockwise seen from outside
 
 struct LocalResult {
-  std::vector<Tet> tets;       ///< kept tets this brick owns, sorted
-  std::vector<Tri> faces;      ///< surface faces of those tets, sorted
-  std::vector<std::array<float, 3>> face_normals;    ///< per face
-  std::vector<std::array<float, 3>> vertex_normals;  ///< per owned atom: area-weighted, unit or 0
-  double volume = 0, area = 0;  ///< of the owned tets and faces
+  /// Kept tets this brick owns and their surface faces (both sorted),
+  /// volume, area, normals, duplicates dropped: what the brick stores.
+  BrickMesh mesh;
   size_t uncertified = 0;      ///< needed tets or hull faces the halo cannot certify
   int dimension = 3;           ///< of the local point set
   /// Coincident atoms: (kept id, duplicate id) pairs among the owned atoms.
   std::vector<std::pair<int64_t, int64_t>> duplicates;
-  size_t dropped = 0;          ///< owned duplicates dropped (merge_duplicates)
 };
 
 LocalResult triangulate_local(const LocalInput& in);

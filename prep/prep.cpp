@@ -179,13 +179,7 @@ PrepReport run_prep(const PrepOptions& opt) {
             throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
                                          r.dimension == 2 ? "coplanar" : "collinear or coincident"));
           if (r.dimension == 3 && r.uncertified == 0) {
-            m.tets = std::move(r.tets);
-            m.faces = std::move(r.faces);
-            m.face_normals = std::move(r.face_normals);
-            m.vertex_normals = std::move(r.vertex_normals);
-            m.volume = r.volume;
-            m.area = r.area;
-            m.dropped = r.dropped;
+            m = std::move(r.mesh);
             break;
           }
           if (std::isfinite(alpha) && r.dimension == 3)
