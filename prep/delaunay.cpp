@@ -18,7 +18,7 @@ namespace {
 
 using K = CGAL::Exact_predicates_inexact_constructions_kernel;
 using Vb = CGAL::Triangulation_vertex_base_with_info_3<uint32_t, K>;
-using Cb = CGAL::Triangulation_cell_base_with_info_3<double, K, CGAL::Delaunay_triangulation_cell_base_3<K>>;
+using Cb = CGAL::Triangulation_cell_base_with_info_3<Sphere, K, CGAL::Delaunay_triangulation_cell_base_3<K>>;
 using Tds = CGAL::Triangulation_data_structure_3<Vb, Cb>;
 using DT = CGAL::Delaunay_triangulation_3<K, Tds>;
 using Point = K::Point_3;
@@ -107,16 +107,17 @@ LocalResult triangulate_local(const LocalInput& in) {
       if (local(c->vertex(i)) < in.owned) return true;
     return false;
   };
-  auto is_certified = [&](DT::Cell_handle c) {
-    const auto s = sphere_of(c);
-    return s && certified(*s, in.lo, in.hi, in.halo, in.all_lo, in.all_hi);
-  };
+  // Each finite cell keeps its circumsphere (radius inf when flat).
   for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
     const auto s = sphere_of(c);
-    c->info() = s ? s->radius : kInf;
+    c->info() = s ? *s : Sphere{{0, 0, 0}, kInf};
   }
+  auto is_certified = [&](DT::Cell_handle c) {
+    return std::isfinite(c->info().radius) &&
+           certified(c->info(), in.lo, in.hi, in.halo, in.all_lo, in.all_hi);
+  };
   const bool hull_mode = !std::isfinite(in.alpha);
-  auto kept = [&](DT::Cell_handle c) { return !dt.is_infinite(c) && (hull_mode || c->info() <= in.alpha); };
+  auto kept = [&](DT::Cell_handle c) { return !dt.is_infinite(c) && (hull_mode || c->info().radius <= in.alpha); };
 
   // Face i of cell c (the one opposite vertex i) as local indices, outward
   // (the opposite vertex on its negative side, an exact predicate) and
