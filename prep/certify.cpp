@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "stream/brick_cache.h"
+
 namespace mvis {
 
 std::optional<Sphere> circumsphere(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
@@ -18,16 +20,24 @@ std::optional<Sphere> circumsphere(const Vec3& a, const Vec3& b, const Vec3& c, 
 
 bool certified(const Sphere& s, const Vec3& lo, const Vec3& hi, double h, const Vec3& all_lo,
                const Vec3& all_hi) {
-  // The part of the sphere's bounding box that can hold atoms at all ...
-  Vec3 smin, smax;
-  for (int k = 0; k < 3; ++k) {
-    smin[k] = std::max(s.center[k] - s.radius, all_lo[k]);
-    smax[k] = std::min(s.center[k] + s.radius, all_hi[k]);
-    if (smin[k] > smax[k]) return true;  // the sphere misses the atoms' box entirely
-  }
-  // ... must lie in the grown brick.
+  // The atoms no brick-plus-halo query loaded lie in the atoms' box minus
+  // the grown brick: at most six slabs. The sphere must miss each of them
+  // (closed slabs, so a sphere that only touches one still fails).
+  const double r2 = s.radius * s.radius;
   for (int k = 0; k < 3; ++k)
-    if (smin[k] < lo[k] - h || smax[k] > hi[k] + h) return false;
+    for (int side = 0; side < 2; ++side) {
+      Vec3 slo = all_lo, shi = all_hi;
+      if (side == 0) {
+        const double g = lo[k] - h;
+        if (all_lo[k] >= g) continue;
+        shi[k] = g;
+      } else {
+        const double g = hi[k] + h;
+        if (all_hi[k] <= g) continue;
+        slo[k] = g;
+      }
+      if (box_distance2(s.center, slo, shi) <= r2) return false;
+    }
   return true;
 }
 

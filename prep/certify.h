@@ -23,13 +23,14 @@ struct Sphere {
 /// relative to its edge lengths), where no finite sphere exists.
 std::optional<Sphere> circumsphere(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d);
 
-/// True when the sphere lies in the region whose atoms the brick has seen:
-/// the brick region [lo, hi) grown by h, plus everything outside the
-/// bounding box of all atoms [all_lo, all_hi] (no atoms live there). Then no
-/// atom outside the local set can lie inside the sphere, so the local tet is
-/// a tet of the global Delaunay triangulation. Conservative: a sphere that
-/// fails may still be fine (the caller widens the halo), a sphere that
-/// passes is always fine.
+/// True when the sphere lies in the region whose atoms the brick has seen
+/// (a HaloShape::Box halo of width h): the brick region [lo, hi) grown by h
+/// along every axis, plus everything outside the bounding box of all atoms
+/// [all_lo, all_hi] (no atoms live there). Then no atom outside the local
+/// set can lie inside the sphere, so the local tet is a tet of the global
+/// Delaunay triangulation. Exact for the sphere against the unseen slabs;
+/// conservative only in that an unseen slab may hold no atom where the
+/// sphere touches it (the caller widens the halo).
 bool certified(const Sphere& s, const Vec3& lo, const Vec3& hi, double h, const Vec3& all_lo,
                const Vec3& all_hi);
 

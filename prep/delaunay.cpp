@@ -5,6 +5,7 @@
 #include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
 #include <CGAL/Triangulation_cell_base_with_info_3.h>
 #include <CGAL/Triangulation_vertex_base_with_info_3.h>
+#include <CGAL/convex_hull_3.h>
 
 #include <algorithm>
 #include <cmath>
@@ -35,27 +36,14 @@ DT build(const std::vector<Vec3>& pos, const std::vector<uint32_t>& keep) {
   return DT(pts.begin(), pts.end());  // spatial sort + range insertion
 }
 
-/// True when no atom can lie beyond the face plane outside the region the
-/// brick has seen: the half space beyond (a, b, c), normal n pointing out,
-/// misses every part of the atoms' bounding box outside the grown brick.
-bool hull_face_certified(const Vec3& a, const Vec3& n, const LocalInput& in) {
-  for (int k = 0; k < 3; ++k)
-    for (int side = 0; side < 2; ++side) {
-      Vec3 blo = in.all_lo, bhi = in.all_hi;
-      if (side == 0) {
-        const double g = in.lo[k] - in.halo;
-        if (in.all_lo[k] >= g) continue;
-        bhi[k] = std::min(bhi[k], g);
-      } else {
-        const double g = in.hi[k] + in.halo;
-        if (in.all_hi[k] <= g) continue;
-        blo[k] = std::max(blo[k], g);
-      }
-      for (int c = 0; c < 8; ++c) {
-        const Vec3 x{(c & 1) ? bhi[0] : blo[0], (c & 2) ? bhi[1] : blo[1], (c & 4) ? bhi[2] : blo[2]};
-        if (dot(n, x - a) > 0) return false;
-      }
-    }
+/// True when no atom of the sample lies beyond the plane of the outward
+/// face (a, b, c): none of the sample's extreme points is on its positive
+/// side (an exact predicate).
+bool hull_face_certified(const Vec3& a, const Vec3& b, const Vec3& c, const LocalInput& in) {
+  if (!in.hull) return false;  // required with alpha = inf
+  const Point pa = to_point(a), pb = to_point(b), pc = to_point(c);
+  for (const Vec3& x : *in.hull)
+    if (CGAL::orientation(pa, pb, pc, to_point(x)) == CGAL::POSITIVE) return false;
   return true;
 }
 
@@ -155,7 +143,7 @@ LocalResult triangulate_local(const LocalInput& in) {
       for (int i = 0; i < 4; ++i) {
         if (!dt.is_infinite(c->neighbor(i))) continue;
         const auto f = outward_face(c, i);
-        if (!hull_face_certified(in.pos[f[0]], face_cross(f), in)) ++res.uncertified;
+        if (!hull_face_certified(in.pos[f[0]], in.pos[f[1]], in.pos[f[2]], in)) ++res.uncertified;
       }
     }
     if (!kept(c) || !touches) continue;
@@ -215,6 +203,20 @@ std::vector<Tet> global_delaunay(const std::vector<Vec3>& points) {
     out.push_back(t);
   }
   std::sort(out.begin(), out.end());
+  return out;
+}
+
+std::vector<Vec3> extreme_points(const std::vector<Vec3>& points) {
+  std::vector<Point> pts;
+  pts.reserve(points.size());
+  for (const Vec3& p : points) pts.push_back(to_point(p));
+  std::vector<Point> ext;
+  CGAL::extreme_points_3(pts, std::back_inserter(ext));
+  std::vector<Vec3> out;
+  out.reserve(ext.size());
+  for (const Point& p : ext) out.push_back({p.x(), p.y(), p.z()});
+  std::sort(out.begin(), out.end());
+  out.erase(std::unique(out.begin(), out.end()), out.end());
   return out;
 }
 

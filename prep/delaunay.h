@@ -28,6 +28,10 @@ struct LocalInput {
   Vec3 all_lo{}, all_hi{};   ///< bounds of every atom of the sample
   double alpha = std::numeric_limits<double>::infinity();  ///< inf = keep all (convex hull)
   bool merge_duplicates = false;
+  /// With alpha = inf: the extreme points of all atoms (see
+  /// extreme_points). A hull face of the brick is a face of the global
+  /// convex hull when none of them lies beyond its plane.
+  const std::vector<Vec3>* hull = nullptr;
 };
 
 using Tet = std::array<int64_t, 4>;   ///< rows, ascending
@@ -48,6 +52,12 @@ LocalResult triangulate_local(const LocalInput& in);
 /// One Delaunay triangulation of all points, the finite cells as sorted
 /// index quadruples (sorted list): the oracle the stitched mesh must equal.
 std::vector<Tet> global_delaunay(const std::vector<Vec3>& points);
+
+/// The extreme points (vertices of the convex hull) of `points`, sorted.
+/// Any point lies beyond a plane only if one of these does, so they decide
+/// exactly whether a face is on the global hull; the extreme points of a
+/// union are those of the union of the parts' extreme points.
+std::vector<Vec3> extreme_points(const std::vector<Vec3>& points);
 
 /// Median distance to the nearest other point (over the Delaunay edges of
 /// the points); 0 for fewer than two points.

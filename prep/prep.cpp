@@ -128,6 +128,23 @@ PrepReport run_prep(const PrepOptions& opt) {
   };
   std::vector<std::string> files(bricks.size());
   tbb::task_arena arena(in_flight);
+  // Without alpha, hull faces are certified against the extreme points of
+  // all atoms: those of each brick, then of their union.
+  std::vector<Vec3> hull;
+  if (!std::isfinite(alpha)) {
+    std::vector<std::vector<Vec3>> part(bricks.size());
+    arena.execute([&] {
+      tbb::parallel_for(size_t(0), bricks.size(), size_t(1), [&](size_t b) {
+        auto own = cache.get(b);
+        std::vector<Vec3> p(own->size());
+        for (size_t i = 0; i < own->size(); ++i) p[i] = own->pos(i);
+        part[b] = extreme_points(p);
+      });
+    });
+    std::vector<Vec3> all;
+    for (const auto& p : part) all.insert(all.end(), p.begin(), p.end());
+    hull = extreme_points(all);
+  }
   arena.execute([&] {
     tbb::parallel_for(size_t(0), bricks.size(), size_t(1), [&](size_t b) {
       try {
@@ -147,9 +164,10 @@ PrepReport run_prep(const PrepOptions& opt) {
         in.all_hi = meta.bounds_hi;
         in.alpha = alpha;
         in.merge_duplicates = opt.merge_duplicates;
+        in.hull = &hull;
         double h = halo0;
         for (int attempt = 0;; ++attempt) {
-          Halo halo = halo_query(*store, cache, b, h);
+          Halo halo = halo_query(*store, cache, b, h, HaloShape::Box);
           in.pos.clear();
           in.row.clear();
           in.id.clear();

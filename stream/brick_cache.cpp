@@ -67,7 +67,7 @@ double box_distance2(const Vec3& p, const Vec3& lo, const Vec3& hi) {
   return d2;
 }
 
-std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h) {
+std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h, HaloShape shape) {
   const auto& bricks = store.bricks();
   const BrickInfo& me = bricks.at(b);
   std::vector<size_t> out;
@@ -75,26 +75,36 @@ std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h) {
     if (o == b || bricks[o].count == 0) continue;
     const BrickInfo& x = bricks[o];
     // distance between me's region and x's atom bounds
-    double d2 = 0;
+    double d2 = 0, dmax = 0;
     for (int a = 0; a < 3; ++a) {
       const double d = std::max({me.lo[a] - x.atom_hi[a], 0.0, x.atom_lo[a] - me.hi[a]});
       d2 += d * d;
+      dmax = std::max(dmax, d);
     }
-    if (d2 <= h * h) out.push_back(o);
+    if (shape == HaloShape::Box ? dmax <= h : d2 <= h * h) out.push_back(o);
   }
   return out;
 }
 
-Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h) {
+Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloShape shape) {
   Halo halo;
   const BrickInfo& me = store.bricks().at(b);
   const double h2 = h * h;
-  for (size_t o : neighbour_bricks(store, b, h)) {
+  Vec3 glo = me.lo, ghi = me.hi;
+  for (int a = 0; a < 3; ++a) {
+    glo[a] -= h;
+    ghi[a] += h;
+  }
+  const bool box = shape == HaloShape::Box;
+  for (size_t o : neighbour_bricks(store, b, h, shape)) {
     auto atoms = cache.get(o);
     const uint64_t base = store.bricks()[o].offset;
     for (size_t i = 0; i < atoms->size(); ++i) {
       const Vec3 p = atoms->pos(i);
-      if (box_distance2(p, me.lo, me.hi) <= h2) {
+      const bool in = box ? p[0] >= glo[0] && p[0] <= ghi[0] && p[1] >= glo[1] && p[1] <= ghi[1] &&
+                                p[2] >= glo[2] && p[2] <= ghi[2]
+                          : box_distance2(p, me.lo, me.hi) <= h2;
+      if (in) {
         halo.atoms.position.insert(halo.atoms.position.end(), {p[0], p[1], p[2]});
         halo.atoms.species.push_back(atoms->species[i]);
         halo.atoms.id.push_back(atoms->id[i]);

@@ -51,10 +51,16 @@ struct Halo {
   std::vector<uint64_t> row;  ///< store row of each halo atom
 };
 
-/// Every atom outside brick `b` whose distance to b's region is at most h,
-/// read through the cache, in store order (deterministic).
-Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h);
+/// How a halo of width h is measured from the brick's region.
+enum class HaloShape {
+  Ball,  ///< Euclidean distance <= h (neighbour searches)
+  Box,   ///< inside the region grown by h along every axis (Delaunay certificates)
+};
+
+/// Every atom outside brick `b` within h of b's region (measured as
+/// `shape` says), read through the cache, in store order (deterministic).
+Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloShape shape = HaloShape::Ball);
 /// Bricks (other than b) whose atoms may lie within h of b's region.
-std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h);
+std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h, HaloShape shape = HaloShape::Ball);
 
 }  // namespace mvis

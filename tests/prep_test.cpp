@@ -57,6 +57,12 @@ TEST(Certify, PassingSpheresNeverReachUnseenAtoms) {
   EXPECT_FALSE(certified({{4.5, 4.5, 7.5}, 1.0}, lo, hi, h, all_lo, all_hi));
   EXPECT_TRUE(certified({{4.5, 4.5, 10.5}, 1.5}, {3, 3, 6}, {6, 6, 10}, h, all_lo, all_hi));
   EXPECT_FALSE(certified({{4.5, 4.5, 10.5}, 1.5}, {3, 3, 6}, {6, 6, 10}, h, all_lo, {10, 10, 100}));
+  // A hull tet's huge sphere, centred far outside the sample: only its cap
+  // dips into the atoms' box, above a brick at the top. Certified while the
+  // cap stays over the grown brick (cap radius sqrt(10.2^2 - 10^2) = 2.01 <
+  // 2.5), not once it spreads beyond (sqrt(10.5^2 - 10^2) = 3.2).
+  EXPECT_TRUE(certified({{4.5, 4.5, 20}, 10.2}, {3, 3, 6}, {6, 6, 10}, h, all_lo, all_hi));
+  EXPECT_FALSE(certified({{4.5, 4.5, 20}, 10.5}, {3, 3, 6}, {6, 6, 10}, h, all_lo, all_hi));
 }
 
 TEST(Certify, HaloOfTwoAlphaCertifiesEveryKeptTet) {
