@@ -1,6 +1,7 @@
 #include "io/export.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <sys/stat.h>
 
 #include <algorithm>
@@ -11,12 +12,13 @@
 #include "io/error.h"
 #include "io/h5.h"
 #include "io/lammps_dump.h"
+#include "io/mesh_export.h"
 #include "io/progress.h"
 #include "io/text_writer.h"
 
 namespace mvis {
 
-std::vector<std::string> export_formats() { return {"lammps-dump", "extxyz", "h5md"}; }
+std::vector<std::string> export_formats() { return {"lammps-dump", "extxyz", "h5md", "vtu", "xdmf"}; }
 
 namespace {
 
@@ -44,12 +46,14 @@ std::string vec3(const Vec3& v) { return fmt::format("{} {} {}", v[0], v[1], v[2
 }  // namespace
 
 void export_atoms(const Store& store, const std::string& format, const std::string& path, bool force) {
-  const bool known = format == "lammps-dump" || format == "extxyz" || format == "h5md";
-  if (!known)
-    throw UsageError(fmt::format("--to: unknown format '{}' (known: lammps-dump, extxyz, h5md)", format));
+  const auto formats = export_formats();
+  if (std::find(formats.begin(), formats.end(), format) == formats.end())
+    throw UsageError(fmt::format("--to: unknown format '{}' (known: {})", format, fmt::join(formats, ", ")));
   struct stat st {};
   if (::stat(path.c_str(), &st) == 0 && !force)
     throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", path));
+  if (format == "vtu") return export_vtu(store, path);
+  if (format == "xdmf") return export_xdmf(store, path, force);
   const StoreMeta& m = store.meta();
   Progress prog("export: " + format, m.atoms, "atoms");
   uint64_t done = 0;

@@ -1,7 +1,8 @@
 /// @file export.h
 /// @brief `mvis export`: the atoms of a store, brick by brick, as a LAMMPS
 /// dump, extended XYZ or H5MD file, with every per-atom scalar, so other
-/// tools (and mvis itself) read them back exactly.
+/// tools (and mvis itself) read them back exactly; or its mesh as VTU or
+/// XDMF (io/mesh_export.h).
 #pragma once
 
 #include <string>

@@ -184,6 +184,18 @@ double read_attr_double(hid_t obj, const std::string& name) {
   return read_scalar_attr<double>(obj, name, H5T_NATIVE_DOUBLE);
 }
 
+void read_rows(hid_t dset, hid_t memtype, uint64_t offset, uint64_t count, hsize_t cols, void* out,
+               const std::string& name) {
+  Id fs = check(H5Dget_space(dset), "H5Dget_space " + name);
+  hsize_t start[2] = {offset, 0}, cnt[2] = {count, cols};
+  const int nd = cols == 1 ? 1 : 2;
+  check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, start, nullptr, cnt, nullptr), "select " + name);
+  Id ms = check(H5Screate_simple(nd, cnt, nullptr), "H5Screate_simple");
+  if (H5Dread(dset, memtype, ms, fs, H5P_DEFAULT, out) < 0)
+    throw InputError(fmt::format("dataset '{}': read of rows {}..{} failed (corrupt store?)", name,
+                                 offset, offset + count));
+}
+
 void write_small(hid_t loc, const std::string& name, hid_t type, const std::vector<hsize_t>& dims,
                  const void* data) {
   Id s = check(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), "H5Screate_simple");

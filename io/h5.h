@@ -76,6 +76,10 @@ void write_small(hid_t loc, const std::string& name, hid_t type, const std::vect
                  const void* data);
 template <class T>
 std::vector<T> read_all(hid_t loc, const std::string& name, hid_t memtype, std::vector<hsize_t>* dims = nullptr);
+/// Rows [offset, offset+count) of a dataset with `cols` columns (1 = a
+/// 1-d dataset) into `out`. @throws InputError naming the dataset.
+void read_rows(hid_t dset, hid_t memtype, uint64_t offset, uint64_t count, hsize_t cols, void* out,
+               const std::string& name);
 void write_strings(hid_t loc, const std::string& name, const std::vector<std::string>& v);
 std::vector<std::string> read_strings(hid_t loc, const std::string& name);
 

@@ -226,6 +226,57 @@ bool read_mesh_info(const std::string& path, MeshInfo& info) {
   return true;
 }
 
+struct MeshReader::Impl {
+  MeshInfo info;
+  h5::Id file, cells, tris, vnorm;
+  uint64_t atoms = 0;
+  std::string path;
+};
+
+MeshReader::MeshReader(const std::string& path) : impl_(std::make_unique<Impl>()) {
+  Impl& m = *impl_;
+  m.path = path;
+  if (!read_mesh_info(path, m.info))
+    throw InputError(fmt::format("{}: no mesh yet; run 'mvis prep {}' first", path, path));
+  h5::Lock lock;
+  m.file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
+  m.cells = h5::open_dataset(m.file, "/mvis/tetra/cells");
+  m.tris = h5::open_dataset(m.file, "/mvis/surface/triangles");
+  m.vnorm = h5::open_dataset(m.file, "/mvis/surface/vertex_normals");
+  h5::Id sp = h5::check(H5Dget_space(m.vnorm), "H5Dget_space");
+  hsize_t dims[2] = {0, 0};
+  H5Sget_simple_extent_dims(sp, dims, nullptr);
+  m.atoms = dims[0];
+}
+
+MeshReader::~MeshReader() {
+  h5::Lock lock;
+  impl_.reset();
+}
+
+const MeshInfo& MeshReader::info() const { return impl_->info; }
+uint64_t MeshReader::atoms() const { return impl_->atoms; }
+
+namespace {
+template <class T, size_t N>
+void read_piece(hid_t d, hid_t type, uint64_t offset, uint64_t count, std::vector<std::array<T, N>>& out,
+                const std::string& name) {
+  out.resize(count);
+  h5::Lock lock;
+  if (count) h5::read_rows(d, type, offset, count, N, out.data(), name);
+}
+}  // namespace
+
+void MeshReader::tets(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 4>>& out) const {
+  read_piece(impl_->cells, H5T_NATIVE_INT64, offset, count, out, "/mvis/tetra/cells");
+}
+void MeshReader::triangles(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 3>>& out) const {
+  read_piece(impl_->tris, H5T_NATIVE_INT64, offset, count, out, "/mvis/surface/triangles");
+}
+void MeshReader::vertex_normals(uint64_t offset, uint64_t count, std::vector<std::array<float, 3>>& out) const {
+  read_piece(impl_->vnorm, H5T_NATIVE_FLOAT, offset, count, out, "/mvis/surface/vertex_normals");
+}
+
 Mesh read_mesh(const std::string& path) {
   Mesh m;
   if (!read_mesh_info(path, m.info))

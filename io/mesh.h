@@ -10,6 +10,7 @@
 
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -62,6 +63,25 @@ struct Mesh {
 };
 /// @throws InputError when the store has no mesh (say which prep to run).
 Mesh read_mesh(const std::string& store_path);
+/// The mesh of a store piece by piece, for stores too big to read whole.
+class MeshReader {
+ public:
+  /// @throws InputError when the store has no mesh (say which prep to run).
+  explicit MeshReader(const std::string& store_path);
+  ~MeshReader();
+  MeshReader(const MeshReader&) = delete;
+  MeshReader& operator=(const MeshReader&) = delete;
+  const MeshInfo& info() const;
+  uint64_t atoms() const;  ///< rows of vertex_normals
+  void tets(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 4>>& out) const;
+  void triangles(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 3>>& out) const;
+  void vertex_normals(uint64_t offset, uint64_t count, std::vector<std::array<float, 3>>& out) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
 /// Just the summary attributes; false when there is no mesh.
 bool read_mesh_info(const std::string& store_path, MeshInfo& info);
 

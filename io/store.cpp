@@ -487,19 +487,6 @@ std::map<std::string, StageStatus> Store::stages() const {
   return out;
 }
 
-namespace {
-void read_rows(hid_t dset, hid_t memtype, uint64_t offset, uint64_t count, hsize_t cols, void* out,
-               const std::string& name) {
-  Id fs = h5::check(H5Dget_space(dset), "H5Dget_space " + name);
-  hsize_t start[2] = {offset, 0}, cnt[2] = {count, cols};
-  const int nd = cols == 1 ? 1 : 2;
-  h5::check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, start, nullptr, cnt, nullptr), "select " + name);
-  Id ms = h5::check(H5Screate_simple(nd, cnt, nullptr), "H5Screate_simple");
-  if (H5Dread(dset, memtype, ms, fs, H5P_DEFAULT, out) < 0)
-    throw InputError(fmt::format("dataset '{}': read of rows {}..{} failed (corrupt store?)", name,
-                                 offset, offset + count));
-}
-}  // namespace
 
 void Store::read_atoms(uint64_t offset, uint64_t count, AtomBatch& out, bool scalars) const {
   const Impl& s = *impl_;
@@ -513,11 +500,11 @@ void Store::read_atoms(uint64_t offset, uint64_t count, AtomBatch& out, bool sca
   if (count == 0) return;
   h5::Lock lock;
   try {
-    read_rows(s.pos, H5T_NATIVE_DOUBLE, offset, count, 3, out.position.data(), "/particles/all/position");
-    read_rows(s.species, H5T_NATIVE_INT32, offset, count, 1, out.species.data(), "/particles/all/species");
-    read_rows(s.id, H5T_NATIVE_INT64, offset, count, 1, out.id.data(), "/particles/all/id");
+    h5::read_rows(s.pos, H5T_NATIVE_DOUBLE, offset, count, 3, out.position.data(), "/particles/all/position");
+    h5::read_rows(s.species, H5T_NATIVE_INT32, offset, count, 1, out.species.data(), "/particles/all/species");
+    h5::read_rows(s.id, H5T_NATIVE_INT64, offset, count, 1, out.id.data(), "/particles/all/id");
     for (size_t k = 0; k < out.scalars.size(); ++k)
-      read_rows(s.scalars[k], H5T_NATIVE_DOUBLE, offset, count, 1, out.scalars[k].data(),
+      h5::read_rows(s.scalars[k], H5T_NATIVE_DOUBLE, offset, count, 1, out.scalars[k].data(),
                 "/mvis/scalars/" + out.scalar_names[k]);
   } catch (const Error& e) {
     throw InputError(fmt::format("{}: {}", s.path, e.what()));

@@ -100,9 +100,14 @@ LocalResult triangulate_local(const LocalInput& in) {
     const auto s = sphere_of(c);
     c->info() = s ? *s : Sphere{{0, 0, 0}, kInf};
   }
+  // When the grown brick covers every atom, every local tet is global, even
+  // a sliver too flat for a finite sphere (rounded lattice faces make them).
+  bool sees_all = true;
+  for (int k = 0; k < 3; ++k)
+    sees_all &= in.all_lo[k] >= in.lo[k] - in.halo && in.all_hi[k] <= in.hi[k] + in.halo;
   auto is_certified = [&](DT::Cell_handle c) {
-    return std::isfinite(c->info().radius) &&
-           certified(c->info(), in.lo, in.hi, in.halo, in.all_lo, in.all_hi);
+    return sees_all || (std::isfinite(c->info().radius) &&
+                        certified(c->info(), in.lo, in.hi, in.halo, in.all_lo, in.all_hi));
   };
   const bool hull_mode = !std::isfinite(in.alpha);
   auto kept = [&](DT::Cell_handle c) { return !dt.is_infinite(c) && (hull_mode || c->info().radius <= in.alpha); };

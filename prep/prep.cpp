@@ -192,7 +192,9 @@ PrepReport run_prep(const PrepOptions& opt) {
                                          "later ones",
                                          opt.store, r.duplicates.size(), ids, r.duplicates.size() > 5 ? ", ..." : ""));
           }
-          const bool everything = h >= diag;  // the halo holds every atom
+          bool everything = true;  // the grown brick holds every atom
+          for (int k = 0; k < 3; ++k)
+            everything &= meta.bounds_lo[k] >= in.lo[k] - h && meta.bounds_hi[k] <= in.hi[k] + h;
           if (r.dimension < 3 && everything)
             throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
                                          r.dimension == 2 ? "coplanar" : "collinear or coincident"));
@@ -207,7 +209,11 @@ PrepReport run_prep(const PrepOptions& opt) {
             throw InputError(fmt::format("{}: brick {} cannot be certified ({} tets or hull faces fail with a "
                                          "{:.4g} A halo)",
                                          opt.store, b, r.uncertified, h));
-          h *= 2;
+          // double it, or just enough to hold every atom
+          double h_all = 0;
+          for (int k = 0; k < 3; ++k)
+            h_all = std::max({h_all, in.lo[k] - meta.bounds_lo[k], meta.bounds_hi[k] - in.hi[k]});
+          h = std::min(2 * h, h_all);
           ++widened;
         }
         dropped += m.dropped;

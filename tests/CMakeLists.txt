@@ -25,3 +25,8 @@ mvis_test(tetra_test mvis::prep)
 add_test(NAME oracle.ase_and_h5py
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/oracle_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(oracle.ase_and_h5py PROPERTIES TIMEOUT 300)
+
+# VTK (python3-vtk9) and h5py read the exported mesh.
+add_test(NAME oracle.vtk_mesh_export
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mesh_export_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(oracle.vtk_mesh_export PROPERTIES TIMEOUT 300)

@@ -148,6 +148,30 @@ TEST(Tetra, RandomPointsEqualOneGlobalDelaunay) {
   }
 }
 
+TEST(Tetra, LatticeConvexHullEqualsOneGlobalDelaunay) {
+  // Cospherical and (up to rounding) coplanar atoms everywhere; the faces of
+  // the crystal make slivers whose spheres reach across the whole sample.
+  TempDir d;
+  make_store(d, "fcc --atoms 4000", "f", 4000);
+  prep(d, "f", "--alpha none");
+  const Loaded one = load(d.file("f.h5"));
+  std::set<std::array<int64_t, 4>> oracle;
+  for (const auto& t : global_delaunay(one.pos)) {
+    std::array<int64_t, 4> q;
+    for (int i = 0; i < 4; ++i) q[static_cast<size_t>(i)] = one.id[static_cast<size_t>(t[static_cast<size_t>(i)])];
+    std::sort(q.begin(), q.end());
+    oracle.insert(q);
+  }
+  EXPECT_EQ(tets_by_id(one), oracle);
+  for (int bricks : {500, 1400}) {
+    make_store(d, "", "f", bricks);
+    prep(d, "f", "--alpha none");
+    const Loaded l = load(d.file("f.h5"));
+    EXPECT_GT(l.mesh.tet_brick_count.size(), 2u);
+    EXPECT_EQ(tets_by_id(l), oracle) << bricks << " atoms per brick";
+  }
+}
+
 TEST(Tetra, LatticesWithVacanciesAndACavity) {
   TempDir d;
   for (const char* sample : {"diamond-vacancy --atoms 12000", "cacuo2-spiral --atoms 30000"}) {

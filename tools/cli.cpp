@@ -15,6 +15,7 @@
 #include "io/crystal.h"
 #include "io/error.h"
 #include "io/export.h"
+#include "io/mesh_export.h"
 #include "io/text_numbers.h"
 #include "io/progress.h"
 #include "io/reader.h"
@@ -354,10 +355,14 @@ int run_cli(int argc, char** argv) {
   // export
   std::string exp_store, exp_to, exp_out;
   bool exp_force = false;
-  auto* exp_cmd = app.add_subcommand("export", "Write the atoms of a store as a LAMMPS dump, extended XYZ or H5MD file");
+  auto* exp_cmd = app.add_subcommand(
+      "export", "Write the atoms of a store as a LAMMPS dump, extended XYZ or H5MD file, or its mesh as VTU or XDMF");
   exp_cmd->add_option("store", exp_store, "Store (.h5)")->required();
-  exp_cmd->add_option("--to", exp_to, "lammps-dump, extxyz or h5md")->required();
-  exp_cmd->add_option("-o,--output", exp_out, "Output file")->required();
+  exp_cmd->add_option("--to", exp_to,
+                      "lammps-dump, extxyz, h5md (atoms), vtu (tets + surface triangles in one VTK grid) or xdmf "
+                      "(FILE.xmf + FILE.xmf.h5, ParaView)")
+      ->required();
+  exp_cmd->add_option("-o,--output", exp_out, "Output file (.xmf for xdmf)")->required();
   exp_cmd->add_flag("--force", exp_force, "Overwrite an existing output");
 
   try {
@@ -500,7 +505,16 @@ int run_cli(int argc, char** argv) {
   if (app.got_subcommand(exp_cmd)) {
     auto store = Store::open(exp_store);
     export_atoms(*store, exp_to, exp_out, exp_force);
-    if (!g.quiet) fmt::print("exported {} atoms to {} ({})\n", store->meta().atoms, exp_out, exp_to);
+    if (!g.quiet) {
+      if (exp_to == "vtu" || exp_to == "xdmf") {
+        MeshInfo mi;
+        read_mesh_info(exp_store, mi);
+        fmt::print("exported {} atoms, {} tets and {} surface triangles to {} ({}{})\n", store->meta().atoms, mi.tets,
+                   mi.triangles, exp_out, exp_to, exp_to == "xdmf" ? ", data in " + xdmf_heavy_path(exp_out) : "");
+      } else {
+        fmt::print("exported {} atoms to {} ({})\n", store->meta().atoms, exp_out, exp_to);
+      }
+    }
     return 0;
   }
 

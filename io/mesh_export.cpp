@@ -1,0 +1,323 @@
+#include "io/mesh_export.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <filesystem>
+
+#include "io/error.h"
+#include "io/h5.h"
+#include "io/mesh.h"
+#include "io/progress.h"
+#include "io/temp_files.h"
+#include "io/text_writer.h"
+
+namespace mvis {
+
+namespace {
+
+constexpr uint64_t kRows = 1u << 20;  ///< rows read and written at a time
+
+/// VTK cell kinds (vtkCellType.h).
+constexpr uint8_t kVtkTriangle = 5, kVtkTetra = 10;
+
+std::string xml_escape(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    switch (c) {
+      case '&': out += "&amp;"; break;
+      case '<': out += "&lt;"; break;
+      case '>': out += "&gt;"; break;
+      case '"': out += "&quot;"; break;
+      default: out += c;
+    }
+  }
+  return out;
+}
+
+/// Species names as a VTK ascii String array: each name's bytes as numbers,
+/// each name ended by 0.
+std::string vtk_string_bytes(const SpeciesTable& sp) {
+  std::string out;
+  for (size_t s = 0; s < sp.size(); ++s) {
+    for (unsigned char c : sp[s].name) out += fmt::format("{} ", static_cast<int>(c));
+    out += "0 ";
+  }
+  return out;
+}
+
+/// Calls f(offset, count, batch) for the atoms in row order, kRows at a time.
+template <class F>
+void for_atom_rows(const Store& store, bool scalars, F&& f) {
+  AtomBatch b;
+  const uint64_t n = store.meta().atoms;
+  for (uint64_t o = 0; o < n; o += kRows) {
+    const uint64_t c = std::min(kRows, n - o);
+    store.read_atoms(o, c, b, scalars);
+    f(o, c, b);
+  }
+}
+
+template <class T>
+void put_raw(TextFileWriter& out, const std::vector<T>& v) {
+  out.put({reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T)});
+}
+template <class T>
+void put_raw(TextFileWriter& out, const T& v) {
+  out.put({reinterpret_cast<const char*>(&v), sizeof(T)});
+}
+
+}  // namespace
+
+void export_vtu(const Store& store, const std::string& path) {
+  const StoreMeta& m = store.meta();
+  MeshReader mesh(store.path());
+  const uint64_t n = m.atoms, t = mesh.info().tets, f = mesh.info().triangles, cells = t + f;
+  Progress prog("export: vtu", 2 * n + cells, "rows");
+  uint64_t done = 0;
+
+  // The XML part, with the byte offset of every appended array (each one
+  // preceded by its UInt64 byte count).
+  struct Array {
+    std::string type, name;
+    int components;
+    uint64_t bytes;
+    uint64_t offset = 0;
+  };
+  std::vector<Array> point_arrays{{"Int32", "species", 1, n * 4}, {"Int64", "id", 1, n * 8}};
+  for (const auto& s : m.scalar_names) point_arrays.push_back({"Float64", s, 1, n * 8});
+  point_arrays.push_back({"Float32", "Normals", 3, n * 12});
+  Array kind{"UInt8", "surface", 1, cells};
+  Array points{"Float64", "Points", 3, n * 24};
+  Array conn{"Int64", "connectivity", 1, (4 * t + 3 * f) * 8}, offs{"Int64", "offsets", 1, cells * 8},
+      types{"UInt8", "types", 1, cells};
+  uint64_t at = 0;
+  auto place = [&](Array& a) {
+    a.offset = at;
+    at += 8 + a.bytes;
+  };
+  for (auto& a : point_arrays) place(a);
+  place(kind);
+  place(points);
+  place(conn);
+  place(offs);
+  place(types);
+  auto decl = [](const Array& a) {
+    return fmt::format("        <DataArray type=\"{}\" Name=\"{}\" NumberOfComponents=\"{}\" format=\"appended\" "
+                       "offset=\"{}\"/>\n",
+                       a.type, xml_escape(a.name), a.components, a.offset);
+  };
+  std::string x =
+      "<?xml version=\"1.0\"?>\n"
+      "<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n"
+      "  <UnstructuredGrid>\n";
+  x += fmt::format(
+      "    <FieldData>\n      <DataArray type=\"String\" Name=\"species_names\" NumberOfTuples=\"{}\" "
+      "format=\"ascii\">{}</DataArray>\n    </FieldData>\n",
+      m.species.size(), vtk_string_bytes(m.species));
+  x += fmt::format("    <Piece NumberOfPoints=\"{}\" NumberOfCells=\"{}\">\n", n, cells);
+  x += "      <PointData Scalars=\"species\" Normals=\"Normals\">\n";
+  for (const auto& a : point_arrays) x += decl(a);
+  x += "      </PointData>\n      <CellData Scalars=\"surface\">\n" + decl(kind) + "      </CellData>\n";
+  x += "      <Points>\n" + decl(points) + "      </Points>\n";
+  x += "      <Cells>\n" + decl(conn) + decl(offs) + decl(types) + "      </Cells>\n";
+  x += "    </Piece>\n  </UnstructuredGrid>\n  <AppendedData encoding=\"raw\">\n   _";
+
+  TextFileWriter out(path);
+  out.put(x);
+  // point data
+  put_raw(out, point_arrays[0].bytes);
+  for_atom_rows(store, false, [&](uint64_t, uint64_t, const AtomBatch& b) { put_raw(out, b.species); });
+  put_raw(out, point_arrays[1].bytes);
+  for_atom_rows(store, false, [&](uint64_t, uint64_t, const AtomBatch& b) { put_raw(out, b.id); });
+  for (size_t k = 0; k < m.scalar_names.size(); ++k) {
+    put_raw(out, point_arrays[2 + k].bytes);
+    for_atom_rows(store, true, [&](uint64_t, uint64_t, const AtomBatch& b) { put_raw(out, b.scalars[k]); });
+  }
+  put_raw(out, point_arrays.back().bytes);
+  {
+    std::vector<std::array<float, 3>> v;
+    for (uint64_t o = 0; o < mesh.atoms(); o += kRows) {
+      mesh.vertex_normals(o, std::min(kRows, mesh.atoms() - o), v);
+      put_raw(out, v);
+    }
+  }
+  // cell data: 0 for a tet, 1 for a surface triangle
+  put_raw(out, kind.bytes);
+  for (uint64_t o = 0; o < cells; o += kRows) {
+    std::vector<uint8_t> k;
+    for (uint64_t c = o; c < std::min(cells, o + kRows); ++c) k.push_back(c < t ? 0 : 1);
+    put_raw(out, k);
+  }
+  // points
+  put_raw(out, points.bytes);
+  for_atom_rows(store, false, [&](uint64_t, uint64_t c, const AtomBatch& b) {
+    put_raw(out, b.position);
+    prog.update(done += c);
+  });
+  // cells: connectivity, offsets, types
+  put_raw(out, conn.bytes);
+  {
+    std::vector<std::array<int64_t, 4>> tv;
+    for (uint64_t o = 0; o < t; o += kRows) {
+      mesh.tets(o, std::min(kRows, t - o), tv);
+      put_raw(out, tv);
+      prog.update(done += tv.size());
+    }
+    std::vector<std::array<int64_t, 3>> fv;
+    for (uint64_t o = 0; o < f; o += kRows) {
+      mesh.triangles(o, std::min(kRows, f - o), fv);
+      put_raw(out, fv);
+      prog.update(done += fv.size());
+    }
+  }
+  put_raw(out, offs.bytes);
+  {
+    std::vector<int64_t> ov;
+    for (uint64_t o = 0; o < cells; o += kRows) {
+      ov.clear();
+      for (uint64_t c = o; c < std::min(cells, o + kRows); ++c)
+        ov.push_back(static_cast<int64_t>(c < t ? 4 * (c + 1) : 4 * t + 3 * (c - t + 1)));
+      put_raw(out, ov);
+    }
+  }
+  put_raw(out, types.bytes);
+  for (uint64_t o = 0; o < cells; o += kRows) {
+    std::vector<uint8_t> k;
+    for (uint64_t c = o; c < std::min(cells, o + kRows); ++c) k.push_back(c < t ? kVtkTetra : kVtkTriangle);
+    put_raw(out, k);
+  }
+  out.put("\n  </AppendedData>\n</VTKFile>\n");
+  out.commit();
+  prog.finish();
+}
+
+std::string xdmf_heavy_path(const std::string& path) { return path + ".h5"; }
+
+void export_xdmf(const Store& store, const std::string& path, bool force) {
+  const StoreMeta& m = store.meta();
+  MeshReader mesh(store.path());
+  const uint64_t n = m.atoms, t = mesh.info().tets, f = mesh.info().triangles;
+  const std::string heavy = xdmf_heavy_path(path);
+  std::error_code ec;
+  if (std::filesystem::exists(heavy) && std::filesystem::equivalent(heavy, store.path(), ec))
+    throw UsageError(fmt::format("{}: is the store itself; choose another -o", heavy));
+  if (std::filesystem::exists(heavy) && !force)
+    throw UsageError(fmt::format("{}: exists (the XDMF data file); pass --force to overwrite it", heavy));
+  Progress prog("export: xdmf", 2 * n + t + f, "rows");
+  uint64_t done = 0;
+  const std::string tmp = heavy + ".tmp";
+  TempFileGuard guard(tmp);
+  {
+    h5::Lock lock;
+    h5::Id file(H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT));
+    if (file.get() < 0) throw IoError(fmt::format("{}: cannot create", tmp));
+    const hsize_t chunk = 1u << 16;
+    auto column = [&](const std::string& name, hid_t type, size_t elem, hsize_t rows, hsize_t cols, auto&& fill) {
+      h5::ChunkedWriter w(file, name, type, elem, rows, cols, chunk, false);
+      fill(w);
+      w.finish();
+      h5::ChunkedWriter::write_group({&w}, w.ready());
+      w.close();
+    };
+    auto flush = [](h5::ChunkedWriter& w) { h5::ChunkedWriter::write_group({&w}, w.ready()); };
+    column("geometry", H5T_NATIVE_DOUBLE, 8, n, 3, [&](h5::ChunkedWriter& w) {
+      for_atom_rows(store, false, [&](uint64_t, uint64_t c, const AtomBatch& b) {
+        w.append(b.position.data(), c);
+        flush(w);
+        prog.update(done += c);
+      });
+    });
+    column("species", H5T_NATIVE_INT32, 4, n, 1, [&](h5::ChunkedWriter& w) {
+      for_atom_rows(store, false, [&](uint64_t, uint64_t c, const AtomBatch& b) {
+        w.append(b.species.data(), c);
+        flush(w);
+      });
+    });
+    column("id", H5T_NATIVE_INT64, 8, n, 1, [&](h5::ChunkedWriter& w) {
+      for_atom_rows(store, false, [&](uint64_t, uint64_t c, const AtomBatch& b) {
+        w.append(b.id.data(), c);
+        flush(w);
+      });
+    });
+    if (!m.scalar_names.empty()) {
+      h5::Id g = h5::create_group(file, "scalars");
+      for (size_t k = 0; k < m.scalar_names.size(); ++k)
+        column("scalars/" + m.scalar_names[k], H5T_NATIVE_DOUBLE, 8, n, 1, [&](h5::ChunkedWriter& w) {
+          for_atom_rows(store, true, [&](uint64_t, uint64_t c, const AtomBatch& b) {
+            w.append(b.scalars[k].data(), c);
+            flush(w);
+          });
+        });
+    }
+    column("normals", H5T_NATIVE_FLOAT, 4, n, 3, [&](h5::ChunkedWriter& w) {
+      std::vector<std::array<float, 3>> v;
+      for (uint64_t o = 0; o < n; o += kRows) {
+        mesh.vertex_normals(o, std::min(kRows, n - o), v);
+        w.append(v.data(), v.size());
+        flush(w);
+        prog.update(done += v.size());
+      }
+    });
+    column("tets", H5T_NATIVE_INT64, 8, t, 4, [&](h5::ChunkedWriter& w) {
+      std::vector<std::array<int64_t, 4>> v;
+      for (uint64_t o = 0; o < t; o += kRows) {
+        mesh.tets(o, std::min(kRows, t - o), v);
+        w.append(v.data(), v.size());
+        flush(w);
+        prog.update(done += v.size());
+      }
+    });
+    column("triangles", H5T_NATIVE_INT64, 8, f, 3, [&](h5::ChunkedWriter& w) {
+      std::vector<std::array<int64_t, 3>> v;
+      for (uint64_t o = 0; o < f; o += kRows) {
+        mesh.triangles(o, std::min(kRows, f - o), v);
+        w.append(v.data(), v.size());
+        flush(w);
+        prog.update(done += v.size());
+      }
+    });
+    if (H5Fflush(file, H5F_SCOPE_GLOBAL) < 0) throw IoError(fmt::format("{}: write failed (disk full?)", tmp));
+  }
+  // The light XML names the heavy file relative to itself.
+  const std::string h5name = std::filesystem::path(heavy).filename().string();
+  auto item = [&](const std::string& dims, const char* number, int precision, const std::string& dset) {
+    return fmt::format("<DataItem Dimensions=\"{}\" NumberType=\"{}\" Precision=\"{}\" Format=\"HDF\">{}:/{}</DataItem>",
+                       dims, number, precision, xml_escape(h5name), xml_escape(dset));
+  };
+  std::string attrs;
+  auto attr = [&](const std::string& name, const std::string& type, const std::string& it) {
+    attrs += fmt::format("      <Attribute Name=\"{}\" AttributeType=\"{}\" Center=\"Node\">\n        {}\n      </Attribute>\n",
+                         xml_escape(name), type, it);
+  };
+  attr("species", "Scalar", item(fmt::format("{}", n), "Int", 4, "species"));
+  attr("id", "Scalar", item(fmt::format("{}", n), "Int", 8, "id"));
+  for (const auto& s : m.scalar_names) attr(s, "Scalar", item(fmt::format("{}", n), "Float", 8, "scalars/" + s));
+  attr("Normals", "Vector", item(fmt::format("{} 3", n), "Float", 4, "normals"));
+  const std::string geometry =
+      fmt::format("      <Geometry GeometryType=\"XYZ\">\n        {}\n      </Geometry>\n",
+                  item(fmt::format("{} 3", n), "Float", 8, "geometry"));
+  std::string species;
+  for (size_t s = 0; s < m.species.size(); ++s) species += fmt::format("{}{}={}", s ? " " : "", s, m.species[s].name);
+  std::string x = "<?xml version=\"1.0\" ?>\n<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n<Xdmf Version=\"3.0\">\n  <Domain>\n";
+  x += fmt::format("    <Information Name=\"species\" Value=\"{}\"/>\n", xml_escape(species));
+  x += "    <Grid Name=\"mesh\" GridType=\"Collection\" CollectionType=\"Spatial\">\n";
+  x += fmt::format("    <Grid Name=\"volume\" GridType=\"Uniform\">\n      <Topology TopologyType=\"Tetrahedron\" "
+                   "NumberOfElements=\"{}\">\n        {}\n      </Topology>\n",
+                   t, item(fmt::format("{} 4", t), "Int", 8, "tets"));
+  x += geometry + attrs + "    </Grid>\n";
+  x += fmt::format("    <Grid Name=\"surface\" GridType=\"Uniform\">\n      <Topology TopologyType=\"Triangle\" "
+                   "NumberOfElements=\"{}\">\n        {}\n      </Topology>\n",
+                   f, item(fmt::format("{} 3", f), "Int", 8, "triangles"));
+  x += geometry + attrs + "    </Grid>\n    </Grid>\n  </Domain>\n</Xdmf>\n";
+  TextFileWriter out(path);
+  out.put(x);
+  // the heavy file first: the .xmf appearing means both are complete
+  std::filesystem::rename(tmp, heavy, ec);
+  if (ec) throw IoError(fmt::format("{}: cannot rename into place ({})", heavy, ec.message()));
+  out.commit();
+  prog.finish();
+}
+
+}  // namespace mvis

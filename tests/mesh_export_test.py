@@ -1,0 +1,157 @@
+#!/usr/bin/python3
+"""Peer oracle for `mvis export --to vtu|xdmf`: VTK (python3-vtk9) reads the
+VTU, h5py and an XML parser read the XDMF pair, and both must hold exactly
+the store's mesh: the same point count, positions and species, the same
+tets and surface triangles (connectivity row for row), the surface vertex
+normals, every store scalar, and the tet volume VTK computes must equal the
+volume `mvis info` reports. Bad uses must fail with a one-line error.
+
+Usage: mesh_export_test.py PATH/TO/mvis
+Prints 'N passed, M failed' and exits non-zero on any failure.
+"""
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+
+import h5py
+import numpy as np
+import vtk
+from vtk.util.numpy_support import vtk_to_numpy
+
+MVIS = sys.argv[1]
+passed = failed = 0
+
+
+def check(name, cond, detail=""):
+    global passed, failed
+    if cond:
+        passed += 1
+    else:
+        failed += 1
+        print(f"FAIL {name}: {detail}", file=sys.stderr)
+
+
+def mvis(*args, ok=True):
+    r = subprocess.run([MVIS, "-q", *args], capture_output=True, text=True)
+    if ok and r.returncode != 0:
+        raise RuntimeError(f"mvis {' '.join(args)} failed: {r.stderr}")
+    return r
+
+
+def store_mesh(path):
+    with h5py.File(path, "r") as f:
+        return {
+            "pos": f["/particles/all/position"][()],
+            "species": f["/particles/all/species"][()],
+            "id": f["/particles/all/id"][()],
+            "tets": f["/mvis/tetra/cells"][()],
+            "tris": f["/mvis/surface/triangles"][()],
+            "vnormals": f["/mvis/surface/vertex_normals"][()],
+            "scalars": {n: f[f"/mvis/scalars/{n}"][()] for n in f["/mvis/scalars"]} if "/mvis/scalars" in f else {},
+            "names": [s.decode() if isinstance(s, bytes) else s for s in f["/mvis/species/name"][()]],
+        }
+
+
+def check_vtu(tag, path, s, info):
+    r = vtk.vtkXMLUnstructuredGridReader()
+    r.SetFileName(path)
+    r.Update()
+    g = r.GetOutput()
+    n, t, f = len(s["pos"]), len(s["tets"]), len(s["tris"])
+    check(f"{tag} points", g.GetNumberOfPoints() == n, f"{g.GetNumberOfPoints()} != {n}")
+    check(f"{tag} cells", g.GetNumberOfCells() == t + f, f"{g.GetNumberOfCells()} != {t + f}")
+    types = vtk_to_numpy(g.GetCellTypesArray())
+    check(f"{tag} cell types", (types[:t] == vtk.VTK_TETRA).all() and (types[t:] == vtk.VTK_TRIANGLE).all())
+    conn = vtk_to_numpy(g.GetCells().GetConnectivityArray())
+    check(f"{tag} tets", np.array_equal(conn[: 4 * t].reshape(-1, 4), s["tets"]))
+    check(f"{tag} triangles", np.array_equal(conn[4 * t:].reshape(-1, 3), s["tris"]))
+    check(f"{tag} positions", np.array_equal(vtk_to_numpy(g.GetPoints().GetData()), s["pos"]))
+    pd = g.GetPointData()
+    check(f"{tag} species", np.array_equal(vtk_to_numpy(pd.GetArray("species")), s["species"]))
+    check(f"{tag} id", np.array_equal(vtk_to_numpy(pd.GetArray("id")), s["id"]))
+    check(f"{tag} normals", np.array_equal(vtk_to_numpy(pd.GetArray("Normals")), s["vnormals"]))
+    for name, v in s["scalars"].items():
+        a = pd.GetArray(name)
+        check(f"{tag} scalar {name}", a is not None and np.array_equal(vtk_to_numpy(a), v))
+    names = g.GetFieldData().GetAbstractArray("species_names")
+    check(f"{tag} species names", names is not None and
+          [names.GetValue(i) for i in range(names.GetNumberOfValues())] == s["names"])
+    surf = vtk_to_numpy(g.GetCellData().GetArray("surface"))
+    check(f"{tag} surface flag", (surf[:t] == 0).all() and (surf[t:] == 1).all())
+    # VTK's own measure of the tets against the volume prep reported
+    sizes = vtk.vtkCellSizeFilter()
+    sizes.SetInputData(g)
+    sizes.SetComputeVertexCount(False)
+    sizes.SetComputeLength(False)
+    sizes.SetComputeArea(False)
+    sizes.Update()
+    vol = vtk_to_numpy(sizes.GetOutput().GetCellData().GetArray("Volume"))[:t]
+    check(f"{tag} volume", abs(abs(vol).sum() - info["mesh"]["volume"]) <= 1e-9 * info["mesh"]["volume"],
+          f"{abs(vol).sum()} vs {info['mesh']['volume']}")
+    check(f"{tag} no flat tet", (abs(vol) > 0).all())
+
+
+def check_xdmf(tag, path, s):
+    heavy_dir = os.path.dirname(path)
+    root = ET.parse(path).getroot()
+    grids = {g.get("Name"): g for g in root.iter("Grid") if g.get("GridType") == "Uniform"}
+    check(f"{tag} grids", set(grids) == {"volume", "surface"}, str(set(grids)))
+
+    def data(item):
+        fname, dset = item.text.strip().split(":", 1)
+        with h5py.File(os.path.join(heavy_dir, fname), "r") as f:
+            a = f[dset][()]
+        dims = tuple(int(x) for x in item.get("Dimensions").split())
+        check(f"{tag} dims {dset}", a.shape == dims, f"{a.shape} != {dims}")
+        return a
+
+    for name, want, kind in (("volume", s["tets"], "Tetrahedron"), ("surface", s["tris"], "Triangle")):
+        g = grids.get(name)
+        if g is None:
+            continue
+        topo = g.find("Topology")
+        check(f"{tag} {name} topology", topo.get("TopologyType") == kind and
+              int(topo.get("NumberOfElements")) == len(want))
+        check(f"{tag} {name} cells", np.array_equal(data(topo.find("DataItem")), want))
+        check(f"{tag} {name} geometry", np.array_equal(data(g.find("Geometry/DataItem")), s["pos"]))
+        attrs = {a.get("Name"): data(a.find("DataItem")) for a in g.findall("Attribute")}
+        check(f"{tag} {name} species", np.array_equal(attrs.get("species"), s["species"]))
+        check(f"{tag} {name} normals", np.array_equal(attrs.get("Normals"), s["vnormals"]))
+        for sc, v in s["scalars"].items():
+            check(f"{tag} {name} scalar {sc}", np.array_equal(attrs.get(sc), v))
+
+
+with tempfile.TemporaryDirectory() as d:
+    j = lambda name: os.path.join(d, name)
+    # a rock-salt crack and a cavity sample, several bricks each
+    for sample, atoms, bricks in (("nacl-cracked", 4000, 900), ("cacuo2-spiral", 6000, 1500)):
+        mvis("gen", sample, "--atoms", str(atoms), "-o", j(sample + ".dump"))
+        store = j(sample + ".h5")
+        mvis("import", j(sample + ".dump"), "-o", store, "--brick-atoms", str(bricks))
+        bad = mvis("export", store, "--to", "vtu", "-o", j(sample + ".vtu"), ok=False)
+        check(f"{sample} no mesh yet", bad.returncode != 0 and "mvis prep" in bad.stderr and
+              bad.stderr.count("\n") == 1 and not os.path.exists(j(sample + ".vtu")), bad.stderr)
+        mvis("prep", store)
+        info = json.loads(mvis("info", store, "--json").stdout)
+        s = store_mesh(store)
+        check(f"{sample} has a surface", len(s["tris"]) > 0 and len(s["tets"]) > 0)
+        mvis("export", store, "--to", "vtu", "-o", j(sample + ".vtu"))
+        check_vtu(sample + " vtu", j(sample + ".vtu"), s, info)
+        mvis("export", store, "--to", "xdmf", "-o", j(sample + ".xmf"))
+        check_xdmf(sample + " xdmf", j(sample + ".xmf"), s)
+        again = mvis("export", store, "--to", "xdmf", "-o", j(sample + ".xmf"), ok=False)
+        check(f"{sample} no overwrite", again.returncode != 0 and "--force" in again.stderr, again.stderr)
+        # an XDMF whose data file would be the store itself is refused even with --force
+        os.symlink(store, j("alias.xmf.h5")) if not os.path.exists(j("alias.xmf.h5")) else None
+        clash = mvis("export", store, "--to", "xdmf", "-o", j("alias.xmf"), "--force", ok=False)
+        check(f"{sample} store kept", clash.returncode != 0 and "store itself" in clash.stderr and
+              h5py.is_hdf5(store), clash.stderr)
+        os.remove(j("alias.xmf.h5"))
+    unknown = mvis("export", j("nacl-cracked.h5"), "--to", "stl", "-o", j("x.stl"), ok=False)
+    check("unknown format", unknown.returncode != 0 and "vtu" in unknown.stderr, unknown.stderr)
+
+print(f"{passed} passed, {failed} failed")
+sys.exit(1 if failed else 0)
