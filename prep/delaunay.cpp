@@ -12,6 +12,7 @@
 #include <numeric>
 
 #include "prep/certify.h"
+#include "stream/brick_cache.h"
 
 namespace mvis {
 
@@ -45,6 +46,27 @@ bool hull_face_certified(const Vec3& a, const Vec3& b, const Vec3& c, const Loca
   for (const Vec3& x : *in.hull)
     if (CGAL::orientation(pa, pb, pc, to_point(x)) == CGAL::POSITIVE) return false;
   return true;
+}
+
+/// Distance from p to the atoms the brick has not loaded: to the nearest
+/// slab of the atoms' box outside the grown brick (inf when there is none).
+double unseen_distance(const Vec3& p, const LocalInput& in) {
+  double d2 = kInf;
+  for (int k = 0; k < 3; ++k)
+    for (int side = 0; side < 2; ++side) {
+      Vec3 slo = in.all_lo, shi = in.all_hi;
+      if (side == 0) {
+        const double g = in.lo[k] - in.halo;
+        if (in.all_lo[k] >= g) continue;
+        shi[k] = g;
+      } else {
+        const double g = in.hi[k] + in.halo;
+        if (in.all_hi[k] <= g) continue;
+        slo[k] = g;
+      }
+      d2 = std::min(d2, box_distance2(p, slo, shi));
+    }
+  return std::sqrt(d2);
 }
 
 }  // namespace
@@ -131,6 +153,29 @@ LocalResult triangulate_local(const LocalInput& in) {
     return cross(in.pos[f[1]] - in.pos[f[0]], in.pos[f[2]] - in.pos[f[0]]);
   };
 
+  // Whether face i of a kept tet c (around an owned atom) is surface: no
+  // kept tet of the global triangulation lies beyond it. Exact when the
+  // local neighbour N is certified (it is the global one). Otherwise the
+  // global neighbour is N or has a vertex the brick did not load, so its
+  // radius is at least half the distance from the face's vertices to the
+  // unseen region; beyond 2 alpha it is not kept either. Anything else is
+  // counted uncertified (the caller widens the halo; at 4 alpha and more
+  // it cannot happen).
+  auto surface_face = [&](DT::Cell_handle c, int i) {
+    const DT::Cell_handle nb = c->neighbor(i);
+    if (hull_mode) return dt.is_infinite(nb);
+    if (!dt.is_infinite(nb) && is_certified(nb)) return !kept(nb);
+    if (kept(nb)) {
+      ++res.uncertified;
+      return false;
+    }
+    double d = 0;
+    for (int j = 0; j < 4; ++j)
+      if (j != i) d = std::max(d, unseen_distance(in.pos[local(c->vertex(j))], in));
+    if (!(d > 2 * in.alpha)) ++res.uncertified;
+    return true;
+  };
+
   // One pass over the cells. A kept tet whose lowest-row vertex is owned is
   // this brick's; its faces towards a cell that is not kept are surface.
   // Every kept tet around an owned atom adds its surface faces to that
@@ -162,7 +207,7 @@ LocalResult triangulate_local(const LocalInput& in) {
       tets.push_back({{in.row[v[0]], in.row[v[1]], in.row[v[2]], in.row[v[3]]}, v});
     }
     for (int i = 0; i < 4; ++i) {
-      if (kept(c->neighbor(i))) continue;
+      if (!surface_face(c, i)) continue;
       const auto f = outward_face(c, i);
       if (owned) faces.push_back({{in.row[f[0]], in.row[f[1]], in.row[f[2]]}, f});
       const Vec3 w = face_cross(f);
@@ -225,8 +270,9 @@ std::vector<Vec3> extreme_points(const std::vector<Vec3>& points) {
   return out;
 }
 
-double median_nearest_distance(const std::vector<Vec3>& points) {
-  if (points.size() < 2) return 0;
+SampleStats sample_delaunay(const std::vector<Vec3>& points) {
+  SampleStats out;
+  if (points.size() < 2) return out;
   std::vector<uint32_t> keep(points.size());
   std::iota(keep.begin(), keep.end(), 0u);
   DT dt = build(points, keep);
@@ -240,9 +286,31 @@ double median_nearest_distance(const std::vector<Vec3>& points) {
   std::vector<double> v;
   for (double d : nn)
     if (std::isfinite(d) && d > 0) v.push_back(d);
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
-  return v[v.size() / 2];
+  if (!v.empty()) {
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+    out.nearest = v[v.size() / 2];
+  }
+  // Cells whose sphere lies two nearest-neighbour distances inside the
+  // sample's bounding box: the slivers along the sample's own faces are
+  // artefacts of cutting the sample out.
+  Vec3 lo = points[0], hi = points[0];
+  for (const Vec3& p : points)
+    for (int k = 0; k < 3; ++k) {
+      lo[k] = std::min(lo[k], p[k]);
+      hi[k] = std::max(hi[k], p[k]);
+    }
+  if (dt.dimension() == 3)
+    for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
+      auto sp = circumsphere(points[c->vertex(0)->info()], points[c->vertex(1)->info()],
+                             points[c->vertex(2)->info()], points[c->vertex(3)->info()]);
+      bool inside = sp.has_value();
+      for (int k = 0; k < 3 && inside; ++k)
+        inside = sp->center[k] - sp->radius >= lo[k] + 2 * out.nearest &&
+                 sp->center[k] + sp->radius <= hi[k] - 2 * out.nearest;
+      if (inside) out.radii.push_back(sp->radius);
+    }
+  std::sort(out.radii.begin(), out.radii.end());
+  return out;
 }
 
 }  // namespace mvis

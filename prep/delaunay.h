@@ -59,8 +59,11 @@ std::vector<Tet> global_delaunay(const std::vector<Vec3>& points);
 /// union are those of the union of the parts' extreme points.
 std::vector<Vec3> extreme_points(const std::vector<Vec3>& points);
 
-/// Median distance to the nearest other point (over the Delaunay edges of
-/// the points); 0 for fewer than two points.
-double median_nearest_distance(const std::vector<Vec3>& points);
+/// What one Delaunay triangulation of a sample of atoms says about them.
+struct SampleStats {
+  double nearest = 0;          ///< median distance to the nearest other point (0: fewer than two)
+  std::vector<double> radii;   ///< circumradii of the cells well inside the sample, ascending
+};
+SampleStats sample_delaunay(const std::vector<Vec3>& points);
 
 }  // namespace mvis

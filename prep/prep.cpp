@@ -1,6 +1,7 @@
 #include "prep/prep.h"
 
 #include <fmt/format.h>
+#include <tbb/flow_graph.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
@@ -25,25 +26,35 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-/// Median nearest-neighbour distance over up to 8 bricks spread through
-/// the store (their own atoms; the few at a brick face see a farther
-/// neighbour, which the median ignores).
-double sample_nearest(const Store& store) {
+/// Delaunay statistics of up to 8 bricks spread through the store (up to
+/// 20000 of their own atoms each): the median of their median
+/// nearest-neighbour distances, and every circumradius. The few atoms at a
+/// sample's face see a farther neighbour, which the median ignores.
+SampleStats sample_store(const Store& store) {
   const auto& bricks = store.bricks();
   std::vector<double> d;
+  SampleStats all;
   const size_t step = std::max<size_t>(1, bricks.size() / 8);
   AtomBatch b;
   for (size_t i = 0; i < bricks.size(); i += step) {
     store.read_atoms(bricks[i].offset, std::min<uint64_t>(bricks[i].count, 20000), b, false);
     std::vector<Vec3> p;
     for (size_t k = 0; k < b.size(); ++k) p.push_back(b.pos(k));
-    const double m = median_nearest_distance(p);
-    if (m > 0) d.push_back(m);
+    SampleStats s = sample_delaunay(p);
+    if (s.nearest > 0) d.push_back(s.nearest);
+    all.radii.insert(all.radii.end(), s.radii.begin(), s.radii.end());
   }
-  if (d.empty()) return 0;
-  std::sort(d.begin(), d.end());
-  return d[d.size() / 2];
+  std::sort(all.radii.begin(), all.radii.end());
+  if (!d.empty()) {
+    std::sort(d.begin(), d.end());
+    all.nearest = d[d.size() / 2];
+  }
+  return all;
 }
+
+/// What one point costs while its brick is triangulated (CGAL vertex and
+/// cells with their circumspheres, the input arrays, the result).
+constexpr uint64_t kBytesPerPoint = 1024;
 
 std::string brick_file(const std::string& dir, size_t b) { return fmt::format("{}/brick-{:07d}.bin", dir, b); }
 
@@ -61,8 +72,9 @@ PrepReport run_prep(const PrepOptions& opt) {
   // alpha
   double alpha = kInf;
   std::string rule = "none";
+  const SampleStats sample = sample_store(*store);
+  rep.nearest = sample.nearest;
   if (opt.alpha == "auto") {
-    rep.nearest = sample_nearest(*store);
     if (rep.nearest <= 0) throw InputError(fmt::format("{}: cannot measure nearest-neighbour distances", opt.store));
     alpha = kAutoAlphaFactor * rep.nearest;
     rule = fmt::format("auto: {} x median nearest-neighbour distance {:.6g} A", kAutoAlphaFactor, rep.nearest);
@@ -71,16 +83,25 @@ PrepReport run_prep(const PrepOptions& opt) {
       throw UsageError(fmt::format("--alpha: '{}' is not auto, none or a positive radius in A", opt.alpha));
     rule = "given";
   }
-  // Halo: 4 alpha certifies the kept tets (2 alpha) and their neighbours
-  // across every face, which decides the surface. Without alpha, start at
-  // four nearest-neighbour distances and widen where certification fails.
+  // Halo: 2 alpha certifies the kept tets; a surface face of a kept tet of
+  // circumradius r is decided exactly once the halo reaches 2 alpha beyond
+  // its atoms, which lie within 2 r of the brick (see triangulate_local).
+  // So start with 2 alpha + 2 r_max, r_max the largest kept circumradius in
+  // a sample (a crystal: 0.6-0.7 nearest-neighbour distances, far below
+  // alpha), and redo a brick where that is not enough with 4.5 alpha, which
+  // always is (4 alpha plus a margin for ties). Without alpha, start at four
+  // nearest-neighbour distances and widen where certification fails.
   const Vec3 span = meta.bounds_hi - meta.bounds_lo;
   const double diag = norm(span);
-  double halo0 = 4 * alpha;
-  if (!std::isfinite(alpha)) {
-    if (rep.nearest == 0) rep.nearest = sample_nearest(*store);
-    halo0 = std::max(4 * rep.nearest, 1e-6 * diag);
-  }
+  // r_max: the 99th percentile of the kept radii (a few large tets around
+  // a sample's corners are artefacts; a brick that needs more widens)
+  std::vector<double> kept_r;
+  for (double r : sample.radii)
+    if (r <= alpha) kept_r.push_back(r);
+  const double r_max = kept_r.empty() ? alpha : kept_r[static_cast<size_t>(0.99 * static_cast<double>(kept_r.size() - 1))];
+  double halo0 = std::min(4 * alpha, 2 * alpha + 2.1 * r_max);
+  const double halo_sure = 4.5 * alpha;
+  if (!std::isfinite(alpha)) halo0 = std::max(4 * rep.nearest, 1e-6 * diag);
   const std::string params =
       fmt::format("alpha={:.17g} halo={:.17g} merge={} atoms={} bricks={}", alpha, halo0, opt.merge_duplicates,
                   meta.atoms, bricks.size());
@@ -102,24 +123,35 @@ PrepReport run_prep(const PrepOptions& opt) {
   std::filesystem::create_directories(dir, ec);
   if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
 
-  // Memory: a CGAL triangulation costs about 1 KB per point; bricks in
-  // flight are bounded by the budget and the thread count.
-  uint64_t biggest = 1;
-  for (const auto& b : bricks) biggest = std::max(biggest, b.count);
-  const uint64_t per_brick = biggest * 3 * 1024;  // the brick, its halo, the triangulation
+  // Memory: a CGAL triangulation with its circumspheres costs about 1 KB
+  // per point, and a brick triangulates its atoms plus the halo (the
+  // grown region's volume over the brick's, for the largest brick).
+  uint64_t per_brick = 1;
+  const double halo_est = std::isfinite(alpha) ? halo_sure : halo0;
+  for (const auto& b : bricks) {
+    double grow = 1;
+    for (int k = 0; k < 3; ++k) {
+      const double len = std::max(b.hi[k] - b.lo[k], 1e-9);
+      const double lo = std::max(b.lo[k] - halo_est, meta.bounds_lo[k]);
+      const double hi = std::min(b.hi[k] + halo_est, meta.bounds_hi[k]);
+      grow *= std::max(1.0, (hi - lo) / len);
+    }
+    per_brick = std::max(per_brick, static_cast<uint64_t>(static_cast<double>(b.count) * grow * kBytesPerPoint));
+  }
   const int threads = tbb::this_task_arena::max_concurrency();
-  const int in_flight = static_cast<int>(std::clamp<uint64_t>(opt.mem_bytes / 2 / per_brick, 1,
-                                                              static_cast<uint64_t>(threads)));
+  const size_t in_flight = static_cast<size_t>(std::clamp<uint64_t>(
+      opt.mem_bytes * 3 / 4 / per_brick, 1, static_cast<uint64_t>(threads)));
   BrickCache cache(*store, opt.mem_bytes / 4);
-  Progress prog("prep: tetra+surface", bricks.size(), "bricks");
   std::atomic<size_t> done{0}, reused{0}, widened{0};
   std::atomic<uint64_t> dropped{0};
   // The error of the lowest brick is the one reported, whatever the
-  // thread count; no exception leaves the parallel loop.
+  // thread count; no exception leaves the graph.
   std::mutex err_mu;
   std::exception_ptr first_error;
   size_t first_error_brick = std::numeric_limits<size_t>::max();
+  std::atomic<bool> failed{false};
   auto fail = [&](size_t b) {
+    failed = true;
     std::lock_guard<std::mutex> l(err_mu);
     if (b < first_error_brick) {
       first_error_brick = b;
@@ -127,103 +159,168 @@ PrepReport run_prep(const PrepOptions& opt) {
     }
   };
   std::vector<std::string> files(bricks.size());
-  tbb::task_arena arena(in_flight);
+  for (size_t b = 0; b < bricks.size(); ++b) files[b] = brick_file(dir, b);
   // Without alpha, hull faces are certified against the extreme points of
   // all atoms: those of each brick, then of their union.
   std::vector<Vec3> hull;
   if (!std::isfinite(alpha)) {
     std::vector<std::vector<Vec3>> part(bricks.size());
-    arena.execute([&] {
-      tbb::parallel_for(size_t(0), bricks.size(), size_t(1), [&](size_t b) {
-        auto own = cache.get(b);
-        std::vector<Vec3> p(own->size());
-        for (size_t i = 0; i < own->size(); ++i) p[i] = own->pos(i);
-        part[b] = extreme_points(p);
-      });
+    tbb::parallel_for(size_t(0), bricks.size(), size_t(1), [&](size_t b) {
+      auto own = cache.get(b);
+      std::vector<Vec3> p(own->size());
+      for (size_t i = 0; i < own->size(); ++i) p[i] = own->pos(i);
+      part[b] = extreme_points(p);
     });
     std::vector<Vec3> all;
     for (const auto& p : part) all.insert(all.end(), p.begin(), p.end());
     hull = extreme_points(all);
   }
-  arena.execute([&] {
-    tbb::parallel_for(size_t(0), bricks.size(), size_t(1), [&](size_t b) {
-      try {
-        files[b] = brick_file(dir, b);
-        BrickMesh m;
-        if (read_brick_mesh(files[b], params, m)) {
-          ++reused;
-          dropped += m.dropped;
-          prog.update(++done);
-          return;
-        }
-        auto own = cache.get(b);
-        LocalInput in;
-        in.lo = bricks[b].lo;
-        in.hi = bricks[b].hi;
-        in.all_lo = meta.bounds_lo;
-        in.all_hi = meta.bounds_hi;
-        in.alpha = alpha;
-        in.merge_duplicates = opt.merge_duplicates;
-        in.hull = &hull;
-        double h = halo0;
-        for (int attempt = 0;; ++attempt) {
-          Halo halo = halo_query(*store, cache, b, h, HaloShape::Box);
-          in.pos.clear();
-          in.row.clear();
-          in.id.clear();
-          for (size_t i = 0; i < own->size(); ++i) {
-            in.pos.push_back(own->pos(i));
-            in.row.push_back(static_cast<int64_t>(bricks[b].offset + i));
-            in.id.push_back(own->id[i]);
-          }
-          for (size_t i = 0; i < halo.atoms.size(); ++i) {
-            in.pos.push_back(halo.atoms.pos(i));
-            in.row.push_back(static_cast<int64_t>(halo.row[i]));
-            in.id.push_back(halo.atoms.id[i]);
-          }
-          in.owned = own->size();
-          in.halo = h;
-          LocalResult r = triangulate_local(in);
-          if (!r.duplicates.empty() && !opt.merge_duplicates) {
-            std::string ids;
-            for (size_t k = 0; k < std::min<size_t>(r.duplicates.size(), 5); ++k)
-              ids += fmt::format("{}{} = {}", k ? ", " : "", r.duplicates[k].first, r.duplicates[k].second);
-            throw InputError(fmt::format("{}: {} coincident atoms (ids {}{}); pass --merge-duplicates to drop the "
-                                         "later ones",
-                                         opt.store, r.duplicates.size(), ids, r.duplicates.size() > 5 ? ", ..." : ""));
-          }
-          bool everything = true;  // the grown brick holds every atom
-          for (int k = 0; k < 3; ++k)
-            everything &= meta.bounds_lo[k] >= in.lo[k] - h && meta.bounds_hi[k] <= in.hi[k] + h;
-          if (r.dimension < 3 && everything)
-            throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
-                                         r.dimension == 2 ? "coplanar" : "collinear or coincident"));
-          if (r.dimension == 3 && r.uncertified == 0) {
-            m = std::move(r.mesh);
-            break;
-          }
-          if (std::isfinite(alpha) && r.dimension == 3)
-            throw InternalError(fmt::format("brick {}: {} kept tets fail the 4-alpha halo certificate", b,
-                                            r.uncertified));
-          if (everything || attempt >= 12)
-            throw InputError(fmt::format("{}: brick {} cannot be certified ({} tets or hull faces fail with a "
-                                         "{:.4g} A halo)",
-                                         opt.store, b, r.uncertified, h));
-          // double it, or just enough to hold every atom
-          double h_all = 0;
-          for (int k = 0; k < 3; ++k)
-            h_all = std::max({h_all, in.lo[k] - meta.bounds_lo[k], meta.bounds_hi[k] - in.hi[k]});
-          h = std::min(2 * h, h_all);
-          ++widened;
-        }
-        dropped += m.dropped;
-        write_brick_mesh(files[b], params, m);
-        prog.update(++done);
-      } catch (...) {
-        fail(b);
-      }
-    });
+
+  // The per-brick pipeline, a TBB flow graph: bricks enter in order through
+  // a limiter that holds at most `in_flight` of them between load and write
+  // (the memory bound); load reads the brick and its halo (HDF5 is serial
+  // anyway); triangulate runs CGAL, certifies and extracts the surface in
+  // one pass over the cells (widening the halo where certification
+  // fails), up to in_flight bricks at once; write stores the brick's result
+  // so a killed run resumes after it, and releases its slot.
+  struct Job {
+    size_t b = 0;
+    bool skip = false;  ///< reused from an earlier run, or failed
+    LocalInput in;
+    BrickMesh mesh;
+  };
+  using JobPtr = std::shared_ptr<Job>;
+  auto load_input = [&](Job& j, double h) {
+    const size_t b = j.b;
+    auto own = cache.get(b);
+    Halo halo = halo_query(*store, cache, b, h, HaloShape::Box);
+    LocalInput& in = j.in;
+    in.pos.clear();
+    in.row.clear();
+    in.id.clear();
+    in.pos.reserve(own->size() + halo.atoms.size());
+    for (size_t i = 0; i < own->size(); ++i) {
+      in.pos.push_back(own->pos(i));
+      in.row.push_back(static_cast<int64_t>(bricks[b].offset + i));
+      in.id.push_back(own->id[i]);
+    }
+    for (size_t i = 0; i < halo.atoms.size(); ++i) {
+      in.pos.push_back(halo.atoms.pos(i));
+      in.row.push_back(static_cast<int64_t>(halo.row[i]));
+      in.id.push_back(halo.atoms.id[i]);
+    }
+    in.owned = own->size();
+    in.halo = h;
+  };
+  Progress prog("prep: tetra+surface", bricks.size(), "bricks");
+  namespace flow = tbb::flow;
+  flow::graph g;
+  size_t next = 0;
+  // After an error no new brick starts; the bricks before it (all already
+  // started, they enter in order) finish, so the lowest failing brick is
+  // the one reported.
+  flow::input_node<size_t> source(g, [&](tbb::flow_control& fc) -> size_t {
+    if (next >= bricks.size() || failed.load()) {
+      fc.stop();
+      return 0;
+    }
+    return next++;
   });
+  flow::limiter_node<size_t> limit(g, in_flight);
+  flow::function_node<size_t, JobPtr> load(g, flow::serial, [&](size_t b) {
+    auto j = std::make_shared<Job>();
+    j->b = b;
+    try {
+      if (read_brick_mesh(files[b], params, j->mesh)) {
+        ++reused;
+        j->skip = true;
+        return j;
+      }
+      j->in.lo = bricks[b].lo;
+      j->in.hi = bricks[b].hi;
+      j->in.all_lo = meta.bounds_lo;
+      j->in.all_hi = meta.bounds_hi;
+      j->in.alpha = alpha;
+      j->in.merge_duplicates = opt.merge_duplicates;
+      j->in.hull = &hull;
+      load_input(*j, halo0);
+    } catch (...) {
+      fail(b);
+      j->skip = true;
+    }
+    return j;
+  });
+  flow::function_node<JobPtr, JobPtr> triangulate(g, in_flight, [&](JobPtr j) {
+    if (j->skip) return j;
+    const size_t b = j->b;
+    try {
+      LocalInput& in = j->in;
+      for (int attempt = 0;; ++attempt) {
+        const double h = in.halo;
+        LocalResult r = triangulate_local(in);
+        if (!r.duplicates.empty() && !opt.merge_duplicates) {
+          std::string ids;
+          for (size_t k = 0; k < std::min<size_t>(r.duplicates.size(), 5); ++k)
+            ids += fmt::format("{}{} = {}", k ? ", " : "", r.duplicates[k].first, r.duplicates[k].second);
+          throw InputError(fmt::format("{}: {} coincident atoms (ids {}{}); pass --merge-duplicates to drop the "
+                                       "later ones",
+                                       opt.store, r.duplicates.size(), ids, r.duplicates.size() > 5 ? ", ..." : ""));
+        }
+        bool everything = true;  // the grown brick holds every atom
+        for (int k = 0; k < 3; ++k)
+          everything &= meta.bounds_lo[k] >= in.lo[k] - h && meta.bounds_hi[k] <= in.hi[k] + h;
+        if (r.dimension < 3 && everything)
+          throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
+                                       r.dimension == 2 ? "coplanar" : "collinear or coincident"));
+        if (r.dimension == 3 && r.uncertified == 0) {
+          j->mesh = std::move(r.mesh);
+          break;
+        }
+        if (std::isfinite(alpha) && r.dimension == 3) {
+          if (h >= halo_sure)
+            throw InternalError(fmt::format("brick {}: {} kept tets or surface faces fail the 4.5-alpha halo "
+                                            "certificate",
+                                            b, r.uncertified));
+          load_input(*j, halo_sure);
+          ++widened;
+          continue;
+        }
+        if (everything || attempt >= 12)
+          throw InputError(fmt::format("{}: brick {} cannot be certified ({} tets or hull faces fail with a "
+                                       "{:.4g} A halo)",
+                                       opt.store, b, r.uncertified, h));
+        // double it, or just enough to hold every atom (with a margin for
+        // the rounding of lo - h)
+        double h_all = 0;
+        for (int k = 0; k < 3; ++k)
+          h_all = std::max({h_all, in.lo[k] - meta.bounds_lo[k], meta.bounds_hi[k] - in.hi[k]});
+        load_input(*j, std::min(2 * h, h_all * (1 + 1e-9) + 1e-9 * diag));
+        ++widened;
+      }
+      j->in = LocalInput{};  // free the points before the write
+    } catch (...) {
+      fail(b);
+      j->skip = true;
+    }
+    return j;
+  });
+  flow::function_node<JobPtr, flow::continue_msg> write(g, flow::serial, [&](JobPtr j) {
+    try {
+      if (!j->skip) write_brick_mesh(files[j->b], params, j->mesh);
+      dropped += j->mesh.dropped;
+    } catch (...) {
+      fail(j->b);
+    }
+    prog.update(++done);
+    return flow::continue_msg();
+  });
+  flow::make_edge(source, limit);
+  flow::make_edge(limit, load);
+  flow::make_edge(load, triangulate);
+  flow::make_edge(triangulate, write);
+  flow::make_edge(write, limit.decrementer());
+  source.activate();
+  g.wait_for_all();
   if (first_error) std::rethrow_exception(first_error);
   prog.finish();
   MeshInfo info;
