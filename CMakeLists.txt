@@ -61,6 +61,7 @@ add_subdirectory(stream)
 add_subdirectory(prep)
 add_subdirectory(render)
 add_subdirectory(tools)
+add_subdirectory(bench)
 
 if(MVIS_BUILD_TESTS)
   enable_testing()
