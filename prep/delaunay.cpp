@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <tuple>
 
 #include "prep/certify.h"
 #include "stream/brick_cache.h"
@@ -149,7 +150,11 @@ LocalResult triangulate_local(const LocalInput& in) {
                 }), f.end());
     return f;
   };
-  auto face_cross = [&](const std::array<uint32_t, 3>& f) {
+  // The face's cross product (twice its area along the outward normal),
+  // from its lowest-id atom, so every brick layout computes the same bits.
+  auto by_id = [&](uint32_t x, uint32_t y) { return std::tie(in.id[x], in.row[x]) < std::tie(in.id[y], in.row[y]); };
+  auto face_cross = [&](std::array<uint32_t, 3> f) {
+    std::rotate(f.begin(), std::min_element(f.begin(), f.end(), by_id), f.end());
     return cross(in.pos[f[1]] - in.pos[f[0]], in.pos[f[2]] - in.pos[f[0]]);
   };
 
@@ -185,7 +190,10 @@ LocalResult triangulate_local(const LocalInput& in) {
   // would have been seen: its sphere lies within 4 alpha).
   std::vector<std::pair<Tet, std::array<uint32_t, 4>>> tets;  // rows, local indices
   std::vector<std::pair<Tri, std::array<uint32_t, 3>>> faces;
-  std::vector<Vec3> acc(in.owned, Vec3{0, 0, 0});
+  // (owned atom, face as ids, face cross product): summed per atom in face
+  // order below, so the normals do not depend on the cell order (which
+  // depends on the halo) or on the brick layout
+  std::vector<std::tuple<uint32_t, Tri, Vec3>> normal_parts;
   for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
     const bool touches = touches_owned(c);
     if (hull_mode && touches) {
@@ -201,9 +209,10 @@ LocalResult triangulate_local(const LocalInput& in) {
     for (int i = 0; i < 4; ++i) v[static_cast<size_t>(i)] = local(c->vertex(i));
     std::sort(v.begin(), v.end(), [&](uint32_t x, uint32_t y) { return in.row[x] < in.row[y]; });
     const bool owned = v[0] < in.owned;  // another brick emits it otherwise
+    // certified: always, when halo >= 2 alpha; checked, never assumed (the
+    // tets of other bricks count too: they add to owned atoms' normals)
+    if (!hull_mode && !is_certified(c)) ++res.uncertified;
     if (owned) {
-      // certified: always, when halo >= 2 alpha; checked, never assumed
-      if (!hull_mode && !is_certified(c)) ++res.uncertified;
       tets.push_back({{in.row[v[0]], in.row[v[1]], in.row[v[2]], in.row[v[3]]}, v});
     }
     for (int i = 0; i < 4; ++i) {
@@ -212,7 +221,11 @@ LocalResult triangulate_local(const LocalInput& in) {
       if (owned) faces.push_back({{in.row[f[0]], in.row[f[1]], in.row[f[2]]}, f});
       const Vec3 w = face_cross(f);
       for (uint32_t x : f)
-        if (x < in.owned) acc[x] = acc[x] + w;
+        if (x < in.owned) {
+          Tri key{in.id[f[0]], in.id[f[1]], in.id[f[2]]};
+          std::sort(key.begin(), key.end());
+          normal_parts.emplace_back(x, key, w);
+        }
     }
   }
   // Volume, area and normals from the sorted lists (a fixed summation order).
@@ -236,6 +249,11 @@ LocalResult triangulate_local(const LocalInput& in) {
     m.faces.push_back(t);
     m.face_normals.push_back(unit(w));
   }
+  std::sort(normal_parts.begin(), normal_parts.end(), [](const auto& a, const auto& b) {
+    return std::tie(std::get<0>(a), std::get<1>(a)) < std::tie(std::get<0>(b), std::get<1>(b));
+  });
+  std::vector<Vec3> acc(in.owned, Vec3{0, 0, 0});
+  for (const auto& [x, key, w] : normal_parts) acc[x] = acc[x] + w;
   for (const Vec3& a : acc) m.vertex_normals.push_back(unit(a));
   return res;
 }

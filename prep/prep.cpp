@@ -102,6 +102,9 @@ PrepReport run_prep(const PrepOptions& opt) {
   double halo0 = std::min(4 * alpha, 2 * alpha + 2.1 * r_max);
   const double halo_sure = 4.5 * alpha;
   if (!std::isfinite(alpha)) halo0 = std::max(4 * rep.nearest, 1e-6 * diag);
+  // --halo: never below 2 alpha, which every kept tet needs to be seen at
+  // all (a narrower halo could hide one behind an uncertified dropped tet)
+  if (opt.halo > 0) halo0 = std::isfinite(alpha) ? std::clamp(opt.halo, 2 * alpha, halo_sure) : opt.halo;
   const std::string params =
       fmt::format("alpha={:.17g} halo={:.17g} merge={} atoms={} bricks={}", alpha, halo0, opt.merge_duplicates,
                   meta.atoms, bricks.size());

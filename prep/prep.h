@@ -19,6 +19,7 @@ struct PrepOptions {
   bool merge_duplicates = false;
   uint64_t mem_bytes = 2ull << 30;
   bool keep_work = false;       ///< keep STORE.prep/ after the merge
+  double halo = 0;              ///< starting halo in Å; 0 = chosen from the sample
 };
 
 struct PrepReport {

@@ -54,6 +54,13 @@ std::set<std::array<int64_t, 4>> tets_by_id(const Loaded& l) {
   return s;
 }
 
+/// Surface vertex normals by atom id.
+std::map<int64_t, std::array<float, 3>> normals_by_id(const Loaded& l) {
+  std::map<int64_t, std::array<float, 3>> m;
+  for (size_t r = 0; r < l.id.size(); ++r) m[l.id[r]] = l.mesh.vertex_normals[r];
+  return m;
+}
+
 /// Oriented triangles by id, rotated to start at the smallest id.
 std::set<std::array<int64_t, 3>> tris_by_id(const Loaded& l) {
   std::set<std::array<int64_t, 3>> s;
@@ -188,11 +195,32 @@ TEST(Tetra, LatticesWithVacanciesAndACavity) {
       check_mesh(l);
       EXPECT_EQ(tets_by_id(l), tets_by_id(whole)) << bricks;
       EXPECT_EQ(tris_by_id(l), tris_by_id(whole)) << bricks;
+      EXPECT_EQ(normals_by_id(l), normals_by_id(whole)) << bricks;
       EXPECT_NEAR(l.mesh.info.volume, whole.mesh.info.volume, 1e-9 * whole.mesh.info.volume);
       EXPECT_NEAR(l.mesh.info.area, whole.mesh.info.area, 1e-9 * whole.mesh.info.area);
     }
     std::filesystem::remove(d.file("s.dump"));
   }
+}
+
+TEST(Tetra, NarrowStartingHaloWidensToTheSameMesh) {
+  // --halo 2 alpha (the least allowed) leaves surface faces near every brick
+  // face undecided: those bricks are redone with the sure halo, and the mesh
+  // is the one the default halo gives, bit for bit.
+  TempDir d;
+  make_store(d, "cacuo2-spiral --atoms 30000", "a", 3000);
+  std::filesystem::copy_file(d.file("a.h5"), d.file("b.h5"));
+  auto def = run_mvis(fmt::format("prep {}", d.file("a.h5")));
+  ASSERT_EQ(def.code, 0) << def.err;
+  auto narrow = run_mvis(fmt::format("prep {} --halo 0.001", d.file("b.h5")));
+  ASSERT_EQ(narrow.code, 0) << narrow.err;
+  EXPECT_NE(narrow.out.find(" widened halos"), std::string::npos) << narrow.out;
+  EXPECT_EQ(narrow.out.find(" 0 widened halos"), std::string::npos) << narrow.out;
+  const Loaded a = load(d.file("a.h5")), b = load(d.file("b.h5"));
+  EXPECT_EQ(a.mesh.tets, b.mesh.tets);
+  EXPECT_EQ(a.mesh.triangles, b.mesh.triangles);
+  EXPECT_EQ(a.mesh.vertex_normals, b.mesh.vertex_normals);
+  check_mesh(b);
 }
 
 TEST(Tetra, CavityHasItsOwnClosedSurface) {

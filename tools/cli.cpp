@@ -300,6 +300,10 @@ int run_cli(int argc, char** argv) {
   prep_cmd->add_flag("--merge-duplicates", prep.merge_duplicates,
                      "Drop coincident atoms (all but the lowest id) instead of stopping");
   prep_cmd->add_flag("--keep-work", prep.keep_work, "Keep the per-brick results in STORE.prep/ after the merge");
+  prep_cmd->add_option("--halo", prep.halo,
+                       "Starting halo width in Angstrom, at least 2 x alpha (default: chosen from a sample of "
+                       "the store; bricks that need more widen, so the mesh does not depend on it)")
+      ->check(CLI::PositiveNumber);
 
   // import
   ImportOptions imp;

@@ -37,7 +37,10 @@ echo "== tetrahedralize and extract the surface (alpha auto: the spiral cavity b
 $MVIS prep out/sample.h5
 echo "== export for other tools (extended XYZ, as ASE and OVITO read it)"
 $MVIS export out/sample.h5 --to extxyz -o out/sample.extxyz --force
+echo "== export the mesh (tets + surface) for ParaView: VTU and XDMF"
+$MVIS export out/sample.h5 --to vtu -o out/sample.vtu --force
+$MVIS export out/sample.h5 --to xdmf -o out/sample.xmf --force
 echo "== summary"
 { $MVIS info out/sample.h5; echo; echo "Generated samples:"; cat out/samples.txt; } | tee out/summary.txt
 $MVIS info --json out/sample.h5 > out/summary.json
-echo "== done: out/samples/ (ten samples), out/sample.h5, out/sample.extxyz, out/summary.txt, out/summary.json"
+echo "== done: out/samples/ (ten samples), out/sample.h5, out/sample.extxyz, out/sample.vtu, out/sample.xmf (+ .xmf.h5), out/summary.txt, out/summary.json"
