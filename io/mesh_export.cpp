@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
+#include <type_traits>
 
 #include "io/error.h"
 #include "io/h5.h"
@@ -56,6 +57,21 @@ void for_atom_rows(const Store& store, bool scalars, F&& f) {
     const uint64_t c = std::min(kRows, n - o);
     store.read_atoms(o, c, b, scalars);
     f(o, c, b);
+  }
+}
+
+using Normals = std::vector<std::array<float, 3>>;
+using Tets = std::vector<std::array<int64_t, 4>>;
+using Tris = std::vector<std::array<int64_t, 3>>;
+
+/// Reads rows [0, total) of a mesh array a piece at a time (read(offset,
+/// count, vector)) and hands each piece to f.
+template <class Vec, class Read, class F>
+void for_mesh_rows(uint64_t total, Read&& read, F&& f) {
+  Vec v;
+  for (uint64_t o = 0; o < total; o += kRows) {
+    read(o, std::min(kRows, total - o), v);
+    f(v);
   }
 }
 
@@ -136,13 +152,9 @@ void export_vtu(const Store& store, const std::string& path) {
     for_atom_rows(store, true, [&](uint64_t, uint64_t, const AtomBatch& b) { put_raw(out, b.scalars[k]); });
   }
   put_raw(out, point_arrays.back().bytes);
-  {
-    std::vector<std::array<float, 3>> v;
-    for (uint64_t o = 0; o < mesh.atoms(); o += kRows) {
-      mesh.vertex_normals(o, std::min(kRows, mesh.atoms() - o), v);
-      put_raw(out, v);
-    }
-  }
+  for_mesh_rows<Normals>(
+      mesh.atoms(), [&](uint64_t o, uint64_t c, auto& v) { mesh.vertex_normals(o, c, v); },
+      [&](const auto& v) { put_raw(out, v); });
   // cell data: 0 for a tet, 1 for a surface triangle
   put_raw(out, kind.bytes);
   for (uint64_t o = 0; o < cells; o += kRows) {
@@ -158,20 +170,12 @@ void export_vtu(const Store& store, const std::string& path) {
   });
   // cells: connectivity, offsets, types
   put_raw(out, conn.bytes);
-  {
-    std::vector<std::array<int64_t, 4>> tv;
-    for (uint64_t o = 0; o < t; o += kRows) {
-      mesh.tets(o, std::min(kRows, t - o), tv);
-      put_raw(out, tv);
-      prog.update(done += tv.size());
-    }
-    std::vector<std::array<int64_t, 3>> fv;
-    for (uint64_t o = 0; o < f; o += kRows) {
-      mesh.triangles(o, std::min(kRows, f - o), fv);
-      put_raw(out, fv);
-      prog.update(done += fv.size());
-    }
-  }
+  auto put_piece = [&](const auto& v) {
+    put_raw(out, v);
+    prog.update(done += v.size());
+  };
+  for_mesh_rows<Tets>(t, [&](uint64_t o, uint64_t c, auto& v) { mesh.tets(o, c, v); }, put_piece);
+  for_mesh_rows<Tris>(f, [&](uint64_t o, uint64_t c, auto& v) { mesh.triangles(o, c, v); }, put_piece);
   put_raw(out, offs.bytes);
   {
     std::vector<int64_t> ov;
@@ -251,33 +255,23 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
           });
         });
     }
-    column("normals", H5T_NATIVE_FLOAT, 4, n, 3, [&](h5::ChunkedWriter& w) {
-      std::vector<std::array<float, 3>> v;
-      for (uint64_t o = 0; o < n; o += kRows) {
-        mesh.vertex_normals(o, std::min(kRows, n - o), v);
-        w.append(v.data(), v.size());
-        flush(w);
-        prog.update(done += v.size());
-      }
-    });
-    column("tets", H5T_NATIVE_INT64, 8, t, 4, [&](h5::ChunkedWriter& w) {
-      std::vector<std::array<int64_t, 4>> v;
-      for (uint64_t o = 0; o < t; o += kRows) {
-        mesh.tets(o, std::min(kRows, t - o), v);
-        w.append(v.data(), v.size());
-        flush(w);
-        prog.update(done += v.size());
-      }
-    });
-    column("triangles", H5T_NATIVE_INT64, 8, f, 3, [&](h5::ChunkedWriter& w) {
-      std::vector<std::array<int64_t, 3>> v;
-      for (uint64_t o = 0; o < f; o += kRows) {
-        mesh.triangles(o, std::min(kRows, f - o), v);
-        w.append(v.data(), v.size());
-        flush(w);
-        prog.update(done += v.size());
-      }
-    });
+    // a mesh array, read and appended a piece at a time
+    auto mesh_column = [&](auto tag, const char* name, hid_t type, size_t elem, uint64_t rows, hsize_t cols,
+                           auto read) {
+      column(name, type, elem, rows, cols, [&](h5::ChunkedWriter& w) {
+        for_mesh_rows<typename decltype(tag)::type>(rows, read, [&](const auto& v) {
+          w.append(v.data(), v.size());
+          flush(w);
+          prog.update(done += v.size());
+        });
+      });
+    };
+        mesh_column(std::type_identity<Normals>{}, "normals", H5T_NATIVE_FLOAT, 4, n, 3,
+                [&](uint64_t o, uint64_t c, auto& v) { mesh.vertex_normals(o, c, v); });
+    mesh_column(std::type_identity<Tets>{}, "tets", H5T_NATIVE_INT64, 8, t, 4,
+                [&](uint64_t o, uint64_t c, auto& v) { mesh.tets(o, c, v); });
+    mesh_column(std::type_identity<Tris>{}, "triangles", H5T_NATIVE_INT64, 8, f, 3,
+                [&](uint64_t o, uint64_t c, auto& v) { mesh.triangles(o, c, v); });
     if (H5Fflush(file, H5F_SCOPE_GLOBAL) < 0) throw IoError(fmt::format("{}: write failed (disk full?)", tmp));
   }
   // The light XML names the heavy file relative to itself.

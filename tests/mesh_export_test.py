@@ -11,7 +11,6 @@ Prints 'N passed, M failed' and exits non-zero on any failure.
 """
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
@@ -22,23 +21,12 @@ import vtk
 from vtk.util.numpy_support import vtk_to_numpy
 
 MVIS = sys.argv[1]
-passed = failed = 0
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from peer_check import Checks  # noqa: E402
 
-
-def check(name, cond, detail=""):
-    global passed, failed
-    if cond:
-        passed += 1
-    else:
-        failed += 1
-        print(f"FAIL {name}: {detail}", file=sys.stderr)
-
-
-def mvis(*args, ok=True):
-    r = subprocess.run([MVIS, "-q", *args], capture_output=True, text=True)
-    if ok and r.returncode != 0:
-        raise RuntimeError(f"mvis {' '.join(args)} failed: {r.stderr}")
-    return r
+CHECKS = Checks(MVIS)
+check = CHECKS.check
+mvis = CHECKS.run
 
 
 def store_mesh(path):
@@ -153,5 +141,4 @@ with tempfile.TemporaryDirectory() as d:
     unknown = mvis("export", j("nacl-cracked.h5"), "--to", "stl", "-o", j("x.stl"), ok=False)
     check("unknown format", unknown.returncode != 0 and "vtu" in unknown.stderr, unknown.stderr)
 
-print(f"{passed} passed, {failed} failed")
-sys.exit(1 if failed else 0)
+CHECKS.finish()

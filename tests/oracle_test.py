@@ -17,23 +17,15 @@ import numpy as np
 from ase.io import read
 
 MVIS = sys.argv[1]
-passed = failed = 0
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from peer_check import Checks  # noqa: E402
 
-
-def check(name, cond, detail=""):
-    global passed, failed
-    if cond:
-        passed += 1
-    else:
-        failed += 1
-        print(f"FAIL {name}: {detail}", file=sys.stderr)
+CHECKS = Checks(MVIS)
+check = CHECKS.check
 
 
 def mvis(*args):
-    r = subprocess.run([MVIS, "-q", *args], capture_output=True, text=True)
-    if r.returncode != 0:
-        raise RuntimeError(f"mvis {' '.join(args)} failed: {r.stderr}")
-    return r.stdout
+    return CHECKS.run(*args).stdout
 
 
 def store_atoms(path):
@@ -331,8 +323,8 @@ def main():
         lammps_style_h5md(d)
         cif_files(d)
         lammps_files(d)
-    print(f"{passed} passed, {failed} failed")
-    return 1 if failed else 0
+    print(f"{CHECKS.passed} passed, {CHECKS.failed} failed")
+    return 1 if CHECKS.failed else 0
 
 
 if __name__ == "__main__":

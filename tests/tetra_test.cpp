@@ -73,6 +73,18 @@ std::set<std::array<int64_t, 3>> tris_by_id(const Loaded& l) {
   return s;
 }
 
+/// The oracle: one CGAL triangulation of every atom, as sorted id quadruples.
+std::set<std::array<int64_t, 4>> global_by_id(const Loaded& l) {
+  std::set<std::array<int64_t, 4>> s;
+  for (const auto& t : global_delaunay(l.pos)) {
+    std::array<int64_t, 4> q;
+    for (int i = 0; i < 4; ++i) q[static_cast<size_t>(i)] = l.id[static_cast<size_t>(t[static_cast<size_t>(i)])];
+    std::sort(q.begin(), q.end());
+    s.insert(q);
+  }
+  return s;
+}
+
 void make_store(const TempDir& d, const std::string& gen_args, const std::string& name, int brick_atoms) {
   const std::string dump = d.file(name + ".dump");
   if (!std::filesystem::exists(dump)) {
@@ -133,14 +145,7 @@ TEST(Tetra, RandomPointsEqualOneGlobalDelaunay) {
   make_store(d, "random --atoms 6000 --seed 5", "r", 6000);
   prep(d, "r", "--alpha none");
   const Loaded one = load(d.file("r.h5"));
-  // the oracle: CGAL on every point at once
-  std::set<std::array<int64_t, 4>> oracle;
-  for (const auto& t : global_delaunay(one.pos)) {
-    std::array<int64_t, 4> q;
-    for (int i = 0; i < 4; ++i) q[static_cast<size_t>(i)] = one.id[static_cast<size_t>(t[static_cast<size_t>(i)])];
-    std::sort(q.begin(), q.end());
-    oracle.insert(q);
-  }
+  const auto oracle = global_by_id(one);  // CGAL on every point at once
   EXPECT_EQ(tets_by_id(one), oracle);
   check_mesh(one);
   for (int bricks : {600, 1500}) {
@@ -162,13 +167,7 @@ TEST(Tetra, LatticeConvexHullEqualsOneGlobalDelaunay) {
   make_store(d, "fcc --atoms 4000", "f", 4000);
   prep(d, "f", "--alpha none");
   const Loaded one = load(d.file("f.h5"));
-  std::set<std::array<int64_t, 4>> oracle;
-  for (const auto& t : global_delaunay(one.pos)) {
-    std::array<int64_t, 4> q;
-    for (int i = 0; i < 4; ++i) q[static_cast<size_t>(i)] = one.id[static_cast<size_t>(t[static_cast<size_t>(i)])];
-    std::sort(q.begin(), q.end());
-    oracle.insert(q);
-  }
+  const auto oracle = global_by_id(one);
   EXPECT_EQ(tets_by_id(one), oracle);
   for (int bricks : {500, 1400}) {
     make_store(d, "", "f", bricks);
