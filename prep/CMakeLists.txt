@@ -7,3 +7,9 @@ target_include_directories(mvis_prep PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mvis_prep
   PUBLIC mvis::stream
   PRIVATE CGAL::CGAL TBB::tbb mvis::warnings mvis::sanitize)
+# oneTBB's flow graph casts its task objects down before their dynamic type
+# is set, which UBSan's vptr check reports (a false positive inside TBB's
+# headers); prep.cpp holds no polymorphic type of ours.
+if(MVIS_SANITIZE)
+  set_source_files_properties(prep.cpp PROPERTIES COMPILE_OPTIONS -fno-sanitize=vptr)
+endif()

@@ -98,7 +98,8 @@ PrepReport run_prep(const PrepOptions& opt) {
   std::vector<double> kept_r;
   for (double r : sample.radii)
     if (r <= alpha) kept_r.push_back(r);
-  const double r_max = kept_r.empty() ? alpha : kept_r[static_cast<size_t>(0.99 * static_cast<double>(kept_r.size() - 1))];
+  const double r_max =
+      kept_r.empty() ? alpha : kept_r[static_cast<size_t>(0.99 * static_cast<double>(kept_r.size() - 1))];
   double halo0 = std::min(4 * alpha, 2 * alpha + 2.1 * r_max);
   const double halo_sure = 4.5 * alpha;
   if (!std::isfinite(alpha)) halo0 = std::max(4 * rep.nearest, 1e-6 * diag);
