@@ -27,6 +27,7 @@
 #include "tools/gen.h"
 #include "io/json.h"
 #include "io/mesh.h"
+#include "prep/defects.h"
 #include "prep/prep.h"
 
 #ifndef MVIS_VERSION
@@ -304,6 +305,23 @@ int run_cli(int argc, char** argv) {
                        "Starting halo width in Angstrom, at least 2 x alpha (default: chosen from a sample of "
                        "the store; bricks that need more widen, so the mesh does not depend on it)")
       ->check(CLI::PositiveNumber);
+  DefectOptions defects;
+  std::string defect_mult;
+  bool no_defects = false;
+  prep_cmd->add_option("--crystal", defects.crystal,
+                       "Crystal spec for the defects stage (.toml or a POSCAR unit cell); default: the store's own "
+                       "(import --crystal). Without any, the defects stage is skipped");
+  prep_cmd->add_option("--lnr", defects.lnr,
+                       "Local neighbourhood radius in Angstrom (default: the longest primitive vector)")
+      ->check(CLI::PositiveNumber);
+  prep_cmd->add_option("--defect-tolerance", defects.tolerance,
+                       "A neighbour within this many Angstrom of a perfect-crystal site occupies it (default: 0.3 x "
+                       "the nearest site distance; below half of it)")
+      ->check(CLI::PositiveNumber);
+  prep_cmd->add_option("--defect-multipliers", defect_mult,
+                       "P,E,V: weights of the positional, extra-atom and vacancy channels in the combined scalar "
+                       "(default 1,1,1)");
+  prep_cmd->add_flag("--no-defects", no_defects, "Skip the defects stage even when a crystal spec is known");
 
   // import
   ImportOptions imp;
@@ -419,6 +437,22 @@ int run_cli(int argc, char** argv) {
 
   if (app.got_subcommand(prep_cmd)) {
     prep.mem_bytes = mem;
+    defects.store = prep.store;
+    defects.mem_bytes = mem;
+    defects.keep_work = prep.keep_work;
+    if (!defect_mult.empty()) {
+      const auto m = split_commas(defect_mult);
+      std::array<double, 3> v{};
+      if (m.size() != 3 || !parse_double(m[0], v[0]) || !parse_double(m[1], v[1]) || !parse_double(m[2], v[2]))
+        throw UsageError(fmt::format("--defect-multipliers: '{}' is not three numbers P,E,V", defect_mult));
+      defects.mult_positional = v[0];
+      defects.mult_extra = v[1];
+      defects.mult_vacancy = v[2];
+    }
+    // the crystal spec, checked before the long tetra stage
+    const bool want_defects = !no_defects && (!defects.crystal.empty() || Store::open(prep.store)->meta().crystal);
+    if (!defects.crystal.empty() && no_defects) throw UsageError("--crystal and --no-defects contradict each other");
+    if (!defects.crystal.empty()) read_crystal(defects.crystal);
     const PrepReport r = run_prep(prep);
     if (!g.quiet) {
       if (r.already_done) fmt::print("{}: tetra and surface already done with these settings\n", prep.store);
@@ -427,6 +461,17 @@ int run_cli(int argc, char** argv) {
                  prep.store, r.mesh.tets, r.mesh.triangles, r.mesh.volume, r.mesh.area, r.bricks, r.reused,
                  r.widened);
       if (r.mesh.dropped) fmt::print("dropped {} coincident atoms\n", r.mesh.dropped);
+    }
+    if (want_defects) {
+      const DefectReport d = run_defects(defects);
+      if (!g.quiet) {
+        if (d.already_done) fmt::print("{}: defects already done with these settings\n", prep.store);
+        fmt::print("{}: defects against {} (LNR {:.4g} A, tolerance {:.4g} A): {} atoms with a non-zero defect "
+                   "value\n",
+                   prep.store, d.info.crystal, d.info.lnr, d.info.tolerance, d.flagged);
+      }
+    } else if (!g.quiet && !no_defects) {
+      fmt::print("{}: no crystal spec, defects stage skipped (pass --crystal SPEC)\n", prep.store);
     }
     return 0;
   }

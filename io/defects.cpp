@@ -1,0 +1,220 @@
+#include "io/defects.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+
+#include "io/error.h"
+#include "io/h5.h"
+#include "io/store.h"
+#include "io/temp_files.h"
+
+namespace mvis {
+
+namespace {
+
+constexpr char kMagic[8] = {'M', 'V', 'I', 'S', 'D', 'E', 'F', '1'};
+constexpr char kEnd[8] = {'M', 'V', 'I', 'S', 'E', 'N', 'D', '1'};
+
+template <class T>
+bool put(FILE* f, const T* p, size_t n) {
+  return n == 0 || std::fwrite(p, sizeof(T), n, f) == n;
+}
+template <class T>
+bool get(FILE* f, T* p, size_t n) {
+  return n == 0 || std::fread(p, sizeof(T), n, f) == n;
+}
+
+/// The normalised channels of one atom (README, "Defects").
+struct Normalised {
+  float positional, vacancy, extra, scalar;
+};
+Normalised normalise(const BrickDefects& d, size_t i, const DefectInfo& info) {
+  const double n = std::max(1, d.neighbours[i]);
+  Normalised r{};
+  r.positional = static_cast<float>(std::min(1.0, d.positional[i] / info.tolerance));
+  r.vacancy = static_cast<float>(std::min(1.0, d.vacancy[i] / n));
+  r.extra = static_cast<float>(std::min(1.0, d.extra[i] / n));
+  const double w = info.mult_positional + info.mult_extra + info.mult_vacancy;
+  r.scalar = static_cast<float>(
+      w > 0 ? (info.mult_positional * r.positional + info.mult_extra * r.extra + info.mult_vacancy * r.vacancy) / w
+            : 0.0);
+  return r;
+}
+
+}  // namespace
+
+void write_brick_defects(const std::string& path, const std::string& params, const BrickDefects& d) {
+  const std::string tmp = path + ".tmp";
+  TempFileGuard guard(tmp);
+  FILE* f = std::fopen(tmp.c_str(), "wb");
+  if (!f) throw IoError(fmt::format("{}: cannot create", tmp));
+  const uint64_t plen = params.size(), n = d.size();
+  bool ok = put(f, kMagic, 8) && put(f, &plen, 1) && put(f, params.data(), plen) && put(f, &n, 1) &&
+            put(f, d.site.data(), n) && put(f, d.positional.data(), n) && put(f, d.vacancy.data(), n) &&
+            put(f, d.extra.data(), n) && put(f, d.neighbours.data(), n) && put(f, kEnd, 8);
+  ok = (std::fclose(f) == 0) && ok;
+  if (!ok || std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw IoError(fmt::format("{}: write failed (disk full?)", path));
+  }
+}
+
+bool read_brick_defects(const std::string& path, const std::string& params, BrickDefects& d) {
+  FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) return false;
+  char magic[8], end[8];
+  uint64_t plen = 0, n = 0;
+  bool ok = get(f, magic, 8) && std::memcmp(magic, kMagic, 8) == 0 && get(f, &plen, 1) && plen <= 4096;
+  if (ok) {
+    std::string p(plen, '\0');
+    ok = get(f, p.data(), plen) && p == params && get(f, &n, 1) && n <= (1ull << 40);
+  }
+  if (ok) {
+    d.site.resize(n);
+    d.positional.resize(n);
+    d.vacancy.resize(n);
+    d.extra.resize(n);
+    d.neighbours.resize(n);
+    ok = get(f, d.site.data(), n) && get(f, d.positional.data(), n) && get(f, d.vacancy.data(), n) &&
+         get(f, d.extra.data(), n) && get(f, d.neighbours.data(), n) && get(f, end, 8) &&
+         std::memcmp(end, kEnd, 8) == 0;
+  }
+  std::fclose(f);
+  return ok;
+}
+
+void commit_defects(const Store& store, const std::vector<std::string>& files, const std::string& params,
+                    DefectInfo& info) {
+  info.flagged = 0;
+  const std::string path = store.path(), tmp = path + ".tmp";
+  const auto& bricks = store.bricks();
+  if (files.size() != bricks.size()) throw InternalError("commit_defects: one file per brick expected");
+  TempFileGuard guard(tmp);
+  std::error_code ec;
+  std::filesystem::copy_file(path, tmp, std::filesystem::copy_options::overwrite_existing, ec);
+  if (ec) throw IoError(fmt::format("{}: cannot copy the store ({})", tmp, ec.message()));
+  try {
+    h5::Lock lock;
+    h5::Id file = h5::check(H5Fopen(tmp.c_str(), H5F_ACC_RDWR, H5P_DEFAULT), tmp + ": open");
+    h5::Id mv = h5::open_group(file, "mvis");
+    for (const char* g : {"defects", "stages/defects"})
+      if (h5::exists(mv, g)) h5::check(H5Ldelete(mv, g, H5P_DEFAULT), std::string("delete /mvis/") + g);
+    h5::Id g = h5::create_group(mv, "defects");
+    h5::write_attr(g, "params", params);
+    h5::write_attr(g, "lnr", info.lnr);
+    h5::write_attr(g, "tolerance", info.tolerance);
+    h5::write_attr(g, "multiplier_positional", info.mult_positional);
+    h5::write_attr(g, "multiplier_extra", info.mult_extra);
+    h5::write_attr(g, "multiplier_vacancy", info.mult_vacancy);
+    h5::write_attr(g, "crystal", info.crystal);
+    const hsize_t n = store.meta().atoms, chunk = 1u << 15;
+    {
+      h5::ChunkedWriter site(g, "site", H5T_NATIVE_INT32, 4, n, 1, chunk);
+      h5::ChunkedWriter pos(g, "positional", H5T_NATIVE_FLOAT, 4, n, 1, chunk);
+      h5::ChunkedWriter vac(g, "vacancy", H5T_NATIVE_INT32, 4, n, 1, chunk);
+      h5::ChunkedWriter ext(g, "extra", H5T_NATIVE_INT32, 4, n, 1, chunk);
+      h5::ChunkedWriter nbr(g, "neighbours", H5T_NATIVE_INT32, 4, n, 1, chunk);
+      h5::ChunkedWriter pn(g, "positional_norm", H5T_NATIVE_FLOAT, 4, n, 1, chunk);
+      h5::ChunkedWriter vn(g, "vacancy_norm", H5T_NATIVE_FLOAT, 4, n, 1, chunk);
+      h5::ChunkedWriter en(g, "extra_norm", H5T_NATIVE_FLOAT, 4, n, 1, chunk);
+      h5::ChunkedWriter sc(g, "scalar", H5T_NATIVE_FLOAT, 4, n, 1, chunk);
+      const std::vector<h5::ChunkedWriter*> all{&site, &pos, &vac, &ext, &nbr, &pn, &vn, &en, &sc};
+      BrickDefects d;
+      std::vector<float> a, b, c, s;
+      for (size_t k = 0; k < files.size(); ++k) {
+        if (!read_brick_defects(files[k], params, d) || d.size() != bricks[k].count)
+          throw IoError(fmt::format("{}: missing or damaged", files[k]));
+        a.resize(d.size());
+        b.resize(d.size());
+        c.resize(d.size());
+        s.resize(d.size());
+        for (size_t i = 0; i < d.size(); ++i) {
+          const Normalised r = normalise(d, i, info);
+          a[i] = r.positional;
+          b[i] = r.vacancy;
+          c[i] = r.extra;
+          s[i] = r.scalar;
+          info.flagged += r.scalar > 0;
+        }
+        site.append(d.site.data(), d.size());
+        pos.append(d.positional.data(), d.size());
+        vac.append(d.vacancy.data(), d.size());
+        ext.append(d.extra.data(), d.size());
+        nbr.append(d.neighbours.data(), d.size());
+        pn.append(a.data(), d.size());
+        vn.append(b.data(), d.size());
+        en.append(c.data(), d.size());
+        sc.append(s.data(), d.size());
+        h5::ChunkedWriter::write_group(all, site.ready());
+      }
+      for (auto* w : all) w->finish();
+      h5::ChunkedWriter::write_group(all, site.ready());
+      for (auto* w : all) w->close();
+    }
+    h5::write_attr(g, "flagged", static_cast<int64_t>(info.flagged));
+    h5::Id st = h5::open_group(mv, "stages");
+    h5::Id sg = h5::create_group(st, "defects");
+    std::vector<uint8_t> done(bricks.size(), 1);
+    h5::write_small(sg, "status", H5T_NATIVE_UINT8, {done.size()}, done.data());
+    h5::check(H5Fflush(file, H5F_SCOPE_GLOBAL), tmp + ": flush");
+  } catch (const IoError&) {
+    std::remove(tmp.c_str());
+    throw;
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw IoError(fmt::format("{}: cannot rename into place", path));
+  }
+}
+
+namespace {
+DefectInfo read_info(hid_t g) {
+  DefectInfo i;
+  i.lnr = h5::read_attr_double(g, "lnr");
+  i.tolerance = h5::read_attr_double(g, "tolerance");
+  i.mult_positional = h5::read_attr_double(g, "multiplier_positional");
+  i.mult_extra = h5::read_attr_double(g, "multiplier_extra");
+  i.mult_vacancy = h5::read_attr_double(g, "multiplier_vacancy");
+  i.crystal = h5::read_attr_string(g, "crystal");
+  i.flagged = static_cast<uint64_t>(h5::read_attr_int(g, "flagged"));
+  return i;
+}
+}  // namespace
+
+bool read_defect_info(const std::string& path, DefectInfo& info) {
+  h5::Lock lock;
+  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (f < 0) return false;
+  h5::Id file(f);
+  if (!h5::exists(file, "/mvis/defects") || !h5::exists(file, "/mvis/defects/scalar")) return false;
+  h5::Id g = h5::open_group(file, "/mvis/defects");
+  info = read_info(g);
+  return true;
+}
+
+Defects read_defects(const std::string& path) {
+  DefectInfo probe;
+  if (!read_defect_info(path, probe))
+    throw InputError(fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", path, path));
+  Defects d;
+  h5::Lock lock;
+  h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
+  h5::Id g = h5::open_group(file, "/mvis/defects");
+  d.raw.site = h5::read_all<int32_t>(g, "site", H5T_NATIVE_INT32);
+  d.raw.positional = h5::read_all<float>(g, "positional", H5T_NATIVE_FLOAT);
+  d.raw.vacancy = h5::read_all<int32_t>(g, "vacancy", H5T_NATIVE_INT32);
+  d.raw.extra = h5::read_all<int32_t>(g, "extra", H5T_NATIVE_INT32);
+  d.raw.neighbours = h5::read_all<int32_t>(g, "neighbours", H5T_NATIVE_INT32);
+  d.positional_norm = h5::read_all<float>(g, "positional_norm", H5T_NATIVE_FLOAT);
+  d.vacancy_norm = h5::read_all<float>(g, "vacancy_norm", H5T_NATIVE_FLOAT);
+  d.extra_norm = h5::read_all<float>(g, "extra_norm", H5T_NATIVE_FLOAT);
+  d.scalar = h5::read_all<float>(g, "scalar", H5T_NATIVE_FLOAT);
+  d.info = read_info(g);
+  return d;
+}
+
+}  // namespace mvis

@@ -1,0 +1,58 @@
+/// @file defects.h
+/// @brief Where the defects stage keeps its per-atom values: one small
+/// binary file per brick in `STORE.prep/` while `mvis prep` runs (resumable,
+/// like the mesh), merged into `/mvis/defects` of the store at the end (via
+/// a copy renamed over the store, so a killed run never damages it).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace mvis {
+
+class Store;
+
+/// The defect channels of a brick's atoms, in store row order.
+struct BrickDefects {
+  std::vector<int32_t> site;          ///< basis site the atom occupies (-1: none of its species)
+  std::vector<float> positional;      ///< Å: largest offset of a neighbour (within LNR) from its site
+  std::vector<int32_t> vacancy;       ///< perfect-crystal neighbour sites with no atom
+  std::vector<int32_t> extra;         ///< neighbours within LNR on no site
+  std::vector<int32_t> neighbours;    ///< sites within LNR of the atom's site (the normalisation)
+  size_t size() const { return site.size(); }
+};
+
+/// @throws IoError. Written via `path.tmp`, renamed when complete.
+void write_brick_defects(const std::string& path, const std::string& params, const BrickDefects& d);
+/// False when missing, incomplete or made with other params.
+bool read_brick_defects(const std::string& path, const std::string& params, BrickDefects& d);
+
+struct DefectInfo {
+  double lnr = 0, tolerance = 0;     ///< Å
+  double mult_positional = 1, mult_extra = 1, mult_vacancy = 1;
+  std::string crystal;               ///< the spec's name
+  uint64_t flagged = 0;              ///< atoms with a non-zero scalar (set by commit_defects)
+};
+
+/// The per-atom channels and their normalised forms (rules in README):
+/// positional_norm = min(1, positional / tolerance), vacancy_norm =
+/// vacancy / neighbours, extra_norm = min(1, extra / neighbours), and
+/// scalar = the multiplier-weighted sum over the multipliers' sum.
+struct Defects {
+  BrickDefects raw;
+  std::vector<float> positional_norm, vacancy_norm, extra_norm, scalar;
+  DefectInfo info;
+};
+
+/// Merges the per-brick files (brick order) into /mvis/defects and marks
+/// the stage done. @throws IoError.
+void commit_defects(const Store& store, const std::vector<std::string>& files, const std::string& params,
+                    DefectInfo& info);
+/// Every atom's channels (tests, info, small samples). @throws InputError
+/// when the store has none (say which prep to run).
+Defects read_defects(const std::string& store_path);
+/// The attributes only; false when the store has no defect values.
+bool read_defect_info(const std::string& store_path, DefectInfo& info);
+
+}  // namespace mvis

@@ -1,0 +1,318 @@
+#include "prep/defects.h"
+
+#include <fmt/format.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <exception>
+#include <filesystem>
+#include <limits>
+#include <mutex>
+#include <tuple>
+#include <unordered_map>
+
+#include "io/error.h"
+#include "io/progress.h"
+#include "io/store.h"
+#include "stream/brick_cache.h"
+
+namespace mvis {
+
+namespace {
+
+/// Cells of the lattice that can hold a site within r of the origin cell:
+/// r over the distance between opposite cell faces, plus one.
+std::array<int, 3> cell_reach(const Mat3& a, double r) {
+  const double vol = std::abs(dot(a[0], cross(a[1], a[2])));
+  std::array<int, 3> n{};
+  for (int k = 0; k < 3; ++k) {
+    const double height = vol / norm(cross(a[(k + 1) % 3], a[(k + 2) % 3]));
+    n[static_cast<size_t>(k)] = static_cast<int>(std::ceil(r / height)) + 1;
+  }
+  return n;
+}
+
+}  // namespace
+
+std::vector<std::vector<FeatureSite>> feature_vectors(const CrystalSpec& spec, const SpeciesTable& species,
+                                                      double lnr) {
+  const auto n = cell_reach(spec.primitive, lnr);
+  std::vector<std::vector<FeatureSite>> fv(spec.basis.size());
+  for (size_t s = 0; s < spec.basis.size(); ++s) {
+    const Vec3 o = spec.site_position(0, 0, 0, s);
+    for (int i = -n[0]; i <= n[0]; ++i)
+      for (int j = -n[1]; j <= n[1]; ++j)
+        for (int k = -n[2]; k <= n[2]; ++k)
+          for (size_t t = 0; t < spec.basis.size(); ++t) {
+            const Vec3 d = spec.site_position(i, j, k, t) - o;
+            const double r = norm(d);
+            if (r < 1e-9 || r > lnr * (1 + 1e-9)) continue;
+            const auto sp = species.find(spec.basis[t].species);
+            fv[s].push_back({d, sp ? *sp : -1, r});
+          }
+    std::sort(fv[s].begin(), fv[s].end(), [](const FeatureSite& a, const FeatureSite& b) {
+      return std::tie(a.distance, a.offset) < std::tie(b.distance, b.offset);
+    });
+  }
+  return fv;
+}
+
+double nearest_site_distance(const CrystalSpec& spec) {
+  double best = std::numeric_limits<double>::infinity();
+  Mat3 a = spec.primitive;
+  double longest = 0;
+  for (const auto& v : a) longest = std::max(longest, norm(v));
+  const auto n = cell_reach(a, longest);
+  for (size_t s = 0; s < spec.basis.size(); ++s)
+    for (int i = -n[0]; i <= n[0]; ++i)
+      for (int j = -n[1]; j <= n[1]; ++j)
+        for (int k = -n[2]; k <= n[2]; ++k)
+          for (size_t t = 0; t < spec.basis.size(); ++t) {
+            const double r = norm(spec.site_position(i, j, k, t) - spec.site_position(0, 0, 0, s));
+            if (r > 1e-9) best = std::min(best, r);
+          }
+  return best;
+}
+
+void quantify_atom(const std::vector<std::vector<FeatureSite>>& fv, const std::vector<int32_t>& site_species,
+                   const DefectParams& p, int32_t species, const std::vector<Vec3>& offsets,
+                   const std::vector<int32_t>& nb_species, const std::vector<int64_t>& nb_id, BrickDefects& out) {
+  const double counted = p.lnr * (1 + 1e-9), tol2 = p.tolerance * p.tolerance;
+  struct Result {
+    int32_t site = -1;
+    int matched = -1;
+    double sum2 = 0, max2 = 0;
+    int vacancy = 0, extra = 0, neighbours = 0;
+  } best;
+  // The match of each neighbour to a site: with tolerance < half the
+  // nearest site distance, a neighbour is within tolerance of at most one
+  // site, so the nearest neighbour of each site (ties: lower id) is the
+  // optimal assignment as well as the greedy one.
+  std::vector<int32_t> owner;  // per site: neighbour index or -1
+  std::vector<double> owner_d2;
+  std::vector<char> used;
+  for (size_t s = 0; s < fv.size(); ++s) {
+    if (site_species[s] != species) continue;
+    const auto& f = fv[s];
+    owner.assign(f.size(), -1);
+    owner_d2.assign(f.size(), 0);
+    used.assign(offsets.size(), 0);
+    for (size_t j = 0; j < offsets.size(); ++j)
+      for (size_t k = 0; k < f.size(); ++k) {
+        if (f[k].species != nb_species[j]) continue;
+        const Vec3 e = offsets[j] - f[k].offset;
+        const double d2 = dot(e, e);
+        if (d2 > tol2) continue;
+        const int32_t o = owner[k];
+        if (o < 0 || d2 < owner_d2[k] || (d2 == owner_d2[k] && nb_id[j] < nb_id[static_cast<size_t>(o)])) {
+          owner[k] = static_cast<int32_t>(j);
+          owner_d2[k] = d2;
+        }
+      }
+    Result r;
+    r.site = static_cast<int32_t>(s);
+    r.matched = 0;
+    for (size_t k = 0; k < f.size(); ++k) {
+      const bool in_lnr = f[k].distance <= counted;
+      if (in_lnr) ++r.neighbours;
+      if (owner[k] >= 0) {
+        ++r.matched;
+        r.sum2 += owner_d2[k];
+        if (in_lnr) r.max2 = std::max(r.max2, owner_d2[k]);
+        used[static_cast<size_t>(owner[k])] = 1;
+      } else if (in_lnr) {
+        ++r.vacancy;
+      }
+    }
+    for (size_t j = 0; j < offsets.size(); ++j)
+      if (!used[j] && norm(offsets[j]) <= counted) ++r.extra;
+    // the site this atom occupies: most matches, then the smallest offsets
+    if (r.matched > best.matched || (r.matched == best.matched && r.sum2 < best.sum2)) best = r;
+  }
+  if (best.site < 0) {
+    // no site of this species: the atom itself is the extra atom
+    out.site.push_back(-1);
+    out.positional.push_back(0);
+    out.vacancy.push_back(0);
+    out.extra.push_back(1);
+    out.neighbours.push_back(1);
+    return;
+  }
+  out.site.push_back(best.site);
+  // the largest offset of a neighbour within LNR from its site; below a
+  // millionth of the tolerance it is the rounding of the coordinates
+  const double worst = std::sqrt(best.max2);
+  out.positional.push_back(worst < 1e-6 * p.tolerance ? 0.f : static_cast<float>(worst));
+  out.vacancy.push_back(best.vacancy);
+  out.extra.push_back(best.extra);
+  out.neighbours.push_back(best.neighbours);
+}
+
+namespace {
+
+/// The channels of every atom of brick b.
+BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b,
+                            const std::vector<std::vector<FeatureSite>>& fv, const std::vector<int32_t>& site_species,
+                            const DefectParams& p) {
+  auto own = cache.get(b);
+  const double reach = p.lnr + p.tolerance, reach2 = reach * reach;
+  Halo halo = halo_query(store, cache, b, reach, HaloShape::Ball);
+  const size_t n_own = own->size(), n_all = n_own + halo.atoms.size();
+  auto pos = [&](size_t i) { return i < n_own ? own->pos(i) : halo.atoms.pos(i - n_own); };
+  auto spec_of = [&](size_t i) { return i < n_own ? own->species[i] : halo.atoms.species[i - n_own]; };
+  auto id_of = [&](size_t i) { return i < n_own ? own->id[i] : halo.atoms.id[i - n_own]; };
+  // cell list with cells of edge `reach`
+  const Vec3 lo = store.bricks()[b].lo;
+  auto cell = [&](const Vec3& x) {
+    std::array<int64_t, 3> c;
+    for (int k = 0; k < 3; ++k) c[static_cast<size_t>(k)] = static_cast<int64_t>(std::floor((x[k] - lo[k]) / reach));
+    return c;
+  };
+  // exact cell keys (21 bits per axis around the brick), so no two cells
+  // share a bucket and no atom is seen twice
+  auto key = [](int64_t x, int64_t y, int64_t z) {
+    constexpr int64_t kOff = 1 << 20;
+    return ((x + kOff) << 42) | ((y + kOff) << 21) | (z + kOff);
+  };
+  std::unordered_map<int64_t, std::vector<uint32_t>> grid;
+  for (size_t i = 0; i < n_all; ++i) {
+    const auto c = cell(pos(i));
+    grid[key(c[0], c[1], c[2])].push_back(static_cast<uint32_t>(i));
+  }
+  BrickDefects out;
+  std::vector<Vec3> off;
+  std::vector<int32_t> sp;
+  std::vector<int64_t> ids;
+  for (size_t i = 0; i < n_own; ++i) {
+    const Vec3 x = pos(i);
+    const auto c = cell(x);
+    off.clear();
+    sp.clear();
+    ids.clear();
+    for (int64_t dx = -1; dx <= 1; ++dx)
+      for (int64_t dy = -1; dy <= 1; ++dy)
+        for (int64_t dz = -1; dz <= 1; ++dz) {
+          auto it = grid.find(key(c[0] + dx, c[1] + dy, c[2] + dz));
+          if (it == grid.end()) continue;
+          for (uint32_t j : it->second) {
+            if (j == i) continue;
+            const Vec3 e = pos(j) - x;
+            if (dot(e, e) > reach2) continue;
+            off.push_back(e);
+            sp.push_back(spec_of(j));
+            ids.push_back(id_of(j));
+          }
+        }
+    quantify_atom(fv, site_species, p, own->species[i], off, sp, ids, out);
+  }
+  return out;
+}
+
+}  // namespace
+
+DefectReport run_defects(const DefectOptions& opt) {
+  auto store = Store::open(opt.store);
+  const StoreMeta& meta = store->meta();
+  const auto& bricks = store->bricks();
+  CrystalSpec spec;
+  if (!opt.crystal.empty())
+    spec = read_crystal(opt.crystal);
+  else if (meta.crystal)
+    spec = *meta.crystal;
+  else
+    throw InputError(fmt::format("{}: no crystal spec; pass --crystal SPEC (a .toml spec or a POSCAR unit cell) or "
+                                 "import with --crystal",
+                                 opt.store));
+  if (spec.basis.empty()) throw InputError(fmt::format("{}: the crystal spec has no basis sites", opt.store));
+  std::vector<int32_t> site_species;
+  bool any = false;
+  for (const auto& s : spec.basis) {
+    const auto f = meta.species.find(s.species);
+    site_species.push_back(f ? *f : -1);
+    any |= f.has_value();
+  }
+  if (!any)
+    throw InputError(fmt::format("{}: none of the crystal's species ({}) is in the sample", opt.store,
+                                 spec.basis.front().species));
+  double longest = 0;
+  for (const auto& v : spec.primitive) longest = std::max(longest, norm(v));
+  DefectParams p;
+  p.lnr = opt.lnr > 0 ? opt.lnr : longest;
+  const double nn = nearest_site_distance(spec);
+  p.tolerance = opt.tolerance > 0 ? opt.tolerance : 0.3 * nn;
+  if (p.tolerance >= 0.5 * nn)
+    throw UsageError(fmt::format("--defect-tolerance {:g} A: must be below half the nearest site distance ({:g} A)",
+                                 p.tolerance, 0.5 * nn));
+  if (p.lnr < nn)
+    throw UsageError(fmt::format("--lnr {:g} A: below the nearest site distance ({:g} A); no neighbour would count",
+                                 p.lnr, nn));
+  for (double m : {opt.mult_positional, opt.mult_extra, opt.mult_vacancy})
+    if (!(m >= 0) || !std::isfinite(m)) throw UsageError("--defect-multipliers: each must be >= 0");
+  // sites up to LNR + 2 tolerance take part in the matching, so a neighbour
+  // near the LNR sphere finds its site even when that site lies just outside
+  const auto fv = feature_vectors(spec, meta.species, p.lnr + 2 * p.tolerance);
+
+  DefectReport rep;
+  rep.bricks = bricks.size();
+  rep.info.lnr = p.lnr;
+  rep.info.tolerance = p.tolerance;
+  rep.info.mult_positional = opt.mult_positional;
+  rep.info.mult_extra = opt.mult_extra;
+  rep.info.mult_vacancy = opt.mult_vacancy;
+  rep.info.crystal = spec.name;
+  const std::string params = fmt::format("defects lnr={:.17g} tol={:.17g} crystal={} atoms={} bricks={}", p.lnr,
+                                         p.tolerance, spec.to_toml(), meta.atoms, bricks.size());
+  DefectInfo have;
+  if (read_defect_info(opt.store, have) && store->stages()["defects"] == StageStatus::Done && have.lnr == p.lnr &&
+      have.tolerance == p.tolerance && have.crystal == spec.name && have.mult_positional == opt.mult_positional &&
+      have.mult_extra == opt.mult_extra && have.mult_vacancy == opt.mult_vacancy) {
+    rep.already_done = true;
+    rep.info = have;
+    rep.flagged = have.flagged;
+    return rep;
+  }
+  const std::string dir = opt.store + ".prep";
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
+  std::vector<std::string> files(bricks.size());
+  for (size_t b = 0; b < bricks.size(); ++b) files[b] = fmt::format("{}/defects-{:07d}.bin", dir, b);
+
+  BrickCache cache(*store, opt.mem_bytes / 2);
+  Progress prog("prep: defects", bricks.size(), "bricks");
+  std::atomic<size_t> done{0}, reused{0};
+  std::mutex err_mu;
+  std::exception_ptr first_error;
+  size_t first_error_brick = std::numeric_limits<size_t>::max();
+  tbb::parallel_for(size_t(0), bricks.size(), size_t(1), [&](size_t b) {
+    try {
+      BrickDefects d;
+      if (read_brick_defects(files[b], params, d)) {
+        ++reused;
+      } else {
+        d = quantify_brick(*store, cache, b, fv, site_species, p);
+        write_brick_defects(files[b], params, d);
+      }
+      prog.update(++done);
+    } catch (...) {
+      std::lock_guard<std::mutex> l(err_mu);
+      if (b < first_error_brick) {
+        first_error_brick = b;
+        first_error = std::current_exception();
+      }
+    }
+  });
+  if (first_error) std::rethrow_exception(first_error);
+  prog.finish();
+  commit_defects(*store, files, params, rep.info);
+  rep.reused = reused;
+  rep.flagged = rep.info.flagged;
+  if (!opt.keep_work)
+    for (const auto& f : files) std::filesystem::remove(f, ec);
+  return rep;
+}
+
+}  // namespace mvis

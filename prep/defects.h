@@ -1,0 +1,70 @@
+/// @file defects.h
+/// @brief Stage `defects` of `mvis prep` (the paper's Algorithm 1): per
+/// atom, its local neighbourhood vector (the atoms within the local
+/// neighbourhood radius, LNR) is matched against the feature vector of the
+/// basis site it occupies (the perfect crystal's sites within LNR), giving a
+/// positional, a vacancy and an extra-atom value. Bricks run in parallel,
+/// each with a halo of LNR + tolerance, so an atom gets the values it would
+/// get unbricked.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "io/box.h"
+#include "io/crystal.h"
+#include "io/defects.h"
+#include "io/species.h"
+
+namespace mvis {
+
+/// One perfect-crystal neighbour of a basis site.
+struct FeatureSite {
+  Vec3 offset;      ///< from the basis site, Å, in the sample frame
+  int32_t species;  ///< store species index (-1: a species the sample lacks)
+  double distance;  ///< |offset|
+};
+
+/// The feature vectors: for each basis site, every site of the perfect
+/// crystal within `lnr` (sorted by distance, then offset).
+std::vector<std::vector<FeatureSite>> feature_vectors(const CrystalSpec& spec, const SpeciesTable& species,
+                                                      double lnr);
+
+/// The shortest distance between two sites of the crystal.
+double nearest_site_distance(const CrystalSpec& spec);
+
+struct DefectParams {
+  double lnr = 0;        ///< Å
+  double tolerance = 0;  ///< Å: a neighbour within this of a site occupies it
+};
+
+/// The channels of one atom of species `species` whose neighbours (within
+/// lnr + tolerance; offsets from the atom, with their species and ids) are
+/// given. Site choice and matching as documented in README ("Defects").
+void quantify_atom(const std::vector<std::vector<FeatureSite>>& fv, const std::vector<int32_t>& site_species,
+                   const DefectParams& p, int32_t species, const std::vector<Vec3>& offsets,
+                   const std::vector<int32_t>& nb_species, const std::vector<int64_t>& nb_id, BrickDefects& out);
+
+struct DefectOptions {
+  std::string store;
+  std::string crystal;        ///< spec file; empty = the store's own (--crystal at import)
+  double lnr = 0;             ///< 0 = the longest primitive vector (the paper's default)
+  double tolerance = 0;       ///< 0 = 0.3 x the nearest site distance
+  double mult_positional = 1, mult_extra = 1, mult_vacancy = 1;
+  uint64_t mem_bytes = 2ull << 30;
+  bool keep_work = false;
+};
+
+struct DefectReport {
+  size_t bricks = 0, reused = 0;
+  bool already_done = false;
+  DefectInfo info;
+  uint64_t flagged = 0;  ///< atoms with a non-zero scalar
+};
+
+/// @throws InputError (no crystal spec, a spec species the store lacks
+/// entirely, bad values), UsageError, IoError.
+DefectReport run_defects(const DefectOptions& opt);
+
+}  // namespace mvis

@@ -1,0 +1,228 @@
+// Stage `defects` of mvis prep: perfect crystals read zero away from their
+// faces, across brick borders; every generator sample's defects are found
+// against its ground truth; brick size and thread count do not change a
+// value; bad use is a clear error.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "io/defects.h"
+#include "io/store.h"
+#include "tests/test_util.h"
+
+namespace mvis {
+namespace {
+
+using test::run_mvis;
+using test::TempDir;
+
+struct Sample {
+  std::vector<int64_t> id;
+  std::vector<Vec3> pos;
+  Defects defects;
+};
+
+Sample load(const std::string& store) {
+  Sample s;
+  auto st = Store::open(store);
+  AtomBatch b;
+  st->read_atoms(0, st->meta().atoms, b, false);
+  s.id = b.id;
+  for (size_t i = 0; i < b.size(); ++i) s.pos.push_back(b.pos(i));
+  s.defects = read_defects(store);
+  return s;
+}
+
+/// gen SAMPLE -> import with its crystal spec -> prep ARGS. Returns the store.
+std::string make(const TempDir& d, const std::string& sample, int atoms, int brick_atoms, const std::string& args,
+                 const std::string& pre = "") {
+  const std::string base = d.file(sample);
+  if (!std::filesystem::exists(base + ".dump")) {
+    auto g = run_mvis(fmt::format("gen {} --atoms {} -o {}.dump", sample, atoms, base));
+    EXPECT_EQ(g.code, 0) << g.err;
+  }
+  const std::string store = fmt::format("{}-{}.h5", base, brick_atoms);
+  auto i = run_mvis(fmt::format("import {0}.dump -o {1} --crystal {0}.dump.crystal.toml --brick-atoms {2} --force",
+                                base, store, brick_atoms));
+  EXPECT_EQ(i.code, 0) << i.err;
+  auto p = run_mvis(fmt::format("{} prep {} {}", pre, store, args));
+  EXPECT_EQ(p.code, 0) << p.err;
+  return store;
+}
+
+/// The truth file: id -> kinds.
+std::map<int64_t, std::string> truth_of(const std::string& path) {
+  std::map<int64_t, std::string> t;
+  std::ifstream f(path);
+  std::string line;
+  while (std::getline(f, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream s(line);
+    int64_t id;
+    std::string kinds;
+    s >> id >> kinds;
+    t[id] = kinds;
+  }
+  return t;
+}
+
+/// The truth file's lattice-neighbour cutoff (its third line).
+double truth_cutoff(const std::string& path) {
+  std::ifstream f(path);
+  std::string line;
+  for (int i = 0; i < 3; ++i) std::getline(f, line);
+  std::istringstream s(line);
+  std::string word;
+  for (int i = 0; i < 4; ++i) s >> word;
+  return std::stod(word);
+}
+
+bool flagged(const Defects& d, size_t i) {
+  // the generators call a bond displaced beyond 0.1 A
+  return d.raw.vacancy[i] > 0 || d.raw.extra[i] > 0 || d.raw.positional[i] > 0.1f;
+}
+
+TEST(Defects, PerfectCrystalsAreZeroAwayFromTheirFaces) {
+  TempDir d;
+  // whole conventional cells, so no partial top layer: 4 x 13^3, 2 x 16^3, 8 x 10^3
+  for (auto [sample, atoms] : std::vector<std::pair<std::string, int>>{
+           {"fcc", 8788}, {"bcc", 8192}, {"diamond", 8000}, {"rocksalt", 8000}}) {
+    SCOPED_TRACE(sample);
+    const std::string store = make(d, sample, atoms, 1500, "");
+    const Sample s = load(store);
+    ASSERT_EQ(s.defects.scalar.size(), s.pos.size());
+    Vec3 lo = s.pos[0], hi = s.pos[0];
+    for (const auto& p : s.pos)
+      for (int k = 0; k < 3; ++k) {
+        lo[k] = std::min(lo[k], p[k]);
+        hi[k] = std::max(hi[k], p[k]);
+      }
+    const double margin = s.defects.info.lnr + s.defects.info.tolerance;
+    size_t inner = 0, at_faces = 0;
+    for (size_t i = 0; i < s.pos.size(); ++i) {
+      bool in = true;
+      for (int k = 0; k < 3; ++k) in &= s.pos[i][k] > lo[k] + margin && s.pos[i][k] < hi[k] - margin;
+      if (!in) {
+        at_faces += s.defects.raw.vacancy[i] > 0;
+        continue;
+      }
+      ++inner;
+      EXPECT_EQ(s.defects.scalar[i], 0.f) << "atom " << s.id[i];
+      EXPECT_GE(s.defects.raw.site[i], 0);
+      EXPECT_GT(s.defects.raw.neighbours[i], 0);
+    }
+    EXPECT_GT(inner, 500u);
+    EXPECT_GT(at_faces, 100u);  // the free faces do show: their atoms miss neighbours
+  }
+}
+
+TEST(Defects, GeneratorSamplesAgainstTheirGroundTruth) {
+  // LNR = the truth's lattice-neighbour cutoff, flagged = a vacancy, an extra
+  // atom or a neighbour off its site by more than 0.1 A: the truth's own
+  // definitions. Every truth atom must be found (recall 1). Where the truth
+  // and the paper's measure agree (a vacancy's, a crack's, a dislocation's or
+  // a slid layer's atoms) precision must be >= 0.95. Where they differ by
+  // construction - the truth lists a substituted or interstitial atom alone,
+  // while its neighbours see an extra atom (and an empty site) in their own
+  // neighbourhood - every flagged atom outside the truth must lie within LNR
+  // of a truth atom.
+  TempDir d;
+  struct Case {
+    const char* sample;
+    bool same_definition;
+  };
+  for (const Case c : {Case{"diamond-vacancy", true}, Case{"nacl-cracked", true}, Case{"cu-line-defect", true},
+                       Case{"graphite-slided", true}, Case{"cacuo2-spiral", true}, Case{"diamond-a-centers", false},
+                       Case{"pd-hydrogen", false}, Case{"qdot", false}}) {
+    SCOPED_TRACE(c.sample);
+    const std::string base = d.file(c.sample);
+    ASSERT_EQ(run_mvis(fmt::format("gen {} --atoms 20000 -o {}.dump", c.sample, base)).code, 0);
+    const double cutoff = truth_cutoff(base + ".dump.truth.txt");
+    const std::string store = make(d, c.sample, 20000, 5000, fmt::format("--lnr {}", cutoff));
+    const Sample s = load(store);
+    const auto truth = truth_of(base + ".dump.truth.txt");
+    ASSERT_FALSE(truth.empty());
+    size_t tp = 0, fp = 0, fn = 0;
+    std::vector<Vec3> truth_pos;
+    for (size_t i = 0; i < s.id.size(); ++i)
+      if (truth.count(s.id[i])) truth_pos.push_back(s.pos[i]);
+    for (size_t i = 0; i < s.id.size(); ++i) {
+      const bool t = truth.count(s.id[i]) > 0, f = flagged(s.defects, i);
+      tp += t && f;
+      fn += t && !f;
+      if (f && !t) {
+        ++fp;
+        if (!c.same_definition) {
+          bool near = false;
+          for (const auto& q : truth_pos) near |= norm(q - s.pos[i]) <= s.defects.info.lnr + s.defects.info.tolerance;
+          EXPECT_TRUE(near) << "atom " << s.id[i] << " flagged far from every defect";
+        }
+      }
+    }
+    const double recall = static_cast<double>(tp) / static_cast<double>(tp + fn);
+    const double precision = static_cast<double>(tp) / static_cast<double>(tp + fp);
+    EXPECT_EQ(fn, 0u) << "recall " << recall;
+    if (c.same_definition) {
+      EXPECT_GE(precision, 0.95);
+    }
+    RecordProperty(std::string(c.sample) + "_precision", std::to_string(precision));
+  }
+}
+
+TEST(Defects, SameValuesForAnyBrickSizeAndThreadCount) {
+  TempDir d;
+  const std::string a = make(d, "cu-line-defect", 12000, 12000, "", "--threads 1");
+  const std::string b = make(d, "cu-line-defect", 12000, 1500, "", "--threads 2");
+  const std::string c = make(d, "cu-line-defect", 12000, 4000, "", "--threads 1");
+  const Sample sa = load(a), sb = load(b), sc = load(c);
+  auto by_id = [](const Sample& s) {
+    std::map<int64_t, std::tuple<int32_t, float, int32_t, int32_t, float>> m;
+    for (size_t i = 0; i < s.id.size(); ++i)
+      m[s.id[i]] = {s.defects.raw.site[i], s.defects.raw.positional[i], s.defects.raw.vacancy[i],
+                    s.defects.raw.extra[i], s.defects.scalar[i]};
+    return m;
+  };
+  EXPECT_GT(sb.defects.info.flagged, 100u);
+  EXPECT_EQ(by_id(sa), by_id(sb));
+  EXPECT_EQ(by_id(sa), by_id(sc));
+}
+
+TEST(Defects, BadUseIsAClearError) {
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("gen fcc --atoms 2000 -o {}", d.file("f.dump"))).code, 0);
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {}", d.file("f.dump"), d.file("f.h5"))).code, 0);
+  // no spec in the store: the stage is skipped and says so
+  auto skip = run_mvis(fmt::format("prep {}", d.file("f.h5")));
+  EXPECT_EQ(skip.code, 0) << skip.err;
+  EXPECT_NE(skip.out.find("defects stage skipped"), std::string::npos) << skip.out;
+  // a spec file that does not exist: exit 3 before any work, naming it
+  auto missing = run_mvis(fmt::format("prep {} --crystal {}", d.file("f.h5"), d.file("none.toml")));
+  EXPECT_NE(missing.code, 0);
+  EXPECT_NE(missing.err.find("none.toml"), std::string::npos) << missing.err;
+  // a tolerance at or above half the nearest site distance (2.556 / 2)
+  auto tol = run_mvis(fmt::format("prep {} --crystal {} --defect-tolerance 1.5", d.file("f.h5"),
+                                  d.file("f.dump.crystal.toml")));
+  EXPECT_EQ(tol.code, 1);
+  EXPECT_NE(tol.err.find("--defect-tolerance"), std::string::npos) << tol.err;
+  auto mult = run_mvis(fmt::format("prep {} --crystal {} --defect-multipliers 1,2", d.file("f.h5"),
+                                   d.file("f.dump.crystal.toml")));
+  EXPECT_EQ(mult.code, 1);
+  EXPECT_NE(mult.err.find("--defect-multipliers"), std::string::npos) << mult.err;
+  // a spec of a species the sample lacks
+  test::write_file(d.file("nacl.toml"),
+                   "name = \"NaCl\"\nprimitive = [[5.64, 0, 0], [0, 5.64, 0], [0, 0, 5.64]]\n"
+                   "[[basis]]\nspecies = \"Na\"\nposition = [0, 0, 0]\n");
+  auto wrong = run_mvis(fmt::format("prep {} --crystal {}", d.file("f.h5"), d.file("nacl.toml")));
+  EXPECT_EQ(wrong.code, 2);
+  EXPECT_NE(wrong.err.find("none of the crystal's species"), std::string::npos) << wrong.err;
+  EXPECT_FALSE(read_defect_info(d.file("f.h5"), *std::make_unique<DefectInfo>()));
+}
+
+}  // namespace
+}  // namespace mvis
