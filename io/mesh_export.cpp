@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <type_traits>
 
+#include "io/defects.h"
 #include "io/error.h"
 #include "io/h5.h"
 #include "io/mesh.h"
@@ -84,6 +85,30 @@ void put_raw(TextFileWriter& out, const T& v) {
   out.put({reinterpret_cast<const char*>(&v), sizeof(T)});
 }
 
+/// The defect channels of a store as point arrays (none without the stage).
+struct Channel {
+  std::string name;
+  const void* data;
+  size_t elem;
+  bool is_float;
+};
+std::vector<Channel> defect_channels(const Defects& d) {
+  return {{"defect_site", d.raw.site.data(), 4, false},
+          {"defect_positional", d.raw.positional.data(), 4, true},
+          {"defect_vacancy", d.raw.vacancy.data(), 4, false},
+          {"defect_extra", d.raw.extra.data(), 4, false},
+          {"defect_positional_norm", d.positional_norm.data(), 4, true},
+          {"defect_vacancy_norm", d.vacancy_norm.data(), 4, true},
+          {"defect_extra_norm", d.extra_norm.data(), 4, true},
+          {"defect_scalar", d.scalar.data(), 4, true}};
+}
+
+/// Every defect channel of the store, or none (read whole: 36 bytes per atom).
+Defects load_defects(const Store& store) {
+  DefectInfo info;
+  return read_defect_info(store.path(), info) ? read_defects(store.path()) : Defects{};
+}
+
 }  // namespace
 
 void export_vtu(const Store& store, const std::string& path) {
@@ -103,6 +128,9 @@ void export_vtu(const Store& store, const std::string& path) {
   };
   std::vector<Array> point_arrays{{"Int32", "species", 1, n * 4}, {"Int64", "id", 1, n * 8}};
   for (const auto& s : m.scalar_names) point_arrays.push_back({"Float64", s, 1, n * 8});
+  const Defects defects = load_defects(store);
+  const auto channels = defects.scalar.empty() ? std::vector<Channel>{} : defect_channels(defects);
+  for (const auto& c : channels) point_arrays.push_back({c.is_float ? "Float32" : "Int32", c.name, 1, n * 4});
   point_arrays.push_back({"Float32", "Normals", 3, n * 12});
   Array kind{"UInt8", "surface", 1, cells};
   Array points{"Float64", "Points", 3, n * 24};
@@ -150,6 +178,10 @@ void export_vtu(const Store& store, const std::string& path) {
   for (size_t k = 0; k < m.scalar_names.size(); ++k) {
     put_raw(out, point_arrays[2 + k].bytes);
     for_atom_rows(store, true, [&](uint64_t, uint64_t, const AtomBatch& b) { put_raw(out, b.scalars[k]); });
+  }
+  for (size_t k = 0; k < channels.size(); ++k) {
+    put_raw(out, point_arrays[2 + m.scalar_names.size() + k].bytes);
+    out.put({static_cast<const char*>(channels[k].data), n * channels[k].elem});
   }
   put_raw(out, point_arrays.back().bytes);
   for_mesh_rows<Normals>(
@@ -255,6 +287,19 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
           });
         });
     }
+    const Defects defects = load_defects(store);
+    if (!defects.scalar.empty()) {
+      h5::Id g = h5::create_group(file, "defects");
+      for (const auto& c : defect_channels(defects))
+        column("defects/" + c.name, c.is_float ? H5T_NATIVE_FLOAT : H5T_NATIVE_INT32, 4, n, 1,
+               [&](h5::ChunkedWriter& w) {
+                 const char* p = static_cast<const char*>(c.data);
+                 for (uint64_t o = 0; o < n; o += kRows) {
+                   w.append(p + o * 4, std::min(kRows, n - o));
+                   flush(w);
+                 }
+               });
+    }
     // a mesh array, read and appended a piece at a time
     auto mesh_column = [&](auto tag, const char* name, hid_t type, size_t elem, uint64_t rows, hsize_t cols,
                            auto read) {
@@ -288,6 +333,12 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
   attr("species", "Scalar", item(fmt::format("{}", n), "Int", 4, "species"));
   attr("id", "Scalar", item(fmt::format("{}", n), "Int", 8, "id"));
   for (const auto& s : m.scalar_names) attr(s, "Scalar", item(fmt::format("{}", n), "Float", 8, "scalars/" + s));
+  {
+    DefectInfo di;
+    if (read_defect_info(store.path(), di))
+      for (const auto& c : defect_channels(Defects{}))
+        attr(c.name, "Scalar", item(fmt::format("{}", n), c.is_float ? "Float" : "Int", 4, "defects/" + c.name));
+  }
   attr("Normals", "Vector", item(fmt::format("{} 3", n), "Float", 4, "normals"));
   const std::string geometry =
       fmt::format("      <Geometry GeometryType=\"XYZ\">\n        {}\n      </Geometry>\n",

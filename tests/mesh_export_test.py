@@ -40,6 +40,9 @@ def store_mesh(path):
             "vnormals": f["/mvis/surface/vertex_normals"][()],
             "scalars": {n: f[f"/mvis/scalars/{n}"][()] for n in f["/mvis/scalars"]} if "/mvis/scalars" in f else {},
             "names": [s.decode() if isinstance(s, bytes) else s for s in f["/mvis/species/name"][()]],
+            "defects": {"defect_" + k: f[f"/mvis/defects/{k}"][()] for k in
+                        ("site", "positional", "vacancy", "extra", "positional_norm", "vacancy_norm", "extra_norm",
+                         "scalar")} if "/mvis/defects" in f else {},
         }
 
 
@@ -64,6 +67,9 @@ def check_vtu(tag, path, s, info):
     for name, v in s["scalars"].items():
         a = pd.GetArray(name)
         check(f"{tag} scalar {name}", a is not None and np.array_equal(vtk_to_numpy(a), v))
+    for name, v in s["defects"].items():
+        a = pd.GetArray(name)
+        check(f"{tag} {name}", a is not None and np.array_equal(vtk_to_numpy(a), v))
     names = g.GetFieldData().GetAbstractArray("species_names")
     check(f"{tag} species names", names is not None and
           [names.GetValue(i) for i in range(names.GetNumberOfValues())] == s["names"])
@@ -108,7 +114,7 @@ def check_xdmf(tag, path, s):
         attrs = {a.get("Name"): data(a.find("DataItem")) for a in g.findall("Attribute")}
         check(f"{tag} {name} species", np.array_equal(attrs.get("species"), s["species"]))
         check(f"{tag} {name} normals", np.array_equal(attrs.get("Normals"), s["vnormals"]))
-        for sc, v in s["scalars"].items():
+        for sc, v in list(s["scalars"].items()) + list(s["defects"].items()):
             check(f"{tag} {name} scalar {sc}", np.array_equal(attrs.get(sc), v))
 
 
@@ -118,7 +124,9 @@ with tempfile.TemporaryDirectory() as d:
     for sample, atoms, bricks in (("nacl-cracked", 4000, 900), ("cacuo2-spiral", 6000, 1500)):
         mvis("gen", sample, "--atoms", str(atoms), "-o", j(sample + ".dump"))
         store = j(sample + ".h5")
-        mvis("import", j(sample + ".dump"), "-o", store, "--brick-atoms", str(bricks))
+        # the crack with its crystal spec, so prep adds the defect channels
+        spec = ["--crystal", j(sample + ".dump.crystal.toml")] if sample == "nacl-cracked" else []
+        mvis("import", j(sample + ".dump"), "-o", store, "--brick-atoms", str(bricks), *spec)
         bad = mvis("export", store, "--to", "vtu", "-o", j(sample + ".vtu"), ok=False)
         check(f"{sample} no mesh yet", bad.returncode != 0 and "mvis prep" in bad.stderr and
               bad.stderr.count("\n") == 1 and not os.path.exists(j(sample + ".vtu")), bad.stderr)
@@ -126,6 +134,8 @@ with tempfile.TemporaryDirectory() as d:
         info = json.loads(mvis("info", store, "--json").stdout)
         s = store_mesh(store)
         check(f"{sample} has a surface", len(s["tris"]) > 0 and len(s["tets"]) > 0)
+        check(f"{sample} defect channels", bool(s["defects"]) == (sample == "nacl-cracked") and
+              (not s["defects"] or (s["defects"]["defect_scalar"] > 0).any()))
         mvis("export", store, "--to", "vtu", "-o", j(sample + ".vtu"))
         check_vtu(sample + " vtu", j(sample + ".vtu"), s, info)
         mvis("export", store, "--to", "xdmf", "-o", j(sample + ".xmf"))

@@ -14,6 +14,7 @@
 
 #include "io/crystal.h"
 #include "io/error.h"
+#include "io/defects.h"
 #include "io/export.h"
 #include "io/mesh_export.h"
 #include "io/text_numbers.h"
@@ -108,7 +109,25 @@ struct InfoData {
   std::string units;
   std::string params;
   std::optional<MeshInfo> mesh;
+  std::optional<DefectInfo> defects;
+  /// per channel: atoms at exactly 0, then 10 bins over (0, 1] of the
+  /// normalised value
+  std::vector<std::pair<std::string, std::array<uint64_t, 11>>> defect_hist;
 };
+
+/// Histogram of a normalised channel: [0] = exactly zero, [1..10] = (0,0.1], ..., (0.9,1].
+std::array<uint64_t, 11> histogram01(const std::vector<float>& v) {
+  std::array<uint64_t, 11> h{};
+  for (float x : v) {
+    if (x <= 0) {
+      ++h[0];
+      continue;
+    }
+    const int bin = std::clamp(static_cast<int>(std::ceil(x * 10.0f)), 1, 10);
+    ++h[static_cast<size_t>(bin)];
+  }
+  return h;
+}
 
 void print_info(const InfoData& d, bool json) {
   if (json) {
@@ -147,6 +166,25 @@ void print_info(const InfoData& d, bool json) {
       j.key("alpha_rule").value(m.alpha_rule);
       j.key("halo").value(m.halo);
       j.key("dropped_duplicates").value(m.dropped);
+      j.end_object();
+    }
+    if (d.defects) {
+      const DefectInfo& x = *d.defects;
+      j.key("defects").begin_object();
+      j.key("crystal").value(x.crystal);
+      j.key("lnr").value(x.lnr);
+      j.key("tolerance").value(x.tolerance);
+      j.key("multipliers").begin_array();
+      for (double v : {x.mult_positional, x.mult_extra, x.mult_vacancy}) j.value(v);
+      j.end_array();
+      j.key("nonzero").value(x.flagged);
+      j.key("histograms").begin_object();
+      for (const auto& [name, h] : d.defect_hist) {
+        j.key(name).begin_array();
+        for (uint64_t c : h) j.value(c);
+        j.end_array();
+      }
+      j.end_object();
       j.end_object();
     }
     if (d.crystal) {
@@ -193,6 +231,17 @@ void print_info(const InfoData& d, bool json) {
                m.alpha_rule, m.halo);
     if (m.dropped) fmt::print("dropped:   {} coincident atoms (--merge-duplicates)\n", m.dropped);
   }
+  if (d.defects) {
+    const DefectInfo& x = *d.defects;
+    fmt::print("defects:   against {}, LNR {:.4g} A, tolerance {:.4g} A, multipliers {:g},{:g},{:g}; {} atoms non-zero\n",
+               x.crystal, x.lnr, x.tolerance, x.mult_positional, x.mult_extra, x.mult_vacancy, x.flagged);
+    fmt::print("           normalised value histograms: =0 | (0,.1] (.1,.2] ... (.9,1]\n");
+    for (const auto& [name, h] : d.defect_hist) {
+      std::string row = fmt::format("  {:<12} {} |", name, h[0]);
+      for (size_t b = 1; b < h.size(); ++b) row += fmt::format(" {}", h[b]);
+      fmt::print("{}\n", row);
+    }
+  }
 }
 
 InfoData info_store(const std::string& path) {
@@ -215,6 +264,15 @@ InfoData info_store(const std::string& path) {
   d.params = m.params_json;
   MeshInfo mi;
   if (read_mesh_info(path, mi)) d.mesh = mi;
+  DefectInfo di;
+  if (read_defect_info(path, di)) {
+    d.defects = di;
+    const Defects x = read_defects(path);
+    d.defect_hist = {{"positional", histogram01(x.positional_norm)},
+                     {"vacancy", histogram01(x.vacancy_norm)},
+                     {"extra", histogram01(x.extra_norm)},
+                     {"scalar", histogram01(x.scalar)}};
+  }
   return d;
 }
 
