@@ -12,7 +12,6 @@
 #include <limits>
 #include <mutex>
 #include <tuple>
-#include <unordered_map>
 
 #include "io/error.h"
 #include "io/progress.h"
@@ -60,6 +59,28 @@ std::vector<std::vector<FeatureSite>> feature_vectors(const CrystalSpec& spec, c
   return fv;
 }
 
+FeatureSet feature_set(const CrystalSpec& spec, const SpeciesTable& species, double radius) {
+  FeatureSet fs;
+  fs.fv = feature_vectors(spec, species, radius);
+  for (const auto& b : spec.basis) {
+    const auto f = species.find(b.species);
+    fs.site_species.push_back(f ? *f : -1);
+  }
+  auto same = [](const std::vector<FeatureSite>& a, const std::vector<FeatureSite>& b) {
+    if (a.size() != b.size()) return false;
+    for (size_t k = 0; k < a.size(); ++k)
+      if (a[k].species != b[k].species || norm(a[k].offset - b[k].offset) > 1e-9) return false;
+    return true;
+  };
+  for (size_t s = 0; s < fs.fv.size(); ++s) {
+    size_t r = s;
+    for (size_t t = 0; t < s && r == s; ++t)
+      if (fs.site_species[t] == fs.site_species[s] && same(fs.fv[t], fs.fv[s])) r = t;
+    fs.representative.push_back(r);
+  }
+  return fs;
+}
+
 double nearest_site_distance(const CrystalSpec& spec) {
   double best = std::numeric_limits<double>::infinity();
   Mat3 a = spec.primitive;
@@ -77,9 +98,9 @@ double nearest_site_distance(const CrystalSpec& spec) {
   return best;
 }
 
-void quantify_atom(const std::vector<std::vector<FeatureSite>>& fv, const std::vector<int32_t>& site_species,
-                   const DefectParams& p, int32_t species, const std::vector<Vec3>& offsets,
+void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species, const std::vector<Vec3>& offsets,
                    const std::vector<int32_t>& nb_species, const std::vector<int64_t>& nb_id, BrickDefects& out) {
+  const auto& fv = fs.fv;
   const double counted = p.lnr * (1 + 1e-9), tol2 = p.tolerance * p.tolerance;
   struct Result {
     int32_t site = -1;
@@ -91,17 +112,25 @@ void quantify_atom(const std::vector<std::vector<FeatureSite>>& fv, const std::v
   // nearest site distance, a neighbour is within tolerance of at most one
   // site, so the nearest neighbour of each site (ties: lower id) is the
   // optimal assignment as well as the greedy one.
-  std::vector<int32_t> owner;  // per site: neighbour index or -1
-  std::vector<double> owner_d2;
-  std::vector<char> used;
+  thread_local std::vector<int32_t> owner;  // per site: neighbour index or -1
+  thread_local std::vector<double> owner_d2;
+  thread_local std::vector<char> used;
+  thread_local std::vector<double> len;
+  len.resize(offsets.size());
+  for (size_t j = 0; j < offsets.size(); ++j) len[j] = norm(offsets[j]);
   for (size_t s = 0; s < fv.size(); ++s) {
-    if (site_species[s] != species) continue;
+    if (fs.site_species[s] != species || fs.representative[s] != s) continue;
     const auto& f = fv[s];
     owner.assign(f.size(), -1);
     owner_d2.assign(f.size(), 0);
     used.assign(offsets.size(), 0);
-    for (size_t j = 0; j < offsets.size(); ++j)
-      for (size_t k = 0; k < f.size(); ++k) {
+    for (size_t j = 0; j < offsets.size(); ++j) {
+      // only sites whose distance is within tolerance of the neighbour's
+      // can be within tolerance of it (f is sorted by distance)
+      const auto first = std::lower_bound(f.begin(), f.end(), len[j] - p.tolerance,
+                                          [](const FeatureSite& x, double d) { return x.distance < d; });
+      for (size_t k = static_cast<size_t>(first - f.begin()); k < f.size() && f[k].distance <= len[j] + p.tolerance;
+           ++k) {
         if (f[k].species != nb_species[j]) continue;
         const Vec3 e = offsets[j] - f[k].offset;
         const double d2 = dot(e, e);
@@ -112,6 +141,7 @@ void quantify_atom(const std::vector<std::vector<FeatureSite>>& fv, const std::v
           owner_d2[k] = d2;
         }
       }
+    }
     Result r;
     r.site = static_cast<int32_t>(s);
     r.matched = 0;
@@ -128,7 +158,7 @@ void quantify_atom(const std::vector<std::vector<FeatureSite>>& fv, const std::v
       }
     }
     for (size_t j = 0; j < offsets.size(); ++j)
-      if (!used[j] && norm(offsets[j]) <= counted) ++r.extra;
+      if (!used[j] && len[j] <= counted) ++r.extra;
     // the site this atom occupies: most matches, then the smallest offsets
     if (r.matched > best.matched || (r.matched == best.matched && r.sum2 < best.sum2)) best = r;
   }
@@ -154,59 +184,77 @@ void quantify_atom(const std::vector<std::vector<FeatureSite>>& fv, const std::v
 namespace {
 
 /// The channels of every atom of brick b.
-BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b,
-                            const std::vector<std::vector<FeatureSite>>& fv, const std::vector<int32_t>& site_species,
+BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, const FeatureSet& fs,
                             const DefectParams& p) {
   auto own = cache.get(b);
   const double reach = p.lnr + p.tolerance, reach2 = reach * reach;
   Halo halo = halo_query(store, cache, b, reach, HaloShape::Ball);
   const size_t n_own = own->size(), n_all = n_own + halo.atoms.size();
-  auto pos = [&](size_t i) { return i < n_own ? own->pos(i) : halo.atoms.pos(i - n_own); };
-  auto spec_of = [&](size_t i) { return i < n_own ? own->species[i] : halo.atoms.species[i - n_own]; };
-  auto id_of = [&](size_t i) { return i < n_own ? own->id[i] : halo.atoms.id[i - n_own]; };
-  // cell list with cells of edge `reach`
-  const Vec3 lo = store.bricks()[b].lo;
+  // the brick's atoms, then its halo, in one array each
+  std::vector<Vec3> pos(n_all);
+  std::vector<int32_t> spec(n_all);
+  std::vector<int64_t> id(n_all);
+  for (size_t i = 0; i < n_all; ++i) {
+    const bool mine = i < n_own;
+    pos[i] = mine ? own->pos(i) : halo.atoms.pos(i - n_own);
+    spec[i] = mine ? own->species[i] : halo.atoms.species[i - n_own];
+    id[i] = mine ? own->id[i] : halo.atoms.id[i - n_own];
+  }
+  // a dense cell grid with cells of edge `reach` (counting sort)
+  Vec3 lo = pos.empty() ? Vec3{0, 0, 0} : pos[0], hi = lo;
+  for (const Vec3& x : pos)
+    for (int k = 0; k < 3; ++k) {
+      lo[k] = std::min(lo[k], x[k]);
+      hi[k] = std::max(hi[k], x[k]);
+    }
+  std::array<int64_t, 3> dim{};
+  for (int k = 0; k < 3; ++k) dim[static_cast<size_t>(k)] = static_cast<int64_t>((hi[k] - lo[k]) / reach) + 1;
   auto cell = [&](const Vec3& x) {
     std::array<int64_t, 3> c;
-    for (int k = 0; k < 3; ++k) c[static_cast<size_t>(k)] = static_cast<int64_t>(std::floor((x[k] - lo[k]) / reach));
+    for (int k = 0; k < 3; ++k)
+      c[static_cast<size_t>(k)] =
+          std::clamp<int64_t>(static_cast<int64_t>((x[k] - lo[k]) / reach), 0, dim[static_cast<size_t>(k)] - 1);
     return c;
   };
-  // exact cell keys (21 bits per axis around the brick), so no two cells
-  // share a bucket and no atom is seen twice
-  auto key = [](int64_t x, int64_t y, int64_t z) {
-    constexpr int64_t kOff = 1 << 20;
-    return ((x + kOff) << 42) | ((y + kOff) << 21) | (z + kOff);
-  };
-  std::unordered_map<int64_t, std::vector<uint32_t>> grid;
+  auto flat = [&](int64_t x, int64_t y, int64_t z) { return static_cast<size_t>((x * dim[1] + y) * dim[2] + z); };
+  std::vector<uint32_t> start(static_cast<size_t>(dim[0] * dim[1] * dim[2]) + 1, 0), order(n_all);
+  std::vector<size_t> cell_of(n_all);
   for (size_t i = 0; i < n_all; ++i) {
-    const auto c = cell(pos(i));
-    grid[key(c[0], c[1], c[2])].push_back(static_cast<uint32_t>(i));
+    const auto c = cell(pos[i]);
+    cell_of[i] = flat(c[0], c[1], c[2]);
+    ++start[cell_of[i] + 1];
+  }
+  for (size_t k = 1; k < start.size(); ++k) start[k] += start[k - 1];
+  {
+    std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+    for (size_t i = 0; i < n_all; ++i) order[fill[cell_of[i]]++] = static_cast<uint32_t>(i);
   }
   BrickDefects out;
+  out.site.reserve(n_own);
   std::vector<Vec3> off;
   std::vector<int32_t> sp;
   std::vector<int64_t> ids;
   for (size_t i = 0; i < n_own; ++i) {
-    const Vec3 x = pos(i);
+    const Vec3 x = pos[i];
     const auto c = cell(x);
     off.clear();
     sp.clear();
     ids.clear();
-    for (int64_t dx = -1; dx <= 1; ++dx)
-      for (int64_t dy = -1; dy <= 1; ++dy)
-        for (int64_t dz = -1; dz <= 1; ++dz) {
-          auto it = grid.find(key(c[0] + dx, c[1] + dy, c[2] + dz));
-          if (it == grid.end()) continue;
-          for (uint32_t j : it->second) {
+    for (int64_t cx = std::max<int64_t>(0, c[0] - 1); cx <= std::min(dim[0] - 1, c[0] + 1); ++cx)
+      for (int64_t cy = std::max<int64_t>(0, c[1] - 1); cy <= std::min(dim[1] - 1, c[1] + 1); ++cy)
+        for (int64_t cz = std::max<int64_t>(0, c[2] - 1); cz <= std::min(dim[2] - 1, c[2] + 1); ++cz) {
+          const size_t f = flat(cx, cy, cz);
+          for (uint32_t k = start[f]; k < start[f + 1]; ++k) {
+            const uint32_t j = order[k];
             if (j == i) continue;
-            const Vec3 e = pos(j) - x;
+            const Vec3 e = pos[j] - x;
             if (dot(e, e) > reach2) continue;
             off.push_back(e);
-            sp.push_back(spec_of(j));
-            ids.push_back(id_of(j));
+            sp.push_back(spec[j]);
+            ids.push_back(id[j]);
           }
         }
-    quantify_atom(fv, site_species, p, own->species[i], off, sp, ids, out);
+    quantify_atom(fs, p, own->species[i], off, sp, ids, out);
   }
   return out;
 }
@@ -253,7 +301,7 @@ DefectReport run_defects(const DefectOptions& opt) {
     if (!(m >= 0) || !std::isfinite(m)) throw UsageError("--defect-multipliers: each must be >= 0");
   // sites up to LNR + 2 tolerance take part in the matching, so a neighbour
   // near the LNR sphere finds its site even when that site lies just outside
-  const auto fv = feature_vectors(spec, meta.species, p.lnr + 2 * p.tolerance);
+  const FeatureSet fs = feature_set(spec, meta.species, p.lnr + 2 * p.tolerance);
 
   DefectReport rep;
   rep.bricks = bricks.size();
@@ -293,7 +341,7 @@ DefectReport run_defects(const DefectOptions& opt) {
       if (read_brick_defects(files[b], params, d)) {
         ++reused;
       } else {
-        d = quantify_brick(*store, cache, b, fv, site_species, p);
+        d = quantify_brick(*store, cache, b, fs, p);
         write_brick_defects(files[b], params, d);
       }
       prog.update(++done);

@@ -31,6 +31,17 @@ struct FeatureSite {
 std::vector<std::vector<FeatureSite>> feature_vectors(const CrystalSpec& spec, const SpeciesTable& species,
                                                       double lnr);
 
+/// Everything the per-atom matching needs about the crystal.
+struct FeatureSet {
+  std::vector<std::vector<FeatureSite>> fv;  ///< per basis site
+  std::vector<int32_t> site_species;         ///< store species of each basis site (-1: absent)
+  /// per basis site: the first site with the same species and the same
+  /// feature vector (itself when none), so equivalent sites (all four of
+  /// fcc) are matched once
+  std::vector<size_t> representative;
+};
+FeatureSet feature_set(const CrystalSpec& spec, const SpeciesTable& species, double radius);
+
 /// The shortest distance between two sites of the crystal.
 double nearest_site_distance(const CrystalSpec& spec);
 
@@ -42,8 +53,7 @@ struct DefectParams {
 /// The channels of one atom of species `species` whose neighbours (within
 /// lnr + tolerance; offsets from the atom, with their species and ids) are
 /// given. Site choice and matching as documented in README ("Defects").
-void quantify_atom(const std::vector<std::vector<FeatureSite>>& fv, const std::vector<int32_t>& site_species,
-                   const DefectParams& p, int32_t species, const std::vector<Vec3>& offsets,
+void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species, const std::vector<Vec3>& offsets,
                    const std::vector<int32_t>& nb_species, const std::vector<int64_t>& nb_id, BrickDefects& out);
 
 struct DefectOptions {

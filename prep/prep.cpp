@@ -69,6 +69,25 @@ PrepReport run_prep(const PrepOptions& opt) {
   if (meta.atoms < 4)
     throw InputError(fmt::format("{}: {} atoms; a tetrahedral mesh needs at least 4", opt.store, meta.atoms));
 
+  // Already done with these settings: nothing to do (decided before the
+  // sample triangulations, which cost a second on a large lattice).
+  {
+    MeshInfo have;
+    if (read_mesh_info(opt.store, have)) {
+      auto st = store->stages();
+      double given = 0;
+      const bool same =
+          opt.alpha == "auto"   ? have.alpha_rule.rfind(fmt::format("auto: {} x", kAutoAlphaFactor), 0) == 0
+          : opt.alpha == "none" ? have.alpha_rule == "none"
+                                : have.alpha_rule == "given" && parse_double(opt.alpha, given) && given == have.alpha;
+      if (same && st["tetra"] == StageStatus::Done && st["surface"] == StageStatus::Done) {
+        rep.mesh = have;
+        rep.already_done = true;
+        return rep;
+      }
+    }
+  }
+
   // alpha
   double alpha = kInf;
   std::string rule = "none";
@@ -109,18 +128,6 @@ PrepReport run_prep(const PrepOptions& opt) {
   const std::string params =
       fmt::format("alpha={:.17g} halo={:.17g} merge={} atoms={} bricks={}", alpha, halo0, opt.merge_duplicates,
                   meta.atoms, bricks.size());
-
-  // Already done with these settings: nothing to do.
-  MeshInfo have;
-  if (read_mesh_info(opt.store, have)) {
-    auto st = store->stages();
-    if (st["tetra"] == StageStatus::Done && st["surface"] == StageStatus::Done && have.alpha_rule == rule &&
-        (have.alpha == alpha || (std::isinf(alpha) && std::isinf(have.alpha)))) {
-      rep.mesh = have;
-      rep.already_done = true;
-      return rep;
-    }
-  }
 
   const std::string dir = opt.store + ".prep";
   std::error_code ec;
