@@ -64,7 +64,7 @@ for S in fcc cu-line-defect; do
   read -r XL XH < <(sed -n 6p "$WORK/$S.dump")
   read -r YL YH < <(sed -n 7p "$WORK/$S.dump")
   read -r ZL ZH < <(sed -n 8p "$WORK/$S.dump")
-  BOUNDS=$(sed -n 5p "$WORK/$S.dump" | awk '{for (i = 4; i <= 6; ++i) printf "%s ", ($i == "pp" ? "p" : "f")}')
+  BOUNDS=$(sed -n 5p "$WORK/$S.dump" | awk '{for (i = 4; i <= 6; ++i) printf "%s ", ($i == "pp" ? "p" : "s")}')
   cat > "$WORK/in.cna" <<LMP
 units metal
 atom_style atomic
@@ -72,7 +72,7 @@ boundary $BOUNDS
 region box block $XL $XH $YL $YH $ZL $ZH
 create_box 1 box
 mass 1 63.546
-pair_style zero 3.1
+pair_style zero 4.0
 pair_coeff * *
 compute cna all cna/atom 3.087
 dump d all custom 1 $WORK/cna.out id c_cna

@@ -12,6 +12,7 @@
 #include <set>
 #include <sstream>
 
+#include "io/crystal.h"
 #include "io/defects.h"
 #include "io/store.h"
 #include "tests/test_util.h"
@@ -119,6 +120,80 @@ TEST(Defects, PerfectCrystalsAreZeroAwayFromTheirFaces) {
     }
     EXPECT_GT(inner, 500u);
     EXPECT_GT(at_faces, 100u);  // the free faces do show: their atoms miss neighbours
+  }
+}
+
+/// A block of whole cells of `spec` as extended XYZ (no cell: the sample
+/// ends where its atoms do).
+void write_block(const CrystalSpec& spec, int cells, const std::string& path) {
+  std::string body;
+  size_t n = 0;
+  for (int i = 0; i < cells; ++i)
+    for (int j = 0; j < cells; ++j)
+      for (int k = 0; k < cells; ++k)
+        for (size_t b = 0; b < spec.basis.size(); ++b) {
+          const Vec3 x = spec.site_position(i, j, k, b);
+          body += fmt::format("{} {:.10f} {:.10f} {:.10f}\n", spec.basis[b].species, x[0], x[1], x[2]);
+          ++n;
+        }
+  test::write_file(path, fmt::format("{}\nProperties=species:S:1:pos:R:3\n{}", n, body));
+}
+
+TEST(Defects, GraphiteZincBlendeAndARotatedCrystalAreZeroInside) {
+  // Graphite and zinc blende from the generators' own specs (graphite-slided,
+  // qdot), and fcc turned by an arbitrary rotation that the spec states.
+  TempDir d;
+  std::vector<std::pair<std::string, CrystalSpec>> cases;
+  for (const char* sample : {"graphite-slided", "qdot"}) {
+    ASSERT_EQ(run_mvis(fmt::format("gen {} --atoms 3000 -o {}", sample, d.file(std::string(sample) + ".dump"))).code,
+              0);
+    cases.emplace_back(sample, read_crystal_toml(d.file(std::string(sample) + ".dump.crystal.toml")));
+  }
+  CrystalSpec rot = CrystalSpec::fcc("Cu", 3.615);
+  rot.name = "fcc Cu, rotated";
+  const double c = std::cos(0.5), s = std::sin(0.5);  // 0.5 rad about (1, 1, 1)/sqrt(3)
+  const Vec3 u{1 / std::sqrt(3.0), 1 / std::sqrt(3.0), 1 / std::sqrt(3.0)};
+  for (int r = 0; r < 3; ++r)
+    for (int q = 0; q < 3; ++q) {
+      const double cross_term = (r == q) ? 0 : ((q - r + 3) % 3 == 1 ? -1 : 1) * u[static_cast<size_t>(3 - r - q)];
+      rot.orientation[static_cast<size_t>(r)][static_cast<size_t>(q)] =
+          (r == q ? c : 0) + (1 - c) * u[static_cast<size_t>(r)] * u[static_cast<size_t>(q)] + s * cross_term;
+    }
+  rot.origin = {1.25, -0.5, 3.0};
+  cases.emplace_back("rotated-fcc", rot);
+  for (const auto& [name, spec] : cases) {
+    SCOPED_TRACE(name);
+    write_crystal_toml(spec, d.file(name + ".toml"));
+    write_block(spec, 8, d.file(name + ".xyz"));
+    const std::string store = d.file(name + ".h5");
+    auto imp = run_mvis(fmt::format("import {} -o {} --crystal {} --brick-atoms 900", d.file(name + ".xyz"), store,
+                                    d.file(name + ".toml")));
+    ASSERT_EQ(imp.code, 0) << imp.err;
+    auto prep = run_mvis(fmt::format("prep {} --alpha none", store));
+    ASSERT_EQ(prep.code, 0) << prep.err;
+    const Sample smp = load(store);
+    // inside: farther than LNR + tolerance from the block's bounding faces,
+    // measured in the crystal's own frame (the block is a parallelepiped)
+    const double margin = smp.defects.info.lnr + smp.defects.info.tolerance;
+    size_t inner = 0;
+    for (size_t i = 0; i < smp.pos.size(); ++i) {
+      const Vec3 rel = smp.pos[i] - spec.origin;
+      Vec3 lat{};  // back into the unrotated lattice frame
+      for (int k = 0; k < 3; ++k)
+        lat[k] = spec.orientation[0][k] * rel[0] + spec.orientation[1][k] * rel[1] + spec.orientation[2][k] * rel[2];
+      bool in = true;
+      for (int k = 0; k < 3; ++k) {
+        // distance to the faces of the block of 8 cells along primitive k
+        const Vec3 nrm = cross(spec.primitive[(k + 1) % 3], spec.primitive[(k + 2) % 3]);
+        const double h = dot(spec.primitive[k], nrm) / norm(nrm);
+        const double t = dot(lat, nrm) / norm(nrm);
+        in &= t > margin && t < 7 * std::abs(h) - margin;
+      }
+      if (!in) continue;
+      ++inner;
+      EXPECT_EQ(smp.defects.scalar[i], 0.f) << "atom " << smp.id[i];
+    }
+    EXPECT_GT(inner, 20u);
   }
 }
 
