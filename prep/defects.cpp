@@ -183,6 +183,113 @@ void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species,
 
 namespace {
 
+/// Rows e1, e2, e3: the orthonormal frame of a and b (a first).
+Mat3 frame_of(const Vec3& a, const Vec3& b) {
+  const Vec3 e1 = (1 / norm(a)) * a;
+  Vec3 e2 = b - dot(b, e1) * e1;
+  e2 = (1 / norm(e2)) * e2;
+  return {e1, e2, cross(e1, e2)};
+}
+Vec3 apply(const Mat3& r, const Vec3& x) { return {dot(r[0], x), dot(r[1], x), dot(r[2], x)}; }
+double angle(const Vec3& a, const Vec3& b) {
+  return std::acos(std::clamp(dot(a, b) / (norm(a) * norm(b)), -1.0, 1.0));
+}
+
+/// Neighbour sites (within LNR) of the best site of `species` that R puts
+/// within tolerance of one of the offsets, and how many there were.
+std::pair<size_t, size_t> rotation_score(const FeatureSet& fs, const DefectParams& p, int32_t species,
+                                         const std::vector<Vec3>& off, const std::vector<int32_t>& sp,
+                                         const Mat3& r) {
+  std::pair<size_t, size_t> best{0, 0};
+  const double tol2 = p.tolerance * p.tolerance;
+  for (size_t s = 0; s < fs.fv.size(); ++s) {
+    if (fs.site_species[s] != species || fs.representative[s] != s) continue;
+    size_t hit = 0, all = 0;
+    for (const auto& f : fs.fv[s]) {
+      if (f.distance > p.lnr * (1 + 1e-9)) break;
+      ++all;
+      const Vec3 d = apply(r, f.offset);
+      for (size_t j = 0; j < off.size(); ++j) {
+        const Vec3 e = off[j] - d;
+        if (sp[j] == f.species && dot(e, e) <= tol2) {
+          ++hit;
+          break;
+        }
+      }
+    }
+    if (hit > best.first || (hit == best.first && all < best.second)) best = {hit, all};
+  }
+  return best;
+}
+
+}  // namespace
+
+OrientationFit fit_orientation(const FeatureSet& fs, const DefectParams& p, const std::vector<int32_t>& species,
+                               const std::vector<std::vector<Vec3>>& offsets,
+                               const std::vector<std::vector<int32_t>>& nb_species) {
+  // Candidates: for each sampled atom, two of its nearest neighbours (not
+  // collinear) against every pair of its site's first-shell sites with the
+  // same lengths and angle; the rotation between the two frames.
+  const double ang_tol = 10 * 3.14159265358979 / 180;
+  std::vector<Mat3> candidates;
+  for (size_t a = 0; a < species.size(); ++a) {
+    const auto& off = offsets[a];
+    if (off.size() < 2) continue;
+    std::vector<size_t> idx(off.size());
+    for (size_t j = 0; j < idx.size(); ++j) idx[j] = j;
+    std::sort(idx.begin(), idx.end(), [&](size_t x, size_t y) {
+      return std::make_pair(norm(off[x]), off[x]) < std::make_pair(norm(off[y]), off[y]);
+    });
+    const size_t i1 = idx[0];
+    size_t i2 = idx.size();
+    for (size_t k = 1; k < idx.size() && i2 == idx.size(); ++k) {
+      const double an = angle(off[i1], off[idx[k]]);
+      if (an > 0.35 && an < 2.8) i2 = idx[k];
+    }
+    if (i2 == idx.size()) continue;
+    const Vec3 v1 = off[i1], v2 = off[i2];
+    const Mat3 vf = frame_of(v1, v2);
+    const double av = angle(v1, v2);
+    for (size_t s = 0; s < fs.fv.size(); ++s) {
+      if (fs.site_species[s] != species[a] || fs.representative[s] != s) continue;
+      for (const auto& t1 : fs.fv[s]) {
+        if (t1.species != nb_species[a][i1] || std::abs(t1.distance - norm(v1)) > p.tolerance) continue;
+        for (const auto& t2 : fs.fv[s]) {
+          if (t2.species != nb_species[a][i2] || std::abs(t2.distance - norm(v2)) > p.tolerance) continue;
+          if (std::abs(angle(t1.offset, t2.offset) - av) > ang_tol) continue;
+          const Mat3 tf = frame_of(t1.offset, t2.offset);
+          Mat3 r{};
+          for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) r[i][j] = vf[0][i] * tf[0][j] + vf[1][i] * tf[1][j] + vf[2][i] * tf[2][j];
+          candidates.push_back(r);
+        }
+      }
+    }
+  }
+  // The candidate that explains most neighbour sites over all sampled
+  // atoms (a defective atom's own candidates lose); ties: the first.
+  OrientationFit best;
+  best.atoms = species.size();
+  size_t best_hit = 0, total = 0;
+  for (const Mat3& r : candidates) {
+    size_t hit = 0, all = 0;
+    for (size_t a = 0; a < species.size(); ++a) {
+      const auto sc = rotation_score(fs, p, species[a], offsets[a], nb_species[a], r);
+      hit += sc.first;
+      all += sc.second;
+    }
+    if (hit > best_hit) {
+      best_hit = hit;
+      total = all;
+      best.rotation = r;
+    }
+  }
+  best.score = total ? static_cast<double>(best_hit) / static_cast<double>(total) : 0;
+  return best;
+}
+
+namespace {
+
 /// The channels of every atom of brick b.
 BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, const FeatureSet& fs,
                             const DefectParams& p) {
@@ -301,7 +408,68 @@ DefectReport run_defects(const DefectOptions& opt) {
     if (!(m >= 0) || !std::isfinite(m)) throw UsageError("--defect-multipliers: each must be >= 0");
   // sites up to LNR + 2 tolerance take part in the matching, so a neighbour
   // near the LNR sphere finds its site even when that site lies just outside
-  const FeatureSet fs = feature_set(spec, meta.species, p.lnr + 2 * p.tolerance);
+  FeatureSet fs = feature_set(spec, meta.species, p.lnr + 2 * p.tolerance);
+  if (!opt.orientation.empty() && opt.orientation != "auto" && opt.orientation != "given")
+    throw UsageError(fmt::format("--crystal-orientation: '{}' is not auto or given", opt.orientation));
+  const bool fit = opt.orientation == "auto" || (opt.orientation.empty() && meta.crystal_orientation_auto);
+  OrientationFit fitted;
+  if (fit) {
+    // the 32 atoms nearest the middle of the sample (ties: lower id), with
+    // their neighbours from every brick
+    const Vec3 mid = 0.5 * (meta.bounds_lo + meta.bounds_hi);
+    size_t home = 0;
+    double best_d = std::numeric_limits<double>::infinity();
+    for (size_t b = 0; b < bricks.size(); ++b) {
+      if (bricks[b].count == 0) continue;
+      const double d = box_distance2(mid, bricks[b].atom_lo, bricks[b].atom_hi);
+      if (d < best_d) {
+        best_d = d;
+        home = b;
+      }
+    }
+    BrickCache probe(*store, opt.mem_bytes / 4);
+    auto own = probe.get(home);
+    std::vector<size_t> idx(own->size());
+    for (size_t i = 0; i < idx.size(); ++i) idx[i] = i;
+    std::sort(idx.begin(), idx.end(), [&](size_t x, size_t y) {
+      const Vec3 a = own->pos(x) - mid, b = own->pos(y) - mid;
+      return std::make_pair(dot(a, a), own->id[x]) < std::make_pair(dot(b, b), own->id[y]);
+    });
+    idx.resize(std::min<size_t>(idx.size(), 32));
+    const double reach = p.lnr + p.tolerance;
+    Halo halo = halo_query(*store, probe, home, reach, HaloShape::Ball);
+    std::vector<int32_t> sp;
+    std::vector<std::vector<Vec3>> off;
+    std::vector<std::vector<int32_t>> nsp;
+    for (size_t i : idx) {
+      const Vec3 x = own->pos(i);
+      sp.push_back(own->species[i]);
+      off.emplace_back();
+      nsp.emplace_back();
+      auto add = [&](const Vec3& y, int32_t s) {
+        const Vec3 e = y - x;
+        if (dot(e, e) > reach * reach || dot(e, e) == 0) return;
+        off.back().push_back(e);
+        nsp.back().push_back(s);
+      };
+      for (size_t j = 0; j < own->size(); ++j) add(own->pos(j), own->species[j]);
+      for (size_t j = 0; j < halo.atoms.size(); ++j) add(halo.atoms.pos(j), halo.atoms.species[j]);
+    }
+    fitted = fit_orientation(fs, p, sp, off, nsp);
+    if (fitted.score < 0.5)
+      throw InputError(fmt::format("{}: cannot fit the orientation of {} (the best rotation puts only {:.0f} % of the "
+                                   "central atoms' neighbour sites on atoms); check the spec or give "
+                                   "--crystal-orientation",
+                                   opt.store, spec.name, 100 * fitted.score));
+    Mat3 o{};
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        o[i][j] = fitted.rotation[i][0] * spec.orientation[0][j] + fitted.rotation[i][1] * spec.orientation[1][j] +
+                  fitted.rotation[i][2] * spec.orientation[2][j];
+    spec.orientation = o;
+    spec.name += fmt::format(" (orientation fitted, {:.1f} % of sites matched)", 100 * fitted.score);
+    fs = feature_set(spec, meta.species, p.lnr + 2 * p.tolerance);
+  }
 
   DefectReport rep;
   rep.bricks = bricks.size();
@@ -311,6 +479,8 @@ DefectReport run_defects(const DefectOptions& opt) {
   rep.info.mult_extra = opt.mult_extra;
   rep.info.mult_vacancy = opt.mult_vacancy;
   rep.info.crystal = spec.name;
+  rep.fitted = fit;
+  rep.fit = fitted;
   const std::string params = fmt::format("defects lnr={:.17g} tol={:.17g} crystal={} atoms={} bricks={}", p.lnr,
                                          p.tolerance, spec.to_toml(), meta.atoms, bricks.size());
   DefectInfo have;

@@ -56,12 +56,31 @@ struct DefectParams {
 void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species, const std::vector<Vec3>& offsets,
                    const std::vector<int32_t>& nb_species, const std::vector<int64_t>& nb_id, BrickDefects& out);
 
+/// The rotation R that turns the crystal (with its stated orientation)
+/// into the sample's frame: fitted on atoms near the middle of the sample
+/// (see README, "Defects"). `score` is the fraction of the sampled atoms'
+/// perfect-crystal neighbour sites that the fitted rotation puts within
+/// tolerance of an atom.
+struct OrientationFit {
+  Mat3 rotation{{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
+  double score = 0;
+  size_t atoms = 0;  ///< atoms sampled
+};
+/// @param centre_atoms positions and species of atoms near the sample's
+/// middle; @param neighbours for each of them, its neighbours' offsets and
+/// species within lnr + tolerance.
+OrientationFit fit_orientation(const FeatureSet& fs, const DefectParams& p, const std::vector<int32_t>& species,
+                               const std::vector<std::vector<Vec3>>& offsets,
+                               const std::vector<std::vector<int32_t>>& nb_species);
+
 struct DefectOptions {
   std::string store;
   std::string crystal;        ///< spec file; empty = the store's own (--crystal at import)
   double lnr = 0;             ///< 0 = the longest primitive vector (the paper's default)
   double tolerance = 0;       ///< 0 = 0.3 x the nearest site distance
   double mult_positional = 1, mult_extra = 1, mult_vacancy = 1;
+  /// "given" (the spec's), "auto" (fit it), or "" (the store's choice at import)
+  std::string orientation;
   uint64_t mem_bytes = 2ull << 30;
   bool keep_work = false;
 };
@@ -71,6 +90,8 @@ struct DefectReport {
   bool already_done = false;
   DefectInfo info;
   uint64_t flagged = 0;  ///< atoms with a non-zero scalar
+  bool fitted = false;   ///< the orientation was fitted
+  OrientationFit fit;
 };
 
 /// @throws InputError (no crystal spec, a spec species the store lacks

@@ -197,6 +197,54 @@ TEST(Defects, GraphiteZincBlendeAndARotatedCrystalAreZeroInside) {
   }
 }
 
+TEST(Defects, OrientationAutoFindsARotatedCrystal) {
+  // Blocks of fcc and diamond turned by an arbitrary rotation; the spec says
+  // nothing about it. With --crystal-orientation auto the inside reads zero
+  // (without it, nearly every atom would be defective: checked too).
+  TempDir d;
+  const double c = std::cos(0.7), s = std::sin(0.7);  // 0.7 rad about (1, 2, 2)/3
+  const Vec3 u{1 / 3.0, 2 / 3.0, 2 / 3.0};
+  const Mat3 ux{{{0, -u[2], u[1]}, {u[2], 0, -u[0]}, {-u[1], u[0], 0}}};
+  Mat3 rot{};
+  for (int r = 0; r < 3; ++r)
+    for (int q = 0; q < 3; ++q) rot[r][q] = (r == q ? c : 0) + (1 - c) * u[r] * u[q] + s * ux[r][q];
+  for (CrystalSpec plain : {CrystalSpec::fcc("Cu", 3.615), CrystalSpec::diamond("C", 3.5668)}) {
+    SCOPED_TRACE(plain.name);
+    const std::string name = plain.name.substr(0, plain.name.find(' '));
+    write_crystal_toml(plain, d.file(name + ".toml"));
+    CrystalSpec turned = plain;
+    turned.orientation = rot;
+    write_block(turned, 8, d.file(name + ".xyz"));
+    const std::string store = d.file(name + ".h5");
+    ASSERT_EQ(run_mvis(fmt::format("import {} -o {} --crystal {} --brick-atoms 1200", d.file(name + ".xyz"), store,
+                                   d.file(name + ".toml")))
+                  .code,
+              0);
+    auto given = run_mvis(fmt::format("prep {} --alpha none --crystal-orientation given", store));
+    ASSERT_EQ(given.code, 0) << given.err;
+    const Sample wrong = load(store);
+    size_t flagged_wrong = 0;
+    for (float v : wrong.defects.scalar) flagged_wrong += v > 0;
+    EXPECT_GT(flagged_wrong, wrong.id.size() * 9 / 10);
+    auto fit = run_mvis(fmt::format("prep {} --crystal-orientation auto", store));
+    ASSERT_EQ(fit.code, 0) << fit.err;
+    EXPECT_NE(fit.out.find("orientation fitted"), std::string::npos) << fit.out;
+    const Sample smp = load(store);
+    const double margin = smp.defects.info.lnr + smp.defects.info.tolerance;
+    size_t inner = 0;
+    for (size_t i = 0; i < smp.pos.size(); ++i) {
+      Vec3 lat{};
+      for (int k = 0; k < 3; ++k) lat[k] = rot[0][k] * smp.pos[i][0] + rot[1][k] * smp.pos[i][1] + rot[2][k] * smp.pos[i][2];
+      bool in = true;
+      for (int k = 0; k < 3; ++k) in &= lat[k] > margin && lat[k] < 7 * plain.primitive[k][k] - margin;
+      if (!in) continue;
+      ++inner;
+      EXPECT_EQ(smp.defects.scalar[i], 0.f) << "atom " << smp.id[i];
+    }
+    EXPECT_GT(inner, 100u);
+  }
+}
+
 TEST(Defects, GeneratorSamplesAgainstTheirGroundTruth) {
   // LNR = the truth's lattice-neighbour cutoff, flagged = a vacancy, an extra
   // atom or a neighbour off its site by more than 0.1 A: the truth's own

@@ -380,6 +380,9 @@ int run_cli(int argc, char** argv) {
                        "P,E,V: weights of the positional, extra-atom and vacancy channels in the combined scalar "
                        "(default 1,1,1)");
   prep_cmd->add_flag("--no-defects", no_defects, "Skip the defects stage even when a crystal spec is known");
+  prep_cmd->add_option("--crystal-orientation", defects.orientation,
+                       "auto: fit the rotation of the crystal in the sample (on atoms near its middle); given: use "
+                       "the spec's (default: what import --crystal-orientation chose)");
 
   // import
   ImportOptions imp;
@@ -527,6 +530,11 @@ int run_cli(int argc, char** argv) {
         fmt::print("{}: defects against {} (LNR {:.4g} A, tolerance {:.4g} A): {} atoms with a non-zero defect "
                    "value\n",
                    prep.store, d.info.crystal, d.info.lnr, d.info.tolerance, d.flagged);
+        if (d.fitted) {
+          const Mat3& rot = d.fit.rotation;
+          fmt::print("fitted rotation (rows): {:.6f},{:.6f},{:.6f};{:.6f},{:.6f},{:.6f};{:.6f},{:.6f},{:.6f}\n",
+                     rot[0][0], rot[0][1], rot[0][2], rot[1][0], rot[1][1], rot[1][2], rot[2][0], rot[2][1], rot[2][2]);
+        }
       }
     } else if (!g.quiet && !no_defects) {
       fmt::print("{}: no crystal spec, defects stage skipped (pass --crystal SPEC)\n", prep.store);
