@@ -33,12 +33,23 @@ struct Normalised {
   float positional, vacancy, extra, scalar;
 };
 Normalised normalise(const BrickDefects& d, size_t i, const DefectInfo& info) {
-  const double n = std::max(1, d.neighbours[i]);
   Normalised r{};
-  r.positional = static_cast<float>(std::min(1.0, d.positional[i] / info.tolerance));
-  r.vacancy = static_cast<float>(std::min(1.0, d.vacancy[i] / n));
-  r.extra = static_cast<float>(std::min(1.0, d.extra[i] / n));
-  const double w = info.mult_positional + info.mult_extra + info.mult_vacancy;
+  if (info.from_columns) {
+    auto range = [&](float v, int k) {
+      const double span = static_cast<double>(info.hi[k]) - info.lo[k];
+      return span > 0 ? static_cast<float>((v - info.lo[k]) / span) : 0.f;
+    };
+    r.positional = range(d.positional[i], 0);
+    r.extra = range(d.extra[i], 1);
+    r.vacancy = range(d.vacancy[i], 2);
+  } else {
+    const double n = std::max(1, d.neighbours[i]);
+    r.positional = static_cast<float>(std::min(1.0, d.positional[i] / info.tolerance));
+    r.vacancy = static_cast<float>(std::min(1.0, d.vacancy[i] / n));
+    r.extra = static_cast<float>(std::min(1.0, d.extra[i] / n));
+  }
+  const double w = (info.channels[0] ? info.mult_positional : 0) + (info.channels[1] ? info.mult_extra : 0) +
+                   (info.channels[2] ? info.mult_vacancy : 0);
   r.scalar = static_cast<float>(
       w > 0 ? (info.mult_positional * r.positional + info.mult_extra * r.extra + info.mult_vacancy * r.vacancy) / w
             : 0.0);
@@ -93,6 +104,23 @@ void commit_defects(const Store& store, const std::vector<std::string>& files, c
   const std::string path = store.path(), tmp = path + ".tmp";
   const auto& bricks = store.bricks();
   if (files.size() != bricks.size()) throw InternalError("commit_defects: one file per brick expected");
+  if (info.from_columns) {
+    // the range of each channel over the sample, for the normalisation
+    BrickDefects d;
+    bool first = true;
+    for (size_t k = 0; k < files.size(); ++k) {
+      if (!read_brick_defects(files[k], params, d) || d.size() != bricks[k].count)
+        throw IoError(fmt::format("{}: missing or damaged", files[k]));
+      for (size_t i = 0; i < d.size(); ++i) {
+        const float v[3] = {d.positional[i], d.extra[i], d.vacancy[i]};
+        for (int c = 0; c < 3; ++c) {
+          info.lo[c] = first ? v[c] : std::min(info.lo[c], v[c]);
+          info.hi[c] = first ? v[c] : std::max(info.hi[c], v[c]);
+        }
+        first = false;
+      }
+    }
+  }
   TempFileGuard guard(tmp);
   std::error_code ec;
   std::filesystem::copy_file(path, tmp, std::filesystem::copy_options::overwrite_existing, ec);
@@ -111,12 +139,20 @@ void commit_defects(const Store& store, const std::vector<std::string>& files, c
     h5::write_attr(g, "multiplier_extra", info.mult_extra);
     h5::write_attr(g, "multiplier_vacancy", info.mult_vacancy);
     h5::write_attr(g, "crystal", info.crystal);
+    h5::write_attr(g, "from_columns", int64_t{info.from_columns});
+    h5::write_attr(g, "channels", std::vector<int32_t>{info.channels[0] ? 1 : 0, info.channels[1] ? 1 : 0,
+                                                       info.channels[2] ? 1 : 0});
+    const char* names[3] = {"positional", "extra", "vacancy"};
+    for (int c = 0; c < 3; ++c) {
+      h5::write_attr(g, fmt::format("range_{}_lo", names[c]), static_cast<double>(info.lo[c]));
+      h5::write_attr(g, fmt::format("range_{}_hi", names[c]), static_cast<double>(info.hi[c]));
+    }
     const hsize_t n = store.meta().atoms, chunk = 1u << 15;
     {
       h5::ChunkedWriter site(g, "site", H5T_NATIVE_INT32, 4, n, 1, chunk);
       h5::ChunkedWriter pos(g, "positional", H5T_NATIVE_FLOAT, 4, n, 1, chunk);
-      h5::ChunkedWriter vac(g, "vacancy", H5T_NATIVE_INT32, 4, n, 1, chunk);
-      h5::ChunkedWriter ext(g, "extra", H5T_NATIVE_INT32, 4, n, 1, chunk);
+      h5::ChunkedWriter vac(g, "vacancy", H5T_NATIVE_FLOAT, 4, n, 1, chunk);
+      h5::ChunkedWriter ext(g, "extra", H5T_NATIVE_FLOAT, 4, n, 1, chunk);
       h5::ChunkedWriter nbr(g, "neighbours", H5T_NATIVE_INT32, 4, n, 1, chunk);
       h5::ChunkedWriter pn(g, "positional_norm", H5T_NATIVE_FLOAT, 4, n, 1, chunk);
       h5::ChunkedWriter vn(g, "vacancy_norm", H5T_NATIVE_FLOAT, 4, n, 1, chunk);
@@ -181,6 +217,7 @@ DefectInfo read_info(hid_t g) {
   i.mult_vacancy = h5::read_attr_double(g, "multiplier_vacancy");
   i.crystal = h5::read_attr_string(g, "crystal");
   i.flagged = static_cast<uint64_t>(h5::read_attr_int(g, "flagged"));
+  i.from_columns = h5::read_attr_int(g, "from_columns") != 0;
   return i;
 }
 }  // namespace
@@ -206,8 +243,8 @@ Defects read_defects(const std::string& path) {
   h5::Id g = h5::open_group(file, "/mvis/defects");
   d.raw.site = h5::read_all<int32_t>(g, "site", H5T_NATIVE_INT32);
   d.raw.positional = h5::read_all<float>(g, "positional", H5T_NATIVE_FLOAT);
-  d.raw.vacancy = h5::read_all<int32_t>(g, "vacancy", H5T_NATIVE_INT32);
-  d.raw.extra = h5::read_all<int32_t>(g, "extra", H5T_NATIVE_INT32);
+  d.raw.vacancy = h5::read_all<float>(g, "vacancy", H5T_NATIVE_FLOAT);
+  d.raw.extra = h5::read_all<float>(g, "extra", H5T_NATIVE_FLOAT);
   d.raw.neighbours = h5::read_all<int32_t>(g, "neighbours", H5T_NATIVE_INT32);
   d.positional_norm = h5::read_all<float>(g, "positional_norm", H5T_NATIVE_FLOAT);
   d.vacancy_norm = h5::read_all<float>(g, "vacancy_norm", H5T_NATIVE_FLOAT);

@@ -5,6 +5,7 @@
 /// a copy renamed over the store, so a killed run never damages it).
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -17,8 +18,8 @@ class Store;
 struct BrickDefects {
   std::vector<int32_t> site;          ///< basis site the atom occupies (-1: none of its species)
   std::vector<float> positional;      ///< Å: largest offset of a neighbour (within LNR) from its site
-  std::vector<int32_t> vacancy;       ///< perfect-crystal neighbour sites with no atom
-  std::vector<int32_t> extra;         ///< neighbours within LNR on no site
+  std::vector<float> vacancy;         ///< perfect-crystal neighbour sites with no atom (a count)
+  std::vector<float> extra;           ///< neighbours within LNR on no site (a count)
   std::vector<int32_t> neighbours;    ///< sites within LNR of the atom's site (the normalisation)
   size_t size() const { return site.size(); }
 };
@@ -31,14 +32,22 @@ bool read_brick_defects(const std::string& path, const std::string& params, Bric
 struct DefectInfo {
   double lnr = 0, tolerance = 0;     ///< Å
   double mult_positional = 1, mult_extra = 1, mult_vacancy = 1;
-  std::string crystal;               ///< the spec's name
+  std::string crystal;               ///< the spec's name, or "columns: A,B,C" (--defect-from)
   uint64_t flagged = 0;              ///< atoms with a non-zero scalar (set by commit_defects)
+  /// --defect-from: the channels are input columns (positional, extra,
+  /// vacancy in that order; channels[k] false when not given), normalised
+  /// by their range over the sample (set by commit_defects)
+  bool from_columns = false;
+  std::array<bool, 3> channels{true, true, true};
+  std::array<float, 3> lo{0, 0, 0}, hi{0, 0, 0};  ///< positional, extra, vacancy
 };
 
 /// The per-atom channels and their normalised forms (rules in README):
 /// positional_norm = min(1, positional / tolerance), vacancy_norm =
-/// vacancy / neighbours, extra_norm = min(1, extra / neighbours), and
-/// scalar = the multiplier-weighted sum over the multipliers' sum.
+/// vacancy / neighbours, extra_norm = min(1, extra / neighbours) (with
+/// --defect-from: (v - min) / (max - min) over the sample), and scalar =
+/// the multiplier-weighted sum over the sum of the multipliers of the
+/// channels present.
 struct Defects {
   BrickDefects raw;
   std::vector<float> positional_norm, vacancy_norm, extra_norm, scalar;

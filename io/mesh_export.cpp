@@ -95,8 +95,8 @@ struct Channel {
 std::vector<Channel> defect_channels(const Defects& d) {
   return {{"defect_site", d.raw.site.data(), 4, false},
           {"defect_positional", d.raw.positional.data(), 4, true},
-          {"defect_vacancy", d.raw.vacancy.data(), 4, false},
-          {"defect_extra", d.raw.extra.data(), 4, false},
+          {"defect_vacancy", d.raw.vacancy.data(), 4, true},
+          {"defect_extra", d.raw.extra.data(), 4, true},
           {"defect_positional_norm", d.positional_norm.data(), 4, true},
           {"defect_vacancy_norm", d.vacancy_norm.data(), 4, true},
           {"defect_extra_norm", d.extra_norm.data(), 4, true},

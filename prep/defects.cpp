@@ -166,8 +166,8 @@ void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species,
     // no site of this species: the atom itself is the extra atom
     out.site.push_back(-1);
     out.positional.push_back(0);
-    out.vacancy.push_back(0);
-    out.extra.push_back(1);
+    out.vacancy.push_back(0.f);
+    out.extra.push_back(1.f);
     out.neighbours.push_back(1);
     return;
   }
@@ -176,8 +176,8 @@ void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species,
   // millionth of the tolerance it is the rounding of the coordinates
   const double worst = std::sqrt(best.max2);
   out.positional.push_back(worst < 1e-6 * p.tolerance ? 0.f : static_cast<float>(worst));
-  out.vacancy.push_back(best.vacancy);
-  out.extra.push_back(best.extra);
+  out.vacancy.push_back(static_cast<float>(best.vacancy));
+  out.extra.push_back(static_cast<float>(best.extra));
   out.neighbours.push_back(best.neighbours);
 }
 
@@ -368,10 +368,92 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
 
 }  // namespace
 
+namespace {
+
+/// --defect-from: the channels are store scalars, brick by brick.
+DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) {
+  const StoreMeta& meta = store.meta();
+  const auto& bricks = store.bricks();
+  if (opt.from_columns.size() > 3)
+    throw UsageError("--defect-from: at most three columns (positional, extra atom, vacancy)");
+  std::vector<size_t> col;
+  for (const auto& c : opt.from_columns) {
+    const auto it = std::find(meta.scalar_names.begin(), meta.scalar_names.end(), c);
+    if (it == meta.scalar_names.end()) {
+      std::string have;
+      for (const auto& n : meta.scalar_names) have += (have.empty() ? "" : ", ") + n;
+      throw UsageError(fmt::format("--defect-from: {} has no scalar '{}' (it has: {})", opt.store, c,
+                                   have.empty() ? "none" : have));
+    }
+    col.push_back(static_cast<size_t>(it - meta.scalar_names.begin()));
+  }
+  DefectReport rep;
+  rep.bricks = bricks.size();
+  DefectInfo& info = rep.info;
+  info.from_columns = true;
+  std::string names;
+  for (size_t k = 0; k < 3; ++k) {
+    info.channels[k] = k < col.size();
+    if (k < col.size()) names += (k ? "," : "") + opt.from_columns[k];
+  }
+  info.crystal = "columns: " + names;
+  info.mult_positional = opt.mult_positional;
+  info.mult_extra = opt.mult_extra;
+  info.mult_vacancy = opt.mult_vacancy;
+  const std::string params = fmt::format("defects from {} atoms={} bricks={}", names, meta.atoms, bricks.size());
+  DefectInfo have;
+  if (read_defect_info(opt.store, have) && store.stages()["defects"] == StageStatus::Done &&
+      have.crystal == info.crystal && have.mult_positional == opt.mult_positional &&
+      have.mult_extra == opt.mult_extra && have.mult_vacancy == opt.mult_vacancy) {
+    rep.already_done = true;
+    rep.info = have;
+    rep.flagged = have.flagged;
+    return rep;
+  }
+  const std::string dir = opt.store + ".prep";
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
+  std::vector<std::string> files(bricks.size());
+  Progress prog("prep: defects from columns", bricks.size(), "bricks");
+  AtomBatch b;
+  for (size_t k = 0; k < bricks.size(); ++k) {
+    files[k] = fmt::format("{}/defects-{:07d}.bin", dir, k);
+    store.read_brick(k, b, true);
+    BrickDefects d;
+    const size_t n = b.size();
+    d.site.assign(n, -1);
+    d.neighbours.assign(n, 0);
+    auto take = [&](size_t c) {
+      std::vector<float> v(n, 0.f);
+      if (c < col.size())
+        for (size_t i = 0; i < n; ++i) v[i] = static_cast<float>(b.scalars[col[c]][i]);
+      return v;
+    };
+    d.positional = take(0);
+    d.extra = take(1);
+    d.vacancy = take(2);
+    write_brick_defects(files[k], params, d);
+    prog.update(k + 1);
+  }
+  prog.finish();
+  commit_defects(store, files, params, info);
+  rep.flagged = info.flagged;
+  if (!opt.keep_work)
+    for (const auto& f : files) std::filesystem::remove(f, ec);
+  return rep;
+}
+
+}  // namespace
+
 DefectReport run_defects(const DefectOptions& opt) {
   auto store = Store::open(opt.store);
   const StoreMeta& meta = store->meta();
   const auto& bricks = store->bricks();
+  if (!opt.from_columns.empty()) {
+    if (!opt.crystal.empty()) throw UsageError("--defect-from and --crystal exclude each other");
+    return defects_from_columns(opt, *store);
+  }
   CrystalSpec spec;
   if (!opt.crystal.empty())
     spec = read_crystal(opt.crystal);

@@ -81,6 +81,9 @@ struct DefectOptions {
   double mult_positional = 1, mult_extra = 1, mult_vacancy = 1;
   /// "given" (the spec's), "auto" (fit it), or "" (the store's choice at import)
   std::string orientation;
+  /// --defect-from: up to three store scalars that are the positional,
+  /// extra-atom and vacancy channels (no crystal spec needed)
+  std::vector<std::string> from_columns;
   uint64_t mem_bytes = 2ull << 30;
   bool keep_work = false;
 };

@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <random>
 #include <set>
 #include <sstream>
 
@@ -305,7 +306,7 @@ TEST(Defects, SameValuesForAnyBrickSizeAndThreadCount) {
   const std::string c = make(d, "cu-line-defect", 12000, 4000, "", "--threads 1");
   const Sample sa = load(a), sb = load(b), sc = load(c);
   auto by_id = [](const Sample& s) {
-    std::map<int64_t, std::tuple<int32_t, float, int32_t, int32_t, float>> m;
+    std::map<int64_t, std::tuple<int32_t, float, float, float, float>> m;
     for (size_t i = 0; i < s.id.size(); ++i)
       m[s.id[i]] = {s.defects.raw.site[i], s.defects.raw.positional[i], s.defects.raw.vacancy[i],
                     s.defects.raw.extra[i], s.defects.scalar[i]};
@@ -314,6 +315,46 @@ TEST(Defects, SameValuesForAnyBrickSizeAndThreadCount) {
   EXPECT_GT(sb.defects.info.flagged, 100u);
   EXPECT_EQ(by_id(sa), by_id(sb));
   EXPECT_EQ(by_id(sa), by_id(sc));
+}
+
+TEST(Defects, AmorphousChannelsFromInputColumns) {
+  // --defect-from: per-atom input columns are the channels, normalised by
+  // their range over the sample; the scalar weighs only the channels given.
+  TempDir d;
+  std::string body;
+  const int n = 3000;
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(0, 30);
+  for (int i = 0; i < n; ++i) {
+    const double x = u(rng), y = u(rng), z = u(rng);
+    body += fmt::format("Si {} {} {} {} {}\n", x, y, z, std::sin(0.01 * i), i % 7 == 0 ? 1.0 : 0.0);
+  }
+  test::write_file(d.file("a.xyz"), fmt::format("{}\nProperties=species:S:1:pos:R:3:pe:R:1:hole:R:1\n{}", n, body));
+  const std::string store = d.file("a.h5");
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {} --brick-atoms 700", d.file("a.xyz"), store)).code, 0);
+  auto bad = run_mvis(fmt::format("prep {} --defect-from energy", store));
+  EXPECT_EQ(bad.code, 1);
+  EXPECT_NE(bad.err.find("pe, hole"), std::string::npos) << bad.err;
+  auto r = run_mvis(fmt::format("prep {} --defect-from pe,hole --defect-multipliers 1,3,1", store));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const Sample s = load(store);
+  auto st = Store::open(store);
+  AtomBatch b;
+  st->read_atoms(0, st->meta().atoms, b, true);
+  const auto& names = st->meta().scalar_names;
+  const size_t pe = static_cast<size_t>(std::find(names.begin(), names.end(), "pe") - names.begin());
+  const size_t hole = static_cast<size_t>(std::find(names.begin(), names.end(), "hole") - names.begin());
+  const auto [lo, hi] = std::minmax_element(b.scalars[pe].begin(), b.scalars[pe].end());
+  for (size_t i = 0; i < b.size(); ++i) {
+    EXPECT_FLOAT_EQ(s.defects.raw.positional[i], static_cast<float>(b.scalars[pe][i]));
+    EXPECT_FLOAT_EQ(s.defects.raw.extra[i], static_cast<float>(b.scalars[hole][i]));
+    EXPECT_EQ(s.defects.raw.vacancy[i], 0.f);
+    const double norm_pe = (b.scalars[pe][i] - *lo) / (*hi - *lo);
+    EXPECT_NEAR(s.defects.positional_norm[i], norm_pe, 1e-6);
+    EXPECT_NEAR(s.defects.extra_norm[i], b.scalars[hole][i], 1e-6);
+    // vacancy has no column: the weights are 1 and 3 only
+    EXPECT_NEAR(s.defects.scalar[i], (norm_pe + 3 * b.scalars[hole][i]) / 4, 1e-6);
+  }
 }
 
 TEST(Defects, BadUseIsAClearError) {

@@ -380,6 +380,11 @@ int run_cli(int argc, char** argv) {
                        "P,E,V: weights of the positional, extra-atom and vacancy channels in the combined scalar "
                        "(default 1,1,1)");
   prep_cmd->add_flag("--no-defects", no_defects, "Skip the defects stage even when a crystal spec is known");
+  std::string defect_from;
+  prep_cmd->add_option("--defect-from", defect_from,
+                       "COLUMN[,COLUMN,COLUMN]: take the positional, extra-atom and vacancy channels from store "
+                       "scalars (amorphous samples; e.g. species_value from import --scalar), normalised by their "
+                       "range");
   prep_cmd->add_option("--crystal-orientation", defects.orientation,
                        "auto: fit the rotation of the crystal in the sample (on atoms near its middle); given: use "
                        "the spec's (default: what import --crystal-orientation chose)");
@@ -510,8 +515,10 @@ int run_cli(int argc, char** argv) {
       defects.mult_extra = v[1];
       defects.mult_vacancy = v[2];
     }
+    defects.from_columns = split_commas(defect_from);
     // the crystal spec, checked before the long tetra stage
-    const bool want_defects = !no_defects && (!defects.crystal.empty() || Store::open(prep.store)->meta().crystal);
+    const bool want_defects = !no_defects && (!defects.crystal.empty() || !defects.from_columns.empty() ||
+                                              Store::open(prep.store)->meta().crystal);
     if (!defects.crystal.empty() && no_defects) throw UsageError("--crystal and --no-defects contradict each other");
     if (!defects.crystal.empty()) read_crystal(defects.crystal);
     const PrepReport r = run_prep(prep);
