@@ -101,7 +101,7 @@ bool read_brick_defects(const std::string& path, const std::string& params, Bric
 void commit_defects(const Store& store, const std::vector<std::string>& files, const std::string& params,
                     DefectInfo& info) {
   info.flagged = 0;
-  const std::string path = store.path(), tmp = path + ".tmp";
+  const std::string path = store.path();
   const auto& bricks = store.bricks();
   if (files.size() != bricks.size()) throw InternalError("commit_defects: one file per brick expected");
   if (info.from_columns) {
@@ -121,16 +121,8 @@ void commit_defects(const Store& store, const std::vector<std::string>& files, c
       }
     }
   }
-  TempFileGuard guard(tmp);
-  std::error_code ec;
-  std::filesystem::copy_file(path, tmp, std::filesystem::copy_options::overwrite_existing, ec);
-  if (ec) throw IoError(fmt::format("{}: cannot copy the store ({})", tmp, ec.message()));
-  try {
-    h5::Lock lock;
-    h5::Id file = h5::check(H5Fopen(tmp.c_str(), H5F_ACC_RDWR, H5P_DEFAULT), tmp + ": open");
+  h5::rewrite_store(path, {"defects", "stages/defects"}, [&](hid_t file) {
     h5::Id mv = h5::open_group(file, "mvis");
-    for (const char* g : {"defects", "stages/defects"})
-      if (h5::exists(mv, g)) h5::check(H5Ldelete(mv, g, H5P_DEFAULT), std::string("delete /mvis/") + g);
     h5::Id g = h5::create_group(mv, "defects");
     h5::write_attr(g, "params", params);
     h5::write_attr(g, "lnr", info.lnr);
@@ -196,15 +188,7 @@ void commit_defects(const Store& store, const std::vector<std::string>& files, c
     h5::Id sg = h5::create_group(st, "defects");
     std::vector<uint8_t> done(bricks.size(), 1);
     h5::write_small(sg, "status", H5T_NATIVE_UINT8, {done.size()}, done.data());
-    h5::check(H5Fflush(file, H5F_SCOPE_GLOBAL), tmp + ": flush");
-  } catch (const IoError&) {
-    std::remove(tmp.c_str());
-    throw;
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw IoError(fmt::format("{}: cannot rename into place", path));
-  }
+  });
 }
 
 namespace {

@@ -5,8 +5,11 @@
 #include <tbb/parallel_for.h>
 
 #include <cstring>
+#include <cstdio>
+#include <filesystem>
 
 #include "io/error.h"
+#include "io/temp_files.h"
 
 namespace mvis::h5 {
 
@@ -182,6 +185,31 @@ int64_t read_attr_int(hid_t obj, const std::string& name) {
 
 double read_attr_double(hid_t obj, const std::string& name) {
   return read_scalar_attr<double>(obj, name, H5T_NATIVE_DOUBLE);
+}
+
+void rewrite_store(const std::string& path, const std::vector<std::string>& replace,
+                   const std::function<void(hid_t file)>& write) {
+  const std::string tmp = path + ".tmp";
+  TempFileGuard guard(tmp);
+  std::error_code ec;
+  std::filesystem::copy_file(path, tmp, std::filesystem::copy_options::overwrite_existing, ec);
+  if (ec) throw IoError(fmt::format("{}: cannot copy the store ({})", tmp, ec.message()));
+  try {
+    Lock lock;
+    Id file = check(H5Fopen(tmp.c_str(), H5F_ACC_RDWR, H5P_DEFAULT), tmp + ": open");
+    Id mv = open_group(file, "mvis");
+    for (const auto& g : replace)
+      if (exists(mv, g)) check(H5Ldelete(mv, g.c_str(), H5P_DEFAULT), "delete /mvis/" + g);
+    write(file);
+    check(H5Fflush(file, H5F_SCOPE_GLOBAL), tmp + ": flush");
+  } catch (const IoError&) {
+    std::remove(tmp.c_str());
+    throw;
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw IoError(fmt::format("{}: cannot rename into place", path));
+  }
 }
 
 void read_rows(hid_t dset, hid_t memtype, uint64_t offset, uint64_t count, hsize_t cols, void* out,

@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <mutex>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -87,6 +88,13 @@ std::vector<std::string> read_strings(hid_t loc, const std::string& name);
 /// the same file bytes.
 Id dataset_create_plist();
 Id group_create_plist();
+
+/// Adds results to a store without ever leaving it half-written: copies it
+/// to PATH.tmp, deletes the groups `replace` (paths under /mvis) there,
+/// calls write(file) on the open copy (under the HDF5 lock), flushes and
+/// renames the copy over PATH. @throws IoError (PATH unchanged).
+void rewrite_store(const std::string& path, const std::vector<std::string>& replace,
+                   const std::function<void(hid_t file)>& write);
 
 /// A chunked dataset of known size filled row by row. Only whole chunks
 /// reach the file, written with H5Dwrite_chunk after shuffle + deflate done

@@ -108,7 +108,7 @@ bool read_brick_mesh(const std::string& path, const std::string& params, BrickMe
 
 void commit_mesh(const Store& store, const std::vector<std::string>& files, const std::string& params,
                  MeshInfo info) {
-  const std::string path = store.path(), tmp = path + ".tmp";
+  const std::string path = store.path();
   const auto& bricks = store.bricks();
   if (files.size() != bricks.size()) throw InternalError("commit_mesh: one file per brick expected");
   // Totals from the headers; the data is read once, while writing.
@@ -136,16 +136,8 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
   info.volume = volume;
   info.area = area;
 
-  TempFileGuard guard(tmp);
-  std::error_code ec;
-  std::filesystem::copy_file(path, tmp, std::filesystem::copy_options::overwrite_existing, ec);
-  if (ec) throw IoError(fmt::format("{}: cannot copy the store ({})", tmp, ec.message()));
-  try {
-    h5::Lock lock;
-    h5::Id file = h5::check(H5Fopen(tmp.c_str(), H5F_ACC_RDWR, H5P_DEFAULT), tmp + ": open");
+  h5::rewrite_store(path, {"tetra", "surface", "stages/tetra", "stages/surface"}, [&](hid_t file) {
     h5::Id mv = h5::open_group(file, "mvis");
-    for (const char* g : {"tetra", "surface", "stages/tetra", "stages/surface"})
-      if (h5::exists(mv, g)) h5::check(H5Ldelete(mv, g, H5P_DEFAULT), std::string("delete /mvis/") + g);
     h5::Id tg = h5::create_group(mv, "tetra");
     h5::Id sg = h5::create_group(mv, "surface");
     for (hid_t g : {tg.get(), sg.get()}) {
@@ -189,15 +181,7 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
       h5::Id g = h5::create_group(st, s);
       h5::write_small(g, "status", H5T_NATIVE_UINT8, {nb}, done.data());
     }
-    h5::check(H5Fflush(file, H5F_SCOPE_GLOBAL), tmp + ": flush");
-  } catch (const IoError&) {
-    std::remove(tmp.c_str());
-    throw;
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw IoError(fmt::format("{}: cannot rename into place", path));
-  }
+  });
 }
 
 namespace {

@@ -370,6 +370,24 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
 
 namespace {
 
+/// STORE.prep/defects-NNNNNNN.bin for every brick (the folder created).
+std::vector<std::string> work_files(const std::string& store, size_t bricks) {
+  const std::string dir = store + ".prep";
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
+  std::vector<std::string> files(bricks);
+  for (size_t b = 0; b < bricks; ++b) files[b] = fmt::format("{}/defects-{:07d}.bin", dir, b);
+  return files;
+}
+
+/// Removes the per-brick files unless asked to keep them.
+void drop_work(const std::vector<std::string>& files, bool keep) {
+  std::error_code ec;
+  if (!keep)
+    for (const auto& f : files) std::filesystem::remove(f, ec);
+}
+
 /// --defect-from: the channels are store scalars, brick by brick.
 DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) {
   const StoreMeta& meta = store.meta();
@@ -410,15 +428,10 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
     rep.flagged = have.flagged;
     return rep;
   }
-  const std::string dir = opt.store + ".prep";
-  std::error_code ec;
-  std::filesystem::create_directories(dir, ec);
-  if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
-  std::vector<std::string> files(bricks.size());
+  const std::vector<std::string> files = work_files(opt.store, bricks.size());
   Progress prog("prep: defects from columns", bricks.size(), "bricks");
   AtomBatch b;
   for (size_t k = 0; k < bricks.size(); ++k) {
-    files[k] = fmt::format("{}/defects-{:07d}.bin", dir, k);
     store.read_brick(k, b, true);
     BrickDefects d;
     const size_t n = b.size();
@@ -439,8 +452,7 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
   prog.finish();
   commit_defects(store, files, params, info);
   rep.flagged = info.flagged;
-  if (!opt.keep_work)
-    for (const auto& f : files) std::filesystem::remove(f, ec);
+  drop_work(files, opt.keep_work);
   return rep;
 }
 
@@ -574,12 +586,7 @@ DefectReport run_defects(const DefectOptions& opt) {
     rep.flagged = have.flagged;
     return rep;
   }
-  const std::string dir = opt.store + ".prep";
-  std::error_code ec;
-  std::filesystem::create_directories(dir, ec);
-  if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
-  std::vector<std::string> files(bricks.size());
-  for (size_t b = 0; b < bricks.size(); ++b) files[b] = fmt::format("{}/defects-{:07d}.bin", dir, b);
+  const std::vector<std::string> files = work_files(opt.store, bricks.size());
 
   BrickCache cache(*store, opt.mem_bytes / 2);
   Progress prog("prep: defects", bricks.size(), "bricks");
@@ -610,8 +617,7 @@ DefectReport run_defects(const DefectOptions& opt) {
   commit_defects(*store, files, params, rep.info);
   rep.reused = reused;
   rep.flagged = rep.info.flagged;
-  if (!opt.keep_work)
-    for (const auto& f : files) std::filesystem::remove(f, ec);
+  drop_work(files, opt.keep_work);
   return rep;
 }
 
