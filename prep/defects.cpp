@@ -381,6 +381,21 @@ std::vector<std::string> work_files(const std::string& store, size_t bricks) {
   return files;
 }
 
+/// True (and rep filled from the store) when the store's defect values were
+/// made with the settings in `want`: a rerun is a no-op.
+bool already_done(const Store& store, const DefectInfo& want, DefectReport& rep) {
+  DefectInfo have;
+  if (!read_defect_info(store.path(), have) || store.stages()["defects"] != StageStatus::Done) return false;
+  if (have.lnr != want.lnr || have.tolerance != want.tolerance || have.crystal != want.crystal ||
+      have.mult_positional != want.mult_positional || have.mult_extra != want.mult_extra ||
+      have.mult_vacancy != want.mult_vacancy)
+    return false;
+  rep.already_done = true;
+  rep.info = have;
+  rep.flagged = have.flagged;
+  return true;
+}
+
 /// Removes the per-brick files unless asked to keep them.
 void drop_work(const std::vector<std::string>& files, bool keep) {
   std::error_code ec;
@@ -419,15 +434,7 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
   info.mult_extra = opt.mult_extra;
   info.mult_vacancy = opt.mult_vacancy;
   const std::string params = fmt::format("defects from {} atoms={} bricks={}", names, meta.atoms, bricks.size());
-  DefectInfo have;
-  if (read_defect_info(opt.store, have) && store.stages()["defects"] == StageStatus::Done &&
-      have.crystal == info.crystal && have.mult_positional == opt.mult_positional &&
-      have.mult_extra == opt.mult_extra && have.mult_vacancy == opt.mult_vacancy) {
-    rep.already_done = true;
-    rep.info = have;
-    rep.flagged = have.flagged;
-    return rep;
-  }
+  if (already_done(store, info, rep)) return rep;
   const std::vector<std::string> files = work_files(opt.store, bricks.size());
   Progress prog("prep: defects from columns", bricks.size(), "bricks");
   AtomBatch b;
@@ -577,15 +584,7 @@ DefectReport run_defects(const DefectOptions& opt) {
   rep.fit = fitted;
   const std::string params = fmt::format("defects lnr={:.17g} tol={:.17g} crystal={} atoms={} bricks={}", p.lnr,
                                          p.tolerance, spec.to_toml(), meta.atoms, bricks.size());
-  DefectInfo have;
-  if (read_defect_info(opt.store, have) && store->stages()["defects"] == StageStatus::Done && have.lnr == p.lnr &&
-      have.tolerance == p.tolerance && have.crystal == spec.name && have.mult_positional == opt.mult_positional &&
-      have.mult_extra == opt.mult_extra && have.mult_vacancy == opt.mult_vacancy) {
-    rep.already_done = true;
-    rep.info = have;
-    rep.flagged = have.flagged;
-    return rep;
-  }
+  if (already_done(*store, rep.info, rep)) return rep;
   const std::vector<std::string> files = work_files(opt.store, bricks.size());
 
   BrickCache cache(*store, opt.mem_bytes / 2);
