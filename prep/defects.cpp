@@ -98,69 +98,141 @@ double nearest_site_distance(const CrystalSpec& spec) {
   return best;
 }
 
-void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species, const std::vector<Vec3>& offsets,
-                   const std::vector<int32_t>& nb_species, const std::vector<int64_t>& nb_id, BrickDefects& out) {
-  const auto& fv = fs.fv;
+namespace {
+
+struct MatchResult {
+  int32_t site = -1;
+  int matched = -1;
+  double sum2 = 0, max2 = 0;
+  int vacancy = 0, extra = 0, neighbours = 0;
+  std::vector<std::pair<Vec3, Vec3>> pairs;  ///< (site offset, neighbour offset) of the matches
+};
+
+/// Matches the neighbours to the sites of one feature vector, its offsets
+/// turned by `rot` (null: as they are). With tolerance < half the nearest
+/// site distance a neighbour is within tolerance of at most one site, so
+/// the nearest neighbour of each site (ties: lower id) is the optimal
+/// assignment as well as the greedy one.
+MatchResult match_site(const std::vector<FeatureSite>& f, const Mat3* rot, const DefectParams& p,
+                       const std::vector<Vec3>& offsets, const std::vector<double>& len,
+                       const std::vector<int32_t>& nb_species, const std::vector<int64_t>& nb_id, bool want_pairs) {
   const double counted = p.lnr * (1 + 1e-9), tol2 = p.tolerance * p.tolerance;
-  struct Result {
-    int32_t site = -1;
-    int matched = -1;
-    double sum2 = 0, max2 = 0;
-    int vacancy = 0, extra = 0, neighbours = 0;
-  } best;
-  // The match of each neighbour to a site: with tolerance < half the
-  // nearest site distance, a neighbour is within tolerance of at most one
-  // site, so the nearest neighbour of each site (ties: lower id) is the
-  // optimal assignment as well as the greedy one.
   thread_local std::vector<int32_t> owner;  // per site: neighbour index or -1
   thread_local std::vector<double> owner_d2;
   thread_local std::vector<char> used;
+  owner.assign(f.size(), -1);
+  owner_d2.assign(f.size(), 0);
+  used.assign(offsets.size(), 0);
+  auto site = [&](size_t k) {
+    const Vec3& d = f[k].offset;
+    return rot ? Vec3{dot((*rot)[0], d), dot((*rot)[1], d), dot((*rot)[2], d)} : d;
+  };
+  for (size_t j = 0; j < offsets.size(); ++j) {
+    // only sites whose distance is within tolerance of the neighbour's can
+    // be within tolerance of it (f is sorted by distance; a rotation keeps it)
+    const auto first = std::lower_bound(f.begin(), f.end(), len[j] - p.tolerance,
+                                        [](const FeatureSite& x, double d) { return x.distance < d; });
+    for (size_t k = static_cast<size_t>(first - f.begin()); k < f.size() && f[k].distance <= len[j] + p.tolerance;
+         ++k) {
+      if (f[k].species != nb_species[j]) continue;
+      const Vec3 e = offsets[j] - site(k);
+      const double d2 = dot(e, e);
+      if (d2 > tol2) continue;
+      const int32_t o = owner[k];
+      if (o < 0 || d2 < owner_d2[k] || (d2 == owner_d2[k] && nb_id[j] < nb_id[static_cast<size_t>(o)])) {
+        owner[k] = static_cast<int32_t>(j);
+        owner_d2[k] = d2;
+      }
+    }
+  }
+  MatchResult r;
+  r.matched = 0;
+  for (size_t k = 0; k < f.size(); ++k) {
+    const bool in_lnr = f[k].distance <= counted;
+    if (in_lnr) ++r.neighbours;
+    if (owner[k] >= 0) {
+      ++r.matched;
+      r.sum2 += owner_d2[k];
+      if (in_lnr) r.max2 = std::max(r.max2, owner_d2[k]);
+      used[static_cast<size_t>(owner[k])] = 1;
+      if (want_pairs) r.pairs.emplace_back(f[k].offset, offsets[static_cast<size_t>(owner[k])]);
+    } else if (in_lnr) {
+      ++r.vacancy;
+    }
+  }
+  for (size_t j = 0; j < offsets.size(); ++j)
+    if (!used[j] && len[j] <= counted) ++r.extra;
+  return r;
+}
+
+}  // namespace
+
+Mat3 best_rotation(const std::vector<std::pair<Vec3, Vec3>>& pairs) {
+  // Horn (1987): the unit quaternion maximising sum b . (R a) is the
+  // eigenvector of the largest eigenvalue of N, built from M = sum a b^T.
+  double m[3][3] = {};
+  for (const auto& [a, b] : pairs)
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) m[i][j] += a[i] * b[j];
+  const double sxx = m[0][0], sxy = m[0][1], sxz = m[0][2], syx = m[1][0], syy = m[1][1], syz = m[1][2],
+               szx = m[2][0], szy = m[2][1], szz = m[2][2];
+  double n[4][4] = {{sxx + syy + szz, syz - szy, szx - sxz, sxy - syx},
+                    {syz - szy, sxx - syy - szz, sxy + syx, szx + sxz},
+                    {szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy},
+                    {sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz}};
+  // cyclic Jacobi on the symmetric 4x4
+  double v[4][4] = {{1, 0, 0, 0}, {0, 1, 0, 0}, {0, 0, 1, 0}, {0, 0, 0, 1}};
+  for (int sweep = 0; sweep < 50; ++sweep) {
+    double off = 0;
+    for (int i = 0; i < 4; ++i)
+      for (int j = i + 1; j < 4; ++j) off += n[i][j] * n[i][j];
+    if (off < 1e-30) break;
+    for (int pi = 0; pi < 4; ++pi)
+      for (int q = pi + 1; q < 4; ++q) {
+        if (std::abs(n[pi][q]) < 1e-300) continue;
+        const double theta = (n[q][q] - n[pi][pi]) / (2 * n[pi][q]);
+        const double t = (theta >= 0 ? 1 : -1) / (std::abs(theta) + std::sqrt(theta * theta + 1));
+        const double c = 1 / std::sqrt(t * t + 1), sn = t * c;
+        for (int k = 0; k < 4; ++k) {  // columns pi, q
+          const double a = n[k][pi], b = n[k][q];
+          n[k][pi] = c * a - sn * b;
+          n[k][q] = sn * a + c * b;
+        }
+        for (int k = 0; k < 4; ++k) {  // rows pi, q
+          const double a = n[pi][k], b = n[q][k];
+          n[pi][k] = c * a - sn * b;
+          n[q][k] = sn * a + c * b;
+        }
+        for (int k = 0; k < 4; ++k) {
+          const double a = v[k][pi], b = v[k][q];
+          v[k][pi] = c * a - sn * b;
+          v[k][q] = sn * a + c * b;
+        }
+      }
+  }
+  int top = 0;
+  for (int i = 1; i < 4; ++i)
+    if (n[i][i] > n[top][top]) top = i;
+  double w = v[0][top], x = v[1][top], y = v[2][top], z = v[3][top];
+  const double l = std::sqrt(w * w + x * x + y * y + z * z);
+  w /= l, x /= l, y /= l, z /= l;
+  return {{{w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)},
+           {2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)},
+           {2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z}}};
+}
+
+void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species, const std::vector<Vec3>& offsets,
+                   const std::vector<int32_t>& nb_species, const std::vector<int64_t>& nb_id, BrickDefects& out) {
   thread_local std::vector<double> len;
   len.resize(offsets.size());
   for (size_t j = 0; j < offsets.size(); ++j) len[j] = norm(offsets[j]);
-  for (size_t s = 0; s < fv.size(); ++s) {
+  MatchResult best;
+  for (size_t s = 0; s < fs.fv.size(); ++s) {
     if (fs.site_species[s] != species || fs.representative[s] != s) continue;
-    const auto& f = fv[s];
-    owner.assign(f.size(), -1);
-    owner_d2.assign(f.size(), 0);
-    used.assign(offsets.size(), 0);
-    for (size_t j = 0; j < offsets.size(); ++j) {
-      // only sites whose distance is within tolerance of the neighbour's
-      // can be within tolerance of it (f is sorted by distance)
-      const auto first = std::lower_bound(f.begin(), f.end(), len[j] - p.tolerance,
-                                          [](const FeatureSite& x, double d) { return x.distance < d; });
-      for (size_t k = static_cast<size_t>(first - f.begin()); k < f.size() && f[k].distance <= len[j] + p.tolerance;
-           ++k) {
-        if (f[k].species != nb_species[j]) continue;
-        const Vec3 e = offsets[j] - f[k].offset;
-        const double d2 = dot(e, e);
-        if (d2 > tol2) continue;
-        const int32_t o = owner[k];
-        if (o < 0 || d2 < owner_d2[k] || (d2 == owner_d2[k] && nb_id[j] < nb_id[static_cast<size_t>(o)])) {
-          owner[k] = static_cast<int32_t>(j);
-          owner_d2[k] = d2;
-        }
-      }
-    }
-    Result r;
+    MatchResult r = match_site(fs.fv[s], nullptr, p, offsets, len, nb_species, nb_id, p.fit_orientation);
     r.site = static_cast<int32_t>(s);
-    r.matched = 0;
-    for (size_t k = 0; k < f.size(); ++k) {
-      const bool in_lnr = f[k].distance <= counted;
-      if (in_lnr) ++r.neighbours;
-      if (owner[k] >= 0) {
-        ++r.matched;
-        r.sum2 += owner_d2[k];
-        if (in_lnr) r.max2 = std::max(r.max2, owner_d2[k]);
-        used[static_cast<size_t>(owner[k])] = 1;
-      } else if (in_lnr) {
-        ++r.vacancy;
-      }
-    }
-    for (size_t j = 0; j < offsets.size(); ++j)
-      if (!used[j] && len[j] <= counted) ++r.extra;
     // the site this atom occupies: most matches, then the smallest offsets
-    if (r.matched > best.matched || (r.matched == best.matched && r.sum2 < best.sum2)) best = r;
+    if (r.matched > best.matched || (r.matched == best.matched && r.sum2 < best.sum2)) best = std::move(r);
   }
   if (best.site < 0) {
     // no site of this species: the atom itself is the extra atom
@@ -170,6 +242,16 @@ void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species,
     out.extra.push_back(1.f);
     out.neighbours.push_back(1);
     return;
+  }
+  if (p.fit_orientation && best.pairs.size() >= 3) {
+    // the local lattice rotation (Kabsch/Horn on the matched neighbours),
+    // then the match again with the sites turned by it: a rotated grain or
+    // a bent crystal reads as perfect, a displaced or missing atom does not
+    const Mat3 rot = best_rotation(best.pairs);
+    MatchResult again = match_site(fs.fv[static_cast<size_t>(best.site)], &rot, p, offsets, len, nb_species, nb_id,
+                                   false);
+    again.site = best.site;
+    if (again.matched >= best.matched) best = std::move(again);
   }
   out.site.push_back(best.site);
   // the largest offset of a neighbour within LNR from its site; below a
@@ -499,6 +581,7 @@ DefectReport run_defects(const DefectOptions& opt) {
   p.lnr = opt.lnr > 0 ? opt.lnr : longest;
   const double nn = nearest_site_distance(spec);
   p.tolerance = opt.tolerance > 0 ? opt.tolerance : 0.3 * nn;
+  p.fit_orientation = opt.fit_orientation;
   if (p.tolerance >= 0.5 * nn)
     throw UsageError(fmt::format("--defect-tolerance {:g} A: must be below half the nearest site distance ({:g} A)",
                                  p.tolerance, 0.5 * nn));
@@ -579,11 +662,12 @@ DefectReport run_defects(const DefectOptions& opt) {
   rep.info.mult_positional = opt.mult_positional;
   rep.info.mult_extra = opt.mult_extra;
   rep.info.mult_vacancy = opt.mult_vacancy;
-  rep.info.crystal = spec.name;
+  rep.info.crystal = spec.name + (p.fit_orientation ? " (per-atom orientation fit)" : "");
   rep.fitted = fit;
   rep.fit = fitted;
-  const std::string params = fmt::format("defects lnr={:.17g} tol={:.17g} crystal={} atoms={} bricks={}", p.lnr,
-                                         p.tolerance, spec.to_toml(), meta.atoms, bricks.size());
+  const std::string params = fmt::format("defects lnr={:.17g} tol={:.17g} fit={} crystal={} atoms={} bricks={}",
+                                         p.lnr, p.tolerance, p.fit_orientation, spec.to_toml(), meta.atoms,
+                                         bricks.size());
   if (already_done(*store, rep.info, rep)) return rep;
   const std::vector<std::string> files = work_files(opt.store, bricks.size());
 

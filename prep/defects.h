@@ -48,7 +48,12 @@ double nearest_site_distance(const CrystalSpec& spec);
 struct DefectParams {
   double lnr = 0;        ///< Å
   double tolerance = 0;  ///< Å: a neighbour within this of a site occupies it
+  bool fit_orientation = false;  ///< per atom: remove the local lattice rotation before measuring offsets
 };
+
+/// The rotation R minimising sum |b - R a|^2 over the pairs (a, b) (Horn's
+/// quaternion method, as Kabsch).
+Mat3 best_rotation(const std::vector<std::pair<Vec3, Vec3>>& pairs);
 
 /// The channels of one atom of species `species` whose neighbours (within
 /// lnr + tolerance; offsets from the atom, with their species and ids) are
@@ -84,6 +89,7 @@ struct DefectOptions {
   /// --defect-from: up to three store scalars that are the positional,
   /// extra-atom and vacancy channels (no crystal spec needed)
   std::vector<std::string> from_columns;
+  bool fit_orientation = false;  ///< --fit-orientation
   uint64_t mem_bytes = 2ull << 30;
   bool keep_work = false;
 };

@@ -15,6 +15,7 @@
 
 #include "io/crystal.h"
 #include "io/defects.h"
+#include "prep/defects.h"
 #include "io/store.h"
 #include "tests/test_util.h"
 
@@ -244,6 +245,108 @@ TEST(Defects, OrientationAutoFindsARotatedCrystal) {
     }
     EXPECT_GT(inner, 100u);
   }
+}
+
+TEST(Defects, BestRotationRecoversAKnownRotation) {
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> g(0, 1);
+  for (int t = 0; t < 50; ++t) {
+    // a random rotation from a random unit quaternion
+    double w = g(rng), x = g(rng), y = g(rng), z = g(rng);
+    const double l = std::sqrt(w * w + x * x + y * y + z * z);
+    w /= l, x /= l, y /= l, z /= l;
+    const Mat3 r{{{w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)},
+                  {2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)},
+                  {2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z}}};
+    std::vector<std::pair<Vec3, Vec3>> pairs;
+    for (int k = 0; k < 12; ++k) {
+      const Vec3 a{g(rng), g(rng), g(rng)};
+      pairs.emplace_back(a, Vec3{dot(r[0], a), dot(r[1], a), dot(r[2], a)});
+    }
+    const Mat3 fit = best_rotation(pairs);
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) ASSERT_NEAR(fit[i][j], r[i][j], 1e-9);
+  }
+}
+
+TEST(Defects, FitOrientationAcceptsTwoGrainsAndFlagsTheirBoundary) {
+  // A bicrystal: fcc turned by +8 and -8 degrees about z on either side of
+  // x = 0 (atoms of the right grain closer than 0.6 nearest-neighbour
+  // distances to the left grain dropped). Measured against the unrotated
+  // spec, both grains are off by 0.35-0.5 A everywhere; with
+  // --fit-orientation their insides read zero and the boundary still shows.
+  TempDir d;
+  CrystalSpec plain = CrystalSpec::fcc("Cu", 3.615);
+  write_crystal_toml(plain, d.file("cu.toml"));
+  auto turn = [](double deg) {
+    const double c = std::cos(deg * 3.14159265358979 / 180), s = std::sin(deg * 3.14159265358979 / 180);
+    return Mat3{{{c, -s, 0}, {s, c, 0}, {0, 0, 1}}};
+  };
+  std::vector<Vec3> left, right;
+  for (int side = 0; side < 2; ++side) {
+    CrystalSpec g = plain;
+    g.orientation = turn(side == 0 ? 8 : -8);
+    for (int i = -9; i <= 9; ++i)
+      for (int j = -9; j <= 9; ++j)
+        for (int k = 0; k < 6; ++k)
+          for (size_t b = 0; b < 4; ++b) {
+            const Vec3 x = g.site_position(i, j, k, b);
+            if (std::abs(x[0]) > 22 || std::abs(x[1]) > 22) continue;
+            if ((side == 0) != (x[0] < 0)) continue;
+            (side == 0 ? left : right).push_back(x);
+          }
+  }
+  std::string body;
+  size_t n = 0;
+  for (const auto& x : left) {
+    body += fmt::format("Cu {:.10f} {:.10f} {:.10f}\n", x[0], x[1], x[2]);
+    ++n;
+  }
+  for (const auto& x : right) {
+    bool close = false;
+    for (const auto& y : left) close |= norm(x - y) < 0.6 * 2.556;
+    if (close) continue;
+    body += fmt::format("Cu {:.10f} {:.10f} {:.10f}\n", x[0], x[1], x[2]);
+    ++n;
+  }
+  test::write_file(d.file("bi.xyz"), fmt::format("{}\nProperties=species:S:1:pos:R:3\n{}", n, body));
+  const std::string store = d.file("bi.h5");
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {} --crystal {} --brick-atoms 1500", d.file("bi.xyz"), store,
+                                 d.file("cu.toml")))
+                .code,
+            0);
+  auto count = [&](const std::string& args) {
+    auto r = run_mvis(fmt::format("prep {} --alpha none {}", store, args));
+    EXPECT_EQ(r.code, 0) << r.err;
+    const Sample s = load(store);
+    const double margin = s.defects.info.lnr + s.defects.info.tolerance;
+    size_t inside = 0, inside_flagged = 0, boundary = 0, boundary_flagged = 0;
+    double zlo = 1e9, zhi = -1e9;
+    for (const auto& x : s.pos) zlo = std::min(zlo, x[2]), zhi = std::max(zhi, x[2]);
+    for (size_t i = 0; i < s.pos.size(); ++i) {
+      const Vec3& x = s.pos[i];
+      if (std::abs(x[1]) > 22 - 2 * margin || x[2] < zlo + margin || x[2] > zhi - margin ||
+          std::abs(x[0]) > 22 - 2 * margin)
+        continue;  // away from the free faces
+      const bool f = flagged(s.defects, i);
+      if (std::abs(x[0]) < 1.0) {
+        ++boundary;
+        boundary_flagged += f;
+      } else if (std::abs(x[0]) > margin + 1.0) {
+        ++inside;
+        inside_flagged += f;
+      }
+    }
+    EXPECT_GT(inside, 50u);
+    EXPECT_GT(boundary, 10u);
+    return std::array<double, 2>{static_cast<double>(inside_flagged) / static_cast<double>(inside),
+                                 static_cast<double>(boundary_flagged) / static_cast<double>(boundary)};
+  };
+  const auto plain_run = count("--crystal-orientation given");
+  EXPECT_GT(plain_run[0], 0.9) << "the turned grains read as defective without the fit";
+  const auto fitted = count("--crystal-orientation given --fit-orientation");
+  EXPECT_EQ(fitted[0], 0.0) << "grain insides must read zero with the fit";
+  EXPECT_GT(fitted[1], 0.5) << "the grain boundary must still show";
 }
 
 TEST(Defects, GeneratorSamplesAgainstTheirGroundTruth) {

@@ -385,6 +385,9 @@ int run_cli(int argc, char** argv) {
                        "COLUMN[,COLUMN,COLUMN]: take the positional, extra-atom and vacancy channels from store "
                        "scalars (amorphous samples; e.g. species_value from import --scalar), normalised by their "
                        "range");
+  prep_cmd->add_flag("--fit-orientation", defects.fit_orientation,
+                     "Per atom, remove the local lattice rotation (fitted on its matched neighbours) before "
+                     "measuring offsets, so rotated grains and bent crystals are not flagged");
   prep_cmd->add_option("--crystal-orientation", defects.orientation,
                        "auto: fit the rotation of the crystal in the sample (on atoms near its middle); given: use "
                        "the spec's (default: what import --crystal-orientation chose)");
