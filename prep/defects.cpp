@@ -565,13 +565,8 @@ DefectReport run_defects(const DefectOptions& opt) {
                                  "import with --crystal",
                                  opt.store));
   if (spec.basis.empty()) throw InputError(fmt::format("{}: the crystal spec has no basis sites", opt.store));
-  std::vector<int32_t> site_species;
   bool any = false;
-  for (const auto& s : spec.basis) {
-    const auto f = meta.species.find(s.species);
-    site_species.push_back(f ? *f : -1);
-    any |= f.has_value();
-  }
+  for (const auto& s : spec.basis) any |= meta.species.find(s.species).has_value();
   if (!any)
     throw InputError(fmt::format("{}: none of the crystal's species ({}) is in the sample", opt.store,
                                  spec.basis.front().species));
