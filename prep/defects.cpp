@@ -418,32 +418,59 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
     std::vector<uint32_t> fill(start.begin(), start.end() - 1);
     for (size_t i = 0; i < n_all; ++i) order[fill[cell_of[i]]++] = static_cast<uint32_t>(i);
   }
+  // the atoms in cell order, so a cell's neighbours are read from
+  // contiguous memory; each owned atom's result goes to its row
+  std::vector<Vec3> cpos(n_all);
+  std::vector<int32_t> cspec(n_all);
+  std::vector<int64_t> cid(n_all);
+  for (size_t k = 0; k < n_all; ++k) {
+    cpos[k] = pos[order[k]];
+    cspec[k] = spec[order[k]];
+    cid[k] = id[order[k]];
+  }
   BrickDefects out;
-  out.site.reserve(n_own);
+  out.site.resize(n_own);
+  out.positional.resize(n_own);
+  out.vacancy.resize(n_own);
+  out.extra.resize(n_own);
+  out.neighbours.resize(n_own);
+  BrickDefects one;
   std::vector<Vec3> off;
   std::vector<int32_t> sp;
   std::vector<int64_t> ids;
-  for (size_t i = 0; i < n_own; ++i) {
-    const Vec3 x = pos[i];
+  for (size_t k0 = 0; k0 < n_all; ++k0) {
+    const size_t i = order[k0];
+    if (i >= n_own) continue;
+    const Vec3 x = cpos[k0];
     const auto c = cell(x);
     off.clear();
     sp.clear();
     ids.clear();
     for (int64_t cx = std::max<int64_t>(0, c[0] - 1); cx <= std::min(dim[0] - 1, c[0] + 1); ++cx)
-      for (int64_t cy = std::max<int64_t>(0, c[1] - 1); cy <= std::min(dim[1] - 1, c[1] + 1); ++cy)
-        for (int64_t cz = std::max<int64_t>(0, c[2] - 1); cz <= std::min(dim[2] - 1, c[2] + 1); ++cz) {
-          const size_t f = flat(cx, cy, cz);
-          for (uint32_t k = start[f]; k < start[f + 1]; ++k) {
-            const uint32_t j = order[k];
-            if (j == i) continue;
-            const Vec3 e = pos[j] - x;
-            if (dot(e, e) > reach2) continue;
-            off.push_back(e);
-            sp.push_back(spec[j]);
-            ids.push_back(id[j]);
-          }
+      for (int64_t cy = std::max<int64_t>(0, c[1] - 1); cy <= std::min(dim[1] - 1, c[1] + 1); ++cy) {
+        // the cells along z are adjacent in memory: one run
+        const size_t f0 = flat(cx, cy, std::max<int64_t>(0, c[2] - 1));
+        const size_t f1 = flat(cx, cy, std::min(dim[2] - 1, c[2] + 1));
+        for (uint32_t k = start[f0]; k < start[f1 + 1]; ++k) {
+          if (k == k0) continue;
+          const Vec3 e = cpos[k] - x;
+          if (dot(e, e) > reach2) continue;
+          off.push_back(e);
+          sp.push_back(cspec[k]);
+          ids.push_back(cid[k]);
         }
-    quantify_atom(fs, p, own->species[i], off, sp, ids, out);
+      }
+    one.site.clear();
+    one.positional.clear();
+    one.vacancy.clear();
+    one.extra.clear();
+    one.neighbours.clear();
+    quantify_atom(fs, p, own->species[i], off, sp, ids, one);
+    out.site[i] = one.site[0];
+    out.positional[i] = one.positional[0];
+    out.vacancy[i] = one.vacancy[0];
+    out.extra[i] = one.extra[0];
+    out.neighbours[i] = one.neighbours[0];
   }
   return out;
 }
