@@ -17,6 +17,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "stream/brick_cache.h"
+#include "stream/cell_grid.h"
 
 namespace mvis {
 
@@ -221,8 +222,9 @@ Mat3 best_rotation(const std::vector<std::pair<Vec3, Vec3>>& pairs) {
            {2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z}}};
 }
 
-void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species, const std::vector<Vec3>& offsets,
-                   const std::vector<int32_t>& nb_species, const std::vector<int64_t>& nb_id, BrickDefects& out) {
+AtomDefects quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species,
+                          const std::vector<Vec3>& offsets, const std::vector<int32_t>& nb_species,
+                          const std::vector<int64_t>& nb_id) {
   thread_local std::vector<double> len;
   len.resize(offsets.size());
   for (size_t j = 0; j < offsets.size(); ++j) len[j] = norm(offsets[j]);
@@ -234,15 +236,8 @@ void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species,
     // the site this atom occupies: most matches, then the smallest offsets
     if (r.matched > best.matched || (r.matched == best.matched && r.sum2 < best.sum2)) best = std::move(r);
   }
-  if (best.site < 0) {
-    // no site of this species: the atom itself is the extra atom
-    out.site.push_back(-1);
-    out.positional.push_back(0);
-    out.vacancy.push_back(0.f);
-    out.extra.push_back(1.f);
-    out.neighbours.push_back(1);
-    return;
-  }
+  // no site of this species: the atom itself is the extra atom
+  if (best.site < 0) return {-1, 0.f, 0.f, 1.f, 1};
   if (p.fit_orientation && best.pairs.size() >= 3) {
     // the local lattice rotation (Kabsch/Horn on the matched neighbours),
     // then the match again with the sites turned by it: a rotated grain or
@@ -253,14 +248,11 @@ void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species,
     again.site = best.site;
     if (again.matched >= best.matched) best = std::move(again);
   }
-  out.site.push_back(best.site);
   // the largest offset of a neighbour within LNR from its site; below a
   // millionth of the tolerance it is the rounding of the coordinates
   const double worst = std::sqrt(best.max2);
-  out.positional.push_back(worst < 1e-6 * p.tolerance ? 0.f : static_cast<float>(worst));
-  out.vacancy.push_back(static_cast<float>(best.vacancy));
-  out.extra.push_back(static_cast<float>(best.extra));
-  out.neighbours.push_back(best.neighbours);
+  return {best.site, worst < 1e-6 * p.tolerance ? 0.f : static_cast<float>(worst), static_cast<float>(best.vacancy),
+          static_cast<float>(best.extra), best.neighbours};
 }
 
 namespace {
@@ -379,98 +371,51 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
   const double reach = p.lnr + p.tolerance, reach2 = reach * reach;
   Halo halo = halo_query(store, cache, b, reach, HaloShape::Ball);
   const size_t n_own = own->size(), n_all = n_own + halo.atoms.size();
-  // the brick's atoms, then its halo, in one array each
-  std::vector<Vec3> pos(n_all);
-  std::vector<int32_t> spec(n_all);
-  std::vector<int64_t> id(n_all);
-  for (size_t i = 0; i < n_all; ++i) {
-    const bool mine = i < n_own;
-    pos[i] = mine ? own->pos(i) : halo.atoms.pos(i - n_own);
-    spec[i] = mine ? own->species[i] : halo.atoms.species[i - n_own];
-    id[i] = mine ? own->id[i] : halo.atoms.id[i - n_own];
-  }
-  // a dense cell grid with cells of edge `reach` (counting sort)
-  Vec3 lo = pos.empty() ? Vec3{0, 0, 0} : pos[0], hi = lo;
-  for (const Vec3& x : pos)
-    for (int k = 0; k < 3; ++k) {
-      lo[k] = std::min(lo[k], x[k]);
-      hi[k] = std::max(hi[k], x[k]);
-    }
-  std::array<int64_t, 3> dim{};
-  for (int k = 0; k < 3; ++k) dim[static_cast<size_t>(k)] = static_cast<int64_t>((hi[k] - lo[k]) / reach) + 1;
-  auto cell = [&](const Vec3& x) {
-    std::array<int64_t, 3> c;
-    for (int k = 0; k < 3; ++k)
-      c[static_cast<size_t>(k)] =
-          std::clamp<int64_t>(static_cast<int64_t>((x[k] - lo[k]) / reach), 0, dim[static_cast<size_t>(k)] - 1);
-    return c;
-  };
-  auto flat = [&](int64_t x, int64_t y, int64_t z) { return static_cast<size_t>((x * dim[1] + y) * dim[2] + z); };
-  std::vector<uint32_t> start(static_cast<size_t>(dim[0] * dim[1] * dim[2]) + 1, 0), order(n_all);
-  std::vector<size_t> cell_of(n_all);
-  for (size_t i = 0; i < n_all; ++i) {
-    const auto c = cell(pos[i]);
-    cell_of[i] = flat(c[0], c[1], c[2]);
-    ++start[cell_of[i] + 1];
-  }
-  for (size_t k = 1; k < start.size(); ++k) start[k] += start[k - 1];
-  {
-    std::vector<uint32_t> fill(start.begin(), start.end() - 1);
-    for (size_t i = 0; i < n_all; ++i) order[fill[cell_of[i]]++] = static_cast<uint32_t>(i);
-  }
-  // the atoms in cell order, so a cell's neighbours are read from
-  // contiguous memory; each owned atom's result goes to its row
-  std::vector<Vec3> cpos(n_all);
+  // the brick's atoms, then its halo, in a grid of cells of edge `reach`;
+  // species and ids copied into the grid's (cell) order, so a cell's
+  // neighbours are read from contiguous memory
+  std::vector<Vec3> points(n_all);
+  for (size_t i = 0; i < n_all; ++i) points[i] = i < n_own ? own->pos(i) : halo.atoms.pos(i - n_own);
+  const CellGrid grid(points, reach);
   std::vector<int32_t> cspec(n_all);
   std::vector<int64_t> cid(n_all);
   for (size_t k = 0; k < n_all; ++k) {
-    cpos[k] = pos[order[k]];
-    cspec[k] = spec[order[k]];
-    cid[k] = id[order[k]];
+    const size_t i = grid.original(k);
+    cspec[k] = i < n_own ? own->species[i] : halo.atoms.species[i - n_own];
+    cid[k] = i < n_own ? own->id[i] : halo.atoms.id[i - n_own];
   }
+  // owned atoms in cell order; each result goes to its row
   BrickDefects out;
   out.site.resize(n_own);
   out.positional.resize(n_own);
   out.vacancy.resize(n_own);
   out.extra.resize(n_own);
   out.neighbours.resize(n_own);
-  BrickDefects one;
   std::vector<Vec3> off;
   std::vector<int32_t> sp;
   std::vector<int64_t> ids;
   for (size_t k0 = 0; k0 < n_all; ++k0) {
-    const size_t i = order[k0];
+    const size_t i = grid.original(k0);
     if (i >= n_own) continue;
-    const Vec3 x = cpos[k0];
-    const auto c = cell(x);
+    const Vec3 x = grid.position(k0);
     off.clear();
     sp.clear();
     ids.clear();
-    for (int64_t cx = std::max<int64_t>(0, c[0] - 1); cx <= std::min(dim[0] - 1, c[0] + 1); ++cx)
-      for (int64_t cy = std::max<int64_t>(0, c[1] - 1); cy <= std::min(dim[1] - 1, c[1] + 1); ++cy) {
-        // the cells along z are adjacent in memory: one run
-        const size_t f0 = flat(cx, cy, std::max<int64_t>(0, c[2] - 1));
-        const size_t f1 = flat(cx, cy, std::min(dim[2] - 1, c[2] + 1));
-        for (uint32_t k = start[f0]; k < start[f1 + 1]; ++k) {
-          if (k == k0) continue;
-          const Vec3 e = cpos[k] - x;
-          if (dot(e, e) > reach2) continue;
-          off.push_back(e);
-          sp.push_back(cspec[k]);
-          ids.push_back(cid[k]);
-        }
+    grid.for_each_near(x, [&](size_t k) {
+      const Vec3 e = grid.position(k) - x;
+      if (k != k0 && dot(e, e) <= reach2) {
+        off.push_back(e);
+        sp.push_back(cspec[k]);
+        ids.push_back(cid[k]);
       }
-    one.site.clear();
-    one.positional.clear();
-    one.vacancy.clear();
-    one.extra.clear();
-    one.neighbours.clear();
-    quantify_atom(fs, p, own->species[i], off, sp, ids, one);
-    out.site[i] = one.site[0];
-    out.positional[i] = one.positional[0];
-    out.vacancy[i] = one.vacancy[0];
-    out.extra[i] = one.extra[0];
-    out.neighbours[i] = one.neighbours[0];
+      return true;
+    });
+    const AtomDefects a = quantify_atom(fs, p, own->species[i], off, sp, ids);
+    out.site[i] = a.site;
+    out.positional[i] = a.positional;
+    out.vacancy[i] = a.vacancy;
+    out.extra[i] = a.extra;
+    out.neighbours[i] = a.neighbours;
   }
   return out;
 }

@@ -55,11 +55,18 @@ struct DefectParams {
 /// quaternion method, as Kabsch).
 Mat3 best_rotation(const std::vector<std::pair<Vec3, Vec3>>& pairs);
 
+/// The raw channels of one atom (see BrickDefects).
+struct AtomDefects {
+  int32_t site;
+  float positional, vacancy, extra;
+  int32_t neighbours;
+};
 /// The channels of one atom of species `species` whose neighbours (within
 /// lnr + tolerance; offsets from the atom, with their species and ids) are
 /// given. Site choice and matching as documented in README ("Defects").
-void quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species, const std::vector<Vec3>& offsets,
-                   const std::vector<int32_t>& nb_species, const std::vector<int64_t>& nb_id, BrickDefects& out);
+AtomDefects quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species,
+                          const std::vector<Vec3>& offsets, const std::vector<int32_t>& nb_species,
+                          const std::vector<int64_t>& nb_id);
 
 /// The rotation R that turns the crystal (with its stated orientation)
 /// into the sample's frame: fitted on atoms near the middle of the sample

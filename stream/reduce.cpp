@@ -12,11 +12,11 @@
 #include <exception>
 #include <memory>
 #include <mutex>
-#include <unordered_map>
 
 #include "io/error.h"
 #include "io/progress.h"
 #include "stream/brick_cache.h"
+#include "stream/cell_grid.h"
 
 namespace mvis {
 
@@ -44,31 +44,17 @@ Kept reduce_brick(const Store& st, BrickCache& cache, size_t b, const ReduceOpti
   auto own = cache.get(b);
   Halo halo = halo_query(st, cache, b, d);
   const size_t n_own = own->size(), n_all = n_own + halo.atoms.size();
-  auto pos = [&](size_t i) { return i < n_own ? own->pos(i) : halo.atoms.pos(i - n_own); };
   auto spec = [&](size_t i) { return i < n_own ? own->species[i] : halo.atoms.species[i - n_own]; };
   // Cell list with cells of edge d over the brick and its halo.
-  const BrickInfo& br = st.bricks()[b];
-  Vec3 lo = br.atom_lo;
-  for (int a = 0; a < 3; ++a) lo[a] -= d;
-  auto cell_of = [&](const Vec3& p) {
-    std::array<int64_t, 3> c;
-    for (int a = 0; a < 3; ++a) c[a] = static_cast<int64_t>(std::floor((p[a] - lo[a]) / d));
-    return c;
-  };
-  auto hash = [](int64_t x, int64_t y, int64_t z) { return x * 73856093LL ^ y * 19349663LL ^ z * 83492791LL; };
-  auto key = [&](const Vec3& p) {
-    const auto c = cell_of(p);
-    return hash(c[0], c[1], c[2]);
-  };
-  std::unordered_multimap<int64_t, uint32_t> cells;
-  cells.reserve(n_all);
-  for (size_t i = 0; i < n_all; ++i) cells.emplace(key(pos(i)), static_cast<uint32_t>(i));
+  std::vector<Vec3> points(n_all);
+  for (size_t i = 0; i < n_all; ++i) points[i] = i < n_own ? own->pos(i) : halo.atoms.pos(i - n_own);
+  const CellGrid grid(points, d);
   Kept out;
   out.brick = b;
   out.atoms.scalar_names = own->scalar_names;
   out.atoms.scalars.assign(own->scalars.size(), {});
   for (size_t i = 0; i < n_own; ++i) {
-    const Vec3 p = pos(i);
+    const Vec3 p = points[i];
     bool keep = false;
     // 1. the boundary: within d of the faces of the sample's bounding box
     for (int a = 0; a < 3 && !keep; ++a)
@@ -78,20 +64,13 @@ Kept reduce_brick(const Store& st, BrickCache& cache, size_t b, const ReduceOpti
     } else {
       // 2. another species within d
       const int32_t s = spec(i);
-      // neighbour cells by integer offsets (p + d can round into the
-      // wrong cell)
-      const auto c = cell_of(p);
-      for (int dz = -1; dz <= 1 && !keep; ++dz)
-        for (int dy = -1; dy <= 1 && !keep; ++dy)
-          for (int dx = -1; dx <= 1 && !keep; ++dx) {
-            auto range = cells.equal_range(hash(c[0] + dx, c[1] + dy, c[2] + dz));
-            for (auto it = range.first; it != range.second && !keep; ++it) {
-              const size_t j = it->second;
-              if (spec(j) == s) continue;
-              const Vec3 r = pos(j) - p;
-              keep = dot(r, r) <= d2;
-            }
-          }
+      grid.for_each_near(p, [&](size_t k) {
+        const uint32_t j = grid.original(k);
+        if (spec(j) == s) return true;
+        const Vec3 r = grid.position(k) - p;
+        keep = dot(r, r) <= d2;
+        return !keep;
+      });
       if (keep) ++out.mixed;
     }
     // 3. a uniform sample of the rest

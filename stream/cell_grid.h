@@ -1,0 +1,56 @@
+/// @file cell_grid.h
+/// @brief Points sorted into a dense grid of cubic cells (a counting sort),
+/// for fixed-radius neighbour searches within one brick and its halo. Each
+/// cell's points lie together in memory, so scanning the 27 cells around a
+/// point reads a few contiguous runs, and no two cells ever share a bucket.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "io/box.h"
+
+namespace mvis {
+
+class CellGrid {
+ public:
+  /// @param cell edge of a cell (the search radius): every point within
+  /// `cell` of a point lies in one of the 27 cells around it.
+  CellGrid(const std::vector<Vec3>& points, double cell);
+
+  size_t size() const { return order_.size(); }
+  /// Points in cell order ("slots"): slot k holds point original(k).
+  uint32_t original(size_t slot) const { return order_[slot]; }
+  const Vec3& position(size_t slot) const { return sorted_[slot]; }
+
+  /// Calls f(slot) for every slot in the 27 cells around x (x itself
+  /// included when it is one of the points); stops early when f returns
+  /// false.
+  template <class F>
+  void for_each_near(const Vec3& x, F&& f) const {
+    const auto c = cell_of(x);
+    for (int64_t cx = std::max<int64_t>(0, c[0] - 1); cx <= std::min(dim_[0] - 1, c[0] + 1); ++cx)
+      for (int64_t cy = std::max<int64_t>(0, c[1] - 1); cy <= std::min(dim_[1] - 1, c[1] + 1); ++cy) {
+        // the cells along z are adjacent in memory: one run
+        const size_t f0 = flat(cx, cy, std::max<int64_t>(0, c[2] - 1));
+        const size_t f1 = flat(cx, cy, std::min(dim_[2] - 1, c[2] + 1));
+        for (uint32_t k = start_[f0]; k < start_[f1 + 1]; ++k)
+          if (!f(static_cast<size_t>(k))) return;
+      }
+  }
+
+ private:
+  std::array<int64_t, 3> cell_of(const Vec3& x) const;
+  size_t flat(int64_t x, int64_t y, int64_t z) const {
+    return static_cast<size_t>((x * dim_[1] + y) * dim_[2] + z);
+  }
+
+  double cell_;
+  Vec3 lo_{};
+  std::array<int64_t, 3> dim_{1, 1, 1};
+  std::vector<uint32_t> start_, order_;
+  std::vector<Vec3> sorted_;
+};
+
+}  // namespace mvis
