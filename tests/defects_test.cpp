@@ -59,21 +59,6 @@ std::string make(const TempDir& d, const std::string& sample, int atoms, int bri
   return store;
 }
 
-/// The truth file: id -> kinds.
-std::map<int64_t, std::string> truth_of(const std::string& path) {
-  std::map<int64_t, std::string> t;
-  std::ifstream f(path);
-  std::string line;
-  while (std::getline(f, line)) {
-    if (line.empty() || line[0] == '#') continue;
-    std::istringstream s(line);
-    int64_t id;
-    std::string kinds;
-    s >> id >> kinds;
-    t[id] = kinds;
-  }
-  return t;
-}
 
 /// The truth file's lattice-neighbour cutoff (its third line).
 double truth_cutoff(const std::string& path) {
@@ -373,7 +358,7 @@ TEST(Defects, GeneratorSamplesAgainstTheirGroundTruth) {
     const double cutoff = truth_cutoff(base + ".dump.truth.txt");
     const std::string store = make(d, c.sample, 20000, 5000, fmt::format("--lnr {}", cutoff));
     const Sample s = load(store);
-    const auto truth = truth_of(base + ".dump.truth.txt");
+    const auto truth = test::load_truth(base + ".dump.truth.txt");
     ASSERT_FALSE(truth.empty());
     size_t tp = 0, fp = 0, fn = 0;
     std::vector<Vec3> truth_pos;

@@ -50,20 +50,7 @@ Atoms load(const std::string& path) {
   return a;
 }
 
-std::map<int64_t, std::string> load_truth(const std::string& path) {
-  std::map<int64_t, std::string> t;
-  std::istringstream in(test::read_file(path));
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.empty() || line[0] == '#') continue;
-    std::istringstream ls(line);
-    int64_t id;
-    std::string kinds;
-    ls >> id >> kinds;
-    t[id] = kinds;
-  }
-  return t;
-}
+using test::load_truth;
 
 bool has(const std::string& kinds, const char* k) {
   std::istringstream s(kinds);

@@ -1,6 +1,7 @@
 /// @file test_util.h
 /// @brief Helpers shared by the suites: a temporary directory, file
-/// writing, and running the mvis binary with its exit code and stderr.
+/// writing, running the mvis binary with its exit code and stderr, and
+/// reading a generator's ground truth.
 #pragma once
 
 #include <fmt/format.h>
@@ -12,6 +13,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <sstream>
 #include <string>
 
@@ -80,6 +82,22 @@ inline size_t count_lines(const std::string& s) {
   size_t n = 0;
   for (char c : s) n += c == '\n';
   return n;
+}
+
+/// A `mvis gen` ground-truth file: atom id -> its kinds (comma-separated).
+inline std::map<int64_t, std::string> load_truth(const std::string& path) {
+  std::map<int64_t, std::string> t;
+  std::istringstream in(read_file(path));
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream ls(line);
+    int64_t id;
+    std::string kinds;
+    ls >> id >> kinds;
+    t[id] = kinds;
+  }
+  return t;
 }
 
 }  // namespace mvis::test
