@@ -26,24 +26,8 @@ while [ $# -gt 0 ]; do
   esac
 done
 
-cmake --preset release >/dev/null
-cmake --build --preset release -j "$(nproc)" >/dev/null
-MVIS=build/release/tools/mvis
-WORK=bench/work/defects
-mkdir -p "$WORK" bench/results
-CSV=bench/results/defects.csv
-echo "case,atoms,run,seconds,peak_rss_kb" > "$CSV"
-
-measure() {  # label atoms command...
-  local label="$1" n="$2"; shift 2
-  for r in $(seq "$RUNS"); do
-    sync
-    /usr/bin/time -f "%e %M" -o "$WORK/time.txt" "$@" > /dev/null
-    read -r t rss < "$WORK/time.txt"
-    echo "$label,$n,$r,$t,$rss" >> "$CSV"
-    echo "$label run $r: $t s, peak RSS $((rss / 1024)) MiB"
-  done
-}
+source bench/common.sh
+bench_setup defects "case,atoms,run,seconds,peak_rss_kb"
 
 for S in fcc cu-line-defect; do
   $MVIS -q gen "$S" --atoms "$ATOMS" -o "$WORK/$S.dump" --force

@@ -22,24 +22,9 @@ while [ $# -gt 0 ]; do
   esac
 done
 
-cmake --preset release >/dev/null
-cmake --build --preset release -j "$(nproc)" >/dev/null
-MVIS=build/release/tools/mvis
-WORK=bench/work/gen
-mkdir -p "$WORK" bench/results
-CSV=bench/results/gen.csv
-echo "case,atoms,run,seconds,peak_rss_kb" > "$CSV"
+source bench/common.sh
+bench_setup gen "case,atoms,run,seconds,peak_rss_kb"
 
-measure() {  # label atoms command...: appends to the CSV
-  local label="$1" n="$2"; shift 2
-  for r in $(seq "$RUNS"); do
-    sync
-    /usr/bin/time -f "%e %M" -o "$WORK/time.txt" "$@" > /dev/null
-    read -r t rss < "$WORK/time.txt"
-    echo "$label,$n,$r,$t,$rss" >> "$CSV"
-    echo "$label run $r: $t s, peak RSS $((rss / 1024)) MiB"
-  done
-}
 count_of() { $MVIS info --json "$1" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["atoms"])'; }
 
 for S in fcc cu-line-defect; do

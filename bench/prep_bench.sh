@@ -27,14 +27,9 @@ while [ $# -gt 0 ]; do
   esac
 done
 
-cmake --preset release >/dev/null
-cmake --build --preset release -j "$(nproc)" >/dev/null
-MVIS=build/release/tools/mvis
+source bench/common.sh
+bench_setup prep "case,atoms,run,seconds,peak_rss_kb,tets,build_s"
 PEER=build/release/bench/cgal_delaunay_peer
-WORK=bench/work/prep
-mkdir -p "$WORK" bench/results
-CSV=bench/results/prep.csv
-echo "case,atoms,run,seconds,peak_rss_kb,tets,build_s" > "$CSV"
 
 # store NAME SAMPLE ATOMS: a fresh store $WORK/NAME.fresh.h5 (made once)
 store() {
