@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
+#include <memory>
 #include <type_traits>
 
 #include "io/defects.h"
@@ -241,6 +242,7 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
     throw UsageError(fmt::format("{}: is the store itself; choose another -o", heavy));
   if (std::filesystem::exists(heavy) && !force)
     throw UsageError(fmt::format("{}: exists (the XDMF data file); pass --force to overwrite it", heavy));
+  const Defects defects = load_defects(store);
   Progress prog("export: xdmf", 2 * n + t + f, "rows");
   uint64_t done = 0;
   const std::string tmp = heavy + ".tmp";
@@ -258,36 +260,31 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
       w.close();
     };
     auto flush = [](h5::ChunkedWriter& w) { h5::ChunkedWriter::write_group({&w}, w.ready()); };
-    column("geometry", H5T_NATIVE_DOUBLE, 8, n, 3, [&](h5::ChunkedWriter& w) {
-      for_atom_rows(store, false, [&](uint64_t, uint64_t c, const AtomBatch& b) {
-        w.append(b.position.data(), c);
-        flush(w);
+    {
+      // the per-atom arrays in one pass over the store, flushed together
+      // chunk by chunk (they share the chunk size)
+      if (!m.scalar_names.empty()) h5::create_group(file, "scalars");
+      std::vector<std::unique_ptr<h5::ChunkedWriter>> ws;
+      ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "geometry", H5T_NATIVE_DOUBLE, 8, n, 3, chunk, false));
+      ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "species", H5T_NATIVE_INT32, 4, n, 1, chunk, false));
+      ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "id", H5T_NATIVE_INT64, 8, n, 1, chunk, false));
+      for (const auto& name : m.scalar_names)
+        ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "scalars/" + name, H5T_NATIVE_DOUBLE, 8, n, 1, chunk,
+                                                         false));
+      std::vector<h5::ChunkedWriter*> all;
+      for (auto& w : ws) all.push_back(w.get());
+      for_atom_rows(store, !m.scalar_names.empty(), [&](uint64_t, uint64_t c, const AtomBatch& b) {
+        ws[0]->append(b.position.data(), c);
+        ws[1]->append(b.species.data(), c);
+        ws[2]->append(b.id.data(), c);
+        for (size_t k = 0; k < m.scalar_names.size(); ++k) ws[3 + k]->append(b.scalars[k].data(), c);
+        h5::ChunkedWriter::write_group(all, ws[0]->ready());
         prog.update(done += c);
       });
-    });
-    column("species", H5T_NATIVE_INT32, 4, n, 1, [&](h5::ChunkedWriter& w) {
-      for_atom_rows(store, false, [&](uint64_t, uint64_t c, const AtomBatch& b) {
-        w.append(b.species.data(), c);
-        flush(w);
-      });
-    });
-    column("id", H5T_NATIVE_INT64, 8, n, 1, [&](h5::ChunkedWriter& w) {
-      for_atom_rows(store, false, [&](uint64_t, uint64_t c, const AtomBatch& b) {
-        w.append(b.id.data(), c);
-        flush(w);
-      });
-    });
-    if (!m.scalar_names.empty()) {
-      h5::Id g = h5::create_group(file, "scalars");
-      for (size_t k = 0; k < m.scalar_names.size(); ++k)
-        column("scalars/" + m.scalar_names[k], H5T_NATIVE_DOUBLE, 8, n, 1, [&](h5::ChunkedWriter& w) {
-          for_atom_rows(store, true, [&](uint64_t, uint64_t c, const AtomBatch& b) {
-            w.append(b.scalars[k].data(), c);
-            flush(w);
-          });
-        });
+      for (auto* w : all) w->finish();
+      h5::ChunkedWriter::write_group(all, ws[0]->ready());
+      for (auto* w : all) w->close();
     }
-    const Defects defects = load_defects(store);
     if (!defects.scalar.empty()) {
       h5::Id g = h5::create_group(file, "defects");
       for (const auto& c : defect_channels(defects))
@@ -333,12 +330,9 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
   attr("species", "Scalar", item(fmt::format("{}", n), "Int", 4, "species"));
   attr("id", "Scalar", item(fmt::format("{}", n), "Int", 8, "id"));
   for (const auto& s : m.scalar_names) attr(s, "Scalar", item(fmt::format("{}", n), "Float", 8, "scalars/" + s));
-  {
-    DefectInfo di;
-    if (read_defect_info(store.path(), di))
-      for (const auto& c : defect_channels(Defects{}))
-        attr(c.name, "Scalar", item(fmt::format("{}", n), c.is_float ? "Float" : "Int", 4, "defects/" + c.name));
-  }
+  if (!defects.scalar.empty())
+    for (const auto& c : defect_channels(defects))
+      attr(c.name, "Scalar", item(fmt::format("{}", n), c.is_float ? "Float" : "Int", 4, "defects/" + c.name));
   attr("Normals", "Vector", item(fmt::format("{} 3", n), "Float", 4, "normals"));
   const std::string geometry =
       fmt::format("      <Geometry GeometryType=\"XYZ\">\n        {}\n      </Geometry>\n",
