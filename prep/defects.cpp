@@ -563,6 +563,9 @@ DefectReport run_defects(const DefectOptions& opt) {
   if (!opt.orientation.empty() && opt.orientation != "auto" && opt.orientation != "given")
     throw UsageError(fmt::format("--crystal-orientation: '{}' is not auto or given", opt.orientation));
   const bool fit = opt.orientation == "auto" || (opt.orientation.empty() && meta.crystal_orientation_auto);
+  // one cache for the orientation fit and the bricks (the fit's bricks are
+  // loaded once)
+  BrickCache cache(*store, opt.mem_bytes / 2);
   OrientationFit fitted;
   if (fit) {
     // the 32 atoms nearest the middle of the sample (ties: lower id), with
@@ -578,8 +581,7 @@ DefectReport run_defects(const DefectOptions& opt) {
         home = b;
       }
     }
-    BrickCache probe(*store, opt.mem_bytes / 4);
-    auto own = probe.get(home);
+    auto own = cache.get(home);
     std::vector<size_t> idx(own->size());
     for (size_t i = 0; i < idx.size(); ++i) idx[i] = i;
     std::sort(idx.begin(), idx.end(), [&](size_t x, size_t y) {
@@ -588,7 +590,7 @@ DefectReport run_defects(const DefectOptions& opt) {
     });
     idx.resize(std::min<size_t>(idx.size(), 32));
     const double reach = p.lnr + p.tolerance;
-    Halo halo = halo_query(*store, probe, home, reach, HaloShape::Ball);
+    Halo halo = halo_query(*store, cache, home, reach, HaloShape::Ball);
     std::vector<int32_t> sp;
     std::vector<std::vector<Vec3>> off;
     std::vector<std::vector<int32_t>> nsp;
@@ -638,7 +640,6 @@ DefectReport run_defects(const DefectOptions& opt) {
   if (already_done(*store, rep.info, rep)) return rep;
   const std::vector<std::string> files = work_files(opt.store, bricks.size());
 
-  BrickCache cache(*store, opt.mem_bytes / 2);
   Progress prog("prep: defects", bricks.size(), "bricks");
   std::atomic<size_t> done{0}, reused{0};
   std::mutex err_mu;
