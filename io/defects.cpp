@@ -238,4 +238,39 @@ Defects read_defects(const std::string& path) {
   return d;
 }
 
+void visit_defect_channel(const std::string& path, const std::string& channel,
+                          const std::function<void(const float*, size_t)>& f) {
+  static const char* const kChannels[] = {"positional", "vacancy", "extra", "positional_norm", "vacancy_norm",
+                                          "extra_norm", "scalar"};
+  if (std::find(std::begin(kChannels), std::end(kChannels), channel) == std::end(kChannels))
+    throw InputError(fmt::format("{}: no defect channel '{}' (positional, vacancy, extra, their _norm forms, scalar)",
+                                 path, channel));
+  DefectInfo probe;
+  if (!read_defect_info(path, probe))
+    throw InputError(fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", path, path));
+  constexpr uint64_t kChunk = uint64_t(1) << 20;
+  std::vector<float> buf;
+  uint64_t rows = 0;
+  {
+    h5::Lock lock;
+    h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
+    h5::Id d = h5::open_dataset(file, "/mvis/defects/" + channel);
+    h5::Id space = h5::check(H5Dget_space(d), path + ": " + channel);
+    hsize_t n = 0;
+    H5Sget_simple_extent_dims(space, &n, nullptr);
+    rows = n;
+  }
+  for (uint64_t at = 0; at < rows; at += kChunk) {
+    const uint64_t count = std::min(kChunk, rows - at);
+    buf.resize(count);
+    {
+      h5::Lock lock;  // not held while f runs
+      h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
+      h5::Id d = h5::open_dataset(file, "/mvis/defects/" + channel);
+      h5::read_rows(d, H5T_NATIVE_FLOAT, at, count, 1, buf.data(), path + ": /mvis/defects/" + channel);
+    }
+    f(buf.data(), count);
+  }
+}
+
 }  // namespace mvis

@@ -7,6 +7,7 @@
 
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -61,6 +62,12 @@ void commit_defects(const Store& store, const std::vector<std::string>& files, c
 /// Every atom's channels (tests, info, small samples). @throws InputError
 /// when the store has none (say which prep to run).
 Defects read_defects(const std::string& store_path);
+/// One float channel of /mvis/defects ("positional", "vacancy", "extra",
+/// their "_norm" forms, or "scalar") in store row order, a million rows at
+/// a time, so statistics over 10^9 atoms need no more memory than that.
+/// @throws InputError (no defects yet, unknown channel).
+void visit_defect_channel(const std::string& store_path, const std::string& channel,
+                          const std::function<void(const float* values, size_t n)>& f);
 /// The attributes only; false when the store has no defect values.
 bool read_defect_info(const std::string& store_path, DefectInfo& info);
 

@@ -15,7 +15,9 @@
 
 #include "io/crystal.h"
 #include "io/defects.h"
+#include "io/png.h"
 #include "prep/defects.h"
+#include "tools/stats.h"
 #include "io/store.h"
 #include "tests/test_util.h"
 
@@ -474,6 +476,89 @@ TEST(Defects, BadUseIsAClearError) {
   EXPECT_EQ(wrong.code, 2);
   EXPECT_NE(wrong.err.find("none of the crystal's species"), std::string::npos) << wrong.err;
   EXPECT_FALSE(read_defect_info(d.file("f.h5"), *std::make_unique<DefectInfo>()));
+}
+
+}  // namespace
+}  // namespace mvis
+
+namespace mvis {
+namespace {
+
+TEST(DefectStats, HistogramsAndPlotAgreeWithTheStore) {
+  TempDir d;
+  const std::string store = make(d, "cu-line-defect", 8000, 2000, "");
+  const Defects x = read_defects(store);
+  const size_t n = x.raw.size();
+  const auto st = defect_stats(store, 16);
+  ASSERT_EQ(st.size(), 4u);
+  const std::vector<const std::vector<float>*> values = {&x.raw.positional, &x.raw.vacancy, &x.raw.extra, &x.scalar};
+  for (size_t c = 0; c < st.size(); ++c) {
+    const auto& s = st[c];
+    const auto& v = *values[c];
+    SCOPED_TRACE(s.name);
+    EXPECT_EQ(s.atoms, n);
+    const auto [lo, hi] = std::minmax_element(v.begin(), v.end());
+    EXPECT_EQ(s.min, double(*lo));
+    EXPECT_EQ(s.max, double(*hi));
+    EXPECT_EQ(s.nonzero, size_t(std::count_if(v.begin(), v.end(), [](float f) { return f != 0; })));
+    // an independent binning of the store's values
+    std::vector<uint64_t> expect(s.counts.size(), 0);
+    for (float f : v) {
+      // bins of equal width, a value on an edge in the upper bin
+      const size_t b = s.whole ? size_t(std::lround(f - *lo))
+                               : size_t((double(f) - double(*lo)) * (double(s.counts.size()) / (double(*hi) - double(*lo))));
+      ++expect[std::min(b, expect.size() - 1)];
+    }
+    EXPECT_EQ(s.counts, expect);
+  }
+  // vacancy and extra are counts: one bin per value; positional is not
+  EXPECT_TRUE(st[1].whole);
+  EXPECT_TRUE(st[2].whole);
+  EXPECT_FALSE(st[0].whole);
+  EXPECT_EQ(st[0].counts.size(), 16u);
+
+  // the plot: one panel per channel, bar heights ordered as the counts
+  const std::string png = d.file("h.png");
+  auto r = run_mvis(fmt::format("stats {} --bins 16 --plot {}", store, png));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("vacancy histogram"), std::string::npos) << r.out;
+  const RgbaImage img = read_png(png);
+  ASSERT_EQ(img.width, 2 * 560);
+  ASSERT_EQ(img.height, 2 * 340);
+  auto is_bar = [&](int px, int py) {
+    const uint8_t* p = img.pixel(px, py);
+    return p[0] == 52 && p[1] == 101 && p[2] == 164;
+  };
+  for (size_t c = 0; c < 4; ++c) {
+    SCOPED_TRACE(st[c].name);
+    const int ox = int(c % 2) * 560, oy = int(c / 2) * 340, left = ox + 72, right = ox + 560 - 16;
+    const size_t bins = st[c].counts.size();
+    std::vector<int> height(bins, 0);
+    for (size_t b = 0; b < bins; ++b) {
+      const int cx = left + int((2 * b + 1) * size_t(right - left) / (2 * bins));
+      for (int py = oy; py < oy + 340; ++py) height[b] += is_bar(cx, py);
+    }
+    for (size_t a = 0; a < bins; ++a) {
+      EXPECT_EQ(height[a] == 0, st[c].counts[a] == 0) << "bin " << a;
+      for (size_t b = 0; b < bins; ++b)
+        if (st[c].counts[a] > 2 * st[c].counts[b]) {
+          EXPECT_GT(height[a], height[b]) << a << " vs " << b;
+        }
+    }
+  }
+
+  // refusals: an existing plot, bad bins, a store without defects
+  auto again = run_mvis(fmt::format("stats {} --plot {}", store, png));
+  EXPECT_EQ(again.code, 1);
+  EXPECT_NE(again.err.find("pass --force"), std::string::npos) << again.err;
+  EXPECT_EQ(run_mvis(fmt::format("stats {} --plot {} --force", store, png)).code, 0);
+  EXPECT_EQ(run_mvis(fmt::format("stats {} --bins 0", store)).code, 1);
+  auto imp = run_mvis(fmt::format("import {} -o {}", d.file("cu-line-defect.dump"), d.file("plain.h5")));
+  ASSERT_EQ(imp.code, 0) << imp.err;
+  auto none = run_mvis(fmt::format("stats {}", d.file("plain.h5")));
+  EXPECT_EQ(none.code, 2);
+  EXPECT_NE(none.err.find("mvis prep"), std::string::npos) << none.err;
+  EXPECT_EQ(test::count_lines(none.err), 1u);
 }
 
 }  // namespace

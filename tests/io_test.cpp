@@ -5,6 +5,7 @@
 
 #include "io/box.h"
 #include "io/crystal.h"
+#include "io/png.h"
 #include "io/error.h"
 #include "io/lammps_dump.h"
 #include "io/progress.h"
@@ -98,6 +99,40 @@ TEST(Crystal, TomlRoundTripAndErrors) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("basis[1].position"), std::string::npos) << e.what();
   }
+}
+
+TEST(Png, BandByBandRoundTripAndNoHalfWrittenImage) {
+  test::TempDir d;
+  RgbaImage img;
+  img.width = 37;
+  img.height = 23;
+  img.rgba.resize(size_t(img.width) * size_t(img.height) * 4);
+  for (size_t i = 0; i < img.rgba.size(); ++i) img.rgba[i] = uint8_t((i * 7919u) >> 3);
+  const std::string path = d.file("a.png");
+  {
+    PngWriter w(path, img.width, img.height, {{"Software", "mvis test"}});
+    for (int y = 0; y < img.height; y += 5) w.write_rows(img.pixel(0, y), std::min(5, img.height - y));
+    EXPECT_FALSE(std::filesystem::exists(path));  // only PATH.tmp until finished
+    w.finish();
+  }
+  const RgbaImage back = read_png(path);
+  EXPECT_EQ(back.width, img.width);
+  EXPECT_EQ(back.height, img.height);
+  EXPECT_EQ(back.rgba, img.rgba);
+  {
+    PngWriter w(d.file("b.png"), 4, 4);
+    std::vector<uint8_t> row(16, 255);
+    w.write_rows(row.data(), 1);
+    EXPECT_THROW(w.finish(), UsageError);  // rows missing
+    EXPECT_THROW(w.write_rows(row.data(), 4), UsageError);  // past the height
+  }
+  EXPECT_FALSE(std::filesystem::exists(d.file("b.png")));
+  EXPECT_FALSE(std::filesystem::exists(d.file("b.png.tmp")));
+  EXPECT_THROW(PngWriter(d.file("no/such/dir.png"), 4, 4), IoError);
+  EXPECT_THROW(PngWriter(d.file("c.png"), 0, 4), UsageError);
+  test::write_file(d.file("fake.png"), "not a png");
+  EXPECT_THROW(read_png(d.file("fake.png")), InputError);
+  EXPECT_THROW(read_png(d.file("missing.png")), IoError);
 }
 
 TEST(ParseSize, UnitsAndErrors) {

@@ -1,9 +1,11 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "io/error.h"
 #include "render/camera.h"
+#include "render/raster.h"
 
 namespace mvis {
 namespace {
@@ -59,6 +61,53 @@ TEST(Camera, ImageAxesAndOrbit) {
   EXPECT_NEAR(std::asin(o.eye[2] / norm(o.eye)) * 180 / M_PI, 30, 1e-9);
   o.orbit(0, 80);  // clamped short of the pole
   EXPECT_NEAR(std::asin(o.eye[2] / norm(o.eye)) * 180 / M_PI, 89, 1e-9);
+}
+
+TEST(Raster, TextDrawsInsideItsBoxAndGlyphsDiffer) {
+  auto blank = [](int w, int h) {
+    RgbaImage img;
+    img.width = w;
+    img.height = h;
+    img.rgba.assign(size_t(w) * size_t(h) * 4, 0);
+    return img;
+  };
+  auto ink = [](const RgbaImage& img) {
+    std::vector<bool> on;
+    for (size_t i = 3; i < img.rgba.size(); i += 4) on.push_back(img.rgba[i] != 0);
+    return on;
+  };
+  RgbaImage a = blank(64, 40);
+  const int w = draw_text(a, 5, 3, "Ab", {255, 0, 0, 255}, 2);
+  EXPECT_EQ(w, text_width("Ab", 2));
+  EXPECT_EQ(text_width("Ab", 2), 32);
+  EXPECT_EQ(text_height(2), 32);
+  size_t lit = 0;
+  for (int y = 0; y < a.height; ++y)
+    for (int x = 0; x < a.width; ++x)
+      if (a.pixel(x, y)[3]) {
+        ++lit;
+        EXPECT_TRUE(x >= 5 && x < 5 + w && y >= 3 && y < 3 + text_height(2)) << x << "," << y;
+        EXPECT_EQ(a.pixel(x, y)[0], 255);
+      }
+  EXPECT_GT(lit, 40u);
+  // every printable character is drawn, and differently from its neighbours
+  std::vector<std::vector<bool>> glyphs;
+  for (char c = 33; c < 127; ++c) {
+    RgbaImage g = blank(8, 16);
+    draw_text(g, 0, 0, std::string(1, c), {0, 0, 0, 255});
+    glyphs.push_back(ink(g));
+    EXPECT_NE(std::count(glyphs.back().begin(), glyphs.back().end(), true), 0) << c;
+  }
+  for (size_t i = 1; i < glyphs.size(); ++i) EXPECT_NE(glyphs[i], glyphs[i - 1]) << char(33 + i);
+  // clipped at the image edge, half-transparent ink blends
+  RgbaImage c = blank(10, 10);
+  fill_rect(c, -5, -5, 100, 100, {255, 255, 255, 255});
+  fill_rect(c, 2, 2, 4, 4, {0, 0, 0, 128});
+  EXPECT_EQ(c.pixel(3, 3)[0], 127);
+  EXPECT_EQ(c.pixel(3, 3)[3], 255);
+  EXPECT_EQ(c.pixel(5, 5)[0], 255);
+  draw_line(c, -3, 0, 20, 0, {0, 0, 0, 255});
+  for (int x = 0; x < 10; ++x) EXPECT_EQ(c.pixel(x, 0)[0], 0);
 }
 
 }  // namespace

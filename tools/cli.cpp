@@ -26,6 +26,7 @@
 #include "partition/import.h"
 #include "stream/reduce.h"
 #include "tools/gen.h"
+#include "tools/stats.h"
 #include "io/json.h"
 #include "io/mesh.h"
 #include "prep/defects.h"
@@ -115,10 +116,10 @@ struct InfoData {
   std::vector<std::pair<std::string, std::array<uint64_t, 11>>> defect_hist;
 };
 
-/// Histogram of a normalised channel: [0] = exactly zero, [1..10] = (0,0.1], ..., (0.9,1].
-std::array<uint64_t, 11> histogram01(const std::vector<float>& v) {
-  std::array<uint64_t, 11> h{};
-  for (float x : v) {
+/// Adds to the histogram of a normalised channel: [0] = exactly zero, [1..10] = (0,0.1], ..., (0.9,1].
+void histogram01(const float* v, size_t n, std::array<uint64_t, 11>& h) {
+  for (size_t i = 0; i < n; ++i) {
+    const float x = v[i];
     if (x <= 0) {
       ++h[0];
       continue;
@@ -126,7 +127,6 @@ std::array<uint64_t, 11> histogram01(const std::vector<float>& v) {
     const int bin = std::clamp(static_cast<int>(std::ceil(x * 10.0f)), 1, 10);
     ++h[static_cast<size_t>(bin)];
   }
-  return h;
 }
 
 void print_info(const InfoData& d, bool json) {
@@ -267,11 +267,12 @@ InfoData info_store(const std::string& path) {
   DefectInfo di;
   if (read_defect_info(path, di)) {
     d.defects = di;
-    const Defects x = read_defects(path);
-    d.defect_hist = {{"positional", histogram01(x.positional_norm)},
-                     {"vacancy", histogram01(x.vacancy_norm)},
-                     {"extra", histogram01(x.extra_norm)},
-                     {"scalar", histogram01(x.scalar)}};
+    for (const char* c : {"positional", "vacancy", "extra", "scalar"}) {
+      std::array<uint64_t, 11> h{};
+      visit_defect_channel(path, std::string(c) + (std::string(c) == "scalar" ? "" : "_norm"),
+                           [&](const float* v, size_t n) { histogram01(v, n, h); });
+      d.defect_hist.push_back({c, h});
+    }
   }
   return d;
 }
@@ -456,6 +457,19 @@ int run_cli(int argc, char** argv) {
   exp_cmd->add_option("-o,--output", exp_out, "Output file (.xmf for xdmf)")->required();
   exp_cmd->add_flag("--force", exp_force, "Overwrite an existing output");
 
+  // stats
+  std::string stats_store, stats_plot;
+  int stats_bins = 40;
+  bool stats_json_out = false, stats_force = false;
+  auto* stats_cmd = app.add_subcommand("stats", "Distribution of every defect channel, as text, JSON or a PNG plot");
+  stats_cmd->add_option("store", stats_store, "Store (.h5) with defect values (mvis prep --crystal)")->required();
+  stats_cmd->add_option("--bins", stats_bins,
+                        "Histogram bins over [min, max] (default 40); whole-number channels with a smaller range "
+                        "get one bin per value");
+  stats_cmd->add_option("--plot", stats_plot, "Write the histograms (logarithmic counts) to this PNG");
+  stats_cmd->add_flag("--json", stats_json_out, "Machine-readable output");
+  stats_cmd->add_flag("--force", stats_force, "Overwrite an existing plot");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -639,6 +653,19 @@ int run_cli(int argc, char** argv) {
       } else {
         fmt::print("exported {} atoms to {} ({})\n", store->meta().atoms, exp_out, exp_to);
       }
+    }
+    return 0;
+  }
+
+  if (app.got_subcommand(stats_cmd)) {
+    if (!Store::is_store(stats_store)) Store::open(stats_store);  // its one-line error
+    if (!stats_plot.empty() && !stats_force && std::filesystem::exists(stats_plot))
+      throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", stats_plot));
+    const auto st = defect_stats(stats_store, stats_bins);
+    fmt::print("{}", stats_json_out ? stats_json(stats_store, st) : stats_text(stats_store, st));
+    if (!stats_plot.empty()) {
+      plot_stats(st, stats_plot, stats_force);
+      if (!g.quiet && !stats_json_out) fmt::print("plot: {}\n", stats_plot);
     }
     return 0;
   }

@@ -40,7 +40,9 @@ $MVIS export out/sample.h5 --to extxyz -o out/sample.extxyz --force
 echo "== export the mesh (tets + surface) for ParaView: VTU and XDMF"
 $MVIS export out/sample.h5 --to vtu -o out/sample.vtu --force
 $MVIS export out/sample.h5 --to xdmf -o out/sample.xmf --force
+echo "== defect channel histograms (text and a PNG plot)"
+$MVIS stats out/sample.h5 --plot out/defects.png --force > out/defects.txt
 echo "== summary"
 { $MVIS info out/sample.h5; echo; echo "Generated samples:"; cat out/samples.txt; } | tee out/summary.txt
 $MVIS info --json out/sample.h5 > out/summary.json
-echo "== done: out/samples/ (ten samples), out/sample.h5, out/sample.extxyz, out/sample.vtu, out/sample.xmf (+ .xmf.h5), out/summary.txt, out/summary.json"
+echo "== done: out/samples/ (ten samples), out/sample.h5, out/sample.extxyz, out/sample.vtu, out/sample.xmf (+ .xmf.h5), out/defects.png, out/defects.txt, out/summary.txt, out/summary.json"

@@ -1,0 +1,126 @@
+#include "tools/stats.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <limits>
+
+#include "io/defects.h"
+#include "io/error.h"
+#include "io/json.h"
+#include "io/png.h"
+#include "render/plot.h"
+
+namespace mvis {
+
+std::vector<ChannelStats> defect_stats(const std::string& path, int bins) {
+  if (bins < 1 || bins > 100000) throw UsageError(fmt::format("--bins {}: must be 1..100000", bins));
+  DefectInfo info;
+  if (!read_defect_info(path, info))
+    throw InputError(fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", path, path));
+  struct Def {
+    const char* name;
+    std::string label;
+    int column;  ///< index into info.channels, -1: always present
+  };
+  const bool cols = info.from_columns;
+  const std::vector<Def> defs = {{"positional", cols ? "positional (input column)" : "positional (A)", 0},
+                                 {"vacancy", cols ? "vacancy (input column)" : "vacancy (empty sites)", 2},
+                                 {"extra", cols ? "extra (input column)" : "extra (off-site atoms)", 1},
+                                 {"scalar", "combined scalar", -1}};
+  std::vector<ChannelStats> out;
+  for (const Def& d : defs) {
+    if (d.column >= 0 && !info.channels[size_t(d.column)]) continue;
+    ChannelStats s;
+    s.name = d.name;
+    s.label = d.label;
+    double lo = std::numeric_limits<double>::infinity(), hi = -lo, sum = 0;
+    bool whole = true;
+    visit_defect_channel(path, d.name, [&](const float* v, size_t n) {
+      for (size_t i = 0; i < n; ++i) {
+        const double x = v[i];
+        lo = std::min(lo, x);
+        hi = std::max(hi, x);
+        sum += x;
+        s.nonzero += x != 0;
+        whole = whole && x == std::floor(x);
+      }
+      s.atoms += n;
+    });
+    if (s.atoms == 0) {
+      lo = hi = 0;
+    }
+    s.min = lo;
+    s.max = hi;
+    s.mean = s.atoms ? sum / double(s.atoms) : 0;
+    s.whole = whole && hi - lo < bins;
+    if (s.whole) {
+      s.lo = lo - 0.5;
+      s.hi = hi + 0.5;
+      s.counts.assign(size_t(hi - lo) + 1, 0);
+    } else {
+      s.lo = lo;
+      s.hi = hi > lo ? hi : lo + 1;
+      s.counts.assign(size_t(bins), 0);
+    }
+    const double scale = double(s.counts.size()) / (s.hi - s.lo);
+    visit_defect_channel(path, d.name, [&](const float* v, size_t n) {
+      for (size_t i = 0; i < n; ++i) {
+        const auto b = std::clamp<int64_t>(int64_t(std::floor((v[i] - s.lo) * scale)), 0, int64_t(s.counts.size()) - 1);
+        ++s.counts[size_t(b)];
+      }
+    });
+    out.push_back(std::move(s));
+  }
+  return out;
+}
+
+std::string stats_text(const std::string& path, const std::vector<ChannelStats>& st) {
+  std::string t = fmt::format("{}: defect channels ({} atoms)\n", path, st.empty() ? 0 : st[0].atoms);
+  t += fmt::format("  {:<11} {:>12} {:>12} {:>12} {:>12}\n", "channel", "min", "max", "mean", "non-zero");
+  for (const auto& s : st)
+    t += fmt::format("  {:<11} {:>12.5g} {:>12.5g} {:>12.5g} {:>12}\n", s.name, s.min, s.max, s.mean, s.nonzero);
+  for (const auto& s : st) {
+    t += fmt::format("  {} histogram, {} bins of {:.4g} from {:.4g}:", s.name, s.counts.size(),
+                     (s.hi - s.lo) / double(s.counts.size()), s.lo);
+    for (uint64_t c : s.counts) t += fmt::format(" {}", c);
+    t += "\n";
+  }
+  return t;
+}
+
+std::string stats_json(const std::string& path, const std::vector<ChannelStats>& st) {
+  JsonWriter j;
+  j.begin_object();
+  j.key("file").value(path);
+  j.key("channels").begin_array();
+  for (const auto& s : st) {
+    j.begin_object();
+    j.key("name").value(s.name);
+    j.key("atoms").value(s.atoms);
+    j.key("nonzero").value(s.nonzero);
+    j.key("min").value(s.min);
+    j.key("max").value(s.max);
+    j.key("mean").value(s.mean);
+    j.key("bin_lo").value(s.lo);
+    j.key("bin_hi").value(s.hi);
+    j.key("counts").begin_array();
+    for (uint64_t c : s.counts) j.value(c);
+    j.end_array();
+    j.end_object();
+  }
+  j.end_array();
+  j.end_object();
+  return j.str() + "\n";
+}
+
+void plot_stats(const std::vector<ChannelStats>& st, const std::string& png, bool force) {
+  if (!force && std::filesystem::exists(png)) throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", png));
+  std::vector<HistogramPanel> panels;
+  for (const auto& s : st) panels.push_back({s.label, s.lo, s.hi, s.counts, s.whole});
+  write_png(png, plot_histograms(panels), {{"Software", "mvis stats"}});
+}
+
+}  // namespace mvis
