@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 
@@ -270,6 +271,37 @@ void visit_defect_channel(const std::string& path, const std::string& channel,
       h5::read_rows(d, H5T_NATIVE_FLOAT, at, count, 1, buf.data(), path + ": /mvis/defects/" + channel);
     }
     f(buf.data(), count);
+  }
+}
+
+std::vector<std::string> defect_column_names() {
+  return {"defect_site",           "defect_positional",  "defect_vacancy",     "defect_extra",
+          "defect_positional_norm", "defect_vacancy_norm", "defect_extra_norm", "defect_scalar"};
+}
+
+void read_defect_rows(const std::string& path, uint64_t offset, uint64_t count,
+                      std::vector<std::vector<double>>& columns) {
+  static const char* const kDatasets[] = {"site",           "positional",   "vacancy",    "extra",
+                                          "positional_norm", "vacancy_norm", "extra_norm", "scalar"};
+  h5::Lock lock;
+  h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
+  if (!h5::exists(file, "/mvis/defects"))
+    throw InputError(fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", path, path));
+  for (const char* name : kDatasets) {
+    h5::Id d = h5::open_dataset(file, std::string("/mvis/defects/") + name);
+    std::vector<float> raw(count);
+    h5::read_rows(d, H5T_NATIVE_FLOAT, offset, count, 1, raw.data(), path + ": /mvis/defects/" + name);
+    // the double nearest the float's shortest decimal form, so text
+    // exports print "0.0359253", not the float's binary expansion, and
+    // read back as the same float
+    std::vector<double> col(count);
+    char text[32];
+    for (size_t i = 0; i < count; ++i) {
+      const auto end = fmt::format_to_n(text, sizeof text - 1, "{}", raw[i]).out;
+      *end = 0;
+      col[i] = std::strtod(text, nullptr);
+    }
+    columns.push_back(std::move(col));
   }
 }
 

@@ -68,6 +68,14 @@ Defects read_defects(const std::string& store_path);
 /// @throws InputError (no defects yet, unknown channel).
 void visit_defect_channel(const std::string& store_path, const std::string& channel,
                           const std::function<void(const float* values, size_t n)>& f);
+/// The names of every per-atom defect channel as the exports write them
+/// (defect_site, defect_positional, ..., defect_scalar).
+std::vector<std::string> defect_column_names();
+/// Rows [offset, offset + count) of every defect channel, in the order of
+/// defect_column_names(), appended to `columns` (one vector per channel).
+/// @throws InputError when the store has none.
+void read_defect_rows(const std::string& store_path, uint64_t offset, uint64_t count,
+                      std::vector<std::vector<double>>& columns);
 /// The attributes only; false when the store has no defect values.
 bool read_defect_info(const std::string& store_path, DefectInfo& info);
 

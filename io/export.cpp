@@ -9,6 +9,7 @@
 #include <fstream>
 #include <iterator>
 
+#include "io/defects.h"
 #include "io/error.h"
 #include "io/h5.h"
 #include "io/lammps_dump.h"
@@ -54,17 +55,30 @@ void export_atoms(const Store& store, const std::string& format, const std::stri
     throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", path));
   if (format == "vtu") return export_vtu(store, path);
   if (format == "xdmf") return export_xdmf(store, path, force);
-  const StoreMeta& m = store.meta();
+  // every defect channel travels as per-atom columns after the store's scalars
+  DefectInfo defect_info;
+  const bool defects = read_defect_info(store.path(), defect_info);
+  StoreMeta m = store.meta();
+  if (defects)
+    for (const auto& name : defect_column_names()) m.scalar_names.push_back(name);
+  auto read_brick = [&](size_t i, AtomBatch& batch) {
+    store.read_brick(i, batch);
+    if (defects) {
+      read_defect_rows(store.path(), store.bricks()[i].offset, batch.size(), batch.scalars);
+      batch.scalar_names = m.scalar_names;
+    }
+  };
   Progress prog("export: " + format, m.atoms, "atoms");
   uint64_t done = 0;
   AtomBatch b;
   if (format == "h5md") {
     // The time-independent H5MD layout; a store minus its /mvis group.
-    StoreMeta meta = m;
+    StoreMeta meta = m;  // with the defect columns as scalars
+    meta.species_count.clear();  // the writer counts the atoms it is given
     meta.params_json = fmt::format("{{\"exported_from\": \"{}\"}}", store.path());
     StoreWriter w(path, force, meta, store.bricks().size());
     for (size_t i = 0; i < store.bricks().size(); ++i) {
-      store.read_brick(i, b);
+      read_brick(i, b);
       w.append_atoms(b, 0, b.size());
       prog.update(done += b.size());
     }
@@ -104,7 +118,7 @@ void export_atoms(const Store& store, const std::string& format, const std::stri
   }
   fmt::memory_buffer buf;
   for (size_t i = 0; i < store.bricks().size(); ++i) {
-    store.read_brick(i, b);
+    read_brick(i, b);
     buf.clear();
     for (size_t k = 0; k < b.size(); ++k) atom_line(buf, b, k, m.species, xyz, type_column);
     out.put({buf.data(), buf.size()});

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <random>
 #include <set>
@@ -559,6 +560,62 @@ TEST(DefectStats, HistogramsAndPlotAgreeWithTheStore) {
   EXPECT_EQ(none.code, 2);
   EXPECT_NE(none.err.find("mvis prep"), std::string::npos) << none.err;
   EXPECT_EQ(test::count_lines(none.err), 1u);
+}
+
+}  // namespace
+}  // namespace mvis
+
+namespace mvis {
+namespace {
+
+TEST(DefectExport, EveryAtomExportCarriesEveryChannel) {
+  TempDir d;
+  const std::string store = make(d, "diamond-vacancy", 6000, 1500, "");
+  const Defects x = read_defects(store);
+  auto st = Store::open(store);
+  AtomBatch b;
+  st->read_atoms(0, st->meta().atoms, b);
+  std::map<int64_t, size_t> row;
+  for (size_t i = 0; i < b.size(); ++i) row[b.id[i]] = i;
+  const std::vector<std::pair<std::string, const void*>> expect = {
+      {"defect_positional", x.raw.positional.data()}, {"defect_vacancy", x.raw.vacancy.data()},
+      {"defect_extra", x.raw.extra.data()},           {"defect_positional_norm", x.positional_norm.data()},
+      {"defect_vacancy_norm", x.vacancy_norm.data()}, {"defect_extra_norm", x.extra_norm.data()},
+      {"defect_scalar", x.scalar.data()}};
+  for (const char* to : {"lammps-dump", "extxyz", "h5md"}) {
+    SCOPED_TRACE(to);
+    const std::string out = d.file(std::string("e.") + to), back = d.file(std::string("b-") + to + ".h5");
+    ASSERT_EQ(run_mvis(fmt::format("export {} --to {} -o {}", store, to, out)).code, 0);
+    ASSERT_EQ(run_mvis(fmt::format("import {} -o {}", out, back)).code, 0);
+    auto bs = Store::open(back);
+    AtomBatch bb;
+    bs->read_atoms(0, bs->meta().atoms, bb);
+    ASSERT_EQ(bb.size(), b.size());
+    for (const auto& [name, data] : expect) {
+      const auto k = size_t(std::find(bb.scalar_names.begin(), bb.scalar_names.end(), name) - bb.scalar_names.begin());
+      ASSERT_LT(k, bb.scalar_names.size()) << name;
+      const float* v = static_cast<const float*>(data);
+      for (size_t i = 0; i < bb.size(); ++i) ASSERT_EQ(float(bb.scalars[k][i]), v[row.at(bb.id[i])]) << name;
+    }
+    const auto ks = size_t(std::find(bb.scalar_names.begin(), bb.scalar_names.end(), "defect_site") - bb.scalar_names.begin());
+    ASSERT_LT(ks, bb.scalar_names.size());
+    for (size_t i = 0; i < bb.size(); ++i) ASSERT_EQ(int32_t(bb.scalars[ks][i]), x.raw.site[row.at(bb.id[i])]);
+  }
+  // the defect columns are written in the float's shortest form (at most
+  // 9 significant digits), not its binary expansion as a double
+  std::istringstream dump(test::read_file(d.file("e.lammps-dump")));
+  std::string line;
+  while (std::getline(dump, line) && line.rfind("ITEM: ATOMS", 0) != 0) {
+  }
+  size_t lines = 0;
+  while (std::getline(dump, line) && lines < 500) {
+    std::istringstream words(line);
+    std::vector<std::string> w{std::istream_iterator<std::string>(words), {}};
+    ASSERT_GE(w.size(), 8u);
+    for (size_t k = w.size() - 8; k < w.size(); ++k) EXPECT_LE(w[k].size(), 15u) << line;
+    ++lines;
+  }
+  EXPECT_EQ(lines, 500u);
 }
 
 }  // namespace

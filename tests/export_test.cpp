@@ -73,6 +73,9 @@ TEST(Export, RoundTripsEveryFormat) {
       ASSERT_EQ(a.species, b.species) << fmt_name;
       for (const auto& [k, v] : a.scalars) ASSERT_EQ(b.scalars.at(k), v) << fmt_name << " " << k;
     }
+    if (fmt_name == "h5md") {  // the exported file is itself a store: its own species counts
+      EXPECT_EQ(Store::open(out)->meta().species_count, st->meta().species_count);
+    }
     auto back = Store::open(d.file("b.h5"));
     for (int i = 0; i < 3; ++i) {
       EXPECT_EQ(back->meta().box.periodic[i], st->meta().box.periodic[i]) << fmt_name;
