@@ -26,20 +26,56 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-/// Delaunay statistics of up to 8 bricks spread through the store (up to
-/// 20000 of their own atoms each): the median of their median
-/// nearest-neighbour distances, and every circumradius. The few atoms at a
-/// sample's face see a farther neighbour, which the median ignores.
+/// Delaunay statistics of up to 8 cubes of about 20000 atoms each, placed
+/// at fixed fractions (1/4, 3/4) of the atoms' bounds: the median of their
+/// median nearest-neighbour distances, and every circumradius. The cubes
+/// are defined in space and their atoms ordered by id, so the statistics
+/// (and with them --alpha auto) do not depend on the brick layout. The few
+/// atoms at a cube's face see a farther neighbour, which the median ignores.
 SampleStats sample_store(const Store& store) {
+  const StoreMeta& m = store.meta();
   const auto& bricks = store.bricks();
+  constexpr double kTarget = 20000;
+  Vec3 ext = m.bounds_hi - m.bounds_lo;
+  double volume = 1;
+  for (int k = 0; k < 3; ++k) volume *= std::max(ext[k], 1e-9);
+  const double side = std::cbrt(kTarget * volume / std::max<double>(1, double(m.atoms)));
+  std::vector<std::pair<Vec3, Vec3>> cubes;
+  if (double(m.atoms) <= 2 * kTarget) {
+    cubes.push_back({m.bounds_lo, m.bounds_hi});
+  } else {
+    for (int c = 0; c < 8; ++c) {
+      Vec3 lo, hi;
+      for (int k = 0; k < 3; ++k) {
+        const double centre = m.bounds_lo[k] + ext[k] * ((c >> k) & 1 ? 0.75 : 0.25);
+        const double half = std::min(side, ext[k]) / 2;
+        lo[k] = centre - half;
+        hi[k] = centre + half;
+      }
+      cubes.push_back({lo, hi});
+    }
+  }
   std::vector<double> d;
   SampleStats all;
-  const size_t step = std::max<size_t>(1, bricks.size() / 8);
   AtomBatch b;
-  for (size_t i = 0; i < bricks.size(); i += step) {
-    store.read_atoms(bricks[i].offset, std::min<uint64_t>(bricks[i].count, 20000), b, false);
+  for (const auto& [lo, hi] : cubes) {
+    std::vector<std::pair<int64_t, Vec3>> atoms;  // (id, position)
+    for (size_t i = 0; i < bricks.size(); ++i) {
+      const BrickInfo& bi = bricks[i];
+      bool overlap = bi.count > 0;
+      for (int k = 0; k < 3 && overlap; ++k) overlap = bi.atom_lo[k] <= hi[k] && bi.atom_hi[k] >= lo[k];
+      if (!overlap) continue;
+      store.read_brick(i, b, false);
+      for (size_t a = 0; a < b.size(); ++a) {
+        const Vec3 p = b.pos(a);
+        if (p[0] >= lo[0] && p[0] <= hi[0] && p[1] >= lo[1] && p[1] <= hi[1] && p[2] >= lo[2] && p[2] <= hi[2])
+          atoms.push_back({b.id[a], p});
+      }
+    }
+    std::sort(atoms.begin(), atoms.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
+    if (atoms.size() > 3 * kTarget) atoms.resize(size_t(3 * kTarget));  // a dense corner: the lowest ids
     std::vector<Vec3> p;
-    for (size_t k = 0; k < b.size(); ++k) p.push_back(b.pos(k));
+    for (const auto& a : atoms) p.push_back(a.second);
     SampleStats s = sample_delaunay(p);
     if (s.nearest > 0) d.push_back(s.nearest);
     all.radii.insert(all.radii.end(), s.radii.begin(), s.radii.end());

@@ -202,6 +202,22 @@ TEST(Tetra, LatticesWithVacanciesAndACavity) {
   }
 }
 
+TEST(Tetra, AutoAlphaDoesNotDependOnTheBrickLayout) {
+  // A noisy crystal larger than one sample cube (40000 atoms): --alpha auto
+  // samples fixed regions of space, so every layout gets the same alpha and
+  // the same mesh (it once sampled the first atoms of every k-th brick).
+  TempDir d;
+  make_store(d, "cu-line-defect --atoms 60000", "s", 100000);
+  prep(d, "s", "");
+  const Loaded whole = load(d.file("s.h5"));
+  make_store(d, "", "s", 3000);
+  prep(d, "s", "");
+  const Loaded bricked = load(d.file("s.h5"));
+  EXPECT_EQ(bricked.mesh.info.alpha, whole.mesh.info.alpha);
+  EXPECT_EQ(tets_by_id(bricked), tets_by_id(whole));
+  EXPECT_EQ(tris_by_id(bricked), tris_by_id(whole));
+}
+
 TEST(Tetra, NarrowStartingHaloWidensToTheSameMesh) {
   // --halo 2 alpha (the least allowed) leaves surface faces near every brick
   // face undecided: those bricks are redone with the sure halo, and the mesh
