@@ -215,6 +215,7 @@ struct MeshReader::Impl {
   h5::Id file, cells, tris, vnorm;
   uint64_t atoms = 0;
   std::string path;
+  std::vector<uint64_t> tet_off, tet_cnt, tri_off, tri_cnt;
 };
 
 MeshReader::MeshReader(const std::string& path) : impl_(std::make_unique<Impl>()) {
@@ -227,6 +228,10 @@ MeshReader::MeshReader(const std::string& path) : impl_(std::make_unique<Impl>()
   m.cells = h5::open_dataset(m.file, "/mvis/tetra/cells");
   m.tris = h5::open_dataset(m.file, "/mvis/surface/triangles");
   m.vnorm = h5::open_dataset(m.file, "/mvis/surface/vertex_normals");
+  m.tet_off = h5::read_all<uint64_t>(m.file, "/mvis/tetra/brick_offset", H5T_NATIVE_UINT64);
+  m.tet_cnt = h5::read_all<uint64_t>(m.file, "/mvis/tetra/brick_count", H5T_NATIVE_UINT64);
+  m.tri_off = h5::read_all<uint64_t>(m.file, "/mvis/surface/brick_offset", H5T_NATIVE_UINT64);
+  m.tri_cnt = h5::read_all<uint64_t>(m.file, "/mvis/surface/brick_count", H5T_NATIVE_UINT64);
   h5::Id sp = h5::check(H5Dget_space(m.vnorm), "H5Dget_space");
   hsize_t dims[2] = {0, 0};
   H5Sget_simple_extent_dims(sp, dims, nullptr);
@@ -239,6 +244,10 @@ MeshReader::~MeshReader() {
 }
 
 const MeshInfo& MeshReader::info() const { return impl_->info; }
+const std::vector<uint64_t>& MeshReader::tet_brick_offset() const { return impl_->tet_off; }
+const std::vector<uint64_t>& MeshReader::tet_brick_count() const { return impl_->tet_cnt; }
+const std::vector<uint64_t>& MeshReader::triangle_brick_offset() const { return impl_->tri_off; }
+const std::vector<uint64_t>& MeshReader::triangle_brick_count() const { return impl_->tri_cnt; }
 uint64_t MeshReader::atoms() const { return impl_->atoms; }
 
 namespace {

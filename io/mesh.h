@@ -76,6 +76,12 @@ class MeshReader {
   void tets(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 4>>& out) const;
   void triangles(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 3>>& out) const;
   void vertex_normals(uint64_t offset, uint64_t count, std::vector<std::array<float, 3>>& out) const;
+  /// Where each brick's tets and surface triangles lie in their datasets
+  /// (a brick owns the tets and triangles whose lowest atom row it holds).
+  const std::vector<uint64_t>& tet_brick_offset() const;
+  const std::vector<uint64_t>& tet_brick_count() const;
+  const std::vector<uint64_t>& triangle_brick_offset() const;
+  const std::vector<uint64_t>& triangle_brick_count() const;
 
  private:
   struct Impl;

@@ -11,10 +11,6 @@ namespace mvis {
 
 namespace {
 constexpr double kPi = 3.14159265358979323846;
-Vec3 normalized(const Vec3& v) {
-  const double n = norm(v);
-  return n > 0 ? (1.0 / n) * v : v;
-}
 /// Rotation of v about unit axis k by angle t (Rodrigues).
 Vec3 rotate(const Vec3& v, const Vec3& k, double t) {
   return std::cos(t) * v + std::sin(t) * cross(k, v) + (dot(k, v) * (1 - std::cos(t))) * k;

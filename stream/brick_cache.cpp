@@ -5,7 +5,7 @@
 namespace mvis {
 
 BrickCache::BrickCache(const Store& store, uint64_t budget, bool scalars)
-    : store_(store), budget_(budget), scalars_(scalars) {}
+    : store_(store), scalars_(scalars), cache_(budget) {}
 
 uint64_t BrickCache::bytes_of(const AtomBatch& b) {
   uint64_t s = b.position.size() * 8 + b.species.size() * 4 + b.id.size() * 8;
@@ -14,49 +14,19 @@ uint64_t BrickCache::bytes_of(const AtomBatch& b) {
 }
 
 std::shared_ptr<const AtomBatch> BrickCache::get(size_t brick) {
-  {
-    std::lock_guard<std::mutex> lock(mu_);
-    auto it = map_.find(brick);
-    if (it != map_.end()) {
-      lru_.splice(lru_.begin(), lru_, it->second.pos);
-      return it->second.atoms;
-    }
-  }
-  // Load outside our lock (the store serialises HDF5 itself); two threads
-  // missing the same brick both load it, and the first insert wins.
-  auto data = std::make_shared<AtomBatch>();
-  store_.read_brick(brick, *data, scalars_);
-  const uint64_t sz = bytes_of(*data);
-  std::lock_guard<std::mutex> lock(mu_);
-  ++loads_;
-  auto it = map_.find(brick);
-  if (it != map_.end()) return it->second.atoms;
-  if (sz > budget_) return data;  // used once, never kept
-  while (bytes_ + sz > budget_ && !lru_.empty()) {
-    const size_t victim = lru_.back();
-    lru_.pop_back();
-    bytes_ -= map_[victim].bytes;
-    map_.erase(victim);
-  }
-  lru_.push_front(brick);
-  map_[brick] = Entry{data, lru_.begin(), sz};
-  bytes_ += sz;
-  peak_ = std::max(peak_, bytes_);
-  return data;
+  return cache_.get(
+      brick,
+      [&] {
+        auto data = std::make_shared<AtomBatch>();
+        store_.read_brick(brick, *data, scalars_);  // the store serialises HDF5 itself
+        return std::shared_ptr<const AtomBatch>(std::move(data));
+      },
+      bytes_of);
 }
 
-uint64_t BrickCache::bytes() const {
-  std::lock_guard<std::mutex> lock(mu_);
-  return bytes_;
-}
-uint64_t BrickCache::loads() const {
-  std::lock_guard<std::mutex> lock(mu_);
-  return loads_;
-}
-uint64_t BrickCache::peak_bytes() const {
-  std::lock_guard<std::mutex> lock(mu_);
-  return peak_;
-}
+uint64_t BrickCache::bytes() const { return cache_.bytes(); }
+uint64_t BrickCache::loads() const { return cache_.loads(); }
+uint64_t BrickCache::peak_bytes() const { return cache_.peak_bytes(); }
 
 double box_distance2(const Vec3& p, const Vec3& lo, const Vec3& hi) {
   double d2 = 0;

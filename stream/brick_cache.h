@@ -4,13 +4,11 @@
 #pragma once
 
 #include <cstdint>
-#include <list>
 #include <memory>
-#include <mutex>
-#include <unordered_map>
 #include <vector>
 
 #include "io/store.h"
+#include "stream/lru_cache.h"
 
 namespace mvis {
 
@@ -23,24 +21,15 @@ class BrickCache {
   /// data alive after eviction.
   std::shared_ptr<const AtomBatch> get(size_t brick);
   uint64_t bytes() const;
-  uint64_t budget() const { return budget_; }
+  uint64_t budget() const { return cache_.budget(); }
   uint64_t loads() const;
   uint64_t peak_bytes() const;
   static uint64_t bytes_of(const AtomBatch& b);
 
  private:
   const Store& store_;
-  uint64_t budget_;
   bool scalars_;
-  mutable std::mutex mu_;
-  std::list<size_t> lru_;  ///< front = most recent
-  struct Entry {
-    std::shared_ptr<const AtomBatch> atoms;
-    std::list<size_t>::iterator pos;
-    uint64_t bytes;
-  };
-  std::unordered_map<size_t, Entry> map_;
-  uint64_t bytes_ = 0, peak_ = 0, loads_ = 0;
+  LruCache<size_t, AtomBatch> cache_;
 };
 
 /// Squared distance from p to the box [lo, hi] (0 inside).

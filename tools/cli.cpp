@@ -26,6 +26,7 @@
 #include "partition/import.h"
 #include "stream/reduce.h"
 #include "tools/gen.h"
+#include "tools/render_cmd.h"
 #include "tools/stats.h"
 #include "io/json.h"
 #include "io/mesh.h"
@@ -457,6 +458,40 @@ int run_cli(int argc, char** argv) {
   exp_cmd->add_option("-o,--output", exp_out, "Output file (.xmf for xdmf)")->required();
   exp_cmd->add_flag("--force", exp_force, "Overwrite an existing output");
 
+  // render
+  RenderCommand rc;
+  auto* render_cmd = app.add_subcommand("render", "Render a store to a PNG: volume+surface cell projection or XRAY (CPU)");
+  render_cmd->add_option("store", rc.store, "Store (.h5) after mvis prep")->required();
+  render_cmd->add_option("-o,--output", rc.output, "Output PNG; the effective scene goes beside it as IMAGE.scene.toml")
+      ->required();
+  render_cmd->add_option("--mode", rc.mode, "volume-surface (default) or xray");
+  render_cmd->add_option("--scene", rc.scene_file, "TOML scene file (every parameter; options below override it)");
+  render_cmd->add_option("--size", rc.size, "Image size WIDTHxHEIGHT (default 1280x960)");
+  render_cmd->add_option("--tile", rc.tile, "Rows rendered and written at a time (default 256): memory does not grow with the image");
+  render_cmd->add_option("--view", rc.view, "Camera preset: iso (default), +x, -x, +y, -y, +z, -z (looking from there)");
+  render_cmd->add_option("--azimuth", rc.azimuth, "Degrees around the up axis, after the preset and auto-fit");
+  render_cmd->add_option("--elevation", rc.elevation, "Degrees towards the up axis");
+  render_cmd->add_option("--fov", rc.fov, "Vertical field of view in degrees (default 30)");
+  render_cmd->add_flag("--ortho", rc.ortho, "Orthographic projection");
+  render_cmd->add_option("--zoom", rc.zoom, "Closer (> 1) or further (< 1) than the auto-fit");
+  render_cmd->add_option("--eye", rc.eye, "Explicit camera position x,y,z (with --target and --up)");
+  render_cmd->add_option("--target", rc.target, "Point looked at x,y,z");
+  render_cmd->add_option("--up", rc.up, "Up direction x,y,z");
+  render_cmd->add_option("--color-by", rc.color_by,
+                         "defects (the paper's colour formula, default), species, a defect channel (defect_scalar, "
+                         "defect_positional, ...) or a store scalar, through the colour map");
+  render_cmd->add_option("--colormap", rc.colormap, "viridis (default), inferno, coolwarm, grey");
+  render_cmd->add_option("--range", rc.range, "Colour map range lo,hi (default: the channel's min and max)");
+  render_cmd->add_option("--density", rc.density, "Scales every volume opacity (default 1)");
+  render_cmd->add_flag("--no-surface", rc.no_surface, "Volume only");
+  render_cmd->add_flag("--flat", rc.flat, "Flat shading (face normals) instead of smooth");
+  render_cmd->add_option("--xray-map", rc.xray_map, "XRAY: linear (path length / max, default) or beer-lambert");
+  render_cmd->add_option("--mu", rc.mu, "XRAY beer-lambert attenuation, 1/A (default 0.02)");
+  render_cmd->add_option("--xray-max", rc.xray_max, "XRAY linear: the path length shown fully dark (default: the sample's diagonal)");
+  render_cmd->add_option("--orbit", rc.orbit, "Turntable: N frames IMAGE-0000.png ... around the up axis");
+  render_cmd->add_flag("--no-legend", rc.no_legend, "Leave out the colour legend");
+  render_cmd->add_flag("--force", rc.force, "Overwrite existing images and scene files");
+
   // stats
   std::string stats_store, stats_plot;
   int stats_bins = 40;
@@ -654,6 +689,13 @@ int run_cli(int argc, char** argv) {
         fmt::print("exported {} atoms to {} ({})\n", store->meta().atoms, exp_out, exp_to);
       }
     }
+    return 0;
+  }
+
+  if (app.got_subcommand(render_cmd)) {
+    rc.mem = mem;
+    rc.quiet = g.quiet;
+    run_render(rc);
     return 0;
   }
 

@@ -1,0 +1,87 @@
+/// @file scene.h
+/// @brief Every parameter of a render (`mvis render`), as one value that
+/// is read from and written to a TOML scene file: image, camera, colouring
+/// (the paper's defect colour formula or a scalar colour map), surface
+/// material and light, XRAY mapping. The renderer saves the effective
+/// scene beside each image, so an image can always be made again.
+#pragma once
+
+#include <array>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "io/box.h"
+
+namespace mvis {
+
+using Rgb = std::array<float, 3>;
+/// Colour and opacity per Angstrom (the opacity a 1 A thick slab of that
+/// material has; the renderer converts it to an extinction coefficient).
+using Rgba = std::array<float, 4>;
+
+struct Scene {
+  // [image]
+  std::string mode = "volume-surface";  ///< volume-surface | xray
+  int width = 1280, height = 960;
+  int tile = 256;                      ///< rows written to the PNG at a time (and tile width)
+  Rgb background{1, 1, 1};
+  bool legend = true;
+
+  // [camera]
+  std::string view = "iso";            ///< preset: iso, +x, -x, +y, -y, +z, -z
+  double azimuth = 0, elevation = 0;   ///< degrees, applied after the preset and the fit
+  double fov = 30;                     ///< vertical field of view, degrees (perspective)
+  bool orthographic = false;
+  double zoom = 1;                     ///< > 1 moves closer than the auto-fit
+  std::optional<Vec3> eye, target, up; ///< explicit look-at (all three, or none)
+
+  // [volume]
+  /// "defects": the paper's colour formula over the normalised defect
+  /// channels; otherwise a channel mapped through the colour map: a store
+  /// scalar (e.g. "type", "c_pe") or a defect channel ("defect_scalar",
+  /// "defect_positional", ...).
+  std::string color_by = "defects";
+  std::string colormap = "viridis";    ///< preset: viridis, inferno, coolwarm, grey
+  /// User colour map (replaces the preset): rows value, r, g, b, opacity per A.
+  std::vector<std::array<double, 5>> colormap_entries;
+  std::optional<double> range_lo, range_hi;  ///< colour map range (default: the channel's)
+  double density = 1;                  ///< scales every volume opacity
+
+  // [defects]: colour = base + positional * P * m_P + extra * E * m_E + vacancy * V * m_V
+  Rgba base_color{0.25f, 0.3f, 0.4f, 0.003f};
+  Rgba positional_color{0.75f, 0.55f, 0.0f, 0.05f};
+  Rgba extra_color{0.75f, 0.0f, 0.0f, 0.25f};
+  Rgba vacancy_color{0.0f, 0.25f, 0.6f, 0.25f};
+  std::array<double, 3> multipliers{1, 1, 1};  ///< positional, extra, vacancy
+
+  // [surface]
+  bool surface = true;
+  Rgb surface_color{0.85f, 0.85f, 0.88f};
+  double surface_opacity = 0.25;
+  double ambient = 0.3, diffuse = 0.6, specular = 0.3, shininess = 32;
+  bool smooth = true;                  ///< interpolated vertex normals, else face normals
+
+  // [light]
+  Vec3 light{-0.4, 0.6, 1.0};          ///< towards the light, camera frame (x right, y up, z back)
+
+  // [xray]
+  std::string xray_map = "linear";     ///< linear: L / max; beer-lambert: 1 - exp(-mu L)
+  double xray_mu = 0.02;               ///< 1/A
+  double xray_max = 0;                 ///< A; 0: the sample's bounding-box diagonal
+  Rgb xray_color{0.05f, 0.05f, 0.12f};
+
+  /// @throws InputError naming `source` and the key for unknown keys, wrong
+  /// types and out-of-range values. Keys not given keep these defaults.
+  static Scene from_toml(const std::string& text, const std::string& source);
+  static Scene from_file(const std::string& path);
+  std::string to_toml() const;
+  /// Range checks (sizes, opacities in [0, 1), known presets and modes).
+  /// @throws InputError naming `source` and the key.
+  void validate(const std::string& source) const;
+};
+
+/// Colour map presets, for help and errors.
+std::vector<std::string> colormap_presets();
+
+}  // namespace mvis

@@ -1,0 +1,947 @@
+#include "render/cpu_render.h"
+
+#include <fmt/format.h>
+#include <fmt/ranges.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <memory>
+
+#include "io/defects.h"
+#include "io/error.h"
+#include "io/mesh.h"
+#include "io/progress.h"
+#include "io/store.h"
+#include "render/legend.h"
+#include "render/transfer.h"
+#include "stream/lru_cache.h"
+
+namespace mvis {
+
+Camera scene_camera(const Scene& s, const Vec3& lo, const Vec3& hi) {
+  const double aspect = double(s.width) / double(s.height);
+  Camera c;
+  if (s.eye) {
+    c.eye = *s.eye;
+    c.target = *s.target;
+    c.up = *s.up;
+    c.fov_deg = s.fov;
+    c.orthographic = s.orthographic;
+    const double dist = norm(c.target - c.eye);
+    const double radius = 0.5 * norm(hi - lo);
+    c.ortho_height = 2 * radius / s.zoom * std::max(1.0, 1.0 / aspect);
+    c.near_plane = std::max(1e-6, (dist - radius) * 0.5);
+    c.far_plane = dist + 2 * radius;
+  } else {
+    c = Camera::preset(s.view);
+    c.fov_deg = s.fov;
+    c.orthographic = s.orthographic;
+    c.fit(lo, hi, aspect);
+    if (s.zoom != 1) {
+      if (c.orthographic)
+        c.ortho_height /= s.zoom;
+      else
+        c.eye = c.target + (1.0 / s.zoom) * (c.eye - c.target);
+    }
+    if (s.azimuth != 0 || s.elevation != 0) c.orbit(s.azimuth, s.elevation);
+  }
+  if (!c.orthographic) {
+    bool inside = true;
+    for (int k = 0; k < 3; ++k) inside = inside && c.eye[k] > lo[k] && c.eye[k] < hi[k];
+    if (inside)
+      throw InputError(fmt::format("the camera ({:.4g}, {:.4g}, {:.4g}) is inside the sample's bounds; move it out "
+                                   "(camera.eye, or a zoom below {:.3g})",
+                                   c.eye[0], c.eye[1], c.eye[2], s.zoom));
+  }
+  return c;
+}
+
+namespace {
+
+constexpr int kWork = 32;  ///< work tile edge, pixels
+constexpr float kOpaque = 0.995f;
+
+// ---------------------------------------------------------------- rays
+
+/// Pixel (x, y) (integer index; its centre is at +0.5) -> ray o + t d,
+/// both affine in x and y. For perspective d is not unit: t is view depth
+/// and |d| converts it to distance.
+struct Rays {
+  Vec3 o0, ox, oy, d0, dx, dy;
+  bool perspective = true;
+  Vec3 origin(double x, double y) const { return o0 + x * ox + y * oy; }
+  Vec3 dir(double x, double y) const { return d0 + x * dx + y * dy; }
+};
+
+Rays make_rays(const Camera& c, int w, int h) {
+  const Vec3 f = c.forward();
+  const Vec3 s = normalized(cross(f, c.up));
+  const Vec3 u = cross(s, f);
+  const double aspect = double(w) / double(h);
+  Rays r;
+  if (c.orthographic) {
+    const double th = c.ortho_height / 2, tw = th * aspect;
+    // o = eye + s tw (2 (x + .5) / w - 1) + u th (1 - 2 (y + .5) / h)
+    r.o0 = c.eye + (tw * (1.0 / w - 1)) * s + (th * (1 - 1.0 / h)) * u;
+    r.ox = (2 * tw / w) * s;
+    r.oy = (-2 * th / h) * u;
+    r.d0 = f;
+    r.dx = r.dy = Vec3{0, 0, 0};
+    r.perspective = false;
+  } else {
+    const double th = std::tan(c.fov_deg * 3.14159265358979323846 / 360), tw = th * aspect;
+    r.o0 = c.eye;
+    r.ox = r.oy = Vec3{0, 0, 0};
+    r.d0 = f + (tw * (1.0 / w - 1)) * s + (th * (1 - 1.0 / h)) * u;
+    r.dx = (2 * tw / w) * s;
+    r.dy = (-2 * th / h) * u;
+  }
+  return r;
+}
+
+/// World point -> continuous pixel coordinates (pixel centres at +0.5)
+/// and view depth; depth <= 0 behind the eye.
+struct Projector {
+  Vec3 eye, s, u, f;
+  double kx, ky, w, h;
+  bool ortho;
+  explicit Projector(const Camera& c, int width, int height) {
+    eye = c.eye;
+    f = c.forward();
+    s = normalized(cross(f, c.up));
+    u = cross(s, f);
+    w = width;
+    h = height;
+    ortho = c.orthographic;
+    const double th = ortho ? c.ortho_height / 2 : std::tan(c.fov_deg * 3.14159265358979323846 / 360);
+    ky = 1 / th;
+    kx = 1 / (th * w / h);
+  }
+  Vec3 operator()(const Vec3& p) const {
+    const Vec3 q = p - eye;
+    const double z = dot(q, f), xs = dot(q, s), ys = dot(q, u);
+    const double div = ortho ? 1.0 : z;
+    return {(xs * kx / div + 1) * 0.5 * w, (1 - ys * ky / div) * 0.5 * h, z};
+  }
+};
+
+/// Pixel index range covered by points with these projections (inclusive,
+/// clamped to the image); false when empty.
+struct PixelBox {
+  int x0, y0, x1, y1;
+};
+bool pixel_box(const Vec3* proj, int n, int width, int height, PixelBox& b) {
+  double xmin = 1e300, xmax = -1e300, ymin = 1e300, ymax = -1e300;
+  bool behind = false, front = false;
+  for (int i = 0; i < n; ++i) {
+    if (proj[i][2] <= 1e-9) {
+      behind = true;
+      continue;
+    }
+    front = true;
+    xmin = std::min(xmin, proj[i][0]);
+    xmax = std::max(xmax, proj[i][0]);
+    ymin = std::min(ymin, proj[i][1]);
+    ymax = std::max(ymax, proj[i][1]);
+  }
+  if (!front) return false;
+  if (behind) {  // straddles the eye plane: every pixel may see it
+    b = {0, 0, width - 1, height - 1};
+    return true;
+  }
+  b.x0 = std::max(0, int(std::ceil(xmin - 0.5)));
+  b.x1 = std::min(width - 1, int(std::floor(xmax - 0.5)));
+  b.y0 = std::max(0, int(std::ceil(ymin - 0.5)));
+  b.y1 = std::min(height - 1, int(std::floor(ymax - 0.5)));
+  return b.x0 <= b.x1 && b.y0 <= b.y1;
+}
+
+uint64_t mix64(uint64_t z) {
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+
+// ---------------------------------------------------------------- values
+
+/// What each vertex carries: an RGBA colour (the defect formula) or one
+/// scalar (a channel for the colour map).
+struct Channel {
+  enum Kind { DefectFormula, DefectColumn, StoreScalar, Species } kind = DefectFormula;
+  int column = 0;  ///< defect column or store scalar index
+  std::string name;
+};
+
+Channel resolve_channel(const Store& store, const Scene& s, bool have_defects) {
+  const std::string& path = store.path();
+  Channel c;
+  c.name = s.color_by;
+  const auto defect_names = defect_column_names();
+  if (s.color_by == "defects" || s.color_by.rfind("defect_", 0) == 0) {
+    if (!have_defects)
+      throw InputError(fmt::format("{}: no defect values to colour by; run 'mvis prep {} --crystal SPEC' (or "
+                                   "--defect-from COLUMNS), or set volume.color_by to a scalar",
+                                   path, path));
+    if (s.color_by == "defects") return c;
+    const auto it = std::find(defect_names.begin(), defect_names.end(), s.color_by);
+    if (it == defect_names.end())
+      throw InputError(fmt::format("volume.color_by: no defect channel '{}' (known: {})", s.color_by,
+                                   fmt::join(defect_names, ", ")));
+    c.kind = Channel::DefectColumn;
+    c.column = int(it - defect_names.begin());
+    return c;
+  }
+  if (s.color_by == "species") {
+    c.kind = Channel::Species;
+    return c;
+  }
+  const auto& names = store.meta().scalar_names;
+  const auto it = std::find(names.begin(), names.end(), s.color_by);
+  if (it == names.end())
+    throw InputError(fmt::format("volume.color_by: '{}' is neither 'defects', 'species', a defect channel nor a "
+                                 "scalar of {} (its scalars: {})",
+                                 s.color_by, path, names.empty() ? "none" : fmt::format("{}", fmt::join(names, ", "))));
+  c.kind = Channel::StoreScalar;
+  c.column = int(it - names.begin());
+  return c;
+}
+
+/// The vertex data of one brick's atoms (store rows [first, first + n)).
+struct BrickVerts {
+  uint64_t first = 0;
+  std::vector<Vec3> pos;
+  std::vector<int64_t> id;
+  std::vector<Rgba> value;  ///< RGBA (defect formula) or [0] = scalar
+  std::vector<std::array<float, 3>> normal;
+  static uint64_t bytes(const BrickVerts& v) { return v.pos.size() * (24 + 8 + 16 + 12) + 64; }
+};
+
+class VertexSource {
+ public:
+  VertexSource(const Store& store, const MeshReader& mesh, const Scene& scene, const Channel& ch, uint64_t budget)
+      : store_(store), mesh_(mesh), scene_(scene), ch_(ch), cache_(budget) {
+    for (const auto& b : store.bricks()) offsets_.push_back(b.offset);
+  }
+
+  std::shared_ptr<const BrickVerts> get(size_t brick) {
+    return cache_.get(brick, [&] { return load(brick); }, BrickVerts::bytes);
+  }
+  size_t brick_of(uint64_t row) const {
+    return size_t(std::upper_bound(offsets_.begin(), offsets_.end(), row) - offsets_.begin()) - 1;
+  }
+  uint64_t peak_bytes() const { return cache_.peak_bytes(); }
+
+  std::shared_ptr<const BrickVerts> load(size_t brick) const {
+    auto v = std::make_shared<BrickVerts>();
+    AtomBatch b;
+    store_.read_brick(brick, b, ch_.kind == Channel::StoreScalar);
+    const size_t n = b.size();
+    v->first = store_.bricks()[brick].offset;
+    v->pos.resize(n);
+    for (size_t i = 0; i < n; ++i) v->pos[i] = b.pos(i);
+    v->id = b.id;
+    v->value.resize(n);
+    if (ch_.kind == Channel::DefectFormula || ch_.kind == Channel::DefectColumn) {
+      std::vector<std::vector<double>> cols;
+      read_defect_rows(store_.path(), v->first, n, cols);
+      for (size_t i = 0; i < n; ++i) {
+        if (ch_.kind == Channel::DefectFormula)  // columns 4, 5, 6: positional, vacancy, extra (normalised)
+          v->value[i] = defect_color(scene_, float(cols[4][i]), float(cols[6][i]), float(cols[5][i]));
+        else
+          v->value[i] = {float(cols[size_t(ch_.column)][i]), 0, 0, 0};
+      }
+    } else if (ch_.kind == Channel::StoreScalar) {
+      for (size_t i = 0; i < n; ++i) v->value[i] = {float(b.scalars[size_t(ch_.column)][i]), 0, 0, 0};
+    } else {
+      for (size_t i = 0; i < n; ++i) v->value[i] = {float(b.species[i]), 0, 0, 0};
+    }
+    mesh_.vertex_normals(v->first, n, v->normal);
+    return v;
+  }
+
+ private:
+  const Store& store_;
+  const MeshReader& mesh_;
+  const Scene& scene_;
+  Channel ch_;
+  LruCache<size_t, BrickVerts> cache_;
+  std::vector<uint64_t> offsets_;
+};
+
+// ---------------------------------------------------------------- records
+
+/// A tet set up for the camera: barycentric coordinate i along the ray of
+/// pixel (x, y) is (A + Ax x + Ay y) + t (B + Bx x + By y).
+struct TetRec {
+  double A[4], Ax[4], Ay[4], B[4], Bx[4], By[4];
+  Rgba v[4];
+  uint64_t key;
+  PixelBox box;
+};
+
+/// A surface triangle (vertices in a canonical rotation that keeps its
+/// outward orientation).
+struct TriRec {
+  Vec3 p[3];
+  std::array<float, 3> n[3];  ///< vertex normals
+  Vec3 face;                  ///< unit face normal
+  uint64_t key;
+  PixelBox box;
+};
+
+bool setup_tet(const Vec3 (&p)[4], const Rays& r, TetRec& t) {
+  const Vec3 e1 = p[1] - p[0], e2 = p[2] - p[0], e3 = p[3] - p[0];
+  const double det = dot(e1, cross(e2, e3));
+  if (!(std::fabs(det) > 0)) return false;
+  // rows of the inverse of [e1 e2 e3]: the gradients of barycentrics 1..3
+  Vec3 m[4];
+  m[1] = (1 / det) * cross(e2, e3);
+  m[2] = (1 / det) * cross(e3, e1);
+  m[3] = (1 / det) * cross(e1, e2);
+  m[0] = -1.0 * (m[1] + m[2] + m[3]);
+  double k[4];
+  for (int i = 1; i < 4; ++i) k[i] = -dot(m[i], p[0]);
+  k[0] = 1 - k[1] - k[2] - k[3];
+  for (int i = 0; i < 4; ++i) {
+    t.A[i] = dot(m[i], r.o0) + k[i];
+    t.Ax[i] = dot(m[i], r.ox);
+    t.Ay[i] = dot(m[i], r.oy);
+    t.B[i] = dot(m[i], r.d0);
+    t.Bx[i] = dot(m[i], r.dx);
+    t.By[i] = dot(m[i], r.dy);
+  }
+  return true;
+}
+
+/// Ray-space 2-D edge test with a tie rule, so a ray through an edge or a
+/// vertex shared by consistently oriented triangles hits exactly one of
+/// them (XRAY counts surface crossings, so a double or missed hit would
+/// flip entry and exit). Woop, Benthin and Wald's watertight test, in
+/// double precision.
+bool hit_triangle(const TriRec& tr, const Vec3& o, const Vec3& d, double& t, double (&bary)[3]) {
+  int kz = 0;
+  for (int k = 1; k < 3; ++k)
+    if (std::fabs(d[k]) > std::fabs(d[kz])) kz = k;
+  int kx = (kz + 1) % 3, ky = (kx + 1) % 3;
+  if (d[kz] < 0) std::swap(kx, ky);
+  const double sx = d[kx] / d[kz], sy = d[ky] / d[kz], sz = 1 / d[kz];
+  double px[3], py[3], pz[3];
+  for (int i = 0; i < 3; ++i) {
+    const Vec3 a = tr.p[i] - o;
+    px[i] = a[kx] - sx * a[kz];
+    py[i] = a[ky] - sy * a[kz];
+    pz[i] = sz * a[kz];
+  }
+  // edge function e_i: the edge opposite vertex i, from vertex i+1 to i+2
+  double e[3];
+  for (int i = 0; i < 3; ++i) {
+    const int a = (i + 1) % 3, b = (i + 2) % 3;
+    e[i] = px[b] * py[a] - py[b] * px[a];
+  }
+  const bool neg = e[0] < 0 || e[1] < 0 || e[2] < 0, pos = e[0] > 0 || e[1] > 0 || e[2] > 0;
+  if (neg && pos) return false;
+  const double det = e[0] + e[1] + e[2];
+  if (det == 0) return false;
+  // ties: an edge through the ray counts for the triangle on one side only
+  // (top-left rule in ray space, oriented by the triangle's winding)
+  for (int i = 0; i < 3; ++i) {
+    if (e[i] != 0) continue;
+    const int a = (i + 1) % 3, b = (i + 2) % 3;
+    double ex = px[b] - px[a], ey = py[b] - py[a];
+    if (det < 0) {
+      ex = -ex;
+      ey = -ey;
+    }
+    if (!(ey > 0 || (ey == 0 && ex < 0))) return false;
+  }
+  const double tt = (e[0] * pz[0] + e[1] * pz[1] + e[2] * pz[2]) / det;
+  if (!(tt > 0)) return false;
+  t = tt;
+  for (int i = 0; i < 3; ++i) bary[i] = e[i] / det;
+  return true;
+}
+
+// ---------------------------------------------------------------- fragments
+
+struct Frag {
+  float t0, t1;    ///< view depth (ray parameter) of entry and exit; t1 = t0 for a surface hit
+  uint8_t kind;    ///< 0 surface, 1 volume (surface first at equal depth)
+  uint16_t pixel;  ///< index inside the work tile
+  uint64_t key;
+  Rgba v0, v1;     ///< values at entry and exit; a surface hit's shaded colour in v0
+};
+
+bool frag_less(const Frag& a, const Frag& b) {
+  if (a.t0 != b.t0) return a.t0 < b.t0;
+  if (a.kind != b.kind) return a.kind < b.kind;
+  if (a.key != b.key) return a.key < b.key;
+  return a.t1 < b.t1;
+}
+
+/// Emission-absorption over a segment of geometric length len along which
+/// colour and opacity per A vary linearly from c0 to c1. Split into pieces
+/// that each absorb little; in each, the extinction at its midpoint (exact
+/// for the integral of a linear extinction) and the closed-form integral
+/// of a linear colour under constant extinction.
+void integrate(const Rgba& c0, const Rgba& c1, double len, double density, double (&acc)[3], double& trans) {
+  if (!(len > 0)) return;
+  const double tau_max = extinction(std::max(c0[3], c1[3]), density);
+  const int pieces = std::clamp(int(std::ceil(tau_max * len / 0.1)), 1, 256);
+  const double l = len / pieces;
+  for (int p = 0; p < pieces && trans > 1 - kOpaque; ++p) {
+    const double fa = double(p) / pieces, fb = double(p + 1) / pieces, fm = 0.5 * (fa + fb);
+    const double tau = extinction(c0[3] + fm * (c1[3] - c0[3]), density);
+    const double x = tau * l;
+    const double e = std::exp(-x);
+    const double alpha = -std::expm1(-x);
+    // weight of the colour's slope: (1 - e) / x - e, ~ x / 2 for small x
+    const double g = x < 1e-6 ? 0.5 * x : alpha / x - e;
+    for (int k = 0; k < 3; ++k) {
+      const double ca = c0[k] + fa * (c1[k] - c0[k]), cb = c0[k] + fb * (c1[k] - c0[k]);
+      acc[k] += trans * (ca * alpha + (cb - ca) * g);
+    }
+    trans *= e;
+  }
+}
+
+struct Shading {
+  Vec3 light;  ///< unit, world, towards the light
+  Rgb color;
+  double opacity, ambient, diffuse, specular, shininess;
+  bool smooth;
+};
+
+Rgba shade(const Shading& sh, const TriRec& tr, const double (&bary)[3], const Vec3& d) {
+  Vec3 n = tr.face;
+  if (sh.smooth) {
+    Vec3 s{0, 0, 0};
+    for (int i = 0; i < 3; ++i) s = s + bary[i] * Vec3{tr.n[i][0], tr.n[i][1], tr.n[i][2]};
+    if (norm(s) > 0) n = normalized(s);
+  }
+  const Vec3 v = -1.0 * normalized(d);
+  if (dot(n, v) < 0) n = -1.0 * n;  // two-sided: the side facing the eye
+  const double ndl = std::max(0.0, dot(n, sh.light));
+  const Vec3 refl = 2 * dot(n, sh.light) * n - sh.light;
+  const double spec = ndl > 0 ? std::pow(std::max(0.0, dot(refl, v)), sh.shininess) : 0;
+  Rgba c;
+  for (int k = 0; k < 3; ++k)
+    c[size_t(k)] = float(std::min(1.0, sh.color[size_t(k)] * (sh.ambient + sh.diffuse * ndl) + sh.specular * spec));
+  c[3] = float(sh.opacity);
+  return c;
+}
+
+// ---------------------------------------------------------------- the renderer
+
+struct BrickView {
+  size_t brick;
+  PixelBox box;
+  double depth;  ///< nearest view depth, for visibility order
+  uint64_t tets, tris;
+};
+
+class Renderer {
+ public:
+  Renderer(const Store& store, const Scene& scene, uint64_t mem)
+      : store_(store), scene_(scene), mesh_(store.path()), mem_(mem) {}
+
+  RenderReport run(const RowSink& sink);
+
+ private:
+  void prepare();
+  LegendSpec legend_spec() const;
+  void setup_band(int y0, int y1);
+  void render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, std::vector<Frag>& frags,
+                   std::vector<Frag>& sorted, std::vector<uint32_t>& counts, uint64_t& nfrags) const;
+  void composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, double (&acc)[3],
+                        double& trans) const;
+
+  const Store& store_;
+  const Scene& scene_;
+  MeshReader mesh_;
+  uint64_t mem_;
+  bool xray_ = false, colormap_ = false;
+  Channel channel_;
+  std::unique_ptr<VertexSource> verts_;
+  std::unique_ptr<ColorMap> cmap_;
+  Camera cam_;
+  Rays rays_;
+  std::unique_ptr<Projector> proj_;
+  Shading shading_{};
+  double xray_max_ = 0;
+  std::vector<BrickView> bricks_;
+  // the band being made
+  std::vector<TetRec> tets_;
+  std::vector<TriRec> tris_;
+  std::vector<std::vector<uint32_t>> tile_tets_, tile_tris_;  ///< per work tile column of the band
+  int tiles_x_ = 0;
+  RenderReport report_;
+};
+
+void Renderer::prepare() {
+  const StoreMeta& m = store_.meta();
+  xray_ = scene_.mode == "xray";
+  if (m.atoms == 0) throw InputError(fmt::format("{}: the store has no atoms", store_.path()));
+  DefectInfo di;
+  const bool have_defects = read_defect_info(store_.path(), di);
+  if (!xray_) {
+    channel_ = resolve_channel(store_, scene_, have_defects);
+    colormap_ = channel_.kind != Channel::DefectFormula;
+  } else {
+    channel_.kind = Channel::Species;  // unused values; cheapest to load
+    channel_.name = "path length";
+  }
+  verts_ = std::make_unique<VertexSource>(store_, mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20));
+  report_.channel = xray_ ? "path length (A)" : (colormap_ ? channel_.name : "defects (positional, extra, vacancy)");
+  if (colormap_) {
+    double lo = 0, hi = 1;
+    if (scene_.range_lo) {
+      lo = *scene_.range_lo;
+      hi = *scene_.range_hi;
+    } else if (scene_.colormap_entries.empty()) {
+      lo = std::numeric_limits<double>::infinity();
+      hi = -lo;
+      for (size_t b = 0; b < store_.bricks().size(); ++b) {
+        const auto v = verts_->get(b);
+        for (const auto& x : v->value) {
+          lo = std::min(lo, double(x[0]));
+          hi = std::max(hi, double(x[0]));
+        }
+      }
+      if (!(hi > lo)) hi = lo + 1;
+    }
+    cmap_ = std::make_unique<ColorMap>(ColorMap::from_scene(scene_, lo, hi));
+    report_.range_lo = cmap_->lo();
+    report_.range_hi = cmap_->hi();
+  }
+  cam_ = scene_camera(scene_, m.bounds_lo, m.bounds_hi);
+  rays_ = make_rays(cam_, scene_.width, scene_.height);
+  proj_ = std::make_unique<Projector>(cam_, scene_.width, scene_.height);
+  const Vec3 f = cam_.forward(), s = normalized(cross(f, cam_.up)), u = cross(s, f);
+  shading_.light = normalized(scene_.light[0] * s + scene_.light[1] * u - scene_.light[2] * f);
+  shading_.color = scene_.surface_color;
+  shading_.opacity = scene_.surface_opacity;
+  shading_.ambient = scene_.ambient;
+  shading_.diffuse = scene_.diffuse;
+  shading_.specular = scene_.specular;
+  shading_.shininess = scene_.shininess;
+  shading_.smooth = scene_.smooth;
+  xray_max_ = scene_.xray_max > 0 ? scene_.xray_max : norm(m.bounds_hi - m.bounds_lo);
+
+  // Each brick's screen footprint: its region grown by the mesh halo (a
+  // brick's tets and triangles use atoms within the halo of it), cut to
+  // the atoms' bounds.
+  const double halo = mesh_.info().halo > 0 ? mesh_.info().halo : norm(m.bounds_hi - m.bounds_lo);
+  const auto& toff = mesh_.tet_brick_count();
+  const auto& soff = mesh_.triangle_brick_count();
+  bool any = false;
+  for (size_t b = 0; b < store_.bricks().size(); ++b) {
+    const BrickInfo& bi = store_.bricks()[b];
+    if (bi.count == 0) continue;
+    Vec3 lo, hi;
+    for (int k = 0; k < 3; ++k) {
+      lo[k] = std::max(m.bounds_lo[k], std::min(bi.atom_lo[k], bi.lo[k]) - halo);
+      hi[k] = std::min(m.bounds_hi[k], std::max(bi.atom_hi[k], bi.hi[k]) + halo);
+    }
+    Vec3 corners[8];
+    double depth = std::numeric_limits<double>::infinity();
+    for (int c = 0; c < 8; ++c) {
+      corners[c] = (*proj_)({c & 1 ? hi[0] : lo[0], c & 2 ? hi[1] : lo[1], c & 4 ? hi[2] : lo[2]});
+      depth = std::min(depth, corners[c][2]);
+    }
+    BrickView v{b, {}, depth, b < toff.size() ? toff[b] : 0, b < soff.size() ? soff[b] : 0};
+    if (!pixel_box(corners, 8, scene_.width, scene_.height, v.box)) continue;
+    any = true;
+    bricks_.push_back(v);
+  }
+  if (!any)
+    throw InputError(fmt::format("{}: the sample is outside the view (camera {}); check camera.eye/target or the "
+                                 "zoom",
+                                 store_.path(), scene_.eye ? "as given" : scene_.view));
+  // visibility order: nearest first (the per-pixel sort makes the image
+  // independent of it; it keeps the vertex cache on the near bricks)
+  std::stable_sort(bricks_.begin(), bricks_.end(),
+                   [](const BrickView& a, const BrickView& b) { return a.depth < b.depth; });
+}
+
+std::string short_number(double v) {
+  const double a = std::fabs(v);
+  if (v == 0) return "0";
+  return (a >= 1e4 || a < 1e-2) ? fmt::format("{:.3g}", v) : fmt::format("{:.4g}", v);
+}
+
+LegendSpec Renderer::legend_spec() const {
+  LegendSpec l;
+  if (xray_) {
+    l.bar = {scene_.background, scene_.xray_color};
+    l.lo_label = "0 A";
+    if (scene_.xray_map == "linear") {
+      l.title = "XRAY: path length through the sample";
+      l.hi_label = short_number(xray_max_) + " A";
+    } else {
+      l.title = fmt::format("XRAY: 1 - exp(-{} L)", short_number(scene_.xray_mu));
+      l.hi_label = short_number(std::log(100.0) / scene_.xray_mu) + " A (99%)";
+    }
+    return l;
+  }
+  if (colormap_) {
+    l.title = channel_.name;
+    for (int i = 0; i < 32; ++i) {
+      const Rgba c = cmap_->at(cmap_->lo() + (cmap_->hi() - cmap_->lo()) * i / 31.0);
+      l.bar.push_back({c[0], c[1], c[2]});
+    }
+    l.lo_label = short_number(cmap_->lo());
+    l.hi_label = short_number(cmap_->hi());
+    return l;
+  }
+  l.title = "defects";
+  // the formula's colour for an atom with one channel at 1
+  auto at = [&](float positional, float extra, float vacancy) {
+    const Rgba d = defect_color(scene_, positional, extra, vacancy);
+    return Rgb{d[0], d[1], d[2]};
+  };
+  l.swatches = {{"perfect crystal", at(0, 0, 0)},
+                {"positional", at(1, 0, 0)},
+                {"extra atom", at(0, 1, 0)},
+                {"vacancy", at(0, 0, 1)}};
+  return l;
+}
+
+void Renderer::setup_band(int y0, int y1) {
+  tets_.clear();
+  tris_.clear();
+  tiles_x_ = (scene_.width + kWork - 1) / kWork;
+  const int tiles_y = (y1 - y0 + kWork - 1) / kWork;
+  tile_tets_.assign(size_t(tiles_x_ * tiles_y), {});
+  tile_tris_.assign(size_t(tiles_x_ * tiles_y), {});
+  std::vector<std::array<int64_t, 4>> tet_rows;
+  std::vector<std::array<int64_t, 3>> tri_rows;
+  for (const BrickView& bv : bricks_) {
+    if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
+    const size_t b = bv.brick;
+    // every brick whose atoms these tets use, held while they are set up
+    std::vector<std::shared_ptr<const BrickVerts>> held;
+    std::vector<size_t> held_index;  // brick -> index in held
+    auto vertex = [&](int64_t row, const BrickVerts*& bvp, size_t& i) {
+      const size_t k = verts_->brick_of(uint64_t(row));
+      bvp = held[held_index[k]].get();
+      i = size_t(uint64_t(row) - bvp->first);
+    };
+    auto hold = [&](const auto& rows_list) {
+      held.clear();
+      held_index.assign(store_.bricks().size(), SIZE_MAX);
+      for (const auto& rows : rows_list)
+        for (int64_t r : rows) {
+          const size_t k = verts_->brick_of(uint64_t(r));
+          if (held_index[k] == SIZE_MAX) {
+            held_index[k] = held.size();
+            held.push_back(nullptr);
+          }
+        }
+      // load in brick order (deterministic I/O), in parallel
+      std::vector<size_t> need;
+      for (size_t k = 0; k < held_index.size(); ++k)
+        if (held_index[k] != SIZE_MAX) need.push_back(k);
+      tbb::parallel_for(size_t(0), need.size(), [&](size_t j) { held[held_index[need[j]]] = verts_->get(need[j]); });
+    };
+    const int band_tiles_y = tiles_y;
+    auto bin = [&](const PixelBox& box, uint32_t index, std::vector<std::vector<uint32_t>>& bins) {
+      const int cy0 = std::max(box.y0, y0), cy1 = std::min(box.y1, y1 - 1);
+      if (cy0 > cy1) return;
+      for (int ty = (cy0 - y0) / kWork; ty <= (cy1 - y0) / kWork && ty < band_tiles_y; ++ty)
+        for (int tx = box.x0 / kWork; tx <= box.x1 / kWork; ++tx) bins[size_t(ty * tiles_x_ + tx)].push_back(index);
+    };
+
+    if (!xray_ && bv.tets) {
+      constexpr uint64_t kChunk = 1 << 18;
+      for (uint64_t at = 0; at < bv.tets; at += kChunk) {
+        const uint64_t n = std::min(kChunk, bv.tets - at);
+        mesh_.tets(mesh_.tet_brick_offset()[b] + at, n, tet_rows);
+        hold(tet_rows);
+        std::vector<TetRec> recs(n);
+        std::vector<uint8_t> ok(n, 0);
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+          for (size_t i = rg.begin(); i != rg.end(); ++i) {
+            // canonical vertex order: by atom id
+            std::array<std::pair<int64_t, int64_t>, 4> v;  // (id, row)
+            std::array<const BrickVerts*, 4> src;
+            std::array<size_t, 4> idx;
+            for (int k = 0; k < 4; ++k) {
+              vertex(tet_rows[i][size_t(k)], src[size_t(k)], idx[size_t(k)]);
+              v[size_t(k)] = {src[size_t(k)]->id[idx[size_t(k)]], k};
+            }
+            std::sort(v.begin(), v.end());
+            Vec3 p[4];
+            Vec3 pr[4];
+            TetRec& t = recs[i];
+            uint64_t key = 0x9e3779b97f4a7c15ULL;
+            for (int k = 0; k < 4; ++k) {
+              const size_t o = size_t(v[size_t(k)].second);
+              p[k] = src[o]->pos[idx[o]];
+              t.v[k] = src[o]->value[idx[o]];
+              pr[k] = (*proj_)(p[k]);
+              key = mix64(key ^ uint64_t(v[size_t(k)].first));
+            }
+            t.key = key;
+            if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
+            if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+            if (!setup_tet(p, rays_, t)) continue;
+            ok[i] = 1;
+          }
+        });
+        for (size_t i = 0; i < n; ++i)
+          if (ok[i]) {
+            bin(recs[i].box, uint32_t(tets_.size()), tile_tets_);
+            tets_.push_back(recs[i]);
+          }
+      }
+    }
+    if ((xray_ || scene_.surface) && bv.tris) {
+      mesh_.triangles(mesh_.triangle_brick_offset()[b], bv.tris, tri_rows);
+      hold(tri_rows);
+      std::vector<TriRec> recs(bv.tris);
+      std::vector<uint8_t> ok(bv.tris, 0);
+      tbb::parallel_for(tbb::blocked_range<size_t>(0, bv.tris, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+        for (size_t i = rg.begin(); i != rg.end(); ++i) {
+          std::array<const BrickVerts*, 3> src;
+          std::array<size_t, 3> idx;
+          std::array<int64_t, 3> ids;
+          for (int k = 0; k < 3; ++k) {
+            vertex(tri_rows[i][size_t(k)], src[size_t(k)], idx[size_t(k)]);
+            ids[size_t(k)] = src[size_t(k)]->id[idx[size_t(k)]];
+          }
+          // rotate (keeping the winding) so the lowest id comes first
+          const int first = int(std::min_element(ids.begin(), ids.end()) - ids.begin());
+          TriRec& t = recs[i];
+          Vec3 pr[3];
+          uint64_t key = 0x632be59bd9b4e019ULL;
+          for (int k = 0; k < 3; ++k) {
+            const size_t o = size_t((first + k) % 3);
+            t.p[k] = src[o]->pos[idx[o]];
+            t.n[k] = src[o]->normal[idx[o]];
+            pr[k] = (*proj_)(t.p[k]);
+            key = mix64(key ^ uint64_t(ids[o]));
+          }
+          t.key = key;
+          const Vec3 fn = cross(t.p[1] - t.p[0], t.p[2] - t.p[0]);
+          if (!(norm(fn) > 0)) continue;
+          t.face = normalized(fn);
+          if (!pixel_box(pr, 3, scene_.width, scene_.height, t.box)) continue;
+          // a triangle seen edge-on covers no pixel centre but may still be
+          // crossed at one: widen its box by a pixel
+          t.box.x0 = std::max(0, t.box.x0 - 1);
+          t.box.y0 = std::max(0, t.box.y0 - 1);
+          t.box.x1 = std::min(scene_.width - 1, t.box.x1 + 1);
+          t.box.y1 = std::min(scene_.height - 1, t.box.y1 + 1);
+          if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+          ok[i] = 1;
+        }
+      });
+      for (size_t i = 0; i < bv.tris; ++i)
+        if (ok[i]) {
+          bin(recs[i].box, uint32_t(tris_.size()), tile_tris_);
+          tris_.push_back(recs[i]);
+        }
+    }
+  }
+  report_.tets += tets_.size();
+  report_.triangles += tris_.size();
+}
+
+void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, double (&acc)[3],
+                                double& trans) const {
+  std::vector<double> cuts;
+  for (size_t i = a; i < b && trans > 1 - kOpaque; ++i) {
+    const Frag& g = f[i];
+    if (g.kind == 0) {  // a surface hit
+      const double al = g.v0[3];
+      for (int k = 0; k < 3; ++k) acc[k] += trans * al * g.v0[size_t(k)];
+      trans *= 1 - al;
+      continue;
+    }
+    const double len = double(g.t1 - g.t0) * scale;
+    if (!colormap_) {
+      integrate(g.v0, g.v1, len, scene_.density, acc, trans);
+      continue;
+    }
+    // colour map: split where the map's slope changes, so colour and
+    // opacity are linear along each piece
+    const double s0 = g.v0[0], s1 = g.v1[0];
+    cmap_->breakpoints(s0, s1, cuts);
+    double from = 0;
+    Rgba ca = cmap_->at(s0);
+    for (size_t c = 0; c <= cuts.size(); ++c) {
+      const double to = c < cuts.size() ? (cuts[c] - s0) / (s1 - s0) : 1.0;
+      const Rgba cb = c < cuts.size() ? cmap_->at(cuts[c]) : cmap_->at(s1);
+      integrate(ca, cb, len * (to - from), scene_.density, acc, trans);
+      from = to;
+      ca = cb;
+    }
+  }
+}
+
+void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, std::vector<Frag>& frags,
+                           std::vector<Frag>& sorted, std::vector<uint32_t>& counts, uint64_t& nfrags) const {
+  const int ty = (y0 - band_y0) / kWork;
+  const int x0 = tx * kWork, x1 = std::min(scene_.width, x0 + kWork);
+  const int w = x1 - x0, h = y1 - y0;
+  frags.clear();
+  const size_t bin = size_t(ty * tiles_x_ + tx);
+  for (uint32_t ti : tile_tets_[bin]) {
+    const TetRec& t = tets_[ti];
+    const int px0 = std::max(x0, t.box.x0), px1 = std::min(x1 - 1, t.box.x1);
+    const int py0 = std::max(y0, t.box.y0), py1 = std::min(y1 - 1, t.box.y1);
+    for (int y = py0; y <= py1; ++y)
+      for (int x = px0; x <= px1; ++x) {
+        double lo = 0, hi = std::numeric_limits<double>::infinity();
+        double a[4], bb[4];
+        bool miss = false;
+        for (int i = 0; i < 4 && !miss; ++i) {
+          a[i] = t.A[i] + t.Ax[i] * x + t.Ay[i] * y;
+          bb[i] = t.B[i] + t.Bx[i] * x + t.By[i] * y;
+          if (bb[i] > 0)
+            lo = std::max(lo, -a[i] / bb[i]);
+          else if (bb[i] < 0)
+            hi = std::min(hi, -a[i] / bb[i]);
+          else if (a[i] < 0)
+            miss = true;
+        }
+        if (miss || !(lo < hi)) continue;
+        Frag f;
+        f.t0 = float(lo);
+        f.t1 = float(hi);
+        f.kind = 1;
+        f.pixel = uint16_t((y - y0) * kWork + (x - x0));
+        f.key = t.key;
+        f.v0 = f.v1 = Rgba{0, 0, 0, 0};
+        for (int i = 0; i < 4; ++i) {
+          const double l0 = std::max(0.0, a[i] + lo * bb[i]), l1 = std::max(0.0, a[i] + hi * bb[i]);
+          for (int k = 0; k < 4; ++k) {
+            f.v0[size_t(k)] += float(l0 * t.v[i][size_t(k)]);
+            f.v1[size_t(k)] += float(l1 * t.v[i][size_t(k)]);
+          }
+        }
+        frags.push_back(f);
+      }
+  }
+  for (uint32_t ti : tile_tris_[bin]) {
+    const TriRec& tr = tris_[ti];
+    const int px0 = std::max(x0, tr.box.x0), px1 = std::min(x1 - 1, tr.box.x1);
+    const int py0 = std::max(y0, tr.box.y0), py1 = std::min(y1 - 1, tr.box.y1);
+    for (int y = py0; y <= py1; ++y)
+      for (int x = px0; x <= px1; ++x) {
+        const Vec3 o = rays_.origin(x, y), d = rays_.dir(x, y);
+        double t, bary[3];
+        if (!hit_triangle(tr, o, d, t, bary)) continue;
+        Frag f;
+        f.t0 = f.t1 = float(t);
+        f.kind = 0;
+        f.pixel = uint16_t((y - y0) * kWork + (x - x0));
+        f.key = tr.key;
+        f.v0 = xray_ ? Rgba{0, 0, 0, 0} : shade(shading_, tr, bary, d);
+        f.v1 = f.v0;
+        frags.push_back(f);
+      }
+  }
+  nfrags += frags.size();
+  // counting sort by pixel, then each pixel's fragments by depth
+  counts.assign(size_t(kWork * kWork) + 1, 0);
+  for (const Frag& f : frags) ++counts[size_t(f.pixel) + 1];
+  for (size_t i = 1; i < counts.size(); ++i) counts[i] += counts[i - 1];
+  sorted.resize(frags.size());
+  {
+    std::vector<uint32_t> at(counts.begin(), counts.end() - 1);
+    for (const Frag& f : frags) sorted[at[f.pixel]++] = f;
+  }
+  const Rgb& bg = scene_.background;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const size_t p = size_t(y * kWork + x);
+      const size_t a = counts[p], b = counts[p + 1];
+      std::sort(sorted.begin() + long(a), sorted.begin() + long(b), frag_less);
+      const Vec3 d = rays_.dir(x0 + x, y0 + y);
+      const double scale = rays_.perspective ? norm(d) : 1.0;
+      double rgb[3];
+      if (xray_) {
+        double len = 0;
+        for (size_t i = a; i + 1 < b; i += 2) len += double(sorted[i + 1].t0 - sorted[i].t0) * scale;
+        const double in = scene_.xray_map == "linear" ? std::min(1.0, len / xray_max_) : -std::expm1(-scene_.xray_mu * len);
+        for (int k = 0; k < 3; ++k) rgb[k] = bg[size_t(k)] * (1 - in) + scene_.xray_color[size_t(k)] * in;
+      } else {
+        double acc[3] = {0, 0, 0}, trans = 1;
+        composite_volume(sorted, a, b, scale, acc, trans);
+        for (int k = 0; k < 3; ++k) rgb[k] = acc[k] + trans * bg[size_t(k)];
+      }
+      uint8_t* out = &band[(size_t(y0 - band_y0 + y) * size_t(scene_.width) + size_t(x0 + x)) * 4];
+      for (int k = 0; k < 3; ++k) out[k] = uint8_t(std::lround(std::clamp(rgb[k], 0.0, 1.0) * 255));
+      out[3] = 255;
+    }
+}
+
+RenderReport Renderer::run(const RowSink& sink) {
+  const auto start = std::chrono::steady_clock::now();
+  prepare();
+  const int W = scene_.width, H = scene_.height;
+  // band height: the scene's tile, rounded to work tiles, and lowered
+  // until the estimated setup of the band's tets fits half the budget
+  int band_h = std::max(kWork, scene_.tile / kWork * kWork);
+  auto estimate = [&](int y0, int y1) {
+    double bytes = 0;
+    for (const BrickView& b : bricks_) {
+      const int o0 = std::max(y0, b.box.y0), o1 = std::min(y1 - 1, b.box.y1);
+      if (o0 > o1) continue;
+      const double share = double(o1 - o0 + 1) / double(b.box.y1 - b.box.y0 + 1);
+      bytes += share * (double(b.tets) * sizeof(TetRec) * (xray_ ? 0 : 1) + double(b.tris) * sizeof(TriRec));
+    }
+    return bytes;
+  };
+  RgbaImage legend;
+  const int lscale = std::max(1, H / 1200), lpos = 12 * lscale;
+  if (scene_.legend) legend = legend_image(legend_spec(), lscale);
+  std::vector<uint8_t> band;
+  Progress prog("render " + scene_.mode, uint64_t(H), "rows");
+  for (int y = 0; y < H;) {
+    int h = std::min(band_h, H - y);
+    while (h > kWork && estimate(y, y + h) > double(mem_) / 2) h = std::max(kWork, h / 2 / kWork * kWork);
+    setup_band(y, y + h);
+    ++report_.bands;
+    band.assign(size_t(W) * size_t(h) * 4, 0);
+    const int tiles_y = (h + kWork - 1) / kWork;
+    struct Scratch {
+      std::vector<Frag> frags, sorted;
+      std::vector<uint32_t> counts;
+      uint64_t n = 0;
+    };
+    std::vector<uint64_t> tile_frags(size_t(tiles_x_ * tiles_y), 0);
+    tbb::parallel_for(size_t(0), size_t(tiles_x_ * tiles_y), [&](size_t i) {
+      thread_local Scratch s;
+      s.n = 0;
+      const int tx = int(i) % tiles_x_, ty = int(i) / tiles_x_;
+      const int ty0 = y + ty * kWork, ty1 = std::min(y + h, ty0 + kWork);
+      render_tile(tx, ty0, ty1, band, y, s.frags, s.sorted, s.counts, s.n);
+      tile_frags[i] = s.n;
+    });
+    for (uint64_t n : tile_frags) report_.fragments += n;
+    if (scene_.legend) blend_legend(legend, lpos, lpos, band.data(), W, y, h);
+    sink(band.data(), h);
+    y += h;
+    prog.update(uint64_t(y));
+  }
+  prog.finish();
+  report_.peak_cache_bytes = verts_->peak_bytes();
+  report_.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return report_;
+}
+
+}  // namespace
+
+RenderReport render_cpu(const Store& store, const Scene& scene, const RowSink& sink, uint64_t mem) {
+  scene.validate("scene");
+  Renderer r(store, scene, mem);
+  return r.run(sink);
+}
+
+}  // namespace mvis

@@ -1,0 +1,40 @@
+/// @file transfer.h
+/// @brief Transfer functions: the paper's defect colour formula (per
+/// vertex, over the normalised defect channels) and scalar colour maps
+/// (value -> RGB + opacity per A, linear between entries, clamped at the ends).
+#pragma once
+
+#include <array>
+#include <string>
+#include <vector>
+
+#include "io/scene.h"
+
+namespace mvis {
+
+class ColorMap {
+ public:
+  /// The scene's user entries, or its preset spread over [lo, hi].
+  /// @throws UsageError for an unknown preset.
+  static ColorMap from_scene(const Scene& s, double lo, double hi);
+  /// RGB and opacity per A at value v (clamped to the first/last entry).
+  Rgba at(double v) const;
+  /// Entry values strictly between a and b (either order), in the order
+  /// met going from a to b: where the map's slope changes.
+  void breakpoints(double a, double b, std::vector<double>& out) const;
+  double lo() const { return e_.front()[0]; }
+  double hi() const { return e_.back()[0]; }
+  const std::vector<std::array<double, 5>>& entries() const { return e_; }
+
+ private:
+  std::vector<std::array<double, 5>> e_;  ///< value, r, g, b, opacity per A; values increasing
+};
+
+/// The paper's formula: base + positional * P * m_P + extra * E * m_E +
+/// vacancy * V * m_V, each component clamped to [0, 1] (opacity below 1).
+Rgba defect_color(const Scene& s, float positional, float extra, float vacancy);
+
+/// Extinction coefficient (1/A) of an opacity per A, scaled by density.
+double extinction(double opacity_per_a, double density);
+
+}  // namespace mvis

@@ -1,0 +1,82 @@
+/// @file lru_cache.h
+/// @brief A thread-safe least-recently-used cache of shared, immutable
+/// values under a byte budget (brick atoms, render vertex data). A value
+/// larger than the budget is still returned to its caller, just not kept;
+/// the shared pointer keeps an evicted value alive for whoever holds it.
+#pragma once
+
+#include <algorithm>
+#include <cstdint>
+#include <list>
+#include <memory>
+#include <mutex>
+#include <unordered_map>
+
+namespace mvis {
+
+template <class Key, class T>
+class LruCache {
+ public:
+  explicit LruCache(uint64_t budget) : budget_(budget) {}
+
+  /// The value for `key`; on a miss `load()` makes it (outside the lock:
+  /// two threads missing the same key both load, the first insert wins)
+  /// and `size(value)` gives its bytes.
+  template <class Load, class Size>
+  std::shared_ptr<const T> get(const Key& key, Load&& load, Size&& size) {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      auto it = map_.find(key);
+      if (it != map_.end()) {
+        lru_.splice(lru_.begin(), lru_, it->second.pos);
+        return it->second.value;
+      }
+    }
+    std::shared_ptr<const T> data = load();
+    const uint64_t sz = size(*data);
+    std::lock_guard<std::mutex> lock(mu_);
+    ++loads_;
+    auto it = map_.find(key);
+    if (it != map_.end()) return it->second.value;
+    if (sz > budget_) return data;
+    while (bytes_ + sz > budget_ && !lru_.empty()) {
+      const Key victim = lru_.back();
+      lru_.pop_back();
+      bytes_ -= map_[victim].bytes;
+      map_.erase(victim);
+    }
+    lru_.push_front(key);
+    map_[key] = Entry{data, lru_.begin(), sz};
+    bytes_ += sz;
+    peak_ = std::max(peak_, bytes_);
+    return data;
+  }
+
+  uint64_t budget() const { return budget_; }
+  uint64_t bytes() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return bytes_;
+  }
+  uint64_t loads() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return loads_;
+  }
+  uint64_t peak_bytes() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return peak_;
+  }
+
+ private:
+  struct Entry {
+    std::shared_ptr<const T> value;
+    typename std::list<Key>::iterator pos;
+    uint64_t bytes = 0;
+  };
+  uint64_t budget_;
+  mutable std::mutex mu_;
+  std::list<Key> lru_;  ///< front = most recent
+  std::unordered_map<Key, Entry> map_;
+  uint64_t bytes_ = 0, peak_ = 0, loads_ = 0;
+};
+
+}  // namespace mvis

@@ -1,0 +1,456 @@
+// The CPU renderer (volume+surface cell projection, XRAY) against closed
+// forms and an independent dense ray marcher, and its invariance to the
+// brick layout, the band height and the thread count.
+#include <gtest/gtest.h>
+#include <tbb/global_control.h>
+
+#include <cmath>
+#include <map>
+#include <random>
+
+#include "io/defects.h"
+#include "io/mesh.h"
+#include "io/png.h"
+#include "io/scene.h"
+#include "io/store.h"
+#include "render/cpu_render.h"
+#include "render/transfer.h"
+#include "tests/test_util.h"
+
+namespace mvis {
+namespace {
+
+using test::run_mvis;
+using test::TempDir;
+
+/// Writes a LAMMPS dump of these atoms (one species, scalar q) and makes a
+/// store with its convex hull (--alpha none) as the mesh.
+std::string hull_store(const TempDir& d, const std::string& name, const std::vector<Vec3>& atoms, double q = 1,
+                       int brick_atoms = 100000) {
+  Vec3 lo{1e300, 1e300, 1e300}, hi{-1e300, -1e300, -1e300};
+  for (const auto& p : atoms)
+    for (int k = 0; k < 3; ++k) {
+      lo[k] = std::min(lo[k], p[k]);
+      hi[k] = std::max(hi[k], p[k]);
+    }
+  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS ff ff ff\n", atoms.size());
+  for (int k = 0; k < 3; ++k) s += fmt::format("{} {}\n", lo[k] - 1, hi[k] + 1);
+  s += "ITEM: ATOMS id type x y z q\n";
+  for (size_t i = 0; i < atoms.size(); ++i)
+    s += fmt::format("{} 1 {} {} {} {}\n", i + 1, atoms[i][0], atoms[i][1], atoms[i][2], q);
+  test::write_file(d.file(name + ".dump"), s);
+  const std::string store = d.file(name + ".h5");
+  auto imp = run_mvis(fmt::format("import {} -o {} --brick-atoms {} --force", d.file(name + ".dump"), store, brick_atoms));
+  EXPECT_EQ(imp.code, 0) << imp.err;
+  auto prep = run_mvis(fmt::format("prep {} --alpha none", store));
+  EXPECT_EQ(prep.code, 0) << prep.err;
+  return store;
+}
+
+RgbaImage render(const std::string& store_path, const Scene& s, uint64_t mem = 1ull << 30) {
+  auto store = Store::open(store_path);
+  RgbaImage img;
+  img.width = s.width;
+  img.height = s.height;
+  render_cpu(*store, s, [&](const uint8_t* rgba, int rows) { img.rgba.insert(img.rgba.end(), rgba, rgba + size_t(rows) * size_t(s.width) * 4); }, mem);
+  EXPECT_EQ(img.rgba.size(), size_t(s.width) * size_t(s.height) * 4);
+  return img;
+}
+
+/// The pixel's ray (orthographic), derived from the shared camera and
+/// checked against its projection.
+struct Ray {
+  Vec3 o, d;
+};
+Ray ortho_ray(const Camera& c, int x, int y, int w, int h) {
+  const Vec3 f = c.forward(), s = normalized(cross(f, c.up)), u = cross(s, f);
+  const double th = c.ortho_height / 2, tw = th * w / h;
+  const double nx = 2 * (x + 0.5) / w - 1, ny = 1 - 2 * (y + 0.5) / h;
+  return {c.eye + (tw * nx) * s + (th * ny) * u, f};
+}
+
+/// Exact chord of a ray through the box [lo, hi] (slab method).
+double chord_box(const Ray& r, const Vec3& lo, const Vec3& hi) {
+  double t0 = -1e300, t1 = 1e300;
+  for (int k = 0; k < 3; ++k) {
+    if (r.d[k] == 0) {
+      if (r.o[k] < lo[k] || r.o[k] > hi[k]) return 0;
+      continue;
+    }
+    double a = (lo[k] - r.o[k]) / r.d[k], b = (hi[k] - r.o[k]) / r.d[k];
+    if (a > b) std::swap(a, b);
+    t0 = std::max(t0, a);
+    t1 = std::min(t1, b);
+  }
+  return std::max(0.0, t1 - t0);
+}
+
+double chord_sphere(const Ray& r, const Vec3& c, double radius) {
+  const Vec3 oc = r.o - c;
+  const double b = dot(oc, r.d), q = dot(oc, oc) - radius * radius;
+  const double disc = b * b - q;
+  return disc > 0 ? 2 * std::sqrt(disc) : 0;
+}
+
+Scene ortho_scene(int w, int h) {
+  Scene s;
+  s.width = w;
+  s.height = h;
+  s.orthographic = true;
+  s.legend = false;
+  s.background = {1, 1, 1};
+  s.xray_color = {0, 0, 0};
+  return s;
+}
+
+std::vector<Vec3> cube_atoms(int n, double a) {
+  std::vector<Vec3> atoms;
+  for (int i = 0; i <= n; ++i)
+    for (int j = 0; j <= n; ++j)
+      for (int k = 0; k <= n; ++k) atoms.push_back({i * a, j * a, k * a});
+  return atoms;
+}
+
+TEST(CpuRender, XrayPathLengthThroughACubeIsExact) {
+  TempDir d;
+  const double side = 10;
+  const std::string store = hull_store(d, "cube", cube_atoms(10, 1.0));
+  Scene s = ortho_scene(96, 80);
+  s.mode = "xray";
+  // a view along no symmetry axis, so no ray runs along a face or an edge
+  s.eye = Vec3{40, 31, 23};
+  s.target = Vec3{5.1, 4.9, 5.05};
+  s.up = Vec3{0, 0, 1};
+  s.xray_max = 20;
+  auto st = Store::open(store);
+  const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+  const RgbaImage img = render(store, s);
+  size_t inside = 0;
+  double worst = 0;
+  for (int y = 0; y < s.height; ++y)
+    for (int x = 0; x < s.width; ++x) {
+      const Ray r = ortho_ray(cam, x, y, s.width, s.height);
+      if (x == 7 && y == 9) {  // the test's ray is the renderer's: the camera projects it to the pixel centre
+        const Vec3 p = cam.project(r.o + 20.0 * r.d, s.width, s.height);
+        ASSERT_NEAR(p[0], x + 0.5, 1e-9);
+        ASSERT_NEAR(p[1], y + 0.5, 1e-9);
+      }
+      const double exact = chord_box(r, {0, 0, 0}, {side, side, side});
+      const double got = (255 - img.pixel(x, y)[0]) / 255.0 * s.xray_max;  // white -> black, linear
+      worst = std::max(worst, std::fabs(got - exact));
+      inside += exact > 0;
+    }
+  EXPECT_GT(inside, size_t(s.width * s.height / 5));
+  EXPECT_LE(worst, 0.5 / 255 * s.xray_max + 1e-9) << "8-bit quantisation is the only error";
+}
+
+TEST(CpuRender, XrayPathLengthThroughASphereAndBeerLambert) {
+  TempDir d;
+  // atoms on a sphere of radius 10 (Fibonacci points) and inside it: the
+  // hull's facets lie within 0.01 A of the sphere
+  const double radius = 10;
+  std::vector<Vec3> atoms;
+  const int n = 3000;
+  for (int i = 0; i < n; ++i) {
+    const double z = 1 - (2 * i + 1.0) / n, rho = std::sqrt(1 - z * z), phi = i * 2.399963229728653;
+    atoms.push_back({radius * rho * std::cos(phi), radius * rho * std::sin(phi), radius * z});
+  }
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(-5, 5);  // inside: |p| <= 8.7
+  for (int i = 0; i < 500; ++i) atoms.push_back({u(rng), u(rng), u(rng)});
+  const std::string store = hull_store(d, "sphere", atoms);
+  for (const std::string map : {"linear", "beer-lambert"}) {
+    SCOPED_TRACE(map);
+    Scene s = ortho_scene(64, 64);
+    s.mode = "xray";
+    s.xray_map = map;
+    s.xray_mu = 0.08;
+    s.xray_max = 20;
+    s.eye = Vec3{30, 20, 10};
+    s.target = Vec3{0, 0, 0};
+    s.up = Vec3{0, 0, 1};
+    auto st = Store::open(store);
+    const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+    const RgbaImage img = render(store, s);
+    double sq = 0, worst = 0;
+    size_t count = 0;
+    for (int y = 0; y < s.height; ++y)
+      for (int x = 0; x < s.width; ++x) {
+        const Ray r = ortho_ray(cam, x, y, s.width, s.height);
+        const double exact = chord_sphere(r, {0, 0, 0}, radius);
+        const double expect = map == "linear" ? exact / s.xray_max : 1 - std::exp(-s.xray_mu * exact);
+        const double got = (255 - img.pixel(x, y)[0]) / 255.0;
+        if (exact < 2) continue;  // the silhouette: facets cut the sphere's rim
+        sq += (got - expect) * (got - expect);
+        worst = std::max(worst, std::fabs(got - expect));
+        ++count;
+      }
+    ASSERT_GT(count, 900u);
+    EXPECT_LE(std::sqrt(sq / double(count)), 0.004);
+    EXPECT_LE(worst, 0.012);
+  }
+}
+
+TEST(CpuRender, HomogeneousVolumeFollowsBeerLambert) {
+  TempDir d;
+  const std::string store = hull_store(d, "cube", cube_atoms(8, 1.25), 1.0);
+  // one colour and opacity per A whatever the scalar: emission-absorption
+  // gives colour * (1 - exp(-tau L)) over a black background
+  Scene s = ortho_scene(80, 64);
+  s.surface = false;
+  s.background = {0, 0, 0};
+  s.color_by = "q";
+  const double a = 0.05;
+  s.colormap_entries = {{0, 0.9, 0.6, 0.3, a}, {2, 0.9, 0.6, 0.3, a}};
+  s.eye = Vec3{-25, 33, 19};
+  s.target = Vec3{5, 5, 5};
+  s.up = Vec3{0, 0, 1};
+  auto st = Store::open(store);
+  const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+  const RgbaImage img = render(store, s);
+  const double tau = -std::log(1 - a);
+  double worst = 0;
+  size_t inside = 0;
+  for (int y = 0; y < s.height; ++y)
+    for (int x = 0; x < s.width; ++x) {
+      const double len = chord_box(ortho_ray(cam, x, y, s.width, s.height), {0, 0, 0}, {10, 10, 10});
+      inside += len > 0;
+      const double opacity = 1 - std::exp(-tau * len);
+      for (int k = 0; k < 3; ++k) {
+        const double expect = s.colormap_entries[0][size_t(k) + 1] * opacity;
+        worst = std::max(worst, std::fabs(img.pixel(x, y)[k] / 255.0 - expect));
+      }
+    }
+  EXPECT_GT(inside, 1000u);
+  EXPECT_LE(worst, 0.5 / 255 + 1e-6);
+}
+
+/// An independent reference: march each ray in steps of `step` A through
+/// the tets (found with a uniform grid), interpolating the vertex colours
+/// of the defect formula, compositing front to back with each step's
+/// opacity corrected for its length. Volume only.
+RgbaImage reference_march(const std::string& store_path, const Scene& s, const Camera& cam, double step) {
+  const Mesh mesh = read_mesh(store_path);
+  const Defects def = read_defects(store_path);
+  auto st = Store::open(store_path);
+  AtomBatch b;
+  st->read_atoms(0, st->meta().atoms, b);
+  std::vector<Rgba> colour(b.size());
+  for (size_t i = 0; i < b.size(); ++i) {
+    const double p = def.positional_norm[i] * s.multipliers[0], e = def.extra_norm[i] * s.multipliers[1],
+                 v = def.vacancy_norm[i] * s.multipliers[2];
+    for (size_t k = 0; k < 4; ++k)
+      colour[i][k] = float(std::clamp(s.base_color[k] + p * s.positional_color[k] + e * s.extra_color[k] + v * s.vacancy_color[k],
+                                      0.0, k == 3 ? 0.999 : 1.0));
+  }
+  const Vec3 lo = st->meta().bounds_lo, hi = st->meta().bounds_hi;
+  const double cell = 2.0;
+  int n[3];
+  for (int k = 0; k < 3; ++k) n[k] = std::max(1, int(std::ceil((hi[k] - lo[k]) / cell)));
+  std::vector<std::vector<uint32_t>> grid(size_t(n[0] * n[1] * n[2]));
+  auto cell_of = [&](const Vec3& p, int k) { return std::clamp(int((p[k] - lo[k]) / cell), 0, n[k] - 1); };
+  for (size_t t = 0; t < mesh.tets.size(); ++t) {
+    int c0[3], c1[3];
+    for (int k = 0; k < 3; ++k) {
+      c0[k] = n[k];
+      c1[k] = -1;
+      for (int v = 0; v < 4; ++v) {
+        const int c = cell_of(b.pos(size_t(mesh.tets[t][size_t(v)])), k);
+        c0[k] = std::min(c0[k], c);
+        c1[k] = std::max(c1[k], c);
+      }
+    }
+    for (int i = c0[0]; i <= c1[0]; ++i)
+      for (int j = c0[1]; j <= c1[1]; ++j)
+        for (int k = c0[2]; k <= c1[2]; ++k) grid[size_t((i * n[1] + j) * n[2] + k)].push_back(uint32_t(t));
+  }
+  auto locate = [&](const Vec3& p, Rgba& out) {
+    if (p[0] < lo[0] || p[1] < lo[1] || p[2] < lo[2] || p[0] > hi[0] || p[1] > hi[1] || p[2] > hi[2]) return false;
+    for (uint32_t t : grid[size_t((cell_of(p, 0) * n[1] + cell_of(p, 1)) * n[2] + cell_of(p, 2))]) {
+      const auto& tet = mesh.tets[t];
+      const Vec3 p0 = b.pos(size_t(tet[0])), e1 = b.pos(size_t(tet[1])) - p0, e2 = b.pos(size_t(tet[2])) - p0,
+                 e3 = b.pos(size_t(tet[3])) - p0;
+      const double det = dot(e1, cross(e2, e3));
+      const Vec3 q = p - p0;
+      const double l1 = dot(q, cross(e2, e3)) / det, l2 = dot(e1, cross(q, e3)) / det, l3 = dot(e1, cross(e2, q)) / det;
+      const double l0 = 1 - l1 - l2 - l3;
+      if (l0 < -1e-12 || l1 < -1e-12 || l2 < -1e-12 || l3 < -1e-12) continue;
+      const double w[4] = {l0, l1, l2, l3};
+      out = {0, 0, 0, 0};
+      for (int v = 0; v < 4; ++v)
+        for (size_t k = 0; k < 4; ++k) out[k] += float(w[v] * colour[size_t(tet[size_t(v)])][k]);
+      return true;
+    }
+    return false;
+  };
+  RgbaImage img;
+  img.width = s.width;
+  img.height = s.height;
+  img.rgba.assign(size_t(s.width * s.height) * 4, 255);
+  const double span = norm(hi - lo);
+  for (int y = 0; y < s.height; ++y)
+    for (int x = 0; x < s.width; ++x) {
+      const Ray r = ortho_ray(cam, x, y, s.width, s.height);
+      double acc[3] = {0, 0, 0}, trans = 1;
+      const double t_mid = dot(0.5 * (lo + hi) - r.o, r.d);
+      for (double t = t_mid - span / 2 + step / 2; t < t_mid + span / 2; t += step) {
+        Rgba c;
+        if (!locate(r.o + t * r.d, c)) continue;
+        const double alpha = 1 - std::pow(1 - double(c[3]), step);
+        for (int k = 0; k < 3; ++k) acc[k] += trans * alpha * c[size_t(k)];
+        trans *= 1 - alpha;
+      }
+      for (int k = 0; k < 3; ++k)
+        img.pixel(x, y)[k] = uint8_t(std::lround(std::clamp(acc[k] + trans * s.background[size_t(k)], 0.0, 1.0) * 255));
+    }
+  return img;
+}
+
+double rmse(const RgbaImage& a, const RgbaImage& b) {
+  double sq = 0;
+  size_t n = 0;
+  for (size_t i = 0; i < a.rgba.size(); ++i) {
+    if (i % 4 == 3) continue;
+    const double dd = (a.rgba[i] - b.rgba[i]) / 255.0;
+    sq += dd * dd;
+    ++n;
+  }
+  return std::sqrt(sq / double(n));
+}
+
+std::string defect_store(const TempDir& d, const std::string& sample, int atoms, int brick_atoms) {
+  const std::string base = d.file(sample);
+  if (!std::filesystem::exists(base + ".dump")) {
+    auto g = run_mvis(fmt::format("gen {} --atoms {} -o {}.dump", sample, atoms, base));
+    EXPECT_EQ(g.code, 0) << g.err;
+  }
+  const std::string store = fmt::format("{}-{}.h5", base, brick_atoms);
+  auto i = run_mvis(fmt::format("import {0}.dump -o {1} --crystal {0}.dump.crystal.toml --brick-atoms {2} --force", base,
+                                store, brick_atoms));
+  EXPECT_EQ(i.code, 0) << i.err;
+  auto p = run_mvis(fmt::format("prep {}", store));
+  EXPECT_EQ(p.code, 0) << p.err;
+  return store;
+}
+
+TEST(CpuRender, CellProjectionAgreesWithADenseRayMarcher) {
+  TempDir d;
+  for (const char* sample : {"diamond-vacancy", "cu-line-defect"}) {
+    SCOPED_TRACE(sample);
+    const std::string store = defect_store(d, sample, 5000, 100000);
+    Scene s = ortho_scene(72, 56);
+    s.surface = false;
+    s.view = "iso";
+    s.azimuth = 17;
+    s.elevation = 9;
+    // opaque enough that the defects matter: the paper's formula with
+    // stronger colours
+    s.base_color = {0.2f, 0.25f, 0.35f, 0.01f};
+    s.positional_color = {0.8f, 0.6f, 0.0f, 0.2f};
+    s.vacancy_color = {0.0f, 0.3f, 0.7f, 0.4f};
+    auto st = Store::open(store);
+    const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+    const RgbaImage got = render(store, s);
+    const RgbaImage ref = reference_march(store, s, cam, 0.01);
+    const double e = rmse(got, ref);
+    // and the images are not trivially equal: the volume shows
+    EXPECT_GT(rmse(got, RgbaImage{s.width, s.height, std::vector<uint8_t>(got.rgba.size(), 255)}), 0.05);
+    EXPECT_LE(e, 0.01) << "RMSE against the dense ray marcher";
+  }
+}
+
+TEST(CpuRender, BrickedTiledAndThreadedImagesAreIdentical) {
+  TempDir d;
+  const std::string one = defect_store(d, "cu-line-defect", 6000, 100000);
+  const std::string many = defect_store(d, "cu-line-defect", 6000, 700);
+  ASSERT_GT(Store::open(many)->bricks().size(), 4u);
+  for (const std::string mode : {"volume-surface", "xray"}) {
+    SCOPED_TRACE(mode);
+    Scene s;
+    s.mode = mode;
+    s.width = 150;
+    s.height = 110;
+    s.azimuth = 23;
+    s.tile = 256;
+    const RgbaImage ref = render(one, s);
+    auto diff = [&](const RgbaImage& o) {
+      size_t n = 0;
+      int worst = 0;
+      for (size_t i = 0; i < o.rgba.size(); ++i)
+        if (o.rgba[i] != ref.rgba[i]) {
+          ++n;
+          worst = std::max(worst, std::abs(int(o.rgba[i]) - int(ref.rgba[i])));
+        }
+      return fmt::format("{} bytes differ, by up to {}", n, worst);
+    };
+    Scene tiled = s;
+    tiled.tile = 32;
+    const RgbaImage bricked = render(many, s), banded = render(one, tiled), small = render(many, s, 24u << 20);
+    EXPECT_TRUE(bricked.rgba == ref.rgba) << "bricked: " << diff(bricked);
+    EXPECT_TRUE(banded.rgba == ref.rgba) << "tiled: " << diff(banded);
+    EXPECT_TRUE(small.rgba == ref.rgba) << "a small budget (several bands, evictions): " << diff(small);
+    {
+      tbb::global_control one_thread(tbb::global_control::max_allowed_parallelism, 1);
+      const RgbaImage serial = render(many, tiled);
+      EXPECT_TRUE(serial.rgba == ref.rgba) << "one thread: " << diff(serial);
+    }
+    // not a blank image
+    size_t differ = 0;
+    for (size_t i = 0; i < ref.rgba.size(); i += 4) differ += ref.rgba[i] != 255;
+    EXPECT_GT(differ, ref.rgba.size() / 4 / 5);
+  }
+}
+
+TEST(CpuRender, CommandWritesImageAndSceneAndRefusesBadInput) {
+  TempDir d;
+  const std::string store = defect_store(d, "diamond-vacancy", 3000, 100000);
+  const std::string png = d.file("a.png");
+  auto r = run_mvis(fmt::format("render {} -o {} --size 120x90 --azimuth 30", store, png));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const RgbaImage img = read_png(png);
+  EXPECT_EQ(img.width, 120);
+  EXPECT_EQ(img.height, 90);
+  // the saved scene renders the same image again
+  const std::string again = d.file("b.png");
+  ASSERT_EQ(run_mvis(fmt::format("render {} -o {} --scene {}", store, again, d.file("a.scene.toml"))).code, 0);
+  EXPECT_EQ(read_png(again).rgba, img.rgba);
+  // the legend is drawn (and --no-legend leaves it out)
+  ASSERT_EQ(run_mvis(fmt::format("render {} -o {} --size 120x90 --azimuth 30 --no-legend", store, d.file("c.png"))).code, 0);
+  EXPECT_NE(read_png(d.file("c.png")).rgba, img.rgba);
+  // orbit frames
+  ASSERT_EQ(run_mvis(fmt::format("render {} -o {} --size 40x30 --orbit 3", store, d.file("o.png"))).code, 0);
+  for (int f = 0; f < 3; ++f) EXPECT_TRUE(std::filesystem::exists(d.file(fmt::format("o-{:04d}.png", f))));
+  EXPECT_NE(read_png(d.file("o-0000.png")).rgba, read_png(d.file("o-0001.png")).rgba);
+
+  auto one_line = [](const test::RunResult& res, int code, const std::string& needle) {
+    EXPECT_EQ(res.code, code) << res.err;
+    EXPECT_EQ(test::count_lines(res.err), 1u) << res.err;
+    EXPECT_NE(res.err.find(needle), std::string::npos) << res.err;
+  };
+  one_line(run_mvis(fmt::format("render {} -o {}", store, png)), 1, "pass --force");
+  one_line(run_mvis(fmt::format("render {} -o {} --mode sideways", store, d.file("x.png"))), 1, "image.mode");
+  one_line(run_mvis(fmt::format("render {} -o {} --mode surface", store, d.file("x.png"))), 1, "GL modes");
+  one_line(run_mvis(fmt::format("render {} -o {} --size 0x10", store, d.file("x.png"))), 1, "out of range");
+  one_line(run_mvis(fmt::format("render {} -o {} --color-by nothing", store, d.file("x.png"))), 2, "nothing");
+  one_line(run_mvis(fmt::format("render {} -o {} --zoom 50", store, d.file("x.png"))), 2, "inside the sample");
+  one_line(run_mvis(fmt::format("render {} -o {} --eye 1000,1000,1000 --target 2000,2000,2000 --up 0,0,1", store,
+                                d.file("x.png"))),
+           2, "outside the view");
+  test::write_file(d.file("bad.toml"), "[surface]\nopacity = 3\n");
+  one_line(run_mvis(fmt::format("render {} -o {} --scene {}", store, d.file("x.png"), d.file("bad.toml"))), 2,
+           "surface.opacity");
+  test::write_file(d.file("bad2.toml"), "[camera]\nfocus = 3\n");
+  one_line(run_mvis(fmt::format("render {} -o {} --scene {}", store, d.file("x.png"), d.file("bad2.toml"))), 2,
+           "camera.focus");
+  EXPECT_FALSE(std::filesystem::exists(d.file("x.png")));
+  EXPECT_FALSE(std::filesystem::exists(d.file("x.png.tmp")));
+  // a store without a mesh, and one without defects for the default colouring
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {}", d.file("diamond-vacancy.dump"), d.file("raw.h5"))).code, 0);
+  one_line(run_mvis(fmt::format("render {} -o {}", d.file("raw.h5"), d.file("x.png"))), 2, "mvis prep");
+  ASSERT_EQ(run_mvis(fmt::format("prep {}", d.file("raw.h5"))).code, 0);
+  one_line(run_mvis(fmt::format("render {} -o {}", d.file("raw.h5"), d.file("x.png"))), 2, "--crystal");
+  EXPECT_EQ(run_mvis(fmt::format("render {} -o {} --mode xray --size 50x40", d.file("raw.h5"), d.file("x.png"))).code, 0);
+}
+
+}  // namespace
+}  // namespace mvis

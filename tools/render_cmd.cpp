@@ -1,0 +1,143 @@
+#include "tools/render_cmd.h"
+
+#include <fmt/format.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <vector>
+
+#include "io/error.h"
+#include "io/png.h"
+#include "io/scene.h"
+#include "io/store.h"
+#include "render/cpu_render.h"
+
+namespace mvis {
+namespace {
+
+std::vector<double> numbers(const std::string& s, const std::string& opt, size_t n) {
+  std::vector<double> v;
+  std::stringstream ss(s);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    try {
+      size_t used = 0;
+      v.push_back(std::stod(item, &used));
+      if (used != item.size()) throw std::invalid_argument(item);
+    } catch (const std::exception&) {
+      throw UsageError(fmt::format("{} {}: '{}' is not a number", opt, s, item));
+    }
+  }
+  if (v.size() != n) throw UsageError(fmt::format("{} {}: expected {} comma-separated numbers", opt, s, n));
+  return v;
+}
+
+Vec3 vec3(const std::string& s, const std::string& opt) {
+  const auto v = numbers(s, opt, 3);
+  return {v[0], v[1], v[2]};
+}
+
+/// IMAGE.png -> IMAGE.scene.toml
+std::string scene_path(const std::string& image) {
+  std::filesystem::path p(image);
+  p.replace_extension(".scene.toml");
+  return p.string();
+}
+
+std::string frame_path(const std::string& image, int frame) {
+  std::filesystem::path p(image);
+  const std::string ext = p.extension().string();
+  p.replace_extension();
+  return fmt::format("{}-{:04d}{}", p.string(), frame, ext.empty() ? ".png" : ext);
+}
+
+}  // namespace
+
+void run_render(const RenderCommand& c) {
+  Scene s = c.scene_file.empty() ? Scene{} : Scene::from_file(c.scene_file);
+  if (!c.mode.empty()) {
+    if (c.mode == "surface" || c.mode == "atoms" || c.mode == "volume")
+      throw UsageError(fmt::format("--mode {}: the GL modes (surface, atoms, volume) are not built yet; the CPU modes "
+                                   "are volume-surface and xray",
+                                   c.mode));
+    s.mode = c.mode;
+  }
+  if (!c.size.empty()) {
+    int w = 0, h = 0;
+    char x = 0, extra = 0;
+    if (std::sscanf(c.size.c_str(), "%d%c%d%c", &w, &x, &h, &extra) != 3 || (x != 'x' && x != 'X'))
+      throw UsageError(fmt::format("--size {}: expected WIDTHxHEIGHT, e.g. 1920x1080", c.size));
+    s.width = w;
+    s.height = h;
+  }
+  if (c.tile) s.tile = *c.tile;
+  if (!c.view.empty()) s.view = c.view;
+  if (c.azimuth) s.azimuth = *c.azimuth;
+  if (c.elevation) s.elevation = *c.elevation;
+  if (c.fov) s.fov = *c.fov;
+  if (c.zoom) s.zoom = *c.zoom;
+  if (c.ortho) s.orthographic = true;
+  if (!c.eye.empty() || !c.target.empty() || !c.up.empty()) {
+    if (c.eye.empty() || c.target.empty() || c.up.empty())
+      throw UsageError("--eye, --target and --up go together");
+    s.eye = vec3(c.eye, "--eye");
+    s.target = vec3(c.target, "--target");
+    s.up = vec3(c.up, "--up");
+  }
+  if (!c.color_by.empty()) s.color_by = c.color_by;
+  if (!c.colormap.empty()) {
+    s.colormap = c.colormap;
+    s.colormap_entries.clear();
+  }
+  if (!c.range.empty()) {
+    const auto r = numbers(c.range, "--range", 2);
+    s.range_lo = r[0];
+    s.range_hi = r[1];
+  }
+  if (c.density) s.density = *c.density;
+  if (c.no_surface) s.surface = false;
+  if (c.flat) s.smooth = false;
+  if (!c.xray_map.empty()) s.xray_map = c.xray_map;
+  if (c.mu) s.xray_mu = *c.mu;
+  if (c.xray_max) s.xray_max = *c.xray_max;
+  if (c.no_legend) s.legend = false;
+  try {
+    s.validate("command line");
+  } catch (const InputError& e) {
+    throw UsageError(e.what());
+  }
+  if (c.orbit < 0 || c.orbit > 100000) throw UsageError(fmt::format("--orbit {}: must be 1..100000 frames", c.orbit));
+
+  std::vector<std::string> outputs;
+  const int frames = c.orbit > 0 ? c.orbit : 1;
+  for (int f = 0; f < frames; ++f) outputs.push_back(c.orbit > 0 ? frame_path(c.output, f) : c.output);
+  if (!c.force)
+    for (const auto& o : outputs)
+      for (const auto& p : {o, scene_path(o)})
+        if (std::filesystem::exists(p)) throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", p));
+  auto store = Store::open(c.store);
+  for (int f = 0; f < frames; ++f) {
+    Scene fs = s;
+    if (c.orbit > 0) fs.azimuth = s.azimuth + 360.0 * f / frames;
+    PngWriter png(outputs[size_t(f)], fs.width, fs.height, {{"Software", "mvis render"}, {"Source", c.store}});
+    const RenderReport r =
+        render_cpu(*store, fs, [&](const uint8_t* rgba, int rows) { png.write_rows(rgba, rows); }, c.mem);
+    png.finish();
+    {
+      const std::string sp = scene_path(outputs[size_t(f)]);
+      std::ofstream out(sp + ".tmp");
+      out << fs.to_toml();
+      out.close();
+      if (!out) throw IoError(fmt::format("{}: cannot write the scene", sp));
+      std::filesystem::rename(sp + ".tmp", sp);
+    }
+    if (!c.quiet)
+      fmt::print("rendered {} ({}x{}, {}, colour: {}) in {:.2f} s: {} tets, {} surface triangles, {} fragments, {} "
+                 "band(s) -> {} (+ {})\n",
+                 c.store, fs.width, fs.height, fs.mode, r.channel, r.seconds, r.tets, r.triangles, r.fragments, r.bands,
+                 outputs[size_t(f)], scene_path(outputs[size_t(f)]));
+  }
+}
+
+}  // namespace mvis
