@@ -39,9 +39,21 @@ class Reader {
         {"xray", {"map", "mu", "max", "color"}}};
     for (const auto& [k, v] : root) {
       const std::string key(k.str());
+      if (key == "cut") {
+        const toml::array* a = v.as_array();
+        if (!a) throw InputError(fmt::format("{}: 'cut' must be an array of tables [[cut]] with point and normal", source));
+        for (size_t i = 0; i < a->size(); ++i) {
+          const toml::table* t = (*a)[i].as_table();
+          if (!t) throw InputError(fmt::format("{}: cut {} must be a table with point and normal", source, i + 1));
+          for (const auto& [kk, vv] : *t)
+            if (kk.str() != "point" && kk.str() != "normal")
+              throw InputError(fmt::format("{}: unknown key 'cut.{}' (known: point, normal)", source, kk.str()));
+        }
+        continue;
+      }
       auto it = kKeys.find(key);
       if (it == kKeys.end())
-        throw InputError(fmt::format("{}: unknown table [{}] (known: image, camera, volume, defects, surface, light, xray)",
+        throw InputError(fmt::format("{}: unknown table [{}] (known: image, camera, volume, defects, surface, cut, light, xray)",
                                      source, key));
       const toml::table* t = v.as_table();
       if (!t) throw InputError(fmt::format("{}: '{}' must be a table", source, key));
@@ -189,6 +201,19 @@ Scene Scene::from_toml(const std::string& text, const std::string& source) {
   r.get("surface", "specular", s.specular);
   r.get("surface", "shininess", s.shininess);
   r.get("surface", "smooth", s.smooth);
+  if (const toml::array* cuts = root["cut"].as_array()) {
+    for (size_t i = 0; i < cuts->size(); ++i) {
+      const toml::table& t = *(*cuts)[i].as_table();
+      CutPlane c;
+      for (const char* key : {"point", "normal"}) {
+        const toml::node* n = t.get(key);
+        if (!n) throw InputError(fmt::format("{}: cut {} has no '{}'", source, i + 1, key));
+        const auto v = r.numbers(n, fmt::format("{}: cut {} {}", source, i + 1, key), 3);
+        (std::string(key) == "point" ? c.point : c.normal) = Vec3{v[0], v[1], v[2]};
+      }
+      s.cuts.push_back(c);
+    }
+  }
   std::optional<Vec3> light;
   r.get("light", "direction", light);
   if (light) s.light = *light;
@@ -255,6 +280,8 @@ void Scene::validate(const std::string& source) const {
     if (!(v >= 0 && v <= 4)) throw bad(key, "must lie in [0, 4]");
   if (!(shininess >= 1 && shininess <= 1000)) throw bad("surface.shininess", "must lie in [1, 1000]");
   if (norm(light) == 0) throw bad("light.direction", "must not be zero");
+  for (size_t i = 0; i < cuts.size(); ++i)
+    if (norm(cuts[i].normal) == 0) throw bad(fmt::format("cut {} normal", i + 1), "must not be zero");
   if (xray_map != "linear" && xray_map != "beer-lambert") throw bad("xray.map", "must be linear or beer-lambert");
   if (!(xray_mu > 0)) throw bad("xray.mu", "must be positive");
   if (!(xray_max >= 0)) throw bad("xray.max", "must not be negative");
@@ -281,6 +308,7 @@ std::string Scene::to_toml() const {
   t += fmt::format("[surface]\nshow = {}\ncolor = {}\nopacity = {}\nambient = {}\ndiffuse = {}\nspecular = {}\nshininess = {}\nsmooth = {}\n\n",
                    surface, arr(surface_color), num(surface_opacity), num(ambient), num(diffuse), num(specular),
                    num(shininess), smooth);
+  for (const auto& c : cuts) t += fmt::format("[[cut]]\npoint = {}\nnormal = {}\n\n", arr(c.point), arr(c.normal));
   t += fmt::format("[light]\ndirection = {}\n\n", arr(light));
   t += fmt::format("[xray]\nmap = {}\nmu = {}\nmax = {}\ncolor = {}\n", str(xray_map), num(xray_mu), num(xray_max),
                    arr(xray_color));

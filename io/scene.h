@@ -20,6 +20,12 @@ using Rgb = std::array<float, 3>;
 /// material has; the renderer converts it to an extinction coefficient).
 using Rgba = std::array<float, 4>;
 
+/// Keeps the half-space n . (x - point) <= 0: the side the normal points
+/// away from. The material cut open shows its cut face as surface.
+struct CutPlane {
+  Vec3 point{0, 0, 0}, normal{0, 0, 1};
+};
+
 struct Scene {
   // [image]
   std::string mode = "volume-surface";  ///< volume-surface | xray
@@ -61,6 +67,9 @@ struct Scene {
   double surface_opacity = 0.25;
   double ambient = 0.3, diffuse = 0.6, specular = 0.3, shininess = 32;
   bool smooth = true;                  ///< interpolated vertex normals, else face normals
+
+  // [[cut]]: point, normal (any number)
+  std::vector<CutPlane> cuts;
 
   // [light]
   Vec3 light{-0.4, 0.6, 1.0};          ///< towards the light, camera frame (x right, y up, z back)

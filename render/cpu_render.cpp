@@ -415,13 +415,7 @@ struct Shading {
   bool smooth;
 };
 
-Rgba shade(const Shading& sh, const TriRec& tr, const double (&bary)[3], const Vec3& d) {
-  Vec3 n = tr.face;
-  if (sh.smooth) {
-    Vec3 s{0, 0, 0};
-    for (int i = 0; i < 3; ++i) s = s + bary[i] * Vec3{tr.n[i][0], tr.n[i][1], tr.n[i][2]};
-    if (norm(s) > 0) n = normalized(s);
-  }
+Rgba shade_normal(const Shading& sh, Vec3 n, const Vec3& d) {
   const Vec3 v = -1.0 * normalized(d);
   if (dot(n, v) < 0) n = -1.0 * n;  // two-sided: the side facing the eye
   const double ndl = std::max(0.0, dot(n, sh.light));
@@ -432,6 +426,44 @@ Rgba shade(const Shading& sh, const TriRec& tr, const double (&bary)[3], const V
     c[size_t(k)] = float(std::min(1.0, sh.color[size_t(k)] * (sh.ambient + sh.diffuse * ndl) + sh.specular * spec));
   c[3] = float(sh.opacity);
   return c;
+}
+
+Rgba shade(const Shading& sh, const TriRec& tr, const double (&bary)[3], const Vec3& d) {
+  Vec3 n = tr.face;
+  if (sh.smooth) {
+    Vec3 s{0, 0, 0};
+    for (int i = 0; i < 3; ++i) s = s + bary[i] * Vec3{tr.n[i][0], tr.n[i][1], tr.n[i][2]};
+    if (norm(s) > 0) n = normalized(s);
+  }
+  return shade_normal(sh, n, d);
+}
+
+/// The part of a ray the cut planes keep: [lo, hi] (empty when lo > hi),
+/// and which plane bounds each end (-1: none).
+struct Kept {
+  double lo = 0, hi = std::numeric_limits<double>::infinity();
+  int lo_plane = -1, hi_plane = -1;
+};
+Kept kept_interval(const std::vector<CutPlane>& cuts, const Vec3& o, const Vec3& d) {
+  Kept k;
+  for (size_t i = 0; i < cuts.size(); ++i) {
+    const double nd = dot(cuts[i].normal, d), c = dot(cuts[i].normal, cuts[i].point - o);
+    if (nd > 0) {
+      if (c / nd < k.hi) {
+        k.hi = c / nd;
+        k.hi_plane = int(i);
+      }
+    } else if (nd < 0) {
+      if (c / nd > k.lo) {
+        k.lo = c / nd;
+        k.lo_plane = int(i);
+      }
+    } else if (c < 0) {
+      k.lo = 1;
+      k.hi = 0;
+    }
+  }
+  return k;
 }
 
 // ---------------------------------------------------------------- the renderer
@@ -456,8 +488,9 @@ class Renderer {
   void setup_band(int y0, int y1);
   void render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, std::vector<Frag>& frags,
                    std::vector<Frag>& sorted, std::vector<uint32_t>& counts, uint64_t& nfrags) const;
-  void composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, double (&acc)[3],
-                        double& trans) const;
+  void composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, const Kept& kept,
+                        const Vec3& d, double (&acc)[3], double& trans) const;
+  void volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans) const;
 
   const Store& store_;
   const Scene& scene_;
@@ -472,6 +505,7 @@ class Renderer {
   std::unique_ptr<Projector> proj_;
   Shading shading_{};
   double xray_max_ = 0;
+  std::vector<Vec3> cut_normal_;  ///< unit
   std::vector<BrickView> bricks_;
   // the band being made
   std::vector<TetRec> tets_;
@@ -530,6 +564,7 @@ void Renderer::prepare() {
   shading_.shininess = scene_.shininess;
   shading_.smooth = scene_.smooth;
   xray_max_ = scene_.xray_max > 0 ? scene_.xray_max : norm(m.bounds_hi - m.bounds_lo);
+  for (const auto& c : scene_.cuts) cut_normal_.push_back(normalized(c.normal));
 
   // Each brick's screen footprint: its region grown by the mesh halo (a
   // brick's tets and triangles use atoms within the halo of it), cut to
@@ -686,6 +721,13 @@ void Renderer::setup_band(int y0, int y1) {
               key = mix64(key ^ uint64_t(v[size_t(k)].first));
             }
             t.key = key;
+            bool cut_away = false;
+            for (const CutPlane& c : scene_.cuts) {
+              bool all = true;
+              for (int k = 0; k < 4 && all; ++k) all = dot(c.normal, p[k] - c.point) > 0;
+              cut_away = cut_away || all;
+            }
+            if (cut_away) continue;
             if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
             if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
             if (!setup_tet(p, rays_, t)) continue;
@@ -751,34 +793,60 @@ void Renderer::setup_band(int y0, int y1) {
   report_.triangles += tris_.size();
 }
 
-void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, double (&acc)[3],
-                                double& trans) const {
-  std::vector<double> cuts;
+void Renderer::volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans) const {
+  if (!colormap_) {
+    integrate(v0, v1, len, scene_.density, acc, trans);
+    return;
+  }
+  // colour map: split where the map's slope changes, so colour and
+  // opacity are linear along each piece
+  thread_local std::vector<double> cuts;
+  const double s0 = v0[0], s1 = v1[0];
+  cmap_->breakpoints(s0, s1, cuts);
+  double from = 0;
+  Rgba ca = cmap_->at(s0);
+  for (size_t c = 0; c <= cuts.size(); ++c) {
+    const double to = c < cuts.size() ? (cuts[c] - s0) / (s1 - s0) : 1.0;
+    const Rgba cb = c < cuts.size() ? cmap_->at(cuts[c]) : cmap_->at(s1);
+    integrate(ca, cb, len * (to - from), scene_.density, acc, trans);
+    from = to;
+    ca = cb;
+  }
+}
+
+void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, const Kept& kept,
+                                const Vec3& d, double (&acc)[3], double& trans) const {
+  if (kept.lo > kept.hi) return;
+  auto surface = [&](const Rgba& c) {
+    for (int k = 0; k < 3; ++k) acc[k] += trans * c[3] * c[size_t(k)];
+    trans *= 1 - c[3];
+  };
+  bool front_cap = false;
   for (size_t i = a; i < b && trans > 1 - kOpaque; ++i) {
     const Frag& g = f[i];
-    if (g.kind == 0) {  // a surface hit
-      const double al = g.v0[3];
-      for (int k = 0; k < 3; ++k) acc[k] += trans * al * g.v0[size_t(k)];
-      trans *= 1 - al;
+    if (g.kind == 0) {  // a surface hit, unless cut away
+      if (g.t0 >= kept.lo && g.t0 <= kept.hi) surface(g.v0);
       continue;
     }
-    const double len = double(g.t1 - g.t0) * scale;
-    if (!colormap_) {
-      integrate(g.v0, g.v1, len, scene_.density, acc, trans);
-      continue;
+    const double t0 = std::max<double>(g.t0, kept.lo), t1 = std::min<double>(g.t1, kept.hi);
+    if (t0 > t1) continue;
+    // the cut face where the kept part of the ray enters the material
+    if (kept.lo_plane >= 0 && !front_cap && g.t0 <= kept.lo && kept.lo <= g.t1 && scene_.surface) {
+      front_cap = true;
+      surface(shade_normal(shading_, cut_normal_[size_t(kept.lo_plane)], d));
     }
-    // colour map: split where the map's slope changes, so colour and
-    // opacity are linear along each piece
-    const double s0 = g.v0[0], s1 = g.v1[0];
-    cmap_->breakpoints(s0, s1, cuts);
-    double from = 0;
-    Rgba ca = cmap_->at(s0);
-    for (size_t c = 0; c <= cuts.size(); ++c) {
-      const double to = c < cuts.size() ? (cuts[c] - s0) / (s1 - s0) : 1.0;
-      const Rgba cb = c < cuts.size() ? cmap_->at(cuts[c]) : cmap_->at(s1);
-      integrate(ca, cb, len * (to - from), scene_.density, acc, trans);
-      from = to;
-      ca = cb;
+    const double span = double(g.t1) - double(g.t0);
+    auto at = [&](double t) {
+      const double u = span > 0 ? (t - g.t0) / span : 0;
+      Rgba v;
+      for (size_t k = 0; k < 4; ++k) v[k] = float(g.v0[k] + u * (g.v1[k] - g.v0[k]));
+      return v;
+    };
+    const bool clipped = t0 != double(g.t0) || t1 != double(g.t1);
+    volume_piece(clipped ? at(t0) : g.v0, clipped ? at(t1) : g.v1, (t1 - t0) * scale, acc, trans);
+    if (kept.hi_plane >= 0 && g.t0 <= kept.hi && kept.hi < g.t1 && scene_.surface) {
+      surface(shade_normal(shading_, cut_normal_[size_t(kept.hi_plane)], d));
+      return;  // nothing behind the far cut
     }
   }
 }
@@ -864,15 +932,20 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
       std::sort(sorted.begin() + long(a), sorted.begin() + long(b), frag_less);
       const Vec3 d = rays_.dir(x0 + x, y0 + y);
       const double scale = rays_.perspective ? norm(d) : 1.0;
+      const Kept kept = kept_interval(scene_.cuts, rays_.origin(x0 + x, y0 + y), d);
       double rgb[3];
       if (xray_) {
+        // odd crossings enter, even ones leave; only the kept part counts
         double len = 0;
-        for (size_t i = a; i + 1 < b; i += 2) len += double(sorted[i + 1].t0 - sorted[i].t0) * scale;
+        for (size_t i = a; i + 1 < b; i += 2) {
+          const double t0 = std::max<double>(sorted[i].t0, kept.lo), t1 = std::min<double>(sorted[i + 1].t0, kept.hi);
+          if (t1 > t0) len += (t1 - t0) * scale;
+        }
         const double in = scene_.xray_map == "linear" ? std::min(1.0, len / xray_max_) : -std::expm1(-scene_.xray_mu * len);
         for (int k = 0; k < 3; ++k) rgb[k] = bg[size_t(k)] * (1 - in) + scene_.xray_color[size_t(k)] * in;
       } else {
         double acc[3] = {0, 0, 0}, trans = 1;
-        composite_volume(sorted, a, b, scale, acc, trans);
+        composite_volume(sorted, a, b, scale, kept, d, acc, trans);
         for (int k = 0; k < 3; ++k) rgb[k] = acc[k] + trans * bg[size_t(k)];
       }
       uint8_t* out = &band[(size_t(y0 - band_y0 + y) * size_t(scene_.width) + size_t(x0 + x)) * 4];

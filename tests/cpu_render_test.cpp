@@ -225,6 +225,70 @@ TEST(CpuRender, HomogeneousVolumeFollowsBeerLambert) {
   EXPECT_LE(worst, 0.5 / 255 + 1e-6);
 }
 
+TEST(CpuRender, CutPlanesClipTheVolumeAndShowTheCutFace) {
+  TempDir d;
+  const std::string store = hull_store(d, "cube", cube_atoms(8, 1.25), 1.0);
+  auto st = Store::open(store);
+  Scene s = ortho_scene(80, 64);
+  s.eye = Vec3{40, 31, 23};
+  s.target = Vec3{5.1, 4.9, 5.05};
+  s.up = Vec3{0, 0, 1};
+  s.cuts = {{{5, 0, 0}, {1, 0, 0}}};  // keeps x <= 5, the half facing away from the camera
+  const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+  const Vec3 kept_hi{5, 10, 10};
+  {  // XRAY: the path inside the kept half only
+    Scene x = s;
+    x.mode = "xray";
+    x.xray_max = 20;
+    const RgbaImage img = render(store, x);
+    double worst = 0;
+    for (int y = 0; y < x.height; ++y)
+      for (int px = 0; px < x.width; ++px) {
+        const double exact = chord_box(ortho_ray(cam, px, y, x.width, x.height), {0, 0, 0}, kept_hi);
+        worst = std::max(worst, std::fabs((255 - img.pixel(px, y)[0]) / 255.0 * x.xray_max - exact));
+      }
+    EXPECT_LE(worst, 0.5 / 255 * x.xray_max + 1e-9);
+  }
+  {  // a homogeneous volume: Beer-Lambert over the kept half
+    Scene v = s;
+    v.surface = false;
+    v.background = {0, 0, 0};
+    v.color_by = "q";
+    v.colormap_entries = {{0, 0.9, 0.6, 0.3, 0.05}, {2, 0.9, 0.6, 0.3, 0.05}};
+    const RgbaImage img = render(store, v);
+    double worst = 0;
+    for (int y = 0; y < v.height; ++y)
+      for (int px = 0; px < v.width; ++px) {
+        const double len = chord_box(ortho_ray(cam, px, y, v.width, v.height), {0, 0, 0}, kept_hi);
+        worst = std::max(worst, std::fabs(img.pixel(px, y)[0] / 255.0 - 0.9 * (1 - std::exp(std::log(0.95) * len))));
+      }
+    EXPECT_LE(worst, 0.5 / 255 + 1e-6);
+  }
+  {  // an opaque, unlit-specular surface: the cut face x = 5 shows with its own normal
+    Scene o = s;
+    o.surface_opacity = 1;
+    o.specular = 0;
+    o.color_by = "q";
+    const RgbaImage img = render(store, o);
+    const Vec3 f = cam.forward(), side = normalized(cross(f, cam.up)), up = cross(side, f);
+    const Vec3 light = normalized(o.light[0] * side + o.light[1] * up - o.light[2] * f);
+    const double shade = o.ambient + o.diffuse * std::max(0.0, light[0]);
+    size_t cap = 0;
+    for (int y = 0; y < o.height; ++y)
+      for (int px = 0; px < o.width; ++px) {
+        const Ray r = ortho_ray(cam, px, y, o.width, o.height);
+        const double t = (5 - r.o[0]) / r.d[0];
+        const Vec3 hit = r.o + t * r.d;
+        if (hit[1] < 0.5 || hit[1] > 9.5 || hit[2] < 0.5 || hit[2] > 9.5) continue;
+        ++cap;
+        for (int k = 0; k < 3; ++k)
+          ASSERT_NEAR(img.pixel(px, y)[k], std::lround(std::min(1.0, o.surface_color[size_t(k)] * shade) * 255), 1)
+              << px << "," << y;
+      }
+    EXPECT_GT(cap, 400u);
+  }
+}
+
 /// An independent reference: march each ray in steps of `step` A through
 /// the tets (found with a uniform grid), interpolating the vertex colours
 /// of the defect formula, compositing front to back with each step's

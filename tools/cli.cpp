@@ -483,6 +483,9 @@ int run_cli(int argc, char** argv) {
   render_cmd->add_option("--colormap", rc.colormap, "viridis (default), inferno, coolwarm, grey");
   render_cmd->add_option("--range", rc.range, "Colour map range lo,hi (default: the channel's min and max)");
   render_cmd->add_option("--density", rc.density, "Scales every volume opacity (default 1)");
+  render_cmd->add_option("--cut", rc.cuts,
+                         "Cut plane px,py,pz,nx,ny,nz: removes the side the normal points to, showing the cut face "
+                         "as surface (repeat for several)");
   render_cmd->add_flag("--no-surface", rc.no_surface, "Volume only");
   render_cmd->add_flag("--flat", rc.flat, "Flat shading (face normals) instead of smooth");
   render_cmd->add_option("--xray-map", rc.xray_map, "XRAY: linear (path length / max, default) or beer-lambert");

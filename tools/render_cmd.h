@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <vector>
 
 namespace mvis {
 
@@ -15,6 +16,7 @@ struct RenderCommand {
   std::string mode, size, view, color_by, colormap, range, eye, target, up, xray_map;
   std::optional<double> azimuth, elevation, fov, zoom, density, mu, xray_max;
   std::optional<int> tile;
+  std::vector<std::string> cuts;  ///< "px,py,pz,nx,ny,nz" each, added to the scene's
   bool ortho = false, no_surface = false, flat = false, no_legend = false, force = false;
   int orbit = 0;  ///< > 0: this many frames around the up axis
   uint64_t mem = 2ull << 30;
