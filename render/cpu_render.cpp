@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <memory>
 
@@ -249,8 +250,10 @@ class VertexSource {
       std::vector<std::vector<double>> cols;
       read_defect_rows(store_.path(), v->first, n, cols);
       for (size_t i = 0; i < n; ++i) {
-        if (ch_.kind == Channel::DefectFormula)  // columns 4, 5, 6: positional, vacancy, extra (normalised)
+        if (ch_.kind == Channel::DefectFormula) {  // columns 4, 5, 6: positional, vacancy, extra (normalised)
           v->value[i] = defect_color(scene_, float(cols[4][i]), float(cols[6][i]), float(cols[5][i]));
+          v->value[i][3] = float(extinction(v->value[i][3], scene_.density));  // interpolated as extinction
+        }
         else
           v->value[i] = {float(cols[size_t(ch_.column)][i]), 0, 0, 0};
       }
@@ -281,7 +284,35 @@ struct TetRec {
   Rgba v[4];
   uint64_t key;
   PixelBox box;
+  float sx[4], sy[4];  ///< projected vertices (pixel coordinates), for row spans
+  bool spans = false;  ///< all vertices in front of the eye: sx, sy valid
 };
+
+/// The pixels of row y whose centres may lie in the projection of a tet:
+/// the projection is the convex hull of the projected vertices, and its
+/// section at a row is spanned by where the row crosses the six segments
+/// between them. Widened by a thousandth of a pixel; the exact ray test
+/// decides. False when the row misses.
+bool row_span(const TetRec& t, int y, int& x0, int& x1) {
+  const float yc = float(y) + 0.5f;
+  float lo = std::numeric_limits<float>::infinity(), hi = -lo;
+  for (int i = 0; i < 4; ++i)
+    for (int j = i + 1; j < 4; ++j) {
+      const float ya = t.sy[i] - yc, yb = t.sy[j] - yc;
+      if (ya * yb > 0) continue;
+      float x;
+      if (ya == yb)
+        x = t.sx[i];
+      else
+        x = t.sx[i] + (t.sx[j] - t.sx[i]) * (ya / (ya - yb));
+      lo = std::min(lo, std::min(x, ya == yb ? t.sx[j] : x));
+      hi = std::max(hi, std::max(x, ya == yb ? t.sx[j] : x));
+    }
+  if (!(lo <= hi)) return false;
+  x0 = std::max(x0, int(std::ceil(lo - 0.5f - 1e-3f)));
+  x1 = std::min(x1, int(std::floor(hi - 0.5f + 1e-3f)));
+  return x0 <= x1;
+}
 
 /// A surface triangle (vertices in a canonical rotation that keeps its
 /// outward orientation).
@@ -375,7 +406,7 @@ struct Frag {
   Rgba v0, v1;     ///< values at entry and exit; a surface hit's shaded colour in v0
 };
 
-bool frag_less(const Frag& a, const Frag& b) {
+inline bool frag_less(const Frag& a, const Frag& b) {
   if (a.t0 != b.t0) return a.t0 < b.t0;
   if (a.kind != b.kind) return a.kind < b.kind;
   if (a.key != b.key) return a.key < b.key;
@@ -383,23 +414,37 @@ bool frag_less(const Frag& a, const Frag& b) {
 }
 
 /// Emission-absorption over a segment of geometric length len along which
-/// colour and opacity per A vary linearly from c0 to c1. Split into pieces
-/// that each absorb little; in each, the extinction at its midpoint (exact
-/// for the integral of a linear extinction) and the closed-form integral
-/// of a linear colour under constant extinction.
-void integrate(const Rgba& c0, const Rgba& c1, double len, double density, double (&acc)[3], double& trans) {
+/// the colour (c[0..2]) and the extinction (c[3], 1/A) vary linearly from
+/// c0 to c1. Split into pieces that each absorb under 10 %; in each, the
+/// extinction at its midpoint (so the optical depth, the integral of a
+/// linear extinction, is exact) and the closed-form integral of a linear
+/// colour under that constant extinction.
+inline double exp_neg_small(double x) {  // exp(-x) for 0 <= x <= 0.1, to 1e-9
+  return 1 - x * (1 - x * (0.5 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x / 720)))));
+}
+
+inline void integrate(const Rgba& c0, const Rgba& c1, double len, double (&acc)[3], double& trans) {
   if (!(len > 0)) return;
-  const double tau_max = extinction(std::max(c0[3], c1[3]), density);
-  const int pieces = std::clamp(int(std::ceil(tau_max * len / 0.1)), 1, 256);
+  const double tau_max = std::max(c0[3], c1[3]);
+  if (tau_max * len <= 0.1) {  // one piece (the common case)
+    const double x = 0.5 * (double(c0[3]) + double(c1[3])) * len;
+    if (!(x > 0)) return;
+    const double e = exp_neg_small(x), alpha = 1 - e;
+    const double g = x < 1e-4 ? x * (0.5 - x / 3) : alpha / x - e;
+    for (int k = 0; k < 3; ++k) acc[k] += trans * (c0[k] * alpha + (c1[k] - c0[k]) * g);
+    trans *= e;
+    return;
+  }
+  const int pieces = std::min(int(std::ceil(tau_max * len / 0.1)), 256);
   const double l = len / pieces;
   for (int p = 0; p < pieces && trans > 1 - kOpaque; ++p) {
     const double fa = double(p) / pieces, fb = double(p + 1) / pieces, fm = 0.5 * (fa + fb);
-    const double tau = extinction(c0[3] + fm * (c1[3] - c0[3]), density);
-    const double x = tau * l;
-    const double e = std::exp(-x);
-    const double alpha = -std::expm1(-x);
+    const double x = (c0[3] + fm * (c1[3] - c0[3])) * l;
+    if (!(x > 0)) continue;  // no extinction: no emission either
+    const double e = pieces < 256 ? exp_neg_small(x) : std::exp(-x);  // x <= 0.1 unless capped
+    const double alpha = 1 - e;
     // weight of the colour's slope: (1 - e) / x - e, ~ x / 2 for small x
-    const double g = x < 1e-6 ? 0.5 * x : alpha / x - e;
+    const double g = x < 1e-4 ? x * (0.5 - x / 3) : alpha / x - e;
     for (int k = 0; k < 3; ++k) {
       const double ca = c0[k] + fa * (c1[k] - c0[k]), cb = c0[k] + fb * (c1[k] - c0[k]);
       acc[k] += trans * (ca * alpha + (cb - ca) * g);
@@ -487,7 +532,8 @@ class Renderer {
   LegendSpec legend_spec() const;
   void setup_band(int y0, int y1);
   void render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, std::vector<Frag>& frags,
-                   std::vector<Frag>& sorted, std::vector<uint32_t>& counts, uint64_t& nfrags) const;
+                   std::vector<Frag>& sorted, std::vector<uint32_t>& counts, std::vector<uint64_t>& keys, std::vector<uint32_t>& order,
+                   uint64_t& nfrags) const;
   void composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, const Kept& kept,
                         const Vec3& d, double (&acc)[3], double& trans) const;
   void volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans) const;
@@ -718,6 +764,8 @@ void Renderer::setup_band(int y0, int y1) {
               p[k] = src[o]->pos[idx[o]];
               t.v[k] = src[o]->value[idx[o]];
               pr[k] = (*proj_)(p[k]);
+              t.sx[k] = float(pr[k][0]);
+              t.sy[k] = float(pr[k][1]);
               key = mix64(key ^ uint64_t(v[size_t(k)].first));
             }
             t.key = key;
@@ -731,6 +779,7 @@ void Renderer::setup_band(int y0, int y1) {
             if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
             if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
             if (!setup_tet(p, rays_, t)) continue;
+            t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
             ok[i] = 1;
           }
         });
@@ -795,7 +844,7 @@ void Renderer::setup_band(int y0, int y1) {
 
 void Renderer::volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans) const {
   if (!colormap_) {
-    integrate(v0, v1, len, scene_.density, acc, trans);
+    integrate(v0, v1, len, acc, trans);
     return;
   }
   // colour map: split where the map's slope changes, so colour and
@@ -803,12 +852,17 @@ void Renderer::volume_piece(const Rgba& v0, const Rgba& v1, double len, double (
   thread_local std::vector<double> cuts;
   const double s0 = v0[0], s1 = v1[0];
   cmap_->breakpoints(s0, s1, cuts);
+  auto at = [&](double v) {
+    Rgba c = cmap_->at(v);
+    c[3] = float(extinction(c[3], scene_.density));
+    return c;
+  };
   double from = 0;
-  Rgba ca = cmap_->at(s0);
+  Rgba ca = at(s0);
   for (size_t c = 0; c <= cuts.size(); ++c) {
     const double to = c < cuts.size() ? (cuts[c] - s0) / (s1 - s0) : 1.0;
-    const Rgba cb = c < cuts.size() ? cmap_->at(cuts[c]) : cmap_->at(s1);
-    integrate(ca, cb, len * (to - from), scene_.density, acc, trans);
+    const Rgba cb = c < cuts.size() ? at(cuts[c]) : at(s1);
+    integrate(ca, cb, len * (to - from), acc, trans);
     from = to;
     ca = cb;
   }
@@ -852,54 +906,65 @@ void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, 
 }
 
 void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, std::vector<Frag>& frags,
-                           std::vector<Frag>& sorted, std::vector<uint32_t>& counts, uint64_t& nfrags) const {
+                           std::vector<Frag>& sorted, std::vector<uint32_t>& counts, std::vector<uint64_t>& keys, std::vector<uint32_t>& order,
+                           uint64_t& nfrags) const {
   const int ty = (y0 - band_y0) / kWork;
   const int x0 = tx * kWork, x1 = std::min(scene_.width, x0 + kWork);
-  const int w = x1 - x0, h = y1 - y0;
-  frags.clear();
+  const int w = x1 - x0;
   const size_t bin = size_t(ty * tiles_x_ + tx);
-  for (uint32_t ti : tile_tets_[bin]) {
-    const TetRec& t = tets_[ti];
-    const int px0 = std::max(x0, t.box.x0), px1 = std::min(x1 - 1, t.box.x1);
-    const int py0 = std::max(y0, t.box.y0), py1 = std::min(y1 - 1, t.box.y1);
-    for (int y = py0; y <= py1; ++y)
+  const Rgb& bg = scene_.background;
+  // one pixel row at a time: its fragments stay in cache while they are
+  // sorted and composited
+  for (int y = y0; y < y1; ++y) {
+    frags.clear();
+    for (uint32_t ti : tile_tets_[bin]) {
+      const TetRec& t = tets_[ti];
+      if (y < t.box.y0 || y > t.box.y1) continue;
+      int px0 = std::max(x0, t.box.x0), px1 = std::min(x1 - 1, t.box.x1);
+      if (t.spans && !row_span(t, y, px0, px1)) continue;
+      double a0[4], ax[4], b0[4], bx[4];
+      for (int i = 0; i < 4; ++i) {
+        a0[i] = t.A[i] + t.Ay[i] * y;
+        ax[i] = t.Ax[i];
+        b0[i] = t.B[i] + t.By[i] * y;
+        bx[i] = t.Bx[i];
+      }
       for (int x = px0; x <= px1; ++x) {
         double lo = 0, hi = std::numeric_limits<double>::infinity();
         double a[4], bb[4];
         bool miss = false;
-        for (int i = 0; i < 4 && !miss; ++i) {
-          a[i] = t.A[i] + t.Ax[i] * x + t.Ay[i] * y;
-          bb[i] = t.B[i] + t.Bx[i] * x + t.By[i] * y;
+        for (int i = 0; i < 4; ++i) {
+          a[i] = a0[i] + ax[i] * x;
+          bb[i] = b0[i] + bx[i] * x;
           if (bb[i] > 0)
             lo = std::max(lo, -a[i] / bb[i]);
           else if (bb[i] < 0)
             hi = std::min(hi, -a[i] / bb[i]);
-          else if (a[i] < 0)
-            miss = true;
+          else
+            miss = miss || a[i] < 0;
         }
         if (miss || !(lo < hi)) continue;
         Frag f;
         f.t0 = float(lo);
         f.t1 = float(hi);
         f.kind = 1;
-        f.pixel = uint16_t((y - y0) * kWork + (x - x0));
+        f.pixel = uint16_t(x - x0);
         f.key = t.key;
         f.v0 = f.v1 = Rgba{0, 0, 0, 0};
-        for (int i = 0; i < 4; ++i) {
-          const double l0 = std::max(0.0, a[i] + lo * bb[i]), l1 = std::max(0.0, a[i] + hi * bb[i]);
-          for (int k = 0; k < 4; ++k) {
-            f.v0[size_t(k)] += float(l0 * t.v[i][size_t(k)]);
-            f.v1[size_t(k)] += float(l1 * t.v[i][size_t(k)]);
+        for (int i = 0; i < 4; ++i) {  // barycentric interpolation of the vertex values, in float (SIMD)
+          const float l0 = float(std::max(0.0, a[i] + lo * bb[i])), l1 = float(std::max(0.0, a[i] + hi * bb[i]));
+          for (size_t k = 0; k < 4; ++k) {
+            f.v0[k] += l0 * t.v[i][k];
+            f.v1[k] += l1 * t.v[i][k];
           }
         }
         frags.push_back(f);
       }
-  }
-  for (uint32_t ti : tile_tris_[bin]) {
-    const TriRec& tr = tris_[ti];
-    const int px0 = std::max(x0, tr.box.x0), px1 = std::min(x1 - 1, tr.box.x1);
-    const int py0 = std::max(y0, tr.box.y0), py1 = std::min(y1 - 1, tr.box.y1);
-    for (int y = py0; y <= py1; ++y)
+    }
+    for (uint32_t ti : tile_tris_[bin]) {
+      const TriRec& tr = tris_[ti];
+      if (y < tr.box.y0 || y > tr.box.y1) continue;
+      const int px0 = std::max(x0, tr.box.x0), px1 = std::min(x1 - 1, tr.box.x1);
       for (int x = px0; x <= px1; ++x) {
         const Vec3 o = rays_.origin(x, y), d = rays_.dir(x, y);
         double t, bary[3];
@@ -907,32 +972,53 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
         Frag f;
         f.t0 = f.t1 = float(t);
         f.kind = 0;
-        f.pixel = uint16_t((y - y0) * kWork + (x - x0));
+        f.pixel = uint16_t(x - x0);
         f.key = tr.key;
         f.v0 = xray_ ? Rgba{0, 0, 0, 0} : shade(shading_, tr, bary, d);
         f.v1 = f.v0;
         frags.push_back(f);
       }
-  }
-  nfrags += frags.size();
-  // counting sort by pixel, then each pixel's fragments by depth
-  counts.assign(size_t(kWork * kWork) + 1, 0);
-  for (const Frag& f : frags) ++counts[size_t(f.pixel) + 1];
-  for (size_t i = 1; i < counts.size(); ++i) counts[i] += counts[i - 1];
-  sorted.resize(frags.size());
-  {
-    std::vector<uint32_t> at(counts.begin(), counts.end() - 1);
-    for (const Frag& f : frags) sorted[at[f.pixel]++] = f;
-  }
-  const Rgb& bg = scene_.background;
-  for (int y = 0; y < h; ++y)
+    }
+    nfrags += frags.size();
+    // Bucket the fragments by pixel (indices only), then sort each pixel's
+    // by depth through keys (the bits of a positive float order as
+    // integers, then the fragment index); runs of equal depth are ordered
+    // by the full rule, so the order never depends on the order fragments
+    // were made in.
+    if (frags.size() > 0xffffffffu) throw IoError("render: too many fragments in one row of a work tile");
+    counts.assign(size_t(kWork) + 1, 0);
+    for (const Frag& f : frags) ++counts[size_t(f.pixel) + 1];
+    for (size_t i = 1; i < counts.size(); ++i) counts[i] += counts[i - 1];
+    order.resize(frags.size());
+    {
+      uint32_t at[kWork];
+      std::copy(counts.begin(), counts.end() - 1, at);
+      for (size_t i = 0; i < frags.size(); ++i) order[at[frags[i].pixel]++] = uint32_t(i);
+    }
     for (int x = 0; x < w; ++x) {
-      const size_t p = size_t(y * kWork + x);
-      const size_t a = counts[p], b = counts[p + 1];
-      std::sort(sorted.begin() + long(a), sorted.begin() + long(b), frag_less);
-      const Vec3 d = rays_.dir(x0 + x, y0 + y);
+      const size_t first = counts[size_t(x)], last = counts[size_t(x) + 1];
+      keys.resize(last - first);
+      for (size_t i = first; i < last; ++i) {
+        uint32_t bits;
+        std::memcpy(&bits, &frags[order[i]].t0, 4);
+        keys[i - first] = (uint64_t(bits) << 32) | order[i];
+      }
+      std::sort(keys.begin(), keys.end());
+      for (size_t i = 0; i + 1 < keys.size();) {
+        size_t j = i + 1;
+        while (j < keys.size() && (keys[j] >> 32) == (keys[i] >> 32)) ++j;
+        if (j - i > 1)
+          std::sort(keys.begin() + long(i), keys.begin() + long(j), [&](uint64_t l, uint64_t r) {
+            return frag_less(frags[uint32_t(l)], frags[uint32_t(r)]);
+          });
+        i = j;
+      }
+      sorted.resize(keys.size());
+      for (size_t i = 0; i < keys.size(); ++i) sorted[i] = frags[uint32_t(keys[i])];
+      const size_t a = 0, b = sorted.size();
+      const Vec3 d = rays_.dir(x0 + x, y);
       const double scale = rays_.perspective ? norm(d) : 1.0;
-      const Kept kept = kept_interval(scene_.cuts, rays_.origin(x0 + x, y0 + y), d);
+      const Kept kept = kept_interval(scene_.cuts, rays_.origin(x0 + x, y), d);
       double rgb[3];
       if (xray_) {
         // odd crossings enter, even ones leave; only the kept part counts
@@ -948,10 +1034,11 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
         composite_volume(sorted, a, b, scale, kept, d, acc, trans);
         for (int k = 0; k < 3; ++k) rgb[k] = acc[k] + trans * bg[size_t(k)];
       }
-      uint8_t* out = &band[(size_t(y0 - band_y0 + y) * size_t(scene_.width) + size_t(x0 + x)) * 4];
+      uint8_t* out = &band[(size_t(y - band_y0) * size_t(scene_.width) + size_t(x0 + x)) * 4];
       for (int k = 0; k < 3; ++k) out[k] = uint8_t(std::lround(std::clamp(rgb[k], 0.0, 1.0) * 255));
       out[3] = 255;
     }
+  }
 }
 
 RenderReport Renderer::run(const RowSink& sink) {
@@ -986,6 +1073,8 @@ RenderReport Renderer::run(const RowSink& sink) {
     struct Scratch {
       std::vector<Frag> frags, sorted;
       std::vector<uint32_t> counts;
+      std::vector<uint64_t> keys;
+      std::vector<uint32_t> order;
       uint64_t n = 0;
     };
     std::vector<uint64_t> tile_frags(size_t(tiles_x_ * tiles_y), 0);
@@ -994,7 +1083,7 @@ RenderReport Renderer::run(const RowSink& sink) {
       s.n = 0;
       const int tx = int(i) % tiles_x_, ty = int(i) / tiles_x_;
       const int ty0 = y + ty * kWork, ty1 = std::min(y + h, ty0 + kWork);
-      render_tile(tx, ty0, ty1, band, y, s.frags, s.sorted, s.counts, s.n);
+      render_tile(tx, ty0, ty1, band, y, s.frags, s.sorted, s.counts, s.keys, s.order, s.n);
       tile_frags[i] = s.n;
     });
     for (uint64_t n : tile_frags) report_.fragments += n;

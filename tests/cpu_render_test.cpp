@@ -306,6 +306,7 @@ RgbaImage reference_march(const std::string& store_path, const Scene& s, const C
     for (size_t k = 0; k < 4; ++k)
       colour[i][k] = float(std::clamp(s.base_color[k] + p * s.positional_color[k] + e * s.extra_color[k] + v * s.vacancy_color[k],
                                       0.0, k == 3 ? 0.999 : 1.0));
+    colour[i][3] = float(-std::log(1 - colour[i][3]) * s.density);  // extinction, interpolated linearly (README)
   }
   const Vec3 lo = st->meta().bounds_lo, hi = st->meta().bounds_hi;
   const double cell = 2.0;
@@ -360,7 +361,7 @@ RgbaImage reference_march(const std::string& store_path, const Scene& s, const C
       for (double t = t_mid - span / 2 + step / 2; t < t_mid + span / 2; t += step) {
         Rgba c;
         if (!locate(r.o + t * r.d, c)) continue;
-        const double alpha = 1 - std::pow(1 - double(c[3]), step);
+        const double alpha = 1 - std::exp(-double(c[3]) * step);
         for (int k = 0; k < 3; ++k) acc[k] += trans * alpha * c[size_t(k)];
         trans *= 1 - alpha;
       }
@@ -417,6 +418,7 @@ TEST(CpuRender, CellProjectionAgreesWithADenseRayMarcher) {
     const RgbaImage got = render(store, s);
     const RgbaImage ref = reference_march(store, s, cam, 0.01);
     const double e = rmse(got, ref);
+    std::printf("%s: RMSE against the dense ray marcher %.5f\n", sample, e);
     // and the images are not trivially equal: the volume shows
     EXPECT_GT(rmse(got, RgbaImage{s.width, s.height, std::vector<uint8_t>(got.rgba.size(), 255)}), 0.05);
     EXPECT_LE(e, 0.01) << "RMSE against the dense ray marcher";
