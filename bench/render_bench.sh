@@ -1,0 +1,179 @@
+#!/usr/bin/env bash
+# CPU renderer benchmark (issue: CPU renderer). volume-surface at
+# 1920x1080 on a mesh of about 1M tets (cu-line-defect, 190k atoms,
+# coloured by the combined defect scalar) and on the 1M-atom sponge
+# (~6M tets, coloured by species), against VTK's
+# vtkUnstructuredGridVolumeRayCastMapper (python3-vtk9 under xvfb-run) on
+# the same mesh (mvis export --to vtu), scalar, colour and opacity map and
+# camera, in the same run, with the image difference (RMSE of RGB in
+# [0, 1]). The comparison renders the volume only (--no-surface: VTK's
+# mapper has no surface pass). Then peak RSS: a 16M-atom store at
+# 3840x2160 (--full), and a 16384x16384 image written tile by tile.
+# Medians of RUNS runs, min-max.
+#
+# Usage: bench/render_bench.sh [--quick|--full] [--runs N] [--threads N]
+# Appends a table to bench/RESULTS.md and writes bench/results/render.csv.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+RUNS=3
+THREADS=2
+MODE=default
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --quick) MODE=quick; RUNS=1; shift ;;
+    --full) MODE=full; shift ;;
+    --runs) RUNS="$2"; shift 2 ;;
+    --threads) THREADS="$2"; shift 2 ;;
+    *) echo "usage: bench/render_bench.sh [--quick|--full] [--runs N] [--threads N]" >&2; exit 1 ;;
+  esac
+done
+command -v xvfb-run >/dev/null || { echo "xvfb-run not found: run tools/setup-deps.sh" >&2; exit 1; }
+
+source bench/common.sh
+bench_setup render "case,tets,run,seconds,peak_rss_kb,rmse"
+
+W=1920; H=1080
+[ "$MODE" = quick ] && { W=960; H=540; }
+
+# scene_for STORE CHANNEL LO HI: the shared camera (iso, fitted) and colour map
+scene_for() {
+  $MVIS info --json "$1" > "$WORK/info.json"
+  /usr/bin/python3 - "$WORK/info.json" "$2" "$3" "$4" "$W" "$H" "$WORK/scene.json" "$WORK/scene.toml" <<'PY'
+import json, math, sys
+info = json.load(open(sys.argv[1]))
+channel, lo, hi, w, h, js, tm = sys.argv[2], float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5]), int(sys.argv[6]), sys.argv[7], sys.argv[8]
+blo, bhi = info["bounds"]
+c = [(a + b) / 2 for a, b in zip(blo, bhi)]
+r = 0.5 * math.dist(blo, bhi) * 1.05
+fov = 30.0
+half = min(math.radians(fov) / 2, math.atan(math.tan(math.radians(fov) / 2) * w / h))
+d = r / math.sin(half)
+eye = [c[k] + d / math.sqrt(3) for k in range(3)]
+stops = [(0.267, 0.005, 0.329), (0.229, 0.322, 0.546), (0.128, 0.567, 0.551), (0.369, 0.789, 0.383), (0.993, 0.906, 0.144)]
+entries = [[lo + (hi - lo) * i / 4, *stops[i], 0.004 + 0.05 * i / 4] for i in range(5)]
+json.dump({"scalar": channel, "entries": entries, "eye": eye, "target": c, "up": [0, 0, 1], "fov": fov,
+           "width": w, "height": h, "background": [1, 1, 1]}, open(js, "w"))
+with open(tm, "w") as f:
+    f.write(f'[image]\nwidth = {w}\nheight = {h}\nlegend = false\nbackground = [1, 1, 1]\n')
+    f.write(f'[camera]\neye = {eye}\ntarget = {c}\nup = [0, 0, 1]\nfov = {fov}\n')
+    f.write(f'[volume]\ncolor_by = "{channel}"\ncolormap_entries = {entries}\n[surface]\nshow = false\n')
+PY
+}
+
+rmse() {
+  /usr/bin/python3 - "$1" "$2" <<'PY'
+import sys
+import numpy as np
+import vtk
+from vtk.util.numpy_support import vtk_to_numpy
+def load(p):
+    r = vtk.vtkPNGReader(); r.SetFileName(p); r.Update()
+    img = r.GetOutput(); w, h, _ = img.GetDimensions()
+    a = vtk_to_numpy(img.GetPointData().GetScalars()).reshape(h, w, -1)[:, :, :3].astype(float) / 255
+    return a[::-1]  # VTK images start at the bottom row
+a, b = load(sys.argv[1]), load(sys.argv[2])
+print(f"{np.sqrt(np.mean((a - b) ** 2)):.4f}")
+PY
+}
+
+# render_case LABEL STORE CHANNEL LO HI
+render_case() {
+  local label="$1" store="$2"
+  scene_for "$store" "$3" "$4" "$5"
+  local tets; tets=$($MVIS info --json "$store" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["tets"])')
+  for r in $(seq "$RUNS"); do
+    sync
+    /usr/bin/time -f "%e %M" -o "$WORK/time.txt" $MVIS -q --threads "$THREADS" render "$store" -o "$WORK/mvis.png" \
+      --scene "$WORK/scene.toml" --force
+    read -r t rss < "$WORK/time.txt"
+    echo "$label: mvis render,$tets,$r,$t,$rss," >> "$CSV"
+    echo "$label mvis run $r: $t s, peak RSS $((rss / 1024)) MiB"
+  done
+  $MVIS -q export "$store" --to vtu -o "$WORK/mesh.vtu" --force
+  /usr/bin/time -f "%e %M" -o "$WORK/time.txt" xvfb-run -a -s "-screen 0 ${W}x${H}x24" \
+    /usr/bin/python3 bench/vtk_volume_peer.py "$WORK/mesh.vtu" "$WORK/scene.json" "$WORK/vtk.png" "$RUNS" > "$WORK/vtk.json"
+  read -r t rss < "$WORK/time.txt"
+  local diff; diff=$(rmse "$WORK/mvis.png" "$WORK/vtk.png")
+  /usr/bin/python3 - "$WORK/vtk.json" "$label" "$tets" "$rss" "$diff" >> "$CSV" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+label, tets, rss, diff = sys.argv[2:6]
+print(f"{label}: VTK first frame (setup + render),{tets},1,{j['setup_s']:.3f},{rss},{diff}")
+for i, f in enumerate(j["frames"]):
+    print(f"{label}: VTK frame,{tets},{i + 1},{f:.3f},{rss},{diff}")
+PY
+  echo "$label VTK: $(cat "$WORK/vtk.json" | cut -c1-120); image RMSE $diff"
+  cp "$WORK/mvis.png" "bench/results/render-$label-mvis.png"
+  cp "$WORK/vtk.png" "bench/results/render-$label-vtk.png"
+  rm -f "$WORK/mesh.vtu"
+}
+
+ATOMS_DEF=190000; ATOMS_SPONGE=1000000
+[ "$MODE" = quick ] && { ATOMS_DEF=40000; ATOMS_SPONGE=100000; }
+$MVIS -q gen cu-line-defect --atoms $ATOMS_DEF -o "$WORK/def.dump" --force
+$MVIS -q import "$WORK/def.dump" -o "$WORK/def.h5" --crystal "$WORK/def.dump.crystal.toml" --force
+$MVIS -q --threads "$THREADS" prep "$WORK/def.h5"
+render_case "defects" "$WORK/def.h5" defect_scalar 0 0.6
+$MVIS -q gen sponge --atoms $ATOMS_SPONGE -o "$WORK/sponge.h5" --force
+$MVIS -q import "$WORK/sponge.h5" -o "$WORK/sp.h5" --force
+$MVIS -q --threads "$THREADS" prep "$WORK/sp.h5"
+render_case "sponge" "$WORK/sp.h5" species 0 1
+
+# peak RSS of a 16384x16384 image written tile by tile (XRAY of the defect
+# mesh: the image is what grows; 256 rows at a time)
+BIG=16384; [ "$MODE" = quick ] && BIG=4096
+tets=$($MVIS info --json "$WORK/def.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["tets"])')
+/usr/bin/time -f "%e %M" -o "$WORK/time.txt" $MVIS -q --threads "$THREADS" render "$WORK/def.h5" -o "$WORK/big.png" \
+  --mode xray --size ${BIG}x${BIG} --tile 256 --force
+read -r t rss < "$WORK/time.txt"
+echo "xray ${BIG}x${BIG} tiled (256 rows),$tets,1,$t,$rss," >> "$CSV"
+echo "xray ${BIG}x${BIG}: $t s, peak RSS $((rss / 1024)) MiB"
+rm -f "$WORK/big.png"
+
+if [ "$MODE" = full ]; then
+  $MVIS -q gen random --atoms 16000000 -o "$WORK/r16.h5" --force
+  $MVIS -q import "$WORK/r16.h5" -o "$WORK/s16.h5" --force
+  rm -f "$WORK/r16.h5"
+  $MVIS -q --threads "$THREADS" prep "$WORK/s16.h5" --mem 4G
+  tets=$($MVIS info --json "$WORK/s16.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["tets"])')
+  /usr/bin/time -f "%e %M" -o "$WORK/time.txt" $MVIS -q --threads "$THREADS" render "$WORK/s16.h5" -o "$WORK/r16.png" \
+    --mode volume-surface --color-by species --size 3840x2160 --force
+  read -r t rss < "$WORK/time.txt"
+  echo "volume-surface 16M atoms 3840x2160,$tets,1,$t,$rss," >> "$CSV"
+  echo "16M atoms at 3840x2160: $t s, peak RSS $((rss / 1024)) MiB"
+  rm -f "$WORK/s16.h5" "$WORK/r16.png"
+fi
+rm -f "$WORK"/*.dump "$WORK"/*.h5 "$WORK"/*.png
+rm -rf "$WORK"/*.prep
+
+COMMIT=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- . ':!bench' || echo "+dirty")
+/usr/bin/python3 - "$CSV" "$COMMIT" "$(nproc)" "$RUNS" "$THREADS" "$W" "$H" <<'PY' | tee -a bench/RESULTS.md
+import csv, datetime, statistics, sys
+path, commit, cores, runs, threads, w, h = sys.argv[1:8]
+rows = {}
+for r in csv.DictReader(open(path)):
+    rows.setdefault(r["case"], []).append(r)
+def med(c): return statistics.median(float(r["seconds"]) for r in rows[c])
+def rng(c):
+    v = [float(r["seconds"]) for r in rows[c]]
+    return f"{min(v):.2f}-{max(v):.2f}"
+print(f"\n### CPU renderer, {datetime.date.today()}, {cores} cores, {threads} threads, commit {commit}\n")
+print(f"Command: `bench/render_bench.sh` (volume only, {w}x{h}, medians of {runs} runs; VTK: vtkUnstructuredGridVolumeRayCastMapper, frames after the first)\n")
+print("| case | tets | mvis s/frame (min-max) | VTK s/frame | VTK first frame | mvis speed-up vs VTK frames | target | image RMSE | mvis peak RSS |")
+print("|---|---|---|---|---|---|---|---|---|")
+for label in ("defects", "sponge"):
+    m, v, v1 = f"{label}: mvis render", f"{label}: VTK frame", f"{label}: VTK first frame (setup + render)"
+    if m not in rows or v not in rows: continue
+    ratio = med(v) / med(m)
+    rss = max(int(r["peak_rss_kb"]) for r in rows[m]) / 1024
+    print(f"| {label} | {rows[m][0]['tets']} | {med(m):.2f} ({rng(m)}) | {med(v):.2f} | {med(v1):.2f} | {ratio:.2f}x | >= 10x: "
+          f"{'met' if ratio >= 10 else 'not met'} | {rows[v][0]['rmse']} | {rss:.0f} MiB |")
+print("\n| memory case | tets | seconds | peak RSS | target |")
+print("|---|---|---|---|---|")
+for c, rs in rows.items():
+    if "tiled" in c or "16M" in c:
+        rss = int(rs[0]["peak_rss_kb"]) / 1024 ** 2
+        lim = 1.5 if "tiled" in c else 2.0
+        print(f"| {c} | {rs[0]['tets']} | {float(rs[0]['seconds']):.1f} | {rss:.2f} GiB | <= {lim} GiB: {'met' if rss <= lim else 'not met'} |")
+PY
