@@ -18,6 +18,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "render/legend.h"
+#include "render/vertex_source.h"
 #include "render/transfer.h"
 #include "stream/lru_cache.h"
 
@@ -166,114 +167,6 @@ uint64_t mix64(uint64_t z) {
   z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
   return z ^ (z >> 31);
 }
-
-// ---------------------------------------------------------------- values
-
-/// What each vertex carries: an RGBA colour (the defect formula) or one
-/// scalar (a channel for the colour map).
-struct Channel {
-  enum Kind { DefectFormula, DefectColumn, StoreScalar, Species } kind = DefectFormula;
-  int column = 0;  ///< defect column or store scalar index
-  std::string name;
-};
-
-Channel resolve_channel(const Store& store, const Scene& s, bool have_defects) {
-  const std::string& path = store.path();
-  Channel c;
-  c.name = s.color_by;
-  const auto defect_names = defect_column_names();
-  if (s.color_by == "defects" || s.color_by.rfind("defect_", 0) == 0) {
-    if (!have_defects)
-      throw InputError(fmt::format("{}: no defect values to colour by; run 'mvis prep {} --crystal SPEC' (or "
-                                   "--defect-from COLUMNS), or set volume.color_by to a scalar",
-                                   path, path));
-    if (s.color_by == "defects") return c;
-    const auto it = std::find(defect_names.begin(), defect_names.end(), s.color_by);
-    if (it == defect_names.end())
-      throw InputError(fmt::format("volume.color_by: no defect channel '{}' (known: {})", s.color_by,
-                                   fmt::join(defect_names, ", ")));
-    c.kind = Channel::DefectColumn;
-    c.column = int(it - defect_names.begin());
-    return c;
-  }
-  if (s.color_by == "species") {
-    c.kind = Channel::Species;
-    return c;
-  }
-  const auto& names = store.meta().scalar_names;
-  const auto it = std::find(names.begin(), names.end(), s.color_by);
-  if (it == names.end())
-    throw InputError(fmt::format("volume.color_by: '{}' is neither 'defects', 'species', a defect channel nor a "
-                                 "scalar of {} (its scalars: {})",
-                                 s.color_by, path, names.empty() ? "none" : fmt::format("{}", fmt::join(names, ", "))));
-  c.kind = Channel::StoreScalar;
-  c.column = int(it - names.begin());
-  return c;
-}
-
-/// The vertex data of one brick's atoms (store rows [first, first + n)).
-struct BrickVerts {
-  uint64_t first = 0;
-  std::vector<Vec3> pos;
-  std::vector<int64_t> id;
-  std::vector<Rgba> value;  ///< RGBA (defect formula) or [0] = scalar
-  std::vector<std::array<float, 3>> normal;
-  static uint64_t bytes(const BrickVerts& v) { return v.pos.size() * (24 + 8 + 16 + 12) + 64; }
-};
-
-class VertexSource {
- public:
-  VertexSource(const Store& store, const MeshReader& mesh, const Scene& scene, const Channel& ch, uint64_t budget)
-      : store_(store), mesh_(mesh), scene_(scene), ch_(ch), cache_(budget) {
-    for (const auto& b : store.bricks()) offsets_.push_back(b.offset);
-  }
-
-  std::shared_ptr<const BrickVerts> get(size_t brick) {
-    return cache_.get(brick, [&] { return load(brick); }, BrickVerts::bytes);
-  }
-  size_t brick_of(uint64_t row) const {
-    return size_t(std::upper_bound(offsets_.begin(), offsets_.end(), row) - offsets_.begin()) - 1;
-  }
-  uint64_t peak_bytes() const { return cache_.peak_bytes(); }
-
-  std::shared_ptr<const BrickVerts> load(size_t brick) const {
-    auto v = std::make_shared<BrickVerts>();
-    AtomBatch b;
-    store_.read_brick(brick, b, ch_.kind == Channel::StoreScalar);
-    const size_t n = b.size();
-    v->first = store_.bricks()[brick].offset;
-    v->pos.resize(n);
-    for (size_t i = 0; i < n; ++i) v->pos[i] = b.pos(i);
-    v->id = b.id;
-    v->value.resize(n);
-    if (ch_.kind == Channel::DefectFormula || ch_.kind == Channel::DefectColumn) {
-      std::vector<std::vector<double>> cols;
-      read_defect_rows(store_.path(), v->first, n, cols);
-      for (size_t i = 0; i < n; ++i) {
-        if (ch_.kind == Channel::DefectFormula) {  // columns 4, 5, 6: positional, vacancy, extra (normalised)
-          v->value[i] = defect_color(scene_, float(cols[4][i]), float(cols[6][i]), float(cols[5][i]));
-          v->value[i][3] = float(extinction(v->value[i][3], scene_.density));  // interpolated as extinction
-        }
-        else
-          v->value[i] = {float(cols[size_t(ch_.column)][i]), 0, 0, 0};
-      }
-    } else if (ch_.kind == Channel::StoreScalar) {
-      for (size_t i = 0; i < n; ++i) v->value[i] = {float(b.scalars[size_t(ch_.column)][i]), 0, 0, 0};
-    } else {
-      for (size_t i = 0; i < n; ++i) v->value[i] = {float(b.species[i]), 0, 0, 0};
-    }
-    mesh_.vertex_normals(v->first, n, v->normal);
-    return v;
-  }
-
- private:
-  const Store& store_;
-  const MeshReader& mesh_;
-  const Scene& scene_;
-  Channel ch_;
-  LruCache<size_t, BrickVerts> cache_;
-  std::vector<uint64_t> offsets_;
-};
 
 // ---------------------------------------------------------------- records
 
@@ -568,13 +461,13 @@ void Renderer::prepare() {
   DefectInfo di;
   const bool have_defects = read_defect_info(store_.path(), di);
   if (!xray_) {
-    channel_ = resolve_channel(store_, scene_, have_defects);
+    channel_ = resolve_channel(store_, scene_.color_by, have_defects);
     colormap_ = channel_.kind != Channel::DefectFormula;
   } else {
     channel_.kind = Channel::Species;  // unused values; cheapest to load
     channel_.name = "path length";
   }
-  verts_ = std::make_unique<VertexSource>(store_, mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20));
+  verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20));
   report_.channel = xray_ ? "path length (A)" : (colormap_ ? channel_.name : "defects (positional, extra, vacancy)");
   if (colormap_) {
     double lo = 0, hi = 1;

@@ -1,0 +1,101 @@
+#include "render/vertex_source.h"
+
+#include <fmt/format.h>
+#include <fmt/ranges.h>
+
+#include <algorithm>
+
+#include "io/defects.h"
+#include "io/error.h"
+#include "io/mesh.h"
+#include "io/store.h"
+#include "render/transfer.h"
+
+namespace mvis {
+
+Channel resolve_channel(const Store& store, const std::string& color_by, bool have_defects, const std::string& key) {
+  const std::string& path = store.path();
+  Channel c;
+  c.name = color_by;
+  const auto defect_names = defect_column_names();
+  if (color_by == "defects" || color_by.rfind("defect_", 0) == 0) {
+    if (!have_defects)
+      throw InputError(fmt::format("{}: no defect values to colour by; run 'mvis prep {} --crystal SPEC' (or "
+                                   "--defect-from COLUMNS), or set {} to a scalar",
+                                   path, path, key));
+    if (color_by == "defects") return c;
+    const auto it = std::find(defect_names.begin(), defect_names.end(), color_by);
+    if (it == defect_names.end())
+      throw InputError(fmt::format("{}: no defect channel '{}' (known: {})", key, color_by, fmt::join(defect_names, ", ")));
+    c.kind = Channel::DefectColumn;
+    c.column = int(it - defect_names.begin());
+    return c;
+  }
+  if (color_by == "species") {
+    c.kind = Channel::Species;
+    return c;
+  }
+  const auto& names = store.meta().scalar_names;
+  const auto it = std::find(names.begin(), names.end(), color_by);
+  if (it == names.end())
+    throw InputError(fmt::format("{}: '{}' is neither 'defects', 'species', a defect channel nor a scalar of {} (its "
+                                 "scalars: {})",
+                                 key, color_by, path, names.empty() ? "none" : fmt::format("{}", fmt::join(names, ", "))));
+  c.kind = Channel::StoreScalar;
+  c.column = int(it - names.begin());
+  return c;
+}
+
+VertexSource::VertexSource(const Store& store, const MeshReader* mesh, const Scene& scene, const Channel& ch,
+                           uint64_t budget, bool defect_scalar)
+    : store_(store), mesh_(mesh), scene_(scene), ch_(ch), defect_scalar_(defect_scalar), cache_(budget) {
+  for (const auto& b : store.bricks()) offsets_.push_back(b.offset);
+}
+
+std::shared_ptr<const BrickVerts> VertexSource::get(size_t brick) {
+  return cache_.get(brick, [&] { return load(brick); }, BrickVerts::bytes);
+}
+
+size_t VertexSource::brick_of(uint64_t row) const {
+  return size_t(std::upper_bound(offsets_.begin(), offsets_.end(), row) - offsets_.begin()) - 1;
+}
+
+std::shared_ptr<const BrickVerts> VertexSource::load(size_t brick) const {
+  auto v = std::make_shared<BrickVerts>();
+  AtomBatch b;
+  store_.read_brick(brick, b, ch_.kind == Channel::StoreScalar);
+  const size_t n = b.size();
+  v->first = store_.bricks()[brick].offset;
+  v->pos.resize(n);
+  for (size_t i = 0; i < n; ++i) v->pos[i] = b.pos(i);
+  v->id = b.id;
+  v->species = b.species;
+  v->value.resize(n);
+  const bool defects = ch_.kind == Channel::DefectFormula || ch_.kind == Channel::DefectColumn;
+  if (defects || defect_scalar_) {
+    std::vector<std::vector<double>> cols;  // the order of defect_column_names()
+    read_defect_rows(store_.path(), v->first, n, cols);
+    if (defect_scalar_) {
+      v->defect_scalar.resize(n);
+      for (size_t i = 0; i < n; ++i) v->defect_scalar[i] = float(cols[7][i]);
+    }
+    if (defects)
+      for (size_t i = 0; i < n; ++i) {
+        if (ch_.kind == Channel::DefectFormula) {  // columns 4, 5, 6: positional, vacancy, extra (normalised)
+          v->value[i] = defect_color(scene_, float(cols[4][i]), float(cols[6][i]), float(cols[5][i]));
+          v->value[i][3] = float(extinction(v->value[i][3], scene_.density));  // interpolated as extinction
+        } else {
+          v->value[i] = {float(cols[size_t(ch_.column)][i]), 0, 0, 0};
+        }
+      }
+  }
+  if (ch_.kind == Channel::StoreScalar) {
+    for (size_t i = 0; i < n; ++i) v->value[i] = {float(b.scalars[size_t(ch_.column)][i]), 0, 0, 0};
+  } else if (ch_.kind == Channel::Species) {
+    for (size_t i = 0; i < n; ++i) v->value[i] = {float(b.species[i]), 0, 0, 0};
+  }
+  if (mesh_) mesh_->vertex_normals(v->first, n, v->normal);
+  return v;
+}
+
+}  // namespace mvis

@@ -1,0 +1,73 @@
+/// @file vertex_source.h
+/// @brief Per-atom data the renderers draw, a brick at a time through an
+/// LRU cache under a byte budget: positions, ids, species, the value the
+/// colouring needs (the defect formula's RGBA, or one channel for a colour
+/// map) and, when the store has a mesh, the surface vertex normals.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "io/box.h"
+#include "io/scene.h"
+#include "stream/lru_cache.h"
+
+namespace mvis {
+
+class Store;
+class MeshReader;
+
+/// What each atom carries for the colouring: an RGBA colour (the defect
+/// formula; its opacity converted to extinction) or one scalar (a channel
+/// for the colour map).
+struct Channel {
+  enum Kind { DefectFormula, DefectColumn, StoreScalar, Species } kind = DefectFormula;
+  int column = 0;  ///< defect column or store scalar index
+  std::string name;
+};
+
+/// The channel `color_by` names ("defects", "species", a defect channel or
+/// a store scalar). `key` names the scene key in errors.
+/// @throws InputError (unknown channel; defects asked for but none: says
+/// which prep to run).
+Channel resolve_channel(const Store& store, const std::string& color_by, bool have_defects,
+                        const std::string& key = "volume.color_by");
+
+/// The data of one brick's atoms (store rows [first, first + n)).
+struct BrickVerts {
+  uint64_t first = 0;
+  std::vector<Vec3> pos;
+  std::vector<int64_t> id;
+  std::vector<int32_t> species;
+  std::vector<Rgba> value;                   ///< RGBA (defect formula) or [0] = scalar
+  std::vector<float> defect_scalar;          ///< when asked for
+  std::vector<std::array<float, 3>> normal;  ///< when there is a mesh
+  static uint64_t bytes(const BrickVerts& v) { return v.pos.size() * (24 + 8 + 4 + 16 + 4 + 12) + 64; }
+};
+
+class VertexSource {
+ public:
+  /// `mesh` may be null (no normals). `defect_scalar`: also load the
+  /// combined defect scalar of every atom.
+  VertexSource(const Store& store, const MeshReader* mesh, const Scene& scene, const Channel& ch, uint64_t budget,
+               bool defect_scalar = false);
+
+  std::shared_ptr<const BrickVerts> get(size_t brick);
+  size_t brick_of(uint64_t row) const;
+  uint64_t peak_bytes() const { return cache_.peak_bytes(); }
+  std::shared_ptr<const BrickVerts> load(size_t brick) const;
+
+ private:
+  const Store& store_;
+  const MeshReader* mesh_;
+  const Scene& scene_;
+  Channel ch_;
+  bool defect_scalar_;
+  LruCache<size_t, BrickVerts> cache_;
+  std::vector<uint64_t> offsets_;
+};
+
+}  // namespace mvis
