@@ -18,7 +18,7 @@ std::vector<std::string> colormap_presets() { return {"viridis", "inferno", "coo
 
 namespace {
 
-const std::vector<std::string> kModes = {"volume-surface", "xray"};
+const std::vector<std::string> kModes = {"volume-surface", "xray", "surface", "atoms"};
 const std::vector<std::string> kViews = {"iso", "+x", "-x", "+y", "-y", "+z", "-z"};
 
 bool known(const std::vector<std::string>& v, const std::string& s) {
@@ -36,7 +36,8 @@ class Reader {
         {"defects", {"base_color", "positional_color", "extra_color", "vacancy_color", "multipliers"}},
         {"surface", {"show", "color", "opacity", "ambient", "diffuse", "specular", "shininess", "smooth"}},
         {"light", {"direction"}},
-        {"xray", {"map", "mu", "max", "color"}}};
+        {"xray", {"map", "mu", "max", "color"}},
+        {"atoms", {"radius_scale", "color_by", "clean_opacity", "defect_threshold"}}};
     for (const auto& [k, v] : root) {
       const std::string key(k.str());
       if (key == "cut") {
@@ -53,7 +54,7 @@ class Reader {
       }
       auto it = kKeys.find(key);
       if (it == kKeys.end())
-        throw InputError(fmt::format("{}: unknown table [{}] (known: image, camera, volume, defects, surface, cut, light, xray)",
+        throw InputError(fmt::format("{}: unknown table [{}] (known: image, camera, volume, defects, surface, atoms, cut, light, xray)",
                                      source, key));
       const toml::table* t = v.as_table();
       if (!t) throw InputError(fmt::format("{}: '{}' must be a table", source, key));
@@ -217,6 +218,10 @@ Scene Scene::from_toml(const std::string& text, const std::string& source) {
   std::optional<Vec3> light;
   r.get("light", "direction", light);
   if (light) s.light = *light;
+  r.get("atoms", "radius_scale", s.radius_scale);
+  r.get("atoms", "color_by", s.atom_color_by);
+  r.get("atoms", "clean_opacity", s.clean_opacity);
+  r.get("atoms", "defect_threshold", s.defect_threshold);
   r.get("xray", "map", s.xray_map);
   r.get("xray", "mu", s.xray_mu);
   r.get("xray", "max", s.xray_max);
@@ -237,7 +242,7 @@ void Scene::validate(const std::string& source) const {
   auto bad = [&](const std::string& key, const std::string& why) {
     return InputError(fmt::format("{}: {} {}", source, key, why));
   };
-  if (!known(kModes, mode)) throw bad("image.mode", fmt::format("'{}' is not a CPU mode ({})", mode, fmt::join(kModes, ", ")));
+  if (!known(kModes, mode)) throw bad("image.mode", fmt::format("'{}' is not a mode ({})", mode, fmt::join(kModes, ", ")));
   if (width < 1 || height < 1 || width > 65536 || height > 65536)
     throw bad("image.width/height", fmt::format("{}x{} is out of range (1..65536)", width, height));
   if (tile < 16 || tile > 8192) throw bad("image.tile", fmt::format("{} is out of range (16..8192)", tile));
@@ -282,6 +287,9 @@ void Scene::validate(const std::string& source) const {
   if (norm(light) == 0) throw bad("light.direction", "must not be zero");
   for (size_t i = 0; i < cuts.size(); ++i)
     if (norm(cuts[i].normal) == 0) throw bad(fmt::format("cut {} normal", i + 1), "must not be zero");
+  if (!(radius_scale > 0 && radius_scale <= 10)) throw bad("atoms.radius_scale", "must lie in (0, 10]");
+  if (!(clean_opacity >= 0 && clean_opacity <= 1)) throw bad("atoms.clean_opacity", "must lie in [0, 1]");
+  if (!(defect_threshold >= 0)) throw bad("atoms.defect_threshold", "must not be negative");
   if (xray_map != "linear" && xray_map != "beer-lambert") throw bad("xray.map", "must be linear or beer-lambert");
   if (!(xray_mu > 0)) throw bad("xray.mu", "must be positive");
   if (!(xray_max >= 0)) throw bad("xray.max", "must not be negative");
@@ -308,6 +316,8 @@ std::string Scene::to_toml() const {
   t += fmt::format("[surface]\nshow = {}\ncolor = {}\nopacity = {}\nambient = {}\ndiffuse = {}\nspecular = {}\nshininess = {}\nsmooth = {}\n\n",
                    surface, arr(surface_color), num(surface_opacity), num(ambient), num(diffuse), num(specular),
                    num(shininess), smooth);
+  t += fmt::format("[atoms]\nradius_scale = {}\ncolor_by = {}\nclean_opacity = {}\ndefect_threshold = {}\n\n",
+                   num(radius_scale), str(atom_color_by), num(clean_opacity), num(defect_threshold));
   for (const auto& c : cuts) t += fmt::format("[[cut]]\npoint = {}\nnormal = {}\n\n", arr(c.point), arr(c.normal));
   t += fmt::format("[light]\ndirection = {}\n\n", arr(light));
   t += fmt::format("[xray]\nmap = {}\nmu = {}\nmax = {}\ncolor = {}\n", str(xray_map), num(xray_mu), num(xray_max),

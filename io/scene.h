@@ -28,7 +28,7 @@ struct CutPlane {
 
 struct Scene {
   // [image]
-  std::string mode = "volume-surface";  ///< volume-surface | xray
+  std::string mode = "volume-surface";  ///< volume-surface | xray (CPU); surface | atoms (GL)
   int width = 1280, height = 960;
   int tile = 256;                      ///< rows written to the PNG at a time (and tile width)
   Rgb background{1, 1, 1};
@@ -67,6 +67,12 @@ struct Scene {
   double surface_opacity = 0.25;
   double ambient = 0.3, diffuse = 0.6, specular = 0.3, shininess = 32;
   bool smooth = true;                  ///< interpolated vertex normals, else face normals
+
+  // [atoms] (atom-ball mode)
+  double radius_scale = 0.5;            ///< x the species radius (covalent): 1 touching, 0.3 spacious
+  std::string atom_color_by = "species";  ///< species, or a channel through the colour map
+  double clean_opacity = 1;             ///< opacity of atoms whose defect scalar <= defect_threshold
+  double defect_threshold = 0.05;
 
   // [[cut]]: point, normal (any number)
   std::vector<CutPlane> cuts;

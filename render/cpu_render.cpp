@@ -541,12 +541,6 @@ void Renderer::prepare() {
                    [](const BrickView& a, const BrickView& b) { return a.depth < b.depth; });
 }
 
-std::string short_number(double v) {
-  const double a = std::fabs(v);
-  if (v == 0) return "0";
-  return (a >= 1e4 || a < 1e-2) ? fmt::format("{:.3g}", v) : fmt::format("{:.4g}", v);
-}
-
 LegendSpec Renderer::legend_spec() const {
   LegendSpec l;
   if (xray_) {
@@ -554,10 +548,10 @@ LegendSpec Renderer::legend_spec() const {
     l.lo_label = "0 A";
     if (scene_.xray_map == "linear") {
       l.title = "XRAY: path length through the sample";
-      l.hi_label = short_number(xray_max_) + " A";
+      l.hi_label = legend_number(xray_max_) + " A";
     } else {
-      l.title = fmt::format("XRAY: 1 - exp(-{} L)", short_number(scene_.xray_mu));
-      l.hi_label = short_number(std::log(100.0) / scene_.xray_mu) + " A (99%)";
+      l.title = fmt::format("XRAY: 1 - exp(-{} L)", legend_number(scene_.xray_mu));
+      l.hi_label = legend_number(std::log(100.0) / scene_.xray_mu) + " A (99%)";
     }
     return l;
   }
@@ -567,8 +561,8 @@ LegendSpec Renderer::legend_spec() const {
       const Rgba c = cmap_->at(cmap_->lo() + (cmap_->hi() - cmap_->lo()) * i / 31.0);
       l.bar.push_back({c[0], c[1], c[2]});
     }
-    l.lo_label = short_number(cmap_->lo());
-    l.hi_label = short_number(cmap_->hi());
+    l.lo_label = legend_number(cmap_->lo());
+    l.hi_label = legend_number(cmap_->hi());
     return l;
   }
   l.title = "defects";

@@ -29,6 +29,7 @@ class Store;
 struct RenderReport {
   uint64_t tets = 0, triangles = 0;  ///< set up (a tet over two bands counts twice)
   uint64_t fragments = 0;            ///< ray-tet segments and ray-triangle hits
+  uint64_t atoms = 0;                ///< atom-ball mode: atoms drawn
   int bands = 0;                     ///< passes over the bricks
   std::string channel;               ///< what the colours show
   double range_lo = 0, range_hi = 0; ///< colour map range (colormap modes)

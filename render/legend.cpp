@@ -1,5 +1,7 @@
 #include "render/legend.h"
 
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <cmath>
 
@@ -13,6 +15,12 @@ Rgba8 to8(const Rgb& c, uint8_t a = 255) {
 }
 constexpr Rgba8 kInk{20, 20, 20, 255};
 }  // namespace
+
+std::string legend_number(double v) {
+  const double a = std::fabs(v);
+  if (v == 0) return "0";
+  return (a >= 1e4 || a < 1e-2) ? fmt::format("{:.3g}", v) : fmt::format("{:.4g}", v);
+}
 
 RgbaImage legend_image(const LegendSpec& spec, int scale) {
   scale = std::max(1, scale);

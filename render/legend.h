@@ -22,6 +22,10 @@ struct LegendSpec {
   std::vector<std::pair<std::string, Rgb>> swatches;
 };
 
+/// A number as a legend label: 4 significant digits, exponent form for
+/// very large and very small magnitudes.
+std::string legend_number(double v);
+
 /// The legend as an image with a translucent white panel behind it;
 /// `scale` multiplies the font (1 for images up to ~1200 pixels high).
 RgbaImage legend_image(const LegendSpec& spec, int scale);

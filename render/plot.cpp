@@ -6,19 +6,13 @@
 #include <cmath>
 
 #include "io/error.h"
+#include "render/legend.h"
 #include "render/raster.h"
 
 namespace mvis {
 namespace {
 
 constexpr Rgba8 kInk{30, 30, 30, 255}, kGrid{215, 215, 215, 255}, kBar{52, 101, 164, 255}, kPaper{255, 255, 255, 255};
-
-std::string short_number(double v) {
-  if (v == 0) return "0";
-  const double a = std::fabs(v);
-  if (a >= 1e4 || a < 1e-2) return fmt::format("{:.2g}", v);
-  return fmt::format("{:.4g}", v);
-}
 
 void draw_panel(RgbaImage& img, int ox, int oy, int w, int h, const HistogramPanel& p) {
   const int left = ox + 72, right = ox + w - 16, top = oy + 30, bottom = oy + h - 40;
@@ -49,7 +43,7 @@ void draw_panel(RgbaImage& img, int ox, int oy, int w, int h, const HistogramPan
   draw_line(img, left, top, left, bottom, kInk);
   draw_line(img, left, bottom, right, bottom, kInk);
   const double half = p.whole ? 0.5 * (p.hi - p.lo) / double(n) : 0;
-  const std::string lo = short_number(p.lo + half), hi = short_number(p.hi - half);
+  const std::string lo = legend_number(p.lo + half), hi = legend_number(p.hi - half);
   draw_text(img, left, bottom + 4, lo, kInk);
   draw_text(img, right - text_width(hi), bottom + 4, hi, kInk);
   const std::string atoms = fmt::format("{} atoms", total);

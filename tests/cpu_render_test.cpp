@@ -15,47 +15,17 @@
 #include "io/store.h"
 #include "render/cpu_render.h"
 #include "render/transfer.h"
+#include "tests/render_util.h"
 #include "tests/test_util.h"
 
 namespace mvis {
 namespace {
 
+using test::cube_atoms;
+using test::hull_store;
+using test::render;
 using test::run_mvis;
 using test::TempDir;
-
-/// Writes a LAMMPS dump of these atoms (one species, scalar q) and makes a
-/// store with its convex hull (--alpha none) as the mesh.
-std::string hull_store(const TempDir& d, const std::string& name, const std::vector<Vec3>& atoms, double q = 1,
-                       int brick_atoms = 100000) {
-  Vec3 lo{1e300, 1e300, 1e300}, hi{-1e300, -1e300, -1e300};
-  for (const auto& p : atoms)
-    for (int k = 0; k < 3; ++k) {
-      lo[k] = std::min(lo[k], p[k]);
-      hi[k] = std::max(hi[k], p[k]);
-    }
-  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS ff ff ff\n", atoms.size());
-  for (int k = 0; k < 3; ++k) s += fmt::format("{} {}\n", lo[k] - 1, hi[k] + 1);
-  s += "ITEM: ATOMS id type x y z q\n";
-  for (size_t i = 0; i < atoms.size(); ++i)
-    s += fmt::format("{} 1 {} {} {} {}\n", i + 1, atoms[i][0], atoms[i][1], atoms[i][2], q);
-  test::write_file(d.file(name + ".dump"), s);
-  const std::string store = d.file(name + ".h5");
-  auto imp = run_mvis(fmt::format("import {} -o {} --brick-atoms {} --force", d.file(name + ".dump"), store, brick_atoms));
-  EXPECT_EQ(imp.code, 0) << imp.err;
-  auto prep = run_mvis(fmt::format("prep {} --alpha none", store));
-  EXPECT_EQ(prep.code, 0) << prep.err;
-  return store;
-}
-
-RgbaImage render(const std::string& store_path, const Scene& s, uint64_t mem = 1ull << 30) {
-  auto store = Store::open(store_path);
-  RgbaImage img;
-  img.width = s.width;
-  img.height = s.height;
-  render_cpu(*store, s, [&](const uint8_t* rgba, int rows) { img.rgba.insert(img.rgba.end(), rgba, rgba + size_t(rows) * size_t(s.width) * 4); }, mem);
-  EXPECT_EQ(img.rgba.size(), size_t(s.width) * size_t(s.height) * 4);
-  return img;
-}
 
 /// The pixel's ray (orthographic), derived from the shared camera and
 /// checked against its projection.
@@ -103,13 +73,6 @@ Scene ortho_scene(int w, int h) {
   return s;
 }
 
-std::vector<Vec3> cube_atoms(int n, double a) {
-  std::vector<Vec3> atoms;
-  for (int i = 0; i <= n; ++i)
-    for (int j = 0; j <= n; ++j)
-      for (int k = 0; k <= n; ++k) atoms.push_back({i * a, j * a, k * a});
-  return atoms;
-}
 
 TEST(CpuRender, XrayPathLengthThroughACubeIsExact) {
   TempDir d;
@@ -495,7 +458,7 @@ TEST(CpuRender, CommandWritesImageAndSceneAndRefusesBadInput) {
   };
   one_line(run_mvis(fmt::format("render {} -o {}", store, png)), 1, "pass --force");
   one_line(run_mvis(fmt::format("render {} -o {} --mode sideways", store, d.file("x.png"))), 1, "image.mode");
-  one_line(run_mvis(fmt::format("render {} -o {} --mode surface", store, d.file("x.png"))), 1, "GL modes");
+  one_line(run_mvis(fmt::format("render {} -o {} --mode volume", store, d.file("x.png"))), 1, "not built yet");
   one_line(run_mvis(fmt::format("render {} -o {} --size 0x10", store, d.file("x.png"))), 1, "out of range");
   one_line(run_mvis(fmt::format("render {} -o {} --color-by nothing", store, d.file("x.png"))), 2, "nothing");
   one_line(run_mvis(fmt::format("render {} -o {} --zoom 50", store, d.file("x.png"))), 2, "inside the sample");

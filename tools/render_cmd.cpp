@@ -12,6 +12,7 @@
 #include "io/scene.h"
 #include "io/store.h"
 #include "render/cpu_render.h"
+#include "render/gl_render.h"
 
 namespace mvis {
 namespace {
@@ -57,10 +58,9 @@ std::string frame_path(const std::string& image, int frame) {
 void run_render(const RenderCommand& c) {
   Scene s = c.scene_file.empty() ? Scene{} : Scene::from_file(c.scene_file);
   if (!c.mode.empty()) {
-    if (c.mode == "surface" || c.mode == "atoms" || c.mode == "volume")
-      throw UsageError(fmt::format("--mode {}: the GL modes (surface, atoms, volume) are not built yet; the CPU modes "
-                                   "are volume-surface and xray",
-                                   c.mode));
+    if (c.mode == "volume")
+      throw UsageError("--mode volume: the GL volume mode (projected tetrahedra) is not built yet; volume-surface "
+                       "with --no-surface renders the volume alone on the CPU");
     s.mode = c.mode;
   }
   if (!c.size.empty()) {
@@ -125,8 +125,9 @@ void run_render(const RenderCommand& c) {
     Scene fs = s;
     if (c.orbit > 0) fs.azimuth = s.azimuth + 360.0 * f / frames;
     PngWriter png(outputs[size_t(f)], fs.width, fs.height, {{"Software", "mvis render"}, {"Source", c.store}});
-    const RenderReport r =
-        render_cpu(*store, fs, [&](const uint8_t* rgba, int rows) { png.write_rows(rgba, rows); }, c.mem);
+    const RowSink sink = [&](const uint8_t* rgba, int rows) { png.write_rows(rgba, rows); };
+    const bool gl = fs.mode == "surface" || fs.mode == "atoms";
+    const RenderReport r = gl ? render_gl(*store, fs, sink, c.mem) : render_cpu(*store, fs, sink, c.mem);
     png.finish();
     {
       const std::string sp = scene_path(outputs[size_t(f)]);
@@ -136,11 +137,15 @@ void run_render(const RenderCommand& c) {
       if (!out) throw IoError(fmt::format("{}: cannot write the scene", sp));
       std::filesystem::rename(sp + ".tmp", sp);
     }
-    if (!c.quiet)
-      fmt::print("rendered {} ({}x{}, {}, colour: {}) in {:.2f} s: {} tets, {} surface triangles, {} fragments, {} "
-                 "band(s) -> {} (+ {})\n",
-                 c.store, fs.width, fs.height, fs.mode, r.channel, r.seconds, r.tets, r.triangles, r.fragments, r.bands,
-                 outputs[size_t(f)], scene_path(outputs[size_t(f)]));
+    if (!c.quiet) {
+      const std::string what = fs.mode == "atoms"   ? fmt::format("{} atoms", r.atoms)
+                               : fs.mode == "surface" ? fmt::format("{} surface triangles", r.triangles)
+                                                      : fmt::format("{} tets, {} surface triangles, {} fragments",
+                                                                    r.tets, r.triangles, r.fragments);
+      fmt::print("rendered {} ({}x{}, {}, colour: {}) in {:.2f} s: {}, {} band(s) -> {} (+ {})\n", c.store, fs.width,
+                 fs.height, fs.mode, r.channel, r.seconds, what, r.bands, outputs[size_t(f)],
+                 scene_path(outputs[size_t(f)]));
+    }
   }
 }
 

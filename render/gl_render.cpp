@@ -1,0 +1,918 @@
+#include "render/gl_render.h"
+
+#define GL_GLEXT_PROTOTYPES
+#include <GL/osmesa.h>
+#include <GL/gl.h>
+#include <GL/glext.h>
+#include <fmt/format.h>
+#include <tbb/task_arena.h>
+
+#include <dlfcn.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <limits>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "io/defects.h"
+#include "io/error.h"
+#include "io/mesh.h"
+#include "io/progress.h"
+#include "io/store.h"
+#include "render/legend.h"
+#include "render/transfer.h"
+#include "render/vertex_source.h"
+
+namespace mvis {
+namespace {
+
+// ---------------------------------------------------------------- the GL library
+
+// libOSMesa (with llvmpipe and LLVM) is loaded when a GL mode first runs,
+// not at start-up: the other commands stay lean (LLVM alone maps ~100 MB),
+// and without Mesa installed only the GL modes fail, with a clear message.
+#define MVIS_GL_FUNCTIONS(X) \
+  X(glActiveTexture) \
+  X(glAttachShader) \
+  X(glBindBuffer) \
+  X(glBindFramebuffer) \
+  X(glBindTexture) \
+  X(glBindVertexArray) \
+  X(glBlendFunc) \
+  X(glBlendFunci) \
+  X(glBufferData) \
+  X(glCheckFramebufferStatus) \
+  X(glClear) \
+  X(glClearBufferfv) \
+  X(glClearColor) \
+  X(glClearDepth) \
+  X(glColorMask) \
+  X(glCompileShader) \
+  X(glCreateProgram) \
+  X(glCreateShader) \
+  X(glCullFace) \
+  X(glDeleteBuffers) \
+  X(glDeleteShader) \
+  X(glDeleteVertexArrays) \
+  X(glDepthFunc) \
+  X(glDepthMask) \
+  X(glDisable) \
+  X(glDrawArrays) \
+  X(glDrawArraysInstanced) \
+  X(glDrawBuffers) \
+  X(glEnable) \
+  X(glEnableVertexAttribArray) \
+  X(glFramebufferTexture2D) \
+  X(glGenBuffers) \
+  X(glGenFramebuffers) \
+  X(glGenTextures) \
+  X(glGenVertexArrays) \
+  X(glGetError) \
+  X(glGetIntegerv) \
+  X(glGetProgramInfoLog) \
+  X(glGetProgramiv) \
+  X(glGetShaderInfoLog) \
+  X(glGetShaderiv) \
+  X(glGetUniformLocation) \
+  X(glLinkProgram) \
+  X(glPixelStorei) \
+  X(glReadPixels) \
+  X(glScissor) \
+  X(glShaderSource) \
+  X(glTexImage2D) \
+  X(glTexParameteri) \
+  X(glUniform1f) \
+  X(glUniform1i) \
+  X(glUniform3f) \
+  X(glUniform4fv) \
+  X(glUniformMatrix4fv) \
+  X(glUseProgram) \
+  X(glVertexAttribDivisor) \
+  X(glVertexAttribPointer) \
+  X(glViewport) \
+  X(OSMesaCreateContextAttribs) X(OSMesaDestroyContext) X(OSMesaMakeCurrent)
+
+struct GlApi {
+#define MVIS_GL_MEMBER(name) decltype(&::name) name = nullptr;
+  MVIS_GL_FUNCTIONS(MVIS_GL_MEMBER)
+#undef MVIS_GL_MEMBER
+};
+
+const GlApi& gl_api() {
+  static const GlApi api = [] {
+    GlApi a;
+    void* lib = dlopen("libOSMesa.so.8", RTLD_NOW | RTLD_LOCAL);
+    if (!lib) lib = dlopen("libOSMesa.so", RTLD_NOW | RTLD_LOCAL);
+    if (!lib)
+      throw IoError(fmt::format("cannot load libOSMesa for the GL modes ({}); install Debian's libosmesa6, or use "
+                                "the CPU modes volume-surface and xray",
+                                dlerror()));
+    auto get = reinterpret_cast<void* (*)(const char*)>(dlsym(lib, "OSMesaGetProcAddress"));
+    if (!get) throw IoError("libOSMesa has no OSMesaGetProcAddress");
+    std::string missing;
+#define MVIS_GL_LOAD(name)                                                   \
+  a.name = reinterpret_cast<decltype(a.name)>(dlsym(lib, #name));            \
+  if (!a.name) a.name = reinterpret_cast<decltype(a.name)>(get(#name));      \
+  if (!a.name) missing += std::string(missing.empty() ? "" : ", ") + #name;
+    MVIS_GL_FUNCTIONS(MVIS_GL_LOAD)
+#undef MVIS_GL_LOAD
+    if (!missing.empty()) throw IoError(fmt::format("libOSMesa lacks OpenGL functions the GL modes need: {}", missing));
+    return a;
+  }();
+  return api;
+}
+#define GL(f) (gl_api().f)
+
+constexpr int kMaxTile = 4096;  ///< tile edge, within llvmpipe's 16384 limit
+constexpr int kMaxCuts = 8;
+
+// ---------------------------------------------------------------- context
+
+/// An OSMesa OpenGL 3.3 core context with an offscreen framebuffer object
+/// (RGBA8 colour, 24-bit depth) of the tile size.
+class GlContext {
+ public:
+  /// A framebuffer of w x h, or less where the GL limits are lower.
+  GlContext(int w, int h) : w_(w), h_(h), dummy_(4 * 16) {
+    const int attrs[] = {OSMESA_FORMAT, OSMESA_RGBA, OSMESA_DEPTH_BITS, 24, OSMESA_PROFILE, OSMESA_CORE_PROFILE,
+                         OSMESA_CONTEXT_MAJOR_VERSION, 3, OSMESA_CONTEXT_MINOR_VERSION, 3, 0};
+    ctx_ = GL(OSMesaCreateContextAttribs)(attrs, nullptr);
+    if (!ctx_)
+      throw IoError("cannot create an OpenGL 3.3 core context through OSMesa (is Mesa's libosmesa6 installed, with "
+                    "llvmpipe?); the CPU modes volume-surface and xray need no GL");
+    if (!GL(OSMesaMakeCurrent)(ctx_, dummy_.data(), GL_UNSIGNED_BYTE, 4, 4))
+      throw IoError("cannot make the OSMesa context current");
+    GLint dims[2] = {0, 0};
+    GL(glGetIntegerv)(GL_MAX_VIEWPORT_DIMS, dims);
+    max_ = std::min({dims[0], dims[1], kMaxTile});
+    w_ = w = std::min(w, max_);  // larger images are made of more tiles
+    h_ = h = std::min(h, max_);
+    GL(glGenFramebuffers)(1, &fbo_);
+    GL(glBindFramebuffer)(GL_FRAMEBUFFER, fbo_);
+    GL(glGenTextures)(1, &colour_);
+    GL(glBindTexture)(GL_TEXTURE_2D, colour_);
+    GL(glTexImage2D)(GL_TEXTURE_2D, 0, GL_RGBA8, w, h, 0, GL_RGBA, GL_UNSIGNED_BYTE, nullptr);
+    GL(glTexParameteri)(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+    GL(glFramebufferTexture2D)(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D, colour_, 0);
+    GL(glGenTextures)(1, &depth_);
+    GL(glBindTexture)(GL_TEXTURE_2D, depth_);
+    GL(glTexImage2D)(GL_TEXTURE_2D, 0, GL_DEPTH_COMPONENT24, w, h, 0, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT, nullptr);
+    GL(glTexParameteri)(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);  // read by texelFetch: complete without mipmaps
+    GL(glTexParameteri)(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    GL(glFramebufferTexture2D)(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_TEXTURE_2D, depth_, 0);
+    if (GL(glCheckFramebufferStatus)(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
+      throw IoError("OSMesa: the offscreen framebuffer is incomplete");
+    GL(glViewport)(0, 0, w, h);
+  }
+  ~GlContext() {
+    if (ctx_) GL(OSMesaDestroyContext)(ctx_);
+  }
+  GlContext(const GlContext&) = delete;
+  GlContext& operator=(const GlContext&) = delete;
+
+  static int max_tile() { return kMaxTile; }
+  int width() const { return w_; }
+  int height() const { return h_; }
+  GLuint fbo() const { return fbo_; }
+  GLuint depth_texture() const { return depth_; }
+
+  /// The tile's top-left w x h pixels, top row first.
+  void read(int w, int h, std::vector<uint8_t>& rgba) {
+    std::vector<uint8_t> up(size_t(w) * size_t(h) * 4);
+    GL(glBindFramebuffer)(GL_FRAMEBUFFER, fbo_);
+    GL(glPixelStorei)(GL_PACK_ALIGNMENT, 1);
+    GL(glReadPixels)(0, h_ - h, w, h, GL_RGBA, GL_UNSIGNED_BYTE, up.data());
+    rgba.resize(up.size());
+    for (int y = 0; y < h; ++y)
+      std::copy_n(&up[size_t(h - 1 - y) * size_t(w) * 4], size_t(w) * 4, &rgba[size_t(y) * size_t(w) * 4]);
+  }
+
+ private:
+  int w_, h_, max_ = 0;
+  std::vector<uint8_t> dummy_;
+  OSMesaContext ctx_ = nullptr;
+  GLuint fbo_ = 0, colour_ = 0, depth_ = 0;
+};
+
+void check_gl(const char* what) {
+  const GLenum e = GL(glGetError)();
+  if (e != GL_NO_ERROR) throw InternalError(fmt::format("OpenGL error 0x{:x} in {}", unsigned(e), what));
+}
+
+GLuint compile(GLenum type, const std::string& src) {
+  const GLuint s = GL(glCreateShader)(type);
+  const char* p = src.c_str();
+  GL(glShaderSource)(s, 1, &p, nullptr);
+  GL(glCompileShader)(s);
+  GLint ok = 0;
+  GL(glGetShaderiv)(s, GL_COMPILE_STATUS, &ok);
+  if (!ok) {
+    char log[4096];
+    GL(glGetShaderInfoLog)(s, sizeof log, nullptr, log);
+    throw InternalError(fmt::format("GL shader does not compile: {}", log));
+  }
+  return s;
+}
+
+GLuint program(const std::string& vs, const std::string& fs) {
+  const GLuint p = GL(glCreateProgram)();
+  const GLuint v = compile(GL_VERTEX_SHADER, vs), f = compile(GL_FRAGMENT_SHADER, fs);
+  GL(glAttachShader)(p, v);
+  GL(glAttachShader)(p, f);
+  GL(glLinkProgram)(p);
+  GLint ok = 0;
+  GL(glGetProgramiv)(p, GL_LINK_STATUS, &ok);
+  if (!ok) {
+    char log[4096];
+    GL(glGetProgramInfoLog)(p, sizeof log, nullptr, log);
+    throw InternalError(fmt::format("GL program does not link: {}", log));
+  }
+  GL(glDeleteShader)(v);
+  GL(glDeleteShader)(f);
+  return p;
+}
+
+// ---------------------------------------------------------------- shaders
+
+const char* kCommon = R"(#version 330 core
+uniform mat4 uView;   // world (shifted to the sample centre) -> eye
+uniform mat4 uProj;   // eye -> clip, for this tile
+uniform bool uOrtho;
+uniform vec3 uLight;  // towards the light, eye space, unit
+uniform float uAmbient, uDiffuse, uSpecular, uShininess;
+uniform int uCuts;
+uniform vec4 uCut[8];  // eye space: keeps dot(xyz, p) + w <= 0
+vec3 phong(vec3 colour, vec3 n, vec3 v) {
+  if (dot(n, v) < 0.0) n = -n;  // two-sided
+  float ndl = max(dot(n, uLight), 0.0);
+  vec3 r = reflect(-uLight, n);
+  float spec = ndl > 0.0 ? pow(max(dot(r, v), 0.0), uShininess) : 0.0;
+  return min(colour * (uAmbient + uDiffuse * ndl) + vec3(uSpecular * spec), vec3(1.0));
+}
+float depth_of(vec3 p) {  // window depth of an eye-space point
+  vec4 c = uProj * vec4(p, 1.0);
+  return c.z / c.w * 0.5 + 0.5;
+}
+)";
+
+const std::string kSurfaceVs = std::string(kCommon) + R"(
+layout(location = 0) in vec3 aPos;
+layout(location = 1) in vec3 aNormal;
+out vec3 vPos;
+out vec3 vNormal;
+out float gl_ClipDistance[8];
+void main() {
+  vec4 e = uView * vec4(aPos, 1.0);
+  vPos = e.xyz;
+  vNormal = mat3(uView) * aNormal;
+  for (int i = 0; i < 8; ++i) gl_ClipDistance[i] = i < uCuts ? -(dot(uCut[i].xyz, e.xyz) + uCut[i].w) : 1.0;
+  gl_Position = uProj * e;
+}
+)";
+
+// Opaque (uWeighted false) or weighted blended OIT accumulation (true).
+// uCap: draw the cut face instead of the surface, for back faces that are
+// the first surface behind a cut (the opaque pass culls the rest by the
+// depth test against the front faces; the translucent one compares with
+// the front faces' depth in uFrontDepth).
+const std::string kSurfaceFs = std::string(kCommon) + R"(
+in vec3 vPos;
+in vec3 vNormal;
+uniform vec3 uColour;
+uniform float uOpacity;
+uniform bool uSmooth, uWeighted, uCap;
+uniform sampler2D uFrontDepth;
+layout(location = 0) out vec4 oColour;
+layout(location = 1) out float oReveal;
+void main() {
+  vec3 dir = uOrtho ? vec3(0.0, 0.0, -1.0) : normalize(vPos);
+  vec3 n = normalize(cross(dFdx(vPos), dFdy(vPos)));
+  if (uSmooth && length(vNormal) > 0.0) n = normalize(vNormal);
+  float z = uOrtho ? -vPos.z : length(vPos);
+  if (uCap) {
+    if (uWeighted && gl_FragCoord.z >= texelFetch(uFrontDepth, ivec2(gl_FragCoord.xy), 0).r) discard;
+    vec3 o = uOrtho ? vec3(vPos.xy, 0.0) : vec3(0.0);
+    float lo = 0.0;
+    int plane = -1;
+    for (int i = 0; i < uCuts; ++i) {
+      float nd = dot(uCut[i].xyz, dir), c = -(dot(uCut[i].xyz, o) + uCut[i].w);
+      if (nd < 0.0 && c / nd > lo) { lo = c / nd; plane = i; }
+    }
+    if (plane < 0) discard;
+    n = uCut[plane].xyz;
+    z = uOrtho ? lo : lo;
+  }
+  vec3 c = phong(uColour, n, -dir);
+  if (!uWeighted) {
+    oColour = vec4(c, 1.0);
+    oReveal = 0.0;
+    return;
+  }
+  // McGuire & Bavoil's weight, eq. 10
+  float w = uOpacity * clamp(10.0 / (1e-5 + pow(z / 200.0, 4.0)), 1e-2, 3e3);
+  oColour = vec4(c * uOpacity, uOpacity) * w;
+  oReveal = uOpacity;
+}
+)";
+
+const char* kCompositeVs = R"(#version 330 core
+void main() {
+  vec2 p = vec2((gl_VertexID & 1) * 4.0 - 1.0, (gl_VertexID & 2) * 2.0 - 1.0);
+  gl_Position = vec4(p, 0.0, 1.0);
+}
+)";
+
+const char* kCompositeFs = R"(#version 330 core
+uniform sampler2D uAccum;
+uniform sampler2D uReveal;
+out vec4 oColour;
+void main() {
+  ivec2 p = ivec2(gl_FragCoord.xy);
+  vec4 a = texelFetch(uAccum, p, 0);
+  float r = texelFetch(uReveal, p, 0).r;  // product of (1 - alpha)
+  if (r >= 1.0) discard;
+  vec3 c = a.rgb / max(a.a, 1e-5);
+  oColour = vec4(c, 1.0 - r);  // blended over the background with (alpha, 1 - alpha)
+}
+)";
+
+const std::string kAtomVs = std::string(kCommon) + R"(
+layout(location = 0) in vec3 aCentre;
+layout(location = 1) in float aRadius;
+layout(location = 2) in vec4 aColour;
+out vec3 vPos;
+flat out vec3 vCentre;
+flat out float vRadius;
+flat out vec4 vColour;
+void main() {
+  vec3 c = (uView * vec4(aCentre, 1.0)).xyz;
+  vec2 corner = vec2((gl_VertexID & 1) == 0 ? -1.0 : 1.0, (gl_VertexID & 2) == 0 ? -1.0 : 1.0);
+  vec3 axis = uOrtho ? vec3(0.0, 0.0, 1.0) : normalize(c);
+  float s = aRadius;
+  if (!uOrtho) {
+    float d = length(c);
+    if (d <= aRadius * 1.0001) { gl_Position = vec4(2.0, 2.0, 2.0, 1.0); return; }  // the eye is inside
+    s = aRadius * d / sqrt(d * d - aRadius * aRadius);  // the tangent cone at the centre's distance
+  }
+  vec3 u = normalize(abs(axis.y) < 0.9 ? cross(axis, vec3(0.0, 1.0, 0.0)) : cross(axis, vec3(1.0, 0.0, 0.0)));
+  vec3 v = cross(axis, u);
+  vPos = c + s * (corner.x * u + corner.y * v);
+  vCentre = c;
+  vRadius = aRadius;
+  vColour = aColour;
+  gl_Position = uProj * vec4(vPos, 1.0);
+}
+)";
+
+const std::string kAtomFs = std::string(kCommon) + R"(
+in vec3 vPos;
+flat in vec3 vCentre;
+flat in float vRadius;
+flat in vec4 vColour;
+out vec4 oColour;
+void main() {
+  vec3 o = uOrtho ? vec3(vPos.xy, 0.0) : vec3(0.0);
+  vec3 d = uOrtho ? vec3(0.0, 0.0, -1.0) : normalize(vPos);
+  vec3 oc = o - vCentre;
+  float b = dot(oc, d), c = dot(oc, oc) - vRadius * vRadius, disc = b * b - c;
+  if (disc < 0.0) discard;
+  float t = -b - sqrt(disc);
+  vec3 p = o + t * d;
+  gl_FragDepth = depth_of(p);
+  oColour = vec4(phong(vColour.rgb, (p - vCentre) / vRadius, -d), vColour.a);
+}
+)";
+
+// ---------------------------------------------------------------- matrices
+
+using Mat4f = std::array<float, 16>;  ///< row-major (uploaded transposed)
+
+Mat4 mul(const Mat4& a, const Mat4& b) {
+  Mat4 r{};
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) {
+      double s = 0;
+      for (int k = 0; k < 4; ++k) s += a[size_t(4 * i + k)] * b[size_t(4 * k + j)];
+      r[size_t(4 * i + j)] = s;
+    }
+  return r;
+}
+
+Mat4f to_float(const Mat4& m) {
+  Mat4f f;
+  for (size_t i = 0; i < 16; ++i) f[i] = float(m[i]);
+  return f;
+}
+
+/// The projection of pixels [x0, x0 + w) x [y0, y0 + h) (y down) of a
+/// W x H image as its own viewport: the full projection followed by the
+/// scale and shift that map the tile's NDC range onto [-1, 1].
+Mat4 tile_projection(const Mat4& proj, int W, int H, int x0, int y0, int w, int h) {
+  const double a = 2.0 * x0 / W - 1, b = 2.0 * (x0 + w) / W - 1;
+  const double top = 1 - 2.0 * y0 / H, bottom = 1 - 2.0 * (y0 + h) / H;
+  const Mat4 m = {2 / (b - a), 0, 0, -(a + b) / (b - a), 0, 2 / (top - bottom), 0, -(top + bottom) / (top - bottom),
+                  0, 0, 1, 0, 0, 0, 0, 1};
+  return mul(m, proj);
+}
+
+// ---------------------------------------------------------------- the renderer
+
+class GlRenderer {
+ public:
+  GlRenderer(const Store& store, const Scene& scene, uint64_t mem) : store_(store), scene_(scene), mem_(mem) {}
+  RenderReport run(const RowSink& sink);
+
+ private:
+  void prepare();
+  void upload_uniforms(GLuint prog, const Mat4& proj) const;
+  void draw_surface(const Mat4& proj);
+  void draw_atoms(const Mat4& proj);
+  struct Geometry {
+    GLuint vao = 0, vbo = 0;
+    GLsizei count = 0;  ///< vertices (surface) or instances (atoms)
+  };
+  const Geometry& surface_of(size_t brick);
+  LegendSpec legend_spec() const;
+
+  const Store& store_;
+  const Scene& scene_;
+  uint64_t mem_;
+  bool atoms_ = false;
+  std::unique_ptr<MeshReader> mesh_;
+  std::unique_ptr<VertexSource> verts_;
+  std::unique_ptr<ColorMap> cmap_;
+  Channel channel_;
+  bool have_defects_ = false;
+  Camera cam_;
+  Vec3 centre_{};
+  Mat4 view_{};  ///< world shifted by -centre_ -> eye
+  std::vector<size_t> order_;  ///< bricks, nearest first
+  std::unique_ptr<GlContext> gl_;
+  GLuint surface_prog_ = 0, composite_prog_ = 0, atom_prog_ = 0;
+  GLuint oit_fbo_ = 0, accum_ = 0, reveal_ = 0, empty_vao_ = 0;
+  std::map<size_t, Geometry> surfaces_;
+  uint64_t surface_bytes_ = 0;
+  // atoms: opaque per brick, translucent sorted per tile
+  std::map<size_t, Geometry> atoms_opaque_;
+  struct Instance {
+    float c[3], r, rgba[4];
+  };
+  std::vector<Instance> translucent_;
+  bool collected_ = false;  ///< the translucent atoms are gathered on the first tile
+  RenderReport report_;
+};
+
+void GlRenderer::prepare() {
+  atoms_ = scene_.mode == "atoms";
+  const StoreMeta& m = store_.meta();
+  if (m.atoms == 0) throw InputError(fmt::format("{}: the store has no atoms", store_.path()));
+  DefectInfo di;
+  have_defects_ = read_defect_info(store_.path(), di);
+  if (!atoms_) {
+    mesh_ = std::make_unique<MeshReader>(store_.path());  // says which prep to run when there is no mesh
+    channel_.kind = Channel::Species;
+    report_.channel = "surface";
+  } else {
+    MeshInfo mi;
+    if (read_mesh_info(store_.path(), mi)) mesh_ = std::make_unique<MeshReader>(store_.path());
+    channel_ = resolve_channel(store_, scene_.atom_color_by, have_defects_, "atoms.color_by");
+    if (scene_.clean_opacity < 1 && !have_defects_)
+      throw InputError(fmt::format("{}: atoms.clean_opacity needs defect values; run 'mvis prep {} --crystal SPEC' "
+                                   "first",
+                                   store_.path(), store_.path()));
+    if (channel_.kind == Channel::DefectFormula)
+      throw InputError("atoms.color_by: 'defects' is the volume formula; colour atoms by species or by a channel "
+                       "(e.g. defect_scalar)");
+    report_.channel = channel_.name;
+  }
+  verts_ = std::make_unique<VertexSource>(store_, mesh_.get(), scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20),
+                                          atoms_ && scene_.clean_opacity < 1);
+  if (atoms_ && channel_.kind != Channel::Species) {
+    double lo = 0, hi = 1;
+    if (scene_.range_lo) {
+      lo = *scene_.range_lo;
+      hi = *scene_.range_hi;
+    } else {
+      lo = std::numeric_limits<double>::infinity();
+      hi = -lo;
+      for (size_t b = 0; b < store_.bricks().size(); ++b)
+        for (const auto& x : verts_->get(b)->value) {
+          lo = std::min(lo, double(x[0]));
+          hi = std::max(hi, double(x[0]));
+        }
+      if (!(hi > lo)) hi = lo + 1;
+    }
+    cmap_ = std::make_unique<ColorMap>(ColorMap::from_scene(scene_, lo, hi));
+    report_.range_lo = cmap_->lo();
+    report_.range_hi = cmap_->hi();
+  }
+  cam_ = scene_camera(scene_, m.bounds_lo, m.bounds_hi);
+  centre_ = 0.5 * (m.bounds_lo + m.bounds_hi);
+  // view of shifted coordinates: V (p' + c) = R p' + (R c + t)
+  view_ = cam_.view();
+  for (int i = 0; i < 3; ++i)
+    view_[size_t(4 * i + 3)] += view_[size_t(4 * i)] * centre_[0] + view_[size_t(4 * i + 1)] * centre_[1] +
+                                view_[size_t(4 * i + 2)] * centre_[2];
+  for (size_t b = 0; b < store_.bricks().size(); ++b)
+    if (store_.bricks()[b].count) order_.push_back(b);
+  auto near = [&](size_t b) {
+    const BrickInfo& bi = store_.bricks()[b];
+    return norm(0.5 * (bi.atom_lo + bi.atom_hi) - cam_.eye);
+  };
+  std::stable_sort(order_.begin(), order_.end(), [&](size_t a, size_t b) { return near(a) < near(b); });
+
+  // llvmpipe's rasteriser threads: mvis's thread count unless set
+  if (!std::getenv("LP_NUM_THREADS"))
+    setenv("LP_NUM_THREADS", std::to_string(tbb::this_task_arena::max_concurrency()).c_str(), 1);
+  gl_ = std::make_unique<GlContext>(std::min(scene_.width, GlContext::max_tile()),
+                                    std::min(scene_.height, GlContext::max_tile()));
+  const int tw = gl_->width(), th = gl_->height();
+  surface_prog_ = program(kSurfaceVs, kSurfaceFs);
+  composite_prog_ = program(kCompositeVs, kCompositeFs);
+  atom_prog_ = program(kAtomVs, kAtomFs);
+  GL(glGenVertexArrays)(1, &empty_vao_);
+  if (!atoms_ && scene_.surface_opacity < 1) {
+    GL(glGenFramebuffers)(1, &oit_fbo_);
+    GL(glBindFramebuffer)(GL_FRAMEBUFFER, oit_fbo_);
+    GL(glGenTextures)(1, &accum_);
+    GL(glBindTexture)(GL_TEXTURE_2D, accum_);
+    GL(glTexImage2D)(GL_TEXTURE_2D, 0, GL_RGBA32F, tw, th, 0, GL_RGBA, GL_FLOAT, nullptr);
+    GL(glTexParameteri)(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);  // no mipmaps: complete
+    GL(glTexParameteri)(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    GL(glFramebufferTexture2D)(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D, accum_, 0);
+    GL(glGenTextures)(1, &reveal_);
+    GL(glBindTexture)(GL_TEXTURE_2D, reveal_);
+    GL(glTexImage2D)(GL_TEXTURE_2D, 0, GL_R32F, tw, th, 0, GL_RED, GL_FLOAT, nullptr);
+    GL(glTexParameteri)(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+    GL(glTexParameteri)(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    GL(glFramebufferTexture2D)(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT1, GL_TEXTURE_2D, reveal_, 0);
+    // no depth attachment: the accumulation reads the front faces' depth as a texture
+    if (GL(glCheckFramebufferStatus)(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
+      throw IoError("OSMesa: the transparency framebuffer is incomplete");
+  }
+  check_gl("setup");
+}
+
+void GlRenderer::upload_uniforms(GLuint prog, const Mat4& proj) const {
+  GL(glUseProgram)(prog);
+  const Mat4f v = to_float(view_), p = to_float(proj);
+  GL(glUniformMatrix4fv)(GL(glGetUniformLocation)(prog, "uView"), 1, GL_TRUE, v.data());
+  GL(glUniformMatrix4fv)(GL(glGetUniformLocation)(prog, "uProj"), 1, GL_TRUE, p.data());
+  GL(glUniform1i)(GL(glGetUniformLocation)(prog, "uOrtho"), cam_.orthographic ? 1 : 0);
+  const Vec3 l = normalized(scene_.light);  // the camera frame is GL's eye space
+  GL(glUniform3f)(GL(glGetUniformLocation)(prog, "uLight"), float(l[0]), float(l[1]), float(l[2]));
+  GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uAmbient"), float(scene_.ambient));
+  GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uDiffuse"), float(scene_.diffuse));
+  GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uSpecular"), float(scene_.specular));
+  GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uShininess"), float(scene_.shininess));
+  // cut planes in eye space: n . (x - p) <= 0 with x = world
+  const int cuts = int(std::min<size_t>(scene_.cuts.size(), kMaxCuts));
+  std::vector<float> planes(4 * kMaxCuts, 0.f);
+  const Mat4 V = cam_.view();
+  for (int i = 0; i < cuts; ++i) {
+    const Vec3 n = normalized(scene_.cuts[size_t(i)].normal), p0 = scene_.cuts[size_t(i)].point;
+    Vec3 ne{0, 0, 0};
+    for (int r = 0; r < 3; ++r) ne[r] = V[size_t(4 * r)] * n[0] + V[size_t(4 * r + 1)] * n[1] + V[size_t(4 * r + 2)] * n[2];
+    Vec3 pe{0, 0, 0};
+    for (int r = 0; r < 3; ++r)
+      pe[r] = V[size_t(4 * r)] * p0[0] + V[size_t(4 * r + 1)] * p0[1] + V[size_t(4 * r + 2)] * p0[2] + V[size_t(4 * r + 3)];
+    planes[size_t(4 * i)] = float(ne[0]);
+    planes[size_t(4 * i + 1)] = float(ne[1]);
+    planes[size_t(4 * i + 2)] = float(ne[2]);
+    planes[size_t(4 * i + 3)] = float(-dot(ne, pe));
+  }
+  GL(glUniform1i)(GL(glGetUniformLocation)(prog, "uCuts"), cuts);
+  GL(glUniform4fv)(GL(glGetUniformLocation)(prog, "uCut"), kMaxCuts, planes.data());
+}
+
+const GlRenderer::Geometry& GlRenderer::surface_of(size_t b) {
+  auto it = surfaces_.find(b);
+  if (it != surfaces_.end()) return it->second;
+  const uint64_t n = mesh_->triangle_brick_count()[b];
+  std::vector<std::array<int64_t, 3>> rows;
+  mesh_->triangles(mesh_->triangle_brick_offset()[b], n, rows);
+  std::vector<float> data;
+  data.reserve(size_t(n) * 18);
+  std::map<size_t, std::shared_ptr<const BrickVerts>> held;
+  for (const auto& tri : rows)
+    for (int64_t r : tri) {
+      const size_t k = verts_->brick_of(uint64_t(r));
+      auto& v = held[k];
+      if (!v) v = verts_->get(k);
+      const size_t i = size_t(uint64_t(r) - v->first);
+      const Vec3 p = v->pos[i] - centre_;
+      data.insert(data.end(), {float(p[0]), float(p[1]), float(p[2]), v->normal[i][0], v->normal[i][1], v->normal[i][2]});
+    }
+  Geometry g;
+  GL(glGenVertexArrays)(1, &g.vao);
+  GL(glBindVertexArray)(g.vao);
+  GL(glGenBuffers)(1, &g.vbo);
+  GL(glBindBuffer)(GL_ARRAY_BUFFER, g.vbo);
+  GL(glBufferData)(GL_ARRAY_BUFFER, GLsizeiptr(data.size() * sizeof(float)), data.data(), GL_STATIC_DRAW);
+  GL(glEnableVertexAttribArray)(0);
+  GL(glVertexAttribPointer)(0, 3, GL_FLOAT, GL_FALSE, 6 * sizeof(float), nullptr);
+  GL(glEnableVertexAttribArray)(1);
+  GL(glVertexAttribPointer)(1, 3, GL_FLOAT, GL_FALSE, 6 * sizeof(float), reinterpret_cast<void*>(3 * sizeof(float)));
+  g.count = GLsizei(n * 3);
+  surface_bytes_ += data.size() * sizeof(float);
+  report_.triangles += n;
+  return surfaces_[b] = g;
+}
+
+void GlRenderer::draw_surface(const Mat4& proj) {
+  GL(glEnable)(GL_DEPTH_TEST);
+  for (int i = 0; i < kMaxCuts; ++i)
+    if (i < int(scene_.cuts.size())) GL(glEnable)(GLenum(GL_CLIP_DISTANCE0 + i));
+  auto draw_all = [&] {
+    for (size_t b : order_) {
+      if (mesh_->triangle_brick_count()[b] == 0) continue;
+      const Geometry& g = surface_of(b);
+      GL(glBindVertexArray)(g.vao);
+      GL(glDrawArrays)(GL_TRIANGLES, 0, g.count);
+      // keep the GPU copies while they fit a quarter of the budget
+      if (surface_bytes_ > mem_ / 4) {
+        GL(glDeleteBuffers)(1, &g.vbo);
+        GL(glDeleteVertexArrays)(1, &g.vao);
+        surface_bytes_ -= uint64_t(g.count) * 6 * sizeof(float);
+        surfaces_.erase(b);
+      }
+    }
+  };
+  GL(glUseProgram)(surface_prog_);
+  upload_uniforms(surface_prog_, proj);
+  const Rgb& c = scene_.surface_color;
+  GL(glUniform3f)(GL(glGetUniformLocation)(surface_prog_, "uColour"), c[0], c[1], c[2]);
+  GL(glUniform1f)(GL(glGetUniformLocation)(surface_prog_, "uOpacity"), float(scene_.surface_opacity));
+  GL(glUniform1i)(GL(glGetUniformLocation)(surface_prog_, "uSmooth"), scene_.smooth ? 1 : 0);
+  GL(glUniform1i)(GL(glGetUniformLocation)(surface_prog_, "uCap"), 0);
+  GL(glUniform1i)(GL(glGetUniformLocation)(surface_prog_, "uFrontDepth"), 2);
+  const bool cuts = !scene_.cuts.empty();
+  auto cull = [](GLenum face) {
+    GL(glEnable)(GL_CULL_FACE);
+    GL(glCullFace)(face);
+  };
+  if (scene_.surface_opacity >= 1) {
+    GL(glUniform1i)(GL(glGetUniformLocation)(surface_prog_, "uWeighted"), 0);
+    GL(glDisable)(GL_BLEND);
+    GL(glDepthMask)(GL_TRUE);
+    GL(glDepthFunc)(GL_LESS);
+    if (cuts) cull(GL_BACK);  // front faces first; the cut faces next, where no front face is nearer
+    draw_all();
+    if (cuts) {
+      cull(GL_FRONT);
+      GL(glUniform1i)(GL(glGetUniformLocation)(surface_prog_, "uCap"), 1);
+      draw_all();
+    }
+    GL(glDisable)(GL_CULL_FACE);
+  } else {
+    if (cuts) {  // the front faces' depth, for the cut faces' test
+      GL(glColorMask)(GL_FALSE, GL_FALSE, GL_FALSE, GL_FALSE);
+      GL(glUniform1i)(GL(glGetUniformLocation)(surface_prog_, "uWeighted"), 0);
+      GL(glDepthMask)(GL_TRUE);
+      cull(GL_BACK);
+      draw_all();
+      GL(glDisable)(GL_CULL_FACE);
+      GL(glColorMask)(GL_TRUE, GL_TRUE, GL_TRUE, GL_TRUE);
+    }
+    // weighted blended OIT: accumulate every layer, then composite over the background
+    GL(glBindFramebuffer)(GL_FRAMEBUFFER, oit_fbo_);
+    const GLenum bufs[2] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1};
+    GL(glDrawBuffers)(2, bufs);
+    const float zero[4] = {0, 0, 0, 0}, one[4] = {1, 1, 1, 1};
+    GL(glClearBufferfv)(GL_COLOR, 0, zero);
+    GL(glClearBufferfv)(GL_COLOR, 1, one);
+    GL(glActiveTexture)(GL_TEXTURE2);
+    GL(glBindTexture)(GL_TEXTURE_2D, gl_->depth_texture());
+    GL(glUniform1i)(GL(glGetUniformLocation)(surface_prog_, "uWeighted"), 1);
+    GL(glDisable)(GL_DEPTH_TEST);
+    GL(glDepthMask)(GL_FALSE);
+    GL(glEnable)(GL_BLEND);
+    GL(glBlendFunci)(0, GL_ONE, GL_ONE);
+    GL(glBlendFunci)(1, GL_ZERO, GL_ONE_MINUS_SRC_COLOR);
+    draw_all();
+    if (cuts) {
+      cull(GL_FRONT);
+      GL(glUniform1i)(GL(glGetUniformLocation)(surface_prog_, "uCap"), 1);
+      draw_all();
+      GL(glDisable)(GL_CULL_FACE);
+    }
+    GL(glDepthMask)(GL_TRUE);
+    GL(glBindFramebuffer)(GL_FRAMEBUFFER, gl_->fbo());
+    const GLenum buf = GL_COLOR_ATTACHMENT0;
+    GL(glDrawBuffers)(1, &buf);
+    GL(glEnable)(GL_BLEND);
+    GL(glBlendFunc)(GL_SRC_ALPHA, GL_ONE_MINUS_SRC_ALPHA);
+    GL(glUseProgram)(composite_prog_);
+    GL(glActiveTexture)(GL_TEXTURE0);
+    GL(glBindTexture)(GL_TEXTURE_2D, accum_);
+    GL(glActiveTexture)(GL_TEXTURE1);
+    GL(glBindTexture)(GL_TEXTURE_2D, reveal_);
+    GL(glUniform1i)(GL(glGetUniformLocation)(composite_prog_, "uAccum"), 0);
+    GL(glUniform1i)(GL(glGetUniformLocation)(composite_prog_, "uReveal"), 1);
+    GL(glBindVertexArray)(empty_vao_);
+    GL(glDrawArrays)(GL_TRIANGLES, 0, 3);
+    GL(glDisable)(GL_BLEND);
+    GL(glActiveTexture)(GL_TEXTURE0);
+  }
+  for (int i = 0; i < kMaxCuts; ++i) GL(glDisable)(GLenum(GL_CLIP_DISTANCE0 + i));
+}
+
+void GlRenderer::draw_atoms(const Mat4& proj) {
+  GL(glEnable)(GL_DEPTH_TEST);
+  GL(glUseProgram)(atom_prog_);
+  upload_uniforms(atom_prog_, proj);
+  const auto& species = store_.meta().species;
+  auto instance = [&](const BrickVerts& v, size_t i, Instance& in) {
+    const Vec3 p = v.pos[i] - centre_;
+    in.c[0] = float(p[0]);
+    in.c[1] = float(p[1]);
+    in.c[2] = float(p[2]);
+    const int32_t s = v.species[i];
+    in.r = float(species[s].radius * scene_.radius_scale);
+    Rgb col = species[s].color;
+    if (cmap_) {
+      const Rgba c = cmap_->at(v.value[i][0]);
+      col = {c[0], c[1], c[2]};
+    }
+    const bool clean = !v.defect_scalar.empty() && v.defect_scalar[i] <= scene_.defect_threshold;
+    in.rgba[0] = col[0];
+    in.rgba[1] = col[1];
+    in.rgba[2] = col[2];
+    in.rgba[3] = clean ? float(scene_.clean_opacity) : 1.f;
+  };
+  auto kept = [&](const Vec3& p) {
+    for (const auto& c : scene_.cuts)
+      if (dot(c.normal, p - c.point) > 0) return false;
+    return true;
+  };
+  auto upload = [&](const std::vector<Instance>& data, Geometry& g) {
+    GL(glGenVertexArrays)(1, &g.vao);
+    GL(glBindVertexArray)(g.vao);
+    GL(glGenBuffers)(1, &g.vbo);
+    GL(glBindBuffer)(GL_ARRAY_BUFFER, g.vbo);
+    GL(glBufferData)(GL_ARRAY_BUFFER, GLsizeiptr(data.size() * sizeof(Instance)), data.data(), GL_STATIC_DRAW);
+    GL(glEnableVertexAttribArray)(0);
+    GL(glVertexAttribPointer)(0, 3, GL_FLOAT, GL_FALSE, sizeof(Instance), nullptr);
+    GL(glVertexAttribDivisor)(0, 1);
+    GL(glEnableVertexAttribArray)(1);
+    GL(glVertexAttribPointer)(1, 1, GL_FLOAT, GL_FALSE, sizeof(Instance), reinterpret_cast<void*>(3 * sizeof(float)));
+    GL(glVertexAttribDivisor)(1, 1);
+    GL(glEnableVertexAttribArray)(2);
+    GL(glVertexAttribPointer)(2, 4, GL_FLOAT, GL_FALSE, sizeof(Instance), reinterpret_cast<void*>(4 * sizeof(float)));
+    GL(glVertexAttribDivisor)(2, 1);
+    g.count = GLsizei(data.size());
+  };
+  // opaque atoms, brick by brick; the translucent ones are collected once
+  const bool collect = !collected_;
+  GL(glDisable)(GL_BLEND);
+  GL(glDepthMask)(GL_TRUE);
+  uint64_t bytes = 0;
+  for (const auto& [b, g] : atoms_opaque_) bytes += uint64_t(g.count) * sizeof(Instance);
+  for (size_t b : order_) {
+    auto it = atoms_opaque_.find(b);
+    Geometry g;
+    if (it != atoms_opaque_.end()) {
+      g = it->second;
+    } else {
+      const auto v = verts_->get(b);
+      std::vector<Instance> opaque;
+      for (size_t i = 0; i < v->pos.size(); ++i) {
+        if (!kept(v->pos[i])) continue;
+        Instance in;
+        instance(*v, i, in);
+        if (in.rgba[3] >= 1)
+          opaque.push_back(in);
+        else if (collect && in.rgba[3] > 0)
+          translucent_.push_back(in);
+        if (collect) ++report_.atoms;
+      }
+      upload(opaque, g);
+    }
+    GL(glBindVertexArray)(g.vao);
+    GL(glDrawArraysInstanced)(GL_TRIANGLE_STRIP, 0, 4, g.count);
+    if (it == atoms_opaque_.end()) {
+      if (bytes + uint64_t(g.count) * sizeof(Instance) <= mem_ / 4) {
+        atoms_opaque_[b] = g;
+        bytes += uint64_t(g.count) * sizeof(Instance);
+      } else {
+        GL(glDeleteBuffers)(1, &g.vbo);
+        GL(glDeleteVertexArrays)(1, &g.vao);
+      }
+    }
+  }
+  collected_ = true;
+  if (translucent_.empty()) return;
+  // translucent atoms back to front (the paper sorts atoms), blended over
+  // the opaque ones; depth tested, not written
+  std::vector<std::pair<float, uint32_t>> depth(translucent_.size());
+  const Mat4 V = view_;
+  for (size_t i = 0; i < translucent_.size(); ++i) {
+    const float* c = translucent_[i].c;
+    const double z = V[8] * c[0] + V[9] * c[1] + V[10] * c[2] + V[11];  // eye z, negative in front
+    const double x = V[0] * c[0] + V[1] * c[1] + V[2] * c[2] + V[3], y = V[4] * c[0] + V[5] * c[1] + V[6] * c[2] + V[7];
+    const double dist = cam_.orthographic ? -z : std::sqrt(x * x + y * y + z * z);
+    depth[i] = {float(-dist), uint32_t(i)};  // farthest first; ties by index
+  }
+  std::sort(depth.begin(), depth.end());
+  std::vector<Instance> sorted(translucent_.size());
+  for (size_t i = 0; i < depth.size(); ++i) sorted[i] = translucent_[depth[i].second];
+  Geometry g;
+  upload(sorted, g);
+  GL(glEnable)(GL_BLEND);
+  GL(glBlendFunc)(GL_SRC_ALPHA, GL_ONE_MINUS_SRC_ALPHA);
+  GL(glDepthMask)(GL_FALSE);
+  GL(glBindVertexArray)(g.vao);
+  GL(glDrawArraysInstanced)(GL_TRIANGLE_STRIP, 0, 4, g.count);
+  GL(glDepthMask)(GL_TRUE);
+  GL(glDisable)(GL_BLEND);
+  GL(glDeleteBuffers)(1, &g.vbo);
+  GL(glDeleteVertexArrays)(1, &g.vao);
+}
+
+LegendSpec GlRenderer::legend_spec() const {
+  LegendSpec l;
+  if (!atoms_) return l;
+  if (cmap_) {
+    l.title = channel_.name;
+    for (int i = 0; i < 32; ++i) {
+      const Rgba c = cmap_->at(cmap_->lo() + (cmap_->hi() - cmap_->lo()) * i / 31.0);
+      l.bar.push_back({c[0], c[1], c[2]});
+    }
+    l.lo_label = legend_number(cmap_->lo());
+    l.hi_label = legend_number(cmap_->hi());
+    return l;
+  }
+  l.title = "species";
+  const auto& sp = store_.meta().species;
+  for (size_t i = 0; i < sp.size() && i < 16; ++i)
+    if (store_.meta().species_count.size() > i && store_.meta().species_count[i] > 0) l.swatches.push_back({sp[int32_t(i)].name, sp[int32_t(i)].color});
+  return l;
+}
+
+RenderReport GlRenderer::run(const RowSink& sink) {
+  const auto start = std::chrono::steady_clock::now();
+  prepare();
+  const int W = scene_.width, H = scene_.height;
+  const int tw = gl_->width(), th = gl_->height();
+  const int band_h = std::min(th, std::max(16, scene_.tile));
+  const Mat4 proj = cam_.projection(double(W) / H);
+  const LegendSpec ls = legend_spec();
+  const bool legend = scene_.legend && (!ls.bar.empty() || !ls.swatches.empty());
+  RgbaImage legend_img;
+  const int lscale = std::max(1, H / 1200), lpos = 12 * lscale;
+  if (legend) legend_img = legend_image(ls, lscale);
+  std::vector<uint8_t> band, tile;
+  Progress prog("render " + scene_.mode, uint64_t(H), "rows");
+  const Rgb& bg = scene_.background;
+  for (int y = 0; y < H; y += band_h) {
+    const int h = std::min(band_h, H - y);
+    band.assign(size_t(W) * size_t(h) * 4, 0);
+    for (int x = 0; x < W; x += tw) {
+      const int w = std::min(tw, W - x);
+      GL(glBindFramebuffer)(GL_FRAMEBUFFER, gl_->fbo());
+      const GLenum buf = GL_COLOR_ATTACHMENT0;
+      GL(glDrawBuffers)(1, &buf);
+      // the tile occupies the framebuffer's top-left w x h pixels
+      GL(glViewport)(0, th - h, w, h);
+      GL(glEnable)(GL_SCISSOR_TEST);
+      GL(glScissor)(0, th - h, w, h);
+      GL(glClearColor)(bg[0], bg[1], bg[2], 1);
+      GL(glClearDepth)(1);
+      GL(glClear)(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+      const Mat4 tp = tile_projection(proj, W, H, x, y, w, h);
+      if (atoms_)
+        draw_atoms(tp);
+      else
+        draw_surface(tp);
+      GL(glDisable)(GL_SCISSOR_TEST);
+      check_gl("draw");
+      gl_->read(w, h, tile);
+      for (int r = 0; r < h; ++r)
+        std::copy_n(&tile[size_t(r) * size_t(w) * 4], size_t(w) * 4, &band[(size_t(r) * size_t(W) + size_t(x)) * 4]);
+    }
+    for (size_t i = 3; i < band.size(); i += 4) band[i] = 255;
+    if (legend) blend_legend(legend_img, lpos, lpos, band.data(), W, y, h);
+    sink(band.data(), h);
+    ++report_.bands;
+    prog.update(uint64_t(y + h));
+  }
+  prog.finish();
+  report_.peak_cache_bytes = verts_->peak_bytes();
+  report_.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return report_;
+}
+
+}  // namespace
+
+RenderReport render_gl(const Store& store, const Scene& scene, const RowSink& sink, uint64_t mem) {
+  scene.validate("scene");
+  GlRenderer r(store, scene, mem);
+  return r.run(sink);
+}
+
+}  // namespace mvis
