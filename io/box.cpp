@@ -1,5 +1,7 @@
 #include "io/box.h"
 
+#include <algorithm>
+
 #include <cmath>
 
 #include "io/error.h"
@@ -48,6 +50,17 @@ Vec3 Box::to_fractional(const Vec3& r) const {
 
 Vec3 Box::to_cartesian(const Vec3& f) const {
   return origin + f[0] * edges[0] + f[1] * edges[1] + f[2] * edges[2];
+}
+
+std::optional<Sphere> circumsphere(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
+  // Solve 2 [b-a; c-a; d-a] x = [|b-a|^2; |c-a|^2; |d-a|^2] relative to a.
+  const Vec3 u = b - a, v = c - a, w = d - a;
+  const double det = dot(u, cross(v, w));
+  const double scale = std::max({dot(u, u), dot(v, v), dot(w, w)});
+  if (!(std::abs(det) > 1e-12 * scale * std::sqrt(scale))) return std::nullopt;
+  const Vec3 num = dot(u, u) * cross(v, w) + dot(v, v) * cross(w, u) + dot(w, w) * cross(u, v);
+  const Vec3 x = (0.5 / det) * num;
+  return Sphere{a + x, norm(x)};
 }
 
 }  // namespace mvis

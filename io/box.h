@@ -5,6 +5,7 @@
 
 #include <array>
 #include <cmath>
+#include <optional>
 #include <string>
 
 namespace mvis {
@@ -47,5 +48,14 @@ inline Vec3 normalized(const Vec3& a) {
   return n > 0 ? (1.0 / n) * a : a;
 }
 double det(const Mat3& m);
+
+struct Sphere {
+  Vec3 center;
+  double radius;
+};
+
+/// Circumsphere of a tetrahedron; nullopt when it is flat (volume ~ 0
+/// relative to its edge lengths), where no finite sphere exists.
+std::optional<Sphere> circumsphere(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d);
 
 }  // namespace mvis

@@ -18,7 +18,7 @@ std::vector<std::string> colormap_presets() { return {"viridis", "inferno", "coo
 
 namespace {
 
-const std::vector<std::string> kModes = {"volume-surface", "xray", "surface", "atoms"};
+const std::vector<std::string> kModes = {"volume-surface", "xray", "surface", "atoms", "volume"};
 const std::vector<std::string> kViews = {"iso", "+x", "-x", "+y", "-y", "+z", "-z"};
 
 bool known(const std::vector<std::string>& v, const std::string& s) {

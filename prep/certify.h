@@ -14,14 +14,8 @@
 
 namespace mvis {
 
-struct Sphere {
-  Vec3 center;
-  double radius;
-};
-
-/// Circumsphere of a tetrahedron; nullopt when it is flat (volume ~ 0
-/// relative to its edge lengths), where no finite sphere exists.
-std::optional<Sphere> circumsphere(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d);
+// Sphere and circumsphere() live in io/box.h (the GL volume mode orders
+// tets by power distance with them too).
 
 /// True when the sphere lies in the region whose atoms the brick has seen
 /// (a HaloShape::Box halo of width h): the brick region [lo, hi) grown by h

@@ -470,23 +470,7 @@ void Renderer::prepare() {
   verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20));
   report_.channel = xray_ ? "path length (A)" : (colormap_ ? channel_.name : "defects (positional, extra, vacancy)");
   if (colormap_) {
-    double lo = 0, hi = 1;
-    if (scene_.range_lo) {
-      lo = *scene_.range_lo;
-      hi = *scene_.range_hi;
-    } else if (scene_.colormap_entries.empty()) {
-      lo = std::numeric_limits<double>::infinity();
-      hi = -lo;
-      for (size_t b = 0; b < store_.bricks().size(); ++b) {
-        const auto v = verts_->get(b);
-        for (const auto& x : v->value) {
-          lo = std::min(lo, double(x[0]));
-          hi = std::max(hi, double(x[0]));
-        }
-      }
-      if (!(hi > lo)) hi = lo + 1;
-    }
-    cmap_ = std::make_unique<ColorMap>(ColorMap::from_scene(scene_, lo, hi));
+    cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size()));
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();
   }
@@ -555,27 +539,7 @@ LegendSpec Renderer::legend_spec() const {
     }
     return l;
   }
-  if (colormap_) {
-    l.title = channel_.name;
-    for (int i = 0; i < 32; ++i) {
-      const Rgba c = cmap_->at(cmap_->lo() + (cmap_->hi() - cmap_->lo()) * i / 31.0);
-      l.bar.push_back({c[0], c[1], c[2]});
-    }
-    l.lo_label = legend_number(cmap_->lo());
-    l.hi_label = legend_number(cmap_->hi());
-    return l;
-  }
-  l.title = "defects";
-  // the formula's colour for an atom with one channel at 1
-  auto at = [&](float positional, float extra, float vacancy) {
-    const Rgba d = defect_color(scene_, positional, extra, vacancy);
-    return Rgb{d[0], d[1], d[2]};
-  };
-  l.swatches = {{"perfect crystal", at(0, 0, 0)},
-                {"positional", at(1, 0, 0)},
-                {"extra atom", at(0, 1, 0)},
-                {"vacancy", at(0, 0, 1)}};
-  return l;
+  return colormap_ ? colormap_legend(channel_.name, *cmap_) : defect_legend(scene_);
 }
 
 void Renderer::setup_band(int y0, int y1) {

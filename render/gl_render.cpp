@@ -87,6 +87,7 @@ namespace {
   X(glTexImage2D) \
   X(glTexParameteri) \
   X(glUniform1f) \
+  X(glUniform1fv) \
   X(glUniform1i) \
   X(glUniform3f) \
   X(glUniform4fv) \
@@ -388,6 +389,134 @@ void main() {
 }
 )";
 
+// Projected tetrahedra, one instance per tet: its front faces are
+// rasterised and each fragment integrates the ray's segment through the
+// tet exactly as the CPU cell projection does (planes of the barycentric
+// coordinates, linear values, pieces absorbing under 10 %). Tets come
+// sorted back to front and blend with premultiplied "over".
+const std::string kVolumeVs = std::string(kCommon) + R"(
+layout(location = 0) in vec3 aP0;
+layout(location = 1) in vec3 aP1;
+layout(location = 2) in vec3 aP2;
+layout(location = 3) in vec3 aP3;
+layout(location = 4) in vec4 aV0;
+layout(location = 5) in vec4 aV1;
+layout(location = 6) in vec4 aV2;
+layout(location = 7) in vec4 aV3;
+out vec3 vPos;
+flat out vec4 vM[4];
+flat out vec4 vVal[4];
+void main() {
+  vec3 p[4] = vec3[4]((uView * vec4(aP0, 1.0)).xyz, (uView * vec4(aP1, 1.0)).xyz, (uView * vec4(aP2, 1.0)).xyz,
+                      (uView * vec4(aP3, 1.0)).xyz);
+  int f = gl_VertexID / 3, k = gl_VertexID % 3;
+  int a = (f + 1) % 4, b = (f + 2) % 4, c = (f + 3) % 4;
+  if (dot(cross(p[b] - p[a], p[c] - p[a]), p[f] - p[a]) > 0.0) { int t = b; b = c; c = t; }  // outward winding
+  vPos = p[k == 0 ? a : (k == 1 ? b : c)];
+  gl_Position = uProj * vec4(vPos, 1.0);
+  vec3 e1 = p[1] - p[0], e2 = p[2] - p[0], e3 = p[3] - p[0];
+  float det = dot(e1, cross(e2, e3));
+  vec3 m1 = cross(e2, e3) / det, m2 = cross(e3, e1) / det, m3 = cross(e1, e2) / det;
+  float k1 = -dot(m1, p[0]), k2 = -dot(m2, p[0]), k3 = -dot(m3, p[0]);
+  vM[0] = vec4(-(m1 + m2 + m3), 1.0 - k1 - k2 - k3);
+  vM[1] = vec4(m1, k1);
+  vM[2] = vec4(m2, k2);
+  vM[3] = vec4(m3, k3);
+  vVal[0] = aV0;
+  vVal[1] = aV1;
+  vVal[2] = aV2;
+  vVal[3] = aV3;
+}
+)";
+
+const std::string kVolumeFs = std::string(kCommon) + R"(
+in vec3 vPos;
+flat in vec4 vM[4];
+flat in vec4 vVal[4];
+uniform bool uColormap;
+uniform int uEntries;
+uniform vec4 uEntry[64];     // value, r, g, b
+uniform float uOpacity[64];  // opacity per A
+uniform float uDensity;
+out vec4 oColour;
+vec3 acc = vec3(0.0);
+float trans = 1.0;
+void piece(vec4 c0, vec4 c1, float len) {  // colour and extinction linear over len
+  if (!(len > 0.0)) return;
+  int n = clamp(int(ceil(max(c0.a, c1.a) * len / 0.1)), 1, 256);
+  float l = len / float(n);
+  for (int p = 0; p < n; ++p) {
+    float fa = float(p) / float(n), fb = float(p + 1) / float(n);
+    float x = mix(c0.a, c1.a, 0.5 * (fa + fb)) * l;
+    if (!(x > 0.0)) continue;
+    float e = exp(-x), alpha = 1.0 - e;
+    float g = x < 1e-4 ? x * (0.5 - x / 3.0) : alpha / x - e;
+    vec3 ca = mix(c0.rgb, c1.rgb, fa), cb = mix(c0.rgb, c1.rgb, fb);
+    acc += trans * (ca * alpha + (cb - ca) * g);
+    trans *= e;
+  }
+}
+vec4 map_at(float v) {  // colour and extinction of the colour map at v
+  int i = 0;
+  while (i + 1 < uEntries && uEntry[i + 1].x <= v) ++i;
+  vec4 c;
+  float a;
+  if (v <= uEntry[0].x) { c = vec4(uEntry[0].yzw, 0.0); a = uOpacity[0]; }
+  else if (i + 1 >= uEntries) { c = vec4(uEntry[uEntries - 1].yzw, 0.0); a = uOpacity[uEntries - 1]; }
+  else {
+    float f = (v - uEntry[i].x) / (uEntry[i + 1].x - uEntry[i].x);
+    c = vec4(mix(uEntry[i].yzw, uEntry[i + 1].yzw, f), 0.0);
+    a = mix(uOpacity[i], uOpacity[i + 1], f);
+  }
+  c.a = -log(1.0 - min(a, 0.999999)) * uDensity;
+  return c;
+}
+void main() {
+  vec3 ro = uOrtho ? vec3(vPos.xy, 0.0) : vec3(0.0);
+  vec3 rd = uOrtho ? vec3(0.0, 0.0, -1.0) : vPos;
+  float lo = 0.0, hi = 1e30;
+  float a[4], b[4];
+  for (int i = 0; i < 4; ++i) {
+    a[i] = dot(vM[i].xyz, ro) + vM[i].w;
+    b[i] = dot(vM[i].xyz, rd);
+    if (b[i] > 0.0) lo = max(lo, -a[i] / b[i]);
+    else if (b[i] < 0.0) hi = min(hi, -a[i] / b[i]);
+  }
+  for (int i = 0; i < uCuts; ++i) {
+    float nd = dot(uCut[i].xyz, rd), c = -(dot(uCut[i].xyz, ro) + uCut[i].w);
+    if (nd > 0.0) hi = min(hi, c / nd);
+    else if (nd < 0.0) lo = max(lo, c / nd);
+    else if (c < 0.0) discard;
+  }
+  if (!(lo < hi)) discard;
+  vec4 v0 = vec4(0.0), v1 = vec4(0.0);
+  for (int i = 0; i < 4; ++i) {
+    v0 += max(a[i] + lo * b[i], 0.0) * vVal[i];
+    v1 += max(a[i] + hi * b[i], 0.0) * vVal[i];
+  }
+  float len = (hi - lo) * length(rd);
+  if (!uColormap) {
+    piece(v0, v1, len);
+  } else {
+    float s0 = v0.x, s1 = v1.x, from = 0.0;
+    vec4 ca = map_at(s0);
+    bool up = s1 > s0;
+    for (int k = 0; k < uEntries; ++k) {
+      int e = up ? k : uEntries - 1 - k;
+      float v = uEntry[e].x;
+      if (!(up ? (v > s0 && v < s1) : (v < s0 && v > s1))) continue;
+      float to = (v - s0) / (s1 - s0);
+      vec4 cb = map_at(v);
+      piece(ca, cb, len * (to - from));
+      from = to;
+      ca = cb;
+    }
+    piece(ca, map_at(s1), len * (1.0 - from));
+  }
+  oColour = vec4(acc, 1.0 - trans);
+}
+)";
+
 // ---------------------------------------------------------------- matrices
 
 using Mat4f = std::array<float, 16>;  ///< row-major (uploaded transposed)
@@ -432,6 +561,8 @@ class GlRenderer {
   void upload_uniforms(GLuint prog, const Mat4& proj) const;
   void draw_surface(const Mat4& proj);
   void draw_atoms(const Mat4& proj);
+  void prepare_volume();
+  void draw_volume(const Mat4& proj);
   struct Geometry {
     GLuint vao = 0, vbo = 0;
     GLsizei count = 0;  ///< vertices (surface) or instances (atoms)
@@ -464,16 +595,26 @@ class GlRenderer {
   };
   std::vector<Instance> translucent_;
   bool collected_ = false;  ///< the translucent atoms are gathered on the first tile
+  // volume: every tet, sorted back to front (28 floats: 4 positions, 4 values)
+  bool volume_ = false;
+  std::vector<float> tets_;
+  GLuint volume_prog_ = 0;
+  Geometry volume_geom_;
   RenderReport report_;
 };
 
 void GlRenderer::prepare() {
   atoms_ = scene_.mode == "atoms";
+  volume_ = scene_.mode == "volume";
   const StoreMeta& m = store_.meta();
   if (m.atoms == 0) throw InputError(fmt::format("{}: the store has no atoms", store_.path()));
   DefectInfo di;
   have_defects_ = read_defect_info(store_.path(), di);
-  if (!atoms_) {
+  if (volume_) {
+    mesh_ = std::make_unique<MeshReader>(store_.path());
+    channel_ = resolve_channel(store_, scene_.color_by, have_defects_);
+    report_.channel = channel_.kind == Channel::DefectFormula ? "defects (positional, extra, vacancy)" : channel_.name;
+  } else if (!atoms_) {
     mesh_ = std::make_unique<MeshReader>(store_.path());  // says which prep to run when there is no mesh
     channel_.kind = Channel::Species;
     report_.channel = "surface";
@@ -492,22 +633,8 @@ void GlRenderer::prepare() {
   }
   verts_ = std::make_unique<VertexSource>(store_, mesh_.get(), scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20),
                                           atoms_ && scene_.clean_opacity < 1);
-  if (atoms_ && channel_.kind != Channel::Species) {
-    double lo = 0, hi = 1;
-    if (scene_.range_lo) {
-      lo = *scene_.range_lo;
-      hi = *scene_.range_hi;
-    } else {
-      lo = std::numeric_limits<double>::infinity();
-      hi = -lo;
-      for (size_t b = 0; b < store_.bricks().size(); ++b)
-        for (const auto& x : verts_->get(b)->value) {
-          lo = std::min(lo, double(x[0]));
-          hi = std::max(hi, double(x[0]));
-        }
-      if (!(hi > lo)) hi = lo + 1;
-    }
-    cmap_ = std::make_unique<ColorMap>(ColorMap::from_scene(scene_, lo, hi));
+  if (channel_.kind != Channel::Species && channel_.kind != Channel::DefectFormula) {
+    cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size()));
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();
   }
@@ -535,6 +662,10 @@ void GlRenderer::prepare() {
   surface_prog_ = program(kSurfaceVs, kSurfaceFs);
   composite_prog_ = program(kCompositeVs, kCompositeFs);
   atom_prog_ = program(kAtomVs, kAtomFs);
+  if (volume_) {
+    volume_prog_ = program(kVolumeVs, kVolumeFs);
+    prepare_volume();
+  }
   GL(glGenVertexArrays)(1, &empty_vao_);
   if (!atoms_ && scene_.surface_opacity < 1) {
     GL(glGenFramebuffers)(1, &oit_fbo_);
@@ -834,19 +965,124 @@ void GlRenderer::draw_atoms(const Mat4& proj) {
   GL(glDeleteVertexArrays)(1, &g.vao);
 }
 
+void GlRenderer::prepare_volume() {
+  // Back to front by the power distance of the eye to each tet's
+  // circumsphere: an exact visibility order for Delaunay tets (and for
+  // their alpha subsets). Orthographic: the eye at infinity, so the
+  // circumcentre's depth, then the power distance. Ties by atom ids.
+  struct Key {
+    double d, d2;
+    uint64_t ids;
+    uint32_t index;
+  };
+  std::vector<Key> keys;
+  std::vector<float> data;
+  const Vec3 f = cam_.forward();
+  std::vector<std::array<int64_t, 4>> rows;
+  const auto& off = mesh_->tet_brick_offset();
+  const auto& cnt = mesh_->tet_brick_count();
+  const uint64_t total = mesh_->info().tets;
+  const uint64_t need = total * (28 * 4 + sizeof(Key));
+  if (need > mem_ / 2)
+    throw InputError(fmt::format("{}: the GL volume mode sorts all {} tets at once, {:.2f} GiB, more than half of "
+                                 "--mem; raise --mem or render volume-surface (--no-surface) on the CPU",
+                                 store_.path(), total, double(need) / (1 << 30)));
+  keys.reserve(size_t(total));
+  data.reserve(size_t(total) * 28);
+  for (size_t b : order_) {
+    for (uint64_t at = 0; at < cnt[b]; at += 1 << 18) {
+      const uint64_t n = std::min<uint64_t>(1 << 18, cnt[b] - at);
+      mesh_->tets(off[b] + at, n, rows);
+      std::map<size_t, std::shared_ptr<const BrickVerts>> held;
+      for (const auto& t : rows) {
+        Vec3 p[4];
+        Rgba v[4];
+        std::array<int64_t, 4> ids;
+        for (int k = 0; k < 4; ++k) {
+          const size_t kb = verts_->brick_of(uint64_t(t[size_t(k)]));
+          auto& bv = held[kb];
+          if (!bv) bv = verts_->get(kb);
+          const size_t i = size_t(uint64_t(t[size_t(k)]) - bv->first);
+          p[k] = bv->pos[i];
+          v[k] = bv->value[i];
+          ids[size_t(k)] = bv->id[i];
+        }
+        const auto sph = circumsphere(p[0], p[1], p[2], p[3]);
+        if (!sph) continue;
+        std::sort(ids.begin(), ids.end());
+        uint64_t idkey = 1469598103934665603ULL;
+        for (int64_t id : ids) idkey = (idkey ^ uint64_t(id)) * 1099511628211ULL;
+        const double pow = dot(sph->center - cam_.eye, sph->center - cam_.eye) - sph->radius * sph->radius;
+        keys.push_back({cam_.orthographic ? dot(sph->center, f) : pow, pow, idkey, uint32_t(keys.size())});
+        for (int k = 0; k < 4; ++k) {
+          const Vec3 q = p[k] - centre_;
+          data.insert(data.end(), {float(q[0]), float(q[1]), float(q[2])});
+        }
+        for (int k = 0; k < 4; ++k) data.insert(data.end(), v[k].begin(), v[k].end());
+      }
+    }
+  }
+  std::sort(keys.begin(), keys.end(), [](const Key& a, const Key& b) {
+    if (a.d != b.d) return a.d > b.d;  // farthest first
+    if (a.d2 != b.d2) return a.d2 > b.d2;
+    return a.ids < b.ids;
+  });
+  tets_.resize(data.size());
+  for (size_t i = 0; i < keys.size(); ++i)
+    std::copy_n(&data[size_t(keys[i].index) * 28], 28, &tets_[i * 28]);
+  report_.tets = keys.size();
+}
+
+void GlRenderer::draw_volume(const Mat4& proj) {
+  if (!volume_geom_.vao) {
+    Geometry& g = volume_geom_;
+    GL(glGenVertexArrays)(1, &g.vao);
+    GL(glBindVertexArray)(g.vao);
+    GL(glGenBuffers)(1, &g.vbo);
+    GL(glBindBuffer)(GL_ARRAY_BUFFER, g.vbo);
+    GL(glBufferData)(GL_ARRAY_BUFFER, GLsizeiptr(tets_.size() * sizeof(float)), tets_.data(), GL_STATIC_DRAW);
+    const GLsizei stride = 28 * sizeof(float);
+    for (GLuint k = 0; k < 8; ++k) {
+      GL(glEnableVertexAttribArray)(k);
+      const size_t at = k < 4 ? 3 * k : 12 + 4 * (k - 4);
+      GL(glVertexAttribPointer)(k, k < 4 ? 3 : 4, GL_FLOAT, GL_FALSE, stride, reinterpret_cast<void*>(at * sizeof(float)));
+      GL(glVertexAttribDivisor)(k, 1);
+    }
+    g.count = GLsizei(tets_.size() / 28);
+  }
+  GL(glUseProgram)(volume_prog_);
+  upload_uniforms(volume_prog_, proj);
+  const bool cmap = bool(cmap_);
+  GL(glUniform1i)(GL(glGetUniformLocation)(volume_prog_, "uColormap"), cmap ? 1 : 0);
+  GL(glUniform1f)(GL(glGetUniformLocation)(volume_prog_, "uDensity"), float(scene_.density));
+  if (cmap) {
+    const auto& e = cmap_->entries();
+    const int n = int(std::min<size_t>(e.size(), 64));
+    std::vector<float> entry(4 * 64, 0.f), opacity(64, 0.f);
+    for (int i = 0; i < n; ++i) {
+      for (int k = 0; k < 4; ++k) entry[size_t(4 * i + k)] = float(e[size_t(i)][size_t(k)]);
+      opacity[size_t(i)] = float(e[size_t(i)][4]);
+    }
+    GL(glUniform1i)(GL(glGetUniformLocation)(volume_prog_, "uEntries"), n);
+    GL(glUniform4fv)(GL(glGetUniformLocation)(volume_prog_, "uEntry"), 64, entry.data());
+    GL(glUniform1fv)(GL(glGetUniformLocation)(volume_prog_, "uOpacity"), 64, opacity.data());
+  }
+  GL(glDisable)(GL_DEPTH_TEST);
+  GL(glEnable)(GL_CULL_FACE);
+  GL(glCullFace)(GL_BACK);
+  GL(glEnable)(GL_BLEND);
+  GL(glBlendFunc)(GL_ONE, GL_ONE_MINUS_SRC_ALPHA);
+  GL(glBindVertexArray)(volume_geom_.vao);
+  GL(glDrawArraysInstanced)(GL_TRIANGLES, 0, 12, volume_geom_.count);
+  GL(glDisable)(GL_BLEND);
+  GL(glDisable)(GL_CULL_FACE);
+}
+
 LegendSpec GlRenderer::legend_spec() const {
   LegendSpec l;
+  if (volume_) return cmap_ ? colormap_legend(channel_.name, *cmap_) : defect_legend(scene_);
   if (!atoms_) return l;
-  if (cmap_) {
-    l.title = channel_.name;
-    for (int i = 0; i < 32; ++i) {
-      const Rgba c = cmap_->at(cmap_->lo() + (cmap_->hi() - cmap_->lo()) * i / 31.0);
-      l.bar.push_back({c[0], c[1], c[2]});
-    }
-    l.lo_label = legend_number(cmap_->lo());
-    l.hi_label = legend_number(cmap_->hi());
-    return l;
-  }
+  if (cmap_) return colormap_legend(channel_.name, *cmap_);
   l.title = "species";
   const auto& sp = store_.meta().species;
   for (size_t i = 0; i < sp.size() && i < 16; ++i)
@@ -885,7 +1121,9 @@ RenderReport GlRenderer::run(const RowSink& sink) {
       GL(glClearDepth)(1);
       GL(glClear)(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
       const Mat4 tp = tile_projection(proj, W, H, x, y, w, h);
-      if (atoms_)
+      if (volume_)
+        draw_volume(tp);
+      else if (atoms_)
         draw_atoms(tp);
       else
         draw_surface(tp);

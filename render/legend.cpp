@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "render/raster.h"
+#include "render/transfer.h"
 
 namespace mvis {
 namespace {
@@ -20,6 +21,30 @@ std::string legend_number(double v) {
   const double a = std::fabs(v);
   if (v == 0) return "0";
   return (a >= 1e4 || a < 1e-2) ? fmt::format("{:.3g}", v) : fmt::format("{:.4g}", v);
+}
+
+LegendSpec colormap_legend(const std::string& title, const ColorMap& map) {
+  LegendSpec l;
+  l.title = title;
+  for (int i = 0; i < 32; ++i) {
+    const Rgba c = map.at(map.lo() + (map.hi() - map.lo()) * i / 31.0);
+    l.bar.push_back({c[0], c[1], c[2]});
+  }
+  l.lo_label = legend_number(map.lo());
+  l.hi_label = legend_number(map.hi());
+  return l;
+}
+
+LegendSpec defect_legend(const Scene& scene) {
+  LegendSpec l;
+  l.title = "defects";
+  auto at = [&](float positional, float extra, float vacancy) {
+    const Rgba d = defect_color(scene, positional, extra, vacancy);
+    return Rgb{d[0], d[1], d[2]};
+  };
+  l.swatches = {{"perfect crystal", at(0, 0, 0)}, {"positional", at(1, 0, 0)}, {"extra atom", at(0, 1, 0)},
+                {"vacancy", at(0, 0, 1)}};
+  return l;
 }
 
 RgbaImage legend_image(const LegendSpec& spec, int scale) {

@@ -26,6 +26,12 @@ struct LegendSpec {
 /// very large and very small magnitudes.
 std::string legend_number(double v);
 
+class ColorMap;
+/// A colour bar over the map's range, titled with the channel.
+LegendSpec colormap_legend(const std::string& title, const ColorMap& map);
+/// The defect formula's colours: the base, and an atom with one channel at 1.
+LegendSpec defect_legend(const Scene& scene);
+
 /// The legend as an image with a translucent white panel behind it;
 /// `scale` multiplies the font (1 for images up to ~1200 pixels high).
 RgbaImage legend_image(const LegendSpec& spec, int scale);

@@ -4,6 +4,7 @@
 #include <fmt/ranges.h>
 
 #include <algorithm>
+#include <limits>
 
 #include "io/defects.h"
 #include "io/error.h"
@@ -96,6 +97,24 @@ std::shared_ptr<const BrickVerts> VertexSource::load(size_t brick) const {
   }
   if (mesh_) mesh_->vertex_normals(v->first, n, v->normal);
   return v;
+}
+
+ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks) {
+  double lo = 0, hi = 1;
+  if (scene.range_lo) {
+    lo = *scene.range_lo;
+    hi = *scene.range_hi;
+  } else if (scene.colormap_entries.empty()) {
+    lo = std::numeric_limits<double>::infinity();
+    hi = -lo;
+    for (size_t b = 0; b < bricks; ++b)
+      for (const auto& x : verts.get(b)->value) {
+        lo = std::min(lo, double(x[0]));
+        hi = std::max(hi, double(x[0]));
+      }
+    if (!(hi > lo)) hi = lo + 1;
+  }
+  return ColorMap::from_scene(scene, lo, hi);
 }
 
 }  // namespace mvis

@@ -70,4 +70,11 @@ class VertexSource {
   std::vector<uint64_t> offsets_;
 };
 
+class ColorMap;
+
+/// The colour map of a colour-by-channel render: the scene's user entries,
+/// or its preset over the scene's range, or else over the channel's min
+/// and max across the store (one pass over `verts`).
+ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks);
+
 }  // namespace mvis

@@ -142,11 +142,12 @@ TEST(GlRender, TilesBeyondTheGlTileSizeAndOneOrTwoThreads) {
   EXPECT_EQ(mismatches_off_edges(img, projected_mask(store, cam, s.width, s.height), inside), 0u);
   EXPECT_GT(inside, 1000u);
   // the same image from 1 and 2 rasteriser threads, both GL modes
-  for (const char* mode : {"surface", "atoms"}) {
+  for (const char* mode : {"surface", "atoms", "volume"}) {
     SCOPED_TRACE(mode);
     const std::string a = d.file(std::string(mode) + "1.png"), b = d.file(std::string(mode) + "2.png");
-    ASSERT_EQ(run_mvis(fmt::format("--threads 1 render {} -o {} --mode {} --size 200x150", store, a, mode)).code, 0);
-    ASSERT_EQ(run_mvis(fmt::format("--threads 2 render {} -o {} --mode {} --size 200x150", store, b, mode)).code, 0);
+    const std::string colour = std::string(mode) == "volume" ? "--color-by q" : "";
+    ASSERT_EQ(run_mvis(fmt::format("--threads 1 render {} -o {} --mode {} --size 200x150 {}", store, a, mode, colour)).code, 0);
+    ASSERT_EQ(run_mvis(fmt::format("--threads 2 render {} -o {} --mode {} --size 200x150 {}", store, b, mode, colour)).code, 0);
     EXPECT_EQ(read_png(a).rgba, read_png(b).rgba);
   }
 }
@@ -280,7 +281,7 @@ TEST(GlRender, CommandErrors) {
     EXPECT_NE(r.err.find(needle), std::string::npos) << r.err;
   };
   one_line(run_mvis(fmt::format("render {} -o {} --mode surface", store, d.file("x.png"))), 2, "mvis prep");
-  one_line(run_mvis(fmt::format("render {} -o {} --mode volume", store, d.file("x.png"))), 1, "not built yet");
+  one_line(run_mvis(fmt::format("render {} -o {} --mode volume", store, d.file("x.png"))), 2, "mvis prep");
   test::write_file(d.file("s.toml"), "[image]\nmode = \"atoms\"\n[atoms]\nclean_opacity = 0.2\n");
   one_line(run_mvis(fmt::format("render {} -o {} --scene {}", store, d.file("x.png"), d.file("s.toml"))), 2, "--crystal");
   test::write_file(d.file("t.toml"), "[atoms]\nradius_scale = -1\n");
@@ -334,6 +335,55 @@ TEST(GlRender, TranslucentCleanAtomsLetTheDefectiveOnesShow) {
         EXPECT_FALSE(is_background(translucent.pixel(x, y)));
       }
   EXPECT_GT(seen, 50u);
+}
+
+}  // namespace
+}  // namespace mvis
+
+namespace mvis {
+namespace {
+
+double rgb_rmse(const RgbaImage& a, const RgbaImage& b) {
+  double sq = 0;
+  size_t n = 0;
+  for (size_t i = 0; i < a.rgba.size(); ++i)
+    if (i % 4 != 3) {
+      const double d = (a.rgba[i] - b.rgba[i]) / 255.0;
+      sq += d * d;
+      ++n;
+    }
+  return std::sqrt(sq / double(n));
+}
+
+TEST(GlRender, ProjectedTetrahedraAgreeWithTheCpuVolume) {
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("gen cu-line-defect --atoms 6000 -o {}", d.file("c.dump"))).code, 0);
+  ASSERT_EQ(run_mvis(fmt::format("import {0} -o {1} --crystal {0}.crystal.toml", d.file("c.dump"), d.file("c.h5"))).code, 0);
+  ASSERT_EQ(run_mvis(fmt::format("prep {}", d.file("c.h5"))).code, 0);
+  for (const char* colour : {"defects", "defect_scalar"}) {
+    SCOPED_TRACE(colour);
+    for (bool ortho : {false, true}) {
+      Scene s;
+      s.mode = "volume";
+      s.width = 160;
+      s.height = 120;
+      s.azimuth = 25;
+      s.legend = false;
+      s.orthographic = ortho;
+      s.color_by = colour;
+      s.base_color = {0.2f, 0.25f, 0.35f, 0.01f};
+      s.positional_color = {0.8f, 0.6f, 0.0f, 0.2f};
+      const RgbaImage gl = render(d.file("c.h5"), s);
+      Scene cpu = s;
+      cpu.mode = "volume-surface";
+      cpu.surface = false;
+      const RgbaImage ci = render(d.file("c.h5"), cpu);
+      const double e = rgb_rmse(gl, ci);
+      std::printf("%s %s: RMSE GL volume vs CPU volume %.4f\n", colour, ortho ? "ortho" : "perspective", e);
+      EXPECT_LE(e, 0.02);
+      EXPECT_GT(rgb_rmse(ci, RgbaImage{s.width, s.height, std::vector<uint8_t>(ci.rgba.size(), 255)}), 0.03);
+    }
+  }
 }
 
 }  // namespace

@@ -460,11 +460,11 @@ int run_cli(int argc, char** argv) {
 
   // render
   RenderCommand rc;
-  auto* render_cmd = app.add_subcommand("render", "Render a store to a PNG: volume+surface cell projection or XRAY (CPU)");
+  auto* render_cmd = app.add_subcommand("render", "Render a store to a PNG in one of five modes: volume-surface, xray (CPU), volume, surface, atoms (GL)");
   render_cmd->add_option("store", rc.store, "Store (.h5) after mvis prep")->required();
   render_cmd->add_option("-o,--output", rc.output, "Output PNG; the effective scene goes beside it as IMAGE.scene.toml")
       ->required();
-  render_cmd->add_option("--mode", rc.mode, "volume-surface (default) or xray");
+  render_cmd->add_option("--mode", rc.mode, "volume-surface (default) or xray on the CPU; volume, surface or atoms on GL (OSMesa)");
   render_cmd->add_option("--scene", rc.scene_file, "TOML scene file (every parameter; options below override it)");
   render_cmd->add_option("--size", rc.size, "Image size WIDTHxHEIGHT (default 1280x960)");
   render_cmd->add_option("--tile", rc.tile, "Rows rendered and written at a time (default 256): memory does not grow with the image");

@@ -42,11 +42,11 @@ $MVIS export out/sample.h5 --to vtu -o out/sample.vtu --force
 $MVIS export out/sample.h5 --to xdmf -o out/sample.xmf --force
 echo "== defect channel histograms (text and a PNG plot)"
 $MVIS stats out/sample.h5 --plot out/defects.png --force > out/defects.txt
-echo "== render: volume+surface (defect colours), XRAY, surface and atom-ball, 1024x768, scenes saved beside them"
-for MODE in volume-surface xray surface atoms; do
+echo "== render all five modes at 1024x768 (volume+surface, volume, surface, XRAY, atom-ball), scenes saved beside them"
+for MODE in volume-surface volume surface xray atoms; do
   $MVIS render out/sample.h5 -o "out/$MODE.png" --mode $MODE --size 1024x768 --azimuth 20 --force
 done
 echo "== summary"
 { $MVIS info out/sample.h5; echo; echo "Generated samples:"; cat out/samples.txt; } | tee out/summary.txt
 $MVIS info --json out/sample.h5 > out/summary.json
-echo "== done: out/samples/ (ten samples), out/sample.h5, out/sample.extxyz, out/sample.vtu, out/sample.xmf (+ .xmf.h5), out/defects.png, out/defects.txt, out/volume-surface.png, out/xray.png, out/surface.png, out/atoms.png (+ .scene.toml), out/summary.txt, out/summary.json"
+echo "== done: out/samples/ (ten samples), out/sample.h5, out/sample.extxyz, out/sample.vtu, out/sample.xmf (+ .xmf.h5), out/defects.png, out/defects.txt, out/{volume-surface,volume,surface,xray,atoms}.png (+ .scene.toml), out/summary.txt, out/summary.json"

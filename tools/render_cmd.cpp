@@ -58,9 +58,6 @@ std::string frame_path(const std::string& image, int frame) {
 void run_render(const RenderCommand& c) {
   Scene s = c.scene_file.empty() ? Scene{} : Scene::from_file(c.scene_file);
   if (!c.mode.empty()) {
-    if (c.mode == "volume")
-      throw UsageError("--mode volume: the GL volume mode (projected tetrahedra) is not built yet; volume-surface "
-                       "with --no-surface renders the volume alone on the CPU");
     s.mode = c.mode;
   }
   if (!c.size.empty()) {
@@ -126,7 +123,7 @@ void run_render(const RenderCommand& c) {
     if (c.orbit > 0) fs.azimuth = s.azimuth + 360.0 * f / frames;
     PngWriter png(outputs[size_t(f)], fs.width, fs.height, {{"Software", "mvis render"}, {"Source", c.store}});
     const RowSink sink = [&](const uint8_t* rgba, int rows) { png.write_rows(rgba, rows); };
-    const bool gl = fs.mode == "surface" || fs.mode == "atoms";
+    const bool gl = fs.mode == "surface" || fs.mode == "atoms" || fs.mode == "volume";
     const RenderReport r = gl ? render_gl(*store, fs, sink, c.mem) : render_cpu(*store, fs, sink, c.mem);
     png.finish();
     {
@@ -140,6 +137,7 @@ void run_render(const RenderCommand& c) {
     if (!c.quiet) {
       const std::string what = fs.mode == "atoms"   ? fmt::format("{} atoms", r.atoms)
                                : fs.mode == "surface" ? fmt::format("{} surface triangles", r.triangles)
+                               : fs.mode == "volume"  ? fmt::format("{} tets", r.tets)
                                                       : fmt::format("{} tets, {} surface triangles, {} fragments",
                                                                     r.tets, r.triangles, r.fragments);
       fmt::print("rendered {} ({}x{}, {}, colour: {}) in {:.2f} s: {}, {} band(s) -> {} (+ {})\n", c.store, fs.width,
