@@ -458,7 +458,7 @@ TEST(CpuRender, CommandWritesImageAndSceneAndRefusesBadInput) {
   };
   one_line(run_mvis(fmt::format("render {} -o {}", store, png)), 1, "pass --force");
   one_line(run_mvis(fmt::format("render {} -o {} --mode sideways", store, d.file("x.png"))), 1, "image.mode");
-  one_line(run_mvis(fmt::format("render {} -o {} --mode volume", store, d.file("x.png"))), 1, "not built yet");
+  one_line(run_mvis(fmt::format("render {} -o {} --mode hologram", store, d.file("x.png"))), 1, "not a mode");
   one_line(run_mvis(fmt::format("render {} -o {} --size 0x10", store, d.file("x.png"))), 1, "out of range");
   one_line(run_mvis(fmt::format("render {} -o {} --color-by nothing", store, d.file("x.png"))), 2, "nothing");
   one_line(run_mvis(fmt::format("render {} -o {} --zoom 50", store, d.file("x.png"))), 2, "inside the sample");
