@@ -120,6 +120,42 @@ $MVIS -q import "$WORK/sponge.h5" -o "$WORK/sp.h5" --force
 $MVIS -q --threads "$THREADS" prep "$WORK/sp.h5"
 render_case "sponge" "$WORK/sp.h5" species 0 1
 
+# GL modes (OSMesa llvmpipe, 2 threads): the volume mode against the CPU
+# volume render of the same mesh and scene, the surface of the default
+# sponge, atom-ball of 1M (and, --full, 16M) random atoms
+gl_case() {  # LABEL STORE TETS ARGS...
+  local label="$1" store="$2" tets="$3"; shift 3
+  for r in $(seq "$RUNS"); do
+    sync
+    /usr/bin/time -f "%e %M" -o "$WORK/time.txt" $MVIS -q --threads "$THREADS" render "$store" -o "$WORK/gl.png" "$@" --force
+    read -r t rss < "$WORK/time.txt"
+    echo "$label,$tets,$r,$t,$rss,$DIFF" >> "$CSV"
+    echo "$label run $r: $t s, peak RSS $((rss / 1024)) MiB"
+  done
+}
+scene_for "$WORK/def.h5" defect_scalar 0 0.6
+sed -i 's/^\[image\]/[image]\nmode = "volume"/' "$WORK/scene.toml"
+tets=$($MVIS info --json "$WORK/def.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["tets"])')
+DIFF=""
+gl_case "GL volume (defects mesh)" "$WORK/def.h5" "$tets" --scene "$WORK/scene.toml"
+cp "$WORK/gl.png" "$WORK/glvol.png"
+$MVIS -q --threads "$THREADS" render "$WORK/def.h5" -o "$WORK/cpuvol.png" --scene "$WORK/scene.toml" --mode volume-surface --force
+DIFF=$(rmse "$WORK/glvol.png" "$WORK/cpuvol.png")
+sed -i "s/^GL volume (defects mesh),\(.*\),$/GL volume (defects mesh),\1,$DIFF/" "$CSV"
+echo "GL volume vs CPU volume image RMSE $DIFF"
+DIFF=""
+$MVIS -q gen sponge -o "$WORK/sponge-default.h5" --force
+$MVIS -q import "$WORK/sponge-default.h5" -o "$WORK/spd.h5" --force
+$MVIS -q --threads "$THREADS" prep "$WORK/spd.h5"
+tris=$($MVIS info --json "$WORK/spd.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["surface_triangles"])')
+gl_case "GL surface (default sponge)" "$WORK/spd.h5" "$tris" --mode surface --size ${W}x${H}
+for N in 1000000 $([ "$MODE" = full ] && echo 16000000); do
+  $MVIS -q gen random --atoms $N -o "$WORK/atoms.h5" --force
+  $MVIS -q import "$WORK/atoms.h5" -o "$WORK/at.h5" --force
+  gl_case "GL atoms ($N atoms)" "$WORK/at.h5" "$N" --mode atoms --size ${W}x${H}
+  rm -f "$WORK/atoms.h5" "$WORK/at.h5"
+done
+
 # peak RSS of a 16384x16384 image written tile by tile (XRAY of the defect
 # mesh: the image is what grows; 256 rows at a time)
 BIG=16384; [ "$MODE" = quick ] && BIG=4096
@@ -144,7 +180,7 @@ if [ "$MODE" = full ]; then
   echo "16M atoms at 3840x2160: $t s, peak RSS $((rss / 1024)) MiB"
   rm -f "$WORK/s16.h5" "$WORK/r16.png"
 fi
-rm -f "$WORK"/*.dump "$WORK"/*.h5 "$WORK"/*.png
+rm -f "$WORK"/*.dump "$WORK"/*.h5 "$WORK"/*.png "$WORK"/*.txt "$WORK"/*.toml
 rm -rf "$WORK"/*.prep
 
 COMMIT=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- . ':!bench' || echo "+dirty")
@@ -169,6 +205,19 @@ for label in ("defects", "sponge"):
     rss = max(int(r["peak_rss_kb"]) for r in rows[m]) / 1024
     print(f"| {label} | {rows[m][0]['tets']} | {med(m):.2f} ({rng(m)}) | {med(v):.2f} | {med(v1):.2f} | {ratio:.2f}x | >= 10x: "
           f"{'met' if ratio >= 10 else 'not met'} | {rows[v][0]['rmse']} | {rss:.0f} MiB |")
+print("\n| GL case | tets / triangles / atoms | s/frame (min-max) | target | CPU volume s/frame, ratio CPU/GL | image RMSE vs CPU volume | peak RSS |")
+print("|---|---|---|---|---|---|---|")
+targets = {"GL surface": ("<= 0.5 s", 0.5), "GL atoms (1000000": ("<= 1 s", 1.0)}
+for c in rows:
+    if not c.startswith("GL"): continue
+    t = med(c)
+    tgt = next(((txt, lim) for k, (txt, lim) in targets.items() if c.startswith(k)), None)
+    verdict = f"{tgt[0]}: {'met' if t <= tgt[1] else 'not met'}" if tgt else "-"
+    rss = max(int(r["peak_rss_kb"]) for r in rows[c]) / 1024
+    cpu = "-"
+    if c.startswith("GL volume") and "defects: mvis render" in rows:  # the same mesh, scene and size
+        cpu = f"{med('defects: mvis render'):.2f}, {med('defects: mvis render') / t:.2f}x"
+    print(f"| {c} | {rows[c][0]['tets']} | {t:.2f} ({rng(c)}) | {verdict} | {cpu} | {rows[c][0]['rmse'] or '-'} | {rss:.0f} MiB |")
 print("\n| memory case | tets | seconds | peak RSS | target |")
 print("|---|---|---|---|---|")
 for c, rs in rows.items():

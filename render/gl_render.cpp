@@ -241,6 +241,7 @@ GLuint program(const std::string& vs, const std::string& fs) {
 // ---------------------------------------------------------------- shaders
 
 const char* kCommon = R"(#version 330 core
+#extension GL_ARB_conservative_depth : enable
 uniform mat4 uView;   // world (shifted to the sample centre) -> eye
 uniform mat4 uProj;   // eye -> clip, for this tile
 uniform bool uOrtho;
@@ -353,16 +354,21 @@ flat out vec4 vColour;
 void main() {
   vec3 c = (uView * vec4(aCentre, 1.0)).xyz;
   vec2 corner = vec2((gl_VertexID & 1) == 0 ? -1.0 : 1.0, (gl_VertexID & 2) == 0 ? -1.0 : 1.0);
-  vec3 axis = uOrtho ? vec3(0.0, 0.0, 1.0) : normalize(c);
+  // The quad lies in the sphere's nearest tangent plane across the view
+  // axis through it, sized to the tangent cone there: every ray that meets
+  // the sphere crosses the quad first, so a fragment's depth only grows
+  // (declared depth_greater, which lets an implementation that honours
+  // conservative depth test it early; llvmpipe does not measurably).
+  vec3 axis = uOrtho ? vec3(0.0, 0.0, -1.0) : normalize(c);
   float s = aRadius;
   if (!uOrtho) {
     float d = length(c);
     if (d <= aRadius * 1.0001) { gl_Position = vec4(2.0, 2.0, 2.0, 1.0); return; }  // the eye is inside
-    s = aRadius * d / sqrt(d * d - aRadius * aRadius);  // the tangent cone at the centre's distance
+    s = aRadius * (d - aRadius) / sqrt(d * d - aRadius * aRadius);
   }
   vec3 u = normalize(abs(axis.y) < 0.9 ? cross(axis, vec3(0.0, 1.0, 0.0)) : cross(axis, vec3(1.0, 0.0, 0.0)));
   vec3 v = cross(axis, u);
-  vPos = c + s * (corner.x * u + corner.y * v);
+  vPos = c - aRadius * axis + s * (corner.x * u + corner.y * v);
   vCentre = c;
   vRadius = aRadius;
   vColour = aColour;
@@ -371,6 +377,7 @@ void main() {
 )";
 
 const std::string kAtomFs = std::string(kCommon) + R"(
+layout(depth_greater) out float gl_FragDepth;
 in vec3 vPos;
 flat in vec3 vCentre;
 flat in float vRadius;
@@ -730,12 +737,17 @@ const GlRenderer::Geometry& GlRenderer::surface_of(size_t b) {
   std::vector<float> data;
   data.reserve(size_t(n) * 18);
   std::map<size_t, std::shared_ptr<const BrickVerts>> held;
+  const BrickVerts* last = nullptr;
   for (const auto& tri : rows)
     for (int64_t r : tri) {
-      const size_t k = verts_->brick_of(uint64_t(r));
-      auto& v = held[k];
-      if (!v) v = verts_->get(k);
-      const size_t i = size_t(uint64_t(r) - v->first);
+      const uint64_t row = uint64_t(r);
+      if (!last || row < last->first || row >= last->first + last->pos.size()) {  // most rows are the brick's own
+        auto& h = held[verts_->brick_of(row)];
+        if (!h) h = verts_->get(verts_->brick_of(row));
+        last = h.get();
+      }
+      const BrickVerts* v = last;
+      const size_t i = size_t(row - v->first);
       const Vec3 p = v->pos[i] - centre_;
       data.insert(data.end(), {float(p[0]), float(p[1]), float(p[2]), v->normal[i][0], v->normal[i][1], v->normal[i][2]});
     }
