@@ -423,7 +423,10 @@ class Renderer {
  private:
   void prepare();
   LegendSpec legend_spec() const;
-  void setup_band(int y0, int y1);
+  /// False when the band's set-up outgrew half of --mem (it is then
+  /// cleared; the caller halves the band). A band one work tile high
+  /// always completes.
+  bool setup_band(int y0, int y1);
   void render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, std::vector<Frag>& frags,
                    std::vector<Frag>& sorted, std::vector<uint32_t>& counts, std::vector<uint64_t>& keys, std::vector<uint32_t>& order,
                    uint64_t& nfrags) const;
@@ -542,7 +545,11 @@ LegendSpec Renderer::legend_spec() const {
   return colormap_ ? colormap_legend(channel_.name, *cmap_) : defect_legend(scene_);
 }
 
-void Renderer::setup_band(int y0, int y1) {
+bool Renderer::setup_band(int y0, int y1) {
+  const bool may_fail = y1 - y0 > kWork;
+  auto too_big = [&] {
+    return may_fail && double(tets_.size() * sizeof(TetRec) + tris_.size() * sizeof(TriRec)) > double(mem_) / 2;
+  };
   tets_.clear();
   tris_.clear();
   tiles_x_ = (scene_.width + kWork - 1) / kWork;
@@ -639,6 +646,11 @@ void Renderer::setup_band(int y0, int y1) {
             bin(recs[i].box, uint32_t(tets_.size()), tile_tets_);
             tets_.push_back(recs[i]);
           }
+        if (too_big()) {
+          tets_.clear();
+          tris_.clear();
+          return false;
+        }
       }
     }
     if ((xray_ || scene_.surface) && bv.tris) {
@@ -689,8 +701,14 @@ void Renderer::setup_band(int y0, int y1) {
         }
     }
   }
+  if (too_big()) {
+    tets_.clear();
+    tris_.clear();
+    return false;
+  }
   report_.tets += tets_.size();
   report_.triangles += tris_.size();
+  return true;
 }
 
 void Renderer::volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans) const {
@@ -917,7 +935,7 @@ RenderReport Renderer::run(const RowSink& sink) {
   for (int y = 0; y < H;) {
     int h = std::min(band_h, H - y);
     while (h > kWork && estimate(y, y + h) > double(mem_) / 2) h = std::max(kWork, h / 2 / kWork * kWork);
-    setup_band(y, y + h);
+    while (!setup_band(y, y + h)) h = std::max(kWork, h / 2 / kWork * kWork);  // the estimate was low
     ++report_.bands;
     band.assign(size_t(W) * size_t(h) * 4, 0);
     const int tiles_y = (h + kWork - 1) / kWork;
