@@ -107,11 +107,18 @@ struct GlApi {
 const GlApi& gl_api() {
   static const GlApi api = [] {
     GlApi a;
-    void* lib = dlopen("libOSMesa.so.8", RTLD_NOW | RTLD_LOCAL);
-    if (!lib) lib = dlopen("libOSMesa.so", RTLD_NOW | RTLD_LOCAL);
+    // MVIS_OSMESA names another libOSMesa (a Mesa build of your own)
+    const char* chosen = std::getenv("MVIS_OSMESA");
+    void* lib = nullptr;
+    if (chosen && *chosen) {
+      lib = dlopen(chosen, RTLD_NOW | RTLD_LOCAL);
+    } else {
+      lib = dlopen("libOSMesa.so.8", RTLD_NOW | RTLD_LOCAL);
+      if (!lib) lib = dlopen("libOSMesa.so", RTLD_NOW | RTLD_LOCAL);
+    }
     if (!lib)
-      throw IoError(fmt::format("cannot load libOSMesa for the GL modes ({}); install Debian's libosmesa6, or use "
-                                "the CPU modes volume-surface and xray",
+      throw IoError(fmt::format("no GL context: cannot load libOSMesa for the GL modes ({}); install Debian's "
+                                "libosmesa6 (or set MVIS_OSMESA), or use the CPU modes volume-surface and xray",
                                 dlerror()));
     auto get = reinterpret_cast<void* (*)(const char*)>(dlsym(lib, "OSMesaGetProcAddress"));
     if (!get) throw IoError("libOSMesa has no OSMesaGetProcAddress");

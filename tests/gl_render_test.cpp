@@ -287,7 +287,11 @@ TEST(GlRender, CommandErrors) {
   test::write_file(d.file("t.toml"), "[atoms]\nradius_scale = -1\n");
   one_line(run_mvis(fmt::format("render {} -o {} --scene {}", store, d.file("x.png"), d.file("t.toml"))), 2,
            "atoms.radius_scale");
+  // no GL library: one line, exit 3, no image; the CPU modes still work
+  one_line(run_mvis(fmt::format("render {} -o {} --mode atoms", store, d.file("x.png")), "MVIS_OSMESA=/nonexistent/libOSMesa.so"),
+           3, "no GL context");
   EXPECT_FALSE(std::filesystem::exists(d.file("x.png")));
+  EXPECT_FALSE(std::filesystem::exists(d.file("x.png.tmp")));
   EXPECT_EQ(run_mvis(fmt::format("render {} -o {} --mode atoms --size 64x48", store, d.file("ok.png"))).code, 0);
 }
 
