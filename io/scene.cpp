@@ -35,7 +35,7 @@ class Reader {
         {"volume", {"color_by", "colormap", "colormap_entries", "range", "density"}},
         {"defects", {"base_color", "positional_color", "extra_color", "vacancy_color", "multipliers"}},
         {"surface", {"show", "color", "opacity", "ambient", "diffuse", "specular", "shininess", "smooth"}},
-        {"light", {"direction"}},
+        {"light", {"direction", "directions"}},
         {"xray", {"map", "mu", "max", "color"}},
         {"atoms", {"radius_scale", "color_by", "clean_opacity", "defect_threshold"}}};
     for (const auto& [k, v] : root) {
@@ -217,7 +217,17 @@ Scene Scene::from_toml(const std::string& text, const std::string& source) {
   }
   std::optional<Vec3> light;
   r.get("light", "direction", light);
-  if (light) s.light = *light;
+  if (light) s.lights = {*light};
+  if (const auto* n = r.node("light", "directions")) {
+    if (light) throw InputError(r.where("light", "directions") + " and light.direction: give one of them");
+    const toml::array* a = n->as_array();
+    if (!a || a->empty()) throw InputError(r.where("light", "directions") + " must be an array of [x, y, z] rows");
+    s.lights.clear();
+    for (size_t i = 0; i < a->size(); ++i) {
+      const auto v = r.numbers(&(*a)[i], fmt::format("{} row {}", r.where("light", "directions"), i + 1), 3);
+      s.lights.push_back({v[0], v[1], v[2]});
+    }
+  }
   r.get("atoms", "radius_scale", s.radius_scale);
   r.get("atoms", "color_by", s.atom_color_by);
   r.get("atoms", "clean_opacity", s.clean_opacity);
@@ -284,7 +294,9 @@ void Scene::validate(const std::string& source) const {
                                {"surface.specular", specular}})
     if (!(v >= 0 && v <= 4)) throw bad(key, "must lie in [0, 4]");
   if (!(shininess >= 1 && shininess <= 1000)) throw bad("surface.shininess", "must lie in [1, 1000]");
-  if (norm(light) == 0) throw bad("light.direction", "must not be zero");
+  if (lights.empty() || lights.size() > 4) throw bad("light.directions", "must hold 1 to 4 lights");
+  for (const Vec3& l : lights)
+    if (norm(l) == 0) throw bad("light.direction", "must not be zero");
   for (size_t i = 0; i < cuts.size(); ++i)
     if (norm(cuts[i].normal) == 0) throw bad(fmt::format("cut {} normal", i + 1), "must not be zero");
   if (!(radius_scale > 0 && radius_scale <= 10)) throw bad("atoms.radius_scale", "must lie in (0, 10]");
@@ -319,7 +331,9 @@ std::string Scene::to_toml() const {
   t += fmt::format("[atoms]\nradius_scale = {}\ncolor_by = {}\nclean_opacity = {}\ndefect_threshold = {}\n\n",
                    num(radius_scale), str(atom_color_by), num(clean_opacity), num(defect_threshold));
   for (const auto& c : cuts) t += fmt::format("[[cut]]\npoint = {}\nnormal = {}\n\n", arr(c.point), arr(c.normal));
-  t += fmt::format("[light]\ndirection = {}\n\n", arr(light));
+  t += "[light]\ndirections = [";
+  for (size_t i = 0; i < lights.size(); ++i) t += (i ? ", " : "") + arr(lights[i]);
+  t += "]\n\n";
   t += fmt::format("[xray]\nmap = {}\nmu = {}\nmax = {}\ncolor = {}\n", str(xray_map), num(xray_mu), num(xray_max),
                    arr(xray_color));
   return t;

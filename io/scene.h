@@ -78,7 +78,9 @@ struct Scene {
   std::vector<CutPlane> cuts;
 
   // [light]
-  Vec3 light{-0.4, 0.6, 1.0};          ///< towards the light, camera frame (x right, y up, z back)
+  /// Directional lights (1 to 4), each towards the light in the camera
+  /// frame (x right, y up, z back); their diffuse and specular terms add.
+  std::vector<Vec3> lights{{-0.4, 0.6, 1.0}};
 
   // [xray]
   std::string xray_map = "linear";     ///< linear: L / max; beer-lambert: 1 - exp(-mu L)

@@ -347,7 +347,7 @@ inline void integrate(const Rgba& c0, const Rgba& c1, double len, double (&acc)[
 }
 
 struct Shading {
-  Vec3 light;  ///< unit, world, towards the light
+  std::vector<Vec3> lights;  ///< unit, world, towards each light
   Rgb color;
   double opacity, ambient, diffuse, specular, shininess;
   bool smooth;
@@ -356,12 +356,16 @@ struct Shading {
 Rgba shade_normal(const Shading& sh, Vec3 n, const Vec3& d) {
   const Vec3 v = -1.0 * normalized(d);
   if (dot(n, v) < 0) n = -1.0 * n;  // two-sided: the side facing the eye
-  const double ndl = std::max(0.0, dot(n, sh.light));
-  const Vec3 refl = 2 * dot(n, sh.light) * n - sh.light;
-  const double spec = ndl > 0 ? std::pow(std::max(0.0, dot(refl, v)), sh.shininess) : 0;
+  double diffuse = 0, spec = 0;
+  for (const Vec3& l : sh.lights) {
+    const double ndl = std::max(0.0, dot(n, l));
+    const Vec3 refl = 2 * dot(n, l) * n - l;
+    diffuse += ndl;
+    spec += ndl > 0 ? std::pow(std::max(0.0, dot(refl, v)), sh.shininess) : 0;
+  }
   Rgba c;
   for (int k = 0; k < 3; ++k)
-    c[size_t(k)] = float(std::min(1.0, sh.color[size_t(k)] * (sh.ambient + sh.diffuse * ndl) + sh.specular * spec));
+    c[size_t(k)] = float(std::min(1.0, sh.color[size_t(k)] * (sh.ambient + sh.diffuse * diffuse) + sh.specular * spec));
   c[3] = float(sh.opacity);
   return c;
 }
@@ -415,8 +419,8 @@ struct BrickView {
 
 class Renderer {
  public:
-  Renderer(const Store& store, const Scene& scene, uint64_t mem)
-      : store_(store), scene_(scene), mesh_(store.path()), mem_(mem) {}
+  Renderer(const Store& store, const Scene& scene, uint64_t mem, const FloatRowSink* fsink)
+      : store_(store), scene_(scene), mesh_(store.path()), mem_(mem), fsink_(fsink) {}
 
   RenderReport run(const RowSink& sink);
 
@@ -448,6 +452,8 @@ class Renderer {
   Shading shading_{};
   double xray_max_ = 0;
   std::vector<Vec3> cut_normal_;  ///< unit
+  const FloatRowSink* fsink_ = nullptr;  ///< --exr
+  mutable std::vector<float> fband_, zband_;  ///< the band's float colour and depth (--exr)
   std::vector<BrickView> bricks_;
   // the band being made
   std::vector<TetRec> tets_;
@@ -481,7 +487,7 @@ void Renderer::prepare() {
   rays_ = make_rays(cam_, scene_.width, scene_.height);
   proj_ = std::make_unique<Projector>(cam_, scene_.width, scene_.height);
   const Vec3 f = cam_.forward(), s = normalized(cross(f, cam_.up)), u = cross(s, f);
-  shading_.light = normalized(scene_.light[0] * s + scene_.light[1] * u - scene_.light[2] * f);
+  for (const Vec3& l : scene_.lights) shading_.lights.push_back(normalized(l[0] * s + l[1] * u - l[2] * f));
   shading_.color = scene_.surface_color;
   shading_.opacity = scene_.surface_opacity;
   shading_.ambient = scene_.ambient;
@@ -888,20 +894,43 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
       const Vec3 d = rays_.dir(x0 + x, y);
       const double scale = rays_.perspective ? norm(d) : 1.0;
       const Kept kept = kept_interval(scene_.cuts, rays_.origin(x0 + x, y), d);
-      double rgb[3];
+      double rgb[3], premul[3], alpha = 0;
+      double t_first = std::numeric_limits<double>::infinity();  // ray parameter of the first material
       if (xray_) {
         // odd crossings enter, even ones leave; only the kept part counts
         double len = 0;
         for (size_t i = a; i + 1 < b; i += 2) {
           const double t0 = std::max<double>(sorted[i].t0, kept.lo), t1 = std::min<double>(sorted[i + 1].t0, kept.hi);
-          if (t1 > t0) len += (t1 - t0) * scale;
+          if (t1 > t0) {
+            len += (t1 - t0) * scale;
+            t_first = std::min(t_first, t0);
+          }
         }
-        const double in = scene_.xray_map == "linear" ? std::min(1.0, len / xray_max_) : -std::expm1(-scene_.xray_mu * len);
-        for (int k = 0; k < 3; ++k) rgb[k] = bg[size_t(k)] * (1 - in) + scene_.xray_color[size_t(k)] * in;
+        alpha = scene_.xray_map == "linear" ? std::min(1.0, len / xray_max_) : -std::expm1(-scene_.xray_mu * len);
+        for (int k = 0; k < 3; ++k) {
+          premul[k] = scene_.xray_color[size_t(k)] * alpha;
+          rgb[k] = bg[size_t(k)] * (1 - alpha) + premul[k];
+        }
       } else {
         double acc[3] = {0, 0, 0}, trans = 1;
+        if (kept.lo <= kept.hi)
+          for (size_t i = a; i < b; ++i)  // the first fragment in the kept part
+            if (sorted[i].t1 >= kept.lo && sorted[i].t0 <= kept.hi) {
+              t_first = std::max<double>(sorted[i].t0, kept.lo);
+              break;
+            }
         composite_volume(sorted, a, b, scale, kept, d, acc, trans);
-        for (int k = 0; k < 3; ++k) rgb[k] = acc[k] + trans * bg[size_t(k)];
+        alpha = 1 - trans;
+        for (int k = 0; k < 3; ++k) {
+          premul[k] = acc[k];
+          rgb[k] = acc[k] + trans * bg[size_t(k)];
+        }
+      }
+      if (fsink_) {
+        const size_t px = size_t(y - band_y0) * size_t(scene_.width) + size_t(x0 + x);
+        for (int k = 0; k < 3; ++k) fband_[px * 4 + size_t(k)] = float(premul[k]);
+        fband_[px * 4 + 3] = float(alpha);
+        zband_[px] = float(t_first * scale);
       }
       uint8_t* out = &band[(size_t(y - band_y0) * size_t(scene_.width) + size_t(x0 + x)) * 4];
       for (int k = 0; k < 3; ++k) out[k] = uint8_t(std::lround(std::clamp(rgb[k], 0.0, 1.0) * 255));
@@ -938,6 +967,10 @@ RenderReport Renderer::run(const RowSink& sink) {
     while (!setup_band(y, y + h)) h = std::max(kWork, h / 2 / kWork * kWork);  // the estimate was low
     ++report_.bands;
     band.assign(size_t(W) * size_t(h) * 4, 0);
+    if (fsink_) {
+      fband_.assign(size_t(W) * size_t(h) * 4, 0.f);
+      zband_.assign(size_t(W) * size_t(h), 0.f);
+    }
     const int tiles_y = (h + kWork - 1) / kWork;
     struct Scratch {
       std::vector<Frag> frags, sorted;
@@ -958,6 +991,7 @@ RenderReport Renderer::run(const RowSink& sink) {
     for (uint64_t n : tile_frags) report_.fragments += n;
     if (scene_.legend) blend_legend(legend, lpos, lpos, band.data(), W, y, h);
     sink(band.data(), h);
+    if (fsink_) (*fsink_)(fband_.data(), zband_.data(), h);  // no legend: data, not a picture
     y += h;
     prog.update(uint64_t(y));
   }
@@ -969,9 +1003,10 @@ RenderReport Renderer::run(const RowSink& sink) {
 
 }  // namespace
 
-RenderReport render_cpu(const Store& store, const Scene& scene, const RowSink& sink, uint64_t mem) {
+RenderReport render_cpu(const Store& store, const Scene& scene, const RowSink& sink, uint64_t mem,
+                        const FloatRowSink* floats) {
   scene.validate("scene");
-  Renderer r(store, scene, mem);
+  Renderer r(store, scene, mem, floats);
   return r.run(sink);
 }
 

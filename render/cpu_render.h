@@ -40,6 +40,11 @@ struct RenderReport {
 /// Called with consecutive bands of image rows (RGBA8, top first).
 using RowSink = std::function<void(const uint8_t* rgba, int rows)>;
 
+/// Called with the same bands as floats: premultiplied RGBA without the
+/// background and the distance from the eye to the first material (+inf
+/// where there is none) - the EXR output.
+using FloatRowSink = std::function<void(const float* rgba, const float* depth, int rows)>;
+
 /// The scene's camera for a sample with atom bounds [lo, hi]: the preset
 /// (or explicit look-at), auto-fit, zoom, then azimuth/elevation.
 /// @throws InputError when the eye is inside the sample's bounds.
@@ -49,6 +54,7 @@ Camera scene_camera(const Scene& s, const Vec3& lo, const Vec3& hi);
 /// vertex cache and the per-band setup. @throws InputError (a stage the
 /// mode needs is missing: says which `mvis prep` to run; unknown channel;
 /// the sample is outside the view), UsageError.
-RenderReport render_cpu(const Store& store, const Scene& scene, const RowSink& sink, uint64_t mem);
+RenderReport render_cpu(const Store& store, const Scene& scene, const RowSink& sink, uint64_t mem,
+                        const FloatRowSink* floats = nullptr);
 
 }  // namespace mvis

@@ -90,6 +90,7 @@ namespace {
   X(glUniform1fv) \
   X(glUniform1i) \
   X(glUniform3f) \
+  X(glUniform3fv) \
   X(glUniform4fv) \
   X(glUniformMatrix4fv) \
   X(glUseProgram) \
@@ -251,16 +252,21 @@ const char* kCommon = R"(#version 330 core
 uniform mat4 uView;   // world (shifted to the sample centre) -> eye
 uniform mat4 uProj;   // eye -> clip, for this tile
 uniform bool uOrtho;
-uniform vec3 uLight;  // towards the light, eye space, unit
+uniform int uLights;
+uniform vec3 uLight[4];  // towards each light, eye space, unit
 uniform float uAmbient, uDiffuse, uSpecular, uShininess;
 uniform int uCuts;
 uniform vec4 uCut[8];  // eye space: keeps dot(xyz, p) + w <= 0
 vec3 phong(vec3 colour, vec3 n, vec3 v) {
   if (dot(n, v) < 0.0) n = -n;  // two-sided
-  float ndl = max(dot(n, uLight), 0.0);
-  vec3 r = reflect(-uLight, n);
-  float spec = ndl > 0.0 ? pow(max(dot(r, v), 0.0), uShininess) : 0.0;
-  return min(colour * (uAmbient + uDiffuse * ndl) + vec3(uSpecular * spec), vec3(1.0));
+  float diffuse = 0.0, spec = 0.0;
+  for (int i = 0; i < uLights; ++i) {
+    float ndl = max(dot(n, uLight[i]), 0.0);
+    vec3 r = reflect(-uLight[i], n);
+    diffuse += ndl;
+    spec += ndl > 0.0 ? pow(max(dot(r, v), 0.0), uShininess) : 0.0;
+  }
+  return min(colour * (uAmbient + uDiffuse * diffuse) + vec3(uSpecular * spec), vec3(1.0));
 }
 float depth_of(vec3 p) {  // window depth of an eye-space point
   vec4 c = uProj * vec4(p, 1.0);
@@ -705,8 +711,11 @@ void GlRenderer::upload_uniforms(GLuint prog, const Mat4& proj) const {
   GL(glUniformMatrix4fv)(GL(glGetUniformLocation)(prog, "uView"), 1, GL_TRUE, v.data());
   GL(glUniformMatrix4fv)(GL(glGetUniformLocation)(prog, "uProj"), 1, GL_TRUE, p.data());
   GL(glUniform1i)(GL(glGetUniformLocation)(prog, "uOrtho"), cam_.orthographic ? 1 : 0);
-  const Vec3 l = normalized(scene_.light);  // the camera frame is GL's eye space
-  GL(glUniform3f)(GL(glGetUniformLocation)(prog, "uLight"), float(l[0]), float(l[1]), float(l[2]));
+  std::vector<float> lights;  // the camera frame is GL's eye space
+  for (const Vec3& l : scene_.lights)
+    for (int k = 0; k < 3; ++k) lights.push_back(float(normalized(l)[k]));
+  GL(glUniform1i)(GL(glGetUniformLocation)(prog, "uLights"), int(scene_.lights.size()));
+  GL(glUniform3fv)(GL(glGetUniformLocation)(prog, "uLight"), GLsizei(scene_.lights.size()), lights.data());
   GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uAmbient"), float(scene_.ambient));
   GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uDiffuse"), float(scene_.diffuse));
   GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uSpecular"), float(scene_.specular));

@@ -2,6 +2,10 @@
 // forms and an independent dense ray marcher, and its invariance to the
 // brick layout, the band height and the thread count.
 #include <gtest/gtest.h>
+#include <OpenEXR/ImfChannelList.h>
+#include <OpenEXR/ImfFrameBuffer.h>
+#include <OpenEXR/ImfHeader.h>
+#include <OpenEXR/ImfInputFile.h>
 #include <tbb/global_control.h>
 
 #include <cmath>
@@ -23,6 +27,7 @@ namespace {
 
 using test::cube_atoms;
 using test::hull_store;
+using test::kScalarQ;
 using test::render;
 using test::run_mvis;
 using test::TempDir;
@@ -162,7 +167,7 @@ TEST(CpuRender, HomogeneousVolumeFollowsBeerLambert) {
   Scene s = ortho_scene(80, 64);
   s.surface = false;
   s.background = {0, 0, 0};
-  s.color_by = "q";
+  s.color_by = kScalarQ;
   const double a = 0.05;
   s.colormap_entries = {{0, 0.9, 0.6, 0.3, a}, {2, 0.9, 0.6, 0.3, a}};
   s.eye = Vec3{-25, 33, 19};
@@ -216,7 +221,7 @@ TEST(CpuRender, CutPlanesClipTheVolumeAndShowTheCutFace) {
     Scene v = s;
     v.surface = false;
     v.background = {0, 0, 0};
-    v.color_by = "q";
+    v.color_by = kScalarQ;
     v.colormap_entries = {{0, 0.9, 0.6, 0.3, 0.05}, {2, 0.9, 0.6, 0.3, 0.05}};
     const RgbaImage img = render(store, v);
     double worst = 0;
@@ -231,11 +236,15 @@ TEST(CpuRender, CutPlanesClipTheVolumeAndShowTheCutFace) {
     Scene o = s;
     o.surface_opacity = 1;
     o.specular = 0;
-    o.color_by = "q";
+    o.color_by = kScalarQ;
+    o.lights = {{-0.4, 0.6, 1.0}, {0.7, -0.2, 0.5}};  // two lights: their diffuse terms add
     const RgbaImage img = render(store, o);
     const Vec3 f = cam.forward(), side = normalized(cross(f, cam.up)), up = cross(side, f);
-    const Vec3 light = normalized(o.light[0] * side + o.light[1] * up - o.light[2] * f);
-    const double shade = o.ambient + o.diffuse * std::max(0.0, light[0]);
+    double shade = o.ambient;
+    for (const Vec3& l : o.lights) {
+      const Vec3 light = normalized(l[0] * side + l[1] * up - l[2] * f);
+      shade += o.diffuse * std::max(0.0, light[0]);
+    }
     size_t cap = 0;
     for (int y = 0; y < o.height; ++y)
       for (int px = 0; px < o.width; ++px) {
@@ -250,6 +259,64 @@ TEST(CpuRender, CutPlanesClipTheVolumeAndShowTheCutFace) {
       }
     EXPECT_GT(cap, 400u);
   }
+}
+
+TEST(CpuRender, ExrHoldsFloatColourAlphaAndDepth) {
+  TempDir d;
+  const std::string store = hull_store(d, "cube", cube_atoms(8, 1.25), 1.0);
+  auto st = Store::open(store);
+  Scene s = ortho_scene(64, 48);
+  s.surface = false;
+  s.color_by = kScalarQ;
+  s.colormap_entries = {{0, 0.9, 0.6, 0.3, 0.05}, {2, 0.9, 0.6, 0.3, 0.05}};
+  s.eye = Vec3{-25, 33, 19};
+  s.target = Vec3{5, 5, 5};
+  s.up = Vec3{0, 0, 1};
+  test::write_file(d.file("s.toml"), s.to_toml());
+  const std::string exr = d.file("a.exr");
+  auto r = run_mvis(fmt::format("render {} -o {} --scene {} --exr {}", store, d.file("a.png"), d.file("s.toml"), exr));
+  ASSERT_EQ(r.code, 0) << r.err;
+  Imf::InputFile in(exr.c_str());
+  const auto win = in.header().dataWindow();
+  const int w = win.max.x - win.min.x + 1, h = win.max.y - win.min.y + 1;
+  ASSERT_EQ(w, s.width);
+  ASSERT_EQ(h, s.height);
+  std::vector<float> ch[5];
+  Imf::FrameBuffer fb;
+  const char* names[5] = {"R", "G", "B", "A", "Z"};
+  for (int k = 0; k < 5; ++k) {
+    ch[k].resize(size_t(w * h));
+    fb.insert(names[k], Imf::Slice(Imf::FLOAT, reinterpret_cast<char*>(ch[k].data()), sizeof(float), size_t(w) * sizeof(float)));
+  }
+  in.setFrameBuffer(fb);
+  in.readPixels(win.min.y, win.max.y);
+  const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+  const double tau = -std::log(1 - 0.05);
+  size_t inside = 0;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const Ray ray = ortho_ray(cam, x, y, w, h);
+      const double len = chord_box(ray, {0, 0, 0}, {10, 10, 10});
+      const size_t i = size_t(y * w + x);
+      const double a = 1 - std::exp(-tau * len);
+      ASSERT_NEAR(ch[3][i], a, 1e-5) << x << "," << y;
+      ASSERT_NEAR(ch[0][i], 0.9 * a, 1e-5);
+      ASSERT_NEAR(ch[2][i], 0.3 * a, 1e-5);
+      if (len > 1e-6) {
+        ++inside;
+        // the entry point: the slab method's t0 along the unit ray
+        double t0 = -1e300;
+        for (int k = 0; k < 3; ++k)
+          if (ray.d[k] != 0) t0 = std::max(t0, std::min((0 - ray.o[k]) / ray.d[k], (10 - ray.o[k]) / ray.d[k]));
+        ASSERT_NEAR(ch[4][i], t0, 1e-3 * t0);
+      } else {
+        ASSERT_TRUE(std::isinf(ch[4][i]));
+      }
+    }
+  EXPECT_GT(inside, 500u);
+  // GL modes make no EXR; an existing EXR is kept
+  EXPECT_EQ(run_mvis(fmt::format("render {} -o {} --mode surface --exr {}", store, d.file("b.png"), d.file("b.exr"))).code, 1);
+  EXPECT_EQ(run_mvis(fmt::format("render {} -o {} --scene {} --exr {}", store, d.file("c.png"), d.file("s.toml"), exr)).code, 1);
 }
 
 /// An independent reference: march each ray in steps of `step` A through

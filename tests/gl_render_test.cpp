@@ -119,7 +119,7 @@ TEST(GlRender, SurfaceSilhouetteIsTheProjectedTrianglesAndMatchesTheCpuImage) {
     // the CPU volume+surface image of the same scene covers the same pixels
     Scene cpu = s;
     cpu.mode = "volume-surface";
-    cpu.color_by = std::string(1, 'q');  // (GCC 12 warns, -Wrestrict, on assigning the literal)
+    cpu.color_by = test::kScalarQ;
     cpu.colormap_entries = {{0, 0.2, 0.2, 0.2, 0.3}, {2, 0.2, 0.2, 0.2, 0.3}};
     const RgbaImage ci = render(store, cpu);
     size_t differ = 0, inside_cpu = 0;
@@ -185,6 +185,7 @@ TEST(GlRender, TranslucentSurfaceFollowsItsClosedFormAndCutsShowTheirFace) {
   {  // opaque, cut at x = 5 (keeping x <= 5): the cut face is lit with the plane's normal
     Scene c = s;
     c.specular = 0;
+    c.lights = {{-0.4, 0.6, 1.0}, {0.7, -0.2, 0.5}};  // two lights: their diffuse terms add
     c.cuts = {{{5, 0, 0}, {1, 0, 0}}};
     c.eye = Vec3{40, 31, 23};
     c.target = Vec3{5.1, 4.9, 5.05};
@@ -192,7 +193,8 @@ TEST(GlRender, TranslucentSurfaceFollowsItsClosedFormAndCutsShowTheirFace) {
     const RgbaImage img = render(store, c);
     const Mat4 v = cc.view();
     const Vec3 n_eye{v[0], v[4], v[8]};  // the eye-space image of the world x axis
-    const double ndl = std::max(0.0, dot(n_eye, normalized(c.light)));
+    double ndl = 0;
+    for (const Vec3& l : c.lights) ndl += std::max(0.0, dot(n_eye, normalized(l)));
     size_t cap = 0;
     const Vec3 f = cc.forward(), side = normalized(cross(f, cc.up)), up = cross(side, f);
     for (int y = 0; y < c.height; ++y)
@@ -239,7 +241,7 @@ TEST(GlRender, SparseAtomsAppearAtTheirPositionsInTheirSpeciesColours) {
   sc.target = Vec3{20, 20, 20};
   const Camera cam = scene_camera(sc, st->meta().bounds_lo, st->meta().bounds_hi);
   const RgbaImage img = render(d.file("a.h5"), sc);
-  const double ndl = normalized(sc.light)[2];  // the sphere's centre faces the eye: n = +z in eye space
+  const double ndl = normalized(sc.lights[0])[2];  // the sphere's centre faces the eye: n = +z in eye space
   const double px_per_a = sc.height / cam.ortho_height;
   size_t checked = 0;
   for (const auto& [p, sp] : atoms) {

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "io/error.h"
+#include "io/scene.h"
 #include "render/camera.h"
 #include "render/raster.h"
 
@@ -108,6 +109,46 @@ TEST(Raster, TextDrawsInsideItsBoxAndGlyphsDiffer) {
   EXPECT_EQ(c.pixel(5, 5)[0], 255);
   draw_line(c, -3, 0, 20, 0, {0, 0, 0, 255});
   for (int x = 0; x < 10; ++x) EXPECT_EQ(c.pixel(x, 0)[0], 0);
+}
+
+TEST(Scene, TomlRoundTripAndErrors) {
+  Scene s;
+  s.mode = "xray";
+  s.width = 321;
+  s.eye = Vec3{1, 2, 3};
+  s.target = Vec3{0, 0, 0};
+  s.up = Vec3{0, 0, 1};
+  s.lights = {{1, 0, 0}, {0, 1, 0.5}};
+  s.cuts = {{{1, 2, 3}, {0, 0, 1}}};
+  s.colormap_entries = {{0, 0.1, 0.2, 0.3, 0.01}, {1, 0.4, 0.5, 0.6, 0.02}};
+  s.radius_scale = 0.8;
+  const Scene b = Scene::from_toml(s.to_toml(), "x.toml");
+  EXPECT_EQ(b.mode, "xray");
+  EXPECT_EQ(b.width, 321);
+  EXPECT_EQ(b.lights.size(), 2u);
+  EXPECT_EQ(b.lights[1][2], 0.5);
+  ASSERT_EQ(b.cuts.size(), 1u);
+  EXPECT_EQ(b.cuts[0].point[2], 3);
+  EXPECT_EQ(b.colormap_entries, s.colormap_entries);
+  EXPECT_EQ(b.radius_scale, 0.8);
+  EXPECT_EQ(*b.eye, *s.eye);
+  EXPECT_EQ(b.to_toml(), s.to_toml());
+  auto fails = [](const std::string& text, const std::string& needle) {
+    try {
+      Scene::from_toml(text, "bad.toml");
+      ADD_FAILURE() << text;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  };
+  fails("[light]\ndirections = [[1,0,0],[0,1,0],[0,0,1],[1,1,0],[1,0,1]]\n", "1 to 4 lights");
+  fails("[light]\ndirection = [0,0,0]\n", "light.direction");
+  fails("[camera]\nzoom = -1\n", "camera.zoom");
+  fails("[volume]\ncolormap_entries = [[1,0,0,0,0.1],[0,1,1,1,0.1]]\n", "values must increase");
+  fails("[[cut]]\npoint = [0,0,0]\n", "normal");
+  fails("[image]\nwidth = 'wide'\n", "image.width");
+  fails("[nonsense]\n", "unknown table");
+  fails("[image\n", "line 1");
 }
 
 }  // namespace

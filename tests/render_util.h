@@ -16,6 +16,10 @@
 
 namespace mvis::test {
 
+/// The scalar hull_store gives every atom (a std::string: assigning the
+/// literal trips a GCC 12 -Wrestrict false positive).
+inline const std::string kScalarQ = "q";
+
 /// Writes a LAMMPS dump of these atoms (one species, scalar q) and makes a
 /// store with its convex hull (--alpha none) as the mesh.
 inline std::string hull_store(const TempDir& d, const std::string& name, const std::vector<Vec3>& atoms, double q = 1,

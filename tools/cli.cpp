@@ -493,6 +493,9 @@ int run_cli(int argc, char** argv) {
   render_cmd->add_option("--xray-max", rc.xray_max, "XRAY linear: the path length shown fully dark (default: the sample's diagonal)");
   render_cmd->add_option("--orbit", rc.orbit, "Turntable: N frames IMAGE-0000.png ... around the up axis");
   render_cmd->add_flag("--no-legend", rc.no_legend, "Leave out the colour legend");
+  render_cmd->add_option("--exr", rc.exr,
+                         "Also write float RGBA (premultiplied, no background) and Z (distance to the first material) "
+                         "to this OpenEXR file (CPU modes)");
   render_cmd->add_flag("--force", rc.force, "Overwrite existing images and scene files");
 
   // stats

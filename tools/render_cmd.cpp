@@ -3,11 +3,13 @@
 #include <fmt/format.h>
 
 #include <filesystem>
+#include <memory>
 #include <fstream>
 #include <sstream>
 #include <vector>
 
 #include "io/error.h"
+#include "io/exr.h"
 #include "io/png.h"
 #include "io/scene.h"
 #include "io/store.h"
@@ -110,6 +112,11 @@ void run_render(const RenderCommand& c) {
   }
   if (c.orbit < 0 || c.orbit > 100000) throw UsageError(fmt::format("--orbit {}: must be 1..100000 frames", c.orbit));
 
+  if (!c.exr.empty() && (s.mode == "surface" || s.mode == "atoms" || s.mode == "volume"))
+    throw UsageError(fmt::format("--exr: float output comes from the CPU modes (volume-surface, xray), not {}", s.mode));
+  if (!c.exr.empty() && c.orbit > 0) throw UsageError("--exr and --orbit: one EXR per render; leave one out");
+  if (!c.exr.empty() && !c.force && std::filesystem::exists(c.exr))
+    throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", c.exr));
   std::vector<std::string> outputs;
   const int frames = c.orbit > 0 ? c.orbit : 1;
   for (int f = 0; f < frames; ++f) outputs.push_back(c.orbit > 0 ? frame_path(c.output, f) : c.output);
@@ -124,7 +131,15 @@ void run_render(const RenderCommand& c) {
     PngWriter png(outputs[size_t(f)], fs.width, fs.height, {{"Software", "mvis render"}, {"Source", c.store}});
     const RowSink sink = [&](const uint8_t* rgba, int rows) { png.write_rows(rgba, rows); };
     const bool gl = fs.mode == "surface" || fs.mode == "atoms" || fs.mode == "volume";
-    const RenderReport r = gl ? render_gl(*store, fs, sink, c.mem) : render_cpu(*store, fs, sink, c.mem);
+    std::unique_ptr<ExrWriter> exr;
+    FloatRowSink floats;
+    if (!c.exr.empty()) {
+      exr = std::make_unique<ExrWriter>(c.exr, fs.width, fs.height);
+      floats = [&](const float* rgba, const float* depth, int rows) { exr->write_rows(rgba, depth, rows); };
+    }
+    const RenderReport r = gl ? render_gl(*store, fs, sink, c.mem)
+                              : render_cpu(*store, fs, sink, c.mem, exr ? &floats : nullptr);
+    if (exr) exr->finish();
     png.finish();
     {
       const std::string sp = scene_path(outputs[size_t(f)]);

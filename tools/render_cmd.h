@@ -12,7 +12,7 @@
 namespace mvis {
 
 struct RenderCommand {
-  std::string store, output, scene_file;
+  std::string store, output, scene_file, exr;
   std::string mode, size, view, color_by, colormap, range, eye, target, up, xray_map;
   std::optional<double> azimuth, elevation, fov, zoom, density, mu, xray_max;
   std::optional<int> tile;
