@@ -4,7 +4,7 @@
 
 #include <algorithm>
 #include <cstdio>
-#include <cstdlib>
+#include <iterator>
 #include <cstring>
 #include <filesystem>
 
@@ -279,30 +279,24 @@ std::vector<std::string> defect_column_names() {
           "defect_positional_norm", "defect_vacancy_norm", "defect_extra_norm", "defect_scalar"};
 }
 
-void read_defect_rows(const std::string& path, uint64_t offset, uint64_t count,
-                      std::vector<std::vector<double>>& columns) {
+std::vector<std::vector<float>> read_defect_rows(const std::string& path, uint64_t offset, uint64_t count,
+                                                 const std::vector<size_t>& which) {
   static const char* const kDatasets[] = {"site",           "positional",   "vacancy",    "extra",
                                           "positional_norm", "vacancy_norm", "extra_norm", "scalar"};
   h5::Lock lock;
   h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
   if (!h5::exists(file, "/mvis/defects"))
     throw InputError(fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", path, path));
-  for (const char* name : kDatasets) {
-    h5::Id d = h5::open_dataset(file, std::string("/mvis/defects/") + name);
-    std::vector<float> raw(count);
-    h5::read_rows(d, H5T_NATIVE_FLOAT, offset, count, 1, raw.data(), path + ": /mvis/defects/" + name);
-    // the double nearest the float's shortest decimal form, so text
-    // exports print "0.0359253", not the float's binary expansion, and
-    // read back as the same float
-    std::vector<double> col(count);
-    char text[32];
-    for (size_t i = 0; i < count; ++i) {
-      const auto end = fmt::format_to_n(text, sizeof text - 1, "{}", raw[i]).out;
-      *end = 0;
-      col[i] = std::strtod(text, nullptr);
-    }
+  std::vector<std::vector<float>> columns;
+  for (size_t k : which) {
+    MVIS_CHECK(k < std::size(kDatasets));
+    const std::string name = std::string("/mvis/defects/") + kDatasets[k];
+    h5::Id d = h5::open_dataset(file, name);
+    std::vector<float> col(count);
+    h5::read_rows(d, H5T_NATIVE_FLOAT, offset, count, 1, col.data(), path + ": " + name);
     columns.push_back(std::move(col));
   }
+  return columns;
 }
 
 }  // namespace mvis

@@ -71,11 +71,11 @@ void visit_defect_channel(const std::string& store_path, const std::string& chan
 /// The names of every per-atom defect channel as the exports write them
 /// (defect_site, defect_positional, ..., defect_scalar).
 std::vector<std::string> defect_column_names();
-/// Rows [offset, offset + count) of every defect channel, in the order of
-/// defect_column_names(), appended to `columns` (one vector per channel).
+/// Rows [offset, offset + count) of the defect columns `which` (indices
+/// into defect_column_names()), one vector per column in that order.
 /// @throws InputError when the store has none.
-void read_defect_rows(const std::string& store_path, uint64_t offset, uint64_t count,
-                      std::vector<std::vector<double>>& columns);
+std::vector<std::vector<float>> read_defect_rows(const std::string& store_path, uint64_t offset, uint64_t count,
+                                                 const std::vector<size_t>& which);
 /// The attributes only; false when the store has no defect values.
 bool read_defect_info(const std::string& store_path, DefectInfo& info);
 

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <iterator>
 
@@ -59,12 +60,27 @@ void export_atoms(const Store& store, const std::string& format, const std::stri
   DefectInfo defect_info;
   const bool defects = read_defect_info(store.path(), defect_info);
   StoreMeta m = store.meta();
+  std::vector<size_t> all_defects;
   if (defects)
-    for (const auto& name : defect_column_names()) m.scalar_names.push_back(name);
+    for (const auto& name : defect_column_names()) {
+      all_defects.push_back(all_defects.size());
+      m.scalar_names.push_back(name);
+    }
   auto read_brick = [&](size_t i, AtomBatch& batch) {
     store.read_brick(i, batch);
     if (defects) {
-      read_defect_rows(store.path(), store.bricks()[i].offset, batch.size(), batch.scalars);
+      // each float as the double nearest its shortest decimal form, so text
+      // exports print "0.0359253", not the float's binary expansion, and
+      // read back as the same float
+      char text[32];
+      for (const auto& raw : read_defect_rows(store.path(), store.bricks()[i].offset, batch.size(), all_defects)) {
+        std::vector<double> col(raw.size());
+        for (size_t k = 0; k < raw.size(); ++k) {
+          *fmt::format_to_n(text, sizeof text - 1, "{}", raw[k]).out = 0;
+          col[k] = std::strtod(text, nullptr);
+        }
+        batch.scalars.push_back(std::move(col));
+      }
       batch.scalar_names = m.scalar_names;
     }
   };

@@ -74,21 +74,20 @@ std::shared_ptr<const BrickVerts> VertexSource::load(size_t brick) const {
   v->value.resize(n);
   const bool defects = ch_.kind == Channel::DefectFormula || ch_.kind == Channel::DefectColumn;
   if (defects || defect_scalar_) {
-    std::vector<std::vector<double>> cols;  // the order of defect_column_names()
-    read_defect_rows(store_.path(), v->first, n, cols);
-    if (defect_scalar_) {
-      v->defect_scalar.resize(n);
-      for (size_t i = 0; i < n; ++i) v->defect_scalar[i] = float(cols[7][i]);
-    }
-    if (defects)
+    // only the columns this colouring needs (indices into defect_column_names())
+    std::vector<size_t> which;
+    if (ch_.kind == Channel::DefectFormula) which = {4, 6, 5};  // positional, extra, vacancy (normalised)
+    if (ch_.kind == Channel::DefectColumn) which = {size_t(ch_.column)};
+    if (defect_scalar_) which.push_back(7);
+    const auto cols = read_defect_rows(store_.path(), v->first, n, which);
+    if (defect_scalar_) v->defect_scalar = cols.back();
+    if (ch_.kind == Channel::DefectFormula)
       for (size_t i = 0; i < n; ++i) {
-        if (ch_.kind == Channel::DefectFormula) {  // columns 4, 5, 6: positional, vacancy, extra (normalised)
-          v->value[i] = defect_color(scene_, float(cols[4][i]), float(cols[6][i]), float(cols[5][i]));
-          v->value[i][3] = float(extinction(v->value[i][3], scene_.density));  // interpolated as extinction
-        } else {
-          v->value[i] = {float(cols[size_t(ch_.column)][i]), 0, 0, 0};
-        }
+        v->value[i] = defect_color(scene_, cols[0][i], cols[1][i], cols[2][i]);
+        v->value[i][3] = float(extinction(v->value[i][3], scene_.density));  // interpolated as extinction
       }
+    if (ch_.kind == Channel::DefectColumn)
+      for (size_t i = 0; i < n; ++i) v->value[i] = {cols[0][i], 0, 0, 0};
   }
   if (ch_.kind == Channel::StoreScalar) {
     for (size_t i = 0; i < n; ++i) v->value[i] = {float(b.scalars[size_t(ch_.column)][i]), 0, 0, 0};

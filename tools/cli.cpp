@@ -712,7 +712,7 @@ int run_cli(int argc, char** argv) {
     const auto st = defect_stats(stats_store, stats_bins);
     fmt::print("{}", stats_json_out ? stats_json(stats_store, st) : stats_text(stats_store, st));
     if (!stats_plot.empty()) {
-      plot_stats(st, stats_plot, stats_force);
+      plot_stats(st, stats_plot);
       if (!g.quiet && !stats_json_out) fmt::print("plot: {}\n", stats_plot);
     }
     return 0;

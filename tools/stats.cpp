@@ -4,7 +4,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <filesystem>
 #include <limits>
 
 #include "io/defects.h"
@@ -116,8 +115,7 @@ std::string stats_json(const std::string& path, const std::vector<ChannelStats>&
   return j.str() + "\n";
 }
 
-void plot_stats(const std::vector<ChannelStats>& st, const std::string& png, bool force) {
-  if (!force && std::filesystem::exists(png)) throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", png));
+void plot_stats(const std::vector<ChannelStats>& st, const std::string& png) {
   std::vector<HistogramPanel> panels;
   for (const auto& s : st) panels.push_back({s.label, s.lo, s.hi, s.counts, s.whole});
   write_png(png, plot_histograms(panels), {{"Software", "mvis stats"}});

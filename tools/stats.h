@@ -29,8 +29,8 @@ std::vector<ChannelStats> defect_stats(const std::string& store_path, int bins);
 
 std::string stats_text(const std::string& store_path, const std::vector<ChannelStats>& s);
 std::string stats_json(const std::string& store_path, const std::vector<ChannelStats>& s);
-/// One histogram panel per channel, logarithmic counts. @throws IoError;
-/// UsageError when `png` exists and !force.
-void plot_stats(const std::vector<ChannelStats>& s, const std::string& png, bool force);
+/// One histogram panel per channel, logarithmic counts, written over `png`
+/// (the command refuses an existing plot before computing). @throws IoError.
+void plot_stats(const std::vector<ChannelStats>& s, const std::string& png);
 
 }  // namespace mvis
