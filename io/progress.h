@@ -33,6 +33,24 @@ class Progress {
   std::mutex mu_;
 };
 
+/// Wall-clock seconds since construction (or the last restart): for the
+/// per-phase times the long commands report.
+class Stopwatch {
+ public:
+  Stopwatch() : start_(std::chrono::steady_clock::now()) {}
+  double seconds() const { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count(); }
+  /// The seconds so far, and starts again.
+  double lap() {
+    const auto now = std::chrono::steady_clock::now();
+    const double s = std::chrono::duration<double>(now - start_).count();
+    start_ = now;
+    return s;
+  }
+
+ private:
+  std::chrono::steady_clock::time_point start_;
+};
+
 /// One line "mvis: warning: ..." on stderr (also with --quiet): for input
 /// that is suspicious but not wrong.
 void warn(const std::string& message);

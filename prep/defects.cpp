@@ -490,6 +490,7 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
   const std::string params = fmt::format("defects from {} atoms={} bricks={}", names, meta.atoms, bricks.size());
   if (already_done(store, info, rep)) return rep;
   const std::vector<std::string> files = work_files(opt.store, bricks.size());
+  Stopwatch clock;
   Progress prog("prep: defects from columns", bricks.size(), "bricks");
   AtomBatch b;
   for (size_t k = 0; k < bricks.size(); ++k) {
@@ -511,7 +512,9 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
     prog.update(k + 1);
   }
   prog.finish();
+  rep.bricks_s = clock.lap();
   commit_defects(store, files, params, info);
+  rep.merge_s = clock.lap();
   rep.flagged = info.flagged;
   drop_work(files, opt.keep_work);
   return rep;
@@ -520,12 +523,16 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
 }  // namespace
 
 DefectReport run_defects(const DefectOptions& opt) {
+  Stopwatch total_clock;
   auto store = Store::open(opt.store);
   const StoreMeta& meta = store->meta();
   const auto& bricks = store->bricks();
   if (!opt.from_columns.empty()) {
     if (!opt.crystal.empty()) throw UsageError("--defect-from and --crystal exclude each other");
-    return defects_from_columns(opt, *store);
+    DefectReport rep = defects_from_columns(opt, *store);
+    rep.total_s = total_clock.seconds();
+    rep.setup_s = rep.total_s - rep.bricks_s - rep.merge_s;
+    return rep;
   }
   CrystalSpec spec;
   if (!opt.crystal.empty())
@@ -637,9 +644,14 @@ DefectReport run_defects(const DefectOptions& opt) {
   const std::string params = fmt::format("defects lnr={:.17g} tol={:.17g} fit={} crystal={} atoms={} bricks={}",
                                          p.lnr, p.tolerance, p.fit_orientation, spec.to_toml(), meta.atoms,
                                          bricks.size());
-  if (already_done(*store, rep.info, rep)) return rep;
+  if (already_done(*store, rep.info, rep)) {
+    rep.total_s = rep.setup_s = total_clock.seconds();
+    return rep;
+  }
   const std::vector<std::string> files = work_files(opt.store, bricks.size());
 
+  rep.setup_s = total_clock.seconds();
+  Stopwatch clock;
   Progress prog("prep: defects", bricks.size(), "bricks");
   std::atomic<size_t> done{0}, reused{0};
   std::mutex err_mu;
@@ -665,7 +677,10 @@ DefectReport run_defects(const DefectOptions& opt) {
   });
   if (first_error) std::rethrow_exception(first_error);
   prog.finish();
+  rep.bricks_s = clock.lap();
   commit_defects(*store, files, params, rep.info);
+  rep.merge_s = clock.lap();
+  rep.total_s = total_clock.seconds();
   rep.reused = reused;
   rep.flagged = rep.info.flagged;
   drop_work(files, opt.keep_work);

@@ -108,6 +108,9 @@ struct DefectReport {
   uint64_t flagged = 0;  ///< atoms with a non-zero scalar
   bool fitted = false;   ///< the orientation was fitted
   OrientationFit fit;
+  /// Wall seconds: setting up (spec, LNR, orientation fit), the bricks,
+  /// writing the channels into the store, and the whole stage.
+  double setup_s = 0, bricks_s = 0, merge_s = 0, total_s = 0;
 };
 
 /// @throws InputError (no crystal spec, a spec species the store lacks

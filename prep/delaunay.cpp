@@ -12,6 +12,7 @@
 #include <numeric>
 #include <tuple>
 
+#include "io/progress.h"
 #include "prep/certify.h"
 #include "stream/brick_cache.h"
 
@@ -100,7 +101,9 @@ LocalResult triangulate_local(const LocalInput& in) {
   for (uint32_t i = 0; i < n; ++i)
     if (!dropped[i]) keep.push_back(i);
 
+  Stopwatch clock;
   DT dt = build(in.pos, keep);
+  res.delaunay_s = clock.lap();
   res.dimension = dt.dimension();
   if (res.dimension < 3) return res;
 
@@ -255,6 +258,7 @@ LocalResult triangulate_local(const LocalInput& in) {
   std::vector<Vec3> acc(in.owned, Vec3{0, 0, 0});
   for (const auto& [x, key, w] : normal_parts) acc[x] = acc[x] + w;
   for (const Vec3& a : acc) m.vertex_normals.push_back(unit(a));
+  res.cells_s = clock.seconds();
   return res;
 }
 

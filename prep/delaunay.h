@@ -45,6 +45,9 @@ struct LocalResult {
   int dimension = 3;           ///< of the local point set
   /// Coincident atoms: (kept id, duplicate id) pairs among the owned atoms.
   std::vector<std::pair<int64_t, int64_t>> duplicates;
+  /// Seconds spent building the triangulation, and in the pass over its
+  /// cells (circumspheres, certification, alpha filter, surface faces).
+  double delaunay_s = 0, cells_s = 0;
 };
 
 LocalResult triangulate_local(const LocalInput& in);

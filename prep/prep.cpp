@@ -55,10 +55,12 @@ SampleStats sample_store(const Store& store) {
       cubes.push_back({lo, hi});
     }
   }
-  std::vector<double> d;
-  SampleStats all;
+  // the cubes' atoms are read in turn (HDF5 is serial), then triangulated
+  // in parallel; the results are combined in cube order
+  std::vector<std::vector<Vec3>> points(cubes.size());
   AtomBatch b;
-  for (const auto& [lo, hi] : cubes) {
+  for (size_t c = 0; c < cubes.size(); ++c) {
+    const auto& [lo, hi] = cubes[c];
     std::vector<std::pair<int64_t, Vec3>> atoms;  // (id, position)
     for (size_t i = 0; i < bricks.size(); ++i) {
       const BrickInfo& bi = bricks[i];
@@ -74,9 +76,13 @@ SampleStats sample_store(const Store& store) {
     }
     std::sort(atoms.begin(), atoms.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
     if (atoms.size() > 3 * kTarget) atoms.resize(size_t(3 * kTarget));  // a dense corner: the lowest ids
-    std::vector<Vec3> p;
-    for (const auto& a : atoms) p.push_back(a.second);
-    SampleStats s = sample_delaunay(p);
+    for (const auto& a : atoms) points[c].push_back(a.second);
+  }
+  std::vector<SampleStats> stats(cubes.size());
+  tbb::parallel_for(size_t(0), cubes.size(), size_t(1), [&](size_t c) { stats[c] = sample_delaunay(points[c]); });
+  std::vector<double> d;
+  SampleStats all;
+  for (const SampleStats& s : stats) {
     if (s.nearest > 0) d.push_back(s.nearest);
     all.radii.insert(all.radii.end(), s.radii.begin(), s.radii.end());
   }
@@ -97,6 +103,7 @@ std::string brick_file(const std::string& dir, size_t b) { return fmt::format("{
 }  // namespace
 
 PrepReport run_prep(const PrepOptions& opt) {
+  Stopwatch total_clock, clock;
   auto store = Store::open(opt.store);
   const StoreMeta& meta = store->meta();
   const auto& bricks = store->bricks();
@@ -119,6 +126,7 @@ PrepReport run_prep(const PrepOptions& opt) {
       if (same && st["tetra"] == StageStatus::Done && st["surface"] == StageStatus::Done) {
         rep.mesh = have;
         rep.already_done = true;
+        rep.times.total = total_clock.seconds();
         return rep;
       }
     }
@@ -127,7 +135,9 @@ PrepReport run_prep(const PrepOptions& opt) {
   // alpha
   double alpha = kInf;
   std::string rule = "none";
+  clock.lap();
   const SampleStats sample = sample_store(*store);
+  rep.times.sample = clock.lap();
   rep.nearest = sample.nearest;
   if (opt.alpha == "auto") {
     if (rep.nearest <= 0) throw InputError(fmt::format("{}: cannot measure nearest-neighbour distances", opt.store));
@@ -191,6 +201,10 @@ PrepReport run_prep(const PrepOptions& opt) {
   BrickCache cache(*store, opt.mem_bytes / 4);
   std::atomic<size_t> done{0}, reused{0}, widened{0};
   std::atomic<uint64_t> dropped{0};
+  // per-step seconds summed over the brick tasks (serial steps add under
+  // their node's serialisation; triangulate adds under this mutex)
+  std::mutex time_mu;
+  double load_cpu = 0, delaunay_cpu = 0, cells_cpu = 0, write_cpu = 0;
   // The error of the lowest brick is the one reported, whatever the
   // thread count; no exception leaves the graph.
   std::mutex err_mu;
@@ -275,6 +289,7 @@ PrepReport run_prep(const PrepOptions& opt) {
   });
   flow::limiter_node<size_t> limit(g, in_flight);
   flow::function_node<size_t, JobPtr> load(g, flow::serial, [&](size_t b) {
+    Stopwatch step;
     auto j = std::make_shared<Job>();
     j->b = b;
     try {
@@ -295,6 +310,7 @@ PrepReport run_prep(const PrepOptions& opt) {
       fail(b);
       j->skip = true;
     }
+    load_cpu += step.seconds();
     return j;
   });
   flow::function_node<JobPtr, JobPtr> triangulate(g, in_flight, [&](JobPtr j) {
@@ -305,6 +321,11 @@ PrepReport run_prep(const PrepOptions& opt) {
       for (int attempt = 0;; ++attempt) {
         const double h = in.halo;
         LocalResult r = triangulate_local(in);
+        {
+          std::lock_guard<std::mutex> l(time_mu);
+          delaunay_cpu += r.delaunay_s;
+          cells_cpu += r.cells_s;
+        }
         if (!r.duplicates.empty() && !opt.merge_duplicates) {
           std::string ids;
           for (size_t k = 0; k < std::min<size_t>(r.duplicates.size(), 5); ++k)
@@ -352,12 +373,14 @@ PrepReport run_prep(const PrepOptions& opt) {
     return j;
   });
   flow::function_node<JobPtr, flow::continue_msg> write(g, flow::serial, [&](JobPtr j) {
+    Stopwatch step;
     try {
       if (!j->skip) write_brick_mesh(files[j->b], params, j->mesh);
       dropped += j->mesh.dropped;
     } catch (...) {
       fail(j->b);
     }
+    write_cpu += step.seconds();
     prog.update(++done);
     return flow::continue_msg();
   });
@@ -366,10 +389,16 @@ PrepReport run_prep(const PrepOptions& opt) {
   flow::make_edge(load, triangulate);
   flow::make_edge(triangulate, write);
   flow::make_edge(write, limit.decrementer());
+  clock.lap();
   source.activate();
   g.wait_for_all();
   if (first_error) std::rethrow_exception(first_error);
   prog.finish();
+  rep.times.bricks = clock.lap();
+  rep.times.load_cpu = load_cpu;
+  rep.times.delaunay_cpu = delaunay_cpu;
+  rep.times.cells_cpu = cells_cpu;
+  rep.times.write_cpu = write_cpu;
   MeshInfo info;
   info.alpha = alpha;
   info.alpha_rule = rule;
@@ -380,6 +409,8 @@ PrepReport run_prep(const PrepOptions& opt) {
   rep.reused = reused;
   rep.widened = widened;
   if (!opt.keep_work) std::filesystem::remove_all(dir, ec);
+  rep.times.merge = clock.lap();
+  rep.times.total = total_clock.seconds();
   return rep;
 }
 

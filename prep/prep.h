@@ -22,8 +22,20 @@ struct PrepOptions {
   double halo = 0;              ///< starting halo in Å; 0 = chosen from the sample
 };
 
+/// Where the time of `run_prep` went. Wall seconds per phase, and the
+/// seconds the brick tasks spent in each step summed over threads (so with
+/// N threads busy they add up to about N times the bricks phase).
+struct PrepTimes {
+  double sample = 0;  ///< the sample triangulations (alpha auto, halo)
+  double bricks = 0;  ///< the per-brick pipeline
+  double merge = 0;   ///< writing the merged mesh into the store
+  double total = 0;
+  double load_cpu = 0, delaunay_cpu = 0, cells_cpu = 0, write_cpu = 0;
+};
+
 struct PrepReport {
   MeshInfo mesh;
+  PrepTimes times;
   size_t bricks = 0, reused = 0, widened = 0;
   bool already_done = false;
   double nearest = 0;  ///< median nearest-neighbour distance (auto)

@@ -274,6 +274,48 @@ TEST(Tetra, SameBytesForOneAndTwoThreads) {
   EXPECT_NE(run_mvis(fmt::format("prep {}", d.file("a.h5"))).out.find("already done"), std::string::npos);
 }
 
+/// The number after "key": in a JSON text, after position `from`.
+double json_number(const std::string& j, const std::string& key, size_t from = 0) {
+  const size_t k = j.find("\"" + key + "\": ", from);
+  if (k == std::string::npos) {
+    ADD_FAILURE() << "no " << key << " in " << j;
+    return -1;
+  }
+  return std::stod(j.substr(k + key.size() + 4));
+}
+
+TEST(Tetra, JsonReportGivesTheMeshAndThePhaseTimes) {
+  TempDir d;
+  make_store(d, "nacl-cracked --atoms 8000", "a", 1000);
+  auto r = run_mvis(fmt::format("prep {} --json --crystal {}", d.file("a.h5"), d.file("a.dump.crystal.toml")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string& j = r.out;
+  ASSERT_EQ(j.front(), '{') << j;  // JSON only, no text lines
+  const Mesh m = read_mesh(d.file("a.h5"));
+  EXPECT_EQ(json_number(j, "tets"), static_cast<double>(m.info.tets));
+  EXPECT_EQ(json_number(j, "surface_triangles"), static_cast<double>(m.info.triangles));
+  const size_t t = j.find("\"tetra_surface\"");
+  const double total = json_number(j, "total", t), sample = json_number(j, "sample", t),
+               bricks = json_number(j, "bricks", j.find("\"seconds\"", t)), merge = json_number(j, "merge", t);
+  EXPECT_GT(sample, 0);
+  EXPECT_GT(bricks, 0);
+  EXPECT_GT(merge, 0);
+  EXPECT_LE(sample + bricks + merge, total);
+  EXPECT_GT(json_number(j, "delaunay", t), 0);
+  EXPECT_GT(json_number(j, "cells_surface", t), 0);
+  const size_t dpos = j.find("\"defects\"");
+  ASSERT_NE(dpos, std::string::npos) << j;
+  EXPECT_GT(json_number(j, "flagged", dpos), 0);
+  const double dtotal = json_number(j, "total", dpos), dbricks = json_number(j, "bricks", dpos);
+  EXPECT_GT(dbricks, 0);
+  EXPECT_LE(dbricks + json_number(j, "merge", dpos) + json_number(j, "setup", dpos), dtotal * 1.000001);
+  // a rerun does nothing and says so
+  r = run_mvis(fmt::format("prep {} --json", d.file("a.h5")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("\"already_done\": true"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("\"already_done\": false"), std::string::npos) << r.out;
+}
+
 TEST(Tetra, ResumesAfterKill9) {
   TempDir d;
   make_store(d, "random --atoms 150000 --seed 2", "r", 5000);

@@ -381,6 +381,9 @@ int run_cli(int argc, char** argv) {
   prep_cmd->add_option("--defect-multipliers", defect_mult,
                        "P,E,V: weights of the positional, extra-atom and vacancy channels in the combined scalar "
                        "(default 1,1,1)");
+  bool prep_json = false;
+  prep_cmd->add_flag("--json", prep_json,
+                     "Print the report as JSON (mesh, defects and the seconds of each phase) instead of text");
   prep_cmd->add_flag("--no-defects", no_defects, "Skip the defects stage even when a crystal spec is known");
   std::string defect_from;
   prep_cmd->add_option("--defect-from", defect_from,
@@ -580,29 +583,78 @@ int run_cli(int argc, char** argv) {
     if (!defects.crystal.empty() && no_defects) throw UsageError("--crystal and --no-defects contradict each other");
     if (!defects.crystal.empty()) read_crystal(defects.crystal);
     const PrepReport r = run_prep(prep);
-    if (!g.quiet) {
+    const PrepTimes& t = r.times;
+    if (!g.quiet && !prep_json) {
       if (r.already_done) fmt::print("{}: tetra and surface already done with these settings\n", prep.store);
       fmt::print("{}: {} tets, {} surface triangles, volume {:.6g} A^3, area {:.6g} A^2 ({} bricks, {} reused, "
                  "{} widened halos)\n",
                  prep.store, r.mesh.tets, r.mesh.triangles, r.mesh.volume, r.mesh.area, r.bricks, r.reused,
                  r.widened);
       if (r.mesh.dropped) fmt::print("dropped {} coincident atoms\n", r.mesh.dropped);
+      if (!r.already_done)
+        fmt::print("tetra+surface: {:.2f} s (sample {:.2f} s, bricks {:.2f} s, merge {:.2f} s; task seconds: load "
+                   "{:.2f}, Delaunay {:.2f}, cells and surface {:.2f}, write {:.2f})\n",
+                   t.total, t.sample, t.bricks, t.merge, t.load_cpu, t.delaunay_cpu, t.cells_cpu, t.write_cpu);
     }
+    std::optional<DefectReport> d;
     if (want_defects) {
-      const DefectReport d = run_defects(defects);
-      if (!g.quiet) {
-        if (d.already_done) fmt::print("{}: defects already done with these settings\n", prep.store);
+      d = run_defects(defects);
+      if (!g.quiet && !prep_json) {
+        if (d->already_done) fmt::print("{}: defects already done with these settings\n", prep.store);
         fmt::print("{}: defects against {} (LNR {:.4g} A, tolerance {:.4g} A): {} atoms with a non-zero defect "
                    "value\n",
-                   prep.store, d.info.crystal, d.info.lnr, d.info.tolerance, d.flagged);
-        if (d.fitted) {
-          const Mat3& rot = d.fit.rotation;
+                   prep.store, d->info.crystal, d->info.lnr, d->info.tolerance, d->flagged);
+        if (d->fitted) {
+          const Mat3& rot = d->fit.rotation;
           fmt::print("fitted rotation (rows): {:.6f},{:.6f},{:.6f};{:.6f},{:.6f},{:.6f};{:.6f},{:.6f},{:.6f}\n",
                      rot[0][0], rot[0][1], rot[0][2], rot[1][0], rot[1][1], rot[1][2], rot[2][0], rot[2][1], rot[2][2]);
         }
+        if (!d->already_done)
+          fmt::print("defects: {:.2f} s (set-up {:.2f} s, bricks {:.2f} s, merge {:.2f} s)\n", d->total_s,
+                     d->setup_s, d->bricks_s, d->merge_s);
       }
-    } else if (!g.quiet && !no_defects) {
+    } else if (!g.quiet && !no_defects && !prep_json) {
       fmt::print("{}: no crystal spec, defects stage skipped (pass --crystal SPEC)\n", prep.store);
+    }
+    if (prep_json) {
+      JsonWriter j;
+      j.begin_object();
+      j.key("store").value(prep.store);
+      j.key("tetra_surface").begin_object();
+      j.key("already_done").value(r.already_done);
+      j.key("tets").value(r.mesh.tets);
+      j.key("surface_triangles").value(r.mesh.triangles);
+      j.key("bricks").value(static_cast<uint64_t>(r.bricks));
+      j.key("reused").value(static_cast<uint64_t>(r.reused));
+      j.key("widened").value(static_cast<uint64_t>(r.widened));
+      j.key("seconds").begin_object();
+      j.key("total").value(t.total);
+      j.key("sample").value(t.sample);
+      j.key("bricks").value(t.bricks);
+      j.key("merge").value(t.merge);
+      j.end_object();
+      j.key("task_seconds").begin_object();
+      j.key("load").value(t.load_cpu);
+      j.key("delaunay").value(t.delaunay_cpu);
+      j.key("cells_surface").value(t.cells_cpu);
+      j.key("write").value(t.write_cpu);
+      j.end_object();
+      j.end_object();
+      if (d) {
+        j.key("defects").begin_object();
+        j.key("already_done").value(d->already_done);
+        j.key("crystal").value(d->info.crystal);
+        j.key("flagged").value(d->flagged);
+        j.key("seconds").begin_object();
+        j.key("total").value(d->total_s);
+        j.key("setup").value(d->setup_s);
+        j.key("bricks").value(d->bricks_s);
+        j.key("merge").value(d->merge_s);
+        j.end_object();
+        j.end_object();
+      }
+      j.end_object();
+      fmt::print("{}\n", j.str());
     }
     return 0;
   }
