@@ -46,8 +46,9 @@ struct Scene {
   /// "defects": the paper's colour formula over the normalised defect
   /// channels; otherwise a channel mapped through the colour map: a store
   /// scalar (e.g. "type", "c_pe") or a defect channel ("defect_scalar",
-  /// "defect_positional", ...).
-  std::string color_by = "defects";
+  /// "defect_positional", ...), or "species". "auto" (the default) is
+  /// "defects" when the store has defect values, else "species".
+  std::string color_by = "auto";
   std::string colormap = "viridis";    ///< preset: viridis, inferno, coolwarm, grey
   /// User colour map (replaces the preset): rows value, r, g, b, opacity per A.
   std::vector<std::array<double, 5>> colormap_entries;

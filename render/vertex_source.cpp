@@ -14,8 +14,10 @@
 
 namespace mvis {
 
-Channel resolve_channel(const Store& store, const std::string& color_by, bool have_defects, const std::string& key) {
+Channel resolve_channel(const Store& store, const std::string& color_by_in, bool have_defects, const std::string& key) {
   const std::string& path = store.path();
+  // auto: the defect formula when the store has defect values, else species
+  const std::string color_by = color_by_in == "auto" ? (have_defects ? "defects" : "species") : color_by_in;
   Channel c;
   c.name = color_by;
   const auto defect_names = defect_column_names();

@@ -30,7 +30,8 @@ struct Channel {
 };
 
 /// The channel `color_by` names ("defects", "species", a defect channel or
-/// a store scalar). `key` names the scene key in errors.
+/// a store scalar; "auto" is "defects" when the store has defect values,
+/// else "species"). `key` names the scene key in errors.
 /// @throws InputError (unknown channel; defects asked for but none: says
 /// which prep to run).
 Channel resolve_channel(const Store& store, const std::string& color_by, bool have_defects,

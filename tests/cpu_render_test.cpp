@@ -540,11 +540,18 @@ TEST(CpuRender, CommandWritesImageAndSceneAndRefusesBadInput) {
            "camera.focus");
   EXPECT_FALSE(std::filesystem::exists(d.file("x.png")));
   EXPECT_FALSE(std::filesystem::exists(d.file("x.png.tmp")));
-  // a store without a mesh, and one without defects for the default colouring
+  // a store without a mesh, and one without defects when the defect colours are asked for
   ASSERT_EQ(run_mvis(fmt::format("import {} -o {}", d.file("diamond-vacancy.dump"), d.file("raw.h5"))).code, 0);
   one_line(run_mvis(fmt::format("render {} -o {}", d.file("raw.h5"), d.file("x.png"))), 2, "mvis prep");
   ASSERT_EQ(run_mvis(fmt::format("prep {}", d.file("raw.h5"))).code, 0);
-  one_line(run_mvis(fmt::format("render {} -o {}", d.file("raw.h5"), d.file("x.png"))), 2, "--crystal");
+  one_line(run_mvis(fmt::format("render {} -o {} --color-by defects", d.file("raw.h5"), d.file("x.png"))), 2,
+           "--crystal");
+  // the default (auto) colours a store without defect values by species, and says so
+  auto def = run_mvis(fmt::format("render {} -o {} --size 64x48", d.file("raw.h5"), d.file("x.png")));
+  EXPECT_EQ(def.code, 0) << def.err;
+  EXPECT_NE(def.out.find("colour: species"), std::string::npos) << def.out;
+  std::filesystem::remove(d.file("x.png"));
+  std::filesystem::remove(d.file("x.scene.toml"));
   EXPECT_EQ(run_mvis(fmt::format("render {} -o {} --mode xray --size 50x40", d.file("raw.h5"), d.file("x.png"))).code, 0);
 }
 

@@ -481,8 +481,9 @@ int run_cli(int argc, char** argv) {
   render_cmd->add_option("--target", rc.target, "Point looked at x,y,z");
   render_cmd->add_option("--up", rc.up, "Up direction x,y,z");
   render_cmd->add_option("--color-by", rc.color_by,
-                         "defects (the paper's colour formula, default), species, a defect channel (defect_scalar, "
-                         "defect_positional, ...) or a store scalar, through the colour map");
+                         "auto (default: defects when the store has defect values, else species), defects (the "
+                         "paper's colour formula), species, a defect channel (defect_scalar, defect_positional, ...) "
+                         "or a store scalar, through the colour map");
   render_cmd->add_option("--colormap", rc.colormap, "viridis (default), inferno, coolwarm, grey");
   render_cmd->add_option("--range", rc.range, "Colour map range lo,hi (default: the channel's min and max)");
   render_cmd->add_option("--density", rc.density, "Scales every volume opacity (default 1)");
