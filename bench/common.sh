@@ -25,3 +25,75 @@ measure() {
     echo "$label run $r: $t s, peak RSS $((rss / 1024)) MiB"
   done
 }
+
+# lammps_cna_input DUMP OUT IN: writes the LAMMPS input IN that classifies
+# the atoms of the fcc Cu text dump DUMP with compute cna/atom (what a
+# scientist would run instead of the defects stage) and dumps id + CNA to
+# OUT: an empty box of the dump's size, then rerun reads the atoms (cutoff
+# between the first two fcc shells of Cu: 0.854 a).
+lammps_cna_input() {
+  local dump="$1" out="$2" in="$3" xl xh yl yh zl zh bounds
+  read -r xl xh < <(sed -n 6p "$dump")
+  read -r yl yh < <(sed -n 7p "$dump")
+  read -r zl zh < <(sed -n 8p "$dump")
+  bounds=$(sed -n 5p "$dump" | awk '{for (i = 4; i <= 6; ++i) printf "%s ", ($i == "pp" ? "p" : "s")}')
+  cat > "$in" <<LMP
+units metal
+atom_style atomic
+boundary $bounds
+region box block $xl $xh $yl $yh $zl $zh
+create_box 1 box
+mass 1 63.546
+pair_style zero 4.0
+pair_coeff * *
+compute cna all cna/atom 3.087
+dump d all custom 1 $out id c_cna
+dump_modify d first yes
+rerun $dump dump x y z box yes purge yes add yes replace no format native
+LMP
+}
+
+# vtk_scene STORE CHANNEL LO HI: the scene mvis and the VTK peer
+# (bench/vtk_volume_peer.py) share: an iso camera fitted to the store at
+# $W x $H, a viridis-like map of CHANNEL over [LO, HI], volume only.
+# Writes $WORK/scene.json (VTK) and $WORK/scene.toml (mvis render --scene).
+vtk_scene() {
+  $MVIS info --json "$1" > "$WORK/info.json"
+  /usr/bin/python3 - "$WORK/info.json" "$2" "$3" "$4" "$W" "$H" "$WORK/scene.json" "$WORK/scene.toml" <<'PY'
+import json, math, sys
+info = json.load(open(sys.argv[1]))
+channel, lo, hi, w, h, js, tm = sys.argv[2], float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5]), int(sys.argv[6]), sys.argv[7], sys.argv[8]
+blo, bhi = info["bounds"]
+c = [(a + b) / 2 for a, b in zip(blo, bhi)]
+r = 0.5 * math.dist(blo, bhi) * 1.05
+fov = 30.0
+half = min(math.radians(fov) / 2, math.atan(math.tan(math.radians(fov) / 2) * w / h))
+d = r / math.sin(half)
+eye = [c[k] + d / math.sqrt(3) for k in range(3)]
+stops = [(0.267, 0.005, 0.329), (0.229, 0.322, 0.546), (0.128, 0.567, 0.551), (0.369, 0.789, 0.383), (0.993, 0.906, 0.144)]
+entries = [[lo + (hi - lo) * i / 4, *stops[i], 0.004 + 0.05 * i / 4] for i in range(5)]
+json.dump({"scalar": channel, "entries": entries, "eye": eye, "target": c, "up": [0, 0, 1], "fov": fov,
+           "width": w, "height": h, "background": [1, 1, 1]}, open(js, "w"))
+with open(tm, "w") as f:
+    f.write(f'[image]\nwidth = {w}\nheight = {h}\nlegend = false\nbackground = [1, 1, 1]\n')
+    f.write(f'[camera]\neye = {eye}\ntarget = {c}\nup = [0, 0, 1]\nfov = {fov}\n')
+    f.write(f'[volume]\ncolor_by = "{channel}"\ncolormap_entries = {entries}\n[surface]\nshow = false\n')
+PY
+}
+
+# image_rmse A.png B.png: RMSE of RGB in [0, 1]
+image_rmse() {
+  /usr/bin/python3 - "$1" "$2" <<'PY'
+import sys
+import numpy as np
+import vtk
+from vtk.util.numpy_support import vtk_to_numpy
+def load(p):
+    r = vtk.vtkPNGReader(); r.SetFileName(p); r.Update()
+    img = r.GetOutput(); w, h, _ = img.GetDimensions()
+    a = vtk_to_numpy(img.GetPointData().GetScalars()).reshape(h, w, -1)[:, :, :3].astype(float) / 255
+    return a[::-1]  # VTK images start at the bottom row
+a, b = load(sys.argv[1]), load(sys.argv[2])
+print(f"{np.sqrt(np.mean((a - b) ** 2)):.4f}")
+PY
+}

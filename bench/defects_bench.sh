@@ -42,27 +42,7 @@ for S in fcc cu-line-defect; do
     echo "$S: mvis prep (defects stage),$N,$r,$t,$rss" >> "$CSV"
     echo "$S defects run $r: $t s, peak RSS $((rss / 1024)) MiB"
   done
-  # LAMMPS: an empty box of the dump's size, then rerun reads the atoms and
-  # compute cna/atom classifies them (cutoff between the first two fcc
-  # shells of Cu: 0.854 a)
-  read -r XL XH < <(sed -n 6p "$WORK/$S.dump")
-  read -r YL YH < <(sed -n 7p "$WORK/$S.dump")
-  read -r ZL ZH < <(sed -n 8p "$WORK/$S.dump")
-  BOUNDS=$(sed -n 5p "$WORK/$S.dump" | awk '{for (i = 4; i <= 6; ++i) printf "%s ", ($i == "pp" ? "p" : "s")}')
-  cat > "$WORK/in.cna" <<LMP
-units metal
-atom_style atomic
-boundary $BOUNDS
-region box block $XL $XH $YL $YH $ZL $ZH
-create_box 1 box
-mass 1 63.546
-pair_style zero 4.0
-pair_coeff * *
-compute cna all cna/atom 3.087
-dump d all custom 1 $WORK/cna.out id c_cna
-dump_modify d first yes
-rerun $WORK/$S.dump dump x y z box yes purge yes add yes replace no format native
-LMP
+  lammps_cna_input "$WORK/$S.dump" "$WORK/cna.out" "$WORK/in.cna"
   measure "$S: LAMMPS rerun + compute cna/atom" "$N" lmp -log none -screen none -in "$WORK/in.cna"
 done
 rm -f "$WORK"/*.dump "$WORK"/*.h5 "$WORK"/cna.out

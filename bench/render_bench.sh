@@ -36,51 +36,10 @@ bench_setup render "case,tets,run,seconds,peak_rss_kb,rmse"
 W=1920; H=1080
 [ "$MODE" = quick ] && { W=960; H=540; }
 
-# scene_for STORE CHANNEL LO HI: the shared camera (iso, fitted) and colour map
-scene_for() {
-  $MVIS info --json "$1" > "$WORK/info.json"
-  /usr/bin/python3 - "$WORK/info.json" "$2" "$3" "$4" "$W" "$H" "$WORK/scene.json" "$WORK/scene.toml" <<'PY'
-import json, math, sys
-info = json.load(open(sys.argv[1]))
-channel, lo, hi, w, h, js, tm = sys.argv[2], float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5]), int(sys.argv[6]), sys.argv[7], sys.argv[8]
-blo, bhi = info["bounds"]
-c = [(a + b) / 2 for a, b in zip(blo, bhi)]
-r = 0.5 * math.dist(blo, bhi) * 1.05
-fov = 30.0
-half = min(math.radians(fov) / 2, math.atan(math.tan(math.radians(fov) / 2) * w / h))
-d = r / math.sin(half)
-eye = [c[k] + d / math.sqrt(3) for k in range(3)]
-stops = [(0.267, 0.005, 0.329), (0.229, 0.322, 0.546), (0.128, 0.567, 0.551), (0.369, 0.789, 0.383), (0.993, 0.906, 0.144)]
-entries = [[lo + (hi - lo) * i / 4, *stops[i], 0.004 + 0.05 * i / 4] for i in range(5)]
-json.dump({"scalar": channel, "entries": entries, "eye": eye, "target": c, "up": [0, 0, 1], "fov": fov,
-           "width": w, "height": h, "background": [1, 1, 1]}, open(js, "w"))
-with open(tm, "w") as f:
-    f.write(f'[image]\nwidth = {w}\nheight = {h}\nlegend = false\nbackground = [1, 1, 1]\n')
-    f.write(f'[camera]\neye = {eye}\ntarget = {c}\nup = [0, 0, 1]\nfov = {fov}\n')
-    f.write(f'[volume]\ncolor_by = "{channel}"\ncolormap_entries = {entries}\n[surface]\nshow = false\n')
-PY
-}
-
-rmse() {
-  /usr/bin/python3 - "$1" "$2" <<'PY'
-import sys
-import numpy as np
-import vtk
-from vtk.util.numpy_support import vtk_to_numpy
-def load(p):
-    r = vtk.vtkPNGReader(); r.SetFileName(p); r.Update()
-    img = r.GetOutput(); w, h, _ = img.GetDimensions()
-    a = vtk_to_numpy(img.GetPointData().GetScalars()).reshape(h, w, -1)[:, :, :3].astype(float) / 255
-    return a[::-1]  # VTK images start at the bottom row
-a, b = load(sys.argv[1]), load(sys.argv[2])
-print(f"{np.sqrt(np.mean((a - b) ** 2)):.4f}")
-PY
-}
-
 # render_case LABEL STORE CHANNEL LO HI
 render_case() {
   local label="$1" store="$2"
-  scene_for "$store" "$3" "$4" "$5"
+  vtk_scene "$store" "$3" "$4" "$5"
   local tets; tets=$($MVIS info --json "$store" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["tets"])')
   for r in $(seq "$RUNS"); do
     sync
@@ -94,7 +53,7 @@ render_case() {
   /usr/bin/time -f "%e %M" -o "$WORK/time.txt" xvfb-run -a -s "-screen 0 ${W}x${H}x24" \
     /usr/bin/python3 bench/vtk_volume_peer.py "$WORK/mesh.vtu" "$WORK/scene.json" "$WORK/vtk.png" "$RUNS" > "$WORK/vtk.json"
   read -r t rss < "$WORK/time.txt"
-  local diff; diff=$(rmse "$WORK/mvis.png" "$WORK/vtk.png")
+  local diff; diff=$(image_rmse "$WORK/mvis.png" "$WORK/vtk.png")
   /usr/bin/python3 - "$WORK/vtk.json" "$label" "$tets" "$rss" "$diff" >> "$CSV" <<'PY'
 import json, sys
 j = json.load(open(sys.argv[1]))
@@ -133,14 +92,14 @@ gl_case() {  # LABEL STORE TETS ARGS...
     echo "$label run $r: $t s, peak RSS $((rss / 1024)) MiB"
   done
 }
-scene_for "$WORK/def.h5" defect_scalar 0 0.6
+vtk_scene "$WORK/def.h5" defect_scalar 0 0.6
 sed -i 's/^\[image\]/[image]\nmode = "volume"/' "$WORK/scene.toml"
 tets=$($MVIS info --json "$WORK/def.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["tets"])')
 DIFF=""
 gl_case "GL volume (defects mesh)" "$WORK/def.h5" "$tets" --scene "$WORK/scene.toml"
 cp "$WORK/gl.png" "$WORK/glvol.png"
 $MVIS -q --threads "$THREADS" render "$WORK/def.h5" -o "$WORK/cpuvol.png" --scene "$WORK/scene.toml" --mode volume-surface --force
-DIFF=$(rmse "$WORK/glvol.png" "$WORK/cpuvol.png")
+DIFF=$(image_rmse "$WORK/glvol.png" "$WORK/cpuvol.png")
 sed -i "s/^GL volume (defects mesh),\(.*\),$/GL volume (defects mesh),\1,$DIFF/" "$CSV"
 echo "GL volume vs CPU volume image RMSE $DIFF"
 DIFF=""
