@@ -9,7 +9,9 @@
 #             accuracy validation of the defects stage;
 #   --quick   a smoke run (target: 5 minutes on 2 cores): Table 1 at 1/8 of
 #             the paper's sizes, the series at 250k and 1M, peers at 250k;
-#   --full    the default plus the 64M-atom series (target: 60 minutes).
+#   --full    the default plus the 64M-atom series (target: 60 minutes),
+#             each step stopped (and recorded as stopped) after 900 s; it
+#             needs about 30 GB free in bench/work/.
 # Installs what is missing (tools/setup-deps.sh), builds the release
 # preset, writes bench/results/{table1,scaling,defects_validation}.csv and
 # the plots bench/results/{table1,scaling}.png, and appends dated tables
@@ -31,6 +33,11 @@ while [ $# -gt 0 ]; do
   esac
 done
 
+if [ "$MODE" = full ]; then
+  mkdir -p bench/work
+  FREE_GB=$(( $(df -Pk bench/work | awk 'NR == 2 {print $4}') / 1024 / 1024 ))
+  [ "$FREE_GB" -ge 30 ] || { echo "tools/bench.sh: --full needs about 30 GB free in bench/work/ (the 64M-atom dumps and stores); $FREE_GB GB free" >&2; exit 1; }
+fi
 tools/setup-deps.sh
 cmake --preset release >/dev/null
 cmake --build --preset release -j "$(nproc)" >/dev/null
@@ -57,7 +64,7 @@ case "$MODE" in
     ;;
   full)
     bench/table1.sh --threads "$THREADS"
-    bench/scaling.sh --full --threads "$THREADS"
+    bench/scaling.sh --full --step-limit 900 --threads "$THREADS"
     bench/defects_validation.sh
     ;;
 esac
