@@ -57,9 +57,18 @@ timed() {
 for S in $SAMPLES; do
   ARGS=()
   [ "$QUICK" = 1 ] && ARGS=(--atoms $(( ${PAPER_ATOMS[$S]} / 8 )))
+  case "$S" in qdot|qdot-alloy) [ "$QUICK" = 1 ] && ARGS=(--atoms 200000) ;; esac  # reduced below
   $MVIS -q gen "$S" "${ARGS[@]}" -o "$WORK/$S.gen.h5" --force
   IMPORT=()
   [ -f "$WORK/$S.gen.crystal.toml" ] && IMPORT=(--crystal "$WORK/$S.gen.crystal.toml")
+  # the quantum dots: the paper masked As and reduced the full sample
+  # (boundary atoms and a uniform sample of the rest) to 86,338 and 125,595
+  # atoms; these --reduce settings give 86,480 and 125,946. Without As the
+  # zinc-blende spec no longer fits, so no defects stage: coloured by species.
+  case "$S" in
+    qdot) IMPORT=(--mask As --reduce "3.0:$([ "$QUICK" = 1 ] && echo 0.004 || echo 0.033)") ;;
+    qdot-alloy) IMPORT=(--mask As --reduce "3.0:$([ "$QUICK" = 1 ] && echo 0.01 || echo 0.07)") ;;
+  esac
   for r in $(seq "$RUNS"); do
     timed "$S" 0 import "$r" $MVIS -q import "$WORK/$S.gen.h5" -o "$WORK/$S.fresh.h5" "${IMPORT[@]}" --force
   done

@@ -628,30 +628,25 @@ int run_cli(int argc, char** argv) {
       j.key("bricks").value(static_cast<uint64_t>(r.bricks));
       j.key("reused").value(static_cast<uint64_t>(r.reused));
       j.key("widened").value(static_cast<uint64_t>(r.widened));
-      j.key("seconds").begin_object();
-      j.key("total").value(t.total);
-      j.key("sample").value(t.sample);
-      j.key("bricks").value(t.bricks);
-      j.key("merge").value(t.merge);
-      j.end_object();
-      j.key("task_seconds").begin_object();
-      j.key("load").value(t.load_cpu);
-      j.key("delaunay").value(t.delaunay_cpu);
-      j.key("cells_surface").value(t.cells_cpu);
-      j.key("write").value(t.write_cpu);
-      j.end_object();
+      // a JSON object of named numbers
+      auto numbers = [&](const char* name, std::initializer_list<std::pair<const char*, double>> kv) {
+        j.key(name).begin_object();
+        for (const auto& [k, v] : kv) j.key(k).value(v);
+        j.end_object();
+      };
+      numbers("seconds", {{"total", t.total}, {"sample", t.sample}, {"bricks", t.bricks}, {"merge", t.merge}});
+      numbers("task_seconds", {{"load", t.load_cpu},
+                               {"delaunay", t.delaunay_cpu},
+                               {"cells_surface", t.cells_cpu},
+                               {"write", t.write_cpu}});
       j.end_object();
       if (d) {
         j.key("defects").begin_object();
         j.key("already_done").value(d->already_done);
         j.key("crystal").value(d->info.crystal);
         j.key("flagged").value(d->flagged);
-        j.key("seconds").begin_object();
-        j.key("total").value(d->total_s);
-        j.key("setup").value(d->setup_s);
-        j.key("bricks").value(d->bricks_s);
-        j.key("merge").value(d->merge_s);
-        j.end_object();
+        numbers("seconds",
+                {{"total", d->total_s}, {"setup", d->setup_s}, {"bricks", d->bricks_s}, {"merge", d->merge_s}});
         j.end_object();
       }
       j.end_object();
