@@ -55,6 +55,11 @@ def rss_mib(rs):
     return max((int(r["peak_rss_kb"]) for r in rs if r["peak_rss_kb"]), default=0) / 1024
 
 
+def fx(r):
+    """A ratio with two significant digits, without exponents."""
+    return f"{r:.0f}x" if r >= 100 else f"{r:.2g}x"
+
+
 def stopped(rs):
     return any(r.get("extra", "").startswith("stopped") for r in rs)
 
@@ -89,7 +94,7 @@ def table1(a):
                 cells.append("-")
                 continue
             t = med(rs, "frame_seconds") if step != "prep" else med(rs)
-            ratio = "" if quick else f", {t / (p / 1000):.2f}x"
+            ratio = "" if quick else f", {fx(t / (p / 1000))}"
             cells.append(f"{t:.2f}{span(rs, 'frame_seconds' if step != 'prep' else 'seconds')} ({p / 1000:.3g}){ratio}")
         print(f"| {name} | {n:,} ({n_paper:,}) | " + " | ".join(cells) + " |")
     print("\nWhole commands (process start, store open, GL context and shader compilation for the GL modes), "
@@ -109,8 +114,8 @@ def table1(a):
                  (PAPER[s][2 + STEPS.index(step)] / 1000) for s in samples if (s, step) in rows]
             if r:
                 faster = sum(x < 1 for x in r)
-                print(f"- {name}: mvis/paper time ratio median {statistics.median(r):.2f}x (range "
-                      f"{min(r):.2f}-{max(r):.2f}x); faster than the paper on {faster} of {len(r)} samples")
+                print(f"- {name}: mvis/paper time ratio median {fx(statistics.median(r))} (range "
+                      f"{fx(min(r))}-{fx(max(r))}); faster than the paper on {faster} of {len(r)} samples")
     # plot: mvis vs paper per step, log scale
     fig, axes = plt.subplots(1, len(STEPS), figsize=(3.2 * len(STEPS), 3.6), sharey=False)
     for ax, step, name in zip(axes, STEPS, STEP_NAMES):

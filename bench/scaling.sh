@@ -17,8 +17,12 @@
 # Peers run at the sizes in PEER_SIZES (the sequential peers would take
 # longer than the whole series above a few million atoms).
 #
-# Usage: bench/scaling.sh [--quick|--full] [--runs N] [--threads N] [--sizes "N1 N2"] [--step-limit S]
+# Usage: bench/scaling.sh [--quick|--full] [--runs N] [--threads N] [--sizes "N1 N2"] [--step-limit S] [--append] [--no-peers] [--no-render] [--series "random fcc"]
 #   default: 1M 4M 16M; --full adds 64M; --quick: 250k and 1M at 960x540.
+#   --no-render: import and prep only. --series: which series (both by default).
+#   --no-peers: only mvis (the peers run at the first size of --sizes).
+#   --append: add the rows to the last run's bench/results/scaling.csv (a
+#   size measured later joins the same tables and plots).
 #   --step-limit S: stop a step after S seconds (SIGTERM: mvis removes its
 #   temporary files) and record it as stopped; the steps that need its
 #   output are skipped for that size.
@@ -34,6 +38,9 @@ PEER_SIZES="1000000"
 W=1920; H=1080
 MEM=4G
 LIMIT=0
+APPEND=0
+NO_RENDER=0
+SERIES="random fcc"
 while [ $# -gt 0 ]; do
   case "$1" in
     --quick) RUNS=1; SIZES="250000 1000000"; PEER_SIZES="250000"; W=960; H=540; shift ;;
@@ -42,14 +49,20 @@ while [ $# -gt 0 ]; do
     --threads) THREADS="$2"; shift 2 ;;
     --sizes) SIZES="$2"; PEER_SIZES="${2%% *}"; shift 2 ;;
     --step-limit) LIMIT="$2"; shift 2 ;;
-    *) echo "usage: bench/scaling.sh [--quick|--full] [--runs N] [--threads N] [--sizes \"N1 N2\"] [--step-limit S]" >&2; exit 1 ;;
+    --append) APPEND=1; shift ;;
+    --no-peers) PEER_SIZES=""; shift ;;
+    --no-render) NO_RENDER=1; shift ;;
+    --series) SERIES="$2"; shift 2 ;;
+    *) echo "usage: bench/scaling.sh [--quick|--full] [--runs N] [--threads N] [--sizes \"N1 N2\"] [--step-limit S] [--append] [--no-peers] [--no-render] [--series \"random fcc\"]" >&2; exit 1 ;;
   esac
 done
 command -v xvfb-run >/dev/null || { echo "xvfb-run not found: run tools/setup-deps.sh" >&2; exit 1; }
 command -v lmp >/dev/null || { echo "lmp (LAMMPS) not found: run tools/setup-deps.sh" >&2; exit 1; }
 
 source bench/common.sh
+[ "$APPEND" = 1 ] && [ -f bench/results/scaling.csv ] && cp bench/results/scaling.csv bench/work/scaling.csv.keep
 bench_setup scaling "series,atoms,step,run,seconds,peak_rss_kb,extra"
+if [ "$APPEND" = 1 ] && [ -f bench/work/scaling.csv.keep ]; then mv bench/work/scaling.csv.keep "$CSV"; fi
 PEER=build/release/bench/cgal_delaunay_peer
 INPUTS=bench/work/inputs  # generated dumps, kept between runs (the generator is not what is measured)
 mkdir -p "$INPUTS"
@@ -76,7 +89,7 @@ timed() {
 }
 is_peer_size() { case " $PEER_SIZES " in *" $1 "*) return 0 ;; esac; return 1; }
 
-for S in random fcc; do
+for S in $SERIES; do
   for N in $SIZES; do
     DUMP="$INPUTS/${S}_$N.dump"
     [ -f "$DUMP" ] || $MVIS -q gen "$S" --atoms "$N" --seed 1 -o "$DUMP"
@@ -114,6 +127,7 @@ PY
     rm -rf "$STORE.prep"
     [ "$OK" = 1 ] || { rm -f "$STORE"; continue; }
     for r in $(seq "$R"); do
+      [ "$NO_RENDER" = 1 ] && break
       timed "$S" "$N" "render volume-surface" "$r" $MVIS --threads "$THREADS" --mem "$MEM" render "$STORE" \
         -o "$WORK/render.png" --mode volume-surface --size ${W}x${H} "${COLOR[@]}" --force || break
     done

@@ -44,12 +44,14 @@ cmake --build --preset release -j "$(nproc)" >/dev/null
 
 START=$(date +%s)
 COMMIT=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- . ':!bench' || echo "+dirty")
+# targets: quick 5 min, full 60 min; the default has none of its own (it is
+# the full run without 64M, so it is held to the full run's 60 min)
 BUDGET=$([ "$MODE" = quick ] && echo 300 || echo 3600)
 {
   echo
   echo "## Benchmark suite ($MODE), $(date -u +%F), $(nproc) cores, $THREADS threads, commit $COMMIT"
   echo
-  echo "Command: \`tools/bench.sh $([ "$MODE" = default ] || echo "--$MODE") --threads $THREADS\`; the sections below are its parts, in order."
+  echo "Command: \`tools/bench.sh $([ "$MODE" = default ] || echo "--$MODE ")--threads $THREADS\`; the sections below are its parts, in order."
 } >> bench/RESULTS.md
 
 case "$MODE" in
@@ -73,5 +75,5 @@ ELAPSED=$(( $(date +%s) - START ))
 VERDICT=$([ "$ELAPSED" -le "$BUDGET" ] && echo "within" || echo "**over**")
 {
   echo
-  echo "Suite ($MODE) took $((ELAPSED / 60)) min $((ELAPSED % 60)) s, $VERDICT its target of $((BUDGET / 60)) min."
+  echo "Suite ($MODE) took $((ELAPSED / 60)) min $((ELAPSED % 60)) s, $VERDICT $([ "$MODE" = default ] && echo "the full run's" || echo its) target of $((BUDGET / 60)) min."
 } | tee -a bench/RESULTS.md
