@@ -14,7 +14,6 @@
 #include <algorithm>
 #include <atomic>
 #include <cerrno>
-#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <exception>
@@ -190,7 +189,7 @@ uint64_t morton_key(const Vec3& p, const Vec3& lo, const Vec3& hi) {
 }
 
 ImportReport import_atoms(const ImportOptions& opt) {
-  const auto t0 = std::chrono::steady_clock::now();
+  const Stopwatch clock;
   timing_mark("import.start");
   // Parameters first, before any heavy work.
   if (opt.brick_atoms < 16)
@@ -642,7 +641,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
     rep.max_brick = std::max(rep.max_brick, b.count);
   }
   rep.input_bytes = reader->file_size();
-  rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  rep.seconds = clock.seconds();
   return rep;
 }
 

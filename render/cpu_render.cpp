@@ -6,7 +6,6 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -940,7 +939,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
 }
 
 RenderReport Renderer::run(const RowSink& sink) {
-  const auto start = std::chrono::steady_clock::now();
+  const Stopwatch clock;
   prepare();
   const int W = scene_.width, H = scene_.height;
   // band height: the scene's tile, rounded to work tiles, and lowered
@@ -997,7 +996,7 @@ RenderReport Renderer::run(const RowSink& sink) {
   }
   prog.finish();
   report_.peak_cache_bytes = verts_->peak_bytes();
-  report_.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  report_.seconds = clock.seconds();
   return report_;
 }
 

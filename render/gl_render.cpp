@@ -10,7 +10,6 @@
 #include <dlfcn.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
@@ -1115,7 +1114,7 @@ LegendSpec GlRenderer::legend_spec() const {
 }
 
 RenderReport GlRenderer::run(const RowSink& sink) {
-  const auto start = std::chrono::steady_clock::now();
+  const Stopwatch clock;
   prepare();
   const int W = scene_.width, H = scene_.height;
   const int tw = gl_->width(), th = gl_->height();
@@ -1165,7 +1164,7 @@ RenderReport GlRenderer::run(const RowSink& sink) {
   }
   prog.finish();
   report_.peak_cache_bytes = verts_->peak_bytes();
-  report_.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  report_.seconds = clock.seconds();
   return report_;
 }
 

@@ -55,6 +55,9 @@ std::string frame_path(const std::string& image, int frame) {
   return fmt::format("{}-{:04d}{}", p.string(), frame, ext.empty() ? ".png" : ext);
 }
 
+/// The modes render_gl draws (OSMesa); the others are the CPU renderer's.
+bool is_gl_mode(const std::string& mode) { return mode == "surface" || mode == "atoms" || mode == "volume"; }
+
 }  // namespace
 
 void run_render(const RenderCommand& c) {
@@ -112,7 +115,7 @@ void run_render(const RenderCommand& c) {
   }
   if (c.orbit < 0 || c.orbit > 100000) throw UsageError(fmt::format("--orbit {}: must be 1..100000 frames", c.orbit));
 
-  if (!c.exr.empty() && (s.mode == "surface" || s.mode == "atoms" || s.mode == "volume"))
+  if (!c.exr.empty() && is_gl_mode(s.mode))
     throw UsageError(fmt::format("--exr: float output comes from the CPU modes (volume-surface, xray), not {}", s.mode));
   if (!c.exr.empty() && c.orbit > 0) throw UsageError("--exr and --orbit: one EXR per render; leave one out");
   if (!c.exr.empty() && !c.force && std::filesystem::exists(c.exr))
@@ -130,7 +133,7 @@ void run_render(const RenderCommand& c) {
     if (c.orbit > 0) fs.azimuth = s.azimuth + 360.0 * f / frames;
     PngWriter png(outputs[size_t(f)], fs.width, fs.height, {{"Software", "mvis render"}, {"Source", c.store}});
     const RowSink sink = [&](const uint8_t* rgba, int rows) { png.write_rows(rgba, rows); };
-    const bool gl = fs.mode == "surface" || fs.mode == "atoms" || fs.mode == "volume";
+    const bool gl = is_gl_mode(fs.mode);
     std::unique_ptr<ExrWriter> exr;
     FloatRowSink floats;
     if (!c.exr.empty()) {
