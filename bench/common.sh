@@ -1,5 +1,5 @@
 # Sourced by the bench scripts (from the repository root): a release build,
-# the work folder and CSV, and the timing helper they share.
+# the work folder and CSV, and the timing and info helpers they share.
 
 # bench_setup NAME HEADER: builds the release preset, sets MVIS, WORK
 # (bench/work/NAME) and CSV (bench/results/NAME.csv, started with HEADER).
@@ -13,17 +13,43 @@ bench_setup() {
   echo "$2" > "$CSV"
 }
 
-# measure LABEL ATOMS COMMAND...: runs COMMAND $RUNS times under
-# /usr/bin/time and appends "LABEL,ATOMS,run,seconds,peak_rss_kb" rows.
+# timed_run COMMAND...: runs COMMAND once under /usr/bin/time, its stdout
+# in $WORK/out.txt, and sets T (seconds), RSS (peak kB) and FRAME (the
+# "in X s" of mvis render's report; empty for other commands). With
+# STEP_LIMIT > 0 the command is stopped after that many seconds (SIGTERM:
+# mvis removes its temporary files) and timed_run returns 1; any other
+# failure ends the script.
+timed_run() {
+  local lim=() rc=0
+  [ "${STEP_LIMIT:-0}" -gt 0 ] && lim=(timeout --signal=TERM "$STEP_LIMIT")
+  sync
+  /usr/bin/time -f "%e %M" -o "$WORK/time.txt" "${lim[@]}" "$@" > "$WORK/out.txt" || rc=$?
+  read -r T RSS < <(tail -1 "$WORK/time.txt")
+  FRAME=$(sed -n 's/^rendered .* in \([0-9.]*\) s:.*/\1/p' "$WORK/out.txt")
+  [ "$rc" = 0 ] && return 0
+  [ "$rc" = 124 ] && [ ${#lim[@]} -gt 0 ] && return 1
+  echo "$0: failed (exit $rc): $*" >&2
+  exit 1
+}
+
+# measure LABEL ATOMS COMMAND...: runs COMMAND $RUNS times and appends
+# "LABEL,ATOMS,run,seconds,peak_rss_kb" rows.
 measure() {
   local label="$1" n="$2"; shift 2
   for r in $(seq "$RUNS"); do
-    sync
-    /usr/bin/time -f "%e %M" -o "$WORK/time.txt" "$@" > /dev/null
-    read -r t rss < "$WORK/time.txt"
-    echo "$label,$n,$r,$t,$rss" >> "$CSV"
-    echo "$label run $r: $t s, peak RSS $((rss / 1024)) MiB"
+    timed_run "$@"
+    echo "$label,$n,$r,$T,$RSS" >> "$CSV"
+    echo "$label run $r: $T s, peak RSS $((RSS / 1024)) MiB"
   done
+}
+
+# info_field FILE KEY [SUBKEY]: one field of `mvis info --json FILE`, e.g.
+# "atoms" or "mesh tets".
+info_field() {
+  $MVIS info --json "$1" | /usr/bin/python3 -c 'import json, sys
+v = json.load(sys.stdin)
+for k in sys.argv[1:]: v = v[k]
+print(v)' "${@:2}"
 }
 
 # lammps_cna_input DUMP OUT IN: writes the LAMMPS input IN that classifies

@@ -33,7 +33,7 @@ for S in fcc cu-line-defect; do
   $MVIS -q gen "$S" --atoms "$ATOMS" -o "$WORK/$S.dump" --force
   $MVIS -q import "$WORK/$S.dump" -o "$WORK/$S.h5" --crystal "$WORK/$S.dump.crystal.toml" --force
   $MVIS -q --threads "$THREADS" prep "$WORK/$S.h5"  # tetra, surface, defects once
-  N=$($MVIS info --json "$WORK/$S.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["atoms"])')
+  N=$(info_field "$WORK/$S.h5" atoms)
   for r in $(seq "$RUNS"); do
     sync
     /usr/bin/time -f "%e %M" -o "$WORK/time.txt" $MVIS -q --threads "$THREADS" prep "$WORK/$S.h5" \

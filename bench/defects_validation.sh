@@ -69,7 +69,7 @@ for mode in "auto" "auto --fit-orientation"; do
   $MVIS -q export "$WORK/r.h5" --to lammps-dump -o "$WORK/scored.dump" --force
   /usr/bin/python3 bench/score_defects.py "$WORK/scored.dump" "orientation $mode" >> "$CSV"
 done
-N=$($MVIS info --json "$WORK/r.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["atoms"])')
+N=$(info_field "$WORK/r.h5" atoms)
 cat "$CSV"
 rm -f "$WORK"/*.dump "$WORK"/*.h5
 rm -rf "$WORK"/*.prep

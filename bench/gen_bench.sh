@@ -25,7 +25,7 @@ done
 source bench/common.sh
 bench_setup gen "case,atoms,run,seconds,peak_rss_kb"
 
-count_of() { $MVIS info --json "$1" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["atoms"])'; }
+count_of() { info_field "$1" atoms; }
 
 for S in fcc cu-line-defect; do
   measure "$S to h5md" "$ATOMS" $MVIS -q gen "$S" --atoms "$ATOMS" -o "$WORK/$S.h5" --force

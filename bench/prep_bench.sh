@@ -42,8 +42,8 @@ store() {
     rm -f "$WORK/$name.gen.h5" "$WORK"/$name.gen.*.txt "$WORK"/$name.gen.*.toml
   fi
 }
-atoms_of() { $MVIS info --json "$1" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["atoms"])'; }
-tets_of() { $MVIS info --json "$1" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["tets"])'; }
+atoms_of() { info_field "$1" atoms; }
+tets_of() { info_field "$1" mesh tets; }
 
 # prep_case LABEL NAME RUNS ARGS...: mvis prep on a copy of the fresh store
 prep_case() {

@@ -40,7 +40,7 @@ W=1920; H=1080
 render_case() {
   local label="$1" store="$2"
   vtk_scene "$store" "$3" "$4" "$5"
-  local tets; tets=$($MVIS info --json "$store" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["tets"])')
+  local tets; tets=$(info_field "$store" mesh tets)
   for r in $(seq "$RUNS"); do
     sync
     /usr/bin/time -f "%e %M" -o "$WORK/time.txt" $MVIS -q --threads "$THREADS" render "$store" -o "$WORK/mvis.png" \
@@ -94,7 +94,7 @@ gl_case() {  # LABEL STORE TETS ARGS...
 }
 vtk_scene "$WORK/def.h5" defect_scalar 0 0.6
 sed -i 's/^\[image\]/[image]\nmode = "volume"/' "$WORK/scene.toml"
-tets=$($MVIS info --json "$WORK/def.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["tets"])')
+tets=$(info_field "$WORK/def.h5" mesh tets)
 DIFF=""
 gl_case "GL volume (defects mesh)" "$WORK/def.h5" "$tets" --scene "$WORK/scene.toml"
 cp "$WORK/gl.png" "$WORK/glvol.png"
@@ -106,7 +106,7 @@ DIFF=""
 $MVIS -q gen sponge -o "$WORK/sponge-default.h5" --force
 $MVIS -q import "$WORK/sponge-default.h5" -o "$WORK/spd.h5" --force
 $MVIS -q --threads "$THREADS" prep "$WORK/spd.h5"
-tris=$($MVIS info --json "$WORK/spd.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["surface_triangles"])')
+tris=$(info_field "$WORK/spd.h5" mesh surface_triangles)
 gl_case "GL surface (default sponge)" "$WORK/spd.h5" "$tris" --mode surface --size ${W}x${H}
 for N in 1000000 $([ "$MODE" = full ] && echo 16000000); do
   $MVIS -q gen random --atoms $N -o "$WORK/atoms.h5" --force
@@ -118,7 +118,7 @@ done
 # peak RSS of a 16384x16384 image written tile by tile (XRAY of the defect
 # mesh: the image is what grows; 256 rows at a time)
 BIG=16384; [ "$MODE" = quick ] && BIG=4096
-tets=$($MVIS info --json "$WORK/def.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["tets"])')
+tets=$(info_field "$WORK/def.h5" mesh tets)
 /usr/bin/time -f "%e %M" -o "$WORK/time.txt" $MVIS -q --threads "$THREADS" render "$WORK/def.h5" -o "$WORK/big.png" \
   --mode xray --size ${BIG}x${BIG} --tile 256 --force
 read -r t rss < "$WORK/time.txt"
@@ -131,7 +131,7 @@ if [ "$MODE" = full ]; then
   $MVIS -q import "$WORK/r16.h5" -o "$WORK/s16.h5" --force
   rm -f "$WORK/r16.h5"
   $MVIS -q --threads "$THREADS" prep "$WORK/s16.h5" --mem 4G
-  tets=$($MVIS info --json "$WORK/s16.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["mesh"]["tets"])')
+  tets=$(info_field "$WORK/s16.h5" mesh tets)
   /usr/bin/time -f "%e %M" -o "$WORK/time.txt" $MVIS -q --threads "$THREADS" render "$WORK/s16.h5" -o "$WORK/r16.png" \
     --mode volume-surface --color-by species --size 3840x2160 --force
   read -r t rss < "$WORK/time.txt"

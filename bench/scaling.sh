@@ -37,7 +37,7 @@ SIZES="1000000 4000000 16000000"
 PEER_SIZES="1000000"
 W=1920; H=1080
 MEM=4G
-LIMIT=0
+STEP_LIMIT=0
 APPEND=0
 NO_RENDER=0
 SERIES="random fcc"
@@ -48,7 +48,7 @@ while [ $# -gt 0 ]; do
     --runs) RUNS="$2"; shift 2 ;;
     --threads) THREADS="$2"; shift 2 ;;
     --sizes) SIZES="$2"; PEER_SIZES="${2%% *}"; shift 2 ;;
-    --step-limit) LIMIT="$2"; shift 2 ;;
+    --step-limit) STEP_LIMIT="$2"; shift 2 ;;
     --append) APPEND=1; shift ;;
     --no-peers) PEER_SIZES=""; shift ;;
     --no-render) NO_RENDER=1; shift ;;
@@ -69,23 +69,15 @@ mkdir -p "$INPUTS"
 
 # row SERIES N STEP RUN SECONDS RSS_KB EXTRA
 row() { echo "$1,$2,$3,$4,$5,$6,$7" >> "$CSV"; echo "$1 $2 $3 run $4: $5 s, peak RSS $(($6 / 1024)) MiB ${7:+($7)}"; }
-# timed SERIES N STEP RUN COMMAND...: one run under /usr/bin/time
+# timed SERIES N STEP RUN COMMAND...: one run (timed_run), its row
 # (returns 1 when the step hit --step-limit: it is recorded as stopped)
 timed() {
-  local s="$1" n="$2" step="$3" r="$4" lim=() rc=0 t rss; shift 4
-  [ "$LIMIT" -gt 0 ] && lim=(timeout --signal=TERM "$LIMIT")
-  sync
-  /usr/bin/time -f "%e %M" -o "$WORK/time.txt" "${lim[@]}" "$@" > "$WORK/out.txt" || rc=$?
-  read -r t rss < <(tail -1 "$WORK/time.txt")
-  if [ "$rc" = 124 ]; then
-    row "$s" "$n" "$step" "$r" "$t" "$rss" "stopped at the $LIMIT s step limit"
+  local s="$1" n="$2" step="$3" r="$4"; shift 4
+  if ! timed_run "$@"; then
+    row "$s" "$n" "$step" "$r" "$T" "$RSS" "stopped at the $STEP_LIMIT s step limit"
     return 1
-  elif [ "$rc" != 0 ]; then
-    echo "bench/scaling.sh: $s $n $step failed (exit $rc): $*" >&2
-    exit 1
   fi
-  local frame; frame=$(sed -n 's/^rendered .* in \([0-9.]*\) s:.*/frame \1/p' "$WORK/out.txt")
-  row "$s" "$n" "$step" "$r" "$t" "$rss" "$frame"
+  row "$s" "$n" "$step" "$r" "$T" "$RSS" "${FRAME:+frame $FRAME}"
 }
 is_peer_size() { case " $PEER_SIZES " in *" $1 "*) return 0 ;; esac; return 1; }
 
@@ -108,7 +100,7 @@ for S in $SERIES; do
     for r in $(seq "$R"); do
       cp "$STORE.fresh" "$STORE"
       timed "$S" "$N" prep "$r" $MVIS --threads "$THREADS" --mem "$MEM" prep "$STORE" --json || { OK=0; break; }
-      /usr/bin/python3 - "$WORK/out.txt" "$S" "$N" "$r" "$(sed -n 1p "$WORK/time.txt" | cut -d' ' -f2)" >> "$CSV" <<'PY'
+      /usr/bin/python3 - "$WORK/out.txt" "$S" "$N" "$r" "$RSS" >> "$CSV" <<'PY'
 import json, sys
 j = json.load(open(sys.argv[1])); s, n, r, rss = sys.argv[2:6]
 t = j["tetra_surface"]
@@ -162,11 +154,10 @@ PY
             --scene "$WORK/scene.toml" --force
         done
         $MVIS -q export "$STORE" --to vtu -o "$WORK/mesh.vtu" --force
-        /usr/bin/time -f "%e %M" -o "$WORK/time.txt" xvfb-run -a -s "-screen 0 ${W}x${H}x24" \
-          /usr/bin/python3 bench/vtk_volume_peer.py "$WORK/mesh.vtu" "$WORK/scene.json" "$WORK/vtk.png" "$RUNS" > "$WORK/vtk.json"
-        read -r t rss < "$WORK/time.txt"
+        timed_run xvfb-run -a -s "-screen 0 ${W}x${H}x24" \
+          /usr/bin/python3 bench/vtk_volume_peer.py "$WORK/mesh.vtu" "$WORK/scene.json" "$WORK/vtk.png" "$RUNS"
         diff=$(image_rmse "$WORK/mvis.png" "$WORK/vtk.png")
-        /usr/bin/python3 - "$WORK/vtk.json" "$S" "$N" "$rss" "$diff" >> "$CSV" <<'PY'
+        /usr/bin/python3 - "$WORK/out.txt" "$S" "$N" "$RSS" "$diff" >> "$CSV" <<'PY'
 import json, sys
 j = json.load(open(sys.argv[1])); s, n, rss, diff = sys.argv[2:6]
 print(f"{s},{n},peer: VTK first frame,1,{j['setup_s']:.3f},{rss},rmse {diff}")

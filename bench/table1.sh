@@ -46,12 +46,9 @@ declare -A PAPER_ATOMS=([nacl-cracked]=25725 [cu-line-defect]=173677 [diamond-va
 # the frame time is the "in X s" of mvis render's report (empty otherwise)
 timed() {
   local s="$1" n="$2" step="$3" r="$4"; shift 4
-  sync
-  /usr/bin/time -f "%e %M" -o "$WORK/time.txt" "$@" > "$WORK/out.txt"
-  read -r t rss < "$WORK/time.txt"
-  local frame; frame=$(sed -n 's/^rendered .* in \([0-9.]*\) s:.*/\1/p' "$WORK/out.txt")
-  echo "$s,$n,$step,$r,$t,$frame,$rss" >> "$CSV"
-  echo "$s $step run $r: $t s${frame:+ (frame $frame s)}, peak RSS $((rss / 1024)) MiB"
+  timed_run "$@"
+  echo "$s,$n,$step,$r,$T,$FRAME,$RSS" >> "$CSV"
+  echo "$s $step run $r: $T s${FRAME:+ (frame $FRAME s)}, peak RSS $((RSS / 1024)) MiB"
 }
 
 for S in $SAMPLES; do
@@ -72,7 +69,7 @@ for S in $SAMPLES; do
   for r in $(seq "$RUNS"); do
     timed "$S" 0 import "$r" $MVIS -q import "$WORK/$S.gen.h5" -o "$WORK/$S.fresh.h5" "${IMPORT[@]}" --force
   done
-  N=$($MVIS info --json "$WORK/$S.fresh.h5" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["atoms"])')
+  N=$(info_field "$WORK/$S.fresh.h5" atoms)
   sed -i "s/^$S,0,/$S,$N,/" "$CSV"
   for r in $(seq "$RUNS"); do
     cp "$WORK/$S.fresh.h5" "$WORK/$S.h5"
