@@ -10,6 +10,7 @@
 
 #include "io/error.h"
 #include "io/h5.h"
+#include "io/stage.h"
 #include "io/store.h"
 #include "io/temp_files.h"
 
@@ -102,7 +103,6 @@ bool read_brick_defects(const std::string& path, const std::string& params, Bric
 void commit_defects(const Store& store, const std::vector<std::string>& files, const std::string& params,
                     DefectInfo& info) {
   info.flagged = 0;
-  const std::string path = store.path();
   const auto& bricks = store.bricks();
   if (files.size() != bricks.size()) throw InternalError("commit_defects: one file per brick expected");
   if (info.from_columns) {
@@ -122,9 +122,12 @@ void commit_defects(const Store& store, const std::vector<std::string>& files, c
       }
     }
   }
-  h5::rewrite_store(path, {"defects", "stages/defects"}, [&](hid_t file) {
-    h5::Id mv = h5::open_group(file, "mvis");
-    h5::Id g = h5::create_group(mv, "defects");
+  // The stage file defects.h5: /defects and its status (see io/stage.h).
+  StageTransaction tx(store, "defects");
+  {
+    h5::Lock lock;
+    const hid_t file = tx.file();
+    h5::Id g = h5::create_group(file, "defects");
     h5::write_attr(g, "params", params);
     h5::write_attr(g, "lnr", info.lnr);
     h5::write_attr(g, "tolerance", info.tolerance);
@@ -185,11 +188,12 @@ void commit_defects(const Store& store, const std::vector<std::string>& files, c
       for (auto* w : all) w->close();
     }
     h5::write_attr(g, "flagged", static_cast<int64_t>(info.flagged));
-    h5::Id st = h5::open_group(mv, "stages");
+    h5::Id st = h5::create_group(file, "stages");
     h5::Id sg = h5::create_group(st, "defects");
     std::vector<uint8_t> done(bricks.size(), 1);
     h5::write_small(sg, "status", H5T_NATIVE_UINT8, {done.size()}, done.data());
-  });
+  }
+  tx.commit();
 }
 
 namespace {
@@ -205,27 +209,42 @@ DefectInfo read_info(hid_t g) {
   i.from_columns = h5::read_attr_int(g, "from_columns") != 0;
   return i;
 }
+
+/// The stage file holding the defect values, or -1.
+hid_t defects_file(const Store& store) {
+  const hid_t f = store.stage_file("defects");
+  h5::Lock lock;
+  if (f < 0 || !h5::exists(f, "/defects/scalar")) return -1;
+  return f;
+}
+
+std::string no_defects(const Store& store) {
+  return fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", store.path(), store.path());
+}
+
+const char* const kChannels[] = {"site",           "positional",   "vacancy",    "extra",
+                                 "positional_norm", "vacancy_norm", "extra_norm", "scalar"};
 }  // namespace
 
-bool read_defect_info(const std::string& path, DefectInfo& info) {
+bool read_defect_info(const Store& store, DefectInfo& info) {
+  const hid_t file = defects_file(store);
+  if (file < 0) return false;
   h5::Lock lock;
-  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-  if (f < 0) return false;
-  h5::Id file(f);
-  if (!h5::exists(file, "/mvis/defects") || !h5::exists(file, "/mvis/defects/scalar")) return false;
-  h5::Id g = h5::open_group(file, "/mvis/defects");
+  h5::Id g = h5::open_group(file, "/defects");
   info = read_info(g);
   return true;
 }
 
-Defects read_defects(const std::string& path) {
-  DefectInfo probe;
-  if (!read_defect_info(path, probe))
-    throw InputError(fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", path, path));
+bool read_defect_info(const std::string& path, DefectInfo& info) {
+  return read_defect_info(*Store::open(path), info);
+}
+
+Defects read_defects(const Store& store) {
+  const hid_t file = defects_file(store);
+  if (file < 0) throw InputError(no_defects(store));
   Defects d;
   h5::Lock lock;
-  h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
-  h5::Id g = h5::open_group(file, "/mvis/defects");
+  h5::Id g = h5::open_group(file, "/defects");
   d.raw.site = h5::read_all<int32_t>(g, "site", H5T_NATIVE_INT32);
   d.raw.positional = h5::read_all<float>(g, "positional", H5T_NATIVE_FLOAT);
   d.raw.vacancy = h5::read_all<float>(g, "vacancy", H5T_NATIVE_FLOAT);
@@ -239,39 +258,44 @@ Defects read_defects(const std::string& path) {
   return d;
 }
 
-void visit_defect_channel(const std::string& path, const std::string& channel,
+Defects read_defects(const std::string& path) { return read_defects(*Store::open(path)); }
+
+void visit_defect_channel(const Store& store, const std::string& channel,
                           const std::function<void(const float*, size_t)>& f) {
-  static const char* const kChannels[] = {"positional", "vacancy", "extra", "positional_norm", "vacancy_norm",
-                                          "extra_norm", "scalar"};
-  if (std::find(std::begin(kChannels), std::end(kChannels), channel) == std::end(kChannels))
+  if (channel == "site" || std::find(std::begin(kChannels), std::end(kChannels), channel) == std::end(kChannels))
     throw InputError(fmt::format("{}: no defect channel '{}' (positional, vacancy, extra, their _norm forms, scalar)",
-                                 path, channel));
-  DefectInfo probe;
-  if (!read_defect_info(path, probe))
-    throw InputError(fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", path, path));
+                                 store.path(), channel));
+  const hid_t file = defects_file(store);
+  if (file < 0) throw InputError(no_defects(store));
   constexpr uint64_t kChunk = uint64_t(1) << 20;
-  std::vector<float> buf;
+  const std::string name = "/defects/" + channel;
+  h5::Id d;
   uint64_t rows = 0;
   {
     h5::Lock lock;
-    h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
-    h5::Id d = h5::open_dataset(file, "/mvis/defects/" + channel);
-    h5::Id space = h5::check(H5Dget_space(d), path + ": " + channel);
+    d = h5::open_dataset(file, name);
+    h5::Id space = h5::check(H5Dget_space(d), store.path() + ": " + channel);
     hsize_t n = 0;
     H5Sget_simple_extent_dims(space, &n, nullptr);
     rows = n;
   }
+  std::vector<float> buf;
   for (uint64_t at = 0; at < rows; at += kChunk) {
     const uint64_t count = std::min(kChunk, rows - at);
     buf.resize(count);
     {
       h5::Lock lock;  // not held while f runs
-      h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
-      h5::Id d = h5::open_dataset(file, "/mvis/defects/" + channel);
-      h5::read_rows(d, H5T_NATIVE_FLOAT, at, count, 1, buf.data(), path + ": /mvis/defects/" + channel);
+      h5::read_rows(d, H5T_NATIVE_FLOAT, at, count, 1, buf.data(), store.path() + ": /mvis" + name);
     }
     f(buf.data(), count);
   }
+  h5::Lock lock;
+  d.reset();
+}
+
+void visit_defect_channel(const std::string& path, const std::string& channel,
+                          const std::function<void(const float*, size_t)>& f) {
+  visit_defect_channel(*Store::open(path), channel, f);
 }
 
 std::vector<std::string> defect_column_names() {
@@ -279,21 +303,18 @@ std::vector<std::string> defect_column_names() {
           "defect_positional_norm", "defect_vacancy_norm", "defect_extra_norm", "defect_scalar"};
 }
 
-std::vector<std::vector<float>> read_defect_rows(const std::string& path, uint64_t offset, uint64_t count,
+std::vector<std::vector<float>> read_defect_rows(const Store& store, uint64_t offset, uint64_t count,
                                                  const std::vector<size_t>& which) {
-  static const char* const kDatasets[] = {"site",           "positional",   "vacancy",    "extra",
-                                          "positional_norm", "vacancy_norm", "extra_norm", "scalar"};
+  const hid_t file = defects_file(store);
+  if (file < 0) throw InputError(no_defects(store));
   h5::Lock lock;
-  h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
-  if (!h5::exists(file, "/mvis/defects"))
-    throw InputError(fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", path, path));
   std::vector<std::vector<float>> columns;
   for (size_t k : which) {
-    MVIS_CHECK(k < std::size(kDatasets));
-    const std::string name = std::string("/mvis/defects/") + kDatasets[k];
+    MVIS_CHECK(k < std::size(kChannels));
+    const std::string name = std::string("/defects/") + kChannels[k];
     h5::Id d = h5::open_dataset(file, name);
     std::vector<float> col(count);
-    h5::read_rows(d, H5T_NATIVE_FLOAT, offset, count, 1, col.data(), path + ": " + name);
+    h5::read_rows(d, H5T_NATIVE_FLOAT, offset, count, 1, col.data(), store.path() + ": /mvis" + name);
     columns.push_back(std::move(col));
   }
   return columns;

@@ -1,8 +1,9 @@
 /// @file defects.h
 /// @brief Where the defects stage keeps its per-atom values: one small
 /// binary file per brick in `STORE.prep/` while `mvis prep` runs (resumable,
-/// like the mesh), merged into `/mvis/defects` of the store at the end (via
-/// a copy renamed over the store, so a killed run never damages it).
+/// like the mesh), merged at the end into the stage file
+/// `STORE.d/defects.h5` (shown in the store as `/mvis/defects`), published
+/// by rename (io/stage.h): nothing else in the store is written.
 #pragma once
 
 #include <array>
@@ -55,28 +56,32 @@ struct Defects {
   DefectInfo info;
 };
 
-/// Merges the per-brick files (brick order) into /mvis/defects and marks
+/// Merges the per-brick files (brick order) into defects.h5 and marks
 /// the stage done. @throws IoError.
 void commit_defects(const Store& store, const std::vector<std::string>& files, const std::string& params,
                     DefectInfo& info);
 /// Every atom's channels (tests, info, small samples). @throws InputError
 /// when the store has none (say which prep to run).
-Defects read_defects(const std::string& store_path);
+Defects read_defects(const Store& store);
+Defects read_defects(const std::string& store_path);  ///< opens the store
 /// One float channel of /mvis/defects ("positional", "vacancy", "extra",
 /// their "_norm" forms, or "scalar") in store row order, a million rows at
 /// a time, so statistics over 10^9 atoms need no more memory than that.
 /// @throws InputError (no defects yet, unknown channel).
-void visit_defect_channel(const std::string& store_path, const std::string& channel,
+void visit_defect_channel(const Store& store, const std::string& channel,
                           const std::function<void(const float* values, size_t n)>& f);
+void visit_defect_channel(const std::string& store_path, const std::string& channel,
+                          const std::function<void(const float* values, size_t n)>& f);  ///< opens the store
 /// The names of every per-atom defect channel as the exports write them
 /// (defect_site, defect_positional, ..., defect_scalar).
 std::vector<std::string> defect_column_names();
 /// Rows [offset, offset + count) of the defect columns `which` (indices
 /// into defect_column_names()), one vector per column in that order.
 /// @throws InputError when the store has none.
-std::vector<std::vector<float>> read_defect_rows(const std::string& store_path, uint64_t offset, uint64_t count,
+std::vector<std::vector<float>> read_defect_rows(const Store& store, uint64_t offset, uint64_t count,
                                                  const std::vector<size_t>& which);
 /// The attributes only; false when the store has no defect values.
-bool read_defect_info(const std::string& store_path, DefectInfo& info);
+bool read_defect_info(const Store& store, DefectInfo& info);
+bool read_defect_info(const std::string& store_path, DefectInfo& info);  ///< opens the store
 
 }  // namespace mvis

@@ -58,7 +58,7 @@ void export_atoms(const Store& store, const std::string& format, const std::stri
   if (format == "xdmf") return export_xdmf(store, path, force);
   // every defect channel travels as per-atom columns after the store's scalars
   DefectInfo defect_info;
-  const bool defects = read_defect_info(store.path(), defect_info);
+  const bool defects = read_defect_info(store, defect_info);
   StoreMeta m = store.meta();
   std::vector<size_t> all_defects;
   if (defects)
@@ -73,7 +73,7 @@ void export_atoms(const Store& store, const std::string& format, const std::stri
       // exports print "0.0359253", not the float's binary expansion, and
       // read back as the same float
       char text[32];
-      for (const auto& raw : read_defect_rows(store.path(), store.bricks()[i].offset, batch.size(), all_defects)) {
+      for (const auto& raw : read_defect_rows(store, store.bricks()[i].offset, batch.size(), all_defects)) {
         std::vector<double> col(raw.size());
         for (size_t k = 0; k < raw.size(); ++k) {
           *fmt::format_to_n(text, sizeof text - 1, "{}", raw[k]).out = 0;

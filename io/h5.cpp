@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 #include <libdeflate.h>
+#include <zlib.h>
 #include <tbb/parallel_for.h>
 
 #include <cstring>
@@ -187,31 +188,6 @@ double read_attr_double(hid_t obj, const std::string& name) {
   return read_scalar_attr<double>(obj, name, H5T_NATIVE_DOUBLE);
 }
 
-void rewrite_store(const std::string& path, const std::vector<std::string>& replace,
-                   const std::function<void(hid_t file)>& write) {
-  const std::string tmp = path + ".tmp";
-  TempFileGuard guard(tmp);
-  std::error_code ec;
-  std::filesystem::copy_file(path, tmp, std::filesystem::copy_options::overwrite_existing, ec);
-  if (ec) throw IoError(fmt::format("{}: cannot copy the store ({})", tmp, ec.message()));
-  try {
-    Lock lock;
-    Id file = check(H5Fopen(tmp.c_str(), H5F_ACC_RDWR, H5P_DEFAULT), tmp + ": open");
-    Id mv = open_group(file, "mvis");
-    for (const auto& g : replace)
-      if (exists(mv, g)) check(H5Ldelete(mv, g.c_str(), H5P_DEFAULT), "delete /mvis/" + g);
-    write(file);
-    check(H5Fflush(file, H5F_SCOPE_GLOBAL), tmp + ": flush");
-  } catch (const IoError&) {
-    std::remove(tmp.c_str());
-    throw;
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw IoError(fmt::format("{}: cannot rename into place", path));
-  }
-}
-
 void read_rows(hid_t dset, hid_t memtype, uint64_t offset, uint64_t count, hsize_t cols, void* out,
                const std::string& name) {
   Id fs = check(H5Dget_space(dset), "H5Dget_space " + name);
@@ -341,7 +317,8 @@ void ChunkedWriter::finish() {
 ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   const size_t cb = chunk_bytes();
   const unsigned char* raw = pending_.data() + k * cb;
-  if (!compress_) return {std::vector<unsigned char>(raw, raw + cb), 0};
+  const uint32_t crc = libdeflate_crc32(0, raw, cb);
+  if (!compress_) return {std::vector<unsigned char>(raw, raw + cb), 0, crc};
   // HDF5's shuffle filter: byte b of every element, then byte b+1, ...
   std::vector<unsigned char> shuf(cb);
   const size_t n = cb / elem_;
@@ -359,13 +336,13 @@ ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   const size_t tried = libdeflate_zlib_compress(z, shuf.data(), probe, out.data(), out.size());
   if (tried == 0 || tried > probe * 9 / 10) {
     libdeflate_free_compressor(z);
-    return {std::vector<unsigned char>(raw, raw + cb), 0x3};  // neither shuffled nor deflated
+    return {std::vector<unsigned char>(raw, raw + cb), 0x3, crc};  // neither shuffled nor deflated
   }
   const size_t got = libdeflate_zlib_compress(z, shuf.data(), shuf.size(), out.data(), out.size());
   libdeflate_free_compressor(z);
   if (got == 0) throw InternalError(fmt::format("{}: chunk compression failed", name_));
   out.resize(got);
-  return {std::move(out), 0};
+  return {std::move(out), 0, crc};
 }
 
 void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t count) {
@@ -381,6 +358,7 @@ void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t co
                          packed[t].bytes.data()),
           "writing dataset '" + w.name_ + "' (disk full?)");
     ++w.chunks_out_;
+    w.crc_ = static_cast<uint32_t>(crc32_combine(w.crc_, packed[t].crc, static_cast<z_off_t>(w.chunk_bytes())));
   }
   for (auto* w : ws) {
     w->pending_.erase(w->pending_.begin(), w->pending_.begin() + count * w->chunk_bytes());

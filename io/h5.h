@@ -89,13 +89,6 @@ std::vector<std::string> read_strings(hid_t loc, const std::string& name);
 Id dataset_create_plist();
 Id group_create_plist();
 
-/// Adds results to a store without ever leaving it half-written: copies it
-/// to PATH.tmp, deletes the groups `replace` (paths under /mvis) there,
-/// calls write(file) on the open copy (under the HDF5 lock), flushes and
-/// renames the copy over PATH. @throws IoError (PATH unchanged).
-void rewrite_store(const std::string& path, const std::vector<std::string>& replace,
-                   const std::function<void(hid_t file)>& write);
-
 /// A chunked dataset of known size filled row by row. Only whole chunks
 /// reach the file, written with H5Dwrite_chunk after shuffle + deflate done
 /// in parallel by TBB. Several writers over the same rows flush together
@@ -118,11 +111,16 @@ class ChunkedWriter {
   static void write_group(const std::vector<ChunkedWriter*>& writers, size_t count);
   size_t chunk_bytes() const { return chunk_rows_ * row_bytes_; }
   void close() { dset_.reset(); }
+  /// CRC-32 of every chunk written so far, unfiltered and in row order
+  /// (the padding of the last chunk included): the store's identity is
+  /// made of these.
+  uint32_t crc() const { return crc_; }
 
  private:
   struct Packed {
     std::vector<unsigned char> bytes;
     uint32_t filter_mask = 0;  ///< HDF5's per-chunk mask: bit i set = filter i not applied
+    uint32_t crc = 0;          ///< of the unfiltered chunk
   };
   Packed pack(size_t k) const;  ///< pending chunk k, filtered
 
@@ -136,6 +134,7 @@ class ChunkedWriter {
   std::vector<unsigned char> pending_;  ///< ready chunks, then the partial one
   size_t ready_ = 0;
   bool finished_ = false;
+  uint32_t crc_ = 0;
 };
 
 }  // namespace mvis::h5

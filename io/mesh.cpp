@@ -9,6 +9,7 @@
 
 #include "io/error.h"
 #include "io/h5.h"
+#include "io/stage.h"
 #include "io/store.h"
 #include "io/temp_files.h"
 
@@ -108,7 +109,6 @@ bool read_brick_mesh(const std::string& path, const std::string& params, BrickMe
 
 void commit_mesh(const Store& store, const std::vector<std::string>& files, const std::string& params,
                  MeshInfo info) {
-  const std::string path = store.path();
   const auto& bricks = store.bricks();
   if (files.size() != bricks.size()) throw InternalError("commit_mesh: one file per brick expected");
   // Totals from the headers; the data is read once, while writing.
@@ -136,10 +136,14 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
   info.volume = volume;
   info.area = area;
 
-  h5::rewrite_store(path, {"tetra", "surface", "stages/tetra", "stages/surface"}, [&](hid_t file) {
-    h5::Id mv = h5::open_group(file, "mvis");
-    h5::Id tg = h5::create_group(mv, "tetra");
-    h5::Id sg = h5::create_group(mv, "surface");
+  // The stage file mesh.h5: /tetra, /surface and their status, published
+  // whole when every brick is in (see io/stage.h).
+  StageTransaction tx(store, "mesh");
+  {
+    h5::Lock lock;
+    const hid_t file = tx.file();
+    h5::Id tg = h5::create_group(file, "tetra");
+    h5::Id sg = h5::create_group(file, "surface");
     for (hid_t g : {tg.get(), sg.get()}) {
       h5::write_attr(g, "params", params);
       h5::write_attr(g, "alpha", info.alpha);
@@ -175,13 +179,14 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
     h5::write_small(tg, "brick_count", H5T_NATIVE_UINT64, {nb}, tet_cnt.data());
     h5::write_small(sg, "brick_offset", H5T_NATIVE_UINT64, {nb}, tri_off.data());
     h5::write_small(sg, "brick_count", H5T_NATIVE_UINT64, {nb}, tri_cnt.data());
-    h5::Id st = h5::open_group(mv, "stages");
+    h5::Id st = h5::create_group(file, "stages");
     std::vector<uint8_t> done(nb, 1);
     for (const char* s : {"tetra", "surface"}) {
       h5::Id g = h5::create_group(st, s);
       h5::write_small(g, "status", H5T_NATIVE_UINT8, {nb}, done.data());
     }
-  });
+  }
+  tx.commit();
 }
 
 namespace {
@@ -199,39 +204,49 @@ MeshInfo read_info(hid_t tg, hid_t sg) {
 
 }  // namespace
 
-bool read_mesh_info(const std::string& path, MeshInfo& info) {
+namespace {
+/// The stage file holding the mesh, or -1.
+hid_t mesh_file(const Store& store) {
+  const hid_t f = store.stage_file("mesh");
   h5::Lock lock;
-  h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
-  if (!h5::exists(file, "/mvis/tetra/cells") || !h5::exists(file, "/mvis/surface/triangles")) return false;
-  h5::Id tg = h5::open_group(file, "/mvis/tetra"), sg = h5::open_group(file, "/mvis/surface");
+  if (f < 0 || !h5::exists(f, "/tetra/cells") || !h5::exists(f, "/surface/triangles")) return -1;
+  return f;
+}
+}  // namespace
+
+bool read_mesh_info(const Store& store, MeshInfo& info) {
+  const hid_t file = mesh_file(store);
+  if (file < 0) return false;
+  h5::Lock lock;
+  h5::Id tg = h5::open_group(file, "/tetra"), sg = h5::open_group(file, "/surface");
   info = read_info(tg, sg);
   for (auto c : h5::read_all<uint64_t>(tg, "brick_count", H5T_NATIVE_UINT64)) info.tets += c;
   for (auto c : h5::read_all<uint64_t>(sg, "brick_count", H5T_NATIVE_UINT64)) info.triangles += c;
   return true;
 }
 
+bool read_mesh_info(const std::string& path, MeshInfo& info) { return read_mesh_info(*Store::open(path), info); }
+
 struct MeshReader::Impl {
   MeshInfo info;
-  h5::Id file, cells, tris, vnorm;
+  h5::Id cells, tris, vnorm;
   uint64_t atoms = 0;
-  std::string path;
   std::vector<uint64_t> tet_off, tet_cnt, tri_off, tri_cnt;
 };
 
-MeshReader::MeshReader(const std::string& path) : impl_(std::make_unique<Impl>()) {
+MeshReader::MeshReader(const Store& store) : impl_(std::make_unique<Impl>()) {
   Impl& m = *impl_;
-  m.path = path;
-  if (!read_mesh_info(path, m.info))
-    throw InputError(fmt::format("{}: no mesh yet; run 'mvis prep {}' first", path, path));
+  if (!read_mesh_info(store, m.info))
+    throw InputError(fmt::format("{}: no mesh yet; run 'mvis prep {}' first", store.path(), store.path()));
+  const hid_t file = mesh_file(store);
   h5::Lock lock;
-  m.file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
-  m.cells = h5::open_dataset(m.file, "/mvis/tetra/cells");
-  m.tris = h5::open_dataset(m.file, "/mvis/surface/triangles");
-  m.vnorm = h5::open_dataset(m.file, "/mvis/surface/vertex_normals");
-  m.tet_off = h5::read_all<uint64_t>(m.file, "/mvis/tetra/brick_offset", H5T_NATIVE_UINT64);
-  m.tet_cnt = h5::read_all<uint64_t>(m.file, "/mvis/tetra/brick_count", H5T_NATIVE_UINT64);
-  m.tri_off = h5::read_all<uint64_t>(m.file, "/mvis/surface/brick_offset", H5T_NATIVE_UINT64);
-  m.tri_cnt = h5::read_all<uint64_t>(m.file, "/mvis/surface/brick_count", H5T_NATIVE_UINT64);
+  m.cells = h5::open_dataset(file, "/tetra/cells");
+  m.tris = h5::open_dataset(file, "/surface/triangles");
+  m.vnorm = h5::open_dataset(file, "/surface/vertex_normals");
+  m.tet_off = h5::read_all<uint64_t>(file, "/tetra/brick_offset", H5T_NATIVE_UINT64);
+  m.tet_cnt = h5::read_all<uint64_t>(file, "/tetra/brick_count", H5T_NATIVE_UINT64);
+  m.tri_off = h5::read_all<uint64_t>(file, "/surface/brick_offset", H5T_NATIVE_UINT64);
+  m.tri_cnt = h5::read_all<uint64_t>(file, "/surface/brick_count", H5T_NATIVE_UINT64);
   h5::Id sp = h5::check(H5Dget_space(m.vnorm), "H5Dget_space");
   hsize_t dims[2] = {0, 0};
   H5Sget_simple_extent_dims(sp, dims, nullptr);
@@ -261,21 +276,21 @@ void read_piece(hid_t d, hid_t type, uint64_t offset, uint64_t count, std::vecto
 }  // namespace
 
 void MeshReader::tets(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 4>>& out) const {
-  read_piece(impl_->cells, H5T_NATIVE_INT64, offset, count, out, "/mvis/tetra/cells");
+  read_piece(impl_->cells, H5T_NATIVE_INT64, offset, count, out, "/tetra/cells");
 }
 void MeshReader::triangles(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 3>>& out) const {
-  read_piece(impl_->tris, H5T_NATIVE_INT64, offset, count, out, "/mvis/surface/triangles");
+  read_piece(impl_->tris, H5T_NATIVE_INT64, offset, count, out, "/surface/triangles");
 }
 void MeshReader::vertex_normals(uint64_t offset, uint64_t count, std::vector<std::array<float, 3>>& out) const {
-  read_piece(impl_->vnorm, H5T_NATIVE_FLOAT, offset, count, out, "/mvis/surface/vertex_normals");
+  read_piece(impl_->vnorm, H5T_NATIVE_FLOAT, offset, count, out, "/surface/vertex_normals");
 }
 
-Mesh read_mesh(const std::string& path) {
+Mesh read_mesh(const Store& store) {
   Mesh m;
-  if (!read_mesh_info(path, m.info))
-    throw InputError(fmt::format("{}: no mesh yet; run 'mvis prep {}' first", path, path));
+  if (!read_mesh_info(store, m.info))
+    throw InputError(fmt::format("{}: no mesh yet; run 'mvis prep {}' first", store.path(), store.path()));
+  const hid_t file = mesh_file(store);
   h5::Lock lock;
-  h5::Id file = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), path + ": open");
   auto rows = [&](const char* name, hid_t type, auto& out, size_t cols) {
     using T = typename std::decay_t<decltype(out)>::value_type::value_type;
     std::vector<hsize_t> dims;
@@ -283,13 +298,15 @@ Mesh read_mesh(const std::string& path) {
     out.resize(flat.size() / cols);
     std::memcpy(out.data(), flat.data(), flat.size() * sizeof(T));
   };
-  rows("/mvis/tetra/cells", H5T_NATIVE_INT64, m.tets, 4);
-  rows("/mvis/surface/triangles", H5T_NATIVE_INT64, m.triangles, 3);
-  rows("/mvis/surface/normals", H5T_NATIVE_FLOAT, m.normals, 3);
-  rows("/mvis/surface/vertex_normals", H5T_NATIVE_FLOAT, m.vertex_normals, 3);
-  m.tet_brick_offset = h5::read_all<uint64_t>(file, "/mvis/tetra/brick_offset", H5T_NATIVE_UINT64);
-  m.tet_brick_count = h5::read_all<uint64_t>(file, "/mvis/tetra/brick_count", H5T_NATIVE_UINT64);
+  rows("/tetra/cells", H5T_NATIVE_INT64, m.tets, 4);
+  rows("/surface/triangles", H5T_NATIVE_INT64, m.triangles, 3);
+  rows("/surface/normals", H5T_NATIVE_FLOAT, m.normals, 3);
+  rows("/surface/vertex_normals", H5T_NATIVE_FLOAT, m.vertex_normals, 3);
+  m.tet_brick_offset = h5::read_all<uint64_t>(file, "/tetra/brick_offset", H5T_NATIVE_UINT64);
+  m.tet_brick_count = h5::read_all<uint64_t>(file, "/tetra/brick_count", H5T_NATIVE_UINT64);
   return m;
 }
+
+Mesh read_mesh(const std::string& path) { return read_mesh(*Store::open(path)); }
 
 }  // namespace mvis

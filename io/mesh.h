@@ -1,11 +1,11 @@
 /// @file mesh.h
-/// @brief Where the prep stages keep their results. While `mvis prep`
-/// runs, each finished brick writes a small binary file into `STORE.prep/`
-/// (under a temporary name, renamed when complete), so a killed run - even
-/// `kill -9` - resumes with the bricks it finished, and the store itself is
-/// never open for writing mid-run. When every brick is done the results
-/// are merged: the store is copied to `STORE.tmp`, the mesh datasets are
-/// added there and the copy is renamed over the store.
+/// @brief Where the tetra and surface stages keep their results. While
+/// `mvis prep` runs, each finished brick writes a small binary file into
+/// `STORE.prep/` (under a temporary name, renamed when complete), so a
+/// killed run - even `kill -9` - resumes with the bricks it finished. When
+/// every brick is done the results are merged, each brick file read once,
+/// into the stage file `STORE.d/mesh.h5`, published by rename (io/stage.h):
+/// the atoms and the other stages' data are not touched.
 #pragma once
 
 #include <array>
@@ -45,9 +45,10 @@ struct MeshInfo {
   uint64_t dropped = 0;    ///< duplicate atoms left out
 };
 
-/// Merges the per-brick files (in brick order) into the store as
-/// /mvis/tetra/{cells,brick_offset,brick_count}, /mvis/surface/{triangles,
-/// normals,vertex_normals,brick_offset,brick_count} and stage status.
+/// Merges the per-brick files (in brick order) into the stage file mesh.h5
+/// as /tetra/{cells,brick_offset,brick_count}, /surface/{triangles,
+/// normals,vertex_normals,brick_offset,brick_count} and stage status (the
+/// store shows them as /mvis/tetra, /mvis/surface).
 /// @throws IoError.
 void commit_mesh(const Store& store, const std::vector<std::string>& brick_files, const std::string& params,
                  MeshInfo info);
@@ -62,12 +63,13 @@ struct Mesh {
   MeshInfo info;
 };
 /// @throws InputError when the store has no mesh (say which prep to run).
-Mesh read_mesh(const std::string& store_path);
+Mesh read_mesh(const Store& store);
+Mesh read_mesh(const std::string& store_path);  ///< opens the store
 /// The mesh of a store piece by piece, for stores too big to read whole.
 class MeshReader {
  public:
   /// @throws InputError when the store has no mesh (say which prep to run).
-  explicit MeshReader(const std::string& store_path);
+  explicit MeshReader(const Store& store);
   ~MeshReader();
   MeshReader(const MeshReader&) = delete;
   MeshReader& operator=(const MeshReader&) = delete;
@@ -89,6 +91,7 @@ class MeshReader {
 };
 
 /// Just the summary attributes; false when there is no mesh.
-bool read_mesh_info(const std::string& store_path, MeshInfo& info);
+bool read_mesh_info(const Store& store, MeshInfo& info);
+bool read_mesh_info(const std::string& store_path, MeshInfo& info);  ///< opens the store
 
 }  // namespace mvis

@@ -107,14 +107,14 @@ std::vector<Channel> defect_channels(const Defects& d) {
 /// Every defect channel of the store, or none (read whole: 36 bytes per atom).
 Defects load_defects(const Store& store) {
   DefectInfo info;
-  return read_defect_info(store.path(), info) ? read_defects(store.path()) : Defects{};
+  return read_defect_info(store, info) ? read_defects(store) : Defects{};
 }
 
 }  // namespace
 
 void export_vtu(const Store& store, const std::string& path) {
   const StoreMeta& m = store.meta();
-  MeshReader mesh(store.path());
+  MeshReader mesh(store);
   const uint64_t n = m.atoms, t = mesh.info().tets, f = mesh.info().triangles, cells = t + f;
   Progress prog("export: vtu", 2 * n + cells, "rows");
   uint64_t done = 0;
@@ -234,7 +234,7 @@ std::string xdmf_heavy_path(const std::string& path) { return path + ".h5"; }
 
 void export_xdmf(const Store& store, const std::string& path, bool force) {
   const StoreMeta& m = store.meta();
-  MeshReader mesh(store.path());
+  MeshReader mesh(store);
   const uint64_t n = m.atoms, t = mesh.info().tets, f = mesh.info().triangles;
   const std::string heavy = xdmf_heavy_path(path);
   std::error_code ec;

@@ -11,7 +11,13 @@
 
 #include "io/error.h"
 #include "io/h5.h"
+#include "io/stage.h"
 #include "io/temp_files.h"
+
+#include <libdeflate.h>
+#include <zlib.h>
+
+#include <filesystem>
 
 namespace mvis {
 
@@ -28,7 +34,9 @@ const char* to_string(StageStatus s) {
 
 namespace {
 constexpr const char* kFormat = "mvis-store";
-constexpr int64_t kFormatVersion = 1;
+/// 2: stage results in STORE.d/ stage files behind external links, and a
+/// store id (version 1 kept them inside the store).
+constexpr int64_t kFormatVersion = 2;
 
 bool file_exists(const std::string& p) {
   struct stat st {};
@@ -39,7 +47,7 @@ bool file_exists(const std::string& p) {
 // ------------------------------------------------------------------ writer
 
 struct StoreWriter::Impl {
-  std::string path, tmp;
+  std::string path, tmp, store_id;
   std::unique_ptr<TempFileGuard> guard;
   Id file;
   StoreMeta meta;
@@ -283,6 +291,22 @@ void StoreWriter::commit_unchecked() {
     Id imp = h5::create_group(st, "import");
     std::vector<uint8_t> done(nb, 1);
     h5::write_small(imp, "status", H5T_NATIVE_UINT8, {nb}, done.data());
+    // The stage files, by external link (dangling until a stage runs),
+    // named relative to the store's folder, where HDF5 looks first.
+    const std::string base = std::filesystem::path(s.path).filename().string();
+    for (const StageLink& l : stage_links())
+      h5::check(H5Lcreate_external(fmt::format("{}.d/{}.h5", base, l.file).c_str(), l.object, s.file, l.link,
+                                   H5P_DEFAULT, H5P_DEFAULT),
+                std::string("link ") + l.link);
+    // The id: checksums of the atom datasets (as written, chunk by chunk)
+    // and of the brick table and the import parameters.
+    std::string sums;
+    for (auto* w : s.writers()) sums += fmt::format("{:08x}", w->crc());
+    uint32_t table = libdeflate_crc32(0, s.meta.params_json.data(), s.meta.params_json.size());
+    for (const auto* v : {&lo, &hi, &alo, &ahi}) table = libdeflate_crc32(table, v->data(), v->size() * sizeof(double));
+    for (const auto* v : {&off, &cnt}) table = libdeflate_crc32(table, v->data(), v->size() * sizeof(uint64_t));
+    s.store_id = fmt::format("{}-{:08x}-{:08x}", s.meta.atoms, libdeflate_crc32(0, sums.data(), sums.size()), table);
+    h5::write_attr(mv, "store_id", s.store_id);
   }
   s.pos.reset();
   s.species.reset();
@@ -298,13 +322,38 @@ void StoreWriter::commit_unchecked() {
   if (std::rename(s.tmp.c_str(), s.path.c_str()) != 0)
     throw IoError(fmt::format("{}: cannot rename {} into place: {}", s.path, s.tmp, std::strerror(errno)));
   s.committed = true;
+  remove_stale_stage_files(s.path, s.store_id);
+}
+
+void remove_stale_stage_files(const std::string& store_path, const std::string& id) {
+  std::error_code ec;
+  const std::string dir = stage_dir(store_path);
+  if (!std::filesystem::is_directory(dir, ec)) return;
+  std::vector<std::string> stale;
+  for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
+    const std::string p = e.path().string();
+    if (e.path().extension() != ".h5") {
+      if (e.path().extension() == ".tmp") stale.push_back(p);
+      continue;
+    }
+    h5::Lock lock;
+    hid_t f = H5Fopen(p.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    bool mine = false;
+    if (f >= 0) {
+      Id file(f);
+      mine = h5::has_attr(file, "store_id") && h5::read_attr_string(file, "store_id") == id;
+    }
+    if (!mine) stale.push_back(p);
+  }
+  for (const auto& p : stale) std::filesystem::remove(p, ec);
 }
 
 // ------------------------------------------------------------------ reader
 
 struct Store::Impl {
-  std::string path;
+  std::string path, store_id;
   Id file;
+  mutable std::map<std::string, Id> stage_files;  ///< opened on first use
   StoreMeta meta;
   std::vector<BrickInfo> bricks;
   Id pos, species, id;
@@ -314,6 +363,7 @@ struct Store::Impl {
 Store::Store() : impl_(std::make_unique<Impl>()) {}
 Store::~Store() {
   h5::Lock lock;
+  impl_->stage_files.clear();
   impl_.reset();
 }
 
@@ -351,8 +401,10 @@ std::unique_ptr<Store> Store::open(const std::string& path) {
     if (h5::read_attr_string(mv, "format") != kFormat) throw InputError("attribute 'format' is not mvis-store");
     const int64_t ver = h5::read_attr_int(mv, "format_version");
     if (ver != kFormatVersion)
-      throw InputError(fmt::format("store format version {} (this mvis reads {})", ver, kFormatVersion));
+      throw InputError(fmt::format("store format version {} (this mvis reads {}; import the input again)", ver,
+                                   kFormatVersion));
     StoreMeta& m = s.meta;
+    s.store_id = h5::read_attr_string(mv, "store_id");
     m.source = h5::read_attr_string(mv, "source");
     m.params_json = h5::read_attr_string(mv, "params");
     m.timestep = h5::read_attr_int(mv, "timestep");
@@ -465,19 +517,55 @@ std::unique_ptr<Store> Store::open(const std::string& path) {
 }
 
 const std::string& Store::path() const { return impl_->path; }
+const std::string& Store::id() const { return impl_->store_id; }
+
+int64_t Store::stage_file(const std::string& file) const {
+  h5::Lock lock;
+  auto& files = impl_->stage_files;
+  auto it = files.find(file);
+  if (it != files.end()) return it->second.get();
+  Id handle;
+  const std::string p = stage_path(impl_->path, file);
+  struct stat st {};
+  if (::stat(p.c_str(), &st) == 0) {
+    hid_t f = H5Fopen(p.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    if (f < 0) throw InputError(fmt::format("{}: cannot open as HDF5 (corrupt or truncated?)", p));
+    Id opened(f);
+    // a file left by an older store at this path is not this store's
+    if (h5::has_attr(opened, "store_id") && h5::read_attr_string(opened, "store_id") == impl_->store_id)
+      handle = std::move(opened);
+  }
+  const int64_t h = handle.get();
+  files[file] = std::move(handle);
+  return h;
+}
+
+void Store::forget_stage_file(const std::string& file) const {
+  h5::Lock lock;
+  impl_->stage_files.erase(file);
+}
 const StoreMeta& Store::meta() const { return impl_->meta; }
 const std::vector<BrickInfo>& Store::bricks() const { return impl_->bricks; }
 
 std::map<std::string, StageStatus> Store::stages() const {
+  // import's status is in the store; the others' in their stage files
+  std::vector<std::pair<std::string, std::pair<int64_t, std::string>>> where = {
+      {"import", {impl_->file.get(), "/mvis/stages/import/status"}}};
+  for (const StageLink& l : stage_links()) {
+    const std::string link = l.link;
+    const std::string prefix = "/mvis/stages/";
+    if (link.rfind(prefix, 0) == 0)
+      where.push_back({link.substr(prefix.size()), {stage_file(l.file), std::string(l.object) + "/status"}});
+  }
   h5::Lock lock;
   std::map<std::string, StageStatus> out;
-  for (const char* name : {"import", "tetra", "surface", "defects", "simplify"}) {
-    const std::string p = std::string("/mvis/stages/") + name + "/status";
-    if (!h5::exists(impl_->file, p)) {
+  for (const auto& [name, at] : where) {
+    const auto& [file, p] = at;
+    if (file < 0 || !h5::exists(file, p)) {
       out[name] = StageStatus::Absent;
       continue;
     }
-    auto st = h5::read_all<uint8_t>(impl_->file, p, H5T_NATIVE_UINT8);
+    auto st = h5::read_all<uint8_t>(file, p, H5T_NATIVE_UINT8);
     size_t done = 0;
     for (auto v : st) done += v != 0;
     out[name] = done == st.size() && !st.empty() ? StageStatus::Done
@@ -486,7 +574,6 @@ std::map<std::string, StageStatus> Store::stages() const {
   }
   return out;
 }
-
 
 void Store::read_atoms(uint64_t offset, uint64_t count, AtomBatch& out, bool scalars) const {
   const Impl& s = *impl_;

@@ -88,6 +88,10 @@ class StoreWriter {
   std::unique_ptr<Impl> impl_;
 };
 
+/// Removes the files in STORE.d/ that belong to no store with this id
+/// (left by a store imported over, or by a killed stage). Best effort.
+void remove_stale_stage_files(const std::string& store_path, const std::string& id);
+
 class Store {
  public:
   /// @throws IoError when missing/unreadable, InputError when not a store.
@@ -99,9 +103,19 @@ class Store {
   static bool is_store(const std::string& path);
 
   const std::string& path() const;
+  /// Identifies the atoms and brick table (checksums written at import):
+  /// stage files carry it, so those of an older store at the same path
+  /// are not taken for this one's.
+  const std::string& id() const;
   const StoreMeta& meta() const;
   const std::vector<BrickInfo>& bricks() const;
+  /// The status of every stage, read from the stage files (see io/stage.h).
   std::map<std::string, StageStatus> stages() const;
+  /// The HDF5 handle of stage file `file` ("mesh", "defects"), opened once
+  /// and kept; -1 when the stage has not run for this store. For io/.
+  int64_t stage_file(const std::string& file) const;
+  /// Closes the kept handle of `file` (its file was replaced).
+  void forget_stage_file(const std::string& file) const;
 
   /// Reads rows [offset, offset+count) into `out` (replacing its content).
   /// Thread-safe (HDF5 calls are serialised).

@@ -419,7 +419,7 @@ struct BrickView {
 class Renderer {
  public:
   Renderer(const Store& store, const Scene& scene, uint64_t mem, const FloatRowSink* fsink)
-      : store_(store), scene_(scene), mesh_(store.path()), mem_(mem), fsink_(fsink) {}
+      : store_(store), scene_(scene), mesh_(store), mem_(mem), fsink_(fsink) {}
 
   RenderReport run(const RowSink& sink);
 
@@ -467,7 +467,7 @@ void Renderer::prepare() {
   xray_ = scene_.mode == "xray";
   if (m.atoms == 0) throw InputError(fmt::format("{}: the store has no atoms", store_.path()));
   DefectInfo di;
-  const bool have_defects = read_defect_info(store_.path(), di);
+  const bool have_defects = read_defect_info(store_, di);
   if (!xray_) {
     channel_ = resolve_channel(store_, scene_.color_by, have_defects);
     colormap_ = channel_.kind != Channel::DefectFormula;

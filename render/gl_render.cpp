@@ -624,18 +624,18 @@ void GlRenderer::prepare() {
   const StoreMeta& m = store_.meta();
   if (m.atoms == 0) throw InputError(fmt::format("{}: the store has no atoms", store_.path()));
   DefectInfo di;
-  have_defects_ = read_defect_info(store_.path(), di);
+  have_defects_ = read_defect_info(store_, di);
   if (volume_) {
-    mesh_ = std::make_unique<MeshReader>(store_.path());
+    mesh_ = std::make_unique<MeshReader>(store_);
     channel_ = resolve_channel(store_, scene_.color_by, have_defects_);
     report_.channel = channel_.kind == Channel::DefectFormula ? "defects (positional, extra, vacancy)" : channel_.name;
   } else if (!atoms_) {
-    mesh_ = std::make_unique<MeshReader>(store_.path());  // says which prep to run when there is no mesh
+    mesh_ = std::make_unique<MeshReader>(store_);  // says which prep to run when there is no mesh
     channel_.kind = Channel::Species;
     report_.channel = "surface";
   } else {
     MeshInfo mi;
-    if (read_mesh_info(store_.path(), mi)) mesh_ = std::make_unique<MeshReader>(store_.path());
+    if (read_mesh_info(store_, mi)) mesh_ = std::make_unique<MeshReader>(store_);
     channel_ = resolve_channel(store_, scene_.atom_color_by, have_defects_, "atoms.color_by");
     if (scene_.clean_opacity < 1 && !have_defects_)
       throw InputError(fmt::format("{}: atoms.clean_opacity needs defect values; run 'mvis prep {} --crystal SPEC' "

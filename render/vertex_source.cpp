@@ -81,7 +81,7 @@ std::shared_ptr<const BrickVerts> VertexSource::load(size_t brick) const {
     if (ch_.kind == Channel::DefectFormula) which = {4, 6, 5};  // positional, extra, vacancy (normalised)
     if (ch_.kind == Channel::DefectColumn) which = {size_t(ch_.column)};
     if (defect_scalar_) which.push_back(7);
-    const auto cols = read_defect_rows(store_.path(), v->first, n, which);
+    const auto cols = read_defect_rows(store_, v->first, n, which);
     if (defect_scalar_) v->defect_scalar = cols.back();
     if (ch_.kind == Channel::DefectFormula)
       for (size_t i = 0; i < n; ++i) {

@@ -33,3 +33,9 @@ set_tests_properties(oracle.ase_and_h5py PROPERTIES TIMEOUT 300)
 add_test(NAME oracle.vtk_mesh_export
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mesh_export_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(oracle.vtk_mesh_export PROPERTIES TIMEOUT 300)
+
+# The store's stage transactions under kill -9, reruns and re-imports (h5py
+# follows the store's links into its stage files).
+add_test(NAME store.stage_transactions
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/store_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(store.stage_transactions PROPERTIES TIMEOUT 600)

@@ -408,6 +408,45 @@ TEST(Defects, SameValuesForAnyBrickSizeAndThreadCount) {
   EXPECT_EQ(by_id(sa), by_id(sc));
 }
 
+/// Bytes this process has passed to write() so far (/proc/self/io wchar).
+uint64_t bytes_written() {
+  std::ifstream io("/proc/self/io");
+  std::string key;
+  uint64_t v = 0;
+  while (io >> key >> v)
+    if (key == "wchar:") return v;
+  ADD_FAILURE() << "no wchar in /proc/self/io";
+  return 0;
+}
+
+TEST(Defects, TheStageWritesOnlyItsOwnData) {
+  // The defects stage adds its stage file: the atoms and the mesh are
+  // neither rewritten nor copied, so what it writes is about its own data
+  // (nine 4-byte channels per atom, plus the per-brick work files it
+  // reads back once), not the store.
+  TempDir d;
+  const std::string store = make(d, "fcc", 60000, 8000, "");
+  const std::string store_bytes = test::read_file(store), mesh_bytes = test::read_file(store + ".d/mesh.h5");
+  ASSERT_GT(mesh_bytes.size(), 100000u);
+  DefectOptions o;
+  o.store = store;
+  o.mult_vacancy = 2;  // other settings: the stage recomputes
+  const uint64_t before = bytes_written();
+  const DefectReport rep = run_defects(o);
+  const uint64_t written = bytes_written() - before;
+  EXPECT_FALSE(rep.already_done);
+  EXPECT_EQ(rep.reused, 0u);
+  const auto atoms = Store::open(store)->meta().atoms;
+  const double per_atom = static_cast<double>(written) / static_cast<double>(atoms);
+  std::printf("defects stage: %.1f bytes written per atom (%zu atoms)\n", per_atom, static_cast<size_t>(atoms));
+  EXPECT_LT(per_atom, 64) << written << " bytes for " << atoms << " atoms";
+  EXPECT_GT(per_atom, 4) << written;
+  EXPECT_LE(written, 2 * std::filesystem::file_size(store + ".d/defects.h5") + 24 * atoms);
+  EXPECT_TRUE(test::read_file(store) == store_bytes) << "the store itself was written";
+  EXPECT_TRUE(test::read_file(store + ".d/mesh.h5") == mesh_bytes) << "the mesh was written";
+  EXPECT_EQ(read_defects(store).info.mult_vacancy, 2);
+}
+
 TEST(Defects, AmorphousChannelsFromInputColumns) {
   // --defect-from: per-atom input columns are the channels, normalised by
   // their range over the sample; the scalar weighs only the channels given.

@@ -29,6 +29,15 @@ check = CHECKS.check
 mvis = CHECKS.run
 
 
+def present(f, path):
+    """A stage's group is reachable: the store links /mvis/tetra, /mvis/surface and /mvis/defects to its stage
+    files (STORE.d/), and a link dangles until its stage has run."""
+    try:
+        return f.get(path) is not None
+    except KeyError:
+        return False
+
+
 def store_mesh(path):
     with h5py.File(path, "r") as f:
         return {
@@ -42,7 +51,7 @@ def store_mesh(path):
             "names": [s.decode() if isinstance(s, bytes) else s for s in f["/mvis/species/name"][()]],
             "defects": {"defect_" + k: f[f"/mvis/defects/{k}"][()] for k in
                         ("site", "positional", "vacancy", "extra", "positional_norm", "vacancy_norm", "extra_norm",
-                         "scalar")} if "/mvis/defects" in f else {},
+                         "scalar")} if present(f, "/mvis/defects") else {},
         }
 
 

@@ -147,8 +147,11 @@ TEST(Import, SameBytesForThreadsAndMemory) {
   for (int threads : {1, 2}) {
     for (uint64_t mem : {uint64_t{32} << 20, uint64_t{2} << 30}) {
       tbb::global_control c(tbb::global_control::max_allowed_parallelism, threads);
-      const std::string out = d.file(fmt::format("s{}.h5", run++));
+      // one name: the store names its stage files (STORE.d/) in its links
+      const std::string out = d.file("s.h5");
+      ++run;
       ImportOptions o = opts(d.file("in.dump"), out, 1000, mem);
+      o.force = true;
       import_atoms(o);
       const std::string bytes = test::read_file(out);
       if (ref.empty()) ref = bytes;
@@ -161,9 +164,13 @@ TEST(Import, SpillRoundsGiveTheSameStoreAsInMemory) {
   // 32M budget with tiny bricks forces the on-disk spill and many rounds.
   TempDir d;
   test::write_file(d.file("in.dump"), make_dump(200000, 9));
+  // one name: the store names its stage files (STORE.d/) in its links
   import_atoms(opts(d.file("in.dump"), d.file("a.h5"), 5000, 32u << 20));
-  import_atoms(opts(d.file("in.dump"), d.file("b.h5"), 5000, 4ull << 30));
-  EXPECT_TRUE(test::read_file(d.file("a.h5")) == test::read_file(d.file("b.h5")));
+  const std::string spilled = test::read_file(d.file("a.h5"));
+  ImportOptions o = opts(d.file("in.dump"), d.file("a.h5"), 5000, 4ull << 30);
+  o.force = true;
+  import_atoms(o);
+  EXPECT_TRUE(spilled == test::read_file(d.file("a.h5")));
   // the spill is gone
   for (const auto& e : std::filesystem::directory_iterator(d.path()))
     EXPECT_EQ(e.path().string().find("spill"), std::string::npos) << e.path();

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <functional>
 #include <map>
@@ -270,6 +271,9 @@ TEST(Tetra, SameBytesForOneAndTwoThreads) {
   prep(d, "a", "", "--threads 1");
   prep(d, "b", "", "--threads 2");
   EXPECT_EQ(test::read_file(d.file("a.h5")), test::read_file(d.file("b.h5")));
+  // the mesh is in the stage file
+  EXPECT_EQ(test::read_file(d.file("a.h5.d/mesh.h5")), test::read_file(d.file("b.h5.d/mesh.h5")));
+  EXPECT_GT(test::read_file(d.file("a.h5.d/mesh.h5")).size(), 20000u);
   // a rerun is a no-op
   EXPECT_NE(run_mvis(fmt::format("prep {}", d.file("a.h5"))).out.find("already done"), std::string::npos);
 }
@@ -347,6 +351,38 @@ TEST(Tetra, ResumesAfterKill9) {
   EXPECT_EQ(tets_by_id(a), tets_by_id(b));
   EXPECT_EQ(tris_by_id(a), tris_by_id(b));
   EXPECT_FALSE(std::filesystem::exists(work));
+}
+
+TEST(Tetra, TwoBadBricksGiveTheSameErrorEveryRun) {
+  // coincident atoms planted at two far corners of a jittered lattice: two
+  // bricks fail; the error is the lower brick's, whatever the threads
+  TempDir d;
+  int n = 0;
+  std::string rows;
+  for (int x = 0; x < 16; ++x)
+    for (int y = 0; y < 16; ++y)
+      for (int z = 0; z < 16; ++z) {
+        const double j = 0.05 * std::sin(1.3 * x + 2.1 * y + 0.7 * z);
+        rows += fmt::format("Cu {} {} {}\n", 2.0 * x + j, 2.0 * y - j, 2.0 * z + 0.5 * j);
+        ++n;
+      }
+  for (int c : {0, 15}) {  // the atoms at lattice corners (c, c, c) again
+    const double j = 0.05 * std::sin(1.3 * c + 2.1 * c + 0.7 * c);
+    rows += fmt::format("Cu {} {} {}\n", 2.0 * c + j, 2.0 * c - j, 2.0 * c + 0.5 * j);
+  }
+  n += 2;
+  test::write_file(d.file("dup.xyz"), fmt::format("{}\nProperties=species:S:1:pos:R:3\n{}", n, rows));
+  auto r = run_mvis(fmt::format("import {} -o {} --brick-atoms 300", d.file("dup.xyz"), d.file("dup.h5")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  ASSERT_GT(Store::open(d.file("dup.h5"))->bricks().size(), 8u);
+  std::set<std::string> errors;
+  for (const char* threads : {"1", "2", "2", "2"}) {
+    r = run_mvis(fmt::format("--threads {} prep {} --alpha 3", threads, d.file("dup.h5")));
+    EXPECT_EQ(r.code, 2) << r.err;
+    errors.insert(r.err);
+  }
+  ASSERT_EQ(errors.size(), 1u) << *errors.begin() << " / " << *errors.rbegin();
+  EXPECT_NE(errors.begin()->find("coincident atoms (ids"), std::string::npos) << *errors.begin();
 }
 
 TEST(Tetra, DegenerateInputIsAClearError) {

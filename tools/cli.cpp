@@ -264,13 +264,13 @@ InfoData info_store(const std::string& path) {
   d.units = m.units;
   d.params = m.params_json;
   MeshInfo mi;
-  if (read_mesh_info(path, mi)) d.mesh = mi;
+  if (read_mesh_info(*store, mi)) d.mesh = mi;
   DefectInfo di;
-  if (read_defect_info(path, di)) {
+  if (read_defect_info(*store, di)) {
     d.defects = di;
     for (const char* c : {"positional", "vacancy", "extra", "scalar"}) {
       std::array<uint64_t, 11> h{};
-      visit_defect_channel(path, std::string(c) + (std::string(c) == "scalar" ? "" : "_norm"),
+      visit_defect_channel(*store, std::string(c) + (std::string(c) == "scalar" ? "" : "_norm"),
                            [&](const float* v, size_t n) { histogram01(v, n, h); });
       d.defect_hist.push_back({c, h});
     }
@@ -736,7 +736,7 @@ int run_cli(int argc, char** argv) {
     if (!g.quiet) {
       if (exp_to == "vtu" || exp_to == "xdmf") {
         MeshInfo mi;
-        read_mesh_info(exp_store, mi);
+        read_mesh_info(*store, mi);
         fmt::print("exported {} atoms, {} tets and {} surface triangles to {} ({}{})\n", store->meta().atoms, mi.tets,
                    mi.triangles, exp_out, exp_to, exp_to == "xdmf" ? ", data in " + xdmf_heavy_path(exp_out) : "");
       } else {

@@ -10,14 +10,16 @@
 #include "io/error.h"
 #include "io/json.h"
 #include "io/png.h"
+#include "io/store.h"
 #include "render/plot.h"
 
 namespace mvis {
 
 std::vector<ChannelStats> defect_stats(const std::string& path, int bins) {
   if (bins < 1 || bins > 100000) throw UsageError(fmt::format("--bins {}: must be 1..100000", bins));
+  auto store = Store::open(path);
   DefectInfo info;
-  if (!read_defect_info(path, info))
+  if (!read_defect_info(*store, info))
     throw InputError(fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", path, path));
   struct Def {
     const char* name;
@@ -37,7 +39,7 @@ std::vector<ChannelStats> defect_stats(const std::string& path, int bins) {
     s.label = d.label;
     double lo = std::numeric_limits<double>::infinity(), hi = -lo, sum = 0;
     bool whole = true;
-    visit_defect_channel(path, d.name, [&](const float* v, size_t n) {
+    visit_defect_channel(*store, d.name, [&](const float* v, size_t n) {
       for (size_t i = 0; i < n; ++i) {
         const double x = v[i];
         lo = std::min(lo, x);
@@ -65,7 +67,7 @@ std::vector<ChannelStats> defect_stats(const std::string& path, int bins) {
       s.counts.assign(size_t(bins), 0);
     }
     const double scale = double(s.counts.size()) / (s.hi - s.lo);
-    visit_defect_channel(path, d.name, [&](const float* v, size_t n) {
+    visit_defect_channel(*store, d.name, [&](const float* v, size_t n) {
       for (size_t i = 0; i < n; ++i) {
         const auto b = std::clamp<int64_t>(int64_t(std::floor((v[i] - s.lo) * scale)), 0, int64_t(s.counts.size()) - 1);
         ++s.counts[size_t(b)];
