@@ -17,6 +17,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "stream/brick_cache.h"
+#include "stream/brick_pipeline.h"
 #include "stream/cell_grid.h"
 
 namespace mvis {
@@ -439,7 +440,7 @@ std::vector<std::string> work_files(const std::string& store, size_t bricks) {
 /// made with the settings in `want`: a rerun is a no-op.
 bool already_done(const Store& store, const DefectInfo& want, DefectReport& rep) {
   DefectInfo have;
-  if (!read_defect_info(store.path(), have) || store.stages()["defects"] != StageStatus::Done) return false;
+  if (!read_defect_info(store, have) || store.stages()["defects"] != StageStatus::Done) return false;
   if (have.lnr != want.lnr || have.tolerance != want.tolerance || have.crystal != want.crystal ||
       have.mult_positional != want.mult_positional || have.mult_extra != want.mult_extra ||
       have.mult_vacancy != want.mult_vacancy)
@@ -491,27 +492,32 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
   if (already_done(store, info, rep)) return rep;
   const std::vector<std::string> files = work_files(opt.store, bricks.size());
   Stopwatch clock;
-  Progress prog("prep: defects from columns", bricks.size(), "bricks");
-  AtomBatch b;
-  for (size_t k = 0; k < bricks.size(); ++k) {
-    store.read_brick(k, b, true);
+  struct Job {
+    size_t k = 0;
+    AtomBatch atoms;
     BrickDefects d;
-    const size_t n = b.size();
-    d.site.assign(n, -1);
-    d.neighbours.assign(n, 0);
-    auto take = [&](size_t c) {
-      std::vector<float> v(n, 0.f);
-      if (c < col.size())
-        for (size_t i = 0; i < n; ++i) v[i] = static_cast<float>(b.scalars[col[c]][i]);
-      return v;
-    };
-    d.positional = take(0);
-    d.extra = take(1);
-    d.vacancy = take(2);
-    write_brick_defects(files[k], params, d);
-    prog.update(k + 1);
-  }
-  prog.finish();
+  };
+  run_bricks<Job>(
+      bricks.size(), {"prep: defects from columns", 0},
+      [&](size_t k, Job& j) {
+        j.k = k;
+        store.read_brick(k, j.atoms, true);
+      },
+      [&](Job& j) {
+        const size_t n = j.atoms.size();
+        j.d.site.assign(n, -1);
+        j.d.neighbours.assign(n, 0);
+        auto take = [&](size_t c) {
+          std::vector<float> v(n, 0.f);
+          if (c < col.size())
+            for (size_t i = 0; i < n; ++i) v[i] = static_cast<float>(j.atoms.scalars[col[c]][i]);
+          return v;
+        };
+        j.d.positional = take(0);
+        j.d.extra = take(1);
+        j.d.vacancy = take(2);
+      },
+      [&](Job& j) { write_brick_defects(files[j.k], params, j.d); });
   rep.bricks_s = clock.lap();
   commit_defects(store, files, params, info);
   rep.merge_s = clock.lap();
@@ -652,33 +658,35 @@ DefectReport run_defects(const DefectOptions& opt) {
 
   rep.setup_s = total_clock.seconds();
   Stopwatch clock;
-  Progress prog("prep: defects", bricks.size(), "bricks");
-  std::atomic<size_t> done{0}, reused{0};
-  std::mutex err_mu;
-  std::exception_ptr first_error;
-  size_t first_error_brick = std::numeric_limits<size_t>::max();
-  tbb::parallel_for(size_t(0), bricks.size(), size_t(1), [&](size_t b) {
-    try {
-      BrickDefects d;
-      if (read_brick_defects(files[b], params, d)) {
-        ++reused;
-      } else {
-        d = quantify_brick(*store, cache, b, fs, p);
-        write_brick_defects(files[b], params, d);
-      }
-      prog.update(++done);
-    } catch (...) {
-      std::lock_guard<std::mutex> l(err_mu);
-      if (b < first_error_brick) {
-        first_error_brick = b;
-        first_error = std::current_exception();
-      }
-    }
-  });
-  if (first_error) std::rethrow_exception(first_error);
-  prog.finish();
+  std::atomic<size_t> reused{0};
+  timing_mark("prep.defects.start");
+  struct Job {
+    size_t b = 0;
+    bool reused = false;
+    BrickDefects d;
+  };
+  // A brick in flight holds its values and the neighbour grid of its atoms
+  // and halo (the atoms themselves are in the cache): about 300 bytes per
+  // owned atom.
+  uint64_t per_brick = 1;
+  for (const auto& bi : bricks) per_brick = std::max<uint64_t>(per_brick, bi.count * 300);
+  run_bricks<Job>(
+      bricks.size(), {"prep: defects", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
+      [&](size_t b, Job& j) {
+        j.b = b;
+        j.reused = read_brick_defects(files[b], params, j.d);
+        if (j.reused) ++reused;
+      },
+      [&](Job& j) {
+        if (!j.reused) j.d = quantify_brick(*store, cache, j.b, fs, p);
+      },
+      [&](Job& j) {
+        if (!j.reused) write_brick_defects(files[j.b], params, j.d);
+      });
   rep.bricks_s = clock.lap();
+  timing_mark("prep.defects.bricks");
   commit_defects(*store, files, params, rep.info);
+  timing_mark("prep.defects.merge");
   rep.merge_s = clock.lap();
   rep.total_s = total_clock.seconds();
   rep.reused = reused;

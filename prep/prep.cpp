@@ -1,7 +1,6 @@
 #include "prep/prep.h"
 
 #include <fmt/format.h>
-#include <tbb/flow_graph.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
@@ -19,6 +18,7 @@
 #include "prep/certify.h"
 #include "prep/delaunay.h"
 #include "stream/brick_cache.h"
+#include "stream/brick_pipeline.h"
 
 namespace mvis {
 
@@ -116,7 +116,7 @@ PrepReport run_prep(const PrepOptions& opt) {
   // sample triangulations, which cost a second on a large lattice).
   {
     MeshInfo have;
-    if (read_mesh_info(opt.store, have)) {
+    if (read_mesh_info(*store, have)) {
       auto st = store->stages();
       double given = 0;
       const bool same =
@@ -195,30 +195,12 @@ PrepReport run_prep(const PrepOptions& opt) {
     }
     per_brick = std::max(per_brick, static_cast<uint64_t>(static_cast<double>(b.count) * grow * kBytesPerPoint));
   }
-  const int threads = tbb::this_task_arena::max_concurrency();
-  const size_t in_flight = static_cast<size_t>(std::clamp<uint64_t>(
-      opt.mem_bytes * 3 / 4 / per_brick, 1, static_cast<uint64_t>(threads)));
+  const size_t in_flight = bricks_in_flight(opt.mem_bytes * 3 / 4, per_brick);
   BrickCache cache(*store, opt.mem_bytes / 4);
-  std::atomic<size_t> done{0}, reused{0}, widened{0};
+  std::atomic<size_t> reused{0}, widened{0};
   std::atomic<uint64_t> dropped{0};
-  // per-step seconds summed over the brick tasks (serial steps add under
-  // their node's serialisation; triangulate adds under this mutex)
-  std::mutex time_mu;
-  double load_cpu = 0, delaunay_cpu = 0, cells_cpu = 0, write_cpu = 0;
-  // The error of the lowest brick is the one reported, whatever the
-  // thread count; no exception leaves the graph.
-  std::mutex err_mu;
-  std::exception_ptr first_error;
-  size_t first_error_brick = std::numeric_limits<size_t>::max();
-  std::atomic<bool> failed{false};
-  auto fail = [&](size_t b) {
-    failed = true;
-    std::lock_guard<std::mutex> l(err_mu);
-    if (b < first_error_brick) {
-      first_error_brick = b;
-      first_error = std::current_exception();
-    }
-  };
+  std::mutex time_mu;  // triangulate_local's own step times, summed
+  double delaunay_cpu = 0, cells_cpu = 0;
   std::vector<std::string> files(bricks.size());
   for (size_t b = 0; b < bricks.size(); ++b) files[b] = brick_file(dir, b);
   // Without alpha, hull faces are certified against the extreme points of
@@ -237,20 +219,17 @@ PrepReport run_prep(const PrepOptions& opt) {
     hull = extreme_points(all);
   }
 
-  // The per-brick pipeline, a TBB flow graph: bricks enter in order through
-  // a limiter that holds at most `in_flight` of them between load and write
-  // (the memory bound); load reads the brick and its halo (HDF5 is serial
-  // anyway); triangulate runs CGAL, certifies and extracts the surface in
-  // one pass over the cells (widening the halo where certification
-  // fails), up to in_flight bricks at once; write stores the brick's result
-  // so a killed run resumes after it, and releases its slot.
+  // Per brick (stream/brick_pipeline.h): load reads the brick and its halo
+  // (or finds the brick's result from an earlier run); compute runs CGAL,
+  // certifies and extracts the surface in one pass over the cells
+  // (widening the halo where certification fails); write stores the
+  // brick's result so a killed run resumes after it.
   struct Job {
     size_t b = 0;
-    bool skip = false;  ///< reused from an earlier run, or failed
+    bool reused = false;  ///< from an earlier run
     LocalInput in;
     BrickMesh mesh;
   };
-  using JobPtr = std::shared_ptr<Job>;
   auto load_input = [&](Job& j, double h) {
     const size_t b = j.b;
     auto own = cache.get(b);
@@ -273,139 +252,97 @@ PrepReport run_prep(const PrepOptions& opt) {
     in.owned = own->size();
     in.halo = h;
   };
-  Progress prog("prep: tetra+surface", bricks.size(), "bricks");
-  namespace flow = tbb::flow;
-  flow::graph g;
-  size_t next = 0;
-  // After an error no new brick starts; the bricks before it (all already
-  // started, they enter in order) finish, so the lowest failing brick is
-  // the one reported.
-  flow::input_node<size_t> source(g, [&](tbb::flow_control& fc) -> size_t {
-    if (next >= bricks.size() || failed.load()) {
-      fc.stop();
-      return 0;
+  auto load = [&](size_t b, Job& j) {
+    j.b = b;
+    if (read_brick_mesh(files[b], params, j.mesh)) {
+      ++reused;
+      j.reused = true;
+      return;
     }
-    return next++;
-  });
-  flow::limiter_node<size_t> limit(g, in_flight);
-  flow::function_node<size_t, JobPtr> load(g, flow::serial, [&](size_t b) {
-    Stopwatch step;
-    auto j = std::make_shared<Job>();
-    j->b = b;
-    try {
-      if (read_brick_mesh(files[b], params, j->mesh)) {
-        ++reused;
-        j->skip = true;
-        return j;
+    j.in.lo = bricks[b].lo;
+    j.in.hi = bricks[b].hi;
+    j.in.all_lo = meta.bounds_lo;
+    j.in.all_hi = meta.bounds_hi;
+    j.in.alpha = alpha;
+    j.in.merge_duplicates = opt.merge_duplicates;
+    j.in.hull = &hull;
+    load_input(j, halo0);
+  };
+  auto compute = [&](Job& j) {
+    if (j.reused) return;
+    const size_t b = j.b;
+    LocalInput& in = j.in;
+    for (int attempt = 0;; ++attempt) {
+      const double h = in.halo;
+      LocalResult r = triangulate_local(in);
+      {
+        std::lock_guard<std::mutex> l(time_mu);
+        delaunay_cpu += r.delaunay_s;
+        cells_cpu += r.cells_s;
       }
-      j->in.lo = bricks[b].lo;
-      j->in.hi = bricks[b].hi;
-      j->in.all_lo = meta.bounds_lo;
-      j->in.all_hi = meta.bounds_hi;
-      j->in.alpha = alpha;
-      j->in.merge_duplicates = opt.merge_duplicates;
-      j->in.hull = &hull;
-      load_input(*j, halo0);
-    } catch (...) {
-      fail(b);
-      j->skip = true;
-    }
-    load_cpu += step.seconds();
-    return j;
-  });
-  flow::function_node<JobPtr, JobPtr> triangulate(g, in_flight, [&](JobPtr j) {
-    if (j->skip) return j;
-    const size_t b = j->b;
-    try {
-      LocalInput& in = j->in;
-      for (int attempt = 0;; ++attempt) {
-        const double h = in.halo;
-        LocalResult r = triangulate_local(in);
-        {
-          std::lock_guard<std::mutex> l(time_mu);
-          delaunay_cpu += r.delaunay_s;
-          cells_cpu += r.cells_s;
-        }
-        if (!r.duplicates.empty() && !opt.merge_duplicates) {
-          std::string ids;
-          for (size_t k = 0; k < std::min<size_t>(r.duplicates.size(), 5); ++k)
-            ids += fmt::format("{}{} = {}", k ? ", " : "", r.duplicates[k].first, r.duplicates[k].second);
-          throw InputError(fmt::format("{}: {} coincident atoms (ids {}{}); pass --merge-duplicates to drop the "
-                                       "later ones",
-                                       opt.store, r.duplicates.size(), ids, r.duplicates.size() > 5 ? ", ..." : ""));
-        }
-        bool everything = true;  // the grown brick holds every atom
-        for (int k = 0; k < 3; ++k)
-          everything &= meta.bounds_lo[k] >= in.lo[k] - h && meta.bounds_hi[k] <= in.hi[k] + h;
-        if (r.dimension < 3 && everything)
-          throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
-                                       r.dimension == 2 ? "coplanar" : "collinear or coincident"));
-        if (r.dimension == 3 && r.uncertified == 0) {
-          j->mesh = std::move(r.mesh);
-          break;
-        }
-        if (std::isfinite(alpha) && r.dimension == 3) {
-          if (h >= halo_sure)
-            throw InternalError(fmt::format("brick {}: {} kept tets or surface faces fail the 4.5-alpha halo "
-                                            "certificate",
-                                            b, r.uncertified));
-          load_input(*j, halo_sure);
-          ++widened;
-          continue;
-        }
-        if (everything || attempt >= 12)
-          throw InputError(fmt::format("{}: brick {} cannot be certified ({} tets or hull faces fail with a "
-                                       "{:.4g} A halo)",
-                                       opt.store, b, r.uncertified, h));
-        // double it, or just enough to hold every atom (with a margin for
-        // the rounding of lo - h)
-        double h_all = 0;
-        for (int k = 0; k < 3; ++k)
-          h_all = std::max({h_all, in.lo[k] - meta.bounds_lo[k], meta.bounds_hi[k] - in.hi[k]});
-        load_input(*j, std::min(2 * h, h_all * (1 + 1e-9) + 1e-9 * diag));
+      if (!r.duplicates.empty() && !opt.merge_duplicates) {
+        std::string ids;
+        for (size_t k = 0; k < std::min<size_t>(r.duplicates.size(), 5); ++k)
+          ids += fmt::format("{}{} = {}", k ? ", " : "", r.duplicates[k].first, r.duplicates[k].second);
+        throw InputError(fmt::format("{}: {} coincident atoms (ids {}{}); pass --merge-duplicates to drop the "
+                                     "later ones",
+                                     opt.store, r.duplicates.size(), ids, r.duplicates.size() > 5 ? ", ..." : ""));
+      }
+      bool everything = true;  // the grown brick holds every atom
+      for (int k = 0; k < 3; ++k)
+        everything &= meta.bounds_lo[k] >= in.lo[k] - h && meta.bounds_hi[k] <= in.hi[k] + h;
+      if (r.dimension < 3 && everything)
+        throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
+                                     r.dimension == 2 ? "coplanar" : "collinear or coincident"));
+      if (r.dimension == 3 && r.uncertified == 0) {
+        j.mesh = std::move(r.mesh);
+        break;
+      }
+      if (std::isfinite(alpha) && r.dimension == 3) {
+        if (h >= halo_sure)
+          throw InternalError(fmt::format("brick {}: {} kept tets or surface faces fail the 4.5-alpha halo "
+                                          "certificate",
+                                          b, r.uncertified));
+        load_input(j, halo_sure);
         ++widened;
+        continue;
       }
-      j->in = LocalInput{};  // free the points before the write
-    } catch (...) {
-      fail(b);
-      j->skip = true;
+      if (everything || attempt >= 12)
+        throw InputError(fmt::format("{}: brick {} cannot be certified ({} tets or hull faces fail with a "
+                                     "{:.4g} A halo)",
+                                     opt.store, b, r.uncertified, h));
+      // double it, or just enough to hold every atom (with a margin for
+      // the rounding of lo - h)
+      double h_all = 0;
+      for (int k = 0; k < 3; ++k)
+        h_all = std::max({h_all, in.lo[k] - meta.bounds_lo[k], meta.bounds_hi[k] - in.hi[k]});
+      load_input(j, std::min(2 * h, h_all * (1 + 1e-9) + 1e-9 * diag));
+      ++widened;
     }
-    return j;
-  });
-  flow::function_node<JobPtr, flow::continue_msg> write(g, flow::serial, [&](JobPtr j) {
-    Stopwatch step;
-    try {
-      if (!j->skip) write_brick_mesh(files[j->b], params, j->mesh);
-      dropped += j->mesh.dropped;
-    } catch (...) {
-      fail(j->b);
-    }
-    write_cpu += step.seconds();
-    prog.update(++done);
-    return flow::continue_msg();
-  });
-  flow::make_edge(source, limit);
-  flow::make_edge(limit, load);
-  flow::make_edge(load, triangulate);
-  flow::make_edge(triangulate, write);
-  flow::make_edge(write, limit.decrementer());
+    j.in = LocalInput{};  // free the points before the write
+  };
+  auto write = [&](Job& j) {
+    if (!j.reused) write_brick_mesh(files[j.b], params, j.mesh);
+    dropped += j.mesh.dropped;
+  };
   clock.lap();
-  source.activate();
-  g.wait_for_all();
-  if (first_error) std::rethrow_exception(first_error);
-  prog.finish();
+  timing_mark("prep.tetra.start");
+  const BrickPipelineTimes pt =
+      run_bricks<Job>(bricks.size(), {"prep: tetra+surface", in_flight}, load, compute, write);
   rep.times.bricks = clock.lap();
-  rep.times.load_cpu = load_cpu;
+  timing_mark("prep.tetra.bricks");
+  rep.times.load_cpu = pt.load;
   rep.times.delaunay_cpu = delaunay_cpu;
   rep.times.cells_cpu = cells_cpu;
-  rep.times.write_cpu = write_cpu;
+  rep.times.write_cpu = pt.write;
   MeshInfo info;
   info.alpha = alpha;
   info.alpha_rule = rule;
   info.halo = halo0;
   info.dropped = dropped;
   commit_mesh(*store, files, params, info);
-  read_mesh_info(opt.store, rep.mesh);
+  timing_mark("prep.tetra.merge");
+  read_mesh_info(*store, rep.mesh);
   rep.reused = reused;
   rep.widened = widened;
   if (!opt.keep_work) std::filesystem::remove_all(dir, ec);

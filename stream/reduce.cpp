@@ -14,6 +14,7 @@
 #include <mutex>
 
 #include "io/error.h"
+#include "stream/brick_pipeline.h"
 #include "io/progress.h"
 #include "stream/brick_cache.h"
 #include "stream/cell_grid.h"
@@ -105,15 +106,14 @@ ReduceReport reduce_store(const Store& in, const std::string& out_path, bool for
   // keeps only counts), then the kept atoms again when writing. Bricks are
   // recomputed rather than held, so memory stays bounded.
   std::vector<uint64_t> kept(nb, 0);
-  {
-    Progress prog("reduce: selecting", nb, "bricks");
-    std::atomic<size_t> done{0};
-    tbb::parallel_for(size_t(0), nb, [&](size_t b) {
-      kept[b] = reduce_brick(in, cache, b, opt).atoms.size();
-      prog.update(++done);
-    });
-    prog.finish();
-  }
+  struct Job {
+    size_t b = 0;
+    Kept k;
+  };
+  auto select = [&](size_t b, Job& j) { j.b = b; };
+  auto compute = [&](Job& j) { j.k = reduce_brick(in, cache, j.b, opt); };
+  run_bricks<Job>(nb, {"reduce: selecting", 0}, select, compute,
+                  [&](Job& j) { kept[j.b] = j.k.atoms.size(); });
   uint64_t total = 0;
   for (size_t b = 0; b < nb; ++b) {
     out_bricks[b] = bricks[b];
@@ -128,62 +128,24 @@ ReduceReport reduce_store(const Store& in, const std::string& out_path, bool for
   meta.params_json = fmt::format("{{\"reduced_from\": {}, \"reduce_distance\": {}, \"reduce_fraction\": {}}}",
                                  in.meta().params_json, opt.distance, opt.fraction);
   StoreWriter w(out_path, force, meta, nb);
-  size_t next = 0;
-  std::exception_ptr write_error;
-  std::atomic<bool> failed{false};
-  std::mutex error_mu;
-  Progress prog("reduce: writing", nb, "bricks");
-  tbb::parallel_pipeline(
-      static_cast<size_t>(std::max(2, tbb::this_task_arena::max_concurrency() + 1)),
-      tbb::make_filter<void, size_t>(tbb::filter_mode::serial_in_order,
-                                     [&](tbb::flow_control& fc) -> size_t {
-                                       if (next >= nb || failed) {
-                                         fc.stop();
-                                         return 0;
-                                       }
-                                       return next++;
-                                     }) &
-          tbb::make_filter<size_t, std::shared_ptr<Kept>>(
-              tbb::filter_mode::parallel,
-              [&](size_t b) {
-                try {
-                  return std::make_shared<Kept>(reduce_brick(in, cache, b, opt));
-                } catch (...) {
-                  std::lock_guard<std::mutex> lock(error_mu);
-                  if (!write_error) write_error = std::current_exception();
-                  failed = true;
-                  return std::shared_ptr<Kept>();
-                }
-              }) &
-          tbb::make_filter<std::shared_ptr<Kept>, void>(tbb::filter_mode::serial_in_order,
-                                                        [&](const std::shared_ptr<Kept>& k) {
-                                                          // keep the first failure; TBB would leak bricks in flight
-                                                          if (failed || !k) return;
-                                                          try {
-                                                          MVIS_CHECK(k->atoms.size() == kept[k->brick]);
-                                                          BrickInfo& ob = out_bricks[k->brick];
-                                                          ob.atom_lo = {INFINITY, INFINITY, INFINITY};
-                                                          ob.atom_hi = {-INFINITY, -INFINITY, -INFINITY};
-                                                          for (size_t i = 0; i < k->atoms.size(); ++i)
-                                                            for (int a = 0; a < 3; ++a) {
-                                                              ob.atom_lo[a] = std::min(ob.atom_lo[a], k->atoms.position[3 * i + a]);
-                                                              ob.atom_hi[a] = std::max(ob.atom_hi[a], k->atoms.position[3 * i + a]);
-                                                            }
-                                                          w.append_atoms(k->atoms, 0, k->atoms.size());
-                                                          prog.update(k->brick + 1);
-                                                          rep.boundary += k->boundary;
-                                                          rep.mixed += k->mixed;
-                                                          rep.sampled += k->sampled;
-                                                                                                                  } catch (...) {
-                                                            std::lock_guard<std::mutex> lock(error_mu);
-                                                            if (!write_error) write_error = std::current_exception();
-                                                            failed = true;
-                                                          }
-                                                        }));
-  if (write_error) std::rethrow_exception(write_error);
+  run_bricks<Job>(nb, {"reduce: writing", 0}, select, compute, [&](Job& j) {
+    const Kept& k = j.k;
+    MVIS_CHECK(k.atoms.size() == kept[k.brick]);
+    BrickInfo& ob = out_bricks[k.brick];
+    ob.atom_lo = {INFINITY, INFINITY, INFINITY};
+    ob.atom_hi = {-INFINITY, -INFINITY, -INFINITY};
+    for (size_t i = 0; i < k.atoms.size(); ++i)
+      for (int a = 0; a < 3; ++a) {
+        ob.atom_lo[a] = std::min(ob.atom_lo[a], k.atoms.position[3 * i + a]);
+        ob.atom_hi[a] = std::max(ob.atom_hi[a], k.atoms.position[3 * i + a]);
+      }
+    w.append_atoms(k.atoms, 0, k.atoms.size());
+    rep.boundary += k.boundary;
+    rep.mixed += k.mixed;
+    rep.sampled += k.sampled;
+  });
   w.set_bricks(out_bricks);
   w.commit();
-  prog.finish();
   rep.kept = total;
   return rep;
 }

@@ -1,13 +1,18 @@
 #include <gtest/gtest.h>
 #include <tbb/parallel_for.h>
 
+#include <tbb/global_control.h>
+
+#include <chrono>
 #include <random>
+#include <thread>
 #include <set>
 
 #include "io/error.h"
 
 #include "partition/import.h"
 #include "stream/brick_cache.h"
+#include "stream/brick_pipeline.h"
 #include "stream/reduce.h"
 #include "test_util.h"
 
@@ -101,6 +106,84 @@ TEST_F(StreamTest, ConcurrentReadsAgreeWithSerial) {
     else EXPECT_EQ(s, serial[t % nb]);
   });
   EXPECT_EQ(parallel, serial);
+}
+
+/// run_bricks over `n` bricks where the bricks in `bad` throw (in the step
+/// `where`: 0 load, 1 compute, 2 write) after a random delay; the message of
+/// the exception that comes out.
+std::string pipeline_error(size_t n, const std::set<size_t>& bad, int where, unsigned seed, size_t in_flight,
+                           std::vector<size_t>* written = nullptr) {
+  struct Job {
+    size_t b = 0;
+  };
+  std::mt19937 rng(seed);
+  std::vector<int> delay_us(n);
+  for (auto& d : delay_us) d = static_cast<int>(rng() % 3000);
+  auto step = [&](size_t b, int here) {
+    std::this_thread::sleep_for(std::chrono::microseconds(delay_us[b] / (here + 1)));
+    if (here == where && bad.count(b)) throw InputError(fmt::format("brick {} is bad", b));
+  };
+  try {
+    run_bricks<Job>(
+        n, {"", in_flight},
+        [&](size_t b, Job& j) {
+          j.b = b;
+          step(b, 0);
+        },
+        [&](Job& j) { step(j.b, 1); },
+        [&](Job& j) {
+          step(j.b, 2);
+          if (written) written->push_back(j.b);
+        });
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(BrickPipeline, TheLowestFailingBrickIsReportedEveryTime) {
+  for (int threads : {1, 2, 4}) {
+    tbb::global_control c(tbb::global_control::max_allowed_parallelism, threads);
+    for (int where = 0; where < 3; ++where)
+      for (unsigned seed = 0; seed < 8; ++seed)
+        EXPECT_EQ(pipeline_error(40, {23, 9}, where, seed, 4), "brick 9 is bad")
+            << "threads " << threads << " step " << where << " seed " << seed;
+  }
+}
+
+TEST(BrickPipeline, WritesInBrickOrderAndStopsAfterAFailure) {
+  tbb::global_control c(tbb::global_control::max_allowed_parallelism, 2);
+  std::vector<size_t> written;
+  EXPECT_EQ(pipeline_error(30, {}, 1, 3, 3, &written), "");
+  std::vector<size_t> all(30);
+  for (size_t i = 0; i < all.size(); ++i) all[i] = i;
+  EXPECT_EQ(written, all);
+  // every brick before the failing one is written (a rerun resumes after
+  // them); none after it
+  written.clear();
+  EXPECT_EQ(pipeline_error(30, {12}, 1, 5, 3, &written), "brick 12 is bad");
+  all.resize(12);
+  EXPECT_EQ(written, all);
+}
+
+TEST(BrickPipeline, InFlightBricksStayWithinTheBound) {
+  tbb::global_control c(tbb::global_control::max_allowed_parallelism, 4);
+  struct Job {
+    size_t b = 0;
+  };
+  std::atomic<int> live{0}, peak{0};
+  run_bricks<Job>(
+      64, {"", 2},
+      [&](size_t b, Job& j) {
+        j.b = b;
+        peak = std::max(peak.load(), ++live);
+      },
+      [&](Job&) { std::this_thread::sleep_for(std::chrono::microseconds(300)); },
+      [&](Job&) { --live; });
+  EXPECT_LE(peak.load(), 2);
+  EXPECT_GE(peak.load(), 1);
+  EXPECT_EQ(bricks_in_flight(100, 30), std::min<size_t>(3, static_cast<size_t>(tbb::this_task_arena::max_concurrency())));
+  EXPECT_EQ(bricks_in_flight(10, 30), 1u);
 }
 
 TEST(Reduce, KeepsExactlyWhatThePaperKeeps) {
