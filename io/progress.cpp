@@ -104,8 +104,19 @@ void timing_mark(const char* label) {
       if (std::sscanf(line, "VmHWM: %ld", &hwm) == 1) break;
     std::fclose(f);
   }
-  fmt::print(stderr, "timing: {} {:.3f} s, peak RSS {} MiB\n", label,
-             std::chrono::duration<double>(now - last).count(), hwm / 1024);
+  // Bytes passed to write() and read() so far (/proc/self/io): what each
+  // stage moves through the kernel.
+  unsigned long long wchar = 0, rchar = 0;
+  if (FILE* f = std::fopen("/proc/self/io", "r")) {
+    char line[256];
+    while (std::fgets(line, sizeof line, f)) {
+      std::sscanf(line, "wchar: %llu", &wchar);
+      std::sscanf(line, "rchar: %llu", &rchar);
+    }
+    std::fclose(f);
+  }
+  fmt::print(stderr, "timing: {} {:.3f} s, peak RSS {} MiB, written {} B, read {} B\n", label,
+             std::chrono::duration<double>(now - last).count(), hwm / 1024, wchar, rchar);
   last = now;
 }
 
