@@ -1,10 +1,35 @@
-add_library(mvis_io
-  apt.cpp atoms.cpp box.cpp cif.cpp column_text.cpp crystal.cpp defects.cpp exr.cpp export.cpp extxyz.cpp h5.cpp h5md.cpp json.cpp lammps_data.cpp
-  lammps_dump.cpp mesh.cpp mesh_export.cpp stage.cpp native.cpp png.cpp poscar.cpp scene.cpp progress.cpp reader.cpp species.cpp store.cpp temp_files.cpp text_reader.cpp text_writer.cpp)
+# io/ is three libraries, each with what it needs and no more:
+#   mvis::core     the data model (vectors, box, atoms, species, crystal spec),
+#                  errors, progress, JSON, temporary-file cleanup: fmt only;
+#   mvis::store    the HDF5 brick store, its stage files (transactions), the
+#                  mesh and defect views: HDF5, libdeflate, zlib, TBB;
+#   mvis::formats  every reader and writer of outside formats (LAMMPS, extxyz,
+#                  POSCAR, CIF, H5MD, APT, native text, VTU/XDMF, PNG, EXR,
+#                  crystal TOML) and the store exports.
+add_library(mvis_core atoms.cpp box.cpp crystal.cpp json.cpp progress.cpp species.cpp temp_files.cpp)
+add_library(mvis::core ALIAS mvis_core)
+target_include_directories(mvis_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(mvis_core PUBLIC fmt::fmt PRIVATE mvis::warnings mvis::sanitize)
+
+add_library(mvis_store defects.cpp h5.cpp mesh.cpp stage.cpp store.cpp)
+add_library(mvis::store ALIAS mvis_store)
+target_compile_definitions(mvis_store PRIVATE MVIS_VERSION="${PROJECT_VERSION}")
+target_link_libraries(mvis_store
+  PUBLIC mvis::core
+  # h5.h (the HDF5 layer the formats share) carries HDF5's include path
+  PUBLIC mvis_hdf5
+  PRIVATE TBB::tbb ZLIB::ZLIB PkgConfig::LIBDEFLATE mvis::warnings mvis::sanitize)
+
+add_library(mvis_formats
+  apt.cpp cif.cpp column_text.cpp crystal_io.cpp export.cpp exr.cpp extxyz.cpp h5md.cpp lammps_data.cpp
+  lammps_dump.cpp mesh_export.cpp native.cpp png.cpp poscar.cpp reader.cpp text_reader.cpp text_writer.cpp)
+add_library(mvis::formats ALIAS mvis_formats)
+target_compile_definitions(mvis_formats PRIVATE MVIS_VERSION="${PROJECT_VERSION}")
+target_link_libraries(mvis_formats
+  PUBLIC mvis::store
+  PRIVATE TBB::tbb ZLIB::ZLIB PNG::PNG OpenEXR::OpenEXR PkgConfig::TOMLPP mvis::warnings mvis::sanitize)
+
+# Everything io/ offers, for the tools and tests that use all of it.
+add_library(mvis_io INTERFACE)
 add_library(mvis::io ALIAS mvis_io)
-target_include_directories(mvis_io PUBLIC ${PROJECT_SOURCE_DIR})
-target_compile_definitions(mvis_io PRIVATE MVIS_VERSION="${PROJECT_VERSION}")
-target_link_libraries(mvis_io
-  PUBLIC fmt::fmt
-  PRIVATE mvis_hdf5 TBB::tbb ZLIB::ZLIB PNG::PNG OpenEXR::OpenEXR PkgConfig::LIBDEFLATE PkgConfig::TOMLPP
-          mvis::warnings mvis::sanitize)
+target_link_libraries(mvis_io INTERFACE mvis::formats)

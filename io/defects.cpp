@@ -30,34 +30,6 @@ bool get(FILE* f, T* p, size_t n) {
   return n == 0 || std::fread(p, sizeof(T), n, f) == n;
 }
 
-/// The normalised channels of one atom (README, "Defects").
-struct Normalised {
-  float positional, vacancy, extra, scalar;
-};
-Normalised normalise(const BrickDefects& d, size_t i, const DefectInfo& info) {
-  Normalised r{};
-  if (info.from_columns) {
-    auto range = [&](float v, int k) {
-      const double span = static_cast<double>(info.hi[k]) - info.lo[k];
-      return span > 0 ? static_cast<float>((v - info.lo[k]) / span) : 0.f;
-    };
-    r.positional = range(d.positional[i], 0);
-    r.extra = range(d.extra[i], 1);
-    r.vacancy = range(d.vacancy[i], 2);
-  } else {
-    const double n = std::max(1, d.neighbours[i]);
-    r.positional = static_cast<float>(std::min(1.0, d.positional[i] / info.tolerance));
-    r.vacancy = static_cast<float>(std::min(1.0, d.vacancy[i] / n));
-    r.extra = static_cast<float>(std::min(1.0, d.extra[i] / n));
-  }
-  const double w = (info.channels[0] ? info.mult_positional : 0) + (info.channels[1] ? info.mult_extra : 0) +
-                   (info.channels[2] ? info.mult_vacancy : 0);
-  r.scalar = static_cast<float>(
-      w > 0 ? (info.mult_positional * r.positional + info.mult_extra * r.extra + info.mult_vacancy * r.vacancy) / w
-            : 0.0);
-  return r;
-}
-
 }  // namespace
 
 void write_brick_defects(const std::string& path, const std::string& params, const BrickDefects& d) {
@@ -101,7 +73,7 @@ bool read_brick_defects(const std::string& path, const std::string& params, Bric
 }
 
 void commit_defects(const Store& store, const std::vector<std::string>& files, const std::string& params,
-                    DefectInfo& info) {
+                    DefectInfo& info, const DefectNormaliser& normalise) {
   info.flagged = 0;
   const auto& bricks = store.bricks();
   if (files.size() != bricks.size()) throw InternalError("commit_defects: one file per brick expected");
@@ -165,7 +137,7 @@ void commit_defects(const Store& store, const std::vector<std::string>& files, c
         c.resize(d.size());
         s.resize(d.size());
         for (size_t i = 0; i < d.size(); ++i) {
-          const Normalised r = normalise(d, i, info);
+          const NormalisedDefects r = normalise(d, i, info);
           a[i] = r.positional;
           b[i] = r.vacancy;
           c[i] = r.extra;

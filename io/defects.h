@@ -44,22 +44,28 @@ struct DefectInfo {
   std::array<float, 3> lo{0, 0, 0}, hi{0, 0, 0};  ///< positional, extra, vacancy
 };
 
-/// The per-atom channels and their normalised forms (rules in README):
-/// positional_norm = min(1, positional / tolerance), vacancy_norm =
-/// vacancy / neighbours, extra_norm = min(1, extra / neighbours) (with
-/// --defect-from: (v - min) / (max - min) over the sample), and scalar =
-/// the multiplier-weighted sum over the sum of the multipliers of the
-/// channels present.
+/// The per-atom channels and their normalised forms (rules in README and
+/// prep/defects.h, normalise_defects).
 struct Defects {
   BrickDefects raw;
   std::vector<float> positional_norm, vacancy_norm, extra_norm, scalar;
   DefectInfo info;
 };
 
-/// Merges the per-brick files (brick order) into defects.h5 and marks
-/// the stage done. @throws IoError.
+/// The normalised channels of one atom.
+struct NormalisedDefects {
+  float positional, vacancy, extra, scalar;
+};
+/// Atom i of a brick's raw channels, normalised (the rule is the defects
+/// stage's, in prep/).
+using DefectNormaliser = std::function<NormalisedDefects(const BrickDefects&, size_t i, const DefectInfo&)>;
+
+/// Merges the per-brick files (brick order) into defects.h5, with the
+/// normalised channels and the scalar from `normalise`, and marks the stage
+/// done. With `info.from_columns` it first sets info.lo/hi, each channel's
+/// range over the sample. @throws IoError.
 void commit_defects(const Store& store, const std::vector<std::string>& files, const std::string& params,
-                    DefectInfo& info);
+                    DefectInfo& info, const DefectNormaliser& normalise);
 /// Every atom's channels (tests, info, small samples). @throws InputError
 /// when the store has none (say which prep to run).
 Defects read_defects(const Store& store);

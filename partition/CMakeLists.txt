@@ -2,5 +2,5 @@ add_library(mvis_partition import.cpp layout.cpp)
 add_library(mvis::partition ALIAS mvis_partition)
 target_include_directories(mvis_partition PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mvis_partition
-  PUBLIC mvis::io
+  PUBLIC mvis::formats
   PRIVATE TBB::tbb mvis::warnings mvis::sanitize)

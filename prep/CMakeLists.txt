@@ -5,7 +5,7 @@ add_library(mvis_prep certify.cpp defects.cpp delaunay.cpp prep.cpp)
 add_library(mvis::prep ALIAS mvis_prep)
 target_include_directories(mvis_prep PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mvis_prep
-  PUBLIC mvis::stream
+  PUBLIC mvis::stream mvis::formats
   PRIVATE CGAL::CGAL TBB::tbb mvis::warnings mvis::sanitize)
 # oneTBB's flow graph casts its task objects down before their dynamic type
 # is set, which UBSan's vptr check reports (a false positive inside TBB's

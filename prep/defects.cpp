@@ -22,6 +22,30 @@
 
 namespace mvis {
 
+NormalisedDefects normalise_defects(const BrickDefects& d, size_t i, const DefectInfo& info) {
+  NormalisedDefects r{};
+  if (info.from_columns) {
+    auto range = [&](float v, int k) {
+      const double span = static_cast<double>(info.hi[k]) - info.lo[k];
+      return span > 0 ? static_cast<float>((v - info.lo[k]) / span) : 0.f;
+    };
+    r.positional = range(d.positional[i], 0);
+    r.extra = range(d.extra[i], 1);
+    r.vacancy = range(d.vacancy[i], 2);
+  } else {
+    const double n = std::max(1, d.neighbours[i]);
+    r.positional = static_cast<float>(std::min(1.0, d.positional[i] / info.tolerance));
+    r.vacancy = static_cast<float>(std::min(1.0, d.vacancy[i] / n));
+    r.extra = static_cast<float>(std::min(1.0, d.extra[i] / n));
+  }
+  const double w = (info.channels[0] ? info.mult_positional : 0) + (info.channels[1] ? info.mult_extra : 0) +
+                   (info.channels[2] ? info.mult_vacancy : 0);
+  r.scalar = static_cast<float>(
+      w > 0 ? (info.mult_positional * r.positional + info.mult_extra * r.extra + info.mult_vacancy * r.vacancy) / w
+            : 0.0);
+  return r;
+}
+
 namespace {
 
 /// Cells of the lattice that can hold a site within r of the origin cell:
@@ -519,7 +543,7 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
       },
       [&](Job& j) { write_brick_defects(files[j.k], params, j.d); });
   rep.bricks_s = clock.lap();
-  commit_defects(store, files, params, info);
+  commit_defects(store, files, params, info, normalise_defects);
   rep.merge_s = clock.lap();
   rep.flagged = info.flagged;
   drop_work(files, opt.keep_work);
@@ -685,7 +709,7 @@ DefectReport run_defects(const DefectOptions& opt) {
       });
   rep.bricks_s = clock.lap();
   timing_mark("prep.defects.bricks");
-  commit_defects(*store, files, params, rep.info);
+  commit_defects(*store, files, params, rep.info, normalise_defects);
   timing_mark("prep.defects.merge");
   rep.merge_s = clock.lap();
   rep.total_s = total_clock.seconds();

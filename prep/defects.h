@@ -85,6 +85,14 @@ OrientationFit fit_orientation(const FeatureSet& fs, const DefectParams& p, cons
                                const std::vector<std::vector<Vec3>>& offsets,
                                const std::vector<std::vector<int32_t>>& nb_species);
 
+/// The normalised channels of atom i (README, "Defects"):
+/// positional_norm = min(1, positional / tolerance), vacancy_norm =
+/// min(1, vacancy / neighbours), extra_norm = min(1, extra / neighbours)
+/// (with --defect-from: (v - min) / (max - min) over the sample, from
+/// info.lo/hi), and scalar = the multiplier-weighted sum over the sum of the
+/// multipliers of the channels present.
+NormalisedDefects normalise_defects(const BrickDefects& d, size_t i, const DefectInfo& info);
+
 struct DefectOptions {
   std::string store;
   std::string crystal;        ///< spec file; empty = the store's own (--crystal at import)

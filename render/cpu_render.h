@@ -19,7 +19,7 @@
 #include <functional>
 #include <string>
 
-#include "io/scene.h"
+#include "render/scene.h"
 #include "render/camera.h"
 
 namespace mvis {

@@ -22,7 +22,7 @@
 
 #include <cstdint>
 
-#include "io/scene.h"
+#include "render/scene.h"
 #include "render/cpu_render.h"
 
 namespace mvis {

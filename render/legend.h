@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "io/png.h"
-#include "io/scene.h"
+#include "render/scene.h"
 
 namespace mvis {
 

@@ -12,7 +12,7 @@
 #include <vector>
 
 #include "io/box.h"
-#include "io/scene.h"
+#include "render/scene.h"
 #include "stream/lru_cache.h"
 
 namespace mvis {

@@ -11,7 +11,7 @@
 #include "io/defects.h"
 #include "io/mesh.h"
 #include "io/png.h"
-#include "io/scene.h"
+#include "render/scene.h"
 #include "io/store.h"
 #include "render/camera.h"
 #include "render/cpu_render.h"

@@ -4,7 +4,7 @@
 #include <cmath>
 
 #include "io/error.h"
-#include "io/scene.h"
+#include "render/scene.h"
 #include "render/camera.h"
 #include "render/raster.h"
 

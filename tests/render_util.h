@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "io/png.h"
-#include "io/scene.h"
+#include "render/scene.h"
 #include "io/store.h"
 #include "render/cpu_render.h"
 #include "render/gl_render.h"

@@ -11,7 +11,7 @@
 #include "io/error.h"
 #include "io/exr.h"
 #include "io/png.h"
-#include "io/scene.h"
+#include "render/scene.h"
 #include "io/store.h"
 #include "render/cpu_render.h"
 #include "render/gl_render.h"

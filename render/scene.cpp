@@ -1,4 +1,4 @@
-#include "io/scene.h"
+#include "render/scene.h"
 
 #include <fmt/format.h>
 #include <fmt/ranges.h>
