@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "io/box.h"
+#include "stream/visibility.h"
 
 namespace mvis {
 
@@ -43,5 +44,8 @@ struct Camera {
   /// pixel (0,0)) and view depth (distance along forward) of a point.
   Vec3 project(const Vec3& p, int width, int height) const;
 };
+
+/// What the brick visibility order needs of a camera.
+inline ViewPoint view_point(const Camera& c) { return {c.eye, c.orthographic, c.forward()}; }
 
 }  // namespace mvis

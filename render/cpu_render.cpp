@@ -20,6 +20,7 @@
 #include "render/vertex_source.h"
 #include "render/transfer.h"
 #include "stream/lru_cache.h"
+#include "stream/visibility.h"
 
 namespace mvis {
 
@@ -412,7 +413,7 @@ Kept kept_interval(const std::vector<CutPlane>& cuts, const Vec3& o, const Vec3&
 struct BrickView {
   size_t brick;
   PixelBox box;
-  double depth;  ///< nearest view depth, for visibility order
+  double depth;  ///< nearest view depth
   uint64_t tets, tris;
 };
 
@@ -527,10 +528,14 @@ void Renderer::prepare() {
     throw InputError(fmt::format("{}: the sample is outside the view (camera {}); check camera.eye/target or the "
                                  "zoom",
                                  store_.path(), scene_.eye ? "as given" : scene_.view));
-  // visibility order: nearest first (the per-pixel sort makes the image
-  // independent of it; it keeps the vertex cache on the near bricks)
-  std::stable_sort(bricks_.begin(), bricks_.end(),
-                   [](const BrickView& a, const BrickView& b) { return a.depth < b.depth; });
+  // visibility order, nearest first (stream/visibility.h; the per-pixel
+  // sort makes the image independent of it; it keeps the vertex cache on
+  // the near bricks)
+  std::vector<size_t> rank(store_.bricks().size());
+  const auto order = visibility_order(store_.bricks(), view_point(cam_));
+  for (size_t i = 0; i < order.size(); ++i) rank[order[i]] = i;
+  std::sort(bricks_.begin(), bricks_.end(),
+            [&](const BrickView& a, const BrickView& b) { return rank[a.brick] < rank[b.brick]; });
 }
 
 LegendSpec Renderer::legend_spec() const {

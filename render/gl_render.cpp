@@ -1,3 +1,4 @@
+#include "stream/visibility.h"
 #include "render/gl_render.h"
 
 #define GL_GLEXT_PROTOTYPES
@@ -660,13 +661,9 @@ void GlRenderer::prepare() {
   for (int i = 0; i < 3; ++i)
     view_[size_t(4 * i + 3)] += view_[size_t(4 * i)] * centre_[0] + view_[size_t(4 * i + 1)] * centre_[1] +
                                 view_[size_t(4 * i + 2)] * centre_[2];
-  for (size_t b = 0; b < store_.bricks().size(); ++b)
+  // nearest first (stream/visibility.h), the same order as the CPU modes
+  for (size_t b : visibility_order(store_.bricks(), view_point(cam_)))
     if (store_.bricks()[b].count) order_.push_back(b);
-  auto near = [&](size_t b) {
-    const BrickInfo& bi = store_.bricks()[b];
-    return norm(0.5 * (bi.atom_lo + bi.atom_hi) - cam_.eye);
-  };
-  std::stable_sort(order_.begin(), order_.end(), [&](size_t a, size_t b) { return near(a) < near(b); });
 
   // llvmpipe's rasteriser threads: mvis's thread count unless set
   if (!std::getenv("LP_NUM_THREADS"))

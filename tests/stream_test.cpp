@@ -13,6 +13,7 @@
 #include "partition/import.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
+#include "stream/visibility.h"
 #include "stream/reduce.h"
 #include "test_util.h"
 
@@ -184,6 +185,76 @@ TEST(BrickPipeline, InFlightBricksStayWithinTheBound) {
   EXPECT_GE(peak.load(), 1);
   EXPECT_EQ(bricks_in_flight(100, 30), std::min<size_t>(3, static_cast<size_t>(tbb::this_task_arena::max_concurrency())));
   EXPECT_EQ(bricks_in_flight(10, 30), 1u);
+}
+
+/// A random k-d split of [0, 10]^3 into n boxes.
+std::vector<BrickInfo> kd_boxes(size_t n, std::mt19937& rng) {
+  std::vector<BrickInfo> boxes(1);
+  boxes[0].lo = {0, 0, 0};
+  boxes[0].hi = {10, 10, 10};
+  std::uniform_real_distribution<double> u(0.2, 0.8);
+  while (boxes.size() < n) {
+    const size_t i = rng() % boxes.size();
+    const int k = static_cast<int>(rng() % 3);
+    BrickInfo a = boxes[i], b = boxes[i];
+    const double c = a.lo[k] + u(rng) * (a.hi[k] - a.lo[k]);
+    a.hi[k] = c;
+    b.lo[k] = c;
+    boxes[i] = a;
+    boxes.push_back(b);
+  }
+  return boxes;
+}
+
+TEST(Visibility, NoRayMeetsALaterBrickFirst) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> pos(-8, 18), dir(-1, 1);
+  size_t checked = 0;
+  for (int trial = 0; trial < 20; ++trial) {
+    const auto boxes = kd_boxes(5 + rng() % 60, rng);
+    for (int view = 0; view < 6; ++view) {
+      ViewPoint vp;
+      vp.orthographic = view % 3 == 2;
+      vp.eye = {pos(rng), pos(rng), pos(rng)};
+      vp.forward = normalized(Vec3{dir(rng), dir(rng), dir(rng)});
+      if (vp.orthographic) vp.eye = Vec3{5, 5, 5} - 40.0 * vp.forward;  // rays along forward from far away
+      const auto order = visibility_order(boxes, vp);
+      ASSERT_EQ(order.size(), boxes.size());
+      std::vector<size_t> rank(boxes.size(), boxes.size());
+      for (size_t i = 0; i < order.size(); ++i) rank[order[i]] = i;
+      for (size_t r : rank) ASSERT_LT(r, boxes.size());  // a permutation
+      for (int ray = 0; ray < 200; ++ray) {
+        Vec3 o = vp.eye, d = normalized(Vec3{dir(rng), dir(rng), dir(rng)});
+        if (vp.orthographic) {
+          d = vp.forward;
+          o = vp.eye + Vec3{pos(rng) - 5, pos(rng) - 5, pos(rng) - 5};
+        }
+        std::vector<std::pair<double, size_t>> hits;  // entry distance, box
+        for (size_t b = 0; b < boxes.size(); ++b) {
+          double t0 = 0, t1 = INFINITY;
+          for (int k = 0; k < 3; ++k) {
+            if (d[k] == 0) {
+              if (o[k] < boxes[b].lo[k] || o[k] >= boxes[b].hi[k]) t1 = -1;
+              continue;
+            }
+            double a = (boxes[b].lo[k] - o[k]) / d[k], c = (boxes[b].hi[k] - o[k]) / d[k];
+            if (a > c) std::swap(a, c);
+            t0 = std::max(t0, a);
+            t1 = std::min(t1, c);
+          }
+          if (t1 > t0 + 1e-9) hits.push_back({t0, b});
+        }
+        std::sort(hits.begin(), hits.end());
+        for (size_t i = 1; i < hits.size(); ++i) {
+          if (hits[i].first - hits[i - 1].first < 1e-9) continue;  // through an edge: either order
+          EXPECT_LT(rank[hits[i - 1].second], rank[hits[i].second])
+              << "trial " << trial << " view " << view << " ray " << ray;
+          ++checked;
+        }
+      }
+    }
+  }
+  EXPECT_GT(checked, 10000u);
 }
 
 TEST(Reduce, KeepsExactlyWhatThePaperKeeps) {
