@@ -1,0 +1,177 @@
+/// @file cmd_prep.cpp
+/// @brief `mvis prep STORE`: the tetra and surface stages, then the defects
+/// stage when a crystal spec (or --defect-from) is known; text or JSON report.
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+
+#include <array>
+#include <initializer_list>
+#include <memory>
+#include <optional>
+#include <string>
+#include <utility>
+
+#include "io/crystal.h"
+#include "io/error.h"
+#include "io/json.h"
+#include "io/store.h"
+#include "io/text_numbers.h"
+#include "prep/defects.h"
+#include "prep/prep.h"
+#include "tools/commands.h"
+
+namespace mvis {
+
+namespace {
+
+struct PrepArgs {
+  PrepOptions prep;
+  DefectOptions defects;
+  std::string defect_mult, defect_from;
+  bool no_defects = false;
+  bool json = false;
+};
+
+void print_json(const std::string& store, const PrepReport& r, const std::optional<DefectReport>& d) {
+  const PrepTimes& t = r.times;
+  JsonWriter j;
+  j.begin_object();
+  j.key("store").value(store);
+  j.key("tetra_surface").begin_object();
+  j.key("already_done").value(r.already_done);
+  j.key("tets").value(r.mesh.tets);
+  j.key("surface_triangles").value(r.mesh.triangles);
+  j.key("bricks").value(static_cast<uint64_t>(r.bricks));
+  j.key("reused").value(static_cast<uint64_t>(r.reused));
+  j.key("widened").value(static_cast<uint64_t>(r.widened));
+  // a JSON object of named numbers
+  auto numbers = [&](const char* name, std::initializer_list<std::pair<const char*, double>> kv) {
+    j.key(name).begin_object();
+    for (const auto& [k, v] : kv) j.key(k).value(v);
+    j.end_object();
+  };
+  numbers("seconds", {{"total", t.total}, {"sample", t.sample}, {"bricks", t.bricks}, {"merge", t.merge}});
+  numbers("task_seconds", {{"load", t.load_cpu},
+                           {"delaunay", t.delaunay_cpu},
+                           {"cells_surface", t.cells_cpu},
+                           {"write", t.write_cpu}});
+  j.end_object();
+  if (d) {
+    j.key("defects").begin_object();
+    j.key("already_done").value(d->already_done);
+    j.key("crystal").value(d->info.crystal);
+    j.key("flagged").value(d->flagged);
+    numbers("seconds", {{"total", d->total_s}, {"setup", d->setup_s}, {"bricks", d->bricks_s}, {"merge", d->merge_s}});
+    j.end_object();
+  }
+  j.end_object();
+  fmt::print("{}\n", j.str());
+}
+
+void execute(PrepArgs& a, const GlobalOptions& g) {
+  PrepOptions& prep = a.prep;
+  DefectOptions& defects = a.defects;
+  prep.mem_bytes = g.mem_bytes;
+  defects.store = prep.store;
+  defects.mem_bytes = g.mem_bytes;
+  defects.keep_work = prep.keep_work;
+  if (!a.defect_mult.empty()) {
+    const auto m = split_commas(a.defect_mult);
+    std::array<double, 3> v{};
+    if (m.size() != 3 || !parse_double(m[0], v[0]) || !parse_double(m[1], v[1]) || !parse_double(m[2], v[2]))
+      throw UsageError(fmt::format("--defect-multipliers: '{}' is not three numbers P,E,V", a.defect_mult));
+    defects.mult_positional = v[0];
+    defects.mult_extra = v[1];
+    defects.mult_vacancy = v[2];
+  }
+  defects.from_columns = split_commas(a.defect_from);
+  // the crystal spec, checked before the long tetra stage
+  const bool want_defects = !a.no_defects && (!defects.crystal.empty() || !defects.from_columns.empty() ||
+                                              Store::open(prep.store)->meta().crystal);
+  if (!defects.crystal.empty() && a.no_defects) throw UsageError("--crystal and --no-defects contradict each other");
+  if (!defects.crystal.empty()) read_crystal(defects.crystal);
+  const PrepReport r = run_prep(prep);
+  const PrepTimes& t = r.times;
+  const bool text = !g.quiet && !a.json;
+  if (text) {
+    if (r.already_done) fmt::print("{}: tetra and surface already done with these settings\n", prep.store);
+    fmt::print("{}: {} tets, {} surface triangles, volume {:.6g} A^3, area {:.6g} A^2 ({} bricks, {} reused, "
+               "{} widened halos)\n",
+               prep.store, r.mesh.tets, r.mesh.triangles, r.mesh.volume, r.mesh.area, r.bricks, r.reused, r.widened);
+    if (r.mesh.dropped) fmt::print("dropped {} coincident atoms\n", r.mesh.dropped);
+    if (!r.already_done)
+      fmt::print("tetra+surface: {:.2f} s (sample {:.2f} s, bricks {:.2f} s, merge {:.2f} s; task seconds: load "
+                 "{:.2f}, Delaunay {:.2f}, cells and surface {:.2f}, write {:.2f})\n",
+                 t.total, t.sample, t.bricks, t.merge, t.load_cpu, t.delaunay_cpu, t.cells_cpu, t.write_cpu);
+  }
+  std::optional<DefectReport> d;
+  if (want_defects) {
+    d = run_defects(defects);
+    if (text) {
+      if (d->already_done) fmt::print("{}: defects already done with these settings\n", prep.store);
+      fmt::print("{}: defects against {} (LNR {:.4g} A, tolerance {:.4g} A): {} atoms with a non-zero defect "
+                 "value\n",
+                 prep.store, d->info.crystal, d->info.lnr, d->info.tolerance, d->flagged);
+      if (d->fitted) {
+        const Mat3& rot = d->fit.rotation;
+        fmt::print("fitted rotation (rows): {:.6f},{:.6f},{:.6f};{:.6f},{:.6f},{:.6f};{:.6f},{:.6f},{:.6f}\n",
+                   rot[0][0], rot[0][1], rot[0][2], rot[1][0], rot[1][1], rot[1][2], rot[2][0], rot[2][1], rot[2][2]);
+      }
+      if (!d->already_done)
+        fmt::print("defects: {:.2f} s (set-up {:.2f} s, bricks {:.2f} s, merge {:.2f} s)\n", d->total_s, d->setup_s,
+                   d->bricks_s, d->merge_s);
+    }
+  } else if (text && !a.no_defects) {
+    fmt::print("{}: no crystal spec, defects stage skipped (pass --crystal SPEC)\n", prep.store);
+  }
+  if (a.json) print_json(prep.store, r, d);
+}
+
+}  // namespace
+
+Command add_prep(CLI::App& app, const GlobalOptions& g) {
+  auto a = std::make_shared<PrepArgs>();
+  PrepOptions& prep = a->prep;
+  DefectOptions& defects = a->defects;
+  auto* sub = app.add_subcommand("prep", "Tetrahedralize a store and extract its surface (stages tetra, surface)");
+  sub->add_option("store", prep.store, "Brick store made by mvis import")->required();
+  sub->add_option("--alpha", prep.alpha,
+                  "Drop tets with circumradius > R: auto (2 x median nearest-neighbour distance), none "
+                  "(keep the convex hull) or R in Angstrom")
+      ->capture_default_str();
+  sub->add_flag("--merge-duplicates", prep.merge_duplicates,
+                "Drop coincident atoms (all but the lowest id) instead of stopping");
+  sub->add_flag("--keep-work", prep.keep_work, "Keep the per-brick results in STORE.prep/ after the merge");
+  sub->add_option("--halo", prep.halo,
+                  "Starting halo width in Angstrom, at least 2 x alpha (default: chosen from a sample of "
+                  "the store; bricks that need more widen, so the mesh does not depend on it)")
+      ->check(CLI::PositiveNumber);
+  sub->add_option("--crystal", defects.crystal,
+                  "Crystal spec for the defects stage (.toml or a POSCAR unit cell); default: the store's own "
+                  "(import --crystal). Without any, the defects stage is skipped");
+  sub->add_option("--lnr", defects.lnr, "Local neighbourhood radius in Angstrom (default: the longest primitive vector)")
+      ->check(CLI::PositiveNumber);
+  sub->add_option("--defect-tolerance", defects.tolerance,
+                  "A neighbour within this many Angstrom of a perfect-crystal site occupies it (default: 0.3 x "
+                  "the nearest site distance; below half of it)")
+      ->check(CLI::PositiveNumber);
+  sub->add_option("--defect-multipliers", a->defect_mult,
+                  "P,E,V: weights of the positional, extra-atom and vacancy channels in the combined scalar "
+                  "(default 1,1,1)");
+  sub->add_flag("--json", a->json,
+                "Print the report as JSON (mesh, defects and the seconds of each phase) instead of text");
+  sub->add_flag("--no-defects", a->no_defects, "Skip the defects stage even when a crystal spec is known");
+  sub->add_option("--defect-from", a->defect_from,
+                  "COLUMN[,COLUMN,COLUMN]: take the positional, extra-atom and vacancy channels from store "
+                  "scalars (amorphous samples; e.g. species_value from import --scalar), normalised by their "
+                  "range");
+  sub->add_flag("--fit-orientation", defects.fit_orientation,
+                "Per atom, remove the local lattice rotation (fitted on its matched neighbours) before "
+                "measuring offsets, so rotated grains and bent crystals are not flagged");
+  sub->add_option("--crystal-orientation", defects.orientation,
+                  "auto: fit the rotation of the crystal in the sample (on atoms near its middle); given: use "
+                  "the spec's (default: what import --crystal-orientation chose)");
+  return {sub, [a, &g] { execute(*a, g); }};
+}
+
+}  // namespace mvis
