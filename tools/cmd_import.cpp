@@ -120,9 +120,7 @@ Command add_import(CLI::App& app, const GlobalOptions& g) {
       ->required();
   sub->add_option("-o,--output", imp.output, "Output store (.h5)")->required();
   sub->add_option("--brick-atoms", imp.brick_atoms, "Target atoms per brick")->capture_default_str();
-  sub->add_option("--format", imp.read.format,
-                  "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, cif, h5md, pos, epos, apt, mvis-text")
-      ->capture_default_str();
+  sub->add_option("--format", imp.read.format, kInputFormatHelp)->capture_default_str();
   sub->add_option("--atom-style", imp.read.atom_style,
                   "LAMMPS data file atom style when its Atoms line names none: atomic, charge, full, molecular");
   sub->add_option("--frame", a->frame, "Frame of a multi-frame file: 0-based index, first or last")

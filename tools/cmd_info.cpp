@@ -318,9 +318,7 @@ Command add_info(CLI::App& app, const GlobalOptions&) {
   sub->add_flag("--json", a->json, "Machine-readable output");
   sub->add_option("--frame", a->frame, "Frame of a multi-frame input")->capture_default_str();
   sub->add_option("--types", a->types, "Element names of LAMMPS types 1,2,...");
-  sub->add_option("--format", a->format,
-                  "Input format: auto, lammps-dump, lammps-data, extxyz, poscar, cif, h5md, pos, epos, apt, mvis-text")
-      ->capture_default_str();
+  sub->add_option("--format", a->format, kInputFormatHelp)->capture_default_str();
   sub->add_option("--atom-style", a->style, "LAMMPS data file atom style when its Atoms line names none");
   sub->add_option("--ranges", a->ranges, "Atom probe: .rng or .rrng range file");
   sub->add_flag("--drop-unranged", a->drop_unranged, "Atom probe: leave out unranged ions");
