@@ -71,12 +71,11 @@ double unseen_distance(const Vec3& p, const LocalInput& in) {
   return std::sqrt(d2);
 }
 
-}  // namespace
 
-LocalResult triangulate_local(const LocalInput& in) {
-  LocalResult res;
+/// Coincident atoms: the lowest id of each group is kept, the others are
+/// dropped (owned ones reported in res.duplicates). The kept local indices.
+std::vector<uint32_t> drop_coincident(const LocalInput& in, LocalResult& res) {
   const size_t n = in.pos.size();
-  // Coincident atoms: keep the lowest id of each group.
   std::vector<uint32_t> order(n);
   std::iota(order.begin(), order.end(), 0u);
   std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
@@ -95,11 +94,58 @@ LocalResult triangulate_local(const LocalInput& in) {
     }
     i = j;
   }
-  if (!res.duplicates.empty() && !in.merge_duplicates) return res;
   std::vector<uint32_t> keep;
   keep.reserve(n);
   for (uint32_t i = 0; i < n; ++i)
     if (!dropped[i]) keep.push_back(i);
+  return keep;
+}
+
+using TetRows = std::vector<std::pair<Tet, std::array<uint32_t, 4>>>;  ///< store rows, local indices
+using FaceRows = std::vector<std::pair<Tri, std::array<uint32_t, 3>>>;
+/// (owned atom, face as sorted ids, the face's cross product)
+using NormalParts = std::vector<std::tuple<uint32_t, Tri, Vec3>>;
+
+/// The brick's mesh from its tets, surface faces and normal contributions:
+/// volume, area and normals summed over sorted lists (a fixed order, so the
+/// bits depend neither on the cell order, which depends on the halo, nor
+/// on the brick layout).
+template <class FaceCross>
+void assemble_mesh(const LocalInput& in, TetRows& tets, FaceRows& faces, NormalParts& normal_parts,
+                   const FaceCross& face_cross, BrickMesh& m) {
+  std::sort(tets.begin(), tets.end());
+  std::sort(faces.begin(), faces.end());
+  auto unit = [](const Vec3& a) {
+    const double l = norm(a);
+    return l > 0 ? std::array<float, 3>{static_cast<float>(a[0] / l), static_cast<float>(a[1] / l),
+                                        static_cast<float>(a[2] / l)}
+                 : std::array<float, 3>{0, 0, 0};
+  };
+  for (const auto& [t, v] : tets) {
+    const Vec3 a = in.pos[v[0]];
+    m.volume += std::abs(dot(in.pos[v[1]] - a, cross(in.pos[v[2]] - a, in.pos[v[3]] - a))) / 6;
+    m.tets.push_back(t);
+  }
+  for (const auto& [t, f] : faces) {
+    const Vec3 w = face_cross(f);
+    m.area += norm(w) / 2;
+    m.faces.push_back(t);
+    m.face_normals.push_back(unit(w));
+  }
+  std::sort(normal_parts.begin(), normal_parts.end(), [](const auto& a, const auto& b) {
+    return std::tie(std::get<0>(a), std::get<1>(a)) < std::tie(std::get<0>(b), std::get<1>(b));
+  });
+  std::vector<Vec3> acc(in.owned, Vec3{0, 0, 0});
+  for (const auto& [x, key, w] : normal_parts) acc[x] = acc[x] + w;
+  for (const Vec3& a : acc) m.vertex_normals.push_back(unit(a));
+}
+
+}  // namespace
+
+LocalResult triangulate_local(const LocalInput& in) {
+  LocalResult res;
+  const std::vector<uint32_t> keep = drop_coincident(in, res);
+  if (!res.duplicates.empty() && !in.merge_duplicates) return res;
 
   Stopwatch clock;
   DT dt = build(in.pos, keep);
@@ -191,12 +237,9 @@ LocalResult triangulate_local(const LocalInput& in) {
   // them all exactly). Hull mode certifies every tet around an owned atom
   // and every hull face among them (with alpha, a kept tet beyond a face
   // would have been seen: its sphere lies within 4 alpha).
-  std::vector<std::pair<Tet, std::array<uint32_t, 4>>> tets;  // rows, local indices
-  std::vector<std::pair<Tri, std::array<uint32_t, 3>>> faces;
-  // (owned atom, face as ids, face cross product): summed per atom in face
-  // order below, so the normals do not depend on the cell order (which
-  // depends on the halo) or on the brick layout
-  std::vector<std::tuple<uint32_t, Tri, Vec3>> normal_parts;
+  TetRows tets;
+  FaceRows faces;
+  NormalParts normal_parts;  // summed per atom in face order by assemble_mesh
   for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
     const bool touches = touches_owned(c);
     if (hull_mode && touches) {
@@ -231,33 +274,7 @@ LocalResult triangulate_local(const LocalInput& in) {
         }
     }
   }
-  // Volume, area and normals from the sorted lists (a fixed summation order).
-  std::sort(tets.begin(), tets.end());
-  std::sort(faces.begin(), faces.end());
-  auto unit = [](const Vec3& a) {
-    const double l = norm(a);
-    return l > 0 ? std::array<float, 3>{static_cast<float>(a[0] / l), static_cast<float>(a[1] / l),
-                                        static_cast<float>(a[2] / l)}
-                 : std::array<float, 3>{0, 0, 0};
-  };
-  BrickMesh& m = res.mesh;
-  for (const auto& [t, v] : tets) {
-    const Vec3 a = in.pos[v[0]];
-    m.volume += std::abs(dot(in.pos[v[1]] - a, cross(in.pos[v[2]] - a, in.pos[v[3]] - a))) / 6;
-    m.tets.push_back(t);
-  }
-  for (const auto& [t, f] : faces) {
-    const Vec3 w = face_cross(f);
-    m.area += norm(w) / 2;
-    m.faces.push_back(t);
-    m.face_normals.push_back(unit(w));
-  }
-  std::sort(normal_parts.begin(), normal_parts.end(), [](const auto& a, const auto& b) {
-    return std::tie(std::get<0>(a), std::get<1>(a)) < std::tie(std::get<0>(b), std::get<1>(b));
-  });
-  std::vector<Vec3> acc(in.owned, Vec3{0, 0, 0});
-  for (const auto& [x, key, w] : normal_parts) acc[x] = acc[x] + w;
-  for (const Vec3& a : acc) m.vertex_normals.push_back(unit(a));
+  assemble_mesh(in, tets, faces, normal_parts, face_cross, res.mesh);
   res.cells_s = clock.seconds();
   return res;
 }

@@ -100,6 +100,177 @@ constexpr uint64_t kBytesPerPoint = 1024;
 
 std::string brick_file(const std::string& dir, size_t b) { return fmt::format("{}/brick-{:07d}.bin", dir, b); }
 
+/// The mesh in the store was made with these alpha settings and is done:
+/// then prep has nothing to do (decided before the sample triangulations,
+/// which cost a second on a large lattice).
+bool mesh_up_to_date(const Store& store, const PrepOptions& opt, MeshInfo& have) {
+  if (!read_mesh_info(store, have)) return false;
+  auto st = store.stages();
+  double given = 0;
+  const bool same = opt.alpha == "auto"   ? have.alpha_rule.rfind(fmt::format("auto: {} x", kAutoAlphaFactor), 0) == 0
+                    : opt.alpha == "none" ? have.alpha_rule == "none"
+                                          : have.alpha_rule == "given" && parse_double(opt.alpha, given) &&
+                                                given == have.alpha;
+  return same && st["tetra"] == StageStatus::Done && st["surface"] == StageStatus::Done;
+}
+
+/// The alpha radius and the halos a run uses.
+struct HaloPolicy {
+  double alpha = kInf;  ///< inf: no alpha filter (convex hull)
+  std::string rule = "none";
+  double start = 0;  ///< the halo every brick starts with
+  double sure = 0;   ///< with alpha: the halo that always certifies (4.5 alpha)
+};
+
+/// Halo: 2 alpha certifies the kept tets; a surface face of a kept tet of
+/// circumradius r is decided exactly once the halo reaches 2 alpha beyond
+/// its atoms, which lie within 2 r of the brick (see triangulate_local).
+/// So start with 2 alpha + 2 r_max, r_max the largest kept circumradius in
+/// a sample (a crystal: 0.6-0.7 nearest-neighbour distances, far below
+/// alpha), and redo a brick where that is not enough with 4.5 alpha, which
+/// always is (4 alpha plus a margin for ties). Without alpha, start at four
+/// nearest-neighbour distances and widen where certification fails.
+HaloPolicy halo_policy(const PrepOptions& opt, const SampleStats& sample, double diag) {
+  HaloPolicy h;
+  if (opt.alpha == "auto") {
+    if (sample.nearest <= 0) throw InputError(fmt::format("{}: cannot measure nearest-neighbour distances", opt.store));
+    h.alpha = kAutoAlphaFactor * sample.nearest;
+    h.rule = fmt::format("auto: {} x median nearest-neighbour distance {:.6g} A", kAutoAlphaFactor, sample.nearest);
+  } else if (opt.alpha != "none") {
+    if (!parse_double(opt.alpha, h.alpha) || !(h.alpha > 0) || !std::isfinite(h.alpha))
+      throw UsageError(fmt::format("--alpha: '{}' is not auto, none or a positive radius in A", opt.alpha));
+    h.rule = "given";
+  }
+  // r_max: the 99th percentile of the kept radii (a few large tets around
+  // a sample's corners are artefacts; a brick that needs more widens)
+  std::vector<double> kept_r;
+  for (double r : sample.radii)
+    if (r <= h.alpha) kept_r.push_back(r);
+  const double r_max =
+      kept_r.empty() ? h.alpha : kept_r[static_cast<size_t>(0.99 * static_cast<double>(kept_r.size() - 1))];
+  h.start = std::min(4 * h.alpha, 2 * h.alpha + 2.1 * r_max);
+  h.sure = 4.5 * h.alpha;
+  if (!std::isfinite(h.alpha)) h.start = std::max(4 * sample.nearest, 1e-6 * diag);
+  // --halo: never below 2 alpha, which every kept tet needs to be seen at
+  // all (a narrower halo could hide one behind an uncertified dropped tet)
+  if (opt.halo > 0) h.start = std::isfinite(h.alpha) ? std::clamp(opt.halo, 2 * h.alpha, h.sure) : opt.halo;
+  return h;
+}
+
+/// Memory of the largest brick in flight: a CGAL triangulation with its
+/// circumspheres costs about 1 KB per point, and a brick triangulates its
+/// atoms plus the halo (the grown region's volume over the brick's).
+uint64_t brick_bytes(const std::vector<BrickInfo>& bricks, const StoreMeta& meta, double halo) {
+  uint64_t per_brick = 1;
+  for (const auto& b : bricks) {
+    double grow = 1;
+    for (int k = 0; k < 3; ++k) {
+      const double len = std::max(b.hi[k] - b.lo[k], 1e-9);
+      const double lo = std::max(b.lo[k] - halo, meta.bounds_lo[k]);
+      const double hi = std::min(b.hi[k] + halo, meta.bounds_hi[k]);
+      grow *= std::max(1.0, (hi - lo) / len);
+    }
+    per_brick = std::max(per_brick, static_cast<uint64_t>(static_cast<double>(b.count) * grow * kBytesPerPoint));
+  }
+  return per_brick;
+}
+
+/// Without alpha, hull faces are certified against the extreme points of
+/// all atoms: those of each brick, then of their union.
+std::vector<Vec3> hull_extremes(const std::vector<BrickInfo>& bricks, BrickCache& cache) {
+  std::vector<std::vector<Vec3>> part(bricks.size());
+  tbb::parallel_for(size_t(0), bricks.size(), size_t(1), [&](size_t b) {
+    auto own = cache.get(b);
+    std::vector<Vec3> p(own->size());
+    for (size_t i = 0; i < own->size(); ++i) p[i] = own->pos(i);
+    part[b] = extreme_points(p);
+  });
+  std::vector<Vec3> all;
+  for (const auto& p : part) all.insert(all.end(), p.begin(), p.end());
+  return extreme_points(all);
+}
+
+/// A brick's atoms followed by its halo of width h (halo_query, a box).
+void load_local_input(const Store& store, BrickCache& cache, size_t b, double h, LocalInput& in) {
+  const BrickInfo& bi = store.bricks()[b];
+  auto own = cache.get(b);
+  Halo halo = halo_query(store, cache, b, h, HaloShape::Box);
+  in.pos.clear();
+  in.row.clear();
+  in.id.clear();
+  in.pos.reserve(own->size() + halo.atoms.size());
+  for (size_t i = 0; i < own->size(); ++i) {
+    in.pos.push_back(own->pos(i));
+    in.row.push_back(static_cast<int64_t>(bi.offset + i));
+    in.id.push_back(own->id[i]);
+  }
+  for (size_t i = 0; i < halo.atoms.size(); ++i) {
+    in.pos.push_back(halo.atoms.pos(i));
+    in.row.push_back(static_cast<int64_t>(halo.row[i]));
+    in.id.push_back(halo.atoms.id[i]);
+  }
+  in.owned = own->size();
+  in.halo = h;
+}
+
+/// What triangulate_brick reports besides the mesh.
+struct BrickStats {
+  size_t widened = 0;
+  double delaunay_s = 0, cells_s = 0;
+};
+
+/// Triangulates brick b from `in` (its atoms and a halo), certifying every
+/// kept tet and surface face; where certification fails the halo widens
+/// (to the sure halo with alpha; else doubling) and the brick is redone.
+/// @throws InputError (coincident atoms without --merge-duplicates,
+/// degenerate input, a brick that cannot be certified).
+BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOptions& opt, const HaloPolicy& hp,
+                            size_t b, LocalInput& in, BrickStats& st) {
+  const StoreMeta& meta = store.meta();
+  const double diag = norm(meta.bounds_hi - meta.bounds_lo);
+  for (int attempt = 0;; ++attempt) {
+    const double h = in.halo;
+    LocalResult r = triangulate_local(in);
+    st.delaunay_s += r.delaunay_s;
+    st.cells_s += r.cells_s;
+    if (!r.duplicates.empty() && !opt.merge_duplicates) {
+      std::string ids;
+      for (size_t k = 0; k < std::min<size_t>(r.duplicates.size(), 5); ++k)
+        ids += fmt::format("{}{} = {}", k ? ", " : "", r.duplicates[k].first, r.duplicates[k].second);
+      throw InputError(fmt::format("{}: {} coincident atoms (ids {}{}); pass --merge-duplicates to drop the "
+                                   "later ones",
+                                   opt.store, r.duplicates.size(), ids, r.duplicates.size() > 5 ? ", ..." : ""));
+    }
+    bool everything = true;  // the grown brick holds every atom
+    for (int k = 0; k < 3; ++k)
+      everything &= meta.bounds_lo[k] >= in.lo[k] - h && meta.bounds_hi[k] <= in.hi[k] + h;
+    if (r.dimension < 3 && everything)
+      throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
+                                   r.dimension == 2 ? "coplanar" : "collinear or coincident"));
+    if (r.dimension == 3 && r.uncertified == 0) return std::move(r.mesh);
+    if (std::isfinite(hp.alpha) && r.dimension == 3) {
+      if (h >= hp.sure)
+        throw InternalError(fmt::format("brick {}: {} kept tets or surface faces fail the 4.5-alpha halo "
+                                        "certificate",
+                                        b, r.uncertified));
+      load_local_input(store, cache, b, hp.sure, in);
+      ++st.widened;
+      continue;
+    }
+    if (everything || attempt >= 12)
+      throw InputError(fmt::format("{}: brick {} cannot be certified ({} tets or hull faces fail with a "
+                                   "{:.4g} A halo)",
+                                   opt.store, b, r.uncertified, h));
+    // double it, or just enough to hold every atom (with a margin for
+    // the rounding of lo - h)
+    double h_all = 0;
+    for (int k = 0; k < 3; ++k)
+      h_all = std::max({h_all, in.lo[k] - meta.bounds_lo[k], meta.bounds_hi[k] - in.hi[k]});
+    load_local_input(store, cache, b, std::min(2 * h, h_all * (1 + 1e-9) + 1e-9 * diag), in);
+    ++st.widened;
+  }
+}
+
 }  // namespace
 
 PrepReport run_prep(const PrepOptions& opt) {
@@ -111,68 +282,19 @@ PrepReport run_prep(const PrepOptions& opt) {
   rep.bricks = bricks.size();
   if (meta.atoms < 4)
     throw InputError(fmt::format("{}: {} atoms; a tetrahedral mesh needs at least 4", opt.store, meta.atoms));
-
-  // Already done with these settings: nothing to do (decided before the
-  // sample triangulations, which cost a second on a large lattice).
-  {
-    MeshInfo have;
-    if (read_mesh_info(*store, have)) {
-      auto st = store->stages();
-      double given = 0;
-      const bool same =
-          opt.alpha == "auto"   ? have.alpha_rule.rfind(fmt::format("auto: {} x", kAutoAlphaFactor), 0) == 0
-          : opt.alpha == "none" ? have.alpha_rule == "none"
-                                : have.alpha_rule == "given" && parse_double(opt.alpha, given) && given == have.alpha;
-      if (same && st["tetra"] == StageStatus::Done && st["surface"] == StageStatus::Done) {
-        rep.mesh = have;
-        rep.already_done = true;
-        rep.times.total = total_clock.seconds();
-        return rep;
-      }
-    }
+  if (mesh_up_to_date(*store, opt, rep.mesh)) {
+    rep.already_done = true;
+    rep.times.total = total_clock.seconds();
+    return rep;
   }
 
-  // alpha
-  double alpha = kInf;
-  std::string rule = "none";
   clock.lap();
   const SampleStats sample = sample_store(*store);
   rep.times.sample = clock.lap();
   rep.nearest = sample.nearest;
-  if (opt.alpha == "auto") {
-    if (rep.nearest <= 0) throw InputError(fmt::format("{}: cannot measure nearest-neighbour distances", opt.store));
-    alpha = kAutoAlphaFactor * rep.nearest;
-    rule = fmt::format("auto: {} x median nearest-neighbour distance {:.6g} A", kAutoAlphaFactor, rep.nearest);
-  } else if (opt.alpha != "none") {
-    if (!parse_double(opt.alpha, alpha) || !(alpha > 0) || !std::isfinite(alpha))
-      throw UsageError(fmt::format("--alpha: '{}' is not auto, none or a positive radius in A", opt.alpha));
-    rule = "given";
-  }
-  // Halo: 2 alpha certifies the kept tets; a surface face of a kept tet of
-  // circumradius r is decided exactly once the halo reaches 2 alpha beyond
-  // its atoms, which lie within 2 r of the brick (see triangulate_local).
-  // So start with 2 alpha + 2 r_max, r_max the largest kept circumradius in
-  // a sample (a crystal: 0.6-0.7 nearest-neighbour distances, far below
-  // alpha), and redo a brick where that is not enough with 4.5 alpha, which
-  // always is (4 alpha plus a margin for ties). Without alpha, start at four
-  // nearest-neighbour distances and widen where certification fails.
-  const Vec3 span = meta.bounds_hi - meta.bounds_lo;
-  const double diag = norm(span);
-  // r_max: the 99th percentile of the kept radii (a few large tets around
-  // a sample's corners are artefacts; a brick that needs more widens)
-  std::vector<double> kept_r;
-  for (double r : sample.radii)
-    if (r <= alpha) kept_r.push_back(r);
-  const double r_max =
-      kept_r.empty() ? alpha : kept_r[static_cast<size_t>(0.99 * static_cast<double>(kept_r.size() - 1))];
-  double halo0 = std::min(4 * alpha, 2 * alpha + 2.1 * r_max);
-  const double halo_sure = 4.5 * alpha;
-  if (!std::isfinite(alpha)) halo0 = std::max(4 * rep.nearest, 1e-6 * diag);
-  // --halo: never below 2 alpha, which every kept tet needs to be seen at
-  // all (a narrower halo could hide one behind an uncertified dropped tet)
-  if (opt.halo > 0) halo0 = std::isfinite(alpha) ? std::clamp(opt.halo, 2 * alpha, halo_sure) : opt.halo;
+  const HaloPolicy hp = halo_policy(opt, sample, norm(meta.bounds_hi - meta.bounds_lo));
   const std::string params =
-      fmt::format("alpha={:.17g} halo={:.17g} merge={} atoms={} bricks={}", alpha, halo0, opt.merge_duplicates,
+      fmt::format("alpha={:.17g} halo={:.17g} merge={} atoms={} bricks={}", hp.alpha, hp.start, opt.merge_duplicates,
                   meta.atoms, bricks.size());
 
   const std::string dir = opt.store + ".prep";
@@ -180,78 +302,28 @@ PrepReport run_prep(const PrepOptions& opt) {
   std::filesystem::create_directories(dir, ec);
   if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
 
-  // Memory: a CGAL triangulation with its circumspheres costs about 1 KB
-  // per point, and a brick triangulates its atoms plus the halo (the
-  // grown region's volume over the brick's, for the largest brick).
-  uint64_t per_brick = 1;
-  const double halo_est = std::isfinite(alpha) ? halo_sure : halo0;
-  for (const auto& b : bricks) {
-    double grow = 1;
-    for (int k = 0; k < 3; ++k) {
-      const double len = std::max(b.hi[k] - b.lo[k], 1e-9);
-      const double lo = std::max(b.lo[k] - halo_est, meta.bounds_lo[k]);
-      const double hi = std::min(b.hi[k] + halo_est, meta.bounds_hi[k]);
-      grow *= std::max(1.0, (hi - lo) / len);
-    }
-    per_brick = std::max(per_brick, static_cast<uint64_t>(static_cast<double>(b.count) * grow * kBytesPerPoint));
-  }
+  const uint64_t per_brick = brick_bytes(bricks, meta, std::isfinite(hp.alpha) ? hp.sure : hp.start);
   const size_t in_flight = bricks_in_flight(opt.mem_bytes * 3 / 4, per_brick);
   BrickCache cache(*store, opt.mem_bytes / 4);
-  std::atomic<size_t> reused{0}, widened{0};
-  std::atomic<uint64_t> dropped{0};
-  std::mutex time_mu;  // triangulate_local's own step times, summed
-  double delaunay_cpu = 0, cells_cpu = 0;
   std::vector<std::string> files(bricks.size());
   for (size_t b = 0; b < bricks.size(); ++b) files[b] = brick_file(dir, b);
-  // Without alpha, hull faces are certified against the extreme points of
-  // all atoms: those of each brick, then of their union.
-  std::vector<Vec3> hull;
-  if (!std::isfinite(alpha)) {
-    std::vector<std::vector<Vec3>> part(bricks.size());
-    tbb::parallel_for(size_t(0), bricks.size(), size_t(1), [&](size_t b) {
-      auto own = cache.get(b);
-      std::vector<Vec3> p(own->size());
-      for (size_t i = 0; i < own->size(); ++i) p[i] = own->pos(i);
-      part[b] = extreme_points(p);
-    });
-    std::vector<Vec3> all;
-    for (const auto& p : part) all.insert(all.end(), p.begin(), p.end());
-    hull = extreme_points(all);
-  }
+  const std::vector<Vec3> hull = std::isfinite(hp.alpha) ? std::vector<Vec3>{} : hull_extremes(bricks, cache);
 
   // Per brick (stream/brick_pipeline.h): load reads the brick and its halo
-  // (or finds the brick's result from an earlier run); compute runs CGAL,
-  // certifies and extracts the surface in one pass over the cells
-  // (widening the halo where certification fails); write stores the
-  // brick's result so a killed run resumes after it.
+  // (or finds the brick's result from an earlier run); compute triangulates
+  // and certifies it; write stores the brick's result so a killed run
+  // resumes after it.
   struct Job {
     size_t b = 0;
     bool reused = false;  ///< from an earlier run
     LocalInput in;
     BrickMesh mesh;
+    BrickStats stats;
   };
-  auto load_input = [&](Job& j, double h) {
-    const size_t b = j.b;
-    auto own = cache.get(b);
-    Halo halo = halo_query(*store, cache, b, h, HaloShape::Box);
-    LocalInput& in = j.in;
-    in.pos.clear();
-    in.row.clear();
-    in.id.clear();
-    in.pos.reserve(own->size() + halo.atoms.size());
-    for (size_t i = 0; i < own->size(); ++i) {
-      in.pos.push_back(own->pos(i));
-      in.row.push_back(static_cast<int64_t>(bricks[b].offset + i));
-      in.id.push_back(own->id[i]);
-    }
-    for (size_t i = 0; i < halo.atoms.size(); ++i) {
-      in.pos.push_back(halo.atoms.pos(i));
-      in.row.push_back(static_cast<int64_t>(halo.row[i]));
-      in.id.push_back(halo.atoms.id[i]);
-    }
-    in.owned = own->size();
-    in.halo = h;
-  };
+  std::atomic<size_t> reused{0}, widened{0};
+  std::atomic<uint64_t> dropped{0};
+  std::mutex time_mu;  // triangulate_local's own step times, summed
+  double delaunay_cpu = 0, cells_cpu = 0;
   auto load = [&](size_t b, Job& j) {
     j.b = b;
     if (read_brick_mesh(files[b], params, j.mesh)) {
@@ -263,63 +335,19 @@ PrepReport run_prep(const PrepOptions& opt) {
     j.in.hi = bricks[b].hi;
     j.in.all_lo = meta.bounds_lo;
     j.in.all_hi = meta.bounds_hi;
-    j.in.alpha = alpha;
+    j.in.alpha = hp.alpha;
     j.in.merge_duplicates = opt.merge_duplicates;
     j.in.hull = &hull;
-    load_input(j, halo0);
+    load_local_input(*store, cache, b, hp.start, j.in);
   };
   auto compute = [&](Job& j) {
     if (j.reused) return;
-    const size_t b = j.b;
-    LocalInput& in = j.in;
-    for (int attempt = 0;; ++attempt) {
-      const double h = in.halo;
-      LocalResult r = triangulate_local(in);
-      {
-        std::lock_guard<std::mutex> l(time_mu);
-        delaunay_cpu += r.delaunay_s;
-        cells_cpu += r.cells_s;
-      }
-      if (!r.duplicates.empty() && !opt.merge_duplicates) {
-        std::string ids;
-        for (size_t k = 0; k < std::min<size_t>(r.duplicates.size(), 5); ++k)
-          ids += fmt::format("{}{} = {}", k ? ", " : "", r.duplicates[k].first, r.duplicates[k].second);
-        throw InputError(fmt::format("{}: {} coincident atoms (ids {}{}); pass --merge-duplicates to drop the "
-                                     "later ones",
-                                     opt.store, r.duplicates.size(), ids, r.duplicates.size() > 5 ? ", ..." : ""));
-      }
-      bool everything = true;  // the grown brick holds every atom
-      for (int k = 0; k < 3; ++k)
-        everything &= meta.bounds_lo[k] >= in.lo[k] - h && meta.bounds_hi[k] <= in.hi[k] + h;
-      if (r.dimension < 3 && everything)
-        throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
-                                     r.dimension == 2 ? "coplanar" : "collinear or coincident"));
-      if (r.dimension == 3 && r.uncertified == 0) {
-        j.mesh = std::move(r.mesh);
-        break;
-      }
-      if (std::isfinite(alpha) && r.dimension == 3) {
-        if (h >= halo_sure)
-          throw InternalError(fmt::format("brick {}: {} kept tets or surface faces fail the 4.5-alpha halo "
-                                          "certificate",
-                                          b, r.uncertified));
-        load_input(j, halo_sure);
-        ++widened;
-        continue;
-      }
-      if (everything || attempt >= 12)
-        throw InputError(fmt::format("{}: brick {} cannot be certified ({} tets or hull faces fail with a "
-                                     "{:.4g} A halo)",
-                                     opt.store, b, r.uncertified, h));
-      // double it, or just enough to hold every atom (with a margin for
-      // the rounding of lo - h)
-      double h_all = 0;
-      for (int k = 0; k < 3; ++k)
-        h_all = std::max({h_all, in.lo[k] - meta.bounds_lo[k], meta.bounds_hi[k] - in.hi[k]});
-      load_input(j, std::min(2 * h, h_all * (1 + 1e-9) + 1e-9 * diag));
-      ++widened;
-    }
+    j.mesh = triangulate_brick(*store, cache, opt, hp, j.b, j.in, j.stats);
     j.in = LocalInput{};  // free the points before the write
+    widened += j.stats.widened;
+    std::lock_guard<std::mutex> l(time_mu);
+    delaunay_cpu += j.stats.delaunay_s;
+    cells_cpu += j.stats.cells_s;
   };
   auto write = [&](Job& j) {
     if (!j.reused) write_brick_mesh(files[j.b], params, j.mesh);
@@ -336,9 +364,9 @@ PrepReport run_prep(const PrepOptions& opt) {
   rep.times.cells_cpu = cells_cpu;
   rep.times.write_cpu = pt.write;
   MeshInfo info;
-  info.alpha = alpha;
-  info.alpha_rule = rule;
-  info.halo = halo0;
+  info.alpha = hp.alpha;
+  info.alpha_rule = hp.rule;
+  info.halo = hp.start;
   info.dropped = dropped;
   commit_mesh(*store, files, params, info);
   timing_mark("prep.tetra.merge");
