@@ -153,35 +153,46 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
     std::string_view tok[64];
     std::vector<std::string_view> big;
     for (; p < end; ++idx) {
-      const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
-      std::string_view line(p, static_cast<size_t>(nl - p));
-      p = nl + 1;
-      if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+      const char* const ls = p;  // start of the line; the block ends with '\n'
       const uint64_t lineno = first_atom_line_ + idx;
-      // tokenize
+      // Tokenize up to the newline in one sweep (no separate search for it);
+      // a '\r' before the newline is not part of the line.
       size_t nt = 0;
       std::string_view* toks = tok;
       if (ncols > 64) {
+        const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
+        std::string_view line(p, static_cast<size_t>(nl - p));
+        p = nl + 1;
+        if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
         big = split_ws(line);
         toks = big.data();
         nt = big.size();
       } else {
-        size_t i = 0;
-        while (i < line.size()) {
-          while (i < line.size() && (line[i] == ' ' || line[i] == '\t')) ++i;
-          size_t j = i;
-          while (j < line.size() && line[j] != ' ' && line[j] != '\t') ++j;
-          if (j > i) {
-            if (nt == 64) { ++nt; break; }
-            tok[nt++] = line.substr(i, j - i);
+        for (;;) {
+          while (*p == ' ' || *p == '\t') ++p;
+          if (*p == '\n') break;
+          const char* ts = p;
+          while (*p != ' ' && *p != '\t' && *p != '\n') ++p;
+          const char* te = (*p == '\n' && p[-1] == '\r') ? p - 1 : p;
+          if (te == ts) continue;  // the lone '\r' before the newline
+          if (nt == 64) {
+            ++nt;
+            p = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
+            break;
           }
-          i = j;
+          toks[nt++] = std::string_view(ts, static_cast<size_t>(te - ts));
         }
+        ++p;  // past the newline
       }
+      auto line_text = [&] {
+        std::string_view line(ls, static_cast<size_t>(p - 1 - ls));
+        if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+        return line;
+      };
       if (nt != ncols) {
         if (nt > 0 && starts_with(toks[0], body.end_marker))
           out->error = fmt::format("{}:{}: found '{}' after {} atom lines, but {} says {}", path_, lineno,
-                                   std::string(line.substr(0, 40)), idx, body.count_what, total);
+                                   std::string(line_text().substr(0, 40)), idx, body.count_what, total);
         else if (blk->unterminated && p >= end)
           out->error = fmt::format("{}:{}: truncated: the file ends inside an atom line ({} of {} columns)",
                                    path_, lineno, nt, ncols);

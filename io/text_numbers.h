@@ -17,10 +17,75 @@ inline std::string_view trim(std::string_view s) {
   return s.substr(b, e - b);
 }
 
-/// Whole token must be a number; a leading '+' is accepted.
+namespace detail {
+
+/// Powers of ten that a double holds exactly (10^22 is the last).
+inline constexpr double kExactPow10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                           1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+                                           1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+
+/// Clinger's fast path for plain decimals ("-12.345", "6.25E+00"): when
+/// the digits fit 2^53 and the power of ten is exact, one IEEE multiply or
+/// divide is correctly rounded, so the value is the one from_chars gives.
+/// Returns false (v untouched) for anything else; the caller falls back.
+inline bool fast_decimal(const char* p, const char* e, double& v) {
+  bool neg = false;
+  if (p < e && *p == '-') {
+    neg = true;
+    ++p;
+  }
+  uint64_t m = 0;
+  int digits = 0, frac = 0;
+  const char* const d0 = p;
+  while (p < e && static_cast<unsigned char>(*p - '0') < 10) {
+    m = m * 10 + static_cast<unsigned>(*p - '0');
+    digits += m != 0;  // leading zeros are not significant
+    ++p;
+  }
+  bool any = p > d0;
+  if (p < e && *p == '.') {
+    ++p;
+    const char* f0 = p;
+    while (p < e && static_cast<unsigned char>(*p - '0') < 10) {
+      m = m * 10 + static_cast<unsigned>(*p - '0');
+      digits += m != 0;
+      ++p;
+    }
+    frac = static_cast<int>(p - f0);
+    any |= p > f0;
+  }
+  if (!any || digits > 19) return false;
+  int ex = 0;
+  if (p < e && (*p == 'e' || *p == 'E')) {
+    ++p;
+    bool eneg = false;
+    if (p < e && (*p == '+' || *p == '-')) eneg = *p++ == '-';
+    const char* x0 = p;
+    while (p < e && static_cast<unsigned char>(*p - '0') < 10 && ex < 10000) ex = ex * 10 + (*p++ - '0');
+    if (p == x0) return false;
+    if (eneg) ex = -ex;
+  }
+  if (p != e) return false;
+  const int k = ex - frac;
+  double d = static_cast<double>(m);
+  if (m == 0) {
+    d = 0;  // any exponent
+  } else {
+    if (m > (uint64_t{1} << 53) || k < -22 || k > 22) return false;
+    d = k < 0 ? d / kExactPow10[-k] : d * kExactPow10[k];
+  }
+  v = neg ? -d : d;
+  return true;
+}
+
+}  // namespace detail
+
+/// Whole token must be a number; a leading '+' is accepted. Plain decimals
+/// take a fast exact path; the rest goes to from_chars (same values).
 inline bool parse_double(std::string_view t, double& v) {
   if (!t.empty() && t[0] == '+') t.remove_prefix(1);
   if (t.empty()) return false;
+  if (detail::fast_decimal(t.data(), t.data() + t.size(), v)) return true;
   auto r = std::from_chars(t.data(), t.data() + t.size(), v);
   return r.ec == std::errc() && r.ptr == t.data() + t.size();
 }
@@ -28,6 +93,22 @@ inline bool parse_double(std::string_view t, double& v) {
 inline bool parse_int(std::string_view t, int64_t& v) {
   if (!t.empty() && t[0] == '+') t.remove_prefix(1);
   if (t.empty()) return false;
+  // Up to 18 digits cannot overflow: no check needed on the fast path.
+  {
+    const char* p = t.data();
+    const char* e = p + t.size();
+    const bool neg = *p == '-';
+    p += neg;
+    if (p < e && e - p <= 18) {
+      int64_t x = 0;
+      while (p < e && static_cast<unsigned char>(*p - '0') < 10) x = x * 10 + (*p++ - '0');
+      if (p == e) {
+        v = neg ? -x : x;
+        return true;
+      }
+      return false;  // a non-digit: from_chars would stop there too
+    }
+  }
   auto r = std::from_chars(t.data(), t.data() + t.size(), v);
   return r.ec == std::errc() && r.ptr == t.data() + t.size();
 }

@@ -10,11 +10,48 @@
 #include <cerrno>
 #include <cstring>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include "io/error.h"
 
 namespace mvis {
 
 namespace {
+
+/// Finds up to n newlines in [p, e) and returns one past the last one
+/// found (p when none); `found` says how many. Bulk atom lines are short,
+/// so a memchr call per line costs more than comparing 16 bytes at once.
+const char* find_newlines(const char* p, const char* e, size_t n, size_t& found) {
+  found = 0;
+  const char* last = p;
+#if defined(__SSE2__)
+  const __m128i nl = _mm_set1_epi8('\n');
+  while (found < n && e - p >= 16) {
+    unsigned mask = static_cast<unsigned>(
+        _mm_movemask_epi8(_mm_cmpeq_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)), nl)));
+    const size_t c = static_cast<size_t>(__builtin_popcount(mask));
+    if (found + c < n) {
+      if (c) last = p + 32 - __builtin_clz(mask);  // one past the highest set bit
+      found += c;
+    } else {
+      for (size_t k = n - found; k > 1; --k) mask &= mask - 1;  // keep the (n-found)-th bit lowest
+      last = p + __builtin_ctz(mask) + 1;
+      found = n;
+      return last;
+    }
+    p += 16;
+  }
+#endif
+  while (found < n && p < e) {
+    const char* q = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(e - p)));
+    if (!q) break;
+    p = last = q + 1;
+    ++found;
+  }
+  return last;
+}
 
 class PlainSource final : public ByteSource {
  public:
@@ -158,19 +195,26 @@ size_t LineReader::take_lines(size_t max_lines, size_t max_bytes, std::string& o
     if (begin_ == end_ && !fill()) break;
     const char* b = buf_.data() + begin_;
     const char* e = buf_.data() + end_;
-    const char* p = b;
-    const char* last_end = b;  // one past the last whole line in this buffer
-    while (lines < max_lines && p < e) {
-      const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(e - p)));
-      if (!nl) break;
-      p = nl + 1;
-      last_end = p;
-      ++lines;
-      if (out.size() + static_cast<size_t>(last_end - b) >= max_bytes) break;
+    // Whole lines while the block stays under max_bytes, then the line
+    // that crosses it.
+    const size_t room = max_bytes - out.size();
+    const char* cut = static_cast<size_t>(e - b) > room - 1 ? b + (room - 1) : e;
+    size_t got = 0;
+    const char* last_end = find_newlines(b, cut, max_lines - lines, got);
+    lines += got;
+    bool full = false;
+    if (lines < max_lines && cut < e) {
+      size_t one = 0;
+      const char* q = find_newlines(std::max(last_end, cut), e, 1, one);
+      if (one) {
+        last_end = q;
+        ++lines;
+        full = true;
+      }
     }
     out.append(b, last_end);
     begin_ += static_cast<size_t>(last_end - b);
-    if (lines == max_lines || out.size() >= max_bytes) break;
+    if (lines == max_lines || full || out.size() >= max_bytes) break;
     if (begin_ < end_) {
       // a partial line remains: refill; at EOF it is the final unterminated line
       if (!fill()) {
@@ -193,13 +237,9 @@ uint64_t LineReader::skip_lines(uint64_t n) {
     if (begin_ == end_ && !fill()) break;
     const char* b = buf_.data() + begin_;
     const char* e = buf_.data() + end_;
-    const char* p = b;
-    while (skipped < n && p < e) {
-      const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(e - p)));
-      if (!nl) break;
-      p = nl + 1;
-      ++skipped;
-    }
+    size_t got = 0;
+    const char* p = find_newlines(b, e, static_cast<size_t>(std::min<uint64_t>(n - skipped, SIZE_MAX)), got);
+    skipped += got;
     begin_ += static_cast<size_t>(p - b);
     if (skipped < n && begin_ < end_) {
       if (!fill()) {  // unterminated last line

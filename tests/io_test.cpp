@@ -1,6 +1,9 @@
 #include <gtest/gtest.h>
 
+#include <charconv>
 #include <cmath>
+#include <cstring>
+#include <random>
 #include <zlib.h>
 
 #include "io/box.h"
@@ -12,6 +15,7 @@
 #include "io/reader.h"
 #include "io/species.h"
 #include "io/store.h"
+#include "io/text_numbers.h"
 #include "io/text_reader.h"
 #include "test_util.h"
 
@@ -170,6 +174,92 @@ TEST(LineReader, PlainAndGzipAgree) {
     EXPECT_EQ(in.line_number(), 100001u);
     EXPECT_FALSE(in.next_line(line));
   }
+}
+
+// The fast paths of parse_double / parse_int must give the bits
+// from_chars gives, and accept and refuse the same tokens.
+TEST(TextNumbers, FastPathsMatchFromChars) {
+  std::mt19937_64 rng(42);
+  std::uniform_real_distribution<double> u(-1000, 1000);
+  const char* fmts[] = {"%.6f", "%.17g", "%.3e", "%.2E", "%+.4f", "%.25f", "%.0f", "%.15g", "%a", "%.9f"};
+  auto same_as_from_chars = [](const std::string& t) {
+    double fast = 12345, ref = 67890;
+    const bool ok = parse_double(t, fast);
+    std::string_view r = t;
+    if (!r.empty() && r[0] == '+') r.remove_prefix(1);
+    auto res = std::from_chars(r.data(), r.data() + r.size(), ref);
+    const bool ref_ok = !r.empty() && res.ec == std::errc() && res.ptr == r.data() + r.size();
+    EXPECT_EQ(ok, ref_ok) << "'" << t << "'";
+    if (ok && ref_ok) EXPECT_EQ(std::memcmp(&fast, &ref, 8), 0) << "'" << t << "': " << fast << " vs " << ref;
+  };
+  char buf[128];
+  for (int i = 0; i < 200000; ++i) {
+    double v = u(rng);
+    if (i % 7 == 0) v *= std::pow(10.0, static_cast<int>(rng() % 40) - 20);
+    if (i % 11 == 0) v = std::round(v);
+    std::snprintf(buf, sizeof buf, fmts[i % 10], v);
+    same_as_from_chars(buf);
+  }
+  for (const char* t : {"0", "-0", "+0", "-0.0", "0e400", "1e22", "1e23", "9007199254740993", "9007199254740992e-22",
+                        "123456789012345678901234", ".5", "5.", "-.5e1", "1e", "1e+", "e5", ".", "-", "+", "+-5", "--5",
+                        "1.5x", "inf", "nan", "-inf", "1e-22", "4.9e-324", "1e-400", "1e400", "1.7976931348623157e308",
+                        "00000000000000000000000001.5", "0.00000000000000000000000000000000001", "1,5", " 1", "1 "})
+    same_as_from_chars(t);
+  auto int_same = [](const std::string& t) {
+    int64_t fast = 5, ref = 6;
+    const bool ok = parse_int(t, fast);
+    std::string_view r = t;
+    if (!r.empty() && r[0] == '+') r.remove_prefix(1);
+    auto res = std::from_chars(r.data(), r.data() + r.size(), ref);
+    const bool ref_ok = !r.empty() && res.ec == std::errc() && res.ptr == r.data() + r.size();
+    EXPECT_EQ(ok, ref_ok) << "'" << t << "'";
+    if (ok && ref_ok) EXPECT_EQ(fast, ref) << "'" << t << "'";
+  };
+  for (const char* t : {"0", "-0", "+7", "-", "+", "123456789012345678", "-123456789012345678", "9223372036854775807",
+                        "9223372036854775808", "-9223372036854775808", "99999999999999999999", "12a", "1.0", "+-3", "--3"})
+    int_same(t);
+  for (int i = 0; i < 10000; ++i) int_same(std::to_string(static_cast<int64_t>(rng()) >> (rng() % 64)));
+}
+
+// take_lines hands out the same lines as a plain split, whatever the
+// buffer size and byte limit (lines straddle refills and the limit).
+TEST(LineReader, TakeLinesMatchesPlainSplit) {
+  TempDir d;
+  std::mt19937 rng(3);
+  std::vector<std::string> lines;
+  std::string text;
+  for (int i = 0; i < 20000; ++i) {
+    std::string l(rng() % (i % 100 == 0 ? 300 : 40), 'a' + static_cast<char>(i % 26));
+    lines.push_back(l);
+    text += l + "\n";
+  }
+  text += "tail";
+  lines.push_back("tail");
+  write_file(d.file("l.txt"), text);
+  for (size_t bufsize : {4096u, 65536u})
+    for (size_t max_bytes : {1u, 50u, 1000u, 1u << 20})
+      for (size_t max_lines : {1u, 7u, 1000u}) {
+        LineReader in(d.file("l.txt"), bufsize);
+        std::string block;
+        size_t at = 0;
+        bool unterminated = false;
+        while (size_t got = in.take_lines(max_lines, max_bytes, block)) {
+          unterminated = in.last_take_unterminated();
+          ASSERT_LE(got, max_lines);
+          std::string want;
+          for (size_t k = 0; k < got; ++k) want += lines[at + k] + "\n";
+          ASSERT_EQ(block, want) << bufsize << " " << max_bytes << " " << max_lines << " at " << at;
+          // fewer lines only when the byte limit was reached (or at the end)
+          if (got < max_lines && at + got < lines.size()) {
+            ASSERT_GE(block.size(), max_bytes);
+            ASSERT_LT(block.size() - lines[at + got - 1].size() - 1, max_bytes);
+          }
+          at += got;
+        }
+        EXPECT_EQ(at, lines.size());
+        EXPECT_TRUE(unterminated);  // the file ends inside "tail"
+        EXPECT_EQ(in.line_number(), lines.size());
+      }
 }
 
 const char* kOrtho =
