@@ -10,6 +10,7 @@
 #include <cstring>
 #include <exception>
 #include <memory>
+#include <mutex>
 #include <numeric>
 
 #include "io/error.h"
@@ -87,6 +88,28 @@ bool parse_bool(std::string_view t, double& v) {
 
 namespace {
 
+/// Blocks and parsed batches go round and round: reusing them keeps their
+/// buffers mapped, where fresh ones would page-fault megabytes a block.
+template <class T>
+class Pool {
+ public:
+  T* take() {
+    std::lock_guard<std::mutex> g(m_);
+    if (free_.empty()) return new T;
+    T* t = free_.back().release();
+    free_.pop_back();
+    return t;
+  }
+  void give(T* t) {
+    std::lock_guard<std::mutex> g(m_);
+    free_.emplace_back(t);
+  }
+
+ private:
+  std::mutex m_;
+  std::vector<std::unique_ptr<T>> free_;
+};
+
 struct Block {
   std::string text;
   uint64_t first = 0;  ///< atom index of the first line
@@ -131,8 +154,14 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
     has_type |= c.role == ColumnRole::Type;
   }
 
+  Pool<Block> blocks;
+  Pool<Parsed> parsed;
   auto parse = [&](Block* blk) -> Parsed* {
-    auto* out = new Parsed;
+    Parsed* out = parsed.take();
+    out->error.clear();
+    out->io_error = out->unterminated = false;
+    out->local_names.clear();
+    out->local_types.clear();
     out->first = blk->first;
     if (!blk->error.empty()) {
       out->error = blk->error;
@@ -142,8 +171,9 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
     out->unterminated = blk->unterminated;
     out->last_line = first_atom_line_ + blk->first + blk->lines - 1;
     AtomBatch& b = out->batch;
-    b.scalar_names = body.scalar_names;
-    b.scalars.assign(nscal, {});
+    if (b.scalar_names != body.scalar_names) b.scalar_names = body.scalar_names;
+    b.scalars.resize(nscal);
+    b.clear();
     b.reserve(blk->lines);
     std::vector<int64_t>& ltypes = out->local_types;
     std::vector<std::string>& lnames = out->local_names;
@@ -319,7 +349,10 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
                                          fc.stop();
                                          return nullptr;
                                        }
-                                       auto* blk = new Block;
+                                       Block* blk = blocks.take();
+                                       blk->error.clear();
+                                       blk->io_error = blk->unterminated = false;
+                                       blk->lines = 0;
                                        blk->first = next;
                                        const size_t want = static_cast<size_t>(
                                            std::min<uint64_t>(block_lines, total - next));
@@ -352,20 +385,22 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
                                      }) &
           tbb::make_filter<Block*, Parsed*>(tbb::filter_mode::parallel,
                                             [&](Block* blk) {
-                                              std::unique_ptr<Block> owned(blk);
-                                              return parse(blk);
+                                              Parsed* pb = parse(blk);
+                                              blocks.give(blk);
+                                              return pb;
                                             }) &
           tbb::make_filter<Parsed*, void>(tbb::filter_mode::serial_in_order, [&](Parsed* pb) {
             // Nothing may throw out of the pipeline: blocks in flight would
             // leak. The first failure (in file order) is kept and rethrown.
-            std::unique_ptr<Parsed> owned(pb);
-            if (pending_error) return;
-            try {
-              deliver(pb);
-            } catch (...) {
-              pending_error = std::current_exception();
-              failed = true;
+            if (!pending_error) {
+              try {
+                deliver(pb);
+              } catch (...) {
+                pending_error = std::current_exception();
+                failed = true;
+              }
             }
+            parsed.give(pb);
           }));
   if (pending_error) std::rethrow_exception(pending_error);
 }

@@ -31,15 +31,12 @@ const char* find_newlines(const char* p, const char* e, size_t n, size_t& found)
   while (found < n && e - p >= 16) {
     unsigned mask = static_cast<unsigned>(
         _mm_movemask_epi8(_mm_cmpeq_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)), nl)));
-    const size_t c = static_cast<size_t>(__builtin_popcount(mask));
-    if (found + c < n) {
-      if (c) last = p + 32 - __builtin_clz(mask);  // one past the highest set bit
-      found += c;
-    } else {
-      for (size_t k = n - found; k > 1; --k) mask &= mask - 1;  // keep the (n-found)-th bit lowest
+    // A line is tens of bytes: visit the set bits one by one (a popcount
+    // would be a library call without -mpopcnt).
+    while (mask) {
       last = p + __builtin_ctz(mask) + 1;
-      found = n;
-      return last;
+      if (++found == n) return last;
+      mask &= mask - 1;
     }
     p += 16;
   }

@@ -3,8 +3,11 @@
 #include <fcntl.h>
 #include <fmt/format.h>
 #include <fmt/ranges.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <tbb/blocked_range.h>
+#include <tbb/concurrent_queue.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_pipeline.h>
 #include <tbb/parallel_sort.h>
@@ -17,8 +20,11 @@
 #include <cmath>
 #include <cstring>
 #include <exception>
+#include <bit>
 #include <limits>
 #include <memory>
+#include <mutex>
+#include <thread>
 
 #include "io/error.h"
 #include "io/json.h"
@@ -98,6 +104,23 @@ class Spill {
     }
   }
   bool in_memory() const { return mem_; }
+  /// Room for n more bytes: in the spill itself when it is in memory, else
+  /// in a staging buffer; append_reserved(n) then keeps them.
+  unsigned char* reserve(size_t n) {
+    if (mem_) {
+      data_.resize(size_ + n);
+      return data_.data() + size_;
+    }
+    if (stage_.size() < n) stage_.resize(n);
+    return stage_.data();
+  }
+  void append_reserved(size_t n) {
+    if (mem_) {
+      size_ += n;
+      return;
+    }
+    append(stage_.data(), n);
+  }
   void append(const void* data, size_t n) {
     const char* p = static_cast<const char*>(data);
     if (mem_) {
@@ -126,7 +149,8 @@ class Spill {
         f(data_.data() + i * rec_bytes, static_cast<size_t>(std::min<uint64_t>(chunk_records, n - i)), i);
       return;
     }
-    std::vector<unsigned char> buf(rec_bytes * chunk_records);
+    std::vector<unsigned char>& buf = scan_buf_;  // kept: every round scans again
+    buf.resize(rec_bytes * chunk_records);
     uint64_t off = 0, index = 0;
     while (off < size_) {
       size_t want = static_cast<size_t>(std::min<uint64_t>(buf.size(), size_ - off));
@@ -151,6 +175,8 @@ class Spill {
   int fd_ = -1;
   uint64_t size_ = 0;
   std::vector<unsigned char> data_;
+  std::vector<unsigned char> stage_;
+  mutable std::vector<unsigned char> scan_buf_;
   std::unique_ptr<TempFileGuard> guard_;  ///< removes the spill if the run is interrupted
 };
 
@@ -174,7 +200,143 @@ uint64_t spread21(uint64_t v) {
   return v;
 }
 
+/// A large buffer of uninitialised bytes in transparent huge pages where
+/// the kernel offers them: the round buffer is rewritten every round, and
+/// zeroing it or faulting it in 4 KiB pages cost more than the copy itself.
+class RawBuffer {
+ public:
+  RawBuffer() = default;
+  RawBuffer(const RawBuffer&) = delete;
+  RawBuffer& operator=(const RawBuffer&) = delete;
+  ~RawBuffer() { release(); }
+  unsigned char* data() { return p_; }
+  /// Holds at least n bytes; the contents are not kept.
+  void ensure(size_t n) {
+    if (n <= cap_) return;
+    release();  // free first: the old and the new buffer never coexist
+    void* p = ::mmap(nullptr, n, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED) throw IoError(fmt::format("cannot allocate {} for the import", format_bytes(double(n))));
+#ifdef MADV_HUGEPAGE
+    ::madvise(p, n, MADV_HUGEPAGE);
+#endif
+    p_ = static_cast<unsigned char*>(p);
+    cap_ = n;
+  }
+  void release() {
+    if (p_) ::munmap(p_, cap_);
+    p_ = nullptr;
+    cap_ = 0;
+  }
+
+ private:
+  unsigned char* p_ = nullptr;
+  size_t cap_ = 0;
+};
+
+/// Bricks on their way to the store, written by a thread of their own so
+/// that the next round's gather and sort run while HDF5 writes (the store
+/// takes one caller at a time). Bounded: a full queue makes push wait.
+class BrickWriter {
+ public:
+  BrickWriter(StoreWriter& w, size_t depth) : w_(w) {
+    queue_.set_capacity(static_cast<std::ptrdiff_t>(depth));
+    for (size_t i = 0; i < depth + 1; ++i) free_.push_back(std::make_unique<AtomBatch>());
+    thread_ = std::thread([this] { run(); });
+  }
+  ~BrickWriter() {
+    if (thread_.joinable()) {
+      queue_.push(nullptr);
+      thread_.join();
+    }
+  }
+  /// A batch to fill (from a small pool, so its memory stays mapped).
+  std::unique_ptr<AtomBatch> take() {
+    std::lock_guard<std::mutex> g(m_);
+    if (free_.empty()) return std::make_unique<AtomBatch>();
+    auto b = std::move(free_.back());
+    free_.pop_back();
+    return b;
+  }
+  /// Queues b for the store (in the order of the calls).
+  void push(std::unique_ptr<AtomBatch> b) { queue_.push(b.release()); }
+  bool failed() const { return failed_; }
+  /// Waits for the queued bricks; rethrows the store's first failure.
+  void finish() {
+    queue_.push(nullptr);
+    thread_.join();
+    if (error_) std::rethrow_exception(error_);
+  }
+
+ private:
+  void run() {
+    for (;;) {
+      AtomBatch* raw = nullptr;
+      queue_.pop(raw);
+      if (!raw) return;
+      std::unique_ptr<AtomBatch> b(raw);
+      if (!error_) {
+        try {
+          w_.append_atoms(*b, 0, b->size());
+        } catch (...) {
+          error_ = std::current_exception();
+          failed_ = true;
+        }
+      }
+      std::lock_guard<std::mutex> g(m_);
+      free_.push_back(std::move(b));
+    }
+  }
+
+  StoreWriter& w_;
+  tbb::concurrent_bounded_queue<AtomBatch*> queue_;
+  std::mutex m_;
+  std::vector<std::unique_ptr<AtomBatch>> free_;
+  std::exception_ptr error_;
+  std::atomic<bool> failed_{false};
+  std::thread thread_;
+};
+
+bool entry_less(const MortonEntry& x, const MortonEntry& y) {
+  return x.key != y.key ? x.key < y.key : x.id < y.id;
+}
+
 }  // namespace
+
+void sort_morton(MortonEntry* a, size_t n, std::vector<MortonEntry>& tmp) {
+  if (n < 64) {
+    std::sort(a, a + n, entry_less);
+    return;
+  }
+  // Bucket on the top bits (a bucket per ~8 entries), then sort each
+  // bucket on its own; buckets are key ranges in order, so the result is
+  // the full sort's.
+  const int bits = std::clamp(static_cast<int>(std::bit_width(n)) - 3, 1, 16);
+  const int shift = 64 - bits;
+  const size_t nbk = size_t{1} << bits;
+  std::vector<uint32_t> start(nbk + 1, 0);
+  for (size_t i = 0; i < n; ++i) ++start[(a[i].key >> shift) + 1];
+  for (size_t k = 0; k < nbk; ++k) start[k + 1] += start[k];
+  tmp.resize(n);
+  {
+    std::vector<uint32_t> at(start.begin(), start.end() - 1);
+    for (size_t i = 0; i < n; ++i) tmp[at[a[i].key >> shift]++] = a[i];
+  }
+  for (size_t k = 0; k < nbk; ++k) {
+    MortonEntry* b = tmp.data() + start[k];
+    const size_t m = start[k + 1] - start[k];
+    if (m > 32) {
+      std::sort(b, b + m, entry_less);
+      continue;
+    }
+    for (size_t i = 1; i < m; ++i) {
+      const MortonEntry x = b[i];
+      size_t j = i;
+      for (; j > 0 && entry_less(x, b[j - 1]); --j) b[j] = b[j - 1];
+      b[j] = x;
+    }
+  }
+  std::copy(tmp.begin(), tmp.begin() + static_cast<std::ptrdiff_t>(n), a);
+}
 
 uint64_t morton_key(const Vec3& p, const Vec3& lo, const Vec3& hi) {
   uint64_t key = 0;
@@ -280,9 +442,9 @@ ImportReport import_atoms(const ImportOptions& opt) {
   bool bitmap_ok = true;
   int64_t dup_id = 0;
   uint64_t dup_second = std::numeric_limits<uint64_t>::max();
+  constexpr size_t kSlices = 16;  // fixed split of a batch or scan chunk for the parallel loops
   {
     Progress prog("import: reading " + base_of(opt.input), n, "atoms");
-    std::vector<unsigned char> buf;
     // Per raw species: masked? which value?
     std::vector<int8_t> masked;
     std::vector<double> value;
@@ -301,40 +463,61 @@ ImportReport import_atoms(const ImportOptions& opt) {
       }
       const size_t m = b.size();
       // Where each kept atom's record goes (masked atoms get none).
-      slot.resize(m);
-      size_t kept = 0;
-      for (size_t i = 0; i < m; ++i)
-        slot[i] = masked[static_cast<size_t>(b.species[i])] ? SIZE_MAX : kept++;
+      size_t kept = m;
+      if (!opt.mask.empty()) {
+        slot.resize(m);
+        kept = 0;
+        for (size_t i = 0; i < m; ++i)
+          slot[i] = masked[static_cast<size_t>(b.species[i])] ? SIZE_MAX : kept++;
+      }
       masked_atoms += m - kept;
-      buf.resize(kept * R);
+      unsigned char* out = spill.reserve(kept * R);
       cells.resize(m);
-      // Packing and the histogram cell are per atom: in parallel.
-      tbb::parallel_for(tbb::blocked_range<size_t>(0, m, 4096), [&](const tbb::blocked_range<size_t>& rg) {
-        for (size_t i = rg.begin(); i < rg.end(); ++i) {
-          if (slot[i] == SIZE_MAX) continue;
-          unsigned char* p = buf.data() + slot[i] * R;
-          const uint32_t cell = static_cast<uint32_t>(hist.cell(b.pos(i)));
+      // Packing, the histogram cell and the bounds are per atom: in
+      // parallel over fixed slices. The bounds of the slices are joined in
+      // slice order, so a tie (0 and -0) resolves as a file-order scan would.
+      const size_t per = (m + kSlices - 1) / kSlices;
+      std::array<std::array<double, 6>, kSlices> sb;
+      tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
+        std::array<double, 6> bb;
+        for (int a = 0; a < 3; ++a) {
+          bb[a] = std::numeric_limits<double>::infinity();
+          bb[3 + a] = -bb[a];
+        }
+        const size_t i1 = std::min(m, (sl + 1) * per);
+        for (size_t i = sl * per; i < i1; ++i) {
+          const size_t at = opt.mask.empty() ? i : slot[i];
+          if (at == SIZE_MAX) continue;
+          unsigned char* p = out + at * R;
+          const double* q = &b.position[3 * i];
+          const uint32_t cell = static_cast<uint32_t>(hist.cell({q[0], q[1], q[2]}));
           cells[i] = cell;
-          std::memcpy(p, &b.position[3 * i], 24);
+          for (int a = 0; a < 3; ++a) {
+            bb[a] = std::min(bb[a], q[a]);
+            bb[3 + a] = std::max(bb[3 + a], q[a]);
+          }
+          std::memcpy(p, q, 24);
           std::memcpy(p + 24, &b.id[i], 8);
           std::memcpy(p + 32, &b.species[i], 4);
           std::memcpy(p + 36, &cell, 4);
           for (size_t k = 0; k < nsrc; ++k) std::memcpy(p + 40 + 8 * k, &b.scalars[k][i], 8);
           if (with_values) std::memcpy(p + 40 + 8 * nsrc, &value[static_cast<size_t>(b.species[i])], 8);
           if (lay.file_index) {
-            const uint64_t at = first + i;
-            std::memcpy(p + 40 + 8 * lay.nscalars, &at, 8);
+            const uint64_t fi = first + i;
+            std::memcpy(p + 40 + 8 * lay.nscalars, &fi, 8);
           }
         }
+        sb[sl] = bb;
       });
-      // Counting, bounds and the id check are cheap and stay in file order.
-      for (size_t i = 0; i < m; ++i) {
-        if (slot[i] == SIZE_MAX) continue;
-        hist.add_cell(cells[i]);
+      for (size_t sl = 0; sl < kSlices; ++sl)
         for (int a = 0; a < 3; ++a) {
-          mn[a] = std::min(mn[a], b.position[3 * i + a]);
-          mx[a] = std::max(mx[a], b.position[3 * i + a]);
+          mn[a] = std::min(mn[a], sb[sl][a]);
+          mx[a] = std::max(mx[a], sb[sl][3 + a]);
         }
+      // Counting and the id check are cheap and stay in file order.
+      for (size_t i = 0; i < m; ++i) {
+        if (!opt.mask.empty() && slot[i] == SIZE_MAX) continue;
+        hist.add_cell(cells[i]);
         if (bitmap_ok) {
           const int64_t id = b.id[i];
           if (id < 0 || static_cast<uint64_t>(id) >= id_cap) {
@@ -353,7 +536,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
           w |= bit;
         }
       }
-      spill.append(buf.data(), kept * R);
+      spill.append_reserved(kept * R);
       prog.update(first + m);
     });
     prog.finish();
@@ -505,34 +688,69 @@ ImportReport import_atoms(const ImportOptions& opt) {
                                  "allows; lower --brick-atoms or --threads, or raise --mem",
                                  max_count, format_bytes(double(group_bytes + max_count * R)), group,
                                  format_bytes(opt.mem_bytes)));
-  const uint64_t cap = std::max<uint64_t>(1, (round_budget - group_bytes) / R);
-  ImportReport rep;
-  size_t b0 = 0;
-  std::vector<unsigned char> buf;
-  constexpr size_t kSlices = 16;  // fixed split of a scan chunk for the parallel gather
-  while (b0 < nb) {
-    size_t b1 = b0;
+  // Bricks queued for the store beyond those being sorted (each holds a
+  // struct-of-arrays copy, R bytes an atom at most, until HDF5 takes it)
+  // and the sort's scratch, one per thread.
+  const size_t queue_depth = 2;
+  const uint64_t queue_bytes = queue_depth * max_count * R + threads * max_count * sizeof(MortonEntry);
+  // With more than one round, the first scan tags every record with its
+  // round (a byte an atom), so later scans skip the others without looking
+  // their brick up (a cache miss in the cell table each).
+  const uint64_t room = round_budget - group_bytes - std::min(queue_bytes, (round_budget - group_bytes) / 2);
+  const bool tags_fit = n <= room / 8;
+  const uint64_t cap = std::max<uint64_t>(1, (room - (tags_fit ? n : 0)) / R);
+  std::vector<size_t> round_first;  // first brick of each round, then nb
+  for (size_t b = 0; b < nb;) {
+    round_first.push_back(b);
     uint64_t atoms = 0;
-    while (b1 < nb && (b1 == b0 || atoms + bricks[b1].count <= cap)) atoms += bricks[b1++].count;
+    size_t e = b;
+    while (e < nb && (e == b || atoms + bricks[e].count <= cap)) atoms += bricks[e++].count;
+    b = e;
+  }
+  round_first.push_back(nb);
+  const size_t nrounds = round_first.size() - 1;
+  const bool tag_rounds = tags_fit && nrounds > 1 && nrounds < 256;
+  std::vector<uint8_t> round_of_brick(nb, 0), record_round;
+  for (size_t k = 0; k < nrounds; ++k)
+    for (size_t b = round_first[k]; b < round_first[k + 1]; ++b) round_of_brick[b] = static_cast<uint8_t>(k);
+  if (tag_rounds) record_round.resize(n);
+  ImportReport rep;
+  RawBuffer buf;
+  std::vector<uint32_t> chunk_brick;  // brick of each record of a scan chunk
+  struct Scratch {
+    std::vector<MortonEntry> keys, tmp;
+  };
+  tbb::enumerable_thread_specific<Scratch> scratch;
+  BrickWriter out(writer, queue_depth);
+  for (size_t round = 0; round < nrounds; ++round) {
+    const size_t b0 = round_first[round], b1 = round_first[round + 1];
+    uint64_t atoms = 0;
+    for (size_t b = b0; b < b1; ++b) atoms += bricks[b].count;
     ++rep.rounds;
     const uint64_t base = bricks[b0].offset;
     const size_t nr = b1 - b0;
-    // Grow by freeing first: a resize would hold the old buffer and the
-    // new one at once (twice the round).
-    if (atoms * R > buf.capacity()) buf = std::vector<unsigned char>();
-    buf.resize(atoms * R);
+    buf.ensure(atoms * R);
+    unsigned char* const rows = buf.data();
     std::vector<uint64_t> cursor(nr, 0);
     std::vector<uint64_t> start(kSlices * nr);
-    spill.scan(R, scan_chunk, [&](const unsigned char* p, size_t m, uint64_t) {
+    spill.scan(R, scan_chunk, [&](const unsigned char* p, size_t m, uint64_t first) {
       // Count per slice and brick, place each slice after the ones before
-      // it, then copy in parallel. The order inside a brick does not matter:
-      // the Morton sort below fixes it.
+      // it, then copy in parallel: a brick's rows stay in file order.
       const size_t per = (m + kSlices - 1) / kSlices;
+      chunk_brick.resize(m);
       std::fill(start.begin(), start.end(), 0);
+      uint8_t* tags = tag_rounds ? record_round.data() + first : nullptr;
       tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
+        uint64_t* cnt = &start[sl * nr];
         for (size_t i = sl * per; i < std::min(m, (sl + 1) * per); ++i) {
+          if (tags && round > 0 && tags[i] != round) {
+            chunk_brick[i] = UINT32_MAX;
+            continue;
+          }
           const uint32_t b = layout.brick_of_cell(Record{p + i * R}.cell());
-          if (b >= b0 && b < b1) ++start[sl * nr + (b - b0)];
+          if (tags && round == 0) tags[i] = round_of_brick[b];
+          chunk_brick[i] = b;
+          if (b >= b0 && b < b1) ++cnt[b - b0];
         }
       });
       for (size_t b = 0; b < nr; ++b)
@@ -544,44 +762,42 @@ ImportReport import_atoms(const ImportOptions& opt) {
       tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
         uint64_t* at = &start[sl * nr];
         for (size_t i = sl * per; i < std::min(m, (sl + 1) * per); ++i) {
-          const uint32_t b = layout.brick_of_cell(Record{p + i * R}.cell());
+          const uint32_t b = chunk_brick[i];
           if (b < b0 || b >= b1) continue;
           const uint64_t row = bricks[b].offset - base + at[b - b0]++;
-          std::memcpy(buf.data() + row * R, p + i * R, R);
+          std::memcpy(rows + row * R, p + i * R, R);
         }
       });
     });
     for (size_t b = b0; b < b1; ++b) MVIS_CHECK(cursor[b - b0] == bricks[b].count);
     timing_mark("import.gather");
     // Sort each brick along a Morton curve (ties by id: ids are unique, so
-    // the order depends only on the atoms, not on the scan), in parallel,
-    // while the store takes the bricks before it in order.
+    // the order depends only on the atoms, not on the scan), in parallel;
+    // the store takes the bricks in order on the writer's thread, while
+    // this one goes on to the next round.
     size_t next_brick = b0;
-    std::exception_ptr write_error;
-    std::atomic<bool> write_failed{false};
     tbb::parallel_pipeline(
         group + 1,
         tbb::make_filter<void, size_t>(tbb::filter_mode::serial_in_order,
                                        [&](tbb::flow_control& fc) -> size_t {
-                                         if (next_brick >= b1 || write_failed) {
+                                         if (next_brick >= b1 || out.failed()) {
                                            fc.stop();
                                            return 0;
                                          }
                                          return next_brick++;
                                        }) &
-            tbb::make_filter<size_t, std::shared_ptr<AtomBatch>>(
+            tbb::make_filter<size_t, AtomBatch*>(
                 tbb::filter_mode::parallel,
                 [&](size_t b) {
                   BrickInfo& br = bricks[b];
                   const uint64_t s = br.offset - base;
-                  struct Key {
-                    uint64_t morton;
-                    int64_t id;
-                    uint32_t row;
-                  };
-                  std::vector<Key> keys(br.count);
-                  for (uint64_t i = 0; i < br.count; ++i) {
-                    const Record r{buf.data() + (s + i) * R};
+                  const size_t m = br.count;
+                  Scratch& sc = scratch.local();
+                  sc.keys.resize(m);
+                  MortonEntry* keys = sc.keys.data();
+                  const unsigned char* r0 = rows + s * R;
+                  for (size_t i = 0; i < m; ++i) {
+                    const Record r{r0 + i * R};
                     const Vec3 q = r.pos();
                     for (int a = 0; a < 3; ++a) {
                       br.atom_lo[a] = std::min(br.atom_lo[a], q[a]);
@@ -589,43 +805,31 @@ ImportReport import_atoms(const ImportOptions& opt) {
                     }
                     keys[i] = {morton_key(q, br.lo, br.hi), r.id(), static_cast<uint32_t>(i)};
                   }
-                  std::sort(keys.begin(), keys.end(), [](const Key& x, const Key& y) {
-                    return x.morton != y.morton ? x.morton < y.morton : x.id < y.id;
-                  });
-                  AtomBatch o;
-                  const size_t m = br.count;
+                  sort_morton(keys, m, sc.tmp);
+                  AtomBatch& o = *out.take().release();
                   o.position.resize(3 * m);
                   o.id.resize(m);
                   o.species.resize(m);
-                  o.scalars.assign(lay.nscalars, std::vector<double>(m));
-                  for (uint64_t i = 0; i < m; ++i) {
-                    const Record r{buf.data() + (s + keys[i].row) * R};
+                  o.scalars.resize(lay.nscalars);
+                  for (auto& v : o.scalars) v.resize(m);
+                  for (size_t i = 0; i < m; ++i) {
+                    const Record r{r0 + size_t{keys[i].row} * R};
                     std::memcpy(&o.position[3 * i], r.p, 24);
-                    o.id[i] = r.id();
+                    o.id[i] = keys[i].id;
                     o.species[i] = remap[static_cast<size_t>(r.species())];
                     for (size_t k = 0; k < lay.nscalars; ++k) o.scalars[k][i] = r.scalar(k);
                   }
-                  return std::make_shared<AtomBatch>(std::move(o));
+                  return &o;
                 }) &
-            tbb::make_filter<std::shared_ptr<AtomBatch>, void>(
-                tbb::filter_mode::serial_in_order,
-                [&](const std::shared_ptr<AtomBatch>& o) {
-                  // Nothing may throw out of a pipeline: TBB would leak the
-                  // bricks in flight. Keep the first failure, drain, rethrow.
-                  if (write_error) return;
-                  try {
-                    writer.append_atoms(*o, 0, o->size());
-                  } catch (...) {
-                    write_error = std::current_exception();
-                    write_failed = true;
-                  }
-                }));
-    if (write_error) std::rethrow_exception(write_error);
-    timing_mark("import.sort+write");
+            tbb::make_filter<AtomBatch*, void>(tbb::filter_mode::serial_in_order,
+                                               [&](AtomBatch* o) { out.push(std::unique_ptr<AtomBatch>(o)); }));
+    timing_mark("import.sort");
+    if (out.failed()) break;  // finish() below rethrows the store's error
     prog.update(bricks[b1 - 1].offset + bricks[b1 - 1].count);
-    b0 = b1;
   }
-  buf = {};
+  out.finish();
+  timing_mark("import.sort+write");
+  buf.release();
   timing_mark("import.write");
   writer.set_bricks(bricks);
   writer.commit();

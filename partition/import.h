@@ -56,4 +56,18 @@ ImportReport import_atoms(const ImportOptions& opt);
 /// 63-bit Morton key of p inside [lo, hi) (21 bits per axis).
 uint64_t morton_key(const Vec3& p, const Vec3& lo, const Vec3& hi);
 
+/// An atom of a brick on its way to the store: its Morton key, its id
+/// (the tie-break: ids are unique, so the order is total) and its row in
+/// the round buffer.
+struct MortonEntry {
+  uint64_t key;
+  int64_t id;
+  uint32_t row;
+};
+
+/// Sorts a[0, n) by (key, id), the order std::sort with that comparator
+/// gives: one counting pass on the top key bits (about 8 atoms a bucket),
+/// then an insertion sort of each bucket. `tmp` is scratch, grown as needed.
+void sort_morton(MortonEntry* a, size_t n, std::vector<MortonEntry>& tmp);
+
 }  // namespace mvis

@@ -227,5 +227,37 @@ TEST(Morton, OrdersAlongTheCurve) {
   EXPECT_EQ(morton_key({0.5, 0, 0}, lo, hi), 1ull << 60);  // top bit of x sits at 3*20+0
 }
 
+// sort_morton must give exactly what std::sort by (key, id) gives: random
+// keys, keys with many ties (a few distinct values), keys bunched in one
+// top-bit bucket, all sizes around the small-input cut.
+TEST(Morton, SortMatchesStdSort) {
+  std::mt19937_64 rng(11);
+  auto less = [](const MortonEntry& x, const MortonEntry& y) { return x.key != y.key ? x.key < y.key : x.id < y.id; };
+  std::vector<MortonEntry> tmp;
+  for (size_t n : {0u, 1u, 2u, 63u, 64u, 65u, 1000u, 4097u, 100000u, 262144u})
+    for (int kind = 0; kind < 4; ++kind) {
+      std::vector<int64_t> ids(n);
+      for (size_t i = 0; i < n; ++i) ids[i] = static_cast<int64_t>(i) * 7 - 3000;
+      std::shuffle(ids.begin(), ids.end(), rng);
+      std::vector<MortonEntry> v(n);
+      for (size_t i = 0; i < n; ++i) {
+        uint64_t k = rng() >> 1;                              // a 63-bit Morton key
+        if (kind == 1) k = (rng() % 5) << 40;                 // heavy ties
+        if (kind == 2) k = (uint64_t{3} << 60) | (rng() % 1000);  // one top bucket
+        if (kind == 3) k = rng();                             // full 64 bits
+        v[i] = {k, ids[i], static_cast<uint32_t>(i)};
+      }
+      std::vector<MortonEntry> want = v;
+      std::sort(want.begin(), want.end(), less);
+      sort_morton(v.data(), v.size(), tmp);
+      ASSERT_EQ(v.size(), want.size());
+      for (size_t i = 0; i < n; ++i) {
+        ASSERT_EQ(v[i].key, want[i].key) << "n " << n << " kind " << kind << " at " << i;
+        ASSERT_EQ(v[i].id, want[i].id) << "n " << n << " kind " << kind << " at " << i;
+        ASSERT_EQ(v[i].row, want[i].row) << "n " << n << " kind " << kind << " at " << i;
+      }
+    }
+}
+
 }  // namespace
 }  // namespace mvis
