@@ -144,6 +144,8 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
   const bool ortho = box.is_orthogonal();
   Vec3 tol;
   for (int a = 0; a < 3; ++a) tol[a] = 1e-5 * norm(box.edges[a]) + 1e-9;
+  Vec3 ftol;  // the tolerance in fractions of the edge (per atom it cost a sqrt and a divide)
+  for (int a = 0; a < 3; ++a) ftol[a] = tol[a] / norm(box.edges[a]);
   const size_t ncols = body.columns.size();
   const bool scaled = body.scaled;
   const std::string& path_ = body.path;
@@ -294,8 +296,7 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
                               (r[2] - box.origin[2]) / box.edges[2][2]}
                        : box.to_fractional(r);
         for (int a = 0; a < 3; ++a) {
-          const double ftol = tol[a] / norm(box.edges[a]);
-          if (!box.periodic[a] && (f[a] < -ftol || f[a] > 1 + ftol)) {
+          if (!box.periodic[a] && (f[a] < -ftol[a] || f[a] > 1 + ftol[a])) {
             out->error = fmt::format(
                 "{}:{}: atom {} lies outside the non-periodic box along {} ({} not in [{}, {}])",
                 path_, lineno, id, "xyz"[a], r[a], box.origin[a],
@@ -304,7 +305,9 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
           }
         }
       }
-      b.position.insert(b.position.end(), {r[0], r[1], r[2]});
+      b.position.push_back(r[0]);
+      b.position.push_back(r[1]);
+      b.position.push_back(r[2]);
       b.id.push_back(id);
       b.species.push_back(key);
     }

@@ -18,6 +18,7 @@
 #include <atomic>
 #include <cerrno>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <exception>
 #include <bit>
@@ -83,13 +84,48 @@ struct Record {
   }
 };
 
+/// A large buffer of uninitialised bytes in transparent huge pages where
+/// the kernel offers them: the round buffer is rewritten every round, and
+/// zeroing it or faulting it in 4 KiB pages cost more than the copy itself.
+class RawBuffer {
+ public:
+  RawBuffer() = default;
+  RawBuffer(const RawBuffer&) = delete;
+  RawBuffer& operator=(const RawBuffer&) = delete;
+  ~RawBuffer() { release(); }
+  unsigned char* data() { return p_; }
+  const unsigned char* data() const { return p_; }
+  size_t capacity() const { return cap_; }
+  /// Holds at least n bytes; the contents are not kept.
+  void ensure(size_t n) {
+    if (n <= cap_) return;
+    release();  // free first: the old and the new buffer never coexist
+    void* p = ::mmap(nullptr, n, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED) throw IoError(fmt::format("cannot allocate {} for the import", format_bytes(double(n))));
+#ifdef MADV_HUGEPAGE
+    ::madvise(p, n, MADV_HUGEPAGE);
+#endif
+    p_ = static_cast<unsigned char*>(p);
+    cap_ = n;
+  }
+  void release() {
+    if (p_) ::munmap(p_, cap_);
+    p_ = nullptr;
+    cap_ = 0;
+  }
+
+ private:
+  unsigned char* p_ = nullptr;
+  size_t cap_ = 0;
+};
+
 /// The parsed atoms between pass 1 and the rounds: in memory when they fit
 /// the budget, else a temporary file removed when this object dies.
 class Spill {
  public:
   Spill(std::string path, bool in_memory, uint64_t reserve_bytes) : path_(std::move(path)), mem_(in_memory) {
     if (mem_) {
-      data_.reserve(reserve_bytes);
+      data_.ensure(reserve_bytes);
       return;
     }
     guard_ = std::make_unique<TempFileGuard>(path_);
@@ -108,7 +144,7 @@ class Spill {
   /// in a staging buffer; append_reserved(n) then keeps them.
   unsigned char* reserve(size_t n) {
     if (mem_) {
-      data_.resize(size_ + n);
+      MVIS_CHECK(size_ + n <= data_.capacity());
       return data_.data() + size_;
     }
     if (stage_.size() < n) stage_.resize(n);
@@ -124,7 +160,7 @@ class Spill {
   void append(const void* data, size_t n) {
     const char* p = static_cast<const char*>(data);
     if (mem_) {
-      data_.insert(data_.end(), p, p + n);
+      std::memcpy(reserve(n), p, n);
       size_ += n;
       return;
     }
@@ -168,13 +204,15 @@ class Spill {
     }
   }
   uint64_t size() const { return size_; }
+  /// The records, when in memory.
+  unsigned char* data() { return data_.data(); }
 
  private:
   std::string path_;
   bool mem_;
   int fd_ = -1;
   uint64_t size_ = 0;
-  std::vector<unsigned char> data_;
+  RawBuffer data_;
   std::vector<unsigned char> stage_;
   mutable std::vector<unsigned char> scan_buf_;
   std::unique_ptr<TempFileGuard> guard_;  ///< removes the spill if the run is interrupted
@@ -199,39 +237,6 @@ uint64_t spread21(uint64_t v) {
   v = (v | v << 2) & 0x1249249249249249ULL;
   return v;
 }
-
-/// A large buffer of uninitialised bytes in transparent huge pages where
-/// the kernel offers them: the round buffer is rewritten every round, and
-/// zeroing it or faulting it in 4 KiB pages cost more than the copy itself.
-class RawBuffer {
- public:
-  RawBuffer() = default;
-  RawBuffer(const RawBuffer&) = delete;
-  RawBuffer& operator=(const RawBuffer&) = delete;
-  ~RawBuffer() { release(); }
-  unsigned char* data() { return p_; }
-  /// Holds at least n bytes; the contents are not kept.
-  void ensure(size_t n) {
-    if (n <= cap_) return;
-    release();  // free first: the old and the new buffer never coexist
-    void* p = ::mmap(nullptr, n, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
-    if (p == MAP_FAILED) throw IoError(fmt::format("cannot allocate {} for the import", format_bytes(double(n))));
-#ifdef MADV_HUGEPAGE
-    ::madvise(p, n, MADV_HUGEPAGE);
-#endif
-    p_ = static_cast<unsigned char*>(p);
-    cap_ = n;
-  }
-  void release() {
-    if (p_) ::munmap(p_, cap_);
-    p_ = nullptr;
-    cap_ = 0;
-  }
-
- private:
-  unsigned char* p_ = nullptr;
-  size_t cap_ = 0;
-};
 
 /// Bricks on their way to the store, written by a thread of their own so
 /// that the next round's gather and sort run while HDF5 writes (the store
@@ -260,6 +265,8 @@ class BrickWriter {
   /// Queues b for the store (in the order of the calls).
   void push(std::unique_ptr<AtomBatch> b) { queue_.push(b.release()); }
   bool failed() const { return failed_; }
+  /// Seconds the store took to write the bricks (after finish()).
+  double busy_seconds() const { return busy_; }
   /// Waits for the queued bricks; rethrows the store's first failure.
   void finish() {
     queue_.push(nullptr);
@@ -276,7 +283,9 @@ class BrickWriter {
       std::unique_ptr<AtomBatch> b(raw);
       if (!error_) {
         try {
+          const Stopwatch busy;
           w_.append_atoms(*b, 0, b->size());
+          busy_ += busy.seconds();
         } catch (...) {
           error_ = std::current_exception();
           failed_ = true;
@@ -293,6 +302,7 @@ class BrickWriter {
   std::vector<std::unique_ptr<AtomBatch>> free_;
   std::exception_ptr error_;
   std::atomic<bool> failed_{false};
+  double busy_ = 0;
   std::thread thread_;
 };
 
@@ -391,9 +401,18 @@ ImportReport import_atoms(const ImportOptions& opt) {
                                  opt.brick_atoms, format_bytes(double(opt.brick_atoms * R + in_flight_bytes)),
                                  format_bytes(opt.mem_bytes)));
 
+  // Bricks queued for the store beyond those being sorted (each holds a
+  // struct-of-arrays copy, R bytes an atom at most, until HDF5 takes it)
+  // and the sort's scratch, one per thread.
+  const size_t queue_depth = 2;
+  auto queue_bytes_for = [&](uint64_t brick) { return queue_depth * brick * R + threads * brick * sizeof(MortonEntry); };
   const std::string tmpdir = opt.tmp_dir.empty() ? dir_of(opt.output) : opt.tmp_dir;
-  // Small inputs never touch the disk: the whole spill fits one round.
-  const bool in_memory = n * R + in_flight_bytes <= round_budget;
+  // Inputs whose records and a 4-byte index fit three quarters of the
+  // budget never touch the disk (the last quarter is for what this does
+  // not count: the store's chunk buffers, the parser's blocks, the
+  // histogram); they are sorted in place in one round.
+  const bool in_memory = n < (uint64_t{1} << 32) &&
+                         n * (R + 4) + in_flight_bytes + queue_bytes_for(opt.brick_atoms) <= opt.mem_bytes / 4 * 3;
   Spill spill(tmpdir + "/." + base_of(opt.output) + ".spill.tmp", in_memory, in_memory ? n * R : 0);
 
   // The histogram spans the cell from the header, so pass 1 can fill it;
@@ -688,93 +707,50 @@ ImportReport import_atoms(const ImportOptions& opt) {
                                  "allows; lower --brick-atoms or --threads, or raise --mem",
                                  max_count, format_bytes(double(group_bytes + max_count * R)), group,
                                  format_bytes(opt.mem_bytes)));
-  // Bricks queued for the store beyond those being sorted (each holds a
-  // struct-of-arrays copy, R bytes an atom at most, until HDF5 takes it)
-  // and the sort's scratch, one per thread.
-  const size_t queue_depth = 2;
-  const uint64_t queue_bytes = queue_depth * max_count * R + threads * max_count * sizeof(MortonEntry);
-  // With more than one round, the first scan tags every record with its
-  // round (a byte an atom), so later scans skip the others without looking
-  // their brick up (a cache miss in the cell table each).
-  const uint64_t room = round_budget - group_bytes - std::min(queue_bytes, (round_budget - group_bytes) / 2);
-  const bool tags_fit = n <= room / 8;
-  const uint64_t cap = std::max<uint64_t>(1, (room - (tags_fit ? n : 0)) / R);
-  std::vector<size_t> round_first;  // first brick of each round, then nb
-  for (size_t b = 0; b < nb;) {
-    round_first.push_back(b);
-    uint64_t atoms = 0;
-    size_t e = b;
-    while (e < nb && (e == b || atoms + bricks[e].count <= cap)) atoms += bricks[e++].count;
-    b = e;
-  }
-  round_first.push_back(nb);
-  const size_t nrounds = round_first.size() - 1;
-  const bool tag_rounds = tags_fit && nrounds > 1 && nrounds < 256;
-  std::vector<uint8_t> round_of_brick(nb, 0), record_round;
-  for (size_t k = 0; k < nrounds; ++k)
-    for (size_t b = round_first[k]; b < round_first[k + 1]; ++b) round_of_brick[b] = static_cast<uint8_t>(k);
-  if (tag_rounds) record_round.resize(n);
   ImportReport rep;
-  RawBuffer buf;
-  std::vector<uint32_t> chunk_brick;  // brick of each record of a scan chunk
   struct Scratch {
     std::vector<MortonEntry> keys, tmp;
+    std::vector<unsigned char> rows;  // a brick's records, gathered (in-memory spill)
   };
   tbb::enumerable_thread_specific<Scratch> scratch;
   BrickWriter out(writer, queue_depth);
-  for (size_t round = 0; round < nrounds; ++round) {
-    const size_t b0 = round_first[round], b1 = round_first[round + 1];
-    uint64_t atoms = 0;
-    for (size_t b = b0; b < b1; ++b) atoms += bricks[b].count;
-    ++rep.rounds;
-    const uint64_t base = bricks[b0].offset;
-    const size_t nr = b1 - b0;
-    buf.ensure(atoms * R);
-    unsigned char* const rows = buf.data();
-    std::vector<uint64_t> cursor(nr, 0);
-    std::vector<uint64_t> start(kSlices * nr);
-    spill.scan(R, scan_chunk, [&](const unsigned char* p, size_t m, uint64_t first) {
-      // Count per slice and brick, place each slice after the ones before
-      // it, then copy in parallel: a brick's rows stay in file order.
-      const size_t per = (m + kSlices - 1) / kSlices;
-      chunk_brick.resize(m);
-      std::fill(start.begin(), start.end(), 0);
-      uint8_t* tags = tag_rounds ? record_round.data() + first : nullptr;
-      tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
-        uint64_t* cnt = &start[sl * nr];
-        for (size_t i = sl * per; i < std::min(m, (sl + 1) * per); ++i) {
-          if (tags && round > 0 && tags[i] != round) {
-            chunk_brick[i] = UINT32_MAX;
-            continue;
-          }
-          const uint32_t b = layout.brick_of_cell(Record{p + i * R}.cell());
-          if (tags && round == 0) tags[i] = round_of_brick[b];
-          chunk_brick[i] = b;
-          if (b >= b0 && b < b1) ++cnt[b - b0];
-        }
-      });
-      for (size_t b = 0; b < nr; ++b)
-        for (size_t sl = 0; sl < kSlices; ++sl) {
-          const uint64_t c = start[sl * nr + b];
-          start[sl * nr + b] = cursor[b];
-          cursor[b] += c;
-        }
-      tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
-        uint64_t* at = &start[sl * nr];
-        for (size_t i = sl * per; i < std::min(m, (sl + 1) * per); ++i) {
-          const uint32_t b = chunk_brick[i];
-          if (b < b0 || b >= b1) continue;
-          const uint64_t row = bricks[b].offset - base + at[b - b0]++;
-          std::memcpy(rows + row * R, p + i * R, R);
-        }
-      });
-    });
-    for (size_t b = b0; b < b1; ++b) MVIS_CHECK(cursor[b - b0] == bricks[b].count);
-    timing_mark("import.gather");
-    // Sort each brick along a Morton curve (ties by id: ids are unique, so
-    // the order depends only on the atoms, not on the scan), in parallel;
-    // the store takes the bricks in order on the writer's thread, while
-    // this one goes on to the next round.
+  // Sorts brick b, whose records lie at r0 in file order, along a Morton
+  // curve (ties by id: ids are unique, so the order depends only on the
+  // atoms, not on the scan) into a batch for the store.
+  auto make_batch = [&](size_t b, const unsigned char* r0, Scratch& sc) -> AtomBatch* {
+    BrickInfo& br = bricks[b];
+    const size_t m = br.count;
+    sc.keys.resize(m);
+    MortonEntry* keys = sc.keys.data();
+    for (size_t i = 0; i < m; ++i) {
+      const Record r{r0 + i * R};
+      const Vec3 q = r.pos();
+      for (int a = 0; a < 3; ++a) {
+        br.atom_lo[a] = std::min(br.atom_lo[a], q[a]);
+        br.atom_hi[a] = std::max(br.atom_hi[a], q[a]);
+      }
+      keys[i] = {morton_key(q, br.lo, br.hi), r.id(), static_cast<uint32_t>(i)};
+    }
+    sort_morton(keys, m, sc.tmp);
+    AtomBatch& o = *out.take().release();
+    o.position.resize(3 * m);
+    o.id.resize(m);
+    o.species.resize(m);
+    o.scalars.resize(lay.nscalars);
+    for (auto& v : o.scalars) v.resize(m);
+    for (size_t i = 0; i < m; ++i) {
+      const Record r{r0 + size_t{keys[i].row} * R};
+      std::memcpy(&o.position[3 * i], r.p, 24);
+      o.id[i] = keys[i].id;
+      o.species[i] = remap[static_cast<size_t>(r.species())];
+      for (size_t k = 0; k < lay.nscalars; ++k) o.scalars[k][i] = r.scalar(k);
+    }
+    return &o;
+  };
+  // Bricks [b0, b1) sorted in parallel and queued in order for the store,
+  // whose thread writes them while this one goes on (to the next round).
+  // rows_of(b, scratch) gives brick b's records.
+  auto run_bricks = [&](size_t b0, size_t b1, auto&& rows_of) {
     size_t next_brick = b0;
     tbb::parallel_pipeline(
         group + 1,
@@ -786,50 +762,160 @@ ImportReport import_atoms(const ImportOptions& opt) {
                                          }
                                          return next_brick++;
                                        }) &
-            tbb::make_filter<size_t, AtomBatch*>(
-                tbb::filter_mode::parallel,
-                [&](size_t b) {
-                  BrickInfo& br = bricks[b];
-                  const uint64_t s = br.offset - base;
-                  const size_t m = br.count;
-                  Scratch& sc = scratch.local();
-                  sc.keys.resize(m);
-                  MortonEntry* keys = sc.keys.data();
-                  const unsigned char* r0 = rows + s * R;
-                  for (size_t i = 0; i < m; ++i) {
-                    const Record r{r0 + i * R};
-                    const Vec3 q = r.pos();
-                    for (int a = 0; a < 3; ++a) {
-                      br.atom_lo[a] = std::min(br.atom_lo[a], q[a]);
-                      br.atom_hi[a] = std::max(br.atom_hi[a], q[a]);
-                    }
-                    keys[i] = {morton_key(q, br.lo, br.hi), r.id(), static_cast<uint32_t>(i)};
-                  }
-                  sort_morton(keys, m, sc.tmp);
-                  AtomBatch& o = *out.take().release();
-                  o.position.resize(3 * m);
-                  o.id.resize(m);
-                  o.species.resize(m);
-                  o.scalars.resize(lay.nscalars);
-                  for (auto& v : o.scalars) v.resize(m);
-                  for (size_t i = 0; i < m; ++i) {
-                    const Record r{r0 + size_t{keys[i].row} * R};
-                    std::memcpy(&o.position[3 * i], r.p, 24);
-                    o.id[i] = keys[i].id;
-                    o.species[i] = remap[static_cast<size_t>(r.species())];
-                    for (size_t k = 0; k < lay.nscalars; ++k) o.scalars[k][i] = r.scalar(k);
-                  }
-                  return &o;
-                }) &
+            tbb::make_filter<size_t, AtomBatch*>(tbb::filter_mode::parallel,
+                                                 [&](size_t b) {
+                                                   Scratch& sc = scratch.local();
+                                                   return make_batch(b, rows_of(b, sc), sc);
+                                                 }) &
             tbb::make_filter<AtomBatch*, void>(tbb::filter_mode::serial_in_order,
                                                [&](AtomBatch* o) { out.push(std::unique_ptr<AtomBatch>(o)); }));
+  };
+
+  if (spill.in_memory()) {
+    // One round over the records in place: each record's cell field takes
+    // its brick, and an index lists the records brick by brick, in file
+    // order inside a brick (as the scans below place them).
+    unsigned char* const recs = spill.data();
+    RawBuffer index;
+    index.ensure(n * sizeof(uint32_t));
+    uint32_t* const order = reinterpret_cast<uint32_t*>(index.data());
+    const size_t slices = std::clamp<size_t>((size_t{1} << 22) / std::max<size_t>(nb, 1), 1, 64);
+    const uint64_t per = (n + slices - 1) / slices;
+    std::vector<uint64_t> at(slices * nb, 0);
+    tbb::parallel_for(size_t(0), slices, [&](size_t sl) {
+      uint64_t* cnt = &at[sl * nb];
+      for (uint64_t i = sl * per; i < std::min(n, (sl + 1) * per); ++i) {
+        unsigned char* p = recs + i * R;
+        const uint32_t b = layout.brick_of_cell(Record{p}.cell());
+        std::memcpy(p + 36, &b, 4);
+        ++cnt[b];
+      }
+    });
+    for (size_t b = 0; b < nb; ++b) {
+      uint64_t pos = bricks[b].offset;
+      for (size_t sl = 0; sl < slices; ++sl) {
+        const uint64_t c = at[sl * nb + b];
+        at[sl * nb + b] = pos;
+        pos += c;
+      }
+      MVIS_CHECK(pos == bricks[b].offset + bricks[b].count);
+    }
+    tbb::parallel_for(size_t(0), slices, [&](size_t sl) {
+      uint64_t* cur = &at[sl * nb];
+      for (uint64_t i = sl * per; i < std::min(n, (sl + 1) * per); ++i) {
+        uint32_t b;
+        std::memcpy(&b, recs + i * R + 36, 4);
+        order[cur[b]++] = static_cast<uint32_t>(i);
+      }
+    });
+    at = {};
+    timing_mark("import.gather");
+    rep.rounds = 1;
+    run_bricks(0, nb, [&](size_t b, Scratch& sc) -> const unsigned char* {
+      const uint64_t o0 = bricks[b].offset, m = bricks[b].count;
+      sc.rows.resize(m * R);
+      // The records lie all over the spill: fetch ahead, or every one
+      // waits for memory.
+      constexpr uint64_t kAhead = 16;
+      const uint32_t* ord = order + o0;
+      for (uint64_t i = 0; i < m; ++i) {
+        if (i + kAhead < m) {
+          const unsigned char* f = recs + uint64_t{ord[i + kAhead]} * R;
+          __builtin_prefetch(f);
+          __builtin_prefetch(f + R - 1);
+        }
+        std::memcpy(sc.rows.data() + i * R, recs + uint64_t{ord[i]} * R, R);
+      }
+      return sc.rows.data();
+    });
     timing_mark("import.sort");
-    if (out.failed()) break;  // finish() below rethrows the store's error
-    prog.update(bricks[b1 - 1].offset + bricks[b1 - 1].count);
+  } else {
+    // Rounds: consecutive bricks whose records fit the budget, gathered
+    // from scans of the spill. With more than one round, the first scan
+    // tags every record with its round (a byte an atom), so later scans
+    // skip the others without looking their brick up (a cache miss in the
+    // cell table each).
+    const uint64_t queue_bytes = queue_bytes_for(max_count);
+    const uint64_t room = round_budget - group_bytes - std::min(queue_bytes, (round_budget - group_bytes) / 2);
+    const bool tags_fit = n <= room / 8;
+    const uint64_t cap = std::max<uint64_t>(1, (room - (tags_fit ? n : 0)) / R);
+    std::vector<size_t> round_first;  // first brick of each round, then nb
+    for (size_t b = 0; b < nb;) {
+      round_first.push_back(b);
+      uint64_t atoms = 0;
+      size_t e = b;
+      while (e < nb && (e == b || atoms + bricks[e].count <= cap)) atoms += bricks[e++].count;
+      b = e;
+    }
+    round_first.push_back(nb);
+    const size_t nrounds = round_first.size() - 1;
+    const bool tag_rounds = tags_fit && nrounds > 1 && nrounds < 256;
+    std::vector<uint8_t> round_of_brick(nb, 0), record_round;
+    for (size_t k = 0; k < nrounds; ++k)
+      for (size_t b = round_first[k]; b < round_first[k + 1]; ++b) round_of_brick[b] = static_cast<uint8_t>(k);
+    if (tag_rounds) record_round.resize(n);
+    RawBuffer buf;
+    std::vector<uint32_t> chunk_brick;  // brick of each record of a scan chunk
+    for (size_t round = 0; round < nrounds; ++round) {
+      const size_t b0 = round_first[round], b1 = round_first[round + 1];
+      uint64_t atoms = 0;
+      for (size_t b = b0; b < b1; ++b) atoms += bricks[b].count;
+      ++rep.rounds;
+      const uint64_t base = bricks[b0].offset;
+      const size_t nr = b1 - b0;
+      buf.ensure(atoms * R);
+      unsigned char* const rows = buf.data();
+      std::vector<uint64_t> cursor(nr, 0);
+      std::vector<uint64_t> start(kSlices * nr);
+      spill.scan(R, scan_chunk, [&](const unsigned char* p, size_t m, uint64_t first) {
+        // Count per slice and brick, place each slice after the ones before
+        // it, then copy in parallel: a brick's rows stay in file order.
+        const size_t per = (m + kSlices - 1) / kSlices;
+        chunk_brick.resize(m);
+        std::fill(start.begin(), start.end(), 0);
+        uint8_t* tags = tag_rounds ? record_round.data() + first : nullptr;
+        tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
+          uint64_t* cnt = &start[sl * nr];
+          for (size_t i = sl * per; i < std::min(m, (sl + 1) * per); ++i) {
+            if (tags && round > 0 && tags[i] != round) {
+              chunk_brick[i] = UINT32_MAX;
+              continue;
+            }
+            const uint32_t b = layout.brick_of_cell(Record{p + i * R}.cell());
+            if (tags && round == 0) tags[i] = round_of_brick[b];
+            chunk_brick[i] = b;
+            if (b >= b0 && b < b1) ++cnt[b - b0];
+          }
+        });
+        for (size_t b = 0; b < nr; ++b)
+          for (size_t sl = 0; sl < kSlices; ++sl) {
+            const uint64_t c = start[sl * nr + b];
+            start[sl * nr + b] = cursor[b];
+            cursor[b] += c;
+          }
+        tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
+          uint64_t* at = &start[sl * nr];
+          for (size_t i = sl * per; i < std::min(m, (sl + 1) * per); ++i) {
+            const uint32_t b = chunk_brick[i];
+            if (b < b0 || b >= b1) continue;
+            const uint64_t row = bricks[b].offset - base + at[b - b0]++;
+            std::memcpy(rows + row * R, p + i * R, R);
+          }
+        });
+      });
+      for (size_t b = b0; b < b1; ++b) MVIS_CHECK(cursor[b - b0] == bricks[b].count);
+      timing_mark("import.gather");
+      run_bricks(b0, b1, [&](size_t b, Scratch&) -> const unsigned char* { return rows + (bricks[b].offset - base) * R; });
+      timing_mark("import.sort");
+      if (out.failed()) break;  // finish() below rethrows the store's error
+      prog.update(bricks[b1 - 1].offset + bricks[b1 - 1].count);
+    }
   }
   out.finish();
   timing_mark("import.sort+write");
-  buf.release();
+  if (const char* t = std::getenv("MVIS_TIMING"); t && *t && *t != '0')
+    fmt::print(stderr, "timing: import.store-busy {:.3f} s (HDF5 writes on the writer thread, overlapped)\n",
+               out.busy_seconds());
   timing_mark("import.write");
   writer.set_bricks(bricks);
   writer.commit();
