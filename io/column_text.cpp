@@ -156,6 +156,73 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
     has_type |= c.role == ColumnRole::Type;
   }
 
+  // The common line parsed in one sweep: every column a plain number (or
+  // a name) followed by a blank or the newline. Anything else (odd
+  // numbers, a wrong column count, a bad value) returns false and takes
+  // the general path below, which parses the line again and words the
+  // error; the values are the same either way (the same fast decimal
+  // path, else from_chars).
+  const bool fast_ok = ncols <= 64 && std::none_of(body.columns.begin(), body.columns.end(), [](const ColumnSpec& c) {
+    return c.role == ColumnRole::Bool;
+  });
+  auto delim = [](const char* q) { return *q == ' ' || *q == '\t' || *q == '\n' || (*q == '\r' && q[1] == '\n'); };
+  auto fast_line = [&](const char*& q, const char* end, double* pos, int64_t& id, int32_t& key, double* sv,
+                       std::vector<int64_t>& ltypes, std::vector<std::string>& lnames) -> bool {
+    const char* s = q;
+    for (size_t c = 0; c < ncols; ++c) {
+      while (*s == ' ' || *s == '\t') ++s;
+      const ColumnSpec& col = body.columns[c];
+      const bool number = col.role == ColumnRole::Pos || col.role == ColumnRole::Scalar ||
+                          col.role == ColumnRole::Id || col.role == ColumnRole::Type;
+      if (number && *s == '+') ++s;  // as parse_double / parse_int take it
+      switch (col.role) {
+        case ColumnRole::Pos:
+        case ColumnRole::Scalar: {
+          double v;
+          const char* t = decimal_prefix(s, end, v);
+          if (!t || !delim(t)) return false;
+          s = t;
+          if (col.role == ColumnRole::Pos) pos[col.index] = v;
+          else sv[col.index] = v;
+          break;
+        }
+        case ColumnRole::Id:
+        case ColumnRole::Type: {
+          int64_t v;
+          const char* t = int_prefix(s, end, v);
+          if (!t || !delim(t)) return false;
+          s = t;
+          if (col.role == ColumnRole::Id) {
+            id = v;
+          } else {
+            if (v < 1) return false;
+            auto it = std::find(ltypes.begin(), ltypes.end(), v);
+            key = static_cast<int32_t>(it - ltypes.begin());
+            if (it == ltypes.end()) ltypes.push_back(v);
+          }
+          break;
+        }
+        default: {  // a name, or a skipped column
+          const char* t = s;
+          while (!delim(t)) ++t;
+          if (t == s) return false;
+          if (col.role == ColumnRole::Element) {
+            const std::string_view name(s, static_cast<size_t>(t - s));
+            auto it = std::find(lnames.begin(), lnames.end(), name);
+            key = static_cast<int32_t>(it - lnames.begin());
+            if (it == lnames.end()) lnames.emplace_back(name);
+          }
+          s = t;
+          break;
+        }
+      }
+    }
+    while (*s == ' ' || *s == '\t') ++s;
+    if (*s == '\r' && s[1] == '\n') ++s;
+    if (*s != '\n') return false;
+    q = s + 1;
+    return true;
+  };
   Pool<Block> blocks;
   Pool<Parsed> parsed;
   auto parse = [&](Block* blk) -> Parsed* {
@@ -184,7 +251,39 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
     uint64_t idx = blk->first;
     std::string_view tok[64];
     std::vector<std::string_view> big;
+    double sv[64];
     for (; p < end; ++idx) {
+      if (fast_ok) {
+        double fpos[3] = {0, 0, 0};
+        int64_t fid = static_cast<int64_t>(idx) + 1;
+        int32_t fkey = 0;
+        const char* q = p;
+        if (fast_line(q, end, fpos, fid, fkey, sv, ltypes, lnames)) {
+          Vec3 r{fpos[0], fpos[1], fpos[2]};
+          if (scaled) r = box.to_cartesian(r);
+          bool inside = true;
+          if (check_box) {
+            Vec3 f = ortho ? Vec3{(r[0] - box.origin[0]) / box.edges[0][0],
+                                  (r[1] - box.origin[1]) / box.edges[1][1],
+                                  (r[2] - box.origin[2]) / box.edges[2][2]}
+                           : box.to_fractional(r);
+            for (int a = 0; a < 3; ++a)
+              inside &= box.periodic[a] || !(f[a] < -ftol[a] || f[a] > 1 + ftol[a]);
+          }
+          if (inside) {  // else the general path words the error
+            for (size_t c = 0; c < ncols; ++c)
+              if (body.columns[c].role == ColumnRole::Scalar)
+                b.scalars[body.columns[c].index].push_back(sv[body.columns[c].index]);
+            b.position.push_back(r[0]);
+            b.position.push_back(r[1]);
+            b.position.push_back(r[2]);
+            b.id.push_back(fid);
+            b.species.push_back(fkey);
+            p = q;
+            continue;
+          }
+        }
+      }
       const char* const ls = p;  // start of the line; the block ends with '\n'
       const uint64_t lineno = first_atom_line_ + idx;
       // Tokenize up to the newline in one sweep (no separate search for it);

@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <array>
 #include <charconv>
 #include <cmath>
 #include <cstring>
@@ -260,6 +261,58 @@ TEST(LineReader, TakeLinesMatchesPlainSplit) {
         EXPECT_TRUE(unterminated);  // the file ends inside "tail"
         EXPECT_EQ(in.line_number(), lines.size());
       }
+}
+
+// Atom lines in many spellings (signs, exponents, long mantissas, tabs,
+// CRLF, a '\r' inside a line): whether the one-sweep path or the general
+// one reads a line, the values are from_chars' and bad lines still fail.
+TEST(LammpsDump, AtomLinesParseAsFromChars) {
+  TempDir d;
+  std::mt19937_64 rng(5);
+  const char* fmts[] = {"%.6f", "%.17g", "%.3e", "%+.4f", "%.25f", "%.0f", "%.2E", "%.21g"};
+  std::string text;
+  std::vector<std::array<std::string, 4>> toks;
+  const int n = 3000;
+  char buf[96];
+  for (int i = 0; i < n; ++i) {
+    std::array<std::string, 4> t;
+    for (int k = 0; k < 4; ++k) {
+      double v = std::uniform_real_distribution<double>(0, 10)(rng);
+      if (k == 3) v = std::uniform_real_distribution<double>(-1e30, 1e30)(rng);
+      std::snprintf(buf, sizeof buf, fmts[rng() % 8], v);
+      t[k] = buf;
+    }
+    toks.push_back(t);
+    const char* sep = i % 3 ? " " : "\t ";
+    text += fmt::format("{}{}{}{}{}{}{}{}{} {}{}", i % 5 == 0 ? "+" : "", i + 1, sep, "Cu", sep, t[0], sep, t[1], sep,
+                        t[2], " ");
+    text += t[3] + (i % 4 == 0 ? "\r\n" : "\n");
+  }
+  write_file(d.file("a.dump"), fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS pp pp pp\n"
+                                           "0 10\n0 10\n0 10\nITEM: ATOMS id element x y z q\n",
+                                           n) +
+                                   text);
+  LammpsDumpReader r(d.file("a.dump"));
+  AtomBatch all;
+  read_all_batches(r, &all);
+  ASSERT_EQ(all.size(), static_cast<size_t>(n));
+  auto ref = [](const std::string& t) {
+    std::string_view s = t;
+    if (s[0] == '+') s.remove_prefix(1);
+    double v = 0;
+    std::from_chars(s.data(), s.data() + s.size(), v);
+    return v;
+  };
+  for (int i = 0; i < n; ++i) {
+    EXPECT_EQ(all.id[i], i + 1);
+    for (int k = 0; k < 3; ++k) EXPECT_EQ(all.position[3 * i + k], ref(toks[i][k])) << toks[i][k];
+    EXPECT_EQ(all.scalars[0][i], ref(toks[i][3])) << toks[i][3];
+  }
+  // A '\r' inside a line is part of its token: not a number.
+  write_file(d.file("b.dump"), "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS pp pp pp\n0 10\n0 10\n0 10\n"
+                               "ITEM: ATOMS id type x y z\n1 1 1 2 3\n2 1 1 2\r 3\n");
+  EXPECT_NE(expect_input_error(d.file("b.dump")).find(":11: column 'y'"), std::string::npos)
+      << expect_input_error(d.file("b.dump"));
 }
 
 const char* kOrtho =
