@@ -23,7 +23,7 @@ while [ $# -gt 0 ]; do
 done
 
 cmake --preset release >/dev/null
-cmake --build --preset release -j "$(nproc)" >/dev/null
+cmake --build --preset release -j "$(nproc)" --target mvis >/dev/null  # only what is measured
 MVIS=build/release/tools/mvis
 WORK=bench/work
 mkdir -p "$WORK" bench/results
@@ -32,18 +32,21 @@ DUMP="$WORK/random_${ATOMS}.dump"
 BYTES=$(stat -c %s "$DUMP")
 cat "$DUMP" > /dev/null  # warm the page cache for both peers
 
-measure() {  # prints "seconds peak_rss_kb"
-  /usr/bin/time -f "%e %M" -o "$WORK/time.txt" "$@" > /dev/null
-  cat "$WORK/time.txt"
+measure() {  # prints "seconds peak_rss_kb cpu_seconds" (cpu: user + system)
+  /usr/bin/time -f "%e %M %U %S" -o "$WORK/time.txt" "$@" > /dev/null
+  read -r e m u s < "$WORK/time.txt"
+  echo "$e $m $(python3 -c "print(round($u + $s, 2))")"
 }
 
-CAT_T=() ; IMP_T=() ; IMP_RSS=()
+# The machine is shared: the CPU seconds (user + system) of each run are
+# recorded beside the wall time, since other jobs stretch the wall time.
+CAT_T=() ; IMP_T=() ; IMP_RSS=() ; IMP_CPU=()
 for r in $(seq "$RUNS"); do
-  read -r t _ < <(measure cat "$DUMP")
+  read -r t _ _ < <(measure cat "$DUMP")
   CAT_T+=("$t")
-  read -r t rss < <(measure $MVIS -q --mem 1G import "$DUMP" -o "$WORK/store.h5" --force)
-  IMP_T+=("$t"); IMP_RSS+=("$rss")
-  echo "run $r: cat ${CAT_T[-1]} s, import $t s, peak RSS $((rss / 1024)) MiB"
+  read -r t rss cpu < <(measure $MVIS -q --mem 1G import "$DUMP" -o "$WORK/store.h5" --force)
+  IMP_T+=("$t"); IMP_RSS+=("$rss"); IMP_CPU+=("$cpu")
+  echo "run $r: cat ${CAT_T[-1]} s, import $t s (cpu $cpu s), peak RSS $((rss / 1024)) MiB, load $(cut -d' ' -f1 /proc/loadavg)"
 done
 MVIS_TIMING=1 $MVIS -q --mem 1G import "$DUMP" -o "$WORK/store.h5" --force 2> "$WORK/profile.txt" || true
 
@@ -51,19 +54,21 @@ BIG_T="" ; BIG_RSS=""
 if [ "$BIG" -gt 0 ]; then
   BDUMP="$WORK/random_${BIG}.dump"
   [ -f "$BDUMP" ] || $MVIS -q gen random -o "$BDUMP" --atoms "$BIG" --seed 1
-  read -r BIG_T BIG_RSS < <(measure $MVIS -q --mem 1G import "$BDUMP" -o "$WORK/store_big.h5" --force)
-  echo "$BIG atoms: import $BIG_T s, peak RSS $((BIG_RSS / 1024)) MiB"
+  read -r BIG_T BIG_RSS BIG_CPU < <(measure $MVIS -q --mem 1G import "$BDUMP" -o "$WORK/store_big.h5" --force)
+  echo "$BIG atoms: import $BIG_T s (cpu $BIG_CPU s), peak RSS $((BIG_RSS / 1024)) MiB"
   rm -f "$WORK/store_big.h5"
 fi
 
 COMMIT=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- . ':!bench' || echo "+dirty")
 /usr/bin/python3 - "$ATOMS" "$BYTES" "$BIG" "$BIG_T" "$BIG_RSS" "$COMMIT" "$(nproc)" "$WORK/profile.txt" \
-  "${CAT_T[*]}" "${IMP_T[*]}" "${IMP_RSS[*]}" <<'PY'
+  "${CAT_T[*]}" "${IMP_T[*]}" "${IMP_RSS[*]}" "${IMP_CPU[*]}" "${BIG_CPU:-0}" <<'PY'
 import datetime, statistics, sys
 atoms, size, big, big_t, big_rss, commit, cores, prof = sys.argv[1:9]
 cat_t = [float(x) for x in sys.argv[9].split()]
 imp_t = [float(x) for x in sys.argv[10].split()]
 rss = [int(x) / 1024 for x in sys.argv[11].split()]
+cpu = [float(x) for x in sys.argv[12].split()]
+big_cpu = float(sys.argv[13])
 atoms, size = int(atoms), int(size)
 mc, mi = statistics.median(cat_t), statistics.median(imp_t)
 rate = atoms / mi
@@ -74,11 +79,12 @@ rows = [
   ("import atoms/s", f"{rate/1e6:.2f} M/s (min-max {atoms/max(imp_t)/1e6:.2f}-{atoms/min(imp_t)/1e6:.2f})", ">= 5 M/s", verdict(rate >= 5e6)),
   ("import MB/s of text", f"{mbs:.0f} MB/s", "~200 MB/s", verdict(mbs >= 200)),
   ("import time / cat time", f"{mi/mc:.1f}x (cat {mc:.2f} s, import {mi:.2f} s)", "-", "-"),
+  ("import CPU seconds (user + system)", f"{statistics.median(cpu):.2f} s (min-max {min(cpu):.2f}-{max(cpu):.2f})", "-", "-"),
   ("peak RSS, --mem 1G", f"{peak:.0f} MiB", "<= 1229 MiB", verdict(peak <= 1229)),
 ]
 if int(big) > 0:
   br = int(big_rss) / 1024
-  rows.append((f"peak RSS, {int(big)/1e6:.0f}M atoms, --mem 1G", f"{br:.0f} MiB ({float(big_t):.1f} s, {int(big)/float(big_t)/1e6:.2f} M atoms/s)",
+  rows.append((f"peak RSS, {int(big)/1e6:.0f}M atoms, --mem 1G", f"{br:.0f} MiB ({float(big_t):.1f} s, {int(big)/float(big_t)/1e6:.2f} M atoms/s, cpu {big_cpu:.1f} s)",
                "same as 16M", verdict(br <= 1.1 * peak + 32)))
 with open("bench/results/import.csv", "a") as f:
   for name, value, target, v in rows:
