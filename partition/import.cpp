@@ -176,20 +176,47 @@ class Spill {
       size_ += static_cast<uint64_t>(w);
     }
   }
+  /// Writes n bytes at byte offset off of the file (a spill on disk).
+  void write_at(uint64_t off, const void* data, size_t n) {
+    const char* p = static_cast<const char*>(data);
+    while (n > 0) {
+      ssize_t w = ::pwrite(fd_, p, n, static_cast<off_t>(off));
+      if (w < 0) {
+        if (errno == EINTR) continue;
+        throw IoError(fmt::format("{}: write failed: {} (temporary spill of the import; see --tmp)",
+                                  path_, std::strerror(errno)));
+      }
+      p += w;
+      off += static_cast<uint64_t>(w);
+      n -= static_cast<size_t>(w);
+      size_ = std::max(size_, off);
+    }
+  }
+  /// Frees the file's blocks (and page cache) once no scan needs it.
+  void drop() {
+    if (fd_ >= 0 && ::ftruncate(fd_, 0) == 0) size_ = 0;
+  }
   /// Calls f(records, count, first_index) over all records in order.
   template <class F>
   void scan(size_t rec_bytes, size_t chunk_records, F&& f) const {
-    if (mem_) {
-      const uint64_t n = size_ / rec_bytes;
-      for (uint64_t i = 0; i < n; i += chunk_records)
-        f(data_.data() + i * rec_bytes, static_cast<size_t>(std::min<uint64_t>(chunk_records, n - i)), i);
+    if (!mem_) {
+      scan_range(0, size_, rec_bytes, chunk_records, f);
       return;
     }
+    const uint64_t n = size_ / rec_bytes;
+    for (uint64_t i = 0; i < n; i += chunk_records)
+      f(data_.data() + i * rec_bytes, static_cast<size_t>(std::min<uint64_t>(chunk_records, n - i)), i);
+  }
+  /// Calls f(records, count, first_index) over the records in the bytes
+  /// [begin, begin + bytes) of a spill on disk; first_index counts from begin.
+  template <class F>
+  void scan_range(uint64_t begin, uint64_t bytes, size_t rec_bytes, size_t chunk_records, F&& f) const {
     std::vector<unsigned char>& buf = scan_buf_;  // kept: every round scans again
     buf.resize(rec_bytes * chunk_records);
-    uint64_t off = 0, index = 0;
-    while (off < size_) {
-      size_t want = static_cast<size_t>(std::min<uint64_t>(buf.size(), size_ - off));
+    const uint64_t stop = begin + bytes;
+    uint64_t off = begin, index = 0;
+    while (off < stop) {
+      size_t want = static_cast<size_t>(std::min<uint64_t>(buf.size(), stop - off));
       size_t got = 0;
       while (got < want) {
         ssize_t r = ::pread(fd_, buf.data() + got, want - got, static_cast<off_t>(off + got));
@@ -830,15 +857,15 @@ ImportReport import_atoms(const ImportOptions& opt) {
     });
     timing_mark("import.sort");
   } else {
-    // Rounds: consecutive bricks whose records fit the budget, gathered
-    // from scans of the spill. With more than one round, the first scan
-    // tags every record with its round (a byte an atom), so later scans
-    // skip the others without looking their brick up (a cache miss in the
-    // cell table each).
+    // Rounds: consecutive bricks whose records fit the budget. The first
+    // round scans the whole spill; on the way it deals every other
+    // record, in file order and with its brick in place of its cell, into
+    // its own round's region of a second spill, so each later round reads
+    // just its own records and looks up no brick.
     const uint64_t queue_bytes = queue_bytes_for(max_count);
     const uint64_t room = round_budget - group_bytes - std::min(queue_bytes, (round_budget - group_bytes) / 2);
-    const bool tags_fit = n <= room / 8;
-    const uint64_t cap = std::max<uint64_t>(1, (room - (tags_fit ? n : 0)) / R);
+    const uint64_t stage_total = 16u << 20;  // write buffers of the later rounds, together
+    const uint64_t cap = std::max<uint64_t>(1, (room - std::min(stage_total, room / 4)) / R);
     std::vector<size_t> round_first;  // first brick of each round, then nb
     for (size_t b = 0; b < nb;) {
       round_first.push_back(b);
@@ -849,11 +876,32 @@ ImportReport import_atoms(const ImportOptions& opt) {
     }
     round_first.push_back(nb);
     const size_t nrounds = round_first.size() - 1;
-    const bool tag_rounds = tags_fit && nrounds > 1 && nrounds < 256;
-    std::vector<uint8_t> round_of_brick(nb, 0), record_round;
-    for (size_t k = 0; k < nrounds; ++k)
-      for (size_t b = round_first[k]; b < round_first[k + 1]; ++b) round_of_brick[b] = static_cast<uint8_t>(k);
-    if (tag_rounds) record_round.resize(n);
+    std::vector<uint32_t> round_of_brick(nb, 0);
+    std::vector<uint64_t> region(nrounds + 1, 0);  // byte offset of each round in the second spill
+    for (size_t k = 0; k < nrounds; ++k) {
+      uint64_t atoms = 0;
+      for (size_t b = round_first[k]; b < round_first[k + 1]; ++b) {
+        round_of_brick[b] = static_cast<uint32_t>(k);
+        atoms += bricks[b].count;
+      }
+      region[k + 1] = region[k] + (k == 0 ? 0 : atoms * R);
+    }
+    std::unique_ptr<Spill> later;
+    std::vector<std::vector<unsigned char>> stage;  // per later round
+    std::vector<uint64_t> staged_out;               // bytes written of each region
+    const size_t stage_bytes =
+        nrounds > 1 ? std::max<size_t>(64, static_cast<size_t>(std::min(stage_total, room / 4) / (nrounds - 1)) / R) * R
+                    : 0;
+    if (nrounds > 1) {
+      later = std::make_unique<Spill>(tmpdir + "/." + base_of(opt.output) + ".rounds.tmp", false, 0);
+      stage.resize(nrounds);
+      staged_out.assign(nrounds, 0);
+    }
+    auto flush_stage = [&](size_t k) {
+      later->write_at(region[k] + staged_out[k], stage[k].data(), stage[k].size());
+      staged_out[k] += stage[k].size();
+      stage[k].clear();
+    };
     RawBuffer buf;
     std::vector<uint32_t> chunk_brick;  // brick of each record of a scan chunk
     for (size_t round = 0; round < nrounds; ++round) {
@@ -867,22 +915,17 @@ ImportReport import_atoms(const ImportOptions& opt) {
       unsigned char* const rows = buf.data();
       std::vector<uint64_t> cursor(nr, 0);
       std::vector<uint64_t> start(kSlices * nr);
-      spill.scan(R, scan_chunk, [&](const unsigned char* p, size_t m, uint64_t first) {
+      auto gather = [&](const unsigned char* p, size_t m, uint64_t) {
         // Count per slice and brick, place each slice after the ones before
         // it, then copy in parallel: a brick's rows stay in file order.
         const size_t per = (m + kSlices - 1) / kSlices;
         chunk_brick.resize(m);
         std::fill(start.begin(), start.end(), 0);
-        uint8_t* tags = tag_rounds ? record_round.data() + first : nullptr;
         tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
           uint64_t* cnt = &start[sl * nr];
           for (size_t i = sl * per; i < std::min(m, (sl + 1) * per); ++i) {
-            if (tags && round > 0 && tags[i] != round) {
-              chunk_brick[i] = UINT32_MAX;
-              continue;
-            }
-            const uint32_t b = layout.brick_of_cell(Record{p + i * R}.cell());
-            if (tags && round == 0) tags[i] = round_of_brick[b];
+            // later rounds read records that carry their brick already
+            const uint32_t b = round == 0 ? layout.brick_of_cell(Record{p + i * R}.cell()) : Record{p + i * R}.cell();
             chunk_brick[i] = b;
             if (b >= b0 && b < b1) ++cnt[b - b0];
           }
@@ -902,7 +945,33 @@ ImportReport import_atoms(const ImportOptions& opt) {
             std::memcpy(rows + row * R, p + i * R, R);
           }
         });
-      });
+        if (round == 0 && later) {
+          for (size_t i = 0; i < m; ++i) {
+            const uint32_t b = chunk_brick[i];
+            const size_t k = round_of_brick[b];
+            if (k == 0) continue;
+            std::vector<unsigned char>& st = stage[k];
+            const size_t at = st.size();
+            st.resize(at + R);
+            std::memcpy(st.data() + at, p + i * R, R);
+            std::memcpy(st.data() + at + 36, &b, 4);
+            if (st.size() >= stage_bytes) flush_stage(k);
+          }
+        }
+      };
+      if (round == 0) {
+        spill.scan(R, scan_chunk, gather);
+        if (later) {
+          for (size_t k = 1; k < nrounds; ++k) {
+            flush_stage(k);
+            MVIS_CHECK(staged_out[k] == region[k + 1] - region[k]);
+            stage[k] = {};
+          }
+          spill.drop();  // every record is now in its round's region
+        }
+      } else {
+        later->scan_range(region[round], region[round + 1] - region[round], R, scan_chunk, gather);
+      }
       for (size_t b = b0; b < b1; ++b) MVIS_CHECK(cursor[b - b0] == bricks[b].count);
       timing_mark("import.gather");
       run_bricks(b0, b1, [&](size_t b, Scratch&) -> const unsigned char* { return rows + (bricks[b].offset - base) * R; });
