@@ -196,6 +196,9 @@ class Spill {
   void drop() {
     if (fd_ >= 0 && ::ftruncate(fd_, 0) == 0) size_ = 0;
   }
+  /// Scans with other's read buffer from now on (one buffer, not two: a
+  /// freed one may stay in the heap).
+  void take_scan_buffer(Spill& other) { scan_buf_.swap(other.scan_buf_); }
   /// Calls f(records, count, first_index) over all records in order.
   template <class F>
   void scan(size_t rec_bytes, size_t chunk_records, F&& f) const {
@@ -968,6 +971,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
             stage[k] = {};
           }
           spill.drop();  // every record is now in its round's region
+          later->take_scan_buffer(spill);
         }
       } else {
         later->scan_range(region[round], region[round + 1] - region[round], R, scan_chunk, gather);
