@@ -10,6 +10,7 @@
 #include <cstring>
 #include <exception>
 #include <memory>
+#include <mutex>
 #include <numeric>
 
 #include "io/error.h"
@@ -87,6 +88,28 @@ bool parse_bool(std::string_view t, double& v) {
 
 namespace {
 
+/// Blocks and parsed batches go round and round: reusing them keeps their
+/// buffers mapped, where fresh ones would page-fault megabytes a block.
+template <class T>
+class Pool {
+ public:
+  T* take() {
+    std::lock_guard<std::mutex> g(m_);
+    if (free_.empty()) return new T;
+    T* t = free_.back().release();
+    free_.pop_back();
+    return t;
+  }
+  void give(T* t) {
+    std::lock_guard<std::mutex> g(m_);
+    free_.emplace_back(t);
+  }
+
+ private:
+  std::mutex m_;
+  std::vector<std::unique_ptr<T>> free_;
+};
+
 struct Block {
   std::string text;
   uint64_t first = 0;  ///< atom index of the first line
@@ -121,6 +144,8 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
   const bool ortho = box.is_orthogonal();
   Vec3 tol;
   for (int a = 0; a < 3; ++a) tol[a] = 1e-5 * norm(box.edges[a]) + 1e-9;
+  Vec3 ftol;  // the tolerance in fractions of the edge (per atom it cost a sqrt and a divide)
+  for (int a = 0; a < 3; ++a) ftol[a] = tol[a] / norm(box.edges[a]);
   const size_t ncols = body.columns.size();
   const bool scaled = body.scaled;
   const std::string& path_ = body.path;
@@ -131,8 +156,81 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
     has_type |= c.role == ColumnRole::Type;
   }
 
+  // The common line parsed in one sweep: every column a plain number (or
+  // a name) followed by a blank or the newline. Anything else (odd
+  // numbers, a wrong column count, a bad value) returns false and takes
+  // the general path below, which parses the line again and words the
+  // error; the values are the same either way (the same fast decimal
+  // path, else from_chars).
+  const bool fast_ok = ncols <= 64 && std::none_of(body.columns.begin(), body.columns.end(), [](const ColumnSpec& c) {
+    return c.role == ColumnRole::Bool;
+  });
+  auto delim = [](const char* q) { return *q == ' ' || *q == '\t' || *q == '\n' || (*q == '\r' && q[1] == '\n'); };
+  auto fast_line = [&](const char*& q, const char* end, double* pos, int64_t& id, int32_t& key, double* sv,
+                       std::vector<int64_t>& ltypes, std::vector<std::string>& lnames) -> bool {
+    const char* s = q;
+    for (size_t c = 0; c < ncols; ++c) {
+      while (*s == ' ' || *s == '\t') ++s;
+      const ColumnSpec& col = body.columns[c];
+      const bool number = col.role == ColumnRole::Pos || col.role == ColumnRole::Scalar ||
+                          col.role == ColumnRole::Id || col.role == ColumnRole::Type;
+      if (number && *s == '+') ++s;  // as parse_double / parse_int take it
+      switch (col.role) {
+        case ColumnRole::Pos:
+        case ColumnRole::Scalar: {
+          double v;
+          const char* t = decimal_prefix(s, end, v);
+          if (!t || !delim(t)) return false;
+          s = t;
+          if (col.role == ColumnRole::Pos) pos[col.index] = v;
+          else sv[col.index] = v;
+          break;
+        }
+        case ColumnRole::Id:
+        case ColumnRole::Type: {
+          int64_t v;
+          const char* t = int_prefix(s, end, v);
+          if (!t || !delim(t)) return false;
+          s = t;
+          if (col.role == ColumnRole::Id) {
+            id = v;
+          } else {
+            if (v < 1) return false;
+            auto it = std::find(ltypes.begin(), ltypes.end(), v);
+            key = static_cast<int32_t>(it - ltypes.begin());
+            if (it == ltypes.end()) ltypes.push_back(v);
+          }
+          break;
+        }
+        default: {  // a name, or a skipped column
+          const char* t = s;
+          while (!delim(t)) ++t;
+          if (t == s) return false;
+          if (col.role == ColumnRole::Element) {
+            const std::string_view name(s, static_cast<size_t>(t - s));
+            auto it = std::find(lnames.begin(), lnames.end(), name);
+            key = static_cast<int32_t>(it - lnames.begin());
+            if (it == lnames.end()) lnames.emplace_back(name);
+          }
+          s = t;
+          break;
+        }
+      }
+    }
+    while (*s == ' ' || *s == '\t') ++s;
+    if (*s == '\r' && s[1] == '\n') ++s;
+    if (*s != '\n') return false;
+    q = s + 1;
+    return true;
+  };
+  Pool<Block> blocks;
+  Pool<Parsed> parsed;
   auto parse = [&](Block* blk) -> Parsed* {
-    auto* out = new Parsed;
+    Parsed* out = parsed.take();
+    out->error.clear();
+    out->io_error = out->unterminated = false;
+    out->local_names.clear();
+    out->local_types.clear();
     out->first = blk->first;
     if (!blk->error.empty()) {
       out->error = blk->error;
@@ -142,8 +240,9 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
     out->unterminated = blk->unterminated;
     out->last_line = first_atom_line_ + blk->first + blk->lines - 1;
     AtomBatch& b = out->batch;
-    b.scalar_names = body.scalar_names;
-    b.scalars.assign(nscal, {});
+    if (b.scalar_names != body.scalar_names) b.scalar_names = body.scalar_names;
+    b.scalars.resize(nscal);
+    b.clear();
     b.reserve(blk->lines);
     std::vector<int64_t>& ltypes = out->local_types;
     std::vector<std::string>& lnames = out->local_names;
@@ -152,36 +251,79 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
     uint64_t idx = blk->first;
     std::string_view tok[64];
     std::vector<std::string_view> big;
+    double sv[64];
     for (; p < end; ++idx) {
-      const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
-      std::string_view line(p, static_cast<size_t>(nl - p));
-      p = nl + 1;
-      if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+      if (fast_ok) {
+        double fpos[3] = {0, 0, 0};
+        int64_t fid = static_cast<int64_t>(idx) + 1;
+        int32_t fkey = 0;
+        const char* q = p;
+        if (fast_line(q, end, fpos, fid, fkey, sv, ltypes, lnames)) {
+          Vec3 r{fpos[0], fpos[1], fpos[2]};
+          if (scaled) r = box.to_cartesian(r);
+          bool inside = true;
+          if (check_box) {
+            Vec3 f = ortho ? Vec3{(r[0] - box.origin[0]) / box.edges[0][0],
+                                  (r[1] - box.origin[1]) / box.edges[1][1],
+                                  (r[2] - box.origin[2]) / box.edges[2][2]}
+                           : box.to_fractional(r);
+            for (int a = 0; a < 3; ++a)
+              inside &= box.periodic[a] || !(f[a] < -ftol[a] || f[a] > 1 + ftol[a]);
+          }
+          if (inside) {  // else the general path words the error
+            for (size_t c = 0; c < ncols; ++c)
+              if (body.columns[c].role == ColumnRole::Scalar)
+                b.scalars[body.columns[c].index].push_back(sv[body.columns[c].index]);
+            b.position.push_back(r[0]);
+            b.position.push_back(r[1]);
+            b.position.push_back(r[2]);
+            b.id.push_back(fid);
+            b.species.push_back(fkey);
+            p = q;
+            continue;
+          }
+        }
+      }
+      const char* const ls = p;  // start of the line; the block ends with '\n'
       const uint64_t lineno = first_atom_line_ + idx;
-      // tokenize
+      // Tokenize up to the newline in one sweep (no separate search for it);
+      // a '\r' before the newline is not part of the line.
       size_t nt = 0;
       std::string_view* toks = tok;
       if (ncols > 64) {
+        const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
+        std::string_view line(p, static_cast<size_t>(nl - p));
+        p = nl + 1;
+        if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
         big = split_ws(line);
         toks = big.data();
         nt = big.size();
       } else {
-        size_t i = 0;
-        while (i < line.size()) {
-          while (i < line.size() && (line[i] == ' ' || line[i] == '\t')) ++i;
-          size_t j = i;
-          while (j < line.size() && line[j] != ' ' && line[j] != '\t') ++j;
-          if (j > i) {
-            if (nt == 64) { ++nt; break; }
-            tok[nt++] = line.substr(i, j - i);
+        for (;;) {
+          while (*p == ' ' || *p == '\t') ++p;
+          if (*p == '\n') break;
+          const char* ts = p;
+          while (*p != ' ' && *p != '\t' && *p != '\n') ++p;
+          const char* te = (*p == '\n' && p[-1] == '\r') ? p - 1 : p;
+          if (te == ts) continue;  // the lone '\r' before the newline
+          if (nt == 64) {
+            ++nt;
+            p = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
+            break;
           }
-          i = j;
+          toks[nt++] = std::string_view(ts, static_cast<size_t>(te - ts));
         }
+        ++p;  // past the newline
       }
+      auto line_text = [&] {
+        std::string_view line(ls, static_cast<size_t>(p - 1 - ls));
+        if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+        return line;
+      };
       if (nt != ncols) {
         if (nt > 0 && starts_with(toks[0], body.end_marker))
           out->error = fmt::format("{}:{}: found '{}' after {} atom lines, but {} says {}", path_, lineno,
-                                   std::string(line.substr(0, 40)), idx, body.count_what, total);
+                                   std::string(line_text().substr(0, 40)), idx, body.count_what, total);
         else if (blk->unterminated && p >= end)
           out->error = fmt::format("{}:{}: truncated: the file ends inside an atom line ({} of {} columns)",
                                    path_, lineno, nt, ncols);
@@ -253,8 +395,7 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
                               (r[2] - box.origin[2]) / box.edges[2][2]}
                        : box.to_fractional(r);
         for (int a = 0; a < 3; ++a) {
-          const double ftol = tol[a] / norm(box.edges[a]);
-          if (!box.periodic[a] && (f[a] < -ftol || f[a] > 1 + ftol)) {
+          if (!box.periodic[a] && (f[a] < -ftol[a] || f[a] > 1 + ftol[a])) {
             out->error = fmt::format(
                 "{}:{}: atom {} lies outside the non-periodic box along {} ({} not in [{}, {}])",
                 path_, lineno, id, "xyz"[a], r[a], box.origin[a],
@@ -263,7 +404,9 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
           }
         }
       }
-      b.position.insert(b.position.end(), {r[0], r[1], r[2]});
+      b.position.push_back(r[0]);
+      b.position.push_back(r[1]);
+      b.position.push_back(r[2]);
       b.id.push_back(id);
       b.species.push_back(key);
     }
@@ -308,7 +451,10 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
                                          fc.stop();
                                          return nullptr;
                                        }
-                                       auto* blk = new Block;
+                                       Block* blk = blocks.take();
+                                       blk->error.clear();
+                                       blk->io_error = blk->unterminated = false;
+                                       blk->lines = 0;
                                        blk->first = next;
                                        const size_t want = static_cast<size_t>(
                                            std::min<uint64_t>(block_lines, total - next));
@@ -341,20 +487,22 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
                                      }) &
           tbb::make_filter<Block*, Parsed*>(tbb::filter_mode::parallel,
                                             [&](Block* blk) {
-                                              std::unique_ptr<Block> owned(blk);
-                                              return parse(blk);
+                                              Parsed* pb = parse(blk);
+                                              blocks.give(blk);
+                                              return pb;
                                             }) &
           tbb::make_filter<Parsed*, void>(tbb::filter_mode::serial_in_order, [&](Parsed* pb) {
             // Nothing may throw out of the pipeline: blocks in flight would
             // leak. The first failure (in file order) is kept and rethrown.
-            std::unique_ptr<Parsed> owned(pb);
-            if (pending_error) return;
-            try {
-              deliver(pb);
-            } catch (...) {
-              pending_error = std::current_exception();
-              failed = true;
+            if (!pending_error) {
+              try {
+                deliver(pb);
+              } catch (...) {
+                pending_error = std::current_exception();
+                failed = true;
+              }
             }
+            parsed.give(pb);
           }));
   if (pending_error) std::rethrow_exception(pending_error);
 }
