@@ -113,38 +113,39 @@ struct MatchResult {
 /// turned by `rot` (null: as they are). With tolerance < half the nearest
 /// site distance a neighbour is within tolerance of at most one site, so
 /// the nearest neighbour of each site (ties: lower id) is the optimal
-/// assignment as well as the greedy one.
-MatchResult match_site(const std::vector<FeatureSite>& f, const Mat3* rot, const DefectParams& p,
-                       const std::vector<Vec3>& offsets, const std::vector<double>& len,
-                       const std::vector<int32_t>& nb_species, const std::vector<int64_t>& nb_id, bool want_pairs) {
+/// assignment as well as the greedy one. `candidates(j, visit)` calls
+/// visit(k) for (at least) every site k that can be within tolerance of
+/// neighbour j; each is tested here as the plain scan tests it, so every
+/// candidate source gives the same result.
+template <class Candidates>
+MatchResult match_with(const std::vector<FeatureSite>& f, const Mat3* rot, const DefectParams& p,
+                       const NeighbourView& nb, bool want_pairs, Candidates&& candidates) {
   const double counted = p.lnr * (1 + 1e-9), tol2 = p.tolerance * p.tolerance;
   thread_local std::vector<int32_t> owner;  // per site: neighbour index or -1
   thread_local std::vector<double> owner_d2;
   thread_local std::vector<char> used;
   owner.assign(f.size(), -1);
   owner_d2.assign(f.size(), 0);
-  used.assign(offsets.size(), 0);
+  used.assign(nb.size, 0);
   auto site = [&](size_t k) {
     const Vec3& d = f[k].offset;
     return rot ? Vec3{dot((*rot)[0], d), dot((*rot)[1], d), dot((*rot)[2], d)} : d;
   };
-  for (size_t j = 0; j < offsets.size(); ++j) {
+  for (size_t j = 0; j < nb.size; ++j) {
     // only sites whose distance is within tolerance of the neighbour's can
-    // be within tolerance of it (f is sorted by distance; a rotation keeps it)
-    const auto first = std::lower_bound(f.begin(), f.end(), len[j] - p.tolerance,
-                                        [](const FeatureSite& x, double d) { return x.distance < d; });
-    for (size_t k = static_cast<size_t>(first - f.begin()); k < f.size() && f[k].distance <= len[j] + p.tolerance;
-         ++k) {
-      if (f[k].species != nb_species[j]) continue;
-      const Vec3 e = offsets[j] - site(k);
+    // be within tolerance of it (a rotation keeps the distances)
+    const double lo = nb.len[j] - p.tolerance, hi = nb.len[j] + p.tolerance;
+    candidates(j, [&](size_t k) {
+      if (f[k].distance < lo || !(f[k].distance <= hi) || f[k].species != nb.species[j]) return;
+      const Vec3 e = nb.offset[j] - site(k);
       const double d2 = dot(e, e);
-      if (d2 > tol2) continue;
+      if (d2 > tol2) return;
       const int32_t o = owner[k];
-      if (o < 0 || d2 < owner_d2[k] || (d2 == owner_d2[k] && nb_id[j] < nb_id[static_cast<size_t>(o)])) {
+      if (o < 0 || d2 < owner_d2[k] || (d2 == owner_d2[k] && nb.id[j] < nb.id[static_cast<size_t>(o)])) {
         owner[k] = static_cast<int32_t>(j);
         owner_d2[k] = d2;
       }
-    }
+    });
   }
   MatchResult r;
   r.matched = 0;
@@ -156,14 +157,61 @@ MatchResult match_site(const std::vector<FeatureSite>& f, const Mat3* rot, const
       r.sum2 += owner_d2[k];
       if (in_lnr) r.max2 = std::max(r.max2, owner_d2[k]);
       used[static_cast<size_t>(owner[k])] = 1;
-      if (want_pairs) r.pairs.emplace_back(f[k].offset, offsets[static_cast<size_t>(owner[k])]);
+      if (want_pairs) r.pairs.emplace_back(f[k].offset, nb.offset[static_cast<size_t>(owner[k])]);
     } else if (in_lnr) {
       ++r.vacancy;
     }
   }
-  for (size_t j = 0; j < offsets.size(); ++j)
-    if (!used[j] && len[j] <= counted) ++r.extra;
+  for (size_t j = 0; j < nb.size; ++j)
+    if (!used[j] && nb.len[j] <= counted) ++r.extra;
   return r;
+}
+
+/// match_with, the candidates of a neighbour being the sites at about its
+/// distance (f is sorted by distance).
+MatchResult match_site(const std::vector<FeatureSite>& f, const Mat3* rot, const DefectParams& p,
+                       const NeighbourView& nb, bool want_pairs) {
+  return match_with(f, rot, p, nb, want_pairs, [&](size_t j, auto&& visit) {
+    const auto first = std::lower_bound(f.begin(), f.end(), nb.len[j] - p.tolerance,
+                                        [](const FeatureSite& x, double d) { return x.distance < d; });
+    for (size_t k = static_cast<size_t>(first - f.begin()); k < f.size() && f[k].distance <= nb.len[j] + p.tolerance;
+         ++k)
+      visit(k);
+  });
+}
+
+/// quantify_atom on a neighbour view; `lookup` (null: the distance scan)
+/// gives the candidate sites of the first match.
+AtomDefects quantify(const FeatureSet& fs, const SiteLookup* lookup, const DefectParams& p, int32_t species,
+                     const NeighbourView& nb) {
+  MatchResult best;
+  for (size_t s = 0; s < fs.fv.size(); ++s) {
+    if (fs.site_species[s] != species || fs.representative[s] != s) continue;
+    MatchResult r = lookup ? match_with(fs.fv[s], nullptr, p, nb, p.fit_orientation,
+                                        [&](size_t j, auto&& visit) {
+                                          for (const uint32_t k : lookup->near(s, nb.offset[j])) visit(k);
+                                        })
+                           : match_site(fs.fv[s], nullptr, p, nb, p.fit_orientation);
+    r.site = static_cast<int32_t>(s);
+    // the site this atom occupies: most matches, then the smallest offsets
+    if (r.matched > best.matched || (r.matched == best.matched && r.sum2 < best.sum2)) best = std::move(r);
+  }
+  // no site of this species: the atom itself is the extra atom
+  if (best.site < 0) return {-1, 0.f, 0.f, 1.f, 1};
+  if (p.fit_orientation && best.pairs.size() >= 3) {
+    // the local lattice rotation (Kabsch/Horn on the matched neighbours),
+    // then the match again with the sites turned by it: a rotated grain or
+    // a bent crystal reads as perfect, a displaced or missing atom does not
+    const Mat3 rot = best_rotation(best.pairs);
+    MatchResult again = match_site(fs.fv[static_cast<size_t>(best.site)], &rot, p, nb, false);
+    again.site = best.site;
+    if (again.matched >= best.matched) best = std::move(again);
+  }
+  // the largest offset of a neighbour within LNR from its site; below a
+  // millionth of the tolerance it is the rounding of the coordinates
+  const double worst = std::sqrt(best.max2);
+  return {best.site, worst < 1e-6 * p.tolerance ? 0.f : static_cast<float>(worst), static_cast<float>(best.vacancy),
+          static_cast<float>(best.extra), best.neighbours};
 }
 
 }  // namespace
@@ -228,31 +276,65 @@ AtomDefects quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t s
   thread_local std::vector<double> len;
   len.resize(offsets.size());
   for (size_t j = 0; j < offsets.size(); ++j) len[j] = norm(offsets[j]);
-  MatchResult best;
+  return quantify(fs, nullptr, p, species, {offsets.data(), len.data(), nb_species.data(), nb_id.data(), offsets.size()});
+}
+
+AtomDefects quantify_atom(const FeatureSet& fs, const SiteLookup& lookup, const DefectParams& p, int32_t species,
+                          const NeighbourView& nb) {
+  return quantify(fs, &lookup, p, species, nb);
+}
+
+SiteLookup::SiteLookup(const FeatureSet& fs, const DefectParams& p) {
+  // cells of about the tolerance, at most 48 a side; the grid reaches one
+  // cell past lnr + tolerance, the farthest a neighbour can be
+  const double reach = p.lnr + p.tolerance;
+  double cell = p.tolerance;
+  constexpr int64_t max_dim = 48;
+  if (2 * (reach + cell) / cell > max_dim - 1) cell = 2 * reach / static_cast<double>(max_dim - 3);
+  half_ = reach + cell;
+  dim_ = static_cast<int64_t>(std::ceil(2 * half_ / cell)) + 1;
+  inv_cell_ = 1 / cell;
+  // a neighbour whose d2 passes the scan's test lies within tolerance of
+  // the site up to a rounding, and within its cell up to one too
+  const double reach_site = p.tolerance * (1 + 1e-6) + 1e-9 * half_;
+  grid_.resize(fs.fv.size());
   for (size_t s = 0; s < fs.fv.size(); ++s) {
-    if (fs.site_species[s] != species || fs.representative[s] != s) continue;
-    MatchResult r = match_site(fs.fv[s], nullptr, p, offsets, len, nb_species, nb_id, p.fit_orientation);
-    r.site = static_cast<int32_t>(s);
-    // the site this atom occupies: most matches, then the smallest offsets
-    if (r.matched > best.matched || (r.matched == best.matched && r.sum2 < best.sum2)) best = std::move(r);
+    if (fs.representative[s] != s) continue;
+    const auto& f = fs.fv[s];
+    Grid& g = grid_[s];
+    g.all.resize(f.size());
+    for (size_t k = 0; k < f.size(); ++k) g.all[k] = static_cast<uint32_t>(k);
+    std::vector<std::pair<size_t, uint32_t>> hits;  // (cell, site), sites ascending
+    for (size_t k = 0; k < f.size(); ++k) {
+      const Vec3& o = f[k].offset;
+      int64_t lo[3], hi[3];
+      for (size_t a = 0; a < 3; ++a) {
+        lo[a] = std::clamp<int64_t>(static_cast<int64_t>(std::floor((o[a] - reach_site + half_) * inv_cell_)), 0,
+                                    dim_ - 1);
+        hi[a] = std::clamp<int64_t>(static_cast<int64_t>(std::floor((o[a] + reach_site + half_) * inv_cell_)), 0,
+                                    dim_ - 1);
+      }
+      for (int64_t x = lo[0]; x <= hi[0]; ++x)
+        for (int64_t y = lo[1]; y <= hi[1]; ++y)
+          for (int64_t z = lo[2]; z <= hi[2]; ++z) {
+            const int64_t c[3] = {x, y, z};
+            double d2 = 0;
+            for (size_t a = 0; a < 3; ++a) {
+              const double b0 = -half_ + static_cast<double>(c[a]) * cell, b1 = b0 + cell;
+              const double e = std::max({0.0, b0 - o[a], o[a] - b1});
+              d2 += e * e;
+            }
+            if (d2 <= reach_site * reach_site)
+              hits.emplace_back(static_cast<size_t>((x * dim_ + y) * dim_ + z), static_cast<uint32_t>(k));
+          }
+    }
+    g.start.assign(static_cast<size_t>(dim_ * dim_ * dim_) + 1, 0);
+    for (const auto& h : hits) ++g.start[h.first + 1];
+    for (size_t c = 1; c < g.start.size(); ++c) g.start[c] += g.start[c - 1];
+    std::vector<uint32_t> fill(g.start.begin(), g.start.end() - 1);
+    g.site.resize(hits.size());
+    for (const auto& h : hits) g.site[fill[h.first]++] = h.second;
   }
-  // no site of this species: the atom itself is the extra atom
-  if (best.site < 0) return {-1, 0.f, 0.f, 1.f, 1};
-  if (p.fit_orientation && best.pairs.size() >= 3) {
-    // the local lattice rotation (Kabsch/Horn on the matched neighbours),
-    // then the match again with the sites turned by it: a rotated grain or
-    // a bent crystal reads as perfect, a displaced or missing atom does not
-    const Mat3 rot = best_rotation(best.pairs);
-    MatchResult again = match_site(fs.fv[static_cast<size_t>(best.site)], &rot, p, offsets, len, nb_species, nb_id,
-                                   false);
-    again.site = best.site;
-    if (again.matched >= best.matched) best = std::move(again);
-  }
-  // the largest offset of a neighbour within LNR from its site; below a
-  // millionth of the tolerance it is the rounding of the coordinates
-  const double worst = std::sqrt(best.max2);
-  return {best.site, worst < 1e-6 * p.tolerance ? 0.f : static_cast<float>(worst), static_cast<float>(best.vacancy),
-          static_cast<float>(best.extra), best.neighbours};
 }
 
 namespace {
@@ -391,31 +473,75 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
   out.vacancy.resize(n_own);
   out.extra.resize(n_own);
   out.neighbours.resize(n_own);
+  const SiteLookup lookup(fs, p);
+  // Cell by cell: the candidates (the slots of the 27 cells around it, in
+  // for_each_near's order) are gathered once into coordinate arrays, then
+  // each owned atom of the cell tests them all without a branch per
+  // candidate, and its neighbours keep that order.
+  std::vector<double> cx, cy, cz, ex, ey, ez, e2;
+  std::vector<uint32_t> cslot, hit;
   std::vector<Vec3> off;
+  std::vector<double> len;
   std::vector<int32_t> sp;
   std::vector<int64_t> ids;
-  for (size_t k0 = 0; k0 < n_all; ++k0) {
-    const size_t i = grid.original(k0);
-    if (i >= n_own) continue;
-    const Vec3 x = grid.position(k0);
-    off.clear();
-    sp.clear();
-    ids.clear();
-    grid.for_each_near(x, [&](size_t k) {
-      const Vec3 e = grid.position(k) - x;
-      if (k != k0 && dot(e, e) <= reach2) {
-        off.push_back(e);
-        sp.push_back(cspec[k]);
-        ids.push_back(cid[k]);
+  for (size_t c = 0; c < grid.cells(); ++c) {
+    const uint32_t c0 = grid.cell_begin(c), c1 = grid.cell_begin(c + 1);
+    bool owned = false;
+    for (uint32_t k = c0; k < c1 && !owned; ++k) owned = grid.original(k) < n_own;
+    if (!owned) continue;
+    cx.clear();
+    cy.clear();
+    cz.clear();
+    cslot.clear();
+    grid.for_each_run_near_cell(c, [&](uint32_t r0, uint32_t r1) {
+      for (uint32_t k = r0; k < r1; ++k) {
+        const Vec3& y = grid.position(k);
+        cx.push_back(y[0]);
+        cy.push_back(y[1]);
+        cz.push_back(y[2]);
+        cslot.push_back(k);
       }
-      return true;
     });
-    const AtomDefects a = quantify_atom(fs, p, own->species[i], off, sp, ids);
-    out.site[i] = a.site;
-    out.positional[i] = a.positional;
-    out.vacancy[i] = a.vacancy;
-    out.extra[i] = a.extra;
-    out.neighbours[i] = a.neighbours;
+    const size_t m = cslot.size();
+    ex.resize(m);
+    ey.resize(m);
+    ez.resize(m);
+    e2.resize(m);
+    hit.resize(m);
+    for (uint32_t k0 = c0; k0 < c1; ++k0) {
+      const size_t i = grid.original(k0);
+      if (i >= n_own) continue;
+      const Vec3 x = grid.position(k0);
+      for (size_t t = 0; t < m; ++t) {
+        ex[t] = cx[t] - x[0];
+        ey[t] = cy[t] - x[1];
+        ez[t] = cz[t] - x[2];
+        e2[t] = ex[t] * ex[t] + ey[t] * ey[t] + ez[t] * ez[t];
+      }
+      size_t n = 0;
+      for (size_t t = 0; t < m; ++t) {
+        hit[n] = static_cast<uint32_t>(t);
+        n += (e2[t] <= reach2) & (cslot[t] != k0);
+      }
+      off.resize(n);
+      len.resize(n);
+      sp.resize(n);
+      ids.resize(n);
+      for (size_t j = 0; j < n; ++j) {
+        const size_t t = hit[j];
+        off[j] = {ex[t], ey[t], ez[t]};
+        len[j] = std::sqrt(e2[t]);  // = norm(off[j])
+        sp[j] = cspec[cslot[t]];
+        ids[j] = cid[cslot[t]];
+      }
+      const AtomDefects a =
+          quantify_atom(fs, lookup, p, own->species[i], {off.data(), len.data(), sp.data(), ids.data(), n});
+      out.site[i] = a.site;
+      out.positional[i] = a.positional;
+      out.vacancy[i] = a.vacancy;
+      out.extra[i] = a.extra;
+      out.neighbours[i] = a.neighbours;
+    }
   }
   return out;
 }

@@ -9,6 +9,7 @@
 #pragma once
 
 #include <cstdint>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -67,6 +68,55 @@ struct AtomDefects {
 AtomDefects quantify_atom(const FeatureSet& fs, const DefectParams& p, int32_t species,
                           const std::vector<Vec3>& offsets, const std::vector<int32_t>& nb_species,
                           const std::vector<int64_t>& nb_id);
+
+/// For each representative basis site, a grid of cubic cells over the
+/// neighbour offsets (|d| <= lnr + tolerance) whose cell lists the sites of
+/// that site's feature vector with their tolerance ball meeting the cell:
+/// matching a neighbour to its site reads one cell instead of scanning every
+/// site at about its distance. The lists are conservative (a margin covers
+/// the rounding of the cell index); the matching still applies every test
+/// of the scan, so both give the same values.
+class SiteLookup {
+ public:
+  SiteLookup(const FeatureSet& fs, const DefectParams& p);
+  /// Indices into fs.fv[s] (s a representative) of the sites that can lie
+  /// within tolerance of offset d, ascending; all of them when d lies
+  /// outside the grid.
+  std::span<const uint32_t> near(size_t s, const Vec3& d) const {
+    const Grid& g = grid_[s];
+    int64_t c[3];
+    for (int k = 0; k < 3; ++k) {
+      const double u = (d[static_cast<size_t>(k)] + half_) * inv_cell_;
+      if (!(u >= 0 && u < static_cast<double>(dim_))) return g.all;
+      c[k] = static_cast<int64_t>(u);
+    }
+    const size_t f = static_cast<size_t>((c[0] * dim_ + c[1]) * dim_ + c[2]);
+    return {g.site.data() + g.start[f], g.site.data() + g.start[f + 1]};
+  }
+
+ private:
+  struct Grid {
+    std::vector<uint32_t> start, site;  ///< cell c: site[start[c] .. start[c + 1])
+    std::vector<uint32_t> all;          ///< 0 .. n - 1
+  };
+  double half_ = 0, inv_cell_ = 0;  ///< the grid spans [-half, half)^3
+  int64_t dim_ = 0;                 ///< cells per axis
+  std::vector<Grid> grid_;          ///< per basis site (empty for non-representatives)
+};
+
+/// One atom's neighbours as parallel arrays: offsets from the atom, their
+/// lengths (|offset|, as norm computes it), species and ids.
+struct NeighbourView {
+  const Vec3* offset;
+  const double* len;
+  const int32_t* species;
+  const int64_t* id;
+  size_t size;
+};
+/// quantify_atom with the neighbour-to-site matching read from `lookup`
+/// (made from the same fs and p): the same values, bit for bit.
+AtomDefects quantify_atom(const FeatureSet& fs, const SiteLookup& lookup, const DefectParams& p, int32_t species,
+                          const NeighbourView& nb);
 
 /// The rotation R that turns the crystal (with its stated orientation)
 /// into the sample's frame: fitted on atoms near the middle of the sample

@@ -40,6 +40,25 @@ class CellGrid {
       }
   }
 
+  /// Cells in flat order; the slots of cell c are [cell_begin(c),
+  /// cell_begin(c + 1)).
+  size_t cells() const { return start_.size() - 1; }
+  uint32_t cell_begin(size_t c) const { return start_[c]; }
+  /// Calls f(begin, end) for each run of slots that for_each_near visits
+  /// for a point of cell c, in the same order: a cell's points share their
+  /// candidates, so a caller can gather them once per cell.
+  template <class F>
+  void for_each_run_near_cell(size_t c, F&& f) const {
+    const int64_t z = static_cast<int64_t>(c) % dim_[2], y = static_cast<int64_t>(c) / dim_[2] % dim_[1],
+                  x = static_cast<int64_t>(c) / dim_[2] / dim_[1];
+    for (int64_t cx = std::max<int64_t>(0, x - 1); cx <= std::min(dim_[0] - 1, x + 1); ++cx)
+      for (int64_t cy = std::max<int64_t>(0, y - 1); cy <= std::min(dim_[1] - 1, y + 1); ++cy) {
+        const size_t f0 = flat(cx, cy, std::max<int64_t>(0, z - 1));
+        const size_t f1 = flat(cx, cy, std::min(dim_[2] - 1, z + 1));
+        if (start_[f0] < start_[f1 + 1]) f(start_[f0], start_[f1 + 1]);
+      }
+  }
+
  private:
   std::array<int64_t, 3> cell_of(const Vec3& x) const;
   size_t flat(int64_t x, int64_t y, int64_t z) const {

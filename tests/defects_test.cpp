@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -233,6 +234,100 @@ TEST(Defects, OrientationAutoFindsARotatedCrystal) {
     }
     EXPECT_GT(inner, 100u);
   }
+}
+
+/// Bit-exact equality of two atoms' channels.
+bool same_bits(const AtomDefects& a, const AtomDefects& b) {
+  return a.site == b.site && a.neighbours == b.neighbours && std::memcmp(&a.positional, &b.positional, 4) == 0 &&
+         std::memcmp(&a.vacancy, &b.vacancy, 4) == 0 && std::memcmp(&a.extra, &b.extra, 4) == 0;
+}
+
+TEST(Defects, SiteLookupMatchesTheDistanceScan) {
+  // Atoms of perturbed crystals (offsets up to past the tolerance, some on
+  // its sphere exactly, vacancies, interstitials, wrong species, duplicate
+  // ids) get the same channels, bit for bit, from the lookup as from the
+  // scan of quantify_atom, with and without the per-atom orientation fit.
+  CrystalSpec turned = CrystalSpec::fcc("Cu", 3.615);
+  turned.orientation = {{{0.36, 0.48, -0.8}, {-0.8, 0.6, 0}, {0.48, 0.64, 0.6}}};
+  std::vector<std::pair<CrystalSpec, double>> specs = {{CrystalSpec::fcc("Cu", 3.615), 0},
+                                                       {turned, 0},
+                                                       {CrystalSpec::rocksalt("Na", "Cl", 5.64), 0},
+                                                       {CrystalSpec::diamond("C", 3.5668), 5.0},
+                                                       {CrystalSpec::bcc("Fe", 2.8665), 0}};
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1, 1), u01(0, 1);
+  size_t atoms = 0, flagged = 0, matched_at_edge = 0;
+  for (auto& [spec, lnr] : specs) {
+    SCOPED_TRACE(spec.name);
+    SpeciesTable species;
+    for (const auto& b : spec.basis) species.intern(b.species);
+    species.intern("H");  // a species no site has
+    double longest = 0;
+    for (const auto& v : spec.primitive) longest = std::max(longest, norm(v));
+    DefectParams p;
+    p.lnr = lnr > 0 ? lnr : longest;
+    p.tolerance = 0.3 * nearest_site_distance(spec);
+    const FeatureSet fs = feature_set(spec, species, p.lnr + 2 * p.tolerance);
+    const SiteLookup lookup(fs, p);
+    const double reach = p.lnr + p.tolerance;
+    for (int trial = 0; trial < 3000; ++trial) {
+      p.fit_orientation = trial % 3 == 0;
+      const size_t s = static_cast<size_t>(rng() % spec.basis.size());
+      const int32_t own = trial % 50 == 0 ? 2 : fs.site_species[s];
+      const bool perfect = trial % 5 == 4;
+      const double sigma = std::array<double, 4>{0.02, 0.3, 0.8, 1.2}[trial % 4] * p.tolerance;
+      std::vector<Vec3> off;
+      std::vector<int32_t> sp;
+      std::vector<int64_t> id;
+      for (const FeatureSite& f : fs.fv[s]) {
+        Vec3 d = f.offset;
+        if (perfect) {
+          if (dot(d, d) <= reach * reach) {
+            off.push_back(d);
+            sp.push_back(f.species);
+            id.push_back(static_cast<int64_t>(off.size()));
+          }
+          continue;
+        }
+        if (u01(rng) < 0.03) continue;  // a vacancy
+        if (u01(rng) < 0.15) {
+          // exactly on the tolerance sphere of its site
+          const Vec3 v = normalized(Vec3{u(rng), u(rng), u(rng)});
+          d = d + p.tolerance * v;
+          ++matched_at_edge;
+        } else {
+          d = d + sigma * Vec3{u(rng), u(rng), u(rng)};
+        }
+        if (dot(d, d) > reach * reach || dot(d, d) == 0) continue;
+        off.push_back(d);
+        sp.push_back(u01(rng) < 0.03 ? static_cast<int32_t>(rng() % species.size()) : f.species);
+        id.push_back(static_cast<int64_t>(rng() % 1000));
+      }
+      for (int k = perfect ? 0 : static_cast<int>(rng() % 3); k > 0; --k) {  // interstitials
+        const Vec3 d = reach * Vec3{u(rng), u(rng), u(rng)};
+        if (dot(d, d) > reach * reach || dot(d, d) == 0) continue;
+        off.push_back(d);
+        sp.push_back(static_cast<int32_t>(rng() % species.size()));
+        id.push_back(static_cast<int64_t>(rng() % 1000));
+      }
+      std::vector<double> len(off.size());
+      for (size_t j = 0; j < off.size(); ++j) len[j] = norm(off[j]);
+      const AtomDefects want = quantify_atom(fs, p, own, off, sp, id);
+      const AtomDefects got = quantify_atom(fs, lookup, p, own, {off.data(), len.data(), sp.data(), id.data(), off.size()});
+      ASSERT_TRUE(same_bits(want, got)) << "trial " << trial << ": site " << want.site << "/" << got.site
+                                        << " positional " << want.positional << "/" << got.positional << " vacancy "
+                                        << want.vacancy << "/" << got.vacancy << " extra " << want.extra << "/"
+                                        << got.extra;
+      ++atoms;
+      flagged += want.positional > 0 || want.vacancy > 0 || want.extra > 0;
+    }
+  }
+  // the cases are mixed: most atoms flagged, some not, some sites taken at
+  // exactly the tolerance
+  EXPECT_EQ(atoms, 15000u);
+  EXPECT_GT(flagged, 10000u);
+  EXPECT_LT(flagged, 13000u);
+  EXPECT_GT(matched_at_edge, 1000u);
 }
 
 TEST(Defects, BestRotationRecoversAKnownRotation) {
