@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstring>
 #include <exception>
 #include <filesystem>
 #include <limits>
@@ -476,9 +477,17 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
   const SiteLookup lookup(fs, p);
   // Cell by cell: the candidates (the slots of the 27 cells around it, in
   // for_each_near's order) are gathered once into coordinate arrays, then
-  // each owned atom of the cell tests them all without a branch per
-  // candidate, and its neighbours keep that order.
-  std::vector<double> cx, cy, cz, ex, ey, ez, e2;
+  // each owned atom of the cell tests them two at a time without a branch
+  // per candidate, and its neighbours keep that order. The arithmetic is
+  // for_each_near's (e = y - x, d2 = (ex ex + ey ey) + ez ez), so the
+  // offsets and the cut are bit for bit the same.
+  using v2d = double __attribute__((vector_size(16)));
+  auto load2 = [](const double* a) {
+    v2d v;
+    std::memcpy(&v, a, sizeof v);
+    return v;
+  };
+  std::vector<double> cx, cy, cz;
   std::vector<uint32_t> cslot, hit;
   std::vector<Vec3> off;
   std::vector<double> len;
@@ -503,39 +512,45 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
       }
     });
     const size_t m = cslot.size();
-    ex.resize(m);
-    ey.resize(m);
-    ez.resize(m);
-    e2.resize(m);
-    hit.resize(m);
+    if (m % 2) {  // a far point pads to pairs; it is never a neighbour
+      cx.push_back(1e300);
+      cy.push_back(1e300);
+      cz.push_back(1e300);
+      cslot.push_back(0);
+    }
+    hit.resize(m + 2);
+    const v2d r2 = {reach2, reach2};
     for (uint32_t k0 = c0; k0 < c1; ++k0) {
       const size_t i = grid.original(k0);
       if (i >= n_own) continue;
       const Vec3 x = grid.position(k0);
-      for (size_t t = 0; t < m; ++t) {
-        ex[t] = cx[t] - x[0];
-        ey[t] = cy[t] - x[1];
-        ez[t] = cz[t] - x[2];
-        e2[t] = ex[t] * ex[t] + ey[t] * ey[t] + ez[t] * ez[t];
-      }
+      const v2d x0 = {x[0], x[0]}, x1 = {x[1], x[1]}, x2 = {x[2], x[2]};
       size_t n = 0;
-      for (size_t t = 0; t < m; ++t) {
+      for (size_t t = 0; t < m; t += 2) {
+        const v2d dx = load2(&cx[t]) - x0, dy = load2(&cy[t]) - x1, dz = load2(&cz[t]) - x2;
+        const v2d d2 = dx * dx + dy * dy + dz * dz;
+        const auto in = d2 <= r2;  // lanes all ones or zero
         hit[n] = static_cast<uint32_t>(t);
-        n += (e2[t] <= reach2) & (cslot[t] != k0);
+        n += static_cast<size_t>(in[0] & 1);
+        hit[n] = static_cast<uint32_t>(t + 1);
+        n += static_cast<size_t>(in[1] & 1);
       }
-      off.resize(n);
-      len.resize(n);
-      sp.resize(n);
-      ids.resize(n);
-      for (size_t j = 0; j < n; ++j) {
-        const size_t t = hit[j];
-        off[j] = {ex[t], ey[t], ez[t]};
-        len[j] = std::sqrt(e2[t]);  // = norm(off[j])
-        sp[j] = cspec[cslot[t]];
-        ids[j] = cid[cslot[t]];
+      off.clear();
+      len.clear();
+      sp.clear();
+      ids.clear();
+      for (size_t h = 0; h < n; ++h) {
+        const size_t t = hit[h];
+        const uint32_t k = cslot[t];
+        if (k == k0) continue;  // the atom itself
+        const Vec3 e{cx[t] - x[0], cy[t] - x[1], cz[t] - x[2]};
+        off.push_back(e);
+        len.push_back(norm(e));
+        sp.push_back(cspec[k]);
+        ids.push_back(cid[k]);
       }
       const AtomDefects a =
-          quantify_atom(fs, lookup, p, own->species[i], {off.data(), len.data(), sp.data(), ids.data(), n});
+          quantify_atom(fs, lookup, p, own->species[i], {off.data(), len.data(), sp.data(), ids.data(), off.size()});
       out.site[i] = a.site;
       out.positional[i] = a.positional;
       out.vacancy[i] = a.vacancy;
