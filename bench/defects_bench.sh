@@ -9,25 +9,31 @@
 # figure is its whole run (it reads the dump and classifies every atom).
 # Medians of RUNS runs, min-max, peak RSS.
 #
-# Usage: bench/defects_bench.sh [--quick] [--runs N] [--threads N]
+# Usage: bench/defects_bench.sh [--quick] [--runs N] [--threads N] [--mvis BIN]
+# (--mvis: time BIN, e.g. a saved copy of an older build, instead of the
+# build; the table names it)
 # Appends a table to bench/RESULTS.md and writes bench/results/defects.csv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+ARGS="$*"
 ATOMS=1000000
 RUNS=3
 THREADS=2
+BIN=
 while [ $# -gt 0 ]; do
   case "$1" in
     --quick) ATOMS=200000; RUNS=1; shift ;;
     --runs) RUNS="$2"; shift 2 ;;
     --threads) THREADS="$2"; shift 2 ;;
-    *) echo "usage: bench/defects_bench.sh [--quick] [--runs N] [--threads N]" >&2; exit 1 ;;
+    --mvis) BIN="$2"; shift 2 ;;
+    *) echo "usage: bench/defects_bench.sh [--quick] [--runs N] [--threads N] [--mvis BIN]" >&2; exit 1 ;;
   esac
 done
 
 source bench/common.sh
 bench_setup defects "case,atoms,run,seconds,peak_rss_kb"
+[ -n "$BIN" ] && MVIS="$BIN"
 
 for S in fcc cu-line-defect; do
   $MVIS -q gen "$S" --atoms "$ATOMS" -o "$WORK/$S.dump" --force
@@ -49,15 +55,16 @@ rm -f "$WORK"/*.dump "$WORK"/*.h5 "$WORK"/cna.out
 rm -rf "$WORK"/*.prep
 
 COMMIT=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- . ':!bench' || echo "+dirty")
-/usr/bin/python3 - "$CSV" "$COMMIT" "$(nproc)" "$RUNS" "$THREADS" <<'PY' | tee -a bench/RESULTS.md
+[ -n "$BIN" ] && COMMIT="binary $BIN (checkout $COMMIT)"
+/usr/bin/python3 - "$CSV" "$COMMIT" "$(nproc)" "$RUNS" "$THREADS" "$ARGS" <<'PY' | tee -a bench/RESULTS.md
 import csv, datetime, statistics, sys
-path, commit, cores, runs, threads = sys.argv[1:6]
+path, commit, cores, runs, threads, args = sys.argv[1:7]
 rows = {}
 for r in csv.DictReader(open(path)):
     rows.setdefault(r["case"], []).append(r)
 med = lambda c: statistics.median(float(r["seconds"]) for r in rows[c])
 print(f"\n### Defects, {datetime.date.today()}, {cores} cores, {threads} threads, commit {commit}\n")
-print(f"Command: `bench/defects_bench.sh` (medians of {runs} runs)\n")
+print(f"Command: `bench/defects_bench.sh{' ' + args if args else ''}` (medians of {runs} runs)\n")
 print("| case | atoms | median s | min-max s | M atoms/s | peak RSS MiB |")
 print("|---|---|---|---|---|---|")
 for c, v in rows.items():
