@@ -118,8 +118,8 @@ struct MatchResult {
 /// visit(k) for (at least) every site k that can be within tolerance of
 /// neighbour j; each is tested here as the plain scan tests it, so every
 /// candidate source gives the same result.
-template <class Candidates>
-MatchResult match_with(const std::vector<FeatureSite>& f, const Mat3* rot, const DefectParams& p,
+template <bool kTurned, class Candidates>
+MatchResult match_with(const std::vector<FeatureSite>& f, const Mat3& rot, const DefectParams& p,
                        const NeighbourView& nb, bool want_pairs, Candidates&& candidates) {
   const double counted = p.lnr * (1 + 1e-9), tol2 = p.tolerance * p.tolerance;
   thread_local std::vector<int32_t> owner;  // per site: neighbour index or -1
@@ -130,7 +130,8 @@ MatchResult match_with(const std::vector<FeatureSite>& f, const Mat3* rot, const
   used.assign(nb.size, 0);
   auto site = [&](size_t k) {
     const Vec3& d = f[k].offset;
-    return rot ? Vec3{dot((*rot)[0], d), dot((*rot)[1], d), dot((*rot)[2], d)} : d;
+    if constexpr (kTurned) return Vec3{dot(rot[0], d), dot(rot[1], d), dot(rot[2], d)};
+    else return d;
   };
   for (size_t j = 0; j < nb.size; ++j) {
     // only sites whose distance is within tolerance of the neighbour's can
@@ -148,23 +149,32 @@ MatchResult match_with(const std::vector<FeatureSite>& f, const Mat3* rot, const
       }
     });
   }
+  // in locals, not in r: the compiler keeps them in registers
+  int matched = 0, vacancy = 0, neighbours = 0;
+  double sum2 = 0, max2 = 0;
   MatchResult r;
-  r.matched = 0;
   for (size_t k = 0; k < f.size(); ++k) {
     const bool in_lnr = f[k].distance <= counted;
-    if (in_lnr) ++r.neighbours;
-    if (owner[k] >= 0) {
-      ++r.matched;
-      r.sum2 += owner_d2[k];
-      if (in_lnr) r.max2 = std::max(r.max2, owner_d2[k]);
-      used[static_cast<size_t>(owner[k])] = 1;
-      if (want_pairs) r.pairs.emplace_back(f[k].offset, nb.offset[static_cast<size_t>(owner[k])]);
-    } else if (in_lnr) {
-      ++r.vacancy;
+    neighbours += in_lnr;
+    const int32_t o = owner[k];
+    if (o >= 0) {
+      ++matched;
+      sum2 += owner_d2[k];
+      if (in_lnr) max2 = std::max(max2, owner_d2[k]);
+      used[static_cast<size_t>(o)] = 1;
+      if (want_pairs) r.pairs.emplace_back(f[k].offset, nb.offset[static_cast<size_t>(o)]);
+    } else {
+      vacancy += in_lnr;
     }
   }
-  for (size_t j = 0; j < nb.size; ++j)
-    if (!used[j] && nb.len[j] <= counted) ++r.extra;
+  int extra = 0;
+  for (size_t j = 0; j < nb.size; ++j) extra += !used[j] && nb.len[j] <= counted;
+  r.matched = matched;
+  r.sum2 = sum2;
+  r.max2 = max2;
+  r.vacancy = vacancy;
+  r.extra = extra;
+  r.neighbours = neighbours;
   return r;
 }
 
@@ -172,13 +182,15 @@ MatchResult match_with(const std::vector<FeatureSite>& f, const Mat3* rot, const
 /// distance (f is sorted by distance).
 MatchResult match_site(const std::vector<FeatureSite>& f, const Mat3* rot, const DefectParams& p,
                        const NeighbourView& nb, bool want_pairs) {
-  return match_with(f, rot, p, nb, want_pairs, [&](size_t j, auto&& visit) {
+  auto window = [&](size_t j, auto&& visit) {
     const auto first = std::lower_bound(f.begin(), f.end(), nb.len[j] - p.tolerance,
                                         [](const FeatureSite& x, double d) { return x.distance < d; });
     for (size_t k = static_cast<size_t>(first - f.begin()); k < f.size() && f[k].distance <= nb.len[j] + p.tolerance;
          ++k)
       visit(k);
-  });
+  };
+  return rot ? match_with<true>(f, *rot, p, nb, want_pairs, window)
+             : match_with<false>(f, Mat3{}, p, nb, want_pairs, window);
 }
 
 /// quantify_atom on a neighbour view; `lookup` (null: the distance scan)
@@ -188,7 +200,7 @@ AtomDefects quantify(const FeatureSet& fs, const SiteLookup* lookup, const Defec
   MatchResult best;
   for (size_t s = 0; s < fs.fv.size(); ++s) {
     if (fs.site_species[s] != species || fs.representative[s] != s) continue;
-    MatchResult r = lookup ? match_with(fs.fv[s], nullptr, p, nb, p.fit_orientation,
+    MatchResult r = lookup ? match_with<false>(fs.fv[s], Mat3{}, p, nb, p.fit_orientation,
                                         [&](size_t j, auto&& visit) {
                                           for (const uint32_t k : lookup->near(s, nb.offset[j])) visit(k);
                                         })
@@ -447,6 +459,21 @@ OrientationFit fit_orientation(const FeatureSet& fs, const DefectParams& p, cons
 
 namespace {
 
+/// quantify_brick's working memory, kept per thread from brick to brick:
+/// fresh pages are costly (a fault each), and a brick's grid alone is tens
+/// of megabytes.
+struct BrickScratch {
+  CellGrid grid;
+  std::vector<int32_t> cspec;
+  std::vector<int64_t> cid;
+  std::vector<double> cx, cy, cz;
+  std::vector<uint32_t> cslot, hit;
+  std::vector<Vec3> off;
+  std::vector<double> len;
+  std::vector<int32_t> sp;
+  std::vector<int64_t> ids;
+};
+
 /// The channels of every atom of brick b.
 BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, const FeatureSet& fs,
                             const DefectParams& p) {
@@ -454,14 +481,14 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
   const double reach = p.lnr + p.tolerance, reach2 = reach * reach;
   Halo halo = halo_query(store, cache, b, reach, HaloShape::Ball);
   const size_t n_own = own->size(), n_all = n_own + halo.atoms.size();
+  thread_local BrickScratch scratch;
+  auto& [grid, cspec, cid, cx, cy, cz, cslot, hit, off, len, sp, ids] = scratch;
   // the brick's atoms, then its halo, in a grid of cells of edge `reach`;
   // species and ids copied into the grid's (cell) order, so a cell's
   // neighbours are read from contiguous memory
-  std::vector<Vec3> points(n_all);
-  for (size_t i = 0; i < n_all; ++i) points[i] = i < n_own ? own->pos(i) : halo.atoms.pos(i - n_own);
-  const CellGrid grid(points, reach);
-  std::vector<int32_t> cspec(n_all);
-  std::vector<int64_t> cid(n_all);
+  grid.build(own->position.data(), n_own, halo.atoms.position.data(), halo.atoms.size(), reach);
+  cspec.resize(n_all);
+  cid.resize(n_all);
   for (size_t k = 0; k < n_all; ++k) {
     const size_t i = grid.original(k);
     cspec[k] = i < n_own ? own->species[i] : halo.atoms.species[i - n_own];
@@ -487,12 +514,6 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
     std::memcpy(&v, a, sizeof v);
     return v;
   };
-  std::vector<double> cx, cy, cz;
-  std::vector<uint32_t> cslot, hit;
-  std::vector<Vec3> off;
-  std::vector<double> len;
-  std::vector<int32_t> sp;
-  std::vector<int64_t> ids;
   for (size_t c = 0; c < grid.cells(); ++c) {
     const uint32_t c0 = grid.cell_begin(c), c1 = grid.cell_begin(c + 1);
     bool owned = false;

@@ -4,29 +4,43 @@
 
 namespace mvis {
 
-CellGrid::CellGrid(const std::vector<Vec3>& points, double cell) : cell_(cell) {
-  const size_t n = points.size();
+static_assert(sizeof(Vec3) == 3 * sizeof(double), "a Vec3 array is x y z x y z ...");
+
+CellGrid::CellGrid(const std::vector<Vec3>& points, double cell) {
+  build(points.empty() ? nullptr : points[0].data(), points.size(), nullptr, 0, cell);
+}
+
+void CellGrid::build(const double* a, size_t na, const double* b, size_t nb, double cell) {
+  cell_ = cell;
+  const size_t n = na + nb;
+  auto point = [&](size_t i) {
+    const double* x = i < na ? a + 3 * i : b + 3 * (i - na);
+    return Vec3{x[0], x[1], x[2]};
+  };
   Vec3 hi{};
-  if (n) lo_ = hi = points[0];
-  for (const Vec3& x : points)
+  lo_ = Vec3{};
+  if (n) lo_ = hi = point(0);
+  for (size_t i = 0; i < n; ++i) {
+    const Vec3 x = point(i);
     for (int k = 0; k < 3; ++k) {
       lo_[k] = std::min(lo_[k], x[k]);
       hi[k] = std::max(hi[k], x[k]);
     }
+  }
   for (int k = 0; k < 3; ++k) dim_[static_cast<size_t>(k)] = static_cast<int64_t>((hi[k] - lo_[k]) / cell_) + 1;
   start_.assign(static_cast<size_t>(dim_[0] * dim_[1] * dim_[2]) + 1, 0);
-  std::vector<size_t> cell_index(n);
+  cell_index_.resize(n);
   for (size_t i = 0; i < n; ++i) {
-    const auto c = cell_of(points[i]);
-    cell_index[i] = flat(c[0], c[1], c[2]);
-    ++start_[cell_index[i] + 1];
+    const auto c = cell_of(point(i));
+    cell_index_[i] = flat(c[0], c[1], c[2]);
+    ++start_[cell_index_[i] + 1];
   }
   for (size_t k = 1; k < start_.size(); ++k) start_[k] += start_[k - 1];
-  std::vector<uint32_t> fill(start_.begin(), start_.end() - 1);
+  fill_.assign(start_.begin(), start_.end() - 1);
   order_.resize(n);
-  for (size_t i = 0; i < n; ++i) order_[fill[cell_index[i]]++] = static_cast<uint32_t>(i);
+  for (size_t i = 0; i < n; ++i) order_[fill_[cell_index_[i]]++] = static_cast<uint32_t>(i);
   sorted_.resize(n);
-  for (size_t k = 0; k < n; ++k) sorted_[k] = points[order_[k]];
+  for (size_t k = 0; k < n; ++k) sorted_[k] = point(order_[k]);
 }
 
 std::array<int64_t, 3> CellGrid::cell_of(const Vec3& x) const {

@@ -15,9 +15,15 @@ namespace mvis {
 
 class CellGrid {
  public:
+  CellGrid() = default;
   /// @param cell edge of a cell (the search radius): every point within
   /// `cell` of a point lies in one of the 27 cells around it.
   CellGrid(const std::vector<Vec3>& points, double cell);
+  /// (Re)builds the grid over the na points of `a` (x y z each, as
+  /// AtomBatch::position holds them), then the nb points of `b`: point i < na
+  /// is a's, point na + j is b's j. Keeps its memory for the next build, so
+  /// a caller building one grid per brick does not fault in fresh pages.
+  void build(const double* a, size_t na, const double* b, size_t nb, double cell);
 
   size_t size() const { return order_.size(); }
   /// Points in cell order ("slots"): slot k holds point original(k).
@@ -65,11 +71,13 @@ class CellGrid {
     return static_cast<size_t>((x * dim_[1] + y) * dim_[2] + z);
   }
 
-  double cell_;
+  double cell_ = 1;
   Vec3 lo_{};
   std::array<int64_t, 3> dim_{1, 1, 1};
   std::vector<uint32_t> start_, order_;
   std::vector<Vec3> sorted_;
+  std::vector<size_t> cell_index_;  ///< build's scratch: the cell of each point
+  std::vector<uint32_t> fill_;
 };
 
 }  // namespace mvis
