@@ -459,119 +459,96 @@ OrientationFit fit_orientation(const FeatureSet& fs, const DefectParams& p, cons
 
 namespace {
 
+/// One grid of quantify_brick: the points of a brick and of its halo, their
+/// species and ids in the grid's (cell) order, so a cell's neighbours are
+/// read from contiguous memory.
+struct AtomGrid {
+  CellGrid grid;
+  std::vector<int32_t> species;
+  std::vector<int64_t> id;
+  std::vector<uint32_t> atom;  ///< per slot: the brick's atom, or kNone
+};
+constexpr uint32_t kNone = std::numeric_limits<uint32_t>::max();
+
 /// quantify_brick's working memory, kept per thread from brick to brick:
 /// fresh pages are costly (a fault each), and a brick's grid alone is tens
 /// of megabytes.
 struct BrickScratch {
-  CellGrid grid;
-  std::vector<int32_t> cspec;
-  std::vector<int64_t> cid;
-  std::vector<double> cx, cy, cz;
-  std::vector<uint32_t> cslot, hit;
+  AtomGrid all;
+  std::vector<uint32_t> hit;
   std::vector<Vec3> off;
   std::vector<double> len;
   std::vector<int32_t> sp;
   std::vector<int64_t> ids;
 };
 
-/// The channels of every atom of brick b.
-BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, const FeatureSet& fs,
-                            const DefectParams& p) {
-  auto own = cache.get(b);
+/// Quantifies the atoms of `g` whose slot names one (atom[slot] != kNone),
+/// writing row atom[slot] of `out`. Cell by cell: the runs of slots of the
+/// 27 cells around it (for_each_near's, in its order) are found once, then
+/// each atom of the cell tests them two slots at a time without a branch per
+/// candidate. The arithmetic is for_each_near's (e = y - x, d2 = (ex ex +
+/// ey ey) + ez ez), so the offsets and the cut are bit for bit the same.
+void quantify_cells(const AtomGrid& g, const AtomBatch& own, const FeatureSet& fs, const SiteLookup& lookup,
+                    const DefectParams& p, BrickScratch& s, BrickDefects& out) {
   const double reach = p.lnr + p.tolerance, reach2 = reach * reach;
-  Halo halo = halo_query(store, cache, b, reach, HaloShape::Ball);
-  const size_t n_own = own->size(), n_all = n_own + halo.atoms.size();
-  thread_local BrickScratch scratch;
-  auto& [grid, cspec, cid, cx, cy, cz, cslot, hit, off, len, sp, ids] = scratch;
-  // the brick's atoms, then its halo, in a grid of cells of edge `reach`;
-  // species and ids copied into the grid's (cell) order, so a cell's
-  // neighbours are read from contiguous memory
-  grid.build(own->position.data(), n_own, halo.atoms.position.data(), halo.atoms.size(), reach);
-  cspec.resize(n_all);
-  cid.resize(n_all);
-  for (size_t k = 0; k < n_all; ++k) {
-    const size_t i = grid.original(k);
-    cspec[k] = i < n_own ? own->species[i] : halo.atoms.species[i - n_own];
-    cid[k] = i < n_own ? own->id[i] : halo.atoms.id[i - n_own];
-  }
-  // owned atoms in cell order; each result goes to its row
-  BrickDefects out;
-  out.site.resize(n_own);
-  out.positional.resize(n_own);
-  out.vacancy.resize(n_own);
-  out.extra.resize(n_own);
-  out.neighbours.resize(n_own);
-  const SiteLookup lookup(fs, p);
-  // Cell by cell: the candidates (the slots of the 27 cells around it, in
-  // for_each_near's order) are gathered once into coordinate arrays, then
-  // each owned atom of the cell tests them two at a time without a branch
-  // per candidate, and its neighbours keep that order. The arithmetic is
-  // for_each_near's (e = y - x, d2 = (ex ex + ey ey) + ez ez), so the
-  // offsets and the cut are bit for bit the same.
   using v2d = double __attribute__((vector_size(16)));
   auto load2 = [](const double* a) {
     v2d v;
     std::memcpy(&v, a, sizeof v);
     return v;
   };
+  const CellGrid& grid = g.grid;
+  const double *gx = grid.x(), *gy = grid.y(), *gz = grid.z();
+  std::array<std::pair<uint32_t, uint32_t>, 9> runs;
   for (size_t c = 0; c < grid.cells(); ++c) {
     const uint32_t c0 = grid.cell_begin(c), c1 = grid.cell_begin(c + 1);
-    bool owned = false;
-    for (uint32_t k = c0; k < c1 && !owned; ++k) owned = grid.original(k) < n_own;
-    if (!owned) continue;
-    cx.clear();
-    cy.clear();
-    cz.clear();
-    cslot.clear();
+    bool any = false;
+    for (uint32_t k = c0; k < c1 && !any; ++k) any = g.atom[k] != kNone;
+    if (!any) continue;
+    size_t n_runs = 0, m = 0;
     grid.for_each_run_near_cell(c, [&](uint32_t r0, uint32_t r1) {
-      for (uint32_t k = r0; k < r1; ++k) {
-        const Vec3& y = grid.position(k);
-        cx.push_back(y[0]);
-        cy.push_back(y[1]);
-        cz.push_back(y[2]);
-        cslot.push_back(k);
-      }
+      runs[n_runs++] = {r0, r1};
+      m += r1 - r0;
     });
-    const size_t m = cslot.size();
-    if (m % 2) {  // a far point pads to pairs; it is never a neighbour
-      cx.push_back(1e300);
-      cy.push_back(1e300);
-      cz.push_back(1e300);
-      cslot.push_back(0);
-    }
-    hit.resize(m + 2);
+    s.hit.resize(m + 2);
     const v2d r2 = {reach2, reach2};
     for (uint32_t k0 = c0; k0 < c1; ++k0) {
-      const size_t i = grid.original(k0);
-      if (i >= n_own) continue;
-      const Vec3 x = grid.position(k0);
+      const uint32_t i = g.atom[k0];
+      if (i == kNone) continue;
+      const double x[3] = {gx[k0], gy[k0], gz[k0]};
       const v2d x0 = {x[0], x[0]}, x1 = {x[1], x[1]}, x2 = {x[2], x[2]};
+      uint32_t* hit = s.hit.data();
       size_t n = 0;
-      for (size_t t = 0; t < m; t += 2) {
-        const v2d dx = load2(&cx[t]) - x0, dy = load2(&cy[t]) - x1, dz = load2(&cz[t]) - x2;
-        const v2d d2 = dx * dx + dy * dy + dz * dz;
-        const auto in = d2 <= r2;  // lanes all ones or zero
-        hit[n] = static_cast<uint32_t>(t);
-        n += static_cast<size_t>(in[0] & 1);
-        hit[n] = static_cast<uint32_t>(t + 1);
-        n += static_cast<size_t>(in[1] & 1);
+      for (size_t r = 0; r < n_runs; ++r) {
+        const auto [r0, r1] = runs[r];
+        for (uint32_t t = r0; t < r1; t += 2) {
+          // slot t + 1 may lie past the run (then it does not count)
+          const v2d dx = load2(gx + t) - x0, dy = load2(gy + t) - x1, dz = load2(gz + t) - x2;
+          const v2d d2 = dx * dx + dy * dy + dz * dz;
+          const auto in = d2 <= r2;  // lanes all ones or zero
+          hit[n] = t;
+          n += static_cast<size_t>(in[0] & 1);
+          hit[n] = t + 1;
+          n += static_cast<size_t>(in[1] & 1) & static_cast<size_t>(t + 1 < r1);
+        }
       }
-      off.clear();
-      len.clear();
-      sp.clear();
-      ids.clear();
+      s.off.resize(n);
+      s.len.resize(n);
+      s.sp.resize(n);
+      s.ids.resize(n);
+      size_t q = 0;
       for (size_t h = 0; h < n; ++h) {
-        const size_t t = hit[h];
-        const uint32_t k = cslot[t];
+        const uint32_t k = hit[h];
         if (k == k0) continue;  // the atom itself
-        const Vec3 e{cx[t] - x[0], cy[t] - x[1], cz[t] - x[2]};
-        off.push_back(e);
-        len.push_back(norm(e));
-        sp.push_back(cspec[k]);
-        ids.push_back(cid[k]);
+        const Vec3 e{gx[k] - x[0], gy[k] - x[1], gz[k] - x[2]};
+        s.off[q] = e;
+        s.len[q] = norm(e);
+        s.sp[q] = g.species[k];
+        s.ids[q] = g.id[k];
+        ++q;
       }
       const AtomDefects a =
-          quantify_atom(fs, lookup, p, own->species[i], {off.data(), len.data(), sp.data(), ids.data(), off.size()});
+          quantify_atom(fs, lookup, p, own.species[i], {s.off.data(), s.len.data(), s.sp.data(), s.ids.data(), q});
       out.site[i] = a.site;
       out.positional[i] = a.positional;
       out.vacancy[i] = a.vacancy;
@@ -579,6 +556,35 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
       out.neighbours[i] = a.neighbours;
     }
   }
+}
+
+/// The channels of every atom of brick b.
+BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, const FeatureSet& fs,
+                            const DefectParams& p) {
+  auto own = cache.get(b);
+  const double reach = p.lnr + p.tolerance;
+  const Halo halo = halo_query(store, cache, b, reach, HaloShape::Ball);
+  const size_t n_own = own->size(), n_all = n_own + halo.atoms.size();
+  thread_local BrickScratch scratch;
+  // the brick's atoms, then its halo, in a grid of cells of edge `reach`
+  AtomGrid& g = scratch.all;
+  g.grid.build(own->position.data(), n_own, halo.atoms.position.data(), halo.atoms.size(), reach);
+  g.species.resize(n_all);
+  g.id.resize(n_all);
+  g.atom.resize(n_all);
+  for (size_t k = 0; k < n_all; ++k) {
+    const size_t i = g.grid.original(k);
+    g.species[k] = i < n_own ? own->species[i] : halo.atoms.species[i - n_own];
+    g.id[k] = i < n_own ? own->id[i] : halo.atoms.id[i - n_own];
+    g.atom[k] = i < n_own ? static_cast<uint32_t>(i) : kNone;
+  }
+  BrickDefects out;
+  out.site.resize(n_own);
+  out.positional.resize(n_own);
+  out.vacancy.resize(n_own);
+  out.extra.resize(n_own);
+  out.neighbours.resize(n_own);
+  quantify_cells(g, *own, fs, SiteLookup(fs, p), p, scratch, out);
   return out;
 }
 

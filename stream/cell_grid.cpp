@@ -39,8 +39,16 @@ void CellGrid::build(const double* a, size_t na, const double* b, size_t nb, dou
   fill_.assign(start_.begin(), start_.end() - 1);
   order_.resize(n);
   for (size_t i = 0; i < n; ++i) order_[fill_[cell_index_[i]]++] = static_cast<uint32_t>(i);
-  sorted_.resize(n);
-  for (size_t k = 0; k < n; ++k) sorted_[k] = point(order_[k]);
+  x_.resize(n + 1);
+  y_.resize(n + 1);
+  z_.resize(n + 1);
+  for (size_t k = 0; k < n; ++k) {
+    const Vec3 v = point(order_[k]);
+    x_[k] = v[0];
+    y_[k] = v[1];
+    z_[k] = v[2];
+  }
+  x_[n] = y_[n] = z_[n] = 1e300;
 }
 
 std::array<int64_t, 3> CellGrid::cell_of(const Vec3& x) const {

@@ -28,7 +28,12 @@ class CellGrid {
   size_t size() const { return order_.size(); }
   /// Points in cell order ("slots"): slot k holds point original(k).
   uint32_t original(size_t slot) const { return order_[slot]; }
-  const Vec3& position(size_t slot) const { return sorted_[slot]; }
+  Vec3 position(size_t slot) const { return {x_[slot], y_[slot], z_[slot]}; }
+  /// The coordinates in slot order, one array per axis, each followed by one
+  /// far point (1e300), so a scan may read pairs of slots past a run's end.
+  const double* x() const { return x_.data(); }
+  const double* y() const { return y_.data(); }
+  const double* z() const { return z_.data(); }
 
   /// Calls f(slot) for every slot in the 27 cells around x (x itself
   /// included when it is one of the points); stops early when f returns
@@ -75,7 +80,7 @@ class CellGrid {
   Vec3 lo_{};
   std::array<int64_t, 3> dim_{1, 1, 1};
   std::vector<uint32_t> start_, order_;
-  std::vector<Vec3> sorted_;
+  std::vector<double> x_, y_, z_;
   std::vector<size_t> cell_index_;  ///< build's scratch: the cell of each point
   std::vector<uint32_t> fill_;
 };
