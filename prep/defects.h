@@ -84,13 +84,11 @@ class SiteLookup {
   /// outside the grid.
   std::span<const uint32_t> near(size_t s, const Vec3& d) const {
     const Grid& g = grid_[s];
-    int64_t c[3];
-    for (int k = 0; k < 3; ++k) {
-      const double u = (d[static_cast<size_t>(k)] + half_) * inv_cell_;
-      if (!(u >= 0 && u < static_cast<double>(dim_))) return g.all;
-      c[k] = static_cast<int64_t>(u);
-    }
-    const size_t f = static_cast<size_t>((c[0] * dim_ + c[1]) * dim_ + c[2]);
+    const double n = static_cast<double>(dim_), u = (d[0] + half_) * inv_cell_, v = (d[1] + half_) * inv_cell_,
+                 w = (d[2] + half_) * inv_cell_;
+    if (!(u >= 0 && u < n && v >= 0 && v < n && w >= 0 && w < n)) return g.all;
+    const size_t f = static_cast<size_t>(
+        (static_cast<int64_t>(u) * dim_ + static_cast<int64_t>(v)) * dim_ + static_cast<int64_t>(w));
     return {g.site.data() + g.start[f], g.site.data() + g.start[f + 1]};
   }
 
