@@ -191,7 +191,9 @@ TEST(TextNumbers, FastPathsMatchFromChars) {
     auto res = std::from_chars(r.data(), r.data() + r.size(), ref);
     const bool ref_ok = !r.empty() && res.ec == std::errc() && res.ptr == r.data() + r.size();
     EXPECT_EQ(ok, ref_ok) << "'" << t << "'";
-    if (ok && ref_ok) EXPECT_EQ(std::memcmp(&fast, &ref, 8), 0) << "'" << t << "': " << fast << " vs " << ref;
+    if (ok && ref_ok) {
+      EXPECT_EQ(std::memcmp(&fast, &ref, 8), 0) << "'" << t << "': " << fast << " vs " << ref;
+    }
   };
   char buf[128];
   for (int i = 0; i < 200000; ++i) {
@@ -214,7 +216,9 @@ TEST(TextNumbers, FastPathsMatchFromChars) {
     auto res = std::from_chars(r.data(), r.data() + r.size(), ref);
     const bool ref_ok = !r.empty() && res.ec == std::errc() && res.ptr == r.data() + r.size();
     EXPECT_EQ(ok, ref_ok) << "'" << t << "'";
-    if (ok && ref_ok) EXPECT_EQ(fast, ref) << "'" << t << "'";
+    if (ok && ref_ok) {
+      EXPECT_EQ(fast, ref) << "'" << t << "'";
+    }
   };
   for (const char* t : {"0", "-0", "+7", "-", "+", "123456789012345678", "-123456789012345678", "9223372036854775807",
                         "9223372036854775808", "-9223372036854775808", "99999999999999999999", "12a", "1.0", "+-3", "--3"})
