@@ -8,6 +8,7 @@
 #include <cstring>
 #include <cstdio>
 #include <filesystem>
+#include <new>
 
 #include "io/error.h"
 #include "io/temp_files.h"
@@ -314,20 +315,35 @@ void ChunkedWriter::finish() {
   ready_ = pending_.size() / cb;
 }
 
+namespace {
+/// One deflate compressor per thread, made once: allocating one per chunk
+/// cost more than compressing a small chunk.
+libdeflate_compressor* thread_compressor() {
+  struct Holder {
+    libdeflate_compressor* z = libdeflate_alloc_compressor(1);
+    ~Holder() { libdeflate_free_compressor(z); }
+  };
+  thread_local Holder h;
+  return h.z;
+}
+}  // namespace
+
 ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   const size_t cb = chunk_bytes();
-  const unsigned char* raw = pending_.data() + k * cb;
-  const uint32_t crc = libdeflate_crc32(0, raw, cb);
-  if (!compress_) return {std::vector<unsigned char>(raw, raw + cb), 0, crc};
+  Packed p;
+  p.raw = pending_.data() + k * cb;
+  p.crc = libdeflate_crc32(0, p.raw, cb);
+  if (!compress_) return p;
   // HDF5's shuffle filter: byte b of every element, then byte b+1, ...
   std::vector<unsigned char> shuf(cb);
   const size_t n = cb / elem_;
   for (size_t b = 0; b < elem_; ++b) {
     unsigned char* dst = shuf.data() + b * n;
-    const unsigned char* s = raw + b;
+    const unsigned char* s = p.raw + b;
     for (size_t e = 0; e < n; ++e) dst[e] = s[e * elem_];
   }
-  libdeflate_compressor* z = libdeflate_alloc_compressor(1);
+  libdeflate_compressor* z = thread_compressor();
+  if (!z) throw std::bad_alloc();
   // Random doubles and ids barely shrink and deflate is slowest on them:
   // try a slice first and store such a chunk unfiltered (the chunk's filter
   // mask tells readers), which every HDF5 reader understands.
@@ -335,14 +351,14 @@ ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   std::vector<unsigned char> out(libdeflate_zlib_compress_bound(z, cb));
   const size_t tried = libdeflate_zlib_compress(z, shuf.data(), probe, out.data(), out.size());
   if (tried == 0 || tried > probe * 9 / 10) {
-    libdeflate_free_compressor(z);
-    return {std::vector<unsigned char>(raw, raw + cb), 0x3, crc};  // neither shuffled nor deflated
+    p.filter_mask = 0x3;  // neither shuffled nor deflated
+    return p;
   }
   const size_t got = libdeflate_zlib_compress(z, shuf.data(), shuf.size(), out.data(), out.size());
-  libdeflate_free_compressor(z);
   if (got == 0) throw InternalError(fmt::format("{}: chunk compression failed", name_));
   out.resize(got);
-  return {std::move(out), 0, crc};
+  p.filtered = std::move(out);
+  return p;
 }
 
 void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t count) {
@@ -354,8 +370,8 @@ void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t co
   for (size_t t = 0; t < count * nw; ++t) {
     ChunkedWriter& w = *ws[t % nw];
     hsize_t offset[2] = {w.chunks_out_ * w.chunk_rows_, 0};
-    check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, packed[t].filter_mask, offset, packed[t].bytes.size(),
-                         packed[t].bytes.data()),
+    const size_t size = packed[t].filtered.empty() ? w.chunk_bytes() : packed[t].filtered.size();
+    check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, packed[t].filter_mask, offset, size, packed[t].data()),
           "writing dataset '" + w.name_ + "' (disk full?)");
     ++w.chunks_out_;
     w.crc_ = static_cast<uint32_t>(crc32_combine(w.crc_, packed[t].crc, static_cast<z_off_t>(w.chunk_bytes())));

@@ -118,9 +118,11 @@ class ChunkedWriter {
 
  private:
   struct Packed {
-    std::vector<unsigned char> bytes;
+    std::vector<unsigned char> filtered;  ///< the compressed chunk; empty: stored as it is
+    const unsigned char* raw = nullptr;   ///< the chunk in pending_ (no copy when unfiltered)
     uint32_t filter_mask = 0;  ///< HDF5's per-chunk mask: bit i set = filter i not applied
     uint32_t crc = 0;          ///< of the unfiltered chunk
+    const unsigned char* data() const { return filtered.empty() ? raw : filtered.data(); }
   };
   Packed pack(size_t k) const;  ///< pending chunk k, filtered
 
