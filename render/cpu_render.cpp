@@ -465,7 +465,7 @@ class Renderer {
 
 void Renderer::prepare() {
   const StoreMeta& m = store_.meta();
-  xray_ = scene_.mode == "xray";
+  xray_ = scene_.mode == RenderMode::Xray;
   if (m.atoms == 0) throw InputError(fmt::format("{}: the store has no atoms", store_.path()));
   DefectInfo di;
   const bool have_defects = read_defect_info(store_, di);
@@ -543,7 +543,7 @@ LegendSpec Renderer::legend_spec() const {
   if (xray_) {
     l.bar = {scene_.background, scene_.xray_color};
     l.lo_label = "0 A";
-    if (scene_.xray_map == "linear") {
+    if (scene_.xray_map == XrayMap::Linear) {
       l.title = "XRAY: path length through the sample";
       l.hi_label = legend_number(xray_max_) + " A";
     } else {
@@ -910,7 +910,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
             t_first = std::min(t_first, t0);
           }
         }
-        alpha = scene_.xray_map == "linear" ? std::min(1.0, len / xray_max_) : -std::expm1(-scene_.xray_mu * len);
+        alpha = scene_.xray_map == XrayMap::Linear ? std::min(1.0, len / xray_max_) : -std::expm1(-scene_.xray_mu * len);
         for (int k = 0; k < 3; ++k) {
           premul[k] = scene_.xray_color[size_t(k)] * alpha;
           rgb[k] = bg[size_t(k)] * (1 - alpha) + premul[k];
@@ -964,7 +964,7 @@ RenderReport Renderer::run(const RowSink& sink) {
   const int lscale = std::max(1, H / 1200), lpos = 12 * lscale;
   if (scene_.legend) legend = legend_image(legend_spec(), lscale);
   std::vector<uint8_t> band;
-  Progress prog("render " + scene_.mode, uint64_t(H), "rows");
+  Progress prog(std::string("render ") + to_string(scene_.mode), uint64_t(H), "rows");
   for (int y = 0; y < H;) {
     int h = std::min(band_h, H - y);
     while (h > kWork && estimate(y, y + h) > double(mem_) / 2) h = std::max(kWork, h / 2 / kWork * kWork);

@@ -620,8 +620,8 @@ class GlRenderer {
 };
 
 void GlRenderer::prepare() {
-  atoms_ = scene_.mode == "atoms";
-  volume_ = scene_.mode == "volume";
+  atoms_ = scene_.mode == RenderMode::Atoms;
+  volume_ = scene_.mode == RenderMode::Volume;
   const StoreMeta& m = store_.meta();
   if (m.atoms == 0) throw InputError(fmt::format("{}: the store has no atoms", store_.path()));
   DefectInfo di;
@@ -1123,7 +1123,7 @@ RenderReport GlRenderer::run(const RowSink& sink) {
   const int lscale = std::max(1, H / 1200), lpos = 12 * lscale;
   if (legend) legend_img = legend_image(ls, lscale);
   std::vector<uint8_t> band, tile;
-  Progress prog("render " + scene_.mode, uint64_t(H), "rows");
+  Progress prog(std::string("render ") + to_string(scene_.mode), uint64_t(H), "rows");
   const Rgb& bg = scene_.background;
   for (int y = 0; y < H; y += band_h) {
     const int h = std::min(band_h, H - y);

@@ -18,7 +18,9 @@ std::vector<std::string> colormap_presets() { return {"viridis", "inferno", "coo
 
 namespace {
 
-const std::vector<std::string> kModes = {"volume-surface", "xray", "surface", "atoms", "volume"};
+// indexed by the enums' values
+constexpr std::array<const char*, 5> kModes = {"volume-surface", "xray", "surface", "atoms", "volume"};
+constexpr std::array<const char*, 2> kXrayMaps = {"linear", "beer-lambert"};
 const std::vector<std::string> kViews = {"iso", "+x", "-x", "+y", "-y", "+z", "-z"};
 
 bool known(const std::vector<std::string>& v, const std::string& s) {
@@ -148,6 +150,23 @@ std::string str(const std::string& s) {
 
 }  // namespace
 
+const char* to_string(RenderMode m) { return kModes.at(size_t(m)); }
+const char* to_string(XrayMap m) { return kXrayMaps.at(size_t(m)); }
+
+RenderMode parse_render_mode(const std::string& text, const std::string& source) {
+  for (size_t i = 0; i < kModes.size(); ++i)
+    if (text == kModes[i]) return RenderMode(i);
+  throw InputError(fmt::format("{}: image.mode '{}' is not a mode ({})", source, text, fmt::join(kModes, ", ")));
+}
+
+XrayMap parse_xray_map(const std::string& text, const std::string& source) {
+  for (size_t i = 0; i < kXrayMaps.size(); ++i)
+    if (text == kXrayMaps[i]) return XrayMap(i);
+  throw InputError(fmt::format("{}: xray.map must be linear or beer-lambert", source));
+}
+
+bool is_gl_mode(RenderMode m) { return m == RenderMode::Surface || m == RenderMode::Atoms || m == RenderMode::Volume; }
+
 Scene Scene::from_toml(const std::string& text, const std::string& source) {
   toml::table root;
   try {
@@ -157,7 +176,8 @@ Scene Scene::from_toml(const std::string& text, const std::string& source) {
   }
   const Reader r(root, source);
   Scene s;
-  r.get("image", "mode", s.mode);
+  std::string mode = to_string(s.mode), xray_map = to_string(s.xray_map);
+  r.get("image", "mode", mode);
   r.get("image", "width", s.width);
   r.get("image", "height", s.height);
   r.get("image", "tile", s.tile);
@@ -232,11 +252,15 @@ Scene Scene::from_toml(const std::string& text, const std::string& source) {
   r.get("atoms", "color_by", s.atom_color_by);
   r.get("atoms", "clean_opacity", s.clean_opacity);
   r.get("atoms", "defect_threshold", s.defect_threshold);
-  r.get("xray", "map", s.xray_map);
+  r.get("xray", "map", xray_map);
   r.get("xray", "mu", s.xray_mu);
   r.get("xray", "max", s.xray_max);
   r.get("xray", "color", s.xray_color);
+  // image.mode was validate's first check and xray.map came after the
+  // atoms.* ones: a file with several mistakes reports much the same first
+  s.mode = parse_render_mode(mode, source);
   s.validate(source);
+  s.xray_map = parse_xray_map(xray_map, source);
   return s;
 }
 
@@ -252,7 +276,6 @@ void Scene::validate(const std::string& source) const {
   auto bad = [&](const std::string& key, const std::string& why) {
     return InputError(fmt::format("{}: {} {}", source, key, why));
   };
-  if (!known(kModes, mode)) throw bad("image.mode", fmt::format("'{}' is not a mode ({})", mode, fmt::join(kModes, ", ")));
   if (width < 1 || height < 1 || width > 65536 || height > 65536)
     throw bad("image.width/height", fmt::format("{}x{} is out of range (1..65536)", width, height));
   if (tile < 16 || tile > 8192) throw bad("image.tile", fmt::format("{} is out of range (16..8192)", tile));
@@ -302,7 +325,6 @@ void Scene::validate(const std::string& source) const {
   if (!(radius_scale > 0 && radius_scale <= 10)) throw bad("atoms.radius_scale", "must lie in (0, 10]");
   if (!(clean_opacity >= 0 && clean_opacity <= 1)) throw bad("atoms.clean_opacity", "must lie in [0, 1]");
   if (!(defect_threshold >= 0)) throw bad("atoms.defect_threshold", "must not be negative");
-  if (xray_map != "linear" && xray_map != "beer-lambert") throw bad("xray.map", "must be linear or beer-lambert");
   if (!(xray_mu > 0)) throw bad("xray.mu", "must be positive");
   if (!(xray_max >= 0)) throw bad("xray.max", "must not be negative");
   unit("xray.color", xray_color.data(), 3);
@@ -310,8 +332,8 @@ void Scene::validate(const std::string& source) const {
 
 std::string Scene::to_toml() const {
   std::string t = "# mvis scene: every parameter of the render (see README, 'mvis render')\n";
-  t += fmt::format("[image]\nmode = {}\nwidth = {}\nheight = {}\ntile = {}\nbackground = {}\nlegend = {}\n\n", str(mode),
-                   width, height, tile, arr(background), legend);
+  t += fmt::format("[image]\nmode = {}\nwidth = {}\nheight = {}\ntile = {}\nbackground = {}\nlegend = {}\n\n",
+                   str(to_string(mode)), width, height, tile, arr(background), legend);
   t += fmt::format("[camera]\nview = {}\nazimuth = {}\nelevation = {}\nfov = {}\northographic = {}\nzoom = {}\n", str(view),
                    num(azimuth), num(elevation), num(fov), orthographic, num(zoom));
   if (eye) t += fmt::format("eye = {}\ntarget = {}\nup = {}\n", arr(*eye), arr(*target), arr(*up));
@@ -334,7 +356,7 @@ std::string Scene::to_toml() const {
   t += "[light]\ndirections = [";
   for (size_t i = 0; i < lights.size(); ++i) t += (i ? ", " : "") + arr(lights[i]);
   t += "]\n\n";
-  t += fmt::format("[xray]\nmap = {}\nmu = {}\nmax = {}\ncolor = {}\n", str(xray_map), num(xray_mu), num(xray_max),
+  t += fmt::format("[xray]\nmap = {}\nmu = {}\nmax = {}\ncolor = {}\n", str(to_string(xray_map)), num(xray_mu), num(xray_max),
                    arr(xray_color));
   return t;
 }

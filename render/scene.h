@@ -26,9 +26,24 @@ struct CutPlane {
   Vec3 point{0, 0, 0}, normal{0, 0, 1};
 };
 
+/// What `mvis render` draws; in the order the errors list them.
+enum class RenderMode { VolumeSurface, Xray, Surface, Atoms, Volume };
+/// XRAY opacity of a path length L: linear L / max, or 1 - exp(-mu L).
+enum class XrayMap { Linear, BeerLambert };
+
+/// "volume-surface", "xray", ... as the scene file and --mode spell them.
+const char* to_string(RenderMode m);
+const char* to_string(XrayMap m);
+/// The names read once, where a scene is read; `source` starts the message.
+/// @throws InputError naming `source` and the key (image.mode, xray.map).
+RenderMode parse_render_mode(const std::string& text, const std::string& source);
+XrayMap parse_xray_map(const std::string& text, const std::string& source);
+/// The modes render_gl draws (OSMesa); the others are render_cpu's.
+bool is_gl_mode(RenderMode m);
+
 struct Scene {
   // [image]
-  std::string mode = "volume-surface";  ///< volume-surface | xray (CPU); surface | atoms (GL)
+  RenderMode mode = RenderMode::VolumeSurface;  ///< volume-surface | xray (CPU); surface | atoms | volume (GL)
   int width = 1280, height = 960;
   int tile = 256;                      ///< rows written to the PNG at a time (and tile width)
   Rgb background{1, 1, 1};
@@ -84,7 +99,7 @@ struct Scene {
   std::vector<Vec3> lights{{-0.4, 0.6, 1.0}};
 
   // [xray]
-  std::string xray_map = "linear";     ///< linear: L / max; beer-lambert: 1 - exp(-mu L)
+  XrayMap xray_map = XrayMap::Linear;  ///< linear: L / max; beer-lambert: 1 - exp(-mu L)
   double xray_mu = 0.02;               ///< 1/A
   double xray_max = 0;                 ///< A; 0: the sample's bounding-box diagonal
   Rgb xray_color{0.05f, 0.05f, 0.12f};
@@ -94,7 +109,8 @@ struct Scene {
   static Scene from_toml(const std::string& text, const std::string& source);
   static Scene from_file(const std::string& path);
   std::string to_toml() const;
-  /// Range checks (sizes, opacities in [0, 1), known presets and modes).
+  /// Range checks (sizes, opacities in [0, 1), known presets); the mode
+  /// and the XRAY map are enums, checked when parsed.
   /// @throws InputError naming `source` and the key.
   void validate(const std::string& source) const;
 };

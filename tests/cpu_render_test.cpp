@@ -84,7 +84,7 @@ TEST(CpuRender, XrayPathLengthThroughACubeIsExact) {
   const double side = 10;
   const std::string store = hull_store(d, "cube", cube_atoms(10, 1.0));
   Scene s = ortho_scene(96, 80);
-  s.mode = "xray";
+  s.mode = RenderMode::Xray;
   // a view along no symmetry axis, so no ray runs along a face or an edge
   s.eye = Vec3{40, 31, 23};
   s.target = Vec3{5.1, 4.9, 5.05};
@@ -127,10 +127,10 @@ TEST(CpuRender, XrayPathLengthThroughASphereAndBeerLambert) {
   std::uniform_real_distribution<double> u(-5, 5);  // inside: |p| <= 8.7
   for (int i = 0; i < 500; ++i) atoms.push_back({u(rng), u(rng), u(rng)});
   const std::string store = hull_store(d, "sphere", atoms);
-  for (const std::string map : {"linear", "beer-lambert"}) {
-    SCOPED_TRACE(map);
+  for (const XrayMap map : {XrayMap::Linear, XrayMap::BeerLambert}) {
+    SCOPED_TRACE(to_string(map));
     Scene s = ortho_scene(64, 64);
-    s.mode = "xray";
+    s.mode = RenderMode::Xray;
     s.xray_map = map;
     s.xray_mu = 0.08;
     s.xray_max = 20;
@@ -146,7 +146,7 @@ TEST(CpuRender, XrayPathLengthThroughASphereAndBeerLambert) {
       for (int x = 0; x < s.width; ++x) {
         const Ray r = ortho_ray(cam, x, y, s.width, s.height);
         const double exact = chord_sphere(r, {0, 0, 0}, radius);
-        const double expect = map == "linear" ? exact / s.xray_max : 1 - std::exp(-s.xray_mu * exact);
+        const double expect = map == XrayMap::Linear ? exact / s.xray_max : 1 - std::exp(-s.xray_mu * exact);
         const double got = (255 - img.pixel(x, y)[0]) / 255.0;
         if (exact < 2) continue;  // the silhouette: facets cut the sphere's rim
         sq += (got - expect) * (got - expect);
@@ -206,7 +206,7 @@ TEST(CpuRender, CutPlanesClipTheVolumeAndShowTheCutFace) {
   const Vec3 kept_hi{5, 10, 10};
   {  // XRAY: the path inside the kept half only
     Scene x = s;
-    x.mode = "xray";
+    x.mode = RenderMode::Xray;
     x.xray_max = 20;
     const RgbaImage img = render(store, x);
     double worst = 0;
@@ -460,8 +460,8 @@ TEST(CpuRender, BrickedTiledAndThreadedImagesAreIdentical) {
   const std::string one = defect_store(d, "cu-line-defect", 6000, 100000);
   const std::string many = defect_store(d, "cu-line-defect", 6000, 700);
   ASSERT_GT(Store::open(many)->bricks().size(), 4u);
-  for (const std::string mode : {"volume-surface", "xray"}) {
-    SCOPED_TRACE(mode);
+  for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
+    SCOPED_TRACE(to_string(mode));
     Scene s;
     s.mode = mode;
     s.width = 150;

@@ -82,7 +82,7 @@ size_t mismatches_off_edges(const RgbaImage& img, const std::vector<uint8_t>& ma
   return bad;
 }
 
-Scene base_scene(const std::string& mode, int w, int h) {
+Scene base_scene(RenderMode mode, int w, int h) {
   Scene s;
   s.mode = mode;
   s.width = w;
@@ -108,7 +108,7 @@ TEST(GlRender, SurfaceSilhouetteIsTheProjectedTrianglesAndMatchesTheCpuImage) {
   auto st = Store::open(store);
   for (bool ortho : {false, true}) {
     SCOPED_TRACE(ortho ? "orthographic" : "perspective");
-    Scene s = base_scene("surface", 160, 120);
+    Scene s = base_scene(RenderMode::Surface, 160, 120);
     s.orthographic = ortho;
     const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
     const RgbaImage gl = render(store, s);
@@ -118,7 +118,7 @@ TEST(GlRender, SurfaceSilhouetteIsTheProjectedTrianglesAndMatchesTheCpuImage) {
     EXPECT_GT(inside, 1000u);
     // the CPU volume+surface image of the same scene covers the same pixels
     Scene cpu = s;
-    cpu.mode = "volume-surface";
+    cpu.mode = RenderMode::VolumeSurface;
     cpu.color_by = test::kScalarQ;
     cpu.colormap_entries = {{0, 0.2, 0.2, 0.2, 0.3}, {2, 0.2, 0.2, 0.2, 0.3}};
     const RgbaImage ci = render(store, cpu);
@@ -134,7 +134,7 @@ TEST(GlRender, TilesBeyondTheGlTileSizeAndOneOrTwoThreads) {
   TempDir d;
   const std::string store = hull_store(d, "cube", cube_atoms(10, 1.0));
   auto st = Store::open(store);
-  Scene s = base_scene("surface", 4300, 90);  // two tiles across (4096 + 204)
+  Scene s = base_scene(RenderMode::Surface, 4300, 90);  // two tiles across (4096 + 204)
   s.fov = 8;
   const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
   const RgbaImage img = render(store, s);
@@ -156,7 +156,7 @@ TEST(GlRender, TranslucentSurfaceFollowsItsClosedFormAndCutsShowTheirFace) {
   TempDir d;
   const std::string store = hull_store(d, "cube", cube_atoms(10, 1.0));
   auto st = Store::open(store);
-  Scene s = base_scene("surface", 120, 100);
+  Scene s = base_scene(RenderMode::Surface, 120, 100);
   s.orthographic = true;
   const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
   const auto mask = projected_mask(store, cam, s.width, s.height);
@@ -234,7 +234,7 @@ TEST(GlRender, SparseAtomsAppearAtTheirPositionsInTheirSpeciesColours) {
   test::write_file(d.file("a.dump"), s);
   ASSERT_EQ(run_mvis(fmt::format("import {} -o {}", d.file("a.dump"), d.file("a.h5"))).code, 0);  // no prep needed
   auto st = Store::open(d.file("a.h5"));
-  Scene sc = base_scene("atoms", 600, 600);
+  Scene sc = base_scene(RenderMode::Atoms, 600, 600);
   sc.orthographic = true;
   sc.radius_scale = 2.5;
   sc.eye = Vec3{110, 70, 90};
@@ -309,7 +309,7 @@ TEST(GlRender, TranslucentCleanAtomsLetTheDefectiveOnesShow) {
   ASSERT_EQ(run_mvis(fmt::format("import {0} -o {1} --crystal {0}.crystal.toml", d.file("s.dump"), d.file("s.h5"))).code, 0);
   ASSERT_EQ(run_mvis(fmt::format("prep {}", d.file("s.h5"))).code, 0);
   const Defects def = read_defects(d.file("s.h5"));
-  Scene s = base_scene("atoms", 240, 200);
+  Scene s = base_scene(RenderMode::Atoms, 240, 200);
   s.eye = Vec3{60, 45, 50};
   s.target = Vec3{7, 7, 7};
   auto count = [&](const RgbaImage& img) {
@@ -370,7 +370,7 @@ TEST(GlRender, ProjectedTetrahedraAgreeWithTheCpuVolume) {
     SCOPED_TRACE(colour);
     for (bool ortho : {false, true}) {
       Scene s;
-      s.mode = "volume";
+      s.mode = RenderMode::Volume;
       s.width = 160;
       s.height = 120;
       s.azimuth = 25;
@@ -381,7 +381,7 @@ TEST(GlRender, ProjectedTetrahedraAgreeWithTheCpuVolume) {
       s.positional_color = {0.8f, 0.6f, 0.0f, 0.2f};
       const RgbaImage gl = render(d.file("c.h5"), s);
       Scene cpu = s;
-      cpu.mode = "volume-surface";
+      cpu.mode = RenderMode::VolumeSurface;
       cpu.surface = false;
       const RgbaImage ci = render(d.file("c.h5"), cpu);
       const double e = rgb_rmse(gl, ci);

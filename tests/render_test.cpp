@@ -2,6 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <string>
+#include <utility>
+#include <vector>
 
 #include "io/error.h"
 #include "render/scene.h"
@@ -113,7 +116,7 @@ TEST(Raster, TextDrawsInsideItsBoxAndGlyphsDiffer) {
 
 TEST(Scene, TomlRoundTripAndErrors) {
   Scene s;
-  s.mode = "xray";
+  s.mode = RenderMode::Xray;
   s.width = 321;
   s.eye = Vec3{1, 2, 3};
   s.target = Vec3{0, 0, 0};
@@ -123,7 +126,7 @@ TEST(Scene, TomlRoundTripAndErrors) {
   s.colormap_entries = {{0, 0.1, 0.2, 0.3, 0.01}, {1, 0.4, 0.5, 0.6, 0.02}};
   s.radius_scale = 0.8;
   const Scene b = Scene::from_toml(s.to_toml(), "x.toml");
-  EXPECT_EQ(b.mode, "xray");
+  EXPECT_EQ(b.mode, RenderMode::Xray);
   EXPECT_EQ(b.width, 321);
   EXPECT_EQ(b.lights.size(), 2u);
   EXPECT_EQ(b.lights[1][2], 0.5);
@@ -149,6 +152,43 @@ TEST(Scene, TomlRoundTripAndErrors) {
   fails("[image]\nwidth = 'wide'\n", "image.width");
   fails("[nonsense]\n", "unknown table");
   fails("[image\n", "line 1");
+}
+
+TEST(Scene, ModeAndXrayMapNamesRoundTripAndBadNamesKeepTheirMessages) {
+  for (const RenderMode m : {RenderMode::VolumeSurface, RenderMode::Xray, RenderMode::Surface, RenderMode::Atoms,
+                             RenderMode::Volume})
+    EXPECT_EQ(parse_render_mode(to_string(m), "x"), m) << to_string(m);
+  for (const XrayMap m : {XrayMap::Linear, XrayMap::BeerLambert}) EXPECT_EQ(parse_xray_map(to_string(m), "x"), m);
+  EXPECT_EQ(std::string(to_string(RenderMode::VolumeSurface)), "volume-surface");
+  EXPECT_EQ(std::string(to_string(XrayMap::BeerLambert)), "beer-lambert");
+  EXPECT_TRUE(is_gl_mode(RenderMode::Surface) && is_gl_mode(RenderMode::Atoms) && is_gl_mode(RenderMode::Volume));
+  EXPECT_FALSE(is_gl_mode(RenderMode::VolumeSurface) || is_gl_mode(RenderMode::Xray));
+  auto message = [](auto parse, const std::string& text) {
+    try {
+      parse(text, "bad.toml");
+    } catch (const InputError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_EQ(message(parse_render_mode, "hologram"),
+            "bad.toml: image.mode 'hologram' is not a mode (volume-surface, xray, surface, atoms, volume)");
+  EXPECT_EQ(message(parse_xray_map, "Linear"), "bad.toml: xray.map must be linear or beer-lambert");
+  // read from a scene file, with the same messages
+  EXPECT_EQ(Scene::from_toml("[image]\nmode = \"atoms\"\n[xray]\nmap = \"beer-lambert\"\n", "s.toml").xray_map,
+            XrayMap::BeerLambert);
+  for (const auto& [text, expect] : std::vector<std::pair<std::string, std::string>>{
+           {"[image]\nmode = \"hologram\"\n",
+            "s.toml: image.mode 'hologram' is not a mode (volume-surface, xray, surface, atoms, volume)"},
+           {"[xray]\nmap = \"log\"\n", "s.toml: xray.map must be linear or beer-lambert"},
+           {"[image]\nmode = 3\n", "s.toml: image.mode must be a string"}}) {
+    try {
+      Scene::from_toml(text, "s.toml");
+      ADD_FAILURE() << text;
+    } catch (const InputError& e) {
+      EXPECT_EQ(std::string(e.what()), expect);
+    }
+  }
 }
 
 }  // namespace

@@ -52,7 +52,7 @@ inline RgbaImage render(const std::string& store_path, const Scene& s, uint64_t 
   const RowSink sink = [&](const uint8_t* rgba, int rows) {
     img.rgba.insert(img.rgba.end(), rgba, rgba + size_t(rows) * size_t(s.width) * 4);
   };
-  if (s.mode == "surface" || s.mode == "atoms" || s.mode == "volume")
+  if (is_gl_mode(s.mode))
     render_gl(*store, s, sink, mem);
   else
     render_cpu(*store, s, sink, mem);

@@ -55,16 +55,10 @@ std::string frame_path(const std::string& image, int frame) {
   return fmt::format("{}-{:04d}{}", p.string(), frame, ext.empty() ? ".png" : ext);
 }
 
-/// The modes render_gl draws (OSMesa); the others are the CPU renderer's.
-bool is_gl_mode(const std::string& mode) { return mode == "surface" || mode == "atoms" || mode == "volume"; }
-
 }  // namespace
 
 void run_render(const RenderCommand& c) {
   Scene s = c.scene_file.empty() ? Scene{} : Scene::from_file(c.scene_file);
-  if (!c.mode.empty()) {
-    s.mode = c.mode;
-  }
   if (!c.size.empty()) {
     int w = 0, h = 0;
     char x = 0, extra = 0;
@@ -100,7 +94,6 @@ void run_render(const RenderCommand& c) {
   if (c.density) s.density = *c.density;
   if (c.no_surface) s.surface = false;
   if (c.flat) s.smooth = false;
-  if (!c.xray_map.empty()) s.xray_map = c.xray_map;
   if (c.mu) s.xray_mu = *c.mu;
   if (c.xray_max) s.xray_max = *c.xray_max;
   if (c.no_legend) s.legend = false;
@@ -109,14 +102,18 @@ void run_render(const RenderCommand& c) {
     s.cuts.push_back({{v[0], v[1], v[2]}, {v[3], v[4], v[5]}});
   }
   try {
+    // parsed where Scene::validate used to check them, so the first of
+    // several mistakes is still the one reported
+    if (!c.mode.empty()) s.mode = parse_render_mode(c.mode, "command line");
     s.validate("command line");
+    if (!c.xray_map.empty()) s.xray_map = parse_xray_map(c.xray_map, "command line");
   } catch (const InputError& e) {
     throw UsageError(e.what());
   }
   if (c.orbit < 0 || c.orbit > 100000) throw UsageError(fmt::format("--orbit {}: must be 1..100000 frames", c.orbit));
 
   if (!c.exr.empty() && is_gl_mode(s.mode))
-    throw UsageError(fmt::format("--exr: float output comes from the CPU modes (volume-surface, xray), not {}", s.mode));
+    throw UsageError(fmt::format("--exr: float output comes from the CPU modes (volume-surface, xray), not {}", to_string(s.mode)));
   if (!c.exr.empty() && c.orbit > 0) throw UsageError("--exr and --orbit: one EXR per render; leave one out");
   if (!c.exr.empty() && !c.force && std::filesystem::exists(c.exr))
     throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", c.exr));
@@ -153,13 +150,13 @@ void run_render(const RenderCommand& c) {
       std::filesystem::rename(sp + ".tmp", sp);
     }
     if (!c.quiet) {
-      const std::string what = fs.mode == "atoms"   ? fmt::format("{} atoms", r.atoms)
-                               : fs.mode == "surface" ? fmt::format("{} surface triangles", r.triangles)
-                               : fs.mode == "volume"  ? fmt::format("{} tets", r.tets)
-                                                      : fmt::format("{} tets, {} surface triangles, {} fragments",
-                                                                    r.tets, r.triangles, r.fragments);
+      const std::string what = fs.mode == RenderMode::Atoms     ? fmt::format("{} atoms", r.atoms)
+                               : fs.mode == RenderMode::Surface ? fmt::format("{} surface triangles", r.triangles)
+                               : fs.mode == RenderMode::Volume  ? fmt::format("{} tets", r.tets)
+                                                                : fmt::format("{} tets, {} surface triangles, {} fragments",
+                                                                              r.tets, r.triangles, r.fragments);
       fmt::print("rendered {} ({}x{}, {}, colour: {}) in {:.2f} s: {}, {} band(s) -> {} (+ {})\n", c.store, fs.width,
-                 fs.height, fs.mode, r.channel, r.seconds, what, r.bands, outputs[size_t(f)],
+                 fs.height, to_string(fs.mode), r.channel, r.seconds, what, r.bands, outputs[size_t(f)],
                  scene_path(outputs[size_t(f)]));
     }
   }
