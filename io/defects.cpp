@@ -1,6 +1,7 @@
 #include "io/defects.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <algorithm>
 #include <cstdio>
@@ -194,9 +195,29 @@ std::string no_defects(const Store& store) {
   return fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", store.path(), store.path());
 }
 
-const char* const kChannels[] = {"site",           "positional",   "vacancy",    "extra",
-                                 "positional_norm", "vacancy_norm", "extra_norm", "scalar"};
+// indexed by DefectChannel
+constexpr std::array<const char*, kDefectChannels.size()> kDatasets = {
+    "site", "positional", "vacancy", "extra", "positional_norm", "vacancy_norm", "extra_norm", "scalar"};
 }  // namespace
+
+bool DefectInfo::given(DefectChannel c) const {
+  switch (c) {
+    case DefectChannel::Positional: return channels[0];
+    case DefectChannel::Extra: return channels[1];
+    case DefectChannel::Vacancy: return channels[2];
+    default: return true;
+  }
+}
+
+const char* defect_dataset_name(DefectChannel c) { return kDatasets.at(size_t(c)); }
+
+std::string defect_column_name(DefectChannel c) { return std::string("defect_") + defect_dataset_name(c); }
+
+DefectChannel parse_defect_column(const std::string& name, const std::string& what) {
+  for (DefectChannel c : kDefectChannels)
+    if (name == defect_column_name(c)) return c;
+  throw InputError(fmt::format("{}: no defect channel '{}' (known: {})", what, name, fmt::join(defect_column_names(), ", ")));
+}
 
 bool read_defect_info(const Store& store, DefectInfo& info) {
   const hid_t file = defects_file(store);
@@ -232,9 +253,9 @@ Defects read_defects(const Store& store) {
 
 Defects read_defects(const std::string& path) { return read_defects(*Store::open(path)); }
 
-void visit_defect_channel(const Store& store, const std::string& channel,
-                          const std::function<void(const float*, size_t)>& f) {
-  if (channel == "site" || std::find(std::begin(kChannels), std::end(kChannels), channel) == std::end(kChannels))
+void visit_defect_channel(const Store& store, DefectChannel c, const std::function<void(const float*, size_t)>& f) {
+  const std::string channel = defect_dataset_name(c);
+  if (c == DefectChannel::Site)
     throw InputError(fmt::format("{}: no defect channel '{}' (positional, vacancy, extra, their _norm forms, scalar)",
                                  store.path(), channel));
   const hid_t file = defects_file(store);
@@ -265,25 +286,25 @@ void visit_defect_channel(const Store& store, const std::string& channel,
   d.reset();
 }
 
-void visit_defect_channel(const std::string& path, const std::string& channel,
+void visit_defect_channel(const std::string& path, DefectChannel channel,
                           const std::function<void(const float*, size_t)>& f) {
   visit_defect_channel(*Store::open(path), channel, f);
 }
 
 std::vector<std::string> defect_column_names() {
-  return {"defect_site",           "defect_positional",  "defect_vacancy",     "defect_extra",
-          "defect_positional_norm", "defect_vacancy_norm", "defect_extra_norm", "defect_scalar"};
+  std::vector<std::string> names;
+  for (DefectChannel c : kDefectChannels) names.push_back(defect_column_name(c));
+  return names;
 }
 
 std::vector<std::vector<float>> read_defect_rows(const Store& store, uint64_t offset, uint64_t count,
-                                                 const std::vector<size_t>& which) {
+                                                 const std::vector<DefectChannel>& which) {
   const hid_t file = defects_file(store);
   if (file < 0) throw InputError(no_defects(store));
   h5::Lock lock;
   std::vector<std::vector<float>> columns;
-  for (size_t k : which) {
-    MVIS_CHECK(k < std::size(kChannels));
-    const std::string name = std::string("/defects/") + kChannels[k];
+  for (DefectChannel c : which) {
+    const std::string name = std::string("/defects/") + defect_dataset_name(c);
     h5::Id d = h5::open_dataset(file, name);
     std::vector<float> col(count);
     h5::read_rows(d, H5T_NATIVE_FLOAT, offset, count, 1, col.data(), store.path() + ": /mvis" + name);

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
 #include <functional>
 #include <string>
@@ -15,6 +16,20 @@
 namespace mvis {
 
 class Store;
+
+/// The per-atom defect channels, in the order of the datasets under
+/// /mvis/defects, of defect_column_names() and of the exported columns.
+enum class DefectChannel { Site, Positional, Vacancy, Extra, PositionalNorm, VacancyNorm, ExtraNorm, Scalar };
+inline constexpr std::array<DefectChannel, 8> kDefectChannels = {
+    DefectChannel::Site,           DefectChannel::Positional,  DefectChannel::Vacancy,   DefectChannel::Extra,
+    DefectChannel::PositionalNorm, DefectChannel::VacancyNorm, DefectChannel::ExtraNorm, DefectChannel::Scalar};
+/// The dataset under /mvis/defects: "positional_norm".
+const char* defect_dataset_name(DefectChannel c);
+/// The column the exports write and --color-by names: "defect_positional_norm".
+std::string defect_column_name(DefectChannel c);
+/// The channel of a column name ("defect_scalar", ...).
+/// @throws InputError "WHAT: no defect channel 'NAME' (known: ...)".
+DefectChannel parse_defect_column(const std::string& name, const std::string& what);
 
 /// The defect channels of a brick's atoms, in store row order.
 struct BrickDefects {
@@ -42,6 +57,8 @@ struct DefectInfo {
   bool from_columns = false;
   std::array<bool, 3> channels{true, true, true};
   std::array<float, 3> lo{0, 0, 0}, hi{0, 0, 0};  ///< positional, extra, vacancy
+  /// False for a raw channel --defect-from left out (`channels`); true else.
+  bool given(DefectChannel c) const;
 };
 
 /// The per-atom channels and their normalised forms (rules in README and
@@ -70,22 +87,22 @@ void commit_defects(const Store& store, const std::vector<std::string>& files, c
 /// when the store has none (say which prep to run).
 Defects read_defects(const Store& store);
 Defects read_defects(const std::string& store_path);  ///< opens the store
-/// One float channel of /mvis/defects ("positional", "vacancy", "extra",
-/// their "_norm" forms, or "scalar") in store row order, a million rows at
-/// a time, so statistics over 10^9 atoms need no more memory than that.
-/// @throws InputError (no defects yet, unknown channel).
-void visit_defect_channel(const Store& store, const std::string& channel,
+/// One float channel of /mvis/defects (any but Site, an integer) in store
+/// row order, a million rows at a time, so statistics over 10^9 atoms need
+/// no more memory than that.
+/// @throws InputError (no defects yet, Site).
+void visit_defect_channel(const Store& store, DefectChannel channel,
                           const std::function<void(const float* values, size_t n)>& f);
-void visit_defect_channel(const std::string& store_path, const std::string& channel,
+void visit_defect_channel(const std::string& store_path, DefectChannel channel,
                           const std::function<void(const float* values, size_t n)>& f);  ///< opens the store
 /// The names of every per-atom defect channel as the exports write them
-/// (defect_site, defect_positional, ..., defect_scalar).
+/// (defect_site, defect_positional, ..., defect_scalar), in kDefectChannels order.
 std::vector<std::string> defect_column_names();
-/// Rows [offset, offset + count) of the defect columns `which` (indices
-/// into defect_column_names()), one vector per column in that order.
+/// Rows [offset, offset + count) of the defect channels `which` (Site as
+/// float), one vector per channel in that order.
 /// @throws InputError when the store has none.
 std::vector<std::vector<float>> read_defect_rows(const Store& store, uint64_t offset, uint64_t count,
-                                                 const std::vector<size_t>& which);
+                                                 const std::vector<DefectChannel>& which);
 /// The attributes only; false when the store has no defect values.
 bool read_defect_info(const Store& store, DefectInfo& info);
 bool read_defect_info(const std::string& store_path, DefectInfo& info);  ///< opens the store

@@ -60,12 +60,9 @@ void export_atoms(const Store& store, const std::string& format, const std::stri
   DefectInfo defect_info;
   const bool defects = read_defect_info(store, defect_info);
   StoreMeta m = store.meta();
-  std::vector<size_t> all_defects;
+  const std::vector<DefectChannel> all_defects(kDefectChannels.begin(), kDefectChannels.end());
   if (defects)
-    for (const auto& name : defect_column_names()) {
-      all_defects.push_back(all_defects.size());
-      m.scalar_names.push_back(name);
-    }
+    for (const auto& name : defect_column_names()) m.scalar_names.push_back(name);
   auto read_brick = [&](size_t i, AtomBatch& batch) {
     store.read_brick(i, batch);
     if (defects) {

@@ -94,14 +94,15 @@ struct Channel {
   bool is_float;
 };
 std::vector<Channel> defect_channels(const Defects& d) {
-  return {{"defect_site", d.raw.site.data(), 4, false},
-          {"defect_positional", d.raw.positional.data(), 4, true},
-          {"defect_vacancy", d.raw.vacancy.data(), 4, true},
-          {"defect_extra", d.raw.extra.data(), 4, true},
-          {"defect_positional_norm", d.positional_norm.data(), 4, true},
-          {"defect_vacancy_norm", d.vacancy_norm.data(), 4, true},
-          {"defect_extra_norm", d.extra_norm.data(), 4, true},
-          {"defect_scalar", d.scalar.data(), 4, true}};
+  using enum DefectChannel;
+  return {{defect_column_name(Site), d.raw.site.data(), 4, false},
+          {defect_column_name(Positional), d.raw.positional.data(), 4, true},
+          {defect_column_name(Vacancy), d.raw.vacancy.data(), 4, true},
+          {defect_column_name(Extra), d.raw.extra.data(), 4, true},
+          {defect_column_name(PositionalNorm), d.positional_norm.data(), 4, true},
+          {defect_column_name(VacancyNorm), d.vacancy_norm.data(), 4, true},
+          {defect_column_name(ExtraNorm), d.extra_norm.data(), 4, true},
+          {defect_column_name(Scalar), d.scalar.data(), 4, true}};
 }
 
 /// Every defect channel of the store, or none (read whole: 36 bytes per atom).

@@ -20,18 +20,14 @@ Channel resolve_channel(const Store& store, const std::string& color_by_in, bool
   const std::string color_by = color_by_in == "auto" ? (have_defects ? "defects" : "species") : color_by_in;
   Channel c;
   c.name = color_by;
-  const auto defect_names = defect_column_names();
   if (color_by == "defects" || color_by.rfind("defect_", 0) == 0) {
     if (!have_defects)
       throw InputError(fmt::format("{}: no defect values to colour by; run 'mvis prep {} --crystal SPEC' (or "
                                    "--defect-from COLUMNS), or set {} to a scalar",
                                    path, path, key));
     if (color_by == "defects") return c;
-    const auto it = std::find(defect_names.begin(), defect_names.end(), color_by);
-    if (it == defect_names.end())
-      throw InputError(fmt::format("{}: no defect channel '{}' (known: {})", key, color_by, fmt::join(defect_names, ", ")));
+    c.defect = parse_defect_column(color_by, key);
     c.kind = Channel::DefectColumn;
-    c.column = int(it - defect_names.begin());
     return c;
   }
   if (color_by == "species") {
@@ -76,11 +72,12 @@ std::shared_ptr<const BrickVerts> VertexSource::load(size_t brick) const {
   v->value.resize(n);
   const bool defects = ch_.kind == Channel::DefectFormula || ch_.kind == Channel::DefectColumn;
   if (defects || defect_scalar_) {
-    // only the columns this colouring needs (indices into defect_column_names())
-    std::vector<size_t> which;
-    if (ch_.kind == Channel::DefectFormula) which = {4, 6, 5};  // positional, extra, vacancy (normalised)
-    if (ch_.kind == Channel::DefectColumn) which = {size_t(ch_.column)};
-    if (defect_scalar_) which.push_back(7);
+    // only the channels this colouring needs
+    std::vector<DefectChannel> which;
+    if (ch_.kind == Channel::DefectFormula)
+      which = {DefectChannel::PositionalNorm, DefectChannel::ExtraNorm, DefectChannel::VacancyNorm};
+    if (ch_.kind == Channel::DefectColumn) which = {ch_.defect};
+    if (defect_scalar_) which.push_back(DefectChannel::Scalar);
     const auto cols = read_defect_rows(store_, v->first, n, which);
     if (defect_scalar_) v->defect_scalar = cols.back();
     if (ch_.kind == Channel::DefectFormula)

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "io/box.h"
+#include "io/defects.h"
 #include "render/scene.h"
 #include "stream/lru_cache.h"
 
@@ -25,7 +26,8 @@ class MeshReader;
 /// for the colour map).
 struct Channel {
   enum Kind { DefectFormula, DefectColumn, StoreScalar, Species } kind = DefectFormula;
-  int column = 0;  ///< defect column or store scalar index
+  DefectChannel defect = DefectChannel::Scalar;  ///< DefectColumn: which
+  int column = 0;                                ///< StoreScalar: its index
   std::string name;
 };
 

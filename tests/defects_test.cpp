@@ -13,9 +13,11 @@
 #include <random>
 #include <set>
 #include <sstream>
+#include <string>
 
 #include "io/crystal.h"
 #include "io/defects.h"
+#include "io/error.h"
 #include "io/png.h"
 #include "prep/defects.h"
 #include "tools/stats.h"
@@ -655,6 +657,31 @@ TEST(DefectExport, EveryAtomExportCarriesEveryChannel) {
     ++lines;
   }
   EXPECT_EQ(lines, 500u);
+}
+
+TEST(DefectChannel, NamesRoundTripInColumnOrderAndABadNameKeepsItsMessage) {
+  const auto names = defect_column_names();
+  ASSERT_EQ(names.size(), kDefectChannels.size());
+  for (size_t i = 0; i < kDefectChannels.size(); ++i) {
+    const DefectChannel c = kDefectChannels[i];
+    EXPECT_EQ(size_t(c), i);
+    EXPECT_EQ(names[i], defect_column_name(c));
+    EXPECT_EQ(names[i], std::string("defect_") + defect_dataset_name(c));
+    EXPECT_EQ(parse_defect_column(names[i], "x"), c) << names[i];
+  }
+  EXPECT_EQ(std::string(defect_dataset_name(DefectChannel::PositionalNorm)), "positional_norm");
+  EXPECT_EQ(defect_column_name(DefectChannel::PositionalNorm), "defect_positional_norm");
+  for (const std::string bad : {"defect_foo", "positional", "defect_neighbours"}) {
+    try {
+      parse_defect_column(bad, "volume.color_by");
+      ADD_FAILURE() << bad;
+    } catch (const InputError& e) {
+      EXPECT_EQ(std::string(e.what()),
+                "volume.color_by: no defect channel '" + bad +
+                    "' (known: defect_site, defect_positional, defect_vacancy, defect_extra, defect_positional_norm, "
+                    "defect_vacancy_norm, defect_extra_norm, defect_scalar)");
+    }
+  }
 }
 
 }  // namespace

@@ -245,11 +245,14 @@ InfoData info_store(const std::string& path) {
   DefectInfo di;
   if (read_defect_info(*store, di)) {
     d.defects = di;
-    for (const char* c : {"positional", "vacancy", "extra", "scalar"}) {
+    // the normalised channels, under the raw ones' names
+    for (const auto& [label, c] : {std::pair<const char*, DefectChannel>{"positional", DefectChannel::PositionalNorm},
+                                   {"vacancy", DefectChannel::VacancyNorm},
+                                   {"extra", DefectChannel::ExtraNorm},
+                                   {"scalar", DefectChannel::Scalar}}) {
       std::array<uint64_t, 11> h{};
-      visit_defect_channel(*store, std::string(c) + (std::string(c) == "scalar" ? "" : "_norm"),
-                           [&](const float* v, size_t n) { histogram01(v, n, h); });
-      d.defect_hist.push_back({c, h});
+      visit_defect_channel(*store, c, [&](const float* v, size_t n) { histogram01(v, n, h); });
+      d.defect_hist.push_back({label, h});
     }
   }
   return d;

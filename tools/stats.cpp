@@ -22,24 +22,24 @@ std::vector<ChannelStats> defect_stats(const std::string& path, int bins) {
   if (!read_defect_info(*store, info))
     throw InputError(fmt::format("{}: no defect values yet; run 'mvis prep {} --crystal SPEC' first", path, path));
   struct Def {
-    const char* name;
+    DefectChannel channel;
     std::string label;
-    int column;  ///< index into info.channels, -1: always present
   };
   const bool cols = info.from_columns;
-  const std::vector<Def> defs = {{"positional", cols ? "positional (input column)" : "positional (A)", 0},
-                                 {"vacancy", cols ? "vacancy (input column)" : "vacancy (empty sites)", 2},
-                                 {"extra", cols ? "extra (input column)" : "extra (off-site atoms)", 1},
-                                 {"scalar", "combined scalar", -1}};
+  const std::vector<Def> defs = {
+      {DefectChannel::Positional, cols ? "positional (input column)" : "positional (A)"},
+      {DefectChannel::Vacancy, cols ? "vacancy (input column)" : "vacancy (empty sites)"},
+      {DefectChannel::Extra, cols ? "extra (input column)" : "extra (off-site atoms)"},
+      {DefectChannel::Scalar, "combined scalar"}};
   std::vector<ChannelStats> out;
   for (const Def& d : defs) {
-    if (d.column >= 0 && !info.channels[size_t(d.column)]) continue;
+    if (!info.given(d.channel)) continue;
     ChannelStats s;
-    s.name = d.name;
+    s.name = defect_dataset_name(d.channel);
     s.label = d.label;
     double lo = std::numeric_limits<double>::infinity(), hi = -lo, sum = 0;
     bool whole = true;
-    visit_defect_channel(*store, d.name, [&](const float* v, size_t n) {
+    visit_defect_channel(*store, d.channel, [&](const float* v, size_t n) {
       for (size_t i = 0; i < n; ++i) {
         const double x = v[i];
         lo = std::min(lo, x);
@@ -67,7 +67,7 @@ std::vector<ChannelStats> defect_stats(const std::string& path, int bins) {
       s.counts.assign(size_t(bins), 0);
     }
     const double scale = double(s.counts.size()) / (s.hi - s.lo);
-    visit_defect_channel(*store, d.name, [&](const float* v, size_t n) {
+    visit_defect_channel(*store, d.channel, [&](const float* v, size_t n) {
       for (size_t i = 0; i < n; ++i) {
         const auto b = std::clamp<int64_t>(int64_t(std::floor((v[i] - s.lo) * scale)), 0, int64_t(s.counts.size()) - 1);
         ++s.counts[size_t(b)];
