@@ -102,8 +102,8 @@ void run_render(const RenderCommand& c) {
     s.cuts.push_back({{v[0], v[1], v[2]}, {v[3], v[4], v[5]}});
   }
   try {
-    // parsed where Scene::validate used to check them, so the first of
-    // several mistakes is still the one reported
+    // --mode was validate's first check; --xray-map came after the atoms.*
+    // ones: with several mistakes the one reported is (almost) the same
     if (!c.mode.empty()) s.mode = parse_render_mode(c.mode, "command line");
     s.validate("command line");
     if (!c.xray_map.empty()) s.xray_map = parse_xray_map(c.xray_map, "command line");
@@ -113,7 +113,8 @@ void run_render(const RenderCommand& c) {
   if (c.orbit < 0 || c.orbit > 100000) throw UsageError(fmt::format("--orbit {}: must be 1..100000 frames", c.orbit));
 
   if (!c.exr.empty() && is_gl_mode(s.mode))
-    throw UsageError(fmt::format("--exr: float output comes from the CPU modes (volume-surface, xray), not {}", to_string(s.mode)));
+    throw UsageError(fmt::format("--exr: float output comes from the CPU modes (volume-surface, xray), not {}",
+                                 to_string(s.mode)));
   if (!c.exr.empty() && c.orbit > 0) throw UsageError("--exr and --orbit: one EXR per render; leave one out");
   if (!c.exr.empty() && !c.force && std::filesystem::exists(c.exr))
     throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", c.exr));
