@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <set>
 
 #include "io/crystal.h"
 #include "io/store.h"
@@ -171,6 +172,39 @@ TEST_F(CliData, ConfigFileSetsOptions) {
   EXPECT_EQ(r.out, "") << "quiet from the config";
   auto st = Store::open(d.file("s.h5"));
   EXPECT_GE(st->bricks().size(), 40u) << "brick-atoms from the config";
+}
+
+TEST(Import, TwoBadLinesGiveTheFirstOnEveryRun) {
+  // A 300k-atom dump parsed in parallel blocks, with bad numbers planted at
+  // a fifth and at four fifths: every run, whatever the threads, names the
+  // first.
+  test::TempDir d;
+  auto g = test::run_mvis(fmt::format("gen random --atoms 300000 -o {}", d.file("r.dump")));
+  ASSERT_EQ(g.code, 0) << g.err;
+  std::string text = test::read_file(d.file("r.dump"));
+  size_t line = 1, first_line = 0;
+  for (size_t at = 0, planted = 0; at < text.size() && planted < 2; ++at) {
+    if (text[at] != '\n') continue;
+    ++line;
+    if (line == 9 + 60000 || line == 9 + 240000) {
+      // the last column of the line: a stray letter after the number
+      const size_t end = text.find('\n', at + 1);
+      text.insert(end, "q");
+      if (!planted) first_line = line;
+      ++planted;
+    }
+  }
+  test::write_file(d.file("bad.dump"), text);
+  std::set<std::string> errors;
+  for (const char* threads : {"1", "2", "2", "2"}) {
+    auto r = test::run_mvis(fmt::format("--threads {} import {} -o {} --force", threads, d.file("bad.dump"),
+                                        d.file("b.h5")));
+    EXPECT_EQ(r.code, 2) << r.err;
+    errors.insert(r.err);
+  }
+  ASSERT_EQ(errors.size(), 1u) << *errors.begin() << " / " << *errors.rbegin();
+  EXPECT_NE(errors.begin()->find(fmt::format("bad.dump:{}:", first_line)), std::string::npos) << *errors.begin();
+  EXPECT_FALSE(std::filesystem::exists(d.file("b.h5")));
 }
 
 TEST(Signals, InterruptedImportLeavesNoTemporaryFiles) {
