@@ -646,8 +646,11 @@ bool already_done(const Store& store, const DefectInfo& want, DefectReport& rep)
 /// Removes the per-brick files unless asked to keep them.
 void drop_work(const std::vector<std::string>& files, bool keep) {
   std::error_code ec;
-  if (!keep)
-    for (const auto& f : files) std::filesystem::remove(f, ec);
+  if (keep || files.empty()) return;
+  for (const auto& f : files) std::filesystem::remove(f, ec);
+  // STORE.prep/ itself once nothing else is in it (remove leaves a folder
+  // that still holds files)
+  std::filesystem::remove(std::filesystem::path(files.front()).parent_path(), ec);
 }
 
 /// --defect-from: the channels are store scalars, brick by brick.

@@ -187,6 +187,7 @@ def main():
         leftovers = [f for f in os.listdir(tmp) if f.endswith(".tmp")] + \
             [f for f in os.listdir(store + ".d") if not f.endswith(".h5")]
         check("no temporary files left", not leftovers, leftovers)
+        check("no work folder left after prep", not os.path.exists(store + ".prep"))
 
         # a store imported over another: the old stage files are not taken
         # for the new store's
