@@ -183,17 +183,21 @@ TEST(TextNumbers, FastPathsMatchFromChars) {
   std::mt19937_64 rng(42);
   std::uniform_real_distribution<double> u(-1000, 1000);
   const char* fmts[] = {"%.6f", "%.17g", "%.3e", "%.2E", "%+.4f", "%.25f", "%.0f", "%.15g", "%a", "%.9f"};
-  auto same_as_from_chars = [](const std::string& t) {
-    double fast = 12345, ref = 67890;
-    const bool ok = parse_double(t, fast);
+  // parse (parse_double or parse_int) against from_chars on token t: the
+  // same accept/refuse, and the same bits
+  auto agree = [](auto parse, auto fast, auto ref, const std::string& t) {
+    const bool ok = parse(t, fast);
     std::string_view r = t;
     if (!r.empty() && r[0] == '+') r.remove_prefix(1);
     auto res = std::from_chars(r.data(), r.data() + r.size(), ref);
     const bool ref_ok = !r.empty() && res.ec == std::errc() && res.ptr == r.data() + r.size();
     EXPECT_EQ(ok, ref_ok) << "'" << t << "'";
     if (ok && ref_ok) {
-      EXPECT_EQ(std::memcmp(&fast, &ref, 8), 0) << "'" << t << "': " << fast << " vs " << ref;
+      EXPECT_EQ(std::memcmp(&fast, &ref, sizeof fast), 0) << "'" << t << "': " << fast << " vs " << ref;
     }
+  };
+  auto same_as_from_chars = [&](const std::string& t) {
+    agree([](const std::string& x, double& v) { return parse_double(x, v); }, 12345.0, 67890.0, t);
   };
   char buf[128];
   for (int i = 0; i < 200000; ++i) {
@@ -208,17 +212,8 @@ TEST(TextNumbers, FastPathsMatchFromChars) {
                         "1.5x", "inf", "nan", "-inf", "1e-22", "4.9e-324", "1e-400", "1e400", "1.7976931348623157e308",
                         "00000000000000000000000001.5", "0.00000000000000000000000000000000001", "1,5", " 1", "1 "})
     same_as_from_chars(t);
-  auto int_same = [](const std::string& t) {
-    int64_t fast = 5, ref = 6;
-    const bool ok = parse_int(t, fast);
-    std::string_view r = t;
-    if (!r.empty() && r[0] == '+') r.remove_prefix(1);
-    auto res = std::from_chars(r.data(), r.data() + r.size(), ref);
-    const bool ref_ok = !r.empty() && res.ec == std::errc() && res.ptr == r.data() + r.size();
-    EXPECT_EQ(ok, ref_ok) << "'" << t << "'";
-    if (ok && ref_ok) {
-      EXPECT_EQ(fast, ref) << "'" << t << "'";
-    }
+  auto int_same = [&](const std::string& t) {
+    agree([](const std::string& x, int64_t& v) { return parse_int(x, v); }, int64_t{5}, int64_t{6}, t);
   };
   for (const char* t : {"0", "-0", "+7", "-", "+", "123456789012345678", "-123456789012345678", "9223372036854775807",
                         "9223372036854775808", "-9223372036854775808", "99999999999999999999", "12a", "1.0", "+-3", "--3"})
