@@ -410,6 +410,15 @@ Kept kept_interval(const std::vector<CutPlane>& cuts, const Vec3& o, const Vec3&
 
 // ---------------------------------------------------------------- the renderer
 
+/// A thread's working memory for render_tile, kept from tile to tile.
+struct TileScratch {
+  std::vector<Frag> frags, sorted;
+  std::vector<uint32_t> counts;
+  std::vector<uint64_t> keys;
+  std::vector<uint32_t> order;
+  uint64_t n = 0;  ///< fragments of the last tile
+};
+
 struct BrickView {
   size_t brick;
   PixelBox box;
@@ -431,9 +440,10 @@ class Renderer {
   /// cleared; the caller halves the band). A band one work tile high
   /// always completes.
   bool setup_band(int y0, int y1);
-  void render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, std::vector<Frag>& frags,
-                   std::vector<Frag>& sorted, std::vector<uint32_t>& counts, std::vector<uint64_t>& keys, std::vector<uint32_t>& order,
-                   uint64_t& nfrags) const;
+  /// One work tile of a band: its fragments gathered, sorted per pixel and
+  /// integrated into `band` (rows band_y0 ...); `s` is the calling thread's
+  /// reusable memory.
+  void render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, TileScratch& s) const;
   void composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, const Kept& kept,
                         const Vec3& d, double (&acc)[3], double& trans) const;
   void volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans) const;
@@ -784,9 +794,13 @@ void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, 
   }
 }
 
-void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, std::vector<Frag>& frags,
-                           std::vector<Frag>& sorted, std::vector<uint32_t>& counts, std::vector<uint64_t>& keys, std::vector<uint32_t>& order,
-                           uint64_t& nfrags) const {
+void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, TileScratch& s) const {
+  std::vector<Frag>& frags = s.frags;
+  std::vector<Frag>& sorted = s.sorted;
+  std::vector<uint32_t>& counts = s.counts;
+  std::vector<uint64_t>& keys = s.keys;
+  std::vector<uint32_t>& order = s.order;
+  uint64_t& nfrags = s.n;
   const int ty = (y0 - band_y0) / kWork;
   const int x0 = tx * kWork, x1 = std::min(scene_.width, x0 + kWork);
   const int w = x1 - x0;
@@ -976,20 +990,13 @@ RenderReport Renderer::run(const RowSink& sink) {
       zband_.assign(size_t(W) * size_t(h), 0.f);
     }
     const int tiles_y = (h + kWork - 1) / kWork;
-    struct Scratch {
-      std::vector<Frag> frags, sorted;
-      std::vector<uint32_t> counts;
-      std::vector<uint64_t> keys;
-      std::vector<uint32_t> order;
-      uint64_t n = 0;
-    };
     std::vector<uint64_t> tile_frags(size_t(tiles_x_ * tiles_y), 0);
     tbb::parallel_for(size_t(0), size_t(tiles_x_ * tiles_y), [&](size_t i) {
-      thread_local Scratch s;
+      thread_local TileScratch s;
       s.n = 0;
       const int tx = int(i) % tiles_x_, ty = int(i) / tiles_x_;
       const int ty0 = y + ty * kWork, ty1 = std::min(y + h, ty0 + kWork);
-      render_tile(tx, ty0, ty1, band, y, s.frags, s.sorted, s.counts, s.keys, s.order, s.n);
+      render_tile(tx, ty0, ty1, band, y, s);
       tile_frags[i] = s.n;
     });
     for (uint64_t n : tile_frags) report_.fragments += n;
