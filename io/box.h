@@ -49,6 +49,20 @@ inline Vec3 normalized(const Vec3& a) {
 }
 double det(const Mat3& m);
 
+/// m v: each row of m dotted with v.
+inline Vec3 operator*(const Mat3& m, const Vec3& v) { return {dot(m[0], v), dot(m[1], v), dot(m[2], v)}; }
+/// a b, each element summed over k = 0, 1, 2 in that order (so callers that
+/// wrote the sum out keep their bits).
+inline Mat3 operator*(const Mat3& a, const Mat3& b) {
+  Mat3 r{};
+  for (size_t i = 0; i < 3; ++i)
+    for (size_t j = 0; j < 3; ++j) r[i][j] = a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j];
+  return r;
+}
+inline Mat3 transpose(const Mat3& m) {
+  return {{{m[0][0], m[1][0], m[2][0]}, {m[0][1], m[1][1], m[2][1]}, {m[0][2], m[1][2], m[2][2]}}};
+}
+
 struct Sphere {
   Vec3 center;
   double radius;

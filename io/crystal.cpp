@@ -52,9 +52,7 @@ Vec3 CrystalSpec::site_position(int i, int j, int k, size_t s) const {
   const Vec3& f = basis[s].fractional;
   const double u = i + f[0], v = j + f[1], w = k + f[2];
   Vec3 lattice = u * primitive[0] + v * primitive[1] + w * primitive[2];
-  Vec3 rotated{dot(orientation[0], lattice), dot(orientation[1], lattice),
-               dot(orientation[2], lattice)};
-  return origin + rotated;
+  return origin + orientation * lattice;
 }
 
 Vec3 parse_vec3(const std::string& text, const std::string& what) {

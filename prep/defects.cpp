@@ -384,7 +384,6 @@ Mat3 frame_of(const Vec3& a, const Vec3& b) {
   e2 = (1 / norm(e2)) * e2;
   return {e1, e2, cross(e1, e2)};
 }
-Vec3 apply(const Mat3& r, const Vec3& x) { return {dot(r[0], x), dot(r[1], x), dot(r[2], x)}; }
 double angle(const Vec3& a, const Vec3& b) {
   return std::acos(std::clamp(dot(a, b) / (norm(a) * norm(b)), -1.0, 1.0));
 }
@@ -402,7 +401,7 @@ std::pair<size_t, size_t> rotation_score(const FeatureSet& fs, const DefectParam
     for (const auto& f : fs.fv[s]) {
       if (f.distance > p.lnr * (1 + 1e-9)) break;
       ++all;
-      const Vec3 d = apply(r, f.offset);
+      const Vec3 d = r * f.offset;
       for (size_t j = 0; j < off.size(); ++j) {
         const Vec3 e = off[j] - d;
         if (sp[j] == f.species && dot(e, e) <= tol2) {
@@ -452,10 +451,7 @@ OrientationFit fit_orientation(const FeatureSet& fs, const DefectParams& p, cons
           if (t2.species != nb_species[a][i2] || std::abs(t2.distance - norm(v2)) > p.tolerance) continue;
           if (std::abs(angle(t1.offset, t2.offset) - av) > ang_tol) continue;
           const Mat3 tf = frame_of(t1.offset, t2.offset);
-          Mat3 r{};
-          for (int i = 0; i < 3; ++i)
-            for (int j = 0; j < 3; ++j) r[i][j] = vf[0][i] * tf[0][j] + vf[1][i] * tf[1][j] + vf[2][i] * tf[2][j];
-          candidates.push_back(r);
+          candidates.push_back(transpose(vf) * tf);
         }
       }
     }
@@ -822,12 +818,7 @@ DefectReport run_defects(const DefectOptions& opt) {
                                    "central atoms' neighbour sites on atoms); check the spec or give "
                                    "--crystal-orientation",
                                    opt.store, spec.name, 100 * fitted.score));
-    Mat3 o{};
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        o[i][j] = fitted.rotation[i][0] * spec.orientation[0][j] + fitted.rotation[i][1] * spec.orientation[1][j] +
-                  fitted.rotation[i][2] * spec.orientation[2][j];
-    spec.orientation = o;
+    spec.orientation = fitted.rotation * spec.orientation;
     spec.name += fmt::format(" (orientation fitted, {:.1f} % of sites matched)", 100 * fitted.score);
     fs = feature_set(spec, meta.species, p.lnr + 2 * p.tolerance);
   }
