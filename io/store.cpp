@@ -325,6 +325,14 @@ void StoreWriter::commit_unchecked() {
   remove_stale_stage_files(s.path, s.store_id);
 }
 
+namespace {
+/// A stage file made for the store with this id (a file left by a store
+/// imported over at the same path is not).
+bool stage_file_of(hid_t file, const std::string& id) {
+  return h5::has_attr(file, "store_id") && h5::read_attr_string(file, "store_id") == id;
+}
+}  // namespace
+
 void remove_stale_stage_files(const std::string& store_path, const std::string& id) {
   std::error_code ec;
   const std::string dir = stage_dir(store_path);
@@ -338,12 +346,7 @@ void remove_stale_stage_files(const std::string& store_path, const std::string& 
     }
     h5::Lock lock;
     hid_t f = H5Fopen(p.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-    bool mine = false;
-    if (f >= 0) {
-      Id file(f);
-      mine = h5::has_attr(file, "store_id") && h5::read_attr_string(file, "store_id") == id;
-    }
-    if (!mine) stale.push_back(p);
+    if (f < 0 || !stage_file_of(Id(f), id)) stale.push_back(p);
   }
   for (const auto& p : stale) std::filesystem::remove(p, ec);
 }
@@ -531,9 +534,7 @@ int64_t Store::stage_file(const std::string& file) const {
     hid_t f = H5Fopen(p.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
     if (f < 0) throw InputError(fmt::format("{}: cannot open as HDF5 (corrupt or truncated?)", p));
     Id opened(f);
-    // a file left by an older store at this path is not this store's
-    if (h5::has_attr(opened, "store_id") && h5::read_attr_string(opened, "store_id") == impl_->store_id)
-      handle = std::move(opened);
+    if (stage_file_of(opened, impl_->store_id)) handle = std::move(opened);
   }
   const int64_t h = handle.get();
   files[file] = std::move(handle);

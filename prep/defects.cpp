@@ -155,7 +155,7 @@ MatchResult match_with(const std::vector<FeatureSite>& f, const Mat3& rot, const
   used.assign(nb.size, 0);
   auto site = [&](size_t k) {
     const Vec3& d = f[k].offset;
-    if constexpr (kTurned) return Vec3{dot(rot[0], d), dot(rot[1], d), dot(rot[2], d)};
+    if constexpr (kTurned) return rot * d;
     else return d;
   };
   for (size_t j = 0; j < nb.size; ++j) {

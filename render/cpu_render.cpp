@@ -422,7 +422,6 @@ struct TileScratch {
 struct BrickView {
   size_t brick;
   PixelBox box;
-  double depth;  ///< nearest view depth
   uint64_t tets, tris;
 };
 
@@ -524,12 +523,9 @@ void Renderer::prepare() {
       hi[k] = std::min(m.bounds_hi[k], std::max(bi.atom_hi[k], bi.hi[k]) + halo);
     }
     Vec3 corners[8];
-    double depth = std::numeric_limits<double>::infinity();
-    for (int c = 0; c < 8; ++c) {
+    for (int c = 0; c < 8; ++c)
       corners[c] = (*proj_)({c & 1 ? hi[0] : lo[0], c & 2 ? hi[1] : lo[1], c & 4 ? hi[2] : lo[2]});
-      depth = std::min(depth, corners[c][2]);
-    }
-    BrickView v{b, {}, depth, b < toff.size() ? toff[b] : 0, b < soff.size() ? soff[b] : 0};
+    BrickView v{b, {}, b < toff.size() ? toff[b] : 0, b < soff.size() ? soff[b] : 0};
     if (!pixel_box(corners, 8, scene_.width, scene_.height, v.box)) continue;
     any = true;
     bricks_.push_back(v);

@@ -5,19 +5,11 @@
 #include <numeric>
 
 #include "io/store.h"
+#include "stream/brick_cache.h"
 
 namespace mvis {
 
 namespace {
-
-double box_distance2(const BrickInfo& b, const Vec3& p) {
-  double d = 0;
-  for (int k = 0; k < 3; ++k) {
-    const double e = std::max({b.lo[k] - p[k], 0.0, p[k] - b.hi[k]});
-    d += e * e;
-  }
-  return d;
-}
 
 /// Appends `set` (indices) to `out` nearest first.
 void order(const std::vector<BrickInfo>& bricks, std::vector<size_t> set, const ViewPoint& v,
@@ -58,7 +50,7 @@ void order(const std::vector<BrickInfo>& bricks, std::vector<size_t> set, const 
   // no cut (not a k-d split): by distance from the eye (orthographic: along
   // the view), ties by index
   auto key = [&](size_t b) {
-    if (!v.orthographic) return box_distance2(bricks[b], v.eye);
+    if (!v.orthographic) return box_distance2(v.eye, bricks[b].lo, bricks[b].hi);
     double m = INFINITY;  // the box's nearest corner along the view
     for (int c = 0; c < 8; ++c) {
       const Vec3 p{c & 1 ? bricks[b].hi[0] : bricks[b].lo[0], c & 2 ? bricks[b].hi[1] : bricks[b].lo[1],
