@@ -53,8 +53,8 @@ int main(int argc, char** argv) try {
   for (size_t i = 0; i < b.size(); ++i) pts.emplace_back(b.position[3 * i], b.position[3 * i + 1], b.position[3 * i + 2]);
   b = mvis::AtomBatch{};
   const double read_s = since(t0);
-  const auto& lo = store->meta().bounds_lo;
-  const auto& hi = store->meta().bounds_hi;
+  const auto& lo = store->meta().bounds.lo;
+  const auto& hi = store->meta().bounds.hi;
   size_t cells = 0;
   auto t1 = std::chrono::steady_clock::now();
   if (mode == "sequential") {

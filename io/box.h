@@ -3,8 +3,10 @@
 /// triclinic) and per-axis periodicity.
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <optional>
 #include <string>
 
@@ -62,6 +64,55 @@ inline Mat3 operator*(const Mat3& a, const Mat3& b) {
 inline Mat3 transpose(const Mat3& m) {
   return {{{m[0][0], m[1][0], m[2][0]}, {m[0][1], m[1][1], m[2][1]}, {m[0][2], m[1][2], m[2][2]}}};
 }
+
+/// An axis-aligned box [lo, hi]. Default-constructed it is empty (lo = +inf,
+/// hi = -inf), so extending it by points gives their tight bounds. Whether
+/// hi is inclusive is the user's convention: brick regions are half-open
+/// (owns), atom bounds are closed (contains).
+struct Bounds3 {
+  static constexpr double kInf = std::numeric_limits<double>::infinity();
+  Vec3 lo{kInf, kInf, kInf};
+  Vec3 hi{-kInf, -kInf, -kInf};
+
+  Bounds3() = default;
+  Bounds3(const Vec3& l, const Vec3& h) : lo(l), hi(h) {}
+  /// No point at all (lo > hi on some axis).
+  bool empty() const { return lo[0] > hi[0] || lo[1] > hi[1] || lo[2] > hi[2]; }
+  void extend(const Vec3& p) {
+    for (size_t a = 0; a < 3; ++a) {
+      lo[a] = std::min(lo[a], p[a]);
+      hi[a] = std::max(hi[a], p[a]);
+    }
+  }
+  void extend(const Bounds3& b) {
+    for (size_t a = 0; a < 3; ++a) {
+      lo[a] = std::min(lo[a], b.lo[a]);
+      hi[a] = std::max(hi[a], b.hi[a]);
+    }
+  }
+  /// lo <= p <= hi.
+  bool contains(const Vec3& p) const {
+    return p[0] >= lo[0] && p[0] <= hi[0] && p[1] >= lo[1] && p[1] <= hi[1] && p[2] >= lo[2] && p[2] <= hi[2];
+  }
+  /// lo <= p < hi: the half-open region a brick owns.
+  bool owns(const Vec3& p) const {
+    return p[0] >= lo[0] && p[0] < hi[0] && p[1] >= lo[1] && p[1] < hi[1] && p[2] >= lo[2] && p[2] < hi[2];
+  }
+  /// This box grown by h on every side.
+  Bounds3 grown(double h) const { return {{lo[0] - h, lo[1] - h, lo[2] - h}, {hi[0] + h, hi[1] + h, hi[2] + h}}; }
+  /// Squared distance from p to the closed box (0 inside).
+  double distance2(const Vec3& p) const {
+    double d2 = 0;
+    for (size_t a = 0; a < 3; ++a) {
+      const double d = std::max({lo[a] - p[a], 0.0, p[a] - hi[a]});
+      d2 += d * d;
+    }
+    return d2;
+  }
+  Vec3 extent() const { return hi - lo; }
+  Vec3 center() const { return 0.5 * (lo + hi); }
+  bool operator==(const Bounds3&) const = default;
+};
 
 struct Sphere {
   Vec3 center;

@@ -233,10 +233,7 @@ void StoreWriter::append_atoms_unchecked(const AtomBatch& b, size_t begin, size_
   }
 }
 
-void StoreWriter::set_bounds(const Vec3& lo, const Vec3& hi) {
-  impl_->meta.bounds_lo = lo;
-  impl_->meta.bounds_hi = hi;
-}
+void StoreWriter::set_bounds(const Bounds3& bounds) { impl_->meta.bounds = bounds; }
 
 void StoreWriter::set_bricks(const std::vector<BrickInfo>& bricks) {
   if (bricks.size() != impl_->nbricks)
@@ -267,10 +264,10 @@ void StoreWriter::commit_unchecked() {
     std::vector<double> lo, hi, alo, ahi;
     std::vector<uint64_t> off, cnt;
     for (const auto& b : s.bricks) {
-      lo.insert(lo.end(), b.lo.begin(), b.lo.end());
-      hi.insert(hi.end(), b.hi.begin(), b.hi.end());
-      alo.insert(alo.end(), b.atom_lo.begin(), b.atom_lo.end());
-      ahi.insert(ahi.end(), b.atom_hi.begin(), b.atom_hi.end());
+      lo.insert(lo.end(), b.region.lo.begin(), b.region.lo.end());
+      hi.insert(hi.end(), b.region.hi.begin(), b.region.hi.end());
+      alo.insert(alo.end(), b.atoms.lo.begin(), b.atoms.lo.end());
+      ahi.insert(ahi.end(), b.atoms.hi.begin(), b.atoms.hi.end());
       off.push_back(b.offset);
       cnt.push_back(b.count);
     }
@@ -280,8 +277,8 @@ void StoreWriter::commit_unchecked() {
     h5::write_small(g, "atom_hi", H5T_NATIVE_DOUBLE, {nb, 3}, ahi.data());
     h5::write_small(g, "offset", H5T_NATIVE_UINT64, {nb}, off.data());
     h5::write_small(g, "count", H5T_NATIVE_UINT64, {nb}, cnt.data());
-    const double bd[6] = {s.meta.bounds_lo[0], s.meta.bounds_lo[1], s.meta.bounds_lo[2],
-                          s.meta.bounds_hi[0], s.meta.bounds_hi[1], s.meta.bounds_hi[2]};
+    const double bd[6] = {s.meta.bounds.lo[0], s.meta.bounds.lo[1], s.meta.bounds.lo[2],
+                          s.meta.bounds.hi[0], s.meta.bounds.hi[1], s.meta.bounds.hi[2]};
     h5::write_small(mv, "bounds", H5T_NATIVE_DOUBLE, {2, 3}, bd);
     s.meta.species_count.resize(s.meta.species.size(), 0);
     Id sp = h5::open_group(mv, "species");
@@ -429,8 +426,8 @@ std::unique_ptr<Store> Store::open(const std::string& path) {
       m.box.defined = h5::read_attr_int(box, "defined") != 0;
       auto b = h5::read_all<double>(mv, "bounds", H5T_NATIVE_DOUBLE);
       if (b.size() != 6) throw InputError("dataset '/mvis/bounds' is malformed");
-      m.bounds_lo = {b[0], b[1], b[2]};
-      m.bounds_hi = {b[3], b[4], b[5]};
+      m.bounds.lo = {b[0], b[1], b[2]};
+      m.bounds.hi = {b[3], b[4], b[5]};
     }
     {
       Id sp = h5::open_group(mv, "species");
@@ -495,10 +492,10 @@ std::unique_ptr<Store> Store::open(const std::string& path) {
       for (size_t i = 0; i < nb; ++i) {
         BrickInfo b;
         for (int a = 0; a < 3; ++a) {
-          b.lo[a] = lo[3 * i + a];
-          b.hi[a] = hi[3 * i + a];
-          b.atom_lo[a] = alo[3 * i + a];
-          b.atom_hi[a] = ahi[3 * i + a];
+          b.region.lo[a] = lo[3 * i + a];
+          b.region.hi[a] = hi[3 * i + a];
+          b.atoms.lo[a] = alo[3 * i + a];
+          b.atoms.hi[a] = ahi[3 * i + a];
         }
         b.offset = off[i];
         b.count = cnt[i];

@@ -20,15 +20,12 @@
 namespace mvis {
 
 struct BrickInfo {
-  Vec3 lo{}, hi{};            ///< the half-open region the brick owns: lo <= x < hi
-  Vec3 atom_lo{}, atom_hi{};  ///< tight bounds of its atoms (lo > hi when empty)
-  uint64_t offset = 0;        ///< first atom (row) of the brick
-  uint64_t count = 0;         ///< number of atoms
+  Bounds3 region;       ///< the half-open region the brick owns: lo <= x < hi
+  Bounds3 atoms;        ///< tight bounds of its atoms (lo > hi when empty)
+  uint64_t offset = 0;  ///< first atom (row) of the brick
+  uint64_t count = 0;   ///< number of atoms
 
-  bool owns(const Vec3& p) const {
-    return p[0] >= lo[0] && p[0] < hi[0] && p[1] >= lo[1] && p[1] < hi[1] && p[2] >= lo[2] &&
-           p[2] < hi[2];
-  }
+  bool owns(const Vec3& p) const { return region.owns(p); }
 };
 
 struct StoreMeta {
@@ -37,7 +34,7 @@ struct StoreMeta {
   std::vector<uint64_t> species_count;  ///< atoms of each species (filled by the writer)
   std::vector<std::string> scalar_names;
   uint64_t atoms = 0;
-  Vec3 bounds_lo{}, bounds_hi{};  ///< of all atoms
+  Bounds3 bounds;  ///< of all atoms
   int64_t timestep = 0;
   double time = 0;
   bool has_time = false;
@@ -75,7 +72,7 @@ class StoreWriter {
   void append_atoms(const AtomBatch& batch, size_t begin, size_t n);
   void set_bricks(const std::vector<BrickInfo>& bricks);
   /// Bounds of all atoms, when they were not known at construction.
-  void set_bounds(const Vec3& lo, const Vec3& hi);
+  void set_bounds(const Bounds3& bounds);
   /// Finishes every dataset, marks stage `import` done, closes and renames.
   void commit();
   const std::string& temp_path() const;

@@ -9,13 +9,15 @@
 
 namespace mvis {
 
-std::pair<Vec3, Vec3> half_open_domain(const Vec3& mn, const Vec3& mx) {
+Bounds3 half_open_domain(const Bounds3& b) {
   Vec3 hi;
-  for (int a = 0; a < 3; ++a) hi[a] = std::nextafter(mx[a], std::numeric_limits<double>::infinity());
-  return {mn, hi};
+  for (size_t a = 0; a < 3; ++a) hi[a] = std::nextafter(b.hi[a], std::numeric_limits<double>::infinity());
+  return {b.lo, hi};
 }
 
-Histogram::Histogram(const Vec3& lo, const Vec3& hi, uint64_t max_cells) : lo_(lo), hi_(hi) {
+Histogram::Histogram(const Bounds3& range, uint64_t max_cells) : range_(range) {
+  const Vec3& lo = range.lo;
+  const Vec3& hi = range.hi;
   max_cells = std::max<uint64_t>(1, max_cells);
   Vec3 ext;
   int live = 0;
@@ -40,10 +42,12 @@ Histogram::Histogram(const Vec3& lo, const Vec3& hi, uint64_t max_cells) : lo_(l
 }
 
 size_t Histogram::cell(const Vec3& p) const {
+  const Vec3& lo = range_.lo;
+  const Vec3& hi = range_.hi;
   int c[3];
   for (int a = 0; a < 3; ++a) {
-    const double ext = hi_[a] - lo_[a];
-    const double f = ext > 0 ? (p[a] - lo_[a]) / ext * dims_[a] : 0.0;
+    const double ext = hi[a] - lo[a];
+    const double f = ext > 0 ? (p[a] - lo[a]) / ext * dims_[a] : 0.0;
     int v = f <= 0 ? 0 : (f >= dims_[a] ? dims_[a] - 1 : static_cast<int>(f));
     // Rounding in f can put a point next to a plane in the wrong cell:
     // settle it with the same comparisons the brick regions use.
@@ -55,9 +59,11 @@ size_t Histogram::cell(const Vec3& p) const {
 }
 
 double Histogram::plane(int a, int j) const {
-  if (j <= 0) return lo_[a];
-  if (j >= dims_[a]) return hi_[a];
-  return lo_[a] + (hi_[a] - lo_[a]) * j / dims_[a];
+  const Vec3& lo = range_.lo;
+  const Vec3& hi = range_.hi;
+  if (j <= 0) return lo[a];
+  if (j >= dims_[a]) return hi[a];
+  return lo[a] + (hi[a] - lo[a]) * j / dims_[a];
 }
 
 uint64_t Histogram::total() const {
@@ -66,8 +72,7 @@ uint64_t Histogram::total() const {
   return t;
 }
 
-BrickLayout BrickLayout::build(const Histogram& h, uint64_t brick_atoms, const Vec3& root_lo,
-                               const Vec3& root_hi) {
+BrickLayout BrickLayout::build(const Histogram& h, uint64_t brick_atoms, const Bounds3& root_box) {
   brick_atoms = std::max<uint64_t>(1, brick_atoms);
   BrickLayout L;
   struct Range {
@@ -85,7 +90,7 @@ BrickLayout BrickLayout::build(const Histogram& h, uint64_t brick_atoms, const V
       }
     if (k <= 1 || axis < 0) {
       const uint32_t brick = static_cast<uint32_t>(L.regions_.size());
-      L.regions_.push_back({lo, hi});
+      L.regions_.push_back(Bounds3(lo, hi));
       L.counts_.push_back(count);
       for (int kk = r.c0[2]; kk < r.c1[2]; ++kk)
         for (int j = r.c0[1]; j < r.c1[1]; ++j)
@@ -130,10 +135,10 @@ BrickLayout BrickLayout::build(const Histogram& h, uint64_t brick_atoms, const V
   for (int a = 0; a < 3; ++a) {
     root.c0[a] = 0;
     root.c1[a] = h.dims()[a];
-    MVIS_CHECK(root_lo[a] <= h.lo()[a] && root_hi[a] >= h.hi()[a]);
+    MVIS_CHECK(root_box.lo[a] <= h.range().lo[a] && root_box.hi[a] >= h.range().hi[a]);
   }
   L.cell_brick_.assign(static_cast<size_t>(h.dims()[0]) * h.dims()[1] * h.dims()[2], 0);
-  rec(root, h.total(), root_lo, root_hi);
+  rec(root, h.total(), root_box.lo, root_box.hi);
   return L;
 }
 

@@ -3,29 +3,27 @@
 #include <algorithm>
 #include <cmath>
 
-#include "stream/brick_cache.h"
 
 namespace mvis {
 
-bool certified(const Sphere& s, const Vec3& lo, const Vec3& hi, double h, const Vec3& all_lo,
-               const Vec3& all_hi) {
+bool certified(const Sphere& s, const Bounds3& region, double h, const Bounds3& all) {
   // The atoms no brick-plus-halo query loaded lie in the atoms' box minus
   // the grown brick: at most six slabs. The sphere must miss each of them
   // (closed slabs, so a sphere that only touches one still fails).
   const double r2 = s.radius * s.radius;
   for (int k = 0; k < 3; ++k)
     for (int side = 0; side < 2; ++side) {
-      Vec3 slo = all_lo, shi = all_hi;
+      Bounds3 slab = all;
       if (side == 0) {
-        const double g = lo[k] - h;
-        if (all_lo[k] >= g) continue;
-        shi[k] = g;
+        const double g = region.lo[k] - h;
+        if (all.lo[k] >= g) continue;
+        slab.hi[k] = g;
       } else {
-        const double g = hi[k] + h;
-        if (all_hi[k] <= g) continue;
-        slo[k] = g;
+        const double g = region.hi[k] + h;
+        if (all.hi[k] <= g) continue;
+        slab.lo[k] = g;
       }
-      if (box_distance2(s.center, slo, shi) <= r2) return false;
+      if (slab.distance2(s.center) <= r2) return false;
     }
   return true;
 }

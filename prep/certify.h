@@ -18,15 +18,14 @@ namespace mvis {
 // tets by power distance with them too).
 
 /// True when the sphere lies in the region whose atoms the brick has seen
-/// (a HaloShape::Box halo of width h): the brick region [lo, hi) grown by h
-/// along every axis, plus everything outside the bounding box of all atoms
-/// [all_lo, all_hi] (no atoms live there). Then no atom outside the local
+/// (a HaloShape::Box halo of width h): the brick region grown by h along
+/// every axis, plus everything outside the bounding box `all` of all atoms
+/// (no atoms live there). Then no atom outside the local
 /// set can lie inside the sphere, so the local tet is a tet of the global
 /// Delaunay triangulation. Exact for the sphere against the unseen slabs;
 /// conservative only in that an unseen slab may hold no atom where the
 /// sphere touches it (the caller widens the halo).
-bool certified(const Sphere& s, const Vec3& lo, const Vec3& hi, double h, const Vec3& all_lo,
-               const Vec3& all_hi);
+bool certified(const Sphere& s, const Bounds3& region, double h, const Bounds3& all);
 
 /// Halo width that certifies every tet an alpha filter keeps: a kept tet has
 /// circumradius <= alpha and a vertex inside the brick, so its sphere lies

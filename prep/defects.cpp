@@ -774,12 +774,12 @@ DefectReport run_defects(const DefectOptions& opt) {
   if (fit) {
     // the 32 atoms nearest the middle of the sample (ties: lower id), with
     // their neighbours from every brick
-    const Vec3 mid = 0.5 * (meta.bounds_lo + meta.bounds_hi);
+    const Vec3 mid = 0.5 * (meta.bounds.lo + meta.bounds.hi);
     size_t home = 0;
     double best_d = std::numeric_limits<double>::infinity();
     for (size_t b = 0; b < bricks.size(); ++b) {
       if (bricks[b].count == 0) continue;
-      const double d = box_distance2(mid, bricks[b].atom_lo, bricks[b].atom_hi);
+      const double d = bricks[b].atoms.distance2(mid);
       if (d < best_d) {
         best_d = d;
         home = b;

@@ -56,17 +56,17 @@ double unseen_distance(const Vec3& p, const LocalInput& in) {
   double d2 = kInf;
   for (int k = 0; k < 3; ++k)
     for (int side = 0; side < 2; ++side) {
-      Vec3 slo = in.all_lo, shi = in.all_hi;
+      Bounds3 slab = in.all;
       if (side == 0) {
-        const double g = in.lo[k] - in.halo;
-        if (in.all_lo[k] >= g) continue;
-        shi[k] = g;
+        const double g = in.region.lo[k] - in.halo;
+        if (in.all.lo[k] >= g) continue;
+        slab.hi[k] = g;
       } else {
-        const double g = in.hi[k] + in.halo;
-        if (in.all_hi[k] <= g) continue;
-        slo[k] = g;
+        const double g = in.region.hi[k] + in.halo;
+        if (in.all.hi[k] <= g) continue;
+        slab.lo[k] = g;
       }
-      d2 = std::min(d2, box_distance2(p, slo, shi));
+      d2 = std::min(d2, slab.distance2(p));
     }
   return std::sqrt(d2);
 }
@@ -174,12 +174,12 @@ LocalResult triangulate_local(const LocalInput& in) {
   }
   // When the grown brick covers every atom, every local tet is global, even
   // a sliver too flat for a finite sphere (rounded lattice faces make them).
+  const Bounds3 seen = in.region.grown(in.halo);
   bool sees_all = true;
-  for (int k = 0; k < 3; ++k)
-    sees_all &= in.all_lo[k] >= in.lo[k] - in.halo && in.all_hi[k] <= in.hi[k] + in.halo;
+  for (int k = 0; k < 3; ++k) sees_all &= in.all.lo[k] >= seen.lo[k] && in.all.hi[k] <= seen.hi[k];
   auto is_certified = [&](DT::Cell_handle c) {
     return sees_all || (std::isfinite(c->info().radius) &&
-                        certified(c->info(), in.lo, in.hi, in.halo, in.all_lo, in.all_hi));
+                        certified(c->info(), in.region, in.halo, in.all));
   };
   const bool hull_mode = !std::isfinite(in.alpha);
   auto kept = [&](DT::Cell_handle c) { return !dt.is_infinite(c) && (hull_mode || c->info().radius <= in.alpha); };

@@ -23,9 +23,9 @@ struct LocalInput {
   std::vector<int64_t> row;  ///< global row of each atom (the vertex id)
   std::vector<int64_t> id;   ///< input atom id (which duplicate is dropped)
   size_t owned = 0;          ///< pos[0, owned) are the brick's own atoms
-  Vec3 lo{}, hi{};           ///< the brick's region
+  Bounds3 region;            ///< the brick's region
   double halo = 0;           ///< width of the halo that was loaded
-  Vec3 all_lo{}, all_hi{};   ///< bounds of every atom of the sample
+  Bounds3 all;               ///< bounds of every atom of the sample
   double alpha = std::numeric_limits<double>::infinity();  ///< inf = keep all (convex hull)
   bool merge_duplicates = false;
   /// With alpha = inf: the extreme points of all atoms (see

@@ -36,18 +36,18 @@ SampleStats sample_store(const Store& store) {
   const StoreMeta& m = store.meta();
   const auto& bricks = store.bricks();
   constexpr double kTarget = 20000;
-  Vec3 ext = m.bounds_hi - m.bounds_lo;
+  Vec3 ext = m.bounds.hi - m.bounds.lo;
   double volume = 1;
   for (int k = 0; k < 3; ++k) volume *= std::max(ext[k], 1e-9);
   const double side = std::cbrt(kTarget * volume / std::max<double>(1, double(m.atoms)));
   std::vector<std::pair<Vec3, Vec3>> cubes;
   if (double(m.atoms) <= 2 * kTarget) {
-    cubes.push_back({m.bounds_lo, m.bounds_hi});
+    cubes.push_back({m.bounds.lo, m.bounds.hi});
   } else {
     for (int c = 0; c < 8; ++c) {
       Vec3 lo, hi;
       for (int k = 0; k < 3; ++k) {
-        const double centre = m.bounds_lo[k] + ext[k] * ((c >> k) & 1 ? 0.75 : 0.25);
+        const double centre = m.bounds.lo[k] + ext[k] * ((c >> k) & 1 ? 0.75 : 0.25);
         const double half = std::min(side, ext[k]) / 2;
         lo[k] = centre - half;
         hi[k] = centre + half;
@@ -65,7 +65,7 @@ SampleStats sample_store(const Store& store) {
     for (size_t i = 0; i < bricks.size(); ++i) {
       const BrickInfo& bi = bricks[i];
       bool overlap = bi.count > 0;
-      for (int k = 0; k < 3 && overlap; ++k) overlap = bi.atom_lo[k] <= hi[k] && bi.atom_hi[k] >= lo[k];
+      for (int k = 0; k < 3 && overlap; ++k) overlap = bi.atoms.lo[k] <= hi[k] && bi.atoms.hi[k] >= lo[k];
       if (!overlap) continue;
       store.read_brick(i, b, false);
       for (size_t a = 0; a < b.size(); ++a) {
@@ -165,9 +165,9 @@ uint64_t brick_bytes(const std::vector<BrickInfo>& bricks, const StoreMeta& meta
   for (const auto& b : bricks) {
     double grow = 1;
     for (int k = 0; k < 3; ++k) {
-      const double len = std::max(b.hi[k] - b.lo[k], 1e-9);
-      const double lo = std::max(b.lo[k] - halo, meta.bounds_lo[k]);
-      const double hi = std::min(b.hi[k] + halo, meta.bounds_hi[k]);
+      const double len = std::max(b.region.hi[k] - b.region.lo[k], 1e-9);
+      const double lo = std::max(b.region.lo[k] - halo, meta.bounds.lo[k]);
+      const double hi = std::min(b.region.hi[k] + halo, meta.bounds.hi[k]);
       grow *= std::max(1.0, (hi - lo) / len);
     }
     per_brick = std::max(per_brick, static_cast<uint64_t>(static_cast<double>(b.count) * grow * kBytesPerPoint));
@@ -227,7 +227,7 @@ struct BrickStats {
 BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOptions& opt, const HaloPolicy& hp,
                             size_t b, LocalInput& in, BrickStats& st) {
   const StoreMeta& meta = store.meta();
-  const double diag = norm(meta.bounds_hi - meta.bounds_lo);
+  const double diag = norm(meta.bounds.hi - meta.bounds.lo);
   for (int attempt = 0;; ++attempt) {
     const double h = in.halo;
     LocalResult r = triangulate_local(in);
@@ -243,7 +243,7 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
     }
     bool everything = true;  // the grown brick holds every atom
     for (int k = 0; k < 3; ++k)
-      everything &= meta.bounds_lo[k] >= in.lo[k] - h && meta.bounds_hi[k] <= in.hi[k] + h;
+      everything &= meta.bounds.lo[k] >= in.region.lo[k] - h && meta.bounds.hi[k] <= in.region.hi[k] + h;
     if (r.dimension < 3 && everything)
       throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
                                    r.dimension == 2 ? "coplanar" : "collinear or coincident"));
@@ -265,7 +265,7 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
     // the rounding of lo - h)
     double h_all = 0;
     for (int k = 0; k < 3; ++k)
-      h_all = std::max({h_all, in.lo[k] - meta.bounds_lo[k], meta.bounds_hi[k] - in.hi[k]});
+      h_all = std::max({h_all, in.region.lo[k] - meta.bounds.lo[k], meta.bounds.hi[k] - in.region.hi[k]});
     load_local_input(store, cache, b, std::min(2 * h, h_all * (1 + 1e-9) + 1e-9 * diag), in);
     ++st.widened;
   }
@@ -292,7 +292,7 @@ PrepReport run_prep(const PrepOptions& opt) {
   const SampleStats sample = sample_store(*store);
   rep.times.sample = clock.lap();
   rep.nearest = sample.nearest;
-  const HaloPolicy hp = halo_policy(opt, sample, norm(meta.bounds_hi - meta.bounds_lo));
+  const HaloPolicy hp = halo_policy(opt, sample, norm(meta.bounds.hi - meta.bounds.lo));
   const std::string params =
       fmt::format("alpha={:.17g} halo={:.17g} merge={} atoms={} bricks={}", hp.alpha, hp.start, opt.merge_duplicates,
                   meta.atoms, bricks.size());
@@ -331,10 +331,8 @@ PrepReport run_prep(const PrepOptions& opt) {
       j.reused = true;
       return;
     }
-    j.in.lo = bricks[b].lo;
-    j.in.hi = bricks[b].hi;
-    j.in.all_lo = meta.bounds_lo;
-    j.in.all_hi = meta.bounds_hi;
+    j.in.region = bricks[b].region;
+    j.in.all = meta.bounds;
     j.in.alpha = hp.alpha;
     j.in.merge_duplicates = opt.merge_duplicates;
     j.in.hull = &hull;

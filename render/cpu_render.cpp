@@ -492,7 +492,7 @@ void Renderer::prepare() {
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();
   }
-  cam_ = scene_camera(scene_, m.bounds_lo, m.bounds_hi);
+  cam_ = scene_camera(scene_, m.bounds.lo, m.bounds.hi);
   rays_ = make_rays(cam_, scene_.width, scene_.height);
   proj_ = std::make_unique<Projector>(cam_, scene_.width, scene_.height);
   const Vec3 f = cam_.forward(), s = normalized(cross(f, cam_.up)), u = cross(s, f);
@@ -504,13 +504,13 @@ void Renderer::prepare() {
   shading_.specular = scene_.specular;
   shading_.shininess = scene_.shininess;
   shading_.smooth = scene_.smooth;
-  xray_max_ = scene_.xray_max > 0 ? scene_.xray_max : norm(m.bounds_hi - m.bounds_lo);
+  xray_max_ = scene_.xray_max > 0 ? scene_.xray_max : norm(m.bounds.hi - m.bounds.lo);
   for (const auto& c : scene_.cuts) cut_normal_.push_back(normalized(c.normal));
 
   // Each brick's screen footprint: its region grown by the mesh halo (a
   // brick's tets and triangles use atoms within the halo of it), cut to
   // the atoms' bounds.
-  const double halo = mesh_.info().halo > 0 ? mesh_.info().halo : norm(m.bounds_hi - m.bounds_lo);
+  const double halo = mesh_.info().halo > 0 ? mesh_.info().halo : norm(m.bounds.hi - m.bounds.lo);
   const auto& toff = mesh_.tet_brick_count();
   const auto& soff = mesh_.triangle_brick_count();
   bool any = false;
@@ -519,8 +519,8 @@ void Renderer::prepare() {
     if (bi.count == 0) continue;
     Vec3 lo, hi;
     for (int k = 0; k < 3; ++k) {
-      lo[k] = std::max(m.bounds_lo[k], std::min(bi.atom_lo[k], bi.lo[k]) - halo);
-      hi[k] = std::min(m.bounds_hi[k], std::max(bi.atom_hi[k], bi.hi[k]) + halo);
+      lo[k] = std::max(m.bounds.lo[k], std::min(bi.atoms.lo[k], bi.region.lo[k]) - halo);
+      hi[k] = std::min(m.bounds.hi[k], std::max(bi.atoms.hi[k], bi.region.hi[k]) + halo);
     }
     Vec3 corners[8];
     for (int c = 0; c < 8; ++c)

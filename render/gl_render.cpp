@@ -654,8 +654,8 @@ void GlRenderer::prepare() {
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();
   }
-  cam_ = scene_camera(scene_, m.bounds_lo, m.bounds_hi);
-  centre_ = 0.5 * (m.bounds_lo + m.bounds_hi);
+  cam_ = scene_camera(scene_, m.bounds.lo, m.bounds.hi);
+  centre_ = 0.5 * (m.bounds.lo + m.bounds.hi);
   // view of shifted coordinates: V (p' + c) = R p' + (R c + t)
   view_ = cam_.view();
   for (int i = 0; i < 3; ++i)

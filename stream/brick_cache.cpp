@@ -28,15 +28,6 @@ uint64_t BrickCache::bytes() const { return cache_.bytes(); }
 uint64_t BrickCache::loads() const { return cache_.loads(); }
 uint64_t BrickCache::peak_bytes() const { return cache_.peak_bytes(); }
 
-double box_distance2(const Vec3& p, const Vec3& lo, const Vec3& hi) {
-  double d2 = 0;
-  for (int a = 0; a < 3; ++a) {
-    const double d = std::max({lo[a] - p[a], 0.0, p[a] - hi[a]});
-    d2 += d * d;
-  }
-  return d2;
-}
-
 std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h, HaloShape shape) {
   const auto& bricks = store.bricks();
   const BrickInfo& me = bricks.at(b);
@@ -47,7 +38,7 @@ std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h, Hal
     // distance between me's region and x's atom bounds
     double d2 = 0, dmax = 0;
     for (int a = 0; a < 3; ++a) {
-      const double d = std::max({me.lo[a] - x.atom_hi[a], 0.0, x.atom_lo[a] - me.hi[a]});
+      const double d = std::max({me.region.lo[a] - x.atoms.hi[a], 0.0, x.atoms.lo[a] - me.region.hi[a]});
       d2 += d * d;
       dmax = std::max(dmax, d);
     }
@@ -60,20 +51,14 @@ Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloS
   Halo halo;
   const BrickInfo& me = store.bricks().at(b);
   const double h2 = h * h;
-  Vec3 glo = me.lo, ghi = me.hi;
-  for (int a = 0; a < 3; ++a) {
-    glo[a] -= h;
-    ghi[a] += h;
-  }
+  const Bounds3 grown = me.region.grown(h);
   const bool box = shape == HaloShape::Box;
   for (size_t o : neighbour_bricks(store, b, h, shape)) {
     auto atoms = cache.get(o);
     const uint64_t base = store.bricks()[o].offset;
     for (size_t i = 0; i < atoms->size(); ++i) {
       const Vec3 p = atoms->pos(i);
-      const bool in = box ? p[0] >= glo[0] && p[0] <= ghi[0] && p[1] >= glo[1] && p[1] <= ghi[1] &&
-                                p[2] >= glo[2] && p[2] <= ghi[2]
-                          : box_distance2(p, me.lo, me.hi) <= h2;
+      const bool in = box ? grown.contains(p) : me.region.distance2(p) <= h2;
       if (in) {
         halo.atoms.position.insert(halo.atoms.position.end(), {p[0], p[1], p[2]});
         halo.atoms.species.push_back(atoms->species[i]);

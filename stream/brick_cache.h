@@ -32,8 +32,6 @@ class BrickCache {
   LruCache<size_t, AtomBatch> cache_;
 };
 
-/// Squared distance from p to the box [lo, hi] (0 inside).
-double box_distance2(const Vec3& p, const Vec3& lo, const Vec3& hi);
 
 struct Halo {
   AtomBatch atoms;            ///< halo atoms, brick by brick in store order

@@ -59,7 +59,7 @@ Kept reduce_brick(const Store& st, BrickCache& cache, size_t b, const ReduceOpti
     bool keep = false;
     // 1. the boundary: within d of the faces of the sample's bounding box
     for (int a = 0; a < 3 && !keep; ++a)
-      keep = p[a] - m.bounds_lo[a] <= d || m.bounds_hi[a] - p[a] <= d;
+      keep = p[a] - m.bounds.lo[a] <= d || m.bounds.hi[a] - p[a] <= d;
     if (keep) {
       ++out.boundary;
     } else {
@@ -132,12 +132,12 @@ ReduceReport reduce_store(const Store& in, const std::string& out_path, bool for
     const Kept& k = j.k;
     MVIS_CHECK(k.atoms.size() == kept[k.brick]);
     BrickInfo& ob = out_bricks[k.brick];
-    ob.atom_lo = {INFINITY, INFINITY, INFINITY};
-    ob.atom_hi = {-INFINITY, -INFINITY, -INFINITY};
+    ob.atoms.lo = {INFINITY, INFINITY, INFINITY};
+    ob.atoms.hi = {-INFINITY, -INFINITY, -INFINITY};
     for (size_t i = 0; i < k.atoms.size(); ++i)
       for (int a = 0; a < 3; ++a) {
-        ob.atom_lo[a] = std::min(ob.atom_lo[a], k.atoms.position[3 * i + a]);
-        ob.atom_hi[a] = std::max(ob.atom_hi[a], k.atoms.position[3 * i + a]);
+        ob.atoms.lo[a] = std::min(ob.atoms.lo[a], k.atoms.position[3 * i + a]);
+        ob.atoms.hi[a] = std::max(ob.atoms.hi[a], k.atoms.position[3 * i + a]);
       }
     w.append_atoms(k.atoms, 0, k.atoms.size());
     rep.boundary += k.boundary;

@@ -23,14 +23,14 @@ void order(const std::vector<BrickInfo>& bricks, std::vector<size_t> set, const 
     // after it; scanning boxes by lo, a cut lies where the running max hi
     // reaches the next lo. The cut nearest the middle keeps recursion short.
     std::sort(set.begin(), set.end(), [&](size_t a, size_t b) {
-      return bricks[a].lo[k] != bricks[b].lo[k] ? bricks[a].lo[k] < bricks[b].lo[k] : a < b;
+      return bricks[a].region.lo[k] != bricks[b].region.lo[k] ? bricks[a].region.lo[k] < bricks[b].region.lo[k] : a < b;
     });
     double reach = -INFINITY;
     size_t best = 0;
     double best_score = INFINITY;
     for (size_t i = 0; i + 1 < set.size(); ++i) {
-      reach = std::max(reach, bricks[set[i]].hi[k]);
-      if (reach <= bricks[set[i + 1]].lo[k]) {
+      reach = std::max(reach, bricks[set[i]].region.hi[k]);
+      if (reach <= bricks[set[i + 1]].region.lo[k]) {
         const double score = std::abs(double(i + 1) - 0.5 * double(set.size()));
         if (score < best_score) {
           best_score = score;
@@ -39,7 +39,7 @@ void order(const std::vector<BrickInfo>& bricks, std::vector<size_t> set, const 
       }
     }
     if (best == 0) continue;
-    const double cut = bricks[set[best]].lo[k];
+    const double cut = bricks[set[best]].region.lo[k];
     std::vector<size_t> low(set.begin(), set.begin() + long(best)), high(set.begin() + long(best), set.end());
     // the eye's side first; orthographic: the side the view comes from
     const bool low_first = v.orthographic ? v.forward[k] >= 0 : v.eye[k] <= cut;
@@ -50,11 +50,11 @@ void order(const std::vector<BrickInfo>& bricks, std::vector<size_t> set, const 
   // no cut (not a k-d split): by distance from the eye (orthographic: along
   // the view), ties by index
   auto key = [&](size_t b) {
-    if (!v.orthographic) return box_distance2(v.eye, bricks[b].lo, bricks[b].hi);
+    if (!v.orthographic) return bricks[b].region.distance2(v.eye);
     double m = INFINITY;  // the box's nearest corner along the view
     for (int c = 0; c < 8; ++c) {
-      const Vec3 p{c & 1 ? bricks[b].hi[0] : bricks[b].lo[0], c & 2 ? bricks[b].hi[1] : bricks[b].lo[1],
-                   c & 4 ? bricks[b].hi[2] : bricks[b].lo[2]};
+      const Vec3 p{c & 1 ? bricks[b].region.hi[0] : bricks[b].region.lo[0], c & 2 ? bricks[b].region.hi[1] : bricks[b].region.lo[1],
+                   c & 4 ? bricks[b].region.hi[2] : bricks[b].region.lo[2]};
       m = std::min(m, dot(p, v.forward));
     }
     return m;

@@ -91,7 +91,7 @@ TEST(CpuRender, XrayPathLengthThroughACubeIsExact) {
   s.up = Vec3{0, 0, 1};
   s.xray_max = 20;
   auto st = Store::open(store);
-  const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+  const Camera cam = scene_camera(s, st->meta().bounds.lo, st->meta().bounds.hi);
   const RgbaImage img = render(store, s);
   size_t inside = 0;
   double worst = 0;
@@ -138,7 +138,7 @@ TEST(CpuRender, XrayPathLengthThroughASphereAndBeerLambert) {
     s.target = Vec3{0, 0, 0};
     s.up = Vec3{0, 0, 1};
     auto st = Store::open(store);
-    const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+    const Camera cam = scene_camera(s, st->meta().bounds.lo, st->meta().bounds.hi);
     const RgbaImage img = render(store, s);
     double sq = 0, worst = 0;
     size_t count = 0;
@@ -174,7 +174,7 @@ TEST(CpuRender, HomogeneousVolumeFollowsBeerLambert) {
   s.target = Vec3{5, 5, 5};
   s.up = Vec3{0, 0, 1};
   auto st = Store::open(store);
-  const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+  const Camera cam = scene_camera(s, st->meta().bounds.lo, st->meta().bounds.hi);
   const RgbaImage img = render(store, s);
   const double tau = -std::log(1 - a);
   double worst = 0;
@@ -202,7 +202,7 @@ TEST(CpuRender, CutPlanesClipTheVolumeAndShowTheCutFace) {
   s.target = Vec3{5.1, 4.9, 5.05};
   s.up = Vec3{0, 0, 1};
   s.cuts = {{{5, 0, 0}, {1, 0, 0}}};  // keeps x <= 5, the half facing away from the camera
-  const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+  const Camera cam = scene_camera(s, st->meta().bounds.lo, st->meta().bounds.hi);
   const Vec3 kept_hi{5, 10, 10};
   {  // XRAY: the path inside the kept half only
     Scene x = s;
@@ -290,7 +290,7 @@ TEST(CpuRender, ExrHoldsFloatColourAlphaAndDepth) {
   }
   in.setFrameBuffer(fb);
   in.readPixels(win.min.y, win.max.y);
-  const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+  const Camera cam = scene_camera(s, st->meta().bounds.lo, st->meta().bounds.hi);
   const double tau = -std::log(1 - 0.05);
   size_t inside = 0;
   for (int y = 0; y < h; ++y)
@@ -338,7 +338,7 @@ RgbaImage reference_march(const std::string& store_path, const Scene& s, const C
                                       0.0, k == 3 ? 0.999 : 1.0));
     colour[i][3] = float(-std::log(1 - colour[i][3]) * s.density);  // extinction, interpolated linearly (README)
   }
-  const Vec3 lo = st->meta().bounds_lo, hi = st->meta().bounds_hi;
+  const Vec3 lo = st->meta().bounds.lo, hi = st->meta().bounds.hi;
   const double cell = 2.0;
   int n[3];
   for (int k = 0; k < 3; ++k) n[k] = std::max(1, int(std::ceil((hi[k] - lo[k]) / cell)));
@@ -444,7 +444,7 @@ TEST(CpuRender, CellProjectionAgreesWithADenseRayMarcher) {
     s.positional_color = {0.8f, 0.6f, 0.0f, 0.2f};
     s.vacancy_color = {0.0f, 0.3f, 0.7f, 0.4f};
     auto st = Store::open(store);
-    const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+    const Camera cam = scene_camera(s, st->meta().bounds.lo, st->meta().bounds.hi);
     const RgbaImage got = render(store, s);
     const RgbaImage ref = reference_march(store, s, cam, 0.01);
     const double e = rmse(got, ref);

@@ -110,7 +110,7 @@ TEST(GlRender, SurfaceSilhouetteIsTheProjectedTrianglesAndMatchesTheCpuImage) {
     SCOPED_TRACE(ortho ? "orthographic" : "perspective");
     Scene s = base_scene(RenderMode::Surface, 160, 120);
     s.orthographic = ortho;
-    const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+    const Camera cam = scene_camera(s, st->meta().bounds.lo, st->meta().bounds.hi);
     const RgbaImage gl = render(store, s);
     const auto mask = projected_mask(store, cam, s.width, s.height);
     size_t inside = 0;
@@ -136,7 +136,7 @@ TEST(GlRender, TilesBeyondTheGlTileSizeAndOneOrTwoThreads) {
   auto st = Store::open(store);
   Scene s = base_scene(RenderMode::Surface, 4300, 90);  // two tiles across (4096 + 204)
   s.fov = 8;
-  const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+  const Camera cam = scene_camera(s, st->meta().bounds.lo, st->meta().bounds.hi);
   const RgbaImage img = render(store, s);
   size_t inside = 0;
   EXPECT_EQ(mismatches_off_edges(img, projected_mask(store, cam, s.width, s.height), inside), 0u);
@@ -158,7 +158,7 @@ TEST(GlRender, TranslucentSurfaceFollowsItsClosedFormAndCutsShowTheirFace) {
   auto st = Store::open(store);
   Scene s = base_scene(RenderMode::Surface, 120, 100);
   s.orthographic = true;
-  const Camera cam = scene_camera(s, st->meta().bounds_lo, st->meta().bounds_hi);
+  const Camera cam = scene_camera(s, st->meta().bounds.lo, st->meta().bounds.hi);
   const auto mask = projected_mask(store, cam, s.width, s.height);
   {  // unlit (ambient 1): two layers of opacity a over white give c (1 - (1-a)^2) + (1-a)^2
     Scene t = s;
@@ -189,7 +189,7 @@ TEST(GlRender, TranslucentSurfaceFollowsItsClosedFormAndCutsShowTheirFace) {
     c.cuts = {{{5, 0, 0}, {1, 0, 0}}};
     c.eye = Vec3{40, 31, 23};
     c.target = Vec3{5.1, 4.9, 5.05};
-    const Camera cc = scene_camera(c, st->meta().bounds_lo, st->meta().bounds_hi);
+    const Camera cc = scene_camera(c, st->meta().bounds.lo, st->meta().bounds.hi);
     const RgbaImage img = render(store, c);
     const Mat4 v = cc.view();
     const Vec3 n_eye{v[0], v[4], v[8]};  // the eye-space image of the world x axis
@@ -239,7 +239,7 @@ TEST(GlRender, SparseAtomsAppearAtTheirPositionsInTheirSpeciesColours) {
   sc.radius_scale = 2.5;
   sc.eye = Vec3{110, 70, 90};
   sc.target = Vec3{20, 20, 20};
-  const Camera cam = scene_camera(sc, st->meta().bounds_lo, st->meta().bounds_hi);
+  const Camera cam = scene_camera(sc, st->meta().bounds.lo, st->meta().bounds.hi);
   const RgbaImage img = render(d.file("a.h5"), sc);
   const double ndl = normalized(sc.lights[0])[2];  // the sphere's centre faces the eye: n = +z in eye space
   const double px_per_a = sc.height / cam.ortho_height;

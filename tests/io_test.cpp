@@ -571,7 +571,7 @@ TEST(Store, WriteReadRoundTripAndNoOverwrite) {
   m.scalar_names = {"q", "c_pe[1]"};
   const uint64_t n = 100000;  // several chunks, a partial last one
   m.atoms = n;
-  m.bounds_hi = {4, 4, 4};
+  m.bounds.hi = {4, 4, 4};
   m.source = "unit";
   m.params_json = "{}";
   AtomBatch b;

@@ -72,7 +72,7 @@ ImportOptions opts(const std::string& in, const std::string& out, uint64_t brick
 }
 
 TEST(Histogram, CellAgreesWithPlanes) {
-  Histogram h({0, 0, 0}, {1, 3, 7}, 1000);
+  Histogram h(Bounds3({0, 0, 0}, {1, 3, 7}), 1000);
   std::mt19937_64 rng(3);
   std::uniform_real_distribution<double> u(-0.1, 1.1);
   for (int t = 0; t < 20000; ++t) {
@@ -121,8 +121,8 @@ TEST(Import, ReadBackMatchesInputAndBricksPartitionAtoms) {
       const Vec3 p = a.pos(i);
       ASSERT_TRUE(br.owns(p)) << "atom " << a.id[i] << " outside brick " << b;
       for (int ax = 0; ax < 3; ++ax) {
-        ASSERT_GE(p[ax], br.atom_lo[ax]);
-        ASSERT_LE(p[ax], br.atom_hi[ax]);
+        ASSERT_GE(p[ax], br.atoms.lo[ax]);
+        ASSERT_LE(p[ax], br.atoms.hi[ax]);
       }
       // no other brick owns it
       int owners = 0;

@@ -33,7 +33,7 @@ TEST(Certify, PassingSpheresNeverReachUnseenAtoms) {
   int passed = 0, failed = 0;
   for (int t = 0; t < 4000; ++t) {
     Sphere s{{12 * u(rng) - 1, 12 * u(rng) - 1, 12 * u(rng) - 1}, 3 * u(rng)};
-    if (!certified(s, lo, hi, h, all_lo, all_hi)) {
+    if (!certified(s, Bounds3(lo, hi), h, Bounds3(all_lo, all_hi))) {
       ++failed;
       continue;
     }
@@ -54,15 +54,15 @@ TEST(Certify, PassingSpheresNeverReachUnseenAtoms) {
   EXPECT_GT(failed, 100);
   // A sphere that reaches the next brick's atoms is not certified; one that
   // only pokes out of the sample is.
-  EXPECT_FALSE(certified({{4.5, 4.5, 7.5}, 1.0}, lo, hi, h, all_lo, all_hi));
-  EXPECT_TRUE(certified({{4.5, 4.5, 10.5}, 1.5}, {3, 3, 6}, {6, 6, 10}, h, all_lo, all_hi));
-  EXPECT_FALSE(certified({{4.5, 4.5, 10.5}, 1.5}, {3, 3, 6}, {6, 6, 10}, h, all_lo, {10, 10, 100}));
+  EXPECT_FALSE(certified({{4.5, 4.5, 7.5}, 1.0}, Bounds3(lo, hi), h, Bounds3(all_lo, all_hi)));
+  EXPECT_TRUE(certified({{4.5, 4.5, 10.5}, 1.5}, Bounds3({3, 3, 6}, {6, 6, 10}), h, Bounds3(all_lo, all_hi)));
+  EXPECT_FALSE(certified({{4.5, 4.5, 10.5}, 1.5}, Bounds3({3, 3, 6}, {6, 6, 10}), h, Bounds3(all_lo, {10, 10, 100})));
   // A hull tet's huge sphere, centred far outside the sample: only its cap
   // dips into the atoms' box, above a brick at the top. Certified while the
   // cap stays over the grown brick (cap radius sqrt(10.2^2 - 10^2) = 2.01 <
   // 2.5), not once it spreads beyond (sqrt(10.5^2 - 10^2) = 3.2).
-  EXPECT_TRUE(certified({{4.5, 4.5, 20}, 10.2}, {3, 3, 6}, {6, 6, 10}, h, all_lo, all_hi));
-  EXPECT_FALSE(certified({{4.5, 4.5, 20}, 10.5}, {3, 3, 6}, {6, 6, 10}, h, all_lo, all_hi));
+  EXPECT_TRUE(certified({{4.5, 4.5, 20}, 10.2}, Bounds3({3, 3, 6}, {6, 6, 10}), h, Bounds3(all_lo, all_hi)));
+  EXPECT_FALSE(certified({{4.5, 4.5, 20}, 10.5}, Bounds3({3, 3, 6}, {6, 6, 10}), h, Bounds3(all_lo, all_hi)));
 }
 
 TEST(Certify, HaloOfTwoAlphaCertifiesEveryKeptTet) {
@@ -79,7 +79,7 @@ TEST(Certify, HaloOfTwoAlphaCertifiesEveryKeptTet) {
     auto s = circumsphere(p[0], p[1], p[2], p[3]);
     if (!s || s->radius > alpha) continue;
     ++kept;
-    ASSERT_TRUE(certified(*s, lo, hi, halo_for_alpha(alpha), all_lo, all_hi));
+    ASSERT_TRUE(certified(*s, Bounds3(lo, hi), halo_for_alpha(alpha), Bounds3(all_lo, all_hi)));
   }
   EXPECT_GT(kept, 500);
 }

@@ -58,7 +58,7 @@ TEST_F(StreamTest, HaloEqualsBruteForce) {
       std::vector<uint64_t> expect;
       for (uint64_t r = 0; r < all.size(); ++r) {
         if (r >= br.offset && r < br.offset + br.count) continue;
-        if (box_distance2(all.pos(r), br.lo, br.hi) <= h * h) expect.push_back(r);
+        if (br.region.distance2(all.pos(r)) <= h * h) expect.push_back(r);
       }
       ASSERT_EQ(halo.row, expect) << "brick " << b << " h " << h;  // same atoms, store order
       for (size_t i = 0; i < halo.row.size(); ++i) {
@@ -190,16 +190,16 @@ TEST(BrickPipeline, InFlightBricksStayWithinTheBound) {
 /// A random k-d split of [0, 10]^3 into n boxes.
 std::vector<BrickInfo> kd_boxes(size_t n, std::mt19937& rng) {
   std::vector<BrickInfo> boxes(1);
-  boxes[0].lo = {0, 0, 0};
-  boxes[0].hi = {10, 10, 10};
+  boxes[0].region.lo = {0, 0, 0};
+  boxes[0].region.hi = {10, 10, 10};
   std::uniform_real_distribution<double> u(0.2, 0.8);
   while (boxes.size() < n) {
     const size_t i = rng() % boxes.size();
     const int k = static_cast<int>(rng() % 3);
     BrickInfo a = boxes[i], b = boxes[i];
-    const double c = a.lo[k] + u(rng) * (a.hi[k] - a.lo[k]);
-    a.hi[k] = c;
-    b.lo[k] = c;
+    const double c = a.region.lo[k] + u(rng) * (a.region.hi[k] - a.region.lo[k]);
+    a.region.hi[k] = c;
+    b.region.lo[k] = c;
     boxes[i] = a;
     boxes.push_back(b);
   }
@@ -234,10 +234,10 @@ TEST(Visibility, NoRayMeetsALaterBrickFirst) {
           double t0 = 0, t1 = INFINITY;
           for (int k = 0; k < 3; ++k) {
             if (d[k] == 0) {
-              if (o[k] < boxes[b].lo[k] || o[k] >= boxes[b].hi[k]) t1 = -1;
+              if (o[k] < boxes[b].region.lo[k] || o[k] >= boxes[b].region.hi[k]) t1 = -1;
               continue;
             }
-            double a = (boxes[b].lo[k] - o[k]) / d[k], c = (boxes[b].hi[k] - o[k]) / d[k];
+            double a = (boxes[b].region.lo[k] - o[k]) / d[k], c = (boxes[b].region.hi[k] - o[k]) / d[k];
             if (a > c) std::swap(a, c);
             t0 = std::max(t0, a);
             t1 = std::min(t1, c);

@@ -230,8 +230,8 @@ InfoData info_store(const std::string& path) {
   d.kind = "store";
   d.atoms = m.atoms;
   d.bricks = store->bricks().size();
-  d.lo = m.bounds_lo;
-  d.hi = m.bounds_hi;
+  d.lo = m.bounds.lo;
+  d.hi = m.bounds.hi;
   d.box = m.box;
   for (size_t i = 0; i < m.species.size(); ++i) d.species.push_back({m.species[i].name, m.species_count.at(i)});
   d.scalars = m.scalar_names;

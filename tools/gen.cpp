@@ -571,18 +571,15 @@ GenReport generate(const GenOptions& opt) {
   if (xyz) xyz->commit();
   if (h5) {
     BrickInfo all;
-    all.lo = {0, 0, 0};
-    all.hi = s.size;
     for (int a = 0; a < 3; ++a) {
-      all.lo[a] = std::min(0.0, lo[a]);
-      all.hi[a] = std::max(s.size[a], std::nextafter(hi[a], 1e300));
+      all.region.lo[a] = std::min(0.0, lo[a]);
+      all.region.hi[a] = std::max(s.size[a], std::nextafter(hi[a], 1e300));
     }
-    all.atom_lo = lo;
-    all.atom_hi = hi;
+    all.atoms = Bounds3(lo, hi);
     all.offset = 0;
     all.count = atoms;
     h5->set_bricks({all});
-    h5->set_bounds(lo, hi);
+    h5->set_bounds(all.atoms);
     h5->commit();
   }
   prog.finish();
