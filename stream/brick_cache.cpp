@@ -1,6 +1,8 @@
 #include "stream/brick_cache.h"
 
 #include <algorithm>
+#include <cmath>
+#include <utility>
 
 namespace mvis {
 
@@ -47,23 +49,97 @@ std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h, Hal
   return out;
 }
 
-Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloShape shape) {
+bool has_periodic_axes(const StoreMeta& meta) {
+  return meta.box.defined && (meta.box.periodic[0] || meta.box.periodic[1] || meta.box.periodic[2]);
+}
+
+namespace {
+/// The range of fractional coordinates over the corners of a box.
+std::pair<Vec3, Vec3> fractional_range(const Box& box, const Bounds3& b) {
+  Vec3 lo{Bounds3::kInf, Bounds3::kInf, Bounds3::kInf}, hi{-Bounds3::kInf, -Bounds3::kInf, -Bounds3::kInf};
+  for (int c = 0; c < 8; ++c) {
+    const Vec3 p{c & 1 ? b.hi[0] : b.lo[0], c & 2 ? b.hi[1] : b.lo[1], c & 4 ? b.hi[2] : b.lo[2]};
+    const Vec3 f = box.to_fractional(p);
+    for (size_t a = 0; a < 3; ++a) {
+      lo[a] = std::min(lo[a], f[a]);
+      hi[a] = std::max(hi[a], f[a]);
+    }
+  }
+  return {lo, hi};
+}
+}  // namespace
+
+std::vector<ImageShift> image_shifts_near(const Box& box, const Bounds3& atoms, const Bounds3& region, double h) {
+  // An image shifted by n has fractional coordinates f + n, and the box of
+  // the grown region spans [glo, ghi] in fractional coordinates (the
+  // corners bound it: the map is affine). Overlap needs
+  // flo + n <= ghi and fhi + n >= glo along every axis.
+  std::array<int64_t, 3> n0{0, 0, 0}, n1{0, 0, 0};
+  if (!atoms.empty() && box.defined) {
+    const auto [flo, fhi] = fractional_range(box, atoms);
+    const auto [glo, ghi] = fractional_range(box, region.grown(h));
+    for (size_t a = 0; a < 3; ++a) {
+      if (!box.periodic[a]) continue;
+      n0[a] = static_cast<int64_t>(std::ceil(glo[a] - fhi[a] - 1e-9));
+      n1[a] = static_cast<int64_t>(std::floor(ghi[a] - flo[a] + 1e-9));
+    }
+  }
+  std::vector<ImageShift> out;
+  for (int64_t i = n0[0]; i <= n1[0]; ++i)
+    for (int64_t j = n0[1]; j <= n1[1]; ++j)
+      for (int64_t k = n0[2]; k <= n1[2]; ++k)
+        out.push_back({static_cast<int32_t>(i), static_cast<int32_t>(j), static_cast<int32_t>(k)});
+  return out;
+}
+
+Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloShape shape, HaloImages images) {
   Halo halo;
   const BrickInfo& me = store.bricks().at(b);
   const double h2 = h * h;
   const Bounds3 grown = me.region.grown(h);
   const bool box = shape == HaloShape::Box;
-  for (size_t o : neighbour_bricks(store, b, h, shape)) {
-    auto atoms = cache.get(o);
-    const uint64_t base = store.bricks()[o].offset;
-    for (size_t i = 0; i < atoms->size(); ++i) {
-      const Vec3 p = atoms->pos(i);
-      const bool in = box ? grown.contains(p) : me.region.distance2(p) <= h2;
-      if (in) {
-        halo.atoms.position.insert(halo.atoms.position.end(), {p[0], p[1], p[2]});
-        halo.atoms.species.push_back(atoms->species[i]);
-        halo.atoms.id.push_back(atoms->id[i]);
-        halo.row.push_back(base + i);
+  auto near = [&](const Vec3& p) { return box ? grown.contains(p) : me.region.distance2(p) <= h2; };
+  auto add = [&](const AtomBatch& atoms, size_t i, const Vec3& p, uint64_t row, const ImageShift& n) {
+    halo.atoms.position.insert(halo.atoms.position.end(), {p[0], p[1], p[2]});
+    halo.atoms.species.push_back(atoms.species[i]);
+    halo.atoms.id.push_back(atoms.id[i]);
+    halo.row.push_back(row);
+    halo.image.push_back(n);
+  };
+  if (images == HaloImages::None || !has_periodic_axes(store.meta())) {
+    for (size_t o : neighbour_bricks(store, b, h, shape)) {
+      auto atoms = cache.get(o);
+      const uint64_t base = store.bricks()[o].offset;
+      for (size_t i = 0; i < atoms->size(); ++i) {
+        const Vec3 p = atoms->pos(i);
+        if (near(p)) add(*atoms, i, p, base + i, {0, 0, 0});
+      }
+    }
+    return halo;
+  }
+  // Periodic: every brick (b itself too) under every image shift that can
+  // bring its atoms close; n = 0 of brick b is the brick itself.
+  const Box& cell = store.meta().box;
+  const auto& bricks = store.bricks();
+  for (size_t o = 0; o < bricks.size(); ++o) {
+    const BrickInfo& x = bricks[o];
+    if (x.count == 0) continue;
+    for (const ImageShift& n : image_shifts_near(cell, x.atoms, me.region, h)) {
+      if (o == b && n == ImageShift{0, 0, 0}) continue;
+      const Vec3 t = image_offset(cell, n);
+      const Bounds3 moved(x.atoms.lo + t, x.atoms.hi + t);
+      // the same test as neighbour_bricks, on the moved atom bounds
+      double d2 = 0, dmax = 0;
+      for (size_t a = 0; a < 3; ++a) {
+        const double d = std::max({me.region.lo[a] - moved.hi[a], 0.0, moved.lo[a] - me.region.hi[a]});
+        d2 += d * d;
+        dmax = std::max(dmax, d);
+      }
+      if (box ? dmax > h : d2 > h2) continue;
+      auto atoms = cache.get(o);
+      for (size_t i = 0; i < atoms->size(); ++i) {
+        const Vec3 p = atoms->pos(i) + t;
+        if (near(p)) add(*atoms, i, p, x.offset + i, n);
       }
     }
   }

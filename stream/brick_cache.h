@@ -3,6 +3,7 @@
 /// halo queries: the atoms of neighbouring bricks within a distance.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <vector>
@@ -33,9 +34,15 @@ class BrickCache {
 };
 
 
+/// An image shift: a periodic copy of an atom sits at its stored position
+/// plus n[0] a + n[1] b + n[2] c (the cell vectors); all zero for the atom
+/// itself and on non-periodic axes.
+using ImageShift = std::array<int32_t, 3>;
+
 struct Halo {
-  AtomBatch atoms;            ///< halo atoms, brick by brick in store order
-  std::vector<uint64_t> row;  ///< store row of each halo atom
+  AtomBatch atoms;                ///< halo atoms at their (image) positions, brick by brick in store order
+  std::vector<uint64_t> row;      ///< store row of each halo atom
+  std::vector<ImageShift> image;  ///< the image each halo atom is (all zero without periodic images)
 };
 
 /// How a halo of width h is measured from the brick's region.
@@ -44,10 +51,34 @@ enum class HaloShape {
   Box,   ///< inside the region grown by h along every axis (Delaunay certificates)
 };
 
+/// Whether a halo crosses the periodic faces of the cell.
+enum class HaloImages {
+  None,      ///< stored positions only: periodic faces are treated as free surfaces
+  Periodic,  ///< plus the periodic images of every atom (the brick's own included) on the box's periodic axes
+};
+
 /// Every atom outside brick `b` within h of b's region (measured as
 /// `shape` says), read through the cache, in store order (deterministic).
-Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloShape shape = HaloShape::Ball);
+/// With HaloImages::Periodic also every periodic image of any atom within h
+/// of the region: ordered by brick, then image shift (lexicographic), then
+/// row. A cell thinner than h along an axis gives several images.
+Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloShape shape = HaloShape::Ball,
+                HaloImages images = HaloImages::None);
 /// Bricks (other than b) whose atoms may lie within h of b's region.
 std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h, HaloShape shape = HaloShape::Ball);
+
+/// True when the store's cell is periodic along some axis (a cell from the
+/// input, not the atoms' bounds).
+bool has_periodic_axes(const StoreMeta& meta);
+
+/// The image shifts (n = 0 included, n_a = 0 on non-periodic axes) that can
+/// bring an atom of the closed box `atoms` within h of `region`, in
+/// lexicographic order. Conservative: a shift may bring no atom close.
+std::vector<ImageShift> image_shifts_near(const Box& box, const Bounds3& atoms, const Bounds3& region, double h);
+
+/// The translation of image shift n.
+inline Vec3 image_offset(const Box& box, const ImageShift& n) {
+  return double(n[0]) * box.edges[0] + double(n[1]) * box.edges[1] + double(n[2]) * box.edges[2];
+}
 
 }  // namespace mvis

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <random>
 #include <thread>
+#include <map>
 #include <set>
 
 #include "io/error.h"
@@ -67,6 +68,120 @@ TEST_F(StreamTest, HaloEqualsBruteForce) {
       }
     }
   }
+}
+
+/// A store of n random atoms in a LAMMPS box with the given flags and tilt
+/// (xy, xz, yz), atoms uniform in fractional coordinates.
+std::unique_ptr<Store> periodic_store(const TempDir& d, const std::string& name, const Vec3& len, const Vec3& tilt,
+                                      const std::string& flags, int n, uint64_t brick_atoms) {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(0, 1);
+  const double xy = tilt[0], xz = tilt[1], yz = tilt[2];
+  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\n", n);
+  if (tilt == Vec3{0, 0, 0}) {
+    s += fmt::format("ITEM: BOX BOUNDS {}\n0 {}\n0 {}\n0 {}\n", flags, len[0], len[1], len[2]);
+  } else {
+    s += fmt::format("ITEM: BOX BOUNDS xy xz yz {}\n{} {} {}\n{} {} {}\n0 {} {}\n", flags,
+                     std::min({0.0, xy, xz, xy + xz}), len[0] + std::max({0.0, xy, xz, xy + xz}), xy,
+                     std::min(0.0, yz), len[1] + std::max(0.0, yz), xz, len[2], yz);
+  }
+  s += "ITEM: ATOMS id type x y z\n";
+  for (int i = 0; i < n; ++i) {
+    const double f0 = u(rng), f1 = u(rng), f2 = u(rng);
+    s += fmt::format("{} 1 {:.9f} {:.9f} {:.9f}\n", i + 1, f0 * len[0] + f1 * xy + f2 * xz, f1 * len[1] + f2 * yz,
+                     f2 * len[2]);
+  }
+  test::write_file(d.file(name + ".dump"), s);
+  ImportOptions o;
+  o.input = d.file(name + ".dump");
+  o.output = d.file(name + ".h5");
+  o.brick_atoms = brick_atoms;
+  o.mem_bytes = 64u << 20;
+  import_atoms(o);
+  return Store::open(o.output);
+}
+
+TEST(PeriodicHalo, EqualsBruteForceOverImagesForEveryCellKind) {
+  TempDir d;
+  struct Case {
+    std::string name;
+    Vec3 len, tilt;
+    std::string flags;
+    std::vector<double> h;
+  };
+  // orthogonal, mixed flags, triclinic, and a cell thinner than the halo
+  // (several images of one atom along z)
+  const std::vector<Case> cases = {
+      {"ortho", {12, 10, 8}, {0, 0, 0}, "pp pp pp", {0.0, 1.5, 4.0}},
+      {"mixed", {12, 10, 8}, {0, 0, 0}, "pp ff pp", {1.5, 4.0}},
+      {"tri", {12, 10, 8}, {3.0, -2.0, 1.5}, "pp pp pp", {1.5, 4.0}},
+      {"thin", {12, 10, 1.2}, {0, 0, 0}, "pp pp pp", {3.0}},
+  };
+  for (const Case& c : cases) {
+    auto st = periodic_store(d, c.name, c.len, c.tilt, c.flags, 1500, 200);
+    const Box& box = st->meta().box;
+    ASSERT_TRUE(has_periodic_axes(st->meta())) << c.name;
+    AtomBatch all;
+    st->read_atoms(0, st->meta().atoms, all, false);
+    BrickCache cache(*st, 8u << 20);
+    ASSERT_GT(st->bricks().size(), 4u) << c.name;
+    size_t images_seen = 0, multi = 0;
+    for (double h : c.h)
+      for (HaloShape shape : {HaloShape::Ball, HaloShape::Box})
+        for (size_t b = 0; b < st->bricks().size(); ++b) {
+          const BrickInfo& br = st->bricks()[b];
+          const Halo halo = halo_query(*st, cache, b, h, shape, HaloImages::Periodic);
+          ASSERT_EQ(halo.row.size(), halo.image.size());
+          std::set<std::pair<uint64_t, ImageShift>> got, expect;
+          for (size_t i = 0; i < halo.row.size(); ++i) {
+            ASSERT_TRUE(got.insert({halo.row[i], halo.image[i]}).second) << "an image listed twice";
+            ASSERT_EQ(halo.atoms.pos(i), all.pos(halo.row[i]) + image_offset(box, halo.image[i]));
+            ASSERT_EQ(halo.atoms.id[i], all.id[halo.row[i]]);
+            if (halo.image[i] != ImageShift{0, 0, 0}) ++images_seen;
+          }
+          const Bounds3 grown = br.region.grown(h);
+          const int K = 4;
+          for (uint64_t r = 0; r < all.size(); ++r)
+            for (int i = -K; i <= K; ++i)
+              for (int j = -K; j <= K; ++j)
+                for (int k = -K; k <= K; ++k) {
+                  const ImageShift n{i, j, k};
+                  bool ok = true;
+                  for (size_t a = 0; a < 3; ++a) ok &= box.periodic[a] || n[a] == 0;
+                  if (!ok) continue;
+                  if (n == ImageShift{0, 0, 0} && r >= br.offset && r < br.offset + br.count) continue;
+                  const Vec3 p = all.pos(r) + image_offset(box, n);
+                  const bool in = shape == HaloShape::Box ? grown.contains(p) : br.region.distance2(p) <= h * h;
+                  if (in) expect.insert({r, n});
+                }
+          ASSERT_EQ(got, expect) << c.name << " brick " << b << " h " << h;
+          std::map<uint64_t, int> per_row;
+          for (const auto& [r, n] : got) ++per_row[r];
+          for (const auto& [r, k] : per_row) multi += k > 1;
+        }
+    EXPECT_GT(images_seen, 0u) << c.name;
+    if (c.name == "thin") {
+      EXPECT_GT(multi, 0u) << "no atom seen as several images";
+    }
+  }
+}
+
+TEST(PeriodicHalo, NonPeriodicAxesAndImagesNoneGiveTheStoredPositionsOnly) {
+  TempDir d;
+  auto st = periodic_store(d, "pbc", {12, 10, 8}, {0, 0, 0}, "pp pp pp", 1200, 200);
+  BrickCache cache(*st, 8u << 20);
+  for (size_t b = 0; b < st->bricks().size(); ++b) {
+    const Halo none = halo_query(*st, cache, b, 2.0, HaloShape::Ball, HaloImages::None);
+    for (const ImageShift& n : none.image) ASSERT_EQ(n, (ImageShift{0, 0, 0}));
+    const Halo with = halo_query(*st, cache, b, 2.0, HaloShape::Ball, HaloImages::Periodic);
+    EXPECT_GT(with.row.size(), none.row.size()) << "brick " << b;
+  }
+  auto ff = periodic_store(d, "free", {12, 10, 8}, {0, 0, 0}, "ff ff ff", 1200, 200);
+  BrickCache c2(*ff, 8u << 20);
+  EXPECT_FALSE(has_periodic_axes(ff->meta()));
+  for (size_t b = 0; b < ff->bricks().size(); ++b)
+    EXPECT_EQ(halo_query(*ff, c2, b, 2.0, HaloShape::Ball, HaloImages::Periodic).row,
+              halo_query(*ff, c2, b, 2.0, HaloShape::Ball, HaloImages::None).row);
 }
 
 TEST_F(StreamTest, CacheStaysUnderBudgetAndEvicts) {
