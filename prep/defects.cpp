@@ -579,12 +579,82 @@ void quantify_cells(const AtomGrid& g, const AtomBatch& own, const FeatureSet& f
   }
 }
 
+/// The `count` atoms nearest `mid` (ties: lower id), with their neighbours
+/// within `reach` (periodic images included), each atom's neighbours
+/// sorted: the same input to the orientation fit for any brick layout.
+struct Neighbourhoods {
+  std::vector<int32_t> species;
+  std::vector<std::vector<Vec3>> offsets;
+  std::vector<std::vector<int32_t>> neighbour_species;
+};
+
+Neighbourhoods central_neighbourhoods(const Store& store, BrickCache& cache, const Vec3& mid, double reach,
+                                      size_t count) {
+  const auto& bricks = store.bricks();
+  // the brick whose region holds the middle (or the nearest one)
+  size_t home = 0;
+  double best_d = std::numeric_limits<double>::infinity();
+  for (size_t b = 0; b < bricks.size(); ++b) {
+    const double d = bricks[b].region.distance2(mid);
+    if (d < best_d) {
+      best_d = d;
+      home = b;
+    }
+  }
+  // A halo of width w around the home brick holds every atom within
+  // w - sqrt(best_d) of the middle, so the nearest atoms and their
+  // neighbours are all seen once w covers the farthest candidate plus the
+  // reach; widen until it does (or the halo holds every atom).
+  auto own = cache.get(home);
+  for (double w = 2 * reach;; w *= 2) {
+    const Halo halo = halo_query(store, cache, home, w, HaloShape::Ball, HaloImages::Periodic);
+    struct Atom {
+      Vec3 pos;
+      int64_t id;
+      int32_t species;
+    };
+    std::vector<Atom> all;
+    for (size_t i = 0; i < own->size(); ++i) all.push_back({own->pos(i), own->id[i], own->species[i]});
+    for (size_t i = 0; i < halo.atoms.size(); ++i) all.push_back({halo.atoms.pos(i), halo.atoms.id[i], halo.atoms.species[i]});
+    std::vector<size_t> idx(all.size());
+    for (size_t i = 0; i < idx.size(); ++i) idx[i] = i;
+    auto key = [&](size_t i) {
+      const Vec3 e = all[i].pos - mid;
+      return std::make_tuple(dot(e, e), all[i].id, all[i].pos);
+    };
+    std::sort(idx.begin(), idx.end(), [&](size_t x, size_t y) { return key(x) < key(y); });
+    idx.resize(std::min(idx.size(), count));
+    const double far = idx.empty() ? 0 : std::sqrt(std::get<0>(key(idx.back())));
+    const bool everything = halo.atoms.size() + own->size() >= store.meta().atoms && !has_periodic_axes(store.meta());
+    if (!everything && far + reach > w - std::sqrt(best_d) && w < 1e6 * reach) continue;
+    Neighbourhoods out;
+    for (size_t i : idx) {
+      const Vec3 x = all[i].pos;
+      std::vector<std::pair<Vec3, int32_t>> nb;
+      for (const Atom& a : all) {
+        const Vec3 e = a.pos - x;
+        if (dot(e, e) > reach * reach || dot(e, e) == 0) continue;
+        nb.push_back({e, a.species});
+      }
+      std::sort(nb.begin(), nb.end());
+      out.species.push_back(all[i].species);
+      out.offsets.emplace_back();
+      out.neighbour_species.emplace_back();
+      for (const auto& [e, s] : nb) {
+        out.offsets.back().push_back(e);
+        out.neighbour_species.back().push_back(s);
+      }
+    }
+    return out;
+  }
+}
+
 /// The channels of every atom of brick b.
 BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, const FeatureSet& fs,
                             const DefectParams& p) {
   auto own = cache.get(b);
   const double reach = p.lnr + p.tolerance;
-  const Halo halo = halo_query(store, cache, b, reach, HaloShape::Ball);
+  const Halo halo = halo_query(store, cache, b, reach, HaloShape::Ball, HaloImages::Periodic);
   const size_t n_own = own->size(), n_all = n_own + halo.atoms.size();
   thread_local BrickScratch scratch;
   // the brick's atoms, then its halo, in a grid of cells of edge `reach`
@@ -772,46 +842,9 @@ DefectReport run_defects(const DefectOptions& opt) {
   BrickCache cache(*store, opt.mem_bytes / 2);
   OrientationFit fitted;
   if (fit) {
-    // the 32 atoms nearest the middle of the sample (ties: lower id), with
-    // their neighbours from every brick
-    const Vec3 mid = 0.5 * (meta.bounds.lo + meta.bounds.hi);
-    size_t home = 0;
-    double best_d = std::numeric_limits<double>::infinity();
-    for (size_t b = 0; b < bricks.size(); ++b) {
-      if (bricks[b].count == 0) continue;
-      const double d = bricks[b].atoms.distance2(mid);
-      if (d < best_d) {
-        best_d = d;
-        home = b;
-      }
-    }
-    auto own = cache.get(home);
-    std::vector<size_t> idx(own->size());
-    for (size_t i = 0; i < idx.size(); ++i) idx[i] = i;
-    std::sort(idx.begin(), idx.end(), [&](size_t x, size_t y) {
-      const Vec3 a = own->pos(x) - mid, b = own->pos(y) - mid;
-      return std::make_pair(dot(a, a), own->id[x]) < std::make_pair(dot(b, b), own->id[y]);
-    });
-    idx.resize(std::min<size_t>(idx.size(), 32));
-    const double reach = p.lnr + p.tolerance;
-    Halo halo = halo_query(*store, cache, home, reach, HaloShape::Ball);
-    std::vector<int32_t> sp;
-    std::vector<std::vector<Vec3>> off;
-    std::vector<std::vector<int32_t>> nsp;
-    for (size_t i : idx) {
-      const Vec3 x = own->pos(i);
-      sp.push_back(own->species[i]);
-      off.emplace_back();
-      nsp.emplace_back();
-      auto add = [&](const Vec3& y, int32_t s) {
-        const Vec3 e = y - x;
-        if (dot(e, e) > reach * reach || dot(e, e) == 0) return;
-        off.back().push_back(e);
-        nsp.back().push_back(s);
-      };
-      for (size_t j = 0; j < own->size(); ++j) add(own->pos(j), own->species[j]);
-      for (size_t j = 0; j < halo.atoms.size(); ++j) add(halo.atoms.pos(j), halo.atoms.species[j]);
-    }
+    const Neighbourhoods central =
+        central_neighbourhoods(*store, cache, 0.5 * (meta.bounds.lo + meta.bounds.hi), p.lnr + p.tolerance, 32);
+    const auto& [sp, off, nsp] = central;
     fitted = fit_orientation(fs, p, sp, off, nsp);
     if (fitted.score < 0.5)
       throw InputError(fmt::format("{}: cannot fit the orientation of {} (the best rotation puts only {:.0f} % of the "

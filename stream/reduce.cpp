@@ -32,6 +32,20 @@ bool in_uniform_sample(int64_t id, uint64_t seed, double fraction) {
 
 namespace {
 
+/// The Cartesian axes along which the sample has faces: all three without
+/// a periodic cell; else an axis is free when a non-periodic cell vector
+/// has a component along it (conservative for a tilted slab: its faces are
+/// not axis planes, so the bounding box's faces along that axis are kept).
+std::array<bool, 3> free_axes(const StoreMeta& m) {
+  std::array<bool, 3> free{true, true, true};
+  if (!has_periodic_axes(m)) return free;
+  for (size_t k = 0; k < 3; ++k) {
+    free[k] = false;
+    for (size_t e = 0; e < 3; ++e) free[k] = free[k] || (!m.box.periodic[e] && m.box.edges[e][k] != 0);
+  }
+  return free;
+}
+
 struct Kept {
   size_t brick = 0;
   AtomBatch atoms;
@@ -43,7 +57,8 @@ Kept reduce_brick(const Store& st, BrickCache& cache, size_t b, const ReduceOpti
   const StoreMeta& m = st.meta();
   const double d = opt.distance, d2 = d * d;
   auto own = cache.get(b);
-  Halo halo = halo_query(st, cache, b, d);
+  Halo halo = halo_query(st, cache, b, d, HaloShape::Ball, HaloImages::Periodic);
+  const std::array<bool, 3> free = free_axes(m);
   const size_t n_own = own->size(), n_all = n_own + halo.atoms.size();
   auto spec = [&](size_t i) { return i < n_own ? own->species[i] : halo.atoms.species[i - n_own]; };
   // Cell list with cells of edge d over the brick and its halo.
@@ -58,8 +73,8 @@ Kept reduce_brick(const Store& st, BrickCache& cache, size_t b, const ReduceOpti
     const Vec3 p = points[i];
     bool keep = false;
     // 1. the boundary: within d of the faces of the sample's bounding box
-    for (int a = 0; a < 3 && !keep; ++a)
-      keep = p[a] - m.bounds.lo[a] <= d || m.bounds.hi[a] - p[a] <= d;
+    for (size_t a = 0; a < 3 && !keep; ++a)
+      keep = free[a] && (p[a] - m.bounds.lo[a] <= d || m.bounds.hi[a] - p[a] <= d);
     if (keep) {
       ++out.boundary;
     } else {

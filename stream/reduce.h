@@ -1,7 +1,8 @@
 /// @file reduce.h
 /// @brief The paper's input reduction (§6): keep the atoms on the sample's
 /// boundary, every atom with an atom of another species within a distance,
-/// and a uniform sample of the rest. Runs store to store, brick by brick
+/// and a uniform sample of the rest. Periodic cells have no boundary along
+/// their periodic axes, and neighbours are found across periodic faces. Runs store to store, brick by brick
 /// with a halo, so it works out of core; the brick layout is kept.
 #pragma once
 

@@ -15,6 +15,7 @@
 #include <set>
 #include <sstream>
 #include <string>
+#include <tuple>
 
 #include "io/crystal.h"
 #include "io/defects.h"
@@ -82,15 +83,48 @@ bool flagged(const Defects& d, size_t i) {
   return d.raw.vacancy[i] > 0 || d.raw.extra[i] > 0 || d.raw.positional[i] > 0.1f;
 }
 
-TEST(Defects, PerfectCrystalsAreZeroAwayFromTheirFaces) {
+/// Every channel of every atom is zero: the atom matched its site, saw
+/// neighbours, and no site or extra atom is off.
+void expect_all_zero(const Sample& s) {
+  ASSERT_EQ(s.defects.scalar.size(), s.pos.size());
+  size_t bad = 0;
+  for (size_t i = 0; i < s.pos.size(); ++i) {
+    const bool zero = s.defects.scalar[i] == 0.f && s.defects.raw.positional[i] == 0.f &&
+                      s.defects.raw.vacancy[i] == 0.f && s.defects.raw.extra[i] == 0.f &&
+                      s.defects.raw.site[i] >= 0 && s.defects.raw.neighbours[i] > 0;
+    if (!zero && ++bad <= 5)
+      ADD_FAILURE() << "atom " << s.id[i] << " at " << s.pos[i][0] << "," << s.pos[i][1] << "," << s.pos[i][2]
+                    << ": scalar " << s.defects.scalar[i] << " vacancy " << s.defects.raw.vacancy[i] << " extra "
+                    << s.defects.raw.extra[i] << " positional " << s.defects.raw.positional[i];
+  }
+  EXPECT_EQ(bad, 0u);
+}
+
+TEST(Defects, PerfectPeriodicCrystalsAreZeroOnEveryAtomAndFreeFacesStillShow) {
   TempDir d;
-  // whole conventional cells, so no partial top layer: 4 x 13^3, 2 x 16^3, 8 x 10^3
+  // whole conventional cells, so the generator's cell is periodic on all
+  // three axes: 4 x 13^3, 2 x 16^3, 8 x 10^3
   for (auto [sample, atoms] : std::vector<std::pair<std::string, int>>{
            {"fcc", 8788}, {"bcc", 8192}, {"diamond", 8000}, {"rocksalt", 8000}}) {
     SCOPED_TRACE(sample);
     const std::string store = make(d, sample, atoms, 1500, "");
-    const Sample s = load(store);
-    ASSERT_EQ(s.defects.scalar.size(), s.pos.size());
+    ASSERT_TRUE(Store::open(store)->meta().box.periodic == (std::array<bool, 3>{true, true, true}));
+    expect_all_zero(load(store));
+    // The same atoms with the cell's faces free: the faces show, their
+    // atoms miss neighbours; inside stays zero.
+    const std::string base = d.file(sample);
+    std::string dump = test::read_file(base + ".dump");
+    const size_t at = dump.find("BOX BOUNDS pp pp pp");
+    ASSERT_NE(at, std::string::npos);
+    dump.replace(at, 19, "BOX BOUNDS ff ff ff");
+    test::write_file(base + "-free.dump", dump);
+    const std::string free_store = base + "-free.h5";
+    ASSERT_EQ(run_mvis(fmt::format("import {}-free.dump -o {} --crystal {}.dump.crystal.toml --brick-atoms 1500", base,
+                                   free_store, base))
+                  .code,
+              0);
+    ASSERT_EQ(run_mvis(fmt::format("prep {}", free_store)).code, 0);
+    const Sample s = load(free_store);
     Vec3 lo = s.pos[0], hi = s.pos[0];
     for (const auto& p : s.pos)
       for (int k = 0; k < 3; ++k) {
@@ -108,11 +142,141 @@ TEST(Defects, PerfectCrystalsAreZeroAwayFromTheirFaces) {
       }
       ++inner;
       EXPECT_EQ(s.defects.scalar[i], 0.f) << "atom " << s.id[i];
-      EXPECT_GE(s.defects.raw.site[i], 0);
-      EXPECT_GT(s.defects.raw.neighbours[i], 0);
     }
     EXPECT_GT(inner, 500u);
     EXPECT_GT(at_faces, 100u);  // the free faces do show: their atoms miss neighbours
+  }
+}
+
+/// `cells`^3 primitive cells of `spec` as extended XYZ in a periodic cell
+/// (the oriented primitive vectors times `cells`: triclinic for a primitive
+/// fcc cell or a turned crystal), leaving out the atoms whose index is in
+/// `skip`.
+void write_periodic_block(const CrystalSpec& spec, int cells, const std::string& path,
+                          const std::set<size_t>& skip = {}) {
+  std::string body;
+  size_t n = 0, index = 0;
+  for (int i = 0; i < cells; ++i)
+    for (int j = 0; j < cells; ++j)
+      for (int k = 0; k < cells; ++k)
+        for (size_t b = 0; b < spec.basis.size(); ++b, ++index) {
+          if (skip.count(index)) continue;
+          const Vec3 x = spec.site_position(i, j, k, b);
+          body += fmt::format("{} {:.12f} {:.12f} {:.12f}\n", spec.basis[b].species, x[0], x[1], x[2]);
+          ++n;
+        }
+  std::string lattice;  // the cell turns with the crystal
+  for (const Vec3& v : spec.primitive)
+    for (double c : spec.orientation * v) lattice += fmt::format("{}{:.12f}", lattice.empty() ? "" : " ", cells * c);
+  test::write_file(path, fmt::format("{}\nLattice=\"{}\" Properties=species:S:1:pos:R:3 pbc=\"T T T\"\n{}", n,
+                                     lattice, body));
+}
+
+CrystalSpec hcp_mg() {
+  CrystalSpec s;
+  s.name = "hcp Mg";
+  const double a = 3.209, c = 5.211;
+  s.primitive = {{{a, 0, 0}, {-a / 2, a * std::sqrt(3.0) / 2, 0}, {0, 0, c}}};
+  s.basis = {{"Mg", {1.0 / 3, 2.0 / 3, 0.25}}, {"Mg", {2.0 / 3, 1.0 / 3, 0.75}}};
+  return s;
+}
+
+CrystalSpec primitive_fcc_cu() {
+  CrystalSpec s;
+  s.name = "fcc Cu (primitive cell)";
+  const double h = 3.615 / 2;
+  s.primitive = {{{0, h, h}, {h, 0, h}, {h, h, 0}}};
+  s.basis = {{"Cu", {0, 0, 0}}};
+  return s;
+}
+
+TEST(Defects, PeriodicHcpGraphiteAndTriclinicPrimitiveCellsAreZeroOnEveryAtom) {
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("gen graphite-slided --atoms 3000 -o {}", d.file("g.dump"))).code, 0);
+  CrystalSpec graphite = read_crystal_toml(d.file("g.dump.crystal.toml"));
+  graphite.origin = {0, 0, 0};
+  graphite.orientation = {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
+  for (const auto& [name, spec, cells] : std::vector<std::tuple<std::string, CrystalSpec, int>>{
+           {"hcp", hcp_mg(), 7}, {"graphite", graphite, 6}, {"fcc-primitive", primitive_fcc_cu(), 12}}) {
+    SCOPED_TRACE(name);
+    write_crystal_toml(spec, d.file(name + ".toml"));
+    write_periodic_block(spec, cells, d.file(name + ".xyz"));
+    const std::string store = d.file(name + ".h5");
+    auto imp = run_mvis(fmt::format("import {} -o {} --crystal {} --brick-atoms 300", d.file(name + ".xyz"), store,
+                                    d.file(name + ".toml")));
+    ASSERT_EQ(imp.code, 0) << imp.err;
+    ASSERT_GT(Store::open(store)->bricks().size(), 2u);
+    auto prep = run_mvis(fmt::format("prep {} --alpha none", store));
+    ASSERT_EQ(prep.code, 0) << prep.err;
+    expect_all_zero(load(store));
+  }
+}
+
+TEST(Defects, OrientationAutoAndBrickSizeWorkAcrossPeriodicFaces) {
+  // A turned primitive fcc crystal filling its own (triclinic, periodic)
+  // cell; the spec is the plain conventional cell. The fit finds the
+  // rotation from the central atoms, and every atom, on the faces too,
+  // reads zero; the values do not depend on the brick size or threads.
+  TempDir d;
+  const double c = std::cos(0.7), s = std::sin(0.7);  // 0.7 rad about (1, 2, 2)/3
+  const Vec3 u{1 / 3.0, 2 / 3.0, 2 / 3.0};
+  const Mat3 ux{{{0, -u[2], u[1]}, {u[2], 0, -u[0]}, {-u[1], u[0], 0}}};
+  CrystalSpec turned = primitive_fcc_cu();
+  for (size_t r = 0; r < 3; ++r)
+    for (size_t q = 0; q < 3; ++q) turned.orientation[r][q] = (r == q ? c : 0) + (1 - c) * u[r] * u[q] + s * ux[r][q];
+  write_periodic_block(turned, 12, d.file("turned.xyz"));
+  write_crystal_toml(CrystalSpec::fcc("Cu", 3.615), d.file("cu.toml"));
+  std::vector<std::map<int64_t, std::tuple<int32_t, float, float, float, float>>> runs;
+  for (const auto& [brick, threads] : std::vector<std::pair<int, int>>{{300, 2}, {1728, 1}, {700, 1}}) {
+    SCOPED_TRACE(brick);
+    const std::string store = d.file(fmt::format("turned-{}.h5", brick));
+    ASSERT_EQ(run_mvis(fmt::format("import {} -o {} --crystal {} --brick-atoms {}", d.file("turned.xyz"), store,
+                                   d.file("cu.toml"), brick))
+                  .code,
+              0);
+    auto prep = run_mvis(fmt::format("--threads {} prep {} --alpha none --crystal-orientation auto", threads, store));
+    ASSERT_EQ(prep.code, 0) << prep.err;
+    const Sample smp = load(store);
+    expect_all_zero(smp);
+    std::map<int64_t, std::tuple<int32_t, float, float, float, float>> m;
+    for (size_t i = 0; i < smp.id.size(); ++i)
+      m[smp.id[i]] = {smp.defects.raw.site[i], smp.defects.raw.positional[i], smp.defects.raw.vacancy[i],
+                      smp.defects.raw.extra[i], smp.defects.scalar[i]};
+    runs.push_back(m);
+  }
+  EXPECT_EQ(runs[0], runs[1]);
+  EXPECT_EQ(runs[0], runs[2]);
+}
+
+TEST(Defects, AVacancyNextToAPeriodicFaceGivesTheValuesOfOneInTheMiddle) {
+  TempDir d;
+  const CrystalSpec fcc = CrystalSpec::fcc("Cu", 3.615);
+  write_crystal_toml(fcc, d.file("cu.toml"));
+  const int cells = 8;  // 2048 sites; site index = ((i * cells + j) * cells + k) * 4 + b
+  auto site = [&](int i, int j, int k, int b) { return static_cast<size_t>(((i * cells + j) * cells + k) * 4 + b); };
+  std::vector<std::vector<float>> values;
+  for (const auto& [name, index] : std::vector<std::pair<std::string, size_t>>{
+           {"corner", site(0, 0, 0, 0)}, {"face", site(0, 4, 4, 0)}, {"middle", site(4, 4, 4, 0)}}) {
+    SCOPED_TRACE(name);
+    write_periodic_block(fcc, cells, d.file(name + ".xyz"), {index});
+    const std::string store = d.file(name + ".h5");
+    ASSERT_EQ(run_mvis(fmt::format("import {} -o {} --crystal {} --brick-atoms 400", d.file(name + ".xyz"), store,
+                                   d.file("cu.toml")))
+                  .code,
+              0);
+    ASSERT_EQ(run_mvis(fmt::format("prep {} --alpha none", store)).code, 0);
+    const Sample s = load(store);
+    std::vector<float> v;
+    for (size_t i = 0; i < s.pos.size(); ++i)
+      if (s.defects.raw.vacancy[i] > 0) v.push_back(s.defects.raw.vacancy[i]);
+    std::sort(v.begin(), v.end());
+    // the 12 nearest neighbours and the 6 second neighbours within the LNR
+    EXPECT_EQ(v.size(), 18u);
+    values.push_back(v);
+  }
+  for (size_t c = 1; c < values.size(); ++c) {
+    ASSERT_EQ(values[c].size(), values[0].size());
+    for (size_t i = 0; i < values[0].size(); ++i) EXPECT_NEAR(values[c][i], values[0][i], 1e-5);
   }
 }
 

@@ -372,6 +372,68 @@ TEST(Visibility, NoRayMeetsALaterBrickFirst) {
   EXPECT_GT(checked, 10000u);
 }
 
+TEST(Reduce, APeriodicCellHasNoBoundaryAndMixesAcrossItsFaces) {
+  // Ga below x = 15, In above, cell pp ff pp: a Ga atom at x = 0.2 has In
+  // neighbours across the periodic face at x = 0 = 30, and no atom is on a
+  // boundary along x or z.
+  TempDir d;
+  std::mt19937_64 rng(9);
+  std::uniform_real_distribution<double> u(0, 1);
+  const int n = 9000;
+  const double L = 30;
+  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS pp ff pp\n0 30\n0 30\n0 30\n"
+                              "ITEM: ATOMS id element x y z\n", n);
+  std::vector<Vec3> p(n);
+  std::vector<int> sp(n);
+  for (int i = 0; i < n; ++i) {
+    p[i] = {L * u(rng), L * u(rng), L * u(rng)};
+    for (int a = 0; a < 3; ++a) p[i][a] = std::stod(fmt::format("{:.6f}", p[i][a]));
+    sp[i] = p[i][0] < 15 ? 0 : 1;
+    s += fmt::format("{} {} {:.6f} {:.6f} {:.6f}\n", i + 1, sp[i] ? "In" : "Ga", p[i][0], p[i][1], p[i][2]);
+  }
+  test::write_file(d.file("in.dump"), s);
+  const double dist = 1.2, frac = 0.05;
+  double ylo = 1e9, yhi = -1e9;
+  for (const auto& q : p) {
+    ylo = std::min(ylo, q[1]);
+    yhi = std::max(yhi, q[1]);
+  }
+  std::set<int64_t> expect;
+  size_t across = 0;
+  for (int i = 0; i < n; ++i) {
+    bool keep = p[i][1] - ylo <= dist || yhi - p[i][1] <= dist;  // y is the only free axis
+    for (int j = 0; j < n && !keep; ++j) {
+      if (sp[j] == sp[i]) continue;
+      for (int ix = -1; ix <= 1 && !keep; ++ix)
+        for (int iz = -1; iz <= 1 && !keep; ++iz) {
+          const Vec3 e = p[j] + Vec3{ix * L, 0, iz * L} - p[i];
+          if (dot(e, e) <= dist * dist) {
+            keep = true;
+            across += ix != 0;
+          }
+        }
+    }
+    if (keep || in_uniform_sample(i + 1, 1, frac)) expect.insert(i + 1);
+  }
+  ASSERT_GT(across, 50u) << "the fixture must mix species across the periodic face";
+  ImportOptions o;
+  o.input = d.file("in.dump");
+  o.output = d.file("full.h5");
+  o.brick_atoms = 700;
+  o.mem_bytes = 64u << 20;
+  import_atoms(o);
+  auto full = Store::open(d.file("full.h5"));
+  ReduceOptions ro;
+  ro.distance = dist;
+  ro.fraction = frac;
+  const ReduceReport r = reduce_store(*full, d.file("red.h5"), true, ro);
+  auto red = Store::open(d.file("red.h5"));
+  AtomBatch b;
+  red->read_atoms(0, red->meta().atoms, b);
+  EXPECT_EQ(std::set<int64_t>(b.id.begin(), b.id.end()), expect);
+  EXPECT_EQ(r.kept, expect.size());
+}
+
 TEST(Reduce, KeepsExactlyWhatThePaperKeeps) {
   // Two species meeting at a wavy interface, a few strays of each in the
   // other; brute force decides which atoms must stay.
