@@ -165,7 +165,10 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
   const bool fast_ok = ncols <= 64 && std::none_of(body.columns.begin(), body.columns.end(), [](const ColumnSpec& c) {
     return c.role == ColumnRole::Bool;
   });
-  auto delim = [](const char* q) { return *q == ' ' || *q == '\t' || *q == '\n' || (*q == '\r' && q[1] == '\n'); };
+  const bool hash = body.hash_comments;
+  auto delim = [hash](const char* q) {
+    return *q == ' ' || *q == '\t' || *q == '\n' || (*q == '\r' && q[1] == '\n') || (hash && *q == '#');
+  };
   auto fast_line = [&](const char*& q, const char* end, double* pos, int64_t& id, int32_t& key, double* sv,
                        std::vector<int64_t>& ltypes, std::vector<std::string>& lnames) -> bool {
     const char* s = q;
@@ -196,6 +199,7 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
             id = v;
           } else {
             if (v < 1) return false;
+            if (col.index >= 0) sv[col.index] = static_cast<double>(v);
             auto it = std::find(ltypes.begin(), ltypes.end(), v);
             key = static_cast<int32_t>(it - ltypes.begin());
             if (it == ltypes.end()) ltypes.push_back(v);
@@ -218,6 +222,8 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
       }
     }
     while (*s == ' ' || *s == '\t') ++s;
+    if (hash && *s == '#')
+      while (*s != '\n') ++s;
     if (*s == '\r' && s[1] == '\n') ++s;
     if (*s != '\n') return false;
     q = s + 1;
@@ -272,7 +278,8 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
           }
           if (inside) {  // else the general path words the error
             for (size_t c = 0; c < ncols; ++c)
-              if (body.columns[c].role == ColumnRole::Scalar)
+              if (body.columns[c].index >= 0 &&
+                  (body.columns[c].role == ColumnRole::Scalar || body.columns[c].role == ColumnRole::Type))
                 b.scalars[body.columns[c].index].push_back(sv[body.columns[c].index]);
             b.position.push_back(r[0]);
             b.position.push_back(r[1]);
@@ -295,15 +302,18 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
         std::string_view line(p, static_cast<size_t>(nl - p));
         p = nl + 1;
         if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+        if (hash) line = line.substr(0, line.find('#'));
         big = split_ws(line);
         toks = big.data();
         nt = big.size();
       } else {
         for (;;) {
           while (*p == ' ' || *p == '\t') ++p;
+          if (hash && *p == '#')  // a trailing comment: the rest of the line
+            while (*p != '\n') ++p;
           if (*p == '\n') break;
           const char* ts = p;
-          while (*p != ' ' && *p != '\t' && *p != '\n') ++p;
+          while (*p != ' ' && *p != '\t' && *p != '\n' && !(hash && *p == '#')) ++p;
           const char* te = (*p == '\n' && p[-1] == '\r') ? p - 1 : p;
           if (te == ts) continue;  // the lone '\r' before the newline
           if (nt == 64) {
@@ -354,6 +364,7 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
             auto it = std::find(ltypes.begin(), ltypes.end(), ty);
             key = static_cast<int32_t>(it - ltypes.begin());
             if (it == ltypes.end()) ltypes.push_back(ty);
+            if (col.index >= 0) b.scalars[col.index].push_back(static_cast<double>(ty));
             break;
           }
           case ColumnRole::Element: {

@@ -18,7 +18,7 @@ namespace mvis {
 
 enum class ColumnRole {
   Id,       ///< integer atom id
-  Type,     ///< positive integer type -> species "typeN" or a given name
+  Type,     ///< positive integer type -> species "typeN" or a given name (index >= 0: also that scalar slot)
   Element,  ///< species name
   Pos,      ///< coordinate, index = axis
   Scalar,   ///< number kept as a per-atom scalar, index = scalar slot
@@ -63,6 +63,7 @@ struct ColumnBody {
   size_t block_lines = 1u << 15;
   std::string count_what = "NUMBER OF ATOMS";  ///< how the header names the count (messages)
   std::string end_marker;   ///< a line starting with this ends the body early (e.g. "ITEM:")
+  bool hash_comments = false;  ///< '#' ends an atom line (LAMMPS data files: "1 1 0 0 0 # O")
 };
 
 /// Reads body.atoms lines from `in` (positioned at the first atom line).

@@ -1,12 +1,14 @@
 #include "io/lammps_data.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <algorithm>
 #include <cmath>
 #include <map>
 
 #include "io/error.h"
+#include "io/progress.h"
 #include "io/species.h"
 #include "io/text_numbers.h"
 
@@ -50,6 +52,7 @@ LammpsDataReader::LammpsDataReader(const std::string& path, const ReadOptions& o
   bool have_atoms = false, have_box[3] = {false, false, false};
   uint64_t ntypes = 0;
   std::map<int64_t, std::string> type_name;
+  std::map<int64_t, bool> named_by_comment;  ///< type -> its name came from a "# Cu" comment
   // Header: "N atoms", "N atom types", "lo hi xlo xhi", "xy xz yz xy xz yz".
   for (;;) {
     if (!in_->next_line(line))
@@ -115,6 +118,7 @@ LammpsDataReader::LammpsDataReader(const std::string& path, const ReadOptions& o
         auto c = split_ws(line.substr(h + 1));
         if (!c.empty() && find_element(c[0])) name = std::string(c[0]);
       }
+      named_by_comment[type] = !name.empty();
       if (name.empty()) name = element_from_mass(mass);
       if (!name.empty()) type_name[type] = name;
     }
@@ -139,7 +143,9 @@ LammpsDataReader::LammpsDataReader(const std::string& path, const ReadOptions& o
       throw InputError(fmt::format("{}:{}: truncated: no atom lines", path, in_->line_number() + 1));
     first_atom_text_ = std::string(line) + '\n';
   }
-  const auto first = split_ws(strip_comment(first_atom_text_));
+  // the newline, trailing blanks and a trailing comment are no columns
+  const std::string_view first_text(first_atom_text_.data(), first_atom_text_.empty() ? 0 : first_atom_text_.size() - 1);
+  const auto first = split_ws(strip_comment(first_text));
   const size_t n = first.size();
   if (style.empty()) {
     if (n == 5 || n == 8) style = "atomic";
@@ -180,13 +186,50 @@ LammpsDataReader::LammpsDataReader(const std::string& path, const ReadOptions& o
   body_.box = header_.box;
   body_.block_lines = block_lines;
   body_.count_what = "the header's atom count";
+  body_.hash_comments = true;  // msi2lmp and hand-made files end atom lines with "# O"
   // Names: --types, else Masses (comment or mass), else typeN.
   if (!opt.type_names.empty()) {
     body_.type_names = opt.type_names;
   } else if (!type_name.empty()) {
-    const int64_t top = std::max<int64_t>(static_cast<int64_t>(ntypes), type_name.rbegin()->first);
-    for (int64_t t = 1; t <= top; ++t)
-      body_.type_names.push_back(type_name.count(t) ? type_name[t] : fmt::format("type{}", t));
+    // A mass is only a guess: two types with the same guessed element (LJ
+    // units, all masses 1, or two force-field types of one element) are
+    // left as typeN rather than merged. A comment names the element on
+    // purpose, so types it names alike become one species (type kept below).
+    std::map<std::string, std::vector<int64_t>> guessed;
+    for (const auto& [t, nm] : type_name)
+      if (!named_by_comment[t]) guessed[nm].push_back(t);
+    for (const auto& [nm, ts] : guessed) {
+      if (ts.size() < 2) continue;
+      std::vector<std::string> kept;
+      for (int64_t t : ts) {
+        type_name.erase(t);
+        kept.push_back(fmt::format("type{}", t));
+      }
+      warn(fmt::format("{}: Masses: types {} all have the mass of {}; they are kept apart as {} (name them with "
+                       "--types, or with '# {}' comments in Masses)",
+                       path, fmt::join(ts, ", "), nm, fmt::join(kept, ", "), nm));
+    }
+    const int64_t top = std::max<int64_t>(static_cast<int64_t>(ntypes),
+                                          type_name.empty() ? 0 : type_name.rbegin()->first);
+    if (!type_name.empty())
+      for (int64_t t = 1; t <= top; ++t)
+        body_.type_names.push_back(type_name.count(t) ? type_name[t] : fmt::format("type{}", t));
+  }
+  // Two types under one name would lose the LAMMPS type: keep it as the
+  // scalar `type` then.
+  {
+    std::vector<std::string> sorted = body_.type_names;
+    std::sort(sorted.begin(), sorted.end());
+    if (std::adjacent_find(sorted.begin(), sorted.end()) != sorted.end()) {
+      for (auto& c : body_.columns)
+        if (c.role == ColumnRole::Type) {
+          c.index = static_cast<int>(body_.scalar_names.size());
+          body_.scalar_names.push_back("type");
+        }
+      header_.scalar_names = body_.scalar_names;
+      warn(fmt::format("{}: several LAMMPS types share a species name ({}); the type is kept as the scalar 'type'",
+                       path, fmt::join(body_.type_names, ",")));
+    }
   }
 }
 

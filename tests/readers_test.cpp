@@ -248,6 +248,73 @@ TEST(LammpsData, BadInput) {
   }
 }
 
+// Issue 18 item 1: naming types by mass must not merge distinct types.
+TEST(LammpsData, TypesOfOneMassStayApart) {
+  // LAMMPS write_data in LJ units: types 1 and 2 both of mass 1 (hydrogen's, within 0.1 u)
+  Read lj = read_path(std::string(MVIS_TEST_DATA) + "/lammps_lj_two_types.data");
+  ASSERT_EQ(lj.atoms.size(), 4u);
+  ASSERT_EQ(lj.species.size(), 2u);
+  EXPECT_EQ(lj.species[0].name, "type1");
+  EXPECT_EQ(lj.species[1].name, "type2");
+  EXPECT_EQ(lj.species[lj.atoms.species[0]].name, "type1");
+  EXPECT_EQ(lj.species[lj.atoms.species[3]].name, "type2");
+  // a molecular file whose types 1 and 4 are both hydrogen by mass
+  const std::string mol = std::string(MVIS_TEST_DATA) + "/lammps_full_two_h_types.data";
+  Read m = read_path(mol);
+  ASSERT_EQ(m.species.size(), 4u);
+  EXPECT_EQ(m.species[0].name, "type1");
+  EXPECT_EQ(m.species[1].name, "C");
+  EXPECT_EQ(m.species[2].name, "O");
+  EXPECT_EQ(m.species[3].name, "type4");
+  // named alike on purpose (--types, or '# H' comments): one species, the type kept as a scalar
+  ReadOptions o;
+  o.type_names = {"H", "C", "O", "H"};
+  Read h = read_path(mol, o);
+  ASSERT_EQ(h.species.size(), 3u);
+  EXPECT_EQ(h.species[h.atoms.species[0]].name, "H");
+  EXPECT_EQ(h.species[h.atoms.species[3]].name, "H");
+  ASSERT_EQ(h.header.scalar_names.back(), "type");
+  EXPECT_EQ(h.atoms.scalars.back(), (std::vector<double>{1, 2, 3, 4}));
+  TempDir d;
+  std::string text = test::read_file(mol);
+  text.replace(text.find("1 1.008\n"), 8, "1 1.008 # H\n");
+  text.replace(text.find("4 1.008\n"), 8, "4 1.008 # H\n");
+  write_file(d.file("named.data"), text);
+  Read c = read_path(d.file("named.data"));
+  ASSERT_EQ(c.species.size(), 3u);
+  EXPECT_EQ(c.species[c.atoms.species[3]].name, "H");
+  ASSERT_EQ(c.header.scalar_names.back(), "type");
+  EXPECT_EQ(c.atoms.scalars.back()[3], 4);
+}
+
+// Issue 18 item 9: a trailing '# comment' (msi2lmp) or trailing blanks are no columns.
+TEST(LammpsData, TrailingCommentsAndBlanksOnAtomLines) {
+  TempDir d;
+  const std::string head = "c\n\n3 atoms\n2 atom types\n0 10 xlo xhi\n0 10 ylo yhi\n0 10 zlo zhi\n\n"
+                           "Masses\n\n1 15.999 # O\n2 1.008 # H\n\nAtoms # full\n\n";
+  write_file(d.file("msi.data"), head +
+                                     "1 1 1 -0.8 1.0 1.0 1.0 # O\n"
+                                     "2 1 2 0.4 1.9 1.0 1.0   # H\t\n"
+                                     "3 1 2 0.4 0.8 2.0 1.0#H\n\nBonds\n\n1 1 1 2\n");
+  Read r = read_path(d.file("msi.data"));
+  ASSERT_EQ(r.atoms.size(), 3u);
+  EXPECT_EQ(r.header.scalar_names, (std::vector<std::string>{"mol", "q"}));
+  EXPECT_EQ(r.species[r.atoms.species[0]].name, "O");
+  EXPECT_EQ(r.species[r.atoms.species[2]].name, "H");
+  EXPECT_DOUBLE_EQ(r.atoms.position[3], 1.9);
+  EXPECT_DOUBLE_EQ(r.atoms.position[6], 0.8);
+  // trailing blanks after the first atom line, no style comment: still 5 columns (atomic)
+  write_file(d.file("blank.data"), "c\n\n2 atoms\n1 atom types\n0 1 xlo xhi\n0 1 ylo yhi\n0 1 zlo zhi\n\nAtoms\n\n"
+                                   "1 1 0 0 0   \n2 1 0.5 0.5 0.5 \t\n");
+  Read b = read_path(d.file("blank.data"));
+  EXPECT_EQ(b.atoms.size(), 2u);
+  EXPECT_TRUE(b.header.scalar_names.empty());
+  // a comment does not hide a missing column
+  write_file(d.file("short.data"), head + "1 1 1 -0.8 1.0 1.0 # O\n2 1 2 0.4 1.9 1.0 1.0\n3 1 2 0.4 0.8 2.0 1.0\n");
+  const std::string m = expect_error(d.file("short.data"));
+  EXPECT_NE(m.find(":16: atom style 'full' has 7 columns"), std::string::npos) << m;
+}
+
 TEST(LammpsData, ElementFromMass) {
   EXPECT_EQ(element_from_mass(63.546), "Cu");
   EXPECT_EQ(element_from_mass(1.008), "H");
