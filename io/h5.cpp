@@ -157,6 +157,7 @@ std::string read_attr_string(hid_t obj, const std::string& name) {
     char* s = nullptr;
     Id mt = check(H5Tcopy(H5T_C_S1), "H5Tcopy");
     H5Tset_size(mt, H5T_VARIABLE);
+    H5Tset_cset(mt, H5Tget_cset(t));  // h5py writes UTF-8: HDF5 converts no character sets
     check(H5Aread(a, mt, &s), "read attribute " + name);
     std::string out = s ? s : "";
     H5free_memory(s);

@@ -3,11 +3,14 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <numeric>
 
 #include "io/error.h"
 #include "io/h5.h"
+#include "io/species.h"
+#include "io/text_numbers.h"
 
 namespace mvis {
 
@@ -104,6 +107,7 @@ struct H5mdReader::Impl {
   hsize_t frame = 0;
   uint64_t chunk = 1u << 20, size = 0;
   std::vector<std::string> type_names;
+  bool atomic_numbers = false;  ///< species are atomic numbers (ZnH5MD, as ASE's Atoms.numbers)
 };
 
 H5mdReader::H5mdReader(const std::string& path, const ReadOptions& opt, uint64_t chunk_atoms)
@@ -201,31 +205,65 @@ H5mdReader::H5mdReader(const std::string& path, const ReadOptions& opt, uint64_t
     }
   }
   if (h5::exists(s.file, "/mvis/species/name")) s.species_names = h5::read_strings(s.file, "/mvis/species/name");
+  // What the species numbers mean: names in /mvis (mvis files), atomic
+  // numbers (ZnH5MD writes ASE's Atoms.numbers), else LAMMPS-like types
+  // that --types names. --types applies only to the last.
+  if (h5::exists(s.file, "/h5md/creator")) {
+    Id cr = h5::open_group(s.file, "/h5md/creator");
+    if (h5::has_attr(cr, "name")) {
+      std::string c = h5::read_attr_string(cr, "name");
+      std::transform(c.begin(), c.end(), c.begin(), [](unsigned char ch) { return static_cast<char>(std::tolower(ch)); });
+      s.atomic_numbers = c == "znh5md" && s.species_names.empty();
+    }
+  }
+  if (!s.type_names.empty() && s.has_species && !s.species_names.empty())
+    throw InputError(fmt::format("{}: the file names its species (/mvis/species/name); --types does not apply", path));
+  if (!s.type_names.empty() && s.has_species && s.atomic_numbers)
+    throw InputError(fmt::format("{}: {}/species holds atomic numbers (written by ZnH5MD), which name the elements; "
+                                 "--types does not apply",
+                                 path, where.substr(path.size() + 2)));
+  if (!s.type_names.empty() && !s.has_species)
+    throw InputError(fmt::format("{}/species is missing: --types has no types to name", where));
   // Box: edges as [3] (orthogonal), [3, 3], or timed; boundary attribute.
   Box box;
   if (h5::exists(s.group, "box")) {
     Id bg = h5::open_group(s.group, "box");
     if (h5::has_attr(bg, "boundary")) {
+      // Fixed-length strings (mvis, LAMMPS) or variable-length UTF-8 ones
+      // (h5py: MDAnalysis, ZnH5MD); a boundary that cannot be read is an
+      // error, not a silent "none".
       hid_t ah = H5Aopen(bg, "boundary", H5P_DEFAULT);
       Id a(ah);
       Id t = h5::check(H5Aget_type(a), "H5Aget_type");
       Id sp = h5::check(H5Aget_space(a), "H5Aget_space");
       hsize_t cnt = 0;
-      H5Sget_simple_extent_dims(sp, &cnt, nullptr);
-      if (cnt == 3) {
-        if (H5Tis_variable_str(t) > 0) {
-          char* v[3] = {};
-          Id mt = h5::check(H5Tcopy(H5T_C_S1), "H5Tcopy");
-          H5Tset_size(mt, H5T_VARIABLE);
-          if (H5Aread(a, mt, v) >= 0)
-            for (int k = 0; k < 3; ++k) box.periodic[k] = v[k] && std::string(v[k]) == "periodic";
-          H5Dvlen_reclaim(mt, sp, H5P_DEFAULT, v);
-        } else {
-          const size_t len = H5Tget_size(t);
-          std::string buf(len * 3, '\0');
-          if (H5Aread(a, t, buf.data()) >= 0)
-            for (int k = 0; k < 3; ++k) box.periodic[k] = std::string(buf.c_str() + k * len).rfind("periodic", 0) == 0;
-        }
+      const bool one_dim = H5Sget_simple_extent_ndims(sp) == 1;
+      if (one_dim) H5Sget_simple_extent_dims(sp, &cnt, nullptr);
+      if (H5Tget_class(t) != H5T_STRING || !one_dim || cnt != 3)
+        throw InputError(fmt::format("{}/box: attribute 'boundary' is not 3 strings", where));
+      std::string v[3];
+      bool ok = false;
+      if (H5Tis_variable_str(t) > 0) {
+        char* c[3] = {};
+        Id mt = h5::check(H5Tcopy(H5T_C_S1), "H5Tcopy");
+        H5Tset_size(mt, H5T_VARIABLE);
+        H5Tset_cset(mt, H5Tget_cset(t));  // HDF5 converts no character sets
+        ok = H5Aread(a, mt, c) >= 0;
+        for (int k = 0; ok && k < 3; ++k) v[k] = c[k] ? c[k] : "";
+        if (ok) H5Dvlen_reclaim(mt, sp, H5P_DEFAULT, c);
+      } else {
+        const size_t len = H5Tget_size(t);
+        std::string buf(len * 3, '\0');
+        ok = H5Aread(a, t, buf.data()) >= 0;
+        for (int k = 0; ok && k < 3; ++k) v[k] = std::string(buf.data() + k * len, len).c_str();
+      }
+      if (!ok) throw InputError(fmt::format("{}/box: attribute 'boundary' cannot be read", where));
+      for (int k = 0; k < 3; ++k) {
+        const std::string b(trim(v[k]));
+        if (b != "periodic" && b != "none")
+          throw InputError(fmt::format("{}/box: boundary '{}' along {} is neither 'periodic' nor 'none'", where, v[k],
+                                       "xyz"[k]));
+        box.periodic[k] = b == "periodic";
       }
     }
     Element edges;
@@ -304,7 +342,16 @@ void H5mdReader::stream(const AtomSink& sink) {
         if (v < 0 || static_cast<size_t>(v) >= s.species_names.size())
           throw InputError(fmt::format("{}: species {} of atom {} is not in /mvis/species", s.path, v, start + i));
         name = s.species_names[static_cast<size_t>(v)];
-      } else if (!s.type_names.empty() && v >= 1 && static_cast<size_t>(v) <= s.type_names.size()) {
+      } else if (s.atomic_numbers) {
+        const auto& el = elements();
+        if (v < 1 || static_cast<size_t>(v) > el.size())
+          throw InputError(fmt::format("{}: species {} of atom {} is not an atomic number mvis knows (1-{})", s.path, v,
+                                       start + i, el.size()));
+        name = el[static_cast<size_t>(v) - 1].symbol;
+      } else if (!s.type_names.empty()) {
+        if (v < 1 || static_cast<size_t>(v) > s.type_names.size())
+          throw InputError(fmt::format("{}: species {} of atom {} has no name in --types ({} given)", s.path, v,
+                                       start + i, s.type_names.size()));
         name = s.type_names[static_cast<size_t>(v) - 1];
       } else {
         name = fmt::format("type{}", v);

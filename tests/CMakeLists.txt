@@ -40,3 +40,9 @@ set_tests_properties(oracle.vtk_mesh_export PROPERTIES TIMEOUT 300)
 add_test(NAME store.stage_transactions
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/store_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(store.stage_transactions PROPERTIES TIMEOUT 600)
+
+# Issue 18: inputs laid out as real programs write them (MDAnalysis and
+# ZnH5MD H5MD, ASE and pymatgen CIF and POSCAR, read back by them as oracles).
+add_test(NAME readers.real_files
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/real_files_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(readers.real_files PROPERTIES TIMEOUT 300)

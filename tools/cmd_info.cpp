@@ -19,6 +19,7 @@
 
 #include "io/crystal.h"
 #include "io/defects.h"
+#include "io/error.h"
 #include "io/json.h"
 #include "io/mesh.h"
 #include "io/progress.h"
@@ -298,6 +299,9 @@ InfoData info_input(const std::string& path, const ReadOptions& ro) {
 void execute(const InfoArgs& a) {
   InfoData d;
   if (Store::is_store(a.file)) {
+    // the reading options were applied at import; ignoring them here would
+    // let a user think they changed something
+    if (!a.types.empty()) throw UsageError(fmt::format("{}: --types applies to input files; a store names its species", a.file));
     d = info_store(a.file);
   } else {
     ReadOptions ro;

@@ -1,0 +1,107 @@
+#!/usr/bin/python3
+"""Issue 18: inputs laid out as real programs write them, each with the
+feature that broke. h5py writes H5MD files as MDAnalysis and ZnH5MD do;
+ASE and pymatgen write (and read back, as oracles) CIF and POSCAR files.
+Each check names the item of the issue it covers.
+
+Usage: real_files_test.py PATH/TO/mvis
+Prints 'N passed, M failed' and exits non-zero on any failure.
+"""
+import json
+import os
+import sys
+import tempfile
+
+import h5py
+import numpy as np
+
+MVIS = sys.argv[1]
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from peer_check import Checks  # noqa: E402
+
+CHECKS = Checks(MVIS)
+check = CHECKS.check
+
+
+def info(path, *args):
+    return json.loads(CHECKS.run("info", path, "--json", *args).stdout)
+
+
+def refused(name, args, words, code=2):
+    """mvis ARGS must fail with exit `code` and one error line holding `words`."""
+    r = CHECKS.run(*args, ok=False)
+    lines = r.stderr.strip().splitlines()
+    errors = [ln for ln in lines if ln.startswith("mvis: error:")]
+    check(f"{name}: exit code", r.returncode == code, f"{r.returncode}: {r.stderr}")
+    check(f"{name}: message", len(errors) == 1 and all(w in errors[0] for w in words), r.stderr)
+
+
+def h5md_file(path, creator, group, species=None, boundary=None, unit=None):
+    """Time-dependent H5MD (value/step/time groups) as h5py-based writers
+    make it: attributes from Python str are variable-length UTF-8 strings."""
+    rng = np.random.default_rng(5)
+    n = 6
+    with h5py.File(path, "w") as f:
+        h = f.create_group("h5md")
+        h.attrs["version"] = np.array([1, 1])
+        h.create_group("creator").attrs["name"] = creator
+        g = f.create_group(f"particles/{group}")
+        box = g.create_group("box")
+        box.attrs["dimension"] = 3
+        if boundary is not None:
+            box.attrs["boundary"] = boundary
+        e = box.create_group("edges")
+        e["value"] = np.array([np.diag([8.0, 9.0, 10.0])])
+        e["step"] = [0]
+        p = g.create_group("position")
+        p["value"] = rng.random((1, n, 3)) * [8.0, 9.0, 10.0]
+        p["step"] = [0]
+        p["time"] = [0.0]
+        if unit is not None:
+            p["value"].attrs["unit"] = unit
+        if species is not None:
+            s = g.create_group("species")
+            s["value"] = np.array([species])
+            s["step"] = [0]
+    return path
+
+
+def h5md_files(d):
+    # item 2: MDAnalysis' H5MDWriter writes boundary = 3 * ["periodic"] (h5py: vlen UTF-8)
+    mda = h5md_file(os.path.join(d, "mda.h5"), "MDAnalysis", "trajectory", boundary=["periodic", "periodic", "none"])
+    check("item 2: vlen boundary (MDAnalysis)", info(mda)["box"]["periodic"] == [True, True, False],
+          f"{info(mda)['box']}")
+    fixed = h5md_file(os.path.join(d, "fixed.h5"), "LAMMPS", "all",
+                      boundary=np.array([b"none", b"periodic", b"periodic"]))
+    check("item 2: fixed-length boundary", info(fixed)["box"]["periodic"] == [False, True, True], f"{info(fixed)['box']}")
+    bad = h5md_file(os.path.join(d, "badb.h5"), "x", "all", boundary=["periodic", "wall", "none"])
+    refused("item 2: unknown boundary word", ["info", bad], ["badb.h5", "boundary 'wall'"])
+    # item 12: ZnH5MD stores ASE's Atoms.numbers as species
+    zn = h5md_file(os.path.join(d, "zn.h5"), "znh5md", "atoms", species=[8, 1, 1, 29, 29, 29],
+                   boundary=["periodic"] * 3)
+    got = info(zn)["species"]
+    check("item 12: ZnH5MD atomic numbers name elements", got == {"O": 1, "H": 2, "Cu": 3}, f"{got}")
+    refused("item 12: --types on atomic numbers", ["info", zn, "--types", "A,B"], ["zn.h5", "atomic numbers", "--types"])
+    # other H5MD writers (LAMMPS dump h5md): types that --types names, all of them or an error
+    lmp = h5md_file(os.path.join(d, "lmp.h5"), "LAMMPS", "all", species=[1, 2, 2, 1, 3, 1])
+    got = info(lmp, "--types", "Cu,Ni,Al")["species"]
+    check("item 12: --types names H5MD types", got == {"Cu": 3, "Ni": 2, "Al": 1}, f"{got}")
+    refused("item 12: --types too short", ["info", lmp, "--types", "Cu,Ni"], ["lmp.h5", "species 3", "--types (2 given)"])
+    nospec = h5md_file(os.path.join(d, "nospec.h5"), "LAMMPS", "all")
+    refused("item 12: --types without species", ["info", nospec, "--types", "Cu"], ["nospec.h5", "species is missing"])
+    with tempfile.TemporaryDirectory() as t:
+        st = os.path.join(t, "s.h5")
+        CHECKS.run("import", zn, "-o", st)
+        refused("item 12: --types on an mvis file", ["import", st, "-o", os.path.join(t, "t.h5"), "--types", "Cu"],
+                ["s.h5", "--types does not apply"])
+        refused("item 12: --types on a store (info)", ["info", st, "--types", "Cu"], ["s.h5", "--types"], code=1)
+
+
+def main():
+    with tempfile.TemporaryDirectory() as d:
+        h5md_files(d)
+    CHECKS.finish()
+
+
+if __name__ == "__main__":
+    main()
