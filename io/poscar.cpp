@@ -81,7 +81,9 @@ PoscarReader::PoscarReader(const std::string& path, const ReadOptions& opt) : Wh
   std::vector<std::string> names;
   auto toks = split_ws(l);
   uint64_t dummy;
-  if (!toks.empty() && !parse_uint(toks[0], dummy)) {
+  // Names wrap over as many lines as they need: up to the first line that
+  // starts with a count.
+  while (!toks.empty() && !parse_uint(toks[0], dummy)) {
     for (auto t : toks) {
       std::string n(t);
       if (n[0] == '!' || n[0] == '#') break;
@@ -93,12 +95,25 @@ PoscarReader::PoscarReader(const std::string& path, const ReadOptions& opt) : Wh
     toks = split_ws(l);
   }
   std::vector<uint64_t> counts;
-  for (auto t : toks) {
-    uint64_t c;
-    if (!parse_uint(t, c)) break;
-    counts.push_back(c);
-  }
+  auto take_counts = [&] {
+    for (auto t : toks) {
+      uint64_t c;
+      if (!parse_uint(t, c)) break;
+      counts.push_back(c);
+    }
+  };
+  take_counts();
   if (counts.empty()) throw InputError(fmt::format("{}:{}: expected the atom counts per species", path, in.line_number()));
+  // Many species: the counts may wrap over several lines (as the names may, above).
+  while (!names.empty() && counts.size() < names.size()) {
+    l = next("the rest of the counts line");
+    toks = split_ws(l);
+    const size_t before = counts.size();
+    take_counts();
+    if (counts.size() == before)
+      throw InputError(fmt::format("{}:{}: {} species names but {} counts", path, in.line_number() - 1, names.size(),
+                                   before));
+  }
   if (names.empty()) {
     if (opt.type_names.size() >= counts.size()) names.assign(opt.type_names.begin(), opt.type_names.begin() + static_cast<long>(counts.size()));
     else
@@ -106,11 +121,12 @@ PoscarReader::PoscarReader(const std::string& path, const ReadOptions& opt) : Wh
   }
   if (names.size() != counts.size())
     throw InputError(fmt::format("{}:{}: {} species names but {} counts", path, in.line_number(), names.size(), counts.size()));
-  l = next("the coordinate mode");
+  // iFit and others indent these lines: only the first letter after the blanks counts
+  l = std::string(trim(next("the coordinate mode")));
   bool selective = false;
   if (!l.empty() && (l[0] == 'S' || l[0] == 's')) {
     selective = true;
-    l = next("the coordinate mode");
+    l = std::string(trim(next("the coordinate mode")));
   }
   const char mode = l.empty() ? ' ' : static_cast<char>(std::toupper(static_cast<unsigned char>(l[0])));
   if (mode != 'D' && mode != 'C' && mode != 'K')

@@ -97,9 +97,88 @@ def h5md_files(d):
         refused("item 12: --types on a store (info)", ["info", st, "--types", "Cu"], ["s.h5", "--types"], code=1)
 
 
+def store_atoms(path):
+    """(positions, species names, edges) of a store, in id order."""
+    with h5py.File(path, "r") as f:
+        pos = f["particles/all/position"][:]
+        ids = f["particles/all/id"][:]
+        sp = f["particles/all/species"][:]
+        edges = f["particles/all/box/edges"][:]
+        names = [n.decode() for n in f["mvis/species/name"][:]]
+    order = np.argsort(ids)
+    return pos[order], [names[s] for s in sp[order]], edges
+
+
+def imported(path, *args):
+    with tempfile.TemporaryDirectory() as t:
+        st = os.path.join(t, "s.h5")
+        CHECKS.run("import", path, "-o", st, *args)
+        return store_atoms(st)
+
+
+def same_atoms(name, got, symbols, positions, cell):
+    pos, species, edges = got
+    positions = np.asarray(positions)
+    check(f"{name}: species", species == list(symbols), f"{species} vs {symbols}")
+    check(f"{name}: positions", pos.shape == positions.shape and np.abs(pos - positions).max() < 1e-9,
+          f"{pos} vs {positions}")
+    check(f"{name}: cell", np.abs(edges - np.asarray(cell)).max() < 1e-9, f"{edges}")
+
+
+def same_as_ase(name, got, atoms):
+    same_atoms(name, got, atoms.get_chemical_symbols(), atoms.positions, atoms.cell[:])
+
+
+def same_as_pymatgen(name, got, structure):
+    same_atoms(name, got, [str(s.specie) for s in structure], structure.cart_coords, structure.lattice.matrix)
+
+
+def poscar_files(d):
+    """item 8: ASE writes the POSCAR; iFit indents the mode lines; many
+    species wrap the names and counts over several lines. ASE reads the
+    indented file (the oracle) and the unwrapped one."""
+    from ase.build import bulk
+    from ase.constraints import FixAtoms
+    from ase.io import read, write
+    a = bulk("NaCl", "rocksalt", a=5.64, cubic=True)
+    a.set_constraint(FixAtoms(indices=[0, 3]))
+    src = os.path.join(d, "POSCAR_ase")
+    write(src, a, format="vasp", direct=True)
+    lines = open(src).read().splitlines()
+    indented = ["   " + ln if ln.strip().startswith(("Direct", "Selective")) else ln for ln in lines]
+    ind = os.path.join(d, "POSCAR_indented")
+    open(ind, "w").write("\n".join(indented) + "\n")
+    from pymatgen.io.vasp import Poscar
+    pmg = Poscar.from_file(ind)
+    same_as_pymatgen("item 8: indented 'Selective dynamics'/'Direct' (pymatgen reads it too)", imported(ind),
+                     pmg.structure)
+    with tempfile.TemporaryDirectory() as t:
+        st = os.path.join(t, "s.h5")
+        CHECKS.run("import", ind, "-o", st)
+        with h5py.File(st, "r") as f:
+            sel = f["mvis/scalars/selective_x"][:][np.argsort(f["particles/all/id"][:])]
+    want = [1.0 if row[0] else 0.0 for row in pmg.selective_dynamics]
+    check("item 8: indented: selective flags as pymatgen reads them", list(sel) == want, f"{sel} vs {want}")
+    # ASE writes one name and count per atom here (Na Cl Na Cl ...): 8 species, wrapped after 4
+    k = 5  # comment, scale, three lattice vectors, then the names
+    names, counts = lines[k].split(), lines[k + 1].split()
+    assert len(names) == 8, names
+    wrapped = lines[:k] + [" ".join(names[:4]), " ".join(names[4:]), " ".join(counts[:5]), " ".join(counts[5:])] + \
+        lines[k + 2:]
+    wr = os.path.join(d, "POSCAR_wrapped")
+    open(wr, "w").write("\n".join(wrapped) + "\n")
+    same_as_ase("item 8: names and counts wrapped (ASE reads the unwrapped file)", imported(wr), read(src, format="vasp"))
+    # a wrapped counts line that stops short is still an error naming the line
+    short = lines[:k] + [lines[k], " ".join(counts[:5])] + lines[k + 2:]
+    bad = os.path.join(d, "POSCAR_short")
+    open(bad, "w").write("\n".join(short) + "\n")
+    refused("item 8: too few counts", ["info", bad], ["POSCAR_short:7:", "8 species names but 5 counts"])
+
+
 def main():
     with tempfile.TemporaryDirectory() as d:
         h5md_files(d)
+        poscar_files(d)
     CHECKS.finish()
 
 
