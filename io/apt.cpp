@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cctype>
 #include <cmath>
 #include <cstring>
 #include <fstream>
@@ -15,6 +16,7 @@
 
 #include "io/column_text.h"
 #include "io/error.h"
+#include "io/progress.h"
 #include "io/text_numbers.h"
 #include "io/text_reader.h"
 
@@ -45,11 +47,19 @@ uint32_t big_u32(const unsigned char* p) {
   return (uint32_t{p[0]} << 24) | (uint32_t{p[1]} << 16) | (uint32_t{p[2]} << 8) | uint32_t{p[3]};
 }
 
+bool iequal(std::string_view a, std::string_view b) {
+  return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) {
+           return std::tolower(static_cast<unsigned char>(x)) == std::tolower(static_cast<unsigned char>(y));
+         });
+}
+
 RangeTable read_rrng(const std::string& path) {
   LineReader in(path);
   std::string_view line;
   std::string section;
-  RangeTable t;
+  RangeTable t, outside;  // ranges in [Ranges], and RangeN lines found elsewhere
+  int64_t number = -1;    // [Ranges] Number=
+  uint64_t outside_line = 0;
   while (in.next_line(line)) {
     const std::string_view s = trim(line);
     if (s.empty() || s[0] == '#') continue;
@@ -57,11 +67,18 @@ RangeTable read_rrng(const std::string& path) {
       section = std::string(s);
       continue;
     }
-    if (section != "[Ranges]") continue;
     const size_t eq = s.find('=');
     if (eq == std::string_view::npos) continue;
     const std::string key(trim(s.substr(0, eq)));
+    if (section == "[Ranges]" && key == "Number") {
+      if (!parse_int(trim(s.substr(eq + 1)), number) || number < 0)
+        throw InputError(fmt::format("{}:{}: [Ranges] Number= '{}' is not a count", path, in.line_number(),
+                                     trim(s.substr(eq + 1))));
+      continue;
+    }
     if (key == "Number" || key.rfind("Range", 0) != 0) continue;
+    if (section != "[Ranges]" && outside_line == 0) outside_line = in.line_number();
+    RangeTable& into = section == "[Ranges]" ? t : outside;
     auto tok = split_ws(s.substr(eq + 1));
     IonRange r;
     if (tok.size() < 2 || !parse_decimal(tok[0], r.lo) || !parse_decimal(tok[1], r.hi))
@@ -73,10 +90,11 @@ RangeTable read_rrng(const std::string& path) {
       if (c == std::string_view::npos) continue;
       const std::string k(tok[i].substr(0, c));
       const std::string v(tok[i].substr(c + 1));
-      if (k == "Vol") continue;
-      if (k == "Name") {
+      // IVAS writes "Vol:", others "vol:"; element symbols stay case-sensitive
+      if (iequal(k, "Vol")) continue;
+      if (iequal(k, "Name")) {
         name = v;
-      } else if (k == "Color") {
+      } else if (iequal(k, "Color")) {
         if (v.size() == 6) {
           const unsigned long rgb = std::strtoul(v.c_str(), nullptr, 16);
           r.color = {((rgb >> 16) & 255) / 255.0f, ((rgb >> 8) & 255) / 255.0f, (rgb & 255) / 255.0f};
@@ -92,7 +110,20 @@ RangeTable read_rrng(const std::string& path) {
     if (parts.empty() && name.empty())
       throw InputError(fmt::format("{}:{}: a range names no ion", path, in.line_number()));
     r.ion = parts.empty() ? name : ion_name(parts);
-    t.add(r);
+    into.add(r);
+  }
+  const size_t stray = outside.ranges().size();
+  if (stray > 0 && t.ranges().empty()) {
+    // the only ranges are listed before [Ranges] (whose Number= is 0 or
+    // missing): what they mean is plain, so read them, but say so
+    warn(fmt::format("{}:{}: {} range lines stand outside [Ranges] (which lists {}); they are read as the ranges",
+                     path, outside_line, stray, number < 0 ? std::string("none") : fmt::format("Number={}", number)));
+    t = std::move(outside);
+  } else if (stray > 0) {
+    warn(fmt::format("{}:{}: {} range lines outside [Ranges] are ignored ([Ranges] lists its own)", path,
+                     outside_line, stray));
+  } else if (number >= 0 && static_cast<uint64_t>(number) != t.ranges().size()) {
+    warn(fmt::format("{}: [Ranges] says Number={} but lists {} ranges", path, number, t.ranges().size()));
   }
   t.finish(path);
   return t;
@@ -138,10 +169,14 @@ RangeTable read_rng(const std::string& path) {
   for (uint64_t r = 0; r < nranges; ++r) {
     const std::string l = next("a range line");
     auto tok = split_ws(l);
-    if (tok.empty() || tok[0] != ".")
-      throw InputError(fmt::format("{}:{}: a range line starts with '.'", path, in.line_number()));
+    // ". low high counts..."; 3Depict's own files leave the '.' out
+    double first = 0;
+    if (!tok.empty() && tok[0] == ".") tok.erase(tok.begin());
+    else if (tok.empty() || !parse_decimal(tok[0], first))
+      throw InputError(fmt::format("{}:{}: a range line must start with '.' or its low m/n, found '{}'", path,
+                                   in.line_number(), tok.empty() ? std::string() : std::string(tok[0])));
     IonRange ir;
-    if (tok.size() < 3 + cols.size() || !parse_decimal(tok[1], ir.lo) || !parse_decimal(tok[2], ir.hi))
+    if (tok.size() < 2 + cols.size() || !parse_decimal(tok[0], ir.lo) || !parse_decimal(tok[1], ir.hi))
       throw InputError(fmt::format("{}:{}: a range line needs '. low high' and {} ion columns", path, in.line_number(),
                                    cols.size()));
     std::vector<std::pair<std::string, int>> parts;
@@ -174,7 +209,25 @@ void RangeTable::finish(const std::string& path) {
   for (const auto& r : ranges_)
     if (!(r.hi > r.lo))
       throw InputError(fmt::format("{}: range {}..{} of {} is empty or reversed", path, r.lo, r.hi, r.ion));
-  std::stable_sort(ranges_.begin(), ranges_.end(), [](const IonRange& a, const IonRange& b) { return a.lo < b.lo; });
+  std::stable_sort(ranges_.begin(), ranges_.end(), [](const IonRange& a, const IonRange& b) {
+    return a.lo != b.lo ? a.lo < b.lo : a.hi != b.hi ? a.hi < b.hi : a.ion < b.ion;
+  });
+  // Real files repeat a range of the same ion thousands of times: one of
+  // them is kept. A range of another ion, or other bounds, still overlaps.
+  size_t dup = 0;
+  std::vector<IonRange> kept;
+  for (auto& r : ranges_) {
+    if (!kept.empty() && kept.back().lo == r.lo && kept.back().hi == r.hi && kept.back().ion == r.ion) {
+      ++dup;
+      continue;
+    }
+    kept.push_back(std::move(r));
+  }
+  ranges_ = std::move(kept);
+  if (dup > 0)
+    warn(fmt::format("{}: {} duplicate range{} (the same ion and bounds as another) merged", path, dup,
+                     dup == 1 ? "" : "s"));
+  if (ranges_.empty()) warn(fmt::format("{}: the range file holds no ranges: every ion is unranged", path));
   for (size_t i = 1; i < ranges_.size(); ++i)
     if (ranges_[i].lo < ranges_[i - 1].hi)
       throw InputError(fmt::format("{}: ranges overlap: {} [{}, {}) and {} [{}, {})", path, ranges_[i - 1].ion,
@@ -222,7 +275,8 @@ void IonRanging::setup(const ReadOptions& opt, SpeciesTable& species) {
   // The first range of an ion that gives a colour colours its species.
   std::vector<bool> coloured;
   for (const auto& r : table_.ranges()) {
-    const size_t s = static_cast<size_t>(species.intern(r.ion));
+    // "CO" is carbon monoxide, "PA" no protactinium: symbols match exactly
+    const size_t s = static_cast<size_t>(species.intern_exact(r.ion));
     coloured.resize(species.size(), false);
     if (r.has_color && !coloured[s]) {
       species.at(s).color = r.color;
@@ -230,7 +284,7 @@ void IonRanging::setup(const ReadOptions& opt, SpeciesTable& species) {
     }
     range_species_.push_back(static_cast<int32_t>(s));
   }
-  unranged_ = opt.drop_unranged ? -1 : species.intern("unranged");
+  unranged_ = opt.drop_unranged ? -1 : species.intern_exact("unranged");
 }
 
 PosReader::~PosReader() = default;

@@ -356,7 +356,8 @@ void H5mdReader::stream(const AtomSink& sink) {
       } else {
         name = fmt::format("type{}", v);
       }
-      b.species[i] = s.species.intern(name);
+      // mvis files hold names as they were made ("CO" is an ion, not cobalt)
+      b.species[i] = s.species_names.empty() ? s.species.intern(name) : s.species.intern_exact(name);
     }
     sink(b, start);
   }

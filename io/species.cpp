@@ -76,10 +76,17 @@ std::optional<ElementInfo> find_element(std::string_view symbol) {
   return std::nullopt;
 }
 
-Species Species::from_name(const std::string& name) {
+std::optional<ElementInfo> find_element_exact(std::string_view symbol) {
+  for (const auto& e : kElements)
+    if (e.symbol == symbol) return e;
+  return std::nullopt;
+}
+
+namespace {
+Species species_of(const std::string& name, const std::optional<ElementInfo>& found) {
   Species s;
   s.name = name;
-  if (auto e = find_element(name)) {
+  if (const auto& e = found) {
     s.name = e->symbol;
     s.radius = e->covalent_radius;
     s.z = e->z;
@@ -88,11 +95,21 @@ Species Species::from_name(const std::string& name) {
   }
   return s;
 }
+}  // namespace
+
+Species Species::from_name(const std::string& name) { return species_of(name, find_element(name)); }
+Species Species::from_exact_name(const std::string& name) { return species_of(name, find_element_exact(name)); }
 
 int32_t SpeciesTable::intern(const std::string& name) {
   Species s = Species::from_name(name);  // normalises "cu" to "Cu"
   if (auto i = find(s.name)) return *i;
   species_.push_back(std::move(s));
+  return static_cast<int32_t>(species_.size() - 1);
+}
+
+int32_t SpeciesTable::intern_exact(const std::string& name) {
+  if (auto i = find(name)) return *i;
+  species_.push_back(Species::from_exact_name(name));
   return static_cast<int32_t>(species_.size() - 1);
 }
 

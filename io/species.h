@@ -22,6 +22,9 @@ struct ElementInfo {
 
 /// Looks up an element by symbol, case-insensitively ("cu", "CU" and "Cu").
 std::optional<ElementInfo> find_element(std::string_view symbol);
+/// Looks up an element by its exact symbol ("Co", not "CO": atom probe ion
+/// names, where "CO" is carbon monoxide and "PA" no protactinium).
+std::optional<ElementInfo> find_element_exact(std::string_view symbol);
 /// All elements known to mvis, in order of atomic number.
 const std::vector<ElementInfo>& elements();
 
@@ -34,12 +37,17 @@ struct Species {
   /// Species for a name: element data when the name is an element symbol,
   /// neutral defaults otherwise (unknown types are allowed).
   static Species from_name(const std::string& name);
+  /// The same, matching element symbols case-sensitively; other names
+  /// (molecular ions "CO", "H2O") keep the neutral defaults.
+  static Species from_exact_name(const std::string& name);
 };
 
 class SpeciesTable {
  public:
   /// Index of the species with this name, adding it when new.
   int32_t intern(const std::string& name);
+  /// The same without case folding: "CO" and "Co" are two species.
+  int32_t intern_exact(const std::string& name);
   std::optional<int32_t> find(const std::string& name) const;
   const Species& operator[](size_t i) const { return species_.at(i); }
   Species& at(size_t i) { return species_.at(i); }

@@ -167,6 +167,123 @@ TEST(Apt, BadInput) {
   EXPECT_THROW(read(d.file("ok.pos"), o), InputError);
 }
 
+// Issue 18 item 3: ion names match element symbols case-sensitively; a
+// molecular ion stays what the range file calls it.
+TEST(Apt, MolecularIonsAreNotElements) {
+  TempDir d;
+  test::write_file(d.file("m.pos"), pos_bytes({{0, 0, 0, 59.0f}, {1, 0, 0, 28.0f}, {2, 0, 0, 231.0f}, {3, 0, 0, 14.0f}}));
+  // IVAS: "CO" by its elements, "Co" by its symbol, and a 3Depict-style name
+  test::write_file(d.file("m.rrng"), "[Ions]\nNumber=3\nIon1=Co\nIon2=CO\nIon3=PA\n[Ranges]\nNumber=4\n"
+                                     "Range1=58.5 59.5 Vol:0.011 Co:1 Color:0000FF\n"
+                                     "Range2=27.5 28.5 Vol:0.02 C:1 O:1 Color:FF00FF\n"
+                                     "Range3=230.5 231.5 Vol:0.02 Name:PA\n"
+                                     "Range4=13.5 14.5 Vol:0.02 Name:n\n");
+  ReadOptions o;
+  o.ranges = d.file("m.rrng");
+  Got g = read(d.file("m.pos"), o);
+  ASSERT_EQ(g.atoms.size(), 4u);
+  const Species& co = g.species[g.atoms.species[0]];
+  const Species& mono = g.species[g.atoms.species[1]];
+  const Species& pa = g.species[g.atoms.species[2]];
+  EXPECT_EQ(co.name, "Co");
+  EXPECT_EQ(co.z, 27);
+  EXPECT_EQ(mono.name, "CO");
+  EXPECT_EQ(mono.z, 0);
+  EXPECT_NE(g.atoms.species[0], g.atoms.species[1]);
+  EXPECT_FLOAT_EQ(mono.color[0], 1.0f);  // its range colour, not cobalt's
+  EXPECT_EQ(pa.name, "PA");
+  EXPECT_EQ(pa.z, 0);
+  EXPECT_EQ(g.species[g.atoms.species[3]].name, "n");
+  EXPECT_EQ(g.species[g.atoms.species[3]].z, 0);  // not nitrogen
+  // .rng (Oak Ridge) names the ions in its header and '----' line
+  test::write_file(d.file("m.rng"), "2 2\nCo\nCo 0 0 1\nCO\nCO 1 0 1\n---- Co CO\n. 58.5 59.5 1 0\n. 27.5 28.5 0 1\n");
+  o.ranges = d.file("m.rng");
+  Got r = read(d.file("m.pos"), o);
+  EXPECT_EQ(r.species[r.atoms.species[0]].name, "Co");
+  EXPECT_EQ(r.species[r.atoms.species[1]].name, "CO");
+  EXPECT_EQ(r.species[r.atoms.species[1]].z, 0);
+}
+
+// Issue 18 item 6: ranges listed before [Ranges], whose Number=0, are read
+// with a warning instead of leaving every ion unranged without a word.
+TEST(Apt, RangesBeforeTheRangesSection) {
+  TempDir d;
+  test::write_file(d.file("a.pos"), pos_bytes({{0, 0, 0, 27.0f}, {1, 0, 0, 56.0f}, {2, 0, 0, 99.0f}}));
+  test::write_file(d.file("a.rrng"), "[Ions]\nNumber=2\nIon1=Al\nIon2=Fe\n"
+                                     "Range1=26.5 27.5 Vol:0.0166 Al:1 Color:CCCCCC\nRange2=55.5 56.5 Vol:0.0118 Fe:1\n"
+                                     "[Ranges]\nNumber=0\n");
+  ReadOptions o;
+  o.ranges = d.file("a.rrng");
+  testing::internal::CaptureStderr();
+  Got g = read(d.file("a.pos"), o);
+  const std::string err = testing::internal::GetCapturedStderr();
+  EXPECT_NE(err.find("a.rrng:5: 2 range lines stand outside [Ranges] (which lists Number=0)"), std::string::npos) << err;
+  ASSERT_EQ(g.atoms.size(), 3u);
+  EXPECT_EQ(g.species[g.atoms.species[0]].name, "Al");
+  EXPECT_EQ(g.species[g.atoms.species[1]].name, "Fe");
+  EXPECT_EQ(g.species[g.atoms.species[2]].name, "unranged");
+  // a file with no ranges at all says so
+  test::write_file(d.file("none.rrng"), "[Ions]\nNumber=1\nIon1=Al\n[Ranges]\nNumber=0\n");
+  o.ranges = d.file("none.rrng");
+  testing::internal::CaptureStderr();
+  Got n = read(d.file("a.pos"), o);
+  const std::string err2 = testing::internal::GetCapturedStderr();
+  EXPECT_NE(err2.find("none.rrng: the range file holds no ranges: every ion is unranged"), std::string::npos) << err2;
+}
+
+// Issue 18 item 11: .rng lines without the '.', lowercase "vol:", and
+// identical duplicate ranges merged with a warning.
+TEST(Apt, RangeFileVariantsOfRealPrograms) {
+  TempDir d;
+  test::write_file(d.file("a.pos"), pos_bytes({{0, 0, 0, 27.0f}, {1, 0, 0, 13.5f}, {2, 0, 0, 40.0f}}));
+  test::write_file(d.file("nodot.rng"), "2 2\nAl\nAl 1 0 0\nNi\nNi 0 1 0\n---- Al Ni\n26.5 27.5 1 0\n13.0 14.0 0 1\n");
+  ReadOptions o;
+  o.ranges = d.file("nodot.rng");
+  Got g = read(d.file("a.pos"), o);
+  EXPECT_EQ(g.species[g.atoms.species[0]].name, "Al");
+  EXPECT_EQ(g.species[g.atoms.species[1]].name, "Ni");
+  EXPECT_EQ(g.species[g.atoms.species[2]].name, "unranged");
+  test::write_file(d.file("lower.rrng"), "[Ranges]\nNumber=2\nRange1=26.5 27.5 vol:0.0166 Al:1 color:00FF00\n"
+                                         "Range2=13.0 14.0 VOL:0.01 Ni:1 name:Ni\n");
+  o.ranges = d.file("lower.rrng");
+  Got l = read(d.file("a.pos"), o);
+  EXPECT_EQ(l.species[l.atoms.species[0]].name, "Al");
+  EXPECT_FLOAT_EQ(l.species[l.atoms.species[0]].color[1], 1.0f);
+  EXPECT_EQ(l.species[l.atoms.species[1]].name, "Ni");
+  std::string dups = "[Ranges]\nNumber=5\n";
+  for (int i = 1; i <= 4; ++i) dups += fmt::format("Range{}=26.5 27.5 Vol:0.0166 Al:1\n", i);
+  dups += "Range5=13.0 14.0 Vol:0.01 Ni:1\n";
+  test::write_file(d.file("dup.rrng"), dups);
+  o.ranges = d.file("dup.rrng");
+  testing::internal::CaptureStderr();
+  Got u = read(d.file("a.pos"), o);
+  const std::string err = testing::internal::GetCapturedStderr();
+  EXPECT_NE(err.find("dup.rrng: 3 duplicate ranges (the same ion and bounds as another) merged"), std::string::npos)
+      << err;
+  EXPECT_EQ(u.species[u.atoms.species[0]].name, "Al");
+  // the same bounds for another ion, or other bounds, still overlap
+  test::write_file(d.file("clash.rrng"), "[Ranges]\nNumber=2\nRange1=26.5 27.5 Al:1\nRange2=26.5 27.5 Ni:1\n");
+  o.ranges = d.file("clash.rrng");
+  try {
+    read(d.file("a.pos"), o);
+    ADD_FAILURE();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("ranges overlap: Al [26.5, 27.5) and Ni [26.5, 27.5)"), std::string::npos)
+        << e.what();
+  }
+  // Issue 18 item 14: the message says what a range line must start with
+  test::write_file(d.file("word.rng"), "1 1\nAl\nAl 1 0 0\n---- Al\nx 26.5 27.5 1\n");
+  o.ranges = d.file("word.rng");
+  try {
+    read(d.file("a.pos"), o);
+    ADD_FAILURE();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("word.rng:5: a range line must start with '.' or its low m/n, found 'x'"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
 void put_le(std::string& s, uint64_t v, int bytes) {
   for (int k = 0; k < bytes; ++k) s.push_back(static_cast<char>((v >> (8 * k)) & 0xFF));
 }
