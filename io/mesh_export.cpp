@@ -4,7 +4,9 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <deque>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <type_traits>
 
@@ -13,6 +15,7 @@
 #include "io/h5.h"
 #include "io/mesh.h"
 #include "io/progress.h"
+#include "io/store.h"
 #include "io/temp_files.h"
 #include "io/text_writer.h"
 
@@ -85,6 +88,48 @@ template <class T>
 void put_raw(TextFileWriter& out, const T& v) {
   out.put({reinterpret_cast<const char*>(&v), sizeof(T)});
 }
+
+/// Puts tets in VTK's orientation: points 0, 1, 2 counter-clockwise seen
+/// from point 3, so (p1 - p0) x (p2 - p0) points towards p3 and VTK's
+/// signed volume is positive (the store keeps each tet's rows ascending,
+/// which is either orientation). The positions come from the store a
+/// chunk at a time through a small cache: a piece of tets touches the
+/// rows of a few bricks (and their halos), not the whole store.
+class VtkOrienter {
+ public:
+  explicit VtkOrienter(const Store& store) : store_(store) {}
+  void operator()(std::vector<std::array<int64_t, 4>>& tets) {
+    for (auto& t : tets) {
+      const Vec3 p0 = at(t[0]);
+      const double v = dot(cross(at(t[1]) - p0, at(t[2]) - p0), at(t[3]) - p0);
+      if (v < 0) std::swap(t[2], t[3]);  // an odd permutation flips the sign
+    }
+  }
+
+ private:
+  static constexpr uint64_t kChunk = kAtomChunkRows;
+  static constexpr size_t kChunks = 32;  ///< cached chunks, 24 MiB at most
+  Vec3 at(int64_t row) {
+    const uint64_t r = static_cast<uint64_t>(row), c = r / kChunk;
+    auto it = cache_.find(c);
+    if (it == cache_.end()) {
+      if (cache_.size() >= kChunks) {
+        cache_.erase(order_.front());
+        order_.pop_front();
+      }
+      const uint64_t lo = c * kChunk, n = std::min(kChunk, store_.meta().atoms - lo);
+      store_.read_atoms(lo, n, batch_, false);
+      it = cache_.emplace(c, batch_.position).first;
+      order_.push_back(c);
+    }
+    const double* q = it->second.data() + 3 * (r - c * kChunk);
+    return {q[0], q[1], q[2]};
+  }
+  const Store& store_;
+  AtomBatch batch_;
+  std::map<uint64_t, std::vector<double>> cache_;
+  std::deque<uint64_t> order_;  ///< first in, first out
+};
 
 /// The defect channels of a store as point arrays (none without the stage).
 struct Channel {
@@ -208,7 +253,8 @@ void export_vtu(const Store& store, const std::string& path) {
     put_raw(out, v);
     prog.update(done += v.size());
   };
-  for_mesh_rows<Tets>(t, [&](uint64_t o, uint64_t c, auto& v) { mesh.tets(o, c, v); }, put_piece);
+  VtkOrienter orient(store);
+  for_mesh_rows<Tets>(t, [&](uint64_t o, uint64_t c, auto& v) { mesh.tets(o, c, v); orient(v); }, put_piece);
   for_mesh_rows<Tris>(f, [&](uint64_t o, uint64_t c, auto& v) { mesh.triangles(o, c, v); }, put_piece);
   put_raw(out, offs.bytes);
   {
@@ -311,8 +357,11 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
     };
         mesh_column(std::type_identity<Normals>{}, "normals", H5T_NATIVE_FLOAT, 4, n, 3,
                 [&](uint64_t o, uint64_t c, auto& v) { mesh.vertex_normals(o, c, v); });
-    mesh_column(std::type_identity<Tets>{}, "tets", H5T_NATIVE_INT64, 8, t, 4,
-                [&](uint64_t o, uint64_t c, auto& v) { mesh.tets(o, c, v); });
+    VtkOrienter orient(store);  // ParaView reads XDMF Tetrahedron as VTK_TETRA
+    mesh_column(std::type_identity<Tets>{}, "tets", H5T_NATIVE_INT64, 8, t, 4, [&](uint64_t o, uint64_t c, auto& v) {
+      mesh.tets(o, c, v);
+      orient(v);
+    });
     mesh_column(std::type_identity<Tris>{}, "triangles", H5T_NATIVE_INT64, 8, f, 3,
                 [&](uint64_t o, uint64_t c, auto& v) { mesh.triangles(o, c, v); });
     if (H5Fflush(file, H5F_SCOPE_GLOBAL) < 0) throw IoError(fmt::format("{}: write failed (disk full?)", tmp));

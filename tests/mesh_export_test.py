@@ -66,7 +66,8 @@ def check_vtu(tag, path, s, info):
     types = vtk_to_numpy(g.GetCellTypesArray())
     check(f"{tag} cell types", (types[:t] == vtk.VTK_TETRA).all() and (types[t:] == vtk.VTK_TRIANGLE).all())
     conn = vtk_to_numpy(g.GetCells().GetConnectivityArray())
-    check(f"{tag} tets", np.array_equal(conn[: 4 * t].reshape(-1, 4), s["tets"]))
+    # the store's tets, each reordered into VTK's orientation (issue 18 item 7)
+    check(f"{tag} tets", np.array_equal(np.sort(conn[: 4 * t].reshape(-1, 4), axis=1), s["tets"]))
     check(f"{tag} triangles", np.array_equal(conn[4 * t:].reshape(-1, 3), s["tris"]))
     check(f"{tag} positions", np.array_equal(vtk_to_numpy(g.GetPoints().GetData()), s["pos"]))
     pd = g.GetPointData()
@@ -95,6 +96,14 @@ def check_vtu(tag, path, s, info):
     check(f"{tag} volume", abs(abs(vol).sum() - info["mesh"]["volume"]) <= 1e-9 * info["mesh"]["volume"],
           f"{abs(vol).sum()} vs {info['mesh']['volume']}")
     check(f"{tag} no flat tet", (abs(vol) > 0).all())
+    # VTK's orientation: points 0, 1, 2 counter-clockwise seen from point 3, so every volume is positive
+    check(f"{tag} tets in VTK's orientation", (vol > 0).all(), f"{int((vol <= 0).sum())} of {t} not positive")
+    q = vtk.vtkMeshQuality()
+    q.SetInputData(g)
+    q.SetTetQualityMeasureToVolume()
+    q.Update()
+    qv = vtk_to_numpy(q.GetOutput().GetCellData().GetArray("Quality"))[:t]
+    check(f"{tag} mesh quality volume positive", (qv > 0).all(), f"{int((qv <= 0).sum())} of {t} not positive")
 
 
 def check_xdmf(tag, path, s):
@@ -118,7 +127,15 @@ def check_xdmf(tag, path, s):
         topo = g.find("Topology")
         check(f"{tag} {name} topology", topo.get("TopologyType") == kind and
               int(topo.get("NumberOfElements")) == len(want))
-        check(f"{tag} {name} cells", np.array_equal(data(topo.find("DataItem")), want))
+        cells = data(topo.find("DataItem"))
+        if name == "volume":
+            # each tet reordered into VTK's orientation (issue 18 item 7): positive signed volume
+            p = s["pos"]
+            a, b, c, e = (p[cells[:, k]] for k in range(4))
+            signed = np.einsum("ij,ij->i", np.cross(b - a, c - a), e - a)
+            check(f"{tag} {name} orientation", (signed > 0).all(), f"{int((signed <= 0).sum())} not positive")
+            cells = np.sort(cells, axis=1)
+        check(f"{tag} {name} cells", np.array_equal(cells, want))
         check(f"{tag} {name} geometry", np.array_equal(data(g.find("Geometry/DataItem")), s["pos"]))
         attrs = {a.get("Name"): data(a.find("DataItem")) for a in g.findall("Attribute")}
         check(f"{tag} {name} species", np.array_equal(attrs.get("species"), s["species"]))
