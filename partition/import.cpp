@@ -595,8 +595,13 @@ ImportReport import_atoms(const ImportOptions& opt) {
   const uint64_t n_in = n;
   n = spill.size() / R;
   MVIS_CHECK(n + masked_atoms <= n_in);  // atom probe readers may drop unranged ions
-  if (n == 0)
-    throw InputError(fmt::format("{}: no atoms left after --mask {}", opt.input, fmt::join(opt.mask, ",")));
+  if (n == 0) {  // say which option left nothing: --mask, --drop-unranged or both
+    const std::string mask = fmt::format("--mask {}", fmt::join(opt.mask, ","));
+    throw InputError(opt.mask.empty()
+                         ? fmt::format("{}: no atoms left: every ion lies outside the ranges (--drop-unranged)", opt.input)
+                         : fmt::format("{}: no atoms left after {}{}", opt.input, mask,
+                                       opt.read.drop_unranged ? " and --drop-unranged" : ""));
+  }
   // Final species: the reader's order, without masked species.
   SpeciesTable species;
   std::vector<int32_t> remap;

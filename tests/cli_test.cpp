@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <set>
 
@@ -283,6 +284,41 @@ TEST(Memory, GenStaysBoundedFor10MillionAtoms) {
   EXPECT_LT(r.max_rss_kb, 100 * 1024) << "peak RSS " << r.max_rss_kb << " KiB";
   auto st = Store::open(d.file("big.h5"));
   EXPECT_NEAR(static_cast<double>(st->meta().atoms), 1e7, 1e5);
+}
+
+// Issue 18 item 14: reports and messages say what happened.
+TEST(Cli, RenderReportCountsTheMeshNotTheBandSetups) {
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("-q gen fcc --atoms 500 -o {}", d.file("f.dump"))).code, 0);
+  ASSERT_EQ(run_mvis(fmt::format("-q import {} -o {}", d.file("f.dump"), d.file("f.h5"))).code, 0);
+  ASSERT_EQ(run_mvis(fmt::format("-q prep {} --no-defects", d.file("f.h5"))).code, 0);
+  const auto info = run_mvis(fmt::format("info --json {}", d.file("f.h5")));
+  const size_t at = info.out.find("\"tets\": ");
+  ASSERT_NE(at, std::string::npos) << info.out;
+  const uint64_t tets = std::stoull(info.out.substr(at + 8));
+  // 4 bands of 16 rows: tets that reach two bands are set up twice
+  auto r = run_mvis(fmt::format("render {} -o {} --size 64x64 --tile 16", d.file("f.h5"), d.file("f.png")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find(fmt::format(": {} tets, ", tets)), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("set-ups over the bands"), std::string::npos) << r.out;
+}
+
+TEST(Cli, DropUnrangedThatLeavesNothingSaysSo) {
+  TempDir d;
+  std::string pos;
+  for (float v : {1.0f, 2.0f, 3.0f, 99.0f, 4.0f, 5.0f, 6.0f, 98.0f}) {
+    uint32_t u;
+    std::memcpy(&u, &v, 4);
+    for (int k = 3; k >= 0; --k) pos.push_back(static_cast<char>((u >> (8 * k)) & 0xFF));
+  }
+  test::write_file(d.file("a.pos"), pos);
+  test::write_file(d.file("a.rrng"), "[Ranges]\nNumber=1\nRange1=26.5 27.5 Vol:0.0166 Al:1\n");
+  expect_one_line_error(run_mvis(fmt::format("import {} -o {} --ranges {} --drop-unranged", d.file("a.pos"),
+                                             d.file("s.h5"), d.file("a.rrng"))),
+                        2, "a.pos: no atoms left: every ion lies outside the ranges (--drop-unranged)");
+  expect_one_line_error(run_mvis(fmt::format("import {} -o {} --ranges {} --mask unranged", d.file("a.pos"),
+                                             d.file("s.h5"), d.file("a.rrng"))),
+                        2, "a.pos: no atoms left after --mask unranged");
 }
 
 TEST(Memory, ImportStaysBoundedOnAnInputFarLargerThanMem) {

@@ -10,6 +10,7 @@
 
 #include "io/error.h"
 #include "io/exr.h"
+#include "io/mesh.h"
 #include "io/png.h"
 #include "render/scene.h"
 #include "io/store.h"
@@ -151,11 +152,21 @@ void run_render(const RenderCommand& c) {
       std::filesystem::rename(sp + ".tmp", sp);
     }
     if (!c.quiet) {
+      // The CPU modes set a tet up again for every band it reaches: the
+      // mesh's own counts come from the store, the set-ups after them.
+      std::string cpu_what;
+      if (fs.mode == RenderMode::VolumeSurface || fs.mode == RenderMode::Xray) {
+        MeshInfo mi;
+        read_mesh_info(*store, mi);
+        cpu_what = fmt::format("{} tets, {} surface triangles", mi.tets, mi.triangles);
+        if (r.tets != mi.tets || r.triangles != mi.triangles)
+          cpu_what += fmt::format(" ({} tet and {} triangle set-ups over the bands)", r.tets, r.triangles);
+        cpu_what += fmt::format(", {} fragments", r.fragments);
+      }
       const std::string what = fs.mode == RenderMode::Atoms     ? fmt::format("{} atoms", r.atoms)
                                : fs.mode == RenderMode::Surface ? fmt::format("{} surface triangles", r.triangles)
                                : fs.mode == RenderMode::Volume  ? fmt::format("{} tets", r.tets)
-                                                                : fmt::format("{} tets, {} surface triangles, {} fragments",
-                                                                              r.tets, r.triangles, r.fragments);
+                                                                : cpu_what;
       fmt::print("rendered {} ({}x{}, {}, colour: {}) in {:.2f} s: {}, {} band(s) -> {} (+ {})\n", c.store, fs.width,
                  fs.height, to_string(fs.mode), r.channel, r.seconds, what, r.bands, outputs[size_t(f)],
                  scene_path(outputs[size_t(f)]));
