@@ -2,6 +2,7 @@
 #include "io/cif.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <cmath>
 #include <fstream>
@@ -13,6 +14,7 @@
 
 #include "io/error.h"
 #include "io/progress.h"
+#include "io/text_numbers.h"
 
 namespace mvis {
 
@@ -23,18 +25,70 @@ struct Cell {
   std::vector<double> occupancy;
 };
 
-Cell read_cell(const std::string& path) {
+/// The data block to read: `want` names one (by name, else a 0-based
+/// index); without it the first block that has atom sites, said in a
+/// warning when the file has several.
+const gemmi::cif::Block& choose_block(const gemmi::cif::Document& doc, const std::string& path,
+                                      const std::string& want) {
+  std::vector<std::string> names;
+  for (const auto& b : doc.blocks) names.push_back(b.name);
+  if (!want.empty()) {
+    for (const auto& b : doc.blocks)
+      if (b.name == want) return b;
+    uint64_t i = 0;
+    if (parse_uint(want, i) && i < doc.blocks.size()) return doc.blocks[i];
+    throw UsageError(fmt::format("--block {}: {} has no such data block (it has {}: {})", want, path,
+                                 doc.blocks.size(), fmt::join(names, ", ")));
+  }
+  if (doc.blocks.size() == 1) return doc.blocks[0];
+  for (size_t i = 0; i < doc.blocks.size(); ++i) {
+    const auto& b = doc.blocks[i];
+    if (!const_cast<gemmi::cif::Block&>(b).find_values("_atom_site_fract_x")) continue;
+    warn(fmt::format("{}: {} data blocks ({}); reading '{}' (block {}), the first with atom sites; choose one with "
+                     "--block NAME|N",
+                     path, doc.blocks.size(), fmt::join(names, ", "), b.name, i));
+    return b;
+  }
+  throw InputError(fmt::format("{}: none of its {} data blocks has an _atom_site loop", path, doc.blocks.size()));
+}
+
+/// The symmetry operations the block lists (_space_group_symop_operation_xyz,
+/// or the older _symmetry_equiv_pos_as_xyz); empty when it lists none.
+std::vector<gemmi::Op> listed_symops(const gemmi::cif::Block& block_, const std::string& path, std::string& tag) {
+  auto& block = const_cast<gemmi::cif::Block&>(block_);
+  std::vector<gemmi::Op> ops;
+  for (const char* t : {"_space_group_symop_operation_xyz", "_symmetry_equiv_pos_as_xyz"}) {
+    gemmi::cif::Column col = block.find_values(t);
+    if (!col || col.length() == 0) continue;
+    tag = t;
+    for (int i = 0; i < col.length(); ++i) {
+      const std::string xyz = gemmi::cif::as_string(col[i]);
+      try {
+        ops.push_back(gemmi::parse_triplet(xyz));
+      } catch (const std::exception& e) {
+        throw InputError(fmt::format("{}: {} '{}' is not a symmetry operation ({})", path, t, xyz, e.what()));
+      }
+    }
+    break;
+  }
+  return ops;
+}
+
+Cell read_cell(const std::string& path, const std::string& want_block = {}) {
   std::ifstream probe(path);
   if (!probe) throw IoError(fmt::format("{}: cannot open", path));
   gemmi::SmallStructure st;
+  std::vector<gemmi::Op> ops;
+  std::string ops_tag;
   try {
     gemmi::cif::Document doc = gemmi::cif::read_file(path);
     if (doc.blocks.empty()) throw InputError(fmt::format("{}: no data block", path));
-    const gemmi::cif::Block& block = doc.sole_block();
+    const gemmi::cif::Block& block = choose_block(doc, path, want_block);
     for (const char* tag : {"_cell_length_a", "_cell_length_b", "_cell_length_c"})
       if (!block.find_value(tag)) throw InputError(fmt::format("{}: {} is missing", path, tag));
     st = gemmi::make_small_structure_from_block(block);
-  } catch (const InputError&) {
+    ops = listed_symops(block, path, ops_tag);
+  } catch (const Error&) {
     throw;
   } catch (const std::exception& e) {
     // gemmi's messages carry the line ("file.cif:12:3: ...") or the item
@@ -46,8 +100,24 @@ Cell read_cell(const std::string& path) {
   if (!(st.cell.a > 0 && st.cell.b > 0 && st.cell.c > 0))
     throw InputError(fmt::format("{}: _cell_length_a/b/c missing or not positive", path));
   if (st.sites.empty()) throw InputError(fmt::format("{}: no _atom_site loop", path));
-  if (!st.spacegroup_hm.empty() && !st.find_spacegroup())
-    throw InputError(fmt::format("{}: unknown space group '{}'", path, st.spacegroup_hm));
+  if (!ops.empty()) {
+    // The listed operations are the file's own word: they win over the
+    // H-M name, which may be one gemmi does not know ("R -3 c R").
+    st.cell.images.clear();
+    for (const gemmi::Op& op : ops) {
+      gemmi::Op w = op;
+      w.wrap();  // "x+1,y,z" is the identity too
+      if (w == gemmi::Op::identity()) continue;
+      st.cell.images.push_back(gemmi::Transform{gemmi::rot_as_mat33(w), gemmi::tran_as_vec3(w)});
+    }
+    st.cell.cs_count = static_cast<short>(st.cell.images.size());
+  } else if (!st.spacegroup_hm.empty()) {
+    if (!st.find_spacegroup())
+      throw InputError(fmt::format("{}: unknown space group '{}' and no _space_group_symop_operation_xyz loop", path,
+                                   st.spacegroup_hm));
+  } else {
+    warn(fmt::format("{}: no symmetry operations and no space group name: read as P1 (the sites as listed)", path));
+  }
   Cell c;
   c.spec.name = st.name.empty() ? path : st.name;
   // gemmi's orthogonalisation matrix has the cell vectors as columns
@@ -66,14 +136,14 @@ Cell read_cell(const std::string& path) {
 
 }  // namespace
 
-CrystalSpec read_cif_crystal(const std::string& path) { return read_cell(path).spec; }
+CrystalSpec read_cif_crystal(const std::string& path, const std::string& block) { return read_cell(path, block).spec; }
 
 CifReader::CifReader(const std::string& path, const ReadOptions& opt) : WholeFileReader(path) {
   {
     std::ifstream f(path, std::ios::binary | std::ios::ate);
     size_ = f ? static_cast<uint64_t>(f.tellg()) : 0;
   }
-  const Cell cell = read_cell(path);
+  const Cell cell = read_cell(path, opt.block);
   const auto& r = opt.repeat;
   if (r[0] < 1 || r[1] < 1 || r[2] < 1) throw UsageError("--repeat needs three positive counts");
   Box box;

@@ -1,7 +1,9 @@
 /// @file cif.h
 /// @brief Small-molecule / inorganic CIF through gemmi: the asymmetric unit
-/// expanded by the space group to the full cell, optionally repeated to a
-/// block (--repeat NX NY NZ). Read whole (unit cells are small).
+/// expanded to the full cell by the listed symmetry operations
+/// (_space_group_symop_operation_xyz / _symmetry_equiv_pos_as_xyz), else by
+/// the H-M name, optionally repeated to a block (--repeat NX NY NZ). Read
+/// whole (unit cells are small).
 #pragma once
 
 #include <array>
@@ -20,7 +22,8 @@ class CifReader final : public WholeFileReader {
 };
 
 /// The full unit cell of a CIF as a crystal spec (every symmetry copy a
-/// basis site). @throws InputError naming the file.
-CrystalSpec read_cif_crystal(const std::string& path);
+/// basis site). `block`: a data block's name or 0-based index (default:
+/// the first with atom sites). @throws InputError naming the file.
+CrystalSpec read_cif_crystal(const std::string& path, const std::string& block = {});
 
 }  // namespace mvis

@@ -25,6 +25,7 @@ struct ReadOptions {
   std::string ranges;      ///< atom probe: .rng / .rrng range file
   bool drop_unranged = false;  ///< atom probe: leave unranged ions out
   std::array<int, 3> repeat{1, 1, 1};  ///< CIF: unit cells along a, b, c
+  std::string block;  ///< CIF: data block name or 0-based index ("" = the first with atom sites)
 };
 
 class AtomReader {

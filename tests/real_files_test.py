@@ -175,10 +175,72 @@ def poscar_files(d):
     refused("item 8: too few counts", ["info", bad], ["POSCAR_short:7:", "8 species names but 5 counts"])
 
 
+DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
+
+
+def same_cell_as_pymatgen(name, got, structure):
+    """Same species on the same sites (fractional, modulo the cell), any order."""
+    pos, species, edges = got
+    want_frac = np.mod(structure.frac_coords, 1.0)
+    want_sp = [str(s.specie) for s in structure]
+    check(f"{name}: atom count", len(species) == len(want_sp), f"{len(species)} vs pymatgen's {len(want_sp)}")
+    if len(species) != len(want_sp):
+        return
+    frac = np.mod(np.linalg.solve(np.asarray(edges).T, pos.T).T, 1.0)
+    unmatched = 0
+    for f, sp in zip(frac, species):
+        d = np.abs(want_frac - f)
+        d = np.minimum(d, 1.0 - d).max(axis=1)
+        k = int(np.argmin(d))
+        unmatched += not (d[k] < 1e-6 and want_sp[k] == sp)
+    check(f"{name}: sites as pymatgen reads them", unmatched == 0, f"{unmatched} atoms without a site")
+    check(f"{name}: cell", np.abs(np.asarray(edges) - structure.lattice.matrix).max() < 1e-6, f"{edges}")
+
+
+def cif_files(d):
+    """items 4 and 10: pymatgen's CIFs (tests/data), read by pymatgen as the oracle."""
+    import warnings
+    from pymatgen.io.cif import CifParser
+    warnings.simplefilter("ignore")
+
+    def pmg(path, block=None):
+        p = CifParser(path)
+        return p.parse_structures(primitive=False)[block or 0] if hasattr(p, "parse_structures") else \
+            p.get_structures(primitive=False)[block or 0]
+
+    for f, what in (("LaMnO3_no_hm.cif", "symmetry loop without an H-M name"),
+                    ("Al2O3_R-3cH.cif", "H-M 'R -3 c H' with the symmetry loop"),
+                    ("FeSe_origin1.cif", "H-M 'P 4/n m m (origin choice 1)' with the symmetry loop")):
+        path = os.path.join(DATA, f)
+        same_cell_as_pymatgen(f"item 4: {what}", imported(path), pmg(path))
+    check("item 4: LaMnO3 has 20 atoms", len(imported(os.path.join(DATA, "LaMnO3_no_hm.cif"))[1]) == 20)
+    # the name alone still works, and a name gemmi does not know without a loop is refused
+    lines = open(os.path.join(DATA, "LaMnO3_no_hm.cif")).read().splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.strip() == "loop_")
+    name_only = lines[:start] + ["_symmetry_space_group_name_H-M   'P n m a'"] + lines[start + 11:]
+    nm = os.path.join(d, "name_only.cif")
+    open(nm, "w").write("\n".join(name_only) + "\n")
+    check("item 4: the H-M name alone (no loop)", len(imported(nm)[1]) == 20, f"{len(imported(nm)[1])}")
+    bad = os.path.join(d, "unknown.cif")
+    open(bad, "w").write("\n".join(name_only).replace("'P n m a'", "'R -3 c R'") + "\n")
+    refused("item 4: unknown name, no loop", ["info", bad], ["unknown.cif", "unknown space group 'R -3 c R'"])
+    # item 10: several data blocks
+    multi = os.path.join(DATA, "two_structures.cif")
+    r = CHECKS.run("import", multi, "-o", os.path.join(d, "m.h5"))
+    check("item 10: says which block it read", "reading 'LaMnO3' (block 1)" in r.stderr and "--block" in r.stderr,
+          r.stderr)
+    same_cell_as_pymatgen("item 10: first block with atoms", store_atoms(os.path.join(d, "m.h5")), pmg(multi, 0))
+    same_cell_as_pymatgen("item 10: --block NAME", imported(multi, "--block", "Al2O3"), pmg(multi, 1))
+    same_cell_as_pymatgen("item 10: --block N", imported(multi, "--block", "2"), pmg(multi, 1))
+    refused("item 10: --block that is not there", ["info", multi, "--block", "Fe2O3"],
+            ["--block Fe2O3", "two_structures.cif", "global, LaMnO3, Al2O3"], code=1)
+
+
 def main():
     with tempfile.TemporaryDirectory() as d:
         h5md_files(d)
         poscar_files(d)
+        cif_files(d)
     CHECKS.finish()
 
 

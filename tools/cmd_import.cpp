@@ -129,6 +129,7 @@ Command add_import(CLI::App& app, const GlobalOptions& g) {
   sub->add_option("--tmp", imp.tmp_dir, "Directory for the temporary spill (default: beside the output)");
   sub->add_flag("--force", imp.force, "Overwrite an existing store");
   sub->add_option("--repeat", a->repeat, "CIF: unit cells along a, b, c (NX NY NZ)")->expected(3);
+  sub->add_option("--block", imp.read.block, "CIF: the data block to read, by name or 0-based index");
   sub->add_option("--reduce", a->reduce,
                   "DIST[:FRACTION]: keep boundary atoms, atoms with another species within DIST, and a uniform "
                   "sample (default 0.05) of the rest");

@@ -34,7 +34,7 @@ namespace mvis {
 namespace {
 
 struct InfoArgs {
-  std::string file, frame = "first", types, format = "auto", style, ranges;
+  std::string file, frame = "first", types, format = "auto", style, ranges, block;
   bool json = false, drop_unranged = false;
 };
 
@@ -302,6 +302,7 @@ void execute(const InfoArgs& a) {
     // the reading options were applied at import; ignoring them here would
     // let a user think they changed something
     if (!a.types.empty()) throw UsageError(fmt::format("{}: --types applies to input files; a store names its species", a.file));
+    if (!a.block.empty()) throw UsageError(fmt::format("{}: --block applies to CIF input files, not to a store", a.file));
     d = info_store(a.file);
   } else {
     ReadOptions ro;
@@ -310,6 +311,7 @@ void execute(const InfoArgs& a) {
     ro.type_names = split_commas(a.types);
     ro.atom_style = a.style;
     ro.ranges = a.ranges;
+    ro.block = a.block;
     ro.drop_unranged = a.drop_unranged;
     d = info_input(a.file, ro);
   }
@@ -325,6 +327,7 @@ Command add_info(CLI::App& app, const GlobalOptions&) {
   sub->add_flag("--json", a->json, "Machine-readable output");
   sub->add_option("--frame", a->frame, "Frame of a multi-frame input")->capture_default_str();
   sub->add_option("--types", a->types, "Element names of LAMMPS types 1,2,...");
+  sub->add_option("--block", a->block, "CIF: the data block to read, by name or 0-based index");
   sub->add_option("--format", a->format, kInputFormatHelp)->capture_default_str();
   sub->add_option("--atom-style", a->style, "LAMMPS data file atom style when its Atoms line names none");
   sub->add_option("--ranges", a->ranges, "Atom probe: .rng or .rrng range file");
