@@ -285,6 +285,9 @@ void IonRanging::setup(const ReadOptions& opt, SpeciesTable& species) {
     range_species_.push_back(static_cast<int32_t>(s));
   }
   unranged_ = opt.drop_unranged ? -1 : species.intern_exact("unranged");
+  // Coordinates stay in nm: the covalent radii (Å) go to nm with them, or
+  // atom balls would be ten times too big.
+  for (size_t i = 0; i < species.size(); ++i) species.at(i).radius /= angstrom_per_unit("nm");
 }
 
 PosReader::~PosReader() = default;

@@ -27,6 +27,16 @@ struct AtomBatch {
   Vec3 pos(size_t i) const { return {position[3 * i], position[3 * i + 1], position[3 * i + 2]}; }
 };
 
+/// The length unit of coordinates recorded as `units` (SampleHeader,
+/// StoreMeta): "nm" for atom probe data and H5MD unit="nm", the LAMMPS
+/// style's ("lj" -> "sigma", "si" -> "m", "cgs" -> "cm", "electron" ->
+/// "Bohr", "micro" -> "um", "nano" -> "nm"), else "A" (Å: metal, real and
+/// unknown). Every length mvis reports carries it.
+std::string length_unit(const std::string& units);
+/// Ångström per `length_unit(units)`, for the Å defaults (covalent radii);
+/// 0 when the unit has no fixed length (LJ's sigma).
+double angstrom_per_unit(const std::string& units);
+
 /// What a reader learns about a sample before (or while) streaming its atoms.
 struct SampleHeader {
   Box box;
@@ -36,7 +46,7 @@ struct SampleHeader {
   int64_t timestep = 0;
   double time = 0;
   bool has_time = false;
-  std::string units;  ///< LAMMPS units style, or "" when unknown
+  std::string units;  ///< LAMMPS units style, "nm" (atom probe, H5MD unit="nm"), or "" when unknown
   std::optional<CrystalSpec> crystal;  ///< a crystal block in the input (native format)
 };
 

@@ -108,6 +108,7 @@ struct H5mdReader::Impl {
   uint64_t chunk = 1u << 20, size = 0;
   std::vector<std::string> type_names;
   bool atomic_numbers = false;  ///< species are atomic numbers (ZnH5MD, as ASE's Atoms.numbers)
+  double radius_scale = 1;      ///< covalent radii (Å) into the position unit
 };
 
 H5mdReader::H5mdReader(const std::string& path, const ReadOptions& opt, uint64_t chunk_atoms)
@@ -161,6 +162,17 @@ H5mdReader::H5mdReader(const std::string& path, const ReadOptions& opt, uint64_t
     }
   } else if (opt.frame > 0) {
     throw InputError(fmt::format("{}: has 1 frame; frame {} does not exist", path, opt.frame));
+  }
+  // H5MD's unit attribute on the position data: nm is kept and recorded
+  // (units "nm"), so every length mvis reports says nm.
+  if (h5::has_attr(s.pos.dset, "unit")) {
+    const std::string u(trim(h5::read_attr_string(s.pos.dset, "unit")));
+    if (u == "nm") {
+      s.header.units = "nm";
+      s.radius_scale = 1 / angstrom_per_unit("nm");
+    } else if (u != "A" && u != "Angstrom" && u != "angstrom" && u != "\u00c5" && !u.empty()) {
+      throw InputError(fmt::format("{}/position: unit '{}' is not a length mvis knows (nm, A, Angstrom)", where, u));
+    }
   }
   auto same_shape = [&](Element& e) {
     if (e.n != n) throw InputError(fmt::format("{}/{} has {} atoms, position has {}", where, e.name, e.n, n));
@@ -357,7 +369,9 @@ void H5mdReader::stream(const AtomSink& sink) {
         name = fmt::format("type{}", v);
       }
       // mvis files hold names as they were made ("CO" is an ion, not cobalt)
+      const size_t before = s.species.size();
       b.species[i] = s.species_names.empty() ? s.species.intern(name) : s.species.intern_exact(name);
+      if (s.species.size() > before) s.species.at(s.species.size() - 1).radius *= s.radius_scale;
     }
     sink(b, start);
   }

@@ -9,6 +9,7 @@ Prints 'N passed, M failed' and exits non-zero on any failure.
 """
 import json
 import os
+import subprocess
 import sys
 import tempfile
 
@@ -236,11 +237,48 @@ def cif_files(d):
             ["--block Fe2O3", "two_structures.cif", "global, LaMnO3, Al2O3"], code=1)
 
 
+def atom_probe_units(d):
+    """item 5: .pos coordinates are nm: every length reported says nm, and
+    the atom radii are in nm too; an H5MD unit="nm" attribute likewise."""
+    rng = np.random.default_rng(3)
+    g = np.stack(np.meshgrid(*[np.arange(7) * 0.25] * 3, indexing="ij"), -1).reshape(-1, 3)
+    g = g + rng.normal(scale=0.01, size=g.shape)
+    m = np.where(np.arange(len(g)) % 2 == 0, 27.0, 56.0)
+    rec = np.concatenate([g, m[:, None]], axis=1).astype(">f4")
+    pos = os.path.join(d, "cube.pos")
+    rec.tofile(pos)
+    rr = os.path.join(d, "cube.rrng")
+    open(rr, "w").write("[Ranges]\nNumber=2\nRange1=26.5 27.5 Vol:0.0166 Al:1\nRange2=55.5 56.5 Vol:0.0118 Fe:1\n")
+    st = os.path.join(d, "cube.h5")
+    CHECKS.run("import", pos, "-o", st, "--ranges", rr)
+    # CHECKS.run passes -q, which hides the reports: run these plainly
+    prep_txt = subprocess.run([MVIS, "prep", st, "--no-defects"], capture_output=True, text=True).stdout
+    txt = subprocess.run([MVIS, "info", st], capture_output=True, text=True).stdout
+    check("item 5: info volume in nm^3", "nm^3" in txt and "A^3" not in txt, txt)
+    check("item 5: info area and alpha in nm", "nm^2" in txt and " A " not in txt and not txt.rstrip().endswith(" A"),
+          txt)
+    check("item 5: prep report in nm", "nm^3" in prep_txt and "A^3" not in prep_txt, prep_txt)
+    j = info(st)
+    check("item 5: units recorded", j["units"] == "nm" and j["length_unit"] == "nm", f"{j['units']} {j.get('length_unit')}")
+    with h5py.File(st, "r") as f:
+        names = [n.decode() for n in f["mvis/species/name"][:]]
+        radius = dict(zip(names, f["mvis/species/radius"][:]))
+    check("item 5: radii in nm", abs(radius["Fe"] - 0.132) < 1e-9 and abs(radius["Al"] - 0.121) < 1e-9, f"{radius}")
+    # H5MD position with unit="nm" (as MDAnalysis writes it)
+    h = h5md_file(os.path.join(d, "nm.h5"), "MDAnalysis", "trajectory", species=[1, 1, 1, 1, 1, 1],
+                  boundary=["none"] * 3, unit="nm")
+    jn = info(h, "--types", "Cu")
+    check("item 5: H5MD unit='nm' recorded", jn["units"] == "nm" and jn["length_unit"] == "nm", f"{jn['units']}")
+    bad = h5md_file(os.path.join(d, "furlong.h5"), "x", "all", unit="furlong")
+    refused("item 5: unknown H5MD unit", ["info", bad], ["furlong.h5", "unit 'furlong'"])
+
+
 def main():
     with tempfile.TemporaryDirectory() as d:
         h5md_files(d)
         poscar_files(d)
         cif_files(d)
+        atom_probe_units(d)
     CHECKS.finish()
 
 

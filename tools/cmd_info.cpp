@@ -133,6 +133,7 @@ void print_info(const InfoData& d, bool json) {
     j.end_object();
     j.key("timestep").value(d.timestep);
     j.key("units").value(d.units);
+    j.key("length_unit").value(length_unit(d.units));
     if (d.mesh) {
       const MeshInfo& m = *d.mesh;
       j.key("mesh").begin_object();
@@ -191,7 +192,8 @@ void print_info(const InfoData& d, bool json) {
   for (const auto& [n, c] : d.species) sp += fmt::format("{}{} {}", sp.empty() ? "" : ", ", n, c);
   fmt::print("species:   {}\n", sp);
   fmt::print("scalars:   {}\n", d.scalars.empty() ? "(none)" : fmt::format("{}", fmt::join(d.scalars, ", ")));
-  fmt::print("timestep:  {}{}\n", d.timestep, d.units.empty() ? "" : ", units " + d.units);
+  fmt::print("timestep:  {}{}; lengths in {}\n", d.timestep, d.units.empty() ? "" : ", units " + d.units,
+             length_unit(d.units));
   if (d.crystal)
     fmt::print("crystal:   {} ({} basis sites, a = {:g} {:g} {:g})\n", d.crystal->name, d.crystal->basis.size(),
                norm(d.crystal->primitive[0]), norm(d.crystal->primitive[1]), norm(d.crystal->primitive[2]));
@@ -200,20 +202,24 @@ void print_info(const InfoData& d, bool json) {
     for (const auto& [n, s] : d.stages) st += fmt::format("{}{} {}", st.empty() ? "" : ", ", n, to_string(s));
     fmt::print("stages:    {}\n", st);
   }
+  const std::string L = length_unit(d.units);  // every length below is in the coordinates' unit
   if (d.mesh) {
     const MeshInfo& m = *d.mesh;
+    // prep words the auto rule's distance in A: it is in the coordinates' unit
+    std::string rule = m.alpha_rule;
+    if (L != "A" && rule.size() > 2 && rule.compare(rule.size() - 2, 2, " A") == 0) rule.replace(rule.size() - 1, 1, L);
     fmt::print("mesh:      {} tets, {} surface triangles\n", m.tets, m.triangles);
-    fmt::print("volume:    {:.6g} A^3 ({:.4g} of the box; porosity {:.4g})\n", m.volume, m.volume / box_volume(d.box),
+    fmt::print("volume:    {:.6g} {}^3 ({:.4g} of the box; porosity {:.4g})\n", m.volume, L, m.volume / box_volume(d.box),
                1 - m.volume / box_volume(d.box));
-    fmt::print("surface:   {:.6g} A^2 ({:.4g} A^-1 per solid volume)\n", m.area, m.area / m.volume);
-    fmt::print("alpha:     {} ({}), halo {:.4g} A\n", std::isfinite(m.alpha) ? fmt::format("{:.6g} A", m.alpha) : "none",
-               m.alpha_rule, m.halo);
+    fmt::print("surface:   {:.6g} {}^2 ({:.4g} {}^-1 per solid volume)\n", m.area, L, m.area / m.volume, L);
+    fmt::print("alpha:     {} ({}), halo {:.4g} {}\n",
+               std::isfinite(m.alpha) ? fmt::format("{:.6g} {}", m.alpha, L) : "none", rule, m.halo, L);
     if (m.dropped) fmt::print("dropped:   {} coincident atoms (--merge-duplicates)\n", m.dropped);
   }
   if (d.defects) {
     const DefectInfo& x = *d.defects;
-    fmt::print("defects:   against {}, LNR {:.4g} A, tolerance {:.4g} A, multipliers {:g},{:g},{:g}; {} atoms non-zero\n",
-               x.crystal, x.lnr, x.tolerance, x.mult_positional, x.mult_extra, x.mult_vacancy, x.flagged);
+    fmt::print("defects:   against {}, LNR {:.4g} {}, tolerance {:.4g} {}, multipliers {:g},{:g},{:g}; {} atoms non-zero\n",
+               x.crystal, x.lnr, L, x.tolerance, L, x.mult_positional, x.mult_extra, x.mult_vacancy, x.flagged);
     fmt::print("           normalised value histograms: =0 | (0,.1] (.1,.2] ... (.9,1]\n");
     for (const auto& [name, h] : d.defect_hist) {
       std::string row = fmt::format("  {:<12} {} |", name, h[0]);

@@ -90,14 +90,16 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
                                               Store::open(prep.store)->meta().crystal);
   if (!defects.crystal.empty() && a.no_defects) throw UsageError("--crystal and --no-defects contradict each other");
   if (!defects.crystal.empty()) read_crystal(defects.crystal);
+  const std::string L = length_unit(Store::open(prep.store)->meta().units);  // lengths in the coordinates' unit
   const PrepReport r = run_prep(prep);
   const PrepTimes& t = r.times;
   const bool text = !g.quiet && !a.json;
   if (text) {
     if (r.already_done) fmt::print("{}: tetra and surface already done with these settings\n", prep.store);
-    fmt::print("{}: {} tets, {} surface triangles, volume {:.6g} A^3, area {:.6g} A^2 ({} bricks, {} reused, "
+    fmt::print("{}: {} tets, {} surface triangles, volume {:.6g} {}^3, area {:.6g} {}^2 ({} bricks, {} reused, "
                "{} widened halos)\n",
-               prep.store, r.mesh.tets, r.mesh.triangles, r.mesh.volume, r.mesh.area, r.bricks, r.reused, r.widened);
+               prep.store, r.mesh.tets, r.mesh.triangles, r.mesh.volume, L, r.mesh.area, L, r.bricks, r.reused,
+               r.widened);
     if (r.mesh.dropped) fmt::print("dropped {} coincident atoms\n", r.mesh.dropped);
     if (!r.already_done)
       fmt::print("tetra+surface: {:.2f} s (sample {:.2f} s, bricks {:.2f} s, merge {:.2f} s; task seconds: load "
@@ -109,9 +111,9 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
     d = run_defects(defects);
     if (text) {
       if (d->already_done) fmt::print("{}: defects already done with these settings\n", prep.store);
-      fmt::print("{}: defects against {} (LNR {:.4g} A, tolerance {:.4g} A): {} atoms with a non-zero defect "
+      fmt::print("{}: defects against {} (LNR {:.4g} {}, tolerance {:.4g} {}): {} atoms with a non-zero defect "
                  "value\n",
-                 prep.store, d->info.crystal, d->info.lnr, d->info.tolerance, d->flagged);
+                 prep.store, d->info.crystal, d->info.lnr, L, d->info.tolerance, L, d->flagged);
       if (d->fitted) {
         const Mat3& rot = d->fit.rotation;
         fmt::print("fitted rotation (rows): {:.6f},{:.6f},{:.6f};{:.6f},{:.6f},{:.6f};{:.6f},{:.6f},{:.6f}\n",

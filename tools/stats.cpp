@@ -27,7 +27,8 @@ std::vector<ChannelStats> defect_stats(const std::string& path, int bins) {
   };
   const bool cols = info.from_columns;
   const std::vector<Def> defs = {
-      {DefectChannel::Positional, cols ? "positional (input column)" : "positional (A)"},
+      {DefectChannel::Positional,
+       cols ? "positional (input column)" : fmt::format("positional ({})", length_unit(store->meta().units))},
       {DefectChannel::Vacancy, cols ? "vacancy (input column)" : "vacancy (empty sites)"},
       {DefectChannel::Extra, cols ? "extra (input column)" : "extra (off-site atoms)"},
       {DefectChannel::Scalar, "combined scalar"}};
