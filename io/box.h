@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <optional>
 #include <string>
@@ -14,6 +15,11 @@ namespace mvis {
 
 using Vec3 = std::array<double, 3>;
 using Mat3 = std::array<Vec3, 3>;  ///< rows are vectors
+
+/// An image shift: a periodic copy of an atom sits at its stored position
+/// plus n[0] a + n[1] b + n[2] c (the cell vectors); all zero for the atom
+/// itself and on non-periodic axes.
+using ImageShift = std::array<int32_t, 3>;
 
 struct Box {
   Vec3 origin{0, 0, 0};
@@ -113,6 +119,11 @@ struct Bounds3 {
   Vec3 center() const { return 0.5 * (lo + hi); }
   bool operator==(const Bounds3&) const = default;
 };
+
+/// The translation of image shift n.
+inline Vec3 image_offset(const Box& box, const ImageShift& n) {
+  return double(n[0]) * box.edges[0] + double(n[1]) * box.edges[1] + double(n[2]) * box.edges[2];
+}
 
 struct Sphere {
   Vec3 center;

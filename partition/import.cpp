@@ -768,8 +768,13 @@ ImportReport import_atoms(const ImportOptions& opt) {
   timing_mark("import.parse");
   const uint64_t n = spill.size() / lay.bytes();
   MVIS_CHECK(n + parsed.masked <= hdr.atoms);  // atom probe readers may drop unranged ions
-  if (n == 0)
-    throw InputError(fmt::format("{}: no atoms left after --mask {}", opt.input, fmt::join(opt.mask, ",")));
+  if (n == 0) {  // say which option left nothing: --mask, --drop-unranged or both
+    const std::string mask = fmt::format("--mask {}", fmt::join(opt.mask, ","));
+    throw InputError(opt.mask.empty()
+                         ? fmt::format("{}: no atoms left: every ion lies outside the ranges (--drop-unranged)", opt.input)
+                         : fmt::format("{}: no atoms left after {}{}", opt.input, mask,
+                                       opt.read.drop_unranged ? " and --drop-unranged" : ""));
+  }
   std::vector<int32_t> remap;
   const SpeciesTable species = final_species(*reader, opt, remap);
   ids.finish(spill, lay, n, opt.mem_bytes, *reader);

@@ -34,11 +34,6 @@ class BrickCache {
 };
 
 
-/// An image shift: a periodic copy of an atom sits at its stored position
-/// plus n[0] a + n[1] b + n[2] c (the cell vectors); all zero for the atom
-/// itself and on non-periodic axes.
-using ImageShift = std::array<int32_t, 3>;
-
 struct Halo {
   AtomBatch atoms;                ///< halo atoms at their (image) positions, brick by brick in store order
   std::vector<uint64_t> row;      ///< store row of each halo atom
@@ -75,10 +70,5 @@ bool has_periodic_axes(const StoreMeta& meta);
 /// bring an atom of the closed box `atoms` within h of `region`, in
 /// lexicographic order. Conservative: a shift may bring no atom close.
 std::vector<ImageShift> image_shifts_near(const Box& box, const Bounds3& atoms, const Bounds3& region, double h);
-
-/// The translation of image shift n.
-inline Vec3 image_offset(const Box& box, const ImageShift& n) {
-  return double(n[0]) * box.edges[0] + double(n[1]) * box.edges[1] + double(n[2]) * box.edges[2];
-}
 
 }  // namespace mvis
