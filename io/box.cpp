@@ -52,6 +52,54 @@ Vec3 Box::to_cartesian(const Vec3& f) const {
   return origin + f[0] * edges[0] + f[1] * edges[1] + f[2] * edges[2];
 }
 
+bool Box::wrap(Vec3& r) const {
+  if (!defined || !(periodic[0] || periodic[1] || periodic[2])) return false;
+  if (is_orthogonal()) {
+    // per axis in Cartesian coordinates: the test for "inside" is the one a
+    // reader of the stored positions makes, origin <= x < origin + edge
+    bool moved = false;
+    for (size_t a = 0; a < 3; ++a) {
+      if (!periodic[a]) continue;
+      const double lo = origin[a], len = edges[a][a], hi = lo + len;
+      double x = r[a];
+      if (x >= lo && x < hi) continue;
+      x -= std::floor((x - lo) / len) * len;
+      // rounding may leave x a period short or over, or on the far face
+      if (x >= hi) x -= len;
+      if (x < lo) x += len;
+      if (!(x >= lo && x < hi)) x = lo;
+      r[a] = x;
+      moved = true;
+    }
+    return moved;
+  }
+  Vec3 f = to_fractional(r);
+  auto outside = [&](const Vec3& g) {
+    for (size_t a = 0; a < 3; ++a)
+      if (periodic[a] && !(g[a] >= 0 && g[a] < 1)) return true;
+    return false;
+  };
+  if (!outside(f)) return false;
+  Vec3 x = r;
+  for (size_t a = 0; a < 3; ++a)
+    if (periodic[a]) x = x - std::floor(f[a]) * edges[a];
+  f = to_fractional(x);
+  for (size_t a = 0; a < 3; ++a) {
+    if (!periodic[a]) continue;
+    if (f[a] >= 1) x = x - edges[a];
+    else if (f[a] < 0) x = x + edges[a];
+  }
+  f = to_fractional(x);
+  if (outside(f)) {
+    // within rounding of a face: put it on the near face
+    for (size_t a = 0; a < 3; ++a)
+      if (periodic[a] && !(f[a] >= 0 && f[a] < 1)) f[a] = 0;
+    x = to_cartesian(f);
+  }
+  r = x;
+  return true;
+}
+
 std::optional<Sphere> circumsphere(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
   // Solve 2 [b-a; c-a; d-a] x = [|b-a|^2; |c-a|^2; |d-a|^2] relative to a.
   const Vec3 u = b - a, v = c - a, w = d - a;

@@ -33,6 +33,15 @@ struct Box {
   /// Fractional coordinates of a Cartesian point (solves r = origin + f·edges).
   Vec3 to_fractional(const Vec3& r) const;
   Vec3 to_cartesian(const Vec3& f) const;
+  /// Moves r into the cell along the periodic axes, as LAMMPS remaps atoms:
+  /// fractional f becomes f - floor(f), done as r minus whole edge vectors
+  /// so a coordinate inside stays bit for bit and one a period out comes
+  /// back exactly. A point that rounds onto the far face lands on the near
+  /// one (fractional 1 -> 0), so the result lies in [0, 1) along each
+  /// periodic axis (for an orthogonal cell: origin <= x < origin + edge).
+  /// Non-periodic axes are left alone. Returns whether r moved.
+  /// @note needs a cell of nonzero volume.
+  bool wrap(Vec3& r) const;
 };
 
 // Inline: the mesh code calls these per cell and per face.

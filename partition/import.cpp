@@ -262,20 +262,42 @@ class IdCheck {
   uint64_t second_ = kNone;  ///< input index of the duplicate's second occurrence
 };
 
+/// The cell from the header must span a volume and be right-handed
+/// (a . (b x c) > 0): the wrapping, the histogram and every later stage
+/// work in its fractional coordinates. "Zero" is relative to the edge
+/// lengths, so a cell flattened to rounding error counts too.
+void check_cell(const ImportOptions& opt, const Box& box) {
+  if (!box.defined) return;
+  const double v = det(box.edges);
+  const double scale = norm(box.edges[0]) * norm(box.edges[1]) * norm(box.edges[2]);
+  if (!(std::abs(v) > 1e-12 * scale))
+    throw InputError(fmt::format("{}: the cell has zero volume (edges a = {}, b = {}, c = {})", opt.input,
+                                 box.edges[0], box.edges[1], box.edges[2]));
+  if (v < 0)
+    throw InputError(fmt::format("{}: the cell is left-handed (a . (b x c) = {:.6g} < 0; edges a = {}, b = {}, "
+                                 "c = {}); swap two cell vectors",
+                                 opt.input, v, box.edges[0], box.edges[1], box.edges[2]));
+}
+
 struct ParseResult {
-  Bounds3 bounds;       ///< of the atoms kept
-  uint64_t masked = 0;  ///< atoms left out by --mask
+  Bounds3 bounds;        ///< of the atoms kept, after wrapping
+  uint64_t masked = 0;   ///< atoms left out by --mask
+  uint64_t wrapped = 0;  ///< atoms moved into the periodic cell
 };
 
 /// Pass 1: parses the input into spill records (positions, id, species,
 /// histogram cell, scalars), filling the histogram, the bounds and the id
-/// check on the way.
+/// check on the way. Atoms outside the cell along a periodic axis are
+/// wrapped into it first (Box::wrap, a function of the atom alone), so the
+/// records, the bounds and the histogram see only wrapped positions.
 ParseResult parse_into_spill(AtomReader& reader, const ImportOptions& opt, const SpillLayout& lay, Histogram& hist,
                              Spill& spill, IdCheck& ids) {
   ParseResult res;
   const size_t R = lay.bytes();
   const bool with_values = !opt.species_values.empty();
   const size_t nsrc = reader.header().scalar_names.size();
+  const Box& box = reader.header().box;
+  const bool wraps = box.defined && (box.periodic[0] || box.periodic[1] || box.periodic[2]);
   Progress prog("import: reading " + base_of(opt.input), reader.header().atoms, "atoms");
   // Per raw species: masked? which value?
   std::vector<int8_t> masked;
@@ -308,18 +330,21 @@ ParseResult parse_into_spill(AtomReader& reader, const ImportOptions& opt, const
     // order, so a tie (0 and -0) resolves as a file-order scan would.
     const size_t per = (m + kSlices - 1) / kSlices;
     std::array<Bounds3, kSlices> sb;
+    std::array<uint64_t, kSlices> sw{};
     tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
       Bounds3 bb;
+      uint64_t moved = 0;
       const size_t i1 = std::min(m, (sl + 1) * per);
       for (size_t i = sl * per; i < i1; ++i) {
         const size_t at = opt.mask.empty() ? i : slot[i];
         if (at == SIZE_MAX) continue;
         unsigned char* p = out + at * R;
-        const double* q = &b.position[3 * i];
-        const uint32_t cell = static_cast<uint32_t>(hist.cell({q[0], q[1], q[2]}));
+        Vec3 q{b.position[3 * i], b.position[3 * i + 1], b.position[3 * i + 2]};
+        if (wraps) moved += box.wrap(q);
+        const uint32_t cell = static_cast<uint32_t>(hist.cell(q));
         cells[i] = cell;
-        bb.extend({q[0], q[1], q[2]});
-        std::memcpy(p, q, 24);
+        bb.extend(q);
+        std::memcpy(p, q.data(), 24);
         std::memcpy(p + 24, &b.id[i], 8);
         std::memcpy(p + 32, &b.species[i], 4);
         std::memcpy(p + 36, &cell, 4);
@@ -331,8 +356,10 @@ ParseResult parse_into_spill(AtomReader& reader, const ImportOptions& opt, const
         }
       }
       sb[sl] = bb;
+      sw[sl] = moved;
     });
     for (const Bounds3& bb : sb) res.bounds.extend(bb);
+    for (uint64_t w : sw) res.wrapped += w;
     // Counting and the id check are cheap and stay in file order.
     for (size_t i = 0; i < m; ++i) {
       if (!opt.mask.empty() && slot[i] == SIZE_MAX) continue;
@@ -343,6 +370,13 @@ ParseResult parse_into_spill(AtomReader& reader, const ImportOptions& opt, const
     prog.update(first + m);
   });
   prog.finish();
+  if (res.wrapped) {
+    std::string axes;
+    for (int a = 0; a < 3; ++a)
+      if (box.periodic[a]) axes += "xyz"[a];
+    warn(fmt::format("{}: wrapped {} atom{} outside the periodic cell back into it (along {})", opt.input,
+                     res.wrapped, res.wrapped == 1 ? "" : "s", axes));
+  }
   return res;
 }
 
@@ -747,6 +781,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
   auto reader = open_reader(opt.input, opt.read);
   const SampleHeader& hdr = reader->header();
   if (hdr.atoms == 0) throw InputError(fmt::format("{}: the frame holds no atoms", opt.input));
+  check_cell(opt, hdr.box);
   std::vector<std::string> scalar_names = hdr.scalar_names;
   if (!opt.species_values.empty()) scalar_names.push_back("species_value");
   const SpillLayout lay{scalar_names.size(), !opt.mask.empty()};
@@ -805,6 +840,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
 
   rep.atoms = n;
   rep.masked = parsed.masked;
+  rep.wrapped = parsed.wrapped;
   rep.bricks = bricks.size();
   rep.min_brick = std::numeric_limits<uint64_t>::max();
   for (const auto& b : bricks) {

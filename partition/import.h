@@ -41,7 +41,8 @@ struct ImportOptions {
 
 struct ImportReport {
   uint64_t atoms = 0;
-  uint64_t masked = 0;  ///< atoms left out by --mask
+  uint64_t masked = 0;   ///< atoms left out by --mask
+  uint64_t wrapped = 0;  ///< atoms outside a periodic cell, wrapped into it
   size_t bricks = 0;
   uint64_t min_brick = 0, max_brick = 0;
   int rounds = 0;

@@ -227,6 +227,169 @@ TEST(Import, ParametersAreCheckedFirst) {
   EXPECT_THROW(import_atoms(opts(d.file("in.dump"), d.file("nodir/s.h5"), 100, 64u << 20)), IoError);
 }
 
+/// Atoms of a store by id.
+std::map<int64_t, Vec3> stored_positions(const std::string& path) {
+  auto st = Store::open(path);
+  std::map<int64_t, Vec3> out;
+  for (size_t b = 0; b < st->bricks().size(); ++b) {
+    AtomBatch a;
+    st->read_brick(b, a);
+    for (size_t i = 0; i < a.size(); ++i) out[a.id[i]] = a.pos(i);
+  }
+  return out;
+}
+
+std::string dump_of(const std::string& bounds, const std::vector<Vec3>& p) {
+  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS {}ITEM: ATOMS id type x y z\n",
+                              p.size(), bounds);
+  for (size_t i = 0; i < p.size(); ++i) s += fmt::format("{} 1 {} {} {}\n", i + 1, p[i][0], p[i][1], p[i][2]);
+  return s;
+}
+
+// Orthogonal pp box [0, 10) x [-5, 15) x [2, 6): positions come back as
+// x - k L exactly, the far face and a coordinate that rounds onto it go to
+// the near face, atoms inside keep their bits, and the bounds follow.
+TEST(Import, WrapsAtomsIntoAnOrthogonalPeriodicBox) {
+  TempDir d;
+  const std::vector<Vec3> in = {
+      {10.5, 0, 3},          // one period over along x
+      {-0.5, 16.25, 3},      // under along x, over along y
+      {25.25, -45, 8.5},     // two periods along x and y, over along z
+      {10, 15, 6},           // on the far faces: fractional 1 -> 0
+      {-1e-17, 1, 2 - 1e-16},  // rounds onto the far face once wrapped: -> 0
+      {3.3, 7.7, 4.4},       // inside: untouched
+  };
+  const std::vector<Vec3> want = {{0.5, 0, 3}, {9.5, -3.75, 3}, {5.25, -5, 4.5}, {0, -5, 2}, {0, 1, 2},
+                                  {3.3, 7.7, 4.4}};
+  test::write_file(d.file("w.dump"), dump_of("pp pp pp\n0 10\n-5 15\n2 6\n", in));
+  const ImportReport rep = import_atoms(opts(d.file("w.dump"), d.file("w.h5"), 100, 64u << 20));
+  EXPECT_EQ(rep.wrapped, 5u);
+  const auto got = stored_positions(d.file("w.h5"));
+  ASSERT_EQ(got.size(), in.size());
+  Bounds3 bounds;
+  for (size_t i = 0; i < in.size(); ++i) {
+    const Vec3& p = got.at(static_cast<int64_t>(i + 1));
+    EXPECT_EQ(p, want[i]) << "atom " << i + 1;
+    EXPECT_TRUE(p[0] >= 0 && p[0] < 10 && p[1] >= -5 && p[1] < 15 && p[2] >= 2 && p[2] < 6) << "atom " << i + 1;
+    bounds.extend(p);
+  }
+  auto st = Store::open(d.file("w.h5"));
+  EXPECT_EQ(st->meta().bounds, bounds) << "bounds of the wrapped positions";
+  for (const BrickInfo& b : st->bricks()) EXPECT_TRUE(bounds.contains(b.atoms.lo) && bounds.contains(b.atoms.hi));
+}
+
+// A triclinic pp cell: wrapping is in fractional coordinates, so an atom
+// inside the bounding box of the tilted cell but outside the cell moves,
+// and the result is r minus whole edge vectors.
+TEST(Import, WrapsAtomsOfATriclinicCellInFractionalSpace) {
+  TempDir d;
+  // a = (10, 0, 0), b = (3, 10, 0), c = (2, 1, 10): bounds lines hold the
+  // tilted cell's bounding box, as LAMMPS writes them
+  const Box box = Box::lammps_triclinic({0, 0, 0}, {10, 10, 10}, 3, 2, 1, {true, true, true});
+  const std::vector<Vec3> frac = {{1.25, 0.5, 0.5}, {-0.1785, 0.895, 0.05}, {0.5, -0.25, 1.5}, {0.3, 0.4, 0.5}};
+  std::vector<Vec3> in;
+  for (const Vec3& f : frac) in.push_back(box.to_cartesian(f));
+  test::write_file(d.file("t.dump"), dump_of("xy xz yz pp pp pp\n0 15 3\n0 11 2\n0 10 1\n", in));
+  const ImportReport rep = import_atoms(opts(d.file("t.dump"), d.file("t.h5"), 100, 64u << 20));
+  EXPECT_EQ(rep.wrapped, 3u);
+  const auto got = stored_positions(d.file("t.h5"));
+  auto st = Store::open(d.file("t.h5"));
+  ASSERT_EQ(st->meta().box.edges, box.edges);
+  for (size_t i = 0; i < in.size(); ++i) {
+    const Vec3& p = got.at(static_cast<int64_t>(i + 1));
+    Vec3 want = in[i];
+    for (size_t a = 0; a < 3; ++a) want = want - std::floor(frac[i][a]) * box.edges[a];
+    EXPECT_LT(norm(p - want), 1e-12) << "atom " << i + 1;
+    const Vec3 f = box.to_fractional(p);
+    for (size_t a = 0; a < 3; ++a) EXPECT_TRUE(f[a] >= 0 && f[a] < 1) << "atom " << i + 1 << " axis " << a << " " << f[a];
+  }
+  // the second atom lies inside the cell's bounding box along x: only the
+  // fractional test sees it is out
+  EXPECT_GE(in[1][0], 0.0);
+  EXPECT_EQ(got.at(4), in[3]);
+}
+
+// pp ff pp: x and z wrap, y does not; an atom outside along y is still the
+// reader's error.
+TEST(Import, MixedFlagsWrapOnlyThePeriodicAxes) {
+  TempDir d;
+  const std::string bounds = "pp ff pp\n0 10\n0 10\n0 10\n";
+  test::write_file(d.file("m.dump"), dump_of(bounds, {{12, 10, -3}, {5, 0, 5}, {-2, 7.5, 11}}));
+  const ImportReport rep = import_atoms(opts(d.file("m.dump"), d.file("m.h5"), 100, 64u << 20));
+  EXPECT_EQ(rep.wrapped, 2u);
+  const auto got = stored_positions(d.file("m.h5"));
+  EXPECT_EQ(got.at(1), (Vec3{2, 10, 7}));  // y = 10 on the non-periodic face stays
+  EXPECT_EQ(got.at(2), (Vec3{5, 0, 5}));
+  EXPECT_EQ(got.at(3), (Vec3{8, 7.5, 1}));
+  test::write_file(d.file("bad.dump"), dump_of(bounds, {{12, 10.5, -3}}));
+  try {
+    import_atoms(opts(d.file("bad.dump"), d.file("bad.h5"), 100, 64u << 20));
+    FAIL() << "an atom outside the non-periodic y";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("outside the non-periodic box along y"), std::string::npos) << e.what();
+  }
+}
+
+// Wrapping is per atom: the store is the same bytes for any thread count
+// and any --mem (in memory or spilled to disk in rounds).
+TEST(Import, WrappedStoreSameBytesForThreadsAndMemory) {
+  TempDir d;
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> u(-30, 60);  // a box of 30: most atoms outside
+  std::vector<Vec3> p(60000);
+  for (auto& x : p) x = {u(rng), u(rng), u(rng)};
+  test::write_file(d.file("in.dump"), dump_of("xy xz yz pp pp pp\n0 34 4\n-1 30 0\n0 30 -1\n", p));
+  std::string ref;
+  for (int threads : {1, 2}) {
+    for (uint64_t mem : {uint64_t{32} << 20, uint64_t{2} << 30}) {
+      tbb::global_control c(tbb::global_control::max_allowed_parallelism, threads);
+      const ImportReport rep = import_atoms(opts(d.file("in.dump"), d.file("s.h5"), 1000, mem));
+      EXPECT_GT(rep.wrapped, 50000u);
+      const std::string bytes = test::read_file(d.file("s.h5"));
+      if (ref.empty()) ref = bytes;
+      else EXPECT_TRUE(bytes == ref) << "threads " << threads << " mem " << mem;
+    }
+  }
+  auto st = Store::open(d.file("s.h5"));
+  const Box& box = st->meta().box;
+  for (const auto& [id, q] : stored_positions(d.file("s.h5"))) {
+    const Vec3 f = box.to_fractional(q);
+    for (size_t a = 0; a < 3; ++a) ASSERT_TRUE(f[a] >= 0 && f[a] < 1) << id;
+  }
+}
+
+// A flat or left-handed cell is refused before any work, naming the file
+// (the readers refuse an orthogonal flat box and a flat Lattice
+// themselves; import refuses the others).
+TEST(Import, ZeroVolumeAndLeftHandedCellsAreErrors) {
+  TempDir d;
+  struct Case {
+    const char* name;
+    std::string text;
+    const char* needle;
+  };
+  const std::vector<Case> cases = {
+      {"flat.dump", dump_of("pp pp pp\n0 10\n0 10\n3 3\n", {{1, 1, 3}}), "zero"},
+      {"tilted.dump", dump_of("abc origin pp pp pp\n10 0 0 0\n0 10 0 0\n20 0 1e-14 0\n", {{1, 1, 0}}),
+       "zero volume"},
+      {"flat.xyz", "1\nLattice=\"10 0 0 0 10 0 0 0 0\" Properties=species:S:1:pos:R:3\nCu 1 1 0\n", "zero"},
+      {"left.xyz", "1\nLattice=\"10 0 0 0 0 10 0 10 0\" Properties=species:S:1:pos:R:3\nCu 1 1 1\n", "left-handed"},
+      {"left.dump", dump_of("abc origin pp pp pp\n10 0 0 0\n0 10 0 0\n0 0 -10 0\n", {{1, 1, -1}}), "left-handed"},
+  };
+  for (const Case& c : cases) {
+    test::write_file(d.file(c.name), c.text);
+    try {
+      import_atoms(opts(d.file(c.name), d.file("o.h5"), 100, 64u << 20));
+      ADD_FAILURE() << c.name << " imported";
+    } catch (const InputError& e) {
+      const std::string m = e.what();
+      EXPECT_EQ(m.rfind(d.file(c.name) + ":", 0), 0u) << m;
+      EXPECT_NE(m.find(c.needle), std::string::npos) << m;
+    }
+    EXPECT_FALSE(std::filesystem::exists(d.file("o.h5"))) << c.name;
+  }
+}
+
 TEST(Morton, OrdersAlongTheCurve) {
   const Vec3 lo{0, 0, 0}, hi{1, 1, 1};
   EXPECT_EQ(morton_key({0, 0, 0}, lo, hi), 0u);
