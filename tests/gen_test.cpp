@@ -392,5 +392,130 @@ TEST(Gen, RefusesToOverwriteAndRejectsBadOptions) {
   EXPECT_THROW(generate(o), UsageError);
 }
 
+// --periodic: whole cells (atoms at fractional 0, none at 1), the box
+// exactly those cells with its flags set, in every format. The tiling is
+// checked directly: each atom moved by one lattice constant along an axis,
+// taken modulo the box, lands on another atom.
+TEST(Gen, PeriodicLatticesAreWholeCellsInEveryFormat) {
+  TempDir d;
+  for (const char* kind : {"fcc", "bcc", "diamond", "rocksalt"}) {
+    for (const char* ext : {".dump", ".xyz", ".h5"}) {
+      GenOptions o;
+      o.kind = kind;
+      o.output = d.file(std::string(kind) + ext);
+      o.atoms = 1001;  // not a whole number of cells: gen picks the nearest that is
+      o.periodic = {true, true, true};
+      o.force = true;
+      const GenReport rep = generate(o);
+      const Atoms a = load(o.output);
+      const CrystalSpec spec = read_crystal_toml(rep.crystal_path);
+      const std::string what = std::string(kind) + ext;
+      EXPECT_EQ(rep.periodic, (std::array<bool, 3>{true, true, true})) << what;
+      EXPECT_EQ(a.box.periodic, (std::array<bool, 3>{true, true, true})) << what;
+      ASSERT_TRUE(a.box.is_orthogonal()) << what;
+      uint64_t cells = 1;
+      for (size_t ax = 0; ax < 3; ++ax) {
+        const double c = spec.primitive[ax][ax];
+        EXPECT_EQ(a.box.origin[ax], 0.0) << what;
+        EXPECT_EQ(a.box.edges[ax][ax], static_cast<double>(rep.cells[ax]) * c) << what;
+        cells *= static_cast<uint64_t>(rep.cells[ax]);
+      }
+      EXPECT_EQ(a.size(), cells * spec.basis.size()) << what;
+      EXPECT_NEAR(static_cast<double>(a.size()), 1001, 0.2 * 1001) << what;
+      // every site of these lattices lies on a grid of a/4: key atoms by it,
+      // modulo the box
+      const Vec3 L{a.box.edges[0][0], a.box.edges[1][1], a.box.edges[2][2]};
+      auto key = [&](Vec3 p) {
+        std::array<int64_t, 3> k{};
+        for (size_t ax = 0; ax < 3; ++ax) {
+          const int64_t n = 4 * rep.cells[ax];
+          k[ax] = ((std::llround(4 * p[ax] / spec.primitive[ax][ax]) % n) + n) % n;
+        }
+        return k;
+      };
+      std::set<std::array<int64_t, 3>> at;
+      Vec3 lo{1e9, 1e9, 1e9}, hi{-1e9, -1e9, -1e9};
+      for (const Vec3& p : a.pos) {
+        at.insert(key(p));
+        for (size_t ax = 0; ax < 3; ++ax) {
+          lo[ax] = std::min(lo[ax], p[ax]);
+          hi[ax] = std::max(hi[ax], p[ax]);
+        }
+      }
+      ASSERT_EQ(at.size(), a.size()) << what << ": two atoms on one site modulo the box";
+      for (size_t ax = 0; ax < 3; ++ax) {
+        EXPECT_EQ(lo[ax], 0.0) << what << " axis " << ax << ": an atom at fractional 0";
+        EXPECT_LT(hi[ax], L[ax] - 0.1) << what << " axis " << ax << ": none at fractional 1";
+      }
+      for (const Vec3& p : a.pos)
+        for (size_t ax = 0; ax < 3; ++ax) {
+          Vec3 q = p;
+          q[ax] += spec.primitive[ax][ax];
+          ASSERT_TRUE(at.count(key(q))) << what << ": the image of " << p[0] << " " << p[1] << " " << p[2]
+                                        << " along axis " << ax << " is no atom";
+        }
+    }
+  }
+}
+
+TEST(Gen, PeriodicAxesAndRandomPoints) {
+  TempDir d;
+  EXPECT_EQ(parse_periodic_axes(""), (std::array<bool, 3>{true, true, true}));
+  EXPECT_EQ(parse_periodic_axes("xy"), (std::array<bool, 3>{true, true, false}));
+  EXPECT_EQ(parse_periodic_axes("zx"), (std::array<bool, 3>{true, false, true}));
+  for (const char* bad : {"xx", "w", "xyzx", "x,y", "XYZ"}) EXPECT_THROW(parse_periodic_axes(bad), UsageError) << bad;
+  // mixed: flags on x and y only, still whole cells
+  GenOptions o;
+  o.kind = "bcc";
+  o.atoms = 2000;
+  o.periodic = {true, true, false};
+  o.force = true;
+  o.output = d.file("b.xyz");
+  const GenReport rb = generate(o);
+  const Atoms b = load(o.output);
+  EXPECT_EQ(b.box.periodic, (std::array<bool, 3>{true, true, false}));
+  EXPECT_EQ(b.size(), static_cast<size_t>(2 * rb.cells[0] * rb.cells[1] * rb.cells[2]));
+  // random points: a periodic cube with no point on a far face as written
+  o.kind = "random";
+  o.atoms = 50000;
+  o.periodic = {true, true, true};
+  o.output = d.file("r.dump");
+  generate(o);
+  const Atoms r = load(o.output);
+  EXPECT_EQ(r.size(), 50000u);
+  EXPECT_EQ(r.box.periodic, (std::array<bool, 3>{true, true, true}));
+  for (const Vec3& p : r.pos)
+    for (size_t ax = 0; ax < 3; ++ax) {
+      ASSERT_GE(p[ax], 0.0);
+      ASSERT_LT(p[ax], r.box.edges[ax][ax]);
+    }
+  // without --periodic nothing changes: an exact count, partial top layer
+  GenOptions plain;
+  plain.kind = "fcc";
+  plain.atoms = 1001;
+  plain.force = true;
+  plain.output = d.file("f.dump");
+  EXPECT_EQ(generate(plain).atoms, 1001u);
+  EXPECT_EQ(load(plain.output).box.periodic, (std::array<bool, 3>{true, true, false}));
+}
+
+TEST(Gen, PeriodicRefusesSamplesThatDoNotTile) {
+  TempDir d;
+  for (const char* kind : {"nacl-cracked", "cu-line-defect", "diamond-vacancy", "cacuo2-spiral", "sponge", "qdot"}) {
+    GenOptions o;
+    o.kind = kind;
+    o.atoms = 5000;
+    o.periodic = {true, true, true};
+    o.output = d.file("x.dump");
+    try {
+      generate(o);
+      ADD_FAILURE() << kind << " made periodic";
+    } catch (const UsageError& e) {
+      EXPECT_NE(std::string(e.what()).find("--periodic"), std::string::npos) << e.what();
+    }
+    EXPECT_FALSE(std::filesystem::exists(o.output)) << kind;
+  }
+}
+
 }  // namespace
 }  // namespace mvis

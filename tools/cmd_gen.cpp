@@ -18,16 +18,22 @@ namespace {
 struct GenArgs {
   GenOptions gen;
   std::string species;  ///< comma separated
+  std::string periodic;  ///< --periodic AXES; "" with the bare flag
+  bool periodic_given = false;
 };
 
 void execute(GenArgs& a, const GlobalOptions& g) {
   GenOptions& gen = a.gen;
   gen.species = split_commas(a.species);
   gen.mem_bytes = g.mem_bytes;
+  if (a.periodic_given) gen.periodic = parse_periodic_axes(a.periodic);
   GenReport r = generate(gen);
   if (g.quiet) return;
-  fmt::print("wrote {} atoms of {} to {} ({}, box {:.2f} x {:.2f} x {:.2f} A)\n", r.atoms, gen.kind, gen.output,
-             r.format, r.size[0], r.size[1], r.size[2]);
+  std::string axes;
+  for (size_t i = 0; i < 3; ++i)
+    if (r.periodic[i]) axes += "xyz"[i];
+  fmt::print("wrote {} atoms of {} to {} ({}, box {:.2f} x {:.2f} x {:.2f} A{})\n", r.atoms, gen.kind, gen.output,
+             r.format, r.size[0], r.size[1], r.size[2], a.periodic_given ? ", periodic along " + axes : "");
   if (!r.crystal_path.empty()) fmt::print("crystal spec: {}\n", r.crystal_path);
   if (!r.truth_path.empty())
     fmt::print("ground truth: {} (displaced {}, interstitial {}, substitutional {}, vacancy-neighbour {}, "
@@ -50,9 +56,16 @@ Command add_gen(CLI::App& app, const GlobalOptions& g) {
   sub->add_option("--format", gen.format, "lammps-dump, extxyz or h5md (default: from the file name)");
   sub->add_option("--lattice", gen.lattice, "Lattice constant in Angstrom (plain lattices; random: mean spacing)");
   sub->add_option("--species", a->species, "Element(s) to use, comma separated (plain lattices; rocksalt: cation,anion)");
+  auto* per = sub->add_option("--periodic", a->periodic,
+                              "Periodic along AXES (xyz when bare, or e.g. xy, z): whole cells, box flags set "
+                              "(plain lattices and random)")
+                  ->expected(0, 1);
   sub->add_flag("--force", gen.force, "Overwrite existing outputs");
   sub->footer(gen_help());
-  return {sub, [a, &g] { execute(*a, g); }};
+  return {sub, [a, per, &g] {
+            a->periodic_given = per->count() > 0;
+            execute(*a, g);
+          }};
 }
 
 }  // namespace mvis

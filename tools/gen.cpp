@@ -125,6 +125,9 @@ class Engine {
   }
 
   size_t slabs() const { return slabs_; }
+  /// Random points along these axes stay below the far face as written
+  /// (six decimals), so a periodic box holds none on it.
+  void set_periodic(const std::array<bool, 3>& p) { periodic_ = p; }
 
   uint64_t sites_per_cell0() const {
     // sites of every lattice per cell volume of lattice 0
@@ -256,10 +259,14 @@ class Engine {
     };
     if (s_.random_points) {
       const uint64_t b = t * slab_atoms_, e = std::min(s_.requested, b + slab_atoms_);
-      for (uint64_t i = b; i < e; ++i)
-        add({hash_uniform(s_.seed, i, 0) * s_.size[0], hash_uniform(s_.seed, i, 1) * s_.size[1],
-             hash_uniform(s_.seed, i, 2) * s_.size[2]},
-            0, 0);
+      for (uint64_t i = b; i < e; ++i) {
+        Vec3 x{hash_uniform(s_.seed, i, 0) * s_.size[0], hash_uniform(s_.seed, i, 1) * s_.size[1],
+               hash_uniform(s_.seed, i, 2) * s_.size[2]};
+        for (size_t a = 0; a < 3; ++a)
+          // a point that would read back on the far face is its image at 0
+          if (periodic_[a] && static_cast<double>(std::llround(x[a] * 1e6)) / 1e6 >= s_.size[a]) x[a] = 0;
+        add(x, 0, 0);
+      }
     } else {
       for_sites(t, [&](const SiteRef& r, const Vec3& p, Site st) {
         if (st == Site::Vacancy) ++out.vacancies;
@@ -279,6 +286,7 @@ class Engine {
   int64_t layers_per_slab_ = 1;
   size_t slabs_ = 0;
   std::vector<Grid> grids_;
+  std::array<bool, 3> periodic_{false, false, false};
 };
 
 /// Cells per axis whose product is near `cells` with the sample's aspect.
@@ -349,7 +357,26 @@ void refuse_existing(const std::string& path, bool force) {
     throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", path));
 }
 
+std::string axes_of(const std::array<bool, 3>& p) {
+  std::string s;
+  for (size_t a = 0; a < 3; ++a)
+    if (p[a]) s += "xyz"[a];
+  return s;
+}
+
 }  // namespace
+
+std::array<bool, 3> parse_periodic_axes(const std::string& axes) {
+  std::array<bool, 3> p{false, false, false};
+  if (axes.empty()) return {true, true, true};
+  for (char c : axes) {
+    const size_t a = c == 'x' ? 0 : c == 'y' ? 1 : c == 'z' ? 2 : 3;
+    if (a == 3 || p[a])
+      throw UsageError(fmt::format("gen: --periodic: '{}' is not a set of the axes x, y, z (e.g. xyz, xy, z)", axes));
+    p[a] = true;
+  }
+  return p;
+}
 
 std::string gen_help() {
   std::string s = "Samples (default atoms; parameters):\n";
@@ -375,6 +402,14 @@ GenReport generate(const GenOptions& opt) {
   s.seed = opt.seed;
   s.requested = opt.atoms ? opt.atoms : gen::sample_info(opt.kind).default_atoms;
   const uint64_t N = s.requested;
+  const bool any_periodic = opt.periodic[0] || opt.periodic[1] || opt.periodic[2];
+  // Only samples whose atoms tile across the faces: the others have free
+  // surfaces, a void or a crack, a strain field that does not repeat, or a
+  // second lattice that is not whole cells of the first.
+  if (any_periodic && !s.exact_count && !s.random_points)
+    throw UsageError(fmt::format("gen: --periodic is for the plain lattices (fcc, bcc, diamond, rocksalt) and random; "
+                                 "{} has surfaces or fields that do not repeat across the cell faces",
+                                 opt.kind));
   GenReport rep;
   rep.format = format_for(opt);
   const std::string base = base_of(opt.output);
@@ -384,12 +419,13 @@ GenReport generate(const GenOptions& opt) {
 
   const uint64_t slab_atoms = 1u << 16;
   Engine eng(s, slab_atoms);
+  eng.set_periodic(opt.periodic);
   std::vector<uint64_t> counts;
   Box box;
   if (s.random_points) {
     const double L = s.spacing * std::cbrt(static_cast<double>(N));
     s.size = {L, L, L};
-    box = Box::orthogonal({0, 0, 0}, {L, L, L}, {false, false, false});
+    box = Box::orthogonal({0, 0, 0}, {L, L, L}, opt.periodic);
     for (uint64_t b = 0; b < N; b += slab_atoms) counts.push_back(std::min(slab_atoms, N - b));
   } else {
     for (size_t l = 0; l < s.lattices.size(); ++l) {
@@ -430,7 +466,14 @@ GenReport generate(const GenOptions& opt) {
     };
     const double per_cell = static_cast<double>(eng.sites_per_cell0());
     std::array<int64_t, 3> cells{};
-    if (s.exact_count) {
+    if (s.exact_count && any_periodic) {
+      // Whole cells along every axis (a partial layer breaks the tiling of
+      // its rows too), as close to N atoms as a near-cubic box allows.
+      cells = choose_cells(s, static_cast<double>(N) / per_cell);
+      s.requested = static_cast<uint64_t>(cells[0] * cells[1] * cells[2]) * eng.sites_per_cell0();
+      counts = count_all(cells);
+      box = Box::orthogonal({0, 0, 0}, s.size, opt.periodic);
+    } else if (s.exact_count) {
       // a cube of cells, the top layer filled in order up to N atoms
       const double nb = static_cast<double>(s.lattices[0].spec.basis.size());
       int64_t n = std::max<int64_t>(1, static_cast<int64_t>(std::ceil(std::cbrt(static_cast<double>(N) / nb))));
@@ -482,6 +525,7 @@ GenReport generate(const GenOptions& opt) {
   if (atoms == 0) throw UsageError(fmt::format("gen: {} with {} atoms requested has no atoms", opt.kind, N));
   rep.atoms = atoms;
   rep.size = {s.size[0], s.size[1], s.size[2]};
+  rep.periodic = box.periodic;
 
   // Writers, all under temporary names until everything is written.
   std::optional<LammpsDumpWriter> dump;
@@ -503,7 +547,12 @@ GenReport generate(const GenOptions& opt) {
     meta.atoms = atoms;
     meta.units = "metal";
     meta.source = fmt::format("mvis gen {} --atoms {} --seed {}", opt.kind, N, opt.seed);
-    meta.params_json = fmt::format("{{\"gen\": \"{}\", \"atoms\": {}, \"seed\": {}}}", opt.kind, N, opt.seed);
+    meta.params_json = fmt::format("{{\"gen\": \"{}\", \"atoms\": {}, \"seed\": {}", opt.kind, N, opt.seed);
+    if (any_periodic) {
+      meta.source += " --periodic " + axes_of(opt.periodic);
+      meta.params_json += fmt::format(", \"periodic\": \"{}\"", axes_of(opt.periodic));
+    }
+    meta.params_json += "}";
     h5 = std::make_unique<StoreWriter>(opt.output, opt.force, meta, 1);
   }
   if (!rep.truth_path.empty()) {

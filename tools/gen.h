@@ -22,6 +22,10 @@ struct GenOptions {
   double lattice = 0;   ///< Å; 0 = the kind's default (plain lattices only)
   std::vector<std::string> species;  ///< override the default element(s) (plain lattices only)
   uint64_t mem_bytes = 0;            ///< budget for slabs in flight; 0 = 256 MiB
+  /// Axes along which the sample is periodic (--periodic): whole cells
+  /// along every axis, the box exactly those cells, its flags set. Plain
+  /// lattices and random only; all false = the sample's own box.
+  std::array<bool, 3> periodic{false, false, false};
   bool force = false;
 };
 
@@ -32,9 +36,15 @@ struct GenReport {
   std::string truth_path;    ///< "" for samples without defects
   std::array<int64_t, 3> cells{};  ///< cells of the main lattice per axis
   std::array<double, 3> size{};    ///< box edges, Å
+  std::array<bool, 3> periodic{};  ///< the box's flags as written
   uint64_t vacancies = 0;          ///< lattice sites left empty (not counting shapes)
   std::array<uint64_t, 5> defects{};  ///< atoms of each ground-truth kind (gen::Defect bit order)
 };
+
+/// The axes of `--periodic AXES`: a non-empty set of the letters x, y, z
+/// ("xyz", "xy", "z", ...), each at most once; "" means all three.
+/// @throws UsageError naming the option.
+std::array<bool, 3> parse_periodic_axes(const std::string& axes);
 
 /// Help text: the samples, their defaults and parameters.
 std::string gen_help();
