@@ -271,6 +271,70 @@ TEST(Gen, DeterministicExactAndPhysical) {
   EXPECT_NE(info.out.find("\"species\": {\"Na\": 501, \"Cl\": 500}"), std::string::npos) << info.out;
 }
 
+TEST(Gen, PeriodicFlagsInEveryFormat) {
+  TempDir d;
+  // bare --periodic: all three axes, and it must not swallow the next option
+  auto r = run_mvis(fmt::format("gen fcc --periodic -o {} --atoms 1001", d.file("a.dump")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("periodic along xyz"), std::string::npos) << r.out;
+  const std::string dump = test::read_file(d.file("a.dump"));
+  EXPECT_NE(dump.find("ITEM: BOX BOUNDS pp pp pp\n"), std::string::npos) << dump.substr(0, 200);
+  EXPECT_EQ(test::count_lines(dump), 9u + 4u * 6 * 6 * 7) << "whole cells nearest 1001 atoms";
+  ASSERT_EQ(run_mvis(fmt::format("gen bcc -o {} --atoms 500 --periodic xz", d.file("b.xyz"))).code, 0);
+  EXPECT_NE(test::read_file(d.file("b.xyz")).find("pbc=\"T F T\""), std::string::npos);
+  ASSERT_EQ(run_mvis(fmt::format("gen rocksalt -o {} --atoms 512 --periodic=yz", d.file("c.h5"))).code, 0);
+  auto st = Store::open(d.file("c.h5"));
+  EXPECT_EQ(st->meta().box.periodic, (std::array<bool, 3>{false, true, true}));
+  EXPECT_EQ(st->meta().atoms, 512u);
+  // without --periodic: as before (the exact count, a partial top layer)
+  ASSERT_EQ(run_mvis(fmt::format("gen fcc -o {} --atoms 1001", d.file("e.dump"))).code, 0);
+  EXPECT_NE(test::read_file(d.file("e.dump")).find("ITEM: BOX BOUNDS pp pp ff\n"), std::string::npos);
+  expect_one_line_error(run_mvis(fmt::format("gen qdot -o {} --periodic", d.file("q.dump"))), 1,
+                        "--periodic is for the plain lattices");
+  expect_one_line_error(run_mvis(fmt::format("gen fcc -o {} --periodic xw", d.file("w.dump"))), 1,
+                        "'xw' is not a set of the axes");
+  EXPECT_FALSE(std::filesystem::exists(d.file("q.dump")));
+}
+
+TEST(Import, WrapWarnsOnceAndStoreBytesDoNotDependOnThreadsOrMem) {
+  TempDir d;
+  std::string s = "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n3000\nITEM: BOX BOUNDS pp pp ff\n0 20\n0 20\n0 20\n"
+                  "ITEM: ATOMS id type x y z\n";
+  for (int i = 0; i < 3000; ++i)  // every third atom a period or two out along x or y
+    s += fmt::format("{} 1 {} {} {}\n", i + 1, 0.001 + 0.0066 * i + (i % 3 == 0 ? 20 * (i % 2 ? 1 : -2) : 0),
+                     19.9 - 0.0066 * i - (i % 3 == 1 ? 20 : 0), 0.0066 * i);
+  test::write_file(d.file("in.dump"), s);
+  std::string ref;
+  for (const char* g : {"--threads 1 --mem 32M", "--threads 2 --mem 32M", "--threads 2 --mem 2G", "--threads 1 --mem 2G"}) {
+    auto r = run_mvis(fmt::format("{} import {} -o {} --brick-atoms 100 --force", g, d.file("in.dump"), d.file("s.h5")));
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_EQ(r.err, fmt::format("mvis: warning: {}: wrapped 2000 atoms outside the periodic cell back into it "
+                                 "(along xy)\n",
+                                 d.file("in.dump")))
+        << g;
+    const std::string bytes = test::read_file(d.file("s.h5"));
+    if (ref.empty()) ref = bytes;
+    EXPECT_TRUE(bytes == ref) << g << ": store bytes differ";
+  }
+  // the same with the cmp a user would run: two stores of one name, renamed
+  ASSERT_EQ(run_mvis(fmt::format("-q --threads 1 --mem 32M import {} -o {} --brick-atoms 100 --force", d.file("in.dump"), d.file("s.h5")))
+                .code, 0);
+  std::filesystem::rename(d.file("s.h5"), d.file("t1.h5"));
+  ASSERT_EQ(run_mvis(fmt::format("-q --threads 2 --mem 4G import {} -o {} --brick-atoms 100 --force", d.file("in.dump"), d.file("s.h5")))
+                .code, 0);
+  EXPECT_EQ(std::system(fmt::format("cmp -s {} {}", d.file("t1.h5"), d.file("s.h5")).c_str()), 0);
+  auto st = Store::open(d.file("s.h5"));
+  for (size_t a = 0; a < 3; ++a) {
+    EXPECT_GE(st->meta().bounds.lo[a], 0.0);
+    EXPECT_LT(st->meta().bounds.hi[a], 20.0);
+  }
+  // a left-handed cell: one line, exit 2, naming the file
+  test::write_file(d.file("left.xyz"), "1\nLattice=\"0 10 0 10 0 0 0 0 10\" Properties=species:S:1:pos:R:3\nCu 1 1 1\n");
+  expect_one_line_error(run_mvis(fmt::format("import {} -o {}", d.file("left.xyz"), d.file("l.h5"))), 2,
+                        d.file("left.xyz") + ": the cell is left-handed");
+  EXPECT_FALSE(std::filesystem::exists(d.file("l.h5")));
+}
+
 TEST(Memory, GenStaysBoundedFor10MillionAtoms) {
 #ifdef MVIS_SANITIZE
   GTEST_SKIP() << "sanitizer shadow memory makes RSS meaningless";

@@ -331,20 +331,24 @@ TEST(Import, MixedFlagsWrapOnlyThePeriodicAxes) {
 }
 
 // Wrapping is per atom: the store is the same bytes for any thread count
-// and any --mem (in memory or spilled to disk in rounds).
+// and any --mem (in memory, or spilled to disk and written in rounds: 700k
+// atoms of 44 bytes do not fit 3/4 of 32M).
 TEST(Import, WrappedStoreSameBytesForThreadsAndMemory) {
   TempDir d;
   std::mt19937_64 rng(17);
   std::uniform_real_distribution<double> u(-30, 60);  // a box of 30: most atoms outside
-  std::vector<Vec3> p(60000);
+  std::vector<Vec3> p(700000);
   for (auto& x : p) x = {u(rng), u(rng), u(rng)};
   test::write_file(d.file("in.dump"), dump_of("xy xz yz pp pp pp\n0 34 4\n-1 30 0\n0 30 -1\n", p));
   std::string ref;
   for (int threads : {1, 2}) {
     for (uint64_t mem : {uint64_t{32} << 20, uint64_t{2} << 30}) {
       tbb::global_control c(tbb::global_control::max_allowed_parallelism, threads);
-      const ImportReport rep = import_atoms(opts(d.file("in.dump"), d.file("s.h5"), 1000, mem));
-      EXPECT_GT(rep.wrapped, 50000u);
+      const ImportReport rep = import_atoms(opts(d.file("in.dump"), d.file("s.h5"), 5000, mem));
+      EXPECT_GT(rep.wrapped, 500000u);
+      if (mem < (1u << 30)) {
+        EXPECT_GT(rep.rounds, 1) << "the spill went to disk";
+      }
       const std::string bytes = test::read_file(d.file("s.h5"));
       if (ref.empty()) ref = bytes;
       else EXPECT_TRUE(bytes == ref) << "threads " << threads << " mem " << mem;
