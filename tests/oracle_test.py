@@ -97,8 +97,18 @@ def store_scalar(path, name):
     return v[np.argsort(ids)]
 
 
+def unwrapped_difference(apos, pos, cell, pbc):
+    """Largest |pos - apos| once whole cell vectors along the periodic axes
+    are taken out: mvis wraps atoms into the periodic cell (as LAMMPS does),
+    ASE reads them as written (a rattled atom at a face may lie outside)."""
+    shift = np.linalg.solve(np.asarray(cell).T, (pos - apos).T).T
+    k = np.where(np.asarray(pbc)[None, :], np.rint(shift), 0.0)
+    return float(np.abs(pos - apos - k @ np.asarray(cell)).max())
+
+
 def compare_peer_file(name, path, fmt, extra=(), types=None, scalars=(), read_kw=None):
-    """ASE wrote `path`; mvis imports it; both readings must agree."""
+    """ASE wrote `path`; mvis imports it; both readings must agree (positions
+    up to whole cell vectors along periodic axes: mvis wraps)."""
     with tempfile.TemporaryDirectory() as d:
         store = os.path.join(d, "s.h5")
         args = ["import", path, "-o", store, "--brick-atoms", "100", *extra]
@@ -113,7 +123,7 @@ def compare_peer_file(name, path, fmt, extra=(), types=None, scalars=(), read_kw
     check(f"{name}: count", len(atoms) == len(ids), f"{len(atoms)} vs {len(ids)}")
     if len(atoms) != len(ids):
         return
-    err = float(np.abs(apos - pos).max()) / scale
+    err = unwrapped_difference(apos, pos, edges, [b == "periodic" for b in boundary]) / scale
     check(f"{name}: positions", err < 1e-9, f"max relative error {err}")
     cell_err = float(np.abs(atoms.get_cell()[:] - edges).max())
     check(f"{name}: cell", cell_err < 1e-9 * scale, f"{atoms.get_cell()[:]} vs {edges}")
@@ -309,6 +319,79 @@ def lammps_files(d):
     check("LAMMPS dump: boundary pp pp ss", b1 == ["periodic", "periodic", "none"], f"{b1}")
 
 
+def periodic_gen(d):
+    """ASE reads what `mvis gen --periodic` writes: pbc set, the cell a whole
+    number of lattice cells, as many atoms as those cells hold, every atom
+    inside the cell (scaled positions in [0, 1)), one at 0."""
+    for kind, a, nb in [("fcc", 3.615, 4), ("diamond", 3.5668, 8), ("rocksalt", 5.640, 8)]:
+        path = os.path.join(d, f"{kind}-periodic.xyz")
+        mvis("gen", kind, "-o", path, "--atoms", "2100", "--periodic")
+        atoms = read(path, format="extxyz")
+        name = f"gen {kind} --periodic (ASE)"
+        check(f"{name}: pbc", list(atoms.get_pbc()) == [True, True, True], f"{atoms.get_pbc()}")
+        cell = atoms.get_cell()[:]
+        n = np.rint(np.diag(cell) / a)
+        check(f"{name}: cell is whole cells", np.allclose(cell, np.diag(n * a), rtol=0, atol=1e-9), f"{cell}")
+        check(f"{name}: count", len(atoms) == int(np.prod(n)) * nb, f"{len(atoms)} vs {n} cells")
+        f = atoms.get_scaled_positions(wrap=False)
+        check(f"{name}: inside [0, 1)", f.min() >= 0 and f.max() < 1, f"{f.min()} {f.max()}")
+        check(f"{name}: an atom at 0", np.all(f.min(axis=0) == 0), f"{f.min(axis=0)}")
+    path = os.path.join(d, "bcc-xy.xyz")
+    mvis("gen", "bcc", "-o", path, "--atoms", "700", "--periodic", "xy")
+    check("gen bcc --periodic xy (ASE): pbc", list(read(path).get_pbc()) == [True, True, False], "")
+
+
+def write_outside_data(path, n=600, seed=9):
+    """A triclinic LAMMPS data file whose atoms lie up to two periods outside
+    the cell (read_data accepts that for a periodic box and wraps them)."""
+    rng = np.random.default_rng(seed)
+    cell = np.array([[14.0, 0, 0], [4.0, 12.0, 0], [-3.0, 2.5, 11.0]])
+    lo = np.array([1.0, -2.0, 0.5])
+    with open(path, "w") as f:
+        f.write(f"atoms outside a periodic cell\n\n{n} atoms\n2 atom types\n\n")
+        f.write(f"{lo[0]} {lo[0] + cell[0, 0]} xlo xhi\n{lo[1]} {lo[1] + cell[1, 1]} ylo yhi\n")
+        f.write(f"{lo[2]} {lo[2] + cell[2, 2]} zlo zhi\n{cell[1, 0]} {cell[2, 0]} {cell[2, 1]} xy xz yz\n\n")
+        f.write("Masses\n\n1 63.546\n2 58.693\n\nAtoms # atomic\n\n")
+        for i in range(n):
+            frac = rng.uniform(-2.0, 3.0, 3)
+            x = lo + frac @ cell
+            f.write(f"{i + 1} {1 + i % 2} {x[0]:.12f} {x[1]:.12f} {x[2]:.12f}\n")
+
+
+def lammps_wrapping(d):
+    """LAMMPS wraps atoms outside a periodic triclinic cell when it reads a
+    data file; mvis import of the same file must store the same positions."""
+    import shutil
+    lmp = shutil.which("lmp")
+    if lmp is None:
+        check("LAMMPS (lmp) installed by tools/setup-deps.sh", False, "lmp not found")
+        return
+    work = os.path.join(d, "wrap")
+    os.makedirs(work)
+    data = os.path.join(work, "out.data")
+    write_outside_data(data)
+    with open(os.path.join(work, "in.wrap"), "w") as f:
+        f.write("units metal\nboundary p p p\nread_data out.data\n"
+                "write_dump all custom wrapped.dump id type x y z modify format float %20.15g sort id\n")
+    r = subprocess.run([lmp, "-in", "in.wrap", "-log", "none", "-screen", "none"], cwd=work, capture_output=True,
+                       text=True)
+    check("lmp read_data of atoms outside the cell ran", r.returncode == 0, r.stdout[-500:] + r.stderr[-500:])
+    if r.returncode != 0:
+        return
+    store = os.path.join(work, "s.h5")
+    run = CHECKS.run("import", data, "-o", store, "--brick-atoms", "100")
+    check("mvis import of atoms outside the cell: one warning", run.stderr.count("warning") == 1
+          and "wrapped" in run.stderr, run.stderr)
+    pos, ids, _, edges, boundary = store_atoms(store)
+    ref = read(os.path.join(work, "wrapped.dump"), format="lammps-dump-text", index=0)
+    apos = ref.get_positions()
+    err = float(np.abs(apos - pos).max())
+    check("wrapped like LAMMPS: positions", err < 1e-9 * 30, f"max error {err}")
+    check("wrapped like LAMMPS: cell", np.abs(ref.get_cell()[:] - edges).max() < 1e-9, f"{edges}")
+    frac = np.linalg.solve(edges.T, (pos - np.array([1.0, -2.0, 0.5])).T).T
+    check("wrapped like LAMMPS: inside the cell", frac.min() >= -1e-12 and frac.max() < 1, f"{frac.min()} {frac.max()}")
+
+
 def main():
     with tempfile.TemporaryDirectory() as d:
         for kind in ["fcc", "rocksalt", "random"]:
@@ -323,6 +406,8 @@ def main():
         lammps_style_h5md(d)
         cif_files(d)
         lammps_files(d)
+        periodic_gen(d)
+        lammps_wrapping(d)
     print(f"{CHECKS.passed} passed, {CHECKS.failed} failed")
     return 1 if CHECKS.failed else 0
 
