@@ -65,6 +65,44 @@ TEST(Box, TriclinicFractionalRoundTrip) {
   for (int a = 0; a < 3; ++a) EXPECT_NEAR(r[a], (Vec3{5, 6, 7})[a], 1e-12);
 }
 
+// Box::wrap on a tilted cell with mixed flags: the result lies in [0, 1)
+// along the periodic axes (also for points within rounding of a face), it
+// is the input minus whole edge vectors, the non-periodic fractional
+// coordinate is kept, and a point inside is left alone bit for bit.
+TEST(Box, WrapIsWholeEdgesIntoTheHalfOpenCell) {
+  const Box box = Box::lammps_triclinic({1, -2, 0.5}, {15, 10, 11.5}, 4, -3, 2.5, {true, false, true});
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(-3, 4);
+  std::vector<Vec3> fr;
+  for (int i = 0; i < 20000; ++i) fr.push_back({u(rng), 0.5 * u(rng), u(rng)});
+  for (double t : {0.0, -1e-17, -1e-300, 1.0, 1 - 1e-17, 2.0, -1.0})
+    fr.push_back({t, 0.25, t});  // on or within rounding of a face
+  for (const Vec3& f0 : fr) {
+    const Vec3 r0 = box.to_cartesian(f0);
+    Vec3 r = r0;
+    const bool moved = box.wrap(r);
+    const Vec3 f = box.to_fractional(r);
+    const Vec3 shift = box.to_fractional(r0) - f;
+    for (size_t a : {size_t{0}, size_t{2}}) {
+      ASSERT_TRUE(f[a] >= 0 && f[a] < 1) << f0[0] << " " << f0[2] << " -> " << f[a];
+      ASSERT_NEAR(shift[a], std::round(shift[a]), 1e-9);
+    }
+    ASSERT_NEAR(f[1], box.to_fractional(r0)[1], 1e-12) << "the non-periodic axis is kept";
+    if (!moved) {
+      ASSERT_EQ(r, r0);
+    }
+  }
+  Vec3 inside = box.to_cartesian({0.3, 0.7, 0.2});
+  const Vec3 before = inside;
+  EXPECT_FALSE(box.wrap(inside));
+  EXPECT_EQ(inside, before);
+  // orthogonal: a period out comes back exactly; the far face goes to 0
+  const Box o = Box::orthogonal({0, -5, 2}, {10, 15, 6}, {true, true, true});
+  Vec3 p{10.5, 15, -2};
+  EXPECT_TRUE(o.wrap(p));
+  EXPECT_EQ(p, (Vec3{0.5, -5, 2}));
+}
+
 TEST(Species, ElementDataAndUnknownTypes) {
   auto cu = find_element("cu");
   ASSERT_TRUE(cu);
