@@ -499,9 +499,68 @@ TEST(Gen, PeriodicAxesAndRandomPoints) {
   EXPECT_EQ(load(plain.output).box.periodic, (std::array<bool, 3>{true, true, false}));
 }
 
+// diamond-vacancy --periodic: whole cells, and the ground truth looks
+// across the faces: no atom is "surface", and an atom is a
+// vacancy-neighbour exactly when one of its bond sites, taken modulo the
+// box, holds no atom (for some, that site lies across a face).
+TEST(Gen, PeriodicDiamondVacancyTruthLooksAcrossFaces) {
+  TempDir d;
+  GenOptions o;
+  o.kind = "diamond-vacancy";
+  o.atoms = 30000;
+  o.periodic = {true, true, true};
+  o.force = true;
+  o.output = d.file("dv.dump");
+  const GenReport rep = generate(o);
+  const Atoms a = load(o.output);
+  const auto truth = load_truth(rep.truth_path);
+  const CrystalSpec spec = read_crystal_toml(rep.crystal_path);
+  EXPECT_EQ(a.box.periodic, (std::array<bool, 3>{true, true, true}));
+  EXPECT_EQ(rep.defects[4], 0u) << "no surface in a periodic crystal";
+  EXPECT_GT(rep.vacancies, 100u);
+  Vec3 L;
+  for (size_t ax = 0; ax < 3; ++ax) {
+    L[ax] = a.box.edges[ax][ax];
+    EXPECT_EQ(L[ax], static_cast<double>(rep.cells[ax]) * spec.primitive[ax][ax]);
+  }
+  EXPECT_EQ(a.size() + rep.vacancies, static_cast<size_t>(8 * rep.cells[0] * rep.cells[1] * rep.cells[2]));
+  auto key = [&](const Vec3& p) {
+    std::array<int64_t, 3> k{};
+    for (size_t ax = 0; ax < 3; ++ax) {
+      const int64_t n = 4 * rep.cells[ax];
+      k[ax] = ((std::llround(4 * p[ax] / spec.primitive[ax][ax]) % n) + n) % n;
+    }
+    return k;
+  };
+  std::set<std::array<int64_t, 3>> at;
+  for (const Vec3& p : a.pos) at.insert(key(p));
+  const double rc = gen::make_sample("diamond-vacancy", {})->truth_cutoff;
+  std::vector<std::vector<Vec3>> bonded;
+  for (size_t b = 0; b < spec.basis.size(); ++b) bonded.push_back(bonds_of(spec, b, rc));
+  size_t across = 0, flagged = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    auto it = truth.find(a.id[i]);
+    const std::string kinds = it == truth.end() ? "" : it->second;
+    bool empty = false, empty_across = false;
+    for (const Vec3& b : bonded[nearest_site(spec, a.pos[i]).first]) {
+      const Vec3 q = a.pos[i] + b;
+      if (at.count(key(q))) continue;
+      empty = true;
+      for (size_t ax = 0; ax < 3; ++ax) empty_across |= q[ax] < 0 || q[ax] >= L[ax];
+    }
+    ASSERT_FALSE(has(kinds, "surface")) << a.id[i];
+    ASSERT_EQ(empty, has(kinds, "vacancy-neighbour")) << a.id[i] << " (" << kinds << ")";
+    flagged += empty;
+    across += empty_across;
+  }
+  EXPECT_EQ(flagged, rep.defects[3]);
+  EXPECT_GT(across, 0u) << "no vacancy next to a face: the test would not see the wrap";
+}
+
 TEST(Gen, PeriodicRefusesSamplesThatDoNotTile) {
   TempDir d;
-  for (const char* kind : {"nacl-cracked", "cu-line-defect", "diamond-vacancy", "cacuo2-spiral", "sponge", "qdot"}) {
+  for (const char* kind :
+       {"nacl-cracked", "cu-line-defect", "diamond-a-centers", "graphite-slided", "cacuo2-spiral", "sponge", "qdot"}) {
     GenOptions o;
     o.kind = kind;
     o.atoms = 5000;

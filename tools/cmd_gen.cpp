@@ -58,7 +58,7 @@ Command add_gen(CLI::App& app, const GlobalOptions& g) {
   sub->add_option("--species", a->species, "Element(s) to use, comma separated (plain lattices; rocksalt: cation,anion)");
   auto* per = sub->add_option("--periodic", a->periodic,
                               "Periodic along AXES (xyz when bare, or e.g. xy, z): whole cells, box flags set "
-                              "(plain lattices and random)")
+                              "(plain lattices, diamond-vacancy, random)")
                   ->expected(0, 1);
   sub->add_flag("--force", gen.force, "Overwrite existing outputs");
   sub->footer(gen_help());

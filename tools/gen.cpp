@@ -162,6 +162,21 @@ class Engine {
     }
   }
 
+  /// Across a periodic face a lattice neighbour is the site whole boxes
+  /// over (the box is whole cells of the site's lattice there).
+  bool wrap_site(SiteRef& q) const {
+    const Grid& g = grids_[static_cast<size_t>(q.l)];
+    int64_t* idx[3] = {&q.i, &q.j, &q.k};
+    bool moved = false;
+    for (int a = 0; a < 3; ++a) {
+      const int64_t n = g.n[a];
+      if (!periodic_[a] || (*idx[a] >= 0 && *idx[a] < n)) continue;
+      *idx[a] = ((*idx[a] % n) + n) % n;
+      moved = true;
+    }
+    return moved;
+  }
+
   bool inside(const Vec3& p) const {
     for (int a = 0; a < 3; ++a)
       if (p[a] < 0 || p[a] >= s_.size[a] - 1e-9) return false;
@@ -194,7 +209,7 @@ class Engine {
     if (species != s_.species_index(lat.spec.basis[static_cast<size_t>(r.s)].species)) f |= gen::kSubstitutional;
     const double rc = s_.truth_cutoff;
     bool near_face = false;
-    for (int a = 0; a < 3; ++a) near_face |= p[a] < rc || p[a] > s_.size[a] - rc;
+    for (int a = 0; a < 3; ++a) near_face |= !periodic_[a] && (p[a] < rc || p[a] > s_.size[a] - rc);
     const bool disp = s_.maybe_displaced(p);
     if (!near_face && !disp && s_.interior(r, p, rc)) return f;
     auto position = [&](const SiteRef& q) {
@@ -209,6 +224,7 @@ class Engine {
         q.i -= shift;
         qp = position(q);
       }
+      if (wrap_site(q)) qp = position(q);
       if (!inside(qp)) {
         f |= gen::kSurface;
         continue;
@@ -406,9 +422,10 @@ GenReport generate(const GenOptions& opt) {
   // Only samples whose atoms tile across the faces: the others have free
   // surfaces, a void or a crack, a strain field that does not repeat, or a
   // second lattice that is not whole cells of the first.
-  if (any_periodic && !s.exact_count && !s.random_points)
-    throw UsageError(fmt::format("gen: --periodic is for the plain lattices (fcc, bcc, diamond, rocksalt) and random; "
-                                 "{} has surfaces or fields that do not repeat across the cell faces",
+  if (any_periodic && !s.tiles && !s.random_points)
+    throw UsageError(fmt::format("gen: --periodic is for the plain lattices (fcc, bcc, diamond, rocksalt), "
+                                 "diamond-vacancy and random; {} has surfaces or fields that do not repeat across "
+                                 "the cell faces",
                                  opt.kind));
   GenReport rep;
   rep.format = format_for(opt);
@@ -512,7 +529,9 @@ GenReport generate(const GenOptions& opt) {
                    (per_cell * static_cast<double>(cells[0] * cells[1] * cells[2]));
       }
       if (best != last) counts = count_all(best);
-      box = box_of({false, false, false});
+      // no displacement field where periodic (Sample::tiles): the atoms lie
+      // in [0, size)
+      box = any_periodic ? Box::orthogonal({0, 0, 0}, s.size, opt.periodic) : box_of({false, false, false});
     }
     for (int a = 0; a < 3; ++a) rep.cells[static_cast<size_t>(a)] = s.cells[a];
   }

@@ -23,8 +23,9 @@ struct GenOptions {
   std::vector<std::string> species;  ///< override the default element(s) (plain lattices only)
   uint64_t mem_bytes = 0;            ///< budget for slabs in flight; 0 = 256 MiB
   /// Axes along which the sample is periodic (--periodic): whole cells
-  /// along every axis, the box exactly those cells, its flags set. Plain
-  /// lattices and random only; all false = the sample's own box.
+  /// along every axis, the box exactly those cells, its flags set, the
+  /// ground truth taken across the periodic faces. Samples whose atoms
+  /// tile (Sample::tiles) and random only; all false = the sample's own box.
   std::array<bool, 3> periodic{false, false, false};
   bool force = false;
 };

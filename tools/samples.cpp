@@ -448,6 +448,7 @@ std::unique_ptr<Sample> plain(const std::string& name, const CrystalSpec& spec) 
     if (std::find(s->species.begin(), s->species.end(), b.species) == s->species.end()) s->species.push_back(b.species);
   s->exact_count = true;
   s->writes_truth = false;
+  s->tiles = true;
   return s;
 }
 
@@ -541,6 +542,7 @@ const std::vector<Entry>& entries() {
                  [](const SampleParams&) {
                    auto s = named<DiamondVacancy>("diamond-vacancy", {"C"}, 1.1 * 3.5668 * std::sqrt(3.0) / 4);
                    s->lattices.push_back({CrystalSpec::diamond("C", 3.5668), false});
+                   s->tiles = true;
                    return std::unique_ptr<Sample>(std::move(s));
                  }});
     v.push_back({{"diamond-a-centers", 45005, "diamond C with A centres (substitutional N pairs)",

@@ -59,6 +59,10 @@ class Sample {
   bool crystalline = true;           ///< write lattice 0 as the crystal spec
   bool exact_count = false;          ///< perfect lattices: exactly the requested atoms
   bool random_points = false;        ///< no lattice: uniform random points
+  /// Its atoms repeat across the faces of a box of whole cells (one
+  /// lattice, no field, occupation a function of the site): --periodic
+  /// may be used.
+  bool tiles = false;
   double spacing = 2.5;              ///< random points: mean spacing, Å
   bool writes_truth = true;
   Vec3 aspect{1, 1, 1};              ///< box proportions
