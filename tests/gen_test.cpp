@@ -463,6 +463,8 @@ TEST(Gen, PeriodicAxesAndRandomPoints) {
   EXPECT_EQ(parse_periodic_axes(""), (std::array<bool, 3>{true, true, true}));
   EXPECT_EQ(parse_periodic_axes("xy"), (std::array<bool, 3>{true, true, false}));
   EXPECT_EQ(parse_periodic_axes("zx"), (std::array<bool, 3>{true, false, true}));
+  EXPECT_EQ(parse_periodic_axes("true"), (std::array<bool, 3>{true, true, true}));  // periodic = true in a config
+  EXPECT_EQ(parse_periodic_axes("false"), (std::array<bool, 3>{false, false, false}));
   for (const char* bad : {"xx", "w", "xyzx", "x,y", "XYZ"}) EXPECT_THROW(parse_periodic_axes(bad), UsageError) << bad;
   // mixed: flags on x and y only, still whole cells
   GenOptions o;

@@ -29,11 +29,11 @@ void execute(GenArgs& a, const GlobalOptions& g) {
   if (a.periodic_given) gen.periodic = parse_periodic_axes(a.periodic);
   GenReport r = generate(gen);
   if (g.quiet) return;
-  std::string axes;
+  std::string axes;  // only when asked for: plain lattices set flags of their own
   for (size_t i = 0; i < 3; ++i)
-    if (r.periodic[i]) axes += "xyz"[i];
+    if (r.periodic[i] && gen.periodic[i]) axes += "xyz"[i];
   fmt::print("wrote {} atoms of {} to {} ({}, box {:.2f} x {:.2f} x {:.2f} A{})\n", r.atoms, gen.kind, gen.output,
-             r.format, r.size[0], r.size[1], r.size[2], a.periodic_given ? ", periodic along " + axes : "");
+             r.format, r.size[0], r.size[1], r.size[2], axes.empty() ? "" : ", periodic along " + axes);
   if (!r.crystal_path.empty()) fmt::print("crystal spec: {}\n", r.crystal_path);
   if (!r.truth_path.empty())
     fmt::print("ground truth: {} (displaced {}, interstitial {}, substitutional {}, vacancy-neighbour {}, "

@@ -384,7 +384,9 @@ std::string axes_of(const std::array<bool, 3>& p) {
 
 std::array<bool, 3> parse_periodic_axes(const std::string& axes) {
   std::array<bool, 3> p{false, false, false};
-  if (axes.empty()) return {true, true, true};
+  // a --config file says `periodic = true` (or false) as TOML would
+  if (axes.empty() || axes == "true") return {true, true, true};
+  if (axes == "false") return p;
   for (char c : axes) {
     const size_t a = c == 'x' ? 0 : c == 'y' ? 1 : c == 'z' ? 2 : 3;
     if (a == 3 || p[a])

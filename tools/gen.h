@@ -43,7 +43,8 @@ struct GenReport {
 };
 
 /// The axes of `--periodic AXES`: a non-empty set of the letters x, y, z
-/// ("xyz", "xy", "z", ...), each at most once; "" means all three.
+/// ("xyz", "xy", "z", ...), each at most once; "" and "true" (a TOML
+/// boolean in a --config file) mean all three, "false" none.
 /// @throws UsageError naming the option.
 std::array<bool, 3> parse_periodic_axes(const std::string& axes);
 
