@@ -125,7 +125,8 @@ class Engine {
   }
 
   size_t slabs() const { return slabs_; }
-  /// Random points along these axes stay below the far face as written
+  /// The periodic axes: the ground truth takes lattice neighbours across
+  /// those faces, and random points stay below the far face as written
   /// (six decimals), so a periodic box holds none on it.
   void set_periodic(const std::array<bool, 3>& p) { periodic_ = p; }
 
