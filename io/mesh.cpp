@@ -17,12 +17,13 @@ namespace mvis {
 
 namespace {
 
-constexpr char kMagic[8] = {'M', 'V', 'I', 'S', 'B', 'R', 'K', '1'};
+constexpr char kMagic[8] = {'M', 'V', 'I', 'S', 'B', 'R', 'K', '2'};
 constexpr char kEnd[8] = {'M', 'V', 'I', 'S', 'E', 'N', 'D', '1'};
 
 struct Header {
   uint64_t tets, faces, owned, dropped;
   double volume, area;
+  uint64_t images;  ///< 1: image shifts follow the tets and the faces (a periodic cell)
 };
 
 template <class T>
@@ -46,10 +47,15 @@ void write_brick_mesh(const std::string& path, const std::string& params, const 
     const uint64_t plen = params.size();
     put(f, &plen, 1, tmp);
     put(f, params.data(), params.size(), tmp);
-    const Header h{m.tets.size(), m.faces.size(), m.vertex_normals.size(), m.dropped, m.volume, m.area};
+    const uint64_t images = m.tet_images.empty() && m.face_images.empty() ? 0 : 1;
+    if (images && (m.tet_images.size() != m.tets.size() || m.face_images.size() != m.faces.size()))
+      throw InternalError("write_brick_mesh: image shifts for some tets or faces only");
+    const Header h{m.tets.size(), m.faces.size(), m.vertex_normals.size(), m.dropped, m.volume, m.area, images};
     put(f, &h, 1, tmp);
     put(f, m.tets.data(), m.tets.size(), tmp);
     put(f, m.faces.data(), m.faces.size(), tmp);
+    put(f, m.tet_images.data(), m.tet_images.size(), tmp);
+    put(f, m.face_images.data(), m.face_images.size(), tmp);
     put(f, m.face_normals.data(), m.face_normals.size(), tmp);
     put(f, m.vertex_normals.data(), m.vertex_normals.size(), tmp);
     put(f, kEnd, 8, tmp);
@@ -77,7 +83,7 @@ FILE* open_brick(const std::string& path, const std::string& params, Header& h) 
   if (ok) {
     std::string p(plen, '\0');
     ok = get(f, p.data(), plen) && p == params && get(f, &h, 1) && h.tets <= (1ull << 40) &&
-         h.faces <= (1ull << 40) && h.owned <= (1ull << 40);
+         h.faces <= (1ull << 40) && h.owned <= (1ull << 40) && h.images <= 1;
   }
   if (!ok) {
     std::fclose(f);
@@ -94,6 +100,8 @@ bool read_brick_mesh(const std::string& path, const std::string& params, BrickMe
   if (!f) return false;
   m.tets.resize(h.tets);
   m.faces.resize(h.faces);
+  m.tet_images.resize(h.images ? h.tets : 0);
+  m.face_images.resize(h.images ? h.faces : 0);
   m.face_normals.resize(h.faces);
   m.vertex_normals.resize(h.owned);
   m.volume = h.volume;
@@ -101,7 +109,8 @@ bool read_brick_mesh(const std::string& path, const std::string& params, BrickMe
   m.dropped = h.dropped;
   char end[8];
   const bool ok = get(f, m.tets.data(), h.tets) && get(f, m.faces.data(), h.faces) &&
-                  get(f, m.face_normals.data(), h.faces) && get(f, m.vertex_normals.data(), h.owned) &&
+                  get(f, m.tet_images.data(), m.tet_images.size()) &&
+                  get(f, m.face_images.data(), m.face_images.size()) && get(f, m.face_normals.data(), h.faces) && get(f, m.vertex_normals.data(), h.owned) &&
                   get(f, end, 8) && std::memcmp(end, kEnd, 8) == 0;
   std::fclose(f);
   return ok;
@@ -115,11 +124,14 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
   std::vector<uint64_t> tet_off, tet_cnt, tri_off, tri_cnt;
   uint64_t tets = 0, tris = 0;
   double volume = 0, area = 0;
+  uint64_t images = 0;  // every brick of a periodic store carries shifts
   for (size_t b = 0; b < files.size(); ++b) {
     Header h{};
     FILE* f = open_brick(files[b], params, h);
     if (!f) throw IoError(fmt::format("{}: missing or damaged", files[b]));
     std::fclose(f);
+    if (b == 0) images = h.images;
+    if (h.images != images) throw InternalError(fmt::format("brick {}: image shifts in some bricks only", b));
     if (h.owned != bricks[b].count)
       throw InternalError(fmt::format("brick {}: {} vertex normals for {} atoms", b, h.owned, bricks[b].count));
     tet_off.push_back(tets);
@@ -159,6 +171,14 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
       h5::ChunkedWriter tri(sg, "triangles", H5T_NATIVE_INT64, 8, tris, 3, chunk);
       h5::ChunkedWriter nrm(sg, "normals", H5T_NATIVE_FLOAT, 4, tris, 3, chunk);
       h5::ChunkedWriter vn(sg, "vertex_normals", H5T_NATIVE_FLOAT, 4, store.meta().atoms, 3, chunk);
+      // a periodic cell: the image shift of every vertex (int8 x 3 each)
+      std::unique_ptr<h5::ChunkedWriter> tim, fim;
+      if (images) {
+        tim = std::make_unique<h5::ChunkedWriter>(tg, "images", H5T_NATIVE_INT8, 1, tets, 12, chunk);
+        fim = std::make_unique<h5::ChunkedWriter>(sg, "images", H5T_NATIVE_INT8, 1, tris, 9, chunk);
+      }
+      std::vector<h5::ChunkedWriter*> all{&cells, &tri, &nrm, &vn};
+      if (images) all.insert(all.end(), {tim.get(), fim.get()});
       BrickMesh m;
       for (size_t b = 0; b < files.size(); ++b) {
         if (!read_brick_mesh(files[b], params, m)) throw IoError(fmt::format("{}: missing or damaged", files[b]));
@@ -166,9 +186,13 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
         tri.append(m.faces.data(), m.faces.size());
         nrm.append(m.face_normals.data(), m.faces.size());
         vn.append(m.vertex_normals.data(), m.vertex_normals.size());
-        for (auto* w : {&cells, &tri, &nrm, &vn}) h5::ChunkedWriter::write_group({w}, w->ready());
+        if (images) {
+          tim->append(m.tet_images.data(), m.tet_images.size());
+          fim->append(m.face_images.data(), m.face_images.size());
+        }
+        for (auto* w : all) h5::ChunkedWriter::write_group({w}, w->ready());
       }
-      for (auto* w : {&cells, &tri, &nrm, &vn}) {
+      for (auto* w : all) {
         w->finish();
         h5::ChunkedWriter::write_group({w}, w->ready());
         w->close();
@@ -229,7 +253,7 @@ bool read_mesh_info(const std::string& path, MeshInfo& info) { return read_mesh_
 
 struct MeshReader::Impl {
   MeshInfo info;
-  h5::Id cells, tris, vnorm;
+  h5::Id cells, tris, vnorm, tet_images, tri_images;  ///< the images: periodic cells only
   uint64_t atoms = 0;
   std::vector<uint64_t> tet_off, tet_cnt, tri_off, tri_cnt;
 };
@@ -243,6 +267,10 @@ MeshReader::MeshReader(const Store& store) : impl_(std::make_unique<Impl>()) {
   m.cells = h5::open_dataset(file, "/tetra/cells");
   m.tris = h5::open_dataset(file, "/surface/triangles");
   m.vnorm = h5::open_dataset(file, "/surface/vertex_normals");
+  if (h5::exists(file, "/tetra/images")) {
+    m.tet_images = h5::open_dataset(file, "/tetra/images");
+    m.tri_images = h5::open_dataset(file, "/surface/images");
+  }
   m.tet_off = h5::read_all<uint64_t>(file, "/tetra/brick_offset", H5T_NATIVE_UINT64);
   m.tet_cnt = h5::read_all<uint64_t>(file, "/tetra/brick_count", H5T_NATIVE_UINT64);
   m.tri_off = h5::read_all<uint64_t>(file, "/surface/brick_offset", H5T_NATIVE_UINT64);
@@ -281,6 +309,21 @@ void MeshReader::tets(uint64_t offset, uint64_t count, std::vector<std::array<in
 void MeshReader::triangles(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 3>>& out) const {
   read_piece(impl_->tris, H5T_NATIVE_INT64, offset, count, out, "/surface/triangles");
 }
+bool MeshReader::has_images() const { return impl_->tet_images.valid(); }
+void MeshReader::tet_images(uint64_t offset, uint64_t count, std::vector<TetImages>& out) const {
+  if (!has_images()) {
+    out.assign(count, TetImages{});
+    return;
+  }
+  read_piece(impl_->tet_images, H5T_NATIVE_INT8, offset, count, out, "/tetra/images");
+}
+void MeshReader::triangle_images(uint64_t offset, uint64_t count, std::vector<TriImages>& out) const {
+  if (!has_images()) {
+    out.assign(count, TriImages{});
+    return;
+  }
+  read_piece(impl_->tri_images, H5T_NATIVE_INT8, offset, count, out, "/surface/images");
+}
 void MeshReader::vertex_normals(uint64_t offset, uint64_t count, std::vector<std::array<float, 3>>& out) const {
   read_piece(impl_->vnorm, H5T_NATIVE_FLOAT, offset, count, out, "/surface/vertex_normals");
 }
@@ -302,6 +345,10 @@ Mesh read_mesh(const Store& store) {
   rows("/surface/triangles", H5T_NATIVE_INT64, m.triangles, 3);
   rows("/surface/normals", H5T_NATIVE_FLOAT, m.normals, 3);
   rows("/surface/vertex_normals", H5T_NATIVE_FLOAT, m.vertex_normals, 3);
+  if (h5::exists(file, "/tetra/images")) {
+    rows("/tetra/images", H5T_NATIVE_INT8, m.tet_images, 12);
+    rows("/surface/images", H5T_NATIVE_INT8, m.triangle_images, 9);
+  }
   m.tet_brick_offset = h5::read_all<uint64_t>(file, "/tetra/brick_offset", H5T_NATIVE_UINT64);
   m.tet_brick_count = h5::read_all<uint64_t>(file, "/tetra/brick_count", H5T_NATIVE_UINT64);
   return m;

@@ -20,9 +20,23 @@ namespace mvis {
 
 class Store;
 
+/// The image shift of each vertex of a tet (periodic cells): the vertex
+/// sits at its atom's position plus n[0] a + n[1] b + n[2] c; the first
+/// vertex (the owner) has shift 0. Three int8 per vertex.
+using TetImages = std::array<int8_t, 12>;
+using TriImages = std::array<int8_t, 9>;
+
+/// Shift k (0-based vertex) of a TetImages/TriImages.
+template <size_t N>
+ImageShift image_of(const std::array<int8_t, N>& im, size_t k) {
+  return {im[3 * k], im[3 * k + 1], im[3 * k + 2]};
+}
+
 struct BrickMesh {
-  std::vector<std::array<int64_t, 4>> tets;   ///< store rows, ascending per tet
+  std::vector<std::array<int64_t, 4>> tets;   ///< store rows, ascending per tet (by row, then image shift)
   std::vector<std::array<int64_t, 3>> faces;  ///< surface triangles, outward (counter-clockwise)
+  std::vector<TetImages> tet_images;          ///< per tet; empty unless the cell is periodic
+  std::vector<TriImages> face_images;         ///< per face; empty unless the cell is periodic
   std::vector<std::array<float, 3>> face_normals;    ///< unit, per face
   std::vector<std::array<float, 3>> vertex_normals;  ///< area-weighted, unit (or 0), per owned atom
   double volume = 0, area = 0;
@@ -59,6 +73,8 @@ struct Mesh {
   std::vector<std::array<int64_t, 3>> triangles;
   std::vector<std::array<float, 3>> normals;         ///< per triangle
   std::vector<std::array<float, 3>> vertex_normals;  ///< per atom (zero off the surface)
+  std::vector<TetImages> tet_images;       ///< per tet; empty unless the cell is periodic
+  std::vector<TriImages> triangle_images;  ///< per triangle; empty unless the cell is periodic
   std::vector<uint64_t> tet_brick_offset, tet_brick_count;
   MeshInfo info;
 };
@@ -78,6 +94,12 @@ class MeshReader {
   void tets(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 4>>& out) const;
   void triangles(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 3>>& out) const;
   void vertex_normals(uint64_t offset, uint64_t count, std::vector<std::array<float, 3>>& out) const;
+  /// Whether the tets and triangles carry image shifts (a periodic cell).
+  bool has_images() const;
+  /// The shifts of tets / triangles [offset, offset + count); all zero
+  /// when the mesh has none.
+  void tet_images(uint64_t offset, uint64_t count, std::vector<TetImages>& out) const;
+  void triangle_images(uint64_t offset, uint64_t count, std::vector<TriImages>& out) const;
   /// Where each brick's tets and surface triangles lie in their datasets
   /// (a brick owns the tets and triangles whose lowest atom row it holds).
   const std::vector<uint64_t>& tet_brick_offset() const;

@@ -156,11 +156,23 @@ Defects load_defects(const Store& store) {
   return read_defect_info(store, info) ? read_defects(store) : Defects{};
 }
 
+/// The mesh of a periodic cell has tets across the cell's faces (vertices
+/// with image shifts); written with the atoms' own positions they would be
+/// long stretched tets, a wrong picture. @throws InputError.
+void refuse_periodic(const Store& store, const MeshReader& mesh, const char* format) {
+  if (mesh.has_images())
+    throw InputError(fmt::format("{}: the mesh of a periodic cell has tets across the cell faces (image shifts); "
+                                 "{} export of their image copies is not supported yet (atom exports keep the "
+                                 "cell and its flags)",
+                                 store.path(), format));
+}
+
 }  // namespace
 
 void export_vtu(const Store& store, const std::string& path) {
   const StoreMeta& m = store.meta();
   MeshReader mesh(store);
+  refuse_periodic(store, mesh, "VTU");
   const uint64_t n = m.atoms, t = mesh.info().tets, f = mesh.info().triangles, cells = t + f;
   Progress prog("export: vtu", 2 * n + cells, "rows");
   uint64_t done = 0;
@@ -282,6 +294,7 @@ std::string xdmf_heavy_path(const std::string& path) { return path + ".h5"; }
 void export_xdmf(const Store& store, const std::string& path, bool force) {
   const StoreMeta& m = store.meta();
   MeshReader mesh(store);
+  refuse_periodic(store, mesh, "XDMF");
   const uint64_t n = m.atoms, t = mesh.info().tets, f = mesh.info().triangles;
   const std::string heavy = xdmf_heavy_path(path);
   std::error_code ec;

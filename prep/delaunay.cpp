@@ -2,9 +2,12 @@
 
 #include <CGAL/Delaunay_triangulation_3.h>
 #include <CGAL/Delaunay_triangulation_cell_base_3.h>
+#include <CGAL/Exact_predicates_exact_constructions_kernel.h>
 #include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
 #include <CGAL/Triangulation_cell_base_with_info_3.h>
 #include <CGAL/Triangulation_vertex_base_with_info_3.h>
+#include <CGAL/Periodic_3_Delaunay_triangulation_3.h>
+#include <CGAL/Periodic_3_Delaunay_triangulation_traits_3.h>
 #include <CGAL/convex_hull_3.h>
 
 #include <algorithm>
@@ -12,6 +15,9 @@
 #include <numeric>
 #include <tuple>
 
+#include <fmt/format.h>
+
+#include "io/error.h"
 #include "io/progress.h"
 #include "prep/certify.h"
 #include "stream/brick_cache.h"
@@ -31,6 +37,18 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 
 Point to_point(const Vec3& v) { return {v[0], v[1], v[2]}; }
 
+/// The circumsphere from exact constructions, rounded: for a cell too flat
+/// for circumsphere()'s doubles (a perfect lattice rounded to its printed
+/// digits makes them) that is still a positive cell of the triangulation.
+std::optional<Sphere> exact_circumsphere(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
+  using EK = CGAL::Exact_predicates_exact_constructions_kernel;
+  const EK::Point_3 pa(a[0], a[1], a[2]), pb(b[0], b[1], b[2]), pc(c[0], c[1], c[2]), pd(d[0], d[1], d[2]);
+  if (CGAL::orientation(pa, pb, pc, pd) == CGAL::COPLANAR) return std::nullopt;
+  const EK::Point_3 m = CGAL::circumcenter(pa, pb, pc, pd);
+  return Sphere{{CGAL::to_double(m.x()), CGAL::to_double(m.y()), CGAL::to_double(m.z())},
+                std::sqrt(CGAL::to_double(CGAL::squared_radius(pa, pb, pc, pd)))};
+}
+
 /// Builds the triangulation of points[keep[i]] with info = i into keep.
 DT build(const std::vector<Vec3>& pos, const std::vector<uint32_t>& keep) {
   std::vector<std::pair<Point, uint32_t>> pts;
@@ -44,6 +62,9 @@ DT build(const std::vector<Vec3>& pos, const std::vector<uint32_t>& keep) {
 /// side (an exact predicate).
 bool hull_face_certified(const Vec3& a, const Vec3& b, const Vec3& c, const LocalInput& in) {
   if (!in.hull) return false;  // required with alpha = inf
+  // a periodic point set has no hull along its periodic axes: a local hull
+  // face near the brick means the halo is too thin
+  if (in.periodic[0] || in.periodic[1] || in.periodic[2]) return false;
   const Point pa = to_point(a), pb = to_point(b), pc = to_point(c);
   for (const Vec3& x : *in.hull)
     if (CGAL::orientation(pa, pb, pc, to_point(x)) == CGAL::POSITIVE) return false;
@@ -101,10 +122,28 @@ std::vector<uint32_t> drop_coincident(const LocalInput& in, LocalResult& res) {
   return keep;
 }
 
-using TetRows = std::vector<std::pair<Tet, std::array<uint32_t, 4>>>;  ///< store rows, local indices
-using FaceRows = std::vector<std::pair<Tri, std::array<uint32_t, 3>>>;
+/// (store rows, image shifts, local indices): sorted by rows then shifts,
+/// an order that does not depend on the halo or the brick layout.
+using TetRows = std::vector<std::tuple<Tet, TetImages, std::array<uint32_t, 4>>>;
+using FaceRows = std::vector<std::tuple<Tri, TriImages, std::array<uint32_t, 3>>>;
 /// (owned atom, face as sorted ids, the face's cross product)
 using NormalParts = std::vector<std::tuple<uint32_t, Tri, Vec3>>;
+
+/// The shifts of local points v as int8 triples. @throws InputError when a
+/// shift does not fit (a cell far thinner than the tets).
+template <size_t N>
+std::array<int8_t, 3 * N> pack_images(const LocalInput& in, const std::array<uint32_t, N>& v) {
+  std::array<int8_t, 3 * N> out{};
+  if (in.image.empty()) return out;
+  for (size_t k = 0; k < N; ++k)
+    for (size_t a = 0; a < 3; ++a) {
+      const int32_t n = in.image[v[k]][a];
+      if (n < -127 || n > 127)
+        throw InputError(fmt::format("a tetrahedron spans {} periodic cells; the cell is too thin for its atoms", n));
+      out[3 * k + a] = static_cast<int8_t>(n);
+    }
+  return out;
+}
 
 /// The brick's mesh from its tets, surface faces and normal contributions:
 /// volume, area and normals summed over sorted lists (a fixed order, so the
@@ -121,20 +160,23 @@ void assemble_mesh(const LocalInput& in, TetRows& tets, FaceRows& faces, NormalP
                                         static_cast<float>(a[2] / l)}
                  : std::array<float, 3>{0, 0, 0};
   };
-  for (const auto& [t, v] : tets) {
+  const bool periodic = !in.image.empty();
+  for (const auto& [t, im, v] : tets) {
     const Vec3 a = in.pos[v[0]];
     m.volume += std::abs(dot(in.pos[v[1]] - a, cross(in.pos[v[2]] - a, in.pos[v[3]] - a))) / 6;
     m.tets.push_back(t);
+    if (periodic) m.tet_images.push_back(im);
   }
-  for (const auto& [t, f] : faces) {
+  for (const auto& [t, im, f] : faces) {
     const Vec3 w = face_cross(f);
     m.area += norm(w) / 2;
     m.faces.push_back(t);
+    if (periodic) m.face_images.push_back(im);
     m.face_normals.push_back(unit(w));
   }
-  std::sort(normal_parts.begin(), normal_parts.end(), [](const auto& a, const auto& b) {
-    return std::tie(std::get<0>(a), std::get<1>(a)) < std::tie(std::get<0>(b), std::get<1>(b));
-  });
+  // (atom, face ids, cross product): the cross product settles faces with
+  // the same ids, images of one another in a small periodic cell
+  std::sort(normal_parts.begin(), normal_parts.end());
   std::vector<Vec3> acc(in.owned, Vec3{0, 0, 0});
   for (const auto& [x, key, w] : normal_parts) acc[x] = acc[x] + w;
   for (const Vec3& a : acc) m.vertex_normals.push_back(unit(a));
@@ -154,13 +196,31 @@ LocalResult triangulate_local(const LocalInput& in) {
   if (res.dimension < 3) return res;
 
   auto local = [&](DT::Vertex_handle v) { return keep[v->info()]; };
+  // A vertex is (row, image shift); the order every brick agrees on.
+  auto shift = [&](uint32_t x) { return in.image.empty() ? ImageShift{0, 0, 0} : in.image[x]; };
+  auto vless = [&](uint32_t x, uint32_t y) {
+    return in.row[x] != in.row[y] ? in.row[x] < in.row[y] : shift(x) < shift(y);
+  };
   // The circumsphere of a cell from its vertices in row order, so every
   // brick computes the same bits for the same tet.
-  auto sphere_of = [&](DT::Cell_handle c) {
+  auto sphere_of = [&](DT::Cell_handle c) -> std::optional<Sphere> {
     std::array<uint32_t, 4> v;
     for (int i = 0; i < 4; ++i) v[static_cast<size_t>(i)] = local(c->vertex(i));
-    std::sort(v.begin(), v.end(), [&](uint32_t a, uint32_t b) { return in.row[a] < in.row[b]; });
-    return circumsphere(in.pos[v[0]], in.pos[v[1]], in.pos[v[2]], in.pos[v[3]]);
+    std::sort(v.begin(), v.end(), vless);
+    if (in.image.empty()) return circumsphere(in.pos[v[0]], in.pos[v[1]], in.pos[v[2]], in.pos[v[3]]);
+    // periodic: in the frame of the copy whose lowest vertex is the atom
+    // itself (an exact translation on the grid), so every brick computes
+    // the same bits for every copy of the tet
+    const ImageShift n = shift(v[0]);
+    Vec3 t{0, 0, 0};
+    for (size_t a = 0; a < 3; ++a)
+      if (n[a] != 0) t = t + double(n[a]) * in.cell_edges[a];
+    std::array<Vec3, 4> q;
+    for (size_t k = 0; k < 4; ++k) q[k] = in.pos[v[k]] - t;
+    auto s = circumsphere(q[0], q[1], q[2], q[3]);
+    if (!s) s = exact_circumsphere(q[0], q[1], q[2], q[3]);
+    if (s) s->center = s->center + t;
+    return s;
   };
   auto touches_owned = [&](DT::Cell_handle c) {
     for (int i = 0; i < 4; ++i)
@@ -194,14 +254,14 @@ LocalResult triangulate_local(const LocalInput& in) {
     if (CGAL::orientation(to_point(in.pos[f[0]]), to_point(in.pos[f[1]]), to_point(in.pos[f[2]]),
                           to_point(in.pos[local(c->vertex(i))])) == CGAL::POSITIVE)
       std::swap(f[1], f[2]);
-    std::rotate(f.begin(), std::min_element(f.begin(), f.end(), [&](uint32_t x, uint32_t y) {
-                  return in.row[x] < in.row[y];
-                }), f.end());
+    std::rotate(f.begin(), std::min_element(f.begin(), f.end(), vless), f.end());
     return f;
   };
   // The face's cross product (twice its area along the outward normal),
   // from its lowest-id atom, so every brick layout computes the same bits.
-  auto by_id = [&](uint32_t x, uint32_t y) { return std::tie(in.id[x], in.row[x]) < std::tie(in.id[y], in.row[y]); };
+  auto by_id = [&](uint32_t x, uint32_t y) {
+    return in.id[x] != in.id[y] ? in.id[x] < in.id[y] : vless(x, y);
+  };
   auto face_cross = [&](std::array<uint32_t, 3> f) {
     std::rotate(f.begin(), std::min_element(f.begin(), f.end(), by_id), f.end());
     return cross(in.pos[f[1]] - in.pos[f[0]], in.pos[f[2]] - in.pos[f[0]]);
@@ -253,18 +313,21 @@ LocalResult triangulate_local(const LocalInput& in) {
     if (!kept(c) || !touches) continue;
     std::array<uint32_t, 4> v;
     for (int i = 0; i < 4; ++i) v[static_cast<size_t>(i)] = local(c->vertex(i));
-    std::sort(v.begin(), v.end(), [&](uint32_t x, uint32_t y) { return in.row[x] < in.row[y]; });
-    const bool owned = v[0] < in.owned;  // another brick emits it otherwise
+    std::sort(v.begin(), v.end(), vless);
+    // The brick that owns the lowest vertex emits the tet, in the copy
+    // where that vertex is the atom itself (shift 0): one copy of each tet
+    // of the periodic triangulation in the whole store.
+    const bool owned = v[0] < in.owned;  // another brick (or image copy) emits it otherwise
     // certified: always, when halo >= 2 alpha; checked, never assumed (the
     // tets of other bricks count too: they add to owned atoms' normals)
     if (!hull_mode && !is_certified(c)) ++res.uncertified;
     if (owned) {
-      tets.push_back({{in.row[v[0]], in.row[v[1]], in.row[v[2]], in.row[v[3]]}, v});
+      tets.push_back({{in.row[v[0]], in.row[v[1]], in.row[v[2]], in.row[v[3]]}, pack_images(in, v), v});
     }
     for (int i = 0; i < 4; ++i) {
       if (!surface_face(c, i)) continue;
       const auto f = outward_face(c, i);
-      if (owned) faces.push_back({{in.row[f[0]], in.row[f[1]], in.row[f[2]]}, f});
+      if (owned) faces.push_back({{in.row[f[0]], in.row[f[1]], in.row[f[2]]}, pack_images(in, f), f});
       const Vec3 w = face_cross(f);
       for (uint32_t x : f)
         if (x < in.owned) {
@@ -290,6 +353,36 @@ std::vector<Tet> global_delaunay(const std::vector<Vec3>& points) {
     for (int i = 0; i < 4; ++i) t[static_cast<size_t>(i)] = c->vertex(i)->info();
     std::sort(t.begin(), t.end());
     out.push_back(t);
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+std::vector<PeriodicTet> periodic_global_delaunay(const std::vector<Vec3>& points, double L) {
+  using Gt = CGAL::Periodic_3_Delaunay_triangulation_traits_3<K>;
+  using PVb = CGAL::Triangulation_vertex_base_with_info_3<
+      uint32_t, Gt, CGAL::Triangulation_vertex_base_3<Gt, CGAL::Periodic_3_triangulation_ds_vertex_base_3<>>>;
+  using PCb = CGAL::Triangulation_cell_base_3<Gt, CGAL::Periodic_3_triangulation_ds_cell_base_3<>>;
+  using PTds = CGAL::Triangulation_data_structure_3<PVb, PCb>;
+  using P3DT3 = CGAL::Periodic_3_Delaunay_triangulation_3<Gt, PTds>;
+  P3DT3 t(Gt::Iso_cuboid_3(0, 0, 0, L, L, L));
+  for (uint32_t i = 0; i < points.size(); ++i) t.insert(to_point(points[i]))->info() = i;
+  std::vector<PeriodicTet> out;
+  if (!t.is_triangulation_in_1_sheet()) return out;
+  t.convert_to_1_sheeted_covering();
+  for (auto c = t.cells_begin(); c != t.cells_end(); ++c) {
+    std::array<std::pair<uint32_t, ImageShift>, 4> v;
+    for (int i = 0; i < 4; ++i) {
+      const auto off = t.get_offset(c, i);
+      v[static_cast<size_t>(i)] = {c->vertex(i)->info(), ImageShift{off.x(), off.y(), off.z()}};
+    }
+    std::sort(v.begin(), v.end());
+    PeriodicTet pt;
+    for (size_t i = 0; i < 4; ++i) {
+      pt.first[i] = v[i].first;
+      for (size_t a = 0; a < 3; ++a) pt.second[i][a] = v[i].second[a] - v[0].second[a];
+    }
+    out.push_back(pt);
   }
   std::sort(out.begin(), out.end());
   return out;

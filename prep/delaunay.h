@@ -22,6 +22,14 @@ struct LocalInput {
   std::vector<Vec3> pos;     ///< the brick's atoms first, then its halo
   std::vector<int64_t> row;  ///< global row of each atom (the vertex id)
   std::vector<int64_t> id;   ///< input atom id (which duplicate is dropped)
+  /// Image shift of each point (periodic cells; empty: all zero). A vertex
+  /// is (row, image): the owned atoms have shift 0, a halo point may be an
+  /// image of any atom, the brick's own included.
+  std::vector<ImageShift> image;
+  std::array<bool, 3> periodic{false, false, false};  ///< the cell's periodic axes
+  /// The cell vectors as the images were made (pos of an image = its atom's
+  /// + n a + m b + l c exactly, on prep's periodic grid).
+  Mat3 cell_edges{};
   size_t owned = 0;          ///< pos[0, owned) are the brick's own atoms
   Bounds3 region;            ///< the brick's region
   double halo = 0;           ///< width of the halo that was loaded
@@ -55,6 +63,17 @@ LocalResult triangulate_local(const LocalInput& in);
 /// One Delaunay triangulation of all points, the finite cells as sorted
 /// index quadruples (sorted list): the oracle the stitched mesh must equal.
 std::vector<Tet> global_delaunay(const std::vector<Vec3>& points);
+
+/// A tet of a periodic point set: point indices (rows) and the image shift
+/// of each vertex, sorted by (index, shift) and relative to the first
+/// vertex (shift 0): the canonical copy of its translation class.
+using PeriodicTet = std::pair<Tet, std::array<ImageShift, 4>>;
+
+/// CGAL's periodic Delaunay triangulation (Periodic_3_Delaunay_triangulation_3)
+/// of `points` in the cube [0, L)^3: every tet of the periodic point set
+/// once, canonical, sorted. The oracle of a periodic store's mesh. Empty
+/// when CGAL cannot triangulate in one sheet (too few points).
+std::vector<PeriodicTet> periodic_global_delaunay(const std::vector<Vec3>& points, double L);
 
 /// The extreme points (vertices of the convex hull) of `points`, sorted.
 /// Any point lies beyond a plane only if one of these does, so they decide

@@ -114,6 +114,20 @@ bool mesh_up_to_date(const Store& store, const PrepOptions& opt, MeshInfo& have)
   return same && st["tetra"] == StageStatus::Done && st["surface"] == StageStatus::Done;
 }
 
+/// Where atoms (or their images) can be: the atoms' bounds, unbounded
+/// along the Cartesian axes a periodic cell vector runs along.
+Bounds3 sample_extent(const StoreMeta& meta) {
+  Bounds3 e = meta.bounds;
+  if (!has_periodic_axes(meta)) return e;
+  for (size_t k = 0; k < 3; ++k)
+    for (size_t v = 0; v < 3; ++v)
+      if (meta.box.periodic[v] && meta.box.edges[v][k] != 0) {
+        e.lo[k] = -kInf;
+        e.hi[k] = kInf;
+      }
+  return e;
+}
+
 /// The alpha radius and the halos a run uses.
 struct HaloPolicy {
   double alpha = kInf;  ///< inf: no alpha filter (convex hull)
@@ -190,14 +204,76 @@ std::vector<Vec3> hull_extremes(const std::vector<BrickInfo>& bricks, BrickCache
   return extreme_points(all);
 }
 
-/// A brick's atoms followed by its halo of width h (halo_query, a box).
+/// Coordinates of a periodic store on a dyadic grid (2^-k, fine enough
+/// that no atom moves by more than about 1e-8 of the sample's extent), so
+/// that an image, atom + n a + m b + l c on the grid, is an exact translate
+/// of the atom: the exact predicates then decide every copy of a tet alike
+/// (a perfect lattice is full of cospherical atoms, where rounded
+/// translates would split the same octahedron differently in two bricks).
+struct PeriodicGrid {
+  double scale = 1;  ///< 2^k
+  Mat3 edges{};      ///< the cell vectors on the grid
+  double snap(double x) const { return std::nearbyint(x * scale) / scale; }
+  Vec3 snap(const Vec3& p) const { return {snap(p[0]), snap(p[1]), snap(p[2])}; }
+  Vec3 image(const Vec3& p, const ImageShift& n) const {
+    Vec3 q = snap(p);
+    for (size_t v = 0; v < 3; ++v)
+      if (n[v] != 0) q = q + double(n[v]) * edges[v];
+    return q;
+  }
+};
+
+PeriodicGrid periodic_grid(const StoreMeta& meta) {
+  double m = 1;
+  for (size_t a = 0; a < 3; ++a) m = std::max({m, std::abs(meta.bounds.lo[a]), std::abs(meta.bounds.hi[a])});
+  for (const Vec3& e : meta.box.edges) m = std::max(m, norm(e));
+  // |coordinate| * 2^k below 2^45: sums with up to 127 cells of shift stay exact
+  PeriodicGrid g;
+  g.scale = std::ldexp(1.0, 45 - static_cast<int>(std::ceil(std::log2(m))));
+  for (size_t v = 0; v < 3; ++v) g.edges[v] = g.snap(meta.box.edges[v]);
+  return g;
+}
+
+/// A brick's atoms followed by its halo of width h (halo_query, a box),
+/// with the periodic images of every atom on a periodic cell's axes (then
+/// on the periodic grid).
 void load_local_input(const Store& store, BrickCache& cache, size_t b, double h, LocalInput& in) {
   const BrickInfo& bi = store.bricks()[b];
   auto own = cache.get(b);
-  Halo halo = halo_query(store, cache, b, h, HaloShape::Box);
+  const bool periodic = has_periodic_axes(store.meta());
+  Halo halo = halo_query(store, cache, b, h, HaloShape::Box, HaloImages::Periodic);
   in.pos.clear();
   in.row.clear();
   in.id.clear();
+  in.image.clear();
+  if (periodic) {
+    in.image.assign(own->size(), ImageShift{0, 0, 0});
+    in.image.insert(in.image.end(), halo.image.begin(), halo.image.end());
+    const PeriodicGrid grid = periodic_grid(store.meta());
+    const auto& bricks = store.bricks();
+    in.pos.reserve(own->size() + halo.atoms.size());
+    for (size_t i = 0; i < own->size(); ++i) {
+      in.pos.push_back(grid.snap(own->pos(i)));
+      in.row.push_back(static_cast<int64_t>(bi.offset + i));
+      in.id.push_back(own->id[i]);
+    }
+    for (size_t i = 0; i < halo.atoms.size(); ++i) {
+      // the atom's stored position, from its brick (the halo's is shifted)
+      const uint64_t row = halo.row[i];
+      const size_t o = static_cast<size_t>(
+          std::upper_bound(bricks.begin(), bricks.end(), row,
+                           [](uint64_t r, const BrickInfo& x) { return r < x.offset; }) - bricks.begin() - 1);
+      auto src = cache.get(o);
+      in.pos.push_back(grid.image(src->pos(static_cast<size_t>(row - bricks[o].offset)), halo.image[i]));
+      in.row.push_back(static_cast<int64_t>(row));
+      in.id.push_back(halo.atoms.id[i]);
+    }
+    in.owned = own->size();
+    in.cell_edges = grid.edges;
+    // the grid moved each atom by at most half a step: certify a hair less
+    in.halo = h - 2 / grid.scale;
+    return;
+  }
   in.pos.reserve(own->size() + halo.atoms.size());
   for (size_t i = 0; i < own->size(); ++i) {
     in.pos.push_back(own->pos(i));
@@ -241,7 +317,7 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
                                    "later ones",
                                    opt.store, r.duplicates.size(), ids, r.duplicates.size() > 5 ? ", ..." : ""));
     }
-    bool everything = true;  // the grown brick holds every atom
+    bool everything = !has_periodic_axes(meta);  // the grown brick holds every atom (never: images)
     for (int k = 0; k < 3; ++k)
       everything &= meta.bounds.lo[k] >= in.region.lo[k] - h && meta.bounds.hi[k] <= in.region.hi[k] + h;
     if (r.dimension < 3 && everything)
@@ -263,7 +339,7 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
                                    opt.store, b, r.uncertified, h));
     // double it, or just enough to hold every atom (with a margin for
     // the rounding of lo - h)
-    double h_all = 0;
+    double h_all = has_periodic_axes(meta) ? kInf : 0;
     for (int k = 0; k < 3; ++k)
       h_all = std::max({h_all, in.region.lo[k] - meta.bounds.lo[k], meta.bounds.hi[k] - in.region.hi[k]});
     load_local_input(store, cache, b, std::min(2 * h, h_all * (1 + 1e-9) + 1e-9 * diag), in);
@@ -293,6 +369,11 @@ PrepReport run_prep(const PrepOptions& opt) {
   rep.times.sample = clock.lap();
   rep.nearest = sample.nearest;
   const HaloPolicy hp = halo_policy(opt, sample, norm(meta.bounds.hi - meta.bounds.lo));
+  if (!std::isfinite(hp.alpha) && has_periodic_axes(meta) &&
+      !(meta.box.periodic[0] && meta.box.periodic[1] && meta.box.periodic[2]))
+    throw UsageError(fmt::format("{}: --alpha none on a cell periodic along some axes only: the convex hull of an "
+                                 "endless slab or rod is no surface; use --alpha auto or a radius",
+                                 opt.store));
   const std::string params =
       fmt::format("alpha={:.17g} halo={:.17g} merge={} atoms={} bricks={}", hp.alpha, hp.start, opt.merge_duplicates,
                   meta.atoms, bricks.size());
@@ -332,7 +413,8 @@ PrepReport run_prep(const PrepOptions& opt) {
       return;
     }
     j.in.region = bricks[b].region;
-    j.in.all = meta.bounds;
+    j.in.all = sample_extent(meta);
+    if (has_periodic_axes(meta)) j.in.periodic = meta.box.periodic;
     j.in.alpha = hp.alpha;
     j.in.merge_duplicates = opt.merge_duplicates;
     j.in.hull = &hull;

@@ -574,6 +574,11 @@ bool Renderer::setup_band(int y0, int y1) {
   tile_tris_.assign(size_t(tiles_x_ * tiles_y), {});
   std::vector<std::array<int64_t, 4>> tet_rows;
   std::vector<std::array<int64_t, 3>> tri_rows;
+  // a periodic cell: each vertex sits at its atom plus its image shift
+  const bool images = mesh_.has_images();
+  const Box& cell = store_.meta().box;
+  std::vector<TetImages> tet_imgs;
+  std::vector<TriImages> tri_imgs;
   for (const BrickView& bv : bricks_) {
     if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
     const size_t b = bv.brick;
@@ -615,6 +620,7 @@ bool Renderer::setup_band(int y0, int y1) {
       for (uint64_t at = 0; at < bv.tets; at += kChunk) {
         const uint64_t n = std::min(kChunk, bv.tets - at);
         mesh_.tets(mesh_.tet_brick_offset()[b] + at, n, tet_rows);
+        if (images) mesh_.tet_images(mesh_.tet_brick_offset()[b] + at, n, tet_imgs);
         hold(tet_rows);
         std::vector<TetRec> recs(n);
         std::vector<uint8_t> ok(n, 0);
@@ -636,6 +642,7 @@ bool Renderer::setup_band(int y0, int y1) {
             for (int k = 0; k < 4; ++k) {
               const size_t o = size_t(v[size_t(k)].second);
               p[k] = src[o]->pos[idx[o]];
+              if (images) p[k] = p[k] + image_offset(cell, image_of(tet_imgs[i], o));
               t.v[k] = src[o]->value[idx[o]];
               pr[k] = (*proj_)(p[k]);
               t.sx[k] = float(pr[k][0]);
@@ -671,6 +678,7 @@ bool Renderer::setup_band(int y0, int y1) {
     }
     if ((xray_ || scene_.surface) && bv.tris) {
       mesh_.triangles(mesh_.triangle_brick_offset()[b], bv.tris, tri_rows);
+      if (images) mesh_.triangle_images(mesh_.triangle_brick_offset()[b], bv.tris, tri_imgs);
       hold(tri_rows);
       std::vector<TriRec> recs(bv.tris);
       std::vector<uint8_t> ok(bv.tris, 0);
@@ -691,6 +699,7 @@ bool Renderer::setup_band(int y0, int y1) {
           for (int k = 0; k < 3; ++k) {
             const size_t o = size_t((first + k) % 3);
             t.p[k] = src[o]->pos[idx[o]];
+            if (images) t.p[k] = t.p[k] + image_offset(cell, image_of(tri_imgs[i], o));
             t.n[k] = src[o]->normal[idx[o]];
             pr[k] = (*proj_)(t.p[k]);
             key = mix64(key ^ uint64_t(ids[o]));

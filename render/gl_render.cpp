@@ -742,13 +742,16 @@ const GlRenderer::Geometry& GlRenderer::surface_of(size_t b) {
   const uint64_t n = mesh_->triangle_brick_count()[b];
   std::vector<std::array<int64_t, 3>> rows;
   mesh_->triangles(mesh_->triangle_brick_offset()[b], n, rows);
+  std::vector<TriImages> images;  // a periodic cell: each vertex at its atom plus its image shift
+  if (mesh_->has_images()) mesh_->triangle_images(mesh_->triangle_brick_offset()[b], n, images);
+  const Box& cell = store_.meta().box;
   std::vector<float> data;
   data.reserve(size_t(n) * 18);
   std::map<size_t, std::shared_ptr<const BrickVerts>> held;
   const BrickVerts* last = nullptr;
-  for (const auto& tri : rows)
-    for (int64_t r : tri) {
-      const uint64_t row = uint64_t(r);
+  for (size_t ti = 0; ti < rows.size(); ++ti)
+    for (size_t k = 0; k < 3; ++k) {
+      const uint64_t row = uint64_t(rows[ti][k]);
       if (!last || row < last->first || row >= last->first + last->pos.size()) {  // most rows are the brick's own
         auto& h = held[verts_->brick_of(row)];
         if (!h) h = verts_->get(verts_->brick_of(row));
@@ -756,7 +759,8 @@ const GlRenderer::Geometry& GlRenderer::surface_of(size_t b) {
       }
       const BrickVerts* v = last;
       const size_t i = size_t(row - v->first);
-      const Vec3 p = v->pos[i] - centre_;
+      Vec3 p = v->pos[i] - centre_;
+      if (!images.empty()) p = p + image_offset(cell, image_of(images[ti], k));
       data.insert(data.end(), {float(p[0]), float(p[1]), float(p[2]), v->normal[i][0], v->normal[i][1], v->normal[i][2]});
     }
   Geometry g;
@@ -1013,8 +1017,12 @@ void GlRenderer::prepare_volume() {
     for (uint64_t at = 0; at < cnt[b]; at += 1 << 18) {
       const uint64_t n = std::min<uint64_t>(1 << 18, cnt[b] - at);
       mesh_->tets(off[b] + at, n, rows);
+      std::vector<TetImages> images;  // a periodic cell: each vertex at its atom plus its image shift
+      if (mesh_->has_images()) mesh_->tet_images(off[b] + at, n, images);
+      const Box& cell = store_.meta().box;
       std::map<size_t, std::shared_ptr<const BrickVerts>> held;
-      for (const auto& t : rows) {
+      for (size_t ti = 0; ti < rows.size(); ++ti) {
+        const auto& t = rows[ti];
         Vec3 p[4];
         Rgba v[4];
         std::array<int64_t, 4> ids;
@@ -1024,6 +1032,7 @@ void GlRenderer::prepare_volume() {
           if (!bv) bv = verts_->get(kb);
           const size_t i = size_t(uint64_t(t[size_t(k)]) - bv->first);
           p[k] = bv->pos[i];
+          if (!images.empty()) p[k] = p[k] + image_offset(cell, image_of(images[ti], size_t(k)));
           v[k] = bv->value[i];
           ids[size_t(k)] = bv->id[i];
         }

@@ -116,6 +116,8 @@ TEST(PeriodicHalo, EqualsBruteForceOverImagesForEveryCellKind) {
       {"mixed", {12, 10, 8}, {0, 0, 0}, "pp ff pp", {1.5, 4.0}},
       {"tri", {12, 10, 8}, {3.0, -2.0, 1.5}, "pp pp pp", {1.5, 4.0}},
       {"thin", {12, 10, 1.2}, {0, 0, 0}, "pp pp pp", {3.0}},
+      // a primitive fcc cell (60 degree angles), the most skewed tilt LAMMPS allows
+      {"skew", {15.336, 13.281, 12.523}, {7.668, 7.668, 4.427}, "pp pp pp", {1.5, 5.0}},
   };
   for (const Case& c : cases) {
     auto st = periodic_store(d, c.name, c.len, c.tilt, c.flags, 1500, 200);

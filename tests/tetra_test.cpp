@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <functional>
 #include <map>
+#include <random>
 #include <set>
 #include <thread>
 
@@ -161,11 +162,26 @@ TEST(Tetra, RandomPointsEqualOneGlobalDelaunay) {
   }
 }
 
+/// The generator's dump `name`.dump with its periodic flags turned free.
+void make_free(const TempDir& d, const std::string& name) {
+  std::string dump = test::read_file(d.file(name + ".dump"));
+  const size_t at = dump.find("ITEM: BOX BOUNDS");
+  ASSERT_NE(at, std::string::npos);
+  const size_t eol = dump.find('\n', at);
+  std::string line = dump.substr(at, eol - at);
+  for (size_t p = line.find("pp"); p != std::string::npos; p = line.find("pp")) line.replace(p, 2, "ff");
+  dump.replace(at, eol - at, line);
+  test::write_file(d.file(name + ".dump"), dump);
+}
+
 TEST(Tetra, LatticeConvexHullEqualsOneGlobalDelaunay) {
   // Cospherical and (up to rounding) coplanar atoms everywhere; the faces of
-  // the crystal make slivers whose spheres reach across the whole sample.
+  // the crystal (free: the generator's cell is periodic) make slivers whose
+  // spheres reach across the whole sample.
   TempDir d;
-  make_store(d, "fcc --atoms 4000", "f", 4000);
+  ASSERT_EQ(run_mvis(fmt::format("gen fcc --atoms 4000 -o {}", d.file("f.dump"))).code, 0);
+  make_free(d, "f");
+  make_store(d, "", "f", 4000);
   prep(d, "f", "--alpha none");
   const Loaded one = load(d.file("f.h5"));
   const auto oracle = global_by_id(one);
@@ -177,6 +193,160 @@ TEST(Tetra, LatticeConvexHullEqualsOneGlobalDelaunay) {
     EXPECT_GT(l.mesh.tet_brick_count.size(), 2u);
     EXPECT_EQ(tets_by_id(l), oracle) << bricks << " atoms per brick";
   }
+}
+
+/// A periodic store's tets as (atom id, image shift) classes: vertices
+/// sorted by (id, shift), shifts relative to the first.
+std::vector<std::pair<Tet, std::array<ImageShift, 4>>> periodic_tets_by_id(const Loaded& l) {
+  std::vector<std::pair<Tet, std::array<ImageShift, 4>>> out;
+  EXPECT_EQ(l.mesh.tet_images.size(), l.mesh.tets.size());
+  for (size_t t = 0; t < l.mesh.tets.size() && t < l.mesh.tet_images.size(); ++t) {
+    std::array<std::pair<int64_t, ImageShift>, 4> v;
+    for (size_t k = 0; k < 4; ++k)
+      v[k] = {l.id[static_cast<size_t>(l.mesh.tets[t][k])], image_of(l.mesh.tet_images[t], k)};
+    std::sort(v.begin(), v.end());
+    std::pair<Tet, std::array<ImageShift, 4>> c;
+    for (size_t k = 0; k < 4; ++k) {
+      c.first[k] = v[k].first;
+      for (size_t a = 0; a < 3; ++a) c.second[k][a] = v[k].second[a] - v[0].second[a];
+    }
+    out.push_back(c);
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+TEST(Tetra, PeriodicCubeEqualsCgalPeriodicDelaunay) {
+  // Random points in a periodic cube: the stitched mesh is CGAL's
+  // Periodic_3_Delaunay_triangulation_3, tet for tet as (id, image)
+  // classes, for 1 and 8 bricks and 1 and 2 threads; it fills the cell.
+  TempDir d;
+  std::mt19937_64 rng(12);
+  std::uniform_real_distribution<double> u(0, 1);
+  const int n = 2000;
+  const double L = 25;
+  std::vector<Vec3> pts(n);
+  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS pp pp pp\n0 {}\n0 {}\n0 {}\n"
+                              "ITEM: ATOMS id type x y z\n", n, L, L, L);
+  for (int i = 0; i < n; ++i) {
+    for (size_t a = 0; a < 3; ++a) pts[i][a] = std::stod(fmt::format("{:.6f}", L * u(rng)));
+    s += fmt::format("{} 1 {:.6f} {:.6f} {:.6f}\n", i + 1, pts[i][0], pts[i][1], pts[i][2]);
+  }
+  test::write_file(d.file("p.dump"), s);
+  const auto cgal = periodic_global_delaunay(pts, L);
+  ASSERT_GT(cgal.size(), 5u * n);
+  std::vector<std::pair<Tet, std::array<ImageShift, 4>>> oracle;  // by id = index + 1
+  for (const auto& [v, im] : cgal) {
+    Tet t;
+    for (size_t k = 0; k < 4; ++k) t[k] = v[k] + 1;
+    oracle.push_back({t, im});
+  }
+  size_t crossing = 0;
+  for (const auto& [v, im] : oracle)
+    for (const auto& x : im) crossing += x != ImageShift{0, 0, 0};
+  ASSERT_GT(crossing, 100u);
+  for (const auto& [bricks, threads] : std::vector<std::pair<int, int>>{{2000, 1}, {250, 2}, {250, 1}}) {
+    SCOPED_TRACE(bricks);
+    make_store(d, "", "p", bricks);
+    prep(d, "p", "--alpha none", fmt::format("--threads {}", threads));
+    const Loaded l = load(d.file("p.h5"));
+    if (bricks == 250) {
+      EXPECT_GE(l.mesh.tet_brick_count.size(), 8u);
+    }
+    EXPECT_EQ(l.mesh.tets.size(), oracle.size());
+    EXPECT_EQ(periodic_tets_by_id(l), oracle);
+    EXPECT_NEAR(l.mesh.info.volume, L * L * L, 1e-9 * L * L * L);
+    EXPECT_EQ(l.mesh.triangles.size(), 0u);
+  }
+}
+
+TEST(Tetra, TriclinicPeriodicCellEqualsTheCentralCopyOfAReplicatedDelaunay) {
+  // Random points in a tilted periodic cell, and a perfect primitive fcc
+  // cell (60 degree angles, cospherical atoms everywhere): the stitched mesh
+  // is the central copy of the Delaunay triangulation of 3 x 3 x 3 copies,
+  // for 1 and several bricks; it fills the cell (volume = cell volume) and
+  // has no surface.
+  TempDir d;
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(0, 1);
+  const int n = 900;
+  const double lx = 14, ly = 12, lz = 11, xy = 4, xz = -3, yz = 2.5;
+  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS xy xz yz pp pp pp\n"
+                              "{} {} {}\n{} {} {}\n0 {} {}\nITEM: ATOMS id type x y z\n",
+                              n, std::min({0.0, xy, xz, xy + xz}), lx + std::max({0.0, xy, xz, xy + xz}), xy,
+                              std::min(0.0, yz), ly + std::max(0.0, yz), xz, lz, yz);
+  for (int i = 0; i < n; ++i) {
+    const double f0 = u(rng), f1 = u(rng), f2 = u(rng);
+    s += fmt::format("{} 1 {:.6f} {:.6f} {:.6f}\n", i + 1, f0 * lx + f1 * xy + f2 * xz, f1 * ly + f2 * yz, f2 * lz);
+  }
+  test::write_file(d.file("t.dump"), s);
+  for (int bricks : {900, 120}) {
+    SCOPED_TRACE(bricks);
+    make_store(d, "", "t", bricks);
+    prep(d, "t", "--alpha none");
+    const Loaded l = load(d.file("t.h5"));
+    const Box box = Store::open(d.file("t.h5"))->meta().box;
+    // the replicated oracle, on the stored (wrapped) positions
+    std::vector<Vec3> rep;
+    std::vector<std::pair<int64_t, ImageShift>> who;
+    for (int i = -1; i <= 1; ++i)
+      for (int j = -1; j <= 1; ++j)
+        for (int k = -1; k <= 1; ++k)
+          for (size_t r = 0; r < l.pos.size(); ++r) {
+            rep.push_back(l.pos[r] + image_offset(box, {i, j, k}));
+            who.push_back({l.id[r], {i, j, k}});
+          }
+    std::set<std::pair<Tet, std::array<ImageShift, 4>>> central;
+    for (const Tet& t : global_delaunay(rep)) {
+      std::array<std::pair<int64_t, ImageShift>, 4> v;
+      for (size_t q = 0; q < 4; ++q) v[q] = who[static_cast<size_t>(t[q])];
+      std::sort(v.begin(), v.end());
+      if (v[0].second != ImageShift{0, 0, 0}) continue;  // not the central copy
+      std::pair<Tet, std::array<ImageShift, 4>> c;
+      for (size_t q = 0; q < 4; ++q) {
+        c.first[q] = v[q].first;
+        c.second[q] = v[q].second;
+      }
+      central.insert(c);
+    }
+    const auto got = periodic_tets_by_id(l);
+    const std::set<std::pair<Tet, std::array<ImageShift, 4>>> got_set(got.begin(), got.end());
+    EXPECT_EQ(got_set, central);
+    EXPECT_EQ(got.size(), central.size());
+    EXPECT_NEAR(l.mesh.info.volume, box.volume(), 1e-9 * box.volume());
+    EXPECT_EQ(l.mesh.triangles.size(), 0u);
+  }
+}
+
+TEST(Tetra, PerfectPeriodicPrimitiveFccFillsItsCellForAnyBrickSize) {
+  TempDir d;
+  const double h = 3.615 / 2;
+  const int cells = 6;
+  std::string body;
+  for (int i = 0; i < cells; ++i)
+    for (int j = 0; j < cells; ++j)
+      for (int k = 0; k < cells; ++k)
+        body += fmt::format("Cu {:.12f} {:.12f} {:.12f}\n", (j + k) * h, (i + k) * h, (i + j) * h);
+  const double L = cells * h;
+  test::write_file(d.file("p.xyz"), fmt::format("{}\nLattice=\"0 {} {} {} 0 {} {} {} 0\" Properties=species:S:1:pos:R:3 "
+                                                "pbc=\"T T T\"\n{}",
+                                                cells * cells * cells, L, L, L, L, L, L, body));
+  std::vector<std::vector<std::pair<Tet, std::array<ImageShift, 4>>>> runs;
+  for (const char* alpha : {"none", "auto"})
+    for (int bricks : {216, 40}) {
+      SCOPED_TRACE(bricks);
+      ASSERT_EQ(run_mvis(fmt::format("import {} -o {} --brick-atoms {} --force", d.file("p.xyz"), d.file("p.h5"), bricks))
+                    .code,
+                0);
+      std::filesystem::remove_all(d.file("p.h5.d"));
+      prep(d, "p", fmt::format("--alpha {}", alpha));
+      const Loaded l = load(d.file("p.h5"));
+      const double v = Store::open(d.file("p.h5"))->meta().box.volume();
+      EXPECT_NEAR(l.mesh.info.volume, v, 1e-9 * v);
+      EXPECT_EQ(l.mesh.triangles.size(), 0u) << "a dense periodic crystal has no surface";
+      runs.push_back(periodic_tets_by_id(l));
+    }
+  for (size_t r = 1; r < runs.size(); ++r) EXPECT_EQ(runs[r], runs[0]) << "run " << r;
 }
 
 TEST(Tetra, LatticesWithVacanciesAndACavity) {
