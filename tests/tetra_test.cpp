@@ -349,6 +349,56 @@ TEST(Tetra, PerfectPeriodicPrimitiveFccFillsItsCellForAnyBrickSize) {
   for (size_t r = 1; r < runs.size(); ++r) EXPECT_EQ(runs[r], runs[0]) << "run " << r;
 }
 
+TEST(Tetra, APeriodicSlabHasItsTwoFreeSurfacesOnlyAndUnsupportedUseIsAClearError) {
+  // Random points periodic in x and y, free in z: the surface lies at the
+  // bottom and the top, none at the periodic faces.
+  TempDir d;
+  std::mt19937_64 rng(8);
+  std::uniform_real_distribution<double> u(0, 1);
+  const int n = 3000;
+  const double L = 24, H = 12;
+  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS pp pp ff\n0 {}\n0 {}\n0 {}\n"
+                              "ITEM: ATOMS id type x y z\n", n, L, L, H);
+  for (int i = 0; i < n; ++i) s += fmt::format("{} 1 {:.6f} {:.6f} {:.6f}\n", i + 1, L * u(rng), L * u(rng), H * u(rng));
+  test::write_file(d.file("slab.dump"), s);
+  make_store(d, "", "slab", 400);
+  auto none = run_mvis(fmt::format("prep {} --alpha none", d.file("slab.h5")));
+  EXPECT_NE(none.code, 0);
+  EXPECT_NE(none.err.find("periodic along some axes only"), std::string::npos) << none.err;
+  prep(d, "slab", "--alpha 2.5");
+  const Loaded l = load(d.file("slab.h5"));
+  ASSERT_GT(l.mesh.triangles.size(), 100u);
+  size_t bottom = 0, top = 0;
+  for (size_t t = 0; t < l.mesh.triangles.size(); ++t) {
+    double z = 0;
+    for (size_t k = 0; k < 3; ++k) z += l.pos[static_cast<size_t>(l.mesh.triangles[t][k])][2] / 3;
+    // inner pores of a random set may open too; none may touch x or y faces
+    bottom += z < 3;
+    top += z > H - 3;
+  }
+  EXPECT_GT(bottom, 50u);
+  EXPECT_GT(top, 50u);
+  // the surface closes across the periodic faces: each edge of the surface
+  // is used by exactly two triangles once the image shifts are counted
+  std::map<std::pair<std::pair<int64_t, ImageShift>, std::pair<int64_t, ImageShift>>, int> edges;
+  for (size_t t = 0; t < l.mesh.triangles.size(); ++t)
+    for (size_t k = 0; k < 3; ++k) {
+      auto a = std::make_pair(l.mesh.triangles[t][k], image_of(l.mesh.triangle_images[t], k));
+      auto b = std::make_pair(l.mesh.triangles[t][(k + 1) % 3], image_of(l.mesh.triangle_images[t], (k + 1) % 3));
+      // an edge as a class: shift both ends so the first has shift 0
+      if (b < a) std::swap(a, b);
+      for (size_t q = 0; q < 3; ++q) b.second[q] -= a.second[q];
+      a.second = {0, 0, 0};
+      ++edges[{a, b}];
+    }
+  for (const auto& [e, c] : edges) ASSERT_EQ(c, 2) << "edge " << e.first.first << "-" << e.second.first;
+  // the mesh of a periodic cell is not written to VTU with wrong long tets
+  auto vtu = run_mvis(fmt::format("export {} --to vtu -o {}", d.file("slab.h5"), d.file("slab.vtu")));
+  EXPECT_NE(vtu.code, 0);
+  EXPECT_NE(vtu.err.find("periodic cell"), std::string::npos) << vtu.err;
+  EXPECT_FALSE(std::filesystem::exists(d.file("slab.vtu")));
+}
+
 TEST(Tetra, LatticesWithVacanciesAndACavity) {
   TempDir d;
   for (const char* sample : {"diamond-vacancy --atoms 12000", "cacuo2-spiral --atoms 30000"}) {
