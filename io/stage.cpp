@@ -24,6 +24,8 @@ const std::vector<StageLink>& stage_links() {
       {"/mvis/stages/surface", "mesh", "/stages/surface"},
       {"/mvis/defects", "defects", "/defects"},
       {"/mvis/stages/defects", "defects", "/stages/defects"},
+      {"/mvis/structure", "structure", "/structure"},
+      {"/mvis/stages/structure", "structure", "/stages/structure"},
   };
   return links;
 }

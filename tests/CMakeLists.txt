@@ -46,3 +46,9 @@ set_tests_properties(store.stage_transactions PROPERTIES TIMEOUT 600)
 add_test(NAME readers.real_files
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/real_files_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(readers.real_files PROPERTIES TIMEOUT 300)
+
+# Issue 25: the structure stage (cna, acna, csp) against LAMMPS cna/atom and
+# centro/atom; bricked = one brick and 1 = 2 threads, bit for bit.
+add_test(NAME structure.lammps_oracle
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/structure_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(structure.lammps_oracle PROPERTIES TIMEOUT 600)

@@ -18,6 +18,7 @@
 #include "io/text_numbers.h"
 #include "prep/defects.h"
 #include "prep/prep.h"
+#include "prep/structure.h"
 #include "tools/commands.h"
 
 namespace mvis {
@@ -28,11 +29,23 @@ struct PrepArgs {
   PrepOptions prep;
   DefectOptions defects;
   std::string defect_mult, defect_from;
+  std::string structure;  ///< --structure LIST
+  bool structure_given = false;
   bool no_defects = false;
   bool json = false;
 };
 
-void print_json(const std::string& store, const PrepReport& r, const std::optional<DefectReport>& d) {
+/// "fcc 4000, other 12" for the types present in `counts`.
+std::string type_counts(const std::array<uint64_t, kStructureTypes>& counts) {
+  std::string s;
+  for (int t = 1; t < kStructureTypes; ++t)
+    if (counts[static_cast<size_t>(t)])
+      s += fmt::format("{}{} {}", s.empty() ? "" : ", ", structure_type_name(t), counts[static_cast<size_t>(t)]);
+  return s.empty() ? "no atoms" : s;
+}
+
+void print_json(const std::string& store, const PrepReport& r, const std::optional<StructureReport>& st,
+                const std::optional<DefectReport>& d) {
   const PrepTimes& t = r.times;
   JsonWriter j;
   j.begin_object();
@@ -56,6 +69,21 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
                            {"cells_surface", t.cells_cpu},
                            {"write", t.write_cpu}});
   j.end_object();
+  if (st) {
+    j.key("structure").begin_object();
+    j.key("already_done").value(st->already_done);
+    j.key("measures").value(st->info.params);
+    auto counts = [&](const char* name, const std::array<uint64_t, kStructureTypes>& c) {
+      j.key(name).begin_object();
+      for (int k = 1; k < kStructureTypes; ++k)
+        if (c[static_cast<size_t>(k)]) j.key(structure_type_name(k)).value(c[static_cast<size_t>(k)]);
+      j.end_object();
+    };
+    if (st->info.cna_cutoff > 0) counts("cna", st->info.cna_counts);
+    if (st->info.acna) counts("acna", st->info.acna_counts);
+    numbers("seconds", {{"total", st->total_s}, {"bricks", st->bricks_s}, {"merge", st->merge_s}});
+    j.end_object();
+  }
   if (d) {
     j.key("defects").begin_object();
     j.key("already_done").value(d->already_done);
@@ -90,6 +118,15 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
                                               Store::open(prep.store)->meta().crystal);
   if (!defects.crystal.empty() && a.no_defects) throw UsageError("--crystal and --no-defects contradict each other");
   if (!defects.crystal.empty()) read_crystal(defects.crystal);
+  // the structure measures, checked before the long tetra stage too
+  std::optional<StructureOptions> structure;
+  if (a.structure_given) {
+    structure.emplace();
+    structure->store = prep.store;
+    structure->measures = parse_structure_list(a.structure);
+    structure->mem_bytes = g.mem_bytes;
+    structure->keep_work = prep.keep_work;
+  }
   const std::string L = length_unit(Store::open(prep.store)->meta().units);  // lengths in the coordinates' unit
   const PrepReport r = run_prep(prep);
   const PrepTimes& t = r.times;
@@ -105,6 +142,20 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
       fmt::print("tetra+surface: {:.2f} s (sample {:.2f} s, bricks {:.2f} s, merge {:.2f} s; task seconds: load "
                  "{:.2f}, Delaunay {:.2f}, cells and surface {:.2f}, write {:.2f})\n",
                  t.total, t.sample, t.bricks, t.merge, t.load_cpu, t.delaunay_cpu, t.cells_cpu, t.write_cpu);
+  }
+  std::optional<StructureReport> st;
+  if (structure) {
+    st = run_structure(*structure);
+    if (text) {
+      if (st->already_done) fmt::print("{}: structure already done with these settings\n", prep.store);
+      if (st->info.cna_cutoff > 0)
+        fmt::print("{}: cna (cutoff {:g} {}): {}\n", prep.store, st->info.cna_cutoff, L, type_counts(st->info.cna_counts));
+      if (st->info.acna) fmt::print("{}: acna: {}\n", prep.store, type_counts(st->info.acna_counts));
+      if (st->info.csp_neighbours > 0)
+        fmt::print("{}: csp over {} neighbours\n", prep.store, st->info.csp_neighbours);
+      if (!st->already_done)
+        fmt::print("structure: {:.2f} s (bricks {:.2f} s, merge {:.2f} s)\n", st->total_s, st->bricks_s, st->merge_s);
+    }
   }
   std::optional<DefectReport> d;
   if (want_defects) {
@@ -126,7 +177,7 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   } else if (text && !a.no_defects) {
     fmt::print("{}: no crystal spec, defects stage skipped (pass --crystal SPEC)\n", prep.store);
   }
-  if (a.json) print_json(prep.store, r, d);
+  if (a.json) print_json(prep.store, r, st, d);
 }
 
 }  // namespace
@@ -173,7 +224,14 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
   sub->add_option("--crystal-orientation", defects.orientation,
                   "auto: fit the rotation of the crystal in the sample (on atoms near its middle); given: use "
                   "the spec's (default: what import --crystal-orientation chose)");
-  return {sub, [a, &g] { execute(*a, g); }};
+  auto* structure = sub->add_option("--structure", a->structure,
+                  "LIST: per-atom structure channels without a crystal spec: cna:CUTOFF (LAMMPS cna/atom: 1 fcc, "
+                  "2 hcp, 3 bcc, 4 icosahedral, 5 other), acna (adaptive CNA, same codes), csp[:N] "
+                  "(centrosymmetry over N neighbours, default 12), e.g. cna:3.0,csp");
+  return {sub, [a, &g, structure] {
+            a->structure_given = structure->count() > 0;
+            execute(*a, g);
+          }};
 }
 
 }  // namespace mvis

@@ -1,0 +1,417 @@
+#include "prep/structure.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <atomic>
+#include <bit>
+#include <cmath>
+#include <filesystem>
+#include <numbers>
+#include <tuple>
+
+#include "io/error.h"
+#include "io/progress.h"
+#include "io/store.h"
+#include "io/text_numbers.h"
+#include "stream/brick_cache.h"
+#include "stream/brick_pipeline.h"
+#include "stream/cell_grid.h"
+
+namespace mvis {
+
+std::string StructureMeasures::canonical() const {
+  std::string s;
+  auto add = [&](const std::string& x) { s += (s.empty() ? "" : ",") + x; };
+  if (cna_cutoff > 0) add(fmt::format("cna:{}", cna_cutoff));
+  if (acna) add("acna");
+  if (csp > 0) add(fmt::format("csp:{}", csp));
+  return s;
+}
+
+StructureMeasures parse_structure_list(const std::string& list) {
+  StructureMeasures m;
+  const auto items = split_commas(list);
+  if (items.empty()) throw UsageError("--structure: empty list (give cna:CUTOFF, acna and/or csp[:N])");
+  bool seen_cna = false, seen_csp = false;
+  for (const auto& item : items) {
+    const auto colon = item.find(':');
+    const std::string name = item.substr(0, colon), arg = colon == std::string::npos ? "" : item.substr(colon + 1);
+    const bool has_arg = colon != std::string::npos;
+    if (name == "cna") {
+      double c = 0;
+      if (!has_arg || !parse_double(arg, c) || !(c > 0) || !std::isfinite(c))
+        throw UsageError(fmt::format("--structure: '{}': cna needs a positive cutoff, e.g. cna:3.0 (between the "
+                                     "first and second neighbour shells)",
+                                     item));
+      if (seen_cna) throw UsageError(fmt::format("--structure: '{}': cna given twice", item));
+      seen_cna = true;
+      m.cna_cutoff = c;
+    } else if (name == "acna") {
+      if (has_arg) throw UsageError(fmt::format("--structure: '{}': acna takes no value (its cutoff is adaptive)", item));
+      if (m.acna) throw UsageError("--structure: acna given twice");
+      m.acna = true;
+    } else if (name == "csp") {
+      double n = 12;
+      if (has_arg && (!parse_double(arg, n) || n != std::floor(n) || n < 2 || n > 64 || static_cast<int>(n) % 2))
+        throw UsageError(fmt::format("--structure: '{}': csp takes an even number of neighbours from 2 to 64, e.g. "
+                                     "csp:12 (fcc) or csp:8 (bcc)",
+                                     item));
+      if (seen_csp) throw UsageError(fmt::format("--structure: '{}': csp given twice", item));
+      seen_csp = true;
+      m.csp = static_cast<int>(n);
+    } else {
+      throw UsageError(fmt::format("--structure: unknown measure '{}' (known: cna:CUTOFF, acna, csp[:N])", item));
+    }
+  }
+  return m;
+}
+
+namespace {
+
+using Mask = uint32_t;  // a set of neighbours (at most 16)
+
+/// bond[j]: the neighbours among the first n within sqrt(cut2) of neighbour
+/// j, the distance as `delta` gives it.
+template <class Delta>
+void bonds_among(size_t n, double cut2, bool strict, std::array<Mask, 16>& bond, Delta&& delta) {
+  bond.fill(0);
+  for (size_t j = 0; j < n; ++j)
+    for (size_t k = j + 1; k < n; ++k) {
+      const Vec3 e = delta(j, k);
+      const double r2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+      if (strict ? r2 < cut2 : r2 <= cut2) {
+        bond[j] |= Mask{1} << k;
+        bond[k] |= Mask{1} << j;
+      }
+    }
+}
+
+/// The common neighbours of the atom and its neighbour j, the bonds among
+/// them and the most bonds in one connected cluster of them (OVITO's
+/// longest chain).
+struct Signature {
+  int common = 0, bonds = 0, chain = 0, max_bonds = 0, min_bonds = 0;
+};
+Signature signature(const std::array<Mask, 16>& bond, size_t j) {
+  Signature s;
+  const Mask common = bond[j];
+  s.common = std::popcount(common);
+  s.min_bonds = 8;  // LAMMPS's MAXCOMMON when there are none
+  int bonds2 = 0;
+  for (Mask c = common; c; c &= c - 1) {
+    const int k = std::countr_zero(c);
+    const int b = std::popcount(bond[static_cast<size_t>(k)] & common);
+    bonds2 += b;
+    s.max_bonds = std::max(s.max_bonds, b);
+    s.min_bonds = std::min(s.min_bonds, b);
+  }
+  s.bonds = bonds2 / 2;
+  // clusters of bonds: grow each from an atom through the bonds it shares
+  Mask left = common;
+  while (left) {
+    Mask cluster = left & (~left + 1), frontier = cluster;
+    while (frontier) {
+      const int k = std::countr_zero(frontier);
+      frontier &= frontier - 1;
+      const Mask next = bond[static_cast<size_t>(k)] & common & ~cluster;
+      cluster |= next;
+      frontier |= next;
+    }
+    left &= ~cluster;
+    int b2 = 0;
+    for (Mask c = cluster; c; c &= c - 1) b2 += std::popcount(bond[static_cast<size_t>(std::countr_zero(c))] & cluster);
+    s.chain = std::max(s.chain, b2 / 2);
+  }
+  return s;
+}
+
+constexpr uint8_t code(StructureType t) { return static_cast<uint8_t>(t); }
+
+}  // namespace
+
+uint8_t cna_atom(const SortedNeighbours& nb, double cutoff) {
+  const double cut2 = cutoff * cutoff;
+  size_t n = 0;
+  while (n < nb.size && nb.d2[n] < cut2) ++n;
+  if (n != 12 && n != 14) return code(StructureType::Other);
+  // LAMMPS's arithmetic: the distance between two neighbours from their
+  // positions (x_j - x_k), strictly inside the cutoff
+  std::array<Mask, 16> bond;
+  bonds_among(n, cut2, true, bond, [&](size_t j, size_t k) { return nb.pos[j] - nb.pos[k]; });
+  int fcc = 0, hcp = 0, ico = 0, bcc4 = 0, bcc6 = 0;
+  for (size_t j = 0; j < n; ++j) {
+    const Signature s = signature(bond, j);
+    // LAMMPS: (common, bonds, max bonds of a common neighbour, min bonds)
+    const auto key = std::make_tuple(s.common, s.bonds, s.max_bonds, s.min_bonds);
+    if (n == 12) {
+      if (key == std::make_tuple(4, 2, 1, 1)) ++fcc;
+      else if (key == std::make_tuple(4, 2, 2, 0)) ++hcp;
+      else if (key == std::make_tuple(5, 5, 2, 2)) ++ico;
+    } else {
+      if (key == std::make_tuple(4, 4, 2, 2)) ++bcc4;
+      else if (key == std::make_tuple(6, 6, 2, 2)) ++bcc6;
+    }
+  }
+  if (n == 12) {
+    if (fcc == 12) return code(StructureType::Fcc);
+    if (fcc == 6 && hcp == 6) return code(StructureType::Hcp);
+    if (ico == 12) return code(StructureType::Icosahedral);
+  } else if (bcc4 == 6 && bcc6 == 8) {
+    return code(StructureType::Bcc);
+  }
+  return code(StructureType::Other);
+}
+
+uint8_t acna_atom(const SortedNeighbours& nb) {
+  std::array<Mask, 16> bond;
+  auto delta = [&](size_t j, size_t k) { return (nb.pos[j] - nb.x) - (nb.pos[k] - nb.x); };
+  // 12 nearest: fcc, hcp, icosahedral (Stukowski 2012, eq. 1)
+  if (nb.size < 12) return code(StructureType::Other);
+  double scale = 0;
+  for (size_t j = 0; j < 12; ++j) scale += std::sqrt(nb.d2[j]);
+  double cut = scale / 12 * (1 + std::numbers::sqrt2) / 2;
+  bonds_among(12, cut * cut, false, bond, delta);
+  int n421 = 0, n422 = 0, n555 = 0;
+  for (size_t j = 0; j < 12; ++j) {
+    const Signature s = signature(bond, j);
+    if (s.common == 4 && s.bonds == 2 && s.chain == 1) ++n421;
+    else if (s.common == 4 && s.bonds == 2 && s.chain == 2) ++n422;
+    else if (s.common == 5 && s.bonds == 5 && s.chain == 5) ++n555;
+    else break;
+  }
+  if (n421 == 12) return code(StructureType::Fcc);
+  if (n421 == 6 && n422 == 6) return code(StructureType::Hcp);
+  if (n555 == 12) return code(StructureType::Icosahedral);
+  // 14 nearest: bcc, the first shell scaled to the second (eq. 2)
+  if (nb.size < 14) return code(StructureType::Other);
+  scale = 0;
+  for (size_t j = 0; j < 8; ++j) scale += std::sqrt(nb.d2[j] / 0.75);
+  for (size_t j = 8; j < 14; ++j) scale += std::sqrt(nb.d2[j]);
+  cut = scale / 14 * (1 + std::numbers::sqrt2) / 2;
+  bonds_among(14, cut * cut, false, bond, delta);
+  int n444 = 0, n666 = 0;
+  for (size_t j = 0; j < 14; ++j) {
+    const Signature s = signature(bond, j);
+    if (s.common == 4 && s.bonds == 4 && s.chain == 4) ++n444;
+    else if (s.common == 6 && s.bonds == 6 && s.chain == 6) ++n666;
+    else break;
+  }
+  if (n444 == 6 && n666 == 8) return code(StructureType::Bcc);
+  return code(StructureType::Other);
+}
+
+double csp_atom(const SortedNeighbours& nb, int n) {
+  const size_t nn = static_cast<size_t>(n);
+  if (nb.size < nn) return 0;
+  thread_local std::vector<double> pairs;
+  pairs.clear();
+  const Vec3& x = nb.x;
+  for (size_t j = 0; j < nn; ++j)
+    for (size_t k = j + 1; k < nn; ++k) {
+      // LAMMPS's arithmetic: x_j + x_k - 2 x_i
+      const double dx = nb.pos[j][0] + nb.pos[k][0] - 2.0 * x[0], dy = nb.pos[j][1] + nb.pos[k][1] - 2.0 * x[1],
+                   dz = nb.pos[j][2] + nb.pos[k][2] - 2.0 * x[2];
+      pairs.push_back(dx * dx + dy * dy + dz * dz);
+    }
+  const size_t half = nn / 2;
+  std::partial_sort(pairs.begin(), pairs.begin() + static_cast<std::ptrdiff_t>(half), pairs.end());
+  double sum = 0;
+  for (size_t k = 0; k < half; ++k) sum += pairs[k];  // smallest first: the same bits for any neighbour order
+  return sum;
+}
+
+namespace {
+
+/// Per-thread working memory of a brick, kept from brick to brick.
+struct Scratch {
+  CellGrid grid;
+  std::vector<int64_t> id;  ///< per grid slot
+  struct Near {
+    double d2;
+    int64_t id;
+    Vec3 pos;
+  };
+  std::vector<Near> near;
+  std::vector<Vec3> pos;
+  std::vector<double> d2;
+};
+
+/// The neighbours every measure needs at least (csp's n, acna's 14).
+size_t needed(const StructureMeasures& m) {
+  return std::max<size_t>(m.acna ? 14 : 0, static_cast<size_t>(std::max(0, m.csp)));
+}
+
+/// The channels of every atom of brick b. The halo starts at r0; atoms with
+/// fewer neighbours within it than the measures need (at a free surface,
+/// in a sparse region) are done again with the halo doubled, until they
+/// have them or the halo holds every atom. An atom's values depend only on
+/// the atoms within the radius it was done with, all of which it sees, so
+/// they do not depend on r0 or the brick layout.
+BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, const StructureMeasures& m,
+                               double r0) {
+  auto own = cache.get(b);
+  const size_t n_own = own->size(), need = needed(m);
+  BrickStructure out;
+  if (m.cna_cutoff > 0) out.cna.assign(n_own, code(StructureType::Other));
+  if (m.acna) out.acna.assign(n_own, code(StructureType::Other));
+  if (m.csp > 0) out.csp.assign(n_own, 0.f);
+  thread_local Scratch s;
+  std::vector<uint32_t> pending(n_own), later;
+  for (size_t i = 0; i < n_own; ++i) pending[i] = static_cast<uint32_t>(i);
+  const bool periodic = has_periodic_axes(store.meta());
+  for (double r = r0; !pending.empty(); r *= 2) {
+    const Halo halo = halo_query(store, cache, b, r, HaloShape::Ball, HaloImages::Periodic);
+    const bool everything = !periodic && n_own + halo.atoms.size() >= store.meta().atoms;
+    s.grid.build(own->position.data(), n_own, halo.atoms.position.data(), halo.atoms.size(), r);
+    s.id.resize(s.grid.size());
+    for (size_t k = 0; k < s.grid.size(); ++k) {
+      const size_t o = s.grid.original(k);
+      s.id[k] = o < n_own ? own->id[o] : halo.atoms.id[o - n_own];
+    }
+    const double r2 = r * r;
+    later.clear();
+    for (const uint32_t i : pending) {
+      const Vec3 x = own->pos(i);
+      s.near.clear();
+      s.grid.for_each_near(x, [&](size_t k) {
+        if (s.grid.original(k) == i) return true;  // the atom itself (its images are neighbours)
+        const Vec3 p = s.grid.position(k);
+        // LAMMPS's arithmetic: x_i - x_j
+        const double dx = x[0] - p[0], dy = x[1] - p[1], dz = x[2] - p[2];
+        const double d2 = dx * dx + dy * dy + dz * dz;
+        if (d2 <= r2) s.near.push_back({d2, s.id[k], p});
+        return true;
+      });
+      if (s.near.size() < need && !everything) {
+        later.push_back(i);
+        continue;
+      }
+      std::sort(s.near.begin(), s.near.end(), [](const Scratch::Near& a, const Scratch::Near& c) {
+        return std::tie(a.d2, a.id, a.pos) < std::tie(c.d2, c.id, c.pos);
+      });
+      s.pos.resize(s.near.size());
+      s.d2.resize(s.near.size());
+      for (size_t k = 0; k < s.near.size(); ++k) {
+        s.pos[k] = s.near[k].pos;
+        s.d2[k] = s.near[k].d2;
+      }
+      const SortedNeighbours nb{x, s.pos.data(), s.d2.data(), s.near.size()};
+      if (m.cna_cutoff > 0) out.cna[i] = cna_atom(nb, m.cna_cutoff);
+      if (m.acna) out.acna[i] = acna_atom(nb);
+      if (m.csp > 0) out.csp[i] = static_cast<float>(csp_atom(nb, m.csp));
+    }
+    pending.swap(later);
+  }
+  return out;
+}
+
+/// The starting halo: the cna cutoff, and a radius that holds 1.3 times
+/// the needed neighbours at the sample's mean density (a crystal's atoms
+/// all have them; the rest widen).
+double starting_radius(const StoreMeta& meta, const StructureMeasures& m) {
+  double r = m.cna_cutoff;
+  const size_t need = needed(m);
+  if (need == 0) return r;
+  double volume = 0;
+  if (meta.box.defined) volume = std::abs(dot(meta.box.edges[0], cross(meta.box.edges[1], meta.box.edges[2])));
+  if (!(volume > 0)) {
+    const Vec3 e = meta.bounds.hi - meta.bounds.lo;
+    volume = e[0] * e[1] * e[2];
+  }
+  const double density = volume > 0 ? static_cast<double>(meta.atoms) / volume : 0;
+  const double guess =
+      density > 0 ? std::cbrt(3 * 1.3 * static_cast<double>(need + 1) / (4 * std::numbers::pi * density)) : 0;
+  if (guess > r) r = guess;
+  if (!(r > 0)) {
+    // no volume (a plane or a line of atoms): the bounds' diagonal
+    const Vec3 e = meta.bounds.hi - meta.bounds.lo;
+    r = std::max(1e-3, norm(e) / 4);
+  }
+  return r;
+}
+
+std::vector<std::string> work_files(const std::string& store, size_t bricks) {
+  const std::string dir = store + ".prep";
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
+  std::vector<std::string> files(bricks);
+  for (size_t b = 0; b < bricks; ++b) files[b] = fmt::format("{}/structure-{:07d}.bin", dir, b);
+  return files;
+}
+
+void drop_work(const std::vector<std::string>& files, bool keep) {
+  std::error_code ec;
+  if (keep || files.empty()) return;
+  for (const auto& f : files) std::filesystem::remove(f, ec);
+  std::filesystem::remove(std::filesystem::path(files.front()).parent_path(), ec);  // only when empty
+}
+
+}  // namespace
+
+StructureReport run_structure(const StructureOptions& opt) {
+  Stopwatch total;
+  const StructureMeasures& m = opt.measures;
+  if (m.empty()) throw UsageError("--structure: nothing to compute");
+  auto store = Store::open(opt.store);
+  const StoreMeta& meta = store->meta();
+  const auto& bricks = store->bricks();
+  StructureReport rep;
+  rep.bricks = bricks.size();
+  rep.info.cna_cutoff = m.cna_cutoff;
+  rep.info.acna = m.acna;
+  rep.info.csp_neighbours = m.csp;
+  rep.info.params = m.canonical();
+  const std::string params =
+      fmt::format("structure {} cna={:.17g} atoms={} bricks={} store={}", rep.info.params, m.cna_cutoff, meta.atoms,
+                  bricks.size(), store->id());
+  {
+    StructureInfo have;
+    if (read_structure_info(*store, have) && have.params == rep.info.params && have.cna_cutoff == m.cna_cutoff &&
+        store->stages()["structure"] == StageStatus::Done) {
+      rep.already_done = true;
+      rep.info = have;
+      rep.total_s = total.seconds();
+      return rep;
+    }
+  }
+  const double r0 = starting_radius(meta, m);
+  const std::vector<std::string> files = work_files(opt.store, bricks.size());
+  BrickCache cache(*store, opt.mem_bytes / 2);
+  struct Job {
+    size_t b = 0;
+    bool reused = false;
+    BrickStructure s;
+  };
+  std::atomic<size_t> reused{0};
+  // A brick in flight holds its channels and the grid of its atoms and halo
+  // (the atoms themselves are in the cache): about 200 bytes per atom.
+  uint64_t per_brick = 1;
+  for (const auto& bi : bricks) per_brick = std::max<uint64_t>(per_brick, bi.count * 200);
+  Stopwatch clock;
+  timing_mark("prep.structure.start");
+  run_bricks<Job>(
+      bricks.size(), {"prep: structure", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
+      [&](size_t b, Job& j) {
+        j.b = b;
+        j.reused = read_brick_structure(files[b], params, j.s);
+        if (j.reused) ++reused;
+      },
+      [&](Job& j) {
+        if (!j.reused) j.s = structure_brick(*store, cache, j.b, m, r0);
+      },
+      [&](Job& j) {
+        if (!j.reused) write_brick_structure(files[j.b], params, j.s);
+      });
+  rep.bricks_s = clock.lap();
+  timing_mark("prep.structure.bricks");
+  commit_structure(*store, files, params, rep.info);
+  rep.merge_s = clock.lap();
+  rep.reused = reused;
+  rep.total_s = total.seconds();
+  drop_work(files, opt.keep_work);
+  return rep;
+}
+
+}  // namespace mvis

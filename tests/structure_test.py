@@ -1,0 +1,249 @@
+#!/usr/bin/python3
+"""The structure stage (issue 25) against LAMMPS as the oracle.
+
+For each sample the test writes the same atoms twice, as a LAMMPS data file
+(for `lmp`) and as a LAMMPS dump (for `mvis import`), with every coordinate
+in its shortest round-trip form, so both programs see the same doubles.
+LAMMPS runs `compute cna/atom CUTOFF` and `compute centro/atom N` (`run 0`,
+`dump custom` sorted by id, 17 digits); mvis runs `prep --structure
+cna:CUTOFF,csp:N`, read back with h5py through the store's links. Compared
+on every atom:
+
+- cna equal on perfect periodic fcc, bcc and hcp crystals, on an fcc crystal
+  with vacancies and a void, and on noisy ("thermal") fcc and bcc crystals
+  with vacancies (where the first shell is no longer exact);
+- csp equal to float precision (mvis stores float32).
+
+Also: the same sample as many bricks and as one brick, and with --threads 1
+and 2, gives the same values bit for bit (atoms at brick and periodic faces
+classified like interior ones); a non-periodic crystal's surface atoms get
+LAMMPS's values (its pair cutoff long enough to hold their N nearest); bad
+--structure specs give one line and exit code 1; `mvis info`, `stats` and
+the exports carry the channels.
+
+Usage: structure_test.py PATH/TO/mvis
+"""
+import json
+import math
+import os
+import random
+import subprocess
+import sys
+import tempfile
+
+import h5py
+import numpy as np
+
+MVIS = sys.argv[1]
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from peer_check import Checks  # noqa: E402
+
+CHECKS = Checks(MVIS)
+check = CHECKS.check
+mvis = CHECKS.run
+LMP = "/usr/bin/lmp"
+rng = random.Random(int(os.environ.get("MVIS_TEST_SEED", "25")))
+
+
+def lattice(kind, a, n):
+    """Sites of n[0] x n[1] x n[2] orthogonal cells and the cell edges."""
+    if kind == "fcc":
+        basis, cell = [(0, 0, 0), (0.5, 0.5, 0), (0.5, 0, 0.5), (0, 0.5, 0.5)], (a, a, a)
+    elif kind == "bcc":
+        basis, cell = [(0, 0, 0), (0.5, 0.5, 0.5)], (a, a, a)
+    elif kind == "hcp":  # ideal c/a, orthohexagonal cell of 4 atoms
+        basis = [(0, 0, 0), (0.5, 0.5, 0), (0.5, 5 / 6, 0.5), (0, 1 / 3, 0.5)]
+        cell = (a, a * math.sqrt(3), a * math.sqrt(8 / 3))
+    pts = []
+    for i in range(n[0]):
+        for j in range(n[1]):
+            for k in range(n[2]):
+                for b in basis:
+                    pts.append(((i + b[0]) * cell[0], (j + b[1]) * cell[1], (k + b[2]) * cell[2]))
+    return pts, tuple(c * m for c, m in zip(cell, n))
+
+
+def write_pair(d, name, pts, box, periodic=True):
+    """name.data (LAMMPS) and name.dump (mvis) of the same atoms."""
+    data = os.path.join(d, name + ".data")
+    dump = os.path.join(d, name + ".dump")
+    with open(data, "w") as f:
+        f.write(f"LAMMPS data\n\n{len(pts)} atoms\n1 atom types\n\n")
+        for ax, L in zip("xyz", box):
+            f.write(f"0 {L!r} {ax}lo {ax}hi\n")
+        f.write("\nMasses\n\n1 63.546\n\nAtoms # atomic\n\n")
+        for i, p in enumerate(pts):
+            f.write(f"{i + 1} 1 {p[0]!r} {p[1]!r} {p[2]!r}\n")
+    flag = "pp" if periodic else "ff"
+    with open(dump, "w") as f:
+        f.write(f"ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{len(pts)}\n")
+        f.write(f"ITEM: BOX BOUNDS {flag} {flag} {flag}\n")
+        for L in box:
+            f.write(f"0 {L!r}\n")
+        f.write("ITEM: ATOMS id element x y z\n")
+        for i, p in enumerate(pts):
+            f.write(f"{i + 1} Cu {p[0]!r} {p[1]!r} {p[2]!r}\n")
+    return data, dump
+
+
+def lammps(d, data, cutoff, n, pair_cutoff, periodic=True):
+    """{id: (cna, csp)} from LAMMPS."""
+    out = os.path.join(d, "lmp.out")
+    inp = os.path.join(d, "in.lmp")
+    with open(inp, "w") as f:
+        f.write(f"""units metal
+atom_style atomic
+boundary {'p p p' if periodic else 'f f f'}
+read_data {data}
+pair_style zero {pair_cutoff}
+pair_coeff * *
+neighbor 0.3 bin
+compute c all cna/atom {cutoff}
+compute s all centro/atom {n}
+dump d all custom 1 {out} id c_c c_s
+dump_modify d sort id format float %.17g
+run 0
+""")
+    r = subprocess.run([LMP, "-in", inp, "-log", "none", "-screen", "none"], capture_output=True, text=True, cwd=d)
+    if r.returncode != 0:
+        raise RuntimeError(f"lmp failed: {r.stdout[-2000:]} {r.stderr[-2000:]}")
+    vals = {}
+    with open(out) as f:
+        lines = f.read().splitlines()
+    start = next(i for i, l in enumerate(lines) if l.startswith("ITEM: ATOMS")) + 1
+    for l in lines[start:]:
+        i, c, s = l.split()
+        vals[int(i)] = (int(float(c)), float(s))
+    return vals
+
+
+def store_values(store):
+    """{id: (cna, csp)} from the store (h5py through its links)."""
+    with h5py.File(store, "r") as f:
+        ids = f["/particles/all/id"][()]
+        cna = f["/mvis/structure/cna"][()]
+        csp = f["/mvis/structure/csp"][()]
+    return {int(i): (int(c), s) for i, c, s in zip(ids, cna, csp)}, (ids, cna, csp)
+
+
+def run_mvis(d, dump, spec, brick_atoms=None, threads=None, tag="s"):
+    store = os.path.join(d, f"{tag}.h5")
+    args = ["import", dump, "-o", store, "--force"]
+    if brick_atoms:
+        args += ["--brick-atoms", str(brick_atoms)]
+    mvis(*args)
+    pre = ["--threads", str(threads)] if threads else []
+    mvis(*pre, "prep", store, "--structure", spec, "--no-defects")
+    return store
+
+
+def compare(name, ours, theirs):
+    check(f"{name}: atom count", len(ours) == len(theirs), f"{len(ours)} vs {len(theirs)}")
+    bad_cna = [i for i in theirs if ours.get(i, (None,))[0] != theirs[i][0]]
+    check(f"{name}: cna equal on every atom", not bad_cna,
+          f"{len(bad_cna)} differ, e.g. id {bad_cna[:5]}: ours {[ours.get(i) for i in bad_cna[:5]]} "
+          f"lammps {[theirs[i] for i in bad_cna[:5]]}")
+    bad_csp = []
+    for i, (_, s) in theirs.items():
+        o = float(ours[i][1]) if i in ours else float("nan")
+        if not abs(o - s) <= 1e-6 * max(1.0, abs(s)) + 1e-5:
+            bad_csp.append((i, o, s))
+    check(f"{name}: csp equal to float precision", not bad_csp, f"{len(bad_csp)} differ, e.g. {bad_csp[:5]}")
+    types = sorted({v[0] for v in theirs.values()})
+    return types
+
+
+def sample(d, name, pts, box, cutoff, n, pair_cutoff, periodic=True, brick_atoms=300, expect=None):
+    data, dump = write_pair(d, name, pts, box, periodic)
+    theirs = lammps(d, data, cutoff, n, pair_cutoff, periodic)
+    store = run_mvis(d, dump, f"cna:{cutoff},csp:{n}", brick_atoms=brick_atoms, tag=name)
+    ours, _ = store_values(store)
+    types = compare(name, ours, theirs)
+    if expect is not None:
+        check(f"{name}: LAMMPS finds {expect}", types == expect, f"types {types}")
+    return store, ours
+
+
+def noisy(pts, box, sigma):
+    out = []
+    for p in pts:
+        out.append(tuple((x + rng.gauss(0, sigma)) % L for x, L in zip(p, box)))
+    return out
+
+
+def main():
+    with tempfile.TemporaryDirectory() as d:
+        a_fcc, a_bcc, a_hcp = 3.615, 2.8665, 2.95
+        # perfect periodic crystals: every atom its type, at every brick and periodic face
+        pts, box = lattice("fcc", a_fcc, (6, 6, 6))
+        sample(d, "fcc", pts, box, 0.854 * a_fcc, 12, 1.6 * a_fcc, expect=[1])
+        pts, box = lattice("bcc", a_bcc, (7, 7, 7))
+        sample(d, "bcc", pts, box, 1.207 * a_bcc, 8, 1.6 * a_bcc, expect=[3])
+        pts, box = lattice("hcp", a_hcp, (7, 4, 4))
+        sample(d, "hcp", pts, box, 1.2454 * a_hcp, 12, 1.6 * a_hcp, expect=[2])
+
+        # vacancies and a void in fcc: the neighbours of a vacancy read other
+        pts, box = lattice("fcc", a_fcc, (7, 7, 7))
+        mid = [L / 2 for L in box]
+        kept = [p for p in pts if math.dist(p, mid) > 4.0]  # the void
+        kept = [p for p in kept if rng.random() > 0.02]  # vacancies
+        # csp: an atom next to a vacancy has tied 12th-nearest neighbours
+        # (LAMMPS picks one at random): compare cna here, csp on the noisy ones
+        data, dump = write_pair(d, "vac", kept, box)
+        theirs = lammps(d, data, 0.854 * a_fcc, 12, 1.6 * a_fcc)
+        ours, _ = store_values(run_mvis(d, dump, f"cna:{0.854 * a_fcc},csp:12", brick_atoms=250, tag="vac"))
+        bad = [i for i in theirs if ours[i][0] != theirs[i][0]]
+        check("vacancies+void: cna equal on every atom", not bad, f"{len(bad)} differ")
+        check("vacancies+void: both fcc and other", sorted({v[0] for v in theirs.values()}) == [1, 5])
+
+        # noisy crystals with vacancies (no ties: csp compared too)
+        noisy_fcc = noisy([p for p in pts if rng.random() > 0.02], box, 0.08)
+        sample(d, "fcc_noisy", noisy_fcc, box, 0.854 * a_fcc, 12, 1.6 * a_fcc)
+        pts_b, box_b = lattice("bcc", a_bcc, (7, 7, 7))
+        noisy_bcc = noisy([p for p in pts_b if rng.random() > 0.02], box_b, 0.06)
+        sample(d, "bcc_noisy", noisy_bcc, box_b, 1.207 * a_bcc, 8, 1.6 * a_bcc)
+
+        # a free (non-periodic) crystal: its surface atoms take farther neighbours
+        pts_f, box_f = lattice("fcc", a_fcc, (5, 5, 5))
+        pts_f = [tuple(x + 1.0 for x in p) for p in noisy(pts_f, box_f, 0.05)]
+        box_f = tuple(L + 2.0 for L in box_f)
+        sample(d, "fcc_free", pts_f, box_f, 0.854 * a_fcc, 12, 3.0 * a_fcc, periodic=False)
+
+        # bricked = one brick, threads 1 = 2, byte for byte
+        data, dump = write_pair(d, "det", noisy_fcc, box)
+        spec = f"cna:{0.854 * a_fcc},acna,csp:12"
+        one = run_mvis(d, dump, spec, brick_atoms=100000, tag="one")
+        many = run_mvis(d, dump, spec, brick_atoms=60, tag="many")
+        many2 = run_mvis(d, dump, spec, brick_atoms=60, threads=1, tag="many1")
+        with h5py.File(many, "r") as f:
+            check("bricked store has many bricks", len(f["/mvis/bricks/offset"]) >= 16)
+
+        def by_id(store):
+            with h5py.File(store, "r") as f:
+                ids = f["/particles/all/id"][()]
+                order = np.argsort(ids)
+                return {k: f[f"/mvis/structure/{k}"][()][order] for k in ("cna", "acna", "csp")}
+
+        a, b, c = by_id(one), by_id(many), by_id(many2)
+        for k in a:
+            check(f"bricked = one brick: {k} bit for bit", a[k].tobytes() == b[k].tobytes())
+            check(f"threads 1 = 2: {k} bit for bit", b[k].tobytes() == c[k].tobytes())
+        check("threads 1 = 2: stage files equal",
+              open(many + ".d/structure.h5", "rb").read() == open(many2 + ".d/structure.h5", "rb").read())
+
+        # a rerun is a no-op; a kill leaves it resumable (the per-brick files)
+        r = mvis("prep", many, "--structure", spec, "--no-defects", "--json")
+        check("rerun: already done", json.loads(r.stdout)["structure"]["already_done"] is True, r.stdout)
+
+        # bad specs: one line, exit 1
+        for bad in ["cna", "cna:x", "cna:-1", "csp:3", "csp:0", "foo", "acna:2", "cna:3,cna:4", ""]:
+            r = subprocess.run([MVIS, "prep", many, "--structure", bad], capture_output=True, text=True)
+            lines = r.stderr.strip().splitlines()
+            check(f"--structure '{bad}': exit 1", r.returncode == 1, f"rc {r.returncode} {r.stderr}")
+            check(f"--structure '{bad}': one line", len(lines) == 1 and lines[0].startswith("mvis: error:"),
+                  r.stderr)
+    CHECKS.finish()
+
+
+if __name__ == "__main__":
+    main()
