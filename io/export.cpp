@@ -16,6 +16,7 @@
 #include "io/lammps_dump.h"
 #include "io/mesh_export.h"
 #include "io/progress.h"
+#include "io/structure.h"
 #include "io/text_writer.h"
 
 namespace mvis {
@@ -63,14 +64,19 @@ void export_atoms(const Store& store, const std::string& format, const std::stri
   const std::vector<DefectChannel> all_defects(kDefectChannels.begin(), kDefectChannels.end());
   if (defects)
     for (const auto& name : defect_column_names()) m.scalar_names.push_back(name);
+  // then the structure channels (cna, acna, csp), under their own names
+  StructureInfo structure_info;
+  const std::vector<std::string> structure =
+      read_structure_info(store, structure_info) ? structure_info.channels() : std::vector<std::string>{};
+  for (const auto& name : structure) m.scalar_names.push_back(name);
   auto read_brick = [&](size_t i, AtomBatch& batch) {
     store.read_brick(i, batch);
-    if (defects) {
-      // each float as the double nearest its shortest decimal form, so text
-      // exports print "0.0359253", not the float's binary expansion, and
-      // read back as the same float
+    // each float as the double nearest its shortest decimal form, so text
+    // exports print "0.0359253", not the float's binary expansion, and
+    // read back as the same float
+    auto append = [&](const std::vector<std::vector<float>>& columns) {
       char text[32];
-      for (const auto& raw : read_defect_rows(store, store.bricks()[i].offset, batch.size(), all_defects)) {
+      for (const auto& raw : columns) {
         std::vector<double> col(raw.size());
         for (size_t k = 0; k < raw.size(); ++k) {
           *fmt::format_to_n(text, sizeof text - 1, "{}", raw[k]).out = 0;
@@ -78,8 +84,11 @@ void export_atoms(const Store& store, const std::string& format, const std::stri
         }
         batch.scalars.push_back(std::move(col));
       }
-      batch.scalar_names = m.scalar_names;
-    }
+    };
+    const uint64_t offset = store.bricks()[i].offset;
+    if (defects) append(read_defect_rows(store, offset, batch.size(), all_defects));
+    if (!structure.empty()) append(read_structure_rows(store, offset, batch.size(), structure));
+    batch.scalar_names = m.scalar_names;
   };
   Progress prog("export: " + format, m.atoms, "atoms");
   uint64_t done = 0;

@@ -11,6 +11,7 @@
 #include <type_traits>
 
 #include "io/defects.h"
+#include "io/structure.h"
 #include "io/error.h"
 #include "io/h5.h"
 #include "io/mesh.h"
@@ -137,6 +138,7 @@ struct Channel {
   const void* data;
   size_t elem;
   bool is_float;
+  std::string group = "defects";  ///< XDMF data file group
 };
 std::vector<Channel> defect_channels(const Defects& d) {
   using enum DefectChannel;
@@ -154,6 +156,31 @@ std::vector<Channel> defect_channels(const Defects& d) {
 Defects load_defects(const Store& store) {
   DefectInfo info;
   return read_defect_info(store, info) ? read_defects(store) : Defects{};
+}
+
+/// The structure channels (cna, acna, csp) of the store as floats, or none.
+struct StructureColumns {
+  std::vector<std::pair<std::string, std::vector<float>>> columns;
+  std::vector<Channel> channels() const {
+    std::vector<Channel> c;
+    for (const auto& [name, v] : columns) c.push_back({name, v.data(), 4, true, "structure"});
+    return c;
+  }
+};
+StructureColumns load_structure(const Store& store) {
+  StructureColumns s;
+  StructureInfo info;
+  if (!read_structure_info(store, info)) return s;
+  for (const auto& name : info.channels())
+    s.columns.emplace_back(name, read_structure_rows(store, 0, store.meta().atoms, {name}).front());
+  return s;
+}
+
+/// The defect channels (when the store has them), then the structure channels.
+std::vector<Channel> point_channels(const Defects& d, const StructureColumns& s) {
+  std::vector<Channel> c = d.scalar.empty() ? std::vector<Channel>{} : defect_channels(d);
+  for (auto& x : s.channels()) c.push_back(std::move(x));
+  return c;
 }
 
 }  // namespace
@@ -176,7 +203,8 @@ void export_vtu(const Store& store, const std::string& path) {
   std::vector<Array> point_arrays{{"Int32", "species", 1, n * 4}, {"Int64", "id", 1, n * 8}};
   for (const auto& s : m.scalar_names) point_arrays.push_back({"Float64", s, 1, n * 8});
   const Defects defects = load_defects(store);
-  const auto channels = defects.scalar.empty() ? std::vector<Channel>{} : defect_channels(defects);
+  const StructureColumns structure = load_structure(store);
+  const auto channels = point_channels(defects, structure);
   for (const auto& c : channels) point_arrays.push_back({c.is_float ? "Float32" : "Int32", c.name, 1, n * 4});
   point_arrays.push_back({"Float32", "Normals", 3, n * 12});
   Array kind{"UInt8", "surface", 1, cells};
@@ -290,6 +318,8 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
   if (std::filesystem::exists(heavy) && !force)
     throw UsageError(fmt::format("{}: exists (the XDMF data file); pass --force to overwrite it", heavy));
   const Defects defects = load_defects(store);
+  const StructureColumns structure = load_structure(store);
+  const auto channels = point_channels(defects, structure);
   Progress prog("export: xdmf", 2 * n + t + f, "rows");
   uint64_t done = 0;
   const std::string tmp = heavy + ".tmp";
@@ -332,10 +362,11 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
       h5::ChunkedWriter::write_group(all, ws[0]->ready());
       for (auto* w : all) w->close();
     }
-    if (!defects.scalar.empty()) {
-      h5::Id g = h5::create_group(file, "defects");
-      for (const auto& c : defect_channels(defects))
-        column("defects/" + c.name, c.is_float ? H5T_NATIVE_FLOAT : H5T_NATIVE_INT32, 4, n, 1,
+    for (const char* group : {"defects", "structure"})
+      for (const auto& c : channels) {
+        if (c.group != group) continue;
+        if (!h5::exists(file, group)) h5::create_group(file, group);
+        column(c.group + "/" + c.name, c.is_float ? H5T_NATIVE_FLOAT : H5T_NATIVE_INT32, 4, n, 1,
                [&](h5::ChunkedWriter& w) {
                  const char* p = static_cast<const char*>(c.data);
                  for (uint64_t o = 0; o < n; o += kRows) {
@@ -380,9 +411,8 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
   attr("species", "Scalar", item(fmt::format("{}", n), "Int", 4, "species"));
   attr("id", "Scalar", item(fmt::format("{}", n), "Int", 8, "id"));
   for (const auto& s : m.scalar_names) attr(s, "Scalar", item(fmt::format("{}", n), "Float", 8, "scalars/" + s));
-  if (!defects.scalar.empty())
-    for (const auto& c : defect_channels(defects))
-      attr(c.name, "Scalar", item(fmt::format("{}", n), c.is_float ? "Float" : "Int", 4, "defects/" + c.name));
+  for (const auto& c : channels)
+    attr(c.name, "Scalar", item(fmt::format("{}", n), c.is_float ? "Float" : "Int", 4, c.group + "/" + c.name));
   attr("Normals", "Vector", item(fmt::format("{} 3", n), "Float", 4, "normals"));
   const std::string geometry =
       fmt::format("      <Geometry GeometryType=\"XYZ\">\n        {}\n      </Geometry>\n",

@@ -488,7 +488,7 @@ void Renderer::prepare() {
   verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20));
   report_.channel = xray_ ? "path length (A)" : (colormap_ ? channel_.name : "defects (positional, extra, vacancy)");
   if (colormap_) {
-    cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size()));
+    cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();
   }
@@ -558,7 +558,7 @@ LegendSpec Renderer::legend_spec() const {
     }
     return l;
   }
-  return colormap_ ? colormap_legend(channel_.name, *cmap_) : defect_legend(scene_);
+  return colormap_ ? channel_legend(store_, channel_, *cmap_) : defect_legend(scene_);
 }
 
 bool Renderer::setup_band(int y0, int y1) {

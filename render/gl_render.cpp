@@ -650,7 +650,7 @@ void GlRenderer::prepare() {
   verts_ = std::make_unique<VertexSource>(store_, mesh_.get(), scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20),
                                           atoms_ && scene_.clean_opacity < 1);
   if (channel_.kind != Channel::Species && channel_.kind != Channel::DefectFormula) {
-    cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size()));
+    cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();
   }
@@ -1100,9 +1100,9 @@ void GlRenderer::draw_volume(const Mat4& proj) {
 
 LegendSpec GlRenderer::legend_spec() const {
   LegendSpec l;
-  if (volume_) return cmap_ ? colormap_legend(channel_.name, *cmap_) : defect_legend(scene_);
+  if (volume_) return cmap_ ? channel_legend(store_, channel_, *cmap_) : defect_legend(scene_);
   if (!atoms_) return l;
-  if (cmap_) return colormap_legend(channel_.name, *cmap_);
+  if (cmap_) return channel_legend(store_, channel_, *cmap_);
   l.title = "species";
   const auto& sp = store_.meta().species;
   for (size_t i = 0; i < sp.size() && i < 16; ++i)

@@ -10,6 +10,8 @@
 #include "io/error.h"
 #include "io/mesh.h"
 #include "io/store.h"
+#include "io/structure.h"
+#include "render/legend.h"
 #include "render/transfer.h"
 
 namespace mvis {
@@ -34,6 +36,16 @@ Channel resolve_channel(const Store& store, const std::string& color_by_in, bool
     c.kind = Channel::Species;
     return c;
   }
+  if (is_structure_channel(color_by)) {
+    StructureInfo si;
+    const auto have = read_structure_info(store, si) ? si.channels() : std::vector<std::string>{};
+    if (std::find(have.begin(), have.end(), color_by) == have.end())
+      throw InputError(fmt::format("{}: no structure channel '{}' to colour by; run 'mvis prep {} --structure {}' "
+                                   "first",
+                                   path, color_by, path, color_by == "cna" ? "cna:CUTOFF" : color_by));
+    c.kind = Channel::StructureColumn;
+    return c;
+  }
   const auto& names = store.meta().scalar_names;
   const auto it = std::find(names.begin(), names.end(), color_by);
   if (it == names.end())
@@ -44,6 +56,8 @@ Channel resolve_channel(const Store& store, const std::string& color_by_in, bool
   c.column = int(it - names.begin());
   return c;
 }
+
+bool Channel::categorical() const { return kind == StructureColumn && is_structure_category(name); }
 
 VertexSource::VertexSource(const Store& store, const MeshReader* mesh, const Scene& scene, const Channel& ch,
                            uint64_t budget, bool defect_scalar)
@@ -88,7 +102,10 @@ std::shared_ptr<const BrickVerts> VertexSource::load(size_t brick) const {
     if (ch_.kind == Channel::DefectColumn)
       for (size_t i = 0; i < n; ++i) v->value[i] = {cols[0][i], 0, 0, 0};
   }
-  if (ch_.kind == Channel::StoreScalar) {
+  if (ch_.kind == Channel::StructureColumn) {
+    const auto col = read_structure_rows(store_, v->first, n, {ch_.name}).front();
+    for (size_t i = 0; i < n; ++i) v->value[i] = {col[i], 0, 0, 0};
+  } else if (ch_.kind == Channel::StoreScalar) {
     for (size_t i = 0; i < n; ++i) v->value[i] = {float(b.scalars[size_t(ch_.column)][i]), 0, 0, 0};
   } else if (ch_.kind == Channel::Species) {
     for (size_t i = 0; i < n; ++i) v->value[i] = {float(b.species[i]), 0, 0, 0};
@@ -97,7 +114,17 @@ std::shared_ptr<const BrickVerts> VertexSource::load(size_t brick) const {
   return v;
 }
 
-ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks) {
+ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks, const Channel& ch) {
+  if (ch.categorical() && scene.colormap_entries.empty()) {
+    // steps: each code's colour over [code - 0.5, code + 0.5)
+    Scene steps = scene;
+    for (int t = 1; t < kStructureTypes; ++t) {
+      const auto c = structure_type_color(t);
+      for (const double v : {t - 0.5, t + 0.499})
+        steps.colormap_entries.push_back({v, double(c[0]), double(c[1]), double(c[2]), 0.03});
+    }
+    return ColorMap::from_scene(steps, 0, 1);
+  }
   double lo = 0, hi = 1;
   if (scene.range_lo) {
     lo = *scene.range_lo;
@@ -113,6 +140,21 @@ ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks
     if (!(hi > lo)) hi = lo + 1;
   }
   return ColorMap::from_scene(scene, lo, hi);
+}
+
+LegendSpec channel_legend(const Store& store, const Channel& ch, const ColorMap& map) {
+  if (!ch.categorical()) return colormap_legend(ch.name, map);
+  LegendSpec l;
+  StructureInfo si;
+  read_structure_info(store, si);
+  const auto& counts = ch.name == "cna" ? si.cna_counts : si.acna_counts;
+  l.title = ch.name;
+  for (int t = 1; t < kStructureTypes; ++t) {
+    if (!counts[size_t(t)]) continue;
+    const Rgba c = map.at(t);
+    l.swatches.push_back({structure_type_name(t), Rgb{c[0], c[1], c[2]}});
+  }
+  return l;
 }
 
 }  // namespace mvis

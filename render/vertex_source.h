@@ -25,14 +25,16 @@ class MeshReader;
 /// formula; its opacity converted to extinction) or one scalar (a channel
 /// for the colour map).
 struct Channel {
-  enum Kind { DefectFormula, DefectColumn, StoreScalar, Species } kind = DefectFormula;
+  enum Kind { DefectFormula, DefectColumn, StoreScalar, Species, StructureColumn } kind = DefectFormula;
   DefectChannel defect = DefectChannel::Scalar;  ///< DefectColumn: which
   int column = 0;                                ///< StoreScalar: its index
-  std::string name;
+  std::string name;  ///< StructureColumn: cna, acna or csp
+  /// cna and acna: type codes, coloured by category (OVITO's colours)
+  bool categorical() const;
 };
 
-/// The channel `color_by` names ("defects", "species", a defect channel or
-/// a store scalar; "auto" is "defects" when the store has defect values,
+/// The channel `color_by` names ("defects", "species", a defect channel, a
+/// structure channel (cna, acna, csp) or a store scalar; "auto" is "defects" when the store has defect values,
 /// else "species"). `key` names the scene key in errors.
 /// @throws InputError (unknown channel; defects asked for but none: says
 /// which prep to run).
@@ -78,6 +80,13 @@ class ColorMap;
 /// The colour map of a colour-by-channel render: the scene's user entries,
 /// or its preset over the scene's range, or else over the channel's min
 /// and max across the store (one pass over `verts`).
-ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks);
+/// A categorical channel (cna, acna) without user entries gets one colour
+/// per structure type, constant over each code +- 0.5.
+ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks, const Channel& ch = {});
+
+struct LegendSpec;
+/// The legend of a colour-by-channel render: swatches naming the structure
+/// types of a categorical channel (those the store has), else the map's bar.
+LegendSpec channel_legend(const Store& store, const Channel& ch, const ColorMap& map);
 
 }  // namespace mvis

@@ -209,6 +209,43 @@ def main():
         box_f = tuple(L + 2.0 for L in box_f)
         sample(d, "fcc_free", pts_f, box_f, 0.854 * a_fcc, 12, 3.0 * a_fcc, periodic=False)
 
+        # the channels as store scalars: info, stats, exports, render
+        store, ours = sample(d, "fcc_noisy2", noisy_fcc, box, 0.854 * a_fcc, 12, 1.6 * a_fcc)
+        counts = {}
+        for c, _ in ours.values():
+            counts[c] = counts.get(c, 0) + 1
+        names = {1: "fcc", 2: "hcp", 3: "bcc", 4: "icosahedral", 5: "other"}
+        info = json.loads(mvis("info", store, "--json").stdout)
+        check("info --json: cna counts per structure", info["structure"]["cna"] ==
+              {names[k]: v for k, v in counts.items()}, str(info.get("structure")))
+        check("info --json: stage structure done", info["stages"]["structure"] == "done")
+        csp = [float(v[1]) for v in ours.values()]
+        check("info --json: csp range", abs(info["structure"]["csp"]["max"] - max(csp)) < 1e-6 * max(csp))
+        st = json.loads(mvis("stats", store, "--json").stdout)
+        ch = {c["name"]: c for c in st["channels"]}
+        check("stats: cna one bin per type", ch.get("cna", {}).get("counts") ==
+              [counts.get(k, 0) for k in range(min(counts), max(counts) + 1)], str(ch.get("cna")))
+        check("stats: csp channel", ch.get("csp", {}).get("atoms") == len(ours))
+        out = os.path.join(d, "x.dump")
+        mvis("export", store, "--to", "lammps-dump", "-o", out)
+        with open(out) as f:
+            lines = f.read().splitlines()
+        head = next(i for i, l in enumerate(lines) if l.startswith("ITEM: ATOMS"))
+        cols = lines[head].split()[2:]
+        rows = [dict(zip(cols, l.split())) for l in lines[head + 1:]]
+        check("export: cna and csp columns", "cna" in cols and "csp" in cols, str(cols))
+        check("export: values as in the store",
+              all(int(float(r["cna"])) == ours[int(r["id"])][0] and np.float32(float(r["csp"])) == ours[int(r["id"])][1]
+                  for r in rows))
+        img = os.path.join(d, "a.png")
+        r = mvis("render", store, "-o", img, "--mode", "atoms", "--color-by", "cna", "--size", "64x48", ok=False)
+        check("render atoms --color-by cna", r.returncode == 0 and os.path.exists(img), r.stderr)
+        r = mvis("render", store, "-o", img, "--color-by", "csp", "--size", "64x48", "--force", ok=False)
+        check("render volume --color-by csp", r.returncode == 0, r.stderr)
+        r = mvis("render", store, "-o", img, "--color-by", "acna", "--size", "64x48", "--force", ok=False)
+        check("render --color-by acna without the channel: exit 2, says what to run",
+              r.returncode == 2 and "--structure acna" in r.stderr, r.stderr)
+
         # bricked = one brick, threads 1 = 2, byte for byte
         data, dump = write_pair(d, "det", noisy_fcc, box)
         spec = f"cna:{0.854 * a_fcc},acna,csp:12"

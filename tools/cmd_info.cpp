@@ -22,6 +22,7 @@
 #include "io/error.h"
 #include "io/json.h"
 #include "io/mesh.h"
+#include "io/structure.h"
 #include "io/progress.h"
 #include "io/reader.h"
 #include "io/store.h"
@@ -93,7 +94,18 @@ struct InfoData {
   /// per channel: atoms at exactly 0, then 10 bins over (0, 1] of the
   /// normalised value
   std::vector<std::pair<std::string, std::array<uint64_t, 11>>> defect_hist;
+  std::optional<StructureInfo> structure;
+  double csp_min = 0, csp_max = 0, csp_mean = 0;  ///< with a csp channel
 };
+
+/// "fcc 4000, other 12": the structure types present in `counts`.
+std::string structure_counts_text(const std::array<uint64_t, kStructureTypes>& counts) {
+  std::string s;
+  for (int t = 1; t < kStructureTypes; ++t)
+    if (counts[static_cast<size_t>(t)])
+      s += fmt::format("{}{} {}", s.empty() ? "" : ", ", structure_type_name(t), counts[static_cast<size_t>(t)]);
+  return s.empty() ? "no atoms" : s;
+}
 
 /// Adds to the histogram of a normalised channel: [0] = exactly zero, [1..10] = (0,0.1], ..., (0.9,1].
 void histogram01(const float* v, size_t n, std::array<uint64_t, 11>& h) {
@@ -167,6 +179,31 @@ void print_info(const InfoData& d, bool json) {
       j.end_object();
       j.end_object();
     }
+    if (d.structure) {
+      const StructureInfo& x = *d.structure;
+      j.key("structure").begin_object();
+      j.key("measures").value(x.params);
+      auto counts = [&](const char* name, const std::array<uint64_t, kStructureTypes>& c) {
+        j.key(name).begin_object();
+        for (int t = 1; t < kStructureTypes; ++t)
+          if (c[static_cast<size_t>(t)]) j.key(structure_type_name(t)).value(c[static_cast<size_t>(t)]);
+        j.end_object();
+      };
+      if (x.cna_cutoff > 0) {
+        j.key("cna_cutoff").value(x.cna_cutoff);
+        counts("cna", x.cna_counts);
+      }
+      if (x.acna) counts("acna", x.acna_counts);
+      if (x.csp_neighbours > 0) {
+        j.key("csp").begin_object();
+        j.key("neighbours").value(static_cast<int64_t>(x.csp_neighbours));
+        j.key("min").value(d.csp_min);
+        j.key("max").value(d.csp_max);
+        j.key("mean").value(d.csp_mean);
+        j.end_object();
+      }
+      j.end_object();
+    }
     if (d.crystal) {
       j.key("crystal").begin_object();
       j.key("name").value(d.crystal->name);
@@ -227,6 +264,21 @@ void print_info(const InfoData& d, bool json) {
       fmt::print("{}\n", row);
     }
   }
+  if (d.structure) {
+    const StructureInfo& x = *d.structure;
+    const char* head = "structure: ";
+    if (x.cna_cutoff > 0) {
+      fmt::print("{}cna (cutoff {:g} {}): {}\n", head, x.cna_cutoff, L, structure_counts_text(x.cna_counts));
+      head = "           ";
+    }
+    if (x.acna) {
+      fmt::print("{}acna: {}\n", head, structure_counts_text(x.acna_counts));
+      head = "           ";
+    }
+    if (x.csp_neighbours > 0)
+      fmt::print("{}csp over {} neighbours ({}^2): min {:.5g}, max {:.5g}, mean {:.5g}\n", head, x.csp_neighbours, L,
+                 d.csp_min, d.csp_max, d.csp_mean);
+  }
 }
 
 InfoData info_store(const std::string& path) {
@@ -260,6 +312,27 @@ InfoData info_store(const std::string& path) {
       std::array<uint64_t, 11> h{};
       visit_defect_channel(*store, c, [&](const float* v, size_t n) { histogram01(v, n, h); });
       d.defect_hist.push_back({label, h});
+    }
+  }
+  StructureInfo si;
+  if (read_structure_info(*store, si)) {
+    d.structure = si;
+    if (si.csp_neighbours > 0) {
+      double lo = std::numeric_limits<double>::infinity(), hi = -lo, sum = 0;
+      uint64_t n_all = 0;
+      visit_structure_channel(*store, "csp", [&](const float* v, size_t n) {
+        for (size_t i = 0; i < n; ++i) {
+          lo = std::min(lo, double(v[i]));
+          hi = std::max(hi, double(v[i]));
+          sum += v[i];
+        }
+        n_all += n;
+      });
+      if (n_all) {
+        d.csp_min = lo;
+        d.csp_max = hi;
+        d.csp_mean = sum / double(n_all);
+      }
     }
   }
   return d;

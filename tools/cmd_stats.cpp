@@ -27,7 +27,7 @@ void execute(const StatsArgs& a, const GlobalOptions& g) {
   if (!Store::is_store(a.store)) Store::open(a.store);  // its one-line error
   if (!a.plot.empty() && !a.force && std::filesystem::exists(a.plot))
     throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", a.plot));
-  const auto st = defect_stats(a.store, a.bins);
+  const auto st = store_stats(a.store, a.bins);
   fmt::print("{}", a.json ? stats_json(a.store, st) : stats_text(a.store, st));
   if (!a.plot.empty()) {
     plot_stats(st, a.plot);
@@ -39,7 +39,7 @@ void execute(const StatsArgs& a, const GlobalOptions& g) {
 
 Command add_stats(CLI::App& app, const GlobalOptions& g) {
   auto a = std::make_shared<StatsArgs>();
-  auto* sub = app.add_subcommand("stats", "Distribution of every defect channel, as text, JSON or a PNG plot");
+  auto* sub = app.add_subcommand("stats", "Distribution of every defect and structure channel, as text, JSON or a PNG plot");
   sub->add_option("store", a->store, "Store (.h5) with defect values (mvis prep --crystal)")->required();
   sub->add_option("--bins", a->bins,
                   "Histogram bins over [min, max] (default 40); whole-number channels with a smaller range "

@@ -82,7 +82,11 @@ void run_render(const RenderCommand& c) {
     s.target = vec3(c.target, "--target");
     s.up = vec3(c.up, "--up");
   }
-  if (!c.color_by.empty()) s.color_by = c.color_by;
+  if (!c.color_by.empty()) {
+    s.color_by = c.color_by;
+    // a channel colours the atom balls too (the volume formula does not)
+    if (c.color_by != "defects" && c.color_by != "auto") s.atom_color_by = c.color_by;
+  }
   if (!c.colormap.empty()) {
     s.colormap = c.colormap;
     s.colormap_entries.clear();

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 
 #include "io/defects.h"
@@ -11,9 +12,62 @@
 #include "io/json.h"
 #include "io/png.h"
 #include "io/store.h"
+#include "io/structure.h"
 #include "render/plot.h"
 
 namespace mvis {
+
+namespace {
+
+using Visitor = std::function<void(const float*, size_t)>;
+
+/// Two passes over one channel (`visit` calls its argument a million rows
+/// at a time): the range, then the histogram.
+ChannelStats channel_stats(const std::string& name, const std::string& label, int bins,
+                           const std::function<void(const Visitor&)>& visit) {
+  ChannelStats s;
+  s.name = name;
+  s.label = label;
+  double lo = std::numeric_limits<double>::infinity(), hi = -lo, sum = 0;
+  bool whole = true;
+  visit([&](const float* v, size_t n) {
+    for (size_t i = 0; i < n; ++i) {
+      const double x = v[i];
+      lo = std::min(lo, x);
+      hi = std::max(hi, x);
+      sum += x;
+      s.nonzero += x != 0;
+      whole = whole && x == std::floor(x);
+    }
+    s.atoms += n;
+  });
+  if (s.atoms == 0) {
+    lo = hi = 0;
+  }
+  s.min = lo;
+  s.max = hi;
+  s.mean = s.atoms ? sum / double(s.atoms) : 0;
+  s.whole = whole && hi - lo < bins;
+  if (s.whole) {
+    s.lo = lo - 0.5;
+    s.hi = hi + 0.5;
+    s.counts.assign(size_t(hi - lo) + 1, 0);
+  } else {
+    s.lo = lo;
+    s.hi = hi > lo ? hi : lo + 1;
+    s.counts.assign(size_t(bins), 0);
+  }
+  const double scale = double(s.counts.size()) / (s.hi - s.lo);
+  visit([&](const float* v, size_t n) {
+    for (size_t i = 0; i < n; ++i) {
+      const auto b = std::clamp<int64_t>(int64_t(std::floor((v[i] - s.lo) * scale)), 0, int64_t(s.counts.size()) - 1);
+      ++s.counts[size_t(b)];
+    }
+  });
+  return s;
+}
+
+}  // namespace
 
 std::vector<ChannelStats> defect_stats(const std::string& path, int bins) {
   if (bins < 1 || bins > 100000) throw UsageError(fmt::format("--bins {}: must be 1..100000", bins));
@@ -35,52 +89,51 @@ std::vector<ChannelStats> defect_stats(const std::string& path, int bins) {
   std::vector<ChannelStats> out;
   for (const Def& d : defs) {
     if (!info.given(d.channel)) continue;
-    ChannelStats s;
-    s.name = defect_dataset_name(d.channel);
-    s.label = d.label;
-    double lo = std::numeric_limits<double>::infinity(), hi = -lo, sum = 0;
-    bool whole = true;
-    visit_defect_channel(*store, d.channel, [&](const float* v, size_t n) {
-      for (size_t i = 0; i < n; ++i) {
-        const double x = v[i];
-        lo = std::min(lo, x);
-        hi = std::max(hi, x);
-        sum += x;
-        s.nonzero += x != 0;
-        whole = whole && x == std::floor(x);
-      }
-      s.atoms += n;
-    });
-    if (s.atoms == 0) {
-      lo = hi = 0;
-    }
-    s.min = lo;
-    s.max = hi;
-    s.mean = s.atoms ? sum / double(s.atoms) : 0;
-    s.whole = whole && hi - lo < bins;
-    if (s.whole) {
-      s.lo = lo - 0.5;
-      s.hi = hi + 0.5;
-      s.counts.assign(size_t(hi - lo) + 1, 0);
-    } else {
-      s.lo = lo;
-      s.hi = hi > lo ? hi : lo + 1;
-      s.counts.assign(size_t(bins), 0);
-    }
-    const double scale = double(s.counts.size()) / (s.hi - s.lo);
-    visit_defect_channel(*store, d.channel, [&](const float* v, size_t n) {
-      for (size_t i = 0; i < n; ++i) {
-        const auto b = std::clamp<int64_t>(int64_t(std::floor((v[i] - s.lo) * scale)), 0, int64_t(s.counts.size()) - 1);
-        ++s.counts[size_t(b)];
-      }
-    });
-    out.push_back(std::move(s));
+    out.push_back(channel_stats(defect_dataset_name(d.channel), d.label, bins, [&](const Visitor& f) {
+      visit_defect_channel(*store, d.channel, f);
+    }));
   }
   return out;
 }
 
+std::vector<ChannelStats> structure_stats(const std::string& path, int bins) {
+  if (bins < 1 || bins > 100000) throw UsageError(fmt::format("--bins {}: must be 1..100000", bins));
+  auto store = Store::open(path);
+  StructureInfo info;
+  std::vector<ChannelStats> out;
+  if (!read_structure_info(*store, info)) return out;
+  for (const auto& name : info.channels()) {
+    std::string label;
+    if (is_structure_category(name)) {
+      // the codes the bars stand for, in the panel's title
+      label = name + " (";
+      for (int t = 1; t <= (name == "acna" ? 7 : 5); ++t)
+        label += fmt::format("{}{} {}", t > 1 ? " " : "", t, structure_type_name(t));
+      label += ")";
+    } else {
+      label = fmt::format("csp, {} neighbours ({}^2)", info.csp_neighbours, length_unit(store->meta().units));
+    }
+    out.push_back(channel_stats(name, label, bins, [&](const Visitor& f) { visit_structure_channel(*store, name, f); }));
+  }
+  return out;
+}
+
+std::vector<ChannelStats> store_stats(const std::string& path, int bins) {
+  auto store = Store::open(path);
+  DefectInfo di;
+  StructureInfo si;
+  const bool defects = read_defect_info(*store, di), structure = read_structure_info(*store, si);
+  if (!defects && !structure)
+    throw InputError(fmt::format("{}: no defect values or structure channels yet; run 'mvis prep {} --crystal SPEC' "
+                                 "or 'mvis prep {} --structure cna:CUTOFF,csp' first",
+                                 path, path, path));
+  std::vector<ChannelStats> out = defects ? defect_stats(path, bins) : std::vector<ChannelStats>{};
+  for (auto& c : structure_stats(path, bins)) out.push_back(std::move(c));
+  return out;
+}
+
 std::string stats_text(const std::string& path, const std::vector<ChannelStats>& st) {
-  std::string t = fmt::format("{}: defect channels ({} atoms)\n", path, st.empty() ? 0 : st[0].atoms);
+  std::string t = fmt::format("{}: channels ({} atoms)\n", path, st.empty() ? 0 : st[0].atoms);
   t += fmt::format("  {:<11} {:>12} {:>12} {:>12} {:>12}\n", "channel", "min", "max", "mean", "non-zero");
   for (const auto& s : st)
     t += fmt::format("  {:<11} {:>12.5g} {:>12.5g} {:>12.5g} {:>12}\n", s.name, s.min, s.max, s.mean, s.nonzero);

@@ -1,6 +1,6 @@
 /// @file stats.h
 /// @brief `mvis stats STORE [--bins N] [--plot FILE.png] [--json]`: the
-/// distribution of every defect channel, streamed over the store a million
+/// distribution of every defect and structure channel, streamed over the store a million
 /// atoms at a time (two passes: range, then histogram).
 #pragma once
 
@@ -26,6 +26,12 @@ struct ChannelStats {
 /// The raw positional, vacancy and extra channels and the combined scalar.
 /// @throws InputError (no defects: says which prep to run), UsageError (bins < 1).
 std::vector<ChannelStats> defect_stats(const std::string& store_path, int bins);
+/// The structure channels (cna, acna: one bin per type code; csp); none
+/// when the store has no structure stage. @throws UsageError (bins < 1).
+std::vector<ChannelStats> structure_stats(const std::string& store_path, int bins);
+/// Every channel the store has: the defect channels, then the structure
+/// channels. @throws InputError when it has neither (says which prep to run).
+std::vector<ChannelStats> store_stats(const std::string& store_path, int bins);
 
 std::string stats_text(const std::string& store_path, const std::vector<ChannelStats>& s);
 std::string stats_json(const std::string& store_path, const std::vector<ChannelStats>& s);
