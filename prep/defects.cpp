@@ -17,6 +17,7 @@
 #include "io/error.h"
 #include "io/progress.h"
 #include "io/store.h"
+#include "io/structure.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
 #include "stream/cell_grid.h"
@@ -725,14 +726,37 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
   const auto& bricks = store.bricks();
   if (opt.from_columns.size() > 3)
     throw UsageError("--defect-from: at most three columns (positional, extra atom, vacancy)");
+  // a store scalar (its index), or a structure channel (kStructureColumn:
+  // csp as it is; cna, acna as 0 on the sample's most common structure, 1
+  // elsewhere: "not the expected structure")
+  constexpr size_t kStructureColumn = static_cast<size_t>(-1);
   std::vector<size_t> col;
+  StructureInfo structure;
+  const bool have_structure = read_structure_info(store, structure);
+  std::array<float, 3> expected{};  // per column: the majority type code of a categorical channel
   for (const auto& c : opt.from_columns) {
     const auto it = std::find(meta.scalar_names.begin(), meta.scalar_names.end(), c);
+    if (it == meta.scalar_names.end() && is_structure_channel(c)) {
+      const auto have = have_structure ? structure.channels() : std::vector<std::string>{};
+      if (std::find(have.begin(), have.end(), c) == have.end())
+        throw UsageError(fmt::format("--defect-from: {} has no structure channel '{}'; add --structure {}", opt.store,
+                                     c, c == "cna" ? "cna:CUTOFF" : c));
+      if (is_structure_category(c) && col.size() < 3) {
+        const auto& counts = c == "cna" ? structure.cna_counts : structure.acna_counts;
+        int best = 1;
+        for (int t = 1; t < kStructureTypes; ++t)
+          if (t != static_cast<int>(StructureType::Other) && counts[size_t(t)] > counts[size_t(best)]) best = t;
+        expected[col.size()] = static_cast<float>(best);
+      }
+      col.push_back(kStructureColumn);
+      continue;
+    }
     if (it == meta.scalar_names.end()) {
       std::string have;
       for (const auto& n : meta.scalar_names) have += (have.empty() ? "" : ", ") + n;
-      throw UsageError(fmt::format("--defect-from: {} has no scalar '{}' (it has: {})", opt.store, c,
-                                   have.empty() ? "none" : have));
+      throw UsageError(fmt::format("--defect-from: {} has no scalar '{}' (it has: {}; or a structure channel: csp, "
+                                   "cna, acna)",
+                                   opt.store, c, have.empty() ? "none" : have));
     }
     col.push_back(static_cast<size_t>(it - meta.scalar_names.begin()));
   }
@@ -746,6 +770,10 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
     if (k < col.size()) names += (k ? "," : "") + opt.from_columns[k];
   }
   info.crystal = "columns: " + names;
+  // the structure channels' measures too, so a rerun after --structure
+  // changed redoes the stage
+  if (std::find(col.begin(), col.end(), kStructureColumn) != col.end())
+    info.crystal += fmt::format(" (structure {})", structure.params);
   info.mult_positional = opt.mult_positional;
   info.mult_extra = opt.mult_extra;
   info.mult_vacancy = opt.mult_vacancy;
@@ -756,6 +784,7 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
   struct Job {
     size_t k = 0;
     AtomBatch atoms;
+    std::vector<std::vector<float>> structure;  ///< per column: its structure channel's rows (or empty)
     BrickDefects d;
   };
   run_bricks<Job>(
@@ -763,6 +792,10 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
       [&](size_t k, Job& j) {
         j.k = k;
         store.read_brick(k, j.atoms, true);
+        j.structure.resize(col.size());
+        for (size_t c = 0; c < col.size(); ++c)
+          if (col[c] == kStructureColumn)
+            j.structure[c] = read_structure_rows(store, bricks[k].offset, j.atoms.size(), {opt.from_columns[c]}).front();
       },
       [&](Job& j) {
         const size_t n = j.atoms.size();
@@ -770,7 +803,11 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
         j.d.neighbours.assign(n, 0);
         auto take = [&](size_t c) {
           std::vector<float> v(n, 0.f);
-          if (c < col.size())
+          if (c < col.size() && col[c] == kStructureColumn && is_structure_category(opt.from_columns[c]))
+            for (size_t i = 0; i < n; ++i) v[i] = j.structure[c][i] == expected[c] ? 0.f : 1.f;
+          else if (c < col.size() && col[c] == kStructureColumn)
+            v = j.structure[c];
+          else if (c < col.size())
             for (size_t i = 0; i < n; ++i) v[i] = static_cast<float>(j.atoms.scalars[col[c]][i]);
           return v;
         };

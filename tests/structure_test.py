@@ -246,6 +246,22 @@ def main():
         check("render --color-by acna without the channel: exit 2, says what to run",
               r.returncode == 2 and "--structure acna" in r.stderr, r.stderr)
 
+        # defects without a spec: --defect-from cna,csp (cna: 1 off the majority structure)
+        mvis("prep", store, "--structure", f"cna:{0.854 * a_fcc},csp:12", "--defect-from", "cna,csp")
+        with h5py.File(store, "r") as f:
+            ids = f["/particles/all/id"][()]
+            pos = f["/mvis/defects/positional"][()]
+            ext = f["/mvis/defects/extra"][()]
+            scal = f["/mvis/defects/scalar"][()]
+        check("--defect-from cna: 1 exactly where cna is not fcc",
+              all((p == 1.0) == (ours[int(i)][0] != 1) for i, p in zip(ids, pos)))
+        check("--defect-from csp: the csp values", all(e == ours[int(i)][1] for i, e in zip(ids, ext)))
+        check("--defect-from: a combined scalar in [0, 1]", float(scal.min()) >= 0 and float(scal.max()) <= 1
+              and float(scal.max()) > 0)
+        r = mvis("prep", store, "--defect-from", "acna", ok=False)
+        check("--defect-from acna without the channel: exit 1", r.returncode == 1 and "--structure acna" in r.stderr,
+              r.stderr)
+
         # bricked = one brick, threads 1 = 2, byte for byte
         data, dump = write_pair(d, "det", noisy_fcc, box)
         spec = f"cna:{0.854 * a_fcc},acna,csp:12"
