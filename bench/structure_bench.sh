@@ -1,0 +1,82 @@
+#!/usr/bin/env bash
+# Structure benchmark (issue 25): the `structure` stage of `mvis prep`
+# (cna + csp, one neighbour pass) against LAMMPS `rerun` with
+# `compute cna/atom` + `compute centro/atom 12` on the same atoms in the
+# same run: a periodic fcc crystal of ATOMS atoms made by LAMMPS itself
+# (lattice fcc 3.615, N^3 cells). The mvis figure is the stage's own wall
+# time (prep --json structure.seconds.total; tetra+surface run first and are
+# not counted) and the whole `mvis prep` command with tetra already done;
+# LAMMPS's is its whole rerun (reads the dump, classifies, writes the dump).
+#
+# Usage: bench/structure_bench.sh [--cells N] [--threads N] [--mvis BIN]
+# Prints a table and appends it to bench/RESULTS.md.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+CELLS=63   # 63^3 x 4 = 1,000,188 atoms
+THREADS=2
+MVIS=build/ci/tools/mvis
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --cells) CELLS="$2"; shift 2 ;;
+    --threads) THREADS="$2"; shift 2 ;;
+    --mvis) MVIS="$2"; shift 2 ;;
+    *) echo "usage: bench/structure_bench.sh [--cells N] [--threads N] [--mvis BIN]" >&2; exit 1 ;;
+  esac
+done
+WORK=$PWD/bench/work/structure
+mkdir -p "$WORK"
+CUT=3.087
+cat > "$WORK/make.lmp" <<LMP
+units metal
+atom_style atomic
+boundary p p p
+lattice fcc 3.615
+region box block 0 $CELLS 0 $CELLS 0 $CELLS
+create_box 1 box
+create_atoms 1 box
+mass 1 63.546
+displace_atoms all random 0.05 0.05 0.05 25
+write_dump all custom $WORK/fcc.dump id element x y z modify element Cu format float %.17g
+LMP
+(cd "$WORK" && lmp -in make.lmp -log none -screen none)
+ATOMS=$(sed -n 4p "$WORK/fcc.dump")
+cat > "$WORK/rerun.lmp" <<LMP
+units metal
+atom_style atomic
+boundary p p p
+lattice fcc 3.615
+region box block 0 $CELLS 0 $CELLS 0 $CELLS
+create_box 1 box
+mass 1 63.546
+pair_style zero 5.8
+pair_coeff * *
+compute c all cna/atom $CUT
+compute s all centro/atom 12
+dump d all custom 1 $WORK/lmp.out id c_c c_s
+rerun $WORK/fcc.dump dump x y z box yes
+LMP
+$MVIS -q import "$WORK/fcc.dump" -o "$WORK/fcc.h5" --force
+$MVIS -q --threads "$THREADS" prep "$WORK/fcc.h5" --no-defects
+/usr/bin/time -f "%e %M" -o "$WORK/mvis.time" $MVIS -q --threads "$THREADS" prep "$WORK/fcc.h5" --no-defects \
+  --structure "cna:$CUT,csp:12" --json > "$WORK/mvis.json"
+STAGE=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['structure']['seconds']['total'])" "$WORK/mvis.json")
+read -r MT MRSS < "$WORK/mvis.time"
+/usr/bin/time -f "%e %M" -o "$WORK/lmp.time" lmp -in "$WORK/rerun.lmp" -log none -screen none
+read -r LT LRSS < "$WORK/lmp.time"
+REV=$(git rev-parse --short HEAD)
+TABLE=$(/usr/bin/python3 - "$ATOMS" "$STAGE" "$MT" "$MRSS" "$LT" "$LRSS" "$THREADS" "$REV" "$CELLS" <<'PY'
+import sys
+atoms, stage, mt, mrss, lt, lrss, threads, rev, cells = sys.argv[1:]
+atoms = int(atoms); stage = float(stage); mt = float(mt); lt = float(lt)
+print(f"### Structure stage (cna + csp) vs LAMMPS rerun, {atoms:,} fcc atoms, {threads} threads, commit {rev}\n")
+print(f"Command: `bench/structure_bench.sh --cells {cells} --threads {threads}` (periodic fcc made by LAMMPS, noise 0.05 A;")
+print("mvis `prep --structure cna:3.087,csp:12` after tetra+surface; LAMMPS `rerun` with cna/atom 3.087 + centro/atom 12, one run each)\n")
+print("| | seconds | atoms/s | peak RSS |\n|---|---|---|---|")
+print(f"| mvis structure stage | {stage:.2f} | {atoms / stage / 1e6:.2f} M/s | - |")
+print(f"| mvis prep command (tetra no-op + structure) | {mt:.2f} | {atoms / mt / 1e6:.2f} M/s | {int(mrss) // 1024} MiB |")
+print(f"| LAMMPS rerun (1 MPI rank) | {lt:.2f} | {atoms / lt / 1e6:.2f} M/s | {int(lrss) // 1024} MiB |")
+print(f"\nmvis stage / LAMMPS: {lt / stage:.2f}x faster (target >= 3x, >= 2 M atoms/s)\n")
+PY
+)
+echo "$TABLE"
+printf '\n%s\n' "$TABLE" >> bench/RESULTS.md
