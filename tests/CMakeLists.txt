@@ -24,6 +24,7 @@ mvis_test(gl_render_test mvis::render)
 mvis_test(gen_test mvis::tools)
 mvis_test(tetra_test mvis::prep)
 mvis_test(defects_test mvis::prep mvis::tools)
+mvis_test(structure_test mvis::prep)
 
 # Peers as oracles: ASE reads the same LAMMPS dumps, h5py reads the store.
 add_test(NAME oracle.ase_and_h5py
@@ -46,3 +47,9 @@ set_tests_properties(store.stage_transactions PROPERTIES TIMEOUT 600)
 add_test(NAME readers.real_files
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/real_files_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(readers.real_files PROPERTIES TIMEOUT 300)
+
+# Issue 25: the structure stage (cna, acna, csp) against LAMMPS cna/atom and
+# centro/atom; bricked = one brick and 1 = 2 threads, bit for bit.
+add_test(NAME structure.lammps_oracle
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/structure_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(structure.lammps_oracle PROPERTIES TIMEOUT 600)
