@@ -223,6 +223,7 @@ MeshInfo read_info(hid_t tg, hid_t sg) {
   i.volume = h5::read_attr_double(tg, "volume");
   i.area = h5::read_attr_double(sg, "area");
   i.dropped = static_cast<uint64_t>(h5::read_attr_int(tg, "dropped_duplicates"));
+  i.params = h5::read_attr_string(tg, "params");
   return i;
 }
 

@@ -57,6 +57,7 @@ struct MeshInfo {
   std::string alpha_rule;  ///< "none", "given", or how auto chose it
   double halo = 0;
   uint64_t dropped = 0;    ///< duplicate atoms left out
+  std::string params;      ///< the settings the mesh was made with (prep's words)
 };
 
 /// Merges the per-brick files (in brick order) into the stage file mesh.h5

@@ -12,6 +12,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <numeric>
 #include <tuple>
 
@@ -97,33 +98,57 @@ double unseen_distance(const Vec3& p, const LocalInput& in) {
 /// dropped (owned ones reported in res.duplicates). The kept local indices.
 std::vector<uint32_t> drop_coincident(const LocalInput& in, LocalResult& res) {
   const size_t n = in.pos.size();
+  auto key = [&](uint32_t a) {
+    return std::make_tuple(in.id[a], in.row[a], in.image.empty() ? ImageShift{0, 0, 0} : in.image[a]);
+  };
   std::vector<uint32_t> order(n);
   std::iota(order.begin(), order.end(), 0u);
   std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
     if (in.pos[a] != in.pos[b]) return in.pos[a] < in.pos[b];
-    return in.id[a] < in.id[b];
+    return key(a) < key(b);
   });
-  std::vector<bool> dropped(n, false);
-  for (size_t i = 0; i < n;) {
-    size_t j = i + 1;
-    for (; j < n && in.pos[order[j]] == in.pos[order[i]]; ++j) {
-      dropped[order[j]] = true;
-      if (order[j] < in.owned) {
-        res.duplicates.emplace_back(in.id[order[i]], in.id[order[j]]);
-        ++res.mesh.dropped;
+  // A point is dropped when another lies within the tolerance (or on it)
+  // with a lower (id, row, shift): a rule of the points alone, so every
+  // brick drops the same ones. Equal points are neighbours in the sort;
+  // points within tol share a grid cell of edge tol or sit in adjacent ones.
+  const double tol = in.duplicate_tolerance, tol2 = tol * tol;
+  std::vector<uint32_t> keeper(n, UINT32_MAX);  // the lowest point within tol, for the report
+  auto pair = [&](uint32_t i, uint32_t j) {
+    const uint32_t lo = key(i) < key(j) ? i : j, hi = lo == i ? j : i;
+    if (keeper[hi] == UINT32_MAX || key(lo) < key(keeper[hi])) keeper[hi] = lo;
+  };
+  for (size_t k = 1; k < n; ++k)
+    if (in.pos[order[k]] == in.pos[order[k - 1]]) pair(order[k - 1], order[k]);
+  if (tol > 0) {
+    // along a direction no lattice plane is normal to, points within tol
+    // are within tol of each other in a window of the sorted projections
+    const Vec3 d = normalized(Vec3{1, 0.7548776662466927, 0.5698402909980532});
+    std::vector<std::pair<double, uint32_t>> proj(n);
+    for (uint32_t i = 0; i < n; ++i) proj[i] = {dot(in.pos[i], d), i};
+    std::sort(proj.begin(), proj.end());
+    for (size_t jj = 0; jj < n; ++jj)
+      for (size_t ii = jj; ii-- > 0 && proj[jj].first - proj[ii].first <= tol;) {
+        const uint32_t i = proj[ii].second, j = proj[jj].second;
+        const Vec3 e = in.pos[j] - in.pos[i];
+        if (dot(e, e) <= tol2) pair(i, j);
       }
-    }
-    i = j;
   }
   std::vector<uint32_t> keep;
   keep.reserve(n);
-  for (uint32_t i = 0; i < n; ++i)
-    if (!dropped[i]) keep.push_back(i);
+  for (uint32_t i = 0; i < n; ++i) {
+    if (keeper[i] == UINT32_MAX) {
+      keep.push_back(i);
+      continue;
+    }
+    if (i < in.owned) {
+      res.duplicates.emplace_back(in.id[keeper[i]], in.id[i]);
+      ++res.mesh.dropped;
+    }
+  }
+  std::sort(res.duplicates.begin(), res.duplicates.end());
   return keep;
 }
 
-/// (store rows, image shifts, local indices): sorted by rows then shifts,
-/// an order that does not depend on the halo or the brick layout.
 using TetRows = std::vector<std::tuple<Tet, TetImages, std::array<uint32_t, 4>>>;
 using FaceRows = std::vector<std::tuple<Tri, TriImages, std::array<uint32_t, 3>>>;
 /// (owned atom, face as sorted ids, the face's cross product)

@@ -36,6 +36,7 @@ struct LocalInput {
   Bounds3 all;               ///< bounds of every atom of the sample
   double alpha = std::numeric_limits<double>::infinity();  ///< inf = keep all (convex hull)
   bool merge_duplicates = false;
+  double duplicate_tolerance = 0;  ///< points closer than this are coincident (0: equal coordinates only)
   /// With alpha = inf: the extreme points of all atoms (see
   /// extreme_points). A hull face of the brick is a face of the global
   /// convex hull when none of them lies beyond its plane.

@@ -111,7 +111,10 @@ bool mesh_up_to_date(const Store& store, const PrepOptions& opt, MeshInfo& have)
                     : opt.alpha == "none" ? have.alpha_rule == "none"
                                           : have.alpha_rule == "given" && parse_double(opt.alpha, given) &&
                                                 given == have.alpha;
-  return same && st["tetra"] == StageStatus::Done && st["surface"] == StageStatus::Done;
+  // and with these duplicate settings
+  const bool dups = have.params.find(fmt::format(" merge={} tol={:.17g} ", opt.merge_duplicates,
+                                                 opt.duplicate_tolerance)) != std::string::npos;
+  return same && dups && st["tetra"] == StageStatus::Done && st["surface"] == StageStatus::Done;
 }
 
 /// Where atoms (or their images) can be: the atoms' bounds, unbounded
@@ -375,7 +378,8 @@ PrepReport run_prep(const PrepOptions& opt) {
                                  "endless slab or rod is no surface; use --alpha auto or a radius",
                                  opt.store));
   const std::string params =
-      fmt::format("alpha={:.17g} halo={:.17g} merge={} atoms={} bricks={}", hp.alpha, hp.start, opt.merge_duplicates,
+      fmt::format("alpha={:.17g} halo={:.17g} merge={} tol={:.17g} atoms={} bricks={}", hp.alpha, hp.start,
+                  opt.merge_duplicates, opt.duplicate_tolerance,
                   meta.atoms, bricks.size());
 
   const std::string dir = opt.store + ".prep";
@@ -417,6 +421,7 @@ PrepReport run_prep(const PrepOptions& opt) {
     if (has_periodic_axes(meta)) j.in.periodic = meta.box.periodic;
     j.in.alpha = hp.alpha;
     j.in.merge_duplicates = opt.merge_duplicates;
+    j.in.duplicate_tolerance = opt.duplicate_tolerance;
     j.in.hull = &hull;
     load_local_input(*store, cache, b, hp.start, j.in);
   };

@@ -17,6 +17,9 @@ struct PrepOptions {
   std::string store;
   std::string alpha = "auto";  ///< auto, none, or a radius in Å
   bool merge_duplicates = false;
+  /// Atoms closer than this (in the coordinates' unit) are coincident: a
+  /// symmetry-expanded CIF puts copies 1e-14 apart.
+  double duplicate_tolerance = 1e-6;
   uint64_t mem_bytes = 2ull << 30;
   bool keep_work = false;       ///< keep STORE.prep/ after the merge
   double halo = 0;              ///< starting halo in Å; 0 = chosen from the sample

@@ -605,6 +605,44 @@ TEST(Tetra, TwoBadBricksGiveTheSameErrorEveryRun) {
   EXPECT_NE(errors.begin()->find("coincident atoms (ids"), std::string::npos) << *errors.begin();
 }
 
+TEST(Tetra, NearlyCoincidentAtomsMergeWithinTheToleranceAndTheSurfaceStaysManifold) {
+  // A symmetry-expanded partial-occupancy CIF repeats atoms 1e-14 A apart:
+  // 25 copies of lattice atoms, 1e-14 to 1e-7 A off, in a jittered block.
+  TempDir d;
+  int n = 0;
+  std::string rows;
+  std::vector<Vec3> site;
+  for (int x = 0; x < 12; ++x)
+    for (int y = 0; y < 12; ++y)
+      for (int z = 0; z < 12; ++z) {
+        const double j = 0.05 * std::sin(1.3 * x + 2.1 * y + 0.7 * z);
+        site.push_back({2.0 * x + j, 2.0 * y - j, 2.0 * z + 0.5 * j});
+        rows += fmt::format("Cu {:.17g} {:.17g} {:.17g}\n", site.back()[0], site.back()[1], site.back()[2]);
+        ++n;
+      }
+  for (int k = 0; k < 25; ++k) {
+    const Vec3& p = site[static_cast<size_t>(k * 67 % 1728)];
+    const double off = std::pow(10.0, -14 + 7.0 * k / 24);
+    rows += fmt::format("Cu {:.17g} {:.17g} {:.17g}\n", p[0] + off, p[1], p[2] - off);
+    ++n;
+  }
+  test::write_file(d.file("near.xyz"), fmt::format("{}\nProperties=species:S:1:pos:R:3\n{}", n, rows));
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {} --brick-atoms 300", d.file("near.xyz"), d.file("near.h5"))).code, 0);
+  auto r = run_mvis(fmt::format("prep {} --alpha 3", d.file("near.h5")));
+  EXPECT_EQ(r.code, 2) << r.err;
+  // the lowest failing brick's, which holds the copy of atom 1 (1e-14 A off)
+  EXPECT_NE(r.err.find("coincident atoms (ids 1 = 1729"), std::string::npos) << r.err;
+  r = run_mvis(fmt::format("prep {} --alpha 3 --merge-duplicates", d.file("near.h5")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const Loaded l = load(d.file("near.h5"));
+  EXPECT_EQ(l.mesh.info.dropped, 25u);
+  check_mesh(l);  // every face shared by two tets or on the surface, the surface closed and oriented
+  // tolerance 0: only equal coordinates are coincident, and none are
+  r = run_mvis(fmt::format("prep {} --alpha 3 --merge-duplicates --duplicate-tolerance 0", d.file("near.h5")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(load(d.file("near.h5")).mesh.info.dropped, 0u);
+}
+
 TEST(Tetra, DegenerateInputIsAClearError) {
   TempDir d;
   // coincident atoms

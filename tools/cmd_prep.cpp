@@ -194,6 +194,10 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
       ->capture_default_str();
   sub->add_flag("--merge-duplicates", prep.merge_duplicates,
                 "Drop coincident atoms (all but the lowest id) instead of stopping");
+  sub->add_option("--duplicate-tolerance", prep.duplicate_tolerance,
+                  "Atoms closer than this (Angstrom, or the coordinates' unit) are coincident")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   sub->add_flag("--keep-work", prep.keep_work, "Keep the per-brick results in STORE.prep/ after the merge");
   sub->add_option("--halo", prep.halo,
                   "Starting halo width in Angstrom, at least 2 x alpha (default: chosen from a sample of "
