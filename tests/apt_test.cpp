@@ -5,6 +5,7 @@
 #include <cstring>
 
 #include "io/apt.h"
+#include "io/store.h"
 #include "io/error.h"
 #include "io/reader.h"
 #include "test_util.h"
@@ -202,6 +203,15 @@ TEST(Apt, MolecularIonsAreNotElements) {
   EXPECT_EQ(r.species[r.atoms.species[0]].name, "Co");
   EXPECT_EQ(r.species[r.atoms.species[1]].name, "CO");
   EXPECT_EQ(r.species[r.atoms.species[1]].z, 0);
+  // --mask CO leaves the molecular ion out and keeps cobalt
+  auto imp = test::run_mvis(fmt::format("import {} -o {} --ranges {} --mask CO", d.file("m.pos"), d.file("m.h5"),
+                                        d.file("m.rrng")));
+  ASSERT_EQ(imp.code, 0) << imp.err;
+  EXPECT_EQ(imp.err.find("does not occur"), std::string::npos) << imp.err;
+  auto st = Store::open(d.file("m.h5"));
+  EXPECT_EQ(st->meta().atoms, 3u);
+  EXPECT_FALSE(st->meta().species.find("CO"));
+  EXPECT_TRUE(st->meta().species.find("Co"));
 }
 
 // Issue 18 item 6: ranges listed before [Ranges], whose Number=0, are read
