@@ -323,6 +323,13 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
     bool everything = !has_periodic_axes(meta);  // the grown brick holds every atom (never: images)
     for (int k = 0; k < 3; ++k)
       everything &= meta.bounds.lo[k] >= in.region.lo[k] - h && meta.bounds.hi[k] <= in.region.hi[k] + h;
+    // periodic: once the halo spans a whole cell along every axis, the
+    // images add no dimension the atoms lack (a sheet periodic in x and y)
+    if (r.dimension < 3 && !everything && has_periodic_axes(meta)) {
+      double span = 0;
+      for (const Vec3& e : meta.box.edges) span = std::max(span, norm(e));
+      everything = h >= span + norm(meta.bounds.hi - meta.bounds.lo);
+    }
     if (r.dimension < 3 && everything)
       throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
                                    r.dimension == 2 ? "coplanar" : "collinear or coincident"));

@@ -643,6 +643,21 @@ TEST(Tetra, NearlyCoincidentAtomsMergeWithinTheToleranceAndTheSurfaceStaysManifo
   EXPECT_EQ(load(d.file("near.h5")).mesh.info.dropped, 0u);
 }
 
+TEST(Tetra, APeriodicSheetOfCoplanarAtomsIsAClearErrorNotAnEndlessWidening) {
+  // graphene-like: every atom at z = 5 in a cell periodic along x and y
+  TempDir d;
+  std::string s = "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n400\nITEM: BOX BOUNDS pp pp ff\n0 20\n0 20\n0 10\n"
+                  "ITEM: ATOMS id type x y z\n";
+  for (int i = 0; i < 400; ++i) s += fmt::format("{} 1 {} {} 5\n", i + 1, (i % 20) + 0.3 * ((i / 20) % 2), i / 20);
+  test::write_file(d.file("sheet.dump"), s);
+  make_store(d, "", "sheet", 100);
+  for (const char* alpha : {"auto", "3"}) {
+    auto r = run_mvis(fmt::format("prep {} --alpha {}", d.file("sheet.h5"), alpha));
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_NE(r.err.find("coplanar"), std::string::npos) << r.err;
+  }
+}
+
 TEST(Tetra, DegenerateInputIsAClearError) {
   TempDir d;
   // coincident atoms
