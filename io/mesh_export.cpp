@@ -106,6 +106,19 @@ class VtkOrienter {
       if (v < 0) std::swap(t[2], t[3]);  // an odd permutation flips the sign
     }
   }
+  /// The same with each vertex at its image position (a periodic cell);
+  /// the shifts swap with their vertices.
+  void operator()(std::vector<std::array<int64_t, 4>>& tets, std::vector<TetImages>& images, const Box& box) {
+    for (size_t i = 0; i < tets.size(); ++i) {
+      auto& t = tets[i];
+      Vec3 p[4];
+      for (size_t k = 0; k < 4; ++k) p[k] = at(t[k]) + image_offset(box, image_of(images[i], k));
+      if (dot(cross(p[1] - p[0], p[2] - p[0]), p[3] - p[0]) < 0) {
+        std::swap(t[2], t[3]);
+        for (size_t a = 0; a < 3; ++a) std::swap(images[i][6 + a], images[i][9 + a]);
+      }
+    }
+  }
 
  private:
   static constexpr uint64_t kChunk = kAtomChunkRows;
@@ -183,6 +196,72 @@ std::vector<Channel> point_channels(const Defects& d, const StructureColumns& s)
   return c;
 }
 
+/// A periodic mesh's vertices that are image copies (shift != 0), each once,
+/// sorted, with the data of their atoms: VTU writes them as extra points
+/// after the atoms, so ParaView shows tets across the faces whole.
+struct ImagePoints {
+  std::vector<std::pair<int64_t, ImageShift>> v;
+  std::vector<int32_t> species;
+  std::vector<int64_t> id;
+  std::vector<std::vector<double>> scalars;
+  std::vector<double> position;
+  Normals normals;
+  /// The point index of vertex (row, shift), n atoms first.
+  int64_t index(int64_t row, const ImageShift& s, uint64_t n) const {
+    if (s == ImageShift{0, 0, 0}) return row;
+    const auto it = std::lower_bound(v.begin(), v.end(), std::make_pair(row, s));
+    return static_cast<int64_t>(n + static_cast<uint64_t>(it - v.begin()));
+  }
+};
+
+ImagePoints image_points(const Store& store, const MeshReader& mesh) {
+  ImagePoints ip;
+  ip.scalars.resize(store.meta().scalar_names.size());
+  if (!mesh.has_images()) return ip;
+  const MeshInfo& info = mesh.info();
+  auto collect = [&](auto rows, auto images, uint64_t total, auto read_rows, auto read_images) {
+    for (uint64_t o = 0; o < total; o += kRows) {
+      const uint64_t c = std::min(kRows, total - o);
+      read_rows(o, c, rows);
+      read_images(o, c, images);
+      for (size_t i = 0; i < rows.size(); ++i)
+        for (size_t k = 0; k < rows[i].size(); ++k) {
+          const ImageShift sh = image_of(images[i], k);
+          if (sh != ImageShift{0, 0, 0}) ip.v.push_back({rows[i][k], sh});
+        }
+      std::sort(ip.v.begin(), ip.v.end());
+      ip.v.erase(std::unique(ip.v.begin(), ip.v.end()), ip.v.end());
+    }
+  };
+  collect(Tets{}, std::vector<TetImages>{}, info.tets, [&](uint64_t o, uint64_t c, Tets& r) { mesh.tets(o, c, r); },
+          [&](uint64_t o, uint64_t c, std::vector<TetImages>& r) { mesh.tet_images(o, c, r); });
+  collect(Tris{}, std::vector<TriImages>{}, info.triangles,
+          [&](uint64_t o, uint64_t c, Tris& r) { mesh.triangles(o, c, r); },
+          [&](uint64_t o, uint64_t c, std::vector<TriImages>& r) { mesh.triangle_images(o, c, r); });
+  const Box& box = store.meta().box;
+  size_t k = 0;
+  for_atom_rows(store, true, [&](uint64_t o, uint64_t c, const AtomBatch& b) {
+    for (; k < ip.v.size() && static_cast<uint64_t>(ip.v[k].first) < o + c; ++k) {
+      const size_t i = static_cast<size_t>(static_cast<uint64_t>(ip.v[k].first) - o);
+      ip.species.push_back(b.species[i]);
+      ip.id.push_back(b.id[i]);
+      for (size_t q = 0; q < ip.scalars.size(); ++q) ip.scalars[q].push_back(b.scalars[q][i]);
+      const Vec3 p = b.pos(i) + image_offset(box, ip.v[k].second);
+      ip.position.insert(ip.position.end(), {p[0], p[1], p[2]});
+    }
+  });
+  k = 0;
+  Normals chunk;  // the normals by row, a chunk at a time
+  for (uint64_t o = 0; o < mesh.atoms() && k < ip.v.size(); o += kRows) {
+    const uint64_t c = std::min(kRows, mesh.atoms() - o);
+    if (static_cast<uint64_t>(ip.v[k].first) >= o + c) continue;
+    mesh.vertex_normals(o, c, chunk);
+    for (; k < ip.v.size() && static_cast<uint64_t>(ip.v[k].first) < o + c; ++k)
+      ip.normals.push_back(chunk[static_cast<size_t>(static_cast<uint64_t>(ip.v[k].first) - o)]);
+  }
+  return ip;
+}
+
 /// The mesh of a periodic cell has tets across the cell's faces (vertices
 /// with image shifts); written with the atoms' own positions they would be
 /// long stretched tets, a wrong picture. @throws InputError.
@@ -199,8 +278,10 @@ void refuse_periodic(const Store& store, const MeshReader& mesh, const char* for
 void export_vtu(const Store& store, const std::string& path) {
   const StoreMeta& m = store.meta();
   MeshReader mesh(store);
-  refuse_periodic(store, mesh, "VTU");
+  // a periodic cell: the image copies of vertices follow the atoms as points
+  const ImagePoints ip = image_points(store, mesh);
   const uint64_t n = m.atoms, t = mesh.info().tets, f = mesh.info().triangles, cells = t + f;
+  const uint64_t np = n + ip.v.size();
   Progress prog("export: vtu", 2 * n + cells, "rows");
   uint64_t done = 0;
 
@@ -212,15 +293,15 @@ void export_vtu(const Store& store, const std::string& path) {
     uint64_t bytes;
     uint64_t offset = 0;
   };
-  std::vector<Array> point_arrays{{"Int32", "species", 1, n * 4}, {"Int64", "id", 1, n * 8}};
-  for (const auto& s : m.scalar_names) point_arrays.push_back({"Float64", s, 1, n * 8});
+  std::vector<Array> point_arrays{{"Int32", "species", 1, np * 4}, {"Int64", "id", 1, np * 8}};
+  for (const auto& s : m.scalar_names) point_arrays.push_back({"Float64", s, 1, np * 8});
   const Defects defects = load_defects(store);
   const StructureColumns structure = load_structure(store);
   const auto channels = point_channels(defects, structure);
-  for (const auto& c : channels) point_arrays.push_back({c.is_float ? "Float32" : "Int32", c.name, 1, n * 4});
-  point_arrays.push_back({"Float32", "Normals", 3, n * 12});
+  for (const auto& c : channels) point_arrays.push_back({c.is_float ? "Float32" : "Int32", c.name, 1, np * 4});
+  point_arrays.push_back({"Float32", "Normals", 3, np * 12});
   Array kind{"UInt8", "surface", 1, cells};
-  Array points{"Float64", "Points", 3, n * 24};
+  Array points{"Float64", "Points", 3, np * 24};
   Array conn{"Int64", "connectivity", 1, (4 * t + 3 * f) * 8}, offs{"Int64", "offsets", 1, cells * 8},
       types{"UInt8", "types", 1, cells};
   uint64_t at = 0;
@@ -247,7 +328,7 @@ void export_vtu(const Store& store, const std::string& path) {
       "    <FieldData>\n      <DataArray type=\"String\" Name=\"species_names\" NumberOfTuples=\"{}\" "
       "format=\"ascii\">{}</DataArray>\n    </FieldData>\n",
       m.species.size(), vtk_string_bytes(m.species));
-  x += fmt::format("    <Piece NumberOfPoints=\"{}\" NumberOfCells=\"{}\">\n", n, cells);
+  x += fmt::format("    <Piece NumberOfPoints=\"{}\" NumberOfCells=\"{}\">\n", np, cells);
   x += "      <PointData Scalars=\"species\" Normals=\"Normals\">\n";
   for (const auto& a : point_arrays) x += decl(a);
   x += "      </PointData>\n      <CellData Scalars=\"surface\">\n" + decl(kind) + "      </CellData>\n";
@@ -260,20 +341,26 @@ void export_vtu(const Store& store, const std::string& path) {
   // point data
   put_raw(out, point_arrays[0].bytes);
   for_atom_rows(store, false, [&](uint64_t, uint64_t, const AtomBatch& b) { put_raw(out, b.species); });
+  put_raw(out, ip.species);
   put_raw(out, point_arrays[1].bytes);
   for_atom_rows(store, false, [&](uint64_t, uint64_t, const AtomBatch& b) { put_raw(out, b.id); });
+  put_raw(out, ip.id);
   for (size_t k = 0; k < m.scalar_names.size(); ++k) {
     put_raw(out, point_arrays[2 + k].bytes);
     for_atom_rows(store, true, [&](uint64_t, uint64_t, const AtomBatch& b) { put_raw(out, b.scalars[k]); });
+    put_raw(out, ip.scalars[k]);
   }
   for (size_t k = 0; k < channels.size(); ++k) {
     put_raw(out, point_arrays[2 + m.scalar_names.size() + k].bytes);
-    out.put({static_cast<const char*>(channels[k].data), n * channels[k].elem});
+    const char* data = static_cast<const char*>(channels[k].data);
+    out.put({data, n * channels[k].elem});
+    for (const auto& [row, sh] : ip.v) out.put({data + static_cast<uint64_t>(row) * channels[k].elem, channels[k].elem});
   }
   put_raw(out, point_arrays.back().bytes);
   for_mesh_rows<Normals>(
       mesh.atoms(), [&](uint64_t o, uint64_t c, auto& v) { mesh.vertex_normals(o, c, v); },
       [&](const auto& v) { put_raw(out, v); });
+  put_raw(out, ip.normals);
   // cell data: 0 for a tet, 1 for a surface triangle
   put_raw(out, kind.bytes);
   for (uint64_t o = 0; o < cells; o += kRows) {
@@ -287,6 +374,7 @@ void export_vtu(const Store& store, const std::string& path) {
     put_raw(out, b.position);
     prog.update(done += c);
   });
+  put_raw(out, ip.position);
   // cells: connectivity, offsets, types
   put_raw(out, conn.bytes);
   auto put_piece = [&](const auto& v) {
@@ -294,8 +382,33 @@ void export_vtu(const Store& store, const std::string& path) {
     prog.update(done += v.size());
   };
   VtkOrienter orient(store);
-  for_mesh_rows<Tets>(t, [&](uint64_t o, uint64_t c, auto& v) { mesh.tets(o, c, v); orient(v); }, put_piece);
-  for_mesh_rows<Tris>(f, [&](uint64_t o, uint64_t c, auto& v) { mesh.triangles(o, c, v); }, put_piece);
+  if (ip.v.empty() && !mesh.has_images()) {
+    for_mesh_rows<Tets>(t, [&](uint64_t o, uint64_t c, auto& v) { mesh.tets(o, c, v); orient(v); }, put_piece);
+    for_mesh_rows<Tris>(f, [&](uint64_t o, uint64_t c, auto& v) { mesh.triangles(o, c, v); }, put_piece);
+  } else {
+    // each vertex as its point: the atom, or the image copy after the atoms
+    std::vector<TetImages> tim;
+    std::vector<TriImages> fim;
+    for_mesh_rows<Tets>(
+        t,
+        [&](uint64_t o, uint64_t c, auto& v) {
+          mesh.tets(o, c, v);
+          mesh.tet_images(o, c, tim);
+          orient(v, tim, m.box);
+          for (size_t i = 0; i < v.size(); ++i)
+            for (size_t k = 0; k < 4; ++k) v[i][k] = ip.index(v[i][k], image_of(tim[i], k), n);
+        },
+        put_piece);
+    for_mesh_rows<Tris>(
+        f,
+        [&](uint64_t o, uint64_t c, auto& v) {
+          mesh.triangles(o, c, v);
+          mesh.triangle_images(o, c, fim);
+          for (size_t i = 0; i < v.size(); ++i)
+            for (size_t k = 0; k < 3; ++k) v[i][k] = ip.index(v[i][k], image_of(fim[i], k), n);
+        },
+        put_piece);
+  }
   put_raw(out, offs.bytes);
   {
     std::vector<int64_t> ov;

@@ -174,6 +174,52 @@ with tempfile.TemporaryDirectory() as d:
         check(f"{sample} store kept", clash.returncode != 0 and "store itself" in clash.stderr and
               h5py.is_hdf5(store), clash.stderr)
         os.remove(j("alias.xmf.h5"))
+    # a periodic cell (issue 17): tets across the faces are written with image
+    # copies of their vertices (extra points carrying the atom's id), so VTK
+    # sees the cell filled: the volumes sum to the cell volume, all positive
+    rng = np.random.default_rng(4)
+    L, n = 18.0, 700
+    pts = np.round(rng.random((n, 3)) * L, 6)
+    with open(j("pbc.dump"), "w") as f:
+        f.write(f"ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{n}\nITEM: BOX BOUNDS pp pp pp\n0 {L}\n0 {L}\n0 {L}\n"
+                "ITEM: ATOMS id type x y z\n")
+        for i, p in enumerate(pts):
+            f.write(f"{i + 1} 1 {p[0]:.6f} {p[1]:.6f} {p[2]:.6f}\n")
+    mvis("import", j("pbc.dump"), "-o", j("pbc.h5"), "--brick-atoms", "150")
+    mvis("prep", j("pbc.h5"), "--alpha", "none")
+    mvis("export", j("pbc.h5"), "--to", "vtu", "-o", j("pbc.vtu"))
+    with h5py.File(j("pbc.h5"), "r") as h:
+        cells = h["/mvis/tetra/cells"][()]
+        images = h["/mvis/tetra/images"][()].reshape(-1, 4, 3)
+        ids = h["/particles/all/id/value"][()] if "/particles/all/id/value" in h else None
+    r = vtk.vtkXMLUnstructuredGridReader()
+    r.SetFileName(j("pbc.vtu"))
+    r.Update()
+    g = r.GetOutput()
+    t = len(cells)
+    extra = {(int(c), tuple(int(x) for x in im)) for cs, ims in zip(cells, images) for c, im in zip(cs, ims) if im.any()}
+    check("periodic vtu points = atoms + image copies", g.GetNumberOfPoints() == n + len(extra),
+          f"{g.GetNumberOfPoints()} vs {n} + {len(extra)}")
+    check("periodic vtu has image copies", len(extra) > 50, str(len(extra)))
+    sizes = vtk.vtkCellSizeFilter()
+    sizes.SetInputData(g)
+    sizes.SetComputeVertexCount(False)
+    sizes.SetComputeLength(False)
+    sizes.SetComputeArea(False)
+    sizes.Update()
+    vol = vtk_to_numpy(sizes.GetOutput().GetCellData().GetArray("Volume"))[:t]
+    check("periodic vtu volumes sum to the cell", abs(vol.sum() - L ** 3) <= 1e-6 * L ** 3, f"{vol.sum()} vs {L ** 3}")
+    check("periodic vtu tets positive", (vol > 0).all(), f"{int((vol <= 0).sum())} of {t}")
+    vid = vtk_to_numpy(g.GetPointData().GetArray("id"))
+    pos = vtk_to_numpy(g.GetPoints().GetData())
+    # every image point carries its atom's id, at the atom's position plus whole cells
+    by_id = {int(vid[i]): pos[i] for i in range(n)}
+    off = pos[n:] - np.array([by_id[int(k)] for k in vid[n:]])
+    check("periodic vtu image points are whole-cell copies",
+          len(off) > 0 and np.allclose(off / L, np.round(off / L), atol=1e-9) and (np.abs(np.round(off / L)).sum(axis=1) > 0).all())
+    xbad = mvis("export", j("pbc.h5"), "--to", "xdmf", "-o", j("pbc.xmf"), ok=False)
+    check("periodic xdmf refused with a clear error", xbad.returncode != 0 and "periodic" in xbad.stderr and
+          not os.path.exists(j("pbc.xmf")), xbad.stderr)
     unknown = mvis("export", j("nacl-cracked.h5"), "--to", "stl", "-o", j("x.stl"), ok=False)
     check("unknown format", unknown.returncode != 0 and "vtu" in unknown.stderr, unknown.stderr)
 

@@ -392,11 +392,15 @@ TEST(Tetra, APeriodicSlabHasItsTwoFreeSurfacesOnlyAndUnsupportedUseIsAClearError
       ++edges[{a, b}];
     }
   for (const auto& [e, c] : edges) ASSERT_EQ(c, 2) << "edge " << e.first.first << "-" << e.second.first;
-  // the mesh of a periodic cell is not written to VTU with wrong long tets
+  // VTU writes image copies (oracle.vtk_mesh_export checks them with VTK);
+  // XDMF, which references the store's arrays, refuses rather than draw
+  // long stretched tets
   auto vtu = run_mvis(fmt::format("export {} --to vtu -o {}", d.file("slab.h5"), d.file("slab.vtu")));
-  EXPECT_NE(vtu.code, 0);
-  EXPECT_NE(vtu.err.find("periodic cell"), std::string::npos) << vtu.err;
-  EXPECT_FALSE(std::filesystem::exists(d.file("slab.vtu")));
+  EXPECT_EQ(vtu.code, 0) << vtu.err;
+  auto xmf = run_mvis(fmt::format("export {} --to xdmf -o {}", d.file("slab.h5"), d.file("slab.xmf")));
+  EXPECT_NE(xmf.code, 0);
+  EXPECT_NE(xmf.err.find("periodic cell"), std::string::npos) << xmf.err;
+  EXPECT_FALSE(std::filesystem::exists(d.file("slab.xmf")));
 }
 
 TEST(Tetra, LatticesWithVacanciesAndACavity) {
