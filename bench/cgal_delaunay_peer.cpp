@@ -3,12 +3,16 @@
 // parallel (Parallel_tag with a lock grid, TBB). This is a benchmark peer,
 // not part of mvis, so CGAL is used here directly.
 //
-// Usage: cgal_delaunay_peer STORE sequential|parallel [THREADS]
+// Usage: cgal_delaunay_peer STORE sequential|parallel|periodic [THREADS]
+// periodic: CGAL's Periodic_3_Delaunay_triangulation_3 (sequential) of a
+// store whose cell is a periodic cube at the origin.
 // Prints one JSON line: points, finite cells, read and build seconds, peak
 // RSS. The build time covers the triangulation only (spatial sort and
 // insertion), the peer's best case.
 #include <CGAL/Delaunay_triangulation_3.h>
 #include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
+#include <CGAL/Periodic_3_Delaunay_triangulation_3.h>
+#include <CGAL/Periodic_3_Delaunay_triangulation_traits_3.h>
 #include <fmt/format.h>
 #include <sys/resource.h>
 #include <tbb/global_control.h>
@@ -16,6 +20,7 @@
 #include <chrono>
 #include <cstdlib>
 #include <exception>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -27,6 +32,8 @@ using SeqDT = CGAL::Delaunay_triangulation_3<K>;
 using ParTds = CGAL::Triangulation_data_structure_3<CGAL::Triangulation_vertex_base_3<K>,
                                                     CGAL::Delaunay_triangulation_cell_base_3<K>, CGAL::Parallel_tag>;
 using ParDT = CGAL::Delaunay_triangulation_3<K, ParTds>;
+using PGt = CGAL::Periodic_3_Delaunay_triangulation_traits_3<K>;
+using P3DT3 = CGAL::Periodic_3_Delaunay_triangulation_3<PGt>;
 
 static double since(std::chrono::steady_clock::time_point t) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
@@ -34,12 +41,12 @@ static double since(std::chrono::steady_clock::time_point t) {
 
 int main(int argc, char** argv) try {
   if (argc < 3) {
-    fmt::print(stderr, "usage: {} STORE sequential|parallel [THREADS]\n", argv[0]);
+    fmt::print(stderr, "usage: {} STORE sequential|parallel|periodic [THREADS]\n", argv[0]);
     return 2;
   }
   const std::string mode = argv[2];
-  if (mode != "sequential" && mode != "parallel") {
-    fmt::print(stderr, "cgal_delaunay_peer: mode '{}' is not sequential or parallel\n", mode);
+  if (mode != "sequential" && mode != "parallel" && mode != "periodic") {
+    fmt::print(stderr, "cgal_delaunay_peer: mode '{}' is not sequential, parallel or periodic\n", mode);
     return 2;
   }
   const int threads = argc > 3 ? std::atoi(argv[3]) : 2;
@@ -57,7 +64,17 @@ int main(int argc, char** argv) try {
   const auto& hi = store->meta().bounds.hi;
   size_t cells = 0;
   auto t1 = std::chrono::steady_clock::now();
-  if (mode == "sequential") {
+  if (mode == "periodic") {
+    const mvis::Box& box = store->meta().box;
+    const double L = box.edges[0][0];
+    const bool cube = box.defined && box.periodic[0] && box.periodic[1] && box.periodic[2] && box.is_orthogonal() &&
+                      box.edges[1][1] == L && box.edges[2][2] == L;
+    if (!cube) throw std::runtime_error("periodic mode needs a cell that is a periodic cube");
+    P3DT3 dt(PGt::Iso_cuboid_3(box.origin[0], box.origin[1], box.origin[2], box.origin[0] + L, box.origin[1] + L,
+                               box.origin[2] + L));
+    dt.insert(pts.begin(), pts.end(), true);
+    cells = dt.number_of_cells();
+  } else if (mode == "sequential") {
     SeqDT dt(pts.begin(), pts.end());
     cells = dt.number_of_finite_cells();
   } else {
