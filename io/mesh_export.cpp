@@ -262,17 +262,6 @@ ImagePoints image_points(const Store& store, const MeshReader& mesh) {
   return ip;
 }
 
-/// The mesh of a periodic cell has tets across the cell's faces (vertices
-/// with image shifts); written with the atoms' own positions they would be
-/// long stretched tets, a wrong picture. @throws InputError.
-void refuse_periodic(const Store& store, const MeshReader& mesh, const char* format) {
-  if (mesh.has_images())
-    throw InputError(fmt::format("{}: the mesh of a periodic cell has tets across the cell faces (image shifts); "
-                                 "{} export of their image copies is not supported yet (atom exports keep the "
-                                 "cell and its flags)",
-                                 store.path(), format));
-}
-
 }  // namespace
 
 void export_vtu(const Store& store, const std::string& path) {
@@ -435,8 +424,10 @@ std::string xdmf_heavy_path(const std::string& path) { return path + ".h5"; }
 void export_xdmf(const Store& store, const std::string& path, bool force) {
   const StoreMeta& m = store.meta();
   MeshReader mesh(store);
-  refuse_periodic(store, mesh, "XDMF");
+  // a periodic cell: the image copies of vertices follow the atoms as points
+  const ImagePoints ip = image_points(store, mesh);
   const uint64_t n = m.atoms, t = mesh.info().tets, f = mesh.info().triangles;
+  const uint64_t np = n + ip.v.size();
   const std::string heavy = xdmf_heavy_path(path);
   std::error_code ec;
   if (std::filesystem::exists(heavy) && std::filesystem::equivalent(heavy, store.path(), ec))
@@ -468,11 +459,11 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
       // chunk by chunk (they share the chunk size)
       if (!m.scalar_names.empty()) h5::create_group(file, "scalars");
       std::vector<std::unique_ptr<h5::ChunkedWriter>> ws;
-      ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "geometry", H5T_NATIVE_DOUBLE, 8, n, 3, chunk, false));
-      ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "species", H5T_NATIVE_INT32, 4, n, 1, chunk, false));
-      ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "id", H5T_NATIVE_INT64, 8, n, 1, chunk, false));
+      ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "geometry", H5T_NATIVE_DOUBLE, 8, np, 3, chunk, false));
+      ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "species", H5T_NATIVE_INT32, 4, np, 1, chunk, false));
+      ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "id", H5T_NATIVE_INT64, 8, np, 1, chunk, false));
       for (const auto& name : m.scalar_names)
-        ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "scalars/" + name, H5T_NATIVE_DOUBLE, 8, n, 1, chunk,
+        ws.push_back(std::make_unique<h5::ChunkedWriter>(file, "scalars/" + name, H5T_NATIVE_DOUBLE, 8, np, 1, chunk,
                                                          false));
       std::vector<h5::ChunkedWriter*> all;
       for (auto& w : ws) all.push_back(w.get());
@@ -484,6 +475,13 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
         h5::ChunkedWriter::write_group(all, ws[0]->ready());
         prog.update(done += c);
       });
+      if (!ip.v.empty()) {
+        const size_t e = ip.v.size();
+        ws[0]->append(ip.position.data(), e);
+        ws[1]->append(ip.species.data(), e);
+        ws[2]->append(ip.id.data(), e);
+        for (size_t k = 0; k < m.scalar_names.size(); ++k) ws[3 + k]->append(ip.scalars[k].data(), e);
+      }
       for (auto* w : all) w->finish();
       h5::ChunkedWriter::write_group(all, ws[0]->ready());
       for (auto* w : all) w->close();
@@ -492,13 +490,14 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
       for (const auto& c : channels) {
         if (c.group != group) continue;
         if (!h5::exists(file, group)) h5::create_group(file, group);
-        column(c.group + "/" + c.name, c.is_float ? H5T_NATIVE_FLOAT : H5T_NATIVE_INT32, 4, n, 1,
+        column(c.group + "/" + c.name, c.is_float ? H5T_NATIVE_FLOAT : H5T_NATIVE_INT32, 4, np, 1,
                [&](h5::ChunkedWriter& w) {
                  const char* p = static_cast<const char*>(c.data);
                  for (uint64_t o = 0; o < n; o += kRows) {
                    w.append(p + o * 4, std::min(kRows, n - o));
                    flush(w);
                  }
+                 for (const auto& [row, sh] : ip.v) w.append(p + static_cast<uint64_t>(row) * 4, 1);
                });
     }
     // a mesh array, read and appended a piece at a time
@@ -512,15 +511,40 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
         });
       });
     };
-        mesh_column(std::type_identity<Normals>{}, "normals", H5T_NATIVE_FLOAT, 4, n, 3,
-                [&](uint64_t o, uint64_t c, auto& v) { mesh.vertex_normals(o, c, v); });
+    column("normals", H5T_NATIVE_FLOAT, 4, np, 3, [&](h5::ChunkedWriter& w) {
+      for_mesh_rows<Normals>(
+          n, [&](uint64_t o, uint64_t c, auto& v) { mesh.vertex_normals(o, c, v); },
+          [&](const auto& v) {
+            w.append(v.data(), v.size());
+            flush(w);
+            prog.update(done += v.size());
+          });
+      if (!ip.normals.empty()) w.append(ip.normals.data(), ip.normals.size());
+    });
     VtkOrienter orient(store);  // ParaView reads XDMF Tetrahedron as VTK_TETRA
+    std::vector<TetImages> tim;
+    std::vector<TriImages> fim;
+    const bool images = mesh.has_images();
     mesh_column(std::type_identity<Tets>{}, "tets", H5T_NATIVE_INT64, 8, t, 4, [&](uint64_t o, uint64_t c, auto& v) {
       mesh.tets(o, c, v);
-      orient(v);
+      if (!images) {
+        orient(v);
+        return;
+      }
+      // each vertex as its point: the atom, or the image copy after the atoms
+      mesh.tet_images(o, c, tim);
+      orient(v, tim, m.box);
+      for (size_t i = 0; i < v.size(); ++i)
+        for (size_t k = 0; k < 4; ++k) v[i][k] = ip.index(v[i][k], image_of(tim[i], k), n);
     });
     mesh_column(std::type_identity<Tris>{}, "triangles", H5T_NATIVE_INT64, 8, f, 3,
-                [&](uint64_t o, uint64_t c, auto& v) { mesh.triangles(o, c, v); });
+                [&](uint64_t o, uint64_t c, auto& v) {
+                  mesh.triangles(o, c, v);
+                  if (!images) return;
+                  mesh.triangle_images(o, c, fim);
+                  for (size_t i = 0; i < v.size(); ++i)
+                    for (size_t k = 0; k < 3; ++k) v[i][k] = ip.index(v[i][k], image_of(fim[i], k), n);
+                });
     if (H5Fflush(file, H5F_SCOPE_GLOBAL) < 0) throw IoError(fmt::format("{}: write failed (disk full?)", tmp));
   }
   // The light XML names the heavy file relative to itself.
@@ -534,15 +558,15 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
     attrs += fmt::format("      <Attribute Name=\"{}\" AttributeType=\"{}\" Center=\"Node\">\n        {}\n      </Attribute>\n",
                          xml_escape(name), type, it);
   };
-  attr("species", "Scalar", item(fmt::format("{}", n), "Int", 4, "species"));
-  attr("id", "Scalar", item(fmt::format("{}", n), "Int", 8, "id"));
-  for (const auto& s : m.scalar_names) attr(s, "Scalar", item(fmt::format("{}", n), "Float", 8, "scalars/" + s));
+  attr("species", "Scalar", item(fmt::format("{}", np), "Int", 4, "species"));
+  attr("id", "Scalar", item(fmt::format("{}", np), "Int", 8, "id"));
+  for (const auto& s : m.scalar_names) attr(s, "Scalar", item(fmt::format("{}", np), "Float", 8, "scalars/" + s));
   for (const auto& c : channels)
-    attr(c.name, "Scalar", item(fmt::format("{}", n), c.is_float ? "Float" : "Int", 4, c.group + "/" + c.name));
-  attr("Normals", "Vector", item(fmt::format("{} 3", n), "Float", 4, "normals"));
+    attr(c.name, "Scalar", item(fmt::format("{}", np), c.is_float ? "Float" : "Int", 4, c.group + "/" + c.name));
+  attr("Normals", "Vector", item(fmt::format("{} 3", np), "Float", 4, "normals"));
   const std::string geometry =
       fmt::format("      <Geometry GeometryType=\"XYZ\">\n        {}\n      </Geometry>\n",
-                  item(fmt::format("{} 3", n), "Float", 8, "geometry"));
+                  item(fmt::format("{} 3", np), "Float", 8, "geometry"));
   std::string species;
   for (size_t s = 0; s < m.species.size(); ++s) species += fmt::format("{}{}={}", s ? " " : "", s, m.species[s].name);
   std::string x = "<?xml version=\"1.0\" ?>\n<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n<Xdmf Version=\"3.0\">\n  <Domain>\n";

@@ -217,9 +217,15 @@ with tempfile.TemporaryDirectory() as d:
     off = pos[n:] - np.array([by_id[int(k)] for k in vid[n:]])
     check("periodic vtu image points are whole-cell copies",
           len(off) > 0 and np.allclose(off / L, np.round(off / L), atol=1e-9) and (np.abs(np.round(off / L)).sum(axis=1) > 0).all())
-    xbad = mvis("export", j("pbc.h5"), "--to", "xdmf", "-o", j("pbc.xmf"), ok=False)
-    check("periodic xdmf refused with a clear error", xbad.returncode != 0 and "periodic" in xbad.stderr and
-          not os.path.exists(j("pbc.xmf")), xbad.stderr)
+    # XDMF: the same points in its data file, and the tets index them
+    mvis("export", j("pbc.h5"), "--to", "xdmf", "-o", j("pbc.xmf"))
+    with h5py.File(j("pbc.xmf.h5"), "r") as h:
+        geo, tets, xid = h["geometry"][()], h["tets"][()], h["id"][()]
+    check("periodic xdmf points = the vtu's", np.array_equal(geo, pos) and np.array_equal(xid, vid))
+    a, b, c, e = (geo[tets[:, k]] for k in range(4))
+    xvol = np.einsum("ij,ij->i", np.cross(b - a, c - a), e - a) / 6
+    check("periodic xdmf volumes sum to the cell", abs(xvol.sum() - L ** 3) <= 1e-6 * L ** 3 and (xvol > 0).all(),
+          f"{xvol.sum()} vs {L ** 3}")
     unknown = mvis("export", j("nacl-cracked.h5"), "--to", "stl", "-o", j("x.stl"), ok=False)
     check("unknown format", unknown.returncode != 0 and "vtu" in unknown.stderr, unknown.stderr)
 

@@ -349,7 +349,7 @@ TEST(Tetra, PerfectPeriodicPrimitiveFccFillsItsCellForAnyBrickSize) {
   for (size_t r = 1; r < runs.size(); ++r) EXPECT_EQ(runs[r], runs[0]) << "run " << r;
 }
 
-TEST(Tetra, APeriodicSlabHasItsTwoFreeSurfacesOnlyAndUnsupportedUseIsAClearError) {
+TEST(Tetra, APeriodicSlabHasItsTwoFreeSurfacesOnlyAndAlphaNoneIsAClearError) {
   // Random points periodic in x and y, free in z: the surface lies at the
   // bottom and the top, none at the periodic faces.
   TempDir d;
@@ -392,15 +392,12 @@ TEST(Tetra, APeriodicSlabHasItsTwoFreeSurfacesOnlyAndUnsupportedUseIsAClearError
       ++edges[{a, b}];
     }
   for (const auto& [e, c] : edges) ASSERT_EQ(c, 2) << "edge " << e.first.first << "-" << e.second.first;
-  // VTU writes image copies (oracle.vtk_mesh_export checks them with VTK);
-  // XDMF, which references the store's arrays, refuses rather than draw
-  // long stretched tets
+  // VTU and XDMF write image copies of the vertices across the faces
+  // (oracle.vtk_mesh_export checks them with VTK and h5py)
   auto vtu = run_mvis(fmt::format("export {} --to vtu -o {}", d.file("slab.h5"), d.file("slab.vtu")));
   EXPECT_EQ(vtu.code, 0) << vtu.err;
   auto xmf = run_mvis(fmt::format("export {} --to xdmf -o {}", d.file("slab.h5"), d.file("slab.xmf")));
-  EXPECT_NE(xmf.code, 0);
-  EXPECT_NE(xmf.err.find("periodic cell"), std::string::npos) << xmf.err;
-  EXPECT_FALSE(std::filesystem::exists(d.file("slab.xmf")));
+  EXPECT_EQ(xmf.code, 0) << xmf.err;
 }
 
 TEST(Tetra, LatticesWithVacanciesAndACavity) {
