@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <atomic>
 #include <bit>
+#include <cstring>
 #include <cmath>
 #include <filesystem>
 #include <numbers>
@@ -71,6 +72,16 @@ namespace {
 
 using Mask = uint32_t;  // a set of neighbours (at most 16)
 
+/// std::popcount without the popcnt instruction (the release build targets
+/// plain x86-64) is a call into libgcc per use, a tenth of the stage; the
+/// masks hold 16 bits, so a few shifts count them in line.
+inline int pop(Mask m) {
+  m = m - ((m >> 1) & 0x55555555u);
+  m = (m & 0x33333333u) + ((m >> 2) & 0x33333333u);
+  m = (m + (m >> 4)) & 0x0f0f0f0fu;
+  return static_cast<int>((m * 0x01010101u) >> 24);
+}
+
 /// bond[j]: the neighbours among the first n within sqrt(cut2) of neighbour
 /// j, the distance as `delta` gives it.
 template <class Delta>
@@ -93,20 +104,24 @@ void bonds_among(size_t n, double cut2, bool strict, std::array<Mask, 16>& bond,
 struct Signature {
   int common = 0, bonds = 0, chain = 0, max_bonds = 0, min_bonds = 0;
 };
+/// Chain: whether to find the longest chain (acna's; cna needs only the
+/// counts, and the clusters are most of the cost).
+template <bool Chain>
 Signature signature(const std::array<Mask, 16>& bond, size_t j) {
   Signature s;
   const Mask common = bond[j];
-  s.common = std::popcount(common);
+  s.common = pop(common);
   s.min_bonds = 8;  // LAMMPS's MAXCOMMON when there are none
   int bonds2 = 0;
   for (Mask c = common; c; c &= c - 1) {
     const int k = std::countr_zero(c);
-    const int b = std::popcount(bond[static_cast<size_t>(k)] & common);
+    const int b = pop(bond[static_cast<size_t>(k)] & common);
     bonds2 += b;
     s.max_bonds = std::max(s.max_bonds, b);
     s.min_bonds = std::min(s.min_bonds, b);
   }
   s.bonds = bonds2 / 2;
+  if constexpr (!Chain) return s;
   // clusters of bonds: grow each from an atom through the bonds it shares
   Mask left = common;
   while (left) {
@@ -120,7 +135,7 @@ Signature signature(const std::array<Mask, 16>& bond, size_t j) {
     }
     left &= ~cluster;
     int b2 = 0;
-    for (Mask c = cluster; c; c &= c - 1) b2 += std::popcount(bond[static_cast<size_t>(std::countr_zero(c))] & cluster);
+    for (Mask c = cluster; c; c &= c - 1) b2 += pop(bond[static_cast<size_t>(std::countr_zero(c))] & cluster);
     s.chain = std::max(s.chain, b2 / 2);
   }
   return s;
@@ -141,16 +156,18 @@ uint8_t cna_atom(const SortedNeighbours& nb, double cutoff) {
   bonds_among(n, cut2, true, bond, [&](size_t j, size_t k) { return nb.pos[j] - nb.pos[k]; });
   int fcc = 0, hcp = 0, ico = 0, bcc4 = 0, bcc6 = 0;
   for (size_t j = 0; j < n; ++j) {
-    const Signature s = signature(bond, j);
+    const Signature s = signature<false>(bond, j);
     // LAMMPS: (common, bonds, max bonds of a common neighbour, min bonds)
     const auto key = std::make_tuple(s.common, s.bonds, s.max_bonds, s.min_bonds);
     if (n == 12) {
       if (key == std::make_tuple(4, 2, 1, 1)) ++fcc;
       else if (key == std::make_tuple(4, 2, 2, 0)) ++hcp;
       else if (key == std::make_tuple(5, 5, 2, 2)) ++ico;
+      else return code(StructureType::Other);  // no type has a bond of another kind
     } else {
       if (key == std::make_tuple(4, 4, 2, 2)) ++bcc4;
       else if (key == std::make_tuple(6, 6, 2, 2)) ++bcc6;
+      else return code(StructureType::Other);
     }
   }
   if (n == 12) {
@@ -174,7 +191,7 @@ uint8_t acna_atom(const SortedNeighbours& nb) {
   bonds_among(12, cut * cut, false, bond, delta);
   int n421 = 0, n422 = 0, n555 = 0;
   for (size_t j = 0; j < 12; ++j) {
-    const Signature s = signature(bond, j);
+    const Signature s = signature<true>(bond, j);
     if (s.common == 4 && s.bonds == 2 && s.chain == 1) ++n421;
     else if (s.common == 4 && s.bonds == 2 && s.chain == 2) ++n422;
     else if (s.common == 5 && s.bonds == 5 && s.chain == 5) ++n555;
@@ -192,7 +209,7 @@ uint8_t acna_atom(const SortedNeighbours& nb) {
   bonds_among(14, cut * cut, false, bond, delta);
   int n444 = 0, n666 = 0;
   for (size_t j = 0; j < 14; ++j) {
-    const Signature s = signature(bond, j);
+    const Signature s = signature<true>(bond, j);
     if (s.common == 4 && s.bonds == 4 && s.chain == 4) ++n444;
     else if (s.common == 6 && s.bonds == 6 && s.chain == 6) ++n666;
     else break;
@@ -204,20 +221,28 @@ uint8_t acna_atom(const SortedNeighbours& nb) {
 double csp_atom(const SortedNeighbours& nb, int n) {
   const size_t nn = static_cast<size_t>(n);
   if (nb.size < nn) return 0;
-  thread_local std::vector<double> pairs;
-  pairs.clear();
+  // the half smallest of the pair terms, kept sorted as they come (the
+  // same values a full sort puts first, so the same sum)
+  const size_t half = nn / 2;
+  std::array<double, 33> low;
+  size_t have = 0;
   const Vec3& x = nb.x;
   for (size_t j = 0; j < nn; ++j)
     for (size_t k = j + 1; k < nn; ++k) {
       // LAMMPS's arithmetic: x_j + x_k - 2 x_i
       const double dx = nb.pos[j][0] + nb.pos[k][0] - 2.0 * x[0], dy = nb.pos[j][1] + nb.pos[k][1] - 2.0 * x[1],
                    dz = nb.pos[j][2] + nb.pos[k][2] - 2.0 * x[2];
-      pairs.push_back(dx * dx + dy * dy + dz * dz);
+      const double v = dx * dx + dy * dy + dz * dz;
+      if (have == half) {
+        if (!(v < low[half - 1])) continue;
+        --have;
+      }
+      size_t t = have++;
+      for (; t > 0 && v < low[t - 1]; --t) low[t] = low[t - 1];
+      low[t] = v;
     }
-  const size_t half = nn / 2;
-  std::partial_sort(pairs.begin(), pairs.begin() + static_cast<std::ptrdiff_t>(half), pairs.end());
   double sum = 0;
-  for (size_t k = 0; k < half; ++k) sum += pairs[k];  // smallest first: the same bits for any neighbour order
+  for (size_t k = 0; k < half; ++k) sum += low[k];  // smallest first: the same bits for any neighbour order
   return sum;
 }
 
@@ -226,16 +251,19 @@ namespace {
 /// Per-thread working memory of a brick, kept from brick to brick.
 struct Scratch {
   CellGrid grid;
-  std::vector<int64_t> id;  ///< per grid slot
+  std::vector<int64_t> id;     ///< per grid slot
+  std::vector<uint32_t> atom;  ///< per grid slot: the pending brick atom, or kNone
+  /// A candidate within the halo: its squared distance and grid slot.
   struct Near {
     double d2;
-    int64_t id;
-    Vec3 pos;
+    uint32_t slot;
   };
   std::vector<Near> near;
+  std::vector<uint8_t> pending;  ///< per brick atom
   std::vector<Vec3> pos;
   std::vector<double> d2;
 };
+constexpr uint32_t kNone = ~uint32_t{0};
 
 /// The neighbours every measure needs at least (csp's n, acna's 14).
 size_t needed(const StructureMeasures& m) {
@@ -265,42 +293,112 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
     const bool everything = !periodic && n_own + halo.atoms.size() >= store.meta().atoms;
     s.grid.build(own->position.data(), n_own, halo.atoms.position.data(), halo.atoms.size(), r);
     s.id.resize(s.grid.size());
+    s.atom.resize(s.grid.size());
+    s.pending.assign(n_own, 0);
+    for (const uint32_t i : pending) s.pending[i] = 1;
     for (size_t k = 0; k < s.grid.size(); ++k) {
       const size_t o = s.grid.original(k);
       s.id[k] = o < n_own ? own->id[o] : halo.atoms.id[o - n_own];
+      s.atom[k] = o < n_own && s.pending[o] ? static_cast<uint32_t>(o) : kNone;
     }
-    const double r2 = r * r;
+    const double r2 = r * r, cut2 = m.cna_cutoff * m.cna_cutoff;
     later.clear();
-    for (const uint32_t i : pending) {
-      const Vec3 x = own->pos(i);
-      s.near.clear();
-      s.grid.for_each_near(x, [&](size_t k) {
-        if (s.grid.original(k) == i) return true;  // the atom itself (its images are neighbours)
-        const Vec3 p = s.grid.position(k);
-        // LAMMPS's arithmetic: x_i - x_j
-        const double dx = x[0] - p[0], dy = x[1] - p[1], dz = x[2] - p[2];
-        const double d2 = dx * dx + dy * dy + dz * dz;
-        if (d2 <= r2) s.near.push_back({d2, s.id[k], p});
-        return true;
+    // Cell by cell: the runs of slots of the 27 cells around a cell are
+    // found once for its atoms, and each atom tests them two slots at a
+    // time without a branch per candidate (defects.cpp's quantify_cells).
+    // d2 is for_each_near's arithmetic, (dx dx + dy dy) + dz dz with
+    // dx = x_i - x_j up to sign, so the same bits.
+    using v2d = double __attribute__((vector_size(16)));
+    auto load2 = [](const double* p) {
+      v2d v;
+      std::memcpy(&v, p, sizeof v);
+      return v;
+    };
+    const double *gx = s.grid.x(), *gy = s.grid.y(), *gz = s.grid.z();
+    const v2d r2v = {r2, r2};
+    // (distance, id, position): the order of the neighbours, ties at the
+    // Nth included, whatever the slots
+    auto before = [&](const Scratch::Near& a, const Scratch::Near& c) {
+      if (a.d2 != c.d2) return a.d2 < c.d2;
+      if (s.id[a.slot] != s.id[c.slot]) return s.id[a.slot] < s.id[c.slot];
+      return s.grid.position(a.slot) < s.grid.position(c.slot);
+    };
+    std::array<std::pair<uint32_t, uint32_t>, 9> runs;
+    for (size_t c = 0; c < s.grid.cells(); ++c) {
+      const uint32_t c0 = s.grid.cell_begin(c), c1 = s.grid.cell_begin(c + 1);
+      bool any = false;
+      for (uint32_t k = c0; k < c1 && !any; ++k) any = s.atom[k] != kNone;
+      if (!any) continue;
+      size_t n_runs = 0, total = 0;
+      s.grid.for_each_run_near_cell(c, [&](uint32_t a0, uint32_t a1) {
+        runs[n_runs++] = {a0, a1};
+        total += a1 - a0;
       });
-      if (s.near.size() < need && !everything) {
-        later.push_back(i);
-        continue;
+      if (s.near.size() < total + 2) s.near.resize(total + 2);
+      for (uint32_t k0 = c0; k0 < c1; ++k0) {
+        const uint32_t i = s.atom[k0];
+        if (i == kNone) continue;
+        const Vec3 x = own->pos(i);
+        const v2d x0 = {x[0], x[0]}, x1 = {x[1], x[1]}, x2 = {x[2], x[2]};
+        Scratch::Near* hit = s.near.data();
+        size_t n = 0;
+        for (size_t q = 0; q < n_runs; ++q) {
+          const auto [a0, a1] = runs[q];
+          for (uint32_t t = a0; t < a1; t += 2) {
+            // slot t + 1 may lie past the run (then it does not count)
+            const v2d dx = x0 - load2(gx + t), dy = x1 - load2(gy + t), dz = x2 - load2(gz + t);
+            const v2d d2 = dx * dx + dy * dy + dz * dz;
+            const auto in = d2 <= r2v;
+            hit[n] = {d2[0], t};
+            n += static_cast<size_t>(in[0] & 1) & static_cast<size_t>(t != k0);
+            hit[n] = {d2[1], t + 1};
+            n += static_cast<size_t>(in[1] & 1) & static_cast<size_t>(t + 1 < a1) & static_cast<size_t>(t + 1 != k0);
+          }
+        }
+        if (n < need && !everything) {
+          later.push_back(i);
+          continue;
+        }
+        // Only the K nearest are read: the measures' need, and for cna every
+        // one inside its cutoff (its count decides, so all of them, whatever
+        // it is). They are the first K in (distance, id, position) order:
+        // kept sorted as they come, one insertion each, the rest dropped.
+        size_t k_keep = need;
+        if (m.cna_cutoff > 0) {
+          size_t inside = 0;
+          for (size_t q = 0; q < n; ++q) inside += static_cast<size_t>(hit[q].d2 < cut2);
+          k_keep = std::max(k_keep, inside);
+        }
+        k_keep = std::min(k_keep, n);
+        if (n > 64) {
+          std::partial_sort(hit, hit + k_keep, hit + n, before);
+        } else {
+          size_t have = 0;
+          for (size_t q = 0; q < n; ++q) {
+            const Scratch::Near v = hit[q];
+            if (have == k_keep) {
+              if (k_keep == 0 || !before(v, hit[k_keep - 1])) continue;
+              --have;
+            }
+            size_t t = have++;
+            for (; t > 0 && before(v, hit[t - 1]); --t) hit[t] = hit[t - 1];
+            hit[t] = v;
+          }
+        }
+        n = k_keep;
+        s.pos.resize(n);
+        s.d2.resize(n);
+        for (size_t q = 0; q < n; ++q) {
+          s.pos[q] = s.grid.position(hit[q].slot);
+          s.d2[q] = hit[q].d2;
+        }
+        const SortedNeighbours nb{x, s.pos.data(), s.d2.data(), n};
+        if (m.cna_cutoff > 0) out.cna[i] = cna_atom(nb, m.cna_cutoff);
+        if (m.acna) out.acna[i] = acna_atom(nb);
+        if (m.csp > 0) out.csp[i] = static_cast<float>(csp_atom(nb, m.csp));
       }
-      std::sort(s.near.begin(), s.near.end(), [](const Scratch::Near& a, const Scratch::Near& c) {
-        return std::tie(a.d2, a.id, a.pos) < std::tie(c.d2, c.id, c.pos);
-      });
-      s.pos.resize(s.near.size());
-      s.d2.resize(s.near.size());
-      for (size_t k = 0; k < s.near.size(); ++k) {
-        s.pos[k] = s.near[k].pos;
-        s.d2[k] = s.near[k].d2;
-      }
-      const SortedNeighbours nb{x, s.pos.data(), s.d2.data(), s.near.size()};
-      if (m.cna_cutoff > 0) out.cna[i] = cna_atom(nb, m.cna_cutoff);
-      if (m.acna) out.acna[i] = acna_atom(nb);
-      if (m.csp > 0) out.csp[i] = static_cast<float>(csp_atom(nb, m.csp));
     }
+    std::sort(later.begin(), later.end());
     pending.swap(later);
   }
   return out;
