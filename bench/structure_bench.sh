@@ -55,6 +55,9 @@ compute s all centro/atom 12
 dump d all custom 1 $WORK/lmp.out id c_c c_s
 rerun $WORK/fcc.dump dump x y z box yes
 LMP
+# the same atoms give the same store id, whose stage files a re-import
+# keeps: start without them, or a second run would time a finished stage
+rm -rf "$WORK/fcc.h5" "$WORK/fcc.h5.d"
 $MVIS -q import "$WORK/fcc.dump" -o "$WORK/fcc.h5" --force
 $MVIS -q --threads "$THREADS" prep "$WORK/fcc.h5" --no-defects
 /usr/bin/time -f "%e %M" -o "$WORK/mvis.time" $MVIS -q --threads "$THREADS" prep "$WORK/fcc.h5" --no-defects \
