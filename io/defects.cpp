@@ -9,6 +9,7 @@
 #include <cstring>
 #include <filesystem>
 
+#include "io/brick_file.h"
 #include "io/error.h"
 #include "io/h5.h"
 #include "io/stage.h"
@@ -18,59 +19,31 @@
 namespace mvis {
 
 namespace {
-
 constexpr char kMagic[8] = {'M', 'V', 'I', 'S', 'D', 'E', 'F', '1'};
-constexpr char kEnd[8] = {'M', 'V', 'I', 'S', 'E', 'N', 'D', '1'};
-
-template <class T>
-bool put(FILE* f, const T* p, size_t n) {
-  return n == 0 || std::fwrite(p, sizeof(T), n, f) == n;
-}
-template <class T>
-bool get(FILE* f, T* p, size_t n) {
-  return n == 0 || std::fread(p, sizeof(T), n, f) == n;
-}
-
 }  // namespace
 
 void write_brick_defects(const std::string& path, const std::string& params, const BrickDefects& d) {
-  const std::string tmp = path + ".tmp";
-  TempFileGuard guard(tmp);
-  FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (!f) throw IoError(fmt::format("{}: cannot create", tmp));
-  const uint64_t plen = params.size(), n = d.size();
-  bool ok = put(f, kMagic, 8) && put(f, &plen, 1) && put(f, params.data(), plen) && put(f, &n, 1) &&
-            put(f, d.site.data(), n) && put(f, d.positional.data(), n) && put(f, d.vacancy.data(), n) &&
-            put(f, d.extra.data(), n) && put(f, d.neighbours.data(), n) && put(f, kEnd, 8);
-  ok = (std::fclose(f) == 0) && ok;
-  if (!ok || std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw IoError(fmt::format("{}: write failed (disk full?)", path));
-  }
+  using brick_file::put;
+  brick_file::write(path, kMagic, params, [&](FILE* f) {
+    const uint64_t n = d.size();
+    return put(f, &n, 1) && put(f, d.site.data(), n) && put(f, d.positional.data(), n) &&
+           put(f, d.vacancy.data(), n) && put(f, d.extra.data(), n) && put(f, d.neighbours.data(), n);
+  });
 }
 
 bool read_brick_defects(const std::string& path, const std::string& params, BrickDefects& d) {
-  FILE* f = std::fopen(path.c_str(), "rb");
-  if (!f) return false;
-  char magic[8], end[8];
-  uint64_t plen = 0, n = 0;
-  bool ok = get(f, magic, 8) && std::memcmp(magic, kMagic, 8) == 0 && get(f, &plen, 1) && plen <= 4096;
-  if (ok) {
-    std::string p(plen, '\0');
-    ok = get(f, p.data(), plen) && p == params && get(f, &n, 1) && n <= (1ull << 40);
-  }
-  if (ok) {
+  using brick_file::get;
+  return brick_file::read(path, kMagic, params, [&](FILE* f) {
+    uint64_t n = 0;
+    if (!get(f, &n, 1) || n > (1ull << 40)) return false;
     d.site.resize(n);
     d.positional.resize(n);
     d.vacancy.resize(n);
     d.extra.resize(n);
     d.neighbours.resize(n);
-    ok = get(f, d.site.data(), n) && get(f, d.positional.data(), n) && get(f, d.vacancy.data(), n) &&
-         get(f, d.extra.data(), n) && get(f, d.neighbours.data(), n) && get(f, end, 8) &&
-         std::memcmp(end, kEnd, 8) == 0;
-  }
-  std::fclose(f);
-  return ok;
+    return get(f, d.site.data(), n) && get(f, d.positional.data(), n) && get(f, d.vacancy.data(), n) &&
+           get(f, d.extra.data(), n) && get(f, d.neighbours.data(), n);
+  });
 }
 
 void commit_defects(const Store& store, const std::vector<std::string>& files, const std::string& params,

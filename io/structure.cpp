@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <cstring>
 
+#include "io/brick_file.h"
 #include "io/error.h"
 #include "io/h5.h"
 #include "io/stage.h"
@@ -53,57 +54,29 @@ bool is_structure_category(const std::string& channel) { return channel == "cna"
 bool is_structure_channel(const std::string& name) { return is_structure_category(name) || name == "csp"; }
 
 namespace {
-
 constexpr char kMagic[8] = {'M', 'V', 'I', 'S', 'S', 'T', 'R', '1'};
-constexpr char kEnd[8] = {'M', 'V', 'I', 'S', 'E', 'N', 'D', '1'};
-
-template <class T>
-bool put(FILE* f, const T* p, size_t n) {
-  return n == 0 || std::fwrite(p, sizeof(T), n, f) == n;
-}
-template <class T>
-bool get(FILE* f, T* p, size_t n) {
-  return n == 0 || std::fread(p, sizeof(T), n, f) == n;
-}
-
 }  // namespace
 
 void write_brick_structure(const std::string& path, const std::string& params, const BrickStructure& s) {
-  const std::string tmp = path + ".tmp";
-  TempFileGuard guard(tmp);
-  FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (!f) throw IoError(fmt::format("{}: cannot create", tmp));
-  const uint64_t plen = params.size(), sizes[3] = {s.cna.size(), s.acna.size(), s.csp.size()};
-  bool ok = put(f, kMagic, 8) && put(f, &plen, 1) && put(f, params.data(), plen) && put(f, sizes, 3) &&
-            put(f, s.cna.data(), sizes[0]) && put(f, s.acna.data(), sizes[1]) && put(f, s.csp.data(), sizes[2]) &&
-            put(f, kEnd, 8);
-  ok = (std::fclose(f) == 0) && ok;
-  if (!ok || std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw IoError(fmt::format("{}: write failed (disk full?)", path));
-  }
+  using brick_file::put;
+  brick_file::write(path, kMagic, params, [&](FILE* f) {
+    const uint64_t sizes[3] = {s.cna.size(), s.acna.size(), s.csp.size()};
+    return put(f, sizes, 3) && put(f, s.cna.data(), sizes[0]) && put(f, s.acna.data(), sizes[1]) &&
+           put(f, s.csp.data(), sizes[2]);
+  });
 }
 
 bool read_brick_structure(const std::string& path, const std::string& params, BrickStructure& s) {
-  FILE* f = std::fopen(path.c_str(), "rb");
-  if (!f) return false;
-  char magic[8], end[8];
-  uint64_t plen = 0, sizes[3] = {};
-  bool ok = get(f, magic, 8) && std::memcmp(magic, kMagic, 8) == 0 && get(f, &plen, 1) && plen <= 4096;
-  if (ok) {
-    std::string p(plen, '\0');
-    ok = get(f, p.data(), plen) && p == params && get(f, sizes, 3) && sizes[0] <= (1ull << 40) &&
-         sizes[1] <= (1ull << 40) && sizes[2] <= (1ull << 40);
-  }
-  if (ok) {
+  using brick_file::get;
+  return brick_file::read(path, kMagic, params, [&](FILE* f) {
+    uint64_t sizes[3] = {};
+    if (!get(f, sizes, 3) || sizes[0] > (1ull << 40) || sizes[1] > (1ull << 40) || sizes[2] > (1ull << 40))
+      return false;
     s.cna.resize(sizes[0]);
     s.acna.resize(sizes[1]);
     s.csp.resize(sizes[2]);
-    ok = get(f, s.cna.data(), sizes[0]) && get(f, s.acna.data(), sizes[1]) && get(f, s.csp.data(), sizes[2]) &&
-         get(f, end, 8) && std::memcmp(end, kEnd, 8) == 0;
-  }
-  std::fclose(f);
-  return ok;
+    return get(f, s.cna.data(), sizes[0]) && get(f, s.acna.data(), sizes[1]) && get(f, s.csp.data(), sizes[2]);
+  });
 }
 
 void commit_structure(const Store& store, const std::vector<std::string>& files, const std::string& params,
