@@ -55,6 +55,17 @@ def store_mesh(path):
         }
 
 
+def tet_volumes(g, t):
+    """VTK's own signed volumes of the first t cells (the tets)."""
+    sizes = vtk.vtkCellSizeFilter()
+    sizes.SetInputData(g)
+    sizes.SetComputeVertexCount(False)
+    sizes.SetComputeLength(False)
+    sizes.SetComputeArea(False)
+    sizes.Update()
+    return vtk_to_numpy(sizes.GetOutput().GetCellData().GetArray("Volume"))[:t]
+
+
 def check_vtu(tag, path, s, info):
     r = vtk.vtkXMLUnstructuredGridReader()
     r.SetFileName(path)
@@ -86,13 +97,7 @@ def check_vtu(tag, path, s, info):
     surf = vtk_to_numpy(g.GetCellData().GetArray("surface"))
     check(f"{tag} surface flag", (surf[:t] == 0).all() and (surf[t:] == 1).all())
     # VTK's own measure of the tets against the volume prep reported
-    sizes = vtk.vtkCellSizeFilter()
-    sizes.SetInputData(g)
-    sizes.SetComputeVertexCount(False)
-    sizes.SetComputeLength(False)
-    sizes.SetComputeArea(False)
-    sizes.Update()
-    vol = vtk_to_numpy(sizes.GetOutput().GetCellData().GetArray("Volume"))[:t]
+    vol = tet_volumes(g, t)
     check(f"{tag} volume", abs(abs(vol).sum() - info["mesh"]["volume"]) <= 1e-9 * info["mesh"]["volume"],
           f"{abs(vol).sum()} vs {info['mesh']['volume']}")
     check(f"{tag} no flat tet", (abs(vol) > 0).all())
@@ -191,7 +196,6 @@ with tempfile.TemporaryDirectory() as d:
     with h5py.File(j("pbc.h5"), "r") as h:
         cells = h["/mvis/tetra/cells"][()]
         images = h["/mvis/tetra/images"][()].reshape(-1, 4, 3)
-        ids = h["/particles/all/id/value"][()] if "/particles/all/id/value" in h else None
     r = vtk.vtkXMLUnstructuredGridReader()
     r.SetFileName(j("pbc.vtu"))
     r.Update()
@@ -201,13 +205,7 @@ with tempfile.TemporaryDirectory() as d:
     check("periodic vtu points = atoms + image copies", g.GetNumberOfPoints() == n + len(extra),
           f"{g.GetNumberOfPoints()} vs {n} + {len(extra)}")
     check("periodic vtu has image copies", len(extra) > 50, str(len(extra)))
-    sizes = vtk.vtkCellSizeFilter()
-    sizes.SetInputData(g)
-    sizes.SetComputeVertexCount(False)
-    sizes.SetComputeLength(False)
-    sizes.SetComputeArea(False)
-    sizes.Update()
-    vol = vtk_to_numpy(sizes.GetOutput().GetCellData().GetArray("Volume"))[:t]
+    vol = tet_volumes(g, t)
     check("periodic vtu volumes sum to the cell", abs(vol.sum() - L ** 3) <= 1e-6 * L ** 3, f"{vol.sum()} vs {L ** 3}")
     check("periodic vtu tets positive", (vol > 0).all(), f"{int((vol <= 0).sum())} of {t}")
     vid = vtk_to_numpy(g.GetPointData().GetArray("id"))
