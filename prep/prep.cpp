@@ -249,47 +249,44 @@ void load_local_input(const Store& store, BrickCache& cache, size_t b, double h,
   in.row.clear();
   in.id.clear();
   in.image.clear();
-  if (periodic) {
-    in.image.assign(own->size(), ImageShift{0, 0, 0});
-    in.image.insert(in.image.end(), halo.image.begin(), halo.image.end());
-    const PeriodicGrid grid = periodic_grid(store.meta());
-    const auto& bricks = store.bricks();
-    in.pos.reserve(own->size() + halo.atoms.size());
-    for (size_t i = 0; i < own->size(); ++i) {
-      in.pos.push_back(grid.snap(own->pos(i)));
-      in.row.push_back(static_cast<int64_t>(bi.offset + i));
-      in.id.push_back(own->id[i]);
-    }
-    for (size_t i = 0; i < halo.atoms.size(); ++i) {
-      // the atom's stored position, from its brick (the halo's is shifted)
-      const uint64_t row = halo.row[i];
-      const size_t o = static_cast<size_t>(
-          std::upper_bound(bricks.begin(), bricks.end(), row,
-                           [](uint64_t r, const BrickInfo& x) { return r < x.offset; }) - bricks.begin() - 1);
-      auto src = cache.get(o);
-      in.pos.push_back(grid.image(src->pos(static_cast<size_t>(row - bricks[o].offset)), halo.image[i]));
-      in.row.push_back(static_cast<int64_t>(row));
-      in.id.push_back(halo.atoms.id[i]);
-    }
-    in.owned = own->size();
-    in.cell_edges = grid.edges;
-    // the grid moved each atom by at most half a step: certify a hair less
-    in.halo = h - 2 / grid.scale;
-    return;
-  }
+  const PeriodicGrid grid = periodic ? periodic_grid(store.meta()) : PeriodicGrid{};
   in.pos.reserve(own->size() + halo.atoms.size());
   for (size_t i = 0; i < own->size(); ++i) {
-    in.pos.push_back(own->pos(i));
+    in.pos.push_back(periodic ? grid.snap(own->pos(i)) : own->pos(i));
     in.row.push_back(static_cast<int64_t>(bi.offset + i));
     in.id.push_back(own->id[i]);
   }
+  // periodic: an image from its atom's stored position (the halo's is
+  // shifted, rounded), taken from the atom's brick; the halo lists atoms
+  // brick by brick, so the brick is looked up once per run of rows
+  const auto& bricks = store.bricks();
+  std::shared_ptr<const AtomBatch> src;
+  size_t src_brick = 0;
   for (size_t i = 0; i < halo.atoms.size(); ++i) {
-    in.pos.push_back(halo.atoms.pos(i));
-    in.row.push_back(static_cast<int64_t>(halo.row[i]));
+    const uint64_t row = halo.row[i];
+    if (!periodic) {
+      in.pos.push_back(halo.atoms.pos(i));
+    } else {
+      if (!src || row < bricks[src_brick].offset || row >= bricks[src_brick].offset + bricks[src_brick].count) {
+        src_brick = static_cast<size_t>(
+            std::upper_bound(bricks.begin(), bricks.end(), row,
+                             [](uint64_t r, const BrickInfo& x) { return r < x.offset; }) - bricks.begin() - 1);
+        src = cache.get(src_brick);
+      }
+      in.pos.push_back(grid.image(src->pos(static_cast<size_t>(row - bricks[src_brick].offset)), halo.image[i]));
+    }
+    in.row.push_back(static_cast<int64_t>(row));
     in.id.push_back(halo.atoms.id[i]);
   }
   in.owned = own->size();
   in.halo = h;
+  if (periodic) {
+    in.image.assign(own->size(), ImageShift{0, 0, 0});
+    in.image.insert(in.image.end(), halo.image.begin(), halo.image.end());
+    in.cell_edges = grid.edges;
+    // the grid moved each atom by at most half a step: certify a hair less
+    in.halo = h - 2 / grid.scale;
+  }
 }
 
 /// What triangulate_brick reports besides the mesh.
