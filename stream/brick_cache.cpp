@@ -30,21 +30,27 @@ uint64_t BrickCache::bytes() const { return cache_.bytes(); }
 uint64_t BrickCache::loads() const { return cache_.loads(); }
 uint64_t BrickCache::peak_bytes() const { return cache_.peak_bytes(); }
 
+namespace {
+/// Whether atoms with these bounds may lie within h of the region, measured
+/// as `shape` says.
+bool atoms_near(const Bounds3& region, const Bounds3& atoms, double h, HaloShape shape) {
+  double d2 = 0, dmax = 0;
+  for (size_t a = 0; a < 3; ++a) {
+    const double d = std::max({region.lo[a] - atoms.hi[a], 0.0, atoms.lo[a] - region.hi[a]});
+    d2 += d * d;
+    dmax = std::max(dmax, d);
+  }
+  return shape == HaloShape::Box ? dmax <= h : d2 <= h * h;
+}
+}  // namespace
+
 std::vector<size_t> neighbour_bricks(const Store& store, size_t b, double h, HaloShape shape) {
   const auto& bricks = store.bricks();
   const BrickInfo& me = bricks.at(b);
   std::vector<size_t> out;
   for (size_t o = 0; o < bricks.size(); ++o) {
     if (o == b || bricks[o].count == 0) continue;
-    const BrickInfo& x = bricks[o];
-    // distance between me's region and x's atom bounds
-    double d2 = 0, dmax = 0;
-    for (int a = 0; a < 3; ++a) {
-      const double d = std::max({me.region.lo[a] - x.atoms.hi[a], 0.0, x.atoms.lo[a] - me.region.hi[a]});
-      d2 += d * d;
-      dmax = std::max(dmax, d);
-    }
-    if (shape == HaloShape::Box ? dmax <= h : d2 <= h * h) out.push_back(o);
+    if (atoms_near(me.region, bricks[o].atoms, h, shape)) out.push_back(o);
   }
   return out;
 }
@@ -127,15 +133,7 @@ Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloS
     for (const ImageShift& n : image_shifts_near(cell, x.atoms, me.region, h)) {
       if (o == b && n == ImageShift{0, 0, 0}) continue;
       const Vec3 t = image_offset(cell, n);
-      const Bounds3 moved(x.atoms.lo + t, x.atoms.hi + t);
-      // the same test as neighbour_bricks, on the moved atom bounds
-      double d2 = 0, dmax = 0;
-      for (size_t a = 0; a < 3; ++a) {
-        const double d = std::max({me.region.lo[a] - moved.hi[a], 0.0, moved.lo[a] - me.region.hi[a]});
-        d2 += d * d;
-        dmax = std::max(dmax, d);
-      }
-      if (box ? dmax > h : d2 > h2) continue;
+      if (!atoms_near(me.region, Bounds3(x.atoms.lo + t, x.atoms.hi + t), h, shape)) continue;
       auto atoms = cache.get(o);
       for (size_t i = 0; i < atoms->size(); ++i) {
         const Vec3 p = atoms->pos(i) + t;
