@@ -262,6 +262,42 @@ ImagePoints image_points(const Store& store, const MeshReader& mesh) {
   return ip;
 }
 
+/// Tets and triangles a piece at a time as the exports write them: tets in
+/// VTK's orientation, and each vertex as its point index (the atom's row,
+/// or for a periodic mesh an image copy after the atoms).
+class ExportCells {
+ public:
+  ExportCells(const Store& store, const MeshReader& mesh, const ImagePoints& ip)
+      : mesh_(mesh), ip_(ip), orient_(store), box_(store.meta().box), n_(store.meta().atoms) {}
+  void tets(uint64_t o, uint64_t c, Tets& v) {
+    mesh_.tets(o, c, v);
+    if (!mesh_.has_images()) {
+      orient_(v);
+      return;
+    }
+    mesh_.tet_images(o, c, tim_);
+    orient_(v, tim_, box_);
+    for (size_t i = 0; i < v.size(); ++i)
+      for (size_t k = 0; k < 4; ++k) v[i][k] = ip_.index(v[i][k], image_of(tim_[i], k), n_);
+  }
+  void triangles(uint64_t o, uint64_t c, Tris& v) {
+    mesh_.triangles(o, c, v);
+    if (!mesh_.has_images()) return;
+    mesh_.triangle_images(o, c, fim_);
+    for (size_t i = 0; i < v.size(); ++i)
+      for (size_t k = 0; k < 3; ++k) v[i][k] = ip_.index(v[i][k], image_of(fim_[i], k), n_);
+  }
+
+ private:
+  const MeshReader& mesh_;
+  const ImagePoints& ip_;
+  VtkOrienter orient_;  // ParaView reads XDMF Tetrahedron as VTK_TETRA too
+  const Box& box_;
+  uint64_t n_;
+  std::vector<TetImages> tim_;
+  std::vector<TriImages> fim_;
+};
+
 }  // namespace
 
 void export_vtu(const Store& store, const std::string& path) {
@@ -370,34 +406,9 @@ void export_vtu(const Store& store, const std::string& path) {
     put_raw(out, v);
     prog.update(done += v.size());
   };
-  VtkOrienter orient(store);
-  if (ip.v.empty() && !mesh.has_images()) {
-    for_mesh_rows<Tets>(t, [&](uint64_t o, uint64_t c, auto& v) { mesh.tets(o, c, v); orient(v); }, put_piece);
-    for_mesh_rows<Tris>(f, [&](uint64_t o, uint64_t c, auto& v) { mesh.triangles(o, c, v); }, put_piece);
-  } else {
-    // each vertex as its point: the atom, or the image copy after the atoms
-    std::vector<TetImages> tim;
-    std::vector<TriImages> fim;
-    for_mesh_rows<Tets>(
-        t,
-        [&](uint64_t o, uint64_t c, auto& v) {
-          mesh.tets(o, c, v);
-          mesh.tet_images(o, c, tim);
-          orient(v, tim, m.box);
-          for (size_t i = 0; i < v.size(); ++i)
-            for (size_t k = 0; k < 4; ++k) v[i][k] = ip.index(v[i][k], image_of(tim[i], k), n);
-        },
-        put_piece);
-    for_mesh_rows<Tris>(
-        f,
-        [&](uint64_t o, uint64_t c, auto& v) {
-          mesh.triangles(o, c, v);
-          mesh.triangle_images(o, c, fim);
-          for (size_t i = 0; i < v.size(); ++i)
-            for (size_t k = 0; k < 3; ++k) v[i][k] = ip.index(v[i][k], image_of(fim[i], k), n);
-        },
-        put_piece);
-  }
+  ExportCells cells_of(store, mesh, ip);
+  for_mesh_rows<Tets>(t, [&](uint64_t o, uint64_t c, auto& v) { cells_of.tets(o, c, v); }, put_piece);
+  for_mesh_rows<Tris>(f, [&](uint64_t o, uint64_t c, auto& v) { cells_of.triangles(o, c, v); }, put_piece);
   put_raw(out, offs.bytes);
   {
     std::vector<int64_t> ov;
@@ -521,30 +532,11 @@ void export_xdmf(const Store& store, const std::string& path, bool force) {
           });
       if (!ip.normals.empty()) w.append(ip.normals.data(), ip.normals.size());
     });
-    VtkOrienter orient(store);  // ParaView reads XDMF Tetrahedron as VTK_TETRA
-    std::vector<TetImages> tim;
-    std::vector<TriImages> fim;
-    const bool images = mesh.has_images();
-    mesh_column(std::type_identity<Tets>{}, "tets", H5T_NATIVE_INT64, 8, t, 4, [&](uint64_t o, uint64_t c, auto& v) {
-      mesh.tets(o, c, v);
-      if (!images) {
-        orient(v);
-        return;
-      }
-      // each vertex as its point: the atom, or the image copy after the atoms
-      mesh.tet_images(o, c, tim);
-      orient(v, tim, m.box);
-      for (size_t i = 0; i < v.size(); ++i)
-        for (size_t k = 0; k < 4; ++k) v[i][k] = ip.index(v[i][k], image_of(tim[i], k), n);
-    });
+    ExportCells cells_of(store, mesh, ip);
+    mesh_column(std::type_identity<Tets>{}, "tets", H5T_NATIVE_INT64, 8, t, 4,
+                [&](uint64_t o, uint64_t c, auto& v) { cells_of.tets(o, c, v); });
     mesh_column(std::type_identity<Tris>{}, "triangles", H5T_NATIVE_INT64, 8, f, 3,
-                [&](uint64_t o, uint64_t c, auto& v) {
-                  mesh.triangles(o, c, v);
-                  if (!images) return;
-                  mesh.triangle_images(o, c, fim);
-                  for (size_t i = 0; i < v.size(); ++i)
-                    for (size_t k = 0; k < 3; ++k) v[i][k] = ip.index(v[i][k], image_of(fim[i], k), n);
-                });
+                [&](uint64_t o, uint64_t c, auto& v) { cells_of.triangles(o, c, v); });
     if (H5Fflush(file, H5F_SCOPE_GLOBAL) < 0) throw IoError(fmt::format("{}: write failed (disk full?)", tmp));
   }
   // The light XML names the heavy file relative to itself.
