@@ -180,11 +180,66 @@ uint8_t cna_atom(const SortedNeighbours& nb, double cutoff) {
   return code(StructureType::Other);
 }
 
-uint8_t acna_atom(const SortedNeighbours& nb) {
+namespace {
+
+/// The diamond test of acna_atom (cubic 6, hexagonal 7, else other 5).
+std::optional<uint8_t> diamond_atom(const SortedNeighbours& nb, const NearestOfNeighbour& nearest_of) {
+  if (nb.size < 4) return code(StructureType::Other);
+  // Each first neighbour's 4 nearest must hold the atom (else it gives 4
+  // and the count is not 12). Four of the atom's own neighbours nearer to
+  // it than the atom disprove that without a search (most atoms of an
+  // amorphous sample): the same distance arithmetic as the search's.
+  for (size_t j = 0; j < 4; ++j) {
+    int nearer = 0;
+    for (size_t k = 0; k < nb.size && nearer < 4; ++k) {
+      const Vec3 e = nb.pos[j] - nb.pos[k];
+      nearer += static_cast<int>(k != j && (e[0] * e[0] + e[1] * e[1]) + e[2] * e[2] < nb.d2[j]);
+    }
+    if (nearer == 4) return code(StructureType::Other);
+  }
+  // the 12 second neighbours, relative to the atom: each first neighbour's
+  // nearest other than the atom (OVITO: 4 x 3, else not diamond)
+  // (the farthest first neighbour first: the likeliest to lack the atom)
+  std::array<std::array<Vec3, 4>, 4> near;
+  for (size_t j = 4; j-- > 0;) {
+    const int got = nearest_of(j, near[j]);
+    if (got < 0) return std::nullopt;
+    if (got < 4 || std::find(near[j].begin(), near[j].end(), nb.x) == near[j].end())
+      return code(StructureType::Other);
+  }
+  std::array<Vec3, 12> v;
+  size_t n = 0;
+  double scale = 0;
+  for (size_t j = 0; j < 4; ++j)
+    for (const Vec3& y : near[j]) {
+      if (y == nb.x) continue;  // the atom itself
+      v[n] = y - nb.x;
+      scale += norm(v[n]);
+      ++n;
+    }
+  if (n != 12) return code(StructureType::Other);  // an atom on top of the atom
+  const double cut = scale / 12 * (1 + std::numbers::sqrt2) / 2;
+  std::array<Mask, 16> bond;
+  bonds_among(12, cut * cut, false, bond, [&](size_t j, size_t k) { return v[j] - v[k]; });
+  int n421 = 0, n422 = 0;
+  for (size_t j = 0; j < 12; ++j) {
+    const Signature s = signature<true>(bond, j);
+    if (s.common == 4 && s.bonds == 2 && s.chain == 1) ++n421;
+    else if (s.common == 4 && s.bonds == 2 && s.chain == 2) ++n422;
+    else return code(StructureType::Other);
+  }
+  if (n421 == 12) return code(StructureType::CubicDiamond);
+  if (n421 == 6 && n422 == 6) return code(StructureType::HexagonalDiamond);
+  return code(StructureType::Other);
+}
+
+}  // namespace
+
+std::optional<uint8_t> acna_atom(const SortedNeighbours& nb, const NearestOfNeighbour& nearest_of) {
   std::array<Mask, 16> bond;
   auto delta = [&](size_t j, size_t k) { return (nb.pos[j] - nb.x) - (nb.pos[k] - nb.x); };
   // 12 nearest: fcc, hcp, icosahedral (Stukowski 2012, eq. 1)
-  if (nb.size < 12) return code(StructureType::Other);
+  if (nb.size < 12) return diamond_atom(nb, nearest_of);
   double scale = 0;
   for (size_t j = 0; j < 12; ++j) scale += std::sqrt(nb.d2[j]);
   double cut = scale / 12 * (1 + std::numbers::sqrt2) / 2;
@@ -201,7 +256,7 @@ uint8_t acna_atom(const SortedNeighbours& nb) {
   if (n421 == 6 && n422 == 6) return code(StructureType::Hcp);
   if (n555 == 12) return code(StructureType::Icosahedral);
   // 14 nearest: bcc, the first shell scaled to the second (eq. 2)
-  if (nb.size < 14) return code(StructureType::Other);
+  if (nb.size < 14) return diamond_atom(nb, nearest_of);
   scale = 0;
   for (size_t j = 0; j < 8; ++j) scale += std::sqrt(nb.d2[j] / 0.75);
   for (size_t j = 8; j < 14; ++j) scale += std::sqrt(nb.d2[j]);
@@ -215,7 +270,7 @@ uint8_t acna_atom(const SortedNeighbours& nb) {
     else break;
   }
   if (n444 == 6 && n666 == 8) return code(StructureType::Bcc);
-  return code(StructureType::Other);
+  return diamond_atom(nb, nearest_of);
 }
 
 double csp_atom(const SortedNeighbours& nb, int n) {
@@ -262,6 +317,8 @@ struct Scratch {
   std::vector<uint8_t> pending;  ///< per brick atom
   std::vector<Vec3> pos;
   std::vector<double> d2;
+  std::vector<uint32_t> slot;  ///< the grid slots of pos
+  std::vector<Near> around;    ///< acna: every atom within the halo radius of the atom, unsorted
 };
 constexpr uint32_t kNone = ~uint32_t{0};
 
@@ -323,6 +380,58 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
       if (s.id[a.slot] != s.id[c.slot]) return s.id[a.slot] < s.id[c.slot];
       return s.grid.position(a.slot) < s.grid.position(c.slot);
     };
+    // acna's diamond test: the 4 nearest of the atom's neighbour j (slot
+    // s.slot[j]), in the same order. They are known when every atom nearer
+    // than the 4th lies among the atoms at hand: within r of the brick's
+    // region (the halo's reach), or anywhere when the grid holds the
+    // whole sample and the 27 cells around the neighbour reach that far.
+    const Bounds3& region = store.bricks()[b].region;
+    // First among the atoms within r of the atom (s.around, and the atom's
+    // own slot s.self): enough when the neighbour's 4th nearest lies
+    // within r of the atom; else the 27 cells around the neighbour.
+    uint32_t self = 0;
+    const NearestOfNeighbour nearest_of = [&](size_t j, std::array<Vec3, 4>& nearest) -> int {
+      const uint32_t qs = s.slot[j];
+      const Vec3 q = s.grid.position(qs);
+      std::array<Scratch::Near, 4> best;
+      size_t have = 0;
+      auto offer = [&](uint32_t t) {
+        if (t == qs) return true;
+        const Vec3 e = q - s.grid.position(t);
+        const Scratch::Near v{(e[0] * e[0] + e[1] * e[1]) + e[2] * e[2], t};
+        if (have == 4) {
+          if (!before(v, best[3])) return true;
+          --have;
+        }
+        size_t u = have++;
+        for (; u > 0 && before(v, best[u - 1]); --u) best[u] = best[u - 1];
+        best[u] = v;
+        return true;
+      };
+      offer(self);
+      for (const Scratch::Near& c : s.around) offer(c.slot);
+      // Four atoms nearer than the atom itself also settle it: the atom is
+      // not among the neighbour's 4 nearest, which makes it not diamond
+      // whichever 4 they are.
+      const bool without_self = have == 4 && std::none_of(best.begin(), best.end(), [&](const Scratch::Near& c) {
+                                  return c.slot == self;
+                                });
+      if (without_self || (have == 4 && (std::sqrt(s.d2[j]) + std::sqrt(best[3].d2)) * (1 + 1e-9) <= r)) {
+        for (size_t k = 0; k < 4; ++k) nearest[k] = s.grid.position(best[k].slot);
+        return 4;
+      }
+      have = 0;
+      s.grid.for_each_near(q, [&](size_t t) { return offer(static_cast<uint32_t>(t)); });
+      if (have == 4) {
+        const double rho = std::sqrt(best[3].d2);
+        const double reach = everything ? rho : std::sqrt(region.distance2(q)) + rho;
+        if (reach * (1 + 1e-9) > r) return -1;
+      } else if (!everything || have + 1 != s.grid.size()) {
+        return -1;
+      }
+      for (size_t k = 0; k < have; ++k) nearest[k] = s.grid.position(best[k].slot);
+      return static_cast<int>(have);
+    };
     std::array<std::pair<uint32_t, uint32_t>, 9> runs;
     for (size_t c = 0; c < s.grid.cells(); ++c) {
       const uint32_t c0 = s.grid.cell_begin(c), c1 = s.grid.cell_begin(c + 1);
@@ -359,6 +468,10 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
           later.push_back(i);
           continue;
         }
+        if (m.acna) {
+          s.around.assign(hit, hit + n);
+          self = k0;
+        }
         // Only the K nearest are read: the measures' need, and for cna every
         // one inside its cutoff (its count decides, so all of them, whatever
         // it is). They are the first K in (distance, id, position) order:
@@ -388,13 +501,22 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
         n = k_keep;
         s.pos.resize(n);
         s.d2.resize(n);
+        s.slot.resize(n);
         for (size_t q = 0; q < n; ++q) {
           s.pos[q] = s.grid.position(hit[q].slot);
           s.d2[q] = hit[q].d2;
+          s.slot[q] = hit[q].slot;
         }
         const SortedNeighbours nb{x, s.pos.data(), s.d2.data(), n};
+        if (m.acna) {
+          const auto a = acna_atom(nb, nearest_of);
+          if (!a) {  // a neighbour's nearest lie past the halo
+            later.push_back(i);
+            continue;
+          }
+          out.acna[i] = *a;
+        }
         if (m.cna_cutoff > 0) out.cna[i] = cna_atom(nb, m.cna_cutoff);
-        if (m.acna) out.acna[i] = acna_atom(nb);
         if (m.csp > 0) out.csp[i] = static_cast<float>(csp_atom(nb, m.csp));
       }
     }

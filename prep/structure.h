@@ -12,7 +12,10 @@
 /// value never depends on the brick layout or the thread count.
 #pragma once
 
+#include <array>
 #include <cstdint>
+#include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -47,9 +50,22 @@ struct SortedNeighbours {
 /// fcc, hcp, bcc, icosahedral or other (StructureType codes 1-5).
 /// `nb` must hold every atom within the cutoff.
 uint8_t cna_atom(const SortedNeighbours& nb, double cutoff);
-/// Adaptive CNA (codes 1-4 or 5). `nb` must hold the 14 nearest (fewer
-/// only when the sample has fewer).
-uint8_t acna_atom(const SortedNeighbours& nb);
+/// For acna's diamond test: the nearest neighbours (at most 4, nearest
+/// first, ties by id then position) of the atom's neighbour j (0-3, in nb's
+/// order), as positions. Returns how many it gives (fewer than 4 only when
+/// the sample has no more), or -1 when the atoms at hand cannot tell (a
+/// halo too small: the atom is then done again with a wider one).
+using NearestOfNeighbour = std::function<int(size_t j, std::array<Vec3, 4>& out)>;
+/// Adaptive CNA: codes 1-4, 6 (cubic diamond), 7 (hexagonal diamond) or 5
+/// (other). `nb` must hold the 14 nearest (fewer only when the sample has
+/// fewer). An atom that is none of fcc, hcp, icosahedral and bcc is tested
+/// for diamond (Maras et al., Comput. Phys. Commun. 205, 13, 2016, as
+/// OVITO's "identify diamond structure"): its 4 nearest neighbours and the
+/// 3 nearest of each of them other than the atom give 12 second neighbours,
+/// whose CNA with the local cutoff (1 + sqrt 2)/2 times their mean distance
+/// is 12 x 421 (cubic) or 6 x 421 + 6 x 422 (hexagonal). nullopt when
+/// `nearest_of` returned -1.
+std::optional<uint8_t> acna_atom(const SortedNeighbours& nb, const NearestOfNeighbour& nearest_of);
 /// LAMMPS `centro/atom` over the n nearest: the sum of the n/2 smallest
 /// |r_j + r_k|^2 over pairs of them (summed smallest first); 0 when the
 /// atom has fewer than n neighbours.

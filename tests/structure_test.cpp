@@ -22,9 +22,16 @@ std::vector<Vec3> lattice(const std::string& kind, double a, int n) {
   Vec3 cell{a, a, a};
   if (kind == "fcc") basis = {{0, 0, 0}, {0.5, 0.5, 0}, {0.5, 0, 0.5}, {0, 0.5, 0.5}};
   if (kind == "bcc") basis = {{0, 0, 0}, {0.5, 0.5, 0.5}};
-  if (kind == "hcp") {
+  if (kind == "hcp" || kind == "hex-diamond") {
     basis = {{0, 0, 0}, {0.5, 0.5, 0}, {0.5, 5.0 / 6, 0.5}, {0, 1.0 / 3, 0.5}};
     cell = {a, a * std::sqrt(3.0), a * std::sqrt(8.0 / 3)};
+  }
+  // diamond: the fcc sites and the same moved by a/4 (1 1 1); lonsdaleite
+  // (ideal, c/a = sqrt(8/3)): the hcp sites and the same moved by 3c/8
+  if (kind == "diamond") basis = {{0, 0, 0}, {0.5, 0.5, 0}, {0.5, 0, 0.5}, {0, 0.5, 0.5}};
+  if (kind == "diamond" || kind == "hex-diamond") {
+    const Vec3 shift = kind == "diamond" ? Vec3{0.25, 0.25, 0.25} : Vec3{0, 0, 0.375};
+    for (size_t k = 0, nb = basis.size(); k < nb; ++k) basis.push_back(basis[k] + shift);
   }
   std::vector<Vec3> p;
   for (int i = 0; i < n; ++i)
@@ -32,6 +39,23 @@ std::vector<Vec3> lattice(const std::string& kind, double a, int n) {
       for (int k = 0; k < n; ++k)
         for (const Vec3& b : basis) p.push_back({(i + b[0]) * cell[0], (j + b[1]) * cell[1], (k + b[2]) * cell[2]});
   return p;
+}
+
+/// acna's nearest_of over all of p: the 4 nearest of the neighbour
+/// near[j], by (distance, index).
+NearestOfNeighbour brute_nearest_of(const std::vector<Vec3>& p, const std::vector<std::tuple<double, size_t>>& near) {
+  return [&p, &near](size_t j, std::array<Vec3, 4>& out) {
+    const size_t q = std::get<1>(near[j]);
+    std::vector<std::tuple<double, size_t>> all;
+    for (size_t k = 0; k < p.size(); ++k) {
+      const Vec3 e = p[q] - p[k];
+      if (k != q) all.emplace_back(dot(e, e), k);
+    }
+    const size_t n = std::min<size_t>(4, all.size());
+    std::partial_sort(all.begin(), all.begin() + static_cast<long>(n), all.end());
+    for (size_t k = 0; k < n; ++k) out[k] = p[std::get<1>(all[k])];
+    return static_cast<int>(n);
+  };
 }
 
 /// Codes of the atoms farther than `margin` from the block's faces, with
@@ -56,7 +80,13 @@ std::vector<uint8_t> classify_bulk(const std::vector<Vec3>& p, double margin, bo
     std::vector<double> d2;
     for (const auto& [d, j] : near) pos.push_back(p[j]), d2.push_back(d);
     const SortedNeighbours nb{p[i], pos.data(), d2.data(), pos.size()};
-    out.push_back(adaptive ? acna_atom(nb) : cna_atom(nb, cutoff));
+    if (!adaptive) {
+      out.push_back(cna_atom(nb, cutoff));
+      continue;
+    }
+    const auto a = acna_atom(nb, brute_nearest_of(p, near));
+    EXPECT_TRUE(a.has_value());
+    out.push_back(a.value_or(0));
   }
   return out;
 }
@@ -70,8 +100,11 @@ struct Case {
   double a;
   StructureType type;
 };
-const Case kCases[] = {{"fcc", 3.615, StructureType::Fcc}, {"hcp", 2.95, StructureType::Hcp},
-                       {"bcc", 2.8665, StructureType::Bcc}};
+const Case kCases[] = {{"fcc", 3.615, StructureType::Fcc},
+                       {"hcp", 2.95, StructureType::Hcp},
+                       {"bcc", 2.8665, StructureType::Bcc},
+                       {"diamond", 3.5668, StructureType::CubicDiamond},
+                       {"hex-diamond", 2.52, StructureType::HexagonalDiamond}};
 
 TEST(StructureAcna, PerfectCrystals) {
   for (const Case& c : kCases) {
@@ -124,11 +157,12 @@ TEST(StructureAcna, IcosahedralCluster) {
   std::vector<double> d2;
   for (const auto& [d, j] : near) pos.push_back(p[j]), d2.push_back(d);
   const SortedNeighbours nb{p[0], pos.data(), d2.data(), pos.size()};
-  EXPECT_EQ(acna_atom(nb), uint8_t(StructureType::Icosahedral));
+  const auto nearest_of = brute_nearest_of(p, near);
+  EXPECT_EQ(acna_atom(nb, nearest_of), uint8_t(StructureType::Icosahedral));
   EXPECT_EQ(cna_atom(nb, 1.2 * 2.55 * 1.0515), uint8_t(StructureType::Icosahedral));
   // one vertex missing: other
   const SortedNeighbours eleven{p[0], pos.data(), d2.data(), 11};
-  EXPECT_EQ(acna_atom(eleven), uint8_t(StructureType::Other));
+  EXPECT_EQ(acna_atom(eleven, nearest_of), uint8_t(StructureType::Other));
 }
 
 TEST(StructureAcna, ConventionalCnaOnTheSameCrystals) {

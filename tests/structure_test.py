@@ -27,9 +27,11 @@ import json
 import math
 import os
 import random
+import signal
 import subprocess
 import sys
 import tempfile
+import time
 
 import h5py
 import numpy as np
@@ -51,9 +53,17 @@ def lattice(kind, a, n):
         basis, cell = [(0, 0, 0), (0.5, 0.5, 0), (0.5, 0, 0.5), (0, 0.5, 0.5)], (a, a, a)
     elif kind == "bcc":
         basis, cell = [(0, 0, 0), (0.5, 0.5, 0.5)], (a, a, a)
-    elif kind == "hcp":  # ideal c/a, orthohexagonal cell of 4 atoms
+    elif kind in ("hcp", "hex-diamond"):  # ideal c/a, orthohexagonal cell of 4 atoms
         basis = [(0, 0, 0), (0.5, 0.5, 0), (0.5, 5 / 6, 0.5), (0, 1 / 3, 0.5)]
         cell = (a, a * math.sqrt(3), a * math.sqrt(8 / 3))
+    elif kind == "diamond":
+        basis, cell = [(0, 0, 0), (0.5, 0.5, 0), (0.5, 0, 0.5), (0, 0.5, 0.5)], (a, a, a)
+    # diamond: the fcc sites and the same moved by a/4 (1 1 1); ideal
+    # lonsdaleite: the hcp sites and the same moved by 3c/8
+    if kind == "diamond":
+        basis += [(x + 0.25, y + 0.25, z + 0.25) for x, y, z in basis]
+    elif kind == "hex-diamond":
+        basis += [(x, y, z + 0.375) for x, y, z in basis]
     pts = []
     for i in range(n[0]):
         for j in range(n[1]):
@@ -135,6 +145,94 @@ def run_mvis(d, dump, spec, brick_atoms=None, threads=None, tag="s"):
     pre = ["--threads", str(threads)] if threads else []
     mvis(*pre, "prep", store, "--structure", spec, "--no-defects")
     return store
+
+
+def by_id(store, keys=("cna", "acna", "csp")):
+    """The structure channels of a store, in id order."""
+    with h5py.File(store, "r") as f:
+        ids = f["/particles/all/id"][()]
+        order = np.argsort(ids)
+        return {k: f[f"/mvis/structure/{k}"][()][order] for k in keys}
+
+
+def diamonds(d):
+    """acna's diamond types, which LAMMPS does not have: perfect periodic
+    cubic and hexagonal diamond give their type on every atom, at brick and
+    periodic faces too; in a noisy diamond with vacancies the vacancies'
+    neighbours are other, the bulk stays cubic diamond, and the values do
+    not depend on the bricks or the threads."""
+    for kind, a, n, code in (("diamond", 3.5668, (4, 4, 4), 6), ("hex-diamond", 2.52, (6, 4, 3), 7)):
+        pts, box = lattice(kind, a, n)
+        _, dump = write_pair(d, kind, pts, box)
+        got = by_id(run_mvis(d, dump, "acna", brick_atoms=90, tag=kind), ("acna",))["acna"]
+        check(f"{kind}: acna {code} on all {len(pts)} atoms", set(got.tolist()) == {code},
+              str(np.unique(got, return_counts=True)))
+    pts, box = lattice("diamond", 3.5668, (6, 6, 6))
+    gone = set(rng.sample(range(len(pts)), 12))
+    first = 3.5668 * math.sqrt(3) / 4
+    near_gone = set()
+    for i, p in enumerate(pts):
+        for g in gone:
+            e = [(x - y + L / 2) % L - L / 2 for x, y, L in zip(p, pts[g], box)]
+            if i not in gone and math.hypot(*e) < 1.1 * first:
+                near_gone.add(i)
+    kept = [i for i in range(len(pts)) if i not in gone]
+    _, dump = write_pair(d, "dvac", noisy([pts[i] for i in kept], box, 0.05), box)
+    one = by_id(run_mvis(d, dump, "acna", brick_atoms=100000, tag="dvac1"), ("acna",))["acna"]
+    many = by_id(run_mvis(d, dump, "acna", brick_atoms=70, tag="dvacn"), ("acna",))["acna"]
+    many1 = by_id(run_mvis(d, dump, "acna", brick_atoms=70, threads=1, tag="dvacn1"), ("acna",))["acna"]
+    check("diamond+vacancies: bricked = one brick, bit for bit", one.tobytes() == many.tobytes())
+    check("diamond+vacancies: threads 1 = 2, bit for bit", many.tobytes() == many1.tobytes())
+    vac_nb = [k for k, i in enumerate(kept) if i in near_gone]
+    bulk = [k for k, i in enumerate(kept) if i not in near_gone]
+    # (not all: a vacancy's neighbour whose 4th nearest is another of the
+    # vacancy's neighbours can complete the second-neighbour pattern, as in
+    # OVITO's identify-diamond, which tests the same thing)
+    other = sum(one[k] == 5 for k in vac_nb) / len(vac_nb)
+    check("diamond+vacancies: >= 90 % of the vacancies' neighbours other", other >= 0.9, f"{other:.3f}")
+    frac = sum(one[k] == 6 for k in bulk) / len(bulk)
+    check("diamond+vacancies: >= 90 % of the other atoms cubic diamond", frac >= 0.9, f"{frac:.3f}")
+
+
+def killed_and_resumed(d):
+    """kill -9 during the structure stage, then a rerun: the bricks
+    finished before the kill are reused and the channels equal an
+    uninterrupted run's, byte for byte."""
+    # random points: quick to tetrahedralize (the stage that runs first),
+    # and every atom a csp of its own
+    box = (100.0, 100.0, 100.0)
+    pts = [tuple(rng.uniform(0, L) for L in box) for _ in range(50000)]
+    _, dump = write_pair(d, "kill", pts, box)
+    spec = "cna:2.5,acna,csp:12"
+    whole = run_mvis(d, dump, spec, brick_atoms=1500, threads=1, tag="whole")
+    store = os.path.join(d, "killed.h5")
+    mvis("import", dump, "-o", store, "--brick-atoms", "1500", "--force")
+    mvis("prep", store, "--no-defects")  # the tetra stage first, so the kill lands in the structure stage
+    work = store + ".prep"
+    p = subprocess.Popen([MVIS, "-q", "--threads", "1", "prep", store, "--structure", spec, "--no-defects"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.monotonic()
+    done = []
+    while p.poll() is None and time.monotonic() - t0 < 120:
+        done = [f for f in os.listdir(work) if f.startswith("structure-") and f.endswith(".bin")] \
+            if os.path.isdir(work) else []
+        if len(done) >= 3:
+            p.send_signal(signal.SIGKILL)
+            break
+        time.sleep(0.002)
+    p.wait()
+    check("kill -9 landed inside the structure stage", p.returncode == -signal.SIGKILL and done,
+          f"rc {p.returncode}, {len(done)} brick files")
+    r = mvis("prep", store, "--structure", spec, "--no-defects", "--json")
+    rep = json.loads(r.stdout)["structure"]
+    check("rerun after kill -9: not taken for done", rep["already_done"] is False)
+    check("rerun after kill -9: the finished bricks reused", len(done) <= rep["reused"] < rep["bricks"],
+          f"{rep['reused']} of {rep['bricks']} reused, {len(done)} were done")
+    a, b = by_id(whole), by_id(store)
+    for k in a:
+        check(f"rerun after kill -9: {k} equal to an uninterrupted run", a[k].tobytes() == b[k].tobytes())
+    check("rerun after kill -9: the work files removed", not os.path.isdir(work) or
+          not any(f.startswith("structure-") for f in os.listdir(work)))
 
 
 def compare(name, ours, theirs):
@@ -271,12 +369,6 @@ def main():
         with h5py.File(many, "r") as f:
             check("bricked store has many bricks", len(f["/mvis/bricks/offset"]) >= 16)
 
-        def by_id(store):
-            with h5py.File(store, "r") as f:
-                ids = f["/particles/all/id"][()]
-                order = np.argsort(ids)
-                return {k: f[f"/mvis/structure/{k}"][()][order] for k in ("cna", "acna", "csp")}
-
         a, b, c = by_id(one), by_id(many), by_id(many2)
         for k in a:
             check(f"bricked = one brick: {k} bit for bit", a[k].tobytes() == b[k].tobytes())
@@ -287,6 +379,9 @@ def main():
         # a rerun is a no-op; a kill leaves it resumable (the per-brick files)
         r = mvis("prep", many, "--structure", spec, "--no-defects", "--json")
         check("rerun: already done", json.loads(r.stdout)["structure"]["already_done"] is True, r.stdout)
+
+        diamonds(d)
+        killed_and_resumed(d)
 
         # bad specs: one line, exit 1
         for bad in ["cna", "cna:x", "cna:-1", "csp:3", "csp:0", "foo", "acna:2", "cna:3,cna:4", ""]:

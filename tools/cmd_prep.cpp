@@ -73,6 +73,8 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
     j.key("structure").begin_object();
     j.key("already_done").value(st->already_done);
     j.key("measures").value(st->info.params);
+    j.key("bricks").value(static_cast<uint64_t>(st->bricks));
+    j.key("reused").value(static_cast<uint64_t>(st->reused));
     auto counts = [&](const char* name, const std::array<uint64_t, kStructureTypes>& c) {
       j.key(name).begin_object();
       for (int k = 1; k < kStructureTypes; ++k)
@@ -230,7 +232,7 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
                   "the spec's (default: what import --crystal-orientation chose)");
   auto* structure = sub->add_option("--structure", a->structure,
                   "LIST: per-atom structure channels without a crystal spec: cna:CUTOFF (LAMMPS cna/atom: 1 fcc, "
-                  "2 hcp, 3 bcc, 4 icosahedral, 5 other), acna (adaptive CNA, same codes), csp[:N] "
+                  "2 hcp, 3 bcc, 4 icosahedral, 5 other), acna (adaptive CNA, same codes, and 6 cubic, 7 hexagonal diamond), csp[:N] "
                   "(centrosymmetry over N neighbours, default 12), e.g. cna:3.0,csp");
   return {sub, [a, &g, structure] {
             a->structure_given = structure->count() > 0;
