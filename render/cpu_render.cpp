@@ -16,6 +16,7 @@
 #include "io/mesh.h"
 #include "io/progress.h"
 #include "io/store.h"
+#include "render/cell_clip.h"
 #include "render/legend.h"
 #include "render/vertex_source.h"
 #include "render/transfer.h"
@@ -166,6 +167,14 @@ uint64_t mix64(uint64_t z) {
   z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
   z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
   return z ^ (z >> 31);
+}
+
+/// The tie-break key of an image copy of a tet or triangle (the copy at
+/// shift zero keeps the key of its atom ids).
+uint64_t copy_key(uint64_t key, const ImageShift& n) {
+  if (n == ImageShift{0, 0, 0}) return key;
+  return mix64(key ^ (uint64_t(uint32_t(n[0] + 128)) | uint64_t(uint32_t(n[1] + 128)) << 16 |
+                      uint64_t(uint32_t(n[2] + 128)) << 32));
 }
 
 // ---------------------------------------------------------------- records
@@ -428,7 +437,12 @@ struct BrickView {
 class Renderer {
  public:
   Renderer(const Store& store, const Scene& scene, uint64_t mem, const FloatRowSink* fsink)
-      : store_(store), scene_(scene), mesh_(store), mem_(mem), fsink_(fsink) {}
+      : store_(store),
+        scene_(scene),
+        mesh_(store),
+        clip_(mesh_.has_images() ? store.meta().box : Box()),
+        mem_(mem),
+        fsink_(fsink) {}
 
   RenderReport run(const RowSink& sink);
 
@@ -450,6 +464,9 @@ class Renderer {
   const Store& store_;
   const Scene& scene_;
   MeshReader mesh_;
+  /// A periodic mesh: every tet and triangle drawn at each translate that
+  /// meets the cell, clipped to it; XRAY then sums the tets' chords.
+  CellClip clip_;
   uint64_t mem_;
   bool xray_ = false, colormap_ = false;
   Channel channel_;
@@ -492,7 +509,8 @@ void Renderer::prepare() {
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();
   }
-  cam_ = scene_camera(scene_, m.bounds.lo, m.bounds.hi);
+  const Bounds3 drawn = render_bounds(m);
+  cam_ = scene_camera(scene_, drawn.lo, drawn.hi);
   rays_ = make_rays(cam_, scene_.width, scene_.height);
   proj_ = std::make_unique<Projector>(cam_, scene_.width, scene_.height);
   const Vec3 f = cam_.forward(), s = normalized(cross(f, cam_.up)), u = cross(s, f);
@@ -504,12 +522,13 @@ void Renderer::prepare() {
   shading_.specular = scene_.specular;
   shading_.shininess = scene_.shininess;
   shading_.smooth = scene_.smooth;
-  xray_max_ = scene_.xray_max > 0 ? scene_.xray_max : norm(m.bounds.hi - m.bounds.lo);
+  xray_max_ = scene_.xray_max > 0 ? scene_.xray_max : norm(drawn.hi - drawn.lo);
   for (const auto& c : scene_.cuts) cut_normal_.push_back(normalized(c.normal));
 
   // Each brick's screen footprint: its region grown by the mesh halo (a
   // brick's tets and triangles use atoms within the halo of it), cut to
-  // the atoms' bounds.
+  // the atoms' bounds; a periodic brick's copies may land anywhere in the
+  // cell.
   const double halo = mesh_.info().halo > 0 ? mesh_.info().halo : norm(m.bounds.hi - m.bounds.lo);
   const auto& toff = mesh_.tet_brick_count();
   const auto& soff = mesh_.triangle_brick_count();
@@ -519,8 +538,8 @@ void Renderer::prepare() {
     if (bi.count == 0) continue;
     Vec3 lo, hi;
     for (int k = 0; k < 3; ++k) {
-      lo[k] = std::max(m.bounds.lo[k], std::min(bi.atoms.lo[k], bi.region.lo[k]) - halo);
-      hi[k] = std::min(m.bounds.hi[k], std::max(bi.atoms.hi[k], bi.region.hi[k]) + halo);
+      lo[k] = clip_.active() ? drawn.lo[k] : std::max(m.bounds.lo[k], std::min(bi.atoms.lo[k], bi.region.lo[k]) - halo);
+      hi[k] = clip_.active() ? drawn.hi[k] : std::min(m.bounds.hi[k], std::max(bi.atoms.hi[k], bi.region.hi[k]) + halo);
     }
     Vec3 corners[8];
     for (int c = 0; c < 8; ++c)
@@ -615,56 +634,90 @@ bool Renderer::setup_band(int y0, int y1) {
         for (int tx = box.x0 / kWork; tx <= box.x1 / kWork; ++tx) bins[size_t(ty * tiles_x_ + tx)].push_back(index);
     };
 
-    if (!xray_ && bv.tets) {
+    if ((!xray_ || clip_.active()) && bv.tets) {
       constexpr uint64_t kChunk = 1 << 18;
       for (uint64_t at = 0; at < bv.tets; at += kChunk) {
         const uint64_t n = std::min(kChunk, bv.tets - at);
         mesh_.tets(mesh_.tet_brick_offset()[b] + at, n, tet_rows);
         if (images) mesh_.tet_images(mesh_.tet_brick_offset()[b] + at, n, tet_imgs);
         hold(tet_rows);
-        std::vector<TetRec> recs(n);
-        std::vector<uint8_t> ok(n, 0);
+        // tet i's vertices in canonical order (by atom id) at their stored
+        // image position, their values and the key of the ids
+        auto place = [&](size_t i, Vec3 (&p)[4], Rgba (&val)[4]) {
+          std::array<std::pair<int64_t, int64_t>, 4> v;  // (id, row)
+          std::array<const BrickVerts*, 4> src;
+          std::array<size_t, 4> idx;
+          for (int k = 0; k < 4; ++k) {
+            vertex(tet_rows[i][size_t(k)], src[size_t(k)], idx[size_t(k)]);
+            v[size_t(k)] = {src[size_t(k)]->id[idx[size_t(k)]], k};
+          }
+          std::sort(v.begin(), v.end());
+          uint64_t key = 0x9e3779b97f4a7c15ULL;
+          for (int k = 0; k < 4; ++k) {
+            const size_t o = size_t(v[size_t(k)].second);
+            p[k] = src[o]->pos[idx[o]];
+            if (images) p[k] = p[k] + image_offset(cell, image_of(tet_imgs[i], o));
+            val[k] = src[o]->value[idx[o]];
+            key = mix64(key ^ uint64_t(v[size_t(k)].first));
+          }
+          return key;
+        };
+        // the copies of tet i: first[i] .. first[i + 1] (one per shift that
+        // meets the cell; one, unshifted, when the cell is not periodic)
+        std::vector<uint64_t> first(n + 1, 0);
+        if (clip_.active())
+          tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+            std::vector<ImageShift> sh;
+            for (size_t i = rg.begin(); i != rg.end(); ++i) {
+              Vec3 p[4];
+              Rgba val[4];
+              place(i, p, val);
+              clip_.shifts(p, 4, sh);
+              first[i + 1] = sh.size();
+            }
+          });
+        else
+          std::fill(first.begin() + 1, first.end(), 1);
+        for (size_t i = 0; i < n; ++i) first[i + 1] += first[i];
+        std::vector<TetRec> recs(first[n]);
+        std::vector<uint8_t> ok(first[n], 0);
         tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+          std::vector<ImageShift> sh{{0, 0, 0}};
           for (size_t i = rg.begin(); i != rg.end(); ++i) {
-            // canonical vertex order: by atom id
-            std::array<std::pair<int64_t, int64_t>, 4> v;  // (id, row)
-            std::array<const BrickVerts*, 4> src;
-            std::array<size_t, 4> idx;
-            for (int k = 0; k < 4; ++k) {
-              vertex(tet_rows[i][size_t(k)], src[size_t(k)], idx[size_t(k)]);
-              v[size_t(k)] = {src[size_t(k)]->id[idx[size_t(k)]], k};
+            Vec3 at_image[4];
+            Rgba val[4];
+            const uint64_t key = place(i, at_image, val);
+            if (clip_.active()) clip_.shifts(at_image, 4, sh);
+            for (size_t c = 0; c < sh.size(); ++c) {
+              const size_t r = first[i] + c;
+              TetRec& t = recs[r];
+              const Vec3 off = image_offset(cell, sh[c]);
+              Vec3 p[4];
+              Vec3 pr[4];
+              for (int k = 0; k < 4; ++k) {
+                p[k] = at_image[k] + off;
+                t.v[k] = val[k];
+                pr[k] = (*proj_)(p[k]);
+                t.sx[k] = float(pr[k][0]);
+                t.sy[k] = float(pr[k][1]);
+              }
+              t.key = copy_key(key, sh[c]);
+              bool cut_away = false;
+              for (const CutPlane& cp : scene_.cuts) {
+                bool all = true;
+                for (int k = 0; k < 4 && all; ++k) all = dot(cp.normal, p[k] - cp.point) > 0;
+                cut_away = cut_away || all;
+              }
+              if (cut_away) continue;
+              if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
+              if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+              if (!setup_tet(p, rays_, t)) continue;
+              t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
+              ok[r] = 1;
             }
-            std::sort(v.begin(), v.end());
-            Vec3 p[4];
-            Vec3 pr[4];
-            TetRec& t = recs[i];
-            uint64_t key = 0x9e3779b97f4a7c15ULL;
-            for (int k = 0; k < 4; ++k) {
-              const size_t o = size_t(v[size_t(k)].second);
-              p[k] = src[o]->pos[idx[o]];
-              if (images) p[k] = p[k] + image_offset(cell, image_of(tet_imgs[i], o));
-              t.v[k] = src[o]->value[idx[o]];
-              pr[k] = (*proj_)(p[k]);
-              t.sx[k] = float(pr[k][0]);
-              t.sy[k] = float(pr[k][1]);
-              key = mix64(key ^ uint64_t(v[size_t(k)].first));
-            }
-            t.key = key;
-            bool cut_away = false;
-            for (const CutPlane& c : scene_.cuts) {
-              bool all = true;
-              for (int k = 0; k < 4 && all; ++k) all = dot(c.normal, p[k] - c.point) > 0;
-              cut_away = cut_away || all;
-            }
-            if (cut_away) continue;
-            if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
-            if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
-            if (!setup_tet(p, rays_, t)) continue;
-            t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
-            ok[i] = 1;
           }
         });
-        for (size_t i = 0; i < n; ++i)
+        for (size_t i = 0; i < recs.size(); ++i)
           if (ok[i]) {
             bin(recs[i].box, uint32_t(tets_.size()), tile_tets_);
             tets_.push_back(recs[i]);
@@ -676,50 +729,82 @@ bool Renderer::setup_band(int y0, int y1) {
         }
       }
     }
-    if ((xray_ || scene_.surface) && bv.tris) {
+    // XRAY of a periodic cell sums the tets' chords: a surface cut open at
+    // the cell faces has no parity to count
+    if ((xray_ ? !clip_.active() : scene_.surface) && bv.tris) {
       mesh_.triangles(mesh_.triangle_brick_offset()[b], bv.tris, tri_rows);
       if (images) mesh_.triangle_images(mesh_.triangle_brick_offset()[b], bv.tris, tri_imgs);
       hold(tri_rows);
-      std::vector<TriRec> recs(bv.tris);
-      std::vector<uint8_t> ok(bv.tris, 0);
+      // triangle i rotated (keeping the winding) so the lowest id comes
+      // first, at its stored image position
+      auto place = [&](size_t i, TriRec& t) {
+        std::array<const BrickVerts*, 3> src;
+        std::array<size_t, 3> idx;
+        std::array<int64_t, 3> ids;
+        for (int k = 0; k < 3; ++k) {
+          vertex(tri_rows[i][size_t(k)], src[size_t(k)], idx[size_t(k)]);
+          ids[size_t(k)] = src[size_t(k)]->id[idx[size_t(k)]];
+        }
+        const int first = int(std::min_element(ids.begin(), ids.end()) - ids.begin());
+        uint64_t key = 0x632be59bd9b4e019ULL;
+        for (int k = 0; k < 3; ++k) {
+          const size_t o = size_t((first + k) % 3);
+          t.p[k] = src[o]->pos[idx[o]];
+          if (images) t.p[k] = t.p[k] + image_offset(cell, image_of(tri_imgs[i], o));
+          t.n[k] = src[o]->normal[idx[o]];
+          key = mix64(key ^ uint64_t(ids[o]));
+        }
+        t.key = key;
+      };
+      std::vector<uint64_t> first(bv.tris + 1, 0);
+      if (clip_.active())
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, bv.tris, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+          std::vector<ImageShift> sh;
+          for (size_t i = rg.begin(); i != rg.end(); ++i) {
+            TriRec t;
+            place(i, t);
+            clip_.shifts(t.p, 3, sh);
+            first[i + 1] = sh.size();
+          }
+        });
+      else
+        std::fill(first.begin() + 1, first.end(), 1);
+      for (size_t i = 0; i < bv.tris; ++i) first[i + 1] += first[i];
+      std::vector<TriRec> recs(first[bv.tris]);
+      std::vector<uint8_t> ok(recs.size(), 0);
       tbb::parallel_for(tbb::blocked_range<size_t>(0, bv.tris, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+        std::vector<ImageShift> sh{{0, 0, 0}};
         for (size_t i = rg.begin(); i != rg.end(); ++i) {
-          std::array<const BrickVerts*, 3> src;
-          std::array<size_t, 3> idx;
-          std::array<int64_t, 3> ids;
-          for (int k = 0; k < 3; ++k) {
-            vertex(tri_rows[i][size_t(k)], src[size_t(k)], idx[size_t(k)]);
-            ids[size_t(k)] = src[size_t(k)]->id[idx[size_t(k)]];
+          TriRec at_image;
+          place(i, at_image);
+          if (clip_.active()) clip_.shifts(at_image.p, 3, sh);
+          for (size_t c = 0; c < sh.size(); ++c) {
+            const size_t r = first[i] + c;
+            TriRec& t = recs[r];
+            t = at_image;
+            const Vec3 off = image_offset(cell, sh[c]);
+            Vec3 pr[3];
+            for (int k = 0; k < 3; ++k) {
+              t.p[k] = t.p[k] + off;
+              pr[k] = (*proj_)(t.p[k]);
+            }
+            t.key = copy_key(at_image.key, sh[c]);
+            const Vec3 fn = cross(t.p[1] - t.p[0], t.p[2] - t.p[0]);
+            if (!(norm(fn) > 0)) continue;
+            t.face = normalized(fn);
+            if (!pixel_box(pr, 3, scene_.width, scene_.height, t.box)) continue;
+            // a triangle seen edge-on covers no pixel centre but may still be
+            // crossed at one: widen its box by a pixel
+            t.box.x0 = std::max(0, t.box.x0 - 1);
+            t.box.y0 = std::max(0, t.box.y0 - 1);
+            t.box.x1 = std::min(scene_.width - 1, t.box.x1 + 1);
+            t.box.y1 = std::min(scene_.height - 1, t.box.y1 + 1);
+            if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+            ok[r] = 1;
           }
-          // rotate (keeping the winding) so the lowest id comes first
-          const int first = int(std::min_element(ids.begin(), ids.end()) - ids.begin());
-          TriRec& t = recs[i];
-          Vec3 pr[3];
-          uint64_t key = 0x632be59bd9b4e019ULL;
-          for (int k = 0; k < 3; ++k) {
-            const size_t o = size_t((first + k) % 3);
-            t.p[k] = src[o]->pos[idx[o]];
-            if (images) t.p[k] = t.p[k] + image_offset(cell, image_of(tri_imgs[i], o));
-            t.n[k] = src[o]->normal[idx[o]];
-            pr[k] = (*proj_)(t.p[k]);
-            key = mix64(key ^ uint64_t(ids[o]));
-          }
-          t.key = key;
-          const Vec3 fn = cross(t.p[1] - t.p[0], t.p[2] - t.p[0]);
-          if (!(norm(fn) > 0)) continue;
-          t.face = normalized(fn);
-          if (!pixel_box(pr, 3, scene_.width, scene_.height, t.box)) continue;
-          // a triangle seen edge-on covers no pixel centre but may still be
-          // crossed at one: widen its box by a pixel
-          t.box.x0 = std::max(0, t.box.x0 - 1);
-          t.box.y0 = std::max(0, t.box.y0 - 1);
-          t.box.x1 = std::min(scene_.width - 1, t.box.x1 + 1);
-          t.box.y1 = std::min(scene_.height - 1, t.box.y1 + 1);
-          if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
-          ok[i] = 1;
         }
       });
-      for (size_t i = 0; i < bv.tris; ++i)
+      for (size_t i = 0; i < recs.size(); ++i)
         if (ok[i]) {
           bin(recs[i].box, uint32_t(tris_.size()), tile_tris_);
           tris_.push_back(recs[i]);
@@ -813,8 +898,20 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
   const Rgb& bg = scene_.background;
   // one pixel row at a time: its fragments stay in cache while they are
   // sorted and composited
+  // the ray parameters inside a periodic cell, per pixel of the row
+  double cell_lo[kWork], cell_hi[kWork];
+  for (int x = 0; x < w; ++x) {
+    cell_lo[x] = 0;
+    cell_hi[x] = std::numeric_limits<double>::infinity();
+  }
   for (int y = y0; y < y1; ++y) {
     frags.clear();
+    if (clip_.active())
+      for (int x = 0; x < w; ++x) {
+        cell_lo[x] = 0;
+        cell_hi[x] = std::numeric_limits<double>::infinity();
+        clip_.clip(rays_.origin(x0 + x, y), rays_.dir(x0 + x, y), cell_lo[x], cell_hi[x]);
+      }
     for (uint32_t ti : tile_tets_[bin]) {
       const TetRec& t = tets_[ti];
       if (y < t.box.y0 || y > t.box.y1) continue;
@@ -828,7 +925,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
         bx[i] = t.Bx[i];
       }
       for (int x = px0; x <= px1; ++x) {
-        double lo = 0, hi = std::numeric_limits<double>::infinity();
+        double lo = cell_lo[x - x0], hi = cell_hi[x - x0];
         double a[4], bb[4];
         bool miss = false;
         for (int i = 0; i < 4; ++i) {
@@ -867,6 +964,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
         const Vec3 o = rays_.origin(x, y), d = rays_.dir(x, y);
         double t, bary[3];
         if (!hit_triangle(tr, o, d, t, bary)) continue;
+        if (!(t >= cell_lo[x - x0] && t < cell_hi[x - x0])) continue;  // a copy's part outside the cell
         Frag f;
         f.t0 = f.t1 = float(t);
         f.kind = 0;
@@ -920,9 +1018,17 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
       double rgb[3], premul[3], alpha = 0;
       double t_first = std::numeric_limits<double>::infinity();  // ray parameter of the first material
       if (xray_) {
-        // odd crossings enter, even ones leave; only the kept part counts
+        // odd crossings enter, even ones leave; only the kept part counts.
+        // A periodic cell: the chords of the tets' clipped copies.
         double len = 0;
-        for (size_t i = a; i + 1 < b; i += 2) {
+        for (size_t i = a; clip_.active() && i < b; ++i) {
+          const double t0 = std::max<double>(sorted[i].t0, kept.lo), t1 = std::min<double>(sorted[i].t1, kept.hi);
+          if (t1 > t0) {
+            len += (t1 - t0) * scale;
+            t_first = std::min(t_first, t0);
+          }
+        }
+        for (size_t i = a; !clip_.active() && i + 1 < b; i += 2) {
           const double t0 = std::max<double>(sorted[i].t0, kept.lo), t1 = std::min<double>(sorted[i + 1].t0, kept.hi);
           if (t1 > t0) {
             len += (t1 - t0) * scale;
@@ -975,7 +1081,8 @@ RenderReport Renderer::run(const RowSink& sink) {
       const int o0 = std::max(y0, b.box.y0), o1 = std::min(y1 - 1, b.box.y1);
       if (o0 > o1) continue;
       const double share = double(o1 - o0 + 1) / double(b.box.y1 - b.box.y0 + 1);
-      bytes += share * (double(b.tets) * sizeof(TetRec) * (xray_ ? 0 : 1) + double(b.tris) * sizeof(TriRec));
+      bytes += share * (double(b.tets) * sizeof(TetRec) * (xray_ && !clip_.active() ? 0 : 1) +
+                        double(b.tris) * sizeof(TriRec) * (xray_ && clip_.active() ? 0 : 1));
     }
     return bytes;
   };
