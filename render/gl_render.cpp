@@ -24,6 +24,7 @@
 #include "io/mesh.h"
 #include "io/progress.h"
 #include "io/store.h"
+#include "render/cell_clip.h"
 #include "render/legend.h"
 #include "render/transfer.h"
 #include "render/vertex_source.h"
@@ -257,6 +258,25 @@ uniform vec3 uLight[4];  // towards each light, eye space, unit
 uniform float uAmbient, uDiffuse, uSpecular, uShininess;
 uniform int uCuts;
 uniform vec4 uCut[8];  // eye space: keeps dot(xyz, p) + w <= 0
+uniform int uCells;
+uniform vec4 uCell[6];  // a periodic cell's faces, eye space: inside dot(xyz, p) + w <= 0
+// the ray parameters of ro + t rd inside the periodic cell, intersected
+// into [lo, hi]; the face where it enters (-1: none)
+int cell_clip(vec3 ro, vec3 rd, inout float lo, inout float hi) {
+  int entry = -1;
+  for (int i = 0; i < uCells; ++i) {
+    float nd = dot(uCell[i].xyz, rd), c = -(dot(uCell[i].xyz, ro) + uCell[i].w);
+    if (nd > 0.0) hi = min(hi, c / nd);
+    else if (nd < 0.0) { if (c / nd > lo) { lo = c / nd; entry = i; } }
+    else if (c < 0.0) hi = lo - 1.0;
+  }
+  return entry;
+}
+bool in_cell(vec3 p) {
+  for (int i = 0; i < uCells; ++i)
+    if (dot(uCell[i].xyz, p) + uCell[i].w > 0.0) return false;
+  return true;
+}
 vec3 phong(vec3 colour, vec3 n, vec3 v) {
   if (dot(n, v) < 0.0) n = -n;  // two-sided
   float diffuse = 0.0, spec = 0.0;
@@ -308,6 +328,7 @@ void main() {
   vec3 n = normalize(cross(dFdx(vPos), dFdy(vPos)));
   if (uSmooth && length(vNormal) > 0.0) n = normalize(vNormal);
   float z = uOrtho ? -vPos.z : length(vPos);
+  if (!uCap && !in_cell(vPos)) discard;  // a periodic copy's part outside the cell
   if (uCap) {
     if (uWeighted && gl_FragCoord.z >= texelFetch(uFrontDepth, ivec2(gl_FragCoord.xy), 0).r) discard;
     vec3 o = uOrtho ? vec3(vPos.xy, 0.0) : vec3(0.0);
@@ -317,7 +338,7 @@ void main() {
       float nd = dot(uCut[i].xyz, dir), c = -(dot(uCut[i].xyz, o) + uCut[i].w);
       if (nd < 0.0 && c / nd > lo) { lo = c / nd; plane = i; }
     }
-    if (plane < 0) discard;
+    if (plane < 0 || !in_cell(o + lo * dir)) discard;
     n = uCut[plane].xyz;
     z = uOrtho ? lo : lo;
   }
@@ -398,10 +419,14 @@ void main() {
   vec3 oc = o - vCentre;
   float b = dot(oc, d), c = dot(oc, oc) - vRadius * vRadius, disc = b * b - c;
   if (disc < 0.0) discard;
-  float t = -b - sqrt(disc);
-  vec3 p = o + t * d;
+  // --wrap: the ball cut by the periodic cell's faces, the cut face flat
+  float lo = -b - sqrt(disc), hi = -b + sqrt(disc);
+  int face = cell_clip(o, d, lo, hi);
+  if (!(lo <= hi)) discard;
+  vec3 p = o + lo * d;
+  vec3 n = face >= 0 ? uCell[face].xyz : (p - vCentre) / vRadius;
   gl_FragDepth = depth_of(p);
-  oColour = vec4(phong(vColour.rgb, (p - vCentre) / vRadius, -d), vColour.a);
+  oColour = vec4(phong(vColour.rgb, n, -d), vColour.a);
 }
 )";
 
@@ -504,6 +529,7 @@ void main() {
     else if (nd < 0.0) lo = max(lo, c / nd);
     else if (c < 0.0) discard;
   }
+  cell_clip(ro, rd, lo, hi);
   if (!(lo < hi)) discard;
   vec4 v0 = vec4(0.0), v1 = vec4(0.0);
   for (int i = 0; i < 4; ++i) {
@@ -591,6 +617,9 @@ class GlRenderer {
   uint64_t mem_;
   bool atoms_ = false;
   std::unique_ptr<MeshReader> mesh_;
+  /// A periodic mesh (or --wrap atoms): copies at the translates that meet
+  /// the cell, clipped to it
+  CellClip clip_{Box()};
   std::unique_ptr<VertexSource> verts_;
   std::unique_ptr<ColorMap> cmap_;
   Channel channel_;
@@ -654,8 +683,10 @@ void GlRenderer::prepare() {
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();
   }
-  cam_ = scene_camera(scene_, m.bounds.lo, m.bounds.hi);
-  centre_ = 0.5 * (m.bounds.lo + m.bounds.hi);
+  if (atoms_ ? scene_.atoms_wrap : mesh_->has_images()) clip_ = CellClip(m.box);
+  const Bounds3 drawn = render_bounds(m);
+  cam_ = scene_camera(scene_, drawn.lo, drawn.hi);
+  centre_ = 0.5 * (drawn.lo + drawn.hi);
   // view of shifted coordinates: V (p' + c) = R p' + (R c + t)
   view_ = cam_.view();
   for (int i = 0; i < 3; ++i)
@@ -716,22 +747,34 @@ void GlRenderer::upload_uniforms(GLuint prog, const Mat4& proj) const {
   GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uDiffuse"), float(scene_.diffuse));
   GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uSpecular"), float(scene_.specular));
   GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uShininess"), float(scene_.shininess));
-  // cut planes in eye space: n . (x - p) <= 0 with x = world
+  // planes in eye space: a world half-space h . x + w <= 0 is (R h) . e +
+  // w - (R h) . t <= 0 for the eye point e = R x + t
+  const Mat4 V = cam_.view();
+  auto to_eye = [&](const Vec3& h, double w, float* out) {
+    Vec3 ne{0, 0, 0};
+    for (int r = 0; r < 3; ++r) ne[r] = V[size_t(4 * r)] * h[0] + V[size_t(4 * r + 1)] * h[1] + V[size_t(4 * r + 2)] * h[2];
+    const Vec3 t{V[3], V[7], V[11]};
+    out[0] = float(ne[0]);
+    out[1] = float(ne[1]);
+    out[2] = float(ne[2]);
+    out[3] = float(w - dot(ne, t));
+  };
+  // cut planes: n . (x - p) <= 0 with x = world
   const int cuts = int(std::min<size_t>(scene_.cuts.size(), kMaxCuts));
   std::vector<float> planes(4 * kMaxCuts, 0.f);
-  const Mat4 V = cam_.view();
   for (int i = 0; i < cuts; ++i) {
-    const Vec3 n = normalized(scene_.cuts[size_t(i)].normal), p0 = scene_.cuts[size_t(i)].point;
-    Vec3 ne{0, 0, 0};
-    for (int r = 0; r < 3; ++r) ne[r] = V[size_t(4 * r)] * n[0] + V[size_t(4 * r + 1)] * n[1] + V[size_t(4 * r + 2)] * n[2];
-    Vec3 pe{0, 0, 0};
-    for (int r = 0; r < 3; ++r)
-      pe[r] = V[size_t(4 * r)] * p0[0] + V[size_t(4 * r + 1)] * p0[1] + V[size_t(4 * r + 2)] * p0[2] + V[size_t(4 * r + 3)];
-    planes[size_t(4 * i)] = float(ne[0]);
-    planes[size_t(4 * i + 1)] = float(ne[1]);
-    planes[size_t(4 * i + 2)] = float(ne[2]);
-    planes[size_t(4 * i + 3)] = float(-dot(ne, pe));
+    const Vec3 n = normalized(scene_.cuts[size_t(i)].normal);
+    to_eye(n, -dot(n, scene_.cuts[size_t(i)].point), &planes[size_t(4 * i)]);
   }
+  const auto faces = clip_.halfspaces();
+  std::vector<float> cell(4 * 6, 0.f);
+  for (size_t i = 0; i < faces.size(); ++i) {
+    const Vec3 h{faces[i][0], faces[i][1], faces[i][2]};
+    const double len = norm(h);  // unit normals: the atoms' cut face is shaded with them
+    to_eye((1 / len) * h, faces[i][3] / len, &cell[4 * i]);
+  }
+  GL(glUniform1i)(GL(glGetUniformLocation)(prog, "uCells"), int(faces.size()));
+  GL(glUniform4fv)(GL(glGetUniformLocation)(prog, "uCell"), 6, cell.data());
   GL(glUniform1i)(GL(glGetUniformLocation)(prog, "uCuts"), cuts);
   GL(glUniform4fv)(GL(glGetUniformLocation)(prog, "uCut"), kMaxCuts, planes.data());
 }
@@ -749,7 +792,12 @@ const GlRenderer::Geometry& GlRenderer::surface_of(size_t b) {
   data.reserve(size_t(n) * 18);
   std::map<size_t, std::shared_ptr<const BrickVerts>> held;
   const BrickVerts* last = nullptr;
-  for (size_t ti = 0; ti < rows.size(); ++ti)
+  std::vector<ImageShift> shifts{{0, 0, 0}};
+  uint64_t copies = 0;
+  for (size_t ti = 0; ti < rows.size(); ++ti) {
+    Vec3 p[3];
+    const BrickVerts* v[3];
+    size_t i[3];
     for (size_t k = 0; k < 3; ++k) {
       const uint64_t row = uint64_t(rows[ti][k]);
       if (!last || row < last->first || row >= last->first + last->pos.size()) {  // most rows are the brick's own
@@ -757,12 +805,22 @@ const GlRenderer::Geometry& GlRenderer::surface_of(size_t b) {
         if (!h) h = verts_->get(verts_->brick_of(row));
         last = h.get();
       }
-      const BrickVerts* v = last;
-      const size_t i = size_t(row - v->first);
-      Vec3 p = v->pos[i] - centre_;
-      if (!images.empty()) p = p + image_offset(cell, image_of(images[ti], k));
-      data.insert(data.end(), {float(p[0]), float(p[1]), float(p[2]), v->normal[i][0], v->normal[i][1], v->normal[i][2]});
+      v[k] = last;
+      i[k] = size_t(row - last->first);
+      p[k] = last->pos[i[k]];
+      if (!images.empty()) p[k] = p[k] + image_offset(cell, image_of(images[ti], k));
     }
+    if (clip_.active()) clip_.shifts(p, 3, shifts);  // each copy that meets the cell; the shader clips
+    for (const ImageShift& sh : shifts) {
+      const Vec3 off = image_offset(cell, sh) - centre_;
+      for (size_t k = 0; k < 3; ++k) {
+        const Vec3 q = p[k] + off;
+        const auto& nv = v[k]->normal[i[k]];
+        data.insert(data.end(), {float(q[0]), float(q[1]), float(q[2]), nv[0], nv[1], nv[2]});
+      }
+    }
+    copies += shifts.size();
+  }
   Geometry g;
   GL(glGenVertexArrays)(1, &g.vao);
   GL(glBindVertexArray)(g.vao);
@@ -773,7 +831,7 @@ const GlRenderer::Geometry& GlRenderer::surface_of(size_t b) {
   GL(glVertexAttribPointer)(0, 3, GL_FLOAT, GL_FALSE, 6 * sizeof(float), nullptr);
   GL(glEnableVertexAttribArray)(1);
   GL(glVertexAttribPointer)(1, 3, GL_FLOAT, GL_FALSE, 6 * sizeof(float), reinterpret_cast<void*>(3 * sizeof(float)));
-  g.count = GLsizei(n * 3);
+  g.count = GLsizei(copies * 3);
   surface_bytes_ += data.size() * sizeof(float);
   report_.triangles += n;
   return surfaces_[b] = g;
@@ -882,8 +940,8 @@ void GlRenderer::draw_atoms(const Mat4& proj) {
   GL(glUseProgram)(atom_prog_);
   upload_uniforms(atom_prog_, proj);
   const auto& species = store_.meta().species;
-  auto instance = [&](const BrickVerts& v, size_t i, Instance& in) {
-    const Vec3 p = v.pos[i] - centre_;
+  auto instance = [&](const BrickVerts& v, size_t i, const Vec3& at, Instance& in) {
+    const Vec3 p = at - centre_;
     in.c[0] = float(p[0]);
     in.c[1] = float(p[1]);
     in.c[2] = float(p[2]);
@@ -936,15 +994,32 @@ void GlRenderer::draw_atoms(const Mat4& proj) {
     } else {
       const auto v = verts_->get(b);
       std::vector<Instance> opaque;
+      const Box& cell = store_.meta().box;
+      std::vector<ImageShift> shifts{{0, 0, 0}};
       for (size_t i = 0; i < v->pos.size(); ++i) {
-        if (!kept(v->pos[i])) continue;
-        Instance in;
-        instance(*v, i, in);
-        if (in.rgba[3] >= 1)
-          opaque.push_back(in);
-        else if (collect && in.rgba[3] > 0)
-          translucent_.push_back(in);
-        if (collect) ++report_.atoms;
+        // each atom once, wrapped into a periodic cell (import stored it so
+        // already); --wrap: also each image whose ball reaches into the
+        // cell, the shader cutting every ball at the faces
+        Vec3 at = v->pos[i];
+        cell.wrap(at);
+        if (clip_.active()) {
+          const double r = store_.meta().species[v->species[i]].radius * scene_.radius_scale;
+          Vec3 corners[8];
+          for (int c = 0; c < 8; ++c)
+            corners[c] = at + Vec3{c & 1 ? r : -r, c & 2 ? r : -r, c & 4 ? r : -r};
+          clip_.shifts(corners, 8, shifts);
+        }
+        for (const ImageShift& sh : shifts) {
+          const Vec3 p = at + image_offset(cell, sh);
+          if (!kept(p)) continue;
+          Instance in;
+          instance(*v, i, p, in);
+          if (in.rgba[3] >= 1)
+            opaque.push_back(in);
+          else if (collect && in.rgba[3] > 0)
+            translucent_.push_back(in);
+          if (collect) ++report_.atoms;
+        }
       }
       upload(opaque, g);
     }
@@ -1021,6 +1096,7 @@ void GlRenderer::prepare_volume() {
       if (mesh_->has_images()) mesh_->tet_images(off[b] + at, n, images);
       const Box& cell = store_.meta().box;
       std::map<size_t, std::shared_ptr<const BrickVerts>> held;
+      std::vector<ImageShift> shifts{{0, 0, 0}};
       for (size_t ti = 0; ti < rows.size(); ++ti) {
         const auto& t = rows[ti];
         Vec3 p[4];
@@ -1036,18 +1112,26 @@ void GlRenderer::prepare_volume() {
           v[k] = bv->value[i];
           ids[size_t(k)] = bv->id[i];
         }
-        const auto sph = circumsphere(p[0], p[1], p[2], p[3]);
-        if (!sph) continue;
+        const auto sph0 = circumsphere(p[0], p[1], p[2], p[3]);
+        if (!sph0) continue;
         std::sort(ids.begin(), ids.end());
         uint64_t idkey = 1469598103934665603ULL;
         for (int64_t id : ids) idkey = (idkey ^ uint64_t(id)) * 1099511628211ULL;
-        const double pow = dot(sph->center - cam_.eye, sph->center - cam_.eye) - sph->radius * sph->radius;
-        keys.push_back({cam_.orthographic ? dot(sph->center, f) : pow, pow, idkey, uint32_t(keys.size())});
-        for (int k = 0; k < 4; ++k) {
-          const Vec3 q = p[k] - centre_;
-          data.insert(data.end(), {float(q[0]), float(q[1]), float(q[2])});
+        // the copies that meet a periodic cell (the shader clips them): the
+        // translates of a periodic Delaunay tet keep the power order exact
+        if (clip_.active()) clip_.shifts(p, 4, shifts);
+        for (const ImageShift& s : shifts) {
+          const Vec3 to_copy = image_offset(cell, s);
+          Sphere sph = *sph0;
+          sph.center = sph.center + to_copy;
+          const double pow = dot(sph.center - cam_.eye, sph.center - cam_.eye) - sph.radius * sph.radius;
+          keys.push_back({cam_.orthographic ? dot(sph.center, f) : pow, pow, idkey, uint32_t(keys.size())});
+          for (int k = 0; k < 4; ++k) {
+            const Vec3 q = p[k] + to_copy - centre_;
+            data.insert(data.end(), {float(q[0]), float(q[1]), float(q[2])});
+          }
+          for (int k = 0; k < 4; ++k) data.insert(data.end(), v[k].begin(), v[k].end());
         }
-        for (int k = 0; k < 4; ++k) data.insert(data.end(), v[k].begin(), v[k].end());
       }
     }
   }

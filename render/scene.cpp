@@ -39,7 +39,7 @@ class Reader {
         {"surface", {"show", "color", "opacity", "ambient", "diffuse", "specular", "shininess", "smooth"}},
         {"light", {"direction", "directions"}},
         {"xray", {"map", "mu", "max", "color"}},
-        {"atoms", {"radius_scale", "color_by", "clean_opacity", "defect_threshold"}}};
+        {"atoms", {"radius_scale", "color_by", "clean_opacity", "defect_threshold", "wrap"}}};
     for (const auto& [k, v] : root) {
       const std::string key(k.str());
       if (key == "cut") {
@@ -252,6 +252,7 @@ Scene Scene::from_toml(const std::string& text, const std::string& source) {
   r.get("atoms", "color_by", s.atom_color_by);
   r.get("atoms", "clean_opacity", s.clean_opacity);
   r.get("atoms", "defect_threshold", s.defect_threshold);
+  r.get("atoms", "wrap", s.atoms_wrap);
   r.get("xray", "map", xray_map);
   r.get("xray", "mu", s.xray_mu);
   r.get("xray", "max", s.xray_max);
@@ -350,8 +351,8 @@ std::string Scene::to_toml() const {
   t += fmt::format("[surface]\nshow = {}\ncolor = {}\nopacity = {}\nambient = {}\ndiffuse = {}\nspecular = {}\nshininess = {}\nsmooth = {}\n\n",
                    surface, arr(surface_color), num(surface_opacity), num(ambient), num(diffuse), num(specular),
                    num(shininess), smooth);
-  t += fmt::format("[atoms]\nradius_scale = {}\ncolor_by = {}\nclean_opacity = {}\ndefect_threshold = {}\n\n",
-                   num(radius_scale), str(atom_color_by), num(clean_opacity), num(defect_threshold));
+  t += fmt::format("[atoms]\nradius_scale = {}\ncolor_by = {}\nclean_opacity = {}\ndefect_threshold = {}\nwrap = {}\n\n",
+                   num(radius_scale), str(atom_color_by), num(clean_opacity), num(defect_threshold), atoms_wrap);
   for (const auto& c : cuts) t += fmt::format("[[cut]]\npoint = {}\nnormal = {}\n\n", arr(c.point), arr(c.normal));
   t += "[light]\ndirections = [";
   for (size_t i = 0; i < lights.size(); ++i) t += (i ? ", " : "") + arr(lights[i]);

@@ -89,6 +89,10 @@ struct Scene {
   std::string atom_color_by = "species";  ///< species, or a channel through the colour map
   double clean_opacity = 1;             ///< opacity of atoms whose defect scalar <= defect_threshold
   double defect_threshold = 0.05;
+  /// Periodic cell: also the images of atoms whose balls reach into the
+  /// cell, every ball cut at the cell faces (a box with flat faces);
+  /// otherwise each atom once, wrapped into the cell.
+  bool atoms_wrap = false;
 
   // [[cut]]: point, normal (any number)
   std::vector<CutPlane> cuts;

@@ -63,6 +63,9 @@ Command add_render(CLI::App& app, const GlobalOptions& g) {
                   "XRAY linear: the path length shown fully dark (default: the sample's diagonal)");
   sub->add_option("--orbit", rc->orbit, "Turntable: N frames IMAGE-0000.png ... around the up axis");
   sub->add_flag("--no-legend", rc->no_legend, "Leave out the colour legend");
+  sub->add_flag("--wrap", rc->wrap,
+                "Atoms mode, periodic cell: draw every periodic image of an atom whose ball reaches into the "
+                "cell, cut flat at the cell faces (default: each atom once, wrapped into the cell)");
   sub->add_option("--exr", rc->exr,
                   "Also write float RGBA (premultiplied, no background) and Z (distance to the first material) "
                   "to this OpenEXR file (CPU modes)");

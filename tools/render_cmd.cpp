@@ -102,6 +102,7 @@ void run_render(const RenderCommand& c) {
   if (c.mu) s.xray_mu = *c.mu;
   if (c.xray_max) s.xray_max = *c.xray_max;
   if (c.no_legend) s.legend = false;
+  if (c.wrap) s.atoms_wrap = true;
   for (const auto& cut : c.cuts) {
     const auto v = numbers(cut, "--cut", 6);
     s.cuts.push_back({{v[0], v[1], v[2]}, {v[3], v[4], v[5]}});
