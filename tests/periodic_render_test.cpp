@@ -9,6 +9,7 @@
 // are drawn once, wrapped, unless --wrap asks for the images cut at the
 // faces.
 #include <gtest/gtest.h>
+#include <tbb/global_control.h>
 
 #include <cmath>
 #include <random>
@@ -378,6 +379,27 @@ TEST(PeriodicRender, AtomBallsOnceByDefaultAndCutAtTheFacesWithWrap) {
         EXPECT_GT(outside, 20u) << "the default draws whole balls at the atoms";
       }
     }
+  }
+}
+
+TEST(PeriodicRender, ImagesDoNotDependOnBricksOrThreads) {
+  TempDir d;
+  const std::string one = fcc_store(d, 100000), many = fcc_store(d, 40);
+  for (RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
+    SCOPED_TRACE(to_string(mode));
+    Scene s = homogeneous(ortho_scene(80, 64, {47, -29, 35}, {9.1, 8.9, 9.05}), mode);
+    s.orthographic = false;
+    s.tile = 32;
+    std::vector<RgbaImage> imgs;
+    for (int threads : {1, 2}) {
+      tbb::global_control gc(tbb::global_control::max_allowed_parallelism, size_t(threads));
+      imgs.push_back(render(one, s));
+      imgs.push_back(render(many, s));
+    }
+    for (size_t i = 1; i < imgs.size(); ++i) EXPECT_EQ(imgs[i].rgba, imgs[0].rgba) << "image " << i;
+    size_t ink = 0;
+    for (size_t i = 0; i < imgs[0].rgba.size(); i += 4) ink += imgs[0].rgba[i + 2] != 255;
+    EXPECT_GT(ink, imgs[0].rgba.size() / 4 / 5);
   }
 }
 
