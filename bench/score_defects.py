@@ -14,7 +14,10 @@ off-site neighbour (vacancy > 0 or extra > 0); "best" is the threshold on
 the combined scalar with the best F1 (reported with its value, as a
 ceiling, not a tuned default).
 
-Usage: score_defects.py DUMP LABEL [MARGIN]
+REF names the reference: "cna" (default, positives c_cna != 1) or
+"centro:T" (positives LAMMPS `compute centro/atom` c_centro > T, in A^2).
+
+Usage: score_defects.py DUMP LABEL [MARGIN] [REF]
 """
 import sys
 
@@ -22,6 +25,7 @@ import numpy as np
 
 path, label = sys.argv[1], sys.argv[2]
 margin = float(sys.argv[3]) if len(sys.argv) > 3 else 8.0
+ref = sys.argv[4] if len(sys.argv) > 4 else "cna"
 with open(path) as f:
     for line in f:
         if line.startswith("ITEM: ATOMS"):
@@ -57,7 +61,7 @@ def precision_recall(flag, pos):
 
 
 for name, sel in (("interior", interior), ("all", np.ones(len(interior), bool))):
-    pos = col["c_cna"][sel] != 1
+    pos = col["c_cna"][sel] != 1 if ref == "cna" else col["c_centro"][sel] > float(ref.split(":")[1])
     sc = col["defect_scalar"][sel]
     topo = (col["defect_vacancy"][sel] > 0) | (col["defect_extra"][sel] > 0)
     pt, rt = precision_recall(topo, pos)
