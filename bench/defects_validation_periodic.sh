@@ -19,11 +19,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-NX=10; NY=14; NZ=17  # lattice repeats: about 88 A a side, 57k atoms
+NX=20; NY=14; NZ=34  # lattice repeats: about 88 A a side, 57120 atoms before the defects
 ITERS=400
 while [ $# -gt 0 ]; do
   case "$1" in
-    --quick) NX=6; NY=8; NZ=10; ITERS=150; shift ;;
+    --quick) NX=12; NY=8; NZ=20; ITERS=150; shift ;;
     --repeats) NX="$2"; NY="$3"; NZ="$4"; shift 4 ;;
     *) echo "usage: bench/defects_validation_periodic.sh [--quick] [--repeats NX NY NZ]" >&2; exit 1 ;;
   esac
@@ -34,8 +34,11 @@ source bench/common.sh
 bench_setup defects_validation_periodic "case,atoms,positives,auc_scalar,auc_positional,auc_vacancy,auc_extra,p_topological,r_topological,best_f1,best_threshold,p_best,r_best"
 
 A=3.615
-# the repeat lengths of the oriented lattice: a sqrt(6), a sqrt(3), a sqrt(2)
-read -r LX LY LZ < <(awk -v a=$A -v x=$NX -v y=$NY -v z=$NZ 'BEGIN{printf "%.10g %.10g %.10g\n", x*a*sqrt(6), y*a*sqrt(3), z*a*sqrt(2)}')
+# the repeat lengths of the oriented fcc lattice: a/2 [11-2], a [111],
+# a/2 [1-10] (LAMMPS' lattice spacings for this orientation are the rotated
+# unit cell's extents, 4a/sqrt(6) along x, which is no repeat: a box of
+# those leaves a stacking fault at the x faces)
+read -r LX LY LZ < <(awk -v a=$A -v x=$NX -v y=$NY -v z=$NZ 'BEGIN{printf "%.10g %.10g %.10g\n", x*a*sqrt(6)/2, y*a*sqrt(3), z*a*sqrt(2)/2}')
 VOID_R=$(awk -v l="$LY" 'BEGIN{printf "%g", 0.17*l}')
 read -r VX VY VZ < <(awk -v x="$LX" -v y="$LY" -v z="$LZ" 'BEGIN{printf "%g %g %g\n", 0.05*x, 0.6*y, 0.4*z}')
 /usr/bin/python3 bench/lammps_interstitials.py $A 0 12 7 "$LX" "$LY" "$LZ" "$VX" "$VY" "$VZ" "$VOID_R" > "$WORK/interstitials.in"
@@ -44,7 +47,7 @@ units metal
 atom_style atomic
 boundary p p p
 lattice fcc $A orient x 1 1 -2 orient y 1 1 1 orient z 1 -1 0
-region box block 0 $NX 0 $NY 0 $NZ
+region box block 0 $LX 0 $LY 0 $LZ units box
 create_box 1 box
 create_atoms 1 box
 mass 1 63.546
