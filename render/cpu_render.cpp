@@ -177,6 +177,25 @@ uint64_t copy_key(uint64_t key, const ImageShift& n) {
                       uint64_t(uint32_t(n[2] + 128)) << 32));
 }
 
+/// Where the copies of item i start among the copies of n items (first[n]:
+/// how many): one per image shift that meets a periodic cell (`shifts`
+/// fills them for item i), one, unshifted, without a periodic cell.
+template <class Shifts>
+std::vector<uint64_t> copy_offsets(const CellClip& clip, size_t n, const Shifts& shifts) {
+  std::vector<uint64_t> first(n + 1, 1);
+  first[0] = 0;
+  if (clip.active())
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+      std::vector<ImageShift> sh;
+      for (size_t i = rg.begin(); i != rg.end(); ++i) {
+        shifts(i, sh);
+        first[i + 1] = sh.size();
+      }
+    });
+  for (size_t i = 0; i < n; ++i) first[i + 1] += first[i];
+  return first;
+}
+
 // ---------------------------------------------------------------- records
 
 /// A tet set up for the camera: barycentric coordinate i along the ray of
@@ -664,21 +683,12 @@ bool Renderer::setup_band(int y0, int y1) {
         };
         // the copies of tet i: first[i] .. first[i + 1] (one per shift that
         // meets the cell; one, unshifted, when the cell is not periodic)
-        std::vector<uint64_t> first(n + 1, 0);
-        if (clip_.active())
-          tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
-            std::vector<ImageShift> sh;
-            for (size_t i = rg.begin(); i != rg.end(); ++i) {
-              Vec3 p[4];
-              Rgba val[4];
-              place(i, p, val);
-              clip_.shifts(p, 4, sh);
-              first[i + 1] = sh.size();
-            }
-          });
-        else
-          std::fill(first.begin() + 1, first.end(), 1);
-        for (size_t i = 0; i < n; ++i) first[i + 1] += first[i];
+        const std::vector<uint64_t> first = copy_offsets(clip_, n, [&](size_t i, std::vector<ImageShift>& sh) {
+          Vec3 p[4];
+          Rgba val[4];
+          place(i, p, val);
+          clip_.shifts(p, 4, sh);
+        });
         std::vector<TetRec> recs(first[n]);
         std::vector<uint8_t> ok(first[n], 0);
         tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
@@ -756,20 +766,11 @@ bool Renderer::setup_band(int y0, int y1) {
         }
         t.key = key;
       };
-      std::vector<uint64_t> first(bv.tris + 1, 0);
-      if (clip_.active())
-        tbb::parallel_for(tbb::blocked_range<size_t>(0, bv.tris, 4096), [&](const tbb::blocked_range<size_t>& rg) {
-          std::vector<ImageShift> sh;
-          for (size_t i = rg.begin(); i != rg.end(); ++i) {
-            TriRec t;
-            place(i, t);
-            clip_.shifts(t.p, 3, sh);
-            first[i + 1] = sh.size();
-          }
-        });
-      else
-        std::fill(first.begin() + 1, first.end(), 1);
-      for (size_t i = 0; i < bv.tris; ++i) first[i + 1] += first[i];
+      const std::vector<uint64_t> first = copy_offsets(clip_, bv.tris, [&](size_t i, std::vector<ImageShift>& sh) {
+        TriRec t;
+        place(i, t);
+        clip_.shifts(t.p, 3, sh);
+      });
       std::vector<TriRec> recs(first[bv.tris]);
       std::vector<uint8_t> ok(recs.size(), 0);
       tbb::parallel_for(tbb::blocked_range<size_t>(0, bv.tris, 4096), [&](const tbb::blocked_range<size_t>& rg) {
