@@ -22,12 +22,19 @@ target_link_libraries(mvis_store
 
 add_library(mvis_formats
   apt.cpp cif.cpp column_text.cpp crystal_io.cpp export.cpp exr.cpp extxyz.cpp h5md.cpp lammps_data.cpp
-  lammps_dump.cpp mesh_export.cpp native.cpp png.cpp poscar.cpp reader.cpp text_reader.cpp text_writer.cpp)
+  lammps_dump.cpp mesh_export.cpp native.cpp png.cpp poscar.cpp reader.cpp text_reader.cpp text_writer.cpp vdb.cpp)
 add_library(mvis::formats ALIAS mvis_formats)
 target_compile_definitions(mvis_formats PRIVATE MVIS_VERSION="${PROJECT_VERSION}")
 target_link_libraries(mvis_formats
   PUBLIC mvis::store
   PRIVATE TBB::tbb ZLIB::ZLIB PNG::PNG OpenEXR::OpenEXR PkgConfig::TOMLPP mvis::warnings mvis::sanitize)
+# OpenVDB (libopenvdb-dev) for the .vdb writer, only in vdb.cpp. Its own
+# FindOpenVDB.cmake brings a FindTBB that would shadow TBB's config, so the
+# library is found by name; Imath (half) comes with OpenEXR.
+find_library(MVIS_OPENVDB_LIBRARY openvdb REQUIRED)
+find_path(MVIS_OPENVDB_INCLUDE openvdb/openvdb.h REQUIRED)
+target_include_directories(mvis_formats SYSTEM PRIVATE ${MVIS_OPENVDB_INCLUDE})
+target_link_libraries(mvis_formats PRIVATE ${MVIS_OPENVDB_LIBRARY} Imath::Imath)
 
 # Everything io/ offers, for the tools and tests that use all of it.
 add_library(mvis_io INTERFACE)

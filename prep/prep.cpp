@@ -26,6 +26,8 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
+}  // namespace
+
 /// Delaunay statistics of up to 8 cubes of about 20000 atoms each, placed
 /// at fixed fractions (1/4, 3/4) of the atoms' bounds: the median of their
 /// median nearest-neighbour distances, and every circumradius. The cubes
@@ -93,6 +95,8 @@ SampleStats sample_store(const Store& store) {
   }
   return all;
 }
+
+namespace {
 
 /// What one point costs while its brick is triangulated (CGAL vertex and
 /// cells with their circumspheres, the input arrays, the result).

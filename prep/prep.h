@@ -10,6 +10,7 @@
 #include <string>
 
 #include "io/mesh.h"
+#include "prep/delaunay.h"
 
 namespace mvis {
 
@@ -48,6 +49,12 @@ struct PrepReport {
 /// atoms, coplanar, coincident atoms; a brick that cannot be certified),
 /// IoError.
 PrepReport run_prep(const PrepOptions& opt);
+
+/// Delaunay statistics (median nearest-neighbour distance, circumradii) of
+/// up to 8 cubes of about 20000 atoms each at fixed places in the atoms'
+/// bounds, atoms ordered by id: independent of the brick layout. Also the
+/// default voxel of the .vdb export.
+SampleStats sample_store(const Store& store);
 
 /// The alpha rule of `--alpha auto`: this many median nearest-neighbour
 /// distances.

@@ -1,0 +1,48 @@
+/// @file density.h
+/// @brief Gaussian density grids of a store (`mvis export --to vdb`): every
+/// atom is a Gaussian of width sigma, sampled at the voxel centres and
+/// normalised so its voxels sum to one atom; `density` is atoms per volume,
+/// `density_SPECIES` the same per species, and every other grid (a defect
+/// channel, a store scalar) the density-weighted mean of the atoms' values.
+/// Bricks splat their own atoms (and, on periodic axes, the images that
+/// reach across a face) into dense blocks, in parallel; the blocks are
+/// added as fixed-point integers (io/vdb.h), so the grids do not depend on
+/// the brick layout, the thread count or the order of the additions.
+/// @note The whole sparse grid is held in memory (OpenVDB writes whole
+/// grids); a voxel size whose grid would not fit --mem is refused before
+/// any work, naming a size that fits.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace mvis {
+
+struct VdbExportOptions {
+  std::string store, output;
+  bool force = false;
+  double voxel = 0;          ///< voxel edge; 0: half the median nearest-neighbour distance
+  double radius_scale = 1;   ///< sigma = radius_scale x half the median nearest-neighbour distance
+  std::string grids;         ///< comma list; empty: density, per-species densities, every defect channel
+  uint64_t mem_bytes = 2ull << 30;
+};
+
+struct VdbExportReport {
+  std::vector<std::string> grids;
+  double voxel = 0, sigma = 0, nearest = 0;  ///< voxel: the edge asked for (or the default)
+  std::array<double, 3> voxel_edges{};        ///< per axis: a periodic edge holds whole voxels
+  uint64_t atoms = 0, active_voxels = 0, bytes = 0;
+  double seconds = 0;
+};
+
+/// The grid names `--grids` accepts for this store, defaults first.
+std::vector<std::string> vdb_grid_names(const std::string& store);
+
+/// @throws UsageError (unknown grid, a voxel that needs more than --mem,
+/// existing output), InputError (no atoms, a triclinic periodic cell, a
+/// periodic cell thinner than the kernel), IoError.
+VdbExportReport export_vdb(const VdbExportOptions& opt);
+
+}  // namespace mvis
