@@ -53,3 +53,9 @@ set_tests_properties(readers.real_files PROPERTIES TIMEOUT 300)
 add_test(NAME structure.lammps_oracle
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/structure_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(structure.lammps_oracle PROPERTIES TIMEOUT 600)
+
+# Issue 23: the .vdb export read back by OpenVDB's Python module
+# (python3-openvdb): grids, metadata, integrals, ranges, bricked = one brick.
+add_test(NAME oracle.openvdb_export
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/vdb_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(oracle.openvdb_export PROPERTIES TIMEOUT 300)
