@@ -40,6 +40,10 @@ $MVIS export out/sample.h5 --to extxyz -o out/sample.extxyz --force
 echo "== export the mesh (tets + surface) for ParaView: VTU and XDMF"
 $MVIS export out/sample.h5 --to vtu -o out/sample.vtu --force
 $MVIS export out/sample.h5 --to xdmf -o out/sample.xmf --force
+echo "== export density grids (density, per species, defect channels) for Blender / ParaView: OpenVDB"
+$MVIS export out/sample.h5 --to vdb -o out/sample.vdb --force
+echo "== the density isosurface of the .vdb, coloured by defect_scalar (VTK, as ParaView shows it)"
+xvfb-run -a /usr/bin/python3 tools/vdb_preview.py out/sample.vdb out/density.png
 echo "== defect channel histograms (text and a PNG plot)"
 $MVIS stats out/sample.h5 --plot out/defects.png --force > out/defects.txt
 echo "== render all five modes at 1024x768 (volume+surface, volume, surface, XRAY, atom-ball), scenes saved beside them"
@@ -49,4 +53,4 @@ done
 echo "== summary"
 { $MVIS info out/sample.h5; echo; echo "Generated samples:"; cat out/samples.txt; } | tee out/summary.txt
 $MVIS info --json out/sample.h5 > out/summary.json
-echo "== done: out/samples/ (ten samples), out/sample.h5, out/sample.extxyz, out/sample.vtu, out/sample.xmf (+ .xmf.h5), out/defects.png, out/defects.txt, out/{volume-surface,volume,surface,xray,atoms}.png (+ .scene.toml), out/summary.txt, out/summary.json"
+echo "== done: out/samples/ (ten samples), out/sample.h5, out/sample.extxyz, out/sample.vtu, out/sample.xmf (+ .xmf.h5), out/sample.vdb, out/density.png, out/defects.png, out/defects.txt, out/{volume-surface,volume,surface,xray,atoms}.png (+ .scene.toml), out/summary.txt, out/summary.json"
