@@ -223,16 +223,26 @@ void kernel_range(const Plan& p, const Vec3& x, std::array<int64_t, 3>& lo, std:
 /// The Gaussian of an atom at x over its voxel range, x fastest, zero beyond
 /// the cutoff; returns the sum. A function of x and the voxel lattice only,
 /// so every brick computes the same bits for the same atom.
+struct KernelScratch {
+  std::array<std::vector<double>, 3> e, d2;  ///< per axis: exp(-d^2 / 2 sigma^2), d^2
+  std::vector<double> g;
+};
+
 double kernel(const Plan& p, const Vec3& x, const std::array<int64_t, 3>& lo, const std::array<int64_t, 3>& hi,
-              std::vector<double>& g) {
-  std::array<std::vector<double>, 3> e, d2;
+              KernelScratch& ks) {
+  auto& e = ks.e;
+  auto& d2 = ks.d2;
+  std::vector<double>& g = ks.g;
   const double inv = 1 / (2 * p.sigma * p.sigma);
-  for (size_t k = 0; k < 3; ++k)
+  for (size_t k = 0; k < 3; ++k) {
+    e[k].clear();
+    d2[k].clear();
     for (int64_t i = lo[k]; i <= hi[k]; ++i) {
       const double d = double(i) * p.voxel[k] - x[k];
       d2[k].push_back(d * d);
       e[k].push_back(std::exp(-d * d * inv));
     }
+  }
   const double rc2 = p.cutoff * p.cutoff;
   g.clear();
   double sum = 0;
@@ -276,7 +286,7 @@ void splat_brick(const Plan& p, Job& job) {
       for (const int32_t j : opts[1])
         for (const int32_t k : opts[2]) groups[{i, j, k}].push_back(a);
   }
-  std::vector<double> g, g0;
+  KernelScratch own, image;  // the atom's kernel (its normaliser) and its image's
   std::array<int64_t, 3> klo{}, khi{};
   Extras extras;
   for (const auto& [shift, members] : groups) {
@@ -313,13 +323,13 @@ void splat_brick(const Plan& p, Job& job) {
       // voxels sum to one atom wherever the bricks and the box cut it
       const Vec3 x0 = job.atoms.pos(a);
       kernel_range(p, x0, klo, khi);
-      const double norm = kernel(p, x0, klo, khi, g0);
+      const double norm = kernel(p, x0, klo, khi, own);
       if (!(norm > 0)) continue;
       const Vec3 x = shifted(a);
       kernel_range(p, x, klo, khi);
       const bool moved = shift != ImageShift{0, 0, 0};
-      if (moved) kernel(p, x, klo, khi, g);
-      const std::vector<double>& w = moved ? g : g0;
+      if (moved) kernel(p, x, klo, khi, image);
+      const std::vector<double>& w = moved ? image.g : own.g;
       extras.clear();
       for (const GridSource& s : p.grids) {
         switch (s.from) {
@@ -414,7 +424,7 @@ VdbExportReport export_vdb(const VdbExportOptions& opt) {
   po.label = "export: vdb";
   po.in_flight = bricks_in_flight(uint64_t(std::max(0.0, double(opt.mem_bytes) - fixed + block)),
                                   uint64_t(std::max(block, 1.0)));
-  run_bricks<Job>(
+  const BrickPipelineTimes times = run_bricks<Job>(
       store->bricks().size(), po,
       [&](size_t i, Job& j) {
         store->read_brick(i, j.atoms, plan.scalars);
@@ -446,14 +456,19 @@ VdbExportReport export_vdb(const VdbExportOptions& opt) {
     }
     specs.push_back(s);
   }
+  VdbExportReport rep;
   VdbFileInfo info;
   info.sample = std::filesystem::path(opt.store).stem().string();
   info.length_unit = L;
   info.voxel = plan.voxel;
   info.sigma = plan.sigma;
   info.creator = "mvis export --to vdb";
+  Stopwatch file_clock;
   const VdbWriteReport w = acc.write(opt.output, specs, info);
-  VdbExportReport rep;
+  rep.write_seconds = file_clock.seconds();
+  rep.bricks_seconds = times.wall;
+  rep.splat_cpu = times.compute;
+  rep.merge_cpu = times.write;
   for (const GridSource& g : plan.grids) rep.grids.push_back(g.name);
   rep.voxel = voxel;
   rep.voxel_edges = plan.voxel;

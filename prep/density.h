@@ -34,7 +34,11 @@ struct VdbExportReport {
   double voxel = 0, sigma = 0, nearest = 0;  ///< voxel: the edge asked for (or the default)
   std::array<double, 3> voxel_edges{};        ///< per axis: a periodic edge holds whole voxels
   uint64_t atoms = 0, active_voxels = 0, bytes = 0;
-  double seconds = 0;
+  double seconds = 0;        ///< all of it
+  double bricks_seconds = 0; ///< the brick pipeline (wall)
+  double splat_cpu = 0;      ///< task seconds splatting (summed over threads)
+  double merge_cpu = 0;      ///< adding the blocks into the sparse sums (serial)
+  double write_seconds = 0;  ///< float grids and the file
 };
 
 /// The grid names `--grids` accepts for this store, defaults first.

@@ -37,9 +37,10 @@ void execute_vdb(ExportArgs& a, const GlobalOptions& g) {
   o.mem_bytes = g.mem_bytes;
   const VdbExportReport r = export_vdb(o);
   if (g.quiet) return;
-  fmt::print("exported {} atoms to {} (vdb: grids {}; voxel {:.4g}, sigma {:.4g}, {} active voxels, {}, {:.2f} s)\n",
+  fmt::print("exported {} atoms to {} (vdb: grids {}; voxel {:.4g}, sigma {:.4g}, {} active voxels, {}, {:.2f} s: "
+             "bricks {:.2f} s (splat {:.2f}, merge {:.2f} task s), grids and file {:.2f} s)\n",
              r.atoms, a.output, fmt::join(r.grids, ","), r.voxel, r.sigma, r.active_voxels,
-             format_bytes(double(r.bytes)), r.seconds);
+             format_bytes(double(r.bytes)), r.seconds, r.bricks_seconds, r.splat_cpu, r.merge_cpu, r.write_seconds);
 }
 
 void execute(ExportArgs& a, const GlobalOptions& g) {
