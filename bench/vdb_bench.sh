@@ -23,8 +23,13 @@ while [ $# -gt 0 ]; do
     *) echo "usage: bench/vdb_bench.sh [--atoms N] [--runs R] [--threads T] [--big]" >&2; exit 1 ;;
   esac
 done
-. bench/common.sh
-bench_setup vdb "sample,atoms,format,run,seconds,user_seconds,peak_rss_kb,bytes"
+cmake --preset release >/dev/null
+cmake --build --preset release -j "$(nproc)" --target mvis >/dev/null
+MVIS=build/release/tools/mvis
+WORK=bench/work/vdb
+CSV=bench/results/vdb.csv
+mkdir -p "$WORK" bench/results
+echo "sample,atoms,format,run,seconds,user_seconds,peak_rss_kb,bytes" > "$CSV"
 rm -f "$WORK"/*.vdb "$WORK"/*.extxyz
 
 # one_sample NAME GEN_SAMPLE ATOMS: gen + import, then RUNS rounds of the vdb

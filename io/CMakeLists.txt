@@ -28,13 +28,20 @@ target_compile_definitions(mvis_formats PRIVATE MVIS_VERSION="${PROJECT_VERSION}
 target_link_libraries(mvis_formats
   PUBLIC mvis::store
   PRIVATE TBB::tbb ZLIB::ZLIB PNG::PNG OpenEXR::OpenEXR PkgConfig::TOMLPP mvis::warnings mvis::sanitize)
-# OpenVDB (libopenvdb-dev) for the .vdb writer, only in vdb.cpp. Its own
-# FindOpenVDB.cmake brings a FindTBB that would shadow TBB's config, so the
-# library is found by name; Imath (half) comes with OpenEXR.
+target_link_libraries(mvis_formats PRIVATE ${CMAKE_DL_LIBS})
+# OpenVDB (libopenvdb-dev) for the .vdb writer, only in vdb_openvdb.cpp,
+# built as a module that vdb.cpp loads with dlopen from the mvis
+# executable's folder: linking libopenvdb into mvis would cost every
+# command ~30 MB of RSS and ~30 ms of relocations (see io/vdb_module.h).
+# OpenVDB's FindOpenVDB.cmake brings a FindTBB that would shadow TBB's
+# config, so the library is found by name; Imath (half) comes with OpenEXR.
 find_library(MVIS_OPENVDB_LIBRARY openvdb REQUIRED)
 find_path(MVIS_OPENVDB_INCLUDE openvdb/openvdb.h REQUIRED)
-target_include_directories(mvis_formats SYSTEM PRIVATE ${MVIS_OPENVDB_INCLUDE})
-target_link_libraries(mvis_formats PRIVATE ${MVIS_OPENVDB_LIBRARY} Imath::Imath)
+add_library(mvis_openvdb MODULE vdb_openvdb.cpp)
+target_include_directories(mvis_openvdb PRIVATE ${PROJECT_SOURCE_DIR})
+target_include_directories(mvis_openvdb SYSTEM PRIVATE ${MVIS_OPENVDB_INCLUDE})
+target_link_libraries(mvis_openvdb PRIVATE ${MVIS_OPENVDB_LIBRARY} Imath::Imath TBB::tbb mvis::warnings)
+set_target_properties(mvis_openvdb PROPERTIES PREFIX "lib" LIBRARY_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/tools)
 
 # Everything io/ offers, for the tools and tests that use all of it.
 add_library(mvis_io INTERFACE)

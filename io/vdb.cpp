@@ -1,11 +1,11 @@
 /// @file vdb.cpp
-/// @brief The only translation unit that includes OpenVDB (its headers are
-/// slow to compile): the sparse fixed-point sums and the .vdb writer.
+/// @brief The .vdb writer's side without OpenVDB: loads the OpenVDB module
+/// (io/vdb_module.h) on first use, writes via path.tmp, makes the file's
+/// UUID deterministic and renames it into place.
 #include "io/vdb.h"
 
-#include <openvdb/io/File.h>
-#include <openvdb/openvdb.h>
-#include <openvdb/tree/ValueAccessor.h>
+#include <dlfcn.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -17,6 +17,7 @@
 
 #include "io/error.h"
 #include "io/temp_files.h"
+#include "io/vdb_module.h"
 
 namespace mvis {
 
@@ -58,101 +59,65 @@ void make_uuid_deterministic(const std::string& path) {
   if (!f) throw IoError(fmt::format("{}: write failed (disk full?)", path));
 }
 
+/// The module beside the executable (mvis and libmvis_openvdb.so are built
+/// into the same folder), loaded once and kept.
+VdbModuleCreate load_module() {
+  static VdbModuleCreate create = nullptr;
+  static std::string error;
+  static bool tried = false;
+  if (!tried) {
+    tried = true;
+    char exe[4096];
+    const ssize_t n = ::readlink("/proc/self/exe", exe, sizeof exe - 1);
+    const std::string dir = n > 0 ? std::filesystem::path(std::string(exe, size_t(n))).parent_path().string() : ".";
+    const std::string file = dir + "/" + kVdbModuleFile;
+    void* h = ::dlopen(file.c_str(), RTLD_NOW | RTLD_LOCAL);
+    if (h) create = reinterpret_cast<VdbModuleCreate>(::dlsym(h, kVdbModuleCreate));
+    if (!create) {
+      const char* e = ::dlerror();
+      error = fmt::format("cannot load the OpenVDB module {} ({})", file, e ? e : "no entry point");
+    }
+  }
+  if (!create) throw IoError(error);
+  return create;
+}
+
 }  // namespace
 
 struct VdbAccumulator::Impl {
-  std::vector<openvdb::Int64Tree::Ptr> sums;
+  std::unique_ptr<VdbModule> module;
+  size_t quantities = 0;
 };
 
 VdbAccumulator::VdbAccumulator(size_t quantities) : impl_(std::make_unique<Impl>()) {
-  openvdb::initialize();
-  for (size_t q = 0; q < std::max<size_t>(quantities, 1); ++q)
-    impl_->sums.push_back(std::make_shared<openvdb::Int64Tree>(int64_t(0)));
+  impl_->quantities = std::max<size_t>(quantities, 1);
+  impl_->module.reset(load_module()(impl_->quantities));
+  if (!impl_->module) throw IoError("the OpenVDB module failed to start (out of memory?)");
 }
 
 VdbAccumulator::~VdbAccumulator() = default;
 
-size_t VdbAccumulator::quantities() const { return impl_->sums.size(); }
+size_t VdbAccumulator::quantities() const { return impl_->quantities; }
 
 void VdbAccumulator::add(const VoxelBlock& b) {
-  MVIS_CHECK(b.sums.size() == impl_->sums.size());
-  std::vector<openvdb::tree::ValueAccessor<openvdb::Int64Tree>> acc;
-  for (auto& t : impl_->sums) acc.emplace_back(*t);
-  const size_t nx = size_t(b.dims[0]), ny = size_t(b.dims[1]), nz = size_t(b.dims[2]);
-  for (size_t z = 0; z < nz; ++z)
-    for (size_t y = 0; y < ny; ++y)
-      for (size_t x = 0; x < nx; ++x) {
-        const size_t i = (z * ny + y) * nx + x;
-        if (b.sums[0][i] == 0) continue;
-        const openvdb::Coord c(b.origin[0] + int32_t(x), b.origin[1] + int32_t(y), b.origin[2] + int32_t(z));
-        for (size_t q = 0; q < acc.size(); ++q) {
-          const int64_t v = b.sums[q][i];
-          if (v != 0 || q == 0) acc[q].modifyValue(c, [v](int64_t& t) { t += v; });
-        }
-      }
+  MVIS_CHECK(b.sums.size() == impl_->quantities);
+  for (const auto& s : b.sums) MVIS_CHECK(s.size() == b.voxels());
+  std::string error;
+  if (!impl_->module->add(b, error)) throw IoError(fmt::format("OpenVDB: cannot add a block ({})", error));
 }
 
 VdbWriteReport VdbAccumulator::write(const std::string& path, const std::vector<VdbGridSpec>& specs,
                                      const VdbFileInfo& info) {
+  for (const VdbGridSpec& s : specs) MVIS_CHECK(s.quantity < impl_->quantities);
   VdbWriteReport rep;
-  openvdb::GridPtrVec grids;
-  const openvdb::Int64Tree& weight = *impl_->sums[0];
-  rep.active_voxels = weight.activeVoxelCount();
-  const auto transform = openvdb::math::Transform::createLinearTransform(1.0);
-  transform->preScale(openvdb::Vec3d(info.voxel[0], info.voxel[1], info.voxel[2]));
-  for (const VdbGridSpec& s : specs) {
-    MVIS_CHECK(s.quantity < impl_->sums.size());
-    auto grid = openvdb::FloatGrid::create(0.f);
-    grid->setName(s.name);
-    grid->setTransform(transform->copy());
-    grid->setGridClass(s.kind == VdbGridSpec::Kind::Density ? openvdb::GRID_FOG_VOLUME : openvdb::GRID_UNKNOWN);
-    grid->setSaveFloatAsHalf(false);
-    openvdb::tree::ValueAccessor<openvdb::FloatTree> out(grid->tree());
-    openvdb::tree::ValueAccessor<const openvdb::Int64Tree> in(*impl_->sums[s.quantity]);
-    float lo = std::numeric_limits<float>::infinity(), hi = -lo;
-    for (auto it = weight.cbeginValueOn(); it; ++it) {
-      const int64_t w = *it;
-      if (w <= 0) continue;
-      const openvdb::Coord c = it.getCoord();
-      const int64_t q = s.quantity == 0 ? w : in.getValue(c);
-      double v = s.kind == VdbGridSpec::Kind::Density ? double(q) * s.scale : double(q) / double(w) * s.scale;
-      // a weighted mean lies in the channel's range; the fixed-point
-      // rounding of tiny tail weights must not push it out
-      if (s.kind == VdbGridSpec::Kind::Mean) v = std::clamp(v, s.lo, s.hi);
-      const auto f = static_cast<float>(v);
-      out.setValue(c, f);
-      lo = std::min(lo, f);
-      hi = std::max(hi, f);
-    }
-    if (!(lo <= hi)) lo = hi = 0;
-    rep.value_range.push_back({lo, hi});
-    const bool mean = s.kind == VdbGridSpec::Kind::Mean;
-    grid->insertMeta("units", openvdb::StringMetadata(s.units));
-    grid->insertMeta("sample", openvdb::StringMetadata(info.sample));
-    grid->insertMeta("mvis_source", openvdb::StringMetadata(s.source));
-    grid->insertMeta("range_min", openvdb::DoubleMetadata(mean ? s.lo : double(lo)));
-    grid->insertMeta("range_max", openvdb::DoubleMetadata(mean ? s.hi : double(hi)));
-    grid->insertMeta("mvis_sigma", openvdb::DoubleMetadata(info.sigma));
-    grids.push_back(grid);
-  }
-  // the sums are not needed any more: free them before the file is written
-  impl_->sums.clear();
-  openvdb::MetaMap meta;
-  meta.insertMeta("sample", openvdb::StringMetadata(info.sample));
-  meta.insertMeta("creator", openvdb::StringMetadata(info.creator));
-  meta.insertMeta("length_unit", openvdb::StringMetadata(info.length_unit));
-  meta.insertMeta("voxel_size", openvdb::Vec3DMetadata(openvdb::Vec3d(info.voxel[0], info.voxel[1], info.voxel[2])));
-  meta.insertMeta("mvis_sigma", openvdb::DoubleMetadata(info.sigma));
   const std::string tmp = path + ".tmp";
   TempFileGuard guard(tmp);
-  try {
-    openvdb::io::File file(tmp);
-    file.write(grids, meta);
-    file.close();
-  } catch (const openvdb::Exception& e) {
+  std::string error;
+  if (!impl_->module->write(tmp, specs, info, rep, error)) {
     std::remove(tmp.c_str());
-    throw IoError(fmt::format("{}: cannot write ({})", path, e.what()));
+    throw IoError(fmt::format("{}: cannot write ({})", path, error));
   }
+  impl_->module.reset();
   try {
     make_uuid_deterministic(tmp);
   } catch (...) {

@@ -3,7 +3,7 @@
 /// of fixed-point voxel sums that bricks add their dense blocks into, and
 /// the writer that turns the sums into float grids in a `.vdb` file
 /// (OpenVDB's own I/O). OpenVDB's headers stay inside io/vdb.cpp.
-/// @note The sums are integers (fixed point, 2^-40 units), so adding blocks
+/// @note The sums are integers (fixed point, 2^-32 units), so adding blocks
 /// in any order gives the same bits: the grids do not depend on the brick
 /// layout or the thread count.
 #pragma once
@@ -17,7 +17,10 @@
 namespace mvis {
 
 /// Fixed-point unit of the sums: a value v is stored as llround(v * kVdbFixedOne).
-inline constexpr double kVdbFixedOne = 1099511627776.0;  // 2^40
+/// An atom's weights sum to one, so a voxel's sum stays below 2^63 for any
+/// sample under 2^31 atoms; the 2^-32 step is far below a float's rounding
+/// of a voxel's value.
+inline constexpr double kVdbFixedOne = 4294967296.0;  // 2^32
 
 /// A dense box of voxels [origin, origin + dims), x fastest, one sum array
 /// per quantity (each of dims[0] * dims[1] * dims[2] values).

@@ -44,7 +44,8 @@ struct Plan {
   std::vector<DefectChannel> defects;  ///< read for every brick, in this order
   bool scalars = false;                ///< store scalars are needed
   size_t quantities = 1;
-  Vec3 voxel{};  ///< voxel edge per axis (a periodic edge holds whole voxels)
+  double asked = 0;  ///< the voxel edge asked for (--voxel or the default)
+  Vec3 voxel{};      ///< voxel edge per axis (a periodic edge holds whole voxels)
   double sigma = 0, cutoff = 0;
   std::array<int64_t, 3> lo{}, hi{};  ///< the grid's voxel index box, inclusive
   std::array<bool, 3> periodic{};
@@ -163,7 +164,7 @@ Plan make_plan(const Store& store, const VdbExportOptions& opt, double nearest) 
   // for an orthogonal cell
   p.sigma = opt.radius_scale * nearest / 2;
   p.cutoff = kCutoffSigmas * p.sigma;
-  const double voxel = opt.voxel > 0 ? opt.voxel : nearest / 2;
+  const double voxel = p.asked = opt.voxel > 0 ? opt.voxel : nearest / 2;
   if (has_periodic_axes(m)) {
     if (!m.box.is_orthogonal())
       throw InputError(fmt::format("{}: the .vdb export of a triclinic periodic cell is not supported (the voxels "
@@ -178,7 +179,19 @@ Plan make_plan(const Store& store, const VdbExportOptions& opt, double nearest) 
     }
   }
   p.voxel = axis_voxels(m, p.periodic, voxel);
+  // OpenVDB's coordinates are 32-bit (checked in doubles, before any index is made)
+  for (size_t k = 0; k < 3; ++k) {
+    const double far = std::max({std::abs(m.bounds.lo[k]), std::abs(m.bounds.hi[k]), std::abs(m.box.origin[k]),
+                                 std::abs(m.box.origin[k] + m.box.edges[k][k])}) +
+                       p.cutoff;
+    if (!(far / p.voxel[k] < 1e9))
+      throw UsageError(fmt::format("--voxel {:.6g}: the atoms (up to {:.6g} from the origin) would be more than "
+                                   "10^9 voxels away; use a larger voxel",
+                                   voxel, far));
+  }
   grid_box(m, p.periodic, p.voxel, p.cutoff, p.lo, p.hi);
+  if (m.atoms >= (uint64_t(1) << 31))
+    throw UsageError(fmt::format("{}: the .vdb export takes up to 2^31 atoms ({} here)", store.path(), m.atoms));
   // the value ranges of the mean grids (each over all atoms)
   for (GridSource& g : p.grids) {
     if (g.from != GridSource::From::Defect) continue;
@@ -369,7 +382,8 @@ void splat_brick(const Plan& p, Job& job) {
 /// `v` whose grids fit `budget`.
 double voxel_that_fits(const Store& store, const Plan& p, double v, double budget) {
   const size_t grids = p.grids.size();
-  while (grid_bytes(store, p.periodic, v, p.cutoff, p.quantities, grids) > budget) v *= 1.02;
+  for (int i = 0; grid_bytes(store, p.periodic, v, p.cutoff, p.quantities, grids) > budget; ++i, v *= 1.02)
+    if (i == 4000) return 0;  // not even a handful of voxels fit
   const double step = std::pow(10.0, std::floor(std::log10(v)) - 2);
   return std::ceil(v / step) * step;
 }
@@ -406,16 +420,16 @@ VdbExportReport export_vdb(const VdbExportOptions& opt) {
   const Plan plan = make_plan(*store, opt, nearest);
   const std::string L = length_unit(m.units);
   // refused before any work when the grid cannot fit the memory budget
-  const double voxel = opt.voxel > 0 ? opt.voxel : nearest / 2;
+  const double voxel = plan.asked;
   const double need = grid_bytes(*store, plan.periodic, voxel, plan.cutoff, plan.quantities, plan.grids.size());
   if (need > double(opt.mem_bytes)) {
     const double fits = voxel_that_fits(*store, plan, voxel, 0.9 * double(opt.mem_bytes));
     const double n = box_voxels(plan.lo, plan.hi);
     throw UsageError(fmt::format(
-        "--voxel {:.6g}{}: {} grids over {:.4g} voxels need about {}, more than --mem {}; --voxel {:.6g} or larger "
-        "fits",
-        voxel, opt.voxel > 0 ? "" : " (the default, half the nearest-neighbour distance)", plan.grids.size(), n,
-        format_bytes(need), format_bytes(double(opt.mem_bytes)), fits));
+        "--voxel {:.6g}{}: {} grids over {:.4g} voxels need about {}, more than --mem {}; {}", voxel,
+        opt.voxel > 0 ? "" : " (the default, half the nearest-neighbour distance)", plan.grids.size(), n,
+        format_bytes(need), format_bytes(double(opt.mem_bytes)),
+        fits > 0 ? fmt::format("--voxel {:.6g} or larger fits", fits) : std::string("no voxel size fits; raise --mem")));
   }
   const double fixed = grid_bytes(*store, plan.periodic, voxel, plan.cutoff, plan.quantities, 0);
   const double block = largest_block_bytes(*store, plan.voxel, plan.cutoff, plan.quantities);

@@ -12,3 +12,4 @@ target_link_libraries(mvis_tools
 
 add_executable(mvis main.cpp)
 target_link_libraries(mvis PRIVATE mvis::tools mvis::warnings mvis::sanitize)
+add_dependencies(mvis mvis_openvdb)  # the module `export --to vdb` loads (io/vdb_module.h)
