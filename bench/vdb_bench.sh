@@ -53,10 +53,10 @@ one_sample() {
 
 one_sample fcc fcc "$ATOMS"
 one_sample nacl rocksalt "$ATOMS"
-[ "$BIG" = 1 ] && one_sample fcc16 fcc $((16 * ATOMS))
+if [ "$BIG" = 1 ]; then one_sample fcc16 fcc $((16 * ATOMS)); fi
 
 COMMIT=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- . ':!bench' || echo "+dirty")
-CMD="bench/vdb_bench.sh --atoms $ATOMS --runs $RUNS --threads $THREADS$([ "$BIG" = 1 ] && echo " --big")"
+CMD="bench/vdb_bench.sh --atoms $ATOMS --runs $RUNS --threads $THREADS$([ "$BIG" = 1 ] && echo " --big" || true)"
 /usr/bin/python3 - "$CSV" "$COMMIT" "$CMD" "$THREADS" "$(cut -d' ' -f1 /proc/loadavg)" <<'PY'
 import csv, datetime, statistics, sys
 path, commit, cmd, threads, load = sys.argv[1:]
