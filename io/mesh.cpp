@@ -6,9 +6,11 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <mutex>
 
 #include "io/error.h"
 #include "io/h5.h"
+#include "io/pattern_mesh.h"
 #include "io/stage.h"
 #include "io/store.h"
 #include "io/temp_files.h"
@@ -24,6 +26,7 @@ struct Header {
   uint64_t tets, faces, owned, dropped;
   double volume, area;
   uint64_t images;  ///< 1: image shifts follow the tets and the faces (a periodic cell)
+  uint64_t runs, pattern_tets;  ///< pattern anchor runs (after the vertex normals) and their tets
 };
 
 template <class T>
@@ -50,7 +53,8 @@ void write_brick_mesh(const std::string& path, const std::string& params, const 
     const uint64_t images = m.tet_images.empty() && m.face_images.empty() ? 0 : 1;
     if (images && (m.tet_images.size() != m.tets.size() || m.face_images.size() != m.faces.size()))
       throw InternalError("write_brick_mesh: image shifts for some tets or faces only");
-    const Header h{m.tets.size(), m.faces.size(), m.vertex_normals.size(), m.dropped, m.volume, m.area, images};
+    const Header h{m.tets.size(), m.faces.size(), m.vertex_normals.size(), m.dropped,       m.volume,
+                   m.area,        images,          m.anchor_runs.size(),     m.pattern_tets};
     put(f, &h, 1, tmp);
     put(f, m.tets.data(), m.tets.size(), tmp);
     put(f, m.faces.data(), m.faces.size(), tmp);
@@ -58,6 +62,7 @@ void write_brick_mesh(const std::string& path, const std::string& params, const 
     put(f, m.face_images.data(), m.face_images.size(), tmp);
     put(f, m.face_normals.data(), m.face_normals.size(), tmp);
     put(f, m.vertex_normals.data(), m.vertex_normals.size(), tmp);
+    put(f, m.anchor_runs.data(), m.anchor_runs.size(), tmp);
     put(f, kEnd, 8, tmp);
   } catch (...) {
     std::fclose(f);
@@ -83,7 +88,7 @@ FILE* open_brick(const std::string& path, const std::string& params, Header& h) 
   if (ok) {
     std::string p(plen, '\0');
     ok = get(f, p.data(), plen) && p == params && get(f, &h, 1) && h.tets <= (1ull << 40) &&
-         h.faces <= (1ull << 40) && h.owned <= (1ull << 40) && h.images <= 1;
+         h.faces <= (1ull << 40) && h.owned <= (1ull << 40) && h.images <= 1 && h.runs <= (1ull << 40);
   }
   if (!ok) {
     std::fclose(f);
@@ -107,22 +112,24 @@ bool read_brick_mesh(const std::string& path, const std::string& params, BrickMe
   m.volume = h.volume;
   m.area = h.area;
   m.dropped = h.dropped;
+  m.anchor_runs.resize(h.runs);
+  m.pattern_tets = h.pattern_tets;
   char end[8];
   const bool ok = get(f, m.tets.data(), h.tets) && get(f, m.faces.data(), h.faces) &&
                   get(f, m.tet_images.data(), m.tet_images.size()) &&
                   get(f, m.face_images.data(), m.face_images.size()) && get(f, m.face_normals.data(), h.faces) && get(f, m.vertex_normals.data(), h.owned) &&
-                  get(f, end, 8) && std::memcmp(end, kEnd, 8) == 0;
+                  get(f, m.anchor_runs.data(), h.runs) && get(f, end, 8) && std::memcmp(end, kEnd, 8) == 0;
   std::fclose(f);
   return ok;
 }
 
 void commit_mesh(const Store& store, const std::vector<std::string>& files, const std::string& params,
-                 MeshInfo info) {
+                 MeshInfo info, const PatternStorage* pattern) {
   const auto& bricks = store.bricks();
   if (files.size() != bricks.size()) throw InternalError("commit_mesh: one file per brick expected");
   // Totals from the headers; the data is read once, while writing.
   std::vector<uint64_t> tet_off, tet_cnt, tri_off, tri_cnt;
-  uint64_t tets = 0, tris = 0;
+  uint64_t tets = 0, tris = 0, pattern_tets = 0;
   double volume = 0, area = 0;
   uint64_t images = 0;  // every brick of a periodic store carries shifts
   for (size_t b = 0; b < files.size(); ++b) {
@@ -140,10 +147,11 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
     tri_cnt.push_back(h.faces);
     tets += h.tets;
     tris += h.faces;
+    pattern_tets += h.pattern_tets;
     volume += h.volume;
     area += h.area;
   }
-  info.tets = tets;
+  info.tets = tets + pattern_tets;
   info.triangles = tris;
   info.volume = volume;
   info.area = area;
@@ -164,6 +172,7 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
       h5::write_attr(g, "dropped_duplicates", static_cast<int64_t>(info.dropped));
     }
     h5::write_attr(tg, "volume", volume);
+    h5::write_attr(tg, "method", pattern ? std::string("pattern") : std::string("delaunay"));
     h5::write_attr(sg, "area", area);
     const hsize_t chunk = 1u << 14;
     {
@@ -180,8 +189,17 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
       std::vector<h5::ChunkedWriter*> all{&cells, &tri, &nrm, &vn};
       if (images) all.insert(all.end(), {tim.get(), fim.get()});
       BrickMesh m;
+      PatternStorage ps;
+      if (pattern) {
+        ps.lattice = pattern->lattice;
+        ps.pattern = pattern->pattern;
+      }
       for (size_t b = 0; b < files.size(); ++b) {
         if (!read_brick_mesh(files[b], params, m)) throw IoError(fmt::format("{}: missing or damaged", files[b]));
+        ps.run_offset.push_back(ps.runs.size());
+        ps.run_count.push_back(m.anchor_runs.size());
+        ps.tets.push_back(m.pattern_tets);
+        ps.runs.insert(ps.runs.end(), m.anchor_runs.begin(), m.anchor_runs.end());
         cells.append(m.tets.data(), m.tets.size());
         tri.append(m.faces.data(), m.faces.size());
         nrm.append(m.face_normals.data(), m.faces.size());
@@ -197,6 +215,7 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
         h5::ChunkedWriter::write_group({w}, w->ready());
         w->close();
       }
+      if (pattern) write_pattern_storage(tg, ps);
     }
     const hsize_t nb = bricks.size();
     h5::write_small(tg, "brick_offset", H5T_NATIVE_UINT64, {nb}, tet_off.data());
@@ -224,6 +243,7 @@ MeshInfo read_info(hid_t tg, hid_t sg) {
   i.area = h5::read_attr_double(sg, "area");
   i.dropped = static_cast<uint64_t>(h5::read_attr_int(tg, "dropped_duplicates"));
   i.params = h5::read_attr_string(tg, "params");
+  if (h5::has_attr(tg, "method")) i.method = h5::read_attr_string(tg, "method");
   return i;
 }
 
@@ -246,6 +266,12 @@ bool read_mesh_info(const Store& store, MeshInfo& info) {
   h5::Id tg = h5::open_group(file, "/tetra"), sg = h5::open_group(file, "/surface");
   info = read_info(tg, sg);
   for (auto c : h5::read_all<uint64_t>(tg, "brick_count", H5T_NATIVE_UINT64)) info.tets += c;
+  if (h5::exists(tg, "pattern")) {
+    h5::Id pg = h5::open_group(tg, "pattern");
+    for (auto c : h5::read_all<uint64_t>(pg, "brick_tets", H5T_NATIVE_UINT64)) info.pattern_tets += c;
+    info.tets += info.pattern_tets;
+    info.pattern_id = h5::read_attr_string(pg, "pattern_id");
+  }
   for (auto c : h5::read_all<uint64_t>(sg, "brick_count", H5T_NATIVE_UINT64)) info.triangles += c;
   return true;
 }
@@ -256,7 +282,15 @@ struct MeshReader::Impl {
   MeshInfo info;
   h5::Id cells, tris, vnorm, tet_images, tri_images;  ///< the images: periodic cells only
   uint64_t atoms = 0;
-  std::vector<uint64_t> tet_off, tet_cnt, tri_off, tri_cnt;
+  std::vector<uint64_t> tet_off, tet_cnt, tri_off, tri_cnt;  ///< tets: explicit and pattern ones
+  // a pattern mesh: where each brick's explicit tets lie in /tetra/cells,
+  // and the last brick expanded
+  const Store* store = nullptr;
+  std::unique_ptr<PatternStorage> pattern;
+  std::vector<uint64_t> cell_off, cell_cnt;
+  std::mutex mu;
+  size_t cached = SIZE_MAX;
+  std::vector<std::array<int64_t, 4>> expanded;
 };
 
 MeshReader::MeshReader(const Store& store) : impl_(std::make_unique<Impl>()) {
@@ -276,6 +310,20 @@ MeshReader::MeshReader(const Store& store) : impl_(std::make_unique<Impl>()) {
   m.tet_cnt = h5::read_all<uint64_t>(file, "/tetra/brick_count", H5T_NATIVE_UINT64);
   m.tri_off = h5::read_all<uint64_t>(file, "/surface/brick_offset", H5T_NATIVE_UINT64);
   m.tri_cnt = h5::read_all<uint64_t>(file, "/surface/brick_count", H5T_NATIVE_UINT64);
+  auto ps = std::make_unique<PatternStorage>();
+  h5::Id tg = h5::open_group(file, "/tetra");
+  if (read_pattern_storage(tg, *ps)) {
+    if (ps->tets.size() != m.tet_cnt.size()) throw InputError(fmt::format("{}: /tetra/pattern: one count per brick expected", store.path()));
+    m.store = &store;
+    m.cell_off = m.tet_off;
+    m.cell_cnt = m.tet_cnt;
+    for (size_t b = 0, at = 0; b < m.tet_cnt.size(); ++b) {
+      m.tet_cnt[b] += ps->tets[b];
+      m.tet_off[b] = at;
+      at += m.tet_cnt[b];
+    }
+    m.pattern = std::move(ps);
+  }
   h5::Id sp = h5::check(H5Dget_space(m.vnorm), "H5Dget_space");
   hsize_t dims[2] = {0, 0};
   H5Sget_simple_extent_dims(sp, dims, nullptr);
@@ -305,7 +353,40 @@ void read_piece(hid_t d, hid_t type, uint64_t offset, uint64_t count, std::vecto
 }  // namespace
 
 void MeshReader::tets(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 4>>& out) const {
-  read_piece(impl_->cells, H5T_NATIVE_INT64, offset, count, out, "/tetra/cells");
+  Impl& m = *impl_;
+  if (!m.pattern) {
+    read_piece(m.cells, H5T_NATIVE_INT64, offset, count, out, "/tetra/cells");
+    return;
+  }
+  // brick by brick: its explicit tets from /tetra/cells, then its pattern
+  // tets expanded
+  out.clear();
+  out.reserve(count);
+  std::vector<std::array<int64_t, 4>> piece;
+  const uint64_t end = offset + count;
+  size_t b = static_cast<size_t>(std::upper_bound(m.tet_off.begin(), m.tet_off.end(), offset) - m.tet_off.begin());
+  for (b = b ? b - 1 : 0; b < m.tet_off.size() && m.tet_off[b] < end; ++b) {
+    const uint64_t lo = std::max(offset, m.tet_off[b]) - m.tet_off[b];
+    const uint64_t hi = std::min(end, m.tet_off[b] + m.tet_cnt[b]) - m.tet_off[b];
+    if (lo >= hi) continue;
+    if (lo < m.cell_cnt[b]) {
+      const uint64_t n = std::min(hi, m.cell_cnt[b]) - lo;
+      read_piece(m.cells, H5T_NATIVE_INT64, m.cell_off[b] + lo, n, piece, "/tetra/cells");
+      out.insert(out.end(), piece.begin(), piece.end());
+    }
+    if (hi > m.cell_cnt[b]) {
+      std::lock_guard<std::mutex> l(m.mu);
+      if (m.cached != b) {
+        m.cached = SIZE_MAX;
+        expand_pattern_brick(*m.store, *m.pattern, b, m.expanded);
+        m.cached = b;
+      }
+      const uint64_t from = std::max(lo, m.cell_cnt[b]) - m.cell_cnt[b], to = hi - m.cell_cnt[b];
+      out.insert(out.end(), m.expanded.begin() + static_cast<std::ptrdiff_t>(from),
+                 m.expanded.begin() + static_cast<std::ptrdiff_t>(to));
+    }
+  }
+  if (out.size() != count) throw InputError(fmt::format("mesh: tets {}..{} lie beyond the mesh", offset, end));
 }
 void MeshReader::triangles(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 3>>& out) const {
   read_piece(impl_->tris, H5T_NATIVE_INT64, offset, count, out, "/surface/triangles");
@@ -343,6 +424,7 @@ Mesh read_mesh(const Store& store) {
     std::memcpy(out.data(), flat.data(), flat.size() * sizeof(T));
   };
   rows("/tetra/cells", H5T_NATIVE_INT64, m.tets, 4);
+  const bool pattern = h5::exists(file, "/tetra/pattern");
   rows("/surface/triangles", H5T_NATIVE_INT64, m.triangles, 3);
   rows("/surface/normals", H5T_NATIVE_FLOAT, m.normals, 3);
   rows("/surface/vertex_normals", H5T_NATIVE_FLOAT, m.vertex_normals, 3);
@@ -352,6 +434,13 @@ Mesh read_mesh(const Store& store) {
   }
   m.tet_brick_offset = h5::read_all<uint64_t>(file, "/tetra/brick_offset", H5T_NATIVE_UINT64);
   m.tet_brick_count = h5::read_all<uint64_t>(file, "/tetra/brick_count", H5T_NATIVE_UINT64);
+  if (pattern) {
+    // explicit and pattern tets, brick by brick, as the reader gives them
+    MeshReader r(store);
+    m.tet_brick_offset = r.tet_brick_offset();
+    m.tet_brick_count = r.tet_brick_count();
+    r.tets(0, m.info.tets, m.tets);
+  }
   return m;
 }
 

@@ -19,6 +19,7 @@
 namespace mvis {
 
 class Store;
+struct PatternStorage;
 
 /// The image shift of each vertex of a tet (periodic cells): the vertex
 /// sits at its atom's position plus n[0] a + n[1] b + n[2] c; the first
@@ -41,6 +42,10 @@ struct BrickMesh {
   std::vector<std::array<float, 3>> vertex_normals;  ///< area-weighted, unit (or 0), per owned atom
   double volume = 0, area = 0;
   uint64_t dropped = 0;                       ///< duplicate atoms left out of this brick
+  /// Pattern tetrahedralization (io/pattern_mesh.h): rows [first, first +
+  /// count) whose pattern tets are implied, not in `tets`, and how many.
+  std::vector<std::array<int64_t, 2>> anchor_runs;
+  uint64_t pattern_tets = 0;
 };
 
 /// Writes `path` (via `path.tmp`); `params` identifies the settings, so a
@@ -58,6 +63,9 @@ struct MeshInfo {
   double halo = 0;
   uint64_t dropped = 0;    ///< duplicate atoms left out
   std::string params;      ///< the settings the mesh was made with (prep's words)
+  std::string method = "delaunay";  ///< or "pattern" (prep --tetra)
+  uint64_t pattern_tets = 0;        ///< of `tets`, implied by pattern anchors (not stored)
+  std::string pattern_id;           ///< the unit-cell pattern's hash (pattern only)
 };
 
 /// Merges the per-brick files (in brick order) into the stage file mesh.h5
@@ -65,8 +73,10 @@ struct MeshInfo {
 /// normals,vertex_normals,brick_offset,brick_count} and stage status (the
 /// store shows them as /mvis/tetra, /mvis/surface).
 /// @throws IoError.
+/// With `pattern` (its lattice and table; the runs come from the brick
+/// files) also /tetra/pattern (io/pattern_mesh.h).
 void commit_mesh(const Store& store, const std::vector<std::string>& brick_files, const std::string& params,
-                 MeshInfo info);
+                 MeshInfo info, const PatternStorage* pattern = nullptr);
 
 /// The mesh of a store (all of it; for export, tests and small samples).
 struct Mesh {
@@ -83,6 +93,10 @@ struct Mesh {
 Mesh read_mesh(const Store& store);
 Mesh read_mesh(const std::string& store_path);  ///< opens the store
 /// The mesh of a store piece by piece, for stores too big to read whole.
+/// A pattern mesh (prep --tetra pattern) reads the same: a brick's tets are
+/// its explicit ones, then its pattern tets, expanded from the anchors when
+/// a range asks for them (one brick at a time; the reader keeps the last).
+/// The store must outlive the reader.
 class MeshReader {
  public:
   /// @throws InputError when the store has no mesh (say which prep to run).

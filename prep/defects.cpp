@@ -48,21 +48,6 @@ NormalisedDefects normalise_defects(const BrickDefects& d, size_t i, const Defec
   return r;
 }
 
-namespace {
-
-/// Cells of the lattice that can hold a site within r of the origin cell:
-/// r over the distance between opposite cell faces, plus one.
-std::array<int, 3> cell_reach(const Mat3& a, double r) {
-  const double vol = std::abs(dot(a[0], cross(a[1], a[2])));
-  std::array<int, 3> n{};
-  for (int k = 0; k < 3; ++k) {
-    const double height = vol / norm(cross(a[(k + 1) % 3], a[(k + 2) % 3]));
-    n[static_cast<size_t>(k)] = static_cast<int>(std::ceil(r / height)) + 1;
-  }
-  return n;
-}
-
-}  // namespace
 
 std::vector<std::vector<FeatureSite>> feature_vectors(const CrystalSpec& spec, const SpeciesTable& species,
                                                       double lnr) {
@@ -109,22 +94,6 @@ FeatureSet feature_set(const CrystalSpec& spec, const SpeciesTable& species, dou
   return fs;
 }
 
-double nearest_site_distance(const CrystalSpec& spec) {
-  double best = std::numeric_limits<double>::infinity();
-  Mat3 a = spec.primitive;
-  double longest = 0;
-  for (const auto& v : a) longest = std::max(longest, norm(v));
-  const auto n = cell_reach(a, longest);
-  for (size_t s = 0; s < spec.basis.size(); ++s)
-    for (int i = -n[0]; i <= n[0]; ++i)
-      for (int j = -n[1]; j <= n[1]; ++j)
-        for (int k = -n[2]; k <= n[2]; ++k)
-          for (size_t t = 0; t < spec.basis.size(); ++t) {
-            const double r = norm(spec.site_position(i, j, k, t) - spec.site_position(0, 0, 0, s));
-            if (r > 1e-9) best = std::min(best, r);
-          }
-  return best;
-}
 
 namespace {
 
@@ -858,7 +827,7 @@ DefectReport run_defects(const DefectOptions& opt) {
   DefectParams p;
   p.lnr = opt.lnr > 0 ? opt.lnr : longest;
   const double nn = nearest_site_distance(spec);
-  p.tolerance = opt.tolerance > 0 ? opt.tolerance : 0.3 * nn;
+  p.tolerance = opt.tolerance > 0 ? opt.tolerance : default_site_tolerance(spec);
   p.fit_orientation = opt.fit_orientation;
   if (p.tolerance >= 0.5 * nn)
     throw UsageError(fmt::format("--defect-tolerance {:g} A: must be below half the nearest site distance ({:g} A)",

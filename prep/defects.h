@@ -16,6 +16,7 @@
 #include "io/box.h"
 #include "io/crystal.h"
 #include "io/defects.h"
+#include "io/lattice.h"
 #include "io/species.h"
 
 namespace mvis {
@@ -43,8 +44,8 @@ struct FeatureSet {
 };
 FeatureSet feature_set(const CrystalSpec& spec, const SpeciesTable& species, double radius);
 
-/// The shortest distance between two sites of the crystal.
-double nearest_site_distance(const CrystalSpec& spec);
+// nearest_site_distance and the default tolerance: io/lattice.h (shared
+// with pattern tetrahedralization).
 
 struct DefectParams {
   double lnr = 0;        ///< Å

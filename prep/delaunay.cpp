@@ -186,9 +186,10 @@ void assemble_mesh(const LocalInput& in, TetRows& tets, FaceRows& faces, NormalP
                  : std::array<float, 3>{0, 0, 0};
   };
   const bool periodic = !in.image.empty();
+  const std::vector<Vec3>& at = in.actual.empty() ? in.pos : in.actual;
   for (const auto& [t, im, v] : tets) {
-    const Vec3 a = in.pos[v[0]];
-    m.volume += std::abs(dot(in.pos[v[1]] - a, cross(in.pos[v[2]] - a, in.pos[v[3]] - a))) / 6;
+    const Vec3 a = at[v[0]];
+    m.volume += std::abs(dot(at[v[1]] - a, cross(at[v[2]] - a, at[v[3]] - a))) / 6;
     m.tets.push_back(t);
     if (periodic) m.tet_images.push_back(im);
   }
@@ -289,7 +290,8 @@ LocalResult triangulate_local(const LocalInput& in) {
   };
   auto face_cross = [&](std::array<uint32_t, 3> f) {
     std::rotate(f.begin(), std::min_element(f.begin(), f.end(), by_id), f.end());
-    return cross(in.pos[f[1]] - in.pos[f[0]], in.pos[f[2]] - in.pos[f[0]]);
+    const std::vector<Vec3>& at = in.actual.empty() ? in.pos : in.actual;
+    return cross(at[f[1]] - at[f[0]], at[f[2]] - at[f[0]]);
   };
 
   // Whether face i of a kept tet c (around an owned atom) is surface: no

@@ -20,6 +20,9 @@ namespace mvis {
 
 struct LocalInput {
   std::vector<Vec3> pos;     ///< the brick's atoms first, then its halo
+  /// Where volume, areas and normals are measured (the atoms' own positions
+  /// when `pos` is prep --tetra pattern's modified set); empty: at pos.
+  std::vector<Vec3> actual;
   std::vector<int64_t> row;  ///< global row of each atom (the vertex id)
   std::vector<int64_t> id;   ///< input atom id (which duplicate is dropped)
   /// Image shift of each point (periodic cells; empty: all zero). A vertex

@@ -17,6 +17,7 @@
 #include "io/text_numbers.h"
 #include "prep/certify.h"
 #include "prep/delaunay.h"
+#include "prep/pattern.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
 
@@ -114,7 +115,9 @@ bool mesh_up_to_date(const Store& store, const PrepOptions& opt, MeshInfo& have)
   // and with these duplicate settings
   const bool dups = have.params.find(fmt::format(" merge={} tol={:.17g} ", opt.merge_duplicates,
                                                  opt.duplicate_tolerance)) != std::string::npos;
-  return same && dups && st["tetra"] == StageStatus::Done && st["surface"] == StageStatus::Done;
+  // (auto that fell back to Delaunay says tetra=auto-delaunay)
+  const bool method = have.params.find(fmt::format(" tetra={}", opt.tetra)) != std::string::npos;
+  return same && dups && method && st["tetra"] == StageStatus::Done && st["surface"] == StageStatus::Done;
 }
 
 /// Where atoms (or their images) can be: the atoms' bounds, unbounded
@@ -289,6 +292,15 @@ void load_local_input(const Store& store, BrickCache& cache, size_t b, double h,
   }
 }
 
+/// load_local_input with the pattern's modified points: the halo loaded
+/// wider by the pattern's margin, then the matched atoms moved onto their
+/// sites (prep/pattern.h) and the certified halo narrowed back.
+void load_input(const Store& store, BrickCache& cache, size_t b, double h, LocalInput& in, const PatternPrep* pp,
+                PatternLocal& pl) {
+  load_local_input(store, cache, b, pp ? h + pp->margin : h, in);
+  if (pp) snap_to_sites(*pp, in, pl);
+}
+
 /// What triangulate_brick reports besides the mesh.
 struct BrickStats {
   size_t widened = 0;
@@ -301,7 +313,7 @@ struct BrickStats {
 /// @throws InputError (coincident atoms without --merge-duplicates,
 /// degenerate input, a brick that cannot be certified).
 BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOptions& opt, const HaloPolicy& hp,
-                            size_t b, LocalInput& in, BrickStats& st) {
+                            size_t b, LocalInput& in, BrickStats& st, const PatternPrep* pp, PatternLocal& pl) {
   const StoreMeta& meta = store.meta();
   const double diag = norm(meta.bounds.hi - meta.bounds.lo);
   for (int attempt = 0;; ++attempt) {
@@ -330,13 +342,16 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
     if (r.dimension < 3 && everything)
       throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
                                    r.dimension == 2 ? "coplanar" : "collinear or coincident"));
-    if (r.dimension == 3 && r.uncertified == 0) return std::move(r.mesh);
+    if (r.dimension == 3 && r.uncertified == 0) {
+      if (pp) split_pattern(*pp, in, pl, r.mesh);
+      return std::move(r.mesh);
+    }
     if (std::isfinite(hp.alpha) && r.dimension == 3) {
       if (h >= hp.sure)
         throw InternalError(fmt::format("brick {}: {} kept tets or surface faces fail the 4.5-alpha halo "
                                         "certificate",
                                         b, r.uncertified));
-      load_local_input(store, cache, b, hp.sure, in);
+      load_input(store, cache, b, hp.sure, in, pp, pl);
       ++st.widened;
       continue;
     }
@@ -349,7 +364,7 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
     double h_all = has_periodic_axes(meta) ? kInf : 0;
     for (int k = 0; k < 3; ++k)
       h_all = std::max({h_all, in.region.lo[k] - meta.bounds.lo[k], meta.bounds.hi[k] - in.region.hi[k]});
-    load_local_input(store, cache, b, std::min(2 * h, h_all * (1 + 1e-9) + 1e-9 * diag), in);
+    load_input(store, cache, b, std::min(2 * h, h_all * (1 + 1e-9) + 1e-9 * diag), in, pp, pl);
     ++st.widened;
   }
 }
@@ -381,17 +396,23 @@ PrepReport run_prep(const PrepOptions& opt) {
     throw UsageError(fmt::format("{}: --alpha none on a cell periodic along some axes only: the convex hull of an "
                                  "endless slab or rod is no surface; use --alpha auto or a radius",
                                  opt.store));
+  const std::optional<PatternPrep> pattern = choose_pattern(*store, opt, hp.alpha);
   const std::string params =
-      fmt::format("alpha={:.17g} halo={:.17g} merge={} tol={:.17g} atoms={} bricks={}", hp.alpha, hp.start,
-                  opt.merge_duplicates, opt.duplicate_tolerance,
+      fmt::format("alpha={:.17g} halo={:.17g} merge={} tol={:.17g} tetra={} {} atoms={} bricks={}", hp.alpha,
+                  hp.start, opt.merge_duplicates, opt.duplicate_tolerance, opt.tetra,
+                  pattern ? fmt::format("pattern={:016x} site_tol={:.17g}", pattern->pattern.id(),
+                                        pattern->lattice.tolerance())
+                          : std::string("delaunay"),
                   meta.atoms, bricks.size());
+  const PatternPrep* pp = pattern ? &*pattern : nullptr;
 
   const std::string dir = opt.store + ".prep";
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
   if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
 
-  const uint64_t per_brick = brick_bytes(bricks, meta, std::isfinite(hp.alpha) ? hp.sure : hp.start);
+  const uint64_t per_brick =
+      brick_bytes(bricks, meta, (std::isfinite(hp.alpha) ? hp.sure : hp.start) + (pp ? pp->margin : 0));
   const size_t in_flight = bricks_in_flight(opt.mem_bytes * 3 / 4, per_brick);
   BrickCache cache(*store, opt.mem_bytes / 4);
   std::vector<std::string> files(bricks.size());
@@ -406,6 +427,7 @@ PrepReport run_prep(const PrepOptions& opt) {
     size_t b = 0;
     bool reused = false;  ///< from an earlier run
     LocalInput in;
+    PatternLocal pl;
     BrickMesh mesh;
     BrickStats stats;
   };
@@ -427,12 +449,13 @@ PrepReport run_prep(const PrepOptions& opt) {
     j.in.merge_duplicates = opt.merge_duplicates;
     j.in.duplicate_tolerance = opt.duplicate_tolerance;
     j.in.hull = &hull;
-    load_local_input(*store, cache, b, hp.start, j.in);
+    load_input(*store, cache, b, hp.start, j.in, pp, j.pl);
   };
   auto compute = [&](Job& j) {
     if (j.reused) return;
-    j.mesh = triangulate_brick(*store, cache, opt, hp, j.b, j.in, j.stats);
+    j.mesh = triangulate_brick(*store, cache, opt, hp, j.b, j.in, j.stats, pp, j.pl);
     j.in = LocalInput{};  // free the points before the write
+    j.pl = PatternLocal{};
     widened += j.stats.widened;
     std::lock_guard<std::mutex> l(time_mu);
     delaunay_cpu += j.stats.delaunay_s;
@@ -444,8 +467,19 @@ PrepReport run_prep(const PrepOptions& opt) {
   };
   clock.lap();
   timing_mark("prep.tetra.start");
-  const BrickPipelineTimes pt =
-      run_bricks<Job>(bricks.size(), {"prep: tetra+surface", in_flight}, load, compute, write);
+  BrickPipelineTimes pt;
+  try {
+    pt = run_bricks<Job>(bricks.size(), {"prep: tetra+surface", in_flight}, load, compute, write);
+  } catch (const PatternInverted& e) {
+    if (opt.tetra != "auto") throw;
+    // auto: a region too deformed for the pattern; the whole store goes
+    // Delaunay (a per-brick choice would not stitch)
+    PrepOptions d = opt;
+    d.tetra = "auto-delaunay";
+    PrepReport again = run_prep(d);
+    again.times.total = total_clock.seconds();
+    return again;
+  }
   rep.times.bricks = clock.lap();
   timing_mark("prep.tetra.bricks");
   rep.times.load_cpu = pt.load;
@@ -457,7 +491,12 @@ PrepReport run_prep(const PrepOptions& opt) {
   info.alpha_rule = hp.rule;
   info.halo = hp.start;
   info.dropped = dropped;
-  commit_mesh(*store, files, params, info);
+  PatternStorage storage;
+  if (pp) {
+    storage.lattice = pp->lattice;
+    storage.pattern = pp->pattern;
+  }
+  commit_mesh(*store, files, params, info, pp ? &storage : nullptr);
   timing_mark("prep.tetra.merge");
   read_mesh_info(*store, rep.mesh);
   rep.reused = reused;

@@ -23,6 +23,10 @@ struct PrepOptions {
   uint64_t mem_bytes = 2ull << 30;
   bool keep_work = false;       ///< keep STORE.prep/ after the merge
   double halo = 0;              ///< starting halo in Å; 0 = chosen from the sample
+  /// --tetra: auto (the pattern where a crystal spec is known and the
+  /// sample's middle matches it), delaunay, or pattern (prep/pattern.h)
+  std::string tetra = "auto";
+  std::string crystal;          ///< --crystal spec file; empty: the store's
 };
 
 /// Where the time of `run_prep` went. Wall seconds per phase, and the

@@ -16,6 +16,8 @@
 #include <thread>
 
 #include "io/error.h"
+#include "io/h5.h"
+#include "io/lattice.h"
 #include "io/mesh.h"
 #include "io/store.h"
 #include "prep/delaunay.h"
@@ -687,6 +689,229 @@ TEST(Tetra, DegenerateInputIsAClearError) {
   EXPECT_EQ(r.code, 1);
   // a missing mesh is named with the command to run
   EXPECT_THROW(read_mesh(d.file("few.h5")), InputError);
+}
+
+
+// ---- prep --tetra pattern (issue 19) ----
+
+/// Every interior face's two tets lie on opposite sides of it at the atoms'
+/// positions (no overlap, no fold), and the tets' volumes add up to the
+/// reported volume.
+void check_conforming(const Loaded& l) {
+  std::map<std::array<int64_t, 3>, std::vector<int64_t>> opposite;  // face -> the tets' fourth vertices
+  double volume = 0;
+  for (const auto& t : l.mesh.tets) {
+    const Vec3 a = l.pos[static_cast<size_t>(t[0])];
+    volume += std::abs(dot(l.pos[static_cast<size_t>(t[1])] - a,
+                           cross(l.pos[static_cast<size_t>(t[2])] - a, l.pos[static_cast<size_t>(t[3])] - a))) / 6;
+    for (size_t i = 0; i < 4; ++i) {
+      std::array<int64_t, 3> f;
+      for (size_t j = 0, m = 0; j < 4; ++j)
+        if (j != i) f[m++] = t[j];
+      opposite[f].push_back(t[i]);
+    }
+  }
+  size_t folded = 0;
+  for (const auto& [f, o] : opposite) {
+    if (o.size() != 2) continue;
+    const Vec3 a = l.pos[static_cast<size_t>(f[0])];
+    const Vec3 n = cross(l.pos[static_cast<size_t>(f[1])] - a, l.pos[static_cast<size_t>(f[2])] - a);
+    const double s0 = dot(n, l.pos[static_cast<size_t>(o[0])] - a), s1 = dot(n, l.pos[static_cast<size_t>(o[1])] - a);
+    folded += !(s0 * s1 < 0);
+  }
+  EXPECT_EQ(folded, 0u) << "interior faces with both tets on one side";
+  EXPECT_NEAR(volume, l.mesh.info.volume, 1e-9 * volume);
+}
+
+/// The tets stored explicitly in a store's mesh (the rest are pattern tets).
+std::vector<std::array<int64_t, 4>> explicit_tets(const std::string& store) {
+  auto st = Store::open(store);
+  h5::Lock lock;
+  auto flat = h5::read_all<int64_t>(st->stage_file("mesh"), "/tetra/cells", H5T_NATIVE_INT64);
+  std::vector<std::array<int64_t, 4>> out(flat.size() / 4);
+  for (size_t i = 0; i < out.size(); ++i)
+    for (size_t k = 0; k < 4; ++k) out[i][k] = flat[4 * i + k];
+  return out;
+}
+
+/// A free lattice store with its crystal spec.
+void make_crystal_store(const TempDir& d, const std::string& gen_args, const std::string& name, int brick_atoms) {
+  if (!std::filesystem::exists(d.file(name + ".dump"))) {
+    ASSERT_EQ(run_mvis(fmt::format("gen {} -o {} --force", gen_args, d.file(name + ".dump"))).code, 0);
+    make_free(d, name);
+  }
+  std::filesystem::remove_all(d.file(name + ".h5.d"));
+  auto r = run_mvis(fmt::format("import {} -o {} --crystal {} --brick-atoms {} --force", d.file(name + ".dump"),
+                                d.file(name + ".h5"), d.file(name + ".dump.crystal.toml"), brick_atoms));
+  ASSERT_EQ(r.code, 0) << r.err;
+}
+
+TEST(Tetra, PatternPerfectLatticesAreValidWithAnImplicitInterior) {
+  TempDir d;
+  for (const char* lattice : {"fcc", "bcc", "diamond", "rocksalt"}) {
+    SCOPED_TRACE(lattice);
+    make_crystal_store(d, fmt::format("{} --atoms 4000", lattice), lattice, 1500);
+    std::filesystem::copy_file(d.file(std::string(lattice) + ".h5"), d.file("del.h5"),
+                               std::filesystem::copy_options::overwrite_existing);
+    std::filesystem::remove_all(d.file("del.h5.d"));
+    prep(d, lattice, "--tetra pattern --no-defects");
+    prep(d, "del", "--tetra delaunay --no-defects");
+    const Loaded p = load(d.file(std::string(lattice) + ".h5")), q = load(d.file("del.h5"));
+    EXPECT_EQ(p.mesh.info.method, "pattern");
+    EXPECT_EQ(q.mesh.info.method, "delaunay");
+    EXPECT_EQ(p.mesh.tets.size(), p.mesh.info.tets);
+    check_mesh(p);
+    check_conforming(p);
+    EXPECT_NEAR(p.mesh.info.volume, q.mesh.info.volume, 0.01 * q.mesh.info.volume);
+    // the interior is the pattern's: every stored tet has an atom within
+    // two cells of the sample's faces
+    const auto ex = explicit_tets(d.file(std::string(lattice) + ".h5"));
+    EXPECT_EQ(ex.size() + p.mesh.info.pattern_tets, p.mesh.info.tets);
+    EXPECT_GT(p.mesh.info.pattern_tets, p.mesh.info.tets / 2);
+    auto st = Store::open(d.file(std::string(lattice) + ".h5"));
+    const Bounds3 b = st->meta().bounds;
+    const double cell = norm(st->meta().crystal->primitive[0]);
+    for (const auto& t : ex) {
+      double near = 1e300;
+      for (int64_t v : t)
+        for (size_t k = 0; k < 3; ++k) {
+          const Vec3& x = p.pos[static_cast<size_t>(v)];
+          near = std::min({near, x[k] - b.lo[k], b.hi[k] - x[k]});
+        }
+      ASSERT_LE(near, 2 * cell) << "an explicit tet inside the perfect crystal";
+    }
+  }
+}
+
+TEST(Tetra, PatternPerfectBlockEqualsCgalDelaunayOfTheIdealLattice) {
+  TempDir d;
+  make_crystal_store(d, "fcc --atoms 4000", "f", 1200);
+  prep(d, "f", "--tetra pattern --no-defects");
+  const Loaded l = load(d.file("f.h5"));
+  auto st = Store::open(d.file("f.h5"));
+  const CrystalSpec spec = *st->meta().crystal;
+  double extent = 1;
+  for (size_t k = 0; k < 3; ++k)
+    extent = std::max({extent, std::abs(st->meta().bounds.lo[k]), std::abs(st->meta().bounds.hi[k])});
+  const LatticeSites lat(spec, default_site_tolerance(spec), extent);
+  std::vector<Vec3> ideal;
+  for (const Vec3& p : l.pos) {
+    const auto s = lat.match(p);
+    ASSERT_TRUE(s.has_value());
+    ideal.push_back(lat.position(*s));
+  }
+  // CGAL on every ideal site at once, with prep's alpha rule
+  std::set<std::array<int64_t, 4>> oracle;
+  for (const auto& t : global_delaunay(ideal)) {
+    const auto sp = circumsphere(ideal[static_cast<size_t>(t[0])], ideal[static_cast<size_t>(t[1])],
+                                 ideal[static_cast<size_t>(t[2])], ideal[static_cast<size_t>(t[3])]);
+    if (!sp || sp->radius > l.mesh.info.alpha) continue;
+    std::array<int64_t, 4> q;
+    for (size_t i = 0; i < 4; ++i) q[i] = l.id[static_cast<size_t>(t[i])];
+    std::sort(q.begin(), q.end());
+    oracle.insert(q);
+  }
+  EXPECT_EQ(tets_by_id(l), oracle);
+  EXPECT_GT(l.mesh.info.pattern_tets, 0u);
+}
+
+TEST(Tetra, PatternMeshIsTheSameForAnyBrickLayoutAndThreadCount) {
+  TempDir d;
+  for (const char* sample : {"diamond-vacancy --atoms 5000", "cacuo2-spiral --atoms 6000"}) {
+    SCOPED_TRACE(sample);
+    std::filesystem::remove(d.file("s.dump"));
+    make_crystal_store(d, sample, "s", 100000);
+    prep(d, "s", "--tetra pattern --no-defects");
+    const Loaded whole = load(d.file("s.h5"));
+    check_mesh(whole);
+    check_conforming(whole);
+    EXPECT_GT(whole.mesh.info.pattern_tets, 0u);
+    for (int bricks : {1000, 2500}) {
+      make_crystal_store(d, "", "s", bricks);
+      std::filesystem::copy_file(d.file("s.h5"), d.file("t.h5"), std::filesystem::copy_options::overwrite_existing);
+      std::filesystem::remove_all(d.file("t.h5.d"));
+      prep(d, "s", "--tetra pattern --no-defects", "--threads 1");
+      prep(d, "t", "--tetra pattern --no-defects", "--threads 2");
+      const Loaded l = load(d.file("s.h5"));
+      EXPECT_GT(l.mesh.tet_brick_count.size(), 2u);
+      EXPECT_EQ(tets_by_id(l), tets_by_id(whole)) << bricks;
+      EXPECT_EQ(tris_by_id(l), tris_by_id(whole)) << bricks;
+      EXPECT_EQ(normals_by_id(l), normals_by_id(whole)) << bricks;
+      EXPECT_NEAR(l.mesh.info.volume, whole.mesh.info.volume, 1e-9 * whole.mesh.info.volume);
+      EXPECT_EQ(l.mesh.info.pattern_tets + explicit_tets(d.file("s.h5")).size(), l.mesh.info.tets);
+      // 1 and 2 threads: the same bytes, the expanded tets too
+      EXPECT_EQ(test::read_file(d.file("s.h5.d/mesh.h5")), test::read_file(d.file("t.h5.d/mesh.h5")));
+      EXPECT_EQ(load(d.file("t.h5")).mesh.tets, l.mesh.tets);
+    }
+  }
+}
+
+TEST(Tetra, PatternMeshReadsTheSameInPiecesAsWhole) {
+  // MeshReader ranges that start and end inside a brick's explicit or
+  // pattern part, as the renderers and exports ask for them
+  TempDir d;
+  make_crystal_store(d, "bcc --atoms 6000", "b", 1000);
+  prep(d, "b", "--tetra pattern --no-defects");
+  auto st = Store::open(d.file("b.h5"));
+  const Mesh whole = read_mesh(*st);
+  MeshReader r(*st);
+  ASSERT_EQ(r.info().tets, whole.tets.size());
+  ASSERT_EQ(r.info().method, "pattern");
+  std::vector<std::array<int64_t, 4>> all, piece;
+  for (uint64_t at = 0; at < r.info().tets; at += 997) {
+    r.tets(at, std::min<uint64_t>(997, r.info().tets - at), piece);
+    all.insert(all.end(), piece.begin(), piece.end());
+  }
+  EXPECT_EQ(all, whole.tets);
+  uint64_t sum = 0;
+  for (size_t b = 0; b < r.tet_brick_count().size(); ++b) {
+    EXPECT_EQ(r.tet_brick_offset()[b], sum);
+    sum += r.tet_brick_count()[b];
+  }
+  EXPECT_EQ(sum, whole.tets.size());
+  // info reports the method and the pattern's share
+  auto info = run_mvis(fmt::format("info {} --json", d.file("b.h5")));
+  ASSERT_EQ(info.code, 0) << info.err;
+  EXPECT_NE(info.out.find("\"method\": \"pattern\""), std::string::npos) << info.out;
+  EXPECT_EQ(json_number(info.out, "pattern_tets"), static_cast<double>(r.info().pattern_tets));
+}
+
+TEST(Tetra, PatternOnADeformedSampleIsAClearErrorAndAutoFallsBackToDelaunay) {
+  TempDir d;
+  make_crystal_store(d, "pd-hydrogen --atoms 8000", "h", 3000);
+  std::filesystem::copy_file(d.file("h.h5"), d.file("g.h5"));
+  auto r = run_mvis(fmt::format("prep {} --tetra pattern --no-defects", d.file("h.h5")));
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("too deformed for --tetra pattern"), std::string::npos) << r.err;
+  prep(d, "h", "--no-defects");  // auto
+  prep(d, "g", "--tetra delaunay --no-defects");
+  const Loaded a = load(d.file("h.h5")), b = load(d.file("g.h5"));
+  EXPECT_EQ(a.mesh.info.method, "delaunay");
+  EXPECT_EQ(a.mesh.tets, b.mesh.tets);
+  check_mesh(a);
+  // auto again: nothing to do
+  EXPECT_NE(run_mvis(fmt::format("prep {} --no-defects", d.file("h.h5"))).out.find("already done"),
+            std::string::npos);
+}
+
+TEST(Tetra, PatternNeedsACrystalSpecAndAFreeCell) {
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("gen fcc --atoms 2000 -o {}", d.file("p.dump"))).code, 0);
+  auto r = run_mvis(fmt::format("import {} -o {}", d.file("p.dump"), d.file("p.h5")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  r = run_mvis(fmt::format("prep {} --tetra pattern", d.file("p.h5")));
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("needs a crystal spec"), std::string::npos) << r.err;
+  r = run_mvis(fmt::format("prep {} --tetra pattern --crystal {}", d.file("p.h5"), d.file("p.dump.crystal.toml")));
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("periodic cells"), std::string::npos) << r.err;
+  r = run_mvis(fmt::format("prep {} --tetra voronoi", d.file("p.h5")));
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("--tetra: 'voronoi' is not auto, delaunay or pattern"), std::string::npos) << r.err;
+  // auto on a periodic cell with a spec: Delaunay
+  r = run_mvis(fmt::format("prep {} --crystal {} --json --no-defects", d.file("p.h5"), d.file("p.dump.crystal.toml")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("\"method\": \"delaunay\""), std::string::npos) << r.out;
 }
 
 }  // namespace

@@ -158,6 +158,9 @@ void print_info(const InfoData& d, bool json) {
       j.key("alpha_rule").value(m.alpha_rule);
       j.key("halo").value(m.halo);
       j.key("dropped_duplicates").value(m.dropped);
+      j.key("method").value(m.method);
+      j.key("pattern_tets").value(m.pattern_tets);
+      if (!m.pattern_id.empty()) j.key("pattern_id").value(m.pattern_id);
       j.end_object();
     }
     if (d.defects) {
@@ -246,6 +249,9 @@ void print_info(const InfoData& d, bool json) {
     std::string rule = m.alpha_rule;
     if (L != "A" && rule.size() > 2 && rule.compare(rule.size() - 2, 2, " A") == 0) rule.replace(rule.size() - 1, 1, L);
     fmt::print("mesh:      {} tets, {} surface triangles\n", m.tets, m.triangles);
+    if (m.method == "pattern")
+      fmt::print("tetra:     pattern {}: {} tets implied by the unit-cell pattern, {} stored\n", m.pattern_id,
+                 m.pattern_tets, m.tets - m.pattern_tets);
     fmt::print("volume:    {:.6g} {}^3 ({:.4g} of the box; porosity {:.4g})\n", m.volume, L, m.volume / box_volume(d.box),
                1 - m.volume / box_volume(d.box));
     fmt::print("surface:   {:.6g} {}^2 ({:.4g} {}^-1 per solid volume)\n", m.area, L, m.area / m.volume, L);

@@ -53,6 +53,8 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
   j.key("tetra_surface").begin_object();
   j.key("already_done").value(r.already_done);
   j.key("tets").value(r.mesh.tets);
+  j.key("method").value(r.mesh.method);
+  j.key("pattern_tets").value(r.mesh.pattern_tets);
   j.key("surface_triangles").value(r.mesh.triangles);
   j.key("bricks").value(static_cast<uint64_t>(r.bricks));
   j.key("reused").value(static_cast<uint64_t>(r.reused));
@@ -116,7 +118,9 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   // the crystal spec, checked before the long tetra stage
   const bool want_defects = !a.no_defects && (!defects.crystal.empty() || !defects.from_columns.empty() ||
                                               Store::open(prep.store)->meta().crystal);
-  if (!defects.crystal.empty() && a.no_defects) throw UsageError("--crystal and --no-defects contradict each other");
+  if (!defects.crystal.empty() && a.no_defects && prep.tetra == "delaunay")
+    throw UsageError("--crystal and --no-defects contradict each other");
+  prep.crystal = defects.crystal;  // the pattern's spec too
   if (!defects.crystal.empty()) read_crystal(defects.crystal);
   // the structure measures, checked before the long tetra stage too
   std::optional<StructureOptions> structure;
@@ -138,6 +142,9 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
                prep.store, r.mesh.tets, r.mesh.triangles, r.mesh.volume, L, r.mesh.area, L, r.bricks, r.reused,
                r.widened);
     if (r.mesh.dropped) fmt::print("dropped {} coincident atoms\n", r.mesh.dropped);
+    if (r.mesh.method == "pattern")
+      fmt::print("tetra: pattern {}, {} of the tets implied by the unit-cell pattern ({} stored)\n",
+                 r.mesh.pattern_id, r.mesh.pattern_tets, r.mesh.tets - r.mesh.pattern_tets);
     if (!r.already_done)
       fmt::print("tetra+surface: {:.2f} s (sample {:.2f} s, bricks {:.2f} s, merge {:.2f} s; task seconds: load "
                  "{:.2f}, Delaunay {:.2f}, cells and surface {:.2f}, write {:.2f})\n",
@@ -199,6 +206,11 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   sub->add_flag("--keep-work", prep.keep_work, "Keep the per-brick results in STORE.prep/ after the merge");
+  sub->add_option("--tetra", prep.tetra,
+                  "auto, delaunay or pattern: tets of the crystal's unit-cell pattern where atoms sit on its sites "
+                  "(needs a crystal spec), stored implicitly; auto uses it when a spec is known and the sample "
+                  "matches it")
+      ->capture_default_str();
   sub->add_option("--halo", prep.halo,
                   "Starting halo width in Angstrom, at least 2 x alpha (default: chosen from a sample of "
                   "the store; bricks that need more widen, so the mesh does not depend on it)")

@@ -1,0 +1,397 @@
+#include "prep/pattern.h"
+
+#include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <unordered_map>
+
+#include "io/crystal.h"
+#include "io/store.h"
+#include "stream/brick_cache.h"
+
+namespace mvis {
+
+namespace {
+
+using K = CGAL::Exact_predicates_inexact_constructions_kernel;
+
+CGAL::Orientation orient(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
+  return CGAL::orientation(K::Point_3(a[0], a[1], a[2]), K::Point_3(b[0], b[1], b[2]), K::Point_3(c[0], c[1], c[2]),
+                           K::Point_3(d[0], d[1], d[2]));
+}
+
+SiteKey relative(const SiteKey& k, const std::array<int32_t, 3>& cell) {
+  return k.shifted({-cell[0], -cell[1], -cell[2]});
+}
+
+struct BucketHash {
+  size_t operator()(const std::array<int64_t, 3>& b) const {
+    return static_cast<size_t>((b[0] * 73856093) ^ (b[1] * 19349663) ^ (b[2] * 83492791));
+  }
+};
+
+/// An atom this close to its site (times the tolerance) sits still.
+constexpr double kStill = 1e-3;
+
+/// A closed ball's margin: sites and atoms this close to its sphere count
+/// as inside (conservative: the anchor then goes explicit).
+double ball_margin(double r) { return r * 1e-7 + 1e-9; }
+
+}  // namespace
+
+PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double extent, double alpha) {
+  PatternPrep pp{LatticeSites(spec, tolerance, extent), {}, {}, {}, {}, {}, 0, 0, 0};
+  const LatticeSites& lat = pp.lattice;
+  double longest = 0;
+  for (const Vec3& v : lat.vectors()) longest = std::max(longest, norm(v));
+  // a block of cells around cell 0 wide enough that every tet of cell 0 has
+  // its circumball (checked below) among the block's sites
+  const auto n = cell_reach(lat.vectors(), 3 * longest);
+  std::vector<SiteKey> keys;
+  std::vector<Vec3> pts;
+  for (int32_t i = -n[0]; i <= n[0]; ++i)
+    for (int32_t j = -n[1]; j <= n[1]; ++j)
+      for (int32_t k = -n[2]; k <= n[2]; ++k)
+        for (int32_t s = 0; s < static_cast<int32_t>(lat.basis()); ++s) {
+          keys.push_back({{i, j, k}, s});
+          pts.push_back(lat.position(keys.back()));
+        }
+  struct Found {
+    std::array<SiteKey, 4> v;
+    PatternBall ball;
+  };
+  std::vector<Found> found;
+  double volume = 0;
+  for (const Tet& t : global_delaunay(pts)) {
+    std::array<size_t, 4> v{};
+    for (size_t k = 0; k < 4; ++k) v[k] = static_cast<size_t>(t[k]);
+    // the anchor: the lexicographically lowest vertex
+    std::sort(v.begin(), v.end(), [&](size_t a, size_t b) { return pts[a] < pts[b]; });
+    if (keys[v[0]].cell != std::array<int32_t, 3>{0, 0, 0}) continue;
+    if (orient(pts[v[0]], pts[v[1]], pts[v[2]], pts[v[3]]) == CGAL::NEGATIVE) std::swap(v[2], v[3]);
+    const auto sphere = circumsphere(pts[v[0]], pts[v[1]], pts[v[2]], pts[v[3]]);
+    if (!sphere) throw InputError(fmt::format("crystal spec '{}': its lattice has a flat Delaunay tet", spec.name));
+    Found f;
+    for (size_t k = 0; k < 4; ++k) f.v[k] = keys[v[k]];
+    f.ball.center = sphere->center - pts[v[0]];
+    f.ball.radius = sphere->radius;
+    const double r = sphere->radius + ball_margin(sphere->radius);
+    for (size_t p = 0; p < pts.size(); ++p) {
+      const Vec3 e = pts[p] - sphere->center;
+      if (dot(e, e) <= r * r) f.ball.sites.push_back(keys[p]);
+    }
+    // the ball must lie inside the block, two cells from its faces
+    const Mat3& A = lat.vectors();
+    const double vol = std::abs(dot(A[0], cross(A[1], A[2])));
+    for (size_t x = 0; x < 3; ++x) {
+      const Vec3 nrm = cross(A[(x + 1) % 3], A[(x + 2) % 3]);
+      const double frac = std::abs(dot(sphere->center - pts[v[0]], nrm)) / vol, height = vol / norm(nrm);
+      if (frac + r / height > n[x] - 2)
+        throw InternalError(fmt::format("crystal spec '{}': the pattern block is too small", spec.name));
+    }
+    const Vec3 a = pts[v[0]];
+    volume += dot(pts[v[1]] - a, cross(pts[v[2]] - a, pts[v[3]] - a)) / 6;
+    for (size_t x = 0; x < 4; ++x)
+      for (size_t y = x + 1; y < 4; ++y) pp.max_edge = std::max(pp.max_edge, norm(pts[v[x]] - pts[v[y]]));
+    pp.max_radius = std::max(pp.max_radius, sphere->radius);
+    for (size_t k = 1; k < 4; ++k) pp.pattern.reach = std::max(pp.pattern.reach, norm(pts[v[k]] - a));
+    found.push_back(std::move(f));
+  }
+  const Mat3& A = lat.vectors();
+  const double cell = std::abs(dot(A[0], cross(A[1], A[2])));
+  if (!(std::abs(volume - cell) <= 1e-9 * cell))
+    throw InputError(fmt::format("crystal spec '{}': the pattern's tets fill {:.6g} A^3 of a {:.6g} A^3 cell",
+                                 spec.name, volume, cell));
+  if (pp.max_radius > alpha)
+    throw InputError(fmt::format("crystal spec '{}': pattern tets of circumradius {:.4g} A exceed alpha {:.4g} A; "
+                                 "use --tetra delaunay or a larger --alpha",
+                                 spec.name, pp.max_radius, alpha));
+  std::sort(found.begin(), found.end(), [](const Found& x, const Found& y) { return x.v < y.v; });
+  pp.pattern.site_begin.assign(lat.basis() + 1, 0);
+  pp.incident.resize(lat.basis());
+  for (const Found& f : found) {
+    const uint32_t t = static_cast<uint32_t>(pp.pattern.tets.size());
+    pp.pattern.tets.push_back(f.v);
+    pp.balls.push_back(f.ball);
+    std::array<SiteKey, 3> rest{f.v[1], f.v[2], f.v[3]};
+    std::sort(rest.begin(), rest.end());
+    pp.rest.push_back(rest);
+    ++pp.pattern.site_begin[static_cast<size_t>(f.v[0].site) + 1];
+    for (uint32_t k = 0; k < 4; ++k) pp.incident[static_cast<size_t>(f.v[k].site)].push_back({t, k});
+  }
+  for (size_t s = 0; s < lat.basis(); ++s) pp.pattern.site_begin[s + 1] += pp.pattern.site_begin[s];
+  pp.near_sites.resize(lat.basis());
+  for (size_t s = 0; s < lat.basis(); ++s) {
+    const Vec3 o = lat.position({{0, 0, 0}, static_cast<int32_t>(s)});
+    for (size_t p = 0; p < pts.size(); ++p)
+      if (norm(pts[p] - o) <= pp.max_edge * (1 + 1e-9)) pp.near_sites[s].push_back(keys[p]);
+  }
+  // an atom's match reads the atoms within an edge (the incident tets) plus
+  // their tolerances, then those within the buffer; an anchor's decision
+  // the sites of its tets' balls
+  // (an edge of reach, plus the buffer's: another edge and a tolerance)
+  pp.margin = 2 * pp.max_edge + 2 * pp.max_radius + 6 * tolerance;
+  return pp;
+}
+
+void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
+  const LatticeSites& lat = pp.lattice;
+  pl.actual = in.pos;
+  const auto first = match_sites(lat, in.pos);
+  std::unordered_map<SiteKey, uint32_t, SiteKeyHash> at;
+  at.reserve(in.pos.size());
+  for (uint32_t i = 0; i < in.pos.size(); ++i)
+    if (first[i]) at.emplace(*first[i], i);
+  // An atom stays matched when every pattern tet at its site whose four
+  // sites are matched keeps a positive orientation at the actual positions.
+  pl.site.assign(in.pos.size(), std::nullopt);
+  for (uint32_t i = 0; i < in.pos.size(); ++i) {
+    if (!first[i]) continue;
+    const SiteKey& k = *first[i];
+    bool ok = true;
+    for (const auto& [t, v] : pp.incident[static_cast<size_t>(k.site)]) {
+      const auto& tet = pp.pattern.tets[t];
+      const std::array<int32_t, 3> shift{k.cell[0] - tet[v].cell[0], k.cell[1] - tet[v].cell[1],
+                                         k.cell[2] - tet[v].cell[2]};
+      std::array<uint32_t, 4> q{};
+      bool all = true;
+      for (size_t x = 0; x < 4 && all; ++x) {
+        auto it = at.find(tet[x].shifted(shift));
+        all = it != at.end();
+        if (all) q[x] = it->second;
+      }
+      if (all && orient(pl.actual[q[0]], pl.actual[q[1]], pl.actual[q[2]], pl.actual[q[3]]) != CGAL::POSITIVE) {
+        ok = false;
+        break;
+      }
+    }
+    // and, unless it sits still on its site, every site within an edge
+    // holds an atom alone: near a free surface, a vacancy or a crack a
+    // displaced atom stays where it is, so the tets there are those of its
+    // neighbours' actual positions. (An atom that sits still must move:
+    // left off the grid by a rounding, four coplanar atoms of a perfect
+    // surface, two moved and two not, would make a kept sliver.)
+    const bool still = norm(pl.actual[i] - lat.position(k)) <= kStill * lat.tolerance();
+    for (const SiteKey& n : pp.near_sites[static_cast<size_t>(k.site)])
+      if (ok && !still && !at.count(n.shifted(k.cell))) ok = false;
+    if (ok) pl.site[i] = k;
+  }
+  // A buffer: atoms within one pattern edge of an unmatched atom stay where
+  // they are too (unless they sit still on their site, as above), so tets that mix moved and unmoved atoms lie where the
+  // crystal is close to ideal (next to a dislocation core or an
+  // interstitial they would otherwise fold over).
+  const double buf = pp.max_edge, buf2 = buf * buf;
+  auto bucket = [&](const Vec3& p) {
+    return std::array<int64_t, 3>{static_cast<int64_t>(std::floor(p[0] / buf)),
+                                  static_cast<int64_t>(std::floor(p[1] / buf)),
+                                  static_cast<int64_t>(std::floor(p[2] / buf))};
+  };
+  std::unordered_map<std::array<int64_t, 3>, std::vector<uint32_t>, BucketHash> loose;
+  for (uint32_t i = 0; i < in.pos.size(); ++i)
+    if (!pl.site[i]) loose[bucket(pl.actual[i])].push_back(i);
+  for (uint32_t i = 0; i < in.pos.size(); ++i) {
+    if (!pl.site[i] || norm(pl.actual[i] - lat.position(*pl.site[i])) <= kStill * lat.tolerance()) continue;
+    const auto c = bucket(pl.actual[i]);
+    bool near = false;
+    for (int64_t x = c[0] - 1; x <= c[0] + 1 && !near; ++x)
+      for (int64_t y = c[1] - 1; y <= c[1] + 1 && !near; ++y)
+        for (int64_t z = c[2] - 1; z <= c[2] + 1 && !near; ++z) {
+          auto it = loose.find({x, y, z});
+          if (it == loose.end()) continue;
+          for (uint32_t j : it->second) {
+            const Vec3 e = pl.actual[j] - pl.actual[i];
+            if (dot(e, e) <= buf2) near = true;
+          }
+        }
+    if (near) pl.site[i].reset();
+  }
+  for (uint32_t i = 0; i < in.pos.size(); ++i)
+    if (pl.site[i]) in.pos[i] = lat.position(*pl.site[i]);
+  in.actual = pl.actual;
+  in.halo -= pp.margin;
+}
+
+void split_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLocal& pl, BrickMesh& m) {
+  const LatticeSites& lat = pp.lattice;
+  const size_t n = in.pos.size();
+  std::unordered_map<SiteKey, uint32_t, SiteKeyHash> at;
+  std::unordered_map<int64_t, uint32_t> local;
+  at.reserve(n);
+  local.reserve(n);
+  for (uint32_t i = 0; i < n; ++i) {
+    local.emplace(in.row[i], i);
+    if (pl.site[i]) at.emplace(*pl.site[i], i);
+  }
+  // the unmatched atoms (at their actual positions) on a grid of cells as
+  // wide as the widest ball
+  const double g = std::max(2 * pp.max_radius, 1e-9);
+  auto bucket = [&](const Vec3& p) {
+    return std::array<int64_t, 3>{static_cast<int64_t>(std::floor(p[0] / g)), static_cast<int64_t>(std::floor(p[1] / g)),
+                                  static_cast<int64_t>(std::floor(p[2] / g))};
+  };
+  std::unordered_map<std::array<int64_t, 3>, std::vector<uint32_t>, BucketHash> loose;
+  for (uint32_t i = 0; i < n; ++i)
+    if (!pl.site[i]) loose[bucket(in.pos[i])].push_back(i);
+  // An anchor: every site in the closed balls of its pattern tets holds an
+  // atom alone, and no other atom lies in them. Then those tets are tets of
+  // the modified triangulation (the perturbed decisions depend only on the
+  // points on each sphere, exact translates of the ideal ones).
+  std::vector<int8_t> good(n, -1);
+  auto is_anchor = [&](uint32_t i) {
+    if (good[i] >= 0) return good[i] == 1;
+    bool ok = pl.site[i].has_value();
+    if (ok) {
+      const SiteKey& k = *pl.site[i];
+      const Vec3 o = lat.position(k);
+      const auto& sb = pp.pattern.site_begin;
+      for (uint32_t t = sb[static_cast<size_t>(k.site)]; ok && t < sb[static_cast<size_t>(k.site) + 1]; ++t) {
+        const PatternBall& b = pp.balls[t];
+        for (const SiteKey& s : b.sites)
+          if (!at.count(s.shifted(k.cell))) {
+            ok = false;
+            break;
+          }
+        const Vec3 c = o + b.center;
+        const double r = b.radius + ball_margin(b.radius);
+        const auto lo = bucket(c - Vec3{r, r, r}), hi = bucket(c + Vec3{r, r, r});
+        for (int64_t x = lo[0]; ok && x <= hi[0]; ++x)
+          for (int64_t y = lo[1]; ok && y <= hi[1]; ++y)
+            for (int64_t z = lo[2]; ok && z <= hi[2]; ++z) {
+              auto it = loose.find({x, y, z});
+              if (it == loose.end()) continue;
+              for (uint32_t j : it->second) {
+                const Vec3 e = in.pos[j] - c;
+                if (dot(e, e) <= r * r) ok = false;
+              }
+            }
+      }
+    }
+    good[i] = ok ? 1 : 0;
+    return ok;
+  };
+  auto find_pattern_tet = [&](const SiteKey& anchor, std::array<SiteKey, 3> rest) {
+    for (SiteKey& r : rest) r = relative(r, anchor.cell);
+    std::sort(rest.begin(), rest.end());
+    const auto& sb = pp.pattern.site_begin;
+    const auto b = pp.rest.begin() + sb[static_cast<size_t>(anchor.site)],
+               e = pp.rest.begin() + sb[static_cast<size_t>(anchor.site) + 1];
+    return std::find(b, e, rest) != e;
+  };
+  std::vector<std::array<int64_t, 4>> explicit_tets;
+  size_t inverted = 0;
+  int64_t example = -1;
+  for (const auto& t : m.tets) {
+    std::array<uint32_t, 4> v{};
+    bool matched = true;
+    for (size_t k = 0; k < 4; ++k) {
+      v[k] = local.at(t[k]);
+      matched &= pl.site[v[k]].has_value();
+    }
+    if (matched) {
+      std::array<uint32_t, 4> byp = v;
+      std::sort(byp.begin(), byp.end(), [&](uint32_t a, uint32_t b) { return in.pos[a] < in.pos[b]; });
+      if (is_anchor(byp[0]) &&
+          find_pattern_tet(*pl.site[byp[0]], {*pl.site[byp[1]], *pl.site[byp[2]], *pl.site[byp[3]]}))
+        continue;  // implied by its anchor
+    }
+    const auto o_mod = orient(in.pos[v[0]], in.pos[v[1]], in.pos[v[2]], in.pos[v[3]]);
+    const auto o_act = orient(pl.actual[v[0]], pl.actual[v[1]], pl.actual[v[2]], pl.actual[v[3]]);
+    if (o_act == CGAL::COPLANAR || o_act != o_mod) {
+      if (inverted++ == 0) example = t[0];
+    }
+    explicit_tets.push_back(t);
+  }
+  if (inverted)
+    throw PatternInverted(fmt::format("{} tets of the pattern mesh are flat or inverted at the atoms' actual "
+                                      "positions (e.g. at row {}); the sample is too deformed for --tetra pattern, "
+                                      "use --tetra delaunay",
+                                      inverted, example));
+  m.tets = std::move(explicit_tets);
+  std::vector<int64_t> rows;
+  m.pattern_tets = 0;
+  for (uint32_t i = 0; i < in.owned; ++i)
+    if (is_anchor(i)) {
+      rows.push_back(in.row[i]);
+      m.pattern_tets += pp.pattern.anchored(pl.site[i]->site);
+    }
+  std::sort(rows.begin(), rows.end());
+  m.anchor_runs = anchor_runs(rows);
+}
+
+std::optional<PatternPrep> choose_pattern(const Store& store, const PrepOptions& opt, double alpha) {
+  if (opt.tetra != "auto" && opt.tetra != "delaunay" && opt.tetra != "pattern" && opt.tetra != "auto-delaunay")
+    throw UsageError(fmt::format("--tetra: '{}' is not auto, delaunay or pattern", opt.tetra));
+  // auto-delaunay: auto's second run after the pattern failed (prep.cpp)
+  if (opt.tetra == "delaunay" || opt.tetra == "auto-delaunay") return std::nullopt;
+  const bool must = opt.tetra == "pattern";
+  const StoreMeta& meta = store.meta();
+  std::optional<CrystalSpec> spec;
+  if (!opt.crystal.empty())
+    spec = read_crystal(opt.crystal);
+  else
+    spec = meta.crystal;
+  if (!spec) {
+    if (must)
+      throw InputError(fmt::format("{}: --tetra pattern needs a crystal spec; pass --crystal SPEC or import with "
+                                   "--crystal",
+                                   opt.store));
+    return std::nullopt;
+  }
+  if (has_periodic_axes(meta)) {
+    if (must)
+      throw UsageError(fmt::format("{}: --tetra pattern does not handle periodic cells yet; use --tetra delaunay",
+                                   opt.store));
+    return std::nullopt;
+  }
+  if (!std::isfinite(alpha)) {
+    // the hull faces are certified against the atoms' own extreme points,
+    // which the moved atoms no longer are
+    if (must)
+      throw UsageError(fmt::format("{}: --tetra pattern needs an alpha filter; --alpha none keeps the convex hull, "
+                                   "use --tetra delaunay for it",
+                                   opt.store));
+    return std::nullopt;
+  }
+  double extent = 1;
+  for (size_t k = 0; k < 3; ++k) extent = std::max({extent, std::abs(meta.bounds.lo[k]), std::abs(meta.bounds.hi[k])});
+  std::optional<PatternPrep> pp;
+  try {
+    pp = make_pattern_prep(*spec, default_site_tolerance(*spec), extent, alpha);
+  } catch (const InputError&) {
+    if (must) throw;
+    return std::nullopt;
+  }
+  if (must) return pp;
+  // auto: the atoms of a cube in the middle of the sample
+  constexpr double kTarget = 20000;
+  const Vec3 ext = meta.bounds.hi - meta.bounds.lo;
+  double volume = 1;
+  for (size_t k = 0; k < 3; ++k) volume *= std::max(ext[k], 1e-9);
+  const double side = std::cbrt(kTarget * volume / std::max<double>(1, double(meta.atoms)));
+  Bounds3 cube;
+  for (size_t k = 0; k < 3; ++k) {
+    const double c = meta.bounds.lo[k] + ext[k] / 2, h = std::min(side, ext[k]) / 2;
+    cube.lo[k] = c - h;
+    cube.hi[k] = c + h;
+  }
+  std::vector<Vec3> pos;
+  AtomBatch batch;
+  const auto& bricks = store.bricks();
+  for (size_t i = 0; i < bricks.size(); ++i) {
+    bool overlap = bricks[i].count > 0;
+    for (size_t k = 0; k < 3 && overlap; ++k)
+      overlap = bricks[i].atoms.lo[k] <= cube.hi[k] && bricks[i].atoms.hi[k] >= cube.lo[k];
+    if (!overlap) continue;
+    store.read_brick(i, batch, false);
+    for (size_t a = 0; a < batch.size(); ++a)
+      if (cube.contains(batch.pos(a))) pos.push_back(batch.pos(a));
+  }
+  size_t matched = 0;
+  for (const auto& s : match_sites(pp->lattice, pos)) matched += s.has_value();
+  if (2 * matched < pos.size() || pos.empty()) return std::nullopt;
+  return pp;
+}
+
+}  // namespace mvis

@@ -1,0 +1,93 @@
+/// @file pattern.h
+/// @brief Pattern-based tetrahedralization (`mvis prep --tetra pattern`).
+/// The global mesh is the Delaunay triangulation of a modified point set:
+/// atoms that occupy a lattice site alone (io/lattice.h) sit at the site's
+/// ideal grid position, the others where they are. CGAL's symbolic
+/// perturbation orders points lexicographically, which an exact lattice
+/// translation keeps, so wherever the sample is perfect that triangulation
+/// is the unit cell's pattern repeated; those tets are stored as anchor
+/// rows (io/pattern_mesh.h), the rest (defect regions) explicitly.
+/// @note Free cells only; the brick stitching, certificate and alpha rule
+/// are prep's (prep/delaunay.h), run on the modified points.
+#pragma once
+
+#include <optional>
+#include <vector>
+
+#include "io/error.h"
+#include "io/lattice.h"
+#include "io/mesh.h"
+#include "io/pattern_mesh.h"
+#include "prep/delaunay.h"
+#include "prep/prep.h"
+
+namespace mvis {
+
+class Store;
+
+/// The circumball of a pattern tet and the sites it holds (closed, with a
+/// margin), relative to the anchor.
+struct PatternBall {
+  Vec3 center;   ///< from the anchor's ideal position
+  double radius;
+  std::vector<SiteKey> sites;  ///< relative to the anchor's cell
+};
+
+/// Everything a run needs about the pattern, made once per crystal spec.
+struct PatternPrep {
+  LatticeSites lattice;
+  CellPattern pattern;
+  std::vector<PatternBall> balls;  ///< per pattern tet
+  /// per basis site: the (pattern tet, vertex) pairs at that site
+  std::vector<std::vector<std::pair<uint32_t, uint32_t>>> incident;
+  /// per pattern tet: its three other vertices relative to the anchor,
+  /// sorted, for finding a tet in the pattern
+  std::vector<std::array<SiteKey, 3>> rest;
+  /// per basis site: the sites within one pattern edge (relative to its
+  /// cell), which must all hold an atom alone for the atom to move
+  std::vector<std::vector<SiteKey>> near_sites;
+  double max_radius = 0, max_edge = 0;
+  /// How much narrower the certified halo is than the loaded one: an atom's
+  /// match, and an anchor's decision, depend on atoms this far away.
+  double margin = 0;
+};
+
+/// The pattern of `spec`: the tets of CGAL's Delaunay triangulation of a
+/// block of ideal sites whose lowest vertex lies in cell 0.
+/// @throws InputError when its tets do not fill the cell or are wider than
+/// alpha (the alpha filter would drop them).
+PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double extent, double alpha);
+
+/// A brick's atoms as matched: their actual positions and sites.
+struct PatternLocal {
+  std::vector<Vec3> actual;
+  std::vector<std::optional<SiteKey>> site;  ///< final: alone at the site, no incident pattern tet inverted
+};
+
+/// Matches in.pos to sites, moves the matched atoms onto them (in.actual
+/// keeps where they were) and narrows in.halo by pp.margin.
+void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl);
+
+/// Thrown when a tet of the modified triangulation is flat or inverted at
+/// the atoms' actual positions (a region too deformed for the pattern).
+struct PatternInverted : InputError {
+  using InputError::InputError;
+};
+
+/// Moves the tets of `m` that the pattern implies (anchored at an atom whose
+/// pattern tets are all in the triangulation) out of m.tets into
+/// m.anchors; checks every remaining tet at the actual positions.
+/// @throws PatternInverted.
+void split_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLocal& pl, BrickMesh& m);
+
+/// The pattern a prep run uses, or none (Delaunay): --tetra delaunay;
+/// auto without a crystal spec, on a periodic cell, with --alpha none, with pattern tets wider
+/// than alpha, or when under half the atoms of a cube in the sample's middle
+/// (about 20000 atoms, placed in space, so the choice does not depend on the
+/// brick layout) occupy a site alone. The spec: opt.crystal, else the store's.
+/// @throws UsageError (bad --tetra; pattern on a periodic cell or with
+/// --alpha none), InputError
+/// (pattern without a spec, or pattern tets wider than alpha).
+std::optional<PatternPrep> choose_pattern(const Store& store, const PrepOptions& opt, double alpha);
+
+}  // namespace mvis
