@@ -110,9 +110,9 @@ for r in $(seq "$RUNS"); do
 done
 crystal vac 500
 prep_case "fcc 0.2% vacancies: mvis prep --tetra pattern" vac 1 --tetra pattern
-bytes_case "fcc 0.2% vacancies: stored mesh, pattern" vac
+bytes_case "fcc 0.2% vacancies: stored mesh (pattern)" vac
 prep_case "fcc 0.2% vacancies: mvis prep --tetra delaunay" vac 1 --tetra delaunay
-bytes_case "fcc 0.2% vacancies: stored mesh, delaunay" vac
+bytes_case "fcc 0.2% vacancies: stored mesh (delaunay)" vac
 rm -rf "$WORK"/*.h5 "$WORK"/*.h5.d "$WORK"/*.prep
 
 COMMIT=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- . ':!bench' || echo "+dirty")
@@ -147,7 +147,7 @@ if pat in rows and peer in rows:
     r = med(peer) / med(pat)
     print(f"- fcc: pattern tetra+surface is {r:.2f}x the speed of CGAL Parallel_tag global Delaunay (target >= 5: "
           f"{'meets' if r >= 5 else '**below target**'}); --tetra delaunay {med(peer) / med(dl):.2f}x")
-bp, bd = "fcc 0.2% vacancies: stored mesh, pattern", "fcc 0.2% vacancies: stored mesh, delaunay"
+bp, bd = "fcc 0.2% vacancies: stored mesh (pattern)", "fcc 0.2% vacancies: stored mesh (delaunay)"
 if bp in rows and bd in rows:
     tp, wp = (int(x) for x in rows[bp][0]["extra"].split(":"))
     td, wd = (int(x) for x in rows[bd][0]["extra"].split(":"))
