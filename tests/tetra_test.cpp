@@ -18,6 +18,7 @@
 #include "io/error.h"
 #include "io/h5.h"
 #include "io/lattice.h"
+#include "io/png.h"
 #include "io/mesh.h"
 #include "io/store.h"
 #include "prep/delaunay.h"
@@ -912,6 +913,43 @@ TEST(Tetra, PatternNeedsACrystalSpecAndAFreeCell) {
   r = run_mvis(fmt::format("prep {} --crystal {} --json --no-defects", d.file("p.h5"), d.file("p.dump.crystal.toml")));
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_NE(r.out.find("\"method\": \"delaunay\""), std::string::npos) << r.out;
+}
+
+TEST(Tetra, PatternMeshRendersAsTheDelaunayMeshOfAPerfectCrystal) {
+  // The renderer reads the pattern mesh through MeshReader. The volume of
+  // a homogeneous crystal looks the same within 2/255; with the surface,
+  // the few pixels at the block's edges may differ more (the two meshes
+  // split the cospherical corner cells differently, which moves the
+  // area-weighted vertex normals there): under 1 % of them.
+  TempDir d;
+  make_crystal_store(d, "fcc --atoms 4000", "p", 1500);
+  std::filesystem::copy_file(d.file("p.h5"), d.file("q.h5"));
+  prep(d, "p", "--tetra pattern --no-defects");
+  prep(d, "q", "--tetra delaunay --no-defects");
+  for (const char* mode : {"volume", "volume-surface"}) {
+    SCOPED_TRACE(mode);
+    for (const char* s : {"p", "q"}) {
+      auto r = run_mvis(fmt::format("render {} -o {} --size 96x72 --azimuth 30 --mode {}",
+                                    d.file(std::string(s) + ".h5"), d.file(fmt::format("{}-{}.png", s, mode)), mode));
+      ASSERT_EQ(r.code, 0) << r.err;
+    }
+    const RgbaImage a = read_png(d.file(fmt::format("p-{}.png", mode))), b = read_png(d.file(fmt::format("q-{}.png", mode)));
+    ASSERT_EQ(a.rgba.size(), b.rgba.size());
+    int worst = 0;
+    size_t lit = 0, off = 0;
+    for (size_t i = 0; i < a.rgba.size(); i += 4) {
+      int px = 0;
+      for (size_t c = 0; c < 4; ++c) px = std::max(px, std::abs(int(a.rgba[i + c]) - int(b.rgba[i + c])));
+      worst = std::max(worst, px);
+      off += px > 2;
+      lit += a.rgba[i + 3] > 0;
+    }
+    EXPECT_GT(lit, 1000u);  // the crystal is in the picture
+    if (std::string(mode) == "volume")
+      EXPECT_LE(worst, 2);
+    else
+      EXPECT_LT(off, a.rgba.size() / 4 / 100);
+  }
 }
 
 }  // namespace
