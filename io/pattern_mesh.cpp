@@ -40,6 +40,25 @@ std::vector<AnchorRun> anchor_runs(const std::vector<int64_t>& rows) {
   return runs;
 }
 
+void atoms_in_box(const Store& store, const Bounds3& box, std::vector<Vec3>& pos, std::vector<int64_t>& row,
+                  size_t whole) {
+  const auto& bricks = store.bricks();
+  AtomBatch batch;
+  for (size_t i = 0; i < bricks.size(); ++i) {
+    const BrickInfo& bi = bricks[i];
+    bool overlap = bi.count > 0;
+    for (size_t k = 0; k < 3 && overlap; ++k) overlap = bi.atoms.lo[k] <= box.hi[k] && bi.atoms.hi[k] >= box.lo[k];
+    if (!overlap && i != whole) continue;
+    store.read_brick(i, batch, false);
+    for (size_t a = 0; a < batch.size(); ++a) {
+      const Vec3 p = batch.pos(a);
+      if (i != whole && !box.contains(p)) continue;
+      pos.push_back(p);
+      row.push_back(static_cast<int64_t>(bi.offset + a));
+    }
+  }
+}
+
 void expand_pattern_brick(const Store& store, const PatternStorage& ps, size_t b,
                           std::vector<std::array<int64_t, 4>>& out) {
   out.clear();
@@ -50,23 +69,9 @@ void expand_pattern_brick(const Store& store, const PatternStorage& ps, size_t b
   // atoms within tolerance of those, and a rival atom at a site within
   // another tolerance: the bricks whose atoms come that close
   const double reach = ps.pattern.reach + 4 * lat.tolerance();
-  const Bounds3 near = bricks[b].atoms.grown(reach);
   std::vector<Vec3> pos;
   std::vector<int64_t> row;
-  AtomBatch batch;
-  for (size_t i = 0; i < bricks.size(); ++i) {
-    const BrickInfo& bi = bricks[i];
-    bool overlap = bi.count > 0;
-    for (int k = 0; k < 3 && overlap; ++k) overlap = bi.atoms.lo[k] <= near.hi[k] && bi.atoms.hi[k] >= near.lo[k];
-    if (!overlap) continue;
-    store.read_brick(i, batch, false);
-    for (size_t a = 0; a < batch.size(); ++a) {
-      const Vec3 p = batch.pos(a);
-      if (i != b && !near.contains(p)) continue;
-      pos.push_back(p);
-      row.push_back(static_cast<int64_t>(bi.offset + a));
-    }
-  }
+  atoms_in_box(store, bricks[b].atoms.grown(reach), pos, row, b);
   const auto sites = match_sites(lat, pos);
   std::unordered_map<SiteKey, int64_t, SiteKeyHash> at;
   std::unordered_map<int64_t, SiteKey> of_row;

@@ -9,6 +9,7 @@
 
 #include <array>
 #include <cstdint>
+#include <cstddef>
 #include <string>
 #include <vector>
 
@@ -47,6 +48,12 @@ struct PatternStorage {
   std::vector<uint64_t> run_offset, run_count;       ///< per brick
   std::vector<uint64_t> tets;                        ///< pattern tets per brick
 };
+
+/// The positions and rows of the atoms inside `box` (closed), read from the
+/// bricks whose atoms' bounds meet it, in brick order; every atom of brick
+/// `whole` is taken, inside the box or not.
+void atoms_in_box(const Store& store, const Bounds3& box, std::vector<Vec3>& pos, std::vector<int64_t>& row,
+                  size_t whole = SIZE_MAX);
 
 /// The pattern tets of brick b, rows ascending per tet, anchor by anchor
 /// (each anchor's tets in pattern order). Reads the atoms of the brick and

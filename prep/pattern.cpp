@@ -377,17 +377,8 @@ std::optional<PatternPrep> choose_pattern(const Store& store, const PrepOptions&
     cube.hi[k] = c + h;
   }
   std::vector<Vec3> pos;
-  AtomBatch batch;
-  const auto& bricks = store.bricks();
-  for (size_t i = 0; i < bricks.size(); ++i) {
-    bool overlap = bricks[i].count > 0;
-    for (size_t k = 0; k < 3 && overlap; ++k)
-      overlap = bricks[i].atoms.lo[k] <= cube.hi[k] && bricks[i].atoms.hi[k] >= cube.lo[k];
-    if (!overlap) continue;
-    store.read_brick(i, batch, false);
-    for (size_t a = 0; a < batch.size(); ++a)
-      if (cube.contains(batch.pos(a))) pos.push_back(batch.pos(a));
-  }
+  std::vector<int64_t> rows;
+  atoms_in_box(store, cube, pos, rows);
   size_t matched = 0;
   for (const auto& s : match_sites(pp->lattice, pos)) matched += s.has_value();
   if (2 * matched < pos.size() || pos.empty()) return std::nullopt;
