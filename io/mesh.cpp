@@ -9,6 +9,7 @@
 
 #include "io/error.h"
 #include "io/h5.h"
+#include "io/simplified.h"
 #include "io/stage.h"
 #include "io/store.h"
 #include "io/temp_files.h"
@@ -254,26 +255,44 @@ bool read_mesh_info(const std::string& path, MeshInfo& info) { return read_mesh_
 
 struct MeshReader::Impl {
   MeshInfo info;
+  MeshKind kind = MeshKind::Full;
   h5::Id cells, tris, vnorm, tet_images, tri_images;  ///< the images: periodic cells only
   uint64_t atoms = 0;
   std::vector<uint64_t> tet_off, tet_cnt, tri_off, tri_cnt;
 };
 
-MeshReader::MeshReader(const Store& store) : impl_(std::make_unique<Impl>()) {
+MeshReader::MeshReader(const Store& store, MeshKind kind) : impl_(std::make_unique<Impl>()) {
   Impl& m = *impl_;
+  m.kind = kind;
   if (!read_mesh_info(store, m.info))
     throw InputError(fmt::format("{}: no mesh yet; run 'mvis prep {}' first", store.path(), store.path()));
   const hid_t file = mesh_file(store);
+  // the simplified tets replace the full ones; the surface stays the mesh's
+  hid_t tet_file = file;
+  std::string tet_group = "/tetra";
+  if (kind == MeshKind::Simplified) {
+    SimplifiedInfo si;
+    if (!read_simplified_info(store, si))
+      throw InputError(fmt::format("{}: no simplified mesh yet; run 'mvis prep {} --simplify' first", store.path(),
+                                   store.path()));
+    if (si.mesh_params != m.info.params)
+      throw InputError(fmt::format("{}: the simplified mesh was made from another mesh; run 'mvis prep {} "
+                                   "--simplify' again",
+                                   store.path(), store.path()));
+    m.info.tets = si.tets;
+    tet_file = store.stage_file("simplified");
+    tet_group = "/simplified";
+  }
   h5::Lock lock;
-  m.cells = h5::open_dataset(file, "/tetra/cells");
+  m.cells = h5::open_dataset(tet_file, tet_group + "/cells");
   m.tris = h5::open_dataset(file, "/surface/triangles");
   m.vnorm = h5::open_dataset(file, "/surface/vertex_normals");
   if (h5::exists(file, "/tetra/images")) {
-    m.tet_images = h5::open_dataset(file, "/tetra/images");
+    m.tet_images = h5::open_dataset(tet_file, tet_group + "/images");
     m.tri_images = h5::open_dataset(file, "/surface/images");
   }
-  m.tet_off = h5::read_all<uint64_t>(file, "/tetra/brick_offset", H5T_NATIVE_UINT64);
-  m.tet_cnt = h5::read_all<uint64_t>(file, "/tetra/brick_count", H5T_NATIVE_UINT64);
+  m.tet_off = h5::read_all<uint64_t>(tet_file, tet_group + "/brick_offset", H5T_NATIVE_UINT64);
+  m.tet_cnt = h5::read_all<uint64_t>(tet_file, tet_group + "/brick_count", H5T_NATIVE_UINT64);
   m.tri_off = h5::read_all<uint64_t>(file, "/surface/brick_offset", H5T_NATIVE_UINT64);
   m.tri_cnt = h5::read_all<uint64_t>(file, "/surface/brick_count", H5T_NATIVE_UINT64);
   h5::Id sp = h5::check(H5Dget_space(m.vnorm), "H5Dget_space");
@@ -288,6 +307,7 @@ MeshReader::~MeshReader() {
 }
 
 const MeshInfo& MeshReader::info() const { return impl_->info; }
+MeshKind MeshReader::kind() const { return impl_->kind; }
 const std::vector<uint64_t>& MeshReader::tet_brick_offset() const { return impl_->tet_off; }
 const std::vector<uint64_t>& MeshReader::tet_brick_count() const { return impl_->tet_cnt; }
 const std::vector<uint64_t>& MeshReader::triangle_brick_offset() const { return impl_->tri_off; }

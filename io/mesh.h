@@ -82,15 +82,22 @@ struct Mesh {
 /// @throws InputError when the store has no mesh (say which prep to run).
 Mesh read_mesh(const Store& store);
 Mesh read_mesh(const std::string& store_path);  ///< opens the store
+/// Which tets a MeshReader serves: the full mesh's, or the simplify
+/// stage's (io/simplified.h; the same surface, fewer tets, the same volume).
+enum class MeshKind { Full, Simplified };
+
 /// The mesh of a store piece by piece, for stores too big to read whole.
 class MeshReader {
  public:
-  /// @throws InputError when the store has no mesh (say which prep to run).
-  explicit MeshReader(const Store& store);
+  /// @throws InputError when the store has no mesh (say which prep to run),
+  /// or `kind` is Simplified and there is no simplified mesh of this mesh.
+  explicit MeshReader(const Store& store, MeshKind kind = MeshKind::Full);
   ~MeshReader();
   MeshReader(const MeshReader&) = delete;
   MeshReader& operator=(const MeshReader&) = delete;
+  /// info().tets counts the tets served (the simplified ones for Simplified).
   const MeshInfo& info() const;
+  MeshKind kind() const;
   uint64_t atoms() const;  ///< rows of vertex_normals
   void tets(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 4>>& out) const;
   void triangles(uint64_t offset, uint64_t count, std::vector<std::array<int64_t, 3>>& out) const;

@@ -26,6 +26,8 @@ const std::vector<StageLink>& stage_links() {
       {"/mvis/stages/defects", "defects", "/stages/defects"},
       {"/mvis/structure", "structure", "/structure"},
       {"/mvis/stages/structure", "structure", "/stages/structure"},
+      {"/mvis/simplified", "simplified", "/simplified"},
+      {"/mvis/stages/simplify", "simplified", "/stages/simplify"},
   };
   return links;
 }

@@ -17,6 +17,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "render/legend.h"
+#include "render/mesh_choice.h"
 #include "render/vertex_source.h"
 #include "render/transfer.h"
 #include "stream/lru_cache.h"
@@ -428,7 +429,7 @@ struct BrickView {
 class Renderer {
  public:
   Renderer(const Store& store, const Scene& scene, uint64_t mem, const FloatRowSink* fsink)
-      : store_(store), scene_(scene), mesh_(store), mem_(mem), fsink_(fsink) {}
+      : store_(store), scene_(scene), mesh_(store, scene_mesh_kind(store, scene)), mem_(mem), fsink_(fsink) {}
 
   RenderReport run(const RowSink& sink);
 
@@ -486,6 +487,7 @@ void Renderer::prepare() {
     channel_.name = "path length";
   }
   verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20));
+  report_.mesh = mesh_.kind() == MeshKind::Simplified ? "simplified" : "full";
   report_.channel = xray_ ? "path length (A)" : (colormap_ ? channel_.name : "defects (positional, extra, vacancy)");
   if (colormap_) {
     cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));

@@ -32,6 +32,7 @@ struct RenderReport {
   uint64_t atoms = 0;                ///< atom-ball mode: atoms drawn
   int bands = 0;                     ///< passes over the bricks
   std::string channel;               ///< what the colours show
+  std::string mesh;                  ///< the tets drawn: "full", or "simplified" (render/mesh_choice.h)
   double range_lo = 0, range_hi = 0; ///< colour map range (colormap modes)
   uint64_t peak_cache_bytes = 0;     ///< vertex data held at once
   double seconds = 0;

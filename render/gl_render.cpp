@@ -25,6 +25,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "render/legend.h"
+#include "render/mesh_choice.h"
 #include "render/transfer.h"
 #include "render/vertex_source.h"
 
@@ -627,7 +628,8 @@ void GlRenderer::prepare() {
   DefectInfo di;
   have_defects_ = read_defect_info(store_, di);
   if (volume_) {
-    mesh_ = std::make_unique<MeshReader>(store_);
+    mesh_ = std::make_unique<MeshReader>(store_, scene_mesh_kind(store_, scene_));
+    report_.mesh = mesh_->kind() == MeshKind::Simplified ? "simplified" : "full";
     channel_ = resolve_channel(store_, scene_.color_by, have_defects_);
     report_.channel = channel_.kind == Channel::DefectFormula ? "defects (positional, extra, vacancy)" : channel_.name;
   } else if (!atoms_) {

@@ -34,7 +34,7 @@ class Reader {
     static const std::map<std::string, std::vector<std::string>> kKeys = {
         {"image", {"mode", "width", "height", "tile", "background", "legend"}},
         {"camera", {"view", "azimuth", "elevation", "fov", "orthographic", "zoom", "eye", "target", "up"}},
-        {"volume", {"color_by", "colormap", "colormap_entries", "range", "density"}},
+        {"volume", {"color_by", "colormap", "colormap_entries", "range", "density", "mesh"}},
         {"defects", {"base_color", "positional_color", "extra_color", "vacancy_color", "multipliers"}},
         {"surface", {"show", "color", "opacity", "ambient", "diffuse", "specular", "shininess", "smooth"}},
         {"light", {"direction", "directions"}},
@@ -194,6 +194,7 @@ Scene Scene::from_toml(const std::string& text, const std::string& source) {
   r.get("camera", "up", s.up);
   r.get("volume", "color_by", s.color_by);
   r.get("volume", "colormap", s.colormap);
+  r.get("volume", "mesh", s.mesh);
   if (const auto* n = r.node("volume", "colormap_entries")) {
     const toml::array* a = n->as_array();
     if (!a || a->empty())
@@ -290,6 +291,8 @@ void Scene::validate(const std::string& source) const {
   if (bool(eye) != bool(target) || bool(eye) != bool(up)) throw bad("camera.eye/target/up", "must be given together");
   if (eye && norm(*target - *eye) == 0) throw bad("camera.eye", "equals camera.target");
   if (eye && norm(cross(*target - *eye, *up)) == 0) throw bad("camera.up", "is parallel to the view direction");
+  if (mesh != "simplified" && mesh != "full")
+    throw bad("volume.mesh", fmt::format("'{}' is neither 'simplified' nor 'full'", mesh));
   if (colormap_entries.empty() && !known(colormap_presets(), colormap))
     throw bad("volume.colormap", fmt::format("'{}' is not a preset ({})", colormap, fmt::join(colormap_presets(), ", ")));
   for (size_t i = 0; i < colormap_entries.size(); ++i) {
@@ -337,7 +340,7 @@ std::string Scene::to_toml() const {
   t += fmt::format("[camera]\nview = {}\nazimuth = {}\nelevation = {}\nfov = {}\northographic = {}\nzoom = {}\n", str(view),
                    num(azimuth), num(elevation), num(fov), orthographic, num(zoom));
   if (eye) t += fmt::format("eye = {}\ntarget = {}\nup = {}\n", arr(*eye), arr(*target), arr(*up));
-  t += fmt::format("\n[volume]\ncolor_by = {}\ncolormap = {}\n", str(color_by), str(colormap));
+  t += fmt::format("\n[volume]\ncolor_by = {}\ncolormap = {}\nmesh = {}\n", str(color_by), str(colormap), str(mesh));
   if (!colormap_entries.empty()) {
     t += "colormap_entries = [";
     for (size_t i = 0; i < colormap_entries.size(); ++i) t += (i ? ", " : "") + arr(colormap_entries[i]);

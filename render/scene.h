@@ -69,6 +69,10 @@ struct Scene {
   std::vector<std::array<double, 5>> colormap_entries;
   std::optional<double> range_lo, range_hi;  ///< colour map range (default: the channel's)
   double density = 1;                  ///< scales every volume opacity
+  /// "simplified": the simplify stage's tets when they are lossless for
+  /// this colouring (else the full mesh, said in the report); "full": the
+  /// full mesh always.
+  std::string mesh = "simplified";
 
   // [defects]: colour = base + positional * P * m_P + extra * E * m_E + vacancy * V * m_V
   Rgba base_color{0.25f, 0.3f, 0.4f, 0.003f};

@@ -22,6 +22,7 @@
 #include "io/error.h"
 #include "io/json.h"
 #include "io/mesh.h"
+#include "io/simplified.h"
 #include "io/structure.h"
 #include "io/progress.h"
 #include "io/reader.h"
@@ -90,6 +91,7 @@ struct InfoData {
   std::string units;
   std::string params;
   std::optional<MeshInfo> mesh;
+  std::optional<SimplifiedInfo> simplified;  ///< the simplify stage's mesh
   std::optional<DefectInfo> defects;
   /// per channel: atoms at exactly 0, then 10 bins over (0, 1] of the
   /// normalised value
@@ -158,6 +160,11 @@ void print_info(const InfoData& d, bool json) {
       j.key("alpha_rule").value(m.alpha_rule);
       j.key("halo").value(m.halo);
       j.key("dropped_duplicates").value(m.dropped);
+      if (d.simplified) {
+        j.key("simplified_tets").value(d.simplified->tets);
+        j.key("simplified_for").value(d.simplified->channel);
+        j.key("simplified_current").value(d.simplified->mesh_params == m.params);
+      }
       j.end_object();
     }
     if (d.defects) {
@@ -252,6 +259,11 @@ void print_info(const InfoData& d, bool json) {
     fmt::print("alpha:     {} ({}), halo {:.4g} {}\n",
                std::isfinite(m.alpha) ? fmt::format("{:.6g} {}", m.alpha, L) : "none", rule, m.halo, L);
     if (m.dropped) fmt::print("dropped:   {} coincident atoms (--merge-duplicates)\n", m.dropped);
+    if (d.simplified)
+      fmt::print("simplified: {} tets ({:.1f} % of {}), lossless for colouring by {}{}\n", d.simplified->tets,
+                 100.0 * double(d.simplified->tets) / double(std::max<uint64_t>(d.simplified->full_tets, 1)),
+                 d.simplified->full_tets, d.simplified->channel,
+                 d.simplified->mesh_params == m.params ? "" : " (stale: made from another mesh)");
   }
   if (d.defects) {
     const DefectInfo& x = *d.defects;
@@ -301,6 +313,8 @@ InfoData info_store(const std::string& path) {
   d.params = m.params_json;
   MeshInfo mi;
   if (read_mesh_info(*store, mi)) d.mesh = mi;
+  SimplifiedInfo simp;
+  if (read_simplified_info(*store, simp)) d.simplified = simp;
   DefectInfo di;
   if (read_defect_info(*store, di)) {
     d.defects = di;

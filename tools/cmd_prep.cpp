@@ -4,6 +4,7 @@
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <array>
 #include <initializer_list>
 #include <memory>
@@ -18,6 +19,7 @@
 #include "io/text_numbers.h"
 #include "prep/defects.h"
 #include "prep/prep.h"
+#include "prep/simplify.h"
 #include "prep/structure.h"
 #include "tools/commands.h"
 
@@ -33,6 +35,8 @@ struct PrepArgs {
   bool structure_given = false;
   bool no_defects = false;
   bool json = false;
+  bool simplify = false;  ///< --simplify
+  SimplifyOptions simplify_opt;
 };
 
 /// "fcc 4000, other 12" for the types present in `counts`.
@@ -45,7 +49,7 @@ std::string type_counts(const std::array<uint64_t, kStructureTypes>& counts) {
 }
 
 void print_json(const std::string& store, const PrepReport& r, const std::optional<StructureReport>& st,
-                const std::optional<DefectReport>& d) {
+                const std::optional<DefectReport>& d, const std::optional<SimplifyReport>& sr) {
   const PrepTimes& t = r.times;
   JsonWriter j;
   j.begin_object();
@@ -90,6 +94,17 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
     j.key("crystal").value(d->info.crystal);
     j.key("flagged").value(d->flagged);
     numbers("seconds", {{"total", d->total_s}, {"setup", d->setup_s}, {"bricks", d->bricks_s}, {"merge", d->merge_s}});
+    j.end_object();
+  }
+  if (sr) {
+    j.key("simplify").begin_object();
+    j.key("already_done").value(sr->already_done);
+    j.key("channel").value(sr->info.channel);
+    j.key("tets").value(sr->info.tets);
+    j.key("full_tets").value(sr->info.full_tets);
+    j.key("volume").value(sr->info.volume);
+    j.key("reused").value(static_cast<uint64_t>(sr->reused));
+    numbers("seconds", {{"total", sr->total_s}, {"bricks", sr->bricks_s}, {"merge", sr->merge_s}});
     j.end_object();
   }
   j.end_object();
@@ -177,7 +192,22 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   } else if (text && !a.no_defects) {
     fmt::print("{}: no crystal spec, defects stage skipped (pass --crystal SPEC)\n", prep.store);
   }
-  if (a.json) print_json(prep.store, r, st, d);
+  std::optional<SimplifyReport> sr;
+  if (a.simplify) {
+    a.simplify_opt.store = prep.store;
+    a.simplify_opt.mem_bytes = g.mem_bytes;
+    a.simplify_opt.keep_work = prep.keep_work;
+    sr = run_simplify(a.simplify_opt);
+    if (text) {
+      if (sr->already_done) fmt::print("{}: simplify already done with these settings\n", prep.store);
+      fmt::print("{}: simplified to {} tets ({:.1f} % of {}), lossless for colouring by {}\n", prep.store,
+                 sr->info.tets, 100.0 * double(sr->info.tets) / double(std::max<uint64_t>(sr->info.full_tets, 1)),
+                 sr->info.full_tets, sr->info.channel);
+      if (!sr->already_done)
+        fmt::print("simplify: {:.2f} s (bricks {:.2f} s, merge {:.2f} s)\n", sr->total_s, sr->bricks_s, sr->merge_s);
+    }
+  }
+  if (a.json) print_json(prep.store, r, st, d, sr);
 }
 
 }  // namespace
@@ -232,6 +262,15 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
                   "LIST: per-atom structure channels without a crystal spec: cna:CUTOFF (LAMMPS cna/atom: 1 fcc, "
                   "2 hcp, 3 bcc, 4 icosahedral, 5 other), acna (adaptive CNA, same codes), csp[:N] "
                   "(centrosymmetry over N neighbours, default 12), e.g. cna:3.0,csp");
+  sub->add_flag("--simplify", a->simplify,
+                "Stage simplify (after the defects): lossless edge collapses where every atom around has the same "
+                "value of the colouring channel; renders use the simplified mesh for that channel");
+  sub->add_option("--simplify-for", a->simplify_opt.channel,
+                  "The colouring the simplified mesh is lossless for: auto (defects when the store has defect "
+                  "values, else species), defects, a defect channel, species, a structure channel or a store scalar")
+      ->capture_default_str();
+  sub->add_flag("--simplify-quality", a->simplify_opt.quality_floor,
+                "Make no tet worse (volume / RMS edge^3) than the worst tet it replaces");
   return {sub, [a, &g, structure] {
             a->structure_given = structure->count() > 0;
             execute(*a, g);

@@ -49,6 +49,9 @@ Command add_render(CLI::App& app, const GlobalOptions& g) {
                   "paper's colour formula), species, a defect channel (defect_scalar, defect_positional, ...), "
                   "a structure channel (cna, acna: OVITO's colours per type, with a legend naming them; csp) "
                   "or a store scalar, through the colour map; a channel colours the atoms mode's balls too");
+  sub->add_option("--mesh", rc->mesh,
+                  "simplified (default: the simplify stage's tets when lossless for this colouring, else the full "
+                  "mesh) or full");
   sub->add_option("--colormap", rc->colormap, "viridis (default), inferno, coolwarm, grey");
   sub->add_option("--range", rc->range, "Colour map range lo,hi (default: the channel's min and max)");
   sub->add_option("--density", rc->density, "Scales every volume opacity (default 1)");

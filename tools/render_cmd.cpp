@@ -87,6 +87,7 @@ void run_render(const RenderCommand& c) {
     // a channel colours the atom balls too (the volume formula does not)
     if (c.color_by != "defects" && c.color_by != "auto") s.atom_color_by = c.color_by;
   }
+  if (!c.mesh.empty()) s.mesh = c.mesh;
   if (!c.colormap.empty()) {
     s.colormap = c.colormap;
     s.colormap_entries.clear();
@@ -160,9 +161,9 @@ void run_render(const RenderCommand& c) {
       // mesh's own counts come from the store, the set-ups after them.
       std::string cpu_what;
       if (fs.mode == RenderMode::VolumeSurface || fs.mode == RenderMode::Xray) {
-        MeshInfo mi;
-        read_mesh_info(*store, mi);
-        cpu_what = fmt::format("{} tets, {} surface triangles", mi.tets, mi.triangles);
+        const MeshReader mr(*store, r.mesh == "simplified" ? MeshKind::Simplified : MeshKind::Full);
+        const MeshInfo& mi = mr.info();
+        cpu_what = fmt::format("{} {} tets, {} surface triangles", mi.tets, r.mesh, mi.triangles);
         if (r.tets != mi.tets || r.triangles != mi.triangles)
           cpu_what += fmt::format(" ({} tet and {} triangle set-ups over the bands)", r.tets, r.triangles);
         cpu_what += fmt::format(", {} fragments", r.fragments);

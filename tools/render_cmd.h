@@ -13,7 +13,7 @@ namespace mvis {
 
 struct RenderCommand {
   std::string store, output, scene_file, exr;
-  std::string mode, size, view, color_by, colormap, range, eye, target, up, xray_map;
+  std::string mode, size, view, color_by, colormap, range, eye, target, up, xray_map, mesh;
   std::optional<double> azimuth, elevation, fov, zoom, density, mu, xray_max;
   std::optional<int> tile;
   std::vector<std::string> cuts;  ///< "px,py,pz,nx,ny,nz" each, added to the scene's

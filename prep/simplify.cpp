@@ -1,0 +1,504 @@
+#include "prep/simplify.h"
+
+#include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <filesystem>
+#include <limits>
+#include <queue>
+#include <tuple>
+
+#include "io/defects.h"
+#include "io/error.h"
+#include "io/progress.h"
+#include "io/store.h"
+#include "io/structure.h"
+#include "stream/brick_cache.h"
+#include "stream/brick_pipeline.h"
+
+namespace mvis {
+
+namespace {
+
+using K = CGAL::Exact_predicates_inexact_constructions_kernel;
+using Point = K::Point_3;
+
+/// A mesh vertex: an atom row and its image shift (0 without periodic
+/// images). Ordered as the tets' vertices are (row, then shift).
+struct VKey {
+  int64_t row;
+  std::array<int8_t, 3> s;
+  auto tie() const { return std::tie(row, s); }
+  bool operator<(const VKey& o) const { return tie() < o.tie(); }
+  bool operator==(const VKey& o) const { return tie() == o.tie(); }
+};
+
+using Tet = std::array<uint32_t, 4>;
+
+constexpr size_t kMaxStar = 160;
+
+/// Volume over the cube of the RMS edge length, scaled to 1 for a regular
+/// tet (0 for a flat one).
+double quality(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
+  const double vol = std::abs(dot(b - a, cross(c - a, d - a))) / 6;
+  double e2 = 0;
+  const Vec3* p[4] = {&a, &b, &c, &d};
+  for (int i = 0; i < 4; ++i)
+    for (int j = i + 1; j < 4; ++j) {
+      const Vec3 e = *p[i] - *p[j];
+      e2 += dot(e, e);
+    }
+  const double rms = std::sqrt(e2 / 6);
+  return rms > 0 ? vol / (rms * rms * rms) * 6 * std::sqrt(2.0) : 0;
+}
+
+template <class T>
+void sort_unique(std::vector<T>& v) {
+  std::sort(v.begin(), v.end());
+  v.erase(std::unique(v.begin(), v.end()), v.end());
+}
+template <class T>
+bool intersects_outside(const std::vector<T>& a, const std::vector<T>& b, const std::vector<T>& allowed) {
+  // some element of both a and b (sorted) that `allowed` (sorted) lacks
+  size_t i = 0, j = 0;
+  while (i < a.size() && j < b.size()) {
+    if (a[i] < b[j]) ++i;
+    else if (b[j] < a[i]) ++j;
+    else {
+      if (!std::binary_search(allowed.begin(), allowed.end(), a[i])) return true;
+      ++i, ++j;
+    }
+  }
+  return false;
+}
+
+class Collapser {
+ public:
+  explicit Collapser(const SimplifyInput& in) : in_(in) { build(); }
+  void run();
+  BrickSimplified result() const;
+
+ private:
+  struct Cand {
+    double len2;
+    VKey ku, kv;
+    uint32_t u, v;
+    bool operator>(const Cand& o) const { return std::tie(len2, ku, kv) > std::tie(o.len2, o.ku, o.kv); }
+  };
+  void build();
+  void push(uint32_t u, uint32_t v);
+  void push_star(uint32_t v);
+  bool try_collapse(uint32_t u, uint32_t v);
+  int orient(const Tet& t) const {
+    return static_cast<int>(CGAL::orientation(pt_[t[0]], pt_[t[1]], pt_[t[2]], pt_[t[3]]));
+  }
+  double tet_quality(const Tet& t) const { return quality(pos_[t[0]], pos_[t[1]], pos_[t[2]], pos_[t[3]]); }
+
+  const SimplifyInput& in_;
+  std::vector<VKey> key_;
+  std::vector<Vec3> pos_;
+  std::vector<Point> pt_;
+  std::vector<float> value_;
+  std::vector<char> frozen_, vert_alive_;
+  std::vector<Tet> tets_;
+  std::vector<int8_t> sign_;
+  std::vector<char> alive_;
+  std::vector<std::vector<uint32_t>> inc_;  ///< live tets of each vertex
+  std::priority_queue<Cand, std::vector<Cand>, std::greater<Cand>> queue_;
+  // scratch of try_collapse
+  std::vector<uint32_t> nu_, nv_, luv_;
+  std::vector<std::pair<uint32_t, uint32_t>> eu_, ev_, euv_;
+  std::vector<std::array<uint32_t, 3>> fu_, fv_;
+};
+
+void Collapser::build() {
+  const auto& tets = *in_.tets;
+  const bool images = in_.images && !in_.images->empty();
+  // local vertex ids in key order (independent of the tets' order)
+  std::vector<std::pair<VKey, uint32_t>> slots;
+  slots.reserve(tets.size() * 4);
+  for (size_t t = 0; t < tets.size(); ++t)
+    for (size_t k = 0; k < 4; ++k) {
+      VKey key{tets[t][k], {0, 0, 0}};
+      if (images) key.s = {(*in_.images)[t][3 * k], (*in_.images)[t][3 * k + 1], (*in_.images)[t][3 * k + 2]};
+      slots.push_back({key, static_cast<uint32_t>(4 * t + k)});
+    }
+  std::sort(slots.begin(), slots.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  tets_.assign(tets.size(), Tet{});
+  for (size_t i = 0; i < slots.size(); ++i) {
+    if (i == 0 || !(slots[i].first == slots[i - 1].first)) key_.push_back(slots[i].first);
+    tets_[slots[i].second / 4][slots[i].second % 4] = static_cast<uint32_t>(key_.size() - 1);
+  }
+  const size_t nv = key_.size();
+  pos_.resize(nv);
+  pt_.resize(nv);
+  value_.resize(nv);
+  for (size_t v = 0; v < nv; ++v) {
+    pos_[v] = in_.position(key_[v].row, {key_[v].s[0], key_[v].s[1], key_[v].s[2]});
+    pt_[v] = Point(pos_[v][0], pos_[v][1], pos_[v][2]);
+    value_[v] = in_.value(key_[v].row);
+  }
+  inc_.assign(nv, {});
+  sign_.resize(tets_.size());
+  alive_.assign(tets_.size(), 1);
+  for (uint32_t t = 0; t < tets_.size(); ++t) {
+    sign_[t] = static_cast<int8_t>(orient(tets_[t]));
+    for (uint32_t v : tets_[t]) inc_[v].push_back(t);
+  }
+  // boundary faces of the brick's tets (the surface and the faces towards
+  // the other bricks' tets) appear once: their vertices are frozen
+  std::vector<std::array<uint32_t, 3>> faces;
+  faces.reserve(tets_.size() * 4);
+  for (const Tet& t : tets_)
+    for (int skip = 0; skip < 4; ++skip) {
+      std::array<uint32_t, 3> f{};
+      for (int k = 0, j = 0; k < 4; ++k)
+        if (k != skip) f[static_cast<size_t>(j++)] = t[static_cast<size_t>(k)];
+      std::sort(f.begin(), f.end());
+      faces.push_back(f);
+    }
+  std::sort(faces.begin(), faces.end());
+  frozen_.assign(nv, 0);
+  for (size_t i = 0; i < faces.size();) {
+    size_t j = i;
+    while (j < faces.size() && faces[j] == faces[i]) ++j;
+    if (j - i == 1)
+      for (uint32_t v : faces[i]) frozen_[v] = 1;
+    i = j;
+  }
+  vert_alive_.assign(nv, 1);
+  // each edge once (it is in about five tets), both ways
+  std::vector<std::pair<uint32_t, uint32_t>> edges;
+  edges.reserve(tets_.size() * 6);
+  for (const Tet& t : tets_)
+    for (size_t a = 0; a < 4; ++a)
+      for (size_t b = a + 1; b < 4; ++b) edges.push_back(std::minmax(t[a], t[b]));
+  std::sort(edges.begin(), edges.end());
+  edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
+  for (const auto& [a, b] : edges) push(a, b), push(b, a);
+}
+
+void Collapser::push(uint32_t u, uint32_t v) {
+  // only moves that can pass: u free, u's and v's values equal (NaN never)
+  if (frozen_[u] || !(value_[u] == value_[v])) return;
+  const Vec3 e = pos_[u] - pos_[v];
+  queue_.push({dot(e, e), key_[u], key_[v], u, v});
+}
+
+void Collapser::push_star(uint32_t v) {
+  // the edges at v: their stars changed (shortest first again)
+  nu_.clear();
+  for (uint32_t t : inc_[v])
+    for (uint32_t w : tets_[t])
+      if (w != v) nu_.push_back(w);
+  sort_unique(nu_);
+  for (uint32_t w : nu_) push(v, w), push(w, v);
+}
+
+
+bool Collapser::try_collapse(uint32_t u, uint32_t v) {
+  if (!vert_alive_[u] || !vert_alive_[v]) return false;
+  const float c = value_[u];
+  bool adjacent = false;
+  for (uint32_t t : inc_[u]) {
+    for (uint32_t w : tets_[t]) {
+      if (!(value_[w] == c)) return false;  // the lossless rule, over every atom of u's star
+      adjacent = adjacent || w == v;
+    }
+  }
+  if (!adjacent) return false;
+  // a star of more than kMaxStar tets is not grown: the checks below cost
+  // the size of v's star, and shortest-first in a lattice (equal lengths,
+  // ties by row) would pour whole regions onto one vertex
+  if (inc_[v].size() + inc_[u].size() > kMaxStar) return false;
+  double worst = std::numeric_limits<double>::infinity();
+  if (in_.quality_floor)
+    for (uint32_t t : inc_[u]) worst = std::min(worst, tet_quality(tets_[t]));
+  // stretched tets: orientation kept strictly, still owned by the brick
+  for (uint32_t t : inc_[u]) {
+    Tet s = tets_[t];
+    bool has_v = false;
+    for (auto& w : s) {
+      has_v = has_v || w == v;
+      if (w == u) w = v;
+    }
+    if (has_v) continue;
+    if (orient(s) != sign_[t]) return false;
+    VKey low = key_[s[0]];
+    for (uint32_t w : s) low = std::min(low, key_[w]);
+    if (low.row < static_cast<int64_t>(in_.first) || low.row >= static_cast<int64_t>(in_.last) ||
+        low.s != std::array<int8_t, 3>{0, 0, 0})
+      return false;
+    if (in_.quality_floor && tet_quality(s) < worst) return false;
+  }
+  // the link condition: lk(u) ∩ lk(v) = lk(uv)
+  nu_.clear(), nv_.clear(), luv_.clear(), eu_.clear(), ev_.clear(), euv_.clear(), fu_.clear(), fv_.clear();
+  auto link = [](const Tet& t, uint32_t x, std::vector<uint32_t>& verts,
+                 std::vector<std::pair<uint32_t, uint32_t>>& edges, std::vector<std::array<uint32_t, 3>>& faces) {
+    std::array<uint32_t, 3> f{};
+    for (int k = 0, j = 0; k < 4; ++k)
+      if (t[static_cast<size_t>(k)] != x) f[static_cast<size_t>(j++)] = t[static_cast<size_t>(k)];
+    std::sort(f.begin(), f.end());
+    verts.insert(verts.end(), f.begin(), f.end());
+    edges.push_back({f[0], f[1]});
+    edges.push_back({f[0], f[2]});
+    edges.push_back({f[1], f[2]});
+    faces.push_back(f);
+  };
+  for (uint32_t t : inc_[u]) {
+    link(tets_[t], u, nu_, eu_, fu_);
+    if (std::find(tets_[t].begin(), tets_[t].end(), v) != tets_[t].end()) {
+      std::array<uint32_t, 2> e{};
+      for (int k = 0, j = 0; k < 4; ++k)
+        if (tets_[t][static_cast<size_t>(k)] != u && tets_[t][static_cast<size_t>(k)] != v)
+          e[static_cast<size_t>(j++)] = tets_[t][static_cast<size_t>(k)];
+      std::sort(e.begin(), e.end());
+      luv_.insert(luv_.end(), e.begin(), e.end());
+      euv_.push_back({e[0], e[1]});
+    }
+  }
+  for (uint32_t t : inc_[v]) link(tets_[t], v, nv_, ev_, fv_);
+  sort_unique(nu_), sort_unique(nv_), sort_unique(luv_), sort_unique(eu_), sort_unique(ev_), sort_unique(euv_);
+  sort_unique(fu_), sort_unique(fv_);
+  luv_.push_back(u), luv_.push_back(v);  // u in lk(v) and v in lk(u) are not common vertices
+  std::sort(luv_.begin(), luv_.end());
+  if (intersects_outside(nu_, nv_, luv_) || intersects_outside(eu_, ev_, euv_) ||
+      intersects_outside(fu_, fv_, decltype(fu_){}))
+    return false;
+
+  // collapse: the tets of uv vanish, the rest of u's star moves to v
+  for (uint32_t t : inc_[u]) {
+    Tet& s = tets_[t];
+    if (std::find(s.begin(), s.end(), v) != s.end()) {
+      alive_[t] = 0;
+      for (uint32_t w : s)
+        if (w != u) {
+          auto& l = inc_[w];
+          l.erase(std::find(l.begin(), l.end(), t));
+        }
+    } else {
+      for (auto& w : s)
+        if (w == u) w = v;
+      inc_[v].push_back(t);
+    }
+  }
+  inc_[u].clear();
+  vert_alive_[u] = 0;
+  return true;
+}
+
+void Collapser::run() {
+  while (!queue_.empty()) {
+    const Cand c = queue_.top();
+    queue_.pop();
+    if (try_collapse(c.u, c.v)) push_star(c.v);
+  }
+}
+
+BrickSimplified Collapser::result() const {
+  BrickSimplified out;
+  out.full_tets = tets_.size();
+  const bool images = in_.images && !in_.images->empty();
+  for (uint32_t t = 0; t < tets_.size(); ++t) {
+    if (!alive_[t]) continue;
+    std::array<uint32_t, 4> s = tets_[t];
+    std::sort(s.begin(), s.end(), [&](uint32_t a, uint32_t b) { return key_[a] < key_[b]; });
+    if (key_[s[0]].s != std::array<int8_t, 3>{0, 0, 0} || key_[s[0]].row < static_cast<int64_t>(in_.first))
+      throw InternalError("simplify: a tet left its brick");
+    out.tets.push_back({key_[s[0]].row, key_[s[1]].row, key_[s[2]].row, key_[s[3]].row});
+    if (images) {
+      TetImages im{};
+      for (size_t k = 0; k < 4; ++k)
+        for (size_t a = 0; a < 3; ++a) im[3 * k + a] = key_[s[k]].s[a];
+      out.tet_images.push_back(im);
+    }
+    const Vec3 &a = pos_[s[0]], &b = pos_[s[1]], &c = pos_[s[2]], &d = pos_[s[3]];
+    out.volume += std::abs(dot(b - a, cross(c - a, d - a))) / 6;
+  }
+  return out;
+}
+
+}  // namespace
+
+BrickSimplified simplify_brick(const SimplifyInput& in) {
+  Collapser c(in);
+  c.run();
+  return c.result();
+}
+
+namespace {
+
+/// Each atom's value of `channel`, a brick at a time: what the renderer
+/// interpolates, as a float; NaN where a defect channel is not 0.
+class ChannelValues {
+ public:
+  ChannelValues(const Store& store, BrickCache& atoms, const std::string& channel)
+      : store_(store), atoms_(atoms), channel_(channel), cache_(64u << 20) {
+    for (const auto& b : store.bricks()) offsets_.push_back(b.offset);
+    const auto& names = store.meta().scalar_names;
+    scalar_ = int(std::find(names.begin(), names.end(), channel) - names.begin());
+  }
+  std::shared_ptr<const std::vector<float>> get(size_t brick) {
+    return cache_.get(brick, [&] { return load(brick); },
+                      [](const std::vector<float>& v) { return uint64_t(v.size() * 4 + 64); });
+  }
+  size_t brick_of(uint64_t row) const {
+    return size_t(std::upper_bound(offsets_.begin(), offsets_.end(), row) - offsets_.begin()) - 1;
+  }
+
+ private:
+  std::shared_ptr<std::vector<float>> load(size_t brick) const {
+    const BrickInfo& bi = store_.bricks()[brick];
+    auto v = std::make_shared<std::vector<float>>(bi.count, 0.f);
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    if (channel_ == "defects" || channel_.rfind("defect_", 0) == 0) {
+      // the paper's rule: only atoms with zero defect values (all the
+      // channels the defect colour formula reads) are collapsed around
+      const std::vector<DefectChannel> which =
+          channel_ == "defects"
+              ? std::vector<DefectChannel>{DefectChannel::PositionalNorm, DefectChannel::ExtraNorm,
+                                           DefectChannel::VacancyNorm}
+              : std::vector<DefectChannel>{parse_defect_column(channel_, "--simplify-for")};
+      const auto cols = read_defect_rows(store_, bi.offset, bi.count, which);
+      for (const auto& col : cols)
+        for (size_t i = 0; i < bi.count; ++i)
+          if (col[i] != 0) (*v)[i] = nan;
+    } else if (is_structure_channel(channel_)) {
+      *v = read_structure_rows(store_, bi.offset, bi.count, {channel_}).front();
+    } else {
+      const auto atoms = atoms_.get(brick);
+      for (size_t i = 0; i < bi.count; ++i)
+        (*v)[i] = channel_ == "species" ? float(atoms->species[i]) : float(atoms->scalars[size_t(scalar_)][i]);
+    }
+    return v;
+  }
+  const Store& store_;
+  BrickCache& atoms_;
+  std::string channel_;
+  int scalar_ = 0;
+  LruCache<size_t, std::vector<float>> cache_;
+  std::vector<uint64_t> offsets_;
+};
+
+std::vector<std::string> work_files(const std::string& store, size_t bricks) {
+  const std::string dir = store + ".prep";
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
+  std::vector<std::string> files(bricks);
+  for (size_t b = 0; b < bricks; ++b) files[b] = fmt::format("{}/simplify-{:07d}.bin", dir, b);
+  return files;
+}
+
+}  // namespace
+
+SimplifyReport run_simplify(const SimplifyOptions& opt) {
+  Stopwatch total;
+  auto store = Store::open(opt.store);
+  const StoreMeta& meta = store->meta();
+  const auto& bricks = store->bricks();
+  SimplifyReport rep;
+  rep.bricks = bricks.size();
+  MeshReader mesh(*store);
+  SimplifiedInfo& info = rep.info;
+  info.channel = simplify_channel(*store, opt.channel);
+  info.mesh_params = mesh.info().params;
+  info.values = channel_values_signature(*store, info.channel);
+  info.params = fmt::format("simplify v2 max_star={} channel={} quality={} values=[{}] mesh=[{}] tets={} bricks={} store={}",
+                            kMaxStar, info.channel, opt.quality_floor, info.values, info.mesh_params, mesh.info().tets,
+                            bricks.size(), store->id());
+  {
+    SimplifiedInfo have;
+    if (read_simplified_info(*store, have) && have.params == info.params &&
+        store->stages()["simplify"] == StageStatus::Done) {
+      rep.already_done = true;
+      rep.info = have;
+      rep.total_s = total.seconds();
+      return rep;
+    }
+  }
+  const std::vector<std::string> files = work_files(opt.store, bricks.size());
+  const bool scalars = std::find(meta.scalar_names.begin(), meta.scalar_names.end(), info.channel) !=
+                       meta.scalar_names.end();
+  BrickCache cache(*store, opt.mem_bytes / 4, scalars);
+  ChannelValues values(*store, cache, info.channel);
+  struct Job {
+    size_t b = 0;
+    bool reused = false;
+    std::vector<std::array<int64_t, 4>> tets;
+    std::vector<TetImages> images;
+    BrickSimplified s;
+  };
+  std::atomic<size_t> reused{0};
+  // a brick in flight: its tets (about 6.5 per atom), their images, and the
+  // collapser's vertices, incidences, faces and queue: about 1.5 kB per atom
+  uint64_t per_brick = 1;
+  for (const auto& bi : bricks) per_brick = std::max<uint64_t>(per_brick, bi.count * 1500);
+  const bool images = mesh.has_images();
+  Stopwatch clock;
+  run_bricks<Job>(
+      bricks.size(), {"prep: simplify", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
+      [&](size_t b, Job& j) {
+        j.b = b;
+        j.reused = read_brick_simplified(files[b], info.params, j.s);
+        if (j.reused) {
+          ++reused;
+          return;
+        }
+        const uint64_t off = mesh.tet_brick_offset()[b], n = mesh.tet_brick_count()[b];
+        mesh.tets(off, n, j.tets);
+        if (images) mesh.tet_images(off, n, j.images);
+      },
+      [&](Job& j) {
+        if (j.reused) return;
+        const BrickInfo& bi = bricks[j.b];
+        SimplifyInput in;
+        in.tets = &j.tets;
+        in.images = &j.images;
+        in.first = bi.offset;
+        in.last = bi.offset + bi.count;
+        in.quality_floor = opt.quality_floor;
+        // the atoms and values of the rows the tets use, one brick held at a time
+        size_t at = SIZE_MAX;
+        std::shared_ptr<const AtomBatch> atoms;
+        std::shared_ptr<const std::vector<float>> vals;
+        uint64_t first = 0;
+        auto brick_for = [&](int64_t row) {
+          const size_t b = values.brick_of(static_cast<uint64_t>(row));
+          if (b != at) {
+            at = b;
+            atoms = cache.get(b);
+            vals = values.get(b);
+            first = bricks[b].offset;
+          }
+          return static_cast<size_t>(static_cast<uint64_t>(row) - first);
+        };
+        in.position = [&](int64_t row, const ImageShift& n) {
+          const size_t i = brick_for(row);
+          return atoms->pos(i) + image_offset(meta.box, n);
+        };
+        in.value = [&](int64_t row) { return (*vals)[brick_for(row)]; };
+        j.s = simplify_brick(in);
+        j.tets.clear();
+        j.tets.shrink_to_fit();
+      },
+      [&](Job& j) {
+        if (!j.reused) write_brick_simplified(files[j.b], info.params, j.s);
+      });
+  rep.bricks_s = clock.lap();
+  commit_simplified(*store, files, info);
+  rep.merge_s = clock.lap();
+  rep.reused = reused;
+  rep.total_s = total.seconds();
+  if (!opt.keep_work) {
+    std::error_code ec;
+    for (const auto& f : files) std::filesystem::remove(f, ec);
+    std::filesystem::remove(std::filesystem::path(opt.store + ".prep"), ec);  // only when empty
+  }
+  return rep;
+}
+
+}  // namespace mvis

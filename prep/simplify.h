@@ -1,0 +1,83 @@
+/// @file simplify.h
+/// @brief Stage `simplify` of `mvis prep --simplify`: lossless edge
+/// collapses (the paper's Algorithm 2, §4.3) on each brick's tets, shortest
+/// edge first. A half-edge collapse u -> v moves atom vertex u onto its
+/// neighbour v: the tets holding both vanish, the others holding u are
+/// stretched to v. It is made only when
+///  - u lies on no boundary face of the brick's tets (the brick's faces to
+///    its neighbours and the sample's surface are frozen, vertex for vertex,
+///    so the region each brick's tets cover is unchanged: the surface, the
+///    stitching and each brick's render footprint stay as they were);
+///  - every stretched tet keeps its orientation sign, strictly (CGAL's exact
+///    orientation predicate): none inverts or flattens;
+///  - the link condition holds (lk(u) ∩ lk(v) = lk(uv): the common
+///    neighbours of u and v are those of edge uv, the common link edges
+///    those of uv's tets, no common link triangle), so the mesh stays a
+///    manifold tetrahedralization;
+///  - the lossless rule: every atom of every tet around u (those removed and
+///    those stretched) has the same value of the channel the simplified mesh
+///    is made for (bitwise-equal floats, NaN never equal), and for the
+///    defect channels that value is 0 (the paper's rule: no tet holding an
+///    atom with a non-zero defect value is touched). The renderers
+///    interpolate that value linearly over each tet, so over the region of
+///    u's star it is the same constant before and after: no image changes;
+///  - each stretched tet's lowest vertex (row, then image shift) is still an
+///    atom of the brick at shift 0, so the brick still owns every tet it
+///    stores (the rule of io/mesh.h);
+///  - with a quality floor, no stretched tet is worse (volume over the cube
+///    of its RMS edge length) than the worst tet of u's star before.
+/// @note Per brick, serial inside a brick, and every choice depends only on
+/// the atoms' rows, positions and values: the result is the same whatever
+/// the thread count. Brick faces are frozen, so a different brick layout
+/// gives a different (equally lossless) mesh; the image is the same.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "io/box.h"
+#include "io/mesh.h"
+#include "io/simplified.h"
+
+namespace mvis {
+
+/// One brick's tets and what the collapses read of their atoms.
+struct SimplifyInput {
+  const std::vector<std::array<int64_t, 4>>* tets = nullptr;
+  const std::vector<TetImages>* images = nullptr;  ///< null or empty: no image shifts
+  uint64_t first = 0, last = 0;  ///< the brick's rows [first, last)
+  /// The position of atom `row` shifted by image `n`.
+  std::function<Vec3(int64_t row, const ImageShift& n)> position;
+  /// The channel value of atom `row` (NaN: never collapsed around).
+  std::function<float(int64_t row)> value;
+  bool quality_floor = false;
+};
+
+/// The tets left, in the brick's order of the tets they came from.
+BrickSimplified simplify_brick(const SimplifyInput& in);
+
+struct SimplifyOptions {
+  std::string store;
+  /// The colouring the mesh is lossless for: "auto" (defects when the store
+  /// has defect values, else species), "defects", a defect channel
+  /// (defect_scalar, ...), "species", a structure channel or a store scalar.
+  std::string channel = "auto";
+  bool quality_floor = false;
+  uint64_t mem_bytes = 2ull << 30;
+  bool keep_work = false;
+};
+
+struct SimplifyReport {
+  size_t bricks = 0, reused = 0;
+  bool already_done = false;
+  SimplifiedInfo info;
+  double bricks_s = 0, merge_s = 0, total_s = 0;  ///< wall seconds
+};
+
+/// @throws InputError (no mesh; unknown channel or its stage not run), IoError.
+SimplifyReport run_simplify(const SimplifyOptions& opt);
+
+}  // namespace mvis
