@@ -39,6 +39,8 @@ struct VKey {
 using Tet = std::array<uint32_t, 4>;
 
 constexpr size_t kMaxStar = 160;
+/// Volume over the cube of the RMS edge length, regular tet = 1.
+constexpr double kMinQuality = 1e-3;
 
 /// Volume over the cube of the RMS edge length, scaled to 1 for a regular
 /// tet (0 for a flat one).
@@ -214,9 +216,12 @@ bool Collapser::try_collapse(uint32_t u, uint32_t v) {
   // the size of v's star, and shortest-first in a lattice (equal lengths,
   // ties by row) would pour whole regions onto one vertex
   if (inc_[v].size() + inc_[u].size() > kMaxStar) return false;
+  // the floor: with --simplify-quality the worst tet of u's star, else
+  // kMinQuality (or that worst, when lower): no sliver so thin that a
+  // double-precision consumer (the renderers, VTK) would see it flat
   double worst = std::numeric_limits<double>::infinity();
-  if (in_.quality_floor)
-    for (uint32_t t : inc_[u]) worst = std::min(worst, tet_quality(tets_[t]));
+  for (uint32_t t : inc_[u]) worst = std::min(worst, tet_quality(tets_[t]));
+  const double floor = in_.quality_floor ? worst : std::min(worst, kMinQuality);
   // stretched tets: orientation kept strictly, still owned by the brick
   for (uint32_t t : inc_[u]) {
     Tet s = tets_[t];
@@ -232,7 +237,7 @@ bool Collapser::try_collapse(uint32_t u, uint32_t v) {
     if (low.row < static_cast<int64_t>(in_.first) || low.row >= static_cast<int64_t>(in_.last) ||
         low.s != std::array<int8_t, 3>{0, 0, 0})
       return false;
-    if (in_.quality_floor && tet_quality(s) < worst) return false;
+    if (tet_quality(s) < floor) return false;
   }
   // the link condition: lk(u) ∩ lk(v) = lk(uv)
   nu_.clear(), nv_.clear(), luv_.clear(), eu_.clear(), ev_.clear(), euv_.clear(), fu_.clear(), fv_.clear();
@@ -407,8 +412,8 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
   info.channel = simplify_channel(*store, opt.channel);
   info.mesh_params = mesh.info().params;
   info.values = channel_values_signature(*store, info.channel);
-  info.params = fmt::format("simplify v2 max_star={} channel={} quality={} values=[{}] mesh=[{}] tets={} bricks={} store={}",
-                            kMaxStar, info.channel, opt.quality_floor, info.values, info.mesh_params, mesh.info().tets,
+  info.params = fmt::format("simplify v3 max_star={} min_quality={} channel={} quality={} values=[{}] mesh=[{}] tets={} bricks={} store={}",
+                            kMaxStar, kMinQuality, info.channel, opt.quality_floor, info.values, info.mesh_params, mesh.info().tets,
                             bricks.size(), store->id());
   {
     SimplifiedInfo have;

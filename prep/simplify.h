@@ -24,8 +24,11 @@
 ///  - each stretched tet's lowest vertex (row, then image shift) is still an
 ///    atom of the brick at shift 0, so the brick still owns every tet it
 ///    stores (the rule of io/mesh.h);
-///  - with a quality floor, no stretched tet is worse (volume over the cube
-///    of its RMS edge length) than the worst tet of u's star before.
+///  - no stretched tet is worse (volume over the cube of its RMS edge
+///    length, 1 for a regular tet) than 1e-3 or the worst tet of u's star
+///    before, when that is lower (exact orientation alone admits slivers
+///    that double-precision consumers would see flat); with the quality
+///    floor (--simplify-quality), none is worse than the worst of u's star.
 /// @note Per brick, serial inside a brick, and every choice depends only on
 /// the atoms' rows, positions and values: the result is the same whatever
 /// the thread count. Brick faces are frozen, so a different brick layout

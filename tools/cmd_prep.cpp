@@ -15,7 +15,9 @@
 #include "io/crystal.h"
 #include "io/error.h"
 #include "io/json.h"
+#include "io/simplified.h"
 #include "io/store.h"
+#include "io/structure.h"
 #include "io/text_numbers.h"
 #include "prep/defects.h"
 #include "prep/prep.h"
@@ -142,6 +144,11 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
     structure->mem_bytes = g.mem_bytes;
     structure->keep_work = prep.keep_work;
   }
+  // an atom channel to simplify by, checked before the long stages too (the
+  // defect and structure channels may be made by this run)
+  const std::string& sc = a.simplify_opt.channel;
+  if (a.simplify && sc != "auto" && sc != "defects" && sc.rfind("defect_", 0) != 0 && !is_structure_channel(sc))
+    simplify_channel(*Store::open(prep.store), sc);
   const std::string L = length_unit(Store::open(prep.store)->meta().units);  // lengths in the coordinates' unit
   const PrepReport r = run_prep(prep);
   const PrepTimes& t = r.times;

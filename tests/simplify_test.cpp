@@ -1,0 +1,339 @@
+// The simplify stage (prep/simplify.h): the simplified tets are a valid
+// tetrahedralization of the same region (faces paired and on opposite
+// sides, the same boundary faces and volume), the tets around atoms with a
+// defect value stay, renders of the simplified mesh equal the full mesh's,
+// threads and brick layouts do not change the result, and renders fall back
+// to the full mesh for other colourings.
+#include <gtest/gtest.h>
+#include <tbb/global_control.h>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <set>
+
+#include "io/defects.h"
+#include "io/error.h"
+#include "io/mesh.h"
+#include "io/simplified.h"
+#include "io/store.h"
+#include "prep/simplify.h"
+#include "render/mesh_choice.h"
+#include "tests/render_util.h"
+#include "tests/test_util.h"
+
+namespace mvis {
+namespace {
+
+using test::run_mvis;
+using test::TempDir;
+
+/// gen SAMPLE (N atoms), import (bricks of B atoms; the sample's crystal
+/// spec when it has one), prep with PREP (defects when there is a spec).
+std::string make(const TempDir& d, const std::string& sample, int atoms, int brick_atoms, const std::string& prep,
+                 const std::string& global = "") {
+  const std::string base = d.file(sample);
+  if (!std::filesystem::exists(base + ".dump")) {
+    const auto g = run_mvis(fmt::format("gen {} --atoms {} -o {}.dump", sample, atoms, base));
+    EXPECT_EQ(g.code, 0) << g.err;
+  }
+  const std::string spec = base + ".dump.crystal.toml";
+  const std::string store = fmt::format("{}-{}-{}.h5", base, brick_atoms, d.path().size() + global.size());
+  const auto i = run_mvis(fmt::format("import {}.dump -o {} --brick-atoms {} --force {}", base, store, brick_atoms,
+                                      std::filesystem::exists(spec) ? "--crystal " + spec : ""));
+  EXPECT_EQ(i.code, 0) << i.err;
+  const auto p = run_mvis(fmt::format("{} prep {} {}", global, store, prep));
+  EXPECT_EQ(p.code, 0) << p.err;
+  return store;
+}
+
+using Key = std::pair<int64_t, std::array<int8_t, 3>>;  // row, image shift
+using Face = std::array<Key, 3>;
+
+struct Tets {
+  std::vector<std::array<Key, 4>> t;
+};
+
+Tets read_tets(const Store& store, MeshKind kind) {
+  MeshReader m(store, kind);
+  std::vector<std::array<int64_t, 4>> cells;
+  std::vector<TetImages> im;
+  m.tets(0, m.info().tets, cells);
+  m.tet_images(0, m.info().tets, im);
+  Tets out;
+  for (size_t i = 0; i < cells.size(); ++i) {
+    std::array<Key, 4> k;
+    for (size_t v = 0; v < 4; ++v) k[v] = {cells[i][v], {im[i][3 * v], im[i][3 * v + 1], im[i][3 * v + 2]}};
+    out.t.push_back(k);
+  }
+  return out;
+}
+
+Vec3 where(const AtomBatch& atoms, const Box& box, const Key& k) {
+  return atoms.pos(size_t(k.first)) + image_offset(box, {k.second[0], k.second[1], k.second[2]});
+}
+
+double det(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) { return dot(b - a, cross(c - a, d - a)); }
+
+/// Faces paired (at most two tets each, on opposite sides), no flat tet,
+/// the same boundary faces as the full mesh (so the same surface and the
+/// same region) and the same volume. Returns the simplified tet count.
+size_t expect_valid(const std::string& path) {
+  auto store = Store::open(path);
+  const StoreMeta& meta = store->meta();
+  AtomBatch atoms;
+  store->read_atoms(0, meta.atoms, atoms, false);
+  const Tets full = read_tets(*store, MeshKind::Full), simp = read_tets(*store, MeshKind::Simplified);
+  EXPECT_LE(simp.t.size(), full.t.size());
+  auto faces = [&](const Tets& m, std::map<Face, std::vector<double>>& out) {
+    double volume = 0;
+    for (const auto& t : m.t) {
+      const double v = det(where(atoms, meta.box, t[0]), where(atoms, meta.box, t[1]), where(atoms, meta.box, t[2]),
+                           where(atoms, meta.box, t[3]));
+      EXPECT_NE(v, 0.0) << "a flat tet";
+      volume += std::abs(v) / 6;
+      for (size_t skip = 0; skip < 4; ++skip) {
+        Face f;
+        for (size_t k = 0, j = 0; k < 4; ++k)
+          if (k != skip) f[j++] = t[k];
+        std::sort(f.begin(), f.end());
+        // which side of the face the tet lies on
+        out[f].push_back(det(where(atoms, meta.box, f[0]), where(atoms, meta.box, f[1]), where(atoms, meta.box, f[2]),
+                             where(atoms, meta.box, t[skip])));
+      }
+    }
+    return volume;
+  };
+  std::map<Face, std::vector<double>> ff, sf;
+  const double vf = faces(full, ff), vs = faces(simp, sf);
+  EXPECT_NEAR(vs, vf, 1e-9 * vf);
+  MeshInfo mi;
+  read_mesh_info(*store, mi);
+  SimplifiedInfo si;
+  EXPECT_TRUE(read_simplified_info(*store, si));
+  EXPECT_NEAR(si.volume, mi.volume, 1e-9 * mi.volume);
+  size_t bad_pairs = 0;
+  std::set<Face> fb, sb;
+  for (const auto& [f, sides] : sf) {
+    if (sides.size() == 1) sb.insert(f);
+    bad_pairs += sides.size() > 2 || (sides.size() == 2 && !(sides[0] * sides[1] < 0));
+  }
+  for (const auto& [f, sides] : ff)
+    if (sides.size() == 1) fb.insert(f);
+  EXPECT_EQ(bad_pairs, 0u) << "faces with more than two tets or two on one side";
+  EXPECT_TRUE(sb == fb) << "boundary faces: " << sb.size() << " simplified, " << fb.size() << " full";
+  // the surface triangles are boundary faces of the simplified tets
+  const Mesh m = read_mesh(*store);
+  size_t missing = 0;
+  for (size_t i = 0; i < m.triangles.size(); ++i) {
+    Face f;
+    for (size_t k = 0; k < 3; ++k) {
+      std::array<int8_t, 3> s{0, 0, 0};
+      if (!m.triangle_images.empty())
+        s = {m.triangle_images[i][3 * k], m.triangle_images[i][3 * k + 1], m.triangle_images[i][3 * k + 2]};
+      f[k] = {m.triangles[i][k], s};
+    }
+    std::sort(f.begin(), f.end());
+    missing += !sb.count(f);
+  }
+  EXPECT_EQ(missing, 0u) << "surface triangles that are no simplified boundary face";
+  return simp.t.size();
+}
+
+int max_diff(const RgbaImage& a, const RgbaImage& b) {
+  int worst = 0;
+  for (size_t i = 0; i < a.rgba.size(); ++i) worst = std::max(worst, std::abs(int(a.rgba[i]) - int(b.rgba[i])));
+  return worst;
+}
+
+TEST(Simplify, OctahedronCentreCollapsesOntoACorner) {
+  // centre 0 and the six corners of an octahedron: 8 tets, one per octant
+  std::vector<Vec3> p = {{0, 0, 0}, {1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+  std::vector<std::array<int64_t, 4>> tets;
+  for (int64_t x : {1, 2})
+    for (int64_t y : {3, 4})
+      for (int64_t z : {5, 6}) tets.push_back({0, x, y, z});
+  std::vector<float> value(7, 0.5f);
+  SimplifyInput in;
+  in.tets = &tets;
+  in.first = 0;
+  in.last = 7;
+  in.position = [&](int64_t row, const ImageShift&) { return p[size_t(row)]; };
+  in.value = [&](int64_t row) { return value[size_t(row)]; };
+  BrickSimplified s = simplify_brick(in);
+  EXPECT_EQ(s.full_tets, 8u);
+  EXPECT_EQ(s.tets.size(), 4u);  // the centre went onto a corner: four tets around one diagonal
+  EXPECT_NEAR(s.volume, 4.0 / 3, 1e-12);
+  for (const auto& t : s.tets) EXPECT_TRUE(std::find(t.begin(), t.end(), 0) == t.end());
+  // a corner with another value keeps the centre's star whole
+  value[6] = 0.25f;
+  EXPECT_EQ(simplify_brick(in).tets.size(), 8u);
+  value[6] = 0.5f;
+  value[0] = std::nanf("");
+  EXPECT_EQ(simplify_brick(in).tets.size(), 8u);
+  // a centre owned by no brick row range is still collapsed only while the
+  // tets stay owned: with rows [1, 7) no stretched tet may lose row 0
+  value[0] = 0.5f;
+  in.first = 1;
+  const BrickSimplified owned = simplify_brick(in);
+  for (const auto& t : owned.tets) EXPECT_GE(t[0], 1) << "a tet whose lowest row left the brick";
+}
+
+TEST(Simplify, ValidOnGeneratedSamples) {
+  TempDir d;
+  struct Case {
+    const char* sample;
+    const char* channel;
+    bool fewer;  ///< uniform regions at this size (the dislocation strains every atom; the small crack leaves none)
+  };
+  for (const Case c : {Case{"cu-line-defect", "species", true}, Case{"cu-line-defect", "defects", false},
+                       Case{"diamond-vacancy", "defects", true}, Case{"nacl-cracked", "defects", false},
+                       Case{"sponge", "species", true}, Case{"fcc", "defects", true}}) {
+    SCOPED_TRACE(fmt::format("{} for {}", c.sample, c.channel));
+    const std::string store =
+        make(d, c.sample, 4000, 1500, fmt::format("--simplify --simplify-for {}", c.channel));
+    const size_t kept = expect_valid(store);
+    MeshInfo mi;
+    read_mesh_info(*Store::open(store), mi);
+    if (c.fewer) {
+      EXPECT_LT(kept, mi.tets);
+    }
+  }
+}
+
+TEST(Simplify, TetsAroundDefectAtomsStay) {
+  TempDir d;
+  for (const char* sample : {"diamond-vacancy", "fcc"}) {
+    SCOPED_TRACE(sample);
+    const std::string path = make(d, sample, 5000, 2000, "--simplify");
+    auto store = Store::open(path);
+    const auto cols = read_defect_rows(*store, 0, store->meta().atoms,
+                                       {DefectChannel::PositionalNorm, DefectChannel::ExtraNorm,
+                                        DefectChannel::VacancyNorm});
+    std::vector<char> defect(store->meta().atoms, 0);
+    size_t flagged = 0;
+    for (const auto& c : cols)
+      for (size_t i = 0; i < c.size(); ++i) defect[i] = defect[i] || c[i] != 0;
+    for (char x : defect) flagged += x != 0;
+    ASSERT_GT(flagged, 0u);
+    const Tets full = read_tets(*store, MeshKind::Full), simp = read_tets(*store, MeshKind::Simplified);
+    ASSERT_LT(simp.t.size(), full.t.size());
+    std::set<std::array<Key, 4>> kept(simp.t.begin(), simp.t.end());
+    size_t lost = 0, around = 0;
+    for (const auto& t : full.t) {
+      bool touches = false;
+      for (const auto& k : t) touches = touches || defect[size_t(k.first)];
+      if (!touches) continue;
+      ++around;
+      lost += !kept.count(t);
+    }
+    EXPECT_GT(around, 0u);
+    EXPECT_EQ(lost, 0u) << "tets around atoms with a defect value were changed";
+  }
+}
+
+TEST(Simplify, RendersEqualTheFullMesh) {
+  TempDir d;
+  struct Case {
+    const char* sample;
+    const char* channel;
+  };
+  for (const Case c : {Case{"cu-line-defect", "species"}, Case{"diamond-vacancy", "defects"},
+                       Case{"sponge", "species"}}) {
+    SCOPED_TRACE(c.sample);
+    const std::string store = make(d, c.sample, 4000, 1500, fmt::format("--simplify --simplify-for {}", c.channel));
+    for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Volume, RenderMode::Xray}) {
+      for (const char* view : {"iso", "+x", "-z"}) {
+        SCOPED_TRACE(fmt::format("{} {}", to_string(mode), view));
+        Scene s;
+        s.mode = mode;
+        s.width = 96;
+        s.height = 72;
+        s.view = view;
+        s.azimuth = 11;
+        s.color_by = c.channel;
+        s.density = 20;  // opaque enough that the volume shows
+        if (s.color_by == "species") s.colormap_entries = {{0, 0.9, 0.2, 0.1, 0.05}, {1, 0.1, 0.3, 0.9, 0.1}};
+        EXPECT_EQ(scene_mesh_kind(*Store::open(store), s), MeshKind::Simplified);
+        Scene full = s;
+        full.mesh = "full";
+        EXPECT_EQ(scene_mesh_kind(*Store::open(store), full), MeshKind::Full);
+        const RgbaImage a = test::render(store, s), b = test::render(store, full);
+        EXPECT_LE(max_diff(a, b), 2);
+        size_t ink = 0;  // not a blank image
+        for (size_t i = 0; i < b.rgba.size(); i += 4) ink += b.rgba[i] != 255 || b.rgba[i + 1] != 255;
+        EXPECT_GT(ink, b.rgba.size() / 4 / 10);
+      }
+    }
+  }
+}
+
+TEST(Simplify, ThreadsAndBricksGiveTheSameResult) {
+  TempDir d;
+  const std::string one = make(d, "diamond-vacancy", 5000, 1200, "--simplify", "--threads 1");
+  const std::string two = make(d, "diamond-vacancy", 5000, 1200, "--simplify", "--threads 2");
+  const std::string whole = make(d, "diamond-vacancy", 5000, 100000, "--simplify");
+  ASSERT_GT(Store::open(one)->bricks().size(), 3u);
+  const Tets a = read_tets(*Store::open(one), MeshKind::Simplified), b = read_tets(*Store::open(two), MeshKind::Simplified);
+  EXPECT_TRUE(a.t == b.t) << "1 and 2 threads: " << a.t.size() << " and " << b.t.size() << " tets";
+  expect_valid(whole);
+  for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
+    SCOPED_TRACE(to_string(mode));
+    Scene s;
+    s.mode = mode;
+    s.width = 120;
+    s.height = 90;
+    s.azimuth = 23;
+    s.density = 20;
+    EXPECT_LE(max_diff(test::render(one, s), test::render(whole, s)), 2) << "bricked and whole";
+  }
+}
+
+TEST(Simplify, RendersFallBackForOtherChannelsAndTheStageResumes) {
+  TempDir d;
+  const std::string path = make(d, "diamond-vacancy", 3000, 1500, "--simplify");
+  {
+    auto store = Store::open(path);
+    Scene s;
+    EXPECT_EQ(scene_mesh_kind(*store, s), MeshKind::Simplified);  // auto = defects, as simplified
+    s.color_by = "species";
+    EXPECT_EQ(scene_mesh_kind(*store, s), MeshKind::Full);
+    s.mode = RenderMode::Xray;  // the geometry only
+    EXPECT_EQ(scene_mesh_kind(*store, s), MeshKind::Simplified);
+    EXPECT_EQ(store->stages()["simplify"], StageStatus::Done);
+  }
+  const auto again = run_mvis(fmt::format("prep {} --simplify", path));
+  EXPECT_EQ(again.code, 0) << again.err;
+  EXPECT_NE(again.out.find("simplify already done"), std::string::npos) << again.out;
+  const auto info = run_mvis(fmt::format("info {} --json", path));
+  EXPECT_NE(info.out.find("\"simplified_tets\""), std::string::npos) << info.out;
+  const auto species = run_mvis(fmt::format("prep {} --simplify --simplify-for species", path));
+  ASSERT_EQ(species.code, 0) << species.err;
+  {
+    auto store = Store::open(path);
+    Scene s;
+    EXPECT_EQ(scene_mesh_kind(*store, s), MeshKind::Full);
+    s.color_by = "species";
+    EXPECT_EQ(scene_mesh_kind(*store, s), MeshKind::Simplified);
+  }
+  // a new mesh leaves the simplified one stale: renders take the full mesh
+  ASSERT_EQ(run_mvis(fmt::format("prep {} --alpha 4.0", path)).code, 0);
+  {
+    auto store = Store::open(path);
+    Scene s;
+    s.color_by = "species";
+    EXPECT_EQ(scene_mesh_kind(*store, s), MeshKind::Full);
+    EXPECT_THROW(MeshReader reader(*store, MeshKind::Simplified), InputError);
+  }
+  // bad input: one line naming the option, a usage or input exit code
+  const auto bad = run_mvis(fmt::format("prep {} --simplify --simplify-for nosuch", path));
+  EXPECT_NE(bad.code, 0);
+  EXPECT_EQ(test::count_lines(bad.err), 1u) << bad.err;
+  EXPECT_NE(bad.err.find("--simplify-for: 'nosuch'"), std::string::npos) << bad.err;
+  const auto mesh = run_mvis(fmt::format("render {} -o {} --mesh coarse", path, d.file("x.png")));
+  EXPECT_NE(mesh.code, 0);
+  EXPECT_NE(mesh.err.find("volume.mesh"), std::string::npos) << mesh.err;
+}
+
+}  // namespace
+}  // namespace mvis
