@@ -18,6 +18,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "io/structure.h"
+#include "prep/work_files.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
 #include "stream/cell_grid.h"
@@ -684,17 +685,6 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
 
 namespace {
 
-/// STORE.prep/defects-NNNNNNN.bin for every brick (the folder created).
-std::vector<std::string> work_files(const std::string& store, size_t bricks) {
-  const std::string dir = store + ".prep";
-  std::error_code ec;
-  std::filesystem::create_directories(dir, ec);
-  if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
-  std::vector<std::string> files(bricks);
-  for (size_t b = 0; b < bricks; ++b) files[b] = fmt::format("{}/defects-{:07d}.bin", dir, b);
-  return files;
-}
-
 /// True (and rep filled from the store) when the store's defect values were
 /// made with the settings in `want`: a rerun is a no-op.
 bool already_done(const Store& store, const DefectInfo& want, DefectReport& rep) {
@@ -710,15 +700,6 @@ bool already_done(const Store& store, const DefectInfo& want, DefectReport& rep)
   return true;
 }
 
-/// Removes the per-brick files unless asked to keep them.
-void drop_work(const std::vector<std::string>& files, bool keep) {
-  std::error_code ec;
-  if (keep || files.empty()) return;
-  for (const auto& f : files) std::filesystem::remove(f, ec);
-  // STORE.prep/ itself once nothing else is in it (remove leaves a folder
-  // that still holds files)
-  std::filesystem::remove(std::filesystem::path(files.front()).parent_path(), ec);
-}
 
 /// --defect-from: the channels are store scalars, brick by brick.
 DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) {
@@ -779,7 +760,7 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
   info.mult_vacancy = opt.mult_vacancy;
   const std::string params = fmt::format("defects from {} atoms={} bricks={}", names, meta.atoms, bricks.size());
   if (already_done(store, info, rep)) return rep;
-  const std::vector<std::string> files = work_files(opt.store, bricks.size());
+  const std::vector<std::string> files = stage_work_files(opt.store, "defects", bricks.size());
   Stopwatch clock;
   struct Job {
     size_t k = 0;
@@ -820,7 +801,7 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
   commit_defects(store, files, params, info, normalise_defects);
   rep.merge_s = clock.lap();
   rep.flagged = info.flagged;
-  drop_work(files, opt.keep_work);
+  drop_stage_work(files, opt.keep_work);
   return rep;
 }
 
@@ -910,7 +891,7 @@ DefectReport run_defects(const DefectOptions& opt) {
     rep.total_s = rep.setup_s = total_clock.seconds();
     return rep;
   }
-  const std::vector<std::string> files = work_files(opt.store, bricks.size());
+  const std::vector<std::string> files = stage_work_files(opt.store, "defects", bricks.size());
 
   rep.setup_s = total_clock.seconds();
   Stopwatch clock;
@@ -947,7 +928,7 @@ DefectReport run_defects(const DefectOptions& opt) {
   rep.total_s = total_clock.seconds();
   rep.reused = reused;
   rep.flagged = rep.info.flagged;
-  drop_work(files, opt.keep_work);
+  drop_stage_work(files, opt.keep_work);
   return rep;
 }
 

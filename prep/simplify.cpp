@@ -6,7 +6,6 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
-#include <filesystem>
 #include <limits>
 #include <queue>
 #include <tuple>
@@ -16,6 +15,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "io/structure.h"
+#include "prep/work_files.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
 
@@ -388,16 +388,6 @@ class ChannelValues {
   std::vector<uint64_t> offsets_;
 };
 
-std::vector<std::string> work_files(const std::string& store, size_t bricks) {
-  const std::string dir = store + ".prep";
-  std::error_code ec;
-  std::filesystem::create_directories(dir, ec);
-  if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
-  std::vector<std::string> files(bricks);
-  for (size_t b = 0; b < bricks; ++b) files[b] = fmt::format("{}/simplify-{:07d}.bin", dir, b);
-  return files;
-}
-
 }  // namespace
 
 SimplifyReport run_simplify(const SimplifyOptions& opt) {
@@ -425,7 +415,7 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
       return rep;
     }
   }
-  const std::vector<std::string> files = work_files(opt.store, bricks.size());
+  const std::vector<std::string> files = stage_work_files(opt.store, "simplify", bricks.size());
   const bool scalars = std::find(meta.scalar_names.begin(), meta.scalar_names.end(), info.channel) !=
                        meta.scalar_names.end();
   BrickCache cache(*store, opt.mem_bytes / 4, scalars);
@@ -498,11 +488,7 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
   rep.merge_s = clock.lap();
   rep.reused = reused;
   rep.total_s = total.seconds();
-  if (!opt.keep_work) {
-    std::error_code ec;
-    for (const auto& f : files) std::filesystem::remove(f, ec);
-    std::filesystem::remove(std::filesystem::path(opt.store + ".prep"), ec);  // only when empty
-  }
+  drop_stage_work(files, opt.keep_work);
   return rep;
 }
 

@@ -15,6 +15,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "io/text_numbers.h"
+#include "prep/work_files.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
 #include "stream/cell_grid.h"
@@ -429,23 +430,6 @@ double starting_radius(const StoreMeta& meta, const StructureMeasures& m) {
   return r;
 }
 
-std::vector<std::string> work_files(const std::string& store, size_t bricks) {
-  const std::string dir = store + ".prep";
-  std::error_code ec;
-  std::filesystem::create_directories(dir, ec);
-  if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
-  std::vector<std::string> files(bricks);
-  for (size_t b = 0; b < bricks; ++b) files[b] = fmt::format("{}/structure-{:07d}.bin", dir, b);
-  return files;
-}
-
-void drop_work(const std::vector<std::string>& files, bool keep) {
-  std::error_code ec;
-  if (keep || files.empty()) return;
-  for (const auto& f : files) std::filesystem::remove(f, ec);
-  std::filesystem::remove(std::filesystem::path(files.front()).parent_path(), ec);  // only when empty
-}
-
 }  // namespace
 
 StructureReport run_structure(const StructureOptions& opt) {
@@ -475,7 +459,7 @@ StructureReport run_structure(const StructureOptions& opt) {
     }
   }
   const double r0 = starting_radius(meta, m);
-  const std::vector<std::string> files = work_files(opt.store, bricks.size());
+  const std::vector<std::string> files = stage_work_files(opt.store, "structure", bricks.size());
   BrickCache cache(*store, opt.mem_bytes / 2);
   struct Job {
     size_t b = 0;
@@ -508,7 +492,7 @@ StructureReport run_structure(const StructureOptions& opt) {
   rep.merge_s = clock.lap();
   rep.reused = reused;
   rep.total_s = total.seconds();
-  drop_work(files, opt.keep_work);
+  drop_stage_work(files, opt.keep_work);
   return rep;
 }
 
