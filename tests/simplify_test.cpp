@@ -201,6 +201,21 @@ TEST(Simplify, ValidOnGeneratedSamples) {
   }
 }
 
+TEST(Simplify, ValidInAPeriodicCell) {
+  // image shifts: vertices are (row, shift), tets still owned at shift 0
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("gen fcc --atoms 4000 --periodic -o {}", d.file("p.dump"))).code, 0);
+  const std::string store = d.file("p.h5");
+  ASSERT_EQ(run_mvis(fmt::format("import {} -o {} --crystal {}.crystal.toml --brick-atoms 1500", d.file("p.dump"),
+                                 store, d.file("p.dump")))
+                .code,
+            0);
+  const auto p = run_mvis(fmt::format("prep {} --simplify", store));
+  ASSERT_EQ(p.code, 0) << p.err;
+  ASSERT_TRUE(MeshReader(*Store::open(store), MeshKind::Simplified).has_images());
+  EXPECT_LT(expect_valid(store), MeshReader(*Store::open(store)).info().tets);
+}
+
 TEST(Simplify, TetsAroundDefectAtomsStay) {
   TempDir d;
   for (const char* sample : {"diamond-vacancy", "fcc"}) {
