@@ -9,7 +9,8 @@
 #  3. Render time before/after, same scene, same run: `mvis render --mesh
 #     full` against `--mesh simplified` (the default), median of --runs.
 #
-# Usage: bench/simplify_bench.sh [--sample-atoms N] [--atoms N] [--brick-atoms N] [--threads N] [--runs N] [--mvis BIN]
+# Usage: bench/simplify_bench.sh [--sample-atoms N] [--atoms N] [--brick-atoms N] [--threads N] [--runs N]
+#                                [--parts "ratios bricks throughput render"] [--mvis BIN]
 # Prints tables and appends them to bench/RESULTS.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,6 +20,7 @@ BRICK=25000
 THREADS=2
 RUNS=3
 MVIS=build/release/tools/mvis
+PARTS="ratios bricks throughput render"
 while [ $# -gt 0 ]; do
   case "$1" in
     --sample-atoms) SAMPLE_ATOMS="$2"; shift 2 ;;
@@ -27,6 +29,7 @@ while [ $# -gt 0 ]; do
     --threads) THREADS="$2"; shift 2 ;;
     --runs) RUNS="$2"; shift 2 ;;
     --mvis) MVIS="$2"; shift 2 ;;
+    --parts) PARTS="$2"; shift 2 ;;
     *) echo "usage: bench/simplify_bench.sh [--sample-atoms N] [--atoms N] [--brick-atoms N] [--threads N] [--runs N] [--mvis BIN]" >&2; exit 1 ;;
   esac
 done
@@ -63,28 +66,37 @@ simplify() {
   echo "ratio $3 $2 $atoms $full $tets $secs" >> "$ROWS"
 }
 
+part() { [[ " $PARTS " == *" $1 "* ]]; }
+
 # 1. ratios
-for s in cu-line-defect nacl-cracked diamond-vacancy fcc; do
+part ratios && for s in cu-line-defect nacl-cracked diamond-vacancy fcc; do
   st=$(store "$s" "$SAMPLE_ATOMS" "$BRICK")
   simplify "$st" defects "$s"
   simplify "$st" species "$s"
 done
-st=$(store sponge "$SAMPLE_ATOMS" "$BRICK")
-simplify "$st" species sponge
-# the frozen brick faces' cost: one brick
-st=$(store fcc "$SAMPLE_ATOMS" 100000000)
-simplify "$st" defects "fcc-one-brick"
-st=$(store nacl-cracked "$SAMPLE_ATOMS" 100000000)
-simplify "$st" species "nacl-cracked-one-brick"
+if part ratios; then
+  st=$(store sponge "$SAMPLE_ATOMS" "$BRICK")
+  simplify "$st" species sponge
+fi
+# the frozen brick faces' cost: the same samples as one brick
+if part bricks; then
+  for s in fcc cu-line-defect; do
+    for ch in defects species; do
+      st=$(store "$s" "$SAMPLE_ATOMS" "$((SAMPLE_ATOMS * 2))")
+      simplify "$st" "$ch" "$s-one-brick"
+    done
+  done
+fi
 
 # 2. throughput on a perfect block
-st=$(store fcc "$ATOMS" "$((ATOMS / 8))")
-simplify "$st" defects "fcc-throughput"
+part throughput && st=$(store fcc "$ATOMS" "$((ATOMS / 8))")
+part throughput && simplify "$st" defects "fcc-throughput"
 
-# 3. render time, the same scene on both meshes, alternating runs
-st=$(store nacl-cracked "$SAMPLE_ATOMS" "$BRICK")
-$MVIS -q --threads "$THREADS" prep "$st" --simplify --simplify-for species
-for r in $(seq "$RUNS"); do
+# 3. render time, the same scene on both meshes, alternating runs: the
+# dislocation coloured by species (the colouring that simplifies it)
+part render && st=$(store cu-line-defect "$SAMPLE_ATOMS" "$BRICK")
+part render && $MVIS -q --threads "$THREADS" prep "$st" --simplify --simplify-for species
+part render && for r in $(seq "$RUNS"); do
   for m in full simplified; do
     $MVIS --threads "$THREADS" render "$st" -o "$WORK/r-$m.png" --size 800x600 --color-by species --mesh "$m" \
       --force > "$WORK/r.txt"
@@ -92,7 +104,7 @@ for r in $(seq "$RUNS"); do
     echo "render $m $r $sec" >> "$ROWS"
   done
 done
-/usr/bin/python3 - <<'PY' "$WORK/r-full.png" "$WORK/r-simplified.png" >> "$ROWS"
+part render && /usr/bin/python3 - <<'PY' "$WORK/r-full.png" "$WORK/r-simplified.png" >> "$ROWS"
 import sys, vtk
 def px(p):
     r = vtk.vtkPNGReader(); r.SetFileName(p); r.Update()
@@ -117,8 +129,9 @@ for l in lines:
     print(f"| {s} | {ch} | {n:,} | {full:,} | {tets:,} | {100 * tets / full:.1f} % | {secs:.2f} | {n / secs / 1e3:.0f} k |")
 r = {m: [float(l[3]) for l in lines if l[0] == "render" and l[1] == m] for m in ("full", "simplified")}
 d = [l for l in lines if l[0] == "imgdiff"]
+if not r["full"]: sys.exit(0)
 mf, ms = statistics.median(r["full"]), statistics.median(r["simplified"])
-print(f"\nRender, nacl-cracked {int(sa):,} atoms, volume-surface 800x600 coloured by species, median of {runs} (alternating):\n")
+print(f"\nRender, cu-line-defect {int(sa):,} atoms, volume-surface 800x600 coloured by species, median of {runs} (alternating):\n")
 print("| mesh | seconds (runs) | ratio to full |\n|---|---|---|")
 print(f"| full | {mf:.2f} ({', '.join(f'{x:.2f}' for x in r['full'])}) | 1 |")
 print(f"| simplified | {ms:.2f} ({', '.join(f'{x:.2f}' for x in r['simplified'])}) | {ms / mf:.2f} |")

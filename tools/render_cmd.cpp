@@ -163,10 +163,10 @@ void run_render(const RenderCommand& c) {
       if (fs.mode == RenderMode::VolumeSurface || fs.mode == RenderMode::Xray) {
         const MeshReader mr(*store, r.mesh == "simplified" ? MeshKind::Simplified : MeshKind::Full);
         const MeshInfo& mi = mr.info();
-        cpu_what = fmt::format("{} {} tets, {} surface triangles", mi.tets, r.mesh, mi.triangles);
+        cpu_what = fmt::format("{} tets, {} surface triangles", mi.tets, mi.triangles);
         if (r.tets != mi.tets || r.triangles != mi.triangles)
           cpu_what += fmt::format(" ({} tet and {} triangle set-ups over the bands)", r.tets, r.triangles);
-        cpu_what += fmt::format(", {} fragments", r.fragments);
+        cpu_what += fmt::format(", {} fragments, {} mesh", r.fragments, r.mesh);
       }
       const std::string what = fs.mode == RenderMode::Atoms     ? fmt::format("{} atoms", r.atoms)
                                : fs.mode == RenderMode::Surface ? fmt::format("{} surface triangles", r.triangles)
