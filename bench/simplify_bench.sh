@@ -115,12 +115,12 @@ print("imgdiff", int(abs(a - b).max()))
 PY
 
 REV=$(git rev-parse --short HEAD)
-TABLE=$(/usr/bin/python3 - "$ROWS" "$REV" "$SAMPLE_ATOMS" "$ATOMS" "$BRICK" "$THREADS" "$RUNS" <<'PY'
+TABLE=$(/usr/bin/python3 - "$ROWS" "$REV" "$SAMPLE_ATOMS" "$ATOMS" "$BRICK" "$THREADS" "$RUNS" "$PARTS" <<'PY'
 import sys, statistics
-rows, rev, sa, atoms, brick, threads, runs = sys.argv[1:]
+rows, rev, sa, atoms, brick, threads, runs, parts = sys.argv[1:]
 lines = [l.split() for l in open(rows)]
 print(f"### Simplify stage (issue 20), commit {rev}, {threads} threads\n")
-print(f"Command: `bench/simplify_bench.sh --sample-atoms {sa} --atoms {atoms} --brick-atoms {brick} --threads {threads} --runs {runs}`\n")
+print(f"Command: `bench/simplify_bench.sh --sample-atoms {sa} --atoms {atoms} --brick-atoms {brick} --threads {threads} --runs {runs} --parts \"{parts}\"`\n")
 print("| sample | lossless for | atoms | full tets | simplified tets | ratio | stage s | atoms/s |\n|---|---|---|---|---|---|---|---|")
 for l in lines:
     if l[0] != "ratio": continue
