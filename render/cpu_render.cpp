@@ -18,6 +18,7 @@
 #include "io/store.h"
 #include "render/cell_clip.h"
 #include "render/legend.h"
+#include "render/mesh_choice.h"
 #include "render/vertex_source.h"
 #include "render/transfer.h"
 #include "stream/lru_cache.h"
@@ -458,7 +459,7 @@ class Renderer {
   Renderer(const Store& store, const Scene& scene, uint64_t mem, const FloatRowSink* fsink)
       : store_(store),
         scene_(scene),
-        mesh_(store),
+        mesh_(store, scene_mesh_kind(store, scene)),
         clip_(mesh_.has_images() ? store.meta().box : Box()),
         mem_(mem),
         fsink_(fsink) {}
@@ -522,6 +523,7 @@ void Renderer::prepare() {
     channel_.name = "path length";
   }
   verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20));
+  report_.mesh = mesh_.kind() == MeshKind::Simplified ? "simplified" : "full";
   report_.channel = xray_ ? "path length (A)" : (colormap_ ? channel_.name : "defects (positional, extra, vacancy)");
   if (colormap_) {
     cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
