@@ -787,8 +787,8 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
     std::vector<std::vector<float>> structure;  ///< per column: its structure channel's rows (or empty)
     BrickDefects d;
   };
-  run_bricks<Job>(
-      bricks.size(), {"prep: defects from columns", 0},
+  run_bricks_on_ranks<Job>(
+      brick_atom_costs(bricks), {"prep: defects from columns", 0},
       [&](size_t k, Job& j) {
         j.k = k;
         store.read_brick(k, j.atoms, true);
@@ -817,10 +817,12 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
       },
       [&](Job& j) { write_brick_defects(files[j.k], params, j.d); });
   rep.bricks_s = clock.lap();
-  commit_defects(store, files, params, info, normalise_defects);
+  on_root(world(), [&] {
+    commit_defects(store, files, params, info, normalise_defects);
+    drop_work(files, opt.keep_work);
+  });
   rep.merge_s = clock.lap();
-  rep.flagged = info.flagged;
-  drop_work(files, opt.keep_work);
+  rep.flagged = info.flagged;  // rank 0's (the merge counts them)
   return rep;
 }
 
@@ -926,8 +928,8 @@ DefectReport run_defects(const DefectOptions& opt) {
   // owned atom.
   uint64_t per_brick = 1;
   for (const auto& bi : bricks) per_brick = std::max<uint64_t>(per_brick, bi.count * 300);
-  run_bricks<Job>(
-      bricks.size(), {"prep: defects", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
+  run_bricks_on_ranks<Job>(
+      brick_atom_costs(bricks), {"prep: defects", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
       [&](size_t b, Job& j) {
         j.b = b;
         j.reused = read_brick_defects(files[b], params, j.d);
@@ -941,13 +943,15 @@ DefectReport run_defects(const DefectOptions& opt) {
       });
   rep.bricks_s = clock.lap();
   timing_mark("prep.defects.bricks");
-  commit_defects(*store, files, params, rep.info, normalise_defects);
+  on_root(world(), [&] {
+    commit_defects(*store, files, params, rep.info, normalise_defects);
+    drop_work(files, opt.keep_work);
+  });
   timing_mark("prep.defects.merge");
   rep.merge_s = clock.lap();
   rep.total_s = total_clock.seconds();
-  rep.reused = reused;
-  rep.flagged = rep.info.flagged;
-  drop_work(files, opt.keep_work);
+  rep.reused = sum(world(), reused);
+  rep.flagged = rep.info.flagged;  // rank 0's (the merge counts them)
   return rep;
 }
 

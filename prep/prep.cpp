@@ -177,18 +177,23 @@ HaloPolicy halo_policy(const PrepOptions& opt, const SampleStats& sample, double
 /// Memory of the largest brick in flight: a CGAL triangulation with its
 /// circumspheres costs about 1 KB per point, and a brick triangulates its
 /// atoms plus the halo (the grown region's volume over the brick's).
+/// The points a brick triangulates, estimated: its atoms times the grown
+/// region's volume over its own (also the cost that spreads bricks over ranks).
+double brick_points(const BrickInfo& b, const StoreMeta& meta, double halo) {
+  double grow = 1;
+  for (int k = 0; k < 3; ++k) {
+    const double len = std::max(b.region.hi[k] - b.region.lo[k], 1e-9);
+    const double lo = std::max(b.region.lo[k] - halo, meta.bounds.lo[k]);
+    const double hi = std::min(b.region.hi[k] + halo, meta.bounds.hi[k]);
+    grow *= std::max(1.0, (hi - lo) / len);
+  }
+  return static_cast<double>(b.count) * grow;
+}
+
 uint64_t brick_bytes(const std::vector<BrickInfo>& bricks, const StoreMeta& meta, double halo) {
   uint64_t per_brick = 1;
-  for (const auto& b : bricks) {
-    double grow = 1;
-    for (int k = 0; k < 3; ++k) {
-      const double len = std::max(b.region.hi[k] - b.region.lo[k], 1e-9);
-      const double lo = std::max(b.region.lo[k] - halo, meta.bounds.lo[k]);
-      const double hi = std::min(b.region.hi[k] + halo, meta.bounds.hi[k]);
-      grow *= std::max(1.0, (hi - lo) / len);
-    }
-    per_brick = std::max(per_brick, static_cast<uint64_t>(static_cast<double>(b.count) * grow * kBytesPerPoint));
-  }
+  for (const auto& b : bricks)
+    per_brick = std::max(per_brick, static_cast<uint64_t>(brick_points(b, meta, halo) * kBytesPerPoint));
   return per_brick;
 }
 
@@ -444,8 +449,12 @@ PrepReport run_prep(const PrepOptions& opt) {
   };
   clock.lap();
   timing_mark("prep.tetra.start");
+  // over the ranks of an mpirun job by estimated points (atoms + halo)
+  std::vector<double> cost(bricks.size());
+  for (size_t b = 0; b < bricks.size(); ++b) cost[b] = brick_points(bricks[b], meta, hp.start);
   const BrickPipelineTimes pt =
-      run_bricks<Job>(bricks.size(), {"prep: tetra+surface", in_flight}, load, compute, write);
+      run_bricks_on_ranks<Job>(cost, {"prep: tetra+surface", in_flight}, load, compute, write);
+  const Comm& comm = world();
   rep.times.bricks = clock.lap();
   timing_mark("prep.tetra.bricks");
   rep.times.load_cpu = pt.load;
@@ -456,13 +465,19 @@ PrepReport run_prep(const PrepOptions& opt) {
   info.alpha = hp.alpha;
   info.alpha_rule = hp.rule;
   info.halo = hp.start;
-  info.dropped = dropped;
-  commit_mesh(*store, files, params, info);
+  info.dropped = sum(comm, dropped);
+  // rank 0 merges every rank's brick files (the exchange in
+  // run_bricks_on_ranks saw them all written) and removes them, before any
+  // rank goes on to the next stage, which reuses STORE.prep/
+  on_root(comm, [&] {
+    commit_mesh(*store, files, params, info);
+    if (!opt.keep_work) std::filesystem::remove_all(dir, ec);
+  });
+  if (comm.rank() != 0) store->forget_stage_file("mesh");
   timing_mark("prep.tetra.merge");
   read_mesh_info(*store, rep.mesh);
-  rep.reused = reused;
-  rep.widened = widened;
-  if (!opt.keep_work) std::filesystem::remove_all(dir, ec);
+  rep.reused = sum(comm, reused);
+  rep.widened = sum(comm, widened);
   rep.times.merge = clock.lap();
   rep.times.total = total_clock.seconds();
   return rep;

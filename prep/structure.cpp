@@ -611,8 +611,8 @@ StructureReport run_structure(const StructureOptions& opt) {
   for (const auto& bi : bricks) per_brick = std::max<uint64_t>(per_brick, bi.count * 200);
   Stopwatch clock;
   timing_mark("prep.structure.start");
-  run_bricks<Job>(
-      bricks.size(), {"prep: structure", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
+  run_bricks_on_ranks<Job>(
+      brick_atom_costs(bricks), {"prep: structure", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
       [&](size_t b, Job& j) {
         j.b = b;
         j.reused = read_brick_structure(files[b], params, j.s);
@@ -626,11 +626,13 @@ StructureReport run_structure(const StructureOptions& opt) {
       });
   rep.bricks_s = clock.lap();
   timing_mark("prep.structure.bricks");
-  commit_structure(*store, files, params, rep.info);
+  on_root(world(), [&] {
+    commit_structure(*store, files, params, rep.info);
+    drop_work(files, opt.keep_work);
+  });
   rep.merge_s = clock.lap();
-  rep.reused = reused;
+  rep.reused = sum(world(), reused);
   rep.total_s = total.seconds();
-  drop_work(files, opt.keep_work);
   return rep;
 }
 

@@ -28,14 +28,18 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <vector>
 
 #include "io/progress.h"
+#include "io/store.h"
+#include "stream/comm.h"
 
 namespace mvis {
 
 struct BrickPipelineOptions {
   std::string label;     ///< progress label ("prep: defects"); empty: no progress
   size_t in_flight = 0;  ///< bricks between load and write; 0: the thread count
+  size_t* failed = nullptr;  ///< where to put the lowest failing brick before the rethrow
 };
 
 /// Seconds each step took, summed over bricks (compute overlaps, so with N
@@ -141,9 +145,49 @@ BrickPipelineTimes run_bricks(size_t count, const BrickPipelineOptions& opt,
             }
             if (prog) prog->update(++done);
           }));
-  if (error) std::rethrow_exception(error);
+  if (error) {
+    if (opt.failed) *opt.failed = error_brick;
+    std::rethrow_exception(error);
+  }
   if (prog) prog->finish();
   times.wall = wall.seconds();
+  return times;
+}
+
+/// Each brick's atom count: the cost of a stage whose work grows with the
+/// brick's atoms (the halo a fixed share of them).
+inline std::vector<double> brick_atom_costs(const std::vector<BrickInfo>& bricks) {
+  std::vector<double> cost;
+  for (const BrickInfo& b : bricks) cost.push_back(static_cast<double>(b.count));
+  return cost;
+}
+
+/// run_bricks over the ranks of the job (stream/comm.h): rank r runs its
+/// contiguous share of the bricks by `cost` (rank_bricks), then every rank
+/// learns of every failure; the lowest failing brick's error is thrown on
+/// all ranks. What `write` finished stays on disk on every rank, so a rerun
+/// resumes per brick. A single process runs run_bricks itself, unchanged.
+/// @note Collective: every rank calls it with the same costs.
+template <class Job>
+BrickPipelineTimes run_bricks_on_ranks(const std::vector<double>& cost, const BrickPipelineOptions& opt,
+                                       const std::function<void(size_t, Job&)>& load,
+                                       const std::function<void(Job&)>& compute,
+                                       const std::function<void(Job&)>& write) {
+  const Comm& c = world();
+  if (c.size() == 1) return run_bricks<Job>(cost.size(), opt, load, compute, write);
+  const auto [first, last] = rank_bricks(cost, c.rank(), c.size());
+  BrickPipelineOptions local = opt;
+  size_t failed = 0;
+  local.failed = &failed;
+  BrickPipelineTimes times;
+  std::exception_ptr error;
+  try {
+    times = run_bricks<Job>(
+        last - first, local, [&, first = first](size_t i, Job& j) { load(first + i, j); }, compute, write);
+  } catch (...) {
+    error = std::current_exception();
+  }
+  rank_exchange(c, "", error, first + failed);
   return times;
 }
 

@@ -15,7 +15,9 @@
 
 #include "io/error.h"
 #include "io/progress.h"
+#include "stream/comm.h"
 #include "tools/commands.h"
+#include "tools/mpi_world.h"
 
 #ifndef MVIS_VERSION
 #define MVIS_VERSION "0.0.0"
@@ -27,7 +29,7 @@ int run_cli(int argc, char** argv) {
   CLI::App app{"mvis: atoms to tetrahedral volume, surface and defect renderings, out of core.\n"
                "Run 'mvis help COMMAND' for the options of one command."};
   app.name("mvis");
-  app.set_version_flag("--version", std::string("mvis ") + MVIS_VERSION);
+  app.set_version_flag("--version", fmt::format("mvis {} ({})", MVIS_VERSION, mpi_version()));
   app.fallthrough();
   app.require_subcommand(0, 1);
   GlobalOptions g;
@@ -54,14 +56,17 @@ int run_cli(int argc, char** argv) {
     throw UsageError(fmt::format("{} (see 'mvis help')", e.what()));
   }
 
-  Progress::set_quiet(g.quiet);
+  Progress::set_quiet(g.quiet || world().rank() != 0);  // under mpirun rank 0 shows progress
   g.mem_bytes = parse_size(g.mem, "--mem");
   const int threads = g.threads > 0 ? g.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   tbb::global_control tbb_threads(tbb::global_control::max_allowed_parallelism, static_cast<size_t>(threads));
 
   for (const Command& c : commands) {
     if (app.got_subcommand(c.app)) {
-      c.run();
+      if (c.all_ranks)
+        c.run();
+      else
+        on_root(world(), c.run);
       return 0;
     }
   }

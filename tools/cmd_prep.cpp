@@ -5,6 +5,7 @@
 #include <fmt/format.h>
 
 #include <array>
+#include <filesystem>
 #include <initializer_list>
 #include <memory>
 #include <optional>
@@ -19,6 +20,7 @@
 #include "prep/defects.h"
 #include "prep/prep.h"
 #include "prep/structure.h"
+#include "stream/comm.h"
 #include "tools/commands.h"
 
 namespace mvis {
@@ -100,6 +102,9 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
 
 void execute(PrepArgs& a, const GlobalOptions& g) {
   PrepOptions& prep = a.prep;
+  // under mpirun every rank reads the store and writes STORE.prep/ beside it
+  const std::filesystem::path folder = std::filesystem::path(prep.store).parent_path();
+  require_shared_folder(world(), folder.empty() ? "." : folder.string(), prep.store);
   DefectOptions& defects = a.defects;
   prep.mem_bytes = g.mem_bytes;
   defects.store = prep.store;
@@ -234,10 +239,12 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
                   "LIST: per-atom structure channels without a crystal spec: cna:CUTOFF (LAMMPS cna/atom: 1 fcc, "
                   "2 hcp, 3 bcc, 4 icosahedral, 5 other), acna (adaptive CNA, same codes, and 6 cubic, 7 hexagonal diamond), csp[:N] "
                   "(centrosymmetry over N neighbours, default 12), e.g. cna:3.0,csp");
-  return {sub, [a, &g, structure] {
+  return {sub,
+          [a, &g, structure] {
             a->structure_given = structure->count() > 0;
             execute(*a, g);
-          }};
+          },
+          true};
 }
 
 }  // namespace mvis

@@ -31,6 +31,10 @@ struct Command {
   /// Reads the parsed options (held by the closure) and `g`; throws
   /// mvis::Error for main() to report.
   std::function<void()> run;
+  /// Under mpirun: runs on every rank, sharing the work (prep); otherwise
+  /// rank 0 alone runs it while the others wait, so N ranks write what one
+  /// process writes.
+  bool all_ranks = false;
 };
 
 /// `help [COMMAND]`, which describes the commands declared on `app` by the

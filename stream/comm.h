@@ -1,0 +1,89 @@
+/// @file comm.h
+/// @brief The ranks of an `mpirun -np N mvis ...` job, as the libraries see
+/// them: a rank, a size and one collective, `rank_exchange`, on which everything
+/// else here is built. The MPI implementation lives in tools/ (the only
+/// target that links MPI); without mpirun the world is a single process and
+/// every helper below runs its work in place, so a plain run behaves and
+/// writes exactly as before.
+///
+/// Every collective carries each rank's failure, so a rank that fails
+/// between two collectives is seen by the others at their next one: they
+/// all throw the same RankError (the lowest failing brick's, or the lowest
+/// failing rank's), and nobody waits forever for a rank that has given up.
+#pragma once
+
+#include <cstdint>
+#include <exception>
+#include <functional>
+#include <limits>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "io/error.h"
+
+namespace mvis {
+
+/// No brick: the key of a failure outside a brick loop (ordered after every
+/// brick's, ties go to the lowest rank).
+constexpr uint64_t kNoBrick = std::numeric_limits<uint64_t>::max();
+
+class Comm {
+ public:
+  virtual ~Comm() = default;
+  virtual int rank() const = 0;
+  virtual int size() const = 0;
+  /// Collective: every rank's `mine`, in rank order, on every rank.
+  virtual std::vector<std::string> all_gather(const std::string& mine) const = 0;
+  /// Ends the whole job at once (a rank that cannot reach a collective).
+  [[noreturn]] virtual void abort(int code) const = 0;
+  /// "mpi (Open MPI v4.1.4, ...)", or "single process" without mpirun.
+  virtual std::string describe() const = 0;
+};
+
+/// The job's ranks (a single process until set_world).
+const Comm& world();
+/// Called by main, before any command runs (nullptr: back to a single
+/// process, after MPI_Finalize).
+void set_world(std::unique_ptr<Comm> c);
+
+/// An error agreed by every rank at a collective (one of them failed): the
+/// failing rank's message and exit code. main prints it on rank 0 only.
+class RankError : public Error {
+ public:
+  RankError(ExitCode c, const std::string& what) : Error(what), code_(c) {}
+  ExitCode code() const override { return code_; }
+
+ private:
+  ExitCode code_;
+};
+
+/// The collective of this file: every rank's payload, or, when any rank
+/// passes a failure (`failed`, with the brick it came from), a RankError
+/// with the failure of the lowest key (then the lowest rank) on every rank.
+std::vector<std::string> rank_exchange(const Comm& c, const std::string& payload, std::exception_ptr failed = nullptr,
+                                  uint64_t key = kNoBrick);
+/// The exit code and one-line message main prints for an exception.
+std::pair<ExitCode, std::string> describe_error(std::exception_ptr e);
+
+/// Every rank waits for all (and learns of any failure).
+void barrier(const Comm& c);
+/// The sum over ranks.
+uint64_t sum(const Comm& c, uint64_t mine);
+/// Runs fn on rank 0 only, while the others wait; any failure of it is
+/// thrown on every rank. For the merges and the file removals that one
+/// process does once every rank's per-brick files are written.
+void on_root(const Comm& c, const std::function<void()>& fn);
+
+/// The contiguous run of bricks [first, last) rank r of `ranks` takes: the
+/// bricks in their (k-d, so spatially compact) order, cut where the summed
+/// cost crosses r/ranks of the total, so each rank gets about the same
+/// estimated work and its halos come mostly from its own bricks.
+std::pair<size_t, size_t> rank_bricks(const std::vector<double>& cost, int r, int ranks);
+
+/// Refuses (IoError on every rank) a folder that is not the same on every
+/// rank: rank 0 writes a token file into it and each rank must read it back.
+void require_shared_folder(const Comm& c, const std::string& folder, const std::string& what);
+
+}  // namespace mvis

@@ -1,0 +1,122 @@
+#include "tools/mpi_world.h"
+
+#include <fmt/format.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "io/error.h"
+#include "stream/comm.h"
+
+#ifdef MVIS_HAVE_MPI
+#include <mpi.h>
+#endif
+
+namespace mvis {
+
+#ifdef MVIS_HAVE_MPI
+
+namespace {
+
+/// Waits for a non-blocking collective without spinning: a rank waiting for
+/// rank 0's merge leaves the cores to the ranks still working (Open MPI's
+/// blocking calls poll at full speed).
+void wait(MPI_Request& r) {
+  int done = 0;
+  auto nap = std::chrono::microseconds(50);
+  for (;;) {
+    MPI_Test(&r, &done, MPI_STATUS_IGNORE);
+    if (done) return;
+    std::this_thread::sleep_for(nap);
+    nap = std::min(nap * 2, std::chrono::microseconds(20000));
+  }
+}
+
+class MpiComm final : public Comm {
+ public:
+  MpiComm() {
+    MPI_Comm_rank(MPI_COMM_WORLD, &rank_);
+    MPI_Comm_size(MPI_COMM_WORLD, &size_);
+  }
+  ~MpiComm() override { MPI_Finalize(); }
+  int rank() const override { return rank_; }
+  int size() const override { return size_; }
+  std::vector<std::string> all_gather(const std::string& mine) const override {
+    const int n = static_cast<int>(mine.size());
+    std::vector<int> lengths(static_cast<size_t>(size_)), at(static_cast<size_t>(size_));
+    MPI_Request r;
+    MPI_Iallgather(&n, 1, MPI_INT, lengths.data(), 1, MPI_INT, MPI_COMM_WORLD, &r);
+    wait(r);
+    int total = 0;
+    for (size_t k = 0; k < lengths.size(); ++k) {
+      at[k] = total;
+      total += lengths[k];
+    }
+    std::string all(static_cast<size_t>(total), '\0');
+    MPI_Iallgatherv(mine.data(), n, MPI_CHAR, all.data(), lengths.data(), at.data(), MPI_CHAR, MPI_COMM_WORLD, &r);
+    wait(r);
+    std::vector<std::string> out;
+    for (size_t k = 0; k < lengths.size(); ++k)
+      out.push_back(all.substr(static_cast<size_t>(at[k]), static_cast<size_t>(lengths[k])));
+    return out;
+  }
+  [[noreturn]] void abort(int code) const override {
+    MPI_Abort(MPI_COMM_WORLD, code);
+    std::_Exit(code);
+  }
+  std::string describe() const override { return fmt::format("MPI, {} ranks ({})", size_, mpi_version()); }
+
+ private:
+  int rank_ = 0, size_ = 1;
+};
+
+bool launched_by_mpi() {
+  const char* off = std::getenv("MVIS_MPI");
+  if (off && std::string(off) == "0") return false;
+  for (const char* v : {"OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_RANK", "PMI_SIZE"})
+    if (std::getenv(v)) return true;
+  return false;
+}
+
+}  // namespace
+
+void start_mpi_world(int& argc, char**& argv) {
+  if (!launched_by_mpi()) return;
+  int provided = 0;
+  // every MPI call comes from the main thread (the collectives of
+  // stream/comm.h sit between brick loops, never inside them)
+  if (MPI_Init_thread(&argc, &argv, MPI_THREAD_FUNNELED, &provided) != MPI_SUCCESS)
+    throw IoError("MPI_Init failed (started by mpirun, but the MPI run-time cannot start)");
+  auto c = std::make_unique<MpiComm>();
+  if (c->rank() != 0 && !std::freopen("/dev/null", "w", stdout))
+    throw IoError("cannot send the stdout of a rank other than 0 to /dev/null");
+  set_world(std::move(c));
+}
+
+void end_mpi_world() { set_world(nullptr); }
+
+std::string mpi_version() {
+  char v[MPI_MAX_LIBRARY_VERSION_STRING] = {};
+  int len = 0;
+  MPI_Get_library_version(v, &len);
+  std::string s(v, static_cast<size_t>(len));
+  const auto cut = s.find(',');  // "Open MPI v4.1.4, package: ..., ident: ..."
+  if (cut != std::string::npos) s.resize(cut);
+  while (!s.empty() && (s.back() == '\n' || s.back() == ' ')) s.pop_back();
+  return fmt::format("{}, MPI {}.{}", s, MPI_VERSION, MPI_SUBVERSION);
+}
+
+#else
+
+void start_mpi_world(int&, char**&) {}
+void end_mpi_world() {}
+std::string mpi_version() { return "no MPI (built with -DMVIS_MPI=OFF)"; }
+
+#endif
+
+}  // namespace mvis
