@@ -3,10 +3,16 @@
 
 # bench_setup NAME HEADER: builds the release preset, sets MVIS, WORK
 # (bench/work/NAME) and CSV (bench/results/NAME.csv, started with HEADER).
+# MVIS_BIN=PATH uses that binary instead (e.g. build/ci/tools/mvis, the
+# same -O2 flags) and builds nothing.
 bench_setup() {
-  cmake --preset release >/dev/null
-  cmake --build --preset release -j "$(nproc)" >/dev/null
-  MVIS=build/release/tools/mvis
+  if [ -n "${MVIS_BIN:-}" ]; then
+    MVIS="$MVIS_BIN"
+  else
+    cmake --preset release >/dev/null
+    cmake --build --preset release -j "$(nproc)" >/dev/null
+    MVIS=build/release/tools/mvis
+  fi
   WORK="bench/work/$1"
   mkdir -p "$WORK" bench/results
   CSV="bench/results/$1.csv"

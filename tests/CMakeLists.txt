@@ -53,3 +53,11 @@ set_tests_properties(readers.real_files PROPERTIES TIMEOUT 300)
 add_test(NAME structure.lammps_oracle
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/structure_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(structure.lammps_oracle PROPERTIES TIMEOUT 600)
+
+# Issue 22: mpirun -np 1/2/3 prep and import write what one process writes;
+# a killed rank resumes per brick; one error line; unshared stores refused.
+if(MVIS_MPI)
+  add_test(NAME mpi.ranks_equal_single_process
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mpi_test.py $<TARGET_FILE:mvis>)
+  set_tests_properties(mpi.ranks_equal_single_process PROPERTIES TIMEOUT 600)
+endif()

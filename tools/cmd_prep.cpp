@@ -103,8 +103,7 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
 void execute(PrepArgs& a, const GlobalOptions& g) {
   PrepOptions& prep = a.prep;
   // under mpirun every rank reads the store and writes STORE.prep/ beside it
-  const std::filesystem::path folder = std::filesystem::path(prep.store).parent_path();
-  require_shared_folder(world(), folder.empty() ? "." : folder.string(), prep.store);
+  require_shared_folder(world(), std::filesystem::absolute(prep.store).parent_path().string(), prep.store);
   DefectOptions& defects = a.defects;
   prep.mem_bytes = g.mem_bytes;
   defects.store = prep.store;

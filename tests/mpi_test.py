@@ -1,0 +1,185 @@
+#!/usr/bin/python3
+"""`mpirun -np N mvis ...` (issue 22) against the single-process run:
+
+- prep with -np 1, 2 and 3 writes the same mesh, defect and structure
+  values as mvis without mpirun: the exported VTU and the atoms with their
+  defect channels are the same bytes, for random points, a periodic crystal
+  with vacancies (defects and csp) and a cracked crystal;
+- import with -np 2 writes the same store bytes as without mpirun;
+- a rank killed mid-prep leaves whole per-brick files; a rerun (with
+  another rank count too) reuses them and gives the uninterrupted result;
+- a failing brick on any rank stops every rank with the single process's
+  one error line and exit code; a store the ranks do not share is refused.
+
+Usage: mpi_test.py PATH/TO/mvis
+Prints 'N passed, M failed' and exits non-zero on any failure.
+"""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+MVIS = os.path.abspath(sys.argv[1])
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from peer_check import Checks  # noqa: E402
+
+CHECKS = Checks(MVIS)
+check = CHECKS.check
+mvis = CHECKS.run
+# Open MPI refuses root without these (CI containers run as root)
+ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+           OMPI_MCA_rmaps_base_oversubscribe="1")
+
+
+def mpirun_args(n, args, wdir=None):
+    w = ["-wdir", wdir] if wdir else []
+    return ["mpirun", "--oversubscribe", "-np", str(n), *w, MVIS, "-q", *args]
+
+
+def mpirun(n, *args, ok=True):
+    r = subprocess.run(mpirun_args(n, args), capture_output=True, text=True, env=ENV)
+    if ok and r.returncode != 0:
+        raise RuntimeError(f"mpirun -np {n} mvis {' '.join(args)} failed: {r.stderr}")
+    return r
+
+
+def children(pid):
+    """The processes whose parent is pid (mpirun's ranks on this node)."""
+    out = []
+    for x in os.listdir("/proc"):
+        try:
+            if x.isdigit() and open(f"/proc/{x}/stat").read().rsplit(")", 1)[1].split()[1] == str(pid):
+                out.append(int(x))
+        except OSError:  # gone meanwhile
+            pass
+    return out
+
+
+def read(p):
+    with open(p, "rb") as f:
+        return f.read()
+
+
+def exports(store):
+    """The exported mesh (VTU) and atoms with their channels (extxyz), bytes."""
+    mvis("export", store, "--to", "vtu", "-o", store + ".vtu", "--force")
+    mvis("export", store, "--to", "extxyz", "-o", store + ".xyz", "--force")
+    return read(store + ".vtu"), read(store + ".xyz")
+
+
+def mvis_lines(stderr):
+    """mvis's own error lines (mpirun adds its notes about the exit code)."""
+    return [l for l in stderr.splitlines() if l.startswith("mvis:")]
+
+
+def same_prep_on_ranks(d, name, store, prep_args):
+    """prep without mpirun, then with -np 1, 2, 3 on copies: same exports."""
+    ref = os.path.join(d, f"{name}-ref.h5")
+    shutil.copy(store, ref)
+    mvis("prep", ref, *prep_args)
+    want = exports(ref)
+    check(f"{name}: the reference has a mesh", len(want[0]) > 1000)
+    for n in (1, 2, 3):
+        s = os.path.join(d, f"{name}-np{n}.h5")
+        shutil.copy(store, s)
+        mpirun(n, "prep", s, *prep_args)
+        got = exports(s)
+        check(f"{name}: -np {n} VTU = single process", got[0] == want[0])
+        check(f"{name}: -np {n} atoms and channels = single process", got[1] == want[1])
+        check(f"{name}: -np {n} leaves no STORE.prep/", not os.path.exists(s + ".prep"))
+
+
+def main():
+    r = subprocess.run([MVIS, "--version"], capture_output=True, text=True)
+    check("--version names Open MPI", "Open MPI" in r.stdout, r.stdout)
+
+    with tempfile.TemporaryDirectory() as d:
+        j = lambda *p: os.path.join(d, *p)  # noqa: E731
+
+        # import: -np 2 = no mpirun, byte for byte (same file name, two folders)
+        mvis("gen", "random", "-o", j("r.dump"), "--atoms", "8000")
+        for sub in ("one", "two"):
+            os.mkdir(j(sub))
+        mvis("import", j("r.dump"), "-o", j("one", "r.h5"), "--brick-atoms", "500")
+        mpirun(2, "import", j("r.dump"), "-o", j("two", "r.h5"), "--brick-atoms", "500")
+        check("import -np 2 = single process (store bytes)", read(j("one", "r.h5")) == read(j("two", "r.h5")))
+
+        # prep: random points; a periodic crystal with vacancies, with the
+        # defects and structure stages; a cracked crystal (free surfaces)
+        same_prep_on_ranks(d, "random", j("one", "r.h5"), ["--alpha", "none"])
+        mvis("gen", "diamond-vacancy", "-o", j("dv.dump"), "--atoms", "3000", "--periodic")
+        mvis("import", j("dv.dump"), "-o", j("dv.h5"), "--brick-atoms", "300", "--crystal", j("dv.dump.crystal.toml"))
+        same_prep_on_ranks(d, "diamond-vacancy periodic", j("dv.h5"), ["--structure", "csp,acna"])
+        mvis("gen", "nacl-cracked", "-o", j("nc.dump"), "--atoms", "4000")
+        mvis("import", j("nc.dump"), "-o", j("nc.h5"), "--brick-atoms", "400", "--crystal", j("nc.dump.crystal.toml"))
+        same_prep_on_ranks(d, "nacl-cracked", j("nc.h5"), [])
+
+        # a rank killed mid-prep: whole brick files stay; a rerun reuses them
+        mvis("gen", "random", "-o", j("big.dump"), "--atoms", "25000")
+        mvis("import", j("big.dump"), "-o", j("big.h5"), "--brick-atoms", "500")
+        shutil.copy(j("big.h5"), j("big-ref.h5"))
+        mvis("prep", j("big-ref.h5"))
+        want = exports(j("big-ref.h5"))
+        p = subprocess.Popen(mpirun_args(2, ["prep", j("big.h5")]), stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, env=ENV)
+        killed = None
+        t0 = time.monotonic()
+        while p.poll() is None and time.monotonic() - t0 < 120:
+            work = j("big.h5.prep")
+            done = [f for f in os.listdir(work) if f.endswith(".bin")] if os.path.isdir(work) else []
+            if len(done) >= 4:
+                ranks = children(p.pid)
+                if ranks:
+                    killed = max(ranks)
+                    os.kill(killed, signal.SIGKILL)
+                    break
+            time.sleep(0.05)
+        rc = p.wait()
+        check("a rank was killed mid-prep", killed is not None and rc != 0, f"rc {rc}")
+        check("the killed job published no mesh", not os.path.exists(j("big.h5.d", "mesh.h5")))
+        left = [f for f in os.listdir(j("big.h5.prep")) if f.endswith(".bin")]
+        check("the killed job left brick files", len(left) >= 4, str(len(left)))
+        r = mpirun(3, "prep", j("big.h5"), "--json")
+        reused = json.loads(r.stdout)["tetra_surface"]["reused"]
+        check("the rerun reuses the killed job's bricks", reused >= len(left), f"{reused} of {len(left)}")
+        check("the rerun after the kill = the uninterrupted run", exports(j("big.h5")) == want)
+
+        # a failing brick: coincident atoms in two bricks far apart; every
+        # rank count reports the single process's line (the lowest brick's)
+        lines = read(j("r.dump")).decode().splitlines()
+        n = int(lines[3])
+        atoms = lines[9:]
+        dup = [f"{100000 + k} " + " ".join(atoms[i].split()[1:]) for k, i in enumerate((0, n - 1))]
+        lines[3] = str(n + 2)
+        with open(j("dup.dump"), "w") as f:
+            f.write("\n".join(lines + dup) + "\n")
+        mvis("import", j("dup.dump"), "-o", j("dup.h5"), "--brick-atoms", "500")
+        single = mvis("prep", j("dup.h5"), ok=False)
+        check("coincident atoms fail the single process", single.returncode == 2, single.stderr)
+        for n in (2, 3):
+            r = mpirun(n, "prep", j("dup.h5"), ok=False)
+            check(f"-np {n}: one error line, the single process's", mvis_lines(r.stderr) == mvis_lines(single.stderr),
+                  r.stderr)
+            check(f"-np {n}: the single process's exit code", r.returncode == single.returncode, str(r.returncode))
+
+        # a store the ranks do not share: two folders, one path
+        for sub in ("a", "b"):
+            os.mkdir(j(sub))
+            shutil.copy(j("one", "r.h5"), j(sub, "s.h5"))
+        cmd = mpirun_args(1, ["prep", "s.h5"], wdir=j("a")) + [":"] + mpirun_args(1, ["prep", "s.h5"], wdir=j("b"))[1:]
+        cmd.remove("--oversubscribe")
+        cmd.insert(1, "--oversubscribe")
+        r = subprocess.run(cmd, capture_output=True, text=True, env=ENV)
+        got = mvis_lines(r.stderr)
+        check("a store not shared by all ranks is refused with one line",
+              len(got) == 1 and "not on a file system shared by all ranks" in got[0], r.stderr)
+        check("... exit code 3 (I/O)", r.returncode == 3, str(r.returncode))
+        check("... and nothing prepped", not os.path.exists(j("a", "s.h5.d", "mesh.h5")))
+    CHECKS.finish()
+
+
+main()
