@@ -27,7 +27,10 @@ void expect_one_line_error(const test::RunResult& r, int code, const std::string
 TEST(Cli, VersionAndHelp) {
   auto v = run_mvis("--version");
   EXPECT_EQ(v.code, 0);
-  EXPECT_EQ(v.out, "mvis 0.1.0\n");
+  // the version, then the MPI library it is built with (or "no MPI ...")
+  EXPECT_EQ(v.out.rfind("mvis 0.1.0 (", 0), 0u) << v.out;
+  EXPECT_TRUE(v.out.ends_with(")\n")) << v.out;
+  EXPECT_EQ(v.out.find('\n'), v.out.size() - 1) << v.out;
   auto h = run_mvis("help");
   EXPECT_EQ(h.code, 0);
   for (const char* cmd : {"gen", "import", "info", "--threads", "--mem", "--quiet", "--config"})

@@ -1,0 +1,82 @@
+#!/usr/bin/python3
+"""Weak-scaling model of `mpirun -np P mvis prep` (issue 22) for 64-1024
+ranks, from per-brick costs measured on this machine (bench/mpi_bench.sh)
+and assumed cluster figures. Prints a markdown table for bench/RESULTS.md.
+
+Per rank: A atoms in bricks of B atoms, each triangulated with its halo
+(grow = points/atoms). One rank alone takes
+    T1 = sample + A*c + A*grow*bytes_atom/bw_node + A*m
+(c: brick seconds per atom, m: merge seconds per atom, both measured). With
+P ranks and today's merge (rank 0 reads every rank's brick files and writes
+the stage file):
+    TP = sample + A*c + A*grow*bytes_atom/bw_rank(P) + P*A*m + collectives
+bw_rank(P) = min(bw_node, bw_fs/P) (the shared file system's aggregate
+bandwidth split over the ranks); collectives: 12 per prep, each
+2*log2(P) latencies. The 'per-rank merge' column is the alternative of
+issue 22's item 2 not built here (each rank writes its own stage file,
+rank 0 joins them with virtual datasets: P*link_s instead of P*A*m).
+Efficiency = T1/TP.
+"""
+import argparse
+import math
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--c", type=float, required=True, help="brick seconds per atom, one thread (measured)")
+ap.add_argument("--m", type=float, required=True, help="merge seconds per atom (measured)")
+ap.add_argument("--sample", type=float, required=True, help="sample triangulation seconds per rank (measured)")
+ap.add_argument("--grow", type=float, required=True, help="points triangulated per owned atom (measured)")
+ap.add_argument("--threads", type=int, default=32, help="threads per rank (cores of a node)")
+ap.add_argument("--bytes-atom", type=float, default=40, help="bytes read per point (position, id, species)")
+ap.add_argument("--bw-node", type=float, default=5e9, help="one node's file-system bandwidth, B/s")
+ap.add_argument("--bw-fs", type=float, default=100e9, help="the shared file system's aggregate bandwidth, B/s")
+ap.add_argument("--latency", type=float, default=5e-6, help="network latency, s")
+ap.add_argument("--link-s", type=float, default=2e-3, help="per-rank cost of joining a stage file, s")
+a = ap.parse_args()
+
+c = a.c / a.threads  # bricks spread over a rank's threads (TBB)
+
+
+def times(P, A):
+    io1 = A * a.grow * a.bytes_atom / a.bw_node
+    ioP = A * a.grow * a.bytes_atom / min(a.bw_node, a.bw_fs / P)
+    coll = 12 * 2 * math.log2(max(P, 2)) * a.latency
+    t1 = a.sample + A * c + io1 + A * a.m
+    tp = a.sample + A * c + ioP + P * A * a.m + coll
+    tq = a.sample + A * c + ioP + A * a.m + P * a.link_s + coll
+    return t1, tp, tq
+
+
+print("| ranks P | atoms/rank | T1 s | TP s (rank-0 merge) | eff. | TP s (per-rank merge) | eff. |")
+print("|---|---|---|---|---|---|---|")
+for P in (64, 128, 256, 512, 1024):
+    for A in (4e6, 16e6, 64e6):
+        t1, tp, tq = times(P, A)
+        print(f"| {P} | {A / 1e6:.0f}M | {t1:.1f} | {tp:.1f} | {100 * t1 / tp:.0f} % | {tq:.1f} | {100 * t1 / tq:.0f} % |")
+
+
+def atoms_for(P, eff, merge_on_root):
+    """Smallest atoms per rank with T1/TP >= eff (None: none up to 1e10)."""
+    A = 1e4
+    while A < 1e10:
+        t1, tp, tq = times(P, A)
+        if t1 / (tp if merge_on_root else tq) >= eff:
+            return A
+        A *= 1.1
+    return None
+
+
+print()
+print("| ranks P | atoms/rank for >= 80 %, rank-0 merge | per-rank merge |")
+print("|---|---|---|")
+for P in (64, 128, 256, 512, 1024):
+    r, q = atoms_for(P, 0.8, True), atoms_for(P, 0.8, False)
+    fmt = lambda x: "none (merge grows with P)" if x is None else f"{x / 1e6:.2f}M"  # noqa: E731
+    print(f"| {P} | {fmt(r)} | {fmt(q)} |")
+# sort-last compositing (render over ranks, not built): binary swap of a
+# 1080p float RGBA frame
+frame = 1920 * 1080 * 16
+for P in (64, 1024):
+    rounds = int(math.log2(P))
+    sent = frame * (1 - 1 / P)
+    print(f"\ncompositing, P={P}: {rounds} swap rounds, {sent / 1e6:.1f} MB sent per rank per frame, "
+          f"{1e3 * (sent / 10e9 + rounds * a.latency):.1f} ms at 10 GB/s")
