@@ -174,9 +174,6 @@ HaloPolicy halo_policy(const PrepOptions& opt, const SampleStats& sample, double
   return h;
 }
 
-/// Memory of the largest brick in flight: a CGAL triangulation with its
-/// circumspheres costs about 1 KB per point, and a brick triangulates its
-/// atoms plus the halo (the grown region's volume over the brick's).
 /// The points a brick triangulates, estimated: its atoms times the grown
 /// region's volume over its own (also the cost that spreads bricks over ranks).
 double brick_points(const BrickInfo& b, const StoreMeta& meta, double halo) {
@@ -190,6 +187,9 @@ double brick_points(const BrickInfo& b, const StoreMeta& meta, double halo) {
   return static_cast<double>(b.count) * grow;
 }
 
+/// Memory of the largest brick in flight: a CGAL triangulation with its
+/// circumspheres costs about 1 KB per point, and a brick triangulates its
+/// atoms plus the halo (the grown region's volume over the brick's).
 uint64_t brick_bytes(const std::vector<BrickInfo>& bricks, const StoreMeta& meta, double halo) {
   uint64_t per_brick = 1;
   for (const auto& b : bricks)
