@@ -434,8 +434,9 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
   for (const auto& bi : bricks) per_brick = std::max<uint64_t>(per_brick, bi.count * 1500);
   const bool images = mesh.has_images();
   Stopwatch clock;
-  run_bricks<Job>(
-      bricks.size(), {"prep: simplify", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
+  // over the ranks of an mpirun job by atoms, as the defects stage
+  run_bricks_on_ranks<Job>(
+      brick_atom_costs(bricks), {"prep: simplify", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
       [&](size_t b, Job& j) {
         j.b = b;
         j.reused = read_brick_simplified(files[b], info.params, j.s);
@@ -484,11 +485,14 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
         if (!j.reused) write_brick_simplified(files[j.b], info.params, j.s);
       });
   rep.bricks_s = clock.lap();
-  commit_simplified(*store, files, info);
+  // rank 0 merges every rank's brick files
+  on_root(world(), [&] {
+    commit_simplified(*store, files, info);
+    drop_stage_work(files, opt.keep_work);
+  });
   rep.merge_s = clock.lap();
-  rep.reused = reused;
+  rep.reused = sum(world(), reused);
   rep.total_s = total.seconds();
-  drop_stage_work(files, opt.keep_work);
   return rep;
 }
 

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <array>
+#include <filesystem>
 #include <initializer_list>
 #include <memory>
 #include <optional>
@@ -23,6 +24,7 @@
 #include "prep/prep.h"
 #include "prep/simplify.h"
 #include "prep/structure.h"
+#include "stream/comm.h"
 #include "tools/commands.h"
 
 namespace mvis {
@@ -119,6 +121,8 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
 
 void execute(PrepArgs& a, const GlobalOptions& g) {
   PrepOptions& prep = a.prep;
+  // under mpirun every rank reads the store and writes STORE.prep/ beside it
+  require_shared_folder(world(), std::filesystem::absolute(prep.store).parent_path().string(), prep.store);
   DefectOptions& defects = a.defects;
   prep.mem_bytes = g.mem_bytes;
   defects.store = prep.store;
@@ -292,10 +296,12 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
       ->capture_default_str();
   sub->add_flag("--simplify-quality", a->simplify_opt.quality_floor,
                 "Make no tet worse (volume / RMS edge^3) than the worst tet it replaces");
-  return {sub, [a, &g, structure] {
+  return {sub,
+          [a, &g, structure] {
             a->structure_given = structure->count() > 0;
             execute(*a, g);
-          }};
+          },
+          true};
 }
 
 }  // namespace mvis
