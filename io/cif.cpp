@@ -74,6 +74,34 @@ std::vector<gemmi::Op> listed_symops(const gemmi::cif::Block& block_, const std:
   return ops;
 }
 
+/// gemmi reads a malformed number ("0.375|0", "?", "1e999") as NaN or
+/// infinity and carries on: such a site would become atoms at NaN
+/// positions. Every coordinate and occupancy of the _atom_site loop must
+/// be a finite CIF number (an uncertainty in brackets allowed).
+void check_site_numbers(const gemmi::cif::Block& block_, const std::string& path) {
+  auto& block = const_cast<gemmi::cif::Block&>(block_);
+  gemmi::cif::Table t = block.find("_atom_site_", {"label", "?fract_x", "?fract_y", "?fract_z", "?occupancy"});
+  if (!t.ok()) return;
+  const gemmi::cif::Item* loop = block.find_loop_item("_atom_site_label");
+  const std::string at = loop ? fmt::format("{}:{}", path, loop->line_number) : path;
+  const char* names[] = {"_atom_site_fract_x", "_atom_site_fract_y", "_atom_site_fract_z", "_atom_site_occupancy"};
+  for (int k = 1; k <= 3; ++k)
+    if (!t.has_column(k)) throw InputError(fmt::format("{}: the _atom_site loop has no {}", at, names[k - 1]));
+  for (size_t r = 0; r < t.length(); ++r) {
+    gemmi::cif::Table::Row row = t[r];
+    for (int k = 1; k <= 4; ++k) {
+      if (!row.has(k)) continue;
+      const std::string& v = row[k];
+      if (k == 4 && gemmi::cif::is_null(v)) continue;  // unknown occupancy: 1
+      const double x = gemmi::cif::as_number(v);
+      if (!std::isfinite(x) || (k == 4 && !(x >= 0 && x <= 1)))
+        throw InputError(fmt::format("{}: site '{}' (row {} of the _atom_site loop): {} '{}' is not {}", at,
+                                     gemmi::cif::as_string(row[0]), r + 1, names[k - 1], v,
+                                     k == 4 ? "an occupancy between 0 and 1" : "a finite number"));
+    }
+  }
+}
+
 Cell read_cell(const std::string& path, const std::string& want_block = {}) {
   std::ifstream probe(path);
   if (!probe) throw IoError(fmt::format("{}: cannot open", path));
@@ -86,6 +114,7 @@ Cell read_cell(const std::string& path, const std::string& want_block = {}) {
     const gemmi::cif::Block& block = choose_block(doc, path, want_block);
     for (const char* tag : {"_cell_length_a", "_cell_length_b", "_cell_length_c"})
       if (!block.find_value(tag)) throw InputError(fmt::format("{}: {} is missing", path, tag));
+    check_site_numbers(block, path);
     st = gemmi::make_small_structure_from_block(block);
     ops = listed_symops(block, path, ops_tag);
   } catch (const Error&) {

@@ -25,6 +25,7 @@ mvis_test(gen_test mvis::tools)
 mvis_test(tetra_test mvis::prep)
 mvis_test(defects_test mvis::prep mvis::tools)
 mvis_test(structure_test mvis::prep)
+mvis_test(reliability_test mvis::io)
 
 # Peers as oracles: ASE reads the same LAMMPS dumps, h5py reads the store.
 add_test(NAME oracle.ase_and_h5py

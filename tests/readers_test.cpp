@@ -354,6 +354,12 @@ TEST(Cif, BadInput) {
       {std::string(kNaCl).replace(std::string(kNaCl).find("F m -3 m"), 8, "Q q q q "), "unknown space group"},
       {"data_x\n_cell_length_a 5\n_cell_length_b 5\n_cell_length_c 5\n", "no _atom_site loop"},
       {"data_x\nloop_\n_a\n'unterminated\n", "bad.cif"},
+      // issue 24: gemmi reads a malformed number as NaN; the sites were
+      // imported at NaN positions (and crashed the import)
+      {std::string(kNaCl).replace(std::string(kNaCl).find("Cl 0.5"), 6, "Cl 0.5|0"),
+       ":9: site 'Cl1' (row 2 of the _atom_site loop): _atom_site_fract_x '0.5|0' is not a finite number"},
+      {std::string(kNaCl).replace(std::string(kNaCl).find("Na 0 0"), 6, "Na 0 ?"), "_atom_site_fract_y '?'"},
+      {std::string(kNaCl).replace(std::string(kNaCl).find("Na 0 0 0"), 8, "Na 0 0 1e999"), "_atom_site_fract_z '1e999'"},
   };
   for (size_t i = 0; i < cases.size(); ++i) {
     const std::string p = d.file(i == 3 ? "bad.cif" : fmt::format("c{}.cif", i));
