@@ -5,6 +5,7 @@
 #include <zlib.h>
 #include <tbb/parallel_for.h>
 
+#include <cstdlib>
 #include <cstring>
 #include <cstdio>
 #include <filesystem>
@@ -26,6 +27,9 @@ void init() {
     // No library shutdown at exit: after a failed write (full disk) HDF5
     // would try to flush the abandoned file again and crash on the way out.
     H5dont_atexit();
+    // mvis locks its stores itself (io/lock.h); HDF5's flock would make
+    // the store's own FileLock conflict with HDF5 in the same process.
+    setenv("HDF5_USE_FILE_LOCKING", "FALSE", 1);
   });
   thread_local bool quiet = false;
   if (!quiet) {
@@ -46,6 +50,35 @@ Id::~Id() { reset(); }
 void Id::reset() {
   if (id_ >= 0) H5Idec_ref(id_);
   id_ = -1;
+}
+
+std::string error_detail() {
+  // The innermost entry names the cause ("data error detected by Fletcher32
+  // checksum", "addr overflow"); the outer ones only repeat "read failed".
+  std::string out;
+  H5Ewalk2(
+      H5E_DEFAULT, H5E_WALK_UPWARD,
+      [](unsigned, const H5E_error2_t* e, void* data) -> herr_t {
+        auto* o = static_cast<std::string*>(data);
+        if (o->empty() && e->desc) *o = e->desc;
+        return 0;
+      },
+      &out);
+  return out.empty() ? "HDF5 reports no cause" : out;
+}
+
+void check_read(herr_t e, hid_t dset, const std::string& rows) {
+  if (e >= 0) return;
+  const std::string cause = error_detail();
+  auto name = [&](auto get) {
+    std::string s(512, '\0');
+    const ssize_t n = get(dset, s.data(), s.size());
+    s.resize(n > 0 ? std::min<size_t>(static_cast<size_t>(n), s.size() - 1) : 0);
+    return s;
+  };
+  const std::string file = name(H5Fget_name), object = name(H5Iget_name);
+  throw IoError(fmt::format("{}: dataset '{}'{} cannot be read: {} (damaged file? 'mvis verify' checks every chunk)",
+                            file, object, rows.empty() ? "" : " " + rows, cause));
 }
 
 Id check(hid_t id, const std::string& what) {
@@ -78,6 +111,45 @@ Id dataset_create_plist() {
   Id p = check(H5Pcreate(H5P_DATASET_CREATE), "H5Pcreate");
   check(H5Pset_obj_track_times(p, false), "H5Pset_obj_track_times");
   return p;
+}
+
+Id chunked_plist(int rank, const hsize_t* chunk, bool compress) {
+  Id p = dataset_create_plist();
+  check(H5Pset_chunk(p, rank, chunk), "H5Pset_chunk");
+  if (compress) {
+    check(H5Pset_shuffle(p), "H5Pset_shuffle");
+    check(H5Pset_deflate(p, 1), "H5Pset_deflate");
+  }
+  // Last in the pipeline: the checksum covers the bytes on disk.
+  check(H5Pset_fletcher32(p), "H5Pset_fletcher32");
+  return p;
+}
+
+uint32_t fletcher32(const unsigned char* data, size_t bytes) {
+  // HDF5's H5_checksum_fletcher32 (H5checksum.c): big-endian 16-bit words,
+  // sums folded every 360 words so they cannot overflow.
+  uint32_t sum1 = 0, sum2 = 0;
+  size_t words = bytes / 2;
+  while (words) {
+    size_t n = std::min<size_t>(words, 360);
+    words -= n;
+    do {
+      sum1 += static_cast<uint32_t>((data[0] << 8) | data[1]);
+      data += 2;
+      sum2 += sum1;
+    } while (--n);
+    sum1 = (sum1 & 0xffff) + (sum1 >> 16);
+    sum2 = (sum2 & 0xffff) + (sum2 >> 16);
+  }
+  if (bytes % 2) {
+    sum1 += static_cast<uint32_t>(*data << 8);
+    sum2 += sum1;
+    sum1 = (sum1 & 0xffff) + (sum1 >> 16);
+    sum2 = (sum2 & 0xffff) + (sum2 >> 16);
+  }
+  sum1 = (sum1 & 0xffff) + (sum1 >> 16);
+  sum2 = (sum2 & 0xffff) + (sum2 >> 16);
+  return (sum2 << 16) | sum1;
 }
 
 Id create_group(hid_t loc, const std::string& name) {
@@ -197,19 +269,19 @@ void read_rows(hid_t dset, hid_t memtype, uint64_t offset, uint64_t count, hsize
   const int nd = cols == 1 ? 1 : 2;
   check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, start, nullptr, cnt, nullptr), "select " + name);
   Id ms = check(H5Screate_simple(nd, cnt, nullptr), "H5Screate_simple");
-  if (H5Dread(dset, memtype, ms, fs, H5P_DEFAULT, out) < 0)
-    throw InputError(fmt::format("dataset '{}': read of rows {}..{} failed (corrupt store?)", name,
-                                 offset, offset + count));
+  check_read(H5Dread(dset, memtype, ms, fs, H5P_DEFAULT, out), dset, fmt::format("rows {}..{}", offset, offset + count));
 }
 
 void write_small(hid_t loc, const std::string& name, hid_t type, const std::vector<hsize_t>& dims,
                  const void* data) {
   Id s = check(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), "H5Screate_simple");
-  Id dcpl = dataset_create_plist();
-  Id d = check(H5Dcreate2(loc, name.c_str(), type, s, H5P_DEFAULT, dcpl, H5P_DEFAULT),
-               "create dataset " + name);
   hsize_t total = 1;
   for (auto x : dims) total *= x;
+  // One chunk holding it all, so the checksum covers small datasets (the
+  // brick table) too; HDF5 cannot chunk an empty fixed-size dataset.
+  Id dcpl = total > 0 ? chunked_plist(static_cast<int>(dims.size()), dims.data(), false) : dataset_create_plist();
+  Id d = check(H5Dcreate2(loc, name.c_str(), type, s, H5P_DEFAULT, dcpl, H5P_DEFAULT),
+               "create dataset " + name);
   if (total > 0) check(H5Dwrite(d, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data), "write dataset " + name);
 }
 
@@ -223,7 +295,7 @@ std::vector<T> read_all(hid_t loc, const std::string& name, hid_t memtype, std::
   hsize_t total = 1;
   for (auto x : dd) total *= x;
   std::vector<T> out(total);
-  if (total > 0) check(H5Dread(d, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()), "read " + name);
+  if (total > 0) check_read(H5Dread(d, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()), d, "");
   if (dims) *dims = dd;
   return out;
 }
@@ -257,14 +329,14 @@ std::vector<std::string> read_strings(hid_t loc, const std::string& name) {
     std::vector<char*> ptrs(n);
     Id mt = check(H5Tcopy(H5T_C_S1), "H5Tcopy");
     H5Tset_size(mt, H5T_VARIABLE);
-    if (n) check(H5Dread(d, mt, H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()), "read " + name);
+    if (n) check_read(H5Dread(d, mt, H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()), d, "");
     for (auto* p : ptrs) out.emplace_back(p ? p : "");
     if (n) H5Dvlen_reclaim(mt, s, H5P_DEFAULT, ptrs.data());
     return out;
   }
   size_t len = H5Tget_size(t);
   std::vector<char> buf(len * n + 1, '\0');
-  if (n) check(H5Dread(d, t, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()), "read " + name);
+  if (n) check_read(H5Dread(d, t, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()), d, "");
   for (hsize_t i = 0; i < n; ++i) {
     std::string sv(&buf[i * len], len);
     sv.resize(std::strlen(sv.c_str()));
@@ -283,12 +355,7 @@ ChunkedWriter::ChunkedWriter(hid_t loc, const std::string& name, hid_t type, siz
   hsize_t chunk[2] = {chunk_rows_, cols};
   const int nd = cols == 1 ? 1 : 2;
   Id s = check(H5Screate_simple(nd, dims, nullptr), "H5Screate_simple");
-  Id dcpl = dataset_create_plist();
-  check(H5Pset_chunk(dcpl, nd, chunk), "H5Pset_chunk");
-  if (compress_) {
-    check(H5Pset_shuffle(dcpl), "H5Pset_shuffle");
-    check(H5Pset_deflate(dcpl, 1), "H5Pset_deflate");
-  }
+  Id dcpl = chunked_plist(nd, chunk, compress_);
   // Allocate chunks as they come: early allocation would write fill values.
   check(H5Pset_alloc_time(dcpl, H5D_ALLOC_TIME_INCR), "H5Pset_alloc_time");
   check(H5Pset_fill_time(dcpl, H5D_FILL_TIME_NEVER), "H5Pset_fill_time");
@@ -330,12 +397,27 @@ libdeflate_compressor* thread_compressor() {
 }
 }  // namespace
 
+void ChunkedWriter::Packed::stored(const unsigned char* data, size_t bytes) {
+  filtered.reserve(bytes + 4);
+  filtered.assign(data, data + bytes);
+  append_checksum();
+}
+
+void ChunkedWriter::Packed::append_checksum() {
+  // What HDF5's Fletcher32 filter appends: the sum, little-endian.
+  const uint32_t f = fletcher32(filtered.data(), filtered.size());
+  for (int b = 0; b < 4; ++b) filtered.push_back(static_cast<unsigned char>(f >> (8 * b)));
+}
+
 ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   const size_t cb = chunk_bytes();
   Packed p;
   p.raw = pending_.data() + k * cb;
   p.crc = libdeflate_crc32(0, p.raw, cb);
-  if (!compress_) return p;
+  if (!compress_) {
+    p.stored(p.raw, cb);
+    return p;
+  }
   // HDF5's shuffle filter: byte b of every element, then byte b+1, ...
   std::vector<unsigned char> shuf(cb);
   const size_t n = cb / elem_;
@@ -353,13 +435,15 @@ ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   std::vector<unsigned char> out(libdeflate_zlib_compress_bound(z, cb));
   const size_t tried = libdeflate_zlib_compress(z, shuf.data(), probe, out.data(), out.size());
   if (tried == 0 || tried > probe * 9 / 10) {
-    p.filter_mask = 0x3;  // neither shuffled nor deflated
+    p.filter_mask = 0x3;  // neither shuffled nor deflated, but checksummed
+    p.stored(p.raw, cb);
     return p;
   }
   const size_t got = libdeflate_zlib_compress(z, shuf.data(), shuf.size(), out.data(), out.size());
   if (got == 0) throw InternalError(fmt::format("{}: chunk compression failed", name_));
   out.resize(got);
   p.filtered = std::move(out);
+  p.append_checksum();
   return p;
 }
 
@@ -372,8 +456,8 @@ void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t co
   for (size_t t = 0; t < count * nw; ++t) {
     ChunkedWriter& w = *ws[t % nw];
     hsize_t offset[2] = {w.chunks_out_ * w.chunk_rows_, 0};
-    const size_t size = packed[t].filtered.empty() ? w.chunk_bytes() : packed[t].filtered.size();
-    check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, packed[t].filter_mask, offset, size, packed[t].data()),
+    check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, packed[t].filter_mask, offset, packed[t].filtered.size(),
+                         packed[t].filtered.data()),
           "writing dataset '" + w.name_ + "' (disk full?)");
     ++w.chunks_out_;
     w.crc_ = static_cast<uint32_t>(crc32_combine(w.crc_, packed[t].crc, static_cast<z_off_t>(w.chunk_bytes())));

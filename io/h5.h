@@ -72,7 +72,8 @@ std::string read_attr_string(hid_t obj, const std::string& name);
 int64_t read_attr_int(hid_t obj, const std::string& name);
 double read_attr_double(hid_t obj, const std::string& name);
 
-/// Small contiguous dataset written in one call. dims.size() is 1 or 2.
+/// Small dataset written in one call, as one checksummed chunk (contiguous
+/// when empty). dims.size() is 1 or 2.
 void write_small(hid_t loc, const std::string& name, hid_t type, const std::vector<hsize_t>& dims,
                  const void* data);
 template <class T>
@@ -87,6 +88,18 @@ std::vector<std::string> read_strings(hid_t loc, const std::string& name);
 /// Creation property list without timestamps, so the same content gives
 /// the same file bytes.
 Id dataset_create_plist();
+/// The same, chunked, with shuffle + deflate when `compress`, and always
+/// HDF5's Fletcher32 checksum last: a damaged chunk fails its read instead
+/// of giving wrong data. Every dataset of the store and the stage files is
+/// made through this (or write_small / ChunkedWriter, which use it).
+Id chunked_plist(int rank, const hsize_t* chunk, bool compress);
+/// HDF5's Fletcher32 of `bytes` bytes (the sum its filter appends).
+uint32_t fletcher32(const unsigned char* data, size_t bytes);
+/// The innermost message of the calling thread's HDF5 error stack.
+std::string error_detail();
+/// When e < 0 (a failed H5Dread of `dset`): throws IoError("FILE: dataset
+/// 'PATH' ROWS cannot be read: <HDF5's cause> ...").
+void check_read(herr_t e, hid_t dset, const std::string& rows);
 Id group_create_plist();
 
 /// A chunked dataset of known size filled row by row. Only whole chunks
@@ -118,11 +131,13 @@ class ChunkedWriter {
 
  private:
   struct Packed {
-    std::vector<unsigned char> filtered;  ///< the compressed chunk; empty: stored as it is
-    const unsigned char* raw = nullptr;   ///< the chunk in pending_ (no copy when unfiltered)
+    std::vector<unsigned char> filtered;  ///< the chunk as it goes to disk, checksum included
+    const unsigned char* raw = nullptr;   ///< the chunk in pending_
     uint32_t filter_mask = 0;  ///< HDF5's per-chunk mask: bit i set = filter i not applied
     uint32_t crc = 0;          ///< of the unfiltered chunk
-    const unsigned char* data() const { return filtered.empty() ? raw : filtered.data(); }
+    /// filtered = data (shuffle and deflate skipped) + its checksum.
+    void stored(const unsigned char* data, size_t bytes);
+    void append_checksum();
   };
   Packed pack(size_t k) const;  ///< pending chunk k, filtered
 

@@ -11,6 +11,7 @@
 
 #include "io/error.h"
 #include "io/h5.h"
+#include "io/lock.h"
 #include "io/stage.h"
 #include "io/temp_files.h"
 
@@ -48,6 +49,7 @@ bool file_exists(const std::string& p) {
 
 struct StoreWriter::Impl {
   std::string path, tmp, store_id;
+  std::unique_ptr<FileLock> tmp_lock, lock;  ///< held until the store is renamed into place
   std::unique_ptr<TempFileGuard> guard;
   Id file;
   StoreMeta meta;
@@ -73,7 +75,11 @@ StoreWriter::StoreWriter(const std::string& path, bool force, const StoreMeta& m
   s.nbricks = nbricks;
   if (file_exists(path) && !force)
     throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", path));
+  // Before the temporary file is touched: a second import of the same
+  // store must not truncate the first one's.
+  s.tmp_lock = std::make_unique<FileLock>(s.tmp, FileLock::Mode::Exclusive, "import", true);
   s.guard = std::make_unique<TempFileGuard>(s.tmp);
+  if (file_exists(path)) s.lock = std::make_unique<FileLock>(path, FileLock::Mode::Exclusive, "import --force");
   hid_t f = H5Fcreate(s.tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
   if (f < 0)
     throw IoError(fmt::format("{}: cannot create the store (directory missing or not writable?)", s.tmp));
@@ -591,6 +597,8 @@ void Store::read_atoms(uint64_t offset, uint64_t count, AtomBatch& out, bool sca
     for (size_t k = 0; k < out.scalars.size(); ++k)
       h5::read_rows(s.scalars[k], H5T_NATIVE_DOUBLE, offset, count, 1, out.scalars[k].data(),
                 "/mvis/scalars/" + out.scalar_names[k]);
+  } catch (const IoError&) {
+    throw;  // names the file and dataset already
   } catch (const Error& e) {
     throw InputError(fmt::format("{}: {}", s.path, e.what()));
   }
