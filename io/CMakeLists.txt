@@ -6,12 +6,12 @@
 #   mvis::formats  every reader and writer of outside formats (LAMMPS, extxyz,
 #                  POSCAR, CIF, H5MD, APT, native text, VTU/XDMF, PNG, EXR,
 #                  crystal TOML) and the store exports.
-add_library(mvis_core atoms.cpp box.cpp crystal.cpp json.cpp progress.cpp species.cpp temp_files.cpp)
+add_library(mvis_core atoms.cpp box.cpp crystal.cpp json.cpp lock.cpp progress.cpp species.cpp temp_files.cpp)
 add_library(mvis::core ALIAS mvis_core)
 target_include_directories(mvis_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mvis_core PUBLIC fmt::fmt PRIVATE mvis::warnings mvis::sanitize)
 
-add_library(mvis_store brick_file.cpp defects.cpp h5.cpp mesh.cpp stage.cpp store.cpp structure.cpp)
+add_library(mvis_store brick_file.cpp defects.cpp h5.cpp mesh.cpp stage.cpp store.cpp structure.cpp verify.cpp)
 add_library(mvis::store ALIAS mvis_store)
 target_compile_definitions(mvis_store PRIVATE MVIS_VERSION="${PROJECT_VERSION}")
 target_link_libraries(mvis_store

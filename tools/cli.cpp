@@ -40,7 +40,7 @@ int run_cli(int argc, char** argv) {
   const Command help = add_help(app);
   const std::vector<Command> commands = {add_gen(app, g),    add_prep(app, g),   add_import(app, g),
                                          add_info(app, g),   add_export(app, g), add_render(app, g),
-                                         add_stats(app, g)};
+                                         add_stats(app, g),  add_verify(app, g)};
 
   try {
     app.parse(argc, argv);

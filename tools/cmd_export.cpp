@@ -11,6 +11,7 @@
 #include "io/mesh.h"
 #include "io/mesh_export.h"
 #include "io/store.h"
+#include "tools/cli_common.h"
 #include "tools/commands.h"
 
 namespace mvis {
@@ -23,6 +24,7 @@ struct ExportArgs {
 };
 
 void execute(const ExportArgs& a, const GlobalOptions& g) {
+  const auto lock = lock_store(a.store, FileLock::Mode::Shared, "export");
   auto store = Store::open(a.store);
   export_atoms(*store, a.to, a.output, a.force);
   if (g.quiet) return;

@@ -19,6 +19,7 @@
 #include "prep/defects.h"
 #include "prep/prep.h"
 #include "prep/structure.h"
+#include "tools/cli_common.h"
 #include "tools/commands.h"
 
 namespace mvis {
@@ -98,6 +99,7 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
 
 void execute(PrepArgs& a, const GlobalOptions& g) {
   PrepOptions& prep = a.prep;
+  const auto lock = lock_store(prep.store, FileLock::Mode::Exclusive, "prep");
   DefectOptions& defects = a.defects;
   prep.mem_bytes = g.mem_bytes;
   defects.store = prep.store;

@@ -5,6 +5,7 @@
 
 #include <memory>
 
+#include "tools/cli_common.h"
 #include "tools/commands.h"
 #include "tools/render_cmd.h"
 
@@ -15,6 +16,7 @@ namespace {
 void execute(RenderCommand& rc, const GlobalOptions& g) {
   rc.mem = g.mem_bytes;
   rc.quiet = g.quiet;
+  const auto lock = lock_store(rc.store, FileLock::Mode::Shared, "render");
   run_render(rc);
 }
 

@@ -43,5 +43,6 @@ Command add_info(CLI::App& app, const GlobalOptions& g);
 Command add_export(CLI::App& app, const GlobalOptions& g);
 Command add_render(CLI::App& app, const GlobalOptions& g);
 Command add_stats(CLI::App& app, const GlobalOptions& g);
+Command add_verify(CLI::App& app, const GlobalOptions& g);
 
 }  // namespace mvis
