@@ -54,3 +54,9 @@ set_tests_properties(readers.real_files PROPERTIES TIMEOUT 300)
 add_test(NAME structure.lammps_oracle
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/structure_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(structure.lammps_oracle PROPERTIES TIMEOUT 600)
+
+# Issue 24: flipped bytes in checksummed chunks, kill -9 of export and
+# render, a full disk in every stage, two writers on one store.
+add_test(NAME reliability.faults
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/reliability_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(reliability.faults PROPERTIES TIMEOUT 600)
