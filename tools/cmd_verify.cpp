@@ -62,7 +62,7 @@ void execute(const VerifyArgs& a, const GlobalOptions& g) {
       unchecked += f.unchecked;
     }
     for (const auto& p : r.problems) fmt::print("problem: {}\n", p);
-    if (!g.quiet || r.problems.empty())
+    if (!g.quiet)
       fmt::print("{}: {} ({} files, {} chunks, {} bytes read; {} atoms in {} bricks{})\n", a.store,
                  r.problems.empty() ? "ok" : fmt::format("{} problem(s)", r.problems.size()), r.files.size(), chunks,
                  bytes, r.atoms, r.bricks,
