@@ -121,6 +121,20 @@ TEST_F(CliData, FullDiskIsAnErrorAndLeavesNothing) {
   }
 }
 
+TEST_F(CliData, MemAboveWhatTheProcessMayUseIsRefusedUpFront) {
+  // issue 24: refused before any work, not an OOM kill mid-run
+  const std::string import = fmt::format("import {} -o {}", d.file("r.dump"), d.file("s.h5"));
+  auto r = run_mvis("--mem 2G " + import, "ulimit -v 1000000;");
+  expect_one_line_error(r, 1, "--mem 2G: more than half of the 976.6 MiB this process may use (ulimit -v 1000000); "
+                              "pass --mem 488M or less");
+  EXPECT_FALSE(std::filesystem::exists(d.file("s.h5")));
+  // the suggested budget is honoured, and the default shrinks to it
+  for (const std::string mem : {"--mem 488M ", ""}) {
+    auto ok = run_mvis(mem + import + " --force", "ulimit -v 1000000;");
+    EXPECT_EQ(ok.code, 0) << mem << ok.err;
+  }
+}
+
 TEST_F(CliData, BadInputExitsTwoWithFileAndLine) {
   std::string text = test::read_file(d.file("r.dump"));
   // corrupt a value in the middle of the atom lines

@@ -5,9 +5,11 @@
 
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
+#include <sys/resource.h>
 #include <tbb/global_control.h>
 
 #include <algorithm>
+#include <fstream>
 #include <cstddef>
 #include <string>
 #include <thread>
@@ -23,6 +25,42 @@
 
 namespace mvis {
 
+namespace {
+
+/// The memory this process may use at most: its address-space limit
+/// (ulimit -v) and its cgroup's memory.max; 0 when neither is set.
+uint64_t memory_limit(std::string& which) {
+  uint64_t limit = 0;
+  struct rlimit rl {};
+  if (::getrlimit(RLIMIT_AS, &rl) == 0 && rl.rlim_cur != RLIM_INFINITY) {
+    limit = rl.rlim_cur;
+    which = fmt::format("ulimit -v {}", rl.rlim_cur / 1024);
+  }
+  std::ifstream cg("/sys/fs/cgroup/memory.max");
+  uint64_t m = 0;
+  if (cg >> m && m > 0 && (limit == 0 || m < limit)) {
+    limit = m;
+    which = "the cgroup's memory.max";
+  }
+  return limit;
+}
+
+/// --mem is honoured or refused before any work: a budget above what the
+/// kernel lets this process have would end in an OOM kill mid-run. The
+/// default (not given) shrinks to half the limit; the other half covers
+/// code, thread stacks and allocator slack outside the budget.
+void check_memory_budget(GlobalOptions& g, bool given) {
+  std::string which;
+  const uint64_t limit = memory_limit(which);
+  if (limit == 0 || g.mem_bytes <= limit / 2) return;
+  if (given)
+    throw UsageError(fmt::format("--mem {}: more than half of the {} this process may use ({}); pass --mem {}M or less",
+                                 g.mem, format_bytes(static_cast<double>(limit)), which, limit / 2 >> 20));
+  g.mem_bytes = limit / 2;
+}
+
+}  // namespace
+
 int run_cli(int argc, char** argv) {
   CLI::App app{"mvis: atoms to tetrahedral volume, surface and defect renderings, out of core.\n"
                "Run 'mvis help COMMAND' for the options of one command."};
@@ -32,7 +70,7 @@ int run_cli(int argc, char** argv) {
   app.require_subcommand(0, 1);
   GlobalOptions g;
   app.add_option("--threads", g.threads, "Worker threads (0 = all cores)")->check(CLI::NonNegativeNumber);
-  app.add_option("--mem", g.mem, "Memory budget, e.g. 512M, 2G")->capture_default_str();
+  CLI::Option* mem = app.add_option("--mem", g.mem, "Memory budget, e.g. 512M, 2G")->capture_default_str();
   app.add_flag("--quiet,-q", g.quiet, "No progress output");
   app.set_config("--config", "", "Read options from a TOML file ([import] brick-atoms = ..., ...)");
 
@@ -56,6 +94,7 @@ int run_cli(int argc, char** argv) {
 
   Progress::set_quiet(g.quiet);
   g.mem_bytes = parse_size(g.mem, "--mem");
+  check_memory_budget(g, mem->count() > 0);
   const int threads = g.threads > 0 ? g.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   tbb::global_control tbb_threads(tbb::global_control::max_allowed_parallelism, static_cast<size_t>(threads));
 
