@@ -6,6 +6,8 @@ set -euo pipefail
 PACKAGES=(
   # toolchain
   g++ cmake ninja-build pkg-config ccache make
+  # libFuzzer targets (tools/fuzz.sh, the fuzz preset)
+  clang libclang-rt-14-dev
   # libraries (see README, "Dependencies")
   libhdf5-dev libtbb-dev libfmt-dev libcli11-dev libtomlplusplus-dev
   zlib1g-dev libdeflate-dev libpng-dev libopenexr-dev libosmesa6-dev libgtest-dev gemmi-dev tao-pegtl-dev libcgal-dev libgmp-dev libmpfr-dev

@@ -1,0 +1,15 @@
+# libFuzzer targets (issue 24): only with -DMVIS_FUZZ=ON and clang (the
+# "fuzz" preset). Every library is built with -fsanitize=fuzzer-no-link
+# (coverage) plus ASan and UBSan through the preset's flags; the targets
+# link libFuzzer's main. tools/fuzz.sh runs them over tests/data/fuzz/.
+set(MVIS_FUZZ_TARGETS lammps-dump lammps-data extxyz poscar cif h5md pos epos apt mvis-text store crystal rng rrng size)
+add_custom_target(fuzz_all)
+foreach(t IN LISTS MVIS_FUZZ_TARGETS)
+  set(exe fuzz_${t})
+  string(REPLACE "-" "_" exe ${exe})
+  add_executable(${exe} fuzz_target.cpp)
+  target_compile_definitions(${exe} PRIVATE MVIS_FUZZ_TARGET="${t}")
+  target_link_libraries(${exe} PRIVATE mvis::io)
+  target_link_options(${exe} PRIVATE -fsanitize=fuzzer)
+  add_dependencies(fuzz_all ${exe})
+endforeach()

@@ -1,0 +1,85 @@
+/// @file fuzz_target.cpp
+/// @brief libFuzzer entry points for every reader and parser of io/ (issue
+/// 24). One source, one executable per target: MVIS_FUZZ_TARGET names it
+/// (a --format of import, "store", "crystal", "rng", "rrng", "size").
+/// A mvis::Error is the expected answer to a bad input; anything else that
+/// escapes (another exception, a signal, an ASan or UBSan report) is a
+/// crash for libFuzzer to keep. Built only with -DMVIS_FUZZ=ON (clang).
+#include <unistd.h>
+
+#include <cstdint>
+#include <cstdio>
+#include <fstream>
+#include <string>
+
+#include "io/apt.h"
+#include "io/crystal.h"
+#include "io/error.h"
+#include "io/progress.h"
+#include "io/reader.h"
+#include "io/store.h"
+#include "io/verify.h"
+
+namespace {
+
+const std::string kTarget = MVIS_FUZZ_TARGET;
+
+/// Readers take paths: the input goes to a file named as the format's
+/// detection expects.
+std::string input_path() {
+  static const std::string p = [] {
+    std::string ext = kTarget == "poscar" ? "POSCAR" : kTarget == "store" || kTarget == "h5md" ? "h5"
+                                                   : kTarget == "crystal"                       ? "toml"
+                                                                                                : kTarget;
+    return "/tmp/mvis-fuzz-" + std::to_string(::getpid()) + "." + ext;
+  }();
+  return p;
+}
+
+void run(const std::string& path, const uint8_t* data, size_t size) {
+  if (kTarget == "size") {
+    mvis::parse_size(std::string(reinterpret_cast<const char*>(data), size), "--mem");
+    mvis::parse_vec3(std::string(reinterpret_cast<const char*>(data), size), "--crystal-origin");
+    mvis::parse_orientation(std::string(reinterpret_cast<const char*>(data), size), "--crystal-orientation");
+    return;
+  }
+  {
+    std::ofstream f(path, std::ios::binary | std::ios::trunc);
+    f.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
+  }
+  if (kTarget == "crystal") {
+    mvis::read_crystal_toml(path);
+  } else if (kTarget == "rng" || kTarget == "rrng") {
+    mvis::RangeTable::read(path);
+  } else if (kTarget == "store") {
+    auto s = mvis::Store::open(path);
+    mvis::AtomBatch b;
+    for (size_t k = 0; k < s->bricks().size(); ++k) s->read_brick(k, b);
+    s.reset();
+    mvis::verify_store(path);
+  } else {
+    mvis::ReadOptions o;
+    o.format = kTarget;
+    auto r = mvis::open_reader(path, o);
+    uint64_t n = 0;
+    r->stream([&](const mvis::AtomBatch& batch, uint64_t) { n += batch.size(); });
+    mvis::SpeciesTable t;
+    r->final_species_order(t);
+  }
+}
+
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  static bool quiet = [] {
+    mvis::Progress::set_quiet(true);
+    return true;
+  }();
+  (void)quiet;
+  try {
+    run(input_path(), data, size);
+  } catch (const mvis::Error&) {
+    // the expected answer to a bad input
+  }
+  return 0;
+}

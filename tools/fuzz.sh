@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Runs every libFuzzer target of tests/fuzz for SECONDS each (default 60),
+# starting from the seed corpus in tests/data/fuzz/TARGET/.
+# Usage: tools/fuzz.sh [SECONDS] [TARGET...]
+# Builds the "fuzz" preset (clang, ASan + UBSan) into build/fuzz. The
+# growing corpus stays in build/fuzz/corpus/TARGET, crashes go to
+# build/fuzz/crashes/TARGET/ (copy each into tests/data/fuzz/regress/ with
+# a test). Prints executions and CPU seconds per target; exits 1 when any
+# target found a crash.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SECONDS_EACH=${1:-60}
+shift || true
+TARGETS=("$@")
+[ ${#TARGETS[@]} -eq 0 ] && TARGETS=(lammps-dump lammps-data extxyz poscar cif h5md pos epos apt mvis-text store crystal rng rrng size)
+
+tools/setup-deps.sh >/dev/null
+cmake --preset fuzz >/dev/null
+cmake --build --preset fuzz -j "$(nproc)" >/dev/null
+
+B=build/fuzz
+failed=0
+total_execs=0
+printf '%-12s %10s %8s %s\n' target executions cpu_s crashes
+for t in "${TARGETS[@]}"; do
+  exe="$B/tests/fuzz/fuzz_${t//-/_}"
+  corpus="$B/corpus/$t" crashes="$B/crashes/$t"
+  mkdir -p "$corpus" "$crashes"
+  log="$B/fuzz-$t.log"
+  rc=0
+  # one input must finish within 10 s and 2 GB; the warnings of the readers
+  # (stderr) go to the log with libFuzzer's report
+  /usr/bin/time -f "%U %S" -o "$B/fuzz-$t.time" "$exe" -max_total_time="$SECONDS_EACH" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
+    -artifact_prefix="$crashes/" "$corpus" "tests/data/fuzz/$t" >"$log" 2>&1 || rc=$?
+  cpu=$(awk 'END {printf "%.0f", $1 + $2}' "$B/fuzz-$t.time")
+  execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
+  n_crash=$(find "$crashes" -type f | wc -l)
+  printf '%-12s %10s %8s %s\n' "$t" "${execs:-?}" "$cpu" "$n_crash"
+  total_execs=$((total_execs + ${execs:-0}))
+  if [ "$rc" -ne 0 ] || [ "$n_crash" -ne 0 ]; then
+    failed=1
+    echo "fuzz: $t found a crash (exit $rc): see $log and $crashes/" >&2
+  fi
+done
+echo "fuzz: $total_execs executions over ${#TARGETS[@]} targets, ${SECONDS_EACH} s each"
+exit $failed
