@@ -262,10 +262,10 @@ VerifyReport verify_store(const std::string& path) {
         if (f >= 0) files.push_back({stage_path(path, l.file), f});
       });
     }
-    for (const auto& [p, f] : files) {
+    for (const auto& file : files) {  // (clang 14 cannot capture a structured binding)
       VerifyFile vf;
-      vf.path = p;
-      guarded(r.problems, [&] { check_chunks(f, vf, r.problems); });
+      vf.path = file.first;
+      guarded(r.problems, [&] { check_chunks(file.second, vf, r.problems); });
       r.files.push_back(vf);
     }
   }
