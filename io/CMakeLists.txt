@@ -33,3 +33,10 @@ target_link_libraries(mvis_formats
 add_library(mvis_io INTERFACE)
 add_library(mvis::io ALIAS mvis_io)
 target_link_libraries(mvis_io INTERFACE mvis::formats)
+
+# gemmi's cifdoc.hpp keeps a std::vector of the incomplete gemmi::cif::Item,
+# which clang 14 with libstdc++ 12 rejects in C++20 (constexpr vector); the
+# CIF reader needs nothing newer than C++17.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+  set_source_files_properties(cif.cpp PROPERTIES COMPILE_OPTIONS "-std=c++17")
+endif()
