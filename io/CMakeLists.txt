@@ -6,12 +6,12 @@
 #   mvis::formats  every reader and writer of outside formats (LAMMPS, extxyz,
 #                  POSCAR, CIF, H5MD, APT, native text, VTU/XDMF, PNG, EXR,
 #                  crystal TOML) and the store exports.
-add_library(mvis_core atoms.cpp box.cpp crystal.cpp json.cpp lattice.cpp progress.cpp species.cpp temp_files.cpp)
+add_library(mvis_core atoms.cpp box.cpp crystal.cpp json.cpp lattice.cpp lock.cpp progress.cpp species.cpp temp_files.cpp)
 add_library(mvis::core ALIAS mvis_core)
 target_include_directories(mvis_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mvis_core PUBLIC fmt::fmt PRIVATE mvis::warnings mvis::sanitize)
 
-add_library(mvis_store brick_file.cpp defects.cpp h5.cpp mesh.cpp pattern_mesh.cpp simplified.cpp stage.cpp store.cpp structure.cpp)
+add_library(mvis_store brick_file.cpp defects.cpp h5.cpp mesh.cpp pattern_mesh.cpp simplified.cpp stage.cpp store.cpp structure.cpp verify.cpp)
 add_library(mvis::store ALIAS mvis_store)
 target_compile_definitions(mvis_store PRIVATE MVIS_VERSION="${PROJECT_VERSION}")
 target_link_libraries(mvis_store
@@ -47,3 +47,10 @@ set_target_properties(mvis_openvdb PROPERTIES PREFIX "lib" LIBRARY_OUTPUT_DIRECT
 add_library(mvis_io INTERFACE)
 add_library(mvis::io ALIAS mvis_io)
 target_link_libraries(mvis_io INTERFACE mvis::formats)
+
+# gemmi's cifdoc.hpp keeps a std::vector of the incomplete gemmi::cif::Item,
+# which clang 14 with libstdc++ 12 rejects in C++20 (constexpr vector); the
+# CIF reader needs nothing newer than C++17.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+  set_source_files_properties(cif.cpp PROPERTIES COMPILE_OPTIONS "-std=c++17")
+endif()

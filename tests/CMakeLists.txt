@@ -27,6 +27,7 @@ mvis_test(gen_test mvis::tools)
 mvis_test(tetra_test mvis::prep)
 mvis_test(defects_test mvis::prep mvis::tools)
 mvis_test(structure_test mvis::prep)
+mvis_test(reliability_test mvis::io)
 
 # Peers as oracles: ASE reads the same LAMMPS dumps, h5py reads the store.
 add_test(NAME oracle.ase_and_h5py
@@ -68,3 +69,8 @@ if(MVIS_MPI)
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mpi_test.py $<TARGET_FILE:mvis>)
   set_tests_properties(mpi.ranks_equal_single_process PROPERTIES TIMEOUT 600)
 endif()
+# Issue 24: flipped bytes in checksummed chunks, kill -9 of export and
+# render, a full disk in every stage, two writers on one store.
+add_test(NAME reliability.faults
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/reliability_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(reliability.faults PROPERTIES TIMEOUT 600)

@@ -16,6 +16,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "prep/density.h"
+#include "tools/cli_common.h"
 #include "tools/commands.h"
 
 namespace mvis {
@@ -44,6 +45,7 @@ void execute_vdb(ExportArgs& a, const GlobalOptions& g) {
 }
 
 void execute(ExportArgs& a, const GlobalOptions& g) {
+  const auto lock = lock_store(a.store, FileLock::Mode::Shared, "export");
   if (a.to == "vdb") return execute_vdb(a, g);
   if (a.vdb_options) throw UsageError("--voxel, --grids and --radius-scale apply to --to vdb only");
   auto store = Store::open(a.store);

@@ -25,6 +25,7 @@
 #include "prep/simplify.h"
 #include "prep/structure.h"
 #include "stream/comm.h"
+#include "tools/cli_common.h"
 #include "tools/commands.h"
 
 namespace mvis {
@@ -123,6 +124,10 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   PrepOptions& prep = a.prep;
   // under mpirun every rank reads the store and writes STORE.prep/ beside it
   require_shared_folder(world(), std::filesystem::absolute(prep.store).parent_path().string(), prep.store);
+  // one writer per store: rank 0 holds the lock for the whole job (the
+  // other ranks work for it); a refusal reaches every rank
+  std::unique_ptr<FileLock> lock;
+  on_root(world(), [&] { lock = lock_store(prep.store, FileLock::Mode::Exclusive, "prep"); });
   DefectOptions& defects = a.defects;
   prep.mem_bytes = g.mem_bytes;
   defects.store = prep.store;
