@@ -359,6 +359,9 @@ const MeshInfo& MeshReader::info() const { return impl_->info; }
 MeshKind MeshReader::kind() const { return impl_->kind; }
 const std::vector<uint64_t>& MeshReader::tet_brick_offset() const { return impl_->tet_off; }
 const std::vector<uint64_t>& MeshReader::tet_brick_count() const { return impl_->tet_cnt; }
+const std::vector<uint64_t>& MeshReader::explicit_tet_brick_count() const {
+  return impl_->pattern ? impl_->cell_cnt : impl_->tet_cnt;
+}
 const std::vector<uint64_t>& MeshReader::triangle_brick_offset() const { return impl_->tri_off; }
 const std::vector<uint64_t>& MeshReader::triangle_brick_count() const { return impl_->tri_cnt; }
 uint64_t MeshReader::atoms() const { return impl_->atoms; }

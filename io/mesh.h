@@ -126,6 +126,11 @@ class MeshReader {
   /// (a brick owns the tets and triangles whose lowest atom row it holds).
   const std::vector<uint64_t>& tet_brick_offset() const;
   const std::vector<uint64_t>& tet_brick_count() const;
+  /// Of each brick's tets, how many come first from /tetra/cells (all of
+  /// them, unless a pattern mesh): those are owned by the brick of their
+  /// lowest row. A pattern mesh's implied tets follow, filed under the
+  /// brick of their anchor (their lexicographically lowest vertex).
+  const std::vector<uint64_t>& explicit_tet_brick_count() const;
   const std::vector<uint64_t>& triangle_brick_offset() const;
   const std::vector<uint64_t>& triangle_brick_count() const;
 

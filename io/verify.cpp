@@ -171,8 +171,10 @@ void check_mesh(const Store& store, std::vector<std::string>& problems) {
   };
   // Tets are ascending rows owned by the brick of their first; a surface
   // triangle (outward order) only has rows in range.
-  auto check_cells = [&](const char* what, bool owned, auto read, const std::vector<uint64_t>& off,
-                         const std::vector<uint64_t>& cnt) {
+  // (owned: how many of each brick's come first and are owned; a pattern
+  // mesh's implied tets after them are filed under their anchor's brick)
+  auto check_cells = [&](const char* what, const std::vector<uint64_t>* owned, auto read,
+                         const std::vector<uint64_t>& off, const std::vector<uint64_t>& cnt) {
     for (size_t k = 0; k < off.size(); ++k) {
       auto cells = read(off[k], cnt[k]);
       for (size_t t = 0; t < cells.size(); ++t) {
@@ -185,7 +187,7 @@ void check_mesh(const Store& store, std::vector<std::string>& problems) {
           return;
         }
         const uint64_t first = static_cast<uint64_t>(c[0]);
-        if (owned && (c[0] != lo || first < b.offset || first >= b.offset + b.count)) {
+        if (owned && (c[0] != lo || (t < (*owned)[k] && (first < b.offset || first >= b.offset + b.count)))) {
           problems.push_back(fmt::format("{}: {} {} (under brick {}): its first vertex row {} is not its lowest or "
                                          "not in that brick",
                                          store.path(), what, off[k] + t, k, c[0]));
@@ -197,7 +199,7 @@ void check_mesh(const Store& store, std::vector<std::string>& problems) {
   const MeshInfo& info = r.info();
   if (check_table("tet", r.tet_brick_offset(), r.tet_brick_count(), info.tets))
     check_cells(
-        "tet", true,
+        "tet", &r.explicit_tet_brick_count(),
         [&](uint64_t o, uint64_t n) {
           std::vector<std::array<int64_t, 4>> v;
           r.tets(o, n, v);
@@ -206,7 +208,7 @@ void check_mesh(const Store& store, std::vector<std::string>& problems) {
         r.tet_brick_offset(), r.tet_brick_count());
   if (check_table("surface triangle", r.triangle_brick_offset(), r.triangle_brick_count(), info.triangles))
     check_cells(
-        "surface triangle", false,
+        "surface triangle", nullptr,
         [&](uint64_t o, uint64_t n) {
           std::vector<std::array<int64_t, 3>> v;
           r.triangles(o, n, v);

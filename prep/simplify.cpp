@@ -398,6 +398,12 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
   SimplifyReport rep;
   rep.bricks = bricks.size();
   MeshReader mesh(*store);
+  // a pattern mesh files its implied tets under their anchor's brick, not
+  // the brick of their lowest row, which the per-brick collapses rely on
+  if (mesh.info().method == "pattern")
+    throw InputError(fmt::format("{}: the simplify stage does not take a --tetra pattern mesh yet; run 'mvis prep {} "
+                                 "--tetra delaunay --simplify'",
+                                 opt.store, opt.store));
   SimplifiedInfo& info = rep.info;
   info.channel = simplify_channel(*store, opt.channel);
   info.mesh_params = mesh.info().params;

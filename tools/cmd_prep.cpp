@@ -159,6 +159,9 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
     structure->mem_bytes = g.mem_bytes;
     structure->keep_work = prep.keep_work;
   }
+  // --tetra auto with --simplify: Delaunay, since the simplify stage does
+  // not take a pattern mesh yet
+  if (a.simplify && prep.tetra == "auto") prep.tetra = "auto-delaunay";
   // an atom channel to simplify by, checked before the long stages too (the
   // defect and structure channels may be made by this run)
   const std::string& sc = a.simplify_opt.channel;
