@@ -32,17 +32,8 @@ using test::render;
 using test::run_mvis;
 using test::TempDir;
 
-/// The pixel's ray (orthographic), derived from the shared camera and
-/// checked against its projection.
-struct Ray {
-  Vec3 o, d;
-};
-Ray ortho_ray(const Camera& c, int x, int y, int w, int h) {
-  const Vec3 f = c.forward(), s = normalized(cross(f, c.up)), u = cross(s, f);
-  const double th = c.ortho_height / 2, tw = th * w / h;
-  const double nx = 2 * (x + 0.5) / w - 1, ny = 1 - 2 * (y + 0.5) / h;
-  return {c.eye + (tw * nx) * s + (th * ny) * u, f};
-}
+using test::ortho_ray;
+using test::Ray;
 
 /// Exact chord of a ray through the box [lo, hi] (slab method).
 double chord_box(const Ray& r, const Vec3& lo, const Vec3& hi) {

@@ -31,16 +31,8 @@ using test::render;
 using test::run_mvis;
 using test::TempDir;
 
-struct Ray {
-  Vec3 o, d;
-};
-/// The orthographic ray of pixel (x, y) (the camera's own frame).
-Ray ortho_ray(const Camera& c, int x, int y, int w, int h) {
-  const Vec3 f = c.forward(), s = normalized(cross(f, c.up)), u = cross(s, f);
-  const double th = c.ortho_height / 2, tw = th * w / h;
-  const double nx = 2 * (x + 0.5) / w - 1, ny = 1 - 2 * (y + 0.5) / h;
-  return {c.eye + (tw * nx) * s + (th * ny) * u, f};
-}
+using test::ortho_ray;
+using test::Ray;
 
 /// Chord of a ray (unit d) through the parallelepiped origin + [0,1]^3 of
 /// the edges: slabs between the opposite faces, each face plane's normal
@@ -89,19 +81,7 @@ std::string fcc_store(const TempDir& d, int bricks) {
 /// Random points in a tilted periodic cell (LAMMPS' restricted triclinic
 /// box), meshed with --alpha none: they fill the cell.
 std::string triclinic_store(const TempDir& d) {
-  std::mt19937_64 rng(11);
-  std::uniform_real_distribution<double> u(0, 1);
-  const int n = 400;
-  const double lx = 12, ly = 10, lz = 9, xy = 3.5, xz = -2.5, yz = 2;
-  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS xy xz yz pp pp pp\n"
-                              "{} {} {}\n{} {} {}\n0 {} {}\nITEM: ATOMS id type x y z q\n",
-                              n, std::min({0.0, xy, xz, xy + xz}), lx + std::max({0.0, xy, xz, xy + xz}), xy,
-                              std::min(0.0, yz), ly + std::max(0.0, yz), xz, lz, yz);
-  for (int i = 0; i < n; ++i) {
-    const double f0 = u(rng), f1 = u(rng), f2 = u(rng);
-    s += fmt::format("{} 1 {:.6f} {:.6f} {:.6f} 1\n", i + 1, f0 * lx + f1 * xy + f2 * xz, f1 * ly + f2 * yz, f2 * lz);
-  }
-  test::write_file(d.file("tri.dump"), s);
+  test::write_file(d.file("tri.dump"), test::random_triclinic_dump(400, {12, 10, 9, 3.5, -2.5, 2}, 11, true));
   const std::string store = d.file("tri.h5");
   EXPECT_EQ(run_mvis(fmt::format("import {} -o {} --brick-atoms 100 --force", d.file("tri.dump"), store)).code, 0);
   auto p = run_mvis(fmt::format("prep {} --alpha none", store));

@@ -69,4 +69,15 @@ inline std::vector<Vec3> cube_atoms(int n, double a) {
   return atoms;
 }
 
+/// The orthographic ray of pixel (x, y), from the shared camera's own frame.
+struct Ray {
+  Vec3 o, d;
+};
+inline Ray ortho_ray(const Camera& c, int x, int y, int w, int h) {
+  const Vec3 f = c.forward(), s = normalized(cross(f, c.up)), u = cross(s, f);
+  const double th = c.ortho_height / 2, tw = th * w / h;
+  const double nx = 2 * (x + 0.5) / w - 1, ny = 1 - 2 * (y + 0.5) / h;
+  return {c.eye + (tw * nx) * s + (th * ny) * u, f};
+}
+
 }  // namespace mvis::test

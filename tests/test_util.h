@@ -9,6 +9,9 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <array>
+#include <random>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -98,6 +101,25 @@ inline std::map<int64_t, std::string> load_truth(const std::string& path) {
     t[id] = kinds;
   }
   return t;
+}
+
+/// A LAMMPS dump of n random points (uniform in fractional coordinates, 6
+/// decimals) in the restricted triclinic pp pp pp cell tilt = {lx, ly, lz,
+/// xy, xz, yz}, ids 1..n, type 1, and a column q = 1 when `with_q`.
+inline std::string random_triclinic_dump(int n, const std::array<double, 6>& tilt, uint64_t seed, bool with_q) {
+  const auto [lx, ly, lz, xy, xz, yz] = tilt;
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS xy xz yz pp pp pp\n"
+                              "{} {} {}\n{} {} {}\n0 {} {}\nITEM: ATOMS id type x y z{}\n",
+                              n, std::min({0.0, xy, xz, xy + xz}), lx + std::max({0.0, xy, xz, xy + xz}), xy,
+                              std::min(0.0, yz), ly + std::max(0.0, yz), xz, lz, yz, with_q ? " q" : "");
+  for (int i = 0; i < n; ++i) {
+    const double f0 = u(rng), f1 = u(rng), f2 = u(rng);
+    s += fmt::format("{} 1 {:.6f} {:.6f} {:.6f}{}\n", i + 1, f0 * lx + f1 * xy + f2 * xz, f1 * ly + f2 * yz, f2 * lz,
+                     with_q ? " 1" : "");
+  }
+  return s;
 }
 
 }  // namespace mvis::test

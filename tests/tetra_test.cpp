@@ -270,19 +270,9 @@ TEST(Tetra, TriclinicPeriodicCellEqualsTheCentralCopyOfAReplicatedDelaunay) {
   // for 1 and several bricks; it fills the cell (volume = cell volume) and
   // has no surface.
   TempDir d;
-  std::mt19937_64 rng(3);
-  std::uniform_real_distribution<double> u(0, 1);
   const int n = 900;
   const double lx = 14, ly = 12, lz = 11, xy = 4, xz = -3, yz = 2.5;
-  std::string s = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS xy xz yz pp pp pp\n"
-                              "{} {} {}\n{} {} {}\n0 {} {}\nITEM: ATOMS id type x y z\n",
-                              n, std::min({0.0, xy, xz, xy + xz}), lx + std::max({0.0, xy, xz, xy + xz}), xy,
-                              std::min(0.0, yz), ly + std::max(0.0, yz), xz, lz, yz);
-  for (int i = 0; i < n; ++i) {
-    const double f0 = u(rng), f1 = u(rng), f2 = u(rng);
-    s += fmt::format("{} 1 {:.6f} {:.6f} {:.6f}\n", i + 1, f0 * lx + f1 * xy + f2 * xz, f1 * ly + f2 * yz, f2 * lz);
-  }
-  test::write_file(d.file("t.dump"), s);
+  test::write_file(d.file("t.dump"), test::random_triclinic_dump(n, {lx, ly, lz, xy, xz, yz}, 3, false));
   for (int bricks : {900, 120}) {
     SCOPED_TRACE(bricks);
     make_store(d, "", "t", bricks);
