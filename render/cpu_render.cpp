@@ -16,6 +16,7 @@
 #include "io/mesh.h"
 #include "io/progress.h"
 #include "io/store.h"
+#include "render/composite.h"
 #include "render/legend.h"
 #include "render/vertex_source.h"
 #include "render/transfer.h"
@@ -170,6 +171,14 @@ uint64_t mix64(uint64_t z) {
 
 // ---------------------------------------------------------------- records
 
+/// The bricks (visibility ranks, ascending) whose owned space a tet or
+/// triangle's bounding box meets: one (the common case) is kept inline,
+/// several in the band's list at `at`.
+struct Owners {
+  uint32_t first = 0, n = 0;
+  uint64_t at = 0;
+};
+
 /// A tet set up for the camera: barycentric coordinate i along the ray of
 /// pixel (x, y) is (A + Ax x + Ay y) + t (B + Bx x + By y).
 struct TetRec {
@@ -179,6 +188,7 @@ struct TetRec {
   PixelBox box;
   float sx[4], sy[4];  ///< projected vertices (pixel coordinates), for row spans
   bool spans = false;  ///< all vertices in front of the eye: sx, sy valid
+  Owners owners;
 };
 
 /// The pixels of row y whose centres may lie in the projection of a tet:
@@ -215,6 +225,7 @@ struct TriRec {
   Vec3 face;                  ///< unit face normal
   uint64_t key;
   PixelBox box;
+  Owners owners;
 };
 
 bool setup_tet(const Vec3 (&p)[4], const Rays& r, TetRec& t) {
@@ -316,7 +327,9 @@ inline double exp_neg_small(double x) {  // exp(-x) for 0 <= x <= 0.1, to 1e-9
   return 1 - x * (1 - x * (0.5 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x / 720)))));
 }
 
-inline void integrate(const Rgba& c0, const Rgba& c1, double len, double (&acc)[3], double& trans) {
+/// Stops once trans falls to `stop` (early ray termination; the caller
+/// scales it by what lies in front of this partial image).
+inline void integrate(const Rgba& c0, const Rgba& c1, double len, double (&acc)[3], double& trans, double stop) {
   if (!(len > 0)) return;
   const double tau_max = std::max(c0[3], c1[3]);
   if (tau_max * len <= 0.1) {  // one piece (the common case)
@@ -330,7 +343,7 @@ inline void integrate(const Rgba& c0, const Rgba& c1, double len, double (&acc)[
   }
   const int pieces = std::min(int(std::ceil(tau_max * len / 0.1)), 256);
   const double l = len / pieces;
-  for (int p = 0; p < pieces && trans > 1 - kOpaque; ++p) {
+  for (int p = 0; p < pieces && trans > stop; ++p) {
     const double fa = double(p) / pieces, fb = double(p + 1) / pieces, fm = 0.5 * (fa + fb);
     const double x = (c0[3] + fm * (c1[3] - c0[3])) * l;
     if (!(x > 0)) continue;  // no extinction: no emission either
@@ -423,6 +436,16 @@ struct BrickView {
   size_t brick;
   PixelBox box;
   uint64_t tets, tris;
+  std::vector<uint32_t> dests;  ///< visibility ranks of the owned spaces its tets and triangles may reach
+};
+
+/// A pixel's ray as the bricks are composited front to back.
+struct RayState {
+  PartialPixel acc;           ///< the bricks so far, over one another
+  bool capped = false;        ///< the front cut face is drawn
+  bool done = false;          ///< the far cut face is drawn: nothing behind counts
+  bool inside = false;        ///< XRAY: an odd number of surface crossings so far
+  double t_in = 0, len = 0;   ///< XRAY: where the open crossing entered; path length so far
 };
 
 class Renderer {
@@ -443,9 +466,22 @@ class Renderer {
   /// integrated into `band` (rows band_y0 ...); `s` is the calling thread's
   /// reusable memory.
   void render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, TileScratch& s) const;
+  /// A brick's sorted fragments of one pixel into its partial pixel `part`;
+  /// `stop`: the transmittance at which the whole ray counts as opaque.
   void composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, const Kept& kept,
-                        const Vec3& d, double (&acc)[3], double& trans) const;
-  void volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans) const;
+                        const Vec3& d, PartialPixel& part, double stop, RayState& ray) const;
+  void volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans, double stop) const;
+  /// Whether a fragment at ray parameter t of pixel (x, y) belongs to the
+  /// brick of visibility rank `rank` (it begins in that brick's space).
+  bool owns(const Owners& o, uint32_t rank, int x, int y, double t) const {
+    if (o.n == 1) return o.first == rank;
+    return span_owner(rays_.origin(x, y), rays_.dir(x, y), space_, &owners_[o.at], o.n, t) == rank;
+  }
+  /// The owners of a box (the bricks whose space it meets), looked for
+  /// among `dests` first and, should rounding or a periodic image put it
+  /// outside them all, among every brick.
+  void find_owners(const Vec3& lo, const Vec3& hi, const std::vector<uint32_t>& dests, Owners& o,
+                   std::vector<uint32_t>* list) const;
 
   const Store& store_;
   const Scene& scene_;
@@ -464,10 +500,14 @@ class Renderer {
   const FloatRowSink* fsink_ = nullptr;  ///< --exr
   mutable std::vector<float> fband_, zband_;  ///< the band's float colour and depth (--exr)
   std::vector<BrickView> bricks_;
+  std::vector<Bounds3> space_;     ///< owned space of each brick, by visibility rank
+  std::vector<uint32_t> owners_;   ///< the band's owner lists of tets and triangles with several
+  double owner_eps_ = 0;           ///< slack of the owner test, so rounding never drops a brick
   // the band being made
   std::vector<TetRec> tets_;
   std::vector<TriRec> tris_;
-  std::vector<std::vector<uint32_t>> tile_tets_, tile_tris_;  ///< per work tile column of the band
+  /// per work tile of the band: (rank << 33 | triangle << 32 | index), by rank
+  std::vector<std::vector<uint64_t>> tile_items_;
   int tiles_x_ = 0;
   RenderReport report_;
 };
@@ -511,6 +551,16 @@ void Renderer::prepare() {
   // brick's tets and triangles use atoms within the halo of it), cut to
   // the atoms' bounds.
   const double halo = mesh_.info().halo > 0 ? mesh_.info().halo : norm(m.bounds.hi - m.bounds.lo);
+  // sort-last: every brick owns a part of space, composited nearest first
+  // (stream/visibility.h, render/composite.h)
+  const auto order = visibility_order(store_.bricks(), view_point(cam_));
+  std::vector<size_t> rank(store_.bricks().size());
+  for (size_t i = 0; i < order.size(); ++i) rank[order[i]] = i;
+  {
+    const auto owned = owned_space(store_.bricks());
+    for (size_t i : order) space_.push_back(owned[i]);
+  }
+  owner_eps_ = 1e-9 * std::max(1.0, norm(m.bounds.hi - m.bounds.lo));
   const auto& toff = mesh_.tet_brick_count();
   const auto& soff = mesh_.triangle_brick_count();
   bool any = false;
@@ -525,8 +575,10 @@ void Renderer::prepare() {
     Vec3 corners[8];
     for (int c = 0; c < 8; ++c)
       corners[c] = (*proj_)({c & 1 ? hi[0] : lo[0], c & 2 ? hi[1] : lo[1], c & 4 ? hi[2] : lo[2]});
-    BrickView v{b, {}, b < toff.size() ? toff[b] : 0, b < soff.size() ? soff[b] : 0};
+    BrickView v{b, {}, b < toff.size() ? toff[b] : 0, b < soff.size() ? soff[b] : 0, {}};
     if (!pixel_box(corners, 8, scene_.width, scene_.height, v.box)) continue;
+    Owners all;
+    find_owners(lo, hi, {}, all, &v.dests);
     any = true;
     bricks_.push_back(v);
   }
@@ -534,14 +586,28 @@ void Renderer::prepare() {
     throw InputError(fmt::format("{}: the sample is outside the view (camera {}); check camera.eye/target or the "
                                  "zoom",
                                  store_.path(), scene_.eye ? "as given" : scene_.view));
-  // visibility order, nearest first (stream/visibility.h; the per-pixel
-  // sort makes the image independent of it; it keeps the vertex cache on
-  // the near bricks)
-  std::vector<size_t> rank(store_.bricks().size());
-  const auto order = visibility_order(store_.bricks(), view_point(cam_));
-  for (size_t i = 0; i < order.size(); ++i) rank[order[i]] = i;
+  // set up nearest first: keeps the vertex cache on the near bricks
   std::sort(bricks_.begin(), bricks_.end(),
             [&](const BrickView& a, const BrickView& b) { return rank[a.brick] < rank[b.brick]; });
+}
+
+void Renderer::find_owners(const Vec3& lo, const Vec3& hi, const std::vector<uint32_t>& dests, Owners& o,
+                           std::vector<uint32_t>* list) const {
+  auto meets = [&](uint32_t r) {
+    const Bounds3& s = space_[r];
+    for (size_t k = 0; k < 3; ++k)
+      if (!(s.lo[k] <= hi[k] + owner_eps_ && s.hi[k] >= lo[k] - owner_eps_)) return false;
+    return true;
+  };
+  o.n = 0;
+  auto look = [&](uint32_t r) {
+    if (!meets(r)) return;
+    if (o.n++ == 0) o.first = r;
+    if (list) list->push_back(r);
+  };
+  for (uint32_t r : dests) look(r);
+  if (o.n == 0)
+    for (uint32_t r = 0; r < uint32_t(space_.size()); ++r) look(r);
 }
 
 LegendSpec Renderer::legend_spec() const {
@@ -570,8 +636,8 @@ bool Renderer::setup_band(int y0, int y1) {
   tris_.clear();
   tiles_x_ = (scene_.width + kWork - 1) / kWork;
   const int tiles_y = (y1 - y0 + kWork - 1) / kWork;
-  tile_tets_.assign(size_t(tiles_x_ * tiles_y), {});
-  tile_tris_.assign(size_t(tiles_x_ * tiles_y), {});
+  tile_items_.assign(size_t(tiles_x_ * tiles_y), {});
+  owners_.clear();
   std::vector<std::array<int64_t, 4>> tet_rows;
   std::vector<std::array<int64_t, 3>> tri_rows;
   // a periodic cell: each vertex sits at its atom plus its image shift
@@ -608,11 +674,19 @@ bool Renderer::setup_band(int y0, int y1) {
       tbb::parallel_for(size_t(0), need.size(), [&](size_t j) { held[held_index[need[j]]] = verts_->get(need[j]); });
     };
     const int band_tiles_y = tiles_y;
-    auto bin = [&](const PixelBox& box, uint32_t index, std::vector<std::vector<uint32_t>>& bins) {
+    // a record goes to the work tiles under it once per brick it may begin in
+    auto bin = [&](const PixelBox& box, Owners& o, const Vec3& lo, const Vec3& hi, uint64_t item) {
       const int cy0 = std::max(box.y0, y0), cy1 = std::min(box.y1, y1 - 1);
       if (cy0 > cy1) return;
-      for (int ty = (cy0 - y0) / kWork; ty <= (cy1 - y0) / kWork && ty < band_tiles_y; ++ty)
-        for (int tx = box.x0 / kWork; tx <= box.x1 / kWork; ++tx) bins[size_t(ty * tiles_x_ + tx)].push_back(index);
+      if (o.n > 1) {
+        o.at = owners_.size();
+        find_owners(lo, hi, bv.dests, o, &owners_);
+      }
+      for (uint32_t j = 0; j < o.n; ++j) {
+        const uint64_t key = uint64_t(o.n == 1 ? o.first : owners_[o.at + j]) << 33 | item;
+        for (int ty = (cy0 - y0) / kWork; ty <= (cy1 - y0) / kWork && ty < band_tiles_y; ++ty)
+          for (int tx = box.x0 / kWork; tx <= box.x1 / kWork; ++tx) tile_items_[size_t(ty * tiles_x_ + tx)].push_back(key);
+      }
     };
 
     if (!xray_ && bv.tets) {
@@ -623,6 +697,7 @@ bool Renderer::setup_band(int y0, int y1) {
         if (images) mesh_.tet_images(mesh_.tet_brick_offset()[b] + at, n, tet_imgs);
         hold(tet_rows);
         std::vector<TetRec> recs(n);
+        std::vector<Bounds3> boxes(n);
         std::vector<uint8_t> ok(n, 0);
         tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
           for (size_t i = rg.begin(); i != rg.end(); ++i) {
@@ -661,12 +736,14 @@ bool Renderer::setup_band(int y0, int y1) {
             if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
             if (!setup_tet(p, rays_, t)) continue;
             t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
+            for (int k = 0; k < 4; ++k) boxes[i].extend(p[k]);
+            find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
             ok[i] = 1;
           }
         });
         for (size_t i = 0; i < n; ++i)
           if (ok[i]) {
-            bin(recs[i].box, uint32_t(tets_.size()), tile_tets_);
+            bin(recs[i].box, recs[i].owners, boxes[i].lo, boxes[i].hi, tets_.size());
             tets_.push_back(recs[i]);
           }
         if (too_big()) {
@@ -681,6 +758,7 @@ bool Renderer::setup_band(int y0, int y1) {
       if (images) mesh_.triangle_images(mesh_.triangle_brick_offset()[b], bv.tris, tri_imgs);
       hold(tri_rows);
       std::vector<TriRec> recs(bv.tris);
+      std::vector<Bounds3> boxes(bv.tris);
       std::vector<uint8_t> ok(bv.tris, 0);
       tbb::parallel_for(tbb::blocked_range<size_t>(0, bv.tris, 4096), [&](const tbb::blocked_range<size_t>& rg) {
         for (size_t i = rg.begin(); i != rg.end(); ++i) {
@@ -716,12 +794,14 @@ bool Renderer::setup_band(int y0, int y1) {
           t.box.x1 = std::min(scene_.width - 1, t.box.x1 + 1);
           t.box.y1 = std::min(scene_.height - 1, t.box.y1 + 1);
           if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+          for (int k = 0; k < 3; ++k) boxes[i].extend(t.p[k]);
+          find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
           ok[i] = 1;
         }
       });
       for (size_t i = 0; i < bv.tris; ++i)
         if (ok[i]) {
-          bin(recs[i].box, uint32_t(tris_.size()), tile_tris_);
+          bin(recs[i].box, recs[i].owners, boxes[i].lo, boxes[i].hi, uint64_t(1) << 32 | tris_.size());
           tris_.push_back(recs[i]);
         }
     }
@@ -731,14 +811,19 @@ bool Renderer::setup_band(int y0, int y1) {
     tris_.clear();
     return false;
   }
+  if (tets_.size() >= (uint64_t(1) << 32) || tris_.size() >= (uint64_t(1) << 32))
+    throw IoError("render: over 2^32 tets or triangles in one band; raise the image's band count (--tile)");
+  // each work tile's records brick by brick, nearest first
+  tbb::parallel_for(size_t(0), tile_items_.size(), [&](size_t i) { std::sort(tile_items_[i].begin(), tile_items_[i].end()); });
   report_.tets += tets_.size();
   report_.triangles += tris_.size();
   return true;
 }
 
-void Renderer::volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans) const {
+void Renderer::volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans,
+                            double stop) const {
   if (!colormap_) {
-    integrate(v0, v1, len, acc, trans);
+    integrate(v0, v1, len, acc, trans, stop);
     return;
   }
   // colour map: split where the map's slope changes, so colour and
@@ -756,21 +841,26 @@ void Renderer::volume_piece(const Rgba& v0, const Rgba& v1, double len, double (
   for (size_t c = 0; c <= cuts.size(); ++c) {
     const double to = c < cuts.size() ? (cuts[c] - s0) / (s1 - s0) : 1.0;
     const Rgba cb = c < cuts.size() ? at(cuts[c]) : at(s1);
-    integrate(ca, cb, len * (to - from), acc, trans);
+    integrate(ca, cb, len * (to - from), acc, trans, stop);
     from = to;
     ca = cb;
   }
 }
 
 void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, const Kept& kept,
-                                const Vec3& d, double (&acc)[3], double& trans) const {
+                                const Vec3& d, PartialPixel& part, double stop, RayState& ray) const {
   if (kept.lo > kept.hi) return;
+  double& trans = part.trans;
   auto surface = [&](const Rgba& c) {
-    for (int k = 0; k < 3; ++k) acc[k] += trans * c[3] * c[size_t(k)];
+    for (int k = 0; k < 3; ++k) part.rgb[k] += trans * c[3] * c[size_t(k)];
     trans *= 1 - c[3];
   };
-  bool front_cap = false;
-  for (size_t i = a; i < b && trans > 1 - kOpaque; ++i) {
+  for (size_t i = a; i < b; ++i)  // the first fragment in the kept part
+    if (f[i].t1 >= kept.lo && f[i].t0 <= kept.hi) {
+      part.depth = std::max<double>(f[i].t0, kept.lo);
+      break;
+    }
+  for (size_t i = a; i < b && trans > stop; ++i) {
     const Frag& g = f[i];
     if (g.kind == 0) {  // a surface hit, unless cut away
       if (g.t0 >= kept.lo && g.t0 <= kept.hi) surface(g.v0);
@@ -779,8 +869,9 @@ void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, 
     const double t0 = std::max<double>(g.t0, kept.lo), t1 = std::min<double>(g.t1, kept.hi);
     if (t0 > t1) continue;
     // the cut face where the kept part of the ray enters the material
-    if (kept.lo_plane >= 0 && !front_cap && g.t0 <= kept.lo && kept.lo <= g.t1 && scene_.surface) {
-      front_cap = true;
+    // (once per ray, whichever brick holds it)
+    if (kept.lo_plane >= 0 && !ray.capped && g.t0 <= kept.lo && kept.lo <= g.t1 && scene_.surface) {
+      ray.capped = true;
       surface(shade_normal(shading_, cut_normal_[size_t(kept.lo_plane)], d));
     }
     const double span = double(g.t1) - double(g.t0);
@@ -791,10 +882,11 @@ void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, 
       return v;
     };
     const bool clipped = t0 != double(g.t0) || t1 != double(g.t1);
-    volume_piece(clipped ? at(t0) : g.v0, clipped ? at(t1) : g.v1, (t1 - t0) * scale, acc, trans);
+    volume_piece(clipped ? at(t0) : g.v0, clipped ? at(t1) : g.v1, (t1 - t0) * scale, part.rgb, trans, stop);
     if (kept.hi_plane >= 0 && g.t0 <= kept.hi && kept.hi < g.t1 && scene_.surface) {
       surface(shade_normal(shading_, cut_normal_[size_t(kept.hi_plane)], d));
-      return;  // nothing behind the far cut
+      ray.done = true;  // nothing behind the far cut, in this brick or a later one
+      return;
     }
   }
 }
@@ -809,151 +901,177 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
   const int ty = (y0 - band_y0) / kWork;
   const int x0 = tx * kWork, x1 = std::min(scene_.width, x0 + kWork);
   const int w = x1 - x0;
-  const size_t bin = size_t(ty * tiles_x_ + tx);
+  const std::vector<uint64_t>& items = tile_items_[size_t(ty * tiles_x_ + tx)];
   const Rgb& bg = scene_.background;
-  // one pixel row at a time: its fragments stay in cache while they are
-  // sorted and composited
+  RayState rays[kWork];
+  Kept kept[kWork];
+  // one pixel row at a time, and in it one brick at a time, nearest first:
+  // the brick's fragments are sorted per pixel and composited into its
+  // partial pixels, which go under the row's rays ("over")
   for (int y = y0; y < y1; ++y) {
-    frags.clear();
-    for (uint32_t ti : tile_tets_[bin]) {
-      const TetRec& t = tets_[ti];
-      if (y < t.box.y0 || y > t.box.y1) continue;
-      int px0 = std::max(x0, t.box.x0), px1 = std::min(x1 - 1, t.box.x1);
-      if (t.spans && !row_span(t, y, px0, px1)) continue;
-      double a0[4], ax[4], b0[4], bx[4];
-      for (int i = 0; i < 4; ++i) {
-        a0[i] = t.A[i] + t.Ay[i] * y;
-        ax[i] = t.Ax[i];
-        b0[i] = t.B[i] + t.By[i] * y;
-        bx[i] = t.Bx[i];
-      }
-      for (int x = px0; x <= px1; ++x) {
-        double lo = 0, hi = std::numeric_limits<double>::infinity();
-        double a[4], bb[4];
-        bool miss = false;
-        for (int i = 0; i < 4; ++i) {
-          a[i] = a0[i] + ax[i] * x;
-          bb[i] = b0[i] + bx[i] * x;
-          if (bb[i] > 0)
-            lo = std::max(lo, -a[i] / bb[i]);
-          else if (bb[i] < 0)
-            hi = std::min(hi, -a[i] / bb[i]);
-          else
-            miss = miss || a[i] < 0;
-        }
-        if (miss || !(lo < hi)) continue;
-        Frag f;
-        f.t0 = float(lo);
-        f.t1 = float(hi);
-        f.kind = 1;
-        f.pixel = uint16_t(x - x0);
-        f.key = t.key;
-        f.v0 = f.v1 = Rgba{0, 0, 0, 0};
-        for (int i = 0; i < 4; ++i) {  // barycentric interpolation of the vertex values, in float (SIMD)
-          const float l0 = float(std::max(0.0, a[i] + lo * bb[i])), l1 = float(std::max(0.0, a[i] + hi * bb[i]));
-          for (size_t k = 0; k < 4; ++k) {
-            f.v0[k] += l0 * t.v[i][k];
-            f.v1[k] += l1 * t.v[i][k];
+    for (int x = 0; x < w; ++x) {
+      rays[x] = RayState{};
+      kept[x] = kept_interval(scene_.cuts, rays_.origin(x0 + x, y), rays_.dir(x0 + x, y));
+    }
+    // a ray that is opaque, or ends at the far cut, needs no later brick
+    auto finished = [&](int x) { return !xray_ && (rays[x].done || rays[x].acc.trans <= 1 - kOpaque); };
+    for (size_t first = 0; first < items.size();) {
+      const uint32_t rank = uint32_t(items[first] >> 33);
+      size_t last = first;
+      while (last < items.size() && uint32_t(items[last] >> 33) == rank) ++last;
+      frags.clear();
+      for (size_t it = first; it < last; ++it) {
+        const uint32_t index = uint32_t(items[it]);
+        if (items[it] >> 32 & 1) {  // a surface triangle
+          const TriRec& tr = tris_[index];
+          if (y < tr.box.y0 || y > tr.box.y1) continue;
+          const int px0 = std::max(x0, tr.box.x0), px1 = std::min(x1 - 1, tr.box.x1);
+          for (int x = px0; x <= px1; ++x) {
+            if (finished(x - x0)) continue;
+            const Vec3 o = rays_.origin(x, y), d = rays_.dir(x, y);
+            double t, bary[3];
+            if (!hit_triangle(tr, o, d, t, bary) || !owns(tr.owners, rank, x, y, t)) continue;
+            Frag f;
+            f.t0 = f.t1 = float(t);
+            f.kind = 0;
+            f.pixel = uint16_t(x - x0);
+            f.key = tr.key;
+            f.v0 = xray_ ? Rgba{0, 0, 0, 0} : shade(shading_, tr, bary, d);
+            f.v1 = f.v0;
+            frags.push_back(f);
           }
+          continue;
         }
-        frags.push_back(f);
+        const TetRec& t = tets_[index];
+        if (y < t.box.y0 || y > t.box.y1) continue;
+        int px0 = std::max(x0, t.box.x0), px1 = std::min(x1 - 1, t.box.x1);
+        if (t.spans && !row_span(t, y, px0, px1)) continue;
+        double a0[4], ax[4], b0[4], bx[4];
+        for (int i = 0; i < 4; ++i) {
+          a0[i] = t.A[i] + t.Ay[i] * y;
+          ax[i] = t.Ax[i];
+          b0[i] = t.B[i] + t.By[i] * y;
+          bx[i] = t.Bx[i];
+        }
+        for (int x = px0; x <= px1; ++x) {
+          if (finished(x - x0)) continue;
+          double lo = 0, hi = std::numeric_limits<double>::infinity();
+          double a[4], bb[4];
+          bool miss = false;
+          for (int i = 0; i < 4; ++i) {
+            a[i] = a0[i] + ax[i] * x;
+            bb[i] = b0[i] + bx[i] * x;
+            if (bb[i] > 0)
+              lo = std::max(lo, -a[i] / bb[i]);
+            else if (bb[i] < 0)
+              hi = std::min(hi, -a[i] / bb[i]);
+            else
+              miss = miss || a[i] < 0;
+          }
+          if (miss || !(lo < hi) || !owns(t.owners, rank, x, y, lo)) continue;
+          Frag f;
+          f.t0 = float(lo);
+          f.t1 = float(hi);
+          f.kind = 1;
+          f.pixel = uint16_t(x - x0);
+          f.key = t.key;
+          f.v0 = f.v1 = Rgba{0, 0, 0, 0};
+          for (int i = 0; i < 4; ++i) {  // barycentric interpolation of the vertex values, in float (SIMD)
+            const float l0 = float(std::max(0.0, a[i] + lo * bb[i])), l1 = float(std::max(0.0, a[i] + hi * bb[i]));
+            for (size_t k = 0; k < 4; ++k) {
+              f.v0[k] += l0 * t.v[i][k];
+              f.v1[k] += l1 * t.v[i][k];
+            }
+          }
+          frags.push_back(f);
+        }
       }
-    }
-    for (uint32_t ti : tile_tris_[bin]) {
-      const TriRec& tr = tris_[ti];
-      if (y < tr.box.y0 || y > tr.box.y1) continue;
-      const int px0 = std::max(x0, tr.box.x0), px1 = std::min(x1 - 1, tr.box.x1);
-      for (int x = px0; x <= px1; ++x) {
-        const Vec3 o = rays_.origin(x, y), d = rays_.dir(x, y);
-        double t, bary[3];
-        if (!hit_triangle(tr, o, d, t, bary)) continue;
-        Frag f;
-        f.t0 = f.t1 = float(t);
-        f.kind = 0;
-        f.pixel = uint16_t(x - x0);
-        f.key = tr.key;
-        f.v0 = xray_ ? Rgba{0, 0, 0, 0} : shade(shading_, tr, bary, d);
-        f.v1 = f.v0;
-        frags.push_back(f);
+      first = last;
+      nfrags += frags.size();
+      // Bucket the brick's fragments by pixel (indices only), then sort
+      // each pixel's by depth through keys (the bits of a positive float
+      // order as integers, then the fragment index); runs of equal depth
+      // are ordered by the full rule, so the order never depends on the
+      // order fragments were made in.
+      if (frags.size() > 0xffffffffu) throw IoError("render: too many fragments in one row of a work tile");
+      counts.assign(size_t(kWork) + 1, 0);
+      for (const Frag& f : frags) ++counts[size_t(f.pixel) + 1];
+      for (size_t i = 1; i < counts.size(); ++i) counts[i] += counts[i - 1];
+      order.resize(frags.size());
+      {
+        uint32_t at[kWork];
+        std::copy(counts.begin(), counts.end() - 1, at);
+        for (size_t i = 0; i < frags.size(); ++i) order[at[frags[i].pixel]++] = uint32_t(i);
       }
-    }
-    nfrags += frags.size();
-    // Bucket the fragments by pixel (indices only), then sort each pixel's
-    // by depth through keys (the bits of a positive float order as
-    // integers, then the fragment index); runs of equal depth are ordered
-    // by the full rule, so the order never depends on the order fragments
-    // were made in.
-    if (frags.size() > 0xffffffffu) throw IoError("render: too many fragments in one row of a work tile");
-    counts.assign(size_t(kWork) + 1, 0);
-    for (const Frag& f : frags) ++counts[size_t(f.pixel) + 1];
-    for (size_t i = 1; i < counts.size(); ++i) counts[i] += counts[i - 1];
-    order.resize(frags.size());
-    {
-      uint32_t at[kWork];
-      std::copy(counts.begin(), counts.end() - 1, at);
-      for (size_t i = 0; i < frags.size(); ++i) order[at[frags[i].pixel]++] = uint32_t(i);
+      for (int x = 0; x < w; ++x) {
+        const size_t lo = counts[size_t(x)], hi = counts[size_t(x) + 1];
+        if (lo == hi) continue;
+        keys.resize(hi - lo);
+        for (size_t i = lo; i < hi; ++i) {
+          uint32_t bits;
+          std::memcpy(&bits, &frags[order[i]].t0, 4);
+          keys[i - lo] = (uint64_t(bits) << 32) | order[i];
+        }
+        std::sort(keys.begin(), keys.end());
+        for (size_t i = 0; i + 1 < keys.size();) {
+          size_t j = i + 1;
+          while (j < keys.size() && (keys[j] >> 32) == (keys[i] >> 32)) ++j;
+          if (j - i > 1)
+            std::sort(keys.begin() + long(i), keys.begin() + long(j), [&](uint64_t l, uint64_t r) {
+              return frag_less(frags[uint32_t(l)], frags[uint32_t(r)]);
+            });
+          i = j;
+        }
+        sorted.resize(keys.size());
+        for (size_t i = 0; i < keys.size(); ++i) sorted[i] = frags[uint32_t(keys[i])];
+        const Vec3 d = rays_.dir(x0 + x, y);
+        const double scale = rays_.perspective ? norm(d) : 1.0;
+        RayState& ray = rays[x];
+        if (xray_) {
+          // odd crossings enter, even ones leave; only the kept part counts
+          for (const Frag& g : sorted) {
+            if (!ray.inside) {
+              ray.inside = true;
+              ray.t_in = g.t0;
+              continue;
+            }
+            ray.inside = false;
+            const double t0 = std::max<double>(ray.t_in, kept[x].lo), t1 = std::min<double>(g.t0, kept[x].hi);
+            if (t1 > t0) {
+              ray.len += (t1 - t0) * scale;
+              ray.acc.depth = std::min(ray.acc.depth, t0);
+            }
+          }
+          continue;
+        }
+        PartialPixel part;
+        composite_volume(sorted, 0, sorted.size(), scale, kept[x], d, part, (1 - kOpaque) / ray.acc.trans, ray);
+        over(ray.acc, part);
+      }
     }
     for (int x = 0; x < w; ++x) {
-      const size_t first = counts[size_t(x)], last = counts[size_t(x) + 1];
-      keys.resize(last - first);
-      for (size_t i = first; i < last; ++i) {
-        uint32_t bits;
-        std::memcpy(&bits, &frags[order[i]].t0, 4);
-        keys[i - first] = (uint64_t(bits) << 32) | order[i];
-      }
-      std::sort(keys.begin(), keys.end());
-      for (size_t i = 0; i + 1 < keys.size();) {
-        size_t j = i + 1;
-        while (j < keys.size() && (keys[j] >> 32) == (keys[i] >> 32)) ++j;
-        if (j - i > 1)
-          std::sort(keys.begin() + long(i), keys.begin() + long(j), [&](uint64_t l, uint64_t r) {
-            return frag_less(frags[uint32_t(l)], frags[uint32_t(r)]);
-          });
-        i = j;
-      }
-      sorted.resize(keys.size());
-      for (size_t i = 0; i < keys.size(); ++i) sorted[i] = frags[uint32_t(keys[i])];
-      const size_t a = 0, b = sorted.size();
-      const Vec3 d = rays_.dir(x0 + x, y);
-      const double scale = rays_.perspective ? norm(d) : 1.0;
-      const Kept kept = kept_interval(scene_.cuts, rays_.origin(x0 + x, y), d);
+      const RayState& ray = rays[x];
+      const double scale = rays_.perspective ? norm(rays_.dir(x0 + x, y)) : 1.0;
       double rgb[3], premul[3], alpha = 0;
-      double t_first = std::numeric_limits<double>::infinity();  // ray parameter of the first material
       if (xray_) {
-        // odd crossings enter, even ones leave; only the kept part counts
-        double len = 0;
-        for (size_t i = a; i + 1 < b; i += 2) {
-          const double t0 = std::max<double>(sorted[i].t0, kept.lo), t1 = std::min<double>(sorted[i + 1].t0, kept.hi);
-          if (t1 > t0) {
-            len += (t1 - t0) * scale;
-            t_first = std::min(t_first, t0);
-          }
-        }
-        alpha = scene_.xray_map == XrayMap::Linear ? std::min(1.0, len / xray_max_) : -std::expm1(-scene_.xray_mu * len);
+        alpha = scene_.xray_map == XrayMap::Linear ? std::min(1.0, ray.len / xray_max_)
+                                                  : -std::expm1(-scene_.xray_mu * ray.len);
         for (int k = 0; k < 3; ++k) {
           premul[k] = scene_.xray_color[size_t(k)] * alpha;
           rgb[k] = bg[size_t(k)] * (1 - alpha) + premul[k];
         }
       } else {
-        double acc[3] = {0, 0, 0}, trans = 1;
-        if (kept.lo <= kept.hi)
-          for (size_t i = a; i < b; ++i)  // the first fragment in the kept part
-            if (sorted[i].t1 >= kept.lo && sorted[i].t0 <= kept.hi) {
-              t_first = std::max<double>(sorted[i].t0, kept.lo);
-              break;
-            }
-        composite_volume(sorted, a, b, scale, kept, d, acc, trans);
-        alpha = 1 - trans;
+        alpha = 1 - ray.acc.trans;
         for (int k = 0; k < 3; ++k) {
-          premul[k] = acc[k];
-          rgb[k] = acc[k] + trans * bg[size_t(k)];
+          premul[k] = ray.acc.rgb[k];
+          rgb[k] = ray.acc.rgb[k] + ray.acc.trans * bg[size_t(k)];
         }
       }
       if (fsink_) {
         const size_t px = size_t(y - band_y0) * size_t(scene_.width) + size_t(x0 + x);
         for (int k = 0; k < 3; ++k) fband_[px * 4 + size_t(k)] = float(premul[k]);
         fband_[px * 4 + 3] = float(alpha);
-        zband_[px] = float(t_first * scale);
+        zband_[px] = float(ray.acc.depth * scale);
       }
       uint8_t* out = &band[(size_t(y - band_y0) * size_t(scene_.width) + size_t(x0 + x)) * 4];
       for (int k = 0; k < 3; ++k) out[k] = uint8_t(std::lround(std::clamp(rgb[k], 0.0, 1.0) * 255));
