@@ -497,6 +497,133 @@ TEST(CpuRender, BrickedTiledAndThreadedImagesAreIdentical) {
   }
 }
 
+/// Byte differences of two images, for messages.
+std::string byte_diff(const RgbaImage& a, const RgbaImage& b) {
+  size_t n = 0;
+  int worst = 0;
+  for (size_t i = 0; i < a.rgba.size() && i < b.rgba.size(); ++i)
+    if (a.rgba[i] != b.rgba[i]) {
+      ++n;
+      worst = std::max(worst, std::abs(int(a.rgba[i]) - int(b.rgba[i])));
+    }
+  return fmt::format("{} bytes differ, by up to {}", n, worst);
+}
+
+size_t non_background(const RgbaImage& img, const Rgb& bg) {
+  size_t n = 0;
+  for (size_t i = 0; i < img.rgba.size(); i += 4)
+    n += std::abs(img.rgba[i] - std::lround(bg[0] * 255)) > 2 || std::abs(img.rgba[i + 2] - std::lround(bg[2] * 255)) > 2;
+  return n;
+}
+
+// Sort-last: one brick (the whole mesh sorted per pixel) is the judge of
+// 7 and 64 bricks composited in visibility order, with cut planes, in both
+// CPU modes, on 1 and 2 threads, from outside and from a perspective eye
+// inside one brick's k-d box.
+TEST(CpuRender, SortLastMatchesOneBrickForSevenAndSixtyFourBricks) {
+  TempDir d;
+  const std::string one = defect_store(d, "cu-line-defect", 6000, 100000);
+  const std::string seven = defect_store(d, "cu-line-defect", 6000, 1150);
+  const std::string many = defect_store(d, "cu-line-defect", 6000, 130);
+  ASSERT_EQ(Store::open(one)->bricks().size(), 1u);
+  ASSERT_EQ(Store::open(seven)->bricks().size(), 7u);
+  ASSERT_EQ(Store::open(many)->bricks().size(), 64u);
+  auto st = Store::open(many);
+  const Vec3 lo = st->meta().bounds.lo, hi = st->meta().bounds.hi, mid = 0.5 * (lo + hi);
+  Scene base;
+  base.width = 120;
+  base.height = 96;
+  base.legend = false;
+  base.azimuth = 31;
+  base.elevation = 12;
+  base.cuts = {{mid, {0.3, -0.5, 0.8}}, {{mid[0] - 6, mid[1], mid[2]}, {-1, 0.1, 0}}};
+  Scene close = base;  // a close-up: the eye just outside the atoms, inside a brick's box
+  close.eye = Vec3{hi[0] + 0.6, mid[1] + 3, mid[2] - 5};
+  close.target = Vec3{lo[0], mid[1] - 2, mid[2] + 1};
+  close.up = Vec3{0, 0, 1};
+  close.fov = 100;
+  close.cuts = {base.cuts[0]};
+  size_t inside = 0;
+  for (const BrickInfo& b : st->bricks()) inside += b.region.owns(*close.eye);
+  ASSERT_EQ(inside, 1u) << "the close-up eye lies in one brick's k-d box";
+  for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray})
+    for (const Scene* sc : {&base, &close}) {
+      Scene s = *sc;
+      s.mode = mode;
+      SCOPED_TRACE(fmt::format("{} {}", to_string(mode), sc == &base ? "outside" : "close-up"));
+      RgbaImage ref;
+      {
+        tbb::global_control two(tbb::global_control::max_allowed_parallelism, 2);
+        ref = render(one, s);
+        const RgbaImage b7 = render(seven, s), b64 = render(many, s);
+        EXPECT_TRUE(b7.rgba == ref.rgba) << "7 bricks: " << byte_diff(b7, ref);
+        EXPECT_TRUE(b64.rgba == ref.rgba) << "64 bricks: " << byte_diff(b64, ref);
+      }
+      {
+        tbb::global_control serial(tbb::global_control::max_allowed_parallelism, 1);
+        const RgbaImage b64 = render(many, s);
+        EXPECT_TRUE(b64.rgba == ref.rgba) << "64 bricks, one thread: " << byte_diff(b64, ref);
+      }
+      EXPECT_GT(non_background(ref, s.background), ref.rgba.size() / 4 / 20) << "the sample shows";
+    }
+}
+
+// Bricks with nothing to draw: two blocks of atoms with a gap the alpha
+// filter leaves empty, a cut plane that removes every tet of the bricks
+// on one side, and a zoom that puts some bricks out of view; rays cross
+// the empty bricks' space and must come out as the one-brick image.
+TEST(CpuRender, BricksWithNoTetsInViewComposite) {
+  TempDir d;
+  std::vector<Vec3> atoms;
+  for (int i = 0; i <= 6; ++i)
+    for (int j = 0; j <= 6; ++j)
+      for (int k = 0; k <= 6; ++k) {
+        atoms.push_back({i * 1.25, j * 1.25, k * 1.25});
+        atoms.push_back({i * 1.25 + 17.5, j * 1.25, k * 1.25});
+      }
+  std::string dump = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS ff ff ff\n-1 26.5\n-1 8.5\n-1 8.5\n"
+                                 "ITEM: ATOMS id type x y z q\n",
+                                 atoms.size());
+  for (size_t i = 0; i < atoms.size(); ++i)
+    dump += fmt::format("{} 1 {} {} {} {}\n", i + 1, atoms[i][0], atoms[i][1], atoms[i][2], 0.5 + 0.1 * double(i % 7));
+  test::write_file(d.file("two.dump"), dump);
+  std::vector<std::string> stores;
+  for (int brick_atoms : {100000, 40}) {
+    const std::string store = d.file(fmt::format("two-{}.h5", brick_atoms));
+    auto imp = run_mvis(fmt::format("import {} -o {} --brick-atoms {} --force", d.file("two.dump"), store, brick_atoms));
+    ASSERT_EQ(imp.code, 0) << imp.err;
+    auto prep = run_mvis(fmt::format("prep {} --alpha 1.5", store));
+    ASSERT_EQ(prep.code, 0) << prep.err;
+    stores.push_back(store);
+  }
+  {  // the gap holds bricks without tets
+    auto st = Store::open(stores[1]);
+    MeshReader mesh(*st);
+    size_t empty = 0;
+    for (size_t b = 0; b < st->bricks().size(); ++b)
+      empty += mesh.tet_brick_count()[b] == 0 && st->bricks()[b].region.lo[0] > 8 && st->bricks()[b].region.hi[0] < 17;
+    ASSERT_GT(st->bricks().size(), 20u);
+    ASSERT_GT(empty, 0u) << "a brick in the gap with no tets";
+  }
+  Scene s;
+  s.width = 128;
+  s.height = 64;
+  s.legend = false;
+  s.view = "-y";
+  s.azimuth = 35;
+  s.elevation = 20;
+  s.zoom = 1.6;
+  s.color_by = kScalarQ;
+  s.cuts = {{{20, 0, 0}, {1, 0, 0}}};  // every tet right of x = 20 is cut away
+  for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
+    s.mode = mode;
+    SCOPED_TRACE(to_string(mode));
+    const RgbaImage one = render(stores[0], s), many = render(stores[1], s);
+    EXPECT_TRUE(many.rgba == one.rgba) << byte_diff(many, one);
+    EXPECT_GT(non_background(one, s.background), one.rgba.size() / 4 / 10);
+  }
+}
+
 TEST(CpuRender, CommandWritesImageAndSceneAndRefusesBadInput) {
   TempDir d;
   const std::string store = defect_store(d, "diamond-vacancy", 3000, 100000);

@@ -9,6 +9,8 @@
 #include "io/error.h"
 #include "render/scene.h"
 #include "render/camera.h"
+#include "render/composite.h"
+#include "io/store.h"
 #include "render/raster.h"
 
 namespace mvis {
@@ -192,4 +194,74 @@ TEST(Scene, ModeAndXrayMapNamesRoundTripAndBadNamesKeepTheirMessages) {
 }
 
 }  // namespace
+// Two homogeneous slabs, each a partial image on its own, composited with
+// "over" give the one slab of their summed length (Beer-Lambert), in
+// either grouping.
+TEST(Composite, OverOfSlabsIsTheSlabOfTheSummedLength) {
+  const double tau = 0.7, c[3] = {0.9, 0.4, 0.2};
+  auto slab = [&](double len, double depth) {
+    PartialPixel p;
+    const double a = 1 - std::exp(-tau * len);
+    for (int k = 0; k < 3; ++k) p.rgb[k] = c[k] * a;
+    p.trans = 1 - a;
+    p.depth = depth;
+    return p;
+  };
+  PartialPixel front = slab(0.5, 2), mid = slab(1.25, 2.5), back = slab(2, 3.75);
+  PartialPixel left = front, right = mid;
+  over(left, mid);
+  over(left, back);  // (front over mid) over back
+  over(right, back);
+  PartialPixel grouped = front;
+  over(grouped, right);  // front over (mid over back)
+  const PartialPixel whole = slab(3.75, 2);
+  for (const PartialPixel* p : {&left, &grouped}) {
+    for (int k = 0; k < 3; ++k) EXPECT_NEAR(p->rgb[k], whole.rgb[k], 1e-12);
+    EXPECT_NEAR(p->trans, whole.trans, 1e-12);
+    EXPECT_EQ(p->depth, 2);  // the front's material comes first
+  }
+  PartialPixel empty;  // nothing in front: the back shows, with its depth
+  over(empty, back);
+  EXPECT_EQ(empty.depth, 3.75);
+  EXPECT_EQ(empty.trans, back.trans);
+  PartialImage a, b;
+  a.reset(2, 1);
+  b.reset(2, 1);
+  b.px[1] = back;
+  over(a, b);
+  EXPECT_EQ(a.px[0].trans, 1);
+  EXPECT_EQ(a.px[1].rgb[0], back.rgb[0]);
+}
+
+// The owned space of a k-d split covers all of space, and a point along a
+// ray is owned by the one brick whose box holds it (half-open faces).
+TEST(Composite, OwnedSpaceCoversSpaceAndOwnersFollowTheRay) {
+  std::vector<BrickInfo> bricks(3);
+  bricks[0].region = Bounds3({0, 0, 0}, {1, 2, 2});
+  bricks[1].region = Bounds3({1, 0, 0}, {2, 1, 2});
+  bricks[2].region = Bounds3({1, 1, 0}, {2, 2, 2});
+  const auto space = owned_space(bricks);
+  EXPECT_EQ(space[0].lo[0], -Bounds3::kInf);
+  EXPECT_EQ(space[0].hi[0], 1);  // an inner face stays
+  EXPECT_EQ(space[1].hi[1], 1);
+  EXPECT_EQ(space[2].hi[1], Bounds3::kInf);
+  for (const Vec3& p : {Vec3{-5, 0.5, 1}, Vec3{1.5, 0.5, 9}, Vec3{3, 7, -2}, Vec3{1, 1, 1}}) {
+    int n = 0;
+    for (const Bounds3& s : space) n += s.owns(p);
+    EXPECT_EQ(n, 1) << p[0] << "," << p[1] << "," << p[2];
+  }
+  // a ray along +x at y = 0.5 crosses brick 0 then brick 1; brick 2 never
+  const Vec3 o{-1, 0.5, 1}, d{1, 0, 0};
+  const RaySpan s0 = ray_span(o, d, space[0]), s1 = ray_span(o, d, space[1]), s2 = ray_span(o, d, space[2]);
+  EXPECT_EQ(s0.exit, 2);
+  EXPECT_EQ(s1.enter, 2);
+  EXPECT_FALSE(s2.enter < s2.exit);
+  const uint32_t all[3] = {0, 1, 2};
+  EXPECT_EQ(span_owner(o, d, space, all, 3, 1.5), 0u);
+  EXPECT_EQ(span_owner(o, d, space, all, 3, 2.0), 1u);  // the face belongs to the far brick
+  EXPECT_EQ(span_owner(o, d, space, all, 3, 7.0), 1u);
+  const uint32_t near_only[2] = {0, 2};  // rounding left t outside the candidates: the nearest span
+  EXPECT_EQ(span_owner(o, d, space, near_only, 2, 2.0 + 1e-12), 0u);
+}
+
 }  // namespace mvis
