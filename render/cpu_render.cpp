@@ -624,7 +624,7 @@ LegendSpec Renderer::legend_spec() const {
     }
     return l;
   }
-  return colormap_ ? channel_legend(store_, channel_, *cmap_) : defect_legend(scene_);
+  return colormap_ ? channel_legend(store_, scene_, channel_, *cmap_) : defect_legend(scene_);
 }
 
 bool Renderer::setup_band(int y0, int y1) {

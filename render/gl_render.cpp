@@ -1109,14 +1109,10 @@ void GlRenderer::draw_volume(const Mat4& proj) {
 
 LegendSpec GlRenderer::legend_spec() const {
   LegendSpec l;
-  if (volume_) return cmap_ ? channel_legend(store_, channel_, *cmap_) : defect_legend(scene_);
+  if (volume_) return cmap_ ? channel_legend(store_, scene_, channel_, *cmap_) : defect_legend(scene_);
   if (!atoms_) return l;
-  if (cmap_) return channel_legend(store_, channel_, *cmap_);
-  l.title = "species";
-  const auto& sp = store_.meta().species;
-  for (size_t i = 0; i < sp.size() && i < 16; ++i)
-    if (store_.meta().species_count.size() > i && store_.meta().species_count[i] > 0) l.swatches.push_back({sp[int32_t(i)].name, sp[int32_t(i)].color});
-  return l;
+  if (cmap_) return channel_legend(store_, scene_, channel_, *cmap_);
+  return species_legend(store_);
 }
 
 RenderReport GlRenderer::run(const RowSink& sink) {

@@ -114,16 +114,35 @@ std::shared_ptr<const BrickVerts> VertexSource::load(size_t brick) const {
   return v;
 }
 
+bool species_colours(const Scene& scene, const Channel& ch) {
+  return ch.kind == Channel::Species && scene.colormap_entries.empty() && !scene.range_lo &&
+         scene.colormap == Scene{}.colormap;
+}
+
+namespace {
+
+/// A map of steps: colour k over [code_k - 0.5, code_k + 0.5), at the
+/// opacity per A categorical channels are drawn with.
+ColorMap step_map(const Scene& scene, const std::vector<std::pair<int, Rgb>>& steps) {
+  Scene s = scene;
+  for (const auto& [code, c] : steps)
+    for (const double v : {code - 0.5, code + 0.499})
+      s.colormap_entries.push_back({v, double(c[0]), double(c[1]), double(c[2]), 0.03});
+  return ColorMap::from_scene(s, 0, 1);
+}
+
+}  // namespace
+
 ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks, const Channel& ch) {
+  std::vector<std::pair<int, Rgb>> steps;
   if (ch.categorical() && scene.colormap_entries.empty()) {
-    // steps: each code's colour over [code - 0.5, code + 0.5)
-    Scene steps = scene;
-    for (int t = 1; t < kStructureTypes; ++t) {
-      const auto c = structure_type_color(t);
-      for (const double v : {t - 0.5, t + 0.499})
-        steps.colormap_entries.push_back({v, double(c[0]), double(c[1]), double(c[2]), 0.03});
-    }
-    return ColorMap::from_scene(steps, 0, 1);
+    for (int t = 1; t < kStructureTypes; ++t) steps.push_back({t, structure_type_color(t)});
+    return step_map(scene, steps);
+  }
+  if (species_colours(scene, ch)) {  // each species in its own colour, as the atom balls
+    const auto& sp = verts.store().meta().species;
+    for (size_t i = 0; i < sp.size(); ++i) steps.push_back({int(i), sp[int32_t(i)].color});
+    if (!steps.empty()) return step_map(scene, steps);
   }
   double lo = 0, hi = 1;
   if (scene.range_lo) {
@@ -142,7 +161,17 @@ ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks
   return ColorMap::from_scene(scene, lo, hi);
 }
 
-LegendSpec channel_legend(const Store& store, const Channel& ch, const ColorMap& map) {
+LegendSpec species_legend(const Store& store) {
+  LegendSpec l;
+  l.title = "species";
+  const StoreMeta& m = store.meta();
+  for (size_t i = 0; i < m.species.size() && i < 16; ++i)
+    if (m.species_count.size() > i && m.species_count[i] > 0) l.swatches.push_back({m.species[int32_t(i)].name, m.species[int32_t(i)].color});
+  return l;
+}
+
+LegendSpec channel_legend(const Store& store, const Scene& scene, const Channel& ch, const ColorMap& map) {
+  if (species_colours(scene, ch) && store.meta().species.size() > 0) return species_legend(store);
   if (!ch.categorical()) return colormap_legend(ch.name, map);
   LegendSpec l;
   StructureInfo si;

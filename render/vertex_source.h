@@ -63,6 +63,7 @@ class VertexSource {
   std::shared_ptr<const BrickVerts> get(size_t brick);
   size_t brick_of(uint64_t row) const;
   uint64_t peak_bytes() const { return cache_.peak_bytes(); }
+  const Store& store() const { return store_; }
   std::shared_ptr<const BrickVerts> load(size_t brick) const;
 
  private:
@@ -81,12 +82,20 @@ class ColorMap;
 /// or its preset over the scene's range, or else over the channel's min
 /// and max across the store (one pass over `verts`).
 /// A categorical channel (cna, acna) without user entries gets one colour
-/// per structure type, constant over each code +- 0.5.
+/// per structure type, constant over each code +- 0.5; so does "species"
+/// (each species' own colour, as in the atom-ball mode) unless the scene
+/// asks for a colour map (entries, a range or another preset).
 ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks, const Channel& ch = {});
+
+/// Whether "species" is drawn in the species' own colours (see channel_colormap).
+bool species_colours(const Scene& scene, const Channel& ch);
 
 struct LegendSpec;
 /// The legend of a colour-by-channel render: swatches naming the structure
-/// types of a categorical channel (those the store has), else the map's bar.
-LegendSpec channel_legend(const Store& store, const Channel& ch, const ColorMap& map);
+/// types of a categorical channel or the elements of species colours
+/// (those the store has), else the map's bar.
+LegendSpec channel_legend(const Store& store, const Scene& scene, const Channel& ch, const ColorMap& map);
+/// Swatches naming the species the store has (up to 16), in their colours.
+LegendSpec species_legend(const Store& store);
 
 }  // namespace mvis

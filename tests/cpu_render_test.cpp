@@ -18,7 +18,9 @@
 #include "render/scene.h"
 #include "io/store.h"
 #include "render/cpu_render.h"
+#include "render/legend.h"
 #include "render/transfer.h"
+#include "render/vertex_source.h"
 #include "tests/render_util.h"
 #include "tests/test_util.h"
 
@@ -622,6 +624,74 @@ TEST(CpuRender, BricksWithNoTetsInViewComposite) {
     EXPECT_TRUE(many.rgba == one.rgba) << byte_diff(many, one);
     EXPECT_GT(non_background(one, s.background), one.rgba.size() / 4 / 10);
   }
+}
+
+// --color-by species in the volume: each species in its own colour (as
+// the atom balls), so a block of Cu atoms next to a block of Fe atoms shows
+// the two colours at Beer-Lambert strength, and the legend names them; a
+// range asks for the colour map of the species index instead.
+TEST(CpuRender, SpeciesInTheirOwnColoursWithASwatchLegend) {
+  TempDir d;
+  std::string xyz;
+  size_t n = 0;
+  for (int block = 0; block < 2; ++block)
+    for (int i = 0; i <= 5; ++i)
+      for (int j = 0; j <= 5; ++j)
+        for (int k = 0; k <= 5; ++k) {
+          xyz += fmt::format("{} {} {} {}\n", block ? "Fe" : "Cu", 1 + i * 1.25 + block * 12, 1 + j * 1.25, 1 + k * 1.25);
+          ++n;
+        }
+  test::write_file(d.file("two.xyz"), fmt::format("{}\nLattice=\"22 0 0 0 9 0 0 0 9\" Properties=species:S:1:pos:R:3 "
+                                                  "pbc=\"F F F\"\n{}",
+                                                  n, xyz));
+  const std::string store = d.file("two.h5");
+  auto imp = run_mvis(fmt::format("import {} -o {} --force", d.file("two.xyz"), store));
+  ASSERT_EQ(imp.code, 0) << imp.err;
+  auto prep = run_mvis(fmt::format("prep {} --alpha 1.5", store));
+  ASSERT_EQ(prep.code, 0) << prep.err;
+  auto st = Store::open(store);
+  Scene s = ortho_scene(96, 48);
+  s.view = "+z";
+  s.surface = false;
+  s.background = {0, 0, 0};
+  s.color_by = "species";
+  const RgbaImage img = render(store, s);
+  const Camera cam = scene_camera(s, st->meta().bounds.lo, st->meta().bounds.hi);
+  const double a = 1 - std::exp(-extinction(0.03, s.density) * 6.25);  // 6.25 A of one species
+  size_t checked[2] = {0, 0};
+  for (int y = 0; y < s.height; ++y)
+    for (int x = 0; x < s.width; ++x) {
+      const Ray r = ortho_ray(cam, x, y, s.width, s.height);
+      ASSERT_GT(std::fabs(r.d[2]), 0.999);
+      const Vec3 p = r.o + ((4 - r.o[2]) / r.d[2]) * r.d;
+      for (int block = 0; block < 2; ++block) {
+        const double bx = p[0] - 1 - block * 12, by = p[1] - 1;
+        if (bx < 0.3 || bx > 5.95 || by < 0.3 || by > 5.95) continue;
+        const Species& sp = st->meta().species[*st->meta().species.find(block ? "Fe" : "Cu")];
+        for (int k = 0; k < 3; ++k)
+          ASSERT_NEAR(img.pixel(x, y)[k] / 255.0, sp.color[size_t(k)] * a, 1.0 / 255) << x << "," << y << " " << sp.name;
+        ++checked[block];
+      }
+    }
+  EXPECT_GT(checked[0], 50u);
+  EXPECT_GT(checked[1], 50u);
+  // the legend: swatches naming the elements, in their colours
+  const Channel ch = resolve_channel(*st, "species", false);
+  ASSERT_TRUE(species_colours(s, ch));
+  VertexSource verts(*st, nullptr, s, ch, 16u << 20);
+  const LegendSpec l = channel_legend(*st, s, ch, channel_colormap(s, verts, st->bricks().size(), ch));
+  ASSERT_EQ(l.swatches.size(), 2u);
+  std::map<std::string, Rgb> sw(l.swatches.begin(), l.swatches.end());
+  for (const char* name : {"Cu", "Fe"}) {
+    ASSERT_TRUE(sw.count(name)) << name;
+    EXPECT_EQ(sw[name], st->meta().species[*st->meta().species.find(name)].color);
+  }
+  EXPECT_TRUE(l.bar.empty());
+  Scene ranged = s;  // a range: the continuous map of the species index, with its bar
+  ranged.range_lo = 0;
+  ranged.range_hi = 1;
+  EXPECT_FALSE(species_colours(ranged, ch));
+  EXPECT_FALSE(channel_legend(*st, ranged, ch, channel_colormap(ranged, verts, st->bricks().size(), ch)).bar.empty());
 }
 
 TEST(CpuRender, CommandWritesImageAndSceneAndRefusesBadInput) {
