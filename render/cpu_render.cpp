@@ -448,15 +448,37 @@ struct RayState {
   double t_in = 0, len = 0;   ///< XRAY: where the open crossing entered; path length so far
 };
 
+/// A tet in canonical vertex order (by atom id) at its positions, with
+/// its vertex values: what does not depend on the camera.
+struct TetGeom {
+  Vec3 p[4];
+  Rgba v[4];
+  uint64_t key;
+};
+struct BrickTets {
+  std::vector<TetGeom> tets;
+  static uint64_t bytes(const BrickTets& b) { return b.tets.size() * sizeof(TetGeom) + 64; }
+};
+
 class Renderer {
  public:
-  Renderer(const Store& store, const Scene& scene, uint64_t mem, const FloatRowSink* fsink)
-      : store_(store), scene_(scene), mesh_(store), mem_(mem), fsink_(fsink) {}
+  /// The colouring is the scene's; frames may change its camera and size.
+  Renderer(const Store& store, const Scene& scene, uint64_t mem)
+      : store_(store), scene_(scene), mesh_(store), mem_(mem), geom_(mem / 4) {}
 
-  RenderReport run(const RowSink& sink);
+  RenderReport run(const Scene& view, const RowSink& sink, const FloatRowSink* fsink);
 
  private:
-  void prepare();
+  void prepare_colour();
+  void prepare_view();
+  /// Brick b's tets (count of them), read and looked up once and kept
+  /// across bands and frames while they fit a quarter of --mem.
+  std::shared_ptr<const BrickTets> brick_tets(size_t b, uint64_t count);
+  /// The vertex data of every brick whose atoms `rows` use (held while
+  /// they are in use), loaded in brick order; `index` maps a brick to its
+  /// place in `held`.
+  template <class Rows>
+  void hold(const Rows& rows, std::vector<std::shared_ptr<const BrickVerts>>& held, std::vector<size_t>& index);
   LegendSpec legend_spec() const;
   /// False when the band's set-up outgrew half of --mem (it is then
   /// cleared; the caller halves the band). A band one work tile high
@@ -484,9 +506,11 @@ class Renderer {
                    std::vector<uint32_t>* list) const;
 
   const Store& store_;
-  const Scene& scene_;
+  Scene scene_;
   MeshReader mesh_;
   uint64_t mem_;
+  bool coloured_ = false;  ///< prepare_colour ran
+  LruCache<size_t, BrickTets> geom_;
   bool xray_ = false, colormap_ = false;
   Channel channel_;
   std::unique_ptr<VertexSource> verts_;
@@ -512,7 +536,7 @@ class Renderer {
   RenderReport report_;
 };
 
-void Renderer::prepare() {
+void Renderer::prepare_colour() {
   const StoreMeta& m = store_.meta();
   xray_ = scene_.mode == RenderMode::Xray;
   if (m.atoms == 0) throw InputError(fmt::format("{}: the store has no atoms", store_.path()));
@@ -526,12 +550,23 @@ void Renderer::prepare() {
     channel_.name = "path length";
   }
   verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20));
-  report_.channel = xray_ ? "path length (A)" : (colormap_ ? channel_.name : "defects (positional, extra, vacancy)");
   if (colormap_) {
     cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
+  }
+}
+
+void Renderer::prepare_view() {
+  const StoreMeta& m = store_.meta();
+  report_ = RenderReport{};
+  report_.channel = xray_ ? "path length (A)" : (colormap_ ? channel_.name : "defects (positional, extra, vacancy)");
+  if (cmap_) {
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();
   }
+  shading_.lights.clear();
+  cut_normal_.clear();
+  bricks_.clear();
+  space_.clear();
   cam_ = scene_camera(scene_, m.bounds.lo, m.bounds.hi);
   rays_ = make_rays(cam_, scene_.width, scene_.height);
   proj_ = std::make_unique<Projector>(cam_, scene_.width, scene_.height);
@@ -586,9 +621,14 @@ void Renderer::prepare() {
     throw InputError(fmt::format("{}: the sample is outside the view (camera {}); check camera.eye/target or the "
                                  "zoom",
                                  store_.path(), scene_.eye ? "as given" : scene_.view));
-  // set up nearest first: keeps the vertex cache on the near bricks
-  std::sort(bricks_.begin(), bricks_.end(),
-            [&](const BrickView& a, const BrickView& b) { return rank[a.brick] < rank[b.brick]; });
+  // set up the bricks whose tets are kept first (so a frame evicts only
+  // what it has no room for, whatever the order of the last one), then
+  // nearest first (keeps the vertex cache on the near bricks); the image
+  // does not depend on this order
+  std::sort(bricks_.begin(), bricks_.end(), [&](const BrickView& a, const BrickView& b) {
+    const bool ka = geom_.contains(a.brick), kb = geom_.contains(b.brick);
+    return ka != kb ? ka : rank[a.brick] < rank[b.brick];
+  });
 }
 
 void Renderer::find_owners(const Vec3& lo, const Vec3& hi, const std::vector<uint32_t>& dests, Owners& o,
@@ -627,6 +667,76 @@ LegendSpec Renderer::legend_spec() const {
   return colormap_ ? channel_legend(store_, scene_, channel_, *cmap_) : defect_legend(scene_);
 }
 
+template <class Rows>
+void Renderer::hold(const Rows& rows, std::vector<std::shared_ptr<const BrickVerts>>& held,
+                    std::vector<size_t>& index) {
+  held.clear();
+  index.assign(store_.bricks().size(), SIZE_MAX);
+  for (const auto& row : rows)
+    for (int64_t r : row) {
+      const size_t k = verts_->brick_of(uint64_t(r));
+      if (index[k] == SIZE_MAX) {
+        index[k] = held.size();
+        held.push_back(nullptr);
+      }
+    }
+  // load in brick order (deterministic I/O), in parallel
+  std::vector<size_t> need;
+  for (size_t k = 0; k < index.size(); ++k)
+    if (index[k] != SIZE_MAX) need.push_back(k);
+  tbb::parallel_for(size_t(0), need.size(), [&](size_t j) { held[index[need[j]]] = verts_->get(need[j]); });
+}
+
+std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t count) {
+  return geom_.get(
+      b,
+      [&] {
+        auto out = std::make_shared<BrickTets>();
+        out->tets.resize(count);
+        // a periodic cell: each vertex sits at its atom plus its image shift
+        const bool images = mesh_.has_images();
+        const Box& cell = store_.meta().box;
+        std::vector<std::array<int64_t, 4>> rows;
+        std::vector<TetImages> imgs;
+        std::vector<std::shared_ptr<const BrickVerts>> held;
+        std::vector<size_t> index;
+        constexpr uint64_t kChunk = 1 << 18;
+        for (uint64_t at = 0; at < count; at += kChunk) {
+          const uint64_t n = std::min(kChunk, count - at);
+          mesh_.tets(mesh_.tet_brick_offset()[b] + at, n, rows);
+          if (images) mesh_.tet_images(mesh_.tet_brick_offset()[b] + at, n, imgs);
+          hold(rows, held, index);
+          tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+            for (size_t i = rg.begin(); i != rg.end(); ++i) {
+              // canonical vertex order: by atom id
+              std::array<std::pair<int64_t, int64_t>, 4> v;  // (id, vertex)
+              std::array<const BrickVerts*, 4> src;
+              std::array<size_t, 4> idx;
+              for (size_t k = 0; k < 4; ++k) {
+                const uint64_t row = uint64_t(rows[i][k]);
+                src[k] = held[index[verts_->brick_of(row)]].get();
+                idx[k] = size_t(row - src[k]->first);
+                v[k] = {src[k]->id[idx[k]], int64_t(k)};
+              }
+              std::sort(v.begin(), v.end());
+              TetGeom& g = out->tets[at + i];
+              uint64_t key = 0x9e3779b97f4a7c15ULL;
+              for (size_t k = 0; k < 4; ++k) {
+                const size_t o = size_t(v[k].second);
+                g.p[k] = src[o]->pos[idx[o]];
+                if (images) g.p[k] = g.p[k] + image_offset(cell, image_of(imgs[i], o));
+                g.v[k] = src[o]->value[idx[o]];
+                key = mix64(key ^ uint64_t(v[k].first));
+              }
+              g.key = key;
+            }
+          });
+        }
+        return std::shared_ptr<const BrickTets>(std::move(out));
+      },
+      BrickTets::bytes);
+}
+
 bool Renderer::setup_band(int y0, int y1) {
   const bool may_fail = y1 - y0 > kWork;
   auto too_big = [&] {
@@ -638,40 +748,21 @@ bool Renderer::setup_band(int y0, int y1) {
   const int tiles_y = (y1 - y0 + kWork - 1) / kWork;
   tile_items_.assign(size_t(tiles_x_ * tiles_y), {});
   owners_.clear();
-  std::vector<std::array<int64_t, 4>> tet_rows;
   std::vector<std::array<int64_t, 3>> tri_rows;
   // a periodic cell: each vertex sits at its atom plus its image shift
   const bool images = mesh_.has_images();
   const Box& cell = store_.meta().box;
-  std::vector<TetImages> tet_imgs;
   std::vector<TriImages> tri_imgs;
   for (const BrickView& bv : bricks_) {
     if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
     const size_t b = bv.brick;
-    // every brick whose atoms these tets use, held while they are set up
+    // every brick whose atoms these triangles use, held while they are set up
     std::vector<std::shared_ptr<const BrickVerts>> held;
     std::vector<size_t> held_index;  // brick -> index in held
     auto vertex = [&](int64_t row, const BrickVerts*& bvp, size_t& i) {
       const size_t k = verts_->brick_of(uint64_t(row));
       bvp = held[held_index[k]].get();
       i = size_t(uint64_t(row) - bvp->first);
-    };
-    auto hold = [&](const auto& rows_list) {
-      held.clear();
-      held_index.assign(store_.bricks().size(), SIZE_MAX);
-      for (const auto& rows : rows_list)
-        for (int64_t r : rows) {
-          const size_t k = verts_->brick_of(uint64_t(r));
-          if (held_index[k] == SIZE_MAX) {
-            held_index[k] = held.size();
-            held.push_back(nullptr);
-          }
-        }
-      // load in brick order (deterministic I/O), in parallel
-      std::vector<size_t> need;
-      for (size_t k = 0; k < held_index.size(); ++k)
-        if (held_index[k] != SIZE_MAX) need.push_back(k);
-      tbb::parallel_for(size_t(0), need.size(), [&](size_t j) { held[held_index[need[j]]] = verts_->get(need[j]); });
     };
     const int band_tiles_y = tiles_y;
     // a record goes to the work tiles under it once per brick it may begin in
@@ -690,45 +781,30 @@ bool Renderer::setup_band(int y0, int y1) {
     };
 
     if (!xray_ && bv.tets) {
+      const std::shared_ptr<const BrickTets> geo = brick_tets(b, bv.tets);
       constexpr uint64_t kChunk = 1 << 18;
       for (uint64_t at = 0; at < bv.tets; at += kChunk) {
         const uint64_t n = std::min(kChunk, bv.tets - at);
-        mesh_.tets(mesh_.tet_brick_offset()[b] + at, n, tet_rows);
-        if (images) mesh_.tet_images(mesh_.tet_brick_offset()[b] + at, n, tet_imgs);
-        hold(tet_rows);
         std::vector<TetRec> recs(n);
         std::vector<Bounds3> boxes(n);
         std::vector<uint8_t> ok(n, 0);
         tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
           for (size_t i = rg.begin(); i != rg.end(); ++i) {
-            // canonical vertex order: by atom id
-            std::array<std::pair<int64_t, int64_t>, 4> v;  // (id, row)
-            std::array<const BrickVerts*, 4> src;
-            std::array<size_t, 4> idx;
-            for (int k = 0; k < 4; ++k) {
-              vertex(tet_rows[i][size_t(k)], src[size_t(k)], idx[size_t(k)]);
-              v[size_t(k)] = {src[size_t(k)]->id[idx[size_t(k)]], k};
-            }
-            std::sort(v.begin(), v.end());
-            Vec3 p[4];
+            const TetGeom& g = geo->tets[at + i];
+            const Vec3(&p)[4] = g.p;
             Vec3 pr[4];
             TetRec& t = recs[i];
-            uint64_t key = 0x9e3779b97f4a7c15ULL;
             for (int k = 0; k < 4; ++k) {
-              const size_t o = size_t(v[size_t(k)].second);
-              p[k] = src[o]->pos[idx[o]];
-              if (images) p[k] = p[k] + image_offset(cell, image_of(tet_imgs[i], o));
-              t.v[k] = src[o]->value[idx[o]];
+              t.v[k] = g.v[k];
               pr[k] = (*proj_)(p[k]);
               t.sx[k] = float(pr[k][0]);
               t.sy[k] = float(pr[k][1]);
-              key = mix64(key ^ uint64_t(v[size_t(k)].first));
             }
-            t.key = key;
+            t.key = g.key;
             bool cut_away = false;
-            for (const CutPlane& c : scene_.cuts) {
+            for (const CutPlane& cp : scene_.cuts) {
               bool all = true;
-              for (int k = 0; k < 4 && all; ++k) all = dot(c.normal, p[k] - c.point) > 0;
+              for (int k = 0; k < 4 && all; ++k) all = dot(cp.normal, p[k] - cp.point) > 0;
               cut_away = cut_away || all;
             }
             if (cut_away) continue;
@@ -756,7 +832,7 @@ bool Renderer::setup_band(int y0, int y1) {
     if ((xray_ || scene_.surface) && bv.tris) {
       mesh_.triangles(mesh_.triangle_brick_offset()[b], bv.tris, tri_rows);
       if (images) mesh_.triangle_images(mesh_.triangle_brick_offset()[b], bv.tris, tri_imgs);
-      hold(tri_rows);
+      hold(tri_rows, held, held_index);
       std::vector<TriRec> recs(bv.tris);
       std::vector<Bounds3> boxes(bv.tris);
       std::vector<uint8_t> ok(bv.tris, 0);
@@ -1080,9 +1156,25 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
   }
 }
 
-RenderReport Renderer::run(const RowSink& sink) {
+RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRowSink* fsink) {
   const Stopwatch clock;
-  prepare();
+  // the frame's camera and image; the colouring stays the first frame's
+  scene_.width = view.width;
+  scene_.height = view.height;
+  scene_.tile = view.tile;
+  scene_.view = view.view;
+  scene_.azimuth = view.azimuth;
+  scene_.elevation = view.elevation;
+  scene_.fov = view.fov;
+  scene_.orthographic = view.orthographic;
+  scene_.zoom = view.zoom;
+  scene_.eye = view.eye;
+  scene_.target = view.target;
+  scene_.up = view.up;
+  fsink_ = fsink;
+  if (!coloured_) prepare_colour();
+  coloured_ = true;
+  prepare_view();
   const int W = scene_.width, H = scene_.height;
   // band height: the scene's tile, rounded to work tiles, and lowered
   // until the estimated setup of the band's tets fits half the budget
@@ -1137,11 +1229,27 @@ RenderReport Renderer::run(const RowSink& sink) {
 
 }  // namespace
 
+struct CpuRenderSession::Impl {
+  Impl(const Store& store, const Scene& scene, uint64_t mem) : r(store, scene, mem) {}
+  Renderer r;
+};
+
+CpuRenderSession::CpuRenderSession(const Store& store, const Scene& scene, uint64_t mem) {
+  scene.validate("scene");
+  impl_ = std::make_unique<Impl>(store, scene, mem);
+}
+
+CpuRenderSession::~CpuRenderSession() = default;
+
+RenderReport CpuRenderSession::render(const Scene& view, const RowSink& sink, const FloatRowSink* floats) {
+  view.validate("scene");
+  return impl_->r.run(view, sink, floats);
+}
+
 RenderReport render_cpu(const Store& store, const Scene& scene, const RowSink& sink, uint64_t mem,
                         const FloatRowSink* floats) {
-  scene.validate("scene");
-  Renderer r(store, scene, mem, floats);
-  return r.run(sink);
+  CpuRenderSession session(store, scene, mem);
+  return session.render(scene, sink, floats);
 }
 
 }  // namespace mvis

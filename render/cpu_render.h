@@ -17,6 +17,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 
 #include "render/scene.h"
@@ -56,5 +57,27 @@ Camera scene_camera(const Scene& s, const Vec3& lo, const Vec3& hi);
 /// the sample is outside the view), UsageError.
 RenderReport render_cpu(const Store& store, const Scene& scene, const RowSink& sink, uint64_t mem,
                         const FloatRowSink* floats = nullptr);
+
+/// Many frames of one store (an orbit, a list of views): the colouring -
+/// channel, colour map and its range, legend - is set up by the first
+/// frame, and each brick's tets (read, their vertices looked up and put in
+/// canonical order) are kept across bands and frames while they fit a
+/// quarter of `mem`. A frame's image is byte-identical to render_cpu of
+/// the same scene.
+class CpuRenderSession {
+ public:
+  /// `scene` gives the mode and the colouring. @throws as render_cpu.
+  CpuRenderSession(const Store& store, const Scene& scene, uint64_t mem);
+  ~CpuRenderSession();
+  CpuRenderSession(const CpuRenderSession&) = delete;
+  CpuRenderSession& operator=(const CpuRenderSession&) = delete;
+  /// One frame with `view`'s camera and image size (its other settings
+  /// are the session scene's). @throws as render_cpu.
+  RenderReport render(const Scene& view, const RowSink& sink, const FloatRowSink* floats = nullptr);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 }  // namespace mvis

@@ -53,6 +53,10 @@ class LruCache {
   }
 
   uint64_t budget() const { return budget_; }
+  bool contains(const Key& key) const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return map_.count(key) > 0;
+  }
   uint64_t bytes() const {
     std::lock_guard<std::mutex> lock(mu_);
     return bytes_;
