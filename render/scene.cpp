@@ -132,6 +132,26 @@ class Reader {
   std::string source_;
 };
 
+std::string read_text(const std::string& path, const char* what) {
+  std::ifstream f(path);
+  if (!f) throw IoError(fmt::format("{}: cannot open the {}", path, what));
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+void read_camera(const Reader& r, Scene& s) {
+  r.get("camera", "view", s.view);
+  r.get("camera", "azimuth", s.azimuth);
+  r.get("camera", "elevation", s.elevation);
+  r.get("camera", "fov", s.fov);
+  r.get("camera", "orthographic", s.orthographic);
+  r.get("camera", "zoom", s.zoom);
+  r.get("camera", "eye", s.eye);
+  r.get("camera", "target", s.target);
+  r.get("camera", "up", s.up);
+}
+
 std::string num(double v) { return fmt::format("{}", v); }
 template <size_t N, class T>
 std::string arr(const std::array<T, N>& a) {
@@ -183,15 +203,7 @@ Scene Scene::from_toml(const std::string& text, const std::string& source) {
   r.get("image", "tile", s.tile);
   r.get("image", "background", s.background);
   r.get("image", "legend", s.legend);
-  r.get("camera", "view", s.view);
-  r.get("camera", "azimuth", s.azimuth);
-  r.get("camera", "elevation", s.elevation);
-  r.get("camera", "fov", s.fov);
-  r.get("camera", "orthographic", s.orthographic);
-  r.get("camera", "zoom", s.zoom);
-  r.get("camera", "eye", s.eye);
-  r.get("camera", "target", s.target);
-  r.get("camera", "up", s.up);
+  read_camera(r, s);
   r.get("volume", "color_by", s.color_by);
   r.get("volume", "colormap", s.colormap);
   if (const auto* n = r.node("volume", "colormap_entries")) {
@@ -264,13 +276,33 @@ Scene Scene::from_toml(const std::string& text, const std::string& source) {
   return s;
 }
 
-Scene Scene::from_file(const std::string& path) {
-  std::ifstream f(path);
-  if (!f) throw IoError(fmt::format("{}: cannot open the scene file", path));
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return from_toml(ss.str(), path);
+std::vector<Scene> Scene::views_from_file(const std::string& path) const {
+  toml::table root;
+  try {
+    root = toml::parse(read_text(path, "views file"), path);
+  } catch (const toml::parse_error& e) {
+    throw InputError(fmt::format("{}: line {}: {}", path, e.source().begin.line, e.description()));
+  }
+  for (const auto& [k, v] : root)
+    if (k.str() != "view") throw InputError(fmt::format("{}: unknown key '{}' (a views file holds [[view]] tables)", path, k.str()));
+  const toml::array* views = root["view"].as_array();
+  if (!views || views->empty()) throw InputError(fmt::format("{}: no [[view]] tables", path));
+  std::vector<Scene> out;
+  for (size_t i = 0; i < views->size(); ++i) {
+    const std::string where = fmt::format("{}: view {}", path, i + 1);
+    const toml::table* t = (*views)[i].as_table();
+    if (!t) throw InputError(where + " must be a table of camera keys");
+    toml::table one;
+    one.insert("camera", *t);
+    Scene s = *this;
+    read_camera(Reader(one, where), s);
+    s.validate(where);
+    out.push_back(std::move(s));
+  }
+  return out;
 }
+
+Scene Scene::from_file(const std::string& path) { return from_toml(read_text(path, "scene file"), path); }
 
 void Scene::validate(const std::string& source) const {
   auto bad = [&](const std::string& key, const std::string& why) {

@@ -108,6 +108,11 @@ struct Scene {
   /// types and out-of-range values. Keys not given keep these defaults.
   static Scene from_toml(const std::string& text, const std::string& source);
   static Scene from_file(const std::string& path);
+  /// The scenes of a views file: TOML with one [[view]] table per image,
+  /// each holding [camera] keys (view, azimuth, elevation, fov,
+  /// orthographic, zoom, eye, target, up) that override this scene's.
+  /// @throws InputError naming the file, the view and the key.
+  std::vector<Scene> views_from_file(const std::string& path) const;
   std::string to_toml() const;
   /// Range checks (sizes, opacities in [0, 1), known presets); the mode
   /// and the XRAY map are enums, checked when parsed.

@@ -694,6 +694,75 @@ TEST(CpuRender, SpeciesInTheirOwnColoursWithASwatchLegend) {
   EXPECT_FALSE(channel_legend(*st, ranged, ch, channel_colormap(ranged, verts, st->bricks().size(), ch)).bar.empty());
 }
 
+// Many frames through one session (colouring and brick set-up kept, a
+// budget small enough to evict) give the bytes of separate renders; the
+// command renders a views file in one pass and reports frames/s.
+TEST(CpuRender, SessionFramesEqualSeparateRendersAndViewsFileMakesOneImageEach) {
+  TempDir d;
+  const std::string store = defect_store(d, "cu-line-defect", 6000, 700);
+  auto st = Store::open(store);
+  ASSERT_GT(st->bricks().size(), 4u);
+  std::vector<Scene> frames;
+  for (int f = 0; f < 3; ++f) {
+    Scene s;
+    s.mode = f == 2 ? RenderMode::Xray : RenderMode::VolumeSurface;
+    s.width = 96 + 16 * f;
+    s.height = 72;
+    s.azimuth = 40.0 * f;
+    s.zoom = 1 + 0.3 * f;
+    frames.push_back(s);
+  }
+  for (const uint64_t mem : {uint64_t(1) << 30, uint64_t(24) << 20}) {
+    SCOPED_TRACE(mem);
+    for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
+      Scene first = frames[0];
+      first.mode = mode;
+      CpuRenderSession session(*st, first, mem);
+      for (int round = 0; round < 2; ++round)  // the second round finds the set-up kept
+        for (Scene f : frames) {
+          f.mode = mode;
+          RgbaImage got;
+          got.width = f.width;
+          got.height = f.height;
+          session.render(f, [&](const uint8_t* rgba, int rows) {
+            got.rgba.insert(got.rgba.end(), rgba, rgba + size_t(rows) * size_t(f.width) * 4);
+          });
+          const RgbaImage ref = render(store, f, mem);
+          EXPECT_TRUE(got.rgba == ref.rgba) << to_string(mode) << " round " << round << " azimuth " << f.azimuth << ": "
+                                            << byte_diff(got, ref);
+        }
+    }
+  }
+  test::write_file(d.file("views.toml"), "[[view]]\nazimuth = 30\n\n[[view]]\nview = \"+x\"\nzoom = 1.5\n");
+  auto r = run_mvis(fmt::format("render {} -o {} --size 64x48 --views {}", store, d.file("v.png"), d.file("views.toml")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("2 frames in"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("frames/s"), std::string::npos) << r.out;
+  Scene v;
+  v.width = 64;
+  v.height = 48;
+  v.azimuth = 30;
+  EXPECT_TRUE(read_png(d.file("v-0000.png")).rgba == render(store, v).rgba);
+  v.azimuth = 0;
+  v.view = "+x";
+  v.zoom = 1.5;
+  EXPECT_TRUE(read_png(d.file("v-0001.png")).rgba == render(store, v).rgba);
+  EXPECT_FALSE(std::filesystem::exists(d.file("v-0002.png")));
+  auto bad = [&](const std::string& text, const std::string& needle) {
+    test::write_file(d.file("bad.toml"), text);
+    auto b = run_mvis(fmt::format("render {} -o {} --size 64x48 --views {} --force", store, d.file("b.png"), d.file("bad.toml")));
+    EXPECT_EQ(b.code, 2) << b.err;
+    EXPECT_EQ(test::count_lines(b.err), 1u) << b.err;
+    EXPECT_NE(b.err.find(needle), std::string::npos) << b.err;
+    EXPECT_FALSE(std::filesystem::exists(d.file("b-0000.png")));
+  };
+  bad("[[view]]\nazimut = 3\n", "view 1: unknown key 'camera.azimut'");
+  bad("[[view]]\nzoom = 1\n[[view]]\nzoom = -2\n", "view 2: camera.zoom must be positive");
+  bad("[camera]\nzoom = 2\n", "unknown key 'camera'");
+  bad("", "no [[view]] tables");
+  EXPECT_EQ(run_mvis(fmt::format("render {} -o {} --views {} --orbit 3 --force", store, d.file("b.png"), d.file("views.toml"))).code, 1);
+}
+
 TEST(CpuRender, CommandWritesImageAndSceneAndRefusesBadInput) {
   TempDir d;
   const std::string store = defect_store(d, "diamond-vacancy", 3000, 100000);

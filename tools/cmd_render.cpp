@@ -62,6 +62,8 @@ Command add_render(CLI::App& app, const GlobalOptions& g) {
   sub->add_option("--xray-max", rc->xray_max,
                   "XRAY linear: the path length shown fully dark (default: the sample's diagonal)");
   sub->add_option("--orbit", rc->orbit, "Turntable: N frames IMAGE-0000.png ... around the up axis");
+  sub->add_option("--views", rc->views,
+                  "TOML file of [[view]] cameras: one image IMAGE-0000.png ... each, in one pass (set-up kept)");
   sub->add_flag("--no-legend", rc->no_legend, "Leave out the colour legend");
   sub->add_option("--exr", rc->exr,
                   "Also write float RGBA (premultiplied, no background) and Z (distance to the first material) "

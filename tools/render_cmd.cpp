@@ -12,6 +12,7 @@
 #include "io/exr.h"
 #include "io/mesh.h"
 #include "io/png.h"
+#include "io/progress.h"
 #include "render/scene.h"
 #include "io/store.h"
 #include "render/cpu_render.h"
@@ -121,19 +122,40 @@ void run_render(const RenderCommand& c) {
     throw UsageError(fmt::format("--exr: float output comes from the CPU modes (volume-surface, xray), not {}",
                                  to_string(s.mode)));
   if (!c.exr.empty() && c.orbit > 0) throw UsageError("--exr and --orbit: one EXR per render; leave one out");
+  if (!c.views.empty() && c.orbit > 0) throw UsageError("--views and --orbit: give one list of cameras");
+  if (!c.exr.empty() && !c.views.empty()) throw UsageError("--exr and --views: one EXR per render; leave one out");
+  // the frames: an orbit, a views file, or the one scene
+  std::vector<Scene> scenes;
+  if (!c.views.empty()) {
+    try {
+      scenes = s.views_from_file(c.views);
+    } catch (const IoError& e) {
+      throw InputError(e.what());
+    }
+  } else {
+    const int n = c.orbit > 0 ? c.orbit : 1;
+    for (int f = 0; f < n; ++f) {
+      scenes.push_back(s);
+      if (c.orbit > 0) scenes.back().azimuth = s.azimuth + 360.0 * f / n;
+    }
+  }
+  const bool many = c.orbit > 0 || !c.views.empty();
   if (!c.exr.empty() && !c.force && std::filesystem::exists(c.exr))
     throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", c.exr));
   std::vector<std::string> outputs;
-  const int frames = c.orbit > 0 ? c.orbit : 1;
-  for (int f = 0; f < frames; ++f) outputs.push_back(c.orbit > 0 ? frame_path(c.output, f) : c.output);
+  const int frames = int(scenes.size());
+  for (int f = 0; f < frames; ++f) outputs.push_back(many ? frame_path(c.output, f) : c.output);
   if (!c.force)
     for (const auto& o : outputs)
       for (const auto& p : {o, scene_path(o)})
         if (std::filesystem::exists(p)) throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", p));
   auto store = Store::open(c.store);
+  // the CPU modes keep the colouring and each brick's set-up across frames
+  std::unique_ptr<CpuRenderSession> session;
+  if (!is_gl_mode(s.mode)) session = std::make_unique<CpuRenderSession>(*store, s, c.mem);
+  const Stopwatch clock;
   for (int f = 0; f < frames; ++f) {
-    Scene fs = s;
-    if (c.orbit > 0) fs.azimuth = s.azimuth + 360.0 * f / frames;
+    const Scene& fs = scenes[size_t(f)];
     PngWriter png(outputs[size_t(f)], fs.width, fs.height, {{"Software", "mvis render"}, {"Source", c.store}});
     const RowSink sink = [&](const uint8_t* rgba, int rows) { png.write_rows(rgba, rows); };
     const bool gl = is_gl_mode(fs.mode);
@@ -143,8 +165,7 @@ void run_render(const RenderCommand& c) {
       exr = std::make_unique<ExrWriter>(c.exr, fs.width, fs.height);
       floats = [&](const float* rgba, const float* depth, int rows) { exr->write_rows(rgba, depth, rows); };
     }
-    const RenderReport r = gl ? render_gl(*store, fs, sink, c.mem)
-                              : render_cpu(*store, fs, sink, c.mem, exr ? &floats : nullptr);
+    const RenderReport r = gl ? render_gl(*store, fs, sink, c.mem) : session->render(fs, sink, exr ? &floats : nullptr);
     if (exr) exr->finish();
     png.finish();
     {
@@ -175,6 +196,11 @@ void run_render(const RenderCommand& c) {
                  fs.height, to_string(fs.mode), r.channel, r.seconds, what, r.bands, outputs[size_t(f)],
                  scene_path(outputs[size_t(f)]));
     }
+  }
+  if (many && !c.quiet) {
+    const double t = clock.seconds();
+    fmt::print("{} frames in {:.2f} s: {:.3f} frames/s{}\n", frames, t, frames / t,
+               session ? " (colouring and brick set-up kept across frames)" : "");
   }
 }
 

@@ -19,6 +19,7 @@ struct RenderCommand {
   std::vector<std::string> cuts;  ///< "px,py,pz,nx,ny,nz" each, added to the scene's
   bool ortho = false, no_surface = false, flat = false, no_legend = false, force = false;
   int orbit = 0;  ///< > 0: this many frames around the up axis
+  std::string views;  ///< a views file: one image per [[view]]
   uint64_t mem = 2ull << 30;
   bool quiet = false;
 };
