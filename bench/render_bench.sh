@@ -2,7 +2,8 @@
 # CPU renderer benchmark (issue: CPU renderer). volume-surface at
 # 1920x1080 on a mesh of about 1M tets (cu-line-defect, 190k atoms,
 # coloured by the combined defect scalar) and on the 1M-atom sponge
-# (~6M tets, coloured by species), against VTK's
+# (~6M tets, coloured by species) and 1M random atoms (convex hull,
+# 6.7M tets, volume only), against VTK's
 # vtkUnstructuredGridVolumeRayCastMapper (python3-vtk9 under xvfb-run) on
 # the same mesh (mvis export --to vtu), scalar, colour and opacity map and
 # camera, in the same run, with the image difference (RMSE of RGB in
@@ -78,6 +79,22 @@ $MVIS -q gen sponge --atoms $ATOMS_SPONGE -o "$WORK/sponge.h5" --force
 $MVIS -q import "$WORK/sponge.h5" -o "$WORK/sp.h5" --force
 $MVIS -q --threads "$THREADS" prep "$WORK/sp.h5"
 render_case "sponge" "$WORK/sp.h5" species 0 1
+# 1M random atoms, the convex hull (--alpha none: the mesh VTK gets), and
+# a turntable of ORBIT frames through one render session (frames/s)
+ATOMS_RANDOM=1000000; ORBIT=36
+[ "$MODE" = quick ] && { ATOMS_RANDOM=100000; ORBIT=6; }
+$MVIS -q gen random --atoms $ATOMS_RANDOM -o "$WORK/random.h5" --force
+$MVIS -q import "$WORK/random.h5" -o "$WORK/rnd.h5" --force
+$MVIS -q --threads "$THREADS" prep "$WORK/rnd.h5" --alpha none
+render_case "random" "$WORK/rnd.h5" species 0 1
+vtk_scene "$WORK/rnd.h5" species 0 1
+/usr/bin/time -f "%e %M" -o "$WORK/time.txt" $MVIS --threads "$THREADS" render "$WORK/rnd.h5" -o "$WORK/orbit.png" \
+  --scene "$WORK/scene.toml" --orbit $ORBIT --force > "$WORK/orbit.txt"
+read -r t rss < "$WORK/time.txt"
+fps=$(sed -n 's/^.* frames in .* s: \([0-9.]*\) frames\/s.*/\1/p' "$WORK/orbit.txt")
+echo "orbit $ORBIT frames (random),$(info_field "$WORK/rnd.h5" mesh tets),1,$t,$rss,fps $fps" >> "$CSV"
+echo "orbit $ORBIT frames: $t s, $fps frames/s"
+rm -f "$WORK"/orbit-*
 
 # GL modes (OSMesa llvmpipe, 2 threads): the volume mode against the CPU
 # volume render of the same mesh and scene, the surface of the default
@@ -157,13 +174,14 @@ print(f"\n### CPU renderer, {datetime.date.today()}, {cores} cores, {threads} th
 print(f"Command: `bench/render_bench.sh` (volume only, {w}x{h}, medians of {runs} runs; VTK: vtkUnstructuredGridVolumeRayCastMapper, frames after the first)\n")
 print("| case | tets | mvis s/frame (min-max) | VTK s/frame | VTK first frame | mvis speed-up vs VTK frames | target | image RMSE | mvis peak RSS |")
 print("|---|---|---|---|---|---|---|---|---|")
-for label in ("defects", "sponge"):
+for label in ("defects", "sponge", "random"):
     m, v, v1 = f"{label}: mvis render", f"{label}: VTK frame", f"{label}: VTK first frame (setup + render)"
     if m not in rows or v not in rows: continue
     ratio = med(v) / med(m)
     rss = max(int(r["peak_rss_kb"]) for r in rows[m]) / 1024
-    print(f"| {label} | {rows[m][0]['tets']} | {med(m):.2f} ({rng(m)}) | {med(v):.2f} | {med(v1):.2f} | {ratio:.2f}x | >= 10x: "
-          f"{'met' if ratio >= 10 else 'not met'} | {rows[v][0]['rmse']} | {rss:.0f} MiB |")
+    tgt = 5 if label == "random" else 10  # issue 21: 1M random >= 5x VTK's warm frame
+    print(f"| {label} | {rows[m][0]['tets']} | {med(m):.2f} ({rng(m)}) | {med(v):.2f} | {med(v1):.2f} | {ratio:.2f}x | >= {tgt}x: "
+          f"{'met' if ratio >= tgt else 'not met'} | {rows[v][0]['rmse']} | {rss:.0f} MiB |")
 print("\n| GL case | tets / triangles / atoms | s/frame (min-max) | target | CPU volume s/frame, ratio CPU/GL | image RMSE vs CPU volume | peak RSS |")
 print("|---|---|---|---|---|---|---|")
 targets = {"GL surface": ("<= 0.5 s", 0.5), "GL atoms (1000000": ("<= 1 s", 1.0)}
@@ -177,6 +195,9 @@ for c in rows:
     if c.startswith("GL volume") and "defects: mvis render" in rows:  # the same mesh, scene and size
         cpu = f"{med('defects: mvis render'):.2f}, {med('defects: mvis render') / t:.2f}x"
     print(f"| {c} | {rows[c][0]['tets']} | {t:.2f} ({rng(c)}) | {verdict} | {cpu} | {rows[c][0]['rmse'] or '-'} | {rss:.0f} MiB |")
+for c, rs in rows.items():
+    if c.startswith("orbit"):
+        print(f"\n{c}: {float(rs[0]['seconds']):.1f} s in all, {rs[0]['rmse']} (one render session)")
 print("\n| memory case | tets | seconds | peak RSS | target |")
 print("|---|---|---|---|---|")
 for c, rs in rows.items():

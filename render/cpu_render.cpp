@@ -455,6 +455,8 @@ struct TetGeom {
   Rgba v[4];
   uint64_t key;
 };
+constexpr uint64_t kTetChunk = 1 << 18;  ///< tets read and set up at a time
+
 struct BrickTets {
   std::vector<TetGeom> tets;
   static uint64_t bytes(const BrickTets& b) { return b.tets.size() * sizeof(TetGeom) + 64; }
@@ -471,9 +473,12 @@ class Renderer {
  private:
   void prepare_colour();
   void prepare_view();
-  /// Brick b's tets (count of them), read and looked up once and kept
-  /// across bands and frames while they fit a quarter of --mem.
-  std::shared_ptr<const BrickTets> brick_tets(size_t b, uint64_t count);
+  /// Tets [at, at + count) of brick b (at: a multiple of kTetChunk), read
+  /// and looked up once and kept across bands and frames while they fit a
+  /// quarter of --mem: a chunk at a time, so a miss costs no more memory
+  /// than reading the chunk did.
+  std::shared_ptr<const BrickTets> brick_tets(size_t b, uint64_t at, uint64_t count);
+  static uint64_t chunk_key(size_t b, uint64_t at) { return uint64_t(b) << 24 | (at / kTetChunk); }
   /// The vertex data of every brick whose atoms `rows` use (held while
   /// they are in use), loaded in brick order; `index` maps a brick to its
   /// place in `held`.
@@ -510,7 +515,7 @@ class Renderer {
   MeshReader mesh_;
   uint64_t mem_;
   bool coloured_ = false;  ///< prepare_colour ran
-  LruCache<size_t, BrickTets> geom_;
+  LruCache<uint64_t, BrickTets> geom_;  ///< by chunk_key
   bool xray_ = false, colormap_ = false;
   Channel channel_;
   std::unique_ptr<VertexSource> verts_;
@@ -626,7 +631,7 @@ void Renderer::prepare_view() {
   // nearest first (keeps the vertex cache on the near bricks); the image
   // does not depend on this order
   std::sort(bricks_.begin(), bricks_.end(), [&](const BrickView& a, const BrickView& b) {
-    const bool ka = geom_.contains(a.brick), kb = geom_.contains(b.brick);
+    const bool ka = geom_.contains(chunk_key(a.brick, 0)), kb = geom_.contains(chunk_key(b.brick, 0));
     return ka != kb ? ka : rank[a.brick] < rank[b.brick];
   });
 }
@@ -687,12 +692,12 @@ void Renderer::hold(const Rows& rows, std::vector<std::shared_ptr<const BrickVer
   tbb::parallel_for(size_t(0), need.size(), [&](size_t j) { held[index[need[j]]] = verts_->get(need[j]); });
 }
 
-std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t count) {
+std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uint64_t n) {
   return geom_.get(
-      b,
+      chunk_key(b, at),
       [&] {
         auto out = std::make_shared<BrickTets>();
-        out->tets.resize(count);
+        out->tets.resize(n);
         // a periodic cell: each vertex sits at its atom plus its image shift
         const bool images = mesh_.has_images();
         const Box& cell = store_.meta().box;
@@ -700,9 +705,7 @@ std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t count) 
         std::vector<TetImages> imgs;
         std::vector<std::shared_ptr<const BrickVerts>> held;
         std::vector<size_t> index;
-        constexpr uint64_t kChunk = 1 << 18;
-        for (uint64_t at = 0; at < count; at += kChunk) {
-          const uint64_t n = std::min(kChunk, count - at);
+        {
           mesh_.tets(mesh_.tet_brick_offset()[b] + at, n, rows);
           if (images) mesh_.tet_images(mesh_.tet_brick_offset()[b] + at, n, imgs);
           hold(rows, held, index);
@@ -719,7 +722,7 @@ std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t count) 
                 v[k] = {src[k]->id[idx[k]], int64_t(k)};
               }
               std::sort(v.begin(), v.end());
-              TetGeom& g = out->tets[at + i];
+              TetGeom& g = out->tets[i];
               uint64_t key = 0x9e3779b97f4a7c15ULL;
               for (size_t k = 0; k < 4; ++k) {
                 const size_t o = size_t(v[k].second);
@@ -781,16 +784,15 @@ bool Renderer::setup_band(int y0, int y1) {
     };
 
     if (!xray_ && bv.tets) {
-      const std::shared_ptr<const BrickTets> geo = brick_tets(b, bv.tets);
-      constexpr uint64_t kChunk = 1 << 18;
-      for (uint64_t at = 0; at < bv.tets; at += kChunk) {
-        const uint64_t n = std::min(kChunk, bv.tets - at);
+      for (uint64_t at = 0; at < bv.tets; at += kTetChunk) {
+        const uint64_t n = std::min(kTetChunk, bv.tets - at);
+        const std::shared_ptr<const BrickTets> geo = brick_tets(b, at, n);
         std::vector<TetRec> recs(n);
         std::vector<Bounds3> boxes(n);
         std::vector<uint8_t> ok(n, 0);
         tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
           for (size_t i = rg.begin(); i != rg.end(); ++i) {
-            const TetGeom& g = geo->tets[at + i];
+            const TetGeom& g = geo->tets[i];
             const Vec3(&p)[4] = g.p;
             Vec3 pr[4];
             TetRec& t = recs[i];
