@@ -466,7 +466,7 @@ class Renderer {
  public:
   /// The colouring is the scene's; frames may change its camera and size.
   Renderer(const Store& store, const Scene& scene, uint64_t mem)
-      : store_(store), scene_(scene), mesh_(store), mem_(mem), geom_(mem / 4) {}
+      : store_(store), scene_(scene), mesh_(store), mem_(mem), geom_(mem / 8) {}
 
   RenderReport run(const Scene& view, const RowSink& sink, const FloatRowSink* fsink);
 
@@ -475,7 +475,7 @@ class Renderer {
   void prepare_view();
   /// Tets [at, at + count) of brick b (at: a multiple of kTetChunk), read
   /// and looked up once and kept across bands and frames while they fit a
-  /// quarter of --mem: a chunk at a time, so a miss costs no more memory
+  /// eighth of --mem: a chunk at a time, so a miss costs no more memory
   /// than reading the chunk did.
   std::shared_ptr<const BrickTets> brick_tets(size_t b, uint64_t at, uint64_t count);
   static uint64_t chunk_key(size_t b, uint64_t at) { return uint64_t(b) << 24 | (at / kTetChunk); }
@@ -554,7 +554,7 @@ void Renderer::prepare_colour() {
     channel_.kind = Channel::Species;  // unused values; cheapest to load
     channel_.name = "path length";
   }
-  verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20));
+  verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 8, 16u << 20));
   if (colormap_) {
     cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
   }

@@ -62,7 +62,7 @@ RenderReport render_cpu(const Store& store, const Scene& scene, const RowSink& s
 /// channel, colour map and its range, legend - is set up by the first
 /// frame, and each brick's tets (read, their vertices looked up and put in
 /// canonical order) are kept across bands and frames while they fit a
-/// quarter of `mem`. A frame's image is byte-identical to render_cpu of
+/// eighth of `mem`. A frame's image is byte-identical to render_cpu of
 /// the same scene.
 class CpuRenderSession {
  public:
