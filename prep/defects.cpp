@@ -18,6 +18,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "io/structure.h"
+#include "prep/work_files.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
 #include "stream/cell_grid.h"
@@ -48,21 +49,6 @@ NormalisedDefects normalise_defects(const BrickDefects& d, size_t i, const Defec
   return r;
 }
 
-namespace {
-
-/// Cells of the lattice that can hold a site within r of the origin cell:
-/// r over the distance between opposite cell faces, plus one.
-std::array<int, 3> cell_reach(const Mat3& a, double r) {
-  const double vol = std::abs(dot(a[0], cross(a[1], a[2])));
-  std::array<int, 3> n{};
-  for (int k = 0; k < 3; ++k) {
-    const double height = vol / norm(cross(a[(k + 1) % 3], a[(k + 2) % 3]));
-    n[static_cast<size_t>(k)] = static_cast<int>(std::ceil(r / height)) + 1;
-  }
-  return n;
-}
-
-}  // namespace
 
 std::vector<std::vector<FeatureSite>> feature_vectors(const CrystalSpec& spec, const SpeciesTable& species,
                                                       double lnr) {
@@ -109,22 +95,6 @@ FeatureSet feature_set(const CrystalSpec& spec, const SpeciesTable& species, dou
   return fs;
 }
 
-double nearest_site_distance(const CrystalSpec& spec) {
-  double best = std::numeric_limits<double>::infinity();
-  Mat3 a = spec.primitive;
-  double longest = 0;
-  for (const auto& v : a) longest = std::max(longest, norm(v));
-  const auto n = cell_reach(a, longest);
-  for (size_t s = 0; s < spec.basis.size(); ++s)
-    for (int i = -n[0]; i <= n[0]; ++i)
-      for (int j = -n[1]; j <= n[1]; ++j)
-        for (int k = -n[2]; k <= n[2]; ++k)
-          for (size_t t = 0; t < spec.basis.size(); ++t) {
-            const double r = norm(spec.site_position(i, j, k, t) - spec.site_position(0, 0, 0, s));
-            if (r > 1e-9) best = std::min(best, r);
-          }
-  return best;
-}
 
 namespace {
 
@@ -684,17 +654,6 @@ BrickDefects quantify_brick(const Store& store, BrickCache& cache, size_t b, con
 
 namespace {
 
-/// STORE.prep/defects-NNNNNNN.bin for every brick (the folder created).
-std::vector<std::string> work_files(const std::string& store, size_t bricks) {
-  const std::string dir = store + ".prep";
-  std::error_code ec;
-  std::filesystem::create_directories(dir, ec);
-  if (ec) throw IoError(fmt::format("{}: cannot create ({})", dir, ec.message()));
-  std::vector<std::string> files(bricks);
-  for (size_t b = 0; b < bricks; ++b) files[b] = fmt::format("{}/defects-{:07d}.bin", dir, b);
-  return files;
-}
-
 /// True (and rep filled from the store) when the store's defect values were
 /// made with the settings in `want`: a rerun is a no-op.
 bool already_done(const Store& store, const DefectInfo& want, DefectReport& rep) {
@@ -710,15 +669,6 @@ bool already_done(const Store& store, const DefectInfo& want, DefectReport& rep)
   return true;
 }
 
-/// Removes the per-brick files unless asked to keep them.
-void drop_work(const std::vector<std::string>& files, bool keep) {
-  std::error_code ec;
-  if (keep || files.empty()) return;
-  for (const auto& f : files) std::filesystem::remove(f, ec);
-  // STORE.prep/ itself once nothing else is in it (remove leaves a folder
-  // that still holds files)
-  std::filesystem::remove(std::filesystem::path(files.front()).parent_path(), ec);
-}
 
 /// --defect-from: the channels are store scalars, brick by brick.
 DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) {
@@ -779,7 +729,7 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
   info.mult_vacancy = opt.mult_vacancy;
   const std::string params = fmt::format("defects from {} atoms={} bricks={}", names, meta.atoms, bricks.size());
   if (already_done(store, info, rep)) return rep;
-  const std::vector<std::string> files = work_files(opt.store, bricks.size());
+  const std::vector<std::string> files = stage_work_files(opt.store, "defects", bricks.size());
   Stopwatch clock;
   struct Job {
     size_t k = 0;
@@ -787,8 +737,8 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
     std::vector<std::vector<float>> structure;  ///< per column: its structure channel's rows (or empty)
     BrickDefects d;
   };
-  run_bricks<Job>(
-      bricks.size(), {"prep: defects from columns", 0},
+  run_bricks_on_ranks<Job>(
+      brick_atom_costs(bricks), {"prep: defects from columns", 0},
       [&](size_t k, Job& j) {
         j.k = k;
         store.read_brick(k, j.atoms, true);
@@ -817,10 +767,12 @@ DefectReport defects_from_columns(const DefectOptions& opt, const Store& store) 
       },
       [&](Job& j) { write_brick_defects(files[j.k], params, j.d); });
   rep.bricks_s = clock.lap();
-  commit_defects(store, files, params, info, normalise_defects);
+  on_root(world(), [&] {
+    commit_defects(store, files, params, info, normalise_defects);
+    drop_stage_work(files, opt.keep_work);
+  });
   rep.merge_s = clock.lap();
-  rep.flagged = info.flagged;
-  drop_work(files, opt.keep_work);
+  rep.flagged = info.flagged;  // rank 0's (the merge counts them)
   return rep;
 }
 
@@ -858,7 +810,7 @@ DefectReport run_defects(const DefectOptions& opt) {
   DefectParams p;
   p.lnr = opt.lnr > 0 ? opt.lnr : longest;
   const double nn = nearest_site_distance(spec);
-  p.tolerance = opt.tolerance > 0 ? opt.tolerance : 0.3 * nn;
+  p.tolerance = opt.tolerance > 0 ? opt.tolerance : default_site_tolerance(spec);
   p.fit_orientation = opt.fit_orientation;
   if (p.tolerance >= 0.5 * nn)
     throw UsageError(fmt::format("--defect-tolerance {:g} A: must be below half the nearest site distance ({:g} A)",
@@ -910,7 +862,7 @@ DefectReport run_defects(const DefectOptions& opt) {
     rep.total_s = rep.setup_s = total_clock.seconds();
     return rep;
   }
-  const std::vector<std::string> files = work_files(opt.store, bricks.size());
+  const std::vector<std::string> files = stage_work_files(opt.store, "defects", bricks.size());
 
   rep.setup_s = total_clock.seconds();
   Stopwatch clock;
@@ -926,8 +878,8 @@ DefectReport run_defects(const DefectOptions& opt) {
   // owned atom.
   uint64_t per_brick = 1;
   for (const auto& bi : bricks) per_brick = std::max<uint64_t>(per_brick, bi.count * 300);
-  run_bricks<Job>(
-      bricks.size(), {"prep: defects", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
+  run_bricks_on_ranks<Job>(
+      brick_atom_costs(bricks), {"prep: defects", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
       [&](size_t b, Job& j) {
         j.b = b;
         j.reused = read_brick_defects(files[b], params, j.d);
@@ -941,13 +893,15 @@ DefectReport run_defects(const DefectOptions& opt) {
       });
   rep.bricks_s = clock.lap();
   timing_mark("prep.defects.bricks");
-  commit_defects(*store, files, params, rep.info, normalise_defects);
+  on_root(world(), [&] {
+    commit_defects(*store, files, params, rep.info, normalise_defects);
+    drop_stage_work(files, opt.keep_work);
+  });
   timing_mark("prep.defects.merge");
   rep.merge_s = clock.lap();
   rep.total_s = total_clock.seconds();
-  rep.reused = reused;
-  rep.flagged = rep.info.flagged;
-  drop_work(files, opt.keep_work);
+  rep.reused = sum(world(), reused);
+  rep.flagged = rep.info.flagged;  // rank 0's (the merge counts them)
   return rep;
 }
 

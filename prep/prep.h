@@ -10,6 +10,7 @@
 #include <string>
 
 #include "io/mesh.h"
+#include "prep/delaunay.h"
 
 namespace mvis {
 
@@ -23,6 +24,10 @@ struct PrepOptions {
   uint64_t mem_bytes = 2ull << 30;
   bool keep_work = false;       ///< keep STORE.prep/ after the merge
   double halo = 0;              ///< starting halo in Å; 0 = chosen from the sample
+  /// --tetra: auto (the pattern where a crystal spec is known and the
+  /// sample's middle matches it), delaunay, or pattern (prep/pattern.h)
+  std::string tetra = "auto";
+  std::string crystal;          ///< --crystal spec file; empty: the store's
 };
 
 /// Where the time of `run_prep` went. Wall seconds per phase, and the
@@ -48,6 +53,12 @@ struct PrepReport {
 /// atoms, coplanar, coincident atoms; a brick that cannot be certified),
 /// IoError.
 PrepReport run_prep(const PrepOptions& opt);
+
+/// Delaunay statistics (median nearest-neighbour distance, circumradii) of
+/// up to 8 cubes of about 20000 atoms each at fixed places in the atoms'
+/// bounds, atoms ordered by id: independent of the brick layout. Also the
+/// default voxel of the .vdb export.
+SampleStats sample_store(const Store& store);
 
 /// The alpha rule of `--alpha auto`: this many median nearest-neighbour
 /// distances.

@@ -16,8 +16,10 @@
 #include "io/mesh.h"
 #include "io/progress.h"
 #include "io/store.h"
+#include "render/cell_clip.h"
 #include "render/composite.h"
 #include "render/legend.h"
+#include "render/mesh_choice.h"
 #include "render/vertex_source.h"
 #include "render/transfer.h"
 #include "stream/lru_cache.h"
@@ -167,6 +169,33 @@ uint64_t mix64(uint64_t z) {
   z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
   z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
   return z ^ (z >> 31);
+}
+
+/// The tie-break key of an image copy of a tet or triangle (the copy at
+/// shift zero keeps the key of its atom ids).
+uint64_t copy_key(uint64_t key, const ImageShift& n) {
+  if (n == ImageShift{0, 0, 0}) return key;
+  return mix64(key ^ (uint64_t(uint32_t(n[0] + 128)) | uint64_t(uint32_t(n[1] + 128)) << 16 |
+                      uint64_t(uint32_t(n[2] + 128)) << 32));
+}
+
+/// Where the copies of item i start among the copies of n items (first[n]:
+/// how many): one per image shift that meets a periodic cell (`shifts`
+/// fills them for item i), one, unshifted, without a periodic cell.
+template <class Shifts>
+std::vector<uint64_t> copy_offsets(const CellClip& clip, size_t n, const Shifts& shifts) {
+  std::vector<uint64_t> first(n + 1, 1);
+  first[0] = 0;
+  if (clip.active())
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+      std::vector<ImageShift> sh;
+      for (size_t i = rg.begin(); i != rg.end(); ++i) {
+        shifts(i, sh);
+        first[i + 1] = sh.size();
+      }
+    });
+  for (size_t i = 0; i < n; ++i) first[i + 1] += first[i];
+  return first;
 }
 
 // ---------------------------------------------------------------- records
@@ -449,7 +478,9 @@ struct RayState {
 };
 
 /// A tet in canonical vertex order (by atom id) at its positions, with
-/// its vertex values: what does not depend on the camera.
+/// its vertex values: what does not depend on the camera. A periodic
+/// mesh: one per copy of a tet (each whole-cell shift that meets the
+/// cell), at the shifted positions, keyed by copy_key.
 struct TetGeom {
   Vec3 p[4];
   Rgba v[4];
@@ -466,7 +497,12 @@ class Renderer {
  public:
   /// The colouring is the scene's; frames may change its camera and size.
   Renderer(const Store& store, const Scene& scene, uint64_t mem)
-      : store_(store), scene_(scene), mesh_(store), mem_(mem), geom_(mem / 8) {}
+      : store_(store),
+        scene_(scene),
+        mesh_(store, scene_mesh_kind(store, scene)),
+        clip_(mesh_.has_images() ? store.meta().box : Box()),
+        mem_(mem),
+        geom_(mem / 8) {}
 
   RenderReport run(const Scene& view, const RowSink& sink, const FloatRowSink* fsink);
 
@@ -513,6 +549,9 @@ class Renderer {
   const Store& store_;
   Scene scene_;
   MeshReader mesh_;
+  /// A periodic mesh: every tet and triangle drawn at each translate that
+  /// meets the cell, clipped to it; XRAY then sums the tets' chords.
+  CellClip clip_;
   uint64_t mem_;
   bool coloured_ = false;  ///< prepare_colour ran
   LruCache<uint64_t, BrickTets> geom_;  ///< by chunk_key
@@ -563,6 +602,7 @@ void Renderer::prepare_colour() {
 void Renderer::prepare_view() {
   const StoreMeta& m = store_.meta();
   report_ = RenderReport{};
+  report_.mesh = mesh_.kind() == MeshKind::Simplified ? "simplified" : "full";
   report_.channel = xray_ ? "path length (A)" : (colormap_ ? channel_.name : "defects (positional, extra, vacancy)");
   if (cmap_) {
     report_.range_lo = cmap_->lo();
@@ -572,7 +612,8 @@ void Renderer::prepare_view() {
   cut_normal_.clear();
   bricks_.clear();
   space_.clear();
-  cam_ = scene_camera(scene_, m.bounds.lo, m.bounds.hi);
+  const Bounds3 drawn = render_bounds(m);
+  cam_ = scene_camera(scene_, drawn.lo, drawn.hi);
   rays_ = make_rays(cam_, scene_.width, scene_.height);
   proj_ = std::make_unique<Projector>(cam_, scene_.width, scene_.height);
   const Vec3 f = cam_.forward(), s = normalized(cross(f, cam_.up)), u = cross(s, f);
@@ -584,12 +625,13 @@ void Renderer::prepare_view() {
   shading_.specular = scene_.specular;
   shading_.shininess = scene_.shininess;
   shading_.smooth = scene_.smooth;
-  xray_max_ = scene_.xray_max > 0 ? scene_.xray_max : norm(m.bounds.hi - m.bounds.lo);
+  xray_max_ = scene_.xray_max > 0 ? scene_.xray_max : norm(drawn.hi - drawn.lo);
   for (const auto& c : scene_.cuts) cut_normal_.push_back(normalized(c.normal));
 
   // Each brick's screen footprint: its region grown by the mesh halo (a
   // brick's tets and triangles use atoms within the halo of it), cut to
-  // the atoms' bounds.
+  // the atoms' bounds; a periodic brick's copies may land anywhere in the
+  // cell.
   const double halo = mesh_.info().halo > 0 ? mesh_.info().halo : norm(m.bounds.hi - m.bounds.lo);
   // sort-last: every brick owns a part of space, composited nearest first
   // (stream/visibility.h, render/composite.h)
@@ -609,8 +651,8 @@ void Renderer::prepare_view() {
     if (bi.count == 0) continue;
     Vec3 lo, hi;
     for (int k = 0; k < 3; ++k) {
-      lo[k] = std::max(m.bounds.lo[k], std::min(bi.atoms.lo[k], bi.region.lo[k]) - halo);
-      hi[k] = std::min(m.bounds.hi[k], std::max(bi.atoms.hi[k], bi.region.hi[k]) + halo);
+      lo[k] = clip_.active() ? drawn.lo[k] : std::max(m.bounds.lo[k], std::min(bi.atoms.lo[k], bi.region.lo[k]) - halo);
+      hi[k] = clip_.active() ? drawn.hi[k] : std::min(m.bounds.hi[k], std::max(bi.atoms.hi[k], bi.region.hi[k]) + halo);
     }
     Vec3 corners[8];
     for (int c = 0; c < 8; ++c)
@@ -697,7 +739,6 @@ std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uin
       chunk_key(b, at),
       [&] {
         auto out = std::make_shared<BrickTets>();
-        out->tets.resize(n);
         // a periodic cell: each vertex sits at its atom plus its image shift
         const bool images = mesh_.has_images();
         const Box& cell = store_.meta().box;
@@ -705,36 +746,55 @@ std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uin
         std::vector<TetImages> imgs;
         std::vector<std::shared_ptr<const BrickVerts>> held;
         std::vector<size_t> index;
-        {
-          mesh_.tets(mesh_.tet_brick_offset()[b] + at, n, rows);
-          if (images) mesh_.tet_images(mesh_.tet_brick_offset()[b] + at, n, imgs);
-          hold(rows, held, index);
-          tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
-            for (size_t i = rg.begin(); i != rg.end(); ++i) {
-              // canonical vertex order: by atom id
-              std::array<std::pair<int64_t, int64_t>, 4> v;  // (id, vertex)
-              std::array<const BrickVerts*, 4> src;
-              std::array<size_t, 4> idx;
-              for (size_t k = 0; k < 4; ++k) {
-                const uint64_t row = uint64_t(rows[i][k]);
-                src[k] = held[index[verts_->brick_of(row)]].get();
-                idx[k] = size_t(row - src[k]->first);
-                v[k] = {src[k]->id[idx[k]], int64_t(k)};
-              }
-              std::sort(v.begin(), v.end());
-              TetGeom& g = out->tets[i];
-              uint64_t key = 0x9e3779b97f4a7c15ULL;
-              for (size_t k = 0; k < 4; ++k) {
-                const size_t o = size_t(v[k].second);
-                g.p[k] = src[o]->pos[idx[o]];
-                if (images) g.p[k] = g.p[k] + image_offset(cell, image_of(imgs[i], o));
-                g.v[k] = src[o]->value[idx[o]];
-                key = mix64(key ^ uint64_t(v[k].first));
-              }
-              g.key = key;
+        mesh_.tets(mesh_.tet_brick_offset()[b] + at, n, rows);
+        if (images) mesh_.tet_images(mesh_.tet_brick_offset()[b] + at, n, imgs);
+        hold(rows, held, index);
+        // tet i in canonical vertex order (by atom id) at its stored image
+        // position, with its values and the key of its ids
+        auto place = [&](size_t i, TetGeom& g) {
+          std::array<std::pair<int64_t, int64_t>, 4> v;  // (id, vertex)
+          std::array<const BrickVerts*, 4> src;
+          std::array<size_t, 4> idx;
+          for (size_t k = 0; k < 4; ++k) {
+            const uint64_t row = uint64_t(rows[i][k]);
+            src[k] = held[index[verts_->brick_of(row)]].get();
+            idx[k] = size_t(row - src[k]->first);
+            v[k] = {src[k]->id[idx[k]], int64_t(k)};
+          }
+          std::sort(v.begin(), v.end());
+          uint64_t key = 0x9e3779b97f4a7c15ULL;
+          for (size_t k = 0; k < 4; ++k) {
+            const size_t o = size_t(v[k].second);
+            g.p[k] = src[o]->pos[idx[o]];
+            if (images) g.p[k] = g.p[k] + image_offset(cell, image_of(imgs[i], o));
+            g.v[k] = src[o]->value[idx[o]];
+            key = mix64(key ^ uint64_t(v[k].first));
+          }
+          g.key = key;
+        };
+        // the copies of tet i: first[i] .. first[i + 1] (one per shift that
+        // meets the cell; one, unshifted, when the cell is not periodic)
+        const std::vector<uint64_t> first = copy_offsets(clip_, n, [&](size_t i, std::vector<ImageShift>& sh) {
+          TetGeom g;
+          place(i, g);
+          clip_.shifts(g.p, 4, sh);
+        });
+        out->tets.resize(first[n]);
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+          std::vector<ImageShift> sh{{0, 0, 0}};
+          for (size_t i = rg.begin(); i != rg.end(); ++i) {
+            TetGeom at_image;
+            place(i, at_image);
+            if (clip_.active()) clip_.shifts(at_image.p, 4, sh);
+            for (size_t c = 0; c < sh.size(); ++c) {
+              TetGeom& g = out->tets[first[i] + c];
+              g = at_image;
+              const Vec3 off = image_offset(cell, sh[c]);
+              for (size_t k = 0; k < 4; ++k) g.p[k] = at_image.p[k] + off;
+              g.key = copy_key(at_image.key, sh[c]);
             }
-          });
-        }
+          }
+        });
         return std::shared_ptr<const BrickTets>(std::move(out));
       },
       BrickTets::bytes);
@@ -783,10 +843,11 @@ bool Renderer::setup_band(int y0, int y1) {
       }
     };
 
-    if (!xray_ && bv.tets) {
+    // XRAY of a periodic cell sums the tets' chords (below)
+    if ((!xray_ || clip_.active()) && bv.tets) {
       for (uint64_t at = 0; at < bv.tets; at += kTetChunk) {
-        const uint64_t n = std::min(kTetChunk, bv.tets - at);
-        const std::shared_ptr<const BrickTets> geo = brick_tets(b, at, n);
+        const std::shared_ptr<const BrickTets> geo = brick_tets(b, at, std::min(kTetChunk, bv.tets - at));
+        const size_t n = geo->tets.size();  // with a periodic cell's copies
         std::vector<TetRec> recs(n);
         std::vector<Bounds3> boxes(n);
         std::vector<uint8_t> ok(n, 0);
@@ -831,53 +892,77 @@ bool Renderer::setup_band(int y0, int y1) {
         }
       }
     }
-    if ((xray_ || scene_.surface) && bv.tris) {
+    // XRAY of a periodic cell sums the tets' chords: a surface cut open at
+    // the cell faces has no parity to count
+    if ((xray_ ? !clip_.active() : scene_.surface) && bv.tris) {
       mesh_.triangles(mesh_.triangle_brick_offset()[b], bv.tris, tri_rows);
       if (images) mesh_.triangle_images(mesh_.triangle_brick_offset()[b], bv.tris, tri_imgs);
       hold(tri_rows, held, held_index);
-      std::vector<TriRec> recs(bv.tris);
-      std::vector<Bounds3> boxes(bv.tris);
-      std::vector<uint8_t> ok(bv.tris, 0);
+      // triangle i rotated (keeping the winding) so the lowest id comes
+      // first, at its stored image position
+      auto place = [&](size_t i, TriRec& t) {
+        std::array<const BrickVerts*, 3> src;
+        std::array<size_t, 3> idx;
+        std::array<int64_t, 3> ids;
+        for (int k = 0; k < 3; ++k) {
+          vertex(tri_rows[i][size_t(k)], src[size_t(k)], idx[size_t(k)]);
+          ids[size_t(k)] = src[size_t(k)]->id[idx[size_t(k)]];
+        }
+        const int first = int(std::min_element(ids.begin(), ids.end()) - ids.begin());
+        uint64_t key = 0x632be59bd9b4e019ULL;
+        for (int k = 0; k < 3; ++k) {
+          const size_t o = size_t((first + k) % 3);
+          t.p[k] = src[o]->pos[idx[o]];
+          if (images) t.p[k] = t.p[k] + image_offset(cell, image_of(tri_imgs[i], o));
+          t.n[k] = src[o]->normal[idx[o]];
+          key = mix64(key ^ uint64_t(ids[o]));
+        }
+        t.key = key;
+      };
+      // the copies of triangle i: first[i] .. first[i + 1]
+      const std::vector<uint64_t> first = copy_offsets(clip_, bv.tris, [&](size_t i, std::vector<ImageShift>& sh) {
+        TriRec t;
+        place(i, t);
+        clip_.shifts(t.p, 3, sh);
+      });
+      std::vector<TriRec> recs(first[bv.tris]);
+      std::vector<Bounds3> boxes(recs.size());
+      std::vector<uint8_t> ok(recs.size(), 0);
       tbb::parallel_for(tbb::blocked_range<size_t>(0, bv.tris, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+        std::vector<ImageShift> sh{{0, 0, 0}};
         for (size_t i = rg.begin(); i != rg.end(); ++i) {
-          std::array<const BrickVerts*, 3> src;
-          std::array<size_t, 3> idx;
-          std::array<int64_t, 3> ids;
-          for (int k = 0; k < 3; ++k) {
-            vertex(tri_rows[i][size_t(k)], src[size_t(k)], idx[size_t(k)]);
-            ids[size_t(k)] = src[size_t(k)]->id[idx[size_t(k)]];
+          TriRec at_image;
+          place(i, at_image);
+          if (clip_.active()) clip_.shifts(at_image.p, 3, sh);
+          for (size_t c = 0; c < sh.size(); ++c) {
+            const size_t r = first[i] + c;
+            TriRec& t = recs[r];
+            t = at_image;
+            const Vec3 off = image_offset(cell, sh[c]);
+            Vec3 pr[3];
+            for (int k = 0; k < 3; ++k) {
+              t.p[k] = t.p[k] + off;
+              pr[k] = (*proj_)(t.p[k]);
+            }
+            t.key = copy_key(at_image.key, sh[c]);
+            const Vec3 fn = cross(t.p[1] - t.p[0], t.p[2] - t.p[0]);
+            if (!(norm(fn) > 0)) continue;
+            t.face = normalized(fn);
+            if (!pixel_box(pr, 3, scene_.width, scene_.height, t.box)) continue;
+            // a triangle seen edge-on covers no pixel centre but may still be
+            // crossed at one: widen its box by a pixel
+            t.box.x0 = std::max(0, t.box.x0 - 1);
+            t.box.y0 = std::max(0, t.box.y0 - 1);
+            t.box.x1 = std::min(scene_.width - 1, t.box.x1 + 1);
+            t.box.y1 = std::min(scene_.height - 1, t.box.y1 + 1);
+            if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+            for (int k = 0; k < 3; ++k) boxes[r].extend(t.p[k]);
+            find_owners(boxes[r].lo, boxes[r].hi, bv.dests, t.owners, nullptr);
+            ok[r] = 1;
           }
-          // rotate (keeping the winding) so the lowest id comes first
-          const int first = int(std::min_element(ids.begin(), ids.end()) - ids.begin());
-          TriRec& t = recs[i];
-          Vec3 pr[3];
-          uint64_t key = 0x632be59bd9b4e019ULL;
-          for (int k = 0; k < 3; ++k) {
-            const size_t o = size_t((first + k) % 3);
-            t.p[k] = src[o]->pos[idx[o]];
-            if (images) t.p[k] = t.p[k] + image_offset(cell, image_of(tri_imgs[i], o));
-            t.n[k] = src[o]->normal[idx[o]];
-            pr[k] = (*proj_)(t.p[k]);
-            key = mix64(key ^ uint64_t(ids[o]));
-          }
-          t.key = key;
-          const Vec3 fn = cross(t.p[1] - t.p[0], t.p[2] - t.p[0]);
-          if (!(norm(fn) > 0)) continue;
-          t.face = normalized(fn);
-          if (!pixel_box(pr, 3, scene_.width, scene_.height, t.box)) continue;
-          // a triangle seen edge-on covers no pixel centre but may still be
-          // crossed at one: widen its box by a pixel
-          t.box.x0 = std::max(0, t.box.x0 - 1);
-          t.box.y0 = std::max(0, t.box.y0 - 1);
-          t.box.x1 = std::min(scene_.width - 1, t.box.x1 + 1);
-          t.box.y1 = std::min(scene_.height - 1, t.box.y1 + 1);
-          if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
-          for (int k = 0; k < 3; ++k) boxes[i].extend(t.p[k]);
-          find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
-          ok[i] = 1;
         }
       });
-      for (size_t i = 0; i < bv.tris; ++i)
+      for (size_t i = 0; i < recs.size(); ++i)
         if (ok[i]) {
           bin(recs[i].box, recs[i].owners, boxes[i].lo, boxes[i].hi, uint64_t(1) << 32 | tris_.size());
           tris_.push_back(recs[i]);
@@ -983,6 +1068,9 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
   const Rgb& bg = scene_.background;
   RayState rays[kWork];
   Kept kept[kWork];
+  // the ray parameters inside a periodic cell, per pixel of the row: the
+  // copies' parts outside it are not drawn
+  double cell_lo[kWork], cell_hi[kWork];
   // one pixel row at a time, and in it one brick at a time, nearest first:
   // the brick's fragments are sorted per pixel and composited into its
   // partial pixels, which go under the row's rays ("over")
@@ -990,6 +1078,9 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
     for (int x = 0; x < w; ++x) {
       rays[x] = RayState{};
       kept[x] = kept_interval(scene_.cuts, rays_.origin(x0 + x, y), rays_.dir(x0 + x, y));
+      cell_lo[x] = 0;
+      cell_hi[x] = std::numeric_limits<double>::infinity();
+      if (clip_.active()) clip_.clip(rays_.origin(x0 + x, y), rays_.dir(x0 + x, y), cell_lo[x], cell_hi[x]);
     }
     // a ray that is opaque, or ends at the far cut, needs no later brick
     auto finished = [&](int x) { return !xray_ && (rays[x].done || rays[x].acc.trans <= 1 - kOpaque); };
@@ -1008,7 +1099,9 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
             if (finished(x - x0)) continue;
             const Vec3 o = rays_.origin(x, y), d = rays_.dir(x, y);
             double t, bary[3];
-            if (!hit_triangle(tr, o, d, t, bary) || !owns(tr.owners, rank, x, y, t)) continue;
+            if (!hit_triangle(tr, o, d, t, bary)) continue;
+            if (!(t >= cell_lo[x - x0] && t < cell_hi[x - x0])) continue;  // a copy's part outside the cell
+            if (!owns(tr.owners, rank, x, y, t)) continue;
             Frag f;
             f.t0 = f.t1 = float(t);
             f.kind = 0;
@@ -1033,7 +1126,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
         }
         for (int x = px0; x <= px1; ++x) {
           if (finished(x - x0)) continue;
-          double lo = 0, hi = std::numeric_limits<double>::infinity();
+          double lo = cell_lo[x - x0], hi = cell_hi[x - x0];
           double a[4], bb[4];
           bool miss = false;
           for (int i = 0; i < 4; ++i) {
@@ -1105,6 +1198,18 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
         const Vec3 d = rays_.dir(x0 + x, y);
         const double scale = rays_.perspective ? norm(d) : 1.0;
         RayState& ray = rays[x];
+        if (xray_ && clip_.active()) {
+          // a periodic cell: the chords of the tets' clipped copies, only
+          // the kept part
+          for (const Frag& g : sorted) {
+            const double t0 = std::max<double>(g.t0, kept[x].lo), t1 = std::min<double>(g.t1, kept[x].hi);
+            if (t1 > t0) {
+              ray.len += (t1 - t0) * scale;
+              ray.acc.depth = std::min(ray.acc.depth, t0);
+            }
+          }
+          continue;
+        }
         if (xray_) {
           // odd crossings enter, even ones leave; only the kept part counts
           for (const Frag& g : sorted) {
@@ -1187,7 +1292,8 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
       const int o0 = std::max(y0, b.box.y0), o1 = std::min(y1 - 1, b.box.y1);
       if (o0 > o1) continue;
       const double share = double(o1 - o0 + 1) / double(b.box.y1 - b.box.y0 + 1);
-      bytes += share * (double(b.tets) * sizeof(TetRec) * (xray_ ? 0 : 1) + double(b.tris) * sizeof(TriRec));
+      bytes += share * (double(b.tets) * sizeof(TetRec) * (xray_ && !clip_.active() ? 0 : 1) +
+                        double(b.tris) * sizeof(TriRec) * (xray_ && clip_.active() ? 0 : 1));
     }
     return bytes;
   };

@@ -34,12 +34,12 @@ class Reader {
     static const std::map<std::string, std::vector<std::string>> kKeys = {
         {"image", {"mode", "width", "height", "tile", "background", "legend"}},
         {"camera", {"view", "azimuth", "elevation", "fov", "orthographic", "zoom", "eye", "target", "up"}},
-        {"volume", {"color_by", "colormap", "colormap_entries", "range", "density"}},
+        {"volume", {"color_by", "colormap", "colormap_entries", "range", "density", "mesh"}},
         {"defects", {"base_color", "positional_color", "extra_color", "vacancy_color", "multipliers"}},
         {"surface", {"show", "color", "opacity", "ambient", "diffuse", "specular", "shininess", "smooth"}},
         {"light", {"direction", "directions"}},
         {"xray", {"map", "mu", "max", "color"}},
-        {"atoms", {"radius_scale", "color_by", "clean_opacity", "defect_threshold"}}};
+        {"atoms", {"radius_scale", "color_by", "clean_opacity", "defect_threshold", "wrap"}}};
     for (const auto& [k, v] : root) {
       const std::string key(k.str());
       if (key == "cut") {
@@ -206,6 +206,7 @@ Scene Scene::from_toml(const std::string& text, const std::string& source) {
   read_camera(r, s);
   r.get("volume", "color_by", s.color_by);
   r.get("volume", "colormap", s.colormap);
+  r.get("volume", "mesh", s.mesh);
   if (const auto* n = r.node("volume", "colormap_entries")) {
     const toml::array* a = n->as_array();
     if (!a || a->empty())
@@ -264,6 +265,7 @@ Scene Scene::from_toml(const std::string& text, const std::string& source) {
   r.get("atoms", "color_by", s.atom_color_by);
   r.get("atoms", "clean_opacity", s.clean_opacity);
   r.get("atoms", "defect_threshold", s.defect_threshold);
+  r.get("atoms", "wrap", s.atoms_wrap);
   r.get("xray", "map", xray_map);
   r.get("xray", "mu", s.xray_mu);
   r.get("xray", "max", s.xray_max);
@@ -322,6 +324,8 @@ void Scene::validate(const std::string& source) const {
   if (bool(eye) != bool(target) || bool(eye) != bool(up)) throw bad("camera.eye/target/up", "must be given together");
   if (eye && norm(*target - *eye) == 0) throw bad("camera.eye", "equals camera.target");
   if (eye && norm(cross(*target - *eye, *up)) == 0) throw bad("camera.up", "is parallel to the view direction");
+  if (mesh != "simplified" && mesh != "full")
+    throw bad("volume.mesh", fmt::format("'{}' is neither 'simplified' nor 'full'", mesh));
   if (colormap_entries.empty() && !known(colormap_presets(), colormap))
     throw bad("volume.colormap", fmt::format("'{}' is not a preset ({})", colormap, fmt::join(colormap_presets(), ", ")));
   for (size_t i = 0; i < colormap_entries.size(); ++i) {
@@ -369,7 +373,7 @@ std::string Scene::to_toml() const {
   t += fmt::format("[camera]\nview = {}\nazimuth = {}\nelevation = {}\nfov = {}\northographic = {}\nzoom = {}\n", str(view),
                    num(azimuth), num(elevation), num(fov), orthographic, num(zoom));
   if (eye) t += fmt::format("eye = {}\ntarget = {}\nup = {}\n", arr(*eye), arr(*target), arr(*up));
-  t += fmt::format("\n[volume]\ncolor_by = {}\ncolormap = {}\n", str(color_by), str(colormap));
+  t += fmt::format("\n[volume]\ncolor_by = {}\ncolormap = {}\nmesh = {}\n", str(color_by), str(colormap), str(mesh));
   if (!colormap_entries.empty()) {
     t += "colormap_entries = [";
     for (size_t i = 0; i < colormap_entries.size(); ++i) t += (i ? ", " : "") + arr(colormap_entries[i]);
@@ -382,8 +386,8 @@ std::string Scene::to_toml() const {
   t += fmt::format("[surface]\nshow = {}\ncolor = {}\nopacity = {}\nambient = {}\ndiffuse = {}\nspecular = {}\nshininess = {}\nsmooth = {}\n\n",
                    surface, arr(surface_color), num(surface_opacity), num(ambient), num(diffuse), num(specular),
                    num(shininess), smooth);
-  t += fmt::format("[atoms]\nradius_scale = {}\ncolor_by = {}\nclean_opacity = {}\ndefect_threshold = {}\n\n",
-                   num(radius_scale), str(atom_color_by), num(clean_opacity), num(defect_threshold));
+  t += fmt::format("[atoms]\nradius_scale = {}\ncolor_by = {}\nclean_opacity = {}\ndefect_threshold = {}\nwrap = {}\n\n",
+                   num(radius_scale), str(atom_color_by), num(clean_opacity), num(defect_threshold), atoms_wrap);
   for (const auto& c : cuts) t += fmt::format("[[cut]]\npoint = {}\nnormal = {}\n\n", arr(c.point), arr(c.normal));
   t += "[light]\ndirections = [";
   for (size_t i = 0; i < lights.size(); ++i) t += (i ? ", " : "") + arr(lights[i]);

@@ -21,10 +21,13 @@ mvis_test(prep_test mvis::prep)
 mvis_test(render_test mvis::render)
 mvis_test(cpu_render_test mvis::render TBB::tbb OpenEXR::OpenEXR)
 mvis_test(gl_render_test mvis::render)
+mvis_test(periodic_render_test mvis::render)
+mvis_test(simplify_test mvis::render mvis::prep)
 mvis_test(gen_test mvis::tools)
 mvis_test(tetra_test mvis::prep)
 mvis_test(defects_test mvis::prep mvis::tools)
 mvis_test(structure_test mvis::prep)
+mvis_test(reliability_test mvis::io)
 
 # Peers as oracles: ASE reads the same LAMMPS dumps, h5py reads the store.
 add_test(NAME oracle.ase_and_h5py
@@ -53,3 +56,26 @@ set_tests_properties(readers.real_files PROPERTIES TIMEOUT 300)
 add_test(NAME structure.lammps_oracle
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/structure_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(structure.lammps_oracle PROPERTIES TIMEOUT 600)
+
+# Issue 23: the .vdb export read back by OpenVDB's Python module
+# (python3-openvdb): grids, metadata, integrals, ranges, bricked = one brick.
+add_test(NAME oracle.openvdb_export
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/vdb_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(oracle.openvdb_export PROPERTIES TIMEOUT 300)
+# Issue 22: mpirun -np 1/2/3 prep and import write what one process writes;
+# a killed rank resumes per brick; one error line; unshared stores refused.
+if(MVIS_MPI)
+  add_test(NAME mpi.ranks_equal_single_process
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mpi_test.py $<TARGET_FILE:mvis>)
+  set_tests_properties(mpi.ranks_equal_single_process PROPERTIES TIMEOUT 600)
+endif()
+# Issue 24: flipped bytes in checksummed chunks, kill -9 of export and
+# render, a full disk in every stage, two writers on one store.
+add_test(NAME reliability.faults
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/reliability_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(reliability.faults PROPERTIES TIMEOUT 600)
+# Issues 19, 20, 24 together: verify takes a pattern mesh, simplify refuses
+# one clearly, --simplify with --tetra auto makes a Delaunay mesh.
+add_test(NAME stages.pattern_simplify_verify
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/stages_together_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(stages.pattern_simplify_verify PROPERTIES TIMEOUT 300)

@@ -27,7 +27,10 @@ void expect_one_line_error(const test::RunResult& r, int code, const std::string
 TEST(Cli, VersionAndHelp) {
   auto v = run_mvis("--version");
   EXPECT_EQ(v.code, 0);
-  EXPECT_EQ(v.out, "mvis 0.1.0\n");
+  // the version, then the MPI library it is built with (or "no MPI ...")
+  EXPECT_EQ(v.out.rfind("mvis 0.1.0 (", 0), 0u) << v.out;
+  EXPECT_TRUE(v.out.ends_with(")\n")) << v.out;
+  EXPECT_EQ(v.out.find('\n'), v.out.size() - 1) << v.out;
   auto h = run_mvis("help");
   EXPECT_EQ(h.code, 0);
   for (const char* cmd : {"gen", "import", "info", "--threads", "--mem", "--quiet", "--config"})
@@ -118,6 +121,20 @@ TEST_F(CliData, FullDiskIsAnErrorAndLeavesNothing) {
     EXPECT_FALSE(std::filesystem::exists(d.file("s.h5"))) << mem;
     for (const auto& e : std::filesystem::directory_iterator(d.path()))
       EXPECT_EQ(e.path().filename(), "r.dump") << "left behind: " << e.path();
+  }
+}
+
+TEST_F(CliData, MemAboveWhatTheProcessMayUseIsRefusedUpFront) {
+  // issue 24: refused before any work, not an OOM kill mid-run
+  const std::string import = fmt::format("import {} -o {}", d.file("r.dump"), d.file("s.h5"));
+  auto r = run_mvis("--mem 2G " + import, "ulimit -v 1000000;");
+  expect_one_line_error(r, 1, "--mem 2G: more than half of the 976.6 MiB this process may use (ulimit -v 1000000); "
+                              "pass --mem 488M or less");
+  EXPECT_FALSE(std::filesystem::exists(d.file("s.h5")));
+  // the suggested budget is honoured, and the default shrinks to it
+  for (const std::string mem : {"--mem 488M ", ""}) {
+    auto ok = run_mvis(mem + import + " --force", "ulimit -v 1000000;");
+    EXPECT_EQ(ok.code, 0) << mem << ok.err;
   }
 }
 

@@ -22,6 +22,7 @@
 #include "io/error.h"
 #include "io/json.h"
 #include "io/mesh.h"
+#include "io/simplified.h"
 #include "io/structure.h"
 #include "io/progress.h"
 #include "io/reader.h"
@@ -90,6 +91,7 @@ struct InfoData {
   std::string units;
   std::string params;
   std::optional<MeshInfo> mesh;
+  std::optional<SimplifiedInfo> simplified;  ///< the simplify stage's mesh
   std::optional<DefectInfo> defects;
   /// per channel: atoms at exactly 0, then 10 bins over (0, 1] of the
   /// normalised value
@@ -158,6 +160,14 @@ void print_info(const InfoData& d, bool json) {
       j.key("alpha_rule").value(m.alpha_rule);
       j.key("halo").value(m.halo);
       j.key("dropped_duplicates").value(m.dropped);
+      j.key("method").value(m.method);
+      j.key("pattern_tets").value(m.pattern_tets);
+      if (!m.pattern_id.empty()) j.key("pattern_id").value(m.pattern_id);
+      if (d.simplified) {
+        j.key("simplified_tets").value(d.simplified->tets);
+        j.key("simplified_for").value(d.simplified->channel);
+        j.key("simplified_current").value(d.simplified->mesh_params == m.params);
+      }
       j.end_object();
     }
     if (d.defects) {
@@ -246,12 +256,20 @@ void print_info(const InfoData& d, bool json) {
     std::string rule = m.alpha_rule;
     if (L != "A" && rule.size() > 2 && rule.compare(rule.size() - 2, 2, " A") == 0) rule.replace(rule.size() - 1, 1, L);
     fmt::print("mesh:      {} tets, {} surface triangles\n", m.tets, m.triangles);
+    if (m.method == "pattern")
+      fmt::print("tetra:     pattern {}: {} tets implied by the unit-cell pattern, {} stored\n", m.pattern_id,
+                 m.pattern_tets, m.tets - m.pattern_tets);
     fmt::print("volume:    {:.6g} {}^3 ({:.4g} of the box; porosity {:.4g})\n", m.volume, L, m.volume / box_volume(d.box),
                1 - m.volume / box_volume(d.box));
     fmt::print("surface:   {:.6g} {}^2 ({:.4g} {}^-1 per solid volume)\n", m.area, L, m.area / m.volume, L);
     fmt::print("alpha:     {} ({}), halo {:.4g} {}\n",
                std::isfinite(m.alpha) ? fmt::format("{:.6g} {}", m.alpha, L) : "none", rule, m.halo, L);
     if (m.dropped) fmt::print("dropped:   {} coincident atoms (--merge-duplicates)\n", m.dropped);
+    if (d.simplified)
+      fmt::print("simplified: {} tets ({:.1f} % of {}), lossless for colouring by {}{}\n", d.simplified->tets,
+                 100.0 * double(d.simplified->tets) / double(std::max<uint64_t>(d.simplified->full_tets, 1)),
+                 d.simplified->full_tets, d.simplified->channel,
+                 d.simplified->mesh_params == m.params ? "" : " (stale: made from another mesh)");
   }
   if (d.defects) {
     const DefectInfo& x = *d.defects;
@@ -301,6 +319,8 @@ InfoData info_store(const std::string& path) {
   d.params = m.params_json;
   MeshInfo mi;
   if (read_mesh_info(*store, mi)) d.mesh = mi;
+  SimplifiedInfo simp;
+  if (read_simplified_info(*store, simp)) d.simplified = simp;
   DefectInfo di;
   if (read_defect_info(*store, di)) {
     d.defects = di;

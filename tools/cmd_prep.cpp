@@ -4,7 +4,9 @@
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <array>
+#include <filesystem>
 #include <initializer_list>
 #include <memory>
 #include <optional>
@@ -14,11 +16,16 @@
 #include "io/crystal.h"
 #include "io/error.h"
 #include "io/json.h"
+#include "io/simplified.h"
 #include "io/store.h"
+#include "io/structure.h"
 #include "io/text_numbers.h"
 #include "prep/defects.h"
 #include "prep/prep.h"
+#include "prep/simplify.h"
 #include "prep/structure.h"
+#include "stream/comm.h"
+#include "tools/cli_common.h"
 #include "tools/commands.h"
 
 namespace mvis {
@@ -33,6 +40,8 @@ struct PrepArgs {
   bool structure_given = false;
   bool no_defects = false;
   bool json = false;
+  bool simplify = false;  ///< --simplify
+  SimplifyOptions simplify_opt;
 };
 
 /// "fcc 4000, other 12" for the types present in `counts`.
@@ -45,7 +54,7 @@ std::string type_counts(const std::array<uint64_t, kStructureTypes>& counts) {
 }
 
 void print_json(const std::string& store, const PrepReport& r, const std::optional<StructureReport>& st,
-                const std::optional<DefectReport>& d) {
+                const std::optional<DefectReport>& d, const std::optional<SimplifyReport>& sr) {
   const PrepTimes& t = r.times;
   JsonWriter j;
   j.begin_object();
@@ -53,6 +62,8 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
   j.key("tetra_surface").begin_object();
   j.key("already_done").value(r.already_done);
   j.key("tets").value(r.mesh.tets);
+  j.key("method").value(r.mesh.method);
+  j.key("pattern_tets").value(r.mesh.pattern_tets);
   j.key("surface_triangles").value(r.mesh.triangles);
   j.key("bricks").value(static_cast<uint64_t>(r.bricks));
   j.key("reused").value(static_cast<uint64_t>(r.reused));
@@ -73,6 +84,8 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
     j.key("structure").begin_object();
     j.key("already_done").value(st->already_done);
     j.key("measures").value(st->info.params);
+    j.key("bricks").value(static_cast<uint64_t>(st->bricks));
+    j.key("reused").value(static_cast<uint64_t>(st->reused));
     auto counts = [&](const char* name, const std::array<uint64_t, kStructureTypes>& c) {
       j.key(name).begin_object();
       for (int k = 1; k < kStructureTypes; ++k)
@@ -92,12 +105,29 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
     numbers("seconds", {{"total", d->total_s}, {"setup", d->setup_s}, {"bricks", d->bricks_s}, {"merge", d->merge_s}});
     j.end_object();
   }
+  if (sr) {
+    j.key("simplify").begin_object();
+    j.key("already_done").value(sr->already_done);
+    j.key("channel").value(sr->info.channel);
+    j.key("tets").value(sr->info.tets);
+    j.key("full_tets").value(sr->info.full_tets);
+    j.key("volume").value(sr->info.volume);
+    j.key("reused").value(static_cast<uint64_t>(sr->reused));
+    numbers("seconds", {{"total", sr->total_s}, {"bricks", sr->bricks_s}, {"merge", sr->merge_s}});
+    j.end_object();
+  }
   j.end_object();
   fmt::print("{}\n", j.str());
 }
 
 void execute(PrepArgs& a, const GlobalOptions& g) {
   PrepOptions& prep = a.prep;
+  // under mpirun every rank reads the store and writes STORE.prep/ beside it
+  require_shared_folder(world(), std::filesystem::absolute(prep.store).parent_path().string(), prep.store);
+  // one writer per store: rank 0 holds the lock for the whole job (the
+  // other ranks work for it); a refusal reaches every rank
+  std::unique_ptr<FileLock> lock;
+  on_root(world(), [&] { lock = lock_store(prep.store, FileLock::Mode::Exclusive, "prep"); });
   DefectOptions& defects = a.defects;
   prep.mem_bytes = g.mem_bytes;
   defects.store = prep.store;
@@ -116,7 +146,9 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   // the crystal spec, checked before the long tetra stage
   const bool want_defects = !a.no_defects && (!defects.crystal.empty() || !defects.from_columns.empty() ||
                                               Store::open(prep.store)->meta().crystal);
-  if (!defects.crystal.empty() && a.no_defects) throw UsageError("--crystal and --no-defects contradict each other");
+  if (!defects.crystal.empty() && a.no_defects && prep.tetra == "delaunay")
+    throw UsageError("--crystal and --no-defects contradict each other");
+  prep.crystal = defects.crystal;  // the pattern's spec too
   if (!defects.crystal.empty()) read_crystal(defects.crystal);
   // the structure measures, checked before the long tetra stage too
   std::optional<StructureOptions> structure;
@@ -127,6 +159,14 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
     structure->mem_bytes = g.mem_bytes;
     structure->keep_work = prep.keep_work;
   }
+  // --tetra auto with --simplify: Delaunay, since the simplify stage does
+  // not take a pattern mesh yet
+  if (a.simplify && prep.tetra == "auto") prep.tetra = "auto-delaunay";
+  // an atom channel to simplify by, checked before the long stages too (the
+  // defect and structure channels may be made by this run)
+  const std::string& sc = a.simplify_opt.channel;
+  if (a.simplify && sc != "auto" && sc != "defects" && sc.rfind("defect_", 0) != 0 && !is_structure_channel(sc))
+    simplify_channel(*Store::open(prep.store), sc);
   const std::string L = length_unit(Store::open(prep.store)->meta().units);  // lengths in the coordinates' unit
   const PrepReport r = run_prep(prep);
   const PrepTimes& t = r.times;
@@ -138,6 +178,9 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
                prep.store, r.mesh.tets, r.mesh.triangles, r.mesh.volume, L, r.mesh.area, L, r.bricks, r.reused,
                r.widened);
     if (r.mesh.dropped) fmt::print("dropped {} coincident atoms\n", r.mesh.dropped);
+    if (r.mesh.method == "pattern")
+      fmt::print("tetra: pattern {}, {} of the tets implied by the unit-cell pattern ({} stored)\n",
+                 r.mesh.pattern_id, r.mesh.pattern_tets, r.mesh.tets - r.mesh.pattern_tets);
     if (!r.already_done)
       fmt::print("tetra+surface: {:.2f} s (sample {:.2f} s, bricks {:.2f} s, merge {:.2f} s; task seconds: load "
                  "{:.2f}, Delaunay {:.2f}, cells and surface {:.2f}, write {:.2f})\n",
@@ -177,7 +220,22 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   } else if (text && !a.no_defects) {
     fmt::print("{}: no crystal spec, defects stage skipped (pass --crystal SPEC)\n", prep.store);
   }
-  if (a.json) print_json(prep.store, r, st, d);
+  std::optional<SimplifyReport> sr;
+  if (a.simplify) {
+    a.simplify_opt.store = prep.store;
+    a.simplify_opt.mem_bytes = g.mem_bytes;
+    a.simplify_opt.keep_work = prep.keep_work;
+    sr = run_simplify(a.simplify_opt);
+    if (text) {
+      if (sr->already_done) fmt::print("{}: simplify already done with these settings\n", prep.store);
+      fmt::print("{}: simplified to {} tets ({:.1f} % of {}), lossless for colouring by {}\n", prep.store,
+                 sr->info.tets, 100.0 * double(sr->info.tets) / double(std::max<uint64_t>(sr->info.full_tets, 1)),
+                 sr->info.full_tets, sr->info.channel);
+      if (!sr->already_done)
+        fmt::print("simplify: {:.2f} s (bricks {:.2f} s, merge {:.2f} s)\n", sr->total_s, sr->bricks_s, sr->merge_s);
+    }
+  }
+  if (a.json) print_json(prep.store, r, st, d, sr);
 }
 
 }  // namespace
@@ -199,6 +257,11 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   sub->add_flag("--keep-work", prep.keep_work, "Keep the per-brick results in STORE.prep/ after the merge");
+  sub->add_option("--tetra", prep.tetra,
+                  "auto, delaunay or pattern: tets of the crystal's unit-cell pattern where atoms sit on its sites "
+                  "(needs a crystal spec), stored implicitly; auto uses it when a spec is known and the sample "
+                  "matches it")
+      ->capture_default_str();
   sub->add_option("--halo", prep.halo,
                   "Starting halo width in Angstrom, at least 2 x alpha (default: chosen from a sample of "
                   "the store; bricks that need more widen, so the mesh does not depend on it)")
@@ -230,12 +293,23 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
                   "the spec's (default: what import --crystal-orientation chose)");
   auto* structure = sub->add_option("--structure", a->structure,
                   "LIST: per-atom structure channels without a crystal spec: cna:CUTOFF (LAMMPS cna/atom: 1 fcc, "
-                  "2 hcp, 3 bcc, 4 icosahedral, 5 other), acna (adaptive CNA, same codes), csp[:N] "
+                  "2 hcp, 3 bcc, 4 icosahedral, 5 other), acna (adaptive CNA, same codes, and 6 cubic, 7 hexagonal diamond), csp[:N] "
                   "(centrosymmetry over N neighbours, default 12), e.g. cna:3.0,csp");
-  return {sub, [a, &g, structure] {
+  sub->add_flag("--simplify", a->simplify,
+                "Stage simplify (after the defects): lossless edge collapses where every atom around has the same "
+                "value of the colouring channel; renders use the simplified mesh for that channel");
+  sub->add_option("--simplify-for", a->simplify_opt.channel,
+                  "The colouring the simplified mesh is lossless for: auto (defects when the store has defect "
+                  "values, else species), defects, a defect channel, species, a structure channel or a store scalar")
+      ->capture_default_str();
+  sub->add_flag("--simplify-quality", a->simplify_opt.quality_floor,
+                "Make no tet worse (volume / RMS edge^3) than the worst tet it replaces");
+  return {sub,
+          [a, &g, structure] {
             a->structure_given = structure->count() > 0;
             execute(*a, g);
-          }};
+          },
+          true};
 }
 
 }  // namespace mvis

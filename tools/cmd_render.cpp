@@ -5,6 +5,7 @@
 
 #include <memory>
 
+#include "tools/cli_common.h"
 #include "tools/commands.h"
 #include "tools/render_cmd.h"
 
@@ -15,6 +16,7 @@ namespace {
 void execute(RenderCommand& rc, const GlobalOptions& g) {
   rc.mem = g.mem_bytes;
   rc.quiet = g.quiet;
+  const auto lock = lock_store(rc.store, FileLock::Mode::Shared, "render");
   run_render(rc);
 }
 
@@ -49,6 +51,9 @@ Command add_render(CLI::App& app, const GlobalOptions& g) {
                   "paper's colour formula), species, a defect channel (defect_scalar, defect_positional, ...), "
                   "a structure channel (cna, acna: OVITO's colours per type, with a legend naming them; csp) "
                   "or a store scalar, through the colour map; a channel colours the atoms mode's balls too");
+  sub->add_option("--mesh", rc->mesh,
+                  "simplified (default: the simplify stage's tets when lossless for this colouring, else the full "
+                  "mesh) or full");
   sub->add_option("--colormap", rc->colormap, "viridis (default), inferno, coolwarm, grey");
   sub->add_option("--range", rc->range, "Colour map range lo,hi (default: the channel's min and max)");
   sub->add_option("--density", rc->density, "Scales every volume opacity (default 1)");
@@ -65,6 +70,9 @@ Command add_render(CLI::App& app, const GlobalOptions& g) {
   sub->add_option("--views", rc->views,
                   "TOML file of [[view]] cameras: one image IMAGE-0000.png ... each, in one pass (set-up kept)");
   sub->add_flag("--no-legend", rc->no_legend, "Leave out the colour legend");
+  sub->add_flag("--wrap", rc->wrap,
+                "Atoms mode, periodic cell: draw every periodic image of an atom whose ball reaches into the "
+                "cell, cut flat at the cell faces (default: each atom once, wrapped into the cell)");
   sub->add_option("--exr", rc->exr,
                   "Also write float RGBA (premultiplied, no background) and Z (distance to the first material) "
                   "to this OpenEXR file (CPU modes)");

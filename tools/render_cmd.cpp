@@ -88,6 +88,7 @@ void run_render(const RenderCommand& c) {
     // a channel colours the atom balls too (the volume formula does not)
     if (c.color_by != "defects" && c.color_by != "auto") s.atom_color_by = c.color_by;
   }
+  if (!c.mesh.empty()) s.mesh = c.mesh;
   if (!c.colormap.empty()) {
     s.colormap = c.colormap;
     s.colormap_entries.clear();
@@ -103,6 +104,7 @@ void run_render(const RenderCommand& c) {
   if (c.mu) s.xray_mu = *c.mu;
   if (c.xray_max) s.xray_max = *c.xray_max;
   if (c.no_legend) s.legend = false;
+  if (c.wrap) s.atoms_wrap = true;
   for (const auto& cut : c.cuts) {
     const auto v = numbers(cut, "--cut", 6);
     s.cuts.push_back({{v[0], v[1], v[2]}, {v[3], v[4], v[5]}});
@@ -181,12 +183,12 @@ void run_render(const RenderCommand& c) {
       // mesh's own counts come from the store, the set-ups after them.
       std::string cpu_what;
       if (fs.mode == RenderMode::VolumeSurface || fs.mode == RenderMode::Xray) {
-        MeshInfo mi;
-        read_mesh_info(*store, mi);
+        const MeshReader mr(*store, r.mesh == "simplified" ? MeshKind::Simplified : MeshKind::Full);
+        const MeshInfo& mi = mr.info();
         cpu_what = fmt::format("{} tets, {} surface triangles", mi.tets, mi.triangles);
         if (r.tets != mi.tets || r.triangles != mi.triangles)
           cpu_what += fmt::format(" ({} tet and {} triangle set-ups over the bands)", r.tets, r.triangles);
-        cpu_what += fmt::format(", {} fragments", r.fragments);
+        cpu_what += fmt::format(", {} fragments, {} mesh", r.fragments, r.mesh);
       }
       const std::string what = fs.mode == RenderMode::Atoms     ? fmt::format("{} atoms", r.atoms)
                                : fs.mode == RenderMode::Surface ? fmt::format("{} surface triangles", r.triangles)

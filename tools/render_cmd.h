@@ -13,11 +13,12 @@ namespace mvis {
 
 struct RenderCommand {
   std::string store, output, scene_file, exr;
-  std::string mode, size, view, color_by, colormap, range, eye, target, up, xray_map;
+  std::string mode, size, view, color_by, colormap, range, eye, target, up, xray_map, mesh;
   std::optional<double> azimuth, elevation, fov, zoom, density, mu, xray_max;
   std::optional<int> tile;
   std::vector<std::string> cuts;  ///< "px,py,pz,nx,ny,nz" each, added to the scene's
   bool ortho = false, no_surface = false, flat = false, no_legend = false, force = false;
+  bool wrap = false;  ///< atoms: draw the periodic images cut at the cell faces
   int orbit = 0;  ///< > 0: this many frames around the up axis
   std::string views;  ///< a views file: one image per [[view]]
   uint64_t mem = 2ull << 30;
