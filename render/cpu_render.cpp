@@ -17,6 +17,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "render/cell_clip.h"
+#include "render/composite.h"
 #include "render/legend.h"
 #include "render/mesh_choice.h"
 #include "render/vertex_source.h"
@@ -199,6 +200,14 @@ std::vector<uint64_t> copy_offsets(const CellClip& clip, size_t n, const Shifts&
 
 // ---------------------------------------------------------------- records
 
+/// The bricks (visibility ranks, ascending) whose owned space a tet or
+/// triangle's bounding box meets: one (the common case) is kept inline,
+/// several in the band's list at `at`.
+struct Owners {
+  uint32_t first = 0, n = 0;
+  uint64_t at = 0;
+};
+
 /// A tet set up for the camera: barycentric coordinate i along the ray of
 /// pixel (x, y) is (A + Ax x + Ay y) + t (B + Bx x + By y).
 struct TetRec {
@@ -208,6 +217,7 @@ struct TetRec {
   PixelBox box;
   float sx[4], sy[4];  ///< projected vertices (pixel coordinates), for row spans
   bool spans = false;  ///< all vertices in front of the eye: sx, sy valid
+  Owners owners;
 };
 
 /// The pixels of row y whose centres may lie in the projection of a tet:
@@ -244,6 +254,7 @@ struct TriRec {
   Vec3 face;                  ///< unit face normal
   uint64_t key;
   PixelBox box;
+  Owners owners;
 };
 
 bool setup_tet(const Vec3 (&p)[4], const Rays& r, TetRec& t) {
@@ -345,7 +356,9 @@ inline double exp_neg_small(double x) {  // exp(-x) for 0 <= x <= 0.1, to 1e-9
   return 1 - x * (1 - x * (0.5 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x / 720)))));
 }
 
-inline void integrate(const Rgba& c0, const Rgba& c1, double len, double (&acc)[3], double& trans) {
+/// Stops once trans falls to `stop` (early ray termination; the caller
+/// scales it by what lies in front of this partial image).
+inline void integrate(const Rgba& c0, const Rgba& c1, double len, double (&acc)[3], double& trans, double stop) {
   if (!(len > 0)) return;
   const double tau_max = std::max(c0[3], c1[3]);
   if (tau_max * len <= 0.1) {  // one piece (the common case)
@@ -359,7 +372,7 @@ inline void integrate(const Rgba& c0, const Rgba& c1, double len, double (&acc)[
   }
   const int pieces = std::min(int(std::ceil(tau_max * len / 0.1)), 256);
   const double l = len / pieces;
-  for (int p = 0; p < pieces && trans > 1 - kOpaque; ++p) {
+  for (int p = 0; p < pieces && trans > stop; ++p) {
     const double fa = double(p) / pieces, fb = double(p + 1) / pieces, fm = 0.5 * (fa + fb);
     const double x = (c0[3] + fm * (c1[3] - c0[3])) * l;
     if (!(x > 0)) continue;  // no extinction: no emission either
@@ -452,22 +465,61 @@ struct BrickView {
   size_t brick;
   PixelBox box;
   uint64_t tets, tris;
+  std::vector<uint32_t> dests;  ///< visibility ranks of the owned spaces its tets and triangles may reach
+};
+
+/// A pixel's ray as the bricks are composited front to back.
+struct RayState {
+  PartialPixel acc;           ///< the bricks so far, over one another
+  bool capped = false;        ///< the front cut face is drawn
+  bool done = false;          ///< the far cut face is drawn: nothing behind counts
+  bool inside = false;        ///< XRAY: an odd number of surface crossings so far
+  double t_in = 0, len = 0;   ///< XRAY: where the open crossing entered; path length so far
+};
+
+/// A tet in canonical vertex order (by atom id) at its positions, with
+/// its vertex values: what does not depend on the camera. A periodic
+/// mesh: one per copy of a tet (each whole-cell shift that meets the
+/// cell), at the shifted positions, keyed by copy_key.
+struct TetGeom {
+  Vec3 p[4];
+  Rgba v[4];
+  uint64_t key;
+};
+constexpr uint64_t kTetChunk = 1 << 18;  ///< tets read and set up at a time
+
+struct BrickTets {
+  std::vector<TetGeom> tets;
+  static uint64_t bytes(const BrickTets& b) { return b.tets.size() * sizeof(TetGeom) + 64; }
 };
 
 class Renderer {
  public:
-  Renderer(const Store& store, const Scene& scene, uint64_t mem, const FloatRowSink* fsink)
+  /// The colouring is the scene's; frames may change its camera and size.
+  Renderer(const Store& store, const Scene& scene, uint64_t mem)
       : store_(store),
         scene_(scene),
         mesh_(store, scene_mesh_kind(store, scene)),
         clip_(mesh_.has_images() ? store.meta().box : Box()),
         mem_(mem),
-        fsink_(fsink) {}
+        geom_(mem / 8) {}
 
-  RenderReport run(const RowSink& sink);
+  RenderReport run(const Scene& view, const RowSink& sink, const FloatRowSink* fsink);
 
  private:
-  void prepare();
+  void prepare_colour();
+  void prepare_view();
+  /// Tets [at, at + count) of brick b (at: a multiple of kTetChunk), read
+  /// and looked up once and kept across bands and frames while they fit a
+  /// eighth of --mem: a chunk at a time, so a miss costs no more memory
+  /// than reading the chunk did.
+  std::shared_ptr<const BrickTets> brick_tets(size_t b, uint64_t at, uint64_t count);
+  static uint64_t chunk_key(size_t b, uint64_t at) { return uint64_t(b) << 24 | (at / kTetChunk); }
+  /// The vertex data of every brick whose atoms `rows` use (held while
+  /// they are in use), loaded in brick order; `index` maps a brick to its
+  /// place in `held`.
+  template <class Rows>
+  void hold(const Rows& rows, std::vector<std::shared_ptr<const BrickVerts>>& held, std::vector<size_t>& index);
   LegendSpec legend_spec() const;
   /// False when the band's set-up outgrew half of --mem (it is then
   /// cleared; the caller halves the band). A band one work tile high
@@ -477,17 +529,32 @@ class Renderer {
   /// integrated into `band` (rows band_y0 ...); `s` is the calling thread's
   /// reusable memory.
   void render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, TileScratch& s) const;
+  /// A brick's sorted fragments of one pixel into its partial pixel `part`;
+  /// `stop`: the transmittance at which the whole ray counts as opaque.
   void composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, const Kept& kept,
-                        const Vec3& d, double (&acc)[3], double& trans) const;
-  void volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans) const;
+                        const Vec3& d, PartialPixel& part, double stop, RayState& ray) const;
+  void volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans, double stop) const;
+  /// Whether a fragment at ray parameter t of pixel (x, y) belongs to the
+  /// brick of visibility rank `rank` (it begins in that brick's space).
+  bool owns(const Owners& o, uint32_t rank, int x, int y, double t) const {
+    if (o.n == 1) return o.first == rank;
+    return span_owner(rays_.origin(x, y), rays_.dir(x, y), space_, &owners_[o.at], o.n, t) == rank;
+  }
+  /// The owners of a box (the bricks whose space it meets), looked for
+  /// among `dests` first and, should rounding or a periodic image put it
+  /// outside them all, among every brick.
+  void find_owners(const Vec3& lo, const Vec3& hi, const std::vector<uint32_t>& dests, Owners& o,
+                   std::vector<uint32_t>* list) const;
 
   const Store& store_;
-  const Scene& scene_;
+  Scene scene_;
   MeshReader mesh_;
   /// A periodic mesh: every tet and triangle drawn at each translate that
   /// meets the cell, clipped to it; XRAY then sums the tets' chords.
   CellClip clip_;
   uint64_t mem_;
+  bool coloured_ = false;  ///< prepare_colour ran
+  LruCache<uint64_t, BrickTets> geom_;  ///< by chunk_key
   bool xray_ = false, colormap_ = false;
   Channel channel_;
   std::unique_ptr<VertexSource> verts_;
@@ -501,15 +568,19 @@ class Renderer {
   const FloatRowSink* fsink_ = nullptr;  ///< --exr
   mutable std::vector<float> fband_, zband_;  ///< the band's float colour and depth (--exr)
   std::vector<BrickView> bricks_;
+  std::vector<Bounds3> space_;     ///< owned space of each brick, by visibility rank
+  std::vector<uint32_t> owners_;   ///< the band's owner lists of tets and triangles with several
+  double owner_eps_ = 0;           ///< slack of the owner test, so rounding never drops a brick
   // the band being made
   std::vector<TetRec> tets_;
   std::vector<TriRec> tris_;
-  std::vector<std::vector<uint32_t>> tile_tets_, tile_tris_;  ///< per work tile column of the band
+  /// per work tile of the band: (rank << 33 | triangle << 32 | index), by rank
+  std::vector<std::vector<uint64_t>> tile_items_;
   int tiles_x_ = 0;
   RenderReport report_;
 };
 
-void Renderer::prepare() {
+void Renderer::prepare_colour() {
   const StoreMeta& m = store_.meta();
   xray_ = scene_.mode == RenderMode::Xray;
   if (m.atoms == 0) throw InputError(fmt::format("{}: the store has no atoms", store_.path()));
@@ -522,14 +593,25 @@ void Renderer::prepare() {
     channel_.kind = Channel::Species;  // unused values; cheapest to load
     channel_.name = "path length";
   }
-  verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20));
-  report_.mesh = mesh_.kind() == MeshKind::Simplified ? "simplified" : "full";
-  report_.channel = xray_ ? "path length (A)" : (colormap_ ? channel_.name : "defects (positional, extra, vacancy)");
+  verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 8, 16u << 20));
   if (colormap_) {
     cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
+  }
+}
+
+void Renderer::prepare_view() {
+  const StoreMeta& m = store_.meta();
+  report_ = RenderReport{};
+  report_.mesh = mesh_.kind() == MeshKind::Simplified ? "simplified" : "full";
+  report_.channel = xray_ ? "path length (A)" : (colormap_ ? channel_.name : "defects (positional, extra, vacancy)");
+  if (cmap_) {
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();
   }
+  shading_.lights.clear();
+  cut_normal_.clear();
+  bricks_.clear();
+  space_.clear();
   const Bounds3 drawn = render_bounds(m);
   cam_ = scene_camera(scene_, drawn.lo, drawn.hi);
   rays_ = make_rays(cam_, scene_.width, scene_.height);
@@ -551,6 +633,16 @@ void Renderer::prepare() {
   // the atoms' bounds; a periodic brick's copies may land anywhere in the
   // cell.
   const double halo = mesh_.info().halo > 0 ? mesh_.info().halo : norm(m.bounds.hi - m.bounds.lo);
+  // sort-last: every brick owns a part of space, composited nearest first
+  // (stream/visibility.h, render/composite.h)
+  const auto order = visibility_order(store_.bricks(), view_point(cam_));
+  std::vector<size_t> rank(store_.bricks().size());
+  for (size_t i = 0; i < order.size(); ++i) rank[order[i]] = i;
+  {
+    const auto owned = owned_space(store_.bricks());
+    for (size_t i : order) space_.push_back(owned[i]);
+  }
+  owner_eps_ = 1e-9 * std::max(1.0, norm(m.bounds.hi - m.bounds.lo));
   const auto& toff = mesh_.tet_brick_count();
   const auto& soff = mesh_.triangle_brick_count();
   bool any = false;
@@ -565,8 +657,10 @@ void Renderer::prepare() {
     Vec3 corners[8];
     for (int c = 0; c < 8; ++c)
       corners[c] = (*proj_)({c & 1 ? hi[0] : lo[0], c & 2 ? hi[1] : lo[1], c & 4 ? hi[2] : lo[2]});
-    BrickView v{b, {}, b < toff.size() ? toff[b] : 0, b < soff.size() ? soff[b] : 0};
+    BrickView v{b, {}, b < toff.size() ? toff[b] : 0, b < soff.size() ? soff[b] : 0, {}};
     if (!pixel_box(corners, 8, scene_.width, scene_.height, v.box)) continue;
+    Owners all;
+    find_owners(lo, hi, {}, all, &v.dests);
     any = true;
     bricks_.push_back(v);
   }
@@ -574,14 +668,33 @@ void Renderer::prepare() {
     throw InputError(fmt::format("{}: the sample is outside the view (camera {}); check camera.eye/target or the "
                                  "zoom",
                                  store_.path(), scene_.eye ? "as given" : scene_.view));
-  // visibility order, nearest first (stream/visibility.h; the per-pixel
-  // sort makes the image independent of it; it keeps the vertex cache on
-  // the near bricks)
-  std::vector<size_t> rank(store_.bricks().size());
-  const auto order = visibility_order(store_.bricks(), view_point(cam_));
-  for (size_t i = 0; i < order.size(); ++i) rank[order[i]] = i;
-  std::sort(bricks_.begin(), bricks_.end(),
-            [&](const BrickView& a, const BrickView& b) { return rank[a.brick] < rank[b.brick]; });
+  // set up the bricks whose tets are kept first (so a frame evicts only
+  // what it has no room for, whatever the order of the last one), then
+  // nearest first (keeps the vertex cache on the near bricks); the image
+  // does not depend on this order
+  std::sort(bricks_.begin(), bricks_.end(), [&](const BrickView& a, const BrickView& b) {
+    const bool ka = geom_.contains(chunk_key(a.brick, 0)), kb = geom_.contains(chunk_key(b.brick, 0));
+    return ka != kb ? ka : rank[a.brick] < rank[b.brick];
+  });
+}
+
+void Renderer::find_owners(const Vec3& lo, const Vec3& hi, const std::vector<uint32_t>& dests, Owners& o,
+                           std::vector<uint32_t>* list) const {
+  auto meets = [&](uint32_t r) {
+    const Bounds3& s = space_[r];
+    for (size_t k = 0; k < 3; ++k)
+      if (!(s.lo[k] <= hi[k] + owner_eps_ && s.hi[k] >= lo[k] - owner_eps_)) return false;
+    return true;
+  };
+  o.n = 0;
+  auto look = [&](uint32_t r) {
+    if (!meets(r)) return;
+    if (o.n++ == 0) o.first = r;
+    if (list) list->push_back(r);
+  };
+  for (uint32_t r : dests) look(r);
+  if (o.n == 0)
+    for (uint32_t r = 0; r < uint32_t(space_.size()); ++r) look(r);
 }
 
 LegendSpec Renderer::legend_spec() const {
@@ -598,7 +711,93 @@ LegendSpec Renderer::legend_spec() const {
     }
     return l;
   }
-  return colormap_ ? channel_legend(store_, channel_, *cmap_) : defect_legend(scene_);
+  return colormap_ ? channel_legend(store_, scene_, channel_, *cmap_) : defect_legend(scene_);
+}
+
+template <class Rows>
+void Renderer::hold(const Rows& rows, std::vector<std::shared_ptr<const BrickVerts>>& held,
+                    std::vector<size_t>& index) {
+  held.clear();
+  index.assign(store_.bricks().size(), SIZE_MAX);
+  for (const auto& row : rows)
+    for (int64_t r : row) {
+      const size_t k = verts_->brick_of(uint64_t(r));
+      if (index[k] == SIZE_MAX) {
+        index[k] = held.size();
+        held.push_back(nullptr);
+      }
+    }
+  // load in brick order (deterministic I/O), in parallel
+  std::vector<size_t> need;
+  for (size_t k = 0; k < index.size(); ++k)
+    if (index[k] != SIZE_MAX) need.push_back(k);
+  tbb::parallel_for(size_t(0), need.size(), [&](size_t j) { held[index[need[j]]] = verts_->get(need[j]); });
+}
+
+std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uint64_t n) {
+  return geom_.get(
+      chunk_key(b, at),
+      [&] {
+        auto out = std::make_shared<BrickTets>();
+        // a periodic cell: each vertex sits at its atom plus its image shift
+        const bool images = mesh_.has_images();
+        const Box& cell = store_.meta().box;
+        std::vector<std::array<int64_t, 4>> rows;
+        std::vector<TetImages> imgs;
+        std::vector<std::shared_ptr<const BrickVerts>> held;
+        std::vector<size_t> index;
+        mesh_.tets(mesh_.tet_brick_offset()[b] + at, n, rows);
+        if (images) mesh_.tet_images(mesh_.tet_brick_offset()[b] + at, n, imgs);
+        hold(rows, held, index);
+        // tet i in canonical vertex order (by atom id) at its stored image
+        // position, with its values and the key of its ids
+        auto place = [&](size_t i, TetGeom& g) {
+          std::array<std::pair<int64_t, int64_t>, 4> v;  // (id, vertex)
+          std::array<const BrickVerts*, 4> src;
+          std::array<size_t, 4> idx;
+          for (size_t k = 0; k < 4; ++k) {
+            const uint64_t row = uint64_t(rows[i][k]);
+            src[k] = held[index[verts_->brick_of(row)]].get();
+            idx[k] = size_t(row - src[k]->first);
+            v[k] = {src[k]->id[idx[k]], int64_t(k)};
+          }
+          std::sort(v.begin(), v.end());
+          uint64_t key = 0x9e3779b97f4a7c15ULL;
+          for (size_t k = 0; k < 4; ++k) {
+            const size_t o = size_t(v[k].second);
+            g.p[k] = src[o]->pos[idx[o]];
+            if (images) g.p[k] = g.p[k] + image_offset(cell, image_of(imgs[i], o));
+            g.v[k] = src[o]->value[idx[o]];
+            key = mix64(key ^ uint64_t(v[k].first));
+          }
+          g.key = key;
+        };
+        // the copies of tet i: first[i] .. first[i + 1] (one per shift that
+        // meets the cell; one, unshifted, when the cell is not periodic)
+        const std::vector<uint64_t> first = copy_offsets(clip_, n, [&](size_t i, std::vector<ImageShift>& sh) {
+          TetGeom g;
+          place(i, g);
+          clip_.shifts(g.p, 4, sh);
+        });
+        out->tets.resize(first[n]);
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+          std::vector<ImageShift> sh{{0, 0, 0}};
+          for (size_t i = rg.begin(); i != rg.end(); ++i) {
+            TetGeom at_image;
+            place(i, at_image);
+            if (clip_.active()) clip_.shifts(at_image.p, 4, sh);
+            for (size_t c = 0; c < sh.size(); ++c) {
+              TetGeom& g = out->tets[first[i] + c];
+              g = at_image;
+              const Vec3 off = image_offset(cell, sh[c]);
+              for (size_t k = 0; k < 4; ++k) g.p[k] = at_image.p[k] + off;
+              g.key = copy_key(at_image.key, sh[c]);
+            }
+          }
+        });
+        return std::shared_ptr<const BrickTets>(std::move(out));
+      },
+      BrickTets::bytes);
 }
 
 bool Renderer::setup_band(int y0, int y1) {
@@ -610,19 +809,17 @@ bool Renderer::setup_band(int y0, int y1) {
   tris_.clear();
   tiles_x_ = (scene_.width + kWork - 1) / kWork;
   const int tiles_y = (y1 - y0 + kWork - 1) / kWork;
-  tile_tets_.assign(size_t(tiles_x_ * tiles_y), {});
-  tile_tris_.assign(size_t(tiles_x_ * tiles_y), {});
-  std::vector<std::array<int64_t, 4>> tet_rows;
+  tile_items_.assign(size_t(tiles_x_ * tiles_y), {});
+  owners_.clear();
   std::vector<std::array<int64_t, 3>> tri_rows;
   // a periodic cell: each vertex sits at its atom plus its image shift
   const bool images = mesh_.has_images();
   const Box& cell = store_.meta().box;
-  std::vector<TetImages> tet_imgs;
   std::vector<TriImages> tri_imgs;
   for (const BrickView& bv : bricks_) {
     if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
     const size_t b = bv.brick;
-    // every brick whose atoms these tets use, held while they are set up
+    // every brick whose atoms these triangles use, held while they are set up
     std::vector<std::shared_ptr<const BrickVerts>> held;
     std::vector<size_t> held_index;  // brick -> index in held
     auto vertex = [&](int64_t row, const BrickVerts*& bvp, size_t& i) {
@@ -630,108 +827,62 @@ bool Renderer::setup_band(int y0, int y1) {
       bvp = held[held_index[k]].get();
       i = size_t(uint64_t(row) - bvp->first);
     };
-    auto hold = [&](const auto& rows_list) {
-      held.clear();
-      held_index.assign(store_.bricks().size(), SIZE_MAX);
-      for (const auto& rows : rows_list)
-        for (int64_t r : rows) {
-          const size_t k = verts_->brick_of(uint64_t(r));
-          if (held_index[k] == SIZE_MAX) {
-            held_index[k] = held.size();
-            held.push_back(nullptr);
-          }
-        }
-      // load in brick order (deterministic I/O), in parallel
-      std::vector<size_t> need;
-      for (size_t k = 0; k < held_index.size(); ++k)
-        if (held_index[k] != SIZE_MAX) need.push_back(k);
-      tbb::parallel_for(size_t(0), need.size(), [&](size_t j) { held[held_index[need[j]]] = verts_->get(need[j]); });
-    };
     const int band_tiles_y = tiles_y;
-    auto bin = [&](const PixelBox& box, uint32_t index, std::vector<std::vector<uint32_t>>& bins) {
+    // a record goes to the work tiles under it once per brick it may begin in
+    auto bin = [&](const PixelBox& box, Owners& o, const Vec3& lo, const Vec3& hi, uint64_t item) {
       const int cy0 = std::max(box.y0, y0), cy1 = std::min(box.y1, y1 - 1);
       if (cy0 > cy1) return;
-      for (int ty = (cy0 - y0) / kWork; ty <= (cy1 - y0) / kWork && ty < band_tiles_y; ++ty)
-        for (int tx = box.x0 / kWork; tx <= box.x1 / kWork; ++tx) bins[size_t(ty * tiles_x_ + tx)].push_back(index);
+      if (o.n > 1) {
+        o.at = owners_.size();
+        find_owners(lo, hi, bv.dests, o, &owners_);
+      }
+      for (uint32_t j = 0; j < o.n; ++j) {
+        const uint64_t key = uint64_t(o.n == 1 ? o.first : owners_[o.at + j]) << 33 | item;
+        for (int ty = (cy0 - y0) / kWork; ty <= (cy1 - y0) / kWork && ty < band_tiles_y; ++ty)
+          for (int tx = box.x0 / kWork; tx <= box.x1 / kWork; ++tx) tile_items_[size_t(ty * tiles_x_ + tx)].push_back(key);
+      }
     };
 
+    // XRAY of a periodic cell sums the tets' chords (below)
     if ((!xray_ || clip_.active()) && bv.tets) {
-      constexpr uint64_t kChunk = 1 << 18;
-      for (uint64_t at = 0; at < bv.tets; at += kChunk) {
-        const uint64_t n = std::min(kChunk, bv.tets - at);
-        mesh_.tets(mesh_.tet_brick_offset()[b] + at, n, tet_rows);
-        if (images) mesh_.tet_images(mesh_.tet_brick_offset()[b] + at, n, tet_imgs);
-        hold(tet_rows);
-        // tet i's vertices in canonical order (by atom id) at their stored
-        // image position, their values and the key of the ids
-        auto place = [&](size_t i, Vec3 (&p)[4], Rgba (&val)[4]) {
-          std::array<std::pair<int64_t, int64_t>, 4> v;  // (id, row)
-          std::array<const BrickVerts*, 4> src;
-          std::array<size_t, 4> idx;
-          for (int k = 0; k < 4; ++k) {
-            vertex(tet_rows[i][size_t(k)], src[size_t(k)], idx[size_t(k)]);
-            v[size_t(k)] = {src[size_t(k)]->id[idx[size_t(k)]], k};
-          }
-          std::sort(v.begin(), v.end());
-          uint64_t key = 0x9e3779b97f4a7c15ULL;
-          for (int k = 0; k < 4; ++k) {
-            const size_t o = size_t(v[size_t(k)].second);
-            p[k] = src[o]->pos[idx[o]];
-            if (images) p[k] = p[k] + image_offset(cell, image_of(tet_imgs[i], o));
-            val[k] = src[o]->value[idx[o]];
-            key = mix64(key ^ uint64_t(v[size_t(k)].first));
-          }
-          return key;
-        };
-        // the copies of tet i: first[i] .. first[i + 1] (one per shift that
-        // meets the cell; one, unshifted, when the cell is not periodic)
-        const std::vector<uint64_t> first = copy_offsets(clip_, n, [&](size_t i, std::vector<ImageShift>& sh) {
-          Vec3 p[4];
-          Rgba val[4];
-          place(i, p, val);
-          clip_.shifts(p, 4, sh);
-        });
-        std::vector<TetRec> recs(first[n]);
-        std::vector<uint8_t> ok(first[n], 0);
+      for (uint64_t at = 0; at < bv.tets; at += kTetChunk) {
+        const std::shared_ptr<const BrickTets> geo = brick_tets(b, at, std::min(kTetChunk, bv.tets - at));
+        const size_t n = geo->tets.size();  // with a periodic cell's copies
+        std::vector<TetRec> recs(n);
+        std::vector<Bounds3> boxes(n);
+        std::vector<uint8_t> ok(n, 0);
         tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
-          std::vector<ImageShift> sh{{0, 0, 0}};
           for (size_t i = rg.begin(); i != rg.end(); ++i) {
-            Vec3 at_image[4];
-            Rgba val[4];
-            const uint64_t key = place(i, at_image, val);
-            if (clip_.active()) clip_.shifts(at_image, 4, sh);
-            for (size_t c = 0; c < sh.size(); ++c) {
-              const size_t r = first[i] + c;
-              TetRec& t = recs[r];
-              const Vec3 off = image_offset(cell, sh[c]);
-              Vec3 p[4];
-              Vec3 pr[4];
-              for (int k = 0; k < 4; ++k) {
-                p[k] = at_image[k] + off;
-                t.v[k] = val[k];
-                pr[k] = (*proj_)(p[k]);
-                t.sx[k] = float(pr[k][0]);
-                t.sy[k] = float(pr[k][1]);
-              }
-              t.key = copy_key(key, sh[c]);
-              bool cut_away = false;
-              for (const CutPlane& cp : scene_.cuts) {
-                bool all = true;
-                for (int k = 0; k < 4 && all; ++k) all = dot(cp.normal, p[k] - cp.point) > 0;
-                cut_away = cut_away || all;
-              }
-              if (cut_away) continue;
-              if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
-              if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
-              if (!setup_tet(p, rays_, t)) continue;
-              t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
-              ok[r] = 1;
+            const TetGeom& g = geo->tets[i];
+            const Vec3(&p)[4] = g.p;
+            Vec3 pr[4];
+            TetRec& t = recs[i];
+            for (int k = 0; k < 4; ++k) {
+              t.v[k] = g.v[k];
+              pr[k] = (*proj_)(p[k]);
+              t.sx[k] = float(pr[k][0]);
+              t.sy[k] = float(pr[k][1]);
             }
+            t.key = g.key;
+            bool cut_away = false;
+            for (const CutPlane& cp : scene_.cuts) {
+              bool all = true;
+              for (int k = 0; k < 4 && all; ++k) all = dot(cp.normal, p[k] - cp.point) > 0;
+              cut_away = cut_away || all;
+            }
+            if (cut_away) continue;
+            if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
+            if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+            if (!setup_tet(p, rays_, t)) continue;
+            t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
+            for (int k = 0; k < 4; ++k) boxes[i].extend(p[k]);
+            find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
+            ok[i] = 1;
           }
         });
-        for (size_t i = 0; i < recs.size(); ++i)
+        for (size_t i = 0; i < n; ++i)
           if (ok[i]) {
-            bin(recs[i].box, uint32_t(tets_.size()), tile_tets_);
+            bin(recs[i].box, recs[i].owners, boxes[i].lo, boxes[i].hi, tets_.size());
             tets_.push_back(recs[i]);
           }
         if (too_big()) {
@@ -746,7 +897,7 @@ bool Renderer::setup_band(int y0, int y1) {
     if ((xray_ ? !clip_.active() : scene_.surface) && bv.tris) {
       mesh_.triangles(mesh_.triangle_brick_offset()[b], bv.tris, tri_rows);
       if (images) mesh_.triangle_images(mesh_.triangle_brick_offset()[b], bv.tris, tri_imgs);
-      hold(tri_rows);
+      hold(tri_rows, held, held_index);
       // triangle i rotated (keeping the winding) so the lowest id comes
       // first, at its stored image position
       auto place = [&](size_t i, TriRec& t) {
@@ -768,12 +919,14 @@ bool Renderer::setup_band(int y0, int y1) {
         }
         t.key = key;
       };
+      // the copies of triangle i: first[i] .. first[i + 1]
       const std::vector<uint64_t> first = copy_offsets(clip_, bv.tris, [&](size_t i, std::vector<ImageShift>& sh) {
         TriRec t;
         place(i, t);
         clip_.shifts(t.p, 3, sh);
       });
       std::vector<TriRec> recs(first[bv.tris]);
+      std::vector<Bounds3> boxes(recs.size());
       std::vector<uint8_t> ok(recs.size(), 0);
       tbb::parallel_for(tbb::blocked_range<size_t>(0, bv.tris, 4096), [&](const tbb::blocked_range<size_t>& rg) {
         std::vector<ImageShift> sh{{0, 0, 0}};
@@ -803,13 +956,15 @@ bool Renderer::setup_band(int y0, int y1) {
             t.box.x1 = std::min(scene_.width - 1, t.box.x1 + 1);
             t.box.y1 = std::min(scene_.height - 1, t.box.y1 + 1);
             if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+            for (int k = 0; k < 3; ++k) boxes[r].extend(t.p[k]);
+            find_owners(boxes[r].lo, boxes[r].hi, bv.dests, t.owners, nullptr);
             ok[r] = 1;
           }
         }
       });
       for (size_t i = 0; i < recs.size(); ++i)
         if (ok[i]) {
-          bin(recs[i].box, uint32_t(tris_.size()), tile_tris_);
+          bin(recs[i].box, recs[i].owners, boxes[i].lo, boxes[i].hi, uint64_t(1) << 32 | tris_.size());
           tris_.push_back(recs[i]);
         }
     }
@@ -819,14 +974,19 @@ bool Renderer::setup_band(int y0, int y1) {
     tris_.clear();
     return false;
   }
+  if (tets_.size() >= (uint64_t(1) << 32) || tris_.size() >= (uint64_t(1) << 32))
+    throw IoError("render: over 2^32 tets or triangles in one band; raise the image's band count (--tile)");
+  // each work tile's records brick by brick, nearest first
+  tbb::parallel_for(size_t(0), tile_items_.size(), [&](size_t i) { std::sort(tile_items_[i].begin(), tile_items_[i].end()); });
   report_.tets += tets_.size();
   report_.triangles += tris_.size();
   return true;
 }
 
-void Renderer::volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans) const {
+void Renderer::volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans,
+                            double stop) const {
   if (!colormap_) {
-    integrate(v0, v1, len, acc, trans);
+    integrate(v0, v1, len, acc, trans, stop);
     return;
   }
   // colour map: split where the map's slope changes, so colour and
@@ -844,21 +1004,26 @@ void Renderer::volume_piece(const Rgba& v0, const Rgba& v1, double len, double (
   for (size_t c = 0; c <= cuts.size(); ++c) {
     const double to = c < cuts.size() ? (cuts[c] - s0) / (s1 - s0) : 1.0;
     const Rgba cb = c < cuts.size() ? at(cuts[c]) : at(s1);
-    integrate(ca, cb, len * (to - from), acc, trans);
+    integrate(ca, cb, len * (to - from), acc, trans, stop);
     from = to;
     ca = cb;
   }
 }
 
 void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, const Kept& kept,
-                                const Vec3& d, double (&acc)[3], double& trans) const {
+                                const Vec3& d, PartialPixel& part, double stop, RayState& ray) const {
   if (kept.lo > kept.hi) return;
+  double& trans = part.trans;
   auto surface = [&](const Rgba& c) {
-    for (int k = 0; k < 3; ++k) acc[k] += trans * c[3] * c[size_t(k)];
+    for (int k = 0; k < 3; ++k) part.rgb[k] += trans * c[3] * c[size_t(k)];
     trans *= 1 - c[3];
   };
-  bool front_cap = false;
-  for (size_t i = a; i < b && trans > 1 - kOpaque; ++i) {
+  for (size_t i = a; i < b; ++i)  // the first fragment in the kept part
+    if (f[i].t1 >= kept.lo && f[i].t0 <= kept.hi) {
+      part.depth = std::max<double>(f[i].t0, kept.lo);
+      break;
+    }
+  for (size_t i = a; i < b && trans > stop; ++i) {
     const Frag& g = f[i];
     if (g.kind == 0) {  // a surface hit, unless cut away
       if (g.t0 >= kept.lo && g.t0 <= kept.hi) surface(g.v0);
@@ -867,8 +1032,9 @@ void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, 
     const double t0 = std::max<double>(g.t0, kept.lo), t1 = std::min<double>(g.t1, kept.hi);
     if (t0 > t1) continue;
     // the cut face where the kept part of the ray enters the material
-    if (kept.lo_plane >= 0 && !front_cap && g.t0 <= kept.lo && kept.lo <= g.t1 && scene_.surface) {
-      front_cap = true;
+    // (once per ray, whichever brick holds it)
+    if (kept.lo_plane >= 0 && !ray.capped && g.t0 <= kept.lo && kept.lo <= g.t1 && scene_.surface) {
+      ray.capped = true;
       surface(shade_normal(shading_, cut_normal_[size_t(kept.lo_plane)], d));
     }
     const double span = double(g.t1) - double(g.t0);
@@ -879,10 +1045,11 @@ void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, 
       return v;
     };
     const bool clipped = t0 != double(g.t0) || t1 != double(g.t1);
-    volume_piece(clipped ? at(t0) : g.v0, clipped ? at(t1) : g.v1, (t1 - t0) * scale, acc, trans);
+    volume_piece(clipped ? at(t0) : g.v0, clipped ? at(t1) : g.v1, (t1 - t0) * scale, part.rgb, trans, stop);
     if (kept.hi_plane >= 0 && g.t0 <= kept.hi && kept.hi < g.t1 && scene_.surface) {
       surface(shade_normal(shading_, cut_normal_[size_t(kept.hi_plane)], d));
-      return;  // nothing behind the far cut
+      ray.done = true;  // nothing behind the far cut, in this brick or a later one
+      return;
     }
   }
 }
@@ -897,172 +1064,197 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
   const int ty = (y0 - band_y0) / kWork;
   const int x0 = tx * kWork, x1 = std::min(scene_.width, x0 + kWork);
   const int w = x1 - x0;
-  const size_t bin = size_t(ty * tiles_x_ + tx);
+  const std::vector<uint64_t>& items = tile_items_[size_t(ty * tiles_x_ + tx)];
   const Rgb& bg = scene_.background;
-  // one pixel row at a time: its fragments stay in cache while they are
-  // sorted and composited
-  // the ray parameters inside a periodic cell, per pixel of the row
+  RayState rays[kWork];
+  Kept kept[kWork];
+  // the ray parameters inside a periodic cell, per pixel of the row: the
+  // copies' parts outside it are not drawn
   double cell_lo[kWork], cell_hi[kWork];
-  for (int x = 0; x < w; ++x) {
-    cell_lo[x] = 0;
-    cell_hi[x] = std::numeric_limits<double>::infinity();
-  }
+  // one pixel row at a time, and in it one brick at a time, nearest first:
+  // the brick's fragments are sorted per pixel and composited into its
+  // partial pixels, which go under the row's rays ("over")
   for (int y = y0; y < y1; ++y) {
-    frags.clear();
-    if (clip_.active())
-      for (int x = 0; x < w; ++x) {
-        cell_lo[x] = 0;
-        cell_hi[x] = std::numeric_limits<double>::infinity();
-        clip_.clip(rays_.origin(x0 + x, y), rays_.dir(x0 + x, y), cell_lo[x], cell_hi[x]);
-      }
-    for (uint32_t ti : tile_tets_[bin]) {
-      const TetRec& t = tets_[ti];
-      if (y < t.box.y0 || y > t.box.y1) continue;
-      int px0 = std::max(x0, t.box.x0), px1 = std::min(x1 - 1, t.box.x1);
-      if (t.spans && !row_span(t, y, px0, px1)) continue;
-      double a0[4], ax[4], b0[4], bx[4];
-      for (int i = 0; i < 4; ++i) {
-        a0[i] = t.A[i] + t.Ay[i] * y;
-        ax[i] = t.Ax[i];
-        b0[i] = t.B[i] + t.By[i] * y;
-        bx[i] = t.Bx[i];
-      }
-      for (int x = px0; x <= px1; ++x) {
-        double lo = cell_lo[x - x0], hi = cell_hi[x - x0];
-        double a[4], bb[4];
-        bool miss = false;
-        for (int i = 0; i < 4; ++i) {
-          a[i] = a0[i] + ax[i] * x;
-          bb[i] = b0[i] + bx[i] * x;
-          if (bb[i] > 0)
-            lo = std::max(lo, -a[i] / bb[i]);
-          else if (bb[i] < 0)
-            hi = std::min(hi, -a[i] / bb[i]);
-          else
-            miss = miss || a[i] < 0;
-        }
-        if (miss || !(lo < hi)) continue;
-        Frag f;
-        f.t0 = float(lo);
-        f.t1 = float(hi);
-        f.kind = 1;
-        f.pixel = uint16_t(x - x0);
-        f.key = t.key;
-        f.v0 = f.v1 = Rgba{0, 0, 0, 0};
-        for (int i = 0; i < 4; ++i) {  // barycentric interpolation of the vertex values, in float (SIMD)
-          const float l0 = float(std::max(0.0, a[i] + lo * bb[i])), l1 = float(std::max(0.0, a[i] + hi * bb[i]));
-          for (size_t k = 0; k < 4; ++k) {
-            f.v0[k] += l0 * t.v[i][k];
-            f.v1[k] += l1 * t.v[i][k];
+    for (int x = 0; x < w; ++x) {
+      rays[x] = RayState{};
+      kept[x] = kept_interval(scene_.cuts, rays_.origin(x0 + x, y), rays_.dir(x0 + x, y));
+      cell_lo[x] = 0;
+      cell_hi[x] = std::numeric_limits<double>::infinity();
+      if (clip_.active()) clip_.clip(rays_.origin(x0 + x, y), rays_.dir(x0 + x, y), cell_lo[x], cell_hi[x]);
+    }
+    // a ray that is opaque, or ends at the far cut, needs no later brick
+    auto finished = [&](int x) { return !xray_ && (rays[x].done || rays[x].acc.trans <= 1 - kOpaque); };
+    for (size_t first = 0; first < items.size();) {
+      const uint32_t rank = uint32_t(items[first] >> 33);
+      size_t last = first;
+      while (last < items.size() && uint32_t(items[last] >> 33) == rank) ++last;
+      frags.clear();
+      for (size_t it = first; it < last; ++it) {
+        const uint32_t index = uint32_t(items[it]);
+        if (items[it] >> 32 & 1) {  // a surface triangle
+          const TriRec& tr = tris_[index];
+          if (y < tr.box.y0 || y > tr.box.y1) continue;
+          const int px0 = std::max(x0, tr.box.x0), px1 = std::min(x1 - 1, tr.box.x1);
+          for (int x = px0; x <= px1; ++x) {
+            if (finished(x - x0)) continue;
+            const Vec3 o = rays_.origin(x, y), d = rays_.dir(x, y);
+            double t, bary[3];
+            if (!hit_triangle(tr, o, d, t, bary)) continue;
+            if (!(t >= cell_lo[x - x0] && t < cell_hi[x - x0])) continue;  // a copy's part outside the cell
+            if (!owns(tr.owners, rank, x, y, t)) continue;
+            Frag f;
+            f.t0 = f.t1 = float(t);
+            f.kind = 0;
+            f.pixel = uint16_t(x - x0);
+            f.key = tr.key;
+            f.v0 = xray_ ? Rgba{0, 0, 0, 0} : shade(shading_, tr, bary, d);
+            f.v1 = f.v0;
+            frags.push_back(f);
           }
+          continue;
         }
-        frags.push_back(f);
+        const TetRec& t = tets_[index];
+        if (y < t.box.y0 || y > t.box.y1) continue;
+        int px0 = std::max(x0, t.box.x0), px1 = std::min(x1 - 1, t.box.x1);
+        if (t.spans && !row_span(t, y, px0, px1)) continue;
+        double a0[4], ax[4], b0[4], bx[4];
+        for (int i = 0; i < 4; ++i) {
+          a0[i] = t.A[i] + t.Ay[i] * y;
+          ax[i] = t.Ax[i];
+          b0[i] = t.B[i] + t.By[i] * y;
+          bx[i] = t.Bx[i];
+        }
+        for (int x = px0; x <= px1; ++x) {
+          if (finished(x - x0)) continue;
+          double lo = cell_lo[x - x0], hi = cell_hi[x - x0];
+          double a[4], bb[4];
+          bool miss = false;
+          for (int i = 0; i < 4; ++i) {
+            a[i] = a0[i] + ax[i] * x;
+            bb[i] = b0[i] + bx[i] * x;
+            if (bb[i] > 0)
+              lo = std::max(lo, -a[i] / bb[i]);
+            else if (bb[i] < 0)
+              hi = std::min(hi, -a[i] / bb[i]);
+            else
+              miss = miss || a[i] < 0;
+          }
+          if (miss || !(lo < hi) || !owns(t.owners, rank, x, y, lo)) continue;
+          Frag f;
+          f.t0 = float(lo);
+          f.t1 = float(hi);
+          f.kind = 1;
+          f.pixel = uint16_t(x - x0);
+          f.key = t.key;
+          f.v0 = f.v1 = Rgba{0, 0, 0, 0};
+          for (int i = 0; i < 4; ++i) {  // barycentric interpolation of the vertex values, in float (SIMD)
+            const float l0 = float(std::max(0.0, a[i] + lo * bb[i])), l1 = float(std::max(0.0, a[i] + hi * bb[i]));
+            for (size_t k = 0; k < 4; ++k) {
+              f.v0[k] += l0 * t.v[i][k];
+              f.v1[k] += l1 * t.v[i][k];
+            }
+          }
+          frags.push_back(f);
+        }
       }
-    }
-    for (uint32_t ti : tile_tris_[bin]) {
-      const TriRec& tr = tris_[ti];
-      if (y < tr.box.y0 || y > tr.box.y1) continue;
-      const int px0 = std::max(x0, tr.box.x0), px1 = std::min(x1 - 1, tr.box.x1);
-      for (int x = px0; x <= px1; ++x) {
-        const Vec3 o = rays_.origin(x, y), d = rays_.dir(x, y);
-        double t, bary[3];
-        if (!hit_triangle(tr, o, d, t, bary)) continue;
-        if (!(t >= cell_lo[x - x0] && t < cell_hi[x - x0])) continue;  // a copy's part outside the cell
-        Frag f;
-        f.t0 = f.t1 = float(t);
-        f.kind = 0;
-        f.pixel = uint16_t(x - x0);
-        f.key = tr.key;
-        f.v0 = xray_ ? Rgba{0, 0, 0, 0} : shade(shading_, tr, bary, d);
-        f.v1 = f.v0;
-        frags.push_back(f);
+      first = last;
+      nfrags += frags.size();
+      // Bucket the brick's fragments by pixel (indices only), then sort
+      // each pixel's by depth through keys (the bits of a positive float
+      // order as integers, then the fragment index); runs of equal depth
+      // are ordered by the full rule, so the order never depends on the
+      // order fragments were made in.
+      if (frags.size() > 0xffffffffu) throw IoError("render: too many fragments in one row of a work tile");
+      counts.assign(size_t(kWork) + 1, 0);
+      for (const Frag& f : frags) ++counts[size_t(f.pixel) + 1];
+      for (size_t i = 1; i < counts.size(); ++i) counts[i] += counts[i - 1];
+      order.resize(frags.size());
+      {
+        uint32_t at[kWork];
+        std::copy(counts.begin(), counts.end() - 1, at);
+        for (size_t i = 0; i < frags.size(); ++i) order[at[frags[i].pixel]++] = uint32_t(i);
       }
-    }
-    nfrags += frags.size();
-    // Bucket the fragments by pixel (indices only), then sort each pixel's
-    // by depth through keys (the bits of a positive float order as
-    // integers, then the fragment index); runs of equal depth are ordered
-    // by the full rule, so the order never depends on the order fragments
-    // were made in.
-    if (frags.size() > 0xffffffffu) throw IoError("render: too many fragments in one row of a work tile");
-    counts.assign(size_t(kWork) + 1, 0);
-    for (const Frag& f : frags) ++counts[size_t(f.pixel) + 1];
-    for (size_t i = 1; i < counts.size(); ++i) counts[i] += counts[i - 1];
-    order.resize(frags.size());
-    {
-      uint32_t at[kWork];
-      std::copy(counts.begin(), counts.end() - 1, at);
-      for (size_t i = 0; i < frags.size(); ++i) order[at[frags[i].pixel]++] = uint32_t(i);
+      for (int x = 0; x < w; ++x) {
+        const size_t lo = counts[size_t(x)], hi = counts[size_t(x) + 1];
+        if (lo == hi) continue;
+        keys.resize(hi - lo);
+        for (size_t i = lo; i < hi; ++i) {
+          uint32_t bits;
+          std::memcpy(&bits, &frags[order[i]].t0, 4);
+          keys[i - lo] = (uint64_t(bits) << 32) | order[i];
+        }
+        std::sort(keys.begin(), keys.end());
+        for (size_t i = 0; i + 1 < keys.size();) {
+          size_t j = i + 1;
+          while (j < keys.size() && (keys[j] >> 32) == (keys[i] >> 32)) ++j;
+          if (j - i > 1)
+            std::sort(keys.begin() + long(i), keys.begin() + long(j), [&](uint64_t l, uint64_t r) {
+              return frag_less(frags[uint32_t(l)], frags[uint32_t(r)]);
+            });
+          i = j;
+        }
+        sorted.resize(keys.size());
+        for (size_t i = 0; i < keys.size(); ++i) sorted[i] = frags[uint32_t(keys[i])];
+        const Vec3 d = rays_.dir(x0 + x, y);
+        const double scale = rays_.perspective ? norm(d) : 1.0;
+        RayState& ray = rays[x];
+        if (xray_ && clip_.active()) {
+          // a periodic cell: the chords of the tets' clipped copies, only
+          // the kept part
+          for (const Frag& g : sorted) {
+            const double t0 = std::max<double>(g.t0, kept[x].lo), t1 = std::min<double>(g.t1, kept[x].hi);
+            if (t1 > t0) {
+              ray.len += (t1 - t0) * scale;
+              ray.acc.depth = std::min(ray.acc.depth, t0);
+            }
+          }
+          continue;
+        }
+        if (xray_) {
+          // odd crossings enter, even ones leave; only the kept part counts
+          for (const Frag& g : sorted) {
+            if (!ray.inside) {
+              ray.inside = true;
+              ray.t_in = g.t0;
+              continue;
+            }
+            ray.inside = false;
+            const double t0 = std::max<double>(ray.t_in, kept[x].lo), t1 = std::min<double>(g.t0, kept[x].hi);
+            if (t1 > t0) {
+              ray.len += (t1 - t0) * scale;
+              ray.acc.depth = std::min(ray.acc.depth, t0);
+            }
+          }
+          continue;
+        }
+        PartialPixel part;
+        composite_volume(sorted, 0, sorted.size(), scale, kept[x], d, part, (1 - kOpaque) / ray.acc.trans, ray);
+        over(ray.acc, part);
+      }
     }
     for (int x = 0; x < w; ++x) {
-      const size_t first = counts[size_t(x)], last = counts[size_t(x) + 1];
-      keys.resize(last - first);
-      for (size_t i = first; i < last; ++i) {
-        uint32_t bits;
-        std::memcpy(&bits, &frags[order[i]].t0, 4);
-        keys[i - first] = (uint64_t(bits) << 32) | order[i];
-      }
-      std::sort(keys.begin(), keys.end());
-      for (size_t i = 0; i + 1 < keys.size();) {
-        size_t j = i + 1;
-        while (j < keys.size() && (keys[j] >> 32) == (keys[i] >> 32)) ++j;
-        if (j - i > 1)
-          std::sort(keys.begin() + long(i), keys.begin() + long(j), [&](uint64_t l, uint64_t r) {
-            return frag_less(frags[uint32_t(l)], frags[uint32_t(r)]);
-          });
-        i = j;
-      }
-      sorted.resize(keys.size());
-      for (size_t i = 0; i < keys.size(); ++i) sorted[i] = frags[uint32_t(keys[i])];
-      const size_t a = 0, b = sorted.size();
-      const Vec3 d = rays_.dir(x0 + x, y);
-      const double scale = rays_.perspective ? norm(d) : 1.0;
-      const Kept kept = kept_interval(scene_.cuts, rays_.origin(x0 + x, y), d);
+      const RayState& ray = rays[x];
+      const double scale = rays_.perspective ? norm(rays_.dir(x0 + x, y)) : 1.0;
       double rgb[3], premul[3], alpha = 0;
-      double t_first = std::numeric_limits<double>::infinity();  // ray parameter of the first material
       if (xray_) {
-        // odd crossings enter, even ones leave; only the kept part counts.
-        // A periodic cell: the chords of the tets' clipped copies.
-        double len = 0;
-        for (size_t i = a; clip_.active() && i < b; ++i) {
-          const double t0 = std::max<double>(sorted[i].t0, kept.lo), t1 = std::min<double>(sorted[i].t1, kept.hi);
-          if (t1 > t0) {
-            len += (t1 - t0) * scale;
-            t_first = std::min(t_first, t0);
-          }
-        }
-        for (size_t i = a; !clip_.active() && i + 1 < b; i += 2) {
-          const double t0 = std::max<double>(sorted[i].t0, kept.lo), t1 = std::min<double>(sorted[i + 1].t0, kept.hi);
-          if (t1 > t0) {
-            len += (t1 - t0) * scale;
-            t_first = std::min(t_first, t0);
-          }
-        }
-        alpha = scene_.xray_map == XrayMap::Linear ? std::min(1.0, len / xray_max_) : -std::expm1(-scene_.xray_mu * len);
+        alpha = scene_.xray_map == XrayMap::Linear ? std::min(1.0, ray.len / xray_max_)
+                                                  : -std::expm1(-scene_.xray_mu * ray.len);
         for (int k = 0; k < 3; ++k) {
           premul[k] = scene_.xray_color[size_t(k)] * alpha;
           rgb[k] = bg[size_t(k)] * (1 - alpha) + premul[k];
         }
       } else {
-        double acc[3] = {0, 0, 0}, trans = 1;
-        if (kept.lo <= kept.hi)
-          for (size_t i = a; i < b; ++i)  // the first fragment in the kept part
-            if (sorted[i].t1 >= kept.lo && sorted[i].t0 <= kept.hi) {
-              t_first = std::max<double>(sorted[i].t0, kept.lo);
-              break;
-            }
-        composite_volume(sorted, a, b, scale, kept, d, acc, trans);
-        alpha = 1 - trans;
+        alpha = 1 - ray.acc.trans;
         for (int k = 0; k < 3; ++k) {
-          premul[k] = acc[k];
-          rgb[k] = acc[k] + trans * bg[size_t(k)];
+          premul[k] = ray.acc.rgb[k];
+          rgb[k] = ray.acc.rgb[k] + ray.acc.trans * bg[size_t(k)];
         }
       }
       if (fsink_) {
         const size_t px = size_t(y - band_y0) * size_t(scene_.width) + size_t(x0 + x);
         for (int k = 0; k < 3; ++k) fband_[px * 4 + size_t(k)] = float(premul[k]);
         fband_[px * 4 + 3] = float(alpha);
-        zband_[px] = float(t_first * scale);
+        zband_[px] = float(ray.acc.depth * scale);
       }
       uint8_t* out = &band[(size_t(y - band_y0) * size_t(scene_.width) + size_t(x0 + x)) * 4];
       for (int k = 0; k < 3; ++k) out[k] = uint8_t(std::lround(std::clamp(rgb[k], 0.0, 1.0) * 255));
@@ -1071,9 +1263,25 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
   }
 }
 
-RenderReport Renderer::run(const RowSink& sink) {
+RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRowSink* fsink) {
   const Stopwatch clock;
-  prepare();
+  // the frame's camera and image; the colouring stays the first frame's
+  scene_.width = view.width;
+  scene_.height = view.height;
+  scene_.tile = view.tile;
+  scene_.view = view.view;
+  scene_.azimuth = view.azimuth;
+  scene_.elevation = view.elevation;
+  scene_.fov = view.fov;
+  scene_.orthographic = view.orthographic;
+  scene_.zoom = view.zoom;
+  scene_.eye = view.eye;
+  scene_.target = view.target;
+  scene_.up = view.up;
+  fsink_ = fsink;
+  if (!coloured_) prepare_colour();
+  coloured_ = true;
+  prepare_view();
   const int W = scene_.width, H = scene_.height;
   // band height: the scene's tile, rounded to work tiles, and lowered
   // until the estimated setup of the band's tets fits half the budget
@@ -1129,11 +1337,27 @@ RenderReport Renderer::run(const RowSink& sink) {
 
 }  // namespace
 
+struct CpuRenderSession::Impl {
+  Impl(const Store& store, const Scene& scene, uint64_t mem) : r(store, scene, mem) {}
+  Renderer r;
+};
+
+CpuRenderSession::CpuRenderSession(const Store& store, const Scene& scene, uint64_t mem) {
+  scene.validate("scene");
+  impl_ = std::make_unique<Impl>(store, scene, mem);
+}
+
+CpuRenderSession::~CpuRenderSession() = default;
+
+RenderReport CpuRenderSession::render(const Scene& view, const RowSink& sink, const FloatRowSink* floats) {
+  view.validate("scene");
+  return impl_->r.run(view, sink, floats);
+}
+
 RenderReport render_cpu(const Store& store, const Scene& scene, const RowSink& sink, uint64_t mem,
                         const FloatRowSink* floats) {
-  scene.validate("scene");
-  Renderer r(store, scene, mem, floats);
-  return r.run(sink);
+  CpuRenderSession session(store, scene, mem);
+  return session.render(scene, sink, floats);
 }
 
 }  // namespace mvis

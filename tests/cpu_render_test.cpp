@@ -18,7 +18,9 @@
 #include "render/scene.h"
 #include "io/store.h"
 #include "render/cpu_render.h"
+#include "render/legend.h"
 #include "render/transfer.h"
+#include "render/vertex_source.h"
 #include "tests/render_util.h"
 #include "tests/test_util.h"
 
@@ -486,6 +488,270 @@ TEST(CpuRender, BrickedTiledAndThreadedImagesAreIdentical) {
     for (size_t i = 0; i < ref.rgba.size(); i += 4) differ += ref.rgba[i] != 255;
     EXPECT_GT(differ, ref.rgba.size() / 4 / 5);
   }
+}
+
+/// Byte differences of two images, for messages.
+std::string byte_diff(const RgbaImage& a, const RgbaImage& b) {
+  size_t n = 0;
+  int worst = 0;
+  for (size_t i = 0; i < a.rgba.size() && i < b.rgba.size(); ++i)
+    if (a.rgba[i] != b.rgba[i]) {
+      ++n;
+      worst = std::max(worst, std::abs(int(a.rgba[i]) - int(b.rgba[i])));
+    }
+  return fmt::format("{} bytes differ, by up to {}", n, worst);
+}
+
+size_t non_background(const RgbaImage& img, const Rgb& bg) {
+  size_t n = 0;
+  for (size_t i = 0; i < img.rgba.size(); i += 4)
+    n += std::abs(img.rgba[i] - std::lround(bg[0] * 255)) > 2 || std::abs(img.rgba[i + 2] - std::lround(bg[2] * 255)) > 2;
+  return n;
+}
+
+// Sort-last: one brick (the whole mesh sorted per pixel) is the judge of
+// 7 and 64 bricks composited in visibility order, with cut planes, in both
+// CPU modes, on 1 and 2 threads, from outside and from a perspective eye
+// inside one brick's k-d box.
+TEST(CpuRender, SortLastMatchesOneBrickForSevenAndSixtyFourBricks) {
+  TempDir d;
+  const std::string one = defect_store(d, "cu-line-defect", 6000, 100000);
+  const std::string seven = defect_store(d, "cu-line-defect", 6000, 1150);
+  const std::string many = defect_store(d, "cu-line-defect", 6000, 130);
+  ASSERT_EQ(Store::open(one)->bricks().size(), 1u);
+  ASSERT_EQ(Store::open(seven)->bricks().size(), 7u);
+  ASSERT_EQ(Store::open(many)->bricks().size(), 64u);
+  auto st = Store::open(many);
+  const Vec3 lo = st->meta().bounds.lo, hi = st->meta().bounds.hi, mid = 0.5 * (lo + hi);
+  Scene base;
+  base.width = 120;
+  base.height = 96;
+  base.legend = false;
+  base.azimuth = 31;
+  base.elevation = 12;
+  base.cuts = {{mid, {0.3, -0.5, 0.8}}, {{mid[0] - 6, mid[1], mid[2]}, {-1, 0.1, 0}}};
+  Scene close = base;  // a close-up: the eye just outside the atoms, inside a brick's box
+  close.eye = Vec3{hi[0] + 0.6, mid[1] + 3, mid[2] - 5};
+  close.target = Vec3{lo[0], mid[1] - 2, mid[2] + 1};
+  close.up = Vec3{0, 0, 1};
+  close.fov = 100;
+  close.cuts = {base.cuts[0]};
+  size_t inside = 0;
+  for (const BrickInfo& b : st->bricks()) inside += b.region.owns(*close.eye);
+  ASSERT_EQ(inside, 1u) << "the close-up eye lies in one brick's k-d box";
+  for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray})
+    for (const Scene* sc : {&base, &close}) {
+      Scene s = *sc;
+      s.mode = mode;
+      SCOPED_TRACE(fmt::format("{} {}", to_string(mode), sc == &base ? "outside" : "close-up"));
+      RgbaImage ref;
+      {
+        tbb::global_control two(tbb::global_control::max_allowed_parallelism, 2);
+        ref = render(one, s);
+        const RgbaImage b7 = render(seven, s), b64 = render(many, s);
+        EXPECT_TRUE(b7.rgba == ref.rgba) << "7 bricks: " << byte_diff(b7, ref);
+        EXPECT_TRUE(b64.rgba == ref.rgba) << "64 bricks: " << byte_diff(b64, ref);
+      }
+      {
+        tbb::global_control serial(tbb::global_control::max_allowed_parallelism, 1);
+        const RgbaImage b64 = render(many, s);
+        EXPECT_TRUE(b64.rgba == ref.rgba) << "64 bricks, one thread: " << byte_diff(b64, ref);
+      }
+      EXPECT_GT(non_background(ref, s.background), ref.rgba.size() / 4 / 20) << "the sample shows";
+    }
+}
+
+// Bricks with nothing to draw: two blocks of atoms with a gap the alpha
+// filter leaves empty, a cut plane that removes every tet of the bricks
+// on one side, and a zoom that puts some bricks out of view; rays cross
+// the empty bricks' space and must come out as the one-brick image.
+TEST(CpuRender, BricksWithNoTetsInViewComposite) {
+  TempDir d;
+  std::vector<Vec3> atoms;
+  for (int i = 0; i <= 6; ++i)
+    for (int j = 0; j <= 6; ++j)
+      for (int k = 0; k <= 6; ++k) {
+        atoms.push_back({i * 1.25, j * 1.25, k * 1.25});
+        atoms.push_back({i * 1.25 + 17.5, j * 1.25, k * 1.25});
+      }
+  std::string dump = fmt::format("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS ff ff ff\n-1 26.5\n-1 8.5\n-1 8.5\n"
+                                 "ITEM: ATOMS id type x y z q\n",
+                                 atoms.size());
+  for (size_t i = 0; i < atoms.size(); ++i)
+    dump += fmt::format("{} 1 {} {} {} {}\n", i + 1, atoms[i][0], atoms[i][1], atoms[i][2], 0.5 + 0.1 * double(i % 7));
+  test::write_file(d.file("two.dump"), dump);
+  std::vector<std::string> stores;
+  for (int brick_atoms : {100000, 40}) {
+    const std::string store = d.file(fmt::format("two-{}.h5", brick_atoms));
+    auto imp = run_mvis(fmt::format("import {} -o {} --brick-atoms {} --force", d.file("two.dump"), store, brick_atoms));
+    ASSERT_EQ(imp.code, 0) << imp.err;
+    auto prep = run_mvis(fmt::format("prep {} --alpha 1.5", store));
+    ASSERT_EQ(prep.code, 0) << prep.err;
+    stores.push_back(store);
+  }
+  {  // the gap holds bricks without tets
+    auto st = Store::open(stores[1]);
+    MeshReader mesh(*st);
+    size_t empty = 0;
+    for (size_t b = 0; b < st->bricks().size(); ++b)
+      empty += mesh.tet_brick_count()[b] == 0 && st->bricks()[b].region.lo[0] > 8 && st->bricks()[b].region.hi[0] < 17;
+    ASSERT_GT(st->bricks().size(), 20u);
+    ASSERT_GT(empty, 0u) << "a brick in the gap with no tets";
+  }
+  Scene s;
+  s.width = 128;
+  s.height = 64;
+  s.legend = false;
+  s.view = "-y";
+  s.azimuth = 35;
+  s.elevation = 20;
+  s.zoom = 1.6;
+  s.color_by = kScalarQ;
+  s.cuts = {{{20, 0, 0}, {1, 0, 0}}};  // every tet right of x = 20 is cut away
+  for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
+    s.mode = mode;
+    SCOPED_TRACE(to_string(mode));
+    const RgbaImage one = render(stores[0], s), many = render(stores[1], s);
+    EXPECT_TRUE(many.rgba == one.rgba) << byte_diff(many, one);
+    EXPECT_GT(non_background(one, s.background), one.rgba.size() / 4 / 10);
+  }
+}
+
+// --color-by species in the volume: each species in its own colour (as
+// the atom balls), so a block of Cu atoms next to a block of Fe atoms shows
+// the two colours at Beer-Lambert strength, and the legend names them; a
+// range asks for the colour map of the species index instead.
+TEST(CpuRender, SpeciesInTheirOwnColoursWithASwatchLegend) {
+  TempDir d;
+  std::string xyz;
+  size_t n = 0;
+  for (int block = 0; block < 2; ++block)
+    for (int i = 0; i <= 5; ++i)
+      for (int j = 0; j <= 5; ++j)
+        for (int k = 0; k <= 5; ++k) {
+          xyz += fmt::format("{} {} {} {}\n", block ? "Fe" : "Cu", 1 + i * 1.25 + block * 12, 1 + j * 1.25, 1 + k * 1.25);
+          ++n;
+        }
+  test::write_file(d.file("two.xyz"), fmt::format("{}\nLattice=\"22 0 0 0 9 0 0 0 9\" Properties=species:S:1:pos:R:3 "
+                                                  "pbc=\"F F F\"\n{}",
+                                                  n, xyz));
+  const std::string store = d.file("two.h5");
+  auto imp = run_mvis(fmt::format("import {} -o {} --force", d.file("two.xyz"), store));
+  ASSERT_EQ(imp.code, 0) << imp.err;
+  auto prep = run_mvis(fmt::format("prep {} --alpha 1.5", store));
+  ASSERT_EQ(prep.code, 0) << prep.err;
+  auto st = Store::open(store);
+  Scene s = ortho_scene(96, 48);
+  s.view = "+z";
+  s.surface = false;
+  s.background = {0, 0, 0};
+  s.color_by = "species";
+  const RgbaImage img = render(store, s);
+  const Camera cam = scene_camera(s, st->meta().bounds.lo, st->meta().bounds.hi);
+  const double a = 1 - std::exp(-extinction(0.03, s.density) * 6.25);  // 6.25 A of one species
+  size_t checked[2] = {0, 0};
+  for (int y = 0; y < s.height; ++y)
+    for (int x = 0; x < s.width; ++x) {
+      const Ray r = ortho_ray(cam, x, y, s.width, s.height);
+      ASSERT_GT(std::fabs(r.d[2]), 0.999);
+      const Vec3 p = r.o + ((4 - r.o[2]) / r.d[2]) * r.d;
+      for (int block = 0; block < 2; ++block) {
+        const double bx = p[0] - 1 - block * 12, by = p[1] - 1;
+        if (bx < 0.3 || bx > 5.95 || by < 0.3 || by > 5.95) continue;
+        const Species& sp = st->meta().species[*st->meta().species.find(block ? "Fe" : "Cu")];
+        for (int k = 0; k < 3; ++k)
+          ASSERT_NEAR(img.pixel(x, y)[k] / 255.0, sp.color[size_t(k)] * a, 1.0 / 255) << x << "," << y << " " << sp.name;
+        ++checked[block];
+      }
+    }
+  EXPECT_GT(checked[0], 50u);
+  EXPECT_GT(checked[1], 50u);
+  // the legend: swatches naming the elements, in their colours
+  const Channel ch = resolve_channel(*st, "species", false);
+  ASSERT_TRUE(species_colours(s, ch));
+  VertexSource verts(*st, nullptr, s, ch, 16u << 20);
+  const LegendSpec l = channel_legend(*st, s, ch, channel_colormap(s, verts, st->bricks().size(), ch));
+  ASSERT_EQ(l.swatches.size(), 2u);
+  std::map<std::string, Rgb> sw(l.swatches.begin(), l.swatches.end());
+  for (const char* name : {"Cu", "Fe"}) {
+    ASSERT_TRUE(sw.count(name)) << name;
+    EXPECT_EQ(sw[name], st->meta().species[*st->meta().species.find(name)].color);
+  }
+  EXPECT_TRUE(l.bar.empty());
+  Scene ranged = s;  // a range: the continuous map of the species index, with its bar
+  ranged.range_lo = 0;
+  ranged.range_hi = 1;
+  EXPECT_FALSE(species_colours(ranged, ch));
+  EXPECT_FALSE(channel_legend(*st, ranged, ch, channel_colormap(ranged, verts, st->bricks().size(), ch)).bar.empty());
+}
+
+// Many frames through one session (colouring and brick set-up kept, a
+// budget small enough to evict) give the bytes of separate renders; the
+// command renders a views file in one pass and reports frames/s.
+TEST(CpuRender, SessionFramesEqualSeparateRendersAndViewsFileMakesOneImageEach) {
+  TempDir d;
+  const std::string store = defect_store(d, "cu-line-defect", 6000, 700);
+  auto st = Store::open(store);
+  ASSERT_GT(st->bricks().size(), 4u);
+  std::vector<Scene> frames;
+  for (int f = 0; f < 3; ++f) {
+    Scene s;
+    s.mode = f == 2 ? RenderMode::Xray : RenderMode::VolumeSurface;
+    s.width = 96 + 16 * f;
+    s.height = 72;
+    s.azimuth = 40.0 * f;
+    s.zoom = 1 + 0.3 * f;
+    frames.push_back(s);
+  }
+  for (const uint64_t mem : {uint64_t(1) << 30, uint64_t(24) << 20}) {
+    SCOPED_TRACE(mem);
+    for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
+      Scene first = frames[0];
+      first.mode = mode;
+      CpuRenderSession session(*st, first, mem);
+      for (int round = 0; round < 2; ++round)  // the second round finds the set-up kept
+        for (Scene f : frames) {
+          f.mode = mode;
+          RgbaImage got;
+          got.width = f.width;
+          got.height = f.height;
+          session.render(f, [&](const uint8_t* rgba, int rows) {
+            got.rgba.insert(got.rgba.end(), rgba, rgba + size_t(rows) * size_t(f.width) * 4);
+          });
+          const RgbaImage ref = render(store, f, mem);
+          EXPECT_TRUE(got.rgba == ref.rgba) << to_string(mode) << " round " << round << " azimuth " << f.azimuth << ": "
+                                            << byte_diff(got, ref);
+        }
+    }
+  }
+  test::write_file(d.file("views.toml"), "[[view]]\nazimuth = 30\n\n[[view]]\nview = \"+x\"\nzoom = 1.5\n");
+  auto r = run_mvis(fmt::format("render {} -o {} --size 64x48 --views {}", store, d.file("v.png"), d.file("views.toml")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("2 frames in"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("frames/s"), std::string::npos) << r.out;
+  Scene v;
+  v.width = 64;
+  v.height = 48;
+  v.azimuth = 30;
+  EXPECT_TRUE(read_png(d.file("v-0000.png")).rgba == render(store, v).rgba);
+  v.azimuth = 0;
+  v.view = "+x";
+  v.zoom = 1.5;
+  EXPECT_TRUE(read_png(d.file("v-0001.png")).rgba == render(store, v).rgba);
+  EXPECT_FALSE(std::filesystem::exists(d.file("v-0002.png")));
+  auto bad = [&](const std::string& text, const std::string& needle) {
+    test::write_file(d.file("bad.toml"), text);
+    auto b = run_mvis(fmt::format("render {} -o {} --size 64x48 --views {} --force", store, d.file("b.png"), d.file("bad.toml")));
+    EXPECT_EQ(b.code, 2) << b.err;
+    EXPECT_EQ(test::count_lines(b.err), 1u) << b.err;
+    EXPECT_NE(b.err.find(needle), std::string::npos) << b.err;
+    EXPECT_FALSE(std::filesystem::exists(d.file("b-0000.png")));
+  };
+  bad("[[view]]\nazimut = 3\n", "view 1: unknown key 'camera.azimut'");
+  bad("[[view]]\nzoom = 1\n[[view]]\nzoom = -2\n", "view 2: camera.zoom must be positive");
+  bad("[camera]\nzoom = 2\n", "unknown key 'camera'");
+  bad("", "no [[view]] tables");
+  EXPECT_EQ(run_mvis(fmt::format("render {} -o {} --views {} --orbit 3 --force", store, d.file("b.png"), d.file("views.toml"))).code, 1);
 }
 
 TEST(CpuRender, CommandWritesImageAndSceneAndRefusesBadInput) {

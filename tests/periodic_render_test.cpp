@@ -383,5 +383,35 @@ TEST(PeriodicRender, ImagesDoNotDependOnBricksOrThreads) {
   }
 }
 
+// The sort-last renderer keeps each brick's tet set-up across frames: a
+// periodic brick's kept set-up holds its tets' copies, so frames through
+// one session (the second round finds them kept) equal separate renders.
+TEST(PeriodicRender, SessionFramesEqualSeparateRenders) {
+  TempDir d;
+  const std::string store = fcc_store(d, 40);
+  auto st = Store::open(store);
+  ASSERT_GT(st->bricks().size(), 2u);
+  std::vector<Scene> frames;
+  frames.push_back(ortho_scene(80, 64, {47, -29, 35}, {9.1, 8.9, 9.05}));
+  frames.push_back(ortho_scene(72, 60, {-33, 47, -29}, {9.0, 9.1, 8.95}));
+  frames[1].orthographic = false;
+  for (RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
+    SCOPED_TRACE(to_string(mode));
+    const Scene first = homogeneous(frames[0], mode);
+    CpuRenderSession session(*st, first, 1ull << 30);
+    for (int round = 0; round < 2; ++round)
+      for (size_t i = 0; i < frames.size(); ++i) {
+        const Scene f = homogeneous(frames[i], mode);
+        RgbaImage got;
+        got.width = f.width;
+        got.height = f.height;
+        session.render(f, [&](const uint8_t* rgba, int rows) {
+          got.rgba.insert(got.rgba.end(), rgba, rgba + size_t(rows) * size_t(f.width) * 4);
+        });
+        EXPECT_TRUE(got.rgba == render(store, f).rgba) << "round " << round << " frame " << i;
+      }
+  }
+}
+
 }  // namespace
 }  // namespace mvis

@@ -20,6 +20,7 @@ struct RenderCommand {
   bool ortho = false, no_surface = false, flat = false, no_legend = false, force = false;
   bool wrap = false;  ///< atoms: draw the periodic images cut at the cell faces
   int orbit = 0;  ///< > 0: this many frames around the up axis
+  std::string views;  ///< a views file: one image per [[view]]
   uint64_t mem = 2ull << 30;
   bool quiet = false;
 };
