@@ -305,8 +305,9 @@ void split_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLoc
   }
   if (inverted)
     throw PatternInverted(fmt::format("{} tets of the pattern mesh are flat or inverted at the atoms' actual "
-                                      "positions (e.g. at row {}); the sample is {}, use --tetra delaunay",
-                                      inverted, example, kPatternInvertedWords));
+                                      "positions (e.g. at row {}); the sample is too deformed for --tetra pattern, "
+                                      "use --tetra delaunay",
+                                      inverted, example));
   m.tets = std::move(explicit_tets);
   std::vector<int64_t> rows;
   m.pattern_tets = 0;

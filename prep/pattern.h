@@ -73,10 +73,6 @@ void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl);
 struct PatternInverted : InputError {
   using InputError::InputError;
 };
-/// The words every PatternInverted message holds: under mpirun the other
-/// ranks learn of it as a RankError with the failing rank's message, and
-/// `--tetra auto` must fall back to Delaunay on every rank alike.
-inline constexpr const char* kPatternInvertedWords = "too deformed for --tetra pattern";
 
 /// Moves the tets of `m` that the pattern implies (anchored at an atom whose
 /// pattern tets are all in the triangulation) out of m.tets into

@@ -435,6 +435,7 @@ PrepReport run_prep(const PrepOptions& opt) {
   struct Job {
     size_t b = 0;
     bool reused = false;  ///< from an earlier run
+    bool skipped = false;  ///< auto: not done, the pattern folded in some brick
     LocalInput in;
     PatternLocal pl;
     BrickMesh mesh;
@@ -444,8 +445,16 @@ PrepReport run_prep(const PrepOptions& opt) {
   std::atomic<uint64_t> dropped{0};
   std::mutex time_mu;  // triangulate_local's own step times, summed
   double delaunay_cpu = 0, cells_cpu = 0;
+  // auto: a brick too deformed for the pattern sends the whole store to
+  // Delaunay (a per-brick choice would not stitch); the bricks after it are
+  // skipped, and the ranks of an mpirun job agree on it through one sum
+  std::atomic<bool> folded{false};
   auto load = [&](size_t b, Job& j) {
     j.b = b;
+    if (folded) {
+      j.skipped = true;
+      return;
+    }
     if (read_brick_mesh(files[b], params, j.mesh)) {
       ++reused;
       j.reused = true;
@@ -461,8 +470,19 @@ PrepReport run_prep(const PrepOptions& opt) {
     load_input(*store, cache, b, hp.start, j.in, pp, j.pl);
   };
   auto compute = [&](Job& j) {
-    if (j.reused) return;
-    j.mesh = triangulate_brick(*store, cache, opt, hp, j.b, j.in, j.stats, pp, j.pl);
+    if (j.reused || j.skipped) return;
+    if (folded) {
+      j.skipped = true;
+      return;
+    }
+    try {
+      j.mesh = triangulate_brick(*store, cache, opt, hp, j.b, j.in, j.stats, pp, j.pl);
+    } catch (const PatternInverted&) {
+      if (opt.tetra != "auto") throw;
+      folded = true;
+      j.skipped = true;
+      return;
+    }
     j.in = LocalInput{};  // free the points before the write
     j.pl = PatternLocal{};
     widened += j.stats.widened;
@@ -471,6 +491,7 @@ PrepReport run_prep(const PrepOptions& opt) {
     cells_cpu += j.stats.cells_s;
   };
   auto write = [&](Job& j) {
+    if (j.skipped) return;
     if (!j.reused) write_brick_mesh(files[j.b], params, j.mesh);
     dropped += j.mesh.dropped;
   };
@@ -480,19 +501,9 @@ PrepReport run_prep(const PrepOptions& opt) {
   std::vector<double> cost(bricks.size());
   for (size_t b = 0; b < bricks.size(); ++b) cost[b] = brick_points(bricks[b], meta, hp.start);
   const Comm& comm = world();
-  BrickPipelineTimes pt;
-  try {
-    try {
-      pt = run_bricks_on_ranks<Job>(cost, {"prep: tetra+surface", in_flight}, load, compute, write);
-    } catch (const RankError& e) {
-      // another rank's PatternInverted, as every rank sees it
-      if (std::string(e.what()).find(kPatternInvertedWords) == std::string::npos) throw;
-      throw PatternInverted(e.what());
-    }
-  } catch (const PatternInverted& e) {
-    if (opt.tetra != "auto") throw;
-    // auto: a region too deformed for the pattern; the whole store goes
-    // Delaunay (a per-brick choice would not stitch), on every rank
+  const BrickPipelineTimes pt =
+      run_bricks_on_ranks<Job>(cost, {"prep: tetra+surface", in_flight}, load, compute, write);
+  if (sum(comm, folded ? 1 : 0) > 0) {
     PrepOptions d = opt;
     d.tetra = "auto-delaunay";
     PrepReport again = run_prep(d);
