@@ -83,6 +83,21 @@ inline int pop(Mask m) {
   return static_cast<int>((m * 0x01010101u) >> 24);
 }
 
+/// Offers v to best[0..have), kept sorted by `less` and at most k long
+/// (the k first of everything offered, one insertion each); returns the
+/// new length.
+template <class T, class Less>
+size_t keep_first(T* best, size_t have, size_t k, const T& v, Less&& less) {
+  if (have == k) {
+    if (k == 0 || !less(v, best[k - 1])) return have;
+    --have;
+  }
+  size_t t = have++;
+  for (; t > 0 && less(v, best[t - 1]); --t) best[t] = best[t - 1];
+  best[t] = v;
+  return have;
+}
+
 /// bond[j]: the neighbours among the first n within sqrt(cut2) of neighbour
 /// j, the distance as `delta` gives it.
 template <class Delta>
@@ -288,14 +303,7 @@ double csp_atom(const SortedNeighbours& nb, int n) {
       // LAMMPS's arithmetic: x_j + x_k - 2 x_i
       const double dx = nb.pos[j][0] + nb.pos[k][0] - 2.0 * x[0], dy = nb.pos[j][1] + nb.pos[k][1] - 2.0 * x[1],
                    dz = nb.pos[j][2] + nb.pos[k][2] - 2.0 * x[2];
-      const double v = dx * dx + dy * dy + dz * dz;
-      if (have == half) {
-        if (!(v < low[half - 1])) continue;
-        --have;
-      }
-      size_t t = have++;
-      for (; t > 0 && v < low[t - 1]; --t) low[t] = low[t - 1];
-      low[t] = v;
+      have = keep_first(low.data(), have, half, dx * dx + dy * dy + dz * dz, std::less<double>());
     }
   double sum = 0;
   for (size_t k = 0; k < half; ++k) sum += low[k];  // smallest first: the same bits for any neighbour order
@@ -322,6 +330,7 @@ struct Scratch {
   std::vector<Near> around;    ///< acna: every atom within the halo radius of the atom, unsorted
 };
 constexpr uint32_t kNone = ~uint32_t{0};
+
 
 /// The neighbours every measure needs at least (csp's n, acna's 14).
 size_t needed(const StructureMeasures& m) {
@@ -399,14 +408,7 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
       auto offer = [&](uint32_t t) {
         if (t == qs) return true;
         const Vec3 e = q - s.grid.position(t);
-        const Scratch::Near v{(e[0] * e[0] + e[1] * e[1]) + e[2] * e[2], t};
-        if (have == 4) {
-          if (!before(v, best[3])) return true;
-          --have;
-        }
-        size_t u = have++;
-        for (; u > 0 && before(v, best[u - 1]); --u) best[u] = best[u - 1];
-        best[u] = v;
+        have = keep_first(best.data(), have, 4, Scratch::Near{(e[0] * e[0] + e[1] * e[1]) + e[2] * e[2], t}, before);
         return true;
       };
       offer(self);
@@ -488,16 +490,8 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
           std::partial_sort(hit, hit + k_keep, hit + n, before);
         } else {
           size_t have = 0;
-          for (size_t q = 0; q < n; ++q) {
-            const Scratch::Near v = hit[q];
-            if (have == k_keep) {
-              if (k_keep == 0 || !before(v, hit[k_keep - 1])) continue;
-              --have;
-            }
-            size_t t = have++;
-            for (; t > 0 && before(v, hit[t - 1]); --t) hit[t] = hit[t - 1];
-            hit[t] = v;
-          }
+          // (in place: what it writes, at or below q, is read already)
+          for (size_t q = 0; q < n; ++q) have = keep_first(hit, have, k_keep, Scratch::Near(hit[q]), before);
         }
         n = k_keep;
         s.pos.resize(n);
