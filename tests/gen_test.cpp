@@ -392,6 +392,17 @@ TEST(Gen, RefusesToOverwriteAndRejectsBadOptions) {
   EXPECT_THROW(generate(o), UsageError);
 }
 
+/// The a/4 grid point of p, modulo the periodic box of rep.cells cubic
+/// cells of spec (every site of fcc, bcc, diamond and rock salt is one).
+std::array<int64_t, 3> quarter_site(const Vec3& p, const CrystalSpec& spec, const GenReport& rep) {
+  std::array<int64_t, 3> k{};
+  for (size_t ax = 0; ax < 3; ++ax) {
+    const int64_t n = 4 * rep.cells[ax];
+    k[ax] = ((std::llround(4 * p[ax] / spec.primitive[ax][ax]) % n) + n) % n;
+  }
+  return k;
+}
+
 // --periodic: whole cells (atoms at fractional 0, none at 1), the box
 // exactly those cells with its flags set, in every format. The tiling is
 // checked directly: each atom moved by one lattice constant along an axis,
@@ -425,14 +436,7 @@ TEST(Gen, PeriodicLatticesAreWholeCellsInEveryFormat) {
       // every site of these lattices lies on a grid of a/4: key atoms by it,
       // modulo the box
       const Vec3 L{a.box.edges[0][0], a.box.edges[1][1], a.box.edges[2][2]};
-      auto key = [&](Vec3 p) {
-        std::array<int64_t, 3> k{};
-        for (size_t ax = 0; ax < 3; ++ax) {
-          const int64_t n = 4 * rep.cells[ax];
-          k[ax] = ((std::llround(4 * p[ax] / spec.primitive[ax][ax]) % n) + n) % n;
-        }
-        return k;
-      };
+      auto key = [&](const Vec3& p) { return quarter_site(p, spec, rep); };
       std::set<std::array<int64_t, 3>> at;
       Vec3 lo{1e9, 1e9, 1e9}, hi{-1e9, -1e9, -1e9};
       for (const Vec3& p : a.pos) {
@@ -526,14 +530,7 @@ TEST(Gen, PeriodicDiamondVacancyTruthLooksAcrossFaces) {
     EXPECT_EQ(L[ax], static_cast<double>(rep.cells[ax]) * spec.primitive[ax][ax]);
   }
   EXPECT_EQ(a.size() + rep.vacancies, static_cast<size_t>(8 * rep.cells[0] * rep.cells[1] * rep.cells[2]));
-  auto key = [&](const Vec3& p) {
-    std::array<int64_t, 3> k{};
-    for (size_t ax = 0; ax < 3; ++ax) {
-      const int64_t n = 4 * rep.cells[ax];
-      k[ax] = ((std::llround(4 * p[ax] / spec.primitive[ax][ax]) % n) + n) % n;
-    }
-    return k;
-  };
+  auto key = [&](const Vec3& p) { return quarter_site(p, spec, rep); };
   std::set<std::array<int64_t, 3>> at;
   for (const Vec3& p : a.pos) at.insert(key(p));
   const double rc = gen::make_sample("diamond-vacancy", {})->truth_cutoff;
