@@ -680,7 +680,9 @@ void GlRenderer::prepare() {
   }
   verts_ = std::make_unique<VertexSource>(store_, mesh_.get(), scene_, channel_, std::max<uint64_t>(mem_ / 4, 16u << 20),
                                           atoms_ && scene_.clean_opacity < 1);
-  if (channel_.kind != Channel::Species && channel_.kind != Channel::DefectFormula) {
+  // atom balls take each species' own colour without a map; the volume
+  // maps species like any channel (channel_colormap gives each its colour)
+  if (channel_.kind != Channel::DefectFormula && (volume_ || channel_.kind != Channel::Species)) {
     cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();

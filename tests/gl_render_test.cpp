@@ -366,7 +366,7 @@ TEST(GlRender, ProjectedTetrahedraAgreeWithTheCpuVolume) {
   ASSERT_EQ(run_mvis(fmt::format("gen cu-line-defect --atoms 6000 -o {}", d.file("c.dump"))).code, 0);
   ASSERT_EQ(run_mvis(fmt::format("import {0} -o {1} --crystal {0}.crystal.toml", d.file("c.dump"), d.file("c.h5"))).code, 0);
   ASSERT_EQ(run_mvis(fmt::format("prep {}", d.file("c.h5"))).code, 0);
-  for (const char* colour : {"defects", "defect_scalar"}) {
+  for (const char* colour : {"defects", "defect_scalar", "species"}) {
     SCOPED_TRACE(colour);
     for (bool ortho : {false, true}) {
       Scene s;
