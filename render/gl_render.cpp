@@ -167,7 +167,11 @@ class GlContext {
     GL(glBindFramebuffer)(GL_FRAMEBUFFER, fbo_);
     GL(glGenTextures)(1, &colour_);
     GL(glBindTexture)(GL_TEXTURE_2D, colour_);
-    GL(glTexImage2D)(GL_TEXTURE_2D, 0, GL_RGBA8, w, h, 0, GL_RGBA, GL_UNSIGNED_BYTE, nullptr);
+    // float colour: the volume blends one translucent tet after another, and
+    // an 8-bit target would round after each (a mesh of more, thinner tets
+    // of the same colour would come out darker or lighter); rounded to bytes
+    // once, when read
+    GL(glTexImage2D)(GL_TEXTURE_2D, 0, GL_RGBA32F, w, h, 0, GL_RGBA, GL_FLOAT, nullptr);
     GL(glTexParameteri)(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
     GL(glFramebufferTexture2D)(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D, colour_, 0);
     GL(glGenTextures)(1, &depth_);

@@ -3,7 +3,9 @@
 /// stand in for the full mesh only where they change no pixel - the render
 /// reads only the geometry (XRAY: path lengths; the simplified tets cover the
 /// same region), or it colours by the channel they were simplified for,
-/// with the values they were made from. Anything else draws the full mesh.
+/// with the values they were made from. Anything else draws the full mesh,
+/// and so does the GL volume mode, whose back-to-front order (the power
+/// distance to each tet's circumsphere) holds for Delaunay tets only.
 #pragma once
 
 #include "io/mesh.h"

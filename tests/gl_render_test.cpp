@@ -386,7 +386,7 @@ TEST(GlRender, ProjectedTetrahedraAgreeWithTheCpuVolume) {
       const RgbaImage ci = render(d.file("c.h5"), cpu);
       const double e = rgb_rmse(gl, ci);
       std::printf("%s %s: RMSE GL volume vs CPU volume %.4f\n", colour, ortho ? "ortho" : "perspective", e);
-      EXPECT_LE(e, 0.02);
+      EXPECT_LE(e, 0.002);  // a float target: no 8-bit rounding after each tet
       EXPECT_GT(rgb_rmse(ci, RgbaImage{s.width, s.height, std::vector<uint8_t>(ci.rgba.size(), 255)}), 0.03);
     }
   }

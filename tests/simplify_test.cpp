@@ -269,7 +269,9 @@ TEST(Simplify, RendersEqualTheFullMesh) {
         s.color_by = c.channel;
         s.density = 20;  // opaque enough that the volume shows
         if (s.color_by == "species") s.colormap_entries = {{0, 0.9, 0.2, 0.1, 0.05}, {1, 0.1, 0.3, 0.9, 0.1}};
-        EXPECT_EQ(scene_mesh_kind(*Store::open(store), s), MeshKind::Simplified);
+        // the GL volume's power-order sort needs the Delaunay mesh
+        EXPECT_EQ(scene_mesh_kind(*Store::open(store), s),
+                  mode == RenderMode::Volume ? MeshKind::Full : MeshKind::Simplified);
         Scene full = s;
         full.mesh = "full";
         EXPECT_EQ(scene_mesh_kind(*Store::open(store), full), MeshKind::Full);
