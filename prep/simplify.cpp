@@ -57,26 +57,6 @@ double quality(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
   return rms > 0 ? vol / (rms * rms * rms) * 6 * std::sqrt(2.0) : 0;
 }
 
-template <class T>
-void sort_unique(std::vector<T>& v) {
-  std::sort(v.begin(), v.end());
-  v.erase(std::unique(v.begin(), v.end()), v.end());
-}
-template <class T>
-bool intersects_outside(const std::vector<T>& a, const std::vector<T>& b, const std::vector<T>& allowed) {
-  // some element of both a and b (sorted) that `allowed` (sorted) lacks
-  size_t i = 0, j = 0;
-  while (i < a.size() && j < b.size()) {
-    if (a[i] < b[j]) ++i;
-    else if (b[j] < a[i]) ++j;
-    else {
-      if (!std::binary_search(allowed.begin(), allowed.end(), a[i])) return true;
-      ++i, ++j;
-    }
-  }
-  return false;
-}
-
 class Collapser {
  public:
   explicit Collapser(const SimplifyInput& in) : in_(in) { build(); }
@@ -84,11 +64,13 @@ class Collapser {
   BrickSimplified result() const;
 
  private:
+  /// Local vertex ids are numbered in key order (build), so (len2, u, v)
+  /// orders as (len2, key u, key v) does; 16 bytes keep the heap, the
+  /// stage's largest cost, in cache.
   struct Cand {
     double len2;
-    VKey ku, kv;
     uint32_t u, v;
-    bool operator>(const Cand& o) const { return std::tie(len2, ku, kv) > std::tie(o.len2, o.ku, o.kv); }
+    bool operator>(const Cand& o) const { return std::tie(len2, u, v) > std::tie(o.len2, o.u, o.v); }
   };
   void build();
   void push(uint32_t u, uint32_t v);
@@ -109,11 +91,26 @@ class Collapser {
   std::vector<int8_t> sign_;
   std::vector<char> alive_;
   std::vector<std::vector<uint32_t>> inc_;  ///< live tets of each vertex
+  /// The moves shortest first: the first ones sorted once (build), the
+  /// ones queued again after collapses in a heap, popped in one order.
+  std::vector<Cand> first_moves_;
+  size_t next_first_ = 0;
+  bool building_ = true;
   std::priority_queue<Cand, std::vector<Cand>, std::greater<Cand>> queue_;
-  // scratch of try_collapse
-  std::vector<uint32_t> nu_, nv_, luv_;
-  std::vector<std::pair<uint32_t, uint32_t>> eu_, ev_, euv_;
-  std::vector<std::array<uint32_t, 3>> fu_, fv_;
+  /// The targets v of u's moves (u, v) waiting in queue_: a move is queued
+  /// once. A second copy would pop right after the first (same key) and
+  /// meet the same stars, so it could only fail: leaving it out changes
+  /// nothing but the heap's size.
+  std::vector<std::vector<uint32_t>> queued_;
+  std::vector<double> quality_;  ///< of each live tet
+  // scratch of try_collapse and push_star: vertex marks valid while they
+  // equal stamp_ (no clearing between attempts), lk(uv)'s edges, and the
+  // qualities of the stretched tets
+  uint32_t stamp_ = 0;
+  std::vector<uint32_t> in_link_v_, in_link_uv_;
+  std::vector<std::pair<uint32_t, uint32_t>> euv_;
+  std::vector<double> stretched_quality_;
+  bool in_star_of_v(uint32_t v, uint32_t a, uint32_t b, uint32_t c) const;
 };
 
 void Collapser::build() {
@@ -144,10 +141,14 @@ void Collapser::build() {
     value_[v] = in_.value(key_[v].row);
   }
   inc_.assign(nv, {});
+  in_link_v_.assign(nv, 0);
+  in_link_uv_.assign(nv, 0);
+  quality_.resize(tets_.size());
   sign_.resize(tets_.size());
   alive_.assign(tets_.size(), 1);
   for (uint32_t t = 0; t < tets_.size(); ++t) {
     sign_[t] = static_cast<int8_t>(orient(tets_[t]));
+    quality_[t] = tet_quality(tets_[t]);
     for (uint32_t v : tets_[t]) inc_[v].push_back(t);
   }
   // boundary faces of the brick's tets (the surface and the faces towards
@@ -172,6 +173,7 @@ void Collapser::build() {
     i = j;
   }
   vert_alive_.assign(nv, 1);
+  queued_.assign(nv, {});
   // each edge once (it is in about five tets), both ways
   std::vector<std::pair<uint32_t, uint32_t>> edges;
   edges.reserve(tets_.size() * 6);
@@ -180,24 +182,43 @@ void Collapser::build() {
       for (size_t b = a + 1; b < 4; ++b) edges.push_back(std::minmax(t[a], t[b]));
   std::sort(edges.begin(), edges.end());
   edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
+  first_moves_.reserve(edges.size() * 2);
   for (const auto& [a, b] : edges) push(a, b), push(b, a);
+  std::sort(first_moves_.begin(), first_moves_.end(), [](const Cand& a, const Cand& b) { return b > a; });
+  building_ = false;
 }
 
 void Collapser::push(uint32_t u, uint32_t v) {
   // only moves that can pass: u free, u's and v's values equal (NaN never)
   if (frozen_[u] || !(value_[u] == value_[v])) return;
+  auto& q = queued_[u];
+  if (std::find(q.begin(), q.end(), v) != q.end()) return;
+  q.push_back(v);
   const Vec3 e = pos_[u] - pos_[v];
-  queue_.push({dot(e, e), key_[u], key_[v], u, v});
+  const Cand c{dot(e, e), u, v};
+  if (building_) first_moves_.push_back(c);
+  else queue_.push(c);
 }
 
 void Collapser::push_star(uint32_t v) {
   // the edges at v: their stars changed (shortest first again)
-  nu_.clear();
+  ++stamp_;
   for (uint32_t t : inc_[v])
     for (uint32_t w : tets_[t])
-      if (w != v) nu_.push_back(w);
-  sort_unique(nu_);
-  for (uint32_t w : nu_) push(v, w), push(w, v);
+      if (w != v && in_link_v_[w] != stamp_) {
+        in_link_v_[w] = stamp_;
+        push(v, w), push(w, v);
+      }
+}
+
+bool Collapser::in_star_of_v(uint32_t v, uint32_t a, uint32_t b, uint32_t c) const {
+  // a tet of v's star holding a, b (and c, unless it is v itself)
+  for (uint32_t t : inc_[v]) {
+    const Tet& s = tets_[t];
+    auto has = [&](uint32_t x) { return s[0] == x || s[1] == x || s[2] == x || s[3] == x; };
+    if (has(a) && has(b) && has(c)) return true;
+  }
+  return false;
 }
 
 
@@ -220,9 +241,10 @@ bool Collapser::try_collapse(uint32_t u, uint32_t v) {
   // kMinQuality (or that worst, when lower): no sliver so thin that a
   // double-precision consumer (the renderers, VTK) would see it flat
   double worst = std::numeric_limits<double>::infinity();
-  for (uint32_t t : inc_[u]) worst = std::min(worst, tet_quality(tets_[t]));
+  for (uint32_t t : inc_[u]) worst = std::min(worst, quality_[t]);
   const double floor = in_.quality_floor ? worst : std::min(worst, kMinQuality);
   // stretched tets: orientation kept strictly, still owned by the brick
+  stretched_quality_.clear();
   for (uint32_t t : inc_[u]) {
     Tet s = tets_[t];
     bool has_v = false;
@@ -237,44 +259,52 @@ bool Collapser::try_collapse(uint32_t u, uint32_t v) {
     if (low.row < static_cast<int64_t>(in_.first) || low.row >= static_cast<int64_t>(in_.last) ||
         low.s != std::array<int8_t, 3>{0, 0, 0})
       return false;
-    if (tet_quality(s) < floor) return false;
+    stretched_quality_.push_back(tet_quality(s));
+    if (stretched_quality_.back() < floor) return false;
   }
-  // the link condition: lk(u) ∩ lk(v) = lk(uv)
-  nu_.clear(), nv_.clear(), luv_.clear(), eu_.clear(), ev_.clear(), euv_.clear(), fu_.clear(), fv_.clear();
-  auto link = [](const Tet& t, uint32_t x, std::vector<uint32_t>& verts,
-                 std::vector<std::pair<uint32_t, uint32_t>>& edges, std::vector<std::array<uint32_t, 3>>& faces) {
+  // the link condition lk(u) ∩ lk(v) = lk(uv), for vertices, edges and
+  // faces. lk(uv) is the edges opposite uv in the tets holding both; a tet
+  // of u's star holding v adds to lk(u) only v and lk(uv)'s own simplices,
+  // so only the faces opposite u in the other tets are checked against v's
+  // star (u and v themselves are no common vertices).
+  ++stamp_;
+  for (uint32_t t : inc_[v])
+    for (uint32_t w : tets_[t]) in_link_v_[w] = stamp_;
+  euv_.clear();
+  for (uint32_t t : inc_[u]) {
+    const Tet& s = tets_[t];
+    if (std::find(s.begin(), s.end(), v) == s.end()) continue;
+    std::array<uint32_t, 2> e{};
+    for (int k = 0, j = 0; k < 4; ++k)
+      if (s[static_cast<size_t>(k)] != u && s[static_cast<size_t>(k)] != v) e[static_cast<size_t>(j++)] = s[static_cast<size_t>(k)];
+    in_link_uv_[e[0]] = in_link_uv_[e[1]] = stamp_;
+    euv_.push_back(std::minmax(e[0], e[1]));
+  }
+  for (uint32_t t : inc_[u]) {
+    const Tet& s = tets_[t];
+    if (std::find(s.begin(), s.end(), v) != s.end()) continue;
     std::array<uint32_t, 3> f{};
     for (int k = 0, j = 0; k < 4; ++k)
-      if (t[static_cast<size_t>(k)] != x) f[static_cast<size_t>(j++)] = t[static_cast<size_t>(k)];
-    std::sort(f.begin(), f.end());
-    verts.insert(verts.end(), f.begin(), f.end());
-    edges.push_back({f[0], f[1]});
-    edges.push_back({f[0], f[2]});
-    edges.push_back({f[1], f[2]});
-    faces.push_back(f);
-  };
-  for (uint32_t t : inc_[u]) {
-    link(tets_[t], u, nu_, eu_, fu_);
-    if (std::find(tets_[t].begin(), tets_[t].end(), v) != tets_[t].end()) {
-      std::array<uint32_t, 2> e{};
-      for (int k = 0, j = 0; k < 4; ++k)
-        if (tets_[t][static_cast<size_t>(k)] != u && tets_[t][static_cast<size_t>(k)] != v)
-          e[static_cast<size_t>(j++)] = tets_[t][static_cast<size_t>(k)];
-      std::sort(e.begin(), e.end());
-      luv_.insert(luv_.end(), e.begin(), e.end());
-      euv_.push_back({e[0], e[1]});
+      if (s[static_cast<size_t>(k)] != u) f[static_cast<size_t>(j++)] = s[static_cast<size_t>(k)];
+    int common = 0;
+    for (uint32_t w : f) {
+      if (in_link_v_[w] != stamp_) continue;
+      if (in_link_uv_[w] != stamp_) return false;  // a common vertex outside lk(uv)
+      ++common;
     }
+    if (common < 2) continue;
+    for (int a = 0; a < 3; ++a)
+      for (int b = a + 1; b < 3; ++b) {
+        const uint32_t x = f[static_cast<size_t>(a)], y = f[static_cast<size_t>(b)];
+        if (in_link_v_[x] != stamp_ || in_link_v_[y] != stamp_) continue;
+        if (std::find(euv_.begin(), euv_.end(), std::pair<uint32_t, uint32_t>(std::minmax(x, y))) != euv_.end()) continue;
+        if (in_star_of_v(v, x, y, v)) return false;  // a common edge outside lk(uv)
+      }
+    if (common == 3 && in_star_of_v(v, f[0], f[1], f[2])) return false;  // a common face
   }
-  for (uint32_t t : inc_[v]) link(tets_[t], v, nv_, ev_, fv_);
-  sort_unique(nu_), sort_unique(nv_), sort_unique(luv_), sort_unique(eu_), sort_unique(ev_), sort_unique(euv_);
-  sort_unique(fu_), sort_unique(fv_);
-  luv_.push_back(u), luv_.push_back(v);  // u in lk(v) and v in lk(u) are not common vertices
-  std::sort(luv_.begin(), luv_.end());
-  if (intersects_outside(nu_, nv_, luv_) || intersects_outside(eu_, ev_, euv_) ||
-      intersects_outside(fu_, fv_, decltype(fu_){}))
-    return false;
 
   // collapse: the tets of uv vanish, the rest of u's star moves to v
+  size_t moved = 0;
   for (uint32_t t : inc_[u]) {
     Tet& s = tets_[t];
     if (std::find(s.begin(), s.end(), v) != s.end()) {
@@ -287,6 +317,7 @@ bool Collapser::try_collapse(uint32_t u, uint32_t v) {
     } else {
       for (auto& w : s)
         if (w == u) w = v;
+      quality_[t] = stretched_quality_[moved++];
       inc_[v].push_back(t);
     }
   }
@@ -296,9 +327,16 @@ bool Collapser::try_collapse(uint32_t u, uint32_t v) {
 }
 
 void Collapser::run() {
-  while (!queue_.empty()) {
-    const Cand c = queue_.top();
-    queue_.pop();
+  while (next_first_ < first_moves_.size() || !queue_.empty()) {
+    Cand c;
+    if (queue_.empty() || (next_first_ < first_moves_.size() && queue_.top() > first_moves_[next_first_])) {
+      c = first_moves_[next_first_++];
+    } else {
+      c = queue_.top();
+      queue_.pop();
+    }
+    auto& q = queued_[c.u];
+    q.erase(std::find(q.begin(), q.end(), c.v));
     if (try_collapse(c.u, c.v)) push_star(c.v);
   }
 }
