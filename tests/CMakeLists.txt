@@ -56,6 +56,11 @@ set_tests_properties(readers.real_files PROPERTIES TIMEOUT 300)
 add_test(NAME structure.lammps_oracle
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/structure_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(structure.lammps_oracle PROPERTIES TIMEOUT 600)
+# prep --tetra none: the structure and defects stages without the mesh, the
+# same bytes as a full prep; mesh options refused.
+add_test(NAME structure.no_mesh
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/structure_no_mesh_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(structure.no_mesh PROPERTIES TIMEOUT 300)
 
 # Issue 23: the .vdb export read back by OpenVDB's Python module
 # (python3-openvdb): grids, metadata, integrals, ranges, bricked = one brick.

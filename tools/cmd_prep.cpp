@@ -12,6 +12,7 @@
 #include <optional>
 #include <string>
 #include <utility>
+#include <vector>
 
 #include "io/crystal.h"
 #include "io/error.h"
@@ -42,6 +43,9 @@ struct PrepArgs {
   bool json = false;
   bool simplify = false;  ///< --simplify
   SimplifyOptions simplify_opt;
+  /// --tetra none: the first option given that needs the mesh or shapes it
+  /// (empty: none)
+  std::string mesh_option;
 };
 
 /// "fcc 4000, other 12" for the types present in `counts`.
@@ -53,33 +57,35 @@ std::string type_counts(const std::array<uint64_t, kStructureTypes>& counts) {
   return s.empty() ? "no atoms" : s;
 }
 
-void print_json(const std::string& store, const PrepReport& r, const std::optional<StructureReport>& st,
+void print_json(const std::string& store, const std::optional<PrepReport>& r, const std::optional<StructureReport>& st,
                 const std::optional<DefectReport>& d, const std::optional<SimplifyReport>& sr) {
-  const PrepTimes& t = r.times;
   JsonWriter j;
   j.begin_object();
   j.key("store").value(store);
-  j.key("tetra_surface").begin_object();
-  j.key("already_done").value(r.already_done);
-  j.key("tets").value(r.mesh.tets);
-  j.key("method").value(r.mesh.method);
-  j.key("pattern_tets").value(r.mesh.pattern_tets);
-  j.key("surface_triangles").value(r.mesh.triangles);
-  j.key("bricks").value(static_cast<uint64_t>(r.bricks));
-  j.key("reused").value(static_cast<uint64_t>(r.reused));
-  j.key("widened").value(static_cast<uint64_t>(r.widened));
   // a JSON object of named numbers
   auto numbers = [&](const char* name, std::initializer_list<std::pair<const char*, double>> kv) {
     j.key(name).begin_object();
     for (const auto& [k, v] : kv) j.key(k).value(v);
     j.end_object();
   };
-  numbers("seconds", {{"total", t.total}, {"sample", t.sample}, {"bricks", t.bricks}, {"merge", t.merge}});
-  numbers("task_seconds", {{"load", t.load_cpu},
-                           {"delaunay", t.delaunay_cpu},
-                           {"cells_surface", t.cells_cpu},
-                           {"write", t.write_cpu}});
-  j.end_object();
+  if (r) {  // (none with --tetra none)
+    const PrepTimes& t = r->times;
+    j.key("tetra_surface").begin_object();
+    j.key("already_done").value(r->already_done);
+    j.key("tets").value(r->mesh.tets);
+    j.key("method").value(r->mesh.method);
+    j.key("pattern_tets").value(r->mesh.pattern_tets);
+    j.key("surface_triangles").value(r->mesh.triangles);
+    j.key("bricks").value(static_cast<uint64_t>(r->bricks));
+    j.key("reused").value(static_cast<uint64_t>(r->reused));
+    j.key("widened").value(static_cast<uint64_t>(r->widened));
+    numbers("seconds", {{"total", t.total}, {"sample", t.sample}, {"bricks", t.bricks}, {"merge", t.merge}});
+    numbers("task_seconds", {{"load", t.load_cpu},
+                             {"delaunay", t.delaunay_cpu},
+                             {"cells_surface", t.cells_cpu},
+                             {"write", t.write_cpu}});
+    j.end_object();
+  }
   if (st) {
     j.key("structure").begin_object();
     j.key("already_done").value(st->already_done);
@@ -120,6 +126,24 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
   fmt::print("{}\n", j.str());
 }
 
+/// The text report of the tetra and surface stages.
+void print_mesh(const std::string& store, const PrepReport& r, const std::string& L) {
+  const PrepTimes& t = r.times;
+  if (r.already_done) fmt::print("{}: tetra and surface already done with these settings\n", store);
+  fmt::print("{}: {} tets, {} surface triangles, volume {:.6g} {}^3, area {:.6g} {}^2 ({} bricks, {} reused, "
+             "{} widened halos)\n",
+             store, r.mesh.tets, r.mesh.triangles, r.mesh.volume, L, r.mesh.area, L, r.bricks, r.reused,
+             r.widened);
+  if (r.mesh.dropped) fmt::print("dropped {} coincident atoms\n", r.mesh.dropped);
+  if (r.mesh.method == "pattern")
+    fmt::print("tetra: pattern {}, {} of the tets implied by the unit-cell pattern ({} stored)\n",
+               r.mesh.pattern_id, r.mesh.pattern_tets, r.mesh.tets - r.mesh.pattern_tets);
+  if (!r.already_done)
+    fmt::print("tetra+surface: {:.2f} s (sample {:.2f} s, bricks {:.2f} s, merge {:.2f} s; task seconds: load "
+               "{:.2f}, Delaunay {:.2f}, cells and surface {:.2f}, write {:.2f})\n",
+               t.total, t.sample, t.bricks, t.merge, t.load_cpu, t.delaunay_cpu, t.cells_cpu, t.write_cpu);
+}
+
 void execute(PrepArgs& a, const GlobalOptions& g) {
   PrepOptions& prep = a.prep;
   // under mpirun every rank reads the store and writes STORE.prep/ beside it
@@ -146,7 +170,7 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   // the crystal spec, checked before the long tetra stage
   const bool want_defects = !a.no_defects && (!defects.crystal.empty() || !defects.from_columns.empty() ||
                                               Store::open(prep.store)->meta().crystal);
-  if (!defects.crystal.empty() && a.no_defects && prep.tetra == "delaunay")
+  if (!defects.crystal.empty() && a.no_defects && (prep.tetra == "delaunay" || prep.tetra == "none"))
     throw UsageError("--crystal and --no-defects contradict each other");
   prep.crystal = defects.crystal;  // the pattern's spec too
   if (!defects.crystal.empty()) read_crystal(defects.crystal);
@@ -159,6 +183,14 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
     structure->mem_bytes = g.mem_bytes;
     structure->keep_work = prep.keep_work;
   }
+  // --tetra none: no mesh, so nothing that makes, shapes or reads one, and
+  // something else to do (checked before any stage runs)
+  if (prep.tetra == "none") {
+    if (!a.mesh_option.empty())
+      throw UsageError(fmt::format("--tetra none makes no mesh, and {} makes, shapes or reads one: drop one of them", a.mesh_option));
+    if (!structure && !want_defects)
+      throw UsageError("--tetra none: nothing to do (give --structure LIST, a crystal spec or --defect-from)");
+  }
   // --tetra auto with --simplify: Delaunay, since the simplify stage does
   // not take a pattern mesh yet
   if (a.simplify && prep.tetra == "auto") prep.tetra = "auto-delaunay";
@@ -168,23 +200,13 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   if (a.simplify && sc != "auto" && sc != "defects" && sc.rfind("defect_", 0) != 0 && !is_structure_channel(sc))
     simplify_channel(*Store::open(prep.store), sc);
   const std::string L = length_unit(Store::open(prep.store)->meta().units);  // lengths in the coordinates' unit
-  const PrepReport r = run_prep(prep);
-  const PrepTimes& t = r.times;
   const bool text = !g.quiet && !a.json;
-  if (text) {
-    if (r.already_done) fmt::print("{}: tetra and surface already done with these settings\n", prep.store);
-    fmt::print("{}: {} tets, {} surface triangles, volume {:.6g} {}^3, area {:.6g} {}^2 ({} bricks, {} reused, "
-               "{} widened halos)\n",
-               prep.store, r.mesh.tets, r.mesh.triangles, r.mesh.volume, L, r.mesh.area, L, r.bricks, r.reused,
-               r.widened);
-    if (r.mesh.dropped) fmt::print("dropped {} coincident atoms\n", r.mesh.dropped);
-    if (r.mesh.method == "pattern")
-      fmt::print("tetra: pattern {}, {} of the tets implied by the unit-cell pattern ({} stored)\n",
-                 r.mesh.pattern_id, r.mesh.pattern_tets, r.mesh.tets - r.mesh.pattern_tets);
-    if (!r.already_done)
-      fmt::print("tetra+surface: {:.2f} s (sample {:.2f} s, bricks {:.2f} s, merge {:.2f} s; task seconds: load "
-                 "{:.2f}, Delaunay {:.2f}, cells and surface {:.2f}, write {:.2f})\n",
-                 t.total, t.sample, t.bricks, t.merge, t.load_cpu, t.delaunay_cpu, t.cells_cpu, t.write_cpu);
+  std::optional<PrepReport> r;
+  if (prep.tetra == "none") {
+    if (text) fmt::print("{}: tetra and surface skipped (--tetra none)\n", prep.store);
+  } else {
+    r = run_prep(prep);
+    if (text) print_mesh(prep.store, *r, L);
   }
   std::optional<StructureReport> st;
   if (structure) {
@@ -258,9 +280,9 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
       ->check(CLI::NonNegativeNumber);
   sub->add_flag("--keep-work", prep.keep_work, "Keep the per-brick results in STORE.prep/ after the merge");
   sub->add_option("--tetra", prep.tetra,
-                  "auto, delaunay or pattern: tets of the crystal's unit-cell pattern where atoms sit on its sites "
-                  "(needs a crystal spec), stored implicitly; auto uses it when a spec is known and the sample "
-                  "matches it")
+                  "auto, delaunay, pattern or none: pattern makes the tets of the crystal's unit-cell pattern where "
+                  "atoms sit on its sites (needs a crystal spec), stored implicitly; auto uses it when a spec is "
+                  "known and the sample matches it; none skips the mesh stages (structure and defects only)")
       ->capture_default_str();
   sub->add_option("--halo", prep.halo,
                   "Starting halo width in Angstrom, at least 2 x alpha (default: chosen from a sample of "
@@ -304,9 +326,16 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
       ->capture_default_str();
   sub->add_flag("--simplify-quality", a->simplify_opt.quality_floor,
                 "Make no tet worse (volume / RMS edge^3) than the worst tet it replaces");
+  // the options --tetra none refuses: they make, shape or read the mesh
+  std::vector<CLI::Option*> mesh_options;
+  for (const char* name : {"--alpha", "--halo", "--merge-duplicates", "--duplicate-tolerance", "--simplify",
+                           "--simplify-for", "--simplify-quality"})
+    mesh_options.push_back(sub->get_option(name));
   return {sub,
-          [a, &g, structure] {
+          [a, &g, structure, mesh_options] {
             a->structure_given = structure->count() > 0;
+            for (const CLI::Option* o : mesh_options)
+              if (o->count() > 0 && a->mesh_option.empty()) a->mesh_option = o->get_name();
             execute(*a, g);
           },
           true};
