@@ -8,6 +8,7 @@
 #include <cstring>
 #include <cmath>
 #include <filesystem>
+#include <limits>
 #include <numbers>
 #include <tuple>
 
@@ -75,13 +76,35 @@ using Mask = uint32_t;  // a set of neighbours (at most 16)
 
 /// std::popcount without the popcnt instruction (the release build targets
 /// plain x86-64) is a call into libgcc per use, a tenth of the stage; the
-/// masks hold 16 bits, so a few shifts count them in line.
-inline int pop(Mask m) {
-  m = m - ((m >> 1) & 0x55555555u);
-  m = (m & 0x33333333u) + ((m >> 2) & 0x33333333u);
-  m = (m + (m >> 4)) & 0x0f0f0f0fu;
-  return static_cast<int>((m * 0x01010101u) >> 24);
+/// masks hold 16 bits, so a few shifts count them in line. Hw: the popcnt
+/// instruction, for code inlined into a function built for it (Popcnt
+/// below), chosen at run time where the processor has it; the same counts.
+template <bool Hw>
+[[gnu::always_inline]] inline int pop(Mask m) {
+  if constexpr (Hw) {
+    return __builtin_popcount(m);
+  } else {
+    m = m - ((m >> 1) & 0x55555555u);
+    m = (m & 0x33333333u) + ((m >> 2) & 0x33333333u);
+    m = (m + (m >> 4)) & 0x0f0f0f0fu;
+    return static_cast<int>((m * 0x01010101u) >> 24);
+  }
 }
+
+/// Whether to take the popcnt paths: x86-64 processors since 2008 have it.
+bool has_popcnt() {
+#if defined(__x86_64__) || defined(__i386__)
+  static const bool hw = __builtin_cpu_supports("popcnt");
+  return hw;
+#else
+  return false;
+#endif
+}
+#if defined(__x86_64__) || defined(__i386__)
+#define MVIS_TARGET_POPCNT __attribute__((target("popcnt")))
+#else
+#define MVIS_TARGET_POPCNT
+#endif
 
 /// Offers v to best[0..have), kept sorted by `less` and at most k long
 /// (the k first of everything offered, one insertion each); returns the
@@ -102,16 +125,19 @@ size_t keep_first(T* best, size_t have, size_t k, const T& v, Less&& less) {
 /// j, the distance as `delta` gives it.
 template <class Delta>
 void bonds_among(size_t n, double cut2, bool strict, std::array<Mask, 16>& bond, Delta&& delta) {
+  // without a branch per pair: in a noisy crystal the outcome is a coin
+  // toss for the predictor, and the misses were a fifth of the stage
   bond.fill(0);
-  for (size_t j = 0; j < n; ++j)
+  for (size_t j = 0; j < n; ++j) {
+    Mask row = 0;
     for (size_t k = j + 1; k < n; ++k) {
       const Vec3 e = delta(j, k);
       const double r2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
-      if (strict ? r2 < cut2 : r2 <= cut2) {
-        bond[j] |= Mask{1} << k;
-        bond[k] |= Mask{1} << j;
-      }
+      row |= static_cast<Mask>(strict ? r2 < cut2 : r2 <= cut2) << k;
     }
+    bond[j] |= row;
+    for (size_t k = j + 1; k < n; ++k) bond[k] |= ((row >> k) & 1u) << j;
+  }
 }
 
 /// The common neighbours of the atom and its neighbour j, the bonds among
@@ -122,16 +148,16 @@ struct Signature {
 };
 /// Chain: whether to find the longest chain (acna's; cna needs only the
 /// counts, and the clusters are most of the cost).
-template <bool Chain>
-Signature signature(const std::array<Mask, 16>& bond, size_t j) {
+template <bool Chain, bool Hw>
+[[gnu::always_inline]] inline Signature signature(const std::array<Mask, 16>& bond, size_t j) {
   Signature s;
   const Mask common = bond[j];
-  s.common = pop(common);
+  s.common = pop<Hw>(common);
   s.min_bonds = 8;  // LAMMPS's MAXCOMMON when there are none
   int bonds2 = 0;
   for (Mask c = common; c; c &= c - 1) {
     const int k = std::countr_zero(c);
-    const int b = pop(bond[static_cast<size_t>(k)] & common);
+    const int b = pop<Hw>(bond[static_cast<size_t>(k)] & common);
     bonds2 += b;
     s.max_bonds = std::max(s.max_bonds, b);
     s.min_bonds = std::min(s.min_bonds, b);
@@ -151,7 +177,7 @@ Signature signature(const std::array<Mask, 16>& bond, size_t j) {
     }
     left &= ~cluster;
     int b2 = 0;
-    for (Mask c = cluster; c; c &= c - 1) b2 += pop(bond[static_cast<size_t>(std::countr_zero(c))] & cluster);
+    for (Mask c = cluster; c; c &= c - 1) b2 += pop<Hw>(bond[static_cast<size_t>(std::countr_zero(c))] & cluster);
     s.chain = std::max(s.chain, b2 / 2);
   }
   return s;
@@ -159,9 +185,8 @@ Signature signature(const std::array<Mask, 16>& bond, size_t j) {
 
 constexpr uint8_t code(StructureType t) { return static_cast<uint8_t>(t); }
 
-}  // namespace
-
-uint8_t cna_atom(const SortedNeighbours& nb, double cutoff) {
+template <bool Hw>
+[[gnu::always_inline]] inline uint8_t cna_impl(const SortedNeighbours& nb, double cutoff) {
   const double cut2 = cutoff * cutoff;
   size_t n = 0;
   while (n < nb.size && nb.d2[n] < cut2) ++n;
@@ -172,7 +197,7 @@ uint8_t cna_atom(const SortedNeighbours& nb, double cutoff) {
   bonds_among(n, cut2, true, bond, [&](size_t j, size_t k) { return nb.pos[j] - nb.pos[k]; });
   int fcc = 0, hcp = 0, ico = 0, bcc4 = 0, bcc6 = 0;
   for (size_t j = 0; j < n; ++j) {
-    const Signature s = signature<false>(bond, j);
+    const Signature s = signature<false, Hw>(bond, j);
     // LAMMPS: (common, bonds, max bonds of a common neighbour, min bonds)
     const auto key = std::make_tuple(s.common, s.bonds, s.max_bonds, s.min_bonds);
     if (n == 12) {
@@ -196,10 +221,22 @@ uint8_t cna_atom(const SortedNeighbours& nb, double cutoff) {
   return code(StructureType::Other);
 }
 
+MVIS_TARGET_POPCNT uint8_t cna_popcnt(const SortedNeighbours& nb, double cutoff) {
+  return cna_impl<true>(nb, cutoff);
+}
+
+}  // namespace
+
+uint8_t cna_atom(const SortedNeighbours& nb, double cutoff) {
+  return has_popcnt() ? cna_popcnt(nb, cutoff) : cna_impl<false>(nb, cutoff);
+}
+
 namespace {
 
 /// The diamond test of acna_atom (cubic 6, hexagonal 7, else other 5).
-std::optional<uint8_t> diamond_atom(const SortedNeighbours& nb, const NearestOfNeighbour& nearest_of) {
+template <bool Hw>
+[[gnu::always_inline]] inline std::optional<uint8_t> diamond_atom(const SortedNeighbours& nb,
+                                                                  const NearestOfNeighbour& nearest_of) {
   if (nb.size < 4) return code(StructureType::Other);
   // Each first neighbour's 4 nearest must hold the atom (else it gives 4
   // and the count is not 12). Four of the atom's own neighbours nearer to
@@ -239,7 +276,7 @@ std::optional<uint8_t> diamond_atom(const SortedNeighbours& nb, const NearestOfN
   bonds_among(12, cut * cut, false, bond, [&](size_t j, size_t k) { return v[j] - v[k]; });
   int n421 = 0, n422 = 0;
   for (size_t j = 0; j < 12; ++j) {
-    const Signature s = signature<true>(bond, j);
+    const Signature s = signature<true, Hw>(bond, j);
     if (s.common == 4 && s.bonds == 2 && s.chain == 1) ++n421;
     else if (s.common == 4 && s.bonds == 2 && s.chain == 2) ++n422;
     else return code(StructureType::Other);
@@ -249,20 +286,20 @@ std::optional<uint8_t> diamond_atom(const SortedNeighbours& nb, const NearestOfN
   return code(StructureType::Other);
 }
 
-}  // namespace
-
-std::optional<uint8_t> acna_atom(const SortedNeighbours& nb, const NearestOfNeighbour& nearest_of) {
+template <bool Hw>
+[[gnu::always_inline]] inline std::optional<uint8_t> acna_impl(const SortedNeighbours& nb,
+                                                               const NearestOfNeighbour& nearest_of) {
   std::array<Mask, 16> bond;
   auto delta = [&](size_t j, size_t k) { return (nb.pos[j] - nb.x) - (nb.pos[k] - nb.x); };
   // 12 nearest: fcc, hcp, icosahedral (Stukowski 2012, eq. 1)
-  if (nb.size < 12) return diamond_atom(nb, nearest_of);
+  if (nb.size < 12) return diamond_atom<Hw>(nb, nearest_of);
   double scale = 0;
   for (size_t j = 0; j < 12; ++j) scale += std::sqrt(nb.d2[j]);
   double cut = scale / 12 * (1 + std::numbers::sqrt2) / 2;
   bonds_among(12, cut * cut, false, bond, delta);
   int n421 = 0, n422 = 0, n555 = 0;
   for (size_t j = 0; j < 12; ++j) {
-    const Signature s = signature<true>(bond, j);
+    const Signature s = signature<true, Hw>(bond, j);
     if (s.common == 4 && s.bonds == 2 && s.chain == 1) ++n421;
     else if (s.common == 4 && s.bonds == 2 && s.chain == 2) ++n422;
     else if (s.common == 5 && s.bonds == 5 && s.chain == 5) ++n555;
@@ -272,7 +309,7 @@ std::optional<uint8_t> acna_atom(const SortedNeighbours& nb, const NearestOfNeig
   if (n421 == 6 && n422 == 6) return code(StructureType::Hcp);
   if (n555 == 12) return code(StructureType::Icosahedral);
   // 14 nearest: bcc, the first shell scaled to the second (eq. 2)
-  if (nb.size < 14) return diamond_atom(nb, nearest_of);
+  if (nb.size < 14) return diamond_atom<Hw>(nb, nearest_of);
   scale = 0;
   for (size_t j = 0; j < 8; ++j) scale += std::sqrt(nb.d2[j] / 0.75);
   for (size_t j = 8; j < 14; ++j) scale += std::sqrt(nb.d2[j]);
@@ -280,31 +317,112 @@ std::optional<uint8_t> acna_atom(const SortedNeighbours& nb, const NearestOfNeig
   bonds_among(14, cut * cut, false, bond, delta);
   int n444 = 0, n666 = 0;
   for (size_t j = 0; j < 14; ++j) {
-    const Signature s = signature<true>(bond, j);
+    const Signature s = signature<true, Hw>(bond, j);
     if (s.common == 4 && s.bonds == 4 && s.chain == 4) ++n444;
     else if (s.common == 6 && s.bonds == 6 && s.chain == 6) ++n666;
     else break;
   }
   if (n444 == 6 && n666 == 8) return code(StructureType::Bcc);
-  return diamond_atom(nb, nearest_of);
+  return diamond_atom<Hw>(nb, nearest_of);
 }
+
+MVIS_TARGET_POPCNT std::optional<uint8_t> acna_popcnt(const SortedNeighbours& nb,
+                                                     const NearestOfNeighbour& nearest_of) {
+  return acna_impl<true>(nb, nearest_of);
+}
+
+}  // namespace
+
+std::optional<uint8_t> acna_atom(const SortedNeighbours& nb, const NearestOfNeighbour& nearest_of) {
+  return has_popcnt() ? acna_popcnt(nb, nearest_of) : acna_impl<false>(nb, nearest_of);
+}
+
+namespace {
+
+/// The h smallest of t[0..n) (n rounded up to even, t[n] readable), with
+/// their multiplicity, ascending, into low, without a branch per value (in
+/// a noisy crystal where a csp pair term falls is a coin toss for the
+/// predictor): each of two lanes keeps the smallest of every other value
+/// sorted, a value entering by low[i] = min(low[i], max(low[i - 1], v))
+/// from the top; then the second lane's enter the first's the same way.
+/// H > 0: h = H, known when compiled (the lists stay in registers).
+template <size_t H>
+void smallest_sorted(const double* t, size_t n, double* low, size_t h = H) {
+  using v2d = double __attribute__((vector_size(16)));
+  constexpr size_t kMax = H > 0 ? H : 32;
+  if constexpr (H > 0) h = H;
+  constexpr double kFar = std::numeric_limits<double>::infinity();
+  std::array<v2d, kMax> low2;
+  for (size_t i = 0; i < h; ++i) low2[i] = v2d{kFar, kFar};
+  auto vmin = [](v2d a, v2d b) { return a < b ? a : b; };
+  auto vmax = [](v2d a, v2d b) { return a < b ? b : a; };
+  for (size_t q = 0; q < n; q += 2) {
+    v2d v;
+    std::memcpy(&v, t + q, sizeof v);
+    for (size_t i = h - 1; i > 0; --i) low2[i] = vmin(low2[i], vmax(low2[i - 1], v));
+    low2[0] = vmin(low2[0], v);
+  }
+  for (size_t i = 0; i < h; ++i) low[i] = low2[i][0];
+  for (size_t q = 0; q < h; ++q) {
+    const double v = low2[q][1];
+    for (size_t i = h - 1; i > 0; --i) low[i] = std::min(low[i], std::max(low[i - 1], v));
+    low[0] = std::min(low[0], v);
+  }
+}
+
+}  // namespace
 
 double csp_atom(const SortedNeighbours& nb, int n) {
   const size_t nn = static_cast<size_t>(n);
   if (nb.size < nn) return 0;
-  // the half smallest of the pair terms, kept sorted as they come (the
-  // same values a full sort puts first, so the same sum)
-  const size_t half = nn / 2;
-  std::array<double, 33> low;
-  size_t have = 0;
-  const Vec3& x = nb.x;
-  for (size_t j = 0; j < nn; ++j)
-    for (size_t k = j + 1; k < nn; ++k) {
-      // LAMMPS's arithmetic: x_j + x_k - 2 x_i
-      const double dx = nb.pos[j][0] + nb.pos[k][0] - 2.0 * x[0], dy = nb.pos[j][1] + nb.pos[k][1] - 2.0 * x[1],
-                   dz = nb.pos[j][2] + nb.pos[k][2] - 2.0 * x[2];
-      have = keep_first(low.data(), have, half, dx * dx + dy * dy + dz * dz, std::less<double>());
+  // LAMMPS's arithmetic, |x_j + x_k - 2 x_i|^2 as ((x_j + x_k) - 2 x_i)^2
+  // summed x, y, z, for two k at a time (the same operations, so the same
+  // bits); the neighbours' coordinates one array per axis, padded past the
+  // n-th so the last pair of a row reads a far point it then ignores
+  using v2d = double __attribute__((vector_size(16)));
+  std::array<double, 66> px, py, pz;
+  for (size_t j = 0; j < nn; ++j) {
+    px[j] = nb.pos[j][0];
+    py[j] = nb.pos[j][1];
+    pz[j] = nb.pos[j][2];
+  }
+  px[nn] = py[nn] = pz[nn] = 1e300;
+  const v2d tx = {2.0 * nb.x[0], 2.0 * nb.x[0]}, ty = {2.0 * nb.x[1], 2.0 * nb.x[1]},
+            tz = {2.0 * nb.x[2], 2.0 * nb.x[2]};
+  auto load2 = [](const double* p) {
+    v2d v;
+    std::memcpy(&v, p, sizeof v);
+    return v;
+  };
+  std::array<double, 64 * 63 / 2 + 1> term;
+  size_t terms = 0;
+  for (size_t j = 0; j + 1 < nn; ++j) {
+    const v2d xj = {px[j], px[j]}, yj = {py[j], py[j]}, zj = {pz[j], pz[j]};
+    for (size_t k = j + 1; k < nn; k += 2) {
+      const v2d dx = (xj + load2(&px[k])) - tx, dy = (yj + load2(&py[k])) - ty, dz = (zj + load2(&pz[k])) - tz;
+      const v2d d = dx * dx + dy * dy + dz * dz;
+      term[terms] = d[0];
+      term[terms + 1] = d[1];
+      terms += k + 1 < nn ? 2 : 1;  // (a last lane past the n-th is overwritten)
     }
+  }
+  // The half smallest of them, with their multiplicity (the same values a
+  // full sort puts first, so the same sum), without a branch per term (in
+  // a noisy crystal where a term falls is a coin toss for the predictor):
+  // each lane keeps the smallest of every other term sorted, and a term
+  // enters by low[i] = min(low[i], max(low[i - 1], t)) from the top; then
+  // the second lane's enter the first's the same way.
+  const size_t half = nn / 2;
+  if (terms % 2) term[terms] = std::numeric_limits<double>::infinity();
+  std::array<double, 32> low;
+  // csp:12 and csp:8 (fcc, bcc) with the lists in registers
+  if (half == 6) {
+    smallest_sorted<6>(term.data(), terms, low.data());
+  } else if (half == 4) {
+    smallest_sorted<4>(term.data(), terms, low.data());
+  } else {
+    smallest_sorted<0>(term.data(), terms, low.data(), half);
+  }
   double sum = 0;
   for (size_t k = 0; k < half; ++k) sum += low[k];  // smallest first: the same bits for any neighbour order
   return sum;
