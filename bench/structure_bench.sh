@@ -4,9 +4,9 @@
 # `compute cna/atom` + `compute centro/atom 12` on the same atoms in the
 # same run: a periodic fcc crystal of ATOMS atoms made by LAMMPS itself
 # (lattice fcc 3.615, N^3 cells). The mvis figure is the stage's own wall
-# time (prep --json structure.seconds.total; tetra+surface run first and are
-# not counted) and the whole `mvis prep` command with tetra already done;
-# LAMMPS's is its whole rerun (reads the dump, classifies, writes the dump).
+# time (prep --json structure.seconds.total) and the whole `mvis prep
+# --tetra none` command (no mesh stages) with its peak RSS; LAMMPS's is its
+# whole rerun (reads the dump, classifies, writes the dump).
 #
 # Usage: bench/structure_bench.sh [--cells N] [--threads N] [--mvis BIN]
 # Prints a table and appends it to bench/RESULTS.md.
@@ -59,8 +59,7 @@ LMP
 # keeps: start without them, or a second run would time a finished stage
 rm -rf "$WORK/fcc.h5" "$WORK/fcc.h5.d"
 $MVIS -q import "$WORK/fcc.dump" -o "$WORK/fcc.h5" --force
-$MVIS -q --threads "$THREADS" prep "$WORK/fcc.h5" --no-defects
-/usr/bin/time -f "%e %M" -o "$WORK/mvis.time" $MVIS -q --threads "$THREADS" prep "$WORK/fcc.h5" --no-defects \
+/usr/bin/time -f "%e %M" -o "$WORK/mvis.time" $MVIS -q --threads "$THREADS" prep "$WORK/fcc.h5" --tetra none --no-defects \
   --structure "cna:$CUT,csp:12" --json > "$WORK/mvis.json"
 STAGE=$(/usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['structure']['seconds']['total'])" "$WORK/mvis.json")
 read -r MT MRSS < "$WORK/mvis.time"
@@ -73,10 +72,10 @@ atoms, stage, mt, mrss, lt, lrss, threads, rev, cells = sys.argv[1:]
 atoms = int(atoms); stage = float(stage); mt = float(mt); lt = float(lt)
 print(f"### Structure stage (cna + csp) vs LAMMPS rerun, {atoms:,} fcc atoms, {threads} threads, commit {rev}\n")
 print(f"Command: `bench/structure_bench.sh --cells {cells} --threads {threads}` (periodic fcc made by LAMMPS, noise 0.05 A;")
-print("mvis `prep --structure cna:3.087,csp:12` after tetra+surface; LAMMPS `rerun` with cna/atom 3.087 + centro/atom 12, one run each)\n")
+print("mvis `prep --tetra none --structure cna:3.087,csp:12`; LAMMPS `rerun` with cna/atom 3.087 + centro/atom 12, one run each)\n")
 print("| | seconds | atoms/s | peak RSS |\n|---|---|---|---|")
 print(f"| mvis structure stage | {stage:.2f} | {atoms / stage / 1e6:.2f} M/s | - |")
-print(f"| mvis prep command (tetra no-op + structure) | {mt:.2f} | {atoms / mt / 1e6:.2f} M/s | {int(mrss) // 1024} MiB |")
+print(f"| mvis prep command (--tetra none: structure only) | {mt:.2f} | {atoms / mt / 1e6:.2f} M/s | {int(mrss) // 1024} MiB |")
 print(f"| LAMMPS rerun (1 MPI rank) | {lt:.2f} | {atoms / lt / 1e6:.2f} M/s | {int(lrss) // 1024} MiB |")
 print(f"\nmvis stage / LAMMPS: {lt / stage:.2f}x faster (target >= 3x, >= 2 M atoms/s)\n")
 PY
