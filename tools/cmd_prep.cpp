@@ -57,8 +57,9 @@ std::string type_counts(const std::array<uint64_t, kStructureTypes>& counts) {
   return s.empty() ? "no atoms" : s;
 }
 
-void print_json(const std::string& store, const std::optional<PrepReport>& r, const std::optional<StructureReport>& st,
-                const std::optional<DefectReport>& d, const std::optional<SimplifyReport>& sr) {
+void print_json(const std::string& store, const std::optional<PrepReport>& r,
+                const std::optional<StructureReport>& st, const std::optional<DefectReport>& d,
+                const std::optional<SimplifyReport>& sr) {
   JsonWriter j;
   j.begin_object();
   j.key("store").value(store);
@@ -187,7 +188,8 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   // something else to do (checked before any stage runs)
   if (prep.tetra == "none") {
     if (!a.mesh_option.empty())
-      throw UsageError(fmt::format("--tetra none makes no mesh, and {} makes, shapes or reads one: drop one of them", a.mesh_option));
+      throw UsageError(fmt::format("--tetra none makes no mesh, and {} makes, shapes or reads one: drop one of them",
+                                   a.mesh_option));
     if (!structure && !want_defects)
       throw UsageError("--tetra none: nothing to do (give --structure LIST, a crystal spec or --defect-from)");
   }
