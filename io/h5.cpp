@@ -303,6 +303,7 @@ template std::vector<double> read_all<double>(hid_t, const std::string&, hid_t, 
 template std::vector<float> read_all<float>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
 template std::vector<int32_t> read_all<int32_t>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
 template std::vector<uint64_t> read_all<uint64_t>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
+template std::vector<uint32_t> read_all<uint32_t>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
 template std::vector<uint8_t> read_all<uint8_t>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
 template std::vector<int64_t> read_all<int64_t>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);
 template std::vector<int8_t> read_all<int8_t>(hid_t, const std::string&, hid_t, std::vector<hsize_t>*);

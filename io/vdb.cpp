@@ -134,4 +134,12 @@ VdbWriteReport VdbAccumulator::write(const std::string& path, const std::vector<
   return rep;
 }
 
+VdbMesh VdbAccumulator::mesh(const VdbMeshRequest& req) {
+  VdbMesh out;
+  std::string error;
+  if (!impl_->module->mesh(req, out, error)) throw IoError(fmt::format("OpenVDB: cannot mesh the density ({})", error));
+  impl_->module.reset();
+  return out;
+}
+
 }  // namespace mvis

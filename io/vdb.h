@@ -60,6 +60,26 @@ struct VdbWriteReport {
   std::vector<std::pair<double, double>> value_range;  ///< per grid: min, max over active voxels
 };
 
+/// How the density surface is meshed from the sums (quantity 0).
+struct VdbMeshRequest {
+  double scale = 1;  ///< density = sum * scale
+  double iso = 0;    ///< the isovalue, in density units
+  std::array<double, 3> voxel{1, 1, 1};
+  /// Along a periodic axis the cell's voxel count (0: not periodic): the
+  /// voxels within `pad` of either end are copied past the other, so the
+  /// level set runs on across the cell faces instead of closing there.
+  std::array<int32_t, 3> period{};
+  std::array<int32_t, 3> lo{};  ///< first voxel of the cell (periodic axes)
+  int32_t pad = 3;
+};
+
+/// volumeToMesh's output: world points and triangles (quads split along
+/// their first diagonal), in OpenVDB's order.
+struct VdbMesh {
+  std::vector<std::array<float, 3>> points;
+  std::vector<std::array<uint32_t, 3>> triangles;
+};
+
 class VdbAccumulator {
  public:
   explicit VdbAccumulator(size_t quantities);
@@ -72,6 +92,9 @@ class VdbAccumulator {
   /// Writes the grids to `path` (via path.tmp, renamed when complete) and
   /// frees the sums as it goes. @throws IoError.
   VdbWriteReport write(const std::string& path, const std::vector<VdbGridSpec>& grids, const VdbFileInfo& info);
+  /// Instead of write: the isosurface of the density (io/vdb_module.h);
+  /// frees the sums. @throws IoError.
+  VdbMesh mesh(const VdbMeshRequest& req);
 
  private:
   struct Impl;

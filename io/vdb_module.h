@@ -24,6 +24,10 @@ class VdbModule {
   /// `error` set when OpenVDB fails.
   virtual bool write(const std::string& path, const std::vector<VdbGridSpec>& grids, const VdbFileInfo& info,
                      VdbWriteReport& report, std::string& error) = 0;
+  /// Meshes the density (quantity 0 times `req.scale`) at `req.iso` with
+  /// openvdb::tools::volumeToMesh and frees the sums; false with `error`
+  /// set when OpenVDB fails.
+  virtual bool mesh(const VdbMeshRequest& req, VdbMesh& out, std::string& error) = 0;
 };
 
 /// The module's one entry point (extern "C", found with dlsym).

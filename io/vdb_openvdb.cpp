@@ -5,6 +5,7 @@
 /// module libmvis_openvdb.so, loaded by io/vdb.cpp (see io/vdb_module.h).
 #include <openvdb/io/File.h>
 #include <openvdb/openvdb.h>
+#include <openvdb/tools/VolumeToMesh.h>
 #include <openvdb/tree/ValueAccessor.h>
 
 #include <algorithm>
@@ -37,6 +38,16 @@ class OpenVdbModule final : public VdbModule {
              VdbWriteReport& rep, std::string& error) override {
     try {
       write_grids(path, specs, info, rep);
+      return true;
+    } catch (const std::exception& e) {
+      error = e.what();
+      return false;
+    }
+  }
+
+  bool mesh(const VdbMeshRequest& req, VdbMesh& out, std::string& error) override {
+    try {
+      mesh_density(req, out);
       return true;
     } catch (const std::exception& e) {
       error = e.what();
@@ -114,6 +125,45 @@ class OpenVdbModule final : public VdbModule {
     openvdb::io::File file(path);
     file.write(grids, meta);
     file.close();
+  }
+
+  void mesh_density(const VdbMeshRequest& req, VdbMesh& out) {
+    auto grid = openvdb::FloatGrid::create(0.f);
+    const auto transform = openvdb::math::Transform::createLinearTransform(1.0);
+    transform->preScale(openvdb::Vec3d(req.voxel[0], req.voxel[1], req.voxel[2]));
+    grid->setTransform(transform);
+    {
+      openvdb::tree::ValueAccessor<openvdb::FloatTree> acc(grid->tree());
+      for (auto it = sums_[0]->cbeginValueOn(); it; ++it) {
+        if (*it <= 0) continue;
+        const auto v = static_cast<float>(double(*it) * req.scale);
+        const openvdb::Coord c = it.getCoord();
+        // the copies of a voxel within `pad` past a periodic cell's faces
+        std::array<std::vector<int32_t>, 3> shifts;
+        for (size_t k = 0; k < 3; ++k) {
+          shifts[k] = {0};
+          if (req.period[k] <= 0) continue;
+          const int32_t i = c[int(k)] - req.lo[k];
+          if (i < req.pad) shifts[k].push_back(req.period[k]);
+          if (i >= req.period[k] - req.pad) shifts[k].push_back(-req.period[k]);
+        }
+        for (const int32_t x : shifts[0])
+          for (const int32_t y : shifts[1])
+            for (const int32_t z : shifts[2]) acc.setValue(c.offsetBy(x, y, z), v);
+      }
+    }
+    sums_.clear();
+    std::vector<openvdb::Vec3s> points;
+    std::vector<openvdb::Vec4I> quads;
+    openvdb::tools::volumeToMesh(*grid, points, quads, req.iso);
+    grid.reset();
+    out.points.resize(points.size());
+    for (size_t i = 0; i < points.size(); ++i) out.points[i] = {points[i][0], points[i][1], points[i][2]};
+    out.triangles.reserve(2 * quads.size());
+    for (const openvdb::Vec4I& q : quads) {
+      out.triangles.push_back({q[0], q[1], q[2]});
+      out.triangles.push_back({q[0], q[2], q[3]});
+    }
   }
 
   std::vector<openvdb::Int64Tree::Ptr> sums_;

@@ -1,7 +1,8 @@
 # Preprocessing: per-brick tetrahedralization, stitching, surface, defects.
 # CGAL joins this target (and only this one) with the tetrahedralization.
 find_package(CGAL REQUIRED)
-add_library(mvis_prep certify.cpp defects.cpp delaunay.cpp density.cpp pattern.cpp prep.cpp simplify.cpp structure.cpp)
+add_library(mvis_prep certify.cpp defects.cpp delaunay.cpp density.cpp density_surface.cpp pattern.cpp prep.cpp simplify.cpp structure.cpp
+  surface_measures.cpp)
 add_library(mvis::prep ALIAS mvis_prep)
 target_include_directories(mvis_prep PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mvis_prep

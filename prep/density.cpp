@@ -174,8 +174,8 @@ Plan make_plan(const Store& store, const VdbExportOptions& opt, double nearest) 
       p.period[k] = m.box.edges[k][k];
       if (p.periodic[k] && p.period[k] <= 2 * p.cutoff)
         throw InputError(fmt::format("{}: the periodic cell ({:.6g} along {}) is not wider than the Gaussian "
-                                     "kernel ({:.6g}); lower --radius-scale",
-                                     store.path(), p.period[k], "xyz"[k], 2 * p.cutoff));
+                                     "kernel ({:.6g}); lower {}",
+                                     store.path(), p.period[k], "xyz"[k], 2 * p.cutoff, opt.flags.radius_scale));
     }
   }
   p.voxel = axis_voxels(m, p.periodic, voxel);
@@ -185,9 +185,9 @@ Plan make_plan(const Store& store, const VdbExportOptions& opt, double nearest) 
                                  std::abs(m.box.origin[k] + m.box.edges[k][k])}) +
                        p.cutoff;
     if (!(far / p.voxel[k] < 1e9))
-      throw UsageError(fmt::format("--voxel {:.6g}: the atoms (up to {:.6g} from the origin) would be more than "
+      throw UsageError(fmt::format("{} {:.6g}: the atoms (up to {:.6g} from the origin) would be more than "
                                    "10^9 voxels away; use a larger voxel",
-                                   voxel, far));
+                                   opt.flags.voxel, voxel, far));
   }
   grid_box(m, p.periodic, p.voxel, p.cutoff, p.lo, p.hi);
   if (m.atoms >= (uint64_t(1) << 31))
@@ -403,52 +403,103 @@ std::vector<std::string> vdb_grid_names(const std::string& store_path) {
   return names;
 }
 
-VdbExportReport export_vdb(const VdbExportOptions& opt) {
-  Stopwatch clock;
-  struct stat st {};
-  if (::stat(opt.output.c_str(), &st) == 0 && !opt.force)
-    throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", opt.output));
+namespace {
+
+/// The checks, the plan and the memory test before any work.
+struct Prepared {
+  std::unique_ptr<Store> store;
+  Plan plan;
+  double nearest = 0;
+};
+
+Prepared prepare(const VdbExportOptions& opt) {
   if (!(opt.voxel >= 0) || !std::isfinite(opt.voxel))
-    throw UsageError(fmt::format("--voxel: {} is not a positive length", opt.voxel));
+    throw UsageError(fmt::format("{}: {} is not a positive length", opt.flags.voxel, opt.voxel));
   if (!(opt.radius_scale > 0) || !std::isfinite(opt.radius_scale))
-    throw UsageError(fmt::format("--radius-scale: {} is not a positive number", opt.radius_scale));
-  auto store = Store::open(opt.store);
-  const StoreMeta& m = store->meta();
-  if (m.atoms == 0) throw InputError(fmt::format("{}: no atoms to export", opt.store));
-  const double nearest = sample_store(*store).nearest;
-  if (!(nearest > 0)) throw InputError(fmt::format("{}: cannot measure nearest-neighbour distances", opt.store));
-  const Plan plan = make_plan(*store, opt, nearest);
-  const std::string L = length_unit(m.units);
+    throw UsageError(fmt::format("{}: {} is not a positive number", opt.flags.radius_scale, opt.radius_scale));
+  Prepared pr;
+  pr.store = Store::open(opt.store);
+  const Store& store = *pr.store;
+  if (store.meta().atoms == 0) throw InputError(fmt::format("{}: no atoms to export", opt.store));
+  pr.nearest = sample_store(store).nearest;
+  if (!(pr.nearest > 0)) throw InputError(fmt::format("{}: cannot measure nearest-neighbour distances", opt.store));
+  pr.plan = make_plan(store, opt, pr.nearest);
+  const Plan& plan = pr.plan;
   // refused before any work when the grid cannot fit the memory budget
   const double voxel = plan.asked;
-  const double need = grid_bytes(*store, plan.periodic, voxel, plan.cutoff, plan.quantities, plan.grids.size());
+  const double need = grid_bytes(store, plan.periodic, voxel, plan.cutoff, plan.quantities, plan.grids.size());
   if (need > double(opt.mem_bytes)) {
-    const double fits = voxel_that_fits(*store, plan, voxel, 0.9 * double(opt.mem_bytes));
+    const double fits = voxel_that_fits(store, plan, voxel, 0.9 * double(opt.mem_bytes));
     const double n = box_voxels(plan.lo, plan.hi);
     throw UsageError(fmt::format(
-        "--voxel {:.6g}{}: {} grids over {:.4g} voxels need about {}, more than --mem {}; {}", voxel,
+        "{} {:.6g}{}: {} grids over {:.4g} voxels need about {}, more than --mem {}; {}", opt.flags.voxel, voxel,
         opt.voxel > 0 ? "" : " (the default, half the nearest-neighbour distance)", plan.grids.size(), n,
         format_bytes(need), format_bytes(double(opt.mem_bytes)),
-        fits > 0 ? fmt::format("--voxel {:.6g} or larger fits", fits) : std::string("no voxel size fits; raise --mem")));
+        fits > 0 ? fmt::format("{} {:.6g} or larger fits", opt.flags.voxel, fits)
+                 : std::string("no voxel size fits; raise --mem")));
   }
-  const double fixed = grid_bytes(*store, plan.periodic, voxel, plan.cutoff, plan.quantities, 0);
-  const double block = largest_block_bytes(*store, plan.voxel, plan.cutoff, plan.quantities);
-  VdbAccumulator acc(plan.quantities);
+  return pr;
+}
+
+/// Every brick splatted into `acc`, in parallel within --mem.
+BrickPipelineTimes splat_all(const Store& store, const Plan& plan, uint64_t mem_bytes, VdbAccumulator& acc,
+                             const char* label) {
+  const double fixed = grid_bytes(store, plan.periodic, plan.asked, plan.cutoff, plan.quantities, 0);
+  const double block = largest_block_bytes(store, plan.voxel, plan.cutoff, plan.quantities);
   BrickPipelineOptions po;
-  po.label = "export: vdb";
-  po.in_flight = bricks_in_flight(uint64_t(std::max(0.0, double(opt.mem_bytes) - fixed + block)),
+  po.label = label;
+  po.in_flight = bricks_in_flight(uint64_t(std::max(0.0, double(mem_bytes) - fixed + block)),
                                   uint64_t(std::max(block, 1.0)));
-  const BrickPipelineTimes times = run_bricks<Job>(
-      store->bricks().size(), po,
+  return run_bricks<Job>(
+      store.bricks().size(), po,
       [&](size_t i, Job& j) {
-        store->read_brick(i, j.atoms, plan.scalars);
+        store.read_brick(i, j.atoms, plan.scalars);
         if (!plan.defects.empty())
-          j.defects = read_defect_rows(*store, store->bricks()[i].offset, j.atoms.size(), plan.defects);
+          j.defects = read_defect_rows(store, store.bricks()[i].offset, j.atoms.size(), plan.defects);
       },
       [&](Job& j) { splat_brick(plan, j); },
       [&](Job& j) {
         for (const VoxelBlock& b : j.blocks) acc.add(b);
       });
+}
+
+}  // namespace
+
+void check_density_grid(const VdbExportOptions& opt) { prepare(opt); }
+
+DensityGrid splat_density(const VdbExportOptions& opt_in) {
+  VdbExportOptions opt = opt_in;
+  opt.grids = "density";
+  Prepared pr = prepare(opt);
+  const Plan& plan = pr.plan;
+  DensityGrid g;
+  g.sums = std::make_unique<VdbAccumulator>(plan.quantities);
+  const BrickPipelineTimes times = splat_all(*pr.store, plan, opt.mem_bytes, *g.sums, "prep: density");
+  g.voxel = plan.voxel;
+  g.sigma = plan.sigma;
+  g.nearest = pr.nearest;
+  g.scale = 1 / (kVdbFixedOne * plan.voxel[0] * plan.voxel[1] * plan.voxel[2]);
+  g.lo = plan.lo;
+  g.hi = plan.hi;
+  g.periodic = plan.periodic;
+  g.splat_seconds = times.wall;
+  return g;
+}
+
+VdbExportReport export_vdb(const VdbExportOptions& opt) {
+  Stopwatch clock;
+  struct stat st {};
+  if (::stat(opt.output.c_str(), &st) == 0 && !opt.force)
+    throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", opt.output));
+  const Prepared pr = prepare(opt);
+  const Store& store = *pr.store;
+  const StoreMeta& m = store.meta();
+  const Plan& plan = pr.plan;
+  const double nearest = pr.nearest;
+  const double voxel = plan.asked;
+  const std::string L = length_unit(m.units);
+  VdbAccumulator acc(plan.quantities);
+  const BrickPipelineTimes times = splat_all(store, plan, opt.mem_bytes, acc, "export: vdb");
   std::vector<VdbGridSpec> specs;
   const double cell = plan.voxel[0] * plan.voxel[1] * plan.voxel[2];
   for (const GridSource& g : plan.grids) {

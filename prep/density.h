@@ -15,8 +15,11 @@
 
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
+
+#include "io/vdb.h"
 
 namespace mvis {
 
@@ -27,6 +30,11 @@ struct VdbExportOptions {
   double radius_scale = 1;   ///< sigma = radius_scale x half the median nearest-neighbour distance
   std::string grids;         ///< comma list; empty: density, per-species densities, every defect channel
   uint64_t mem_bytes = 2ull << 30;
+  /// The options' names in messages (prep's density surface has its own).
+  struct Flags {
+    const char* voxel = "--voxel";
+    const char* radius_scale = "--radius-scale";
+  } flags;
 };
 
 struct VdbExportReport {
@@ -40,6 +48,25 @@ struct VdbExportReport {
   double merge_cpu = 0;      ///< adding the blocks into the sparse sums (serial)
   double write_seconds = 0;  ///< float grids and the file
 };
+
+/// The density grid alone, for the density surface (prep/density_surface.h).
+struct DensityGrid {
+  std::unique_ptr<VdbAccumulator> sums;  ///< quantity 0: the weights
+  std::array<double, 3> voxel{};         ///< voxel (i, j, k) is centred at (i v0, j v1, k v2)
+  double sigma = 0, nearest = 0;
+  double scale = 0;                      ///< density (atoms per volume) = sum * scale
+  std::array<int64_t, 3> lo{}, hi{};     ///< the voxel index box, inclusive
+  std::array<bool, 3> periodic{};
+  double splat_seconds = 0;
+};
+
+/// The `density` grid of opt.store (opt.grids and opt.output unused),
+/// checked against opt.mem_bytes before any work as the export is.
+/// @throws as export_vdb.
+DensityGrid splat_density(const VdbExportOptions& opt);
+
+/// splat_density's checks alone (before any work). @throws as export_vdb.
+void check_density_grid(const VdbExportOptions& opt);
 
 /// The grid names `--grids` accepts for this store, defaults first.
 std::vector<std::string> vdb_grid_names(const std::string& store);

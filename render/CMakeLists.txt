@@ -1,6 +1,7 @@
 # Rendering: camera, transfer functions, CPU cell projection and XRAY, and
 # the GL modes through OSMesa (which join this target, and only this one).
-add_library(mvis_render camera.cpp cell_clip.cpp composite.cpp cpu_render.cpp gl_render.cpp legend.cpp mesh_choice.cpp plot.cpp raster.cpp scene.cpp transfer.cpp vertex_source.cpp)
+add_library(mvis_render camera.cpp cell_clip.cpp composite.cpp cpu_render.cpp gl_render.cpp legend.cpp mesh_choice.cpp plot.cpp raster.cpp scene.cpp surface_source.cpp transfer.cpp
+  vertex_source.cpp)
 add_library(mvis::render ALIAS mvis_render)
 target_include_directories(mvis_render PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mvis_render

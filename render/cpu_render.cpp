@@ -20,6 +20,7 @@
 #include "render/composite.h"
 #include "render/legend.h"
 #include "render/mesh_choice.h"
+#include "render/surface_source.h"
 #include "render/vertex_source.h"
 #include "render/transfer.h"
 #include "stream/lru_cache.h"
@@ -558,6 +559,8 @@ class Renderer {
   bool xray_ = false, colormap_ = false;
   Channel channel_;
   std::unique_ptr<VertexSource> verts_;
+  /// The density surface, drawn instead of the alpha one where prep made it (not by XRAY)
+  std::unique_ptr<DensitySurfaceSource> dens_;
   std::unique_ptr<ColorMap> cmap_;
   Camera cam_;
   Rays rays_;
@@ -594,6 +597,7 @@ void Renderer::prepare_colour() {
     channel_.name = "path length";
   }
   verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 8, 16u << 20));
+  if (!xray_) dens_ = DensitySurfaceSource::open(store_);
   if (colormap_) {
     cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
   }
@@ -612,7 +616,14 @@ void Renderer::prepare_view() {
   cut_normal_.clear();
   bricks_.clear();
   space_.clear();
-  const Bounds3 drawn = render_bounds(m);
+  Bounds3 drawn = render_bounds(m);
+  // the density surface lies a little outside the atoms
+  Bounds3 atoms = m.bounds;
+  if (dens_)
+    for (Bounds3* b : {&atoms, &drawn}) {
+      b->extend(dens_->bounds().lo);
+      b->extend(dens_->bounds().hi);
+    }
   cam_ = scene_camera(scene_, drawn.lo, drawn.hi);
   rays_ = make_rays(cam_, scene_.width, scene_.height);
   proj_ = std::make_unique<Projector>(cam_, scene_.width, scene_.height);
@@ -651,13 +662,13 @@ void Renderer::prepare_view() {
     if (bi.count == 0) continue;
     Vec3 lo, hi;
     for (int k = 0; k < 3; ++k) {
-      lo[k] = clip_.active() ? drawn.lo[k] : std::max(m.bounds.lo[k], std::min(bi.atoms.lo[k], bi.region.lo[k]) - halo);
-      hi[k] = clip_.active() ? drawn.hi[k] : std::min(m.bounds.hi[k], std::max(bi.atoms.hi[k], bi.region.hi[k]) + halo);
+      lo[k] = clip_.active() ? drawn.lo[k] : std::max(atoms.lo[k], std::min(bi.atoms.lo[k], bi.region.lo[k]) - halo);
+      hi[k] = clip_.active() ? drawn.hi[k] : std::min(atoms.hi[k], std::max(bi.atoms.hi[k], bi.region.hi[k]) + halo);
     }
     Vec3 corners[8];
     for (int c = 0; c < 8; ++c)
       corners[c] = (*proj_)({c & 1 ? hi[0] : lo[0], c & 2 ? hi[1] : lo[1], c & 4 ? hi[2] : lo[2]});
-    BrickView v{b, {}, b < toff.size() ? toff[b] : 0, b < soff.size() ? soff[b] : 0, {}};
+    BrickView v{b, {}, b < toff.size() ? toff[b] : 0, dens_ ? dens_->count(b) : b < soff.size() ? soff[b] : 0, {}};
     if (!pixel_box(corners, 8, scene_.width, scene_.height, v.box)) continue;
     Owners all;
     find_owners(lo, hi, {}, all, &v.dests);
@@ -895,12 +906,24 @@ bool Renderer::setup_band(int y0, int y1) {
     // XRAY of a periodic cell sums the tets' chords: a surface cut open at
     // the cell faces has no parity to count
     if ((xray_ ? !clip_.active() : scene_.surface) && bv.tris) {
-      mesh_.triangles(mesh_.triangle_brick_offset()[b], bv.tris, tri_rows);
-      if (images) mesh_.triangle_images(mesh_.triangle_brick_offset()[b], bv.tris, tri_imgs);
-      hold(tri_rows, held, held_index);
+      if (!dens_) {
+        mesh_.triangles(mesh_.triangle_brick_offset()[b], bv.tris, tri_rows);
+        if (images) mesh_.triangle_images(mesh_.triangle_brick_offset()[b], bv.tris, tri_imgs);
+        hold(tri_rows, held, held_index);
+      }
       // triangle i rotated (keeping the winding) so the lowest id comes
-      // first, at its stored image position
+      // first, at its stored image position; or the density surface's
       auto place = [&](size_t i, TriRec& t) {
+        if (dens_) {
+          PlacedTri q;
+          dens_->place(b, i, q);
+          for (int k = 0; k < 3; ++k) {
+            t.p[k] = q.p[k];
+            t.n[k] = q.n[k];
+          }
+          t.key = q.key;
+          return;
+        }
         std::array<const BrickVerts*, 3> src;
         std::array<size_t, 3> idx;
         std::array<int64_t, 3> ids;

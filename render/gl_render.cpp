@@ -27,6 +27,7 @@
 #include "render/cell_clip.h"
 #include "render/legend.h"
 #include "render/mesh_choice.h"
+#include "render/surface_source.h"
 #include "render/transfer.h"
 #include "render/vertex_source.h"
 
@@ -622,6 +623,9 @@ class GlRenderer {
   /// the cell, clipped to it
   CellClip clip_{Box()};
   std::unique_ptr<VertexSource> verts_;
+  /// The density surface, drawn instead of the alpha one where prep made it
+  std::unique_ptr<DensitySurfaceSource> dens_;
+  uint64_t surface_triangles(size_t b) const { return dens_ ? dens_->count(b) : mesh_->triangle_brick_count()[b]; }
   std::unique_ptr<ColorMap> cmap_;
   Channel channel_;
   bool have_defects_ = false;
@@ -686,7 +690,12 @@ void GlRenderer::prepare() {
     report_.range_hi = cmap_->hi();
   }
   if (atoms_ ? scene_.atoms_wrap : mesh_->has_images()) clip_ = CellClip(m.box);
-  const Bounds3 drawn = render_bounds(m);
+  if (!atoms_) dens_ = DensitySurfaceSource::open(store_);
+  Bounds3 drawn = render_bounds(m);
+  if (dens_) {  // the density surface lies a little outside the atoms
+    drawn.extend(dens_->bounds().lo);
+    drawn.extend(dens_->bounds().hi);
+  }
   cam_ = scene_camera(scene_, drawn.lo, drawn.hi);
   centre_ = 0.5 * (drawn.lo + drawn.hi);
   // view of shifted coordinates: V (p' + c) = R p' + (R c + t)
@@ -784,44 +793,54 @@ void GlRenderer::upload_uniforms(GLuint prog, const Mat4& proj) const {
 const GlRenderer::Geometry& GlRenderer::surface_of(size_t b) {
   auto it = surfaces_.find(b);
   if (it != surfaces_.end()) return it->second;
-  const uint64_t n = mesh_->triangle_brick_count()[b];
-  std::vector<std::array<int64_t, 3>> rows;
-  mesh_->triangles(mesh_->triangle_brick_offset()[b], n, rows);
-  std::vector<TriImages> images;  // a periodic cell: each vertex at its atom plus its image shift
-  if (mesh_->has_images()) mesh_->triangle_images(mesh_->triangle_brick_offset()[b], n, images);
-  const Box& cell = store_.meta().box;
+  const uint64_t n = surface_triangles(b);
   std::vector<float> data;
   data.reserve(size_t(n) * 18);
-  std::map<size_t, std::shared_ptr<const BrickVerts>> held;
-  const BrickVerts* last = nullptr;
   std::vector<ImageShift> shifts{{0, 0, 0}};
   uint64_t copies = 0;
-  for (size_t ti = 0; ti < rows.size(); ++ti) {
-    Vec3 p[3];
-    const BrickVerts* v[3];
-    size_t i[3];
-    for (size_t k = 0; k < 3; ++k) {
-      const uint64_t row = uint64_t(rows[ti][k]);
-      if (!last || row < last->first || row >= last->first + last->pos.size()) {  // most rows are the brick's own
-        auto& h = held[verts_->brick_of(row)];
-        if (!h) h = verts_->get(verts_->brick_of(row));
-        last = h.get();
-      }
-      v[k] = last;
-      i[k] = size_t(row - last->first);
-      p[k] = last->pos[i[k]];
-      if (!images.empty()) p[k] = p[k] + image_offset(cell, image_of(images[ti], k));
-    }
-    if (clip_.active()) clip_.shifts(p, 3, shifts);  // each copy that meets the cell; the shader clips
+  // a placed triangle, at each copy that meets the cell (the shader clips)
+  auto emit = [&](const Vec3 (&p)[3], const std::array<const std::array<float, 3>*, 3>& nv) {
+    if (clip_.active()) clip_.shifts(p, 3, shifts);
     for (const ImageShift& sh : shifts) {
-      const Vec3 off = image_offset(cell, sh) - centre_;
+      const Vec3 off = image_offset(store_.meta().box, sh) - centre_;
       for (size_t k = 0; k < 3; ++k) {
         const Vec3 q = p[k] + off;
-        const auto& nv = v[k]->normal[i[k]];
-        data.insert(data.end(), {float(q[0]), float(q[1]), float(q[2]), nv[0], nv[1], nv[2]});
+        data.insert(data.end(), {float(q[0]), float(q[1]), float(q[2]), (*nv[k])[0], (*nv[k])[1], (*nv[k])[2]});
       }
     }
     copies += shifts.size();
+  };
+  if (dens_) {
+    PlacedTri t;
+    for (size_t ti = 0; ti < n; ++ti) {
+      dens_->place(b, ti, t);
+      emit(t.p, {&t.n[0], &t.n[1], &t.n[2]});
+    }
+  } else {
+    std::vector<std::array<int64_t, 3>> rows;
+    mesh_->triangles(mesh_->triangle_brick_offset()[b], n, rows);
+    std::vector<TriImages> images;  // a periodic cell: each vertex at its atom plus its image shift
+    if (mesh_->has_images()) mesh_->triangle_images(mesh_->triangle_brick_offset()[b], n, images);
+    const Box& cell = store_.meta().box;
+    std::map<size_t, std::shared_ptr<const BrickVerts>> held;
+    const BrickVerts* last = nullptr;
+    for (size_t ti = 0; ti < rows.size(); ++ti) {
+      Vec3 p[3];
+      std::array<const std::array<float, 3>*, 3> nv{};
+      for (size_t k = 0; k < 3; ++k) {
+        const uint64_t row = uint64_t(rows[ti][k]);
+        if (!last || row < last->first || row >= last->first + last->pos.size()) {  // most rows are the brick's own
+          auto& h = held[verts_->brick_of(row)];
+          if (!h) h = verts_->get(verts_->brick_of(row));
+          last = h.get();
+        }
+        const size_t i = size_t(row - last->first);
+        p[k] = last->pos[i];
+        nv[k] = &last->normal[i];
+        if (!images.empty()) p[k] = p[k] + image_offset(cell, image_of(images[ti], k));
+      }
+      emit(p, nv);
+    }
   }
   Geometry g;
   GL(glGenVertexArrays)(1, &g.vao);
@@ -845,7 +864,7 @@ void GlRenderer::draw_surface(const Mat4& proj) {
     if (i < int(scene_.cuts.size())) GL(glEnable)(GLenum(GL_CLIP_DISTANCE0 + i));
   auto draw_all = [&] {
     for (size_t b : order_) {
-      if (mesh_->triangle_brick_count()[b] == 0) continue;
+      if (surface_triangles(b) == 0) continue;
       const Geometry& g = surface_of(b);
       GL(glBindVertexArray)(g.vao);
       GL(glDrawArrays)(GL_TRIANGLES, 0, g.count);

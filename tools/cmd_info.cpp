@@ -22,6 +22,7 @@
 #include "io/error.h"
 #include "io/json.h"
 #include "io/mesh.h"
+#include "prep/surface_measures.h"
 #include "io/simplified.h"
 #include "io/structure.h"
 #include "io/progress.h"
@@ -92,6 +93,7 @@ struct InfoData {
   std::string params;
   std::optional<MeshInfo> mesh;
   std::optional<SimplifiedInfo> simplified;  ///< the simplify stage's mesh
+  SurfaceMeasures surface;                   ///< of the stored surface (density or alpha)
   std::optional<DefectInfo> defects;
   /// per channel: atoms at exactly 0, then 10 bins over (0, 1] of the
   /// normalised value
@@ -154,7 +156,12 @@ void print_info(const InfoData& d, bool json) {
       j.key("tets").value(m.tets);
       j.key("surface_triangles").value(m.triangles);
       j.key("volume").value(m.volume);
-      j.key("surface_area").value(m.area);
+      j.key("surface").value(d.surface.surface);
+      j.key("surface_area").value(d.surface.area);
+      j.key("alpha_surface_area").value(m.area);
+      // null where it is not defined (periodic along every axis, with a surface)
+      j.key("surface_volume").value(d.surface.volume_defined ? d.surface.volume : std::nan(""));
+      j.key("surface_triangles_drawn").value(uint64_t(d.surface.triangles));
       j.key("volume_fraction").value(m.volume / box_volume(d.box));
       j.key("alpha").value(std::isfinite(m.alpha) ? fmt::format("{}", m.alpha) : std::string("none"));
       j.key("alpha_rule").value(m.alpha_rule);
@@ -262,6 +269,10 @@ void print_info(const InfoData& d, bool json) {
     fmt::print("volume:    {:.6g} {}^3 ({:.4g} of the box; porosity {:.4g})\n", m.volume, L, m.volume / box_volume(d.box),
                1 - m.volume / box_volume(d.box));
     fmt::print("surface:   {:.6g} {}^2 ({:.4g} {}^-1 per solid volume)\n", m.area, L, m.area / m.volume, L);
+    fmt::print("{:<10} {} triangles, area {:.6g} {}^2, encloses {}\n", d.surface.surface + ":",
+               d.surface.triangles, d.surface.area, L,
+               d.surface.volume_defined ? fmt::format("{:.6g} {}^3", d.surface.volume, L)
+                                        : std::string("no defined volume (periodic along every axis)"));
     fmt::print("alpha:     {} ({}), halo {:.4g} {}\n",
                std::isfinite(m.alpha) ? fmt::format("{:.6g} {}", m.alpha, L) : "none", rule, m.halo, L);
     if (m.dropped) fmt::print("dropped:   {} coincident atoms (--merge-duplicates)\n", m.dropped);
@@ -318,7 +329,10 @@ InfoData info_store(const std::string& path) {
   d.units = m.units;
   d.params = m.params_json;
   MeshInfo mi;
-  if (read_mesh_info(*store, mi)) d.mesh = mi;
+  if (read_mesh_info(*store, mi)) {
+    d.mesh = mi;
+    d.surface = measure_surface(*store);
+  }
   SimplifiedInfo simp;
   if (read_simplified_info(*store, simp)) d.simplified = simp;
   DefectInfo di;

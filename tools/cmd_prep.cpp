@@ -14,6 +14,7 @@
 #include <utility>
 
 #include "io/crystal.h"
+#include "io/density_surface.h"
 #include "io/error.h"
 #include "io/json.h"
 #include "io/simplified.h"
@@ -21,6 +22,8 @@
 #include "io/structure.h"
 #include "io/text_numbers.h"
 #include "prep/defects.h"
+#include "prep/density.h"
+#include "prep/density_surface.h"
 #include "prep/prep.h"
 #include "prep/simplify.h"
 #include "prep/structure.h"
@@ -42,6 +45,8 @@ struct PrepArgs {
   bool json = false;
   bool simplify = false;  ///< --simplify
   SimplifyOptions simplify_opt;
+  std::string surface = "alpha";  ///< --surface
+  DensitySurfaceOptions density;
 };
 
 /// "fcc 4000, other 12" for the types present in `counts`.
@@ -54,7 +59,8 @@ std::string type_counts(const std::array<uint64_t, kStructureTypes>& counts) {
 }
 
 void print_json(const std::string& store, const PrepReport& r, const std::optional<StructureReport>& st,
-                const std::optional<DefectReport>& d, const std::optional<SimplifyReport>& sr) {
+                const std::optional<DefectReport>& d, const std::optional<SimplifyReport>& sr,
+                const std::optional<DensitySurfaceReport>& ds) {
   const PrepTimes& t = r.times;
   JsonWriter j;
   j.begin_object();
@@ -80,6 +86,17 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
                            {"cells_surface", t.cells_cpu},
                            {"write", t.write_cpu}});
   j.end_object();
+  if (ds) {
+    j.key("density_surface").begin_object();
+    j.key("already_done").value(ds->already_done);
+    j.key("vertices").value(ds->vertices);
+    j.key("triangles").value(ds->triangles);
+    j.key("iso").value(ds->iso);
+    j.key("voxel").value(ds->voxel);
+    j.key("sigma").value(ds->sigma);
+    numbers("seconds", {{"total", ds->seconds}, {"splat", ds->splat_seconds}, {"mesh", ds->mesh_seconds}});
+    j.end_object();
+  }
   if (st) {
     j.key("structure").begin_object();
     j.key("already_done").value(st->already_done);
@@ -167,6 +184,12 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   const std::string& sc = a.simplify_opt.channel;
   if (a.simplify && sc != "auto" && sc != "defects" && sc.rfind("defect_", 0) != 0 && !is_structure_channel(sc))
     simplify_channel(*Store::open(prep.store), sc);
+  // the density surface's options and memory, checked before the long tetra stage too
+  if (a.surface != "alpha" && a.surface != "density")
+    throw UsageError(fmt::format("--surface: '{}' is not alpha or density", a.surface));
+  a.density.store = prep.store;
+  a.density.mem_bytes = g.mem_bytes;
+  if (a.surface == "density") on_root(world(), [&] { check_density_surface(a.density); });
   const std::string L = length_unit(Store::open(prep.store)->meta().units);  // lengths in the coordinates' unit
   const PrepReport r = run_prep(prep);
   const PrepTimes& t = r.times;
@@ -185,6 +208,22 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
       fmt::print("tetra+surface: {:.2f} s (sample {:.2f} s, bricks {:.2f} s, merge {:.2f} s; task seconds: load "
                  "{:.2f}, Delaunay {:.2f}, cells and surface {:.2f}, write {:.2f})\n",
                  t.total, t.sample, t.bricks, t.merge, t.load_cpu, t.delaunay_cpu, t.cells_cpu, t.write_cpu);
+  }
+  // the density surface, made by rank 0 (it meshes the merged grid); a
+  // run with --surface alpha drops an older one, so the renders and
+  // `mvis info` show the surface of the last prep
+  std::optional<DensitySurfaceReport> ds;
+  on_root(world(), [&] {
+    if (a.surface == "density") ds = run_density_surface(a.density, r.mesh);
+    else remove_density_surface(*Store::open(prep.store));
+  });
+  if (ds && text) {
+    if (ds->already_done) fmt::print("{}: density surface already done with these settings\n", prep.store);
+    fmt::print("{}: density surface at {:.6g} atoms/{}^3: {} triangles, {} vertices (voxel {:.4g} {}, sigma {:.4g} {})\n",
+               prep.store, ds->iso, L, ds->triangles, ds->vertices, ds->voxel, L, ds->sigma, L);
+    if (!ds->already_done)
+      fmt::print("density surface: {:.2f} s (splat {:.2f} s, mesh and store {:.2f} s)\n", ds->seconds,
+                 ds->splat_seconds, ds->mesh_seconds);
   }
   std::optional<StructureReport> st;
   if (structure) {
@@ -235,7 +274,7 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
         fmt::print("simplify: {:.2f} s (bricks {:.2f} s, merge {:.2f} s)\n", sr->total_s, sr->bricks_s, sr->merge_s);
     }
   }
-  if (a.json) print_json(prep.store, r, st, d, sr);
+  if (a.json) print_json(prep.store, r, st, d, sr, ds);
 }
 
 }  // namespace
@@ -256,6 +295,21 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
                   "Atoms closer than this (Angstrom, or the coordinates' unit) are coincident")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  sub->add_option("--surface", a->surface,
+                  "alpha: the alpha shape's boundary triangles over the atoms; density: also the isosurface of "
+                  "the Gaussian density (as export --to vdb), which the surface renders then draw")
+      ->capture_default_str();
+  sub->add_option("--density-voxel", a->density.voxel,
+                  "Voxel edge of the density surface's grid (default: half the median nearest-neighbour distance)")
+      ->check(CLI::PositiveNumber);
+  sub->add_option("--density-radius-scale", a->density.radius_scale,
+                  "Gaussian width of the density surface: this x half the median nearest-neighbour distance")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  sub->add_option("--density-iso", a->density.iso,
+                  "Isovalue of the density surface in atoms per cubic length unit (default: half the bulk density, "
+                  "the atoms over the alpha mesh's volume)")
+      ->check(CLI::PositiveNumber);
   sub->add_flag("--keep-work", prep.keep_work, "Keep the per-brick results in STORE.prep/ after the merge");
   sub->add_option("--tetra", prep.tetra,
                   "auto, delaunay or pattern: tets of the crystal's unit-cell pattern where atoms sit on its sites "
