@@ -32,8 +32,11 @@ struct DensitySurfaceOptions {
 
 /// The default isovalue: this fraction of the bulk density, taken as the
 /// atoms over the alpha mesh's volume (rounded to 6 significant digits, so
-/// the summation order of the tets' volumes cannot change it).
-inline constexpr double kDefaultIsoFraction = 0.5;
+/// the summation order of the tets' volumes cannot change it). At 0.65 a
+/// dense fcc block's surface encloses the alpha mesh's volume within 2 %
+/// (4000 and 32000 atoms); at 0.5 it lies half an atom layer further out,
+/// 6-10 % more volume (bench/RESULTS.md).
+inline constexpr double kDefaultIsoFraction = 0.65;
 
 struct DensitySurfaceReport {
   bool already_done = false;  ///< made before with the same settings

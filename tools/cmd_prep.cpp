@@ -307,8 +307,9 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
   sub->add_option("--density-iso", a->density.iso,
-                  "Isovalue of the density surface in atoms per cubic length unit (default: half the bulk density, "
-                  "the atoms over the alpha mesh's volume)")
+                  "Isovalue of the density surface in atoms per cubic length unit (default: 0.65 x the bulk "
+                  "density, the atoms over the alpha mesh's volume: a dense block's surface then lies about on "
+                  "the alpha surface)")
       ->check(CLI::PositiveNumber);
   sub->add_flag("--keep-work", prep.keep_work, "Keep the per-brick results in STORE.prep/ after the merge");
   sub->add_option("--tetra", prep.tetra,
