@@ -21,9 +21,14 @@
 #include <string>
 #include <vector>
 
+#include "io/box.h"
+
 namespace mvis {
 
 class Store;
+
+/// A stored vertex as a point.
+inline Vec3 vertex_point(const std::array<float, 3>& p) { return {double(p[0]), double(p[1]), double(p[2])}; }
 
 struct DensitySurfaceInfo {
   std::string params;  ///< the settings it was made with (prep's words)

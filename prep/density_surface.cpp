@@ -25,8 +25,6 @@ double round_significant(double x, int digits) {
   return std::round(x / step) * step;
 }
 
-Vec3 point(const std::array<float, 3>& p) { return {double(p[0]), double(p[1]), double(p[2])}; }
-
 /// The raw mesh in canonical form: triangles on a periodic axis kept where
 /// their centroid is in the cell, degenerate ones dropped, vertices merged
 /// by position and sorted (z, y, x), each triangle rotated to start at its
@@ -83,7 +81,7 @@ void canonical(const VdbMesh& raw, const StoreMeta& m, const std::array<bool, 3>
 void vertex_normals(DensitySurface& s) {
   std::vector<Vec3> sum(s.vertices.size(), Vec3{0, 0, 0});
   for (const auto& t : s.triangles) {
-    const Vec3 a = point(s.vertices[t[0]]), b = point(s.vertices[t[1]]), c = point(s.vertices[t[2]]);
+    const Vec3 a = vertex_point(s.vertices[t[0]]), b = vertex_point(s.vertices[t[1]]), c = vertex_point(s.vertices[t[2]]);
     const Vec3 n = cross(b - a, c - a);  // twice the area, outward
     for (const uint32_t i : t) sum[i] = sum[i] + n;
   }
@@ -111,7 +109,7 @@ void brick_lists(const std::vector<BrickInfo>& bricks, DensitySurface& s) {
   size_t last = full.empty() ? 0 : full[0];
   for (size_t i = 0; i < s.triangles.size() && !full.empty(); ++i) {
     const auto& t = s.triangles[i];
-    Vec3 c = (1.0 / 3) * (point(s.vertices[t[0]]) + point(s.vertices[t[1]]) + point(s.vertices[t[2]]));
+    Vec3 c = (1.0 / 3) * (vertex_point(s.vertices[t[0]]) + vertex_point(s.vertices[t[1]]) + vertex_point(s.vertices[t[2]]));
     for (size_t k = 0; k < 3; ++k) c[k] = std::clamp(c[k], all.lo[k], std::nextafter(all.hi[k], all.lo[k]));
     if (!bricks[last].owns(c)) {
       double best = std::numeric_limits<double>::infinity();

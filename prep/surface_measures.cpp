@@ -65,8 +65,6 @@ class Measurer {
   unsigned long long triangles_ = 0;
 };
 
-Vec3 point(const std::array<float, 3>& p) { return {double(p[0]), double(p[1]), double(p[2])}; }
-
 }  // namespace
 
 SurfaceMeasures measure_surface(const Store& store, unsigned long long mem_bytes) {
@@ -76,7 +74,7 @@ SurfaceMeasures measure_surface(const Store& store, unsigned long long mem_bytes
   DensitySurfaceInfo di;
   if (read_density_surface_info(store, di)) {
     const DensitySurface s = read_density_surface(store);
-    for (const auto& t : s.triangles) ms.add(point(s.vertices[t[0]]), point(s.vertices[t[1]]), point(s.vertices[t[2]]));
+    for (const auto& t : s.triangles) ms.add(vertex_point(s.vertices[t[0]]), vertex_point(s.vertices[t[1]]), vertex_point(s.vertices[t[2]]));
     out = ms.result(m.box);
     out.surface = "density";
     return out;

@@ -6,8 +6,6 @@ namespace mvis {
 
 namespace {
 
-Vec3 point(const std::array<float, 3>& p) { return {double(p[0]), double(p[1]), double(p[2])}; }
-
 /// splitmix64's finaliser, over the triangle's (canonical, layout-free) vertex indices.
 uint64_t triangle_key(const std::array<uint32_t, 3>& t) {
   uint64_t z = 0x5851f42d4c957f2dULL;
@@ -30,13 +28,13 @@ std::unique_ptr<DensitySurfaceSource> DensitySurfaceSource::open(const Store& st
 }
 
 DensitySurfaceSource::DensitySurfaceSource(DensitySurface s) : s_(std::move(s)) {
-  for (const auto& v : s_.vertices) bounds_.extend(point(v));
+  for (const auto& v : s_.vertices) bounds_.extend(vertex_point(v));
 }
 
 void DensitySurfaceSource::place(size_t brick, size_t i, PlacedTri& t) const {
   const auto& tri = s_.triangles[s_.brick_triangles[s_.brick_offset[brick] + i]];
   for (size_t k = 0; k < 3; ++k) {
-    t.p[k] = point(s_.vertices[tri[k]]);
+    t.p[k] = vertex_point(s_.vertices[tri[k]]);
     t.n[k] = s_.normals[tri[k]];
   }
   t.key = triangle_key(tri);

@@ -161,7 +161,7 @@ void print_info(const InfoData& d, bool json) {
       j.key("alpha_surface_area").value(m.area);
       // null where it is not defined (periodic along every axis, with a surface)
       j.key("surface_volume").value(d.surface.volume_defined ? d.surface.volume : std::nan(""));
-      j.key("surface_triangles_drawn").value(uint64_t(d.surface.triangles));
+      j.key("surface_stored_triangles").value(uint64_t(d.surface.triangles));
       j.key("volume_fraction").value(m.volume / box_volume(d.box));
       j.key("alpha").value(std::isfinite(m.alpha) ? fmt::format("{}", m.alpha) : std::string("none"));
       j.key("alpha_rule").value(m.alpha_rule);
