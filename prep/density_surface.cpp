@@ -25,23 +25,10 @@ double round_significant(double x, int digits) {
   return std::round(x / step) * step;
 }
 
-/// The raw mesh in canonical form: triangles on a periodic axis kept where
-/// their centroid is in the cell, degenerate ones dropped, vertices merged
-/// by position and sorted (z, y, x), each triangle rotated to start at its
-/// lowest index (the winding kept) and the list sorted.
-void canonical(const VdbMesh& raw, const StoreMeta& m, const std::array<bool, 3>& periodic, DensitySurface& s) {
-  std::vector<std::array<uint32_t, 3>> kept;
-  kept.reserve(raw.triangles.size());
-  for (const auto& t : raw.triangles) {
-    if (t[0] == t[1] || t[1] == t[2] || t[0] == t[2]) continue;
-    bool in = true;
-    for (size_t k = 0; k < 3 && in; ++k) {
-      if (!periodic[k]) continue;
-      const double c = (double(raw.points[t[0]][k]) + double(raw.points[t[1]][k]) + double(raw.points[t[2]][k])) / 3;
-      in = c >= m.box.origin[k] && c < m.box.origin[k] + m.box.edges[k][k];
-    }
-    if (in) kept.push_back(t);
-  }
+/// The raw mesh in canonical form: degenerate triangles dropped, vertices
+/// merged by position and sorted (z, y, x), each triangle rotated to start
+/// at its lowest index (the winding kept) and the list sorted.
+void canonical(const VdbMesh& raw, DensitySurface& s) {
   // vertices in (z, y, x) order; equal positions become one vertex
   std::vector<uint32_t> order(raw.points.size());
   std::iota(order.begin(), order.end(), 0u);
@@ -55,7 +42,7 @@ void canonical(const VdbMesh& raw, const StoreMeta& m, const std::array<bool, 3>
   });
   std::vector<uint32_t> to(raw.points.size(), UINT32_MAX);
   std::vector<uint8_t> used(raw.points.size(), 0);
-  for (const auto& t : kept)
+  for (const auto& t : raw.triangles)
     for (const uint32_t i : t) used[i] = 1;
   s.vertices.clear();
   for (const uint32_t i : order) {
@@ -64,7 +51,7 @@ void canonical(const VdbMesh& raw, const StoreMeta& m, const std::array<bool, 3>
     to[i] = uint32_t(s.vertices.size() - 1);
   }
   s.triangles.clear();
-  for (const auto& t : kept) {
+  for (const auto& t : raw.triangles) {
     // volumeToMesh winds a density's faces inward (it meshes level sets,
     // inside below the isovalue): reversed, they face out of the sample
     std::array<uint32_t, 3> r{to[t[0]], to[t[2]], to[t[1]]};
@@ -91,6 +78,42 @@ void vertex_normals(DensitySurface& s) {
     const Vec3 u = l > 0 ? (1 / l) * sum[i] : Vec3{0, 0, 0};
     s.normals[i] = {float(u[0]), float(u[1]), float(u[2])};
   }
+}
+
+/// On periodic axes: keeps the triangles whose centroid lies in the cell
+/// (half-open), so each piece of the wrapped level set is stored once, and
+/// the vertices they use. The normals were made before, over the copies
+/// past the faces too, so a vertex at a cell face has all its triangles'
+/// share. The index map is monotone: the canonical order stays.
+void clip_to_cell(const StoreMeta& m, const std::array<bool, 3>& periodic, DensitySurface& s) {
+  if (!(periodic[0] || periodic[1] || periodic[2])) return;
+  std::vector<std::array<uint32_t, 3>> kept;
+  std::vector<uint8_t> used(s.vertices.size(), 0);
+  for (const auto& t : s.triangles) {
+    bool in = true;
+    for (size_t k = 0; k < 3 && in; ++k) {
+      if (!periodic[k]) continue;
+      const double c = (vertex_point(s.vertices[t[0]])[k] + vertex_point(s.vertices[t[1]])[k] +
+                        vertex_point(s.vertices[t[2]])[k]) / 3;
+      in = c >= m.box.origin[k] && c < m.box.origin[k] + m.box.edges[k][k];
+    }
+    if (!in) continue;
+    kept.push_back(t);
+    for (const uint32_t i : t) used[i] = 1;
+  }
+  std::vector<uint32_t> to(s.vertices.size(), UINT32_MAX);
+  size_t n = 0;
+  for (size_t i = 0; i < s.vertices.size(); ++i) {
+    if (!used[i]) continue;
+    s.vertices[n] = s.vertices[i];
+    s.normals[n] = s.normals[i];
+    to[i] = uint32_t(n++);
+  }
+  s.vertices.resize(n);
+  s.normals.resize(n);
+  for (auto& t : kept)
+    for (uint32_t& i : t) i = to[i];
+  s.triangles = std::move(kept);
 }
 
 /// Each triangle goes to the brick whose region holds its centroid (moved
@@ -198,8 +221,9 @@ DensitySurfaceReport run_density_surface(const DensitySurfaceOptions& opt, const
     throw InputError(fmt::format("{}: the density surface has over 2^32 vertices; use a larger --density-voxel",
                                  opt.store));
   DensitySurface s;
-  canonical(raw, m, g.periodic, s);
+  canonical(raw, s);
   vertex_normals(s);
+  clip_to_cell(m, g.periodic, s);
   brick_lists(store->bricks(), s);
   s.info.params = params;
   s.info.iso = rep.iso;
