@@ -129,3 +129,24 @@ a, b = load(sys.argv[1]), load(sys.argv[2])
 print(f"{np.sqrt(np.mean((a - b) ** 2)):.4f}")
 PY
 }
+
+# make_apt_tip POS N RRNG [MASSES]: a synthetic atom-probe tip, N ions
+# uniform in a cylinder (radius 40 nm, 200 nm long) as a big-endian .pos,
+# masses drawn from the comma list MASSES (+ N(0, 0.05) Da noise), and the
+# .rrng that ranges Al, Fe and Cu (seed 1: the same file every run)
+make_apt_tip() {
+  /usr/bin/python3 - "$1" "$2" "$3" "${4:-13.5,27.0,28.0,29.0,56.0,63.0,70.0}" <<'PY'
+import sys, numpy as np
+path, n, rr, masses = sys.argv[1], int(sys.argv[2]), sys.argv[3], [float(m) for m in sys.argv[4].split(",")]
+rng = np.random.default_rng(1)
+a = np.empty((n, 4), dtype=">f4")
+r = 40 * np.sqrt(rng.random(n)); t = 2 * np.pi * rng.random(n)
+a[:, 0] = r * np.cos(t); a[:, 1] = r * np.sin(t); a[:, 2] = 200 * rng.random(n)
+a[:, 3] = rng.choice(masses, n) + rng.normal(0, 0.05, n)
+a.tofile(path)
+open(rr, "w").write("[Ions]\nNumber=3\nIon1=Al\nIon2=Fe\nIon3=Cu\n[Ranges]\nNumber=5\n"
+  "Range1=13.3 13.7 Vol:0.01 Al:1 Color:CCCCCC\nRange2=26.8 27.2 Vol:0.01 Al:1 Color:CCCCCC\n"
+  "Range3=27.8 28.2 Vol:0.01 Fe:1 Color:FF0000\nRange4=55.8 56.2 Vol:0.01 Fe:1 Color:FF0000\n"
+  "Range5=62.8 63.2 Vol:0.01 Cu:1 Color:C88033\n")
+PY
+}

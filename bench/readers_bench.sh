@@ -8,6 +8,7 @@
 # Usage: bench/readers_bench.sh [--runs N] [--quick]
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source bench/common.sh
 RUNS=3
 XYZ_ATOMS=1000000
 IONS=10000000
@@ -31,20 +32,7 @@ if [ ! -f "$XYZ" ]; then
   $MVIS -q export "$WORK/xyz_src.h5" --to extxyz -o "$XYZ" --force
 fi
 POS="$WORK/ions_${IONS}.pos"
-[ -f "$POS" ] || /usr/bin/python3 - "$POS" "$IONS" "$WORK/ions.rrng" <<'PY'
-import sys, numpy as np
-path, n, rr = sys.argv[1], int(sys.argv[2]), sys.argv[3]
-rng = np.random.default_rng(1)
-a = np.empty((n, 4), dtype=">f4")
-r = 40 * np.sqrt(rng.random(n)); t = 2 * np.pi * rng.random(n)
-a[:, 0] = r * np.cos(t); a[:, 1] = r * np.sin(t); a[:, 2] = 200 * rng.random(n)
-a[:, 3] = rng.choice([13.5, 27.0, 28.0, 29.0, 56.0, 63.0, 70.0], n) + rng.normal(0, 0.05, n)
-a.tofile(path)
-open(rr, "w").write("[Ions]\nNumber=3\nIon1=Al\nIon2=Fe\nIon3=Cu\n[Ranges]\nNumber=5\n"
-  "Range1=13.3 13.7 Vol:0.01 Al:1 Color:CCCCCC\nRange2=26.8 27.2 Vol:0.01 Al:1 Color:CCCCCC\n"
-  "Range3=27.8 28.2 Vol:0.01 Fe:1 Color:FF0000\nRange4=55.8 56.2 Vol:0.01 Fe:1 Color:FF0000\n"
-  "Range5=62.8 63.2 Vol:0.01 Cu:1 Color:C88033\n")
-PY
+[ -f "$POS" ] || make_apt_tip "$POS" "$IONS" "$WORK/ions.rrng"
 
 t() { /usr/bin/time -f "%e %M" -o "$WORK/time.txt" "$@" > /dev/null; cat "$WORK/time.txt"; }
 ASE=() ; MX=() ; MXR=() ; PT=() ; PR=()

@@ -421,7 +421,7 @@ Prepared prepare(const VdbExportOptions& opt) {
   pr.store = Store::open(opt.store);
   const Store& store = *pr.store;
   if (store.meta().atoms == 0) throw InputError(fmt::format("{}: no atoms to export", opt.store));
-  pr.nearest = sample_store(store).nearest;
+  pr.nearest = opt.nearest > 0 ? opt.nearest : sample_store(store).nearest;
   if (!(pr.nearest > 0)) throw InputError(fmt::format("{}: cannot measure nearest-neighbour distances", opt.store));
   pr.plan = make_plan(store, opt, pr.nearest);
   const Plan& plan = pr.plan;
@@ -465,7 +465,7 @@ BrickPipelineTimes splat_all(const Store& store, const Plan& plan, uint64_t mem_
 
 }  // namespace
 
-void check_density_grid(const VdbExportOptions& opt) { prepare(opt); }
+double check_density_grid(const VdbExportOptions& opt) { return prepare(opt).nearest; }
 
 DensityGrid splat_density(const VdbExportOptions& opt_in) {
   VdbExportOptions opt = opt_in;

@@ -28,6 +28,7 @@ struct VdbExportOptions {
   bool force = false;
   double voxel = 0;          ///< voxel edge; 0: half the median nearest-neighbour distance
   double radius_scale = 1;   ///< sigma = radius_scale x half the median nearest-neighbour distance
+  double nearest = 0;        ///< that distance when known (sample_store); 0: measured here
   std::string grids;         ///< comma list; empty: density, per-species densities, every defect channel
   uint64_t mem_bytes = 2ull << 30;
   /// The options' names in messages (prep's density surface has its own).
@@ -65,8 +66,9 @@ struct DensityGrid {
 /// @throws as export_vdb.
 DensityGrid splat_density(const VdbExportOptions& opt);
 
-/// splat_density's checks alone (before any work). @throws as export_vdb.
-void check_density_grid(const VdbExportOptions& opt);
+/// splat_density's checks alone (before any work); returns the median
+/// nearest-neighbour distance they measured. @throws as export_vdb.
+double check_density_grid(const VdbExportOptions& opt);
 
 /// The grid names `--grids` accepts for this store, defaults first.
 std::vector<std::string> vdb_grid_names(const std::string& store);

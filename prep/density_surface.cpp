@@ -167,6 +167,7 @@ VdbExportOptions grid_options(const DensitySurfaceOptions& opt) {
   vo.voxel = opt.voxel;
   vo.radius_scale = opt.radius_scale;
   vo.mem_bytes = opt.mem_bytes;
+  vo.nearest = opt.nearest;
   vo.grids = "density";
   vo.flags = {"--density-voxel", "--density-radius-scale"};
   return vo;
@@ -174,7 +175,7 @@ VdbExportOptions grid_options(const DensitySurfaceOptions& opt) {
 
 }  // namespace
 
-void check_density_surface(const DensitySurfaceOptions& opt) { check_density_grid(grid_options(opt)); }
+double check_density_surface(const DensitySurfaceOptions& opt) { return check_density_grid(grid_options(opt)); }
 
 DensitySurfaceReport run_density_surface(const DensitySurfaceOptions& opt, const MeshInfo& mesh) {
   Stopwatch clock;

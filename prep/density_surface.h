@@ -27,6 +27,7 @@ struct DensitySurfaceOptions {
   double voxel = 0;         ///< --density-voxel; 0: half the median nearest-neighbour distance
   double radius_scale = 1;  ///< --density-radius-scale: sigma = this x half that distance
   double iso = 0;           ///< --density-iso, atoms per volume; 0: kDefaultIsoFraction x the bulk density
+  double nearest = 0;       ///< the median nearest-neighbour distance when known; 0: measured
   uint64_t mem_bytes = 2ull << 30;
 };
 
@@ -42,13 +43,16 @@ struct DensitySurfaceReport {
   bool already_done = false;  ///< made before with the same settings
   uint64_t vertices = 0, triangles = 0;
   double iso = 0, sigma = 0, voxel = 0;
+  double check_seconds = 0;  ///< the checks before the tetra stage (check_density_surface), set by the caller
   double splat_seconds = 0, mesh_seconds = 0, seconds = 0;
 };
 
 /// The checks run_density_surface makes before any work (the options, the
 /// cell, a voxel whose grid would exceed --mem), for `prep` to make before
-/// its tetra stage. @throws as run_density_surface.
-void check_density_surface(const DensitySurfaceOptions& opt);
+/// its tetra stage; returns the median nearest-neighbour distance, for
+/// opt.nearest (the sample triangulations measuring it cost seconds on a
+/// large store). @throws as run_density_surface.
+double check_density_surface(const DensitySurfaceOptions& opt);
 
 /// Makes and stores the density surface; `mesh` is the store's alpha mesh
 /// (its volume sets the default isovalue).

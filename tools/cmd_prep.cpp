@@ -17,6 +17,7 @@
 #include "io/density_surface.h"
 #include "io/error.h"
 #include "io/json.h"
+#include "io/progress.h"
 #include "io/simplified.h"
 #include "io/store.h"
 #include "io/structure.h"
@@ -94,7 +95,10 @@ void print_json(const std::string& store, const PrepReport& r, const std::option
     j.key("iso").value(ds->iso);
     j.key("voxel").value(ds->voxel);
     j.key("sigma").value(ds->sigma);
-    numbers("seconds", {{"total", ds->seconds}, {"splat", ds->splat_seconds}, {"mesh", ds->mesh_seconds}});
+    numbers("seconds", {{"total", ds->seconds},
+                        {"check", ds->check_seconds},
+                        {"splat", ds->splat_seconds},
+                        {"mesh", ds->mesh_seconds}});
     j.end_object();
   }
   if (st) {
@@ -189,7 +193,13 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
     throw UsageError(fmt::format("--surface: '{}' is not alpha or density", a.surface));
   a.density.store = prep.store;
   a.density.mem_bytes = g.mem_bytes;
-  if (a.surface == "density") on_root(world(), [&] { check_density_surface(a.density); });
+  double density_check_s = 0;
+  if (a.surface == "density")
+    on_root(world(), [&] {
+      Stopwatch clock;
+      a.density.nearest = check_density_surface(a.density);
+      density_check_s = clock.seconds();
+    });
   const std::string L = length_unit(Store::open(prep.store)->meta().units);  // lengths in the coordinates' unit
   const PrepReport r = run_prep(prep);
   const PrepTimes& t = r.times;
@@ -214,7 +224,10 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   // `mvis info` show the surface of the last prep
   std::optional<DensitySurfaceReport> ds;
   on_root(world(), [&] {
-    if (a.surface == "density") ds = run_density_surface(a.density, r.mesh);
+    if (a.surface == "density") {
+      ds = run_density_surface(a.density, r.mesh);
+      ds->check_seconds = density_check_s;
+    }
     else remove_density_surface(*Store::open(prep.store));
   });
   if (ds && text) {
@@ -222,8 +235,9 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
     fmt::print("{}: density surface at {:.6g} atoms/{}^3: {} triangles, {} vertices (voxel {:.4g} {}, sigma {:.4g} {})\n",
                prep.store, ds->iso, L, ds->triangles, ds->vertices, ds->voxel, L, ds->sigma, L);
     if (!ds->already_done)
-      fmt::print("density surface: {:.2f} s (splat {:.2f} s, mesh and store {:.2f} s)\n", ds->seconds,
-                 ds->splat_seconds, ds->mesh_seconds);
+      fmt::print("density surface: {:.2f} s (splat {:.2f} s, mesh and store {:.2f} s; its checks before the tetra "
+                 "stage {:.2f} s)\n",
+                 ds->seconds, ds->splat_seconds, ds->mesh_seconds, ds->check_seconds);
   }
   std::optional<StructureReport> st;
   if (structure) {
