@@ -164,7 +164,7 @@ Plan make_plan(const Store& store, const VdbExportOptions& opt, double nearest) 
   // for an orthogonal cell
   p.sigma = opt.radius_scale * nearest / 2;
   p.cutoff = kCutoffSigmas * p.sigma;
-  const double voxel = p.asked = opt.voxel > 0 ? opt.voxel : nearest / 2;
+  const double voxel = p.asked = opt.voxel > 0 ? opt.voxel : (opt.voxel_is_sigma ? p.sigma : nearest / 2);
   if (has_periodic_axes(m)) {
     if (!m.box.is_orthogonal())
       throw InputError(fmt::format("{}: the .vdb export of a triclinic periodic cell is not supported (the voxels "
@@ -433,7 +433,8 @@ Prepared prepare(const VdbExportOptions& opt) {
     const double n = box_voxels(plan.lo, plan.hi);
     throw UsageError(fmt::format(
         "{} {:.6g}{}: {} grids over {:.4g} voxels need about {}, more than --mem {}; {}", opt.flags.voxel, voxel,
-        opt.voxel > 0 ? "" : " (the default, half the nearest-neighbour distance)", plan.grids.size(), n,
+        opt.voxel > 0 ? "" : opt.voxel_is_sigma ? " (the default, sigma)" : " (the default, half the nearest-neighbour distance)",
+        plan.grids.size(), n,
         format_bytes(need), format_bytes(double(opt.mem_bytes)),
         fits > 0 ? fmt::format("{} {:.6g} or larger fits", opt.flags.voxel, fits)
                  : std::string("no voxel size fits; raise --mem")));

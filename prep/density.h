@@ -29,6 +29,7 @@ struct VdbExportOptions {
   double voxel = 0;          ///< voxel edge; 0: half the median nearest-neighbour distance
   double radius_scale = 1;   ///< sigma = radius_scale x half the median nearest-neighbour distance
   double nearest = 0;        ///< that distance when known (sample_store); 0: measured here
+  bool voxel_is_sigma = false;  ///< voxel 0 means sigma (the density surface) instead of half that distance
   std::string grids;         ///< comma list; empty: density, per-species densities, every defect channel
   uint64_t mem_bytes = 2ull << 30;
   /// The options' names in messages (prep's density surface has its own).

@@ -168,6 +168,7 @@ VdbExportOptions grid_options(const DensitySurfaceOptions& opt) {
   vo.radius_scale = opt.radius_scale;
   vo.mem_bytes = opt.mem_bytes;
   vo.nearest = opt.nearest;
+  vo.voxel_is_sigma = true;
   vo.grids = "density";
   vo.flags = {"--density-voxel", "--density-radius-scale"};
   return vo;

@@ -24,8 +24,8 @@ struct MeshInfo;
 
 struct DensitySurfaceOptions {
   std::string store;
-  double voxel = 0;         ///< --density-voxel; 0: half the median nearest-neighbour distance
-  double radius_scale = 1;  ///< --density-radius-scale: sigma = this x half that distance
+  double voxel = 0;         ///< --density-voxel; 0: sigma
+  double radius_scale = 2;  ///< --density-radius-scale: sigma = this x half the median nearest-neighbour distance
   double iso = 0;           ///< --density-iso, atoms per volume; 0: kDefaultIsoFraction x the bulk density
   double nearest = 0;       ///< the median nearest-neighbour distance when known; 0: measured
   uint64_t mem_bytes = 2ull << 30;
@@ -33,11 +33,11 @@ struct DensitySurfaceOptions {
 
 /// The default isovalue: this fraction of the bulk density, taken as the
 /// atoms over the alpha mesh's volume (rounded to 6 significant digits, so
-/// the summation order of the tets' volumes cannot change it). At 0.65 a
-/// dense fcc block's surface encloses the alpha mesh's volume within 2 %
-/// (4000 and 32000 atoms); at 0.5 it lies half an atom layer further out,
-/// 6-10 % more volume (bench/RESULTS.md).
-inline constexpr double kDefaultIsoFraction = 0.65;
+/// the summation order of the tets' volumes cannot change it). With the
+/// default sigma (the nearest-neighbour distance) and voxel (sigma) a dense
+/// fcc block's surface then encloses the alpha mesh's volume within 0.3 %
+/// (4000 atoms) and 4 % (32000 atoms) (bench/RESULTS.md).
+inline constexpr double kDefaultIsoFraction = 0.5;
 
 struct DensitySurfaceReport {
   bool already_done = false;  ///< made before with the same settings

@@ -100,7 +100,8 @@ TEST(DensitySurface, BallOfAtomsGivesASphereWithinHalfAVoxel) {
     return std::hypot(x - c, y - c, z - c) <= r;
   });
   const double n = 4 / (kCuA * kCuA * kCuA);  // fcc's bulk density
-  make(d, dump, "s.h5", "", fmt::format("--surface density --density-iso {:.10g}", 0.5 * n));
+  // sigma and voxel half the nearest-neighbour distance: half a voxel is 0.64 A
+  make(d, dump, "s.h5", "", fmt::format("--surface density --density-iso {:.10g} --density-radius-scale 1", 0.5 * n));
   auto store = Store::open(d.file("s.h5"));
   const DensitySurface s = read_density_surface(*store);
   ASSERT_GT(s.vertices.size(), 500u);
@@ -127,7 +128,9 @@ TEST(DensitySurface, PeriodicSlabWrapsAndADenseCrystalHasNone) {
   // two faces of the cell's cross-section, no side walls: the level set runs on across x and y
   const double L = n * kCuA;
   EXPECT_NEAR(s.area, 2 * L * L, 0.01 * L * L);
-  EXPECT_NEAR(s.volume / mi.volume, 1.0, 0.05);
+  // per cell about the alpha mesh's (the surface lies up to half a layer
+  // out on each of the two faces of this 8-cell slab)
+  EXPECT_NEAR(s.volume / mi.volume, 1.0, 0.08);
   make(d, fcc_dump(n, "pp pp pp"), "q.h5", "", "--surface density");
   auto dense = Store::open(d.file("q.h5"));
   const SurfaceMeasures q = measure_surface(*dense);

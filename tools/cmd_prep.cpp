@@ -314,14 +314,15 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
                   "the Gaussian density (as export --to vdb), which the surface renders then draw")
       ->capture_default_str();
   sub->add_option("--density-voxel", a->density.voxel,
-                  "Voxel edge of the density surface's grid (default: half the median nearest-neighbour distance)")
+                  "Voxel edge of the density surface's grid (default: sigma, the Gaussian width)")
       ->check(CLI::PositiveNumber);
   sub->add_option("--density-radius-scale", a->density.radius_scale,
-                  "Gaussian width of the density surface: this x half the median nearest-neighbour distance")
+                  "Gaussian width sigma of the density surface: this x half the median nearest-neighbour distance "
+                  "(2: sigma = that distance, smooth enough for atom-probe noise)")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
   sub->add_option("--density-iso", a->density.iso,
-                  "Isovalue of the density surface in atoms per cubic length unit (default: 0.65 x the bulk "
+                  "Isovalue of the density surface in atoms per cubic length unit (default: half the bulk "
                   "density, the atoms over the alpha mesh's volume: a dense block's surface then lies about on "
                   "the alpha surface)")
       ->check(CLI::PositiveNumber);
