@@ -597,7 +597,7 @@ void Renderer::prepare_colour() {
     channel_.name = "path length";
   }
   verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 8, 16u << 20));
-  if (!xray_) dens_ = DensitySurfaceSource::open(store_);
+  if (!xray_ && scene_.surface) dens_ = DensitySurfaceSource::open(store_);
   if (colormap_) {
     cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
   }

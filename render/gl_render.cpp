@@ -690,7 +690,7 @@ void GlRenderer::prepare() {
     report_.range_hi = cmap_->hi();
   }
   if (atoms_ ? scene_.atoms_wrap : mesh_->has_images()) clip_ = CellClip(m.box);
-  if (!atoms_) dens_ = DensitySurfaceSource::open(store_);
+  if (!atoms_ && !volume_) dens_ = DensitySurfaceSource::open(store_);
   Bounds3 drawn = render_bounds(m);
   if (dens_) {  // the density surface lies a little outside the atoms
     drawn.extend(dens_->bounds().lo);

@@ -4,8 +4,8 @@
 /// vertex normals and a key that depends only on the triangle, the same
 /// three things the renderers make of an alpha triangle (atom rows at their
 /// image shifts), so the triangle set-up after that is one code for both.
-/// The surface and volume-surface modes (CPU and GL) draw the density
-/// surface when the store has one; XRAY keeps counting the alpha surface.
+/// The volume-surface (CPU) and surface (GL) modes draw the density surface
+/// when the store has one; XRAY keeps counting the alpha surface.
 #pragma once
 
 #include <array>
