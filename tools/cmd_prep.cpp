@@ -15,13 +15,17 @@
 #include <vector>
 
 #include "io/crystal.h"
+#include "io/density_surface.h"
 #include "io/error.h"
 #include "io/json.h"
+#include "io/progress.h"
 #include "io/simplified.h"
 #include "io/store.h"
 #include "io/structure.h"
 #include "io/text_numbers.h"
 #include "prep/defects.h"
+#include "prep/density.h"
+#include "prep/density_surface.h"
 #include "prep/prep.h"
 #include "prep/simplify.h"
 #include "prep/structure.h"
@@ -46,6 +50,8 @@ struct PrepArgs {
   /// --tetra none: the first option given that needs the mesh or shapes it
   /// (empty: none)
   std::string mesh_option;
+  std::string surface = "alpha";  ///< --surface
+  DensitySurfaceOptions density;
 };
 
 /// "fcc 4000, other 12" for the types present in `counts`.
@@ -59,7 +65,7 @@ std::string type_counts(const std::array<uint64_t, kStructureTypes>& counts) {
 
 void print_json(const std::string& store, const std::optional<PrepReport>& r,
                 const std::optional<StructureReport>& st, const std::optional<DefectReport>& d,
-                const std::optional<SimplifyReport>& sr) {
+                const std::optional<SimplifyReport>& sr, const std::optional<DensitySurfaceReport>& ds) {
   JsonWriter j;
   j.begin_object();
   j.key("store").value(store);
@@ -85,6 +91,20 @@ void print_json(const std::string& store, const std::optional<PrepReport>& r,
                              {"delaunay", t.delaunay_cpu},
                              {"cells_surface", t.cells_cpu},
                              {"write", t.write_cpu}});
+    j.end_object();
+  }
+  if (ds) {
+    j.key("density_surface").begin_object();
+    j.key("already_done").value(ds->already_done);
+    j.key("vertices").value(ds->vertices);
+    j.key("triangles").value(ds->triangles);
+    j.key("iso").value(ds->iso);
+    j.key("voxel").value(ds->voxel);
+    j.key("sigma").value(ds->sigma);
+    numbers("seconds", {{"total", ds->seconds},
+                        {"check", ds->check_seconds},
+                        {"splat", ds->splat_seconds},
+                        {"mesh", ds->mesh_seconds}});
     j.end_object();
   }
   if (st) {
@@ -201,6 +221,18 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   const std::string& sc = a.simplify_opt.channel;
   if (a.simplify && sc != "auto" && sc != "defects" && sc.rfind("defect_", 0) != 0 && !is_structure_channel(sc))
     simplify_channel(*Store::open(prep.store), sc);
+  // the density surface's options and memory, checked before the long tetra stage too
+  if (a.surface != "alpha" && a.surface != "density")
+    throw UsageError(fmt::format("--surface: '{}' is not alpha or density", a.surface));
+  a.density.store = prep.store;
+  a.density.mem_bytes = g.mem_bytes;
+  double density_check_s = 0;
+  if (a.surface == "density")
+    on_root(world(), [&] {
+      Stopwatch clock;
+      a.density.nearest = check_density_surface(a.density);
+      density_check_s = clock.seconds();
+    });
   const std::string L = length_unit(Store::open(prep.store)->meta().units);  // lengths in the coordinates' unit
   const bool text = !g.quiet && !a.json;
   std::optional<PrepReport> r;
@@ -209,6 +241,28 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   } else {
     r = run_prep(prep);
     if (text) print_mesh(prep.store, *r, L);
+  }
+  // the density surface, made by rank 0 (it meshes the merged grid); a
+  // run with --surface alpha drops an older one, so the renders and
+  // `mvis info` show the surface of the last prep
+  std::optional<DensitySurfaceReport> ds;
+  if (r)  // (--tetra none leaves the mesh and its surfaces as they are)
+    on_root(world(), [&] {
+      if (a.surface == "density") {
+        ds = run_density_surface(a.density, r->mesh);
+        ds->check_seconds = density_check_s;
+      } else {
+        remove_density_surface(*Store::open(prep.store));
+      }
+    });
+  if (ds && text) {
+    if (ds->already_done) fmt::print("{}: density surface already done with these settings\n", prep.store);
+    fmt::print("{}: density surface at {:.6g} atoms/{}^3: {} triangles, {} vertices (voxel {:.4g} {}, sigma {:.4g} {})\n",
+               prep.store, ds->iso, L, ds->triangles, ds->vertices, ds->voxel, L, ds->sigma, L);
+    if (!ds->already_done)
+      fmt::print("density surface: {:.2f} s (splat {:.2f} s, mesh and store {:.2f} s; its checks before the tetra "
+                 "stage {:.2f} s)\n",
+                 ds->seconds, ds->splat_seconds, ds->mesh_seconds, ds->check_seconds);
   }
   std::optional<StructureReport> st;
   if (structure) {
@@ -259,7 +313,7 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
         fmt::print("simplify: {:.2f} s (bricks {:.2f} s, merge {:.2f} s)\n", sr->total_s, sr->bricks_s, sr->merge_s);
     }
   }
-  if (a.json) print_json(prep.store, r, st, d, sr);
+  if (a.json) print_json(prep.store, r, st, d, sr, ds);
 }
 
 }  // namespace
@@ -280,6 +334,23 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
                   "Atoms closer than this (Angstrom, or the coordinates' unit) are coincident")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  sub->add_option("--surface", a->surface,
+                  "alpha: the alpha shape's boundary triangles over the atoms; density: also the isosurface of "
+                  "the Gaussian density (as export --to vdb), which the surface renders then draw")
+      ->capture_default_str();
+  sub->add_option("--density-voxel", a->density.voxel,
+                  "Voxel edge of the density surface's grid (default: sigma, the Gaussian width)")
+      ->check(CLI::PositiveNumber);
+  sub->add_option("--density-radius-scale", a->density.radius_scale,
+                  "Gaussian width sigma of the density surface: this x half the median nearest-neighbour distance "
+                  "(2: sigma = that distance, smooth enough for atom-probe noise)")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  sub->add_option("--density-iso", a->density.iso,
+                  "Isovalue of the density surface in atoms per cubic length unit (default: half the bulk "
+                  "density, the atoms over the alpha mesh's volume: a dense block's surface then lies about on "
+                  "the alpha surface)")
+      ->check(CLI::PositiveNumber);
   sub->add_flag("--keep-work", prep.keep_work, "Keep the per-brick results in STORE.prep/ after the merge");
   sub->add_option("--tetra", prep.tetra,
                   "auto, delaunay, pattern or none: pattern makes the tets of the crystal's unit-cell pattern where "
@@ -330,8 +401,9 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
                 "Make no tet worse (volume / RMS edge^3) than the worst tet it replaces");
   // the options --tetra none refuses: they make, shape or read the mesh
   std::vector<CLI::Option*> mesh_options;
-  for (const char* name : {"--alpha", "--halo", "--merge-duplicates", "--duplicate-tolerance", "--simplify",
-                           "--simplify-for", "--simplify-quality"})
+  for (const char* name : {"--alpha", "--surface", "--density-voxel", "--density-radius-scale", "--density-iso", "--halo",
+                           "--merge-duplicates", "--duplicate-tolerance", "--simplify", "--simplify-for",
+                           "--simplify-quality"})
     mesh_options.push_back(sub->get_option(name));
   return {sub,
           [a, &g, structure, mesh_options] {
