@@ -21,6 +21,8 @@ class SingleProcess final : public Comm {
   int rank() const override { return 0; }
   int size() const override { return 1; }
   std::vector<std::string> all_gather(const std::string& mine) const override { return {mine}; }
+  void send(int, const void*, size_t) const override { throw InternalError("send: a single process has no other rank"); }
+  std::string recv(int) const override { throw InternalError("recv: a single process has no other rank"); }
   [[noreturn]] void abort(int code) const override { std::_Exit(code); }
   std::string describe() const override { return "single process"; }
 };

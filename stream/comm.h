@@ -12,6 +12,7 @@
 /// failing rank's), and nobody waits forever for a rank that has given up.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <exception>
 #include <functional>
@@ -36,6 +37,13 @@ class Comm {
   virtual int size() const = 0;
   /// Collective: every rank's `mine`, in rank order, on every rank.
   virtual std::vector<std::string> all_gather(const std::string& mine) const = 0;
+  /// Point to point, for a chain of neighbouring ranks (the sort-last
+  /// render): sends `n` bytes to rank `to` and returns once they are sent;
+  /// `recv` takes the next message from rank `from`, whole. Both wait
+  /// without spinning. Neither carries failures: a chain passes its own
+  /// marker and meets a collective (rank_exchange) at its end.
+  virtual void send(int to, const void* data, size_t n) const = 0;
+  virtual std::string recv(int from) const = 0;
   /// Ends the whole job at once (a rank that cannot reach a collective).
   [[noreturn]] virtual void abort(int code) const = 0;
   /// "mpi (Open MPI v4.1.4, ...)", or "single process" without mpirun.

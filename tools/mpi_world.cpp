@@ -2,7 +2,9 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
@@ -65,6 +67,33 @@ class MpiComm final : public Comm {
       out.push_back(all.substr(static_cast<size_t>(at[k]), static_cast<size_t>(lengths[k])));
     return out;
   }
+  // A message is its length (8 bytes), then its bytes in pieces of at
+  // most 1 GiB (MPI counts are ints). Messages between two ranks arrive in
+  // the order they were sent (MPI's non-overtaking rule, one tag).
+  void send(int to, const void* data, size_t n) const override {
+    const uint64_t len = n;
+    MPI_Request r;
+    MPI_Isend(&len, 8, MPI_BYTE, to, kTag, MPI_COMM_WORLD, &r);
+    wait(r);
+    const char* p = static_cast<const char*>(data);
+    for (size_t at = 0; at < n; at += kPiece) {
+      MPI_Isend(p + at, static_cast<int>(std::min(kPiece, n - at)), MPI_BYTE, to, kTag, MPI_COMM_WORLD, &r);
+      wait(r);
+    }
+  }
+  std::string recv(int from) const override {
+    uint64_t len = 0;
+    MPI_Request r;
+    MPI_Irecv(&len, 8, MPI_BYTE, from, kTag, MPI_COMM_WORLD, &r);
+    wait(r);
+    std::string out(len, '\0');
+    for (size_t at = 0; at < len; at += kPiece) {
+      MPI_Irecv(out.data() + at, static_cast<int>(std::min<size_t>(kPiece, len - at)), MPI_BYTE, from, kTag,
+                MPI_COMM_WORLD, &r);
+      wait(r);
+    }
+    return out;
+  }
   [[noreturn]] void abort(int code) const override {
     MPI_Abort(MPI_COMM_WORLD, code);
     std::_Exit(code);
@@ -72,6 +101,8 @@ class MpiComm final : public Comm {
   std::string describe() const override { return fmt::format("MPI, {} ranks ({})", size_, mpi_version()); }
 
  private:
+  static constexpr int kTag = 22;
+  static constexpr size_t kPiece = size_t(1) << 30;
   int rank_ = 0, size_ = 1;
 };
 
