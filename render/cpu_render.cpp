@@ -10,6 +10,8 @@
 #include <cstring>
 #include <limits>
 #include <memory>
+#include <sstream>
+#include <string>
 
 #include "io/defects.h"
 #include "io/error.h"
@@ -22,6 +24,7 @@
 #include "render/mesh_choice.h"
 #include "render/vertex_source.h"
 #include "render/transfer.h"
+#include "stream/comm.h"
 #include "stream/lru_cache.h"
 #include "stream/visibility.h"
 
@@ -525,8 +528,9 @@ class Renderer {
   /// cleared; the caller halves the band). A band one work tile high
   /// always completes.
   bool setup_band(int y0, int y1);
-  /// One work tile of a band: its fragments gathered, sorted per pixel and
-  /// integrated into `band` (rows band_y0 ...); `s` is the calling thread's
+  /// One work tile of the set-up rows: its fragments gathered, sorted per
+  /// pixel and integrated into `band` (rows band_y0 ...), or, on a rank
+  /// with a rank behind it, into ray_out_; `s` is the calling thread's
   /// reusable memory.
   void render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, int band_y0, TileScratch& s) const;
   /// A brick's sorted fragments of one pixel into its partial pixel `part`;
@@ -545,6 +549,8 @@ class Renderer {
   /// outside them all, among every brick.
   void find_owners(const Vec3& lo, const Vec3& hi, const std::vector<uint32_t>& dests, Owners& o,
                    std::vector<uint32_t>* list) const;
+  /// This rank draws the bricks of visibility rank r.
+  bool mine(uint32_t r) const { return r >= vis_lo_ && r < vis_hi_; }
 
   const Store& store_;
   Scene scene_;
@@ -577,6 +583,19 @@ class Renderer {
   /// per work tile of the band: (rank << 33 | triangle << 32 | index), by rank
   std::vector<std::vector<uint64_t>> tile_items_;
   int tiles_x_ = 0;
+  int setup_y0_ = 0;  ///< the first row set up (tile_items_ start there)
+  // Sort-last over the ranks of an mpirun job: the visibility order is cut
+  // into one contiguous run per rank (by the tets and triangles of its
+  // bricks), the front run on the last rank. Each band's rays pass along
+  // the chain front to back, rank size-1 to rank 0, as the RayState a
+  // single process carries from brick to brick, so every rank continues
+  // exactly where the bricks in front of it left each ray (early
+  // termination, cut faces and XRAY parity included) and rank 0 makes the
+  // pixels: the same operations in the same order as one process.
+  uint32_t vis_lo_ = 0, vis_hi_ = UINT32_MAX;
+  int from_ = -1, to_ = -1;  ///< the ranks in front of and behind this one (-1: none)
+  std::vector<RayState> ray_in_;            ///< the band's rays (row-major) as `from_` left them
+  mutable std::vector<RayState> ray_out_;  ///< ... and as this rank leaves them, for `to_`
   RenderReport report_;
 };
 
@@ -676,6 +695,22 @@ void Renderer::prepare_view() {
     const bool ka = geom_.contains(chunk_key(a.brick, 0)), kb = geom_.contains(chunk_key(b.brick, 0));
     return ka != kb ? ka : rank[a.brick] < rank[b.brick];
   });
+  // under mpirun: this rank's run of the visibility order, cut by the tets
+  // and triangles of the bricks in view, the front run on the last rank
+  const Comm& c = world();
+  vis_lo_ = 0;
+  vis_hi_ = UINT32_MAX;
+  from_ = to_ = -1;
+  if (c.size() > 1) {
+    std::vector<double> cost(space_.size(), 0.0);
+    for (const BrickView& v : bricks_) cost[rank[v.brick]] = double(v.tets + v.tris) + 1;
+    const int P = c.size(), r = c.rank();
+    const auto [lo, hi] = rank_bricks(cost, P - 1 - r, P);
+    vis_lo_ = uint32_t(lo);
+    vis_hi_ = uint32_t(hi);
+    from_ = r + 1 < P ? r + 1 : -1;
+    to_ = r - 1;
+  }
 }
 
 void Renderer::find_owners(const Vec3& lo, const Vec3& hi, const std::vector<uint32_t>& dests, Owners& o,
@@ -816,8 +851,10 @@ bool Renderer::setup_band(int y0, int y1) {
   const bool images = mesh_.has_images();
   const Box& cell = store_.meta().box;
   std::vector<TriImages> tri_imgs;
+  setup_y0_ = y0;
   for (const BrickView& bv : bricks_) {
     if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
+    if (std::none_of(bv.dests.begin(), bv.dests.end(), [&](uint32_t r) { return mine(r); })) continue;
     const size_t b = bv.brick;
     // every brick whose atoms these triangles use, held while they are set up
     std::vector<std::shared_ptr<const BrickVerts>> held;
@@ -837,7 +874,9 @@ bool Renderer::setup_band(int y0, int y1) {
         find_owners(lo, hi, bv.dests, o, &owners_);
       }
       for (uint32_t j = 0; j < o.n; ++j) {
-        const uint64_t key = uint64_t(o.n == 1 ? o.first : owners_[o.at + j]) << 33 | item;
+        const uint32_t owner = o.n == 1 ? o.first : owners_[o.at + j];
+        if (!mine(owner)) continue;  // another rank's part of space
+        const uint64_t key = uint64_t(owner) << 33 | item;
         for (int ty = (cy0 - y0) / kWork; ty <= (cy1 - y0) / kWork && ty < band_tiles_y; ++ty)
           for (int tx = box.x0 / kWork; tx <= box.x1 / kWork; ++tx) tile_items_[size_t(ty * tiles_x_ + tx)].push_back(key);
       }
@@ -873,10 +912,11 @@ bool Renderer::setup_band(int y0, int y1) {
             if (cut_away) continue;
             if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
             if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
-            if (!setup_tet(p, rays_, t)) continue;
-            t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
             for (int k = 0; k < 4; ++k) boxes[i].extend(p[k]);
             find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
+            if (t.owners.n == 1 && !mine(t.owners.first)) continue;  // another rank draws it
+            if (!setup_tet(p, rays_, t)) continue;
+            t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
             ok[i] = 1;
           }
         });
@@ -1061,7 +1101,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
   std::vector<uint64_t>& keys = s.keys;
   std::vector<uint32_t>& order = s.order;
   uint64_t& nfrags = s.n;
-  const int ty = (y0 - band_y0) / kWork;
+  const int ty = (y0 - setup_y0_) / kWork;
   const int x0 = tx * kWork, x1 = std::min(scene_.width, x0 + kWork);
   const int w = x1 - x0;
   const std::vector<uint64_t>& items = tile_items_[size_t(ty * tiles_x_ + tx)];
@@ -1074,9 +1114,11 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
   // one pixel row at a time, and in it one brick at a time, nearest first:
   // the brick's fragments are sorted per pixel and composited into its
   // partial pixels, which go under the row's rays ("over")
+  const size_t W = size_t(scene_.width);
   for (int y = y0; y < y1; ++y) {
+    const size_t row = size_t(y - band_y0) * W + size_t(x0);
     for (int x = 0; x < w; ++x) {
-      rays[x] = RayState{};
+      rays[x] = from_ >= 0 ? ray_in_[row + size_t(x)] : RayState{};
       kept[x] = kept_interval(scene_.cuts, rays_.origin(x0 + x, y), rays_.dir(x0 + x, y));
       cell_lo[x] = 0;
       cell_hi[x] = std::numeric_limits<double>::infinity();
@@ -1232,6 +1274,10 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
         over(ray.acc, part);
       }
     }
+    if (to_ >= 0) {  // the rank behind goes on with these rays
+      std::copy(rays, rays + w, ray_out_.begin() + long(row));
+      continue;
+    }
     for (int x = 0; x < w; ++x) {
       const RayState& ray = rays[x];
       const double scale = rays_.perspective ? norm(rays_.dir(x0 + x, y)) : 1.0;
@@ -1279,13 +1325,35 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   scene_.target = view.target;
   scene_.up = view.up;
   fsink_ = fsink;
-  if (!coloured_) prepare_colour();
-  coloured_ = true;
-  prepare_view();
+  const Comm& comm = world();
+  // A failure on a rank: a single process throws it at once; under mpirun
+  // the rank keeps its place in the chain (passing a marker instead of
+  // rays) and every rank throws the lowest rank's error at the frame's end.
+  std::exception_ptr failed;
+  auto guarded = [&](const auto& step) {
+    if (failed) return;
+    try {
+      step();
+    } catch (...) {
+      if (comm.size() == 1) throw;
+      failed = std::current_exception();
+    }
+  };
+  // every rank sets the frame up (the same reads, the same result) and
+  // hears of any rank's failure before the chain starts
+  guarded([&] {
+    if (!coloured_) prepare_colour();
+    coloured_ = true;
+    prepare_view();
+  });
+  rank_exchange(comm, "", failed);
   const int W = scene_.width, H = scene_.height;
   // band height: the scene's tile, rounded to work tiles, and lowered
-  // until the estimated setup of the band's tets fits half the budget
+  // until the estimated setup of the band's tets fits half the budget;
+  // under mpirun at most an (4 x ranks)th of the image, so the bands
+  // keep every rank of the chain busy (the image does not depend on it)
   int band_h = std::max(kWork, scene_.tile / kWork * kWork);
+  if (comm.size() > 1) band_h = std::min(band_h, std::max(kWork, H / (4 * comm.size()) / kWork * kWork));
   auto estimate = [&](int y0, int y1) {
     double bytes = 0;
     for (const BrickView& b : bricks_) {
@@ -1303,33 +1371,90 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   std::vector<uint8_t> band;
   Progress prog(std::string("render ") + to_string(scene_.mode), uint64_t(H), "rows");
   for (int y = 0; y < H;) {
+    // the band (the same on every rank), set up in parts when the set-up
+    // outgrows the estimate
     int h = std::min(band_h, H - y);
     while (h > kWork && estimate(y, y + h) > double(mem_) / 2) h = std::max(kWork, h / 2 / kWork * kWork);
-    while (!setup_band(y, y + h)) h = std::max(kWork, h / 2 / kWork * kWork);  // the estimate was low
-    ++report_.bands;
-    band.assign(size_t(W) * size_t(h) * 4, 0);
-    if (fsink_) {
-      fband_.assign(size_t(W) * size_t(h) * 4, 0.f);
-      zband_.assign(size_t(W) * size_t(h), 0.f);
+    const size_t px = size_t(W) * size_t(h);
+    if (to_ >= 0) {
+      ray_out_.assign(px, RayState{});
+    } else {
+      band.assign(px * 4, 0);
+      if (fsink_) {
+        fband_.assign(px * 4, 0.f);
+        zband_.assign(px, 0.f);
+      }
     }
-    const int tiles_y = (h + kWork - 1) / kWork;
-    std::vector<uint64_t> tile_frags(size_t(tiles_x_ * tiles_y), 0);
-    tbb::parallel_for(size_t(0), size_t(tiles_x_ * tiles_y), [&](size_t i) {
-      thread_local TileScratch s;
-      s.n = 0;
-      const int tx = int(i) % tiles_x_, ty = int(i) / tiles_x_;
-      const int ty0 = y + ty * kWork, ty1 = std::min(y + h, ty0 + kWork);
-      render_tile(tx, ty0, ty1, band, y, s);
-      tile_frags[i] = s.n;
-    });
-    for (uint64_t n : tile_frags) report_.fragments += n;
-    if (scene_.legend) blend_legend(legend, lpos, lpos, band.data(), W, y, h);
-    sink(band.data(), h);
-    if (fsink_) (*fsink_)(fband_.data(), zband_.data(), h);  // no legend: data, not a picture
+    // the band's rays from the rank in front: "O" and the rays, or "F"
+    // (a rank in front failed); taken once the first part is set up, so
+    // the set-up overlaps the work of the ranks in front
+    bool have_in = from_ < 0, upstream_ok = true;
+    auto receive = [&] {
+      if (have_in) return;
+      have_in = true;
+      upstream_ok = comm.recv(from_) == "O";
+      if (!upstream_ok) return;
+      const std::string rays = comm.recv(from_);
+      guarded([&] {
+        MVIS_CHECK(rays.size() == px * sizeof(RayState));
+        ray_in_.resize(px);
+        std::memcpy(static_cast<void*>(ray_in_.data()), rays.data(), rays.size());
+      });
+    };
+    for (int sy = y; sy < y + h && !failed && upstream_ok;) {
+      int sh = y + h - sy;
+      guarded([&] {
+        while (!setup_band(sy, sy + sh)) sh = std::max(kWork, sh / 2 / kWork * kWork);  // the estimate was low
+      });
+      receive();
+      if (failed || !upstream_ok) break;
+      ++report_.bands;
+      guarded([&] {
+        const int tiles_y = (sh + kWork - 1) / kWork;
+        std::vector<uint64_t> tile_frags(size_t(tiles_x_ * tiles_y), 0);
+        tbb::parallel_for(size_t(0), size_t(tiles_x_ * tiles_y), [&](size_t i) {
+          thread_local TileScratch s;
+          s.n = 0;
+          const int tx = int(i) % tiles_x_, ty = int(i) / tiles_x_;
+          const int ty0 = sy + ty * kWork, ty1 = std::min(sy + sh, ty0 + kWork);
+          render_tile(tx, ty0, ty1, band, y, s);
+          tile_frags[i] = s.n;
+        });
+        for (uint64_t n : tile_frags) report_.fragments += n;
+      });
+      sy += sh;
+    }
+    receive();  // a rank that failed still takes what the ranks in front send
+    const bool good = !failed && upstream_ok;
+    if (to_ >= 0) {
+      comm.send(to_, good ? "O" : "F", 1);
+      if (good) comm.send(to_, ray_out_.data(), ray_out_.size() * sizeof(RayState));
+    } else if (good) {
+      guarded([&] {
+        if (scene_.legend) blend_legend(legend, lpos, lpos, band.data(), W, y, h);
+        sink(band.data(), h);
+        if (fsink_) (*fsink_)(fband_.data(), zband_.data(), h);  // no legend: data, not a picture
+      });
+    }
     y += h;
     prog.update(uint64_t(y));
   }
   prog.finish();
+  if (comm.size() > 1) {
+    // every rank's failure (the chain passed only markers), and the counts
+    // summed over the ranks
+    const auto all = rank_exchange(comm, fmt::format("{} {} {}", report_.tets, report_.triangles, report_.fragments),
+                                   failed);
+    report_.tets = report_.triangles = report_.fragments = 0;
+    for (const std::string& a : all) {
+      uint64_t t = 0, tr = 0, f = 0;
+      std::istringstream in(a);
+      MVIS_CHECK(in >> t >> tr >> f);
+      report_.tets += t;
+      report_.triangles += tr;
+      report_.fragments += f;
+    }
+  }
   report_.peak_cache_bytes = verts_->peak_bytes();
   report_.seconds = clock.seconds();
   return report_;

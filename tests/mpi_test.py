@@ -6,6 +6,11 @@
   defect channels are the same bytes, for random points, a periodic crystal
   with vacancies (defects and csp) and a cracked crystal;
 - import with -np 2 writes the same store bytes as without mpirun;
+- render with -np 1, 2 and 3 writes the same PNG (and EXR) bytes as without
+  mpirun: volume-surface and XRAY, with cut planes, an image of many bands
+  and a --views batch; a GL mode (rank 0 alone) too; a rank that fails
+  (rank 0 cannot write its image, before or after the first frame or in
+  the middle of one) stops every rank with the single process's error;
 - a rank killed mid-prep leaves whole per-brick files; a rerun (with
   another rank count too) reuses them and gives the uninterrupted result;
 - a failing brick on any rank stops every rank with the single process's
@@ -40,8 +45,9 @@ def mpirun_args(n, args, wdir=None):
     return ["mpirun", "--oversubscribe", "-np", str(n), *w, MVIS, "-q", *args]
 
 
-def mpirun(n, *args, ok=True):
-    r = subprocess.run(mpirun_args(n, args), capture_output=True, text=True, env=ENV)
+def mpirun(n, *args, ok=True, env=None, timeout=300):
+    # a timeout: a rank left waiting for another is a failure, not a hang
+    r = subprocess.run(mpirun_args(n, args), capture_output=True, text=True, env=env or ENV, timeout=timeout)
     if ok and r.returncode != 0:
         raise RuntimeError(f"mpirun -np {n} mvis {' '.join(args)} failed: {r.stderr}")
     return r
@@ -93,6 +99,78 @@ def same_prep_on_ranks(d, name, store, prep_args):
         check(f"{name}: -np {n} leaves no STORE.prep/", not os.path.exists(s + ".prep"))
 
 
+def same_render_on_ranks(d, store, periodic):
+    """render without mpirun, then with -np 1, 2, 3: the same image bytes."""
+    j = lambda *p: os.path.join(d, *p)  # noqa: E731
+    with open(j("views.toml"), "w") as f:
+        f.write('[[view]]\nazimuth = 30\n[[view]]\nview = "+x"\northographic = true\n'
+                '[[view]]\neye = [90, 70, 80]\ntarget = [18, 21, 24]\nup = [0, 0, 1]\n')
+    cut = "18,20,24,1,0.3,0.2"
+    cases = {  # name: (store, options, files compared)
+        # a cut, a band of 32 rows (many bands), the EXR's floats as well
+        "cut": (store, ["--size", "96x200", "--tile", "32", "--cut", cut, "--cut", "0,0,40,0,0,1", "--exr",
+                        "{out}.exr"], ["{out}", "{out}.exr", "{scene}"]),
+        "xray": (store, ["--mode", "xray", "--size", "80x64", "--cut", cut, "--view", "-y"], ["{out}"]),
+        "views": (store, ["--size", "64x48", "--views", j("views.toml")], [f"{{base}}-{k:04d}.png" for k in range(3)]),
+        "atoms (GL, rank 0)": (store, ["--mode", "atoms", "--size", "64x48"], ["{out}"]),
+        # a periodic cell: every tet drawn at each translate, cut to the cell
+        "periodic": (periodic, ["--size", "64x48"], ["{out}"]),
+        "periodic xray": (periodic, ["--mode", "xray", "--size", "64x48"], ["{out}"]),
+    }
+    for name, (src, opts, files) in cases.items():
+        def run(tag, n):
+            base = j(f"render-{name.replace(' ', '_')}-{tag}")
+            out = base + ".png"
+            args = ["render", src, "-o", out, "--force"] + [o.format(out=out) for o in opts]
+            if n:
+                mpirun(n, *args)
+            else:
+                mvis(*args)
+            got = []
+            for f in files:
+                p = f.format(out=out, base=base, scene=base + ".scene.toml")
+                got.append(read(p) if os.path.exists(p) else None)
+            return got
+        want = run("ref", 0)
+        check(f"render {name}: the reference images exist", all(w and len(w) > 100 for w in want))
+        for n in (1, 2, 3):
+            check(f"render {name}: -np {n} = single process (bytes)", run(f"np{n}", n) == want)
+
+    # failures: one line, the single process's, and its exit code, from
+    # every rank count; no rank is left waiting
+    def same_failure(what, args, env=None, prefix=(), before=lambda: None):
+        before()
+        single = subprocess.run([*prefix, MVIS, "-q", *args], capture_output=True, text=True, timeout=300)
+        check(f"{what}: the single process fails", single.returncode != 0 and mvis_lines(single.stderr), single.stderr)
+        for n in (2, 3):
+            cmd = mpirun_args(n, args)
+            if prefix:
+                cmd = cmd[:cmd.index(MVIS)] + list(prefix) + cmd[cmd.index(MVIS):]
+            before()
+            r = subprocess.run(cmd, capture_output=True, text=True, env=env or ENV, timeout=300)
+            check(f"{what}, -np {n}: one error line, the single process's",
+                  mvis_lines(r.stderr) == mvis_lines(single.stderr), r.stderr)
+            check(f"{what}, -np {n}: the single process's exit code", r.returncode == single.returncode,
+                  f"{r.returncode} vs {single.returncode}")
+
+    # every rank fails alike (the stage is missing)
+    shutil.copy(j("one", "r.h5"), j("bare.h5"))
+    same_failure("render of a store without a mesh", ["render", j("bare.h5"), "-o", j("bare.png")])
+    # rank 0 alone fails, before the chain starts
+    same_failure("render into a missing folder", ["render", store, "-o", j("no", "such", "x.png"), "--size", "64x48"])
+    # rank 0 alone fails at the second frame, the others wait in the chain
+    # (a failed run removes the folder in the way: made again for each)
+    same_failure("render whose second frame cannot be written",
+                 ["render", store, "-o", j("blocked.png"), "--size", "64x48", "--views", j("views.toml"), "--force"],
+                 before=lambda: os.makedirs(j("blocked-0001.png.tmp"), exist_ok=True))
+    # rank 0 alone fails in the middle of a frame (its PNG outgrows a file
+    # size limit) while the ranks in front of it go on sending
+    limit = ["sh", "-c", 'if [ "${OMPI_COMM_WORLD_RANK:-0}" = 0 ]; then ulimit -f 4; fi; exec "$0" "$@"']
+    same_failure("render whose image outgrows the disk on rank 0",
+                 ["render", store, "-o", j("big.png"), "--size", "400x600", "--no-legend", "--force"],
+                 env=dict(ENV, OMPI_MCA_btl="self,tcp"), prefix=limit)
+
+
 def main():
     r = subprocess.run([MVIS, "--version"], capture_output=True, text=True)
     check("--version names Open MPI", "Open MPI" in r.stdout, r.stdout)
@@ -117,6 +195,9 @@ def main():
         mvis("gen", "nacl-cracked", "-o", j("nc.dump"), "--atoms", "4000")
         mvis("import", j("nc.dump"), "-o", j("nc.h5"), "--brick-atoms", "400", "--crystal", j("nc.dump.crystal.toml"))
         same_prep_on_ranks(d, "nacl-cracked", j("nc.h5"), [])
+
+        # render: the cracked crystal (defect colours, a surface, 14 bricks)
+        same_render_on_ranks(d, j("nacl-cracked-ref.h5"), j("diamond-vacancy periodic-ref.h5"))
 
         # a rank killed mid-prep: whole brick files stay; a rerun reuses them
         mvis("gen", "random", "-o", j("big.dump"), "--atoms", "25000")

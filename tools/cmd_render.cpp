@@ -5,6 +5,7 @@
 
 #include <memory>
 
+#include "stream/comm.h"
 #include "tools/cli_common.h"
 #include "tools/commands.h"
 #include "tools/render_cmd.h"
@@ -16,7 +17,10 @@ namespace {
 void execute(RenderCommand& rc, const GlobalOptions& g) {
   rc.mem = g.mem_bytes;
   rc.quiet = g.quiet;
-  const auto lock = lock_store(rc.store, FileLock::Mode::Shared, "render");
+  // under mpirun rank 0 holds the lock for the job (the CPU modes render
+  // on every rank, render_cmd.cpp)
+  std::unique_ptr<FileLock> lock;
+  on_root(world(), [&] { lock = lock_store(rc.store, FileLock::Mode::Shared, "render"); });
   run_render(rc);
 }
 
@@ -77,7 +81,7 @@ Command add_render(CLI::App& app, const GlobalOptions& g) {
                   "Also write float RGBA (premultiplied, no background) and Z (distance to the first material) "
                   "to this OpenEXR file (CPU modes)");
   sub->add_flag("--force", rc->force, "Overwrite existing images and scene files");
-  return {sub, [rc, &g] { execute(*rc, g); }};
+  return {sub, [rc, &g] { execute(*rc, g); }, true};
 }
 
 }  // namespace mvis

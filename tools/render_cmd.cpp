@@ -17,6 +17,7 @@
 #include "io/store.h"
 #include "render/cpu_render.h"
 #include "render/gl_render.h"
+#include "stream/comm.h"
 
 namespace mvis {
 namespace {
@@ -55,6 +56,80 @@ std::string frame_path(const std::string& image, int frame) {
   const std::string ext = p.extension().string();
   p.replace_extension();
   return fmt::format("{}-{:04d}{}", p.string(), frame, ext.empty() ? ".png" : ext);
+}
+
+/// The frames, rendered and written. `spread`: over every rank of an
+/// mpirun job (the CPU modes' chain, rank 0 writes; a collective after
+/// each frame); otherwise by this process alone.
+void render_frames(const RenderCommand& c, const Scene& s, const std::vector<Scene>& scenes,
+                   const std::vector<std::string>& outputs, bool spread) {
+  const Comm& comm = world();
+  const bool writes = !spread || comm.rank() == 0;
+  const bool many = c.orbit > 0 || !c.views.empty();
+  const int frames = int(scenes.size());
+  auto store = Store::open(c.store);
+  // the CPU modes keep the colouring and each brick's set-up across frames
+  std::unique_ptr<CpuRenderSession> session;
+  if (!is_gl_mode(s.mode)) session = std::make_unique<CpuRenderSession>(*store, s, c.mem);
+  const Stopwatch clock;
+  for (int f = 0; f < frames; ++f) {
+    const Scene& fs = scenes[size_t(f)];
+    // only the writing rank (rank 0, the last of the render's chain) makes pixels
+    std::unique_ptr<PngWriter> png;
+    if (writes)
+      png = std::make_unique<PngWriter>(outputs[size_t(f)], fs.width, fs.height,
+                                        std::vector<std::pair<std::string, std::string>>{{"Software", "mvis render"},
+                                                                                         {"Source", c.store}});
+    const RowSink sink = [&](const uint8_t* rgba, int rows) { png->write_rows(rgba, rows); };
+    const bool gl = is_gl_mode(fs.mode);
+    std::unique_ptr<ExrWriter> exr;
+    FloatRowSink floats;
+    if (!c.exr.empty() && writes) {
+      exr = std::make_unique<ExrWriter>(c.exr, fs.width, fs.height);
+      floats = [&](const float* rgba, const float* depth, int rows) { exr->write_rows(rgba, depth, rows); };
+    }
+    const RenderReport r = gl ? render_gl(*store, fs, sink, c.mem) : session->render(fs, sink, exr ? &floats : nullptr);
+    const auto finish = [&] {
+      if (!writes) return;
+      if (exr) exr->finish();
+      png->finish();
+      const std::string sp = scene_path(outputs[size_t(f)]);
+      std::ofstream out(sp + ".tmp");
+      out << fs.to_toml();
+      out.close();
+      if (!out) throw IoError(fmt::format("{}: cannot write the scene", sp));
+      std::filesystem::rename(sp + ".tmp", sp);
+    };
+    if (spread)
+      on_root(comm, finish);  // every rank hears of a failure here
+    else
+      finish();
+    if (!c.quiet) {
+      // The CPU modes set a tet up again for every band it reaches: the
+      // mesh's own counts come from the store, the set-ups after them.
+      std::string cpu_what;
+      if (fs.mode == RenderMode::VolumeSurface || fs.mode == RenderMode::Xray) {
+        const MeshReader mr(*store, r.mesh == "simplified" ? MeshKind::Simplified : MeshKind::Full);
+        const MeshInfo& mi = mr.info();
+        cpu_what = fmt::format("{} tets, {} surface triangles", mi.tets, mi.triangles);
+        if (r.tets != mi.tets || r.triangles != mi.triangles)
+          cpu_what += fmt::format(" ({} tet and {} triangle set-ups over the bands)", r.tets, r.triangles);
+        cpu_what += fmt::format(", {} fragments, {} mesh", r.fragments, r.mesh);
+      }
+      const std::string what = fs.mode == RenderMode::Atoms     ? fmt::format("{} atoms", r.atoms)
+                               : fs.mode == RenderMode::Surface ? fmt::format("{} surface triangles", r.triangles)
+                               : fs.mode == RenderMode::Volume  ? fmt::format("{} tets", r.tets)
+                                                                : cpu_what;
+      fmt::print("rendered {} ({}x{}, {}, colour: {}) in {:.2f} s: {}, {} band(s) -> {} (+ {})\n", c.store, fs.width,
+                 fs.height, to_string(fs.mode), r.channel, r.seconds, what, r.bands, outputs[size_t(f)],
+                 scene_path(outputs[size_t(f)]));
+    }
+  }
+  if (many && !c.quiet) {
+    const double t = clock.seconds();
+    fmt::print("{} frames in {:.2f} s: {:.3f} frames/s{}\n", frames, t, frames / t,
+               session ? " (colouring and brick set-up kept across frames)" : "");
+  }
 }
 
 }  // namespace
@@ -142,68 +217,26 @@ void run_render(const RenderCommand& c) {
     }
   }
   const bool many = c.orbit > 0 || !c.views.empty();
-  if (!c.exr.empty() && !c.force && std::filesystem::exists(c.exr))
-    throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", c.exr));
   std::vector<std::string> outputs;
   const int frames = int(scenes.size());
   for (int f = 0; f < frames; ++f) outputs.push_back(many ? frame_path(c.output, f) : c.output);
-  if (!c.force)
-    for (const auto& o : outputs)
-      for (const auto& p : {o, scene_path(o)})
-        if (std::filesystem::exists(p)) throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", p));
-  auto store = Store::open(c.store);
-  // the CPU modes keep the colouring and each brick's set-up across frames
-  std::unique_ptr<CpuRenderSession> session;
-  if (!is_gl_mode(s.mode)) session = std::make_unique<CpuRenderSession>(*store, s, c.mem);
-  const Stopwatch clock;
-  for (int f = 0; f < frames; ++f) {
-    const Scene& fs = scenes[size_t(f)];
-    PngWriter png(outputs[size_t(f)], fs.width, fs.height, {{"Software", "mvis render"}, {"Source", c.store}});
-    const RowSink sink = [&](const uint8_t* rgba, int rows) { png.write_rows(rgba, rows); };
-    const bool gl = is_gl_mode(fs.mode);
-    std::unique_ptr<ExrWriter> exr;
-    FloatRowSink floats;
-    if (!c.exr.empty()) {
-      exr = std::make_unique<ExrWriter>(c.exr, fs.width, fs.height);
-      floats = [&](const float* rgba, const float* depth, int rows) { exr->write_rows(rgba, depth, rows); };
-    }
-    const RenderReport r = gl ? render_gl(*store, fs, sink, c.mem) : session->render(fs, sink, exr ? &floats : nullptr);
-    if (exr) exr->finish();
-    png.finish();
-    {
-      const std::string sp = scene_path(outputs[size_t(f)]);
-      std::ofstream out(sp + ".tmp");
-      out << fs.to_toml();
-      out.close();
-      if (!out) throw IoError(fmt::format("{}: cannot write the scene", sp));
-      std::filesystem::rename(sp + ".tmp", sp);
-    }
-    if (!c.quiet) {
-      // The CPU modes set a tet up again for every band it reaches: the
-      // mesh's own counts come from the store, the set-ups after them.
-      std::string cpu_what;
-      if (fs.mode == RenderMode::VolumeSurface || fs.mode == RenderMode::Xray) {
-        const MeshReader mr(*store, r.mesh == "simplified" ? MeshKind::Simplified : MeshKind::Full);
-        const MeshInfo& mi = mr.info();
-        cpu_what = fmt::format("{} tets, {} surface triangles", mi.tets, mi.triangles);
-        if (r.tets != mi.tets || r.triangles != mi.triangles)
-          cpu_what += fmt::format(" ({} tet and {} triangle set-ups over the bands)", r.tets, r.triangles);
-        cpu_what += fmt::format(", {} fragments, {} mesh", r.fragments, r.mesh);
-      }
-      const std::string what = fs.mode == RenderMode::Atoms     ? fmt::format("{} atoms", r.atoms)
-                               : fs.mode == RenderMode::Surface ? fmt::format("{} surface triangles", r.triangles)
-                               : fs.mode == RenderMode::Volume  ? fmt::format("{} tets", r.tets)
-                                                                : cpu_what;
-      fmt::print("rendered {} ({}x{}, {}, colour: {}) in {:.2f} s: {}, {} band(s) -> {} (+ {})\n", c.store, fs.width,
-                 fs.height, to_string(fs.mode), r.channel, r.seconds, what, r.bands, outputs[size_t(f)],
-                 scene_path(outputs[size_t(f)]));
-    }
+  // Under mpirun the CPU modes render sort-last over every rank (each its
+  // run of the bricks, render/cpu_render.cpp) and rank 0 writes the files;
+  // the GL modes run on rank 0 alone while the others wait.
+  const Comm& comm = world();
+  on_root(comm, [&] {
+    if (!c.exr.empty() && !c.force && std::filesystem::exists(c.exr))
+      throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", c.exr));
+    if (!c.force)
+      for (const auto& o : outputs)
+        for (const auto& p : {o, scene_path(o)})
+          if (std::filesystem::exists(p)) throw UsageError(fmt::format("{}: exists; pass --force to overwrite it", p));
+  });
+  if (is_gl_mode(s.mode) && comm.size() > 1) {
+    on_root(comm, [&] { render_frames(c, s, scenes, outputs, false); });
+    return;
   }
-  if (many && !c.quiet) {
-    const double t = clock.seconds();
-    fmt::print("{} frames in {:.2f} s: {:.3f} frames/s{}\n", frames, t, frames / t,
-               session ? " (colouring and brick set-up kept across frames)" : "");
-  }
+  render_frames(c, s, scenes, outputs, true);
 }
 
 }  // namespace mvis

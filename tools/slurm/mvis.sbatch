@@ -28,11 +28,10 @@ srun "$MVIS" --threads "$THREADS" --mem "$MEM" import "$INPUT" -o "$WORK/sample.
 # after a failure or a time-out resumes per brick
 srun "$MVIS" --threads "$THREADS" --mem "$MEM" prep "$WORK/sample.h5" --json > "$WORK/prep.json"
 
-# views: independent images, one per rank at a time
-views=(iso +x -x +y -y +z -z)
-for i in "${!views[@]}"; do
-  srun --ntasks=1 --nodes=1 --exclusive "$MVIS" --threads "$THREADS" --mem "$MEM" \
-    render "$WORK/sample.h5" -o "$WORK/view-$i.png" --view "${views[$i]}" --size 1920x1080 &
-done
-wait
+# views: one batch of cameras rendered sort-last over all ranks (each rank
+# its run of the bricks, the rays passed rank to rank); rank 0 writes
+# view-0000.png ... (same bytes as one process)
+printf '[[view]]\nview = "%s"\n' iso +x -x +y -y +z -z > "$WORK/views.toml"
+srun "$MVIS" --threads "$THREADS" --mem "$MEM" render "$WORK/sample.h5" -o "$WORK/view.png" \
+  --views "$WORK/views.toml" --size 1920x1080 --force
 echo "mvis: done -> $WORK"
