@@ -4,9 +4,14 @@
 #include <tbb/parallel_pipeline.h>
 #include <tbb/task_arena.h>
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <exception>
 #include <memory>
@@ -67,6 +72,30 @@ std::vector<int32_t> SpeciesRegistry::final_order(SpeciesTable& final_table) con
     final_table.push_back(table_[order[i]]);
   }
   return remap;
+}
+
+std::vector<int32_t> SpeciesRegistry::merge(const SpeciesRegistry& later, const std::vector<std::string>& names,
+                                             const std::string& path) {
+  std::vector<int32_t> map;
+  for (size_t i = 0; i < later.table_.size(); ++i)
+    map.push_back(later.type_[i] >= 0 ? by_type(later.type_[i], names, path) : by_name(later.table_[i].name));
+  return map;
+}
+
+std::vector<std::pair<int64_t, std::string>> SpeciesRegistry::entries() const {
+  std::vector<std::pair<int64_t, std::string>> e;
+  for (size_t i = 0; i < table_.size(); ++i) e.emplace_back(type_[i], table_[i].name);
+  return e;
+}
+
+SpeciesRegistry SpeciesRegistry::from_entries(const std::vector<std::pair<int64_t, std::string>>& e) {
+  SpeciesRegistry r;
+  for (const auto& [t, name] : e) {
+    const size_t before = r.table_.size();
+    r.table_.intern(name);
+    if (r.table_.size() > before) r.type_.push_back(t);
+  }
+  return r;
 }
 
 ColumnTextReader::ColumnTextReader(const std::string& path)
@@ -136,8 +165,8 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
                     const std::string& taken) {
   const size_t taken_lines = static_cast<size_t>(std::count(taken.begin(), taken.end(), '\n'));
   bool taken_used = taken_lines == 0;
-  const uint64_t total = body.atoms;
-  uint64_t next = 0;
+  const uint64_t total = body.first_atom + body.atoms;
+  uint64_t next = body.first_atom;
   const size_t nscal = body.scalar_names.size();
   const Box& box = body.box;
   const bool check_box = body.check_box && !(box.periodic[0] && box.periodic[1] && box.periodic[2]);
@@ -516,6 +545,180 @@ void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& spe
             parsed.give(pb);
           }));
   if (pending_error) std::rethrow_exception(pending_error);
+}
+
+// ---------------------------------------------------------------- shares (mpirun import)
+
+namespace {
+
+/// A share's file: records 'B' (first atom, count, positions, ids,
+/// species, scalars) then 'E' (the offset after the share's last line and
+/// its species); its last 8 bytes say where 'E' starts.
+class PartFile {
+ public:
+  PartFile(const std::string& path, const char* mode) : path_(path), f_(std::fopen(path.c_str(), mode)) {
+    if (!f_) throw IoError(fmt::format("{}: cannot open: {}", path, std::strerror(errno)));
+  }
+  ~PartFile() {
+    if (f_) std::fclose(f_);
+  }
+  PartFile(const PartFile&) = delete;
+  PartFile& operator=(const PartFile&) = delete;
+  void put(const void* p, size_t n) {
+    if (n && std::fwrite(p, 1, n, f_) != n) throw IoError(fmt::format("{}: write failed: {}", path_, std::strerror(errno)));
+  }
+  template <class T>
+  void put(const std::vector<T>& v) {
+    put(v.data(), v.size() * sizeof(T));
+  }
+  void put64(uint64_t v) { put(&v, 8); }
+  void get(void* p, size_t n) {
+    if (n && std::fread(p, 1, n, f_) != n) throw IoError(fmt::format("{}: truncated share file", path_));
+  }
+  template <class T>
+  void get(std::vector<T>& v, size_t n) {
+    v.resize(n);
+    get(v.data(), n * sizeof(T));
+  }
+  uint64_t get64() {
+    uint64_t v = 0;
+    get(&v, 8);
+    return v;
+  }
+  uint64_t tell() const { return static_cast<uint64_t>(std::ftell(f_)); }
+  void seek(long at, int whence) {
+    if (std::fseek(f_, at, whence) != 0) throw IoError(fmt::format("{}: seek failed", path_));
+  }
+  void close() {
+    const bool ok = std::fclose(f_) == 0;
+    f_ = nullptr;
+    if (!ok) throw IoError(fmt::format("{}: write failed: {}", path_, std::strerror(errno)));
+  }
+
+ private:
+  std::string path_;
+  std::FILE* f_;
+};
+
+}  // namespace
+
+std::pair<uint64_t, uint64_t> ColumnTextReader::share(int k, int n) {
+  if (last_share_[0] == uint64_t(k) && last_share_[1] == uint64_t(n)) return {last_share_[2], last_share_[3]};
+  if (body_offset_ == UINT64_MAX) body_offset_ = in_->offset();  // before any atom line is read
+  const uint64_t S = body_offset_, F = file_size(), L = F - S;
+  auto at = [&](int j) { return S + L / uint64_t(n) * uint64_t(j) + L % uint64_t(n) * uint64_t(j) / uint64_t(n); };
+  const uint64_t b = at(k), e = at(k + 1);
+  // a line starts at S and after each newline before the last byte; share
+  // k holds those in [b, e)
+  uint64_t lines = k == 0 && S < F ? 1 : 0, first = k == 0 ? S : e;
+  const uint64_t from = k == 0 ? S : std::max(b - 1, S), to = std::min(e, F) - (e > 0 ? 1 : 0);
+  const int fd = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw IoError(fmt::format("{}: cannot open: {}", path_, std::strerror(errno)));
+  std::vector<char> buf(4u << 20);
+  for (uint64_t p = from; p < to;) {
+    const ssize_t got = ::pread(fd, buf.data(), std::min<uint64_t>(buf.size(), to - p), static_cast<off_t>(p));
+    if (got <= 0) {
+      ::close(fd);
+      throw IoError(fmt::format("{}: read failed at byte {}", path_, p));
+    }
+    for (const char* q = buf.data(); (q = static_cast<const char*>(std::memchr(q, '\n', size_t(buf.data() + got - q))));
+         ++q) {
+      if (lines == 0 && k > 0) first = p + uint64_t(q - buf.data()) + 1;
+      ++lines;
+    }
+    p += uint64_t(got);
+  }
+  ::close(fd);
+  last_share_ = {uint64_t(k), uint64_t(n), first, lines};
+  return {first, lines};
+}
+
+uint64_t ColumnTextReader::count_share_lines(int k, int n) { return share(k, n).second; }
+
+void ColumnTextReader::write_share(int k, int n, uint64_t first_atom, uint64_t lines, const std::string& file) {
+  const auto [start, count] = share(k, n);
+  MVIS_CHECK(lines <= count);
+  PartFile out(file, "wb");
+  uint64_t end = start;
+  SpeciesRegistry local;
+  if (lines > 0) {
+    in_->seek(start, body_.first_line + first_atom - 1);
+    ColumnBody b = body_;
+    b.atoms = lines;
+    b.first_atom = first_atom;
+    stream_columns(*in_, b, local, [&](const AtomBatch& batch, uint64_t first) {
+      out.put("B", 1);
+      out.put64(first);
+      out.put64(batch.size());
+      out.put(batch.position);
+      out.put(batch.id);
+      out.put(batch.species);
+      for (const auto& sc : batch.scalars) out.put(sc);
+    });
+    end = in_->offset();
+  }
+  const uint64_t footer = out.tell();
+  out.put("E", 1);
+  out.put64(end);
+  const auto species = local.entries();
+  out.put64(species.size());
+  for (const auto& [t, name] : species) {
+    out.put(&t, 8);
+    out.put64(name.size());
+    out.put(name.data(), name.size());
+  }
+  out.put64(footer);
+  out.close();
+}
+
+void ColumnTextReader::stream_body(const AtomSink& sink) {
+  if (!parts_) {
+    stream_columns(*in_, body_, species_, sink);
+    return;
+  }
+  ColumnBody own = body_;
+  own.atoms = parts_->own_lines;
+  if (own.atoms > 0) stream_columns(*in_, own, species_, sink);
+  parts_->wait();
+  uint64_t end = in_->offset(), next = own.atoms;
+  const size_t nscal = body_.scalar_names.size();
+  AtomBatch b;
+  b.scalar_names = body_.scalar_names;
+  for (const std::string& file : parts_->files) {
+    PartFile in(file, "rb");
+    in.seek(-8, SEEK_END);
+    in.seek(static_cast<long>(in.get64()), SEEK_SET);
+    char tag = 0;
+    in.get(&tag, 1);
+    MVIS_CHECK(tag == 'E');
+    const uint64_t share_end = in.get64();
+    std::vector<std::pair<int64_t, std::string>> entries(in.get64());
+    for (auto& [t, name] : entries) {
+      in.get(&t, 8);
+      name.resize(in.get64());
+      in.get(name.data(), name.size());
+    }
+    // the share's species as if met here, in its order
+    const std::vector<int32_t> map = species_.merge(SpeciesRegistry::from_entries(entries), body_.type_names, path_);
+    in.seek(0, SEEK_SET);
+    bool had = false;  // lines of the frame: the frame ends where they end
+    for (in.get(&tag, 1); tag == 'B'; in.get(&tag, 1)) {
+      had = true;
+      const uint64_t first = in.get64(), m = in.get64();
+      MVIS_CHECK(first == next);
+      in.get(b.position, 3 * m);
+      in.get(b.id, m);
+      in.get(b.species, m);
+      b.scalars.resize(nscal);
+      for (auto& sc : b.scalars) in.get(sc, m);
+      for (auto& sp : b.species) sp = map.at(static_cast<size_t>(sp));
+      sink(b, first);
+      next += m;
+    }
+    if (had) end = share_end;
+  }
+  MVIS_CHECK(next == body_.atoms);
+  in_->seek(end, body_.first_line + body_.atoms - 1);
 }
 
 }  // namespace mvis

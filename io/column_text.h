@@ -5,7 +5,9 @@
 /// on in file order; the first error in file order is the one reported.
 #pragma once
 
+#include <array>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -43,6 +45,14 @@ class SpeciesRegistry {
   /// Permutation raw -> final (LAMMPS types by number; names keep their
   /// order) and the final table.
   std::vector<int32_t> final_order(SpeciesTable& final_table) const;
+  /// Registers the species of `later` (read from a later part of the same
+  /// file) as if they had been met here in its order; returns its index ->
+  /// this registry's index.
+  std::vector<int32_t> merge(const SpeciesRegistry& later, const std::vector<std::string>& names,
+                             const std::string& path);
+  /// (LAMMPS type or -1, name) of each species, in order: what merge needs.
+  std::vector<std::pair<int64_t, std::string>> entries() const;
+  static SpeciesRegistry from_entries(const std::vector<std::pair<int64_t, std::string>>& e);
 
  private:
   SpeciesTable table_;
@@ -52,6 +62,7 @@ class SpeciesRegistry {
 struct ColumnBody {
   std::string path;
   uint64_t atoms = 0;       ///< atom lines to read
+  uint64_t first_atom = 0;  ///< index in the frame of the first of them (a share of the frame, mpirun import)
   uint64_t first_line = 0;  ///< line number of the first atom line
   std::vector<ColumnSpec> columns;
   std::vector<std::string> scalar_names;
@@ -72,11 +83,35 @@ struct ColumnBody {
 void stream_columns(LineReader& in, const ColumnBody& body, SpeciesRegistry& species, const AtomSink& sink,
                     const std::string& taken = {});
 
+/// `mpirun mvis import` (tools/cmd_import.cpp): the atom lines of a frame
+/// split by byte ranges. The atom section runs from the frame's first atom
+/// line to the end of the file; share k of n is its k-th n-th by bytes and
+/// holds the lines that start inside it; the first `atoms` lines of the
+/// shares, in share order, are the frame's atoms.
+struct ReadParts {
+  uint64_t own_lines = 0;           ///< the lines of share 0, parsed by this process
+  std::vector<std::string> files;   ///< shares 1.., parsed by the other ranks (write_share)
+  std::function<void()> wait;       ///< returns once every file is whole (throws when a rank failed)
+};
+
 /// Base of the readers whose atoms go through stream_columns (extended
 /// XYZ, LAMMPS data, native text): the state and the AtomReader answers
 /// they share. A derived constructor parses the header and fills body_.
 class ColumnTextReader : public AtomReader {
  public:
+  /// Whether the atoms can be split into byte-range shares (ReadParts): a
+  /// plain (not gzip) file of a format whose frame is its atom lines.
+  virtual bool splittable() const { return false; }
+  /// How many lines start in share k of n. @throws IoError.
+  uint64_t count_share_lines(int k, int n);
+  /// Parses `lines` lines from the start of share k of n (atoms
+  /// first_atom ... of the frame) into `file`: the batches, then the
+  /// share's species and the offset where its last line ends.
+  /// @throws InputError (as stream() would), IoError.
+  void write_share(int k, int n, uint64_t first_atom, uint64_t lines, const std::string& file);
+  /// stream() parses share 0 and then reads the other shares' files.
+  void use_parts(std::shared_ptr<const ReadParts> p) { parts_ = std::move(p); }
+
   ~ColumnTextReader() override;
   const std::string& path() const override { return path_; }
   const SampleHeader& header() const override { return header_; }
@@ -91,11 +126,24 @@ class ColumnTextReader : public AtomReader {
  protected:
   explicit ColumnTextReader(const std::string& path);
 
+  /// stream_columns over the frame's atoms, or (use_parts) over share 0
+  /// and then the other shares' files; `in_` ends after the frame's last
+  /// atom line either way.
+  void stream_body(const AtomSink& sink);
+
   std::string path_;
   std::unique_ptr<LineReader> in_;
   SampleHeader header_;
   SpeciesRegistry species_;
   ColumnBody body_;
+
+ private:
+  /// Share k of n: where its first line starts (or its end, when no line
+  /// starts in it) and how many lines start in it.
+  std::pair<uint64_t, uint64_t> share(int k, int n);
+  uint64_t body_offset_ = UINT64_MAX;  ///< the first atom line's byte (before streaming)
+  std::array<uint64_t, 4> last_share_{UINT64_MAX, 0, 0, 0};  ///< k, n, first, lines of the last share() (one scan)
+  std::shared_ptr<const ReadParts> parts_;
 };
 
 /// Splits on spaces and tabs.

@@ -223,7 +223,7 @@ void ExtXyzReader::parse_comment(std::string_view line) {
 void ExtXyzReader::stream(const AtomSink& sink) {
   if (streamed_) throw InternalError("ExtXyzReader::stream called twice");
   streamed_ = true;
-  stream_columns(*in_, body_, species_, sink);
+  stream_body(sink);
   // What follows must be another frame (a count line) or nothing.
   std::string_view line;
   while (in_->next_line(line)) {

@@ -18,6 +18,7 @@ class ExtXyzReader final : public ColumnTextReader {
   ~ExtXyzReader() override;
   std::string format() const override { return "extxyz"; }
   void stream(const AtomSink& sink) override;
+  bool splittable() const override { return !in_->source().compressed(); }
 
  private:
   void parse_comment(std::string_view line);

@@ -240,7 +240,7 @@ void LammpsDumpReader::parse_columns(const std::string& text) {
 void LammpsDumpReader::stream(const AtomSink& sink) {
   if (streamed_) throw InternalError("LammpsDumpReader::stream called twice");
   streamed_ = true;
-  stream_columns(*in_, body_, species_, sink);
+  stream_body(sink);
 
   // Anything after the frame must be another frame (or nothing).
   std::string_view line;

@@ -42,6 +42,7 @@ class LammpsDumpReader final : public ColumnTextReader {
   /// Streams the atoms of the frame through `sink`, parsing blocks in
   /// parallel (TBB) and delivering them in order. Can be called once.
   void stream(const AtomSink& sink) override;
+  bool splittable() const override { return !in_->source().compressed(); }
   /// Line number (1-based) of the i-th atom line of the frame.
   uint64_t atom_line(uint64_t i) const { return body_.first_line + i; }
   /// Number of frames in a dump (reads the whole file).

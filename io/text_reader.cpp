@@ -68,6 +68,11 @@ class PlainSource final : public ByteSource {
   bool compressed() const override { return false; }
   uint64_t file_size() const override { return size_; }
   uint64_t disk_offset() const override { return offset_; }
+  void seek(uint64_t offset) override {
+    if (::lseek(fd_, static_cast<off_t>(offset), SEEK_SET) < 0)
+      throw IoError(fmt::format("{}: seek failed: {}", path_, std::strerror(errno)));
+    offset_ = offset;
+  }
 
  private:
   int fd_;
@@ -99,6 +104,7 @@ class GzSource final : public ByteSource {
     return static_cast<size_t>(r);
   }
   bool compressed() const override { return true; }
+  void seek(uint64_t) override { throw InternalError(fmt::format("{}: a gzip stream is read from the start", path_)); }
   uint64_t file_size() const override { return size_; }
   uint64_t disk_offset() const override {
     z_off_t o = gzoffset(f_);
@@ -152,6 +158,14 @@ bool LineReader::fill() {
   }
   end_ += r;
   return true;
+}
+
+void LineReader::seek(uint64_t offset, uint64_t line) {
+  src_->seek(offset);
+  begin_ = end_ = 0;
+  eof_ = unterminated_ = false;
+  carry_.clear();
+  line_ = line;
 }
 
 bool LineReader::at_eof() {

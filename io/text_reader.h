@@ -23,6 +23,8 @@ class ByteSource {
   virtual uint64_t file_size() const = 0;
   /// Bytes consumed from disk so far (for progress).
   virtual uint64_t disk_offset() const = 0;
+  /// Goes on reading at byte `offset` (plain files only). @throws IoError.
+  virtual void seek(uint64_t offset) = 0;
   static std::unique_ptr<ByteSource> open(const std::string& path);
 };
 
@@ -38,6 +40,11 @@ class LineReader {
   bool at_eof();
   /// 1-based number of the line last returned by next_line (0 before any).
   uint64_t line_number() const { return line_; }
+  /// The byte offset of the next line to be read (plain files).
+  uint64_t offset() const { return src_->disk_offset() - (end_ - begin_); }
+  /// Goes on at byte `offset`, a line start, counting it as line `line` + 1
+  /// (plain files). @throws IoError.
+  void seek(uint64_t offset, uint64_t line);
 
   /// Moves up to max_lines whole lines (at most about max_bytes) into out,
   /// each terminated by '\n'. Returns the number of lines moved; fewer than

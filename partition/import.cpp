@@ -18,6 +18,7 @@
 #include <memory>
 #include <mutex>
 
+#include "io/column_text.h"
 #include "io/error.h"
 #include "io/json.h"
 #include "io/progress.h"
@@ -779,6 +780,11 @@ ImportReport import_atoms(const ImportOptions& opt) {
   timing_mark("import.start");
   check_options(opt);
   auto reader = open_reader(opt.input, opt.read);
+  if (opt.parts) {
+    auto* text = dynamic_cast<ColumnTextReader*>(reader.get());
+    MVIS_CHECK(text && text->splittable());
+    text->use_parts(opt.parts);
+  }
   const SampleHeader& hdr = reader->header();
   if (hdr.atoms == 0) throw InputError(fmt::format("{}: the frame holds no atoms", opt.input));
   check_cell(opt, hdr.box);

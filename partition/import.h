@@ -10,6 +10,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <optional>
 #include <string>
 #include <utility>
@@ -19,6 +20,8 @@
 #include "io/reader.h"
 
 namespace mvis {
+
+struct ReadParts;
 
 struct ImportOptions {
   std::string input;
@@ -37,6 +40,9 @@ struct ImportOptions {
   /// origin already applied), and whether the orientation is to be fitted.
   std::optional<CrystalSpec> crystal;
   bool crystal_orientation_auto = false;
+  /// mpirun import (tools/cmd_import.cpp): the input's atom lines come in
+  /// byte-range shares, this process parsing the first (io/column_text.h).
+  std::shared_ptr<const ReadParts> parts;
 };
 
 struct ImportReport {
@@ -48,6 +54,7 @@ struct ImportReport {
   int rounds = 0;
   double seconds = 0;
   uint64_t input_bytes = 0;
+  int shares = 1;  ///< mpirun: byte-range shares the input was parsed in (tools/cmd_import.cpp)
 };
 
 /// @throws InputError / IoError / UsageError; on any error no output file

@@ -5,7 +5,12 @@
   values as mvis without mpirun: the exported VTU and the atoms with their
   defect channels are the same bytes, for random points, a periodic crystal
   with vacancies (defects and csp) and a cracked crystal;
-- import with -np 2 writes the same store bytes as without mpirun;
+- import with -np 2 and 3 writes the same store bytes as without mpirun,
+  parsing the input in byte-range shares: LAMMPS dumps (a frame followed
+  by another, whose header the shares cut; the last frame; a few atoms
+  whose lines the shares cut) and extended XYZ (species first met in later
+  shares, --mask); a gzip dump is imported by rank 0 alone; a bad line in
+  a later share, or a truncated frame, gives the single process's error;
 - render with -np 1, 2 and 3 writes the same PNG (and EXR) bytes as without
   mpirun: volume-surface and XRAY, with cut planes, an image of many bands
   and a --views batch; a GL mode (rank 0 alone) too; a rank that fails
@@ -99,6 +104,73 @@ def same_prep_on_ranks(d, name, store, prep_args):
         check(f"{name}: -np {n} leaves no STORE.prep/", not os.path.exists(s + ".prep"))
 
 
+def same_import_on_ranks(d):
+    """import in byte-range shares = import without mpirun, byte for byte."""
+    j = lambda *p: os.path.join(d, *p)  # noqa: E731
+    mvis("gen", "random", "-o", j("a.dump"), "--atoms", "2000", "--seed", "3")
+    mvis("gen", "random", "-o", j("b.dump"), "--atoms", "1500", "--seed", "4")
+    frame0, frame1 = read(j("a.dump")), read(j("b.dump"))
+    with open(j("two-frames.dump"), "wb") as f:  # frame 0 (2000 atoms), then frame 1
+        f.write(frame0 + frame1)
+    lines = frame0.decode().splitlines(keepends=True)
+    with open(j("tiny.dump"), "w") as f:  # 5 atoms: the shares cut their lines
+        f.write("".join(lines[:3]) + "5\n" + "".join(lines[4:9]) + "".join(lines[9:14]))
+    # extended XYZ: Ni first met in the second half, Al in the last lines
+    rows = [("Cu" if i < 200 else "Ni" if i < 290 else "Al", 0.37 * (i % 10), 0.41 * (i // 10 % 10), 0.53 * (i // 100))
+            for i in range(300)]
+    with open(j("mixed.extxyz"), "w") as f:
+        f.write(f'300\nLattice="4 0 0 0 4.2 0 0 0 1.7" Properties=species:S:1:pos:R:3 pbc="F F F"\n')
+        f.write("".join(f"{s} {x:.6f} {y:.6f} {z:.6f}\n" for s, x, y, z in rows))
+    subprocess.run(["gzip", "-k", "-f", j("a.dump")], check=True)
+    cases = {
+        "dump, a frame before another": ("two-frames.dump", []),
+        "dump, the last of two frames": ("two-frames.dump", ["--frame", "last"]),
+        "dump of 5 atoms": ("tiny.dump", []),
+        "extxyz, species first met late": ("mixed.extxyz", []),
+        "extxyz with --mask": ("mixed.extxyz", ["--mask", "Ni"]),
+        "gzip dump (rank 0 alone)": ("a.dump.gz", []),
+    }
+    for name, (src, opts) in cases.items():
+        stores = []
+        for n in (0, 2, 3):
+            os.makedirs(j(f"imp{n}"), exist_ok=True)
+            args = ["import", j(src), "-o", j(f"imp{n}", "s.h5"), "--brick-atoms", "300", "--force", *opts]
+            if n:
+                r = subprocess.run(mpirun_args(n, args)[:-len(args) - 1] + args, capture_output=True, text=True,
+                                   env=ENV, timeout=300)
+                check(f"import {name}, -np {n}: runs", r.returncode == 0, r.stderr)
+                split = f"parsed in {n} byte-range shares" in r.stdout
+                check(f"import {name}, -np {n}: {'one process' if 'gzip' in name else 'in shares'}",
+                      split != ("gzip" in name), r.stdout)
+            else:
+                mvis(*args)
+            stores.append(read(j(f"imp{n}", "s.h5")))
+        for k, n in enumerate((2, 3), 1):
+            check(f"import {name}: -np {n} = single process (store bytes)", stores[k] == stores[0])
+        check(f"import {name}: no share files left", not any(".share-" in f for k in (2, 3)
+                                                            for f in os.listdir(j(f"imp{k}"))))
+    # errors in a later share, and a frame shorter than its count: the
+    # single process's line and exit code
+    bad = lines[:]
+    bad[-5] = bad[-5].replace(" ", " x", 1)
+    with open(j("bad.dump"), "w") as f:
+        f.write("".join(bad))
+    short = lines[:-40]
+    with open(j("short.dump"), "w") as f:
+        f.write("".join(short))
+    for name, src in (("a bad line near the end", "bad.dump"), ("a truncated frame", "short.dump")):
+        args = ["import", j(src), "-o", j("err.h5"), "--force"]
+        single = mvis(*args, ok=False)
+        check(f"import {name}: the single process fails", single.returncode == 2, single.stderr)
+        for n in (2, 3):
+            r = mpirun(n, *args, ok=False)
+            check(f"import {name}, -np {n}: the single process's error line",
+                  mvis_lines(r.stderr) == mvis_lines(single.stderr), r.stderr)
+            check(f"import {name}, -np {n}: the single process's exit code", r.returncode == single.returncode)
+            check(f"import {name}, -np {n}: no store, no share files",
+                  not os.path.exists(j("err.h5")) and not any(".share-" in f for f in os.listdir(d)))
+
+
 def same_render_on_ranks(d, store, periodic):
     """render without mpirun, then with -np 1, 2, 3: the same image bytes."""
     j = lambda *p: os.path.join(d, *p)  # noqa: E731
@@ -185,6 +257,7 @@ def main():
         mvis("import", j("r.dump"), "-o", j("one", "r.h5"), "--brick-atoms", "500")
         mpirun(2, "import", j("r.dump"), "-o", j("two", "r.h5"), "--brick-atoms", "500")
         check("import -np 2 = single process (store bytes)", read(j("one", "r.h5")) == read(j("two", "r.h5")))
+        same_import_on_ranks(d)
 
         # prep: random points; a periodic crystal with vacancies, with the
         # defects and structure stages; a cracked crystal (free surfaces)

@@ -13,12 +13,14 @@
 #include <string_view>
 #include <vector>
 
+#include "io/column_text.h"
 #include "io/crystal.h"
 #include "io/error.h"
 #include "io/store.h"
 #include "io/temp_files.h"
 #include "io/text_numbers.h"
 #include "partition/import.h"
+#include "stream/comm.h"
 #include "stream/reduce.h"
 #include "tools/cli_common.h"
 #include "tools/commands.h"
@@ -47,6 +49,110 @@ ReduceOptions parse_reduce(const std::string& text, uint64_t mem_bytes) {
   }
   ro.mem_bytes = mem_bytes;
   return ro;
+}
+
+/// `mpirun -np N mvis import`: a plain LAMMPS dump or extended XYZ is
+/// parsed in N byte-range shares of its atom lines (io/column_text.h),
+/// share k on rank k, after one exchange of each share's line count gives
+/// every rank its first atom. Ranks 1.. write their atoms into share files
+/// beside the output; rank 0 parses share 0 into the import, then reads
+/// the others' files in order and does the rest of the import (bounds,
+/// histogram, id check, Morton sort, store) as one process does, so the
+/// store is the same bytes. Any failure (a bad line, a truncated frame, a
+/// share file rank 0 cannot read) makes rank 0 import again alone from the
+/// start, so the job stops with exactly the single process's error. Other
+/// formats are imported by rank 0 alone. Collective; the report is rank 0's.
+ImportReport import_over_ranks(const ImportOptions& imp) {
+  const Comm& c = world();
+  const int P = c.size(), r = c.rank();
+  auto alone = [&] {
+    ImportReport rep;
+    on_root(c, [&] { rep = import_atoms(imp); });
+    return rep;
+  };
+  // 1. every rank reads the header and counts the lines starting in its share
+  std::exception_ptr failed;
+  std::unique_ptr<AtomReader> reader;
+  ColumnTextReader* text = nullptr;
+  uint64_t lines = 0;
+  try {
+    reader = open_reader(imp.input, imp.read);
+    text = dynamic_cast<ColumnTextReader*>(reader.get());
+    if (text && !text->splittable()) text = nullptr;
+    if (text) lines = text->count_share_lines(r, P);
+  } catch (...) {
+    failed = std::current_exception();
+  }
+  std::vector<std::string> counts;
+  try {
+    counts = rank_exchange(c, text ? std::to_string(lines) : "-", failed);
+  } catch (const RankError&) {
+    return alone();  // it says what is wrong, as without mpirun
+  }
+  uint64_t first = 0, total = 0;
+  for (int k = 0; k < P; ++k) {
+    if (counts[size_t(k)] == "-") return alone();
+    if (k < r) first += std::stoull(counts[size_t(k)]);
+    total += std::stoull(counts[size_t(k)]);
+  }
+  const uint64_t atoms = reader->header().atoms;
+  if (total < atoms) return alone();  // a truncated frame: the single process's error
+  const uint64_t mine = std::min(lines, atoms > first ? atoms - first : 0);
+  const std::filesystem::path out(imp.output);
+  const std::filesystem::path dir = imp.tmp_dir.empty() ? out.parent_path() : std::filesystem::path(imp.tmp_dir);
+  auto share_file = [&](int k) { return (dir / fmt::format(".{}.share-{}.tmp", out.filename().string(), k)).string(); };
+  // 2. ranks 1..: their share into a file; then rank 0's result
+  if (r != 0) {
+    const std::string file = share_file(r);
+    TempFileGuard guard(file);
+    try {
+      text->write_share(r, P, first, mine, file);
+    } catch (...) {
+      failed = std::current_exception();
+    }
+    reader.reset();
+    try {
+      rank_exchange(c, "", failed);  // the shares are written (rank 0 waits for this in `wait`)
+    } catch (const RankError&) {
+      // rank 0 imports again alone and reports
+    }
+    struct Remove {  // once rank 0 has read it, whatever its result
+      const std::string& f;
+      ~Remove() { std::remove(f.c_str()); }
+    } remove{file};
+    rank_exchange(c, "");  // rank 0's result
+    return {};
+  }
+  reader.reset();
+  auto parts = std::make_shared<ReadParts>();
+  parts->own_lines = mine;
+  for (int k = 1; k < P; ++k) parts->files.push_back(share_file(k));
+  bool waited = false;
+  parts->wait = [&] {
+    waited = true;
+    rank_exchange(c, "");
+  };
+  ImportOptions split = imp;
+  split.parts = parts;
+  ImportReport rep;
+  failed = nullptr;
+  try {
+    rep = import_atoms(split);
+    rep.shares = P;
+  } catch (...) {
+    if (!waited) try {
+        parts->wait();
+      } catch (const RankError&) {
+      }
+    try {
+      rep = import_atoms(imp);
+    } catch (...) {
+      failed = std::current_exception();
+    }
+  }
+  for (const std::string& f : parts->files) std::remove(f.c_str());
+  rank_exchange(c, "", failed);
+  return rep;
 }
 
 void execute(ImportArgs& a, const GlobalOptions& g) {
@@ -93,7 +199,8 @@ void execute(ImportArgs& a, const GlobalOptions& g) {
       if (!path.empty()) std::remove(path.c_str());
     }
   } cleanup{reduce ? imp.output : std::string(), reduce ? std::make_unique<TempFileGuard>(imp.output) : nullptr};
-  ImportReport r = import_atoms(imp);
+  ImportReport r = world().size() > 1 ? import_over_ranks(imp) : import_atoms(imp);
+  if (world().rank() != 0) return;  // rank 0 reduces and reports
   if (reduce) {
     auto full = Store::open(imp.output);
     ReduceReport rr = reduce_store(*full, final_out, true, *reduce);
@@ -105,9 +212,10 @@ void execute(ImportArgs& a, const GlobalOptions& g) {
   }
   if (!g.quiet)
     fmt::print("imported {} atoms{} into {} bricks ({}..{} atoms each) in {:.2f} s ({:.2f} M atoms/s, "
-               "{} round(s)) -> {}\n",
+               "{} round(s){}) -> {}\n",
                r.atoms, r.masked ? fmt::format(" ({} masked)", r.masked) : std::string(), r.bricks, r.min_brick,
-               r.max_brick, r.seconds, r.atoms / r.seconds / 1e6, r.rounds, imp.output);
+               r.max_brick, r.seconds, r.atoms / r.seconds / 1e6, r.rounds,
+               r.shares > 1 ? fmt::format(", parsed in {} byte-range shares", r.shares) : std::string(), imp.output);
 }
 
 }  // namespace
@@ -143,7 +251,7 @@ Command add_import(CLI::App& app, const GlobalOptions& g) {
   sub->add_option("--mask", a->mask, "Species to leave out, comma separated (e.g. As)");
   sub->add_option("--scalar", a->scalar,
                   "Per-species value stored as scalar 'species_value', e.g. Ga=0,In=1 (others 0)");
-  return {sub, [a, &g] { execute(*a, g); }};
+  return {sub, [a, &g] { execute(*a, g); }, true};
 }
 
 }  // namespace mvis

@@ -20,7 +20,8 @@ THREADS=${SLURM_CPUS_PER_TASK:-1}
 MEM=${MVIS_MEM:-80G}                          # per rank: below --mem of the job
 mkdir -p "$WORK"
 
-# import: rank 0 reads the input, the others wait (same store as one process)
+# import: a plain LAMMPS dump or extxyz is parsed in byte-range shares, one
+# per rank; rank 0 builds the store (same bytes as one process)
 srun "$MVIS" --threads "$THREADS" --mem "$MEM" import "$INPUT" -o "$WORK/sample.h5" \
   --brick-atoms 262144 ${CRYSTAL:+--crystal "$CRYSTAL"} --force
 
