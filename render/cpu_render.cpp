@@ -586,8 +586,9 @@ class Renderer {
   int setup_y0_ = 0;  ///< the first row set up (tile_items_ start there)
   // Sort-last over the ranks of an mpirun job: the visibility order is cut
   // into one contiguous run per rank (by the tets and triangles of its
-  // bricks), the front run on the last rank. Each band's rays pass along
-  // the chain front to back, rank size-1 to rank 0, as the RayState a
+  // bricks), the front run on the last rank. The rays pass along the
+  // chain front to back, rank size-1 to rank 0, a row of work tiles at a
+  // time, as the RayState a
   // single process carries from brick to brick, so every rank continues
   // exactly where the bricks in front of it left each ray (early
   // termination, cut faces and XRAY parity included) and rank 0 makes the
@@ -1349,11 +1350,8 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   rank_exchange(comm, "", failed);
   const int W = scene_.width, H = scene_.height;
   // band height: the scene's tile, rounded to work tiles, and lowered
-  // until the estimated setup of the band's tets fits half the budget;
-  // under mpirun at most an (4 x ranks)th of the image, so the bands
-  // keep every rank of the chain busy (the image does not depend on it)
+  // until the estimated setup of the band's tets fits half the budget
   int band_h = std::max(kWork, scene_.tile / kWork * kWork);
-  if (comm.size() > 1) band_h = std::min(band_h, std::max(kWork, H / (4 * comm.size()) / kWork * kWork));
   auto estimate = [&](int y0, int y1) {
     double bytes = 0;
     for (const BrickView& b : bricks_) {
@@ -1385,51 +1383,61 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
         zband_.assign(px, 0.f);
       }
     }
-    // the band's rays from the rank in front: "O" and the rays, or "F"
-    // (a rank in front failed); taken once the first part is set up, so
-    // the set-up overlaps the work of the ranks in front
-    bool have_in = from_ < 0, upstream_ok = true;
-    auto receive = [&] {
-      if (have_in) return;
-      have_in = true;
-      upstream_ok = comm.recv(from_) == "O";
-      if (!upstream_ok) return;
-      const std::string rays = comm.recv(from_);
-      guarded([&] {
-        MVIS_CHECK(rays.size() == px * sizeof(RayState));
-        ray_in_.resize(px);
-        std::memcpy(static_cast<void*>(ray_in_.data()), rays.data(), rays.size());
-      });
-    };
-    for (int sy = y; sy < y + h && !failed && upstream_ok;) {
-      int sh = y + h - sy;
-      guarded([&] {
-        while (!setup_band(sy, sy + sh)) sh = std::max(kWork, sh / 2 / kWork * kWork);  // the estimate was low
-      });
-      receive();
-      if (failed || !upstream_ok) break;
-      ++report_.bands;
-      guarded([&] {
-        const int tiles_y = (sh + kWork - 1) / kWork;
-        std::vector<uint64_t> tile_frags(size_t(tiles_x_ * tiles_y), 0);
-        tbb::parallel_for(size_t(0), size_t(tiles_x_ * tiles_y), [&](size_t i) {
-          thread_local TileScratch s;
-          s.n = 0;
-          const int tx = int(i) % tiles_x_, ty = int(i) / tiles_x_;
-          const int ty0 = sy + ty * kWork, ty1 = std::min(sy + sh, ty0 + kWork);
-          render_tile(tx, ty0, ty1, band, y, s);
-          tile_frags[i] = s.n;
+    // The band is set up in parts (when the set-up outgrows the estimate)
+    // and drawn in groups of rows: under mpirun one row of work tiles at a
+    // time, whose rays come from the rank in front ("O" and the rays, or
+    // "F": a rank in front failed) and go on to the rank behind, so the
+    // ranks of the chain work on successive rows at once; the groups are
+    // the same on every rank. A single process draws a set-up part whole.
+    const bool chained = from_ >= 0 || to_ >= 0;
+    bool upstream_ok = true;
+    if (from_ >= 0) ray_in_.resize(px);
+    int set_end = y;  // the rows set up so far end here
+    for (int gy0 = y; gy0 < y + h;) {
+      if (gy0 >= set_end) {  // the next part
+        int sh = y + h - gy0;
+        if (upstream_ok)
+          guarded([&] {
+            while (!setup_band(gy0, gy0 + sh)) sh = std::max(kWork, sh / 2 / kWork * kWork);  // the estimate was low
+            ++report_.bands;
+          });
+        set_end = failed || !upstream_ok ? y + h : gy0 + sh;
+      }
+      const int gy1 = std::min(set_end, chained ? gy0 + kWork : y + h);
+      const size_t at = size_t(gy0 - y) * size_t(W), n = size_t(gy1 - gy0) * size_t(W);
+      if (from_ >= 0) {
+        const bool ok = comm.recv(from_) == "O";
+        if (ok) {
+          const std::string rays = comm.recv(from_);
+          guarded([&] {
+            MVIS_CHECK(rays.size() == n * sizeof(RayState));
+            std::memcpy(static_cast<void*>(ray_in_.data() + at), rays.data(), rays.size());
+          });
+        }
+        upstream_ok = upstream_ok && ok;
+      }
+      if (upstream_ok)
+        guarded([&] {
+          const int tiles_y = (gy1 - gy0 + kWork - 1) / kWork;
+          std::vector<uint64_t> tile_frags(size_t(tiles_x_ * tiles_y), 0);
+          tbb::parallel_for(size_t(0), size_t(tiles_x_ * tiles_y), [&](size_t i) {
+            thread_local TileScratch s;
+            s.n = 0;
+            const int tx = int(i) % tiles_x_, ty = int(i) / tiles_x_;
+            const int ty0 = gy0 + ty * kWork, ty1 = std::min(gy1, ty0 + kWork);
+            render_tile(tx, ty0, ty1, band, y, s);
+            tile_frags[i] = s.n;
+          });
+          for (uint64_t f : tile_frags) report_.fragments += f;
         });
-        for (uint64_t n : tile_frags) report_.fragments += n;
-      });
-      sy += sh;
+      if (to_ >= 0) {
+        const bool good = !failed && upstream_ok;
+        comm.send(to_, good ? "O" : "F", 1);
+        if (good) comm.send(to_, ray_out_.data() + at, n * sizeof(RayState));
+      }
+      gy0 = gy1;
     }
-    receive();  // a rank that failed still takes what the ranks in front send
-    const bool good = !failed && upstream_ok;
-    if (to_ >= 0) {
-      comm.send(to_, good ? "O" : "F", 1);
-      if (good) comm.send(to_, ray_out_.data(), ray_out_.size() * sizeof(RayState));
-    } else if (good) {
+    if (to_ < 0 && !failed && upstream_ok) {
       guarded([&] {
         if (scene_.legend) blend_legend(legend, lpos, lpos, band.data(), W, y, h);
         sink(band.data(), h);
