@@ -15,7 +15,8 @@ bandwidth split over the ranks); collectives: 12 per prep, each
 2*log2(P) latencies. The 'per-rank merge' column is the alternative of
 issue 22's item 2 not built here (each rank writes its own stage file,
 rank 0 joins them with virtual datasets: P*link_s instead of P*A*m).
-Efficiency = T1/TP.
+Efficiency = T1/TP. With --render-c, the same for `mpirun -np P mvis
+render` (the sort-last chain, below).
 """
 import argparse
 import math
@@ -31,6 +32,9 @@ ap.add_argument("--bw-node", type=float, default=5e9, help="one node's file-syst
 ap.add_argument("--bw-fs", type=float, default=100e9, help="the shared file system's aggregate bandwidth, B/s")
 ap.add_argument("--latency", type=float, default=5e-6, help="network latency, s")
 ap.add_argument("--link-s", type=float, default=2e-3, help="per-rank cost of joining a stage file, s")
+ap.add_argument("--render-c", type=float, default=0,
+                help="render seconds per atom, one thread, 1080p (measured; 0: no render table)")
+ap.add_argument("--bw-net", type=float, default=10e9, help="network bandwidth between two ranks, B/s")
 a = ap.parse_args()
 
 c = a.c / a.threads  # bricks spread over a rank's threads (TBB)
@@ -72,11 +76,39 @@ for P in (64, 128, 256, 512, 1024):
     r, q = atoms_for(P, 0.8, True), atoms_for(P, 0.8, False)
     fmt = lambda x: "none (merge grows with P)" if x is None else f"{x / 1e6:.2f}M"  # noqa: E731
     print(f"| {P} | {fmt(r)} | {fmt(q)} |")
-# sort-last compositing (render over ranks, not built): binary swap of a
-# 1080p float RGBA frame
-frame = 1920 * 1080 * 16
-for P in (64, 1024):
-    rounds = int(math.log2(P))
-    sent = frame * (1 - 1 / P)
-    print(f"\ncompositing, P={P}: {rounds} swap rounds, {sent / 1e6:.1f} MB sent per rank per frame, "
-          f"{1e3 * (sent / 10e9 + rounds * a.latency):.1f} ms at 10 GB/s")
+# Sort-last render over ranks (render/cpu_render.cpp): the visibility
+# order is cut into one run per rank and each band's ray states (64 bytes
+# a pixel) go down the chain of ranks, front to back, so "over" and early
+# ray termination stay exact. A rank's work per frame is A * r / threads
+# (r: render seconds per atom of one thread at this image size, measured);
+# it flows down the chain in nb = H/32 rows of work tiles, and the chain
+# fills after P - 1 of them: TP = (nb + P - 1) * max(step, msg) with
+# step = work / nb, msg = W * 32 * 64 B / bw_net + latency; T1 = work.
+# The last column is the same chain flowing per 32x32 work tile (W/32 *
+# H/32 units, not built).
+if a.render_c:
+    W, H = 1920, 1080
+    print()
+    print("| ranks P | atoms/rank | tile rows | frame s, 1 rank's share | TP s (chain) | eff. | MB per message "
+          "| eff. with 32x32-tile units (not built) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for P in (2, 8, 64, 256, 1024):
+        for A in (4e6, 16e6, 64e6):
+            work = A * a.render_c / a.threads
+            nb = H // 32
+            msg_b = W * (H / nb) * 64
+            step = max(work / nb, msg_b / a.bw_net + a.latency)
+            tp = (nb + P - 1) * step
+            # the chain flowing per 32x32 work tile instead of per band
+            nt = (W // 32) * (H // 32)
+            tq = (nt + P - 1) * max(work / nt, 32 * 32 * 64 / a.bw_net + a.latency)
+            print(f"| {P} | {A / 1e6:.0f}M | {nb} | {work:.2f} | {tp:.2f} | {100 * work / tp:.0f} % | "
+                  f"{msg_b / 1e6:.1f} | {100 * work / tq:.0f} % |")
+    # for comparison: binary swap of independent partial images (not exact
+    # with early termination, see README), float RGBA, log2(P) rounds
+    frame = W * H * 16
+    for P in (64, 1024):
+        rounds = int(math.log2(P))
+        sent = frame * (1 - 1 / P)
+        print(f"\nbinary swap (for comparison), P={P}: {rounds} rounds, {sent / 1e6:.1f} MB sent per rank per "
+              f"frame, {1e3 * (sent / a.bw_net + rounds * a.latency):.1f} ms at {a.bw_net / 1e9:.0f} GB/s")
