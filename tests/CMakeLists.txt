@@ -62,12 +62,14 @@ set_tests_properties(structure.lammps_oracle PROPERTIES TIMEOUT 600)
 add_test(NAME oracle.openvdb_export
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/vdb_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(oracle.openvdb_export PROPERTIES TIMEOUT 300)
-# Issue 22: mpirun -np 1/2/3 prep and import write what one process writes;
-# a killed rank resumes per brick; one error line; unshared stores refused.
+# Issue 22: mpirun -np 1/2/3 prep, import (byte-range shares) and render
+# (sort-last chain) write what one process writes; a killed rank resumes per
+# brick; one error line; unshared stores refused. About 3 min alone, 8 at a
+# load of 20 on 2 cores: hence the timeout.
 if(MVIS_MPI)
   add_test(NAME mpi.ranks_equal_single_process
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mpi_test.py $<TARGET_FILE:mvis>)
-  set_tests_properties(mpi.ranks_equal_single_process PROPERTIES TIMEOUT 600)
+  set_tests_properties(mpi.ranks_equal_single_process PROPERTIES TIMEOUT 1200)
 endif()
 # Issue 24: flipped bytes in checksummed chunks, kill -9 of export and
 # render, a full disk in every stage, two writers on one store.
