@@ -27,9 +27,15 @@ namespace mvis {
 
 namespace {
 
+/// A cell's circumsphere, computed when first needed (radius < 0: not yet;
+/// inf: flat). The cells a halo insertion leaves alone keep theirs.
+struct CellSphere {
+  Sphere s{{0, 0, 0}, -1};
+};
+
 using K = CGAL::Exact_predicates_inexact_constructions_kernel;
 using Vb = CGAL::Triangulation_vertex_base_with_info_3<uint32_t, K>;
-using Cb = CGAL::Triangulation_cell_base_with_info_3<Sphere, K, CGAL::Delaunay_triangulation_cell_base_3<K>>;
+using Cb = CGAL::Triangulation_cell_base_with_info_3<CellSphere, K, CGAL::Delaunay_triangulation_cell_base_3<K>>;
 using Tds = CGAL::Triangulation_data_structure_3<Vb, Cb>;
 using DT = CGAL::Delaunay_triangulation_3<K, Tds>;
 using Point = K::Point_3;
@@ -50,12 +56,19 @@ std::optional<Sphere> exact_circumsphere(const Vec3& a, const Vec3& b, const Vec
                 std::sqrt(CGAL::to_double(CGAL::squared_radius(pa, pb, pc, pd)))};
 }
 
-/// Builds the triangulation of points[keep[i]] with info = i into keep.
-DT build(const std::vector<Vec3>& pos, const std::vector<uint32_t>& keep) {
+/// Inserts points[keep[i]] for i >= from, with info = i into keep.
+void insert_points(DT& dt, const std::vector<Vec3>& pos, const std::vector<uint32_t>& keep, size_t from) {
   std::vector<std::pair<Point, uint32_t>> pts;
-  pts.reserve(keep.size());
-  for (uint32_t i = 0; i < keep.size(); ++i) pts.emplace_back(to_point(pos[keep[i]]), i);
-  return DT(pts.begin(), pts.end());  // spatial sort + range insertion
+  pts.reserve(keep.size() - from);
+  for (auto i = static_cast<uint32_t>(from); i < keep.size(); ++i) pts.emplace_back(to_point(pos[keep[i]]), i);
+  dt.insert(pts.begin(), pts.end());  // spatial sort + range insertion
+}
+
+/// The triangulation of points[keep[i]] with info = i into keep.
+DT build(const std::vector<Vec3>& pos, const std::vector<uint32_t>& keep) {
+  DT dt;
+  insert_points(dt, pos, keep, 0);
+  return dt;
 }
 
 /// True when no atom of the sample lies beyond the plane of the outward
@@ -93,6 +106,19 @@ double unseen_distance(const Vec3& p, const LocalInput& in) {
   return std::sqrt(d2);
 }
 
+/// The narrowest halo whose grown brick holds sphere s along every axis on
+/// which atoms lie beyond the brick: the certificate's slabs taken one
+/// axis at a time, so never less than it needs.
+double halo_to_hold(const Sphere& s, const LocalInput& in) {
+  if (!std::isfinite(s.radius)) return kInf;
+  double h = 0;
+  for (int k = 0; k < 3; ++k) {
+    const double below = in.region.lo[k] - (s.center[k] - s.radius), above = s.center[k] + s.radius - in.region.hi[k];
+    // a halo that reaches the atoms' bounds leaves no slab on that side
+    h = std::max({h, std::min(below, in.region.lo[k] - in.all.lo[k]), std::min(above, in.all.hi[k] - in.region.hi[k])});
+  }
+  return h;
+}
 
 /// Coincident atoms: the lowest id of each group is kept, the others are
 /// dropped (owned ones reported in res.duplicates). The kept local indices.
@@ -187,6 +213,8 @@ void assemble_mesh(const LocalInput& in, TetRows& tets, FaceRows& faces, NormalP
   };
   const bool periodic = !in.image.empty();
   const std::vector<Vec3>& at = in.actual.empty() ? in.pos : in.actual;
+  m.tets.reserve(tets.size());
+  if (periodic) m.tet_images.reserve(tets.size());
   for (const auto& [t, im, v] : tets) {
     const Vec3 a = at[v[0]];
     m.volume += std::abs(dot(at[v[1]] - a, cross(at[v[2]] - a, at[v[3]] - a))) / 6;
@@ -210,16 +238,45 @@ void assemble_mesh(const LocalInput& in, TetRows& tets, FaceRows& faces, NormalP
 
 }  // namespace
 
-LocalResult triangulate_local(const LocalInput& in) {
+struct LocalTriangulation::Impl {
+  DT dt;
+  std::vector<uint32_t> keep;  ///< the input point of each vertex (vertex info = index here)
+  size_t points = 0;           ///< the size of the input it triangulates
+};
+
+LocalTriangulation::LocalTriangulation() : impl_(std::make_unique<Impl>()) {}
+LocalTriangulation::~LocalTriangulation() = default;
+
+LocalResult triangulate_local(const LocalInput& in) { return LocalTriangulation().triangulate(in); }
+
+LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchanged) {
   LocalResult res;
-  const std::vector<uint32_t> keep = drop_coincident(in, res);
+  std::vector<uint32_t> now_kept = drop_coincident(in, res);
   if (!res.duplicates.empty() && !in.merge_duplicates) return res;
 
   Stopwatch clock;
-  DT dt = build(in.pos, keep);
+  Impl& state = *impl_;
+  // The new points extend the triangulation when the unchanged ones keep
+  // exactly the vertices it has (a new point may be coincident with one of
+  // them and win by its lower id: then it is built afresh).
+  const size_t old = state.keep.size();
+  const bool extend = unchanged > 0 && unchanged == state.points && now_kept.size() >= old &&
+                      std::equal(state.keep.begin(), state.keep.end(), now_kept.begin()) &&
+                      (now_kept.size() == old || now_kept[old] >= unchanged);
+  state.keep = std::move(now_kept);
+  state.points = in.pos.size();
+  if (extend)
+    insert_points(state.dt, in.pos, state.keep, old);
+  else
+    state.dt = build(in.pos, state.keep);
+  DT& dt = state.dt;
+  const std::vector<uint32_t>& keep = state.keep;
   res.delaunay_s = clock.lap();
   res.dimension = dt.dimension();
-  if (res.dimension < 3) return res;
+  if (res.dimension < 3) {
+    res.needed_halo = kInf;  // no tet to measure
+    return res;
+  }
 
   auto local = [&](DT::Vertex_handle v) { return keep[v->info()]; };
   // A vertex is (row, image shift); the order every brick agrees on.
@@ -253,22 +310,36 @@ LocalResult triangulate_local(const LocalInput& in) {
       if (local(c->vertex(i)) < in.owned) return true;
     return false;
   };
-  // Each finite cell keeps its circumsphere (radius inf when flat).
-  for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
-    const auto s = sphere_of(c);
-    c->info() = s ? *s : Sphere{{0, 0, 0}, kInf};
-  }
+  // A finite cell's circumsphere (radius inf when flat), computed once:
+  // only the cells around owned atoms and their neighbours need one.
+  auto sphere = [&](DT::Cell_handle c) -> const Sphere& {
+    Sphere& s = c->info().s;
+    if (s.radius < 0) {
+      const auto x = sphere_of(c);
+      s = x ? *x : Sphere{{0, 0, 0}, kInf};
+    }
+    return s;
+  };
   // When the grown brick covers every atom, every local tet is global, even
   // a sliver too flat for a finite sphere (rounded lattice faces make them).
   const Bounds3 seen = in.region.grown(in.halo);
   bool sees_all = true;
   for (int k = 0; k < 3; ++k) sees_all &= in.all.lo[k] >= seen.lo[k] && in.all.hi[k] <= seen.hi[k];
   auto is_certified = [&](DT::Cell_handle c) {
-    return sees_all || (std::isfinite(c->info().radius) &&
-                        certified(c->info(), in.region, in.halo, in.all));
+    return sees_all || (std::isfinite(sphere(c).radius) && certified(sphere(c), in.region, in.halo, in.all));
   };
   const bool hull_mode = !std::isfinite(in.alpha);
-  auto kept = [&](DT::Cell_handle c) { return !dt.is_infinite(c) && (hull_mode || c->info().radius <= in.alpha); };
+  auto kept = [&](DT::Cell_handle c) { return !dt.is_infinite(c) && (hull_mode || sphere(c).radius <= in.alpha); };
+  // An uncertified tet, and the halo its sphere asks for.
+  auto uncertified_cell = [&](DT::Cell_handle c) {
+    ++res.uncertified;
+    res.needed_halo = std::max(res.needed_halo, halo_to_hold(sphere(c), in));
+  };
+  // An uncertified face: no sphere says how far to look.
+  auto uncertified_face = [&] {
+    ++res.uncertified;
+    res.needed_halo = kInf;
+  };
 
   // Face i of cell c (the one opposite vertex i) as local indices, outward
   // (the opposite vertex on its negative side, an exact predicate) and
@@ -307,13 +378,13 @@ LocalResult triangulate_local(const LocalInput& in) {
     if (hull_mode) return dt.is_infinite(nb);
     if (!dt.is_infinite(nb) && is_certified(nb)) return !kept(nb);
     if (kept(nb)) {
-      ++res.uncertified;
+      uncertified_face();
       return false;
     }
     double d = 0;
     for (int j = 0; j < 4; ++j)
       if (j != i) d = std::max(d, unseen_distance(in.pos[local(c->vertex(j))], in));
-    if (!(d > 2 * in.alpha)) ++res.uncertified;
+    if (!(d > 2 * in.alpha)) uncertified_face();
     return true;
   };
 
@@ -325,19 +396,23 @@ LocalResult triangulate_local(const LocalInput& in) {
   // and every hull face among them (with alpha, a kept tet beyond a face
   // would have been seen: its sphere lies within 4 alpha).
   TetRows tets;
+  // each owned atom leads about its share of the cells (a growing vector
+  // copies them all several times)
+  tets.reserve(static_cast<size_t>(double(dt.number_of_finite_cells()) * double(in.owned) /
+                                   double(std::max<size_t>(1, keep.size())) * 1.05));
   FaceRows faces;
   NormalParts normal_parts;  // summed per atom in face order by assemble_mesh
   for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
     const bool touches = touches_owned(c);
     if (hull_mode && touches) {
-      if (!is_certified(c)) ++res.uncertified;
+      if (!is_certified(c)) uncertified_cell(c);
       for (int i = 0; i < 4; ++i) {
         if (!dt.is_infinite(c->neighbor(i))) continue;
         const auto f = outward_face(c, i);
-        if (!hull_face_certified(in.pos[f[0]], in.pos[f[1]], in.pos[f[2]], in)) ++res.uncertified;
+        if (!hull_face_certified(in.pos[f[0]], in.pos[f[1]], in.pos[f[2]], in)) uncertified_face();
       }
     }
-    if (!kept(c) || !touches) continue;
+    if (!touches || !kept(c)) continue;
     std::array<uint32_t, 4> v;
     for (int i = 0; i < 4; ++i) v[static_cast<size_t>(i)] = local(c->vertex(i));
     std::sort(v.begin(), v.end(), vless);
@@ -347,7 +422,9 @@ LocalResult triangulate_local(const LocalInput& in) {
     const bool owned = v[0] < in.owned;  // another brick (or image copy) emits it otherwise
     // certified: always, when halo >= 2 alpha; checked, never assumed (the
     // tets of other bricks count too: they add to owned atoms' normals)
-    if (!hull_mode && !is_certified(c)) ++res.uncertified;
+    if (!hull_mode && !is_certified(c)) uncertified_cell(c);
+    // a brick that fails is done again wider: nothing of it is kept
+    if (res.uncertified > 0) continue;
     if (owned) {
       tets.push_back({{in.row[v[0]], in.row[v[1]], in.row[v[2]], in.row[v[3]]}, pack_images(in, v), v});
     }
@@ -364,7 +441,7 @@ LocalResult triangulate_local(const LocalInput& in) {
         }
     }
   }
-  assemble_mesh(in, tets, faces, normal_parts, face_cross, res.mesh);
+  if (res.uncertified == 0) assemble_mesh(in, tets, faces, normal_parts, face_cross, res.mesh);
   res.cells_s = clock.seconds();
   return res;
 }
@@ -435,12 +512,21 @@ SampleStats sample_delaunay(const std::vector<Vec3>& points) {
   std::vector<uint32_t> keep(points.size());
   std::iota(keep.begin(), keep.end(), 0u);
   DT dt = build(points, keep);
+  // every edge through the cells that hold it (CGAL's edge iterator walks
+  // around each edge to find it once, which costs more than the repeats)
   std::vector<double> nn(points.size(), kInf);
-  for (auto e = dt.finite_edges_begin(); e != dt.finite_edges_end(); ++e) {
-    const uint32_t a = e->first->vertex(e->second)->info(), b = e->first->vertex(e->third)->info();
+  auto edge = [&](uint32_t a, uint32_t b) {
     const double d = norm(points[a] - points[b]);
     nn[a] = std::min(nn[a], d);
     nn[b] = std::min(nn[b], d);
+  };
+  if (dt.dimension() == 3) {
+    for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c)
+      for (int i = 0; i < 4; ++i)
+        for (int j = i + 1; j < 4; ++j) edge(c->vertex(i)->info(), c->vertex(j)->info());
+  } else {
+    for (auto e = dt.finite_edges_begin(); e != dt.finite_edges_end(); ++e)
+      edge(e->first->vertex(e->second)->info(), e->first->vertex(e->third)->info());
   }
   std::vector<double> v;
   for (double d : nn)

@@ -11,6 +11,7 @@
 #include <array>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <vector>
 
 #include "io/box.h"
@@ -53,15 +54,50 @@ struct LocalResult {
   /// Kept tets this brick owns and their surface faces (both sorted),
   /// volume, area, normals, duplicates dropped: what the brick stores.
   BrickMesh mesh;
-  size_t uncertified = 0;      ///< needed tets or hull faces the halo cannot certify
+  /// Needed tets or faces the halo cannot certify: 0 when there are none,
+  /// else at least 1 (once a tet fails, the faces of later ones are not
+  /// looked at: the brick is done again wider).
+  size_t uncertified = 0;
   int dimension = 3;           ///< of the local point set
   /// Coincident atoms: (kept id, duplicate id) pairs among the owned atoms.
   std::vector<std::pair<int64_t, int64_t>> duplicates;
+  /// The narrowest halo that would hold the sphere of every uncertified tet
+  /// (the grown brick must contain it); inf when some failure has no sphere
+  /// to measure (a hull or surface face, a flat cell, a point set of fewer
+  /// than 3 dimensions); 0 when everything is certified.
+  double needed_halo = 0;
   /// Seconds spent building the triangulation, and in the pass over its
   /// cells (circumspheres, certification, alpha filter, surface faces).
   double delaunay_s = 0, cells_s = 0;
 };
 
+/// A brick's triangulation kept between halo widenings. When a halo does
+/// not certify every needed tet, the wider halo's extra points are inserted
+/// into the triangulation that exists instead of triangulating the brick
+/// again, and the cells the insertion left alone keep their circumspheres.
+/// Delaunay with symbolic perturbation does not depend on the insertion
+/// order, so the result is, bit for bit, that of a fresh triangulation of
+/// the wider input.
+class LocalTriangulation {
+ public:
+  LocalTriangulation();
+  ~LocalTriangulation();
+  LocalTriangulation(const LocalTriangulation&) = delete;
+  LocalTriangulation& operator=(const LocalTriangulation&) = delete;
+  /// Triangulates `in` and certifies its tets. `unchanged`: the number of
+  /// leading points of `in` that are the whole input of the previous call,
+  /// in order and with the same rows, ids, images and positions (the rest
+  /// are new halo points): those are inserted into the kept triangulation.
+  /// 0, or a new point that changes which coincident points are dropped:
+  /// a fresh triangulation.
+  LocalResult triangulate(const LocalInput& in, size_t unchanged = 0);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// LocalTriangulation().triangulate(in): one brick, one halo.
 LocalResult triangulate_local(const LocalInput& in);
 
 /// One Delaunay triangulation of all points, the finite cells as sorted

@@ -58,28 +58,37 @@ SampleStats sample_store(const Store& store) {
       cubes.push_back({lo, hi});
     }
   }
-  // the cubes' atoms are read in turn (HDF5 is serial), then triangulated
-  // in parallel; the results are combined in cube order
-  std::vector<std::vector<Vec3>> points(cubes.size());
+  // the bricks under the cubes are read in turn (HDF5 is serial), each once
+  // for all its cubes, then the cubes are triangulated in parallel; the
+  // results are combined in cube order
+  std::vector<std::vector<std::pair<int64_t, Vec3>>> atoms(cubes.size());  // (id, position)
   AtomBatch b;
-  for (size_t c = 0; c < cubes.size(); ++c) {
-    const auto& [lo, hi] = cubes[c];
-    std::vector<std::pair<int64_t, Vec3>> atoms;  // (id, position)
-    for (size_t i = 0; i < bricks.size(); ++i) {
-      const BrickInfo& bi = bricks[i];
-      bool overlap = bi.count > 0;
+  std::vector<size_t> under;  // the cubes brick i overlaps
+  for (size_t i = 0; i < bricks.size(); ++i) {
+    const BrickInfo& bi = bricks[i];
+    under.clear();
+    for (size_t c = 0; c < cubes.size() && bi.count > 0; ++c) {
+      const auto& [lo, hi] = cubes[c];
+      bool overlap = true;
       for (int k = 0; k < 3 && overlap; ++k) overlap = bi.atoms.lo[k] <= hi[k] && bi.atoms.hi[k] >= lo[k];
-      if (!overlap) continue;
-      store.read_brick(i, b, false);
-      for (size_t a = 0; a < b.size(); ++a) {
-        const Vec3 p = b.pos(a);
+      if (overlap) under.push_back(c);
+    }
+    if (under.empty()) continue;
+    store.read_brick(i, b, false);
+    for (size_t a = 0; a < b.size(); ++a) {
+      const Vec3 p = b.pos(a);
+      for (size_t c : under) {
+        const auto& [lo, hi] = cubes[c];
         if (p[0] >= lo[0] && p[0] <= hi[0] && p[1] >= lo[1] && p[1] <= hi[1] && p[2] >= lo[2] && p[2] <= hi[2])
-          atoms.push_back({b.id[a], p});
+          atoms[c].push_back({b.id[a], p});
       }
     }
-    std::sort(atoms.begin(), atoms.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
-    if (atoms.size() > 3 * kTarget) atoms.resize(size_t(3 * kTarget));  // a dense corner: the lowest ids
-    for (const auto& a : atoms) points[c].push_back(a.second);
+  }
+  std::vector<std::vector<Vec3>> points(cubes.size());
+  for (size_t c = 0; c < cubes.size(); ++c) {
+    std::sort(atoms[c].begin(), atoms[c].end(), [](const auto& x, const auto& y) { return x.first < y.first; });
+    if (atoms[c].size() > 3 * kTarget) atoms[c].resize(size_t(3 * kTarget));  // a dense corner: the lowest ids
+    for (const auto& a : atoms[c]) points[c].push_back(a.second);
   }
   std::vector<SampleStats> stats(cubes.size());
   tbb::parallel_for(size_t(0), cubes.size(), size_t(1), [&](size_t c) { stats[c] = sample_delaunay(points[c]); });
@@ -153,7 +162,8 @@ struct HaloPolicy {
 /// a sample (a crystal: 0.6-0.7 nearest-neighbour distances, far below
 /// alpha), and redo a brick where that is not enough with 4.5 alpha, which
 /// always is (4 alpha plus a margin for ties). Without alpha, start at four
-/// nearest-neighbour distances and widen where certification fails.
+/// nearest-neighbour distances or twice a large sample radius, and widen
+/// where certification fails.
 HaloPolicy halo_policy(const PrepOptions& opt, const SampleStats& sample, double diag) {
   HaloPolicy h;
   if (opt.alpha == "auto") {
@@ -174,7 +184,16 @@ HaloPolicy halo_policy(const PrepOptions& opt, const SampleStats& sample, double
       kept_r.empty() ? h.alpha : kept_r[static_cast<size_t>(0.99 * static_cast<double>(kept_r.size() - 1))];
   h.start = std::min(4 * h.alpha, 2 * h.alpha + 2.1 * r_max);
   h.sure = 4.5 * h.alpha;
-  if (!std::isfinite(h.alpha)) h.start = std::max(4 * sample.nearest, 1e-6 * diag);
+  // Without alpha every tet around an owned atom is needed, and its sphere
+  // reaches up to two radii beyond the brick: start at twice the sample's
+  // 99.99th-percentile radius where that is more than four nearest-neighbour
+  // distances (random points: about 6), so that most bricks certify at the
+  // first go and the rest widen by a thin shell.
+  if (!std::isfinite(h.alpha)) {
+    const double r_far =
+        sample.radii.empty() ? 0 : sample.radii[static_cast<size_t>(0.9999 * double(sample.radii.size() - 1))];
+    h.start = std::max({4 * sample.nearest, 2 * r_far, 1e-6 * diag});
+  }
   // --halo: never below 2 alpha, which every kept tet needs to be seen at
   // all (a narrower halo could hide one behind an uncertified dropped tet)
   if (opt.halo > 0) h.start = std::isfinite(h.alpha) ? std::clamp(opt.halo, 2 * h.alpha, h.sure) : opt.halo;
@@ -310,6 +329,35 @@ void load_input(const Store& store, BrickCache& cache, size_t b, double h, Local
   if (pp) snap_to_sites(*pp, in, pl);
 }
 
+/// Widens `in` to a halo of h keeping its points first, in order, and
+/// appending the wider halo's others: the number of points kept in front
+/// (what LocalTriangulation extends), or 0 when `in` is loaded afresh (the
+/// pattern moves atoms by what their neighbourhood holds).
+size_t widen_input(const Store& store, BrickCache& cache, size_t b, double h, LocalInput& in, const PatternPrep* pp,
+                   PatternLocal& pl) {
+  if (pp) {
+    load_input(store, cache, b, h, in, pp, pl);
+    return 0;
+  }
+  LocalInput wide;
+  load_local_input(store, cache, b, h, wide);
+  // a point is (row, image); the wider halo holds every point of the narrower
+  auto shift = [](const LocalInput& x, size_t i) { return x.image.empty() ? ImageShift{0, 0, 0} : x.image[i]; };
+  std::vector<std::pair<int64_t, ImageShift>> have(in.pos.size());
+  for (size_t i = 0; i < in.pos.size(); ++i) have[i] = {in.row[i], shift(in, i)};
+  std::sort(have.begin(), have.end());
+  const size_t unchanged = in.pos.size();
+  for (size_t i = 0; i < wide.pos.size(); ++i) {
+    if (std::binary_search(have.begin(), have.end(), std::make_pair(wide.row[i], shift(wide, i)))) continue;
+    in.pos.push_back(wide.pos[i]);
+    in.row.push_back(wide.row[i]);
+    in.id.push_back(wide.id[i]);
+    if (!wide.image.empty()) in.image.push_back(wide.image[i]);
+  }
+  in.halo = wide.halo;
+  return unchanged;
+}
+
 /// What triangulate_brick reports besides the mesh.
 struct BrickStats {
   size_t widened = 0;
@@ -318,16 +366,20 @@ struct BrickStats {
 
 /// Triangulates brick b from `in` (its atoms and a halo), certifying every
 /// kept tet and surface face; where certification fails the halo widens
-/// (to the sure halo with alpha; else doubling) and the brick is redone.
+/// (to the sure halo with alpha; else to what the uncertified spheres ask
+/// for, at least 1.25 times, or doubling when a hull face failed) and the
+/// wider halo's extra points are inserted into the brick's triangulation.
 /// @throws InputError (coincident atoms without --merge-duplicates,
 /// degenerate input, a brick that cannot be certified).
 BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOptions& opt, const HaloPolicy& hp,
                             size_t b, LocalInput& in, BrickStats& st, const PatternPrep* pp, PatternLocal& pl) {
   const StoreMeta& meta = store.meta();
   const double diag = norm(meta.bounds.hi - meta.bounds.lo);
+  LocalTriangulation tri;
+  size_t unchanged = 0;  // points of `in` the triangulation already has
   for (int attempt = 0;; ++attempt) {
     const double h = in.halo;
-    LocalResult r = triangulate_local(in);
+    LocalResult r = tri.triangulate(in, unchanged);
     st.delaunay_s += r.delaunay_s;
     st.cells_s += r.cells_s;
     if (!r.duplicates.empty() && !opt.merge_duplicates) {
@@ -360,7 +412,7 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
         throw InternalError(fmt::format("brick {}: {} kept tets or surface faces fail the 4.5-alpha halo "
                                         "certificate",
                                         b, r.uncertified));
-      load_input(store, cache, b, hp.sure, in, pp, pl);
+      unchanged = widen_input(store, cache, b, hp.sure, in, pp, pl);
       ++st.widened;
       continue;
     }
@@ -368,12 +420,15 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
       throw InputError(fmt::format("{}: brick {} cannot be certified ({} tets or hull faces fail with a "
                                    "{:.4g} A halo)",
                                    opt.store, b, r.uncertified, h));
-    // double it, or just enough to hold every atom (with a margin for
-    // the rounding of lo - h)
+    // what the failed spheres ask for with a margin (the spheres that
+    // replace them are smaller, but new ones may appear), else double it;
+    // or just enough to hold every atom (with a margin for the rounding of
+    // lo - h)
+    const double next = std::isfinite(r.needed_halo) ? std::max(1.05 * r.needed_halo, 1.25 * h) : 2 * h;
     double h_all = has_periodic_axes(meta) ? kInf : 0;
     for (int k = 0; k < 3; ++k)
       h_all = std::max({h_all, in.region.lo[k] - meta.bounds.lo[k], meta.bounds.hi[k] - in.region.hi[k]});
-    load_input(store, cache, b, std::min(2 * h, h_all * (1 + 1e-9) + 1e-9 * diag), in, pp, pl);
+    unchanged = widen_input(store, cache, b, std::min(next, h_all * (1 + 1e-9) + 1e-9 * diag), in, pp, pl);
     ++st.widened;
   }
 }

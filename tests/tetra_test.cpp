@@ -453,6 +453,105 @@ TEST(Tetra, NarrowStartingHaloWidensToTheSameMesh) {
   check_mesh(b);
 }
 
+TEST(Tetra, PeriodicNarrowHaloGrowsIntoTheSameMesh) {
+  // --alpha none from a halo far too thin: every brick widens, several
+  // times, inserting each wider halo's extra points into the triangulation
+  // it has; the mesh is the one the default halo gives (and CGAL's
+  // periodic one), for random points and for a perfect crystal (cospherical
+  // atoms everywhere, where the insertion order must not matter).
+  TempDir d;
+  for (const char* gen : {"random --periodic --atoms 3000 --seed 3", "fcc --periodic --atoms 2000"}) {
+    SCOPED_TRACE(gen);
+    std::filesystem::remove(d.file("p.dump"));
+    make_store(d, gen, "p", 400);
+    std::filesystem::copy_file(d.file("p.h5"), d.file("q.h5"), std::filesystem::copy_options::overwrite_existing);
+    std::filesystem::remove_all(d.file("q.h5.d"));
+    prep(d, "p", "--alpha none --no-defects");
+    auto narrow = run_mvis(fmt::format("--threads 2 prep {} --alpha none --no-defects --halo 0.2", d.file("q.h5")));
+    ASSERT_EQ(narrow.code, 0) << narrow.err;
+    EXPECT_NE(narrow.out.find(" widened halos"), std::string::npos) << narrow.out;
+    EXPECT_EQ(narrow.out.find(" 0 widened halos"), std::string::npos) << narrow.out;
+    const Loaded a = load(d.file("p.h5")), b = load(d.file("q.h5"));
+    EXPECT_GE(a.mesh.tet_brick_count.size(), 4u);
+    EXPECT_EQ(a.mesh.tets, b.mesh.tets);
+    EXPECT_EQ(a.mesh.tet_images, b.mesh.tet_images);
+    EXPECT_EQ(a.mesh.vertex_normals, b.mesh.vertex_normals);
+    EXPECT_EQ(b.mesh.triangles.size(), 0u);
+    const double v = Store::open(d.file("q.h5"))->meta().box.volume();
+    EXPECT_NEAR(b.mesh.info.volume, v, 1e-9 * v);
+  }
+}
+
+TEST(Tetra, AWiderHaloInsertedIntoTheTriangulationEqualsAFreshOne) {
+  // LocalTriangulation::triangulate with the narrow input's points kept in
+  // front inserts only the new ones; the result equals a fresh
+  // triangulation of the wider input. A new point coincident with a kept
+  // atom, and lower in id, replaces it: then it is built afresh, and still
+  // equals the fresh one.
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-8, 18);
+  std::vector<Vec3> pts(21000);
+  for (Vec3& p : pts) p = {u(rng), u(rng), u(rng)};
+  LocalInput in;
+  in.region = Bounds3({0, 0, 0}, {10, 10, 10});
+  in.all = Bounds3({-8, -8, -8}, {18, 18, 18});
+  in.alpha = 1.0;  // a quarter of the cells: a surface inside too
+  in.merge_duplicates = true;
+  in.duplicate_tolerance = 1e-9;
+  auto add = [&](const Vec3& p, int64_t row) {
+    in.pos.push_back(p);
+    in.row.push_back(row);
+    in.id.push_back(row + 1);
+  };
+  for (size_t i = 0; i < pts.size(); ++i)
+    if (in.region.contains(pts[i])) add(pts[i], int64_t(i));
+  in.owned = in.pos.size();
+  // the points of the region grown by hi (a box halo) outside the one grown by lo
+  auto halo = [&](double lo, double hi) {
+    for (size_t i = 0; i < pts.size(); ++i)
+      if (in.region.grown(hi).contains(pts[i]) && !in.region.grown(lo).contains(pts[i])) add(pts[i], int64_t(i));
+  };
+  auto same = [](const LocalResult& x, const LocalResult& y) {
+    EXPECT_EQ(x.uncertified > 0, y.uncertified > 0);
+    EXPECT_EQ(x.mesh.tets, y.mesh.tets);
+    EXPECT_EQ(x.mesh.faces, y.mesh.faces);
+    EXPECT_EQ(x.mesh.face_normals, y.mesh.face_normals);
+    EXPECT_EQ(x.mesh.vertex_normals, y.mesh.vertex_normals);
+    EXPECT_EQ(x.mesh.volume, y.mesh.volume);
+    EXPECT_EQ(x.mesh.area, y.mesh.area);
+    EXPECT_EQ(x.duplicates, y.duplicates);
+  };
+  halo(0, 0.5);
+  in.halo = 0.5;
+  LocalTriangulation tri;
+  const LocalResult thin = tri.triangulate(in);
+  EXPECT_GT(thin.uncertified, 0u);
+  same(thin, triangulate_local(in));
+  size_t before = in.pos.size();
+  halo(0.5, 4.6);
+  in.halo = 4.6;  // >= 4.5 alpha: certifies everything (and sees not all)
+  const LocalResult wide = tri.triangulate(in, before);
+  EXPECT_EQ(wide.uncertified, 0u);
+  EXPECT_GT(wide.mesh.tets.size(), 4 * in.owned);
+  EXPECT_GT(wide.mesh.faces.size(), 100u);
+  same(wide, triangulate_local(in));
+  // an atom near the middle gets a coincident twin with a lower id
+  before = in.pos.size();
+  size_t mid = 0;
+  for (size_t i = 0; i < in.owned; ++i)
+    if (norm(in.pos[i] - Vec3{5, 5, 5}) < norm(in.pos[mid] - Vec3{5, 5, 5})) mid = i;
+  in.pos.push_back(in.pos[mid]);
+  in.row.push_back(100000);
+  in.id.push_back(0);
+  const LocalResult twin = tri.triangulate(in, before);
+  ASSERT_EQ(twin.duplicates.size(), 1u);
+  EXPECT_EQ(twin.duplicates[0], std::make_pair(int64_t(0), in.id[mid]));
+  size_t with_twin = 0;
+  for (const Tet& t : twin.mesh.tets) with_twin += std::count(t.begin(), t.end(), 100000);
+  EXPECT_GT(with_twin, 0u) << "the twin replaces the atom in its tets";
+  same(twin, triangulate_local(in));
+}
+
 TEST(Tetra, CavityHasItsOwnClosedSurface) {
   // The spiral's surface has two components: the outside and the cavity.
   TempDir d;
