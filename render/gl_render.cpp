@@ -685,7 +685,9 @@ void GlRenderer::prepare() {
     report_.range_lo = cmap_->lo();
     report_.range_hi = cmap_->hi();
   }
-  if (atoms_ ? scene_.atoms_wrap : mesh_->has_images()) clip_ = CellClip(m.box);
+  // atoms: a cut through a periodic cell asks for the images too, so the
+  // cut face is filled up to the cell's faces as in the other modes
+  if (atoms_ ? scene_.atoms_wrap || !scene_.cuts.empty() : mesh_->has_images()) clip_ = CellClip(m.box);
   const Bounds3 drawn = render_bounds(m);
   cam_ = scene_camera(scene_, drawn.lo, drawn.hi);
   centre_ = 0.5 * (drawn.lo + drawn.hi);

@@ -95,7 +95,8 @@ struct Scene {
   double defect_threshold = 0.05;
   /// Periodic cell: also the images of atoms whose balls reach into the
   /// cell, every ball cut at the cell faces (a box with flat faces);
-  /// otherwise each atom once, wrapped into the cell.
+  /// otherwise each atom once, wrapped into the cell. A cut plane turns it
+  /// on too (the cut face is then filled up to the cell's faces).
   bool atoms_wrap = false;
 
   // [[cut]]: point, normal (any number)

@@ -303,6 +303,48 @@ TEST(PeriodicRender, SlabSurfacesCoverTheCellInEveryMode) {
   }
 }
 
+/// A GL atoms render of `s` against a box: `inside` pixels whose ray runs
+/// more than 1 A through `kept`, `covered` those of them drawn, `outside`
+/// pixels drawn off the cell `box` by more than a pixel's half diagonal.
+struct Coverage {
+  size_t inside = 0, covered = 0, outside = 0;
+  uint64_t atoms = 0;  ///< balls drawn
+};
+Coverage atom_coverage(const Store& st, const Scene& s, const Box& kept) {
+  const Box box = st.meta().box;
+  const Bounds3 drawn = render_bounds(st.meta());
+  const Camera cam = scene_camera(s, drawn.lo, drawn.hi);
+  RgbaImage img;
+  img.width = s.width;
+  img.height = s.height;
+  const RenderReport rep = render_gl(st, s, [&](const uint8_t* rgba, int rows) {
+    img.rgba.insert(img.rgba.end(), rgba, rgba + size_t(rows) * size_t(s.width) * 4);
+  }, 1ull << 30);
+  Coverage c;
+  c.atoms = rep.atoms;
+  // the cell grown by a pixel's half diagonal
+  Box grown = box;
+  const double m = cam.ortho_height / s.height;
+  for (int k = 0; k < 3; ++k) {
+    const Vec3 u = normalized(cross(box.edges[size_t((k + 1) % 3)], box.edges[size_t((k + 2) % 3)]));
+    const double h = m / std::fabs(dot(u, normalized(box.edges[size_t(k)])));
+    grown.origin = grown.origin - (h / norm(box.edges[size_t(k)])) * box.edges[size_t(k)];
+    grown.edges[size_t(k)] = (1 + 2 * h / norm(box.edges[size_t(k)])) * box.edges[size_t(k)];
+  }
+  for (int y = 0; y < s.height; ++y)
+    for (int x = 0; x < s.width; ++x) {
+      const Ray r = ortho_ray(cam, x, y, s.width, s.height);
+      const uint8_t* px = img.pixel(x, y);
+      const bool bg = px[0] == 255 && px[1] == 255 && px[2] == 255;
+      if (chord_cell(r, kept) > 1.0) {
+        ++c.inside;
+        c.covered += !bg;
+      }
+      c.outside += chord_cell(r, grown) == 0 && !bg;
+    }
+  return c;
+}
+
 /// Atom balls: each atom once by default (its ball may stick out of the
 /// cell); --wrap adds the images whose balls reach into the cell and cuts
 /// every ball at the faces, so the picture is the cell's box.
@@ -311,54 +353,52 @@ TEST(PeriodicRender, AtomBallsOnceByDefaultAndCutAtTheFacesWithWrap) {
   for (Case& c : cases(d)) {
     SCOPED_TRACE(c.name);
     auto st = Store::open(c.store);
-    const Box box = st->meta().box;
-    const Bounds3 drawn = render_bounds(st->meta());
     for (bool wrap : {false, true}) {
       SCOPED_TRACE(wrap ? "--wrap" : "default");
       Scene s = c.scene;
       s.mode = RenderMode::Atoms;
       s.radius_scale = 1.2;  // overlapping balls: a ray through the cell meets one
       s.atoms_wrap = wrap;
-      const Camera cam = scene_camera(s, drawn.lo, drawn.hi);
-      RgbaImage img;
-      img.width = s.width;
-      img.height = s.height;
-      const RenderReport rep = render_gl(*st, s, [&](const uint8_t* rgba, int rows) {
-        img.rgba.insert(img.rgba.end(), rgba, rgba + size_t(rows) * size_t(s.width) * 4);
-      }, 1ull << 30);
+      const Coverage cov = atom_coverage(*st, s, st->meta().box);
       if (wrap)
-        EXPECT_GT(rep.atoms, st->meta().atoms);
+        EXPECT_GT(cov.atoms, st->meta().atoms);
       else
-        EXPECT_EQ(rep.atoms, st->meta().atoms);
-      size_t inside = 0, covered = 0, outside = 0;
-      for (int y = 0; y < s.height; ++y)
-        for (int x = 0; x < s.width; ++x) {
-          const Ray r = ortho_ray(cam, x, y, s.width, s.height);
-          const uint8_t* px = img.pixel(x, y);
-          const bool bg = px[0] == 255 && px[1] == 255 && px[2] == 255;
-          const double l = chord_cell(r, box);
-          if (l > 1.0) {
-            ++inside;
-            covered += !bg;
-          }
-          // off the box by more than a pixel's half diagonal
-          Box grown = box;
-          const double m = cam.ortho_height / s.height;
-          for (int k = 0; k < 3; ++k) {
-            const Vec3 u = normalized(cross(box.edges[size_t((k + 1) % 3)], box.edges[size_t((k + 2) % 3)]));
-            const double h = m / std::fabs(dot(u, normalized(box.edges[size_t(k)])));
-            grown.origin = grown.origin - (h / norm(box.edges[size_t(k)])) * box.edges[size_t(k)];
-            grown.edges[size_t(k)] = (1 + 2 * h / norm(box.edges[size_t(k)])) * box.edges[size_t(k)];
-          }
-          outside += chord_cell(r, grown) == 0 && !bg;
-        }
+        EXPECT_EQ(cov.atoms, st->meta().atoms);
       if (wrap) {
-        EXPECT_GE(covered, inside * 98 / 100) << "a hole at a face";
-        EXPECT_EQ(outside, 0u) << "a ball sticks out of the cell";
+        EXPECT_GE(cov.covered, cov.inside * 98 / 100) << "a hole at a face";
+        EXPECT_EQ(cov.outside, 0u) << "a ball sticks out of the cell";
       } else {
-        EXPECT_GT(outside, 20u) << "the default draws whole balls at the atoms";
+        EXPECT_GT(cov.outside, 20u) << "the default draws whole balls at the atoms";
       }
     }
+  }
+}
+
+/// A cut plane through a periodic crystal (halfway along c, keeping the
+/// lower half): without --wrap the atom balls fill the kept half up to the
+/// cell's faces, images included and cut flat there, as the other modes
+/// fill the cut cell.
+TEST(PeriodicRender, ACutThroughAPeriodicCellFillsTheKeptHalfWithAtomBalls) {
+  TempDir d;
+  for (Case& c : cases(d)) {
+    SCOPED_TRACE(c.name);
+    auto st = Store::open(c.store);
+    const Box box = st->meta().box;
+    Scene s = c.scene;
+    s.mode = RenderMode::Atoms;
+    s.radius_scale = 1.2;
+    CutPlane cut;
+    cut.point = box.origin + 0.5 * box.edges[2];
+    cut.normal = normalized(cross(box.edges[0], box.edges[1]));
+    if (dot(cut.normal, box.edges[2]) < 0) cut.normal = -1.0 * cut.normal;
+    s.cuts.push_back(cut);
+    Box half = box;
+    half.edges[2] = 0.5 * box.edges[2];
+    const Coverage cov = atom_coverage(*st, s, half);
+    EXPECT_GT(cov.inside, size_t(s.width * s.height / 8));
+    EXPECT_GE(cov.covered, cov.inside * 98 / 100) << "a hole at a face of the cut cell";
+    EXPECT_EQ(cov.outside, 0u) << "a ball sticks out of the cell";
+    EXPECT_GT(cov.atoms, st->meta().atoms / 2) << "the kept half's atoms and their images";
   }
 }
 
