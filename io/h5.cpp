@@ -67,16 +67,51 @@ std::string error_detail() {
   return out.empty() ? "HDF5 reports no cause" : out;
 }
 
+std::string os_failure() {
+  // The sec2 driver's entry reads "file read failed: time = ..., filename =
+  // ..., errno = 5, error message = 'Input/output error', ..."; only the
+  // last part says anything to a user.
+  std::string out;
+  H5Ewalk2(
+      H5E_DEFAULT, H5E_WALK_UPWARD,
+      [](unsigned, const H5E_error2_t* e, void* data) -> herr_t {
+        auto* o = static_cast<std::string*>(data);
+        const bool os = e->maj_num == H5E_IO || e->min_num == H5E_READERROR || e->min_num == H5E_WRITEERROR ||
+                        e->min_num == H5E_SEEKERROR;
+        if (!o->empty() || !os) return 0;
+        const std::string desc = e->desc ? e->desc : "read failed";
+        const std::string key = "error message = '";
+        const size_t at = desc.find(key);
+        const size_t end = at == std::string::npos ? at : desc.find('\'', at + key.size());
+        *o = end == std::string::npos ? desc : desc.substr(at + key.size(), end - at - key.size());
+        return 0;
+      },
+      &out);
+  return out;
+}
+
+namespace {
+std::string name_of(ssize_t (*get)(hid_t, char*, size_t), hid_t obj) {
+  std::string s(512, '\0');
+  const ssize_t n = get(obj, s.data(), s.size());
+  s.resize(n > 0 ? std::min<size_t>(static_cast<size_t>(n), s.size() - 1) : 0);
+  return s;
+}
+
+/// After a failed lookup of `what` under `loc`: an IoError naming the file
+/// when the operating system failed the read (EIO, ...); a missing object
+/// is the caller's to report.
+void throw_if_os_failure(hid_t loc, const std::string& what) {
+  const std::string cause = os_failure();
+  if (!cause.empty())
+    throw IoError(fmt::format("{}: reading '{}' failed: {}", name_of(H5Fget_name, loc), what, cause));
+}
+}  // namespace
+
 void check_read(herr_t e, hid_t dset, const std::string& rows) {
   if (e >= 0) return;
   const std::string cause = error_detail();
-  auto name = [&](auto get) {
-    std::string s(512, '\0');
-    const ssize_t n = get(dset, s.data(), s.size());
-    s.resize(n > 0 ? std::min<size_t>(static_cast<size_t>(n), s.size() - 1) : 0);
-    return s;
-  };
-  const std::string file = name(H5Fget_name), object = name(H5Iget_name);
+  const std::string file = name_of(H5Fget_name, dset), object = name_of(H5Iget_name, dset);
   throw IoError(fmt::format("{}: dataset '{}'{} cannot be read: {} (damaged file? 'mvis verify' checks every chunk)",
                             file, object, rows.empty() ? "" : " " + rows, cause));
 }
@@ -95,7 +130,11 @@ bool exists(hid_t loc, const std::string& path) {
   while (true) {
     size_t next = path.find('/', pos + 1);
     std::string part = path.substr(0, next);
-    if (!part.empty() && part != "/" && H5Lexists(loc, part.c_str(), H5P_DEFAULT) <= 0) return false;
+    if (!part.empty() && part != "/") {
+      const htri_t e = H5Lexists(loc, part.c_str(), H5P_DEFAULT);
+      if (e < 0) throw_if_os_failure(loc, part);
+      if (e <= 0) return false;
+    }
     if (next == std::string::npos) return true;
     pos = next;
   }
@@ -160,12 +199,14 @@ Id create_group(hid_t loc, const std::string& name) {
 
 Id open_group(hid_t loc, const std::string& name) {
   hid_t g = H5Gopen2(loc, name.c_str(), H5P_DEFAULT);
+  if (g < 0) throw_if_os_failure(loc, name);
   if (g < 0) throw InputError(fmt::format("group '{}' is missing", name));
   return Id(g);
 }
 
 Id open_dataset(hid_t loc, const std::string& name) {
   hid_t d = H5Dopen2(loc, name.c_str(), H5P_DEFAULT);
+  if (d < 0) throw_if_os_failure(loc, name);
   if (d < 0) throw InputError(fmt::format("dataset '{}' is missing", name));
   return Id(d);
 }
@@ -217,10 +258,15 @@ void write_attr(hid_t obj, const std::string& name, const std::vector<std::strin
   write_attr_raw(obj, name, t, s, buf.data());
 }
 
-bool has_attr(hid_t obj, const std::string& name) { return H5Aexists(obj, name.c_str()) > 0; }
+bool has_attr(hid_t obj, const std::string& name) {
+  const htri_t e = H5Aexists(obj, name.c_str());
+  if (e < 0) throw_if_os_failure(obj, "attribute " + name);
+  return e > 0;
+}
 
 std::string read_attr_string(hid_t obj, const std::string& name) {
   hid_t ah = H5Aopen(obj, name.c_str(), H5P_DEFAULT);
+  if (ah < 0) throw_if_os_failure(obj, "attribute " + name);
   if (ah < 0) throw InputError(fmt::format("attribute '{}' is missing", name));
   Id a(ah);
   Id t = check(H5Aget_type(a), "H5Aget_type");
@@ -246,6 +292,7 @@ namespace {
 template <class T>
 T read_scalar_attr(hid_t obj, const std::string& name, hid_t memtype) {
   hid_t ah = H5Aopen(obj, name.c_str(), H5P_DEFAULT);
+  if (ah < 0) throw_if_os_failure(obj, "attribute " + name);
   if (ah < 0) throw InputError(fmt::format("attribute '{}' is missing", name));
   Id a(ah);
   T v{};

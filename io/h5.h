@@ -97,6 +97,12 @@ Id chunked_plist(int rank, const hsize_t* chunk, bool compress);
 uint32_t fletcher32(const unsigned char* data, size_t bytes);
 /// The innermost message of the calling thread's HDF5 error stack.
 std::string error_detail();
+/// After a failed HDF5 call: the operating system's cause ("Input/output
+/// error") when a read, write or seek of the file failed, else empty (the
+/// object is missing or malformed). exists(), has_attr() and the open_*
+/// calls throw IoError naming the file in the first case, so an unreadable
+/// store is never taken for one without the object.
+std::string os_failure();
 /// When e < 0 (a failed H5Dread of `dset`): throws IoError("FILE: dataset
 /// 'PATH' ROWS cannot be read: <HDF5's cause> ...").
 void check_read(herr_t e, hid_t dset, const std::string& rows);

@@ -349,7 +349,13 @@ void remove_stale_stage_files(const std::string& store_path, const std::string& 
     }
     h5::Lock lock;
     hid_t f = H5Fopen(p.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-    if (f < 0 || !stage_file_of(Id(f), id)) stale.push_back(p);
+    // a file the disk cannot read now is not stale: it may be the user's
+    // only copy of a stage, and the next run reports the read error
+    if (f < 0 && !h5::os_failure().empty()) continue;
+    try {
+      if (f < 0 || !stage_file_of(Id(f), id)) stale.push_back(p);
+    } catch (const IoError&) {
+    }
   }
   for (const auto& p : stale) std::filesystem::remove(p, ec);
 }
@@ -380,6 +386,18 @@ bool Store::is_hdf5(const std::string& path) {
   return f.gcount() == 8 && std::memcmp(sig, "\x89HDF\r\n\x1a\n", 8) == 0;
 }
 
+namespace {
+/// H5Fopen read-only: IoError when the disk failed the read, InputError
+/// when the file is no HDF5 file HDF5 can open.
+Id open_read_only(const std::string& path) {
+  const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (f >= 0) return Id(f);
+  if (const std::string cause = h5::os_failure(); !cause.empty())
+    throw IoError(fmt::format("{}: cannot be read: {}", path, cause));
+  throw InputError(fmt::format("{}: cannot open as HDF5 (corrupt or truncated?)", path));
+}
+}  // namespace
+
 bool Store::is_store(const std::string& path) {
   if (!is_hdf5(path)) return false;
   h5::Lock lock;
@@ -398,9 +416,7 @@ std::unique_ptr<Store> Store::open(const std::string& path) {
   std::unique_ptr<Store> st(new Store);
   Impl& s = *st->impl_;
   s.path = path;
-  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-  if (f < 0) throw InputError(fmt::format("{}: cannot open as HDF5 (corrupt or truncated?)", path));
-  s.file = Id(f);
+  s.file = open_read_only(path);
   try {
     if (!h5::exists(s.file, "/mvis")) throw InputError("group '/mvis' is missing");
     Id mv = h5::open_group(s.file, "mvis");
@@ -534,9 +550,7 @@ int64_t Store::stage_file(const std::string& file) const {
   const std::string p = stage_path(impl_->path, file);
   struct stat st {};
   if (::stat(p.c_str(), &st) == 0) {
-    hid_t f = H5Fopen(p.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-    if (f < 0) throw InputError(fmt::format("{}: cannot open as HDF5 (corrupt or truncated?)", p));
-    Id opened(f);
+    Id opened = open_read_only(p);
     if (stage_file_of(opened, impl_->store_id)) handle = std::move(opened);
   }
   const int64_t h = handle.get();
