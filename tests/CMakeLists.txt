@@ -79,3 +79,14 @@ set_tests_properties(reliability.faults PROPERTIES TIMEOUT 600)
 add_test(NAME stages.pattern_simplify_verify
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/stages_together_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(stages.pattern_simplify_verify PROPERTIES TIMEOUT 300)
+
+# Issue 24: faults injected by an LD_PRELOAD shim (a full disk at a random
+# byte, EIO on reading the store) in every stage, and kill -9 of simplify.
+# The shim is plain C with no sanitizer: it is preloaded into the (maybe
+# sanitized) mvis and only wraps libc's read and write calls.
+add_library(mvis_fault_inject MODULE fault_inject.c)
+target_link_libraries(mvis_fault_inject PRIVATE ${CMAKE_DL_LIBS})
+target_compile_options(mvis_fault_inject PRIVATE -Wall -Wextra $<$<BOOL:${MVIS_WERROR}>:-Werror>)
+add_test(NAME reliability.injected_faults
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/fault_test.py $<TARGET_FILE:mvis> $<TARGET_FILE:mvis_fault_inject>)
+set_tests_properties(reliability.injected_faults PROPERTIES TIMEOUT 600)
