@@ -76,9 +76,9 @@ std::string os_failure() {
       H5E_DEFAULT, H5E_WALK_UPWARD,
       [](unsigned, const H5E_error2_t* e, void* data) -> herr_t {
         auto* o = static_cast<std::string*>(data);
-        const bool os = e->maj_num == H5E_IO || e->min_num == H5E_READERROR || e->min_num == H5E_WRITEERROR ||
-                        e->min_num == H5E_SEEKERROR;
-        if (!o->empty() || !os) return 0;
+        // only the file driver's own entries are the system's: a bad
+        // metadata checksum says "read failed" too, one level up
+        if (!o->empty() || e->maj_num != H5E_IO) return 0;
         const std::string desc = e->desc ? e->desc : "read failed";
         const std::string key = "error message = '";
         const size_t at = desc.find(key);
