@@ -168,11 +168,28 @@ def full_disk(j, ref, dump, crystal):
           tree_hash(dump) == before_in and tree_hash(ref, ref + ".d") == before_store)
 
 
+def wait_locked(path, proc, kind, timeout=120):
+    """Waits until `proc` holds its flock on `path` (kind WRITE: exclusive,
+    READ: shared), read from /proc/locks: a fixed sleep lost the race on a
+    loaded machine, and a probe lock of our own would take part in it."""
+    ino = str(os.stat(path).st_ino)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and proc.poll() is None:
+        with open("/proc/locks") as f:
+            for line in f:
+                w = line.split()  # N: FLOCK ADVISORY WRITE PID MAJ:MIN:INODE START END
+                if len(w) >= 6 and w[1] == "FLOCK" and w[3] == kind and w[4] == str(proc.pid) and \
+                        w[5].split(":")[-1] == ino:
+                    return True
+        time.sleep(0.005)
+    return False
+
+
 def concurrency(j, dump, crystal):
     s = j("busy.h5")
     mvis("import", dump, "-o", s, "--crystal", crystal, "--brick-atoms", "4000")
     p = subprocess.Popen([MVIS, "-q", "prep", s, "--alpha", "3"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    time.sleep(0.3)
+    check("the first prep locks the store", wait_locked(s, p, "WRITE"))
     r = mvis("prep", s, "--alpha", "3", ok=False)
     first = p.wait()
     check("the first prep finishes", first == 0)
@@ -183,7 +200,7 @@ def concurrency(j, dump, crystal):
     before = tree_hash(s)
     p = subprocess.Popen([MVIS, "-q", "render", s, "--size", "640x480", "-o", j("busy.png")],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    time.sleep(0.3)
+    check("the render locks the store", wait_locked(s, p, "READ"))
     r = mvis("import", dump, "-o", s, "--force", ok=False)
     rendered = p.wait()
     check("the render finishes", rendered == 0)
