@@ -21,6 +21,9 @@ for ((i = 1; i <= N; i++)); do
   threads=$(pick 1 2 3)
   mem=$(pick 64M 256M 2G)
   seed=$RANDOM
+  # a sample without a lattice writes no spec: the last round's must not
+  # be taken for its
+  rm -f "$W/s.dump.crystal.toml"
   "$MVIS" -q gen "$sample" --atoms "$atoms" --seed "$seed" -o "$W/s.dump" --force
   crystal=()
   [ -f "$W/s.dump.crystal.toml" ] && crystal=(--crystal "$W/s.dump.crystal.toml")
