@@ -32,7 +32,8 @@ add_library(mvis::warnings ALIAS mvis_warnings)
 
 add_library(mvis_sanitize INTERFACE)
 if(MVIS_SANITIZE)
-  target_compile_options(mvis_sanitize INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer)
+  target_compile_options(mvis_sanitize INTERFACE -fsanitize=address,undefined -fno-sanitize-recover=undefined
+    -fno-omit-frame-pointer)
   target_link_options(mvis_sanitize INTERFACE -fsanitize=address,undefined)
   target_compile_definitions(mvis_sanitize INTERFACE MVIS_SANITIZE=1)
 endif()
