@@ -2,7 +2,8 @@
 # "fuzz" preset). Every library is built with -fsanitize=fuzzer-no-link
 # (coverage) plus ASan and UBSan through the preset's flags; the targets
 # link libFuzzer's main. tools/fuzz.sh runs them over tests/data/fuzz/.
-set(MVIS_FUZZ_TARGETS lammps-dump lammps-data extxyz poscar cif h5md pos epos apt mvis-text store crystal rng rrng size)
+set(MVIS_FUZZ_TARGETS lammps-dump lammps-data extxyz poscar cif h5md pos epos apt mvis-text store crystal rng rrng size
+  scene)
 add_custom_target(fuzz_all)
 foreach(t IN LISTS MVIS_FUZZ_TARGETS)
   set(exe fuzz_${t})
@@ -13,3 +14,6 @@ foreach(t IN LISTS MVIS_FUZZ_TARGETS)
   target_link_options(${exe} PRIVATE -fsanitize=fuzzer)
   add_dependencies(fuzz_all ${exe})
 endforeach()
+# The scene TOML is read in render/.
+target_link_libraries(fuzz_scene PRIVATE mvis::render)
+target_compile_definitions(fuzz_scene PRIVATE MVIS_FUZZ_SCENE=1)

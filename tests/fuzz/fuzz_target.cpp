@@ -1,7 +1,9 @@
 /// @file fuzz_target.cpp
 /// @brief libFuzzer entry points for every reader and parser of io/ (issue
 /// 24). One source, one executable per target: MVIS_FUZZ_TARGET names it
-/// (a --format of import, "store", "crystal", "rng", "rrng", "size").
+/// (a --format of import, "store", "crystal", "rng", "rrng", "size", and
+/// with MVIS_FUZZ_SCENE "scene": a scene TOML, read, written back and read
+/// again).
 /// A mvis::Error is the expected answer to a bad input; anything else that
 /// escapes (another exception, a signal, an ASan or UBSan report) is a
 /// crash for libFuzzer to keep. Built only with -DMVIS_FUZZ=ON (clang).
@@ -19,6 +21,9 @@
 #include "io/reader.h"
 #include "io/store.h"
 #include "io/verify.h"
+#ifdef MVIS_FUZZ_SCENE
+#include "render/scene.h"
+#endif
 
 namespace {
 
@@ -28,9 +33,10 @@ const std::string kTarget = MVIS_FUZZ_TARGET;
 /// detection expects.
 std::string input_path() {
   static const std::string p = [] {
-    std::string ext = kTarget == "poscar" ? "POSCAR" : kTarget == "store" || kTarget == "h5md" ? "h5"
-                                                   : kTarget == "crystal"                       ? "toml"
-                                                                                                : kTarget;
+    std::string ext = kTarget == "poscar"                          ? "POSCAR"
+                      : kTarget == "store" || kTarget == "h5md"    ? "h5"
+                      : kTarget == "crystal" || kTarget == "scene" ? "toml"
+                                                                   : kTarget;
     return "/tmp/mvis-fuzz-" + std::to_string(::getpid()) + "." + ext;
   }();
   return p;
@@ -49,6 +55,14 @@ void run(const std::string& path, const uint8_t* data, size_t size) {
   }
   if (kTarget == "crystal") {
     mvis::read_crystal_toml(path);
+#ifdef MVIS_FUZZ_SCENE
+  } else if (kTarget == "scene") {
+    // render writes the scene beside each image so the image can be made
+    // again: what it writes must read back as the same scene
+    const mvis::Scene scene = mvis::Scene::from_file(path);
+    const std::string text = scene.to_toml();
+    if (mvis::Scene::from_toml(text, "written").to_toml() != text) __builtin_trap();
+#endif
   } else if (kTarget == "rng" || kTarget == "rrng") {
     mvis::RangeTable::read(path);
   } else if (kTarget == "store") {
