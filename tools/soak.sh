@@ -12,14 +12,16 @@ N=${1:-10}
 MVIS=${2:-build/ci/tools/mvis}
 W=$(mktemp -d)
 trap 'rm -rf "$W"' EXIT
-pick() { local a=("$@"); echo "${a[RANDOM % ${#a[@]}]}"; }
+# pick VAR CHOICES...: sets VAR in this shell (bash 5 reseeds $RANDOM in
+# every $(...) subshell, so picks made there ignored MVIS_SOAK_SEED)
+pick() { local -n out=$1; shift; local a=("$@"); out=${a[RANDOM % ${#a[@]}]}; }
 RANDOM=${MVIS_SOAK_SEED:-24}
 for ((i = 1; i <= N; i++)); do
-  sample=$(pick fcc bcc rocksalt random diamond-vacancy cu-line-defect sponge qdot)
-  atoms=$(pick 3000 8000 20000)
-  bricks=$(pick 500 2000 8000)
-  threads=$(pick 1 2 3)
-  mem=$(pick 64M 256M 2G)
+  pick sample fcc bcc rocksalt random diamond-vacancy cu-line-defect sponge qdot
+  pick atoms 3000 8000 20000
+  pick bricks 500 2000 8000
+  pick threads 1 2 3
+  pick mem 64M 256M 2G
   seed=$RANDOM
   # a sample without a lattice writes no spec: the last round's must not
   # be taken for its
