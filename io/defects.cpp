@@ -134,10 +134,7 @@ void commit_defects(const Store& store, const std::vector<std::string>& files, c
       for (auto* w : all) w->close();
     }
     h5::write_attr(g, "flagged", static_cast<int64_t>(info.flagged));
-    h5::Id st = h5::create_group(file, "stages");
-    h5::Id sg = h5::create_group(st, "defects");
-    std::vector<uint8_t> done(bricks.size(), 1);
-    h5::write_small(sg, "status", H5T_NATIVE_UINT8, {done.size()}, done.data());
+    tx.mark_done({"defects"}, bricks.size());
   }
   tx.commit();
 }

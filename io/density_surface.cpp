@@ -62,10 +62,7 @@ void commit_density_surface(const Store& store, const DensitySurface& s) {
     const hsize_t nb = s.brick_offset.size();
     h5::write_small(g, "brick_offset", H5T_NATIVE_UINT64, {nb}, s.brick_offset.data());
     h5::write_small(g, "brick_count", H5T_NATIVE_UINT64, {nb}, s.brick_count.data());
-    h5::Id st = h5::create_group(file, "stages");
-    h5::Id sg = h5::create_group(st, "density_surface");
-    std::vector<uint8_t> done(nb, 1);
-    h5::write_small(sg, "status", H5T_NATIVE_UINT8, {nb}, done.data());
+    tx.mark_done({"density_surface"}, nb);
   }
   tx.commit();
 }

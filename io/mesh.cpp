@@ -223,12 +223,7 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
     h5::write_small(tg, "brick_count", H5T_NATIVE_UINT64, {nb}, tet_cnt.data());
     h5::write_small(sg, "brick_offset", H5T_NATIVE_UINT64, {nb}, tri_off.data());
     h5::write_small(sg, "brick_count", H5T_NATIVE_UINT64, {nb}, tri_cnt.data());
-    h5::Id st = h5::create_group(file, "stages");
-    std::vector<uint8_t> done(nb, 1);
-    for (const char* s : {"tetra", "surface"}) {
-      h5::Id g = h5::create_group(st, s);
-      h5::write_small(g, "status", H5T_NATIVE_UINT8, {nb}, done.data());
-    }
+    tx.mark_done({"tetra", "surface"}, nb);
   }
   tx.commit();
 }

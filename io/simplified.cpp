@@ -95,10 +95,7 @@ void commit_simplified(const Store& store, const std::vector<std::string>& files
     const hsize_t nb = bricks.size();
     h5::write_small(g, "brick_offset", H5T_NATIVE_UINT64, {nb}, off.data());
     h5::write_small(g, "brick_count", H5T_NATIVE_UINT64, {nb}, cnt.data());
-    h5::Id st = h5::create_group(file, "stages");
-    h5::Id sg = h5::create_group(st, "simplify");
-    std::vector<uint8_t> done(nb, 1);
-    h5::write_small(sg, "status", H5T_NATIVE_UINT8, {nb}, done.data());
+    tx.mark_done({"simplify"}, nb);
   }
   tx.commit();
 }

@@ -86,6 +86,16 @@ StageTransaction::~StageTransaction() {
 
 hid_t StageTransaction::file() const { return impl_->file; }
 
+void StageTransaction::mark_done(std::initializer_list<const char*> stages, size_t bricks) {
+  h5::Lock lock;
+  h5::Id st = h5::create_group(impl_->file, "stages");
+  const std::vector<uint8_t> done(bricks, 1);
+  for (const char* s : stages) {
+    h5::Id g = h5::create_group(st, s);
+    h5::write_small(g, "status", H5T_NATIVE_UINT8, {hsize_t(bricks)}, done.data());
+  }
+}
+
 void StageTransaction::commit() {
   Impl& t = *impl_;
   {

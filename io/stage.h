@@ -13,6 +13,8 @@
 /// @note Used inside io/ only (it hands out HDF5 handles).
 #pragma once
 
+#include <initializer_list>
+
 #include <hdf5.h>
 
 #include <memory>
@@ -49,6 +51,9 @@ class StageTransaction {
 
   /// The open temporary file: the stage creates its groups under its root.
   hid_t file() const;
+  /// Writes /stages/NAME/status, every one of `bricks` bricks done, for
+  /// each name: what the readers take as the stage's state.
+  void mark_done(std::initializer_list<const char*> stages, size_t bricks);
   /// Flushes and closes the file, syncs it to disk and renames it over
   /// `STORE.d/FILE.h5`; the store's cached handle of it is dropped.
   /// @throws IoError (the published file unchanged).

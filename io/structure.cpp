@@ -121,10 +121,7 @@ void commit_structure(const Store& store, const std::vector<std::string>& files,
     for (auto* w : all) w->close();
     h5::write_small(g, "cna_counts", H5T_NATIVE_UINT64, {kStructureTypes}, info.cna_counts.data());
     h5::write_small(g, "acna_counts", H5T_NATIVE_UINT64, {kStructureTypes}, info.acna_counts.data());
-    h5::Id st = h5::create_group(file, "stages");
-    h5::Id sg = h5::create_group(st, "structure");
-    std::vector<uint8_t> done(bricks.size(), 1);
-    h5::write_small(sg, "status", H5T_NATIVE_UINT8, {done.size()}, done.data());
+    tx.mark_done({"structure"}, bricks.size());
   }
   tx.commit();
 }
