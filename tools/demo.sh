@@ -35,6 +35,8 @@ $MVIS import out/samples/cacuo2-spiral.h5 -o out/sample.h5 --brick-atoms 65536 \
   --crystal out/samples/cacuo2-spiral.crystal.toml --force
 echo "== tetrahedralize and extract the surface (alpha auto: the spiral cavity becomes a surface)"
 $MVIS prep out/sample.h5
+echo "== structure channels without a spec (adaptive CNA, centrosymmetry) and the lossless simplified mesh the renders draw"
+$MVIS prep out/sample.h5 --structure acna,csp --simplify
 echo "== export for other tools (extended XYZ, as ASE and OVITO read it)"
 $MVIS export out/sample.h5 --to extxyz -o out/sample.extxyz --force
 echo "== export the mesh (tets + surface) for ParaView: VTU and XDMF"
@@ -50,7 +52,10 @@ echo "== render all five modes at 1024x768 (volume+surface, volume, surface, XRA
 for MODE in volume-surface volume surface xray atoms; do
   $MVIS render out/sample.h5 -o "out/$MODE.png" --mode $MODE --size 1024x768 --azimuth 20 --force
 done
+echo "== the Gaussian density isosurface as the stored surface (prep --surface density), drawn in surface mode"
+$MVIS prep out/sample.h5 --surface density
+$MVIS render out/sample.h5 -o out/surface-density.png --mode surface --size 1024x768 --azimuth 20 --force
 echo "== summary"
 { $MVIS info out/sample.h5; echo; echo "Generated samples:"; cat out/samples.txt; } | tee out/summary.txt
 $MVIS info --json out/sample.h5 > out/summary.json
-echo "== done: out/samples/ (ten samples), out/sample.h5, out/sample.extxyz, out/sample.vtu, out/sample.xmf (+ .xmf.h5), out/sample.vdb, out/density.png, out/defects.png, out/defects.txt, out/{volume-surface,volume,surface,xray,atoms}.png (+ .scene.toml), out/summary.txt, out/summary.json"
+echo "== done: out/samples/ (ten samples), out/sample.h5, out/sample.extxyz, out/sample.vtu, out/sample.xmf (+ .xmf.h5), out/sample.vdb, out/density.png, out/defects.png, out/defects.txt, out/{volume-surface,volume,surface,xray,atoms}.png (+ .scene.toml), out/surface-density.png, out/summary.txt, out/summary.json"
