@@ -7,6 +7,7 @@
 #include <atomic>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <queue>
 #include <tuple>
 
@@ -73,6 +74,8 @@ class Collapser {
     bool operator>(const Cand& o) const { return std::tie(len2, u, v) > std::tie(o.len2, o.u, o.v); }
   };
   void build();
+  /// The move u -> v when it can pass and is not queued yet (then marked queued).
+  std::optional<Cand> move(uint32_t u, uint32_t v);
   void push(uint32_t u, uint32_t v);
   void push_star(uint32_t v);
   bool try_collapse(uint32_t u, uint32_t v);
@@ -95,7 +98,6 @@ class Collapser {
   /// ones queued again after collapses in a heap, popped in one order.
   std::vector<Cand> first_moves_;
   size_t next_first_ = 0;
-  bool building_ = true;
   std::priority_queue<Cand, std::vector<Cand>, std::greater<Cand>> queue_;
   /// The targets v of u's moves (u, v) waiting in queue_: a move is queued
   /// once. A second copy would pop right after the first (same key) and
@@ -183,21 +185,24 @@ void Collapser::build() {
   std::sort(edges.begin(), edges.end());
   edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
   first_moves_.reserve(edges.size() * 2);
-  for (const auto& [a, b] : edges) push(a, b), push(b, a);
+  for (const auto& [a, b] : edges)
+    for (const auto& [x, y] : {std::pair{a, b}, std::pair{b, a}})
+      if (const auto c = move(x, y)) first_moves_.push_back(*c);
   std::sort(first_moves_.begin(), first_moves_.end(), [](const Cand& a, const Cand& b) { return b > a; });
-  building_ = false;
+}
+
+std::optional<Collapser::Cand> Collapser::move(uint32_t u, uint32_t v) {
+  // only moves that can pass: u free, u's and v's values equal (NaN never)
+  if (frozen_[u] || !(value_[u] == value_[v])) return std::nullopt;
+  auto& q = queued_[u];
+  if (std::find(q.begin(), q.end(), v) != q.end()) return std::nullopt;
+  q.push_back(v);
+  const Vec3 e = pos_[u] - pos_[v];
+  return Cand{dot(e, e), u, v};
 }
 
 void Collapser::push(uint32_t u, uint32_t v) {
-  // only moves that can pass: u free, u's and v's values equal (NaN never)
-  if (frozen_[u] || !(value_[u] == value_[v])) return;
-  auto& q = queued_[u];
-  if (std::find(q.begin(), q.end(), v) != q.end()) return;
-  q.push_back(v);
-  const Vec3 e = pos_[u] - pos_[v];
-  const Cand c{dot(e, e), u, v};
-  if (building_) first_moves_.push_back(c);
-  else queue_.push(c);
+  if (const auto c = move(u, v)) queue_.push(*c);
 }
 
 void Collapser::push_star(uint32_t v) {
