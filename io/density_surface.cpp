@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <memory>
 
+#include "io/brick_file.h"
 #include "io/error.h"
 #include "io/h5.h"
 #include "io/stage.h"
@@ -17,6 +18,7 @@ namespace {
 
 constexpr const char* kFile = "density_surface";
 constexpr const char* kGroup = "/density_surface";
+constexpr char kMagic[8] = {'M', 'V', 'I', 'S', 'D', 'E', 'N', '1'};
 
 template <class T>
 void write_rows(hid_t g, const char* name, hid_t type, const std::vector<T>& rows, hsize_t cols) {
@@ -52,6 +54,7 @@ void commit_density_surface(const Store& store, const DensitySurface& s) {
     h5::write_attr(g, "params", s.info.params);
     h5::write_attr(g, "iso", s.info.iso);
     h5::write_attr(g, "sigma", s.info.sigma);
+    h5::write_attr(g, "nearest", s.info.nearest);
     h5::write_attr(g, "voxel_x", s.info.voxel[0]);
     h5::write_attr(g, "voxel_y", s.info.voxel[1]);
     h5::write_attr(g, "voxel_z", s.info.voxel[2]);
@@ -76,6 +79,7 @@ bool read_density_surface_info(const Store& store, DensitySurfaceInfo& info) {
   info.params = h5::read_attr_string(g, "params");
   info.iso = h5::read_attr_double(g, "iso");
   info.sigma = h5::read_attr_double(g, "sigma");
+  info.nearest = h5::has_attr(g, "nearest") ? h5::read_attr_double(g, "nearest") : 0;
   info.voxel = {h5::read_attr_double(g, "voxel_x"), h5::read_attr_double(g, "voxel_y"),
                 h5::read_attr_double(g, "voxel_z")};
   h5::Id v = h5::open_dataset(g, "vertices"), t = h5::open_dataset(g, "triangles");
@@ -117,6 +121,49 @@ DensitySurface read_density_surface(const Store& store) {
   for (const uint32_t i : s.brick_triangles)
     if (i >= s.triangles.size()) throw InputError(fmt::format("{}: brick_triangles names triangle {} (damaged?)", path, i));
   return s;
+}
+
+void write_brick_density(const std::string& path, const std::string& params, const std::vector<VoxelBlock>& blocks) {
+  using brick_file::put;
+  brick_file::write(path, kMagic, params, [&](FILE* f) {
+    const uint64_t n = blocks.size();
+    if (!put(f, &n, 1)) return false;
+    for (const VoxelBlock& b : blocks) {
+      const uint64_t q = b.sums.size();
+      if (!put(f, b.origin.data(), 3) || !put(f, b.dims.data(), 3) || !put(f, &q, 1)) return false;
+      for (const auto& s : b.sums)
+        if (s.size() != b.voxels() || !put(f, s.data(), s.size())) return false;
+    }
+    return true;
+  });
+}
+
+bool read_brick_density(const std::string& path, const std::string& params, std::vector<VoxelBlock>& blocks) {
+  using brick_file::get;
+  blocks.clear();
+  const bool ok = brick_file::read(path, kMagic, params, [&](FILE* f) {
+    uint64_t n = 0;
+    if (!get(f, &n, 1) || n > (1u << 20)) return false;
+    blocks.resize(n);
+    for (VoxelBlock& b : blocks) {
+      uint64_t q = 0;
+      if (!get(f, b.origin.data(), 3) || !get(f, b.dims.data(), 3) || !get(f, &q, 1) || q == 0 || q > 1024)
+        return false;
+      // sizes from a damaged file must not allocate more than the file holds
+      double voxels = 1;
+      for (const int32_t d : b.dims) voxels *= d >= 0 ? double(d) : -1;
+      const long at = std::ftell(f);
+      if (at < 0 || std::fseek(f, 0, SEEK_END) != 0) return false;
+      const long end = std::ftell(f);
+      if (std::fseek(f, at, SEEK_SET) != 0 || !(voxels >= 0) || voxels * double(q) * 8 > double(end - at)) return false;
+      b.sums.assign(q, std::vector<int64_t>(b.voxels()));
+      for (auto& s : b.sums)
+        if (!get(f, s.data(), s.size())) return false;
+    }
+    return true;
+  });
+  if (!ok) blocks.clear();
+  return ok;
 }
 
 void remove_density_surface(const Store& store) {

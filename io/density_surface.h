@@ -11,9 +11,12 @@
 ///   brick_triangles uint32 (m), brick_offset, brick_count uint64 (bricks):
 ///                             the triangles of each brick (the brick whose
 ///                             region holds the centroid), for the renderers
-/// and attributes params, iso, voxel, sigma, volume, area. vertices,
+/// and attributes params, iso, voxel, sigma, nearest, volume, area. vertices,
 /// normals and triangles depend only on the atoms and the settings (not on
 /// the brick layout or the thread count); the brick lists follow the layout.
+/// While the stage runs, each brick's splat (its voxel blocks of fixed-point
+/// sums) is kept in STORE.prep/density-NNNNNNN.bin (io/brick_file.h), so a
+/// killed run resumes after the bricks it finished.
 #pragma once
 
 #include <array>
@@ -22,6 +25,7 @@
 #include <vector>
 
 #include "io/box.h"
+#include "io/vdb.h"
 
 namespace mvis {
 
@@ -35,6 +39,7 @@ struct DensitySurfaceInfo {
   double iso = 0;      ///< atoms per volume
   std::array<double, 3> voxel{};
   double sigma = 0;
+  double nearest = 0;  ///< the median nearest-neighbour distance sigma came from (0: an older file)
   uint64_t vertices = 0, triangles = 0;
 };
 
@@ -52,6 +57,12 @@ void commit_density_surface(const Store& store, const DensitySurface& s);
 bool read_density_surface_info(const Store& store, DensitySurfaceInfo& info);
 /// @throws InputError when there is none (naming the prep to run).
 DensitySurface read_density_surface(const Store& store);
+/// One brick's splat, the density stage's per-brick scratch file. A file
+/// made with other `params`, cut short or of another kind reads as absent.
+/// @throws IoError.
+void write_brick_density(const std::string& path, const std::string& params, const std::vector<VoxelBlock>& blocks);
+bool read_brick_density(const std::string& path, const std::string& params, std::vector<VoxelBlock>& blocks);
+
 /// Removes the stage file (prep --surface alpha after a density one).
 void remove_density_surface(const Store& store);
 

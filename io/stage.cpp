@@ -28,6 +28,8 @@ const std::vector<StageLink>& stage_links() {
       {"/mvis/stages/structure", "structure", "/stages/structure"},
       {"/mvis/simplified", "simplified", "/simplified"},
       {"/mvis/stages/simplify", "simplified", "/stages/simplify"},
+      {"/mvis/density_surface", "density_surface", "/density_surface"},
+      {"/mvis/stages/density_surface", "density_surface", "/stages/density_surface"},
   };
   return links;
 }

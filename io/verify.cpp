@@ -4,11 +4,13 @@
 
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <filesystem>
 #include <functional>
 #include <set>
 
 #include "io/defects.h"
+#include "io/density_surface.h"
 #include "io/error.h"
 #include "io/h5.h"
 #include "io/mesh.h"
@@ -243,6 +245,51 @@ void check_per_atom(const Store& store, const std::string& file, const std::stri
   }
 }
 
+/// The density surface (io/density_surface.h): its datasets agree in
+/// length and index range (read_density_surface checks those), it was made
+/// of this store's atoms, its vertices are finite, its normals unit (or
+/// zero), no triangle repeats a vertex and each is filed under one brick.
+void check_density_surface(const Store& store, std::vector<std::string>& problems) {
+  const DensitySurface s = read_density_surface(store);
+  const std::string path = stage_path(store.path(), "density_surface");
+  auto problem = [&](const std::string& what) { problems.push_back(fmt::format("{}: {}", path, what)); };
+  const std::string atoms = fmt::format(" atoms={}", store.meta().atoms);
+  if (s.info.params.size() < atoms.size() ||
+      s.info.params.compare(s.info.params.size() - atoms.size(), atoms.size(), atoms) != 0)
+    problem(fmt::format("made with '{}', not of this store's {} atoms", s.info.params, store.meta().atoms));
+  for (size_t i = 0; i < s.vertices.size(); ++i) {
+    const auto& p = s.vertices[i];
+    const auto& n = s.normals[i];
+    if (!std::isfinite(p[0]) || !std::isfinite(p[1]) || !std::isfinite(p[2])) {
+      problem(fmt::format("vertex {} is not finite", i));
+      return;
+    }
+    const double l = std::sqrt(double(n[0]) * n[0] + double(n[1]) * n[1] + double(n[2]) * n[2]);
+    if (!(std::abs(l - 1) < 1e-3 || l == 0)) {
+      problem(fmt::format("the normal of vertex {} has length {:.6g}, not 1", i, l));
+      return;
+    }
+  }
+  for (size_t i = 0; i < s.triangles.size(); ++i) {
+    const auto& t = s.triangles[i];
+    if (t[0] == t[1] || t[1] == t[2] || t[0] == t[2]) {
+      problem(fmt::format("triangle {} repeats a vertex", i));
+      return;
+    }
+  }
+  std::vector<uint8_t> filed(s.triangles.size(), 0);
+  for (const uint32_t i : s.brick_triangles)
+    if (filed[i]++) {
+      problem(fmt::format("triangle {} is filed under two bricks", i));
+      return;
+    }
+  for (size_t b = 0, at = 0; b < s.brick_offset.size(); at += s.brick_count[b], ++b)
+    if (s.brick_offset[b] != at) {
+      problem(fmt::format("brick {}'s triangles do not follow the brick before's", b));
+      return;
+    }
+}
+
 }  // namespace
 
 VerifyReport verify_store(const std::string& path) {
@@ -284,6 +331,7 @@ VerifyReport verify_store(const std::string& path) {
     r.problems.push_back(fmt::format("{}: stages tetra and surface disagree (one done, one not)", path));
   if (done("tetra")) guarded(r.problems, [&] { check_mesh(*store, r.problems); });
   if (done("defects")) guarded(r.problems, [&] { check_per_atom(*store, "defects", "/defects", r.problems); });
+  if (done("density_surface")) guarded(r.problems, [&] { check_density_surface(*store, r.problems); });
   return r;
 }
 

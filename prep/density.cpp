@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cmath>
 #include <filesystem>
 #include <limits>
@@ -13,6 +14,7 @@
 
 #include "io/atoms.h"
 #include "io/defects.h"
+#include "io/density_surface.h"
 #include "io/error.h"
 #include "io/progress.h"
 #include "io/store.h"
@@ -270,6 +272,8 @@ double kernel(const Plan& p, const Vec3& x, const std::array<int64_t, 3>& lo, co
 }
 
 struct Job {
+  size_t brick = 0;
+  bool reused = false;  ///< the blocks come from an earlier run's scratch file
   AtomBatch atoms;
   std::vector<std::vector<float>> defects;
   std::vector<VoxelBlock> blocks;
@@ -442,40 +446,68 @@ Prepared prepare(const VdbExportOptions& opt) {
   return pr;
 }
 
-/// Every brick splatted into `acc`, in parallel within --mem.
+/// The settings a brick's splat depends on, for its scratch file: the
+/// kernel, the voxel lattice and box, and the store (its id covers the
+/// atoms and the brick table).
+std::string splat_params(const Store& store, const Plan& p) {
+  return fmt::format("density voxel={:.17g},{:.17g},{:.17g} sigma={:.17g} cutoff={:.17g} lo={},{},{} hi={},{},{} "
+                     "periodic={}{}{} period={:.17g},{:.17g},{:.17g} bricks={} store={}",
+                     p.voxel[0], p.voxel[1], p.voxel[2], p.sigma, p.cutoff, p.lo[0], p.lo[1], p.lo[2], p.hi[0],
+                     p.hi[1], p.hi[2], int(p.periodic[0]), int(p.periodic[1]), int(p.periodic[2]), p.period[0],
+                     p.period[1], p.period[2], store.bricks().size(), store.id());
+}
+
+/// Every brick splatted into `acc`, in parallel within --mem; with `work`,
+/// each brick's blocks kept in (or taken from) its scratch file.
 BrickPipelineTimes splat_all(const Store& store, const Plan& plan, uint64_t mem_bytes, VdbAccumulator& acc,
-                             const char* label) {
+                             const char* label, const std::vector<std::string>* work = nullptr,
+                             size_t* reused = nullptr) {
   const double fixed = grid_bytes(store, plan.periodic, plan.asked, plan.cutoff, plan.quantities, 0);
   const double block = largest_block_bytes(store, plan.voxel, plan.cutoff, plan.quantities);
   BrickPipelineOptions po;
   po.label = label;
   po.in_flight = bricks_in_flight(uint64_t(std::max(0.0, double(mem_bytes) - fixed + block)),
                                   uint64_t(std::max(block, 1.0)));
-  return run_bricks<Job>(
+  if (work && work->size() != store.bricks().size()) throw InternalError("splat_all: one work file per brick expected");
+  const std::string params = work ? splat_params(store, plan) : std::string();
+  std::atomic<size_t> from_work{0};
+  const BrickPipelineTimes t = run_bricks<Job>(
       store.bricks().size(), po,
       [&](size_t i, Job& j) {
+        j.brick = i;
+        if (work && read_brick_density((*work)[i], params, j.blocks)) {
+          j.reused = true;
+          ++from_work;
+          return;
+        }
         store.read_brick(i, j.atoms, plan.scalars);
         if (!plan.defects.empty())
           j.defects = read_defect_rows(store, store.bricks()[i].offset, j.atoms.size(), plan.defects);
       },
-      [&](Job& j) { splat_brick(plan, j); },
       [&](Job& j) {
+        if (!j.reused) splat_brick(plan, j);
+      },
+      [&](Job& j) {
+        if (work && !j.reused) write_brick_density((*work)[j.brick], params, j.blocks);
         for (const VoxelBlock& b : j.blocks) acc.add(b);
       });
+  if (reused) *reused = from_work;
+  return t;
 }
 
 }  // namespace
 
 double check_density_grid(const VdbExportOptions& opt) { return prepare(opt).nearest; }
 
-DensityGrid splat_density(const VdbExportOptions& opt_in) {
+DensityGrid splat_density(const VdbExportOptions& opt_in, const std::vector<std::string>* work) {
   VdbExportOptions opt = opt_in;
   opt.grids = "density";
   Prepared pr = prepare(opt);
   const Plan& plan = pr.plan;
   DensityGrid g;
   g.sums = std::make_unique<VdbAccumulator>(plan.quantities);
-  const BrickPipelineTimes times = splat_all(*pr.store, plan, opt.mem_bytes, *g.sums, "prep: density");
+  const BrickPipelineTimes times =
+      splat_all(*pr.store, plan, opt.mem_bytes, *g.sums, "prep: density", work, &g.reused);
   g.voxel = plan.voxel;
   g.sigma = plan.sigma;
   g.nearest = pr.nearest;

@@ -60,12 +60,16 @@ struct DensityGrid {
   std::array<int64_t, 3> lo{}, hi{};     ///< the voxel index box, inclusive
   std::array<bool, 3> periodic{};
   double splat_seconds = 0;
+  size_t reused = 0;                     ///< bricks whose splat an earlier run left in `work`
 };
 
 /// The `density` grid of opt.store (opt.grids and opt.output unused),
-/// checked against opt.mem_bytes before any work as the export is.
+/// checked against opt.mem_bytes before any work as the export is. With
+/// `work` (one path per brick, prep/work_files.h) each brick's splat is
+/// kept there and a file an earlier run left with the same settings is
+/// taken instead of splatting the brick again (the caller removes them).
 /// @throws as export_vdb.
-DensityGrid splat_density(const VdbExportOptions& opt);
+DensityGrid splat_density(const VdbExportOptions& opt, const std::vector<std::string>* work = nullptr);
 
 /// splat_density's checks alone (before any work); returns the median
 /// nearest-neighbour distance they measured. @throws as export_vdb.

@@ -14,6 +14,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "prep/density.h"
+#include "prep/work_files.h"
 
 namespace mvis {
 
@@ -176,7 +177,15 @@ VdbExportOptions grid_options(const DensitySurfaceOptions& opt) {
 
 }  // namespace
 
-double check_density_surface(const DensitySurfaceOptions& opt) { return check_density_grid(grid_options(opt)); }
+double check_density_surface(const DensitySurfaceOptions& opt, bool* sampled) {
+  VdbExportOptions vo = grid_options(opt);
+  if (vo.nearest <= 0) {
+    DensitySurfaceInfo have;
+    if (read_density_surface_info(*Store::open(opt.store), have) && have.nearest > 0) vo.nearest = have.nearest;
+  }
+  if (sampled) *sampled = vo.nearest <= 0;
+  return check_density_grid(vo);
+}
 
 DensitySurfaceReport run_density_surface(const DensitySurfaceOptions& opt, const MeshInfo& mesh) {
   Stopwatch clock;
@@ -184,6 +193,7 @@ DensitySurfaceReport run_density_surface(const DensitySurfaceOptions& opt, const
   auto store = Store::open(opt.store);
   const StoreMeta& m = store->meta();
   DensitySurfaceReport rep;
+  rep.bricks = store->bricks().size();
   if (opt.iso > 0) {
     rep.iso = opt.iso;
   } else {
@@ -205,8 +215,10 @@ DensitySurfaceReport run_density_surface(const DensitySurfaceOptions& opt, const
     rep.seconds = clock.seconds();
     return rep;
   }
-  DensityGrid g = splat_density(vo);
+  const std::vector<std::string> work = stage_work_files(opt.store, "density", store->bricks().size());
+  DensityGrid g = splat_density(vo, &work);
   rep.splat_seconds = g.splat_seconds;
+  rep.reused = g.reused;
   Stopwatch mesh_clock;
   VdbMeshRequest req;
   req.scale = g.scale;
@@ -231,7 +243,9 @@ DensitySurfaceReport run_density_surface(const DensitySurfaceOptions& opt, const
   s.info.iso = rep.iso;
   s.info.voxel = g.voxel;
   s.info.sigma = g.sigma;
+  s.info.nearest = g.nearest;
   commit_density_surface(*store, s);
+  drop_stage_work(work, opt.keep_work);
   rep.mesh_seconds = mesh_clock.seconds();
   rep.vertices = s.vertices.size();
   rep.triangles = s.triangles.size();

@@ -29,6 +29,7 @@ struct DensitySurfaceOptions {
   double iso = 0;           ///< --density-iso, atoms per volume; 0: kDefaultIsoFraction x the bulk density
   double nearest = 0;       ///< the median nearest-neighbour distance when known; 0: measured
   uint64_t mem_bytes = 2ull << 30;
+  bool keep_work = false;   ///< keep the per-brick splats in STORE.prep/ after the stage
 };
 
 /// The default isovalue: this fraction of the bulk density, taken as the
@@ -41,6 +42,8 @@ inline constexpr double kDefaultIsoFraction = 0.5;
 
 struct DensitySurfaceReport {
   bool already_done = false;  ///< made before with the same settings
+  bool sampled = false;       ///< the checks measured the nearest-neighbour distance (set by the caller)
+  size_t bricks = 0, reused = 0;  ///< reused: bricks whose splat a killed run had left
   uint64_t vertices = 0, triangles = 0;
   double iso = 0, sigma = 0, voxel = 0;
   double check_seconds = 0;  ///< the checks before the tetra stage (check_density_surface), set by the caller
@@ -51,11 +54,14 @@ struct DensitySurfaceReport {
 /// cell, a voxel whose grid would exceed --mem), for `prep` to make before
 /// its tetra stage; returns the median nearest-neighbour distance, for
 /// opt.nearest (the sample triangulations measuring it cost seconds on a
-/// large store). @throws as run_density_surface.
-double check_density_surface(const DensitySurfaceOptions& opt);
+/// large store, so a density surface already stored lends its own; it
+/// depends on the atoms only). `sampled`: whether it was measured.
+/// @throws as run_density_surface.
+double check_density_surface(const DensitySurfaceOptions& opt, bool* sampled = nullptr);
 
 /// Makes and stores the density surface; `mesh` is the store's alpha mesh
-/// (its volume sets the default isovalue).
+/// (its volume sets the default isovalue). Nothing is done when the store
+/// has it with these settings; a killed run's finished bricks are reused.
 /// @throws UsageError (bad option, a voxel whose grid exceeds --mem),
 /// InputError (a triclinic periodic cell, no surface at this isovalue), IoError.
 DensitySurfaceReport run_density_surface(const DensitySurfaceOptions& opt, const MeshInfo& mesh);

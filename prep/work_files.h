@@ -31,7 +31,10 @@ inline std::vector<std::string> stage_work_files(const std::string& store, const
 inline void drop_stage_work(const std::vector<std::string>& files, bool keep) {
   std::error_code ec;
   if (keep || files.empty()) return;
-  for (const auto& f : files) std::filesystem::remove(f, ec);
+  for (const auto& f : files) {
+    std::filesystem::remove(f, ec);
+    std::filesystem::remove(f + ".tmp", ec);  // one a killed run was writing
+  }
   std::filesystem::remove(std::filesystem::path(files.front()).parent_path(), ec);  // only when empty
 }
 

@@ -68,6 +68,11 @@ set_tests_properties(structure.no_mesh PROPERTIES TIMEOUT 300)
 add_test(NAME oracle.openvdb_export
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/vdb_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(oracle.openvdb_export PROPERTIES TIMEOUT 300)
+# Issue 23: the density surface stage killed mid-splat resumes per brick to
+# the same bytes; a finished one does no work; info and verify list it.
+add_test(NAME reliability.density_stage
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/density_stage_test.py $<TARGET_FILE:mvis>)
+set_tests_properties(reliability.density_stage PROPERTIES TIMEOUT 300)
 # Issue 22: mpirun -np 1/2/3 prep, import (byte-range shares) and render
 # (sort-last chain) write what one process writes; a killed rank resumes per
 # brick; one error line; unshared stores refused. About 3 min alone, 8 at a

@@ -96,6 +96,9 @@ void print_json(const std::string& store, const std::optional<PrepReport>& r,
   if (ds) {
     j.key("density_surface").begin_object();
     j.key("already_done").value(ds->already_done);
+    j.key("sampled").value(ds->sampled);
+    j.key("bricks").value(static_cast<uint64_t>(ds->bricks));
+    j.key("reused").value(static_cast<uint64_t>(ds->reused));
     j.key("vertices").value(ds->vertices);
     j.key("triangles").value(ds->triangles);
     j.key("iso").value(ds->iso);
@@ -226,11 +229,13 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
     throw UsageError(fmt::format("--surface: '{}' is not alpha or density", a.surface));
   a.density.store = prep.store;
   a.density.mem_bytes = g.mem_bytes;
+  a.density.keep_work = prep.keep_work;
   double density_check_s = 0;
+  bool density_sampled = false;
   if (a.surface == "density")
     on_root(world(), [&] {
       Stopwatch clock;
-      a.density.nearest = check_density_surface(a.density);
+      a.density.nearest = check_density_surface(a.density, &density_sampled);
       density_check_s = clock.seconds();
     });
   const std::string L = length_unit(Store::open(prep.store)->meta().units);  // lengths in the coordinates' unit
@@ -251,6 +256,7 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
       if (a.surface == "density") {
         ds = run_density_surface(a.density, r->mesh);
         ds->check_seconds = density_check_s;
+        ds->sampled = density_sampled;
       } else {
         remove_density_surface(*Store::open(prep.store));
       }
@@ -261,8 +267,8 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
                prep.store, ds->iso, L, ds->triangles, ds->vertices, ds->voxel, L, ds->sigma, L);
     if (!ds->already_done)
       fmt::print("density surface: {:.2f} s (splat {:.2f} s, mesh and store {:.2f} s; its checks before the tetra "
-                 "stage {:.2f} s)\n",
-                 ds->seconds, ds->splat_seconds, ds->mesh_seconds, ds->check_seconds);
+                 "stage {:.2f} s; {} bricks, {} reused)\n",
+                 ds->seconds, ds->splat_seconds, ds->mesh_seconds, ds->check_seconds, ds->bricks, ds->reused);
   }
   std::optional<StructureReport> st;
   if (structure) {
