@@ -5,8 +5,10 @@
 # atom once; the vdb export also splats each into ~100 voxels per grid).
 #  - fcc Cu, N atoms (one species: the `density` grid);
 #  - rock salt NaCl, N atoms (density, density_Na, density_Cl);
-#  - with --big, fcc at 16 N as well.
-# Usage: bench/vdb_bench.sh [--atoms N] [--runs R] [--threads T] [--big]
+#  - with --big, fcc at 16 N as well; with --big-only, that one alone.
+# Usage: bench/vdb_bench.sh [--atoms N] [--runs R] [--threads T] [--big|--big-only]
+# MVIS_BIN=PATH uses that binary (e.g. build/ci/tools/mvis, the same -O2
+# flags) instead of building the release preset.
 # Appends a table to bench/RESULTS.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,16 +22,22 @@ while [ $# -gt 0 ]; do
     --runs) RUNS="$2"; shift 2 ;;
     --threads) THREADS="$2"; shift 2 ;;
     --big) BIG=1; shift ;;
-    *) echo "usage: bench/vdb_bench.sh [--atoms N] [--runs R] [--threads T] [--big]" >&2; exit 1 ;;
+    --big-only) BIG=2; shift ;;
+    *) echo "usage: bench/vdb_bench.sh [--atoms N] [--runs R] [--threads T] [--big|--big-only]" >&2; exit 1 ;;
   esac
 done
-cmake --preset release >/dev/null
-cmake --build --preset release -j "$(nproc)" --target mvis >/dev/null
-MVIS=build/release/tools/mvis
+if [ -n "${MVIS_BIN:-}" ]; then
+  MVIS="$MVIS_BIN"
+else
+  cmake --preset release >/dev/null
+  cmake --build --preset release -j "$(nproc)" --target mvis >/dev/null
+  MVIS=build/release/tools/mvis
+fi
 WORK=bench/work/vdb
 CSV=bench/results/vdb.csv
 mkdir -p "$WORK" bench/results
 echo "sample,atoms,format,run,seconds,user_seconds,peak_rss_kb,bytes" > "$CSV"
+LOAD0=$(cut -d' ' -f1 /proc/loadavg)
 rm -f "$WORK"/*.vdb "$WORK"/*.extxyz
 
 # one_sample NAME GEN_SAMPLE ATOMS: gen + import, then RUNS rounds of the vdb
@@ -51,18 +59,20 @@ one_sample() {
   rm -f "$WORK/$name.gen.h5" "$WORK/$name.extxyz"
 }
 
-one_sample fcc fcc "$ATOMS"
-one_sample nacl rocksalt "$ATOMS"
-if [ "$BIG" = 1 ]; then one_sample fcc16 fcc $((16 * ATOMS)); fi
+if [ "$BIG" != 2 ]; then
+  one_sample fcc fcc "$ATOMS"
+  one_sample nacl rocksalt "$ATOMS"
+fi
+if [ "$BIG" != 0 ]; then one_sample fcc16 fcc $((16 * ATOMS)); fi
 
 COMMIT=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- . ':!bench' || echo "+dirty")
-CMD="bench/vdb_bench.sh --atoms $ATOMS --runs $RUNS --threads $THREADS$([ "$BIG" = 1 ] && echo " --big" || true)"
-/usr/bin/python3 - "$CSV" "$COMMIT" "$CMD" "$THREADS" "$(cut -d' ' -f1 /proc/loadavg)" <<'PY'
+CMD="${MVIS_BIN:+MVIS_BIN=$MVIS_BIN }bench/vdb_bench.sh --atoms $ATOMS --runs $RUNS --threads $THREADS$([ "$BIG" = 1 ] && echo " --big" || true)$([ "$BIG" = 2 ] && echo " --big-only" || true)"
+/usr/bin/python3 - "$CSV" "$COMMIT" "$CMD" "$THREADS" "$LOAD0 at the start, $(cut -d' ' -f1 /proc/loadavg) at the end" <<'PY'
 import csv, datetime, statistics, sys
 path, commit, cmd, threads, load = sys.argv[1:]
 rows = list(csv.DictReader(open(path)))
 out = [f"\n### OpenVDB export, {datetime.date.today()}, 2 cores, {threads} threads, commit {commit}\n\n",
-       f"Command: `{cmd}` (medians of the runs, vdb and extxyz interleaved in the same run; load at the end {load})\n\n",
+       f"Command: `{cmd}` (medians of the runs, vdb and extxyz interleaved in the same run; load {load})\n\n",
        "| sample | atoms | vdb export (wall) | atoms/s (wall) | CPU (user) | .vdb size | bytes/atom | extxyz export (same run, wall / user) | vdb / extxyz (wall) |\n",
        "|---|---|---|---|---|---|---|---|---|\n"]
 for name in dict.fromkeys(r["sample"] for r in rows):
