@@ -492,9 +492,18 @@ struct TetGeom {
 };
 constexpr uint64_t kTetChunk = 1 << 18;  ///< tets read and set up at a time
 
+/// A chunk of a brick's tets. `drawn`: where the colouring makes some
+/// tets fully transparent, the others' indices (the empty-space skip: a
+/// tet of zero extinction everywhere adds nothing to a ray; a chunk of
+/// such tets, e.g. a brick of perfect crystal coloured by a defect channel
+/// whose map is clear at zero, is set up not at all).
 struct BrickTets {
   std::vector<TetGeom> tets;
-  static uint64_t bytes(const BrickTets& b) { return b.tets.size() * sizeof(TetGeom) + 64; }
+  bool any_clear = false;
+  std::vector<uint32_t> drawn;  ///< (any_clear only)
+  static uint64_t bytes(const BrickTets& b) {
+    return b.tets.size() * sizeof(TetGeom) + b.drawn.size() * sizeof(uint32_t) + 64;
+  }
 };
 
 class Renderer {
@@ -539,6 +548,10 @@ class Renderer {
   void composite_volume(const std::vector<Frag>& f, size_t a, size_t b, double scale, const Kept& kept,
                         const Vec3& d, PartialPixel& part, double stop, RayState& ray) const;
   void volume_piece(const Rgba& v0, const Rgba& v1, double len, double (&acc)[3], double& trans, double stop) const;
+  /// The tet's extinction is zero all over it under the colouring (the
+  /// bounds of its vertex values widened for the rounding of the
+  /// barycentric interpolation).
+  bool clear_tet(const TetGeom& g) const;
   /// Whether a fragment at ray parameter t of pixel (x, y) belongs to the
   /// brick of visibility rank `rank` (it begins in that brick's space).
   bool owns(const Owners& o, uint32_t rank, int x, int y, double t) const {
@@ -563,6 +576,8 @@ class Renderer {
   bool coloured_ = false;  ///< prepare_colour ran
   LruCache<uint64_t, BrickTets> geom_;  ///< by chunk_key
   bool xray_ = false, colormap_ = false;
+  /// the colouring makes some values fully transparent (set by prepare_colour)
+  bool may_clear_ = false;
   Channel channel_;
   std::unique_ptr<VertexSource> verts_;
   /// The density surface, drawn instead of the alpha one where prep made it (not by XRAY)
@@ -621,6 +636,24 @@ void Renderer::prepare_colour() {
   if (colormap_) {
     cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
   }
+  // Which tets are clear is fixed by the colouring, so a chunk's list is
+  // made once with its tets. The defect formula is clear where its
+  // opacity is: the base colour's opacity 0 (the crystal unseen) at least.
+  may_clear_ = !xray_ && (scene_.density == 0 || (colormap_ ? cmap_->has_clear() : scene_.base_color[3] == 0));
+}
+
+bool Renderer::clear_tet(const TetGeom& g) const {
+  if (scene_.density == 0) return true;
+  if (!colormap_) return g.v[0][3] == 0 && g.v[1][3] == 0 && g.v[2][3] == 0 && g.v[3][3] == 0;
+  double lo = g.v[0][0], hi = lo;
+  for (int k = 1; k < 4; ++k) {
+    lo = std::min<double>(lo, g.v[k][0]);
+    hi = std::max<double>(hi, g.v[k][0]);
+  }
+  // the interpolated value (float barycentrics summing to 1 within ~1e-7)
+  // stays within this margin of the vertices' bounds
+  const double m = 1e-5 * (std::abs(lo) + std::abs(hi)) + 1e-5 * (cmap_->hi() - cmap_->lo());
+  return std::isfinite(lo) && std::isfinite(hi) && cmap_->clear(lo - m, hi + m);
 }
 
 void Renderer::prepare_view() {
@@ -842,6 +875,17 @@ std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uin
             }
           }
         });
+        if (may_clear_) {
+          std::vector<uint8_t> clear(out->tets.size());
+          tbb::parallel_for(tbb::blocked_range<size_t>(0, out->tets.size(), 4096),
+                            [&](const tbb::blocked_range<size_t>& rg) {
+                              for (size_t i = rg.begin(); i != rg.end(); ++i) clear[i] = clear_tet(out->tets[i]);
+                            });
+          for (size_t i = 0; i < clear.size(); ++i)
+            if (!clear[i]) out->drawn.push_back(uint32_t(i));
+          out->any_clear = out->drawn.size() < out->tets.size();
+          if (!out->any_clear) out->drawn = {};
+        }
         return std::shared_ptr<const BrickTets>(std::move(out));
       },
       BrickTets::bytes);
@@ -863,6 +907,7 @@ bool Renderer::setup_band(int y0, int y1) {
   const bool images = mesh_.has_images();
   const Box& cell = store_.meta().box;
   std::vector<TriImages> tri_imgs;
+  uint64_t clear_tets = 0;  // (counted once the band's set-up holds)
   setup_y0_ = y0;
   for (const BrickView& bv : bricks_) {
     if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
@@ -898,13 +943,18 @@ bool Renderer::setup_band(int y0, int y1) {
     if ((!xray_ || clip_.active()) && bv.tets) {
       for (uint64_t at = 0; at < bv.tets; at += kTetChunk) {
         const std::shared_ptr<const BrickTets> geo = brick_tets(b, at, std::min(kTetChunk, bv.tets - at));
-        const size_t n = geo->tets.size();  // with a periodic cell's copies
+        // the clear tets left out, unless a transparent tet still counts:
+        // the depth of the first material (--exr) and the cut faces (drawn
+        // where the material meets the plane) see them
+        const bool skip = geo->any_clear && scene_.skip_clear && !fsink_ && scene_.cuts.empty();
+        const size_t n = skip ? geo->drawn.size() : geo->tets.size();  // with a periodic cell's copies
+        if (skip) clear_tets += geo->tets.size() - n;
         std::vector<TetRec> recs(n);
         std::vector<Bounds3> boxes(n);
         std::vector<uint8_t> ok(n, 0);
         tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
           for (size_t i = rg.begin(); i != rg.end(); ++i) {
-            const TetGeom& g = geo->tets[i];
+            const TetGeom& g = geo->tets[skip ? geo->drawn[i] : i];
             const Vec3(&p)[4] = g.p;
             Vec3 pr[4];
             TetRec& t = recs[i];
@@ -1043,6 +1093,7 @@ bool Renderer::setup_band(int y0, int y1) {
   // each work tile's records brick by brick, nearest first
   tbb::parallel_for(size_t(0), tile_items_.size(), [&](size_t i) { std::sort(tile_items_[i].begin(), tile_items_[i].end()); });
   report_.tets += tets_.size();
+  report_.clear_tets += clear_tets;
   report_.triangles += tris_.size();
   return true;
 }

@@ -113,6 +113,12 @@ struct Scene {
   double xray_max = 0;                 ///< A; 0: the sample's bounding-box diagonal
   Rgb xray_color{0.05f, 0.05f, 0.12f};
 
+  /// Not a scene key (a run option, `render --no-clear-skip`): leave the
+  /// tets the transfer function makes fully transparent out of the CPU
+  /// volume render's set-up. They add nothing to the image, so it is the
+  /// same either way; off only to compare the two.
+  bool skip_clear = true;
+
   /// @throws InputError naming `source` and the key for unknown keys, wrong
   /// types and out-of-range values. Keys not given keep these defaults.
   static Scene from_toml(const std::string& text, const std::string& source);

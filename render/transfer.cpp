@@ -70,6 +70,18 @@ void ColorMap::breakpoints(double a, double b, std::vector<double>& out) const {
   if (a > b) std::reverse(out.begin(), out.end());
 }
 
+bool ColorMap::clear(double a, double b) const {
+  if (!(a <= b)) return false;  // (NaN too)
+  if (at(a)[3] != 0 || at(b)[3] != 0) return false;
+  for (const auto& e : e_)
+    if (e[0] > a && e[0] < b && e[4] != 0) return false;
+  return true;
+}
+
+bool ColorMap::has_clear() const {
+  return std::any_of(e_.begin(), e_.end(), [](const std::array<double, 5>& e) { return e[4] == 0; });
+}
+
 Rgba defect_color(const Scene& s, float positional, float extra, float vacancy) {
   const double p = positional * s.multipliers[0], x = extra * s.multipliers[1], v = vacancy * s.multipliers[2];
   Rgba c;

@@ -22,6 +22,12 @@ class ColorMap {
   /// Entry values strictly between a and b (either order), in the order
   /// met going from a to b: where the map's slope changes.
   void breakpoints(double a, double b, std::vector<double>& out) const;
+  /// True when the opacity is zero everywhere on [a, b] (a <= b; beyond
+  /// the ends the end entries hold): at a, at b and at every entry between
+  /// (the map is linear between entries).
+  bool clear(double a, double b) const;
+  /// Some value has zero opacity.
+  bool has_clear() const;
   double lo() const { return e_.front()[0]; }
   double hi() const { return e_.back()[0]; }
   const std::vector<std::array<double, 5>>& entries() const { return e_; }

@@ -621,6 +621,75 @@ TEST(CpuRender, BricksWithNoTetsInViewComposite) {
 // the atom balls), so a block of Cu atoms next to a block of Fe atoms shows
 // the two colours at Beer-Lambert strength, and the legend names them; a
 // range asks for the colour map of the species index instead.
+// Empty-space skip: tets the transfer function makes fully transparent
+// (a colour map clear below a threshold, the defect formula with a clear
+// base colour) are left out of the set-up; the image is the one with
+// every tet set up, byte for byte, for one brick and many, and the skip
+// stands aside where transparent tets still count (a cut face).
+TEST(CpuRender, ClearTetsAreSkippedAndTheImageStaysTheSame) {
+  TempDir d;
+  struct Case {
+    const char* sample;
+    bool colormap;
+  };
+  for (const Case& c : {Case{"cu-line-defect", true}, Case{"diamond-vacancy", false}}) {
+    SCOPED_TRACE(c.sample);
+    const std::string one = defect_store(d, c.sample, 4000, 100000);
+    const std::string many = defect_store(d, c.sample, 4000, 500);
+    ASSERT_GT(Store::open(many)->bricks().size(), 4u);
+    Scene s;
+    s.width = 140;
+    s.height = 100;
+    s.azimuth = 17;
+    s.legend = false;
+    if (c.colormap) {
+      s.color_by = "defect_scalar";
+      s.colormap_entries = {{0.0, 0.2, 0.3, 0.5, 0.0}, {0.25, 0.2, 0.3, 0.5, 0.0}, {0.35, 1.0, 0.6, 0.0, 0.05},
+                            {1.0, 1.0, 0.0, 0.0, 0.2}};
+    } else {
+      s.base_color[3] = 0;
+    }
+    auto draw = [&](const std::string& store, const Scene& sc, RenderReport& rep) {
+      RgbaImage img;
+      const RowSink sink = [&](const uint8_t* rgba, int rows) {
+        img.rgba.insert(img.rgba.end(), rgba, rgba + size_t(rows) * size_t(sc.width) * 4);
+      };
+      rep = render_cpu(*Store::open(store), sc, sink, 1ull << 30);
+      return img;
+    };
+    Scene all = s;
+    all.skip_clear = false;
+    RenderReport r_skip, r_all, r_many;
+    const RgbaImage skipped = draw(one, s, r_skip), every = draw(one, all, r_all), bricked = draw(many, s, r_many);
+    EXPECT_GT(r_skip.clear_tets, r_skip.tets / 10) << "a good share of the tets is clear";
+    EXPECT_EQ(r_all.clear_tets, 0u);
+    EXPECT_EQ(r_skip.tets + r_skip.clear_tets, r_all.tets);
+    EXPECT_LT(r_skip.fragments, r_all.fragments);
+    EXPECT_TRUE(skipped.rgba == every.rgba) << byte_diff(skipped, every);
+    EXPECT_TRUE(bricked.rgba == every.rgba) << "bricked: " << byte_diff(bricked, every);
+    EXPECT_GT(non_background(every, s.background), every.rgba.size() / 4 / 20) << "the sample shows";
+    // a cut plane: the cut face is drawn where the material (clear or not) meets it
+    auto st = Store::open(one);
+    const Vec3 mid = 0.5 * (st->meta().bounds.lo + st->meta().bounds.hi);
+    Scene cut = s, cut_all = all;
+    cut.cuts = cut_all.cuts = {{mid, {0.3, -0.5, 0.8}}};
+    RenderReport r_cut, r_cut_all;
+    const RgbaImage a = draw(one, cut, r_cut), b = draw(one, cut_all, r_cut_all);
+    EXPECT_EQ(r_cut.clear_tets, 0u);
+    EXPECT_TRUE(a.rgba == b.rgba) << byte_diff(a, b);
+  }
+  // the default colourings have no clear values: nothing is skipped
+  const std::string one = defect_store(d, "cu-line-defect", 4000, 100000);
+  Scene s;
+  s.width = 64;
+  s.height = 48;
+  RgbaImage img;
+  const RowSink sink = [&](const uint8_t* rgba, int rows) {
+    img.rgba.insert(img.rgba.end(), rgba, rgba + size_t(rows) * size_t(s.width) * 4);
+  };
+  EXPECT_EQ(render_cpu(*Store::open(one), s, sink, 1ull << 30).clear_tets, 0u);
+}
+
 TEST(CpuRender, SpeciesInTheirOwnColoursWithASwatchLegend) {
   TempDir d;
   std::string xyz;

@@ -65,6 +65,9 @@ Command add_render(CLI::App& app, const GlobalOptions& g) {
                   "Cut plane px,py,pz,nx,ny,nz: removes the side the normal points to, showing the cut face "
                   "as surface (repeat for several)");
   sub->add_flag("--no-surface", rc->no_surface, "Volume only");
+  sub->add_flag("--no-clear-skip", rc->no_clear_skip,
+                "CPU volume modes: set up every tet, also those the transfer function makes fully transparent "
+                "(skipped by default: the image is the same; for comparisons)");
   sub->add_flag("--flat", rc->flat, "Flat shading (face normals) instead of smooth");
   sub->add_option("--xray-map", rc->xray_map, "XRAY: linear (path length / max, default) or beer-lambert");
   sub->add_option("--mu", rc->mu, "XRAY beer-lambert attenuation, 1/A (default 0.02)");

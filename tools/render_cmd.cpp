@@ -115,6 +115,7 @@ void render_frames(const RenderCommand& c, const Scene& s, const std::vector<Sce
         if (r.tets != mi.tets || r.triangles != mi.triangles)
           cpu_what += fmt::format(" ({} tet and {} triangle set-ups over the bands)", r.tets, r.triangles);
         cpu_what += fmt::format(", {} fragments, {} mesh", r.fragments, r.mesh);
+        if (r.clear_tets) cpu_what += fmt::format(", {} set-ups of fully transparent tets skipped", r.clear_tets);
       }
       const std::string what = fs.mode == RenderMode::Atoms     ? fmt::format("{} atoms", r.atoms)
                                : fs.mode == RenderMode::Surface ? fmt::format("{} surface triangles", r.triangles)
@@ -175,6 +176,7 @@ void run_render(const RenderCommand& c) {
   }
   if (c.density) s.density = *c.density;
   if (c.no_surface) s.surface = false;
+  if (c.no_clear_skip) s.skip_clear = false;
   if (c.flat) s.smooth = false;
   if (c.mu) s.xray_mu = *c.mu;
   if (c.xray_max) s.xray_max = *c.xray_max;

@@ -18,6 +18,7 @@ struct RenderCommand {
   std::optional<int> tile;
   std::vector<std::string> cuts;  ///< "px,py,pz,nx,ny,nz" each, added to the scene's
   bool ortho = false, no_surface = false, flat = false, no_legend = false, force = false;
+  bool no_clear_skip = false;  ///< --no-clear-skip
   bool wrap = false;  ///< atoms: draw the periodic images cut at the cell faces
   int orbit = 0;  ///< > 0: this many frames around the up axis
   std::string views;  ///< a views file: one image per [[view]]
