@@ -596,6 +596,12 @@ class Renderer {
   std::vector<uint32_t> owners_;   ///< the band's owner lists of tets and triangles with several
   double owner_eps_ = 0;           ///< slack of the owner test, so rounding never drops a brick
   // the band being made
+  /// Scratch of the tets' set-up, grown only while a band is set up and
+  /// freed after it: fresh arrays per chunk cost a zeroing and a page
+  /// fault per 4 KiB (a third of a render's samples in `perf`).
+  std::vector<TetRec> tet_recs_;
+  std::vector<Bounds3> tet_boxes_;
+  std::vector<uint8_t> tet_ok_;
   std::vector<TetRec> tets_;
   std::vector<TriRec> tris_;
   /// per work tile of the band: (rank << 33 | triangle << 32 | index), by rank
@@ -898,6 +904,15 @@ bool Renderer::setup_band(int y0, int y1) {
   };
   tets_.clear();
   tris_.clear();
+  // the set-up scratch lives while this band is set up
+  struct FreeScratch {
+    Renderer& r;
+    ~FreeScratch() {
+      r.tet_recs_ = {};
+      r.tet_boxes_ = {};
+      r.tet_ok_ = {};
+    }
+  } free_scratch{*this};
   tiles_x_ = (scene_.width + kWork - 1) / kWork;
   const int tiles_y = (y1 - y0 + kWork - 1) / kWork;
   tile_items_.assign(size_t(tiles_x_ * tiles_y), {});
@@ -949,14 +964,22 @@ bool Renderer::setup_band(int y0, int y1) {
         const bool skip = geo->any_clear && scene_.skip_clear && !fsink_ && scene_.cuts.empty();
         const size_t n = skip ? geo->drawn.size() : geo->tets.size();  // with a periodic cell's copies
         if (skip) clear_tets += geo->tets.size() - n;
-        std::vector<TetRec> recs(n);
-        std::vector<Bounds3> boxes(n);
-        std::vector<uint8_t> ok(n, 0);
+        if (tet_recs_.size() < n) {
+          tet_recs_.resize(n);
+          tet_boxes_.resize(n);
+          tet_ok_.resize(n);
+        }
+        // (every field of a record that is kept is set below)
+        std::vector<TetRec>& recs = tet_recs_;
+        std::vector<Bounds3>& boxes = tet_boxes_;
+        std::vector<uint8_t>& ok = tet_ok_;
         tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
           for (size_t i = rg.begin(); i != rg.end(); ++i) {
             const TetGeom& g = geo->tets[skip ? geo->drawn[i] : i];
             const Vec3(&p)[4] = g.p;
             Vec3 pr[4];
+            ok[i] = 0;
+            boxes[i] = Bounds3{};
             TetRec& t = recs[i];
             for (int k = 0; k < 4; ++k) {
               t.v[k] = g.v[k];
