@@ -30,8 +30,10 @@ class Store;
 struct RenderReport {
   uint64_t tets = 0, triangles = 0;  ///< set up (a tet over two bands counts twice)
   uint64_t fragments = 0;            ///< ray-tet segments and ray-triangle hits
-  /// fully transparent tets left out of the set-up (not in `tets`; this
-  /// process's count under mpirun)
+  /// fully transparent tets left out of the set-up (not in `tets`), summed
+  /// over the bands their brick's footprint reaches (a tet's own footprint
+  /// is not computed, so with several bands this counts more than `tets`
+  /// would); this process's count under mpirun
   uint64_t clear_tets = 0;
   uint64_t atoms = 0;                ///< atom-ball mode: atoms drawn
   int bands = 0;                     ///< passes over the bricks

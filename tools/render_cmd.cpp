@@ -115,7 +115,9 @@ void render_frames(const RenderCommand& c, const Scene& s, const std::vector<Sce
         if (r.tets != mi.tets || r.triangles != mi.triangles)
           cpu_what += fmt::format(" ({} tet and {} triangle set-ups over the bands)", r.tets, r.triangles);
         cpu_what += fmt::format(", {} fragments, {} mesh", r.fragments, r.mesh);
-        if (r.clear_tets) cpu_what += fmt::format(", {} set-ups of fully transparent tets skipped", r.clear_tets);
+        if (r.clear_tets)
+          cpu_what += fmt::format(", {} fully transparent tets left out (summed over the bands their brick reaches)",
+                                  r.clear_tets);
       }
       const std::string what = fs.mode == RenderMode::Atoms     ? fmt::format("{} atoms", r.atoms)
                                : fs.mode == RenderMode::Surface ? fmt::format("{} surface triangles", r.triangles)
