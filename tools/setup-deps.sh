@@ -12,7 +12,7 @@ PACKAGES=(
   libhdf5-dev libtbb-dev libfmt-dev libcli11-dev libtomlplusplus-dev
   zlib1g-dev libdeflate-dev libpng-dev libopenexr-dev libosmesa6-dev libgtest-dev gemmi-dev tao-pegtl-dev libcgal-dev libgmp-dev libmpfr-dev libopenvdb-dev libopenmpi-dev openmpi-bin
   # test oracles and benchmark helpers
-  python3 python3-numpy python3-matplotlib python3-ase python3-h5py python3-vtk9 python3-openvdb time lammps xvfb
+  python3 python3-numpy python3-matplotlib python3-ase python3-h5py python3-vtk9 python3-openvdb python3-pymatgen time lammps xvfb
 )
 
 missing=()
