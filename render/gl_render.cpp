@@ -11,8 +11,10 @@
 #include <dlfcn.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdlib>
+#include <functional>
 #include <limits>
 #include <map>
 #include <memory>
@@ -439,8 +441,10 @@ void main() {
 // Projected tetrahedra, one instance per tet: its front faces are
 // rasterised and each fragment integrates the ray's segment through the
 // tet exactly as the CPU cell projection does (planes of the barycentric
-// coordinates, linear values, pieces absorbing under 10 %). Tets come
-// sorted back to front and blend with premultiplied "over".
+// coordinates, linear values, pieces absorbing under 10 %). Brick boxes
+// come back to front, each clipping its segments to the box (uBox), and
+// inside a box its tets come sorted back to front; they blend with
+// premultiplied "over".
 const std::string kVolumeVs = std::string(kCommon) + R"(
 layout(location = 0) in vec3 aP0;
 layout(location = 1) in vec3 aP1;
@@ -485,6 +489,8 @@ uniform int uEntries;
 uniform vec4 uEntry[64];     // value, r, g, b
 uniform float uOpacity[64];  // opacity per A
 uniform float uDensity;
+uniform int uBoxes;
+uniform vec4 uBox[6];  // the brick's box faces, eye space: inside dot(xyz, p) + w <= 0
 out vec4 oColour;
 vec3 acc = vec3(0.0);
 float trans = 1.0;
@@ -531,6 +537,12 @@ void main() {
   }
   for (int i = 0; i < uCuts; ++i) {
     float nd = dot(uCut[i].xyz, rd), c = -(dot(uCut[i].xyz, ro) + uCut[i].w);
+    if (nd > 0.0) hi = min(hi, c / nd);
+    else if (nd < 0.0) lo = max(lo, c / nd);
+    else if (c < 0.0) discard;
+  }
+  for (int i = 0; i < uBoxes; ++i) {  // the brick's box: its part of the segment
+    float nd = dot(uBox[i].xyz, rd), c = -(dot(uBox[i].xyz, ro) + uBox[i].w);
     if (nd > 0.0) hi = min(hi, c / nd);
     else if (nd < 0.0) lo = max(lo, c / nd);
     else if (c < 0.0) discard;
@@ -649,11 +661,24 @@ class GlRenderer {
   };
   std::vector<Instance> translucent_;
   bool collected_ = false;  ///< the translucent atoms are gathered on the first tile
-  // volume: every tet, sorted back to front (28 floats: 4 positions, 4 values)
+  // volume: per brick box, back to front, the tets that reach into it,
+  // sorted back to front (28 floats: 4 positions, 4 values)
   bool volume_ = false;
-  std::vector<float> tets_;
+  struct VolTet {
+    double d, d2;  ///< the sort keys (power distance, or depth then power distance)
+    uint64_t ids;  ///< the atom ids' hash: ties
+    std::array<float, 28> f;
+  };
+  void volume_records(size_t b, const std::function<void(VolTet&&, const Bounds3&)>& sink);
+  /// The world half-space h . x + w <= 0 in eye space (4 floats).
+  void eye_plane(const Vec3& h, double w, float* out) const;
   GLuint volume_prog_ = 0;
-  Geometry volume_geom_;
+  std::vector<Bounds3> vol_box_;   ///< per brick: its region, infinite at the sample's outer faces
+  std::vector<size_t> vol_order_;  ///< every brick, farthest first
+  uint64_t vol_budget_ = 0;        ///< bytes of tets held at once (half of --mem)
+  bool vol_resident_ = true;       ///< every box's tets fit the budget: drawn from memory in every band
+  std::vector<std::vector<VolTet>> vol_straddle_, vol_own_;
+  std::map<size_t, Geometry> vol_geom_;
   RenderReport report_;
 };
 
@@ -768,16 +793,7 @@ void GlRenderer::upload_uniforms(GLuint prog, const Mat4& proj) const {
   GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uShininess"), float(scene_.shininess));
   // planes in eye space: a world half-space h . x + w <= 0 is (R h) . e +
   // w - (R h) . t <= 0 for the eye point e = R x + t
-  const Mat4 V = cam_.view();
-  auto to_eye = [&](const Vec3& h, double w, float* out) {
-    Vec3 ne{0, 0, 0};
-    for (int r = 0; r < 3; ++r) ne[r] = V[size_t(4 * r)] * h[0] + V[size_t(4 * r + 1)] * h[1] + V[size_t(4 * r + 2)] * h[2];
-    const Vec3 t{V[3], V[7], V[11]};
-    out[0] = float(ne[0]);
-    out[1] = float(ne[1]);
-    out[2] = float(ne[2]);
-    out[3] = float(w - dot(ne, t));
-  };
+  auto to_eye = [&](const Vec3& h, double w, float* out) { eye_plane(h, w, out); };
   // cut planes: n . (x - p) <= 0 with x = world
   const int cuts = int(std::min<size_t>(scene_.cuts.size(), kMaxCuts));
   std::vector<float> planes(4 * kMaxCuts, 0.f);
@@ -796,6 +812,19 @@ void GlRenderer::upload_uniforms(GLuint prog, const Mat4& proj) const {
   GL(glUniform4fv)(GL(glGetUniformLocation)(prog, "uCell"), 6, cell.data());
   GL(glUniform1i)(GL(glGetUniformLocation)(prog, "uCuts"), cuts);
   GL(glUniform4fv)(GL(glGetUniformLocation)(prog, "uCut"), kMaxCuts, planes.data());
+}
+
+void GlRenderer::eye_plane(const Vec3& h, double w, float* out) const {
+  // a world half-space h . x + w <= 0 is (R h) . e + w - (R h) . t <= 0 for
+  // the eye point e = R x + t
+  const Mat4 V = cam_.view();
+  Vec3 ne{0, 0, 0};
+  for (int r = 0; r < 3; ++r) ne[r] = V[size_t(4 * r)] * h[0] + V[size_t(4 * r + 1)] * h[1] + V[size_t(4 * r + 2)] * h[2];
+  const Vec3 t{V[3], V[7], V[11]};
+  out[0] = float(ne[0]);
+  out[1] = float(ne[1]);
+  out[2] = float(ne[2]);
+  out[3] = float(w - dot(ne, t));
 }
 
 const GlRenderer::Geometry& GlRenderer::surface_of(size_t b) {
@@ -1094,104 +1123,142 @@ void GlRenderer::draw_atoms(const Mat4& proj) {
 }
 
 void GlRenderer::prepare_volume() {
-  // Back to front by the power distance of the eye to each tet's
-  // circumsphere: an exact visibility order for Delaunay tets (and for
-  // their alpha subsets). Orthographic: the eye at infinity, so the
-  // circumcentre's depth, then the power distance. Ties by atom ids.
-  struct Key {
-    double d, d2;
-    uint64_t ids;
-    uint32_t index;
-  };
-  std::vector<Key> keys;
-  std::vector<float> data;
+  // Sort-last by bricks, as the CPU modes: the bricks' boxes are disjoint
+  // and tile the sample, so drawing them back to front, each clipped to its
+  // own box, is an exact visibility order between bricks. A box draws every
+  // tet that reaches into it: its own and its neighbours' that straddle its
+  // faces (the shader clips each ray segment to the box). Inside a box the
+  // tets go back to front by the power distance of the eye to their
+  // circumspheres: an exact visibility order for Delaunay tets (and for
+  // their alpha subsets, and for the pieces a box clips off them).
+  // Orthographic: the eye at infinity, so the circumcentre's depth, then
+  // the power distance. Ties by atom ids.
+  const auto& bricks = store_.bricks();
+  Bounds3 domain;
+  for (const BrickInfo& bi : bricks) domain.extend(bi.region);
+  vol_box_.resize(bricks.size());
+  for (size_t b = 0; b < bricks.size(); ++b) {
+    // the sample's outer faces do not clip: nothing lies beyond them but
+    // what the cell clip or the cut planes already decide
+    Bounds3 box = bricks[b].region;
+    for (size_t k = 0; k < 3; ++k) {
+      if (box.lo[k] <= domain.lo[k]) box.lo[k] = -Bounds3::kInf;
+      if (box.hi[k] >= domain.hi[k]) box.hi[k] = Bounds3::kInf;
+    }
+    vol_box_[b] = box;
+  }
+  // every box, empty ones too (a neighbour's tets may cross them), back to front
+  const auto near_first = visibility_order(bricks, view_point(cam_));
+  vol_order_.assign(near_first.rbegin(), near_first.rend());
+  vol_budget_ = std::max<uint64_t>(mem_ / 2, 1u << 20);
+  // One pass over the bricks: the straddlers go to the boxes they reach;
+  // the bricks' own tets are kept too while everything fits the budget
+  // (then each box is drawn from memory in every band), else dropped and
+  // read again box by box when drawn.
+  vol_straddle_.assign(bricks.size(), {});
+  vol_own_.assign(bricks.size(), {});
+  uint64_t straddle_bytes = 0, own_bytes = 0;
+  vol_resident_ = true;
+  for (size_t b : near_first) {
+    if (!mesh_->tet_brick_count()[b]) continue;
+    std::vector<VolTet> own;
+    volume_records(b, [&](VolTet&& t, const Bounds3& tb) {
+      const Bounds3& ob = vol_box_[b];
+      const bool inside = tb.lo[0] >= ob.lo[0] && tb.lo[1] >= ob.lo[1] && tb.lo[2] >= ob.lo[2] &&
+                          tb.hi[0] <= ob.hi[0] && tb.hi[1] <= ob.hi[1] && tb.hi[2] <= ob.hi[2];
+      if (inside) {
+        if (vol_resident_) own.push_back(std::move(t));
+        return;
+      }
+      for (size_t c = 0; c < bricks.size(); ++c) {
+        const Bounds3& cb = vol_box_[c];
+        if (!(tb.lo[0] < cb.hi[0] && tb.hi[0] > cb.lo[0] && tb.lo[1] < cb.hi[1] && tb.hi[1] > cb.lo[1] &&
+              tb.lo[2] < cb.hi[2] && tb.hi[2] > cb.lo[2]))
+          continue;
+        if (c == b) {
+          if (vol_resident_) own.push_back(t);
+        } else {
+          vol_straddle_[c].push_back(t);
+          straddle_bytes += sizeof(VolTet);
+        }
+      }
+    });
+    own_bytes += own.size() * sizeof(VolTet);
+    if (vol_resident_ && straddle_bytes + own_bytes > vol_budget_) {
+      vol_resident_ = false;  // stream: read each box's own tets again when it is drawn
+      for (auto& o : vol_own_) std::vector<VolTet>().swap(o);
+      own_bytes = 0;
+    }
+    if (vol_resident_) vol_own_[b] = std::move(own);
+    if (straddle_bytes > vol_budget_)
+      throw InputError(fmt::format("{}: the GL volume mode holds the {:.2f} GiB of tets that cross brick faces, more "
+                                   "than half of --mem; raise --mem or render volume-surface (--no-surface) on "
+                                   "the CPU",
+                                   store_.path(), double(straddle_bytes) / (1 << 30)));
+  }
+  report_.tets = 0;
+  for (size_t b = 0; b < bricks.size(); ++b) report_.tets += mesh_->tet_brick_count()[b];
+}
+
+void GlRenderer::volume_records(size_t b, const std::function<void(VolTet&&, const Bounds3&)>& sink) {
   const Vec3 f = cam_.forward();
   std::vector<std::array<int64_t, 4>> rows;
-  const auto& off = mesh_->tet_brick_offset();
-  const auto& cnt = mesh_->tet_brick_count();
-  const uint64_t total = mesh_->info().tets;
-  const uint64_t need = total * (28 * 4 + sizeof(Key));
-  if (need > mem_ / 2)
-    throw InputError(fmt::format("{}: the GL volume mode sorts all {} tets at once, {:.2f} GiB, more than half of "
-                                 "--mem; raise --mem or render volume-surface (--no-surface) on the CPU",
-                                 store_.path(), total, double(need) / (1 << 30)));
-  keys.reserve(size_t(total));
-  data.reserve(size_t(total) * 28);
-  for (size_t b : order_) {
-    for (uint64_t at = 0; at < cnt[b]; at += 1 << 18) {
-      const uint64_t n = std::min<uint64_t>(1 << 18, cnt[b] - at);
-      mesh_->tets(off[b] + at, n, rows);
-      std::vector<TetImages> images;  // a periodic cell: each vertex at its atom plus its image shift
-      if (mesh_->has_images()) mesh_->tet_images(off[b] + at, n, images);
-      const Box& cell = store_.meta().box;
-      std::map<size_t, std::shared_ptr<const BrickVerts>> held;
-      std::vector<ImageShift> shifts{{0, 0, 0}};
-      for (size_t ti = 0; ti < rows.size(); ++ti) {
-        const auto& t = rows[ti];
-        Vec3 p[4];
-        Rgba v[4];
-        std::array<int64_t, 4> ids;
+  const uint64_t off = mesh_->tet_brick_offset()[b], cnt = mesh_->tet_brick_count()[b];
+  const Box& cell = store_.meta().box;
+  std::vector<ImageShift> shifts{{0, 0, 0}};
+  for (uint64_t at = 0; at < cnt; at += 1 << 18) {
+    const uint64_t n = std::min<uint64_t>(1 << 18, cnt - at);
+    mesh_->tets(off + at, n, rows);
+    std::vector<TetImages> images;  // a periodic cell: each vertex at its atom plus its image shift
+    if (mesh_->has_images()) mesh_->tet_images(off + at, n, images);
+    std::map<size_t, std::shared_ptr<const BrickVerts>> held;
+    for (size_t ti = 0; ti < rows.size(); ++ti) {
+      const auto& t = rows[ti];
+      Vec3 p[4];
+      Rgba v[4];
+      std::array<int64_t, 4> ids;
+      for (int k = 0; k < 4; ++k) {
+        const size_t kb = verts_->brick_of(uint64_t(t[size_t(k)]));
+        auto& bv = held[kb];
+        if (!bv) bv = verts_->get(kb);
+        const size_t i = size_t(uint64_t(t[size_t(k)]) - bv->first);
+        p[k] = bv->pos[i];
+        if (!images.empty()) p[k] = p[k] + image_offset(cell, image_of(images[ti], size_t(k)));
+        v[k] = bv->value[i];
+        ids[size_t(k)] = bv->id[i];
+      }
+      const auto sph0 = circumsphere(p[0], p[1], p[2], p[3]);
+      if (!sph0) continue;
+      std::sort(ids.begin(), ids.end());
+      uint64_t idkey = 1469598103934665603ULL;
+      for (int64_t id : ids) idkey = (idkey ^ uint64_t(id)) * 1099511628211ULL;
+      // the copies that meet a periodic cell (the shader clips them): the
+      // translates of a periodic Delaunay tet keep the power order exact
+      if (clip_.active()) clip_.shifts(p, 4, shifts);
+      for (const ImageShift& s : shifts) {
+        const Vec3 to_copy = image_offset(cell, s);
+        Sphere sph = *sph0;
+        sph.center = sph.center + to_copy;
+        const double pow = dot(sph.center - cam_.eye, sph.center - cam_.eye) - sph.radius * sph.radius;
+        VolTet r;
+        r.d = cam_.orthographic ? dot(sph.center, f) : pow;
+        r.d2 = pow;
+        r.ids = idkey;
+        Bounds3 tb;
         for (int k = 0; k < 4; ++k) {
-          const size_t kb = verts_->brick_of(uint64_t(t[size_t(k)]));
-          auto& bv = held[kb];
-          if (!bv) bv = verts_->get(kb);
-          const size_t i = size_t(uint64_t(t[size_t(k)]) - bv->first);
-          p[k] = bv->pos[i];
-          if (!images.empty()) p[k] = p[k] + image_offset(cell, image_of(images[ti], size_t(k)));
-          v[k] = bv->value[i];
-          ids[size_t(k)] = bv->id[i];
+          const Vec3 w = p[k] + to_copy;
+          tb.extend(w);
+          const Vec3 q = w - centre_;
+          for (int x = 0; x < 3; ++x) r.f[size_t(3 * k + x)] = float(q[size_t(x)]);
+          for (int x = 0; x < 4; ++x) r.f[size_t(12 + 4 * k + x)] = v[k][size_t(x)];
         }
-        const auto sph0 = circumsphere(p[0], p[1], p[2], p[3]);
-        if (!sph0) continue;
-        std::sort(ids.begin(), ids.end());
-        uint64_t idkey = 1469598103934665603ULL;
-        for (int64_t id : ids) idkey = (idkey ^ uint64_t(id)) * 1099511628211ULL;
-        // the copies that meet a periodic cell (the shader clips them): the
-        // translates of a periodic Delaunay tet keep the power order exact
-        if (clip_.active()) clip_.shifts(p, 4, shifts);
-        for (const ImageShift& s : shifts) {
-          const Vec3 to_copy = image_offset(cell, s);
-          Sphere sph = *sph0;
-          sph.center = sph.center + to_copy;
-          const double pow = dot(sph.center - cam_.eye, sph.center - cam_.eye) - sph.radius * sph.radius;
-          keys.push_back({cam_.orthographic ? dot(sph.center, f) : pow, pow, idkey, uint32_t(keys.size())});
-          for (int k = 0; k < 4; ++k) {
-            const Vec3 q = p[k] + to_copy - centre_;
-            data.insert(data.end(), {float(q[0]), float(q[1]), float(q[2])});
-          }
-          for (int k = 0; k < 4; ++k) data.insert(data.end(), v[k].begin(), v[k].end());
-        }
+        sink(std::move(r), tb);
       }
     }
   }
-  std::sort(keys.begin(), keys.end(), [](const Key& a, const Key& b) {
-    if (a.d != b.d) return a.d > b.d;  // farthest first
-    if (a.d2 != b.d2) return a.d2 > b.d2;
-    return a.ids < b.ids;
-  });
-  tets_.resize(data.size());
-  for (size_t i = 0; i < keys.size(); ++i)
-    std::copy_n(&data[size_t(keys[i].index) * 28], 28, &tets_[i * 28]);
-  report_.tets = keys.size();
 }
 
 void GlRenderer::draw_volume(const Mat4& proj) {
-  if (!volume_geom_.vao) {
-    Geometry& g = volume_geom_;
-    GL(glGenVertexArrays)(1, &g.vao);
-    GL(glBindVertexArray)(g.vao);
-    GL(glGenBuffers)(1, &g.vbo);
-    GL(glBindBuffer)(GL_ARRAY_BUFFER, g.vbo);
-    GL(glBufferData)(GL_ARRAY_BUFFER, GLsizeiptr(tets_.size() * sizeof(float)), tets_.data(), GL_STATIC_DRAW);
-    const GLsizei stride = 28 * sizeof(float);
-    for (GLuint k = 0; k < 8; ++k) {
-      GL(glEnableVertexAttribArray)(k);
-      const size_t at = k < 4 ? 3 * k : 12 + 4 * (k - 4);
-      GL(glVertexAttribPointer)(k, k < 4 ? 3 : 4, GL_FLOAT, GL_FALSE, stride, reinterpret_cast<void*>(at * sizeof(float)));
-      GL(glVertexAttribDivisor)(k, 1);
-    }
-    g.count = GLsizei(tets_.size() / 28);
-  }
   GL(glUseProgram)(volume_prog_);
   upload_uniforms(volume_prog_, proj);
   const bool cmap = bool(cmap_);
@@ -1214,8 +1281,78 @@ void GlRenderer::draw_volume(const Mat4& proj) {
   GL(glCullFace)(GL_BACK);
   GL(glEnable)(GL_BLEND);
   GL(glBlendFunc)(GL_ONE, GL_ONE_MINUS_SRC_ALPHA);
-  GL(glBindVertexArray)(volume_geom_.vao);
-  GL(glDrawArraysInstanced)(GL_TRIANGLES, 0, 12, volume_geom_.count);
+  const GLint box_loc = GL(glGetUniformLocation)(volume_prog_, "uBox"),
+              boxes_loc = GL(glGetUniformLocation)(volume_prog_, "uBoxes");
+  for (size_t b : vol_order_) {
+    auto it = vol_geom_.find(b);
+    Geometry g;
+    if (it != vol_geom_.end()) {
+      g = it->second;
+    } else {
+      std::vector<VolTet> tets;
+      if (vol_resident_) {
+        tets = std::move(vol_own_[b]);
+        std::vector<VolTet>().swap(vol_own_[b]);
+      } else if (mesh_->tet_brick_count()[b]) {
+        const Bounds3& ob = vol_box_[b];
+        volume_records(b, [&](VolTet&& t, const Bounds3& tb) {
+          if (tb.lo[0] < ob.hi[0] && tb.hi[0] > ob.lo[0] && tb.lo[1] < ob.hi[1] && tb.hi[1] > ob.lo[1] &&
+              tb.lo[2] < ob.hi[2] && tb.hi[2] > ob.lo[2])
+            tets.push_back(std::move(t));
+        });
+      }
+      tets.insert(tets.end(), vol_straddle_[b].begin(), vol_straddle_[b].end());
+      std::sort(tets.begin(), tets.end(), [](const VolTet& x, const VolTet& y) {
+        if (x.d != y.d) return x.d > y.d;  // farthest first
+        if (x.d2 != y.d2) return x.d2 > y.d2;
+        return x.ids < y.ids;
+      });
+      g.count = GLsizei(tets.size());
+      if (g.count) {
+        std::vector<float> data(tets.size() * 28);
+        for (size_t i = 0; i < tets.size(); ++i) std::copy_n(tets[i].f.data(), 28, &data[i * 28]);
+        std::vector<VolTet>().swap(tets);
+        GL(glGenVertexArrays)(1, &g.vao);
+        GL(glBindVertexArray)(g.vao);
+        GL(glGenBuffers)(1, &g.vbo);
+        GL(glBindBuffer)(GL_ARRAY_BUFFER, g.vbo);
+        GL(glBufferData)(GL_ARRAY_BUFFER, GLsizeiptr(data.size() * sizeof(float)), data.data(), GL_STATIC_DRAW);
+        const GLsizei stride = 28 * sizeof(float);
+        for (GLuint k = 0; k < 8; ++k) {
+          GL(glEnableVertexAttribArray)(k);
+          const size_t at = k < 4 ? 3 * k : 12 + 4 * (k - 4);
+          GL(glVertexAttribPointer)(k, k < 4 ? 3 : 4, GL_FLOAT, GL_FALSE, stride,
+                                    reinterpret_cast<void*>(at * sizeof(float)));
+          GL(glVertexAttribDivisor)(k, 1);
+        }
+      }
+      if (vol_resident_) {
+        vol_geom_[b] = g;
+        std::vector<VolTet>().swap(vol_straddle_[b]);
+      }
+    }
+    if (g.count) {
+      // the box's finite faces as eye-space half-spaces
+      std::vector<float> planes(4 * 6, 0.f);
+      int nb = 0;
+      const Bounds3& box = vol_box_[b];
+      for (size_t k = 0; k < 3; ++k) {
+        Vec3 h{0, 0, 0};
+        h[k] = -1;
+        if (std::isfinite(box.lo[k])) eye_plane(h, box.lo[k], &planes[size_t(4 * nb++)]);  // x_k >= lo
+        h[k] = 1;
+        if (std::isfinite(box.hi[k])) eye_plane(h, -box.hi[k], &planes[size_t(4 * nb++)]);  // x_k <= hi
+      }
+      GL(glUniform1i)(boxes_loc, nb);
+      GL(glUniform4fv)(box_loc, 6, planes.data());
+      GL(glBindVertexArray)(g.vao);
+      GL(glDrawArraysInstanced)(GL_TRIANGLES, 0, 12, g.count);
+    }
+    if (!vol_resident_ && g.count) {
+      GL(glDeleteBuffers)(1, &g.vbo);
+      GL(glDeleteVertexArrays)(1, &g.vao);
+    }
+  }
   GL(glDisable)(GL_BLEND);
   GL(glDisable)(GL_CULL_FACE);
 }
@@ -1233,7 +1370,13 @@ RenderReport GlRenderer::run(const RowSink& sink) {
   prepare();
   const int W = scene_.width, H = scene_.height;
   const int tw = gl_->width(), th = gl_->height();
-  const int band_h = std::min(th, std::max(16, scene_.tile));
+  int band_h = std::min(th, std::max(16, scene_.tile));
+  if (volume_ && !vol_resident_) {
+    // each band reads every box's tets again: as few bands as the
+    // framebuffer and a sixteenth of --mem (the band and its tile) allow
+    const uint64_t row_bytes = uint64_t(W) * 8;
+    band_h = std::max(band_h, int(std::min<uint64_t>(uint64_t(th), std::max<uint64_t>(1, mem_ / 16 / row_bytes))));
+  }
   const Mat4 proj = cam_.projection(double(W) / H);
   const LegendSpec ls = legend_spec();
   const bool legend = scene_.legend && (!ls.bar.empty() || !ls.swatches.empty());

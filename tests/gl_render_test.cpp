@@ -392,5 +392,51 @@ TEST(GlRender, ProjectedTetrahedraAgreeWithTheCpuVolume) {
   }
 }
 
+// The GL volume streams brick boxes back to front, each clipping its tets'
+// segments to the box: 7 bricks give the one-brick image (a tet drawn whole
+// by each box it reaches would count twice), and a --mem too small to hold
+// the tets (each box read again when drawn) gives the same bytes.
+TEST(GlRender, VolumeDrawsBrickBoxesBackToFrontWithinMem) {
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("gen cu-line-defect --atoms 6000 -o {}", d.file("c.dump"))).code, 0);
+  for (const char* name : {"one", "seven"}) {
+    const std::string bricks = std::string(name) == "one" ? "" : " --brick-atoms 900";
+    ASSERT_EQ(run_mvis(fmt::format("import {0} -o {1} --crystal {0}.crystal.toml{2}", d.file("c.dump"),
+                                   d.file(std::string(name) + ".h5"), bricks))
+                  .code,
+              0);
+    ASSERT_EQ(run_mvis(fmt::format("prep {}", d.file(std::string(name) + ".h5"))).code, 0);
+  }
+  ASSERT_EQ(Store::open(d.file("one.h5"))->bricks().size(), 1u);
+  ASSERT_GE(Store::open(d.file("seven.h5"))->bricks().size(), 5u);
+  MeshInfo mi;
+  ASSERT_TRUE(read_mesh_info(*Store::open(d.file("seven.h5")), mi));
+  for (bool ortho : {false, true}) {
+    SCOPED_TRACE(ortho ? "ortho" : "perspective");
+    Scene s;
+    s.mode = RenderMode::Volume;
+    s.width = 160;
+    s.height = 120;
+    s.azimuth = 25;
+    s.legend = false;
+    s.orthographic = ortho;
+    s.base_color = {0.2f, 0.25f, 0.35f, 0.05f};
+    s.positional_color = {0.8f, 0.6f, 0.0f, 0.2f};
+    const RgbaImage one = render(d.file("one.h5"), s), seven = render(d.file("seven.h5"), s);
+    // 4 MiB: half of it holds under the mesh's tet records (136 bytes each)
+    ASSERT_GT(mi.tets * 136, 2u << 20);
+    const RgbaImage streamed = render(d.file("seven.h5"), s, 4u << 20);
+    Scene cpu = s;
+    cpu.mode = RenderMode::VolumeSurface;
+    cpu.surface = false;
+    const RgbaImage ci = render(d.file("seven.h5"), cpu);
+    std::printf("RMSE GL 7 bricks vs 1 brick %.5f, vs CPU %.5f\n", rgb_rmse(seven, one), rgb_rmse(seven, ci));
+    EXPECT_LE(rgb_rmse(seven, one), 0.002);
+    EXPECT_LE(rgb_rmse(seven, ci), 0.002);
+    EXPECT_TRUE(streamed.rgba == seven.rgba);
+    EXPECT_GT(rgb_rmse(ci, RgbaImage{s.width, s.height, std::vector<uint8_t>(ci.rgba.size(), 255)}), 0.05);
+  }
+}
+
 }  // namespace
 }  // namespace mvis
