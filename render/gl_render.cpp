@@ -609,6 +609,23 @@ Mat4 tile_projection(const Mat4& proj, int W, int H, int x0, int y0, int w, int 
   return mul(m, proj);
 }
 
+/// An axis-aligned box `a` inside `b` (closed).
+bool inside(const Bounds3& a, const Bounds3& b) {
+  return a.lo[0] >= b.lo[0] && a.lo[1] >= b.lo[1] && a.lo[2] >= b.lo[2] && a.hi[0] <= b.hi[0] && a.hi[1] <= b.hi[1] &&
+         a.hi[2] <= b.hi[2];
+}
+
+/// Boxes sharing interior points (touching faces do not count: a segment
+/// there has no length).
+bool overlaps(const Bounds3& a, const Bounds3& b) {
+  return a.lo[0] < b.hi[0] && a.hi[0] > b.lo[0] && a.lo[1] < b.hi[1] && a.hi[1] > b.lo[1] && a.lo[2] < b.hi[2] &&
+         a.hi[2] > b.lo[2];
+}
+
+/// Rows of the GL volume's bands: fixed, so the image does not depend on
+/// --mem (each band draws every box once).
+constexpr int kVolumeBand = 512;
+
 // ---------------------------------------------------------------- the renderer
 
 class GlRenderer {
@@ -669,7 +686,13 @@ class GlRenderer {
     uint64_t ids;  ///< the atom ids' hash: ties
     std::array<float, 28> f;
   };
+  /// What a drawn tet costs at once: its record, its sorted floats and their GL buffer.
+  static constexpr uint64_t kVolTetBytes = sizeof(VolTet) + 2 * 28 * sizeof(float);
   void volume_records(size_t b, const std::function<void(VolTet&&, const Bounds3&)>& sink);
+  /// Draws the tets of brick b's box part `box` (and the straddlers there),
+  /// split in halves, far one first, while they do not fit the budget.
+  void draw_box(size_t b, const Bounds3& box, int depth);
+  Bounds3 vol_domain_;  ///< the union of the bricks' regions
   /// The world half-space h . x + w <= 0 in eye space (4 floats).
   void eye_plane(const Vec3& h, double w, float* out) const;
   GLuint volume_prog_ = 0;
@@ -744,7 +767,7 @@ void GlRenderer::prepare() {
   if (!std::getenv("LP_NUM_THREADS"))
     setenv("LP_NUM_THREADS", std::to_string(tbb::this_task_arena::max_concurrency()).c_str(), 1);
   gl_ = std::make_unique<GlContext>(std::min(scene_.width, GlContext::max_tile()),
-                                    std::min(scene_.height, GlContext::max_tile()));
+                                    std::min(scene_.height, volume_ ? kVolumeBand : GlContext::max_tile()));
   const int tw = gl_->width(), th = gl_->height();
   surface_prog_ = program(kSurfaceVs, kSurfaceFs);
   composite_prog_ = program(kCompositeVs, kCompositeFs);
@@ -1134,7 +1157,7 @@ void GlRenderer::prepare_volume() {
   // Orthographic: the eye at infinity, so the circumcentre's depth, then
   // the power distance. Ties by atom ids.
   const auto& bricks = store_.bricks();
-  Bounds3 domain;
+  Bounds3& domain = vol_domain_;
   for (const BrickInfo& bi : bricks) domain.extend(bi.region);
   vol_box_.resize(bricks.size());
   for (size_t b = 0; b < bricks.size(); ++b) {
@@ -1157,44 +1180,36 @@ void GlRenderer::prepare_volume() {
   // read again box by box when drawn.
   vol_straddle_.assign(bricks.size(), {});
   vol_own_.assign(bricks.size(), {});
-  uint64_t straddle_bytes = 0, own_bytes = 0;
+  uint64_t straddlers = 0, owned = 0;  // tets held
   vol_resident_ = true;
   for (size_t b : near_first) {
     if (!mesh_->tet_brick_count()[b]) continue;
-    std::vector<VolTet> own;
-    volume_records(b, [&](VolTet&& t, const Bounds3& tb) {
-      const Bounds3& ob = vol_box_[b];
-      const bool inside = tb.lo[0] >= ob.lo[0] && tb.lo[1] >= ob.lo[1] && tb.lo[2] >= ob.lo[2] &&
-                          tb.hi[0] <= ob.hi[0] && tb.hi[1] <= ob.hi[1] && tb.hi[2] <= ob.hi[2];
-      if (inside) {
-        if (vol_resident_) own.push_back(std::move(t));
-        return;
+    const Bounds3& ob = vol_box_[b];
+    auto keep_own = [&](VolTet&& t) {
+      if (!vol_resident_) return;
+      vol_own_[b].push_back(std::move(t));
+      if (++owned + straddlers > vol_budget_ / kVolTetBytes) {
+        vol_resident_ = false;  // stream: read each box's own tets again when it is drawn
+        for (auto& o : vol_own_) std::vector<VolTet>().swap(o);
+        owned = 0;
       }
+    };
+    volume_records(b, [&](VolTet&& t, const Bounds3& tb) {
+      if (inside(tb, ob)) return keep_own(std::move(t));
       for (size_t c = 0; c < bricks.size(); ++c) {
-        const Bounds3& cb = vol_box_[c];
-        if (!(tb.lo[0] < cb.hi[0] && tb.hi[0] > cb.lo[0] && tb.lo[1] < cb.hi[1] && tb.hi[1] > cb.lo[1] &&
-              tb.lo[2] < cb.hi[2] && tb.hi[2] > cb.lo[2]))
-          continue;
+        if (!overlaps(tb, vol_box_[c])) continue;
         if (c == b) {
-          if (vol_resident_) own.push_back(t);
+          keep_own(VolTet(t));
         } else {
           vol_straddle_[c].push_back(t);
-          straddle_bytes += sizeof(VolTet);
+          if (++straddlers > vol_budget_ / sizeof(VolTet))
+            throw InputError(fmt::format("{}: the GL volume mode holds the tets that cross brick faces, more than "
+                                         "half of --mem ({} of {} bytes); raise --mem or render volume-surface "
+                                         "(--no-surface) on the CPU",
+                                         store_.path(), straddlers * sizeof(VolTet), vol_budget_));
         }
       }
     });
-    own_bytes += own.size() * sizeof(VolTet);
-    if (vol_resident_ && straddle_bytes + own_bytes > vol_budget_) {
-      vol_resident_ = false;  // stream: read each box's own tets again when it is drawn
-      for (auto& o : vol_own_) std::vector<VolTet>().swap(o);
-      own_bytes = 0;
-    }
-    if (vol_resident_) vol_own_[b] = std::move(own);
-    if (straddle_bytes > vol_budget_)
-      throw InputError(fmt::format("{}: the GL volume mode holds the {:.2f} GiB of tets that cross brick faces, more "
-                                   "than half of --mem; raise --mem or render volume-surface (--no-surface) on "
-                                   "the CPU",
-                                   store_.path(), double(straddle_bytes) / (1 << 30)));
   }
   report_.tets = 0;
   for (size_t b = 0; b < bricks.size(); ++b) report_.tets += mesh_->tet_brick_count()[b];
@@ -1281,80 +1296,108 @@ void GlRenderer::draw_volume(const Mat4& proj) {
   GL(glCullFace)(GL_BACK);
   GL(glEnable)(GL_BLEND);
   GL(glBlendFunc)(GL_ONE, GL_ONE_MINUS_SRC_ALPHA);
-  const GLint box_loc = GL(glGetUniformLocation)(volume_prog_, "uBox"),
-              boxes_loc = GL(glGetUniformLocation)(volume_prog_, "uBoxes");
-  for (size_t b : vol_order_) {
-    auto it = vol_geom_.find(b);
-    Geometry g;
-    if (it != vol_geom_.end()) {
-      g = it->second;
-    } else {
-      std::vector<VolTet> tets;
-      if (vol_resident_) {
-        tets = std::move(vol_own_[b]);
-        std::vector<VolTet>().swap(vol_own_[b]);
-      } else if (mesh_->tet_brick_count()[b]) {
-        const Bounds3& ob = vol_box_[b];
-        volume_records(b, [&](VolTet&& t, const Bounds3& tb) {
-          if (tb.lo[0] < ob.hi[0] && tb.hi[0] > ob.lo[0] && tb.lo[1] < ob.hi[1] && tb.hi[1] > ob.lo[1] &&
-              tb.lo[2] < ob.hi[2] && tb.hi[2] > ob.lo[2])
-            tets.push_back(std::move(t));
-        });
-      }
-      tets.insert(tets.end(), vol_straddle_[b].begin(), vol_straddle_[b].end());
-      std::sort(tets.begin(), tets.end(), [](const VolTet& x, const VolTet& y) {
-        if (x.d != y.d) return x.d > y.d;  // farthest first
-        if (x.d2 != y.d2) return x.d2 > y.d2;
-        return x.ids < y.ids;
+  for (size_t b : vol_order_) draw_box(b, vol_box_[b], 0);
+  GL(glDisable)(GL_BLEND);
+  GL(glDisable)(GL_CULL_FACE);
+}
+
+void GlRenderer::draw_box(size_t b, const Bounds3& box, int depth) {
+  Geometry g;
+  auto it = vol_geom_.find(b);
+  if (it != vol_geom_.end()) {
+    g = it->second;
+  } else {
+    std::vector<VolTet> tets;
+    const uint64_t most = vol_budget_ / kVolTetBytes;
+    bool split = false;
+    if (vol_resident_) {
+      tets = std::move(vol_own_[b]);
+      std::vector<VolTet>().swap(vol_own_[b]);
+    } else if (mesh_->tet_brick_count()[b]) {
+      volume_records(b, [&](VolTet&& t, const Bounds3& tb) {
+        if (split || !overlaps(tb, box)) return;
+        tets.push_back(std::move(t));
+        split = tets.size() > most && depth < 24;
       });
-      g.count = GLsizei(tets.size());
-      if (g.count) {
-        std::vector<float> data(tets.size() * 28);
-        for (size_t i = 0; i < tets.size(); ++i) std::copy_n(tets[i].f.data(), 28, &data[i * 28]);
-        std::vector<VolTet>().swap(tets);
-        GL(glGenVertexArrays)(1, &g.vao);
-        GL(glBindVertexArray)(g.vao);
-        GL(glGenBuffers)(1, &g.vbo);
-        GL(glBindBuffer)(GL_ARRAY_BUFFER, g.vbo);
-        GL(glBufferData)(GL_ARRAY_BUFFER, GLsizeiptr(data.size() * sizeof(float)), data.data(), GL_STATIC_DRAW);
-        const GLsizei stride = 28 * sizeof(float);
-        for (GLuint k = 0; k < 8; ++k) {
-          GL(glEnableVertexAttribArray)(k);
-          const size_t at = k < 4 ? 3 * k : 12 + 4 * (k - 4);
-          GL(glVertexAttribPointer)(k, k < 4 ? 3 : 4, GL_FLOAT, GL_FALSE, stride,
-                                    reinterpret_cast<void*>(at * sizeof(float)));
-          GL(glVertexAttribDivisor)(k, 1);
-        }
-      }
-      if (vol_resident_) {
-        vol_geom_[b] = g;
-        std::vector<VolTet>().swap(vol_straddle_[b]);
-      }
     }
-    if (g.count) {
-      // the box's finite faces as eye-space half-spaces
-      std::vector<float> planes(4 * 6, 0.f);
-      int nb = 0;
-      const Bounds3& box = vol_box_[b];
+    for (const VolTet& t : vol_straddle_[b]) {
+      if (split) break;
+      Bounds3 tb;
+      for (int k = 0; k < 4; ++k) tb.extend(centre_ + Vec3{t.f[size_t(3 * k)], t.f[size_t(3 * k + 1)], t.f[size_t(3 * k + 2)]});
+      // the float copy rounds: widen by a little so no straddler is lost
+      const double pad = 1e-5 * (1 + norm(tb.hi - tb.lo) + norm(centre_));
+      tb = Bounds3(tb.lo - Vec3{pad, pad, pad}, tb.hi + Vec3{pad, pad, pad});
+      if (vol_resident_ || overlaps(tb, box)) tets.push_back(t);
+      split = !vol_resident_ && tets.size() > most && depth < 24;
+    }
+    if (split) {
+      // halves of the box's finite part along its longest axis, far one first
+      std::vector<VolTet>().swap(tets);
+      Bounds3 fin = box;
+      size_t axis = 0;
       for (size_t k = 0; k < 3; ++k) {
-        Vec3 h{0, 0, 0};
-        h[k] = -1;
-        if (std::isfinite(box.lo[k])) eye_plane(h, box.lo[k], &planes[size_t(4 * nb++)]);  // x_k >= lo
-        h[k] = 1;
-        if (std::isfinite(box.hi[k])) eye_plane(h, -box.hi[k], &planes[size_t(4 * nb++)]);  // x_k <= hi
+        fin.lo[k] = std::max(fin.lo[k], vol_domain_.lo[k]);
+        fin.hi[k] = std::min(fin.hi[k], vol_domain_.hi[k]);
+        if (fin.hi[k] - fin.lo[k] > fin.hi[axis] - fin.lo[axis]) axis = k;
       }
-      GL(glUniform1i)(boxes_loc, nb);
-      GL(glUniform4fv)(box_loc, 6, planes.data());
-      GL(glBindVertexArray)(g.vao);
-      GL(glDrawArraysInstanced)(GL_TRIANGLES, 0, 12, g.count);
+      const double cut = 0.5 * (fin.lo[axis] + fin.hi[axis]);
+      Bounds3 lower = box, upper = box;
+      lower.hi[axis] = cut;
+      upper.lo[axis] = cut;
+      const bool lower_near = cam_.orthographic ? cam_.forward()[axis] > 0 : cam_.eye[axis] < cut;
+      draw_box(b, lower_near ? upper : lower, depth + 1);
+      draw_box(b, lower_near ? lower : upper, depth + 1);
+      return;
     }
-    if (!vol_resident_ && g.count) {
+    std::sort(tets.begin(), tets.end(), [](const VolTet& x, const VolTet& y) {
+      if (x.d != y.d) return x.d > y.d;  // farthest first
+      if (x.d2 != y.d2) return x.d2 > y.d2;
+      return x.ids < y.ids;
+    });
+    g.count = GLsizei(tets.size());
+    if (g.count) {
+      std::vector<float> data(tets.size() * 28);
+      for (size_t i = 0; i < tets.size(); ++i) std::copy_n(tets[i].f.data(), 28, &data[i * 28]);
+      std::vector<VolTet>().swap(tets);
+      GL(glGenVertexArrays)(1, &g.vao);
+      GL(glBindVertexArray)(g.vao);
+      GL(glGenBuffers)(1, &g.vbo);
+      GL(glBindBuffer)(GL_ARRAY_BUFFER, g.vbo);
+      GL(glBufferData)(GL_ARRAY_BUFFER, GLsizeiptr(data.size() * sizeof(float)), data.data(), GL_STATIC_DRAW);
+      const GLsizei stride = 28 * sizeof(float);
+      for (GLuint k = 0; k < 8; ++k) {
+        GL(glEnableVertexAttribArray)(k);
+        const size_t at = k < 4 ? 3 * k : 12 + 4 * (k - 4);
+        GL(glVertexAttribPointer)(k, k < 4 ? 3 : 4, GL_FLOAT, GL_FALSE, stride,
+                                  reinterpret_cast<void*>(at * sizeof(float)));
+        GL(glVertexAttribDivisor)(k, 1);
+      }
+    }
+    if (vol_resident_) {
+      vol_geom_[b] = g;
+      std::vector<VolTet>().swap(vol_straddle_[b]);
+    }
+  }
+  if (g.count) {
+    // the box's finite faces as eye-space half-spaces
+    std::vector<float> planes(4 * 6, 0.f);
+    int nb = 0;
+    for (size_t k = 0; k < 3; ++k) {
+      Vec3 h{0, 0, 0};
+      h[k] = -1;
+      if (std::isfinite(box.lo[k])) eye_plane(h, box.lo[k], &planes[size_t(4 * nb++)]);  // x_k >= lo
+      h[k] = 1;
+      if (std::isfinite(box.hi[k])) eye_plane(h, -box.hi[k], &planes[size_t(4 * nb++)]);  // x_k <= hi
+    }
+    GL(glUniform1i)(GL(glGetUniformLocation)(volume_prog_, "uBoxes"), nb);
+    GL(glUniform4fv)(GL(glGetUniformLocation)(volume_prog_, "uBox"), 6, planes.data());
+    GL(glBindVertexArray)(g.vao);
+    GL(glDrawArraysInstanced)(GL_TRIANGLES, 0, 12, g.count);
+    if (!vol_resident_) {
       GL(glDeleteBuffers)(1, &g.vbo);
       GL(glDeleteVertexArrays)(1, &g.vao);
     }
   }
-  GL(glDisable)(GL_BLEND);
-  GL(glDisable)(GL_CULL_FACE);
 }
 
 LegendSpec GlRenderer::legend_spec() const {
@@ -1370,13 +1413,8 @@ RenderReport GlRenderer::run(const RowSink& sink) {
   prepare();
   const int W = scene_.width, H = scene_.height;
   const int tw = gl_->width(), th = gl_->height();
-  int band_h = std::min(th, std::max(16, scene_.tile));
-  if (volume_ && !vol_resident_) {
-    // each band reads every box's tets again: as few bands as the
-    // framebuffer and a sixteenth of --mem (the band and its tile) allow
-    const uint64_t row_bytes = uint64_t(W) * 8;
-    band_h = std::max(band_h, int(std::min<uint64_t>(uint64_t(th), std::max<uint64_t>(1, mem_ / 16 / row_bytes))));
-  }
+  // the volume draws every box once per band: bands as tall as its tile
+  const int band_h = volume_ ? th : std::min(th, std::max(16, scene_.tile));
   const Mat4 proj = cam_.projection(double(W) / H);
   const LegendSpec ls = legend_spec();
   const bool legend = scene_.legend && (!ls.bar.empty() || !ls.swatches.empty());

@@ -395,7 +395,8 @@ TEST(GlRender, ProjectedTetrahedraAgreeWithTheCpuVolume) {
 // The GL volume streams brick boxes back to front, each clipping its tets'
 // segments to the box: 7 bricks give the one-brick image (a tet drawn whole
 // by each box it reaches would count twice), and a --mem too small to hold
-// the tets (each box read again when drawn) gives the same bytes.
+// the tets (each box read again when drawn) gives the same bytes, or
+// within 1/255 when boxes must be split to fit.
 TEST(GlRender, VolumeDrawsBrickBoxesBackToFrontWithinMem) {
   TempDir d;
   ASSERT_EQ(run_mvis(fmt::format("gen cu-line-defect --atoms 6000 -o {}", d.file("c.dump"))).code, 0);
@@ -434,6 +435,13 @@ TEST(GlRender, VolumeDrawsBrickBoxesBackToFrontWithinMem) {
     EXPECT_LE(rgb_rmse(seven, one), 0.002);
     EXPECT_LE(rgb_rmse(seven, ci), 0.002);
     EXPECT_TRUE(streamed.rgba == seven.rgba);
+    // 1 MiB: boxes split in halves until their tets fit; a tet cut by a
+    // split integrates in two pieces, which may round differently
+    const RgbaImage split = render(d.file("seven.h5"), s, 1u << 20);
+    int most = 0;
+    for (size_t i = 0; i < split.rgba.size(); ++i) most = std::max(most, std::abs(int(split.rgba[i]) - int(seven.rgba[i])));
+    EXPECT_LE(most, 1);
+    EXPECT_LE(rgb_rmse(split, seven), 0.0005);
     EXPECT_GT(rgb_rmse(ci, RgbaImage{s.width, s.height, std::vector<uint8_t>(ci.rgba.size(), 255)}), 0.05);
   }
 }
