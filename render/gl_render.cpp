@@ -71,6 +71,8 @@ namespace {
   X(glDrawArraysInstanced) \
   X(glDrawBuffers) \
   X(glEnable) \
+  X(glFinish) \
+  X(glFlush) \
   X(glEnableVertexAttribArray) \
   X(glFramebufferTexture2D) \
   X(glGenBuffers) \
@@ -1185,6 +1187,16 @@ void GlRenderer::prepare_volume() {
   for (size_t b : near_first) {
     if (!mesh_->tet_brick_count()[b]) continue;
     const Bounds3& ob = vol_box_[b];
+    if (vol_resident_) {
+      const uint64_t n = mesh_->tet_brick_count()[b];
+      if ((owned + straddlers + n) > vol_budget_ / kVolTetBytes) {
+        vol_resident_ = false;
+        for (auto& o : vol_own_) std::vector<VolTet>().swap(o);
+        owned = 0;
+      } else {
+        vol_own_[b].reserve(size_t(n));
+      }
+    }
     auto keep_own = [&](VolTet&& t) {
       if (!vol_resident_) return;
       vol_own_[b].push_back(std::move(t));
@@ -1314,6 +1326,7 @@ void GlRenderer::draw_box(size_t b, const Bounds3& box, int depth) {
       tets = std::move(vol_own_[b]);
       std::vector<VolTet>().swap(vol_own_[b]);
     } else if (mesh_->tet_brick_count()[b]) {
+      tets.reserve(size_t(std::min<uint64_t>(most + 1, mesh_->tet_brick_count()[b] + vol_straddle_[b].size())));
       volume_records(b, [&](VolTet&& t, const Bounds3& tb) {
         if (split || !overlaps(tb, box)) return;
         tets.push_back(std::move(t));
@@ -1392,8 +1405,23 @@ void GlRenderer::draw_box(size_t b, const Bounds3& box, int depth) {
     GL(glUniform1i)(GL(glGetUniformLocation)(volume_prog_, "uBoxes"), nb);
     GL(glUniform4fv)(GL(glGetUniformLocation)(volume_prog_, "uBox"), 6, planes.data());
     GL(glBindVertexArray)(g.vao);
-    GL(glDrawArraysInstanced)(GL_TRIANGLES, 0, 12, g.count);
+    GL(glBindBuffer)(GL_ARRAY_BUFFER, g.vbo);
+    // in runs of instances: llvmpipe shades and bins a whole draw at once,
+    // about 1.5 kB a tet, so one draw of every tet would cost that much
+    constexpr GLsizei kRun = 1 << 15;
+    for (GLsizei at = 0; at < g.count; at += kRun) {
+      const GLsizei stride = 28 * sizeof(float);
+      for (GLuint k = 0; k < 8; ++k) {
+        const size_t off = size_t(at) * stride + (k < 4 ? 3 * k : 12 + 4 * (k - 4)) * sizeof(float);
+        GL(glVertexAttribPointer)(k, k < 4 ? 3 : 4, GL_FLOAT, GL_FALSE, stride, reinterpret_cast<void*>(off));
+      }
+      GL(glDrawArraysInstanced)(GL_TRIANGLES, 0, 12, std::min(kRun, g.count - at));
+      GL(glFlush)();
+    }
     if (!vol_resident_) {
+      // llvmpipe keeps a buffer and the binned triangles until its draw has
+      // run: finish it, so one box's tets are held at a time
+      GL(glFinish)();
       GL(glDeleteBuffers)(1, &g.vbo);
       GL(glDeleteVertexArrays)(1, &g.vao);
     }
