@@ -688,8 +688,10 @@ class GlRenderer {
     uint64_t ids;  ///< the atom ids' hash: ties
     std::array<float, 28> f;
   };
-  /// What a drawn tet costs at once: its record, its sorted floats and their GL buffer.
-  static constexpr uint64_t kVolTetBytes = sizeof(VolTet) + 2 * 28 * sizeof(float);
+  /// What a drawn tet costs at once: its record, its sorted floats, their
+  /// GL buffer and llvmpipe's copies (about 490 bytes a tet of resident set
+  /// measured on 1.5M tets; bench/RESULTS.md).
+  static constexpr uint64_t kVolTetBytes = 512;
   void volume_records(size_t b, const std::function<void(VolTet&&, const Bounds3&)>& sink);
   /// Draws the tets of brick b's box part `box` (and the straddlers there),
   /// split in halves, far one first, while they do not fit the budget.
@@ -700,7 +702,7 @@ class GlRenderer {
   GLuint volume_prog_ = 0;
   std::vector<Bounds3> vol_box_;   ///< per brick: its region, infinite at the sample's outer faces
   std::vector<size_t> vol_order_;  ///< every brick, farthest first
-  uint64_t vol_budget_ = 0;        ///< bytes of tets held at once (half of --mem)
+  uint64_t vol_budget_ = 0;        ///< bytes of tets held at once (a quarter of --mem)
   bool vol_resident_ = true;       ///< every box's tets fit the budget: drawn from memory in every band
   std::vector<std::vector<VolTet>> vol_straddle_, vol_own_;
   std::map<size_t, Geometry> vol_geom_;
@@ -1175,7 +1177,9 @@ void GlRenderer::prepare_volume() {
   // every box, empty ones too (a neighbour's tets may cross them), back to front
   const auto near_first = visibility_order(bricks, view_point(cam_));
   vol_order_.assign(near_first.rbegin(), near_first.rend());
-  vol_budget_ = std::max<uint64_t>(mem_ / 2, 1u << 20);
+  // a quarter of --mem: the vertex cache takes another, OSMesa and the
+  // image the rest
+  vol_budget_ = std::max<uint64_t>(mem_ / 4, 1u << 20);
   // One pass over the bricks: the straddlers go to the boxes they reach;
   // the bricks' own tets are kept too while everything fits the budget
   // (then each box is drawn from memory in every band), else dropped and
@@ -1216,7 +1220,7 @@ void GlRenderer::prepare_volume() {
           vol_straddle_[c].push_back(t);
           if (++straddlers > vol_budget_ / sizeof(VolTet))
             throw InputError(fmt::format("{}: the GL volume mode holds the tets that cross brick faces, more than "
-                                         "half of --mem ({} of {} bytes); raise --mem or render volume-surface "
+                                         "a quarter of --mem ({} of {} bytes); raise --mem or render volume-surface "
                                          "(--no-surface) on the CPU",
                                          store_.path(), straddlers * sizeof(VolTet), vol_budget_));
         }
