@@ -185,16 +185,51 @@ template <bool Chain, bool Hw>
 
 constexpr uint8_t code(StructureType t) { return static_cast<uint8_t>(t); }
 
+using v2d = double __attribute__((vector_size(16)));
+[[gnu::always_inline]] inline v2d load2(const double* p) {
+  v2d v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+/// Two lanes of a compare (all ones or zero each) as two bits.
+[[gnu::always_inline]] inline Mask lanes(v2d a, v2d b) {
+  const auto in = a < b;
+  return static_cast<Mask>(in[0] & 1) | static_cast<Mask>(in[1] & 1) << 1;
+}
+
+/// One atom's neighbours for cna and csp, one array per axis (in any order:
+/// neither value depends on it), each followed by a far point (1e300) so a
+/// loop over pairs of them may read one past the last.
+struct NeighbourAxes {
+  static constexpr size_t kMax = 64;
+  std::array<double, kMax + 2> x, y, z;
+  size_t size = 0;
+  void pad() { x[size] = y[size] = z[size] = 1e300; }
+};
+
+/// LAMMPS's bond table of cna: neighbours j and k bond when |x_j - x_k|^2
+/// < cut2, that distance as ((dx dx + dy dy) + dz dz), two k at a time
+/// (the same operations, so the same bits; |x_k - x_j| is the same too, so
+/// each row is taken whole and needs no transpose). n <= 16.
+[[gnu::always_inline]] inline void cna_bonds(const NeighbourAxes& a, size_t n, double cut2, std::array<Mask, 16>& bond) {
+  const v2d c = {cut2, cut2};
+  for (size_t j = 0; j < n; ++j) {
+    const v2d xj = {a.x[j], a.x[j]}, yj = {a.y[j], a.y[j]}, zj = {a.z[j], a.z[j]};
+    Mask row = 0;
+    for (size_t k = 0; k < n; k += 2) {  // (lane k + 1 = n reads the far point: no bond)
+      const v2d dx = xj - load2(&a.x[k]), dy = yj - load2(&a.y[k]), dz = zj - load2(&a.z[k]);
+      row |= lanes(dx * dx + dy * dy + dz * dz, c) << k;
+    }
+    bond[j] = row & ~(Mask{1} << j);
+  }
+}
+
+/// cna of the n neighbours within the cutoff (cna_atom's classification).
 template <bool Hw>
-[[gnu::always_inline]] inline uint8_t cna_impl(const SortedNeighbours& nb, double cutoff) {
-  const double cut2 = cutoff * cutoff;
-  size_t n = 0;
-  while (n < nb.size && nb.d2[n] < cut2) ++n;
+[[gnu::always_inline]] inline uint8_t cna_axes(const NeighbourAxes& a, size_t n, double cut2) {
   if (n != 12 && n != 14) return code(StructureType::Other);
-  // LAMMPS's arithmetic: the distance between two neighbours from their
-  // positions (x_j - x_k), strictly inside the cutoff
   std::array<Mask, 16> bond;
-  bonds_among(n, cut2, true, bond, [&](size_t j, size_t k) { return nb.pos[j] - nb.pos[k]; });
+  cna_bonds(a, n, cut2, bond);
   int fcc = 0, hcp = 0, ico = 0, bcc4 = 0, bcc6 = 0;
   for (size_t j = 0; j < n; ++j) {
     const Signature s = signature<false, Hw>(bond, j);
@@ -219,6 +254,32 @@ template <bool Hw>
     return code(StructureType::Bcc);
   }
   return code(StructureType::Other);
+}
+
+template <bool Hw>
+[[gnu::always_inline]] inline uint8_t cna_impl(const SortedNeighbours& nb, double cutoff) {
+  const double cut2 = cutoff * cutoff;
+  size_t n = 0;
+  while (n < nb.size && nb.d2[n] < cut2) ++n;
+  if (n != 12 && n != 14) return code(StructureType::Other);
+  // LAMMPS's arithmetic: the distance between two neighbours from their
+  // positions (x_j - x_k), strictly inside the cutoff
+  NeighbourAxes a;
+  for (size_t j = 0; j < n; ++j) {
+    a.x[j] = nb.pos[j][0];
+    a.y[j] = nb.pos[j][1];
+    a.z[j] = nb.pos[j][2];
+  }
+  a.size = n;
+  a.pad();
+  return cna_axes<Hw>(a, n, cut2);
+}
+
+MVIS_TARGET_POPCNT uint8_t cna_axes_popcnt(const NeighbourAxes& a, size_t n, double cut2) {
+  return cna_axes<true>(a, n, cut2);
+}
+uint8_t cna_of_axes(const NeighbourAxes& a, size_t n, double cut2) {
+  return has_popcnt() ? cna_axes_popcnt(a, n, cut2) : cna_axes<false>(a, n, cut2);
 }
 
 MVIS_TARGET_POPCNT uint8_t cna_popcnt(const SortedNeighbours& nb, double cutoff) {
@@ -372,60 +433,95 @@ void smallest_sorted(const double* t, size_t n, double* low, size_t h = H) {
 
 }  // namespace
 
+namespace {
+
+/// csp_atom over the first nn of `a` (a.size >= nn, padded), the atom at x.
+double csp_axes(const NeighbourAxes& a, size_t nn, const Vec3& x) {
+  // LAMMPS's arithmetic, |x_j + x_k - 2 x_i|^2 as ((x_j + x_k) - 2 x_i)^2
+  // summed x, y, z, for two k at a time (the same operations, so the same
+  // bits; x_j + x_k = x_k + x_j, so neither the neighbours' order nor a
+  // pair's matters); the last pair of a row reads the far point past the
+  // n-th, whose term is +inf
+  const v2d tx = {2.0 * x[0], 2.0 * x[0]}, ty = {2.0 * x[1], 2.0 * x[1]}, tz = {2.0 * x[2], 2.0 * x[2]};
+  constexpr double kFar = std::numeric_limits<double>::infinity();
+  auto vmin = [](v2d p, v2d q) { return p < q ? p : q; };
+  std::array<double, 64 * 63 / 2 + 2> term;
+  // row[j]: the smallest term of a pair (j, k > j). The nn - 1 rows name
+  // nn - 1 different pairs, so at least `half` terms are <= the half-th
+  // smallest row minimum: every one of the half smallest terms is.
+  std::array<double, 64> row;
+  size_t terms = 0;
+  for (size_t j = 0; j + 1 < nn; ++j) {
+    const v2d xj = {a.x[j], a.x[j]}, yj = {a.y[j], a.y[j]}, zj = {a.z[j], a.z[j]};
+    v2d low = {kFar, kFar};
+    for (size_t k = j + 1; k < nn; k += 2) {
+      const v2d dx = (xj + load2(&a.x[k])) - tx, dy = (yj + load2(&a.y[k])) - ty, dz = (zj + load2(&a.z[k])) - tz;
+      const v2d d = dx * dx + dy * dy + dz * dz;
+      std::memcpy(&term[terms], &d, sizeof d);
+      low = vmin(low, d);
+      terms += k + 1 < nn ? 2 : 1;  // (a last lane past the n-th is overwritten)
+    }
+    row[j] = std::min(low[0], low[1]);
+  }
+  const size_t half = nn / 2;
+  row[nn - 1] = kFar;  // (read as the pair of an odd count)
+  std::array<double, 32> low;
+  // the half-th smallest row minimum, without a branch per value
+  if (half == 6) {
+    smallest_sorted<6>(row.data(), nn - 1, low.data());
+  } else if (half == 4) {
+    smallest_sorted<4>(row.data(), nn - 1, low.data());
+  } else {
+    smallest_sorted<0>(row.data(), nn - 1, low.data(), half);
+  }
+  const double bound = low[half - 1];
+  // The terms <= bound (in a crystal the half of opposite pairs, a few
+  // more where it is disordered), then the half smallest of them: the half
+  // smallest of all, with their multiplicity (the same values a full sort
+  // puts first, so the same sum).
+  std::array<double, 64 * 63 / 2 + 2> kept;
+  size_t n_kept = 0;
+  for (size_t q = 0; q < terms; ++q) {
+    kept[n_kept] = term[q];
+    n_kept += static_cast<size_t>(term[q] <= bound);
+  }
+  double sum = 0;
+  if (n_kept <= 24) {
+    for (size_t q = 1; q < n_kept; ++q) {
+      const double v = kept[q];
+      size_t t = q;
+      for (; t > 0 && v < kept[t - 1]; --t) kept[t] = kept[t - 1];
+      kept[t] = v;
+    }
+    for (size_t k = 0; k < half; ++k) sum += kept[k];  // smallest first: the same bits for any neighbour order
+    return sum;
+  }
+  if (n_kept % 2) kept[n_kept] = kFar;
+  if (half == 6) {
+    smallest_sorted<6>(kept.data(), n_kept, low.data());
+  } else if (half == 4) {
+    smallest_sorted<4>(kept.data(), n_kept, low.data());
+  } else {
+    smallest_sorted<0>(kept.data(), n_kept, low.data(), half);
+  }
+  for (size_t k = 0; k < half; ++k) sum += low[k];
+  return sum;
+}
+
+}  // namespace
+
 double csp_atom(const SortedNeighbours& nb, int n) {
   const size_t nn = static_cast<size_t>(n);
   if (nb.size < nn) return 0;
-  // LAMMPS's arithmetic, |x_j + x_k - 2 x_i|^2 as ((x_j + x_k) - 2 x_i)^2
-  // summed x, y, z, for two k at a time (the same operations, so the same
-  // bits); the neighbours' coordinates one array per axis, padded past the
-  // n-th so the last pair of a row reads a far point it then ignores
-  using v2d = double __attribute__((vector_size(16)));
-  std::array<double, 66> px, py, pz;
+  NeighbourAxes a;
   for (size_t j = 0; j < nn; ++j) {
-    px[j] = nb.pos[j][0];
-    py[j] = nb.pos[j][1];
-    pz[j] = nb.pos[j][2];
+    a.x[j] = nb.pos[j][0];
+    a.y[j] = nb.pos[j][1];
+    a.z[j] = nb.pos[j][2];
   }
-  px[nn] = py[nn] = pz[nn] = 1e300;
-  const v2d tx = {2.0 * nb.x[0], 2.0 * nb.x[0]}, ty = {2.0 * nb.x[1], 2.0 * nb.x[1]},
-            tz = {2.0 * nb.x[2], 2.0 * nb.x[2]};
-  auto load2 = [](const double* p) {
-    v2d v;
-    std::memcpy(&v, p, sizeof v);
-    return v;
-  };
-  std::array<double, 64 * 63 / 2 + 1> term;
-  size_t terms = 0;
-  for (size_t j = 0; j + 1 < nn; ++j) {
-    const v2d xj = {px[j], px[j]}, yj = {py[j], py[j]}, zj = {pz[j], pz[j]};
-    for (size_t k = j + 1; k < nn; k += 2) {
-      const v2d dx = (xj + load2(&px[k])) - tx, dy = (yj + load2(&py[k])) - ty, dz = (zj + load2(&pz[k])) - tz;
-      const v2d d = dx * dx + dy * dy + dz * dz;
-      term[terms] = d[0];
-      term[terms + 1] = d[1];
-      terms += k + 1 < nn ? 2 : 1;  // (a last lane past the n-th is overwritten)
-    }
-  }
-  // The half smallest of them, with their multiplicity (the same values a
-  // full sort puts first, so the same sum), without a branch per term (in
-  // a noisy crystal where a term falls is a coin toss for the predictor):
-  // each lane keeps the smallest of every other term sorted, and a term
-  // enters by low[i] = min(low[i], max(low[i - 1], t)) from the top; then
-  // the second lane's enter the first's the same way.
-  const size_t half = nn / 2;
-  if (terms % 2) term[terms] = std::numeric_limits<double>::infinity();
-  std::array<double, 32> low;
-  // csp:12 and csp:8 (fcc, bcc) with the lists in registers
-  if (half == 6) {
-    smallest_sorted<6>(term.data(), terms, low.data());
-  } else if (half == 4) {
-    smallest_sorted<4>(term.data(), terms, low.data());
-  } else {
-    smallest_sorted<0>(term.data(), terms, low.data(), half);
-  }
-  double sum = 0;
-  for (size_t k = 0; k < half; ++k) sum += low[k];  // smallest first: the same bits for any neighbour order
-  return sum;
+  a.size = nn;
+  a.pad();
+  return csp_axes(a, nn, nb.x);
 }
 
 namespace {
@@ -446,6 +542,7 @@ struct Scratch {
   std::vector<double> d2;
   std::vector<uint32_t> slot;  ///< the grid slots of pos
   std::vector<Near> around;    ///< acna: every atom within the halo radius of the atom, unsorted
+  NeighbourAxes axes;          ///< cna's and csp's neighbours, the fast path's
 };
 constexpr uint32_t kNone = ~uint32_t{0};
 
@@ -462,7 +559,7 @@ size_t needed(const StructureMeasures& m) {
 /// the atoms within the radius it was done with, all of which it sees, so
 /// they do not depend on r0 or the brick layout.
 BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, const StructureMeasures& m,
-                               double r0) {
+                               const std::pair<double, double>& radii) {
   auto own = cache.get(b);
   const size_t n_own = own->size(), need = needed(m);
   BrickStructure out;
@@ -473,7 +570,8 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
   std::vector<uint32_t> pending(n_own), later;
   for (size_t i = 0; i < n_own; ++i) pending[i] = static_cast<uint32_t>(i);
   const bool periodic = has_periodic_axes(store.meta());
-  for (double r = r0; !pending.empty(); r *= 2) {
+  const double r0 = radii.first, r1 = radii.second;
+  for (double r = r0; !pending.empty(); r = r < r1 ? r1 : 2 * r) {
     const Halo halo = halo_query(store, cache, b, r, HaloShape::Ball, HaloImages::Periodic);
     const bool everything = !periodic && n_own + halo.atoms.size() >= store.meta().atoms;
     s.grid.build(own->position.data(), n_own, halo.atoms.position.data(), halo.atoms.size(), r);
@@ -493,12 +591,6 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
     // time without a branch per candidate (defects.cpp's quantify_cells).
     // d2 is for_each_near's arithmetic, (dx dx + dy dy) + dz dz with
     // dx = x_i - x_j up to sign, so the same bits.
-    using v2d = double __attribute__((vector_size(16)));
-    auto load2 = [](const double* p) {
-      v2d v;
-      std::memcpy(&v, p, sizeof v);
-      return v;
-    };
     const double *gx = s.grid.x(), *gy = s.grid.y(), *gz = s.grid.z();
     const v2d r2v = {r2, r2};
     // (distance, id, position): the order of the neighbours, ties at the
@@ -554,6 +646,7 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
       return static_cast<int>(have);
     };
     std::array<std::pair<uint32_t, uint32_t>, 9> runs;
+    const bool fast = !m.acna && m.cna_cutoff > 0;
     for (size_t c = 0; c < s.grid.cells(); ++c) {
       const uint32_t c0 = s.grid.cell_begin(c), c1 = s.grid.cell_begin(c + 1);
       bool any = false;
@@ -585,9 +678,35 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
             n += static_cast<size_t>(in[1] & 1) & static_cast<size_t>(t + 1 < a1) & static_cast<size_t>(t + 1 != k0);
           }
         }
-        if (n < need && !everything) {
+        // fewer than needed within r: done again with a wider halo, unless
+        // they are every other atom of the sample (a grid over the whole
+        // sample still finds only the atoms within r)
+        if (n < need && !(everything && n + 1 == s.grid.size())) {
           later.push_back(i);
           continue;
+        }
+        if (fast) {
+          // Without acna no value depends on the neighbours' order (cna's
+          // counts do not, nor csp's sum of its smallest terms), only on
+          // which they are: every one inside the cutoff for cna, and when
+          // those are csp's count, they are csp's nearest (the rest lie at
+          // or past the cutoff, so no tie crosses it). Then no ordering.
+          NeighbourAxes& a = s.axes;
+          size_t inside = 0;
+          for (size_t q = 0; q < n && inside < NeighbourAxes::kMax; ++q) {
+            const uint32_t t = hit[q].slot;
+            a.x[inside] = gx[t];
+            a.y[inside] = gy[t];
+            a.z[inside] = gz[t];
+            inside += static_cast<size_t>(hit[q].d2 < cut2);
+          }
+          if (inside < NeighbourAxes::kMax && inside >= need && (m.csp == 0 || inside == need)) {
+            a.size = inside;
+            a.pad();
+            out.cna[i] = cna_of_axes(a, inside, cut2);
+            if (m.csp > 0) out.csp[i] = static_cast<float>(csp_axes(a, need, x));
+            continue;
+          }
         }
         if (m.acna) {
           s.around.assign(hit, hit + n);
@@ -639,9 +758,6 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
   return out;
 }
 
-/// The starting halo: the cna cutoff, and a radius that holds 1.3 times
-/// the needed neighbours at the sample's mean density (a crystal's atoms
-/// all have them; the rest widen).
 double starting_radius(const StoreMeta& meta, const StructureMeasures& m) {
   double r = m.cna_cutoff;
   const size_t need = needed(m);
@@ -662,6 +778,17 @@ double starting_radius(const StoreMeta& meta, const StructureMeasures& m) {
     r = std::max(1e-3, norm(e) / 4);
   }
   return r;
+}
+
+/// The halo's first two radii (then it doubles). The second: the cna
+/// cutoff, and a radius that holds 1.3 times the needed neighbours at the
+/// sample's mean density (a crystal's atoms all have them; the rest
+/// widen). Without acna the first is the cna cutoff alone where it is
+/// smaller: in a crystal the first shell, inside it, is what cna and csp
+/// read, so most atoms need no more (values never depend on the radii).
+std::pair<double, double> halo_radii(const StoreMeta& meta, const StructureMeasures& m) {
+  const double r1 = starting_radius(meta, m);
+  return {m.cna_cutoff > 0 && !m.acna ? std::min(m.cna_cutoff, r1) : r1, r1};
 }
 
 }  // namespace
@@ -692,7 +819,7 @@ StructureReport run_structure(const StructureOptions& opt) {
       return rep;
     }
   }
-  const double r0 = starting_radius(meta, m);
+  const auto radii = halo_radii(meta, m);
   const std::vector<std::string> files = stage_work_files(opt.store, "structure", bricks.size());
   BrickCache cache(*store, opt.mem_bytes / 2);
   struct Job {
@@ -715,7 +842,7 @@ StructureReport run_structure(const StructureOptions& opt) {
         if (j.reused) ++reused;
       },
       [&](Job& j) {
-        if (!j.reused) j.s = structure_brick(*store, cache, j.b, m, r0);
+        if (!j.reused) j.s = structure_brick(*store, cache, j.b, m, radii);
       },
       [&](Job& j) {
         if (!j.reused) write_brick_structure(files[j.b], params, j.s);

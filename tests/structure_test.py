@@ -376,6 +376,22 @@ def main():
         check("threads 1 = 2: stage files equal",
               open(many + ".d/structure.h5", "rb").read() == open(many2 + ".d/structure.h5", "rb").read())
 
+        # a free block (no periodic cell): one brick holding every atom is
+        # classified like many bricks, csp included. A corner atom has 3
+        # neighbours inside the cna cutoff and its 12 nearest lie past the
+        # first halo radius: it is redone wider in either layout, and its csp
+        # is 0 only when the sample has fewer than 12 other atoms.
+        data, dump = write_pair(d, "free", noisy_fcc, box, periodic=False)
+        for spec, keys in ((f"cna:{0.854 * a_fcc},csp:12", ("cna", "csp")), ("csp:8", ("csp",)),
+                           (f"cna:{0.854 * a_fcc},acna,csp:12", ("cna", "acna", "csp"))):
+            a = by_id(run_mvis(d, dump, spec, brick_atoms=100000, tag="free_one"), keys)
+            b = by_id(run_mvis(d, dump, spec, brick_atoms=60, tag="free_many"), keys)
+            for k in keys:
+                check(f"free block, {spec}: bricked = one brick: {k} bit for bit", a[k].tobytes() == b[k].tobytes(),
+                      f"{np.count_nonzero(a[k] != b[k])} atoms differ")
+            check(f"free block, {spec}: every csp > 0", bool(np.all(a["csp"] > 0)),
+                  f"{np.count_nonzero(a['csp'] == 0)} zero")
+
         # a rerun is a no-op; a kill leaves it resumable (the per-brick files)
         r = mvis("prep", many, "--structure", spec, "--no-defects", "--json")
         check("rerun: already done", json.loads(r.stdout)["structure"]["already_done"] is True, r.stdout)
