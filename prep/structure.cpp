@@ -12,6 +12,10 @@
 #include <numbers>
 #include <tuple>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include "io/error.h"
 #include "io/progress.h"
 #include "io/store.h"
@@ -193,8 +197,12 @@ using v2d = double __attribute__((vector_size(16)));
 }
 /// Two lanes of a compare (all ones or zero each) as two bits.
 [[gnu::always_inline]] inline Mask lanes(v2d a, v2d b) {
+#if defined(__SSE2__)
+  return static_cast<Mask>(_mm_movemask_pd(_mm_cmplt_pd(a, b)));
+#else
   const auto in = a < b;
   return static_cast<Mask>(in[0] & 1) | static_cast<Mask>(in[1] & 1) << 1;
+#endif
 }
 
 /// One atom's neighbours for cna and csp, one array per axis (in any order:
@@ -446,35 +454,37 @@ double csp_axes(const NeighbourAxes& a, size_t nn, const Vec3& x) {
   constexpr double kFar = std::numeric_limits<double>::infinity();
   auto vmin = [](v2d p, v2d q) { return p < q ? p : q; };
   std::array<double, 64 * 63 / 2 + 2> term;
-  // row[j]: the smallest term of a pair (j, k > j). The nn - 1 rows name
-  // nn - 1 different pairs, so at least `half` terms are <= the half-th
-  // smallest row minimum: every one of the half smallest terms is.
+  // best[j]: the smallest term of a pair holding j, found as the terms
+  // come: the row's by a running minimum, the column's in one of two
+  // arrays, by the parity of the first k of the row (so one row's vector
+  // store and the next's load overlap whole). The nn pairs (j, its best)
+  // are at least half distinct ones, each term <= the largest best: so
+  // at least half the terms are, and every one of the half smallest is.
+  std::array<double, 64 + 2> col_even, col_odd;
+  col_even.fill(kFar);
+  col_odd.fill(kFar);
   std::array<double, 64> row;
   size_t terms = 0;
   for (size_t j = 0; j + 1 < nn; ++j) {
     const v2d xj = {a.x[j], a.x[j]}, yj = {a.y[j], a.y[j]}, zj = {a.z[j], a.z[j]};
+    double* col = (j + 1) % 2 ? col_odd.data() : col_even.data();
     v2d low = {kFar, kFar};
     for (size_t k = j + 1; k < nn; k += 2) {
       const v2d dx = (xj + load2(&a.x[k])) - tx, dy = (yj + load2(&a.y[k])) - ty, dz = (zj + load2(&a.z[k])) - tz;
       const v2d d = dx * dx + dy * dy + dz * dz;
       std::memcpy(&term[terms], &d, sizeof d);
       low = vmin(low, d);
+      const v2d c = vmin(load2(col + k), d);
+      std::memcpy(col + k, &c, sizeof c);
       terms += k + 1 < nn ? 2 : 1;  // (a last lane past the n-th is overwritten)
     }
     row[j] = std::min(low[0], low[1]);
   }
+  row[nn - 1] = kFar;
   const size_t half = nn / 2;
-  row[nn - 1] = kFar;  // (read as the pair of an odd count)
+  double bound = 0;
+  for (size_t j = 0; j < nn; ++j) bound = std::max(bound, std::min(row[j], std::min(col_even[j], col_odd[j])));
   std::array<double, 32> low;
-  // the half-th smallest row minimum, without a branch per value
-  if (half == 6) {
-    smallest_sorted<6>(row.data(), nn - 1, low.data());
-  } else if (half == 4) {
-    smallest_sorted<4>(row.data(), nn - 1, low.data());
-  } else {
-    smallest_sorted<0>(row.data(), nn - 1, low.data(), half);
-  }
-  const double bound = low[half - 1];
   // The terms <= bound (in a crystal the half of opposite pairs, a few
   // more where it is disordered), then the half smallest of them: the half
   // smallest of all, with their multiplicity (the same values a full sort
