@@ -72,6 +72,16 @@ def sample(d, name, gen_args, spec, crystal):
         check(f"{name}: info: defects done", st.get("defects") == "done", str(st))
     info = json.loads(mvis("info", none, "--json").stdout)
     check(f"{name}: info --json has no mesh", "mesh" not in info, str(info.keys()))
+    if crystal:
+        # both stages in one run = each in a run of its own, byte for byte
+        # (the structure first, as prep runs them; then the defects alone)
+        sep = os.path.join(d, f"{name}-separate.h5")
+        mvis("import", dump, "-o", sep, "--brick-atoms", "3000")
+        mvis("prep", sep, "--tetra", "none", "--structure", spec, "--no-defects")
+        mvis("prep", sep, "--tetra", "none", *extra)
+        a, b = channels(none, groups), channels(sep, groups)
+        check(f"{name}: structure + defects in one run = separate runs, byte for byte",
+              a.keys() == b.keys() and all(a[k] == b[k] for k in a), str(sorted(k for k in a if a.get(k) != b.get(k))))
     # the mesh later: the structure stage is found done
     r = mvis("prep", none, "--structure", spec, *extra, "--json")
     rep = json.loads(r.stdout)
