@@ -5,6 +5,7 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <optional>
 #include <atomic>
 #include <cmath>
 #include <cstring>
@@ -828,7 +829,9 @@ DefectReport run_defects(const DefectOptions& opt) {
   const bool fit = opt.orientation == "auto" || (opt.orientation.empty() && meta.crystal_orientation_auto);
   // one cache for the orientation fit and the bricks (the fit's bricks are
   // loaded once)
-  BrickCache cache(*store, opt.mem_bytes / 2);
+  std::optional<BrickCache> own_cache;
+  if (!opt.bricks) own_cache.emplace(*store, opt.mem_bytes / 2);
+  BrickCache& cache = opt.bricks ? opt.bricks->cache : *own_cache;
   OrientationFit fitted;
   if (fit) {
     const Neighbourhoods central =

@@ -9,6 +9,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <string>
 #include <vector>
@@ -20,6 +21,8 @@
 #include "io/species.h"
 
 namespace mvis {
+
+struct SharedBricks;  // stream/brick_cache.h
 
 /// One perfect-crystal neighbour of a basis site.
 struct FeatureSite {
@@ -156,6 +159,9 @@ struct DefectOptions {
   bool fit_orientation = false;  ///< --fit-orientation
   uint64_t mem_bytes = 2ull << 30;
   bool keep_work = false;
+  /// The brick cache to read through (shared with the structure stage of
+  /// the same run); null: a cache of its own, mem_bytes / 2.
+  std::shared_ptr<SharedBricks> bricks;
 };
 
 struct DefectReport {

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <limits>
 #include <numbers>
+#include <optional>
 #include <tuple>
 
 #if defined(__SSE2__)
@@ -831,7 +832,9 @@ StructureReport run_structure(const StructureOptions& opt) {
   }
   const auto radii = halo_radii(meta, m);
   const std::vector<std::string> files = stage_work_files(opt.store, "structure", bricks.size());
-  BrickCache cache(*store, opt.mem_bytes / 2);
+  std::optional<BrickCache> own_cache;
+  if (!opt.bricks) own_cache.emplace(*store, opt.mem_bytes / 2);
+  BrickCache& cache = opt.bricks ? opt.bricks->cache : *own_cache;
   struct Job {
     size_t b = 0;
     bool reused = false;

@@ -15,6 +15,7 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -23,6 +24,8 @@
 #include "io/structure.h"
 
 namespace mvis {
+
+struct SharedBricks;  // stream/brick_cache.h
 
 /// What `--structure LIST` asks for.
 struct StructureMeasures {
@@ -76,6 +79,9 @@ struct StructureOptions {
   StructureMeasures measures;
   uint64_t mem_bytes = 2ull << 30;
   bool keep_work = false;
+  /// The brick cache to read through (shared with the defects stage of the
+  /// same run); null: a cache of its own, mem_bytes / 2.
+  std::shared_ptr<SharedBricks> bricks;
 };
 
 struct StructureReport {

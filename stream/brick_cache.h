@@ -33,6 +33,16 @@ class BrickCache {
   LruCache<size_t, AtomBatch> cache_;
 };
 
+/// The bricks of one store kept for several stages of one run (prep's
+/// structure stage, then its defects stage): each brick is read from the
+/// file and decoded once. The stages' values do not change (the atoms are
+/// the same); the cache keeps the one budget both stages would each take.
+struct SharedBricks {
+  SharedBricks(const std::string& path, uint64_t budget) : store(Store::open(path)), cache(*store, budget) {}
+  std::unique_ptr<Store> store;
+  BrickCache cache;
+};
+
 
 struct Halo {
   AtomBatch atoms;                ///< halo atoms at their (image) positions, brick by brick in store order

@@ -29,6 +29,7 @@
 #include "prep/prep.h"
 #include "prep/simplify.h"
 #include "prep/structure.h"
+#include "stream/brick_cache.h"
 #include "stream/comm.h"
 #include "tools/cli_common.h"
 #include "tools/commands.h"
@@ -263,6 +264,10 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
       fmt::print("density surface: {:.2f} s (splat {:.2f} s, mesh and store {:.2f} s; its checks before the tetra "
                  "stage {:.2f} s)\n",
                  ds->seconds, ds->splat_seconds, ds->mesh_seconds, ds->check_seconds);
+  }
+  // both stages: one brick cache, so each brick is read and decoded once
+  if (structure && want_defects) {
+    structure->bricks = defects.bricks = std::make_shared<SharedBricks>(prep.store, g.mem_bytes / 2);
   }
   std::optional<StructureReport> st;
   if (structure) {
