@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <optional>
 #include <memory>
 #include <sstream>
 #include <string>
@@ -511,7 +512,11 @@ class Renderer {
   RenderReport run(const Scene& view, const RowSink& sink, const FloatRowSink* fsink);
 
  private:
+  /// The colouring, on the first frame; under mpirun with a range to
+  /// scan, only this rank's share of it (range_share_), the colour map
+  /// then made by finish_colour from every rank's share.
   void prepare_colour();
+  void finish_colour(const std::pair<double, double>* range);
   void prepare_view();
   /// Tets [at, at + count) of brick b (at: a multiple of kTetChunk), read
   /// and looked up once and kept across bands and frames while they fit a
@@ -561,6 +566,7 @@ class Renderer {
   CellClip clip_;
   uint64_t mem_;
   bool coloured_ = false;  ///< prepare_colour ran
+  std::optional<std::pair<double, double>> range_share_;  ///< this rank's share of the value range
   LruCache<uint64_t, BrickTets> geom_;  ///< by chunk_key
   bool xray_ = false, colormap_ = false;
   Channel channel_;
@@ -591,15 +597,22 @@ class Renderer {
   // into one contiguous run per rank (by the tets and triangles of its
   // bricks), the front run on the last rank. The rays pass along the
   // chain front to back, rank size-1 to rank 0, a row of work tiles at a
-  // time, as the RayState a
-  // single process carries from brick to brick, so every rank continues
-  // exactly where the bricks in front of it left each ray (early
-  // termination, cut faces and XRAY parity included) and rank 0 makes the
-  // pixels: the same operations in the same order as one process.
+  // time, as the RayState a single process carries from brick to brick,
+  // so every rank continues exactly where the bricks in front of it left
+  // each ray (early termination, cut faces and XRAY parity included) and
+  // rank 0 makes the pixels: the same operations in the same order as one
+  // process. A rank posts each row's rays and goes on (non-blocking
+  // sends): the queue in flight is the rows of its last two bands, so a
+  // rank whose bricks cover other rows than those of the rank behind it
+  // runs up to two bands ahead instead of waiting for it row by row.
   uint32_t vis_lo_ = 0, vis_hi_ = UINT32_MAX;
   int from_ = -1, to_ = -1;  ///< the ranks in front of and behind this one (-1: none)
-  std::vector<RayState> ray_in_;            ///< the band's rays (row-major) as `from_` left them
-  mutable std::vector<RayState> ray_out_;  ///< ... and as this rank leaves them, for `to_`
+  std::vector<RayState> ray_in_;  ///< the band's rays (row-major) as `from_` left them
+  /// ... and as this rank leaves them, for `to_`: two bands' buffers, used
+  /// in turn; each stays in place until its band's last post is sent
+  std::vector<RayState> ray_buf_[2];
+  uint64_t buf_sent_[2] = {0, 0};  ///< the ticket of the last post from each buffer
+  RayState* ray_out_ = nullptr;    ///< the band's buffer
   RenderReport report_;
 };
 
@@ -618,9 +631,21 @@ void Renderer::prepare_colour() {
   }
   verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 8, 16u << 20));
   if (!xray_ && scene_.surface) dens_ = DensitySurfaceSource::open(store_);
-  if (colormap_) {
-    cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
+  // under mpirun each rank scans its share of the bricks for the value
+  // range, and `finish_colour` joins the shares
+  range_share_ = {};
+  if (colormap_ && colormap_scans_values(scene_, *verts_, channel_) && world().size() > 1) {
+    std::vector<double> atoms;
+    for (const BrickInfo& b : store_.bricks()) atoms.push_back(double(b.count));
+    const auto [b0, b1] = rank_bricks(atoms, world().rank(), world().size());
+    range_share_ = channel_value_range(*verts_, b0, b1);
+    return;
   }
+  if (colormap_) finish_colour(nullptr);
+}
+
+void Renderer::finish_colour(const std::pair<double, double>* range) {
+  cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_, range));
 }
 
 void Renderer::prepare_view() {
@@ -1299,7 +1324,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
       }
     }
     if (to_ >= 0) {  // the rank behind goes on with these rays
-      std::copy(rays, rays + w, ray_out_.begin() + long(row));
+      std::copy(rays, rays + w, ray_out_ + row);
       continue;
     }
     for (int x = 0; x < w; ++x) {
@@ -1365,11 +1390,28 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   };
   // every rank sets the frame up (the same reads, the same result) and
   // hears of any rank's failure before the chain starts
-  guarded([&] {
-    if (!coloured_) prepare_colour();
+  if (!coloured_) {
+    guarded([&] { prepare_colour(); });
+    if (comm.size() > 1 && (range_share_ || failed)) {
+      // the value range, scanned once over the ranks: every rank's share,
+      // joined by min and max (the single process's range, exactly)
+      std::string mine(2 * sizeof(double), '\0');
+      if (range_share_) std::memcpy(mine.data(), &*range_share_, sizeof(double) * 2);
+      // (every rank scans, or every rank fails before the scan alike)
+      const auto all = rank_exchange(comm, mine, failed);
+      std::pair<double, double> range{std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity()};
+      for (const std::string& a : all) {
+        MVIS_CHECK(a.size() == 2 * sizeof(double));
+        double v[2];
+        std::memcpy(v, a.data(), sizeof v);
+        range.first = std::min(range.first, v[0]);
+        range.second = std::max(range.second, v[1]);
+      }
+      guarded([&] { finish_colour(&range); });
+    }
     coloured_ = true;
-    prepare_view();
-  });
+  }
+  guarded([&] { prepare_view(); });
   rank_exchange(comm, "", failed);
   const int W = scene_.width, H = scene_.height;
   // band height: the scene's tile, rounded to work tiles, and lowered
@@ -1391,14 +1433,25 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   if (scene_.legend) legend = legend_image(legend_spec(), lscale);
   std::vector<uint8_t> band;
   Progress prog(std::string("render ") + to_string(scene_.mode), uint64_t(H), "rows");
-  for (int y = 0; y < H;) {
+  // every post of the frame is sent before it ends (the buffers are reused)
+  struct SentAtEnd {
+    const Comm& c;
+    const uint64_t (&t)[2];
+    ~SentAtEnd() { c.wait_sent(std::max(t[0], t[1])); }
+  } sent_at_end{comm, buf_sent_};
+  int out_buf = 0;
+  for (int y = 0, band_no = 0; y < H; ++band_no) {
     // the band (the same on every rank), set up in parts when the set-up
     // outgrows the estimate
     int h = std::min(band_h, H - y);
     while (h > kWork && estimate(y, y + h) > double(mem_) / 2) h = std::max(kWork, h / 2 / kWork * kWork);
     const size_t px = size_t(W) * size_t(h);
     if (to_ >= 0) {
-      ray_out_.assign(px, RayState{});
+      const int k = band_no % 2;  // the buffer of two bands ago, once its posts are sent
+      comm.wait_sent(buf_sent_[k]);
+      ray_buf_[k].assign(px, RayState{});
+      ray_out_ = ray_buf_[k].data();
+      out_buf = k;
     } else {
       band.assign(px * 4, 0);
       if (fsink_) {
@@ -1450,13 +1503,14 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
             const int ty0 = gy0 + ty * kWork, ty1 = std::min(gy1, ty0 + kWork);
             render_tile(tx, ty0, ty1, band, y, s);
             tile_frags[i] = s.n;
+            comm.poll();  // the rows posted move on meanwhile (on the MPI thread only)
           });
           for (uint64_t f : tile_frags) report_.fragments += f;
         });
       if (to_ >= 0) {
         const bool good = !failed && upstream_ok;
-        comm.send(to_, good ? "O" : "F", 1);
-        if (good) comm.send(to_, ray_out_.data() + at, n * sizeof(RayState));
+        buf_sent_[out_buf] = comm.post(to_, good ? "O" : "F", 1);
+        if (good) buf_sent_[out_buf] = comm.post(to_, ray_out_ + at, n * sizeof(RayState));
       }
       gy0 = gy1;
     }
@@ -1471,6 +1525,7 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
     prog.update(uint64_t(y));
   }
   prog.finish();
+  comm.wait_sent(std::max(buf_sent_[0], buf_sent_[1]));
   if (comm.size() > 1) {
     // every rank's failure (the chain passed only markers), and the counts
     // summed over the ranks

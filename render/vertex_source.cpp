@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <limits>
+#include <tuple>
 
 #include "io/defects.h"
 #include "io/error.h"
@@ -133,7 +134,24 @@ ColorMap step_map(const Scene& scene, const std::vector<std::pair<int, Rgb>>& st
 
 }  // namespace
 
-ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks, const Channel& ch) {
+bool colormap_scans_values(const Scene& scene, const VertexSource& verts, const Channel& ch) {
+  if (ch.categorical() && scene.colormap_entries.empty()) return false;
+  if (species_colours(scene, ch) && verts.store().meta().species.size() > 0) return false;
+  return !scene.range_lo && scene.colormap_entries.empty();
+}
+
+std::pair<double, double> channel_value_range(VertexSource& verts, size_t b0, size_t b1) {
+  double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+  for (size_t b = b0; b < b1; ++b)
+    for (const auto& x : verts.get(b)->value) {
+      lo = std::min(lo, double(x[0]));
+      hi = std::max(hi, double(x[0]));
+    }
+  return {lo, hi};
+}
+
+ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks, const Channel& ch,
+                          const std::pair<double, double>* range) {
   std::vector<std::pair<int, Rgb>> steps;
   if (ch.categorical() && scene.colormap_entries.empty()) {
     for (int t = 1; t < kStructureTypes; ++t) steps.push_back({t, structure_type_color(t)});
@@ -149,13 +167,7 @@ ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks
     lo = *scene.range_lo;
     hi = *scene.range_hi;
   } else if (scene.colormap_entries.empty()) {
-    lo = std::numeric_limits<double>::infinity();
-    hi = -lo;
-    for (size_t b = 0; b < bricks; ++b)
-      for (const auto& x : verts.get(b)->value) {
-        lo = std::min(lo, double(x[0]));
-        hi = std::max(hi, double(x[0]));
-      }
+    std::tie(lo, hi) = range ? *range : channel_value_range(verts, 0, bricks);
     if (!(hi > lo)) hi = lo + 1;
   }
   return ColorMap::from_scene(scene, lo, hi);

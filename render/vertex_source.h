@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "io/box.h"
@@ -85,7 +86,17 @@ class ColorMap;
 /// per structure type, constant over each code +- 0.5; so does "species"
 /// (each species' own colour, as in the atom-ball mode) unless the scene
 /// asks for a colour map (entries, a range or another preset).
-ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks, const Channel& ch = {});
+/// `range`: the channel's min and max when the caller has them already
+/// (channel_value_range over every brick, e.g. a share per MPI rank).
+ColorMap channel_colormap(const Scene& scene, VertexSource& verts, size_t bricks, const Channel& ch = {},
+                          const std::pair<double, double>* range = nullptr);
+/// Whether channel_colormap takes its range from the values (a pass over
+/// every brick) rather than from the scene or the channel.
+bool colormap_scans_values(const Scene& scene, const VertexSource& verts, const Channel& ch);
+/// The min and max of the channel's values over bricks [b0, b1) ({+inf,
+/// -inf} when they hold none): min and max, so the range of several shares
+/// joined is the range of the whole, whatever the split.
+std::pair<double, double> channel_value_range(VertexSource& verts, size_t b0, size_t b1);
 
 /// Whether "species" is drawn in the species' own colours (see channel_colormap).
 bool species_colours(const Scene& scene, const Channel& ch);

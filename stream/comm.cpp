@@ -23,6 +23,11 @@ class SingleProcess final : public Comm {
   std::vector<std::string> all_gather(const std::string& mine) const override { return {mine}; }
   void send(int, const void*, size_t) const override { throw InternalError("send: a single process has no other rank"); }
   std::string recv(int) const override { throw InternalError("recv: a single process has no other rank"); }
+  uint64_t post(int, const void*, size_t) const override {
+    throw InternalError("post: a single process has no other rank");
+  }
+  void wait_sent(uint64_t) const override {}
+  void poll() const override {}
   [[noreturn]] void abort(int code) const override { std::_Exit(code); }
   std::string describe() const override { return "single process"; }
 };

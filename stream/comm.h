@@ -44,6 +44,19 @@ class Comm {
   /// marker and meets a collective (rank_exchange) at its end.
   virtual void send(int to, const void* data, size_t n) const = 0;
   virtual std::string recv(int from) const = 0;
+  /// Non-blocking send: starts sending `n` bytes at `data` to rank `to`
+  /// and returns at once with a ticket (1, 2, ... in posting order). The
+  /// bytes must stay in place, unchanged, until `wait_sent` of that ticket
+  /// (or a later one) returns. Messages to one rank arrive in the order
+  /// they are posted, sent ones (`send`) included; `recv` takes them whole.
+  virtual uint64_t post(int to, const void* data, size_t n) const = 0;
+  /// Waits, without spinning, until the posts up to `ticket` are sent.
+  virtual void wait_sent(uint64_t ticket) const = 0;
+  /// Moves the posted sends on (some transports move a large message only
+  /// while its sender is inside the MPI library). Cheap; may be called
+  /// from any thread, and does something only on the thread that started
+  /// MPI (every MPI call comes from there).
+  virtual void poll() const = 0;
   /// Ends the whole job at once (a rank that cannot reach a collective).
   [[noreturn]] virtual void abort(int code) const = 0;
   /// "mpi (Open MPI v4.1.4, ...)", or "single process" without mpirun.

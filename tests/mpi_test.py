@@ -13,7 +13,8 @@
   a later share, or a truncated frame, gives the single process's error;
 - render with -np 1, 2 and 3 writes the same PNG (and EXR) bytes as without
   mpirun: volume-surface and XRAY, with cut planes, an image of many bands
-  and a --views batch; a GL mode (rank 0 alone) too; a rank that fails
+  and a --views batch, channels coloured over the value range the ranks
+  scan in shares; a GL mode (rank 0 alone) too; a rank that fails
   (rank 0 cannot write its image, before or after the first frame or in
   the middle of one) stops every rank with the single process's error;
 - a rank killed mid-prep leaves whole per-brick files; a rerun (with
@@ -188,6 +189,9 @@ def same_render_on_ranks(d, store, periodic):
         # a periodic cell: every tet drawn at each translate, cut to the cell
         "periodic": (periodic, ["--size", "64x48"], ["{out}"]),
         "periodic xray": (periodic, ["--mode", "xray", "--size", "64x48"], ["{out}"]),
+        # a channel's colour range, scanned in shares over the ranks
+        "defect_scalar over its range": (store, ["--color-by", "defect_scalar", "--size", "80x60"], ["{out}"]),
+        "periodic csp over its range": (periodic, ["--color-by", "csp", "--size", "64x48", "--tile", "32"], ["{out}"]),
     }
     for name, (src, opts, files) in cases.items():
         def run(tag, n):

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <deque>
 #include <memory>
 #include <string>
 #include <thread>
@@ -28,14 +29,15 @@ namespace {
 /// Waits for a non-blocking collective without spinning: a rank waiting for
 /// rank 0's merge leaves the cores to the ranks still working (Open MPI's
 /// blocking calls poll at full speed).
-void wait(MPI_Request& r) {
+/// `longest`: the longest nap, a bound on the wake-up delay.
+void wait(MPI_Request& r, std::chrono::microseconds longest = std::chrono::microseconds(20000)) {
   int done = 0;
   auto nap = std::chrono::microseconds(50);
   for (;;) {
     MPI_Test(&r, &done, MPI_STATUS_IGNORE);
     if (done) return;
     std::this_thread::sleep_for(nap);
-    nap = std::min(nap * 2, std::chrono::microseconds(20000));
+    nap = std::min(nap * 2, longest);
   }
 }
 
@@ -70,22 +72,39 @@ class MpiComm final : public Comm {
   // A message is its length (8 bytes), then its bytes in pieces of at
   // most 1 GiB (MPI counts are ints). Messages between two ranks arrive in
   // the order they were sent (MPI's non-overtaking rule, one tag).
-  void send(int to, const void* data, size_t n) const override {
-    const uint64_t len = n;
-    MPI_Request r;
-    MPI_Isend(&len, 8, MPI_BYTE, to, kTag, MPI_COMM_WORLD, &r);
-    wait(r);
+  void send(int to, const void* data, size_t n) const override { wait_sent(post(to, data, n)); }
+  uint64_t post(int to, const void* data, size_t n) const override {
+    Posted& q = posted_.emplace_back();
+    q.ticket = ++tickets_;
+    q.len = std::make_unique<uint64_t>(n);
+    q.requests.emplace_back();
+    MPI_Isend(q.len.get(), 8, MPI_BYTE, to, kTag, MPI_COMM_WORLD, &q.requests.back());
     const char* p = static_cast<const char*>(data);
     for (size_t at = 0; at < n; at += kPiece) {
-      MPI_Isend(p + at, static_cast<int>(std::min(kPiece, n - at)), MPI_BYTE, to, kTag, MPI_COMM_WORLD, &r);
-      wait(r);
+      q.requests.emplace_back();
+      MPI_Isend(p + at, static_cast<int>(std::min(kPiece, n - at)), MPI_BYTE, to, kTag, MPI_COMM_WORLD,
+                &q.requests.back());
     }
+    return q.ticket;
+  }
+  void wait_sent(uint64_t ticket) const override {
+    auto nap = std::chrono::microseconds(50);
+    for (;;) {
+      test_posted();
+      if (posted_.empty() || posted_.front().ticket > ticket) return;
+      std::this_thread::sleep_for(nap);
+      nap = std::min(nap * 2, std::chrono::microseconds(20000));
+    }
+  }
+  void poll() const override {
+    if (std::this_thread::get_id() == main_ && !posted_.empty()) test_posted();
   }
   std::string recv(int from) const override {
     uint64_t len = 0;
     MPI_Request r;
     MPI_Irecv(&len, 8, MPI_BYTE, from, kTag, MPI_COMM_WORLD, &r);
-    wait(r);
+    // a rank of the render's chain waits here for each row: wake soon
+    wait(r, std::chrono::microseconds(2000));
     std::string out(len, '\0');
     for (size_t at = 0; at < len; at += kPiece) {
       MPI_Irecv(out.data() + at, static_cast<int>(std::min<size_t>(kPiece, len - at)), MPI_BYTE, from, kTag,
@@ -101,9 +120,30 @@ class MpiComm final : public Comm {
   std::string describe() const override { return fmt::format("MPI, {} ranks ({})", size_, mpi_version()); }
 
  private:
+  /// The posted sends still in flight, oldest first: the length (sent
+  /// first, so it lives here) and the requests of the length and the pieces.
+  struct Posted {
+    uint64_t ticket = 0;
+    std::unique_ptr<uint64_t> len;
+    std::vector<MPI_Request> requests;
+  };
+  /// Drops the posts that are sent, oldest first (and so moves them all on).
+  void test_posted() const {
+    while (!posted_.empty()) {
+      Posted& q = posted_.front();
+      int done = 0;
+      MPI_Testall(static_cast<int>(q.requests.size()), q.requests.data(), &done, MPI_STATUSES_IGNORE);
+      if (!done) return;
+      posted_.pop_front();
+    }
+  }
+
   static constexpr int kTag = 22;
   static constexpr size_t kPiece = size_t(1) << 30;
   int rank_ = 0, size_ = 1;
+  std::thread::id main_ = std::this_thread::get_id();  ///< the thread that started MPI
+  mutable std::deque<Posted> posted_;
+  mutable uint64_t tickets_ = 0;
 };
 
 bool launched_by_mpi() {
