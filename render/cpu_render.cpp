@@ -7,7 +7,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <limits>
 #include <optional>
 #include <memory>
@@ -498,6 +501,44 @@ struct BrickTets {
   static uint64_t bytes(const BrickTets& b) { return b.tets.size() * sizeof(TetGeom) + 64; }
 };
 
+/// MVIS_CHAIN_TRACE=PREFIX (bench/mpi_bench.sh): each rank writes
+/// PREFIX.rankN, one line per step of the frame, "KIND BAND ROW CPU": the
+/// calling thread's CPU seconds since the step before. KIND: P the frame's
+/// set-up (before the ranks meet), S a band part's set-up, D a row group
+/// drawn (after its rays came from the rank in front; before they go on),
+/// W a band written. With --threads 1 that is all of a rank's work, and
+/// bench/mpi_chain.py replays the steps on free cores by the chain's rules.
+class ChainTrace {
+ public:
+  explicit ChainTrace(int rank) {
+    const char* p = std::getenv("MVIS_CHAIN_TRACE");
+    if (p && *p) path_ = fmt::format("{}.rank{}", p, rank);
+    last_ = now();
+  }
+  ~ChainTrace() {
+    if (path_.empty()) return;
+    if (std::FILE* f = std::fopen(path_.c_str(), "a")) {
+      std::fputs(text_.c_str(), f);
+      std::fclose(f);
+    }
+  }
+  void mark(const char* kind, int band, int row) {
+    if (path_.empty()) return;
+    const double t = now();
+    text_ += fmt::format("{} {} {} {:.6f}\n", kind, band, row, t - last_);
+    last_ = t;
+  }
+
+ private:
+  static double now() {
+    timespec ts{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
+  }
+  std::string path_, text_;
+  double last_ = 0;
+};
+
 class Renderer {
  public:
   /// The colouring is the scene's; frames may change its camera and size.
@@ -589,6 +630,13 @@ class Renderer {
   // the band being made
   std::vector<TetRec> tets_;
   std::vector<TriRec> tris_;
+  /// setup_band's records of a chunk of tets or a brick's triangles, with
+  /// their boxes and whether kept: reused across chunks and bands, freed
+  /// at the end of a frame
+  std::vector<TetRec> tet_scratch_;
+  std::vector<TriRec> tri_scratch_;
+  std::vector<Bounds3> box_scratch_;
+  std::vector<uint8_t> ok_scratch_;
   /// per work tile of the band: (rank << 33 | triangle << 32 | index), by rank
   std::vector<std::vector<uint64_t>> tile_items_;
   int tiles_x_ = 0;
@@ -889,6 +937,20 @@ bool Renderer::setup_band(int y0, int y1) {
   const Box& cell = store_.meta().box;
   std::vector<TriImages> tri_imgs;
   setup_y0_ = y0;
+  {
+    // room for the band's records at once (at most every tet and triangle
+    // of the bricks over it, unless a periodic cell copies some): growing
+    // by doubling copied them and touched twice the memory
+    uint64_t nt = 0, nr = 0;
+    for (const BrickView& bv : bricks_)
+      if (!(bv.box.y1 < y0 || bv.box.y0 >= y1)) {
+        nt += bv.tets;
+        nr += bv.tris;
+      }
+    // (no more than the half of --mem a band may take)
+    tets_.reserve(size_t(std::min<uint64_t>(nt, mem_ / 2 / sizeof(TetRec))));
+    tris_.reserve(size_t(std::min<uint64_t>(nr, mem_ / 2 / sizeof(TriRec))));
+  }
   for (const BrickView& bv : bricks_) {
     if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
     if (std::none_of(bv.dests.begin(), bv.dests.end(), [&](uint32_t r) { return mine(r); })) continue;
@@ -924,15 +986,27 @@ bool Renderer::setup_band(int y0, int y1) {
       for (uint64_t at = 0; at < bv.tets; at += kTetChunk) {
         const std::shared_ptr<const BrickTets> geo = brick_tets(b, at, std::min(kTetChunk, bv.tets - at));
         const size_t n = geo->tets.size();  // with a periodic cell's copies
-        std::vector<TetRec> recs(n);
-        std::vector<Bounds3> boxes(n);
-        std::vector<uint8_t> ok(n, 0);
+        // the records of the chunk, in memory kept across chunks and bands
+        // (fresh vectors cost their page faults and zeroing every chunk);
+        // a record is read only where ok, and then every field is set
+        if (tet_scratch_.size() < n) tet_scratch_.resize(n);
+        if (box_scratch_.size() < n) box_scratch_.resize(n);
+        ok_scratch_.assign(n, 0);
+        TetRec* const recs = tet_scratch_.data();
+        Bounds3* const boxes = box_scratch_.data();
+        uint8_t* const ok = ok_scratch_.data();
         tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
           for (size_t i = rg.begin(); i != rg.end(); ++i) {
             const TetGeom& g = geo->tets[i];
             const Vec3(&p)[4] = g.p;
             Vec3 pr[4];
             TetRec& t = recs[i];
+            // first whether this rank draws it (a neighbour brick's tets
+            // mostly go to another rank); the same tets pass as before
+            boxes[i] = Bounds3{};
+            for (int k = 0; k < 4; ++k) boxes[i].extend(p[k]);
+            find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
+            if (t.owners.n == 1 && !mine(t.owners.first)) continue;  // another rank draws it
             for (int k = 0; k < 4; ++k) {
               t.v[k] = g.v[k];
               pr[k] = (*proj_)(p[k]);
@@ -949,9 +1023,6 @@ bool Renderer::setup_band(int y0, int y1) {
             if (cut_away) continue;
             if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
             if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
-            for (int k = 0; k < 4; ++k) boxes[i].extend(p[k]);
-            find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
-            if (t.owners.n == 1 && !mine(t.owners.first)) continue;  // another rank draws it
             if (!setup_tet(p, rays_, t)) continue;
             t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
             ok[i] = 1;
@@ -1014,9 +1085,13 @@ bool Renderer::setup_band(int y0, int y1) {
         place(i, t);
         clip_.shifts(t.p, 3, sh);
       });
-      std::vector<TriRec> recs(first[bv.tris]);
-      std::vector<Bounds3> boxes(recs.size());
-      std::vector<uint8_t> ok(recs.size(), 0);
+      const size_t nrec = first[bv.tris];
+      if (tri_scratch_.size() < nrec) tri_scratch_.resize(nrec);
+      if (box_scratch_.size() < nrec) box_scratch_.resize(nrec);
+      ok_scratch_.assign(nrec, 0);
+      TriRec* const recs = tri_scratch_.data();
+      Bounds3* const boxes = box_scratch_.data();
+      uint8_t* const ok = ok_scratch_.data();
       tbb::parallel_for(tbb::blocked_range<size_t>(0, bv.tris, 4096), [&](const tbb::blocked_range<size_t>& rg) {
         std::vector<ImageShift> sh{{0, 0, 0}};
         for (size_t i = rg.begin(); i != rg.end(); ++i) {
@@ -1045,13 +1120,15 @@ bool Renderer::setup_band(int y0, int y1) {
             t.box.x1 = std::min(scene_.width - 1, t.box.x1 + 1);
             t.box.y1 = std::min(scene_.height - 1, t.box.y1 + 1);
             if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+            boxes[r] = Bounds3{};
             for (int k = 0; k < 3; ++k) boxes[r].extend(t.p[k]);
             find_owners(boxes[r].lo, boxes[r].hi, bv.dests, t.owners, nullptr);
+            if (t.owners.n == 1 && !mine(t.owners.first)) continue;  // another rank draws it
             ok[r] = 1;
           }
         }
       });
-      for (size_t i = 0; i < recs.size(); ++i)
+      for (size_t i = 0; i < nrec; ++i)
         if (ok[i]) {
           bin(recs[i].box, recs[i].owners, boxes[i].lo, boxes[i].hi, uint64_t(1) << 32 | tris_.size());
           tris_.push_back(recs[i]);
@@ -1375,6 +1452,7 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   scene_.up = view.up;
   fsink_ = fsink;
   const Comm& comm = world();
+  ChainTrace trace(comm.rank());
   // A failure on a rank: a single process throws it at once; under mpirun
   // the rank keeps its place in the chain (passing a marker instead of
   // rays) and every rank throws the lowest rank's error at the frame's end.
@@ -1412,6 +1490,7 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
     coloured_ = true;
   }
   guarded([&] { prepare_view(); });
+  trace.mark("P", -1, -1);
   rank_exchange(comm, "", failed);
   const int W = scene_.width, H = scene_.height;
   // band height: the scene's tile, rounded to work tiles, and lowered
@@ -1478,6 +1557,7 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
             ++report_.bands;
           });
         set_end = failed || !upstream_ok ? y + h : gy0 + sh;
+        trace.mark("S", band_no, gy0);
       }
       const int gy1 = std::min(set_end, chained ? gy0 + kWork : y + h);
       const size_t at = size_t(gy0 - y) * size_t(W), n = size_t(gy1 - gy0) * size_t(W);
@@ -1507,6 +1587,7 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
           });
           for (uint64_t f : tile_frags) report_.fragments += f;
         });
+      trace.mark("D", band_no, gy0);
       if (to_ >= 0) {
         const bool good = !failed && upstream_ok;
         buf_sent_[out_buf] = comm.post(to_, good ? "O" : "F", 1);
@@ -1520,12 +1601,17 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
         sink(band.data(), h);
         if (fsink_) (*fsink_)(fband_.data(), zband_.data(), h);  // no legend: data, not a picture
       });
+      trace.mark("W", band_no, y);
     }
     y += h;
     prog.update(uint64_t(y));
   }
   prog.finish();
   comm.wait_sent(std::max(buf_sent_[0], buf_sent_[1]));
+  tet_scratch_ = {};
+  tri_scratch_ = {};
+  box_scratch_ = {};
+  ok_scratch_ = {};
   if (comm.size() > 1) {
     // every rank's failure (the chain passed only markers), and the counts
     // summed over the ranks
