@@ -1,10 +1,13 @@
 # Sourced by the bench scripts (from the repository root): a release build,
 # the work folder and CSV, and the timing and info helpers they share.
 
-# bench_setup NAME HEADER: builds the release preset, sets MVIS, WORK
-# (bench/work/NAME) and CSV (bench/results/NAME.csv, started with HEADER).
-# MVIS_BIN=PATH uses that binary instead (e.g. build/ci/tools/mvis, the
-# same -O2 flags) and builds nothing.
+# bench_setup NAME HEADER [append]: builds the release preset, sets MVIS,
+# WORK (bench/work/NAME) and CSV (bench/results/NAME.csv, started with
+# HEADER). With "append" the rows of earlier runs stay: a CSV with the same
+# header is appended to, and one with another header is first moved aside
+# to bench/results/NAME-<its date>.csv (the script tells its runs apart by
+# a column of its own, e.g. a run stamp). MVIS_BIN=PATH uses that binary
+# instead (e.g. build/ci/tools/mvis, the same -O2 flags) and builds nothing.
 bench_setup() {
   if [ -n "${MVIS_BIN:-}" ]; then
     MVIS="$MVIS_BIN"
@@ -16,11 +19,17 @@ bench_setup() {
   WORK="bench/work/$1"
   mkdir -p "$WORK" bench/results
   CSV="bench/results/$1.csv"
+  if [ "${3:-}" = append ] && [ -f "$CSV" ]; then
+    [ "$(head -1 "$CSV")" = "$2" ] && return 0
+    mv "$CSV" "bench/results/$1-$(date -u -r "$CSV" +%Y%m%d-%H%M%S).csv"
+  fi
   echo "$2" > "$CSV"
 }
 
 # timed_run COMMAND...: runs COMMAND once under /usr/bin/time, its stdout
-# in $WORK/out.txt, and sets T (seconds), RSS (peak kB) and FRAME (the
+# in $WORK/out.txt, and sets T (seconds), RSS (peak kB), CPU (user + system
+# seconds of the command and its children, e.g. every rank of an mpirun on
+# this node) and FRAME (the
 # "in X s" of mvis render's report; empty for other commands). With
 # STEP_LIMIT > 0 the command is stopped after that many seconds (SIGTERM:
 # mvis removes its temporary files) and timed_run returns 1; any other
@@ -29,8 +38,10 @@ timed_run() {
   local lim=() rc=0
   [ "${STEP_LIMIT:-0}" -gt 0 ] && lim=(timeout --signal=TERM "$STEP_LIMIT")
   sync
-  /usr/bin/time -f "%e %M" -o "$WORK/time.txt" "${lim[@]}" "$@" > "$WORK/out.txt" || rc=$?
-  read -r T RSS < <(tail -1 "$WORK/time.txt")
+  /usr/bin/time -f "%e %M %U %S" -o "$WORK/time.txt" "${lim[@]}" "$@" > "$WORK/out.txt" || rc=$?
+  local user sys
+  read -r T RSS user sys < <(tail -1 "$WORK/time.txt")
+  CPU=$(awk -v u="$user" -v s="$sys" 'BEGIN { printf "%.2f", u + s }')
   FRAME=$(sed -n 's/^rendered .* in \([0-9.]*\) s:.*/\1/p' "$WORK/out.txt")
   [ "$rc" = 0 ] && return 0
   [ "$rc" = 124 ] && [ ${#lim[@]} -gt 0 ] && return 1

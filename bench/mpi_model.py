@@ -35,6 +35,9 @@ ap.add_argument("--link-s", type=float, default=2e-3, help="per-rank cost of joi
 ap.add_argument("--render-c", type=float, default=0,
                 help="render seconds per atom, one thread, 1080p (measured; 0: no render table)")
 ap.add_argument("--bw-net", type=float, default=10e9, help="network bandwidth between two ranks, B/s")
+ap.add_argument("--render-overhead", type=float, default=1.0,
+                help="a rank's render work over its share of one process's (measured: the tets of neighbouring "
+                     "bricks each rank loads and sorts out too)")
 a = ap.parse_args()
 
 c = a.c / a.threads  # bricks spread over a rank's threads (TBB)
@@ -95,6 +98,8 @@ if a.render_c:
     for P in (2, 8, 64, 256, 1024):
         for A in (4e6, 16e6, 64e6):
             work = A * a.render_c / a.threads
+            one = work  # the frame's share of one process
+            work *= a.render_overhead
             nb = H // 32
             msg_b = W * (H / nb) * 64
             step = max(work / nb, msg_b / a.bw_net + a.latency)
@@ -102,8 +107,52 @@ if a.render_c:
             # the chain flowing per 32x32 work tile instead of per band
             nt = (W // 32) * (H // 32)
             tq = (nt + P - 1) * max(work / nt, 32 * 32 * 64 / a.bw_net + a.latency)
-            print(f"| {P} | {A / 1e6:.0f}M | {nb} | {work:.2f} | {tp:.2f} | {100 * work / tp:.0f} % | "
-                  f"{msg_b / 1e6:.1f} | {100 * work / tq:.0f} % |")
+            print(f"| {P} | {A / 1e6:.0f}M | {nb} | {one:.2f} | {tp:.2f} | {100 * one / tp:.0f} % | "
+                  f"{msg_b / 1e6:.1f} | {100 * one / tq:.0f} % |")
+    # The chain with the work of each rank in a different part of the image
+    # (rank r's bricks cover only its own 1/P of the rows: the front rank's
+    # lowest, as a sample seen from above, or highest, seen from below),
+    # simulated row by row: a rank
+    # draws row i once it has drawn row i - 1 and the rank in front has
+    # sent row i, and (its send buffer) once the rank behind has started
+    # row i - D: D = 1 is the blocking chain (a rank at most one row
+    # ahead), D = 2 bands of 256 rows the non-blocking one (16 rows of work
+    # tiles). Work per rank per frame as above; messages as above.
+    def chain(P, work, nb, depth, msg, front_low):
+        per_row = [[0.0] * nb for _ in range(P)]
+        for r in range(P):
+            k = r if front_low else P - 1 - r  # rank r's part of the rows, from the top
+            own = k * nb // P, max(k * nb // P + 1, (k + 1) * nb // P)
+            for i in range(*own):
+                per_row[r][i] = work / (own[1] - own[0])
+        start = [[0.0] * nb for _ in range(P)]
+        end = [[0.0] * nb for _ in range(P)]
+        for i in range(nb):
+            for r in range(P - 1, -1, -1):  # the front rank (P - 1) first
+                t = end[r][i - 1] if i else 0.0
+                if r < P - 1:
+                    t = max(t, end[r + 1][i] + msg)
+                if r > 0 and i - depth >= 0:
+                    t = max(t, start[r - 1][i - depth])
+                start[r][i] = t
+                end[r][i] = t + per_row[r][i]
+        return end[0][nb - 1]
+
+    print()
+    print("| ranks P | front rank's rows | frame s, 1 rank's share | TP s, blocking chain (1 row ahead) | eff. | "
+          "TP s, 2-band queue | eff. |")
+    print("|---|---|---|---|---|---|---|")
+    nb = H // 32
+    msg = W * 32 * 64 / a.bw_net + a.latency
+    for P in (2, 8, 32):
+        for low in (True, False):
+            A = 4e6
+            one = A * a.render_c / a.threads
+            work = one * a.render_overhead
+            t1 = chain(P, work, nb, 1, msg, low)
+            t2 = chain(P, work, nb, 2 * 256 // 32, msg, low)
+            print(f"| {P} | {'lowest' if low else 'highest'} | {one:.2f} | {t1:.2f} | {100 * one / t1:.0f} % | "
+                  f"{t2:.2f} | {100 * one / t2:.0f} % |")
     # for comparison: binary swap of independent partial images (not exact
     # with early termination, see README), float RGBA, log2(P) rounds
     frame = W * H * 16
