@@ -7,8 +7,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <limits>
+#include <optional>
 #include <memory>
 #include <sstream>
 #include <string>
@@ -506,6 +510,44 @@ struct BrickTets {
   }
 };
 
+/// MVIS_CHAIN_TRACE=PREFIX (bench/mpi_bench.sh): each rank writes
+/// PREFIX.rankN, one line per step of the frame, "KIND BAND ROW CPU": the
+/// calling thread's CPU seconds since the step before. KIND: P the frame's
+/// set-up (before the ranks meet), S a band part's set-up, D a row group
+/// drawn (after its rays came from the rank in front; before they go on),
+/// W a band written. With --threads 1 that is all of a rank's work, and
+/// bench/mpi_chain.py replays the steps on free cores by the chain's rules.
+class ChainTrace {
+ public:
+  explicit ChainTrace(int rank) {
+    const char* p = std::getenv("MVIS_CHAIN_TRACE");
+    if (p && *p) path_ = fmt::format("{}.rank{}", p, rank);
+    last_ = now();
+  }
+  ~ChainTrace() {
+    if (path_.empty()) return;
+    if (std::FILE* f = std::fopen(path_.c_str(), "a")) {
+      std::fputs(text_.c_str(), f);
+      std::fclose(f);
+    }
+  }
+  void mark(const char* kind, int band, int row) {
+    if (path_.empty()) return;
+    const double t = now();
+    text_ += fmt::format("{} {} {} {:.6f}\n", kind, band, row, t - last_);
+    last_ = t;
+  }
+
+ private:
+  static double now() {
+    timespec ts{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
+  }
+  std::string path_, text_;
+  double last_ = 0;
+};
+
 class Renderer {
  public:
   /// The colouring is the scene's; frames may change its camera and size.
@@ -520,7 +562,11 @@ class Renderer {
   RenderReport run(const Scene& view, const RowSink& sink, const FloatRowSink* fsink);
 
  private:
+  /// The colouring, on the first frame; under mpirun with a range to
+  /// scan, only this rank's share of it (range_share_), the colour map
+  /// then made by finish_colour from every rank's share.
   void prepare_colour();
+  void finish_colour(const std::pair<double, double>* range);
   void prepare_view();
   /// Tets [at, at + count) of brick b (at: a multiple of kTetChunk), read
   /// and looked up once and kept across bands and frames while they fit a
@@ -574,6 +620,7 @@ class Renderer {
   CellClip clip_;
   uint64_t mem_;
   bool coloured_ = false;  ///< prepare_colour ran
+  std::optional<std::pair<double, double>> range_share_;  ///< this rank's share of the value range
   LruCache<uint64_t, BrickTets> geom_;  ///< by chunk_key
   bool xray_ = false, colormap_ = false;
   /// the colouring makes some values fully transparent (set by prepare_colour)
@@ -596,14 +643,15 @@ class Renderer {
   std::vector<uint32_t> owners_;   ///< the band's owner lists of tets and triangles with several
   double owner_eps_ = 0;           ///< slack of the owner test, so rounding never drops a brick
   // the band being made
-  /// Scratch of the tets' set-up, grown only while a band is set up and
-  /// freed after it: fresh arrays per chunk cost a zeroing and a page
-  /// fault per 4 KiB (a third of a render's samples in `perf`).
-  std::vector<TetRec> tet_recs_;
-  std::vector<Bounds3> tet_boxes_;
-  std::vector<uint8_t> tet_ok_;
   std::vector<TetRec> tets_;
   std::vector<TriRec> tris_;
+  /// setup_band's records of a chunk of tets or a brick's triangles, with
+  /// their boxes and whether kept: reused across chunks and bands, freed
+  /// at the end of a frame
+  std::vector<TetRec> tet_scratch_;
+  std::vector<TriRec> tri_scratch_;
+  std::vector<Bounds3> box_scratch_;
+  std::vector<uint8_t> ok_scratch_;
   /// per work tile of the band: (rank << 33 | triangle << 32 | index), by rank
   std::vector<std::vector<uint64_t>> tile_items_;
   int tiles_x_ = 0;
@@ -612,15 +660,22 @@ class Renderer {
   // into one contiguous run per rank (by the tets and triangles of its
   // bricks), the front run on the last rank. The rays pass along the
   // chain front to back, rank size-1 to rank 0, a row of work tiles at a
-  // time, as the RayState a
-  // single process carries from brick to brick, so every rank continues
-  // exactly where the bricks in front of it left each ray (early
-  // termination, cut faces and XRAY parity included) and rank 0 makes the
-  // pixels: the same operations in the same order as one process.
+  // time, as the RayState a single process carries from brick to brick,
+  // so every rank continues exactly where the bricks in front of it left
+  // each ray (early termination, cut faces and XRAY parity included) and
+  // rank 0 makes the pixels: the same operations in the same order as one
+  // process. A rank posts each row's rays and goes on (non-blocking
+  // sends): the queue in flight is the rows of its last two bands, so a
+  // rank whose bricks cover other rows than those of the rank behind it
+  // runs up to two bands ahead instead of waiting for it row by row.
   uint32_t vis_lo_ = 0, vis_hi_ = UINT32_MAX;
   int from_ = -1, to_ = -1;  ///< the ranks in front of and behind this one (-1: none)
-  std::vector<RayState> ray_in_;            ///< the band's rays (row-major) as `from_` left them
-  mutable std::vector<RayState> ray_out_;  ///< ... and as this rank leaves them, for `to_`
+  std::vector<RayState> ray_in_;  ///< the band's rays (row-major) as `from_` left them
+  /// ... and as this rank leaves them, for `to_`: two bands' buffers, used
+  /// in turn; each stays in place until its band's last post is sent
+  std::vector<RayState> ray_buf_[2];
+  uint64_t buf_sent_[2] = {0, 0};  ///< the ticket of the last post from each buffer
+  RayState* ray_out_ = nullptr;    ///< the band's buffer
   RenderReport report_;
 };
 
@@ -639,13 +694,26 @@ void Renderer::prepare_colour() {
   }
   verts_ = std::make_unique<VertexSource>(store_, &mesh_, scene_, channel_, std::max<uint64_t>(mem_ / 8, 16u << 20));
   if (!xray_ && scene_.surface) dens_ = DensitySurfaceSource::open(store_);
-  if (colormap_) {
-    cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_));
+  // under mpirun each rank scans its share of the bricks for the value
+  // range, and `finish_colour` joins the shares
+  range_share_ = {};
+  if (colormap_ && colormap_scans_values(scene_, *verts_, channel_) && world().size() > 1) {
+    std::vector<double> atoms;
+    for (const BrickInfo& b : store_.bricks()) atoms.push_back(double(b.count));
+    const auto [b0, b1] = rank_bricks(atoms, world().rank(), world().size());
+    range_share_ = channel_value_range(*verts_, b0, b1);
+    return;
   }
+  if (colormap_) finish_colour(nullptr);
   // Which tets are clear is fixed by the colouring, so a chunk's list is
   // made once with its tets. The defect formula is clear where its
   // opacity is: the base colour's opacity 0 (the crystal unseen) at least.
-  may_clear_ = !xray_ && (scene_.density == 0 || (colormap_ ? cmap_->has_clear() : scene_.base_color[3] == 0));
+  if (!colormap_) may_clear_ = !xray_ && (scene_.density == 0 || scene_.base_color[3] == 0);
+}
+
+void Renderer::finish_colour(const std::pair<double, double>* range) {
+  cmap_ = std::make_unique<ColorMap>(channel_colormap(scene_, *verts_, store_.bricks().size(), channel_, range));
+  may_clear_ = !xray_ && (scene_.density == 0 || cmap_->has_clear());
 }
 
 bool Renderer::clear_tet(const TetGeom& g) const {
@@ -904,15 +972,6 @@ bool Renderer::setup_band(int y0, int y1) {
   };
   tets_.clear();
   tris_.clear();
-  // the set-up scratch lives while this band is set up
-  struct FreeScratch {
-    Renderer& r;
-    ~FreeScratch() {
-      r.tet_recs_ = {};
-      r.tet_boxes_ = {};
-      r.tet_ok_ = {};
-    }
-  } free_scratch{*this};
   tiles_x_ = (scene_.width + kWork - 1) / kWork;
   const int tiles_y = (y1 - y0 + kWork - 1) / kWork;
   tile_items_.assign(size_t(tiles_x_ * tiles_y), {});
@@ -924,6 +983,20 @@ bool Renderer::setup_band(int y0, int y1) {
   std::vector<TriImages> tri_imgs;
   uint64_t clear_tets = 0;  // (counted once the band's set-up holds)
   setup_y0_ = y0;
+  {
+    // room for the band's records at once (at most every tet and triangle
+    // of the bricks over it, unless a periodic cell copies some): growing
+    // by doubling copied them and touched twice the memory
+    uint64_t nt = 0, nr = 0;
+    for (const BrickView& bv : bricks_)
+      if (!(bv.box.y1 < y0 || bv.box.y0 >= y1)) {
+        nt += bv.tets;
+        nr += bv.tris;
+      }
+    // (no more than the half of --mem a band may take)
+    tets_.reserve(size_t(std::min<uint64_t>(nt, mem_ / 2 / sizeof(TetRec))));
+    tris_.reserve(size_t(std::min<uint64_t>(nr, mem_ / 2 / sizeof(TriRec))));
+  }
   for (const BrickView& bv : bricks_) {
     if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
     if (std::none_of(bv.dests.begin(), bv.dests.end(), [&](uint32_t r) { return mine(r); })) continue;
@@ -964,23 +1037,27 @@ bool Renderer::setup_band(int y0, int y1) {
         const bool skip = geo->any_clear && scene_.skip_clear && !fsink_ && scene_.cuts.empty();
         const size_t n = skip ? geo->drawn.size() : geo->tets.size();  // with a periodic cell's copies
         if (skip) clear_tets += geo->tets.size() - n;
-        if (tet_recs_.size() < n) {
-          tet_recs_.resize(n);
-          tet_boxes_.resize(n);
-          tet_ok_.resize(n);
-        }
-        // (every field of a record that is kept is set below)
-        std::vector<TetRec>& recs = tet_recs_;
-        std::vector<Bounds3>& boxes = tet_boxes_;
-        std::vector<uint8_t>& ok = tet_ok_;
+        // the records of the chunk, in memory kept across chunks and bands
+        // (fresh vectors cost their page faults and zeroing every chunk);
+        // a record is read only where ok, and then every field is set
+        if (tet_scratch_.size() < n) tet_scratch_.resize(n);
+        if (box_scratch_.size() < n) box_scratch_.resize(n);
+        ok_scratch_.assign(n, 0);
+        TetRec* const recs = tet_scratch_.data();
+        Bounds3* const boxes = box_scratch_.data();
+        uint8_t* const ok = ok_scratch_.data();
         tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
           for (size_t i = rg.begin(); i != rg.end(); ++i) {
             const TetGeom& g = geo->tets[skip ? geo->drawn[i] : i];
             const Vec3(&p)[4] = g.p;
             Vec3 pr[4];
-            ok[i] = 0;
-            boxes[i] = Bounds3{};
             TetRec& t = recs[i];
+            // first whether this rank draws it (a neighbour brick's tets
+            // mostly go to another rank); the same tets pass as before
+            boxes[i] = Bounds3{};
+            for (int k = 0; k < 4; ++k) boxes[i].extend(p[k]);
+            find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
+            if (t.owners.n == 1 && !mine(t.owners.first)) continue;  // another rank draws it
             for (int k = 0; k < 4; ++k) {
               t.v[k] = g.v[k];
               pr[k] = (*proj_)(p[k]);
@@ -997,9 +1074,6 @@ bool Renderer::setup_band(int y0, int y1) {
             if (cut_away) continue;
             if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
             if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
-            for (int k = 0; k < 4; ++k) boxes[i].extend(p[k]);
-            find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
-            if (t.owners.n == 1 && !mine(t.owners.first)) continue;  // another rank draws it
             if (!setup_tet(p, rays_, t)) continue;
             t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
             ok[i] = 1;
@@ -1062,9 +1136,13 @@ bool Renderer::setup_band(int y0, int y1) {
         place(i, t);
         clip_.shifts(t.p, 3, sh);
       });
-      std::vector<TriRec> recs(first[bv.tris]);
-      std::vector<Bounds3> boxes(recs.size());
-      std::vector<uint8_t> ok(recs.size(), 0);
+      const size_t nrec = first[bv.tris];
+      if (tri_scratch_.size() < nrec) tri_scratch_.resize(nrec);
+      if (box_scratch_.size() < nrec) box_scratch_.resize(nrec);
+      ok_scratch_.assign(nrec, 0);
+      TriRec* const recs = tri_scratch_.data();
+      Bounds3* const boxes = box_scratch_.data();
+      uint8_t* const ok = ok_scratch_.data();
       tbb::parallel_for(tbb::blocked_range<size_t>(0, bv.tris, 4096), [&](const tbb::blocked_range<size_t>& rg) {
         std::vector<ImageShift> sh{{0, 0, 0}};
         for (size_t i = rg.begin(); i != rg.end(); ++i) {
@@ -1093,13 +1171,15 @@ bool Renderer::setup_band(int y0, int y1) {
             t.box.x1 = std::min(scene_.width - 1, t.box.x1 + 1);
             t.box.y1 = std::min(scene_.height - 1, t.box.y1 + 1);
             if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+            boxes[r] = Bounds3{};
             for (int k = 0; k < 3; ++k) boxes[r].extend(t.p[k]);
             find_owners(boxes[r].lo, boxes[r].hi, bv.dests, t.owners, nullptr);
+            if (t.owners.n == 1 && !mine(t.owners.first)) continue;  // another rank draws it
             ok[r] = 1;
           }
         }
       });
-      for (size_t i = 0; i < recs.size(); ++i)
+      for (size_t i = 0; i < nrec; ++i)
         if (ok[i]) {
           bin(recs[i].box, recs[i].owners, boxes[i].lo, boxes[i].hi, uint64_t(1) << 32 | tris_.size());
           tris_.push_back(recs[i]);
@@ -1373,7 +1453,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
       }
     }
     if (to_ >= 0) {  // the rank behind goes on with these rays
-      std::copy(rays, rays + w, ray_out_.begin() + long(row));
+      std::copy(rays, rays + w, ray_out_ + row);
       continue;
     }
     for (int x = 0; x < w; ++x) {
@@ -1424,6 +1504,7 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   scene_.up = view.up;
   fsink_ = fsink;
   const Comm& comm = world();
+  ChainTrace trace(comm.rank());
   // A failure on a rank: a single process throws it at once; under mpirun
   // the rank keeps its place in the chain (passing a marker instead of
   // rays) and every rank throws the lowest rank's error at the frame's end.
@@ -1439,11 +1520,29 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   };
   // every rank sets the frame up (the same reads, the same result) and
   // hears of any rank's failure before the chain starts
-  guarded([&] {
-    if (!coloured_) prepare_colour();
+  if (!coloured_) {
+    guarded([&] { prepare_colour(); });
+    if (comm.size() > 1 && (range_share_ || failed)) {
+      // the value range, scanned once over the ranks: every rank's share,
+      // joined by min and max (the single process's range, exactly)
+      std::string mine(2 * sizeof(double), '\0');
+      if (range_share_) std::memcpy(mine.data(), &*range_share_, sizeof(double) * 2);
+      // (every rank scans, or every rank fails before the scan alike)
+      const auto all = rank_exchange(comm, mine, failed);
+      std::pair<double, double> range{std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity()};
+      for (const std::string& a : all) {
+        MVIS_CHECK(a.size() == 2 * sizeof(double));
+        double v[2];
+        std::memcpy(v, a.data(), sizeof v);
+        range.first = std::min(range.first, v[0]);
+        range.second = std::max(range.second, v[1]);
+      }
+      guarded([&] { finish_colour(&range); });
+    }
     coloured_ = true;
-    prepare_view();
-  });
+  }
+  guarded([&] { prepare_view(); });
+  trace.mark("P", -1, -1);
   rank_exchange(comm, "", failed);
   const int W = scene_.width, H = scene_.height;
   // band height: the scene's tile, rounded to work tiles, and lowered
@@ -1465,14 +1564,25 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   if (scene_.legend) legend = legend_image(legend_spec(), lscale);
   std::vector<uint8_t> band;
   Progress prog(std::string("render ") + to_string(scene_.mode), uint64_t(H), "rows");
-  for (int y = 0; y < H;) {
+  // every post of the frame is sent before it ends (the buffers are reused)
+  struct SentAtEnd {
+    const Comm& c;
+    const uint64_t (&t)[2];
+    ~SentAtEnd() { c.wait_sent(std::max(t[0], t[1])); }
+  } sent_at_end{comm, buf_sent_};
+  int out_buf = 0;
+  for (int y = 0, band_no = 0; y < H; ++band_no) {
     // the band (the same on every rank), set up in parts when the set-up
     // outgrows the estimate
     int h = std::min(band_h, H - y);
     while (h > kWork && estimate(y, y + h) > double(mem_) / 2) h = std::max(kWork, h / 2 / kWork * kWork);
     const size_t px = size_t(W) * size_t(h);
     if (to_ >= 0) {
-      ray_out_.assign(px, RayState{});
+      const int k = band_no % 2;  // the buffer of two bands ago, once its posts are sent
+      comm.wait_sent(buf_sent_[k]);
+      ray_buf_[k].assign(px, RayState{});
+      ray_out_ = ray_buf_[k].data();
+      out_buf = k;
     } else {
       band.assign(px * 4, 0);
       if (fsink_) {
@@ -1499,6 +1609,7 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
             ++report_.bands;
           });
         set_end = failed || !upstream_ok ? y + h : gy0 + sh;
+        trace.mark("S", band_no, gy0);
       }
       const int gy1 = std::min(set_end, chained ? gy0 + kWork : y + h);
       const size_t at = size_t(gy0 - y) * size_t(W), n = size_t(gy1 - gy0) * size_t(W);
@@ -1524,13 +1635,15 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
             const int ty0 = gy0 + ty * kWork, ty1 = std::min(gy1, ty0 + kWork);
             render_tile(tx, ty0, ty1, band, y, s);
             tile_frags[i] = s.n;
+            comm.poll();  // the rows posted move on meanwhile (on the MPI thread only)
           });
           for (uint64_t f : tile_frags) report_.fragments += f;
         });
+      trace.mark("D", band_no, gy0);
       if (to_ >= 0) {
         const bool good = !failed && upstream_ok;
-        comm.send(to_, good ? "O" : "F", 1);
-        if (good) comm.send(to_, ray_out_.data() + at, n * sizeof(RayState));
+        buf_sent_[out_buf] = comm.post(to_, good ? "O" : "F", 1);
+        if (good) buf_sent_[out_buf] = comm.post(to_, ray_out_ + at, n * sizeof(RayState));
       }
       gy0 = gy1;
     }
@@ -1540,11 +1653,17 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
         sink(band.data(), h);
         if (fsink_) (*fsink_)(fband_.data(), zband_.data(), h);  // no legend: data, not a picture
       });
+      trace.mark("W", band_no, y);
     }
     y += h;
     prog.update(uint64_t(y));
   }
   prog.finish();
+  comm.wait_sent(std::max(buf_sent_[0], buf_sent_[1]));
+  tet_scratch_ = {};
+  tri_scratch_ = {};
+  box_scratch_ = {};
+  ok_scratch_ = {};
   if (comm.size() > 1) {
     // every rank's failure (the chain passed only markers), and the counts
     // summed over the ranks
