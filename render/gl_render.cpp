@@ -72,7 +72,6 @@ namespace {
   X(glDrawBuffers) \
   X(glEnable) \
   X(glFinish) \
-  X(glFlush) \
   X(glEnableVertexAttribArray) \
   X(glFramebufferTexture2D) \
   X(glGenBuffers) \
@@ -702,7 +701,7 @@ class GlRenderer {
   GLuint volume_prog_ = 0;
   std::vector<Bounds3> vol_box_;   ///< per brick: its region, infinite at the sample's outer faces
   std::vector<size_t> vol_order_;  ///< every brick, farthest first
-  uint64_t vol_budget_ = 0;        ///< bytes of tets held at once (a quarter of --mem)
+  uint64_t vol_budget_ = 0;        ///< bytes of tets held at once (3/8 of --mem)
   bool vol_resident_ = true;       ///< every box's tets fit the budget: drawn from memory in every band
   std::vector<std::vector<VolTet>> vol_straddle_, vol_own_;
   std::map<size_t, Geometry> vol_geom_;
@@ -1177,9 +1176,9 @@ void GlRenderer::prepare_volume() {
   // every box, empty ones too (a neighbour's tets may cross them), back to front
   const auto near_first = visibility_order(bricks, view_point(cam_));
   vol_order_.assign(near_first.rbegin(), near_first.rend());
-  // a quarter of --mem: the vertex cache takes another, OSMesa and the
-  // image the rest
-  vol_budget_ = std::max<uint64_t>(mem_ / 4, 1u << 20);
+  // three eighths of --mem: the vertex cache takes a quarter, OSMesa
+  // (about 200 MiB of its own) and the image the rest
+  vol_budget_ = std::max<uint64_t>(mem_ / 8 * 3, 1u << 20);
   // One pass over the bricks: the straddlers go to the boxes they reach;
   // the bricks' own tets are kept too while everything fits the budget
   // (then each box is drawn from memory in every band), else dropped and
@@ -1220,7 +1219,7 @@ void GlRenderer::prepare_volume() {
           vol_straddle_[c].push_back(t);
           if (++straddlers > vol_budget_ / sizeof(VolTet))
             throw InputError(fmt::format("{}: the GL volume mode holds the tets that cross brick faces, more than "
-                                         "a quarter of --mem ({} of {} bytes); raise --mem or render volume-surface "
+                                         "3/8 of --mem ({} of {} bytes); raise --mem or render volume-surface "
                                          "(--no-surface) on the CPU",
                                          store_.path(), straddlers * sizeof(VolTet), vol_budget_));
         }
@@ -1366,7 +1365,15 @@ void GlRenderer::draw_box(size_t b, const Bounds3& box, int depth) {
       draw_box(b, lower_near ? lower : upper, depth + 1);
       return;
     }
-    std::sort(tets.begin(), tets.end(), [](const VolTet& x, const VolTet& y) {
+    // sorted as keys (moving the 136-byte records in the sort cost more)
+    struct Key {
+      double d, d2;
+      uint64_t ids;
+      size_t index;
+    };
+    std::vector<Key> keys(tets.size());
+    for (size_t i = 0; i < tets.size(); ++i) keys[i] = {tets[i].d, tets[i].d2, tets[i].ids, i};
+    std::sort(keys.begin(), keys.end(), [](const Key& x, const Key& y) {
       if (x.d != y.d) return x.d > y.d;  // farthest first
       if (x.d2 != y.d2) return x.d2 > y.d2;
       return x.ids < y.ids;
@@ -1374,8 +1381,9 @@ void GlRenderer::draw_box(size_t b, const Bounds3& box, int depth) {
     g.count = GLsizei(tets.size());
     if (g.count) {
       std::vector<float> data(tets.size() * 28);
-      for (size_t i = 0; i < tets.size(); ++i) std::copy_n(tets[i].f.data(), 28, &data[i * 28]);
+      for (size_t i = 0; i < tets.size(); ++i) std::copy_n(tets[keys[i].index].f.data(), 28, &data[i * 28]);
       std::vector<VolTet>().swap(tets);
+      std::vector<Key>().swap(keys);
       GL(glGenVertexArrays)(1, &g.vao);
       GL(glBindVertexArray)(g.vao);
       GL(glGenBuffers)(1, &g.vbo);
@@ -1409,19 +1417,7 @@ void GlRenderer::draw_box(size_t b, const Bounds3& box, int depth) {
     GL(glUniform1i)(GL(glGetUniformLocation)(volume_prog_, "uBoxes"), nb);
     GL(glUniform4fv)(GL(glGetUniformLocation)(volume_prog_, "uBox"), 6, planes.data());
     GL(glBindVertexArray)(g.vao);
-    GL(glBindBuffer)(GL_ARRAY_BUFFER, g.vbo);
-    // in runs of instances: llvmpipe shades and bins a whole draw at once,
-    // about 1.5 kB a tet, so one draw of every tet would cost that much
-    constexpr GLsizei kRun = 1 << 15;
-    for (GLsizei at = 0; at < g.count; at += kRun) {
-      const GLsizei stride = 28 * sizeof(float);
-      for (GLuint k = 0; k < 8; ++k) {
-        const size_t off = size_t(at) * stride + (k < 4 ? 3 * k : 12 + 4 * (k - 4)) * sizeof(float);
-        GL(glVertexAttribPointer)(k, k < 4 ? 3 : 4, GL_FLOAT, GL_FALSE, stride, reinterpret_cast<void*>(off));
-      }
-      GL(glDrawArraysInstanced)(GL_TRIANGLES, 0, 12, std::min(kRun, g.count - at));
-      GL(glFlush)();
-    }
+    GL(glDrawArraysInstanced)(GL_TRIANGLES, 0, 12, g.count);
     if (!vol_resident_) {
       // llvmpipe keeps a buffer and the binned triangles until its draw has
       // run: finish it, so one box's tets are held at a time

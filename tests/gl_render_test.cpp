@@ -424,9 +424,9 @@ TEST(GlRender, VolumeDrawsBrickBoxesBackToFrontWithinMem) {
     s.base_color = {0.2f, 0.25f, 0.35f, 0.05f};
     s.positional_color = {0.8f, 0.6f, 0.0f, 0.2f};
     const RgbaImage one = render(d.file("one.h5"), s), seven = render(d.file("seven.h5"), s);
-    // 16 MiB: a quarter of it holds under the mesh's tets (512 bytes each),
-    // so each box is read again when drawn, whole
-    ASSERT_GT(mi.tets * 512, 4u << 20);
+    // 16 MiB: 3/8 of it holds under the mesh's tets (512 bytes each), so
+    // each box is read again when drawn, whole
+    ASSERT_GT(mi.tets * 512, 6u << 20);
     const RgbaImage streamed = render(d.file("seven.h5"), s, 16u << 20);
     Scene cpu = s;
     cpu.mode = RenderMode::VolumeSurface;
