@@ -160,8 +160,16 @@ Id chunked_plist(int rank, const hsize_t* chunk, bool compress) {
     check(H5Pset_deflate(p, 1), "H5Pset_deflate");
   }
   // Last in the pipeline: the checksum covers the bytes on disk.
-  check(H5Pset_fletcher32(p), "H5Pset_fletcher32");
+  if (checksums_on()) check(H5Pset_fletcher32(p), "H5Pset_fletcher32");
   return p;
+}
+
+bool checksums_on() {
+  static const bool on = [] {
+    const char* v = std::getenv("MVIS_NO_CHECKSUM");
+    return v == nullptr || std::strcmp(v, "1") != 0;
+  }();
+  return on;
 }
 
 uint32_t fletcher32(const unsigned char* data, size_t bytes) {
@@ -446,12 +454,17 @@ libdeflate_compressor* thread_compressor() {
 }  // namespace
 
 void ChunkedWriter::Packed::stored(const unsigned char* data, size_t bytes) {
+  if (!checksums_on()) {
+    raw_out = true;
+    return;
+  }
   filtered.reserve(bytes + 4);
   filtered.assign(data, data + bytes);
   append_checksum();
 }
 
 void ChunkedWriter::Packed::append_checksum() {
+  if (!checksums_on()) return;
   // What HDF5's Fletcher32 filter appends: the sum, little-endian.
   const uint32_t f = fletcher32(filtered.data(), filtered.size());
   for (int b = 0; b < 4; ++b) filtered.push_back(static_cast<unsigned char>(f >> (8 * b)));
@@ -504,8 +517,9 @@ void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t co
   for (size_t t = 0; t < count * nw; ++t) {
     ChunkedWriter& w = *ws[t % nw];
     hsize_t offset[2] = {w.chunks_out_ * w.chunk_rows_, 0};
-    check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, packed[t].filter_mask, offset, packed[t].filtered.size(),
-                         packed[t].filtered.data()),
+    const Packed& p = packed[t];
+    check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, p.filter_mask, offset, p.raw_out ? w.chunk_bytes() : p.filtered.size(),
+                         p.raw_out ? p.raw : p.filtered.data()),
           "writing dataset '" + w.name_ + "' (disk full?)");
     ++w.chunks_out_;
     w.crc_ = static_cast<uint32_t>(crc32_combine(w.crc_, packed[t].crc, static_cast<z_off_t>(w.chunk_bytes())));

@@ -93,6 +93,11 @@ Id dataset_create_plist();
 /// of giving wrong data. Every dataset of the store and the stage files is
 /// made through this (or write_small / ChunkedWriter, which use it).
 Id chunked_plist(int rank, const hsize_t* chunk, bool compress);
+/// False only when the environment sets MVIS_NO_CHECKSUM=1: then stores are
+/// written without the Fletcher32 filter (read back unchecked). For
+/// measuring what the checksums cost (bench/checksum_bench.sh), never for
+/// real stores. Read once per process.
+bool checksums_on();
 /// HDF5's Fletcher32 of `bytes` bytes (the sum its filter appends).
 uint32_t fletcher32(const unsigned char* data, size_t bytes);
 /// The innermost message of the calling thread's HDF5 error stack.
@@ -139,9 +144,11 @@ class ChunkedWriter {
   struct Packed {
     std::vector<unsigned char> filtered;  ///< the chunk as it goes to disk, checksum included
     const unsigned char* raw = nullptr;   ///< the chunk in pending_
+    bool raw_out = false;      ///< raw goes to disk as it is (stored, no checksum)
     uint32_t filter_mask = 0;  ///< HDF5's per-chunk mask: bit i set = filter i not applied
     uint32_t crc = 0;          ///< of the unfiltered chunk
-    /// filtered = data (shuffle and deflate skipped) + its checksum.
+    /// filtered = data (shuffle and deflate skipped) + its checksum; without
+    /// checksums (checksums_on()) data itself goes out, uncopied.
     void stored(const unsigned char* data, size_t bytes);
     void append_checksum();
   };
