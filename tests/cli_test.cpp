@@ -192,6 +192,29 @@ TEST_F(CliData, ConfigFileSetsOptions) {
   EXPECT_GE(st->bricks().size(), 40u) << "brick-atoms from the config";
 }
 
+// A --config key that names no option was ignored: the run went on
+// without the setting the user believed made (issue 24, found writing the
+// --config fuzz target). Now one line naming the file and the key, exit 1,
+// nothing written; a table of another command is still allowed.
+TEST_F(CliData, ConfigFileWithAnUnknownKeyIsRefused) {
+  const std::string c = d.file("c.toml"), s = d.file("s.h5");
+  const std::string import = fmt::format("--config {} import {} -o {}", c, d.file("r.dump"), s);
+  test::write_file(c, "quiet = true\n[import]\nbrick-atom = 1000\n");
+  expect_one_line_error(run_mvis(import), 1, "--config " + c + ": 'import.brick-atom' is not an option here");
+  test::write_file(c, "qiuet = true\n");
+  expect_one_line_error(run_mvis(import), 1, "--config " + c + ": 'qiuet' is not an option here");
+  test::write_file(c, "[imprt]\nbrick-atoms = 1000\n");
+  expect_one_line_error(run_mvis(import), 1, "--config " + c + ": [imprt] is not a command");
+  test::write_file(c, "[import]\nbrick-atoms = \"many\"\n");
+  expect_one_line_error(run_mvis(import), 1, "--brick-atoms");
+  EXPECT_FALSE(std::filesystem::exists(s));
+  // the options of a command not run are read (and unused)
+  test::write_file(c, "quiet = true\n[render]\nsize = \"32x32\"\n[import]\nbrick-atoms = 1000\n");
+  auto r = run_mvis(import);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_GE(Store::open(s)->bricks().size(), 40u) << "brick-atoms from the config";
+}
+
 TEST(Import, TwoBadLinesGiveTheFirstOnEveryRun) {
   // A 300k-atom dump parsed in parallel blocks, with bad numbers planted at
   // a fifth and at four fifths: every run, whatever the threads, names the

@@ -61,9 +61,10 @@ void check_memory_budget(GlobalOptions& g, bool given) {
   g.mem_bytes = limit / 2;
 }
 
-}  // namespace
-
-int run_cli(int argc, char** argv) {
+/// Parses the command line (with its --config file) and checks the global
+/// options; then, when `dispatch`, runs the command. Without it nothing is
+/// run and nothing printed (help and version requests included).
+int parse_and_run(int argc, char** argv, bool dispatch) {
   CLI::App app{"mvis: atoms to tetrahedral volume, surface and defect renderings, out of core.\n"
                "Run 'mvis help COMMAND' for the options of one command."};
   app.name("mvis");
@@ -75,6 +76,10 @@ int run_cli(int argc, char** argv) {
   CLI::Option* mem = app.add_option("--mem", g.mem, "Memory budget, e.g. 512M, 2G")->capture_default_str();
   app.add_flag("--quiet,-q", g.quiet, "No progress output");
   app.set_config("--config", "", "Read options from a TOML file ([import] brick-atoms = ..., ...)");
+  // A key of the --config file that names no option (a typo, a table of
+  // no command) is an error: ignored, the run would go on without it.
+  // Set before the commands are added, which inherit it.
+  app.allow_config_extras(CLI::config_extras_mode::error);
 
   // In this order in the help.
   const Command help = add_help(app);
@@ -85,18 +90,31 @@ int run_cli(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
-    return app.exit(e);
+    return dispatch ? app.exit(e) : 0;
   } catch (const CLI::CallForAllHelp& e) {
-    return app.exit(e);
+    return dispatch ? app.exit(e) : 0;
   } catch (const CLI::CallForVersion& e) {
-    return app.exit(e);
+    return dispatch ? app.exit(e) : 0;
+  } catch (const CLI::ConfigError& e) {
+    // CLI11 says "INI was not able to parse KEY" of an unknown key
+    std::string what = e.what();
+    const std::string unknown = "INI was not able to parse ";
+    if (what.rfind(unknown, 0) == 0) {
+      const std::string key = what.substr(unknown.size());
+      // "NAME.++" is CLI11's mark of a table that opens
+      const bool table = key.size() > 3 && key.compare(key.size() - 3, 3, ".++") == 0;
+      what = table ? fmt::format("[{}] is not a command", key.substr(0, key.size() - 3))
+                   : fmt::format("'{}' is not an option here", key);
+    }
+    throw UsageError(fmt::format("--config {}: {} (see 'mvis help')", app.get_config_ptr()->as<std::string>(), what));
   } catch (const CLI::ParseError& e) {
     throw UsageError(fmt::format("{} (see 'mvis help')", e.what()));
   }
 
-  Progress::set_quiet(g.quiet || world().rank() != 0);  // under mpirun rank 0 shows progress
   g.mem_bytes = parse_size(g.mem, "--mem");
   check_memory_budget(g, mem->count() > 0);
+  if (!dispatch) return 0;
+  Progress::set_quiet(g.quiet || world().rank() != 0);  // under mpirun rank 0 shows progress
   const int threads = g.threads > 0 ? g.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   tbb::global_control tbb_threads(tbb::global_control::max_allowed_parallelism, static_cast<size_t>(threads));
 
@@ -112,5 +130,11 @@ int run_cli(int argc, char** argv) {
   help.run();  // `help [COMMAND]`, or no command at all
   return 0;
 }
+
+}  // namespace
+
+int run_cli(int argc, char** argv) { return parse_and_run(argc, argv, true); }
+
+void parse_cli(int argc, char** argv) { parse_and_run(argc, argv, false); }
 
 }  // namespace mvis

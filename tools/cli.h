@@ -5,4 +5,10 @@
 
 namespace mvis {
 int run_cli(int argc, char** argv);
+/// What run_cli does before it runs the command: the command line and its
+/// --config file parsed, every option's checks, --mem parsed and checked
+/// against the process's memory limit. Runs nothing and prints nothing (a
+/// help or version request included). For the --config fuzz target
+/// (tests/fuzz). @throws UsageError (or another mvis::Error) as run_cli.
+void parse_cli(int argc, char** argv);
 }

@@ -12,7 +12,7 @@ cd "$(dirname "$0")/.."
 SECONDS_EACH=${1:-60}
 shift || true
 TARGETS=("$@")
-[ ${#TARGETS[@]} -eq 0 ] && TARGETS=(lammps-dump lammps-data extxyz poscar cif h5md pos epos apt mvis-text store crystal rng rrng size scene)
+[ ${#TARGETS[@]} -eq 0 ] && TARGETS=(lammps-dump lammps-data extxyz poscar cif h5md pos epos apt mvis-text store crystal rng rrng size scene config)
 
 tools/setup-deps.sh >/dev/null
 cmake --preset fuzz >/dev/null

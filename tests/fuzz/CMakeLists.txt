@@ -3,7 +3,7 @@
 # (coverage) plus ASan and UBSan through the preset's flags; the targets
 # link libFuzzer's main. tools/fuzz.sh runs them over tests/data/fuzz/.
 set(MVIS_FUZZ_TARGETS lammps-dump lammps-data extxyz poscar cif h5md pos epos apt mvis-text store crystal rng rrng size
-  scene)
+  scene config)
 add_custom_target(fuzz_all)
 foreach(t IN LISTS MVIS_FUZZ_TARGETS)
   set(exe fuzz_${t})
@@ -17,3 +17,7 @@ endforeach()
 # The scene TOML is read in render/.
 target_link_libraries(fuzz_scene PRIVATE mvis::render)
 target_compile_definitions(fuzz_scene PRIVATE MVIS_FUZZ_SCENE=1)
+# The --config TOML is read by the command line (tools/, CLI11's parser
+# with every command's options).
+target_link_libraries(fuzz_config PRIVATE mvis::tools)
+target_compile_definitions(fuzz_config PRIVATE MVIS_FUZZ_CONFIG=1)

@@ -3,7 +3,8 @@
 /// 24). One source, one executable per target: MVIS_FUZZ_TARGET names it
 /// (a --format of import, "store", "crystal", "rng", "rrng", "size", and
 /// with MVIS_FUZZ_SCENE "scene": a scene TOML, read, written back and read
-/// again).
+/// again; with MVIS_FUZZ_CONFIG "config": a --config TOML file, parsed with
+/// mvis's whole command line, once without a command and once under each).
 /// A mvis::Error is the expected answer to a bad input; anything else that
 /// escapes (another exception, a signal, an ASan or UBSan report) is a
 /// crash for libFuzzer to keep. Built only with -DMVIS_FUZZ=ON (clang).
@@ -24,6 +25,11 @@
 #ifdef MVIS_FUZZ_SCENE
 #include "render/scene.h"
 #endif
+#ifdef MVIS_FUZZ_CONFIG
+#include <vector>
+
+#include "tools/cli.h"
+#endif
 
 namespace {
 
@@ -35,7 +41,7 @@ std::string input_path() {
   static const std::string p = [] {
     std::string ext = kTarget == "poscar"                          ? "POSCAR"
                       : kTarget == "store" || kTarget == "h5md"    ? "h5"
-                      : kTarget == "crystal" || kTarget == "scene" ? "toml"
+                      : kTarget == "crystal" || kTarget == "scene" || kTarget == "config" ? "toml"
                                                                    : kTarget;
     return "/tmp/mvis-fuzz-" + std::to_string(::getpid()) + "." + ext;
   }();
@@ -55,6 +61,25 @@ void run(const std::string& path, const uint8_t* data, size_t size) {
   }
   if (kTarget == "crystal") {
     mvis::read_crystal_toml(path);
+#ifdef MVIS_FUZZ_CONFIG
+  } else if (kTarget == "config") {
+    // `mvis --config FILE [COMMAND]`: top-level keys are global options,
+    // a [COMMAND] table that command's; its options are checked only when
+    // the command is given, hence one parse per command
+    for (const char* command : {"", "help", "gen", "prep", "import", "info", "export", "render", "stats", "verify"}) {
+      std::vector<std::string> args = {"mvis", "--config", path};
+      if (*command) args.emplace_back(command);
+      std::vector<char*> argv;
+      for (std::string& a : args) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      try {
+        mvis::parse_cli(static_cast<int>(args.size()), argv.data());
+      } catch (const mvis::Error&) {
+        // the expected answer to a bad file, or to a command without its
+        // arguments
+      }
+    }
+#endif
 #ifdef MVIS_FUZZ_SCENE
   } else if (kTarget == "scene") {
     // render writes the scene beside each image so the image can be made
