@@ -10,7 +10,7 @@
 # loaded machine's CPU or disk does not inflate as it does wall time;
 # medians of RUNS runs (default 5) and the ratio of the medians.
 #
-# Usage: bench/checksum_bench.sh [--runs N] [--atoms N] [--render-atoms N]
+# Usage: bench/checksum_bench.sh [--runs N] [--atoms N] [--render-atoms N] [--steps import,render]
 # Appends a table to bench/RESULTS.md and writes bench/results/checksum.csv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,12 +19,14 @@ ARGS="$*"
 RUNS=5
 ATOMS=2000000
 RATOMS=200000
+STEPS=import,render
 while [ $# -gt 0 ]; do
   case "$1" in
     --runs) RUNS="$2"; shift 2 ;;
     --atoms) ATOMS="$2"; shift 2 ;;
     --render-atoms) RATOMS="$2"; shift 2 ;;
-    *) echo "usage: bench/checksum_bench.sh [--runs N] [--atoms N] [--render-atoms N]" >&2; exit 1 ;;
+    --steps) STEPS="$2"; shift 2 ;;
+    *) echo "usage: bench/checksum_bench.sh [--runs N] [--atoms N] [--render-atoms N] [--steps import,render]" >&2; exit 1 ;;
   esac
 done
 
@@ -45,22 +47,24 @@ cpu_run() {
   echo "$step $variant run $r: $cpu CPU s ($e s wall)"
 }
 
+has() { [[ ",$STEPS," == *",$1,"* ]]; }
 $MVIS -q gen random --atoms "$ATOMS" --seed 7 -o "$WORK/r.dump" --force
 $MVIS -q gen fcc --atoms "$RATOMS" -o "$WORK/f.dump" --force
-for v in with without; do
+has render && for v in with without; do
   env=()
   [ "$v" = without ] && env=(MVIS_NO_CHECKSUM=1)
   env "${env[@]}" $MVIS -q import "$WORK/f.dump" -o "$WORK/f_$v.h5" --brick-atoms 50000 --force
   env "${env[@]}" $MVIS -q prep "$WORK/f_$v.h5" --alpha 3 --no-defects
 done
 # the knob must change what is written, else the comparison means nothing
-$MVIS verify "$WORK/f_without.h5" | grep -q "without checksums" || { echo "$0: MVIS_NO_CHECKSUM had no effect" >&2; exit 1; }
+MVIS_NO_CHECKSUM=1 $MVIS -q import "$WORK/f.dump" -o "$WORK/knob.h5" --force
+$MVIS verify "$WORK/knob.h5" | grep -q "without checksums" || { echo "$0: MVIS_NO_CHECKSUM had no effect" >&2; exit 1; }
 
 for r in $(seq "$RUNS"); do
-  for v in with without; do
+  has import && for v in with without; do
     cpu_run import "$v" "$r" $MVIS -q --threads 1 import "$WORK/r.dump" -o "$WORK/r_$v.h5" --force
   done
-  for v in with without; do
+  has render && for v in with without; do
     cpu_run render "$v" "$r" $MVIS -q --threads 1 render "$WORK/f_$v.h5" -o "$WORK/f_$v.png" --size 480x360 --force
   done
 done
@@ -77,6 +81,8 @@ print(f"`bench/checksum_bench.sh {args}`".replace(" `", "`") + f": {runs} interl
 print("| step | with checksums, CPU s | without, CPU s | median with / without | wall s median with / without |")
 print("|---|---|---|---|---|")
 for step in ("import", "render"):
+    if not any(r["step"] == step for r in rows):
+        continue
     cpu = {v: [float(r["cpu_s"]) for r in rows if r["step"] == step and r["variant"] == v] for v in ("with", "without")}
     wall = {v: [float(r["wall_s"]) for r in rows if r["step"] == step and r["variant"] == v] for v in ("with", "without")}
     m = {v: statistics.median(cpu[v]) for v in cpu}

@@ -174,17 +174,26 @@ bool checksums_on() {
 
 uint32_t fletcher32(const unsigned char* data, size_t bytes) {
   // HDF5's H5_checksum_fletcher32 (H5checksum.c): big-endian 16-bit words,
-  // sums folded every 360 words so they cannot overflow.
+  // for each word sum1 += w, sum2 += sum1, both folded every 360 words so
+  // they cannot overflow. Over a block of n words that is, exactly,
+  //   sum2 += n * sum1 + sum_i (n - i) w_i,   sum1 += sum_i w_i,
+  // two independent sums the compiler can keep in several lanes (the word
+  // by word chain was about a third of the checksum's cost). The same
+  // integers as HDF5's loop, so the same bits.
   uint32_t sum1 = 0, sum2 = 0;
   size_t words = bytes / 2;
   while (words) {
-    size_t n = std::min<size_t>(words, 360);
+    const uint32_t n = static_cast<uint32_t>(std::min<size_t>(words, 360));
     words -= n;
-    do {
-      sum1 += static_cast<uint32_t>((data[0] << 8) | data[1]);
-      data += 2;
-      sum2 += sum1;
-    } while (--n);
+    uint32_t s = 0, t = 0;
+    for (uint32_t i = 0; i < n; ++i) {
+      const uint32_t w = static_cast<uint32_t>((data[2 * i] << 8) | data[2 * i + 1]);
+      s += w;
+      t += (n - i) * w;
+    }
+    data += 2 * n;
+    sum2 += n * sum1 + t;
+    sum1 += s;
     sum1 = (sum1 & 0xffff) + (sum1 >> 16);
     sum2 = (sum2 & 0xffff) + (sum2 >> 16);
   }
@@ -453,14 +462,10 @@ libdeflate_compressor* thread_compressor() {
 }
 }  // namespace
 
-void ChunkedWriter::Packed::stored(const unsigned char* data, size_t bytes) {
-  if (!checksums_on()) {
-    raw_out = true;
-    return;
-  }
-  filtered.reserve(bytes + 4);
-  filtered.assign(data, data + bytes);
-  append_checksum();
+void ChunkedWriter::Packed::stored(size_t bytes) {
+  raw_out = true;
+  summed = checksums_on();
+  if (summed) sum = fletcher32(raw, bytes);
 }
 
 void ChunkedWriter::Packed::append_checksum() {
@@ -476,7 +481,7 @@ ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   p.raw = pending_.data() + k * cb;
   p.crc = libdeflate_crc32(0, p.raw, cb);
   if (!compress_) {
-    p.stored(p.raw, cb);
+    p.stored(cb);
     return p;
   }
   // HDF5's shuffle filter: byte b of every element, then byte b+1, ...
@@ -497,7 +502,7 @@ ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   const size_t tried = libdeflate_zlib_compress(z, shuf.data(), probe, out.data(), out.size());
   if (tried == 0 || tried > probe * 9 / 10) {
     p.filter_mask = 0x3;  // neither shuffled nor deflated, but checksummed
-    p.stored(p.raw, cb);
+    p.stored(cb);
     return p;
   }
   const size_t got = libdeflate_zlib_compress(z, shuf.data(), shuf.size(), out.data(), out.size());
@@ -518,9 +523,30 @@ void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t co
     ChunkedWriter& w = *ws[t % nw];
     hsize_t offset[2] = {w.chunks_out_ * w.chunk_rows_, 0};
     const Packed& p = packed[t];
-    check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, p.filter_mask, offset, p.raw_out ? w.chunk_bytes() : p.filtered.size(),
-                         p.raw_out ? p.raw : p.filtered.data()),
-          "writing dataset '" + w.name_ + "' (disk full?)");
+    herr_t e;
+    if (!p.raw_out) {
+      e = H5Dwrite_chunk(w.dset_, H5P_DEFAULT, p.filter_mask, offset, p.filtered.size(), p.filtered.data());
+    } else {
+      // A stored chunk goes out from pending_ with its checksum in the 4
+      // bytes after it (the next chunk's first, put back after the write,
+      // or 4 bytes of slack): no copy of the chunk.
+      const size_t cb = w.chunk_bytes(), at = (t / nw) * cb, size = w.pending_.size();
+      unsigned char saved[4] = {};
+      size_t bytes = cb;
+      if (p.summed) {
+        if (size < at + cb + 4) w.pending_.resize(at + cb + 4);
+        unsigned char* tail = w.pending_.data() + at + cb;
+        std::memcpy(saved, tail, 4);
+        for (int b = 0; b < 4; ++b) tail[b] = static_cast<unsigned char>(p.sum >> (8 * b));  // little-endian, as HDF5
+        bytes += 4;
+      }
+      e = H5Dwrite_chunk(w.dset_, H5P_DEFAULT, p.filter_mask, offset, bytes, w.pending_.data() + at);
+      if (p.summed) {
+        std::memcpy(w.pending_.data() + at + cb, saved, 4);
+        w.pending_.resize(size);
+      }
+    }
+    check(e, "writing dataset '" + w.name_ + "' (disk full?)");
     ++w.chunks_out_;
     w.crc_ = static_cast<uint32_t>(crc32_combine(w.crc_, packed[t].crc, static_cast<z_off_t>(w.chunk_bytes())));
   }

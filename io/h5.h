@@ -144,12 +144,16 @@ class ChunkedWriter {
   struct Packed {
     std::vector<unsigned char> filtered;  ///< the chunk as it goes to disk, checksum included
     const unsigned char* raw = nullptr;   ///< the chunk in pending_
-    bool raw_out = false;      ///< raw goes to disk as it is (stored, no checksum)
+    /// Stored (shuffle and deflate skipped): the chunk goes out from
+    /// pending_ itself, uncopied, followed by `sum` when `summed`.
+    bool raw_out = false;
+    bool summed = false;
+    uint32_t sum = 0;          ///< Fletcher32 of the raw chunk
     uint32_t filter_mask = 0;  ///< HDF5's per-chunk mask: bit i set = filter i not applied
     uint32_t crc = 0;          ///< of the unfiltered chunk
-    /// filtered = data (shuffle and deflate skipped) + its checksum; without
-    /// checksums (checksums_on()) data itself goes out, uncopied.
-    void stored(const unsigned char* data, size_t bytes);
+    /// The raw chunk of `bytes` bytes goes out as it is (raw_out), with its
+    /// checksum unless checksums are off (checksums_on()).
+    void stored(size_t bytes);
     void append_checksum();
   };
   Packed pack(size_t k) const;  ///< pending chunk k, filtered

@@ -11,6 +11,7 @@
 #include "io/crystal.h"
 #include "io/png.h"
 #include "io/error.h"
+#include "io/h5.h"
 #include "io/lammps_dump.h"
 #include "io/progress.h"
 #include "io/reader.h"
@@ -19,6 +20,11 @@
 #include "io/text_numbers.h"
 #include "io/text_reader.h"
 #include "test_util.h"
+
+// HDF5's own sum (H5checksum.c, exported by libhdf5 though not in its
+// public headers): the oracle for mvis's Fletcher32, which must give its
+// bits exactly or every checksummed chunk mvis writes would fail its read.
+extern "C" uint32_t H5_checksum_fletcher32(const void* data, size_t len);
 
 namespace mvis {
 namespace {
@@ -54,6 +60,19 @@ std::string expect_input_error(const std::string& path, const DumpOptions& opt =
   }
   ADD_FAILURE() << "no InputError for " << path;
   return "";
+}
+
+TEST(Fletcher32, SameBitsAsHdf5) {
+  std::mt19937 rng(5);
+  std::vector<unsigned char> buf(1 << 20);
+  for (auto& c : buf) c = static_cast<unsigned char>(rng());
+  // odd and even lengths, around the 360-word fold, and a position chunk
+  for (size_t n : {0ul, 1ul, 2ul, 3ul, 719ul, 720ul, 721ul, 722ul, 1441ul, 65536ul, 786432ul, 786433ul})
+    EXPECT_EQ(h5::fletcher32(buf.data(), n), H5_checksum_fletcher32(buf.data(), n)) << n << " bytes";
+  // all-ones words make the largest sums (the overflow the folds prevent)
+  std::vector<unsigned char> ff(1 << 16, 0xff);
+  for (size_t n : {720ul, 721ul, 65535ul, 65536ul})
+    EXPECT_EQ(h5::fletcher32(ff.data(), n), H5_checksum_fletcher32(ff.data(), n)) << n << " bytes of 0xff";
 }
 
 TEST(Box, TriclinicFractionalRoundTrip) {
