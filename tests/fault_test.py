@@ -31,6 +31,10 @@ check, mvis = st.check, st.mvis
 rng = random.Random(st.SEED)
 
 
+# limits of single runs grow with the build's slowness (tests/CMakeLists.txt)
+TIME_SCALE = float(os.environ.get("MVIS_TEST_TIME_SCALE", "1"))
+
+
 def faulty(args, **fault):
     """mvis -q ARGS with the shim preloaded and MVIS_FAULT_* set from
     `fault`; returns the run and whether a fault was injected at all."""
@@ -44,7 +48,7 @@ def faulty(args, **fault):
     env["MVIS_FAULT_LOG"] = log
     for k, v in fault.items():
         env[f"MVIS_FAULT_{k.upper()}"] = str(v)
-    r = subprocess.run([MVIS, "-q", *args], capture_output=True, text=True, env=env, timeout=300)
+    r = subprocess.run([MVIS, "-q", *args], capture_output=True, text=True, env=env, timeout=300 * TIME_SCALE)
     return r, os.path.exists(log)
 
 

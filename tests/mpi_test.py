@@ -45,12 +45,16 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
            OMPI_MCA_rmaps_base_oversubscribe="1")
 
 
+# limits of single runs grow with the build's slowness (tests/CMakeLists.txt)
+TIME_SCALE = float(os.environ.get("MVIS_TEST_TIME_SCALE", "1"))
+
+
 def mpirun_args(n, args, wdir=None):
     w = ["-wdir", wdir] if wdir else []
     return ["mpirun", "--oversubscribe", "-np", str(n), *w, MVIS, "-q", *args]
 
 
-def mpirun(n, *args, ok=True, env=None, timeout=300):
+def mpirun(n, *args, ok=True, env=None, timeout=300 * TIME_SCALE):
     # a timeout: a rank left waiting for another is a failure, not a hang
     r = subprocess.run(mpirun_args(n, args), capture_output=True, text=True, env=env or ENV, timeout=timeout)
     if ok and r.returncode != 0:
@@ -137,7 +141,7 @@ def same_import_on_ranks(d):
             args = ["import", j(src), "-o", j(f"imp{n}", "s.h5"), "--brick-atoms", "300", "--force", *opts]
             if n:
                 r = subprocess.run(mpirun_args(n, args)[:-len(args) - 1] + args, capture_output=True, text=True,
-                                   env=ENV, timeout=300)
+                                   env=ENV, timeout=300 * TIME_SCALE)
                 check(f"import {name}, -np {n}: runs", r.returncode == 0, r.stderr)
                 split = f"parsed in {n} byte-range shares" in r.stdout
                 check(f"import {name}, -np {n}: {'one process' if 'gzip' in name else 'in shares'}",
@@ -212,14 +216,14 @@ def same_render_on_ranks(d, store, periodic):
     # every rank count; no rank is left waiting
     def same_failure(what, args, env=None, prefix=(), before=lambda: None):
         before()
-        single = subprocess.run([*prefix, MVIS, "-q", *args], capture_output=True, text=True, timeout=300)
+        single = subprocess.run([*prefix, MVIS, "-q", *args], capture_output=True, text=True, timeout=300 * TIME_SCALE)
         check(f"{what}: the single process fails", single.returncode != 0 and mvis_lines(single.stderr), single.stderr)
         for n in (2, 3):
             cmd = mpirun_args(n, args)
             if prefix:
                 cmd = cmd[:cmd.index(MVIS)] + list(prefix) + cmd[cmd.index(MVIS):]
             before()
-            r = subprocess.run(cmd, capture_output=True, text=True, env=env or ENV, timeout=300)
+            r = subprocess.run(cmd, capture_output=True, text=True, env=env or ENV, timeout=300 * TIME_SCALE)
             check(f"{what}, -np {n}: one error line, the single process's",
                   mvis_lines(r.stderr) == mvis_lines(single.stderr), r.stderr)
             check(f"{what}, -np {n}: the single process's exit code", r.returncode == single.returncode,
