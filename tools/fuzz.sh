@@ -6,13 +6,15 @@
 # growing corpus stays in build/fuzz/corpus/TARGET, crashes go to
 # build/fuzz/crashes/TARGET/ (copy each into tests/data/fuzz/regress/ with
 # a test). Prints executions and CPU seconds per target; exits 1 when any
-# target found a crash.
+# target found a crash. FUZZ_JOBS=N runs N targets at a time (default 1;
+# .ci/run uses one per core).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECONDS_EACH=${1:-60}
 shift || true
 TARGETS=("$@")
 [ ${#TARGETS[@]} -eq 0 ] && TARGETS=(lammps-dump lammps-data extxyz poscar cif h5md pos epos apt mvis-text store crystal rng rrng size scene config)
+JOBS=${FUZZ_JOBS:-1}
 
 tools/setup-deps.sh >/dev/null
 cmake --preset fuzz >/dev/null
@@ -20,29 +22,42 @@ cmake --build --preset fuzz -j "$(nproc)" >/dev/null
 
 B=build/fuzz
 # third-party leaks that mvis cannot free (each explained in the file)
-export LSAN_OPTIONS="suppressions=$PWD/tests/fuzz/lsan.supp${LSAN_OPTIONS:+:$LSAN_OPTIONS}"
-failed=0
-total_execs=0
-printf '%-12s %10s %8s %s\n' target executions cpu_s crashes
-for t in "${TARGETS[@]}"; do
-  exe="$B/tests/fuzz/fuzz_${t//-/_}"
-  corpus="$B/corpus/$t" crashes="$B/crashes/$t"
+export LSAN_OPTIONS="suppressions=$PWD/tests/lsan.supp${LSAN_OPTIONS:+:$LSAN_OPTIONS}"
+
+# fuzz_one TARGET: one libFuzzer run; its exit status in $B/fuzz-TARGET.rc
+fuzz_one() {
+  local t=$1 rc=0
+  local exe="$B/tests/fuzz/fuzz_${t//-/_}" corpus="$B/corpus/$t" crashes="$B/crashes/$t"
   mkdir -p "$corpus" "$crashes"
-  log="$B/fuzz-$t.log"
-  rc=0
   # one input must finish within 10 s and 2 GB; the warnings of the readers
   # (stderr) go to the log with libFuzzer's report
-  /usr/bin/time -f "%U %S" -o "$B/fuzz-$t.time" "$exe" -max_total_time="$SECONDS_EACH" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
-    -artifact_prefix="$crashes/" "$corpus" "tests/data/fuzz/$t" >"$log" 2>&1 || rc=$?
+  /usr/bin/time -f "%U %S" -o "$B/fuzz-$t.time" "$exe" -max_total_time="$SECONDS_EACH" -timeout=10 -rss_limit_mb=2048 \
+    -print_final_stats=1 -artifact_prefix="$crashes/" "$corpus" "tests/data/fuzz/$t" >"$B/fuzz-$t.log" 2>&1 || rc=$?
+  echo "$rc" > "$B/fuzz-$t.rc"
+}
+
+for t in "${TARGETS[@]}"; do
+  while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n || true; done
+  fuzz_one "$t" &
+done
+wait
+
+failed=0
+total_execs=0
+total_cpu=0
+printf '%-12s %10s %8s %s\n' target executions cpu_s crashes
+for t in "${TARGETS[@]}"; do
+  rc=$(cat "$B/fuzz-$t.rc")
   cpu=$(awk 'END {printf "%.0f", $1 + $2}' "$B/fuzz-$t.time")
-  execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
-  n_crash=$(find "$crashes" -type f | wc -l)
+  execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$B/fuzz-$t.log" | tail -1)
+  n_crash=$(find "$B/crashes/$t" -type f | wc -l)
   printf '%-12s %10s %8s %s\n' "$t" "${execs:-?}" "$cpu" "$n_crash"
   total_execs=$((total_execs + ${execs:-0}))
+  total_cpu=$((total_cpu + cpu))
   if [ "$rc" -ne 0 ] || [ "$n_crash" -ne 0 ]; then
     failed=1
-    echo "fuzz: $t found a crash (exit $rc): see $log and $crashes/" >&2
+    echo "fuzz: $t found a crash (exit $rc): see $B/fuzz-$t.log and $B/crashes/$t/" >&2
   fi
 done
-echo "fuzz: $total_execs executions over ${#TARGETS[@]} targets, ${SECONDS_EACH} s each"
+echo "fuzz: $total_execs executions, $total_cpu CPU s over ${#TARGETS[@]} targets, ${SECONDS_EACH} s each"
 exit $failed
