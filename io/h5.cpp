@@ -174,26 +174,20 @@ bool checksums_on() {
 
 uint32_t fletcher32(const unsigned char* data, size_t bytes) {
   // HDF5's H5_checksum_fletcher32 (H5checksum.c): big-endian 16-bit words,
-  // for each word sum1 += w, sum2 += sum1, both folded every 360 words so
-  // they cannot overflow. Over a block of n words that is, exactly,
-  //   sum2 += n * sum1 + sum_i (n - i) w_i,   sum1 += sum_i w_i,
-  // two independent sums the compiler can keep in several lanes (the word
-  // by word chain was about a third of the checksum's cost). The same
-  // integers as HDF5's loop, so the same bits.
+  // sums folded every 360 words so they cannot overflow. (A closed form per
+  // 360-word block, sum2 += n * sum1 + sum_i (n - i) w_i, gives the same
+  // bits but measured 1.2-1.4 GB/s against this loop's 1.5-1.6 at -O2: GCC
+  // vectorizes it only at -O3, 2.0 GB/s; bench/RESULTS.md, 2026-12-23.)
   uint32_t sum1 = 0, sum2 = 0;
   size_t words = bytes / 2;
   while (words) {
-    const uint32_t n = static_cast<uint32_t>(std::min<size_t>(words, 360));
+    size_t n = std::min<size_t>(words, 360);
     words -= n;
-    uint32_t s = 0, t = 0;
-    for (uint32_t i = 0; i < n; ++i) {
-      const uint32_t w = static_cast<uint32_t>((data[2 * i] << 8) | data[2 * i + 1]);
-      s += w;
-      t += (n - i) * w;
-    }
-    data += 2 * n;
-    sum2 += n * sum1 + t;
-    sum1 += s;
+    do {
+      sum1 += static_cast<uint32_t>((data[0] << 8) | data[1]);
+      data += 2;
+      sum2 += sum1;
+    } while (--n);
     sum1 = (sum1 & 0xffff) + (sum1 >> 16);
     sum2 = (sum2 & 0xffff) + (sum2 >> 16);
   }

@@ -302,7 +302,10 @@ void splat_brick(const Plan& p, Job& job) {
   KernelScratch own, image;  // the atom's kernel (its normaliser) and its image's
   std::array<int64_t, 3> klo{}, khi{};
   Extras extras;
-  for (const auto& [shift, members] : groups) {
+  for (const auto& [group_shift, members] : groups) {
+    // a structured binding cannot be captured before clang 16 (the fuzz
+    // preset's clang 14)
+    const auto& shift = group_shift;
     auto shifted = [&](size_t a) {
       Vec3 x = job.atoms.pos(a);
       for (size_t k = 0; k < 3; ++k) x[k] += shift[k] * p.period[k];
