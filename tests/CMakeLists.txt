@@ -120,3 +120,20 @@ target_compile_options(mvis_fault_inject PRIVATE -Wall -Wextra $<$<BOOL:${MVIS_W
 add_test(NAME reliability.injected_faults
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/fault_test.py $<TARGET_FILE:mvis> $<TARGET_FILE:mvis_fault_inject>)
 mvis_test_limits(reliability.injected_faults 600)
+
+# Issue 24: every fuzz target's entry point replayed over its seed corpus
+# and its once-crashing inputs (tests/data/fuzz/T/, regress/T/), in this
+# build's compiler and sanitizers: the asan preset runs the corpus under
+# ASan + UBSan without clang, and the targets cannot rot unbuilt.
+include(${CMAKE_CURRENT_SOURCE_DIR}/fuzz/targets.cmake)
+add_executable(fuzz_replay fuzz/fuzz_target.cpp fuzz/replay_main.cpp)
+target_compile_definitions(fuzz_replay PRIVATE MVIS_FUZZ_REPLAY=1 MVIS_FUZZ_SCENE=1 MVIS_FUZZ_CONFIG=1)
+target_link_libraries(fuzz_replay PRIVATE mvis::tools mvis::warnings mvis::sanitize)
+foreach(t IN LISTS MVIS_FUZZ_TARGETS)
+  set(inputs ${CMAKE_CURRENT_SOURCE_DIR}/data/fuzz/${t})
+  if(IS_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/data/fuzz/regress/${t})
+    list(APPEND inputs ${CMAKE_CURRENT_SOURCE_DIR}/data/fuzz/regress/${t})
+  endif()
+  add_test(NAME fuzz.replay.${t} COMMAND fuzz_replay ${t} ${inputs})
+  mvis_test_limits(fuzz.replay.${t} 120)
+endforeach()

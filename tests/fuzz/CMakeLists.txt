@@ -2,8 +2,7 @@
 # "fuzz" preset). Every library is built with -fsanitize=fuzzer-no-link
 # (coverage) plus ASan and UBSan through the preset's flags; the targets
 # link libFuzzer's main. tools/fuzz.sh runs them over tests/data/fuzz/.
-set(MVIS_FUZZ_TARGETS lammps-dump lammps-data extxyz poscar cif h5md pos epos apt mvis-text store crystal rng rrng size
-  scene config)
+include(${CMAKE_CURRENT_LIST_DIR}/targets.cmake)
 add_custom_target(fuzz_all)
 foreach(t IN LISTS MVIS_FUZZ_TARGETS)
   set(exe fuzz_${t})

@@ -7,7 +7,10 @@
 /// mvis's whole command line, once without a command and once under each).
 /// A mvis::Error is the expected answer to a bad input; anything else that
 /// escapes (another exception, a signal, an ASan or UBSan report) is a
-/// crash for libFuzzer to keep. Built only with -DMVIS_FUZZ=ON (clang).
+/// crash for libFuzzer to keep. The libFuzzer targets are built only with
+/// -DMVIS_FUZZ=ON (clang); with MVIS_FUZZ_REPLAY the same entry points make
+/// tests/fuzz_replay (every build), which replays the seed corpus and the
+/// regression inputs in ctest (replay_main.cpp).
 #include <unistd.h>
 
 #include <cstdint>
@@ -33,7 +36,12 @@
 
 namespace {
 
+#ifdef MVIS_FUZZ_REPLAY
+// One replay executable serves every target (replay_main.cpp names it).
+std::string kTarget;
+#else
 const std::string kTarget = MVIS_FUZZ_TARGET;
+#endif
 
 /// Readers take paths: the input goes to a file named as the format's
 /// detection expects.
@@ -108,6 +116,10 @@ void run(const std::string& path, const uint8_t* data, size_t size) {
 }
 
 }  // namespace
+
+#ifdef MVIS_FUZZ_REPLAY
+void mvis_fuzz_set_target(const std::string& target) { kTarget = target; }
+#endif
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static bool quiet = [] {
