@@ -24,8 +24,9 @@ endif()
 # Warnings and sanitizers travel as INTERFACE targets so each library states
 # what it wants instead of one global flag soup.
 add_library(mvis_warnings INTERFACE)
-target_compile_options(mvis_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow=local
+target_compile_options(mvis_warnings INTERFACE -Wall -Wextra -Wpedantic $<$<CXX_COMPILER_ID:GNU>:-Wshadow=local>
   -Wnon-virtual-dtor -Wcast-align $<$<BOOL:${MVIS_WERROR}>:-Werror>)
+# (-Wshadow=local is GCC's: clang, of the fuzz preset, warns it does not know it.)
 # (-Wnull-dereference left out: GCC 12 reports false positives inside
 # std::vector::resize when inlined into TBB pipeline filters.)
 add_library(mvis::warnings ALIAS mvis_warnings)
