@@ -160,13 +160,24 @@ Id chunked_plist(int rank, const hsize_t* chunk, bool compress) {
     check(H5Pset_deflate(p, 1), "H5Pset_deflate");
   }
   // Last in the pipeline: the checksum covers the bytes on disk.
-  check(H5Pset_fletcher32(p), "H5Pset_fletcher32");
+  if (checksums_on()) check(H5Pset_fletcher32(p), "H5Pset_fletcher32");
   return p;
+}
+
+bool checksums_on() {
+  static const bool on = [] {
+    const char* v = std::getenv("MVIS_NO_CHECKSUM");
+    return v == nullptr || std::strcmp(v, "1") != 0;
+  }();
+  return on;
 }
 
 uint32_t fletcher32(const unsigned char* data, size_t bytes) {
   // HDF5's H5_checksum_fletcher32 (H5checksum.c): big-endian 16-bit words,
-  // sums folded every 360 words so they cannot overflow.
+  // sums folded every 360 words so they cannot overflow. (A closed form per
+  // 360-word block, sum2 += n * sum1 + sum_i (n - i) w_i, gives the same
+  // bits but measured 1.2-1.4 GB/s against this loop's 1.5-1.6 at -O2: GCC
+  // vectorizes it only at -O3, 2.0 GB/s; bench/RESULTS.md, 2026-12-23.)
   uint32_t sum1 = 0, sum2 = 0;
   size_t words = bytes / 2;
   while (words) {
@@ -445,13 +456,14 @@ libdeflate_compressor* thread_compressor() {
 }
 }  // namespace
 
-void ChunkedWriter::Packed::stored(const unsigned char* data, size_t bytes) {
-  filtered.reserve(bytes + 4);
-  filtered.assign(data, data + bytes);
-  append_checksum();
+void ChunkedWriter::Packed::stored(size_t bytes) {
+  raw_out = true;
+  summed = checksums_on();
+  if (summed) sum = fletcher32(raw, bytes);
 }
 
 void ChunkedWriter::Packed::append_checksum() {
+  if (!checksums_on()) return;
   // What HDF5's Fletcher32 filter appends: the sum, little-endian.
   const uint32_t f = fletcher32(filtered.data(), filtered.size());
   for (int b = 0; b < 4; ++b) filtered.push_back(static_cast<unsigned char>(f >> (8 * b)));
@@ -463,7 +475,7 @@ ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   p.raw = pending_.data() + k * cb;
   p.crc = libdeflate_crc32(0, p.raw, cb);
   if (!compress_) {
-    p.stored(p.raw, cb);
+    p.stored(cb);
     return p;
   }
   // HDF5's shuffle filter: byte b of every element, then byte b+1, ...
@@ -484,7 +496,7 @@ ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   const size_t tried = libdeflate_zlib_compress(z, shuf.data(), probe, out.data(), out.size());
   if (tried == 0 || tried > probe * 9 / 10) {
     p.filter_mask = 0x3;  // neither shuffled nor deflated, but checksummed
-    p.stored(p.raw, cb);
+    p.stored(cb);
     return p;
   }
   const size_t got = libdeflate_zlib_compress(z, shuf.data(), shuf.size(), out.data(), out.size());
@@ -504,9 +516,31 @@ void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t co
   for (size_t t = 0; t < count * nw; ++t) {
     ChunkedWriter& w = *ws[t % nw];
     hsize_t offset[2] = {w.chunks_out_ * w.chunk_rows_, 0};
-    check(H5Dwrite_chunk(w.dset_, H5P_DEFAULT, packed[t].filter_mask, offset, packed[t].filtered.size(),
-                         packed[t].filtered.data()),
-          "writing dataset '" + w.name_ + "' (disk full?)");
+    const Packed& p = packed[t];
+    herr_t e;
+    if (!p.raw_out) {
+      e = H5Dwrite_chunk(w.dset_, H5P_DEFAULT, p.filter_mask, offset, p.filtered.size(), p.filtered.data());
+    } else {
+      // A stored chunk goes out from pending_ with its checksum in the 4
+      // bytes after it (the next chunk's first, put back after the write,
+      // or 4 bytes of slack): no copy of the chunk.
+      const size_t cb = w.chunk_bytes(), at = (t / nw) * cb, size = w.pending_.size();
+      unsigned char saved[4] = {};
+      size_t bytes = cb;
+      if (p.summed) {
+        if (size < at + cb + 4) w.pending_.resize(at + cb + 4);
+        unsigned char* tail = w.pending_.data() + at + cb;
+        std::memcpy(saved, tail, 4);
+        for (int b = 0; b < 4; ++b) tail[b] = static_cast<unsigned char>(p.sum >> (8 * b));  // little-endian, as HDF5
+        bytes += 4;
+      }
+      e = H5Dwrite_chunk(w.dset_, H5P_DEFAULT, p.filter_mask, offset, bytes, w.pending_.data() + at);
+      if (p.summed) {
+        std::memcpy(w.pending_.data() + at + cb, saved, 4);
+        w.pending_.resize(size);
+      }
+    }
+    check(e, "writing dataset '" + w.name_ + "' (disk full?)");
     ++w.chunks_out_;
     w.crc_ = static_cast<uint32_t>(crc32_combine(w.crc_, packed[t].crc, static_cast<z_off_t>(w.chunk_bytes())));
   }
