@@ -360,6 +360,7 @@ const std::vector<uint64_t>& MeshReader::explicit_tet_brick_count() const {
 const std::vector<uint64_t>& MeshReader::triangle_brick_offset() const { return impl_->tri_off; }
 const std::vector<uint64_t>& MeshReader::triangle_brick_count() const { return impl_->tri_cnt; }
 uint64_t MeshReader::atoms() const { return impl_->atoms; }
+const PatternStorage* MeshReader::pattern() const { return impl_->pattern.get(); }
 
 namespace {
 template <class T, size_t N>

@@ -133,6 +133,9 @@ class MeshReader {
   const std::vector<uint64_t>& explicit_tet_brick_count() const;
   const std::vector<uint64_t>& triangle_brick_offset() const;
   const std::vector<uint64_t>& triangle_brick_count() const;
+  /// A Full reader of a pattern mesh: its lattice, unit-cell pattern and
+  /// anchor runs (io/pattern_mesh.h); else null.
+  const PatternStorage* pattern() const;
 
  private:
   struct Impl;

@@ -9,10 +9,13 @@
 #include <limits>
 #include <optional>
 #include <queue>
+#include <unordered_map>
 #include <tuple>
 
 #include "io/defects.h"
 #include "io/error.h"
+#include "io/lattice.h"
+#include "io/pattern_mesh.h"
 #include "io/progress.h"
 #include "io/store.h"
 #include "io/structure.h"
@@ -261,8 +264,9 @@ bool Collapser::try_collapse(uint32_t u, uint32_t v) {
     if (orient(s) != sign_[t]) return false;
     VKey low = key_[s[0]];
     for (uint32_t w : s) low = std::min(low, key_[w]);
-    if (low.row < static_cast<int64_t>(in_.first) || low.row >= static_cast<int64_t>(in_.last) ||
-        low.s != std::array<int8_t, 3>{0, 0, 0})
+    if (in_.owned_by_lowest_row &&
+        (low.row < static_cast<int64_t>(in_.first) || low.row >= static_cast<int64_t>(in_.last) ||
+         low.s != std::array<int8_t, 3>{0, 0, 0}))
       return false;
     stretched_quality_.push_back(tet_quality(s));
     if (stretched_quality_.back() < floor) return false;
@@ -354,7 +358,8 @@ BrickSimplified Collapser::result() const {
     if (!alive_[t]) continue;
     std::array<uint32_t, 4> s = tets_[t];
     std::sort(s.begin(), s.end(), [&](uint32_t a, uint32_t b) { return key_[a] < key_[b]; });
-    if (key_[s[0]].s != std::array<int8_t, 3>{0, 0, 0} || key_[s[0]].row < static_cast<int64_t>(in_.first))
+    if (in_.owned_by_lowest_row &&
+        (key_[s[0]].s != std::array<int8_t, 3>{0, 0, 0} || key_[s[0]].row < static_cast<int64_t>(in_.first)))
       throw InternalError("simplify: a tet left its brick");
     out.tets.push_back({key_[s[0]].row, key_[s[1]].row, key_[s[2]].row, key_[s[3]].row});
     if (images) {
@@ -376,6 +381,287 @@ BrickSimplified simplify_brick(const SimplifyInput& in) {
   c.run();
   return c.result();
 }
+
+namespace {
+
+/// A block of k x k x k lattice cells, cells [0, k)^3 (a block at k B is
+/// its shift by k B): the pattern tets anchored in it and what replaces
+/// them. Made once per pattern and k, from the sites only.
+struct BlockTemplate {
+  int k = 0;
+  std::vector<SiteKey> anchors;              ///< every (cell, basis site) of the block that anchors tets
+  std::vector<std::array<SiteKey, 4>> tets;  ///< the block's pattern tets that the cones replace
+  std::vector<std::array<SiteKey, 4>> kept;  ///< the others (peeled off): kept as they are
+  std::vector<SiteKey> verts;                ///< the vertices of all the block's tets, sorted
+  /// The faces of `tets` not shared by two of them, ordered so that their
+  /// tet lies on the positive side (orientation(a, b, c, inner) > 0 at the
+  /// ideal sites).
+  std::vector<std::array<SiteKey, 3>> faces;
+  SiteKey centre;  ///< the cones' apex: the vertex off the boundary nearest the block's middle
+  bool usable = false;
+};
+
+int32_t floor_div(int32_t a, int32_t k) { return a >= 0 ? a / k : -((-a + k - 1) / k); }
+
+BlockTemplate make_block_template(const PatternStorage& ps, int k) {
+  BlockTemplate bt;
+  bt.k = k;
+  if (k < 2) return bt;
+  const LatticeSites& lat = ps.lattice;
+  const CellPattern& pat = ps.pattern;
+  auto pt = [&](const SiteKey& s) {
+    const Vec3 p = lat.position(s);
+    return Point(p[0], p[1], p[2]);
+  };
+  for (int32_t x = 0; x < k; ++x)
+    for (int32_t y = 0; y < k; ++y)
+      for (int32_t z = 0; z < k; ++z)
+        for (int32_t s = 0; s < static_cast<int32_t>(lat.basis()); ++s) {
+          if (pat.anchored(s) == 0) continue;
+          bt.anchors.push_back({{x, y, z}, s});
+          for (uint32_t t = pat.site_begin[static_cast<size_t>(s)]; t < pat.site_begin[static_cast<size_t>(s) + 1]; ++t) {
+            std::array<SiteKey, 4> q{};
+            for (size_t v = 0; v < 4; ++v) q[v] = pat.tets[t][v].shifted({x, y, z});
+            bt.tets.push_back(q);
+          }
+        }
+  for (const auto& t : bt.tets) bt.verts.insert(bt.verts.end(), t.begin(), t.end());
+  std::sort(bt.verts.begin(), bt.verts.end());
+  bt.verts.erase(std::unique(bt.verts.begin(), bt.verts.end()), bt.verts.end());
+  // the boundary of the tets in `alive`: faces met once, ordered so that
+  // their tet lies on the positive side
+  struct F {
+    std::array<SiteKey, 3> f;
+    uint32_t tet;
+  };
+  std::vector<char> alive(bt.tets.size(), 1);
+  auto boundary = [&](std::vector<F>& out) {
+    std::vector<F> all;
+    for (uint32_t t = 0; t < bt.tets.size(); ++t)
+      if (alive[t])
+        for (size_t skip = 0; skip < 4; ++skip) {
+          F f{{}, t};
+          for (size_t v = 0, j = 0; v < 4; ++v)
+            if (v != skip) f.f[j++] = bt.tets[t][v];
+          std::sort(f.f.begin(), f.f.end());
+          if (CGAL::orientation(pt(f.f[0]), pt(f.f[1]), pt(f.f[2]), pt(bt.tets[t][skip])) == CGAL::NEGATIVE)
+            std::swap(f.f[1], f.f[2]);
+          all.push_back(f);
+        }
+    std::sort(all.begin(), all.end(), [](const F& a, const F& b) {
+      auto sa = a.f, sb = b.f;
+      std::sort(sa.begin(), sa.end());
+      std::sort(sb.begin(), sb.end());
+      return std::tie(sa, a.tet) < std::tie(sb, b.tet);
+    });
+    out.clear();
+    auto same = [](const F& a, const F& b) {
+      auto sa = a.f, sb = b.f;
+      std::sort(sa.begin(), sa.end());
+      std::sort(sb.begin(), sb.end());
+      return sa == sb;
+    };
+    for (size_t i = 0; i < all.size();) {
+      size_t j = i;
+      while (j < all.size() && same(all[j], all[i])) ++j;
+      if (j - i == 1) out.push_back(all[i]);
+      i = j;
+    }
+  };
+  std::vector<F> faces;
+  boundary(faces);
+  // the apex: the vertex off the boundary nearest the block's middle
+  std::vector<SiteKey> on_boundary;
+  for (const auto& f : faces) on_boundary.insert(on_boundary.end(), f.f.begin(), f.f.end());
+  std::sort(on_boundary.begin(), on_boundary.end());
+  const Mat3& A = lat.vectors();
+  const Vec3 middle = lat.origin() + 0.5 * double(k) * (A[0] + A[1] + A[2]);
+  double best = std::numeric_limits<double>::infinity();
+  for (const SiteKey& v : bt.verts) {
+    if (std::binary_search(on_boundary.begin(), on_boundary.end(), v)) continue;
+    const double d = norm(lat.position(v) - middle);
+    if (d < best) best = d, bt.centre = v;  // ties: the lowest site (verts are sorted)
+  }
+  if (!std::isfinite(best)) return bt;
+  // the apex sees a face when it lies on its inner side by a quarter of
+  // its shortest edge at the ideal sites: not by a rounding of the grid
+  // (sites coplanar with the apex), so that atoms near their sites keep it
+  const Vec3 apex = lat.position(bt.centre);
+  auto sees = [&](const std::array<SiteKey, 3>& f) {
+    const Vec3 a = lat.position(f[0]), b = lat.position(f[1]), c = lat.position(f[2]);
+    const Vec3 n = cross(b - a, c - a);
+    const double shortest = std::min({norm(b - a), norm(c - b), norm(a - c)});
+    return dot(n, apex - a) > 0.25 * shortest * norm(n);
+  };
+  // Peel: the union of a block's pattern tets is a staircase, neither
+  // star-shaped from the apex nor always a manifold. Tets on a boundary face
+  // that the apex does not see, or on a boundary edge met by
+  // other than two boundary faces, leave the cone region (they are kept as
+  // they are) until none is left.
+  for (;;) {
+    std::vector<std::pair<std::pair<SiteKey, SiteKey>, uint32_t>> edges;
+    bool removed = false;
+    for (const auto& f : faces) {
+      if (!sees(f.f)) {
+        alive[f.tet] = 0;
+        removed = true;
+      }
+      for (size_t a = 0; a < 3; ++a) edges.push_back({std::minmax(f.f[a], f.f[(a + 1) % 3]), f.tet});
+    }
+    std::sort(edges.begin(), edges.end());
+    for (size_t i = 0; i < edges.size();) {
+      size_t j = i;
+      while (j < edges.size() && edges[j].first == edges[i].first) ++j;
+      if (j - i != 2) {
+        for (size_t x = i; x < j; ++x) alive[edges[x].second] = 0;
+        removed = true;
+      }
+      i = j;
+    }
+    if (!removed) break;
+    boundary(faces);
+    if (faces.empty()) return bt;
+  }
+  for (const auto& f : faces) bt.faces.push_back(f.f);
+  std::vector<std::array<SiteKey, 4>> cone_tets;
+  for (uint32_t t = 0; t < bt.tets.size(); ++t) (alive[t] ? cone_tets : bt.kept).push_back(bt.tets[t]);
+  bt.tets = std::move(cone_tets);
+  // the apex stayed inside, and the cones fill the peeled region's volume
+  for (const auto& f : bt.faces)
+    if (std::find(f.begin(), f.end(), bt.centre) != f.end()) return bt;
+  auto vol = [&](const SiteKey& a, const SiteKey& b, const SiteKey& c, const SiteKey& d) {
+    const Vec3 p = lat.position(a);
+    return dot(lat.position(b) - p, cross(lat.position(c) - p, lat.position(d) - p)) / 6;
+  };
+  double v_tets = 0, v_cones = 0;
+  for (const auto& t : bt.tets) v_tets += std::abs(vol(t[0], t[1], t[2], t[3]));
+  for (const auto& f : bt.faces) v_cones += vol(f[0], f[1], f[2], bt.centre);
+  bt.usable = std::abs(v_cones - v_tets) <= 1e-9 * v_tets && bt.faces.size() + bt.kept.size() < bt.tets.size() + bt.kept.size();
+  return bt;
+}
+
+/// What the pattern part of a brick becomes before the collapses.
+struct PatternPart {
+  std::vector<std::array<int64_t, 4>> tets;  ///< cones, then the expanded pattern tets of the other anchors
+  uint64_t blocks = 0, tried = 0;
+};
+
+/// The pattern tets of one brick (anchors: its anchor rows and their
+/// sites; at: the rows at the sites within reach): each block whose anchors
+/// are all the brick's becomes the cone from its centre over its boundary
+/// faces when
+///  - every atom of the block's tets has the same value, not NaN (the
+///    lossless rule of the collapses: bitwise-equal, 0 for the defect
+///    channels);
+///  - every cone is positive at the atoms' actual positions (CGAL's exact
+///    orientation): the block's pattern tets fill a region whose boundary
+///    is those faces, outward, so positive cones from one apex cover each
+///    of its points exactly once (the winding number of the boundary) and
+///    nothing outside it; their faces pair up as the boundary's edges do;
+///  - no cone is worse than the floor of the collapses (min(worst of the
+///    block's tets, 1e-3), or that worst with the quality floor).
+/// The block's boundary faces are kept, so its neighbours still meet it
+/// face to face. Every other anchor's pattern tets are expanded.
+PatternPart pattern_part(const BlockTemplate& bt, const CellPattern& pat,
+                         const std::vector<std::pair<int64_t, SiteKey>>& anchors,
+                         const std::unordered_map<SiteKey, int64_t, SiteKeyHash>& at, const SimplifyInput& in) {
+  PatternPart out;
+  auto row_at = [&](const SiteKey& s) {
+    auto it = at.find(s);
+    if (it == at.end())
+      throw IoError(fmt::format("simplify: no atom at a site of a pattern tet (cell {},{},{} site {}); the atoms "
+                                "changed after prep (run mvis prep again)",
+                                s.cell[0], s.cell[1], s.cell[2], s.site));
+    return it->second;
+  };
+  std::unordered_map<SiteKey, size_t, SiteKeyHash> anchor_of;
+  anchor_of.reserve(anchors.size());
+  for (size_t i = 0; i < anchors.size(); ++i) anchor_of.emplace(anchors[i].second, i);
+  std::vector<char> covered(anchors.size(), 0);
+  if (bt.usable) {
+    const int32_t k = bt.k;
+    std::vector<std::array<int32_t, 3>> blocks;
+    for (const auto& a : anchors)
+      blocks.push_back({floor_div(a.second.cell[0], k), floor_div(a.second.cell[1], k), floor_div(a.second.cell[2], k)});
+    std::sort(blocks.begin(), blocks.end());
+    blocks.erase(std::unique(blocks.begin(), blocks.end()), blocks.end());
+    std::vector<size_t> idx;
+    std::vector<int64_t> vrow;
+    std::unordered_map<SiteKey, int64_t, SiteKeyHash> local;
+    for (const auto& B : blocks) {
+      const std::array<int32_t, 3> base{k * B[0], k * B[1], k * B[2]};
+      idx.clear();
+      bool ok = true;
+      for (const SiteKey& a : bt.anchors) {
+        auto it = anchor_of.find(a.shifted(base));
+        if (it == anchor_of.end()) {
+          ok = false;
+          break;
+        }
+        idx.push_back(it->second);
+      }
+      if (!ok) continue;
+      ++out.tried;
+      // the lossless rule over every atom of the block's tets
+      local.clear();
+      float c = 0;
+      for (size_t i = 0; i < bt.verts.size() && ok; ++i) {
+        const int64_t r = row_at(bt.verts[i].shifted(base));
+        local.emplace(bt.verts[i], r);
+        const float v = in.value(r);
+        if (i == 0) c = v;
+        ok = v == c;  // NaN never equal
+      }
+      if (!ok) continue;
+      auto p = [&](const SiteKey& s) { return in.position(local.at(s), ImageShift{0, 0, 0}); };
+      const Vec3 apex = p(bt.centre);
+      const Point apex_pt(apex[0], apex[1], apex[2]);
+      double worst_cone = std::numeric_limits<double>::infinity();
+      for (const auto& f : bt.faces) {
+        const Vec3 a = p(f[0]), b = p(f[1]), d = p(f[2]);
+        if (CGAL::orientation(Point(a[0], a[1], a[2]), Point(b[0], b[1], b[2]), Point(d[0], d[1], d[2]), apex_pt) !=
+            CGAL::POSITIVE) {
+          ok = false;
+          break;
+        }
+        worst_cone = std::min(worst_cone, quality(a, b, d, apex));
+      }
+      if (!ok) continue;
+      if (in.quality_floor || worst_cone < kMinQuality) {
+        double worst = std::numeric_limits<double>::infinity();
+        for (const auto& t : bt.tets) worst = std::min(worst, quality(p(t[0]), p(t[1]), p(t[2]), p(t[3])));
+        const double floor = in.quality_floor ? worst : std::min(worst, kMinQuality);
+        if (worst_cone < floor) continue;
+      }
+      for (const auto& f : bt.faces) {
+        std::array<int64_t, 4> q{local.at(f[0]), local.at(f[1]), local.at(f[2]), local.at(bt.centre)};
+        std::sort(q.begin(), q.end());
+        out.tets.push_back(q);
+      }
+      for (const auto& t : bt.kept) {
+        std::array<int64_t, 4> q{local.at(t[0]), local.at(t[1]), local.at(t[2]), local.at(t[3])};
+        std::sort(q.begin(), q.end());
+        out.tets.push_back(q);
+      }
+      for (size_t i : idx) covered[i] = 1;
+      ++out.blocks;
+    }
+  }
+  for (size_t i = 0; i < anchors.size(); ++i) {
+    if (covered[i]) continue;
+    const SiteKey& a = anchors[i].second;
+    for (uint32_t t = pat.site_begin[static_cast<size_t>(a.site)]; t < pat.site_begin[static_cast<size_t>(a.site) + 1];
+         ++t) {
+      std::array<int64_t, 4> q{};
+      for (size_t v = 0; v < 4; ++v) q[v] = row_at(pat.tets[t][v].shifted(a.cell));
+      std::sort(q.begin(), q.end());
+      out.tets.push_back(q);
+    }
+  }
+  return out;
+}
+
+}  // namespace
 
 namespace {
 
@@ -441,12 +727,14 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
   SimplifyReport rep;
   rep.bricks = bricks.size();
   MeshReader mesh(*store);
+  if (opt.block_cells < 0 || opt.block_cells > 64)
+    throw UsageError(fmt::format("--simplify-block: {} is not a block edge of 0 to 64 cells", opt.block_cells));
   // a pattern mesh files its implied tets under their anchor's brick, not
-  // the brick of their lowest row, which the per-brick collapses rely on
-  if (mesh.info().method == "pattern")
-    throw InputError(fmt::format("{}: the simplify stage does not take a --tetra pattern mesh yet; run 'mvis prep {} "
-                                 "--tetra delaunay --simplify'",
-                                 opt.store, opt.store));
+  // the brick of their lowest row: its bricks' tets are simplified as filed
+  // (the frozen faces are still those between the bricks' tet sets), and
+  // its blocks of perfect cells become cones without expanding their tets
+  const PatternStorage* pattern = mesh.pattern();
+  const BlockTemplate blocks = pattern ? make_block_template(*pattern, opt.block_cells) : BlockTemplate{};
   SimplifiedInfo& info = rep.info;
   info.channel = simplify_channel(*store, opt.channel);
   info.mesh_params = mesh.info().params;
@@ -454,6 +742,8 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
   info.params = fmt::format("simplify v3 max_star={} min_quality={} channel={} quality={} values=[{}] mesh=[{}] tets={} bricks={} store={}",
                             kMaxStar, kMinQuality, info.channel, opt.quality_floor, info.values, info.mesh_params, mesh.info().tets,
                             bricks.size(), store->id());
+  if (pattern)
+    info.params += fmt::format(" pattern={:016x} block={} usable={}", pattern->pattern.id(), blocks.k, blocks.usable);
   {
     SimplifiedInfo have;
     if (read_simplified_info(*store, have) && have.params == info.params &&
@@ -477,6 +767,7 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
     BrickSimplified s;
   };
   std::atomic<size_t> reused{0};
+  std::atomic<uint64_t> block_count{0}, blocks_tried{0};
   // a brick in flight: its tets (about 6.5 per atom), their images, and the
   // collapser's vertices, incidences, faces and queue: about 1.5 kB per atom
   uint64_t per_brick = 1;
@@ -493,7 +784,9 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
           ++reused;
           return;
         }
-        const uint64_t off = mesh.tet_brick_offset()[b], n = mesh.tet_brick_count()[b];
+        // a pattern mesh: the explicit tets only (the pattern ones come from the anchors)
+        const uint64_t off = mesh.tet_brick_offset()[b],
+                       n = pattern ? mesh.explicit_tet_brick_count()[b] : mesh.tet_brick_count()[b];
         mesh.tets(off, n, j.tets);
         if (images) mesh.tet_images(off, n, j.images);
       },
@@ -525,8 +818,58 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
           const size_t i = brick_for(row);
           return atoms->pos(i) + image_offset(meta.box, n);
         };
-        in.value = [&](int64_t row) { return (*vals)[brick_for(row)]; };
+        in.value = [&](int64_t row) {
+          const size_t i = brick_for(row);  // first: it may load another brick's values
+          return (*vals)[i];
+        };
+        if (pattern) {
+          // the rows at the sites within the pattern's reach of the brick
+          // (as the mesh view expands them, io/pattern_mesh.h) and its anchors
+          const LatticeSites& lat = pattern->lattice;
+          const Bounds3 box = bi.atoms.grown(pattern->pattern.reach + 4 * lat.tolerance());
+          std::vector<Vec3> pos;
+          std::vector<int64_t> row;
+          for (size_t o = 0; o < bricks.size(); ++o) {
+            const BrickInfo& ob = bricks[o];
+            bool overlap = ob.count > 0;
+            for (size_t k = 0; k < 3 && overlap; ++k) overlap = ob.atoms.lo[k] <= box.hi[k] && ob.atoms.hi[k] >= box.lo[k];
+            if (!overlap && o != j.b) continue;
+            const auto a = cache.get(o);
+            for (size_t x = 0; x < a->size(); ++x) {
+              const Vec3 p = a->pos(x);
+              if (o != j.b && !box.contains(p)) continue;
+              pos.push_back(p);
+              row.push_back(static_cast<int64_t>(ob.offset + x));
+            }
+          }
+          const auto sites = match_sites(lat, pos);
+          std::unordered_map<SiteKey, int64_t, SiteKeyHash> site_row;
+          std::unordered_map<int64_t, SiteKey> of_row;
+          site_row.reserve(pos.size());
+          for (size_t i = 0; i < pos.size(); ++i)
+            if (sites[i]) {
+              site_row.emplace(*sites[i], row[i]);
+              if (static_cast<uint64_t>(row[i]) >= bi.offset && static_cast<uint64_t>(row[i]) < bi.offset + bi.count)
+                of_row.emplace(row[i], *sites[i]);
+            }
+          std::vector<std::pair<int64_t, SiteKey>> anchors;
+          for (uint64_t k = pattern->run_offset[j.b]; k < pattern->run_offset[j.b] + pattern->run_count[j.b]; ++k)
+            for (int64_t r = pattern->runs[k][0]; r < pattern->runs[k][0] + pattern->runs[k][1]; ++r) {
+              auto s = of_row.find(r);
+              if (s == of_row.end())
+                throw IoError(fmt::format("{}: pattern anchor row {} no longer sits alone at its lattice site; the "
+                                          "atoms changed after prep (run mvis prep again)",
+                                          opt.store, r));
+              anchors.push_back({r, s->second});
+            }
+          PatternPart part = pattern_part(blocks, pattern->pattern, anchors, site_row, in);
+          block_count += part.blocks;
+          blocks_tried += part.tried;
+          j.tets.insert(j.tets.end(), part.tets.begin(), part.tets.end());
+          in.owned_by_lowest_row = false;
+        }
         j.s = simplify_brick(in);
+        if (pattern) j.s.full_tets = mesh.explicit_tet_brick_count()[j.b] + pattern->tets[j.b];
         j.tets.clear();
         j.tets.shrink_to_fit();
       },
@@ -541,6 +884,8 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
   });
   rep.merge_s = clock.lap();
   rep.reused = sum(world(), reused);
+  rep.blocks = sum(world(), block_count.load());
+  rep.blocks_tried = sum(world(), blocks_tried.load());
   rep.total_s = total.seconds();
   return rep;
 }

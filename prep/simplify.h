@@ -57,6 +57,11 @@ struct SimplifyInput {
   /// The channel value of atom `row` (NaN: never collapsed around).
   std::function<float(int64_t row)> value;
   bool quality_floor = false;
+  /// The rule of io/mesh.h: every tet's lowest row (at shift 0) is in
+  /// [first, last), kept by every stretch. Off for a pattern mesh, whose
+  /// implied tets are filed under their anchor's brick: its tets stay
+  /// filed under the brick they came from.
+  bool owned_by_lowest_row = true;
 };
 
 /// The tets left, in the brick's order of the tets they came from.
@@ -69,12 +74,18 @@ struct SimplifyOptions {
   /// (defect_scalar, ...), "species", a structure channel or a store scalar.
   std::string channel = "auto";
   bool quality_floor = false;
+  /// A pattern mesh: the edge of the lattice blocks (in cells) whose
+  /// pattern tets become one cone each (simplify_pattern_blocks); 0: none,
+  /// every pattern tet is expanded and goes through the collapses.
+  int block_cells = 4;
   uint64_t mem_bytes = 2ull << 30;
   bool keep_work = false;
 };
 
 struct SimplifyReport {
   size_t bricks = 0, reused = 0;
+  /// A pattern mesh: lattice blocks made cones / tried (whole in a brick).
+  uint64_t blocks = 0, blocks_tried = 0;
   bool already_done = false;
   SimplifiedInfo info;
   double bricks_s = 0, merge_s = 0, total_s = 0;  ///< wall seconds

@@ -352,5 +352,138 @@ TEST(Simplify, RendersFallBackForOtherChannelsAndTheStageResumes) {
   EXPECT_NE(mesh.err.find("volume.mesh"), std::string::npos) << mesh.err;
 }
 
+
+// ---- a --tetra pattern mesh: blocks of perfect cells become cones ----
+
+/// The number after "KEY": in a JSON text (-1 when missing).
+double json_number(const std::string& j, const std::string& key) {
+  const size_t k = j.find("\"" + key + "\": ");
+  if (k == std::string::npos) {
+    ADD_FAILURE() << "no " << key << " in " << j;
+    return -1;
+  }
+  return std::stod(j.substr(k + key.size() + 4));
+}
+
+/// gen fcc, import (bricks of B atoms), prep --tetra pattern with SIMPLIFY:
+/// the store and prep's JSON report.
+std::pair<std::string, std::string> make_pattern(const TempDir& d, const std::string& name, int atoms, int brick_atoms,
+                                                 const std::string& simplify, const std::string& global = "") {
+  const std::string base = d.file("fcc");
+  if (!std::filesystem::exists(base + ".dump")) {
+    EXPECT_EQ(run_mvis(fmt::format("gen fcc --atoms {} -o {}.dump", atoms, base)).code, 0);
+    // free faces (the generator's cell is periodic in x and y; --tetra
+    // pattern takes free cells only)
+    std::string dump = test::read_file(base + ".dump");
+    const size_t at = dump.find("ITEM: BOX BOUNDS"), eol = dump.find('\n', at);
+    EXPECT_NE(at, std::string::npos);
+    std::string line = dump.substr(at, eol - at);
+    for (size_t p = line.find("pp"); p != std::string::npos; p = line.find("pp")) line.replace(p, 2, "ff");
+    dump.replace(at, eol - at, line);
+    test::write_file(base + ".dump", dump);
+  }
+  const std::string store = d.file(name + ".h5");
+  const auto i = run_mvis(fmt::format("import {}.dump -o {} --brick-atoms {} --force --crystal {}.dump.crystal.toml",
+                                      base, store, brick_atoms, base));
+  EXPECT_EQ(i.code, 0) << i.err;
+  const auto p = run_mvis(fmt::format("{} prep {} --tetra pattern --simplify --json {}", global, store, simplify));
+  EXPECT_EQ(p.code, 0) << p.err;
+  MeshInfo mi;
+  EXPECT_TRUE(read_mesh_info(*Store::open(store), mi));
+  EXPECT_EQ(mi.method, "pattern");
+  EXPECT_GT(mi.pattern_tets, mi.tets / 2);
+  return {store, p.out};
+}
+
+TEST(SimplifyPattern, BlocksBecomeConesAndTheMeshStaysValid) {
+  TempDir d;
+  // one brick, lossless for species (one species: every block's values agree)
+  const auto [whole, json] = make_pattern(d, "w", 10000, 100000, "--simplify-for species");
+  EXPECT_GT(json_number(json, "blocks"), 0) << json;
+  const size_t cones = expect_valid(whole);
+  MeshInfo mi;
+  read_mesh_info(*Store::open(whole), mi);
+  EXPECT_LT(cones, mi.tets / 4);
+  // the same with no blocks: every pattern tet expanded and collapsed
+  const auto [expanded, json0] = make_pattern(d, "e", 10000, 100000, "--simplify-for species --simplify-block 0");
+  EXPECT_EQ(json_number(json0, "blocks"), 0) << json0;
+  expect_valid(expanded);
+  // by defects, bricked: the surface shell's defect values keep their tets
+  const auto [bricked, jsonb] = make_pattern(d, "b", 10000, 5000, "--simplify-for defects --simplify-block 3");
+  ASSERT_GT(Store::open(bricked)->bricks().size(), 2u);
+  EXPECT_GT(json_number(jsonb, "blocks"), 0) << jsonb;
+  EXPECT_GT(json_number(jsonb, "blocks_tried"), json_number(jsonb, "blocks")) << "no block touches the surface shell";
+  expect_valid(bricked);
+  // a bad block size: one line naming the option
+  const auto bad = run_mvis(fmt::format("prep {} --simplify --simplify-block -3", whole));
+  EXPECT_NE(bad.code, 0);
+  EXPECT_EQ(test::count_lines(bad.err), 1u) << bad.err;
+  EXPECT_NE(bad.err.find("--simplify-block"), std::string::npos) << bad.err;
+}
+
+TEST(SimplifyPattern, TetsAroundDefectAtomsStay) {
+  TempDir d;
+  const auto [path, json] = make_pattern(d, "b", 8000, 3000, "--simplify-for defects");
+  auto store = Store::open(path);
+  const auto cols = read_defect_rows(*store, 0, store->meta().atoms,
+                                     {DefectChannel::PositionalNorm, DefectChannel::ExtraNorm, DefectChannel::VacancyNorm});
+  std::vector<char> defect(store->meta().atoms, 0);
+  for (const auto& c : cols)
+    for (size_t i = 0; i < c.size(); ++i) defect[i] = defect[i] || c[i] != 0;
+  ASSERT_GT(std::count(defect.begin(), defect.end(), 1), 0);
+  const Tets full = read_tets(*store, MeshKind::Full), simp = read_tets(*store, MeshKind::Simplified);
+  ASSERT_LT(simp.t.size(), full.t.size());
+  auto sorted = [](std::array<Key, 4> t) {
+    std::sort(t.begin(), t.end());
+    return t;
+  };
+  std::set<std::array<Key, 4>> kept;
+  for (const auto& t : simp.t) kept.insert(sorted(t));
+  size_t lost = 0, around = 0;
+  for (const auto& t : full.t) {
+    bool touches = false;
+    for (const auto& k : t) touches = touches || defect[size_t(k.first)];
+    if (!touches) continue;
+    ++around;
+    lost += !kept.count(sorted(t));
+  }
+  EXPECT_GT(around, 0u);
+  EXPECT_EQ(lost, 0u) << "tets around atoms with a defect value were changed";
+}
+
+TEST(SimplifyPattern, RendersEqualTheFullMeshWhateverTheBricksAndThreads) {
+  TempDir d;
+  const auto [one, j1] = make_pattern(d, "one", 8000, 2000, "--simplify-for species", "--threads 1");
+  const auto [two, j2] = make_pattern(d, "two", 8000, 2000, "--simplify-for species", "--threads 2");
+  const auto [whole, jw] = make_pattern(d, "whole", 8000, 100000, "--simplify-for species");
+  ASSERT_GT(Store::open(one)->bricks().size(), 3u);
+  EXPECT_GT(json_number(jw, "blocks"), 0) << jw;
+  const Tets a = read_tets(*Store::open(one), MeshKind::Simplified), b = read_tets(*Store::open(two), MeshKind::Simplified);
+  EXPECT_TRUE(a.t == b.t) << "1 and 2 threads: " << a.t.size() << " and " << b.t.size() << " tets";
+  for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
+    for (const char* view : {"iso", "+x"}) {
+      SCOPED_TRACE(fmt::format("{} {}", to_string(mode), view));
+      Scene s;
+      s.mode = mode;
+      s.width = 96;
+      s.height = 72;
+      s.view = view;
+      s.azimuth = 17;
+      s.density = 20;
+      s.color_by = "species";
+      s.colormap_entries = {{0, 0.9, 0.2, 0.1, 0.05}, {1, 0.1, 0.3, 0.9, 0.1}};
+      EXPECT_EQ(scene_mesh_kind(*Store::open(whole), s), MeshKind::Simplified);
+      Scene full = s;
+      full.mesh = "full";
+      const RgbaImage simp = test::render(whole, s), ref = test::render(whole, full);
+      EXPECT_LE(max_diff(simp, ref), 2) << "simplified and full";
+      EXPECT_LE(max_diff(test::render(one, s), ref), 2) << "bricked and whole";
+      size_t ink = 0;
+      for (size_t i = 0; i < ref.rgba.size(); i += 4) ink += ref.rgba[i] != 255 || ref.rgba[i + 1] != 255;
+      EXPECT_GT(ink, ref.rgba.size() / 4 / 10);
+    }
+  }
+}
+
 }  // namespace
 }  // namespace mvis

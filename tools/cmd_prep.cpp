@@ -140,6 +140,8 @@ void print_json(const std::string& store, const std::optional<PrepReport>& r,
     j.key("full_tets").value(sr->info.full_tets);
     j.key("volume").value(sr->info.volume);
     j.key("reused").value(static_cast<uint64_t>(sr->reused));
+    j.key("blocks").value(sr->blocks);
+    j.key("blocks_tried").value(sr->blocks_tried);
     numbers("seconds", {{"total", sr->total_s}, {"bricks", sr->bricks_s}, {"merge", sr->merge_s}});
     j.end_object();
   }
@@ -311,6 +313,8 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
                  sr->info.full_tets, sr->info.channel);
       if (!sr->already_done)
         fmt::print("simplify: {:.2f} s (bricks {:.2f} s, merge {:.2f} s)\n", sr->total_s, sr->bricks_s, sr->merge_s);
+      if (sr->blocks_tried)
+        fmt::print("simplify: {} of {} pattern blocks made cones\n", sr->blocks, sr->blocks_tried);
     }
   }
   if (a.json) print_json(prep.store, r, st, d, sr, ds);
@@ -399,11 +403,15 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
       ->capture_default_str();
   sub->add_flag("--simplify-quality", a->simplify_opt.quality_floor,
                 "Make no tet worse (volume / RMS edge^3) than the worst tet it replaces");
+  sub->add_option("--simplify-block", a->simplify_opt.block_cells,
+                  "A --tetra pattern mesh: blocks of NxNxN perfect lattice cells whose pattern tets become one cone "
+                  "each before the collapses (0: none)")
+      ->capture_default_str();
   // the options --tetra none refuses: they make, shape or read the mesh
   std::vector<CLI::Option*> mesh_options;
   for (const char* name : {"--alpha", "--surface", "--density-voxel", "--density-radius-scale", "--density-iso", "--halo",
                            "--merge-duplicates", "--duplicate-tolerance", "--simplify", "--simplify-for",
-                           "--simplify-quality"})
+                           "--simplify-quality", "--simplify-block"})
     mesh_options.push_back(sub->get_option(name));
   return {sub,
           [a, &g, structure, mesh_options] {
