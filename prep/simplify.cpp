@@ -232,6 +232,12 @@ bool Collapser::in_star_of_v(uint32_t v, uint32_t a, uint32_t b, uint32_t c) con
 
 bool Collapser::try_collapse(uint32_t u, uint32_t v) {
   if (!vert_alive_[u] || !vert_alive_[v]) return false;
+  // a star of more than kMaxStar tets is not grown: the checks below cost
+  // the size of v's star, and shortest-first in a lattice (equal lengths,
+  // ties by row) would pour whole regions onto one vertex. (Tested first:
+  // a pattern block's cone apex has hundreds of tets, and its moves are
+  // popped after every collapse next to it.)
+  if (inc_[v].size() + inc_[u].size() > kMaxStar) return false;
   const float c = value_[u];
   bool adjacent = false;
   for (uint32_t t : inc_[u]) {
@@ -241,10 +247,6 @@ bool Collapser::try_collapse(uint32_t u, uint32_t v) {
     }
   }
   if (!adjacent) return false;
-  // a star of more than kMaxStar tets is not grown: the checks below cost
-  // the size of v's star, and shortest-first in a lattice (equal lengths,
-  // ties by row) would pour whole regions onto one vertex
-  if (inc_[v].size() + inc_[u].size() > kMaxStar) return false;
   // the floor: with --simplify-quality the worst tet of u's star, else
   // kMinQuality (or that worst, when lower): no sliver so thin that a
   // double-precision consumer (the renderers, VTK) would see it flat

@@ -404,10 +404,12 @@ TEST(SimplifyPattern, BlocksBecomeConesAndTheMeshStaysValid) {
   MeshInfo mi;
   read_mesh_info(*Store::open(whole), mi);
   EXPECT_LT(cones, mi.tets / 4);
-  // the same with no blocks: every pattern tet expanded and collapsed
-  const auto [expanded, json0] = make_pattern(d, "e", 10000, 100000, "--simplify-for species --simplify-block 0");
-  EXPECT_EQ(json_number(json0, "blocks"), 0) << json0;
-  expect_valid(expanded);
+  // the same mesh with no blocks: every pattern tet expanded and collapsed
+  const auto e = run_mvis(fmt::format("prep {} --tetra pattern --simplify --simplify-for species --simplify-block 0 --json", whole));
+  ASSERT_EQ(e.code, 0) << e.err;
+  EXPECT_EQ(json_number(e.out, "blocks"), 0) << e.out;
+  EXPECT_EQ(json_number(e.out, "reused"), 0) << "the block size is a setting of the stage";
+  expect_valid(whole);
   // by defects, bricked: the surface shell's defect values keep their tets
   const auto [bricked, jsonb] = make_pattern(d, "b", 10000, 5000, "--simplify-for defects --simplify-block 3");
   ASSERT_GT(Store::open(bricked)->bricks().size(), 2u);
@@ -454,11 +456,16 @@ TEST(SimplifyPattern, TetsAroundDefectAtomsStay) {
 TEST(SimplifyPattern, RendersEqualTheFullMeshWhateverTheBricksAndThreads) {
   TempDir d;
   const auto [one, j1] = make_pattern(d, "one", 8000, 2000, "--simplify-for species", "--threads 1");
-  const auto [two, j2] = make_pattern(d, "two", 8000, 2000, "--simplify-for species", "--threads 2");
   const auto [whole, jw] = make_pattern(d, "whole", 8000, 100000, "--simplify-for species");
   ASSERT_GT(Store::open(one)->bricks().size(), 3u);
   EXPECT_GT(json_number(jw, "blocks"), 0) << jw;
-  const Tets a = read_tets(*Store::open(one), MeshKind::Simplified), b = read_tets(*Store::open(two), MeshKind::Simplified);
+  expect_valid(one);
+  // the same mesh simplified again on 2 threads: the same tets
+  const Tets a = read_tets(*Store::open(one), MeshKind::Simplified);
+  std::filesystem::remove(one + ".d/simplified.h5");
+  const auto two = run_mvis(fmt::format("--threads 2 prep {} --tetra pattern --simplify --simplify-for species", one));
+  ASSERT_EQ(two.code, 0) << two.err;
+  const Tets b = read_tets(*Store::open(one), MeshKind::Simplified);
   EXPECT_TRUE(a.t == b.t) << "1 and 2 threads: " << a.t.size() << " and " << b.t.size() << " tets";
   for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
     for (const char* view : {"iso", "+x"}) {

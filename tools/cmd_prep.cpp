@@ -223,6 +223,9 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   const std::string& sc = a.simplify_opt.channel;
   if (a.simplify && sc != "auto" && sc != "defects" && sc.rfind("defect_", 0) != 0 && !is_structure_channel(sc))
     simplify_channel(*Store::open(prep.store), sc);
+  const int block = a.simplify_opt.block_cells;
+  if (block < 0 || block > 64)
+    throw UsageError(fmt::format("--simplify-block: {} is not a block edge of 0 to 64 cells", block));
   // the density surface's options and memory, checked before the long tetra stage too
   if (a.surface != "alpha" && a.surface != "density")
     throw UsageError(fmt::format("--surface: '{}' is not alpha or density", a.surface));
