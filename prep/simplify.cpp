@@ -746,6 +746,8 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
                             bricks.size(), store->id());
   if (pattern)
     info.params += fmt::format(" pattern={:016x} block={} usable={}", pattern->pattern.id(), blocks.k, blocks.usable);
+  else if (opt.group_atoms > 0)
+    info.params += fmt::format(" group_atoms={}", opt.group_atoms);
   {
     SimplifiedInfo have;
     if (read_simplified_info(*store, have) && have.params == info.params &&
@@ -761,34 +763,66 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
                        meta.scalar_names.end();
   BrickCache cache(*store, opt.mem_bytes / 4, scalars);
   ChannelValues values(*store, cache, info.channel);
+  // Groups of consecutive bricks simplified as one (--simplify-group-atoms;
+  // a Delaunay mesh only): their rows are consecutive, so a tet owned by a
+  // brick of the group is owned by the group, and only the faces to other
+  // groups are frozen. The groups come from the brick table alone.
+  std::vector<std::array<size_t, 2>> groups;
+  for (size_t b = 0; b < bricks.size(); ++b) {
+    if (!groups.empty() && !pattern && opt.group_atoms > 0) {
+      uint64_t n = 0;
+      for (size_t x = groups.back()[0]; x <= b; ++x) n += bricks[x].count;
+      if (n <= opt.group_atoms) {
+        groups.back()[1] = b + 1;
+        continue;
+      }
+    }
+    groups.push_back({b, b + 1});
+  }
+  std::vector<double> costs(groups.size(), 0);
+  const std::vector<double> brick_costs = brick_atom_costs(bricks);
+  for (size_t g = 0; g < groups.size(); ++g)
+    for (size_t b = groups[g][0]; b < groups[g][1]; ++b) costs[g] += brick_costs[b];
   struct Job {
-    size_t b = 0;
+    size_t b = 0, end = 0;  ///< bricks [b, end)
     bool reused = false;
     std::vector<std::array<int64_t, 4>> tets;
     std::vector<TetImages> images;
     BrickSimplified s;
+    std::vector<BrickSimplified> parts;  ///< per brick of the group
   };
   std::atomic<size_t> reused{0};
   std::atomic<uint64_t> block_count{0}, blocks_tried{0};
   // a brick in flight: its tets (about 6.5 per atom), their images, and the
   // collapser's vertices, incidences, faces and queue: about 1.5 kB per atom
   uint64_t per_brick = 1;
-  for (const auto& bi : bricks) per_brick = std::max<uint64_t>(per_brick, bi.count * 1500);
+  for (const auto& g : groups) {
+    uint64_t n = 0;
+    for (size_t b = g[0]; b < g[1]; ++b) n += bricks[b].count;
+    per_brick = std::max<uint64_t>(per_brick, n * 1500);
+  }
   const bool images = mesh.has_images();
   Stopwatch clock;
   // over the ranks of an mpirun job by atoms, as the defects stage
   run_bricks_on_ranks<Job>(
-      brick_atom_costs(bricks), {"prep: simplify", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
-      [&](size_t b, Job& j) {
+      costs, {"prep: simplify", bricks_in_flight(opt.mem_bytes / 2, per_brick)},
+      [&](size_t g, Job& j) {
+        const size_t b = groups[g][0];
         j.b = b;
-        j.reused = read_brick_simplified(files[b], info.params, j.s);
+        j.end = groups[g][1];
+        j.parts.resize(j.end - j.b);
+        j.reused = true;
+        for (size_t x = b; x < j.end && j.reused; ++x)
+          j.reused = read_brick_simplified(files[x], info.params, j.parts[x - b]);
         if (j.reused) {
-          ++reused;
+          reused += j.end - j.b;
           return;
         }
         // a pattern mesh: the explicit tets only (the pattern ones come from the anchors)
-        const uint64_t off = mesh.tet_brick_offset()[b],
-                       n = pattern ? mesh.explicit_tet_brick_count()[b] : mesh.tet_brick_count()[b];
+        uint64_t n = 0;
+        for (size_t x = b; x < j.end; ++x)
+          n += pattern ? mesh.explicit_tet_brick_count()[x] : mesh.tet_brick_count()[x];
+        const uint64_t off = mesh.tet_brick_offset()[b];
         mesh.tets(off, n, j.tets);
         if (images) mesh.tet_images(off, n, j.images);
       },
@@ -799,7 +833,7 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
         in.tets = &j.tets;
         in.images = &j.images;
         in.first = bi.offset;
-        in.last = bi.offset + bi.count;
+        in.last = bricks[j.end - 1].offset + bricks[j.end - 1].count;
         in.quality_floor = opt.quality_floor;
         // the atoms and values of the rows the tets use, one brick held at a time
         size_t at = SIZE_MAX;
@@ -874,9 +908,28 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
         if (pattern) j.s.full_tets = mesh.explicit_tet_brick_count()[j.b] + pattern->tets[j.b];
         j.tets.clear();
         j.tets.shrink_to_fit();
+        if (j.end - j.b == 1) {
+          j.parts[0] = std::move(j.s);
+          return;
+        }
+        // a group: each tet to the brick of its lowest row (its first vertex)
+        for (size_t x = j.b; x < j.end; ++x) j.parts[x - j.b].full_tets = mesh.tet_brick_count()[x];
+        for (size_t t = 0; t < j.s.tets.size(); ++t) {
+          const auto& q = j.s.tets[t];
+          const size_t x = values.brick_of(static_cast<uint64_t>(q[0]));
+          if (x < j.b || x >= j.end) throw InternalError("simplify: a tet left its group");
+          BrickSimplified& part = j.parts[x - j.b];
+          part.tets.push_back(q);
+          std::array<Vec3, 4> p;
+          for (size_t k = 0; k < 4; ++k)
+            p[k] = in.position(q[k], j.s.tet_images.empty() ? ImageShift{0, 0, 0} : image_of(j.s.tet_images[t], k));
+          part.volume += std::abs(dot(p[1] - p[0], cross(p[2] - p[0], p[3] - p[0]))) / 6;
+          if (!j.s.tet_images.empty()) part.tet_images.push_back(j.s.tet_images[t]);
+        }
       },
       [&](Job& j) {
-        if (!j.reused) write_brick_simplified(files[j.b], info.params, j.s);
+        if (!j.reused)
+          for (size_t x = j.b; x < j.end; ++x) write_brick_simplified(files[x], info.params, j.parts[x - j.b]);
       });
   rep.bricks_s = clock.lap();
   // rank 0 merges every rank's brick files

@@ -78,6 +78,10 @@ struct SimplifyOptions {
   /// pattern tets become one cone each (simplify_pattern_blocks); 0: none,
   /// every pattern tet is expanded and goes through the collapses.
   int block_cells = 4;
+  /// A Delaunay mesh: consecutive bricks of at most this many atoms in all
+  /// are simplified as one (only the faces between such groups frozen); 0:
+  /// each brick alone. The groups depend on the brick table only.
+  uint64_t group_atoms = 0;
   uint64_t mem_bytes = 2ull << 30;
   bool keep_work = false;
 };

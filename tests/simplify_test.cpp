@@ -306,6 +306,26 @@ TEST(Simplify, ThreadsAndBricksGiveTheSameResult) {
   }
 }
 
+TEST(Simplify, BrickGroupsFreezeOnlyTheirOwnFaces) {
+  // all bricks in one group: only the surface frozen, as in a store of one
+  // brick (whose rows, and so the ties between equal edges, differ)
+  TempDir d;
+  const std::string bricked = make(d, "diamond-vacancy", 5000, 1200, "--simplify --simplify-group-atoms 100000");
+  const std::string whole = make(d, "diamond-vacancy", 5000, 100000, "--simplify");
+  ASSERT_GT(Store::open(bricked)->bricks().size(), 3u);
+  const size_t all = expect_valid(bricked), w = expect_valid(whole);
+  // groups of two bricks' worth, and each brick alone: valid, more tets
+  const auto pairs = run_mvis(fmt::format("prep {} --simplify --simplify-group-atoms 2400", bricked));
+  ASSERT_EQ(pairs.code, 0) << pairs.err;
+  const size_t two = expect_valid(bricked);
+  const auto single = run_mvis(fmt::format("prep {} --simplify --simplify-group-atoms 0", bricked));
+  ASSERT_EQ(single.code, 0) << single.err;
+  const size_t one = expect_valid(bricked);
+  EXPECT_LT(all, one) << "one group: " << all << " tets, each brick alone: " << one;
+  EXPECT_LT(two, one) << "groups of two: " << two << " tets, each brick alone: " << one;
+  EXPECT_NEAR(double(all), double(w), 0.02 * double(w)) << "one group against one brick";
+}
+
 TEST(Simplify, RendersFallBackForOtherChannelsAndTheStageResumes) {
   TempDir d;
   const std::string path = make(d, "diamond-vacancy", 3000, 1500, "--simplify");

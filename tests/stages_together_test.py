@@ -2,7 +2,7 @@
 """The stages of issues 19, 20 and 24 on one store: a --tetra pattern mesh
 passes `mvis verify` (its implied tets are filed under their anchor's brick,
 not the brick of their lowest row, and verify knows it), the simplify stage
-refuses a pattern mesh with one clear line instead of an internal error, and
+takes a pattern mesh (and verify passes the result), and
 `prep --simplify` with the default --tetra auto makes a Delaunay mesh that
 simplifies and verifies.
 
@@ -32,10 +32,13 @@ def main():
               str(info))
         r = mvis("verify", store, ok=False)
         check("verify passes a pattern mesh", r.returncode == 0, r.stdout + r.stderr)
-        r = mvis("prep", store, "--tetra", "pattern", "--no-defects", "--simplify", ok=False)
-        lines = r.stderr.strip().splitlines()
-        check("simplify of a pattern mesh: one clear line, exit 2",
-              r.returncode == 2 and len(lines) == 1 and "--tetra delaunay --simplify" in lines[0], r.stderr)
+        r = mvis("prep", store, "--tetra", "pattern", "--no-defects", "--simplify", "--json", ok=False)
+        check("simplify of a pattern mesh runs", r.returncode == 0, r.stderr)
+        info = json.loads(mvis("info", store, "--json").stdout)["mesh"]
+        check("a pattern mesh, simplified and current", info["method"] == "pattern" and
+              0 < info["simplified_tets"] < info["tets"] and info["simplified_current"], str(info))
+        r = mvis("verify", store, ok=False)
+        check("verify passes the simplified pattern store", r.returncode == 0, r.stdout + r.stderr)
         mvis("prep", store, "--simplify")
         info = json.loads(mvis("info", store, "--json").stdout)["mesh"]
         check("--simplify with --tetra auto: a Delaunay mesh, simplified", info["method"] == "delaunay" and

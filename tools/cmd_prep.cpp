@@ -410,11 +410,15 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
                   "A --tetra pattern mesh: blocks of NxNxN perfect lattice cells whose pattern tets become one cone "
                   "each before the collapses (0: none)")
       ->capture_default_str();
+  sub->add_option("--simplify-group-atoms", a->simplify_opt.group_atoms,
+                  "A Delaunay mesh: simplify consecutive bricks of at most N atoms in all as one, freezing only the "
+                  "faces between such groups (about 1.5 kB of memory per atom of a group; 0: each brick alone)")
+      ->capture_default_str();
   // the options --tetra none refuses: they make, shape or read the mesh
   std::vector<CLI::Option*> mesh_options;
   for (const char* name : {"--alpha", "--surface", "--density-voxel", "--density-radius-scale", "--density-iso", "--halo",
                            "--merge-duplicates", "--duplicate-tolerance", "--simplify", "--simplify-for",
-                           "--simplify-quality", "--simplify-block"})
+                           "--simplify-quality", "--simplify-block", "--simplify-group-atoms"})
     mesh_options.push_back(sub->get_option(name));
   return {sub,
           [a, &g, structure, mesh_options] {
