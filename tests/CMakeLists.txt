@@ -82,8 +82,8 @@ endif()
 add_test(NAME reliability.faults
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/reliability_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(reliability.faults PROPERTIES TIMEOUT 600)
-# Issues 19, 20, 24 together: verify takes a pattern mesh, simplify refuses
-# one clearly, --simplify with --tetra auto makes a Delaunay mesh.
+# Issues 19, 20, 24 together: verify takes a pattern mesh and its simplified
+# mesh, --simplify with --tetra auto makes a Delaunay mesh.
 add_test(NAME stages.pattern_simplify_verify
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/stages_together_test.py $<TARGET_FILE:mvis>)
 set_tests_properties(stages.pattern_simplify_verify PROPERTIES TIMEOUT 300)
