@@ -144,6 +144,8 @@ void print_json(const std::string& store, const std::optional<PrepReport>& r,
     j.key("full_tets").value(sr->info.full_tets);
     j.key("volume").value(sr->info.volume);
     j.key("reused").value(static_cast<uint64_t>(sr->reused));
+    j.key("blocks").value(sr->blocks);
+    j.key("blocks_tried").value(sr->blocks_tried);
     numbers("seconds", {{"total", sr->total_s}, {"bricks", sr->bricks_s}, {"merge", sr->merge_s}});
     j.end_object();
   }
@@ -225,6 +227,9 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   const std::string& sc = a.simplify_opt.channel;
   if (a.simplify && sc != "auto" && sc != "defects" && sc.rfind("defect_", 0) != 0 && !is_structure_channel(sc))
     simplify_channel(*Store::open(prep.store), sc);
+  const int block = a.simplify_opt.block_cells;
+  if (block < 0 || block > 64)
+    throw UsageError(fmt::format("--simplify-block: {} is not a block edge of 0 to 64 cells", block));
   // the density surface's options and memory, checked before the long tetra stage too
   if (a.surface != "alpha" && a.surface != "density")
     throw UsageError(fmt::format("--surface: '{}' is not alpha or density", a.surface));
@@ -322,6 +327,8 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
                  sr->info.full_tets, sr->info.channel);
       if (!sr->already_done)
         fmt::print("simplify: {:.2f} s (bricks {:.2f} s, merge {:.2f} s)\n", sr->total_s, sr->bricks_s, sr->merge_s);
+      if (sr->blocks_tried)
+        fmt::print("simplify: {} of {} pattern blocks made cones\n", sr->blocks, sr->blocks_tried);
     }
   }
   if (a.json) print_json(prep.store, r, st, d, sr, ds);
@@ -410,11 +417,19 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
       ->capture_default_str();
   sub->add_flag("--simplify-quality", a->simplify_opt.quality_floor,
                 "Make no tet worse (volume / RMS edge^3) than the worst tet it replaces");
+  sub->add_option("--simplify-block", a->simplify_opt.block_cells,
+                  "A --tetra pattern mesh: blocks of NxNxN perfect lattice cells whose pattern tets become one cone "
+                  "each before the collapses (0: none)")
+      ->capture_default_str();
+  sub->add_option("--simplify-group-atoms", a->simplify_opt.group_atoms,
+                  "A Delaunay mesh: simplify consecutive bricks of at most N atoms in all as one, freezing only the "
+                  "faces between such groups (about 1.5 kB of memory per atom of a group; 0: each brick alone)")
+      ->capture_default_str();
   // the options --tetra none refuses: they make, shape or read the mesh
   std::vector<CLI::Option*> mesh_options;
   for (const char* name : {"--alpha", "--surface", "--density-voxel", "--density-radius-scale", "--density-iso", "--halo",
                            "--merge-duplicates", "--duplicate-tolerance", "--simplify", "--simplify-for",
-                           "--simplify-quality"})
+                           "--simplify-quality", "--simplify-block", "--simplify-group-atoms"})
     mesh_options.push_back(sub->get_option(name));
   return {sub,
           [a, &g, structure, mesh_options] {
