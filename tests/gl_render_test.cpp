@@ -361,6 +361,21 @@ double rgb_rmse(const RgbaImage& a, const RgbaImage& b) {
   return std::sqrt(sq / double(n));
 }
 
+/// The GL volume tests' scene: 160x120, no legend, a translucent base
+/// colour of opacity `base_opacity` and the positional colour.
+Scene volume_scene(bool ortho, float base_opacity) {
+  Scene s;
+  s.mode = RenderMode::Volume;
+  s.width = 160;
+  s.height = 120;
+  s.azimuth = 25;
+  s.legend = false;
+  s.orthographic = ortho;
+  s.base_color = {0.2f, 0.25f, 0.35f, base_opacity};
+  s.positional_color = {0.8f, 0.6f, 0.0f, 0.2f};
+  return s;
+}
+
 TEST(GlRender, ProjectedTetrahedraAgreeWithTheCpuVolume) {
   TempDir d;
   ASSERT_EQ(run_mvis(fmt::format("gen cu-line-defect --atoms 6000 -o {}", d.file("c.dump"))).code, 0);
@@ -369,16 +384,8 @@ TEST(GlRender, ProjectedTetrahedraAgreeWithTheCpuVolume) {
   for (const char* colour : {"defects", "defect_scalar", "species"}) {
     SCOPED_TRACE(colour);
     for (bool ortho : {false, true}) {
-      Scene s;
-      s.mode = RenderMode::Volume;
-      s.width = 160;
-      s.height = 120;
-      s.azimuth = 25;
-      s.legend = false;
-      s.orthographic = ortho;
+      Scene s = volume_scene(ortho, 0.01f);
       s.color_by = colour;
-      s.base_color = {0.2f, 0.25f, 0.35f, 0.01f};
-      s.positional_color = {0.8f, 0.6f, 0.0f, 0.2f};
       const RgbaImage gl = render(d.file("c.h5"), s);
       Scene cpu = s;
       cpu.mode = RenderMode::VolumeSurface;
@@ -414,15 +421,7 @@ TEST(GlRender, VolumeDrawsBrickBoxesBackToFrontWithinMem) {
   ASSERT_TRUE(read_mesh_info(*Store::open(d.file("seven.h5")), mi));
   for (bool ortho : {false, true}) {
     SCOPED_TRACE(ortho ? "ortho" : "perspective");
-    Scene s;
-    s.mode = RenderMode::Volume;
-    s.width = 160;
-    s.height = 120;
-    s.azimuth = 25;
-    s.legend = false;
-    s.orthographic = ortho;
-    s.base_color = {0.2f, 0.25f, 0.35f, 0.05f};
-    s.positional_color = {0.8f, 0.6f, 0.0f, 0.2f};
+    const Scene s = volume_scene(ortho, 0.05f);
     const RgbaImage one = render(d.file("one.h5"), s), seven = render(d.file("seven.h5"), s);
     // 16 MiB: 3/8 of it holds under the mesh's tets (512 bytes each), so
     // each box is read again when drawn, whole
