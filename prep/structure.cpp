@@ -214,6 +214,17 @@ struct NeighbourAxes {
   std::array<double, kMax + 2> x, y, z;
   size_t size = 0;
   void pad() { x[size] = y[size] = z[size] = 1e300; }
+  /// The first n positions of `pos`, split by axis, padded.
+  template <class Positions>
+  void set(const Positions& pos, size_t n) {
+    for (size_t j = 0; j < n; ++j) {
+      x[j] = pos[j][0];
+      y[j] = pos[j][1];
+      z[j] = pos[j][2];
+    }
+    size = n;
+    pad();
+  }
 };
 
 /// LAMMPS's bond table of cna: neighbours j and k bond when |x_j - x_k|^2
@@ -274,13 +285,7 @@ template <bool Hw>
   // LAMMPS's arithmetic: the distance between two neighbours from their
   // positions (x_j - x_k), strictly inside the cutoff
   NeighbourAxes a;
-  for (size_t j = 0; j < n; ++j) {
-    a.x[j] = nb.pos[j][0];
-    a.y[j] = nb.pos[j][1];
-    a.z[j] = nb.pos[j][2];
-  }
-  a.size = n;
-  a.pad();
+  a.set(nb.pos, n);
   return cna_axes<Hw>(a, n, cut2);
 }
 
@@ -525,13 +530,7 @@ double csp_atom(const SortedNeighbours& nb, int n) {
   const size_t nn = static_cast<size_t>(n);
   if (nb.size < nn) return 0;
   NeighbourAxes a;
-  for (size_t j = 0; j < nn; ++j) {
-    a.x[j] = nb.pos[j][0];
-    a.y[j] = nb.pos[j][1];
-    a.z[j] = nb.pos[j][2];
-  }
-  a.size = nn;
-  a.pad();
+  a.set(nb.pos, nn);
   return csp_axes(a, nn, nb.x);
 }
 
