@@ -495,6 +495,15 @@ uniform vec4 uBox[6];  // the brick's box faces, eye space: inside dot(xyz, p) +
 out vec4 oColour;
 vec3 acc = vec3(0.0);
 float trans = 1.0;
+// [lo, hi] of ro + t rd narrowed to the half-space dot(xyz, p) + w <= 0;
+// false when the ray runs parallel to its plane outside it
+bool keep_inside(vec4 h, vec3 ro, vec3 rd, inout float lo, inout float hi) {
+  float nd = dot(h.xyz, rd), c = -(dot(h.xyz, ro) + h.w);
+  if (nd > 0.0) hi = min(hi, c / nd);
+  else if (nd < 0.0) lo = max(lo, c / nd);
+  else if (c < 0.0) return false;
+  return true;
+}
 void piece(vec4 c0, vec4 c1, float len) {  // colour and extinction linear over len
   if (!(len > 0.0)) return;
   int n = clamp(int(ceil(max(c0.a, c1.a) * len / 0.1)), 1, 256);
@@ -536,18 +545,10 @@ void main() {
     if (b[i] > 0.0) lo = max(lo, -a[i] / b[i]);
     else if (b[i] < 0.0) hi = min(hi, -a[i] / b[i]);
   }
-  for (int i = 0; i < uCuts; ++i) {
-    float nd = dot(uCut[i].xyz, rd), c = -(dot(uCut[i].xyz, ro) + uCut[i].w);
-    if (nd > 0.0) hi = min(hi, c / nd);
-    else if (nd < 0.0) lo = max(lo, c / nd);
-    else if (c < 0.0) discard;
-  }
-  for (int i = 0; i < uBoxes; ++i) {  // the brick's box: its part of the segment
-    float nd = dot(uBox[i].xyz, rd), c = -(dot(uBox[i].xyz, ro) + uBox[i].w);
-    if (nd > 0.0) hi = min(hi, c / nd);
-    else if (nd < 0.0) lo = max(lo, c / nd);
-    else if (c < 0.0) discard;
-  }
+  for (int i = 0; i < uCuts; ++i)
+    if (!keep_inside(uCut[i], ro, rd, lo, hi)) discard;
+  for (int i = 0; i < uBoxes; ++i)  // the brick's box: its part of the segment
+    if (!keep_inside(uBox[i], ro, rd, lo, hi)) discard;
   cell_clip(ro, rd, lo, hi);
   if (!(lo < hi)) discard;
   vec4 v0 = vec4(0.0), v1 = vec4(0.0);
@@ -817,22 +818,19 @@ void GlRenderer::upload_uniforms(GLuint prog, const Mat4& proj) const {
   GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uDiffuse"), float(scene_.diffuse));
   GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uSpecular"), float(scene_.specular));
   GL(glUniform1f)(GL(glGetUniformLocation)(prog, "uShininess"), float(scene_.shininess));
-  // planes in eye space: a world half-space h . x + w <= 0 is (R h) . e +
-  // w - (R h) . t <= 0 for the eye point e = R x + t
-  auto to_eye = [&](const Vec3& h, double w, float* out) { eye_plane(h, w, out); };
   // cut planes: n . (x - p) <= 0 with x = world
   const int cuts = int(std::min<size_t>(scene_.cuts.size(), kMaxCuts));
   std::vector<float> planes(4 * kMaxCuts, 0.f);
   for (int i = 0; i < cuts; ++i) {
     const Vec3 n = normalized(scene_.cuts[size_t(i)].normal);
-    to_eye(n, -dot(n, scene_.cuts[size_t(i)].point), &planes[size_t(4 * i)]);
+    eye_plane(n, -dot(n, scene_.cuts[size_t(i)].point), &planes[size_t(4 * i)]);
   }
   const auto faces = clip_.halfspaces();
   std::vector<float> cell(4 * 6, 0.f);
   for (size_t i = 0; i < faces.size(); ++i) {
     const Vec3 h{faces[i][0], faces[i][1], faces[i][2]};
     const double len = norm(h);  // unit normals: the atoms' cut face is shaded with them
-    to_eye((1 / len) * h, faces[i][3] / len, &cell[4 * i]);
+    eye_plane((1 / len) * h, faces[i][3] / len, &cell[4 * i]);
   }
   GL(glUniform1i)(GL(glGetUniformLocation)(prog, "uCells"), int(faces.size()));
   GL(glUniform4fv)(GL(glGetUniformLocation)(prog, "uCell"), 6, cell.data());
@@ -1187,27 +1185,22 @@ void GlRenderer::prepare_volume() {
   vol_own_.assign(bricks.size(), {});
   uint64_t straddlers = 0, owned = 0;  // tets held
   vol_resident_ = true;
+  // stream: read each box's own tets again when it is drawn
+  auto stream = [&] {
+    vol_resident_ = false;
+    for (auto& o : vol_own_) std::vector<VolTet>().swap(o);
+    owned = 0;
+  };
   for (size_t b : near_first) {
-    if (!mesh_->tet_brick_count()[b]) continue;
+    const uint64_t n = mesh_->tet_brick_count()[b];
+    if (!n) continue;
     const Bounds3& ob = vol_box_[b];
-    if (vol_resident_) {
-      const uint64_t n = mesh_->tet_brick_count()[b];
-      if ((owned + straddlers + n) > vol_budget_ / kVolTetBytes) {
-        vol_resident_ = false;
-        for (auto& o : vol_own_) std::vector<VolTet>().swap(o);
-        owned = 0;
-      } else {
-        vol_own_[b].reserve(size_t(n));
-      }
-    }
+    if (vol_resident_ && owned + straddlers + n > vol_budget_ / kVolTetBytes) stream();
+    if (vol_resident_) vol_own_[b].reserve(size_t(n));
     auto keep_own = [&](VolTet&& t) {
       if (!vol_resident_) return;
       vol_own_[b].push_back(std::move(t));
-      if (++owned + straddlers > vol_budget_ / kVolTetBytes) {
-        vol_resident_ = false;  // stream: read each box's own tets again when it is drawn
-        for (auto& o : vol_own_) std::vector<VolTet>().swap(o);
-        owned = 0;
-      }
+      if (++owned + straddlers > vol_budget_ / kVolTetBytes) stream();
     };
     volume_records(b, [&](VolTet&& t, const Bounds3& tb) {
       if (inside(tb, ob)) return keep_own(std::move(t));
@@ -1226,8 +1219,7 @@ void GlRenderer::prepare_volume() {
       }
     });
   }
-  report_.tets = 0;
-  for (size_t b = 0; b < bricks.size(); ++b) report_.tets += mesh_->tet_brick_count()[b];
+  report_.tets = mesh_->info().tets;
 }
 
 void GlRenderer::volume_records(size_t b, const std::function<void(VolTet&&, const Bounds3&)>& sink) {
@@ -1338,12 +1330,16 @@ void GlRenderer::draw_box(size_t b, const Bounds3& box, int depth) {
     }
     for (const VolTet& t : vol_straddle_[b]) {
       if (split) break;
-      Bounds3 tb;
-      for (int k = 0; k < 4; ++k) tb.extend(centre_ + Vec3{t.f[size_t(3 * k)], t.f[size_t(3 * k + 1)], t.f[size_t(3 * k + 2)]});
-      // the float copy rounds: widen by a little so no straddler is lost
-      const double pad = 1e-5 * (1 + norm(tb.hi - tb.lo) + norm(centre_));
-      tb = Bounds3(tb.lo - Vec3{pad, pad, pad}, tb.hi + Vec3{pad, pad, pad});
-      if (vol_resident_ || overlaps(tb, box)) tets.push_back(t);
+      // a part of the box (a split): the straddler's bounds from its floats,
+      // widened by their rounding so none is lost (storing the bounds would
+      // cost 48 bytes more a straddler)
+      if (depth > 0) {
+        Bounds3 tb;
+        for (int k = 0; k < 4; ++k) tb.extend(centre_ + Vec3{t.f[size_t(3 * k)], t.f[size_t(3 * k + 1)], t.f[size_t(3 * k + 2)]});
+        const double pad = 1e-5 * (1 + norm(tb.hi - tb.lo) + norm(centre_));
+        if (!overlaps(Bounds3(tb.lo - Vec3{pad, pad, pad}, tb.hi + Vec3{pad, pad, pad}), box)) continue;
+      }
+      tets.push_back(t);
       split = !vol_resident_ && tets.size() > most && depth < 24;
     }
     if (split) {
