@@ -146,6 +146,28 @@ int max_diff(const RgbaImage& a, const RgbaImage& b) {
   return worst;
 }
 
+/// The lossless-render tests' scene: 96x72 at `view`, opaque enough that
+/// the volume shows, coloured by `channel` (species through a two-entry map).
+Scene lossless_scene(RenderMode mode, const char* view, double azimuth, const std::string& channel) {
+  Scene s;
+  s.mode = mode;
+  s.width = 96;
+  s.height = 72;
+  s.view = view;
+  s.azimuth = azimuth;
+  s.color_by = channel;
+  s.density = 20;
+  if (channel == "species") s.colormap_entries = {{0, 0.9, 0.2, 0.1, 0.05}, {1, 0.1, 0.3, 0.9, 0.1}};
+  return s;
+}
+
+/// Pixels of `img` that are not the white background.
+size_t ink(const RgbaImage& img) {
+  size_t n = 0;
+  for (size_t i = 0; i < img.rgba.size(); i += 4) n += img.rgba[i] != 255 || img.rgba[i + 1] != 255;
+  return n;
+}
+
 TEST(Simplify, OctahedronCentreCollapsesOntoACorner) {
   // centre 0 and the six corners of an octahedron: 8 tets, one per octant
   std::vector<Vec3> p = {{0, 0, 0}, {1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
@@ -260,15 +282,7 @@ TEST(Simplify, RendersEqualTheFullMesh) {
     for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Volume, RenderMode::Xray}) {
       for (const char* view : {"iso", "+x", "-z"}) {
         SCOPED_TRACE(fmt::format("{} {}", to_string(mode), view));
-        Scene s;
-        s.mode = mode;
-        s.width = 96;
-        s.height = 72;
-        s.view = view;
-        s.azimuth = 11;
-        s.color_by = c.channel;
-        s.density = 20;  // opaque enough that the volume shows
-        if (s.color_by == "species") s.colormap_entries = {{0, 0.9, 0.2, 0.1, 0.05}, {1, 0.1, 0.3, 0.9, 0.1}};
+        const Scene s = lossless_scene(mode, view, 11, c.channel);
         // the GL volume's power-order sort needs the Delaunay mesh
         EXPECT_EQ(scene_mesh_kind(*Store::open(store), s),
                   mode == RenderMode::Volume ? MeshKind::Full : MeshKind::Simplified);
@@ -277,9 +291,7 @@ TEST(Simplify, RendersEqualTheFullMesh) {
         EXPECT_EQ(scene_mesh_kind(*Store::open(store), full), MeshKind::Full);
         const RgbaImage a = test::render(store, s), b = test::render(store, full);
         EXPECT_LE(max_diff(a, b), 2);
-        size_t ink = 0;  // not a blank image
-        for (size_t i = 0; i < b.rgba.size(); i += 4) ink += b.rgba[i] != 255 || b.rgba[i + 1] != 255;
-        EXPECT_GT(ink, b.rgba.size() / 4 / 10);
+        EXPECT_GT(ink(b), b.rgba.size() / 4 / 10);  // not a blank image
       }
     }
   }
@@ -490,24 +502,14 @@ TEST(SimplifyPattern, RendersEqualTheFullMeshWhateverTheBricksAndThreads) {
   for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
     for (const char* view : {"iso", "+x"}) {
       SCOPED_TRACE(fmt::format("{} {}", to_string(mode), view));
-      Scene s;
-      s.mode = mode;
-      s.width = 96;
-      s.height = 72;
-      s.view = view;
-      s.azimuth = 17;
-      s.density = 20;
-      s.color_by = "species";
-      s.colormap_entries = {{0, 0.9, 0.2, 0.1, 0.05}, {1, 0.1, 0.3, 0.9, 0.1}};
+      const Scene s = lossless_scene(mode, view, 17, "species");
       EXPECT_EQ(scene_mesh_kind(*Store::open(whole), s), MeshKind::Simplified);
       Scene full = s;
       full.mesh = "full";
       const RgbaImage simp = test::render(whole, s), ref = test::render(whole, full);
       EXPECT_LE(max_diff(simp, ref), 2) << "simplified and full";
       EXPECT_LE(max_diff(test::render(one, s), ref), 2) << "bricked and whole";
-      size_t ink = 0;
-      for (size_t i = 0; i < ref.rgba.size(); i += 4) ink += ref.rgba[i] != 255 || ref.rgba[i + 1] != 255;
-      EXPECT_GT(ink, ref.rgba.size() / 4 / 10);
+      EXPECT_GT(ink(ref), ref.rgba.size() / 4 / 10);
     }
   }
 }
