@@ -72,6 +72,10 @@ void commit_simplified(const Store& store, const std::vector<std::string>& files
     h5::write_attr(g, "values", info.values);
     h5::write_attr(g, "volume", info.volume);
     h5::write_attr(g, "full_tets", static_cast<int64_t>(info.full_tets));
+    if (info.flat) {
+      h5::write_attr(g, "flat_lo", info.flat->first);
+      h5::write_attr(g, "flat_hi", info.flat->second);
+    }
     const hsize_t chunk = 1u << 14;
     {
       h5::ChunkedWriter cells(g, "cells", H5T_NATIVE_INT64, 8, info.tets, 4, chunk);
@@ -100,6 +104,10 @@ void commit_simplified(const Store& store, const std::vector<std::string>& files
   tx.commit();
 }
 
+std::string flat_text(const std::pair<double, double>& flat) {
+  return fmt::format("[{}, {}]", flat.first, flat.second);  // shortest round trip
+}
+
 bool read_simplified_info(const Store& store, SimplifiedInfo& info) {
   const hid_t file = store.stage_file("simplified");
   h5::Lock lock;
@@ -112,6 +120,8 @@ bool read_simplified_info(const Store& store, SimplifiedInfo& info) {
   info.values = h5::read_attr_string(g, "values");
   info.volume = h5::read_attr_double(g, "volume");
   info.full_tets = static_cast<uint64_t>(h5::read_attr_int(g, "full_tets"));
+  if (h5::has_attr(g, "flat_lo"))
+    info.flat = std::pair{h5::read_attr_double(g, "flat_lo"), h5::read_attr_double(g, "flat_hi")};
   for (auto c : h5::read_all<uint64_t>(g, "brick_count", H5T_NATIVE_UINT64)) info.tets += c;
   return true;
 }

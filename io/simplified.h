@@ -10,7 +10,9 @@
 
 #include <array>
 #include <cstdint>
+#include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "io/mesh.h"
@@ -40,7 +42,15 @@ struct SimplifiedInfo {
   std::string mesh_params;    ///< the full mesh it was made from (MeshInfo::params)
   std::string values;         ///< the values it was made with (the defects' or structure's settings)
   std::string params;         ///< the stage's settings
+  /// --simplify-flat LO:HI: the atoms whose values (for the defect formula:
+  /// each of positional_norm, extra_norm and vacancy_norm) lie in [LO, HI]
+  /// counted as one value by the lossless rule, so the mesh is lossless
+  /// only for a transfer function constant (or clear) over [LO, HI]
+  /// (render/mesh_choice.h checks it). Absent: bitwise-equal values only.
+  std::optional<std::pair<double, double>> flat;
 };
+/// "[LO, HI]", each the shortest text that reads back as the stored double.
+std::string flat_text(const std::pair<double, double>& flat);
 
 /// Merges the per-brick files (brick order) into simplified.h5 and marks
 /// stage `simplify` done; fills info's totals. @throws IoError.

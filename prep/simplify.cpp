@@ -668,14 +668,24 @@ PatternPart pattern_part(const BlockTemplate& bt, const CellPattern& pat,
 namespace {
 
 /// Each atom's value of `channel`, a brick at a time: what the renderer
-/// interpolates, as a float; NaN where a defect channel is not 0.
+/// interpolates, as a float; NaN where a defect channel is not 0. With a
+/// flat interval [lo, hi], every atom whose value lies in it (the defect
+/// formula: all three of its channels) gets one value, `flat_value_`: the
+/// least float in [lo, hi]. No atom outside the interval can hold that
+/// float (it is in the interval), so the bitwise rule of the collapses
+/// never mixes the two.
 class ChannelValues {
  public:
-  ChannelValues(const Store& store, BrickCache& atoms, const std::string& channel)
-      : store_(store), atoms_(atoms), channel_(channel), cache_(64u << 20) {
+  ChannelValues(const Store& store, BrickCache& atoms, const std::string& channel,
+                const std::optional<std::pair<double, double>>& flat)
+      : store_(store), atoms_(atoms), channel_(channel), flat_(flat), cache_(64u << 20) {
     for (const auto& b : store.bricks()) offsets_.push_back(b.offset);
     const auto& names = store.meta().scalar_names;
     scalar_ = int(std::find(names.begin(), names.end(), channel) - names.begin());
+    if (flat_) {
+      flat_value_ = static_cast<float>(flat_->first);
+      if (double(flat_value_) < flat_->first) flat_value_ = std::nextafter(flat_value_, HUGE_VALF);
+    }
   }
   std::shared_ptr<const std::vector<float>> get(size_t brick) {
     return cache_.get(brick, [&] { return load(brick); },
@@ -702,24 +712,58 @@ class ChannelValues {
       for (const auto& col : cols)
         for (size_t i = 0; i < bi.count; ++i)
           if (col[i] != 0) (*v)[i] = nan;
-    } else if (is_structure_channel(channel_)) {
+      if (flat_)
+        for (size_t i = 0; i < bi.count; ++i)
+          if (std::all_of(cols.begin(), cols.end(), [&](const std::vector<float>& c) { return in_flat(c[i]); }))
+            (*v)[i] = flat_value_;
+      return v;
+    }
+    if (is_structure_channel(channel_)) {
       *v = read_structure_rows(store_, bi.offset, bi.count, {channel_}).front();
     } else {
       const auto atoms = atoms_.get(brick);
       for (size_t i = 0; i < bi.count; ++i)
         (*v)[i] = channel_ == "species" ? float(atoms->species[i]) : float(atoms->scalars[size_t(scalar_)][i]);
     }
+    if (flat_)
+      for (float& x : *v)
+        if (in_flat(x)) x = flat_value_;
     return v;
   }
+  bool in_flat(float x) const { return double(x) >= flat_->first && double(x) <= flat_->second; }  // NaN: no
   const Store& store_;
   BrickCache& atoms_;
   std::string channel_;
+  std::optional<std::pair<double, double>> flat_;
+  float flat_value_ = 0;
   int scalar_ = 0;
   LruCache<size_t, std::vector<float>> cache_;
   std::vector<uint64_t> offsets_;
 };
 
 }  // namespace
+
+std::pair<double, double> parse_simplify_flat(const std::string& text) {
+  const auto bad = [&] {
+    return UsageError(fmt::format("--simplify-flat: '{}' is not LO:HI (two finite numbers, LO <= HI, e.g. 0:0.2)", text));
+  };
+  const size_t colon = text.find(':');
+  if (colon == std::string::npos) throw bad();
+  auto number = [&](const std::string& t) {
+    size_t used = 0;
+    double x = 0;
+    try {
+      x = std::stod(t, &used);
+    } catch (const std::exception&) {
+      throw bad();
+    }
+    if (used != t.size() || !std::isfinite(x)) throw bad();
+    return x;
+  };
+  const double lo = number(text.substr(0, colon)), hi = number(text.substr(colon + 1));
+  if (!(lo <= hi)) throw bad();
+  return {lo, hi};
+}
 
 SimplifyReport run_simplify(const SimplifyOptions& opt) {
   Stopwatch total;
@@ -741,9 +785,13 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
   info.channel = simplify_channel(*store, opt.channel);
   info.mesh_params = mesh.info().params;
   info.values = channel_values_signature(*store, info.channel);
+  if (opt.flat && !(opt.flat->first <= opt.flat->second))
+    throw UsageError(fmt::format("--simplify-flat: {} is not an interval LO <= HI", flat_text(*opt.flat)));
+  info.flat = opt.flat;
   info.params = fmt::format("simplify v3 max_star={} min_quality={} channel={} quality={} values=[{}] mesh=[{}] tets={} bricks={} store={}",
                             kMaxStar, kMinQuality, info.channel, opt.quality_floor, info.values, info.mesh_params, mesh.info().tets,
                             bricks.size(), store->id());
+  if (opt.flat) info.params += " flat=" + flat_text(*opt.flat);
   if (pattern)
     info.params += fmt::format(" pattern={:016x} block={} usable={}", pattern->pattern.id(), blocks.k, blocks.usable);
   else if (opt.group_atoms > 0)
@@ -762,7 +810,7 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
   const bool scalars = std::find(meta.scalar_names.begin(), meta.scalar_names.end(), info.channel) !=
                        meta.scalar_names.end();
   BrickCache cache(*store, opt.mem_bytes / 4, scalars);
-  ChannelValues values(*store, cache, info.channel);
+  ChannelValues values(*store, cache, info.channel, info.flat);
   // Groups of consecutive bricks simplified as one (--simplify-group-atoms;
   // a Delaunay mesh only): their rows are consecutive, so a tet owned by a
   // brick of the group is owned by the group, and only the faces to other

@@ -20,7 +20,13 @@
 ///    defect channels that value is 0 (the paper's rule: no tet holding an
 ///    atom with a non-zero defect value is touched). The renderers
 ///    interpolate that value linearly over each tet, so over the region of
-///    u's star it is the same constant before and after: no image changes;
+///    u's star it is the same constant before and after: no image changes.
+///    With a flat interval (--simplify-flat LO:HI) every value in [LO, HI]
+///    (for the defect formula: atoms whose three normalised channels all
+///    lie in it) counts as one value: a transfer function constant or
+///    clear over [LO, HI] gives every point of u's star, interpolated from
+///    values in it, the same colour before and after (the renderer checks
+///    that before it draws this mesh, render/mesh_choice.h);
 ///  - each stretched tet's lowest vertex (row, then image shift) is still an
 ///    atom of the brick at shift 0, so the brick still owns every tet it
 ///    stores (the rule of io/mesh.h);
@@ -38,7 +44,9 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "io/box.h"
@@ -74,6 +82,8 @@ struct SimplifyOptions {
   /// (defect_scalar, ...), "species", a structure channel or a store scalar.
   std::string channel = "auto";
   bool quality_floor = false;
+  /// --simplify-flat: [LO, HI] counted as one value (SimplifiedInfo::flat).
+  std::optional<std::pair<double, double>> flat;
   /// A pattern mesh: the edge of the lattice blocks (in cells) whose
   /// pattern tets become one cone each (simplify_pattern_blocks); 0: none,
   /// every pattern tet is expanded and goes through the collapses.
@@ -94,6 +104,10 @@ struct SimplifyReport {
   SimplifiedInfo info;
   double bricks_s = 0, merge_s = 0, total_s = 0;  ///< wall seconds
 };
+
+/// "LO:HI" of --simplify-flat: two finite numbers, LO <= HI.
+/// @throws UsageError naming the option.
+std::pair<double, double> parse_simplify_flat(const std::string& text);
 
 /// @throws InputError (no mesh; unknown channel or its stage not run), IoError.
 SimplifyReport run_simplify(const SimplifyOptions& opt);

@@ -724,9 +724,8 @@ bool Renderer::clear_tet(const TetGeom& g) const {
     lo = std::min<double>(lo, g.v[k][0]);
     hi = std::max<double>(hi, g.v[k][0]);
   }
-  // the interpolated value (float barycentrics summing to 1 within ~1e-7)
-  // stays within this margin of the vertices' bounds
-  const double m = 1e-5 * (std::abs(lo) + std::abs(hi)) + 1e-5 * (cmap_->hi() - cmap_->lo());
+  // the interpolated value stays within this margin of the vertices' bounds
+  const double m = cmap_->rounding_margin(lo, hi);
   return std::isfinite(lo) && std::isfinite(hi) && cmap_->clear(lo - m, hi + m);
 }
 

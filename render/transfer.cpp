@@ -78,11 +78,24 @@ bool ColorMap::clear(double a, double b) const {
   return true;
 }
 
+bool ColorMap::constant(double a, double b) const {
+  if (!(a <= b)) return false;  // (NaN too)
+  const Rgba c = at(a);
+  if (at(b) != c) return false;
+  for (const auto& e : e_)
+    if (e[0] > a && e[0] < b && at(e[0]) != c) return false;
+  return true;
+}
+
+double ColorMap::rounding_margin(double lo, double hi) const {
+  return 1e-5 * (std::abs(lo) + std::abs(hi)) + 1e-5 * (this->hi() - this->lo());
+}
+
 bool ColorMap::has_clear() const {
   return std::any_of(e_.begin(), e_.end(), [](const std::array<double, 5>& e) { return e[4] == 0; });
 }
 
-Rgba defect_color(const Scene& s, float positional, float extra, float vacancy) {
+Rgba defect_color(const Scene& s, double positional, double extra, double vacancy) {
   const double p = positional * s.multipliers[0], x = extra * s.multipliers[1], v = vacancy * s.multipliers[2];
   Rgba c;
   for (size_t k = 0; k < 4; ++k) {

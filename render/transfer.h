@@ -26,6 +26,15 @@ class ColorMap {
   /// the ends the end entries hold): at a, at b and at every entry between
   /// (the map is linear between entries).
   bool clear(double a, double b) const;
+  /// True when the colour and opacity are the same at every value of
+  /// [a, b] (a <= b): at() gives equal RGBA at a, at b and at every entry
+  /// between (each piece is linear, and at() is monotone along it).
+  bool constant(double a, double b) const;
+  /// How far beyond the vertices' values [lo, hi] the renderer's
+  /// interpolated value can stray (float barycentrics summing to 1 within
+  /// ~1e-7), with room to spare: it checks a tet clear over [lo, hi]
+  /// widened by this, and a flat interval the same way.
+  double rounding_margin(double lo, double hi) const;
   /// Some value has zero opacity.
   bool has_clear() const;
   double lo() const { return e_.front()[0]; }
@@ -38,7 +47,10 @@ class ColorMap {
 
 /// The paper's formula: base + positional * P * m_P + extra * E * m_E +
 /// vacancy * V * m_V, each component clamped to [0, 1] (opacity below 1).
-Rgba defect_color(const Scene& s, float positional, float extra, float vacancy);
+/// Computed in double from the three values (floats convert exactly), so
+/// it is monotone in each of them: over a box of values it takes its
+/// extremes at the corners (render/mesh_choice.cpp relies on that).
+Rgba defect_color(const Scene& s, double positional, double extra, double vacancy);
 
 /// Extinction coefficient (1/A) of an opacity per A, scaled by density.
 double extinction(double opacity_per_a, double density);

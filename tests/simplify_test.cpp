@@ -8,7 +8,9 @@
 #include <tbb/global_control.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
+#include <fstream>
 #include <map>
 #include <set>
 
@@ -38,7 +40,10 @@ std::string make(const TempDir& d, const std::string& sample, int atoms, int bri
     EXPECT_EQ(g.code, 0) << g.err;
   }
   const std::string spec = base + ".dump.crystal.toml";
-  const std::string store = fmt::format("{}-{}-{}.h5", base, brick_atoms, d.path().size() + global.size());
+  std::string tag = global;  // "--threads 1" and "--threads 2" name two stores
+  for (char& c : tag)
+    if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
+  const std::string store = fmt::format("{}-{}{}.h5", base, brick_atoms, tag);
   const auto i = run_mvis(fmt::format("import {}.dump -o {} --brick-atoms {} --force {}", base, store, brick_atoms,
                                       std::filesystem::exists(spec) ? "--crystal " + spec : ""));
   EXPECT_EQ(i.code, 0) << i.err;
@@ -384,6 +389,158 @@ TEST(Simplify, RendersFallBackForOtherChannelsAndTheStageResumes) {
   EXPECT_NE(mesh.err.find("volume.mesh"), std::string::npos) << mesh.err;
 }
 
+
+// ---- --simplify-flat: an interval of values counted as one ----
+
+/// A colour map over defect_scalar: `flat_rgba` over [0, edge], then a ramp.
+Scene flat_map_scene(RenderMode mode, const char* view, double edge, float flat_opacity) {
+  Scene s = lossless_scene(mode, view, 17, "defect_scalar");
+  s.density = 5;
+  s.colormap_entries = {{0.0, 0.2, 0.3, 0.5, flat_opacity}, {edge, 0.2, 0.3, 0.5, flat_opacity},
+                        {0.35, 1.0, 0.6, 0.0, 0.05}, {1.0, 1.0, 0.0, 0.0, 0.2}};
+  return s;
+}
+
+TEST(SimplifyFlat, CollapsesInsideTheIntervalAndRendersEqualUnderAFlatMap) {
+  TempDir d;
+  const std::string path = make(d, "cu-line-defect", 4000, 1500, "--simplify --simplify-for defect_scalar");
+  const size_t exact = read_tets(*Store::open(path), MeshKind::Simplified).t.size();
+  const auto p = run_mvis(fmt::format("prep {} --simplify --simplify-for defect_scalar --simplify-flat 0:0.24", path));
+  ASSERT_EQ(p.code, 0) << p.err;
+  const size_t flat = expect_valid(path);
+  // the strain field gives nearly every atom a distinct value: the exact
+  // rule keeps nearly everything, the interval lets most of it go
+  EXPECT_LT(double(flat), 0.7 * double(exact)) << flat << " tets with the interval, " << exact << " without";
+  auto store = Store::open(path);
+  SimplifiedInfo si;
+  ASSERT_TRUE(read_simplified_info(*store, si));
+  ASSERT_TRUE(si.flat);
+  EXPECT_EQ(*si.flat, std::make_pair(0.0, 0.24));
+  // every tet with an atom outside [0, 0.24] stays as it was
+  const auto value = read_defect_rows(*store, 0, store->meta().atoms, {DefectChannel::Scalar}).front();
+  const Tets full = read_tets(*store, MeshKind::Full), simp = read_tets(*store, MeshKind::Simplified);
+  const std::set<std::array<Key, 4>> kept(simp.t.begin(), simp.t.end());
+  size_t around = 0, lost = 0;
+  for (const auto& t : full.t) {
+    bool outside = false;
+    for (const auto& k : t) outside = outside || !(value[size_t(k.first)] >= 0 && double(value[size_t(k.first)]) <= 0.24);
+    around += outside;
+    lost += outside && !kept.count(t);
+  }
+  EXPECT_GT(around, 0u);
+  EXPECT_EQ(lost, 0u) << "tets with an atom outside the interval were changed";
+  // the map flat (a constant colour) over the interval widened by the
+  // rounding margin: the simplified mesh, the image within 2/255
+  for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
+    for (const char* view : {"iso", "+x"}) {
+      SCOPED_TRACE(fmt::format("{} {}", to_string(mode), view));
+      const Scene s = flat_map_scene(mode, view, 0.25, 0.02);
+      std::string why;
+      EXPECT_EQ(scene_mesh_kind(*store, s, &why), MeshKind::Simplified) << why;
+      Scene full_scene = s;
+      full_scene.mesh = "full";
+      const RgbaImage a = test::render(path, s), b = test::render(path, full_scene);
+      EXPECT_LE(max_diff(a, b), 2);
+      EXPECT_GT(ink(b), b.rgba.size() / 4 / 10);
+    }
+  }
+  // clear over the interval: every tet drawn is one the full mesh draws (a
+  // changed tet has all its atoms in the interval, so it is clear): the
+  // same bytes
+  {
+    const Scene s = flat_map_scene(RenderMode::VolumeSurface, "iso", 0.25, 0);
+    Scene full_scene = s;
+    full_scene.mesh = "full";
+    EXPECT_EQ(scene_mesh_kind(*store, s), MeshKind::Simplified);
+    const RgbaImage a = test::render(path, s), b = test::render(path, full_scene);
+    EXPECT_TRUE(a.rgba == b.rgba) << "max difference " << max_diff(a, b);
+    EXPECT_GT(ink(b), b.rgba.size() / 4 / 20);
+  }
+  // not flat over it: the full mesh, saying why
+  {
+    std::string why;
+    // flat only up to 0.24 itself: the rounding margin reaches past it
+    EXPECT_EQ(scene_mesh_kind(*store, flat_map_scene(RenderMode::VolumeSurface, "iso", 0.24, 0.02), &why),
+              MeshKind::Full);
+    EXPECT_NE(why.find("colour map is neither constant nor clear over [0, 0.24]"), std::string::npos) << why;
+    Scene ramp = flat_map_scene(RenderMode::VolumeSurface, "iso", 0.25, 0.02);
+    ramp.colormap_entries[1][1] = 0.21;  // the colour moves inside the interval
+    EXPECT_EQ(scene_mesh_kind(*store, ramp), MeshKind::Full);
+    Scene preset = lossless_scene(RenderMode::VolumeSurface, "iso", 0, "defect_scalar");
+    EXPECT_EQ(scene_mesh_kind(*store, preset, &why), MeshKind::Full);
+    EXPECT_NE(why.find("preset colour map"), std::string::npos) << why;
+    preset.mode = RenderMode::Xray;  // the geometry only
+    EXPECT_EQ(scene_mesh_kind(*store, preset), MeshKind::Simplified);
+  }
+}
+
+TEST(SimplifyFlat, TheDefectFormulaServesOnlyWhenConstantOverTheBox) {
+  TempDir d;
+  const std::string path = make(d, "cu-line-defect", 3000, 1500, "--simplify --simplify-flat 0:0.3");
+  const size_t flat = expect_valid(path);
+  EXPECT_LT(flat, read_tets(*Store::open(path), MeshKind::Full).t.size());
+  auto store = Store::open(path);
+  Scene s = lossless_scene(RenderMode::VolumeSurface, "iso", 5, "defects");
+  std::string why;
+  EXPECT_EQ(scene_mesh_kind(*store, s, &why), MeshKind::Full);  // the default colours vary with each channel
+  EXPECT_NE(why.find("defect formula"), std::string::npos) << why;
+  s.base_color = {1, 1, 1, 0.999f};  // every corner clamps to white at the opacity cap
+  EXPECT_EQ(scene_mesh_kind(*store, s, &why), MeshKind::Simplified) << why;
+  s.base_color = {1, 1, 1, 0.99f};  // not at the cap at the lowest corner
+  EXPECT_EQ(scene_mesh_kind(*store, s), MeshKind::Full);
+  s = lossless_scene(RenderMode::VolumeSurface, "iso", 5, "defects");
+  s.multipliers = {0, 0, 0};  // the base colour everywhere
+  EXPECT_EQ(scene_mesh_kind(*store, s, &why), MeshKind::Simplified) << why;
+  Scene full_scene = s;
+  full_scene.mesh = "full";
+  EXPECT_LE(max_diff(test::render(path, s), test::render(path, full_scene)), 2);
+}
+
+TEST(SimplifyFlat, ThreadsBricksReportsAndBadInput) {
+  TempDir d;
+  const std::string prep = "--simplify --simplify-for defect_scalar --simplify-flat 0:0.24";
+  const std::string one = make(d, "cu-line-defect", 4000, 1200, prep, "--threads 1");
+  const std::string two = make(d, "cu-line-defect", 4000, 1200, prep, "--threads 2");
+  const std::string whole = make(d, "cu-line-defect", 4000, 100000, prep);
+  ASSERT_NE(one, two);
+  ASSERT_GT(Store::open(one)->bricks().size(), 2u);
+  const Tets a = read_tets(*Store::open(one), MeshKind::Simplified), b = read_tets(*Store::open(two), MeshKind::Simplified);
+  EXPECT_TRUE(a.t == b.t) << "1 and 2 threads: " << a.t.size() << " and " << b.t.size() << " tets";
+  expect_valid(whole);
+  EXPECT_LE(max_diff(test::render(one, flat_map_scene(RenderMode::VolumeSurface, "iso", 0.25, 0.02)),
+                     test::render(whole, flat_map_scene(RenderMode::VolumeSurface, "iso", 0.25, 0.02))),
+            2)
+      << "bricked and whole";
+  // the render report says why the simplified mesh is not drawn
+  const std::string ramp = d.file("ramp.toml");
+  std::ofstream(ramp) << "[volume]\ncolor_by = \"defect_scalar\"\n"
+                         "colormap_entries = [[0.0, 0.2, 0.3, 0.5, 0.0], [0.2, 0.2, 0.3, 0.5, 0.0], "
+                         "[1.0, 1.0, 0.0, 0.0, 0.2]]\n";
+  const auto r = run_mvis(fmt::format("render {} -o {} --scene {} --size 64x48", one, d.file("r.png"), ramp));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("full mesh (simplified mesh not drawn: the colour map is neither constant nor clear"),
+            std::string::npos)
+      << r.out;
+  const auto info = run_mvis(fmt::format("info {} --json", one));
+  EXPECT_NE(info.out.find("\"simplified_flat\": [0, 0.24]"), std::string::npos) << info.out;
+  // a rerun with another interval redoes the stage
+  const auto again = run_mvis(fmt::format("prep {} --simplify --simplify-for defect_scalar --simplify-flat 0:0.1", one));
+  ASSERT_EQ(again.code, 0) << again.err;
+  EXPECT_EQ(again.out.find("simplify already done"), std::string::npos) << again.out;
+  EXPECT_GT(read_tets(*Store::open(one), MeshKind::Simplified).t.size(), a.t.size());
+  // bad input: one line naming the option, non-zero exit, the store as it was
+  for (const char* bad : {"--simplify --simplify-flat 1:0", "--simplify --simplify-flat 0:x", "--simplify --simplify-flat 0",
+                          "--simplify --simplify-flat nan:1", "--simplify-flat 0:1"}) {
+    SCOPED_TRACE(bad);
+    const auto e = run_mvis(fmt::format("prep {} {}", one, bad));
+    EXPECT_NE(e.code, 0);
+    EXPECT_EQ(test::count_lines(e.err), 1u) << e.err;
+    EXPECT_NE(e.err.find("--simplify-flat"), std::string::npos) << e.err;
+  }
+  SimplifiedInfo si;
+  ASSERT_TRUE(read_simplified_info(*Store::open(one), si));
+  EXPECT_EQ(*si.flat, std::make_pair(0.0, 0.1));
+}
 
 // ---- a --tetra pattern mesh: blocks of perfect cells become cones ----
 

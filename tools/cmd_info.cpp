@@ -173,6 +173,8 @@ void print_info(const InfoData& d, bool json) {
       if (d.simplified) {
         j.key("simplified_tets").value(d.simplified->tets);
         j.key("simplified_for").value(d.simplified->channel);
+        if (d.simplified->flat)
+          j.key("simplified_flat").begin_array().value(d.simplified->flat->first).value(d.simplified->flat->second).end_array();
         j.key("simplified_current").value(d.simplified->mesh_params == m.params);
       }
       j.end_object();
@@ -277,9 +279,10 @@ void print_info(const InfoData& d, bool json) {
                std::isfinite(m.alpha) ? fmt::format("{:.6g} {}", m.alpha, L) : "none", rule, m.halo, L);
     if (m.dropped) fmt::print("dropped:   {} coincident atoms (--merge-duplicates)\n", m.dropped);
     if (d.simplified)
-      fmt::print("simplified: {} tets ({:.1f} % of {}), lossless for colouring by {}{}\n", d.simplified->tets,
+      fmt::print("simplified: {} tets ({:.1f} % of {}), lossless for colouring by {}{}{}\n", d.simplified->tets,
                  100.0 * double(d.simplified->tets) / double(std::max<uint64_t>(d.simplified->full_tets, 1)),
                  d.simplified->full_tets, d.simplified->channel,
+                 d.simplified->flat ? fmt::format(" flat over {}", flat_text(*d.simplified->flat)) : std::string(),
                  d.simplified->mesh_params == m.params ? "" : " (stale: made from another mesh)");
   }
   if (d.defects) {

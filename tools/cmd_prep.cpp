@@ -48,6 +48,7 @@ struct PrepArgs {
   bool json = false;
   bool simplify = false;  ///< --simplify
   SimplifyOptions simplify_opt;
+  std::string simplify_flat;  ///< --simplify-flat LO:HI
   /// --tetra none: the first option given that needs the mesh or shapes it
   /// (empty: none)
   std::string mesh_option;
@@ -140,6 +141,7 @@ void print_json(const std::string& store, const std::optional<PrepReport>& r,
     j.key("simplify").begin_object();
     j.key("already_done").value(sr->already_done);
     j.key("channel").value(sr->info.channel);
+    if (sr->info.flat) j.key("flat").begin_array().value(sr->info.flat->first).value(sr->info.flat->second).end_array();
     j.key("tets").value(sr->info.tets);
     j.key("full_tets").value(sr->info.full_tets);
     j.key("volume").value(sr->info.volume);
@@ -227,6 +229,10 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   const std::string& sc = a.simplify_opt.channel;
   if (a.simplify && sc != "auto" && sc != "defects" && sc.rfind("defect_", 0) != 0 && !is_structure_channel(sc))
     simplify_channel(*Store::open(prep.store), sc);
+  if (!a.simplify_flat.empty()) {
+    if (!a.simplify) throw UsageError("--simplify-flat: it shapes the simplify stage; give --simplify too");
+    a.simplify_opt.flat = parse_simplify_flat(a.simplify_flat);
+  }
   const int block = a.simplify_opt.block_cells;
   if (block < 0 || block > 64)
     throw UsageError(fmt::format("--simplify-block: {} is not a block edge of 0 to 64 cells", block));
@@ -322,9 +328,11 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
     sr = run_simplify(a.simplify_opt);
     if (text) {
       if (sr->already_done) fmt::print("{}: simplify already done with these settings\n", prep.store);
-      fmt::print("{}: simplified to {} tets ({:.1f} % of {}), lossless for colouring by {}\n", prep.store,
+      fmt::print("{}: simplified to {} tets ({:.1f} % of {}), lossless for colouring by {}{}\n", prep.store,
                  sr->info.tets, 100.0 * double(sr->info.tets) / double(std::max<uint64_t>(sr->info.full_tets, 1)),
-                 sr->info.full_tets, sr->info.channel);
+                 sr->info.full_tets, sr->info.channel,
+                 sr->info.flat ? fmt::format(" through a transfer function flat over {}", flat_text(*sr->info.flat))
+                               : std::string());
       if (!sr->already_done)
         fmt::print("simplify: {:.2f} s (bricks {:.2f} s, merge {:.2f} s)\n", sr->total_s, sr->bricks_s, sr->merge_s);
       if (sr->blocks_tried)
@@ -415,6 +423,10 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
                   "The colouring the simplified mesh is lossless for: auto (defects when the store has defect "
                   "values, else species), defects, a defect channel, species, a structure channel or a store scalar")
       ->capture_default_str();
+  sub->add_option("--simplify-flat", a->simplify_flat,
+                  "LO:HI: also collapse where every atom around has its value in [LO, HI] (the defect formula: "
+                  "each of its three channels); renders use that mesh only when their transfer function is "
+                  "constant or clear over [LO, HI]");
   sub->add_flag("--simplify-quality", a->simplify_opt.quality_floor,
                 "Make no tet worse (volume / RMS edge^3) than the worst tet it replaces");
   sub->add_option("--simplify-block", a->simplify_opt.block_cells,
@@ -429,7 +441,7 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
   std::vector<CLI::Option*> mesh_options;
   for (const char* name : {"--alpha", "--surface", "--density-voxel", "--density-radius-scale", "--density-iso", "--halo",
                            "--merge-duplicates", "--duplicate-tolerance", "--simplify", "--simplify-for",
-                           "--simplify-quality", "--simplify-block", "--simplify-group-atoms"})
+                           "--simplify-flat", "--simplify-quality", "--simplify-block", "--simplify-group-atoms"})
     mesh_options.push_back(sub->get_option(name));
   return {sub,
           [a, &g, structure, mesh_options] {

@@ -17,6 +17,7 @@
 #include "io/store.h"
 #include "render/cpu_render.h"
 #include "render/gl_render.h"
+#include "render/mesh_choice.h"
 #include "stream/comm.h"
 
 namespace mvis {
@@ -107,6 +108,12 @@ void render_frames(const RenderCommand& c, const Scene& s, const std::vector<Sce
     if (!c.quiet) {
       // The CPU modes set a tet up again for every band it reaches: the
       // mesh's own counts come from the store, the set-ups after them.
+      // a simplified mesh asked for (the default) and there, but not drawn: why
+      std::string why, not_simplified;
+      if ((fs.mode == RenderMode::VolumeSurface || fs.mode == RenderMode::Xray || fs.mode == RenderMode::Volume) &&
+          r.mesh == "full" && fs.mesh == "simplified" && scene_mesh_kind(*store, fs, &why) == MeshKind::Full &&
+          why != "no simplified mesh")
+        not_simplified = fmt::format(" (simplified mesh not drawn: {})", why);
       std::string cpu_what;
       if (fs.mode == RenderMode::VolumeSurface || fs.mode == RenderMode::Xray) {
         const MeshReader mr(*store, r.mesh == "simplified" ? MeshKind::Simplified : MeshKind::Full);
@@ -114,14 +121,14 @@ void render_frames(const RenderCommand& c, const Scene& s, const std::vector<Sce
         cpu_what = fmt::format("{} tets, {} surface triangles", mi.tets, mi.triangles);
         if (r.tets != mi.tets || r.triangles != mi.triangles)
           cpu_what += fmt::format(" ({} tet and {} triangle set-ups over the bands)", r.tets, r.triangles);
-        cpu_what += fmt::format(", {} fragments, {} mesh", r.fragments, r.mesh);
+        cpu_what += fmt::format(", {} fragments, {} mesh{}", r.fragments, r.mesh, not_simplified);
         if (r.clear_tets)
           cpu_what += fmt::format(", {} fully transparent tets left out (summed over the bands their brick reaches)",
                                   r.clear_tets);
       }
       const std::string what = fs.mode == RenderMode::Atoms     ? fmt::format("{} atoms", r.atoms)
                                : fs.mode == RenderMode::Surface ? fmt::format("{} surface triangles", r.triangles)
-                               : fs.mode == RenderMode::Volume  ? fmt::format("{} tets", r.tets)
+                               : fs.mode == RenderMode::Volume  ? fmt::format("{} tets{}", r.tets, not_simplified)
                                                                 : cpu_what;
       fmt::print("rendered {} ({}x{}, {}, colour: {}) in {:.2f} s: {}, {} band(s) -> {} (+ {})\n", c.store, fs.width,
                  fs.height, to_string(fs.mode), r.channel, r.seconds, what, r.bands, outputs[size_t(f)],
