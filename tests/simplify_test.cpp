@@ -384,6 +384,15 @@ TEST(Simplify, RendersFallBackForOtherChannelsAndTheStageResumes) {
   EXPECT_NE(bad.code, 0);
   EXPECT_EQ(test::count_lines(bad.err), 1u) << bad.err;
   EXPECT_NE(bad.err.find("--simplify-for: 'nosuch'"), std::string::npos) << bad.err;
+  // an option that shapes the stage without --simplify is refused, not ignored
+  for (const char* opt : {"--simplify-for species", "--simplify-quality", "--simplify-block 2", "--simplify-group-atoms 9"}) {
+    const auto alone = run_mvis(fmt::format("prep {} {}", path, opt));
+    EXPECT_EQ(alone.code, 1) << opt;
+    EXPECT_EQ(test::count_lines(alone.err), 1u) << alone.err;
+    const std::string name = std::string(opt).substr(0, std::string(opt).find(' '));
+    EXPECT_NE(alone.err.find(name + ": it shapes the simplify stage; give --simplify too"), std::string::npos)
+        << alone.err;
+  }
   const auto mesh = run_mvis(fmt::format("render {} -o {} --mesh coarse", path, d.file("x.png")));
   EXPECT_NE(mesh.code, 0);
   EXPECT_NE(mesh.err.find("volume.mesh"), std::string::npos) << mesh.err;

@@ -52,6 +52,8 @@ struct PrepArgs {
   /// --tetra none: the first option given that needs the mesh or shapes it
   /// (empty: none)
   std::string mesh_option;
+  /// the first option given that shapes the simplify stage (empty: none)
+  std::string simplify_option;
   std::string surface = "alpha";  ///< --surface
   DensitySurfaceOptions density;
 };
@@ -229,10 +231,9 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
   const std::string& sc = a.simplify_opt.channel;
   if (a.simplify && sc != "auto" && sc != "defects" && sc.rfind("defect_", 0) != 0 && !is_structure_channel(sc))
     simplify_channel(*Store::open(prep.store), sc);
-  if (!a.simplify_flat.empty()) {
-    if (!a.simplify) throw UsageError("--simplify-flat: it shapes the simplify stage; give --simplify too");
-    a.simplify_opt.flat = parse_simplify_flat(a.simplify_flat);
-  }
+  if (!a.simplify && !a.simplify_option.empty())
+    throw UsageError(fmt::format("{}: it shapes the simplify stage; give --simplify too", a.simplify_option));
+  if (!a.simplify_flat.empty()) a.simplify_opt.flat = parse_simplify_flat(a.simplify_flat);
   const int block = a.simplify_opt.block_cells;
   if (block < 0 || block > 64)
     throw UsageError(fmt::format("--simplify-block: {} is not a block edge of 0 to 64 cells", block));
@@ -446,8 +447,13 @@ Command add_prep(CLI::App& app, const GlobalOptions& g) {
   return {sub,
           [a, &g, structure, mesh_options] {
             a->structure_given = structure->count() > 0;
-            for (const CLI::Option* o : mesh_options)
-              if (o->count() > 0 && a->mesh_option.empty()) a->mesh_option = o->get_name();
+            for (const CLI::Option* o : mesh_options) {
+              if (o->count() == 0) continue;
+              if (a->mesh_option.empty()) a->mesh_option = o->get_name();
+              const std::string& n = o->get_name();
+              if (n != "--simplify" && n.rfind("--simplify", 0) == 0 && a->simplify_option.empty())
+                a->simplify_option = n;
+            }
             execute(*a, g);
           },
           true};
