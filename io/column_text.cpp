@@ -671,7 +671,27 @@ void ColumnTextReader::write_share(int k, int n, uint64_t first_atom, uint64_t l
   out.close();
 }
 
+std::vector<int32_t> ColumnTextReader::merge_share_species(const std::vector<std::pair<int64_t, std::string>>& later) {
+  return species_.merge(SpeciesRegistry::from_entries(later), body_.type_names, path_);
+}
+
 void ColumnTextReader::stream_body(const AtomSink& sink) {
+  if (own_share_.k >= 0) {
+    const OwnShare& o = own_share_;
+    const uint64_t start = share(o.k, o.n).first;
+    if (o.k > 0) species_ = SpeciesRegistry{};
+    if (o.lines > 0) {
+      in_->seek(start, body_.first_line + o.first_atom - 1);
+      ColumnBody b = body_;
+      b.atoms = o.lines;
+      b.first_atom = o.first_atom;
+      stream_columns(*in_, b, species_, sink);
+    }
+    // what follows the frame is checked (by the caller) on the share
+    // where the frame ends; after any other share nothing follows
+    if (!(o.lines > 0 && o.first_atom + o.lines == body_.atoms)) in_->seek(file_size(), 0);
+    return;
+  }
   if (!parts_) {
     stream_columns(*in_, body_, species_, sink);
     return;

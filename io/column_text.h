@@ -111,6 +111,19 @@ class ColumnTextReader : public AtomReader {
   void write_share(int k, int n, uint64_t first_atom, uint64_t lines, const std::string& file);
   /// stream() parses share 0 and then reads the other shares' files.
   void use_parts(std::shared_ptr<const ReadParts> p) { parts_ = std::move(p); }
+  /// stream() parses only `lines` lines from the start of share k of n
+  /// (atoms first_atom ... of the frame), for an import whose ranks each
+  /// parse their own share (partition/import.h). Share k > 0 meets its
+  /// species in a registry of its own (species() is that), which rank 0
+  /// merges in share order (merge_share_species). The check of what
+  /// follows the frame runs on the share where the frame ends.
+  void use_share(int k, int n, uint64_t first_atom, uint64_t lines) { own_share_ = {k, n, first_atom, lines}; }
+  /// (LAMMPS type or -1, name) of each species met so far, in order.
+  std::vector<std::pair<int64_t, std::string>> species_entries() const { return species_.entries(); }
+  /// Registers a later share's species (its species_entries()) as if met
+  /// here, in its order, as stream() with use_parts does; returns its
+  /// index -> this reader's index. @throws InputError (a type beyond --types).
+  std::vector<int32_t> merge_share_species(const std::vector<std::pair<int64_t, std::string>>& later);
 
   ~ColumnTextReader() override;
   const std::string& path() const override { return path_; }
@@ -144,6 +157,10 @@ class ColumnTextReader : public AtomReader {
   uint64_t body_offset_ = UINT64_MAX;  ///< the first atom line's byte (before streaming)
   std::array<uint64_t, 4> last_share_{UINT64_MAX, 0, 0, 0};  ///< k, n, first, lines of the last share() (one scan)
   std::shared_ptr<const ReadParts> parts_;
+  struct OwnShare {
+    int k = -1, n = 0;
+    uint64_t first_atom = 0, lines = 0;
+  } own_share_;
 };
 
 /// Splits on spaces and tabs.

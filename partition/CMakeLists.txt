@@ -3,4 +3,4 @@ add_library(mvis::partition ALIAS mvis_partition)
 target_include_directories(mvis_partition PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mvis_partition
   PUBLIC mvis::formats
-  PRIVATE TBB::tbb mvis::warnings mvis::sanitize)
+  PRIVATE mvis::stream TBB::tbb mvis::warnings mvis::sanitize)

@@ -17,6 +17,8 @@
 #include <limits>
 #include <memory>
 #include <mutex>
+#include <numeric>
+#include <type_traits>
 
 #include "io/column_text.h"
 #include "io/error.h"
@@ -27,6 +29,7 @@
 #include "partition/layout.h"
 #include "partition/spill.h"
 #include "stream/brick_pipeline.h"
+#include "stream/comm.h"
 
 namespace mvis {
 
@@ -282,6 +285,7 @@ void check_cell(const ImportOptions& opt, const Box& box) {
 
 struct ParseResult {
   Bounds3 bounds;        ///< of the atoms kept, after wrapping
+  Bounds3 all;           ///< of every atom, masked ones too (only with `all_bounds`; for a sample without a cell)
   uint64_t masked = 0;   ///< atoms left out by --mask
   uint64_t wrapped = 0;  ///< atoms moved into the periodic cell
 };
@@ -292,7 +296,7 @@ struct ParseResult {
 /// wrapped into it first (Box::wrap, a function of the atom alone), so the
 /// records, the bounds and the histogram see only wrapped positions.
 ParseResult parse_into_spill(AtomReader& reader, const ImportOptions& opt, const SpillLayout& lay, Histogram& hist,
-                             Spill& spill, IdCheck& ids) {
+                             Spill& spill, IdCheck& ids, bool all_bounds = false) {
   ParseResult res;
   const size_t R = lay.bytes();
   const bool with_values = !opt.species_values.empty();
@@ -330,13 +334,14 @@ ParseResult parse_into_spill(AtomReader& reader, const ImportOptions& opt, const
     // over fixed slices. The bounds of the slices are joined in slice
     // order, so a tie (0 and -0) resolves as a file-order scan would.
     const size_t per = (m + kSlices - 1) / kSlices;
-    std::array<Bounds3, kSlices> sb;
+    std::array<Bounds3, kSlices> sb, sa;
     std::array<uint64_t, kSlices> sw{};
     tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
-      Bounds3 bb;
+      Bounds3 bb, ba;
       uint64_t moved = 0;
       const size_t i1 = std::min(m, (sl + 1) * per);
       for (size_t i = sl * per; i < i1; ++i) {
+        if (all_bounds) ba.extend({b.position[3 * i], b.position[3 * i + 1], b.position[3 * i + 2]});
         const size_t at = opt.mask.empty() ? i : slot[i];
         if (at == SIZE_MAX) continue;
         unsigned char* p = out + at * R;
@@ -357,9 +362,11 @@ ParseResult parse_into_spill(AtomReader& reader, const ImportOptions& opt, const
         }
       }
       sb[sl] = bb;
+      sa[sl] = ba;
       sw[sl] = moved;
     });
     for (const Bounds3& bb : sb) res.bounds.extend(bb);
+    for (const Bounds3& ba : sa) res.all.extend(ba);
     for (uint64_t w : sw) res.wrapped += w;
     // Counting and the id check are cheap and stay in file order.
     for (size_t i = 0; i < m; ++i) {
@@ -371,19 +378,22 @@ ParseResult parse_into_spill(AtomReader& reader, const ImportOptions& opt, const
     prog.update(first + m);
   });
   prog.finish();
-  if (res.wrapped) {
-    std::string axes;
-    for (int a = 0; a < 3; ++a)
-      if (box.periodic[a]) axes += "xyz"[a];
-    warn(fmt::format("{}: wrapped {} atom{} outside the periodic cell back into it (along {})", opt.input,
-                     res.wrapped, res.wrapped == 1 ? "" : "s", axes));
-  }
   return res;
+}
+
+void warn_wrapped(const ImportOptions& opt, const Box& box, uint64_t wrapped) {
+  if (!wrapped) return;
+  std::string axes;
+  for (int a = 0; a < 3; ++a)
+    if (box.periodic[a]) axes += "xyz"[a];
+  warn(fmt::format("{}: wrapped {} atom{} outside the periodic cell back into it (along {})", opt.input, wrapped,
+                   wrapped == 1 ? "" : "s", axes));
 }
 
 /// The species of the store: the reader's order, without masked species.
 /// `remap` takes a raw species index to its final one.
-SpeciesTable final_species(const AtomReader& reader, const ImportOptions& opt, std::vector<int32_t>& remap) {
+SpeciesTable final_species(const AtomReader& reader, const ImportOptions& opt, std::vector<int32_t>& remap,
+                           bool warnings = true) {
   SpeciesTable species, all;
   remap = reader.final_species_order(all);
   std::vector<int32_t> keep(all.size(), -1);
@@ -393,6 +403,7 @@ SpeciesTable final_species(const AtomReader& reader, const ImportOptions& opt, s
       species.push_back(all[i]);
     }
   for (auto& r : remap) r = keep[static_cast<size_t>(r)];
+  if (!warnings) return species;
   for (const auto& m : opt.mask)
     if (!all.find(Species::from_name(m).name))
       warn(fmt::format("--mask: species '{}' does not occur in {}", m, opt.input));
@@ -484,13 +495,21 @@ class BatchPool {
 /// brick's records are sorted along a Morton curve (ties by id: ids are
 /// unique, so the order depends only on the atoms, not on the scan),
 /// converted to the store's struct-of-arrays batch in parallel, and
-/// appended to the store in brick order.
+/// handed on in brick order: appended to the store, or (a rank other than
+/// 0 of an import over ranks) packed for rank 0.
 class BrickSink {
  public:
+  /// deliver(brick, sorted atoms, their bounds), called in brick order.
+  using Deliver = std::function<void(size_t, const AtomBatch&, const Bounds3&)>;
+  BrickSink(const SpillLayout& lay, const std::vector<int32_t>& remap, std::vector<BrickInfo>& bricks,
+            Deliver deliver, const MemoryPlan& plan, uint64_t atoms)
+      : lay_(lay), remap_(remap), bricks_(bricks), deliver_(std::move(deliver)), plan_(plan),
+        prog_("import: writing bricks", atoms, "atoms") {}
   BrickSink(const SpillLayout& lay, const std::vector<int32_t>& remap, std::vector<BrickInfo>& bricks,
             StoreWriter& writer, const MemoryPlan& plan, uint64_t atoms)
-      : lay_(lay), remap_(remap), bricks_(bricks), writer_(writer), plan_(plan),
-        prog_("import: writing bricks", atoms, "atoms") {}
+      : BrickSink(lay, remap, bricks,
+                  [&writer](size_t, const AtomBatch& b, const Bounds3&) { writer.append_atoms(b, 0, b.size()); }, plan,
+                  atoms) {}
 
   /// Scratch of one thread: sort keys and, for a spill in memory, the
   /// brick's gathered records.
@@ -516,7 +535,7 @@ class BrickSink {
           j.atoms = sort_brick(j.brick, rows_of(j.brick, sc), sc, *j.batch);
         },
         [&](Job& j) {
-          writer_.append_atoms(*j.batch, 0, j.batch->size());
+          deliver_(j.brick, *j.batch, j.atoms);
           bricks_[j.brick].atoms = j.atoms;
           pool_.give(std::move(j.batch));
           done_ += bricks_[j.brick].count;
@@ -558,7 +577,7 @@ class BrickSink {
   const SpillLayout& lay_;
   const std::vector<int32_t>& remap_;
   std::vector<BrickInfo>& bricks_;
-  StoreWriter& writer_;
+  Deliver deliver_;
   const MemoryPlan& plan_;
   Progress prog_;
   uint64_t done_ = 0;
@@ -566,17 +585,18 @@ class BrickSink {
   tbb::enumerable_thread_specific<Scratch> scratch_;
 };
 
-/// A spill in memory: one round over the records in place. Each record's
-/// cell field takes its brick, and an index lists the records brick by
-/// brick, in file order inside a brick (as the rounds from disk place them).
-void write_from_memory(Spill& spill, const SpillLayout& lay, const BrickLayout& layout,
-                       const std::vector<BrickInfo>& bricks, BrickSink& sink) {
+/// Records in memory, those of bricks [b0, b1) and no others: one round
+/// over them in place. Each record's cell field takes its brick (`layout`
+/// null: it holds it already), and an index lists the records brick by
+/// brick, in their order inside a brick (file order, as the rounds from disk
+/// place them).
+void write_records(unsigned char* const recs, uint64_t n, const SpillLayout& lay, const BrickLayout* layout,
+                   const std::vector<BrickInfo>& bricks, size_t b0, size_t b1, BrickSink& sink) {
   const size_t R = lay.bytes();
-  const size_t nb = bricks.size();
-  const uint64_t n = spill.size() / R;
-  unsigned char* const recs = spill.data();
+  const size_t nb = b1 - b0;
+  const uint64_t base = b0 < bricks.size() ? bricks[b0].offset : 0;
   RawBuffer index;
-  index.ensure(n * sizeof(uint32_t));
+  index.ensure(std::max<uint64_t>(n, 1) * sizeof(uint32_t));
   uint32_t* const order = reinterpret_cast<uint32_t*>(index.data());
   const size_t slices = std::clamp<size_t>((size_t{1} << 22) / std::max<size_t>(nb, 1), 1, 64);
   const uint64_t per = (n + slices - 1) / slices;
@@ -585,32 +605,36 @@ void write_from_memory(Spill& spill, const SpillLayout& lay, const BrickLayout& 
     uint64_t* cnt = &at[sl * nb];
     for (uint64_t i = sl * per; i < std::min(n, (sl + 1) * per); ++i) {
       unsigned char* p = recs + i * R;
-      const uint32_t b = layout.brick_of_cell(SpillRecord{p}.cell());
-      std::memcpy(p + 36, &b, 4);
-      ++cnt[b];
+      uint32_t b = SpillRecord{p}.cell();
+      if (layout) {
+        b = layout->brick_of_cell(b);
+        std::memcpy(p + 36, &b, 4);
+      }
+      MVIS_CHECK(b >= b0 && b < b1);
+      ++cnt[b - b0];
     }
   });
   for (size_t b = 0; b < nb; ++b) {
-    uint64_t pos = bricks[b].offset;
+    uint64_t pos = bricks[b0 + b].offset - base;
     for (size_t sl = 0; sl < slices; ++sl) {
       const uint64_t c = at[sl * nb + b];
       at[sl * nb + b] = pos;
       pos += c;
     }
-    MVIS_CHECK(pos == bricks[b].offset + bricks[b].count);
+    MVIS_CHECK(pos == bricks[b0 + b].offset - base + bricks[b0 + b].count);
   }
   tbb::parallel_for(size_t(0), slices, [&](size_t sl) {
     uint64_t* cur = &at[sl * nb];
     for (uint64_t i = sl * per; i < std::min(n, (sl + 1) * per); ++i) {
       uint32_t b;
       std::memcpy(&b, recs + i * R + 36, 4);
-      order[cur[b]++] = static_cast<uint32_t>(i);
+      order[cur[b - b0]++] = static_cast<uint32_t>(i);
     }
   });
   at = {};
   timing_mark("import.gather");
-  sink.write(0, nb, [&](size_t b, BrickSink::Scratch& sc) -> const unsigned char* {
-    const uint64_t o0 = bricks[b].offset, m = bricks[b].count;
+  sink.write(b0, b1, [&](size_t b, BrickSink::Scratch& sc) -> const unsigned char* {
+    const uint64_t o0 = bricks[b].offset - base, m = bricks[b].count;
     sc.rows.resize(m * R);
     // The records lie all over the spill: fetch ahead, or every one waits
     // for memory.
@@ -806,6 +830,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
   // ---- pass 1: parse into the spill; bounds, histogram, duplicate ids.
   IdCheck ids((opt.mem_bytes / 8) * 8);
   const ParseResult parsed = parse_into_spill(*reader, opt, lay, hist, spill, ids);
+  warn_wrapped(opt, hdr.box, parsed.wrapped);
   timing_mark("import.parse");
   const uint64_t n = spill.size() / lay.bytes();
   MVIS_CHECK(n + parsed.masked <= hdr.atoms);  // atom probe readers may drop unranged ions
@@ -837,7 +862,7 @@ ImportReport import_atoms(const ImportOptions& opt) {
   BrickSink sink(lay, remap, bricks, writer, plan, n);
   ImportReport rep;
   if (spill.in_memory()) {
-    write_from_memory(spill, lay, layout, bricks, sink);
+    write_records(spill.data(), n, lay, &layout, bricks, 0, bricks.size(), sink);
     rep.rounds = 1;
   } else {
     rep.rounds = write_from_disk(spill, lay, layout, bricks, plan, max_count,
@@ -859,6 +884,428 @@ ImportReport import_atoms(const ImportOptions& opt) {
     rep.max_brick = std::max(rep.max_brick, b.count);
   }
   rep.input_bytes = reader->file_size();
+  rep.seconds = clock.seconds();
+  return rep;
+}
+
+// ---------------------------------------------------------------- over ranks
+
+namespace {
+
+/// Bytes of a collective's payload, packed and read back in one order.
+class Pack {
+ public:
+  template <class T>
+  Pack& put(const T& v) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    s_.append(reinterpret_cast<const char*>(&v), sizeof v);
+    return *this;
+  }
+  template <class T>
+  Pack& put_all(const std::vector<T>& v) {
+    put<uint64_t>(v.size());
+    s_.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T));
+    return *this;
+  }
+  Pack& put_str(const std::string& v) {
+    put<uint64_t>(v.size());
+    s_ += v;
+    return *this;
+  }
+  std::string& str() { return s_; }
+
+ private:
+  std::string s_;
+};
+
+class Unpack {
+ public:
+  explicit Unpack(const std::string& s) : s_(s) {}
+  template <class T>
+  T get() {
+    T v;
+    take(&v, sizeof v);
+    return v;
+  }
+  template <class T>
+  void get_all(std::vector<T>& v) {
+    v.resize(get<uint64_t>());
+    take(v.data(), v.size() * sizeof(T));
+  }
+  std::string get_str() {
+    std::string v(get<uint64_t>(), '\0');
+    take(v.data(), v.size());
+    return v;
+  }
+
+ private:
+  void take(void* p, size_t n) {
+    MVIS_CHECK(at_ + n <= s_.size());
+    if (n) std::memcpy(p, s_.data() + at_, n);
+    at_ += n;
+  }
+  const std::string& s_;
+  size_t at_ = 0;
+};
+
+/// A brick's sorted atoms on their way from its rank to rank 0 ('B'), or
+/// 'X': the rank failed and sends no more.
+std::string pack_brick(size_t b, const AtomBatch& a, const Bounds3& atoms) {
+  Pack p;
+  p.put('B').put<uint64_t>(b).put(atoms);
+  p.put_all(a.position).put_all(a.id).put_all(a.species).put<uint64_t>(a.scalars.size());
+  for (const auto& v : a.scalars) p.put_all(v);
+  return std::move(p.str());
+}
+
+size_t unpack_brick(const std::string& msg, AtomBatch& a, Bounds3& atoms) {
+  Unpack u(msg);
+  MVIS_CHECK(u.get<char>() == 'B');
+  const auto b = static_cast<size_t>(u.get<uint64_t>());
+  atoms = u.get<Bounds3>();
+  u.get_all(a.position);
+  u.get_all(a.id);
+  u.get_all(a.species);
+  a.scalars.resize(u.get<uint64_t>());
+  for (auto& v : a.scalars) u.get_all(v);
+  MVIS_CHECK(a.position.size() == 3 * a.id.size() && a.species.size() == a.id.size());
+  return b;
+}
+
+/// Owner rank of an id among `ranks`: [lo, hi] cut into equal ranges.
+int id_owner(int64_t id, int64_t lo, int64_t hi, int ranks) {
+  const uint64_t range = (static_cast<uint64_t>(hi) - static_cast<uint64_t>(lo)) / static_cast<uint64_t>(ranks) + 1;
+  return static_cast<int>((static_cast<uint64_t>(id) - static_cast<uint64_t>(lo)) / range);
+}
+
+/// Whether `ids` (all owned by one rank) hold a value twice: a bitmap over
+/// their range when it is not much sparser than the ids, else a sort.
+bool has_duplicate(std::vector<int64_t>& ids) {
+  if (ids.size() < 2) return false;
+  const auto [mn, mx] = std::minmax_element(ids.begin(), ids.end());
+  const uint64_t span = static_cast<uint64_t>(*mx) - static_cast<uint64_t>(*mn);
+  if (span < 64 * uint64_t{ids.size()}) {
+    const int64_t lo = *mn;
+    std::vector<uint64_t> bits(span / 64 + 1, 0);
+    for (int64_t id : ids) {
+      const uint64_t k = static_cast<uint64_t>(id) - static_cast<uint64_t>(lo);
+      uint64_t& w = bits[k >> 6];
+      const uint64_t bit = uint64_t{1} << (k & 63);
+      if (w & bit) return true;
+      w |= bit;
+    }
+    return false;
+  }
+  tbb::parallel_sort(ids.begin(), ids.end());
+  return std::adjacent_find(ids.begin(), ids.end()) != ids.end();
+}
+
+}  // namespace
+
+bool import_fits_over_ranks(const ImportOptions& opt, size_t nscalars, uint64_t max_lines) {
+  const SpillLayout lay{nscalars + (opt.species_values.empty() ? 0 : 1), !opt.mask.empty()};
+  const MemoryPlan plan(opt, lay.bytes());
+  const uint64_t R = lay.bytes();
+  // a share's records, the same again binned for the exchange, the records
+  // received (a share, give or take a brick either way) and their ids sent
+  // and received; the sorted bricks a rank sends take less than the records
+  // they replace
+  const uint64_t need = max_lines * (3 * R + 16) + 2 * opt.brick_atoms * R + plan.in_flight_bytes(opt.brick_atoms, true);
+  return max_lines < (uint64_t{1} << 32) && need <= opt.mem_bytes / 4 * 3;
+}
+
+std::optional<ImportReport> import_atoms_over_ranks(const ImportOptions& opt, const Comm& c, const RankShare& share) {
+  const Stopwatch clock;
+  const int P = c.size(), me = c.rank();
+  MVIS_CHECK(P > 1);
+  std::exception_ptr failed;
+  auto step = [&](const std::function<void()>& f) {
+    if (failed) return;
+    try {
+      f();
+    } catch (...) {
+      failed = std::current_exception();
+    }
+  };
+  // Each exchange carries every failure since the one before; after a
+  // failure every rank returns at the same exchange.
+  std::vector<std::string> got;
+  auto sync = [&](const std::string& payload) {
+    try {
+      got = rank_exchange(c, payload, failed);
+      return true;
+    } catch (const RankError&) {
+      return false;
+    }
+  };
+
+  // ---- 1. each rank parses its share into records in memory
+  std::unique_ptr<AtomReader> reader;
+  ColumnTextReader* text = nullptr;
+  std::vector<std::string> scalar_names;
+  std::unique_ptr<SpillLayout> lay;
+  std::unique_ptr<MemoryPlan> plan;
+  std::unique_ptr<Spill> spill;
+  std::unique_ptr<Histogram> hist;
+  ParseResult parsed;
+  uint64_t mine = 0;
+  int64_t id_lo = std::numeric_limits<int64_t>::max(), id_hi = std::numeric_limits<int64_t>::min();
+  Pack pa;
+  step([&] {
+    check_options(opt);
+    reader = open_reader(opt.input, opt.read);
+    text = dynamic_cast<ColumnTextReader*>(reader.get());
+    MVIS_CHECK(text && text->splittable());
+    text->use_share(me, P, share.first_atom, share.lines);
+    const SampleHeader& hdr = reader->header();
+    if (hdr.atoms == 0) throw InputError(fmt::format("{}: the frame holds no atoms", opt.input));
+    check_cell(opt, hdr.box);
+    scalar_names = hdr.scalar_names;
+    if (!opt.species_values.empty()) scalar_names.push_back("species_value");
+    lay = std::make_unique<SpillLayout>(SpillLayout{scalar_names.size(), !opt.mask.empty()});
+    plan = std::make_unique<MemoryPlan>(opt, lay->bytes());
+    plan->check_brick(opt.brick_atoms, opt, fmt::format("--brick-atoms {}", opt.brick_atoms));
+    plan->in_memory = true;
+    spill = std::make_unique<Spill>(std::string(), true, std::max<uint64_t>(share.lines * lay->bytes(), 1));
+    // without a cell the histogram spans every atom's bounds, known only
+    // once the ranks have met: the cells are counted then
+    hist = hdr.box.defined ? std::make_unique<Histogram>(histogram_range(opt, hdr),
+                                                         std::clamp<uint64_t>(hdr.atoms / 4, 64, uint64_t{1} << 20))
+                           : std::make_unique<Histogram>(Bounds3({0, 0, 0}, {1, 1, 1}), 1);
+    IdCheck no_ids(0);  // duplicates are found over all ranks below
+    parsed = parse_into_spill(*reader, opt, *lay, *hist, *spill, no_ids, !hdr.box.defined);
+    const size_t R = lay->bytes();
+    mine = spill->size() / R;
+    for (uint64_t i = 0; i < mine; ++i) {
+      const int64_t id = SpillRecord{spill->data() + i * R}.id();
+      id_lo = std::min(id_lo, id);
+      id_hi = std::max(id_hi, id);
+    }
+    pa.put(mine).put(parsed.masked).put(parsed.wrapped).put(parsed.bounds).put(parsed.all).put(id_lo).put(id_hi);
+    const auto entries = text->species_entries();
+    pa.put<uint64_t>(entries.size());
+    for (const auto& [t, name] : entries) pa.put(t).put_str(name);
+  });
+  if (!sync(pa.str())) return std::nullopt;
+
+  // ---- 2. what the shares add up to; rank 0 merges their species in share order
+  uint64_t n = 0, masked = 0, wrapped = 0;
+  Bounds3 bounds, all;
+  std::vector<std::vector<std::pair<int64_t, std::string>>> entries(static_cast<size_t>(P));
+  for (int k = 0; k < P; ++k) {
+    Unpack u(got[size_t(k)]);
+    const auto nk = u.get<uint64_t>();
+    n += nk;
+    masked += u.get<uint64_t>();
+    wrapped += u.get<uint64_t>();
+    bounds.extend(u.get<Bounds3>());  // in share order: ties resolve as one scan of the file
+    all.extend(u.get<Bounds3>());
+    const auto lo = u.get<int64_t>(), hi = u.get<int64_t>();
+    if (nk) {
+      id_lo = std::min(id_lo, lo);
+      id_hi = std::max(id_hi, hi);
+    }
+    entries[size_t(k)].resize(u.get<uint64_t>());
+    for (auto& [t, name] : entries[size_t(k)]) {
+      t = u.get<int64_t>();
+      name = u.get_str();
+    }
+  }
+  SpeciesTable species;
+  std::vector<int32_t> remap;
+  Pack pb;
+  step([&] {
+    if (n == 0) throw InputError(fmt::format("{}: no atoms left", opt.input));  // the single process says why
+    const SampleHeader& hdr = reader->header();
+    if (!hdr.box.defined) hist = std::make_unique<Histogram>(all, std::clamp<uint64_t>(hdr.atoms / 4, 64, uint64_t{1} << 20));
+    if (me != 0) return;
+    for (int k = 0; k < P; ++k) {
+      std::vector<int32_t> map(entries[size_t(k)].size());
+      if (k == 0) std::iota(map.begin(), map.end(), 0);
+      else map = text->merge_share_species(entries[size_t(k)]);
+      pb.put_all(map);
+    }
+    species = final_species(*reader, opt, remap, false);
+    pb.put_all(remap);
+  });
+  if (!sync(pb.str())) return std::nullopt;
+
+  // ---- 3. species as rank 0 numbers them; the histogram summed; ids checked
+  const size_t R = lay->bytes();
+  std::vector<uint64_t> id_cnt(static_cast<size_t>(P), 0);
+  std::vector<int64_t> ids;
+  step([&] {
+    Unpack u(got[0]);
+    std::vector<int32_t> map;
+    for (int k = 0; k <= me; ++k) u.get_all(map);
+    for (int k = me + 1; k < P; ++k) {
+      std::vector<int32_t> skip;
+      u.get_all(skip);
+    }
+    u.get_all(remap);
+    unsigned char* const recs = spill->data();
+    const bool count_cells = !reader->header().box.defined;
+    std::vector<int> owner(mine);
+    for (uint64_t i = 0; i < mine; ++i) {
+      unsigned char* p = recs + i * R;
+      const int32_t sp = map.at(static_cast<size_t>(SpillRecord{p}.species()));
+      std::memcpy(p + 32, &sp, 4);
+      if (count_cells) {
+        const auto cell = static_cast<uint32_t>(hist->cell(SpillRecord{p}.pos()));
+        std::memcpy(p + 36, &cell, 4);
+        hist->add_cell(cell);
+      }
+      owner[i] = id_owner(SpillRecord{p}.id(), id_lo, id_hi, P);
+      ++id_cnt[size_t(owner[i])];
+    }
+    // each id to the rank owning its range
+    std::vector<uint64_t> at(static_cast<size_t>(P), 0);
+    for (int k = 1; k < P; ++k) at[size_t(k)] = at[size_t(k) - 1] + id_cnt[size_t(k) - 1];
+    ids.resize(mine);
+    for (uint64_t i = 0; i < mine; ++i) ids[at[size_t(owner[i])]++] = SpillRecord{recs + i * R}.id();
+  });
+  if (failed) std::fill(id_cnt.begin(), id_cnt.end(), 0);
+  // the collectives run on every rank; a failure since the last exchange is told at the next
+  c.all_sum(hist->counts(), hist->cells());
+  std::vector<unsigned char> id_recv;
+  c.all_to_all(ids.data(), id_cnt, 8, id_recv);
+  step([&] {
+    ids.resize(id_recv.size() / 8);
+    if (!ids.empty()) std::memcpy(ids.data(), id_recv.data(), id_recv.size());
+    id_recv = {};
+    // the single process names both atoms (the import alone, after this)
+    if (has_duplicate(ids)) throw InputError(fmt::format("{}: duplicate atom id", opt.input));
+  });
+  ids = {};
+  if (!sync("")) return std::nullopt;
+
+  // ---- 4. the layout (the same on every rank), bricks in runs over the ranks, records binned by rank
+  std::unique_ptr<BrickLayout> layout;
+  std::vector<BrickInfo> bricks;
+  std::vector<size_t> first_brick(static_cast<size_t>(P) + 1, 0);
+  std::vector<uint64_t> send_cnt(static_cast<size_t>(P), 0);
+  RawBuffer send;
+  step([&] {
+    Bounds3 root = half_open_domain(bounds);
+    root.extend(hist->range());
+    layout = std::make_unique<BrickLayout>(BrickLayout::build(*hist, opt.brick_atoms, root));
+    bricks = brick_table(*layout, bounds, n);
+    uint64_t max_count = 0;
+    for (const auto& br : bricks) max_count = std::max(max_count, br.count);
+    plan->check_brick(max_count, opt, fmt::format("the largest brick ({} atoms)", max_count));
+    const std::vector<double> cost = brick_atom_costs(bricks);
+    for (int k = 0; k < P; ++k) first_brick[size_t(k) + 1] = rank_bricks(cost, k, P).second;
+    std::vector<uint32_t> rank_of(bricks.size());
+    for (int k = 0; k < P; ++k)
+      for (size_t b = first_brick[size_t(k)]; b < first_brick[size_t(k) + 1]; ++b) rank_of[b] = uint32_t(k);
+    // count per slice and rank, then copy in parallel: each rank's records
+    // stay in file order
+    unsigned char* const recs = spill->data();
+    const uint64_t per = (mine + kSlices - 1) / kSlices;
+    std::vector<uint64_t> at(kSlices * size_t(P), 0);
+    tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
+      for (uint64_t i = sl * per; i < std::min(mine, (sl + 1) * per); ++i) {
+        unsigned char* p = recs + i * R;
+        const uint32_t b = layout->brick_of_cell(SpillRecord{p}.cell());
+        std::memcpy(p + 36, &b, 4);
+        ++at[sl * size_t(P) + rank_of[b]];
+      }
+    });
+    uint64_t pos = 0;
+    for (size_t k = 0; k < size_t(P); ++k)
+      for (size_t sl = 0; sl < kSlices; ++sl) {
+        const uint64_t cnt = at[sl * size_t(P) + k];
+        at[sl * size_t(P) + k] = pos;
+        pos += cnt;
+        send_cnt[k] += cnt;
+      }
+    send.ensure(std::max<uint64_t>(mine * R, 1));
+    tbb::parallel_for(size_t(0), kSlices, [&](size_t sl) {
+      for (uint64_t i = sl * per; i < std::min(mine, (sl + 1) * per); ++i) {
+        const unsigned char* p = recs + i * R;
+        std::memcpy(send.data() + at[sl * size_t(P) + rank_of[SpillRecord{p}.cell()]]++ * R, p, R);
+      }
+    });
+  });
+  if (!sync("")) return std::nullopt;
+  spill.reset();
+  timing_mark("import.parse");
+
+  // ---- 5. the exchange: every rank gets its bricks' records, in file order
+  std::vector<unsigned char> recs;
+  c.all_to_all(send.data(), send_cnt, R, recs);  // no failure since the exchange above
+  send.release();
+  timing_mark("import.gather");
+  const uint64_t held = recs.size() / R;
+  const size_t b0 = first_brick[size_t(me)], b1 = first_brick[size_t(me) + 1];
+
+  // ---- 6. each rank sorts its bricks; rank 0 writes them all, in brick order
+  ImportReport rep;
+  if (me != 0) {
+    std::vector<std::string> msgs;
+    step([&] {
+      BrickSink sink(
+          *lay, remap, bricks,
+          [&](size_t b, const AtomBatch& a, const Bounds3& atoms) { msgs.push_back(pack_brick(b, a, atoms)); }, *plan,
+          held);
+      write_records(recs.data(), held, *lay, nullptr, bricks, b0, b1, sink);
+    });
+    recs = {};
+    uint64_t ticket = 0;
+    for (const std::string& m : msgs) ticket = c.post(0, m.data(), m.size());
+    const char stop = 'X';
+    if (failed) ticket = c.post(0, &stop, 1);
+    c.wait_sent(ticket);
+    if (!sync("")) return std::nullopt;
+    return rep;
+  }
+  std::unique_ptr<StoreWriter> writer;
+  step([&] {
+    writer = std::make_unique<StoreWriter>(opt.output, opt.force,
+                                           store_meta(opt, *reader, species, scalar_names, n, bounds), bricks.size());
+    BrickSink sink(*lay, remap, bricks, *writer, *plan, held);
+    write_records(recs.data(), held, *lay, nullptr, bricks, b0, b1, sink);
+  });
+  recs = {};
+  bool others_failed = false;
+  AtomBatch batch;
+  for (int k = 1; k < P; ++k)
+    for (size_t b = first_brick[size_t(k)]; b < first_brick[size_t(k) + 1]; ++b) {
+      const std::string msg = c.recv(k);  // every one, whatever failed: the sender waits for it
+      if (msg == "X") {
+        others_failed = true;
+        break;
+      }
+      step([&] {
+        Bounds3 atoms;
+        MVIS_CHECK(unpack_brick(msg, batch, atoms) == b && batch.size() == bricks[b].count);
+        writer->append_atoms(batch, 0, batch.size());
+        bricks[b].atoms = atoms;
+      });
+    }
+  if (!others_failed)
+    step([&] {
+      writer->set_bricks(bricks);
+      writer->commit();
+    });
+  if (!sync("")) return std::nullopt;
+  timing_mark("import.commit");
+  warn_wrapped(opt, reader->header().box, wrapped);
+  std::vector<int32_t> again;
+  final_species(*reader, opt, again, true);  // its warnings, once
+  rep.atoms = n;
+  rep.masked = masked;
+  rep.wrapped = wrapped;
+  rep.bricks = bricks.size();
+  rep.min_brick = std::numeric_limits<uint64_t>::max();
+  for (const auto& b : bricks) {
+    rep.min_brick = std::min(rep.min_brick, b.count);
+    rep.max_brick = std::max(rep.max_brick, b.count);
+  }
+  rep.rounds = 1;
+  rep.input_bytes = reader->file_size();
+  rep.shares = P;
+  rep.sorted_on = P;
   rep.seconds = clock.seconds();
   return rep;
 }

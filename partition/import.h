@@ -55,11 +55,43 @@ struct ImportReport {
   double seconds = 0;
   uint64_t input_bytes = 0;
   int shares = 1;  ///< mpirun: byte-range shares the input was parsed in (tools/cmd_import.cpp)
+  int sorted_on = 1;  ///< mpirun: ranks the bricks were sorted on (import_atoms_over_ranks)
 };
 
 /// @throws InputError / IoError / UsageError; on any error no output file
 /// exists (or the previous one is untouched) and temporary files are removed.
 ImportReport import_atoms(const ImportOptions& opt);
+
+class Comm;
+
+/// The byte-range share of the input one rank of an `mpirun mvis import`
+/// parses: share `rank` of the ranks, `lines` atom lines from atom
+/// `first_atom` of the frame (io/column_text.h).
+struct RankShare {
+  uint64_t first_atom = 0, lines = 0;
+};
+
+/// `mpirun -np N mvis import` of a text file split in byte-range shares,
+/// one per rank, with the import's sort spread over the ranks as well:
+/// every rank parses its share into records in memory; the ranks meet to
+/// add up the bounds, the species (merged by rank 0 in share order) and
+/// the occupancy histogram, so every rank builds the same brick layout;
+/// ids are checked for duplicates at the rank owning their range; bricks
+/// are dealt in contiguous runs of about equal atom counts
+/// (rank_bricks), and one all-to-all exchange gives each rank its bricks'
+/// records, in file order. Each rank sorts its bricks (as import_atoms
+/// does), and rank 0 writes them all in brick order: its own, then each
+/// other rank's, as they come. The store is the same bytes as
+/// import_atoms'. Collective.
+/// @return the report (rank 0's; empty on the others), or nullopt on
+/// every rank when any rank failed: nothing is written then, and the caller
+/// imports alone to report the single process's error.
+std::optional<ImportReport> import_atoms_over_ranks(const ImportOptions& opt, const Comm& c, const RankShare& share);
+/// Whether a rank of import_atoms_over_ranks holds a share of `max_lines`
+/// atom lines with `nscalars` scalar columns within --mem (records, their
+/// copy binned for the exchange, the records received); else rank 0 sorts
+/// alone, out of core.
+bool import_fits_over_ranks(const ImportOptions& opt, size_t nscalars, uint64_t max_lines);
 
 /// 63-bit Morton key of p inside [lo, hi) (21 bits per axis).
 uint64_t morton_key(const Vec3& p, const Vec3& lo, const Vec3& hi);

@@ -30,6 +30,10 @@ class Histogram {
   /// Coordinate of grid plane j along axis a (j in [0, dims[a]]).
   double plane(int a, int j) const;
   uint64_t total() const;
+  /// The counts, cell by cell (for summing the histograms of ranks that
+  /// each counted their own atoms).
+  uint64_t* counts() { return counts_.data(); }
+  size_t cells() const { return counts_.size(); }
 
  private:
   Bounds3 range_;

@@ -28,6 +28,13 @@ class SingleProcess final : public Comm {
   }
   void wait_sent(uint64_t) const override {}
   void poll() const override {}
+  std::vector<uint64_t> all_to_all(const void* send, const std::vector<uint64_t>& send_counts, size_t unit,
+                                   std::vector<unsigned char>& recv) const override {
+    const auto* p = static_cast<const unsigned char*>(send);
+    recv.assign(p, p + send_counts.at(0) * unit);
+    return send_counts;
+  }
+  void all_sum(uint64_t*, size_t) const override {}
   [[noreturn]] void abort(int code) const override { std::_Exit(code); }
   std::string describe() const override { return "single process"; }
 };

@@ -57,6 +57,16 @@ class Comm {
   /// from any thread, and does something only on the thread that started
   /// MPI (every MPI call comes from there).
   virtual void poll() const = 0;
+  /// Collective, every rank at once (mpirun import's exchange by brick):
+  /// rank r sends send_counts[k] items of `unit` bytes to rank k, the
+  /// blocks lying one after another in rank order in `send`; returns the
+  /// items each rank sent here, with the blocks in rank order in `recv`
+  /// (resized). Carries no failures: meet a rank_exchange just before.
+  virtual std::vector<uint64_t> all_to_all(const void* send, const std::vector<uint64_t>& send_counts, size_t unit,
+                                           std::vector<unsigned char>& recv) const = 0;
+  /// Collective: v[0, n) summed over the ranks, on every rank. Carries no
+  /// failures either.
+  virtual void all_sum(uint64_t* v, size_t n) const = 0;
   /// Ends the whole job at once (a rank that cannot reach a collective).
   [[noreturn]] virtual void abort(int code) const = 0;
   /// "mpi (Open MPI v4.1.4, ...)", or "single process" without mpirun.

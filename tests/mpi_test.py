@@ -6,11 +6,14 @@
   defect channels are the same bytes, for random points, a periodic crystal
   with vacancies (defects and csp) and a cracked crystal;
 - import with -np 2 and 3 writes the same store bytes as without mpirun,
-  parsing the input in byte-range shares: LAMMPS dumps (a frame followed
-  by another, whose header the shares cut; the last frame; a few atoms
-  whose lines the shares cut) and extended XYZ (species first met in later
-  shares, --mask); a gzip dump is imported by rank 0 alone; a bad line in
-  a later share, or a truncated frame, gives the single process's error;
+  parsing the input in byte-range shares and sorting each rank's bricks
+  on that rank: LAMMPS dumps (a frame followed by another, whose header
+  the shares cut; the last frame; a few atoms whose lines the shares cut;
+  a periodic cell with atoms outside it in every share, warned about once)
+  and extended XYZ (species first met in later shares, --mask; no cell,
+  the masked atoms outside the others); a gzip dump is imported by rank 0
+  alone; a bad line in a later share, a truncated frame, or one id in two
+  shares gives the single process's error;
 - render with -np 1, 2 and 3 writes the same PNG (and EXR) bytes as without
   mpirun: volume-surface and XRAY, with cut planes, an image of many bands
   and a --views batch, channels coloured over the value range the ranks
@@ -126,6 +129,18 @@ def same_import_on_ranks(d):
     with open(j("mixed.extxyz"), "w") as f:
         f.write(f'300\nLattice="4 0 0 0 4.2 0 0 0 1.7" Properties=species:S:1:pos:R:3 pbc="F F F"\n')
         f.write("".join(f"{s} {x:.6f} {y:.6f} {z:.6f}\n" for s, x, y, z in rows))
+    # no cell: the histogram spans every atom, the masked Al far out along x too
+    with open(j("nocell.extxyz"), "w") as f:
+        f.write("300\nProperties=species:S:1:pos:R:3\n")
+        f.write("".join(f"{s} {x + (6 if s == 'Al' else 0):.6f} {y:.6f} {z:.6f}\n" for s, x, y, z in rows))
+    # a periodic cell with atoms outside it in every share: wrapped, and counted once
+    per = [l.replace("ff ff ff", "pp pp pp") for l in lines]
+    for i in range(9, len(per), 97):
+        c = per[i].split()
+        c[3] = f"{float(c[3]) + 40.0:.6f}"
+        per[i] = " ".join(c) + "\n"
+    with open(j("outside.dump"), "w") as f:
+        f.write("".join(per))
     subprocess.run(["gzip", "-k", "-f", j("a.dump")], check=True)
     cases = {
         "dump, a frame before another": ("two-frames.dump", []),
@@ -133,10 +148,12 @@ def same_import_on_ranks(d):
         "dump of 5 atoms": ("tiny.dump", []),
         "extxyz, species first met late": ("mixed.extxyz", []),
         "extxyz with --mask": ("mixed.extxyz", ["--mask", "Ni"]),
+        "extxyz without a cell, --mask": ("nocell.extxyz", ["--mask", "Al"]),
+        "periodic dump, atoms outside the cell": ("outside.dump", []),
         "gzip dump (rank 0 alone)": ("a.dump.gz", []),
     }
     for name, (src, opts) in cases.items():
-        stores = []
+        stores, notes = [], []
         for n in (0, 2, 3):
             os.makedirs(j(f"imp{n}"), exist_ok=True)
             args = ["import", j(src), "-o", j(f"imp{n}", "s.h5"), "--brick-atoms", "300", "--force", *opts]
@@ -147,11 +164,18 @@ def same_import_on_ranks(d):
                 split = f"parsed in {n} byte-range shares" in r.stdout
                 check(f"import {name}, -np {n}: {'one process' if 'gzip' in name else 'in shares'}",
                       split != ("gzip" in name), r.stdout)
+                # each rank sorts its own bricks (records exchanged by brick)
+                check(f"import {name}, -np {n}: {'no' if 'gzip' in name else 'a'} sort over the ranks",
+                      (f"bricks sorted on {n} ranks" in r.stdout) != ("gzip" in name), r.stdout)
             else:
-                mvis(*args)
+                r = mvis(*args)
+            notes.append(mvis_lines(r.stderr))
             stores.append(read(j(f"imp{n}", "s.h5")))
+        if "outside" in name:
+            check(f"import {name}: atoms were wrapped", any("wrapped" in l for l in notes[0]), str(notes[0]))
         for k, n in enumerate((2, 3), 1):
             check(f"import {name}: -np {n} = single process (store bytes)", stores[k] == stores[0])
+            check(f"import {name}: -np {n} warns as the single process", notes[k] == notes[0], str(notes[k]))
         check(f"import {name}: no share files left", not any(".share-" in f for k in (2, 3)
                                                             for f in os.listdir(j(f"imp{k}"))))
     # errors in a later share, and a frame shorter than its count: the
@@ -163,7 +187,13 @@ def same_import_on_ranks(d):
     short = lines[:-40]
     with open(j("short.dump"), "w") as f:
         f.write("".join(short))
-    for name, src in (("a bad line near the end", "bad.dump"), ("a truncated frame", "short.dump")):
+    # two atoms of one id, in different shares (the ranks' id check)
+    dup = lines[:]
+    dup[-3] = lines[12].split()[0] + " " + " ".join(dup[-3].split()[1:]) + "\n"
+    with open(j("dupid.dump"), "w") as f:
+        f.write("".join(dup))
+    for name, src in (("a bad line near the end", "bad.dump"), ("a truncated frame", "short.dump"),
+                      ("a duplicate id across shares", "dupid.dump")):
         args = ["import", j(src), "-o", j("err.h5"), "--force"]
         single = mvis(*args, ok=False)
         check(f"import {name}: the single process fails", single.returncode == 2, single.stderr)

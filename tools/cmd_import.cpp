@@ -54,11 +54,14 @@ ReduceOptions parse_reduce(const std::string& text, uint64_t mem_bytes) {
 /// `mpirun -np N mvis import`: a plain LAMMPS dump or extended XYZ is
 /// parsed in N byte-range shares of its atom lines (io/column_text.h),
 /// share k on rank k, after one exchange of each share's line count gives
-/// every rank its first atom. Ranks 1.. write their atoms into share files
-/// beside the output; rank 0 parses share 0 into the import, then reads
-/// the others' files in order and does the rest of the import (bounds,
-/// histogram, id check, Morton sort, store) as one process does, so the
-/// store is the same bytes. Any failure (a bad line, a truncated frame, a
+/// every rank its first atom. When a share's records fit --mem, each rank
+/// keeps its own, and the ranks exchange them by brick and sort their own
+/// bricks (import_atoms_over_ranks, partition/import.h); rank 0 writes.
+/// Else ranks 1.. write their atoms into share files beside the output;
+/// rank 0 parses share 0 into the import, then reads the others' files in
+/// order and does the rest of the import (bounds, histogram, id check,
+/// Morton sort, store) as one process does, out of core. Either way the
+/// store is the same bytes as one process's. Any failure (a bad line, a truncated frame, a
 /// share file rank 0 cannot read) makes rank 0 import again alone from the
 /// start, so the job stops with exactly the single process's error. Other
 /// formats are imported by rank 0 alone. Collective; the report is rank 0's.
@@ -98,10 +101,19 @@ ImportReport import_over_ranks(const ImportOptions& imp) {
   const uint64_t atoms = reader->header().atoms;
   if (total < atoms) return alone();  // a truncated frame: the single process's error
   const uint64_t mine = std::min(lines, atoms > first ? atoms - first : 0);
+  // 2a. shares that fit --mem: every rank sorts its own bricks too
+  uint64_t max_lines = 0;
+  for (int k = 0; k < P; ++k) max_lines = std::max<uint64_t>(max_lines, std::stoull(counts[size_t(k)]));
+  if (import_fits_over_ranks(imp, reader->header().scalar_names.size(), max_lines)) {
+    reader.reset();
+    if (auto rep = import_atoms_over_ranks(imp, c, {first, mine})) return *rep;
+    return alone();  // some rank failed: the single process's error, from rank 0 alone
+  }
+  // 2b. else rank 0 sorts them all, out of core, reading the others' shares from files
   const std::filesystem::path out(imp.output);
   const std::filesystem::path dir = imp.tmp_dir.empty() ? out.parent_path() : std::filesystem::path(imp.tmp_dir);
   auto share_file = [&](int k) { return (dir / fmt::format(".{}.share-{}.tmp", out.filename().string(), k)).string(); };
-  // 2. ranks 1..: their share into a file; then rank 0's result
+  // ranks 1..: their share into a file; then rank 0's result
   if (r != 0) {
     const std::string file = share_file(r);
     TempFileGuard guard(file);
@@ -215,7 +227,10 @@ void execute(ImportArgs& a, const GlobalOptions& g) {
                "{} round(s){}) -> {}\n",
                r.atoms, r.masked ? fmt::format(" ({} masked)", r.masked) : std::string(), r.bricks, r.min_brick,
                r.max_brick, r.seconds, r.atoms / r.seconds / 1e6, r.rounds,
-               r.shares > 1 ? fmt::format(", parsed in {} byte-range shares", r.shares) : std::string(), imp.output);
+               r.shares > 1 ? fmt::format(", parsed in {} byte-range shares{}", r.shares,
+                                          r.sorted_on > 1 ? fmt::format(", bricks sorted on {} ranks", r.sorted_on) : "")
+                            : std::string(),
+               imp.output);
 }
 
 }  // namespace

@@ -113,6 +113,43 @@ class MpiComm final : public Comm {
     }
     return out;
   }
+  // Counts in items of `unit` bytes (an MPI contiguous type), so a
+  // rank's share may pass 2^31 bytes; the items must stay under 2^31.
+  std::vector<uint64_t> all_to_all(const void* send, const std::vector<uint64_t>& send_counts, size_t unit,
+                                   std::vector<unsigned char>& recv) const override {
+    const size_t P = static_cast<size_t>(size_);
+    std::vector<uint64_t> recv_counts(P);
+    MPI_Request r;
+    MPI_Ialltoall(send_counts.data(), 1, MPI_UINT64_T, recv_counts.data(), 1, MPI_UINT64_T, MPI_COMM_WORLD, &r);
+    wait(r);
+    std::vector<int> sc(P), sd(P), rc(P), rd(P);
+    uint64_t s_at = 0, r_at = 0;
+    for (size_t k = 0; k < P; ++k) {
+      if (s_at + send_counts[k] > INT32_MAX || r_at + recv_counts[k] > INT32_MAX)
+        throw IoError(fmt::format("mpirun: more than 2^31 items of {} bytes for one rank in one exchange; "
+                                  "use more ranks",
+                                  unit));
+      sc[k] = static_cast<int>(send_counts[k]);
+      sd[k] = static_cast<int>(s_at);
+      rc[k] = static_cast<int>(recv_counts[k]);
+      rd[k] = static_cast<int>(r_at);
+      s_at += send_counts[k];
+      r_at += recv_counts[k];
+    }
+    recv.resize(r_at * unit);
+    MPI_Datatype item;
+    MPI_Type_contiguous(static_cast<int>(unit), MPI_BYTE, &item);
+    MPI_Type_commit(&item);
+    MPI_Ialltoallv(send, sc.data(), sd.data(), item, recv.data(), rc.data(), rd.data(), item, MPI_COMM_WORLD, &r);
+    wait(r);
+    MPI_Type_free(&item);
+    return recv_counts;
+  }
+  void all_sum(uint64_t* v, size_t n) const override {
+    MPI_Request r;
+    MPI_Iallreduce(MPI_IN_PLACE, v, static_cast<int>(n), MPI_UINT64_T, MPI_SUM, MPI_COMM_WORLD, &r);
+    wait(r);
+  }
   [[noreturn]] void abort(int code) const override {
     MPI_Abort(MPI_COMM_WORLD, code);
     std::_Exit(code);
