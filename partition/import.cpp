@@ -913,6 +913,7 @@ class Pack {
     return *this;
   }
   std::string& str() { return s_; }
+  void reserve(size_t n) { s_.reserve(n); }
 
  private:
   std::string s_;
@@ -920,7 +921,8 @@ class Pack {
 
 class Unpack {
  public:
-  explicit Unpack(const std::string& s) : s_(s) {}
+  explicit Unpack(const std::string& s) : Unpack(s.data(), s.size()) {}
+  Unpack(const void* p, size_t n) : p_(static_cast<const char*>(p)), n_(n) {}
   template <class T>
   T get() {
     T v;
@@ -940,27 +942,24 @@ class Unpack {
 
  private:
   void take(void* p, size_t n) {
-    MVIS_CHECK(at_ + n <= s_.size());
-    if (n) std::memcpy(p, s_.data() + at_, n);
+    MVIS_CHECK(at_ + n <= n_);
+    if (n) std::memcpy(p, p_ + at_, n);
     at_ += n;
   }
-  const std::string& s_;
-  size_t at_ = 0;
+  const char* p_;
+  size_t n_, at_ = 0;
 };
 
-/// A brick's sorted atoms on their way from its rank to rank 0 ('B'), or
-/// 'X': the rank failed and sends no more.
-std::string pack_brick(size_t b, const AtomBatch& a, const Bounds3& atoms) {
-  Pack p;
-  p.put('B').put<uint64_t>(b).put(atoms);
+/// A rank's sorted bricks on their way to rank 0, in one message (one
+/// hand-over, not one per brick): 'B' then each brick (its index, the
+/// bounds of its atoms, its arrays); or 'X': the rank failed.
+void pack_brick(Pack& p, size_t b, const AtomBatch& a, const Bounds3& atoms) {
+  p.put<uint64_t>(b).put(atoms);
   p.put_all(a.position).put_all(a.id).put_all(a.species).put<uint64_t>(a.scalars.size());
   for (const auto& v : a.scalars) p.put_all(v);
-  return std::move(p.str());
 }
 
-size_t unpack_brick(const std::string& msg, AtomBatch& a, Bounds3& atoms) {
-  Unpack u(msg);
-  MVIS_CHECK(u.get<char>() == 'B');
+size_t unpack_brick(Unpack& u, AtomBatch& a, Bounds3& atoms) {
   const auto b = static_cast<size_t>(u.get<uint64_t>());
   atoms = u.get<Bounds3>();
   u.get_all(a.position);
@@ -1167,12 +1166,13 @@ std::optional<ImportReport> import_atoms_over_ranks(const ImportOptions& opt, co
   if (failed) std::fill(id_cnt.begin(), id_cnt.end(), 0);
   // the collectives run on every rank; a failure since the last exchange is told at the next
   c.all_sum(hist->counts(), hist->cells());
-  std::vector<unsigned char> id_recv;
-  c.all_to_all(ids.data(), id_cnt, 8, id_recv);
+  std::vector<int64_t> owned_ids;
+  c.all_to_all(ids.data(), id_cnt, 8, [&](size_t bytes) -> void* {
+    owned_ids.resize(bytes / 8);
+    return owned_ids.data();
+  });
+  ids = std::move(owned_ids);
   step([&] {
-    ids.resize(id_recv.size() / 8);
-    if (!ids.empty()) std::memcpy(ids.data(), id_recv.data(), id_recv.size());
-    id_recv = {};
     // the single process names both atoms (the import alone, after this)
     if (has_duplicate(ids)) throw InputError(fmt::format("{}: duplicate atom id", opt.input));
   });
@@ -1232,30 +1232,35 @@ std::optional<ImportReport> import_atoms_over_ranks(const ImportOptions& opt, co
   timing_mark("import.parse");
 
   // ---- 5. the exchange: every rank gets its bricks' records, in file order
-  std::vector<unsigned char> recs;
-  c.all_to_all(send.data(), send_cnt, R, recs);  // no failure since the exchange above
+  RawBuffer recs;  // not zeroed first: every byte is received
+  uint64_t held = 0;
+  c.all_to_all(send.data(), send_cnt, R, [&](size_t bytes) -> void* {  // no failure since the exchange above
+    held = bytes / R;
+    recs.ensure(std::max<size_t>(bytes, 1));
+    return recs.data();
+  });
   send.release();
   timing_mark("import.gather");
-  const uint64_t held = recs.size() / R;
   const size_t b0 = first_brick[size_t(me)], b1 = first_brick[size_t(me) + 1];
 
   // ---- 6. each rank sorts its bricks; rank 0 writes them all, in brick order
   ImportReport rep;
   if (me != 0) {
-    std::vector<std::string> msgs;
+    Pack msg;
+    size_t bytes = 1;  // the message's exact size: no copies as it grows
+    for (size_t b = b0; b < b1; ++b)
+      bytes += 8 + sizeof(Bounds3) + 32 + bricks[b].count * (36 + 8 * scalar_names.size()) + 8 * scalar_names.size();
+    msg.reserve(bytes);
+    msg.put('B');
     step([&] {
       BrickSink sink(
           *lay, remap, bricks,
-          [&](size_t b, const AtomBatch& a, const Bounds3& atoms) { msgs.push_back(pack_brick(b, a, atoms)); }, *plan,
-          held);
+          [&](size_t b, const AtomBatch& a, const Bounds3& atoms) { pack_brick(msg, b, a, atoms); }, *plan, held);
       write_records(recs.data(), held, *lay, nullptr, bricks, b0, b1, sink);
     });
-    recs = {};
-    uint64_t ticket = 0;
-    for (const std::string& m : msgs) ticket = c.post(0, m.data(), m.size());
-    const char stop = 'X';
-    if (failed) ticket = c.post(0, &stop, 1);
-    c.wait_sent(ticket);
+    recs.release();
+    if (failed) msg.str() = "X";
+    c.send(0, msg.str().data(), msg.str().size());
     if (!sync("")) return std::nullopt;
     return rep;
   }
@@ -1266,23 +1271,32 @@ std::optional<ImportReport> import_atoms_over_ranks(const ImportOptions& opt, co
     BrickSink sink(*lay, remap, bricks, *writer, *plan, held);
     write_records(recs.data(), held, *lay, nullptr, bricks, b0, b1, sink);
   });
-  recs = {};
+  recs.release();
   bool others_failed = false;
   AtomBatch batch;
-  for (int k = 1; k < P; ++k)
-    for (size_t b = first_brick[size_t(k)]; b < first_brick[size_t(k) + 1]; ++b) {
-      const std::string msg = c.recv(k);  // every one, whatever failed: the sender waits for it
-      if (msg == "X") {
-        others_failed = true;
-        break;
-      }
-      step([&] {
+  for (int k = 1; k < P; ++k) {  // one message from every rank
+    RawBuffer msg;
+    size_t len = 0;
+    c.recv_into(k, [&](size_t bytes) -> void* {  // whatever failed here: the sender waits for it
+      len = bytes;
+      msg.ensure(std::max<size_t>(bytes, 1));
+      return msg.data();
+    });
+    if (len == 1 && msg.data()[0] == 'X') {
+      others_failed = true;
+      continue;
+    }
+    step([&] {
+      Unpack u(msg.data(), len);
+      MVIS_CHECK(u.get<char>() == 'B');
+      for (size_t b = first_brick[size_t(k)]; b < first_brick[size_t(k) + 1]; ++b) {
         Bounds3 atoms;
-        MVIS_CHECK(unpack_brick(msg, batch, atoms) == b && batch.size() == bricks[b].count);
+        MVIS_CHECK(unpack_brick(u, batch, atoms) == b && batch.size() == bricks[b].count);
         writer->append_atoms(batch, 0, batch.size());
         bricks[b].atoms = atoms;
-      });
-    }
+      }
+    });
+  }
   if (!others_failed)
     step([&] {
       writer->set_bricks(bricks);

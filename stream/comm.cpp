@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <iterator>
 #include <new>
@@ -29,10 +30,14 @@ class SingleProcess final : public Comm {
   void wait_sent(uint64_t) const override {}
   void poll() const override {}
   std::vector<uint64_t> all_to_all(const void* send, const std::vector<uint64_t>& send_counts, size_t unit,
-                                   std::vector<unsigned char>& recv) const override {
-    const auto* p = static_cast<const unsigned char*>(send);
-    recv.assign(p, p + send_counts.at(0) * unit);
+                                   const std::function<void*(size_t)>& alloc) const override {
+    const size_t n = send_counts.at(0) * unit;
+    void* to = alloc(n);
+    if (n) std::memcpy(to, send, n);
     return send_counts;
+  }
+  void recv_into(int, const std::function<void*(size_t)>&) const override {
+    throw InternalError("recv: a single process has no other rank");
   }
   void all_sum(uint64_t*, size_t) const override {}
   [[noreturn]] void abort(int code) const override { std::_Exit(code); }

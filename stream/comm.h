@@ -60,10 +60,14 @@ class Comm {
   /// Collective, every rank at once (mpirun import's exchange by brick):
   /// rank r sends send_counts[k] items of `unit` bytes to rank k, the
   /// blocks lying one after another in rank order in `send`; returns the
-  /// items each rank sent here, with the blocks in rank order in `recv`
-  /// (resized). Carries no failures: meet a rank_exchange just before.
+  /// items each rank sent here, with the blocks in rank order in the
+  /// buffer alloc(bytes) gives (called once, with the total). Carries no
+  /// failures: meet a rank_exchange just before.
   virtual std::vector<uint64_t> all_to_all(const void* send, const std::vector<uint64_t>& send_counts, size_t unit,
-                                           std::vector<unsigned char>& recv) const = 0;
+                                           const std::function<void*(size_t)>& alloc) const = 0;
+  /// recv into the buffer alloc(bytes) gives (not zeroed first, as a
+  /// string would be: for large messages).
+  virtual void recv_into(int from, const std::function<void*(size_t)>& alloc) const = 0;
   /// Collective: v[0, n) summed over the ranks, on every rank. Carries no
   /// failures either.
   virtual void all_sum(uint64_t* v, size_t n) const = 0;

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <deque>
+#include <functional>
 #include <memory>
 #include <string>
 #include <thread>
@@ -100,28 +101,37 @@ class MpiComm final : public Comm {
     if (std::this_thread::get_id() == main_ && !posted_.empty()) test_posted();
   }
   std::string recv(int from) const override {
+    std::string out;
+    recv_into(from, [&](size_t n) -> void* {
+      out.resize(n);
+      return out.data();
+    });
+    return out;
+  }
+  void recv_into(int from, const std::function<void*(size_t)>& alloc) const override {
     uint64_t len = 0;
     MPI_Request r;
     MPI_Irecv(&len, 8, MPI_BYTE, from, kTag, MPI_COMM_WORLD, &r);
     // a rank of the render's chain waits here for each row: wake soon
     wait(r, std::chrono::microseconds(2000));
-    std::string out(len, '\0');
+    char* out = static_cast<char*>(alloc(len));
     for (size_t at = 0; at < len; at += kPiece) {
-      MPI_Irecv(out.data() + at, static_cast<int>(std::min<size_t>(kPiece, len - at)), MPI_BYTE, from, kTag,
+      MPI_Irecv(out + at, static_cast<int>(std::min<size_t>(kPiece, len - at)), MPI_BYTE, from, kTag,
                 MPI_COMM_WORLD, &r);
       wait(r);
     }
-    return out;
   }
   // Counts in items of `unit` bytes (an MPI contiguous type), so a
   // rank's share may pass 2^31 bytes; the items must stay under 2^31.
+  // Blocking calls, unlike the others here: the ranks come to these
+  // together (straight from an exchange), and a non-blocking collective
+  // moves its data only while a rank is inside MPI, so napping between
+  // tests made a 50 MB exchange take 0.9 s.
   std::vector<uint64_t> all_to_all(const void* send, const std::vector<uint64_t>& send_counts, size_t unit,
-                                   std::vector<unsigned char>& recv) const override {
+                                   const std::function<void*(size_t)>& alloc) const override {
     const size_t P = static_cast<size_t>(size_);
     std::vector<uint64_t> recv_counts(P);
-    MPI_Request r;
-    MPI_Ialltoall(send_counts.data(), 1, MPI_UINT64_T, recv_counts.data(), 1, MPI_UINT64_T, MPI_COMM_WORLD, &r);
-    wait(r);
+    MPI_Alltoall(send_counts.data(), 1, MPI_UINT64_T, recv_counts.data(), 1, MPI_UINT64_T, MPI_COMM_WORLD);
     std::vector<int> sc(P), sd(P), rc(P), rd(P);
     uint64_t s_at = 0, r_at = 0;
     for (size_t k = 0; k < P; ++k) {
@@ -136,19 +146,17 @@ class MpiComm final : public Comm {
       s_at += send_counts[k];
       r_at += recv_counts[k];
     }
-    recv.resize(r_at * unit);
+    void* recv = alloc(r_at * unit);
     MPI_Datatype item;
     MPI_Type_contiguous(static_cast<int>(unit), MPI_BYTE, &item);
     MPI_Type_commit(&item);
-    MPI_Ialltoallv(send, sc.data(), sd.data(), item, recv.data(), rc.data(), rd.data(), item, MPI_COMM_WORLD, &r);
-    wait(r);
+    MPI_Alltoallv(send, sc.data(), sd.data(), item, recv, rc.data(), rd.data(), item, MPI_COMM_WORLD);
     MPI_Type_free(&item);
     return recv_counts;
   }
   void all_sum(uint64_t* v, size_t n) const override {
-    MPI_Request r;
-    MPI_Iallreduce(MPI_IN_PLACE, v, static_cast<int>(n), MPI_UINT64_T, MPI_SUM, MPI_COMM_WORLD, &r);
-    wait(r);
+    if (n > size_t(INT32_MAX)) throw IoError("mpirun: a sum of more than 2^31 values");
+    MPI_Allreduce(MPI_IN_PLACE, v, static_cast<int>(n), MPI_UINT64_T, MPI_SUM, MPI_COMM_WORLD);
   }
   [[noreturn]] void abort(int code) const override {
     MPI_Abort(MPI_COMM_WORLD, code);
