@@ -572,7 +572,10 @@ class Renderer {
   /// and looked up once and kept across bands and frames while they fit a
   /// eighth of --mem: a chunk at a time, so a miss costs no more memory
   /// than reading the chunk did.
-  std::shared_ptr<const BrickTets> brick_tets(size_t b, uint64_t at, uint64_t count);
+  /// `dests` (under mpirun, a brick not wholly this rank's): only the tets
+  /// that may reach this rank's space, found among those owners.
+  std::shared_ptr<const BrickTets> brick_tets(size_t b, uint64_t at, uint64_t count,
+                                              const std::vector<uint32_t>* dests = nullptr);
   static uint64_t chunk_key(size_t b, uint64_t at) { return uint64_t(b) << 24 | (at / kTetChunk); }
   /// The vertex data of every brick whose atoms `rows` use (held while
   /// they are in use), loaded in brick order; `index` maps a brick to its
@@ -622,6 +625,7 @@ class Renderer {
   bool coloured_ = false;  ///< prepare_colour ran
   std::optional<std::pair<double, double>> range_share_;  ///< this rank's share of the value range
   LruCache<uint64_t, BrickTets> geom_;  ///< by chunk_key
+  uint64_t run_tag_ = 0;  ///< under mpirun: the bricks of this rank's run, for which geom_ holds tets
   bool xray_ = false, colormap_ = false;
   /// the colouring makes some values fully transparent (set by prepare_colour)
   bool may_clear_ = false;
@@ -829,6 +833,14 @@ void Renderer::prepare_view() {
     vis_hi_ = uint32_t(hi);
     from_ = r + 1 < P ? r + 1 : -1;
     to_ = r - 1;
+    // the tets kept of a brick not wholly this rank's depend on the bricks
+    // of its run: another run (another view) loads them again
+    std::vector<size_t> run(order.begin() + std::ptrdiff_t(lo), order.begin() + std::ptrdiff_t(hi));
+    std::sort(run.begin(), run.end());
+    uint64_t tag = 0x51ed270b27a3c8f1ULL ^ run.size();
+    for (size_t b : run) tag = mix64(tag ^ uint64_t(b));
+    if (tag != run_tag_) geom_.clear();
+    run_tag_ = tag;
   }
 }
 
@@ -888,7 +900,8 @@ void Renderer::hold(const Rows& rows, std::vector<std::shared_ptr<const BrickVer
   tbb::parallel_for(size_t(0), need.size(), [&](size_t j) { held[index[need[j]]] = verts_->get(need[j]); });
 }
 
-std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uint64_t n) {
+std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uint64_t n,
+                                                      const std::vector<uint32_t>* dests) {
   return geom_.get(
       chunk_key(b, at),
       [&] {
@@ -926,19 +939,48 @@ std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uin
           }
           g.key = key;
         };
-        // the copies of tet i: first[i] .. first[i + 1] (one per shift that
+        // under mpirun, a brick whose tets reach other ranks' space as well
+        // as this one's: only the tets whose box meets this rank's space
+        // (the owner test setup_band makes, so it would drop the others),
+        // before they are placed, coloured and kept
+        std::vector<uint32_t> kept;
+        if (dests) {
+          std::vector<uint8_t> keep(n, 0);
+          tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+            std::vector<uint32_t> list;
+            for (size_t i = rg.begin(); i != rg.end(); ++i) {
+              Bounds3 box;
+              for (size_t k = 0; k < 4; ++k) {
+                const uint64_t row = uint64_t(rows[i][k]);
+                const BrickVerts* src = held[index[verts_->brick_of(row)]].get();
+                Vec3 p = src->pos[size_t(row - src->first)];
+                if (images) p = p + image_offset(cell, image_of(imgs[i], k));
+                box.extend(p);
+              }
+              Owners o;
+              list.clear();
+              find_owners(box.lo, box.hi, *dests, o, &list);
+              keep[i] = std::any_of(list.begin(), list.end(), [&](uint32_t r) { return mine(r); });
+            }
+          });
+          for (size_t i = 0; i < n; ++i)
+            if (keep[i]) kept.push_back(uint32_t(i));
+        }
+        const size_t m = dests ? kept.size() : size_t(n);
+        auto tet_of = [&](size_t j) { return dests ? size_t(kept[j]) : j; };
+        // the copies of tet j: first[j] .. first[j + 1] (one per shift that
         // meets the cell; one, unshifted, when the cell is not periodic)
-        const std::vector<uint64_t> first = copy_offsets(clip_, n, [&](size_t i, std::vector<ImageShift>& sh) {
+        const std::vector<uint64_t> first = copy_offsets(clip_, m, [&](size_t j, std::vector<ImageShift>& sh) {
           TetGeom g;
-          place(i, g);
+          place(tet_of(j), g);
           clip_.shifts(g.p, 4, sh);
         });
-        out->tets.resize(first[n]);
-        tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+        out->tets.resize(first[m]);
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, m, 4096), [&](const tbb::blocked_range<size_t>& rg) {
           std::vector<ImageShift> sh{{0, 0, 0}};
           for (size_t i = rg.begin(); i != rg.end(); ++i) {
             TetGeom at_image;
-            place(i, at_image);
+            place(tet_of(i), at_image);
             if (clip_.active()) clip_.shifts(at_image.p, 4, sh);
             for (size_t c = 0; c < sh.size(); ++c) {
               TetGeom& g = out->tets[first[i] + c];
@@ -1000,6 +1042,8 @@ bool Renderer::setup_band(int y0, int y1) {
   for (const BrickView& bv : bricks_) {
     if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
     if (std::none_of(bv.dests.begin(), bv.dests.end(), [&](uint32_t r) { return mine(r); })) continue;
+    // (always, in a single process)
+    const bool whole = std::all_of(bv.dests.begin(), bv.dests.end(), [&](uint32_t r) { return mine(r); });
     const size_t b = bv.brick;
     // every brick whose atoms these triangles use, held while they are set up
     std::vector<std::shared_ptr<const BrickVerts>> held;
@@ -1030,7 +1074,8 @@ bool Renderer::setup_band(int y0, int y1) {
     // XRAY of a periodic cell sums the tets' chords (below)
     if ((!xray_ || clip_.active()) && bv.tets) {
       for (uint64_t at = 0; at < bv.tets; at += kTetChunk) {
-        const std::shared_ptr<const BrickTets> geo = brick_tets(b, at, std::min(kTetChunk, bv.tets - at));
+        const std::shared_ptr<const BrickTets> geo =
+            brick_tets(b, at, std::min(kTetChunk, bv.tets - at), whole || clip_.active() ? nullptr : &bv.dests);
         // the clear tets left out, unless a transparent tet still counts:
         // the depth of the first material (--exr) and the cut faces (drawn
         // where the material meets the plane) see them

@@ -53,6 +53,13 @@ class LruCache {
   }
 
   uint64_t budget() const { return budget_; }
+  /// Forgets every value (holders keep theirs).
+  void clear() {
+    std::lock_guard<std::mutex> lock(mu_);
+    map_.clear();
+    lru_.clear();
+    bytes_ = 0;
+  }
   bool contains(const Key& key) const {
     std::lock_guard<std::mutex> lock(mu_);
     return map_.count(key) > 0;
