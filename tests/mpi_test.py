@@ -293,8 +293,21 @@ def main():
         for sub in ("one", "two"):
             os.mkdir(j(sub))
         mvis("import", j("r.dump"), "-o", j("one", "r.h5"), "--brick-atoms", "500")
-        mpirun(2, "import", j("r.dump"), "-o", j("two", "r.h5"), "--brick-atoms", "500")
-        check("import -np 2 = single process (store bytes)", read(j("one", "r.h5")) == read(j("two", "r.h5")))
+        for n in (2, 3):
+            mpirun(n, "import", j("r.dump"), "-o", j("two", "r.h5"), "--brick-atoms", "500", "--force")
+            check(f"import -np {n} = single process (store bytes)", read(j("one", "r.h5")) == read(j("two", "r.h5")))
+        # shares too large for --mem: rank 0 sorts alone, out of core, from the share files
+        mvis("gen", "random", "-o", j("m.dump"), "--atoms", "400000")
+        for sub in ("m1", "m2"):
+            os.mkdir(j(sub))
+        args = ["import", j("m.dump"), "--brick-atoms", "20000", "--force"]
+        mvis(*args, "-o", j("m1", "m.h5"), "--mem", "32M")
+        r = subprocess.run(mpirun_args(2, [])[:-1] + ["--mem", "32M", *args, "-o", j("m2", "m.h5")],
+                           capture_output=True, text=True, env=ENV, timeout=300 * TIME_SCALE)
+        check("import -np 2 --mem 32M: parsed in shares, sorted on rank 0 alone",
+              r.returncode == 0 and "parsed in 2 byte-range shares" in r.stdout and "sorted on" not in r.stdout,
+              r.stdout + r.stderr)
+        check("import -np 2 --mem 32M = single process (store bytes)", read(j("m1", "m.h5")) == read(j("m2", "m.h5")))
         same_import_on_ranks(d)
 
         # prep: random points; a periodic crystal with vacancies, with the
