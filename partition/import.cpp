@@ -1010,7 +1010,8 @@ bool import_fits_over_ranks(const ImportOptions& opt, size_t nscalars, uint64_t 
   // and received; the sorted bricks a rank sends take less than the records
   // they replace
   const uint64_t need = max_lines * (3 * R + 16) + 2 * opt.brick_atoms * R + plan.in_flight_bytes(opt.brick_atoms, true);
-  return max_lines < (uint64_t{1} << 32) && need <= opt.mem_bytes / 4 * 3;
+  // (MPI counts are ints: a rank exchanges fewer than 2^31 records)
+  return max_lines + 2 * opt.brick_atoms < (uint64_t{1} << 31) && need <= opt.mem_bytes / 4 * 3;
 }
 
 std::optional<ImportReport> import_atoms_over_ranks(const ImportOptions& opt, const Comm& c, const RankShare& share) {
