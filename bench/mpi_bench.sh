@@ -72,17 +72,19 @@ if [ "$ONLY" = import ]; then
   import_case() {
     local label="$1" r="$2"; shift 2
     mkdir -p "$WORK/$label"
-    timed_run "$@" import "$WORK/big.dump" -o "$WORK/$label/s.h5" --brick-atoms "$BRICK" --force
+    timed_run "$@" import "$WORK/big.dump" -o "$WORK/$label/s.h5" --brick-atoms "$BRICK" --force ${EXTRA:-}
     row "import-$label" "$r"
     echo "import $label run $r: $T s, CPU $CPU s, peak RSS $((RSS / 1024)) MiB, load $(cut -d' ' -f1 /proc/loadavg)"
   }
   for r in $(seq "$RUNS"); do
     import_case np1-t1 "$r" $MVIS --threads 1
     import_case np2-t1 "$r" mpirun --oversubscribe -np 2 $MVIS --threads 1
+    EXTRA=--sort-on-ranks import_case np2-t1-sort "$r" mpirun --oversubscribe -np 2 $MVIS --threads 1
     import_case np1-t2 "$r" $MVIS --threads 2
   done
   medians import-np1-t1 import-np2-t1 import-np1-t2
-  for c in np2-t1 np1-t2; do
+  medians import-np1-t1 import-np2-t1-sort import-np1-t2  # the 2-rank figure: --sort-on-ranks
+  for c in np2-t1 np2-t1-sort np1-t2; do
     cmp -s "$WORK/np1-t1/s.h5" "$WORK/$c/s.h5" && echo "import $c: same store bytes as np1-t1" ||
       { echo "import $c: store differs from np1-t1" >&2; exit 1; }
   done

@@ -43,6 +43,10 @@ struct ImportOptions {
   /// mpirun import (tools/cmd_import.cpp): the input's atom lines come in
   /// byte-range shares, this process parsing the first (io/column_text.h).
   std::shared_ptr<const ReadParts> parts;
+  /// mpirun import (--sort-on-ranks): every rank sorts its own bricks, the
+  /// records exchanged by brick, when the shares fit --mem; else rank 0
+  /// sorts them all from the share files (faster on one node: see README)
+  bool sort_on_ranks = false;
 };
 
 struct ImportReport {

@@ -6,8 +6,8 @@
   defect channels are the same bytes, for random points, a periodic crystal
   with vacancies (defects and csp) and a cracked crystal;
 - import with -np 2 and 3 writes the same store bytes as without mpirun,
-  parsing the input in byte-range shares and sorting each rank's bricks
-  on that rank: LAMMPS dumps (a frame followed by another, whose header
+  parsing the input in byte-range shares, rank 0 sorting the bricks (the
+  default) or, with --sort-on-ranks, each rank its own: LAMMPS dumps (a frame followed by another, whose header
   the shares cut; the last frame; a few atoms whose lines the shares cut;
   a periodic cell with atoms outside it in every share, warned about once)
   and extended XYZ (species first met in later shares, --mask; no cell,
@@ -154,9 +154,14 @@ def same_import_on_ranks(d):
     }
     for name, (src, opts) in cases.items():
         stores, notes = [], []
-        for n in (0, 2, 3):
-            os.makedirs(j(f"imp{n}"), exist_ok=True)
-            args = ["import", j(src), "-o", j(f"imp{n}", "s.h5"), "--brick-atoms", "300", "--force", *opts]
+        # (ranks, --sort-on-ranks): rank 0 sorts (the default), or each rank its own bricks
+        runs = ((0, False), (2, False), (2, True), (3, True))
+        for n, on_ranks in runs:
+            sub = f"imp{n}{'s' if on_ranks else ''}"
+            os.makedirs(j(sub), exist_ok=True)
+            args = ["import", j(src), "-o", j(sub, "s.h5"), "--brick-atoms", "300", "--force", *opts]
+            if on_ranks:
+                args.append("--sort-on-ranks")
             if n:
                 r = subprocess.run(mpirun_args(n, args)[:-len(args) - 1] + args, capture_output=True, text=True,
                                    env=ENV, timeout=300 * TIME_SCALE)
@@ -164,20 +169,23 @@ def same_import_on_ranks(d):
                 split = f"parsed in {n} byte-range shares" in r.stdout
                 check(f"import {name}, -np {n}: {'one process' if 'gzip' in name else 'in shares'}",
                       split != ("gzip" in name), r.stdout)
-                # each rank sorts its own bricks (records exchanged by brick)
-                check(f"import {name}, -np {n}: {'no' if 'gzip' in name else 'a'} sort over the ranks",
-                      (f"bricks sorted on {n} ranks" in r.stdout) != ("gzip" in name), r.stdout)
+                # with --sort-on-ranks each rank sorts its own bricks (records exchanged by brick)
+                sorted_here = on_ranks and "gzip" not in name
+                check(f"import {name}, -np {n}{' --sort-on-ranks' if on_ranks else ''}: "
+                      f"{'a' if sorted_here else 'no'} sort over the ranks",
+                      (f"bricks sorted on {n} ranks" in r.stdout) == sorted_here, r.stdout)
             else:
                 r = mvis(*args)
             notes.append(mvis_lines(r.stderr))
-            stores.append(read(j(f"imp{n}", "s.h5")))
+            stores.append(read(j(sub, "s.h5")))
         if "outside" in name:
             check(f"import {name}: atoms were wrapped", any("wrapped" in l for l in notes[0]), str(notes[0]))
-        for k, n in enumerate((2, 3), 1):
-            check(f"import {name}: -np {n} = single process (store bytes)", stores[k] == stores[0])
-            check(f"import {name}: -np {n} warns as the single process", notes[k] == notes[0], str(notes[k]))
-        check(f"import {name}: no share files left", not any(".share-" in f for k in (2, 3)
-                                                            for f in os.listdir(j(f"imp{k}"))))
+        for k, (n, on_ranks) in enumerate(runs[1:], 1):
+            how = f"-np {n}{' --sort-on-ranks' if on_ranks else ''}"
+            check(f"import {name}: {how} = single process (store bytes)", stores[k] == stores[0])
+            check(f"import {name}: {how} warns as the single process", notes[k] == notes[0], str(notes[k]))
+        check(f"import {name}: no share files left", not any(".share-" in f for sub in ("imp2", "imp2s", "imp3s")
+                                                            for f in os.listdir(j(sub))))
     # errors in a later share, and a frame shorter than its count: the
     # single process's line and exit code
     bad = lines[:]
@@ -197,12 +205,13 @@ def same_import_on_ranks(d):
         args = ["import", j(src), "-o", j("err.h5"), "--force"]
         single = mvis(*args, ok=False)
         check(f"import {name}: the single process fails", single.returncode == 2, single.stderr)
-        for n in (2, 3):
-            r = mpirun(n, *args, ok=False)
-            check(f"import {name}, -np {n}: the single process's error line",
+        for n, extra in ((2, []), (2, ["--sort-on-ranks"]), (3, ["--sort-on-ranks"])):
+            r = mpirun(n, *args, *extra, ok=False)
+            how = " ".join([f"-np {n}", *extra])
+            check(f"import {name}, {how}: the single process's error line",
                   mvis_lines(r.stderr) == mvis_lines(single.stderr), r.stderr)
-            check(f"import {name}, -np {n}: the single process's exit code", r.returncode == single.returncode)
-            check(f"import {name}, -np {n}: no store, no share files",
+            check(f"import {name}, {how}: the single process's exit code", r.returncode == single.returncode)
+            check(f"import {name}, {how}: no store, no share files",
                   not os.path.exists(j("err.h5")) and not any(".share-" in f for f in os.listdir(d)))
 
 
@@ -302,9 +311,9 @@ def main():
             os.mkdir(j(sub))
         args = ["import", j("m.dump"), "--brick-atoms", "20000", "--force"]
         mvis(*args, "-o", j("m1", "m.h5"), "--mem", "32M")
-        r = subprocess.run(mpirun_args(2, [])[:-1] + ["--mem", "32M", *args, "-o", j("m2", "m.h5")],
+        r = subprocess.run(mpirun_args(2, [])[:-1] + ["--mem", "32M", *args, "-o", j("m2", "m.h5"), "--sort-on-ranks"],
                            capture_output=True, text=True, env=ENV, timeout=300 * TIME_SCALE)
-        check("import -np 2 --mem 32M: parsed in shares, sorted on rank 0 alone",
+        check("import -np 2 --mem 32M --sort-on-ranks: parsed in shares, sorted on rank 0 alone",
               r.returncode == 0 and "parsed in 2 byte-range shares" in r.stdout and "sorted on" not in r.stdout,
               r.stdout + r.stderr)
         check("import -np 2 --mem 32M = single process (store bytes)", read(j("m1", "m.h5")) == read(j("m2", "m.h5")))

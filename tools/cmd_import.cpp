@@ -101,10 +101,10 @@ ImportReport import_over_ranks(const ImportOptions& imp) {
   const uint64_t atoms = reader->header().atoms;
   if (total < atoms) return alone();  // a truncated frame: the single process's error
   const uint64_t mine = std::min(lines, atoms > first ? atoms - first : 0);
-  // 2a. shares that fit --mem: every rank sorts its own bricks too
+  // 2a. --sort-on-ranks, shares that fit --mem: every rank sorts its own bricks too
   uint64_t max_lines = 0;
   for (int k = 0; k < P; ++k) max_lines = std::max<uint64_t>(max_lines, std::stoull(counts[size_t(k)]));
-  if (import_fits_over_ranks(imp, reader->header().scalar_names.size(), max_lines)) {
+  if (imp.sort_on_ranks && import_fits_over_ranks(imp, reader->header().scalar_names.size(), max_lines)) {
     reader.reset();
     if (auto rep = import_atoms_over_ranks(imp, c, {first, mine})) return *rep;
     return alone();  // some rank failed: the single process's error, from rank 0 alone
@@ -251,6 +251,9 @@ Command add_import(CLI::App& app, const GlobalOptions& g) {
   sub->add_option("--types", a->types, "Element names of LAMMPS types 1,2,... e.g. Cu,Ni");
   sub->add_option("--tmp", imp.tmp_dir, "Directory for the temporary spill (default: beside the output)");
   sub->add_flag("--force", imp.force, "Overwrite an existing store");
+  sub->add_flag("--sort-on-ranks", imp.sort_on_ranks,
+                "mpirun: every rank sorts its own bricks (records exchanged by brick) when the shares fit --mem, "
+                "instead of rank 0 sorting them all; same store bytes");
   sub->add_option("--repeat", a->repeat, "CIF: unit cells along a, b, c (NX NY NZ)")->expected(3);
   sub->add_option("--block", imp.read.block, "CIF: the data block to read, by name or 0-based index");
   sub->add_option("--reduce", a->reduce,
