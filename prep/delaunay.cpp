@@ -14,7 +14,10 @@
 #include <cmath>
 #include <map>
 #include <numeric>
+#include <optional>
 #include <tuple>
+#include <unordered_map>
+#include <unordered_set>
 
 #include <fmt/format.h>
 
@@ -31,6 +34,9 @@ namespace {
 /// inf: flat). The cells a halo insertion leaves alone keep theirs.
 struct CellSphere {
   Sphere s{{0, 0, 0}, -1};
+  /// prep --tetra pattern: a left-out point lies in the sphere (-1: not
+  /// yet looked at), so the cell is no tet of the whole point set
+  int8_t blocked = -1;
 };
 
 using K = CGAL::Exact_predicates_inexact_constructions_kernel;
@@ -70,6 +76,17 @@ DT build(const std::vector<Vec3>& pos, const std::vector<uint32_t>& keep) {
   insert_points(dt, pos, keep, 0);
   return dt;
 }
+
+/// Hashes of small index arrays (faces and tets as local indices, grid
+/// buckets).
+struct ArrayHash {
+  template <class T, size_t N>
+  size_t operator()(const std::array<T, N>& a) const {
+    uint64_t h = 0x9E3779B97F4A7C15ull;
+    for (const T& x : a) h = (h ^ static_cast<uint64_t>(x)) * 0xff51afd7ed558ccdull;
+    return static_cast<size_t>(h ^ (h >> 32));
+  }
+};
 
 /// True when no atom of the sample lies beyond the plane of the outward
 /// face (a, b, c): none of the sample's extreme points is on its positive
@@ -253,6 +270,13 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
   LocalResult res;
   std::vector<uint32_t> now_kept = drop_coincident(in, res);
   if (!res.duplicates.empty() && !in.merge_duplicates) return res;
+  const PatternRegion* pr = in.pattern;
+  bool any_out = false;  // then the whole point set is three-dimensional (a left-out point has a star of tets)
+  if (pr) {
+    const size_t before = now_kept.size();
+    std::erase_if(now_kept, [&](uint32_t i) { return pr->out[i] != 0; });
+    any_out = now_kept.size() < before;
+  }
 
   Stopwatch clock;
   Impl& state = *impl_;
@@ -273,10 +297,14 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
   const std::vector<uint32_t>& keep = state.keep;
   res.delaunay_s = clock.lap();
   res.dimension = dt.dimension();
-  if (res.dimension < 3) {
+  if (res.dimension < 3 && !any_out) {
     res.needed_halo = kInf;  // no tet to measure
     return res;
   }
+  // pattern: S may be flat or tiny (a brick inside a perfect crystal);
+  // then no tet but the pattern's has its vertices in S
+  const bool cells = res.dimension == 3;
+  if (any_out) res.dimension = 3;
 
   auto local = [&](DT::Vertex_handle v) { return keep[v->info()]; };
   // A vertex is (row, image shift); the order every brick agrees on.
@@ -329,7 +357,74 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
     return sees_all || (std::isfinite(sphere(c).radius) && certified(sphere(c), in.region, in.halo, in.all));
   };
   const bool hull_mode = !std::isfinite(in.alpha);
-  auto kept = [&](DT::Cell_handle c) { return !dt.is_infinite(c) && (hull_mode || sphere(c).radius <= in.alpha); };
+  // pattern: the left-out points on a grid of cells alpha wide, for the
+  // empty-sphere test of the cells of S's triangulation
+  const double grid = std::max(in.alpha, 1e-9);
+  auto bucket = [&](const Vec3& p) {
+    return std::array<int64_t, 3>{static_cast<int64_t>(std::floor(p[0] / grid)),
+                                  static_cast<int64_t>(std::floor(p[1] / grid)),
+                                  static_cast<int64_t>(std::floor(p[2] / grid))};
+  };
+  std::unordered_map<std::array<int64_t, 3>, std::vector<uint32_t>, ArrayHash> out_grid;
+  if (pr)
+    for (uint32_t i = 0; i < in.pos.size(); ++i)
+      if (pr->out[i]) out_grid[bucket(in.pos[i])].push_back(i);
+  // A left-out point strictly inside the cell's sphere (CGAL's perturbed
+  // test, the one its triangulation of every point would make).
+  auto blocked = [&](DT::Cell_handle c) {
+    int8_t& b = c->info().blocked;
+    if (b >= 0) return b == 1;
+    b = 0;
+    const Sphere& s = sphere(c);
+    const double r = s.radius * (1 + 1e-7) + 1e-9;
+    const auto lo = bucket(s.center - Vec3{r, r, r}), hi = bucket(s.center + Vec3{r, r, r});
+    for (int64_t x = lo[0]; x <= hi[0] && b == 0; ++x)
+      for (int64_t y = lo[1]; y <= hi[1] && b == 0; ++y)
+        for (int64_t z = lo[2]; z <= hi[2] && b == 0; ++z) {
+          auto it = out_grid.find({x, y, z});
+          if (it == out_grid.end()) continue;
+          for (uint32_t q : it->second) {
+            const Vec3 e = in.pos[q] - s.center;
+            if (dot(e, e) <= r * r && dt.side_of_sphere(c, to_point(in.pos[q]), true) == CGAL::ON_BOUNDED_SIDE) {
+              b = 1;
+              break;
+            }
+          }
+        }
+    return b == 1;
+  };
+  auto kept = [&](DT::Cell_handle c) {
+    return !dt.is_infinite(c) && (hull_mode || sphere(c).radius <= in.alpha) && !(pr && blocked(c));
+  };
+  // pattern: the faces of the pattern tets on S (how many tets hold each)
+  // and those tets that S's triangulation has too
+  auto sorted3 = [](std::array<uint32_t, 3> f) {
+    std::sort(f.begin(), f.end());
+    return f;
+  };
+  std::unordered_map<std::array<uint32_t, 3>, uint8_t, ArrayHash> pt_faces;
+  std::unordered_set<std::array<uint32_t, 4>, ArrayHash> pt_cells;
+  if (pr)
+    for (const auto& q : pr->tets) {
+      size_t in_s = 0;
+      for (uint32_t v : q) in_s += pr->out[v] == 0;
+      if (in_s == 4) {
+        auto t = q;
+        std::sort(t.begin(), t.end());
+        pt_cells.insert(t);
+      }
+      for (size_t i = 0; i < 4; ++i) {
+        std::array<uint32_t, 3> f;
+        for (size_t j = 0, m = 0; j < 4; ++j)
+          if (j != i) f[m++] = q[j];
+        if (pr->out[f[0]] || pr->out[f[1]] || pr->out[f[2]]) continue;
+        ++pt_faces[sorted3(f)];
+      }
+    }
+  auto pattern_faces = [&](const std::array<uint32_t, 3>& f) {
+    auto it = pt_faces.find(sorted3(f));
+    return it == pt_faces.end() ? 0 : int(it->second);
+  };
   // An uncertified tet, and the halo its sphere asks for.
   auto uncertified_cell = [&](DT::Cell_handle c) {
     ++res.uncertified;
@@ -373,19 +468,43 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
   // unseen region; beyond 2 alpha it is not kept either. Anything else is
   // counted uncertified (the caller widens the halo; at 4 alpha and more
   // it cannot happen).
-  auto surface_face = [&](DT::Cell_handle c, int i) {
-    const DT::Cell_handle nb = c->neighbor(i);
-    if (hull_mode) return dt.is_infinite(nb);
-    if (!dt.is_infinite(nb) && is_certified(nb)) return !kept(nb);
-    if (kept(nb)) {
+  FaceRows faces;
+  NormalParts normal_parts;  // summed per atom in face order by assemble_mesh
+  // With the pattern, a pattern tet beyond the face (it holds the face's
+  // three points, in S, and a fourth, maybe left out) is looked up first:
+  // any other tet beyond it is a tet of S's triangulation. `nb`: the cell
+  // of S's triangulation beyond the face, if it has the face.
+  auto surface_beyond = [&](std::optional<DT::Cell_handle> nb, const std::array<uint32_t, 3>& f) {
+    if (hull_mode) return nb && dt.is_infinite(*nb);
+    if (nb && !dt.is_infinite(*nb) && is_certified(*nb)) return !kept(*nb);
+    if (nb && kept(*nb)) {
       uncertified_face();
       return false;
     }
     double d = 0;
-    for (int j = 0; j < 4; ++j)
-      if (j != i) d = std::max(d, unseen_distance(in.pos[local(c->vertex(j))], in));
+    for (uint32_t x : f) d = std::max(d, unseen_distance(in.pos[x], in));
     if (!(d > 2 * in.alpha)) uncertified_face();
     return true;
+  };
+  auto face_of = [&](DT::Cell_handle c, int i) {
+    std::array<uint32_t, 3> f;
+    for (int j = 0, m = 0; j < 4; ++j)
+      if (j != i) f[static_cast<size_t>(m++)] = local(c->vertex(j));
+    return f;
+  };
+  auto surface_face = [&](DT::Cell_handle c, int i) {
+    const auto f = face_of(c, i);
+    if (pr && pattern_faces(f) > 0) return false;
+    return surface_beyond(c->neighbor(i), f);
+  };
+  // A surface face's share of its owned atoms' normals.
+  auto add_normal = [&](const std::array<uint32_t, 3>& f, const Vec3& w) {
+    for (uint32_t x : f)
+      if (x < in.owned) {
+        Tri key{in.id[f[0]], in.id[f[1]], in.id[f[2]]};
+        std::sort(key.begin(), key.end());
+        normal_parts.emplace_back(x, key, w);
+      }
   };
 
   // One pass over the cells. A kept tet whose lowest-row vertex is owned is
@@ -398,11 +517,10 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
   TetRows tets;
   // each owned atom leads about its share of the cells (a growing vector
   // copies them all several times)
-  tets.reserve(static_cast<size_t>(double(dt.number_of_finite_cells()) * double(in.owned) /
-                                   double(std::max<size_t>(1, keep.size())) * 1.05));
-  FaceRows faces;
-  NormalParts normal_parts;  // summed per atom in face order by assemble_mesh
-  for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
+  if (cells)
+    tets.reserve(static_cast<size_t>(double(dt.number_of_finite_cells()) * double(in.owned) /
+                                     double(std::max<size_t>(1, keep.size())) * 1.05));
+  for (auto c = dt.finite_cells_begin(); cells && c != dt.finite_cells_end(); ++c) {
     const bool touches = touches_owned(c);
     if (hull_mode && touches) {
       if (!is_certified(c)) uncertified_cell(c);
@@ -415,6 +533,12 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
     if (!touches || !kept(c)) continue;
     std::array<uint32_t, 4> v;
     for (int i = 0; i < 4; ++i) v[static_cast<size_t>(i)] = local(c->vertex(i));
+    if (pr) {
+      // a pattern tet: its faces are the pattern pass's (below)
+      auto t = v;
+      std::sort(t.begin(), t.end());
+      if (pt_cells.count(t)) continue;
+    }
     std::sort(v.begin(), v.end(), vless);
     // The brick that owns the lowest vertex emits the tet, in the copy
     // where that vertex is the atom itself (shift 0): one copy of each tet
@@ -427,18 +551,63 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
     if (res.uncertified > 0) continue;
     if (owned) {
       tets.push_back({{in.row[v[0]], in.row[v[1]], in.row[v[2]], in.row[v[3]]}, pack_images(in, v), v});
+      if (pr && !in.actual.empty()) {
+        // the moved points' tet must keep its orientation at the atoms' own positions
+        auto o = [&](const std::vector<Vec3>& p) {
+          return CGAL::orientation(to_point(p[v[0]]), to_point(p[v[1]]), to_point(p[v[2]]), to_point(p[v[3]]));
+        };
+        const auto act = o(in.actual);
+        if ((act == CGAL::COPLANAR || act != o(in.pos)) && res.inverted++ == 0) res.inverted_row = in.row[v[0]];
+      }
     }
     for (int i = 0; i < 4; ++i) {
       if (!surface_face(c, i)) continue;
       const auto f = outward_face(c, i);
       if (owned) faces.push_back({{in.row[f[0]], in.row[f[1]], in.row[f[2]]}, pack_images(in, f), f});
-      const Vec3 w = face_cross(f);
-      for (uint32_t x : f)
-        if (x < in.owned) {
-          Tri key{in.id[f[0]], in.id[f[1]], in.id[f[2]]};
-          std::sort(key.begin(), key.end());
-          normal_parts.emplace_back(x, key, w);
-        }
+      add_normal(f, face_cross(f));
+    }
+  }
+  // The pattern tets' faces on S: surface unless another pattern tet holds
+  // the face or the cell of S's triangulation beyond it is a kept tet.
+  std::vector<DT::Vertex_handle> handle;
+  if (pr && cells) {
+    handle.assign(in.pos.size(), DT::Vertex_handle());
+    for (auto v = dt.finite_vertices_begin(); v != dt.finite_vertices_end(); ++v) handle[local(v)] = v;
+  }
+  for (size_t t = 0; pr && res.uncertified == 0 && t < pr->tets.size(); ++t) {
+    const auto& q = pr->tets[t];
+    const bool stored = pr->stored[t] != 0;
+    if (!stored && q[0] >= in.owned && q[1] >= in.owned && q[2] >= in.owned && q[3] >= in.owned) continue;
+    for (size_t i = 0; i < 4 && res.uncertified == 0; ++i) {
+      std::array<uint32_t, 3> f;
+      for (size_t j = 0, m = 0; j < 4; ++j)
+        if (j != i) f[m++] = q[j];
+      if (pr->out[f[0]] || pr->out[f[1]] || pr->out[f[2]] || pattern_faces(f) >= 2) continue;
+      const uint32_t apex = q[i];
+      std::optional<DT::Cell_handle> nb;
+      DT::Cell_handle c;
+      int a = 0, b = 0, d = 0;
+      if (cells && handle[f[0]] != DT::Vertex_handle() && handle[f[1]] != DT::Vertex_handle() &&
+          handle[f[2]] != DT::Vertex_handle() && dt.is_facet(handle[f[0]], handle[f[1]], handle[f[2]], c, a, b, d)) {
+        // of the face's two cells, the one on the side away from the apex
+        const int l = 6 - a - b - d;
+        DT::Cell_handle other = c->neighbor(l);
+        DT::Cell_handle probe = dt.is_infinite(c->vertex(l)) ? other : c;
+        const DT::Vertex_handle o = probe == c ? c->vertex(l) : other->vertex(other->index(c));
+        const Point pa = to_point(in.pos[f[0]]), pb = to_point(in.pos[f[1]]), pc = to_point(in.pos[f[2]]);
+        const bool same = CGAL::orientation(pa, pb, pc, o->point()) ==
+                          CGAL::orientation(pa, pb, pc, to_point(in.pos[apex]));
+        const DT::Cell_handle beyond_probe = probe == c ? other : c;
+        nb = same ? beyond_probe : probe;
+      }
+      if (!surface_beyond(nb, f)) continue;
+      // outward: the apex on its negative side; from the lowest row
+      if (CGAL::orientation(to_point(in.pos[f[0]]), to_point(in.pos[f[1]]), to_point(in.pos[f[2]]),
+                            to_point(in.pos[apex])) == CGAL::POSITIVE)
+        std::swap(f[1], f[2]);
+      std::rotate(f.begin(), std::min_element(f.begin(), f.end(), vless), f.end());
+      if (stored) faces.push_back({{in.row[f[0]], in.row[f[1]], in.row[f[2]]}, pack_images(in, f), f});
+      add_normal(f, face_cross(f));
     }
   }
   if (res.uncertified == 0) assemble_mesh(in, tets, faces, normal_parts, face_cross, res.mesh);

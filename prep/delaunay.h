@@ -19,6 +19,22 @@
 
 namespace mvis {
 
+/// prep --tetra pattern (prep/pattern.h): what a brick's triangulation
+/// leaves to the pattern. The points inside the pattern region (all their
+/// tets are pattern tets) are not triangulated: the rest, S, is, and a tet
+/// of S's triangulation is a tet of the whole point set's when, besides
+/// the halo certificate, none of the left-out points lies in its sphere
+/// (CGAL's perturbed test), as every tet that is not a pattern tet has its
+/// vertices in S. The pattern tets with a face on S (three vertices in S)
+/// settle which faces are surface.
+struct PatternRegion {
+  std::vector<uint8_t> out;  ///< per point: 1 = left out (inside the pattern region)
+  /// pattern tets with three or four vertices in S: local indices in the
+  /// pattern's (positive) order
+  std::vector<std::array<uint32_t, 4>> tets;
+  std::vector<uint8_t> stored;  ///< per tet: this brick stores it (its anchor is owned)
+};
+
 struct LocalInput {
   std::vector<Vec3> pos;     ///< the brick's atoms first, then its halo
   /// Where volume, areas and normals are measured (the atoms' own positions
@@ -45,6 +61,10 @@ struct LocalInput {
   /// extreme_points). A hull face of the brick is a face of the global
   /// convex hull when none of them lies beyond its plane.
   const std::vector<Vec3>* hull = nullptr;
+  /// prep --tetra pattern: triangulate only the points outside the pattern
+  /// region; the mesh then holds the other tets (explicit) and the surface
+  /// faces of all, pattern tets included.
+  const PatternRegion* pattern = nullptr;
 };
 
 using Tet = std::array<int64_t, 4>;   ///< rows, ascending
@@ -69,6 +89,10 @@ struct LocalResult {
   /// Seconds spent building the triangulation, and in the pass over its
   /// cells (circumspheres, certification, alpha filter, surface faces).
   double delaunay_s = 0, cells_s = 0;
+  /// With `pattern` (its moved points): the brick's explicit tets that are
+  /// flat or inverted at the atoms' actual positions, and one's lowest row.
+  size_t inverted = 0;
+  int64_t inverted_row = -1;
 };
 
 /// A brick's triangulation kept between halo widenings. When a halo does

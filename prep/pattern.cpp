@@ -22,10 +22,6 @@ CGAL::Orientation orient(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3
                            K::Point_3(d[0], d[1], d[2]));
 }
 
-SiteKey relative(const SiteKey& k, const std::array<int32_t, 3>& cell) {
-  return k.shifted({-cell[0], -cell[1], -cell[2]});
-}
-
 struct BucketHash {
   size_t operator()(const std::array<int64_t, 3>& b) const {
     return static_cast<size_t>((b[0] * 73856093) ^ (b[1] * 19349663) ^ (b[2] * 83492791));
@@ -132,7 +128,10 @@ PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double 
   // their tolerances, then those within the buffer; an anchor's decision
   // the sites of its tets' balls
   // (an edge of reach, plus the buffer's: another edge and a tolerance)
-  pp.margin = 2 * pp.max_edge + 2 * pp.max_radius + 6 * tolerance;
+  // (an edge of reach, plus the buffer's: another edge and a tolerance);
+  // whether a point is inside the pattern region, the anchors within an
+  // edge of it
+  pp.margin = 3 * pp.max_edge + 2 * pp.max_radius + 6 * tolerance;
   return pp;
 }
 
@@ -213,17 +212,14 @@ void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
   in.halo -= pp.margin;
 }
 
-void split_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLocal& pl, BrickMesh& m) {
+void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
   const LatticeSites& lat = pp.lattice;
   const size_t n = in.pos.size();
-  std::unordered_map<SiteKey, uint32_t, SiteKeyHash> at;
-  std::unordered_map<int64_t, uint32_t> local;
+  auto& at = pl.at;
+  at.clear();
   at.reserve(n);
-  local.reserve(n);
-  for (uint32_t i = 0; i < n; ++i) {
-    local.emplace(in.row[i], i);
+  for (uint32_t i = 0; i < n; ++i)
     if (pl.site[i]) at.emplace(*pl.site[i], i);
-  }
   // the unmatched atoms (at their actual positions) on a grid of cells as
   // wide as the widest ball
   const double g = std::max(2 * pp.max_radius, 1e-9);
@@ -238,9 +234,10 @@ void split_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLoc
   // atom alone, and no other atom lies in them. Then those tets are tets of
   // the modified triangulation (the perturbed decisions depend only on the
   // points on each sphere, exact translates of the ideal ones).
-  std::vector<int8_t> good(n, -1);
+  pl.anchor.assign(n, -1);
   auto is_anchor = [&](uint32_t i) {
-    if (good[i] >= 0) return good[i] == 1;
+    int8_t& good = pl.anchor[i];
+    if (good >= 0) return good == 1;
     bool ok = pl.site[i].has_value();
     if (ok) {
       const SiteKey& k = *pl.site[i];
@@ -268,55 +265,84 @@ void split_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLoc
             }
       }
     }
-    good[i] = ok ? 1 : 0;
+    good = ok ? 1 : 0;
     return ok;
   };
-  auto find_pattern_tet = [&](const SiteKey& anchor, std::array<SiteKey, 3> rest) {
-    for (SiteKey& r : rest) r = relative(r, anchor.cell);
-    std::sort(rest.begin(), rest.end());
-    const auto& sb = pp.pattern.site_begin;
-    const auto b = pp.rest.begin() + sb[static_cast<size_t>(anchor.site)],
-               e = pp.rest.begin() + sb[static_cast<size_t>(anchor.site) + 1];
-    return std::find(b, e, rest) != e;
+  // The anchor of the pattern tet (t, v) seen from the point at site k.
+  auto anchor_of = [&](const SiteKey& k, uint32_t t, uint32_t v) -> int64_t {
+    const auto& tet = pp.pattern.tets[t];
+    const std::array<int32_t, 3> shift{k.cell[0] - tet[v].cell[0], k.cell[1] - tet[v].cell[1],
+                                       k.cell[2] - tet[v].cell[2]};
+    auto it = at.find(tet[0].shifted(shift));
+    return it != at.end() && is_anchor(it->second) ? int64_t(it->second) : -1;
   };
-  std::vector<std::array<int64_t, 4>> explicit_tets;
-  size_t inverted = 0;
-  int64_t example = -1;
-  for (const auto& t : m.tets) {
-    std::array<uint32_t, 4> v{};
-    bool matched = true;
-    for (size_t k = 0; k < 4; ++k) {
-      v[k] = local.at(t[k]);
-      matched &= pl.site[v[k]].has_value();
-    }
-    if (matched) {
-      std::array<uint32_t, 4> byp = v;
-      std::sort(byp.begin(), byp.end(), [&](uint32_t a, uint32_t b) { return in.pos[a] < in.pos[b]; });
-      if (is_anchor(byp[0]) &&
-          find_pattern_tet(*pl.site[byp[0]], {*pl.site[byp[1]], *pl.site[byp[2]], *pl.site[byp[3]]}))
-        continue;  // implied by its anchor
-    }
-    const auto o_mod = orient(in.pos[v[0]], in.pos[v[1]], in.pos[v[2]], in.pos[v[3]]);
-    const auto o_act = orient(pl.actual[v[0]], pl.actual[v[1]], pl.actual[v[2]], pl.actual[v[3]]);
-    if (o_act == CGAL::COPLANAR || o_act != o_mod) {
-      if (inverted++ == 0) example = t[0];
-    }
-    explicit_tets.push_back(t);
+  // Inside the pattern region: every tet of the point's ideal star is a
+  // pattern tet (those fill a neighbourhood of it, so they are all its
+  // tets in the whole triangulation).
+  PatternRegion& pr = pl.region;
+  pr.out.assign(n, 0);
+  pr.tets.clear();
+  pr.stored.clear();
+  for (uint32_t i = 0; i < n; ++i) {
+    if (!pl.site[i]) continue;
+    const SiteKey& k = *pl.site[i];
+    bool inside = true;
+    for (const auto& [t, v] : pp.incident[static_cast<size_t>(k.site)])
+      if (anchor_of(k, t, v) < 0) {
+        inside = false;
+        break;
+      }
+    pr.out[i] = inside;
   }
-  if (inverted)
+  // the pattern tets at the points of S, those with a face on S
+  std::vector<std::pair<uint32_t, uint32_t>> found;  // (anchor, pattern tet)
+  for (uint32_t i = 0; i < n; ++i) {
+    if (pr.out[i] || !pl.site[i]) continue;
+    for (const auto& [t, v] : pp.incident[static_cast<size_t>(pl.site[i]->site)]) {
+      const int64_t a = anchor_of(*pl.site[i], t, v);
+      if (a >= 0) found.push_back({static_cast<uint32_t>(a), t});
+    }
+  }
+  std::sort(found.begin(), found.end());
+  found.erase(std::unique(found.begin(), found.end()), found.end());
+  for (const auto& [a, t] : found) {
+    std::array<uint32_t, 4> q{};
+    size_t in_s = 0;
+    for (size_t x = 0; x < 4; ++x) {
+      q[x] = at.at(pp.pattern.tets[t][x].shifted(pl.site[a]->cell));
+      in_s += pr.out[q[x]] == 0;
+    }
+    if (in_s < 3) continue;
+    pr.tets.push_back(q);
+    pr.stored.push_back(a < in.owned);
+  }
+  in.pattern = &pr;
+}
+
+void finish_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLocal& pl, LocalResult& r) {
+  if (r.inverted)
     throw PatternInverted(fmt::format("{} tets of the pattern mesh are flat or inverted at the atoms' actual "
                                       "positions (e.g. at row {}); the sample is too deformed for --tetra pattern, "
                                       "use --tetra delaunay",
-                                      inverted, example));
-  m.tets = std::move(explicit_tets);
+                                      r.inverted, r.inverted_row));
+  BrickMesh& m = r.mesh;
   std::vector<int64_t> rows;
   m.pattern_tets = 0;
-  for (uint32_t i = 0; i < in.owned; ++i)
-    if (is_anchor(i)) {
-      rows.push_back(in.row[i]);
-      m.pattern_tets += pp.pattern.anchored(pl.site[i]->site);
+  // the owned anchors' tets, in row order and pattern order
+  double volume = 0;
+  const auto& sb = pp.pattern.site_begin;
+  for (uint32_t i = 0; i < in.owned; ++i) {
+    if (pl.anchor[i] != 1) continue;
+    rows.push_back(in.row[i]);
+    const SiteKey& k = *pl.site[i];
+    m.pattern_tets += pp.pattern.anchored(k.site);
+    for (uint32_t t = sb[static_cast<size_t>(k.site)]; t < sb[static_cast<size_t>(k.site) + 1]; ++t) {
+      std::array<Vec3, 4> p;
+      for (size_t x = 0; x < 4; ++x) p[x] = pl.actual[pl.at.at(pp.pattern.tets[t][x].shifted(k.cell))];
+      volume += std::abs(dot(p[1] - p[0], cross(p[2] - p[0], p[3] - p[0]))) / 6;
     }
-  std::sort(rows.begin(), rows.end());
+  }
+  m.volume += volume;
   m.anchor_runs = anchor_runs(rows);
 }
 

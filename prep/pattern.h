@@ -12,6 +12,7 @@
 #pragma once
 
 #include <optional>
+#include <unordered_map>
 #include <vector>
 
 #include "io/error.h"
@@ -62,11 +63,22 @@ PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double 
 struct PatternLocal {
   std::vector<Vec3> actual;
   std::vector<std::optional<SiteKey>> site;  ///< final: alone at the site, no incident pattern tet inverted
+  std::unordered_map<SiteKey, uint32_t, SiteKeyHash> at;  ///< the point at each final site
+  std::vector<int8_t> anchor;  ///< per point: 1 anchor, 0 not, -1 not decided yet
+  PatternRegion region;        ///< what the triangulation leaves to the pattern
 };
 
 /// Matches in.pos to sites, moves the matched atoms onto them (in.actual
 /// keeps where they were) and narrows in.halo by pp.margin.
 void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl);
+
+/// After snap_to_sites: the anchors (atoms whose pattern tets are tets of
+/// the moved points' Delaunay triangulation: every site in their closed
+/// circumballs holds an atom alone and no other atom lies in them), the
+/// points inside the pattern region (every tet of their ideal star has an
+/// anchor: left out of the triangulation, pl.region.out) and the pattern
+/// tets with a face on the rest; sets in.pattern.
+void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl);
 
 /// Thrown when a tet of the modified triangulation is flat or inverted at
 /// the atoms' actual positions (a region too deformed for the pattern).
@@ -74,11 +86,10 @@ struct PatternInverted : InputError {
   using InputError::InputError;
 };
 
-/// Moves the tets of `m` that the pattern implies (anchored at an atom whose
-/// pattern tets are all in the triangulation) out of m.tets into
-/// m.anchors; checks every remaining tet at the actual positions.
-/// @throws PatternInverted.
-void split_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLocal& pl, BrickMesh& m);
+/// A certified brick's mesh from the triangulation of S: adds the owned
+/// anchors as runs, their pattern tets' count and volume (at the actual
+/// positions). @throws PatternInverted when r.inverted.
+void finish_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLocal& pl, LocalResult& r);
 
 /// The pattern a prep run uses, or none (Delaunay): --tetra delaunay;
 /// auto without a crystal spec, on a periodic cell, with --alpha none, with pattern tets wider

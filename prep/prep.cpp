@@ -326,7 +326,10 @@ void load_local_input(const Store& store, BrickCache& cache, size_t b, double h,
 void load_input(const Store& store, BrickCache& cache, size_t b, double h, LocalInput& in, const PatternPrep* pp,
                 PatternLocal& pl) {
   load_local_input(store, cache, b, pp ? h + pp->margin : h, in);
-  if (pp) snap_to_sites(*pp, in, pl);
+  if (pp) {
+    snap_to_sites(*pp, in, pl);
+    pattern_region(*pp, in, pl);
+  }
 }
 
 /// Widens `in` to a halo of h keeping its points first, in order, and
@@ -379,6 +382,7 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
   size_t unchanged = 0;  // points of `in` the triangulation already has
   for (int attempt = 0;; ++attempt) {
     const double h = in.halo;
+    if (pp) in.pattern = &pl.region;  // (the job may have moved since the load)
     LocalResult r = tri.triangulate(in, unchanged);
     st.delaunay_s += r.delaunay_s;
     st.cells_s += r.cells_s;
@@ -404,7 +408,7 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
       throw InputError(fmt::format("{}: all atoms are {}; no tetrahedra exist", opt.store,
                                    r.dimension == 2 ? "coplanar" : "collinear or coincident"));
     if (r.dimension == 3 && r.uncertified == 0) {
-      if (pp) split_pattern(*pp, in, pl, r.mesh);
+      if (pp) finish_pattern(*pp, in, pl, r);
       return std::move(r.mesh);
     }
     if (std::isfinite(hp.alpha) && r.dimension == 3) {
