@@ -368,7 +368,7 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
   std::unordered_map<std::array<int64_t, 3>, std::vector<uint32_t>, ArrayHash> out_grid;
   if (pr)
     for (uint32_t i = 0; i < in.pos.size(); ++i)
-      if (pr->out[i]) out_grid[bucket(in.pos[i])].push_back(i);
+      if (pr->out[i] == 1) out_grid[bucket(in.pos[i])].push_back(i);
   // A left-out point strictly inside the cell's sphere (CGAL's perturbed
   // test, the one its triangulation of every point would make).
   auto blocked = [&](DT::Cell_handle c) {

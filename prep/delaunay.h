@@ -28,7 +28,9 @@ namespace mvis {
 /// vertices in S. The pattern tets with a face on S (three vertices in S)
 /// settle which faces are surface.
 struct PatternRegion {
-  std::vector<uint8_t> out;  ///< per point: 1 = left out (inside the pattern region)
+  /// per point: 0 in S; 1 left out, inside the pattern region (it blocks
+  /// the tets whose spheres hold it); 2 left out, beyond the certified halo
+  std::vector<uint8_t> out;
   /// pattern tets with three or four vertices in S: local indices in the
   /// pattern's (positive) order
   std::vector<std::array<uint32_t, 4>> tets;

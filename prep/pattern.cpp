@@ -37,6 +37,44 @@ double ball_margin(double r) { return r * 1e-7 + 1e-9; }
 
 }  // namespace
 
+void SiteIndex::build(const std::vector<std::optional<SiteKey>>& sites, size_t basis) {
+  std::array<int64_t, 3> lo{INT64_MAX, INT64_MAX, INT64_MAX}, hi{INT64_MIN, INT64_MIN, INT64_MIN};
+  size_t count = 0;
+  for (const auto& k : sites)
+    if (k) {
+      ++count;
+      for (size_t a = 0; a < 3; ++a) {
+        lo[a] = std::min<int64_t>(lo[a], k->cell[a]);
+        hi[a] = std::max<int64_t>(hi[a], k->cell[a]);
+      }
+    }
+  basis_ = static_cast<int64_t>(basis);
+  double cells = count ? 1 : 0;
+  for (size_t a = 0; a < 3 && count; ++a) {
+    lo_[a] = lo[a];
+    n_[a] = hi[a] - lo[a] + 1;
+    cells *= double(n_[a]);
+  }
+  slot_.clear();
+  sparse_.clear();
+  dense_ = cells * double(basis) <= 8.0 * double(count) + 4096;
+  if (dense_) {
+    slot_.assign(static_cast<size_t>(cells) * basis, kNone);
+    if (!count) n_ = {0, 0, 0};
+  } else {
+    sparse_.reserve(count);
+  }
+  for (uint32_t i = 0; i < sites.size(); ++i) {
+    if (!sites[i]) continue;
+    const SiteKey& k = *sites[i];
+    if (dense_)
+      slot_[static_cast<size_t>(((int64_t(k.cell[0]) - lo_[0]) * n_[1] + (int64_t(k.cell[1]) - lo_[1])) * n_[2] +
+                                (int64_t(k.cell[2]) - lo_[2])) * basis + static_cast<size_t>(k.site)] = i;
+    else
+      sparse_.emplace(k, i);
+  }
+}
+
 PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double extent, double alpha) {
   PatternPrep pp{LatticeSites(spec, tolerance, extent), {}, {}, {}, {}, {}, 0, 0, 0};
   const LatticeSites& lat = pp.lattice;
@@ -139,10 +177,8 @@ void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
   const LatticeSites& lat = pp.lattice;
   pl.actual = in.pos;
   const auto first = match_sites(lat, in.pos);
-  std::unordered_map<SiteKey, uint32_t, SiteKeyHash> at;
-  at.reserve(in.pos.size());
-  for (uint32_t i = 0; i < in.pos.size(); ++i)
-    if (first[i]) at.emplace(*first[i], i);
+  SiteIndex at;
+  at.build(first, lat.basis());
   // An atom stays matched when every pattern tet at its site whose four
   // sites are matched keeps a positive orientation at the actual positions.
   pl.site.assign(in.pos.size(), std::nullopt);
@@ -157,9 +193,8 @@ void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
       std::array<uint32_t, 4> q{};
       bool all = true;
       for (size_t x = 0; x < 4 && all; ++x) {
-        auto it = at.find(tet[x].shifted(shift));
-        all = it != at.end();
-        if (all) q[x] = it->second;
+        q[x] = at.find(tet[x].shifted(shift));
+        all = q[x] != SiteIndex::kNone;
       }
       if (all && orient(pl.actual[q[0]], pl.actual[q[1]], pl.actual[q[2]], pl.actual[q[3]]) != CGAL::POSITIVE) {
         ok = false;
@@ -174,7 +209,7 @@ void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
     // surface, two moved and two not, would make a kept sliver.)
     const bool still = norm(pl.actual[i] - lat.position(k)) <= kStill * lat.tolerance();
     for (const SiteKey& n : pp.near_sites[static_cast<size_t>(k.site)])
-      if (ok && !still && !at.count(n.shifted(k.cell))) ok = false;
+      if (ok && !still && !at.has(n.shifted(k.cell))) ok = false;
     if (ok) pl.site[i] = k;
   }
   // A buffer: atoms within one pattern edge of an unmatched atom stay where
@@ -216,10 +251,7 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
   const LatticeSites& lat = pp.lattice;
   const size_t n = in.pos.size();
   auto& at = pl.at;
-  at.clear();
-  at.reserve(n);
-  for (uint32_t i = 0; i < n; ++i)
-    if (pl.site[i]) at.emplace(*pl.site[i], i);
+  at.build(pl.site, lat.basis());
   // the unmatched atoms (at their actual positions) on a grid of cells as
   // wide as the widest ball
   const double g = std::max(2 * pp.max_radius, 1e-9);
@@ -246,7 +278,7 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
       for (uint32_t t = sb[static_cast<size_t>(k.site)]; ok && t < sb[static_cast<size_t>(k.site) + 1]; ++t) {
         const PatternBall& b = pp.balls[t];
         for (const SiteKey& s : b.sites)
-          if (!at.count(s.shifted(k.cell))) {
+          if (!at.has(s.shifted(k.cell))) {
             ok = false;
             break;
           }
@@ -273,8 +305,8 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
     const auto& tet = pp.pattern.tets[t];
     const std::array<int32_t, 3> shift{k.cell[0] - tet[v].cell[0], k.cell[1] - tet[v].cell[1],
                                        k.cell[2] - tet[v].cell[2]};
-    auto it = at.find(tet[0].shifted(shift));
-    return it != at.end() && is_anchor(it->second) ? int64_t(it->second) : -1;
+    const uint32_t a = at.find(tet[0].shifted(shift));
+    return a != SiteIndex::kNone && is_anchor(a) ? int64_t(a) : -1;
   };
   // Inside the pattern region: every tet of the point's ideal star is a
   // pattern tet (those fill a neighbourhood of it, so they are all its
@@ -283,7 +315,14 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
   pr.out.assign(n, 0);
   pr.tets.clear();
   pr.stored.clear();
+  // Points beyond the certified halo are left out altogether: a certified
+  // tet's sphere holds none of them, so neither do its vertices.
+  const Bounds3 seen = in.region.grown(in.halo);
   for (uint32_t i = 0; i < n; ++i) {
+    if (!seen.contains(in.pos[i])) {
+      pr.out[i] = 2;
+      continue;
+    }
     if (!pl.site[i]) continue;
     const SiteKey& k = *pl.site[i];
     bool inside = true;
@@ -309,10 +348,10 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
     std::array<uint32_t, 4> q{};
     size_t in_s = 0;
     for (size_t x = 0; x < 4; ++x) {
-      q[x] = at.at(pp.pattern.tets[t][x].shifted(pl.site[a]->cell));
+      q[x] = at.find(pp.pattern.tets[t][x].shifted(pl.site[a]->cell));
       in_s += pr.out[q[x]] == 0;
     }
-    if (in_s < 3) continue;
+    if (in_s < 3) continue;  // (a point beyond the halo counts as left out)
     pr.tets.push_back(q);
     pr.stored.push_back(a < in.owned);
   }
@@ -338,7 +377,7 @@ void finish_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLo
     m.pattern_tets += pp.pattern.anchored(k.site);
     for (uint32_t t = sb[static_cast<size_t>(k.site)]; t < sb[static_cast<size_t>(k.site) + 1]; ++t) {
       std::array<Vec3, 4> p;
-      for (size_t x = 0; x < 4; ++x) p[x] = pl.actual[pl.at.at(pp.pattern.tets[t][x].shifted(k.cell))];
+      for (size_t x = 0; x < 4; ++x) p[x] = pl.actual[pl.at.find(pp.pattern.tets[t][x].shifted(k.cell))];
       volume += std::abs(dot(p[1] - p[0], cross(p[2] - p[0], p[3] - p[0]))) / 6;
     }
   }

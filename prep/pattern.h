@@ -59,11 +59,38 @@ struct PatternPrep {
 /// alpha (the alpha filter would drop them).
 PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double extent, double alpha);
 
+/// The point at each site of a brick's atoms: a dense table over the
+/// cells they span (a hash table when that box is far larger than the
+/// points, e.g. a few stray atoms).
+class SiteIndex {
+ public:
+  static constexpr uint32_t kNone = UINT32_MAX;
+  /// sites[i]: point i's site, if any (at most one point per site).
+  void build(const std::vector<std::optional<SiteKey>>& sites, size_t basis);
+  uint32_t find(const SiteKey& k) const {
+    if (!dense_) {
+      auto it = sparse_.find(k);
+      return it == sparse_.end() ? kNone : it->second;
+    }
+    const int64_t x = int64_t(k.cell[0]) - lo_[0], y = int64_t(k.cell[1]) - lo_[1], z = int64_t(k.cell[2]) - lo_[2];
+    if (x < 0 || y < 0 || z < 0 || x >= n_[0] || y >= n_[1] || z >= n_[2]) return kNone;
+    return slot_[static_cast<size_t>(((x * n_[1] + y) * n_[2] + z) * basis_ + k.site)];
+  }
+  bool has(const SiteKey& k) const { return find(k) != kNone; }
+
+ private:
+  bool dense_ = true;
+  std::array<int64_t, 3> lo_{}, n_{};
+  int64_t basis_ = 1;
+  std::vector<uint32_t> slot_;
+  std::unordered_map<SiteKey, uint32_t, SiteKeyHash> sparse_;
+};
+
 /// A brick's atoms as matched: their actual positions and sites.
 struct PatternLocal {
   std::vector<Vec3> actual;
   std::vector<std::optional<SiteKey>> site;  ///< final: alone at the site, no incident pattern tet inverted
-  std::unordered_map<SiteKey, uint32_t, SiteKeyHash> at;  ///< the point at each final site
+  SiteIndex at;                ///< the point at each final site
   std::vector<int8_t> anchor;  ///< per point: 1 anchor, 0 not, -1 not decided yet
   PatternRegion region;        ///< what the triangulation leaves to the pattern
 };
