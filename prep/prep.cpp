@@ -35,7 +35,10 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 /// are defined in space and their atoms ordered by id, so the statistics
 /// (and with them --alpha auto) do not depend on the brick layout. The few
 /// atoms at a cube's face see a farther neighbour, which the median ignores.
-SampleStats sample_store(const Store& store) {
+namespace {
+
+/// The atoms of sample_store's cubes, each cube's by id.
+std::vector<std::vector<Vec3>> sample_cubes(const Store& store) {
   const StoreMeta& m = store.meta();
   const auto& bricks = store.bricks();
   constexpr double kTarget = 20000;
@@ -90,8 +93,103 @@ SampleStats sample_store(const Store& store) {
     if (atoms[c].size() > 3 * kTarget) atoms[c].resize(size_t(3 * kTarget));  // a dense corner: the lowest ids
     for (const auto& a : atoms[c]) points[c].push_back(a.second);
   }
-  std::vector<SampleStats> stats(cubes.size());
-  tbb::parallel_for(size_t(0), cubes.size(), size_t(1), [&](size_t c) { stats[c] = sample_delaunay(points[c]); });
+  return points;
+}
+
+/// The median distance from a point to its nearest other point, as
+/// sample_delaunay measures it from the Delaunay edges (the nearest
+/// neighbour is always one: the same doubles), found on a grid; points
+/// equal to an earlier one count once. 0 with fewer than two points.
+double nearest_median(const std::vector<Vec3>& points) {
+  if (points.size() < 2) return 0;
+  Vec3 lo = points[0], hi = points[0];
+  for (const Vec3& p : points)
+    for (size_t k = 0; k < 3; ++k) {
+      lo[k] = std::min(lo[k], p[k]);
+      hi[k] = std::max(hi[k], p[k]);
+    }
+  double volume = 1;
+  for (size_t k = 0; k < 3; ++k) volume *= std::max(hi[k] - lo[k], 1e-9);
+  double g = std::cbrt(volume / double(points.size()));
+  if (!(g > 0) || !std::isfinite(g)) g = 1;
+  auto key = [&](const Vec3& p) {
+    return std::array<int64_t, 3>{static_cast<int64_t>(std::floor((p[0] - lo[0]) / g)),
+                                  static_cast<int64_t>(std::floor((p[1] - lo[1]) / g)),
+                                  static_cast<int64_t>(std::floor((p[2] - lo[2]) / g))};
+  };
+  std::array<int64_t, 3> n{};
+  for (;; g *= 2) {  // (a flat or thin sample: coarser cells)
+    double total = 1;
+    for (size_t k = 0; k < 3; ++k) total *= std::floor((hi[k] - lo[k]) / g) + 1;
+    if (total <= 4.0 * double(points.size()) + 64) break;
+  }
+  for (size_t k = 0; k < 3; ++k) n[k] = key(hi)[k] + 1;
+  // a counting sort of the points into the cells
+  auto cell = [&](const std::array<int64_t, 3>& c) { return static_cast<size_t>((c[0] * n[1] + c[1]) * n[2] + c[2]); };
+  const size_t cells = static_cast<size_t>(n[0] * n[1] * n[2]);
+  std::vector<uint32_t> start(cells + 1, 0), order(points.size());
+  for (const Vec3& p : points) ++start[cell(key(p)) + 1];
+  for (size_t c = 0; c < cells; ++c) start[c + 1] += start[c];
+  {
+    std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+    for (uint32_t i = 0; i < points.size(); ++i) order[fill[cell(key(points[i]))]++] = i;
+  }
+  std::vector<double> v;
+  v.reserve(points.size());
+  const double kInfD = std::numeric_limits<double>::infinity();
+  for (uint32_t i = 0; i < points.size(); ++i) {
+    const auto c = key(points[i]);
+    double best = kInfD;
+    bool twin = false;  // an earlier point at the same place
+    for (int64_t r = 1;; ++r) {
+      for (int64_t x = std::max<int64_t>(0, c[0] - r); x <= std::min(n[0] - 1, c[0] + r); ++x)
+        for (int64_t y = std::max<int64_t>(0, c[1] - r); y <= std::min(n[1] - 1, c[1] + r); ++y)
+          for (int64_t z = std::max<int64_t>(0, c[2] - r); z <= std::min(n[2] - 1, c[2] + r); ++z) {
+            // only the new shell of cells after the first ring
+            if (r > 1 && std::abs(x - c[0]) < r && std::abs(y - c[1]) < r && std::abs(z - c[2]) < r) continue;
+            const size_t cc = cell({x, y, z});
+            for (uint32_t k = start[cc]; k < start[cc + 1]; ++k) {
+              const uint32_t j = order[k];
+              if (j == i) continue;
+              if (points[j] == points[i]) {
+                twin |= j < i;
+                continue;
+              }
+              best = std::min(best, norm(points[i] - points[j]));
+            }
+          }
+      // every point not yet seen lies more than r cells away
+      const bool all = c[0] - r <= 0 && c[1] - r <= 0 && c[2] - r <= 0 && c[0] + r >= n[0] - 1 &&
+                       c[1] + r >= n[1] - 1 && c[2] + r >= n[2] - 1;
+      if (best <= double(r) * g || all) break;
+    }
+    if (!twin && std::isfinite(best) && best > 0) v.push_back(best);
+  }
+  if (v.empty()) return 0;
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+  return v[v.size() / 2];
+}
+
+/// The median over sample_store's cubes of nearest_median: sample_store's
+/// `nearest` without its triangulations.
+double sample_nearest(const Store& store) {
+  const auto points = sample_cubes(store);
+  std::vector<double> med(points.size());
+  tbb::parallel_for(size_t(0), points.size(), size_t(1), [&](size_t c) { med[c] = nearest_median(points[c]); });
+  std::vector<double> d;
+  for (double x : med)
+    if (x > 0) d.push_back(x);
+  if (d.empty()) return 0;
+  std::sort(d.begin(), d.end());
+  return d[d.size() / 2];
+}
+
+}  // namespace
+
+SampleStats sample_store(const Store& store) {
+  const auto points = sample_cubes(store);
+  std::vector<SampleStats> stats(points.size());
+  tbb::parallel_for(size_t(0), points.size(), size_t(1), [&](size_t c) { stats[c] = sample_delaunay(points[c]); });
   std::vector<double> d;
   SampleStats all;
   for (const SampleStats& s : stats) {
@@ -455,16 +553,31 @@ PrepReport run_prep(const PrepOptions& opt) {
   }
 
   clock.lap();
-  const SampleStats sample = sample_store(*store);
+  const double diag = norm(meta.bounds.hi - meta.bounds.lo);
+  // Where the pattern may be used, the nearest-neighbour distance (the
+  // alpha rule's) comes from a grid search, and the starting halo from the
+  // pattern's largest circumradius (a crystal's tets): no sample
+  // triangulations. Otherwise, and where no pattern is chosen after all,
+  // sample_store's Delaunay statistics.
+  SampleStats sample;
+  std::optional<PatternPrep> pattern;
+  const bool may_pattern = (opt.tetra == "pattern" || opt.tetra == "auto") && opt.alpha != "none" &&
+                           !has_periodic_axes(meta) && (!opt.crystal.empty() || meta.crystal.has_value());
+  if (may_pattern) {
+    sample.nearest = sample_nearest(*store);
+    pattern = choose_pattern(*store, opt, halo_policy(opt, sample, diag).alpha);
+    if (pattern) sample.radii = {pattern->max_radius};
+  }
+  if (!pattern) sample = sample_store(*store);
   rep.times.sample = clock.lap();
   rep.nearest = sample.nearest;
-  const HaloPolicy hp = halo_policy(opt, sample, norm(meta.bounds.hi - meta.bounds.lo));
+  const HaloPolicy hp = halo_policy(opt, sample, diag);
   if (!std::isfinite(hp.alpha) && has_periodic_axes(meta) &&
       !(meta.box.periodic[0] && meta.box.periodic[1] && meta.box.periodic[2]))
     throw UsageError(fmt::format("{}: --alpha none on a cell periodic along some axes only: the convex hull of an "
                                  "endless slab or rod is no surface; use --alpha auto or a radius",
                                  opt.store));
-  const std::optional<PatternPrep> pattern = choose_pattern(*store, opt, hp.alpha);
+  if (!may_pattern) pattern = choose_pattern(*store, opt, hp.alpha);  // (says why not, or nothing)
   const std::string params =
       fmt::format("alpha={:.17g} halo={:.17g} merge={} tol={:.17g} tetra={} {} atoms={} bricks={}", hp.alpha,
                   hp.start, opt.merge_duplicates, opt.duplicate_tolerance, opt.tetra,
