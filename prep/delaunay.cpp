@@ -17,7 +17,6 @@
 #include <optional>
 #include <tuple>
 #include <unordered_map>
-#include <unordered_set>
 
 #include <fmt/format.h>
 
@@ -139,13 +138,19 @@ double halo_to_hold(const Sphere& s, const LocalInput& in) {
 
 /// Coincident atoms: the lowest id of each group is kept, the others are
 /// dropped (owned ones reported in res.duplicates). The kept local indices.
+/// With the pattern (PatternRegion::alone), the points inside its region
+/// are not looked at: each sits alone at its site, farther than the site
+/// tolerance (more than the duplicate tolerance) from any other atom.
 std::vector<uint32_t> drop_coincident(const LocalInput& in, LocalResult& res) {
   const size_t n = in.pos.size();
   auto key = [&](uint32_t a) {
     return std::make_tuple(in.id[a], in.row[a], in.image.empty() ? ImageShift{0, 0, 0} : in.image[a]);
   };
-  std::vector<uint32_t> order(n);
-  std::iota(order.begin(), order.end(), 0u);
+  const PatternRegion* pr = in.pattern;
+  std::vector<uint32_t> order;
+  order.reserve(n);
+  for (uint32_t i = 0; i < n; ++i)
+    if (!pr || !pr->alone || pr->out[i] != 1) order.push_back(i);
   std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
     if (in.pos[a] != in.pos[b]) return in.pos[a] < in.pos[b];
     return key(a) < key(b);
@@ -160,16 +165,16 @@ std::vector<uint32_t> drop_coincident(const LocalInput& in, LocalResult& res) {
     const uint32_t lo = key(i) < key(j) ? i : j, hi = lo == i ? j : i;
     if (keeper[hi] == UINT32_MAX || key(lo) < key(keeper[hi])) keeper[hi] = lo;
   };
-  for (size_t k = 1; k < n; ++k)
+  for (size_t k = 1; k < order.size(); ++k)
     if (in.pos[order[k]] == in.pos[order[k - 1]]) pair(order[k - 1], order[k]);
   if (tol > 0) {
     // along a direction no lattice plane is normal to, points within tol
     // are within tol of each other in a window of the sorted projections
     const Vec3 d = normalized(Vec3{1, 0.7548776662466927, 0.5698402909980532});
-    std::vector<std::pair<double, uint32_t>> proj(n);
-    for (uint32_t i = 0; i < n; ++i) proj[i] = {dot(in.pos[i], d), i};
+    std::vector<std::pair<double, uint32_t>> proj(order.size());
+    for (size_t k = 0; k < order.size(); ++k) proj[k] = {dot(in.pos[order[k]], d), order[k]};
     std::sort(proj.begin(), proj.end());
-    for (size_t jj = 0; jj < n; ++jj)
+    for (size_t jj = 0; jj < proj.size(); ++jj)
       for (size_t ii = jj; ii-- > 0 && proj[jj].first - proj[ii].first <= tol;) {
         const uint32_t i = proj[ii].second, j = proj[jj].second;
         const Vec3 e = in.pos[j] - in.pos[i];
@@ -402,28 +407,55 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
     std::sort(f.begin(), f.end());
     return f;
   };
-  std::unordered_map<std::array<uint32_t, 3>, uint8_t, ArrayHash> pt_faces;
-  std::unordered_set<std::array<uint32_t, 4>, ArrayHash> pt_cells;
-  if (pr)
+  // (per lowest vertex, the other vertices: a few entries each)
+  std::vector<uint32_t> face_start, cell_start;
+  std::vector<std::array<uint32_t, 2>> face_rest;
+  std::vector<std::array<uint32_t, 3>> cell_rest;
+  if (pr) {
+    face_start.assign(in.pos.size() + 1, 0);
+    cell_start.assign(in.pos.size() + 1, 0);
+    std::vector<std::array<uint32_t, 3>> fs;
+    std::vector<std::array<uint32_t, 4>> cs;
     for (const auto& q : pr->tets) {
       size_t in_s = 0;
       for (uint32_t v : q) in_s += pr->out[v] == 0;
       if (in_s == 4) {
         auto t = q;
         std::sort(t.begin(), t.end());
-        pt_cells.insert(t);
+        cs.push_back(t);
+        ++cell_start[t[0] + 1];
       }
       for (size_t i = 0; i < 4; ++i) {
         std::array<uint32_t, 3> f;
         for (size_t j = 0, m = 0; j < 4; ++j)
           if (j != i) f[m++] = q[j];
         if (pr->out[f[0]] || pr->out[f[1]] || pr->out[f[2]]) continue;
-        ++pt_faces[sorted3(f)];
+        fs.push_back(sorted3(f));
+        ++face_start[fs.back()[0] + 1];
       }
     }
-  auto pattern_faces = [&](const std::array<uint32_t, 3>& f) {
-    auto it = pt_faces.find(sorted3(f));
-    return it == pt_faces.end() ? 0 : int(it->second);
+    for (size_t i = 0; i < in.pos.size(); ++i) {
+      face_start[i + 1] += face_start[i];
+      cell_start[i + 1] += cell_start[i];
+    }
+    face_rest.resize(fs.size());
+    cell_rest.resize(cs.size());
+    std::vector<uint32_t> fill(face_start.begin(), face_start.end() - 1);
+    for (const auto& f : fs) face_rest[fill[f[0]]++] = {f[1], f[2]};
+    fill.assign(cell_start.begin(), cell_start.end() - 1);
+    for (const auto& t : cs) cell_rest[fill[t[0]]++] = {t[1], t[2], t[3]};
+  }
+  auto pattern_faces = [&](const std::array<uint32_t, 3>& face) {
+    const auto f = sorted3(face);
+    int count = 0;
+    for (uint32_t k = face_start[f[0]]; k < face_start[f[0] + 1]; ++k)
+      count += face_rest[k] == std::array<uint32_t, 2>{f[1], f[2]};
+    return count;
+  };
+  auto pattern_cell = [&](const std::array<uint32_t, 4>& t) {  // t sorted
+    for (uint32_t k = cell_start[t[0]]; k < cell_start[t[0] + 1]; ++k)
+      if (cell_rest[k] == std::array<uint32_t, 3>{t[1], t[2], t[3]}) return true;
+    return false;
   };
   // An uncertified tet, and the halo its sphere asks for.
   auto uncertified_cell = [&](DT::Cell_handle c) {
@@ -537,7 +569,7 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
       // a pattern tet: its faces are the pattern pass's (below)
       auto t = v;
       std::sort(t.begin(), t.end());
-      if (pt_cells.count(t)) continue;
+      if (pattern_cell(t)) continue;
     }
     std::sort(v.begin(), v.end(), vless);
     // The brick that owns the lowest vertex emits the tet, in the copy

@@ -35,6 +35,9 @@ struct PatternRegion {
   /// pattern's (positive) order
   std::vector<std::array<uint32_t, 4>> tets;
   std::vector<uint8_t> stored;  ///< per tet: this brick stores it (its anchor is owned)
+  /// The duplicate tolerance is below the site tolerance: then no point
+  /// inside the region has another within it (each holds its site alone).
+  bool alone = false;
 };
 
 struct LocalInput {

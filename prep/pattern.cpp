@@ -76,7 +76,7 @@ void SiteIndex::build(const std::vector<std::optional<SiteKey>>& sites, size_t b
 }
 
 PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double extent, double alpha) {
-  PatternPrep pp{LatticeSites(spec, tolerance, extent), {}, {}, {}, {}, {}, 0, 0, 0};
+  PatternPrep pp{LatticeSites(spec, tolerance, extent), {}, {}, {}, {}, {}, {}, 0, 0, 0};
   const LatticeSites& lat = pp.lattice;
   double longest = 0;
   for (const Vec3& v : lat.vectors()) longest = std::max(longest, norm(v));
@@ -156,6 +156,14 @@ PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double 
     for (uint32_t k = 0; k < 4; ++k) pp.incident[static_cast<size_t>(f.v[k].site)].push_back({t, k});
   }
   for (size_t s = 0; s < lat.basis(); ++s) pp.pattern.site_begin[s + 1] += pp.pattern.site_begin[s];
+  pp.ball_sites.resize(lat.basis());
+  for (size_t s = 0; s < lat.basis(); ++s) {
+    auto& u = pp.ball_sites[s];
+    for (uint32_t t = pp.pattern.site_begin[s]; t < pp.pattern.site_begin[s + 1]; ++t)
+      u.insert(u.end(), pp.balls[t].sites.begin(), pp.balls[t].sites.end());
+    std::sort(u.begin(), u.end());
+    u.erase(std::unique(u.begin(), u.end()), u.end());
+  }
   pp.near_sites.resize(lat.basis());
   for (size_t s = 0; s < lat.basis(); ++s) {
     const Vec3 o = lat.position({{0, 0, 0}, static_cast<int32_t>(s)});
@@ -165,7 +173,6 @@ PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double 
   // an atom's match reads the atoms within an edge (the incident tets) plus
   // their tolerances, then those within the buffer; an anchor's decision
   // the sites of its tets' balls
-  // (an edge of reach, plus the buffer's: another edge and a tolerance)
   // (an edge of reach, plus the buffer's: another edge and a tolerance);
   // whether a point is inside the pattern region, the anchors within an
   // edge of it
@@ -181,26 +188,30 @@ void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
   at.build(first, lat.basis());
   // An atom stays matched when every pattern tet at its site whose four
   // sites are matched keeps a positive orientation at the actual positions.
+  // Each such tet is looked at once, from its anchor (the site of its
+  // vertex 0, matched too).
   pl.site.assign(in.pos.size(), std::nullopt);
+  std::vector<uint8_t> folds(in.pos.size(), 0);
+  const auto& sb = pp.pattern.site_begin;
   for (uint32_t i = 0; i < in.pos.size(); ++i) {
     if (!first[i]) continue;
     const SiteKey& k = *first[i];
-    bool ok = true;
-    for (const auto& [t, v] : pp.incident[static_cast<size_t>(k.site)]) {
+    for (uint32_t t = sb[static_cast<size_t>(k.site)]; t < sb[static_cast<size_t>(k.site) + 1]; ++t) {
       const auto& tet = pp.pattern.tets[t];
-      const std::array<int32_t, 3> shift{k.cell[0] - tet[v].cell[0], k.cell[1] - tet[v].cell[1],
-                                         k.cell[2] - tet[v].cell[2]};
-      std::array<uint32_t, 4> q{};
+      std::array<uint32_t, 4> q{i, 0, 0, 0};
       bool all = true;
-      for (size_t x = 0; x < 4 && all; ++x) {
-        q[x] = at.find(tet[x].shifted(shift));
+      for (size_t x = 1; x < 4 && all; ++x) {
+        q[x] = at.find(tet[x].shifted(k.cell));
         all = q[x] != SiteIndex::kNone;
       }
-      if (all && orient(pl.actual[q[0]], pl.actual[q[1]], pl.actual[q[2]], pl.actual[q[3]]) != CGAL::POSITIVE) {
-        ok = false;
-        break;
-      }
+      if (all && orient(pl.actual[q[0]], pl.actual[q[1]], pl.actual[q[2]], pl.actual[q[3]]) != CGAL::POSITIVE)
+        for (uint32_t x : q) folds[x] = 1;
     }
+  }
+  for (uint32_t i = 0; i < in.pos.size(); ++i) {
+    if (!first[i]) continue;
+    const SiteKey& k = *first[i];
+    bool ok = !folds[i];
     // and, unless it sits still on its site, every site within an edge
     // holds an atom alone: near a free surface, a vacancy or a crack a
     // displaced atom stays where it is, so the tets there are those of its
@@ -275,13 +286,14 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
       const SiteKey& k = *pl.site[i];
       const Vec3 o = lat.position(k);
       const auto& sb = pp.pattern.site_begin;
-      for (uint32_t t = sb[static_cast<size_t>(k.site)]; ok && t < sb[static_cast<size_t>(k.site) + 1]; ++t) {
+      for (const SiteKey& s : pp.ball_sites[static_cast<size_t>(k.site)])
+        if (!at.has(s.shifted(k.cell))) {
+          ok = false;
+          break;
+        }
+      for (uint32_t t = sb[static_cast<size_t>(k.site)]; ok && !loose.empty() && t < sb[static_cast<size_t>(k.site) + 1];
+           ++t) {
         const PatternBall& b = pp.balls[t];
-        for (const SiteKey& s : b.sites)
-          if (!at.has(s.shifted(k.cell))) {
-            ok = false;
-            break;
-          }
         const Vec3 c = o + b.center;
         const double r = b.radius + ball_margin(b.radius);
         const auto lo = bucket(c - Vec3{r, r, r}), hi = bucket(c + Vec3{r, r, r});
@@ -355,6 +367,7 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
     pr.tets.push_back(q);
     pr.stored.push_back(a < in.owned);
   }
+  pr.alone = in.duplicate_tolerance < lat.tolerance();
   in.pattern = &pr;
 }
 

@@ -47,6 +47,9 @@ struct PatternPrep {
   /// per basis site: the sites within one pattern edge (relative to its
   /// cell), which must all hold an atom alone for the atom to move
   std::vector<std::vector<SiteKey>> near_sites;
+  /// per basis site: the sites in the balls of the tets anchored there
+  /// (their union, sorted), which must all hold an atom alone
+  std::vector<std::vector<SiteKey>> ball_sites;
   double max_radius = 0, max_edge = 0;
   /// How much narrower the certified halo is than the loaded one: an atom's
   /// match, and an anchor's decision, depend on atoms this far away.
