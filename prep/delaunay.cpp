@@ -16,7 +16,6 @@
 #include <numeric>
 #include <optional>
 #include <tuple>
-#include <unordered_map>
 
 #include <fmt/format.h>
 
@@ -75,17 +74,6 @@ DT build(const std::vector<Vec3>& pos, const std::vector<uint32_t>& keep) {
   insert_points(dt, pos, keep, 0);
   return dt;
 }
-
-/// Hashes of small index arrays (faces and tets as local indices, grid
-/// buckets).
-struct ArrayHash {
-  template <class T, size_t N>
-  size_t operator()(const std::array<T, N>& a) const {
-    uint64_t h = 0x9E3779B97F4A7C15ull;
-    for (const T& x : a) h = (h ^ static_cast<uint64_t>(x)) * 0xff51afd7ed558ccdull;
-    return static_cast<size_t>(h ^ (h >> 32));
-  }
-};
 
 /// True when no atom of the sample lies beyond the plane of the outward
 /// face (a, b, c): none of the sample's extreme points is on its positive
@@ -362,18 +350,43 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
     return sees_all || (std::isfinite(sphere(c).radius) && certified(sphere(c), in.region, in.halo, in.all));
   };
   const bool hull_mode = !std::isfinite(in.alpha);
-  // pattern: the left-out points on a grid of cells alpha wide, for the
-  // empty-sphere test of the cells of S's triangulation
-  const double grid = std::max(in.alpha, 1e-9);
+  // pattern: the left-out points on a grid of cells about alpha wide over
+  // the loaded points' box (a counting sort), for the empty-sphere test of
+  // the cells of S's triangulation
+  double grid = std::max(in.alpha, 1e-9);
+  Vec3 glo{0, 0, 0};
+  std::array<int64_t, 3> gn{1, 1, 1};
+  std::vector<uint32_t> gstart, gpoints;
   auto bucket = [&](const Vec3& p) {
-    return std::array<int64_t, 3>{static_cast<int64_t>(std::floor(p[0] / grid)),
-                                  static_cast<int64_t>(std::floor(p[1] / grid)),
-                                  static_cast<int64_t>(std::floor(p[2] / grid))};
+    std::array<int64_t, 3> b;
+    for (size_t k = 0; k < 3; ++k)
+      b[k] = std::clamp<int64_t>(static_cast<int64_t>(std::floor((p[k] - glo[k]) / grid)), 0, gn[k] - 1);
+    return b;
   };
-  std::unordered_map<std::array<int64_t, 3>, std::vector<uint32_t>, ArrayHash> out_grid;
-  if (pr)
+  auto gcell = [&](const std::array<int64_t, 3>& b) { return static_cast<size_t>((b[0] * gn[1] + b[1]) * gn[2] + b[2]); };
+  if (pr && !in.pos.empty()) {
+    Vec3 ghi = in.pos[0];
+    glo = in.pos[0];
+    for (const Vec3& p : in.pos)
+      for (size_t k = 0; k < 3; ++k) {
+        glo[k] = std::min(glo[k], p[k]);
+        ghi[k] = std::max(ghi[k], p[k]);
+      }
+    for (;; grid *= 2) {  // (coarser where the box is far larger than the points)
+      double total = 1;
+      for (size_t k = 0; k < 3; ++k) total *= std::floor((ghi[k] - glo[k]) / grid) + 1;
+      if (total <= 4.0 * double(in.pos.size()) + 64) break;
+    }
+    for (size_t k = 0; k < 3; ++k) gn[k] = static_cast<int64_t>(std::floor((ghi[k] - glo[k]) / grid)) + 1;
+    gstart.assign(static_cast<size_t>(gn[0] * gn[1] * gn[2]) + 1, 0);
     for (uint32_t i = 0; i < in.pos.size(); ++i)
-      if (pr->out[i] == 1) out_grid[bucket(in.pos[i])].push_back(i);
+      if (pr->out[i] == 1) ++gstart[gcell(bucket(in.pos[i])) + 1];
+    for (size_t c = 0; c + 1 < gstart.size(); ++c) gstart[c + 1] += gstart[c];
+    gpoints.resize(gstart.back());
+    std::vector<uint32_t> fill(gstart.begin(), gstart.end() - 1);
+    for (uint32_t i = 0; i < in.pos.size(); ++i)
+      if (pr->out[i] == 1) gpoints[fill[gcell(bucket(in.pos[i]))]++] = i;
+  }
   // A left-out point strictly inside the cell's sphere (CGAL's perturbed
   // test, the one its triangulation of every point would make).
   auto blocked = [&](DT::Cell_handle c) {
@@ -386,9 +399,9 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
     for (int64_t x = lo[0]; x <= hi[0] && b == 0; ++x)
       for (int64_t y = lo[1]; y <= hi[1] && b == 0; ++y)
         for (int64_t z = lo[2]; z <= hi[2] && b == 0; ++z) {
-          auto it = out_grid.find({x, y, z});
-          if (it == out_grid.end()) continue;
-          for (uint32_t q : it->second) {
+          const size_t gc = gcell({x, y, z});
+          for (uint32_t k = gstart[gc]; k < gstart[gc + 1]; ++k) {
+            const uint32_t q = gpoints[k];
             const Vec3 e = in.pos[q] - s.center;
             if (dot(e, e) <= r * r && dt.side_of_sphere(c, to_point(in.pos[q]), true) == CGAL::ON_BOUNDED_SIDE) {
               b = 1;

@@ -37,7 +37,7 @@ double ball_margin(double r) { return r * 1e-7 + 1e-9; }
 
 }  // namespace
 
-void SiteIndex::build(const std::vector<std::optional<SiteKey>>& sites, size_t basis) {
+void SiteIndex::build(std::vector<std::optional<SiteKey>>& sites, size_t basis, bool alone) {
   std::array<int64_t, 3> lo{INT64_MAX, INT64_MAX, INT64_MAX}, hi{INT64_MIN, INT64_MIN, INT64_MIN};
   size_t count = 0;
   for (const auto& k : sites)
@@ -64,14 +64,32 @@ void SiteIndex::build(const std::vector<std::optional<SiteKey>>& sites, size_t b
   } else {
     sparse_.reserve(count);
   }
+  constexpr uint32_t kShared = kNone - 1;
+  bool shared = false;
   for (uint32_t i = 0; i < sites.size(); ++i) {
     if (!sites[i]) continue;
     const SiteKey& k = *sites[i];
+    uint32_t* slot = nullptr;
     if (dense_)
-      slot_[static_cast<size_t>(((int64_t(k.cell[0]) - lo_[0]) * n_[1] + (int64_t(k.cell[1]) - lo_[1])) * n_[2] +
-                                (int64_t(k.cell[2]) - lo_[2])) * basis + static_cast<size_t>(k.site)] = i;
+      slot = &slot_[static_cast<size_t>(((int64_t(k.cell[0]) - lo_[0]) * n_[1] + (int64_t(k.cell[1]) - lo_[1])) *
+                                            n_[2] +
+                                        (int64_t(k.cell[2]) - lo_[2])) * basis + static_cast<size_t>(k.site)];
     else
-      sparse_.emplace(k, i);
+      slot = &sparse_.emplace(k, kNone).first->second;
+    if (*slot == kNone) {
+      *slot = i;
+    } else if (alone) {
+      // two atoms at one site: neither occupies it alone
+      if (*slot != kShared) sites[*slot].reset();
+      sites[i].reset();
+      *slot = kShared;
+      shared = true;
+    }
+  }
+  if (shared) {
+    for (uint32_t& x : slot_)
+      if (x == kShared) x = kNone;
+    std::erase_if(sparse_, [](const auto& e) { return e.second == kShared; });
   }
 }
 
@@ -183,9 +201,11 @@ PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double 
 void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
   const LatticeSites& lat = pp.lattice;
   pl.actual = in.pos;
-  const auto first = match_sites(lat, in.pos);
+  // match_sites' matches (an atom alone within tolerance of a site)
+  std::vector<std::optional<SiteKey>> first(in.pos.size());
+  for (size_t i = 0; i < in.pos.size(); ++i) first[i] = lat.match(in.pos[i]);
   SiteIndex at;
-  at.build(first, lat.basis());
+  at.build(first, lat.basis(), true);
   // An atom stays matched when every pattern tet at its site whose four
   // sites are matched keeps a positive orientation at the actual positions.
   // Each such tet is looked at once, from its anchor (the site of its

@@ -68,8 +68,9 @@ PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double 
 class SiteIndex {
  public:
   static constexpr uint32_t kNone = UINT32_MAX;
-  /// sites[i]: point i's site, if any (at most one point per site).
-  void build(const std::vector<std::optional<SiteKey>>& sites, size_t basis);
+  /// sites[i]: point i's site, if any. With `alone`, the points that share
+  /// a site lose it (match_sites' rule); else there is one per site.
+  void build(std::vector<std::optional<SiteKey>>& sites, size_t basis, bool alone = false);
   uint32_t find(const SiteKey& k) const {
     if (!dense_) {
       auto it = sparse_.find(k);
