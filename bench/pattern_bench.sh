@@ -33,9 +33,9 @@ if [ -n "${BUILD:-}" ]; then
   # bench_setup without its build
   MVIS="$BUILD/tools/mvis" WORK=bench/work/pattern CSV=bench/results/pattern.csv
   mkdir -p "$WORK" bench/results
-  echo "case,atoms,run,seconds,peak_rss_kb,tets,extra" > "$CSV"
+  echo "case,atoms,run,seconds,peak_rss_kb,tets,extra,cpu" > "$CSV"
 else
-  bench_setup pattern "case,atoms,run,seconds,peak_rss_kb,tets,extra"
+  bench_setup pattern "case,atoms,run,seconds,peak_rss_kb,tets,extra,cpu"
 fi
 PEER="${BUILD:-build/release}/bench/cgal_delaunay_peer"
 
@@ -70,8 +70,8 @@ prep_case() {
     cp "$WORK/$name.fresh.h5" "$WORK/$name.h5"
     timed_run $MVIS -q --threads "$THREADS" prep "$WORK/$name.h5" --no-defects "$@"
     local tets; tets=$(info_field "$WORK/$name.h5" mesh tets)
-    echo "$label,$n,$r,$T,$RSS,$tets," >> "$CSV"
-    echo "$label run $r: $T s, peak RSS $((RSS / 1024)) MiB, $tets tets"
+    echo "$label,$n,$r,$T,$RSS,$tets,,$CPU" >> "$CSV"
+    echo "$label run $r: $T s ($CPU s CPU), peak RSS $((RSS / 1024)) MiB, $tets tets"
   done
 }
 # bytes_case LABEL NAME: the stored mesh of $WORK/NAME.h5 (h5py): bytes of
@@ -93,7 +93,7 @@ PY
 )
   local file; file=$(stat -c %s "$WORK/$name.h5.d/mesh.h5")
   local tets; tets=$(info_field "$WORK/$name.h5" mesh tets)
-  echo "$label,$n,1,0,0,$tets,$tetra:$file" >> "$CSV"
+  echo "$label,$n,1,0,0,$tets,$tetra:$file,0" >> "$CSV"
   echo "$label: /tetra $tetra bytes, mesh.h5 $file bytes for $n atoms"
 }
 
@@ -105,11 +105,11 @@ for r in $(seq "$RUNS"); do
   timed_run $PEER "$WORK/fcc.fresh.h5" parallel "$THREADS"
   cells=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["cells"])' "$WORK/out.txt")
   build=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["build_s"])' "$WORK/out.txt")
-  echo "fcc: CGAL parallel global,$N,$r,$T,$RSS,$cells,$build" >> "$CSV"
-  echo "fcc: CGAL parallel global run $r: $T s (build $build s), $cells cells"
+  echo "fcc: CGAL parallel global,$N,$r,$T,$RSS,$cells,$build,$CPU" >> "$CSV"
+  echo "fcc: CGAL parallel global run $r: $T s ($CPU s CPU, build $build s), $cells cells"
 done
 crystal vac 500
-prep_case "fcc 0.2% vacancies: mvis prep --tetra pattern" vac 1 --tetra pattern
+prep_case "fcc 0.2% vacancies: mvis prep --tetra pattern" vac "$RUNS" --tetra pattern
 bytes_case "fcc 0.2% vacancies: stored mesh (pattern)" vac
 prep_case "fcc 0.2% vacancies: mvis prep --tetra delaunay" vac 1 --tetra delaunay
 bytes_case "fcc 0.2% vacancies: stored mesh (delaunay)" vac
@@ -122,13 +122,13 @@ path, commit, cores, runs, threads = sys.argv[1:6]
 rows = {}
 for r in csv.DictReader(open(path)):
     rows.setdefault(r["case"], []).append(r)
-def med(case):
-    return statistics.median(float(r["seconds"]) for r in rows[case])
+def med(case, key="seconds"):
+    return statistics.median(float(r[key]) for r in rows[case])
 print(f"\n### Pattern tetrahedralization, {datetime.date.today()}, {cores} cores, {threads} threads, commit {commit}\n")
 print(f"Command: `bench/pattern_bench.sh` (medians of {runs} runs; the peer is `bench/cgal_delaunay_peer STORE "
       f"parallel {threads}` on the same store, its whole run)\n")
-print("| case | atoms | runs | median s | min-max s | peak RSS MiB | tets | notes |")
-print("|---|---|---|---|---|---|---|---|")
+print("| case | atoms | runs | median s | min-max s | median CPU s | peak RSS MiB | tets | notes |")
+print("|---|---|---|---|---|---|---|---|---|")
 for case, v in rows.items():
     n = int(v[0]["atoms"])
     s = [float(r["seconds"]) for r in v]
@@ -139,14 +139,20 @@ for case, v in rows.items():
         note = f"/tetra {tetra / n:.2f} B/atom, mesh.h5 {whole / n:.2f} B/atom"
     elif note:
         note = f"build {statistics.median(float(r['extra']) for r in v):.2f} s"
-    print(f"| {case} | {n:,} | {len(v)} | {statistics.median(s):.2f} | {min(s):.2f}-{max(s):.2f} | {rss:.0f} | "
+    cpu = statistics.median(float(r["cpu"]) for r in v)
+    print(f"| {case} | {n:,} | {len(v)} | {statistics.median(s):.2f} | {min(s):.2f}-{max(s):.2f} | {cpu:.2f} | {rss:.0f} | "
           f"{int(v[0]['tets']):,} | {note} |")
 print()
 pat, dl, peer = "fcc: mvis prep --tetra pattern", "fcc: mvis prep --tetra delaunay", "fcc: CGAL parallel global"
 if pat in rows and peer in rows:
     r = med(peer) / med(pat)
     print(f"- fcc: pattern tetra+surface is {r:.2f}x the speed of CGAL Parallel_tag global Delaunay (target >= 5: "
-          f"{'meets' if r >= 5 else '**below target**'}); --tetra delaunay {med(peer) / med(dl):.2f}x")
+          f"{'meets' if r >= 5 else '**below target**'}); --tetra delaunay {med(peer) / med(dl):.2f}x; in CPU "
+          f"seconds (user + system) {med(peer, 'cpu') / med(pat, 'cpu'):.2f}x")
+    vp = "fcc 0.2% vacancies: mvis prep --tetra pattern"
+    if vp in rows:
+        print(f"- fcc with 0.2 % vacancies: pattern {med(vp):.2f} s ({med(vp, 'cpu'):.2f} s CPU), "
+              f"{med(peer) / med(vp):.2f}x the peer's time on the perfect crystal")
 bp, bd = "fcc 0.2% vacancies: stored mesh (pattern)", "fcc 0.2% vacancies: stored mesh (delaunay)"
 if bp in rows and bd in rows:
     tp, wp = (int(x) for x in rows[bp][0]["extra"].split(":"))

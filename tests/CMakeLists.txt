@@ -114,6 +114,10 @@ mvis_test_limits(reliability.faults 600)
 add_test(NAME stages.pattern_simplify_verify
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/stages_together_test.py $<TARGET_FILE:mvis>)
 mvis_test_limits(stages.pattern_simplify_verify 300)
+# Issue 19: the exported tets and surface of a pattern mesh, checked with VTK.
+add_test(NAME oracle.vtk_pattern_mesh
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/pattern_vtk_test.py $<TARGET_FILE:mvis>)
+mvis_test_limits(oracle.vtk_pattern_mesh 300)
 
 # Issue 24: faults injected by an LD_PRELOAD shim (a full disk at a random
 # byte, EIO on reading the store) in every stage, and kill -9 of simplify.
