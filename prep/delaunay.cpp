@@ -602,7 +602,10 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
           return CGAL::orientation(to_point(p[v[0]]), to_point(p[v[1]]), to_point(p[v[2]]), to_point(p[v[3]]));
         };
         const auto act = o(in.actual);
-        if ((act == CGAL::COPLANAR || act != o(in.pos)) && res.inverted++ == 0) res.inverted_row = in.row[v[0]];
+        if (act == CGAL::COPLANAR || act != o(in.pos)) {
+          // the lowest row of any, whatever the cell order
+          if (res.inverted++ == 0 || in.row[v[0]] < res.inverted_row) res.inverted_row = in.row[v[0]];
+        }
       }
     }
     for (int i = 0; i < 4; ++i) {

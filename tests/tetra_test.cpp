@@ -13,6 +13,7 @@
 #include <map>
 #include <random>
 #include <set>
+#include <sstream>
 #include <thread>
 
 #include "io/error.h"
@@ -871,6 +872,65 @@ TEST(Tetra, PatternPerfectLatticesAreValidWithAnImplicitInterior) {
       ASSERT_LE(near, 2 * cell) << "an explicit tet inside the perfect crystal";
     }
   }
+}
+
+TEST(Tetra, PatternToleratesSmallThermalDisplacements) {
+  // Every atom of a free fcc block moved by up to 0.05 A along each axis
+  // (deterministically): the atoms still match their sites, the perfect
+  // interior comes from the pattern, and the mesh is a valid
+  // tetrahedralization at the atoms' own positions, its volume within 1 %
+  // of the Delaunay mesh's, the same in bricks and in one. (At 0.08 A, a
+  // tenth of the site tolerance, tets at the free faces that mix moved and
+  // unmoved atoms fold: "too deformed"; see README.)
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("gen fcc --atoms 4000 -o {} --force", d.file("j.dump"))).code, 0);
+  make_free(d, "j");
+  std::istringstream in(test::read_file(d.file("j.dump")));
+  std::string out, line;
+  bool atoms = false;
+  int box = 0;  // the box grown by 1 A on every side, so no atom leaves it
+  while (std::getline(in, line)) {
+    if (box > 0) {
+      std::istringstream f(line);
+      double lo, hi;
+      f >> lo >> hi;
+      line = fmt::format("{:.9f} {:.9f}", lo - 1, hi + 1);
+      --box;
+    } else if (atoms) {
+      std::istringstream f(line);
+      std::string id, type, el;
+      double x, y, z;
+      f >> id >> type >> el >> x >> y >> z;
+      const double n = std::stod(id);
+      x += 0.05 * std::sin(1.7 * n);
+      y += 0.05 * std::sin(2.3 * n + 1);
+      z += 0.05 * std::sin(3.1 * n + 2);
+      line = fmt::format("{} {} {} {:.9f} {:.9f} {:.9f}", id, type, el, x, y, z);
+    }
+    atoms |= line.rfind("ITEM: ATOMS", 0) == 0;
+    if (line.rfind("ITEM: BOX BOUNDS", 0) == 0) box = 3;
+    out += line + "\n";
+  }
+  test::write_file(d.file("j.dump"), out);
+  make_crystal_store(d, "", "j", 100000);
+  std::filesystem::copy_file(d.file("j.h5"), d.file("k.h5"));
+  prep(d, "j", "--tetra pattern --no-defects");
+  prep(d, "k", "--tetra delaunay --no-defects");
+  const Loaded p = load(d.file("j.h5")), q = load(d.file("k.h5"));
+  EXPECT_EQ(p.mesh.info.method, "pattern");
+  // (a displaced atom next to an empty site stays where it is, and so do
+  // its neighbours within an edge: on a 4000-atom block that shell under
+  // the faces takes most of the atoms; 13 % of the tets are the pattern's)
+  EXPECT_GT(p.mesh.info.pattern_tets, p.mesh.info.tets / 10);
+  check_mesh(p);
+  check_conforming(p);
+  EXPECT_NEAR(p.mesh.info.volume, q.mesh.info.volume, 0.01 * q.mesh.info.volume);
+  make_crystal_store(d, "", "j", 1200);
+  prep(d, "j", "--tetra pattern --no-defects", "--threads 2");
+  const Loaded b = load(d.file("j.h5"));
+  EXPECT_GT(b.mesh.tet_brick_count.size(), 2u);
+  EXPECT_EQ(tets_by_id(b), tets_by_id(p));
+  EXPECT_EQ(tris_by_id(b), tris_by_id(p));
 }
 
 TEST(Tetra, PatternPerfectBlockEqualsCgalDelaunayOfTheIdealLattice) {
