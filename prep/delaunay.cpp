@@ -14,6 +14,7 @@
 #include <cmath>
 #include <map>
 #include <numeric>
+#include <optional>
 #include <tuple>
 
 #include <fmt/format.h>
@@ -31,6 +32,9 @@ namespace {
 /// inf: flat). The cells a halo insertion leaves alone keep theirs.
 struct CellSphere {
   Sphere s{{0, 0, 0}, -1};
+  /// prep --tetra pattern: a left-out point lies in the sphere (-1: not
+  /// yet looked at), so the cell is no tet of the whole point set
+  int8_t blocked = -1;
 };
 
 using K = CGAL::Exact_predicates_inexact_constructions_kernel;
@@ -122,13 +126,19 @@ double halo_to_hold(const Sphere& s, const LocalInput& in) {
 
 /// Coincident atoms: the lowest id of each group is kept, the others are
 /// dropped (owned ones reported in res.duplicates). The kept local indices.
+/// With the pattern (PatternRegion::alone), the points inside its region
+/// are not looked at: each sits alone at its site, farther than the site
+/// tolerance (more than the duplicate tolerance) from any other atom.
 std::vector<uint32_t> drop_coincident(const LocalInput& in, LocalResult& res) {
   const size_t n = in.pos.size();
   auto key = [&](uint32_t a) {
     return std::make_tuple(in.id[a], in.row[a], in.image.empty() ? ImageShift{0, 0, 0} : in.image[a]);
   };
-  std::vector<uint32_t> order(n);
-  std::iota(order.begin(), order.end(), 0u);
+  const PatternRegion* pr = in.pattern;
+  std::vector<uint32_t> order;
+  order.reserve(n);
+  for (uint32_t i = 0; i < n; ++i)
+    if (!pr || !pr->alone || pr->out[i] != 1) order.push_back(i);
   std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
     if (in.pos[a] != in.pos[b]) return in.pos[a] < in.pos[b];
     return key(a) < key(b);
@@ -143,16 +153,16 @@ std::vector<uint32_t> drop_coincident(const LocalInput& in, LocalResult& res) {
     const uint32_t lo = key(i) < key(j) ? i : j, hi = lo == i ? j : i;
     if (keeper[hi] == UINT32_MAX || key(lo) < key(keeper[hi])) keeper[hi] = lo;
   };
-  for (size_t k = 1; k < n; ++k)
+  for (size_t k = 1; k < order.size(); ++k)
     if (in.pos[order[k]] == in.pos[order[k - 1]]) pair(order[k - 1], order[k]);
   if (tol > 0) {
     // along a direction no lattice plane is normal to, points within tol
     // are within tol of each other in a window of the sorted projections
     const Vec3 d = normalized(Vec3{1, 0.7548776662466927, 0.5698402909980532});
-    std::vector<std::pair<double, uint32_t>> proj(n);
-    for (uint32_t i = 0; i < n; ++i) proj[i] = {dot(in.pos[i], d), i};
+    std::vector<std::pair<double, uint32_t>> proj(order.size());
+    for (size_t k = 0; k < order.size(); ++k) proj[k] = {dot(in.pos[order[k]], d), order[k]};
     std::sort(proj.begin(), proj.end());
-    for (size_t jj = 0; jj < n; ++jj)
+    for (size_t jj = 0; jj < proj.size(); ++jj)
       for (size_t ii = jj; ii-- > 0 && proj[jj].first - proj[ii].first <= tol;) {
         const uint32_t i = proj[ii].second, j = proj[jj].second;
         const Vec3 e = in.pos[j] - in.pos[i];
@@ -253,6 +263,13 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
   LocalResult res;
   std::vector<uint32_t> now_kept = drop_coincident(in, res);
   if (!res.duplicates.empty() && !in.merge_duplicates) return res;
+  const PatternRegion* pr = in.pattern;
+  bool any_out = false;  // then the whole point set is three-dimensional (a left-out point has a star of tets)
+  if (pr) {
+    const size_t before = now_kept.size();
+    std::erase_if(now_kept, [&](uint32_t i) { return pr->out[i] != 0; });
+    any_out = now_kept.size() < before;
+  }
 
   Stopwatch clock;
   Impl& state = *impl_;
@@ -273,10 +290,14 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
   const std::vector<uint32_t>& keep = state.keep;
   res.delaunay_s = clock.lap();
   res.dimension = dt.dimension();
-  if (res.dimension < 3) {
+  if (res.dimension < 3 && !any_out) {
     res.needed_halo = kInf;  // no tet to measure
     return res;
   }
+  // pattern: S may be flat or tiny (a brick inside a perfect crystal);
+  // then no tet but the pattern's has its vertices in S
+  const bool cells = res.dimension == 3;
+  if (any_out) res.dimension = 3;
 
   auto local = [&](DT::Vertex_handle v) { return keep[v->info()]; };
   // A vertex is (row, image shift); the order every brick agrees on.
@@ -329,7 +350,126 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
     return sees_all || (std::isfinite(sphere(c).radius) && certified(sphere(c), in.region, in.halo, in.all));
   };
   const bool hull_mode = !std::isfinite(in.alpha);
-  auto kept = [&](DT::Cell_handle c) { return !dt.is_infinite(c) && (hull_mode || sphere(c).radius <= in.alpha); };
+  // pattern: the left-out points on a grid of cells about alpha wide over
+  // the loaded points' box (a counting sort), for the empty-sphere test of
+  // the cells of S's triangulation
+  double grid = std::max(in.alpha, 1e-9);
+  Vec3 glo{0, 0, 0};
+  std::array<int64_t, 3> gn{1, 1, 1};
+  std::vector<uint32_t> gstart, gpoints;
+  auto bucket = [&](const Vec3& p) {
+    std::array<int64_t, 3> b;
+    for (size_t k = 0; k < 3; ++k)
+      b[k] = std::clamp<int64_t>(static_cast<int64_t>(std::floor((p[k] - glo[k]) / grid)), 0, gn[k] - 1);
+    return b;
+  };
+  auto gcell = [&](const std::array<int64_t, 3>& b) { return static_cast<size_t>((b[0] * gn[1] + b[1]) * gn[2] + b[2]); };
+  if (pr && !in.pos.empty()) {
+    Vec3 ghi = in.pos[0];
+    glo = in.pos[0];
+    for (const Vec3& p : in.pos)
+      for (size_t k = 0; k < 3; ++k) {
+        glo[k] = std::min(glo[k], p[k]);
+        ghi[k] = std::max(ghi[k], p[k]);
+      }
+    for (;; grid *= 2) {  // (coarser where the box is far larger than the points)
+      double total = 1;
+      for (size_t k = 0; k < 3; ++k) total *= std::floor((ghi[k] - glo[k]) / grid) + 1;
+      if (total <= 4.0 * double(in.pos.size()) + 64) break;
+    }
+    for (size_t k = 0; k < 3; ++k) gn[k] = static_cast<int64_t>(std::floor((ghi[k] - glo[k]) / grid)) + 1;
+    gstart.assign(static_cast<size_t>(gn[0] * gn[1] * gn[2]) + 1, 0);
+    for (uint32_t i = 0; i < in.pos.size(); ++i)
+      if (pr->out[i] == 1) ++gstart[gcell(bucket(in.pos[i])) + 1];
+    for (size_t c = 0; c + 1 < gstart.size(); ++c) gstart[c + 1] += gstart[c];
+    gpoints.resize(gstart.back());
+    std::vector<uint32_t> fill(gstart.begin(), gstart.end() - 1);
+    for (uint32_t i = 0; i < in.pos.size(); ++i)
+      if (pr->out[i] == 1) gpoints[fill[gcell(bucket(in.pos[i]))]++] = i;
+  }
+  // A left-out point strictly inside the cell's sphere (CGAL's perturbed
+  // test, the one its triangulation of every point would make).
+  auto blocked = [&](DT::Cell_handle c) {
+    int8_t& b = c->info().blocked;
+    if (b >= 0) return b == 1;
+    b = 0;
+    const Sphere& s = sphere(c);
+    const double r = s.radius * (1 + 1e-7) + 1e-9;
+    const auto lo = bucket(s.center - Vec3{r, r, r}), hi = bucket(s.center + Vec3{r, r, r});
+    for (int64_t x = lo[0]; x <= hi[0] && b == 0; ++x)
+      for (int64_t y = lo[1]; y <= hi[1] && b == 0; ++y)
+        for (int64_t z = lo[2]; z <= hi[2] && b == 0; ++z) {
+          const size_t gc = gcell({x, y, z});
+          for (uint32_t k = gstart[gc]; k < gstart[gc + 1]; ++k) {
+            const uint32_t q = gpoints[k];
+            const Vec3 e = in.pos[q] - s.center;
+            if (dot(e, e) <= r * r && dt.side_of_sphere(c, to_point(in.pos[q]), true) == CGAL::ON_BOUNDED_SIDE) {
+              b = 1;
+              break;
+            }
+          }
+        }
+    return b == 1;
+  };
+  auto kept = [&](DT::Cell_handle c) {
+    return !dt.is_infinite(c) && (hull_mode || sphere(c).radius <= in.alpha) && !(pr && blocked(c));
+  };
+  // pattern: the faces of the pattern tets on S (how many tets hold each)
+  // and those tets that S's triangulation has too
+  auto sorted3 = [](std::array<uint32_t, 3> f) {
+    std::sort(f.begin(), f.end());
+    return f;
+  };
+  // (per lowest vertex, the other vertices: a few entries each)
+  std::vector<uint32_t> face_start, cell_start;
+  std::vector<std::array<uint32_t, 2>> face_rest;
+  std::vector<std::array<uint32_t, 3>> cell_rest;
+  if (pr) {
+    face_start.assign(in.pos.size() + 1, 0);
+    cell_start.assign(in.pos.size() + 1, 0);
+    std::vector<std::array<uint32_t, 3>> fs;
+    std::vector<std::array<uint32_t, 4>> cs;
+    for (const auto& q : pr->tets) {
+      size_t in_s = 0;
+      for (uint32_t v : q) in_s += pr->out[v] == 0;
+      if (in_s == 4) {
+        auto t = q;
+        std::sort(t.begin(), t.end());
+        cs.push_back(t);
+        ++cell_start[t[0] + 1];
+      }
+      for (size_t i = 0; i < 4; ++i) {
+        std::array<uint32_t, 3> f;
+        for (size_t j = 0, m = 0; j < 4; ++j)
+          if (j != i) f[m++] = q[j];
+        if (pr->out[f[0]] || pr->out[f[1]] || pr->out[f[2]]) continue;
+        fs.push_back(sorted3(f));
+        ++face_start[fs.back()[0] + 1];
+      }
+    }
+    for (size_t i = 0; i < in.pos.size(); ++i) {
+      face_start[i + 1] += face_start[i];
+      cell_start[i + 1] += cell_start[i];
+    }
+    face_rest.resize(fs.size());
+    cell_rest.resize(cs.size());
+    std::vector<uint32_t> fill(face_start.begin(), face_start.end() - 1);
+    for (const auto& f : fs) face_rest[fill[f[0]]++] = {f[1], f[2]};
+    fill.assign(cell_start.begin(), cell_start.end() - 1);
+    for (const auto& t : cs) cell_rest[fill[t[0]]++] = {t[1], t[2], t[3]};
+  }
+  auto pattern_faces = [&](const std::array<uint32_t, 3>& face) {
+    const auto f = sorted3(face);
+    int count = 0;
+    for (uint32_t k = face_start[f[0]]; k < face_start[f[0] + 1]; ++k)
+      count += face_rest[k] == std::array<uint32_t, 2>{f[1], f[2]};
+    return count;
+  };
+  auto pattern_cell = [&](const std::array<uint32_t, 4>& t) {  // t sorted
+    for (uint32_t k = cell_start[t[0]]; k < cell_start[t[0] + 1]; ++k)
+      if (cell_rest[k] == std::array<uint32_t, 3>{t[1], t[2], t[3]}) return true;
+    return false;
+  };
   // An uncertified tet, and the halo its sphere asks for.
   auto uncertified_cell = [&](DT::Cell_handle c) {
     ++res.uncertified;
@@ -373,19 +513,43 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
   // unseen region; beyond 2 alpha it is not kept either. Anything else is
   // counted uncertified (the caller widens the halo; at 4 alpha and more
   // it cannot happen).
-  auto surface_face = [&](DT::Cell_handle c, int i) {
-    const DT::Cell_handle nb = c->neighbor(i);
-    if (hull_mode) return dt.is_infinite(nb);
-    if (!dt.is_infinite(nb) && is_certified(nb)) return !kept(nb);
-    if (kept(nb)) {
+  FaceRows faces;
+  NormalParts normal_parts;  // summed per atom in face order by assemble_mesh
+  // With the pattern, a pattern tet beyond the face (it holds the face's
+  // three points, in S, and a fourth, maybe left out) is looked up first:
+  // any other tet beyond it is a tet of S's triangulation. `nb`: the cell
+  // of S's triangulation beyond the face, if it has the face.
+  auto surface_beyond = [&](std::optional<DT::Cell_handle> nb, const std::array<uint32_t, 3>& f) {
+    if (hull_mode) return nb && dt.is_infinite(*nb);
+    if (nb && !dt.is_infinite(*nb) && is_certified(*nb)) return !kept(*nb);
+    if (nb && kept(*nb)) {
       uncertified_face();
       return false;
     }
     double d = 0;
-    for (int j = 0; j < 4; ++j)
-      if (j != i) d = std::max(d, unseen_distance(in.pos[local(c->vertex(j))], in));
+    for (uint32_t x : f) d = std::max(d, unseen_distance(in.pos[x], in));
     if (!(d > 2 * in.alpha)) uncertified_face();
     return true;
+  };
+  auto face_of = [&](DT::Cell_handle c, int i) {
+    std::array<uint32_t, 3> f;
+    for (int j = 0, m = 0; j < 4; ++j)
+      if (j != i) f[static_cast<size_t>(m++)] = local(c->vertex(j));
+    return f;
+  };
+  auto surface_face = [&](DT::Cell_handle c, int i) {
+    const auto f = face_of(c, i);
+    if (pr && pattern_faces(f) > 0) return false;
+    return surface_beyond(c->neighbor(i), f);
+  };
+  // A surface face's share of its owned atoms' normals.
+  auto add_normal = [&](const std::array<uint32_t, 3>& f, const Vec3& w) {
+    for (uint32_t x : f)
+      if (x < in.owned) {
+        Tri key{in.id[f[0]], in.id[f[1]], in.id[f[2]]};
+        std::sort(key.begin(), key.end());
+        normal_parts.emplace_back(x, key, w);
+      }
   };
 
   // One pass over the cells. A kept tet whose lowest-row vertex is owned is
@@ -398,11 +562,10 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
   TetRows tets;
   // each owned atom leads about its share of the cells (a growing vector
   // copies them all several times)
-  tets.reserve(static_cast<size_t>(double(dt.number_of_finite_cells()) * double(in.owned) /
-                                   double(std::max<size_t>(1, keep.size())) * 1.05));
-  FaceRows faces;
-  NormalParts normal_parts;  // summed per atom in face order by assemble_mesh
-  for (auto c = dt.finite_cells_begin(); c != dt.finite_cells_end(); ++c) {
+  if (cells)
+    tets.reserve(static_cast<size_t>(double(dt.number_of_finite_cells()) * double(in.owned) /
+                                     double(std::max<size_t>(1, keep.size())) * 1.05));
+  for (auto c = dt.finite_cells_begin(); cells && c != dt.finite_cells_end(); ++c) {
     const bool touches = touches_owned(c);
     if (hull_mode && touches) {
       if (!is_certified(c)) uncertified_cell(c);
@@ -415,6 +578,12 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
     if (!touches || !kept(c)) continue;
     std::array<uint32_t, 4> v;
     for (int i = 0; i < 4; ++i) v[static_cast<size_t>(i)] = local(c->vertex(i));
+    if (pr) {
+      // a pattern tet: its faces are the pattern pass's (below)
+      auto t = v;
+      std::sort(t.begin(), t.end());
+      if (pattern_cell(t)) continue;
+    }
     std::sort(v.begin(), v.end(), vless);
     // The brick that owns the lowest vertex emits the tet, in the copy
     // where that vertex is the atom itself (shift 0): one copy of each tet
@@ -427,18 +596,66 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
     if (res.uncertified > 0) continue;
     if (owned) {
       tets.push_back({{in.row[v[0]], in.row[v[1]], in.row[v[2]], in.row[v[3]]}, pack_images(in, v), v});
+      if (pr && !in.actual.empty()) {
+        // the moved points' tet must keep its orientation at the atoms' own positions
+        auto o = [&](const std::vector<Vec3>& p) {
+          return CGAL::orientation(to_point(p[v[0]]), to_point(p[v[1]]), to_point(p[v[2]]), to_point(p[v[3]]));
+        };
+        const auto act = o(in.actual);
+        if (act == CGAL::COPLANAR || act != o(in.pos)) {
+          // the lowest row of any, whatever the cell order
+          if (res.inverted++ == 0 || in.row[v[0]] < res.inverted_row) res.inverted_row = in.row[v[0]];
+        }
+      }
     }
     for (int i = 0; i < 4; ++i) {
       if (!surface_face(c, i)) continue;
       const auto f = outward_face(c, i);
       if (owned) faces.push_back({{in.row[f[0]], in.row[f[1]], in.row[f[2]]}, pack_images(in, f), f});
-      const Vec3 w = face_cross(f);
-      for (uint32_t x : f)
-        if (x < in.owned) {
-          Tri key{in.id[f[0]], in.id[f[1]], in.id[f[2]]};
-          std::sort(key.begin(), key.end());
-          normal_parts.emplace_back(x, key, w);
-        }
+      add_normal(f, face_cross(f));
+    }
+  }
+  // The pattern tets' faces on S: surface unless another pattern tet holds
+  // the face or the cell of S's triangulation beyond it is a kept tet.
+  std::vector<DT::Vertex_handle> handle;
+  if (pr && cells) {
+    handle.assign(in.pos.size(), DT::Vertex_handle());
+    for (auto v = dt.finite_vertices_begin(); v != dt.finite_vertices_end(); ++v) handle[local(v)] = v;
+  }
+  for (size_t t = 0; pr && res.uncertified == 0 && t < pr->tets.size(); ++t) {
+    const auto& q = pr->tets[t];
+    const bool stored = pr->stored[t] != 0;
+    if (!stored && q[0] >= in.owned && q[1] >= in.owned && q[2] >= in.owned && q[3] >= in.owned) continue;
+    for (size_t i = 0; i < 4 && res.uncertified == 0; ++i) {
+      std::array<uint32_t, 3> f;
+      for (size_t j = 0, m = 0; j < 4; ++j)
+        if (j != i) f[m++] = q[j];
+      if (pr->out[f[0]] || pr->out[f[1]] || pr->out[f[2]] || pattern_faces(f) >= 2) continue;
+      const uint32_t apex = q[i];
+      std::optional<DT::Cell_handle> nb;
+      DT::Cell_handle c;
+      int a = 0, b = 0, d = 0;
+      if (cells && handle[f[0]] != DT::Vertex_handle() && handle[f[1]] != DT::Vertex_handle() &&
+          handle[f[2]] != DT::Vertex_handle() && dt.is_facet(handle[f[0]], handle[f[1]], handle[f[2]], c, a, b, d)) {
+        // of the face's two cells, the one on the side away from the apex
+        const int l = 6 - a - b - d;
+        DT::Cell_handle other = c->neighbor(l);
+        DT::Cell_handle probe = dt.is_infinite(c->vertex(l)) ? other : c;
+        const DT::Vertex_handle o = probe == c ? c->vertex(l) : other->vertex(other->index(c));
+        const Point pa = to_point(in.pos[f[0]]), pb = to_point(in.pos[f[1]]), pc = to_point(in.pos[f[2]]);
+        const bool same = CGAL::orientation(pa, pb, pc, o->point()) ==
+                          CGAL::orientation(pa, pb, pc, to_point(in.pos[apex]));
+        const DT::Cell_handle beyond_probe = probe == c ? other : c;
+        nb = same ? beyond_probe : probe;
+      }
+      if (!surface_beyond(nb, f)) continue;
+      // outward: the apex on its negative side; from the lowest row
+      if (CGAL::orientation(to_point(in.pos[f[0]]), to_point(in.pos[f[1]]), to_point(in.pos[f[2]]),
+                            to_point(in.pos[apex])) == CGAL::POSITIVE)
+        std::swap(f[1], f[2]);
+      std::rotate(f.begin(), std::min_element(f.begin(), f.end(), vless), f.end());
+      if (stored) faces.push_back({{in.row[f[0]], in.row[f[1]], in.row[f[2]]}, pack_images(in, f), f});
+      add_normal(f, face_cross(f));
     }
   }
   if (res.uncertified == 0) assemble_mesh(in, tets, faces, normal_parts, face_cross, res.mesh);

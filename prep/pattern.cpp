@@ -22,10 +22,6 @@ CGAL::Orientation orient(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3
                            K::Point_3(d[0], d[1], d[2]));
 }
 
-SiteKey relative(const SiteKey& k, const std::array<int32_t, 3>& cell) {
-  return k.shifted({-cell[0], -cell[1], -cell[2]});
-}
-
 struct BucketHash {
   size_t operator()(const std::array<int64_t, 3>& b) const {
     return static_cast<size_t>((b[0] * 73856093) ^ (b[1] * 19349663) ^ (b[2] * 83492791));
@@ -41,8 +37,64 @@ double ball_margin(double r) { return r * 1e-7 + 1e-9; }
 
 }  // namespace
 
+void SiteIndex::build(std::vector<std::optional<SiteKey>>& sites, size_t basis, bool alone) {
+  std::array<int64_t, 3> lo{INT64_MAX, INT64_MAX, INT64_MAX}, hi{INT64_MIN, INT64_MIN, INT64_MIN};
+  size_t count = 0;
+  for (const auto& k : sites)
+    if (k) {
+      ++count;
+      for (size_t a = 0; a < 3; ++a) {
+        lo[a] = std::min<int64_t>(lo[a], k->cell[a]);
+        hi[a] = std::max<int64_t>(hi[a], k->cell[a]);
+      }
+    }
+  basis_ = static_cast<int64_t>(basis);
+  double cells = count ? 1 : 0;
+  for (size_t a = 0; a < 3 && count; ++a) {
+    lo_[a] = lo[a];
+    n_[a] = hi[a] - lo[a] + 1;
+    cells *= double(n_[a]);
+  }
+  slot_.clear();
+  sparse_.clear();
+  dense_ = cells * double(basis) <= 8.0 * double(count) + 4096;
+  if (dense_) {
+    slot_.assign(static_cast<size_t>(cells) * basis, kNone);
+    if (!count) n_ = {0, 0, 0};
+  } else {
+    sparse_.reserve(count);
+  }
+  constexpr uint32_t kShared = kNone - 1;
+  bool shared = false;
+  for (uint32_t i = 0; i < sites.size(); ++i) {
+    if (!sites[i]) continue;
+    const SiteKey& k = *sites[i];
+    uint32_t* slot = nullptr;
+    if (dense_)
+      slot = &slot_[static_cast<size_t>(((int64_t(k.cell[0]) - lo_[0]) * n_[1] + (int64_t(k.cell[1]) - lo_[1])) *
+                                            n_[2] +
+                                        (int64_t(k.cell[2]) - lo_[2])) * basis + static_cast<size_t>(k.site)];
+    else
+      slot = &sparse_.emplace(k, kNone).first->second;
+    if (*slot == kNone) {
+      *slot = i;
+    } else if (alone) {
+      // two atoms at one site: neither occupies it alone
+      if (*slot != kShared) sites[*slot].reset();
+      sites[i].reset();
+      *slot = kShared;
+      shared = true;
+    }
+  }
+  if (shared) {
+    for (uint32_t& x : slot_)
+      if (x == kShared) x = kNone;
+    std::erase_if(sparse_, [](const auto& e) { return e.second == kShared; });
+  }
+}
+
 PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double extent, double alpha) {
-  PatternPrep pp{LatticeSites(spec, tolerance, extent), {}, {}, {}, {}, {}, 0, 0, 0};
+  PatternPrep pp{LatticeSites(spec, tolerance, extent), {}, {}, {}, {}, {}, {}, 0, 0, 0};
   const LatticeSites& lat = pp.lattice;
   double longest = 0;
   for (const Vec3& v : lat.vectors()) longest = std::max(longest, norm(v));
@@ -122,6 +174,14 @@ PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double 
     for (uint32_t k = 0; k < 4; ++k) pp.incident[static_cast<size_t>(f.v[k].site)].push_back({t, k});
   }
   for (size_t s = 0; s < lat.basis(); ++s) pp.pattern.site_begin[s + 1] += pp.pattern.site_begin[s];
+  pp.ball_sites.resize(lat.basis());
+  for (size_t s = 0; s < lat.basis(); ++s) {
+    auto& u = pp.ball_sites[s];
+    for (uint32_t t = pp.pattern.site_begin[s]; t < pp.pattern.site_begin[s + 1]; ++t)
+      u.insert(u.end(), pp.balls[t].sites.begin(), pp.balls[t].sites.end());
+    std::sort(u.begin(), u.end());
+    u.erase(std::unique(u.begin(), u.end()), u.end());
+  }
   pp.near_sites.resize(lat.basis());
   for (size_t s = 0; s < lat.basis(); ++s) {
     const Vec3 o = lat.position({{0, 0, 0}, static_cast<int32_t>(s)});
@@ -131,42 +191,47 @@ PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double 
   // an atom's match reads the atoms within an edge (the incident tets) plus
   // their tolerances, then those within the buffer; an anchor's decision
   // the sites of its tets' balls
-  // (an edge of reach, plus the buffer's: another edge and a tolerance)
-  pp.margin = 2 * pp.max_edge + 2 * pp.max_radius + 6 * tolerance;
+  // (an edge of reach, plus the buffer's: another edge and a tolerance);
+  // whether a point is inside the pattern region, the anchors within an
+  // edge of it
+  pp.margin = 3 * pp.max_edge + 2 * pp.max_radius + 6 * tolerance;
   return pp;
 }
 
 void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
   const LatticeSites& lat = pp.lattice;
   pl.actual = in.pos;
-  const auto first = match_sites(lat, in.pos);
-  std::unordered_map<SiteKey, uint32_t, SiteKeyHash> at;
-  at.reserve(in.pos.size());
-  for (uint32_t i = 0; i < in.pos.size(); ++i)
-    if (first[i]) at.emplace(*first[i], i);
+  // match_sites' matches (an atom alone within tolerance of a site)
+  std::vector<std::optional<SiteKey>> first(in.pos.size());
+  for (size_t i = 0; i < in.pos.size(); ++i) first[i] = lat.match(in.pos[i]);
+  SiteIndex at;
+  at.build(first, lat.basis(), true);
   // An atom stays matched when every pattern tet at its site whose four
   // sites are matched keeps a positive orientation at the actual positions.
+  // Each such tet is looked at once, from its anchor (the site of its
+  // vertex 0, matched too).
   pl.site.assign(in.pos.size(), std::nullopt);
+  std::vector<uint8_t> folds(in.pos.size(), 0);
+  const auto& sb = pp.pattern.site_begin;
   for (uint32_t i = 0; i < in.pos.size(); ++i) {
     if (!first[i]) continue;
     const SiteKey& k = *first[i];
-    bool ok = true;
-    for (const auto& [t, v] : pp.incident[static_cast<size_t>(k.site)]) {
+    for (uint32_t t = sb[static_cast<size_t>(k.site)]; t < sb[static_cast<size_t>(k.site) + 1]; ++t) {
       const auto& tet = pp.pattern.tets[t];
-      const std::array<int32_t, 3> shift{k.cell[0] - tet[v].cell[0], k.cell[1] - tet[v].cell[1],
-                                         k.cell[2] - tet[v].cell[2]};
-      std::array<uint32_t, 4> q{};
+      std::array<uint32_t, 4> q{i, 0, 0, 0};
       bool all = true;
-      for (size_t x = 0; x < 4 && all; ++x) {
-        auto it = at.find(tet[x].shifted(shift));
-        all = it != at.end();
-        if (all) q[x] = it->second;
+      for (size_t x = 1; x < 4 && all; ++x) {
+        q[x] = at.find(tet[x].shifted(k.cell));
+        all = q[x] != SiteIndex::kNone;
       }
-      if (all && orient(pl.actual[q[0]], pl.actual[q[1]], pl.actual[q[2]], pl.actual[q[3]]) != CGAL::POSITIVE) {
-        ok = false;
-        break;
-      }
+      if (all && orient(pl.actual[q[0]], pl.actual[q[1]], pl.actual[q[2]], pl.actual[q[3]]) != CGAL::POSITIVE)
+        for (uint32_t x : q) folds[x] = 1;
     }
+  }
+  for (uint32_t i = 0; i < in.pos.size(); ++i) {
+    if (!first[i]) continue;
+    const SiteKey& k = *first[i];
+    bool ok = !folds[i];
     // and, unless it sits still on its site, every site within an edge
     // holds an atom alone: near a free surface, a vacancy or a crack a
     // displaced atom stays where it is, so the tets there are those of its
@@ -175,7 +240,7 @@ void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
     // surface, two moved and two not, would make a kept sliver.)
     const bool still = norm(pl.actual[i] - lat.position(k)) <= kStill * lat.tolerance();
     for (const SiteKey& n : pp.near_sites[static_cast<size_t>(k.site)])
-      if (ok && !still && !at.count(n.shifted(k.cell))) ok = false;
+      if (ok && !still && !at.has(n.shifted(k.cell))) ok = false;
     if (ok) pl.site[i] = k;
   }
   // A buffer: atoms within one pattern edge of an unmatched atom stay where
@@ -213,17 +278,11 @@ void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
   in.halo -= pp.margin;
 }
 
-void split_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLocal& pl, BrickMesh& m) {
+void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
   const LatticeSites& lat = pp.lattice;
   const size_t n = in.pos.size();
-  std::unordered_map<SiteKey, uint32_t, SiteKeyHash> at;
-  std::unordered_map<int64_t, uint32_t> local;
-  at.reserve(n);
-  local.reserve(n);
-  for (uint32_t i = 0; i < n; ++i) {
-    local.emplace(in.row[i], i);
-    if (pl.site[i]) at.emplace(*pl.site[i], i);
-  }
+  auto& at = pl.at;
+  at.build(pl.site, lat.basis());
   // the unmatched atoms (at their actual positions) on a grid of cells as
   // wide as the widest ball
   const double g = std::max(2 * pp.max_radius, 1e-9);
@@ -238,21 +297,23 @@ void split_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLoc
   // atom alone, and no other atom lies in them. Then those tets are tets of
   // the modified triangulation (the perturbed decisions depend only on the
   // points on each sphere, exact translates of the ideal ones).
-  std::vector<int8_t> good(n, -1);
+  pl.anchor.assign(n, -1);
   auto is_anchor = [&](uint32_t i) {
-    if (good[i] >= 0) return good[i] == 1;
+    int8_t& good = pl.anchor[i];
+    if (good >= 0) return good == 1;
     bool ok = pl.site[i].has_value();
     if (ok) {
       const SiteKey& k = *pl.site[i];
       const Vec3 o = lat.position(k);
       const auto& sb = pp.pattern.site_begin;
-      for (uint32_t t = sb[static_cast<size_t>(k.site)]; ok && t < sb[static_cast<size_t>(k.site) + 1]; ++t) {
+      for (const SiteKey& s : pp.ball_sites[static_cast<size_t>(k.site)])
+        if (!at.has(s.shifted(k.cell))) {
+          ok = false;
+          break;
+        }
+      for (uint32_t t = sb[static_cast<size_t>(k.site)]; ok && !loose.empty() && t < sb[static_cast<size_t>(k.site) + 1];
+           ++t) {
         const PatternBall& b = pp.balls[t];
-        for (const SiteKey& s : b.sites)
-          if (!at.count(s.shifted(k.cell))) {
-            ok = false;
-            break;
-          }
         const Vec3 c = o + b.center;
         const double r = b.radius + ball_margin(b.radius);
         const auto lo = bucket(c - Vec3{r, r, r}), hi = bucket(c + Vec3{r, r, r});
@@ -268,55 +329,92 @@ void split_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLoc
             }
       }
     }
-    good[i] = ok ? 1 : 0;
+    good = ok ? 1 : 0;
     return ok;
   };
-  auto find_pattern_tet = [&](const SiteKey& anchor, std::array<SiteKey, 3> rest) {
-    for (SiteKey& r : rest) r = relative(r, anchor.cell);
-    std::sort(rest.begin(), rest.end());
-    const auto& sb = pp.pattern.site_begin;
-    const auto b = pp.rest.begin() + sb[static_cast<size_t>(anchor.site)],
-               e = pp.rest.begin() + sb[static_cast<size_t>(anchor.site) + 1];
-    return std::find(b, e, rest) != e;
+  // The anchor of the pattern tet (t, v) seen from the point at site k.
+  auto anchor_of = [&](const SiteKey& k, uint32_t t, uint32_t v) -> int64_t {
+    const auto& tet = pp.pattern.tets[t];
+    const std::array<int32_t, 3> shift{k.cell[0] - tet[v].cell[0], k.cell[1] - tet[v].cell[1],
+                                       k.cell[2] - tet[v].cell[2]};
+    const uint32_t a = at.find(tet[0].shifted(shift));
+    return a != SiteIndex::kNone && is_anchor(a) ? int64_t(a) : -1;
   };
-  std::vector<std::array<int64_t, 4>> explicit_tets;
-  size_t inverted = 0;
-  int64_t example = -1;
-  for (const auto& t : m.tets) {
-    std::array<uint32_t, 4> v{};
-    bool matched = true;
-    for (size_t k = 0; k < 4; ++k) {
-      v[k] = local.at(t[k]);
-      matched &= pl.site[v[k]].has_value();
+  // Inside the pattern region: every tet of the point's ideal star is a
+  // pattern tet (those fill a neighbourhood of it, so they are all its
+  // tets in the whole triangulation).
+  PatternRegion& pr = pl.region;
+  pr.out.assign(n, 0);
+  pr.tets.clear();
+  pr.stored.clear();
+  // Points beyond the certified halo are left out altogether: a certified
+  // tet's sphere holds none of them, so neither do its vertices.
+  const Bounds3 seen = in.region.grown(in.halo);
+  for (uint32_t i = 0; i < n; ++i) {
+    if (!seen.contains(in.pos[i])) {
+      pr.out[i] = 2;
+      continue;
     }
-    if (matched) {
-      std::array<uint32_t, 4> byp = v;
-      std::sort(byp.begin(), byp.end(), [&](uint32_t a, uint32_t b) { return in.pos[a] < in.pos[b]; });
-      if (is_anchor(byp[0]) &&
-          find_pattern_tet(*pl.site[byp[0]], {*pl.site[byp[1]], *pl.site[byp[2]], *pl.site[byp[3]]}))
-        continue;  // implied by its anchor
-    }
-    const auto o_mod = orient(in.pos[v[0]], in.pos[v[1]], in.pos[v[2]], in.pos[v[3]]);
-    const auto o_act = orient(pl.actual[v[0]], pl.actual[v[1]], pl.actual[v[2]], pl.actual[v[3]]);
-    if (o_act == CGAL::COPLANAR || o_act != o_mod) {
-      if (inverted++ == 0) example = t[0];
-    }
-    explicit_tets.push_back(t);
+    if (!pl.site[i]) continue;
+    const SiteKey& k = *pl.site[i];
+    bool inside = true;
+    for (const auto& [t, v] : pp.incident[static_cast<size_t>(k.site)])
+      if (anchor_of(k, t, v) < 0) {
+        inside = false;
+        break;
+      }
+    pr.out[i] = inside;
   }
-  if (inverted)
+  // the pattern tets at the points of S, those with a face on S
+  std::vector<std::pair<uint32_t, uint32_t>> found;  // (anchor, pattern tet)
+  for (uint32_t i = 0; i < n; ++i) {
+    if (pr.out[i] || !pl.site[i]) continue;
+    for (const auto& [t, v] : pp.incident[static_cast<size_t>(pl.site[i]->site)]) {
+      const int64_t a = anchor_of(*pl.site[i], t, v);
+      if (a >= 0) found.push_back({static_cast<uint32_t>(a), t});
+    }
+  }
+  std::sort(found.begin(), found.end());
+  found.erase(std::unique(found.begin(), found.end()), found.end());
+  for (const auto& [a, t] : found) {
+    std::array<uint32_t, 4> q{};
+    size_t in_s = 0;
+    for (size_t x = 0; x < 4; ++x) {
+      q[x] = at.find(pp.pattern.tets[t][x].shifted(pl.site[a]->cell));
+      in_s += pr.out[q[x]] == 0;
+    }
+    if (in_s < 3) continue;  // (a point beyond the halo counts as left out)
+    pr.tets.push_back(q);
+    pr.stored.push_back(a < in.owned);
+  }
+  pr.alone = in.duplicate_tolerance < lat.tolerance();
+  in.pattern = &pr;
+}
+
+void finish_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLocal& pl, LocalResult& r) {
+  if (r.inverted)
     throw PatternInverted(fmt::format("{} tets of the pattern mesh are flat or inverted at the atoms' actual "
                                       "positions (e.g. at row {}); the sample is too deformed for --tetra pattern, "
                                       "use --tetra delaunay",
-                                      inverted, example));
-  m.tets = std::move(explicit_tets);
+                                      r.inverted, r.inverted_row));
+  BrickMesh& m = r.mesh;
   std::vector<int64_t> rows;
   m.pattern_tets = 0;
-  for (uint32_t i = 0; i < in.owned; ++i)
-    if (is_anchor(i)) {
-      rows.push_back(in.row[i]);
-      m.pattern_tets += pp.pattern.anchored(pl.site[i]->site);
+  // the owned anchors' tets, in row order and pattern order
+  double volume = 0;
+  const auto& sb = pp.pattern.site_begin;
+  for (uint32_t i = 0; i < in.owned; ++i) {
+    if (pl.anchor[i] != 1) continue;
+    rows.push_back(in.row[i]);
+    const SiteKey& k = *pl.site[i];
+    m.pattern_tets += pp.pattern.anchored(k.site);
+    for (uint32_t t = sb[static_cast<size_t>(k.site)]; t < sb[static_cast<size_t>(k.site) + 1]; ++t) {
+      std::array<Vec3, 4> p;
+      for (size_t x = 0; x < 4; ++x) p[x] = pl.actual[pl.at.find(pp.pattern.tets[t][x].shifted(k.cell))];
+      volume += std::abs(dot(p[1] - p[0], cross(p[2] - p[0], p[3] - p[0]))) / 6;
     }
-  std::sort(rows.begin(), rows.end());
+  }
+  m.volume += volume;
   m.anchor_runs = anchor_runs(rows);
 }
 

@@ -12,6 +12,7 @@
 #pragma once
 
 #include <optional>
+#include <unordered_map>
 #include <vector>
 
 #include "io/error.h"
@@ -46,6 +47,9 @@ struct PatternPrep {
   /// per basis site: the sites within one pattern edge (relative to its
   /// cell), which must all hold an atom alone for the atom to move
   std::vector<std::vector<SiteKey>> near_sites;
+  /// per basis site: the sites in the balls of the tets anchored there
+  /// (their union, sorted), which must all hold an atom alone
+  std::vector<std::vector<SiteKey>> ball_sites;
   double max_radius = 0, max_edge = 0;
   /// How much narrower the certified halo is than the loaded one: an atom's
   /// match, and an anchor's decision, depend on atoms this far away.
@@ -58,15 +62,54 @@ struct PatternPrep {
 /// alpha (the alpha filter would drop them).
 PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double extent, double alpha);
 
+/// The point at each site of a brick's atoms: a dense table over the
+/// cells they span (a hash table when that box is far larger than the
+/// points, e.g. a few stray atoms).
+class SiteIndex {
+ public:
+  static constexpr uint32_t kNone = UINT32_MAX;
+  /// sites[i]: point i's site, if any. With `alone`, the points that share
+  /// a site lose it (match_sites' rule); else there is one per site.
+  void build(std::vector<std::optional<SiteKey>>& sites, size_t basis, bool alone = false);
+  uint32_t find(const SiteKey& k) const {
+    if (!dense_) {
+      auto it = sparse_.find(k);
+      return it == sparse_.end() ? kNone : it->second;
+    }
+    const int64_t x = int64_t(k.cell[0]) - lo_[0], y = int64_t(k.cell[1]) - lo_[1], z = int64_t(k.cell[2]) - lo_[2];
+    if (x < 0 || y < 0 || z < 0 || x >= n_[0] || y >= n_[1] || z >= n_[2]) return kNone;
+    return slot_[static_cast<size_t>(((x * n_[1] + y) * n_[2] + z) * basis_ + k.site)];
+  }
+  bool has(const SiteKey& k) const { return find(k) != kNone; }
+
+ private:
+  bool dense_ = true;
+  std::array<int64_t, 3> lo_{}, n_{};
+  int64_t basis_ = 1;
+  std::vector<uint32_t> slot_;
+  std::unordered_map<SiteKey, uint32_t, SiteKeyHash> sparse_;
+};
+
 /// A brick's atoms as matched: their actual positions and sites.
 struct PatternLocal {
   std::vector<Vec3> actual;
   std::vector<std::optional<SiteKey>> site;  ///< final: alone at the site, no incident pattern tet inverted
+  SiteIndex at;                ///< the point at each final site
+  std::vector<int8_t> anchor;  ///< per point: 1 anchor, 0 not, -1 not decided yet
+  PatternRegion region;        ///< what the triangulation leaves to the pattern
 };
 
 /// Matches in.pos to sites, moves the matched atoms onto them (in.actual
 /// keeps where they were) and narrows in.halo by pp.margin.
 void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl);
+
+/// After snap_to_sites: the anchors (atoms whose pattern tets are tets of
+/// the moved points' Delaunay triangulation: every site in their closed
+/// circumballs holds an atom alone and no other atom lies in them), the
+/// points inside the pattern region (every tet of their ideal star has an
+/// anchor: left out of the triangulation, pl.region.out) and the pattern
+/// tets with a face on the rest; sets in.pattern.
+void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl);
 
 /// Thrown when a tet of the modified triangulation is flat or inverted at
 /// the atoms' actual positions (a region too deformed for the pattern).
@@ -74,11 +117,10 @@ struct PatternInverted : InputError {
   using InputError::InputError;
 };
 
-/// Moves the tets of `m` that the pattern implies (anchored at an atom whose
-/// pattern tets are all in the triangulation) out of m.tets into
-/// m.anchors; checks every remaining tet at the actual positions.
-/// @throws PatternInverted.
-void split_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLocal& pl, BrickMesh& m);
+/// A certified brick's mesh from the triangulation of S: adds the owned
+/// anchors as runs, their pattern tets' count and volume (at the actual
+/// positions). @throws PatternInverted when r.inverted.
+void finish_pattern(const PatternPrep& pp, const LocalInput& in, const PatternLocal& pl, LocalResult& r);
 
 /// The pattern a prep run uses, or none (Delaunay): --tetra delaunay;
 /// auto without a crystal spec, on a periodic cell, with --alpha none, with pattern tets wider
