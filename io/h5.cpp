@@ -5,10 +5,13 @@
 #include <zlib.h>
 #include <tbb/parallel_for.h>
 
+#include <csetjmp>
+#include <csignal>
 #include <cstdlib>
 #include <cstring>
 #include <cstdio>
 #include <filesystem>
+#include <iterator>
 #include <new>
 
 #include "io/error.h"
@@ -116,6 +119,162 @@ void check_read(herr_t e, hid_t dset, const std::string& rows) {
                             file, object, rows.empty() ? "" : " " + rows, cause));
 }
 
+// ------------------------------------------------------- fault containment
+
+namespace {
+/// One contain() in progress on this thread; the innermost is jumped to.
+struct FaultScope {
+  sigjmp_buf env;
+  FaultScope* outer = nullptr;
+};
+thread_local FaultScope* t_scope = nullptr;
+
+constexpr int kFaultSignals[] = {SIGFPE, SIGSEGV, SIGBUS};
+struct sigaction g_previous[std::size(kFaultSignals)];
+
+void on_fault(int sig, siginfo_t* info, void* context) {
+  if (FaultScope* s = t_scope) siglongjmp(s->env, sig);
+  // Not inside HDF5 on this thread: what would have happened without mvis.
+  for (size_t i = 0; i < std::size(kFaultSignals); ++i) {
+    if (kFaultSignals[i] != sig) continue;
+    const struct sigaction& p = g_previous[i];
+    if ((p.sa_flags & SA_SIGINFO) && p.sa_sigaction) {
+      p.sa_sigaction(sig, info, context);
+    } else if (p.sa_handler != SIG_DFL && p.sa_handler != SIG_IGN) {
+      p.sa_handler(sig);
+    } else {
+      // the default action: the process dies of the signal as it would
+      // have (raised, it is delivered when the handler returns; a fault
+      // would also recur when the instruction runs again)
+      signal(sig, SIG_DFL);
+      raise(sig);
+    }
+    return;
+  }
+}
+
+void install_fault_handlers() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    for (size_t i = 0; i < std::size(kFaultSignals); ++i) {
+      struct sigaction a {};
+      a.sa_sigaction = on_fault;
+      a.sa_flags = SA_SIGINFO | SA_ONSTACK;
+      sigemptyset(&a.sa_mask);
+      sigaction(kFaultSignals[i], &a, &g_previous[i]);
+    }
+  });
+}
+
+const char* signal_name(int sig) {
+  return sig == SIGFPE ? "SIGFPE" : sig == SIGSEGV ? "SIGSEGV" : sig == SIGBUS ? "SIGBUS" : "a signal";
+}
+}  // namespace
+
+void contain(const std::string& file, const std::string& object, const std::function<void()>& f) {
+  install_fault_handlers();
+  FaultScope scope;
+  scope.outer = t_scope;
+  // Only the library's C frames (and f's call, which owns nothing) lie
+  // between here and a fault; the jump skips no destructor of mvis.
+  if (const int sig = sigsetjmp(scope.env, 1); sig != 0) {
+    t_scope = scope.outer;
+    throw InputError(fmt::format("{}: malformed HDF5 dataset '{}' (the HDF5 library faulted on it: {}; the file "
+                                 "is damaged)",
+                                 file, object, signal_name(sig)));
+  }
+  t_scope = &scope;
+  try {
+    f();
+  } catch (...) {
+    t_scope = scope.outer;
+    throw;
+  }
+  t_scope = scope.outer;
+}
+
+std::string file_name(hid_t obj) { return name_of(H5Fget_name, obj); }
+
+hid_t open_contained(hid_t loc, const std::string& name) {
+  hid_t d = -1;
+  contain(file_name(loc), name, [&] { d = H5Dopen2(loc, name.c_str(), H5P_DEFAULT); });
+  return d;
+}
+
+hid_t fopen_contained(const std::string& path) {
+  hid_t f = -1;
+  contain(path, "/", [&] { f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT); });
+  return f;
+}
+
+void check_readable(hid_t dset, hid_t fs, const std::string& object) {
+  const auto refuse = [&](const std::string& why) {
+    const std::string path = name_of(H5Iget_name, dset);
+    throw InputError(fmt::format("{}: malformed HDF5 dataset '{}': {} (damaged file)", file_name(dset),
+                                 path.empty() ? object : path, why));
+  };
+  Id type = check(H5Dget_type(dset), "H5Dget_type " + object);
+  const H5T_class_t cls = H5Tget_class(type);
+  const size_t elem = H5Tget_size(type);
+  if ((cls == H5T_INTEGER || cls == H5T_FLOAT) && elem != 1 && elem != 2 && elem != 4 && elem != 8)
+    refuse(fmt::format("a number of {} bytes", elem));
+  Id dcpl = check(H5Dget_create_plist(dset), "H5Dget_create_plist " + object);
+  if (H5Pget_layout(dcpl) != H5D_CHUNKED) return;
+  Id space = check(H5Dget_space(dset), "H5Dget_space " + object);
+  const int rank = H5Sget_simple_extent_ndims(space);
+  if (rank <= 0 || rank > H5S_MAX_RANK) return;
+  std::vector<hsize_t> chunk(rank), dims(rank);
+  if (H5Pget_chunk(dcpl, rank, chunk.data()) != rank) refuse("its chunk rank differs from its rank");
+  H5Sget_simple_extent_dims(space, dims.data(), nullptr);
+  uint64_t chunk_bytes = elem;
+  for (int i = 0; i < rank; ++i) {
+    if (chunk[i] == 0) refuse(fmt::format("chunk dimension {} is 0", i));
+    chunk_bytes *= chunk[i];
+    if (chunk_bytes > (uint64_t{1} << 32)) refuse("a chunk over 4 GiB");
+  }
+  if (H5Tis_variable_str(type) > 0 || H5Tdetect_class(type, H5T_VLEN) > 0) return;
+  // Which filters may change a chunk's size: with deflate (or any filter
+  // but shuffle and the checksum) the stored size says nothing.
+  int sum_filter = -1;
+  const int nfilters = H5Pget_nfilters(dcpl);
+  for (int i = 0; i < nfilters; ++i) {
+    unsigned flags = 0;
+    size_t nelem = 0;
+    const H5Z_filter_t id =
+        H5Pget_filter2(dcpl, static_cast<unsigned>(i), &flags, &nelem, nullptr, 0, nullptr, nullptr);
+    if (id == H5Z_FILTER_FLETCHER32) sum_filter = i;
+    else if (id != H5Z_FILTER_SHUFFLE) return;
+  }
+  // The chunks the selection touches.
+  std::vector<hsize_t> lo(rank, 0), hi(rank);
+  if (fs == H5S_ALL || H5Sget_select_npoints(fs) <= 0 || H5Sget_select_bounds(fs, lo.data(), hi.data()) < 0) {
+    if (fs != H5S_ALL) return;  // nothing selected
+    for (int i = 0; i < rank; ++i) {
+      if (dims[i] == 0) return;
+      hi[i] = dims[i] - 1;
+    }
+  }
+  std::vector<hsize_t> at(rank);
+  for (int i = 0; i < rank; ++i) at[i] = lo[i] / chunk[i] * chunk[i];
+  while (true) {
+    unsigned mask = 0;
+    haddr_t addr = HADDR_UNDEF;
+    hsize_t size = 0;
+    if (H5Dget_chunk_info_by_coord(dset, at.data(), &mask, &addr, &size) >= 0 && addr != HADDR_UNDEF) {
+      const uint64_t want = chunk_bytes + (sum_filter >= 0 && !(mask & (1u << sum_filter)) ? 4 : 0);
+      if (size != want)
+        refuse(fmt::format("the chunk at row {} holds {} bytes, its layout and type say {}", at[0], size, want));
+    }
+    int i = rank - 1;
+    for (; i >= 0; --i) {
+      at[i] += chunk[i];
+      if (at[i] <= hi[i]) break;
+      at[i] = lo[i] / chunk[i] * chunk[i];
+    }
+    if (i < 0) break;
+  }
+}
+
 Id check(hid_t id, const std::string& what) {
   if (id < 0) throw IoError(fmt::format("HDF5: {} failed", what));
   return Id(id);
@@ -216,7 +375,7 @@ Id open_group(hid_t loc, const std::string& name) {
 }
 
 Id open_dataset(hid_t loc, const std::string& name) {
-  hid_t d = H5Dopen2(loc, name.c_str(), H5P_DEFAULT);
+  hid_t d = open_contained(loc, name);
   if (d < 0) throw_if_os_failure(loc, name);
   if (d < 0) throw InputError(fmt::format("dataset '{}' is missing", name));
   return Id(d);
@@ -327,7 +486,10 @@ void read_rows(hid_t dset, hid_t memtype, uint64_t offset, uint64_t count, hsize
   const int nd = cols == 1 ? 1 : 2;
   check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, start, nullptr, cnt, nullptr), "select " + name);
   Id ms = check(H5Screate_simple(nd, cnt, nullptr), "H5Screate_simple");
-  check_read(H5Dread(dset, memtype, ms, fs, H5P_DEFAULT, out), dset, fmt::format("rows {}..{}", offset, offset + count));
+  check_readable(dset, fs, name);
+  herr_t e = -1;
+  contain(file_name(dset), name, [&] { e = H5Dread(dset, memtype, ms, fs, H5P_DEFAULT, out); });
+  check_read(e, dset, fmt::format("rows {}..{}", offset, offset + count));
 }
 
 void write_small(hid_t loc, const std::string& name, hid_t type, const std::vector<hsize_t>& dims,
@@ -343,6 +505,16 @@ void write_small(hid_t loc, const std::string& name, hid_t type, const std::vect
   if (total > 0) check(H5Dwrite(d, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data), "write dataset " + name);
 }
 
+namespace {
+/// The whole of `d` into `out`: checked (check_readable), contained.
+void read_whole(hid_t d, hid_t memtype, void* out, const std::string& name) {
+  check_readable(d, H5S_ALL, name);
+  herr_t e = -1;
+  contain(file_name(d), name, [&] { e = H5Dread(d, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, out); });
+  check_read(e, d, "");
+}
+}  // namespace
+
 template <class T>
 std::vector<T> read_all(hid_t loc, const std::string& name, hid_t memtype, std::vector<hsize_t>* dims) {
   Id d = open_dataset(loc, name);
@@ -353,7 +525,7 @@ std::vector<T> read_all(hid_t loc, const std::string& name, hid_t memtype, std::
   hsize_t total = 1;
   for (auto x : dd) total *= x;
   std::vector<T> out(total);
-  if (total > 0) check_read(H5Dread(d, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()), d, "");
+  if (total > 0) read_whole(d, memtype, out.data(), name);
   if (dims) *dims = dd;
   return out;
 }
@@ -388,14 +560,14 @@ std::vector<std::string> read_strings(hid_t loc, const std::string& name) {
     std::vector<char*> ptrs(n);
     Id mt = check(H5Tcopy(H5T_C_S1), "H5Tcopy");
     H5Tset_size(mt, H5T_VARIABLE);
-    if (n) check_read(H5Dread(d, mt, H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()), d, "");
+    if (n) read_whole(d, mt, ptrs.data(), name);
     for (auto* p : ptrs) out.emplace_back(p ? p : "");
     if (n) H5Dvlen_reclaim(mt, s, H5P_DEFAULT, ptrs.data());
     return out;
   }
   size_t len = H5Tget_size(t);
   std::vector<char> buf(len * n + 1, '\0');
-  if (n) check_read(H5Dread(d, t, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()), d, "");
+  if (n) read_whole(d, t, buf.data(), name);
   for (hsize_t i = 0; i < n; ++i) {
     std::string sv(&buf[i * len], len);
     sv.resize(std::strlen(sv.c_str()));

@@ -113,6 +113,35 @@ std::string os_failure();
 void check_read(herr_t e, hid_t dset, const std::string& rows);
 Id group_create_plist();
 
+/// Runs `f`, HDF5 calls on `object` of `file`, so that a fault inside the
+/// library (SIGFPE, SIGSEGV, SIGBUS on the calling thread: HDF5 1.10.8
+/// divides by a zero chunk dimension of a damaged layout message inside
+/// H5Dopen2, before mvis could look at it) becomes InputError("FILE:
+/// malformed HDF5 dataset 'OBJECT' (the HDF5 library faulted on it: SIGFPE;
+/// the file is damaged)", exit 2 as for every malformed file) instead of
+/// killing mvis. The jump out of the library leaks what HDF5 had allocated
+/// for the call; the caller only reports the error and gives up the file. Faults on other threads, or outside
+/// every contain(), go to the handler that was there before (ASan's,
+/// libFuzzer's, or the default action). Used around every H5Fopen, H5Dopen2
+/// and H5Dread of a file mvis did not just write.
+void contain(const std::string& file, const std::string& object, const std::function<void()>& f);
+/// The file name of an open HDF5 object (for contain()).
+std::string file_name(hid_t obj);
+/// H5Dopen2 under contain().
+hid_t open_contained(hid_t loc, const std::string& name);
+/// H5Fopen read-only under contain().
+hid_t fopen_contained(const std::string& path);
+/// What HDF5 1.10.8 does not check before H5Dread of `dset` (selection
+/// `fs`, or the whole extent when fs is H5S_ALL): a numeric element of
+/// 1, 2, 4 or 8 bytes, chunk dimensions > 0, and, for every chunk the read
+/// touches of a pipeline that does not compress (shuffle, Fletcher32 only),
+/// the bytes stored equal to the chunk's elements times the element size
+/// (+4 with the checksum). Otherwise HDF5 copies the chunk out of a buffer
+/// shorter than it assumes (a heap overflow; tests/data/fuzz/regress/store/
+/// read_heap_overflow.h5 has an 8-byte float whose size says 2048).
+/// @throws InputError naming the file and the dataset.
+void check_readable(hid_t dset, hid_t fs, const std::string& object);
+
 /// A chunked dataset of known size filled row by row. Only whole chunks
 /// reach the file, written with H5Dwrite_chunk after shuffle + deflate done
 /// in parallel by TBB. Several writers over the same rows flush together

@@ -19,7 +19,7 @@ using h5::Id;
 bool is_h5md(const std::string& path) {
   if (!Store::is_hdf5(path)) return false;
   h5::Lock lock;
-  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  hid_t f = h5::fopen_contained(path);
   if (f < 0) return false;
   Id file(f);
   return h5::exists(file, "/h5md") && h5::exists(file, "/particles");
@@ -88,7 +88,10 @@ void read_rows(const Element& e, hsize_t f, hsize_t start, hsize_t count, hid_t 
   h5::check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, off, nullptr, cnt, nullptr), "select");
   hsize_t mdim = count * e.comps;
   Id ms = h5::check(H5Screate_simple(1, &mdim, nullptr), "H5Screate_simple");
-  if (H5Dread(e.dset, memtype, ms, fs, H5P_DEFAULT, out) < 0)
+  h5::check_readable(e.dset, fs, e.name);
+  herr_t err = -1;
+  h5::contain(path, e.name, [&] { err = H5Dread(e.dset, memtype, ms, fs, H5P_DEFAULT, out); });
+  if (err < 0)
     throw InputError(fmt::format("{}: element '{}': read of atoms {}..{} failed (corrupt file?)", path, e.name, start,
                                  start + count));
 }
@@ -118,7 +121,7 @@ H5mdReader::H5mdReader(const std::string& path, const ReadOptions& opt, uint64_t
   s.chunk = std::max<uint64_t>(1, chunk_atoms);
   s.type_names = opt.type_names;
   h5::Lock lock;
-  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  hid_t f = h5::fopen_contained(path);
   if (f < 0) throw InputError(fmt::format("{}: cannot open as HDF5 (corrupt or truncated?)", path));
   s.file = Id(f);
   {

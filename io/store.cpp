@@ -348,7 +348,7 @@ void remove_stale_stage_files(const std::string& store_path, const std::string& 
       continue;
     }
     h5::Lock lock;
-    hid_t f = H5Fopen(p.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    hid_t f = h5::fopen_contained(p);
     // a file the disk cannot read now is not stale: it may be the user's
     // only copy of a stage, and the next run reports the read error
     if (f < 0 && !h5::os_failure().empty()) continue;
@@ -390,7 +390,7 @@ namespace {
 /// H5Fopen read-only: IoError when the disk failed the read, InputError
 /// when the file is no HDF5 file HDF5 can open.
 Id open_read_only(const std::string& path) {
-  const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  const hid_t f = h5::fopen_contained(path);
   if (f >= 0) return Id(f);
   if (const std::string cause = h5::os_failure(); !cause.empty())
     throw IoError(fmt::format("{}: cannot be read: {}", path, cause));
@@ -401,7 +401,7 @@ Id open_read_only(const std::string& path) {
 bool Store::is_store(const std::string& path) {
   if (!is_hdf5(path)) return false;
   h5::Lock lock;
-  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  hid_t f = h5::fopen_contained(path);
   if (f < 0) return true;  // let open() report what is wrong with it
   Id file(f);
   return h5::exists(file, "/mvis");

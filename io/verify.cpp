@@ -37,7 +37,13 @@ void check_chunks(hid_t file, VerifyFile& vf, std::vector<std::string>& problems
       },
       &names);
   for (const std::string& name : names) {
-    hid_t dh = H5Dopen2(file, name.c_str(), H5P_DEFAULT);
+    hid_t dh = -1;
+    try {
+      dh = h5::open_contained(file, name);
+    } catch (const IoError& e) {
+      problems.push_back(e.what());
+      continue;
+    }
     if (dh < 0) {
       problems.push_back(fmt::format("{}: dataset '{}' cannot be opened: {}", vf.path, name, h5::error_detail()));
       continue;
@@ -98,7 +104,15 @@ void check_chunks(hid_t file, VerifyFile& vf, std::vector<std::string>& problems
       Id fs = h5::check(H5Dget_space(d), "H5Dget_space");
       H5Sselect_hyperslab(fs, H5S_SELECT_SET, st.data(), nullptr, cnt.data(), nullptr);
       Id ms = h5::check(H5Screate_simple(rank, cnt.data(), nullptr), "H5Screate_simple");
-      if (H5Dread(d, type, ms, fs, H5P_DEFAULT, buf.data()) < 0)
+      herr_t err = -1;
+      try {
+        h5::check_readable(d, fs, name);
+        h5::contain(vf.path, name, [&] { err = H5Dread(d, type, ms, fs, H5P_DEFAULT, buf.data()); });
+      } catch (const Error& e) {
+        problems.push_back(e.what());
+        continue;
+      }
+      if (err < 0)
         problems.push_back(fmt::format("{}: dataset '{}' chunk at row {}: {}", vf.path, name, rank ? st[0] : 0,
                                        h5::error_detail()));
     }
@@ -301,7 +315,7 @@ VerifyReport verify_store(const std::string& path) {
   {
     h5::Lock lock;
     std::vector<std::pair<std::string, hid_t>> files;
-    Id own = h5::check(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), "open " + path);
+    Id own = h5::check(h5::fopen_contained(path), "open " + path);
     files.push_back({path, own});
     std::set<std::string> seen;
     for (const StageLink& l : stage_links()) {

@@ -3,11 +3,15 @@
 // one line and exit 2, never a signal.
 #include <gtest/gtest.h>
 
+#include <csignal>
+#include <thread>
 #include <algorithm>
 #include <filesystem>
 #include <string>
 #include <vector>
 
+#include "io/error.h"
+#include "io/h5.h"
 #include "test_util.h"
 
 namespace mvis {
@@ -46,7 +50,8 @@ TEST(FuzzRegressions, StoreCommandsRefuseEveryOnceFailingStore) {
   const auto inputs = regression_inputs("store");
   ASSERT_FALSE(inputs.empty());
   for (const auto& input : inputs) {
-    for (const char* command : {"verify '{}'", "render '{}' -o {} --size 32x32", "export '{}' --to vtu -o {}"}) {
+    for (const char* command :
+         {"info '{}'", "verify '{}'", "render '{}' -o {} --size 32x32", "export '{}' --to vtu -o {}"}) {
       TempDir d;
       const auto r = run_mvis("-q " + fmt::format(fmt::runtime(command), input.string(), d.file("out")));
       EXPECT_EQ(r.code, 2) << input << " " << command << ": " << r.err;
@@ -55,6 +60,59 @@ TEST(FuzzRegressions, StoreCommandsRefuseEveryOnceFailingStore) {
       EXPECT_FALSE(std::filesystem::exists(d.file("out"))) << input << " " << command;
     }
   }
+}
+
+// The two inputs that made HDF5 1.10.8 itself fault, each answered with
+// the cause: a chunk dimension of 0 divides by zero inside H5Dopen2
+// (contained: h5::contain), a float whose size says 2048 bytes overflowed
+// the chunk buffer inside H5Dread (refused before the read:
+// h5::check_readable).
+TEST(FuzzRegressions, FaultsInsideHdf5AreContainedOrRefusedFirst) {
+  const std::filesystem::path regress = std::filesystem::path(MVIS_TEST_DATA) / "fuzz" / "regress";
+  {
+    const std::string input = (regress / "h5md" / "chunk_dims_sigfpe.h5").string();
+    TempDir d;
+    const auto r = run_mvis(fmt::format("-q import '{}' --format h5md -o {}", input, d.file("s.h5")));
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_EQ(r.err, "mvis: error: " + input +
+                         ": malformed HDF5 dataset '/mvis/species/name' (the HDF5 library faulted on it: SIGFPE; "
+                         "the file is damaged)\n");
+    EXPECT_FALSE(std::filesystem::exists(d.file("s.h5")));
+  }
+  const std::string input = (regress / "store" / "read_heap_overflow.h5").string();
+  for (const char* command : {"info", "verify"}) {
+    const auto r = run_mvis(fmt::format("-q {} '{}'", command, input));
+    EXPECT_EQ(r.code, 2) << command << ": " << r.err;
+    EXPECT_EQ(r.err, "mvis: error: " + input + ": not a valid mvis store: " + input +
+                         ": malformed HDF5 dataset '/mvis/crystal/basis_fractional': a number of 2048 bytes "
+                         "(damaged file)\n")
+        << command;
+  }
+}
+
+// contain() turns a fault on its own thread into an InputError naming the
+// file and the dataset, and leaves every other fault to kill the process.
+TEST(HdfFaultContainment, FaultInsideBecomesErrorOutsideStillKills) {
+  for (int sig : {SIGFPE, SIGSEGV, SIGBUS}) {
+    try {
+      h5::contain("a.h5", "/x", [sig] { ::raise(sig); });
+      ADD_FAILURE() << "no error for signal " << sig;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("a.h5: malformed HDF5 dataset '/x' (the HDF5 library faulted on it: "),
+                std::string::npos)
+          << e.what();
+    }
+  }
+  // an mvis::Error thrown inside passes through unchanged
+  EXPECT_THROW(h5::contain("a.h5", "/x", [] { throw IoError("disk"); }), IoError);
+  // after contain() (its handler installed), a fault elsewhere is fatal
+  EXPECT_EXIT(::raise(SIGFPE), ::testing::KilledBySignal(SIGFPE), "");
+  EXPECT_EXIT(
+      {
+        std::thread t([] { ::raise(SIGSEGV); });
+        h5::contain("a.h5", "/x", [&] { t.join(); });
+      },
+      ::testing::KilledBySignal(SIGSEGV), "");
 }
 
 }  // namespace
