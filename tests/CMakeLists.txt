@@ -28,8 +28,9 @@ function(mvis_test name)
   add_dependencies(${name} mvis)
   math(EXPR timeout "600 * ${MVIS_TEST_TIME_SCALE}")
   math(EXPR discovery "60 * ${MVIS_TEST_TIME_SCALE}")
+  # labelled by executable: the fuzz-io test preset picks the io suites
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT ${discovery} PROPERTIES TIMEOUT ${timeout}
-    ENVIRONMENT MVIS_TEST_TIME_SCALE=${MVIS_TEST_TIME_SCALE})
+    ENVIRONMENT MVIS_TEST_TIME_SCALE=${MVIS_TEST_TIME_SCALE} LABELS ${name})
 endfunction()
 
 mvis_test(io_test mvis::io ZLIB::ZLIB)
@@ -141,4 +142,5 @@ foreach(t IN LISTS MVIS_FUZZ_TARGETS)
   endif()
   add_test(NAME fuzz.replay.${t} COMMAND fuzz_replay ${t} ${inputs})
   mvis_test_limits(fuzz.replay.${t} 120)
+  set_tests_properties(fuzz.replay.${t} PROPERTIES LABELS fuzz_replay)
 endforeach()

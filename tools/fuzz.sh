@@ -7,7 +7,11 @@
 # build/fuzz/crashes/TARGET/ (copy each into tests/data/fuzz/regress/ with
 # a test). Prints executions and CPU seconds per target; exits 1 when any
 # target found a crash. FUZZ_JOBS=N runs N targets at a time (default 1;
-# .ci/run uses one per core).
+# .ci/run uses one per core). FUZZ_SEED=N fixes libFuzzer's random seed
+# (default: from the clock), FUZZ_TIMEOUT=S fails an input that takes over
+# S seconds (default 10; .ci/run gives 60, so a loaded machine cannot fail
+# it). Slow inputs that libFuzzer keeps (slow-unit-*) are reported, not
+# counted as crashes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECONDS_EACH=${1:-60}
@@ -15,6 +19,8 @@ shift || true
 TARGETS=("$@")
 [ ${#TARGETS[@]} -eq 0 ] && TARGETS=(lammps-dump lammps-data extxyz poscar cif h5md pos epos apt mvis-text store crystal rng rrng size scene config)
 JOBS=${FUZZ_JOBS:-1}
+SEED=${FUZZ_SEED:-0}
+TIMEOUT=${FUZZ_TIMEOUT:-10}
 
 tools/setup-deps.sh >/dev/null
 cmake --preset fuzz >/dev/null
@@ -29,9 +35,10 @@ fuzz_one() {
   local t=$1 rc=0
   local exe="$B/tests/fuzz/fuzz_${t//-/_}" corpus="$B/corpus/$t" crashes="$B/crashes/$t"
   mkdir -p "$corpus" "$crashes"
-  # one input must finish within 10 s and 2 GB; the warnings of the readers
-  # (stderr) go to the log with libFuzzer's report
-  /usr/bin/time -f "%U %S" -o "$B/fuzz-$t.time" "$exe" -max_total_time="$SECONDS_EACH" -timeout=10 -rss_limit_mb=2048 \
+  # one input must finish within TIMEOUT s and 2 GB; the warnings of the
+  # readers (stderr) go to the log with libFuzzer's report
+  /usr/bin/time -f "%U %S" -o "$B/fuzz-$t.time" "$exe" -max_total_time="$SECONDS_EACH" -seed="$SEED" \
+    -timeout="$TIMEOUT" -rss_limit_mb=2048 \
     -print_final_stats=1 -artifact_prefix="$crashes/" "$corpus" "tests/data/fuzz/$t" >"$B/fuzz-$t.log" 2>&1 || rc=$?
   echo "$rc" > "$B/fuzz-$t.rc"
 }
@@ -50,7 +57,10 @@ for t in "${TARGETS[@]}"; do
   rc=$(cat "$B/fuzz-$t.rc")
   cpu=$(awk 'END {printf "%.0f", $1 + $2}' "$B/fuzz-$t.time")
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$B/fuzz-$t.log" | tail -1)
-  n_crash=$(find "$B/crashes/$t" -type f | wc -l)
+  # crash-, leak-, timeout-, oom-: each a failure; slow-unit-: only slow
+  n_crash=$(find "$B/crashes/$t" -type f ! -name 'slow-unit-*' | wc -l)
+  n_slow=$(find "$B/crashes/$t" -type f -name 'slow-unit-*' | wc -l)
+  [ "$n_slow" -eq 0 ] || echo "fuzz: $t kept $n_slow slow input(s) in $B/crashes/$t/ (not a failure)" >&2
   printf '%-12s %10s %8s %s\n' "$t" "${execs:-?}" "$cpu" "$n_crash"
   total_execs=$((total_execs + ${execs:-0}))
   total_cpu=$((total_cpu + cpu))
