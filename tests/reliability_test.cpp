@@ -3,6 +3,8 @@
 // one line and exit 2, never a signal.
 #include <gtest/gtest.h>
 
+#include <sys/wait.h>
+
 #include <csignal>
 #include <thread>
 #include <algorithm>
@@ -105,14 +107,21 @@ TEST(HdfFaultContainment, FaultInsideBecomesErrorOutsideStillKills) {
   }
   // an mvis::Error thrown inside passes through unchanged
   EXPECT_THROW(h5::contain("a.h5", "/x", [] { throw IoError("disk"); }), IoError);
-  // after contain() (its handler installed), a fault elsewhere is fatal
-  EXPECT_EXIT(::raise(SIGFPE), ::testing::KilledBySignal(SIGFPE), "");
+  // after contain() (its handler installed), a fault elsewhere is fatal:
+  // the process dies of it, or (a sanitized build) the sanitizer's own
+  // handler, which contain() hands it to, reports it and exits non-zero
+  const auto died_of = [](int sig) {
+    return [sig](int status) {
+      return WIFSIGNALED(status) ? WTERMSIG(status) == sig : WIFEXITED(status) && WEXITSTATUS(status) != 0;
+    };
+  };
+  EXPECT_EXIT(::raise(SIGFPE), died_of(SIGFPE), "");
   EXPECT_EXIT(
       {
         std::thread t([] { ::raise(SIGSEGV); });
         h5::contain("a.h5", "/x", [&] { t.join(); });
       },
-      ::testing::KilledBySignal(SIGSEGV), "");
+      died_of(SIGSEGV), "");
 }
 
 }  // namespace
