@@ -14,6 +14,7 @@
 #include <limits>
 #include <optional>
 #include <memory>
+#include <span>
 #include <sstream>
 #include <string>
 
@@ -494,7 +495,8 @@ struct TetGeom {
   Rgba v[4];
   uint64_t key;
 };
-constexpr uint64_t kTetChunk = 1 << 18;  ///< tets read and set up at a time
+constexpr uint64_t kTetChunk = 1 << 18;  ///< tets read (and kept) at a time
+constexpr size_t kSetupPart = 1 << 15;   ///< records set up at a time (the scratch: ~12 MB)
 
 /// A chunk of a brick's tets. `drawn`: where the colouring makes some
 /// tets fully transparent, the others' indices (the empty-space skip: a
@@ -652,8 +654,12 @@ class Renderer {
   std::vector<TriRec> tri_scratch_;
   std::vector<Bounds3> box_scratch_;
   std::vector<uint8_t> ok_scratch_;
-  /// per work tile of the band: (rank << 33 | triangle << 32 | index), by rank
-  std::vector<std::vector<uint64_t>> tile_items_;
+  /// per work tile of the band: (rank << 33 | triangle << 32 | index), by
+  /// rank; tile i's are tile_items_[tile_first_[i] .. tile_first_[i + 1]),
+  /// one array counted before it is filled, so the band's set-up knows its
+  /// bytes (per-tile vectors grew by doubling, outside the budget)
+  std::vector<uint64_t> tile_items_;
+  std::vector<uint64_t> tile_first_;
   int tiles_x_ = 0;
   int setup_y0_ = 0;  ///< the first row set up (tile_items_ start there)
   // Sort-last over the ranks of an mpirun job: the visibility order is cut
@@ -966,16 +972,33 @@ std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uin
 }
 
 bool Renderer::setup_band(int y0, int y1) {
+  // The band's set-up - its records, their work-tile entries and owner
+  // lists - is held to half of --mem, counted before anything is added,
+  // so a band that outgrows it fails before it allocates past it (a
+  // vector grown by doubling beyond it held the old and the new copy:
+  // 2.8 GiB under --mem 2G). A band one work tile high always completes.
   const bool may_fail = y1 - y0 > kWork;
-  auto too_big = [&] {
-    return may_fail && double(tets_.size() * sizeof(TetRec) + tris_.size() * sizeof(TriRec)) > double(mem_) / 2;
+  const double budget = double(mem_) / 2;
+  uint64_t items = 0;  // work-tile entries so far
+  auto bytes = [&](uint64_t more_tets, uint64_t more_tris, uint64_t more_items) {
+    return double((tets_.size() + more_tets) * sizeof(TetRec) + (tris_.size() + more_tris) * sizeof(TriRec) +
+                  (items + more_items) * sizeof(uint64_t) + owners_.size() * sizeof(uint32_t) +
+                  tile_first_.size() * sizeof(uint64_t));
   };
   tets_.clear();
   tris_.clear();
   tiles_x_ = (scene_.width + kWork - 1) / kWork;
   const int tiles_y = (y1 - y0 + kWork - 1) / kWork;
-  tile_items_.assign(size_t(tiles_x_ * tiles_y), {});
+  const size_t ntiles = size_t(tiles_x_) * size_t(tiles_y);
+  // counts first (tile i's at [i + 1]), made offsets once the band holds
+  tile_first_.assign(ntiles + 1, 0);
   owners_.clear();
+  auto fail = [&] {
+    tets_.clear();
+    tris_.clear();
+    owners_.clear();
+    return false;
+  };
   std::vector<std::array<int64_t, 3>> tri_rows;
   // a periodic cell: each vertex sits at its atom plus its image shift
   const bool images = mesh_.has_images();
@@ -997,6 +1020,27 @@ bool Renderer::setup_band(int y0, int y1) {
     tets_.reserve(size_t(std::min<uint64_t>(nt, mem_ / 2 / sizeof(TetRec))));
     tris_.reserve(size_t(std::min<uint64_t>(nr, mem_ / 2 / sizeof(TriRec))));
   }
+  // A record goes to the work tiles under it once per brick it may begin
+  // in (the bricks of this rank): each (tile, entry) to f.
+  auto each_bin = [&](const PixelBox& box, const Owners& o, uint64_t item, const auto& f) {
+    const int cy0 = std::max(box.y0, y0), cy1 = std::min(box.y1, y1 - 1);
+    if (cy0 > cy1) return;
+    for (uint32_t j = 0; j < o.n; ++j) {
+      const uint32_t owner = o.n == 1 ? o.first : owners_[o.at + j];
+      if (!mine(owner)) continue;  // another rank's part of space
+      const uint64_t key = uint64_t(owner) << 33 | item;
+      for (int ty = (cy0 - y0) / kWork; ty <= (cy1 - y0) / kWork && ty < tiles_y; ++ty)
+        for (int tx = box.x0 / kWork; tx <= box.x1 / kWork; ++tx) f(size_t(ty * tiles_x_ + tx), key);
+    }
+  };
+  // Whether a record fits: false when the band must be set up smaller.
+  // A vector at its capacity grows only while old and new copy fit.
+  auto room = [&](auto& recs, uint64_t more_items, bool tet) {
+    if (!may_fail) return true;
+    if (bytes(tet, !tet, more_items) > budget) return false;
+    if (recs.size() < recs.capacity()) return true;
+    return bytes(tet, !tet, more_items) + double(recs.capacity() * 2 * sizeof(recs[0])) <= budget;
+  };
   for (const BrickView& bv : bricks_) {
     if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
     if (std::none_of(bv.dests.begin(), bv.dests.end(), [&](uint32_t r) { return mine(r); })) continue;
@@ -1009,22 +1053,25 @@ bool Renderer::setup_band(int y0, int y1) {
       bvp = held[held_index[k]].get();
       i = size_t(uint64_t(row) - bvp->first);
     };
-    const int band_tiles_y = tiles_y;
-    // a record goes to the work tiles under it once per brick it may begin in
-    auto bin = [&](const PixelBox& box, Owners& o, const Vec3& lo, const Vec3& hi, uint64_t item) {
-      const int cy0 = std::max(box.y0, y0), cy1 = std::min(box.y1, y1 - 1);
-      if (cy0 > cy1) return;
+    // a record's owner list (several owners) and its work-tile entries,
+    // counted; false (nothing added) when it does not fit the band
+    auto bin = [&](auto& recs, auto& rec, const Vec3& lo, const Vec3& hi, bool tet) {
+      Owners& o = rec.owners;
+      const size_t owners_at = owners_.size();
       if (o.n > 1) {
-        o.at = owners_.size();
+        o.at = owners_at;
         find_owners(lo, hi, bv.dests, o, &owners_);
       }
-      for (uint32_t j = 0; j < o.n; ++j) {
-        const uint32_t owner = o.n == 1 ? o.first : owners_[o.at + j];
-        if (!mine(owner)) continue;  // another rank's part of space
-        const uint64_t key = uint64_t(owner) << 33 | item;
-        for (int ty = (cy0 - y0) / kWork; ty <= (cy1 - y0) / kWork && ty < band_tiles_y; ++ty)
-          for (int tx = box.x0 / kWork; tx <= box.x1 / kWork; ++tx) tile_items_[size_t(ty * tiles_x_ + tx)].push_back(key);
+      uint64_t n = 0;
+      each_bin(rec.box, o, 0, [&](size_t, uint64_t) { ++n; });
+      if (!room(recs, n, tet)) {
+        owners_.resize(owners_at);
+        return false;
       }
+      each_bin(rec.box, o, 0, [&](size_t tile, uint64_t) { ++tile_first_[tile + 1]; });
+      items += n;
+      recs.push_back(rec);
+      return true;
     };
 
     // XRAY of a periodic cell sums the tets' chords (below)
@@ -1037,57 +1084,53 @@ bool Renderer::setup_band(int y0, int y1) {
         const bool skip = geo->any_clear && scene_.skip_clear && !fsink_ && scene_.cuts.empty();
         const size_t n = skip ? geo->drawn.size() : geo->tets.size();  // with a periodic cell's copies
         if (skip) clear_tets += geo->tets.size() - n;
-        // the records of the chunk, in memory kept across chunks and bands
-        // (fresh vectors cost their page faults and zeroing every chunk);
-        // a record is read only where ok, and then every field is set
-        if (tet_scratch_.size() < n) tet_scratch_.resize(n);
-        if (box_scratch_.size() < n) box_scratch_.resize(n);
-        ok_scratch_.assign(n, 0);
-        TetRec* const recs = tet_scratch_.data();
-        Bounds3* const boxes = box_scratch_.data();
-        uint8_t* const ok = ok_scratch_.data();
-        tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
-          for (size_t i = rg.begin(); i != rg.end(); ++i) {
-            const TetGeom& g = geo->tets[skip ? geo->drawn[i] : i];
-            const Vec3(&p)[4] = g.p;
-            Vec3 pr[4];
-            TetRec& t = recs[i];
-            // first whether this rank draws it (a neighbour brick's tets
-            // mostly go to another rank); the same tets pass as before
-            boxes[i] = Bounds3{};
-            for (int k = 0; k < 4; ++k) boxes[i].extend(p[k]);
-            find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
-            if (t.owners.n == 1 && !mine(t.owners.first)) continue;  // another rank draws it
-            for (int k = 0; k < 4; ++k) {
-              t.v[k] = g.v[k];
-              pr[k] = (*proj_)(p[k]);
-              t.sx[k] = float(pr[k][0]);
-              t.sy[k] = float(pr[k][1]);
+        // the records of the chunk, kSetupPart at a time, in memory kept
+        // across chunks and bands (fresh vectors cost their page faults and
+        // zeroing every chunk); a record is read only where ok, and then
+        // every field is set
+        for (size_t part = 0; part < n; part += kSetupPart) {
+          const size_t m = std::min(n - part, kSetupPart);
+          if (tet_scratch_.size() < m) tet_scratch_.resize(m);
+          if (box_scratch_.size() < m) box_scratch_.resize(m);
+          ok_scratch_.assign(m, 0);
+          TetRec* const recs = tet_scratch_.data();
+          Bounds3* const boxes = box_scratch_.data();
+          uint8_t* const ok = ok_scratch_.data();
+          tbb::parallel_for(tbb::blocked_range<size_t>(0, m, 4096), [&](const tbb::blocked_range<size_t>& rg) {
+            for (size_t i = rg.begin(); i != rg.end(); ++i) {
+              const TetGeom& g = geo->tets[skip ? geo->drawn[part + i] : part + i];
+              const Vec3(&p)[4] = g.p;
+              Vec3 pr[4];
+              TetRec& t = recs[i];
+              // first whether this rank draws it (a neighbour brick's tets
+              // mostly go to another rank); the same tets pass as before
+              boxes[i] = Bounds3{};
+              for (int k = 0; k < 4; ++k) boxes[i].extend(p[k]);
+              find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
+              if (t.owners.n == 1 && !mine(t.owners.first)) continue;  // another rank draws it
+              for (int k = 0; k < 4; ++k) {
+                t.v[k] = g.v[k];
+                pr[k] = (*proj_)(p[k]);
+                t.sx[k] = float(pr[k][0]);
+                t.sy[k] = float(pr[k][1]);
+              }
+              t.key = g.key;
+              bool cut_away = false;
+              for (const CutPlane& cp : scene_.cuts) {
+                bool all = true;
+                for (int k = 0; k < 4 && all; ++k) all = dot(cp.normal, p[k] - cp.point) > 0;
+                cut_away = cut_away || all;
+              }
+              if (cut_away) continue;
+              if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
+              if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+              if (!setup_tet(p, rays_, t)) continue;
+              t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
+              ok[i] = 1;
             }
-            t.key = g.key;
-            bool cut_away = false;
-            for (const CutPlane& cp : scene_.cuts) {
-              bool all = true;
-              for (int k = 0; k < 4 && all; ++k) all = dot(cp.normal, p[k] - cp.point) > 0;
-              cut_away = cut_away || all;
-            }
-            if (cut_away) continue;
-            if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
-            if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
-            if (!setup_tet(p, rays_, t)) continue;
-            t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
-            ok[i] = 1;
-          }
-        });
-        for (size_t i = 0; i < n; ++i)
-          if (ok[i]) {
-            bin(recs[i].box, recs[i].owners, boxes[i].lo, boxes[i].hi, tets_.size());
-            tets_.push_back(recs[i]);
-          }
-        if (too_big()) {
-          tets_.clear();
-          tris_.clear();
-          return false;
+          });
+          for (size_t i = 0; i < m; ++i)
+            if (ok[i] && !bin(tets_, recs[i], boxes[i].lo, boxes[i].hi, true)) return fail();
         }
       }
     }
@@ -1180,21 +1223,25 @@ bool Renderer::setup_band(int y0, int y1) {
         }
       });
       for (size_t i = 0; i < nrec; ++i)
-        if (ok[i]) {
-          bin(recs[i].box, recs[i].owners, boxes[i].lo, boxes[i].hi, uint64_t(1) << 32 | tris_.size());
-          tris_.push_back(recs[i]);
-        }
+        if (ok[i] && !bin(tris_, recs[i], boxes[i].lo, boxes[i].hi, false)) return fail();
     }
-  }
-  if (too_big()) {
-    tets_.clear();
-    tris_.clear();
-    return false;
   }
   if (tets_.size() >= (uint64_t(1) << 32) || tris_.size() >= (uint64_t(1) << 32))
     throw IoError("render: over 2^32 tets or triangles in one band; raise the image's band count (--tile)");
-  // each work tile's records brick by brick, nearest first
-  tbb::parallel_for(size_t(0), tile_items_.size(), [&](size_t i) { std::sort(tile_items_[i].begin(), tile_items_[i].end()); });
+  // the work tiles' entries, filled at their counted offsets, then each
+  // tile's records brick by brick, nearest first
+  for (size_t i = 0; i < ntiles; ++i) tile_first_[i + 1] += tile_first_[i];
+  if (items < tile_items_.capacity() / 2) tile_items_ = {};  // (an earlier band's larger array)
+  tile_items_.resize(items);
+  {
+    std::vector<uint64_t> at(tile_first_.begin(), tile_first_.end() - 1);
+    auto put = [&](size_t tile, uint64_t key) { tile_items_[at[tile]++] = key; };
+    for (size_t i = 0; i < tets_.size(); ++i) each_bin(tets_[i].box, tets_[i].owners, i, put);
+    for (size_t i = 0; i < tris_.size(); ++i) each_bin(tris_[i].box, tris_[i].owners, uint64_t(1) << 32 | i, put);
+  }
+  tbb::parallel_for(size_t(0), ntiles, [&](size_t i) {
+    std::sort(tile_items_.begin() + long(tile_first_[i]), tile_items_.begin() + long(tile_first_[i + 1]));
+  });
   report_.tets += tets_.size();
   report_.clear_tets += clear_tets;
   report_.triangles += tris_.size();
@@ -1282,7 +1329,8 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
   const int ty = (y0 - setup_y0_) / kWork;
   const int x0 = tx * kWork, x1 = std::min(scene_.width, x0 + kWork);
   const int w = x1 - x0;
-  const std::vector<uint64_t>& items = tile_items_[size_t(ty * tiles_x_ + tx)];
+  const size_t tile = size_t(ty * tiles_x_ + tx);
+  const std::span<const uint64_t> items(tile_items_.data() + tile_first_[tile], tile_first_[tile + 1] - tile_first_[tile]);
   const Rgb& bg = scene_.background;
   RayState rays[kWork];
   Kept kept[kWork];
@@ -1548,6 +1596,15 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   // band height: the scene's tile, rounded to work tiles, and lowered
   // until the estimated setup of the band's tets fits half the budget
   int band_h = std::max(kWork, scene_.tile / kWork * kWork);
+  {
+    // and no taller than its pixels fit a sixteenth of --mem (the band's
+    // image, its floats for --exr, the rays passed along an mpirun chain),
+    // so a wide image takes no more memory than a narrow one
+    const double per_px = 4.0 + (fsink_ ? 20.0 : 0.0) + (to_ >= 0 ? 2.0 * sizeof(RayState) : 0.0) +
+                          (from_ >= 0 ? double(sizeof(RayState)) : 0.0);
+    const double rows = double(mem_) / 16 / per_px / double(W);
+    band_h = std::max(kWork, std::min(band_h, int(std::min(rows, 1e9)) / kWork * kWork));
+  }
   auto estimate = [&](int y0, int y1) {
     double bytes = 0;
     for (const BrickView& b : bricks_) {

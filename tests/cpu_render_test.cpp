@@ -12,6 +12,8 @@
 #include <map>
 #include <random>
 
+#include <sys/resource.h>
+
 #include "io/defects.h"
 #include "io/mesh.h"
 #include "io/png.h"
@@ -879,6 +881,49 @@ TEST(CpuRender, CommandWritesImageAndSceneAndRefusesBadInput) {
   std::filesystem::remove(d.file("x.png"));
   std::filesystem::remove(d.file("x.scene.toml"));
   EXPECT_EQ(run_mvis(fmt::format("render {} -o {} --mode xray --size 50x40", d.file("raw.h5"), d.file("x.png"))).code, 0);
+}
+
+// A band's pixels (and its floats for EXR), its set-up and its work-tile
+// lists are bounded by --mem, not by the image: the peak RSS of an
+// 8192x2048 image (with EXR floats; 64 MiB as RGBA8 alone, 320 MiB as
+// floats) stays within 32 MiB of a 512x256 one's. A 256-row band of
+// floats at this width alone would be 40 MiB.
+TEST(CpuRender, PeakMemoryDoesNotGrowWithTheImageSize) {
+  TempDir d;
+  const std::string store = hull_store(d, "mem", cube_atoms(5, 2.0));
+  auto st = Store::open(store);
+  auto peak = [] {
+    rusage u{};
+    getrusage(RUSAGE_SELF, &u);
+    return uint64_t(u.ru_maxrss) * 1024;  // (kB on Linux)
+  };
+  Scene s = ortho_scene(512, 256);
+  s.surface = true;
+  s.tile = 256;
+  s.zoom = 0.125;  // most pixels empty: the test is of the image's memory, not of the cube's
+
+  uint64_t rows = 0, float_rows = 0;
+  double sum = 0;  // (the bands' content is read, so no band is skipped)
+  const RowSink sink = [&](const uint8_t* rgba, int n) {
+    rows += uint64_t(n);
+    sum += rgba[0];
+  };
+  const FloatRowSink floats = [&](const float* rgba, const float*, int n) {
+    float_rows += uint64_t(n);
+    sum += rgba[3];
+  };
+  const uint64_t mem = 64u << 20;
+  render_cpu(*st, s, sink, mem, &floats);
+  const uint64_t small = peak();
+  s.width = 8192;
+  s.height = 2048;
+  render_cpu(*st, s, sink, mem, &floats);
+  const uint64_t big = peak();
+  EXPECT_EQ(rows, 256u + 2048u);
+  EXPECT_EQ(float_rows, rows);
+  EXPECT_GT(sum, 0);
+  EXPECT_LT(big, small + (32u << 20)) << "peak RSS " << (small >> 20) << " MiB at 512x256, " << (big >> 20)
+                                      << " MiB at 8192x2048";
 }
 
 }  // namespace
