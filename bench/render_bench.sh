@@ -12,26 +12,96 @@
 # 3840x2160 (--full), and a 16384x16384 image written tile by tile.
 # Medians of RUNS runs, min-max.
 #
-# Usage: bench/render_bench.sh [--quick|--full] [--runs N] [--threads N]
-# Appends a table to bench/RESULTS.md and writes bench/results/render.csv.
+# --memory: only peak RSS against --mem (issue 21 item 5): the same store
+# (ATOMS_MEM random atoms, --alpha none) in XRAY at 4096x4096 and
+# 16384x16384 and volume-surface at 2048x2048 and 8192x8192 (zoom 1/4:
+# as many covered pixels as a whole 2048x2048 image), each pair's RSS ratio
+# (target: flat), then volume-surface of 4M random atoms at 640x480 and
+# 1920x1080 under --mem 2G (and, with --full, 16M at 3840x2160), each
+# against the 2 GiB of --mem.
+#
+# Usage: bench/render_bench.sh [--quick|--full] [--memory] [--runs N] [--threads N]
+# Appends a table to bench/RESULTS.md and writes bench/results/render.csv
+# (--memory: bench/results/render-memory.csv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 RUNS=3
 THREADS=2
 MODE=default
+MEMORY=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --quick) MODE=quick; RUNS=1; shift ;;
     --full) MODE=full; shift ;;
+    --memory) MEMORY=1; shift ;;
     --runs) RUNS="$2"; shift 2 ;;
     --threads) THREADS="$2"; shift 2 ;;
-    *) echo "usage: bench/render_bench.sh [--quick|--full] [--runs N] [--threads N]" >&2; exit 1 ;;
+    *) echo "usage: bench/render_bench.sh [--quick|--full] [--memory] [--runs N] [--threads N]" >&2; exit 1 ;;
   esac
 done
-command -v xvfb-run >/dev/null || { echo "xvfb-run not found: run tools/setup-deps.sh" >&2; exit 1; }
 
 source bench/common.sh
+if [ "$MEMORY" = 1 ]; then
+  bench_setup render-memory "case,atoms,tets,seconds,cpu_s,peak_rss_kb,mem"
+  # mem_case LABEL STORE MEM ARGS...: one render, whole command
+  mem_case() {
+    local label="$1" store="$2" mem="$3"; shift 3
+    timed_run $MVIS -q --threads "$THREADS" --mem "$mem" render "$store" -o "$WORK/m.png" --force "$@"
+    echo "$label,$(info_field "$store" atoms),$(info_field "$store" mesh tets),$T,$CPU,$RSS,$mem" >> "$CSV"
+    echo "$label: $T s (CPU $CPU s), peak RSS $((RSS / 1024)) MiB under --mem $mem, load $(cut -d' ' -f1 /proc/loadavg)"
+    rm -f "$WORK/m.png" "$WORK/m.scene.toml"
+  }
+  ATOMS_MEM=100000; [ "$MODE" = quick ] && ATOMS_MEM=20000
+  $MVIS -q gen random --atoms $ATOMS_MEM -o "$WORK/r.h5" --force
+  $MVIS -q import "$WORK/r.h5" -o "$WORK/small.h5" --force
+  $MVIS -q --threads "$THREADS" prep "$WORK/small.h5" --alpha none --no-defects
+  B=16384; V=8192; [ "$MODE" = quick ] && { B=8192; V=4096; }
+  mem_case "xray 4096x4096" "$WORK/small.h5" 2G --mode xray --size 4096x4096
+  mem_case "xray ${B}x${B}" "$WORK/small.h5" 2G --mode xray --size ${B}x${B}
+  mem_case "volume-surface 2048x2048 zoom 1/4" "$WORK/small.h5" 2G --size 2048x2048 --zoom 0.25
+  mem_case "volume-surface ${V}x${V} zoom 1/4" "$WORK/small.h5" 2G --size ${V}x${V} --zoom 0.25
+  for N in 4000000 $([ "$MODE" = full ] && echo 16000000); do
+    [ "$MODE" = quick ] && break
+    $MVIS -q gen random --atoms $N -o "$WORK/r.h5" --force
+    $MVIS -q import "$WORK/r.h5" -o "$WORK/big.h5" --force
+    rm -f "$WORK/r.h5"
+    $MVIS -q --threads "$THREADS" prep "$WORK/big.h5" --no-defects --mem 4G
+    if [ "$N" = 4000000 ]; then
+      mem_case "volume-surface ${N} atoms 640x480" "$WORK/big.h5" 2G --size 640x480
+      mem_case "volume-surface ${N} atoms 1920x1080" "$WORK/big.h5" 2G --size 1920x1080
+    else
+      mem_case "volume-surface ${N} atoms 3840x2160" "$WORK/big.h5" 2G --size 3840x2160
+    fi
+    rm -rf "$WORK/big.h5" "$WORK/big.h5.d" "$WORK/big.h5.prep"
+  done
+  rm -rf "$WORK"/*.h5 "$WORK"/*.h5.d "$WORK"/*.h5.prep
+  COMMIT=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- . ':!bench' || echo "+dirty")
+  /usr/bin/python3 - "$CSV" "$COMMIT" "$(nproc)" "$THREADS" "$(cut -d' ' -f1-3 /proc/loadavg)" <<'PY' | tee -a bench/RESULTS.md
+import csv, datetime, sys
+path, commit, cores, threads, load = sys.argv[1:6]
+rows = list(csv.DictReader(open(path)))
+print(f"\n### CPU renderer memory under --mem, {datetime.date.today()}, {cores} cores, {threads} threads, commit {commit}\n")
+print(f"Command: `bench/render_bench.sh --memory` (one run each, whole command; load at the end {load})\n")
+print("| case | atoms | tets | seconds | CPU s | peak RSS | --mem | |")
+print("|---|---|---|---|---|---|---|---|")
+gib = {"2G": 2.0}
+prev = None
+for r in rows:
+    rss = int(r["peak_rss_kb"]) / 1024
+    note = ""
+    if prev and r["case"].split()[0] == prev["case"].split()[0] and r["atoms"] == prev["atoms"] and "atoms" not in r["case"]:
+        ratio = int(r["peak_rss_kb"]) / int(prev["peak_rss_kb"])
+        note = f"{ratio:.2f}x the smaller image's RSS (target: flat)"
+    elif "atoms" in r["case"]:
+        lim = gib.get(r["mem"], 0) * 1024
+        note = f"within --mem: {'met' if rss <= lim else 'not met'}" if lim else ""
+    print(f"| {r['case']} | {r['atoms']} | {r['tets']} | {float(r['seconds']):.1f} | {float(r['cpu_s']):.1f} | {rss:.0f} MiB | {r['mem']} | {note} |")
+    prev = r
+PY
+  exit 0
+fi
+command -v xvfb-run >/dev/null || { echo "xvfb-run not found: run tools/setup-deps.sh" >&2; exit 1; }
 bench_setup render "case,tets,run,seconds,peak_rss_kb,rmse"
 
 W=1920; H=1080

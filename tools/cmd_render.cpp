@@ -39,7 +39,8 @@ Command add_render(CLI::App& app, const GlobalOptions& g) {
   sub->add_option("--scene", rc->scene_file, "TOML scene file (every parameter; options below override it)");
   sub->add_option("--size", rc->size, "Image size WIDTHxHEIGHT (default 1280x960)");
   sub->add_option("--tile", rc->tile,
-                  "Rows rendered and written at a time (default 256): memory does not grow with the image");
+                  "Rows rendered and written at a time (default 256; fewer where --mem asks): memory does not "
+                  "grow with the image");
   sub->add_option("--view", rc->view,
                   "Camera preset: iso (default), +x, -x, +y, -y, +z, -z (looking from there)");
   sub->add_option("--azimuth", rc->azimuth, "Degrees around the up axis, after the preset and auto-fit");
