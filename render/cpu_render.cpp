@@ -14,6 +14,7 @@
 #include <limits>
 #include <optional>
 #include <memory>
+#include <mutex>
 #include <span>
 #include <sstream>
 #include <string>
@@ -503,14 +504,40 @@ constexpr size_t kSetupPart = 1 << 15;   ///< records set up at a time (the scra
 /// tet of zero extinction everywhere adds nothing to a ray; a chunk of
 /// such tets, e.g. a brick of perfect crystal coloured by a defect channel
 /// whose map is clear at zero, is set up not at all).
+struct GeomPool;
 struct BrickTets {
   std::vector<TetGeom> tets;
   bool any_clear = false;
   std::vector<uint32_t> drawn;  ///< (any_clear only)
+  GeomPool* pool = nullptr;     ///< where `tets` goes back to
+  ~BrickTets();
   static uint64_t bytes(const BrickTets& b) {
     return b.tets.size() * sizeof(TetGeom) + b.drawn.size() * sizeof(uint32_t) + 64;
   }
 };
+
+/// The arrays of chunks the cache let go, for the next chunks read: a
+/// chunk's 44 MB array is above malloc's mmap threshold, so a fresh one
+/// came from the kernel at every read, page by page (a frame of 1M atoms
+/// in five bands faulted in ~5 GB: a fifth of its CPU time). Keeps two.
+struct GeomPool {
+  std::mutex mu;
+  std::vector<std::vector<TetGeom>> free;
+  std::vector<TetGeom> take() {
+    std::lock_guard<std::mutex> lock(mu);
+    if (free.empty()) return {};
+    std::vector<TetGeom> v = std::move(free.back());
+    free.pop_back();
+    return v;
+  }
+  void give(std::vector<TetGeom>&& v) {
+    std::lock_guard<std::mutex> lock(mu);
+    if (free.size() < 2 && v.capacity() > 0) free.push_back(std::move(v));
+  }
+};
+BrickTets::~BrickTets() {
+  if (pool) pool->give(std::move(tets));
+}
 
 /// MVIS_CHAIN_TRACE=PREFIX (bench/mpi_bench.sh): each rank writes
 /// PREFIX.rankN, one line per step of the frame, "KIND BAND ROW CPU": the
@@ -559,6 +586,7 @@ class Renderer {
         mesh_(store, scene_mesh_kind(store, scene)),
         clip_(mesh_.has_images() ? store.meta().box : Box()),
         mem_(mem),
+        pool_(std::make_unique<GeomPool>()),
         geom_(mem / 8) {}
 
   RenderReport run(const Scene& view, const RowSink& sink, const FloatRowSink* fsink);
@@ -623,6 +651,7 @@ class Renderer {
   uint64_t mem_;
   bool coloured_ = false;  ///< prepare_colour ran
   std::optional<std::pair<double, double>> range_share_;  ///< this rank's share of the value range
+  std::unique_ptr<GeomPool> pool_;      ///< (before geom_: outlives what it holds)
   LruCache<uint64_t, BrickTets> geom_;  ///< by chunk_key
   bool xray_ = false, colormap_ = false;
   /// the colouring makes some values fully transparent (set by prepare_colour)
@@ -662,6 +691,7 @@ class Renderer {
   std::vector<uint64_t> tile_first_;
   int tiles_x_ = 0;
   int setup_y0_ = 0;  ///< the first row set up (tile_items_ start there)
+  bool backwards_ = false;  ///< the last set-up went through the bricks backwards
   // Sort-last over the ranks of an mpirun job: the visibility order is cut
   // into one contiguous run per rank (by the tets and triangles of its
   // bricks), the front run on the last rank. The rays pass along the
@@ -939,6 +969,8 @@ std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uin
           place(i, g);
           clip_.shifts(g.p, 4, sh);
         });
+        out->tets = pool_->take();
+        out->pool = pool_.get();
         out->tets.resize(first[n]);
         tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& rg) {
           std::vector<ImageShift> sh{{0, 0, 0}};
@@ -1041,7 +1073,14 @@ bool Renderer::setup_band(int y0, int y1) {
     if (recs.size() < recs.capacity()) return true;
     return bytes(tet, !tet, more_items) + double(recs.capacity() * 2 * sizeof(recs[0])) <= budget;
   };
-  for (const BrickView& bv : bricks_) {
+  // Every other set-up goes through the bricks and their chunks backwards,
+  // so the chunks the last one read last, still in the cache, come first
+  // (the same order each time evicts every chunk just before it is needed
+  // again once a frame's chunks outgrow the cache); the image does not
+  // depend on the order.
+  backwards_ = !backwards_;
+  for (size_t bi = 0; bi < bricks_.size(); ++bi) {
+    const BrickView& bv = bricks_[backwards_ ? bricks_.size() - 1 - bi : bi];
     if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
     if (std::none_of(bv.dests.begin(), bv.dests.end(), [&](uint32_t r) { return mine(r); })) continue;
     const size_t b = bv.brick;
@@ -1076,7 +1115,9 @@ bool Renderer::setup_band(int y0, int y1) {
 
     // XRAY of a periodic cell sums the tets' chords (below)
     if ((!xray_ || clip_.active()) && bv.tets) {
-      for (uint64_t at = 0; at < bv.tets; at += kTetChunk) {
+      const uint64_t chunks = (bv.tets + kTetChunk - 1) / kTetChunk;
+      for (uint64_t c = 0; c < chunks; ++c) {
+        const uint64_t at = (backwards_ ? chunks - 1 - c : c) * kTetChunk;
         const std::shared_ptr<const BrickTets> geo = brick_tets(b, at, std::min(kTetChunk, bv.tets - at));
         // the clear tets left out, unless a transparent tet still counts:
         // the depth of the first material (--exr) and the cut faces (drawn
