@@ -6,6 +6,7 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <climits>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -613,7 +614,10 @@ class Renderer {
   /// False when the band's set-up outgrew half of --mem (it is then
   /// cleared; the caller halves the band). A band one work tile high
   /// always completes.
-  bool setup_band(int y0, int y1);
+  /// Columns [x0, x1) of the rows (x0 a multiple of kWork): a band whose
+  /// full width does not fit even one work tile high is set up in column
+  /// parts. A single work tile always completes.
+  bool setup_band(int y0, int y1, int x0 = 0, int x1 = INT_MAX);
   /// One work tile of the set-up rows: its fragments gathered, sorted per
   /// pixel and integrated into `band` (rows band_y0 ...), or, on a rank
   /// with a rank behind it, into ray_out_; `s` is the calling thread's
@@ -1003,13 +1007,14 @@ std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uin
       BrickTets::bytes);
 }
 
-bool Renderer::setup_band(int y0, int y1) {
+bool Renderer::setup_band(int y0, int y1, int x0, int x1) {
+  x1 = std::min(x1, scene_.width);
   // The band's set-up - its records, their work-tile entries and owner
   // lists - is held to half of --mem, counted before anything is added,
   // so a band that outgrows it fails before it allocates past it (a
   // vector grown by doubling beyond it held the old and the new copy:
   // 2.8 GiB under --mem 2G). A band one work tile high always completes.
-  const bool may_fail = y1 - y0 > kWork;
+  const bool may_fail = y1 - y0 > kWork || x1 - x0 > kWork;
   const double budget = double(mem_) / 2;
   uint64_t items = 0;  // work-tile entries so far
   auto bytes = [&](uint64_t more_tets, uint64_t more_tris, uint64_t more_items) {
@@ -1044,7 +1049,7 @@ bool Renderer::setup_band(int y0, int y1) {
     // by doubling copied them and touched twice the memory
     uint64_t nt = 0, nr = 0;
     for (const BrickView& bv : bricks_)
-      if (!(bv.box.y1 < y0 || bv.box.y0 >= y1)) {
+      if (!(bv.box.y1 < y0 || bv.box.y0 >= y1 || bv.box.x1 < x0 || bv.box.x0 >= x1)) {
         nt += bv.tets;
         nr += bv.tris;
       }
@@ -1062,7 +1067,8 @@ bool Renderer::setup_band(int y0, int y1) {
       if (!mine(owner)) continue;  // another rank's part of space
       const uint64_t key = uint64_t(owner) << 33 | item;
       for (int ty = (cy0 - y0) / kWork; ty <= (cy1 - y0) / kWork && ty < tiles_y; ++ty)
-        for (int tx = box.x0 / kWork; tx <= box.x1 / kWork; ++tx) f(size_t(ty * tiles_x_ + tx), key);
+        for (int tx = std::max(box.x0, x0) / kWork; tx <= std::min(box.x1, x1 - 1) / kWork; ++tx)
+          f(size_t(ty * tiles_x_ + tx), key);
     }
   };
   // Whether a record fits: false when the band must be set up smaller.
@@ -1081,7 +1087,7 @@ bool Renderer::setup_band(int y0, int y1) {
   backwards_ = !backwards_;
   for (size_t bi = 0; bi < bricks_.size(); ++bi) {
     const BrickView& bv = bricks_[backwards_ ? bricks_.size() - 1 - bi : bi];
-    if (bv.box.y1 < y0 || bv.box.y0 >= y1) continue;
+    if (bv.box.y1 < y0 || bv.box.y0 >= y1 || bv.box.x1 < x0 || bv.box.x0 >= x1) continue;
     if (std::none_of(bv.dests.begin(), bv.dests.end(), [&](uint32_t r) { return mine(r); })) continue;
     const size_t b = bv.brick;
     // every brick whose atoms these triangles use, held while they are set up
@@ -1164,7 +1170,7 @@ bool Renderer::setup_band(int y0, int y1) {
               }
               if (cut_away) continue;
               if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
-              if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+              if (t.box.y1 < y0 || t.box.y0 >= y1 || t.box.x1 < x0 || t.box.x0 >= x1) continue;
               if (!setup_tet(p, rays_, t)) continue;
               t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
               ok[i] = 1;
@@ -1254,7 +1260,7 @@ bool Renderer::setup_band(int y0, int y1) {
             t.box.y0 = std::max(0, t.box.y0 - 1);
             t.box.x1 = std::min(scene_.width - 1, t.box.x1 + 1);
             t.box.y1 = std::min(scene_.height - 1, t.box.y1 + 1);
-            if (t.box.y1 < y0 || t.box.y0 >= y1) continue;
+            if (t.box.y1 < y0 || t.box.y0 >= y1 || t.box.x1 < x0 || t.box.x0 >= x1) continue;
             boxes[r] = Bounds3{};
             for (int k = 0; k < 3; ++k) boxes[r].extend(t.p[k]);
             find_owners(boxes[r].lo, boxes[r].hi, bv.dests, t.owners, nullptr);
@@ -1698,13 +1704,21 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
     bool upstream_ok = true;
     if (from_ >= 0) ray_in_.resize(px);
     int set_end = y;  // the rows set up so far end here
+    bool columns = false;  // ... or are to be set up in column parts
     for (int gy0 = y; gy0 < y + h;) {
       if (gy0 >= set_end) {  // the next part
         int sh = y + h - gy0;
         if (upstream_ok)
           guarded([&] {
-            while (!setup_band(gy0, gy0 + sh)) sh = std::max(kWork, sh / 2 / kWork * kWork);  // the estimate was low
-            ++report_.bands;
+            columns = false;
+            while (!setup_band(gy0, gy0 + sh)) {  // the estimate was low
+              if (sh <= kWork) {  // too wide even one work tile high: column parts, as they are drawn
+                columns = true;
+                break;
+              }
+              sh = std::max(kWork, sh / 2 / kWork * kWork);
+            }
+            if (!columns) ++report_.bands;
           });
         set_end = failed || !upstream_ok ? y + h : gy0 + sh;
         trace.mark("S", band_no, gy0);
@@ -1722,20 +1736,35 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
         }
         upstream_ok = upstream_ok && ok;
       }
+      // the work tiles of columns [tx0, tx1) of the rows set up
+      auto draw = [&](int tx0, int tx1) {
+        const int tiles_y = (gy1 - gy0 + kWork - 1) / kWork, nx = tx1 - tx0;
+        std::vector<uint64_t> tile_frags(size_t(nx * tiles_y), 0);
+        tbb::parallel_for(size_t(0), size_t(nx * tiles_y), [&](size_t i) {
+          thread_local TileScratch s;
+          s.n = 0;
+          const int tx = tx0 + int(i) % nx, ty = int(i) / nx;
+          const int ty0 = gy0 + ty * kWork, ty1 = std::min(gy1, ty0 + kWork);
+          render_tile(tx, ty0, ty1, band, y, s);
+          tile_frags[i] = s.n;
+          comm.poll();  // the rows posted move on meanwhile (on the MPI thread only)
+        });
+        for (uint64_t f : tile_frags) report_.fragments += f;
+      };
       if (upstream_ok)
         guarded([&] {
-          const int tiles_y = (gy1 - gy0 + kWork - 1) / kWork;
-          std::vector<uint64_t> tile_frags(size_t(tiles_x_ * tiles_y), 0);
-          tbb::parallel_for(size_t(0), size_t(tiles_x_ * tiles_y), [&](size_t i) {
-            thread_local TileScratch s;
-            s.n = 0;
-            const int tx = int(i) % tiles_x_, ty = int(i) / tiles_x_;
-            const int ty0 = gy0 + ty * kWork, ty1 = std::min(gy1, ty0 + kWork);
-            render_tile(tx, ty0, ty1, band, y, s);
-            tile_frags[i] = s.n;
-            comm.poll();  // the rows posted move on meanwhile (on the MPI thread only)
-          });
-          for (uint64_t f : tile_frags) report_.fragments += f;
+          if (!columns) {
+            draw(0, tiles_x_);
+            return;
+          }
+          // set up and drawn a column part at a time, halved until it fits
+          for (int tx = 0; tx < tiles_x_;) {
+            int tw = tiles_x_ - tx;
+            while (!setup_band(gy0, gy1, tx * kWork, (tx + tw) * kWork)) tw = std::max(1, tw / 2);
+            ++report_.bands;
+            draw(tx, tx + tw);
+            tx += tw;
+          }
         });
       trace.mark("D", band_no, gy0);
       if (to_ >= 0) {

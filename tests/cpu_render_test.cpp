@@ -480,6 +480,19 @@ TEST(CpuRender, BrickedTiledAndThreadedImagesAreIdentical) {
     EXPECT_TRUE(bricked.rgba == ref.rgba) << "bricked: " << diff(bricked);
     EXPECT_TRUE(banded.rgba == ref.rgba) << "tiled: " << diff(banded);
     EXPECT_TRUE(small.rgba == ref.rgba) << "a small budget (several bands, evictions): " << diff(small);
+    // a budget below one work-tile row's set-up: set up in column parts
+    {
+      RgbaImage tiny;
+      tiny.width = s.width;
+      tiny.height = s.height;
+      const RenderReport r = render_cpu(*Store::open(many), s, [&](const uint8_t* rgba, int rows) {
+        tiny.rgba.insert(tiny.rgba.end(), rgba, rgba + size_t(rows) * size_t(s.width) * 4);
+      }, 1u << 20);
+      EXPECT_TRUE(tiny.rgba == ref.rgba) << "column parts: " << diff(tiny);
+      if (mode == RenderMode::VolumeSurface) {
+        EXPECT_GT(r.bands, (s.height + 31) / 32) << "no column parts";
+      }
+    }
     {
       tbb::global_control one_thread(tbb::global_control::max_allowed_parallelism, 1);
       const RgbaImage serial = render(many, tiled);
