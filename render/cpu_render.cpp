@@ -612,8 +612,7 @@ class Renderer {
   void hold(const Rows& rows, std::vector<std::shared_ptr<const BrickVerts>>& held, std::vector<size_t>& index);
   LegendSpec legend_spec() const;
   /// False when the band's set-up outgrew half of --mem (it is then
-  /// cleared; the caller halves the band). A band one work tile high
-  /// always completes.
+  /// cleared; the caller halves the band, then its columns).
   /// Columns [x0, x1) of the rows (x0 a multiple of kWork): a band whose
   /// full width does not fit even one work tile high is set up in column
   /// parts. A single work tile always completes.
@@ -1013,7 +1012,7 @@ bool Renderer::setup_band(int y0, int y1, int x0, int x1) {
   // lists - is held to half of --mem, counted before anything is added,
   // so a band that outgrows it fails before it allocates past it (a
   // vector grown by doubling beyond it held the old and the new copy:
-  // 2.8 GiB under --mem 2G). A band one work tile high always completes.
+  // 2.8 GiB under --mem 2G). A single work tile always completes.
   const bool may_fail = y1 - y0 > kWork || x1 - x0 > kWork;
   const double budget = double(mem_) / 2;
   uint64_t items = 0;  // work-tile entries so far
