@@ -25,6 +25,7 @@
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
 #include "stream/cell_grid.h"
+#include "stream/huge_pages.h"
 
 namespace mvis {
 
@@ -539,8 +540,7 @@ namespace {
 /// Per-thread working memory of a brick, kept from brick to brick.
 struct Scratch {
   CellGrid grid;
-  std::vector<int64_t> id;     ///< per grid slot
-  std::vector<uint32_t> atom;  ///< per grid slot: the pending brick atom, or kNone
+  std::vector<uint32_t, HugePageAllocator<uint32_t>> atom;  ///< per grid slot: the pending brick atom, or kNone
   /// A candidate within the halo: its squared distance and grid slot.
   struct Near {
     double d2;
@@ -585,13 +585,12 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
     const Halo halo = halo_query(store, cache, b, r, HaloShape::Ball, HaloImages::Periodic);
     const bool everything = !periodic && n_own + halo.atoms.size() >= store.meta().atoms;
     s.grid.build(own->position.data(), n_own, halo.atoms.position.data(), halo.atoms.size(), r);
-    s.id.resize(s.grid.size());
+    reserve_fresh(s.atom, s.grid.size());
     s.atom.resize(s.grid.size());
     s.pending.assign(n_own, 0);
     for (const uint32_t i : pending) s.pending[i] = 1;
     for (size_t k = 0; k < s.grid.size(); ++k) {
       const size_t o = s.grid.original(k);
-      s.id[k] = o < n_own ? own->id[o] : halo.atoms.id[o - n_own];
       s.atom[k] = o < n_own && s.pending[o] ? static_cast<uint32_t>(o) : kNone;
     }
     const double r2 = r * r, cut2 = m.cna_cutoff * m.cna_cutoff;
@@ -603,11 +602,17 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
     // dx = x_i - x_j up to sign, so the same bits.
     const double *gx = s.grid.x(), *gy = s.grid.y(), *gz = s.grid.z();
     const v2d r2v = {r2, r2};
+    // the id of a slot's atom (only the ordered path reads one)
+    auto id_of = [&](uint32_t slot) {
+      const size_t o = s.grid.original(slot);
+      return o < n_own ? own->id[o] : halo.atoms.id[o - n_own];
+    };
     // (distance, id, position): the order of the neighbours, ties at the
     // Nth included, whatever the slots
     auto before = [&](const Scratch::Near& a, const Scratch::Near& c) {
       if (a.d2 != c.d2) return a.d2 < c.d2;
-      if (s.id[a.slot] != s.id[c.slot]) return s.id[a.slot] < s.id[c.slot];
+      const int64_t ia = id_of(a.slot), ic = id_of(c.slot);
+      if (ia != ic) return ia < ic;
       return s.grid.position(a.slot) < s.grid.position(c.slot);
     };
     // acna's diamond test: the 4 nearest of the atom's neighbour j (slot

@@ -1,5 +1,7 @@
 #include "stream/brick_cache.h"
 
+#include "stream/huge_pages.h"
+
 #include <algorithm>
 #include <cmath>
 #include <utility>
@@ -20,6 +22,12 @@ std::shared_ptr<const AtomBatch> BrickCache::get(size_t brick) {
       brick,
       [&] {
         auto data = std::make_shared<AtomBatch>();
+        // room for the atoms, advised for huge pages before the read fills
+        // them (stream/huge_pages.h)
+        const size_t n = store_.bricks().at(brick).count;
+        reserve_fresh(data->position, 3 * n);
+        reserve_fresh(data->species, n);
+        reserve_fresh(data->id, n);
         store_.read_brick(brick, *data, scalars_);  // the store serialises HDF5 itself
         return std::shared_ptr<const AtomBatch>(std::move(data));
       },

@@ -29,6 +29,12 @@ void CellGrid::build(const double* a, size_t na, const double* b, size_t nb, dou
   }
   for (int k = 0; k < 3; ++k) dim_[static_cast<size_t>(k)] = static_cast<int64_t>((hi[k] - lo_[k]) / cell_) + 1;
   start_.assign(static_cast<size_t>(dim_[0] * dim_[1] * dim_[2]) + 1, 0);
+  // (each rewritten whole below: a larger build takes fresh huge pages)
+  reserve_fresh(cell_index_, n);
+  reserve_fresh(order_, n);
+  reserve_fresh(x_, n + 1);
+  reserve_fresh(y_, n + 1);
+  reserve_fresh(z_, n + 1);
   cell_index_.resize(n);
   for (size_t i = 0; i < n; ++i) {
     const auto c = cell_of(point(i));

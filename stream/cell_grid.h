@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "io/box.h"
+#include "stream/huge_pages.h"
 
 namespace mvis {
 
@@ -79,10 +80,13 @@ class CellGrid {
   double cell_ = 1;
   Vec3 lo_{};
   std::array<int64_t, 3> dim_{1, 1, 1};
-  std::vector<uint32_t> start_, order_;
-  std::vector<double> x_, y_, z_;
-  std::vector<size_t> cell_index_;  ///< build's scratch: the cell of each point
-  std::vector<uint32_t> fill_;
+  /// (huge pages: a grid is rebuilt per brick into the same memory)
+  template <class T>
+  using Array = std::vector<T, HugePageAllocator<T>>;
+  Array<uint32_t> start_, order_;
+  Array<double> x_, y_, z_;
+  Array<size_t> cell_index_;  ///< build's scratch: the cell of each point
+  Array<uint32_t> fill_;
 };
 
 }  // namespace mvis
