@@ -120,14 +120,38 @@ Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloS
     halo.row.push_back(row);
     halo.image.push_back(n);
   };
+  // The atoms of a brick lie along a Morton curve, so each run of kBlock
+  // of them is a compact region: a scan tests the runs' bounds first and
+  // skips those that cannot come within h (the same atoms in the same
+  // order as testing every atom: the bound is grown by a rounding margin,
+  // and an atom's distance is never below its run's)
+  constexpr size_t kBlock = 128;
+  thread_local std::vector<Bounds3> blocks;
+  auto blocks_of = [&](const AtomBatch& atoms, std::vector<Bounds3>& out) {
+    out.assign((atoms.size() + kBlock - 1) / kBlock, Bounds3{});
+    for (size_t i = 0; i < atoms.size(); ++i) out[i / kBlock].extend(atoms.pos(i));
+  };
+  double scale = h;
+  for (size_t a = 0; a < 3; ++a) scale = std::max({scale, std::abs(me.region.lo[a]), std::abs(me.region.hi[a])});
+  const double margin = 1e-9 * scale;
+  auto scan = [&](const AtomBatch& atoms, const Vec3& t, auto&& take) {
+    for (size_t k = 0; k < blocks.size(); ++k) {
+      const Bounds3& q = blocks[k];
+      const Vec3 e{margin, margin, margin};
+      if (!atoms_near(me.region, Bounds3(q.lo + t - e, q.hi + t + e), h, shape)) continue;
+      const size_t i1 = std::min(atoms.size(), (k + 1) * kBlock);
+      for (size_t i = k * kBlock; i < i1; ++i) {
+        const Vec3 p = atoms.pos(i) + t;
+        if (near(p)) take(i, p);
+      }
+    }
+  };
   if (images == HaloImages::None || !has_periodic_axes(store.meta())) {
     for (size_t o : neighbour_bricks(store, b, h, shape)) {
       auto atoms = cache.get(o);
       const uint64_t base = store.bricks()[o].offset;
-      for (size_t i = 0; i < atoms->size(); ++i) {
-        const Vec3 p = atoms->pos(i);
-        if (near(p)) add(*atoms, i, p, base + i, {0, 0, 0});
-      }
+      blocks_of(*atoms, blocks);
+      scan(*atoms, Vec3{0, 0, 0}, [&](size_t i, const Vec3& p) { add(*atoms, i, p, base + i, {0, 0, 0}); });
     }
     return halo;
   }
@@ -135,6 +159,7 @@ Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloS
   // bring its atoms close; n = 0 of brick b is the brick itself.
   const Box& cell = store.meta().box;
   const auto& bricks = store.bricks();
+  size_t blocks_for = bricks.size();  // the brick `blocks` holds the runs of
   for (size_t o = 0; o < bricks.size(); ++o) {
     const BrickInfo& x = bricks[o];
     if (x.count == 0) continue;
@@ -143,10 +168,11 @@ Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloS
       const Vec3 t = image_offset(cell, n);
       if (!atoms_near(me.region, Bounds3(x.atoms.lo + t, x.atoms.hi + t), h, shape)) continue;
       auto atoms = cache.get(o);
-      for (size_t i = 0; i < atoms->size(); ++i) {
-        const Vec3 p = atoms->pos(i) + t;
-        if (near(p)) add(*atoms, i, p, x.offset + i, n);
+      if (blocks_for != o) {
+        blocks_of(*atoms, blocks);
+        blocks_for = o;
       }
+      scan(*atoms, t, [&](size_t i, const Vec3& p) { add(*atoms, i, p, x.offset + i, n); });
     }
   }
   return halo;
