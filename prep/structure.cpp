@@ -547,6 +547,7 @@ struct Scratch {
     uint32_t slot;
   };
   std::vector<Near> near;
+  std::vector<uint32_t> hits;    ///< gather's: the slots within the halo radius
   std::vector<uint8_t> pending;  ///< per brick atom
   std::vector<Vec3> pos;
   std::vector<double> d2;
@@ -556,6 +557,64 @@ struct Scratch {
 };
 constexpr uint32_t kNone = ~uint32_t{0};
 
+
+/// For a 4-bit mask, the lanes of its set bits, lowest first: what a
+/// compacting store adds to the first slot of four.
+struct alignas(16) PackedLanes {
+  uint32_t lane[4];
+};
+constexpr std::array<PackedLanes, 16> kPackedLanes = [] {
+  std::array<PackedLanes, 16> t{};
+  for (uint32_t m = 0; m < 16; ++m) {
+    size_t k = 0;
+    for (uint32_t l = 0; l < 4; ++l)
+      if (m >> l & 1) t[m].lane[k++] = l;
+  }
+  return t;
+}();
+constexpr std::array<uint8_t, 16> kLaneCount = {0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4};
+
+/// The slots of the runs within sqrt(r2) of x (d2 <= r2, d2 as ((dx dx +
+/// dy dy) + dz dz) with dx = x - x_slot: for_each_near's arithmetic, so the
+/// same bits), but `self`, into hits (room for every slot of the runs plus
+/// 4); returns how many. Four candidates at a time without a branch: two
+/// SSE2 compares give a 4-bit mask, and one 16-byte store writes the
+/// slots of its set bits (a table packs them) where the next hit goes.
+/// Reads up to 3 slots past a run (the grid pads its arrays: a lane past
+/// the run is masked off).
+size_t gather(const std::pair<uint32_t, uint32_t>* runs, size_t n_runs, const double* gx, const double* gy,
+              const double* gz, const Vec3& x, double r2, uint32_t self, uint32_t* hits) {
+  size_t n = 0;
+#if defined(__SSE2__)
+  const v2d x0 = {x[0], x[0]}, x1 = {x[1], x[1]}, x2 = {x[2], x[2]};
+  const __m128d r2v = _mm_set1_pd(r2);
+  for (size_t q = 0; q < n_runs; ++q) {
+    const auto [a0, a1] = runs[q];
+    for (uint32_t t = a0; t < a1; t += 4) {
+      const v2d dxa = x0 - load2(gx + t), dya = x1 - load2(gy + t), dza = x2 - load2(gz + t);
+      const v2d dxb = x0 - load2(gx + t + 2), dyb = x1 - load2(gy + t + 2), dzb = x2 - load2(gz + t + 2);
+      const v2d da = dxa * dxa + dya * dya + dza * dza, db = dxb * dxb + dyb * dyb + dzb * dzb;
+      uint32_t m = static_cast<uint32_t>(_mm_movemask_pd(_mm_cmple_pd(__m128d(da), r2v))) |
+                   static_cast<uint32_t>(_mm_movemask_pd(_mm_cmple_pd(__m128d(db), r2v))) << 2;
+      const uint32_t left = a1 - t, own = self - t;  // (own wraps past 4 when self < t)
+      m &= left >= 4 ? 15u : (1u << left) - 1;
+      m &= own < 4 ? ~(1u << own) : ~0u;
+      const __m128i lanes4 = _mm_load_si128(reinterpret_cast<const __m128i*>(kPackedLanes[m].lane));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(hits + n),
+                       _mm_add_epi32(_mm_set1_epi32(static_cast<int>(t)), lanes4));
+      n += kLaneCount[m];
+    }
+  }
+#else
+  for (size_t q = 0; q < n_runs; ++q)
+    for (uint32_t t = runs[q].first; t < runs[q].second; ++t) {
+      const double dx = x[0] - gx[t], dy = x[1] - gy[t], dz = x[2] - gz[t];
+      hits[n] = t;
+      n += static_cast<size_t>(dx * dx + dy * dy + dz * dz <= r2) & static_cast<size_t>(t != self);
+    }
+#endif
+  return n;
+}
 
 /// The neighbours every measure needs at least (csp's n, acna's 14).
 size_t needed(const StructureMeasures& m) {
@@ -601,7 +660,6 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
     // d2 is for_each_near's arithmetic, (dx dx + dy dy) + dz dz with
     // dx = x_i - x_j up to sign, so the same bits.
     const double *gx = s.grid.x(), *gy = s.grid.y(), *gz = s.grid.z();
-    const v2d r2v = {r2, r2};
     // the id of a slot's atom (only the ordered path reads one)
     auto id_of = [&](uint32_t slot) {
       const size_t o = s.grid.original(slot);
@@ -672,26 +730,23 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
         runs[n_runs++] = {a0, a1};
         total += a1 - a0;
       });
-      if (s.near.size() < total + 2) s.near.resize(total + 2);
+      if (s.near.size() < total + 4) s.near.resize(total + 4);
+      if (s.hits.size() < total + 4) s.hits.resize(total + 4);
       for (uint32_t k0 = c0; k0 < c1; ++k0) {
         const uint32_t i = s.atom[k0];
         if (i == kNone) continue;
-        const Vec3 x = own->pos(i);
-        const v2d x0 = {x[0], x[0]}, x1 = {x[1], x[1]}, x2 = {x[2], x[2]};
+        // (the grid's copy: the same coordinates as the brick's, and in
+        // the cell's memory rather than a miss into the brick's)
+        const Vec3 x{gx[k0], gy[k0], gz[k0]};
+        uint32_t* hits = s.hits.data();
+        size_t n = gather(runs.data(), n_runs, gx, gy, gz, x, r2, k0, hits);
+        // their squared distances again, the same arithmetic (so the same
+        // bits): for the few hits, not the many candidates
         Scratch::Near* hit = s.near.data();
-        size_t n = 0;
-        for (size_t q = 0; q < n_runs; ++q) {
-          const auto [a0, a1] = runs[q];
-          for (uint32_t t = a0; t < a1; t += 2) {
-            // slot t + 1 may lie past the run (then it does not count)
-            const v2d dx = x0 - load2(gx + t), dy = x1 - load2(gy + t), dz = x2 - load2(gz + t);
-            const v2d d2 = dx * dx + dy * dy + dz * dz;
-            const auto in = d2 <= r2v;
-            hit[n] = {d2[0], t};
-            n += static_cast<size_t>(in[0] & 1) & static_cast<size_t>(t != k0);
-            hit[n] = {d2[1], t + 1};
-            n += static_cast<size_t>(in[1] & 1) & static_cast<size_t>(t + 1 < a1) & static_cast<size_t>(t + 1 != k0);
-          }
+        for (size_t q = 0; q < n; ++q) {
+          const uint32_t t = hits[q];
+          const double ex = x[0] - gx[t], ey = x[1] - gy[t], ez = x[2] - gz[t];
+          hit[q] = {ex * ex + ey * ey + ez * ez, t};
         }
         // fewer than needed within r: done again with a wider halo, unless
         // they are every other atom of the sample (a grid over the whole

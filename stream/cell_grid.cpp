@@ -32,9 +32,9 @@ void CellGrid::build(const double* a, size_t na, const double* b, size_t nb, dou
   // (each rewritten whole below: a larger build takes fresh huge pages)
   reserve_fresh(cell_index_, n);
   reserve_fresh(order_, n);
-  reserve_fresh(x_, n + 1);
-  reserve_fresh(y_, n + 1);
-  reserve_fresh(z_, n + 1);
+  reserve_fresh(x_, n + kPad);
+  reserve_fresh(y_, n + kPad);
+  reserve_fresh(z_, n + kPad);
   cell_index_.resize(n);
   for (size_t i = 0; i < n; ++i) {
     const auto c = cell_of(point(i));
@@ -45,16 +45,16 @@ void CellGrid::build(const double* a, size_t na, const double* b, size_t nb, dou
   fill_.assign(start_.begin(), start_.end() - 1);
   order_.resize(n);
   for (size_t i = 0; i < n; ++i) order_[fill_[cell_index_[i]]++] = static_cast<uint32_t>(i);
-  x_.resize(n + 1);
-  y_.resize(n + 1);
-  z_.resize(n + 1);
+  x_.resize(n + kPad);
+  y_.resize(n + kPad);
+  z_.resize(n + kPad);
   for (size_t k = 0; k < n; ++k) {
     const Vec3 v = point(order_[k]);
     x_[k] = v[0];
     y_[k] = v[1];
     z_[k] = v[2];
   }
-  x_[n] = y_[n] = z_[n] = 1e300;
+  for (size_t k = n; k < n + kPad; ++k) x_[k] = y_[k] = z_[k] = 1e300;
 }
 
 std::array<int64_t, 3> CellGrid::cell_of(const Vec3& x) const {

@@ -30,8 +30,10 @@ class CellGrid {
   /// Points in cell order ("slots"): slot k holds point original(k).
   uint32_t original(size_t slot) const { return order_[slot]; }
   Vec3 position(size_t slot) const { return {x_[slot], y_[slot], z_[slot]}; }
-  /// The coordinates in slot order, one array per axis, each followed by one
-  /// far point (1e300), so a scan may read pairs of slots past a run's end.
+  /// The coordinates in slot order, one array per axis, each followed by
+  /// kPad far points (1e300), so a scan may read up to four slots at a time
+  /// past a run's end.
+  static constexpr size_t kPad = 4;
   const double* x() const { return x_.data(); }
   const double* y() const { return y_.data(); }
   const double* z() const { return z_.data(); }
