@@ -19,6 +19,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "io/structure.h"
+#include "prep/neighbour_gather.h"
 #include "prep/work_files.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
@@ -478,18 +479,13 @@ struct BrickScratch {
 /// Quantifies the atoms of `g` whose slot names one (atom[slot] != kNone),
 /// writing row atom[slot] of `out`. Cell by cell: the runs of slots of the
 /// 27 cells around it (for_each_near's, in its order) are found once, then
-/// each atom of the cell tests them two slots at a time without a branch per
-/// candidate. The arithmetic is for_each_near's (e = y - x, d2 = (ex ex +
-/// ey ey) + ez ez), so the offsets and the cut are bit for bit the same.
+/// each atom of the cell tests them four slots at a time without a branch
+/// per candidate (gather_within). The arithmetic is for_each_near's (e = y
+/// - x, d2 = (ex ex + ey ey) + ez ez), so the offsets and the cut are bit
+/// for bit the same.
 void quantify_cells(const AtomGrid& g, const AtomBatch& own, const FeatureSet& fs, const SiteLookup& lookup,
                     const DefectParams& p, BrickScratch& s, BrickDefects& out) {
   const double reach = p.lnr + p.tolerance, reach2 = reach * reach;
-  using v2d = double __attribute__((vector_size(16)));
-  auto load2 = [](const double* a) {
-    v2d v;
-    std::memcpy(&v, a, sizeof v);
-    return v;
-  };
   const CellGrid& grid = g.grid;
   const double *gx = grid.x(), *gy = grid.y(), *gz = grid.z();
   std::array<std::pair<uint32_t, uint32_t>, 9> runs;
@@ -503,28 +499,15 @@ void quantify_cells(const AtomGrid& g, const AtomBatch& own, const FeatureSet& f
       runs[n_runs++] = {r0, r1};
       m += r1 - r0;
     });
-    s.hit.resize(m + 2);
-    const v2d r2 = {reach2, reach2};
+    s.hit.resize(m + 4);
     for (uint32_t k0 = c0; k0 < c1; ++k0) {
       const uint32_t i = g.atom[k0];
       if (i == kNone) continue;
       const double x[3] = {gx[k0], gy[k0], gz[k0]};
-      const v2d x0 = {x[0], x[0]}, x1 = {x[1], x[1]}, x2 = {x[2], x[2]};
+      // the slots within reach but the atom's own, in slot order (its
+      // arithmetic: (x - y)^2 has the bits of (y - x)^2)
       uint32_t* hit = s.hit.data();
-      size_t n = 0;
-      for (size_t r = 0; r < n_runs; ++r) {
-        const auto [r0, r1] = runs[r];
-        for (uint32_t t = r0; t < r1; t += 2) {
-          // slot t + 1 may lie past the run (then it does not count)
-          const v2d dx = load2(gx + t) - x0, dy = load2(gy + t) - x1, dz = load2(gz + t) - x2;
-          const v2d d2 = dx * dx + dy * dy + dz * dz;
-          const auto in = d2 <= r2;  // lanes all ones or zero
-          hit[n] = t;
-          n += static_cast<size_t>(in[0] & 1);
-          hit[n] = t + 1;
-          n += static_cast<size_t>(in[1] & 1) & static_cast<size_t>(t + 1 < r1);
-        }
-      }
+      const size_t n = gather_within(runs.data(), n_runs, gx, gy, gz, Vec3{x[0], x[1], x[2]}, reach2, k0, hit);
       s.off.resize(n);
       s.len.resize(n);
       s.sp.resize(n);
@@ -532,7 +515,6 @@ void quantify_cells(const AtomGrid& g, const AtomBatch& own, const FeatureSet& f
       size_t q = 0;
       for (size_t h = 0; h < n; ++h) {
         const uint32_t k = hit[h];
-        if (k == k0) continue;  // the atom itself
         const Vec3 e{gx[k] - x[0], gy[k] - x[1], gz[k] - x[2]};
         s.off[q] = e;
         s.len[q] = norm(e);

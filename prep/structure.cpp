@@ -21,6 +21,7 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "io/text_numbers.h"
+#include "prep/neighbour_gather.h"
 #include "prep/work_files.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
@@ -230,10 +231,38 @@ struct NeighbourAxes {
 
 /// LAMMPS's bond table of cna: neighbours j and k bond when |x_j - x_k|^2
 /// < cut2, that distance as ((dx dx + dy dy) + dz dz), two k at a time
-/// (the same operations, so the same bits; |x_k - x_j| is the same too, so
-/// each row is taken whole and needs no transpose). n <= 16.
+/// (the same operations, so the same bits). n <= 16. With SSE2 only the
+/// pairs k > j are computed and the table is made whole by adding its
+/// transpose: |x_k - x_j| has the same bits as |x_j - x_k| (a negation is
+/// exact), so row k's bit j is row j's bit k.
 [[gnu::always_inline]] inline void cna_bonds(const NeighbourAxes& a, size_t n, double cut2, std::array<Mask, 16>& bond) {
   const v2d c = {cut2, cut2};
+#if defined(__SSE2__)
+  alignas(16) std::array<uint16_t, 16> upper{};
+  for (size_t j = 0; j + 1 < n; ++j) {
+    const v2d xj = {a.x[j], a.x[j]}, yj = {a.y[j], a.y[j]}, zj = {a.z[j], a.z[j]};
+    Mask row = 0;
+    for (size_t k = j + 1; k < n; k += 2) {  // (lane k + 1 = n reads the far point: no bond)
+      const v2d dx = xj - load2(&a.x[k]), dy = yj - load2(&a.y[k]), dz = zj - load2(&a.z[k]);
+      row |= lanes(dx * dx + dy * dy + dz * dz, c) << k;
+    }
+    upper[j] = static_cast<uint16_t>(row);
+  }
+  // the transpose of the 16 x 16 bit table: bytes of the rows' low and high
+  // halves, whose top bits (movemask) are one column; doubling each byte
+  // brings up the next column down
+  const __m128i r0 = _mm_load_si128(reinterpret_cast<const __m128i*>(upper.data()));
+  const __m128i r1 = _mm_load_si128(reinterpret_cast<const __m128i*>(upper.data() + 8));
+  const __m128i low8 = _mm_set1_epi16(0xff);
+  __m128i lo = _mm_packus_epi16(_mm_and_si128(r0, low8), _mm_and_si128(r1, low8));
+  __m128i hi = _mm_packus_epi16(_mm_srli_epi16(r0, 8), _mm_srli_epi16(r1, 8));
+  for (size_t col = 8; col-- > 0;) {
+    bond[col] = upper[col] | static_cast<Mask>(_mm_movemask_epi8(lo));
+    bond[col + 8] = upper[col + 8] | static_cast<Mask>(_mm_movemask_epi8(hi));
+    lo = _mm_add_epi8(lo, lo);
+    hi = _mm_add_epi8(hi, hi);
+  }
+#else
   for (size_t j = 0; j < n; ++j) {
     const v2d xj = {a.x[j], a.x[j]}, yj = {a.y[j], a.y[j]}, zj = {a.z[j], a.z[j]};
     Mask row = 0;
@@ -243,6 +272,7 @@ struct NeighbourAxes {
     }
     bond[j] = row & ~(Mask{1} << j);
   }
+#endif
 }
 
 /// cna of the n neighbours within the cutoff (cna_atom's classification).
@@ -503,6 +533,25 @@ double csp_axes(const NeighbourAxes& a, size_t nn, const Vec3& x) {
     n_kept += static_cast<size_t>(term[q] <= bound);
   }
   double sum = 0;
+  if (n_kept <= 8) {
+    // (a crystal's case: its 6 opposite pairs) sorted by a network of 19
+    // compare-exchanges, min and max without a branch (where a term falls
+    // is a coin toss for the predictor); far values pad it and sort last
+    std::array<double, 8> v;
+    for (size_t q = 0; q < 8; ++q) v[q] = q < n_kept ? kept[q] : kFar;
+    static constexpr std::array<std::pair<uint8_t, uint8_t>, 19> kNetwork = {{{0, 2}, {1, 3}, {4, 6}, {5, 7},
+                                                                             {0, 4}, {1, 5}, {2, 6}, {3, 7},
+                                                                             {0, 1}, {2, 3}, {4, 5}, {6, 7},
+                                                                             {2, 4}, {3, 5}, {1, 4}, {3, 6},
+                                                                             {1, 2}, {3, 4}, {5, 6}}};
+    for (const auto& [p, q] : kNetwork) {
+      const double lo = std::min(v[p], v[q]), hi = std::max(v[p], v[q]);
+      v[p] = lo;
+      v[q] = hi;
+    }
+    for (size_t k = 0; k < half; ++k) sum += v[k];  // smallest first, as below
+    return sum;
+  }
   if (n_kept <= 24) {
     for (size_t q = 1; q < n_kept; ++q) {
       const double v = kept[q];
@@ -557,64 +606,6 @@ struct Scratch {
 };
 constexpr uint32_t kNone = ~uint32_t{0};
 
-
-/// For a 4-bit mask, the lanes of its set bits, lowest first: what a
-/// compacting store adds to the first slot of four.
-struct alignas(16) PackedLanes {
-  uint32_t lane[4];
-};
-constexpr std::array<PackedLanes, 16> kPackedLanes = [] {
-  std::array<PackedLanes, 16> t{};
-  for (uint32_t m = 0; m < 16; ++m) {
-    size_t k = 0;
-    for (uint32_t l = 0; l < 4; ++l)
-      if (m >> l & 1) t[m].lane[k++] = l;
-  }
-  return t;
-}();
-constexpr std::array<uint8_t, 16> kLaneCount = {0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4};
-
-/// The slots of the runs within sqrt(r2) of x (d2 <= r2, d2 as ((dx dx +
-/// dy dy) + dz dz) with dx = x - x_slot: for_each_near's arithmetic, so the
-/// same bits), but `self`, into hits (room for every slot of the runs plus
-/// 4); returns how many. Four candidates at a time without a branch: two
-/// SSE2 compares give a 4-bit mask, and one 16-byte store writes the
-/// slots of its set bits (a table packs them) where the next hit goes.
-/// Reads up to 3 slots past a run (the grid pads its arrays: a lane past
-/// the run is masked off).
-size_t gather(const std::pair<uint32_t, uint32_t>* runs, size_t n_runs, const double* gx, const double* gy,
-              const double* gz, const Vec3& x, double r2, uint32_t self, uint32_t* hits) {
-  size_t n = 0;
-#if defined(__SSE2__)
-  const v2d x0 = {x[0], x[0]}, x1 = {x[1], x[1]}, x2 = {x[2], x[2]};
-  const __m128d r2v = _mm_set1_pd(r2);
-  for (size_t q = 0; q < n_runs; ++q) {
-    const auto [a0, a1] = runs[q];
-    for (uint32_t t = a0; t < a1; t += 4) {
-      const v2d dxa = x0 - load2(gx + t), dya = x1 - load2(gy + t), dza = x2 - load2(gz + t);
-      const v2d dxb = x0 - load2(gx + t + 2), dyb = x1 - load2(gy + t + 2), dzb = x2 - load2(gz + t + 2);
-      const v2d da = dxa * dxa + dya * dya + dza * dza, db = dxb * dxb + dyb * dyb + dzb * dzb;
-      uint32_t m = static_cast<uint32_t>(_mm_movemask_pd(_mm_cmple_pd(__m128d(da), r2v))) |
-                   static_cast<uint32_t>(_mm_movemask_pd(_mm_cmple_pd(__m128d(db), r2v))) << 2;
-      const uint32_t left = a1 - t, own = self - t;  // (own wraps past 4 when self < t)
-      m &= left >= 4 ? 15u : (1u << left) - 1;
-      m &= own < 4 ? ~(1u << own) : ~0u;
-      const __m128i lanes4 = _mm_load_si128(reinterpret_cast<const __m128i*>(kPackedLanes[m].lane));
-      _mm_storeu_si128(reinterpret_cast<__m128i*>(hits + n),
-                       _mm_add_epi32(_mm_set1_epi32(static_cast<int>(t)), lanes4));
-      n += kLaneCount[m];
-    }
-  }
-#else
-  for (size_t q = 0; q < n_runs; ++q)
-    for (uint32_t t = runs[q].first; t < runs[q].second; ++t) {
-      const double dx = x[0] - gx[t], dy = x[1] - gy[t], dz = x[2] - gz[t];
-      hits[n] = t;
-      n += static_cast<size_t>(dx * dx + dy * dy + dz * dz <= r2) & static_cast<size_t>(t != self);
-    }
-#endif
-  return n;
-}
 
 /// The neighbours every measure needs at least (csp's n, acna's 14).
 size_t needed(const StructureMeasures& m) {
@@ -739,7 +730,7 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
         // the cell's memory rather than a miss into the brick's)
         const Vec3 x{gx[k0], gy[k0], gz[k0]};
         uint32_t* hits = s.hits.data();
-        size_t n = gather(runs.data(), n_runs, gx, gy, gz, x, r2, k0, hits);
+        size_t n = gather_within(runs.data(), n_runs, gx, gy, gz, x, r2, k0, hits);
         // their squared distances again, the same arithmetic (so the same
         // bits): for the few hits, not the many candidates
         Scratch::Near* hit = s.near.data();
