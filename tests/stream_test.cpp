@@ -4,6 +4,8 @@
 #include <tbb/global_control.h>
 
 #include <chrono>
+#include <cstdint>
+#include <cstdlib>
 #include <random>
 #include <thread>
 #include <map>
@@ -14,6 +16,7 @@
 #include "partition/import.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
+#include "stream/huge_pages.h"
 #include "stream/visibility.h"
 #include "stream/reduce.h"
 #include "test_util.h"
@@ -513,6 +516,33 @@ TEST(Reduce, KeepsExactlyWhatThePaperKeeps) {
   ReduceOptions bad;
   bad.distance = -1;
   EXPECT_THROW(reduce_store(*full, d.file("x.h5"), true, bad), UsageError);
+}
+
+TEST(HugePages, AllocatorAndFreshReserveKeepValuesAndAlignLargeBuffers) {
+  const bool advised = !std::getenv("MVIS_NO_HUGE_PAGES");
+  std::vector<double, HugePageAllocator<double>> big(size_t{3} << 18);  // 6 MiB: a mapping of its own
+  if (advised) {
+    EXPECT_EQ(reinterpret_cast<uintptr_t>(big.data()) % (uintptr_t{2} << 20), 0u);
+  }
+  for (size_t i = 0; i < big.size(); ++i) big[i] = static_cast<double>(i);
+  big.resize(big.size() * 3 / 2, -1.0);  // grows into a new mapping: the old values move with it
+  for (size_t i = 0; i < big.size(); ++i) ASSERT_EQ(big[i], i < (size_t{3} << 18) ? static_cast<double>(i) : -1.0) << i;
+  std::vector<uint32_t, HugePageAllocator<uint32_t>> small(100, 7u);  // from operator new
+  EXPECT_EQ(std::count(small.begin(), small.end(), 7u), 100);
+  big.clear();
+  big.shrink_to_fit();
+  EXPECT_EQ(big.capacity(), 0u);
+
+  // reserve_fresh: room for n (an eighth more), the old contents dropped;
+  // nothing when there is room already
+  std::vector<int64_t> v = {1, 2, 3};
+  reserve_fresh(v, 3);
+  EXPECT_EQ(v, (std::vector<int64_t>{1, 2, 3}));
+  reserve_fresh(v, size_t{1} << 20);
+  EXPECT_TRUE(v.empty());
+  EXPECT_GE(v.capacity(), (size_t{1} << 20) + (size_t{1} << 17));
+  v.resize(size_t{1} << 20, 5);
+  EXPECT_EQ(std::count(v.begin(), v.end(), 5), int64_t{1} << 20);
 }
 
 }  // namespace

@@ -12,7 +12,9 @@
 #include <vector>
 
 #include "io/error.h"
+#include "prep/neighbour_gather.h"
 #include "prep/structure.h"
+#include "stream/cell_grid.h"
 
 namespace mvis {
 namespace {
@@ -183,6 +185,43 @@ TEST(StructureSpec, ParsesAndRejects) {
   EXPECT_EQ(parse_structure_list("csp:8").csp, 8);
   for (const char* bad : {"", "cna", "cna:0", "cna:nan", "csp:7", "csp:0", "csp:100", "acna:1", "x", "csp,csp"})
     EXPECT_THROW(parse_structure_list(bad), UsageError) << bad;
+}
+
+TEST(NeighbourGather, FourAtATimeEqualsTheScalarScanInSlotOrder) {
+  // random points at several densities (runs of 0 to many slots, so every
+  // tail length past a run's end), a cell grid at the radius, and every
+  // point's gather against a plain scan of the same runs
+  std::mt19937_64 rng(7);
+  for (const double side : {6.0, 12.0, 25.0}) {
+    std::uniform_real_distribution<double> u(0, side);
+    std::vector<Vec3> pts(3000);
+    for (auto& p : pts) p = {u(rng), u(rng), u(rng)};
+    pts[5] = pts[4];  // an atom on top of another: d2 = 0, not itself
+    const double r = 2.0, r2 = r * r;
+    const CellGrid grid(pts, r);
+    const double *gx = grid.x(), *gy = grid.y(), *gz = grid.z();
+    std::vector<uint32_t> hits(grid.size() + 4), want;
+    size_t total = 0;
+    for (size_t c = 0; c < grid.cells(); ++c) {
+      std::array<std::pair<uint32_t, uint32_t>, 9> runs;
+      size_t n_runs = 0;
+      grid.for_each_run_near_cell(c, [&](uint32_t a0, uint32_t a1) { runs[n_runs++] = {a0, a1}; });
+      for (uint32_t k0 = grid.cell_begin(c); k0 < grid.cell_begin(c + 1); ++k0) {
+        const Vec3 x = grid.position(k0);
+        want.clear();
+        for (size_t q = 0; q < n_runs; ++q)
+          for (uint32_t t = runs[q].first; t < runs[q].second; ++t) {
+            const double dx = x[0] - gx[t], dy = x[1] - gy[t], dz = x[2] - gz[t];
+            if (t != k0 && (dx * dx + dy * dy) + dz * dz <= r2) want.push_back(t);
+          }
+        const size_t n = gather_within(runs.data(), n_runs, gx, gy, gz, x, r2, k0, hits.data());
+        ASSERT_EQ(std::vector<uint32_t>(hits.begin(), hits.begin() + static_cast<std::ptrdiff_t>(n)), want)
+            << "side " << side << " slot " << k0;
+        total += n;
+      }
+    }
+    EXPECT_GT(total, pts.size());  // the points do have neighbours
+  }
 }
 
 }  // namespace
