@@ -25,9 +25,9 @@ std::shared_ptr<const AtomBatch> BrickCache::get(size_t brick) {
         // room for the atoms, advised for huge pages before the read fills
         // them (stream/huge_pages.h)
         const size_t n = store_.bricks().at(brick).count;
-        reserve_fresh(data->position, 3 * n);
-        reserve_fresh(data->species, n);
-        reserve_fresh(data->id, n);
+        reserve_fresh(data->position, 3 * n, false);
+        reserve_fresh(data->species, n, false);
+        reserve_fresh(data->id, n, false);
         store_.read_brick(brick, *data, scalars_);  // the store serialises HDF5 itself
         return std::shared_ptr<const AtomBatch>(std::move(data));
       },

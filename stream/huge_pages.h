@@ -50,14 +50,16 @@ struct HugePageAllocator {
 /// Makes room for n elements in v, which is empty or whose contents the
 /// caller is about to overwrite whole: a new buffer (the old contents are
 /// dropped, not copied) advised for huge pages before anything touches it.
-/// Nothing when v holds room for n already; else room for an eighth more,
-/// so a slightly larger next brick finds it.
+/// Nothing when v holds room for n already; else room for n, and with
+/// `spare` an eighth more, so a slightly larger next brick finds it. Only
+/// the whole pages of the first n elements are advised: a buffer filled to
+/// n keeps the resident size it would have had.
 template <class T, class A>
-void reserve_fresh(std::vector<T, A>& v, size_t n) {
+void reserve_fresh(std::vector<T, A>& v, size_t n, bool spare = true) {
   if (v.capacity() >= n) return;
   std::vector<T, A>().swap(v);
-  v.reserve(n + n / 8);
-  advise_huge_pages(v.data(), v.capacity() * sizeof(T));
+  v.reserve(spare ? n + n / 8 : n);
+  advise_huge_pages(v.data(), n * sizeof(T));
 }
 
 }  // namespace mvis

@@ -543,6 +543,9 @@ TEST(HugePages, AllocatorAndFreshReserveKeepValuesAndAlignLargeBuffers) {
   EXPECT_GE(v.capacity(), (size_t{1} << 20) + (size_t{1} << 17));
   v.resize(size_t{1} << 20, 5);
   EXPECT_EQ(std::count(v.begin(), v.end(), 5), int64_t{1} << 20);
+  std::vector<double> exact;
+  reserve_fresh(exact, 1000, false);
+  EXPECT_EQ(exact.capacity(), 1000u);
 }
 
 }  // namespace
