@@ -21,10 +21,12 @@
 #include "io/progress.h"
 #include "io/store.h"
 #include "io/text_numbers.h"
+#include "prep/neighbour_gather.h"
 #include "prep/work_files.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
 #include "stream/cell_grid.h"
+#include "stream/huge_pages.h"
 
 namespace mvis {
 
@@ -229,10 +231,38 @@ struct NeighbourAxes {
 
 /// LAMMPS's bond table of cna: neighbours j and k bond when |x_j - x_k|^2
 /// < cut2, that distance as ((dx dx + dy dy) + dz dz), two k at a time
-/// (the same operations, so the same bits; |x_k - x_j| is the same too, so
-/// each row is taken whole and needs no transpose). n <= 16.
+/// (the same operations, so the same bits). n <= 16. With SSE2 only the
+/// pairs k > j are computed and the table is made whole by adding its
+/// transpose: |x_k - x_j| has the same bits as |x_j - x_k| (a negation is
+/// exact), so row k's bit j is row j's bit k.
 [[gnu::always_inline]] inline void cna_bonds(const NeighbourAxes& a, size_t n, double cut2, std::array<Mask, 16>& bond) {
   const v2d c = {cut2, cut2};
+#if defined(__SSE2__)
+  alignas(16) std::array<uint16_t, 16> upper{};
+  for (size_t j = 0; j + 1 < n; ++j) {
+    const v2d xj = {a.x[j], a.x[j]}, yj = {a.y[j], a.y[j]}, zj = {a.z[j], a.z[j]};
+    Mask row = 0;
+    for (size_t k = j + 1; k < n; k += 2) {  // (lane k + 1 = n reads the far point: no bond)
+      const v2d dx = xj - load2(&a.x[k]), dy = yj - load2(&a.y[k]), dz = zj - load2(&a.z[k]);
+      row |= lanes(dx * dx + dy * dy + dz * dz, c) << k;
+    }
+    upper[j] = static_cast<uint16_t>(row);
+  }
+  // the transpose of the 16 x 16 bit table: bytes of the rows' low and high
+  // halves, whose top bits (movemask) are one column; doubling each byte
+  // brings up the next column down
+  const __m128i r0 = _mm_load_si128(reinterpret_cast<const __m128i*>(upper.data()));
+  const __m128i r1 = _mm_load_si128(reinterpret_cast<const __m128i*>(upper.data() + 8));
+  const __m128i low8 = _mm_set1_epi16(0xff);
+  __m128i lo = _mm_packus_epi16(_mm_and_si128(r0, low8), _mm_and_si128(r1, low8));
+  __m128i hi = _mm_packus_epi16(_mm_srli_epi16(r0, 8), _mm_srli_epi16(r1, 8));
+  for (size_t col = 8; col-- > 0;) {
+    bond[col] = upper[col] | static_cast<Mask>(_mm_movemask_epi8(lo));
+    bond[col + 8] = upper[col + 8] | static_cast<Mask>(_mm_movemask_epi8(hi));
+    lo = _mm_add_epi8(lo, lo);
+    hi = _mm_add_epi8(hi, hi);
+  }
+#else
   for (size_t j = 0; j < n; ++j) {
     const v2d xj = {a.x[j], a.x[j]}, yj = {a.y[j], a.y[j]}, zj = {a.z[j], a.z[j]};
     Mask row = 0;
@@ -242,6 +272,7 @@ struct NeighbourAxes {
     }
     bond[j] = row & ~(Mask{1} << j);
   }
+#endif
 }
 
 /// cna of the n neighbours within the cutoff (cna_atom's classification).
@@ -502,6 +533,25 @@ double csp_axes(const NeighbourAxes& a, size_t nn, const Vec3& x) {
     n_kept += static_cast<size_t>(term[q] <= bound);
   }
   double sum = 0;
+  if (n_kept <= 8) {
+    // (a crystal's case: its 6 opposite pairs) sorted by a network of 19
+    // compare-exchanges, min and max without a branch (where a term falls
+    // is a coin toss for the predictor); far values pad it and sort last
+    std::array<double, 8> v;
+    for (size_t q = 0; q < 8; ++q) v[q] = q < n_kept ? kept[q] : kFar;
+    static constexpr std::array<std::pair<uint8_t, uint8_t>, 19> kNetwork = {{{0, 2}, {1, 3}, {4, 6}, {5, 7},
+                                                                             {0, 4}, {1, 5}, {2, 6}, {3, 7},
+                                                                             {0, 1}, {2, 3}, {4, 5}, {6, 7},
+                                                                             {2, 4}, {3, 5}, {1, 4}, {3, 6},
+                                                                             {1, 2}, {3, 4}, {5, 6}}};
+    for (const auto& [p, q] : kNetwork) {
+      const double lo = std::min(v[p], v[q]), hi = std::max(v[p], v[q]);
+      v[p] = lo;
+      v[q] = hi;
+    }
+    for (size_t k = 0; k < half; ++k) sum += v[k];  // smallest first, as below
+    return sum;
+  }
   if (n_kept <= 24) {
     for (size_t q = 1; q < n_kept; ++q) {
       const double v = kept[q];
@@ -539,14 +589,14 @@ namespace {
 /// Per-thread working memory of a brick, kept from brick to brick.
 struct Scratch {
   CellGrid grid;
-  std::vector<int64_t> id;     ///< per grid slot
-  std::vector<uint32_t> atom;  ///< per grid slot: the pending brick atom, or kNone
+  std::vector<uint32_t, HugePageAllocator<uint32_t>> atom;  ///< per grid slot: the pending brick atom, or kNone
   /// A candidate within the halo: its squared distance and grid slot.
   struct Near {
     double d2;
     uint32_t slot;
   };
   std::vector<Near> near;
+  std::vector<uint32_t> hits;    ///< gather's: the slots within the halo radius
   std::vector<uint8_t> pending;  ///< per brick atom
   std::vector<Vec3> pos;
   std::vector<double> d2;
@@ -585,13 +635,12 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
     const Halo halo = halo_query(store, cache, b, r, HaloShape::Ball, HaloImages::Periodic);
     const bool everything = !periodic && n_own + halo.atoms.size() >= store.meta().atoms;
     s.grid.build(own->position.data(), n_own, halo.atoms.position.data(), halo.atoms.size(), r);
-    s.id.resize(s.grid.size());
+    reserve_fresh(s.atom, s.grid.size());
     s.atom.resize(s.grid.size());
     s.pending.assign(n_own, 0);
     for (const uint32_t i : pending) s.pending[i] = 1;
     for (size_t k = 0; k < s.grid.size(); ++k) {
       const size_t o = s.grid.original(k);
-      s.id[k] = o < n_own ? own->id[o] : halo.atoms.id[o - n_own];
       s.atom[k] = o < n_own && s.pending[o] ? static_cast<uint32_t>(o) : kNone;
     }
     const double r2 = r * r, cut2 = m.cna_cutoff * m.cna_cutoff;
@@ -602,12 +651,17 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
     // d2 is for_each_near's arithmetic, (dx dx + dy dy) + dz dz with
     // dx = x_i - x_j up to sign, so the same bits.
     const double *gx = s.grid.x(), *gy = s.grid.y(), *gz = s.grid.z();
-    const v2d r2v = {r2, r2};
+    // the id of a slot's atom (only the ordered path reads one)
+    auto id_of = [&](uint32_t slot) {
+      const size_t o = s.grid.original(slot);
+      return o < n_own ? own->id[o] : halo.atoms.id[o - n_own];
+    };
     // (distance, id, position): the order of the neighbours, ties at the
     // Nth included, whatever the slots
     auto before = [&](const Scratch::Near& a, const Scratch::Near& c) {
       if (a.d2 != c.d2) return a.d2 < c.d2;
-      if (s.id[a.slot] != s.id[c.slot]) return s.id[a.slot] < s.id[c.slot];
+      const int64_t ia = id_of(a.slot), ic = id_of(c.slot);
+      if (ia != ic) return ia < ic;
       return s.grid.position(a.slot) < s.grid.position(c.slot);
     };
     // acna's diamond test: the 4 nearest of the atom's neighbour j (slot
@@ -667,26 +721,23 @@ BrickStructure structure_brick(const Store& store, BrickCache& cache, size_t b, 
         runs[n_runs++] = {a0, a1};
         total += a1 - a0;
       });
-      if (s.near.size() < total + 2) s.near.resize(total + 2);
+      if (s.near.size() < total + 4) s.near.resize(total + 4);
+      if (s.hits.size() < total + 4) s.hits.resize(total + 4);
       for (uint32_t k0 = c0; k0 < c1; ++k0) {
         const uint32_t i = s.atom[k0];
         if (i == kNone) continue;
-        const Vec3 x = own->pos(i);
-        const v2d x0 = {x[0], x[0]}, x1 = {x[1], x[1]}, x2 = {x[2], x[2]};
+        // (the grid's copy: the same coordinates as the brick's, and in
+        // the cell's memory rather than a miss into the brick's)
+        const Vec3 x{gx[k0], gy[k0], gz[k0]};
+        uint32_t* hits = s.hits.data();
+        size_t n = gather_within(runs.data(), n_runs, gx, gy, gz, x, r2, k0, hits);
+        // their squared distances again, the same arithmetic (so the same
+        // bits): for the few hits, not the many candidates
         Scratch::Near* hit = s.near.data();
-        size_t n = 0;
-        for (size_t q = 0; q < n_runs; ++q) {
-          const auto [a0, a1] = runs[q];
-          for (uint32_t t = a0; t < a1; t += 2) {
-            // slot t + 1 may lie past the run (then it does not count)
-            const v2d dx = x0 - load2(gx + t), dy = x1 - load2(gy + t), dz = x2 - load2(gz + t);
-            const v2d d2 = dx * dx + dy * dy + dz * dz;
-            const auto in = d2 <= r2v;
-            hit[n] = {d2[0], t};
-            n += static_cast<size_t>(in[0] & 1) & static_cast<size_t>(t != k0);
-            hit[n] = {d2[1], t + 1};
-            n += static_cast<size_t>(in[1] & 1) & static_cast<size_t>(t + 1 < a1) & static_cast<size_t>(t + 1 != k0);
-          }
+        for (size_t q = 0; q < n; ++q) {
+          const uint32_t t = hits[q];
+          const double ex = x[0] - gx[t], ey = x[1] - gy[t], ez = x[2] - gz[t];
+          hit[q] = {ex * ex + ey * ey + ez * ez, t};
         }
         // fewer than needed within r: done again with a wider halo, unless
         // they are every other atom of the sample (a grid over the whole

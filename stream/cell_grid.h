@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "io/box.h"
+#include "stream/huge_pages.h"
 
 namespace mvis {
 
@@ -29,8 +30,10 @@ class CellGrid {
   /// Points in cell order ("slots"): slot k holds point original(k).
   uint32_t original(size_t slot) const { return order_[slot]; }
   Vec3 position(size_t slot) const { return {x_[slot], y_[slot], z_[slot]}; }
-  /// The coordinates in slot order, one array per axis, each followed by one
-  /// far point (1e300), so a scan may read pairs of slots past a run's end.
+  /// The coordinates in slot order, one array per axis, each followed by
+  /// kPad far points (1e300), so a scan may read up to four slots at a time
+  /// past a run's end.
+  static constexpr size_t kPad = 4;
   const double* x() const { return x_.data(); }
   const double* y() const { return y_.data(); }
   const double* z() const { return z_.data(); }
@@ -79,10 +82,13 @@ class CellGrid {
   double cell_ = 1;
   Vec3 lo_{};
   std::array<int64_t, 3> dim_{1, 1, 1};
-  std::vector<uint32_t> start_, order_;
-  std::vector<double> x_, y_, z_;
-  std::vector<size_t> cell_index_;  ///< build's scratch: the cell of each point
-  std::vector<uint32_t> fill_;
+  /// (huge pages: a grid is rebuilt per brick into the same memory)
+  template <class T>
+  using Array = std::vector<T, HugePageAllocator<T>>;
+  Array<uint32_t> start_, order_;
+  Array<double> x_, y_, z_;
+  Array<size_t> cell_index_;  ///< build's scratch: the cell of each point
+  Array<uint32_t> fill_;
 };
 
 }  // namespace mvis
