@@ -94,7 +94,7 @@ void SiteIndex::build(std::vector<std::optional<SiteKey>>& sites, size_t basis, 
 }
 
 PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double extent, double alpha) {
-  PatternPrep pp{LatticeSites(spec, tolerance, extent), {}, {}, {}, {}, {}, {}, 0, 0, 0};
+  PatternPrep pp{LatticeSites(spec, tolerance, extent), {}, {}, {}, {}, {}, 0, 0, 0};
   const LatticeSites& lat = pp.lattice;
   double longest = 0;
   for (const Vec3& v : lat.vectors()) longest = std::max(longest, norm(v));
@@ -167,9 +167,6 @@ PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double 
     const uint32_t t = static_cast<uint32_t>(pp.pattern.tets.size());
     pp.pattern.tets.push_back(f.v);
     pp.balls.push_back(f.ball);
-    std::array<SiteKey, 3> rest{f.v[1], f.v[2], f.v[3]};
-    std::sort(rest.begin(), rest.end());
-    pp.rest.push_back(rest);
     ++pp.pattern.site_begin[static_cast<size_t>(f.v[0].site) + 1];
     for (uint32_t k = 0; k < 4; ++k) pp.incident[static_cast<size_t>(f.v[k].site)].push_back({t, k});
   }

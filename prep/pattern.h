@@ -41,9 +41,6 @@ struct PatternPrep {
   std::vector<PatternBall> balls;  ///< per pattern tet
   /// per basis site: the (pattern tet, vertex) pairs at that site
   std::vector<std::vector<std::pair<uint32_t, uint32_t>>> incident;
-  /// per pattern tet: its three other vertices relative to the anchor,
-  /// sorted, for finding a tet in the pattern
-  std::vector<std::array<SiteKey, 3>> rest;
   /// per basis site: the sites within one pattern edge (relative to its
   /// cell), which must all hold an atom alone for the atom to move
   std::vector<std::vector<SiteKey>> near_sites;

@@ -223,8 +223,9 @@ void execute(PrepArgs& a, const GlobalOptions& g) {
     if (!structure && !want_defects)
       throw UsageError("--tetra none: nothing to do (give --structure LIST, a crystal spec or --defect-from)");
   }
-  // --tetra auto with --simplify: Delaunay, since the simplify stage does
-  // not take a pattern mesh yet
+  // --tetra auto with --simplify: Delaunay. The stage takes a pattern mesh
+  // (--tetra pattern), but simplifies it less far: it keeps the defect
+  // shell under free faces whole (16.6 % against 8.8 % of the tets, 1M fcc)
   if (a.simplify && prep.tetra == "auto") prep.tetra = "auto-delaunay";
   // an atom channel to simplify by, checked before the long stages too (the
   // defect and structure channels may be made by this run)
