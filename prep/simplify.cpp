@@ -843,12 +843,20 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
   std::atomic<uint64_t> block_count{0}, blocks_tried{0};
   // a brick in flight: its tets (about 6.5 per atom), their images, and the
   // collapser's vertices, incidences, faces and queue: about 1.5 kB per atom
-  uint64_t per_brick = 1;
+  uint64_t per_brick = 1, most_atoms = 0;
   for (const auto& g : groups) {
     uint64_t n = 0;
     for (size_t b = g[0]; b < g[1]; ++b) n += bricks[b].count;
+    most_atoms = std::max(most_atoms, n);
     per_brick = std::max<uint64_t>(per_brick, n * 1500);
   }
+  // one brick (or group) always runs; say so when it alone is over the plan
+  if (per_brick > opt.mem_bytes / 2)
+    warn(fmt::format("prep: simplify: a brick{} of {} atoms needs about {} (1.5 kB an atom), over half of --mem "
+                     "({}); it runs alone and may pass --mem (import with a smaller --brick-atoms{}, or raise --mem)",
+                     opt.group_atoms > 0 ? " group" : "", most_atoms, format_bytes(double(per_brick)),
+                     format_bytes(double(opt.mem_bytes / 2)),
+                     opt.group_atoms > 0 ? ", a smaller --simplify-group-atoms" : ""));
   const bool images = mesh.has_images();
   Stopwatch clock;
   // over the ranks of an mpirun job by atoms, as the defects stage

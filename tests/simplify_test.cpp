@@ -361,8 +361,13 @@ TEST(Simplify, RendersFallBackForOtherChannelsAndTheStageResumes) {
   EXPECT_NE(again.out.find("simplify already done"), std::string::npos) << again.out;
   const auto info = run_mvis(fmt::format("info {} --json", path));
   EXPECT_NE(info.out.find("\"simplified_tets\""), std::string::npos) << info.out;
-  const auto species = run_mvis(fmt::format("prep {} --simplify --simplify-for species", path));
+  EXPECT_EQ(again.err.find("warning"), std::string::npos) << again.err;
+  // a --mem whose half a brick's plan passes: the stage still runs, and says so
+  const auto species = run_mvis(fmt::format("--mem 2M prep {} --simplify --simplify-for species", path));
   ASSERT_EQ(species.code, 0) << species.err;
+  EXPECT_NE(species.err.find("prep: simplify: a brick of "), std::string::npos) << species.err;
+  EXPECT_NE(species.err.find("over half of --mem"), std::string::npos) << species.err;
+  EXPECT_EQ(test::count_lines(species.err), 1u) << species.err;
   {
     auto store = Store::open(path);
     Scene s;
