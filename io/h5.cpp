@@ -5,6 +5,7 @@
 #include <zlib.h>
 #include <tbb/parallel_for.h>
 
+#include <algorithm>
 #include <csetjmp>
 #include <csignal>
 #include <cstdlib>
@@ -522,6 +523,17 @@ std::vector<T> read_all(hid_t loc, const std::string& name, hid_t memtype, std::
   int nd = H5Sget_simple_extent_ndims(s);
   std::vector<hsize_t> dd(std::max(nd, 0));
   H5Sget_simple_extent_dims(s, dd.data(), nullptr);
+  // what the dataset claims against what the file stores, before any
+  // allocation: deflate packs at most ~1032:1, so a claim far above its
+  // stored bytes (a damaged extent: 2^58 elements in one fuzzed store) is
+  // refused naming the dataset, not met with an out-of-memory error
+  long double claimed = sizeof(T);
+  for (auto x : dd) claimed *= static_cast<long double>(x);
+  const long double stored = static_cast<long double>(H5Dget_storage_size(d));
+  if (claimed > std::max<long double>(1 << 20, stored * 1100))
+    throw InputError(fmt::format("{}: malformed HDF5 dataset '{}': its extent claims {:.0f} bytes but the file stores "
+                                 "{:.0f} (damaged file)",
+                                 file_name(d), name, static_cast<double>(claimed), static_cast<double>(stored)));
   hsize_t total = 1;
   for (auto x : dd) total *= x;
   std::vector<T> out(total);

@@ -29,6 +29,8 @@ cmake --build --preset fuzz -j "$(nproc)" >/dev/null
 B=build/fuzz
 # third-party leaks that mvis cannot free (each explained in the file)
 export LSAN_OPTIONS="suppressions=$PWD/tests/lsan.supp${LSAN_OPTIONS:+:$LSAN_OPTIONS}"
+# reports inside HDF5's own code on damaged files (tests/asan.supp explains)
+export ASAN_OPTIONS="suppressions=$PWD/tests/asan.supp${ASAN_OPTIONS:+:$ASAN_OPTIONS}"
 
 # fuzz_one TARGET: one libFuzzer run; its exit status in $B/fuzz-TARGET.rc
 fuzz_one() {
