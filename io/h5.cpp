@@ -371,6 +371,13 @@ Id create_group(hid_t loc, const std::string& name) {
 Id open_group(hid_t loc, const std::string& name) {
   hid_t g = H5Gopen2(loc, name.c_str(), H5P_DEFAULT);
   if (g < 0) throw_if_os_failure(loc, name);
+  // there but not to be opened (HDF5 could not read its header: a damaged
+  // file) is not "missing": say which file, and HDF5's own reason
+  if (g < 0) {
+    const std::string why = error_detail();  // before H5Lexists clears the stack
+    if (H5Lexists(loc, name.c_str(), H5P_DEFAULT) > 0)
+      throw InputError(fmt::format("{}: group '{}' cannot be opened: {} (damaged file)", file_name(loc), name, why));
+  }
   if (g < 0) throw InputError(fmt::format("group '{}' is missing", name));
   return Id(g);
 }

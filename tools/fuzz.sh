@@ -29,8 +29,11 @@ cmake --build --preset fuzz -j "$(nproc)" >/dev/null
 B=build/fuzz
 # third-party leaks that mvis cannot free (each explained in the file)
 export LSAN_OPTIONS="suppressions=$PWD/tests/lsan.supp${LSAN_OPTIONS:+:$LSAN_OPTIONS}"
-# reports inside HDF5's own code on damaged files (tests/asan.supp explains)
-export ASAN_OPTIONS="suppressions=$PWD/tests/asan.supp${ASAN_OPTIONS:+:$ASAN_OPTIONS}"
+# reports inside HDF5's own code on damaged files (tests/asan.supp explains);
+# malloc returns null for a size no machine has, as in the Release build
+# (HDF5 asked for 2^54 bytes on one damaged H5MD file and reported the
+# failure), while mvis's own operator new of such a size is still reported
+export ASAN_OPTIONS="suppressions=$PWD/tests/asan.supp:allocator_may_return_null=1${ASAN_OPTIONS:+:$ASAN_OPTIONS}"
 
 # fuzz_one TARGET: one libFuzzer run; its exit status in $B/fuzz-TARGET.rc
 fuzz_one() {
