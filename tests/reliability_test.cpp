@@ -22,6 +22,23 @@ namespace {
 using test::run_mvis;
 using test::TempDir;
 
+// stderr without the line a sanitized build adds where malloc returns null
+// (ASAN_OPTIONS=allocator_may_return_null=1: "==PID==WARNING:
+// AddressSanitizer failed to allocate ..."); the Release build has none
+std::string without_sanitizer_notes(const std::string& err) {
+  std::string out;
+  size_t at = 0;
+  while (at < err.size()) {
+    size_t end = err.find('\n', at);
+    end = end == std::string::npos ? err.size() : end + 1;
+    const std::string line = err.substr(at, end - at);
+    if (!(line.rfind("==", 0) == 0 && line.find("WARNING: AddressSanitizer failed to allocate") != std::string::npos))
+      out += line;
+    at = end;
+  }
+  return out;
+}
+
 std::vector<std::filesystem::path> regression_inputs(const std::string& format) {
   std::vector<std::filesystem::path> out;
   const std::filesystem::path dir = std::filesystem::path(MVIS_TEST_DATA) / "fuzz" / "regress" / format;
@@ -38,9 +55,10 @@ TEST(FuzzRegressions, ImportRefusesEveryOnceCrashingInput) {
     for (const auto& input : regression_inputs(format)) {
       TempDir d;
       const auto r = run_mvis(fmt::format("-q import '{}' --format {} -o {}", input.string(), format, d.file("s.h5")));
+      const std::string err = without_sanitizer_notes(r.err);
       EXPECT_EQ(r.code, 2) << input << ": " << r.err;
-      EXPECT_EQ(r.err.rfind("mvis: error: " + input.string(), 0), 0u) << r.err;
-      EXPECT_EQ(test::count_lines(r.err), 1u) << r.err;
+      EXPECT_EQ(err.rfind("mvis: error: " + input.string(), 0), 0u) << r.err;
+      EXPECT_EQ(test::count_lines(err), 1u) << r.err;
       EXPECT_FALSE(std::filesystem::exists(d.file("s.h5"))) << input;
       ++seen;
     }
