@@ -12,6 +12,7 @@
 #include <cmath>
 #include <fstream>
 #include <map>
+#include <functional>
 #include <set>
 
 #include "io/defects.h"
@@ -72,6 +73,39 @@ Tets read_tets(const Store& store, MeshKind kind) {
     out.t.push_back(k);
   }
   return out;
+}
+
+/// Per atom: whether any of its three normalised defect channels is non-zero.
+std::vector<char> defect_atoms(const Store& store) {
+  const auto cols = read_defect_rows(store, 0, store.meta().atoms,
+                                     {DefectChannel::PositionalNorm, DefectChannel::ExtraNorm, DefectChannel::VacancyNorm});
+  std::vector<char> defect(store.meta().atoms, 0);
+  for (const auto& c : cols)
+    for (size_t i = 0; i < c.size(); ++i) defect[i] = defect[i] || c[i] != 0;
+  return defect;
+}
+
+/// The tets of `full` with a vertex whose atom `marked` picks, and how many
+/// of them `simp` does not hold: as written, or with `any_order` as the
+/// same four vertices in any order.
+struct Around {
+  size_t around = 0, lost = 0;
+};
+Around tets_around(const Tets& full, const Tets& simp, const std::function<bool(size_t)>& marked,
+                   bool any_order = false) {
+  auto key = [&](std::array<Key, 4> t) {
+    if (any_order) std::sort(t.begin(), t.end());
+    return t;
+  };
+  std::set<std::array<Key, 4>> kept;
+  for (const auto& t : simp.t) kept.insert(key(t));
+  Around a;
+  for (const auto& t : full.t) {
+    if (std::none_of(t.begin(), t.end(), [&](const Key& k) { return marked(size_t(k.first)); })) continue;
+    ++a.around;
+    a.lost += !kept.count(key(t));
+  }
+  return a;
 }
 
 Vec3 where(const AtomBatch& atoms, const Box& box, const Key& k) {
@@ -249,28 +283,13 @@ TEST(Simplify, TetsAroundDefectAtomsStay) {
     SCOPED_TRACE(sample);
     const std::string path = make(d, sample, 5000, 2000, "--simplify");
     auto store = Store::open(path);
-    const auto cols = read_defect_rows(*store, 0, store->meta().atoms,
-                                       {DefectChannel::PositionalNorm, DefectChannel::ExtraNorm,
-                                        DefectChannel::VacancyNorm});
-    std::vector<char> defect(store->meta().atoms, 0);
-    size_t flagged = 0;
-    for (const auto& c : cols)
-      for (size_t i = 0; i < c.size(); ++i) defect[i] = defect[i] || c[i] != 0;
-    for (char x : defect) flagged += x != 0;
-    ASSERT_GT(flagged, 0u);
+    const std::vector<char> defect = defect_atoms(*store);
+    ASSERT_GT(std::count(defect.begin(), defect.end(), 1), 0);
     const Tets full = read_tets(*store, MeshKind::Full), simp = read_tets(*store, MeshKind::Simplified);
     ASSERT_LT(simp.t.size(), full.t.size());
-    std::set<std::array<Key, 4>> kept(simp.t.begin(), simp.t.end());
-    size_t lost = 0, around = 0;
-    for (const auto& t : full.t) {
-      bool touches = false;
-      for (const auto& k : t) touches = touches || defect[size_t(k.first)];
-      if (!touches) continue;
-      ++around;
-      lost += !kept.count(t);
-    }
-    EXPECT_GT(around, 0u);
-    EXPECT_EQ(lost, 0u) << "tets around atoms with a defect value were changed";
+    const Around a = tets_around(full, simp, [&](size_t i) { return defect[i] != 0; });
+    EXPECT_GT(a.around, 0u);
+    EXPECT_EQ(a.lost, 0u) << "tets around atoms with a defect value were changed";
   }
 }
 
@@ -433,16 +452,10 @@ TEST(SimplifyFlat, CollapsesInsideTheIntervalAndRendersEqualUnderAFlatMap) {
   // every tet with an atom outside [0, 0.24] stays as it was
   const auto value = read_defect_rows(*store, 0, store->meta().atoms, {DefectChannel::Scalar}).front();
   const Tets full = read_tets(*store, MeshKind::Full), simp = read_tets(*store, MeshKind::Simplified);
-  const std::set<std::array<Key, 4>> kept(simp.t.begin(), simp.t.end());
-  size_t around = 0, lost = 0;
-  for (const auto& t : full.t) {
-    bool outside = false;
-    for (const auto& k : t) outside = outside || !(value[size_t(k.first)] >= 0 && double(value[size_t(k.first)]) <= 0.24);
-    around += outside;
-    lost += outside && !kept.count(t);
-  }
-  EXPECT_GT(around, 0u);
-  EXPECT_EQ(lost, 0u) << "tets with an atom outside the interval were changed";
+  const Around outside =
+      tets_around(full, simp, [&](size_t i) { return !(value[i] >= 0 && double(value[i]) <= 0.24); });
+  EXPECT_GT(outside.around, 0u);
+  EXPECT_EQ(outside.lost, 0u) << "tets with an atom outside the interval were changed";
   // the map flat (a constant colour) over the interval widened by the
   // rounding margin: the simplified mesh, the image within 2/255
   for (const RenderMode mode : {RenderMode::VolumeSurface, RenderMode::Xray}) {
@@ -630,30 +643,14 @@ TEST(SimplifyPattern, TetsAroundDefectAtomsStay) {
   TempDir d;
   const auto [path, json] = make_pattern(d, "b", 8000, 3000, "--simplify-for defects");
   auto store = Store::open(path);
-  const auto cols = read_defect_rows(*store, 0, store->meta().atoms,
-                                     {DefectChannel::PositionalNorm, DefectChannel::ExtraNorm, DefectChannel::VacancyNorm});
-  std::vector<char> defect(store->meta().atoms, 0);
-  for (const auto& c : cols)
-    for (size_t i = 0; i < c.size(); ++i) defect[i] = defect[i] || c[i] != 0;
+  const std::vector<char> defect = defect_atoms(*store);
   ASSERT_GT(std::count(defect.begin(), defect.end(), 1), 0);
   const Tets full = read_tets(*store, MeshKind::Full), simp = read_tets(*store, MeshKind::Simplified);
   ASSERT_LT(simp.t.size(), full.t.size());
-  auto sorted = [](std::array<Key, 4> t) {
-    std::sort(t.begin(), t.end());
-    return t;
-  };
-  std::set<std::array<Key, 4>> kept;
-  for (const auto& t : simp.t) kept.insert(sorted(t));
-  size_t lost = 0, around = 0;
-  for (const auto& t : full.t) {
-    bool touches = false;
-    for (const auto& k : t) touches = touches || defect[size_t(k.first)];
-    if (!touches) continue;
-    ++around;
-    lost += !kept.count(sorted(t));
-  }
-  EXPECT_GT(around, 0u);
-  EXPECT_EQ(lost, 0u) << "tets around atoms with a defect value were changed";
+  // compared as vertex sets
+  const Around a = tets_around(full, simp, [&](size_t i) { return defect[i] != 0; }, true);
+  EXPECT_GT(a.around, 0u);
+  EXPECT_EQ(a.lost, 0u) << "tets around atoms with a defect value were changed";
 }
 
 TEST(SimplifyPattern, RendersEqualTheFullMeshWhateverTheBricksAndThreads) {
