@@ -41,15 +41,18 @@ std::vector<AnchorRun> anchor_runs(const std::vector<int64_t>& rows) {
 }
 
 void atoms_in_box(const Store& store, const Bounds3& box, std::vector<Vec3>& pos, std::vector<int64_t>& row,
-                  size_t whole) {
+                  size_t whole, const BrickAtoms& atoms) {
   const auto& bricks = store.bricks();
-  AtomBatch batch;
+  AtomBatch read;
   for (size_t i = 0; i < bricks.size(); ++i) {
     const BrickInfo& bi = bricks[i];
     bool overlap = bi.count > 0;
     for (size_t k = 0; k < 3 && overlap; ++k) overlap = bi.atoms.lo[k] <= box.hi[k] && bi.atoms.hi[k] >= box.lo[k];
     if (!overlap && i != whole) continue;
-    store.read_brick(i, batch, false);
+    std::shared_ptr<const AtomBatch> cached;
+    if (atoms) cached = atoms(i);
+    else store.read_brick(i, read, false);
+    const AtomBatch& batch = cached ? *cached : read;
     for (size_t a = 0; a < batch.size(); ++a) {
       const Vec3 p = batch.pos(a);
       if (i != whole && !box.contains(p)) continue;
@@ -59,10 +62,17 @@ void atoms_in_box(const Store& store, const Bounds3& box, std::vector<Vec3>& pos
   }
 }
 
-void expand_pattern_brick(const Store& store, const PatternStorage& ps, size_t b,
-                          std::vector<std::array<int64_t, 4>>& out) {
-  out.clear();
-  if (ps.run_count[b] == 0) return;
+namespace {
+
+IoError anchor_lost(const Store& store, int64_t r) {
+  return IoError(fmt::format("{}: pattern anchor row {} no longer sits alone at its lattice site; the atoms changed "
+                             "after prep (run mvis prep again)",
+                             store.path(), r));
+}
+
+}  // namespace
+
+PatternSites pattern_sites(const Store& store, const PatternStorage& ps, size_t b, const BrickAtoms& atoms) {
   const auto& bricks = store.bricks();
   const LatticeSites& lat = ps.lattice;
   // the anchors' vertices lie within reach (ideal) of their sites, their
@@ -71,41 +81,46 @@ void expand_pattern_brick(const Store& store, const PatternStorage& ps, size_t b
   const double reach = ps.pattern.reach + 4 * lat.tolerance();
   std::vector<Vec3> pos;
   std::vector<int64_t> row;
-  atoms_in_box(store, bricks[b].atoms.grown(reach), pos, row, b);
+  atoms_in_box(store, bricks[b].atoms.grown(reach), pos, row, b, atoms);
   const auto sites = match_sites(lat, pos);
-  std::unordered_map<SiteKey, int64_t, SiteKeyHash> at;
+  PatternSites out;
   std::unordered_map<int64_t, SiteKey> of_row;
-  at.reserve(pos.size());
+  out.row_of.reserve(pos.size());
   for (size_t i = 0; i < pos.size(); ++i)
     if (sites[i]) {
-      at.emplace(*sites[i], row[i]);
+      out.row_of.emplace(*sites[i], row[i]);
       if (static_cast<uint64_t>(row[i]) >= bricks[b].offset &&
           static_cast<uint64_t>(row[i]) < bricks[b].offset + bricks[b].count)
         of_row.emplace(row[i], *sites[i]);
     }
-  out.reserve(ps.tets[b]);
-  auto lost = [&](int64_t r) {
-    return IoError(fmt::format("{}: pattern anchor row {} no longer sits alone at its lattice site; the atoms changed "
-                               "after prep (run mvis prep again)",
-                               store.path(), r));
-  };
   for (uint64_t k = ps.run_offset[b]; k < ps.run_offset[b] + ps.run_count[b]; ++k)
     for (int64_t r = ps.runs[k][0]; r < ps.runs[k][0] + ps.runs[k][1]; ++r) {
       auto s = of_row.find(r);
-      if (s == of_row.end()) throw lost(r);
-      const SiteKey& anchor = s->second;
-      const auto& sb = ps.pattern.site_begin;
-      for (uint32_t t = sb[static_cast<size_t>(anchor.site)]; t < sb[static_cast<size_t>(anchor.site) + 1]; ++t) {
-        std::array<int64_t, 4> q{};
-        for (size_t v = 0; v < 4; ++v) {
-          auto it = at.find(ps.pattern.tets[t][v].shifted(anchor.cell));
-          if (it == at.end()) throw lost(r);
-          q[v] = it->second;
-        }
-        std::sort(q.begin(), q.end());
-        out.push_back(q);
-      }
+      if (s == of_row.end()) throw anchor_lost(store, r);
+      out.anchors.push_back({r, s->second});
     }
+  return out;
+}
+
+void expand_pattern_brick(const Store& store, const PatternStorage& ps, size_t b,
+                          std::vector<std::array<int64_t, 4>>& out) {
+  out.clear();
+  if (ps.run_count[b] == 0) return;
+  const PatternSites sites = pattern_sites(store, ps, b);
+  out.reserve(ps.tets[b]);
+  for (const auto& [r, anchor] : sites.anchors) {
+    const auto& sb = ps.pattern.site_begin;
+    for (uint32_t t = sb[static_cast<size_t>(anchor.site)]; t < sb[static_cast<size_t>(anchor.site) + 1]; ++t) {
+      std::array<int64_t, 4> q{};
+      for (size_t v = 0; v < 4; ++v) {
+        auto it = sites.row_of.find(ps.pattern.tets[t][v].shifted(anchor.cell));
+        if (it == sites.row_of.end()) throw anchor_lost(store, r);
+        q[v] = it->second;
+      }
+      std::sort(q.begin(), q.end());
+      out.push_back(q);
+    }
+  }
   if (out.size() != ps.tets[b])
     throw IoError(fmt::format("{}: brick {} expands to {} pattern tets, {} were stored", store.path(), b, out.size(),
                               ps.tets[b]));

@@ -10,7 +10,10 @@
 #include <array>
 #include <cstdint>
 #include <cstddef>
+#include <functional>
+#include <memory>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "io/lattice.h"
@@ -18,6 +21,7 @@
 namespace mvis {
 
 class Store;
+struct AtomBatch;
 
 struct CellPattern {
   /// Tets as sites relative to the anchor's cell; vertex 0 is the anchor
@@ -49,11 +53,25 @@ struct PatternStorage {
   std::vector<uint64_t> tets;                        ///< pattern tets per brick
 };
 
+/// Brick o's atoms, from a cache the caller keeps (empty: read from the store).
+using BrickAtoms = std::function<std::shared_ptr<const AtomBatch>(size_t)>;
+
 /// The positions and rows of the atoms inside `box` (closed), read from the
 /// bricks whose atoms' bounds meet it, in brick order; every atom of brick
 /// `whole` is taken, inside the box or not.
 void atoms_in_box(const Store& store, const Bounds3& box, std::vector<Vec3>& pos, std::vector<int64_t>& row,
-                  size_t whole = SIZE_MAX);
+                  size_t whole = SIZE_MAX, const BrickAtoms& atoms = {});
+
+/// Brick b's anchors (row, site), run by run, and the row of every atom
+/// matched to a lattice site within the pattern's reach of the brick (its
+/// atoms within tolerance of their sites, a rival within another).
+/// @throws IoError when an anchor row no longer sits alone at its site (the
+/// store's atoms changed after prep).
+struct PatternSites {
+  std::vector<std::pair<int64_t, SiteKey>> anchors;
+  std::unordered_map<SiteKey, int64_t, SiteKeyHash> row_of;
+};
+PatternSites pattern_sites(const Store& store, const PatternStorage& ps, size_t b, const BrickAtoms& atoms = {});
 
 /// The pattern tets of brick b, rows ascending per tet, anchor by anchor
 /// (each anchor's tets in pattern order). Reads the atoms of the brick and

@@ -917,44 +917,8 @@ SimplifyReport run_simplify(const SimplifyOptions& opt) {
         if (pattern) {
           // the rows at the sites within the pattern's reach of the brick
           // (as the mesh view expands them, io/pattern_mesh.h) and its anchors
-          const LatticeSites& lat = pattern->lattice;
-          const Bounds3 box = bi.atoms.grown(pattern->pattern.reach + 4 * lat.tolerance());
-          std::vector<Vec3> pos;
-          std::vector<int64_t> row;
-          for (size_t o = 0; o < bricks.size(); ++o) {
-            const BrickInfo& ob = bricks[o];
-            bool overlap = ob.count > 0;
-            for (size_t k = 0; k < 3 && overlap; ++k) overlap = ob.atoms.lo[k] <= box.hi[k] && ob.atoms.hi[k] >= box.lo[k];
-            if (!overlap && o != j.b) continue;
-            const auto a = cache.get(o);
-            for (size_t x = 0; x < a->size(); ++x) {
-              const Vec3 p = a->pos(x);
-              if (o != j.b && !box.contains(p)) continue;
-              pos.push_back(p);
-              row.push_back(static_cast<int64_t>(ob.offset + x));
-            }
-          }
-          const auto sites = match_sites(lat, pos);
-          std::unordered_map<SiteKey, int64_t, SiteKeyHash> site_row;
-          std::unordered_map<int64_t, SiteKey> of_row;
-          site_row.reserve(pos.size());
-          for (size_t i = 0; i < pos.size(); ++i)
-            if (sites[i]) {
-              site_row.emplace(*sites[i], row[i]);
-              if (static_cast<uint64_t>(row[i]) >= bi.offset && static_cast<uint64_t>(row[i]) < bi.offset + bi.count)
-                of_row.emplace(row[i], *sites[i]);
-            }
-          std::vector<std::pair<int64_t, SiteKey>> anchors;
-          for (uint64_t k = pattern->run_offset[j.b]; k < pattern->run_offset[j.b] + pattern->run_count[j.b]; ++k)
-            for (int64_t r = pattern->runs[k][0]; r < pattern->runs[k][0] + pattern->runs[k][1]; ++r) {
-              auto s = of_row.find(r);
-              if (s == of_row.end())
-                throw IoError(fmt::format("{}: pattern anchor row {} no longer sits alone at its lattice site; the "
-                                          "atoms changed after prep (run mvis prep again)",
-                                          opt.store, r));
-              anchors.push_back({r, s->second});
-            }
-          PatternPart part = pattern_part(blocks, pattern->pattern, anchors, site_row, in);
+          const PatternSites sites = pattern_sites(*store, *pattern, j.b, [&](size_t o) { return cache.get(o); });
+          PatternPart part = pattern_part(blocks, pattern->pattern, sites.anchors, sites.row_of, in);
           block_count += part.blocks;
           blocks_tried += part.tried;
           j.tets.insert(j.tets.end(), part.tets.begin(), part.tets.end());
