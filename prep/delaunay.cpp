@@ -615,6 +615,23 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
       add_normal(f, face_cross(f));
     }
   }
+  // The explicit pattern tets (prep/pattern.h): tets of the whole point
+  // set that S's triangulation may lack (a vertex left out), kept like its
+  // own (a pattern tet is within alpha), checked at the actual positions.
+  if (pr && pr->unseen > 0) uncertified_face();
+  for (size_t k = 0; pr && res.uncertified == 0 && k < pr->emit.size(); ++k) {
+    auto v = pr->emit[k];
+    std::sort(v.begin(), v.end(), vless);
+    tets.push_back({{in.row[v[0]], in.row[v[1]], in.row[v[2]], in.row[v[3]]}, pack_images(in, v), v});
+    if (!in.actual.empty()) {
+      auto o = [&](const std::vector<Vec3>& p) {
+        return CGAL::orientation(to_point(p[v[0]]), to_point(p[v[1]]), to_point(p[v[2]]), to_point(p[v[3]]));
+      };
+      const auto act = o(in.actual);
+      if (act == CGAL::COPLANAR || act != o(in.pos))
+        if (res.inverted++ == 0 || in.row[v[0]] < res.inverted_row) res.inverted_row = in.row[v[0]];
+    }
+  }
   // The pattern tets' faces on S: surface unless another pattern tet holds
   // the face or the cell of S's triangulation beyond it is a kept tet.
   std::vector<DT::Vertex_handle> handle;

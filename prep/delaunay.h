@@ -34,7 +34,14 @@ struct PatternRegion {
   /// pattern tets with three or four vertices in S: local indices in the
   /// pattern's (positive) order
   std::vector<std::array<uint32_t, 4>> tets;
-  std::vector<uint8_t> stored;  ///< per tet: this brick stores it (its anchor is owned)
+  /// per tet: this brick stores it (an anchor's tet: the anchor is owned;
+  /// else its lowest-row vertex is)
+  std::vector<uint8_t> stored;
+  /// Pattern tets of atoms that anchor only some of theirs, whose lowest-row
+  /// vertex is owned: stored as explicit tets (local indices, positive order).
+  std::vector<std::array<uint32_t, 4>> emit;
+  /// Such tets with a vertex beyond the certified halo (a wider one is asked for).
+  size_t unseen = 0;
   /// The duplicate tolerance is below the site tolerance: then no point
   /// inside the region has another within it (each holds its site alone).
   bool alone = false;

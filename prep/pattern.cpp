@@ -290,52 +290,76 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
   std::unordered_map<std::array<int64_t, 3>, std::vector<uint32_t>, BucketHash> loose;
   for (uint32_t i = 0; i < n; ++i)
     if (!pl.site[i]) loose[bucket(in.pos[i])].push_back(i);
-  // An anchor: every site in the closed balls of its pattern tets holds an
-  // atom alone, and no other atom lies in them. Then those tets are tets of
-  // the modified triangulation (the perturbed decisions depend only on the
-  // points on each sphere, exact translates of the ideal ones).
+  // A pattern tet is a tet of the modified triangulation when every site
+  // in its closed ball holds an atom alone and no other atom lies in it
+  // (the perturbed decisions depend only on the points on its sphere,
+  // exact translates of the ideal ones). Decided per tet, from its anchor
+  // (the vertex it is stored at): pl.tet_ok[i * per + t - site_begin] for
+  // the tets anchored at atom i. An anchor (pl.anchor 1, stored as a run)
+  // has all of them; one with only some (next to a free surface, a vacancy)
+  // keeps those as explicit tets, emitted here instead of by CGAL.
+  const auto& sb = pp.pattern.site_begin;
+  uint32_t per = 0;
+  for (size_t s = 0; s < lat.basis(); ++s) per = std::max(per, sb[s + 1] - sb[s]);
+  pl.per = per;
   pl.anchor.assign(n, -1);
-  auto is_anchor = [&](uint32_t i) {
+  pl.tet_ok.assign(static_cast<size_t>(n) * per, 0);
+  auto decide = [&](uint32_t i) {
     int8_t& good = pl.anchor[i];
-    if (good >= 0) return good == 1;
-    bool ok = pl.site[i].has_value();
-    if (ok) {
-      const SiteKey& k = *pl.site[i];
-      const Vec3 o = lat.position(k);
-      const auto& sb = pp.pattern.site_begin;
-      for (const SiteKey& s : pp.ball_sites[static_cast<size_t>(k.site)])
-        if (!at.has(s.shifted(k.cell))) {
-          ok = false;
-          break;
-        }
-      for (uint32_t t = sb[static_cast<size_t>(k.site)]; ok && !loose.empty() && t < sb[static_cast<size_t>(k.site) + 1];
-           ++t) {
-        const PatternBall& b = pp.balls[t];
+    if (good >= 0) return;
+    good = 0;
+    if (!pl.site[i]) return;
+    const SiteKey& k = *pl.site[i];
+    const Vec3 o = lat.position(k);
+    uint8_t* ok = &pl.tet_ok[static_cast<size_t>(i) * per];
+    const uint32_t t0 = sb[static_cast<size_t>(k.site)], t1 = sb[static_cast<size_t>(k.site) + 1];
+    // all the balls' sites at once (the common case), else ball by ball
+    bool all = true;
+    for (const SiteKey& s : pp.ball_sites[static_cast<size_t>(k.site)])
+      if (!at.has(s.shifted(k.cell))) {
+        all = false;
+        break;
+      }
+    bool every = true;
+    for (uint32_t t = t0; t < t1; ++t) {
+      const PatternBall& b = pp.balls[t];
+      bool fine = true;
+      if (!all)
+        for (const SiteKey& s : b.sites)
+          if (!at.has(s.shifted(k.cell))) {
+            fine = false;
+            break;
+          }
+      if (fine && !loose.empty()) {
         const Vec3 c = o + b.center;
         const double r = b.radius + ball_margin(b.radius);
         const auto lo = bucket(c - Vec3{r, r, r}), hi = bucket(c + Vec3{r, r, r});
-        for (int64_t x = lo[0]; ok && x <= hi[0]; ++x)
-          for (int64_t y = lo[1]; ok && y <= hi[1]; ++y)
-            for (int64_t z = lo[2]; ok && z <= hi[2]; ++z) {
+        for (int64_t x = lo[0]; fine && x <= hi[0]; ++x)
+          for (int64_t y = lo[1]; fine && y <= hi[1]; ++y)
+            for (int64_t z = lo[2]; fine && z <= hi[2]; ++z) {
               auto it = loose.find({x, y, z});
               if (it == loose.end()) continue;
               for (uint32_t j : it->second) {
                 const Vec3 e = in.pos[j] - c;
-                if (dot(e, e) <= r * r) ok = false;
+                if (dot(e, e) <= r * r) fine = false;
               }
             }
       }
+      ok[t - t0] = fine;
+      every &= fine;
     }
-    good = ok ? 1 : 0;
-    return ok;
+    good = every ? 1 : 0;
   };
-  // The anchor of the pattern tet (t, v) seen from the point at site k.
+  // The anchor of the pattern tet (t, v) seen from the point at site k,
+  // when the tet is a tet of the triangulation.
   auto anchor_of = [&](const SiteKey& k, uint32_t t, uint32_t v) -> int64_t {
     const auto& tet = pp.pattern.tets[t];
     const std::array<int32_t, 3> shift{k.cell[0] - tet[v].cell[0], k.cell[1] - tet[v].cell[1],
                                        k.cell[2] - tet[v].cell[2]};
     const uint32_t a = at.find(tet[0].shifted(shift));
-    return a != SiteIndex::kNone && is_anchor(a) ? int64_t(a) : -1;
+    if (a == SiteIndex::kNone) return -1;
+    decide(a);
+    return pl.tet_ok[static_cast<size_t>(a) * per + t - sb[static_cast<size_t>(tet[0].site)]] ? int64_t(a) : -1;
   };
   // Inside the pattern region: every tet of the point's ideal star is a
   // pattern tet (those fill a neighbourhood of it, so they are all its
@@ -363,6 +387,12 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
     pr.out[i] = inside;
   }
   // the pattern tets at the points of S, those with a face on S
+  auto lowest_row_owned = [&](const std::array<uint32_t, 4>& q) {
+    uint32_t lo = q[0];
+    for (size_t x = 1; x < 4; ++x)
+      if (in.row[q[x]] < in.row[lo]) lo = q[x];
+    return lo < in.owned;
+  };
   std::vector<std::pair<uint32_t, uint32_t>> found;  // (anchor, pattern tet)
   for (uint32_t i = 0; i < n; ++i) {
     if (pr.out[i] || !pl.site[i]) continue;
@@ -382,7 +412,37 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
     }
     if (in_s < 3) continue;  // (a point beyond the halo counts as left out)
     pr.tets.push_back(q);
-    pr.stored.push_back(a < in.owned);
+    // an anchor's tets are stored with it; the others as explicit tets, by
+    // the brick that owns their lowest-row vertex (as CGAL's would be)
+    pr.stored.push_back(pl.anchor[a] == 1 ? a < in.owned : lowest_row_owned(q));
+  }
+  // The explicit pattern tets this brick stores: those of the partial
+  // anchors (some of their tets are the triangulation's, not all) whose
+  // lowest-row vertex is owned. Every vertex lies within the pattern's
+  // reach of the brick; one beyond the certified halo asks for a wider one.
+  pr.emit.clear();
+  pr.unseen = 0;
+  const Bounds3 near = in.region.grown(pp.pattern.reach * (1 + 1e-9) + 1e-9);
+  for (uint32_t i = 0; i < n; ++i) {
+    if (!pl.site[i] || !near.contains(in.pos[i])) continue;
+    decide(i);
+    if (pl.anchor[i] != 0) continue;
+    const SiteKey& k = *pl.site[i];
+    const uint8_t* ok = &pl.tet_ok[static_cast<size_t>(i) * per];
+    for (uint32_t t = sb[static_cast<size_t>(k.site)]; t < sb[static_cast<size_t>(k.site) + 1]; ++t) {
+      if (!ok[t - sb[static_cast<size_t>(k.site)]]) continue;
+      std::array<uint32_t, 4> q{};
+      bool unseen = false;
+      for (size_t x = 0; x < 4; ++x) {
+        q[x] = at.find(pp.pattern.tets[t][x].shifted(k.cell));
+        unseen |= pr.out[q[x]] == 2;
+      }
+      if (!lowest_row_owned(q)) continue;
+      if (unseen)
+        ++pr.unseen;
+      else
+        pr.emit.push_back(q);
+    }
   }
   pr.alone = in.duplicate_tolerance < lat.tolerance();
   in.pattern = &pr;

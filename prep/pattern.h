@@ -92,7 +92,11 @@ struct PatternLocal {
   std::vector<Vec3> actual;
   std::vector<std::optional<SiteKey>> site;  ///< final: alone at the site, no incident pattern tet inverted
   SiteIndex at;                ///< the point at each final site
-  std::vector<int8_t> anchor;  ///< per point: 1 anchor, 0 not, -1 not decided yet
+  std::vector<int8_t> anchor;  ///< per point: 1 anchor (all its pattern tets are), 0 not, -1 not decided yet
+  /// per point, `per` flags: which of the pattern tets anchored at its site
+  /// are tets of the triangulation (valid once anchor >= 0)
+  std::vector<uint8_t> tet_ok;
+  uint32_t per = 0;  ///< the most pattern tets anchored at one basis site
   PatternRegion region;        ///< what the triangulation leaves to the pattern
 };
 
@@ -100,12 +104,14 @@ struct PatternLocal {
 /// keeps where they were) and narrows in.halo by pp.margin.
 void snap_to_sites(const PatternPrep& pp, LocalInput& in, PatternLocal& pl);
 
-/// After snap_to_sites: the anchors (atoms whose pattern tets are tets of
-/// the moved points' Delaunay triangulation: every site in their closed
-/// circumballs holds an atom alone and no other atom lies in them), the
-/// points inside the pattern region (every tet of their ideal star has an
-/// anchor: left out of the triangulation, pl.region.out) and the pattern
-/// tets with a face on the rest; sets in.pattern.
+/// After snap_to_sites: which pattern tets are tets of the moved points'
+/// Delaunay triangulation (every site in the tet's closed circumball holds
+/// an atom alone and no other atom lies in it), decided per tet at its
+/// anchor; the anchors (atoms all of whose pattern tets are), the points
+/// inside the pattern region (every tet of their ideal star is: left out
+/// of the triangulation, pl.region.out), the pattern tets with a face on
+/// the rest, and the other anchors' pattern tets this brick stores
+/// explicitly (pl.region.emit); sets in.pattern.
 void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl);
 
 /// Thrown when a tet of the modified triangulation is flat or inverted at
