@@ -10,6 +10,9 @@
 #include <filesystem>
 #include <limits>
 #include <mutex>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 #include "io/error.h"
 #include "io/progress.h"
@@ -538,6 +541,16 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
 }  // namespace
 
 PrepReport run_prep(const PrepOptions& opt) {
+#if defined(__GLIBC__)
+  // Each brick allocates and frees the same large arrays (points, sites,
+  // triangulation cells) again; glibc's defaults hand them back to the
+  // kernel (mmap above a threshold, trimming the heap top), so every brick
+  // faulted its pages in afresh (~14 % of the CPU of a 1M pattern prep).
+  // Keep up to 128 MiB of freed memory for reuse instead.
+  mallopt(M_MMAP_THRESHOLD, 64 << 20);
+  mallopt(M_TOP_PAD, 64 << 20);
+  mallopt(M_TRIM_THRESHOLD, 128 << 20);
+#endif
   Stopwatch total_clock, clock;
   auto store = Store::open(opt.store);
   const StoreMeta& meta = store->meta();
