@@ -632,6 +632,18 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
         if (res.inverted++ == 0 || in.row[v[0]] < res.inverted_row) res.inverted_row = in.row[v[0]];
     }
   }
+  // The surface faces at the points with a cached star: outward (the
+  // kept cell's fourth vertex on the negative side), from the lowest row.
+  for (size_t k = 0; pr && res.uncertified == 0 && k < pr->star_faces.size(); ++k) {
+    const auto& [q, stored] = pr->star_faces[k];
+    std::array<uint32_t, 3> f{q[0], q[1], q[2]};
+    if (CGAL::orientation(to_point(in.pos[f[0]]), to_point(in.pos[f[1]]), to_point(in.pos[f[2]]),
+                          to_point(in.pos[q[3]])) == CGAL::POSITIVE)
+      std::swap(f[1], f[2]);
+    std::rotate(f.begin(), std::min_element(f.begin(), f.end(), vless), f.end());
+    if (stored) faces.push_back({{in.row[f[0]], in.row[f[1]], in.row[f[2]]}, pack_images(in, f), f});
+    add_normal(f, face_cross(f));
+  }
   // The pattern tets' faces on S: surface unless another pattern tet holds
   // the face or the cell of S's triangulation beyond it is a kept tet.
   std::vector<DT::Vertex_handle> handle;
@@ -678,6 +690,50 @@ LocalResult LocalTriangulation::triangulate(const LocalInput& in, size_t unchang
   if (res.uncertified == 0) assemble_mesh(in, tets, faces, normal_parts, face_cross, res.mesh);
   res.cells_s = clock.seconds();
   return res;
+}
+
+LocalStar local_star(const std::vector<Vec3>& points, uint32_t center, double alpha) {
+  LocalStar star;
+  std::vector<uint32_t> keep(points.size());
+  std::iota(keep.begin(), keep.end(), 0u);
+  DT dt = build(points, keep);
+  if (dt.dimension() < 3) return star;
+  DT::Vertex_handle v;
+  for (auto w = dt.finite_vertices_begin(); w != dt.finite_vertices_end(); ++w)
+    if (w->info() == center) v = w;
+  if (v == DT::Vertex_handle()) return star;
+  std::vector<DT::Cell_handle> cells;
+  dt.incident_cells(v, std::back_inserter(cells));
+  // kept: finite with a sphere within alpha; a radius this close to alpha
+  // could round the other way in a brick (other vertex order)
+  auto kept = [&](DT::Cell_handle c, bool& close) {
+    if (dt.is_infinite(c)) return false;
+    const auto sp = circumsphere(points[c->vertex(0)->info()], points[c->vertex(1)->info()],
+                                 points[c->vertex(2)->info()], points[c->vertex(3)->info()]);
+    if (!sp) return false;
+    if (std::abs(sp->radius - alpha) <= 1e-6 * alpha) close = true;
+    return sp->radius <= alpha;
+  };
+  bool close = false;
+  for (DT::Cell_handle c : cells) {
+    if (!kept(c, close)) continue;
+    std::array<uint32_t, 4> q;
+    for (int i = 0; i < 4; ++i) q[static_cast<size_t>(i)] = c->vertex(i)->info();
+    star.kept.push_back(q);
+    const int at = c->index(v);
+    for (int i = 0; i < 4; ++i) {
+      if (i == at) continue;
+      if (kept(c->neighbor(i), close)) continue;
+      std::array<uint32_t, 5> f;
+      for (int j = 0, m = 0; j < 4; ++j)
+        if (j != i) f[static_cast<size_t>(m++)] = c->vertex(j)->info();
+      f[3] = c->vertex(i)->info();
+      f[4] = static_cast<uint32_t>(star.kept.size() - 1);
+      star.faces.push_back(f);
+    }
+  }
+  star.valid = !close;
+  return star;
 }
 
 std::vector<Tet> global_delaunay(const std::vector<Vec3>& points) {

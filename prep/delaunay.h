@@ -42,6 +42,11 @@ struct PatternRegion {
   std::vector<std::array<uint32_t, 4>> emit;
   /// Such tets with a vertex beyond the certified halo (a wider one is asked for).
   size_t unseen = 0;
+  /// Surface faces at the points whose star came from the pattern's cache
+  /// of stars (left out, out = 1): three vertices, the fourth of the kept
+  /// cell on the face, and whether this brick stores the face (it owns
+  /// that cell's lowest-row vertex).
+  std::vector<std::pair<std::array<uint32_t, 4>, bool>> star_faces;
   /// The duplicate tolerance is below the site tolerance: then no point
   /// inside the region has another within it (each holds its site alone).
   bool alone = false;
@@ -132,6 +137,21 @@ class LocalTriangulation {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
+
+/// The star of points[center] in the Delaunay triangulation of `points`
+/// (CGAL's, perturbed as in a brick), for prep --tetra pattern's cached
+/// stars (prep/pattern.h): the cells at the point of circumradius at most
+/// alpha, and the faces at the point with such a cell on one side only.
+struct LocalStar {
+  /// false: some cell at the point has a radius within rounding of alpha,
+  /// or no point was given there (the star is left to the brick's CGAL run)
+  bool valid = false;
+  std::vector<std::array<uint32_t, 4>> kept;  ///< point indices
+  /// surface faces at the point: three vertices, the kept cell's fourth,
+  /// and that cell's index in `kept`
+  std::vector<std::array<uint32_t, 5>> faces;
+};
+LocalStar local_star(const std::vector<Vec3>& points, uint32_t center, double alpha);
 
 /// LocalTriangulation().triangulate(in): one brick, one halo.
 LocalResult triangulate_local(const LocalInput& in);

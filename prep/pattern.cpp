@@ -5,13 +5,36 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <mutex>
+#include <string>
 #include <unordered_map>
+#include <unordered_set>
 
 #include "io/crystal.h"
 #include "io/store.h"
 #include "stream/brick_cache.h"
 
 namespace mvis {
+
+/// A star from local_star (prep/delaunay.h) as indices into the star's
+/// sites (PatternPrep::star_sites of its basis site).
+struct CachedStar {
+  bool valid = false;
+  struct Cell {
+    std::array<uint16_t, 4> v{};
+    int32_t tet = -1;    ///< the pattern tet it is a translate of, or -1
+    uint8_t anchor = 0;  ///< which of v is that tet's anchor
+  };
+  std::vector<Cell> kept;
+  /// three vertices, the kept cell's fourth, that cell's index in kept
+  std::vector<std::array<uint16_t, 5>> faces;
+};
+struct StarCache {
+  std::mutex mu;
+  std::unordered_map<std::string, std::shared_ptr<const CachedStar>> map;
+};
 
 namespace {
 
@@ -94,7 +117,7 @@ void SiteIndex::build(std::vector<std::optional<SiteKey>>& sites, size_t basis, 
 }
 
 PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double extent, double alpha) {
-  PatternPrep pp{LatticeSites(spec, tolerance, extent), {}, {}, {}, {}, {}, 0, 0, 0};
+  PatternPrep pp{LatticeSites(spec, tolerance, extent), {}, {}, {}, {}, {}, 0, 0, 0, 0, {}, {}, nullptr};
   const LatticeSites& lat = pp.lattice;
   double longest = 0;
   for (const Vec3& v : lat.vectors()) longest = std::max(longest, norm(v));
@@ -192,6 +215,34 @@ PatternPrep make_pattern_prep(const CrystalSpec& spec, double tolerance, double 
   // whether a point is inside the pattern region, the anchors within an
   // edge of it
   pp.margin = 3 * pp.max_edge + 2 * pp.max_radius + 6 * tolerance;
+  // the sites a cached star looks at
+  if (std::isfinite(alpha)) {
+    pp.star_radius = 2 * alpha * (1 + 1e-6) + 1e-6;
+    const auto reach = cell_reach(A, pp.star_radius);
+    pp.star_sites.resize(lat.basis());
+    pp.star_self.resize(lat.basis());
+    for (size_t s = 0; s < lat.basis(); ++s) {
+      const Vec3 o = lat.position({{0, 0, 0}, static_cast<int32_t>(s)});
+      auto& list = pp.star_sites[s];
+      for (int32_t i = -reach[0]; i <= reach[0]; ++i)
+        for (int32_t j = -reach[1]; j <= reach[1]; ++j)
+          for (int32_t k = -reach[2]; k <= reach[2]; ++k)
+            for (int32_t b = 0; b < static_cast<int32_t>(lat.basis()); ++b) {
+              const SiteKey key{{i, j, k}, b};
+              if (norm(lat.position(key) - o) <= pp.star_radius) list.push_back(key);
+            }
+      std::sort(list.begin(), list.end());
+      pp.star_self[s] = static_cast<uint32_t>(
+          std::lower_bound(list.begin(), list.end(), SiteKey{{0, 0, 0}, static_cast<int32_t>(s)}) - list.begin());
+    }
+    bool small = true;
+    for (const auto& list : pp.star_sites) small &= list.size() <= 65535;
+    const char* env = std::getenv("MVIS_PATTERN_STARS");
+    if (small && !(env && std::string(env) == "0"))
+      pp.stars = std::make_shared<StarCache>();
+    else
+      pp.star_sites.clear();  // (no cached stars)
+  }
   return pp;
 }
 
@@ -386,6 +437,133 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
       }
     pr.out[i] = inside;
   }
+  // Cached stars. A point of S whose ball of star_radius lies in the
+  // certified halo and holds no loose atom has the star of the ideal sites
+  // held in that ball: the same, translated, at every point with the same
+  // basis site and the same sites held (CGAL's perturbation is translation
+  // invariant). Where at least kShared points of the brick share one, it is
+  // computed once for the run (local_star) and those points are left out
+  // of S (out = 1, so they block the cells of S's triangulation that hold
+  // them): their kept tets that are not the pattern's become explicit
+  // tets and their surface faces come from the star. (At a perfect free
+  // face nearly all of S: the layers under it repeat along it.)
+  constexpr size_t kShared = 8;
+  std::vector<const CachedStar*> star(n, nullptr);
+  pl.starred = 0;
+  if (pp.stars) {
+    // (a tolerance more: an atom at a site in the ball lies in the halo)
+    const double R = pp.star_radius;
+    Bounds3 core = seen;
+    for (size_t k = 0; k < 3; ++k) {
+      core.lo[k] += R + lat.tolerance();
+      core.hi[k] -= R + lat.tolerance();
+    }
+    // the cells within R (and a cell's span) of a loose atom
+    std::unordered_set<std::array<int64_t, 3>, BucketHash> near_loose;
+    if (!loose.empty()) {
+      const Mat3& A = lat.vectors();
+      double span = 0;
+      for (const Vec3& v : A) span += norm(v);
+      const auto reach = cell_reach(A, R + span);
+      for (const auto& [b, list] : loose)
+        for (uint32_t j : list) {
+          if (!core.grown(R + span).contains(in.pos[j])) continue;
+          // the cell of the nearest site's frame: any cell index near it does
+          const auto m = lat.match(in.pos[j]);
+          std::array<int64_t, 3> c0{};
+          if (m) {
+            c0 = {m->cell[0], m->cell[1], m->cell[2]};
+          } else {
+            // the cell whose corner is nearest, by solving in the cell frame
+            const Vec3 d = in.pos[j] - lat.origin();
+            const double vol = dot(A[0], cross(A[1], A[2]));
+            Vec3 x;
+            for (size_t v = 0; v < 3; ++v) x[v] = dot(cross(A[(v + 1) % 3], A[(v + 2) % 3]), d) / vol;
+            c0 = {static_cast<int64_t>(std::floor(x[0])), static_cast<int64_t>(std::floor(x[1])),
+                  static_cast<int64_t>(std::floor(x[2]))};
+          }
+          for (int64_t x = -reach[0] - 1; x <= reach[0] + 1; ++x)
+            for (int64_t y = -reach[1] - 1; y <= reach[1] + 1; ++y)
+              for (int64_t z = -reach[2] - 1; z <= reach[2] + 1; ++z)
+                near_loose.insert({c0[0] + x, c0[1] + y, c0[2] + z});
+        }
+    }
+    std::unordered_map<std::string, std::vector<uint32_t>> groups;
+    std::string key;
+    for (uint32_t i = 0; i < n; ++i) {
+      if (pr.out[i] != 0 || !pl.site[i] || !core.contains(in.pos[i])) continue;
+      const SiteKey& k = *pl.site[i];
+      if (!near_loose.empty() && near_loose.count({k.cell[0], k.cell[1], k.cell[2]})) continue;
+      const auto& sites = pp.star_sites[static_cast<size_t>(k.site)];
+      key.assign(4 + (sites.size() + 7) / 8, '\0');
+      std::memcpy(key.data(), &k.site, 4);
+      for (size_t x = 0; x < sites.size(); ++x)
+        if (at.has(sites[x].shifted(k.cell))) key[4 + x / 8] = static_cast<char>(key[4 + x / 8] | (1 << (x % 8)));
+      groups[key].push_back(i);
+    }
+    for (auto& [sig, members] : groups) {
+      if (members.size() < kShared) continue;
+      std::shared_ptr<const CachedStar> cs;
+      {
+        std::lock_guard<std::mutex> lock(pp.stars->mu);
+        auto it = pp.stars->map.find(sig);
+        if (it != pp.stars->map.end()) cs = it->second;
+      }
+      if (!cs) {
+        // the star of the first member's sites (any member's: translates)
+        const SiteKey& k = *pl.site[members[0]];
+        const auto& sites = pp.star_sites[static_cast<size_t>(k.site)];
+        std::vector<Vec3> pts;
+        std::vector<uint16_t> which;
+        uint32_t center = UINT32_MAX;
+        for (size_t x = 0; x < sites.size(); ++x)
+          if (at.has(sites[x].shifted(k.cell))) {
+            if (x == pp.star_self[static_cast<size_t>(k.site)]) center = static_cast<uint32_t>(pts.size());
+            pts.push_back(lat.position(sites[x].shifted(k.cell)));
+            which.push_back(static_cast<uint16_t>(x));
+          }
+        auto made = std::make_shared<CachedStar>();
+        const LocalStar ls = center == UINT32_MAX ? LocalStar{} : local_star(pts, center, in.alpha);
+        made->valid = ls.valid;
+        for (const auto& c : ls.kept) {
+          CachedStar::Cell cell;
+          for (size_t x = 0; x < 4; ++x) cell.v[x] = which[c[x]];
+          // a pattern tet: anchored at its lexicographically lowest vertex
+          size_t lo = 0;
+          for (size_t x = 1; x < 4; ++x)
+            if (pts[c[x]] < pts[c[lo]]) lo = x;
+          const SiteKey a = sites[cell.v[lo]];
+          std::array<SiteKey, 4> rel;
+          for (size_t x = 0; x < 4; ++x) {
+            const SiteKey& v = sites[cell.v[x]];
+            rel[x] = {{v.cell[0] - a.cell[0], v.cell[1] - a.cell[1], v.cell[2] - a.cell[2]}, v.site};
+          }
+          std::sort(rel.begin(), rel.end());
+          const auto& sb2 = pp.pattern.site_begin;
+          for (uint32_t t = sb2[static_cast<size_t>(a.site)]; t < sb2[static_cast<size_t>(a.site) + 1]; ++t) {
+            auto pt = pp.pattern.tets[t];
+            std::sort(pt.begin(), pt.end());
+            if (pt == rel) {
+              cell.tet = static_cast<int32_t>(t);
+              cell.anchor = static_cast<uint8_t>(lo);
+              break;
+            }
+          }
+          made->kept.push_back(cell);
+        }
+        for (const auto& f : ls.faces)
+          made->faces.push_back({which[f[0]], which[f[1]], which[f[2]], which[f[3]], static_cast<uint16_t>(f[4])});
+        std::lock_guard<std::mutex> lock(pp.stars->mu);
+        cs = pp.stars->map.emplace(sig, std::move(made)).first->second;
+      }
+      if (!cs->valid) continue;
+      for (uint32_t i : members) {
+        star[i] = cs.get();
+        pr.out[i] = 1;
+      }
+      pl.starred += members.size();
+    }
+  }
   // the pattern tets at the points of S, those with a face on S
   auto lowest_row_owned = [&](const std::array<uint32_t, 4>& q) {
     uint32_t lo = q[0];
@@ -442,6 +620,60 @@ void pattern_region(const PatternPrep& pp, LocalInput& in, PatternLocal& pl) {
         ++pr.unseen;
       else
         pr.emit.push_back(q);
+    }
+  }
+  // The cached stars' tets and faces, each from its lowest-row vertex
+  // among those with a cached star. A kept cell that is a pattern tet of
+  // the triangulation is the pattern's (an anchor's or in emit above);
+  // the others are explicit, and those with a face on S also settle, like
+  // the pattern tets, which faces of S's cells are surface.
+  auto first_starred = [&](uint32_t i, const uint32_t* q, size_t m) {
+    for (size_t x = 0; x < m; ++x)
+      if (star[q[x]] && in.row[q[x]] < in.row[i]) return false;
+    return true;
+  };
+  pr.star_faces.clear();
+  for (uint32_t i = 0; i < n; ++i) {
+    const CachedStar* cs = star[i];
+    if (!cs) continue;
+    const SiteKey& k = *pl.site[i];
+    const auto& sites = pp.star_sites[static_cast<size_t>(k.site)];
+    auto local = [&](uint16_t x) { return at.find(sites[x].shifted(k.cell)); };
+    // a kept cell that is a pattern tet of the triangulation: its anchor
+    // (then it is stored with the anchor's, or in emit), else none
+    auto pattern_anchor = [&](const CachedStar::Cell& c) -> int64_t {
+      if (c.tet < 0) return -1;
+      const uint32_t a = local(c.v[c.anchor]);
+      decide(a);
+      const auto& tet = pp.pattern.tets[static_cast<size_t>(c.tet)];
+      return pl.tet_ok[static_cast<size_t>(a) * per + static_cast<uint32_t>(c.tet) -
+                       sb[static_cast<size_t>(tet[0].site)]]
+                 ? int64_t(a)
+                 : -1;
+    };
+    for (const auto& c : cs->kept) {
+      std::array<uint32_t, 4> q;
+      for (size_t x = 0; x < 4; ++x) q[x] = local(c.v[x]);
+      if (!first_starred(i, q.data(), 4)) continue;
+      if (pattern_anchor(c) >= 0) continue;
+      size_t in_s = 0;
+      for (uint32_t v : q) in_s += pr.out[v] == 0;
+      if (in_s >= 3) {
+        pr.tets.push_back(q);
+        pr.stored.push_back(lowest_row_owned(q));
+      }
+      if (lowest_row_owned(q)) pr.emit.push_back(q);
+    }
+    for (const auto& f : cs->faces) {
+      std::array<uint32_t, 4> q;
+      for (size_t x = 0; x < 4; ++x) q[x] = local(f[x]);
+      if (!first_starred(i, q.data(), 3)) continue;
+      // stored as the pattern pass and CGAL's cells would store it: an
+      // anchor's tet's faces by the anchor's brick, the others' by the one
+      // owning the cell's lowest-row vertex
+      const int64_t a = pattern_anchor(cs->kept[f[4]]);
+      pr.star_faces.push_back({q, a >= 0 && pl.anchor[static_cast<size_t>(a)] == 1 ? uint32_t(a) < in.owned
+                                                                                   : lowest_row_owned(q)});
     }
   }
   pr.alone = in.duplicate_tolerance < lat.tolerance();

@@ -11,6 +11,7 @@
 /// are prep's (prep/delaunay.h), run on the modified points.
 #pragma once
 
+#include <memory>
 #include <optional>
 #include <unordered_map>
 #include <vector>
@@ -25,6 +26,7 @@
 namespace mvis {
 
 class Store;
+struct StarCache;
 
 /// The circumball of a pattern tet and the sites it holds (closed, with a
 /// margin), relative to the anchor.
@@ -51,6 +53,18 @@ struct PatternPrep {
   /// How much narrower the certified halo is than the loaded one: an atom's
   /// match, and an anchor's decision, depend on atoms this far away.
   double margin = 0;
+  /// Cached stars (pattern_region): per basis site, the sites within
+  /// star_radius (2 alpha: every kept cell at the site and its neighbours
+  /// at the site lie in that ball), relative to its cell; the site itself
+  /// is entry star_self[s].
+  double star_radius = 0;
+  std::vector<std::vector<SiteKey>> star_sites;
+  std::vector<uint32_t> star_self;
+  /// The stars computed so far, by basis site and which of star_sites are
+  /// held (shared by the bricks and threads of a run); null: none are
+  /// cached (MVIS_PATTERN_STARS=0, for tests and benchmarks, or a basis
+  /// with too many sites in the ball).
+  std::shared_ptr<StarCache> stars;
 };
 
 /// The pattern of `spec`: the tets of CGAL's Delaunay triangulation of a
@@ -97,6 +111,7 @@ struct PatternLocal {
   /// are tets of the triangulation (valid once anchor >= 0)
   std::vector<uint8_t> tet_ok;
   uint32_t per = 0;  ///< the most pattern tets anchored at one basis site
+  size_t starred = 0;  ///< points whose star came from the cache (pattern_region)
   PatternRegion region;        ///< what the triangulation leaves to the pattern
 };
 

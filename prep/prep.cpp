@@ -464,7 +464,7 @@ size_t widen_input(const Store& store, BrickCache& cache, size_t b, double h, Lo
 
 /// What triangulate_brick reports besides the mesh.
 struct BrickStats {
-  size_t widened = 0;
+  size_t widened = 0, starred = 0;
   double delaunay_s = 0, cells_s = 0;
 };
 
@@ -510,6 +510,7 @@ BrickMesh triangulate_brick(const Store& store, BrickCache& cache, const PrepOpt
                                    r.dimension == 2 ? "coplanar" : "collinear or coincident"));
     if (r.dimension == 3 && r.uncertified == 0) {
       if (pp) finish_pattern(*pp, in, pl, r);
+      st.starred = pl.starred;
       return std::move(r.mesh);
     }
     if (std::isfinite(hp.alpha) && r.dimension == 3) {
@@ -626,7 +627,7 @@ PrepReport run_prep(const PrepOptions& opt) {
     BrickMesh mesh;
     BrickStats stats;
   };
-  std::atomic<size_t> reused{0}, widened{0};
+  std::atomic<size_t> reused{0}, widened{0}, starred{0};
   std::atomic<uint64_t> dropped{0};
   std::mutex time_mu;  // triangulate_local's own step times, summed
   double delaunay_cpu = 0, cells_cpu = 0;
@@ -671,6 +672,7 @@ PrepReport run_prep(const PrepOptions& opt) {
     j.in = LocalInput{};  // free the points before the write
     j.pl = PatternLocal{};
     widened += j.stats.widened;
+    starred += j.stats.starred;
     std::lock_guard<std::mutex> l(time_mu);
     delaunay_cpu += j.stats.delaunay_s;
     cells_cpu += j.stats.cells_s;
@@ -723,6 +725,7 @@ PrepReport run_prep(const PrepOptions& opt) {
   read_mesh_info(*store, rep.mesh);
   rep.reused = sum(comm, reused);
   rep.widened = sum(comm, widened);
+  rep.star_points = sum(comm, starred);
   rep.times.merge = clock.lap();
   rep.times.total = total_clock.seconds();
   return rep;

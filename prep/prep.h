@@ -45,6 +45,9 @@ struct PrepReport {
   MeshInfo mesh;
   PrepTimes times;
   size_t bricks = 0, reused = 0, widened = 0;
+  /// --tetra pattern: the points (brick atoms and halo, summed over the
+  /// bricks) whose star came from the cache of stars instead of CGAL
+  size_t star_points = 0;
   bool already_done = false;
   double nearest = 0;  ///< median nearest-neighbour distance (auto)
 };

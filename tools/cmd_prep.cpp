@@ -90,6 +90,7 @@ void print_json(const std::string& store, const std::optional<PrepReport>& r,
     j.key("bricks").value(static_cast<uint64_t>(r->bricks));
     j.key("reused").value(static_cast<uint64_t>(r->reused));
     j.key("widened").value(static_cast<uint64_t>(r->widened));
+    j.key("star_points").value(static_cast<uint64_t>(r->star_points));
     numbers("seconds", {{"total", t.total}, {"sample", t.sample}, {"bricks", t.bricks}, {"merge", t.merge}});
     numbers("task_seconds", {{"load", t.load_cpu},
                              {"delaunay", t.delaunay_cpu},
