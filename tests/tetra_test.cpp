@@ -996,6 +996,36 @@ TEST(Tetra, PatternMeshIsTheSameForAnyBrickLayoutAndThreadCount) {
   }
 }
 
+TEST(Tetra, PatternCachedStarsGiveTheSameMeshAsCgalOnTheirPoints) {
+  // The points of S whose star comes from the cache of stars (prep/pattern.h)
+  // instead of the brick's CGAL run: the same stored mesh bytes as with the
+  // cache off (MVIS_PATTERN_STARS=0), on perfect lattices and with
+  // vacancies, in bricks; and the cache is used (star_points > 0).
+  TempDir d;
+  for (const char* sample : {"fcc --atoms 8000", "bcc --atoms 6000", "rocksalt --atoms 6000", "diamond-vacancy --atoms 6000"}) {
+    SCOPED_TRACE(sample);
+    std::filesystem::remove(d.file("s.dump"));
+    make_crystal_store(d, sample, "s", 2000);
+    std::filesystem::copy_file(d.file("s.h5"), d.file("t.h5"), std::filesystem::copy_options::overwrite_existing);
+    std::filesystem::remove_all(d.file("t.h5.d"));
+    auto on = run_mvis(fmt::format("--threads 2 prep {} --tetra pattern --no-defects --json", d.file("s.h5")));
+    auto off = run_mvis(fmt::format("--threads 2 prep {} --tetra pattern --no-defects --json", d.file("t.h5")),
+                        "MVIS_PATTERN_STARS=0");
+    ASSERT_EQ(on.code, 0) << on.err;
+    ASSERT_EQ(off.code, 0) << off.err;
+    const auto used = [](const std::string& json) {
+      const auto at = json.find("\"star_points\": ");
+      return at == std::string::npos ? -1 : std::stoll(json.substr(at + 15));
+    };
+    EXPECT_GT(used(on.out), 0) << on.out;
+    EXPECT_EQ(used(off.out), 0) << off.out;
+    EXPECT_EQ(test::read_file(d.file("s.h5.d/mesh.h5")), test::read_file(d.file("t.h5.d/mesh.h5")));
+    const Loaded l = load(d.file("s.h5"));
+    check_mesh(l);
+    check_conforming(l);
+  }
+}
+
 TEST(Tetra, PatternMeshReadsTheSameInPiecesAsWhole) {
   // MeshReader ranges that start and end inside a brick's explicit or
   // pattern part, as the renderers and exports ask for them
