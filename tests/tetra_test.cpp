@@ -996,6 +996,92 @@ TEST(Tetra, PatternMeshIsTheSameForAnyBrickLayoutAndThreadCount) {
   }
 }
 
+TEST(Tetra, PatternWithARotatedGrainIsValid) {
+  // A free fcc block whose atoms within a ball in its middle are turned by
+  // 20 degrees about z (a rotated grain; the atoms that would come closer
+  // than 1.5 A to one outside are dropped): the grain's atoms match no
+  // site and stay where they are, the crystal around it keeps its pattern.
+  // The mesh is valid (orientation, face pairing, the boundary faces are
+  // the surface), its volume within 1 % of the Delaunay mesh's, the same
+  // in bricks and at 2 threads.
+  TempDir d;
+  ASSERT_EQ(run_mvis(fmt::format("gen fcc --atoms 8000 -o {} --force", d.file("g.dump"))).code, 0);
+  make_free(d, "g");
+  std::istringstream in(test::read_file(d.file("g.dump")));
+  std::string head, line;
+  std::vector<std::string> ids;
+  std::vector<Vec3> pos;
+  bool atoms = false;
+  while (std::getline(in, line)) {
+    if (!atoms) {
+      head += line + "\n";
+      atoms = line.rfind("ITEM: ATOMS", 0) == 0;
+      continue;
+    }
+    std::istringstream f(line);
+    std::string id, type, el;
+    double x, y, z;
+    f >> id >> type >> el >> x >> y >> z;
+    ids.push_back(id + " " + type + " " + el);
+    pos.push_back({x, y, z});
+  }
+  Vec3 lo = pos[0], hi = pos[0];
+  for (const Vec3& p : pos)
+    for (size_t k = 0; k < 3; ++k) {
+      lo[k] = std::min(lo[k], p[k]);
+      hi[k] = std::max(hi[k], p[k]);
+    }
+  const Vec3 c = 0.5 * (lo + hi);
+  const double r = 0.3 * (hi[0] - lo[0]), ang = 20 * M_PI / 180;
+  std::vector<Vec3> out;
+  std::vector<bool> grain;
+  for (const Vec3& p : pos) {
+    const Vec3 e = p - c;
+    if (norm(e) > r) {
+      out.push_back(p);
+      grain.push_back(false);
+      continue;
+    }
+    out.push_back(c + Vec3{std::cos(ang) * e[0] - std::sin(ang) * e[1], std::sin(ang) * e[0] + std::cos(ang) * e[1], e[2]});
+    grain.push_back(true);
+  }
+  std::string body;
+  size_t kept = 0, inside = 0;
+  for (size_t i = 0; i < out.size(); ++i) {
+    bool ok = true;
+    if (grain[i])
+      for (size_t j = 0; j < out.size() && ok; ++j)
+        if (!grain[j] && norm(out[j] - out[i]) < 1.5) ok = false;
+    if (!ok) continue;
+    ++kept;
+    inside += grain[i];
+    body += fmt::format("{} {:.9f} {:.9f} {:.9f}\n", ids[i], out[i][0], out[i][1], out[i][2]);
+  }
+  ASSERT_GT(inside, 500u);
+  const size_t at = head.find("ITEM: NUMBER OF ATOMS\n");
+  ASSERT_NE(at, std::string::npos);
+  const size_t eol = head.find('\n', at + 22);
+  head.replace(at + 22, eol - at - 22, std::to_string(kept));
+  test::write_file(d.file("g.dump"), head + body);
+  make_crystal_store(d, "", "g", 100000);
+  std::filesystem::copy_file(d.file("g.h5"), d.file("h.h5"));
+  prep(d, "g", "--tetra pattern --no-defects");
+  prep(d, "h", "--tetra delaunay --no-defects");
+  const Loaded p = load(d.file("g.h5")), q = load(d.file("h.h5"));
+  EXPECT_EQ(p.mesh.info.method, "pattern");
+  EXPECT_GT(p.mesh.info.pattern_tets, p.mesh.info.tets / 10);
+  EXPECT_GT(explicit_tets(d.file("g.h5")).size(), 3 * inside);  // the grain's tets are CGAL's
+  check_mesh(p);
+  check_conforming(p);
+  EXPECT_NEAR(p.mesh.info.volume, q.mesh.info.volume, 0.01 * q.mesh.info.volume);
+  make_crystal_store(d, "", "g", 2000);
+  prep(d, "g", "--tetra pattern --no-defects", "--threads 2");
+  const Loaded b = load(d.file("g.h5"));
+  EXPECT_GT(b.mesh.tet_brick_count.size(), 2u);
+  EXPECT_EQ(tets_by_id(b), tets_by_id(p));
+  EXPECT_EQ(tris_by_id(b), tris_by_id(p));
+}
+
 TEST(Tetra, PatternCachedStarsGiveTheSameMeshAsCgalOnTheirPoints) {
   // The points of S whose star comes from the cache of stars (prep/pattern.h)
   // instead of the brick's CGAL run: the same stored mesh bytes as with the
