@@ -10,6 +10,7 @@
 #include <fstream>
 
 #include "io/error.h"
+#include "io/chunk_read.h"
 #include "io/h5.h"
 #include "io/lock.h"
 #include "io/stage.h"
@@ -603,14 +604,21 @@ void Store::read_atoms(uint64_t offset, uint64_t count, AtomBatch& out, bool sca
   out.scalar_names = scalars ? s.meta.scalar_names : std::vector<std::string>{};
   out.scalars.assign(out.scalar_names.size(), std::vector<double>(count));
   if (count == 0) return;
-  h5::Lock lock;
   try {
-    h5::read_rows(s.pos, H5T_NATIVE_DOUBLE, offset, count, 3, out.position.data(), "/particles/all/position");
-    h5::read_rows(s.species, H5T_NATIVE_INT32, offset, count, 1, out.species.data(), "/particles/all/species");
-    h5::read_rows(s.id, H5T_NATIVE_INT64, offset, count, 1, out.id.data(), "/particles/all/id");
+    // the chunks' stored bytes under the HDF5 lock, their decoding after it
+    // (io/chunk_read.h): threads reading different bricks decode at once
+    std::vector<h5::ChunkRead> reads;
+    reads.emplace_back(s.pos, H5T_NATIVE_DOUBLE, 8, offset, count, 3, out.position.data(), "/particles/all/position");
+    reads.emplace_back(s.species, H5T_NATIVE_INT32, 4, offset, count, 1, out.species.data(), "/particles/all/species");
+    reads.emplace_back(s.id, H5T_NATIVE_INT64, 8, offset, count, 1, out.id.data(), "/particles/all/id");
     for (size_t k = 0; k < out.scalars.size(); ++k)
-      h5::read_rows(s.scalars[k], H5T_NATIVE_DOUBLE, offset, count, 1, out.scalars[k].data(),
-                "/mvis/scalars/" + out.scalar_names[k]);
+      reads.emplace_back(s.scalars[k], H5T_NATIVE_DOUBLE, 8, offset, count, 1, out.scalars[k].data(),
+                         "/mvis/scalars/" + out.scalar_names[k]);
+    {
+      h5::Lock lock;
+      for (auto& r : reads) h5::contain(s.path, r.name(), [&] { r.fetch(); });
+    }
+    for (auto& r : reads) r.decode();
   } catch (const IoError&) {
     throw;  // names the file and dataset already
   } catch (const Error& e) {

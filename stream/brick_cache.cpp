@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <tuple>
 #include <utility>
 
 namespace mvis {
@@ -28,10 +29,24 @@ std::shared_ptr<const AtomBatch> BrickCache::get(size_t brick) {
         reserve_fresh(data->position, 3 * n, false);
         reserve_fresh(data->species, n, false);
         reserve_fresh(data->id, n, false);
-        store_.read_brick(brick, *data, scalars_);  // the store serialises HDF5 itself
+        store_.read_brick(brick, *data, scalars_);
         return std::shared_ptr<const AtomBatch>(std::move(data));
       },
       bytes_of);
+}
+
+void BrickCache::prefetch(const std::vector<size_t>& bricks, size_t start) {
+  const auto& info = store_.bricks();
+  uint64_t bytes = 0;
+  for (size_t o : bricks) bytes += info.at(o).count * (3 * 8 + 4 + 8);
+  if (bytes > budget() / 2) return;
+  // the unclaimed first, each list from `start` on (callers on different
+  // bricks start at different places)
+  const size_t n = info.size();
+  std::vector<std::tuple<bool, size_t, size_t>> order;  // claimed, place after start, brick
+  for (size_t o : bricks) order.emplace_back(present_or_loading(o), (o + n - start % n) % n, o);
+  std::sort(order.begin(), order.end());
+  for (const auto& [claimed, place, o] : order) get(o);
 }
 
 uint64_t BrickCache::bytes() const { return cache_.bytes(); }
@@ -147,7 +162,9 @@ Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloS
     }
   };
   if (images == HaloImages::None || !has_periodic_axes(store.meta())) {
-    for (size_t o : neighbour_bricks(store, b, h, shape)) {
+    const std::vector<size_t> near_bricks = neighbour_bricks(store, b, h, shape);
+    cache.prefetch(near_bricks, b + 1);
+    for (size_t o : near_bricks) {
       auto atoms = cache.get(o);
       const uint64_t base = store.bricks()[o].offset;
       blocks_of(*atoms, blocks);
@@ -160,6 +177,22 @@ Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloS
   const Box& cell = store.meta().box;
   const auto& bricks = store.bricks();
   size_t blocks_for = bricks.size();  // the brick `blocks` holds the runs of
+  {
+    std::vector<size_t> wanted;
+    for (size_t o = 0; o < bricks.size(); ++o) {
+      const BrickInfo& x = bricks[o];
+      if (x.count == 0) continue;
+      for (const ImageShift& n : image_shifts_near(cell, x.atoms, me.region, h)) {
+        if (o == b && n == ImageShift{0, 0, 0}) continue;
+        const Vec3 t = image_offset(cell, n);
+        if (atoms_near(me.region, Bounds3(x.atoms.lo + t, x.atoms.hi + t), h, shape)) {
+          wanted.push_back(o);
+          break;
+        }
+      }
+    }
+    cache.prefetch(wanted, b + 1);
+  }
   for (size_t o = 0; o < bricks.size(); ++o) {
     const BrickInfo& x = bricks[o];
     if (x.count == 0) continue;

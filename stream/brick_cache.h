@@ -21,6 +21,14 @@ class BrickCache {
   /// The brick's atoms, loaded on a miss. Thread-safe. The pointer keeps the
   /// data alive after eviction.
   std::shared_ptr<const AtomBatch> get(size_t brick);
+  /// Loads the bricks not yet in the cache, those no other thread is
+  /// loading first, when they fit half the budget with the rest (else
+  /// nothing: the caller's gets load them in turn). Two threads starting
+  /// on neighbouring bricks thus read different halo bricks side by side
+  /// rather than one waiting on the other's. What it returns is unchanged.
+  void prefetch(const std::vector<size_t>& bricks, size_t start);
+  /// True when the brick is cached or being loaded.
+  bool present_or_loading(size_t brick) const { return cache_.present_or_loading(brick); }
   uint64_t bytes() const;
   uint64_t budget() const { return cache_.budget(); }
   uint64_t loads() const;

@@ -6,7 +6,9 @@
 #pragma once
 
 #include <algorithm>
+#include <condition_variable>
 #include <cstdint>
+#include <exception>
 #include <list>
 #include <memory>
 #include <mutex>
@@ -19,23 +21,50 @@ class LruCache {
  public:
   explicit LruCache(uint64_t budget) : budget_(budget) {}
 
-  /// The value for `key`; on a miss `load()` makes it (outside the lock:
-  /// two threads missing the same key both load, the first insert wins)
-  /// and `size(value)` gives its bytes.
+  /// The value for `key`; on a miss `load()` makes it (outside the lock)
+  /// and `size(value)` gives its bytes. One load per key at a time: a
+  /// thread missing a key another thread is loading waits for that load
+  /// (and gets its exception, if it throws) instead of loading it again (two
+  /// stages' threads starting on neighbouring bricks all miss the same
+  /// halo bricks at once; HDF5 reads them one at a time).
   template <class Load, class Size>
   std::shared_ptr<const T> get(const Key& key, Load&& load, Size&& size) {
+    std::shared_ptr<Flight> flight;
     {
-      std::lock_guard<std::mutex> lock(mu_);
+      std::unique_lock<std::mutex> lock(mu_);
       auto it = map_.find(key);
       if (it != map_.end()) {
         lru_.splice(lru_.begin(), lru_, it->second.pos);
         return it->second.value;
       }
+      auto f = flying_.find(key);
+      if (f != flying_.end()) {
+        const std::shared_ptr<Flight> other = f->second;
+        other->landed.wait(lock, [&] { return other->done; });
+        if (other->error) std::rethrow_exception(other->error);
+        return other->value;
+      }
+      flight = std::make_shared<Flight>();
+      flying_.emplace(key, flight);
     }
-    std::shared_ptr<const T> data = load();
+    std::shared_ptr<const T> data;
+    try {
+      data = load();
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(mu_);
+      flight->error = std::current_exception();
+      flight->done = true;
+      flying_.erase(key);
+      flight->landed.notify_all();
+      throw;
+    }
     const uint64_t sz = size(*data);
     std::lock_guard<std::mutex> lock(mu_);
     ++loads_;
+    flight->value = data;
+    flight->done = true;
+    flying_.erase(key);
+    flight->landed.notify_all();
     auto it = map_.find(key);
     if (it != map_.end()) return it->second.value;
     if (sz > budget_) return data;
@@ -60,6 +89,11 @@ class LruCache {
     lru_.clear();
     bytes_ = 0;
   }
+  /// In the cache or being loaded (a hint: it may change at once).
+  bool present_or_loading(const Key& key) const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return map_.count(key) > 0 || flying_.count(key) > 0;
+  }
   bool contains(const Key& key) const {
     std::lock_guard<std::mutex> lock(mu_);
     return map_.count(key) > 0;
@@ -78,6 +112,13 @@ class LruCache {
   }
 
  private:
+  /// A load in progress, for the threads that wait on it.
+  struct Flight {
+    std::condition_variable landed;
+    bool done = false;
+    std::shared_ptr<const T> value;
+    std::exception_ptr error;
+  };
   struct Entry {
     std::shared_ptr<const T> value;
     typename std::list<Key>::iterator pos;
@@ -87,6 +128,7 @@ class LruCache {
   mutable std::mutex mu_;
   std::list<Key> lru_;  ///< front = most recent
   std::unordered_map<Key, Entry> map_;
+  std::unordered_map<Key, std::shared_ptr<Flight>> flying_;  ///< keys being loaded
   uint64_t bytes_ = 0, peak_ = 0, loads_ = 0;
 };
 

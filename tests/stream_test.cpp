@@ -8,15 +8,21 @@
 #include <cstdlib>
 #include <random>
 #include <thread>
+#include <array>
+#include <atomic>
+#include <filesystem>
+#include <fstream>
 #include <map>
 #include <set>
 
 #include "io/error.h"
+#include "io/h5.h"
 
 #include "partition/import.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
 #include "stream/huge_pages.h"
+#include "stream/lru_cache.h"
 #include "stream/visibility.h"
 #include "stream/reduce.h"
 #include "test_util.h"
@@ -227,6 +233,131 @@ TEST_F(StreamTest, ConcurrentReadsAgreeWithSerial) {
     else EXPECT_EQ(s, serial[t % nb]);
   });
   EXPECT_EQ(parallel, serial);
+}
+
+TEST(LruCache, OneLoadPerKeyAtATimeAndItsErrorForEveryWaiter) {
+  LruCache<int, int> cache(1000);
+  std::atomic<int> calls{0};
+  auto slow = [&](int v) {
+    return [&calls, v] {
+      ++calls;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      return std::make_shared<const int>(v);
+    };
+  };
+  auto size = [](const int&) { return uint64_t{4}; };
+  std::vector<std::shared_ptr<const int>> got(6);
+  {
+    std::vector<std::thread> ts;
+    for (size_t t = 0; t < got.size(); ++t) ts.emplace_back([&, t] { got[t] = cache.get(7, slow(7), size); });
+    for (auto& t : ts) t.join();
+  }
+  EXPECT_EQ(calls.load(), 1) << "threads missing the same key at once wait for the one load";
+  EXPECT_EQ(cache.loads(), 1u);
+  for (const auto& g : got) {
+    ASSERT_TRUE(g);
+    EXPECT_EQ(g.get(), got[0].get());
+  }
+  // a load that throws: every thread waiting on it gets its error, and the
+  // key is not kept (a later get loads again)
+  calls = 0;
+  std::atomic<int> errors{0};
+  {
+    std::vector<std::thread> ts;
+    for (int t = 0; t < 4; ++t)
+      ts.emplace_back([&] {
+        try {
+          cache.get(
+              9,
+              [&]() -> std::shared_ptr<const int> {
+                ++calls;
+                std::this_thread::sleep_for(std::chrono::milliseconds(50));
+                throw InputError("brick 9 is bad");
+              },
+              size);
+        } catch (const InputError& e) {
+          if (std::string(e.what()) == "brick 9 is bad") ++errors;
+        }
+      });
+    for (auto& t : ts) t.join();
+  }
+  EXPECT_EQ(calls.load(), 1);
+  EXPECT_EQ(errors.load(), 4);
+  EXPECT_FALSE(cache.present_or_loading(9));
+  EXPECT_EQ(*cache.get(9, slow(3), size), 3);
+  EXPECT_EQ(calls.load(), 2);
+}
+
+TEST_F(StreamTest, ChunkDecodeOutsideTheLockEqualsHdf5sReadAndDamageIsStillCaught) {
+  const std::string path = dir_->file("s.h5");
+  auto st = Store::open(path);
+  const uint64_t n = st->meta().atoms;
+  // HDF5's own read of every row (H5Dread, filters inside the library)
+  std::vector<double> pos(3 * n);
+  std::vector<int32_t> species(n);
+  std::vector<int64_t> id(n);
+  // the first chunk of species (deflated: one species) and of positions
+  // (stored: doubles barely shrink): where it is in the file
+  std::array<haddr_t, 2> chunk_at{HADDR_UNDEF, HADDR_UNDEF};
+  std::array<hsize_t, 2> chunk_bytes{0, 0};
+  {
+    h5::Lock lock;
+    h5::Id f(h5::fopen_contained(path));
+    h5::Id dp(h5::open_contained(f, "/particles/all/position")), ds(h5::open_contained(f, "/particles/all/species")),
+        di(h5::open_contained(f, "/particles/all/id"));
+    h5::read_rows(dp, H5T_NATIVE_DOUBLE, 0, n, 3, pos.data(), "position");
+    h5::read_rows(ds, H5T_NATIVE_INT32, 0, n, 1, species.data(), "species");
+    h5::read_rows(di, H5T_NATIVE_INT64, 0, n, 1, id.data(), "id");
+    const hsize_t at[2] = {0, 0};
+    unsigned mask = 0;
+    ASSERT_GE(H5Dget_chunk_info_by_coord(ds, at, &mask, &chunk_at[0], &chunk_bytes[0]), 0);
+    EXPECT_EQ(mask, 0u) << "species are deflated";
+    ASSERT_GE(H5Dget_chunk_info_by_coord(dp, at, &mask, &chunk_at[1], &chunk_bytes[1]), 0);
+  }
+  // ranges inside one chunk, across chunk edges, from 0, to the end
+  std::mt19937_64 rng(5);
+  std::vector<std::pair<uint64_t, uint64_t>> ranges = {{0, n}, {0, 1}, {n - 1, 1}, {1, n - 2}};
+  for (int k = 0; k < 20; ++k) {
+    const uint64_t a = rng() % n, c = 1 + rng() % (n - a);
+    ranges.push_back({a, c});
+  }
+  for (const auto& [a, c] : ranges) {
+    AtomBatch b;
+    st->read_atoms(a, c, b);
+    ASSERT_EQ(b.size(), c);
+    EXPECT_TRUE(std::equal(b.position.begin(), b.position.end(), pos.begin() + static_cast<ptrdiff_t>(3 * a)));
+    EXPECT_TRUE(std::equal(b.species.begin(), b.species.end(), species.begin() + static_cast<ptrdiff_t>(a)));
+    EXPECT_TRUE(std::equal(b.id.begin(), b.id.end(), id.begin() + static_cast<ptrdiff_t>(a))) << a << "+" << c;
+  }
+  st.reset();
+  // one byte of the first species (deflated) or position (stored) chunk
+  // changed: the read fails naming the file, as HDF5's checksum made it
+  // fail before; the rows of the other chunks still read
+  for (size_t which = 0; which < 2; ++which) {
+    const std::string bad = dir_->file(fmt::format("damaged{}.h5", which));
+    std::filesystem::copy_file(path, bad, std::filesystem::copy_options::overwrite_existing);
+    {
+      std::fstream f(bad, std::ios::in | std::ios::out | std::ios::binary);
+      const auto at = static_cast<std::streamoff>(chunk_at[which] + chunk_bytes[which] / 2);
+      f.seekg(at);
+      char ch = 0;
+      f.get(ch);
+      f.seekp(at);
+      f.put(static_cast<char>(ch ^ 0x5a));
+    }
+    auto damaged = Store::open(bad);
+    AtomBatch b;
+    try {
+      damaged->read_atoms(0, 100, b);
+      ADD_FAILURE() << "a damaged chunk was read (" << which << ")";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(bad), std::string::npos) << e.what();
+    }
+    AtomBatch tail;
+    damaged->read_atoms(n - 10, 10, tail);
+    EXPECT_TRUE(std::equal(tail.id.begin(), tail.id.end(), id.begin() + static_cast<ptrdiff_t>(n - 10)));
+    EXPECT_TRUE(std::equal(tail.position.begin(), tail.position.end(), pos.begin() + static_cast<ptrdiff_t>(3 * (n - 10))));
+  }
 }
 
 /// run_bricks over `n` bricks where the bricks in `bad` throw (in the step
