@@ -93,11 +93,11 @@ void ChunkRead::fetch() {
       return;
     }
     uint32_t filters = 0;
-    // a stored chunk wholly inside the rows (its sum landing on the next
-    // chunk's rows, read after it, or past the rows asked for when there is
-    // no sum) is read where it goes
+    // a stored chunk wholly inside the rows is read where it goes, when its
+    // sum (4 bytes) lands on the rows after it (read after it, here or in
+    // decode) or there is none
     const uint64_t c_end = c0 + chunk_rows_;
-    c.in_place = !coded && c0 >= offset_ && (summed ? c_end < end : c_end <= end);
+    c.in_place = !coded && c0 >= offset_ && c_end <= end && (!summed || (end - c_end) * row_bytes >= 4);
     herr_t e;
     if (c.in_place) {
       unsigned char* dst = out_ + (c0 - offset_) * row_bytes;
