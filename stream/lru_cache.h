@@ -14,6 +14,8 @@
 #include <mutex>
 #include <unordered_map>
 
+#include <tbb/task_arena.h>
+
 namespace mvis {
 
 template <class Key, class T>
@@ -49,7 +51,11 @@ class LruCache {
     }
     std::shared_ptr<const T> data;
     try {
-      data = load();
+      // isolated: while load() waits on parallel work of its own, its
+      // thread must not take up an outer task that could ask for this key
+      // and wait on itself (render's tets load their vertices in a
+      // parallel_for)
+      tbb::this_task_arena::isolate([&] { data = load(); });
     } catch (...) {
       std::lock_guard<std::mutex> lock(mu_);
       flight->error = std::current_exception();

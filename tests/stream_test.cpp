@@ -2,6 +2,7 @@
 #include <tbb/parallel_for.h>
 
 #include <tbb/global_control.h>
+#include <tbb/task_arena.h>
 
 #include <chrono>
 #include <cstdint>
@@ -286,6 +287,32 @@ TEST(LruCache, OneLoadPerKeyAtATimeAndItsErrorForEveryWaiter) {
   EXPECT_FALSE(cache.present_or_loading(9));
   EXPECT_EQ(*cache.get(9, slow(3), size), 3);
   EXPECT_EQ(calls.load(), 2);
+  // a load with parallel work of its own, asked for by many tasks of an
+  // outer parallel loop: the loading thread, waiting inside its load, must
+  // not take up one of those tasks and wait on itself
+  calls = 0;
+  std::atomic<int> inner{0};
+  // (more threads than cores: threads that steal the load's inner work
+  // while others wait on the key)
+  tbb::task_arena arena(8);
+  arena.execute([&] {
+  tbb::parallel_for(0, 64, [&](int) {
+    const auto v = cache.get(
+        11,
+        [&] {
+          ++calls;
+          tbb::parallel_for(0, 256, [&](int) {
+            std::this_thread::sleep_for(std::chrono::microseconds(200));
+            ++inner;
+          });
+          return std::make_shared<const int>(11);
+        },
+        size);
+    EXPECT_EQ(*v, 11);
+  });
+  });
+  EXPECT_EQ(calls.load(), 1);
+  EXPECT_EQ(inner.load(), 256);
 }
 
 TEST_F(StreamTest, ChunkDecodeOutsideTheLockEqualsHdf5sReadAndDamageIsStillCaught) {
