@@ -68,6 +68,9 @@ void ChunkRead::fetch() {
   if ((shuffle_ >= 0) != (deflate_ >= 0) || (shuffle_ >= 0 && shuffle_ > deflate_) ||
       (fletcher_ >= 0 && fletcher_ != nf - 1))
     return;
+  // chunks of at most 64 MiB (the store's are 0.75 MiB): a damaged layout
+  // with huge ones goes to HDF5, which refuses it, rather than to a buffer
+  if (chunk[0] > (uint64_t{64} << 20) / (elem_ * cols_)) return;
   chunk_rows_ = chunk[0];
   const size_t row_bytes = elem_ * cols_, chunk_bytes = chunk_rows_ * row_bytes;
   const uint64_t end = offset_ + count_;
