@@ -228,6 +228,7 @@ struct TetRec {
   PixelBox box;
   float sx[4], sy[4];  ///< projected vertices (pixel coordinates), for row spans
   bool spans = false;  ///< all vertices in front of the eye: sx, sy valid
+  bool flat = false;   ///< its four vertex values are equal: constant all over it
   Owners owners;
 };
 
@@ -345,10 +346,21 @@ bool hit_triangle(const TriRec& tr, const Vec3& o, const Vec3& d, double& t, dou
 struct Frag {
   float t0, t1;    ///< view depth (ray parameter) of entry and exit; t1 = t0 for a surface hit
   uint8_t kind;    ///< 0 surface, 1 volume (surface first at equal depth)
+  uint8_t flat;    ///< a volume segment of a constant value (v0 = v1: its tet's flat)
   uint16_t pixel;  ///< index inside the work tile
   uint64_t key;
   Rgba v0, v1;     ///< values at entry and exit; a surface hit's shaded colour in v0
 };
+
+/// A run of constant-value volume segments is integrated once, over the
+/// sum of their lengths (a homogeneous medium's emission and absorption
+/// depend only on the path length in it, not on the gaps between the
+/// pieces). The lengths are summed in fixed point, so the sum - and the
+/// image - does not depend on the order they are added in: a pixel whose
+/// segments are all of one constant value needs no depth sort at all.
+constexpr double kRunUnit = 1.0 / (1 << 24);     ///< fixed-point unit of a run's length (view depth)
+constexpr double kRunMaxPiece = double(1ull << 38);  ///< longer segments are not merged (no overflow)
+inline uint64_t run_length(double len) { return uint64_t(std::llround(len / kRunUnit)); }
 
 inline bool frag_less(const Frag& a, const Frag& b) {
   if (a.t0 != b.t0) return a.t0 < b.t0;
@@ -1205,6 +1217,7 @@ bool Renderer::setup_band(int y0, int y1, int x0, int x1) {
                 t.sy[k] = float(pr[k][1]);
               }
               t.key = g.key;
+              t.flat = g.v[0] == g.v[1] && g.v[0] == g.v[2] && g.v[0] == g.v[3];
               bool cut_away = false;
               for (const CutPlane& cp : scene_.cuts) {
                 bool all = true;
@@ -1378,6 +1391,53 @@ void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, 
       part.depth = std::max<double>(f[i].t0, kept.lo);
       break;
     }
+  if (scene_.cuts.empty()) {
+    // no cut faces: runs of one constant value merged (see kRunUnit), the
+    // run integrated before anything else on the ray
+    bool run = false;
+    Rgba rc{};
+    uint64_t rlen = 0;
+    auto flush = [&] {
+      if (!run) return;
+      volume_piece(rc, rc, double(rlen) * kRunUnit * scale, part.rgb, trans, stop);
+      run = false;
+      rlen = 0;
+    };
+    for (size_t i = a; i < b; ++i) {
+      const Frag& g = f[i];
+      if (g.kind == 0) {
+        flush();
+        if (!(trans > stop)) break;
+        if (g.t0 >= kept.lo && g.t0 <= kept.hi) surface(g.v0);
+        continue;
+      }
+      const double t0 = std::max<double>(g.t0, kept.lo), t1 = std::min<double>(g.t1, kept.hi);
+      if (t0 > t1) continue;
+      if (g.flat && t1 - t0 < kRunMaxPiece) {
+        if (run && rc != g.v0) flush();
+        if (!run) {
+          if (!(trans > stop)) break;
+          run = true;
+          rc = g.v0;
+        }
+        rlen += run_length(t1 - t0);
+        continue;
+      }
+      flush();
+      if (!(trans > stop)) break;
+      const double span = double(g.t1) - double(g.t0);
+      auto at = [&](double t) {
+        const double u = span > 0 ? (t - g.t0) / span : 0;
+        Rgba v;
+        for (size_t k = 0; k < 4; ++k) v[k] = float(g.v0[k] + u * (g.v1[k] - g.v0[k]));
+        return v;
+      };
+      const bool clipped = t0 != double(g.t0) || t1 != double(g.t1);
+      volume_piece(clipped ? at(t0) : g.v0, clipped ? at(t1) : g.v1, (t1 - t0) * scale, part.rgb, trans, stop);
+    }
+    flush();
+    return;
+  }
   for (size_t i = a; i < b && trans > stop; ++i) {
     const Frag& g = f[i];
     if (g.kind == 0) {  // a surface hit, unless cut away
@@ -1463,6 +1523,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
             Frag f;
             f.t0 = f.t1 = float(t);
             f.kind = 0;
+            f.flat = 0;
             f.pixel = uint16_t(x - x0);
             f.key = tr.key;
             f.v0 = xray_ ? Rgba{0, 0, 0, 0} : shade(shading_, tr, bary, d);
@@ -1502,8 +1563,14 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
           f.t0 = float(lo);
           f.t1 = float(hi);
           f.kind = 1;
+          f.flat = t.flat;
           f.pixel = uint16_t(x - x0);
           f.key = t.key;
+          if (t.flat) {  // a constant value: no interpolation (and no rounding of it)
+            f.v0 = f.v1 = t.v[0];
+            frags.push_back(f);
+            continue;
+          }
           f.v0 = f.v1 = Rgba{0, 0, 0, 0};
           for (int i = 0; i < 4; ++i) {  // barycentric interpolation of the vertex values, in float (SIMD)
             const float l0 = float(std::max(0.0, a[i] + lo * bb[i])), l1 = float(std::max(0.0, a[i] + hi * bb[i]));
@@ -1535,6 +1602,35 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
       for (int x = 0; x < w; ++x) {
         const size_t lo = counts[size_t(x)], hi = counts[size_t(x) + 1];
         if (lo == hi) continue;
+        if (!xray_ && scene_.cuts.empty()) {
+          // every segment of one constant value: one run, whatever their
+          // order (what composite_volume would integrate after the sort)
+          const Rgba& c = frags[order[lo]].v0;
+          bool one = true;
+          for (size_t i = lo; i < hi && one; ++i) {
+            const Frag& g = frags[order[i]];
+            one = g.kind == 1 && g.flat && g.v0 == c && double(g.t1) - std::max<double>(g.t0, kept[x].lo) < kRunMaxPiece;
+          }
+          if (one) {
+            uint64_t rlen = 0;
+            double front = std::numeric_limits<double>::infinity();
+            for (size_t i = lo; i < hi; ++i) {
+              const Frag& g = frags[order[i]];
+              const double t0 = std::max<double>(g.t0, kept[x].lo), t1 = std::min<double>(g.t1, kept[x].hi);
+              if (g.t1 >= kept[x].lo && g.t0 <= kept[x].hi) front = std::min(front, t0);
+              if (t0 <= t1) rlen += run_length(t1 - t0);
+            }
+            const Vec3 d = rays_.dir(x0 + x, y);
+            const double scale = rays_.perspective ? norm(d) : 1.0;
+            RayState& ray = rays[x];
+            PartialPixel part;
+            part.depth = front;
+            if (rlen > 0) volume_piece(c, c, double(rlen) * kRunUnit * scale, part.rgb, part.trans,
+                                       (1 - kOpaque) / ray.acc.trans);
+            over(ray.acc, part);
+            continue;
+          }
+        }
         keys.resize(hi - lo);
         for (size_t i = lo; i < hi; ++i) {
           uint32_t bits;
