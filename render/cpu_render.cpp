@@ -222,6 +222,9 @@ struct Owners {
 /// A tet set up for the camera: barycentric coordinate i along the ray of
 /// pixel (x, y) is (A + Ax x + Ay y) + t (B + Bx x + By y).
 struct TetRec {
+  /// (the set-up writes every field it reads: no zeroing of 336 bytes when
+  /// the band's array grows, which a value-initialised resize did)
+  TetRec() {}
   double A[4], Ax[4], Ay[4], B[4], Bx[4], By[4];
   Rgba v[4];
   uint64_t key;
@@ -360,7 +363,7 @@ struct Frag {
 /// segments are all of one constant value needs no depth sort at all.
 constexpr double kRunUnit = 1.0 / (1 << 24);     ///< fixed-point unit of a run's length (view depth)
 constexpr double kRunMaxPiece = double(1ull << 38);  ///< longer segments are not merged (no overflow)
-inline uint64_t run_length(double len) { return uint64_t(std::llround(len / kRunUnit)); }
+inline uint64_t run_length(double len) { return uint64_t(len / kRunUnit + 0.5); }  // (len >= 0)
 
 inline bool frag_less(const Frag& a, const Frag& b) {
   if (a.t0 != b.t0) return a.t0 < b.t0;
@@ -475,14 +478,6 @@ Kept kept_interval(const std::vector<CutPlane>& cuts, const Vec3& o, const Vec3&
 
 // ---------------------------------------------------------------- the renderer
 
-/// A thread's working memory for render_tile, kept from tile to tile.
-struct TileScratch {
-  std::vector<Frag> frags, sorted;
-  std::vector<uint32_t> counts;
-  std::vector<uint64_t> keys;
-  std::vector<uint32_t> order;
-  uint64_t n = 0;  ///< fragments of the last tile
-};
 
 struct BrickView {
   size_t brick;
@@ -498,6 +493,19 @@ struct RayState {
   bool done = false;          ///< the far cut face is drawn: nothing behind counts
   bool inside = false;        ///< XRAY: an odd number of surface crossings so far
   double t_in = 0, len = 0;   ///< XRAY: where the open crossing entered; path length so far
+};
+
+/// A thread's working memory for render_tile, kept from tile to tile.
+struct TileScratch {
+  std::vector<Frag> frags, sorted;
+  std::vector<uint32_t> counts;
+  std::vector<uint64_t> keys;
+  std::vector<uint32_t> order;
+  std::vector<RayState> rays;  ///< the tile's pixels' rays
+  std::vector<Kept> kept;
+  std::vector<double> cell;     ///< (periodic cell) each ray's parameters inside it
+  std::vector<uint32_t> at;
+  uint64_t n = 0;  ///< fragments of the last tile
 };
 
 /// A tet in canonical vertex order (by atom id) at its positions, with
@@ -702,6 +710,7 @@ class Renderer {
   std::vector<TriRec> tri_scratch_;
   std::vector<Bounds3> box_scratch_;
   std::vector<uint8_t> ok_scratch_;
+  std::vector<uint32_t> pending_scratch_;
   /// per work tile of the band: (rank << 33 | triangle << 32 | index), by
   /// rank; tile i's are tile_items_[tile_first_[i] .. tile_first_[i + 1]),
   /// one array counted before it is filled, so the band's set-up knows its
@@ -1069,8 +1078,10 @@ bool Renderer::setup_band(int y0, int y1, int x0, int x1) {
   const bool may_fail = y1 - y0 > kWork || x1 - x0 > kWork;
   const double budget = double(mem_) / 2;
   uint64_t items = 0;  // work-tile entries so far
+  std::vector<uint32_t>& pending = pending_scratch_;  // a part's records binned, copied into tets_ after it
+  pending.clear();
   auto bytes = [&](uint64_t more_tets, uint64_t more_tris, uint64_t more_items) {
-    return double((tets_.size() + more_tets) * sizeof(TetRec) + (tris_.size() + more_tris) * sizeof(TriRec) +
+    return double((tets_.size() + pending.size() + more_tets) * sizeof(TetRec) + (tris_.size() + more_tris) * sizeof(TriRec) +
                   (items + more_items) * sizeof(uint64_t) + owners_.size() * sizeof(uint32_t) +
                   tile_first_.size() * sizeof(uint64_t));
   };
@@ -1128,7 +1139,7 @@ bool Renderer::setup_band(int y0, int y1, int x0, int x1) {
   auto room = [&](auto& recs, uint64_t more_items, bool tet) {
     if (!may_fail) return true;
     if (bytes(tet, !tet, more_items) > budget) return false;
-    if (recs.size() < recs.capacity()) return true;
+    if (recs.size() + (tet ? pending.size() : 0) < recs.capacity()) return true;
     return bytes(tet, !tet, more_items) + double(recs.capacity() * 2 * sizeof(recs[0])) <= budget;
   };
   // Every other set-up goes through the bricks and their chunks backwards,
@@ -1154,7 +1165,7 @@ bool Renderer::setup_band(int y0, int y1, int x0, int x1) {
     };
     // a record's owner list (several owners) and its work-tile entries,
     // counted; false (nothing added) when it does not fit the band
-    auto bin = [&](auto& recs, auto& rec, const Vec3& lo, const Vec3& hi, bool tet) {
+    auto bin = [&](auto& recs, auto& rec, const Vec3& lo, const Vec3& hi, bool tet, uint32_t deferred = UINT32_MAX) {
       Owners& o = rec.owners;
       const size_t owners_at = owners_.size();
       if (o.n > 1) {
@@ -1169,7 +1180,10 @@ bool Renderer::setup_band(int y0, int y1, int x0, int x1) {
       }
       each_bin(rec.box, o, 0, [&](size_t tile, uint64_t) { ++tile_first_[tile + 1]; });
       items += n;
-      recs.push_back(rec);
+      if (deferred != UINT32_MAX)
+        pending.push_back(deferred);
+      else
+        recs.push_back(rec);
       return true;
     };
 
@@ -1204,15 +1218,19 @@ bool Renderer::setup_band(int y0, int y1, int x0, int x1) {
               const Vec3(&p)[4] = g.p;
               Vec3 pr[4];
               TetRec& t = recs[i];
-              // first whether this rank draws it (a neighbour brick's tets
-              // mostly go to another rank); the same tets pass as before
+              // first whether it reaches the band (most of a brick's tets
+              // do not, with several bands), then whether this rank draws
+              // it (a neighbour brick's tets mostly go to another rank);
+              // the same tets pass as in any other order of the tests
+              for (int k = 0; k < 4; ++k) pr[k] = (*proj_)(p[k]);
+              if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
+              if (t.box.y1 < y0 || t.box.y0 >= y1 || t.box.x1 < x0 || t.box.x0 >= x1) continue;
               boxes[i] = Bounds3{};
               for (int k = 0; k < 4; ++k) boxes[i].extend(p[k]);
               find_owners(boxes[i].lo, boxes[i].hi, bv.dests, t.owners, nullptr);
               if (t.owners.n == 1 && !mine(t.owners.first)) continue;  // another rank draws it
               for (int k = 0; k < 4; ++k) {
                 t.v[k] = g.v[k];
-                pr[k] = (*proj_)(p[k]);
                 t.sx[k] = float(pr[k][0]);
                 t.sy[k] = float(pr[k][1]);
               }
@@ -1225,15 +1243,22 @@ bool Renderer::setup_band(int y0, int y1, int x0, int x1) {
                 cut_away = cut_away || all;
               }
               if (cut_away) continue;
-              if (!pixel_box(pr, 4, scene_.width, scene_.height, t.box)) continue;
-              if (t.box.y1 < y0 || t.box.y0 >= y1 || t.box.x1 < x0 || t.box.x0 >= x1) continue;
               if (!setup_tet(p, rays_, t)) continue;
               t.spans = pr[0][2] > 1e-9 && pr[1][2] > 1e-9 && pr[2][2] > 1e-9 && pr[3][2] > 1e-9;
               ok[i] = 1;
             }
           });
           for (size_t i = 0; i < m; ++i)
-            if (ok[i] && !bin(tets_, recs[i], boxes[i].lo, boxes[i].hi, true)) return fail();
+            if (ok[i] && !bin(tets_, recs[i], boxes[i].lo, boxes[i].hi, true, uint32_t(i))) return fail();
+          // the records kept, copied in parallel (a serial copy of 336
+          // bytes a tet was most of the binning's time)
+          const size_t base = tets_.size();
+          tets_.resize(base + pending.size());
+          tbb::parallel_for(tbb::blocked_range<size_t>(0, pending.size(), 4096),
+                            [&](const tbb::blocked_range<size_t>& rg) {
+                              for (size_t j = rg.begin(); j != rg.end(); ++j) tets_[base + j] = recs[pending[j]];
+                            });
+          pending.clear();
         }
       }
     }
@@ -1478,62 +1503,72 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
   uint64_t& nfrags = s.n;
   const int ty = (y0 - setup_y0_) / kWork;
   const int x0 = tx * kWork, x1 = std::min(scene_.width, x0 + kWork);
-  const int w = x1 - x0;
+  const int w = x1 - x0, th = y1 - y0;
   const size_t tile = size_t(ty * tiles_x_ + tx);
   const std::span<const uint64_t> items(tile_items_.data() + tile_first_[tile], tile_first_[tile + 1] - tile_first_[tile]);
   const Rgb& bg = scene_.background;
-  RayState rays[kWork];
-  Kept kept[kWork];
-  // the ray parameters inside a periodic cell, per pixel of the row: the
-  // copies' parts outside it are not drawn
-  double cell_lo[kWork], cell_hi[kWork];
-  // one pixel row at a time, and in it one brick at a time, nearest first:
-  // the brick's fragments are sorted per pixel and composited into its
-  // partial pixels, which go under the row's rays ("over")
+  // the tile's pixels, p = (y - y0) * kWork + (x - x0): their rays, the
+  // part of each the cut planes keep and, in a periodic cell, the ray
+  // parameters inside it (the copies' parts outside it are not drawn)
+  s.rays.resize(size_t(kWork) * kWork);
+  s.kept.resize(size_t(kWork) * kWork);
+  s.cell.resize(size_t(kWork) * kWork * 2);
+  RayState* const rays = s.rays.data();
+  Kept* const kept = s.kept.data();
+  double* const cell = s.cell.data();
   const size_t W = size_t(scene_.width);
   for (int y = y0; y < y1; ++y) {
     const size_t row = size_t(y - band_y0) * W + size_t(x0);
     for (int x = 0; x < w; ++x) {
-      rays[x] = from_ >= 0 ? ray_in_[row + size_t(x)] : RayState{};
-      kept[x] = kept_interval(scene_.cuts, rays_.origin(x0 + x, y), rays_.dir(x0 + x, y));
-      cell_lo[x] = 0;
-      cell_hi[x] = std::numeric_limits<double>::infinity();
-      if (clip_.active()) clip_.clip(rays_.origin(x0 + x, y), rays_.dir(x0 + x, y), cell_lo[x], cell_hi[x]);
+      const size_t p = size_t(y - y0) * kWork + size_t(x);
+      rays[p] = from_ >= 0 ? ray_in_[row + size_t(x)] : RayState{};
+      kept[p] = kept_interval(scene_.cuts, rays_.origin(x0 + x, y), rays_.dir(x0 + x, y));
+      cell[2 * p] = 0;
+      cell[2 * p + 1] = std::numeric_limits<double>::infinity();
+      if (clip_.active()) clip_.clip(rays_.origin(x0 + x, y), rays_.dir(x0 + x, y), cell[2 * p], cell[2 * p + 1]);
     }
-    // a ray that is opaque, or ends at the far cut, needs no later brick
-    auto finished = [&](int x) { return !xray_ && (rays[x].done || rays[x].acc.trans <= 1 - kOpaque); };
-    for (size_t first = 0; first < items.size();) {
-      const uint32_t rank = uint32_t(items[first] >> 33);
-      size_t last = first;
-      while (last < items.size() && uint32_t(items[last] >> 33) == rank) ++last;
-      frags.clear();
-      for (size_t it = first; it < last; ++it) {
-        const uint32_t index = uint32_t(items[it]);
-        if (items[it] >> 32 & 1) {  // a surface triangle
-          const TriRec& tr = tris_[index];
-          if (y < tr.box.y0 || y > tr.box.y1) continue;
-          const int px0 = std::max(x0, tr.box.x0), px1 = std::min(x1 - 1, tr.box.x1);
+  }
+  // a ray that is opaque, or ends at the far cut, needs no later brick
+  auto finished = [&](size_t p) { return !xray_ && (rays[p].done || rays[p].acc.trans <= 1 - kOpaque); };
+  // One brick at a time, nearest first, over the whole tile: each record's
+  // fragments on every row of the tile it covers (its record read once),
+  // then each pixel's sorted by depth and composited into the brick's
+  // partial pixel, which goes under the pixel's ray ("over").
+  for (size_t first = 0; first < items.size();) {
+    const uint32_t rank = uint32_t(items[first] >> 33);
+    size_t last = first;
+    while (last < items.size() && uint32_t(items[last] >> 33) == rank) ++last;
+    frags.clear();
+    for (size_t it = first; it < last; ++it) {
+      const uint32_t index = uint32_t(items[it]);
+      if (items[it] >> 32 & 1) {  // a surface triangle
+        const TriRec& tr = tris_[index];
+        const int ry0 = std::max(y0, tr.box.y0), ry1 = std::min(y1 - 1, tr.box.y1);
+        const int px0 = std::max(x0, tr.box.x0), px1 = std::min(x1 - 1, tr.box.x1);
+        for (int y = ry0; y <= ry1; ++y)
           for (int x = px0; x <= px1; ++x) {
-            if (finished(x - x0)) continue;
+            const size_t p = size_t(y - y0) * kWork + size_t(x - x0);
+            if (finished(p)) continue;
             const Vec3 o = rays_.origin(x, y), d = rays_.dir(x, y);
             double t, bary[3];
             if (!hit_triangle(tr, o, d, t, bary)) continue;
-            if (!(t >= cell_lo[x - x0] && t < cell_hi[x - x0])) continue;  // a copy's part outside the cell
+            if (!(t >= cell[2 * p] && t < cell[2 * p + 1])) continue;  // a copy's part outside the cell
             if (!owns(tr.owners, rank, x, y, t)) continue;
             Frag f;
             f.t0 = f.t1 = float(t);
             f.kind = 0;
             f.flat = 0;
-            f.pixel = uint16_t(x - x0);
+            f.pixel = uint16_t(p);
             f.key = tr.key;
             f.v0 = xray_ ? Rgba{0, 0, 0, 0} : shade(shading_, tr, bary, d);
             f.v1 = f.v0;
             frags.push_back(f);
           }
-          continue;
-        }
-        const TetRec& t = tets_[index];
-        if (y < t.box.y0 || y > t.box.y1) continue;
+        continue;
+      }
+      const TetRec& t = tets_[index];
+      const int ry0 = std::max(y0, t.box.y0), ry1 = std::min(y1 - 1, t.box.y1);
+      for (int y = ry0; y <= ry1; ++y) {
         int px0 = std::max(x0, t.box.x0), px1 = std::min(x1 - 1, t.box.x1);
         if (t.spans && !row_span(t, y, px0, px1)) continue;
         double a0[4], ax[4], b0[4], bx[4];
@@ -1543,9 +1578,11 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
           b0[i] = t.B[i] + t.By[i] * y;
           bx[i] = t.Bx[i];
         }
+        const size_t prow = size_t(y - y0) * kWork;
         for (int x = px0; x <= px1; ++x) {
-          if (finished(x - x0)) continue;
-          double lo = cell_lo[x - x0], hi = cell_hi[x - x0];
+          const size_t p = prow + size_t(x - x0);
+          if (finished(p)) continue;
+          double lo = cell[2 * p], hi = cell[2 * p + 1];
           double a[4], bb[4];
           bool miss = false;
           for (int i = 0; i < 4; ++i) {
@@ -1564,7 +1601,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
           f.t1 = float(hi);
           f.kind = 1;
           f.flat = t.flat;
-          f.pixel = uint16_t(x - x0);
+          f.pixel = uint16_t(p);
           f.key = t.key;
           if (t.flat) {  // a constant value: no interpolation (and no rounding of it)
             f.v0 = f.v1 = t.v[0];
@@ -1582,25 +1619,30 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
           frags.push_back(f);
         }
       }
-      first = last;
-      nfrags += frags.size();
-      // Bucket the brick's fragments by pixel (indices only), then sort
-      // each pixel's by depth through keys (the bits of a positive float
-      // order as integers, then the fragment index); runs of equal depth
-      // are ordered by the full rule, so the order never depends on the
-      // order fragments were made in.
-      if (frags.size() > 0xffffffffu) throw IoError("render: too many fragments in one row of a work tile");
-      counts.assign(size_t(kWork) + 1, 0);
-      for (const Frag& f : frags) ++counts[size_t(f.pixel) + 1];
-      for (size_t i = 1; i < counts.size(); ++i) counts[i] += counts[i - 1];
-      order.resize(frags.size());
-      {
-        uint32_t at[kWork];
-        std::copy(counts.begin(), counts.end() - 1, at);
-        for (size_t i = 0; i < frags.size(); ++i) order[at[frags[i].pixel]++] = uint32_t(i);
-      }
-      for (int x = 0; x < w; ++x) {
-        const size_t lo = counts[size_t(x)], hi = counts[size_t(x) + 1];
+    }
+    first = last;
+    nfrags += frags.size();
+    // Bucket the brick's fragments by pixel (indices only), then sort
+    // each pixel's by depth through keys (the bits of a positive float
+    // order as integers, then the fragment index); runs of equal depth
+    // are ordered by the full rule, so the order never depends on the
+    // order fragments were made in.
+    if (frags.size() > 0xffffffffu) throw IoError("render: too many fragments in one work tile");
+    const size_t npx = size_t(kWork) * kWork;
+    counts.assign(npx + 1, 0);
+    for (const Frag& f : frags) ++counts[size_t(f.pixel) + 1];
+    for (size_t i = 1; i < counts.size(); ++i) counts[i] += counts[i - 1];
+    order.resize(frags.size());
+    {
+      s.at.assign(counts.begin(), counts.end() - 1);
+      uint32_t* const at = s.at.data();
+      for (size_t i = 0; i < frags.size(); ++i) order[at[frags[i].pixel]++] = uint32_t(i);
+    }
+    for (int py = 0; py < th; ++py)
+      for (int px = 0; px < w; ++px) {
+        const size_t p = size_t(py) * kWork + size_t(px);
+        const int x = x0 + px, y = y0 + py;
+        const size_t lo = counts[p], hi = counts[p + 1];
         if (lo == hi) continue;
         if (!xray_ && scene_.cuts.empty()) {
           // every segment of one constant value: one run, whatever their
@@ -1609,24 +1651,24 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
           bool one = true;
           for (size_t i = lo; i < hi && one; ++i) {
             const Frag& g = frags[order[i]];
-            one = g.kind == 1 && g.flat && g.v0 == c && double(g.t1) - std::max<double>(g.t0, kept[x].lo) < kRunMaxPiece;
+            one = g.kind == 1 && g.flat && g.v0 == c && double(g.t1) - std::max<double>(g.t0, kept[p].lo) < kRunMaxPiece;
           }
           if (one) {
             uint64_t rlen = 0;
             double front = std::numeric_limits<double>::infinity();
             for (size_t i = lo; i < hi; ++i) {
               const Frag& g = frags[order[i]];
-              const double t0 = std::max<double>(g.t0, kept[x].lo), t1 = std::min<double>(g.t1, kept[x].hi);
-              if (g.t1 >= kept[x].lo && g.t0 <= kept[x].hi) front = std::min(front, t0);
+              const double t0 = std::max<double>(g.t0, kept[p].lo), t1 = std::min<double>(g.t1, kept[p].hi);
+              if (g.t1 >= kept[p].lo && g.t0 <= kept[p].hi) front = std::min(front, t0);
               if (t0 <= t1) rlen += run_length(t1 - t0);
             }
-            const Vec3 d = rays_.dir(x0 + x, y);
+            const Vec3 d = rays_.dir(x, y);
             const double scale = rays_.perspective ? norm(d) : 1.0;
-            RayState& ray = rays[x];
+            RayState& ray = rays[p];
             PartialPixel part;
             part.depth = front;
-            if (rlen > 0) volume_piece(c, c, double(rlen) * kRunUnit * scale, part.rgb, part.trans,
-                                       (1 - kOpaque) / ray.acc.trans);
+            if (rlen > 0)
+              volume_piece(c, c, double(rlen) * kRunUnit * scale, part.rgb, part.trans, (1 - kOpaque) / ray.acc.trans);
             over(ray.acc, part);
             continue;
           }
@@ -1649,14 +1691,14 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
         }
         sorted.resize(keys.size());
         for (size_t i = 0; i < keys.size(); ++i) sorted[i] = frags[uint32_t(keys[i])];
-        const Vec3 d = rays_.dir(x0 + x, y);
+        const Vec3 d = rays_.dir(x, y);
         const double scale = rays_.perspective ? norm(d) : 1.0;
-        RayState& ray = rays[x];
+        RayState& ray = rays[p];
         if (xray_ && clip_.active()) {
           // a periodic cell: the chords of the tets' clipped copies, only
           // the kept part
           for (const Frag& g : sorted) {
-            const double t0 = std::max<double>(g.t0, kept[x].lo), t1 = std::min<double>(g.t1, kept[x].hi);
+            const double t0 = std::max<double>(g.t0, kept[p].lo), t1 = std::min<double>(g.t1, kept[p].hi);
             if (t1 > t0) {
               ray.len += (t1 - t0) * scale;
               ray.acc.depth = std::min(ray.acc.depth, t0);
@@ -1673,7 +1715,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
               continue;
             }
             ray.inside = false;
-            const double t0 = std::max<double>(ray.t_in, kept[x].lo), t1 = std::min<double>(g.t0, kept[x].hi);
+            const double t0 = std::max<double>(ray.t_in, kept[p].lo), t1 = std::min<double>(g.t0, kept[p].hi);
             if (t1 > t0) {
               ray.len += (t1 - t0) * scale;
               ray.acc.depth = std::min(ray.acc.depth, t0);
@@ -1682,16 +1724,19 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
           continue;
         }
         PartialPixel part;
-        composite_volume(sorted, 0, sorted.size(), scale, kept[x], d, part, (1 - kOpaque) / ray.acc.trans, ray);
+        composite_volume(sorted, 0, sorted.size(), scale, kept[p], d, part, (1 - kOpaque) / ray.acc.trans, ray);
         over(ray.acc, part);
       }
-    }
+  }
+  for (int y = y0; y < y1; ++y) {
+    const size_t row = size_t(y - band_y0) * W + size_t(x0);
+    const RayState* const rrow = rays + size_t(y - y0) * kWork;
     if (to_ >= 0) {  // the rank behind goes on with these rays
-      std::copy(rays, rays + w, ray_out_ + row);
+      std::copy(rrow, rrow + w, ray_out_ + row);
       continue;
     }
     for (int x = 0; x < w; ++x) {
-      const RayState& ray = rays[x];
+      const RayState& ray = rrow[x];
       const double scale = rays_.perspective ? norm(rays_.dir(x0 + x, y)) : 1.0;
       double rgb[3], premul[3], alpha = 0;
       if (xray_) {
@@ -1720,6 +1765,7 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
     }
   }
 }
+
 
 RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRowSink* fsink) {
   const Stopwatch clock;
@@ -1779,8 +1825,12 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   trace.mark("P", -1, -1);
   rank_exchange(comm, "", failed);
   const int W = scene_.width, H = scene_.height;
-  // band height: the scene's tile, rounded to work tiles, and lowered
-  // until the estimated setup of the band's tets fits half the budget
+  // band height: the scene's tile, or taller while the band's pixels fit
+  // a 64th of --mem (every band sets up again each tet over it, and reads
+  // again the brick chunks the cache let go: a 1080p frame of 6.75M tets
+  // read the mesh five times in bands of 256 rows), rounded to work tiles,
+  // then lowered until the estimated setup of the band's tets fits half
+  // the budget
   int band_h = std::max(kWork, scene_.tile / kWork * kWork);
   {
     // and no taller than its pixels fit a sixteenth of --mem (the band's
@@ -1789,6 +1839,10 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
     const double per_px = 4.0 + (fsink_ ? 20.0 : 0.0) + (to_ >= 0 ? 2.0 * sizeof(RayState) : 0.0) +
                           (from_ >= 0 ? double(sizeof(RayState)) : 0.0);
     const double rows = double(mem_) / 16 / per_px / double(W);
+    const double tall = double(mem_) / 64 / per_px / double(W);
+    // (a single process: the ranks of an mpirun chain keep the scene's
+    // tile, their bands being the same whatever each one's buffers)
+    if (comm.size() == 1) band_h = std::max(band_h, int(std::min(tall, 1e9)) / kWork * kWork);
     band_h = std::max(kWork, std::min(band_h, int(std::min(rows, 1e9)) / kWork * kWork));
   }
   auto estimate = [&](int y0, int y1) {
@@ -1930,6 +1984,7 @@ RenderReport Renderer::run(const Scene& view, const RowSink& sink, const FloatRo
   tri_scratch_ = {};
   box_scratch_ = {};
   ok_scratch_ = {};
+  pending_scratch_ = {};
   if (comm.size() > 1) {
     // every rank's failure (the chain passed only markers), and the counts
     // summed over the ranks
