@@ -215,23 +215,24 @@ std::vector<uint64_t> copy_offsets(const CellClip& clip, size_t n, const Shifts&
 /// triangle's bounding box meets: one (the common case) is kept inline,
 /// several in the band's list at `at`.
 struct Owners {
-  uint32_t first = 0, n = 0;
-  uint64_t at = 0;
+  uint32_t first, n;  ///< (no initialisers: find_owners sets them; see TetRec)
+  uint64_t at;
 };
 
 /// A tet set up for the camera: barycentric coordinate i along the ray of
 /// pixel (x, y) is (A + Ax x + Ay y) + t (B + Bx x + By y).
 struct TetRec {
-  /// (the set-up writes every field it reads: no zeroing of 336 bytes when
-  /// the band's array grows, which a value-initialised resize did)
+  /// (the set-up writes every field it reads: nothing is written when the
+  /// band's array grows - a value-initialised resize zeroed 336 bytes a
+  /// record, serially, and touched every page)
   TetRec() {}
   double A[4], Ax[4], Ay[4], B[4], Bx[4], By[4];
   Rgba v[4];
   uint64_t key;
   PixelBox box;
   float sx[4], sy[4];  ///< projected vertices (pixel coordinates), for row spans
-  bool spans = false;  ///< all vertices in front of the eye: sx, sy valid
-  bool flat = false;   ///< its four vertex values are equal: constant all over it
+  bool spans;  ///< all vertices in front of the eye: sx, sy valid
+  bool flat;   ///< its four vertex values are equal: constant all over it
   Owners owners;
 };
 
@@ -860,7 +861,7 @@ void Renderer::prepare_view() {
       corners[c] = (*proj_)({c & 1 ? hi[0] : lo[0], c & 2 ? hi[1] : lo[1], c & 4 ? hi[2] : lo[2]});
     BrickView v{b, {}, b < toff.size() ? toff[b] : 0, dens_ ? dens_->count(b) : b < soff.size() ? soff[b] : 0, {}};
     if (!pixel_box(corners, 8, scene_.width, scene_.height, v.box)) continue;
-    Owners all;
+    Owners all{};
     find_owners(lo, hi, {}, all, &v.dests);
     any = true;
     bricks_.push_back(v);
@@ -1016,7 +1017,7 @@ std::shared_ptr<const BrickTets> Renderer::brick_tets(size_t b, uint64_t at, uin
                 if (images) p = p + image_offset(cell, image_of(imgs[i], k));
                 box.extend(p);
               }
-              Owners o;
+              Owners o{};
               list.clear();
               find_owners(box.lo, box.hi, *dests, o, &list);
               keep[i] = std::any_of(list.begin(), list.end(), [&](uint32_t r) { return mine(r); });
@@ -1541,6 +1542,12 @@ void Renderer::render_tile(int tx, int y0, int y1, std::vector<uint8_t>& band, i
     frags.clear();
     for (size_t it = first; it < last; ++it) {
       const uint32_t index = uint32_t(items[it]);
+      if (it + 4 < last && !(items[it + 4] >> 32 & 1)) {
+        // the records lie scattered in the band's array: the one four
+        // entries on, fetched while this one is drawn
+        const char* const r = reinterpret_cast<const char*>(&tets_[uint32_t(items[it + 4])]);
+        for (size_t o = 0; o < sizeof(TetRec); o += 64) __builtin_prefetch(r + o);
+      }
       if (items[it] >> 32 & 1) {  // a surface triangle
         const TriRec& tr = tris_[index];
         const int ry0 = std::max(y0, tr.box.y0), ry1 = std::min(y1 - 1, tr.box.y1);
