@@ -11,7 +11,7 @@ add_library(mvis::core ALIAS mvis_core)
 target_include_directories(mvis_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mvis_core PUBLIC fmt::fmt PRIVATE mvis::warnings mvis::sanitize)
 
-add_library(mvis_store brick_file.cpp defects.cpp density_surface.cpp h5.cpp mesh.cpp pattern_mesh.cpp simplified.cpp stage.cpp store.cpp structure.cpp verify.cpp)
+add_library(mvis_store brick_file.cpp chunk_merge.cpp defects.cpp density_surface.cpp h5.cpp mesh.cpp pattern_mesh.cpp simplified.cpp stage.cpp store.cpp structure.cpp verify.cpp)
 add_library(mvis::store ALIAS mvis_store)
 target_compile_definitions(mvis_store PRIVATE MVIS_VERSION="${PROJECT_VERSION}")
 target_link_libraries(mvis_store

@@ -600,7 +600,7 @@ std::vector<std::string> read_strings(hid_t loc, const std::string& name) {
 ChunkedWriter::ChunkedWriter(hid_t loc, const std::string& name, hid_t type, size_t elem_size,
                              hsize_t rows, hsize_t cols, hsize_t chunk_rows, bool compress)
     : name_(name), elem_(elem_size), row_bytes_(elem_size * cols), compress_(compress), rows_(rows), cols_(cols),
-      chunk_rows_(std::max<hsize_t>(1, std::min(chunk_rows, std::max<hsize_t>(rows, 1)))) {
+      chunk_rows_(chunk_rows_for(rows, chunk_rows)) {
   hsize_t dims[2] = {rows, cols};
   hsize_t chunk[2] = {chunk_rows_, cols};
   const int nd = cols == 1 ? 1 : 2;
@@ -614,6 +614,23 @@ ChunkedWriter::ChunkedWriter(hid_t loc, const std::string& name, hid_t type, siz
 }
 
 ChunkedWriter::~ChunkedWriter() = default;
+
+hsize_t ChunkedWriter::chunk_rows_for(hsize_t rows, hsize_t chunk_rows) {
+  return std::max<hsize_t>(1, std::min(chunk_rows, std::max<hsize_t>(rows, 1)));
+}
+
+void ChunkedWriter::set_source(std::function<std::string(uint64_t)> source) {
+  if (written_rows_ != 0) throw InternalError(fmt::format("{}: a chunk source set after rows", name_));
+  source_ = std::move(source);
+}
+
+void ChunkedWriter::skip(size_t rows) {
+  if (!source_) throw InternalError(fmt::format("{}: rows skipped without a chunk source", name_));
+  if (written_rows_ + rows > rows_)
+    throw InternalError(fmt::format("{}: appending past the dataset end", name_));
+  written_rows_ += rows;
+  ready_ = static_cast<size_t>(written_rows_ / chunk_rows_ - chunks_out_);
+}
 
 void ChunkedWriter::append(const void* data, size_t rows) {
   if (written_rows_ + rows > rows_)
@@ -629,6 +646,10 @@ void ChunkedWriter::finish() {
   finished_ = true;
   if (written_rows_ != rows_)
     throw InternalError(fmt::format("{}: {} of {} rows written", name_, written_rows_, rows_));
+  if (source_) {  // the last, partial chunk too (padded where it was packed)
+    ready_ = static_cast<size_t>((rows_ + chunk_rows_ - 1) / chunk_rows_ - chunks_out_);
+    return;
+  }
   const size_t cb = chunk_bytes();
   if (pending_.size() % cb != 0) pending_.resize((pending_.size() / cb + 1) * cb, 0);
   ready_ = pending_.size() / cb;
@@ -661,21 +682,42 @@ void ChunkedWriter::Packed::append_checksum() {
 }
 
 ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
-  const size_t cb = chunk_bytes();
+  return pack_raw(pending_.data() + k * chunk_bytes(), chunk_bytes(), elem_, compress_, name_);
+}
+
+std::string ChunkedWriter::pack_chunk(const unsigned char* raw, size_t bytes, size_t elem, bool compress,
+                                      const std::string& name) {
+  const Packed p = pack_raw(raw, bytes, elem, compress, name);
+  const size_t body = p.raw_out ? bytes + (p.summed ? 4 : 0) : p.filtered.size();
+  std::string out(8 + body, '\0');
+  std::memcpy(out.data(), &p.filter_mask, 4);
+  std::memcpy(out.data() + 4, &p.crc, 4);
+  if (!p.raw_out) {
+    std::memcpy(out.data() + 8, p.filtered.data(), body);
+  } else {
+    std::memcpy(out.data() + 8, raw, bytes);
+    // the checksum after the chunk, little-endian, as HDF5's filter has it
+    for (int b = 0; p.summed && b < 4; ++b) out[8 + bytes + b] = static_cast<char>(p.sum >> (8 * b));
+  }
+  return out;
+}
+
+ChunkedWriter::Packed ChunkedWriter::pack_raw(const unsigned char* raw, size_t cb, size_t elem, bool compress,
+                                              const std::string& name) {
   Packed p;
-  p.raw = pending_.data() + k * cb;
+  p.raw = raw;
   p.crc = libdeflate_crc32(0, p.raw, cb);
-  if (!compress_) {
+  if (!compress) {
     p.stored(cb);
     return p;
   }
   // HDF5's shuffle filter: byte b of every element, then byte b+1, ...
   std::vector<unsigned char> shuf(cb);
-  const size_t n = cb / elem_;
-  for (size_t b = 0; b < elem_; ++b) {
+  const size_t n = cb / elem;
+  for (size_t b = 0; b < elem; ++b) {
     unsigned char* dst = shuf.data() + b * n;
     const unsigned char* s = p.raw + b;
-    for (size_t e = 0; e < n; ++e) dst[e] = s[e * elem_];
+    for (size_t e = 0; e < n; ++e) dst[e] = s[e * elem];
   }
   libdeflate_compressor* z = thread_compressor();
   if (!z) throw std::bad_alloc();
@@ -691,7 +733,7 @@ ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
     return p;
   }
   const size_t got = libdeflate_zlib_compress(z, shuf.data(), shuf.size(), out.data(), out.size());
-  if (got == 0) throw InternalError(fmt::format("{}: chunk compression failed", name_));
+  if (got == 0) throw InternalError(fmt::format("{}: chunk compression failed", name));
   out.resize(got);
   p.filtered = std::move(out);
   p.append_checksum();
@@ -703,12 +745,39 @@ void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t co
   for (auto* w : ws) MVIS_CHECK(w->ready_ >= count);
   const size_t nw = ws.size();
   std::vector<Packed> packed(count * nw);
-  tbb::parallel_for(size_t(0), count * nw, [&](size_t t) { packed[t] = ws[t % nw]->pack(t / nw); });
+  // chunks packed elsewhere come from their sources, in the write order
+  // (a source may wait for another rank's message: on this thread only)
+  std::vector<std::string> sourced(count * nw);
+  bool local = false;
+  for (size_t t = 0; t < count * nw; ++t) {
+    ChunkedWriter& w = *ws[t % nw];
+    if (!w.source_) {
+      local = true;
+      continue;
+    }
+    sourced[t] = w.source_(w.chunks_out_ + t / nw);
+    if (sourced[t].size() < 8) throw InternalError(fmt::format("{}: a sourced chunk without its header", w.name_));
+  }
+  if (local)
+    tbb::parallel_for(size_t(0), count * nw, [&](size_t t) {
+      if (!ws[t % nw]->source_) packed[t] = ws[t % nw]->pack(t / nw);
+    });
   for (size_t t = 0; t < count * nw; ++t) {
     ChunkedWriter& w = *ws[t % nw];
     hsize_t offset[2] = {w.chunks_out_ * w.chunk_rows_, 0};
     const Packed& p = packed[t];
     herr_t e;
+    if (w.source_) {
+      const std::string& c = sourced[t];
+      uint32_t mask = 0, crc = 0;
+      std::memcpy(&mask, c.data(), 4);
+      std::memcpy(&crc, c.data() + 4, 4);
+      e = H5Dwrite_chunk(w.dset_, H5P_DEFAULT, mask, offset, c.size() - 8, c.data() + 8);
+      check(e, "writing dataset '" + w.name_ + "' (disk full?)");
+      ++w.chunks_out_;
+      w.crc_ = static_cast<uint32_t>(crc32_combine(w.crc_, crc, static_cast<z_off_t>(w.chunk_bytes())));
+      continue;
+    }
     if (!p.raw_out) {
       e = H5Dwrite_chunk(w.dset_, H5P_DEFAULT, p.filter_mask, offset, p.filtered.size(), p.filtered.data());
     } else {
@@ -736,7 +805,7 @@ void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t co
     w.crc_ = static_cast<uint32_t>(crc32_combine(w.crc_, packed[t].crc, static_cast<z_off_t>(w.chunk_bytes())));
   }
   for (auto* w : ws) {
-    w->pending_.erase(w->pending_.begin(), w->pending_.begin() + count * w->chunk_bytes());
+    if (!w->source_) w->pending_.erase(w->pending_.begin(), w->pending_.begin() + count * w->chunk_bytes());
     w->ready_ -= count;
   }
 }

@@ -98,6 +98,71 @@ FILE* open_brick(const std::string& path, const std::string& params, Header& h) 
   return f;
 }
 
+/// Where each part of a brick file starts (bytes from its beginning), for
+/// a file of `params` with header h: a brick file holds, after the header,
+/// tets, faces, [tet images, face images,] face normals, vertex normals,
+/// pattern runs and the end mark.
+struct BrickLayout {
+  uint64_t tets, faces, tet_images, face_images, face_normals, vertex_normals, runs, end, size;
+};
+BrickLayout brick_layout(const std::string& params, const Header& h) {
+  static_assert(sizeof(Header) == 72 && sizeof(std::array<int64_t, 4>) == 32 && sizeof(TetImages) == 12 &&
+                sizeof(TriImages) == 9 && sizeof(std::array<float, 3>) == 12 && sizeof(std::array<int64_t, 2>) == 16);
+  BrickLayout l{};
+  const uint64_t im = h.images ? 1 : 0;
+  l.tets = 8 + 8 + params.size() + sizeof(Header);
+  l.faces = l.tets + 32 * h.tets;
+  l.tet_images = l.faces + 24 * h.faces;
+  l.face_images = l.tet_images + 12 * im * h.tets;
+  l.face_normals = l.face_images + 9 * im * h.faces;
+  l.vertex_normals = l.face_normals + 12 * h.faces;
+  l.runs = l.vertex_normals + 12 * h.owned;
+  l.end = l.runs + 16 * h.runs;
+  l.size = l.end + 8;
+  return l;
+}
+
+/// The header of every brick file, checked against the store's bricks;
+/// `check_size`: each file's size too (for reading parts of it).
+std::vector<Header> brick_headers(const Store& store, const std::vector<std::string>& files,
+                                  const std::string& params, bool check_size) {
+  const auto& bricks = store.bricks();
+  if (files.size() != bricks.size()) throw InternalError("commit_mesh: one file per brick expected");
+  std::vector<Header> hs(files.size());
+  for (size_t b = 0; b < files.size(); ++b) {
+    Header& h = hs[b];
+    FILE* f = open_brick(files[b], params, h);
+    if (!f) throw IoError(fmt::format("{}: missing or damaged", files[b]));
+    bool whole = true;
+    if (check_size) {
+      whole = std::fseek(f, 0, SEEK_END) == 0 && std::ftell(f) == static_cast<long>(brick_layout(params, h).size);
+      char end[8];
+      whole = whole && std::fseek(f, static_cast<long>(brick_layout(params, h).end), SEEK_SET) == 0 &&
+              get(f, end, 8) && std::memcmp(end, kEnd, 8) == 0;
+    }
+    std::fclose(f);
+    if (!whole) throw IoError(fmt::format("{}: missing or damaged", files[b]));
+    if (h.images != hs[0].images) throw InternalError(fmt::format("brick {}: image shifts in some bricks only", b));
+    if (h.owned != bricks[b].count)
+      throw InternalError(fmt::format("brick {}: {} vertex normals for {} atoms", b, h.owned, bricks[b].count));
+  }
+  return hs;
+}
+
+/// A brick file's pattern runs only.
+void read_anchor_runs(const std::string& path, const std::string& params, const Header& h,
+                      std::vector<std::array<int64_t, 2>>& runs) {
+  runs.resize(h.runs);
+  FILE* f = std::fopen(path.c_str(), "rb");
+  const bool ok = f && std::fseek(f, static_cast<long>(brick_layout(params, h).runs), SEEK_SET) == 0 &&
+                  get(f, runs.data(), h.runs);
+  if (f) std::fclose(f);
+  if (!ok) throw IoError(fmt::format("{}: missing or damaged", path));
+}
+
+/// The rows of commit_mesh's chunks.
+constexpr hsize_t kMeshChunkRows = 1u << 14;
+
 }  // namespace
 
 bool read_brick_mesh(const std::string& path, const std::string& params, BrickMesh& m) {
@@ -124,24 +189,54 @@ bool read_brick_mesh(const std::string& path, const std::string& params, BrickMe
   return ok;
 }
 
+chunk_merge::Plan mesh_merge_plan(const Store& store, const std::vector<std::string>& files,
+                                  const std::string& params) {
+  const std::vector<Header> hs = brick_headers(store, files, params, true);
+  const bool images = !hs.empty() && hs[0].images;
+  chunk_merge::Plan p;
+  p.files = files;
+  // commit_mesh's writers, in their order
+  struct Part {
+    const char* name;
+    size_t elem, row_bytes;
+    uint64_t Header::*rows;
+    uint64_t BrickLayout::*at;
+  };
+  std::vector<Part> parts{{"/tetra/cells", 8, 32, &Header::tets, &BrickLayout::tets},
+                          {"/surface/triangles", 8, 24, &Header::faces, &BrickLayout::faces},
+                          {"/surface/normals", 4, 12, &Header::faces, &BrickLayout::face_normals},
+                          {"/surface/vertex_normals", 4, 12, &Header::owned, &BrickLayout::vertex_normals}};
+  if (images) {
+    parts.push_back({"/tetra/images", 1, 12, &Header::tets, &BrickLayout::tet_images});
+    parts.push_back({"/surface/images", 1, 9, &Header::faces, &BrickLayout::face_images});
+  }
+  for (const Part& part : parts) {
+    chunk_merge::Column c;
+    c.name = part.name;
+    c.elem = part.elem;
+    c.row_bytes = part.row_bytes;
+    for (const Header& h : hs) {
+      c.rows.push_back(h.*part.rows);
+      c.at.push_back(brick_layout(params, h).*part.at);
+    }
+    c.chunk_rows = h5::ChunkedWriter::chunk_rows_for(c.total(), kMeshChunkRows);
+    p.columns.push_back(std::move(c));
+  }
+  chunk_merge::order_by_brick(p);
+  return p;
+}
+
 void commit_mesh(const Store& store, const std::vector<std::string>& files, const std::string& params,
-                 MeshInfo info, const PatternStorage* pattern) {
+                 MeshInfo info, const PatternStorage* pattern, const chunk_merge::Fetch* fetch) {
   const auto& bricks = store.bricks();
-  if (files.size() != bricks.size()) throw InternalError("commit_mesh: one file per brick expected");
   // Totals from the headers; the data is read once, while writing.
+  const std::vector<Header> hs = brick_headers(store, files, params, false);
   std::vector<uint64_t> tet_off, tet_cnt, tri_off, tri_cnt;
   uint64_t tets = 0, tris = 0, pattern_tets = 0;
   double volume = 0, area = 0;
-  uint64_t images = 0;  // every brick of a periodic store carries shifts
+  const uint64_t images = hs.empty() ? 0 : hs[0].images;  // every brick of a periodic store carries shifts
   for (size_t b = 0; b < files.size(); ++b) {
-    Header h{};
-    FILE* f = open_brick(files[b], params, h);
-    if (!f) throw IoError(fmt::format("{}: missing or damaged", files[b]));
-    std::fclose(f);
-    if (b == 0) images = h.images;
-    if (h.images != images) throw InternalError(fmt::format("brick {}: image shifts in some bricks only", b));
-    if (h.owned != bricks[b].count)
-      throw InternalError(fmt::format("brick {}: {} vertex normals for {} atoms", b, h.owned, bricks[b].count));
+    const Header& h = hs[b];
     tet_off.push_back(tets);
     tet_cnt.push_back(h.tets);
     tri_off.push_back(tris);
@@ -175,7 +270,7 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
     h5::write_attr(tg, "volume", volume);
     h5::write_attr(tg, "method", pattern ? std::string("pattern") : std::string("delaunay"));
     h5::write_attr(sg, "area", area);
-    const hsize_t chunk = 1u << 14;
+    const hsize_t chunk = kMeshChunkRows;
     {
       h5::ChunkedWriter cells(tg, "cells", H5T_NATIVE_INT64, 8, tets, 4, chunk);
       h5::ChunkedWriter tri(sg, "triangles", H5T_NATIVE_INT64, 8, tris, 3, chunk);
@@ -189,6 +284,9 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
       }
       std::vector<h5::ChunkedWriter*> all{&cells, &tri, &nrm, &vn};
       if (images) all.insert(all.end(), {tim.get(), fim.get()});
+      if (fetch)  // in mesh_merge_plan's column order
+        for (uint32_t c = 0; c < all.size(); ++c)
+          all[c]->set_source([fetch, c](uint64_t k) { return (*fetch)(c, k); });
       BrickMesh m;
       PatternStorage ps;
       if (pattern) {
@@ -196,18 +294,34 @@ void commit_mesh(const Store& store, const std::vector<std::string>& files, cons
         ps.pattern = pattern->pattern;
       }
       for (size_t b = 0; b < files.size(); ++b) {
-        if (!read_brick_mesh(files[b], params, m)) throw IoError(fmt::format("{}: missing or damaged", files[b]));
+        if (fetch) {
+          const Header& h = hs[b];
+          read_anchor_runs(files[b], params, h, m.anchor_runs);
+          m.pattern_tets = h.pattern_tets;
+          cells.skip(h.tets);
+          tri.skip(h.faces);
+          nrm.skip(h.faces);
+          vn.skip(h.owned);
+          if (images) {
+            tim->skip(h.tets);
+            fim->skip(h.faces);
+          }
+        } else if (!read_brick_mesh(files[b], params, m)) {
+          throw IoError(fmt::format("{}: missing or damaged", files[b]));
+        }
         ps.run_offset.push_back(ps.runs.size());
         ps.run_count.push_back(m.anchor_runs.size());
         ps.tets.push_back(m.pattern_tets);
         ps.runs.insert(ps.runs.end(), m.anchor_runs.begin(), m.anchor_runs.end());
-        cells.append(m.tets.data(), m.tets.size());
-        tri.append(m.faces.data(), m.faces.size());
-        nrm.append(m.face_normals.data(), m.faces.size());
-        vn.append(m.vertex_normals.data(), m.vertex_normals.size());
-        if (images) {
-          tim->append(m.tet_images.data(), m.tet_images.size());
-          fim->append(m.face_images.data(), m.face_images.size());
+        if (!fetch) {
+          cells.append(m.tets.data(), m.tets.size());
+          tri.append(m.faces.data(), m.faces.size());
+          nrm.append(m.face_normals.data(), m.faces.size());
+          vn.append(m.vertex_normals.data(), m.vertex_normals.size());
+          if (images) {
+            tim->append(m.tet_images.data(), m.tet_images.size());
+            fim->append(m.face_images.data(), m.face_images.size());
+          }
         }
         for (auto* w : all) h5::ChunkedWriter::write_group({w}, w->ready());
       }

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "io/box.h"
+#include "io/chunk_merge.h"
 
 namespace mvis {
 
@@ -75,8 +76,17 @@ struct MeshInfo {
 /// @throws IoError.
 /// With `pattern` (its lattice and table; the runs come from the brick
 /// files) also /tetra/pattern (io/pattern_mesh.h).
+/// With `fetch` (a merge over the ranks of an mpirun job, stream/rank_merge.h)
+/// the chunks of /tetra and /surface come packed from fetch, in the order of
+/// mesh_merge_plan's plan, and only the brick files' headers and pattern
+/// runs are read here: the same file bytes.
 void commit_mesh(const Store& store, const std::vector<std::string>& brick_files, const std::string& params,
-                 MeshInfo info, const PatternStorage* pattern = nullptr);
+                 MeshInfo info, const PatternStorage* pattern = nullptr, const chunk_merge::Fetch* fetch = nullptr);
+/// Where commit_mesh's datasets lie in the brick files (their headers, read
+/// here), and the order in which it writes their chunks.
+/// @throws IoError naming a brick file that is missing, damaged or cut short.
+chunk_merge::Plan mesh_merge_plan(const Store& store, const std::vector<std::string>& brick_files,
+                                  const std::string& params);
 
 /// The mesh of a store (all of it; for export, tests and small samples).
 struct Mesh {

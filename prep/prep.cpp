@@ -20,6 +20,7 @@
 #include "prep/pattern.h"
 #include "stream/brick_cache.h"
 #include "stream/brick_pipeline.h"
+#include "stream/rank_merge.h"
 
 namespace mvis {
 
@@ -701,10 +702,27 @@ PrepReport run_prep(const PrepOptions& opt) {
   // rank 0 merges every rank's brick files (the exchange in
   // run_bricks_on_ranks saw them all written) and removes them, before any
   // rank goes on to the next stage, which reuses STORE.prep/
-  on_root(comm, [&] {
-    commit_mesh(*store, files, params, info, pp ? &storage : nullptr);
-    if (!opt.keep_work) std::filesystem::remove_all(dir, ec);
-  });
+  if (comm.size() == 1) {
+    on_root(comm, [&] {
+      commit_mesh(*store, files, params, info, pp ? &storage : nullptr);
+      if (!opt.keep_work) std::filesystem::remove_all(dir, ec);
+    });
+  } else {
+    // every rank packs (deflates, checksums) its share of mesh.h5's chunks
+    // from the brick files; rank 0 writes them (stream/rank_merge.h)
+    chunk_merge::Plan plan;
+    std::exception_ptr no_plan;
+    try {
+      plan = mesh_merge_plan(*store, files, params);
+    } catch (...) {
+      no_plan = std::current_exception();
+    }
+    rank_exchange(comm, "", no_plan);
+    merge_on_ranks(comm, plan, [&](const chunk_merge::Fetch& fetch) {
+      commit_mesh(*store, files, params, info, pp ? &storage : nullptr, &fetch);
+      if (!opt.keep_work) std::filesystem::remove_all(dir, ec);
+    });
+  }
   if (comm.rank() != 0) store->forget_stage_file("mesh");
   timing_mark("prep.tetra.merge");
   read_mesh_info(*store, rep.mesh);
