@@ -59,16 +59,20 @@ void read_at(const std::string& path, uint64_t offset, size_t n, unsigned char* 
 std::string pack(const Plan& p, uint32_t c, uint64_t k) {
   const Column& col = p.columns.at(c);
   const uint64_t lo = k * col.chunk_rows, hi = std::min(col.total(), lo + col.chunk_rows);
-  // the rows of a partial last chunk padded with zeros, as finish() does
-  std::vector<unsigned char> raw(col.chunk_rows * col.row_bytes, 0);
+  // the rows of a partial last chunk padded with zeros, as finish() does;
+  // 8 bytes for pack_in_place's header before, 4 for the checksum after
+  const size_t bytes = col.chunk_rows * col.row_bytes;
+  std::string buf(8 + bytes + 4, '\0');
+  unsigned char* raw = reinterpret_cast<unsigned char*>(buf.data()) + 8;
   uint64_t first = 0;  // the brick's first row in the dataset
   for (size_t b = 0; b < col.rows.size() && first < hi; first += col.rows[b], ++b) {
     const uint64_t from = std::max(lo, first), to = std::min(hi, first + col.rows[b]);
     if (from >= to) continue;
     read_at(p.files[b], col.at[b] + (from - first) * col.row_bytes, (to - from) * col.row_bytes,
-            raw.data() + (from - lo) * col.row_bytes);
+            raw + (from - lo) * col.row_bytes);
   }
-  return h5::ChunkedWriter::pack_chunk(raw.data(), raw.size(), col.elem, col.compress, col.name);
+  h5::ChunkedWriter::pack_in_place(buf, bytes, col.elem, col.compress, col.name);
+  return buf;
 }
 
 std::string encode(const std::vector<std::string>& chunks) {
@@ -86,19 +90,19 @@ std::string encode(const std::vector<std::string>& chunks) {
   return m;
 }
 
-std::vector<std::string> decode(const std::string& m) {
-  std::vector<std::string> out;
+std::vector<std::pair<size_t, size_t>> decode(const std::string& m, size_t from) {
+  std::vector<std::pair<size_t, size_t>> out;
   uint64_t n = 0;
-  size_t at = 8;
-  if (m.size() < 8) throw InternalError("chunk_merge: a message without its count");
-  std::memcpy(&n, m.data(), 8);
+  size_t at = from + 8;
+  if (m.size() < at) throw InternalError("chunk_merge: a message without its count");
+  std::memcpy(&n, m.data() + from, 8);
   for (uint64_t i = 0; i < n; ++i) {
     uint64_t len = 0;
     if (m.size() < at + 8) throw InternalError("chunk_merge: a message cut short");
     std::memcpy(&len, m.data() + at, 8);
     at += 8;
     if (m.size() - at < len) throw InternalError("chunk_merge: a message cut short");
-    out.emplace_back(m, at, len);
+    out.emplace_back(at, len);
     at += len;
   }
   return out;

@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <functional>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -50,15 +51,17 @@ struct Plan {
 void order_by_brick(Plan& p);
 
 /// Chunk k of a column, from its rows in the files, as
-/// ChunkedWriter::pack_chunk encodes it. Thread-safe.
+/// ChunkedWriter::pack_in_place encodes it. Thread-safe.
 /// @throws IoError naming the brick file when it is cut short.
 std::string pack(const Plan& p, uint32_t c, uint64_t k);
 
-/// The packed chunk of (column, chunk), the next in the plan's order.
-using Fetch = std::function<std::string(uint32_t column, uint64_t chunk)>;
+/// The packed chunk of (column, chunk), the next in the plan's order; the
+/// bytes stay valid until the next call.
+using Fetch = std::function<std::string_view(uint32_t column, uint64_t chunk)>;
 
-/// Packed chunks in one message, and back.
+/// Packed chunks in one message, and back: where each lies in the message
+/// (offset, length), from byte `from` on.
 std::string encode(const std::vector<std::string>& chunks);
-std::vector<std::string> decode(const std::string& message);
+std::vector<std::pair<size_t, size_t>> decode(const std::string& message, size_t from = 0);
 
 }  // namespace mvis::chunk_merge

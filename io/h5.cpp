@@ -619,7 +619,7 @@ hsize_t ChunkedWriter::chunk_rows_for(hsize_t rows, hsize_t chunk_rows) {
   return std::max<hsize_t>(1, std::min(chunk_rows, std::max<hsize_t>(rows, 1)));
 }
 
-void ChunkedWriter::set_source(std::function<std::string(uint64_t)> source) {
+void ChunkedWriter::set_source(std::function<std::string_view(uint64_t)> source) {
   if (written_rows_ != 0) throw InternalError(fmt::format("{}: a chunk source set after rows", name_));
   source_ = std::move(source);
 }
@@ -685,21 +685,22 @@ ChunkedWriter::Packed ChunkedWriter::pack(size_t k) const {
   return pack_raw(pending_.data() + k * chunk_bytes(), chunk_bytes(), elem_, compress_, name_);
 }
 
-std::string ChunkedWriter::pack_chunk(const unsigned char* raw, size_t bytes, size_t elem, bool compress,
-                                      const std::string& name) {
-  const Packed p = pack_raw(raw, bytes, elem, compress, name);
-  const size_t body = p.raw_out ? bytes + (p.summed ? 4 : 0) : p.filtered.size();
-  std::string out(8 + body, '\0');
-  std::memcpy(out.data(), &p.filter_mask, 4);
-  std::memcpy(out.data() + 4, &p.crc, 4);
+void ChunkedWriter::pack_in_place(std::string& buf, size_t bytes, size_t elem, bool compress,
+                                  const std::string& name) {
+  if (buf.size() != 8 + bytes + 4) throw InternalError(fmt::format("{}: a chunk buffer of the wrong size", name));
+  unsigned char* raw = reinterpret_cast<unsigned char*>(buf.data()) + 8;
+  Packed p = pack_raw(raw, bytes, elem, compress, name);
+  std::memcpy(buf.data(), &p.filter_mask, 4);
+  std::memcpy(buf.data() + 4, &p.crc, 4);
   if (!p.raw_out) {
-    std::memcpy(out.data() + 8, p.filtered.data(), body);
-  } else {
-    std::memcpy(out.data() + 8, raw, bytes);
+    buf.resize(8 + p.filtered.size());
+    std::memcpy(buf.data() + 8, p.filtered.data(), p.filtered.size());
+  } else if (p.summed) {
     // the checksum after the chunk, little-endian, as HDF5's filter has it
-    for (int b = 0; p.summed && b < 4; ++b) out[8 + bytes + b] = static_cast<char>(p.sum >> (8 * b));
+    for (int b = 0; b < 4; ++b) buf[8 + bytes + b] = static_cast<char>(p.sum >> (8 * b));
+  } else {
+    buf.resize(8 + bytes);
   }
-  return out;
 }
 
 ChunkedWriter::Packed ChunkedWriter::pack_raw(const unsigned char* raw, size_t cb, size_t elem, bool compress,
@@ -745,19 +746,11 @@ void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t co
   for (auto* w : ws) MVIS_CHECK(w->ready_ >= count);
   const size_t nw = ws.size();
   std::vector<Packed> packed(count * nw);
-  // chunks packed elsewhere come from their sources, in the write order
-  // (a source may wait for another rank's message: on this thread only)
-  std::vector<std::string> sourced(count * nw);
+  // chunks packed elsewhere come from their sources, each written as it
+  // comes, in the write order (a source may wait for another rank's
+  // message: on this thread only)
   bool local = false;
-  for (size_t t = 0; t < count * nw; ++t) {
-    ChunkedWriter& w = *ws[t % nw];
-    if (!w.source_) {
-      local = true;
-      continue;
-    }
-    sourced[t] = w.source_(w.chunks_out_ + t / nw);
-    if (sourced[t].size() < 8) throw InternalError(fmt::format("{}: a sourced chunk without its header", w.name_));
-  }
+  for (auto* w : ws) local = local || !w->source_;
   if (local)
     tbb::parallel_for(size_t(0), count * nw, [&](size_t t) {
       if (!ws[t % nw]->source_) packed[t] = ws[t % nw]->pack(t / nw);
@@ -768,7 +761,8 @@ void ChunkedWriter::write_group(const std::vector<ChunkedWriter*>& ws, size_t co
     const Packed& p = packed[t];
     herr_t e;
     if (w.source_) {
-      const std::string& c = sourced[t];
+      const std::string_view c = w.source_(w.chunks_out_);
+      if (c.size() < 8) throw InternalError(fmt::format("{}: a sourced chunk without its header", w.name_));
       uint32_t mask = 0, crc = 0;
       std::memcpy(&mask, c.data(), 4);
       std::memcpy(&crc, c.data() + 4, 4);

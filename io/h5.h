@@ -9,6 +9,7 @@
 #include <mutex>
 #include <functional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace mvis::h5 {
@@ -166,18 +167,19 @@ class ChunkedWriter {
   /// The rows of each chunk of a writer of `rows` rows asked for
   /// `chunk_rows` (a dataset smaller than a chunk is one chunk).
   static hsize_t chunk_rows_for(hsize_t rows, hsize_t chunk_rows);
-  /// Chunk `raw` (`bytes` bytes of `elem`-byte elements, padding included)
-  /// filtered exactly as write_group does it (shuffle + deflate or stored,
-  /// the checksum), encoded for another process to write: [filter mask,
-  /// u32][CRC-32 of the raw chunk, u32][the bytes as stored]. What a merge
-  /// spread over ranks sends to the rank that writes (io/chunk_merge.h).
-  static std::string pack_chunk(const unsigned char* raw, size_t bytes, size_t elem, bool compress,
-                                const std::string& name);
-  /// From now on chunk k comes from `source(k)` (a pack_chunk of it) and
-  /// skip() counts rows in place of append(): the file gets the same bytes
-  /// as if the rows had been appended, without this process holding or
-  /// filtering them.
-  void set_source(std::function<std::string(uint64_t)> source);
+  /// `buf` holds 8 spare bytes, then a raw chunk of `bytes` bytes (of
+  /// `elem`-byte elements, padding included), then 4 spare bytes; on return
+  /// it holds the chunk filtered exactly as write_group does it (shuffle +
+  /// deflate or stored, the checksum), encoded for another process to
+  /// write: [filter mask, u32][CRC-32 of the raw chunk, u32][the bytes as
+  /// stored]. What a merge spread over ranks sends to the rank that writes
+  /// (io/chunk_merge.h).
+  static void pack_in_place(std::string& buf, size_t bytes, size_t elem, bool compress, const std::string& name);
+  /// From now on chunk k comes from `source(k)` (a pack_in_place of it,
+  /// valid until the next call of any source) and skip() counts rows in
+  /// place of append(): the file gets the same bytes as if the rows had
+  /// been appended, without this process holding or filtering them.
+  void set_source(std::function<std::string_view(uint64_t)> source);
   void skip(size_t rows);
   void close() { dset_.reset(); }
   /// CRC-32 of every chunk written so far, unfiltered and in row order
@@ -204,7 +206,7 @@ class ChunkedWriter {
   Packed pack(size_t k) const;  ///< pending chunk k, filtered
   /// `raw`, `cb` bytes, filtered (the chunk stays in place when stored).
   static Packed pack_raw(const unsigned char* raw, size_t cb, size_t elem, bool compress, const std::string& name);
-  std::function<std::string(uint64_t)> source_;  ///< set: chunks packed elsewhere
+  std::function<std::string_view(uint64_t)> source_;  ///< set: chunks packed elsewhere
 
   std::string name_;
   Id dset_;

@@ -1,5 +1,7 @@
 #include "io/progress.h"
 
+#include <sys/resource.h>
+
 #include <fmt/format.h>
 #include <unistd.h>
 
@@ -115,8 +117,14 @@ void timing_mark(const char* label) {
     }
     std::fclose(f);
   }
-  fmt::print(stderr, "timing: {} {:.3f} s, peak RSS {} MiB, written {} B, read {} B\n", label,
-             std::chrono::duration<double>(now - last).count(), hwm / 1024, wchar, rchar);
+  // CPU seconds (user + system, every thread) so far: a rank's own share
+  // of a stage when the ranks of an mpirun job share the cores.
+  struct rusage ru {};
+  getrusage(RUSAGE_SELF, &ru);
+  const double cpu = static_cast<double>(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) +
+                     1e-6 * static_cast<double>(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
+  fmt::print(stderr, "timing: {} {:.3f} s, peak RSS {} MiB, written {} B, read {} B, cpu {:.3f} s\n", label,
+             std::chrono::duration<double>(now - last).count(), hwm / 1024, wchar, rchar, cpu);
   last = now;
 }
 

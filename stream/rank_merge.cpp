@@ -6,6 +6,7 @@
 #include <deque>
 #include <exception>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -76,47 +77,55 @@ void merge_on_ranks(const Comm& c, const chunk_merge::Plan& plan,
     return;
   }
   // rank 0: its own chunks packed here a batch at a time, the others'
-  // taken from their messages, each in the plan's order
+  // taken from their messages, each in the plan's order; a chunk is handed
+  // out in place (valid until the next fetch)
   struct From {
-    std::deque<std::string> chunks;
-    std::deque<Entry> expect;  ///< the entries of `chunks`
-    size_t next_batch = 0;     ///< rank 0's own
-    bool done = false;         ///< its last message is in
+    std::string message;                        ///< the batch being handed out
+    std::vector<std::pair<size_t, size_t>> at;  ///< its chunks (offset, length)
+    std::vector<std::string> own;               ///< rank 0's batch being handed out
+    size_t next = 0;                            ///< the next chunk of the batch
+    std::deque<Entry> expect;                   ///< the entries still to come
+    size_t next_batch = 0;                      ///< rank 0's own
+    bool done = false;                          ///< its last message is in
   };
   std::vector<From> from(P);
   auto take = [&](int r) {
     From& f = from[r];
-    std::string m = c.recv(r);
-    if (m.empty()) throw InternalError(fmt::format("merge: an empty message from rank {}", r));
-    if (m[0] == kFailed) {
+    f.message = c.recv(r);
+    f.at.clear();
+    f.next = 0;
+    if (f.message.empty()) throw InternalError(fmt::format("merge: an empty message from rank {}", r));
+    if (f.message[0] == kFailed) {
       f.done = true;
-      throw IoError(m.substr(1));
+      throw IoError(f.message.substr(1));
     }
-    f.done = m[0] == kLast;
-    for (auto& s : chunk_merge::decode(m.substr(1))) f.chunks.push_back(std::move(s));
+    f.done = f.message[0] == kLast;
+    f.at = chunk_merge::decode(f.message, 1);
   };
   // the entries of each rank's chunks, to check the order
   for (int r = 0; r < P; ++r)
     for (const auto& b : batches_of(plan, r, P, batch_bytes))
       for (const Entry& e : b) from[r].expect.push_back(e);
-  const chunk_merge::Fetch fetch = [&](uint32_t col, uint64_t k) -> std::string {
+  const chunk_merge::Fetch fetch = [&](uint32_t col, uint64_t k) -> std::string_view {
     const int r = plan.owner(col, k, P);
     From& f = from[r];
     if (f.expect.empty() || f.expect.front() != Entry{col, k})
       throw InternalError(fmt::format("merge: chunk {} of column {} asked out of the plan's order", k, col));
     f.expect.pop_front();
-    while (f.chunks.empty()) {
-      if (r == 0) {
+    if (r == 0) {
+      while (f.next >= f.own.size()) {
         if (f.next_batch >= mine.size()) throw InternalError("merge: rank 0 has no more chunks");
-        for (auto& s : pack_batch(plan, mine[f.next_batch++])) f.chunks.push_back(std::move(s));
-      } else {
-        if (f.done) throw InternalError(fmt::format("merge: rank {} sent fewer chunks than planned", r));
-        take(r);
+        f.own = pack_batch(plan, mine[f.next_batch++]);
+        f.next = 0;
       }
+      return f.own[f.next++];
     }
-    std::string s = std::move(f.chunks.front());
-    f.chunks.pop_front();
-    return s;
+    while (f.next >= f.at.size()) {
+      if (f.done) throw InternalError(fmt::format("merge: rank {} sent fewer chunks than planned", r));
+      take(r);
+    }
+    const auto [off, len] = f.at[f.next++];
+    return std::string_view(f.message).substr(off, len);
   };
   try {
     commit(fetch);
