@@ -22,7 +22,10 @@ uint64_t Column::chunks() const { return (total() + chunk_rows - 1) / chunk_rows
 
 int Plan::owner(uint32_t c, uint64_t k, int ranks) const {
   const uint64_t n = columns.at(c).chunks();
-  return n == 0 ? 0 : static_cast<int>(k * static_cast<uint64_t>(ranks) / n);
+  if (n == 0) return 0;
+  // from 3 ranks on, rank 0 only writes: its time is the merge's serial part
+  if (ranks >= 3) return 1 + static_cast<int>(k * static_cast<uint64_t>(ranks - 1) / n);
+  return static_cast<int>(k * static_cast<uint64_t>(ranks) / n);
 }
 
 void order_by_brick(Plan& p) {

@@ -41,7 +41,8 @@ struct Plan {
   /// (column, chunk) in the order the single-process merge writes them.
   std::vector<std::pair<uint32_t, uint64_t>> order;
   /// The rank that packs chunk k of column c: each rank a contiguous run
-  /// of every column's chunks, the runs of equal length (±1).
+  /// of every column's chunks, the runs of equal length (±1); from 3 ranks
+  /// on rank 0 packs none (it writes every chunk).
   int owner(uint32_t c, uint64_t k, int ranks) const;
 };
 

@@ -110,6 +110,10 @@ def same_prep_on_ranks(d, name, store, prep_args):
         check(f"{name}: -np {n} VTU = single process", got[0] == want[0])
         check(f"{name}: -np {n} atoms and channels = single process", got[1] == want[1])
         check(f"{name}: -np {n} leaves no STORE.prep/", not os.path.exists(s + ".prep"))
+        # the mesh stage file itself: its chunks packed over the ranks
+        # (io/chunk_merge.h) and written by rank 0, byte for byte
+        check(f"{name}: -np {n} mesh.h5 bytes = single process",
+              read(os.path.join(s + ".d", "mesh.h5")) == read(os.path.join(ref + ".d", "mesh.h5")))
 
 
 def same_import_on_ranks(d):
