@@ -76,7 +76,7 @@ struct MeshInfo {
 /// @throws IoError.
 /// With `pattern` (its lattice and table; the runs come from the brick
 /// files) also /tetra/pattern (io/pattern_mesh.h).
-/// With `fetch` (a merge over the ranks of an mpirun job, stream/rank_merge.h)
+/// With `fetch` (prep's merge, over the ranks of an mpirun job or one process: stream/rank_merge.h)
 /// the chunks of /tetra and /surface come packed from fetch, in the order of
 /// mesh_merge_plan's plan, and only the brick files' headers and pattern
 /// runs are read here: the same file bytes.

@@ -702,14 +702,12 @@ PrepReport run_prep(const PrepOptions& opt) {
   // rank 0 merges every rank's brick files (the exchange in
   // run_bricks_on_ranks saw them all written) and removes them, before any
   // rank goes on to the next stage, which reuses STORE.prep/
-  if (comm.size() == 1) {
-    on_root(comm, [&] {
-      commit_mesh(*store, files, params, info, pp ? &storage : nullptr);
-      if (!opt.keep_work) std::filesystem::remove_all(dir, ec);
-    });
-  } else {
+  {
     // every rank packs (deflates, checksums) its share of mesh.h5's chunks
-    // from the brick files; rank 0 writes them (stream/rank_merge.h)
+    // from the brick files; rank 0 writes them (stream/rank_merge.h). One
+    // process packs them all, in batches over its threads, reading only
+    // the rows of each chunk: less copying than reading each brick file
+    // whole and appending it (bench/RESULTS.md, 2026-12-24)
     chunk_merge::Plan plan;
     std::exception_ptr no_plan;
     try {
