@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <iterator>
 #include <new>
+#include <unordered_set>
 
 #include "io/error.h"
 #include "io/temp_files.h"
@@ -208,6 +209,83 @@ hid_t fopen_contained(const std::string& path) {
   return f;
 }
 
+namespace {
+/// Deflated chunks whose inflated size was found right, by the process-wide
+/// serial number of their open file (H5O_info_t::fileno: never reused while the
+/// process runs), file address and stored size: a read of part of a chunk
+/// (a brick's rows) does not inflate it again. Bounded: cleared when full.
+std::mutex g_seen_mutex;
+std::unordered_set<std::string> g_seen_chunks;
+std::string seen_key(unsigned long fileno, haddr_t addr, hsize_t size) {
+  return fmt::format("{}:{}:{}", fileno, addr, size);
+}
+bool deflated_chunk_seen(unsigned long fileno, haddr_t addr, hsize_t size) {
+  std::lock_guard<std::mutex> lock(g_seen_mutex);
+  return g_seen_chunks.count(seen_key(fileno, addr, size)) > 0;
+}
+void remember_deflated_chunk(unsigned long fileno, haddr_t addr, hsize_t size) {
+  std::lock_guard<std::mutex> lock(g_seen_mutex);
+  if (g_seen_chunks.size() >= (1u << 20)) g_seen_chunks.clear();
+  g_seen_chunks.insert(seen_key(fileno, addr, size));
+}
+
+/// The deflated chunk of `dset` at `at`, `stored` bytes in the file, read
+/// raw (H5Dread_chunk) and inflated into a buffer of exactly the bytes it
+/// must give: `chunk_bytes` (elements x element size), +4 when the checksum
+/// was applied before deflate (`sum_inside`). HDF5 1.10.8 does not compare
+/// what its deflate filter returns with the chunk's size: a stream that
+/// inflates short leaves the rest of the chunk buffer uninitialised (heap
+/// bytes read as atoms), one that inflates long is cut silently. Returns
+/// what is wrong ("inflates to N bytes, ...") or empty when the size is
+/// right, or when the chunk is damaged otherwise (its checksum or its zlib
+/// stream fails): that is HDF5's read to report (exit 3, naming the
+/// checksum), as for every damaged chunk.
+std::string check_inflated_size(hid_t dset, const std::vector<hsize_t>& at, hsize_t stored, uint64_t chunk_bytes,
+                                bool summed, bool sum_inside, const std::string& object) {
+  const uint64_t want = chunk_bytes + (sum_inside ? 4 : 0);
+  // deflate's worst case (stored blocks: 5 bytes per 64 KiB and the zlib
+  // header and trailer) with room for other encoders
+  const uint64_t most = want + want / 64 + 1024 + (summed && !sum_inside ? 4 : 0);
+  if (stored > most)
+    return fmt::format("holds {} bytes, more than deflate makes of the {} its layout and type say", stored, want);
+  thread_local std::vector<unsigned char> raw, inflated;
+  raw.resize(stored);
+  uint32_t filters = 0;
+  herr_t e = -1;
+  contain(file_name(dset), object, [&] { e = H5Dread_chunk(dset, H5P_DEFAULT, at.data(), &filters, raw.data()); });
+  if (e < 0) return {};  // unreadable: the read says why
+  size_t body = stored;
+  if (summed && !sum_inside) {
+    if (body < 4) return {};
+    body -= 4;
+    const uint32_t sum = fletcher32(raw.data(), body);
+    uint32_t kept = 0;
+    for (int b = 0; b < 4; ++b) kept |= static_cast<uint32_t>(raw[body + b]) << (8 * b);
+    if (kept != sum) return {};  // HDF5's Fletcher32 fails the read
+  }
+  thread_local struct Holder {
+    libdeflate_decompressor* z = libdeflate_alloc_decompressor();
+    ~Holder() { libdeflate_free_decompressor(z); }
+  } holder;
+  if (!holder.z) throw std::bad_alloc();
+  inflated.resize(want);
+  size_t in = 0, out = 0;
+  const libdeflate_result r =
+      libdeflate_zlib_decompress_ex(holder.z, raw.data(), body, inflated.data(), want, &in, &out);
+  // a big chunk's buffers are not kept for the rest of the process
+  const auto release = [] {
+    if (inflated.capacity() > (64u << 20)) std::vector<unsigned char>().swap(inflated);
+    if (raw.capacity() > (64u << 20)) std::vector<unsigned char>().swap(raw);
+  };
+  release();
+  if (r == LIBDEFLATE_INSUFFICIENT_SPACE)
+    return fmt::format("inflates to more than the {} bytes its layout and type say", want);
+  if (r != LIBDEFLATE_SUCCESS) return {};  // a damaged stream: HDF5's inflate fails the read
+  if (out != want) return fmt::format("inflates to {} bytes, its layout and type say {}", out, want);
+  return {};
+}
+}  // namespace
+
 void check_readable(hid_t dset, hid_t fs, const std::string& object) {
   const auto refuse = [&](const std::string& why) {
     const std::string path = name_of(H5Iget_name, dset);
@@ -234,16 +312,19 @@ void check_readable(hid_t dset, hid_t fs, const std::string& object) {
     if (chunk_bytes > (uint64_t{1} << 32)) refuse("a chunk over 4 GiB");
   }
   if (H5Tis_variable_str(type) > 0 || H5Tdetect_class(type, H5T_VLEN) > 0) return;
-  // Which filters may change a chunk's size: with deflate (or any filter
-  // but shuffle and the checksum) the stored size says nothing.
-  int sum_filter = -1;
+  // Which filters may change a chunk's size: shuffle never does, the
+  // checksum adds 4 bytes, deflate is checked by inflating the chunk (below);
+  // with any other filter (szip, n-bit, scale-offset, a plugin) the stored
+  // size says nothing and the chunk is left to HDF5.
+  int sum_filter = -1, deflate_filter = -1;
   const int nfilters = H5Pget_nfilters(dcpl);
   for (int i = 0; i < nfilters; ++i) {
     unsigned flags = 0;
     size_t nelem = 0;
     const H5Z_filter_t id =
         H5Pget_filter2(dcpl, static_cast<unsigned>(i), &flags, &nelem, nullptr, 0, nullptr, nullptr);
-    if (id == H5Z_FILTER_FLETCHER32) sum_filter = i;
+    if (id == H5Z_FILTER_FLETCHER32 && sum_filter < 0) sum_filter = i;
+    else if (id == H5Z_FILTER_DEFLATE && deflate_filter < 0) deflate_filter = i;
     else if (id != H5Z_FILTER_SHUFFLE) return;
   }
   // The chunks the selection touches.
@@ -255,6 +336,11 @@ void check_readable(hid_t dset, hid_t fs, const std::string& object) {
       hi[i] = dims[i] - 1;
     }
   }
+  unsigned long fileno = 0;  // 0: not known, every chunk inflated
+  if (deflate_filter >= 0) {
+    H5O_info_t oi{};
+    if (H5Oget_info2(dset, &oi, H5O_INFO_BASIC) >= 0) fileno = oi.fileno;
+  }
   std::vector<hsize_t> at(rank);
   for (int i = 0; i < rank; ++i) at[i] = lo[i] / chunk[i] * chunk[i];
   while (true) {
@@ -262,9 +348,17 @@ void check_readable(hid_t dset, hid_t fs, const std::string& object) {
     haddr_t addr = HADDR_UNDEF;
     hsize_t size = 0;
     if (H5Dget_chunk_info_by_coord(dset, at.data(), &mask, &addr, &size) >= 0 && addr != HADDR_UNDEF) {
-      const uint64_t want = chunk_bytes + (sum_filter >= 0 && !(mask & (1u << sum_filter)) ? 4 : 0);
-      if (size != want)
-        refuse(fmt::format("the chunk at row {} holds {} bytes, its layout and type say {}", at[0], size, want));
+      const bool summed = sum_filter >= 0 && !(mask & (1u << sum_filter));
+      if (deflate_filter < 0 || (mask & (1u << deflate_filter))) {
+        const uint64_t want = chunk_bytes + (summed ? 4 : 0);
+        if (size != want)
+          refuse(fmt::format("the chunk at row {} holds {} bytes, its layout and type say {}", at[0], size, want));
+      } else if (fileno == 0 || !deflated_chunk_seen(fileno, addr, size)) {
+        const std::string bad = check_inflated_size(dset, at, size, chunk_bytes, summed,
+                                                    summed && sum_filter < deflate_filter, object);
+        if (!bad.empty()) refuse(fmt::format("the chunk at row {} {}", at[0], bad));
+        if (fileno != 0) remember_deflated_chunk(fileno, addr, size);
+      }
     }
     int i = rank - 1;
     for (; i >= 0; --i) {

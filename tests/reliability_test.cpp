@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "io/error.h"
@@ -107,6 +108,41 @@ TEST(FuzzRegressions, FaultsInsideHdf5AreContainedOrRefusedFirst) {
                          ": malformed HDF5 dataset '/mvis/crystal/basis_fractional': a number of 2048 bytes "
                          "(damaged file)\n")
         << command;
+  }
+}
+
+// A deflated chunk whose zlib stream (and Fletcher32 sum) is valid but
+// inflates to fewer or more bytes than the chunk's layout says: HDF5 1.10.8
+// would hand back uninitialised heap bytes as species (short) or cut the
+// stream silently (long). Both are refused before the read, naming the file,
+// the dataset and both sizes: exit 2 from import and prep, and verify lists
+// it as a problem (exit 3, a damaged store). The inputs are the seed store
+// tests/data/fuzz/store/fcc.h5 with its species chunk rewritten by
+// tools/damage_deflate_chunk.py (-40 and +40 bytes).
+TEST(FuzzRegressions, DeflatedChunkOfTheWrongSizeIsRefusedBeforeTheRead) {
+  const std::filesystem::path regress = std::filesystem::path(MVIS_TEST_DATA) / "fuzz" / "regress" / "h5md";
+  const std::pair<const char*, const char*> cases[] = {
+      {"inflate_short.h5", "inflates to 120 bytes, its layout and type say 160"},
+      {"inflate_long.h5", "inflates to more than the 160 bytes its layout and type say"}};
+  for (const auto& [file, why] : cases) {
+    const std::string input = (regress / file).string();
+    const std::string error = input + ": malformed HDF5 dataset '/particles/all/species': the chunk at row 0 " +
+                              why + " (damaged file)";
+    TempDir d;
+    // a copy for prep, which would otherwise write into the test data
+    std::filesystem::copy_file(input, d.file("s.h5"));
+    const auto import = run_mvis(fmt::format("-q import '{}' --format h5md -o {}", input, d.file("o.h5")));
+    EXPECT_EQ(import.code, 2) << import.err;
+    EXPECT_EQ(import.err, "mvis: error: " + error + "\n");
+    EXPECT_FALSE(std::filesystem::exists(d.file("o.h5")));
+    const auto prep = run_mvis(fmt::format("-q prep {} --no-defects", d.file("s.h5")));
+    EXPECT_EQ(prep.code, 2) << prep.err;
+    EXPECT_EQ(test::count_lines(prep.err), 1u) << prep.err;
+    EXPECT_NE(prep.err.find("/particles/all/species': the chunk at row 0 " + std::string(why)), std::string::npos)
+        << prep.err;
+    const auto verify = run_mvis(fmt::format("verify '{}'", input));
+    EXPECT_EQ(verify.code, 3) << verify.err;
+    EXPECT_NE(verify.out.find("problem: " + error + "\n"), std::string::npos) << verify.out;
   }
 }
 
