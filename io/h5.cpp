@@ -239,9 +239,11 @@ void remember_deflated_chunk(unsigned long fileno, haddr_t addr, hsize_t size) {
 /// what is wrong ("inflates to N bytes, ...") or empty when the size is
 /// right, or when the chunk is damaged otherwise (its checksum or its zlib
 /// stream fails): that is HDF5's read to report (exit 3, naming the
-/// checksum), as for every damaged chunk.
+/// checksum), as for every damaged chunk. `complete`: the chunk passed every
+/// check HDF5's read makes (its sum, its stream, its size).
 std::string check_inflated_size(hid_t dset, const std::vector<hsize_t>& at, hsize_t stored, uint64_t chunk_bytes,
-                                bool summed, bool sum_inside, const std::string& object) {
+                                bool summed, bool sum_inside, const std::string& object, bool* complete) {
+  *complete = false;
   const uint64_t want = chunk_bytes + (sum_inside ? 4 : 0);
   // deflate's worst case (stored blocks: 5 bytes per 64 KiB and the zlib
   // header and trailer) with room for other encoders
@@ -282,11 +284,14 @@ std::string check_inflated_size(hid_t dset, const std::vector<hsize_t>& at, hsiz
     return fmt::format("inflates to more than the {} bytes its layout and type say", want);
   if (r != LIBDEFLATE_SUCCESS) return {};  // a damaged stream: HDF5's inflate fails the read
   if (out != want) return fmt::format("inflates to {} bytes, its layout and type say {}", out, want);
+  // every check HDF5's read of it would make: the sum, the stream (its
+  // Adler-32 included) and now the size
+  *complete = !sum_inside;
   return {};
 }
 }  // namespace
 
-void check_readable(hid_t dset, hid_t fs, const std::string& object) {
+bool check_readable(hid_t dset, hid_t fs, const std::string& object) {
   const auto refuse = [&](const std::string& why) {
     const std::string path = name_of(H5Iget_name, dset);
     throw InputError(fmt::format("{}: malformed HDF5 dataset '{}': {} (damaged file)", file_name(dset),
@@ -298,10 +303,10 @@ void check_readable(hid_t dset, hid_t fs, const std::string& object) {
   if ((cls == H5T_INTEGER || cls == H5T_FLOAT) && elem != 1 && elem != 2 && elem != 4 && elem != 8)
     refuse(fmt::format("a number of {} bytes", elem));
   Id dcpl = check(H5Dget_create_plist(dset), "H5Dget_create_plist " + object);
-  if (H5Pget_layout(dcpl) != H5D_CHUNKED) return;
+  if (H5Pget_layout(dcpl) != H5D_CHUNKED) return false;
   Id space = check(H5Dget_space(dset), "H5Dget_space " + object);
   const int rank = H5Sget_simple_extent_ndims(space);
-  if (rank <= 0 || rank > H5S_MAX_RANK) return;
+  if (rank <= 0 || rank > H5S_MAX_RANK) return false;
   std::vector<hsize_t> chunk(rank), dims(rank);
   if (H5Pget_chunk(dcpl, rank, chunk.data()) != rank) refuse("its chunk rank differs from its rank");
   H5Sget_simple_extent_dims(space, dims.data(), nullptr);
@@ -311,7 +316,7 @@ void check_readable(hid_t dset, hid_t fs, const std::string& object) {
     chunk_bytes *= chunk[i];
     if (chunk_bytes > (uint64_t{1} << 32)) refuse("a chunk over 4 GiB");
   }
-  if (H5Tis_variable_str(type) > 0 || H5Tdetect_class(type, H5T_VLEN) > 0) return;
+  if (H5Tis_variable_str(type) > 0 || H5Tdetect_class(type, H5T_VLEN) > 0) return false;
   // Which filters may change a chunk's size: shuffle never does, the
   // checksum adds 4 bytes, deflate is checked by inflating the chunk (below);
   // with any other filter (szip, n-bit, scale-offset, a plugin) the stored
@@ -325,14 +330,14 @@ void check_readable(hid_t dset, hid_t fs, const std::string& object) {
         H5Pget_filter2(dcpl, static_cast<unsigned>(i), &flags, &nelem, nullptr, 0, nullptr, nullptr);
     if (id == H5Z_FILTER_FLETCHER32 && sum_filter < 0) sum_filter = i;
     else if (id == H5Z_FILTER_DEFLATE && deflate_filter < 0) deflate_filter = i;
-    else if (id != H5Z_FILTER_SHUFFLE) return;
+    else if (id != H5Z_FILTER_SHUFFLE) return false;
   }
   // The chunks the selection touches.
   std::vector<hsize_t> lo(rank, 0), hi(rank);
   if (fs == H5S_ALL || H5Sget_select_npoints(fs) <= 0 || H5Sget_select_bounds(fs, lo.data(), hi.data()) < 0) {
-    if (fs != H5S_ALL) return;  // nothing selected
+    if (fs != H5S_ALL) return false;  // nothing selected
     for (int i = 0; i < rank; ++i) {
-      if (dims[i] == 0) return;
+      if (dims[i] == 0) return false;
       hi[i] = dims[i] - 1;
     }
   }
@@ -343,21 +348,27 @@ void check_readable(hid_t dset, hid_t fs, const std::string& object) {
   }
   std::vector<hsize_t> at(rank);
   for (int i = 0; i < rank; ++i) at[i] = lo[i] / chunk[i] * chunk[i];
+  bool all_checked = deflate_filter >= 0;
   while (true) {
     unsigned mask = 0;
     haddr_t addr = HADDR_UNDEF;
     hsize_t size = 0;
-    if (H5Dget_chunk_info_by_coord(dset, at.data(), &mask, &addr, &size) >= 0 && addr != HADDR_UNDEF) {
+    if (H5Dget_chunk_info_by_coord(dset, at.data(), &mask, &addr, &size) < 0 || addr == HADDR_UNDEF) {
+      all_checked = false;  // no chunk (fill values) or no index entry: HDF5's to read
+    } else {
       const bool summed = sum_filter >= 0 && !(mask & (1u << sum_filter));
       if (deflate_filter < 0 || (mask & (1u << deflate_filter))) {
+        all_checked = false;  // its sum is HDF5's read to check
         const uint64_t want = chunk_bytes + (summed ? 4 : 0);
         if (size != want)
           refuse(fmt::format("the chunk at row {} holds {} bytes, its layout and type say {}", at[0], size, want));
       } else if (fileno == 0 || !deflated_chunk_seen(fileno, addr, size)) {
+        bool complete = false;
         const std::string bad = check_inflated_size(dset, at, size, chunk_bytes, summed,
-                                                    summed && sum_filter < deflate_filter, object);
+                                                    summed && sum_filter < deflate_filter, object, &complete);
         if (!bad.empty()) refuse(fmt::format("the chunk at row {} {}", at[0], bad));
-        if (fileno != 0) remember_deflated_chunk(fileno, addr, size);
+        if (!complete) all_checked = false;
+        else if (fileno != 0) remember_deflated_chunk(fileno, addr, size);
       }
     }
     int i = rank - 1;
@@ -368,6 +379,7 @@ void check_readable(hid_t dset, hid_t fs, const std::string& object) {
     }
     if (i < 0) break;
   }
+  return all_checked;
 }
 
 Id check(hid_t id, const std::string& what) {

@@ -138,9 +138,16 @@ hid_t fopen_contained(const std::string& path);
 /// the bytes stored equal to the chunk's elements times the element size
 /// (+4 with the checksum). Otherwise HDF5 copies the chunk out of a buffer
 /// shorter than it assumes (a heap overflow; tests/data/fuzz/regress/store/
-/// read_heap_overflow.h5 has an 8-byte float whose size says 2048).
+/// read_heap_overflow.h5 has an 8-byte float whose size says 2048). A
+/// deflated chunk (shuffle, deflate, Fletcher32) is read raw, its sum
+/// checked and inflated into a buffer of exactly its bytes: a stream that
+/// inflates short of or beyond them is refused (HDF5 would return heap
+/// garbage or cut it; regress/h5md/inflate_*.h5); a bad sum or stream is
+/// left to the read's own error. Returns true when every chunk touched is
+/// deflated and passed every check HDF5's read makes (sum, stream, size):
+/// then a read only for checking (mvis verify) can be skipped.
 /// @throws InputError naming the file and the dataset.
-void check_readable(hid_t dset, hid_t fs, const std::string& object);
+bool check_readable(hid_t dset, hid_t fs, const std::string& object);
 
 /// A chunked dataset of known size filled row by row. Only whole chunks
 /// reach the file, written with H5Dwrite_chunk after shuffle + deflate done

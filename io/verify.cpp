@@ -106,8 +106,10 @@ void check_chunks(hid_t file, VerifyFile& vf, std::vector<std::string>& problems
       Id ms = h5::check(H5Screate_simple(rank, cnt.data(), nullptr), "H5Screate_simple");
       herr_t err = -1;
       try {
-        h5::check_readable(d, fs, name);
-        h5::contain(vf.path, name, [&] { err = H5Dread(d, type, ms, fs, H5P_DEFAULT, buf.data()); });
+        // a deflated chunk that check_readable read raw, summed, inflated
+        // and found the right size needs no second read by HDF5
+        if (h5::check_readable(d, fs, name)) err = 0;
+        else h5::contain(vf.path, name, [&] { err = H5Dread(d, type, ms, fs, H5P_DEFAULT, buf.data()); });
       } catch (const Error& e) {
         problems.push_back(e.what());
         continue;
