@@ -148,3 +148,16 @@ foreach(t IN LISTS MVIS_FUZZ_TARGETS)
   mvis_test_limits(fuzz.replay.${t} 120)
   set_tests_properties(fuzz.replay.${t} PROPERTIES LABELS fuzz_replay)
 endforeach()
+
+# The longest tests start first where ctest has no timings of its own yet
+# (a clean build tree; .ci/run gives the sanitized run the Release run's):
+# their wall seconds in Release on 2 shared cores (bench/RESULTS.md, issue 24,
+# rel5). Only the order matters: with -j2 a long test started last is the
+# run's tail.
+set_tests_properties(store.stage_transactions PROPERTIES COST 170)
+set_tests_properties(structure.lammps_oracle PROPERTIES COST 60)
+set_tests_properties(reliability.injected_faults PROPERTIES COST 55)
+set_tests_properties(reliability.faults PROPERTIES COST 37)
+if(MVIS_MPI)
+  set_tests_properties(mpi.ranks_equal_single_process PROPERTIES COST 160)
+endif()
