@@ -42,6 +42,15 @@ target_include_directories(mvis_openvdb PRIVATE ${PROJECT_SOURCE_DIR})
 target_include_directories(mvis_openvdb SYSTEM PRIVATE ${MVIS_OPENVDB_INCLUDE})
 target_link_libraries(mvis_openvdb PRIVATE ${MVIS_OPENVDB_LIBRARY} Imath::Imath TBB::tbb mvis::warnings)
 set_target_properties(mvis_openvdb PROPERTIES PREFIX "lib" LIBRARY_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/tools)
+# oneTBB's concurrent_hash_map (OpenVDB's tree keeps its accessors in one)
+# marks buckets with the pointer value 3 and its iterator static_casts it to
+# a node before comparing: UBSan's alignment check reports "downcast of
+# misaligned address 0x000000000003" in Tree::~Tree (found by the sanitized
+# suite, reliability.density_stage). A false positive inside TBB's header;
+# only this module, only that check.
+if(MVIS_SANITIZE)
+  target_compile_options(mvis_openvdb PRIVATE -fno-sanitize=alignment)
+endif()
 
 # Everything io/ offers, for the tools and tests that use all of it.
 add_library(mvis_io INTERFACE)
