@@ -1412,6 +1412,19 @@ void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, 
     for (int k = 0; k < 3; ++k) part.rgb[k] += trans * c[3] * c[size_t(k)];
     trans *= 1 - c[3];
   };
+  // fragment g's segment over [t0, t1] (its values interpolated where the
+  // cut planes or the brick clip it)
+  auto piece = [&](const Frag& g, double t0, double t1) {
+    const double span = double(g.t1) - double(g.t0);
+    auto at = [&](double t) {
+      const double u = span > 0 ? (t - g.t0) / span : 0;
+      Rgba v;
+      for (size_t k = 0; k < 4; ++k) v[k] = float(g.v0[k] + u * (g.v1[k] - g.v0[k]));
+      return v;
+    };
+    const bool clipped = t0 != double(g.t0) || t1 != double(g.t1);
+    volume_piece(clipped ? at(t0) : g.v0, clipped ? at(t1) : g.v1, (t1 - t0) * scale, part.rgb, trans, stop);
+  };
   for (size_t i = a; i < b; ++i)  // the first fragment in the kept part
     if (f[i].t1 >= kept.lo && f[i].t0 <= kept.hi) {
       part.depth = std::max<double>(f[i].t0, kept.lo);
@@ -1451,15 +1464,7 @@ void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, 
       }
       flush();
       if (!(trans > stop)) break;
-      const double span = double(g.t1) - double(g.t0);
-      auto at = [&](double t) {
-        const double u = span > 0 ? (t - g.t0) / span : 0;
-        Rgba v;
-        for (size_t k = 0; k < 4; ++k) v[k] = float(g.v0[k] + u * (g.v1[k] - g.v0[k]));
-        return v;
-      };
-      const bool clipped = t0 != double(g.t0) || t1 != double(g.t1);
-      volume_piece(clipped ? at(t0) : g.v0, clipped ? at(t1) : g.v1, (t1 - t0) * scale, part.rgb, trans, stop);
+      piece(g, t0, t1);
     }
     flush();
     return;
@@ -1478,15 +1483,7 @@ void Renderer::composite_volume(const std::vector<Frag>& f, size_t a, size_t b, 
       ray.capped = true;
       surface(shade_normal(shading_, cut_normal_[size_t(kept.lo_plane)], d));
     }
-    const double span = double(g.t1) - double(g.t0);
-    auto at = [&](double t) {
-      const double u = span > 0 ? (t - g.t0) / span : 0;
-      Rgba v;
-      for (size_t k = 0; k < 4; ++k) v[k] = float(g.v0[k] + u * (g.v1[k] - g.v0[k]));
-      return v;
-    };
-    const bool clipped = t0 != double(g.t0) || t1 != double(g.t1);
-    volume_piece(clipped ? at(t0) : g.v0, clipped ? at(t1) : g.v1, (t1 - t0) * scale, part.rgb, trans, stop);
+    piece(g, t0, t1);
     if (kept.hi_plane >= 0 && g.t0 <= kept.hi && kept.hi < g.t1 && scene_.surface) {
       surface(shade_normal(shading_, cut_normal_[size_t(kept.hi_plane)], d));
       ray.done = true;  // nothing behind the far cut, in this brick or a later one

@@ -177,37 +177,35 @@ Halo halo_query(const Store& store, BrickCache& cache, size_t b, double h, HaloS
   const Box& cell = store.meta().box;
   const auto& bricks = store.bricks();
   size_t blocks_for = bricks.size();  // the brick `blocks` holds the runs of
-  {
-    std::vector<size_t> wanted;
-    for (size_t o = 0; o < bricks.size(); ++o) {
-      const BrickInfo& x = bricks[o];
-      if (x.count == 0) continue;
-      for (const ImageShift& n : image_shifts_near(cell, x.atoms, me.region, h)) {
-        if (o == b && n == ImageShift{0, 0, 0}) continue;
-        const Vec3 t = image_offset(cell, n);
-        if (atoms_near(me.region, Bounds3(x.atoms.lo + t, x.atoms.hi + t), h, shape)) {
-          wanted.push_back(o);
-          break;
-        }
-      }
-    }
-    cache.prefetch(wanted, b + 1);
-  }
-  for (size_t o = 0; o < bricks.size(); ++o) {
+  // f(n, t) for every image shift n (offset t) under which brick o's
+  // atoms come within reach (brick b itself unshifted excluded)
+  auto near_shifts = [&](size_t o, const auto& f) {
     const BrickInfo& x = bricks[o];
-    if (x.count == 0) continue;
+    if (x.count == 0) return;
     for (const ImageShift& n : image_shifts_near(cell, x.atoms, me.region, h)) {
       if (o == b && n == ImageShift{0, 0, 0}) continue;
       const Vec3 t = image_offset(cell, n);
-      if (!atoms_near(me.region, Bounds3(x.atoms.lo + t, x.atoms.hi + t), h, shape)) continue;
+      if (atoms_near(me.region, Bounds3(x.atoms.lo + t, x.atoms.hi + t), h, shape)) f(n, t);
+    }
+  };
+  {
+    std::vector<size_t> wanted;
+    for (size_t o = 0; o < bricks.size(); ++o) {
+      bool reached = false;
+      near_shifts(o, [&](const ImageShift&, const Vec3&) { reached = true; });
+      if (reached) wanted.push_back(o);
+    }
+    cache.prefetch(wanted, b + 1);
+  }
+  for (size_t o = 0; o < bricks.size(); ++o)
+    near_shifts(o, [&](const ImageShift& n, const Vec3& t) {
       auto atoms = cache.get(o);
       if (blocks_for != o) {
         blocks_of(*atoms, blocks);
         blocks_for = o;
       }
-      scan(*atoms, t, [&](size_t i, const Vec3& p) { add(*atoms, i, p, x.offset + i, n); });
-    }
-  }
+      scan(*atoms, t, [&](size_t i, const Vec3& p) { add(*atoms, i, p, bricks[o].offset + i, n); });
+    });
   return halo;
 }
 
