@@ -10,6 +10,14 @@
 
 namespace mvis {
 
+/// "FILE: what", unless `what` begins with "FILE: " already (an error from
+/// a lower layer that named the file itself): one name, not two.
+inline std::string with_file(const std::string& file, const std::string& what) {
+  if (what.size() > file.size() + 1 && what.compare(0, file.size(), file) == 0 && what.compare(file.size(), 2, ": ") == 0)
+    return what;
+  return file + ": " + what;
+}
+
 /// Exit codes documented in README.md.
 enum class ExitCode : int { Ok = 0, Usage = 1, BadInput = 2, Io = 3, Internal = 4 };
 

@@ -622,7 +622,7 @@ void Store::read_atoms(uint64_t offset, uint64_t count, AtomBatch& out, bool sca
   } catch (const IoError&) {
     throw;  // names the file and dataset already
   } catch (const Error& e) {
-    throw InputError(fmt::format("{}: {}", s.path, e.what()));
+    throw InputError(with_file(s.path, e.what()));
   }
 }
 

@@ -126,7 +126,9 @@ void guarded(std::vector<std::string>& problems, const std::function<void()>& f)
   try {
     f();
   } catch (const Error& e) {
-    problems.push_back(e.what());
+    // (a damaged chunk the chunk pass reported already fails the
+    // invariant that reads it the same way: listed once)
+    if (std::find(problems.begin(), problems.end(), e.what()) == problems.end()) problems.push_back(e.what());
   }
 }
 

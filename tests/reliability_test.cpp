@@ -138,11 +138,16 @@ TEST(FuzzRegressions, DeflatedChunkOfTheWrongSizeIsRefusedBeforeTheRead) {
     const auto prep = run_mvis(fmt::format("-q prep {} --no-defects", d.file("s.h5")));
     EXPECT_EQ(prep.code, 2) << prep.err;
     EXPECT_EQ(test::count_lines(prep.err), 1u) << prep.err;
-    EXPECT_NE(prep.err.find("/particles/all/species': the chunk at row 0 " + std::string(why)), std::string::npos)
-        << prep.err;
+    // the file named once (the store reader did not prefix it again)
+    EXPECT_EQ(prep.err, "mvis: error: " + d.file("s.h5") + ": malformed HDF5 dataset '/particles/all/species': the chunk "
+                            "at row 0 " + why + " (damaged file)\n");
     const auto verify = run_mvis(fmt::format("verify '{}'", input));
     EXPECT_EQ(verify.code, 3) << verify.err;
+    // listed once (the invariant that reads the same chunk adds nothing),
+    // and the error line names the file once
+    EXPECT_EQ(verify.out.find("problem: "), verify.out.rfind("problem: ")) << verify.out;
     EXPECT_NE(verify.out.find("problem: " + error + "\n"), std::string::npos) << verify.out;
+    EXPECT_EQ(verify.err, "mvis: error: " + input + ": damaged: " + error.substr(input.size() + 2) + "\n") << verify.err;
   }
 }
 

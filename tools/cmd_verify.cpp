@@ -68,9 +68,14 @@ void execute(const VerifyArgs& a, const GlobalOptions& g) {
                  bytes, r.atoms, r.bricks,
                  unchecked ? fmt::format("; {} datasets without checksums", unchecked) : std::string());
   }
-  if (!r.problems.empty())
-    throw IoError(fmt::format("{}: damaged: {}{}", a.store, r.problems.front(),
+  if (!r.problems.empty()) {
+    // "STORE: damaged: what" (the first problem, without the store's name
+    // again where it begins with it)
+    const std::string& first = r.problems.front();
+    const bool named = with_file(a.store, first) == first;
+    throw IoError(fmt::format("{}: damaged: {}{}", a.store, named ? first.substr(a.store.size() + 2) : first,
                               r.problems.size() > 1 ? fmt::format(" (and {} more)", r.problems.size() - 1) : ""));
+  }
 }
 
 }  // namespace
