@@ -837,6 +837,35 @@ void make_crystal_store(const TempDir& d, const std::string& gen_args, const std
   ASSERT_EQ(r.code, 0) << r.err;
 }
 
+/// The dump NAME.dump (its crystal spec beside it) as one brick, prepared
+/// by the pattern and, in a copy, by Delaunay: the pattern mesh is valid
+/// and conforming, takes over a tenth of its tets from the pattern, its
+/// volume within 1 % of the Delaunay mesh's. Returns the pattern mesh.
+Loaded check_pattern_against_delaunay(const TempDir& d, const std::string& name) {
+  make_crystal_store(d, "", name, 100000);
+  std::filesystem::copy_file(d.file(name + ".h5"), d.file(name + "-del.h5"));
+  prep(d, name, "--tetra pattern --no-defects");
+  prep(d, name + "-del", "--tetra delaunay --no-defects");
+  const Loaded p = load(d.file(name + ".h5")), q = load(d.file(name + "-del.h5"));
+  EXPECT_EQ(p.mesh.info.method, "pattern");
+  EXPECT_GT(p.mesh.info.pattern_tets, p.mesh.info.tets / 10);
+  check_mesh(p);
+  check_conforming(p);
+  EXPECT_NEAR(p.mesh.info.volume, q.mesh.info.volume, 0.01 * q.mesh.info.volume);
+  return p;
+}
+
+/// NAME.dump again in bricks of `brick_atoms`, prepared by the pattern at
+/// 2 threads: the same tets and surface as `one`, the one-brick mesh.
+void check_bricked_pattern_equals(const TempDir& d, const std::string& name, int brick_atoms, const Loaded& one) {
+  make_crystal_store(d, "", name, brick_atoms);
+  prep(d, name, "--tetra pattern --no-defects", "--threads 2");
+  const Loaded b = load(d.file(name + ".h5"));
+  EXPECT_GT(b.mesh.tet_brick_count.size(), 2u);
+  EXPECT_EQ(tets_by_id(b), tets_by_id(one));
+  EXPECT_EQ(tris_by_id(b), tris_by_id(one));
+}
+
 TEST(Tetra, PatternPerfectLatticesAreValidWithAnImplicitInterior) {
   TempDir d;
   for (const char* lattice : {"fcc", "bcc", "diamond", "rocksalt"}) {
@@ -912,25 +941,12 @@ TEST(Tetra, PatternToleratesSmallThermalDisplacements) {
     out += line + "\n";
   }
   test::write_file(d.file("j.dump"), out);
-  make_crystal_store(d, "", "j", 100000);
-  std::filesystem::copy_file(d.file("j.h5"), d.file("k.h5"));
-  prep(d, "j", "--tetra pattern --no-defects");
-  prep(d, "k", "--tetra delaunay --no-defects");
-  const Loaded p = load(d.file("j.h5")), q = load(d.file("k.h5"));
-  EXPECT_EQ(p.mesh.info.method, "pattern");
   // (a displaced atom next to an empty site stays where it is, and so do
   // its neighbours within an edge: on a 4000-atom block that shell under
-  // the faces takes most of the atoms; 13 % of the tets are the pattern's)
-  EXPECT_GT(p.mesh.info.pattern_tets, p.mesh.info.tets / 10);
-  check_mesh(p);
-  check_conforming(p);
-  EXPECT_NEAR(p.mesh.info.volume, q.mesh.info.volume, 0.01 * q.mesh.info.volume);
-  make_crystal_store(d, "", "j", 1200);
-  prep(d, "j", "--tetra pattern --no-defects", "--threads 2");
-  const Loaded b = load(d.file("j.h5"));
-  EXPECT_GT(b.mesh.tet_brick_count.size(), 2u);
-  EXPECT_EQ(tets_by_id(b), tets_by_id(p));
-  EXPECT_EQ(tris_by_id(b), tris_by_id(p));
+  // the faces takes most of the atoms; 13 % of the tets are the pattern's,
+  // over the tenth the check asks for)
+  const Loaded p = check_pattern_against_delaunay(d, "j");
+  check_bricked_pattern_equals(d, "j", 1200, p);
 }
 
 TEST(Tetra, PatternPerfectBlockEqualsCgalDelaunayOfTheIdealLattice) {
@@ -1063,23 +1079,9 @@ TEST(Tetra, PatternWithARotatedGrainIsValid) {
   const size_t eol = head.find('\n', at + 22);
   head.replace(at + 22, eol - at - 22, std::to_string(kept));
   test::write_file(d.file("g.dump"), head + body);
-  make_crystal_store(d, "", "g", 100000);
-  std::filesystem::copy_file(d.file("g.h5"), d.file("h.h5"));
-  prep(d, "g", "--tetra pattern --no-defects");
-  prep(d, "h", "--tetra delaunay --no-defects");
-  const Loaded p = load(d.file("g.h5")), q = load(d.file("h.h5"));
-  EXPECT_EQ(p.mesh.info.method, "pattern");
-  EXPECT_GT(p.mesh.info.pattern_tets, p.mesh.info.tets / 10);
+  const Loaded p = check_pattern_against_delaunay(d, "g");
   EXPECT_GT(explicit_tets(d.file("g.h5")).size(), 3 * inside);  // the grain's tets are CGAL's
-  check_mesh(p);
-  check_conforming(p);
-  EXPECT_NEAR(p.mesh.info.volume, q.mesh.info.volume, 0.01 * q.mesh.info.volume);
-  make_crystal_store(d, "", "g", 2000);
-  prep(d, "g", "--tetra pattern --no-defects", "--threads 2");
-  const Loaded b = load(d.file("g.h5"));
-  EXPECT_GT(b.mesh.tet_brick_count.size(), 2u);
-  EXPECT_EQ(tets_by_id(b), tets_by_id(p));
-  EXPECT_EQ(tris_by_id(b), tris_by_id(p));
+  check_bricked_pattern_equals(d, "g", 2000, p);
 }
 
 TEST(Tetra, PatternCachedStarsGiveTheSameMeshAsCgalOnTheirPoints) {
