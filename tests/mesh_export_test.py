@@ -22,7 +22,7 @@ from vtk.util.numpy_support import vtk_to_numpy
 
 MVIS = sys.argv[1]
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from peer_check import Checks  # noqa: E402
+from peer_check import Checks, read_vtu  # noqa: E402
 
 CHECKS = Checks(MVIS)
 check = CHECKS.check
@@ -67,10 +67,7 @@ def tet_volumes(g, t):
 
 
 def check_vtu(tag, path, s, info):
-    r = vtk.vtkXMLUnstructuredGridReader()
-    r.SetFileName(path)
-    r.Update()
-    g = r.GetOutput()
+    g = read_vtu(path)
     n, t, f = len(s["pos"]), len(s["tets"]), len(s["tris"])
     check(f"{tag} points", g.GetNumberOfPoints() == n, f"{g.GetNumberOfPoints()} != {n}")
     check(f"{tag} cells", g.GetNumberOfCells() == t + f, f"{g.GetNumberOfCells()} != {t + f}")
@@ -196,10 +193,7 @@ with tempfile.TemporaryDirectory() as d:
     with h5py.File(j("pbc.h5"), "r") as h:
         cells = h["/mvis/tetra/cells"][()]
         images = h["/mvis/tetra/images"][()].reshape(-1, 4, 3)
-    r = vtk.vtkXMLUnstructuredGridReader()
-    r.SetFileName(j("pbc.vtu"))
-    r.Update()
-    g = r.GetOutput()
+    g = read_vtu(j("pbc.vtu"))
     t = len(cells)
     extra = {(int(c), tuple(int(x) for x in im)) for cs, ims in zip(cells, images) for c, im in zip(cs, ims) if im.any()}
     check("periodic vtu points = atoms + image copies", g.GetNumberOfPoints() == n + len(extra),

@@ -24,18 +24,11 @@ from vtk.util.numpy_support import vtk_to_numpy
 
 MVIS = sys.argv[1]
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from peer_check import Checks  # noqa: E402
+from peer_check import Checks, read_vtu  # noqa: E402
 
 CHECKS = Checks(MVIS)
 check = CHECKS.check
 mvis = CHECKS.run
-
-
-def read_vtu(path):
-    r = vtk.vtkXMLUnstructuredGridReader()
-    r.SetFileName(path)
-    r.Update()
-    return r.GetOutput()
 
 
 def split_cells(g):

@@ -25,3 +25,13 @@ class Checks:
     def finish(self):
         print(f"{self.passed} passed, {self.failed} failed")
         sys.exit(1 if self.failed else 0)
+
+
+def read_vtu(path):
+    """The unstructured grid of a .vtu file, read by VTK's own reader."""
+    import vtk  # (only the scripts that read VTU files need VTK)
+
+    r = vtk.vtkXMLUnstructuredGridReader()
+    r.SetFileName(path)
+    r.Update()
+    return r.GetOutput()
